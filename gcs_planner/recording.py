@@ -1,0 +1,707 @@
+"""Reading MCAP recordings written by :mod:`gcs_planner.recorder`, complete or truncated.
+
+* :func:`open_recording` opens a file. A *complete* file (trailing magic, footer and summary with a
+  valid CRC) is read through its summary and chunk indexes. Any other file (the process was killed:
+  no summary, maybe a partial last chunk; or a damaged tail) is read by streaming its records from
+  the start and stopping cleanly at the first incomplete or corrupt record; the reader then reports
+  ``truncated=True`` and the number of bytes it could not use.
+* :func:`recover` rewrites every readable record (schemas, channels, messages, metadata,
+  attachments) of a possibly truncated file into a new, valid, indexed MCAP file. The source is
+  never modified.
+
+Message order: :meth:`RecordingReader.iter_messages` yields messages in *file order* (the order
+they were written), not sorted by log time. Log time is vehicle time, which can go backwards on a
+vehicle restart; sort by ``log_time_ns`` yourself if you need vehicle-time order.
+
+Times: ``log_time_ns`` is vehicle time, ``publish_time_ns`` wall time, both integer nanoseconds
+since the UNIX epoch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import os
+import pathlib
+import struct
+import zlib
+from collections.abc import Iterable, Iterator, Mapping
+from typing import IO, Any, Final
+
+import zstandard
+from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
+from mcap.reader import SeekingReader
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    DataEnd,
+    Header,
+    McapRecord,
+    Message,
+    Metadata,
+    Schema,
+)
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.summary import Summary
+from mcap.writer import CompressionType, IndexType, Writer
+
+__all__ = [
+    "ChannelInfo",
+    "RecordedMessage",
+    "RecordingError",
+    "RecordingReader",
+    "RecoveryReport",
+    "open_recording",
+    "recover",
+]
+
+#: The 8 magic bytes that start and end every MCAP file.
+MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
+_MAGIC_SIZE: Final = len(MCAP_MAGIC)
+_FOOTER_OPCODE: Final = 0x02
+_FOOTER_BODY_SIZE: Final = 8 + 8 + 4
+_FOOTER_RECORD_SIZE: Final = 1 + 8 + _FOOTER_BODY_SIZE
+
+#: Exceptions the mcap readers raise on short or corrupt input. mcap 1.6 raises ``EndOfFile`` only
+#: when a read returns nothing at all; a short read surfaces as ``struct.error`` (short integer),
+#: ``UnicodeDecodeError`` (a ValueError; cut string), ``CRCValidationError`` (a ValueError),
+#: ``RecordLengthLimitExceeded``/``InvalidMagic`` (McapError) or a decompression error.
+_CORRUPTION_ERRORS: Final = (McapError, EndOfFile, struct.error, ValueError, zstandard.ZstdError)
+#: Decompressing a chunk can also raise these (lz4.frame raises RuntimeError on a bad frame).
+_CHUNK_ERRORS: Final = (*_CORRUPTION_ERRORS, RuntimeError, IndexError, KeyError)
+
+
+class RecordingError(Exception):
+    """A recording cannot be read or recovered; the message names the file and the reason."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordedMessage:
+    """One message of a recording.
+
+    Attributes:
+        topic: channel topic, e.g. ``"/mavlink/downlink"``.
+        log_time_ns: vehicle time [ns since the UNIX epoch].
+        publish_time_ns: wall time [ns since the UNIX epoch].
+        data: the payload bytes (JSON text for ``json`` channels, a raw frame for ``mavlink2``).
+        message_encoding: channel message encoding (``"json"``, ``"mavlink2"``, ...).
+        channel_metadata: channel metadata (e.g. ``dialect`` and ``direction`` of frame channels).
+        schema_name: schema name (``""`` for schema-less channels).
+        sequence: per-channel sequence number assigned by the recorder.
+    """
+
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+    message_encoding: str
+    channel_metadata: Mapping[str, str]
+    schema_name: str = ""
+    sequence: int = 0
+
+    @property
+    def raw(self) -> bytes:
+        """The payload bytes (for ``mavlink2`` channels: the complete MAVLink frame)."""
+        return self.data
+
+    @property
+    def log_time_s(self) -> float:
+        """Vehicle time [s since the UNIX epoch] (float; loses sub-microsecond precision)."""
+        return self.log_time_ns * 1e-9
+
+    def json(self) -> Any:
+        """Decode the JSON payload (``null`` stays ``None``; NaN was written as null).
+
+        Raises:
+            RecordingError: the channel is not JSON-encoded or the payload is not valid JSON.
+        """
+        if self.message_encoding != "json":
+            raise RecordingError(
+                f"message on {self.topic} is {self.message_encoding!r}-encoded, not JSON; use .raw"
+            )
+        try:
+            return json.loads(self.data)
+        except ValueError as exc:
+            raise RecordingError(f"message on {self.topic} is not valid JSON: {exc}") from exc
+
+
+@dataclasses.dataclass(frozen=True)
+class ChannelInfo:
+    """Description of one channel: topic, encodings, schema and metadata."""
+
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    metadata: Mapping[str, str]
+
+
+@dataclasses.dataclass(frozen=True)
+class RecoveryReport:
+    """Outcome of :func:`recover`.
+
+    Attributes:
+        src, dst: source and written file.
+        source_truncated: the source had no valid summary/footer or ended in a partial record.
+        messages_recovered: messages written to ``dst``.
+        bytes_lost: bytes at the end of ``src`` that could not be read (partial or corrupt records,
+            including a damaged summary section, which holds only redundant index data).
+        channels, schemas, metadata_records, attachments: records written to ``dst``.
+        skipped_records: readable records that could not be carried over (a message whose channel
+            or a channel whose schema is not in the readable part of the file).
+        stop_reason: why reading ``src`` stopped early, or None.
+    """
+
+    src: pathlib.Path
+    dst: pathlib.Path
+    source_truncated: bool
+    messages_recovered: int
+    bytes_lost: int
+    channels: int
+    schemas: int
+    metadata_records: int
+    attachments: int
+    skipped_records: int
+    stop_reason: str | None
+
+
+# ---------------------------------------------------------------------------------------- helpers
+class _BoundedReader:
+    """File wrapper for ``StreamReader``: never reads past ``limit`` and tracks the position.
+
+    Caps huge record lengths (from a cut or corrupt length field) to what is in the file, and
+    refuses negative lengths (which ``file.read`` would take as "read everything").
+    """
+
+    def __init__(self, stream: IO[bytes], limit: int) -> None:
+        self._stream = stream
+        self._remaining = limit
+        self.pos = 0
+
+    def read(self, size: int = -1) -> bytes:
+        if size < 0:
+            raise ValueError(f"negative record length at offset {self.pos}")
+        data = self._stream.read(min(size, self._remaining))
+        self.pos += len(data)
+        self._remaining -= len(data)
+        return data
+
+
+def _check_file(path: pathlib.Path) -> int:
+    """Validate that ``path`` is a readable file starting with the MCAP magic; return its size."""
+    try:
+        size = path.stat().st_size
+        if not path.is_file():
+            raise RecordingError(f"recording {path} is not a regular file")
+        with open(path, "rb") as f:
+            head = f.read(_MAGIC_SIZE)
+    except FileNotFoundError as exc:
+        raise RecordingError(f"recording {path} does not exist") from exc
+    except OSError as exc:
+        raise RecordingError(f"cannot read recording {path}: {exc}") from exc
+    if size == 0:
+        raise RecordingError(f"recording {path} is empty (0 bytes)")
+    if size < _MAGIC_SIZE:
+        if MCAP_MAGIC.startswith(head):
+            raise RecordingError(
+                f"recording {path} is only {size} bytes, shorter than the MCAP magic; nothing to "
+                "read"
+            )
+        raise RecordingError(f"{path} is not an MCAP file (bad magic, {size} bytes)")
+    if head != MCAP_MAGIC:
+        raise RecordingError(f"{path} is not an MCAP file (bad magic {head!r})")
+    return size
+
+
+def _read_record_at(f: IO[bytes], offset: int, size: int) -> McapRecord:
+    """Read the one record starting at ``offset`` (chunks are returned whole, not broken up).
+
+    The record must lie entirely within the first ``size`` bytes. Its bytes are read into memory
+    first, so a corrupt length field inside it can never make the parser allocate or read more
+    than the record (unlike mcap's SeekingReader, which reads straight from the file).
+
+    Raises:
+        McapError, struct.error, ValueError, EndOfFile: the record is incomplete or corrupt.
+    """
+    if not _MAGIC_SIZE <= offset <= size - 9:
+        raise McapError(f"record offset {offset} outside the file")
+    f.seek(offset)
+    head = f.read(9)
+    _opcode, length = struct.unpack("<BQ", head)
+    if offset + 9 + length > size:
+        raise McapError(f"record at byte {offset} ({length} bytes) reaches beyond the end of file")
+    body = f.read(length)
+    stream = io.BytesIO(head + body)
+    record = next(StreamReader(stream, skip_magic=True, emit_chunks=True).records)
+    if stream.tell() != 9 + length:
+        raise McapError(f"record at byte {offset} does not match its length field")
+    return record
+
+
+def _read_summary(path: pathlib.Path, size: int) -> Summary | None:
+    """The summary of a complete file, or None if the file has no intact footer and summary.
+
+    Intact means: trailing magic, a Footer record just before it, and (if the footer carries a
+    CRC) a summary section whose CRC matches.
+    """
+    if size < 2 * _MAGIC_SIZE + _FOOTER_RECORD_SIZE:
+        return None
+    footer_start = size - _MAGIC_SIZE - _FOOTER_RECORD_SIZE
+    try:
+        with open(path, "rb") as f:
+            f.seek(footer_start)
+            tail = f.read(_FOOTER_RECORD_SIZE + _MAGIC_SIZE)
+            if len(tail) != _FOOTER_RECORD_SIZE + _MAGIC_SIZE or tail[-_MAGIC_SIZE:] != MCAP_MAGIC:
+                return None
+            opcode, length, summary_start, summary_offset_start, summary_crc = struct.unpack(
+                "<BQQQI", tail[:_FOOTER_RECORD_SIZE]
+            )
+            if opcode != _FOOTER_OPCODE or length != _FOOTER_BODY_SIZE:
+                return None
+            if summary_start == 0 or not _MAGIC_SIZE < summary_start <= footer_start:
+                return None
+            if summary_offset_start and not summary_start <= summary_offset_start <= footer_start:
+                return None
+            if summary_crc != 0:
+                f.seek(summary_start)
+                crc = zlib.crc32(f.read(footer_start - summary_start))
+                crc = zlib.crc32(tail[: 1 + 8 + 8 + 8], crc)
+                if crc != summary_crc:
+                    return None
+            f.seek(0)
+            summary = SeekingReader(f, record_size_limit=size).get_summary()
+    except (*_CORRUPTION_ERRORS, OSError):
+        return None
+    if summary is None or summary.statistics is None:
+        return None
+    return summary
+
+
+class _Scan:
+    """One streaming pass over a (possibly truncated) file, yielding its data-section records.
+
+    Chunks are validated (CRC) and broken up; their records are yielded. Iteration stops cleanly
+    at the first record that is incomplete or corrupt. After iteration:
+
+    * ``end_offset``: bytes from the start of the file that were read successfully.
+    * ``complete``: the trailing magic after the footer was read (the whole file is intact).
+    * ``stop_reason``: why reading stopped early, or None.
+    * ``header``: the Header record, if read.
+    """
+
+    def __init__(self, path: pathlib.Path, size: int) -> None:
+        self._path = path
+        self._size = size
+        self.end_offset = 0
+        self.complete = False
+        self.stop_reason: str | None = None
+        self.header: Header | None = None
+
+    def __iter__(self) -> Iterator[McapRecord]:
+        # The magic was checked by _check_file; the first record starts right after it.
+        self.end_offset = _MAGIC_SIZE
+        self.complete = False
+        self.stop_reason = None
+        in_data_section = True
+        try:
+            f = open(self._path, "rb")
+        except OSError as exc:
+            raise RecordingError(f"cannot read recording {self._path}: {exc}") from exc
+        with f:
+            bounded = _BoundedReader(f, self._size)
+            reader = StreamReader(
+                bounded,  # type: ignore[arg-type]  # only .read() is used
+                skip_magic=False,
+                emit_chunks=True,
+                validate_crcs=True,
+                record_size_limit=self._size,
+            )
+            records = iter(reader.records)
+            while True:
+                start = self.end_offset  # start of the record about to be read
+                try:
+                    record = next(records)
+                except StopIteration:  # footer and trailing magic read: the file is intact
+                    self.complete = True
+                    self.end_offset = bounded.pos
+                    return
+                except _CORRUPTION_ERRORS as exc:
+                    self.stop_reason = _describe_stop(exc, start, self._size)
+                    return
+                if isinstance(record, Chunk):
+                    try:
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except _CHUNK_ERRORS as exc:
+                        self.stop_reason = f"corrupt chunk at byte {start}: {exc}"
+                        return
+                    self.end_offset = bounded.pos
+                    if in_data_section:
+                        yield from inner
+                    continue
+                self.end_offset = bounded.pos
+                if isinstance(record, Header):
+                    self.header = record
+                if isinstance(record, DataEnd):
+                    in_data_section = False  # what follows is the (redundant) summary section
+                elif in_data_section:
+                    yield record
+
+
+def _describe_stop(exc: BaseException, offset: int, size: int) -> str:
+    """A user-facing reason for stopping at ``offset``."""
+    if isinstance(exc, (EndOfFile, struct.error)):
+        if offset >= size:
+            return f"file ends at byte {size} without a footer"
+        return f"incomplete record at byte {offset} (file ends at byte {size})"
+    if isinstance(exc, RecordLengthLimitExceeded):
+        return (
+            f"incomplete record at byte {offset}: its length field reaches beyond the end of the "
+            f"file at byte {size} (truncated, or a corrupt length)"
+        )
+    text = str(exc) or type(exc).__name__
+    return f"unreadable record at byte {offset}: {text}"
+
+
+def _channel_info(channel: Channel, schemas: Mapping[int, Schema]) -> ChannelInfo:
+    schema = schemas.get(channel.schema_id)
+    return ChannelInfo(
+        topic=channel.topic,
+        message_encoding=channel.message_encoding,
+        schema_name=schema.name if schema else "",
+        schema_encoding=schema.encoding if schema else "",
+        schema_data=bytes(schema.data) if schema else b"",
+        metadata=dict(channel.metadata),
+    )
+
+
+def _message(channel: ChannelInfo, message: Message) -> RecordedMessage:
+    return RecordedMessage(
+        topic=channel.topic,
+        log_time_ns=message.log_time,
+        publish_time_ns=message.publish_time,
+        data=bytes(message.data),
+        message_encoding=channel.message_encoding,
+        channel_metadata=channel.metadata,
+        schema_name=channel.schema_name,
+        sequence=message.sequence,
+    )
+
+
+# ---------------------------------------------------------------------------------------- reader
+class RecordingReader:
+    """Read access to one recording; create it with :func:`open_recording`.
+
+    Holds no open file: every query opens the file afresh, so the reader needs no closing.
+
+    Attributes:
+        path: the file.
+        size_bytes: its size when opened [bytes]; reads never go beyond it.
+        indexed: the summary and indexes are used (the file is complete).
+        truncated: the file has no intact summary/footer, or ends in a partial or corrupt record.
+        bytes_unreadable: bytes at the end of the file that could not be read [bytes].
+        stop_reason: why streaming stopped early, or None.
+        profile, library: from the Header record (``""`` if unreadable).
+    """
+
+    def __init__(self, path: pathlib.Path) -> None:
+        self.path = pathlib.Path(path)
+        self.size_bytes = _check_file(self.path)
+        self._summary = _read_summary(self.path, self.size_bytes)
+        self.profile = ""
+        self.library = ""
+        self.truncated = False
+        self.bytes_unreadable = 0
+        self.stop_reason: str | None = None
+        self._topic_counts: dict[str, int] = {}
+        self._channels: dict[str, ChannelInfo] = {}
+        self._metadata: dict[str, dict[str, str]] = {}
+        self.skipped_records = 0
+        if self._summary is not None and not self._init_indexed(self._summary):
+            self._summary = None  # summary intact but data damaged: stream what is readable
+        self.indexed = self._summary is not None
+        if self._summary is None:
+            self._init_streamed()
+
+    # --------------------------------------------------------------------------- set-up
+    def _init_indexed(self, summary: Summary) -> bool:
+        """Set up from the summary; False (nothing set) if header or metadata are unreadable."""
+        metadata: dict[str, dict[str, str]] = {}
+        try:
+            with open(self.path, "rb") as f:
+                header = _read_record_at(f, _MAGIC_SIZE, self.size_bytes)
+                if not isinstance(header, Header):
+                    return False
+                for index in summary.metadata_indexes:
+                    record = _read_record_at(f, index.offset, self.size_bytes)
+                    if not isinstance(record, Metadata):
+                        return False
+                    metadata[record.name] = dict(record.metadata)
+        except (*_CORRUPTION_ERRORS, OSError):
+            return False
+        self.profile, self.library = header.profile, header.library
+        self._metadata = metadata
+        stats = summary.statistics
+        counts = stats.channel_message_counts if stats is not None else {}
+        for channel_id, channel in summary.channels.items():
+            info = _channel_info(channel, summary.schemas)
+            self._channels.setdefault(channel.topic, info)
+            count = counts.get(channel_id, 0)
+            self._topic_counts[channel.topic] = self._topic_counts.get(channel.topic, 0) + count
+        return True
+
+    def _init_streamed(self) -> None:
+        scan = _Scan(self.path, self.size_bytes)
+        for _ in self._iter_streamed(scan, None, collect=True):
+            pass
+        self.truncated = not scan.complete
+        self.bytes_unreadable = self.size_bytes - scan.end_offset
+        self.stop_reason = scan.stop_reason
+        if scan.header is not None:
+            self.profile, self.library = scan.header.profile, scan.header.library
+
+    def _iter_streamed(
+        self, scan: _Scan, topics: frozenset[str] | None, *, collect: bool
+    ) -> Iterator[RecordedMessage]:
+        """Stream the file's records; with ``collect`` fill counts, channels and metadata."""
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, ChannelInfo] = {}
+        for record in scan:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                if record.schema_id != 0 and record.schema_id not in schemas:
+                    if collect:
+                        self.skipped_records += 1
+                    continue
+                info = _channel_info(record, schemas)
+                channels[record.id] = info
+                if collect:
+                    self._channels.setdefault(record.topic, info)
+                    self._topic_counts.setdefault(record.topic, 0)
+            elif isinstance(record, Message):
+                info = channels.get(record.channel_id)
+                if info is None:
+                    if collect:
+                        self.skipped_records += 1
+                    continue
+                if collect:
+                    self._topic_counts[info.topic] += 1
+                if topics is None or info.topic in topics:
+                    yield _message(info, record)
+            elif isinstance(record, Metadata) and collect:
+                self._metadata[record.name] = dict(record.metadata)
+
+    # --------------------------------------------------------------------------- queries
+    def iter_messages(self, topics: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+        """Yield the messages (all, or of the given topics) in file order (not log-time order).
+
+        For a truncated file only the readable part is yielded, the same every time.
+
+        Raises:
+            RecordingError: a complete file turned out to have a corrupt chunk, or I/O failed.
+        """
+        wanted: frozenset[str] | None = None
+        if topics is not None:
+            wanted = frozenset([topics] if isinstance(topics, str) else topics)
+        if self._summary is None:
+            yield from self._iter_streamed(_Scan(self.path, self.size_bytes), wanted, collect=False)
+            return
+        yield from self._iter_indexed(self._summary, wanted)
+
+    def _iter_indexed(
+        self, summary: Summary, wanted: frozenset[str] | None
+    ) -> Iterator[RecordedMessage]:
+        """Messages of a complete file, chunk by chunk through the chunk indexes (file order);
+        chunks without a wanted topic (per their message indexes) are skipped unread."""
+        infos = {cid: _channel_info(ch, summary.schemas) for cid, ch in summary.channels.items()}
+        chunk_indexes = sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
+        try:
+            with open(self.path, "rb") as f:
+                for chunk_index in chunk_indexes:
+                    ids = chunk_index.message_index_offsets
+                    if wanted is not None and ids and not any(
+                        cid in infos and infos[cid].topic in wanted for cid in ids
+                    ):
+                        continue
+                    chunk = _read_record_at(f, chunk_index.chunk_start_offset, self.size_bytes)
+                    if not isinstance(chunk, Chunk):
+                        raise McapError(
+                            f"no chunk at byte {chunk_index.chunk_start_offset} (index is stale)"
+                        )
+                    for record in breakup_chunk(chunk, validate_crc=True):
+                        if not isinstance(record, Message):
+                            continue
+                        info = infos[record.channel_id]
+                        if wanted is None or info.topic in wanted:
+                            yield _message(info, record)
+        except (*_CHUNK_ERRORS, OSError) as exc:
+            raise RecordingError(
+                f"recording {self.path} has a corrupt chunk ({exc}); run recover() on it to "
+                "salvage the readable part"
+            ) from exc
+
+    def topics(self) -> dict[str, int]:
+        """Topic -> number of (readable) messages."""
+        return dict(self._topic_counts)
+
+    def channels(self) -> dict[str, ChannelInfo]:
+        """Topic -> channel description (encodings, schema, metadata)."""
+        return dict(self._channels)
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """Metadata record name -> key/values (the last record of a name wins)."""
+        return {name: dict(values) for name, values in self._metadata.items()}
+
+    @property
+    def message_count(self) -> int:
+        """Number of readable messages."""
+        return sum(self._topic_counts.values())
+
+    def __repr__(self) -> str:
+        return (
+            f"RecordingReader({str(self.path)!r}, messages={self.message_count}, "
+            f"indexed={self.indexed}, truncated={self.truncated}, "
+            f"bytes_unreadable={self.bytes_unreadable})"
+        )
+
+
+def open_recording(path: pathlib.Path | str) -> RecordingReader:
+    """Open a recording for reading; complete files via the index, others by streaming.
+
+    Raises:
+        RecordingError: the file is missing, empty, shorter than the MCAP magic or not MCAP.
+    """
+    return RecordingReader(pathlib.Path(path))
+
+
+# ---------------------------------------------------------------------------------------- recover
+def recover(
+    src: pathlib.Path | str,
+    dst: pathlib.Path | str,
+    *,
+    overwrite: bool = False,
+    compression: CompressionType = CompressionType.ZSTD,
+) -> RecoveryReport:
+    """Rewrite the readable part of ``src`` (possibly truncated) into a valid, indexed ``dst``.
+
+    Schemas, channels, messages (in file order, with their log/publish times and sequence numbers),
+    metadata and attachments are carried over; the header profile is kept and the library string
+    notes the recovery. ``src`` is never modified. ``dst`` is written to a temporary file next to
+    it and renamed into place when complete.
+
+    Raises:
+        RecordingError: ``src`` is missing/empty/not MCAP, ``dst`` is ``src`` or exists (unless
+            ``overwrite``), or writing ``dst`` failed.
+    """
+    src_path, dst_path = pathlib.Path(src), pathlib.Path(dst)
+    size = _check_file(src_path)
+    try:
+        same = dst_path.exists() and os.path.samefile(src_path, dst_path)
+    except OSError:
+        same = False
+    if same or src_path.resolve() == dst_path.resolve():
+        raise RecordingError(f"recover: destination {dst_path} is the source file; choose another")
+    if dst_path.exists() and not overwrite:
+        raise RecordingError(f"recover: destination {dst_path} exists; pass overwrite=True")
+
+    scan = _Scan(src_path, size)
+    tmp_path = dst_path.with_name(dst_path.name + ".recovering")
+    counts = {"messages": 0, "channels": 0, "schemas": 0, "metadata": 0, "attachments": 0}
+    skipped = 0
+    try:
+        dst_path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp_path, "wb") as out:
+            writer = Writer(
+                out,
+                compression=compression,
+                index_types=IndexType.ALL,
+                enable_crcs=True,
+                enable_data_crcs=True,
+            )
+            records = iter(scan)
+            first = next(records, None)
+            header = scan.header
+            profile = header.profile if header else ""
+            library = header.library if header else "unknown"
+            library += "; recovered by gcs_planner.recording"
+            writer.start(profile=profile, library=library)
+            schema_map: dict[int, int] = {0: 0}
+            channel_map: dict[int, int] = {}
+            pending = [] if first is None else [first]
+            for record in _chain(pending, records):
+                if isinstance(record, Schema):
+                    if record.id not in schema_map:
+                        schema_map[record.id] = writer.register_schema(
+                            record.name, record.encoding, bytes(record.data)
+                        )
+                        counts["schemas"] += 1
+                elif isinstance(record, Channel):
+                    if record.id in channel_map:
+                        continue
+                    if record.schema_id not in schema_map:
+                        skipped += 1
+                        continue
+                    channel_map[record.id] = writer.register_channel(
+                        record.topic,
+                        record.message_encoding,
+                        schema_map[record.schema_id],
+                        dict(record.metadata),
+                    )
+                    counts["channels"] += 1
+                elif isinstance(record, Message):
+                    channel_id = channel_map.get(record.channel_id)
+                    if channel_id is None:
+                        skipped += 1
+                        continue
+                    writer.add_message(
+                        channel_id,
+                        record.log_time,
+                        bytes(record.data),
+                        record.publish_time,
+                        record.sequence,
+                    )
+                    counts["messages"] += 1
+                elif isinstance(record, Metadata):
+                    writer.add_metadata(record.name, dict(record.metadata))
+                    counts["metadata"] += 1
+                elif isinstance(record, Attachment):
+                    writer.add_attachment(
+                        record.create_time,
+                        record.log_time,
+                        record.name,
+                        record.media_type,
+                        bytes(record.data),
+                    )
+                    counts["attachments"] += 1
+            writer.finish()
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp_path, dst_path)
+    except (McapError, OSError) as exc:
+        tmp_path.unlink(missing_ok=True)
+        raise RecordingError(f"recover: writing {dst_path} from {src_path} failed: {exc}") from exc
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+    return RecoveryReport(
+        src=src_path,
+        dst=dst_path,
+        source_truncated=not scan.complete,
+        messages_recovered=counts["messages"],
+        bytes_lost=size - scan.end_offset,
+        channels=counts["channels"],
+        schemas=counts["schemas"],
+        metadata_records=counts["metadata"],
+        attachments=counts["attachments"],
+        skipped_records=skipped,
+        stop_reason=scan.stop_reason,
+    )
+
+
+def _chain(first: list[McapRecord], rest: Iterator[McapRecord]) -> Iterator[McapRecord]:
+    """``first`` then ``rest`` (keeps the already-pulled first record in the stream)."""
+    yield from first
+    yield from rest

@@ -1,0 +1,339 @@
+"""Aircraft, site and solar parameters as frozen dataclasses, loaded from TOML.
+
+All values are SI (kg, m, s, N, W, J, rad) unless the field name carries a unit suffix
+(``_deg``, ``_Wh_per_kg``).  The TOML files use the same names.  Two presets ship with the
+package (``sitl_aircraft/presets``):
+
+* ``martin2018`` -- the values of the published runs of Martin et al. 2018 (JGCD 41(12)), which
+  reproduce the paper's Table 10 trim and Table 12 energies.  Default.
+* ``table1`` -- the values printed in the paper's Table 1 (213 kg, 1.58 m propeller, 59.5 kWh,
+  80 000 ft ceiling).  With them the Table 10 trim is not reproducible; kept for comparison.
+
+Loading validates every key: an unknown key, a wrong type or a value outside its documented
+range raises :class:`ConfigError` naming the key (``aircraft.mass``) and the allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping, TypeVar, get_type_hints
+
+__all__ = [
+    "ConfigError",
+    "Aero",
+    "Propulsion",
+    "Battery",
+    "Panel",
+    "Atmosphere",
+    "Limits",
+    "Site",
+    "SolarInput",
+    "AircraftParams",
+    "PRESETS",
+    "load_params",
+    "params_from_dict",
+    "params_to_dict",
+]
+
+PRESETS = ("martin2018", "table1")
+
+
+class ConfigError(ValueError):
+    """A configuration file or mapping is invalid; the message names the offending key."""
+
+
+def _f(lo: float, hi: float, doc: str, unit: str = "") -> Any:
+    """A required float field with an inclusive allowed range [lo, hi]."""
+    return field(metadata={"range": (lo, hi), "doc": doc, "unit": unit})
+
+
+@dataclass(frozen=True)
+class Aero:
+    """Aerodynamic model, paper eqs. (1)-(3), (10), (11); Tables 4 and 5.
+
+    The lift and drag fits take the angle of attack in DEGREES and the Reynolds number
+    Re = rho V c / mu with chord c = sqrt(S AR)/AR (the published runs).
+    """
+
+    wing_area: float = _f(1.0, 1e3, "wing (and solar panel) area S", "m^2")
+    aspect_ratio: float = _f(1.0, 100.0, "aspect ratio AR", "-")
+    sutherland_mu_ref: float = _f(1e-7, 1e-4, "Sutherland constant C1 of mu = C1 T^1.5/(T+S)", "Pa s K^-0.5")
+    sutherland_s: float = _f(1.0, 1000.0, "Sutherland temperature S", "K")
+    cl: tuple[float, ...] = field(metadata={"len": 6, "doc": "a1..a6 of eq. (10), Table 4"})
+    cd: tuple[float, ...] = field(metadata={"len": 9, "doc": "b1..b9 of eq. (11), Table 5"})
+
+    @property
+    def chord(self) -> float:
+        """Mean chord used in the Reynolds number, m: sqrt(S*AR)/AR."""
+        return math.sqrt(self.wing_area * self.aspect_ratio) / self.aspect_ratio
+
+
+@dataclass(frozen=True)
+class Propulsion:
+    """Propeller and motor, paper eqs. (18)-(22)."""
+
+    prop_radius: float = _f(0.05, 20.0, "propeller disk radius R_prop", "m")
+    motor_efficiency: float = _f(0.01, 1.0, "motor efficiency eta_motor", "-")
+    payload_power: float = _f(0.0, 1e5, "payload power P_payload", "W")
+
+    @property
+    def disk_area(self) -> float:
+        """Propeller disk area A_disk = pi R^2, m^2 (eq. 18)."""
+        return math.pi * self.prop_radius**2
+
+
+@dataclass(frozen=True)
+class Battery:
+    """Battery, paper eqs. (23)-(24); Table 1 (and the published-run values)."""
+
+    mass: float = _f(0.0, 1e4, "battery mass", "kg")
+    specific_energy_Wh_per_kg: float = _f(1.0, 5000.0, "battery specific energy", "Wh/kg")
+    initial_soc: float = _f(0.0, 1.0, "state of charge at dawn", "-")
+    charge_limit: float = _f(0.0, 1e6, "maximum charge power P_battery_max", "W")
+    discharge_limit: float = _f(0.0, 1e6, "maximum discharge power -P_battery_min", "W")
+
+    @property
+    def capacity(self) -> float:
+        """Battery capacity E_batt_max, J."""
+        return self.mass * self.specific_energy_Wh_per_kg * 3600.0
+
+    @property
+    def initial_energy(self) -> float:
+        """Battery energy at dawn, J."""
+        return self.initial_soc * self.capacity
+
+
+@dataclass(frozen=True)
+class Panel:
+    """Solar panel efficiency fit, paper eq. (15), Table 7:
+    eta = c1 log10(G + c2) - c3 G + c4, G in W/m^2."""
+
+    c1: float = _f(-10.0, 10.0, "c1 of eq. (15)")
+    c2: float = _f(1e-9, 10.0, "c2 of eq. (15) (keeps log10 finite at G = 0)", "W/m^2")
+    c3: float = _f(-1.0, 1.0, "c3 of eq. (15)", "m^2/W")
+    c4: float = _f(-10.0, 10.0, "c4 of eq. (15)")
+
+
+@dataclass(frozen=True)
+class Atmosphere:
+    """Isothermal stratosphere of the 1976 Standard Atmosphere, paper eq. (17), Table 8."""
+
+    g: float = _f(9.0, 10.5, "gravitational acceleration", "m/s^2")
+    r_air: float = _f(200.0, 400.0, "specific gas constant of air R_air", "J/(kg K)")
+    rho_11: float = _f(0.1, 1.0, "air density at 11 km", "kg/m^3")
+    t_11: float = _f(150.0, 300.0, "air temperature at 11 km (and above, isothermal)", "K")
+    p_11: float = _f(1e4, 5e4, "air pressure at 11 km (for the air-mass pressure option)", "Pa")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Flight envelope and mission limits, paper eq. (27) and Table 1."""
+
+    h_min: float = _f(0.0, 40000.0, "minimum altitude", "m")
+    h_max: float = _f(0.0, 40000.0, "maximum altitude", "m")
+    alpha_min_deg: float = _f(-10.0, 20.0, "minimum angle of attack (range of the fits)", "deg")
+    alpha_max_deg: float = _f(-10.0, 20.0, "maximum angle of attack (range of the fits)", "deg")
+    bank_max_deg: float = _f(0.0, 60.0, "bank angle limit |phi|", "deg")
+    gamma_max_deg: float = _f(0.0, 30.0, "flight-path angle limit |gamma|", "deg")
+    thrust_min: float = _f(0.0, 1e4, "minimum thrust", "N")
+    thrust_max: float = _f(0.0, 1e5, "maximum thrust", "N")
+    station_radius: float = _f(10.0, 1e6, "station-keeping radius R_max (soft in the NMPC)", "m")
+    station_radius_hard: float = _f(10.0, 1e6, "hard station radius", "m")
+
+    @property
+    def alpha_min(self) -> float:
+        """Minimum angle of attack, rad."""
+        return math.radians(self.alpha_min_deg)
+
+    @property
+    def alpha_max(self) -> float:
+        """Maximum angle of attack, rad."""
+        return math.radians(self.alpha_max_deg)
+
+    @property
+    def bank_max(self) -> float:
+        """Bank angle limit, rad."""
+        return math.radians(self.bank_max_deg)
+
+    @property
+    def gamma_max(self) -> float:
+        """Flight-path angle limit, rad."""
+        return math.radians(self.gamma_max_deg)
+
+
+@dataclass(frozen=True)
+class Site:
+    """Station centre: the origin of the local north-east-up frame."""
+
+    latitude_deg: float = _f(-90.0, 90.0, "station latitude", "deg")
+    longitude_deg: float = _f(-180.0, 180.0, "station longitude (east positive)", "deg")
+    utc_offset_h: float = _f(-14.0, 14.0, "local standard time minus UTC", "h")
+
+
+@dataclass(frozen=True)
+class SolarInput:
+    """Direct-normal irradiance at altitude (REFERENCE.md fit of the paper's SMARTS runs):
+
+    DNI = E0 * k * exp(-tau * m^beta), m = Kasten-Young (1989) air mass of the geometric zenith,
+    E0 = extraterrestrial irradiance (Spencer) with the given solar constant.
+    With ``pressure_scaled_airmass`` the air mass is multiplied by p(h)/p(reference_altitude)
+    at the aircraft's actual altitude (eq. 17 atmosphere); otherwise it is the value at
+    ``reference_altitude`` (21.62 km, as in the published runs).
+    """
+
+    solar_constant: float = _f(1000.0, 2000.0, "solar constant", "W/m^2")
+    k: float = _f(0.0, 1.5, "DNI fit prefactor", "-")
+    tau: float = _f(0.0, 5.0, "DNI fit optical depth", "-")
+    beta: float = _f(0.0, 2.0, "DNI fit air-mass exponent", "-")
+    reference_altitude: float = _f(0.0, 40000.0, "altitude of the DNI fit", "m")
+    pressure_scaled_airmass: bool = field(default=False, metadata={"doc": "scale air mass with p(h)"})
+
+
+@dataclass(frozen=True)
+class AircraftParams:
+    """Everything the aircraft and energy model needs (paper Sec. II.A)."""
+
+    name: str = field(metadata={"doc": "preset or file name"})
+    mass: float = _f(1.0, 1e5, "total mass m", "kg")
+    aero: Aero = field(metadata={"doc": "aerodynamics"})
+    propulsion: Propulsion = field(metadata={"doc": "propulsion"})
+    battery: Battery = field(metadata={"doc": "battery"})
+    panel: Panel = field(metadata={"doc": "solar panel"})
+    atmosphere: Atmosphere = field(metadata={"doc": "atmosphere"})
+    limits: Limits = field(metadata={"doc": "limits"})
+    site: Site = field(metadata={"doc": "site"})
+    solar: SolarInput = field(metadata={"doc": "solar input"})
+
+    def __post_init__(self) -> None:
+        lim = self.limits
+        if lim.h_min >= lim.h_max:
+            raise ConfigError(f"limits.h_min ({lim.h_min}) must be below limits.h_max ({lim.h_max})")
+        if lim.alpha_min_deg >= lim.alpha_max_deg:
+            raise ConfigError("limits.alpha_min_deg must be below limits.alpha_max_deg")
+        if lim.thrust_min > lim.thrust_max:
+            raise ConfigError("limits.thrust_min must not exceed limits.thrust_max")
+        if lim.station_radius_hard < lim.station_radius:
+            raise ConfigError("limits.station_radius_hard must be at least limits.station_radius")
+
+    def replace(self, **changes: Any) -> "AircraftParams":
+        """A copy with top-level fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+T = TypeVar("T")
+
+
+def _build(cls: type[T], data: Mapping[str, Any], path: str) -> T:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path or 'config'}: expected a table, got {type(data).__name__}")
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        where = f"{path}." if path else ""
+        raise ConfigError(
+            f"unknown key {where}{unknown[0]!s}; allowed keys: {', '.join(sorted(fields))}"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        key = f"{path}.{name}" if path else name
+        if name not in data:
+            if f.default is not dataclasses.MISSING:
+                continue
+            raise ConfigError(f"missing key {key} ({f.metadata.get('doc', '')})")
+        value = data[name]
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint):
+            kwargs[name] = _build(hint, value, key)  # type: ignore[arg-type]
+        elif hint is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{key}: expected a number, got {value!r}")
+            value = float(value)
+            lo, hi = f.metadata["range"]
+            if not (lo <= value <= hi):  # also rejects NaN
+                unit = f.metadata.get("unit", "")
+                raise ConfigError(f"{key} = {value} is out of range [{lo}, {hi}] {unit}".rstrip())
+            kwargs[name] = value
+        elif hint is bool:
+            if not isinstance(value, bool):
+                raise ConfigError(f"{key}: expected true or false, got {value!r}")
+            kwargs[name] = value
+        elif hint is str:
+            if not isinstance(value, str):
+                raise ConfigError(f"{key}: expected a string, got {value!r}")
+            kwargs[name] = value
+        else:  # tuple[float, ...]
+            n = f.metadata["len"]
+            if not isinstance(value, (list, tuple)) or len(value) != n:
+                raise ConfigError(f"{key}: expected a list of {n} numbers")
+            out = []
+            for i, v in enumerate(value):
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise ConfigError(f"{key}[{i}]: expected a finite number, got {v!r}")
+                out.append(float(v))
+            kwargs[name] = tuple(out)
+    return cls(**kwargs)
+
+
+def params_from_dict(data: Mapping[str, Any], name: str = "custom") -> AircraftParams:
+    """Validate a nested mapping (the TOML layout) into :class:`AircraftParams`."""
+    data = dict(data)
+    data.setdefault("name", name)
+    return _build(AircraftParams, data, "")
+
+
+def params_to_dict(params: Any) -> dict[str, Any]:
+    """The nested mapping of a parameter dataclass (inverse of :func:`params_from_dict`)."""
+    return dataclasses.asdict(params)
+
+
+def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = _deep_merge(dict(out[k]), v)
+        else:
+            out[k] = v
+    return out
+
+
+def _read_toml(text: str, where: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML: {exc}") from exc
+
+
+def _from_toml(text: str, where: str, default_name: str) -> AircraftParams:
+    data = _read_toml(text, where)
+    base = data.pop("base", None)
+    own_name = data.pop("name", default_name)
+    if base is not None:
+        if base not in PRESETS or base == default_name:
+            raise ConfigError(f"{where}: base = {base!r} is not a preset ({', '.join(PRESETS)})")
+        data = _deep_merge(params_to_dict(load_params(base)), data)
+    data["name"] = own_name
+    try:
+        return params_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def load_params(source: str | Path = "martin2018") -> AircraftParams:
+    """Load aircraft parameters from a preset name or a TOML file.
+
+    A file may start from a preset with a top-level ``base = "martin2018"`` key and override
+    only some values; without ``base`` it must give every key.
+    """
+    if isinstance(source, str) and source in PRESETS:
+        text = resources.files("sitl_aircraft.presets").joinpath(f"{source}.toml").read_text()
+        return _from_toml(text, f"preset {source}", source)
+    path = Path(source)
+    if not path.is_file():
+        raise ConfigError(f"no preset or file named {str(source)!r}; presets: {', '.join(PRESETS)}")
+    return _from_toml(path.read_text(), str(path), path.stem)

@@ -1,0 +1,165 @@
+"""Steady turning flight (trim) and the minimum-power orbit, paper eq. (28).
+
+One small NLP, built once per parameter set with CasADi and solved with IPOPT:
+
+    minimise   P_N(T, alpha, V, h)                      (eq. 22)
+    over       V, T, alpha, phi, gamma
+    subject to V_dot = 0, gamma_dot = 0                 (eqs. 4, 5)
+               psi_dot R = V cos(gamma)                 (steady circle of ground radius R)
+
+Any of V, T, gamma can be fixed (bounds lb = ub), which gives the three trims the state
+machine needs: the minimum-power level orbit (V, T free, gamma = 0), the climb at a given
+flight-path angle and speed, and the shallowest zero-thrust glide at a given speed (T fixed at
+its minimum, gamma free).  The paper solved eq. (28) with SciPy root finding inside SLSQP;
+the solution is the same.
+
+This lives with the vehicle because its autopilot needs the orbit (LOITER, the failsafe);
+the ground station uses it for the baselines.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .model import aero, atmosphere, dynamics, propulsion
+from .params import AircraftParams
+
+__all__ = ["Trim", "TrimError", "TrimSolver", "TrimTable"]
+
+
+class TrimError(RuntimeError):
+    """No steady flight exists for the requested condition (or IPOPT failed to find it)."""
+
+
+@dataclass(frozen=True)
+class Trim:
+    """A steady-turn trim point; SI units (N, rad, m/s, W, kg/m^3)."""
+
+    h: float
+    radius: float
+    V: float
+    thrust: float
+    alpha: float
+    bank: float
+    gamma: float
+    power: float
+    reynolds: float
+    rho: float
+    CL: float
+    CD: float
+
+    def as_dict(self) -> dict[str, float]:
+        """Fields with units in the key, as printed by ``gcs-planner trim --json``."""
+        d = asdict(self)
+        return {
+            "h_m": d["h"], "radius_m": d["radius"], "V_mps": d["V"], "thrust_N": d["thrust"],
+            "alpha_rad": d["alpha"], "alpha_deg": math.degrees(d["alpha"]), "bank_rad": d["bank"],
+            "bank_deg": math.degrees(d["bank"]), "gamma_rad": d["gamma"], "power_W": d["power"],
+            "reynolds": d["reynolds"], "rho_kgpm3": d["rho"], "CL": d["CL"], "CD": d["CD"],
+        }
+
+
+class TrimSolver:
+    """Trim NLP built once for a parameter set; :meth:`solve` re-solves it for (h, R, fixes)."""
+
+    def __init__(self, p: AircraftParams) -> None:
+        import casadi as ca
+
+        self.p = p
+        self._mu = atmosphere.viscosity(p.atmosphere, p.aero)
+        w = ca.SX.sym("w", 5)  # V, T, alpha, phi, gamma  (scaled below)
+        par = ca.SX.sym("par", 2)  # h, R
+        self._scale = np.array([30.0, 100.0, 0.1, 0.05, 0.05])
+        v, t, a, phi, gam = (w[i] * self._scale[i] for i in range(5))
+        h, r = par[0], par[1]
+        rates = dynamics.flight_rates(h, v, gam, 0.0, t, a, phi, p, self._mu)
+        rho = atmosphere.density(h, p.atmosphere)
+        pn = propulsion.power_required(t, v, rho, p.propulsion)
+        g = ca.vertcat(rates.v_dot, rates.gamma_dot, rates.psi_dot * r - v * ca.cos(gam))
+        nlp = {"x": w, "p": par, "f": pn / 1000.0, "g": g}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12}
+        self._solver = ca.nlpsol("trim", "ipopt", nlp, opts)
+
+    def solve(
+        self,
+        h: float,
+        radius: float,
+        *,
+        V: float | None = None,
+        thrust: float | None = None,
+        gamma: float | None = 0.0,
+        guess: Trim | None = None,
+    ) -> Trim:
+        """Minimum-power steady circle of ground radius ``radius`` (m) at altitude ``h`` (m).
+
+        ``V``, ``thrust`` and ``gamma`` fix those quantities when given (``gamma=None`` frees
+        the flight-path angle).  Bank and alpha are bounded by the flight envelope.
+        """
+        lim = self.p.limits
+        lb = [5.0, lim.thrust_min, lim.alpha_min, -lim.bank_max, -lim.gamma_max]
+        ub = [100.0, lim.thrust_max, lim.alpha_max, lim.bank_max, lim.gamma_max]
+        for i, fixed in ((0, V), (1, thrust), (4, gamma)):
+            if fixed is not None:
+                lb[i] = ub[i] = fixed
+        x0 = [guess.V, guess.thrust, guess.alpha, guess.bank, guess.gamma] if guess else [33.0, 75.0, 0.07, 0.036, 0.0]
+        x0 = [min(max(x, lo), hi) for x, lo, hi in zip(x0, lb, ub)]
+        s = self._scale
+        res = self._solver(x0=np.array(x0) / s, lbx=np.array(lb) / s, ubx=np.array(ub) / s, lbg=0, ubg=0, p=[h, radius])
+        if not self._solver.stats()["success"]:
+            raise TrimError(
+                f"no steady flight at h = {h:.0f} m, R = {radius:.0f} m"
+                f" (V={V}, T={thrust}, gamma={gamma}): {self._solver.stats()['return_status']}"
+            )
+        v, t, a, phi, gam = (float(x) for x in np.asarray(res["x"]).ravel() * s)
+        rho = float(atmosphere.density(h, self.p.atmosphere))
+        re = float(aero.reynolds(rho, v, self._mu, self.p.aero))
+        return Trim(
+            h=h, radius=radius, V=v, thrust=t, alpha=a, bank=phi, gamma=gam,
+            power=float(propulsion.power_required(t, v, rho, self.p.propulsion)), reynolds=re, rho=rho,
+            CL=float(aero.lift_coefficient(a, re, self.p.aero)), CD=float(aero.drag_coefficient(a, re, self.p.aero)),
+        )
+
+    def min_power_orbit(self, h: float | None = None, radius: float | None = None) -> Trim:
+        """The minimum-power level orbit, eq. (28); defaults: h_min and the station radius."""
+        lim = self.p.limits
+        return self.solve(lim.h_min if h is None else h, lim.station_radius if radius is None else radius)
+
+
+@dataclass(frozen=True)
+class TrimTable:
+    """Trims tabulated over altitude and interpolated linearly (the state machine's schedule).
+
+    ``level``: minimum-power level orbit; ``climb``: the same speed climbing at ``climb_gamma``;
+    ``glide``: the same speed with minimum thrust and the shallowest steady descent.
+    Each array row is (V, T, alpha, bank, gamma, power).
+    """
+
+    h: np.ndarray
+    level: np.ndarray
+    climb: np.ndarray
+    glide: np.ndarray
+    climb_gamma: float
+
+    @classmethod
+    def compute(cls, solver: TrimSolver, climb_gamma: float, radius: float | None = None, step: float = 250.0) -> "TrimTable":
+        lim = solver.p.limits
+        r = lim.station_radius if radius is None else radius
+        hs = np.append(np.arange(lim.h_min, lim.h_max, step), lim.h_max)
+        rows: dict[str, list] = {"level": [], "climb": [], "glide": []}
+        prev = None
+        for h in hs:
+            lv = solver.solve(float(h), r, guess=prev)
+            cl = solver.solve(float(h), r, V=lv.V, gamma=climb_gamma, guess=lv)
+            gl = solver.solve(float(h), r, V=lv.V, thrust=lim.thrust_min, gamma=None, guess=lv)
+            prev = lv
+            for key, tr in (("level", lv), ("climb", cl), ("glide", gl)):
+                rows[key].append((tr.V, tr.thrust, tr.alpha, tr.bank, tr.gamma, tr.power))
+        return cls(h=hs, climb_gamma=climb_gamma, **{k: np.array(v) for k, v in rows.items()})
+
+    def at(self, kind: str, h: float) -> tuple[float, float, float, float, float, float]:
+        """(V, T, alpha, bank, gamma, power) of ``kind`` at altitude ``h`` (clamped to the table)."""
+        tab = getattr(self, kind)
+        return tuple(float(np.interp(h, self.h, tab[:, j])) for j in range(tab.shape[1]))  # type: ignore[return-value]
