@@ -172,7 +172,7 @@ def fly_baseline(
                 stage = 3
             elif stage == 3 and e < cap - margin:
                 stage = 4
-            elif stage == 4 and h <= lim.h_min + 1.0:
+            elif stage == 4 and h <= lim.h_min + 15.0:  # level off before the floor
                 stage = 5
             if stage != prev:
                 stage_times[f"stage{stage}"] = (k * chunk * dt) / 3600.0
