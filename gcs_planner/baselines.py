@@ -54,7 +54,7 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver, TrimTable
 
-__all__ = ["BaselineResult", "fly_baseline", "initial_state", "DEFAULT_CLIMB_DEG", "KINDS"]
+__all__ = ["BaselineFlyer", "BaselineResult", "fly_baseline", "initial_state", "DEFAULT_CLIMB_DEG", "KINDS"]
 
 KINDS = ("orbit", "state-machine")
 DEFAULT_CLIMB_DEG = 2.0
@@ -119,6 +119,87 @@ def initial_state(p: AircraftParams, trim_solver: TrimSolver | None = None) -> n
     return np.array([0.0, -tr.radius, tr.h, tr.V, 0.0, 0.0, p.battery.initial_energy])
 
 
+class BaselineFlyer:
+    """The baseline guidance (orbit or state machine) flying the truth model in chunks.
+
+    Keeps the state machine's stage between calls, so the same object can fly a whole day
+    (:func:`fly_baseline`) or predict the next 15 min again and again as a planner in the loop
+    (:class:`gcs_planner.planners.BaselinePlanner`).
+    """
+
+    def __init__(
+        self,
+        p: AircraftParams,
+        kind: str,
+        *,
+        climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
+        drain_margin: float = DEFAULT_DRAIN_MARGIN,
+        dt: float = 1.0,
+        chunk: int = 10,
+        trim_solver: TrimSolver | None = None,
+    ) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"unknown baseline {kind!r}; choose one of {', '.join(KINDS)}")
+        self.p, self.kind, self.dt, self.chunk = p, kind, dt, chunk
+        self.climb_gamma = climb_gamma
+        self.solver = trim_solver or TrimSolver(p)
+        self.level0 = self.solver.min_power_orbit()
+        self.table = TrimTable.compute(self.solver, climb_gamma) if kind == "state-machine" else None
+        self.flight = OrbitFlight(p, dt, chunk)
+        self.margin = drain_margin * p.battery.capacity
+        self.stage = 1
+        self.h_level = p.limits.h_min
+
+    def next_stage(self, h: float, e: float) -> int:
+        """Stage (1-5, Sec. II.D) after seeing altitude ``h`` (m) and battery ``e`` (J)."""
+        lim, full = self.p.limits, self.p.battery.capacity - self.margin
+        st = self.stage
+        if st == 1 and e >= full:
+            st = 2
+        elif st == 2 and (h >= lim.h_max - 1.0 or e < full):
+            st = 3
+            self.h_level = max(h, lim.h_min)  # hold the altitude where the climb ended
+        elif st == 3 and e < full:
+            st = 4
+        elif st == 4 and h <= lim.h_min + 15.0:  # level off before the floor
+            st = 5
+        return st
+
+    def reference(self, stage: int, h: float) -> OrbitRef:
+        """The orbit reference of ``stage`` at altitude ``h`` (m)."""
+        radius = self.p.limits.station_radius
+        if self.kind == "orbit":
+            lv = self.level0
+            return OrbitRef(lv.V, 0.0, lv.h, 1.0, radius, lv.thrust, lv.alpha, lv.bank)
+        assert self.table is not None
+        if stage in (2, 4):
+            v, t_, a, b, gam, _ = self.table.at("climb" if stage == 2 else "glide", h)
+            return OrbitRef(v, gam, h, 0.0, radius, t_, a, b)
+        h_hold = self.h_level if stage == 3 else self.p.limits.h_min
+        v, t_, a, b, _, _ = self.table.at("level", h_hold)
+        return OrbitRef(v, 0.0, h_hold, 1.0, radius, t_, a, b)
+
+    def fly(self, x: np.ndarray, sun_cols: np.ndarray, *, commit: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fly ``sun_cols.shape[1]`` steps (a multiple of ``chunk``) from state ``x``.
+
+        Returns states after each step (n, 7), aux rows (n, 9) and stages (n,).  With
+        ``commit=False`` the stage memory is restored afterwards (a prediction).
+        """
+        saved = (self.stage, self.h_level)
+        n = sun_cols.shape[1]
+        states, aux, stages = np.empty((n, 7)), np.empty((n, 9)), np.empty(n, dtype=int)
+        for i0 in range(0, n, self.chunk):
+            self.stage = self.next_stage(float(x[2]), float(x[6]))
+            xs, ax = self.flight.run(x, self.reference(self.stage, float(x[2])), sun_cols[:, i0 : i0 + self.chunk])
+            states[i0 : i0 + self.chunk] = xs.T
+            aux[i0 : i0 + self.chunk] = ax.T
+            stages[i0 : i0 + self.chunk] = self.stage
+            x = xs[:, -1]
+        if not commit:
+            self.stage, self.h_level = saved
+        return states, aux, stages
+
+
 def fly_baseline(
     p: AircraftParams,
     season: Season,
@@ -132,73 +213,22 @@ def fly_baseline(
     sun: SunTable | None = None,
 ) -> BaselineResult:
     """Fly one baseline from the season's dawn for ``hours`` hours."""
-    if kind not in KINDS:
-        raise ValueError(f"unknown baseline {kind!r}; choose one of {', '.join(KINDS)}")
     tic = time.perf_counter()
+    flyer = BaselineFlyer(p, kind, climb_gamma=climb_gamma, drain_margin=drain_margin, dt=dt, chunk=chunk)
     t0 = dawn_utc(season, p.site)
-    n_chunks = int(round(hours * 3600.0 / (dt * chunk)))
-    n = n_chunks * chunk
+    n = int(round(hours * 3600.0 / (dt * chunk))) * chunk
     sun = sun or SunTable.compute(p.site, p.solar, t0 - 600.0, t0 + n * dt + 600.0)
-    t_steps = t0 + dt * np.arange(n)
-    s = sun.sample(t_steps)
-    sun_cols = np.vstack(list(s))
-    solver = TrimSolver(p)
+    sun_cols = np.vstack(list(sun.sample(t0 + dt * np.arange(n))))
+    x = initial_state(p, flyer.solver)
+    states, aux, stages = flyer.fly(x, sun_cols)
+    states = np.vstack([x, states])
+    stages = np.concatenate([[1], stages])
+    changes = np.nonzero(np.diff(stages))[0]
+    stage_times = {f"stage{stages[i + 1]}": float(i * dt / 3600.0) for i in changes}
     lim = p.limits
-    radius = lim.station_radius
-    level0 = solver.min_power_orbit()
-    table = TrimTable.compute(solver, climb_gamma, radius) if kind == "state-machine" else None
-    flight = OrbitFlight(p, dt, chunk)
-    x = initial_state(p, solver)
-    cap = p.battery.capacity
-    margin = drain_margin * cap
-    states = np.empty((n + 1, 7))
-    aux = np.empty((n, 9))
-    stages = np.zeros(n + 1, dtype=int)
-    states[0] = x
-    stage = 1
-    h_level = lim.h_min
-    stage_times: dict[str, float] = {}
-    stages[0] = stage
-    for k in range(n_chunks):
-        h, e = x[2], x[6]
-        if kind == "orbit":
-            ref = OrbitRef(level0.V, 0.0, level0.h, 1.0, radius, level0.thrust, level0.alpha, level0.bank)
-        else:
-            assert table is not None
-            prev = stage
-            if stage == 1 and e >= cap - margin:
-                stage = 2
-            elif stage == 2 and (h >= lim.h_max - 1.0 or e < cap - margin):
-                stage = 3
-            elif stage == 3 and e < cap - margin:
-                stage = 4
-            elif stage == 4 and h <= lim.h_min + 15.0:  # level off before the floor
-                stage = 5
-            if stage != prev:
-                stage_times[f"stage{stage}"] = (k * chunk * dt) / 3600.0
-            if stage == 2:
-                v, t_, a, b, gam, _ = table.at("climb", h)
-                ref = OrbitRef(v, gam, h, 0.0, radius, t_, a, b)
-            elif stage == 4:
-                v, t_, a, b, gam, _ = table.at("glide", h)
-                ref = OrbitRef(v, gam, h, 0.0, radius, t_, a, b)
-            else:
-                if stage == 3 and prev != 3:
-                    h_level = max(h, lim.h_min)  # hold the altitude where the climb ended
-                h_hold = h_level if stage == 3 else lim.h_min
-                v, t_, a, b, _, _ = table.at("level", h_hold)
-                ref = OrbitRef(v, 0.0, h_hold, 1.0, radius, t_, a, b)
-        i0 = k * chunk
-        xs, ax = flight.run(x, ref, sun_cols[:, i0 : i0 + chunk])
-        states[i0 + 1 : i0 + chunk + 1] = xs.T
-        aux[i0 : i0 + chunk] = ax.T
-        stages[i0 + 1 : i0 + chunk + 1] = stage
-        x = xs[:, -1]
-    wall = time.perf_counter() - tic
-    t_all = t0 + dt * np.arange(n + 1)
     return BaselineResult(
-        kind=kind, season=season.name, t=t_all, states=states,
+        kind=kind, season=season.name, t=t0 + dt * np.arange(n + 1), states=states,
         p_solar=aux[:, 0], p_required=aux[:, 1], p_battery=aux[:, 2], p_curtailed=aux[:, 3], stage=stages,
-        h0=lim.h_min, capacity=cap, mass_g=p.mass * p.atmosphere.g, wall_s=wall, climb_gamma=climb_gamma,
-        stage_times=stage_times,
+        h0=lim.h_min, capacity=p.battery.capacity, mass_g=p.mass * p.atmosphere.g,
+        wall_s=time.perf_counter() - tic, climb_gamma=climb_gamma, stage_times=stage_times,
     )

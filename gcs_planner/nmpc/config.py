@@ -1,0 +1,168 @@
+"""Configuration of the NMPC (paper Sec. II.B, eq. 27, with the published-run details of
+REFERENCE.md), a frozen dataclass loadable from a TOML table.
+
+Units: SI, radians; energies in the objective are in MJ (as the published runs, whose
+GEKKO objective was the total energy in MJ summed over every horizon node).  Weights:
+
+* ``move_cost_*``: l1 cost of a control move per unit of the control per step (MJ/N, MJ/rad),
+  the published runs' GEKKO ``DCOST`` (thrust 0.002, alpha 1.4, bank 2.0).
+* ``radius_weight``: l1 cost of exceeding the soft station radius, MJ per metre per node
+  (the published runs' ``WSPHI`` = 10).
+
+Loading validates every key: an unknown key, a wrong type or a value outside its range raises
+:class:`~sitl_aircraft.params.ConfigError` naming the key (``nmpc.dt``), the style of
+:func:`sitl_aircraft.params._build`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from sitl_aircraft.params import ConfigError
+
+__all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "nmpc_config_from_dict", "load_nmpc_config"]
+
+#: Selectable transcriptions (see :mod:`gcs_planner.nmpc.transcription`).
+TRANSCRIPTIONS = ("implicit-euler", "rk4", "radau")
+
+
+def _f(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
+    return field(default=default, metadata={"range": (lo, hi), "doc": doc, "unit": unit})
+
+
+def _i(default: int, lo: int, hi: int, doc: str) -> Any:
+    return field(default=default, metadata={"range": (lo, hi), "doc": doc, "int": True})
+
+
+@dataclass(frozen=True)
+class IpoptOptions:
+    """IPOPT settings (linear solver MUMPS: the PyPI casadi wheel has no HSL)."""
+
+    linear_solver: str = field(default="mumps", metadata={"doc": "IPOPT linear solver", "choices": ("mumps", "spral")})
+    tol: float = _f(1e-6, 1e-12, 1e-1, "IPOPT tol (scaled NLP error)")
+    acceptable_tol: float = _f(1e-4, 1e-12, 1.0, "IPOPT acceptable_tol")
+    acceptable_iter: int = _i(5, 0, 1000, "IPOPT acceptable_iter")
+    constr_viol_tol: float = _f(1e-6, 1e-12, 1.0, "IPOPT constr_viol_tol")
+    max_iter: int = _i(200, 1, 100000, "IPOPT max_iter")
+    max_cpu_time: float = _f(5.0, 0.01, 1e5, "IPOPT max_cpu_time", "s")
+    mu_init_cold: float = _f(1e-1, 1e-12, 1e3, "IPOPT mu_init for a cold solve")
+    mu_init_warm: float = _f(1e-4, 1e-12, 1e3, "IPOPT mu_init for a warm-started solve")
+    warm_start_bound_push: float = _f(1e-6, 1e-12, 1.0, "IPOPT warm_start_bound_push")
+    warm_start_mult_bound_push: float = _f(1e-6, 1e-12, 1.0, "IPOPT warm_start_mult_bound_push")
+    warm_start_slack_bound_push: float = _f(1e-6, 1e-12, 1.0, "IPOPT warm_start_slack_bound_push")
+    hessian_approximation: str = field(
+        default="exact", metadata={"doc": "IPOPT hessian_approximation", "choices": ("exact", "limited-memory")}
+    )
+    print_level: int = _i(0, 0, 12, "IPOPT print_level")
+
+
+@dataclass(frozen=True)
+class NmpcConfig:
+    """The receding-horizon problem: 15 min horizon of 8 s steps, re-solved every 80 s."""
+
+    horizon_s: float = _f(900.0, 16.0, 7200.0, "prediction horizon", "s")
+    dt: float = _f(8.0, 0.5, 60.0, "step of the transcription grid", "s")
+    shift_s: float = _f(80.0, 0.5, 3600.0, "re-plan period (plan flown before the next takes over)", "s")
+    transcription: str = field(default="implicit-euler", metadata={"doc": "transcription", "choices": TRANSCRIPTIONS})
+    rk4_substeps: int = _i(4, 1, 64, "RK4 sub-steps per grid step (transcription rk4)")
+    radau_degree: int = _i(3, 1, 9, "collocation points per grid step (transcription radau)")
+    # move limits per step and their l1 costs (published runs)
+    move_max_thrust: float = _f(50.0, 0.0, 1e4, "thrust move limit per step", "N")
+    move_max_alpha: float = _f(0.03, 0.0, 1.0, "angle-of-attack move limit per step", "rad")
+    move_max_bank: float = _f(0.0213, 0.0, 1.0, "bank move limit per step", "rad")
+    move_cost_thrust: float = _f(0.002, 0.0, 1e3, "l1 thrust move cost", "MJ/N")
+    move_cost_alpha: float = _f(1.4, 0.0, 1e5, "l1 alpha move cost", "MJ/rad")
+    move_cost_bank: float = _f(2.0, 0.0, 1e5, "l1 bank move cost", "MJ/rad")
+    # station keeping
+    radius_soft: float = _f(3000.0, 10.0, 1e6, "soft station radius (l1 penalty beyond)", "m")
+    radius_hard: float = _f(3300.0, 10.0, 1e6, "hard station radius", "m")
+    radius_weight: float = _f(10.0, 0.0, 1e6, "l1 cost beyond the soft radius", "MJ/(m node)")
+    # objective and envelope
+    objective_scale: float = _f(0.01, 1e-6, 1e3, "factor on the whole objective (IPOPT sees O(1) numbers)")
+    v_min: float = _f(15.0, 1.0, 200.0, "airspeed lower bound (keeps 1/V finite)", "m/s")
+    v_max: float = _f(60.0, 1.0, 300.0, "airspeed upper bound", "m/s")
+    e_min: float = _f(0.0, 0.0, 1e12, "battery energy lower bound", "J")
+    ipopt: IpoptOptions = field(default_factory=IpoptOptions, metadata={"doc": "IPOPT options"})
+
+    def __post_init__(self) -> None:
+        n = self.horizon_s / self.dt
+        if abs(n - round(n)) > 1e-9:
+            raise ConfigError(f"nmpc.horizon_s ({self.horizon_s}) must be a multiple of nmpc.dt ({self.dt})")
+        m = self.shift_s / self.dt
+        if abs(m - round(m)) > 1e-9 or round(m) < 1 or round(m) >= round(n):
+            raise ConfigError(f"nmpc.shift_s ({self.shift_s}) must be a multiple of nmpc.dt ({self.dt}) below nmpc.horizon_s")
+        if self.radius_hard < self.radius_soft:
+            raise ConfigError("nmpc.radius_hard must be at least nmpc.radius_soft")
+        if self.v_min >= self.v_max:
+            raise ConfigError("nmpc.v_min must be below nmpc.v_max")
+
+    @property
+    def n_steps(self) -> int:
+        """Number of grid intervals N of the horizon (112)."""
+        return int(round(self.horizon_s / self.dt))
+
+    @property
+    def shift_steps(self) -> int:
+        """Grid intervals per re-plan (10)."""
+        return int(round(self.shift_s / self.dt))
+
+    def replace(self, **changes: Any) -> "NmpcConfig":
+        """A copy with fields replaced (``ipopt`` may be a mapping of IPOPT fields to change)."""
+        ip = changes.get("ipopt")
+        if isinstance(ip, Mapping):
+            changes["ipopt"] = dataclasses.replace(self.ipopt, **ip)
+        return dataclasses.replace(self, **changes)
+
+
+def _build(cls: type, data: Mapping[str, Any], path: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path}: expected a table, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"unknown key {path}.{unknown[0]}; allowed keys: {', '.join(sorted(fields))}")
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        f = fields[name]
+        key = f"{path}.{name}"
+        if name == "ipopt":
+            kwargs[name] = _build(IpoptOptions, value, key)
+            continue
+        choices = f.metadata.get("choices")
+        if choices is not None:
+            if not isinstance(value, str) or value not in choices:
+                raise ConfigError(f"{key} = {value!r} is not one of {', '.join(choices)}")
+            kwargs[name] = value
+            continue
+        lo, hi = f.metadata["range"]
+        if f.metadata.get("int"):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        elif isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not (lo <= value <= hi) or (isinstance(value, float) and not math.isfinite(value)):
+            unit = f.metadata.get("unit", "")
+            raise ConfigError(f"{key} = {value} is out of range [{lo}, {hi}] {unit}".rstrip())
+        kwargs[name] = int(value) if f.metadata.get("int") else float(value)
+    return cls(**kwargs)
+
+
+def nmpc_config_from_dict(data: Mapping[str, Any], path: str = "nmpc") -> NmpcConfig:
+    """Validate a mapping (the ``[nmpc]`` TOML table, optional ``[nmpc.ipopt]``) into
+    :class:`NmpcConfig`; missing keys take the published-run defaults."""
+    return _build(NmpcConfig, data, path)
+
+
+def load_nmpc_config(source: str | Path, table: str = "nmpc") -> NmpcConfig:
+    """Read the ``[table]`` of a TOML file (the whole file when it has no such table)."""
+    path = Path(source)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read NMPC configuration: {exc}") from exc
+    return nmpc_config_from_dict(data.get(table, data), table)

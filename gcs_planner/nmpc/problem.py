@@ -1,0 +1,134 @@
+"""The NMPC problem of the paper, eq. (27), independent of its transcription.
+
+Decision variables, in N = horizon/dt blocks (one per grid interval k = 0..N-1, so that the
+warm start shifts whole blocks):
+
+    u_k  = (T, alpha, phi, P_battery)       controls held on [t_k, t_{k+1})
+    s_k  = (s_T, s_alpha, s_phi, s_r)        l1 slacks: |u_k - u_{k-1}| <= s <= move limit,
+                                             radius beyond the soft limit <= s_r
+    x_k+1 = (x, y, h, V, gamma, psi, E)      the state at node k+1 (node 0 is a parameter)
+    z_k                                      transcription-specific (collocation states)
+
+Parameters: the initial state x_0 (7), the previous applied controls (3, for the first
+move limit), the sun at every node (5 per node, :class:`~sitl_aircraft.model.dynamics.SunSample`
+from :meth:`~sitl_aircraft.sun.SunTable.sample`) and h_0 of the potential energy.
+
+Objective (published runs): minimise  scale * sum_k [ -E_total(x_k+1)/MJ + c . s_k ],
+E_total = E_batt + m g (h - h_0), so the total energy is maximised at every horizon node.
+
+Constraints per block: the transcription's dynamics defects and power balance
+(eq. 23: P_solar - P_battery - P_N >= 0, dt-integrated by some transcriptions), the soft radius
+(x^2 + y^2 - R^2)/(2R) - s_r <= 0 (~ r - R near the circle, smooth, no sqrt), the hard radius
+(x^2 + y^2)/R_hard^2 <= 1, and the move limits -s <= u_k - u_{k-1} <= s.
+Bounds: envelope (alpha, bank, thrust, gamma, h, V), |P_battery| <= 11 kW, E <= E_max.
+
+Everything IPOPT sees is scaled to O(1): a variable w is stored as w / scale (E in MJ, x and
+y in km, power in kW ...) and each constraint is divided by a typical magnitude.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sitl_aircraft.model import dynamics
+from sitl_aircraft.model.dynamics import SunSample
+from sitl_aircraft.params import AircraftParams
+
+from .config import NmpcConfig
+
+__all__ = ["NmpcProblem", "N_X", "N_U", "N_S", "N_SUN", "STATE_SCALE", "CONTROL_SCALE"]
+
+N_X = 7  # x, y, h, V, gamma, psi, E
+N_U = 4  # T, alpha, phi, P_battery
+N_S = 4  # s_T, s_alpha, s_phi, s_r
+N_SUN = 5
+
+#: Scales of the states (x, y, h, V, gamma, psi, E): m, m, m, m/s, rad, rad, J.
+STATE_SCALE = np.array([1000.0, 1000.0, 1000.0, 10.0, 0.05, 1.0, 1e6])
+#: Scales of the controls (T, alpha, phi, P_battery): N, rad, rad, W.
+CONTROL_SCALE = np.array([100.0, 0.05, 0.05, 1000.0])
+#: Scales of the slacks (s_T, s_alpha, s_phi in control units per step, s_r in m).
+SLACK_SCALE = np.array([10.0, 0.01, 0.01, 10.0])
+#: Typical magnitudes that divide the constraints: power balance (W), soft radius (m).
+POWER_SCALE = 1000.0
+RADIUS_G_SCALE = 100.0
+
+
+@dataclass
+class NmpcProblem:
+    """Sizes, scales, bounds and the model functions of eq. (27) for one parameter set."""
+
+    params: AircraftParams
+    config: NmpcConfig
+
+    def __post_init__(self) -> None:
+        self.n = self.config.n_steps
+        self.mass_g = self.params.mass * self.params.atmosphere.g
+        self._mu_air = dynamics.ModelConstants.of(self.params).mu
+
+    # ---- the model, written once in sitl_aircraft.model --------------------------------------
+    def rates(self, x: Any, u: Any, sun: Any) -> list[Any]:
+        """Time derivative of the 7 states under controls (T, alpha, phi, P_battery):
+        eqs. (4)-(9) and E_dot = P_battery (24).  Works on CasADi symbols."""
+        _, _, h, v, gam, psi, _ = (x[i] for i in range(N_X))
+        r = dynamics.flight_rates(h, v, gam, psi, u[0], u[1], u[2], self.params, self._mu_air)
+        return [r.x_dot, r.y_dot, r.h_dot, r.v_dot, r.gamma_dot, r.psi_dot, u[3]]
+
+    def net_power(self, x: Any, u: Any, sun: Any) -> Any:
+        """P_solar - P_N (W), the power the battery may take (eq. 23 with P_battery moved out)."""
+        _, _, h, v, gam, psi, _ = (x[i] for i in range(N_X))
+        s = SunSample(sun[0], sun[1], sun[2], sun[3], sun[4])
+        pw = dynamics.powers(h, v, gam, psi, u[0], u[1], u[2], s, self.params)
+        return pw.solar - pw.required
+
+    def total_energy(self, x: Any, h0: Any) -> Any:
+        """E_batt + m g (h - h0), J (eqs. 25-26)."""
+        return dynamics.total_energy(x[6], x[2], h0, self.params)
+
+    # ---- bounds -------------------------------------------------------------------------------
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Physical lower/upper bounds of the 7 states."""
+        lim, c = self.params.limits, self.config
+        inf = np.inf
+        lb = np.array([-c.radius_hard, -c.radius_hard, lim.h_min, c.v_min, -lim.gamma_max, -inf, c.e_min])
+        ub = np.array([c.radius_hard, c.radius_hard, lim.h_max, c.v_max, lim.gamma_max, inf, self.params.battery.capacity])
+        return lb, ub
+
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Physical lower/upper bounds of (T, alpha, phi, P_battery)."""
+        lim, b = self.params.limits, self.params.battery
+        lb = np.array([lim.thrust_min, lim.alpha_min, -lim.bank_max, -b.discharge_limit])
+        ub = np.array([lim.thrust_max, lim.alpha_max, lim.bank_max, b.charge_limit])
+        return lb, ub
+
+    def slack_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Physical bounds of the slacks: the move limits are the slacks' upper bounds."""
+        c = self.config
+        return (np.zeros(N_S), np.array([c.move_max_thrust, c.move_max_alpha, c.move_max_bank, np.inf]))
+
+    @property
+    def move_costs(self) -> np.ndarray:
+        """l1 costs of (s_T, s_alpha, s_phi, s_r) in MJ per unit."""
+        c = self.config
+        return np.array([c.move_cost_thrust, c.move_cost_alpha, c.move_cost_bank, c.radius_weight])
+
+    # ---- parameters ---------------------------------------------------------------------------
+    @property
+    def n_par(self) -> int:
+        return N_X + 3 + N_SUN * (self.n + 1) + 1
+
+    def pack_params(self, x0: np.ndarray, u_prev: np.ndarray, sun: SunSample, h0: float) -> np.ndarray:
+        """Parameter vector: x0 (7), u_prev (3), sun at the N+1 nodes (node-major, 5 each), h0."""
+        sun_m = np.vstack([np.broadcast_to(np.asarray(a, dtype=float), (self.n + 1,)) for a in sun])  # (5, N+1)
+        return np.concatenate([np.asarray(x0, float), np.asarray(u_prev, float)[:3], sun_m.T.ravel(), [float(h0)]])
+
+    def unpack_params(self, p: Any) -> tuple[Any, Any, list[Any], Any]:
+        """(x0, u_prev, [sun_0 .. sun_N], h0) of a (symbolic) parameter vector."""
+        x0 = p[0:N_X]
+        u_prev = p[N_X : N_X + 3]
+        o = N_X + 3
+        suns = [p[o + N_SUN * i : o + N_SUN * (i + 1)] for i in range(self.n + 1)]
+        return x0, u_prev, suns, p[self.n_par - 1]

@@ -1,0 +1,203 @@
+"""Transcriptions of the dynamics on the 8 s grid, swappable (rockit style).
+
+Each turns one grid interval [t_k, t_{k+1}] with the controls u_k held into equality defects
+(scaled by the state scales) and the power balance of eq. (23) (scaled by 1 kW, >= 0):
+
+* ``implicit-euler`` (default, the published runs: GEKKO with 2 nodes per step behaves like
+  it):  x_{k+1} = x_k + dt f(x_{k+1}, u_k, sun_{k+1});  P_solar - P_batt - P_N >= 0 at node
+  k+1.  A-stable: it damps the ~14 s phugoid that one explicit 8 s step would amplify.
+* ``rk4``: multiple shooting with ``rk4_substeps`` explicit RK4 sub-steps (2 s at 4: stable
+  and accurate for the phugoid), the sun linear in time within the step.  The battery takes
+  P_batt constant on the step, bounded by the RK4 quadrature of P_solar - P_N over the step:
+  dt P_batt <= integral (P_solar - P_N) dt, i.e. what the truth model's battery would get.
+* ``radau``: Radau IIA collocation with ``radau_degree`` points per step (the states at the
+  interior points are extra variables of the block); the same integral power balance with
+  the Radau quadrature weights.  Degree 1 is implicit Euler.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .config import TRANSCRIPTIONS
+from .problem import N_U, N_X, POWER_SCALE, STATE_SCALE, NmpcProblem
+
+__all__ = ["Transcription", "ImplicitEuler", "RK4", "Radau", "make_transcription"]
+
+
+class Transcription:
+    """One interval of the grid: ``defects(xk, xk1, u, sun_k, sun_k1, z) -> (g_dyn, g_pow)``."""
+
+    name = ""
+
+    def __init__(self, problem: NmpcProblem) -> None:
+        self.problem = problem
+        self.dt = problem.config.dt
+
+    # transcription-specific variables per block (collocation states)
+    n_extra = 0
+
+    @property
+    def extra_scale(self) -> np.ndarray:
+        return np.tile(STATE_SCALE, self.n_extra // N_X)
+
+    def extra_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lb, ub = self.problem.state_bounds()
+        k = self.n_extra // N_X
+        # interior points: envelope bounds, but no radius box (the box is for nodes)
+        lb, ub = lb.copy(), ub.copy()
+        lb[:2], ub[:2] = -np.inf, np.inf
+        return np.tile(lb, k), np.tile(ub, k)
+
+    @property
+    def extra_psi_index(self) -> np.ndarray:
+        """Positions of psi inside the extra variables (shifted with the heading offset)."""
+        return np.arange(5, self.n_extra, N_X)
+
+    def guess_extra(self, xk: np.ndarray, xk1: np.ndarray) -> np.ndarray:
+        return np.zeros(0)
+
+    @property
+    def n_dyn(self) -> int:
+        return N_X
+
+    @property
+    def n_pow(self) -> int:
+        return 1
+
+    def defects(self, xk: Any, xk1: Any, u: Any, sun_k: Any, sun_k1: Any, z: Any) -> tuple[list[Any], list[Any]]:
+        raise NotImplementedError
+
+    def defect_function(self) -> Any:
+        """The CasADi Function (xk, xk1, u, sun_k, sun_k1, z) -> (g_dyn, g_pow), scaled units of
+        the NLP (g_dyn in units of the state scales, g_pow in kW)."""
+        import casadi as ca
+
+        xk, xk1 = ca.SX.sym("xk", N_X), ca.SX.sym("xk1", N_X)
+        u = ca.SX.sym("u", N_U)
+        sk, sk1 = ca.SX.sym("sun_k", 5), ca.SX.sym("sun_k1", 5)
+        z = ca.SX.sym("z", self.n_extra)
+        gd, gp = self.defects(xk, xk1, u, sk, sk1, z)
+        return ca.Function(
+            f"defects_{self.name}", [xk, xk1, u, sk, sk1, z], [ca.vertcat(*gd), ca.vertcat(*gp)],
+            ["xk", "xk1", "u", "sun_k", "sun_k1", "z"], ["g_dyn", "g_pow"],
+        )
+
+
+def _scaled(dx: list[Any]) -> list[Any]:
+    return [dx[i] / STATE_SCALE[i] for i in range(N_X)]
+
+
+class ImplicitEuler(Transcription):
+    """Backward Euler on the grid, power balance at the right node (the published runs)."""
+
+    name = "implicit-euler"
+
+    def defects(self, xk, xk1, u, sun_k, sun_k1, z):  # type: ignore[override]
+        p, dt = self.problem, self.dt
+        f = p.rates(xk1, u, sun_k1)
+        g = _scaled([xk1[i] - xk[i] - dt * f[i] for i in range(N_X)])
+        return g, [(p.net_power(xk1, u, sun_k1) - u[3]) / POWER_SCALE]
+
+
+class RK4(Transcription):
+    """Multiple shooting with explicit RK4 sub-steps and an integral power balance."""
+
+    name = "rk4"
+
+    def defects(self, xk, xk1, u, sun_k, sun_k1, z):  # type: ignore[override]
+        import casadi as ca
+
+        p, dt = self.problem, self.dt
+        m = self.problem.config.rk4_substeps
+        hs = dt / m
+
+        def sun_at(frac: float) -> Any:
+            return (1.0 - frac) * sun_k + frac * sun_k1
+
+        def f(x: Any, s: Any) -> tuple[Any, Any]:
+            return ca.vertcat(*p.rates(x, u, s)), p.net_power(x, u, s)
+
+        x = ca.vertcat(*[xk[i] for i in range(N_X)])
+        q = 0.0
+        for j in range(m):
+            s0, sh, s1 = sun_at(j / m), sun_at((j + 0.5) / m), sun_at((j + 1.0) / m)
+            k1, n1 = f(x, s0)
+            k2, n2 = f(x + 0.5 * hs * k1, sh)
+            k3, n3 = f(x + 0.5 * hs * k2, sh)
+            k4, n4 = f(x + hs * k3, s1)
+            x = x + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            q = q + hs / 6.0 * (n1 + 2 * n2 + 2 * n3 + n4)
+        g = _scaled([xk1[i] - x[i] for i in range(N_X)])
+        return g, [(q / dt - u[3]) / POWER_SCALE]
+
+
+class Radau(Transcription):
+    """Radau IIA collocation, ``radau_degree`` points per step (right end = node k+1)."""
+
+    name = "radau"
+
+    def __init__(self, problem: NmpcProblem) -> None:
+        super().__init__(problem)
+        import casadi as ca
+
+        d = problem.config.radau_degree
+        self.d = d
+        tau = np.append(0.0, np.asarray(ca.collocation_points(d, "radau"), dtype=float))
+        self.tau = tau
+        # C[r, j]: derivative of the r-th Lagrange basis at tau_j; B[j]: quadrature weights
+        C = np.zeros((d + 1, d + 1))
+        B = np.zeros(d + 1)
+        for r in range(d + 1):
+            coeff = np.poly1d([1.0])
+            for s in range(d + 1):
+                if s != r:
+                    coeff *= np.poly1d([1.0, -tau[s]]) / (tau[r] - tau[s])
+            dcoeff = np.polyder(coeff)
+            for j in range(d + 1):
+                C[r, j] = dcoeff(tau[j])
+        # Radau IIA quadrature weights: integrals of the Lagrange basis of the d collocation
+        # points alone (tau_1..tau_d); B[0] = 0
+        for r in range(1, d + 1):
+            lag = np.poly1d([1.0])
+            for s in range(1, d + 1):
+                if s != r:
+                    lag *= np.poly1d([1.0, -tau[s]]) / (tau[r] - tau[s])
+            B[r] = np.polyint(lag)(1.0)
+        self.C, self.B = C, B
+        self.n_extra = N_X * (d - 1)
+
+    @property
+    def n_dyn(self) -> int:
+        return N_X * self.d
+
+    def guess_extra(self, xk: np.ndarray, xk1: np.ndarray) -> np.ndarray:
+        return np.concatenate([xk + t * (xk1 - xk) for t in self.tau[1:-1]]) if self.d > 1 else np.zeros(0)
+
+    def defects(self, xk, xk1, u, sun_k, sun_k1, z):  # type: ignore[override]
+        import casadi as ca
+
+        p, dt, d = self.problem, self.dt, self.d
+        xs = [ca.vertcat(*[xk[i] for i in range(N_X)])]
+        xs += [z[N_X * j : N_X * (j + 1)] for j in range(d - 1)]
+        xs.append(ca.vertcat(*[xk1[i] for i in range(N_X)]))
+        g: list[Any] = []
+        q = 0.0
+        for j in range(1, d + 1):
+            s = (1.0 - self.tau[j]) * sun_k + self.tau[j] * sun_k1
+            xp = sum(self.C[r, j] * xs[r] for r in range(d + 1))
+            f = p.rates(xs[j], u, s)
+            g += _scaled([xp[i] - dt * f[i] for i in range(N_X)])
+            q = q + self.B[j] * p.net_power(xs[j], u, s)
+        return g, [(q - u[3]) / POWER_SCALE]
+
+
+def make_transcription(problem: NmpcProblem) -> Transcription:
+    """The transcription named by ``problem.config.transcription``."""
+    name = problem.config.transcription
+    cls = {"implicit-euler": ImplicitEuler, "rk4": RK4, "radau": Radau}.get(name)
+    if cls is None:  # config validation normally catches this
+        raise ValueError(f"unknown transcription {name!r}; choose one of {', '.join(TRANSCRIPTIONS)}")
+    return cls(problem)

@@ -1,0 +1,107 @@
+"""Planners the ground-station loop can run: the NMPC and the paper's two baselines.
+
+Every planner answers the same question: from state ``x0`` (SI, 7 states) at vehicle time
+``t0`` (UNIX s), what should the vehicle fly for the next horizon?  The answer is a
+:class:`PlannerOutput` on the 8 s node grid: predicted states at the nodes and the controls
+(T, alpha, phi, P_battery) held on each interval, plus solver statistics.
+
+The baselines in the loop predict their own guidance with the planner's model (1 s RK4 with
+the autopilot's orbit law) and sample it on the node grid; the vehicle then tracks that plan
+like any other, so all three planners go through the same uplink, tracking and recording.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from sitl_aircraft.params import AircraftParams
+from sitl_aircraft.sun import SunTable
+
+from .baselines import DEFAULT_CLIMB_DEG, BaselineFlyer
+
+__all__ = ["PlannerOutput", "Planner", "BaselinePlanner", "PLANNERS"]
+
+PLANNERS = ("nmpc", "orbit", "state-machine")
+
+
+@dataclass
+class PlannerOutput:
+    """A planned horizon: node times ``t`` (N+1, UNIX s), ``states`` (N+1, 7: x, y, h, V,
+    gamma, psi, E), ``controls`` (N, 4: T, alpha, phi, P_battery) held on [t_i, t_i+1)."""
+
+    t: np.ndarray
+    states: np.ndarray
+    controls: np.ndarray
+    success: bool
+    status: str
+    iterations: int = 0
+    solve_s: float = 0.0
+    objective: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def dt(self) -> float:
+        return float(self.t[1] - self.t[0])
+
+    def tail(self, t_start: float) -> "PlannerOutput | None":
+        """The part of this plan from node time ``t_start`` on (None if it does not start on
+        a node or nothing is left)."""
+        k = int(round((t_start - self.t[0]) / self.dt))
+        if k < 0 or k >= len(self.t) - 1 or abs(self.t[0] + k * self.dt - t_start) > 1e-6:
+            return None
+        return PlannerOutput(
+            t=self.t[k:], states=self.states[k:], controls=self.controls[k:], success=True,
+            status="previous-tail", iterations=0, solve_s=0.0, objective=self.objective,
+        )
+
+
+class Planner(Protocol):
+    """What the loop needs of a planner."""
+
+    name: str
+
+    def plan(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput: ...
+
+    def observe(self, x: np.ndarray, t: float) -> None:
+        """The measured state at vehicle time ``t`` (lets stateful planners update)."""
+
+
+class BaselinePlanner:
+    """The orbit or the state machine (Sec. II.C/II.D) as a planner in the loop."""
+
+    def __init__(
+        self,
+        params: AircraftParams,
+        kind: str,
+        sun: SunTable,
+        *,
+        horizon_s: float = 900.0,
+        dt_node: float = 8.0,
+        climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
+    ) -> None:
+        self.name = kind
+        self.sun = sun
+        self.n_nodes = int(round(horizon_s / dt_node))
+        self.dt_node = dt_node
+        self.flyer = BaselineFlyer(params, kind, climb_gamma=climb_gamma, dt=1.0, chunk=int(dt_node))
+
+    def observe(self, x: np.ndarray, t: float) -> None:
+        """Advance the state machine's stage with the measured state."""
+        self.flyer.stage = self.flyer.next_stage(float(x[2]), float(x[6]))
+
+    def plan(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
+        tic = time.perf_counter()
+        steps_per_node = int(round(self.dt_node / self.flyer.dt))
+        n_steps = self.n_nodes * steps_per_node
+        sun_cols = np.vstack(list(self.sun.sample(t0 + self.flyer.dt * np.arange(n_steps))))
+        states, aux, _ = self.flyer.fly(np.asarray(x0, dtype=float), sun_cols, commit=False)
+        nodes = np.vstack([x0, states[steps_per_node - 1 :: steps_per_node]])
+        per = aux.reshape(self.n_nodes, steps_per_node, -1).mean(axis=1)
+        controls = np.column_stack([per[:, 5], per[:, 6], per[:, 7], per[:, 2]])
+        t = t0 + self.dt_node * np.arange(self.n_nodes + 1)
+        return PlannerOutput(t=t, states=nodes, controls=controls, success=True, status=self.name, solve_s=time.perf_counter() - tic)
