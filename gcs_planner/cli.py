@@ -64,6 +64,81 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rehearsal_config(args: argparse.Namespace) -> Any:
+    from pathlib import Path
+
+    from .rehearse import RehearsalConfig
+
+    return RehearsalConfig(
+        season=args.season, planner=args.planner, hours=args.hours, out_dir=Path(args.out), aircraft=args.aircraft,
+        planner_aircraft=args.planner_aircraft, lockstep=not args.speedup, speedup=args.speedup or 1.0,
+        progress=not args.json and not args.quiet,
+    )
+
+
+def _cmd_rehearse(args: argparse.Namespace) -> int:
+    from .rehearse import print_summary, rehearse
+
+    s = rehearse(_rehearsal_config(args))
+    if args.json:
+        _print_json(s)
+    else:
+        print(f"Rehearsal {s['season']} / {s['planner']}:")
+        print_summary(s)
+    return 0 if _run_ok(s) else 1
+
+
+def _run_ok(s: dict[str, Any]) -> bool:
+    return not s["interrupted"] and s["n_unrecovered"] == 0 and s["hours"] > 0
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    from .rehearse import fly, print_summary
+
+    s = fly(args.connect, _rehearsal_config(args))
+    if args.json:
+        _print_json(s)
+    else:
+        print_summary(s)
+    return 0 if _run_ok(s) else 1
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .recording import RecordingError, recover
+
+    src = Path(args.log)
+    dst = Path(args.output) if args.output else src.with_name(src.stem + ".recovered.mcap")
+    try:
+        rep = recover(src, dst, overwrite=args.force)
+    except RecordingError as exc:
+        print(f"gcs-planner: {exc}", file=sys.stderr)
+        return 2
+    info = {"src": str(rep.src), "dst": str(rep.dst), "truncated": rep.source_truncated,
+            "messages": rep.messages_recovered, "bytes_lost": rep.bytes_lost}
+    if args.json:
+        _print_json(info)
+    else:
+        state = "truncated" if rep.source_truncated else "complete"
+        print(f"{src} ({state}): {rep.messages_recovered} messages recovered to {dst}, {rep.bytes_lost} bytes unreadable")
+    return 0
+
+
+def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc") -> None:
+    from .planners import PLANNERS
+
+    sp.add_argument("--season", choices=list(SEASONS), default="winter")
+    sp.add_argument("--planner", choices=list(PLANNERS), default=planner_default)
+    sp.add_argument("--hours", type=float, default=24.0, help="vehicle time to fly, h")
+    sp.add_argument("--out", default="logs", help="directory of the recording (default: logs)")
+    sp.add_argument("--aircraft", default="martin2018", help="the vehicle's aircraft preset or TOML file")
+    sp.add_argument("--planner-aircraft", default=None, help="the planner's model, if different (model mismatch)")
+    sp.add_argument("--speedup", type=float, default=None, help="pace the vehicle at X times wall time instead of lockstep")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar")
+    sp.add_argument("--json", action="store_true", help="print one JSON object")
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="gcs-planner", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -87,6 +162,19 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--hours", type=float, default=24.0, help="duration from dawn, h")
     sp.add_argument("--climb-deg", type=float, default=DEFAULT_CLIMB_DEG, help="state machine climb angle, deg")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
+
+    sp = add("rehearse", _cmd_rehearse, "Fly a day in the loop: SITL vehicle on loopback, planner, MCAP recording")
+    _add_run_options(sp)
+
+    sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running")
+    sp.add_argument("--connect", required=True, help="pymavlink URL to listen on, e.g. udpin:0.0.0.0:14550")
+    _add_run_options(sp)
+
+    sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
+    sp.add_argument("log", help="the (possibly truncated) .mcap file")
+    sp.add_argument("-o", "--output", default=None, help="output file (default: LOG.recovered.mcap)")
+    sp.add_argument("--force", action="store_true", help="overwrite the output file")
+    sp.add_argument("--json", action="store_true", help="print one JSON object")
     return ap
 
 
@@ -98,6 +186,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"gcs-planner: configuration error: {exc}", file=sys.stderr)
         return 2
+    except (RuntimeError, OSError) as exc:  # RehearsalError, LinkError, RecordingError, ...
+        print(f"gcs-planner: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("gcs-planner: interrupted", file=sys.stderr)
         return 130

@@ -24,7 +24,7 @@ from sitl_aircraft.sun import SunTable
 
 from .baselines import DEFAULT_CLIMB_DEG, BaselineFlyer
 
-__all__ = ["PlannerOutput", "Planner", "BaselinePlanner", "PLANNERS"]
+__all__ = ["PlannerOutput", "Planner", "BaselinePlanner", "NmpcPlanner", "make_planner", "PLANNERS"]
 
 PLANNERS = ("nmpc", "orbit", "state-machine")
 
@@ -105,3 +105,44 @@ class BaselinePlanner:
         controls = np.column_stack([per[:, 5], per[:, 6], per[:, 7], per[:, 2]])
         t = t0 + self.dt_node * np.arange(self.n_nodes + 1)
         return PlannerOutput(t=t, states=nodes, controls=controls, success=True, status=self.name, solve_s=time.perf_counter() - tic)
+
+
+class NmpcPlanner:
+    """The paper's NMPC (Sec. II.B) as a planner: warm-started from its previous solution,
+    with a cold retry for the failure policy."""
+
+    name = "nmpc"
+
+    def __init__(self, params: AircraftParams, sun: SunTable, config: Any = None, h0: float | None = None) -> None:
+        from .nmpc import NmpcConfig, NmpcSolver
+
+        self.sun = sun
+        self.h0 = params.limits.h_min if h0 is None else h0
+        self.solver = NmpcSolver(params, config or NmpcConfig())
+        self._last: Any = None
+
+    def observe(self, x: np.ndarray, t: float) -> None:
+        """Nothing to update: the NMPC is stateless apart from its warm start."""
+
+    def _out(self, sol: Any) -> PlannerOutput:
+        if sol.success:
+            self._last = sol
+        return PlannerOutput(
+            t=np.asarray(sol.t), states=np.asarray(sol.states), controls=np.asarray(sol.controls), success=bool(sol.success),
+            status=str(sol.return_status), iterations=int(sol.iterations), solve_s=float(sol.solve_s), objective=float(sol.objective),
+        )
+
+    def plan(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
+        return self._out(self.solver.solve(x0, u_prev, t0, self.sun, self.h0, warm=self._last))
+
+    def plan_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
+        return self._out(self.solver.solve_cold(x0, u_prev, t0, self.sun, self.h0))
+
+
+def make_planner(name: str, params: AircraftParams, sun: SunTable, nmpc_config: Any = None) -> Planner:
+    """The planner called ``name`` (nmpc, orbit, state-machine)."""
+    if name == "nmpc":
+        return NmpcPlanner(params, sun, nmpc_config)
+    if name in ("orbit", "state-machine"):
+        return BaselinePlanner(params, name, sun)
+    raise ValueError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")

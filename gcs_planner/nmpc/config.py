@@ -90,11 +90,9 @@ class NmpcConfig:
     ipopt: IpoptOptions = field(default_factory=IpoptOptions, metadata={"doc": "IPOPT options"})
 
     def __post_init__(self) -> None:
-        n = self.horizon_s / self.dt
-        if abs(n - round(n)) > 1e-9:
-            raise ConfigError(f"nmpc.horizon_s ({self.horizon_s}) must be a multiple of nmpc.dt ({self.dt})")
+        n = self.n_steps
         m = self.shift_s / self.dt
-        if abs(m - round(m)) > 1e-9 or round(m) < 1 or round(m) >= round(n):
+        if abs(m - round(m)) > 1e-9 or round(m) < 1 or round(m) >= n:
             raise ConfigError(f"nmpc.shift_s ({self.shift_s}) must be a multiple of nmpc.dt ({self.dt}) below nmpc.horizon_s")
         if self.radius_hard < self.radius_soft:
             raise ConfigError("nmpc.radius_hard must be at least nmpc.radius_soft")
@@ -103,8 +101,9 @@ class NmpcConfig:
 
     @property
     def n_steps(self) -> int:
-        """Number of grid intervals N of the horizon (112)."""
-        return int(round(self.horizon_s / self.dt))
+        """Number of grid intervals N of the horizon: floor(horizon / dt), 112 for 900 s at 8 s
+        (the published runs' ``horizon_length`` 112, i.e. 896 s)."""
+        return int(math.floor(self.horizon_s / self.dt + 1e-9))
 
     @property
     def shift_steps(self) -> int:

@@ -1,0 +1,348 @@
+"""The ground station's side of the MAVLink link: telemetry in SI, plan uplink, heartbeats.
+
+One :class:`VehicleLink` per vehicle.  A receiver thread reads the UDP socket continuously
+(so floods and long solves never overflow it), records every frame in both directions,
+decodes telemetry into :class:`~gcs_planner.topics.VehicleState` (SI; scaled integers and
+sentinels are converted here, at the boundary) and sends the ground station's HEARTBEAT at
+1 Hz of wall time.  The planner thread calls :meth:`VehicleLink.send_plan`, which uplinks the
+chunks, waits for HALE_PLAN_ACK and resends lost chunks.
+
+The dialect is set in exactly one place: :mod:`sitl_aircraft.dialect` (generated module
+``hale``, MAVLink 2), used through :class:`sitl_aircraft.link.Link`; no pymavlink globals or
+environment variables.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from sitl_aircraft.dialect import hale
+from sitl_aircraft.link import Link
+from sitl_aircraft.plan import Plan, PlanResult, encode_plan
+
+from .recorder import Recorder
+from .topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
+
+__all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport"]
+
+log = logging.getLogger(__name__)
+
+#: ArduPlane custom modes the SITL implements (HEARTBEAT.custom_mode).
+MODE_NAMES = {0: "MANUAL", 11: "RTL", 12: "LOITER", 15: "GUIDED", 16: "INITIALISING"}
+MODE_NUMBERS = {v: k for k, v in MODE_NAMES.items()}
+GCS_SYSID = 255
+GCS_COMPID = hale.MAV_COMP_ID_MISSIONPLANNER
+
+
+class LinkTimeout(TimeoutError):
+    """The vehicle did not answer in time (no heartbeat, state or acknowledgement)."""
+
+
+class PlanUplinkError(RuntimeError):
+    """The vehicle refused a plan (reason code and text from HALE_PLAN_ACK / STATUSTEXT)."""
+
+    def __init__(self, plan_id: int, reason: int, text: str) -> None:
+        super().__init__(f"plan {plan_id} refused: {PlanResult.name(reason)} {text}".rstrip())
+        self.plan_id = plan_id
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class UplinkReport:
+    """How a plan uplink went: chunks sent in all, chunks resent, rounds, wall seconds."""
+
+    plan_id: int
+    chunks: int
+    resent: int
+    rounds: int
+    wall_s: float
+
+
+def state_from_msg(m: Any) -> VehicleState:
+    """HALE_STATE (SI on the wire) → :class:`VehicleState`."""
+    flags = int(m.flags)
+    return VehicleState(
+        t=m.time_unix_us * 1e-6, x=float(m.x), y=float(m.y), h=float(m.h), V=float(m.V), gamma=float(m.gamma),
+        psi=float(m.psi), E=float(m.E_batt), p_solar=float(m.P_solar), p_required=float(m.P_required),
+        p_battery=float(m.P_battery), p_curtailed=float(m.P_curtailed), mu=float(m.mu), thrust=float(m.thrust),
+        alpha=float(m.alpha), bank=float(m.bank), mode=MODE_NAMES.get(int(m.custom_mode), str(m.custom_mode)),
+        plan_id=int(m.active_plan_id), battery_empty=bool(flags & hale.HALE_STATE_FLAG_BATTERY_EMPTY),
+        breaches=int(m.radius_breaches) + int(m.altitude_breaches), time_boot=m.time_boot_ms * 1e-3,
+    )
+
+
+class VehicleLink:
+    """Connection to one vehicle (see the module docstring).
+
+    ``url`` in pymavlink syntax (default listens like a ground station: ``udpin:127.0.0.1:14550``).
+    ``recorder`` receives every raw frame, decoded state, parameter set and link event.
+    ``chunk_filter(plan_id, chunk_index, attempt) -> bool`` can drop chunks on purpose (fault
+    injection for tests: a lost chunk).
+    """
+
+    def __init__(
+        self,
+        url: str = "udpin:127.0.0.1:14550",
+        *,
+        recorder: Recorder | None = None,
+        signing_key: bytes | None = None,
+        target_system: int = 1,
+        target_component: int = 1,
+        chunk_filter: Callable[[int, int, int], bool] | None = None,
+        site: Any = None,
+    ) -> None:
+        self.recorder = recorder
+        self.target = (target_system, target_component)
+        self.chunk_filter = chunk_filter
+        self.site = site
+        self._cv = threading.Condition()
+        self._pending_frames: list[tuple[str, bytes, float]] = []
+        self._vehicle_time: float | None = None
+        self.state: VehicleState | None = None
+        self.n_states = 0
+        self.max_radius = 0.0  # m, largest distance from the station centre seen
+        self.heartbeat: Any = None
+        self.heartbeat_wall: float | None = None
+        self.params: dict[str, float] = {}
+        self._acks: dict[int, Any] = {}
+        self._statustext: collections.deque[str] = collections.deque(maxlen=200)
+        self._events: collections.deque[EventRecord] = collections.deque(maxlen=1000)
+        self._restarts = 0
+        self._stop = threading.Event()
+        self._send_lock = threading.Lock()
+        self.link = Link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, signing_key=signing_key, on_frame=self._on_frame)
+        self._thread = threading.Thread(target=self._rx_loop, name="gcs-link-rx", daemon=True)
+        self._thread.start()
+
+    # -- recording --------------------------------------------------------------------------
+    def _on_frame(self, direction: str, raw: bytes, wall: float) -> None:
+        if self.recorder is None:
+            return
+        d = "downlink" if direction == "rx" else "uplink"
+        with self._cv:
+            t = self._vehicle_time
+            if t is None:  # before the first vehicle time: keep until we know it
+                self._pending_frames.append((d, raw, wall))
+                return
+        self.recorder.write_frame(d, raw, t, int(wall * 1e9))
+
+    def event(self, kind: str, text: str, severity: str = "info", t: float | None = None, **data: Any) -> EventRecord:
+        """Record an event (and keep it for :meth:`events`)."""
+        ev = EventRecord(kind=kind, text=text, severity=severity, data=data)
+        with self._cv:
+            self._events.append(ev)
+            tv = t if t is not None else self._vehicle_time
+        if self.recorder is not None and tv is not None:
+            self.recorder.write(EVENT_TOPIC, ev.as_dict(), tv)
+        log.log(logging.WARNING if severity != "info" else logging.INFO, "%s: %s", kind, text)
+        return ev
+
+    def events(self) -> list[EventRecord]:
+        """Events since the link opened (most recent last, at most 1000)."""
+        with self._cv:
+            return list(self._events)
+
+    # -- receiving --------------------------------------------------------------------------
+    def _rx_loop(self) -> None:
+        next_hb = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                self._send_heartbeat()
+                next_hb = now + 1.0
+            try:
+                batch = self.link.recv(timeout=0.05)
+            except OSError as exc:  # socket closed under us
+                if self._stop.is_set():
+                    return
+                log.warning("link receive failed: %s", exc)
+                time.sleep(0.05)
+                continue
+            for r in batch:
+                try:
+                    self._handle(r.msg)
+                except (ValueError, TypeError, AttributeError, OverflowError) as exc:  # absurd values
+                    log.warning("dropped a %s message: %s", r.msg.get_type(), exc)
+
+    def send(self, msg: Any) -> bytes:
+        """Send one message (thread-safe: sequence numbers and signing timestamps stay ordered)."""
+        with self._send_lock:
+            return self.link.send(msg)
+
+    def _send_heartbeat(self) -> None:
+        self.send(self.link.mav.heartbeat_encode(hale.MAV_TYPE_GCS, hale.MAV_AUTOPILOT_INVALID, 0, 0, hale.MAV_STATE_ACTIVE))
+
+    def _handle(self, m: Any) -> None:
+        mid = m.get_msgId()
+        if mid == hale.MAVLINK_MSG_ID_HALE_STATE:
+            st = state_from_msg(m)
+            with self._cv:
+                prev = self.state
+                self.state = st
+                self.n_states += 1
+                self.max_radius = max(self.max_radius, (st.x * st.x + st.y * st.y) ** 0.5)
+                self._vehicle_time = st.t
+                pending, self._pending_frames = self._pending_frames, []
+                self._cv.notify_all()
+            if self.recorder is not None:
+                for d, raw, wall in pending:
+                    self.recorder.write_frame(d, raw, st.t, int(wall * 1e9))
+                self.recorder.write(STATE_TOPIC, st.as_dict(), st.t)
+            if prev is not None:
+                self._check_continuity(prev, st)
+        elif mid == hale.MAVLINK_MSG_ID_HEARTBEAT:
+            if m.type == hale.MAV_TYPE_GCS:
+                return
+            with self._cv:
+                old = self.heartbeat
+                self.heartbeat = m
+                self.heartbeat_wall = time.monotonic()
+                self._cv.notify_all()
+            if old is not None and old.custom_mode != m.custom_mode:
+                self.event("mode", f"mode {MODE_NAMES.get(old.custom_mode, old.custom_mode)} -> {MODE_NAMES.get(m.custom_mode, m.custom_mode)}",
+                           "warning" if m.custom_mode != MODE_NUMBERS["GUIDED"] else "info")
+        elif mid == hale.MAVLINK_MSG_ID_HALE_PLAN_ACK:
+            with self._cv:
+                self._acks[int(m.plan_id)] = m
+                self._cv.notify_all()
+        elif mid == hale.MAVLINK_MSG_ID_STATUSTEXT:
+            text = m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")
+            text = text.rstrip("\x00")
+            with self._cv:
+                self._statustext.append(text)
+            sev = "error" if m.severity <= hale.MAV_SEVERITY_ERROR else "warning" if m.severity <= hale.MAV_SEVERITY_WARNING else "info"
+            self.event("statustext", text, sev)
+        elif mid == hale.MAVLINK_MSG_ID_PARAM_VALUE:
+            name = m.param_id if isinstance(m.param_id, str) else bytes(m.param_id).decode("ascii", "replace")
+            with self._cv:
+                self.params[name.rstrip("\x00")] = float(m.param_value)
+                self._param_count = int(m.param_count)
+                self._cv.notify_all()
+
+    def _check_continuity(self, prev: VehicleState, st: VehicleState) -> None:
+        if st.time_boot + 1e-6 < prev.time_boot:
+            with self._cv:
+                self._restarts += 1
+            self.event("vehicle-restart", f"vehicle restarted (boot time {prev.time_boot:.1f} s -> {st.time_boot:.1f} s)", "warning")
+        elif st.t < prev.t - 1e-6 or (st.t - prev.t) - (st.time_boot - prev.time_boot) > 1.0:
+            self.event("clock-jump", f"vehicle clock jumped by {st.t - prev.t:+.1f} s", "warning")
+
+    @property
+    def restarts(self) -> int:
+        """Vehicle restarts seen (boot time went backwards)."""
+        with self._cv:
+            return self._restarts
+
+    # -- waiting ----------------------------------------------------------------------------
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Block until ``predicate()`` (evaluated under the link's lock) holds; LinkTimeout after
+        ``timeout_s`` of wall time."""
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while not predicate():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise LinkTimeout(f"timed out after {timeout_s:.1f} s waiting for {what}")
+                self._cv.wait(min(left, 0.2))
+
+    def wait_heartbeat(self, timeout_s: float = 30.0) -> Any:
+        """The vehicle's first HEARTBEAT."""
+        self.wait_for(lambda: self.heartbeat is not None, timeout_s, "the vehicle's heartbeat")
+        return self.heartbeat
+
+    def wait_state(self, after: float | None = None, timeout_s: float = 30.0) -> VehicleState:
+        """The first HALE_STATE with vehicle time >= ``after`` (any, if None)."""
+        def ok() -> bool:
+            return self.state is not None and (after is None or self.state.t >= after - 1e-6)
+
+        self.wait_for(ok, timeout_s, "vehicle state" + (f" at t >= {after:.1f}" if after is not None else ""))
+        assert self.state is not None
+        return self.state
+
+    def statustexts(self) -> list[str]:
+        with self._cv:
+            return list(self._statustext)
+
+    # -- commands ---------------------------------------------------------------------------
+    def command_long(self, command: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send(self.link.mav.command_long_encode(*self.target, command, 0, *p))
+
+    def set_message_interval(self, msg_id: int, interval_s: float) -> None:
+        """Ask the vehicle to send ``msg_id`` every ``interval_s`` seconds of vehicle time."""
+        self.command_long(hale.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), interval_s * 1e6)
+
+    def set_mode(self, name: str) -> None:
+        """Command an ArduPlane mode by name (GUIDED, LOITER)."""
+        self.command_long(hale.MAV_CMD_DO_SET_MODE, float(hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MODE_NUMBERS[name]))
+
+    def fetch_params(self, timeout_s: float = 5.0) -> dict[str, float]:
+        """All vehicle parameters (PARAM_REQUEST_LIST), recorded on /params."""
+        self._param_count = -1
+        self.send(self.link.mav.param_request_list_encode(*self.target))
+        try:
+            self.wait_for(lambda: self._param_count >= 0 and len(self.params) >= self._param_count, timeout_s, "the parameter list")
+        except LinkTimeout:
+            self.event("link", f"parameter list incomplete: {len(self.params)} of {self._param_count}", "warning")
+        with self._cv:
+            params = dict(self.params)
+            t = self._vehicle_time
+        if self.recorder is not None and t is not None:
+            self.recorder.write(PARAMS_TOPIC, params, t)
+        return params
+
+    # -- plans ------------------------------------------------------------------------------
+    def send_plan(self, plan: Plan, *, ack_timeout_s: float = 1.0, max_rounds: int = 6) -> UplinkReport:
+        """Uplink ``plan``; wait for its acknowledgement and resend lost chunks.
+
+        Returns when the vehicle acknowledged ACCEPTED.  Raises :class:`PlanUplinkError` when
+        it refused the plan and :class:`LinkTimeout` when no acknowledgement came after
+        ``max_rounds`` rounds.
+        """
+        tic = time.monotonic()
+        chunks = encode_plan(plan, self.link.mav, target_system=self.target[0], target_component=self.target[1])
+        todo = list(range(len(chunks)))
+        sent = resent = 0
+        for rnd in range(max_rounds):
+            with self._cv:
+                self._acks.pop(plan.plan_id, None)
+            for k in todo:
+                if self.chunk_filter is None or self.chunk_filter(plan.plan_id, k, rnd):
+                    self.send(chunks[k])
+                sent += 1
+                resent += rnd > 0
+            try:
+                self.wait_for(lambda: plan.plan_id in self._acks, ack_timeout_s, f"the acknowledgement of plan {plan.plan_id}")
+            except LinkTimeout:
+                todo = [len(chunks) - 1]  # the last chunk makes the vehicle report what is missing
+                continue
+            with self._cv:
+                ack = self._acks.pop(plan.plan_id)
+            if ack.result == PlanResult.ACCEPTED:
+                return UplinkReport(plan.plan_id, sent, resent, rnd + 1, time.monotonic() - tic)
+            if ack.result == PlanResult.MISSING_CHUNKS:
+                todo = [k for k in range(len(chunks)) if ack.missing_mask >> k & 1] or [len(chunks) - 1]
+                self.event("chunk-resent", f"plan {plan.plan_id}: resending chunks {todo}", "warning", plan_id=plan.plan_id, chunks=todo)
+                continue
+            texts = self.statustexts()
+            raise PlanUplinkError(plan.plan_id, int(ack.result), texts[-1] if texts else "")
+        raise LinkTimeout(f"plan {plan.plan_id}: no acknowledgement after {max_rounds} rounds")
+
+    # -- lifetime ---------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the receiver thread and close the socket (idempotent)."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=2.0)
+        self.link.close()
+
+    def __enter__(self) -> "VehicleLink":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

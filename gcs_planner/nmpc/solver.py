@@ -1,0 +1,313 @@
+"""The NMPC solver: eq. (27) transcribed, built ONCE with ``nlpsol('ipopt', ..., expand=True)``
+and re-solved with new parameters (initial state, previous controls, sun at the nodes, h0).
+
+Two IPOPT instances share the one NLP: a cold one (trim-orbit guess, ``mu_init`` large) and a
+warm one (``warm_start_init_point yes``, small ``mu_init``) fed the shifted previous solution,
+primal and dual.  Both are created in the constructor; :attr:`NmpcSolver.n_builds` counts NLP
+constructions (always 1).
+
+A failed solve is not an exception: the :class:`NmpcSolution` says ``success=False`` with
+IPOPT's ``return_status``; the caller applies the failure policy (retry cold with
+:meth:`NmpcSolver.solve_cold`, then the previous plan's tail, then the orbit).
+:class:`NmpcError` is raised for unusable input (a state outside the sun table, NaNs).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sitl_aircraft.guidance import TrackRef
+from sitl_aircraft.params import AircraftParams
+from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trim import TrimSolver
+
+from .config import NmpcConfig
+from .problem import (
+    CONTROL_SCALE,
+    N_S,
+    N_U,
+    N_X,
+    POWER_SCALE,
+    RADIUS_G_SCALE,
+    SLACK_SCALE,
+    STATE_SCALE,
+    NmpcProblem,
+)
+from .transcription import Transcription, make_transcription
+from .warmstart import OrbitGuess, TailRollout, WarmStart, fill_slacks, shift_warm
+
+__all__ = ["NmpcError", "NmpcSolution", "NmpcSolver", "SUCCESS_STATUSES"]
+
+SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+TWO_PI = 2.0 * math.pi
+
+
+class NmpcError(RuntimeError):
+    """The NMPC could not be set up or called with the given input (not a failed solve)."""
+
+
+@dataclass
+class NmpcSolution:
+    """One solve.  ``t`` node UNIX times (N+1); ``states`` (N+1, 7) x, y, h, V, gamma, psi, E
+    (node 0 = the given initial state, heading continuous with it); ``controls`` (N, 4) T,
+    alpha, phi, P_battery held on [t_k, t_{k+1}); IPOPT's ``return_status`` and
+    ``iterations``; ``solve_s`` wall time of the call; ``objective`` as IPOPT saw it;
+    ``warm`` the data for the next warm start; ``warm_started`` whether this solve was."""
+
+    t: np.ndarray
+    states: np.ndarray
+    controls: np.ndarray
+    success: bool
+    return_status: str
+    iterations: int
+    solve_s: float
+    objective: float
+    warm: WarmStart | None
+    warm_started: bool = False
+    slacks: np.ndarray = field(default_factory=lambda: np.zeros((0, N_S)))
+
+    @property
+    def flight_states(self) -> np.ndarray:
+        """(N+1, 6) x, y, h, V, gamma, psi: the planned flight states (sitl_aircraft order)."""
+        return self.states[:, :6]
+
+    @property
+    def flight_controls(self) -> np.ndarray:
+        """(N, 3) T, alpha, phi: the planned autopilot feed-forward."""
+        return self.controls[:, :3]
+
+    def plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t (N+1), flight states (N+1, 6), flight controls (N, 3)) for the vehicle."""
+        return self.t, self.flight_states, self.flight_controls
+
+    def track_refs(self, times: np.ndarray) -> np.ndarray:
+        """(9, len(times)) :class:`~sitl_aircraft.guidance.TrackRef` rows at UNIX ``times``:
+        states linearly interpolated between the nodes, controls held on [t_k, t_{k+1})."""
+        tt = np.asarray(times, dtype=float)
+        out = np.empty((len(TrackRef._fields), tt.size))
+        for i in range(6):
+            out[i] = np.interp(tt, self.t, self.states[:, i])
+        k = np.clip(np.searchsorted(self.t, tt, side="right") - 1, 0, self.controls.shape[0] - 1)
+        out[6:9] = self.controls[k, :3].T
+        return out
+
+    def predicted_energy(self, t: float) -> tuple[float, float]:
+        """(battery, altitude) the plan predicts at UNIX time ``t`` (linear between nodes)."""
+        return float(np.interp(t, self.t, self.states[:, 6])), float(np.interp(t, self.t, self.states[:, 2]))
+
+
+class NmpcSolver:
+    """The NMPC of the paper for one parameter set and configuration, built once."""
+
+    def __init__(
+        self,
+        params: AircraftParams,
+        config: NmpcConfig | None = None,
+        trim_solver: TrimSolver | None = None,
+        ipopt_extra: dict[str, Any] | None = None,
+    ) -> None:
+        """``ipopt_extra``: further IPOPT options passed verbatim (names without ``ipopt.``)."""
+        self.params = params
+        self._ipopt_extra = dict(ipopt_extra or {})
+        self.config = config or NmpcConfig()
+        self.problem = NmpcProblem(params, self.config)
+        self.transcription: Transcription = make_transcription(self.problem)
+        self.n_builds = 0
+        self._build()
+        self._guess = OrbitGuess(self.problem, trim_solver)
+        self._rollout = TailRollout(self.problem)
+
+    # ------------------------------------------------------------------------------- building
+    @property
+    def block_size(self) -> int:
+        return N_U + N_S + N_X + self.transcription.n_extra
+
+    @property
+    def block_g_size(self) -> int:
+        return self.transcription.n_dyn + self.transcription.n_pow + 2 + 6
+
+    def _build(self) -> None:
+        import casadi as ca
+
+        pb, tr, cfg = self.problem, self.transcription, self.config
+        n, nb, ng = pb.n, self.block_size, self.block_g_size
+        scale_blk = np.concatenate([CONTROL_SCALE, SLACK_SCALE, STATE_SCALE, tr.extra_scale])
+        self._scale = np.tile(scale_blk, n)
+        z = ca.SX.sym("z", n * nb)
+        par = ca.SX.sym("p", pb.n_par)
+        x0, u_prev, suns, h0 = pb.unpack_params(par)
+        costs = pb.move_costs
+        r_soft, r_hard = cfg.radius_soft, cfg.radius_hard
+        g: list[Any] = []
+        j = 0.0
+        x_prev, u_last = x0, u_prev
+        for k in range(n):
+            o = k * nb
+            w = z[o : o + nb] * scale_blk
+            u, s, x, ex = w[0:4], w[4:8], w[8:15], w[15:nb]
+            gd, gp = tr.defects(x_prev, x, u, suns[k], suns[k + 1], ex)
+            r2 = x[0] * x[0] + x[1] * x[1]
+            g += gd + gp
+            g.append(((r2 - r_soft * r_soft) / (2.0 * r_soft) - s[3]) / RADIUS_G_SCALE)
+            g.append(r2 / (r_hard * r_hard) - 1.0)
+            for i in range(3):
+                du = u[i] - u_last[i]
+                g.append((s[i] + du) / SLACK_SCALE[i])
+                g.append((s[i] - du) / SLACK_SCALE[i])
+            j = j - pb.total_energy(x, h0) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
+            x_prev, u_last = x, u
+        gv = ca.vertcat(*g)
+        assert gv.shape[0] == n * ng
+        nlp = {"x": z, "p": par, "f": cfg.objective_scale * j, "g": gv}
+        # bounds (scaled), by block
+        lbx_s, ubx_s = pb.state_bounds()
+        lbu, ubu = pb.control_bounds()
+        lbs, ubs = pb.slack_bounds()
+        lbe, ube = tr.extra_bounds()
+        lb_blk = np.concatenate([lbu, lbs, lbx_s, lbe]) / scale_blk
+        ub_blk = np.concatenate([ubu, ubs, ubx_s, ube]) / scale_blk
+        self._lbx, self._ubx = np.tile(lb_blk, n), np.tile(ub_blk, n)
+        nd, npw = tr.n_dyn, tr.n_pow
+        lbg_blk = np.concatenate([np.zeros(nd), np.zeros(npw), [-np.inf, -np.inf], np.zeros(6)])
+        ubg_blk = np.concatenate([np.zeros(nd), np.full(npw, np.inf), [0.0, 0.0], np.full(6, np.inf)])
+        self._lbg, self._ubg = np.tile(lbg_blk, n), np.tile(ubg_blk, n)
+        ip = cfg.ipopt
+        base = {
+            "expand": True,
+            "print_time": False,
+            "error_on_fail": False,
+            "calc_lam_p": False,
+            "ipopt.sb": "yes",
+            "ipopt.print_level": ip.print_level,
+            "ipopt.linear_solver": ip.linear_solver,
+            "ipopt.tol": ip.tol,
+            "ipopt.acceptable_tol": ip.acceptable_tol,
+            "ipopt.acceptable_iter": ip.acceptable_iter,
+            "ipopt.constr_viol_tol": ip.constr_viol_tol,
+            "ipopt.max_iter": ip.max_iter,
+            "ipopt.max_cpu_time": ip.max_cpu_time,
+            "ipopt.hessian_approximation": ip.hessian_approximation,
+        }
+        base.update({f"ipopt.{k}": v for k, v in self._ipopt_extra.items()})
+        cold = dict(base, **{"ipopt.mu_init": ip.mu_init_cold})
+        warm = dict(
+            base,
+            **{
+                "ipopt.mu_init": ip.mu_init_warm,
+                "ipopt.warm_start_init_point": "yes",
+                "ipopt.warm_start_bound_push": ip.warm_start_bound_push,
+                "ipopt.warm_start_mult_bound_push": ip.warm_start_mult_bound_push,
+                "ipopt.warm_start_slack_bound_push": ip.warm_start_slack_bound_push,
+                "ipopt.warm_start_bound_frac": ip.warm_start_bound_push,
+                "ipopt.warm_start_slack_bound_frac": ip.warm_start_slack_bound_push,
+            },
+        )
+        self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
+        self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, warm)
+        self.n_builds += 1
+
+    # ------------------------------------------------------------------------------- solving
+    def sun_at_nodes(self, sun: SunTable, t0: float) -> np.ndarray:
+        """(5, N+1) the sun at the node times from ``t0``."""
+        t = t0 + self.config.dt * np.arange(self.problem.n + 1)
+        try:
+            return np.vstack(list(sun.sample(t)))
+        except ValueError as exc:
+            raise NmpcError(f"NMPC horizon from t0 = {t0:.0f} is not covered by the sun table: {exc}") from exc
+
+    def initial_guess(self, x0: np.ndarray, t0: float, sun: SunTable, u_prev: np.ndarray) -> WarmStart:
+        """The trim-orbit guess from ``x0`` (primal only)."""
+        return self._guess.guess(np.asarray(x0, float), t0, sun, np.asarray(u_prev, float), self.transcription)
+
+    def shifted(self, warm: WarmStart, t0: float, sun: SunTable) -> WarmStart | None:
+        """``warm`` shifted to start at ``t0``, or None if it does not reach that far."""
+
+        def rows(times: np.ndarray) -> np.ndarray:
+            return np.vstack(list(sun.sample(np.clip(times, sun.t[0], sun.t[-1])))).T
+
+        return shift_warm(warm, t0, self.config.dt, self._rollout, rows, self.transcription)
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        t0: float,
+        sun_table: SunTable,
+        h0: float | None = None,
+        warm: WarmStart | NmpcSolution | None = None,
+    ) -> NmpcSolution:
+        """Solve the horizon starting at UNIX time ``t0`` from state ``x0`` (7, SI) with the
+        previous applied controls ``u_prev`` (T, alpha, phi).  ``warm``: the previous solution
+        (or its :class:`WarmStart`), shifted here to ``t0``; None solves cold from the trim
+        orbit.  ``h0``: the reference altitude of the potential energy (default h_min)."""
+        tic = time.perf_counter()
+        x0 = np.asarray(x0, dtype=float).ravel()
+        u_prev = np.asarray(u_prev, dtype=float).ravel()[:3]
+        if x0.size != N_X or not np.all(np.isfinite(x0)) or u_prev.size != 3 or not np.all(np.isfinite(u_prev)):
+            raise NmpcError(f"NMPC needs a finite 7-state and 3 previous controls, got x0={x0}, u_prev={u_prev}")
+        h0 = self.params.limits.h_min if h0 is None else float(h0)
+        sun_nodes = self.sun_at_nodes(sun_table, t0)
+        ws: WarmStart | None = warm.warm if isinstance(warm, NmpcSolution) else warm
+        if ws is not None:
+            ws = self.shifted(ws, t0, sun_table)
+        use_warm = ws is not None and ws.has_duals
+        if ws is None:
+            ws = self.initial_guess(x0, t0, sun_table, u_prev)
+        return self._run(x0, u_prev, t0, sun_nodes, h0, ws, use_warm, tic)
+
+    def solve_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_table: SunTable, h0: float | None = None) -> NmpcSolution:
+        """The cold retry: the trim-orbit guess, no multipliers, IPOPT's cold start."""
+        return self.solve(x0, u_prev, t0, sun_table, h0, warm=None)
+
+    def _run(
+        self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_nodes: np.ndarray, h0: float, ws: WarmStart, use_warm: bool, tic: float
+    ) -> NmpcSolution:
+        pb, n, nb = self.problem, self.problem.n, self.block_size
+        off = TWO_PI * math.floor(x0[5] / TWO_PI + 0.5)  # wrap the heading into (-pi, pi]
+        x0w = x0.copy()
+        x0w[5] -= off
+        w = ws.w.copy()
+        w[:, N_U + N_S + 5] -= off
+        if self.transcription.n_extra:
+            w[:, N_U + N_S + N_X + self.transcription.extra_psi_index] -= off
+        # keep the heading guess continuous with the (wrapped) initial state
+        jump = TWO_PI * np.round((w[0, N_U + N_S + 5] - x0w[5]) / TWO_PI)
+        if jump:
+            w[:, N_U + N_S + 5] -= jump
+            if self.transcription.n_extra:
+                w[:, N_U + N_S + N_X + self.transcription.extra_psi_index] -= jump
+        fill_slacks(pb, w, u_prev)
+        z0 = np.clip(w.ravel() / self._scale, self._lbx, self._ubx)
+        p = pb.pack_params(x0w, u_prev, tuple(sun_nodes), h0)
+        args: dict[str, Any] = dict(x0=z0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
+        if use_warm:
+            assert ws.lam_x is not None and ws.lam_g is not None
+            args["lam_x0"] = ws.lam_x.ravel()
+            args["lam_g0"] = ws.lam_g.ravel()
+            solver = self._warm
+        else:
+            solver = self._cold
+        res = solver(**args)
+        st = solver.stats()
+        status = str(st.get("return_status", "unknown"))
+        zs = np.asarray(res["x"]).ravel()
+        ok = bool(st.get("success", False)) and status in SUCCESS_STATUSES and bool(np.all(np.isfinite(zs)))
+        blocks = (zs * self._scale).reshape(n, nb)
+        blocks[:, N_U + N_S + 5] += off
+        if self.transcription.n_extra:
+            blocks[:, N_U + N_S + N_X + self.transcription.extra_psi_index] += off
+        states = np.vstack([x0, blocks[:, N_U + N_S : N_U + N_S + N_X]])
+        controls = blocks[:, :N_U].copy()
+        lam_x = np.asarray(res["lam_x"]).ravel().reshape(n, nb)
+        lam_g = np.asarray(res["lam_g"]).ravel().reshape(n, self.block_g_size)
+        warm = WarmStart(t0=t0, w=blocks, lam_x=lam_x, lam_g=lam_g) if ok else None
+        return NmpcSolution(
+            t=t0 + self.config.dt * np.arange(n + 1), states=states, controls=controls, success=ok,
+            return_status=status, iterations=int(st.get("iter_count", -1)), solve_s=time.perf_counter() - tic,
+            objective=float(res["f"]), warm=warm, warm_started=use_warm, slacks=blocks[:, N_U : N_U + N_S].copy(),
+        )

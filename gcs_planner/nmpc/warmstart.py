@@ -1,0 +1,187 @@
+"""Initial guesses of the NMPC: the trim orbit (first and cold solves) and the shifted previous
+solution, primal and dual (every other solve).
+
+Both work on the block layout of :mod:`gcs_planner.nmpc.problem`: a guess is an (N, nb) array
+of physical block values [u (4), s (4), x_{k+1} (7), transcription extras] with the heading
+unwrapped (absolute); the multipliers are in the scaled units IPOPT saw.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from sitl_aircraft.guidance import OrbitRef
+from sitl_aircraft.integrator import OrbitFlight
+from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trim import TrimError, TrimSolver
+
+from .problem import N_S, N_U, N_X, NmpcProblem
+from .transcription import Transcription
+
+__all__ = ["WarmStart", "OrbitGuess", "TailRollout", "shift_warm", "fill_slacks"]
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """What the next solve starts from: node-0 time ``t0`` (UNIX s), the primal blocks ``w``
+    (N, nb; physical, absolute heading) and the multipliers of the bounds and the constraints
+    by block (``lam_x`` (N, nb), ``lam_g`` (N, ng); scaled units), ``None`` for a primal-only
+    guess."""
+
+    t0: float
+    w: np.ndarray
+    lam_x: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
+
+    @property
+    def has_duals(self) -> bool:
+        return self.lam_x is not None and self.lam_g is not None
+
+
+def fill_slacks(problem: NmpcProblem, w: np.ndarray, u_prev: np.ndarray) -> None:
+    """Set the move and radius slacks of the blocks ``w`` (in place) to the values the controls
+    and positions imply: s = |u_k - u_{k-1}| (within the move limit), s_r = radius excess."""
+    c = problem.config
+    u = w[:, :3]
+    prev = np.vstack([np.asarray(u_prev, float)[None, :3], u[:-1]])
+    lb, ub = problem.slack_bounds()
+    w[:, N_U : N_U + 3] = np.clip(np.abs(u - prev), 0.0, ub[:3])
+    xs = w[:, N_U + N_S : N_U + N_S + N_X]
+    r2 = xs[:, 0] ** 2 + xs[:, 1] ** 2
+    w[:, N_U + 3] = np.maximum((r2 - c.radius_soft**2) / (2.0 * c.radius_soft), 0.0)
+
+
+class TailRollout:
+    """Extends a shifted plan by holding its last controls: one grid step of the planner's
+    model with explicit RK4 at ~1 s sub-steps (stable for the phugoid), compiled once."""
+
+    def __init__(self, problem: NmpcProblem) -> None:
+        import casadi as ca
+
+        self.problem = problem
+        dt = problem.config.dt
+        m = max(1, int(np.ceil(dt / 1.0)))
+        hs = dt / m
+        x = ca.SX.sym("x", N_X)
+        u = ca.SX.sym("u", N_U)
+        sun = ca.SX.sym("sun", 5)
+
+        def f(xx: Any) -> tuple[Any, Any]:
+            return ca.vertcat(*problem.rates(xx, u, sun)), problem.net_power(xx, u, sun)
+
+        xn, q = x, 0.0
+        for _ in range(m):
+            k1, n1 = f(xn)
+            k2, n2 = f(xn + 0.5 * hs * k1)
+            k3, n3 = f(xn + 0.5 * hs * k2)
+            k4, n4 = f(xn + hs * k3)
+            xn = xn + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            q = q + hs / 6.0 * (n1 + 2 * n2 + 2 * n3 + n4)
+        self._fn = ca.Function("tail_step", [x, u, sun], [xn, q / dt])
+
+    def extend(self, w: np.ndarray, n_new: int, sun_rows: np.ndarray, transcription: Transcription) -> np.ndarray:
+        """``n_new`` more blocks after the blocks ``w`` (physical); ``sun_rows`` (n_new, 5) the
+        sun at the new blocks' right nodes."""
+        p = self.problem
+        lbx, ubx = p.state_bounds()
+        lbu, ubu = p.control_bounds()
+        nb = w.shape[1]
+        out = np.empty((n_new, nb))
+        last = w[-1].copy()
+        x = last[N_U + N_S : N_U + N_S + N_X].copy()
+        u = last[:N_U].copy()
+        dt = p.config.dt
+        for i in range(n_new):
+            xn, net = self._fn(x, u, sun_rows[i])
+            xn = np.asarray(xn).ravel()
+            pb = float(np.clip(float(net), lbu[3], ubu[3]))
+            xn[6] = min(max(x[6] + dt * pb, lbx[6]), ubx[6])
+            pb = (xn[6] - x[6]) / dt
+            xn[2:5] = np.clip(xn[2:5], lbx[2:5], ubx[2:5])
+            blk = last.copy()
+            blk[:N_U] = [u[0], u[1], u[2], pb]
+            blk[N_U + N_S : N_U + N_S + N_X] = xn
+            if transcription.n_extra:
+                blk[N_U + N_S + N_X :] = transcription.guess_extra(x, xn)
+            out[i] = blk
+            x = xn
+        return out
+
+
+def shift_warm(
+    prev: WarmStart, t0: float, dt: float, rollout: TailRollout, sun_rows_fn: Any, transcription: Transcription
+) -> WarmStart | None:
+    """The previous solution shifted to start at ``t0`` (a whole number of grid steps later),
+    its tail extended by :class:`TailRollout`; multipliers shifted likewise, the tail's copied
+    from the last block.  ``None`` when nothing of it overlaps the new horizon.
+
+    ``sun_rows_fn(times)`` gives the sun (n, 5) at UNIX times.
+    """
+    n = prev.w.shape[0]
+    m = int(round((t0 - prev.t0) / dt))
+    if m < 0 or m >= n:
+        return None
+    if m == 0:
+        return prev
+    t_new = t0 + dt * np.arange(n - m + 1, n + 1)
+    w_keep = prev.w[m:]
+    tail = rollout.extend(w_keep, m, sun_rows_fn(t_new), transcription)
+    w = np.vstack([w_keep, tail])
+    lam_x = lam_g = None
+    if prev.has_duals:
+        assert prev.lam_x is not None and prev.lam_g is not None
+        lam_x = np.vstack([prev.lam_x[m:], np.repeat(prev.lam_x[-1:], m, axis=0)])
+        lam_g = np.vstack([prev.lam_g[m:], np.repeat(prev.lam_g[-1:], m, axis=0)])
+    return WarmStart(t0=t0, w=w, lam_x=lam_x, lam_g=lam_g)
+
+
+class OrbitGuess:
+    """The trim orbit from the current state: the minimum-power orbit at the current altitude
+    (:class:`~sitl_aircraft.trim.TrimSolver`, eq. 28) flown from ``x0`` with the autopilot's
+    orbit guidance on the truth step for the horizon, sampled at the grid nodes."""
+
+    def __init__(self, problem: NmpcProblem, trim_solver: TrimSolver | None = None) -> None:
+        self.problem = problem
+        self.trim_solver = trim_solver or TrimSolver(problem.params)
+        dt = problem.config.dt
+        self._sub = max(1, int(round(dt)))
+        self.flight = OrbitFlight(problem.params, dt / self._sub, self._sub)
+        self._trims: dict[int, Any] = {}
+
+    def _trim(self, h: float) -> Any:
+        key = int(round(h / 50.0))
+        if key not in self._trims:
+            try:
+                self._trims[key] = self.trim_solver.solve(key * 50.0, self.problem.config.radius_soft)
+            except TrimError:
+                self._trims[key] = self.trim_solver.min_power_orbit()
+        return self._trims[key]
+
+    def guess(self, x0: np.ndarray, t0: float, sun: SunTable, u_prev: np.ndarray, transcription: Transcription) -> WarmStart:
+        p = self.problem
+        lim = p.params.limits
+        n, dt, sub = p.n, p.config.dt, self._sub
+        h = float(np.clip(x0[2], lim.h_min, lim.h_max))
+        tr = self._trim(h)
+        ref = OrbitRef(tr.V, 0.0, h, 1.0, p.config.radius_soft, tr.thrust, tr.alpha, tr.bank)
+        t_steps = t0 + (dt / sub) * np.arange(n * sub)
+        sun_cols = np.vstack(list(sun.sample(t_steps)))
+        nb = N_U + N_S + N_X + transcription.n_extra
+        w = np.zeros((n, nb))
+        x = np.asarray(x0, float).copy()
+        lbx, ubx = p.state_bounds()
+        for k in range(n):
+            xs, aux = self.flight.run(x, ref, sun_cols[:, k * sub : (k + 1) * sub])
+            xn = xs[:, -1].copy()
+            xn = np.clip(xn, lbx, ubx)
+            w[k, :3] = aux[5:8].mean(axis=1)
+            w[k, 3] = (xn[6] - x[6]) / dt
+            w[k, N_U + N_S : N_U + N_S + N_X] = xn
+            if transcription.n_extra:
+                w[k, N_U + N_S + N_X :] = transcription.guess_extra(x, xn)
+            x = xn
+        fill_slacks(p, w, u_prev)
+        return WarmStart(t0=t0, w=w)

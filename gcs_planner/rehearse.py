@@ -1,0 +1,284 @@
+"""A SITL mission rehearsal: start the vehicle, plan for it over loopback, record, summarise.
+
+``gcs-planner rehearse`` starts ``sitl-aircraft`` as a subprocess (lockstep by default) that
+sends to a UDP port this process listens on, runs :class:`~gcs_planner.planner.PlannerLoop`
+until the requested vehicle time, and ends both cleanly (also on Ctrl-C: the recording is
+finished and the vehicle stopped).  ``gcs-planner fly`` runs the same loop for a vehicle that
+is already running.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from sitl_aircraft.dialect import hale
+from sitl_aircraft.mission import dawn_utc, season as get_season
+from sitl_aircraft.params import AircraftParams, load_params
+from sitl_aircraft.sun import SunTable
+
+from .link import LinkTimeout, VehicleLink
+from .planner import LoopConfig, LoopResult, PlannerLoop
+from .planners import make_planner
+from .recorder import Recorder, version_metadata
+from .topics import CONFIG_TOPIC, SUMMARY_TOPIC, SolveRecord, VehicleState
+
+__all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "RehearsalError"]
+
+
+class RehearsalError(RuntimeError):
+    """The rehearsal could not run (vehicle did not start, link lost)."""
+
+
+@dataclass(frozen=True)
+class RehearsalConfig:
+    """One rehearsal: season, planner, duration (h), where the recording goes."""
+
+    season: str = "winter"
+    planner: str = "nmpc"
+    hours: float = 24.0
+    out_dir: Path = Path("logs")
+    aircraft: str = "martin2018"  # the vehicle's (truth) parameters
+    planner_aircraft: str | None = None  # the planner's model (default: the vehicle's)
+    lockstep: bool = True
+    speedup: float = 50.0
+    vehicle_args: tuple[str, ...] = ()
+    fail_solves: tuple[int, ...] = ()
+    drop_chunks: tuple[tuple[int, int], ...] = ()  # (plan_id, chunk) dropped once: fault injection
+    progress: bool = True
+    mcap_name: str | None = None
+    nmpc_config: Any = None
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Progress:
+    """One status line on stderr: vehicle time, battery, altitude, last solve time."""
+
+    def __init__(self, t0: float, hours: float, stream: TextIO = sys.stderr, enabled: bool = True) -> None:
+        self.t0, self.hours, self.stream = t0, hours, stream
+        self.enabled = enabled
+        self.tty = stream.isatty()
+        self._last_wall = 0.0
+        self._last_hour = -1
+        self.wall0 = time.monotonic()
+
+    def __call__(self, st: VehicleState | None, rec: SolveRecord | None) -> None:
+        if not self.enabled or st is None:
+            return
+        el_h = (st.t - self.t0) / 3600.0
+        frac = min(max(el_h / self.hours, 0.0), 1.0)
+        solve = f"{rec.solve_s * 1e3:5.0f} ms" if rec is not None else "   -"
+        line = (f"[{'#' * int(frac * 30):<30}] {el_h:5.2f}/{self.hours:g} h  battery {st.E / 1e6:6.2f} MJ  "
+                f"h {st.h:7.0f} m  {st.mode:<7} solve {solve}  wall {time.monotonic() - self.wall0:5.0f} s")
+        now = time.monotonic()
+        if self.tty:
+            if now - self._last_wall > 0.2:
+                self.stream.write("\r" + line)
+                self.stream.flush()
+                self._last_wall = now
+        elif int(el_h) != self._last_hour:
+            self._last_hour = int(el_h)
+            self.stream.write(line + "\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _percentile(xs: list[float], q: float) -> float:
+    return float(np.percentile(xs, q)) if xs else 0.0
+
+
+def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wall_s: float, mcap: Path | None, link: VehicleLink | None) -> dict[str, Any]:
+    """The rehearsal's summary (the ``--json`` object)."""
+    st = res.final_state
+    solves = res.solves
+    times = [s.solve_s for s in solves if s.policy in ("warm", "cold-retry")]
+    h0 = params.limits.h_min
+    te = (st.E + params.mass * params.atmosphere.g * (st.h - h0)) if st is not None else float("nan")
+    stats = link.link.stats if link is not None else None
+    vehicle_hours = (st.t - res.first_state.t) / 3600.0 if st is not None and res.first_state is not None else 0.0
+    return {
+        "season": cfg.season,
+        "planner": cfg.planner,
+        "hours": vehicle_hours,
+        "E_end_MJ": st.E / 1e6 if st is not None else float("nan"),
+        "E_end_kWh": st.E / 3.6e6 if st is not None else float("nan"),
+        "TE_end_MJ": te / 1e6,
+        "h_end_m": st.h if st is not None else float("nan"),
+        "max_radius_m": max(res.max_radius, link.max_radius if link is not None else 0.0),
+        "wall_s": wall_s,
+        "n_solves": len(solves),
+        "n_failed": sum(1 for s in solves if s.policy != "warm"),
+        "n_unrecovered": sum(1 for s in solves if s.policy in ("previous-tail", "orbit")) if cfg.planner == "nmpc" else 0,
+        "n_rejected": res.rejected,
+        "solve_s_p50": _percentile(times, 50),
+        "solve_s_p95": _percentile(times, 95),
+        "solve_s_max": max(times) if times else 0.0,
+        "iterations_mean": float(np.mean([s.iterations for s in solves])) if solves else 0.0,
+        "iterations_max": max((s.iterations for s in solves), default=0),
+        "frames_rx": stats.rx_frames if stats else 0,
+        "frames_tx": stats.tx_frames if stats else 0,
+        "frames_per_s": ((stats.rx_frames + stats.tx_frames) / wall_s) if stats and wall_s > 0 else 0.0,
+        "vehicle_breaches": st.breaches if st is not None else 0,
+        "interrupted": res.interrupted,
+        "mcap": str(mcap) if mcap is not None else None,
+        "mcap_bytes": mcap.stat().st_size if mcap is not None and mcap.exists() else 0,
+    }
+
+
+def _setup_link(link: VehicleLink, rec: Recorder | None, t_wait: float = 60.0) -> dict[str, float]:
+    link.wait_heartbeat(timeout_s=t_wait)
+    link.set_message_interval(hale.MAVLINK_MSG_ID_HALE_STATE, 1.0)
+    return link.fetch_params()
+
+
+def _loop(link: VehicleLink, params_truth: AircraftParams, cfg: RehearsalConfig, rec: Recorder, t_start: float, stop: threading.Event) -> tuple[LoopResult, PlannerLoop]:
+    params_model = load_params(cfg.planner_aircraft) if cfg.planner_aircraft else params_truth
+    sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
+    planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config)
+    progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
+    loop = PlannerLoop(
+        link, planner, params_model, sun, recorder=rec, progress=progress,
+        config=LoopConfig(lockstep=cfg.lockstep, fail_solves=cfg.fail_solves),
+    )
+    try:
+        res = loop.run(t_start + cfg.hours * 3600.0, should_stop=stop.is_set)
+    finally:
+        progress.close()
+    return res, loop
+
+
+def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
+    """Run one rehearsal end to end; returns the summary (see :func:`summarise`)."""
+    params = load_params(cfg.aircraft)
+    s = get_season(cfg.season)
+    t_start = dawn_utc(s, params.site)
+    cfg.out_dir.mkdir(parents=True, exist_ok=True)
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    name = cfg.mcap_name or f"rehearsal-{cfg.season}-{cfg.planner}-{stamp}.mcap"
+    mcap = cfg.out_dir / name
+    port = free_udp_port()
+    vehicle_log = mcap.with_suffix(".vehicle.log")
+    cmd = [
+        sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--season", cfg.season,
+        "--hours", f"{cfg.hours + 0.5:g}", "--aircraft", cfg.aircraft,
+        *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]), *cfg.vehicle_args,
+    ]
+    stop = threading.Event()
+    drops = set(cfg.drop_chunks)
+
+    def chunk_filter(plan_id: int, chunk: int, attempt: int) -> bool:
+        if attempt == 0 and (plan_id, chunk) in drops:
+            return False
+        return True
+
+    tic = time.monotonic()
+    with Recorder(mcap) as rec:
+        rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.season, "planner": cfg.planner})
+        rec.write(CONFIG_TOPIC, {
+            "season": cfg.season, "planner": cfg.planner, "hours": cfg.hours, "aircraft": cfg.aircraft,
+            "planner_aircraft": cfg.planner_aircraft or cfg.aircraft, "lockstep": cfg.lockstep, "t_start": t_start,
+            "vehicle_command": cmd, "versions": version_metadata(),
+        }, t_start)
+        link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=chunk_filter)
+        with open(vehicle_log, "w") as vlog:
+            proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True)
+            previous = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, lambda *_: stop.set())
+            try:
+                try:
+                    _setup_link(link, rec)
+                except LinkTimeout as exc:
+                    raise RehearsalError(f"the vehicle did not come up ({exc}); see {vehicle_log}") from None
+                res, _ = _loop(link, params, cfg, rec, t_start, stop)
+            finally:
+                signal.signal(signal.SIGINT, previous)
+                _stop_process(proc)
+                link.close()
+        wall = time.monotonic() - tic
+        summary = summarise(res, params, cfg, wall, mcap, link)
+        rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else t_start)
+    summary["mcap_bytes"] = mcap.stat().st_size
+    return summary
+
+
+def _stop_process(proc: subprocess.Popen) -> None:
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=5.0)
+    except (subprocess.TimeoutExpired, ProcessLookupError):
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=5.0)
+
+
+def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
+    """Plan for a vehicle that is already running (``gcs-planner fly --connect URL``)."""
+    params = load_params(cfg.aircraft)
+    cfg.out_dir.mkdir(parents=True, exist_ok=True)
+    mcap = cfg.out_dir / (cfg.mcap_name or f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}.mcap")
+    stop = threading.Event()
+    tic = time.monotonic()
+    with Recorder(mcap) as rec:
+        link = VehicleLink(url, recorder=rec)
+        previous = signal.getsignal(signal.SIGINT)
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        try:
+            try:
+                _setup_link(link, rec)
+            except LinkTimeout as exc:
+                raise RehearsalError(f"no vehicle at {url}: {exc}") from None
+            st = link.wait_state()
+            rec.write(CONFIG_TOPIC, {"planner": cfg.planner, "season": cfg.season, "connect": url, "hours": cfg.hours,
+                                     "aircraft": cfg.aircraft, "t_start": st.t, "versions": version_metadata()}, st.t)
+            res, _ = _loop(link, params, cfg, rec, st.t, stop)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+            link.close()
+        summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link)
+        rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else 0.0)
+    return summary
+
+
+def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
+    """The closing table of a rehearsal."""
+    rows = [
+        ("season / planner", f"{s['season']} / {s['planner']}"),
+        ("vehicle time flown", f"{s['hours']:.2f} h"),
+        ("battery at end", f"{s['E_end_MJ']:.2f} MJ ({s['E_end_kWh']:.2f} kWh)"),
+        ("total energy at end", f"{s['TE_end_MJ']:.2f} MJ"),
+        ("max distance from station", f"{s['max_radius_m']:.0f} m"),
+        ("solves / failed / unrecovered", f"{s['n_solves']} / {s['n_failed']} / {s['n_unrecovered']}"),
+        ("solve time p50 / p95 / max", f"{s['solve_s_p50'] * 1e3:.0f} / {s['solve_s_p95'] * 1e3:.0f} / {s['solve_s_max'] * 1e3:.0f} ms"),
+        ("iterations mean / max", f"{s['iterations_mean']:.1f} / {s['iterations_max']}"),
+        ("frames rx / tx", f"{s['frames_rx']} / {s['frames_tx']} ({s['frames_per_s']:.0f}/s)"),
+        ("wall time", f"{s['wall_s']:.1f} s"),
+        ("recording", f"{s['mcap']} ({s['mcap_bytes'] / 1e6:.1f} MB)"),
+    ]
+    w = max(len(r[0]) for r in rows)
+    for k, v in rows:
+        stream.write(f"  {k:<{w}}  {v}\n")

@@ -1,0 +1,285 @@
+"""A thin MAVLink 2 over UDP transport, the same for the vehicle and the ground station.
+
+* URLs in pymavlink syntax: ``udpout:HOST:PORT`` (send to HOST:PORT, replies come back to our
+  ephemeral port), ``udpin:HOST:PORT`` (listen on HOST:PORT, answer the last peer that sent a
+  valid frame), ``udp:HOST:PORT`` (same as ``udpin``, as in mavutil).
+* Packing and parsing use the generated dialect's ``MAVLink`` class directly
+  (:mod:`sitl_aircraft.dialect.hale`), never mavutil's global dialect machinery.
+* Every datagram is parsed on its own (a frame never spans datagrams): a truncated frame is
+  dropped with the datagram, so garbage cannot desynchronise the parser.  Bad prefixes, bad
+  CRCs, bad lengths, unknown message ids and bad signatures are counted in :class:`LinkStats`,
+  never raised.
+* Raw bytes: :meth:`Link.send` returns the frame it sent, each :class:`Received` carries the
+  frame it was decoded from, and an optional ``on_frame(direction, raw, wall_time)`` callback
+  sees every frame in both directions (the ground station's recorder).
+* Signing (MAVLink 2, 32-byte key): with ``signing_key`` every outgoing frame is signed (link
+  id, 48-bit timestamp in 10 us units since 2015-01-01, starting from the wall clock and
+  strictly increasing); incoming frames must carry a valid signature except the message ids in
+  ``unsigned_ok`` (default: RADIO_STATUS, as the MAVLink spec suggests).  Rejected frames are
+  counted (``rx_unsigned``, ``rx_bad_signature``) and not returned.
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+import struct
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable
+
+from .dialect import hale
+
+__all__ = ["Link", "LinkError", "LinkStats", "Received", "parse_url", "SIGNING_EPOCH", "signing_timestamp_now"]
+
+#: UNIX time of the MAVLink signing epoch (2015-01-01T00:00:00Z).
+SIGNING_EPOCH = 1420070400.0
+_MAX_DATAGRAM = 65535
+FrameHook = Callable[[str, bytes, float], None]
+
+
+class LinkError(OSError):
+    """The transport could not be opened (bad URL, address in use, unresolvable host)."""
+
+
+def signing_timestamp_now() -> int:
+    """The current wall time as a MAVLink signing timestamp (10 us units since 2015-01-01)."""
+    return int((time.time() - SIGNING_EPOCH) * 1e5)
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """(kind, host, port) of a pymavlink UDP URL; kind is ``"udpin"`` or ``"udpout"``."""
+    parts = url.split(":")
+    if len(parts) != 3 or parts[0] not in ("udpin", "udpout", "udp"):
+        raise LinkError(errno.EINVAL, f"unsupported link URL {url!r}: use udpout:HOST:PORT, udpin:HOST:PORT or udp:HOST:PORT")
+    kind = "udpout" if parts[0] == "udpout" else "udpin"
+    try:
+        port = int(parts[2])
+    except ValueError:
+        raise LinkError(errno.EINVAL, f"bad port in link URL {url!r}") from None
+    if not (0 <= port <= 65535) or (kind == "udpout" and port == 0):
+        raise LinkError(errno.EINVAL, f"port out of range in link URL {url!r}")
+    return kind, parts[1] or "0.0.0.0", port
+
+
+@dataclass
+class LinkStats:
+    """Counters of a link (since it was opened)."""
+
+    rx_datagrams: int = 0
+    rx_bytes: int = 0
+    rx_frames: int = 0  # valid frames returned
+    rx_bad: int = 0  # garbage, bad CRC, bad length, truncated
+    rx_unknown: int = 0  # valid frames of message ids not in the dialect
+    rx_unsigned: int = 0  # refused: not signed while signing is required
+    rx_bad_signature: int = 0  # refused: wrong key, replayed or stale timestamp
+    rx_foreign: int = 0  # dropped by the source filter
+    tx_frames: int = 0
+    tx_bytes: int = 0
+    tx_errors: int = 0
+    bad_reasons: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Received:
+    """One decoded frame: the pymavlink message object, its raw bytes, the sender's address,
+    the wall time of reception (``time.time()``) and whether it carried a valid signature."""
+
+    msg: Any
+    raw: bytes
+    addr: tuple[str, int]
+    wall_time: float
+    signed: bool
+
+
+class Link:
+    """MAVLink 2 over one UDP socket (see the module docstring).
+
+    ``source_system``/``source_component`` identify us in outgoing frames.  Use as a context
+    manager or call :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int,
+        source_component: int,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+        unsigned_ok: Iterable[int] = (hale.MAVLINK_MSG_ID_RADIO_STATUS,),
+        on_frame: FrameHook | None = None,
+        signing_timestamp: int | None = None,
+    ) -> None:
+        kind, host, port = parse_url(url)
+        self.url = url
+        self.kind = kind
+        self.on_frame = on_frame
+        self.stats = LinkStats()
+        try:
+            self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        except OSError as exc:
+            raise LinkError(exc.errno, f"cannot create a UDP socket: {exc}") from exc
+        try:
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            if kind == "udpin":
+                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                self._sock.bind((host, port))
+                self._peer: tuple[str, int] | None = None
+            else:
+                self._peer = (socket.gethostbyname(host), port)
+                self._sock.bind(("0.0.0.0", 0))
+            self._sock.setblocking(False)
+        except OSError as exc:
+            self._sock.close()
+            raise LinkError(exc.errno, f"cannot open {url}: {exc}") from exc
+        self.mav = hale.MAVLink(None, source_system, source_component)
+        self.mav.robust_parsing = True
+        self._rx = hale.MAVLink(None, source_system, source_component)
+        self._rx.robust_parsing = True
+        self._unsigned_ok = frozenset(int(i) for i in unsigned_ok)
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise LinkError(errno.EINVAL, f"signing key must be 32 bytes, got {len(signing_key)}")
+            ts = signing_timestamp_now() if signing_timestamp is None else int(signing_timestamp)
+            for m in (self.mav, self._rx):
+                m.signing.secret_key = bytes(signing_key)
+                m.signing.link_id = int(link_id) & 0xFF
+                m.signing.timestamp = ts
+                m.signing.allow_unsigned_callback = self._allow_unsigned
+            self.mav.signing.sign_outgoing = True
+
+    # -- properties -------------------------------------------------------------------------
+    @property
+    def local_address(self) -> tuple[str, int]:
+        """(host, port) the socket is bound to."""
+        return self._sock.getsockname()
+
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        """Where :meth:`send` goes: the udpout target, or the last valid sender for udpin."""
+        return self._peer
+
+    def fileno(self) -> int:
+        """The socket's file descriptor (for select)."""
+        return self._sock.fileno()
+
+    # -- sending ----------------------------------------------------------------------------
+    def pack(self, msg: Any) -> bytes:
+        """Pack ``msg`` into a frame with our ids, the next sequence number and (if signing) a
+        signature, without sending it."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return bytes(buf)
+
+    def send(self, msg: Any) -> bytes:
+        """Pack and send one message to the peer; returns the raw frame (also when there is no
+        peer yet and nothing was sent)."""
+        raw = self.pack(msg)
+        self.send_raw(raw)
+        return raw
+
+    def send_raw(self, data: bytes, addr: tuple[str, int] | None = None) -> bool:
+        """Send bytes as one datagram (to ``addr`` or the peer); False if it could not be sent
+        (no peer yet, buffer full, ICMP port unreachable): UDP is lossy, errors are counted."""
+        target = addr or self._peer
+        if target is None:
+            return False
+        try:
+            self._sock.sendto(data, target)
+        except OSError:
+            self.stats.tx_errors += 1
+            return False
+        self.stats.tx_frames += 1
+        self.stats.tx_bytes += len(data)
+        if self.on_frame is not None:
+            self.on_frame("tx", bytes(data), time.time())
+        return True
+
+    # -- receiving --------------------------------------------------------------------------
+    def wait(self, timeout: float) -> bool:
+        """Block up to ``timeout`` s (wall) until a datagram is ready; True if one is."""
+        try:
+            r, _, _ = select.select([self._sock], [], [], max(0.0, timeout))
+        except InterruptedError:
+            return False
+        return bool(r)
+
+    def recv(self, timeout: float = 0.0, max_datagrams: int = 1000) -> list[Received]:
+        """Read the datagrams waiting (after waiting up to ``timeout`` s for the first), at most
+        ``max_datagrams``, and return their valid frames in order."""
+        out: list[Received] = []
+        if timeout > 0.0 and not self.wait(timeout):
+            return out
+        for _ in range(max_datagrams):
+            try:
+                data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ECONNREFUSED from an earlier send: nothing to read
+                continue
+            self._datagram(data, addr, out)
+        return out
+
+    def _datagram(self, data: bytes, addr: tuple[str, int], out: list[Received]) -> None:
+        st = self.stats
+        st.rx_datagrams += 1
+        st.rx_bytes += len(data)
+        now = time.time()
+        rx = self._rx
+        rx.buf = bytearray()  # each datagram on its own
+        rx.buf_index = 0
+        rx.expected_length = hale.HEADER_LEN_V1 + 2
+        try:
+            msgs = rx.parse_buffer(data) or []
+        except (hale.MAVError, struct.error, ValueError, TypeError, IndexError, KeyError, OverflowError) as exc:
+            self._bad(f"parser: {type(exc).__name__}")
+            return
+        valid = False
+        for m in msgs:
+            mid = m.get_msgId()
+            if mid == hale.MAVLINK_MSG_ID_BAD_DATA:
+                reason = str(getattr(m, "reason", "bad data"))
+                if reason == "Invalid signature":
+                    raw = bytes(m.get_msgbuf())
+                    if len(raw) > 2 and raw[0] == hale.PROTOCOL_MARKER_V2 and raw[2] & hale.MAVLINK_IFLAG_SIGNED:
+                        st.rx_bad_signature += 1
+                    else:
+                        st.rx_unsigned += 1
+                else:
+                    self._bad(" ".join(reason.split(" ")[:3]))  # e.g. "invalid MAVLink CRC"
+                continue
+            if mid == hale.MAVLINK_MSG_ID_UNKNOWN:
+                st.rx_unknown += 1
+                continue
+            raw = bytes(m.get_msgbuf())
+            st.rx_frames += 1
+            valid = True
+            out.append(Received(m, raw, addr, now, bool(getattr(m, "_signed", False))))
+            if self.on_frame is not None:
+                self.on_frame("rx", raw, now)
+        if valid and self.kind == "udpin":
+            self._peer = addr
+        # truncated trailing bytes of the datagram are simply dropped
+        if rx.buf_len() > 0:
+            self._bad("truncated")
+
+    def _bad(self, reason: str) -> None:
+        self.stats.rx_bad += 1
+        self.stats.bad_reasons[reason] = self.stats.bad_reasons.get(reason, 0) + 1
+
+    def _allow_unsigned(self, mav: Any, msg_id: int) -> bool:
+        return msg_id in self._unsigned_ok
+
+    # -- lifetime ---------------------------------------------------------------------------
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        self._sock.close()
+
+    def __enter__(self) -> "Link":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,463 @@
+"""The time-tagged plan shared by the vehicle and the ground station, and its wire form.
+
+A plan is N control intervals of ``dt`` seconds (8 s nodes over the 15 min horizon) in vehicle
+time (UNIX s, simulated UTC):
+
+* ``states[i]`` (x, y, h, V, gamma, psi) is the planned state at ``t_i = t0 + i dt``,
+  i = 0..N (SI, local north-east-up about the station centre, psi clockwise from north);
+* ``controls[i]`` (thrust N, alpha rad, bank rad) is held on ``[t_i, t_{i+1})``, i = 0..N-1.
+
+Between nodes the states are interpolated linearly (heading along the shorter arc), the
+controls are held: :meth:`Plan.reference` gives the :class:`~sitl_aircraft.guidance.TrackRef`
+the autopilot follows.  ``next_due`` says when the ground station sends the next plan (t0 +
+80 s); the vehicle flies a plan until a newer one starts, and in lockstep holds its clock at
+``next_due`` until the next plan arrives.
+
+On the wire (dialect :mod:`sitl_aircraft.dialect`): HALE_PLAN_CHUNK messages of up to 6 nodes
+each (:func:`encode_plan`), acknowledged with HALE_PLAN_ACK.  The vehicle reassembles them with
+:class:`PlanAssembler` and checks the result with :func:`validate_plan`; both raise
+:class:`PlanRejected` with a ``HALE_PLAN_RESULT`` reason code.
+
+Protocol rules the assembler enforces (the ground station must follow them):
+
+* plan ids increase; id 0 is reserved; chunk ``k`` carries nodes ``6k .. 6k+5``;
+* every chunk repeats the plan header (t0, dt, next_due, chunk_count, node_total) exactly;
+* an identical repeat of a chunk is harmless (lost acks make resends normal); a repeat with
+  different content is rejected (DUPLICATE_OR_INCONSISTENT) and the partial plan dropped;
+* missing chunks are reported (MISSING_CHUNKS with ``missing``) when the chunk with the highest
+  index still awaited arrives: first the last chunk of the plan, after a report the highest
+  missing one.  So the ground station resends the missing chunks in increasing order and
+  gets a new report, or the ACCEPTED ack, after the last of them.  Resending any chunk of a
+  plan that was already accepted answers ACCEPTED again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .dialect import MAX_CHUNKS, NODES_PER_CHUNK, hale
+from .guidance import TrackRef
+from .params import AircraftParams
+
+__all__ = [
+    "Plan",
+    "PlanRejected",
+    "PlanResult",
+    "validate_plan",
+    "encode_plan",
+    "decode_chunk_header",
+    "PlanAssembler",
+    "STATE_FIELDS",
+    "CONTROL_FIELDS",
+    "MAX_PLAN_DURATION_S",
+]
+
+STATE_FIELDS = ("x", "y", "h", "V", "gamma", "psi")
+CONTROL_FIELDS = ("thrust", "alpha", "bank")
+#: Longest plan horizon accepted by default, s (64 chunks of 6 nodes at 8 s would be 51 min).
+MAX_PLAN_DURATION_S = 3600.0
+_DT_RANGE = (0.1, 600.0)  # s
+
+
+class PlanResult:
+    """HALE_PLAN_RESULT codes of the dialect (ints, as on the wire)."""
+
+    ACCEPTED = hale.HALE_PLAN_RESULT_ACCEPTED
+    NAN_OR_INF = hale.HALE_PLAN_RESULT_NAN_OR_INF
+    OUT_OF_LIMITS = hale.HALE_PLAN_RESULT_OUT_OF_LIMITS
+    START_IN_PAST = hale.HALE_PLAN_RESULT_START_IN_PAST
+    MISSING_CHUNKS = hale.HALE_PLAN_RESULT_MISSING_CHUNKS
+    DUPLICATE_OR_INCONSISTENT = hale.HALE_PLAN_RESULT_DUPLICATE_OR_INCONSISTENT
+    UNKNOWN_PLAN = hale.HALE_PLAN_RESULT_UNKNOWN_PLAN
+    TOO_LONG = hale.HALE_PLAN_RESULT_TOO_LONG
+    BAD_TIMING = hale.HALE_PLAN_RESULT_BAD_TIMING
+    BAD_SIGNATURE = hale.HALE_PLAN_RESULT_BAD_SIGNATURE
+
+    @staticmethod
+    def name(code: int) -> str:
+        """Short name of a result code (``"MISSING_CHUNKS"``), or ``"UNKNOWN_<n>"``."""
+        entry = hale.enums["HALE_PLAN_RESULT"].get(code)
+        return entry.name.removeprefix("HALE_PLAN_RESULT_") if entry is not None else f"UNKNOWN_{code}"
+
+
+class PlanRejected(Exception):
+    """A plan (or one of its chunks) is refused.
+
+    ``reason`` is the HALE_PLAN_RESULT code, ``text`` a message for the operator (also sent as
+    STATUSTEXT), ``plan_id`` the plan concerned, ``missing`` the missing chunk indices (for
+    MISSING_CHUNKS) and ``chunk_count`` the number of chunks the vehicle expects (0: unknown).
+    """
+
+    def __init__(self, reason: int, text: str, *, plan_id: int = 0, missing: tuple[int, ...] = (), chunk_count: int = 0) -> None:
+        super().__init__(f"plan {plan_id} rejected ({PlanResult.name(reason)}): {text}")
+        self.reason = int(reason)
+        self.text = text
+        self.plan_id = int(plan_id)
+        self.missing = tuple(missing)
+        self.chunk_count = int(chunk_count)
+
+    @property
+    def missing_mask(self) -> int:
+        """The missing chunks as the 64-bit mask of HALE_PLAN_ACK."""
+        mask = 0
+        for k in self.missing:
+            if 0 <= k < MAX_CHUNKS:
+                mask |= 1 << k
+        return mask
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A time-tagged plan (see the module docstring).  Arrays are copied read-only.
+
+    ``t0``, ``next_due`` UNIX s of vehicle time; ``dt`` s; ``states`` (N+1, 6); ``controls``
+    (N, 3).  Shapes are checked here; values (finite, limits, timing) by :func:`validate_plan`.
+    """
+
+    plan_id: int
+    t0: float
+    dt: float
+    next_due: float
+    states: np.ndarray
+    controls: np.ndarray
+
+    def __post_init__(self) -> None:
+        st = np.array(self.states, dtype=float)
+        co = np.array(self.controls, dtype=float)
+        if st.ndim != 2 or st.shape[1] != 6 or st.shape[0] < 2:
+            raise ValueError(f"plan states must be (N+1, 6) with N >= 1, got {st.shape}")
+        if co.shape != (st.shape[0] - 1, 3):
+            raise ValueError(f"plan controls must be (N, 3) = ({st.shape[0] - 1}, 3), got {co.shape}")
+        st.setflags(write=False)
+        co.setflags(write=False)
+        object.__setattr__(self, "states", st)
+        object.__setattr__(self, "controls", co)
+        object.__setattr__(self, "plan_id", int(self.plan_id))
+        object.__setattr__(self, "t0", float(self.t0))
+        object.__setattr__(self, "dt", float(self.dt))
+        object.__setattr__(self, "next_due", float(self.next_due))
+
+    @property
+    def n_intervals(self) -> int:
+        """Number of control intervals N."""
+        return int(self.controls.shape[0])
+
+    @property
+    def t_end(self) -> float:
+        """Time of the last node, UNIX s: t0 + N dt."""
+        return self.t0 + self.n_intervals * self.dt
+
+    @property
+    def times(self) -> np.ndarray:
+        """Node times, UNIX s, (N+1,)."""
+        return self.t0 + self.dt * np.arange(self.n_intervals + 1)
+
+    def covers(self, t: float) -> bool:
+        """True when ``t`` (UNIX s) is in [t0, t_end)."""
+        return self.t0 <= t < self.t_end
+
+    def references(self, t: Any) -> np.ndarray:
+        """Track references at times ``t`` (UNIX s, array of n), as a (9, n) array in the order
+        of :class:`~sitl_aircraft.guidance.TrackRef`: states interpolated linearly (heading on
+        the shorter arc), controls held.  Times are clamped to [t0, t_end]."""
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        s = np.clip((tt - self.t0) / self.dt, 0.0, float(self.n_intervals))
+        i = np.minimum(np.floor(s).astype(int), self.n_intervals - 1)
+        f = s - i
+        a, b = self.states[i], self.states[i + 1]
+        out = np.empty((9, tt.size))
+        out[:5] = (a[:, :5] + (b[:, :5] - a[:, :5]) * f[:, None]).T
+        dpsi = np.arctan2(np.sin(b[:, 5] - a[:, 5]), np.cos(b[:, 5] - a[:, 5]))
+        out[5] = a[:, 5] + dpsi * f
+        out[6:] = self.controls[i].T
+        return out
+
+    def reference(self, t: float) -> TrackRef:
+        """The :class:`~sitl_aircraft.guidance.TrackRef` at time ``t`` (UNIX s; clamped to the plan)."""
+        return TrackRef(*(float(v) for v in self.references(t)[:, 0]))
+
+    def tail(self, t_start: float) -> "Plan":
+        """The part of the plan from the node at or before ``t_start`` on (same id, dt and grid).
+
+        ``next_due`` is kept if it is still after the new t0, else moved to the new t_end.
+        Raises ValueError when fewer than one interval would remain.
+        """
+        k = int(math.floor((t_start - self.t0) / self.dt + 1e-9))
+        k = max(k, 0)
+        if k >= self.n_intervals:
+            raise ValueError(f"t_start {t_start} leaves no interval of plan {self.plan_id} (t_end {self.t_end})")
+        t0 = self.t0 + k * self.dt
+        t_end = self.t_end
+        due = self.next_due if t0 < self.next_due <= t_end else t_end
+        return Plan(self.plan_id, t0, self.dt, due, self.states[k:], self.controls[k:])
+
+    def replace(self, **changes: Any) -> "Plan":
+        """A copy with fields replaced (e.g. a new ``plan_id`` and ``next_due`` for a reused tail)."""
+        return dataclasses.replace(self, **changes)
+
+    def same_as(self, other: "Plan") -> bool:
+        """Exact equality of all fields and arrays."""
+        return (
+            self.plan_id == other.plan_id and self.t0 == other.t0 and self.dt == other.dt
+            and self.next_due == other.next_due and np.array_equal(self.states, other.states)
+            and np.array_equal(self.controls, other.controls)
+        )
+
+
+def validate_plan(
+    plan: Plan,
+    params: AircraftParams,
+    now: float,
+    *,
+    max_age_s: float,
+    max_duration_s: float = MAX_PLAN_DURATION_S,
+) -> None:
+    """Check a complete plan against the aircraft limits at vehicle time ``now`` (UNIX s).
+
+    Raises :class:`PlanRejected` with: NAN_OR_INF (any non-finite value; the last node's
+    controls do not exist), UNKNOWN_PLAN (id 0), BAD_TIMING (dt outside [0.1, 600] s, next_due
+    outside (t0, t_end]), TOO_LONG (horizon over ``max_duration_s``), START_IN_PAST (t0 more
+    than ``max_age_s`` before ``now``, or the plan already ended), OUT_OF_LIMITS (thrust, alpha,
+    bank outside the flight envelope by more than float32 rounding; states outside the
+    plausible range: 0 <= h <= 40 km, 1 <= V <= 200 m/s, |gamma| <= 90 deg, |x|, |y| <= 1000 km).
+    """
+    pid = plan.plan_id
+    if pid <= 0:
+        raise PlanRejected(PlanResult.UNKNOWN_PLAN, "plan id 0 is reserved", plan_id=pid)
+    scalars = np.array([plan.t0, plan.dt, plan.next_due])
+    if not (np.isfinite(scalars).all() and np.isfinite(plan.states).all() and np.isfinite(plan.controls).all()):
+        bad = "states" if not np.isfinite(plan.states).all() else "controls" if not np.isfinite(plan.controls).all() else "timing"
+        raise PlanRejected(PlanResult.NAN_OR_INF, f"non-finite value in the {bad}", plan_id=pid)
+    if not (_DT_RANGE[0] <= plan.dt <= _DT_RANGE[1]):
+        raise PlanRejected(PlanResult.BAD_TIMING, f"dt = {plan.dt} s outside [{_DT_RANGE[0]}, {_DT_RANGE[1]}] s", plan_id=pid)
+    if not (plan.t0 < plan.next_due <= plan.t_end + 1e-6):
+        raise PlanRejected(PlanResult.BAD_TIMING, f"next_due {plan.next_due:.3f} outside (t0, t_end] = ({plan.t0:.3f}, {plan.t_end:.3f}]", plan_id=pid)
+    if plan.t_end - plan.t0 > max_duration_s + 1e-6:
+        raise PlanRejected(PlanResult.TOO_LONG, f"horizon {plan.t_end - plan.t0:.0f} s exceeds {max_duration_s:.0f} s", plan_id=pid)
+    if plan.t0 < now - max_age_s:
+        raise PlanRejected(PlanResult.START_IN_PAST, f"t0 is {now - plan.t0:.1f} s in the past (max {max_age_s:.1f} s)", plan_id=pid)
+    if plan.t_end <= now:
+        raise PlanRejected(PlanResult.START_IN_PAST, f"plan ended {now - plan.t_end:.1f} s ago", plan_id=pid)
+    lim = params.limits
+    c = plan.controls
+    checks = (
+        ("thrust", c[:, 0], lim.thrust_min, lim.thrust_max, "N"),
+        ("alpha", c[:, 1], lim.alpha_min, lim.alpha_max, "rad"),
+        ("bank", c[:, 2], -lim.bank_max, lim.bank_max, "rad"),
+        ("h", plan.states[:, 2], 0.0, 40000.0, "m"),
+        ("V", plan.states[:, 3], 1.0, 200.0, "m/s"),
+        ("gamma", plan.states[:, 4], -0.5 * math.pi, 0.5 * math.pi, "rad"),
+        ("x", plan.states[:, 0], -1e6, 1e6, "m"),
+        ("y", plan.states[:, 1], -1e6, 1e6, "m"),
+    )
+    for name, v, lo, hi, unit in checks:
+        tol = 1e-6 * max(1.0, abs(lo), abs(hi))  # float32 rounding on the wire
+        bad = np.nonzero((v < lo - tol) | (v > hi + tol))[0]
+        if bad.size:
+            i = int(bad[0])
+            raise PlanRejected(
+                PlanResult.OUT_OF_LIMITS, f"{name}[{i}] = {v[i]:.6g} {unit} outside [{lo:.6g}, {hi:.6g}]", plan_id=pid
+            )
+
+
+def _us(t: float) -> int:
+    return int(round(t * 1e6))
+
+
+def encode_plan(plan: Plan, mav: Any, *, target_system: int = 1, target_component: int = 1) -> list:
+    """The HALE_PLAN_CHUNK messages of ``plan`` (objects of ``mav``, a dialect ``MAVLink``;
+    pack or send them in order).  Times go as UNIX microseconds, dt as milliseconds, values as
+    float32.  Raises ValueError if the plan needs more than 64 chunks or its times do not fit."""
+    n_nodes = plan.n_intervals + 1
+    n_chunks = -(-n_nodes // NODES_PER_CHUNK)
+    if n_chunks > MAX_CHUNKS:
+        raise ValueError(f"plan {plan.plan_id} has {n_nodes} nodes: more than {MAX_CHUNKS} chunks of {NODES_PER_CHUNK}")
+    if not (0 < plan.plan_id < 2**32):
+        raise ValueError(f"plan id {plan.plan_id} does not fit uint32 (0 is reserved)")
+    dt_ms = int(round(plan.dt * 1000.0))
+    t0_us, due_us = _us(plan.t0), _us(plan.next_due)
+    if not (0 <= t0_us < 2**64 and 0 <= due_us < 2**64 and 0 < dt_ms < 2**32):
+        raise ValueError("plan times do not fit the wire format")
+    ctrl = np.zeros((n_nodes, 3))
+    ctrl[:-1] = plan.controls
+    out = []
+    for k in range(n_chunks):
+        a = k * NODES_PER_CHUNK
+        b = min(a + NODES_PER_CHUNK, n_nodes)
+        cols = {}
+        for j, name in enumerate(CONTROL_FIELDS):
+            cols[name] = _pad(ctrl[a:b, j])
+        for j, name in enumerate(STATE_FIELDS):
+            cols[name] = _pad(plan.states[a:b, j])
+        out.append(
+            mav.hale_plan_chunk_encode(
+                target_system, target_component, plan.plan_id, k, n_chunks, t0_us, dt_ms, due_us, n_nodes, a, b - a,
+                cols["thrust"], cols["alpha"], cols["bank"], cols["x"], cols["y"], cols["h"], cols["V"], cols["gamma"], cols["psi"],
+            )
+        )
+    return out
+
+
+def _pad(v: np.ndarray) -> list[float]:
+    out = [float(x) for x in v]
+    return out + [0.0] * (NODES_PER_CHUNK - len(out))
+
+
+def decode_chunk_header(msg: Any) -> tuple[int, int, int, int, int]:
+    """(t0_us, dt_ms, next_due_us, chunk_count, node_total) of a HALE_PLAN_CHUNK."""
+    return (int(msg.t0_us), int(msg.dt_ms), int(msg.next_due_us), int(msg.chunk_count), int(msg.node_total))
+
+
+@dataclass
+class _Partial:
+    header: tuple[int, int, int, int, int]
+    chunks: dict[int, np.ndarray]  # chunk index -> (node_count, 9) float64 of the float32 values
+    first_seen: float
+    report_at: int  # chunk index whose arrival triggers a MISSING_CHUNKS report
+
+
+class PlanAssembler:
+    """Vehicle side: feed HALE_PLAN_CHUNK messages, get complete plans (see module docstring).
+
+    ``max_partial`` plans are assembled at a time (the oldest partial is dropped when a new id
+    arrives), ``max_age_s`` (vehicle time) drops a partial that has not completed.  The
+    assembler does not check values against limits; run :func:`validate_plan` on its output.
+    """
+
+    def __init__(self, *, max_partial: int = 4, max_age_s: float = 120.0, remember: int = 8) -> None:
+        self._partials: OrderedDict[int, _Partial] = OrderedDict()
+        self._done: OrderedDict[int, Plan] = OrderedDict()
+        self._max_partial = max_partial
+        self._max_age = max_age_s
+        self._remember = remember
+        self.newest_id = 0  # highest plan id completed so far
+
+    def missing(self, plan_id: int) -> list[int]:
+        """Chunk indices of ``plan_id`` not received yet ([] when complete or unknown)."""
+        part = self._partials.get(plan_id)
+        if part is None:
+            return []
+        return [k for k in range(part.header[3]) if k not in part.chunks]
+
+    def completed(self, plan_id: int) -> Plan | None:
+        """A recently completed plan with that id, if remembered."""
+        return self._done.get(plan_id)
+
+    def forget(self, plan_id: int) -> None:
+        """Drop a plan id from the assembler (partial and completed)."""
+        self._partials.pop(plan_id, None)
+        self._done.pop(plan_id, None)
+
+    def add(self, msg: Any, now: float) -> Plan | None:
+        """Add one chunk received at vehicle time ``now`` (UNIX s).
+
+        Returns the complete :class:`Plan` when this chunk completes it (also when it repeats a
+        chunk of a plan completed before: acknowledge again), else None.  Raises
+        :class:`PlanRejected` for an inconsistent chunk (the partial plan is dropped) or to
+        report missing chunks (the partial plan is kept).
+        """
+        self._expire(now)
+        pid = int(msg.plan_id)
+        header = decode_chunk_header(msg)
+        _, dt_ms, _, count, total = header
+        k, first, n = int(msg.chunk_index), int(msg.first_node), int(msg.node_count)
+        if pid == 0:
+            raise PlanRejected(PlanResult.UNKNOWN_PLAN, "plan id 0 is reserved", plan_id=pid)
+        if count > MAX_CHUNKS or total > MAX_CHUNKS * NODES_PER_CHUNK:
+            raise PlanRejected(PlanResult.TOO_LONG, f"{count} chunks / {total} nodes (max {MAX_CHUNKS} chunks)", plan_id=pid)
+        expected_count = -(-total // NODES_PER_CHUNK)
+        if (
+            total < 2 or count != expected_count or not (0 <= k < count) or first != k * NODES_PER_CHUNK
+            or n != min(NODES_PER_CHUNK, total - first) or dt_ms == 0
+        ):
+            self._partials.pop(pid, None)
+            raise PlanRejected(
+                PlanResult.DUPLICATE_OR_INCONSISTENT,
+                f"chunk {k}/{count}: nodes {first}+{n} of {total} do not tile the plan in chunks of {NODES_PER_CHUNK}",
+                plan_id=pid,
+            )
+        data = np.array([msg.thrust, msg.alpha, msg.bank, msg.x, msg.y, msg.h, msg.V, msg.gamma, msg.psi], dtype=float)[:, :n].T
+        done = self._done.get(pid)
+        if done is not None:
+            if self._chunk_matches(done, header, first, data):
+                return done
+            raise PlanRejected(PlanResult.DUPLICATE_OR_INCONSISTENT, f"chunk {k} differs from the accepted plan {pid}", plan_id=pid)
+        if pid < self.newest_id:
+            raise PlanRejected(
+                PlanResult.UNKNOWN_PLAN, f"plan id {pid} is older than plan {self.newest_id} (ids must increase)", plan_id=pid
+            )
+        part = self._partials.get(pid)
+        if part is None:
+            while len(self._partials) >= self._max_partial:
+                self._partials.popitem(last=False)
+            part = _Partial(header, {}, now, count - 1)
+            self._partials[pid] = part
+        elif part.header != header:
+            self._partials.pop(pid, None)
+            raise PlanRejected(
+                PlanResult.DUPLICATE_OR_INCONSISTENT, f"chunk {k} header differs from the plan's earlier chunks", plan_id=pid,
+                chunk_count=count,
+            )
+        prev = part.chunks.get(k)
+        if prev is not None and not _same_f32(prev, data):
+            self._partials.pop(pid, None)
+            raise PlanRejected(PlanResult.DUPLICATE_OR_INCONSISTENT, f"chunk {k} repeated with different content", plan_id=pid, chunk_count=count)
+        part.chunks[k] = data
+        if len(part.chunks) == count:
+            del self._partials[pid]
+            plan = self._build(pid, part)
+            self._done[pid] = plan
+            while len(self._done) > self._remember:
+                self._done.popitem(last=False)
+            self.newest_id = max(self.newest_id, pid)
+            return plan
+        if k >= part.report_at:
+            miss = tuple(j for j in range(count) if j not in part.chunks)
+            part.report_at = max(miss)
+            raise PlanRejected(
+                PlanResult.MISSING_CHUNKS, f"missing chunks {_ranges(miss)} of {count}", plan_id=pid, missing=miss, chunk_count=count
+            )
+        return None
+
+    @staticmethod
+    def _chunk_matches(plan: Plan, header: tuple, first: int, data: np.ndarray) -> bool:
+        t0_us, dt_ms, due_us, _, total = header
+        if (t0_us, dt_ms, due_us, total) != (_us(plan.t0), int(round(plan.dt * 1000)), _us(plan.next_due), plan.n_intervals + 1):
+            return False
+        n = data.shape[0]
+        ctrl = np.zeros((n, 3))
+        m = max(0, min(n, plan.n_intervals - first))
+        ctrl[:m] = plan.controls[first : first + m]
+        ref = np.hstack([ctrl, plan.states[first : first + n]])
+        ref[m:, :3] = data[m:, :3]  # the last node's controls are not part of the plan
+        return _same_f32(ref, data)
+
+    def _build(self, pid: int, part: _Partial) -> Plan:
+        t0_us, dt_ms, due_us, count, total = part.header
+        rows = np.vstack([part.chunks[k] for k in range(count)])
+        return Plan(pid, t0_us / 1e6, dt_ms / 1000.0, due_us / 1e6, rows[:, 3:9], rows[: total - 1, 0:3])
+
+    def _expire(self, now: float) -> None:
+        for pid in [p for p, part in self._partials.items() if now - part.first_seen > self._max_age]:
+            del self._partials[pid]
+
+
+def _same_f32(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and np.array_equal(a.astype(np.float32), b.astype(np.float32), equal_nan=True)
+
+
+def _ranges(ks: tuple[int, ...]) -> str:
+    parts, i = [], 0
+    while i < len(ks):
+        j = i
+        while j + 1 < len(ks) and ks[j + 1] == ks[j] + 1:
+            j += 1
+        parts.append(str(ks[i]) if i == j else f"{ks[i]}-{ks[j]}")
+        i = j + 1
+    return ",".join(parts)
