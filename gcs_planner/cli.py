@@ -125,6 +125,67 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+TABLE12_MJ = {  # paper Table 12, end-of-day battery energy (REFERENCE.md), MJ
+    "winter": {"orbit": 19.84, "state-machine": 19.91, "nmpc": 33.98},
+    "spring": {"orbit": 45.18, "state-machine": 56.56, "nmpc": 59.31},
+    "summer": {"orbit": 69.03, "state-machine": 79.38, "nmpc": 82.95},
+    "fall": {"orbit": 45.19, "state-machine": 56.20, "nmpc": 59.25},
+}
+
+
+def _cmd_table12(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .rehearse import RehearsalConfig, rehearse
+
+    seasons = args.seasons or list(SEASONS)
+    planners = args.planners or ["orbit", "state-machine", "nmpc"]
+    rows = []
+    for s in seasons:
+        for pl in planners:
+            cfg = RehearsalConfig(season=s, planner=pl, hours=args.hours, out_dir=Path(args.out), progress=not args.json)
+            print(f"rehearsing {s} / {pl} ...", file=sys.stderr, flush=True)
+            r = rehearse(cfg)
+            rows.append(r)
+    if args.json:
+        _print_json(rows)
+        return 0
+    print(f"Table 12 in the loop ({args.hours:g} h from dawn): end-of-day battery, MJ (paper in brackets)")
+    print(f"  {'season':<8}" + "".join(f"{p:>24}" for p in planners) + f"{'NMPC gain':>12}")
+    for s in seasons:
+        line = f"  {s:<8}"
+        by = {r["planner"]: r for r in rows if r["season"] == s}
+        for p in planners:
+            line += f"{by[p]['E_end_MJ']:>14.2f} ({TABLE12_MJ[s][p]:6.2f})"
+        if "nmpc" in by and "orbit" in by:
+            line += f"{100 * (by['nmpc']['E_end_MJ'] - by['orbit']['E_end_MJ']) / 172.242:>10.1f} %"
+        print(line)
+    print("  (NMPC gain: over the orbit, in % of battery capacity; the paper's winter gain is 8.2 %)")
+    return 0
+
+
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .rehearse import RehearsalConfig, rehearse
+
+    s = rehearse(RehearsalConfig(season=args.season, planner="nmpc", hours=args.hours, out_dir=Path(args.out), progress=False))
+    if args.json:
+        _print_json(s)
+        return 0
+    print(f"Benchmark: {args.hours:g} h {args.season} rehearsal, NMPC, lockstep, everything recorded")
+    print(f"  wall time            {s['wall_s']:8.1f} s   (target <= 120 s for 24 h)")
+    print(f"  solve time p50       {s['solve_s_p50'] * 1e3:8.1f} ms")
+    print(f"  solve time p95       {s['solve_s_p95'] * 1e3:8.1f} ms  (target <= 250 ms)")
+    print(f"  solve time max       {s['solve_s_max'] * 1e3:8.1f} ms")
+    print(f"  iterations mean/max  {s['iterations_mean']:8.1f} / {s['iterations_max']}")
+    print(f"  solves / failed      {s['n_solves']} / {s['n_failed']}")
+    print(f"  frames over the link {s['frames_rx'] + s['frames_tx']} ({s['frames_per_s']:.0f} per wall second)")
+    print(f"  recording            {s['mcap_bytes'] / 1e6:8.2f} MB  {s['mcap']}")
+    print(f"  battery at end       {s['E_end_MJ']:8.2f} MJ")
+    return 0
+
+
 def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc") -> None:
     from .planners import PLANNERS
 
@@ -169,6 +230,19 @@ def _parser() -> argparse.ArgumentParser:
     sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running")
     sp.add_argument("--connect", required=True, help="pymavlink URL to listen on, e.g. udpin:0.0.0.0:14550")
     _add_run_options(sp)
+
+    sp = add("table12", _cmd_table12, "Rehearse 4 seasons x 3 planners and print Table 12 beside the paper's")
+    sp.add_argument("--seasons", nargs="*", choices=list(SEASONS), default=None)
+    sp.add_argument("--planners", nargs="*", choices=["orbit", "state-machine", "nmpc"], default=None)
+    sp.add_argument("--hours", type=float, default=24.0)
+    sp.add_argument("--out", default="logs")
+    sp.add_argument("--json", action="store_true")
+
+    sp = add("benchmark", _cmd_benchmark, "Time a full-day NMPC rehearsal with everything recording")
+    sp.add_argument("--season", choices=list(SEASONS), default="winter")
+    sp.add_argument("--hours", type=float, default=24.0)
+    sp.add_argument("--out", default="logs")
+    sp.add_argument("--json", action="store_true")
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
     sp.add_argument("log", help="the (possibly truncated) .mcap file")
