@@ -244,6 +244,11 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="logs")
     sp.add_argument("--json", action="store_true")
 
+    from . import export, replay, report
+
+    for mod in (replay, export, report):
+        mod.add_cli(add)
+
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
     sp.add_argument("log", help="the (possibly truncated) .mcap file")
     sp.add_argument("-o", "--output", default=None, help="output file (default: LOG.recovered.mcap)")
@@ -254,11 +259,18 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``gcs-planner``."""
+    from .export import ExportError
+    from .replay import ReplayError
+    from .report import ReportError
+
     args = _parser().parse_args(argv)
     try:
         return int(args.func(args))
     except ConfigError as exc:
         print(f"gcs-planner: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except (ExportError, ReplayError, ReportError) as exc:
+        print(f"gcs-planner: {exc}", file=sys.stderr)
         return 2
     except (RuntimeError, OSError) as exc:  # RehearsalError, LinkError, RecordingError, ...
         print(f"gcs-planner: {exc}", file=sys.stderr)

@@ -52,6 +52,8 @@ __all__ = [
     "iter_frames",
     "load_flight",
     "open_checked",
+    "sun_vectors",
+    "sunsets",
 ]
 
 #: Unit of every numeric :class:`~gcs_planner.topics.VehicleState` field (CSV headers, plots).
@@ -128,6 +130,7 @@ class Progress:
         self._stream = stream
         self._min_interval_s = float(min_interval_s)
         self._last = -math.inf
+        self._last_plain = -math.inf
         self._shown = False
         self._start = time.monotonic()
 
@@ -147,7 +150,11 @@ class Progress:
             text = f"{self.what}: {done}"
         if extra:
             text += f"  {extra}"
-        stream.write(f"\r{text}\x1b[K")
+        if _isatty(stream):
+            stream.write(f"\r{text}\x1b[K")
+        elif now - self._last_plain >= 5.0:  # a log file: a plain line every 5 s at most
+            stream.write(text + "\n")
+            self._last_plain = now
         stream.flush()
         self._shown = True
 
@@ -157,8 +164,16 @@ class Progress:
             return
         stream = self._stream if self._stream is not None else sys.stderr
         elapsed = time.monotonic() - self._start
-        stream.write(f"\r{self.what}: done in {elapsed:.1f} s{'  ' + extra if extra else ''}\x1b[K\n")
+        text = f"{self.what}: done in {elapsed:.1f} s{'  ' + extra if extra else ''}"
+        stream.write(f"\r{text}\x1b[K\n" if _isatty(stream) else text + "\n")
         stream.flush()
+
+
+def _isatty(stream: IO[str]) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or a closed stream
+        return False
 
 
 # ---------------------------------------------------------------------------------------- the flight
@@ -507,6 +522,47 @@ def load_flight(
         skipped=skipped,
         topics=counts,
     )
+
+
+def sun_vectors(flight: Flight, t: np.ndarray) -> np.ndarray | None:
+    """Unit vectors toward the sun (east, north, up) at vehicle times ``t`` [s since the epoch]
+    for the flight's station (pvlib SPA through :class:`sitl_aircraft.sun.SunTable`), shape
+    (N, 3); None if pvlib is not installed or ``t`` is empty."""
+    from sitl_aircraft.params import Site, load_params
+
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    if t.size == 0:
+        return None
+    try:
+        from sitl_aircraft.sun import SunTable
+
+        v = flight.vehicle
+        site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg,
+                    utc_offset_h=v.utc_offset_h)
+        solar = load_params("martin2018").solar  # the sun's direction does not depend on it
+        table = SunTable.compute(site, solar, float(t.min()) - 120.0, float(t.max()) + 120.0)
+    except ImportError:  # pvlib/pandas missing: no sun direction
+        return None
+    s = table.sample(t)
+    return np.column_stack([np.asarray(s[1]), np.asarray(s[0]), np.asarray(s[2])])
+
+
+def sunsets(flight: Flight) -> list[float]:
+    """Sunset times [s since the epoch] within the flight (geometric zenith crossing 90 deg)."""
+    try:
+        from sitl_aircraft.params import Site, load_params
+        from sitl_aircraft.sun import SunTable
+    except ImportError:
+        return []
+    v = flight.vehicle
+    site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg,
+                utc_offset_h=v.utc_offset_h)
+    try:
+        table = SunTable.compute(site, load_params("martin2018").solar, float(flight.t[0]),
+                                 float(flight.t[-1]))
+    except ImportError:
+        return []
+    return table.crossings()[1]
 
 
 def _state_arrays(columns: Mapping[str, list[Any]]) -> dict[str, np.ndarray]:

@@ -39,7 +39,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from .export import Flight, Progress, iter_frames, load_flight, open_checked
+from .export import Flight, Progress, iter_frames, load_flight, open_checked, sun_vectors
 
 __all__ = [
     "ReplayError",
@@ -88,9 +88,9 @@ def body_to_enu_quaternion(psi: Any, theta: Any, phi: Any) -> np.ndarray:
     # q = q_T (x) q_nb, Hamilton product with q_T = (w=0, x=a, y=a, z=0)
     a = math.sqrt(0.5)
     qw = -a * x - a * y
-    qx = a * w - a * z
-    qy = a * w + a * z
-    qz = a * x - a * y
+    qx = a * w + a * z
+    qy = a * w - a * z
+    qz = a * y - a * x
     q = np.stack([qx, qy, qz, qw], axis=-1)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
@@ -129,24 +129,6 @@ def _decimate(n: int, max_points: int) -> np.ndarray:
     if n <= max_points:
         return np.arange(n)
     return np.unique(np.linspace(0, n - 1, max_points).round().astype(int))
-
-
-def _sun(flight: Flight, t: np.ndarray) -> np.ndarray | None:
-    """Unit sun vectors (east, north, up) at vehicle times ``t`` [s], or None if pvlib is not
-    available."""
-    from sitl_aircraft.params import Site, load_params
-    from sitl_aircraft.sun import SunTable
-
-    v = flight.vehicle
-    site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg,
-                utc_offset_h=v.utc_offset_h)
-    solar = load_params("martin2018").solar  # the direction does not depend on it
-    try:
-        table = SunTable.compute(site, solar, float(t.min()) - 120.0, float(t.max()) + 120.0)
-    except ImportError:  # pvlib/pandas missing: no sun arrow
-        return None
-    s = table.sample(t)
-    return np.column_stack([np.asarray(s[1]), np.asarray(s[0]), np.asarray(s[2])])
 
 
 # ---------------------------------------------------------------------------------------- rerun
@@ -310,7 +292,7 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     # ---- sun direction at the aircraft (every 10 s)
     idx = np.unique(np.concatenate([np.searchsorted(
         s["t"], np.arange(s["t"][0], s["t"][-1], 10.0)), [n - 1]]))
-    sun = _sun(flight, s["t"][idx])
+    sun = sun_vectors(flight, s["t"][idx])
     if sun is not None:
         length = 0.35 * v.station_radius
         up = sun[:, 2] > 0.0
@@ -517,9 +499,11 @@ def parse_url(url: str) -> tuple[str, str, int]:
         port = int(port_text)
     except ValueError:
         raise ReplayError(f"MAVLink URL {url!r}: port {port_text!r} is not a number") from None
-    if not 0 < port < 65536:
-        raise ReplayError(f"MAVLink URL {url!r}: port must be in 1..65535")
-    return ("udpin" if kind == "udp" else kind), host or "0.0.0.0", port
+    kind = "udpin" if kind == "udp" else kind
+    lowest = 0 if kind in ("udpin", "tcpin") else 1  # listening on port 0: any free port
+    if not lowest <= port < 65536:
+        raise ReplayError(f"MAVLink URL {url!r}: port must be in {lowest}..65535")
+    return kind, host or "0.0.0.0", port
 
 
 class _Sink:

@@ -1,0 +1,280 @@
+"""Tests of gcs_planner.export: the flight loader, tlog and CSV export.
+
+``write_synthetic_recording`` (also used by test_replay.py and test_report.py) writes a plausible
+recording with the Recorder: 1 Hz VehicleStates of an 8-minute fabiform-ish orbit, a plan with
+its whole horizon every 80 s, solver statistics, events, /config, and raw common-dialect MAVLink 2
+frames (HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE down, COMMAND_LONG up).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import pathlib
+import shutil
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gcs_planner import topics as tp
+from gcs_planner.export import ExportError, export_csv, export_tlog, load_flight
+from gcs_planner.recorder import Recorder
+from sitl_aircraft.mission import SEASONS, dawn_utc
+from sitl_aircraft.params import load_params
+
+G = 9.80665
+MASS = 349.7
+H_MIN = 18288.0
+
+
+def _mav() -> Any:
+    from pymavlink.dialects.v20 import common
+
+    return common.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+def write_synthetic_recording(
+    path: pathlib.Path,
+    *,
+    hours: float = 1.0,
+    planner: str = "nmpc",
+    season: str = "winter",
+    rate_hz: float = 1.0,
+    gain: float = 1.0,
+    frames: bool = True,
+    close: bool = True,
+    config: bool = True,
+) -> dict[str, Any]:
+    """Write a synthetic recording starting at the season's dawn; return what was written:
+    ``downlink``/``uplink`` lists of (vehicle time [s], frame bytes), ``t0``, ``n_states``."""
+    params = load_params("martin2018")
+    t0 = dawn_utc(SEASONS[season], params.site)
+    mav = _mav()
+    up = _mav()
+    written: dict[str, Any] = {"downlink": [], "uplink": [], "t0": t0}
+    R, V = 2500.0, 33.0
+    omega = V / R
+    E = params.battery.initial_energy
+    n = int(hours * 3600 * rate_hz) + 1
+    rec = Recorder(path, flush_period_s=5.0)
+    if config:
+        rec.write(tp.CONFIG_TOPIC, {"planner": planner, "season": season,
+                                    "aircraft": "martin2018", "hours": hours}, t0)
+    rec.write(tp.EVENT_TOPIC, tp.EventRecord("mode", "mode GUIDED").as_dict(), t0)
+    plan_id = 0
+    for i in range(n):
+        ts = i / rate_hz
+        t = t0 + ts
+        th = omega * ts
+        x, y = R * math.cos(th), R * math.sin(th)
+        psi = (th + math.pi / 2) % (2 * math.pi)
+        h = H_MIN + 150.0 * (1 - math.cos(2 * math.pi * ts / 480.0)) + 0.05 * ts * gain
+        dh = 150.0 * 2 * math.pi / 480.0 * math.sin(2 * math.pi * ts / 480.0) + 0.05 * gain
+        gamma = math.asin(max(-1.0, min(1.0, dh / V)))
+        bank = math.atan(V * V / (G * R)) * (1 + 0.3 * math.sin(th))
+        alpha = 0.068 + 0.01 * math.sin(2 * math.pi * ts / 480.0)
+        p_solar = gain * 14000.0 * min(1.0, ts / 5400.0) * (0.85 + 0.15 * math.sin(th))
+        p_req = 2870.0 + 400.0 * math.sin(2 * math.pi * ts / 480.0)
+        p_batt = p_solar - p_req
+        E += p_batt / rate_hz
+        thrust = 74.4 + 12.0 * math.sin(2 * math.pi * ts / 480.0)
+        state = tp.VehicleState(
+            t=t, x=x, y=y, h=h, V=V, gamma=gamma, psi=psi, E=E, p_solar=p_solar,
+            p_required=p_req, p_battery=p_batt, thrust=thrust, alpha=alpha, bank=bank,
+            mode="GUIDED", plan_id=plan_id, time_boot=ts,
+        )
+        rec.write(tp.STATE_TOPIC, state.as_dict(), t)
+        if i % int(10 * rate_hz) == 0:
+            rec.write_location(35.0853 + x / 111_195.0, -106.6056 + y / 91_000.0, h, t)
+        if frames:
+            tb = int(ts * 1000)
+            msgs = [
+                mav.heartbeat_encode(1, 0, 0x81, 0, 4),
+                mav.global_position_int_encode(
+                    tb, int((35.0853 + x / 111_195.0) * 1e7), int((-106.6056 + y / 91_000.0) * 1e7),
+                    int(h * 1000), int((h - 1600) * 1000), int(V * math.cos(psi) * 100),
+                    int(V * math.sin(psi) * 100), 0, int(math.degrees(psi) * 100) % 36000),
+                mav.attitude_encode(tb, bank, alpha + gamma, psi - 2 * math.pi * (psi > math.pi),
+                                    0.0, 0.0, omega),
+            ]
+            for m in msgs:
+                raw = bytes(m.pack(mav))
+                rec.write_frame("downlink", raw, t)
+                written["downlink"].append((t, raw))
+        if i % int(80 * rate_hz) == 0:
+            plan_id += 1
+            k = np.arange(113)
+            thk = th + omega * 8.0 * k
+            states = np.column_stack([
+                R * np.cos(thk), R * np.sin(thk), np.full(113, h), np.full(113, V),
+                np.zeros(113), (thk + math.pi / 2) % (2 * math.pi), E + 2000.0 * 8.0 * k,
+            ])
+            controls = np.column_stack([np.full(112, 74.4), np.full(112, alpha),
+                                        np.full(112, bank), np.full(112, p_batt)])
+            plan = tp.PlanRecord(plan_id, planner, t, 8.0, t + 80.0, states.tolist(),
+                                 controls.tolist(), predicted_E_end=float(states[-1, 6]),
+                                 wall_solve_s=0.08)
+            rec.write(tp.PLAN_TOPIC, plan.as_dict(), t)
+            ok = plan_id % 7 != 3
+            rec.write(tp.SOLVE_TOPIC, tp.SolveRecord(
+                plan_id, planner, t, ok, "Solve_Succeeded" if ok else "Maximum_Iterations_Exceeded",
+                12 + plan_id % 5, 0.05 + 0.01 * (plan_id % 4), 0.06, 1 if ok else 2,
+                "warm" if ok else "cold-retry", objective=-1.0).as_dict(), t)
+            if not ok:
+                rec.write(tp.EVENT_TOPIC, tp.EventRecord(
+                    "solver-failure", f"plan {plan_id}: retried cold", "warning",
+                    {"plan_id": plan_id}).as_dict(), t)
+            if frames:
+                raw = bytes(up.command_long_encode(1, 1, 31000, 0, plan_id, 0, 0, 0, 0, 0, 0)
+                            .pack(up))
+                rec.write_frame("uplink", raw, t)
+                written["uplink"].append((t, raw))
+    rec.write(tp.EVENT_TOPIC, tp.EventRecord("breach", "outside 3000 m", "error").as_dict(), t)
+    rec.write(tp.SUMMARY_TOPIC, {"E_end_MJ": E / 1e6, "n_solves": plan_id}, t)
+    if close:
+        rec.close()
+    else:
+        rec.flush()
+    written["n_states"] = n
+    written["t_end"] = t
+    return written
+
+
+def truncate_copy(src: pathlib.Path, dst: pathlib.Path, fraction: float = 0.5) -> pathlib.Path:
+    """Copy ``src`` to ``dst`` keeping only the first ``fraction`` of its bytes (no footer)."""
+    data = src.read_bytes()
+    dst.write_bytes(data[: int(len(data) * fraction)])
+    return dst
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> tuple[pathlib.Path, dict[str, Any]]:
+    path = tmp_path_factory.mktemp("rec") / "nmpc_winter.mcap"
+    return path, write_synthetic_recording(path, hours=0.5)
+
+
+def test_load_flight(recording: tuple[pathlib.Path, dict[str, Any]]) -> None:
+    path, written = recording
+    f = load_flight(path)
+    assert f.n_states == written["n_states"]
+    assert f.planner == "nmpc" and f.season == "winter" and f.label == "nmpc winter"
+    assert not f.truncated and f.skipped == 0
+    assert np.all(np.diff(f.t) > 0)
+    assert len(f.plans) == len(f.solves) >= 20
+    assert f.vehicle.h_min == H_MIN and f.vehicle.station_radius == 3000.0
+    te = f.total_energy
+    np.testing.assert_allclose(te - f.states["E"], MASS * G * (f.states["h"] - H_MIN))
+    assert f.summary is not None and "E_end_MJ" in f.summary
+
+
+def test_tlog_round_trip(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path) -> None:
+    from pymavlink import mavutil
+
+    path, written = recording
+    out = tmp_path / "flight.tlog"
+    n = export_tlog(path, out)
+    expected = sorted(written["downlink"] + written["uplink"], key=lambda r: r[0])
+    assert n == len(expected)
+    # parse the raw frames of the expected messages with the same dialect
+    from pymavlink.dialects.v20 import common
+
+    parser = common.MAVLink(None)
+    parser.robust_parsing = True
+    want = []
+    for t, raw in written["downlink"] + written["uplink"]:
+        want.append((t, parser.parse_char(raw)))
+    conn = mavutil.mavlink_connection(str(out), dialect="common")
+    got = []
+    while True:
+        m = conn.recv_match(blocking=False)
+        if m is None:
+            break
+        if m.get_type() == "BAD_DATA":
+            continue
+        got.append(m)
+    conn.close()
+    assert len(got) == n
+    # the file is in recording order: downlink and uplink interleaved as written
+    by_type: dict[str, list[Any]] = {}
+    for m in got:
+        by_type.setdefault(m.get_type(), []).append(m)
+    want_by_type: dict[str, list[tuple[float, Any]]] = {}
+    for t, m in want:
+        want_by_type.setdefault(m.get_type(), []).append((t, m))
+    assert set(by_type) == {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "COMMAND_LONG"}
+    for name, msgs in by_type.items():
+        assert len(msgs) == len(want_by_type[name])
+        for m, (t, w) in zip(msgs, want_by_type[name]):
+            assert m.to_dict() == w.to_dict()
+            assert m._timestamp == pytest.approx(t, abs=1e-5)
+
+
+def test_csv(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path) -> None:
+    path, written = recording
+    files = export_csv(path, tmp_path / "csv")
+    names = {f.name for f in files}
+    assert {"states.csv", "plans.csv", "solves.csv", "events.csv", "config.csv",
+            "location.csv", "summary.csv"} <= names
+    with open(tmp_path / "csv" / "states.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][:4] == ["t [s]", "x [m]", "y [m]", "h [m]"]
+    assert "total_energy [J]" in rows[0]
+    assert len(rows) == written["n_states"] + 1
+    assert float(rows[1][0]) == pytest.approx(written["t0"])
+    with open(tmp_path / "csv" / "plans.csv", newline="") as fh:
+        plans = list(csv.DictReader(fh))
+    assert len(plans) >= 20 and plans[0]["n_states [-]"] == "113"
+    assert float(plans[0]["horizon [s]"]) == pytest.approx(896.0)
+    with open(tmp_path / "csv" / "events.csv", newline="") as fh:
+        events = list(csv.DictReader(fh))
+    assert {e["kind"] for e in events} >= {"mode", "solver-failure", "breach"}
+
+
+def test_truncated_exports(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path) -> None:
+    path, written = recording
+    cut = truncate_copy(path, tmp_path / "cut.mcap", 0.5)
+    f = load_flight(cut)
+    assert f.truncated and 0 < f.n_states < written["n_states"]
+    n = export_tlog(cut, tmp_path / "cut.tlog")
+    assert 0 < n < len(written["downlink"]) + len(written["uplink"])
+    assert (tmp_path / "cut.tlog").stat().st_size > 0
+    export_csv(cut, tmp_path / "cutcsv")
+
+
+def test_bad_input(tmp_path: pathlib.Path) -> None:
+    with pytest.raises(ExportError, match="does not exist"):
+        export_tlog(tmp_path / "missing.mcap", tmp_path / "x.tlog")
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"this is not an mcap file at all")
+    with pytest.raises(ExportError, match="junk.mcap"):
+        export_csv(junk, tmp_path / "out")
+    empty = tmp_path / "noframes.mcap"
+    write_synthetic_recording(empty, hours=0.01, frames=False)
+    with pytest.raises(ExportError, match="no MAVLink frames"):
+        export_tlog(empty, tmp_path / "x.tlog")
+    assert not (tmp_path / "x.tlog").exists()
+
+
+def test_cli_hook(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path) -> None:
+    import argparse
+
+    from gcs_planner import export
+
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def add(name: str, fn: Any, help_: str) -> argparse.ArgumentParser:
+        sp = sub.add_parser(name, help=help_)
+        sp.set_defaults(func=fn)
+        return sp
+
+    export.add_cli(add)
+    path, _ = recording
+    args = ap.parse_args(["export", str(path), "--tlog", str(tmp_path / "a.tlog")])
+    assert args.func(args) == 0 and (tmp_path / "a.tlog").exists()
+    args = ap.parse_args(["export", str(path), "--csv", str(tmp_path / "c")])
+    assert args.func(args) == 0 and (tmp_path / "c" / "states.csv").exists()
+    with pytest.raises(SystemExit):
+        ap.parse_args(["export", str(path)])
+    shutil.rmtree(tmp_path / "c")

@@ -1,0 +1,105 @@
+"""Tests of gcs_planner.report: figures and the Table-12 summary of synthetic recordings."""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import pytest
+
+from gcs_planner.report import ReportError, make_report, summary_rows
+from gcs_planner.export import load_flight
+from test_export import truncate_copy, write_synthetic_recording
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory: pytest.TempPathFactory) -> list[pathlib.Path]:
+    d = tmp_path_factory.mktemp("recs")
+    nmpc = d / "run_a.mcap"
+    orbit = d / "run_b.mcap"
+    write_synthetic_recording(nmpc, hours=1.0, planner="nmpc", season="winter")
+    write_synthetic_recording(orbit, hours=1.0, planner="orbit", season="winter", gain=0.8)
+    return [nmpc, orbit]
+
+
+def _check_files(files: list[pathlib.Path]) -> None:
+    assert files, "no files written"
+    for f in files:
+        assert f.exists() and f.stat().st_size > 0, f
+        if f.suffix == ".png":
+            assert f.read_bytes()[:8] == PNG_MAGIC, f
+            assert f.stat().st_size > 10_000, f  # something was drawn
+    assert files[-1].name == "summary.md"
+
+
+def test_report_two_recordings(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
+    files = make_report(recordings, tmp_path / "rep", orbit_time=0.5)
+    _check_files(files)
+    names = {f.name for f in files}
+    assert {"energy.png", "power_nmpc_winter.png", "path_nmpc_winter.png",
+            "orbit_nmpc_winter.png", "power_orbit_winter.png", "summary.md"} <= names
+    text = (tmp_path / "rep" / "summary.md").read_text()
+    assert "| nmpc | winter |" in text and "| orbit | winter |" in text
+    assert "[kWh]" in text and "improvement" in text
+    rows = {r["planner"]: r for r in summary_rows([load_flight(p) for p in recordings])}
+    assert rows["orbit"]["improvement_kWh"] is None
+    imp = rows["nmpc"]["improvement_kWh"]
+    assert imp == pytest.approx((rows["nmpc"]["TE_end_MJ"] - rows["orbit"]["TE_end_MJ"]) / 3.6)
+    assert imp > 0
+    assert f"{imp:.2f}" in text
+    assert rows["nmpc"]["n_solves"] >= 40 and rows["nmpc"]["n_failed"] >= 1
+
+
+def test_report_default_orbit_time_and_truncated(recordings: list[pathlib.Path],
+                                                 tmp_path: pathlib.Path) -> None:
+    """Default orbit at 2 h is moved into a 1 h recording; a chopped file still reports."""
+    cut = truncate_copy(recordings[0], tmp_path / "cut.mcap", 0.5)
+    files = make_report([cut], tmp_path / "rep")
+    _check_files(files)
+    text = (tmp_path / "rep" / "summary.md").read_text()
+    assert "truncated" in text
+
+
+def test_label_from_file_name(tmp_path: pathlib.Path) -> None:
+    path = tmp_path / "summer_state-machine.mcap"
+    write_synthetic_recording(path, hours=0.2, config=False, season="summer")
+    f = load_flight(path)
+    assert (f.planner, f.season) == ("state-machine", "summer")
+    files = make_report([path], tmp_path / "rep", orbit_time=0.0)
+    assert any(p.name == "orbit_state_machine_summer.png" for p in files)
+
+
+def test_bad_input(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
+    with pytest.raises(ReportError, match="no recordings"):
+        make_report([], tmp_path)
+    with pytest.raises(ReportError, match="does not exist"):
+        make_report([tmp_path / "missing.mcap"], tmp_path)
+    with pytest.raises(ReportError, match="orbit time"):
+        make_report(recordings[:1], tmp_path, orbit_time=-1.0)
+    notmcap = tmp_path / "x.mcap"
+    notmcap.write_text("hello")
+    with pytest.raises(ReportError, match="x.mcap"):
+        make_report([notmcap], tmp_path)
+
+
+def test_cli_hook(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
+    import argparse
+
+    from gcs_planner import report
+
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def add(name: str, fn: Any, help_: str) -> argparse.ArgumentParser:
+        sp = sub.add_parser(name, help=help_)
+        sp.set_defaults(func=fn)
+        return sp
+
+    report.add_cli(add)
+    args = ap.parse_args(["report", str(recordings[0]), "--out", str(tmp_path / "r"),
+                          "--orbit-at", "0.25"])
+    assert args.orbit_at == 0.25
+    assert args.func(args) == 0
+    assert (tmp_path / "r" / "summary.md").exists()
