@@ -52,7 +52,7 @@ from sitl_aircraft.integrator import OrbitFlight
 from sitl_aircraft.mission import Season, dawn_utc
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
-from sitl_aircraft.trim import TrimSolver, TrimTable
+from sitl_aircraft.trim import TrimSolver, TrimTable, initial_state  # initial_state: moved to the vehicle, re-exported
 
 __all__ = ["BaselineFlyer", "BaselineResult", "fly_baseline", "initial_state", "DEFAULT_CLIMB_DEG", "KINDS"]
 
@@ -110,13 +110,6 @@ class BaselineResult:
             "wall_s": self.wall_s,
             **{f"t_{k}_h": v for k, v in self.stage_times.items()},
         }
-
-
-def initial_state(p: AircraftParams, trim_solver: TrimSolver | None = None) -> np.ndarray:
-    """Dawn state (Table 10): the minimum-power orbit at h_min, west of the centre heading
-    north (clockwise circle), battery at its initial state of charge."""
-    tr = (trim_solver or TrimSolver(p)).min_power_orbit()
-    return np.array([0.0, -tr.radius, tr.h, tr.V, 0.0, 0.0, p.battery.initial_energy])
 
 
 class BaselineFlyer:

@@ -5,7 +5,8 @@ Modes carry ArduPlane's numbers so that standard tools name them:
 * ``GUIDED`` (15) -- follow the time-tagged plan with :func:`sitl_aircraft.guidance.track_controls`
   (plan controls as feed-forward plus feedback on the planned states, interpolated per physics
   step).  Without a plan covering the current time (before the first plan) it circles like
-  LOITER and waits.
+  LOITER and waits.  The vehicle starts in GUIDED, waiting, so the first valid plan is flown
+  without a mode command.
 * ``LOITER`` (12) -- the minimum-power orbit about the station centre at the altitude where the
   mode was entered (:meth:`sitl_aircraft.trim.TrimSolver.min_power_orbit` for that altitude,
   flown with :func:`sitl_aircraft.guidance.orbit_controls`).  Also the failsafe.
@@ -188,7 +189,7 @@ class Autopilot:
         self.p = params
         self.solver = trim_solver
         self.orbit_radius = float(orbit_radius)
-        self.mode = MODE_LOITER
+        self.mode = MODE_GUIDED  # waiting for the first plan: circles until one covers the time
         self.failsafe: str | None = None
         self._fs_from_guided = False
         self._fs_plan_id = 0
@@ -221,14 +222,20 @@ class Autopilot:
         return p is not None and t < p.t_end - 1e-9
 
     def coverage_end(self, t: float) -> float:
-        """End of the time covered without gap from ``t`` by the schedule (``t`` if none)."""
-        end = t
-        for p in self._schedule:
-            if p.t0 <= end + 1e-9:
-                later = [q for q in self._schedule if q.t0 > p.t0]
-                stop = later[0].t0 if later else p.t_end
-                end = max(end, min(p.t_end, stop) if later and later[0].t0 <= p.t_end else p.t_end)
-        return end
+        """End of the time covered without a gap from ``t`` by the schedule (``t`` if none).
+
+        Plan i is in force on [t0_i, t0_{i+1}) and covers it up to its own t_end."""
+        sched = self._schedule
+        idx = [i for i, p in enumerate(sched) if p.t0 <= t + 1e-9]
+        if not idx:
+            return t
+        i = idx[-1]
+        while True:
+            p = sched[i]
+            if i + 1 < len(sched) and sched[i + 1].t0 <= p.t_end + 1e-9:
+                i += 1
+                continue
+            return max(t, p.t_end)
 
     def accept(self, plan: Plan, t: float) -> None:
         """Schedule a validated plan; it supersedes every scheduled plan starting at or after
@@ -277,9 +284,7 @@ class Autopilot:
         covering = self.covered(t)
         newest = self.newest_plan
         if self.failsafe is None:
-            if gcs_lost and self.mode == MODE_GUIDED:
-                ev += self.enter_failsafe("GCS heartbeat lost", h)
-            elif gcs_lost:
+            if gcs_lost:
                 ev += self.enter_failsafe("GCS heartbeat lost", h)
             elif self.mode == MODE_GUIDED and self._flying_plan and not covering:
                 ev += self.enter_failsafe("plan ran out", h)
@@ -310,12 +315,10 @@ class Autopilot:
             n = max(1, min(n_max, int(math.ceil((end - t) / dt - 1e-9))))
             ts = t + dt * np.arange(n)
             refs = np.empty((9, n))
-            plan_ids = []
-            for p in self._schedule:
+            for p in self._schedule:  # sorted by t0: later plans overwrite from their t0 on
                 mask = ts >= p.t0 - 1e-9
                 if mask.any():
                     refs[:, mask] = p.references(ts[mask])
-                    plan_ids.append(p.plan_id)
             self._flying_plan = True
             p_now = self.plan_at(t)
             self.flying_plan_id = p_now.plan_id if p_now else 0

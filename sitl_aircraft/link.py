@@ -218,8 +218,10 @@ class Link:
                 data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 break
-            except OSError:  # e.g. ECONNREFUSED from an earlier send: nothing to read
-                continue
+            except OSError as exc:
+                if exc.errno in (errno.ECONNREFUSED, errno.ENETUNREACH, errno.EHOSTUNREACH):
+                    continue  # an ICMP error from an earlier send: UDP is lossy, read on
+                raise  # e.g. the socket was closed
             self._datagram(data, addr, out)
         return out
 
@@ -249,7 +251,12 @@ class Link:
                     else:
                         st.rx_unsigned += 1
                 else:
-                    self._bad(" ".join(reason.split(" ")[:3]))  # e.g. "invalid MAVLink CRC"
+                    words = []
+                    for w in reason.split(" ")[:4]:
+                        if any(c.isdigit() for c in w):
+                            break
+                        words.append(w)
+                    self._bad(" ".join(words))  # e.g. "invalid MAVLink CRC in msgID"
                 continue
             if mid == hale.MAVLINK_MSG_ID_UNKNOWN:
                 st.rx_unknown += 1

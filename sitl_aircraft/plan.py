@@ -336,7 +336,7 @@ class PlanAssembler:
         self._max_partial = max_partial
         self._max_age = max_age_s
         self._remember = remember
-        self.newest_id = 0  # highest plan id completed so far
+        self.newest_id = 0  # highest plan id accepted so far (see :meth:`accepted`)
 
     def missing(self, plan_id: int) -> list[int]:
         """Chunk indices of ``plan_id`` not received yet ([] when complete or unknown)."""
@@ -348,6 +348,11 @@ class PlanAssembler:
     def completed(self, plan_id: int) -> Plan | None:
         """A recently completed plan with that id, if remembered."""
         return self._done.get(plan_id)
+
+    def accepted(self, plan_id: int) -> None:
+        """Record that ``plan_id`` passed validation and was scheduled: chunks of lower ids are
+        refused from now on (UNKNOWN_PLAN).  Complete but invalid plans do not move this mark."""
+        self.newest_id = max(self.newest_id, int(plan_id))
 
     def forget(self, plan_id: int) -> None:
         """Drop a plan id from the assembler (partial and completed)."""
@@ -415,7 +420,6 @@ class PlanAssembler:
             self._done[pid] = plan
             while len(self._done) > self._remember:
                 self._done.popitem(last=False)
-            self.newest_id = max(self.newest_id, pid)
             return plan
         if k >= part.report_at:
             miss = tuple(j for j in range(count) if j not in part.chunks)

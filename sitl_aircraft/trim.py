@@ -27,7 +27,7 @@ import numpy as np
 from .model import aero, atmosphere, dynamics, propulsion
 from .params import AircraftParams
 
-__all__ = ["Trim", "TrimError", "TrimSolver", "TrimTable"]
+__all__ = ["Trim", "TrimError", "TrimSolver", "TrimTable", "initial_state"]
 
 
 class TrimError(RuntimeError):
@@ -163,3 +163,11 @@ class TrimTable:
         """(V, T, alpha, bank, gamma, power) of ``kind`` at altitude ``h`` (clamped to the table)."""
         tab = getattr(self, kind)
         return tuple(float(np.interp(h, self.h, tab[:, j])) for j in range(tab.shape[1]))  # type: ignore[return-value]
+
+
+def initial_state(p: AircraftParams, trim_solver: TrimSolver | None = None) -> np.ndarray:
+    """Dawn state (Table 10): the minimum-power orbit at h_min, west of the centre heading
+    north (clockwise circle), battery at its initial state of charge.
+    (x, y, h, V, gamma, psi, E) in SI.  Used by the SITL and the baselines."""
+    tr = (trim_solver or TrimSolver(p)).min_power_orbit()
+    return np.array([0.0, -tr.radius, tr.h, tr.V, 0.0, 0.0, p.battery.initial_energy])

@@ -1,0 +1,111 @@
+"""``sitl-aircraft``: the simulated HALE aircraft on MAVLink 2 / UDP.
+
+    sitl-aircraft --gcs URL [--season S | --start ISO8601] [--speedup X | --lockstep | --free-run]
+                  [--sysid N] [--config FILE] [--signing-key FILE] [--hours H] [--log-level L]
+
+The vehicle sends first (``udpout:127.0.0.1:14550`` by default, where a ground station
+listens, as ArduPilot and PX4 do).  It starts on the station at the minimum-power trim of
+Table 10 at the season's dawn (or ``--start``).  SIGINT/SIGTERM stop it cleanly (exit 0);
+configuration errors exit 2.  Logging goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Sequence
+
+from .link import Link, LinkError
+from .mission import SEASONS
+from .params import ConfigError
+from .sim import COMPONENT_ID, Clock, Vehicle, VehicleConfig, VehicleModel, load_vehicle_config, start_time
+
+__all__ = ["main", "read_signing_key"]
+
+log = logging.getLogger("sitl_aircraft")
+
+
+def read_signing_key(path: str | Path) -> bytes:
+    """A 32-byte signing key from a file: 32 raw bytes, or 64 hex digits (whitespace ignored)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"cannot read signing key {str(p)!r}: {exc.strerror}") from None
+    if len(data) == 32:
+        return data
+    text = data.decode("ascii", "replace").strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    raise ConfigError(f"signing key {str(p)!r} must hold 32 raw bytes or 64 hex digits (got {len(data)} bytes)")
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="sitl-aircraft", description=__doc__.splitlines()[0])
+    ap.add_argument("--gcs", default="udpout:127.0.0.1:14550", help="link URL (udpout:H:P, udpin:H:P, udp:H:P)")
+    when = ap.add_mutually_exclusive_group()
+    when.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's dawn (default winter)")
+    when.add_argument("--start", default=None, help="start time, ISO 8601 (naive = UTC)")
+    pace = ap.add_mutually_exclusive_group()
+    pace.add_argument("--speedup", type=float, default=None, help="vehicle time runs X times wall time (default 1)")
+    pace.add_argument("--lockstep", action="store_true", help="run as fast as the plans allow, hold for the next plan")
+    pace.add_argument("--free-run", action="store_true", help="run as fast as possible, never wait (benchmarks)")
+    ap.add_argument("--sysid", type=int, default=1, help="MAVLink system id (1-255)")
+    ap.add_argument("--config", default=None, help="vehicle TOML (aircraft, mission, telemetry, extras)")
+    ap.add_argument("--signing-key", default=None, help="file with the 32-byte MAVLink 2 signing key")
+    ap.add_argument("--hours", type=float, default=24.0, help="vehicle hours to fly, then exit")
+    ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sitl-aircraft``."""
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s sitl-aircraft %(levelname)s %(message)s", stream=sys.stderr)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        cfg = load_vehicle_config(args.config) if args.config else VehicleConfig()
+        if args.lockstep:
+            clock = Clock.lockstep()
+        elif args.free_run:
+            clock = Clock.free_run()
+        else:
+            clock = Clock.paced(1.0 if args.speedup is None else args.speedup)
+        key = read_signing_key(args.signing_key) if args.signing_key else None
+        model = VehicleModel(cfg)
+        t0 = start_time(args.season, args.start, model.params)
+        link = Link(args.gcs, source_system=args.sysid, source_component=COMPONENT_ID, signing_key=key)
+    except (ConfigError, LinkError) as exc:
+        log.error("%s", exc)
+        return 2
+    try:
+        vehicle = Vehicle(cfg, link, start=t0, clock=clock, hours=args.hours, sysid=args.sysid, model=model)
+        log.info("flying from %s for %.2f h, clock %s, link %s", t0, args.hours, clock.kind, args.gcs)
+        summary = vehicle.run(stop)
+    except ConfigError as exc:
+        log.error("%s", exc)
+        return 2
+    finally:
+        link.close()
+    log.info(
+        "stopped after %.0f s of vehicle time in %.1f s wall (%.0fx), %d frames sent, mode %s",
+        summary.sim_seconds, summary.wall_seconds, summary.real_time_factor, summary.frames_sent, summary.mode,
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
