@@ -25,13 +25,14 @@ is commanded to LOITER and the loop carries on with the next period.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 
-from sitl_aircraft.integrator import TrackFlight
+from sitl_aircraft.autopilot import ClosedLoop, RateLimits
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.plan import Plan
 from sitl_aircraft.sun import SunTable
@@ -73,44 +74,37 @@ class LoopResult:
 
 
 class StatePredictor:
-    """Fly the planner's model with the autopilot's tracking law along the plans sent, to
-    predict where the vehicle will be at the start of the next plan (1 s RK4 steps)."""
+    """Fly the planner's model with the vehicle's own autopilot (tracking law and command rate
+    limits, :class:`sitl_aircraft.autopilot.ClosedLoop`) along the plans sent, to predict
+    where the vehicle will be at the start of the next plan (1 s RK4 steps)."""
 
-    def __init__(self, params: AircraftParams, sun: SunTable) -> None:
+    def __init__(self, params: AircraftParams, sun: SunTable, rates: RateLimits | None = None) -> None:
         self.sun = sun
-        self._fly8 = TrackFlight(params, 1.0, 8)
-        self._fly1 = TrackFlight(params, 1.0, 1)
+        self.loop = ClosedLoop(params, 1.0, rates or RateLimits(50.0, math.radians(2.0), math.radians(3.0)))
 
     @staticmethod
-    def _active(plans: list[Plan], t: float) -> Plan:
-        for p in reversed(plans):
-            if p.t0 <= t + 1e-6:
-                return p
-        return plans[0]
+    def references(plans: list[Plan], times: np.ndarray) -> np.ndarray:
+        """(9, n) track references at ``times``: later plans take over from their t0 on, as on
+        the vehicle."""
+        refs = np.empty((9, times.size))
+        refs[:] = plans[0].references(times)
+        for p in sorted(plans, key=lambda q: q.t0)[1:]:
+            mask = times >= p.t0 - 1e-9
+            if mask.any():
+                refs[:, mask] = p.references(times[mask])
+        return refs
 
-    def _refs(self, plans: list[Plan], times: np.ndarray) -> np.ndarray:
-        out = np.empty((9, times.size))
-        for i, t in enumerate(times):
-            out[:, i] = np.asarray(self._active(plans, float(t)).reference(float(t)), dtype=float)
-        return out
-
-    def predict(self, x: np.ndarray, t: float, t_target: float, plans: list[Plan]) -> np.ndarray:
-        """State (7,) at ``t_target`` from state ``x`` at ``t`` (UNIX s) under ``plans``."""
-        n = int(round(t_target - t))
-        x = np.asarray(x, dtype=float)
+    def predict(self, st: VehicleState, t_target: float, plans: list[Plan]) -> np.ndarray:
+        """State (7,) at ``t_target`` (UNIX s) from the measured state ``st`` under ``plans``."""
+        x = np.array(st.flight_state, dtype=float)
+        n = int(round(t_target - st.t))
         if n <= 0 or not plans:
             return x
-        times = t + np.arange(n, dtype=float)
+        times = st.t + np.arange(n, dtype=float)
         sun = np.vstack(list(self.sun.sample(times)))
-        refs = self._refs(plans, times)
-        i = 0
-        while n - i >= 8:
-            xs, _ = self._fly8.run(x, refs[:, i : i + 8], sun[:, i : i + 8])
-            x, i = xs[:, -1], i + 8
-        while i < n:
-            xs, _ = self._fly1.run(x, refs[:, i : i + 1], sun[:, i : i + 1])
-            x, i = xs[:, -1], i + 1
-        return x
+        xa = np.concatenate([x, [st.thrust, st.alpha, st.bank]])
+        xs, _ = self.loop.track(xa, self.references(plans, times), sun, np.zeros((2, n)))
+        return xs[:7, -1]
 
 
 class PlannerLoop:
@@ -217,16 +211,23 @@ class PlannerLoop:
         return plan
 
     # -- the loop --------------------------------------------------------------------------------
+    def _first_start(self, st: VehicleState) -> float:
+        """Start of the first plan: now in lockstep (the vehicle holds for it), else the first
+        node-grid time at least ``lead_s`` ahead."""
+        if self.cfg.lockstep:
+            return st.t
+        grid = self.cfg.dt_node
+        return math.ceil((st.t + self.cfg.lead_s) / grid - 1e-9) * grid
+
     def run(self, t_end: float, should_stop: Callable[[], bool] = lambda: False) -> LoopResult:
         """Plan until the vehicle reaches ``t_end`` (UNIX s of vehicle time)."""
         cfg = self.cfg
         st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)
         self.result.first_state = st
-        t_k = st.t if cfg.lockstep else st.t + cfg.lead_s
-        x_pred = np.array(st.flight_state)
-        x_pred = self.predictor.predict(x_pred, st.t, t_k, []) if not cfg.lockstep else x_pred
-        u_prev = np.array([st.thrust, st.alpha, st.bank])
         plans: list[Plan] = []
+        t_k = self._first_start(st)
+        x_pred = self.predictor.predict(st, t_k, plans)
+        u_prev = np.array([st.thrust, st.alpha, st.bank])
         restarts = self.link.restarts
         while t_k < t_end - 1e-6 and not should_stop():
             self.planner.observe(x_pred, t_k)
@@ -236,28 +237,25 @@ class PlannerLoop:
             if self.recorder is not None:
                 self.recorder.write(SOLVE_TOPIC, rec.as_dict(), t_k)
             if plan is not None:
-                plans.append(plan)
-                plans = plans[-3:]
-                k_end = int(round(cfg.shift_s / plan.dt))
-                u_prev = plan.controls[min(k_end, plan.n_intervals) - 1].copy()
+                plans = (plans + [plan])[-3:]
+                u_prev = plan.controls[min(int(round(cfg.shift_s / plan.dt)), plan.n_intervals) - 1].copy()
             t_next = t_k + cfg.shift_s
             if not cfg.lockstep:
                 self.link.wait_state(after=t_next - cfg.lead_s, timeout_s=cfg.state_timeout_wall)
             st = self.link.state
             assert st is not None
-            self._track(st)
-            if self.link.restarts != restarts or st.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6:
-                # the vehicle restarted, its clock jumped, or it is already past the due time
+            late = (not cfg.lockstep) and st.t > t_next - cfg.min_lead_s
+            if self.link.restarts != restarts or late:
+                # the vehicle restarted (its clock and plans are gone) or we fell behind it
+                what = "vehicle restart" if self.link.restarts != restarts else "planner late"
                 restarts = self.link.restarts
-                self.link.event("resync", f"re-synchronising the plan schedule at vehicle time {st.t:.0f}", "warning", t=st.t)
-                grid = cfg.dt_node
-                t_next = st.t + (0.0 if cfg.lockstep else cfg.lead_s)
-                t_next = np.ceil(t_next / grid - 1e-9) * grid if not cfg.lockstep else t_next
-                plans = [] if self.link.restarts else plans
-                x_pred = self.predictor.predict(np.array(st.flight_state), st.t, t_next, plans)
+                if what == "vehicle restart":
+                    plans = []
+                    st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)
+                t_next = self._first_start(st)
                 self._prev = None
-            else:
-                x_pred = self.predictor.predict(np.array(st.flight_state), st.t, t_next, plans)
+                self.link.event("resync", f"{what}: new plan schedule from vehicle time {t_next:.0f}", "warning", t=st.t)
+            x_pred = self.predictor.predict(st, t_next, plans)
             if self.progress is not None:
                 self.progress(st, rec)
             t_k = t_next
@@ -266,11 +264,7 @@ class PlannerLoop:
             st = self.link.wait_state(after=t_end, timeout_s=cfg.state_timeout_wall)
         except LinkTimeout:
             st = self.link.state
-        if st is not None:
-            self._track(st)
         self.result.final_state = st
+        self.result.max_radius = self.link.max_radius
         self.result.interrupted = should_stop()
         return self.result
-
-    def _track(self, st: VehicleState) -> None:
-        self.result.max_radius = max(self.result.max_radius, float(np.hypot(st.x, st.y)))

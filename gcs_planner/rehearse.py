@@ -10,6 +10,7 @@ is already running.
 from __future__ import annotations
 
 import datetime as dt
+import json
 import os
 import signal
 import socket
@@ -25,7 +26,7 @@ import numpy as np
 
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.mission import dawn_utc, season as get_season
-from sitl_aircraft.params import AircraftParams, load_params
+from sitl_aircraft.params import PRESETS, AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
 
 from .link import LinkTimeout, VehicleLink
@@ -181,9 +182,14 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
     vehicle_log = mcap.with_suffix(".vehicle.log")
     cmd = [
         sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--season", cfg.season,
-        "--hours", f"{cfg.hours + 0.5:g}", "--aircraft", cfg.aircraft,
-        *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]), *cfg.vehicle_args,
+        "--hours", f"{cfg.hours + 0.5:g}", *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
     ]
+    if cfg.aircraft != "martin2018":
+        vcfg = mcap.with_suffix(".vehicle.toml")
+        aircraft = cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve())
+        vcfg.write_text(f"aircraft = {json.dumps(aircraft)}\n")
+        cmd += ["--config", str(vcfg)]
+    cmd += list(cfg.vehicle_args)
     stop = threading.Event()
     drops = set(cfg.drop_chunks)
 
