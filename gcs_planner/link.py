@@ -28,7 +28,7 @@ from sitl_aircraft.plan import Plan, PlanResult, encode_plan
 from .recorder import Recorder
 from .topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
-__all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport"]
+__all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport", "PendingUplink"]
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +61,17 @@ class UplinkReport:
     resent: int
     rounds: int
     wall_s: float
+
+
+@dataclass
+class PendingUplink:
+    """A plan whose chunks are on the way: the plan, its encoded chunks, counters."""
+
+    plan: Plan
+    chunks: list
+    wall0: float
+    sent: int = 0
+    resent: int = 0
 
 
 def state_from_msg(m: Any) -> VehicleState:
@@ -297,41 +308,50 @@ class VehicleLink:
         return params
 
     # -- plans ------------------------------------------------------------------------------
-    def send_plan(self, plan: Plan, *, ack_timeout_s: float = 1.0, max_rounds: int = 6) -> UplinkReport:
-        """Uplink ``plan``; wait for its acknowledgement and resend lost chunks.
-
-        Returns when the vehicle acknowledged ACCEPTED.  Raises :class:`PlanUplinkError` when
-        it refused the plan and :class:`LinkTimeout` when no acknowledgement came after
-        ``max_rounds`` rounds.
-        """
-        tic = time.monotonic()
+    def start_plan(self, plan: Plan) -> "PendingUplink":
+        """Send all chunks of ``plan`` without waiting; :meth:`finish_plan` collects the ack."""
         chunks = encode_plan(plan, self.link.mav, target_system=self.target[0], target_component=self.target[1])
-        todo = list(range(len(chunks)))
-        sent = resent = 0
-        for rnd in range(max_rounds):
-            with self._cv:
-                self._acks.pop(plan.plan_id, None)
-            for k in todo:
-                if self.chunk_filter is None or self.chunk_filter(plan.plan_id, k, rnd):
-                    self.send(chunks[k])
-                sent += 1
-                resent += rnd > 0
+        with self._cv:
+            self._acks.pop(plan.plan_id, None)
+        up = PendingUplink(plan, chunks, time.monotonic())
+        self._send_chunks(up, list(range(len(chunks))), 0)
+        return up
+
+    def _send_chunks(self, up: "PendingUplink", todo: list[int], rnd: int) -> None:
+        for k in todo:
+            if self.chunk_filter is None or self.chunk_filter(up.plan.plan_id, k, rnd):
+                self.send(up.chunks[k])
+            up.sent += 1
+            up.resent += rnd > 0
+
+    def finish_plan(self, up: "PendingUplink", *, ack_timeout_s: float = 1.0, max_rounds: int = 6) -> UplinkReport:
+        """Wait for the acknowledgement of a plan sent with :meth:`start_plan`, resending lost
+        chunks.  Returns when the vehicle acknowledged ACCEPTED; raises
+        :class:`PlanUplinkError` when it refused the plan and :class:`LinkTimeout` when no
+        acknowledgement came after ``max_rounds`` rounds."""
+        pid, n = up.plan.plan_id, len(up.chunks)
+        for rnd in range(1, max_rounds + 1):
             try:
-                self.wait_for(lambda: plan.plan_id in self._acks, ack_timeout_s, f"the acknowledgement of plan {plan.plan_id}")
+                self.wait_for(lambda: pid in self._acks, ack_timeout_s, f"the acknowledgement of plan {pid}")
             except LinkTimeout:
-                todo = [len(chunks) - 1]  # the last chunk makes the vehicle report what is missing
+                self._send_chunks(up, [n - 1], rnd)  # the last chunk makes the vehicle report what is missing
                 continue
             with self._cv:
-                ack = self._acks.pop(plan.plan_id)
+                ack = self._acks.pop(pid)
             if ack.result == PlanResult.ACCEPTED:
-                return UplinkReport(plan.plan_id, sent, resent, rnd + 1, time.monotonic() - tic)
+                return UplinkReport(pid, up.sent, up.resent, rnd, time.monotonic() - up.wall0)
             if ack.result == PlanResult.MISSING_CHUNKS:
-                todo = [k for k in range(len(chunks)) if ack.missing_mask >> k & 1] or [len(chunks) - 1]
-                self.event("chunk-resent", f"plan {plan.plan_id}: resending chunks {todo}", "warning", plan_id=plan.plan_id, chunks=todo)
+                todo = [k for k in range(n) if ack.missing_mask >> k & 1] or [n - 1]
+                self.event("chunk-resent", f"plan {pid}: resending chunks {todo}", "warning", plan_id=pid, chunks=todo)
+                self._send_chunks(up, todo, rnd)
                 continue
             texts = self.statustexts()
-            raise PlanUplinkError(plan.plan_id, int(ack.result), texts[-1] if texts else "")
-        raise LinkTimeout(f"plan {plan.plan_id}: no acknowledgement after {max_rounds} rounds")
+            raise PlanUplinkError(pid, int(ack.result), texts[-1] if texts else "")
+        raise LinkTimeout(f"plan {pid}: no acknowledgement after {max_rounds} rounds")
+
+    def send_plan(self, plan: Plan, **kw: Any) -> UplinkReport:
+        """Uplink ``plan`` and wait for its acknowledgement (see :meth:`finish_plan`)."""
+        return self.finish_plan(self.start_plan(plan), **kw)
 
     # -- lifetime ---------------------------------------------------------------------------
     def close(self) -> None:

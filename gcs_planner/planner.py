@@ -37,7 +37,7 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.plan import Plan
 from sitl_aircraft.sun import SunTable
 
-from .link import LinkTimeout, PlanUplinkError, VehicleLink
+from .link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
 from .planners import BaselinePlanner, Planner, PlannerOutput
 from .recorder import Recorder
 from .topics import PLAN_TOPIC, SOLVE_TOPIC, PlanRecord, SolveRecord, VehicleState
@@ -194,23 +194,44 @@ class PlannerLoop:
         )
         self.recorder.write(PLAN_TOPIC, rec.as_dict(), plan.t0)
 
-    def _uplink(self, out: PlannerOutput, t0: float, name: str, x0: np.ndarray, u_prev: np.ndarray) -> Plan | None:
+    def _fallback_uplink(self, t0: float, x0: np.ndarray, u_prev: np.ndarray, why: str) -> Plan | None:
+        """Replace a refused or lost plan starting at ``t0`` by the orbit plan (synchronously);
+        LOITER if even that fails."""
+        self.result.rejected += 1
+        self.link.event("plan-rejected", why, "error", t=t0)
+        out = self.orbit.plan(x0, u_prev, t0)
         plan = self._to_plan(out, t0)
         try:
             self.link.send_plan(plan)
-        except PlanUplinkError as exc:
-            self.result.rejected += 1
-            self.link.event("plan-rejected", str(exc), "error", t=t0, plan_id=plan.plan_id)
-            if name == "orbit":
-                self.link.set_mode("LOITER")
-                return None
-            orbit = self.orbit.plan(x0, u_prev, t0)
-            return self._uplink(orbit, t0, "orbit", x0, u_prev)
-        self._record_plan(plan, out, name)
+        except (PlanUplinkError, LinkTimeout) as exc:
+            self.link.event("plan-rejected", f"orbit fallback refused too ({exc}); commanding LOITER", "error", t=t0)
+            self.link.set_mode("LOITER")
+            return None
+        self._record_plan(plan, out, "orbit")
         self.result.plans += 1
         return plan
 
     # -- the loop --------------------------------------------------------------------------------
+    def _confirm(self, pending: tuple, plans: list[Plan], quiet: bool = False) -> bool:
+        """Wait for the acknowledgement of the plan in flight; on refusal or loss put the orbit
+        plan in its place (in ``plans`` too).  True if the plan was accepted."""
+        up, out, name, x0, u0 = pending
+        try:
+            self.link.finish_plan(up)
+        except (PlanUplinkError, LinkTimeout) as exc:
+            if quiet:
+                return False
+            if up.plan in plans:
+                plans.remove(up.plan)
+            fb = self._fallback_uplink(up.plan.t0, x0, u0, str(exc))
+            if fb is not None:
+                plans.append(fb)
+                plans.sort(key=lambda p: p.t0)
+            return False
+        self._record_plan(up.plan, out, name)
+        self.result.plans += 1
+        return True
+
     def _first_start(self, st: VehicleState) -> float:
         """Start of the first plan: now in lockstep (the vehicle holds for it), else the first
         node-grid time at least ``lead_s`` ahead."""
@@ -229,16 +250,23 @@ class PlannerLoop:
         x_pred = self.predictor.predict(st, t_k, plans)
         u_prev = np.array([st.thrust, st.alpha, st.bank])
         restarts = self.link.restarts
+        pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None
         while t_k < t_end - 1e-6 and not should_stop():
             self.planner.observe(x_pred, t_k)
             out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
-            plan = self._uplink(out, t_k, rec.planner, x_pred, u_prev)
+            if pending is not None and not self._confirm(pending, plans):
+                # the previous plan did not get through: its orbit replacement is flying now
+                st = self.link.state
+                assert st is not None
+                x_pred = self.predictor.predict(st, t_k, plans)
+                out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
+            plan = self._to_plan(out, t_k)
+            pending = (self.link.start_plan(plan), out, rec.planner, x_pred, u_prev)
             self.result.solves.append(rec)
             if self.recorder is not None:
                 self.recorder.write(SOLVE_TOPIC, rec.as_dict(), t_k)
-            if plan is not None:
-                plans = (plans + [plan])[-3:]
-                u_prev = plan.controls[min(int(round(cfg.shift_s / plan.dt)), plan.n_intervals) - 1].copy()
+            plans = (plans + [plan])[-3:]  # assumed accepted; confirmed before the next uplink
+            u_prev = plan.controls[min(int(round(cfg.shift_s / plan.dt)), plan.n_intervals) - 1].copy()
             t_next = t_k + cfg.shift_s
             if not cfg.lockstep:
                 self.link.wait_state(after=t_next - cfg.lead_s, timeout_s=cfg.state_timeout_wall)
@@ -250,7 +278,8 @@ class PlannerLoop:
                 what = "vehicle restart" if self.link.restarts != restarts else "planner late"
                 restarts = self.link.restarts
                 if what == "vehicle restart":
-                    plans = []
+                    self._confirm(pending, plans, quiet=True)
+                    pending, plans = None, []
                     st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)
                 t_next = self._first_start(st)
                 self._prev = None
@@ -259,6 +288,8 @@ class PlannerLoop:
             if self.progress is not None:
                 self.progress(st, rec)
             t_k = t_next
+        if pending is not None:
+            self._confirm(pending, plans)
         # let the vehicle fly the last plan to the end of the run
         try:
             st = self.link.wait_state(after=t_end, timeout_s=cfg.state_timeout_wall)

@@ -304,6 +304,15 @@ def to_jsonable(obj: Any, *, _path: str = "$") -> Any:
     )
 
 
+def _fast_dumps(payload: dict[str, Any]) -> bytes | None:
+    """Serialise plain JSON data directly (the common case: floats, lists, strings); None if the
+    payload needs :func:`to_jsonable` (NaN/inf, numpy values, dataclasses, ...)."""
+    try:
+        return json.dumps(payload, allow_nan=False, separators=(",", ":"), ensure_ascii=False).encode()
+    except (TypeError, ValueError):
+        return None
+
+
 def _dumps(payload: Any) -> bytes:
     """Serialize an already JSON-able value to compact UTF-8 JSON bytes (NaN rejected)."""
     try:
@@ -593,7 +602,9 @@ class Recorder:
                 f"write({topic}): payload must be a mapping or dataclass, got "
                 f"{type(payload).__name__}"
             )
-        data = _dumps(to_jsonable(payload))
+        data = _fast_dumps(payload) if isinstance(payload, dict) else None
+        if data is None:
+            data = _dumps(to_jsonable(payload))
         schema = KNOWN_TOPICS.get(topic, UNTYPED_SCHEMA)
         self._write_json(topic, schema, data, t_vehicle_s, t_wall_ns)
 

@@ -44,8 +44,10 @@ class IpoptOptions:
     """IPOPT settings (linear solver MUMPS: the PyPI casadi wheel has no HSL)."""
 
     linear_solver: str = field(default="mumps", metadata={"doc": "IPOPT linear solver", "choices": ("mumps", "spral")})
-    tol: float = _f(1e-6, 1e-12, 1e-1, "IPOPT tol (scaled NLP error)")
-    acceptable_tol: float = _f(1e-4, 1e-12, 1.0, "IPOPT acceptable_tol")
+    # tol 1e-4 on the scaled NLP (objective_scale 0.01): warm solves take ~24 iterations
+    # instead of ~35 at 1e-6; the plan changes by far less than the truth's tracking error
+    tol: float = _f(1e-4, 1e-12, 1e-1, "IPOPT tol (scaled NLP error)")
+    acceptable_tol: float = _f(1e-3, 1e-12, 1.0, "IPOPT acceptable_tol")
     acceptable_iter: int = _i(5, 0, 1000, "IPOPT acceptable_iter")
     constr_viol_tol: float = _f(1e-6, 1e-12, 1.0, "IPOPT constr_viol_tol")
     max_iter: int = _i(200, 1, 100000, "IPOPT max_iter")
@@ -59,6 +61,9 @@ class IpoptOptions:
         default="exact", metadata={"doc": "IPOPT hessian_approximation", "choices": ("exact", "limited-memory")}
     )
     print_level: int = _i(0, 0, 12, "IPOPT print_level")
+    mumps_scaling: bool = field(
+        default=False, metadata={"doc": "MUMPS's own scaling and permuting (off: ~20 % faster per iteration here)"}
+    )
 
 
 @dataclass(frozen=True)
@@ -131,6 +136,11 @@ def _build(cls: type, data: Mapping[str, Any], path: str) -> Any:
         key = f"{path}.{name}"
         if name == "ipopt":
             kwargs[name] = _build(IpoptOptions, value, key)
+            continue
+        if f.type in (bool, "bool"):
+            if not isinstance(value, bool):
+                raise ConfigError(f"{key}: expected true or false, got {value!r}")
+            kwargs[name] = value
             continue
         choices = f.metadata.get("choices")
         if choices is not None:

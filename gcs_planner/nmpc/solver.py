@@ -27,17 +27,7 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver
 
 from .config import NmpcConfig
-from .problem import (
-    CONTROL_SCALE,
-    N_S,
-    N_U,
-    N_X,
-    POWER_SCALE,
-    RADIUS_G_SCALE,
-    SLACK_SCALE,
-    STATE_SCALE,
-    NmpcProblem,
-)
+from .problem import CONTROL_SCALE, N_S, N_U, N_X, RADIUS_G_SCALE, SLACK_SCALE, STATE_SCALE, NmpcProblem
 from .transcription import Transcription, make_transcription
 from .warmstart import OrbitGuess, TailRollout, WarmStart, fill_slacks, shift_warm
 
@@ -193,6 +183,8 @@ class NmpcSolver:
             "ipopt.max_cpu_time": ip.max_cpu_time,
             "ipopt.hessian_approximation": ip.hessian_approximation,
         }
+        if not ip.mumps_scaling and ip.linear_solver == "mumps":
+            base.update({"ipopt.mumps_scaling": 0, "ipopt.mumps_permuting_scaling": 0})
         base.update({f"ipopt.{k}": v for k, v in self._ipopt_extra.items()})
         cold = dict(base, **{"ipopt.mu_init": ip.mu_init_cold})
         warm = dict(
@@ -251,6 +243,7 @@ class NmpcSolver:
         if x0.size != N_X or not np.all(np.isfinite(x0)) or u_prev.size != 3 or not np.all(np.isfinite(u_prev)):
             raise NmpcError(f"NMPC needs a finite 7-state and 3 previous controls, got x0={x0}, u_prev={u_prev}")
         h0 = self.params.limits.h_min if h0 is None else float(h0)
+        x0, u_prev = self._admissible(x0, u_prev)
         sun_nodes = self.sun_at_nodes(sun_table, t0)
         ws: WarmStart | None = warm.warm if isinstance(warm, NmpcSolution) else warm
         if ws is not None:
@@ -259,6 +252,18 @@ class NmpcSolver:
         if ws is None:
             ws = self.initial_guess(x0, t0, sun_table, u_prev)
         return self._run(x0, u_prev, t0, sun_nodes, h0, ws, use_warm, tic)
+
+    def _admissible(self, x0: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The initial state and previous controls clipped into the bounds of the problem
+        (altitude, airspeed, flight-path angle, battery; controls), so that a state a hair
+        outside the envelope (the truth a metre below h_min, a feedback command beyond the
+        limits) does not make the first interval infeasible.  Positions are kept."""
+        lb, ub = self.problem.state_bounds()
+        x = x0.copy()
+        x[2:5] = np.clip(x[2:5], lb[2:5], ub[2:5])
+        x[6] = min(max(x[6], lb[6]), ub[6])
+        lbu, ubu = self.problem.control_bounds()
+        return x, np.clip(u_prev, lbu[:3], ubu[:3])
 
     def solve_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_table: SunTable, h0: float | None = None) -> NmpcSolution:
         """The cold retry: the trim-orbit guess, no multipliers, IPOPT's cold start."""
@@ -301,7 +306,7 @@ class NmpcSolver:
         blocks[:, N_U + N_S + 5] += off
         if self.transcription.n_extra:
             blocks[:, N_U + N_S + N_X + self.transcription.extra_psi_index] += off
-        states = np.vstack([x0, blocks[:, N_U + N_S : N_U + N_S + N_X]])
+        states = np.vstack([x0, blocks[:, N_U + N_S : N_U + N_S + N_X]])  # node 0 = the admissible x0
         controls = blocks[:, :N_U].copy()
         lam_x = np.asarray(res["lam_x"]).ravel().reshape(n, nb)
         lam_g = np.asarray(res["lam_g"]).ravel().reshape(n, self.block_g_size)

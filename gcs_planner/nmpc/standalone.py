@@ -54,6 +54,7 @@ class StandaloneResult:
     outcomes: list[str] = field(default_factory=list)  # ok, cold-retry, tail, orbit
     predicted_te: list[float] = field(default_factory=list)  # plan's TE at the end of each period
     flown_te: list[float] = field(default_factory=list)  # truth's TE there
+    track_err_m: list[float] = field(default_factory=list)  # max |truth - plan| position per period
     wall_s: float = 0.0
 
     @property
@@ -90,6 +91,8 @@ class StandaloneResult:
             "iter_mean": float(it.mean()),
             "plan_minus_truth_TE_per_period_kJ": float(-d_te.mean() / 1e3) if d_te.size else 0.0,
             "plan_minus_truth_TE_sum_MJ": float(-d_te.sum() / 1e6) if d_te.size else 0.0,
+            "track_err_m_p50": float(np.percentile(self.track_err_m, 50)) if self.track_err_m else 0.0,
+            "track_err_m_max": float(max(self.track_err_m)) if self.track_err_m else 0.0,
             "curtailed_MJ": float(self.aux[:, 3].sum() / 1e6),
             "solar_in_MJ": float(self.aux[:, 0].sum() / 1e6),
             "wall_s": self.wall_s,
@@ -168,11 +171,14 @@ def run_day(
             outcome = "orbit"
         res.outcomes.append(outcome)
         i0 = k * steps_per_period
+        err = 0.0
         for c in range(steps_per_period // chunk):
             tc = t + c * chunk + np.arange(chunk, dtype=float)
             sun_cols = np.vstack(list(sun.sample(tc)))
             if plan is not None:
-                xs, ax = flight.run(x, plan.track_refs(tc), sun_cols)
+                refs = plan.track_refs(tc)
+                xs, ax = flight.run(x, refs, sun_cols)
+                err = max(err, float(np.max(np.hypot(np.r_[x[0], xs[0, :-1]] - refs[0], np.r_[x[1], xs[1, :-1]] - refs[1]))))
             else:
                 ref = OrbitRef(trim.V, 0.0, max(x[2], h0), 1.0, p.limits.station_radius, trim.thrust, trim.alpha, trim.bank)
                 xs, ax = orbit.run(x, ref, sun_cols)
@@ -180,8 +186,16 @@ def run_day(
             states[j + 1 : j + chunk + 1] = xs.T
             aux[j : j + chunk] = ax.T
             x = xs[:, -1]
-        u_prev = aux[i0 + steps_per_period - 1, 5:8].copy()
+        # the previous applied controls for the next first move: the plan's feed-forward at
+        # the hand-over (what the plan applied; the autopilot's feedback is not the plan's), or
+        # the last command when no plan was flown
+        t_next = t + shift
         if plan is not None:
+            u_prev = plan.track_refs(np.array([t_next]))[6:9, 0]
+        else:
+            u_prev = aux[i0 + steps_per_period - 1, 5:8].copy()
+        if plan is not None:
+            res.track_err_m.append(err)
             e_p, h_p = plan.predicted_energy(t + shift)
             res.predicted_te.append(e_p + res.mass_g * (h_p - h0))
             res.flown_te.append(x[6] + res.mass_g * (x[2] - h0))

@@ -46,9 +46,11 @@ class Transcription:
     def extra_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         lb, ub = self.problem.state_bounds()
         k = self.n_extra // N_X
-        # interior points: envelope bounds, but no radius box (the box is for nodes)
+        # interior points: only the airspeed bounds (keep 1/V finite) and the battery's; the
+        # envelope (radius, h, gamma) is imposed at the nodes, so that a state just outside it
+        # (the truth dips a metre below h_min) cannot make the first interval infeasible
         lb, ub = lb.copy(), ub.copy()
-        lb[:2], ub[:2] = -np.inf, np.inf
+        lb[[0, 1, 2, 4]], ub[[0, 1, 2, 4]] = -np.inf, np.inf
         return np.tile(lb, k), np.tile(ub, k)
 
     @property
@@ -81,7 +83,7 @@ class Transcription:
         z = ca.SX.sym("z", self.n_extra)
         gd, gp = self.defects(xk, xk1, u, sk, sk1, z)
         return ca.Function(
-            f"defects_{self.name}", [xk, xk1, u, sk, sk1, z], [ca.vertcat(*gd), ca.vertcat(*gp)],
+            f"defects_{self.name.replace('-', '_')}", [xk, xk1, u, sk, sk1, z], [ca.vertcat(*gd), ca.vertcat(*gp)],
             ["xk", "xk1", "u", "sun_k", "sun_k1", "z"], ["g_dyn", "g_pow"],
         )
 

@@ -47,7 +47,7 @@ def fill_slacks(problem: NmpcProblem, w: np.ndarray, u_prev: np.ndarray) -> None
     c = problem.config
     u = w[:, :3]
     prev = np.vstack([np.asarray(u_prev, float)[None, :3], u[:-1]])
-    lb, ub = problem.slack_bounds()
+    _, ub = problem.slack_bounds()
     w[:, N_U : N_U + 3] = np.clip(np.abs(u - prev), 0.0, ub[:3])
     xs = w[:, N_U + N_S : N_U + N_S + N_X]
     r2 = xs[:, 0] ** 2 + xs[:, 1] ** 2

@@ -1,0 +1,176 @@
+"""The NMPC (gcs_planner.nmpc): built once, warm-started, failure reported, a short closed loop
+with the truth model against the orbit, the transcription on the trim orbit, config errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcs_planner.baselines import initial_state
+from gcs_planner.nmpc import NmpcConfig, NmpcSolver, nmpc_config_from_dict
+from gcs_planner.nmpc.problem import NmpcProblem
+from gcs_planner.nmpc.standalone import run_day
+from gcs_planner.nmpc.transcription import ImplicitEuler, Radau
+from sitl_aircraft.guidance import OrbitRef
+from sitl_aircraft.integrator import OrbitFlight
+from sitl_aircraft.mission import dawn_utc, season
+from sitl_aircraft.params import ConfigError
+from sitl_aircraft.trim import TrimSolver
+
+NOON_OFFSET_S = 5 * 3600.0  # winter dawn 07:15 local + 5 h = solar noon, about
+
+
+@pytest.fixture(scope="module")
+def trim(params):
+    return TrimSolver(params).min_power_orbit()
+
+
+@pytest.fixture(scope="module")
+def solver(params):
+    return NmpcSolver(params, NmpcConfig())
+
+
+@pytest.fixture(scope="module")
+def winter(params, sun_tables):
+    return dawn_utc(season("winter"), params.site), sun_tables["winter"]
+
+
+def _u(trim):
+    return np.array([trim.thrust, trim.alpha, trim.bank])
+
+
+def test_builds_once_and_resolves_with_new_parameters(solver, params, trim, winter):
+    t0, sun = winter
+    x0 = initial_state(params)
+    a = solver.solve(x0, _u(trim), t0 + 3 * 3600.0, sun)
+    assert a.success, a.return_status
+    x1 = a.states[10].copy()
+    x1[6] += 5e6  # a different battery, later in the day, another heading revolution
+    x1[5] += 4 * math.pi
+    b = solver.solve(x1, a.controls[9, :3], a.t[10], sun, warm=a)
+    assert b.success, b.return_status
+    assert solver.n_builds == 1
+    assert b.states.shape == (solver.problem.n + 1, 7) and b.controls.shape == (solver.problem.n, 4)
+    np.testing.assert_allclose(b.states[0], x1)
+    assert abs(b.states[1, 5] - x1[5]) < 0.3  # heading continuous with the given state (<= 0.23 rad per step)
+    t, fs, fc = b.plan()
+    assert fs.shape == (solver.problem.n + 1, 6) and fc.shape == (solver.problem.n, 3)
+    lim = params.limits
+    assert np.all(b.controls[:, 1] >= lim.alpha_min - 1e-6) and np.all(np.abs(b.controls[:, 2]) <= lim.bank_max + 1e-6)
+    assert np.all(np.hypot(b.states[:, 0], b.states[:, 1]) <= solver.config.radius_hard + 1.0)
+    assert np.all(b.states[:, 6] <= params.battery.capacity + 1.0)
+    # the track reference holds the controls on [t_k, t_k+1) and interpolates the states
+    refs = b.track_refs(b.t[3] + np.array([0.0, 4.0, 7.999]))
+    np.testing.assert_allclose(refs[6:9], np.repeat(b.controls[3:4, :3].T, 3, axis=1))
+    np.testing.assert_allclose(refs[0, 1], 0.5 * (b.states[3, 0] + b.states[4, 0]))
+
+
+def test_warm_start_reduces_iterations(solver, params, trim, winter):
+    t0, sun = winter
+    a = solver.solve(initial_state(params), _u(trim), t0 + 2 * 3600.0, sun)
+    assert a.success
+    args = (a.states[10], a.controls[9, :3], a.t[10], sun)
+    warm = solver.solve(*args, warm=a)
+    cold = solver.solve_cold(*args)
+    assert warm.success and cold.success
+    assert warm.warm_started and not cold.warm_started
+    assert warm.iterations < cold.iterations
+
+
+def test_injected_failure_is_reported_not_raised(params, trim, winter):
+    t0, sun = winter
+    s = NmpcSolver(params, NmpcConfig().replace(ipopt={"max_iter": 1}))
+    sol = s.solve(initial_state(params), _u(trim), t0 + 3600.0, sun)
+    assert not sol.success
+    assert sol.return_status == "Maximum_Iterations_Exceeded"
+    assert sol.warm is None  # nothing to warm-start from
+
+
+def _discrete_trim_orbit(problem, trans, trim, sun_row, n=12):
+    """The trim orbit as the implicit-Euler grid flies it: constant V, gamma = 0, turn rate
+    psi_dot; positions stepped with the end heading (backward Euler); battery with the node
+    power balance."""
+    dt = problem.config.dt
+    x = np.array([0.0, -trim.radius, trim.h, trim.V, 0.0, 0.0, 50e6])
+    rates = np.array(problem.rates(x, [trim.thrust, trim.alpha, trim.bank, 0.0], sun_row), dtype=float)
+    psi_dot = rates[5]
+    xs, us = [x], []
+    for _ in range(n):
+        xn = xs[-1].copy()
+        xn[5] += dt * psi_dot
+        xn[0] += dt * trim.V * math.cos(xn[5])
+        xn[1] += dt * trim.V * math.sin(xn[5])
+        u = np.array([trim.thrust, trim.alpha, trim.bank, 0.0])
+        u[3] = float(problem.net_power(xn, u, sun_row))
+        xn[6] += dt * u[3]
+        xs.append(xn)
+        us.append(u)
+    return xs, us
+
+
+def test_implicit_euler_residual_on_trim_orbit_is_zero(params, trim, winter):
+    t0, sun = winter
+    problem = NmpcProblem(params, NmpcConfig())
+    trans = ImplicitEuler(problem)
+    fn = trans.defect_function()
+    s = np.array(list(sun.sample(t0 + 4 * 3600.0)))
+    xs, us = _discrete_trim_orbit(problem, trans, trim, s)
+    for k in range(len(us)):
+        gd, gp = fn(xs[k], xs[k + 1], us[k], s, s, np.zeros(0))
+        assert np.max(np.abs(np.asarray(gd))) < 1e-6
+        assert abs(float(gp)) < 1e-6
+    # and a non-trim control gives a clear residual
+    bad = us[0].copy()
+    bad[0] += 20.0
+    gd, _ = fn(xs[0], xs[1], bad, s, s, np.zeros(0))
+    assert np.max(np.abs(np.asarray(gd))) > 1e-3
+
+
+def test_radau_degree_one_is_implicit_euler(params, trim, winter):
+    t0, sun = winter
+    p1 = NmpcProblem(params, NmpcConfig(transcription="radau", radau_degree=1))
+    ie = ImplicitEuler(p1).defect_function()
+    ra = Radau(p1).defect_function()
+    s = np.array(list(sun.sample(t0 + 4 * 3600.0)))
+    x0 = np.array([10.0, -2990.0, 18300.0, 33.0, 0.01, 0.2, 40e6])
+    x1 = x0 + np.array([80.0, 200.0, 2.0, 0.3, -0.002, 0.09, 2e4])
+    u = np.array([80.0, 0.07, 0.03, 1000.0])
+    for a, b in zip(ie(x0, x1, u, s, s, np.zeros(0)), ra(x0, x1, u, s, s, np.zeros(0))):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-12)
+
+
+def test_short_closed_loop_at_noon_beats_the_orbit(params, trim, sun_tables, solver):
+    hours = 10.0 / 60.0
+    r = run_day("winter", hours, params=params, start_offset_s=NOON_OFFSET_S, solver=solver)
+    s = r.summary()
+    assert s["n_orbit"] == 0 and s["n_failed"] == 0
+    assert s["max_radius_m"] <= 3300.0
+    # the orbit over the same stretch, from the same state
+    t0 = dawn_utc(season("winter"), params.site) + NOON_OFFSET_S
+    sun = sun_tables["winter"]
+    fl = OrbitFlight(params, 1.0, 10)
+    x = initial_state(params)
+    ref = OrbitRef(trim.V, 0.0, trim.h, 1.0, params.limits.station_radius, trim.thrust, trim.alpha, trim.bank)
+    for c in range(int(round(hours * 3600 / 10))):
+        xs, _ = fl.run(x, ref, np.vstack(list(sun.sample(t0 + 10.0 * c + np.arange(10.0)))))
+        x = xs[:, -1]
+    te_orbit = x[6] + params.mass * params.atmosphere.g * (x[2] - params.limits.h_min)
+    assert r.total_energy[-1] >= te_orbit
+
+
+def test_config_errors_name_the_key():
+    with pytest.raises(ConfigError, match=r"nmpc\.horizon"):
+        nmpc_config_from_dict({"horizon": 900})
+    with pytest.raises(ConfigError, match=r"nmpc\.ipopt\.max_itr"):
+        nmpc_config_from_dict({"ipopt": {"max_itr": 3}})
+    with pytest.raises(ConfigError, match=r"nmpc\.dt = 0\.1 is out of range"):
+        nmpc_config_from_dict({"dt": 0.1})
+    with pytest.raises(ConfigError, match=r"nmpc\.transcription"):
+        nmpc_config_from_dict({"transcription": "euler"})
+    with pytest.raises(ConfigError, match=r"nmpc\.ipopt\.max_iter: expected an integer"):
+        nmpc_config_from_dict({"ipopt": {"max_iter": 2.5}})
+    cfg = nmpc_config_from_dict({"transcription": "rk4", "rk4_substeps": 8, "ipopt": {"tol": 1e-5}})
+    assert cfg.transcription == "rk4" and cfg.rk4_substeps == 8 and cfg.ipopt.tol == 1e-5
+    assert cfg.n_steps == 112 and cfg.shift_steps == 10
