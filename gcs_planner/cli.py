@@ -70,7 +70,8 @@ def _rehearsal_config(args: argparse.Namespace) -> Any:
     from .rehearse import RehearsalConfig
 
     return RehearsalConfig(
-        season=args.season, planner=args.planner, hours=args.hours, out_dir=Path(args.out), aircraft=args.aircraft,
+        season=args.season, planner=args.planner, hours=args.hours, start_offset_h=args.start_hours,
+        out_dir=Path(args.out), aircraft=args.aircraft,
         planner_aircraft=args.planner_aircraft, lockstep=not args.speedup, speedup=args.speedup or 1.0,
         progress=not args.json and not args.quiet,
     )
@@ -192,6 +193,7 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc")
     sp.add_argument("--season", choices=list(SEASONS), default="winter")
     sp.add_argument("--planner", choices=list(PLANNERS), default=planner_default)
     sp.add_argument("--hours", type=float, default=24.0, help="vehicle time to fly, h")
+    sp.add_argument("--start-hours", type=float, default=0.0, help="start this many hours after the season's dawn")
     sp.add_argument("--out", default="logs", help="directory of the recording (default: logs)")
     sp.add_argument("--aircraft", default="martin2018", help="the vehicle's aircraft preset or TOML file")
     sp.add_argument("--planner-aircraft", default=None, help="the planner's model, if different (model mismatch)")

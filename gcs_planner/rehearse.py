@@ -38,6 +38,10 @@ from .topics import CONFIG_TOPIC, SUMMARY_TOPIC, SolveRecord, VehicleState
 __all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "RehearsalError"]
 
 
+#: Vehicle seconds between recording flushes: a killed run loses at most about this much.
+FLUSH_PERIOD_S = 10.0
+
+
 class RehearsalError(RuntimeError):
     """The rehearsal could not run (vehicle did not start, link lost)."""
 
@@ -49,6 +53,7 @@ class RehearsalConfig:
     season: str = "winter"
     planner: str = "nmpc"
     hours: float = 24.0
+    start_offset_h: float = 0.0  # start this long after the season's dawn
     out_dir: Path = Path("logs")
     aircraft: str = "martin2018"  # the vehicle's (truth) parameters
     planner_aircraft: str | None = None  # the planner's model (default: the vehicle's)
@@ -173,7 +178,7 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
     """Run one rehearsal end to end; returns the summary (see :func:`summarise`)."""
     params = load_params(cfg.aircraft)
     s = get_season(cfg.season)
-    t_start = dawn_utc(s, params.site)
+    t_start = dawn_utc(s, params.site) + round(cfg.start_offset_h * 3600.0 / 8.0) * 8.0
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     name = cfg.mcap_name or f"rehearsal-{cfg.season}-{cfg.planner}-{stamp}.mcap"
@@ -181,7 +186,9 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
     port = free_udp_port()
     vehicle_log = mcap.with_suffix(".vehicle.log")
     cmd = [
-        sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--season", cfg.season,
+        sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}",
+        *(["--season", cfg.season] if cfg.start_offset_h == 0 else
+          ["--start", dt.datetime.fromtimestamp(t_start, dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")]),
         "--hours", f"{cfg.hours + 0.5:g}", *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
     ]
     if cfg.aircraft != "martin2018":
@@ -199,7 +206,7 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
         return True
 
     tic = time.monotonic()
-    with Recorder(mcap) as rec:
+    with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.season, "planner": cfg.planner})
         rec.write(CONFIG_TOPIC, {
             "season": cfg.season, "planner": cfg.planner, "hours": cfg.hours, "aircraft": cfg.aircraft,
@@ -249,7 +256,7 @@ def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
     mcap = cfg.out_dir / (cfg.mcap_name or f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}.mcap")
     stop = threading.Event()
     tic = time.monotonic()
-    with Recorder(mcap) as rec:
+    with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         link = VehicleLink(url, recorder=rec)
         previous = signal.getsignal(signal.SIGINT)
         signal.signal(signal.SIGINT, lambda *_: stop.set())
