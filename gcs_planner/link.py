@@ -1,11 +1,17 @@
 """The ground station's side of the MAVLink link: telemetry in SI, plan uplink, heartbeats.
 
-One :class:`VehicleLink` per vehicle.  A receiver thread reads the UDP socket continuously
-(so floods and long solves never overflow it), records every frame in both directions,
-decodes telemetry into :class:`~gcs_planner.topics.VehicleState` (SI; scaled integers and
-sentinels are converted here, at the boundary) and sends the ground station's HEARTBEAT at
-1 Hz of wall time.  The planner thread calls :meth:`VehicleLink.send_plan`, which uplinks the
-chunks, waits for HALE_PLAN_ACK and resends lost chunks.
+One :class:`VehicleLink` per vehicle.  :meth:`VehicleLink.pump` reads what the UDP socket
+holds, records every frame in both directions, decodes telemetry into
+:class:`~gcs_planner.topics.VehicleState` (SI; scaled integers and sentinels are converted
+here, at the boundary) and sends the ground station's HEARTBEAT when it is due (1 Hz of wall
+time by default).  Every wait of the link pumps, and the planner pumps between solves; the
+socket's 1 MB buffer holds what arrives during a solve.
+
+Why no receiver thread: CasADi hands the GIL back and forth hundreds of times per IPOPT solve,
+and each hand-over waits for a busy Python thread's switch interval, so a thread decoding
+telemetry made every solve 40 % slower (10x with a thread that never sleeps).
+:meth:`VehicleLink.send_plan` uplinks the chunks, waits for HALE_PLAN_ACK and resends lost
+chunks.  The methods are safe to call from several threads (one pumps at a time).
 
 The dialect is set in exactly one place: :mod:`sitl_aircraft.dialect` (generated module
 ``hale``, MAVLink 2), used through :class:`sitl_aircraft.link.Link`; no pymavlink globals or
@@ -106,6 +112,7 @@ class VehicleLink:
         target_component: int = 1,
         chunk_filter: Callable[[int, int, int], bool] | None = None,
         site: Any = None,
+        heartbeat_period_s: float = 1.0,
     ) -> None:
         self.recorder = recorder
         self.target = (target_system, target_component)
@@ -124,11 +131,12 @@ class VehicleLink:
         self._statustext: collections.deque[str] = collections.deque(maxlen=200)
         self._events: collections.deque[EventRecord] = collections.deque(maxlen=1000)
         self._restarts = 0
-        self._stop = threading.Event()
         self._send_lock = threading.Lock()
+        self._pump_lock = threading.Lock()
+        self.heartbeat_period_s = heartbeat_period_s
+        self._next_hb = 0.0
+        self._closed = False
         self.link = Link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, signing_key=signing_key, on_frame=self._on_frame)
-        self._thread = threading.Thread(target=self._rx_loop, name="gcs-link-rx", daemon=True)
-        self._thread.start()
 
     # -- recording --------------------------------------------------------------------------
     def _on_frame(self, direction: str, raw: bytes, wall: float) -> None:
@@ -159,26 +167,28 @@ class VehicleLink:
             return list(self._events)
 
     # -- receiving --------------------------------------------------------------------------
-    def _rx_loop(self) -> None:
-        next_hb = 0.0
-        while not self._stop.is_set():
+    def pump(self, timeout: float = 0.0) -> int:
+        """Send the HEARTBEAT if due, then handle the frames waiting (after waiting up to
+        ``timeout`` s of wall time for the first).  Returns the number of frames handled."""
+        if self._closed:
+            return 0
+        with self._pump_lock:
             now = time.monotonic()
-            if now >= next_hb:
+            if now >= self._next_hb:
                 self._send_heartbeat()
-                next_hb = now + 1.0
+                self._next_hb = now + self.heartbeat_period_s
+            timeout = min(timeout, max(0.0, self._next_hb - now))
             try:
-                batch = self.link.recv(timeout=0.05)
+                batch = self.link.recv(timeout=timeout, max_datagrams=5000)
             except OSError as exc:  # socket closed under us
-                if self._stop.is_set():
-                    return
                 log.warning("link receive failed: %s", exc)
-                time.sleep(0.05)
-                continue
+                return 0
             for r in batch:
                 try:
                     self._handle(r.msg)
                 except (ValueError, TypeError, AttributeError, OverflowError) as exc:  # absurd values
                     log.warning("dropped a %s message: %s", r.msg.get_type(), exc)
+            return len(batch)
 
     def send(self, msg: Any) -> bytes:
         """Send one message (thread-safe: sequence numbers and signing timestamps stay ordered)."""
@@ -254,12 +264,18 @@ class VehicleLink:
         """Block until ``predicate()`` (evaluated under the link's lock) holds; LinkTimeout after
         ``timeout_s`` of wall time."""
         deadline = time.monotonic() + timeout_s
-        with self._cv:
-            while not predicate():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise LinkTimeout(f"timed out after {timeout_s:.1f} s waiting for {what}")
-                self._cv.wait(min(left, 0.2))
+        while True:
+            with self._cv:
+                if predicate():
+                    return
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise LinkTimeout(f"timed out after {timeout_s:.1f} s waiting for {what}")
+            if self._pump_lock.locked():  # another thread pumps: let it
+                with self._cv:
+                    self._cv.wait(min(left, 0.05))
+            else:
+                self.pump(min(left, 0.05))
 
     def wait_heartbeat(self, timeout_s: float = 30.0) -> Any:
         """The vehicle's first HEARTBEAT."""
@@ -355,11 +371,10 @@ class VehicleLink:
 
     # -- lifetime ---------------------------------------------------------------------------
     def close(self) -> None:
-        """Stop the receiver thread and close the socket (idempotent)."""
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout=2.0)
-        self.link.close()
+        """Close the socket (idempotent)."""
+        with self._pump_lock:
+            self._closed = True
+            self.link.close()
 
     def __enter__(self) -> "VehicleLink":
         return self

@@ -256,6 +256,7 @@ class PlannerLoop:
             out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             if pending is not None and not self._confirm(pending, plans):
                 # the previous plan did not get through: its orbit replacement is flying now
+                self.link.pump()
                 st = self.link.state
                 assert st is not None
                 x_pred = self.predictor.predict(st, t_k, plans)
@@ -270,6 +271,7 @@ class PlannerLoop:
             t_next = t_k + cfg.shift_s
             if not cfg.lockstep:
                 self.link.wait_state(after=t_next - cfg.lead_s, timeout_s=cfg.state_timeout_wall)
+            self.link.pump()
             st = self.link.state
             assert st is not None
             late = (not cfg.lockstep) and st.t > t_next - cfg.min_lead_s

@@ -152,9 +152,25 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
     }
 
 
+#: Telemetry the ground station asks for (vehicle-time seconds between messages): the full
+#: state every second for the planner and the recording, position and attitude every second
+#: for standard tools watching a replay, the rest every 10 s.
+STREAM_INTERVALS_S = {
+    hale.MAVLINK_MSG_ID_HALE_STATE: 1.0,
+    hale.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1.0,
+    hale.MAVLINK_MSG_ID_ATTITUDE: 1.0,
+    hale.MAVLINK_MSG_ID_VFR_HUD: 10.0,
+    hale.MAVLINK_MSG_ID_SYS_STATUS: 10.0,
+    hale.MAVLINK_MSG_ID_BATTERY_STATUS: 10.0,
+    hale.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
+    hale.MAVLINK_MSG_ID_SYSTEM_TIME: 10.0,
+}
+
+
 def _setup_link(link: VehicleLink, rec: Recorder | None, t_wait: float = 60.0) -> dict[str, float]:
     link.wait_heartbeat(timeout_s=t_wait)
-    link.set_message_interval(hale.MAVLINK_MSG_ID_HALE_STATE, 1.0)
+    for msg_id, interval in STREAM_INTERVALS_S.items():
+        link.set_message_interval(msg_id, interval)
     return link.fetch_params()
 
 
@@ -213,9 +229,10 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
             "planner_aircraft": cfg.planner_aircraft or cfg.aircraft, "lockstep": cfg.lockstep, "t_start": t_start,
             "vehicle_command": cmd, "versions": version_metadata(),
         }, t_start)
-        link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=chunk_filter)
+        link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=chunk_filter,
+                           heartbeat_period_s=1.0 if cfg.lockstep else min(1.0, 1.0 / cfg.speedup))
         with open(vehicle_log, "w") as vlog:
-            proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True)
+            proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent)
             previous = signal.getsignal(signal.SIGINT)
             signal.signal(signal.SIGINT, lambda *_: stop.set())
             try:
@@ -233,6 +250,16 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
         rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else t_start)
     summary["mcap_bytes"] = mcap.stat().st_size
     return summary
+
+
+def _die_with_parent() -> None:
+    """In the vehicle subprocess (Linux): get SIGTERM when the ground station dies, so a killed
+    rehearsal leaves no vehicle behind.  Elsewhere a no-op."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def _stop_process(proc: subprocess.Popen) -> None:

@@ -48,7 +48,10 @@ class IpoptOptions:
     # instead of ~35 at 1e-6; the plan changes by far less than the truth's tracking error
     tol: float = _f(1e-4, 1e-12, 1e-1, "IPOPT tol (scaled NLP error)")
     acceptable_tol: float = _f(1e-3, 1e-12, 1.0, "IPOPT acceptable_tol")
-    acceptable_iter: int = _i(5, 0, 1000, "IPOPT acceptable_iter")
+    # acceptable_iter: winter 24 h standalone loop, E_end / total solve time (two runs sharing
+    # the 2 cores): 1 -> 32.84 MJ / 38 s, 2 -> 32.97 MJ / 54 s, 3 -> 33.30 MJ / 82 s,
+    # 5 -> 33.44 MJ / 130 s.  3 keeps the day above 33 MJ and inside the 120 s budget.
+    acceptable_iter: int = _i(3, 0, 1000, "IPOPT acceptable_iter")
     constr_viol_tol: float = _f(1e-6, 1e-12, 1.0, "IPOPT constr_viol_tol")
     max_iter: int = _i(200, 1, 100000, "IPOPT max_iter")
     max_cpu_time: float = _f(5.0, 0.01, 1e5, "IPOPT max_cpu_time", "s")

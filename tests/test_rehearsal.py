@@ -1,0 +1,191 @@
+"""Short rehearsals in the loop: the vehicle subprocess, the planner, the recording.
+
+Minutes of vehicle time at dawn and at noon, the failure policy with injected solver
+failures, a lost plan chunk, model mismatch, a vehicle restart, and the recovery of a
+recording cut short.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs_planner.cli import main
+from gcs_planner.link import VehicleLink
+from gcs_planner.planner import LoopConfig, PlannerLoop
+from gcs_planner.planners import make_planner
+from gcs_planner.recorder import Recorder
+from gcs_planner.recording import open_recording, recover
+from gcs_planner.rehearse import RehearsalConfig, free_udp_port, rehearse
+from gcs_planner.topics import EVENT_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
+
+pytestmark = pytest.mark.slow
+
+MINUTES = 12.0 / 60.0  # 12 minutes of vehicle time: 9 plans
+
+
+def _events(path: Path) -> list[dict]:
+    return [m.json() for m in open_recording(path).iter_messages([EVENT_TOPIC])]
+
+
+@pytest.fixture(scope="module")
+def dawn_nmpc(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dawn")
+    return rehearse(RehearsalConfig(season="winter", planner="nmpc", hours=MINUTES, out_dir=out, progress=False))
+
+
+def test_dawn_nmpc_rehearsal(dawn_nmpc, params):
+    s = dawn_nmpc
+    assert s["hours"] == pytest.approx(MINUTES, abs=1.0 / 3600.0)
+    assert s["n_solves"] == 9 and s["n_failed"] == 0 and s["n_rejected"] == 0
+    assert s["max_radius_m"] <= params.limits.station_radius_hard
+    assert s["solve_s_max"] < 5.0
+    # at dawn the battery pays for the flight: about 2.9 kW for 12 min, minus a little sun
+    spent = params.battery.initial_energy / 1e6 - s["E_end_MJ"]
+    assert 0.5 < spent < 2.5
+    rec = open_recording(Path(s["mcap"]))
+    topics = rec.topics()
+    assert not rec.truncated
+    for t in ("/mavlink/downlink", "/mavlink/uplink", STATE_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, "/config", "/params", "/summary", "/telemetry/location"):
+        assert topics.get(t, 0) > 0, t
+    assert topics[STATE_TOPIC] >= MINUTES * 3600 - 5
+    assert topics[PLAN_TOPIC] == 9
+    assert "versions" in rec.metadata()
+    plan = next(m.json() for m in rec.iter_messages([PLAN_TOPIC]))
+    assert len(plan["states"]) == 113 and len(plan["controls"]) == 112
+
+
+def test_noon_nmpc_gains_over_orbit(tmp_path):
+    """At winter noon the NMPC collects more energy than the orbit over the same 12 minutes."""
+    common = dict(season="winter", hours=MINUTES, start_offset_h=4.0, out_dir=tmp_path, progress=False)
+    nmpc = rehearse(RehearsalConfig(planner="nmpc", **common))
+    orbit = rehearse(RehearsalConfig(planner="orbit", **common))
+    assert nmpc["n_failed"] == 0
+    assert nmpc["TE_end_MJ"] > orbit["TE_end_MJ"]
+    assert orbit["E_end_MJ"] > 40.0  # charging since dawn (initial 34.4 MJ)
+
+
+def test_injected_solver_failures_are_recovered(tmp_path):
+    s = rehearse(RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False, fail_solves=(2, 3, 5)))
+    assert s["n_solves"] == 9 and s["n_failed"] == 3 and s["n_rejected"] == 0
+    solves = [m.json() for m in open_recording(Path(s["mcap"])).iter_messages([SOLVE_TOPIC])]
+    assert [x["policy"] for x in solves][2:6] == ["previous-tail", "previous-tail", "warm", "previous-tail"]
+    kinds = [e["kind"] for e in _events(Path(s["mcap"]))]
+    assert kinds.count("solver-failure") == 3
+    assert "mode" not in kinds  # the vehicle stayed in GUIDED: no failsafe
+
+
+def test_lost_plan_chunk_is_resent(tmp_path):
+    s = rehearse(RehearsalConfig(planner="orbit", hours=MINUTES, out_dir=tmp_path, progress=False, drop_chunks=((3, 7), (5, 18))))
+    assert s["n_rejected"] == 0 and s["n_solves"] == 9
+    resent = [e for e in _events(Path(s["mcap"])) if e["kind"] == "chunk-resent"]
+    assert {e["data"]["plan_id"] for e in resent} == {3, 5}
+
+
+def test_model_mismatch(tmp_path):
+    """The planner's model believes in a 5 % lighter aircraft and a better motor: the loop
+    still runs without failures and stays on station."""
+    model = tmp_path / "optimistic.toml"
+    model.write_text('base = "martin2018"\nmass = 332.2\n[propulsion]\nmotor_efficiency = 0.97\n')
+    s = rehearse(RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False, planner_aircraft=str(model)))
+    assert s["n_failed"] == 0 and s["n_rejected"] == 0
+    assert s["max_radius_m"] < 3300.0
+
+
+def test_vehicle_restart_is_detected_and_flown_through(tmp_path):
+    port = free_udp_port()
+    cmd = [sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--lockstep", "--hours", "1"]
+    from sitl_aircraft.mission import dawn_utc, season
+    from sitl_aircraft.params import load_params
+    from sitl_aircraft.sun import SunTable
+
+    p = load_params()
+    t0 = dawn_utc(season("winter"), p.site)
+    sun = SunTable.compute(p.site, p.solar, t0 - 3600, t0 + 3 * 3600)
+    mcap = tmp_path / "restart.mcap"
+    first = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    second = None
+    try:
+        with Recorder(mcap) as rec, VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec) as link:
+            link.wait_heartbeat(60)
+            loop = PlannerLoop(link, make_planner("orbit", p, sun), p, sun, recorder=rec, config=LoopConfig())
+            done: dict = {}
+            runner = threading.Thread(target=lambda: done.update(r=loop.run(t0 + 600.0)))
+            runner.start()
+            link.wait_state(after=t0 + 300.0, timeout_s=60)
+            first.kill()
+            first.wait()
+            second = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            runner.join(timeout=120)
+            assert not runner.is_alive()
+            res = done["r"]
+            assert link.restarts == 1
+            assert res.final_state is not None and res.final_state.t >= t0 + 600.0
+            kinds = [e.kind for e in link.events()]
+            assert "vehicle-restart" in kinds and "resync" in kinds
+    finally:
+        for proc in (first, second):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def test_truncated_recording_is_recovered(dawn_nmpc, tmp_path):
+    src = Path(dawn_nmpc["mcap"])
+    cut = tmp_path / "cut.mcap"
+    data = src.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    reader = open_recording(cut)
+    assert reader.truncated
+    n_states = sum(1 for _ in reader.iter_messages([STATE_TOPIC]))
+    assert n_states > 100
+    assert main(["recover", str(cut), "-o", str(tmp_path / "fixed.mcap")]) == 0
+    fixed = open_recording(tmp_path / "fixed.mcap")
+    assert not fixed.truncated and fixed.topics()[STATE_TOPIC] == n_states
+    times = np.array([m.json()["t"] for m in fixed.iter_messages([STATE_TOPIC])])
+    assert np.all(np.diff(times) > 0)
+
+
+def test_killed_rehearsal_is_readable_and_recoverable(tmp_path):
+    """SIGKILL the ground station mid-run: the recording on disk reads up to its last flush
+    (the recorder test checks that bound), with no gap in the states, and recovers; the
+    vehicle subprocess goes with its parent."""
+    import time
+
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "2", "--out", str(out), "--quiet"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        files: list[Path] = []
+        while time.monotonic() < deadline:
+            files = list(out.glob("*.mcap"))
+            if files and files[0].stat().st_size > 300_000:
+                break
+            time.sleep(0.1)
+        assert files, "no recording appeared"
+        proc.kill()
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    reader = open_recording(files[0])
+    assert reader.truncated
+    times = np.array([m.json()["t"] for m in reader.iter_messages([STATE_TOPIC])])
+    assert times.size > 100
+    assert np.all(np.diff(times) <= 1.0 + 1e-6)
+    rep = recover(files[0], tmp_path / "fixed.mcap")
+    assert rep.source_truncated and open_recording(tmp_path / "fixed.mcap").topics()[STATE_TOPIC] == times.size
+    time.sleep(1.0)
+    left = subprocess.run(["pgrep", "-f", "sitl_aircraft.cli --gcs udpout:127.0.0.1"], capture_output=True, text=True)
+    for pid in left.stdout.split():  # a vehicle left behind would be a bug; don't leak it either way
+        subprocess.run(["kill", "-9", pid], check=False)
+    assert not left.stdout.strip(), "the vehicle outlived the killed ground station"
