@@ -227,6 +227,14 @@ class VehicleLink:
             if old is not None and old.custom_mode != m.custom_mode:
                 self.event("mode", f"mode {MODE_NAMES.get(old.custom_mode, old.custom_mode)} -> {MODE_NAMES.get(m.custom_mode, m.custom_mode)}",
                            "warning" if m.custom_mode != MODE_NUMBERS["GUIDED"] else "info")
+        elif mid == hale.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            with self._cv:
+                ref = self.state
+            if self.recorder is not None and ref is not None:
+                lat, lon, alt = m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3  # degE7, degE7, mm AMSL
+                t = ref.t + (m.time_boot_ms * 1e-3 - ref.time_boot)  # vehicle time of this fix
+                if -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and abs(t - ref.t) < 3600.0:
+                    self.recorder.write_location(lat, lon, alt, t, frame_id="wgs84")
         elif mid == hale.MAVLINK_MSG_ID_HALE_PLAN_ACK:
             with self._cv:
                 self._acks[int(m.plan_id)] = m
@@ -350,7 +358,9 @@ class VehicleLink:
             try:
                 self.wait_for(lambda: pid in self._acks, ack_timeout_s, f"the acknowledgement of plan {pid}")
             except LinkTimeout:
-                self._send_chunks(up, [n - 1], rnd)  # the last chunk makes the vehicle report what is missing
+                # the last chunk makes the vehicle report what is missing (or accept)
+                self.event("chunk-resent", f"plan {pid}: no acknowledgement, resending chunk {n - 1}", "warning", plan_id=pid, chunks=[n - 1])
+                self._send_chunks(up, [n - 1], rnd)
                 continue
             with self._cv:
                 ack = self._acks.pop(pid)

@@ -149,7 +149,7 @@ def test_truncated_recording_is_recovered(dawn_nmpc, tmp_path):
     fixed = open_recording(tmp_path / "fixed.mcap")
     assert not fixed.truncated and fixed.topics()[STATE_TOPIC] == n_states
     times = np.array([m.json()["t"] for m in fixed.iter_messages([STATE_TOPIC])])
-    assert np.all(np.diff(times) > 0)
+    assert np.all(np.diff(times) >= 0)  # a lockstep hold repeats its instant
 
 
 def test_killed_rehearsal_is_readable_and_recoverable(tmp_path):
