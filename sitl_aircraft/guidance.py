@@ -38,7 +38,7 @@ class Gains:
 
     k_r: float = 1.0 / 1000.0
     k_psi: float = 0.5
-    k_gamma: float = 1.0
+    k_gamma: float = 0.5
     k_v: float = 0.1
     k_h: float = 2e-4
     gamma_cmd_max: float = 0.087
