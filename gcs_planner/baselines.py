@@ -48,7 +48,7 @@ from typing import Literal
 import numpy as np
 
 from sitl_aircraft.guidance import OrbitRef
-from sitl_aircraft.integrator import OrbitFlight
+from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
 from sitl_aircraft.mission import Season, dawn_utc
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
@@ -138,7 +138,8 @@ class BaselineFlyer:
         self.solver = trim_solver or TrimSolver(p)
         self.level0 = self.solver.min_power_orbit()
         self.table = TrimTable.compute(self.solver, climb_gamma) if kind == "state-machine" else None
-        self.flight = OrbitFlight(p, dt, chunk)
+        self.loop = ClosedLoop(p, dt, DEFAULT_RATES, chunks=(chunk, 1))
+        self.u = np.array([self.level0.thrust, self.level0.alpha, self.level0.bank])  # last command
         self.margin = drain_margin * p.battery.capacity
         self.stage = 1
         self.h_level = p.limits.h_min
@@ -172,24 +173,32 @@ class BaselineFlyer:
         v, t_, a, b, _, _ = self.table.at("level", h_hold)
         return OrbitRef(v, 0.0, h_hold, 1.0, radius, t_, a, b)
 
-    def fly(self, x: np.ndarray, sun_cols: np.ndarray, *, commit: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Fly ``sun_cols.shape[1]`` steps (a multiple of ``chunk``) from state ``x``.
+    def fly(self, x: np.ndarray, sun_cols: np.ndarray, *, u0: np.ndarray | None = None, commit: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fly ``sun_cols.shape[1]`` steps (a multiple of ``chunk``) from state ``x`` (7,) with
+        the vehicle's autopilot (orbit law and command rate limits), the last command ``u0``
+        (default: the one this flyer left off with).
 
         Returns states after each step (n, 7), aux rows (n, 9) and stages (n,).  With
-        ``commit=False`` the stage memory is restored afterwards (a prediction).
+        ``commit=False`` the stage and command memory are restored afterwards (a prediction).
         """
-        saved = (self.stage, self.h_level)
+        import casadi as ca
+
+        saved = (self.stage, self.h_level, self.u.copy())
         n = sun_cols.shape[1]
+        sun = ca.DM(sun_cols)
+        wind = ca.DM.zeros(2, self.chunk)
+        xa = np.concatenate([np.asarray(x, dtype=float), self.u if u0 is None else np.asarray(u0, dtype=float)])
         states, aux, stages = np.empty((n, 7)), np.empty((n, 9)), np.empty(n, dtype=int)
         for i0 in range(0, n, self.chunk):
-            self.stage = self.next_stage(float(x[2]), float(x[6]))
-            xs, ax = self.flight.run(x, self.reference(self.stage, float(x[2])), sun_cols[:, i0 : i0 + self.chunk])
-            states[i0 : i0 + self.chunk] = xs.T
+            self.stage = self.next_stage(float(xa[2]), float(xa[6]))
+            xs, ax = self.loop.orbit(xa, self.reference(self.stage, float(xa[2])), sun[:, i0 : i0 + self.chunk], wind)
+            states[i0 : i0 + self.chunk] = xs[:7].T
             aux[i0 : i0 + self.chunk] = ax.T
             stages[i0 : i0 + self.chunk] = self.stage
-            x = xs[:, -1]
+            xa = xs[:, -1]
+        self.u = xa[7:].copy()
         if not commit:
-            self.stage, self.h_level = saved
+            self.stage, self.h_level, self.u = saved
         return states, aux, stages
 
 

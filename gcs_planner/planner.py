@@ -32,7 +32,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from sitl_aircraft.autopilot import ClosedLoop, RateLimits
+from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.plan import Plan
 from sitl_aircraft.sun import SunTable
@@ -75,12 +75,12 @@ class LoopResult:
 
 class StatePredictor:
     """Fly the planner's model with the vehicle's own autopilot (tracking law and command rate
-    limits, :class:`sitl_aircraft.autopilot.ClosedLoop`) along the plans sent, to predict
+    limits, :class:`sitl_aircraft.integrator.ClosedLoop`) along the plans sent, to predict
     where the vehicle will be at the start of the next plan (1 s RK4 steps)."""
 
     def __init__(self, params: AircraftParams, sun: SunTable, rates: RateLimits | None = None) -> None:
         self.sun = sun
-        self.loop = ClosedLoop(params, 1.0, rates or RateLimits(50.0, math.radians(2.0), math.radians(3.0)))
+        self.loop = ClosedLoop(params, 1.0, rates or DEFAULT_RATES)
 
     @staticmethod
     def references(plans: list[Plan], times: np.ndarray) -> np.ndarray:
@@ -267,7 +267,9 @@ class PlannerLoop:
             if self.recorder is not None:
                 self.recorder.write(SOLVE_TOPIC, rec.as_dict(), t_k)
             plans = (plans + [plan])[-3:]  # assumed accepted; confirmed before the next uplink
-            u_prev = plan.controls[min(int(round(cfg.shift_s / plan.dt)), plan.n_intervals) - 1].copy()
+            # the next plan's first move is limited against what this plan would fly next (the
+            # control from the hand-over on, which is also the warm start's first control)
+            u_prev = plan.controls[min(int(round(cfg.shift_s / plan.dt)), plan.n_intervals - 1)].copy()
             t_next = t_k + cfg.shift_s
             if not cfg.lockstep:
                 self.link.wait_state(after=t_next - cfg.lead_s, timeout_s=cfg.state_timeout_wall)

@@ -99,7 +99,7 @@ class BaselinePlanner:
         steps_per_node = int(round(self.dt_node / self.flyer.dt))
         n_steps = self.n_nodes * steps_per_node
         sun_cols = np.vstack(list(self.sun.sample(t0 + self.flyer.dt * np.arange(n_steps))))
-        states, aux, _ = self.flyer.fly(np.asarray(x0, dtype=float), sun_cols, commit=False)
+        states, aux, _ = self.flyer.fly(np.asarray(x0, dtype=float), sun_cols, u0=u_prev, commit=False)
         nodes = np.vstack([x0, states[steps_per_node - 1 :: steps_per_node]])
         per = aux.reshape(self.n_nodes, steps_per_node, -1).mean(axis=1)
         controls = np.column_stack([per[:, 5], per[:, 6], per[:, 7], per[:, 2]])

@@ -40,7 +40,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .guidance import OrbitRef, TrackRef, orbit_controls, track_controls
-from .integrator import N_STATE, N_SUN, N_WIND, TruthStep
+from .integrator import N_AUG, N_STATE, ClosedLoop, RateLimits
 from .params import AircraftParams
 from .plan import Plan
 from .trim import Trim, TrimError, TrimSolver
@@ -51,12 +51,9 @@ __all__ = [
     "MODE_INITIALISING",
     "MODE_NAMES",
     "SETTABLE_MODES",
-    "RateLimits",
-    "ClosedLoop",
     "Segment",
     "Autopilot",
     "ModeError",
-    "N_AUG",
     "N_AUX",
 ]
 
@@ -65,98 +62,11 @@ MODE_GUIDED = 15
 MODE_INITIALISING = 16
 MODE_NAMES = {MODE_LOITER: "LOITER", MODE_GUIDED: "GUIDED", MODE_INITIALISING: "INITIALISING"}
 SETTABLE_MODES = (MODE_LOITER, MODE_GUIDED)
-N_AUG = N_STATE + 3  # x, y, h, V, gamma, psi, E, thrust, alpha, bank (the last command)
 N_AUX = 9  # p_solar, p_required, p_battery, p_curtailed, mu, thrust_cmd, alpha_cmd, bank_cmd, thrust produced
 
 
 class ModeError(ValueError):
     """A mode change was refused (unknown or not settable mode)."""
-
-
-@dataclass(frozen=True)
-class RateLimits:
-    """Command rate limits: thrust N/s, alpha rad/s, bank rad/s."""
-
-    thrust: float
-    alpha: float
-    bank: float
-
-
-class ClosedLoop:
-    """The truth step (:class:`~sitl_aircraft.integrator.TruthStep`) closed with the guidance
-    laws and the rate limiter, compiled once and accumulated with ``mapaccum``.
-
-    The integrated state is the 10-vector ``xa`` = (x, y, h, V, gamma, psi, E, T, alpha, phi):
-    the flight state plus the last command.  ``track(xa, refs, sun, wind)`` and
-    ``orbit(xa, ref, sun, wind)`` fly ``n`` steps (n = columns of ``sun``, any n >= 1: it is
-    split into the compiled chunk sizes) and return the augmented states after each step
-    (10, n) and the aux rows (9, n): p_solar, p_required, p_battery, p_curtailed (W, step
-    means), mu, the guidance commands T, alpha, phi before the rate limiter, thrust produced.
-    ``refs`` is (9, n) :class:`~sitl_aircraft.guidance.TrackRef` rows, ``ref`` an
-    :class:`~sitl_aircraft.guidance.OrbitRef` (8,), ``wind`` (2, n) north/east m/s.
-    """
-
-    def __init__(self, params: AircraftParams, dt: float, rates: RateLimits, chunks: tuple[int, ...] = (60, 10, 1)) -> None:
-        import casadi as ca
-
-        self._ca = ca
-        self.dt = dt
-        self.step = TruthStep(params, dt)
-        xa = ca.SX.sym("xa", N_AUG)
-        sun = ca.SX.sym("sun", N_SUN)
-        wind = ca.SX.sym("wind", N_WIND)
-        dmax = ca.DM([rates.thrust * dt, rates.alpha * dt, rates.bank * dt])
-
-        def close(ug: tuple[Any, Any, Any], ref: Any, name: str) -> Any:
-            ugv = ca.vertcat(*ug)
-            up = xa[N_STATE:]
-            u = up + ca.fmin(ca.fmax(ugv - up, -dmax), dmax)
-            xn, aux = self.step.function(xa[:N_STATE], u, sun, wind)
-            return ca.Function(name, [xa, ref, sun, wind], [ca.vertcat(xn, u), ca.vertcat(aux[:5], ugv, aux[5])])
-
-        tref = ca.SX.sym("tref", len(TrackRef._fields))
-        oref = ca.SX.sym("oref", len(OrbitRef._fields))
-        s = [xa[i] for i in range(6)]
-        ftrack = close(track_controls(*s, TrackRef(*(tref[i] for i in range(tref.shape[0]))), params), tref, "track_step")
-        forbit = close(orbit_controls(*s, OrbitRef(*(oref[i] for i in range(oref.shape[0]))), params), oref, "orbit_step")
-        self.chunks = tuple(sorted(set(chunks), reverse=True))
-        if self.chunks[-1] != 1:
-            raise ValueError("chunk sizes must include 1")
-        self._track = {n: ftrack.mapaccum(n) for n in self.chunks}
-        self._orbit = {n: forbit.mapaccum(n) for n in self.chunks}
-
-    def _pieces(self, n: int) -> list[int]:
-        out = []
-        for c in self.chunks:
-            while n >= c:
-                out.append(c)
-                n -= c
-        return out
-
-    def _run(self, fns: dict, xa: Any, ref: Any, ref_cols: bool, sun: Any, wind: Any) -> tuple[np.ndarray, np.ndarray]:
-        ca = self._ca
-        n = int(sun.shape[1])
-        x = ca.DM(xa)
-        xs_parts, aux_parts = [], []
-        i = 0
-        for c in self._pieces(n):
-            r = ref[:, i : i + c] if ref_cols else ref
-            xs, aux = fns[c](x, r, sun[:, i : i + c], wind[:, i : i + c])
-            xs_parts.append(xs.full())
-            aux_parts.append(aux.full())
-            x = xs[:, -1]
-            i += c
-        if len(xs_parts) == 1:
-            return xs_parts[0], aux_parts[0]
-        return np.hstack(xs_parts), np.hstack(aux_parts)
-
-    def track(self, xa: np.ndarray, refs: np.ndarray, sun: Any, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Fly the plan references ``refs`` (9, n); see the class docstring."""
-        return self._run(self._track, xa, self._ca.DM(refs), True, sun, self._ca.DM(wind))
-
-    def orbit(self, xa: np.ndarray, ref: OrbitRef | np.ndarray, sun: Any, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Fly the orbit ``ref`` for n steps; see the class docstring."""
-        return self._run(self._orbit, xa, self._ca.DM(list(ref)), False, sun, self._ca.DM(wind))
 
 
 class Segment(NamedTuple):

@@ -18,6 +18,7 @@ The step is compiled once per parameter set with CasADi (a ~10 us call), so a 24
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -27,12 +28,13 @@ from .model import backend, dynamics, propulsion
 from .model.atmosphere import density
 from .params import AircraftParams
 
-__all__ = ["StepAux", "TruthStep", "OrbitFlight", "TrackFlight", "N_STATE", "N_CONTROL", "N_SUN", "N_WIND"]
+__all__ = ["StepAux", "TruthStep", "RateLimits", "ClosedLoop", "DEFAULT_RATES", "N_STATE", "N_AUG", "N_CONTROL", "N_SUN", "N_WIND"]
 
 N_STATE = 7  # x, y, h, V, gamma, psi, E
 N_CONTROL = 3  # T, alpha, phi
 N_SUN = 5  # n, e, u, e0, airmass
 N_WIND = 2  # wind north, east (m/s), steady over the step
+N_AUG = N_STATE + 3  # the state plus the last command: thrust, alpha, bank
 
 
 class StepAux(NamedTuple):
@@ -126,72 +128,98 @@ class TruthStep:
         return self._fn
 
 
-class OrbitFlight:
-    """The truth step closed with :func:`sitl_aircraft.guidance.orbit_controls`, compiled and
-    accumulated over ``chunk`` steps per call (one CasADi call per chunk keeps a 24 h day at
-    1 s steps near a second of CPU).
+@dataclass(frozen=True)
+class RateLimits:
+    """Command rate limits: thrust N/s, alpha rad/s, bank rad/s."""
 
-    ``run(x, ref, sun_cols)`` flies ``chunk`` steps with a constant orbit reference; sun_cols is
-    a (5, chunk) array of the sun at each step's start.  Returns the states after each step
-    (7, chunk) and the aux rows (6, chunk): p_solar, p_required, p_battery, p_curtailed, mu,
-    thrust.
+    thrust: float
+    alpha: float
+    bank: float
+
+
+#: The vehicle's default command rate limits (``[autopilot]`` of the vehicle config).
+DEFAULT_RATES = RateLimits(50.0, math.radians(2.0), math.radians(3.0))
+
+
+class ClosedLoop:
+    """The truth step (:class:`~sitl_aircraft.integrator.TruthStep`) closed with the guidance
+    laws and the rate limiter, compiled once and accumulated with ``mapaccum``.
+
+    This is the autopilot of the vehicle (GUIDED tracking and LOITER orbit) and of every
+    prediction of it: the baselines, the planner's state prediction, the NMPC's initial guess.
+    ``rates=None`` flies without a command rate limiter.
+
+    The integrated state is the 10-vector ``xa`` = (x, y, h, V, gamma, psi, E, T, alpha, phi):
+    the flight state plus the last command.  ``track(xa, refs, sun, wind)`` and
+    ``orbit(xa, ref, sun, wind)`` fly ``n`` steps (n = columns of ``sun``, any n >= 1: it is
+    split into the compiled chunk sizes) and return the augmented states after each step
+    (10, n) and the aux rows (9, n): p_solar, p_required, p_battery, p_curtailed (W, step
+    means), mu, the guidance commands T, alpha, phi before the rate limiter, thrust produced.
+    ``refs`` is (9, n) :class:`~sitl_aircraft.guidance.TrackRef` rows, ``ref`` an
+    :class:`~sitl_aircraft.guidance.OrbitRef` (8,), ``wind`` (2, n) north/east m/s.
     """
 
-    def __init__(self, params: AircraftParams, dt: float = 1.0, chunk: int = 10) -> None:
+    def __init__(self, params: AircraftParams, dt: float, rates: RateLimits | None = DEFAULT_RATES, chunks: tuple[int, ...] = (60, 10, 1)) -> None:
         import casadi as ca
 
-        from .guidance import OrbitRef, orbit_controls
+        from .guidance import OrbitRef, TrackRef, orbit_controls, track_controls
 
+        self._ca = ca
+        self.dt = dt
         self.step = TruthStep(params, dt)
-        self.chunk = chunk
-        x = ca.SX.sym("x", N_STATE)
-        ref = ca.SX.sym("ref", len(OrbitRef._fields))
+        xa = ca.SX.sym("xa", N_AUG)
         sun = ca.SX.sym("sun", N_SUN)
         wind = ca.SX.sym("wind", N_WIND)
-        u = ca.vertcat(*orbit_controls(x[0], x[1], x[2], x[3], x[4], x[5], OrbitRef(*(ref[i] for i in range(ref.shape[0]))), params))
-        xn, aux = self.step.function(x, u, sun, wind)
-        one = ca.Function("orbit_step", [x, ref, sun, wind], [xn, ca.vertcat(aux[:5], u[0], u[1], u[2], aux[5])])
-        self._acc = one.mapaccum(chunk)
-        self._ca = ca
+        big = 1e9  # no rate limit
+        dmax = ca.DM([rates.thrust * dt, rates.alpha * dt, rates.bank * dt] if rates is not None else [big, big, big])
 
-    def run(self, x: np.ndarray, ref: Any, sun_cols: np.ndarray, wind: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+        def close(ug: tuple[Any, Any, Any], ref: Any, name: str) -> Any:
+            ugv = ca.vertcat(*ug)
+            up = xa[N_STATE:]
+            u = up + ca.fmin(ca.fmax(ugv - up, -dmax), dmax)
+            xn, aux = self.step.function(xa[:N_STATE], u, sun, wind)
+            return ca.Function(name, [xa, ref, sun, wind], [ca.vertcat(xn, u), ca.vertcat(aux[:5], ugv, aux[5])])
+
+        tref = ca.SX.sym("tref", len(TrackRef._fields))
+        oref = ca.SX.sym("oref", len(OrbitRef._fields))
+        s = [xa[i] for i in range(6)]
+        ftrack = close(track_controls(*s, TrackRef(*(tref[i] for i in range(tref.shape[0]))), params), tref, "track_step")
+        forbit = close(orbit_controls(*s, OrbitRef(*(oref[i] for i in range(oref.shape[0]))), params), oref, "orbit_step")
+        self.chunks = tuple(sorted(set(chunks), reverse=True))
+        if self.chunks[-1] != 1:
+            raise ValueError("chunk sizes must include 1")
+        self._track = {n: ftrack.mapaccum(n) for n in self.chunks}
+        self._orbit = {n: forbit.mapaccum(n) for n in self.chunks}
+
+    def _pieces(self, n: int) -> list[int]:
+        out = []
+        for c in self.chunks:
+            while n >= c:
+                out.append(c)
+                n -= c
+        return out
+
+    def _run(self, fns: dict, xa: Any, ref: Any, ref_cols: bool, sun: Any, wind: Any) -> tuple[np.ndarray, np.ndarray]:
         ca = self._ca
-        refm = ca.repmat(ca.DM(list(ref)), 1, self.chunk)
-        windm = ca.repmat(ca.DM(list(wind)), 1, self.chunk)
-        xs, aux = self._acc(ca.DM(x), refm, ca.DM(sun_cols), windm)
-        return xs.full(), aux.full()
+        n = int(sun.shape[1])
+        x = ca.DM(xa)
+        xs_parts, aux_parts = [], []
+        i = 0
+        for c in self._pieces(n):
+            r = ref[:, i : i + c] if ref_cols else ref
+            xs, aux = fns[c](x, r, sun[:, i : i + c], wind[:, i : i + c])
+            xs_parts.append(xs.full())
+            aux_parts.append(aux.full())
+            x = xs[:, -1]
+            i += c
+        if len(xs_parts) == 1:
+            return xs_parts[0], aux_parts[0]
+        return np.hstack(xs_parts), np.hstack(aux_parts)
 
+    def track(self, xa: np.ndarray, refs: np.ndarray, sun: Any, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fly the plan references ``refs`` (9, n); see the class docstring."""
+        return self._run(self._track, xa, self._ca.DM(refs), True, sun, self._ca.DM(wind))
 
-class TrackFlight:
-    """The truth step closed with :func:`sitl_aircraft.guidance.track_controls`, accumulated
-    over ``chunk`` steps per call.
-
-    ``run(x, refs, sun_cols)``: ``refs`` is a (9, chunk) array of the planned
-    :class:`~sitl_aircraft.guidance.TrackRef` at each step's start; returns the states after
-    each step (7, chunk) and aux rows (9, chunk): p_solar, p_required, p_battery, p_curtailed,
-    mu, T_cmd, alpha, phi, thrust produced.
-    """
-
-    def __init__(self, params: AircraftParams, dt: float = 1.0, chunk: int = 10) -> None:
-        import casadi as ca
-
-        from .guidance import TrackRef, track_controls
-
-        self.step = TruthStep(params, dt)
-        self.chunk = chunk
-        x = ca.SX.sym("x", N_STATE)
-        ref = ca.SX.sym("ref", len(TrackRef._fields))
-        sun = ca.SX.sym("sun", N_SUN)
-        wind = ca.SX.sym("wind", N_WIND)
-        u = ca.vertcat(*track_controls(x[0], x[1], x[2], x[3], x[4], x[5], TrackRef(*(ref[i] for i in range(ref.shape[0]))), params))
-        xn, aux = self.step.function(x, u, sun, wind)
-        one = ca.Function("track_step", [x, ref, sun, wind], [xn, ca.vertcat(aux[:5], u[0], u[1], u[2], aux[5])])
-        self.function = one
-        self._acc = one.mapaccum(chunk)
-        self._ca = ca
-
-    def run(self, x: np.ndarray, refs: np.ndarray, sun_cols: np.ndarray, wind: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
-        ca = self._ca
-        windm = ca.repmat(ca.DM(list(wind)), 1, self.chunk)
-        xs, aux = self._acc(ca.DM(x), ca.DM(refs), ca.DM(sun_cols), windm)
-        return xs.full(), aux.full()
+    def orbit(self, xa: np.ndarray, ref: OrbitRef | np.ndarray, sun: Any, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fly the orbit ``ref`` for n steps; see the class docstring."""
+        return self._run(self._orbit, xa, self._ca.DM(list(ref)), False, sun, self._ca.DM(wind))

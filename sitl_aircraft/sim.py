@@ -14,7 +14,7 @@ pacings (:class:`Clock`):
   the same inputs (plans with the same contents) a lockstep run is bit-for-bit repeatable.
 * ``free-run`` -- lockstep that never waits (benchmarks, offline runs without a planner).
 
-Physics.  One compiled closed loop per mode (:class:`sitl_aircraft.autopilot.ClosedLoop`),
+Physics.  One compiled closed loop per mode (:class:`sitl_aircraft.integrator.ClosedLoop`),
 called for whole segments (up to 60 steps) between decisions.  Telemetry is then encoded for
 each step of the segment at its configured rate in simulated time; rates are rounded to whole
 physics steps (at most one message of a kind per step).
@@ -51,11 +51,10 @@ from .autopilot import (
     MODE_LOITER,
     MODE_NAMES,
     Autopilot,
-    ClosedLoop,
     ModeError,
-    RateLimits,
 )
 from .dialect import hale
+from .integrator import ClosedLoop, RateLimits
 from .link import Link, Received
 from .mission import dawn_utc, season
 from .params import AircraftParams, ConfigError, _build, _read_toml, load_params

@@ -14,7 +14,7 @@ from gcs_planner.nmpc.problem import NmpcProblem
 from gcs_planner.nmpc.standalone import run_day
 from gcs_planner.nmpc.transcription import ImplicitEuler, Radau
 from sitl_aircraft.guidance import OrbitRef
-from sitl_aircraft.integrator import OrbitFlight
+from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
 from sitl_aircraft.mission import dawn_utc, season
 from sitl_aircraft.params import ConfigError
 from sitl_aircraft.trim import TrimSolver
@@ -150,12 +150,12 @@ def test_short_closed_loop_at_noon_beats_the_orbit(params, trim, sun_tables, sol
     # the orbit over the same stretch, from the same state
     t0 = dawn_utc(season("winter"), params.site) + NOON_OFFSET_S
     sun = sun_tables["winter"]
-    fl = OrbitFlight(params, 1.0, 10)
-    x = initial_state(params)
+    loop = ClosedLoop(params, 1.0, DEFAULT_RATES)
     ref = OrbitRef(trim.V, 0.0, trim.h, 1.0, params.limits.station_radius, trim.thrust, trim.alpha, trim.bank)
-    for c in range(int(round(hours * 3600 / 10))):
-        xs, _ = fl.run(x, ref, np.vstack(list(sun.sample(t0 + 10.0 * c + np.arange(10.0)))))
-        x = xs[:, -1]
+    n = int(round(hours * 3600))
+    xa = np.concatenate([initial_state(params), [trim.thrust, trim.alpha, trim.bank]])
+    xs, _ = loop.orbit(xa, ref, np.vstack(list(sun.sample(t0 + np.arange(float(n))))), np.zeros((2, n)))
+    x = xs[:7, -1]
     te_orbit = x[6] + params.mass * params.atmosphere.g * (x[2] - params.limits.h_min)
     assert r.total_energy[-1] >= te_orbit
 

@@ -1,7 +1,7 @@
 """The NMPC closed with the truth model, without MAVLink: the paper's receding horizon.
 
 Every ``shift_s`` (80 s) of simulated time: solve from the CURRENT truth state, then fly the
-plan for 80 s on the truth model (RK4 at 1 s, :class:`~sitl_aircraft.integrator.TrackFlight`:
+plan for 80 s on the truth model (RK4 at 1 s, :class:`~sitl_aircraft.integrator.ClosedLoop`, the vehicle's autopilot:
 the autopilot's plan-tracking law on the planned states, linearly interpolated between the
 nodes, with the planned controls held on [t_k, t_{k+1}) as feed-forward), in chunks of 10 s.
 
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from sitl_aircraft.guidance import OrbitRef
-from sitl_aircraft.integrator import OrbitFlight, TrackFlight
+from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
 from sitl_aircraft.mission import SEASONS, dawn_utc, season as get_season
 from sitl_aircraft.params import AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
@@ -134,11 +134,12 @@ def run_day(
     if abs(shift - steps_per_period) > 1e-9 or steps_per_period % chunk:
         raise ValueError(f"shift_s ({shift}) must be a whole multiple of {chunk} s for the 1 s truth loop")
     sun = SunTable.compute(p.site, p.solar, t_start - 600.0, t_start + n_periods * shift + cfg.horizon_s + 600.0)
-    flight = TrackFlight(p, 1.0, chunk)
-    orbit = OrbitFlight(p, 1.0, chunk)
+    loop = ClosedLoop(p, 1.0, DEFAULT_RATES, chunks=(chunk, 1))
+    no_wind = np.zeros((2, chunk))
     trim = trim_solver.min_power_orbit()
     x = np.asarray(x0, float).copy() if x0 is not None else initial_state(p, trim_solver)
     u_prev = np.array([trim.thrust, trim.alpha, trim.bank])
+    u_cmd = u_prev.copy()  # the autopilot's last (rate-limited) command
     h0 = p.limits.h_min
     n = n_periods * steps_per_period
     states = np.empty((n + 1, 7))
@@ -177,15 +178,15 @@ def run_day(
             sun_cols = np.vstack(list(sun.sample(tc)))
             if plan is not None:
                 refs = plan.track_refs(tc)
-                xs, ax = flight.run(x, refs, sun_cols)
+                xs, ax = loop.track(np.concatenate([x, u_cmd]), refs, sun_cols, no_wind)
                 err = max(err, float(np.max(np.hypot(np.r_[x[0], xs[0, :-1]] - refs[0], np.r_[x[1], xs[1, :-1]] - refs[1]))))
             else:
                 ref = OrbitRef(trim.V, 0.0, max(x[2], h0), 1.0, p.limits.station_radius, trim.thrust, trim.alpha, trim.bank)
-                xs, ax = orbit.run(x, ref, sun_cols)
+                xs, ax = loop.orbit(np.concatenate([x, u_cmd]), ref, sun_cols, no_wind)
             j = i0 + c * chunk
-            states[j + 1 : j + chunk + 1] = xs.T
+            states[j + 1 : j + chunk + 1] = xs[:7].T
             aux[j : j + chunk] = ax.T
-            x = xs[:, -1]
+            x, u_cmd = xs[:7, -1], xs[7:, -1]
         # the previous applied controls for the next first move: the plan's feed-forward at
         # the hand-over (what the plan applied; the autopilot's feedback is not the plan's), or
         # the last command when no plan was flown

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from sitl_aircraft.guidance import OrbitRef
-from sitl_aircraft.integrator import OrbitFlight
+from sitl_aircraft.integrator import ClosedLoop
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimError, TrimSolver
 
@@ -148,7 +148,7 @@ class OrbitGuess:
         self.trim_solver = trim_solver or TrimSolver(problem.params)
         dt = problem.config.dt
         self._sub = max(1, int(round(dt)))
-        self.flight = OrbitFlight(problem.params, dt / self._sub, self._sub)
+        self.loop = ClosedLoop(problem.params, dt / self._sub, None, chunks=(self._sub, 1))
         self._trims: dict[int, Any] = {}
 
     def _trim(self, h: float) -> Any:
@@ -173,9 +173,10 @@ class OrbitGuess:
         w = np.zeros((n, nb))
         x = np.asarray(x0, float).copy()
         lbx, ubx = p.state_bounds()
+        no_wind = np.zeros((2, sub))
         for k in range(n):
-            xs, aux = self.flight.run(x, ref, sun_cols[:, k * sub : (k + 1) * sub])
-            xn = xs[:, -1].copy()
+            xs, aux = self.loop.orbit(np.concatenate([x, u_prev[:3]]), ref, sun_cols[:, k * sub : (k + 1) * sub], no_wind)
+            xn = xs[:7, -1].copy()
             xn = np.clip(xn, lbx, ubx)
             w[k, :3] = aux[5:8].mean(axis=1)
             w[k, 3] = (xn[6] - x[6]) / dt
