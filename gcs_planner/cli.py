@@ -69,7 +69,13 @@ def _rehearsal_config(args: argparse.Namespace) -> Any:
 
     from .rehearse import RehearsalConfig
 
+    from .nmpc import NmpcConfig, load_nmpc_config
+
+    nmpc = load_nmpc_config(args.nmpc_config) if args.nmpc_config else NmpcConfig()
+    if args.transcription:
+        nmpc = nmpc.replace(transcription=args.transcription)
     return RehearsalConfig(
+        nmpc_config=nmpc,
         season=args.season, planner=args.planner, hours=args.hours, start_offset_h=args.start_hours,
         out_dir=Path(args.out), aircraft=args.aircraft,
         planner_aircraft=args.planner_aircraft, lockstep=not args.speedup, speedup=args.speedup or 1.0,
@@ -150,7 +156,8 @@ def _cmd_table12(args: argparse.Namespace) -> int:
             rows.append(r)
     if args.json:
         _print_json(rows)
-        return 0
+        return 0 if all(_run_ok(r) for r in rows) else 1
+    capacity_MJ = load_params().battery.capacity / 1e6
     print(f"Table 12 in the loop ({args.hours:g} h from dawn): end-of-day battery, MJ (paper in brackets)")
     print(f"  {'season':<8}" + "".join(f"{p:>24}" for p in planners) + f"{'NMPC gain':>12}")
     for s in seasons:
@@ -159,10 +166,10 @@ def _cmd_table12(args: argparse.Namespace) -> int:
         for p in planners:
             line += f"{by[p]['E_end_MJ']:>14.2f} ({TABLE12_MJ[s][p]:6.2f})"
         if "nmpc" in by and "orbit" in by:
-            line += f"{100 * (by['nmpc']['E_end_MJ'] - by['orbit']['E_end_MJ']) / 172.242:>10.1f} %"
+            line += f"{100 * (by['nmpc']['E_end_MJ'] - by['orbit']['E_end_MJ']) / capacity_MJ:>10.1f} %"
         print(line)
     print("  (NMPC gain: over the orbit, in % of battery capacity; the paper's winter gain is 8.2 %)")
-    return 0
+    return 0 if all(_run_ok(r) for r in rows) else 1
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
@@ -173,7 +180,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     s = rehearse(RehearsalConfig(season=args.season, planner="nmpc", hours=args.hours, out_dir=Path(args.out), progress=False))
     if args.json:
         _print_json(s)
-        return 0
+        return 0 if _run_ok(s) else 1
     print(f"Benchmark: {args.hours:g} h {args.season} rehearsal, NMPC, lockstep, everything recorded")
     print(f"  wall time            {s['wall_s']:8.1f} s   (target <= 120 s for 24 h)")
     print(f"  solve time p50       {s['solve_s_p50'] * 1e3:8.1f} ms")
@@ -184,7 +191,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     print(f"  frames over the link {s['frames_rx'] + s['frames_tx']} ({s['frames_per_s']:.0f} per wall second)")
     print(f"  recording            {s['mcap_bytes'] / 1e6:8.2f} MB  {s['mcap']}")
     print(f"  battery at end       {s['E_end_MJ']:8.2f} MJ")
-    return 0
+    return 0 if _run_ok(s) else 1
 
 
 def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc") -> None:
@@ -198,6 +205,9 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc")
     sp.add_argument("--aircraft", default="martin2018", help="the vehicle's aircraft preset or TOML file")
     sp.add_argument("--planner-aircraft", default=None, help="the planner's model, if different (model mismatch)")
     sp.add_argument("--speedup", type=float, default=None, help="pace the vehicle at X times wall time instead of lockstep")
+    sp.add_argument("--transcription", choices=["implicit-euler", "rk4", "radau"], default=None,
+                    help="NMPC transcription (default implicit-euler, as the published runs)")
+    sp.add_argument("--nmpc-config", default=None, help="TOML file with an [nmpc] table (horizon, weights, IPOPT)")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 

@@ -9,7 +9,8 @@ socket's 1 MB buffer holds what arrives during a solve.
 
 Why no receiver thread: CasADi hands the GIL back and forth hundreds of times per IPOPT solve,
 and each hand-over waits for a busy Python thread's switch interval, so a thread decoding
-telemetry made every solve 40 % slower (10x with a thread that never sleeps).
+telemetry made every solve 40 % slower (10x with a thread that never sleeps).  Only the
+heartbeat has a thread of its own: it sleeps between heartbeats and costs the solver nothing.
 :meth:`VehicleLink.send_plan` uplinks the chunks, waits for HALE_PLAN_ACK and resends lost
 chunks.  The methods are safe to call from several threads (one pumps at a time).
 
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -31,7 +33,7 @@ from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 from sitl_aircraft.plan import Plan, PlanResult, encode_plan
 
-from .recorder import Recorder
+from .recorder import Recorder, RecorderError
 from .topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
 __all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport", "PendingUplink"]
@@ -42,6 +44,8 @@ log = logging.getLogger(__name__)
 MODE_NAMES = {0: "MANUAL", 11: "RTL", 12: "LOITER", 15: "GUIDED", 16: "INITIALISING"}
 MODE_NUMBERS = {v: k for k, v in MODE_NAMES.items()}
 GCS_SYSID = 255
+#: Frames kept before the first vehicle time is known (their log time); beyond, not recorded.
+MAX_PENDING_FRAMES = 10000
 GCS_COMPID = hale.MAV_COMP_ID_MISSIONPLANNER
 
 
@@ -80,15 +84,28 @@ class PendingUplink:
     resent: int = 0
 
 
+#: Vehicle times accepted from telemetry (UNIX s): 2000-01-01 to 2100-01-01.
+PLAUSIBLE_TIME = (946684800.0, 4102444800.0)
+
+
 def state_from_msg(m: Any) -> VehicleState:
-    """HALE_STATE (SI on the wire) → :class:`VehicleState`."""
+    """HALE_STATE (SI on the wire) → :class:`VehicleState`.  Raises ValueError for a state
+    that is not finite or whose time is implausible (the frame is dropped and counted)."""
     flags = int(m.flags)
+    t = m.time_unix_us * 1e-6
+    if not (PLAUSIBLE_TIME[0] <= t <= PLAUSIBLE_TIME[1]):
+        raise ValueError(f"HALE_STATE time {m.time_unix_us} us is implausible")
+    values = (m.x, m.y, m.h, m.V, m.gamma, m.psi, m.E_batt, m.P_solar, m.P_required, m.P_battery, m.P_curtailed, m.mu,
+              m.thrust, m.alpha, m.bank)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError("HALE_STATE has a non-finite value")
     return VehicleState(
-        t=m.time_unix_us * 1e-6, x=float(m.x), y=float(m.y), h=float(m.h), V=float(m.V), gamma=float(m.gamma),
+        t=t, x=float(m.x), y=float(m.y), h=float(m.h), V=float(m.V), gamma=float(m.gamma),
         psi=float(m.psi), E=float(m.E_batt), p_solar=float(m.P_solar), p_required=float(m.P_required),
         p_battery=float(m.P_battery), p_curtailed=float(m.P_curtailed), mu=float(m.mu), thrust=float(m.thrust),
         alpha=float(m.alpha), bank=float(m.bank), mode=MODE_NAMES.get(int(m.custom_mode), str(m.custom_mode)),
         plan_id=int(m.active_plan_id), battery_empty=bool(flags & hale.HALE_STATE_FLAG_BATTERY_EMPTY),
+        holding=bool(flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD),
         breaches=int(m.radius_breaches) + int(m.altitude_breaches), time_boot=m.time_boot_ms * 1e-3,
     )
 
@@ -112,7 +129,7 @@ class VehicleLink:
         target_component: int = 1,
         chunk_filter: Callable[[int, int, int], bool] | None = None,
         site: Any = None,
-        heartbeat_period_s: float = 1.0,
+        heartbeat_period_s: float | None = None,
     ) -> None:
         self.recorder = recorder
         self.target = (target_system, target_component)
@@ -124,6 +141,9 @@ class VehicleLink:
         self.state: VehicleState | None = None
         self.n_states = 0
         self.max_radius = 0.0  # m, largest distance from the station centre seen
+        self.bad_frames = 0  # valid MAVLink frames with absurd content, dropped
+        self.record_errors = 0  # recorder writes that failed
+        self.frames_unrecorded = 0  # frames before the first vehicle time beyond the buffer
         self.heartbeat: Any = None
         self.heartbeat_wall: float | None = None
         self.params: dict[str, float] = {}
@@ -134,21 +154,40 @@ class VehicleLink:
         self._send_lock = threading.Lock()
         self._pump_lock = threading.Lock()
         self.heartbeat_period_s = heartbeat_period_s
-        self._next_hb = 0.0
-        self._closed = False
+        self._clock_ratio = 50.0  # vehicle seconds per wall second: measured, fast until known
+        self._clock_ref: tuple[float, float] | None = None
+        self._seen_hold = False
+        self._closed = threading.Event()
         self.link = Link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, signing_key=signing_key, on_frame=self._on_frame)
+        self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="gcs-heartbeat", daemon=True)
+        self._hb_thread.start()
 
     # -- recording --------------------------------------------------------------------------
+    def _record(self, method: str, *args: Any, **kw: Any) -> None:
+        """Write to the recorder; a recording error is counted and logged, never raised (the
+        link and the flight go on)."""
+        if self.recorder is None:
+            return
+        try:
+            getattr(self.recorder, method)(*args, **kw)
+        except RecorderError as exc:
+            self.record_errors += 1
+            if self.record_errors <= 10:
+                log.warning("recording failed (%s): %s", method, exc)
+
     def _on_frame(self, direction: str, raw: bytes, wall: float) -> None:
         if self.recorder is None:
             return
         d = "downlink" if direction == "rx" else "uplink"
         with self._cv:
             t = self._vehicle_time
-            if t is None:  # before the first vehicle time: keep until we know it
-                self._pending_frames.append((d, raw, wall))
+            if t is None:  # before the first vehicle time: keep until we know it (bounded)
+                if len(self._pending_frames) < MAX_PENDING_FRAMES:
+                    self._pending_frames.append((d, raw, wall))
+                else:
+                    self.frames_unrecorded += 1
                 return
-        self.recorder.write_frame(d, raw, t, int(wall * 1e9))
+        self._record("write_frame", d, raw, t, int(wall * 1e9))
 
     def event(self, kind: str, text: str, severity: str = "info", t: float | None = None, **data: Any) -> EventRecord:
         """Record an event (and keep it for :meth:`events`)."""
@@ -156,8 +195,8 @@ class VehicleLink:
         with self._cv:
             self._events.append(ev)
             tv = t if t is not None else self._vehicle_time
-        if self.recorder is not None and tv is not None:
-            self.recorder.write(EVENT_TOPIC, ev.as_dict(), tv)
+        if tv is not None:
+            self._record("write", EVENT_TOPIC, ev.as_dict(), tv)
         log.log(logging.WARNING if severity != "info" else logging.INFO, "%s: %s", kind, text)
         return ev
 
@@ -167,17 +206,23 @@ class VehicleLink:
             return list(self._events)
 
     # -- receiving --------------------------------------------------------------------------
+    def _heartbeat_loop(self) -> None:
+        """The only thread: it sleeps, wakes to send one HEARTBEAT, and sleeps again (so the
+        vehicle sees the ground station also while a solve runs)."""
+        while True:
+            try:
+                self._send_heartbeat()
+            except OSError as exc:  # socket closed under us
+                log.debug("heartbeat not sent: %s", exc)
+            if self._closed.wait(self._heartbeat_period()):
+                return
+
     def pump(self, timeout: float = 0.0) -> int:
-        """Send the HEARTBEAT if due, then handle the frames waiting (after waiting up to
-        ``timeout`` s of wall time for the first).  Returns the number of frames handled."""
-        if self._closed:
+        """Handle the frames waiting (after waiting up to ``timeout`` s of wall time for the
+        first).  Returns the number of frames handled."""
+        if self._closed.is_set():
             return 0
         with self._pump_lock:
-            now = time.monotonic()
-            if now >= self._next_hb:
-                self._send_heartbeat()
-                self._next_hb = now + self.heartbeat_period_s
-            timeout = min(timeout, max(0.0, self._next_hb - now))
             try:
                 batch = self.link.recv(timeout=timeout, max_datagrams=5000)
             except OSError as exc:  # socket closed under us
@@ -187,8 +232,31 @@ class VehicleLink:
                 try:
                     self._handle(r.msg)
                 except (ValueError, TypeError, AttributeError, OverflowError) as exc:  # absurd values
-                    log.warning("dropped a %s message: %s", r.msg.get_type(), exc)
+                    self.bad_frames += 1
+                    if self.bad_frames <= 10:
+                        log.warning("dropped a %s message: %s", r.msg.get_type(), exc)
             return len(batch)
+
+    def _heartbeat_period(self) -> float:
+        """Wall seconds between our heartbeats: as configured, else 1 s of wall time for a
+        real-time or lockstep vehicle (whose heartbeat failsafe runs on the wall clock) and
+        1 s of vehicle time for a SITL paced faster than real time (at most 50 per second)."""
+        if self.heartbeat_period_s is not None:
+            return self.heartbeat_period_s
+        if self._seen_hold:
+            return 1.0
+        return min(1.0, max(0.02, 1.0 / max(self._clock_ratio, 1.0)))
+
+    def _measure_clock(self, st: VehicleState) -> None:
+        now = time.monotonic()
+        self._seen_hold |= st.holding
+        if self._clock_ref is None or st.t < self._clock_ref[0]:
+            self._clock_ref = (st.t, now)
+            return
+        t_ref, w_ref = self._clock_ref
+        if now - w_ref >= 1.0:
+            self._clock_ratio = (st.t - t_ref) / (now - w_ref)
+            self._clock_ref = (st.t, now)
 
     def send(self, msg: Any) -> bytes:
         """Send one message (thread-safe: sequence numbers and signing timestamps stay ordered)."""
@@ -207,13 +275,13 @@ class VehicleLink:
                 self.state = st
                 self.n_states += 1
                 self.max_radius = max(self.max_radius, (st.x * st.x + st.y * st.y) ** 0.5)
+                self._measure_clock(st)
                 self._vehicle_time = st.t
                 pending, self._pending_frames = self._pending_frames, []
                 self._cv.notify_all()
-            if self.recorder is not None:
-                for d, raw, wall in pending:
-                    self.recorder.write_frame(d, raw, st.t, int(wall * 1e9))
-                self.recorder.write(STATE_TOPIC, st.as_dict(), st.t)
+            for d, raw, wall in pending:
+                self._record("write_frame", d, raw, st.t, int(wall * 1e9))
+            self._record("write", STATE_TOPIC, st.as_dict(), st.t)
             if prev is not None:
                 self._check_continuity(prev, st)
         elif mid == hale.MAVLINK_MSG_ID_HEARTBEAT:
@@ -234,7 +302,7 @@ class VehicleLink:
                 lat, lon, alt = m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3  # degE7, degE7, mm AMSL
                 t = ref.t + (m.time_boot_ms * 1e-3 - ref.time_boot)  # vehicle time of this fix
                 if -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and abs(t - ref.t) < 3600.0:
-                    self.recorder.write_location(lat, lon, alt, t, frame_id="wgs84")
+                    self._record("write_location", lat, lon, alt, t, frame_id="wgs84")
         elif mid == hale.MAVLINK_MSG_ID_HALE_PLAN_ACK:
             with self._cv:
                 self._acks[int(m.plan_id)] = m
@@ -296,8 +364,11 @@ class VehicleLink:
             return self.state is not None and (after is None or self.state.t >= after - 1e-6)
 
         self.wait_for(ok, timeout_s, "vehicle state" + (f" at t >= {after:.1f}" if after is not None else ""))
-        assert self.state is not None
-        return self.state
+        with self._cv:
+            st = self.state
+        if st is None:  # cannot happen: ok() held
+            raise LinkTimeout("no vehicle state")
+        return st
 
     def statustexts(self) -> list[str]:
         with self._cv:
@@ -327,8 +398,8 @@ class VehicleLink:
         with self._cv:
             params = dict(self.params)
             t = self._vehicle_time
-        if self.recorder is not None and t is not None:
-            self.recorder.write(PARAMS_TOPIC, params, t)
+        if t is not None:
+            self._record("write", PARAMS_TOPIC, params, t)
         return params
 
     # -- plans ------------------------------------------------------------------------------
@@ -381,9 +452,11 @@ class VehicleLink:
 
     # -- lifetime ---------------------------------------------------------------------------
     def close(self) -> None:
-        """Close the socket (idempotent)."""
-        with self._pump_lock:
-            self._closed = True
+        """Stop the heartbeat and close the socket (idempotent)."""
+        self._closed.set()
+        if self._hb_thread.is_alive() and threading.current_thread() is not self._hb_thread:
+            self._hb_thread.join(timeout=2.0)
+        with self._pump_lock, self._send_lock:
             self.link.close()
 
     def __enter__(self) -> "VehicleLink":

@@ -164,7 +164,7 @@ class PlannerLoop:
         if policy != "warm":
             self.link.event("solver-failure", f"{self.planner.name} at t0={t0:.0f}: {first_status}; flying {policy}", "warning", t=t0, policy=policy)
         rec = SolveRecord(
-            plan_id=self._plan_id + 1, planner=self.planner.name if policy in ("warm", "cold-retry") else policy,
+            plan_id=max(int(round(t0 / self.cfg.dt_node)) * 4, self._plan_id + 1), planner=self.planner.name if policy in ("warm", "cold-retry") else policy,
             t_start=t0, success=policy == "warm", status=first_status if policy == "warm" else f"{first_status} -> {policy}",
             iterations=int(out.iterations), solve_s=float(out.solve_s), total_s=time.perf_counter() - tic,
             attempts=attempts, policy=policy, objective=float(out.objective),
@@ -173,8 +173,15 @@ class PlannerLoop:
             self._prev = out
         return out, rec
 
+    def _next_plan_id(self, t0: float) -> int:
+        """Plan ids grow with the plan start (4 per node step), so a new ground-station session
+        continues above the ids an earlier one left on the vehicle; a replacement plan for the
+        same start gets the next id."""
+        self._plan_id = max(int(round(t0 / self.cfg.dt_node)) * 4, self._plan_id + 1)
+        return self._plan_id
+
     def _to_plan(self, out: PlannerOutput, t0: float) -> Plan:
-        self._plan_id += 1
+        self._next_plan_id(t0)
         lim = self.params.limits
         ctrl = np.column_stack([
             np.clip(out.controls[:, 0], lim.thrust_min, lim.thrust_max),
@@ -232,6 +239,20 @@ class PlannerLoop:
         self.result.plans += 1
         return True
 
+    def _latest(self) -> VehicleState:
+        """The newest vehicle state after reading what the link holds."""
+        self.link.pump()
+        st = self.link.state
+        if st is None:
+            raise LinkTimeout("no vehicle state yet")
+        return st
+
+    def _wait_vehicle(self, t: float, restarts: int) -> None:
+        """Wait until the vehicle's clock reaches ``t`` (or it restarted)."""
+        link = self.link
+        link.wait_for(lambda: link.restarts != restarts or (link.state is not None and link.state.t >= t - 1e-6),
+                      self.cfg.state_timeout_wall, f"vehicle time {t:.0f}")
+
     def _first_start(self, st: VehicleState) -> float:
         """Start of the first plan: now in lockstep (the vehicle holds for it), else the first
         node-grid time at least ``lead_s`` ahead."""
@@ -256,9 +277,7 @@ class PlannerLoop:
             out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             if pending is not None and not self._confirm(pending, plans):
                 # the previous plan did not get through: its orbit replacement is flying now
-                self.link.pump()
-                st = self.link.state
-                assert st is not None
+                st = self._latest()
                 x_pred = self.predictor.predict(st, t_k, plans)
                 out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             plan = self._to_plan(out, t_k)
@@ -271,11 +290,11 @@ class PlannerLoop:
             # control from the hand-over on, which is also the warm start's first control)
             u_prev = plan.controls[min(int(round(cfg.shift_s / plan.dt)), plan.n_intervals - 1)].copy()
             t_next = t_k + cfg.shift_s
-            if not cfg.lockstep:
-                self.link.wait_state(after=t_next - cfg.lead_s, timeout_s=cfg.state_timeout_wall)
-            self.link.pump()
-            st = self.link.state
-            assert st is not None
+            # lockstep: the vehicle runs ahead to the next plan's due time; let it start this
+            # plan before planning the next, so the loop is never more than one plan ahead.
+            # Otherwise: plan when the vehicle is lead_s before the next plan is due.
+            self._wait_vehicle(t_k if cfg.lockstep else t_next - cfg.lead_s, restarts)
+            st = self._latest()
             late = (not cfg.lockstep) and st.t > t_next - cfg.min_lead_s
             if self.link.restarts != restarts or late:
                 # the vehicle restarted (its clock and plans are gone) or we fell behind it

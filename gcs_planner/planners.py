@@ -113,12 +113,12 @@ class NmpcPlanner:
 
     name = "nmpc"
 
-    def __init__(self, params: AircraftParams, sun: SunTable, config: Any = None, h0: float | None = None) -> None:
+    def __init__(self, params: AircraftParams, sun: SunTable, config: Any = None, h0: float | None = None, solver: Any = None) -> None:
         from .nmpc import NmpcConfig, NmpcSolver
 
         self.sun = sun
         self.h0 = params.limits.h_min if h0 is None else h0
-        self.solver = NmpcSolver(params, config or NmpcConfig())
+        self.solver = solver if solver is not None else NmpcSolver(params, config or NmpcConfig())
         self._last: Any = None
 
     def observe(self, x: np.ndarray, t: float) -> None:
@@ -139,10 +139,11 @@ class NmpcPlanner:
         return self._out(self.solver.solve_cold(x0, u_prev, t0, self.sun, self.h0))
 
 
-def make_planner(name: str, params: AircraftParams, sun: SunTable, nmpc_config: Any = None) -> Planner:
-    """The planner called ``name`` (nmpc, orbit, state-machine)."""
+def make_planner(name: str, params: AircraftParams, sun: SunTable, nmpc_config: Any = None, nmpc_solver: Any = None) -> Planner:
+    """The planner called ``name`` (nmpc, orbit, state-machine); ``nmpc_solver`` reuses an
+    :class:`~gcs_planner.nmpc.NmpcSolver` built beforehand (building takes about a second)."""
     if name == "nmpc":
-        return NmpcPlanner(params, sun, nmpc_config)
+        return NmpcPlanner(params, sun, nmpc_config, solver=nmpc_solver)
     if name in ("orbit", "state-machine"):
         return BaselinePlanner(params, name, sun)
     raise ValueError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")

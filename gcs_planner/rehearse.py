@@ -9,6 +9,8 @@ is already running.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import datetime as dt
 import json
 import os
@@ -20,7 +22,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Iterator, TextIO
 
 import numpy as np
 
@@ -61,7 +63,7 @@ class RehearsalConfig:
     speedup: float = 50.0
     vehicle_args: tuple[str, ...] = ()
     fail_solves: tuple[int, ...] = ()
-    drop_chunks: tuple[tuple[int, int], ...] = ()  # (plan_id, chunk) dropped once: fault injection
+    drop_chunks: tuple[tuple[int, int], ...] = ()  # (n-th plan, chunk) dropped once: fault injection
     progress: bool = True
     mcap_name: str | None = None
     nmpc_config: Any = None
@@ -174,20 +176,33 @@ def _setup_link(link: VehicleLink, rec: Recorder | None, t_wait: float = 60.0) -
     return link.fetch_params()
 
 
-def _loop(link: VehicleLink, params_truth: AircraftParams, cfg: RehearsalConfig, rec: Recorder, t_start: float, stop: threading.Event) -> tuple[LoopResult, PlannerLoop]:
+def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams) -> tuple[AircraftParams, Any]:
+    """The planner's parameters and, for the NMPC, its solver, built before the link opens
+    (building holds the interpreter for about a second)."""
+    import pvlib  # noqa: F401  (the sun table's import, done before the link opens as well)
+
     params_model = load_params(cfg.planner_aircraft) if cfg.planner_aircraft else params_truth
+    solver = None
+    if cfg.planner == "nmpc":
+        from .nmpc import NmpcConfig, NmpcSolver
+
+        solver = NmpcSolver(params_model, cfg.nmpc_config or NmpcConfig())
+    return params_model, solver
+
+
+def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalConfig, rec: Recorder, t_start: float, stop: threading.Event) -> LoopResult:
+    params_model, solver = model
     sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
-    planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config)
+    planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver)
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
         link, planner, params_model, sun, recorder=rec, progress=progress,
         config=LoopConfig(lockstep=cfg.lockstep, fail_solves=cfg.fail_solves),
     )
     try:
-        res = loop.run(t_start + cfg.hours * 3600.0, should_stop=stop.is_set)
+        return loop.run(t_start + cfg.hours * 3600.0, should_stop=stop.is_set)
     finally:
         progress.close()
-    return res, loop
 
 
 def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
@@ -216,12 +231,16 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
     stop = threading.Event()
     drops = set(cfg.drop_chunks)
 
+    seen: list[int] = []
+
     def chunk_filter(plan_id: int, chunk: int, attempt: int) -> bool:
-        if attempt == 0 and (plan_id, chunk) in drops:
-            return False
-        return True
+        """Fault injection: drop chunk ``chunk`` of the n-th plan (1-based) on its first send."""
+        if plan_id not in seen:
+            seen.append(plan_id)
+        return not (attempt == 0 and (seen.index(plan_id) + 1, chunk) in drops)
 
     tic = time.monotonic()
+    model = _planner_model(cfg, params)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.season, "planner": cfg.planner})
         rec.write(CONFIG_TOPIC, {
@@ -230,19 +249,17 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
             "vehicle_command": cmd, "versions": version_metadata(),
         }, t_start)
         link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=chunk_filter,
-                           heartbeat_period_s=1.0 if cfg.lockstep else min(1.0, 1.0 / cfg.speedup))
+                           heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)))
         with open(vehicle_log, "w") as vlog:
             proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent)
-            previous = signal.getsignal(signal.SIGINT)
-            signal.signal(signal.SIGINT, lambda *_: stop.set())
             try:
-                try:
-                    _setup_link(link, rec)
-                except LinkTimeout as exc:
-                    raise RehearsalError(f"the vehicle did not come up ({exc}); see {vehicle_log}") from None
-                res, _ = _loop(link, params, cfg, rec, t_start, stop)
+                with _sigint_sets(stop):
+                    try:
+                        _setup_link(link, rec)
+                    except LinkTimeout as exc:
+                        raise RehearsalError(f"the vehicle did not come up ({exc}); see {vehicle_log}") from None
+                    res = _loop(link, model, cfg, rec, t_start, stop)
             finally:
-                signal.signal(signal.SIGINT, previous)
                 _stop_process(proc)
                 link.close()
         wall = time.monotonic() - tic
@@ -260,6 +277,18 @@ def _die_with_parent() -> None:
 
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def _sigint_sets(stop: threading.Event) -> Iterator[None]:
+    """Ctrl-C sets ``stop`` (the loop ends at its next period and the recording is finished)
+    instead of raising in the middle of a solve or a write."""
+    previous = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _stop_process(proc: subprocess.Popen) -> None:
@@ -283,21 +312,23 @@ def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
     mcap = cfg.out_dir / (cfg.mcap_name or f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}.mcap")
     stop = threading.Event()
     tic = time.monotonic()
+    model = _planner_model(cfg, params)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         link = VehicleLink(url, recorder=rec)
-        previous = signal.getsignal(signal.SIGINT)
-        signal.signal(signal.SIGINT, lambda *_: stop.set())
         try:
-            try:
-                _setup_link(link, rec)
-            except LinkTimeout as exc:
-                raise RehearsalError(f"no vehicle at {url}: {exc}") from None
-            st = link.wait_state()
-            rec.write(CONFIG_TOPIC, {"planner": cfg.planner, "season": cfg.season, "connect": url, "hours": cfg.hours,
-                                     "aircraft": cfg.aircraft, "t_start": st.t, "versions": version_metadata()}, st.t)
-            res, _ = _loop(link, params, cfg, rec, st.t, stop)
+            with _sigint_sets(stop):
+                try:
+                    _setup_link(link, rec)
+                    st = link.wait_state()
+                except LinkTimeout as exc:
+                    raise RehearsalError(f"no vehicle at {url}: {exc}") from None
+                # a vehicle holding its clock for the first plan runs in lockstep
+                cfg = dataclasses.replace(cfg, lockstep=st.holding)
+                rec.write(CONFIG_TOPIC, {"planner": cfg.planner, "season": cfg.season, "connect": url, "hours": cfg.hours,
+                                         "aircraft": cfg.aircraft, "lockstep": cfg.lockstep, "t_start": st.t,
+                                         "versions": version_metadata()}, st.t)
+                res = _loop(link, model, cfg, rec, st.t, stop)
         finally:
-            signal.signal(signal.SIGINT, previous)
             link.close()
         summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link)
         rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else 0.0)

@@ -71,6 +71,7 @@ class VehicleState:
     mode: str = ""  # GUIDED, LOITER, ...
     plan_id: int = 0  # active plan
     battery_empty: bool = False
+    holding: bool = False  # lockstep: the vehicle holds its clock waiting for a plan
     breaches: int = 0  # station-keeping breaches counted by the vehicle
     time_boot: float = 0.0  # s since vehicle boot
 

@@ -150,10 +150,10 @@ class Autopilot:
     def accept(self, plan: Plan, t: float) -> None:
         """Schedule a validated plan; it supersedes every scheduled plan starting at or after
         its t0 and plans that ended before ``t`` are forgotten."""
-        keep = [p for p in self._schedule if p.t0 < plan.t0 - 1e-9 and p.t_end > t]
-        # of the plans starting before the new one, only the last can still be in force
-        if len(keep) > 1:
-            keep = keep[-1:]
+        before = [p for p in self._schedule if p.t0 < plan.t0 - 1e-9 and p.t_end > t]
+        # of those, the plan in force now and the ones still to start remain scheduled
+        current = self.plan_at(t)
+        keep = [p for p in before if p is current or p.t0 > t + 1e-9]
         self._schedule = sorted(keep + [plan], key=lambda p: p.t0)
 
     # -- modes ------------------------------------------------------------------------------

@@ -85,7 +85,9 @@ def test_lost_plan_chunk_is_resent(tmp_path):
     s = rehearse(RehearsalConfig(planner="orbit", hours=MINUTES, out_dir=tmp_path, progress=False, drop_chunks=((3, 7), (5, 18))))
     assert s["n_rejected"] == 0 and s["n_solves"] == 9
     resent = [e for e in _events(Path(s["mcap"])) if e["kind"] == "chunk-resent"]
-    assert {e["data"]["plan_id"] for e in resent} == {3, 5}
+    ids = [m.json()["plan_id"] for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])]
+    assert {e["data"]["plan_id"] for e in resent} == {ids[2], ids[4]}
+    assert ids == sorted(ids) and len(set(ids)) == len(ids)
 
 
 def test_model_mismatch(tmp_path):
@@ -184,8 +186,14 @@ def test_killed_rehearsal_is_readable_and_recoverable(tmp_path):
     assert np.all(np.diff(times) <= 1.0 + 1e-6)
     rep = recover(files[0], tmp_path / "fixed.mcap")
     assert rep.source_truncated and open_recording(tmp_path / "fixed.mcap").topics()[STATE_TOPIC] == times.size
-    time.sleep(1.0)
-    left = subprocess.run(["pgrep", "-f", "sitl_aircraft.cli --gcs udpout:127.0.0.1"], capture_output=True, text=True)
-    for pid in left.stdout.split():  # a vehicle left behind would be a bug; don't leak it either way
+    config = next(m.json() for m in open_recording(files[0]).iter_messages(["/config"]))
+    port = next(a for a in config["vehicle_command"] if a.startswith("udpout:")).rsplit(":", 1)[1]
+    deadline = time.monotonic() + 10.0
+    while True:  # the vehicle gets SIGTERM when its parent dies and exits within a second or so
+        left = subprocess.run(["pgrep", "-f", f"sitl_aircraft.cli --gcs udpout:127.0.0.1:{port}"], capture_output=True, text=True)
+        if not left.stdout.strip() or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    for pid in left.stdout.split():  # don't leak it either way
         subprocess.run(["kill", "-9", pid], check=False)
     assert not left.stdout.strip(), "the vehicle outlived the killed ground station"
