@@ -158,7 +158,8 @@ class VehicleLink:
         self._clock_ref: tuple[float, float] | None = None
         self._seen_hold = False
         self._closed = threading.Event()
-        self.link = Link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, signing_key=signing_key, on_frame=self._on_frame)
+        self.link = Link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, signing_key=signing_key,
+                         on_frame=self._on_frame, peer_system=target_system)
         self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="gcs-heartbeat", daemon=True)
         self._hb_thread.start()
 

@@ -279,6 +279,3 @@ class Autopilot:
             self._trims[hh] = tr
         return OrbitRef(tr.V, 0.0, float(hh), 1.0, self.orbit_radius, tr.thrust, tr.alpha, tr.bank)
 
-    def loiter_at(self, h: float) -> None:
-        """Set the LOITER orbit to the altitude ``h`` (m)."""
-        self.loiter_ref = self._orbit_ref(h)

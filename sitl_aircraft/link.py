@@ -2,7 +2,9 @@
 
 * URLs in pymavlink syntax: ``udpout:HOST:PORT`` (send to HOST:PORT, replies come back to our
   ephemeral port), ``udpin:HOST:PORT`` (listen on HOST:PORT, answer the last peer that sent a
-  valid frame), ``udp:HOST:PORT`` (same as ``udpin``, as in mavutil).
+  valid frame), ``udp:HOST:PORT`` (same as ``udpin``, as in mavutil).  With ``peer_system``
+  only frames from that MAVLink system are returned (and may become the peer); others are
+  counted in ``rx_foreign`` and dropped, so a stray sender cannot take the link over.
 * Packing and parsing use the generated dialect's ``MAVLink`` class directly
   (:mod:`sitl_aircraft.dialect.hale`), never mavutil's global dialect machinery.
 * Every datagram is parsed on its own (a frame never spans datagrams): a truncated frame is
@@ -74,7 +76,7 @@ class LinkStats:
     rx_unknown: int = 0  # valid frames of message ids not in the dialect
     rx_unsigned: int = 0  # refused: not signed while signing is required
     rx_bad_signature: int = 0  # refused: wrong key, replayed or stale timestamp
-    rx_foreign: int = 0  # dropped by the source filter
+    rx_foreign: int = 0  # valid frames from another system than ``peer_system``, dropped
     tx_frames: int = 0
     tx_bytes: int = 0
     tx_errors: int = 0
@@ -111,10 +113,12 @@ class Link:
         unsigned_ok: Iterable[int] = (hale.MAVLINK_MSG_ID_RADIO_STATUS,),
         on_frame: FrameHook | None = None,
         signing_timestamp: int | None = None,
+        peer_system: int | None = None,
     ) -> None:
         kind, host, port = parse_url(url)
         self.url = url
         self.kind = kind
+        self.peer_system = peer_system
         self.on_frame = on_frame
         self.stats = LinkStats()
         try:
@@ -260,6 +264,9 @@ class Link:
                 continue
             if mid == hale.MAVLINK_MSG_ID_UNKNOWN:
                 st.rx_unknown += 1
+                continue
+            if self.peer_system is not None and m.get_srcSystem() != self.peer_system:
+                st.rx_foreign += 1
                 continue
             raw = bytes(m.get_msgbuf())
             st.rx_frames += 1

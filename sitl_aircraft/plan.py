@@ -201,14 +201,6 @@ class Plan:
         """A copy with fields replaced (e.g. a new ``plan_id`` and ``next_due`` for a reused tail)."""
         return dataclasses.replace(self, **changes)
 
-    def same_as(self, other: "Plan") -> bool:
-        """Exact equality of all fields and arrays."""
-        return (
-            self.plan_id == other.plan_id and self.t0 == other.t0 and self.dt == other.dt
-            and self.next_due == other.next_due and np.array_equal(self.states, other.states)
-            and np.array_equal(self.controls, other.controls)
-        )
-
 
 def validate_plan(
     plan: Plan,
@@ -345,19 +337,10 @@ class PlanAssembler:
             return []
         return [k for k in range(part.header[3]) if k not in part.chunks]
 
-    def completed(self, plan_id: int) -> Plan | None:
-        """A recently completed plan with that id, if remembered."""
-        return self._done.get(plan_id)
-
     def accepted(self, plan_id: int) -> None:
         """Record that ``plan_id`` passed validation and was scheduled: chunks of lower ids are
         refused from now on (UNKNOWN_PLAN).  Complete but invalid plans do not move this mark."""
         self.newest_id = max(self.newest_id, int(plan_id))
-
-    def forget(self, plan_id: int) -> None:
-        """Drop a plan id from the assembler (partial and completed)."""
-        self._partials.pop(plan_id, None)
-        self._done.pop(plan_id, None)
 
     def add(self, msg: Any, now: float) -> Plan | None:
         """Add one chunk received at vehicle time ``now`` (UNIX s).

@@ -48,10 +48,14 @@ def test_absurd_valid_frames_are_dropped_and_counted(tmp_path):
                 veh.send(_state(veh.mav, good_t, E=float("inf")))
             else:
                 veh.send_raw(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))))
+        stray = Link(f"udpout:127.0.0.1:{port}", source_system=7, source_component=1)  # another system
+        stray.send(_state(stray.mav, good_t + 500_000, x=999.0))
+        stray.close()
         veh.send(_state(veh.mav, good_t + 1_000_000))
         st = link.wait_state(after=good_t * 1e-6 + 1.0, timeout_s=5)
         assert st.t == pytest.approx(good_t * 1e-6 + 1.0)
         assert link.bad_frames > 100 and link.record_errors == 0
+        assert link.link.stats.rx_foreign == 1 and link.link.peer[1] == veh.local_address[1]
         veh.close()
     times = [m.json()["t"] for m in open_recording(tmp_path / "gcs.mcap").iter_messages([STATE_TOPIC])]
     assert times == [good_t * 1e-6, good_t * 1e-6 + 1.0]
