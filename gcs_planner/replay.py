@@ -214,7 +214,6 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     n = flight.n_states
     tcol = [rr.TimeColumn(TIMELINE, timestamp=_times(s["t"]))]
     pos = _enu(s["x"], s["y"], s["h"])
-    steps = 9
     step = 0
 
     def tick(what: str) -> None:

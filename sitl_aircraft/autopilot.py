@@ -35,12 +35,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
-from .guidance import OrbitRef, TrackRef, orbit_controls, track_controls
-from .integrator import N_AUG, N_STATE, ClosedLoop, RateLimits
+from .guidance import OrbitRef
 from .params import AircraftParams
 from .plan import Plan
 from .trim import Trim, TrimError, TrimSolver

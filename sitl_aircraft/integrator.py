@@ -20,13 +20,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from .model import backend, dynamics, propulsion
 from .model.atmosphere import density
 from .params import AircraftParams
+
+if TYPE_CHECKING:
+    from .guidance import OrbitRef
 
 __all__ = ["StepAux", "TruthStep", "RateLimits", "ClosedLoop", "DEFAULT_RATES", "N_STATE", "N_AUG", "N_CONTROL", "N_SUN", "N_WIND"]
 

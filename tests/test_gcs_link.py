@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import math
 import random
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -19,7 +17,6 @@ from gcs_planner.recording import open_recording
 from gcs_planner.rehearse import free_udp_port
 from gcs_planner.topics import STATE_TOPIC
 from sitl_aircraft.autopilot import Autopilot
-from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 from sitl_aircraft.plan import Plan
 from sitl_aircraft.trim import TrimSolver

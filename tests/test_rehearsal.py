@@ -7,7 +7,6 @@ recording cut short.
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import threading
