@@ -151,6 +151,7 @@ class VehicleLink:
         self._statustext: collections.deque[str] = collections.deque(maxlen=200)
         self._events: collections.deque[EventRecord] = collections.deque(maxlen=1000)
         self._restarts = 0
+        self._jumps = 0
         self._send_lock = threading.Lock()
         self._pump_lock = threading.Lock()
         self.heartbeat_period_s = heartbeat_period_s
@@ -328,6 +329,8 @@ class VehicleLink:
                 self._restarts += 1
             self.event("vehicle-restart", f"vehicle restarted (boot time {prev.time_boot:.1f} s -> {st.time_boot:.1f} s)", "warning")
         elif st.t < prev.t - 1e-6 or (st.t - prev.t) - (st.time_boot - prev.time_boot) > 1.0:
+            with self._cv:
+                self._jumps += 1
             self.event("clock-jump", f"vehicle clock jumped by {st.t - prev.t:+.1f} s", "warning")
 
     @property
@@ -335,6 +338,13 @@ class VehicleLink:
         """Vehicle restarts seen (boot time went backwards)."""
         with self._cv:
             return self._restarts
+
+    @property
+    def discontinuities(self) -> int:
+        """Restarts plus jumps of the vehicle clock seen: when it changes, plans made for the
+        old timeline are void."""
+        with self._cv:
+            return self._restarts + self._jumps
 
     # -- waiting ----------------------------------------------------------------------------
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:

@@ -247,10 +247,10 @@ class PlannerLoop:
             raise LinkTimeout("no vehicle state yet")
         return st
 
-    def _wait_vehicle(self, t: float, restarts: int) -> None:
-        """Wait until the vehicle's clock reaches ``t`` (or it restarted)."""
+    def _wait_vehicle(self, t: float, epoch: int) -> None:
+        """Wait until the vehicle's clock reaches ``t`` (or it restarted, or its clock jumped)."""
         link = self.link
-        link.wait_for(lambda: link.restarts != restarts or (link.state is not None and link.state.t >= t - 1e-6),
+        link.wait_for(lambda: link.discontinuities != epoch or (link.state is not None and link.state.t >= t - 1e-6),
                       self.cfg.state_timeout_wall, f"vehicle time {t:.0f}")
 
     def _first_start(self, st: VehicleState) -> float:
@@ -270,7 +270,7 @@ class PlannerLoop:
         t_k = self._first_start(st)
         x_pred = self.predictor.predict(st, t_k, plans)
         u_prev = np.array([st.thrust, st.alpha, st.bank])
-        restarts = self.link.restarts
+        epoch = self.link.discontinuities
         pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None
         while t_k < t_end - 1e-6 and not should_stop():
             self.planner.observe(x_pred, t_k)
@@ -293,14 +293,15 @@ class PlannerLoop:
             # lockstep: the vehicle runs ahead to the next plan's due time; let it start this
             # plan before planning the next, so the loop is never more than one plan ahead.
             # Otherwise: plan when the vehicle is lead_s before the next plan is due.
-            self._wait_vehicle(t_k if cfg.lockstep else t_next - cfg.lead_s, restarts)
+            self._wait_vehicle(t_k if cfg.lockstep else t_next - cfg.lead_s, epoch)
             st = self._latest()
-            late = (not cfg.lockstep) and st.t > t_next - cfg.min_lead_s
-            if self.link.restarts != restarts or late:
-                # the vehicle restarted (its clock and plans are gone) or we fell behind it
-                what = "vehicle restart" if self.link.restarts != restarts else "planner late"
-                restarts = self.link.restarts
-                if what == "vehicle restart":
+            late = st.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6
+            if self.link.discontinuities != epoch or late:
+                # the vehicle restarted or its clock jumped (plans for the old timeline are
+                # void), or we fell behind it
+                what = "vehicle restart or clock jump" if self.link.discontinuities != epoch else "planner late"
+                epoch = self.link.discontinuities
+                if what != "planner late":
                     self._confirm(pending, plans, quiet=True)
                     pending, plans = None, []
                     st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)
