@@ -34,6 +34,12 @@
   winter state machine ends 0.07 MJ above its orbit).  With 2 deg, the margin moves the
   equinox results by -9 % (0.1 %), +2 % (2 %), -4 % (5 %).
 
+  The winter result is also sensitive to how often the stages are decided: every 10 s
+  (default) 19.88 MJ, every 40 s 20.12 MJ, every 80 s 26.12 MJ -- checked less often, the
+  climb runs on, the aircraft stores 2.5 km of altitude and ends the day 6 MJ better.  In the
+  loop the state-machine planner decides at each 80 s plan and ends the winter day near
+  27 MJ for that reason.
+
 Integration: classical RK4 at 1 s steps on the full point-mass dynamics with the autopilot's
 orbit guidance (:mod:`sitl_aircraft.integrator`), accurate for the ~14 s phugoid.
 """
