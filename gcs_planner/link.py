@@ -44,6 +44,12 @@ log = logging.getLogger(__name__)
 MODE_NAMES = {0: "MANUAL", 11: "RTL", 12: "LOITER", 15: "GUIDED", 16: "INITIALISING"}
 MODE_NUMBERS = {v: k for k, v in MODE_NAMES.items()}
 GCS_SYSID = 255
+#: Messages the ground station decodes; the rest of the vehicle's stream is recorded as it came.
+DECODED_IDS = frozenset({
+    hale.MAVLINK_MSG_ID_HEARTBEAT, hale.MAVLINK_MSG_ID_HALE_STATE, hale.MAVLINK_MSG_ID_HALE_PLAN_ACK,
+    hale.MAVLINK_MSG_ID_STATUSTEXT, hale.MAVLINK_MSG_ID_PARAM_VALUE, hale.MAVLINK_MSG_ID_COMMAND_ACK,
+    hale.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+})
 #: Frames kept before the first vehicle time is known (their log time); beyond, not recorded.
 MAX_PENDING_FRAMES = 10000
 GCS_COMPID = hale.MAV_COMP_ID_MISSIONPLANNER
@@ -160,7 +166,7 @@ class VehicleLink:
         self._seen_hold = False
         self._closed = threading.Event()
         self.link = Link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, signing_key=signing_key,
-                         on_frame=self._on_frame, peer_system=target_system)
+                         on_frame=self._on_frame, peer_system=target_system, decode_ids=DECODED_IDS)
         self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="gcs-heartbeat", daemon=True)
         self._hb_thread.start()
 

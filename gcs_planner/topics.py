@@ -76,7 +76,8 @@ class VehicleState:
     time_boot: float = 0.0  # s since vehicle boot
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        # flat scalars: a shallow copy (dataclasses.asdict deep-copies, 10x slower at 1 Hz)
+        return dict(self.__dict__)
 
     @property
     def flight_state(self) -> tuple[float, float, float, float, float, float, float]:

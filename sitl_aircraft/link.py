@@ -14,6 +14,9 @@
 * Raw bytes: :meth:`Link.send` returns the frame it sent, each :class:`Received` carries the
   frame it was decoded from, and an optional ``on_frame(direction, raw, wall_time)`` callback
   sees every frame in both directions (the ground station's recorder).
+* ``decode_ids`` (a receiver that needs only some messages, like the ground station): frames
+  of other ids are handed to ``on_frame`` as received, without decoding or CRC check (still
+  recorded; not returned).  Not with signing, where every frame is verified.
 * Signing (MAVLink 2, 32-byte key): with ``signing_key`` every outgoing frame is signed (link
   id, 48-bit timestamp in 10 us units since 2015-01-01, starting from the wall clock and
   strictly increasing); incoming frames must carry a valid signature except the message ids in
@@ -77,6 +80,7 @@ class LinkStats:
     rx_unsigned: int = 0  # refused: not signed while signing is required
     rx_bad_signature: int = 0  # refused: wrong key, replayed or stale timestamp
     rx_foreign: int = 0  # valid frames from another system than ``peer_system``, dropped
+    rx_passed: int = 0  # frames of ids not in ``decode_ids``, handed on undecoded
     tx_frames: int = 0
     tx_bytes: int = 0
     tx_errors: int = 0
@@ -114,11 +118,13 @@ class Link:
         on_frame: FrameHook | None = None,
         signing_timestamp: int | None = None,
         peer_system: int | None = None,
+        decode_ids: Iterable[int] | None = None,
     ) -> None:
         kind, host, port = parse_url(url)
         self.url = url
         self.kind = kind
         self.peer_system = peer_system
+        self.decode_ids = frozenset(decode_ids) if decode_ids is not None else None
         self.on_frame = on_frame
         self.stats = LinkStats()
         try:
@@ -234,6 +240,8 @@ class Link:
         st.rx_datagrams += 1
         st.rx_bytes += len(data)
         now = time.time()
+        if self.decode_ids is not None and not self.signing and self._pass_through(data, now):
+            return
         rx = self._rx
         rx.buf = bytearray()  # each datagram on its own
         rx.buf_index = 0
@@ -279,6 +287,23 @@ class Link:
         # truncated trailing bytes of the datagram are simply dropped
         if rx.buf_len() > 0:
             self._bad("truncated")
+
+    def _pass_through(self, data: bytes, now: float) -> bool:
+        """A datagram holding exactly one MAVLink 2 frame of an id not in ``decode_ids`` goes to
+        ``on_frame`` as it came, without decoding (counted in ``rx_passed``); True if it did."""
+        if len(data) < 12 or data[0] != hale.PROTOCOL_MARKER_V2:
+            return False
+        size = 12 + data[1] + (hale.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] & hale.MAVLINK_IFLAG_SIGNED else 0)
+        msg_id = data[7] | data[8] << 8 | data[9] << 16
+        if size != len(data) or msg_id in self.decode_ids:  # type: ignore[operator]
+            return False
+        if self.peer_system is not None and data[5] != self.peer_system:
+            self.stats.rx_foreign += 1
+            return True
+        self.stats.rx_passed += 1
+        if self.on_frame is not None:
+            self.on_frame("rx", bytes(data), now)
+        return True
 
     def _bad(self, reason: str) -> None:
         self.stats.rx_bad += 1
