@@ -38,6 +38,8 @@ __all__ = [
     "load_params",
     "params_from_dict",
     "params_to_dict",
+    "build_config",
+    "read_toml",
 ]
 
 PRESETS = ("martin2018", "table1")
@@ -228,7 +230,15 @@ class AircraftParams:
 T = TypeVar("T")
 
 
-def _build(cls: type[T], data: Mapping[str, Any], path: str) -> T:
+def build_config(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
+    """Validate a nested mapping (a TOML table) into the frozen dataclass ``cls``.
+
+    Every field's type is checked (float, int, bool, str with optional ``choices``, tuples of
+    numbers with a ``len``, nested dataclasses); numbers against the inclusive ``range`` in the
+    field metadata.  Unknown keys, wrong types and out-of-range values raise
+    :class:`ConfigError` naming the dotted key (``nmpc.ipopt.tol``); missing keys take the
+    field's default or are an error.  Used for the aircraft, the vehicle and the NMPC configs.
+    """
     if not isinstance(data, Mapping):
         raise ConfigError(f"{path or 'config'}: expected a table, got {type(data).__name__}")
     hints = get_type_hints(cls)
@@ -249,7 +259,7 @@ def _build(cls: type[T], data: Mapping[str, Any], path: str) -> T:
         value = data[name]
         hint = hints[name]
         if dataclasses.is_dataclass(hint):
-            kwargs[name] = _build(hint, value, key)  # type: ignore[arg-type]
+            kwargs[name] = build_config(hint, value, key)  # type: ignore[arg-type]
         elif hint is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ConfigError(f"{key}: expected a number, got {value!r}")
@@ -259,13 +269,22 @@ def _build(cls: type[T], data: Mapping[str, Any], path: str) -> T:
                 unit = f.metadata.get("unit", "")
                 raise ConfigError(f"{key} = {value} is out of range [{lo}, {hi}] {unit}".rstrip())
             kwargs[name] = value
+        elif hint is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{key}: expected an integer, got {value!r}")
+            lo, hi = f.metadata["range"]
+            if not (lo <= value <= hi):
+                raise ConfigError(f"{key} = {value} is out of range [{lo}, {hi}]")
+            kwargs[name] = value
         elif hint is bool:
             if not isinstance(value, bool):
                 raise ConfigError(f"{key}: expected true or false, got {value!r}")
             kwargs[name] = value
         elif hint is str:
-            if not isinstance(value, str):
-                raise ConfigError(f"{key}: expected a string, got {value!r}")
+            choices = f.metadata.get("choices")
+            if not isinstance(value, str) or (choices is not None and value not in choices):
+                allowed = f"one of {', '.join(choices)}" if choices is not None else "a string"
+                raise ConfigError(f"{key} = {value!r} is not {allowed}")
             kwargs[name] = value
         else:  # tuple[float, ...]
             n = f.metadata["len"]
@@ -284,7 +303,7 @@ def params_from_dict(data: Mapping[str, Any], name: str = "custom") -> AircraftP
     """Validate a nested mapping (the TOML layout) into :class:`AircraftParams`."""
     data = dict(data)
     data.setdefault("name", name)
-    return _build(AircraftParams, data, "")
+    return build_config(AircraftParams, data, "")
 
 
 def params_to_dict(params: Any) -> dict[str, Any]:
@@ -302,7 +321,7 @@ def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]
     return out
 
 
-def _read_toml(text: str, where: str) -> dict[str, Any]:
+def read_toml(text: str, where: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -310,7 +329,7 @@ def _read_toml(text: str, where: str) -> dict[str, Any]:
 
 
 def _from_toml(text: str, where: str, default_name: str) -> AircraftParams:
-    data = _read_toml(text, where)
+    data = read_toml(text, where)
     base = data.pop("base", None)
     own_name = data.pop("name", default_name)
     if base is not None:

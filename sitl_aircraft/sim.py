@@ -57,7 +57,7 @@ from .dialect import hale
 from .integrator import ClosedLoop, RateLimits
 from .link import Link, Received
 from .mission import dawn_utc, season
-from .params import AircraftParams, ConfigError, _build, _read_toml, load_params
+from .params import AircraftParams, ConfigError, build_config, load_params, read_toml
 from .plan import PlanAssembler, PlanRejected, PlanResult, validate_plan
 from .sun import SunTable
 from .trim import TrimSolver, initial_state
@@ -190,7 +190,7 @@ class VehicleConfig:
 def vehicle_config_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> VehicleConfig:
     """Validate a mapping (the TOML layout) into :class:`VehicleConfig`; an aircraft file name is
     resolved relative to ``base_dir``."""
-    cfg = _build(VehicleConfig, data, "")
+    cfg = build_config(VehicleConfig, data, "")
     if base_dir is not None and (base_dir / cfg.aircraft).is_file():
         cfg = dataclasses.replace(cfg, aircraft=str(base_dir / cfg.aircraft))
     return cfg
@@ -201,7 +201,7 @@ def load_vehicle_config(path: str | Path) -> VehicleConfig:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"no vehicle config file {str(p)!r}")
-    data = _read_toml(p.read_text(), str(p))
+    data = read_toml(p.read_text(), str(p))
     try:
         return vehicle_config_from_dict(data, p.parent)
     except ConfigError as exc:

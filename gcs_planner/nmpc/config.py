@@ -11,7 +11,7 @@ GEKKO objective was the total energy in MJ summed over every horizon node).  Wei
 
 Loading validates every key: an unknown key, a wrong type or a value outside its range raises
 :class:`~sitl_aircraft.params.ConfigError` naming the key (``nmpc.dt``), the style of
-:func:`sitl_aircraft.params._build`.
+:func:`sitl_aircraft.params.build_config`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from sitl_aircraft.params import ConfigError
+from sitl_aircraft.params import ConfigError, build_config
 
 __all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "nmpc_config_from_dict", "load_nmpc_config"]
 
@@ -126,48 +126,10 @@ class NmpcConfig:
         return dataclasses.replace(self, **changes)
 
 
-def _build(cls: type, data: Mapping[str, Any], path: str) -> Any:
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{path}: expected a table, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ConfigError(f"unknown key {path}.{unknown[0]}; allowed keys: {', '.join(sorted(fields))}")
-    kwargs: dict[str, Any] = {}
-    for name, value in data.items():
-        f = fields[name]
-        key = f"{path}.{name}"
-        if name == "ipopt":
-            kwargs[name] = _build(IpoptOptions, value, key)
-            continue
-        if f.type in (bool, "bool"):
-            if not isinstance(value, bool):
-                raise ConfigError(f"{key}: expected true or false, got {value!r}")
-            kwargs[name] = value
-            continue
-        choices = f.metadata.get("choices")
-        if choices is not None:
-            if not isinstance(value, str) or value not in choices:
-                raise ConfigError(f"{key} = {value!r} is not one of {', '.join(choices)}")
-            kwargs[name] = value
-            continue
-        lo, hi = f.metadata["range"]
-        if f.metadata.get("int"):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(f"{key}: expected an integer, got {value!r}")
-        elif isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
-        if not (lo <= value <= hi) or (isinstance(value, float) and not math.isfinite(value)):
-            unit = f.metadata.get("unit", "")
-            raise ConfigError(f"{key} = {value} is out of range [{lo}, {hi}] {unit}".rstrip())
-        kwargs[name] = int(value) if f.metadata.get("int") else float(value)
-    return cls(**kwargs)
-
-
 def nmpc_config_from_dict(data: Mapping[str, Any], path: str = "nmpc") -> NmpcConfig:
     """Validate a mapping (the ``[nmpc]`` TOML table, optional ``[nmpc.ipopt]``) into
     :class:`NmpcConfig`; missing keys take the published-run defaults."""
-    return _build(NmpcConfig, data, path)
+    return build_config(NmpcConfig, data, path)
 
 
 def load_nmpc_config(source: str | Path, table: str = "nmpc") -> NmpcConfig:
