@@ -90,8 +90,15 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(s)
     else:
-        print(f"Rehearsal {s['season']} / {s['planner']}:")
+        print(f"Rehearsal {s['season']} / {s['planner']}{' (interrupted)' if s['interrupted'] else ''}:")
         print_summary(s)
+    return _status(s)
+
+
+def _status(s: dict[str, Any]) -> int:
+    """Exit status of a run: 0 ok, 130 interrupted (Ctrl-C), 1 failed."""
+    if s["interrupted"]:
+        return 130
     return 0 if _run_ok(s) else 1
 
 
@@ -107,7 +114,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         _print_json(s)
     else:
         print_summary(s)
-    return 0 if _run_ok(s) else 1
+    return _status(s)
 
 
 def _cmd_recover(args: argparse.Namespace) -> int:
@@ -240,7 +247,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_run_options(sp)
 
     sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running")
-    sp.add_argument("--connect", required=True, help="pymavlink URL to listen on, e.g. udpin:0.0.0.0:14550")
+    sp.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink URL to listen on (default udpin:127.0.0.1:14550)")
     _add_run_options(sp)
 
     sp = add("table12", _cmd_table12, "Rehearse 4 seasons x 3 planners and print Table 12 beside the paper's")

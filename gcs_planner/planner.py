@@ -314,9 +314,9 @@ class PlannerLoop:
             t_k = t_next
         if pending is not None:
             self._confirm(pending, plans)
-        # let the vehicle fly the last plan to the end of the run
+        # let the vehicle fly the last plan to the end of the run (not when interrupted)
         try:
-            st = self.link.wait_state(after=t_end, timeout_s=cfg.state_timeout_wall)
+            st = self._latest() if should_stop() else self.link.wait_state(after=t_end, timeout_s=cfg.state_timeout_wall)
         except LinkTimeout:
             st = self.link.state
         self.result.final_state = st

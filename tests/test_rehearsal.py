@@ -196,3 +196,26 @@ def test_killed_rehearsal_is_readable_and_recoverable(tmp_path):
     for pid in left.stdout.split():  # don't leak it either way
         subprocess.run(["kill", "-9", pid], check=False)
     assert not left.stdout.strip(), "the vehicle outlived the killed ground station"
+
+
+def test_ctrl_c_ends_both_cleanly(tmp_path):
+    """SIGINT: the loop stops at its next period, the recording is finished (with its
+    summary), the vehicle is stopped, and the exit status says interrupted (130)."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "24",
+                             "--out", str(tmp_path), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not any(f.stat().st_size > 200_000 for f in tmp_path.glob("*.mcap")):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 130, out
+    assert "(interrupted)" in out
+    rec = open_recording(next(tmp_path.glob("*.mcap")))
+    assert not rec.truncated and rec.topics()["/summary"] == 1
+    config = next(m.json() for m in rec.iter_messages(["/config"]))
+    port = next(a for a in config["vehicle_command"] if a.startswith("udpout:")).rsplit(":", 1)[1]
+    left = subprocess.run(["pgrep", "-f", f"sitl_aircraft.cli --gcs udpout:127.0.0.1:{port}"], capture_output=True, text=True)
+    assert not left.stdout.strip()
