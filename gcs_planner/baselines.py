@@ -14,31 +14,27 @@
     4. descend in the shallowest zero-thrust glide (sin gamma = -T_level/(m g), recomputed as
        the density changes) to h_min;
     5. level at h_min for the rest of the day.
-  "The battery begins to drain" is taken as the battery more than ``drain_margin`` below
-  full (default 2 % of capacity, 3.4 MJ: the per-orbit swing of solar power makes an
-  instantaneous test chatter); "full" as within that margin of capacity.
+  "Full" is taken as the battery within ``full_margin`` of capacity (0.1 %) and "the battery
+  begins to drain" as more than ``drain_margin`` below it (2 %, 3.4 MJ): the per-orbit swing of
+  solar power would make one threshold chatter, and with one threshold the result depends on
+  how often the stages are decided (winter, one 2 % threshold: 19.88 MJ deciding every 10 s,
+  26.12 MJ every 80 s; with the two thresholds 20.22 and 20.49 MJ).
 
-  End-of-day battery (MJ) against the paper's Table 12 (19.91, 56.56, 79.38, 56.20), margin 2 %:
+  End-of-day battery (MJ) against the paper's Table 12 (19.91, 56.56, 79.38, 56.20):
 
   ===========  ======  ======  ======  ======
   climb angle  winter  spring  summer  fall
   ===========  ======  ======  ======  ======
-  0.5 deg      24.14   57.63   81.37   57.84
-  1.0 deg      24.83   57.82   81.57   57.75
-  2.0 deg      19.89   57.66   81.53   57.84
-  3.0 deg      19.90   57.84   81.57   57.76
+  0.5 deg      23.62   57.83   81.58   57.78
+  1.0 deg      24.34   57.71   81.46   57.67
+  2.0 deg      20.22   57.81   81.56   57.73
+  3.0 deg      19.93   57.76   81.50   57.71
   ===========  ======  ======  ======  ======
 
   Below ~1.5 deg the winter climb is slow enough to be flown on solar power alone, and the
-  state machine gains over the orbit; from 2 deg on it stops at once, as in the paper (whose
-  winter state machine ends 0.07 MJ above its orbit).  With 2 deg, the margin moves the
-  equinox results by -9 % (0.1 %), +2 % (2 %), -4 % (5 %).
-
-  The winter result is also sensitive to how often the stages are decided: every 10 s
-  (default) 19.88 MJ, every 40 s 20.12 MJ, every 80 s 26.12 MJ -- checked less often, the
-  climb runs on, the aircraft stores 2.5 km of altitude and ends the day 6 MJ better.  In the
-  loop the state-machine planner decides at each 80 s plan and ends the winter day near
-  27 MJ for that reason.
+  state machine gains over the orbit; from 2 deg on it stops soon, as in the paper (whose
+  winter state machine ends 0.07 MJ above its orbit).  With 2 deg, a drain margin of 0.5 % /
+  2 % / 5 % gives spring 55.44 / 57.81 / 54.26 MJ and winter 19.93 / 20.22 / 24.14 MJ.
 
 Integration: classical RK4 at 1 s steps on the full point-mass dynamics with the autopilot's
 orbit guidance (:mod:`sitl_aircraft.integrator`), accurate for the ~14 s phugoid.
@@ -65,6 +61,7 @@ __all__ = ["BaselineFlyer", "BaselineResult", "fly_baseline", "initial_state", "
 KINDS = ("orbit", "state-machine")
 DEFAULT_CLIMB_DEG = 2.0
 DEFAULT_DRAIN_MARGIN = 0.02
+DEFAULT_FULL_MARGIN = 0.001
 DAY_S = 86400.0
 
 
@@ -133,6 +130,7 @@ class BaselineFlyer:
         *,
         climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
         drain_margin: float = DEFAULT_DRAIN_MARGIN,
+        full_margin: float = DEFAULT_FULL_MARGIN,
         dt: float = 1.0,
         chunk: int = 10,
         trim_solver: TrimSolver | None = None,
@@ -146,20 +144,21 @@ class BaselineFlyer:
         self.table = TrimTable.compute(self.solver, climb_gamma) if kind == "state-machine" else None
         self.loop = ClosedLoop(p, dt, DEFAULT_RATES, chunks=(chunk, 1))
         self.u = np.array([self.level0.thrust, self.level0.alpha, self.level0.bank])  # last command
-        self.margin = drain_margin * p.battery.capacity
+        self.full = (1.0 - full_margin) * p.battery.capacity  # J: "the battery is full"
+        self.draining = (1.0 - drain_margin) * p.battery.capacity  # J: below: "it drains"
         self.stage = 1
         self.h_level = p.limits.h_min
 
     def next_stage(self, h: float, e: float) -> int:
         """Stage (1-5, Sec. II.D) after seeing altitude ``h`` (m) and battery ``e`` (J)."""
-        lim, full = self.p.limits, self.p.battery.capacity - self.margin
+        lim = self.p.limits
         st = self.stage
-        if st == 1 and e >= full:
+        if st == 1 and e >= self.full:
             st = 2
-        elif st == 2 and (h >= lim.h_max - 1.0 or e < full):
+        elif st == 2 and (h >= lim.h_max - 1.0 or e < self.draining):
             st = 3
             self.h_level = max(h, lim.h_min)  # hold the altitude where the climb ended
-        elif st == 3 and e < full:
+        elif st == 3 and e < self.draining:
             st = 4
         elif st == 4 and h <= lim.h_min + 15.0:  # level off before the floor
             st = 5
