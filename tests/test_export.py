@@ -257,24 +257,11 @@ def test_bad_input(tmp_path: pathlib.Path) -> None:
 
 
 def test_cli_hook(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path) -> None:
-    import argparse
+    from gcs_planner.cli import main  # the real command line, with the module's add_cli hook
 
-    from gcs_planner import export
-
-    ap = argparse.ArgumentParser()
-    sub = ap.add_subparsers(dest="command", required=True)
-
-    def add(name: str, fn: Any, help_: str) -> argparse.ArgumentParser:
-        sp = sub.add_parser(name, help=help_)
-        sp.set_defaults(func=fn)
-        return sp
-
-    export.add_cli(add)
     path, _ = recording
-    args = ap.parse_args(["export", str(path), "--tlog", str(tmp_path / "a.tlog")])
-    assert args.func(args) == 0 and (tmp_path / "a.tlog").exists()
-    args = ap.parse_args(["export", str(path), "--csv", str(tmp_path / "c")])
-    assert args.func(args) == 0 and (tmp_path / "c" / "states.csv").exists()
+    assert main(["export", str(path), "--tlog", str(tmp_path / "a.tlog")]) == 0 and (tmp_path / "a.tlog").exists()
+    assert main(["export", str(path), "--csv", str(tmp_path / "c")]) == 0 and (tmp_path / "c" / "states.csv").exists()
     with pytest.raises(SystemExit):
-        ap.parse_args(["export", str(path)])
+        main(["export", str(path)])
     shutil.rmtree(tmp_path / "c")

@@ -196,24 +196,10 @@ def test_mavlink_udpin_serves_the_peer(tmp_path: pathlib.Path) -> None:
 
 
 def test_cli_hook(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path) -> None:
-    import argparse
+    from gcs_planner.cli import main  # the real command line, with the module's add_cli hook
 
-    from gcs_planner import replay
-
-    ap = argparse.ArgumentParser()
-    sub = ap.add_subparsers(dest="command", required=True)
-
-    def add(name: str, fn: Any, help_: str) -> argparse.ArgumentParser:
-        sp = sub.add_parser(name, help=help_)
-        sp.set_defaults(func=fn)
-        return sp
-
-    replay.add_cli(add)
     path, _ = recording
-    args = ap.parse_args(["replay", str(path), "--rrd", str(tmp_path / "c.rrd")])
-    assert args.func(args) == 0 and (tmp_path / "c.rrd").stat().st_size > 0
+    assert main(["replay", str(path), "--rrd", str(tmp_path / "c.rrd")]) == 0 and (tmp_path / "c.rrd").stat().st_size > 0
     with pytest.raises(SystemExit):
-        ap.parse_args(["replay", str(path), "--rrd", "a.rrd", "--mavlink", "udpout:1.2.3.4:5"])
-    args = ap.parse_args(["replay", str(path), "--rrd", str(tmp_path / "d.rrd"), "--speed", "3"])
-    with pytest.raises(ReplayError, match="--speed"):
-        args.func(args)
+        main(["replay", str(path), "--rrd", "a.rrd", "--mavlink", "udpout:1.2.3.4:5"])
+    assert main(["replay", str(path), "--rrd", str(tmp_path / "d.rrd"), "--speed", "3"]) == 2  # ReplayError: --speed

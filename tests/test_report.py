@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pathlib
-from typing import Any
 
 import pytest
 
@@ -85,21 +84,7 @@ def test_bad_input(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> No
 
 
 def test_cli_hook(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
-    import argparse
+    from gcs_planner.cli import main  # the real command line, with the module's add_cli hook
 
-    from gcs_planner import report
-
-    ap = argparse.ArgumentParser()
-    sub = ap.add_subparsers(dest="command", required=True)
-
-    def add(name: str, fn: Any, help_: str) -> argparse.ArgumentParser:
-        sp = sub.add_parser(name, help=help_)
-        sp.set_defaults(func=fn)
-        return sp
-
-    report.add_cli(add)
-    args = ap.parse_args(["report", str(recordings[0]), "--out", str(tmp_path / "r"),
-                          "--orbit-at", "0.25"])
-    assert args.orbit_at == 0.25
-    assert args.func(args) == 0
+    assert main(["report", str(recordings[0]), "--out", str(tmp_path / "r"), "--orbit-at", "0.25"]) == 0
     assert (tmp_path / "r" / "summary.md").exists()
