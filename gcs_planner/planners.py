@@ -82,24 +82,31 @@ class BaselinePlanner:
         *,
         horizon_s: float = 900.0,
         dt_node: float = 8.0,
+        shift_s: float = 80.0,
         climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
     ) -> None:
         self.name = kind
+        self.shift_s = shift_s
         self.sun = sun
         self.n_nodes = int(round(horizon_s / dt_node))
         self.dt_node = dt_node
         self.flyer = BaselineFlyer(params, kind, climb_gamma=climb_gamma, dt=1.0, chunk=int(dt_node))
 
     def observe(self, x: np.ndarray, t: float) -> None:
-        """Advance the state machine's stage with the measured state."""
-        self.flyer.stage = self.flyer.next_stage(float(x[2]), float(x[6]))
+        """Nothing: the state machine's stages advance with the stretch of each plan the vehicle
+        flies (see :meth:`plan`)."""
 
     def plan(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
         tic = time.perf_counter()
         steps_per_node = int(round(self.dt_node / self.flyer.dt))
         n_steps = self.n_nodes * steps_per_node
         sun_cols = np.vstack(list(self.sun.sample(t0 + self.flyer.dt * np.arange(n_steps))))
-        states, aux, _ = self.flyer.fly(np.asarray(x0, dtype=float), sun_cols, u0=u_prev, commit=False)
+        # the stretch the vehicle flies before the next plan advances the state machine's
+        # memory (as if it flew it), the rest of the horizon is a prediction only
+        n_fly = min(n_steps, int(round(self.shift_s / self.flyer.dt)))
+        s1, a1, _ = self.flyer.fly(np.asarray(x0, dtype=float), sun_cols[:, :n_fly], u0=u_prev, commit=True)
+        s2, a2, _ = self.flyer.fly(s1[-1], sun_cols[:, n_fly:], commit=False)
+        states, aux = np.vstack([s1, s2]), np.vstack([a1, a2])
         nodes = np.vstack([x0, states[steps_per_node - 1 :: steps_per_node]])
         per = aux.reshape(self.n_nodes, steps_per_node, -1).mean(axis=1)
         controls = np.column_stack([per[:, 5], per[:, 6], per[:, 7], per[:, 2]])
