@@ -3,9 +3,9 @@
 One :class:`VehicleLink` per vehicle.  :meth:`VehicleLink.pump` reads what the UDP socket
 holds, records every frame in both directions, decodes telemetry into
 :class:`~gcs_planner.topics.VehicleState` (SI; scaled integers and sentinels are converted
-here, at the boundary) and sends the ground station's HEARTBEAT when it is due (1 Hz of wall
-time by default).  Every wait of the link pumps, and the planner pumps between solves; the
-socket's 1 MB buffer holds what arrives during a solve.
+here, at the boundary).  Every wait of the link pumps, and the planner pumps between solves;
+the socket's receive buffer (1 MB asked; the kernel caps it at net.core.rmem_max, and a
+warning says so when it is small) holds what arrives during a solve.
 
 Why no receiver thread: CasADi hands the GIL back and forth hundreds of times per IPOPT solve,
 and each hand-over waits for a busy Python thread's switch interval, so a thread decoding
@@ -167,6 +167,9 @@ class VehicleLink:
         self._closed = threading.Event()
         self.link = Link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, signing_key=signing_key,
                          on_frame=self._on_frame, peer_system=target_system, decode_ids=DECODED_IDS)
+        if self.link.receive_buffer < 256 * 1024:
+            log.warning("UDP receive buffer is only %d bytes (net.core.rmem_max): telemetry arriving during a "
+                        "long solve may be dropped", self.link.receive_buffer)
         self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="gcs-heartbeat", daemon=True)
         self._hb_thread.start()
 

@@ -163,6 +163,11 @@ class Link:
 
     # -- properties -------------------------------------------------------------------------
     @property
+    def receive_buffer(self) -> int:
+        """Bytes the kernel gave the socket's receive buffer (capped by net.core.rmem_max)."""
+        return int(self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+
+    @property
     def local_address(self) -> tuple[str, int]:
         """(host, port) the socket is bound to."""
         return self._sock.getsockname()

@@ -195,6 +195,7 @@ class NmpcSolver:
                 "ipopt.warm_start_bound_push": ip.warm_start_bound_push,
                 "ipopt.warm_start_mult_bound_push": ip.warm_start_mult_bound_push,
                 "ipopt.warm_start_slack_bound_push": ip.warm_start_slack_bound_push,
+                # the relative pushes follow the absolute ones: a warm start stays where it was
                 "ipopt.warm_start_bound_frac": ip.warm_start_bound_push,
                 "ipopt.warm_start_slack_bound_frac": ip.warm_start_slack_bound_push,
             },
