@@ -134,13 +134,11 @@ class VehicleLink:
         target_system: int = 1,
         target_component: int = 1,
         chunk_filter: Callable[[int, int, int], bool] | None = None,
-        site: Any = None,
         heartbeat_period_s: float | None = None,
     ) -> None:
         self.recorder = recorder
         self.target = (target_system, target_component)
         self.chunk_filter = chunk_filter
-        self.site = site
         self._cv = threading.Condition()
         self._pending_frames: list[tuple[str, bytes, float]] = []
         self._vehicle_time: float | None = None

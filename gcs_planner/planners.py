@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -42,7 +42,6 @@ class PlannerOutput:
     iterations: int = 0
     solve_s: float = 0.0
     objective: float = 0.0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def dt(self) -> float:

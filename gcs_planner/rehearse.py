@@ -139,6 +139,7 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "n_failed": sum(1 for s in solves if s.policy != "warm"),
         "n_unrecovered": sum(1 for s in solves if s.policy in ("previous-tail", "orbit")) if cfg.planner == "nmpc" else 0,
         "n_rejected": res.rejected,
+        "n_plans": res.plans,
         "solve_s_p50": _percentile(times, 50),
         "solve_s_p95": _percentile(times, 95),
         "solve_s_max": max(times) if times else 0.0,
