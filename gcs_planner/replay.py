@@ -390,6 +390,19 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     tick("events")
 
 
+def _viewer_executable() -> str | None:
+    """The Rerun viewer shipped with rerun-sdk: on PATH, or beside this Python (a virtual
+    environment's ``bin`` that is not on PATH); None lets rerun search itself."""
+    import shutil
+    import sys
+
+    found = shutil.which("rerun")
+    if found:
+        return found
+    beside = pathlib.Path(sys.executable).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+    return str(beside) if beside.exists() else None
+
+
 def replay_rerun(
     path: pathlib.Path | str,
     rrd: pathlib.Path | str | None = None,
@@ -441,7 +454,13 @@ def replay_rerun(
                 raise ReplayError(f"cannot write {out}: {exc}") from exc
             rec.save(out, default_blueprint=blueprint)
         else:
-            rec.spawn(port=spawn_port, default_blueprint=blueprint)
+            import os
+            import sys
+
+            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+                raise ReplayError("no display to open the Rerun viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+                                  "use --rrd OUT.rrd and open the file where there is one")
+            rr.spawn(port=spawn_port, default_blueprint=blueprint, executable_path=_viewer_executable(), recording=rec)
     except (RuntimeError, OSError, ValueError) as exc:
         target = str(rrd) if rrd is not None else "the Rerun viewer"
         raise ReplayError(f"cannot open {target}: {exc}; use --rrd OUT.rrd without a display") from exc

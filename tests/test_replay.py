@@ -203,3 +203,13 @@ def test_cli_hook(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: path
     with pytest.raises(SystemExit):
         main(["replay", str(path), "--rrd", "a.rrd", "--mavlink", "udpout:1.2.3.4:5"])
     assert main(["replay", str(path), "--rrd", str(tmp_path / "d.rrd"), "--speed", "3"]) == 2  # ReplayError: --speed
+
+
+def test_viewer_without_display_says_so(recording: tuple[pathlib.Path, dict[str, Any]], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    from gcs_planner.cli import main
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    path, _ = recording
+    assert main(["replay", str(path)]) == 2
+    assert "--rrd" in capsys.readouterr().err
