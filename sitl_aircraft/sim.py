@@ -54,7 +54,7 @@ from .autopilot import (
     ModeError,
 )
 from .dialect import hale
-from .integrator import ClosedLoop, RateLimits
+from .integrator import DEFAULT_RATES, ClosedLoop, RateLimits
 from .link import Link, Received
 from .mission import dawn_utc, season
 from .params import AircraftParams, ConfigError, build_config, load_params, read_toml
@@ -144,9 +144,10 @@ class TelemetryConfig:
 class AutopilotConfig:
     """Inner loop: command rate limits and the LOITER circle."""
 
-    thrust_rate: float = _fd(50.0, 0.01, 1e5, "thrust command rate limit", "N/s")
-    alpha_rate_deg: float = _fd(2.0, 0.01, 100.0, "angle-of-attack command rate limit", "deg/s")
-    bank_rate_deg: float = _fd(3.0, 0.01, 100.0, "bank command rate limit", "deg/s")
+    # defaults: the rates every prediction of this autopilot assumes (integrator.DEFAULT_RATES)
+    thrust_rate: float = _fd(DEFAULT_RATES.thrust, 0.01, 1e5, "thrust command rate limit", "N/s")
+    alpha_rate_deg: float = _fd(round(math.degrees(DEFAULT_RATES.alpha), 9), 0.01, 100.0, "angle-of-attack command rate limit", "deg/s")
+    bank_rate_deg: float = _fd(round(math.degrees(DEFAULT_RATES.bank), 9), 0.01, 100.0, "bank command rate limit", "deg/s")
     orbit_radius: float = _fd(0.0, 0.0, 1e6, "LOITER radius; 0: aircraft limits.station_radius", "m")
 
 
