@@ -54,6 +54,7 @@ from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
 from sitl_aircraft.mission import Season, dawn_utc
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
+from sitl_aircraft.mission import Station
 from sitl_aircraft.trim import TrimSolver, TrimTable, initial_state  # initial_state: moved to the vehicle, re-exported
 
 __all__ = ["BaselineFlyer", "BaselineResult", "fly_baseline", "initial_state", "DEFAULT_CLIMB_DEG", "KINDS"]
@@ -134,14 +135,17 @@ class BaselineFlyer:
         dt: float = 1.0,
         chunk: int = 10,
         trim_solver: TrimSolver | None = None,
+        station: Station | None = None,
     ) -> None:
+        """``station``: the circle to orbit (default the aircraft's ``limits.station_radius``)."""
         if kind not in KINDS:
             raise ValueError(f"unknown baseline {kind!r}; choose one of {', '.join(KINDS)}")
         self.p, self.kind, self.dt, self.chunk = p, kind, dt, chunk
         self.climb_gamma = climb_gamma
         self.solver = trim_solver or TrimSolver(p)
-        self.level0 = self.solver.min_power_orbit()
-        self.table = TrimTable.compute(self.solver, climb_gamma) if kind == "state-machine" else None
+        self.radius = (station or Station.of(p)).radius
+        self.level0 = self.solver.min_power_orbit(radius=self.radius)
+        self.table = TrimTable.compute(self.solver, climb_gamma, radius=self.radius) if kind == "state-machine" else None
         self.loop = ClosedLoop(p, dt, DEFAULT_RATES, chunks=(chunk, 1))
         self.u = np.array([self.level0.thrust, self.level0.alpha, self.level0.bank])  # last command
         self.full = (1.0 - full_margin) * p.battery.capacity  # J: "the battery is full"
@@ -166,7 +170,7 @@ class BaselineFlyer:
 
     def reference(self, stage: int, h: float) -> OrbitRef:
         """The orbit reference of ``stage`` at altitude ``h`` (m)."""
-        radius = self.p.limits.station_radius
+        radius = self.radius
         if self.kind == "orbit":
             lv = self.level0
             return OrbitRef(lv.V, 0.0, lv.h, 1.0, radius, lv.thrust, lv.alpha, lv.bank)

@@ -69,13 +69,14 @@ def _rehearsal_config(args: argparse.Namespace) -> Any:
 
     from .rehearse import RehearsalConfig
 
-    from .nmpc import NmpcConfig, load_nmpc_config
+    from .planning_config import PlanningConfig, load_planning_config
 
-    nmpc = load_nmpc_config(args.nmpc_config) if args.nmpc_config else NmpcConfig()
+    planning = load_planning_config(args.nmpc_config) if args.nmpc_config else PlanningConfig()
+    nmpc = planning.nmpc
     if args.transcription:
         nmpc = nmpc.replace(transcription=args.transcription)
     return RehearsalConfig(
-        nmpc_config=nmpc,
+        nmpc_config=nmpc, grid=planning.grid, station=planning.station,
         season=args.season, planner=args.planner, hours=args.hours, start_offset_h=args.start_hours,
         out_dir=Path(args.out), aircraft=args.aircraft,
         planner_aircraft=args.planner_aircraft, lockstep=not args.speedup, speedup=args.speedup or 1.0,
@@ -214,7 +215,7 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc")
     sp.add_argument("--speedup", type=float, default=None, help="pace the vehicle at X times wall time instead of lockstep")
     sp.add_argument("--transcription", choices=["implicit-euler", "rk4", "radau"], default=None,
                     help="NMPC transcription (default implicit-euler, as the published runs)")
-    sp.add_argument("--nmpc-config", default=None, help="TOML file with an [nmpc] table (horizon, weights, IPOPT)")
+    sp.add_argument("--nmpc-config", default=None, help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] (transcription, weights, [nmpc.ipopt])")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 

@@ -90,21 +90,29 @@ class PendingUplink:
     resent: int = 0
 
 
+#: States kept for :meth:`VehicleLink.state_at` (at 1 Hz: the last 8 minutes of vehicle time).
+STATE_HISTORY = 512
+
+
+class BadTelemetry(ValueError):
+    """A valid MAVLink frame whose content cannot be a vehicle's (non-finite, implausible)."""
+
+
 #: Vehicle times accepted from telemetry (UNIX s): 2000-01-01 to 2100-01-01.
 PLAUSIBLE_TIME = (946684800.0, 4102444800.0)
 
 
 def state_from_msg(m: Any) -> VehicleState:
-    """HALE_STATE (SI on the wire) → :class:`VehicleState`.  Raises ValueError for a state
-    that is not finite or whose time is implausible (the frame is dropped and counted)."""
+    """HALE_STATE (SI on the wire) → :class:`VehicleState`.  Raises :class:`BadTelemetry` for
+    a state that is not finite or whose time is implausible (the frame is dropped and counted)."""
     flags = int(m.flags)
     t = m.time_unix_us * 1e-6
     if not (PLAUSIBLE_TIME[0] <= t <= PLAUSIBLE_TIME[1]):
-        raise ValueError(f"HALE_STATE time {m.time_unix_us} us is implausible")
+        raise BadTelemetry(f"HALE_STATE time {m.time_unix_us} us is implausible")
     values = (m.x, m.y, m.h, m.V, m.gamma, m.psi, m.E_batt, m.P_solar, m.P_required, m.P_battery, m.P_curtailed, m.mu,
               m.thrust, m.alpha, m.bank)
     if not all(math.isfinite(v) for v in values):
-        raise ValueError("HALE_STATE has a non-finite value")
+        raise BadTelemetry("HALE_STATE has a non-finite value")
     return VehicleState(
         t=t, x=float(m.x), y=float(m.y), h=float(m.h), V=float(m.V), gamma=float(m.gamma),
         psi=float(m.psi), E=float(m.E_batt), p_solar=float(m.P_solar), p_required=float(m.P_required),
@@ -141,11 +149,14 @@ class VehicleLink:
         self.chunk_filter = chunk_filter
         self._cv = threading.Condition()
         self._pending_frames: list[tuple[str, bytes, float]] = []
+        self._rx_frames: list[tuple[bytes, float]] = []  # received frames not yet recorded
         self._vehicle_time: float | None = None
         self.state: VehicleState | None = None
+        self._history: collections.OrderedDict[int, VehicleState] = collections.OrderedDict()
         self.n_states = 0
         self.max_radius = 0.0  # m, largest distance from the station centre seen
         self.bad_frames = 0  # valid MAVLink frames with absurd content, dropped
+        self.handler_errors = 0  # bugs met while handling a frame (logged with traceback)
         self.record_errors = 0  # recorder writes that failed
         self.frames_unrecorded = 0  # frames before the first vehicle time beyond the buffer
         self.heartbeat: Any = None
@@ -187,7 +198,15 @@ class VehicleLink:
     def _on_frame(self, direction: str, raw: bytes, wall: float) -> None:
         if self.recorder is None:
             return
-        d = "downlink" if direction == "rx" else "uplink"
+        if direction == "rx":
+            # stamped in arrival order by pump(), after the frames before it were handled
+            self._rx_frames.append((raw, wall))
+            return
+        self._record_frame("uplink", raw, wall)
+
+    def _record_frame(self, d: str, raw: bytes, wall: float) -> None:
+        """Record a raw frame at the vehicle time it belongs to: the time of the newest state
+        received before it (a HALE_STATE frame: its own time)."""
         with self._cv:
             t = self._vehicle_time
             if t is None:  # before the first vehicle time: keep until we know it (bounded)
@@ -237,14 +256,29 @@ class VehicleLink:
             except OSError as exc:  # socket closed under us
                 log.warning("link receive failed: %s", exc)
                 return 0
-            for r in batch:
-                try:
-                    self._handle(r.msg)
-                except (ValueError, TypeError, AttributeError, OverflowError) as exc:  # absurd values
-                    self.bad_frames += 1
-                    if self.bad_frames <= 10:
-                        log.warning("dropped a %s message: %s", r.msg.get_type(), exc)
+            frames, self._rx_frames = self._rx_frames, []
+            j = 0
+            for raw, wall in frames:
+                if j < len(batch) and raw is batch[j].raw:  # a decoded frame: handle it first
+                    self._handle_checked(batch[j].msg)
+                    j += 1
+                self._record_frame("downlink", raw, wall)
+            for r in batch[j:]:  # not recorded (no recorder)
+                self._handle_checked(r.msg)
             return len(batch)
+
+    def _handle_checked(self, m: Any) -> None:
+        """Handle one decoded message; one whose content cannot be converted (absurd values)
+        is dropped and counted."""
+        try:
+            self._handle(m)
+        except BadTelemetry as exc:
+            self.bad_frames += 1
+            if self.bad_frames <= 10:
+                log.warning("dropped a %s message: %s", m.get_type(), exc)
+        except Exception:  # a bug in a handler: say so with the traceback, keep the link
+            self.handler_errors += 1
+            log.exception("bug while handling a %s message (link goes on)", m.get_type())
 
     def _heartbeat_period(self) -> float:
         """Wall seconds between our heartbeats: as configured, else 1 s of wall time for a
@@ -282,6 +316,11 @@ class VehicleLink:
             with self._cv:
                 prev = self.state
                 self.state = st
+                key = int(m.time_unix_us)
+                self._history[key] = st
+                self._history.move_to_end(key)
+                if len(self._history) > STATE_HISTORY:
+                    self._history.popitem(last=False)
                 self.n_states += 1
                 self.max_radius = max(self.max_radius, (st.x * st.x + st.y * st.y) ** 0.5)
                 self._measure_clock(st)
@@ -387,6 +426,13 @@ class VehicleLink:
         if st is None:  # cannot happen: ok() held
             raise LinkTimeout("no vehicle state")
         return st
+
+    def state_at(self, t: float) -> VehicleState | None:
+        """The state the vehicle sent for vehicle time ``t`` (UNIX s, to the microsecond) among
+        the last few hundred received, or None.  In lockstep the state at a hold point is the
+        same in every run, whatever else has arrived since."""
+        with self._cv:
+            return self._history.get(int(round(t * 1e6)))
 
     def statustexts(self) -> list[str]:
         with self._cv:

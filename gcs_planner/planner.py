@@ -33,6 +33,7 @@ from typing import Callable
 import numpy as np
 
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
+from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.plan import Plan
 from sitl_aircraft.sun import SunTable
@@ -51,8 +52,7 @@ log = logging.getLogger(__name__)
 class LoopConfig:
     """Timing of the loop (vehicle-time seconds unless ``_wall``)."""
 
-    shift_s: float = 80.0
-    dt_node: float = 8.0
+    grid: TimingGrid = field(default_factory=TimingGrid)  # node step and re-plan period
     lockstep: bool = True
     lead_s: float = 40.0  # --speedup: start planning this long before the next plan is due
     min_lead_s: float = 8.0  # --speedup: a plan must reach the vehicle this long before its start
@@ -119,6 +119,7 @@ class PlannerLoop:
         *,
         recorder: Recorder | None = None,
         config: LoopConfig = LoopConfig(),
+        station: Station | None = None,
         progress: Callable[[VehicleState | None, SolveRecord | None], None] | None = None,
     ) -> None:
         self.link, self.planner, self.params, self.sun = link, planner, params, sun
@@ -126,11 +127,12 @@ class PlannerLoop:
         self.cfg = config
         self.progress = progress
         self.predictor = StatePredictor(params, sun)
-        self.orbit = BaselinePlanner(params, "orbit", sun, dt_node=config.dt_node) if planner.name != "orbit" else planner
+        self.orbit = BaselinePlanner(params, "orbit", sun, grid=config.grid, station=station) if planner.name != "orbit" else planner
         self.result = LoopResult()
         self._plan_id = 0
         self._prev: PlannerOutput | None = None
         self._n_solves = 0
+        self._t_end = math.inf  # end of the run (vehicle time): the last plan is due there
 
     # -- one planning step with the failure policy ----------------------------------------------
     def _call(self, fn: Callable[..., PlannerOutput], x0: np.ndarray, u_prev: np.ndarray, t0: float, inject: bool) -> PlannerOutput | None:
@@ -156,7 +158,7 @@ class PlannerLoop:
             out = self._call(getattr(self.planner, "plan_cold"), x0, u_prev, t0, inject)
         if out is None or not out.success:
             tail = self._prev.tail(t0) if self._prev is not None else None
-            if tail is not None and tail.t[-1] - t0 >= self.cfg.shift_s:
+            if tail is not None and tail.t[-1] - t0 >= self.cfg.grid.shift_s:
                 attempts, policy, out = attempts + 1, "previous-tail", tail
             else:
                 attempts, policy = attempts + 1, "orbit"
@@ -164,7 +166,7 @@ class PlannerLoop:
         if policy != "warm":
             self.link.event("solver-failure", f"{self.planner.name} at t0={t0:.0f}: {first_status}; flying {policy}", "warning", t=t0, policy=policy)
         rec = SolveRecord(
-            plan_id=max(int(round(t0 / self.cfg.dt_node)) * 4, self._plan_id + 1), planner=self.planner.name if policy in ("warm", "cold-retry") else policy,
+            plan_id=max(int(round(t0 / self.cfg.grid.node_s)) * 4, self._plan_id + 1), planner=self.planner.name if policy in ("warm", "cold-retry") else policy,
             t_start=t0, success=policy == "warm", status=first_status if policy == "warm" else f"{first_status} -> {policy}",
             iterations=int(out.iterations), solve_s=float(out.solve_s), total_s=time.perf_counter() - tic,
             attempts=attempts, policy=policy, objective=float(out.objective),
@@ -177,7 +179,7 @@ class PlannerLoop:
         """Plan ids grow with the plan start (4 per node step), so a new ground-station session
         continues above the ids an earlier one left on the vehicle; a replacement plan for the
         same start gets the next id."""
-        self._plan_id = max(int(round(t0 / self.cfg.dt_node)) * 4, self._plan_id + 1)
+        self._plan_id = max(int(round(t0 / self.cfg.grid.node_s)) * 4, self._plan_id + 1)
         return self._plan_id
 
     def _to_plan(self, out: PlannerOutput, t0: float) -> Plan:
@@ -188,7 +190,7 @@ class PlannerLoop:
             np.clip(out.controls[:, 1], lim.alpha_min, lim.alpha_max),
             np.clip(out.controls[:, 2], -lim.bank_max, lim.bank_max),
         ])
-        return Plan(plan_id=self._plan_id, t0=float(out.t[0]), dt=out.dt, next_due=t0 + self.cfg.shift_s,
+        return Plan(plan_id=self._plan_id, t0=float(out.t[0]), dt=out.dt, next_due=min(t0 + self.cfg.grid.shift_s, self._t_end),
                     states=out.states[:, :6].copy(), controls=ctrl)
 
     def _record_plan(self, plan: Plan, out: PlannerOutput, name: str) -> None:
@@ -258,12 +260,14 @@ class PlannerLoop:
         node-grid time at least ``lead_s`` ahead."""
         if self.cfg.lockstep:
             return st.t
-        grid = self.cfg.dt_node
+        grid = self.cfg.grid.node_s
         return math.ceil((st.t + self.cfg.lead_s) / grid - 1e-9) * grid
 
     def run(self, t_end: float, should_stop: Callable[[], bool] = lambda: False) -> LoopResult:
-        """Plan until the vehicle reaches ``t_end`` (UNIX s of vehicle time)."""
+        """Plan until the vehicle reaches ``t_end`` (UNIX s of vehicle time).  The last plan is due
+        at ``t_end``, so a lockstep vehicle ends the run holding there."""
         cfg = self.cfg
+        self._t_end = t_end
         st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)
         self.result.first_state = st
         plans: list[Plan] = []
@@ -288,19 +292,28 @@ class PlannerLoop:
             plans = (plans + [plan])[-3:]  # assumed accepted; confirmed before the next uplink
             # the next plan's first move is limited against what this plan would fly next (the
             # control from the hand-over on, which is also the warm start's first control)
-            u_prev = plan.controls[min(int(round(cfg.shift_s / plan.dt)), plan.n_intervals - 1)].copy()
-            t_next = t_k + cfg.shift_s
+            u_prev = plan.controls[min(int(round(cfg.grid.shift_s / plan.dt)), plan.n_intervals - 1)].copy()
+            t_next = t_k + cfg.grid.shift_s
             # lockstep: the vehicle runs ahead to the next plan's due time; let it start this
             # plan before planning the next, so the loop is never more than one plan ahead.
             # Otherwise: plan when the vehicle is lead_s before the next plan is due.
             self._wait_vehicle(t_k if cfg.lockstep else t_next - cfg.lead_s, epoch)
-            st = self._latest()
-            late = st.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6
+            st = latest = self._latest()
+            late = latest.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6
+            if cfg.lockstep:
+                # predict from the state at the hold point t_k, the same in every run, not from
+                # whichever later state the link happened to read (runs repeat bit for bit)
+                held = self.link.state_at(t_k)
+                if held is not None:
+                    st = held
+                else:
+                    log.warning("no vehicle state at the hold point %.0f: predicting from t = %.0f", t_k, st.t)
             if self.link.discontinuities != epoch or late:
                 # the vehicle restarted or its clock jumped (plans for the old timeline are
                 # void), or we fell behind it
                 what = "vehicle restart or clock jump" if self.link.discontinuities != epoch else "planner late"
                 epoch = self.link.discontinuities
+                st = latest
                 if what != "planner late":
                     self._confirm(pending, plans, quiet=True)
                     pending, plans = None, []

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 
@@ -79,17 +80,17 @@ class BaselinePlanner:
         kind: str,
         sun: SunTable,
         *,
-        horizon_s: float = 900.0,
-        dt_node: float = 8.0,
-        shift_s: float = 80.0,
+        grid: TimingGrid | None = None,
+        station: Station | None = None,
         climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
     ) -> None:
+        grid = grid or TimingGrid()
         self.name = kind
-        self.shift_s = shift_s
+        self.shift_s = grid.shift_s
         self.sun = sun
-        self.n_nodes = int(round(horizon_s / dt_node))
-        self.dt_node = dt_node
-        self.flyer = BaselineFlyer(params, kind, climb_gamma=climb_gamma, dt=1.0, chunk=int(dt_node))
+        self.n_nodes = grid.n_steps
+        self.dt_node = grid.node_s
+        self.flyer = BaselineFlyer(params, kind, climb_gamma=climb_gamma, dt=1.0, chunk=int(round(grid.node_s)), station=station)
 
     def observe(self, x: np.ndarray, t: float) -> None:
         """Nothing: the state machine's stages advance with the stretch of each plan the vehicle
@@ -119,12 +120,13 @@ class NmpcPlanner:
 
     name = "nmpc"
 
-    def __init__(self, params: AircraftParams, sun: SunTable, config: Any = None, h0: float | None = None, solver: Any = None) -> None:
+    def __init__(self, params: AircraftParams, sun: SunTable, config: Any = None, h0: float | None = None, solver: Any = None,
+                 *, grid: TimingGrid | None = None, station: Station | None = None) -> None:
         from .nmpc import NmpcConfig, NmpcSolver
 
         self.sun = sun
         self.h0 = params.limits.h_min if h0 is None else h0
-        self.solver = solver if solver is not None else NmpcSolver(params, config or NmpcConfig())
+        self.solver = solver if solver is not None else NmpcSolver(params, config or NmpcConfig(), grid=grid, station=station)
         self._last: Any = None
 
     def observe(self, x: np.ndarray, t: float) -> None:
@@ -145,11 +147,15 @@ class NmpcPlanner:
         return self._out(self.solver.solve_cold(x0, u_prev, t0, self.sun, self.h0))
 
 
-def make_planner(name: str, params: AircraftParams, sun: SunTable, nmpc_config: Any = None, nmpc_solver: Any = None) -> Planner:
-    """The planner called ``name`` (nmpc, orbit, state-machine); ``nmpc_solver`` reuses an
-    :class:`~gcs_planner.nmpc.NmpcSolver` built beforehand (building takes about a second)."""
+def make_planner(
+    name: str, params: AircraftParams, sun: SunTable, nmpc_config: Any = None, nmpc_solver: Any = None,
+    *, grid: TimingGrid | None = None, station: Station | None = None,
+) -> Planner:
+    """The planner called ``name`` (nmpc, orbit, state-machine) on the planning ``grid`` for the
+    ``station`` (defaults: 8 s / 80 s / 900 s, the aircraft's station); ``nmpc_solver`` reuses
+    an :class:`~gcs_planner.nmpc.NmpcSolver` built beforehand (building takes about a second)."""
     if name == "nmpc":
-        return NmpcPlanner(params, sun, nmpc_config, solver=nmpc_solver)
+        return NmpcPlanner(params, sun, nmpc_config, solver=nmpc_solver, grid=grid, station=station)
     if name in ("orbit", "state-machine"):
-        return BaselinePlanner(params, name, sun)
+        return BaselinePlanner(params, name, sun, grid=grid, station=station)
     raise ValueError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")

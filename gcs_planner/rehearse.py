@@ -20,20 +20,21 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, TextIO
 
 import numpy as np
 
 from sitl_aircraft.dialect import hale
-from sitl_aircraft.mission import dawn_utc, season as get_season
+from sitl_aircraft.mission import Station, TimingGrid, dawn_utc, season as get_season
 from sitl_aircraft.params import PRESETS, AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
 
 from .link import LinkTimeout, VehicleLink
 from .planner import LoopConfig, LoopResult, PlannerLoop
 from .planners import make_planner
+from .planning_config import StationOverride
 from .recorder import Recorder, version_metadata
 from .topics import CONFIG_TOPIC, SUMMARY_TOPIC, SolveRecord, VehicleState
 
@@ -66,7 +67,13 @@ class RehearsalConfig:
     drop_chunks: tuple[tuple[int, int], ...] = ()  # (n-th plan, chunk) dropped once: fault injection
     progress: bool = True
     mcap_name: str | None = None
-    nmpc_config: Any = None
+    nmpc_config: Any = None  # NmpcConfig (default: the published runs')
+    grid: TimingGrid = field(default_factory=TimingGrid)  # the one planning grid
+    station: StationOverride = field(default_factory=StationOverride)  # radii over the aircraft's
+
+    def station_for(self, params: AircraftParams) -> Station:
+        """The station flown (the aircraft's limits, overridden by ``station``)."""
+        return Station.of(params, self.station.radius, self.station.radius_hard)
 
 
 def free_udp_port() -> int:
@@ -187,18 +194,19 @@ def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams) -> tuple[
     if cfg.planner == "nmpc":
         from .nmpc import NmpcConfig, NmpcSolver
 
-        solver = NmpcSolver(params_model, cfg.nmpc_config or NmpcConfig())
+        solver = NmpcSolver(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=cfg.station_for(params_model))
     return params_model, solver
 
 
 def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalConfig, rec: Recorder, t_start: float, stop: threading.Event) -> LoopResult:
     params_model, solver = model
     sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
-    planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver)
+    station = cfg.station_for(params_model)
+    planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver, grid=cfg.grid, station=station)
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
-        link, planner, params_model, sun, recorder=rec, progress=progress,
-        config=LoopConfig(lockstep=cfg.lockstep, fail_solves=cfg.fail_solves),
+        link, planner, params_model, sun, recorder=rec, progress=progress, station=station,
+        config=LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep, fail_solves=cfg.fail_solves),
     )
     try:
         return loop.run(t_start + cfg.hours * 3600.0, should_stop=stop.is_set)
@@ -223,11 +231,11 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
           ["--start", dt.datetime.fromtimestamp(t_start, dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")]),
         "--hours", f"{cfg.hours + 0.5:g}", *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
     ]
-    if cfg.aircraft != "martin2018":
-        vcfg = mcap.with_suffix(".vehicle.toml")
-        aircraft = cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve())
-        vcfg.write_text(f"aircraft = {json.dumps(aircraft)}\n")
-        cmd += ["--config", str(vcfg)]
+    # the vehicle flies the same aircraft and fences the same station as the planner
+    vcfg = mcap.with_suffix(".vehicle.toml")
+    aircraft = cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve())
+    vcfg.write_text(f"aircraft = {json.dumps(aircraft)}\n[station]\nradius = {cfg.station_for(params).radius_hard!r}\n")
+    cmd += ["--config", str(vcfg)]
     cmd += list(cfg.vehicle_args)
     stop = threading.Event()
     drops = set(cfg.drop_chunks)

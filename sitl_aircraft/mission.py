@@ -9,9 +9,75 @@ from __future__ import annotations
 import datetime as dt
 from dataclasses import dataclass
 
-from .params import ConfigError, Site
+import math
+from dataclasses import field
+from typing import Any
 
-__all__ = ["Season", "SEASONS", "season", "dawn_utc"]
+from .params import AircraftParams, ConfigError, Site
+
+__all__ = ["Season", "SEASONS", "season", "dawn_utc", "TimingGrid", "Station"]
+
+
+def _f(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
+    return field(default=default, metadata={"range": (lo, hi), "doc": doc, "unit": unit})
+
+
+@dataclass(frozen=True)
+class TimingGrid:
+    """The planning grid (paper Sec. III: 8 s nodes, re-planned every 80 s, 15 min horizon).
+
+    Owned by the planning configuration (``[grid]``) and handed to the loop, the NMPC and the
+    baselines in the loop.  The horizon has ``n_steps`` = floor(horizon / node) intervals (112
+    for 900 s at 8 s, the published runs' ``horizon_length``, i.e. 896 s).
+    """
+
+    node_s: float = _f(8.0, 0.5, 60.0, "node step of the plans and the transcription", "s")
+    shift_s: float = _f(80.0, 0.5, 3600.0, "re-plan period: a plan is flown this long before the next takes over", "s")
+    horizon_s: float = _f(900.0, 16.0, 7200.0, "prediction horizon of every plan", "s")
+
+    def __post_init__(self) -> None:
+        m = self.shift_s / self.node_s
+        if abs(m - round(m)) > 1e-9 or round(m) < 1 or round(m) >= self.n_steps:
+            raise ConfigError(f"grid.shift_s ({self.shift_s}) must be a multiple of grid.node_s ({self.node_s}) below grid.horizon_s")
+        if abs(self.node_s - round(self.node_s)) > 1e-9:
+            raise ConfigError(f"grid.node_s ({self.node_s}) must be a whole number of seconds (the 1 s truth step)")
+
+    @property
+    def n_steps(self) -> int:
+        """Intervals N of a plan's horizon."""
+        return int(math.floor(self.horizon_s / self.node_s + 1e-9))
+
+    @property
+    def shift_steps(self) -> int:
+        """Intervals flown per re-plan (10)."""
+        return int(round(self.shift_s / self.node_s))
+
+
+@dataclass(frozen=True)
+class Station:
+    """The station to keep: a circle about the site (the origin of the local frame).
+
+    ``radius`` is the soft limit (l1 penalty in the NMPC, the orbit's radius), ``radius_hard``
+    the hard limit (NMPC constraint, the vehicle's breach fence, the report's outer circle), m.
+    Defined by the aircraft's ``limits.station_radius*`` unless a mission setting overrides it
+    (:meth:`of`).
+    """
+
+    radius: float
+    radius_hard: float
+
+    def __post_init__(self) -> None:
+        if not (10.0 <= self.radius <= self.radius_hard <= 1e6):
+            raise ConfigError(f"station radii must satisfy 10 m <= radius ({self.radius}) <= radius_hard ({self.radius_hard}) <= 1000 km")
+
+    @classmethod
+    def of(cls, params: AircraftParams, radius: float = 0.0, radius_hard: float = 0.0) -> "Station":
+        """The aircraft's station, with a mission's radii where they are given (non-zero).  A
+        soft radius given alone keeps the aircraft's margin between the two."""
+        lim = params.limits
+        r = radius or lim.station_radius
+        rh = radius_hard or (lim.station_radius_hard - lim.station_radius + r)
+        return cls(float(r), float(rh))
 
 
 @dataclass(frozen=True)

@@ -253,7 +253,7 @@ def build_config(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
     for name, f in fields.items():
         key = f"{path}.{name}" if path else name
         if name not in data:
-            if f.default is not dataclasses.MISSING:
+            if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
                 continue
             raise ConfigError(f"missing key {key} ({f.metadata.get('doc', '')})")
         value = data[name]

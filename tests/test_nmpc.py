@@ -3,13 +3,15 @@ with the truth model against the orbit, the transcription on the trim orbit, con
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from gcs_planner.baselines import initial_state
-from gcs_planner.nmpc import NmpcConfig, NmpcSolver, nmpc_config_from_dict
+from gcs_planner.nmpc import IpoptOptions, NmpcConfig, NmpcSolver, nmpc_config_from_dict
+from gcs_planner.planning_config import planning_config_from_dict
 from gcs_planner.nmpc.problem import NmpcProblem
 from gcs_planner.nmpc.standalone import run_day
 from gcs_planner.nmpc.transcription import ImplicitEuler, Radau
@@ -59,7 +61,7 @@ def test_builds_once_and_resolves_with_new_parameters(solver, params, trim, wint
     assert fs.shape == (solver.problem.n + 1, 6) and fc.shape == (solver.problem.n, 3)
     lim = params.limits
     assert np.all(b.controls[:, 1] >= lim.alpha_min - 1e-6) and np.all(np.abs(b.controls[:, 2]) <= lim.bank_max + 1e-6)
-    assert np.all(np.hypot(b.states[:, 0], b.states[:, 1]) <= solver.config.radius_hard + 1.0)
+    assert np.all(np.hypot(b.states[:, 0], b.states[:, 1]) <= solver.station.radius_hard + 1.0)
     assert np.all(b.states[:, 6] <= params.battery.capacity + 1.0)
     # the track reference holds the controls on [t_k, t_k+1) and interpolates the states
     refs = b.track_refs(b.t[3] + np.array([0.0, 4.0, 7.999]))
@@ -92,7 +94,7 @@ def _discrete_trim_orbit(problem, trans, trim, sun_row, n=12):
     """The trim orbit as the implicit-Euler grid flies it: constant V, gamma = 0, turn rate
     psi_dot; positions stepped with the end heading (backward Euler); battery with the node
     power balance."""
-    dt = problem.config.dt
+    dt = problem.dt
     x = np.array([0.0, -trim.radius, trim.h, trim.V, 0.0, 0.0, 50e6])
     rates = np.array(problem.rates(x, [trim.thrust, trim.alpha, trim.bank, 0.0], sun_row), dtype=float)
     psi_dot = rates[5]
@@ -165,12 +167,31 @@ def test_config_errors_name_the_key():
         nmpc_config_from_dict({"horizon": 900})
     with pytest.raises(ConfigError, match=r"nmpc\.ipopt\.max_itr"):
         nmpc_config_from_dict({"ipopt": {"max_itr": 3}})
-    with pytest.raises(ConfigError, match=r"nmpc\.dt = 0\.1 is out of range"):
+    with pytest.raises(ConfigError, match=r"nmpc\.dt is no longer an NMPC setting: set grid\.node_s"):
         nmpc_config_from_dict({"dt": 0.1})
+    with pytest.raises(ConfigError, match=r"grid\.node_s = 0\.1 is out of range"):
+        planning_config_from_dict({"grid": {"node_s": 0.1}})
+    with pytest.raises(ConfigError, match=r"grid\.shift_s \(84\.0\) must be a multiple of grid\.node_s"):
+        planning_config_from_dict({"grid": {"shift_s": 84.0}})
+    with pytest.raises(ConfigError, match=r"unknown table \[nmcp\]"):
+        planning_config_from_dict({"nmcp": {}})
     with pytest.raises(ConfigError, match=r"nmpc\.transcription"):
         nmpc_config_from_dict({"transcription": "euler"})
     with pytest.raises(ConfigError, match=r"nmpc\.ipopt\.max_iter: expected an integer"):
         nmpc_config_from_dict({"ipopt": {"max_iter": 2.5}})
     cfg = nmpc_config_from_dict({"transcription": "rk4", "rk4_substeps": 8, "ipopt": {"tol": 1e-5}})
     assert cfg.transcription == "rk4" and cfg.rk4_substeps == 8 and cfg.ipopt.tol == 1e-5
-    assert cfg.n_steps == 112 and cfg.shift_steps == 10
+    grid = planning_config_from_dict({"nmpc": {"transcription": "rk4"}}).grid
+    assert grid.n_steps == 112 and grid.shift_steps == 10
+    # an [nmpc] table without [nmpc.ipopt] takes the IPOPT defaults
+    assert nmpc_config_from_dict({"move_cost_bank": 1.0}).ipopt == IpoptOptions()
+
+
+def test_station_comes_from_the_aircraft_unless_the_mission_overrides_it(params):
+    big = params.replace(limits=dataclasses.replace(params.limits, station_radius=5000.0, station_radius_hard=5500.0))
+    solver = NmpcSolver(big, NmpcConfig())
+    assert (solver.station.radius, solver.station.radius_hard) == (5000.0, 5500.0)
+    lb, ub = solver.problem.state_bounds()
+    assert lb[0] == -5500.0 and ub[1] == 5500.0
+    st = planning_config_from_dict({"station": {"radius": 4000.0}}).station_for(params)
+    assert (st.radius, st.radius_hard) == (4000.0, 4300.0)

@@ -5,13 +5,13 @@ warm start (:mod:`.warmstart`) are kept apart; :mod:`.standalone` closes the loo
 truth model without MAVLink.
 """
 
-from .config import IpoptOptions, NmpcConfig, TRANSCRIPTIONS, load_nmpc_config, nmpc_config_from_dict
+from .config import IpoptOptions, NmpcConfig, TRANSCRIPTIONS, nmpc_config_from_dict
 from .problem import NmpcProblem
 from .solver import NmpcError, NmpcSolution, NmpcSolver
 from .transcription import make_transcription
 from .warmstart import WarmStart
 
 __all__ = [
-    "IpoptOptions", "NmpcConfig", "TRANSCRIPTIONS", "load_nmpc_config", "nmpc_config_from_dict",
+    "IpoptOptions", "NmpcConfig", "TRANSCRIPTIONS", "nmpc_config_from_dict",
     "NmpcProblem", "NmpcError", "NmpcSolution", "NmpcSolver", "make_transcription", "WarmStart",
 ]

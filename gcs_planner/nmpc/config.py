@@ -17,15 +17,12 @@ Loading validates every key: an unknown key, a wrong type or a value outside its
 from __future__ import annotations
 
 import dataclasses
-import math
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping
 
 from sitl_aircraft.params import ConfigError, build_config
 
-__all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "nmpc_config_from_dict", "load_nmpc_config"]
+__all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "nmpc_config_from_dict"]
 
 #: Selectable transcriptions (see :mod:`gcs_planner.nmpc.transcription`).
 TRANSCRIPTIONS = ("implicit-euler", "rk4", "radau")
@@ -71,11 +68,10 @@ class IpoptOptions:
 
 @dataclass(frozen=True)
 class NmpcConfig:
-    """The receding-horizon problem: 15 min horizon of 8 s steps, re-solved every 80 s."""
+    """The receding-horizon problem on the planning grid (:class:`~sitl_aircraft.mission.TimingGrid`,
+    15 min horizon of 8 s steps, re-solved every 80 s) for the station
+    (:class:`~sitl_aircraft.mission.Station`); both are handed to the solver, not set here."""
 
-    horizon_s: float = _f(900.0, 16.0, 7200.0, "prediction horizon", "s")
-    dt: float = _f(8.0, 0.5, 60.0, "step of the transcription grid", "s")
-    shift_s: float = _f(80.0, 0.5, 3600.0, "re-plan period (plan flown before the next takes over)", "s")
     transcription: str = field(default="implicit-euler", metadata={"doc": "transcription", "choices": TRANSCRIPTIONS})
     rk4_substeps: int = _i(4, 1, 64, "RK4 sub-steps per grid step (transcription rk4)")
     radau_degree: int = _i(3, 1, 9, "collocation points per grid step (transcription radau)")
@@ -86,10 +82,8 @@ class NmpcConfig:
     move_cost_thrust: float = _f(0.002, 0.0, 1e3, "l1 thrust move cost", "MJ/N")
     move_cost_alpha: float = _f(1.4, 0.0, 1e5, "l1 alpha move cost", "MJ/rad")
     move_cost_bank: float = _f(2.0, 0.0, 1e5, "l1 bank move cost", "MJ/rad")
-    # station keeping
-    radius_soft: float = _f(3000.0, 10.0, 1e6, "soft station radius (l1 penalty beyond)", "m")
-    radius_hard: float = _f(3300.0, 10.0, 1e6, "hard station radius", "m")
-    radius_weight: float = _f(10.0, 0.0, 1e6, "l1 cost beyond the soft radius", "MJ/(m node)")
+    # station keeping (the radii are the station's)
+    radius_weight: float = _f(10.0, 0.0, 1e6, "l1 cost beyond the soft station radius", "MJ/(m node)")
     # objective and envelope
     objective_scale: float = _f(0.01, 1e-6, 1e3, "factor on the whole objective (IPOPT sees O(1) numbers)")
     v_min: float = _f(15.0, 1.0, 200.0, "airspeed lower bound (keeps 1/V finite)", "m/s")
@@ -98,25 +92,8 @@ class NmpcConfig:
     ipopt: IpoptOptions = field(default_factory=IpoptOptions, metadata={"doc": "IPOPT options"})
 
     def __post_init__(self) -> None:
-        n = self.n_steps
-        m = self.shift_s / self.dt
-        if abs(m - round(m)) > 1e-9 or round(m) < 1 or round(m) >= n:
-            raise ConfigError(f"nmpc.shift_s ({self.shift_s}) must be a multiple of nmpc.dt ({self.dt}) below nmpc.horizon_s")
-        if self.radius_hard < self.radius_soft:
-            raise ConfigError("nmpc.radius_hard must be at least nmpc.radius_soft")
         if self.v_min >= self.v_max:
             raise ConfigError("nmpc.v_min must be below nmpc.v_max")
-
-    @property
-    def n_steps(self) -> int:
-        """Number of grid intervals N of the horizon: floor(horizon / dt), 112 for 900 s at 8 s
-        (the published runs' ``horizon_length`` 112, i.e. 896 s)."""
-        return int(math.floor(self.horizon_s / self.dt + 1e-9))
-
-    @property
-    def shift_steps(self) -> int:
-        """Grid intervals per re-plan (10)."""
-        return int(round(self.shift_s / self.dt))
 
     def replace(self, **changes: Any) -> "NmpcConfig":
         """A copy with fields replaced (``ipopt`` may be a mapping of IPOPT fields to change)."""
@@ -126,17 +103,16 @@ class NmpcConfig:
         return dataclasses.replace(self, **changes)
 
 
+#: Keys that moved out of ``[nmpc]``: the grid and the station are the planning's, not the NMPC's.
+_MOVED = {"dt": "grid.node_s", "shift_s": "grid.shift_s", "horizon_s": "grid.horizon_s",
+          "radius_soft": "station.radius", "radius_hard": "station.radius_hard"}
+
+
 def nmpc_config_from_dict(data: Mapping[str, Any], path: str = "nmpc") -> NmpcConfig:
     """Validate a mapping (the ``[nmpc]`` TOML table, optional ``[nmpc.ipopt]``) into
     :class:`NmpcConfig`; missing keys take the published-run defaults."""
+    if isinstance(data, Mapping):
+        for key, where in _MOVED.items():
+            if key in data:
+                raise ConfigError(f"{path}.{key} is no longer an NMPC setting: set {where} instead")
     return build_config(NmpcConfig, data, path)
-
-
-def load_nmpc_config(source: str | Path, table: str = "nmpc") -> NmpcConfig:
-    """Read the ``[table]`` of a TOML file (the whole file when it has no such table)."""
-    path = Path(source)
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read NMPC configuration: {exc}") from exc
-    return nmpc_config_from_dict(data.get(table, data), table)

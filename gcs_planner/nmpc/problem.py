@@ -28,11 +28,12 @@ y in km, power in kW ...) and each constraint is divided by a typical magnitude.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.model import dynamics
 from sitl_aircraft.model.dynamics import SunSample
 from sitl_aircraft.params import AircraftParams
@@ -59,13 +60,19 @@ RADIUS_G_SCALE = 100.0
 
 @dataclass
 class NmpcProblem:
-    """Sizes, scales, bounds and the model functions of eq. (27) for one parameter set."""
+    """Sizes, scales, bounds and the model functions of eq. (27) for one parameter set, on
+    the planning grid (``grid``) for the station (default: the aircraft's)."""
 
     params: AircraftParams
     config: NmpcConfig
+    grid: TimingGrid = field(default_factory=TimingGrid)
+    station: Station | None = None
 
     def __post_init__(self) -> None:
-        self.n = self.config.n_steps
+        if self.station is None:
+            self.station = Station.of(self.params)
+        self.n = self.grid.n_steps
+        self.dt = self.grid.node_s
         self.mass_g = self.params.mass * self.params.atmosphere.g
         self._mu_air = dynamics.ModelConstants.of(self.params).mu
 
@@ -91,10 +98,10 @@ class NmpcProblem:
     # ---- bounds -------------------------------------------------------------------------------
     def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Physical lower/upper bounds of the 7 states."""
-        lim, c = self.params.limits, self.config
+        lim, c, r = self.params.limits, self.config, self.station.radius_hard
         inf = np.inf
-        lb = np.array([-c.radius_hard, -c.radius_hard, lim.h_min, c.v_min, -lim.gamma_max, -inf, c.e_min])
-        ub = np.array([c.radius_hard, c.radius_hard, lim.h_max, c.v_max, lim.gamma_max, inf, self.params.battery.capacity])
+        lb = np.array([-r, -r, lim.h_min, c.v_min, -lim.gamma_max, -inf, c.e_min])
+        ub = np.array([r, r, lim.h_max, c.v_max, lim.gamma_max, inf, self.params.battery.capacity])
         return lb, ub
 
     def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:

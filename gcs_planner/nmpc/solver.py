@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from sitl_aircraft.guidance import TrackRef
+from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver
@@ -100,12 +101,19 @@ class NmpcSolver:
         config: NmpcConfig | None = None,
         trim_solver: TrimSolver | None = None,
         ipopt_extra: dict[str, Any] | None = None,
+        *,
+        grid: TimingGrid | None = None,
+        station: Station | None = None,
     ) -> None:
-        """``ipopt_extra``: further IPOPT options passed verbatim (names without ``ipopt.``)."""
+        """``grid``: the planning grid (default 8 s / 80 s / 900 s); ``station``: the station
+        (default the aircraft's); ``ipopt_extra``: further IPOPT options passed verbatim
+        (names without ``ipopt.``)."""
         self.params = params
         self._ipopt_extra = dict(ipopt_extra or {})
         self.config = config or NmpcConfig()
-        self.problem = NmpcProblem(params, self.config)
+        self.grid = grid or TimingGrid()
+        self.problem = NmpcProblem(params, self.config, self.grid, station)
+        self.station = self.problem.station
         self.transcription: Transcription = make_transcription(self.problem)
         self.n_builds = 0
         self._build()
@@ -132,7 +140,7 @@ class NmpcSolver:
         par = ca.SX.sym("p", pb.n_par)
         x0, u_prev, suns, h0 = pb.unpack_params(par)
         costs = pb.move_costs
-        r_soft, r_hard = cfg.radius_soft, cfg.radius_hard
+        r_soft, r_hard = pb.station.radius, pb.station.radius_hard
         g: list[Any] = []
         j = 0.0
         x_prev, u_last = x0, u_prev
@@ -207,7 +215,7 @@ class NmpcSolver:
     # ------------------------------------------------------------------------------- solving
     def sun_at_nodes(self, sun: SunTable, t0: float) -> np.ndarray:
         """(5, N+1) the sun at the node times from ``t0``."""
-        t = t0 + self.config.dt * np.arange(self.problem.n + 1)
+        t = t0 + self.grid.node_s * np.arange(self.problem.n + 1)
         try:
             return np.vstack(list(sun.sample(t)))
         except ValueError as exc:
@@ -223,7 +231,7 @@ class NmpcSolver:
         def rows(times: np.ndarray) -> np.ndarray:
             return np.vstack(list(sun.sample(np.clip(times, sun.t[0], sun.t[-1])))).T
 
-        return shift_warm(warm, t0, self.config.dt, self._rollout, rows, self.transcription)
+        return shift_warm(warm, t0, self.grid.node_s, self._rollout, rows, self.transcription)
 
     def solve(
         self,
@@ -313,7 +321,7 @@ class NmpcSolver:
         lam_g = np.asarray(res["lam_g"]).ravel().reshape(n, self.block_g_size)
         warm = WarmStart(t0=t0, w=blocks, lam_x=lam_x, lam_g=lam_g) if ok else None
         return NmpcSolution(
-            t=t0 + self.config.dt * np.arange(n + 1), states=states, controls=controls, success=ok,
+            t=t0 + self.grid.node_s * np.arange(n + 1), states=states, controls=controls, success=ok,
             return_status=status, iterations=int(st.get("iter_count", -1)), solve_s=time.perf_counter() - tic,
             objective=float(res["f"]), warm=warm, warm_started=use_warm, slacks=blocks[:, N_U : N_U + N_S].copy(),
         )

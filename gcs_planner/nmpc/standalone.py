@@ -127,13 +127,13 @@ def run_day(
     trim_solver = TrimSolver(p)
     nmpc = solver or NmpcSolver(p, cfg, trim_solver=trim_solver, ipopt_extra=ipopt_extra)
     t_start = dawn_utc(se, p.site) + start_offset_s
-    shift = cfg.shift_s
+    shift = nmpc.grid.shift_s
     chunk = 10
     n_periods = int(round(hours * 3600.0 / shift))
     steps_per_period = int(round(shift))
     if abs(shift - steps_per_period) > 1e-9 or steps_per_period % chunk:
         raise ValueError(f"shift_s ({shift}) must be a whole multiple of {chunk} s for the 1 s truth loop")
-    sun = SunTable.compute(p.site, p.solar, t_start - 600.0, t_start + n_periods * shift + cfg.horizon_s + 600.0)
+    sun = SunTable.compute(p.site, p.solar, t_start - 600.0, t_start + n_periods * shift + nmpc.grid.horizon_s + 600.0)
     loop = ClosedLoop(p, 1.0, DEFAULT_RATES, chunks=(chunk, 1))
     no_wind = np.zeros((2, chunk))
     trim = trim_solver.min_power_orbit()
@@ -181,7 +181,7 @@ def run_day(
                 xs, ax = loop.track(np.concatenate([x, u_cmd]), refs, sun_cols, no_wind)
                 err = max(err, float(np.max(np.hypot(np.r_[x[0], xs[0, :-1]] - refs[0], np.r_[x[1], xs[1, :-1]] - refs[1]))))
             else:
-                ref = OrbitRef(trim.V, 0.0, max(x[2], h0), 1.0, p.limits.station_radius, trim.thrust, trim.alpha, trim.bank)
+                ref = OrbitRef(trim.V, 0.0, max(x[2], h0), 1.0, nmpc.station.radius, trim.thrust, trim.alpha, trim.bank)
                 xs, ax = loop.orbit(np.concatenate([x, u_cmd]), ref, sun_cols, no_wind)
             j = i0 + c * chunk
             states[j + 1 : j + chunk + 1] = xs[:7].T

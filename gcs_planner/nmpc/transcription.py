@@ -34,7 +34,7 @@ class Transcription:
 
     def __init__(self, problem: NmpcProblem) -> None:
         self.problem = problem
-        self.dt = problem.config.dt
+        self.dt = problem.dt
 
     # transcription-specific variables per block (collocation states)
     n_extra = 0

@@ -44,14 +44,13 @@ class WarmStart:
 def fill_slacks(problem: NmpcProblem, w: np.ndarray, u_prev: np.ndarray) -> None:
     """Set the move and radius slacks of the blocks ``w`` (in place) to the values the controls
     and positions imply: s = |u_k - u_{k-1}| (within the move limit), s_r = radius excess."""
-    c = problem.config
     u = w[:, :3]
     prev = np.vstack([np.asarray(u_prev, float)[None, :3], u[:-1]])
     _, ub = problem.slack_bounds()
     w[:, N_U : N_U + 3] = np.clip(np.abs(u - prev), 0.0, ub[:3])
     xs = w[:, N_U + N_S : N_U + N_S + N_X]
     r2 = xs[:, 0] ** 2 + xs[:, 1] ** 2
-    w[:, N_U + 3] = np.maximum((r2 - c.radius_soft**2) / (2.0 * c.radius_soft), 0.0)
+    w[:, N_U + 3] = np.maximum((r2 - problem.station.radius**2) / (2.0 * problem.station.radius), 0.0)
 
 
 class TailRollout:
@@ -62,7 +61,7 @@ class TailRollout:
         import casadi as ca
 
         self.problem = problem
-        dt = problem.config.dt
+        dt = problem.dt
         m = max(1, int(np.ceil(dt / 1.0)))
         hs = dt / m
         x = ca.SX.sym("x", N_X)
@@ -93,7 +92,7 @@ class TailRollout:
         last = w[-1].copy()
         x = last[N_U + N_S : N_U + N_S + N_X].copy()
         u = last[:N_U].copy()
-        dt = p.config.dt
+        dt = p.dt
         for i in range(n_new):
             xn, net = self._fn(x, u, sun_rows[i])
             xn = np.asarray(xn).ravel()
@@ -146,7 +145,7 @@ class OrbitGuess:
     def __init__(self, problem: NmpcProblem, trim_solver: TrimSolver | None = None) -> None:
         self.problem = problem
         self.trim_solver = trim_solver or TrimSolver(problem.params)
-        dt = problem.config.dt
+        dt = problem.dt
         self._sub = max(1, int(round(dt)))
         self.loop = ClosedLoop(problem.params, dt / self._sub, None, chunks=(self._sub, 1))
         self._trims: dict[int, Any] = {}
@@ -155,7 +154,7 @@ class OrbitGuess:
         key = int(round(h / 50.0))
         if key not in self._trims:
             try:
-                self._trims[key] = self.trim_solver.solve(key * 50.0, self.problem.config.radius_soft)
+                self._trims[key] = self.trim_solver.solve(key * 50.0, self.problem.station.radius)
             except TrimError:
                 self._trims[key] = self.trim_solver.min_power_orbit()
         return self._trims[key]
@@ -163,10 +162,10 @@ class OrbitGuess:
     def guess(self, x0: np.ndarray, t0: float, sun: SunTable, u_prev: np.ndarray, transcription: Transcription) -> WarmStart:
         p = self.problem
         lim = p.params.limits
-        n, dt, sub = p.n, p.config.dt, self._sub
+        n, dt, sub = p.n, p.dt, self._sub
         h = float(np.clip(x0[2], lim.h_min, lim.h_max))
         tr = self._trim(h)
-        ref = OrbitRef(tr.V, 0.0, h, 1.0, p.config.radius_soft, tr.thrust, tr.alpha, tr.bank)
+        ref = OrbitRef(tr.V, 0.0, h, 1.0, p.station.radius, tr.thrust, tr.alpha, tr.bank)
         t_steps = t0 + (dt / sub) * np.arange(n * sub)
         sun_cols = np.vstack(list(sun.sample(t_steps)))
         nb = N_U + N_S + N_X + transcription.n_extra
