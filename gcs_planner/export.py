@@ -56,42 +56,14 @@ __all__ = [
     "sunsets",
 ]
 
-#: Unit of every numeric :class:`~gcs_planner.topics.VehicleState` field (CSV headers, plots).
+#: Unit of every :class:`~gcs_planner.topics.VehicleState` field (CSV headers, plots), from
+#: the field documentation in :mod:`gcs_planner.topics` (flags and text have none).
 STATE_UNITS: Final[Mapping[str, str]] = {
-    "t": "s",
-    "x": "m",
-    "y": "m",
-    "h": "m",
-    "V": "m/s",
-    "gamma": "rad",
-    "psi": "rad",
-    "E": "J",
-    "p_solar": "W",
-    "p_required": "W",
-    "p_battery": "W",
-    "p_curtailed": "W",
-    "mu": "-",
-    "thrust": "N",
-    "alpha": "rad",
-    "bank": "rad",
-    "mode": "",
-    "plan_id": "-",
-    "battery_empty": "bool",
-    "breaches": "-",
-    "time_boot": "s",
+    f.name: tp.field_unit(tp.VehicleState, f.name) for f in dataclasses.fields(tp.VehicleState)
 }
 _SOLVE_UNITS: Final[Mapping[str, str]] = {
-    "plan_id": "-",
-    "planner": "",
-    "t_start": "s",
-    "success": "bool",
-    "status": "",
-    "iterations": "-",
-    "solve_s": "s wall",
-    "total_s": "s wall",
-    "attempts": "-",
-    "policy": "",
-    "objective": "MJ",
+    f.name: ("s wall" if f.name in ("solve_s", "total_s") else tp.field_unit(tp.SolveRecord, f.name))
+    for f in dataclasses.fields(tp.SolveRecord)
 }
 #: Earth radius used for the local tangent-plane conversion north/east <-> lat/lon [m].
 EARTH_RADIUS_M: Final = 6_371_008.8
@@ -187,7 +159,10 @@ class VehicleInfo:
         h_min, h_max: altitude band [m]; h_min is also the reference of the potential energy.
         mass: total mass [kg]; g: gravitational acceleration [m/s^2].
         capacity: battery capacity [J]; payload_power: payload power [W] (0 if unknown).
-        source: where the values came from (``"/params"``, ``"/config"``, ``"preset martin2018"``).
+        source: where the values came from (``"/config vehicle_params (name)"``; for an older
+            recording ``"assumed preset martin2018"``, with ``/config`` or ``/params`` where
+            they gave explicit values).
+        solar: the vehicle's solar input (:class:`~sitl_aircraft.params.SolarInput`).
     """
 
     latitude_deg: float
@@ -202,6 +177,7 @@ class VehicleInfo:
     payload_power: float
     source: str
     utc_offset_h: float = 0.0
+    solar: Any = None  # sitl_aircraft.params.SolarInput of the vehicle
 
     def latlon(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """North ``x`` and east ``y`` [m] of the station to latitude and longitude [deg]
@@ -234,6 +210,8 @@ class Flight:
         stop_reason: why reading a truncated file stopped, or None.
         skipped: payloads that could not be decoded (malformed JSON or missing fields).
         topics: topic -> number of readable messages.
+        recorded: the validated ``/config``
+            (:class:`~gcs_planner.run_config.RecordedConfig`), None for an older recording.
     """
 
     path: pathlib.Path
@@ -251,6 +229,7 @@ class Flight:
     stop_reason: str | None
     skipped: int
     topics: Mapping[str, int]
+    recorded: Any = None
 
     @property
     def label(self) -> str:
@@ -356,27 +335,36 @@ def _leaves(obj: Any, out: dict[str, Any] | None = None) -> dict[str, Any]:
     return out
 
 
-def _vehicle_info(config: Mapping[str, Any], params: Mapping[str, Any]) -> VehicleInfo:
-    """Resolve the station and vehicle data: explicit keys in ``/params`` then ``/config``
-    (searched at any depth: ``latitude_deg``, ``longitude_deg``, ``station_radius``,
-    ``station_radius_hard``, ``h_min``, ``h_max``, ``mass``, ``g``, ``capacity`` or battery
-    ``specific_energy_Wh_per_kg`` with battery ``mass``, ``payload_power``), else the aircraft
-    preset or TOML file named by ``/config`` key ``aircraft`` (default ``martin2018``)."""
-    from sitl_aircraft.params import ConfigError, load_params
+def _vehicle_info(
+    config: Mapping[str, Any] | None, params: Mapping[str, Any], where: str,
+    error: type[Exception] = ExportError,
+) -> tuple[VehicleInfo, Any]:
+    """The station and vehicle data of a recording, and its validated ``/config``
+    (:class:`~gcs_planner.run_config.RecordedConfig`, None for an older recording).
 
-    aircraft = config.get("aircraft", "martin2018")
-    source = "preset martin2018"
+    From the recorded ``/config`` (``vehicle_params``, the station flown): no preset or
+    aircraft file is read.  Only an older recording without a full ``/config`` falls back, with
+    a warning naming what it assumes, to the aircraft its ``/config`` names (else
+    ``martin2018``), overridden by explicit keys found at any depth of ``/config`` and
+    ``/params`` (``latitude_deg``, ``h_min``, ``capacity``, ...) as before.
+
+    Raises:
+        error: the ``/config`` is a full record but invalid (one line naming the key).
+    """
+    from .run_config import RunConfigError, vehicle_params_of
+
     try:
-        base = load_params(aircraft if isinstance(aircraft, str) else "martin2018")
-        source = f"preset {base.name}"
-    except ConfigError:
-        base = load_params("martin2018")
+        base, source, rc = vehicle_params_of(config or None, where)
+    except RunConfigError as exc:
+        raise error(str(exc)) from None
+    radius, radius_hard = (rc.station_radii() if rc is not None else
+                           (base.limits.station_radius, base.limits.station_radius_hard))
     values: dict[str, float] = {
         "latitude_deg": base.site.latitude_deg,
         "longitude_deg": base.site.longitude_deg,
         "utc_offset_h": base.site.utc_offset_h,
-        "station_radius": base.limits.station_radius,
-        "station_radius_hard": base.limits.station_radius_hard,
+        "station_radius": radius,
+        "station_radius_hard": radius_hard,
         "h_min": base.limits.h_min,
         "h_max": base.limits.h_max,
         "mass": base.mass,
@@ -384,6 +372,10 @@ def _vehicle_info(config: Mapping[str, Any], params: Mapping[str, Any]) -> Vehic
         "capacity": base.battery.capacity,
         "payload_power": base.propulsion.payload_power,
     }
+    if rc is not None:
+        return VehicleInfo(source=source, solar=base.solar, **values), rc
+    config = config or {}
+    aircraft = config.get("aircraft")
     found_in: list[str] = []
     sources: list[tuple[str, Mapping[str, Any]]] = [("/config", config)]
     if isinstance(aircraft, Mapping):
@@ -409,7 +401,7 @@ def _vehicle_info(config: Mapping[str, Any], params: Mapping[str, Any]) -> Vehic
             found_in.append(name)
     if found_in:
         source = " + ".join([*found_in, source])
-    return VehicleInfo(source=source, **values)
+    return VehicleInfo(source=source, solar=base.solar, **values), None
 
 
 def _sorted_pairs(items: list[tuple[float, Any]]) -> list[tuple[float, Any]]:
@@ -453,7 +445,7 @@ def load_flight(
     plans: list[tuple[float, tp.PlanRecord]] = []
     solves: list[tuple[float, tp.SolveRecord]] = []
     events: list[tuple[float, tp.EventRecord]] = []
-    config: Mapping[str, Any] = {}
+    config: Mapping[str, Any] | None = None
     params: Mapping[str, Any] = {}
     summary: Mapping[str, Any] | None = None
     skipped = 0
@@ -487,7 +479,8 @@ def load_flight(
                 elif msg.topic == tp.EVENT_TOPIC:
                     events.append((t_log, tp.from_dict(tp.EventRecord, data)))
                 elif msg.topic == tp.CONFIG_TOPIC:
-                    config = data
+                    if config is None:  # the run's configuration: the first one
+                        config = data
                 elif msg.topic == tp.PARAMS_TOPIC:
                     params = data
                 elif msg.topic == tp.SUMMARY_TOPIC:
@@ -503,6 +496,8 @@ def load_flight(
             f"(topics: {', '.join(sorted(counts)) or 'none'})"
         )
     states = _state_arrays(columns)
+    vehicle, recorded = _vehicle_info(config, params, str(p), error)
+    config = config or {}
     planner = str(config.get("planner") or "") or _guess_from_name(p.stem, _PLANNERS)
     season = str(config.get("season") or "") or _guess_from_name(p.stem, _SEASONS)
     return Flight(
@@ -512,7 +507,8 @@ def load_flight(
         config=config,
         params=params,
         summary=summary,
-        vehicle=_vehicle_info(config, params),
+        vehicle=vehicle,
+        recorded=recorded,
         states=states,
         plans=_sorted_pairs(plans),
         solves=_sorted_pairs(solves),
@@ -528,7 +524,7 @@ def sun_vectors(flight: Flight, t: np.ndarray) -> np.ndarray | None:
     """Unit vectors toward the sun (east, north, up) at vehicle times ``t`` [s since the epoch]
     for the flight's station (pvlib SPA through :class:`sitl_aircraft.sun.SunTable`), shape
     (N, 3); None if pvlib is not installed or ``t`` is empty."""
-    from sitl_aircraft.params import Site, load_params
+    from sitl_aircraft.params import Site
 
     t = np.atleast_1d(np.asarray(t, dtype=float))
     if t.size == 0:
@@ -539,8 +535,7 @@ def sun_vectors(flight: Flight, t: np.ndarray) -> np.ndarray | None:
         v = flight.vehicle
         site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg,
                     utc_offset_h=v.utc_offset_h)
-        solar = load_params("martin2018").solar  # the sun's direction does not depend on it
-        table = SunTable.compute(site, solar, float(t.min()) - 120.0, float(t.max()) + 120.0)
+        table = SunTable.compute(site, _solar(flight), float(t.min()) - 120.0, float(t.max()) + 120.0)
     except ImportError:  # pvlib/pandas missing: no sun direction
         return None
     s = table.sample(t)
@@ -550,7 +545,7 @@ def sun_vectors(flight: Flight, t: np.ndarray) -> np.ndarray | None:
 def sunsets(flight: Flight) -> list[float]:
     """Sunset times [s since the epoch] within the flight (geometric zenith crossing 90 deg)."""
     try:
-        from sitl_aircraft.params import Site, load_params
+        from sitl_aircraft.params import Site
         from sitl_aircraft.sun import SunTable
     except ImportError:
         return []
@@ -558,11 +553,20 @@ def sunsets(flight: Flight) -> list[float]:
     site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg,
                 utc_offset_h=v.utc_offset_h)
     try:
-        table = SunTable.compute(site, load_params("martin2018").solar, float(flight.t[0]),
-                                 float(flight.t[-1]))
+        table = SunTable.compute(site, _solar(flight), float(flight.t[0]), float(flight.t[-1]))
     except ImportError:
         return []
     return table.crossings()[1]
+
+
+def _solar(flight: Flight) -> Any:
+    """The recorded solar input (the sun's direction does not depend on it; the table needs
+    one).  A VehicleInfo made without one (by other code) gets the default preset's."""
+    if flight.vehicle.solar is not None:
+        return flight.vehicle.solar
+    from sitl_aircraft.params import load_params
+
+    return load_params("martin2018").solar
 
 
 def _state_arrays(columns: Mapping[str, list[Any]]) -> dict[str, np.ndarray]:

@@ -181,32 +181,158 @@ def _object_schema(name: str, description: str) -> TopicSchema:
     )
 
 
-#: Registry of the JSON topics this project writes, topic -> schema. Read-only.
-KNOWN_TOPICS: Final[Mapping[str, TopicSchema]] = MappingProxyType(
+_NULL_NOTE: Final = " Floats that are not finite are written as null."
+
+
+def _dataclass_schema(name: str, cls: type, description: str) -> TopicSchema:
+    """The schema of a payload dataclass of :mod:`gcs_planner.topics`, generated from its fields
+    (type, unit, description); more keys are allowed (readers ignore them)."""
+    from . import topics
+
+    schema = topics.json_schema(cls, title=name, description=description + _NULL_NOTE)
+    schema["additionalProperties"] = True
+    return TopicSchema(name=name, schema=MappingProxyType(schema))
+
+
+def _state_schema() -> TopicSchema:
+    from . import topics
+
+    return _dataclass_schema(
+        "hale.VehicleState", topics.VehicleState,
+        "Vehicle state decoded from telemetry (HALE_STATE), north-east-up frame about the "
+        "station centre. SI units and radians; each field gives its unit.",
+    )
+
+
+def _plan_schema() -> TopicSchema:
+    from . import topics
+
+    return _dataclass_schema(
+        "hale.Plan", topics.PlanRecord,
+        "A time-tagged plan as uplinked to the vehicle, with its whole predicted horizon (times "
+        "in vehicle seconds since the UNIX epoch, SI units).",
+    )
+
+
+def _solve_schema() -> TopicSchema:
+    from . import topics
+
+    return _dataclass_schema(
+        "hale.SolveStats", topics.SolveRecord,
+        "Statistics of one planner call (status, iterations, wall times, objective, policy "
+        "taken on failure).",
+    )
+
+
+def _event_schema() -> TopicSchema:
+    from . import topics
+
+    return _dataclass_schema(
+        "hale.Event", topics.EventRecord,
+        "A discrete event of the run (mode change, failsafe, plan acked/rejected, error).",
+    )
+
+
+def _config_schema() -> TopicSchema:
+    from .run_config import config_schema
+
+    return TopicSchema(name="hale.Config", schema=MappingProxyType(config_schema()))
+
+
+def _params_schema() -> TopicSchema:
+    """The vehicle's MAVLink parameters (``PARAM_VALUE``, REAL32), listed from the vehicle's
+    parameter table with their units."""
+    from . import topics
+
+    table: dict[str, tuple[str, str]] = {}
+    try:
+        from sitl_aircraft.sim import PARAM_SPECS
+
+        for spec in PARAM_SPECS:
+            table[spec.name] = (spec.unit, f"{spec.doc} (range {spec.lo:g} to {spec.hi:g})")
+    except ImportError:  # the vehicle package is not installed: keys are still allowed
+        pass
+    number = {k: {"type": "number"} for k in table}
+    schema = topics.table_schema(
+        "hale.Params", "The vehicle's parameter set as read over MAVLink (PARAM_VALUE, REAL32).",
+        table, number,
+    )
+    schema["additionalProperties"] = {"type": "number"}
+    return TopicSchema(name="hale.Params", schema=MappingProxyType(schema))
+
+
+def _summary_schema() -> TopicSchema:
+    from . import topics
+
+    kinds = {k: {"type": "number"} for k in topics.SUMMARY_FIELDS}
+    for k in ("season", "planner", "mcap"):
+        kinds[k] = {"type": "string"}
+    for k in ("n_solves", "n_failed", "n_unrecovered", "n_rejected", "n_plans", "iterations_max",
+              "frames_rx", "frames_tx", "vehicle_breaches", "mcap_bytes"):
+        kinds[k] = {"type": "integer"}
+    kinds["interrupted"] = {"type": "boolean"}
+    schema = topics.table_schema(
+        "hale.Summary", "Summary of the run, written once at its end." + _NULL_NOTE,
+        topics.SUMMARY_FIELDS, kinds,
+    )
+    return TopicSchema(name="hale.Summary", schema=MappingProxyType(schema))
+
+
+def _versions_schema() -> TopicSchema:
+    schema = {
+        "title": "hale.Versions",
+        "description": "Software versions of the run (distribution name -> version).",
+        "type": "object",
+        "properties": {
+            k: {"type": "string", "description": f"version of {k}"}
+            for k in ("python", "numpy", PROJECT_DISTRIBUTION, "casadi", "pymavlink", "mcap")
+        },
+        "additionalProperties": {"type": "string"},
+    }
+    return TopicSchema(name="hale.Versions", schema=MappingProxyType(schema))
+
+
+class _SchemaRegistry(Mapping[str, TopicSchema]):
+    """Topic -> schema, each built on first use (the schemas are generated from dataclasses,
+    some of them in modules the recorder must not import when it is itself imported)."""
+
+    def __init__(self, builders: Mapping[str, Any]) -> None:
+        self._builders = dict(builders)
+        self._built: dict[str, TopicSchema] = {}
+        self._lock = threading.Lock()
+
+    def __getitem__(self, topic: str) -> TopicSchema:
+        with self._lock:
+            got = self._built.get(topic)
+            if got is None:
+                builder = self._builders[topic]
+                got = builder if isinstance(builder, TopicSchema) else builder()
+                self._built[topic] = got
+            return got
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        return iter(self._builders)
+
+    def __len__(self) -> int:
+        return len(self._builders)
+
+    def __repr__(self) -> str:
+        return f"KNOWN_TOPICS({', '.join(self._builders)})"
+
+
+#: Registry of the JSON topics this project writes, topic -> schema (generated from the
+#: payload dataclasses of :mod:`gcs_planner.topics` and the run configuration). Read-only.
+KNOWN_TOPICS: Final[Mapping[str, TopicSchema]] = _SchemaRegistry(
     {
-        "/telemetry/state": _object_schema(
-            "hale.VehicleState",
-            "Vehicle state decoded from telemetry. SI units and radians; a field name carries a "
-            "unit suffix only where it is not SI. null where unknown or not finite.",
-        ),
+        "/telemetry/state": _state_schema,
         LOCATION_TOPIC: LOCATION_FIX_SCHEMA,
-        "/planner/plan": _object_schema(
-            "hale.Plan",
-            "A time-tagged plan as uplinked to the vehicle (times in vehicle seconds since the "
-            "UNIX epoch, SI units).",
-        ),
-        "/planner/solve": _object_schema(
-            "hale.SolveStats",
-            "Statistics of one planner solve (status, iterations, wall time in s, cost, policy "
-            "taken on failure).",
-        ),
-        "/events": _object_schema(
-            "hale.Event",
-            "A discrete event of the run (mode change, failsafe, plan acked/rejected, error).",
-        ),
-        "/config": _object_schema("hale.Config", "Configuration of the run, as validated."),
-        "/params": _object_schema("hale.Params", "Aircraft and planner parameters (SI units)."),
-        "/versions": _object_schema("hale.Versions", "Software versions of the run."),
+        "/planner/plan": _plan_schema,
+        "/planner/solve": _solve_schema,
+        "/events": _event_schema,
+        "/config": _config_schema,
+        "/params": _params_schema,
+        "/summary": _summary_schema,
+        "/versions": _versions_schema,
     }
 )
 

@@ -12,14 +12,23 @@ Topics
 ``/planner/plan``      :class:`PlanRecord`, each plan uplinked, with its whole horizon
 ``/planner/solve``     :class:`SolveRecord`, each planner call (NMPC statistics)
 ``/events``            :class:`EventRecord`, mode changes, failsafes, breaches, rejections...
-``/config``            the run configuration (one message at the start)
+``/config``            the run configuration in full (one message at the start; see
+                       :mod:`gcs_planner.run_config`)
 ``/params``            the vehicle's parameter set as read over MAVLink
+``/summary``           the run's summary (one message at the end, :data:`SUMMARY_FIELDS`)
 ``/mavlink/downlink``, ``/mavlink/uplink``  raw MAVLink 2 frames
+
+Schemas: every JSON channel's JSON Schema is generated from the payload dataclass
+(:func:`json_schema`): field types from the annotations, and a unit and a description per
+field from the field's ``metadata`` (``unit``, ``doc``) or else from the table registered next
+to the dataclass with :func:`document` (:data:`FIELD_DOCS`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import types
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Mapping, TypeVar
 
@@ -36,6 +45,13 @@ __all__ = [
     "SolveRecord",
     "EventRecord",
     "from_dict",
+    "FIELD_DOCS",
+    "SUMMARY_FIELDS",
+    "document",
+    "field_doc",
+    "field_unit",
+    "json_schema",
+    "table_schema",
 ]
 
 STATE_TOPIC = "/telemetry/state"
@@ -85,6 +101,43 @@ class VehicleState:
         return (self.x, self.y, self.h, self.V, self.gamma, self.psi, self.E)
 
 
+#: Field -> (unit, description) of the payload dataclasses; filled by :func:`document` next
+#: to each dataclass.  A field's own ``metadata`` (``unit``, ``doc``) takes precedence.
+FIELD_DOCS: dict[type, dict[str, tuple[str, str]]] = {}
+
+
+def document(cls: type, docs: Mapping[str, tuple[str, str]]) -> None:
+    """Register the (unit, description) of the fields of ``cls`` (units: SI symbols, ``-`` for
+    a dimensionless number, ``""`` for text and flags)."""
+    FIELD_DOCS.setdefault(cls, {}).update(docs)
+
+
+document(VehicleState, {
+    "t": ("s", "vehicle time, UNIX seconds (simulated UTC)"),
+    "x": ("m", "position north of the station centre"),
+    "y": ("m", "position east of the station centre"),
+    "h": ("m", "altitude"),
+    "V": ("m/s", "airspeed"),
+    "gamma": ("rad", "flight-path angle"),
+    "psi": ("rad", "heading, clockwise from north"),
+    "E": ("J", "battery energy"),
+    "p_solar": ("W", "solar power into the electrical system"),
+    "p_required": ("W", "power required (propulsion + payload)"),
+    "p_battery": ("W", "battery power, positive charging"),
+    "p_curtailed": ("W", "solar power that did not fit into the battery"),
+    "mu": ("-", "obliquity of the sun on the panel (eq. 14)"),
+    "thrust": ("N", "thrust produced"),
+    "alpha": ("rad", "angle of attack"),
+    "bank": ("rad", "bank angle"),
+    "mode": ("", "flight mode (GUIDED, LOITER, ...)"),
+    "plan_id": ("-", "id of the plan being flown"),
+    "battery_empty": ("", "the battery is empty"),
+    "holding": ("", "lockstep: the vehicle holds its clock waiting for a plan"),
+    "breaches": ("-", "station-keeping breaches counted by the vehicle"),
+    "time_boot": ("s", "vehicle time since boot"),
+})
+
+
 @dataclass(frozen=True)
 class PlanRecord:
     """A plan as uplinked: node times and the predicted horizon of the planner."""
@@ -101,6 +154,19 @@ class PlanRecord:
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+document(PlanRecord, {
+    "plan_id": ("-", "plan id (grows with the start time)"),
+    "planner": ("", "planner that made the plan: nmpc, orbit, state-machine, fallback-tail, fallback-orbit"),
+    "t0": ("s", "vehicle time of node 0, UNIX seconds"),
+    "dt": ("s", "time between nodes"),
+    "next_due": ("s", "vehicle time the next plan is due, UNIX seconds"),
+    "states": ("SI", "predicted states, (N+1) x [x m, y m, h m, V m/s, gamma rad, psi rad, E J]"),
+    "controls": ("SI", "planned controls, N x [thrust N, alpha rad, bank rad, P_battery W]"),
+    "predicted_E_end": ("J", "predicted battery energy at the end of the horizon"),
+    "wall_solve_s": ("s", "wall time of the solve that made the plan"),
+})
 
 
 @dataclass(frozen=True)
@@ -123,6 +189,21 @@ class SolveRecord:
         return dataclasses.asdict(self)
 
 
+document(SolveRecord, {
+    "plan_id": ("-", "id of the plan solved for"),
+    "planner": ("", "planner called"),
+    "t_start": ("s", "vehicle time the plan starts, UNIX seconds"),
+    "success": ("", "the solve succeeded"),
+    "status": ("", "IPOPT return status or the baseline's name"),
+    "iterations": ("-", "solver iterations"),
+    "solve_s": ("s", "wall time of the successful (or last) attempt"),
+    "total_s": ("s", "wall time of all attempts"),
+    "attempts": ("-", "attempts made"),
+    "policy": ("", "failure policy taken: warm, cold-retry, previous-tail, orbit"),
+    "objective": ("MJ", "objective value (scaled total energy)"),
+})
+
+
 @dataclass(frozen=True)
 class EventRecord:
     """Something an operator wants to see in a log: kind, severity and a sentence."""
@@ -134,6 +215,46 @@ class EventRecord:
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+document(EventRecord, {
+    "kind": ("", "mode, failsafe, breach, plan-rejected, plan-accepted, chunk-resent, solver-failure, "
+                 "vehicle-restart, clock-jump, statustext, link"),
+    "text": ("", "what happened, one sentence"),
+    "severity": ("", "info, warning or error"),
+    "data": ("", "details of the event (keys depend on the kind)"),
+})
+
+
+#: Key -> (unit, description) of the ``/summary`` payload (``rehearse.summarise``).
+SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
+    "season": ("", "season flown"),
+    "planner": ("", "planner"),
+    "hours": ("h", "vehicle time flown"),
+    "E_end_MJ": ("MJ", "battery energy at the end"),
+    "E_end_kWh": ("kWh", "battery energy at the end"),
+    "TE_end_MJ": ("MJ", "total energy at the end, E + m g (h - h_min)"),
+    "h_end_m": ("m", "altitude at the end"),
+    "max_radius_m": ("m", "largest distance from the station centre"),
+    "wall_s": ("s", "wall time of the run"),
+    "n_solves": ("-", "planner calls"),
+    "n_failed": ("-", "planner calls that were not a first-attempt warm solve"),
+    "n_unrecovered": ("-", "NMPC calls that fell back to the previous tail or an orbit"),
+    "n_rejected": ("-", "plans the vehicle rejected"),
+    "n_plans": ("-", "plans uplinked"),
+    "solve_s_p50": ("s", "median wall time of a successful solve"),
+    "solve_s_p95": ("s", "95th percentile wall time of a successful solve"),
+    "solve_s_max": ("s", "longest successful solve, wall time"),
+    "iterations_mean": ("-", "mean solver iterations"),
+    "iterations_max": ("-", "most solver iterations"),
+    "frames_rx": ("-", "MAVLink frames received"),
+    "frames_tx": ("-", "MAVLink frames sent"),
+    "frames_per_s": ("1/s", "MAVLink frames per wall second"),
+    "vehicle_breaches": ("-", "station-keeping breaches counted by the vehicle"),
+    "interrupted": ("", "the run was interrupted (Ctrl-C)"),
+    "mcap": ("", "path of the recording"),
+    "mcap_bytes": ("B", "size of the recording when the summary was written"),
+}
 
 
 T = TypeVar("T")
@@ -150,3 +271,127 @@ def from_dict(cls: type[T], data: Mapping[str, Any]) -> T:
                 v = float("nan")
             kwargs[k] = v
     return cls(**kwargs)
+
+
+# ------------------------------------------------------------------------------ JSON Schema
+def field_doc(cls: type, name: str) -> tuple[str, str]:
+    """(unit, description) of field ``name`` of dataclass ``cls``: from the field's metadata
+    (``unit``, ``doc``), else from :data:`FIELD_DOCS`, else ``("", "")``."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    table = FIELD_DOCS.get(cls, {}).get(name, ("", ""))
+    f = fields.get(name)
+    meta = f.metadata if f is not None else {}
+    return str(meta.get("unit", table[0])), str(meta.get("doc", table[1]))
+
+
+def field_unit(cls: type, name: str) -> str:
+    """The unit of field ``name`` of ``cls`` (``""`` if it has none)."""
+    return field_doc(cls, name)[0]
+
+
+def _describe(unit: str, doc: str) -> str:
+    if unit and unit not in ("-", "SI"):
+        return f"{doc} [{unit}]" if doc else f"[{unit}]"
+    return doc
+
+
+def _type_schema(hint: Any, depth: int = 0) -> dict[str, Any]:
+    """JSON Schema of a Python type annotation (dataclasses nested, Optional collapsed)."""
+    if depth > 8:
+        return {}
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        inner = [a for a in args if a is not type(None)]
+        return _type_schema(inner[0], depth + 1) if len(inner) == 1 else {}
+    if origin is typing.Literal:
+        return {"enum": list(args)}
+    if origin is typing.ClassVar:
+        return {}
+    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+        return json_schema(hint, _depth=depth + 1)
+    if hint is bool:
+        return {"type": "boolean"}
+    if hint is int:
+        return {"type": "integer"}
+    if hint is float:
+        return {"type": "number"}
+    if hint is str:
+        return {"type": "string"}
+    if hint in (list, tuple, set, frozenset) or origin in (list, tuple, set, frozenset,
+                                                         typing.Sequence):
+        items = [a for a in args if a is not Ellipsis]
+        out: dict[str, Any] = {"type": "array"}
+        if items and (len(set(map(repr, items))) == 1):
+            out["items"] = _type_schema(items[0], depth + 1)
+        if origin is tuple and items and Ellipsis not in args:
+            out["minItems"] = out["maxItems"] = len(items)
+        return out
+    if hint in (dict, Mapping) or origin in (dict, Mapping, typing.Mapping):
+        out = {"type": "object"}
+        if len(args) == 2 and args[1] is not Any:
+            out["additionalProperties"] = _type_schema(args[1], depth + 1)
+        return out
+    import pathlib
+
+    if isinstance(hint, type) and issubclass(hint, pathlib.PurePath):
+        return {"type": "string"}
+    return {}
+
+
+def json_schema(cls: type, *, title: str | None = None, description: str | None = None,
+                _depth: int = 0) -> dict[str, Any]:
+    """The JSON Schema of dataclass ``cls`` as recorded (``dataclasses.asdict``): one property
+    per field with its JSON type, its ``unit`` and a ``description`` ending in the unit;
+    nested dataclasses become nested objects.  Floats that are not finite are recorded as
+    null (said in the description of the object)."""
+    try:
+        hints = typing.get_type_hints(cls)
+    except Exception:  # an annotation that cannot be resolved: still list the fields
+        hints = {}
+    props: dict[str, Any] = {}
+    required: list[str] = []
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        unit, doc = field_doc(cls, f.name)
+        prop = dict(_type_schema(hints.get(f.name, Any), _depth))
+        desc = _describe(unit, doc)
+        if desc:
+            prop["description"] = desc
+        if unit:
+            prop["unit"] = unit
+        choices = f.metadata.get("choices") if f.metadata else None
+        if choices:
+            prop["enum"] = list(choices)
+        props[f.name] = prop
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:  # type: ignore[misc]
+            required.append(f.name)
+    doc = (cls.__doc__ or "").strip()
+    if doc.startswith(f"{cls.__name__}("):  # the dataclass's generated signature
+        doc = ""
+    schema: dict[str, Any] = {"type": "object"}
+    if title or _depth == 0:
+        schema["title"] = title or cls.__name__
+    text = description if description is not None else " ".join(doc.split())
+    if text:
+        schema["description"] = text
+    schema["properties"] = props
+    if required:
+        schema["required"] = required
+    return schema
+
+
+def table_schema(title: str, description: str, table: Mapping[str, tuple[str, str]],
+                 types_: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, Any]:
+    """An object schema listing the keys of ``table`` (key -> (unit, description)), for
+    payloads without a dataclass (``/summary``, ``/params``); more keys are allowed."""
+    props: dict[str, Any] = {}
+    for key, (unit, doc) in table.items():
+        prop = dict((types_ or {}).get(key, {}))
+        desc = _describe(unit, doc)
+        if desc:
+            prop["description"] = desc
+        if unit:
+            prop["unit"] = unit
+        props[key] = prop
+    return {"title": title, "description": description, "type": "object",
+            "properties": props, "additionalProperties": True}
