@@ -36,6 +36,7 @@ from .planner import LoopConfig, LoopResult, PlannerLoop
 from .planners import make_planner
 from .planning_config import StationOverride
 from .recorder import Recorder, version_metadata
+from .run_config import config_record
 from .topics import CONFIG_TOPIC, SUMMARY_TOPIC, SolveRecord, VehicleState
 
 __all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "RehearsalError"]
@@ -252,11 +253,10 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
     model = _planner_model(cfg, params)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.season, "planner": cfg.planner})
-        rec.write(CONFIG_TOPIC, {
-            "season": cfg.season, "planner": cfg.planner, "hours": cfg.hours, "aircraft": cfg.aircraft,
-            "planner_aircraft": cfg.planner_aircraft or cfg.aircraft, "lockstep": cfg.lockstep, "t_start": t_start,
-            "vehicle_command": cmd, "versions": version_metadata(),
-        }, t_start)
+        rec.write(CONFIG_TOPIC, config_record(
+            cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd,
+            loop=LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep, fail_solves=cfg.fail_solves),
+        ), t_start)
         link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=chunk_filter,
                            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)))
         with open(vehicle_log, "w") as vlog:
@@ -333,9 +333,10 @@ def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
                     raise RehearsalError(f"no vehicle at {url}: {exc}") from None
                 # a vehicle holding its clock for the first plan runs in lockstep
                 cfg = dataclasses.replace(cfg, lockstep=st.holding)
-                rec.write(CONFIG_TOPIC, {"planner": cfg.planner, "season": cfg.season, "connect": url, "hours": cfg.hours,
-                                         "aircraft": cfg.aircraft, "lockstep": cfg.lockstep, "t_start": st.t,
-                                         "versions": version_metadata()}, st.t)
+                rec.write(CONFIG_TOPIC, config_record(
+                    cfg, vehicle_params=params, planner_params=model[0], t_start=st.t, connect=url,
+                    loop=LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep, fail_solves=cfg.fail_solves),
+                ), st.t)
                 res = _loop(link, model, cfg, rec, st.t, stop)
         finally:
             link.close()
