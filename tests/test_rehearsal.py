@@ -99,6 +99,18 @@ def test_model_mismatch(tmp_path):
     assert s["max_radius_m"] < 3300.0
 
 
+def test_a_5_km_station_from_the_aircraft_file_is_flown_by_the_nmpc(tmp_path):
+    """The station of the aircraft TOML reaches the NMPC's constraints, the orbit fallback and
+    the vehicle's fence: the plans use the 5 km circle, nothing fails, nothing is breached."""
+    wide = tmp_path / "wide.toml"
+    wide.write_text('base = "martin2018"\n[limits]\nstation_radius = 5000.0\nstation_radius_hard = 5500.0\n')
+    s = rehearse(RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False, aircraft=str(wide)))
+    assert s["n_failed"] == 0 and s["n_rejected"] == 0 and s["vehicle_breaches"] == 0
+    radii = [np.hypot(*np.asarray(m.json()["states"])[:, :2].T).max() for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])]
+    assert 4500.0 < max(radii) <= 5500.0 + 1.0  # beyond the 3.3 km of the default station
+    assert s["max_radius_m"] <= 5500.0
+
+
 def test_vehicle_restart_is_detected_and_flown_through(tmp_path):
     port = free_udp_port()
     cmd = [sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--lockstep", "--hours", "1"]
