@@ -37,7 +37,7 @@ from .planners import make_planner
 from .planning_config import StationOverride
 from .recorder import Recorder, version_metadata
 from .run_config import config_record
-from .topics import CONFIG_TOPIC, SUMMARY_TOPIC, SolveRecord, VehicleState
+from .topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
 
 __all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "RehearsalError"]
 
@@ -261,6 +261,7 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
                            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)))
         with open(vehicle_log, "w") as vlog:
             proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent)
+            rec.write(EVENT_TOPIC, EventRecord("vehicle", f"vehicle process {proc.pid} started", data={"pid": proc.pid}).as_dict(), t_start)
             try:
                 with _sigint_sets(stop):
                     try:

@@ -7,6 +7,8 @@ recording cut short.
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 import threading
@@ -27,6 +29,26 @@ from gcs_planner.topics import EVENT_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
 pytestmark = pytest.mark.slow
 
 MINUTES = 12.0 / 60.0  # 12 minutes of vehicle time: 9 plans
+
+
+def _vehicle_pid(path: Path) -> int:
+    """The vehicle subprocess of a rehearsal, from the event that recorded its start."""
+    return next(e["data"]["pid"] for e in _events(path) if e["kind"] == "vehicle")
+
+
+def _alive(pid: int) -> bool:
+    """True while process ``pid`` runs (Linux: /proc; an exited zombie does not count)."""
+    try:
+        done, _ = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return False
+    except ChildProcessError:
+        pass
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has exited
+    except FileNotFoundError:
+        return False
 
 
 def _events(path: Path) -> list[dict]:
@@ -197,23 +219,18 @@ def test_killed_rehearsal_is_readable_and_recoverable(tmp_path):
     assert np.all(np.diff(times) <= 1.0 + 1e-6)
     rep = recover(files[0], tmp_path / "fixed.mcap")
     assert rep.source_truncated and open_recording(tmp_path / "fixed.mcap").topics()[STATE_TOPIC] == times.size
-    config = next(m.json() for m in open_recording(files[0]).iter_messages(["/config"]))
-    port = next(a for a in config["vehicle_command"] if a.startswith("udpout:")).rsplit(":", 1)[1]
+    pid = _vehicle_pid(files[0])
     deadline = time.monotonic() + 10.0
-    while True:  # the vehicle gets SIGTERM when its parent dies and exits within a second or so
-        left = subprocess.run(["pgrep", "-f", f"sitl_aircraft.cli --gcs udpout:127.0.0.1:{port}"], capture_output=True, text=True)
-        if not left.stdout.strip() or time.monotonic() > deadline:
-            break
+    while _alive(pid) and time.monotonic() < deadline:  # it gets SIGTERM when its parent dies
         time.sleep(0.2)
-    for pid in left.stdout.split():  # don't leak it either way
-        subprocess.run(["kill", "-9", pid], check=False)
-    assert not left.stdout.strip(), "the vehicle outlived the killed ground station"
+    if _alive(pid):  # don't leak it either way
+        os.kill(pid, signal.SIGKILL)
+        raise AssertionError("the vehicle outlived the killed ground station")
 
 
 def test_ctrl_c_ends_both_cleanly(tmp_path):
     """SIGINT: the loop stops at its next period, the recording is finished (with its
     summary), the vehicle is stopped, and the exit status says interrupted (130)."""
-    import signal
     import time
 
     proc = subprocess.Popen([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "24",
@@ -227,7 +244,4 @@ def test_ctrl_c_ends_both_cleanly(tmp_path):
     assert "(interrupted)" in out
     rec = open_recording(next(tmp_path.glob("*.mcap")))
     assert not rec.truncated and rec.topics()["/summary"] == 1
-    config = next(m.json() for m in rec.iter_messages(["/config"]))
-    port = next(a for a in config["vehicle_command"] if a.startswith("udpout:")).rsplit(":", 1)[1]
-    left = subprocess.run(["pgrep", "-f", f"sitl_aircraft.cli --gcs udpout:127.0.0.1:{port}"], capture_output=True, text=True)
-    assert not left.stdout.strip()
+    assert not _alive(_vehicle_pid(next(tmp_path.glob("*.mcap"))))
