@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import sys
+import warnings
 from typing import Any, Callable, Sequence
 
 from sitl_aircraft.mission import SEASONS, season
@@ -64,34 +65,76 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
     return 0
 
 
-def _rehearsal_config(args: argparse.Namespace) -> Any:
+def _opt(args: argparse.Namespace, name: str) -> Any:
+    """A run option as given, else its default (run options default to None so that
+    ``--like`` can tell the ones given from the ones not)."""
+    v = getattr(args, name)
+    return args.run_defaults.get(name) if v is None else v
+
+
+def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
+    """The rehearsal configuration of the command line; with ``--like LOG.mcap`` the one of
+    the recording's ``/config`` (its aircraft values written as TOML into ``workdir``) with the
+    options given on the command line on top."""
     from pathlib import Path
 
     from .rehearse import RehearsalConfig
 
     from .planning_config import PlanningConfig, load_planning_config
 
-    planning = load_planning_config(args.nmpc_config) if args.nmpc_config else PlanningConfig()
-    nmpc = planning.nmpc
+    progress = not args.json and not args.quiet
+    like = getattr(args, "like", None)
+    if like is None:
+        planning = load_planning_config(args.nmpc_config) if args.nmpc_config else PlanningConfig()
+        nmpc = planning.nmpc
+        if args.transcription:
+            nmpc = nmpc.replace(transcription=args.transcription)
+        lockstep = bool(args.lockstep) or not args.speedup
+        return RehearsalConfig(
+            nmpc_config=nmpc, grid=planning.grid, station=planning.station,
+            season=_opt(args, "season"), planner=_opt(args, "planner"), hours=_opt(args, "hours"),
+            start_offset_h=_opt(args, "start_hours"), out_dir=Path(_opt(args, "out")),
+            aircraft=_opt(args, "aircraft"), planner_aircraft=args.planner_aircraft,
+            lockstep=lockstep, speedup=args.speedup or 1.0, progress=progress,
+        )
+    from .run_config import RecordedConfig
+
+    rc = RecordedConfig.from_recording(like)
+    over: dict[str, Any] = {"out_dir": Path(_opt(args, "out")), "progress": progress}
+    for opt, name in (("season", "season"), ("planner", "planner"), ("hours", "hours"),
+                      ("start_hours", "start_offset_h"), ("aircraft", "aircraft"),
+                      ("planner_aircraft", "planner_aircraft")):
+        if getattr(args, opt) is not None:
+            over[name] = getattr(args, opt)
+    if args.speedup:
+        over.update(lockstep=False, speedup=args.speedup)
+    elif args.lockstep:
+        over["lockstep"] = True
+    if args.nmpc_config:
+        planning = load_planning_config(args.nmpc_config)
+        over.update(nmpc_config=planning.nmpc, grid=planning.grid, station=planning.station)
     if args.transcription:
-        nmpc = nmpc.replace(transcription=args.transcription)
-    return RehearsalConfig(
-        nmpc_config=nmpc, grid=planning.grid, station=planning.station,
-        season=args.season, planner=args.planner, hours=args.hours, start_offset_h=args.start_hours,
-        out_dir=Path(args.out), aircraft=args.aircraft,
-        planner_aircraft=args.planner_aircraft, lockstep=not args.speedup, speedup=args.speedup or 1.0,
-        progress=not args.json and not args.quiet,
-    )
+        over["nmpc_config"] = over.get("nmpc_config", rc.nmpc).replace(transcription=args.transcription)
+    return rc.rehearsal_config(Path(workdir), **over)
 
 
 def _cmd_rehearse(args: argparse.Namespace) -> int:
+    import shutil
+    import tempfile
+
     from .rehearse import print_summary, rehearse
 
-    s = rehearse(_rehearsal_config(args))
+    workdir = tempfile.mkdtemp(prefix="gcs-like-") if args.like is not None else None
+    try:
+        s = rehearse(_rehearsal_config(args, workdir))
+    finally:
+        if workdir is not None:
+            shutil.rmtree(workdir, ignore_errors=True)
     if args.json:
         _print_json(s)
     else:
-        print(f"Rehearsal {s['season']} / {s['planner']}{' (interrupted)' if s['interrupted'] else ''}:")
+        like = f" like {args.like}" if args.like is not None else ""
+        print(f"Rehearsal {s['season']} / {s['planner']}{like}{' (interrupted)' if s['interrupted'] else ''}:")
         print_summary(s)
     return _status(s)
 
@@ -202,17 +245,26 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     return 0 if _run_ok(s) else 1
 
 
-def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc") -> None:
+def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc", like: bool = False) -> None:
     from .planners import PLANNERS
 
-    sp.add_argument("--season", choices=list(SEASONS), default="winter")
-    sp.add_argument("--planner", choices=list(PLANNERS), default=planner_default)
-    sp.add_argument("--hours", type=float, default=24.0, help="vehicle time to fly, h")
-    sp.add_argument("--start-hours", type=float, default=0.0, help="start this many hours after the season's dawn")
-    sp.add_argument("--out", default="logs", help="directory of the recording (default: logs)")
-    sp.add_argument("--aircraft", default="martin2018", help="the vehicle's aircraft preset or TOML file")
+    defaults = {"season": "winter", "planner": planner_default, "hours": 24.0, "start_hours": 0.0,
+                "out": "logs", "aircraft": "martin2018"}
+    sp.set_defaults(run_defaults=defaults, like=None)
+    if like:
+        sp.add_argument("--like", default=None, metavar="LOG.mcap",
+                        help="fly the run recorded in LOG.mcap again (its /config: aircraft values, season, "
+                             "start, hours, planner, NMPC and grid, pace); the options given here override")
+    sp.add_argument("--season", choices=list(SEASONS), default=None, help="season (default winter)")
+    sp.add_argument("--planner", choices=list(PLANNERS), default=None, help=f"planner (default {planner_default})")
+    sp.add_argument("--hours", type=float, default=None, help="vehicle time to fly, h (default 24)")
+    sp.add_argument("--start-hours", type=float, default=None, help="start this many hours after the season's dawn (default 0)")
+    sp.add_argument("--out", default=None, help="directory of the recording (default: logs)")
+    sp.add_argument("--aircraft", default=None, help="the vehicle's aircraft preset or TOML file (default martin2018)")
     sp.add_argument("--planner-aircraft", default=None, help="the planner's model, if different (model mismatch)")
-    sp.add_argument("--speedup", type=float, default=None, help="pace the vehicle at X times wall time instead of lockstep")
+    pace = sp.add_mutually_exclusive_group()
+    pace.add_argument("--speedup", type=float, default=None, help="pace the vehicle at X times wall time instead of lockstep")
+    pace.add_argument("--lockstep", action="store_true", default=None, help="lockstep pacing (the default; overrides a --like recording's pace)")
     sp.add_argument("--transcription", choices=["implicit-euler", "rk4", "radau"], default=None,
                     help="NMPC transcription (default implicit-euler, as the published runs)")
     sp.add_argument("--nmpc-config", default=None, help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] (transcription, weights, [nmpc.ipopt])")
@@ -245,7 +297,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     sp = add("rehearse", _cmd_rehearse, "Fly a day in the loop: SITL vehicle on loopback, planner, MCAP recording")
-    _add_run_options(sp)
+    _add_run_options(sp, like=True)
 
     sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running")
     sp.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink URL to listen on (default udpin:127.0.0.1:14550)")
@@ -282,10 +334,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .export import ExportError
     from .replay import ReplayError
     from .report import ReportError
+    from .run_config import AssumedConfigWarning, RunConfigError
 
     args = _parser().parse_args(argv)
+    show = warnings.showwarning
+
+    def one_line(message: Any, category: type[Warning], *rest: Any, **kw: Any) -> None:
+        if issubclass(category, AssumedConfigWarning):
+            print(f"gcs-planner: warning: {message}", file=sys.stderr)
+        else:
+            show(message, category, *rest, **kw)
+
+    warnings.showwarning = one_line
     try:
         return int(args.func(args))
+    except RunConfigError as exc:
+        print(f"gcs-planner: {exc}", file=sys.stderr)
+        return 2
     except ConfigError as exc:
         print(f"gcs-planner: configuration error: {exc}", file=sys.stderr)
         return 2
@@ -298,6 +363,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("gcs-planner: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = show
 
 
 if __name__ == "__main__":

@@ -260,6 +260,11 @@ class Flight:
         return self.states["E"] + v.mass * v.g * (self.states["h"] - v.h_min)
 
     @property
+    def soc(self) -> np.ndarray:
+        """Battery state of charge E / capacity [-] (capacity from the recorded aircraft)."""
+        return self.states["E"] / self.vehicle.capacity
+
+    @property
     def radius(self) -> np.ndarray:
         """Horizontal distance from the station centre [m]."""
         return np.hypot(self.states["x"], self.states["y"])
@@ -755,7 +760,8 @@ def export_csv(
 ) -> list[pathlib.Path]:
     """Write one CSV per JSON topic of a recording into ``out_dir``.
 
-    Files: ``states.csv`` (every VehicleState field plus ``total_energy [J]``), ``plans.csv`` (one
+    Files: ``states.csv`` (every VehicleState field plus ``total_energy [J]`` and the state of
+    charge ``soc [-]`` against the recorded battery capacity), ``plans.csv`` (one
     row per plan: times, horizon length, first/last predicted state, extremes and mean controls),
     ``solves.csv``, ``events.csv`` (``data`` as JSON), ``location.csv`` (if recorded), and for any
     other JSON topic (``/config``, ``/params``, ``/summary``, ...) a CSV of its flattened keys
@@ -775,11 +781,13 @@ def export_csv(
         out.mkdir(parents=True, exist_ok=True)
         s = flight.states
         names = list(_STATE_FIELDS)
-        header = [_header(n, STATE_UNITS.get(n, "")) for n in names] + ["total_energy [J]"]
+        header = [_header(n, STATE_UNITS.get(n, "")) for n in names] + ["total_energy [J]",
+                                                                         "soc [-]"]
         te = flight.total_energy
+        soc = flight.soc
         cols = [s[n] for n in names]
         rows = (
-            [c[i] for c in cols] + [te[i]]
+            [c[i] for c in cols] + [te[i], soc[i]]
             for i in range(flight.n_states)
         )
         _write_csv(out / "states.csv", header, rows)

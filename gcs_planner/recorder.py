@@ -244,14 +244,17 @@ def _params_schema() -> TopicSchema:
     parameter table with their units."""
     from . import topics
 
-    table: dict[str, tuple[str, str]] = {}
-    try:
-        from sitl_aircraft.sim import PARAM_SPECS
+    import importlib
 
-        for spec in PARAM_SPECS:
+    table: dict[str, tuple[str, str]] = {}
+    for where in ("sitl_aircraft.vehicle.service", "sitl_aircraft.vehicle", "sitl_aircraft.sim"):
+        try:
+            specs = getattr(importlib.import_module(where), "PARAM_SPECS")
+        except (ImportError, AttributeError):  # moved, or the vehicle package is not installed
+            continue
+        for spec in specs:
             table[spec.name] = (spec.unit, f"{spec.doc} (range {spec.lo:g} to {spec.hi:g})")
-    except ImportError:  # the vehicle package is not installed: keys are still allowed
-        pass
+        break
     number = {k: {"type": "number"} for k in table}
     schema = topics.table_schema(
         "hale.Params", "The vehicle's parameter set as read over MAVLink (PARAM_VALUE, REAL32).",

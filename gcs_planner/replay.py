@@ -136,6 +136,7 @@ _SERIES: Final = (
     # (entity, name with unit, colour, state key or callable)
     ("plots/energy/battery", "battery [MJ]", (30, 120, 220)),
     ("plots/energy/total", "total = battery + m g (h - h_min) [MJ]", (230, 120, 20)),
+    ("plots/soc", "battery state of charge [%]", (30, 120, 220)),
     ("plots/altitude", "altitude [m]", (60, 160, 60)),
     ("plots/airspeed", "airspeed [m/s]", (150, 60, 200)),
     ("plots/power/solar", "solar [W]", (240, 180, 0)),
@@ -343,6 +344,7 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     data = {
         "plots/energy/battery": s["E"] / 1e6,
         "plots/energy/total": flight.total_energy / 1e6,
+        "plots/soc": 100.0 * flight.soc,
         "plots/altitude": s["h"],
         "plots/airspeed": s["V"],
         "plots/power/solar": s["p_solar"],
@@ -491,6 +493,9 @@ def _describe(flight: Flight) -> str:
         f"* {len(flight.plans)} plans, {len(flight.solves)} solves, {len(flight.events)} events",
         f"* station {v.latitude_deg:.4f} N, {v.longitude_deg:.4f} E, radius {v.station_radius:.0f} m "
         f"(hard {v.station_radius_hard:.0f} m), band {v.h_min:.0f}-{v.h_max:.0f} m ({v.source})",
+        f"* battery capacity {v.capacity / 1e6:.2f} MJ ({v.capacity / 3.6e6:.2f} kWh), mass "
+        f"{v.mass:.1f} kg, state of charge {100.0 * flight.soc[0]:.1f} % to "
+        f"{100.0 * flight.soc[-1]:.1f} %",
     ]
     return "\n".join(lines)
 

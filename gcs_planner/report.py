@@ -294,7 +294,8 @@ def _fig_orbit(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
 # ---------------------------------------------------------------------------------------- summary
 def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
     """The Table-12 numbers and solver statistics of each flight (energies in MJ and kWh,
-    times in s wall). ``improvement_kWh`` is the final total energy minus that of the first
+    times in s wall; the battery capacity and the final state of charge from the recorded
+    aircraft). ``improvement_kWh`` is the final total energy minus that of the first
     ``orbit`` flight of the same season (None if there is none, or for the orbit itself)."""
     rows = []
     for f in flights:
@@ -309,6 +310,8 @@ def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
             "hours": float((f.t[-1] - f.t[0]) / 3600.0),
             "TE_max_MJ": float(np.nanmax(te) / 1e6),
             "E_end_MJ": float(f.states["E"][-1] / 1e6),
+            "capacity_MJ": float(f.vehicle.capacity / 1e6),
+            "soc_end": float(f.soc[-1]),
             "TE_end_MJ": float(te[-1] / 1e6),
             "max_radius_m": float(np.nanmax(f.radius)),
             "n_solves": len(f.solves),
@@ -349,8 +352,8 @@ def _write_summary(flights: Sequence[Flight], figures: Sequence[pathlib.Path],
         "",
         "| recording | planner | season | duration [h] | max total energy [MJ] | [kWh] "
         "| final battery [MJ] | [kWh] | final total energy [MJ] | [kWh] | improvement [kWh] "
-        "| max distance [m] |",
-        "|---|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
+        "| max distance [m] | battery capacity [MJ] | final SOC [%] |",
+        "|---|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
         note = " (truncated)" if r["truncated"] else ""
@@ -359,7 +362,8 @@ def _write_summary(flights: Sequence[Flight], figures: Sequence[pathlib.Path],
             f"| {r['TE_max_MJ']:.2f} | {r['TE_max_MJ'] / k:.2f} "
             f"| {r['E_end_MJ']:.2f} | {r['E_end_MJ'] / k:.2f} "
             f"| {r['TE_end_MJ']:.2f} | {r['TE_end_MJ'] / k:.2f} "
-            f"| {_n(r['improvement_kWh'])} | {r['max_radius_m']:.0f} |"
+            f"| {_n(r['improvement_kWh'])} | {r['max_radius_m']:.0f} "
+            f"| {r['capacity_MJ']:.2f} | {100.0 * r['soc_end']:.1f} |"
         )
     lines += [
         "",
@@ -385,7 +389,9 @@ def _write_summary(flights: Sequence[Flight], figures: Sequence[pathlib.Path],
                          "it ends.")
         if f.skipped:
             lines.append(f"* `{f.path.name}`: {f.skipped} payloads could not be decoded.")
-        lines.append(f"* `{f.path.name}`: vehicle data from {f.vehicle.source}.")
+        lines.append(f"* `{f.path.name}`: vehicle data from {f.vehicle.source} (battery "
+                     f"{f.vehicle.capacity / 1e6:.2f} MJ, mass {f.vehicle.mass:.1f} kg, h_min "
+                     f"{f.vehicle.h_min:.0f} m).")
     path = out / "summary.md"
     try:
         path.write_text("\n".join(lines) + "\n", encoding="utf-8")

@@ -44,11 +44,17 @@ def write_synthetic_recording(
     gain: float = 1.0,
     frames: bool = True,
     close: bool = True,
-    config: bool = True,
+    config: bool | str = True,
+    params: Any = None,
+    aircraft: str = "martin2018",
 ) -> dict[str, Any]:
     """Write a synthetic recording starting at the season's dawn; return what was written:
-    ``downlink``/``uplink`` lists of (vehicle time [s], frame bytes), ``t0``, ``n_states``."""
-    params = load_params("martin2018")
+    ``downlink``/``uplink`` lists of (vehicle time [s], frame bytes), ``t0``, ``n_states``.
+
+    ``config``: True writes the full ``/config`` of :func:`gcs_planner.run_config.config_record`
+    (vehicle ``params``, default martin2018, named ``aircraft``); ``"names"`` the older
+    name-only record; False none."""
+    params = params if params is not None else load_params("martin2018")
     t0 = dawn_utc(SEASONS[season], params.site)
     mav = _mav()
     up = _mav()
@@ -58,9 +64,16 @@ def write_synthetic_recording(
     E = params.battery.initial_energy
     n = int(hours * 3600 * rate_hz) + 1
     rec = Recorder(path, flush_period_s=5.0)
-    if config:
+    if config == "names":
         rec.write(tp.CONFIG_TOPIC, {"planner": planner, "season": season,
-                                    "aircraft": "martin2018", "hours": hours}, t0)
+                                    "aircraft": aircraft, "hours": hours}, t0)
+    elif config:
+        from gcs_planner.rehearse import RehearsalConfig
+        from gcs_planner.run_config import config_record
+
+        cfg = RehearsalConfig(season=season, planner=planner, hours=hours, aircraft=aircraft)
+        rec.write(tp.CONFIG_TOPIC, config_record(cfg, vehicle_params=params, t_start=t0,
+                                                 vehicle_command=["sitl-aircraft"]), t0)
     rec.write(tp.EVENT_TOPIC, tp.EventRecord("mode", "mode GUIDED").as_dict(), t0)
     plan_id = 0
     for i in range(n):
@@ -166,6 +179,23 @@ def test_load_flight(recording: tuple[pathlib.Path, dict[str, Any]]) -> None:
     te = f.total_energy
     np.testing.assert_allclose(te - f.states["E"], MASS * G * (f.states["h"] - H_MIN))
     assert f.summary is not None and "E_end_MJ" in f.summary
+    assert f.recorded is not None and f.recorded.vehicle_params == load_params("martin2018")
+    assert f.vehicle.source.startswith("/config vehicle_params")
+
+
+def test_older_recording_falls_back_with_a_warning(tmp_path: pathlib.Path) -> None:
+    """A name-only /config (older recordings) is said to be one, and only then the aircraft it
+    names is assumed; a gone aircraft file falls back to martin2018, named in the warning."""
+    from gcs_planner.run_config import AssumedConfigWarning
+
+    old = tmp_path / "old.mcap"
+    write_synthetic_recording(old, hours=0.05, frames=False, config="names",
+                              aircraft=str(tmp_path / "gone.toml"))
+    with pytest.warns(AssumedConfigWarning, match=r"older than .*assuming preset martin2018 "
+                                                  r"\(aircraft file .*gone.toml.* is gone\)"):
+        f = load_flight(old)
+    assert f.recorded is None and f.vehicle.source.startswith("assumed preset martin2018")
+    assert f.vehicle.h_min == H_MIN
 
 
 def test_tlog_round_trip(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path) -> None:

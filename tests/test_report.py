@@ -8,6 +8,7 @@ import pytest
 
 from gcs_planner.report import ReportError, make_report, summary_rows
 from gcs_planner.export import load_flight
+from gcs_planner.run_config import AssumedConfigWarning
 from test_export import truncate_copy, write_synthetic_recording
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -42,6 +43,7 @@ def test_report_two_recordings(recordings: list[pathlib.Path], tmp_path: pathlib
     text = (tmp_path / "rep" / "summary.md").read_text()
     assert "| nmpc | winter |" in text and "| orbit | winter |" in text
     assert "[kWh]" in text and "improvement" in text
+    assert "| battery capacity [MJ] | final SOC [%] |" in text and "vehicle_params (martin2018)" in text
     rows = {r["planner"]: r for r in summary_rows([load_flight(p) for p in recordings])}
     assert rows["orbit"]["improvement_kWh"] is None
     imp = rows["nmpc"]["improvement_kWh"]
@@ -64,10 +66,13 @@ def test_report_default_orbit_time_and_truncated(recordings: list[pathlib.Path],
 def test_label_from_file_name(tmp_path: pathlib.Path) -> None:
     path = tmp_path / "summer_state-machine.mcap"
     write_synthetic_recording(path, hours=0.2, config=False, season="summer")
-    f = load_flight(path)
+    with pytest.warns(AssumedConfigWarning, match="no /config message; assuming preset martin2018"):
+        f = load_flight(path)
     assert (f.planner, f.season) == ("state-machine", "summer")
-    files = make_report([path], tmp_path / "rep", orbit_time=0.0)
+    with pytest.warns(AssumedConfigWarning):
+        files = make_report([path], tmp_path / "rep", orbit_time=0.0)
     assert any(p.name == "orbit_state_machine_summer.png" for p in files)
+    assert "vehicle data from assumed preset martin2018" in (tmp_path / "rep" / "summary.md").read_text()
 
 
 def test_bad_input(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
