@@ -17,7 +17,7 @@ import time
 
 from sitl_aircraft.link import Link
 from sitl_aircraft.mission import SEASONS, dawn_utc, season
-from sitl_aircraft.sim import COMPONENT_ID, Clock, Vehicle, VehicleConfig, VehicleModel
+from sitl_aircraft.vehicle import COMPONENT_ID, Clock, Vehicle, VehicleConfig, VehicleModel
 
 
 def _drain(sock: socket.socket, stop: threading.Event, counter: list[int]) -> None:

@@ -1,5 +1,9 @@
 """The vehicle over real UDP sockets on localhost: params, commands, plans, failsafes, signing,
-lockstep repeatability and a seeded fuzz flood.  The vehicle runs in a thread of the test."""
+lockstep repeatability and a seeded fuzz flood.  The vehicle runs in a thread of the test.
+
+Tests about wall-time behaviour (GCS heartbeat timeout, lockstep grace and hold cadence, the
+STATUSTEXT rate limit) drive the vehicle's wall clock by hand (:class:`ManualClock`); no test
+asserts on what arrives within a wall-time window."""
 
 from __future__ import annotations
 
@@ -18,8 +22,17 @@ from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 from sitl_aircraft.mission import dawn_utc, season
 from sitl_aircraft.plan import Plan, PlanResult, encode_plan
-from sitl_aircraft.sim import PARAM_SPECS, Clock, Vehicle, VehicleConfig, VehicleModel, vehicle_config_from_dict
 from sitl_aircraft.params import ConfigError
+from sitl_aircraft.vehicle import (
+    PARAM_SPECS,
+    Clock,
+    FaultInjection,
+    ManualClock,
+    Vehicle,
+    VehicleConfig,
+    VehicleModel,
+    vehicle_config_from_dict,
+)
 
 KEY = bytes(range(32))
 
@@ -33,20 +46,22 @@ class Harness:
     """A vehicle thread plus a ground-station link listening on a free port."""
 
     def __init__(self, model: VehicleModel, clock: Clock, *, cfg: VehicleConfig | None = None, vkey: bytes | None = None,
-                 gkey: bytes | None = None, hours: float = 1.0) -> None:
+                 gkey: bytes | None = None, hours: float = 1.0, wall: ManualClock | None = None) -> None:
         self.gcs = Link("udpin:127.0.0.1:0", source_system=255, source_component=190, signing_key=gkey)
         port = self.gcs.local_address[1]
         self.vlink = Link(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1, signing_key=vkey)
         self.t_start = dawn_utc(season("winter"), model.params.site)
-        self.v = Vehicle(cfg or model.cfg, self.vlink, start=self.t_start, clock=clock, hours=hours, model=model, record=True)
+        self.clock = clock
+        self.wall = wall
+        self.vt = self.t_start  # vehicle time the manual wall clock has been advanced to
+        self.v = Vehicle(cfg or model.cfg, self.vlink, start=self.t_start, clock=clock, hours=hours, model=model, record=True,
+                         wall_clock=wall)
         self.stop = threading.Event()
         self.error: BaseException | None = None
         self.summary = None
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
         self._queue: collections.deque = collections.deque()
-        self.hb = False
-        self._hb_wall = 0.0
         self.wait(lambda m: m.get_type() == "HEARTBEAT", 10.0)
 
     def _run(self) -> None:
@@ -65,7 +80,6 @@ class Harness:
     def wait(self, pred: Callable[[Any], bool], timeout: float = 5.0) -> Any:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            self._tick()
             if not self._queue:
                 self._queue.extend(r.msg for r in self.gcs.recv(timeout=0.01, max_datagrams=5000))
             while self._queue:
@@ -75,17 +89,45 @@ class Harness:
             assert self.error is None, self.error
         raise AssertionError("timed out waiting for a message")
 
-    def _tick(self) -> None:
-        if self.hb and time.monotonic() - self._hb_wall > 0.01:
-            self._hb_wall = time.monotonic()
-            self.send(self.mav.heartbeat_encode(hale.MAV_TYPE_GCS, hale.MAV_AUTOPILOT_INVALID, 0, 0, hale.MAV_STATE_ACTIVE))
+    def gather(self, done: Callable[[list[Any]], bool], timeout: float = 5.0) -> list[Any]:
+        """Every message from now until ``done(messages so far)`` holds (``timeout``: a safety net)."""
+        out: list[Any] = []
+        end = time.monotonic() + timeout
+        while not done(out):
+            if time.monotonic() > end:
+                raise AssertionError(f"timed out gathering messages: {collections.Counter(m.get_type() for m in out)}")
+            if not self._queue:
+                self._queue.extend(r.msg for r in self.gcs.recv(timeout=0.01, max_datagrams=5000))
+            while self._queue and not done(out):
+                out.append(self._queue.popleft())
+            assert self.error is None, self.error
+        return out
 
-    def collect(self, seconds: float) -> list[Any]:
-        out, end = list(self._queue), time.monotonic() + seconds
-        self._queue.clear()
-        while time.monotonic() < end:
-            self._tick()
-            out += [r.msg for r in self.gcs.recv(timeout=0.01, max_datagrams=5000)]
+    def drain(self) -> None:
+        """Read what the vehicle sent so far (keeps the socket buffers from filling)."""
+        self._queue.extend(r.msg for r in self.gcs.recv(timeout=0.0, max_datagrams=5000))
+
+    def beat(self) -> None:
+        """One ground-station HEARTBEAT, handled by the vehicle when this returns (a command sent
+        after it is acknowledged: frames are handled in order)."""
+        self.send(self.mav.heartbeat_encode(hale.MAV_TYPE_GCS, hale.MAV_AUTOPILOT_INVALID, 0, 0, hale.MAV_STATE_ACTIVE))
+        assert self.command(31000).result == hale.MAV_RESULT_UNSUPPORTED
+
+    def fly(self, seconds: float) -> Any:
+        """Paced clock on a manual wall clock: advance wall time by ``seconds`` of vehicle time and
+        return the HALE_STATE of the instant reached."""
+        assert self.wall is not None and self.clock.kind == "speedup"
+        self.vt += seconds
+        self.wall.advance(seconds / self.clock.speedup + 1e-7)
+        return self.wait(lambda m: m.get_type() == "HALE_STATE" and vtime(m) >= self.vt - 1e-6)
+
+    def sync(self) -> list[Any]:
+        """Three command round trips: the vehicle has been through its idle logic at least once
+        since the call (it looks at its clock between two of them); returns what came meanwhile."""
+        out: list[Any] = []
+        for _ in range(3):
+            self.send(self.mav.command_long_encode(1, 1, 31000, 0, 0, 0, 0, 0, 0, 0, 0))
+            out += self.gather(lambda ms: bool(ms) and ms[-1].get_type() == "COMMAND_ACK" and ms[-1].command == 31000)
         return out
 
     def command(self, cmd: int, *p: float) -> Any:
@@ -131,7 +173,7 @@ def plan_from(model: VehicleModel, pid: int, t0: float, t_start: float, *, n: in
     w = tr.V / tr.radius
     th = w * (t0 - t_start + dt * np.arange(n + 1))
     states = np.column_stack([tr.radius * np.sin(th), -tr.radius * np.cos(th), np.full(n + 1, tr.h), np.full(n + 1, tr.V), np.zeros(n + 1), th])
-    return Plan(pid, t0, dt, t0 + 80.0, states, np.tile([tr.thrust, tr.alpha, tr.bank], (n, 1)))
+    return Plan(plan_id=pid, t0=t0, dt=dt, next_due=t0 + 80.0, states=states, controls=np.tile([tr.thrust, tr.alpha, tr.bank], (n, 1)))
 
 
 def vtime(m: Any) -> float:
@@ -142,10 +184,21 @@ def vtime(m: Any) -> float:
 def test_config_rejects_unknown_keys_naming_them():
     with pytest.raises(ConfigError, match="station.radius_m"):
         vehicle_config_from_dict({"station": {"radius_m": 3}})
-    with pytest.raises(ConfigError, match="extras.gust_std"):
-        vehicle_config_from_dict({"extras": {"gust_std": -1.0}})
-    cfg = vehicle_config_from_dict({"telemetry": {"attitude": 0.5}, "extras": {"sensor_noise": True}})
-    assert cfg.telemetry.attitude == 0.5 and cfg.extras.sensor_noise
+    with pytest.raises(ConfigError, match="unknown key extras"):  # test hooks are not configuration
+        vehicle_config_from_dict({"extras": {"gust_std": 1.0}})
+    cfg = vehicle_config_from_dict({"telemetry": {"attitude": 0.5}})
+    assert cfg.telemetry.attitude == 0.5
+
+
+def test_fault_injection_is_validated_naming_the_key():
+    with pytest.raises(ConfigError, match="faults.gust_std"):
+        FaultInjection(gust_std=-1.0)
+    with pytest.raises(ConfigError, match="faults.seed"):
+        FaultInjection(seed=1.5)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="faults.gusts"):
+        FaultInjection.from_dict({"gusts": 1.0})
+    fi = FaultInjection.from_dict({"wind_north": 3, "sensor_noise": True})
+    assert fi.wind_north == 3.0 and isinstance(fi.wind_north, float) and fi.sensor_noise and fi == FaultInjection(wind_north=3.0, sensor_noise=True)
 
 
 def test_heartbeat_telemetry_and_home(harness, model):
@@ -153,10 +206,8 @@ def test_heartbeat_telemetry_and_home(harness, model):
     hb = h.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == MODE_GUIDED)
     assert hb.type == hale.MAV_TYPE_FIXED_WING and hb.autopilot == hale.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.base_mode & hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and hb.system_status == hale.MAV_STATE_ACTIVE
-    msgs = h.collect(0.5)
-    kinds = {m.get_type() for m in msgs}
-    for k in ("HEARTBEAT", "SYS_STATUS", "BATTERY_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD", "SYSTEM_TIME", "HALE_STATE"):
-        assert k in kinds, k
+    want = {"HEARTBEAT", "SYS_STATUS", "BATTERY_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD", "SYSTEM_TIME", "HALE_STATE"}
+    msgs = h.gather(lambda ms: want <= {m.get_type() for m in ms} and ms[-1].get_type() == "HALE_STATE")
     st = [m for m in msgs if m.get_type() == "HALE_STATE"][-1]
     assert st.h == pytest.approx(18288.0, abs=1.0) and math.hypot(st.x, st.y) == pytest.approx(3000.0, abs=5.0)
     assert st.E_batt > 3e7 and st.custom_mode == MODE_GUIDED
@@ -178,17 +229,17 @@ def test_commands_ack_unsupported_request_message_and_interval(harness):
     assert h.command(hale.MAV_CMD_REQUEST_MESSAGE, float("nan")).result == hale.MAV_RESULT_DENIED
     # ATTITUDE every 5 s of vehicle time
     ack = h.command(hale.MAV_CMD_SET_MESSAGE_INTERVAL, hale.MAVLINK_MSG_ID_ATTITUDE, 5e6)
-    assert ack.result == hale.MAV_RESULT_ACCEPTED
-    h.collect(0.05)
-    att = [m for m in h.collect(0.6) if m.get_type() == "ATTITUDE"]
+    assert ack.result == hale.MAV_RESULT_ACCEPTED  # frames after the ack are of the new schedule
+    att = [m for m in h.gather(lambda ms: sum(m.get_type() == "ATTITUDE" for m in ms) == 4) if m.get_type() == "ATTITUDE"]
     gaps = np.diff([m.time_boot_ms for m in att])
-    assert len(att) >= 3 and set(gaps.tolist()) == {5000}
+    assert set(gaps.tolist()) == {5000}
     assert h.command(hale.MAV_CMD_GET_MESSAGE_INTERVAL, hale.MAVLINK_MSG_ID_ATTITUDE).result == hale.MAV_RESULT_ACCEPTED
     assert h.wait(lambda m: m.get_type() == "MESSAGE_INTERVAL").interval_us == 5_000_000
     # off
     assert h.command(hale.MAV_CMD_SET_MESSAGE_INTERVAL, hale.MAVLINK_MSG_ID_ATTITUDE, -1).result == hale.MAV_RESULT_ACCEPTED
-    h.collect(0.05)
-    assert not [m for m in h.collect(0.3) if m.get_type() == "ATTITUDE"]
+    t_off = vtime(h.state())
+    later = h.gather(lambda ms: bool(ms) and ms[-1].get_type() == "HALE_STATE" and vtime(ms[-1]) >= t_off + 30.0)
+    assert not [m for m in later if m.get_type() == "ATTITUDE"]  # 30 s of vehicle time without
     assert h.command(hale.MAV_CMD_SET_MESSAGE_INTERVAL, 424242, 1e6).result == hale.MAV_RESULT_DENIED
     # modes: DO_SET_MODE and SET_MODE
     assert h.command(hale.MAV_CMD_DO_SET_MODE, hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_LOITER).result == hale.MAV_RESULT_ACCEPTED
@@ -238,11 +289,11 @@ def test_plan_ack_missing_chunks_and_rejection_on_the_wire(harness, model):
     # a bad plan: rejected with a reason and a STATUSTEXT, the vehicle keeps flying plan 1
     co = p.controls.copy()
     co[10, 2] = 1.0
-    bad = Plan(2, vtime(h.state()), 8.0, vtime(h.state()) + 80.0, p.states, co)
+    bad = Plan(plan_id=2, t0=vtime(h.state()), dt=8.0, next_due=vtime(h.state()) + 80.0, states=p.states, controls=co)
     assert h.upload(bad).result == PlanResult.OUT_OF_LIMITS
     h.wait(lambda m: m.get_type() == "STATUSTEXT" and "OUT_OF_LIMITS" in m.text)
     assert h.wait(lambda m: m.get_type() == "HALE_STATE").active_plan_id == 1
-    old = Plan(3, now - 300.0, 8.0, now - 220.0, p.states, p.controls)
+    old = Plan(plan_id=3, t0=now - 300.0, dt=8.0, next_due=now - 220.0, states=p.states, controls=p.controls)
     assert h.upload(old).result == PlanResult.START_IN_PAST
 
 
@@ -264,20 +315,43 @@ def test_failsafe_on_plan_run_out_and_back_to_guided(harness, model):
 
 def test_failsafe_on_gcs_heartbeat_loss(harness, model):
     cfg = vehicle_config_from_dict({"failsafe": {"gcs_timeout": 5.0}})
-    h = harness(Clock.paced(100.0), cfg=cfg)
-    h.hb = True
-    now = vtime(h.state())
+    h = harness(Clock.paced(100.0), cfg=cfg, wall=ManualClock())
+    h.beat()  # arms the failsafe
+    now = vtime(h.fly(1.0))
     assert h.upload(plan_from(model, 1, now, h.t_start)).result == PlanResult.ACCEPTED
-    h.wait(lambda m: m.get_type() == "HALE_STATE" and m.active_plan_id == 1)
-    h.collect(0.2)  # 20 s of vehicle time with heartbeats: still GUIDED
-    assert h.state().custom_mode == MODE_GUIDED
-    h.hb = False
-    h.wait(lambda m: m.get_type() == "STATUSTEXT" and "heartbeat lost" in m.text, 5.0)
+    for _ in range(20):  # 20 s of vehicle time with a heartbeat every vehicle second: still GUIDED
+        h.beat()
+        st = h.fly(1.0)
+    assert st.custom_mode == MODE_GUIDED and st.active_plan_id == 1 and not st.flags & hale.HALE_STATE_FLAG_FAILSAFE
+    assert vtime(st) == h.t_start + 21.0  # the last heartbeat came at t_start + 20
+    st = h.fly(4.0)  # FS_GCS_TMO after it: not lost yet
+    assert st.custom_mode == MODE_GUIDED and not st.flags & hale.HALE_STATE_FLAG_FAILSAFE
+    assert not [m for m in h.sync() if m.get_type() == "STATUSTEXT"]
+    st = h.fly(1.0)  # one more second: lost
+    h.wait(lambda m: m.get_type() == "STATUSTEXT" and "heartbeat lost" in m.text)
     assert h.wait(lambda m: m.get_type() == "HEARTBEAT").custom_mode == MODE_LOITER
-    h.hb = True
-    now = vtime(h.state())
-    assert h.upload(plan_from(model, 2, now, h.t_start)).result == PlanResult.ACCEPTED
-    h.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == MODE_GUIDED)
+    st = h.fly(1.0)
+    assert st.flags & hale.HALE_STATE_FLAG_FAILSAFE and st.custom_mode == MODE_LOITER
+    h.beat()
+    assert h.upload(plan_from(model, 2, vtime(st), h.t_start)).result == PlanResult.ACCEPTED
+    h.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == MODE_GUIDED)  # without any wall time passing
+
+
+def test_gcs_heartbeat_loss_in_lockstep_needs_the_wall_grace_too(harness, model):
+    """In lockstep vehicle time races ahead of wall time: 80 s of it without a heartbeat do not
+    lose the ground station; LS_GRACE wall seconds without one do."""
+    cfg = vehicle_config_from_dict({"failsafe": {"gcs_timeout": 5.0}, "lockstep": {"grace": 2.0}})
+    wall = ManualClock()
+    h = harness(Clock.lockstep(), cfg=cfg, wall=wall)
+    h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD)
+    h.beat()
+    assert h.upload(plan_from(model, 1, h.t_start, h.t_start)).result == PlanResult.ACCEPTED
+    hold = h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD)
+    assert vtime(hold) == h.t_start + 80.0 and hold.custom_mode == MODE_GUIDED and not hold.flags & hale.HALE_STATE_FLAG_FAILSAFE
+    assert not [m for m in h.sync() if m.get_type() == "STATUSTEXT"]
+    wall.advance(2.01)
+    h.wait(lambda m: m.get_type() == "STATUSTEXT" and "heartbeat lost" in m.text)
+    assert h.wait(lambda m: m.get_type() == "HEARTBEAT").custom_mode == MODE_LOITER
 
 
 def test_signing_refuses_unsigned_commands_telemetry_continues(harness):
@@ -290,11 +364,16 @@ def test_signing_refuses_unsigned_commands_telemetry_continues(harness):
         with Link(f"udpout:127.0.0.1:{h.vlink.local_address[1]}", source_system=200, source_component=1, signing_key=key) as bad:
             for _ in range(5):
                 bad.send(bad.mav.command_long_encode(1, 1, hale.MAV_CMD_DO_SET_MODE, 0, 1, MODE_LOITER, 0, 0, 0, 0, 0))
-    msgs = h.collect(0.5)
-    assert not [m for m in msgs if m.get_type() == "COMMAND_ACK"]
-    assert [m for m in msgs if m.get_type() == "HEARTBEAT"] and all(m.custom_mode == MODE_GUIDED for m in msgs if m.get_type() == "HEARTBEAT")
     ls = h.vlink.stats
+    end = time.monotonic() + 5.0
+    while ls.rx_unsigned + ls.rx_bad_signature < 10 and time.monotonic() < end:
+        h.drain()
+        time.sleep(0.01)
     assert ls.rx_unsigned == 5 and ls.rx_bad_signature == 5
+    # all refused; an answer would have been sent at once: gather up to two heartbeats later
+    msgs = h.gather(lambda ms: sum(m.get_type() == "HEARTBEAT" for m in ms) == 2)
+    assert not [m for m in msgs if m.get_type() == "COMMAND_ACK"]
+    assert all(m.custom_mode == MODE_GUIDED for m in msgs if m.get_type() == "HEARTBEAT")
     sys_status = h.wait(lambda m: m.get_type() == "SYS_STATUS")
     assert sys_status.errors_count1 == 10
 
@@ -316,6 +395,7 @@ def _lockstep_run(model: VehicleModel, n_plans: int) -> tuple[np.ndarray, list[b
     return x, states
 
 
+@pytest.mark.slow  # 2 x 320 s of vehicle time
 def test_lockstep_is_bit_for_bit_repeatable(model):
     x1, s1 = _lockstep_run(model, 4)
     x2, s2 = _lockstep_run(model, 4)
@@ -329,7 +409,7 @@ def _fuzz_datagrams(seed: int, n: int, mav: Any) -> list[bytes]:
     good = [
         mav.heartbeat_encode(hale.MAV_TYPE_GCS, 0, 0, 0, 0).pack(mav),
         mav.command_long_encode(1, 1, hale.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0).pack(mav),
-    ] + [c.pack(mav) for c in encode_plan(Plan(7, 1e9, 8.0, 1e9 + 80, np.ones((13, 6)), np.ones((12, 3))), mav)]
+    ] + [c.pack(mav) for c in encode_plan(Plan(plan_id=7, t0=1e9, dt=8.0, next_due=1e9 + 80, states=np.ones((13, 6)), controls=np.ones((12, 3))), mav)]
     absurd = [float("nan"), float("inf"), -float("inf"), 1e38, -1e38, 0.0, -1.0, 3.0e9]
     names = [s.name.encode() for s in PARAM_SPECS] + [b"X" * 16, b"\xff\xfe"]
     classes = list(hale.mavlink_map.values())
@@ -375,6 +455,7 @@ def _fuzz_datagrams(seed: int, n: int, mav: Any) -> list[bytes]:
     return out
 
 
+@pytest.mark.slow  # ~3 s: 30000 datagrams
 def test_seeded_fuzz_flood_then_heartbeat_and_valid_plan(harness, model):
     h = harness(Clock.paced(20.0))
     data = _fuzz_datagrams(20240613, 30000, h.mav)
@@ -385,13 +466,18 @@ def test_seeded_fuzz_flood_then_heartbeat_and_valid_plan(harness, model):
         if i % 500 == 499:  # flood, but not faster than the kernel buffer holds: most must reach the parser
             end = time.monotonic() + 2.0
             while h.vlink.stats.rx_datagrams < i - 1500 and time.monotonic() < end:
-                h.collect(0.001)
+                h.drain()
+                time.sleep(0.001)
     rate = len(data) / (time.monotonic() - tic)
     assert h.thread.is_alive() and h.error is None
-    h.collect(0.3)
     ls = h.vlink.stats
+    end = time.monotonic() + 5.0
+    while ls.rx_datagrams <= 25000 and time.monotonic() < end:  # the vehicle reads the rest
+        h.drain()
+        time.sleep(0.01)
     assert rate > 2000.0  # datagrams per second
     assert ls.rx_datagrams > 25000 and ls.rx_bad > 10000 and ls.rx_unknown > 2000 and ls.rx_frames > 5000
+    assert h.v.stats.handler_errors == 0  # absurd values are refused by the handlers, never a bug
     # still heartbeating, still answering, still accepting a valid plan
     h.wait(lambda m: m.get_type() == "HEARTBEAT", 3.0)
     for name, value in (("FS_PLAN_AGE", 30.0), ("FS_GCS_TMO", 3600.0), ("SR_HALE_STATE", 1.0)):
@@ -404,28 +490,70 @@ def test_seeded_fuzz_flood_then_heartbeat_and_valid_plan(harness, model):
 
 def test_lockstep_grace_runs_out_into_failsafe_then_plan_resumes(harness, model):
     cfg = vehicle_config_from_dict({"lockstep": {"grace": 0.3, "failsafe_speedup": 200.0}})
-    h = harness(Clock.lockstep(), cfg=cfg)
+    wall = ManualClock()
+    h = harness(Clock.lockstep(), cfg=cfg, wall=wall)
     st = h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD)
     assert vtime(st) == h.t_start
-    h.wait(lambda m: m.get_type() == "STATUSTEXT" and "grace" in m.text, 3.0)
+    wall.advance(0.3)
+    assert not [m for m in h.sync() if m.get_type() == "STATUSTEXT"]  # the grace is not over yet
+    wall.advance(0.01)
+    h.wait(lambda m: m.get_type() == "STATUSTEXT" and "grace" in m.text)
     hb = h.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == MODE_LOITER)
     assert hb.system_status == hale.MAV_STATE_CRITICAL
-    st = h.wait(lambda m: m.get_type() == "HALE_STATE" and vtime(m) > h.t_start + 20.0)  # the clock runs again, paced
-    t = vtime(h.state())
+    wall.advance(0.1 + 1e-7)  # the clock runs again, paced at 200x: 20 s of vehicle time
+    st = h.wait(lambda m: m.get_type() == "HALE_STATE" and vtime(m) == h.t_start + 20.0)
+    assert st.flags & hale.HALE_STATE_FLAG_FAILSAFE and not st.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD
+    t = vtime(st)
     assert h.upload(plan_from(model, 1, t, h.t_start)).result == PlanResult.ACCEPTED
     h.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == MODE_GUIDED)
-    # lockstep again: holds at the plan's next_due
-    hold = h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD, 3.0)
-    assert vtime(hold) == pytest.approx(t + 80.0, abs=1.0)
+    # lockstep again (no wall time passes): holds at the plan's next_due
+    hold = h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD)
+    assert vtime(hold) == t + 80.0
 
 
-def test_extras_wind_gusts_and_noise_are_seeded(model):
-    cfg = vehicle_config_from_dict({"extras": {"wind_north": 3.0, "gust_std": 1.0, "sensor_noise": True, "seed": 7}})
+def test_lockstep_hold_reports_once_per_wall_second(harness):
+    wall = ManualClock()
+    h = harness(Clock.lockstep(), wall=wall)
+
+    def holds(msgs: list[Any]) -> list[Any]:
+        return [m for m in msgs if m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD]
+
+    h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD)  # at once
+    wall.advance(0.5)
+    assert not holds(h.sync())
+    wall.advance(0.5)
+    got = h.gather(lambda ms: bool(holds(ms)))
+    assert {"HEARTBEAT", "SYSTEM_TIME"} <= {m.get_type() for m in got}
+    assert vtime(holds(got)[0]) == h.t_start  # the clock holds
+    wall.advance(3.0)  # a late look sends once, not three times
+    assert len(holds(h.sync())) == 1
+
+
+def test_statustext_rate_limit_in_wall_time(harness):
+    wall = ManualClock()
+    h = harness(Clock.lockstep(), wall=wall)  # holds: nothing else says anything
+    h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD)
+
+    def refuse(n: int) -> list[Any]:
+        for _ in range(n):
+            h.send(h.mav.param_set_encode(1, 1, b"STN_RADIUS", -1.0, hale.MAV_PARAM_TYPE_REAL32))
+        return h.gather(lambda ms: sum(m.get_type() == "PARAM_VALUE" for m in ms) == n)  # each echoed after its text
+
+    texts = [m for m in refuse(30) if m.get_type() == "STATUSTEXT"]
+    assert len(texts) == 19 and h.v.stats.statustext_dropped == 11  # a burst of 20, one was the start-up banner
+    wall.advance(1.0)  # 10 more per wall second
+    assert len([m for m in refuse(15) if m.get_type() == "STATUSTEXT"]) == 10
+
+
+@pytest.mark.slow  # 2 x 3 min of vehicle time
+def test_fault_injection_wind_gusts_and_noise_are_seeded(model):
+    faults = FaultInjection(wind_north=3.0, gust_std=1.0, sensor_noise=True, seed=7)
     runs = []
     for _ in range(2):
         with Link("udpin:127.0.0.1:0", source_system=255, source_component=190) as sink:
             with Link(f"udpout:127.0.0.1:{sink.local_address[1]}", source_system=1, source_component=1) as link:
-                v = Vehicle(cfg, link, start=1482330000.0, clock=Clock.free_run(), hours=0.05, model=model, record=True)
+                v = Vehicle(model.cfg, link, start=1482330000.0, clock=Clock.free_run(), hours=0.05, model=model, record=True,
+                            faults=faults)
                 v.run()
                 msgs = [r.msg for r in sink.recv(0.2, max_datagrams=10000) if r.msg.get_type() == "HALE_STATE"]
         runs.append((v.trajectory()[0], [m.get_payload() for m in msgs]))

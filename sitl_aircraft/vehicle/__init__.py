@@ -1,0 +1,56 @@
+"""The simulated vehicle, in parts whose module names say what they hold:
+
+* :mod:`.config` -- the production configuration (TOML ``--config``): :class:`VehicleConfig` and its tables.
+* :mod:`.clock` -- pacing of vehicle time (:class:`Clock`: paced, lockstep, free run), the wall
+  clock it runs against (:class:`MonotonicClock`, :class:`ManualClock` for tests) and :class:`Pacer`.
+* :mod:`.physics` -- the compiled model (:class:`VehicleModel`) and the truth state stepped in segments.
+* :mod:`.telemetry` -- the messages the vehicle sends and their stream rates (:data:`STREAMS`).
+* :mod:`.service` -- the MAVLink service: commands, parameters (:data:`PARAM_SPECS`), modes, plans, heartbeats.
+* :mod:`.faults` -- test hooks (:class:`FaultInjection`: wind, gusts, sensor noise), not configuration.
+* :mod:`.vehicle` -- :class:`Vehicle`, the loop composing them.
+"""
+
+from .clock import Clock, ManualClock, MonotonicClock, WallClock
+from .config import (
+    AutopilotConfig,
+    FailsafeConfig,
+    LockstepConfig,
+    StationConfig,
+    TelemetryConfig,
+    VehicleConfig,
+    load_vehicle_config,
+    parse_start,
+    start_time,
+    vehicle_config_from_dict,
+)
+from .faults import FaultInjection
+from .physics import VehicleModel
+from .service import COMPONENT_ID, PARAM_SPECS, ParamSpec, VehicleStats
+from .telemetry import STREAMS
+from .vehicle import RunSummary, Vehicle
+
+__all__ = [
+    "StationConfig",
+    "FailsafeConfig",
+    "LockstepConfig",
+    "TelemetryConfig",
+    "AutopilotConfig",
+    "VehicleConfig",
+    "load_vehicle_config",
+    "vehicle_config_from_dict",
+    "parse_start",
+    "start_time",
+    "Clock",
+    "WallClock",
+    "MonotonicClock",
+    "ManualClock",
+    "FaultInjection",
+    "VehicleModel",
+    "Vehicle",
+    "VehicleStats",
+    "RunSummary",
+    "ParamSpec",
+    "PARAM_SPECS",
+    "STREAMS",
+    "COMPONENT_ID",
+]

@@ -1,0 +1,148 @@
+"""The vehicle's production configuration: frozen dataclasses validated from TOML (``--config``).
+
+Every table is optional; unknown keys and out-of-range values are refused naming the key
+(:func:`sitl_aircraft.params.build_config`).  Test hooks (wind, gusts, sensor noise) are not
+configuration: see :mod:`sitl_aircraft.vehicle.faults`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..integrator import DEFAULT_RATES
+from ..mission import dawn_utc, season
+from ..params import AircraftParams, ConfigError, build_config, read_toml
+
+__all__ = [
+    "StationConfig",
+    "FailsafeConfig",
+    "LockstepConfig",
+    "TelemetryConfig",
+    "AutopilotConfig",
+    "VehicleConfig",
+    "vehicle_config_from_dict",
+    "load_vehicle_config",
+    "parse_start",
+    "start_time",
+]
+
+
+def _fd(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
+    """An optional float config field with a default and an inclusive range."""
+    return field(default=default, metadata={"range": (lo, hi), "doc": doc, "unit": unit})
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    """Station-keeping monitor (reported, not enforced).  0 means "from the aircraft"."""
+
+    radius: float = _fd(0.0, 0.0, 1e6, "breach radius about the centre; 0: aircraft limits.station_radius_hard", "m")
+    alt_min: float = _fd(0.0, 0.0, 40000.0, "lower edge of the altitude band; 0: limits.h_min - 100 m", "m")
+    alt_max: float = _fd(0.0, 0.0, 40000.0, "upper edge of the altitude band; 0: limits.h_max + 100 m", "m")
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    """Failsafe and plan acceptance (vehicle time)."""
+
+    gcs_timeout: float = _fd(10.0, 1.0, 3600.0, "ground-station heartbeat timeout", "s")
+    plan_timeout: float = _fd(600.0, 0.0, 86400.0, "failsafe when no new plan this long after next_due", "s")
+    plan_max_age: float = _fd(30.0, 0.0, 3600.0, "oldest plan start accepted, before now", "s")
+    plan_max_duration: float = _fd(3600.0, 1.0, 86400.0, "longest plan horizon accepted", "s")
+
+
+@dataclass(frozen=True)
+class LockstepConfig:
+    """Lockstep clock."""
+
+    lookahead: float = _fd(8.0, 0.0, 3600.0, "plan coverage required beyond the clock", "s")
+    grace: float = _fd(60.0, 0.1, 3600.0, "wall time to wait for a plan at a hold", "s")
+    failsafe_speedup: float = _fd(1.0, 0.01, 1e6, "clock pace (x wall time) after the grace ran out", "-")
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    """Telemetry rates in simulated time, Hz (0: off; at most one per physics step)."""
+
+    hale_state: float = _fd(1.0, 0.0, 100.0, "HALE_STATE", "Hz")
+    attitude: float = _fd(1.0, 0.0, 100.0, "ATTITUDE", "Hz")
+    global_position: float = _fd(1.0, 0.0, 100.0, "GLOBAL_POSITION_INT", "Hz")
+    gps_raw: float = _fd(0.5, 0.0, 100.0, "GPS_RAW_INT", "Hz")
+    vfr_hud: float = _fd(1.0, 0.0, 100.0, "VFR_HUD", "Hz")
+    sys_status: float = _fd(0.5, 0.0, 100.0, "SYS_STATUS", "Hz")
+    battery_status: float = _fd(0.2, 0.0, 100.0, "BATTERY_STATUS", "Hz")
+    system_time: float = _fd(0.2, 0.0, 100.0, "SYSTEM_TIME", "Hz")
+    home_position: float = _fd(0.1, 0.0, 100.0, "HOME_POSITION", "Hz")
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    """Inner loop: command rate limits and the LOITER circle."""
+
+    # defaults: the rates every prediction of this autopilot assumes (integrator.DEFAULT_RATES)
+    thrust_rate: float = _fd(DEFAULT_RATES.thrust, 0.01, 1e5, "thrust command rate limit", "N/s")
+    alpha_rate_deg: float = _fd(round(math.degrees(DEFAULT_RATES.alpha), 9), 0.01, 100.0, "angle-of-attack command rate limit", "deg/s")
+    bank_rate_deg: float = _fd(round(math.degrees(DEFAULT_RATES.bank), 9), 0.01, 100.0, "bank command rate limit", "deg/s")
+    orbit_radius: float = _fd(0.0, 0.0, 1e6, "LOITER radius; 0: aircraft limits.station_radius", "m")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The vehicle's configuration (TOML, ``--config``); every table optional."""
+
+    aircraft: str = field(default="martin2018", metadata={"doc": "aircraft preset or TOML file"})
+    dt: float = _fd(1.0, 0.05, 2.0, "physics step", "s")
+    station: StationConfig = field(default=StationConfig(), metadata={"doc": "station keeping"})
+    failsafe: FailsafeConfig = field(default=FailsafeConfig(), metadata={"doc": "failsafe"})
+    lockstep: LockstepConfig = field(default=LockstepConfig(), metadata={"doc": "lockstep"})
+    telemetry: TelemetryConfig = field(default=TelemetryConfig(), metadata={"doc": "telemetry rates"})
+    autopilot: AutopilotConfig = field(default=AutopilotConfig(), metadata={"doc": "autopilot"})
+
+    def __post_init__(self) -> None:
+        st = self.station
+        if st.alt_min and st.alt_max and st.alt_min >= st.alt_max:
+            raise ConfigError(f"station.alt_min ({st.alt_min}) must be below station.alt_max ({st.alt_max})")
+
+
+def vehicle_config_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> VehicleConfig:
+    """Validate a mapping (the TOML layout) into :class:`VehicleConfig`; an aircraft file name is
+    resolved relative to ``base_dir``."""
+    cfg = build_config(VehicleConfig, data, "")
+    if base_dir is not None and (base_dir / cfg.aircraft).is_file():
+        cfg = dataclasses.replace(cfg, aircraft=str(base_dir / cfg.aircraft))
+    return cfg
+
+
+def load_vehicle_config(path: str | Path) -> VehicleConfig:
+    """Load and validate a vehicle TOML file (unknown keys are rejected, naming the key)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"no vehicle config file {str(p)!r}")
+    data = read_toml(p.read_text(), str(p))
+    try:
+        return vehicle_config_from_dict(data, p.parent)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+
+
+def parse_start(text: str) -> float:
+    """UNIX time of an ISO 8601 date-time (naive means UTC)."""
+    try:
+        d = _dt.datetime.fromisoformat(text)
+    except ValueError:
+        raise ConfigError(f"--start {text!r} is not an ISO 8601 date-time (e.g. 2016-06-20T11:57:10Z)") from None
+    if d.tzinfo is None:
+        d = d.replace(tzinfo=_dt.timezone.utc)
+    return d.timestamp()
+
+
+def start_time(season_name: str | None, start_iso: str | None, params: AircraftParams) -> float:
+    """Vehicle start (UNIX s): ``--start`` if given, else the season's dawn (default winter)."""
+    if start_iso is not None:
+        return parse_start(start_iso)
+    return dawn_utc(season(season_name or "winter"), params.site)

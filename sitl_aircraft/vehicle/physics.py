@@ -1,0 +1,157 @@
+"""Physics stepping: the truth model integrated in segments, wind, battery and breaches.
+
+One compiled closed loop per mode (:class:`sitl_aircraft.integrator.ClosedLoop`), called for
+whole segments (up to 600 steps) between decisions of the autopilot.  The augmented state is
+(x, y, h, V, gamma, psi, E, thrust, alpha, bank): the truth state plus the rate-limited
+commands; each step also gives an aux row (p_solar, p_required, p_battery, p_curtailed, mu,
+thrust_cmd, alpha_cmd, bank_cmd, thrust produced).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..autopilot import Autopilot, Segment
+from ..integrator import ClosedLoop, RateLimits
+from ..params import AircraftParams, load_params
+from ..sun import SunTable
+from ..trim import TrimSolver, initial_state
+from .config import VehicleConfig
+from .faults import NO_FAULTS, FaultInjection
+
+__all__ = ["VehicleModel", "Physics", "Flown"]
+
+
+class VehicleModel:
+    """The compiled pieces of a vehicle (aircraft parameters, trim solver, closed loops),
+    built once and reusable by several vehicles (tests, benchmarks)."""
+
+    def __init__(self, cfg: VehicleConfig, params: AircraftParams | None = None) -> None:
+        self.cfg = cfg
+        self.params = params if params is not None else load_params(cfg.aircraft)
+        a = cfg.autopilot
+        self.rates = RateLimits(a.thrust_rate, math.radians(a.alpha_rate_deg), math.radians(a.bank_rate_deg))
+        self.solver = TrimSolver(self.params)
+        self.trim0 = self.solver.min_power_orbit()
+        self.loop = ClosedLoop(self.params, cfg.dt, self.rates)
+        self._suns: dict[tuple[float, float], SunTable] = {}
+
+    def sun_columns(self, t_start: float, n: int) -> Any:
+        """(5, n) casadi DM of the sun at the step starts t_start + k dt."""
+        import casadi as ca
+
+        dt = self.cfg.dt
+        key = (t_start, n)
+        table = self._suns.get(key)
+        if table is None:
+            table = SunTable.compute(self.params.site, self.params.solar, t_start - 600.0, t_start + n * dt + 600.0)
+            self._suns = {key: table}
+        s = table.sample(t_start + dt * np.arange(n))
+        return ca.DM(np.vstack(list(s)))
+
+
+@dataclass(frozen=True)
+class Flown:
+    """A flown segment: ``k`` steps done before it, the (10, n) augmented states and (9, n) aux
+    rows after each step, the state before it (``prev``), the (2, n) wind and the STATUSTEXT
+    (severity, text) of a battery change, if any."""
+
+    k: int
+    xs: np.ndarray
+    aux: np.ndarray
+    prev: np.ndarray
+    wind: np.ndarray
+    battery_text: tuple[int, str] | None
+
+    @property
+    def n(self) -> int:
+        return int(self.xs.shape[1])
+
+
+class Physics:
+    """The truth state of one vehicle run from ``t_start`` (UNIX s) for ``n_steps`` steps.
+
+    ``record`` keeps every step's augmented state and aux row (:meth:`trajectory`)."""
+
+    def __init__(self, model: VehicleModel, t_start: float, n_steps: int, *, faults: FaultInjection = NO_FAULTS, record: bool = False) -> None:
+        self.model = model
+        self.dt = model.cfg.dt
+        self.t_start = float(t_start)
+        self.n_steps = int(n_steps)
+        self.k = 0
+        self.faults = faults
+        p = model.params
+        self._sun = model.sun_columns(self.t_start, self.n_steps)
+        tr = model.trim0
+        x0 = initial_state(p, model.solver)
+        self.xa = np.concatenate([x0, [tr.thrust, tr.alpha, tr.bank]])
+        self.aux_last = np.array([0.0, tr.power, 0.0, 0.0, 0.0, tr.thrust, tr.alpha, tr.bank, tr.thrust])
+        self.battery_empty = False
+        self._gust_rng = np.random.default_rng(int(faults.seed))
+        self._gust = np.zeros(2)
+        self._record = record
+        self._rec_x: list[np.ndarray] = []
+        self._rec_aux: list[np.ndarray] = []
+
+    @property
+    def t(self) -> float:
+        """Vehicle time now, UNIX s."""
+        return self.t_start + self.k * self.dt
+
+    def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
+        """With ``record``: the (n, 10) augmented states after each step and (n, 9) aux rows."""
+        if not self._rec_x:
+            return np.empty((0, 10)), np.empty((0, 9))
+        return np.hstack(self._rec_x).T, np.hstack(self._rec_aux).T
+
+    def wind(self, n: int) -> np.ndarray:
+        """(2, n) wind (north, east) of the next ``n`` steps: steady plus gusts."""
+        fi = self.faults
+        w = np.empty((2, n))
+        w[0], w[1] = fi.wind_north, fi.wind_east
+        if fi.gust_std > 0.0:
+            a = math.exp(-self.dt / fi.gust_tau)
+            b = math.sqrt(1.0 - a * a) * fi.gust_std
+            draws = self._gust_rng.standard_normal((n, 2))
+            g = self._gust
+            for j in range(n):
+                g = a * g + b * draws[j]
+                w[:, j] += g
+            self._gust = g
+        return w
+
+    def fly(self, seg: Segment) -> Flown:
+        """Integrate the segment ``seg`` (from the autopilot) and advance the clock."""
+        n, k = seg.n, self.k
+        sun = self._sun[:, k : k + n]
+        wind = self.wind(n)
+        if seg.kind == "track":
+            xs, aux = self.model.loop.track(self.xa, seg.refs, sun, wind)
+        else:
+            xs, aux = self.model.loop.orbit(self.xa, seg.ref, sun, wind)
+        if self._record:
+            self._rec_x.append(xs)
+            self._rec_aux.append(aux)
+        prev = self.xa
+        self.xa = xs[:, -1].copy()
+        self.aux_last = aux[:, -1].copy()
+        text = None
+        empty = xs[6] <= 1.0
+        if empty.any() and not self.battery_empty:
+            self.battery_empty = True
+            text = (1, "Battery empty: no thrust, gliding")
+        elif self.battery_empty and not empty[-1]:
+            self.battery_empty = False
+            text = (5, "Battery charging again")
+        self.k = k + n
+        return Flown(k, xs, aux, prev, wind, text)
+
+    @staticmethod
+    def breaches(ap: Autopilot, flown: Flown, radius: float, alt_min: float, alt_max: float) -> list[tuple[int, str]]:
+        """Station-keeping breaches over a flown segment (counted by the autopilot's monitor)."""
+        xs = flown.xs
+        return ap.monitor(xs[0], xs[1], xs[2], radius, alt_min, alt_max)

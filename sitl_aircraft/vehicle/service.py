@@ -1,0 +1,431 @@
+"""The vehicle's MAVLink service: incoming frames, commands, parameters, modes, plans.
+
+Incoming frames are handled one by one.  A handler fed absurd values refuses them and says so
+(COMMAND_ACK DENIED, PARAM_VALUE with the old value, HALE_PLAN_ACK with the reason, STATUSTEXT).
+Frames the vehicle does not act on, or that are not addressed to it, are counted as ignored.
+A bug in a handler (any other exception) is logged with its traceback, counted in
+``handler_errors`` (also in SYS_STATUS errors_count3) and the vehicle flies on.
+
+Ground-station heartbeats arm the GCS-loss failsafe: lost when ``FS_GCS_TMO`` vehicle seconds
+and the matching wall time passed without one (see :meth:`MavlinkService.gcs_lost`).
+
+Parameters (PARAM_REQUEST_LIST/READ/SET, REAL32): see :data:`PARAM_SPECS`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from ..autopilot import Autopilot, ModeError
+from ..dialect import hale
+from ..link import Link, Received
+from ..params import AircraftParams
+from ..plan import PlanAssembler, PlanRejected, PlanResult, validate_plan
+from .clock import Pacer, WallClock
+from .config import VehicleConfig
+from .physics import Physics
+from .telemetry import STREAMS, Telemetry
+
+__all__ = ["COMPONENT_ID", "ParamSpec", "PARAM_SPECS", "ParamTable", "VehicleStats", "MavlinkService"]
+
+log = logging.getLogger(__name__)
+COMPONENT_ID = hale.MAV_COMP_ID_AUTOPILOT1
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One MAVLink parameter: name (<= 16 chars), range, unit, meaning."""
+
+    name: str
+    lo: float
+    hi: float
+    unit: str
+    doc: str
+
+
+PARAM_SPECS: tuple[ParamSpec, ...] = (
+    ParamSpec("STN_RADIUS", 10.0, 1e6, "m", "station radius (breach monitor)"),
+    ParamSpec("STN_ALT_MIN", 0.0, 40000.0, "m", "altitude band, lower edge"),
+    ParamSpec("STN_ALT_MAX", 0.0, 40000.0, "m", "altitude band, upper edge"),
+    ParamSpec("FS_GCS_TMO", 1.0, 3600.0, "s", "GCS heartbeat timeout"),
+    ParamSpec("FS_PLAN_TMO", 0.0, 86400.0, "s", "plan timeout after next_due"),
+    ParamSpec("FS_PLAN_AGE", 0.0, 3600.0, "s", "oldest plan start accepted"),
+    ParamSpec("LS_LOOKAHEAD", 0.0, 3600.0, "s", "lockstep plan lookahead"),
+    ParamSpec("LS_GRACE", 0.1, 3600.0, "s", "lockstep wall-clock grace"),
+) + tuple(ParamSpec(name, 0.0, 100.0, "Hz", f"rate of {fld}") for name, fld, _ in STREAMS)
+
+
+@dataclass
+class VehicleStats:
+    """Counters of the vehicle's MAVLink boundary (also in SYS_STATUS errors_count1..4)."""
+
+    rx_handled: int = 0
+    rx_ignored: int = 0  # valid frames of messages the vehicle does not act on, or not addressed to it
+    handler_errors: int = 0  # bugs met while handling a frame (logged with traceback)
+    commands_unsupported: int = 0
+    commands_denied: int = 0
+    params_refused: int = 0
+    plans_accepted: int = 0
+    plans_rejected: dict[str, int] = field(default_factory=dict)
+    statustext_sent: int = 0
+    statustext_dropped: int = 0
+    telemetry_frames: int = 0
+
+
+class ParamTable:
+    """The parameter values (float32-rounded), from the configuration and the aircraft;
+    ``on_rates`` is called with the values when a stream rate (SR_*) changes."""
+
+    def __init__(self, cfg: VehicleConfig, params: AircraftParams, on_rates: Callable[[Mapping[str, float]], None]) -> None:
+        lim = params.limits
+        v = {
+            "STN_RADIUS": cfg.station.radius or lim.station_radius_hard,
+            "STN_ALT_MIN": cfg.station.alt_min or max(0.0, lim.h_min - 100.0),
+            "STN_ALT_MAX": cfg.station.alt_max or min(40000.0, lim.h_max + 100.0),
+            "FS_GCS_TMO": cfg.failsafe.gcs_timeout,
+            "FS_PLAN_TMO": cfg.failsafe.plan_timeout,
+            "FS_PLAN_AGE": cfg.failsafe.plan_max_age,
+            "LS_LOOKAHEAD": cfg.lockstep.lookahead,
+            "LS_GRACE": cfg.lockstep.grace,
+        }
+        for name, fld, _ in STREAMS:
+            v[name] = float(getattr(cfg.telemetry, fld))
+        self.values: dict[str, float] = {k: float(np.float32(x)) for k, x in v.items()}
+        self._on_rates = on_rates
+        on_rates(self.values)
+
+    def __getitem__(self, name: str) -> float:
+        return self.values[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.values
+
+    def set(self, name: str, value: float) -> tuple[bool, str]:
+        """Set a parameter; (accepted, reason).  Refuses unknown names, non-finite values,
+        values out of range and an inverted altitude band."""
+        spec = next((s for s in PARAM_SPECS if s.name == name), None)
+        if spec is None:
+            return False, f"unknown parameter {name!r}"
+        if not math.isfinite(value) or not (spec.lo <= value <= spec.hi):
+            return False, f"{name} = {value:g} outside [{spec.lo:g}, {spec.hi:g}] {spec.unit}"
+        pv = self.values
+        if name == "STN_ALT_MIN" and value >= pv["STN_ALT_MAX"] or name == "STN_ALT_MAX" and value <= pv["STN_ALT_MIN"]:
+            return False, "STN_ALT_MIN must stay below STN_ALT_MAX"
+        pv[name] = float(np.float32(value))
+        if name.startswith("SR_"):
+            self._on_rates(pv)
+        return True, ""
+
+
+def _as_int(v: float) -> int | None:
+    """An integral float as int (None for NaN, inf, fractions or beyond 2^31)."""
+    if not math.isfinite(v) or v != int(v) or abs(v) > 2**31:
+        return None
+    return int(v)
+
+
+class MavlinkService:
+    """Answers the frames that reach the vehicle (see the module docstring)."""
+
+    def __init__(
+        self,
+        cfg: VehicleConfig,
+        link: Link,
+        *,
+        sysid: int,
+        params: AircraftParams,
+        ap: Autopilot,
+        physics: Physics,
+        pacer: Pacer,
+        telemetry: Telemetry,
+        param_table: ParamTable,
+        stats: VehicleStats,
+        wall: WallClock,
+    ) -> None:
+        self.cfg = cfg
+        self.link = link
+        self.sysid = sysid
+        self.p = params
+        self.ap = ap
+        self.physics = physics
+        self.pacer = pacer
+        self.tm = telemetry
+        self.params = param_table
+        self.stats = stats
+        self.wall = wall
+        self.dt = physics.dt
+        self.assembler = PlanAssembler()
+        self._plan_results: dict[int, int] = {}
+        self._last_gcs_hb_t: float | None = None
+        self._last_gcs_hb_wall = 0.0
+
+    # -- receiving --------------------------------------------------------------------------
+    def poll(self, timeout: float) -> None:
+        """Handle the frames waiting, after waiting up to ``timeout`` wall seconds for one."""
+        for r in self.wall.wait(timeout, lambda t: self.link.recv(timeout=t, max_datagrams=2000)):
+            self.handle(r)
+
+    def _for_me(self, m: Any) -> bool:
+        ts = getattr(m, "target_system", 0)
+        tc = getattr(m, "target_component", 0)
+        return ts in (0, self.sysid) and tc in (0, COMPONENT_ID)
+
+    def handle(self, r: Received) -> None:
+        """Handle one valid frame; a bug in its handler is logged and counted, never fatal."""
+        m = r.msg
+        hdr = m.get_header()
+        src = (int(hdr.srcSystem), int(hdr.srcComponent))
+        if src[0] == self.sysid and src[1] == COMPONENT_ID:
+            self.stats.rx_ignored += 1
+            return
+        handler = self._handlers.get(m.get_msgId())
+        if handler is None:
+            self.stats.rx_ignored += 1
+            return
+        try:
+            handler(self, m, src)
+        except Exception:  # a bug, not bad input (handlers answer that): keep flying, loudly
+            self.stats.handler_errors += 1
+            log.exception("bug while handling a %s from %s (frame dropped, vehicle flies on)", m.get_type(), src)
+            return
+        self.stats.rx_handled += 1
+
+    # -- heartbeats -------------------------------------------------------------------------
+    def _on_heartbeat(self, m: Any, src: tuple[int, int]) -> None:
+        if m.type == hale.MAV_TYPE_GCS:
+            self._last_gcs_hb_t = self.physics.t
+            self._last_gcs_hb_wall = self.wall.now()
+
+    def gcs_lost(self) -> bool:
+        """The ground station is lost: no GCS heartbeat for FS_GCS_TMO vehicle seconds and the
+        wall time that matches the pacing (LS_GRACE in lockstep); armed by the first one."""
+        if self._last_gcs_hb_t is None:
+            return False  # armed by the first ground-station heartbeat
+        tmo = self.params["FS_GCS_TMO"]
+        if self.physics.t - self._last_gcs_hb_t <= tmo:
+            return False
+        wall_limit = self.pacer.gcs_wall_limit(tmo, self.params["LS_GRACE"])
+        if wall_limit is None:
+            return True
+        return self.wall.now() - self._last_gcs_hb_wall > wall_limit
+
+    # -- commands ---------------------------------------------------------------------------
+    def _ack(self, command: int, result: int, src: tuple[int, int]) -> None:
+        self.tm.send(hale.MAVLink_command_ack_message(command & 0xFFFF, result, 0, 0, src[0], src[1]))
+
+    def _on_command_long(self, m: Any, src: tuple[int, int]) -> None:
+        if not self._for_me(m):
+            self.stats.rx_ignored += 1
+            return
+        params = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
+        self._command(int(m.command), params, src)
+
+    def _on_command_int(self, m: Any, src: tuple[int, int]) -> None:
+        if not self._for_me(m):
+            self.stats.rx_ignored += 1
+            return
+        params = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
+        self._command(int(m.command), params, src)
+
+    def _command(self, cmd: int, p: tuple, src: tuple[int, int]) -> None:
+        after: Callable[[], None] | None = None
+        if cmd == hale.MAV_CMD_DO_SET_MODE:
+            result = self._set_mode(p[0], p[1])
+        elif cmd == hale.MAV_CMD_REQUEST_MESSAGE:
+            result, after = self._request_message(p[0])
+        elif cmd == hale.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            result, after = hale.MAV_RESULT_ACCEPTED, self.tm.autopilot_version
+        elif cmd == hale.MAV_CMD_GET_HOME_POSITION:
+            result, after = hale.MAV_RESULT_ACCEPTED, self.tm.home
+        elif cmd == hale.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(p[0], p[1])
+        elif cmd == hale.MAV_CMD_GET_MESSAGE_INTERVAL:
+            mid = _as_int(p[0])
+            iv = self._interval_us(mid) if mid is not None else None
+            if iv is None:
+                result = hale.MAV_RESULT_DENIED
+            else:
+                result = hale.MAV_RESULT_ACCEPTED
+                after = lambda: self.tm.send(hale.MAVLink_message_interval_message(mid, iv))  # noqa: E731
+        elif cmd == hale.MAV_CMD_COMPONENT_ARM_DISARM:
+            result = hale.MAV_RESULT_ACCEPTED if p[0] == 1.0 else hale.MAV_RESULT_DENIED  # flying: no disarm
+        else:
+            result = hale.MAV_RESULT_UNSUPPORTED
+        if result == hale.MAV_RESULT_UNSUPPORTED:
+            self.stats.commands_unsupported += 1
+        elif result != hale.MAV_RESULT_ACCEPTED:
+            self.stats.commands_denied += 1
+        self._ack(cmd, result, src)
+        if after is not None:
+            after()
+
+    def _set_mode(self, base_mode: float, custom: float) -> int:
+        b, c = _as_int(base_mode), _as_int(custom)
+        if b is None or c is None or not (b & hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+            return hale.MAV_RESULT_DENIED
+        try:
+            ev = self.ap.set_mode(c, float(self.physics.xa[2]))
+        except ModeError as exc:
+            self.tm.text(4, str(exc))
+            return hale.MAV_RESULT_DENIED
+        self.tm.events(ev)
+        self.tm.heartbeat()
+        return hale.MAV_RESULT_ACCEPTED
+
+    def _on_set_mode(self, m: Any, src: tuple[int, int]) -> None:
+        if m.target_system not in (0, self.sysid):
+            self.stats.rx_ignored += 1
+            return
+        self._ack(hale.MAV_CMD_DO_SET_MODE, self._set_mode(float(m.base_mode), float(m.custom_mode)), src)
+
+    def _request_message(self, p1: float) -> tuple[int, Callable[[], None] | None]:
+        mid = _as_int(p1)
+        if mid == hale.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return hale.MAV_RESULT_ACCEPTED, self.tm.autopilot_version
+        if mid == hale.MAVLINK_MSG_ID_HOME_POSITION:
+            return hale.MAV_RESULT_ACCEPTED, self.tm.home
+        if mid == hale.MAVLINK_MSG_ID_HEARTBEAT:
+            return hale.MAV_RESULT_ACCEPTED, self.tm.heartbeat
+        if mid == hale.MAVLINK_MSG_ID_HALE_STATE or mid == hale.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return hale.MAV_RESULT_ACCEPTED, self.tm.hold
+        return hale.MAV_RESULT_DENIED, None
+
+    @staticmethod
+    def _stream_param(mid: int) -> str | None:
+        return next((name for name, _, m in STREAMS if m == mid), None)
+
+    def _interval_us(self, mid: int) -> int | None:
+        if mid == hale.MAVLINK_MSG_ID_HEARTBEAT:
+            return int(round(self.tm.steps_of(1.0) * self.dt * 1e6))
+        name = self._stream_param(mid)
+        if name is None:
+            return None
+        steps = self.tm.steps_of(self.params[name])
+        return -1 if steps == 0 else int(round(steps * self.dt * 1e6))
+
+    def _set_interval(self, p1: float, p2: float) -> int:
+        mid = _as_int(p1)
+        name = self._stream_param(mid) if mid is not None else None
+        if name is None or not math.isfinite(p2):
+            return hale.MAV_RESULT_DENIED
+        if p2 == -1.0:
+            rate = 0.0
+        elif p2 == 0.0:
+            fld = next(f for n_, f, _ in STREAMS if n_ == name)
+            rate = float(getattr(self.cfg.telemetry, fld))
+        elif p2 > 0.0:
+            rate = min(1e6 / p2, 1.0 / self.dt)
+        else:
+            return hale.MAV_RESULT_DENIED
+        ok, _ = self.params.set(name, rate)
+        return hale.MAV_RESULT_ACCEPTED if ok else hale.MAV_RESULT_DENIED
+
+    # -- parameters -------------------------------------------------------------------------
+    def _param_value(self, name: str) -> None:
+        names = [s.name for s in PARAM_SPECS]
+        self.tm.send(
+            hale.MAVLink_param_value_message(
+                name.encode("ascii"), self.params[name], hale.MAV_PARAM_TYPE_REAL32, len(names), names.index(name)
+            )
+        )
+
+    def _on_param_request_list(self, m: Any, src: tuple[int, int]) -> None:
+        if not self._for_me(m):
+            self.stats.rx_ignored += 1
+            return
+        for s in PARAM_SPECS:
+            self._param_value(s.name)
+
+    def _on_param_request_read(self, m: Any, src: tuple[int, int]) -> None:
+        if not self._for_me(m):
+            self.stats.rx_ignored += 1
+            return
+        idx = int(m.param_index)
+        if 0 <= idx < len(PARAM_SPECS):
+            self._param_value(PARAM_SPECS[idx].name)
+        elif idx < 0 and m.param_id in self.params:
+            self._param_value(m.param_id)
+        else:
+            self.stats.params_refused += 1
+
+    def _on_param_set(self, m: Any, src: tuple[int, int]) -> None:
+        if not self._for_me(m):
+            self.stats.rx_ignored += 1
+            return
+        name = m.param_id
+        ok, why = self.params.set(name, float(m.param_value))
+        if not ok:
+            self.stats.params_refused += 1
+            self.tm.text(4, f"PARAM_SET refused: {why}")
+        if name in self.params:
+            self._param_value(name)  # the new value, or the old one echoed
+
+    # -- plans ------------------------------------------------------------------------------
+    def _plan_ack(self, plan_id: int, result: int, src: tuple[int, int], *, chunk_count: int = 0, mask: int = 0) -> None:
+        active = self.ap.plan_at(self.physics.t)
+        self.tm.send(
+            hale.MAVLink_hale_plan_ack_message(src[0], src[1], plan_id & 0xFFFFFFFF, result, chunk_count & 0xFFFF, mask, active.plan_id if active else 0)
+        )
+
+    def _reject(self, rej: PlanRejected, src: tuple[int, int]) -> None:
+        name = PlanResult.name(rej.reason)
+        self.stats.plans_rejected[name] = self.stats.plans_rejected.get(name, 0) + 1
+        self._plan_ack(rej.plan_id, rej.reason, src, chunk_count=rej.chunk_count, mask=rej.missing_mask)
+        sev = 6 if rej.reason == PlanResult.MISSING_CHUNKS else 4
+        self.tm.text(sev, f"Plan {rej.plan_id} {name}: {rej.text}")
+
+    def _on_plan_chunk(self, m: Any, src: tuple[int, int]) -> None:
+        if not self._for_me(m):
+            self.stats.rx_ignored += 1
+            return
+        now = self.physics.t
+        try:
+            plan = self.assembler.add(m, now)
+        except PlanRejected as rej:
+            self._reject(rej, src)
+            return
+        if plan is None:
+            return
+        pid = plan.plan_id
+        n_chunks = int(m.chunk_count)
+        done = self._plan_results.get(pid)
+        if done is not None:  # a resend of a plan already decided: answer the same
+            self._plan_ack(pid, done, src, chunk_count=n_chunks)
+            return
+        try:
+            validate_plan(plan, self.p, now, max_age_s=self.params["FS_PLAN_AGE"], max_duration_s=self.cfg.failsafe.plan_max_duration)
+        except PlanRejected as rej:
+            self._plan_results[pid] = rej.reason
+            rej.chunk_count = n_chunks
+            self._reject(rej, src)
+            self._trim_results()
+            return
+        self.ap.accept(plan, now)
+        self.assembler.accepted(pid)
+        self._plan_results[pid] = PlanResult.ACCEPTED
+        self._trim_results()
+        self.stats.plans_accepted += 1
+        self.pacer.plan_accepted()
+        self._plan_ack(pid, PlanResult.ACCEPTED, src, chunk_count=n_chunks)
+        log.debug("plan %d accepted: t0 %.1f, next_due %.1f, t_end %.1f", pid, plan.t0, plan.next_due, plan.t_end)
+
+    def _trim_results(self) -> None:
+        while len(self._plan_results) > 32:
+            self._plan_results.pop(next(iter(self._plan_results)))
+
+    _handlers: Mapping[int, Callable[["MavlinkService", Any, tuple[int, int]], None]] = MappingProxyType({
+        hale.MAVLINK_MSG_ID_HEARTBEAT: _on_heartbeat,
+        hale.MAVLINK_MSG_ID_COMMAND_LONG: _on_command_long,
+        hale.MAVLINK_MSG_ID_COMMAND_INT: _on_command_int,
+        hale.MAVLINK_MSG_ID_SET_MODE: _on_set_mode,
+        hale.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: _on_param_request_list,
+        hale.MAVLINK_MSG_ID_PARAM_REQUEST_READ: _on_param_request_read,
+        hale.MAVLINK_MSG_ID_PARAM_SET: _on_param_set,
+        hale.MAVLINK_MSG_ID_HALE_PLAN_CHUNK: _on_plan_chunk,
+    })

@@ -1,0 +1,362 @@
+"""Telemetry: the MAVLink messages the vehicle sends, and their stream rates.
+
+Each stream (:data:`STREAMS`) is encoded for each physics step of a flown segment at its
+configured rate in simulated time; rates are rounded to whole physics steps (at most one
+message of a kind per step).  Local north-east-up (x, y, h) becomes lat/lon about the station
+centre ``params.site`` here and only here (WGS-84 local radii; altitude is MSL, home altitude
+0).  STATUSTEXT is rate-limited (20 burst, 10 per wall second); dropped texts are counted.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import TYPE_CHECKING, Any, Callable, Mapping
+
+import numpy as np
+
+from .. import __version__
+from ..autopilot import MODE_GUIDED, MODE_INITIALISING, MODE_LOITER, Autopilot
+from ..dialect import hale
+from ..link import Link
+from ..params import AircraftParams
+from .clock import Pacer, TextLimiter, WallClock
+from .faults import NO_FAULTS, FaultInjection
+from .physics import Flown, Physics
+
+if TYPE_CHECKING:
+    from .service import VehicleStats
+
+__all__ = ["STREAMS", "Telemetry", "steps_of"]
+
+log = logging.getLogger(__name__)
+
+_WGS84_A = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+#: Telemetry streams: (param name, config field, message id).
+STREAMS = (
+    ("SR_HALE_STATE", "hale_state", hale.MAVLINK_MSG_ID_HALE_STATE),
+    ("SR_ATTITUDE", "attitude", hale.MAVLINK_MSG_ID_ATTITUDE),
+    ("SR_GLOBAL_POS", "global_position", hale.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
+    ("SR_GPS_RAW", "gps_raw", hale.MAVLINK_MSG_ID_GPS_RAW_INT),
+    ("SR_VFR_HUD", "vfr_hud", hale.MAVLINK_MSG_ID_VFR_HUD),
+    ("SR_SYS_STATUS", "sys_status", hale.MAVLINK_MSG_ID_SYS_STATUS),
+    ("SR_BATTERY", "battery_status", hale.MAVLINK_MSG_ID_BATTERY_STATUS),
+    ("SR_SYSTEM_TIME", "system_time", hale.MAVLINK_MSG_ID_SYSTEM_TIME),
+    ("SR_HOME", "home_position", hale.MAVLINK_MSG_ID_HOME_POSITION),
+)
+
+
+def steps_of(rate_hz: float, dt: float) -> int:
+    """Interval of a stream in physics steps of ``dt`` (0: off)."""
+    if rate_hz <= 0.0:
+        return 0
+    return max(1, int(round(1.0 / (rate_hz * dt))))
+
+
+def _i16(v: float) -> int:
+    return max(-32768, min(32767, int(round(v))))
+
+
+class Telemetry:
+    """Encodes and sends the vehicle's messages on ``link``.
+
+    It reads the state it reports from the vehicle's parts: the truth state (``physics``), the
+    autopilot (``ap``), the lockstep hold (``pacer``) and the boundary counters (``stats``, the
+    link's).  ``faults`` may add sensor noise to the telemetered states.
+    """
+
+    def __init__(
+        self,
+        params: AircraftParams,
+        link: Link,
+        *,
+        sysid: int,
+        physics: Physics,
+        ap: Autopilot,
+        pacer: Pacer,
+        stats: "VehicleStats",
+        wall: WallClock,
+        faults: FaultInjection = NO_FAULTS,
+    ) -> None:
+        p = self.p = params
+        self.link = link
+        self.sysid = sysid
+        self.physics = physics
+        self.ap = ap
+        self.pacer = pacer
+        self.stats = stats
+        self.dt = physics.dt
+        self.t_start = physics.t_start
+        self.faults = faults
+        self._texts = TextLimiter(wall)
+        self._streams: list[tuple[int, int, Callable[[tuple], None]]] = []
+        self._segment_t = self.t_start
+        self.mode_reported = MODE_INITIALISING
+        lat0 = math.radians(p.site.latitude_deg)
+        w = 1.0 - _WGS84_E2 * math.sin(lat0) ** 2
+        self._deg_per_m_n = math.degrees(1.0 / (_WGS84_A * (1.0 - _WGS84_E2) / w**1.5))
+        self._deg_per_m_e = math.degrees(1.0 / (_WGS84_A / math.sqrt(w) * math.cos(lat0)))
+        self._home_lat = int(round(p.site.latitude_deg * 1e7))
+        self._home_lon = int(round(p.site.longitude_deg * 1e7))
+        self._noise_rng = np.random.default_rng(int(faults.seed) + 1)
+        self._noise_sigma = np.array(
+            [faults.noise_position, faults.noise_position, faults.noise_altitude, faults.noise_speed,
+             math.radians(faults.noise_angle_deg), math.radians(faults.noise_angle_deg)]
+        )
+
+    # -- streams ----------------------------------------------------------------------------
+    def steps_of(self, rate_hz: float) -> int:
+        """Interval of a stream in physics steps (0: off)."""
+        return steps_of(rate_hz, self.dt)
+
+    def set_rates(self, rates: Mapping[str, float]) -> None:
+        """Rebuild the streams from the SR_* parameter values (Hz in vehicle time)."""
+        enc = {
+            hale.MAVLINK_MSG_ID_HALE_STATE: self._tm_hale_state,
+            hale.MAVLINK_MSG_ID_ATTITUDE: self._tm_attitude,
+            hale.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._tm_global_position,
+            hale.MAVLINK_MSG_ID_GPS_RAW_INT: self._tm_gps_raw,
+            hale.MAVLINK_MSG_ID_VFR_HUD: self._tm_vfr_hud,
+            hale.MAVLINK_MSG_ID_SYS_STATUS: self._tm_sys_status,
+            hale.MAVLINK_MSG_ID_BATTERY_STATUS: self._tm_battery,
+            hale.MAVLINK_MSG_ID_SYSTEM_TIME: self._tm_system_time,
+            hale.MAVLINK_MSG_ID_HOME_POSITION: self._tm_home_stream,
+        }
+        streams = [(self.steps_of(1.0), hale.MAVLINK_MSG_ID_HEARTBEAT, self._tm_heartbeat)]
+        for name, _, mid in STREAMS:
+            m = self.steps_of(rates[name])
+            if m:
+                streams.append((m, mid, enc[mid]))
+        self._streams = streams
+
+    def segment(self, flown: Flown) -> None:
+        """Send every stream due in the steps of a flown segment."""
+        k, xs, aux, prev, wind = flown.k, flown.xs, flown.aux, flown.prev, flown.wind
+        self._segment_t = self.t_start + k * self.dt
+        n = xs.shape[1]
+        sel = [(m, fn) for (m, _, fn) in self._streams]
+        meas = xs[:6]
+        if self.faults.sensor_noise:
+            meas = meas + (self._noise_rng.standard_normal((n, 6)) * self._noise_sigma).T
+        prev_cols = np.hstack([prev[:, None], xs[:, :-1]])
+        rates = (xs[7:10] + xs[[4]] * [[0.0], [1.0], [0.0]] - prev_cols[7:10] - prev_cols[[4]] * [[0.0], [1.0], [0.0]]) / self.dt
+        dpsi = np.arctan2(np.sin(xs[5] - prev_cols[5]), np.cos(xs[5] - prev_cols[5])) / self.dt
+        cols = {
+            "x": xs.T.tolist(),
+            "m": meas.T.tolist(),
+            "a": aux.T.tolist(),
+            "r": rates.T.tolist(),
+            "dpsi": dpsi.tolist(),
+            "w": wind.T.tolist(),
+        }
+        sent = 0
+        for j in range(n):
+            kk = k + j + 1  # steps done after this one
+            row = None
+            for m, fn in sel:
+                if kk % m == 0:
+                    if row is None:
+                        row = (kk, cols["x"][j], cols["m"][j], cols["a"][j], cols["r"][j], cols["dpsi"][j], cols["w"][j])
+                    fn(row)
+                    sent += 1
+        self.stats.telemetry_frames += sent
+
+    # -- status -----------------------------------------------------------------------------
+    def _flags(self) -> int:
+        f = 0
+        if self.physics.battery_empty:
+            f |= hale.HALE_STATE_FLAG_BATTERY_EMPTY
+        if self.ap.failsafe is not None:
+            f |= hale.HALE_STATE_FLAG_FAILSAFE
+        if self.ap.breach.radius_now:
+            f |= hale.HALE_STATE_FLAG_RADIUS_BREACH
+        if self.ap.breach.altitude_now:
+            f |= hale.HALE_STATE_FLAG_ALTITUDE_BREACH
+        if self.pacer.holding:
+            f |= hale.HALE_STATE_FLAG_LOCKSTEP_HOLD
+        if self.ap.flying_plan_id:
+            f |= hale.HALE_STATE_FLAG_PLAN_ACTIVE
+        return f
+
+    def _system_status(self) -> int:
+        if self.physics.battery_empty:
+            return hale.MAV_STATE_EMERGENCY
+        if self.ap.failsafe is not None:
+            return hale.MAV_STATE_CRITICAL
+        return hale.MAV_STATE_ACTIVE
+
+    def send(self, msg: Any) -> None:
+        self.link.send(msg)
+
+    def heartbeat(self, mode: int | None = None) -> None:
+        """HEARTBEAT with the autopilot's mode (or ``mode``)."""
+        mode = self.ap.mode if mode is None else mode
+        base = hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | hale.MAV_MODE_FLAG_SAFETY_ARMED | hale.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if mode in (MODE_GUIDED, MODE_LOITER):
+            base |= hale.MAV_MODE_FLAG_GUIDED_ENABLED
+        status = hale.MAV_STATE_BOOT if mode == MODE_INITIALISING else self._system_status()
+        self.send(hale.MAVLink_heartbeat_message(hale.MAV_TYPE_FIXED_WING, hale.MAV_AUTOPILOT_ARDUPILOTMEGA, base, mode, status, 3))
+
+    def hold(self) -> None:
+        """HEARTBEAT, SYSTEM_TIME and HALE_STATE of the current (held) instant."""
+        self.heartbeat()
+        ph = self.physics
+        kk = ph.k
+        t_us = int(round(ph.t * 1e6))
+        self.send(hale.MAVLink_system_time_message(t_us, int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF))
+        row = (kk, ph.xa.tolist(), ph.xa[:6].tolist(), ph.aux_last.tolist(), [0.0, 0.0, 0.0], 0.0, [0.0, 0.0])
+        self._tm_hale_state(row)
+
+    def home(self, t: float | None = None) -> None:
+        """HOME_POSITION stamped with vehicle time ``t`` (default now)."""
+        t = self.physics.t if t is None else t
+        self.send(
+            hale.MAVLink_home_position_message(
+                self._home_lat, self._home_lon, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(round(t * 1e6))
+            )
+        )
+
+    def autopilot_version(self) -> None:
+        major, minor, patch = (int(x) for x in (__version__.split(".") + ["0", "0"])[:3])
+        caps = (hale.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | hale.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | hale.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        sw = (major << 24) | (minor << 16) | (patch << 8) | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
+        self.send(hale.MAVLink_autopilot_version_message(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid))
+
+    # -- texts and events -------------------------------------------------------------------
+    def text(self, severity: int, text: str) -> None:
+        """STATUSTEXT (rate-limited in wall time; dropped texts are counted)."""
+        log.info("[%s] %s", severity, text)
+        if not self._texts.take():
+            self.stats.statustext_dropped += 1
+            return
+        self.stats.statustext_sent += 1
+        self.send(hale.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50], 0, 0))
+
+    def events(self, events: list[tuple[int, str]]) -> None:
+        """Autopilot events as STATUSTEXT, then a HEARTBEAT if the mode changed."""
+        mode_changed = False
+        for sev, text in events:
+            self.text(sev, text)
+            mode_changed = True
+        if mode_changed and self.ap.mode != self.mode_reported:
+            self.mode_reported = self.ap.mode
+            self.heartbeat()
+
+    # -- stream encoders --------------------------------------------------------------------
+    def _tm_heartbeat(self, row: tuple) -> None:
+        self.heartbeat()
+
+    def _tm_hale_state(self, row: tuple) -> None:
+        kk, x, _, a, _, _, _ = row
+        m = row[2]
+        t_us = int(round((self.t_start + kk * self.dt) * 1e6))
+        ap = self.ap
+        self.send(
+            hale.MAVLink_hale_state_message(
+                t_us, int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF, m[0], m[1], m[2], m[3], m[4], m[5] % (2.0 * math.pi), x[6],
+                a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], x[8], x[9],
+                ap.mode, ap.flying_plan_id, ap.breach.radius_count, ap.breach.altitude_count, self._flags(),
+            )
+        )
+
+    def _latlon(self, x: float, y: float) -> tuple[int, int]:
+        lat = self.p.site.latitude_deg + x * self._deg_per_m_n
+        lon = self.p.site.longitude_deg + y * self._deg_per_m_e
+        return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+    @staticmethod
+    def _ground_velocity(m: list, w: list) -> tuple[float, float, float]:
+        v, gam, psi = m[3], m[4], m[5]
+        vh = v * math.cos(gam)
+        return vh * math.cos(psi) + w[0], vh * math.sin(psi) + w[1], v * math.sin(gam)
+
+    def _tm_attitude(self, row: tuple) -> None:
+        kk, x, m, _, r, dpsi, _ = row
+        yaw = math.atan2(math.sin(m[5]), math.cos(m[5]))
+        self.send(hale.MAVLink_attitude_message(int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF, x[9], x[8] + m[4], yaw, r[2], r[1], dpsi))
+
+    def _tm_global_position(self, row: tuple) -> None:
+        kk, _, m, _, _, _, w = row
+        lat, lon = self._latlon(m[0], m[1])
+        vn, ve, vu = self._ground_velocity(m, w)
+        hdg = int(round(math.degrees(m[5] % (2.0 * math.pi)) * 100.0)) % 36000
+        alt = int(round(m[2] * 1000.0))
+        self.send(
+            hale.MAVLink_global_position_int_message(
+                int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF, lat, lon, alt, alt, _i16(vn * 100.0), _i16(ve * 100.0), _i16(-vu * 100.0), hdg
+            )
+        )
+
+    def _tm_gps_raw(self, row: tuple) -> None:
+        kk, _, m, _, _, _, w = row
+        lat, lon = self._latlon(m[0], m[1])
+        vn, ve, _ = self._ground_velocity(m, w)
+        gs = math.hypot(vn, ve)
+        cog = int(round(math.degrees(math.atan2(ve, vn) % (2.0 * math.pi)) * 100.0)) % 36000
+        t_us = int(round((self.t_start + kk * self.dt) * 1e6))
+        self.send(hale.MAVLink_gps_raw_int_message(t_us, hale.GPS_FIX_TYPE_3D_FIX, lat, lon, int(round(m[2] * 1000.0)), 100, 150, min(65534, int(round(gs * 100.0))), cog, 14))
+
+    def _tm_vfr_hud(self, row: tuple) -> None:
+        _, x, m, a, _, _, w = row
+        vn, ve, vu = self._ground_velocity(m, w)
+        throttle = int(round(100.0 * a[8] / self.p.limits.thrust_max))
+        hdg = int(round(math.degrees(m[5] % (2.0 * math.pi)))) % 360
+        self.send(hale.MAVLink_vfr_hud_message(m[3], math.hypot(vn, ve), hdg, max(0, min(100, throttle)), m[2], vu))
+
+    def _sensors(self) -> tuple[int, int, int]:
+        s = hale
+        present = (
+            s.MAV_SYS_STATUS_SENSOR_3D_GYRO | s.MAV_SYS_STATUS_SENSOR_3D_ACCEL | s.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | s.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | s.MAV_SYS_STATUS_SENSOR_GPS | s.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | s.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | s.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | s.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | s.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | s.MAV_SYS_STATUS_SENSOR_BATTERY
+        )
+        health = present & ~s.MAV_SYS_STATUS_SENSOR_BATTERY if self.physics.battery_empty else present
+        return present, present, health
+
+    def _tm_sys_status(self, row: tuple) -> None:
+        x = row[1]
+        cap = self.p.battery.capacity
+        pct = int(round(100.0 * x[6] / cap))
+        ls, st = self.link.stats, self.stats
+        present, enabled, health = self._sensors()
+        self.send(
+            hale.MAVLink_sys_status_message(
+                present, enabled, health, 0, 65535, -1, max(0, min(100, pct)), 0, min(65535, ls.rx_bad),
+                min(65535, ls.rx_unsigned + ls.rx_bad_signature), min(65535, self.ap.breach.radius_count),
+                min(65535, self.ap.breach.altitude_count), min(65535, st.handler_errors + st.params_refused), 0, 0, 0,
+            )
+        )
+
+    def _tm_battery(self, row: tuple) -> None:
+        _, x, _, a, _, _, _ = row
+        e, p_batt = x[6], a[2]
+        cap = self.p.battery.capacity
+        frac = e / cap
+        if e <= 1.0:
+            charge = hale.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+        elif p_batt > 0.0:
+            charge = hale.MAV_BATTERY_CHARGE_STATE_CHARGING
+        elif frac < 0.05:
+            charge = hale.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        elif frac < 0.15:
+            charge = hale.MAV_BATTERY_CHARGE_STATE_LOW
+        else:
+            charge = hale.MAV_BATTERY_CHARGE_STATE_OK
+        t_rem = int(min(2**31 - 1, e / -p_batt)) if p_batt < -1e-6 else 0
+        consumed_hj = int(round((self.p.battery.initial_energy - e) / 100.0))
+        self.send(
+            hale.MAVLink_battery_status_message(
+                0, hale.MAV_BATTERY_FUNCTION_ALL, hale.MAV_BATTERY_TYPE_LION, 32767, [65535] * 10, -1, -1,
+                max(-(2**31), min(2**31 - 1, consumed_hj)), max(0, min(100, int(round(100.0 * frac)))), t_rem, charge,
+            )
+        )
+
+    def _tm_system_time(self, row: tuple) -> None:
+        kk = row[0]
+        self.send(hale.MAVLink_system_time_message(int(round((self.t_start + kk * self.dt) * 1e6)), int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF))
+
+    def _tm_home_stream(self, row: tuple) -> None:
+        self.home(self._segment_t)  # stamped with the start of the segment being encoded
