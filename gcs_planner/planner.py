@@ -33,11 +33,13 @@ from typing import Callable
 import numpy as np
 
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
+from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.plan import Plan
 from sitl_aircraft.sun import SunTable
 
+from .nmpc.solver import NmpcError
 from .link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
 from .planners import BaselinePlanner, Planner, PlannerOutput
 from .recorder import Recorder
@@ -71,6 +73,7 @@ class LoopResult:
     first_state: VehicleState | None = None
     max_radius: float = 0.0
     interrupted: bool = False
+    planner_bugs: int = 0  # planner calls that raised unexpectedly (logged with traceback)
 
 
 class StatePredictor:
@@ -86,7 +89,7 @@ class StatePredictor:
     def references(plans: list[Plan], times: np.ndarray) -> np.ndarray:
         """(9, n) track references at ``times``: later plans take over from their t0 on, as on
         the vehicle."""
-        refs = np.empty((9, times.size))
+        refs = np.empty((len(REFERENCE), times.size))
         refs[:] = plans[0].references(times)
         for p in sorted(plans, key=lambda q: q.t0)[1:]:
             mask = times >= p.t0 - 1e-9
@@ -104,7 +107,7 @@ class StatePredictor:
         sun = np.vstack(list(self.sun.sample(times)))
         xa = np.concatenate([x, [st.thrust, st.alpha, st.bank]])
         xs, _ = self.loop.track(xa, self.references(plans, times), sun, np.zeros((2, n)))
-        return xs[:7, -1]
+        return xs[AUGMENTED.state, -1]
 
 
 class PlannerLoop:
@@ -137,12 +140,16 @@ class PlannerLoop:
     # -- one planning step with the failure policy ----------------------------------------------
     def _call(self, fn: Callable[..., PlannerOutput], x0: np.ndarray, u_prev: np.ndarray, t0: float, inject: bool) -> PlannerOutput | None:
         if inject:
-            return PlannerOutput(t=np.array([t0]), states=np.zeros((1, 7)), controls=np.zeros((0, 4)), success=False, status="injected failure")
+            return PlannerOutput.failed("injected failure")
         try:
             return fn(x0, u_prev, t0)
-        except (RuntimeError, ValueError, ArithmeticError) as exc:  # NmpcError and numerical trouble
-            log.warning("planner %s raised: %s", self.planner.name, exc)
-            return PlannerOutput(t=np.array([t0]), states=np.zeros((1, 7)), controls=np.zeros((0, 4)), success=False, status=f"error: {exc}")
+        except NmpcError as exc:  # input the NMPC cannot take (outside the sun table, NaN)
+            log.warning("planner %s refused its input: %s", self.planner.name, exc)
+            return PlannerOutput.failed(f"error: {exc}")
+        except Exception as exc:  # a bug: say so with the traceback, count it, fly the fallback
+            self.result.planner_bugs += 1
+            log.exception("bug in planner %s at t0=%.0f (flying the failure policy)", self.planner.name, t0)
+            return PlannerOutput.failed(f"bug: {type(exc).__name__}: {exc}")
 
     def plan_with_policy(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> tuple[PlannerOutput, SolveRecord]:
         """Run the failure policy; returns the output to fly and its record."""
@@ -157,8 +164,9 @@ class PlannerLoop:
             attempts, policy = 2, "cold-retry"
             out = self._call(getattr(self.planner, "plan_cold"), x0, u_prev, t0, inject)
         if out is None or not out.success:
-            tail = self._prev.tail(t0) if self._prev is not None else None
-            if tail is not None and tail.t[-1] - t0 >= self.cfg.grid.shift_s:
+            prev = self._prev.trajectory if self._prev is not None else None
+            if prev is not None and prev.t_end - t0 >= self.cfg.grid.shift_s:
+                tail = PlannerOutput(trajectory=prev.tail(t0), success=True, status="previous-tail", objective=self._prev.objective)
                 attempts, policy, out = attempts + 1, "previous-tail", tail
             else:
                 attempts, policy = attempts + 1, "orbit"
@@ -183,24 +191,23 @@ class PlannerLoop:
         return self._plan_id
 
     def _to_plan(self, out: PlannerOutput, t0: float) -> Plan:
+        """The planner's trajectory as the plan to uplink: an id, the next plan due after one
+        shift (or at the end of the run), the guidance controls clipped into the envelope."""
         self._next_plan_id(t0)
+        assert out.trajectory is not None  # the failure policy always ends with a trajectory
         lim = self.params.limits
-        ctrl = np.column_stack([
-            np.clip(out.controls[:, 0], lim.thrust_min, lim.thrust_max),
-            np.clip(out.controls[:, 1], lim.alpha_min, lim.alpha_max),
-            np.clip(out.controls[:, 2], -lim.bank_max, lim.bank_max),
-        ])
-        return Plan(plan_id=self._plan_id, t0=float(out.t[0]), dt=out.dt, next_due=min(t0 + self.cfg.grid.shift_s, self._t_end),
-                    states=out.states[:, :6].copy(), controls=ctrl)
+        ctrl = out.trajectory.controls.copy()
+        ctrl[:, CONTROL.T] = np.clip(ctrl[:, CONTROL.T], lim.thrust_min, lim.thrust_max)
+        ctrl[:, CONTROL.alpha] = np.clip(ctrl[:, CONTROL.alpha], lim.alpha_min, lim.alpha_max)
+        ctrl[:, CONTROL.bank] = np.clip(ctrl[:, CONTROL.bank], -lim.bank_max, lim.bank_max)
+        return out.trajectory.replace(plan_id=self._plan_id, next_due=min(t0 + self.cfg.grid.shift_s, self._t_end), controls=ctrl)
 
     def _record_plan(self, plan: Plan, out: PlannerOutput, name: str) -> None:
+        """Record the plan as the vehicle received it (the wire's float32 guidance), with the
+        planner's battery prediction."""
         if self.recorder is None:
             return
-        rec = PlanRecord(
-            plan_id=plan.plan_id, planner=name, t0=plan.t0, dt=plan.dt, next_due=plan.next_due,
-            states=out.states.tolist(), controls=out.controls.tolist(), predicted_E_end=float(out.states[-1, 6]),
-            wall_solve_s=float(out.solve_s),
-        )
+        rec = PlanRecord.of(plan.on_wire(), planner=name, wall_solve_s=float(out.solve_s))
         self.recorder.write(PLAN_TOPIC, rec.as_dict(), plan.t0)
 
     def _fallback_uplink(self, t0: float, x0: np.ndarray, u_prev: np.ndarray, why: str) -> Plan | None:
@@ -292,7 +299,7 @@ class PlannerLoop:
             plans = (plans + [plan])[-3:]  # assumed accepted; confirmed before the next uplink
             # the next plan's first move is limited against what this plan would fly next (the
             # control from the hand-over on, which is also the warm start's first control)
-            u_prev = plan.controls[min(int(round(cfg.grid.shift_s / plan.dt)), plan.n_intervals - 1)].copy()
+            u_prev = plan.controls[min(int(round(cfg.grid.shift_s / plan.dt)), plan.n_intervals - 1), CONTROL.guidance].copy()
             t_next = t_k + cfg.grid.shift_s
             # lockstep: the vehicle runs ahead to the next plan's due time; let it start this
             # plan before planning the next, so the loop is never more than one plan ahead.

@@ -2,8 +2,9 @@
 
 Every planner answers the same question: from state ``x0`` (SI, 7 states) at vehicle time
 ``t0`` (UNIX s), what should the vehicle fly for the next horizon?  The answer is a
-:class:`PlannerOutput` on the 8 s node grid: predicted states at the nodes and the controls
-(T, alpha, phi, P_battery) held on each interval, plus solver statistics.
+:class:`PlannerOutput`: a :class:`~sitl_aircraft.trajectory.Trajectory` on the node grid
+(states at the nodes, controls T, alpha, bank, P_battery held on each interval) and the solver
+statistics.
 
 The baselines in the loop predict their own guidance with the planner's model (1 s RK4 with
 the autopilot's orbit law) and sample it on the node grid; the vehicle then tracks that plan
@@ -20,8 +21,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from sitl_aircraft.mission import Station, TimingGrid
+from sitl_aircraft.layout import AUX
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trajectory import Trajectory
 
 from .baselines import DEFAULT_CLIMB_DEG, BaselineFlyer
 
@@ -32,32 +35,19 @@ PLANNERS = ("nmpc", "orbit", "state-machine")
 
 @dataclass
 class PlannerOutput:
-    """A planned horizon: node times ``t`` (N+1, UNIX s), ``states`` (N+1, 7: x, y, h, V,
-    gamma, psi, E), ``controls`` (N, 4: T, alpha, phi, P_battery) held on [t_i, t_i+1)."""
+    """A planner's answer: the planned horizon on the node grid (``trajectory``, None when the
+    planner failed) with its solver statistics."""
 
-    t: np.ndarray
-    states: np.ndarray
-    controls: np.ndarray
+    trajectory: Trajectory | None
     success: bool
     status: str
     iterations: int = 0
     solve_s: float = 0.0
     objective: float = 0.0
 
-    @property
-    def dt(self) -> float:
-        return float(self.t[1] - self.t[0])
-
-    def tail(self, t_start: float) -> "PlannerOutput | None":
-        """The part of this plan from node time ``t_start`` on (None if it does not start on
-        a node or nothing is left)."""
-        k = int(round((t_start - self.t[0]) / self.dt))
-        if k < 0 or k >= len(self.t) - 1 or abs(self.t[0] + k * self.dt - t_start) > 1e-6:
-            return None
-        return PlannerOutput(
-            t=self.t[k:], states=self.states[k:], controls=self.controls[k:], success=True,
-            status="previous-tail", iterations=0, solve_s=0.0, objective=self.objective,
-        )
+    @classmethod
+    def failed(cls, status: str) -> "PlannerOutput":
+        return cls(trajectory=None, success=False, status=status)
 
 
 class Planner(Protocol):
@@ -109,9 +99,9 @@ class BaselinePlanner:
         states, aux = np.vstack([s1, s2]), np.vstack([a1, a2])
         nodes = np.vstack([x0, states[steps_per_node - 1 :: steps_per_node]])
         per = aux.reshape(self.n_nodes, steps_per_node, -1).mean(axis=1)
-        controls = np.column_stack([per[:, 5], per[:, 6], per[:, 7], per[:, 2]])
-        t = t0 + self.dt_node * np.arange(self.n_nodes + 1)
-        return PlannerOutput(t=t, states=nodes, controls=controls, success=True, status=self.name, solve_s=time.perf_counter() - tic)
+        controls = per[:, [AUX.T_cmd, AUX.alpha_cmd, AUX.bank_cmd, AUX.p_battery]]  # the CONTROL layout
+        traj = Trajectory(t0=t0, dt=self.dt_node, states=nodes, controls=controls)
+        return PlannerOutput(trajectory=traj, success=True, status=self.name, solve_s=time.perf_counter() - tic)
 
 
 class NmpcPlanner:
@@ -136,7 +126,7 @@ class NmpcPlanner:
         if sol.success:
             self._last = sol
         return PlannerOutput(
-            t=np.asarray(sol.t), states=np.asarray(sol.states), controls=np.asarray(sol.controls), success=bool(sol.success),
+            trajectory=sol.trajectory if sol.success else None, success=bool(sol.success),
             status=str(sol.return_status), iterations=int(sol.iterations), solve_s=float(sol.solve_s), objective=float(sol.objective),
         )
 

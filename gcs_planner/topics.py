@@ -155,6 +155,18 @@ class PlanRecord:
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    @classmethod
+    def of(cls, traj: Any, planner: str, wall_solve_s: float = 0.0) -> "PlanRecord":
+        """The record of an uplinked :class:`~sitl_aircraft.trajectory.Trajectory`."""
+        d = traj.as_dict()
+        return cls(planner=planner, predicted_E_end=float(traj.states[-1, -1]), wall_solve_s=wall_solve_s, **d)
+
+    def trajectory(self) -> Any:
+        """The recorded plan as a :class:`~sitl_aircraft.trajectory.Trajectory`."""
+        from sitl_aircraft.trajectory import Trajectory
+
+        return Trajectory.from_dict(dataclasses.asdict(self))
+
 
 document(PlanRecord, {
     "plan_id": ("-", "plan id (grows with the start time)"),

@@ -1,17 +1,9 @@
-"""The time-tagged plan shared by the vehicle and the ground station, and its wire form.
+"""Plans on the wire: validation, HALE_PLAN_CHUNK encoding and the vehicle's reassembly.
 
-A plan is N control intervals of ``dt`` seconds (8 s nodes over the 15 min horizon) in vehicle
-time (UNIX s, simulated UTC):
-
-* ``states[i]`` (x, y, h, V, gamma, psi) is the planned state at ``t_i = t0 + i dt``,
-  i = 0..N (SI, local north-east-up about the station centre, psi clockwise from north);
-* ``controls[i]`` (thrust N, alpha rad, bank rad) is held on ``[t_i, t_{i+1})``, i = 0..N-1.
-
-Between nodes the states are interpolated linearly (heading along the shorter arc), the
-controls are held: :meth:`Plan.reference` gives the :class:`~sitl_aircraft.guidance.TrackRef`
-the autopilot follows.  ``next_due`` says when the ground station sends the next plan (t0 +
-80 s); the vehicle flies a plan until a newer one starts, and in lockstep holds its clock at
-``next_due`` until the next plan arrives.
+A plan is a :class:`~sitl_aircraft.trajectory.Trajectory` (8 s nodes over the 15 min horizon,
+vehicle time) with a ``plan_id`` and ``next_due``, the time the ground station sends the next
+plan (t0 + 80 s): the vehicle flies a plan until a newer one starts, and in lockstep holds its
+clock at ``next_due`` until the next plan arrives.
 
 On the wire (dialect :mod:`sitl_aircraft.dialect`): HALE_PLAN_CHUNK messages of up to 6 nodes
 each (:func:`encode_plan`), acknowledged with HALE_PLAN_ACK.  The vehicle reassembles them with
@@ -33,7 +25,6 @@ Protocol rules the assembler enforces (the ground station must follow them):
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -42,8 +33,9 @@ from typing import Any
 import numpy as np
 
 from .dialect import MAX_CHUNKS, NODES_PER_CHUNK, hale
-from .guidance import TrackRef
+from .layout import CONTROL, STATE
 from .params import AircraftParams
+from .trajectory import Trajectory
 
 __all__ = [
     "Plan",
@@ -58,8 +50,10 @@ __all__ = [
     "MAX_PLAN_DURATION_S",
 ]
 
+#: Plan-chunk field names of the flight states and guidance controls, in layout order.
 STATE_FIELDS = ("x", "y", "h", "V", "gamma", "psi")
 CONTROL_FIELDS = ("thrust", "alpha", "bank")
+_FLIGHT, _GUIDANCE = STATE.flight, CONTROL.guidance  # type: ignore[attr-defined]
 #: Longest plan horizon accepted by default, s (64 chunks of 6 nodes at 8 s would be 51 min).
 MAX_PLAN_DURATION_S = 3600.0
 _DT_RANGE = (0.1, 600.0)  # s
@@ -112,94 +106,9 @@ class PlanRejected(Exception):
         return mask
 
 
-@dataclass(frozen=True, eq=False)
-class Plan:
-    """A time-tagged plan (see the module docstring).  Arrays are copied read-only.
-
-    ``t0``, ``next_due`` UNIX s of vehicle time; ``dt`` s; ``states`` (N+1, 6); ``controls``
-    (N, 3).  Shapes are checked here; values (finite, limits, timing) by :func:`validate_plan`.
-    """
-
-    plan_id: int
-    t0: float
-    dt: float
-    next_due: float
-    states: np.ndarray
-    controls: np.ndarray
-
-    def __post_init__(self) -> None:
-        st = np.array(self.states, dtype=float)
-        co = np.array(self.controls, dtype=float)
-        if st.ndim != 2 or st.shape[1] != 6 or st.shape[0] < 2:
-            raise ValueError(f"plan states must be (N+1, 6) with N >= 1, got {st.shape}")
-        if co.shape != (st.shape[0] - 1, 3):
-            raise ValueError(f"plan controls must be (N, 3) = ({st.shape[0] - 1}, 3), got {co.shape}")
-        st.setflags(write=False)
-        co.setflags(write=False)
-        object.__setattr__(self, "states", st)
-        object.__setattr__(self, "controls", co)
-        object.__setattr__(self, "plan_id", int(self.plan_id))
-        object.__setattr__(self, "t0", float(self.t0))
-        object.__setattr__(self, "dt", float(self.dt))
-        object.__setattr__(self, "next_due", float(self.next_due))
-
-    @property
-    def n_intervals(self) -> int:
-        """Number of control intervals N."""
-        return int(self.controls.shape[0])
-
-    @property
-    def t_end(self) -> float:
-        """Time of the last node, UNIX s: t0 + N dt."""
-        return self.t0 + self.n_intervals * self.dt
-
-    @property
-    def times(self) -> np.ndarray:
-        """Node times, UNIX s, (N+1,)."""
-        return self.t0 + self.dt * np.arange(self.n_intervals + 1)
-
-    def covers(self, t: float) -> bool:
-        """True when ``t`` (UNIX s) is in [t0, t_end)."""
-        return self.t0 <= t < self.t_end
-
-    def references(self, t: Any) -> np.ndarray:
-        """Track references at times ``t`` (UNIX s, array of n), as a (9, n) array in the order
-        of :class:`~sitl_aircraft.guidance.TrackRef`: states interpolated linearly (heading on
-        the shorter arc), controls held.  Times are clamped to [t0, t_end]."""
-        tt = np.atleast_1d(np.asarray(t, dtype=float))
-        s = np.clip((tt - self.t0) / self.dt, 0.0, float(self.n_intervals))
-        i = np.minimum(np.floor(s).astype(int), self.n_intervals - 1)
-        f = s - i
-        a, b = self.states[i], self.states[i + 1]
-        out = np.empty((9, tt.size))
-        out[:5] = (a[:, :5] + (b[:, :5] - a[:, :5]) * f[:, None]).T
-        dpsi = np.arctan2(np.sin(b[:, 5] - a[:, 5]), np.cos(b[:, 5] - a[:, 5]))
-        out[5] = a[:, 5] + dpsi * f
-        out[6:] = self.controls[i].T
-        return out
-
-    def reference(self, t: float) -> TrackRef:
-        """The :class:`~sitl_aircraft.guidance.TrackRef` at time ``t`` (UNIX s; clamped to the plan)."""
-        return TrackRef(*(float(v) for v in self.references(t)[:, 0]))
-
-    def tail(self, t_start: float) -> "Plan":
-        """The part of the plan from the node at or before ``t_start`` on (same id, dt and grid).
-
-        ``next_due`` is kept if it is still after the new t0, else moved to the new t_end.
-        Raises ValueError when fewer than one interval would remain.
-        """
-        k = int(math.floor((t_start - self.t0) / self.dt + 1e-9))
-        k = max(k, 0)
-        if k >= self.n_intervals:
-            raise ValueError(f"t_start {t_start} leaves no interval of plan {self.plan_id} (t_end {self.t_end})")
-        t0 = self.t0 + k * self.dt
-        t_end = self.t_end
-        due = self.next_due if t0 < self.next_due <= t_end else t_end
-        return Plan(self.plan_id, t0, self.dt, due, self.states[k:], self.controls[k:])
-
-    def replace(self, **changes: Any) -> "Plan":
-        """A copy with fields replaced (e.g. a new ``plan_id`` and ``next_due`` for a reused tail)."""
-        return dataclasses.replace(self, **changes)
+#: A plan is a :class:`~sitl_aircraft.trajectory.Trajectory` with a ``plan_id`` and a
+#: ``next_due``: the same type from the solver to the recording.
+Plan = Trajectory
 
 
 def validate_plan(
@@ -223,8 +132,9 @@ def validate_plan(
     if pid <= 0:
         raise PlanRejected(PlanResult.UNKNOWN_PLAN, "plan id 0 is reserved", plan_id=pid)
     scalars = np.array([plan.t0, plan.dt, plan.next_due])
-    if not (np.isfinite(scalars).all() and np.isfinite(plan.states).all() and np.isfinite(plan.controls).all()):
-        bad = "states" if not np.isfinite(plan.states).all() else "controls" if not np.isfinite(plan.controls).all() else "timing"
+    states, controls = plan.states[:, _FLIGHT], plan.controls[:, _GUIDANCE]  # what the vehicle flies
+    if not (np.isfinite(scalars).all() and np.isfinite(states).all() and np.isfinite(controls).all()):
+        bad = "states" if not np.isfinite(states).all() else "controls" if not np.isfinite(controls).all() else "timing"
         raise PlanRejected(PlanResult.NAN_OR_INF, f"non-finite value in the {bad}", plan_id=pid)
     if not (_DT_RANGE[0] <= plan.dt <= _DT_RANGE[1]):
         raise PlanRejected(PlanResult.BAD_TIMING, f"dt = {plan.dt} s outside [{_DT_RANGE[0]}, {_DT_RANGE[1]}] s", plan_id=pid)
@@ -237,16 +147,16 @@ def validate_plan(
     if plan.t_end <= now:
         raise PlanRejected(PlanResult.START_IN_PAST, f"plan ended {now - plan.t_end:.1f} s ago", plan_id=pid)
     lim = params.limits
-    c = plan.controls
+    c, s = plan.controls, plan.states
     checks = (
-        ("thrust", c[:, 0], lim.thrust_min, lim.thrust_max, "N"),
-        ("alpha", c[:, 1], lim.alpha_min, lim.alpha_max, "rad"),
-        ("bank", c[:, 2], -lim.bank_max, lim.bank_max, "rad"),
-        ("h", plan.states[:, 2], 0.0, 40000.0, "m"),
-        ("V", plan.states[:, 3], 1.0, 200.0, "m/s"),
-        ("gamma", plan.states[:, 4], -0.5 * math.pi, 0.5 * math.pi, "rad"),
-        ("x", plan.states[:, 0], -1e6, 1e6, "m"),
-        ("y", plan.states[:, 1], -1e6, 1e6, "m"),
+        ("thrust", c[:, CONTROL.T], lim.thrust_min, lim.thrust_max, "N"),
+        ("alpha", c[:, CONTROL.alpha], lim.alpha_min, lim.alpha_max, "rad"),
+        ("bank", c[:, CONTROL.bank], -lim.bank_max, lim.bank_max, "rad"),
+        ("h", s[:, STATE.h], 0.0, 40000.0, "m"),
+        ("V", s[:, STATE.V], 1.0, 200.0, "m/s"),
+        ("gamma", s[:, STATE.gamma], -0.5 * math.pi, 0.5 * math.pi, "rad"),
+        ("x", s[:, STATE.x], -1e6, 1e6, "m"),
+        ("y", s[:, STATE.y], -1e6, 1e6, "m"),
     )
     for name, v, lo, hi, unit in checks:
         tol = 1e-6 * max(1.0, abs(lo), abs(hi))  # float32 rounding on the wire
@@ -276,8 +186,9 @@ def encode_plan(plan: Plan, mav: Any, *, target_system: int = 1, target_componen
     t0_us, due_us = _us(plan.t0), _us(plan.next_due)
     if not (0 <= t0_us < 2**64 and 0 <= due_us < 2**64 and 0 < dt_ms < 2**32):
         raise ValueError("plan times do not fit the wire format")
-    ctrl = np.zeros((n_nodes, 3))
-    ctrl[:-1] = plan.controls
+    ctrl = np.zeros((n_nodes, len(CONTROL_FIELDS)))
+    ctrl[:-1] = plan.controls[:, _GUIDANCE]
+    states = plan.states[:, _FLIGHT]
     out = []
     for k in range(n_chunks):
         a = k * NODES_PER_CHUNK
@@ -286,7 +197,7 @@ def encode_plan(plan: Plan, mav: Any, *, target_system: int = 1, target_componen
         for j, name in enumerate(CONTROL_FIELDS):
             cols[name] = _pad(ctrl[a:b, j])
         for j, name in enumerate(STATE_FIELDS):
-            cols[name] = _pad(plan.states[a:b, j])
+            cols[name] = _pad(states[a:b, j])
         out.append(
             mav.hale_plan_chunk_encode(
                 target_system, target_component, plan.plan_id, k, n_chunks, t0_us, dt_ms, due_us, n_nodes, a, b - a,
@@ -418,17 +329,19 @@ class PlanAssembler:
         if (t0_us, dt_ms, due_us, total) != (_us(plan.t0), int(round(plan.dt * 1000)), _us(plan.next_due), plan.n_intervals + 1):
             return False
         n = data.shape[0]
-        ctrl = np.zeros((n, 3))
+        ctrl = np.zeros((n, len(CONTROL_FIELDS)))
         m = max(0, min(n, plan.n_intervals - first))
-        ctrl[:m] = plan.controls[first : first + m]
-        ref = np.hstack([ctrl, plan.states[first : first + n]])
+        ctrl[:m] = plan.controls[first : first + m, _GUIDANCE]
+        ref = np.hstack([ctrl, plan.states[first : first + n, _FLIGHT]])
         ref[m:, :3] = data[m:, :3]  # the last node's controls are not part of the plan
         return _same_f32(ref, data)
 
     def _build(self, pid: int, part: _Partial) -> Plan:
         t0_us, dt_ms, due_us, count, total = part.header
         rows = np.vstack([part.chunks[k] for k in range(count)])
-        return Plan(pid, t0_us / 1e6, dt_ms / 1000.0, due_us / 1e6, rows[:, 3:9], rows[: total - 1, 0:3])
+        nc = len(CONTROL_FIELDS)  # chunk rows: the guidance controls, then the flight states
+        return Trajectory(t0=t0_us / 1e6, dt=dt_ms / 1000.0, states=rows[:, nc:], controls=rows[: total - 1, :nc],
+                          plan_id=pid, next_due=due_us / 1e6)
 
     def _expire(self, now: float) -> None:
         for pid in [p for p, part in self._partials.items() if now - part.first_seen > self._max_age]:

@@ -7,6 +7,7 @@ import pytest
 
 from gcs_planner.baselines import initial_state
 from gcs_planner.planner import LoopConfig, PlannerLoop
+from gcs_planner.nmpc import NmpcError
 from gcs_planner.planners import BaselinePlanner, PlannerOutput
 from sitl_aircraft.mission import dawn_utc, season
 
@@ -33,12 +34,12 @@ class FlakyPlanner:
     def plan(self, x0, u_prev, t0):
         self.calls += 1
         if self.calls - 1 in self.fail_warm:
-            raise RuntimeError("IPOPT: Restoration_Failed")
+            raise NmpcError("sun table does not cover the horizon")
         return self.inner.plan(x0, u_prev, t0)
 
     def plan_cold(self, x0, u_prev, t0):
         if self.calls - 1 in self.fail_cold:
-            return PlannerOutput(t=np.array([t0]), states=np.zeros((1, 7)), controls=np.zeros((0, 4)), success=False, status="Maximum_Iterations_Exceeded")
+            return PlannerOutput.failed("Maximum_Iterations_Exceeded")
         return self.inner.plan(x0, u_prev, t0)
 
 
@@ -59,9 +60,10 @@ def test_policy_sequence(setup):
     for k in range(5):
         out, rec = loop.plan_with_policy(x0, u, t0 + 80.0 * k)
         policies.append(rec.policy)
-        assert out.t[0] == pytest.approx(t0 + 80.0 * k)
-        assert out.states.shape[0] == out.controls.shape[0] + 1
-        assert np.all(np.isfinite(out.states))
+        tr = out.trajectory
+        assert tr.t0 == pytest.approx(t0 + 80.0 * k)
+        assert tr.states.shape[0] == tr.controls.shape[0] + 1
+        assert np.all(np.isfinite(tr.states))
     # 0 fine; 1 warm fails, cold works; 2 both fail -> tail of plan 1; 3 both fail, the tail of
     # plan 1 still covers a shift -> tail again; 4 fine
     assert policies == ["warm", "cold-retry", "previous-tail", "previous-tail", "warm"]
@@ -82,3 +84,16 @@ def test_injected_failures(setup):
     loop = PlannerLoop(FakeLink(), BaselinePlanner(params, "state-machine", sun), params, sun, config=LoopConfig(fail_solves=(0,)))
     _, rec = loop.plan_with_policy(x0, np.zeros(3), t0)
     assert rec.policy == "orbit" and rec.status.startswith("injected failure")
+
+
+def test_a_bug_in_the_planner_is_counted_and_flown_around(setup):
+    params, sun, t0, x0 = setup
+
+    class Broken(FlakyPlanner):
+        def plan(self, x0, u_prev, t0):
+            raise IndexError("a bug")
+
+    loop = PlannerLoop(FakeLink(), Broken(BaselinePlanner(params, "orbit", sun), set(), set()), params, sun)
+    out, rec = loop.plan_with_policy(x0, np.zeros(3), t0)
+    assert rec.policy == "cold-retry" and loop.result.planner_bugs == 1
+    assert rec.status.startswith("bug: IndexError")

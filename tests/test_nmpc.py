@@ -48,32 +48,34 @@ def test_builds_once_and_resolves_with_new_parameters(solver, params, trim, wint
     x0 = initial_state(params)
     a = solver.solve(x0, _u(trim), t0 + 3 * 3600.0, sun)
     assert a.success, a.return_status
-    x1 = a.states[10].copy()
+    ta = a.trajectory
+    x1 = ta.states[10].copy()
     x1[6] += 5e6  # a different battery, later in the day, another heading revolution
     x1[5] += 4 * math.pi
-    b = solver.solve(x1, a.controls[9, :3], a.t[10], sun, warm=a)
+    b = solver.solve(x1, ta.controls[9, :3], ta.times[10], sun, warm=a)
     assert b.success, b.return_status
     assert solver.n_builds == 1
-    assert b.states.shape == (solver.problem.n + 1, 7) and b.controls.shape == (solver.problem.n, 4)
-    np.testing.assert_allclose(b.states[0], x1)
-    assert abs(b.states[1, 5] - x1[5]) < 0.3  # heading continuous with the given state (<= 0.23 rad per step)
-    t, fs, fc = b.plan()
-    assert fs.shape == (solver.problem.n + 1, 6) and fc.shape == (solver.problem.n, 3)
+    tb = b.trajectory
+    assert tb.states.shape == (solver.problem.n + 1, 7) and tb.controls.shape == (solver.problem.n, 4)
+    assert tb.t0 == ta.times[10] and tb.dt == solver.grid.node_s
+    np.testing.assert_allclose(tb.states[0], x1)
+    assert abs(tb.states[1, 5] - x1[5]) < 0.3  # heading continuous with the given state (<= 0.23 rad per step)
     lim = params.limits
-    assert np.all(b.controls[:, 1] >= lim.alpha_min - 1e-6) and np.all(np.abs(b.controls[:, 2]) <= lim.bank_max + 1e-6)
-    assert np.all(np.hypot(b.states[:, 0], b.states[:, 1]) <= solver.station.radius_hard + 1.0)
-    assert np.all(b.states[:, 6] <= params.battery.capacity + 1.0)
+    assert np.all(tb.controls[:, 1] >= lim.alpha_min - 1e-6) and np.all(np.abs(tb.controls[:, 2]) <= lim.bank_max + 1e-6)
+    assert np.all(np.hypot(tb.states[:, 0], tb.states[:, 1]) <= solver.station.radius_hard + 1.0)
+    assert np.all(tb.states[:, 6] <= params.battery.capacity + 1.0)
     # the track reference holds the controls on [t_k, t_k+1) and interpolates the states
-    refs = b.track_refs(b.t[3] + np.array([0.0, 4.0, 7.999]))
-    np.testing.assert_allclose(refs[6:9], np.repeat(b.controls[3:4, :3].T, 3, axis=1))
-    np.testing.assert_allclose(refs[0, 1], 0.5 * (b.states[3, 0] + b.states[4, 0]))
+    refs = tb.references(tb.times[3] + np.array([0.0, 4.0, 7.999]))
+    np.testing.assert_allclose(refs[6:9], np.repeat(tb.controls[3:4, :3].T, 3, axis=1))
+    np.testing.assert_allclose(refs[0, 1], 0.5 * (tb.states[3, 0] + tb.states[4, 0]))
 
 
 def test_warm_start_reduces_iterations(solver, params, trim, winter):
     t0, sun = winter
     a = solver.solve(initial_state(params), _u(trim), t0 + 2 * 3600.0, sun)
     assert a.success
-    args = (a.states[10], a.controls[9, :3], a.t[10], sun)
+    ta = a.trajectory
+    args = (ta.states[10], ta.controls[9, :3], ta.times[10], sun)
     warm = solver.solve(*args, warm=a)
     cold = solver.solve_cold(*args)
     assert warm.success and cold.success

@@ -25,7 +25,7 @@ def orbit_plan(pid: int = 1, t0: float = T0, n: int = 112, dt: float = 8.0, *, p
     th = w * tau
     states = np.column_stack([R * np.sin(th), -R * np.cos(th), np.full(n + 1, h), np.full(n + 1, V), np.zeros(n + 1), th])
     controls = np.tile([75.0, 0.07, 0.03], (n, 1))
-    return Plan(pid, t0, dt, t0 + 80.0, states, controls)
+    return Plan(plan_id=pid, t0=t0, dt=dt, next_due=t0 + 80.0, states=states, controls=controls)
 
 
 def roundtrip(plan: Plan, order=None) -> Plan:
@@ -52,15 +52,15 @@ def test_plan_api_reference_and_tail():
     assert r.x == pytest.approx(0.5 * (p.states[0, 0] + p.states[1, 0]))
     assert r.thrust == 75.0 and r.alpha == 0.07
     # heading interpolates along the short arc across the wrap
-    q = Plan(2, T0, 8.0, T0 + 8.0, np.array([[0, 0, 18288, 30, 0, 2 * math.pi - 0.1], [0, 0, 18288, 30, 0, 0.1]]), [[75, 0.07, 0]])
+    q = Plan(plan_id=2, t0=T0, dt=8.0, next_due=T0 + 8.0, states=np.array([[0, 0, 18288, 30, 0, 2 * math.pi - 0.1], [0, 0, 18288, 30, 0, 0.1]]), controls=[[75, 0.07, 0]])
     assert math.cos(q.reference(T0 + 4.0).psi) == pytest.approx(1.0)
     tl = p.tail(T0 + 83.0)
     assert tl.t0 == T0 + 80.0 and tl.n_intervals == 102 and tl.t_end == p.t_end
-    assert np.array_equal(tl.states[0], p.states[10])
+    assert np.array_equal(tl.states[0], p.states[10], equal_nan=True)
     with pytest.raises(ValueError):
         p.tail(p.t_end)
     with pytest.raises(ValueError):
-        Plan(1, T0, 8.0, T0 + 8, np.zeros((3, 6)), np.zeros((3, 3)))
+        Plan(plan_id=1, t0=T0, dt=8.0, next_due=T0 + 8, states=np.zeros((3, 6)), controls=np.zeros((3, 3)))
 
 
 def test_encode_assemble_roundtrip_any_order():
@@ -74,6 +74,11 @@ def test_encode_assemble_roundtrip_any_order():
     assert q.states.shape == p.states.shape and q.controls.shape == p.controls.shape
     np.testing.assert_allclose(q.states, p.states.astype(np.float32), rtol=0, atol=0)
     np.testing.assert_allclose(q.controls, p.controls.astype(np.float32), rtol=0, atol=0)
+    # what the ground station records as uplinked is exactly what the vehicle decodes
+    w = p.replace(states=np.hstack([p.states[:, :6], np.full((p.n_intervals + 1, 1), 30e6)])).on_wire()
+    np.testing.assert_array_equal(q.states[:, :6], w.states[:, :6])
+    np.testing.assert_array_equal(q.controls[:, :3], w.controls[:, :3])
+    assert (q.t0, q.dt, q.next_due) == (w.t0, w.dt, w.next_due) and np.all(w.states[:, 6] == 30e6)
 
 
 def test_lost_chunk_reports_missing_and_resend_completes():
@@ -94,7 +99,7 @@ def test_lost_chunk_reports_missing_and_resend_completes():
     assert asm.missing(7) == [3, 11]
     assert asm.add(chunks[3], T0) is None
     done = asm.add(chunks[11], T0)
-    assert done is not None and np.allclose(done.states, p.states, atol=1e-3)
+    assert done is not None and np.allclose(done.states, p.states, atol=1e-3, equal_nan=True)
     # an identical resend of an accepted plan answers with the plan again (re-ack)
     assert asm.add(chunks[5], T0) is done
 

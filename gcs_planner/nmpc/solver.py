@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from sitl_aircraft.guidance import TrackRef
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver
 
 from .config import NmpcConfig
@@ -44,15 +44,13 @@ class NmpcError(RuntimeError):
 
 @dataclass
 class NmpcSolution:
-    """One solve.  ``t`` node UNIX times (N+1); ``states`` (N+1, 7) x, y, h, V, gamma, psi, E
-    (node 0 = the given initial state, heading continuous with it); ``controls`` (N, 4) T,
-    alpha, phi, P_battery held on [t_k, t_{k+1}); IPOPT's ``return_status`` and
-    ``iterations``; ``solve_s`` wall time of the call; ``objective`` as IPOPT saw it;
-    ``warm`` the data for the next warm start; ``warm_started`` whether this solve was."""
+    """One solve.  ``trajectory``: the planned horizon (node 0 = the given initial state,
+    heading continuous with it; states x..E, controls T, alpha, bank, P_battery held on
+    [t_k, t_{k+1})); IPOPT's ``return_status`` and ``iterations``; ``solve_s`` wall time of
+    the call; ``objective`` as IPOPT saw it; ``warm`` the data for the next warm start;
+    ``warm_started`` whether this solve was; ``slacks`` (N, 4) the l1 slacks."""
 
-    t: np.ndarray
-    states: np.ndarray
-    controls: np.ndarray
+    trajectory: Trajectory
     success: bool
     return_status: str
     iterations: int
@@ -61,35 +59,6 @@ class NmpcSolution:
     warm: WarmStart | None
     warm_started: bool = False
     slacks: np.ndarray = field(default_factory=lambda: np.zeros((0, N_S)))
-
-    @property
-    def flight_states(self) -> np.ndarray:
-        """(N+1, 6) x, y, h, V, gamma, psi: the planned flight states (sitl_aircraft order)."""
-        return self.states[:, :6]
-
-    @property
-    def flight_controls(self) -> np.ndarray:
-        """(N, 3) T, alpha, phi: the planned autopilot feed-forward."""
-        return self.controls[:, :3]
-
-    def plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(t (N+1), flight states (N+1, 6), flight controls (N, 3)) for the vehicle."""
-        return self.t, self.flight_states, self.flight_controls
-
-    def track_refs(self, times: np.ndarray) -> np.ndarray:
-        """(9, len(times)) :class:`~sitl_aircraft.guidance.TrackRef` rows at UNIX ``times``:
-        states linearly interpolated between the nodes, controls held on [t_k, t_{k+1})."""
-        tt = np.asarray(times, dtype=float)
-        out = np.empty((len(TrackRef._fields), tt.size))
-        for i in range(6):
-            out[i] = np.interp(tt, self.t, self.states[:, i])
-        k = np.clip(np.searchsorted(self.t, tt, side="right") - 1, 0, self.controls.shape[0] - 1)
-        out[6:9] = self.controls[k, :3].T
-        return out
-
-    def predicted_energy(self, t: float) -> tuple[float, float]:
-        """(battery, altitude) the plan predicts at UNIX time ``t`` (linear between nodes)."""
-        return float(np.interp(t, self.t, self.states[:, 6])), float(np.interp(t, self.t, self.states[:, 2]))
 
 
 class NmpcSolver:
@@ -321,7 +290,7 @@ class NmpcSolver:
         lam_g = np.asarray(res["lam_g"]).ravel().reshape(n, self.block_g_size)
         warm = WarmStart(t0=t0, w=blocks, lam_x=lam_x, lam_g=lam_g) if ok else None
         return NmpcSolution(
-            t=t0 + self.grid.node_s * np.arange(n + 1), states=states, controls=controls, success=ok,
+            trajectory=Trajectory(t0=t0, dt=self.grid.node_s, states=states, controls=controls), success=ok,
             return_status=status, iterations=int(st.get("iter_count", -1)), solve_s=time.perf_counter() - tic,
             objective=float(res["f"]), warm=warm, warm_started=use_warm, slacks=blocks[:, N_U : N_U + N_S].copy(),
         )
