@@ -183,7 +183,7 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
-TABLE12_MJ = {  # paper Table 12, end-of-day battery energy (REFERENCE.md), MJ
+TABLE12_MJ = {  # paper Table 12, end-of-day battery energy (docs/reference.md, "Published results"), MJ
     "winter": {"orbit": 19.84, "state-machine": 19.91, "nmpc": 33.98},
     "spring": {"orbit": 45.18, "state-machine": 56.56, "nmpc": 59.31},
     "summer": {"orbit": 69.03, "state-machine": 79.38, "nmpc": 82.95},

@@ -1,6 +1,6 @@
 """MCAP recorder: every MAVLink frame, plan, solver statistic and event of a run in one file.
 
-Conventions (see ``DESIGN.md``, "MCAP conventions"):
+Conventions (docs/design.md, "MCAP recording"):
 
 * **log_time** of every message is the *vehicle* time in integer nanoseconds since the UNIX epoch
   (simulated UTC). Vehicle time may go backwards (vehicle restart); it is written as given, MCAP

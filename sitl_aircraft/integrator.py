@@ -1,12 +1,12 @@
 """The truth-model time step: RK4 on the flight states with the physical battery.
 
 Why RK4 with a short step: the aircraft has a lightly damped phugoid (period ~14 s,
-REFERENCE.md).  Classical RK4 at h = 1 s resolves it with omega h = 0.45, where its amplitude
+docs/reference.md, "Numerics").  Classical RK4 at h = 1 s resolves it with omega h = 0.45, where its amplitude
 error per step is ~(omega h)^6/144 = 6e-5, i.e. negligible next to the phugoid's own
 aerodynamic damping (time constant ~90 s).  One explicit 8 s step would be unstable; the
 planner's transcriptions are implicit (see gcs_planner.nmpc).
 
-Battery (paper eqs. 23-24, REFERENCE.md limits): the battery takes P_solar - P_N within its
+Battery (paper eqs. 23-24, limits of docs/reference.md, "Aircraft preset martin2018"): the battery takes P_solar - P_N within its
 charge and discharge limits, never exceeds its capacity (the surplus solar power is
 curtailed) and never goes below zero: with an empty battery (or one at its discharge limit)
 the motor gets only the power there is, and the thrust is scaled down accordingly (the

@@ -1,4 +1,4 @@
-"""Mission cases of the paper (Table 3, REFERENCE.md): dates and dawn start times.
+"""Mission cases of the paper (Table 3; docs/reference.md, "Mission cases"): dates and dawn start times.
 
 The released runs use 2016 dates (Table 3 prints 2017) and start at dawn, given in seconds
 after local (standard time) midnight at Albuquerque (UTC-7).

@@ -179,7 +179,7 @@ class Site:
 
 @dataclass(frozen=True)
 class SolarInput:
-    """Direct-normal irradiance at altitude (REFERENCE.md fit of the paper's SMARTS runs):
+    """Direct-normal irradiance at altitude (docs/reference.md, "Solar input": the fit of the paper's SMARTS runs):
 
     DNI = E0 * k * exp(-tau * m^beta), m = Kasten-Young (1989) air mass of the geometric zenith,
     E0 = extraterrestrial irradiance (Spencer) with the given solar constant.

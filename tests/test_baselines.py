@@ -11,7 +11,7 @@ from gcs_planner.baselines import fly_baseline
 from gcs_planner.cli import main
 from sitl_aircraft.mission import season
 
-TABLE12_MJ = {  # end-of-day battery energy, paper Table 12 (REFERENCE.md)
+TABLE12_MJ = {  # end-of-day battery energy, paper Table 12 (docs/reference.md, "Published results")
     "winter": {"orbit": 19.84, "state-machine": 19.91},
     "spring": {"orbit": 45.18, "state-machine": 56.56},
     "summer": {"orbit": 69.03, "state-machine": 79.38},

@@ -24,7 +24,7 @@ from sitl_aircraft.model.dynamics import ModelConstants
 
 
 def test_reference_constants(params):
-    """REFERENCE.md: rho(18 288 m) = 0.11534, mu = 1.4217e-5, capacity 172.242 MJ, E0 34.448 MJ."""
+    """docs/reference.md: rho(18 288 m) = 0.11534, mu = 1.4217e-5, capacity 172.242 MJ, E0 34.448 MJ."""
     assert density(18288.0, params.atmosphere) == pytest.approx(0.11534, abs=1e-5)
     assert viscosity(params.atmosphere, params.aero) == pytest.approx(1.4217e-5, rel=1e-4)
     assert params.battery.capacity == pytest.approx(172.242e6, abs=1e3)
@@ -38,7 +38,7 @@ def test_panel_efficiency_at_1000(params):
 
 
 def test_power_required_at_trim(params):
-    """REFERENCE.md trim: T = 74.42 N at V = 32.589 m/s needs P_N = 2863.3 W (eqs. 18-22)."""
+    """docs/reference.md, "Minimum-power trim": T = 74.42 N at V = 32.589 m/s needs P_N = 2863.3 W (eqs. 18-22)."""
     rho = density(18288.0, params.atmosphere)
     assert power_required(74.42, 32.589, rho, params.propulsion) == pytest.approx(2863.3, abs=3.0)
 

@@ -1,4 +1,4 @@
-"""Minimum-power trim, paper eq. (28), against REFERENCE.md (the published runs)."""
+"""Minimum-power trim, paper eq. (28), against docs/reference.md, "Minimum-power trim" (the published runs)."""
 
 from __future__ import annotations
 

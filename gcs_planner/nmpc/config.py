@@ -1,5 +1,5 @@
 """Configuration of the NMPC (paper Sec. II.B, eq. 27, with the published-run details of
-REFERENCE.md), a frozen dataclass loadable from a TOML table.
+docs/reference.md, "Numerics"), a frozen dataclass loadable from a TOML table.
 
 Units: SI, radians; energies in the objective are in MJ (as the published runs, whose
 GEKKO objective was the total energy in MJ summed over every horizon node).  Weights:

@@ -12,7 +12,7 @@ are part of the generated file's CRC extras, so regenerate after a pymavlink upg
 
 One post-processing step: the generated module reads the environment variable
 ``MAV_IGNORE_CRC`` at import time (a hidden switch that would turn CRC checking off); it is
-replaced by a constant ``False`` (DESIGN.md: no environment variables as switches).
+replaced by a constant ``False`` (docs/design.md: no environment variables as switches).
 Nothing is ever written into site-packages.
 """
 

@@ -1,5 +1,5 @@
 """Pick the math library for a model expression: the same code runs on floats, numpy arrays
-and CasADi symbols (DESIGN.md: one model for simulation and optimisation).
+and CasADi symbols (docs/design.md: one model for simulation and optimisation).
 
 Python floats go to :mod:`math` (fastest for scalars), arrays to :mod:`numpy`, CasADi
 ``SX``/``MX``/``DM`` to :mod:`casadi`.  The helpers here are smooth where the optimiser

@@ -104,7 +104,7 @@ class SunSample(NamedTuple):
 
 
 def dni(h: Any, sun: SunSample, p: AircraftParams) -> Any:
-    """Direct-normal irradiance at the aircraft, W/m^2 (REFERENCE.md fit).
+    """Direct-normal irradiance at the aircraft, W/m^2 (docs/reference.md, "Solar input").
 
     At the fit's reference altitude (21.62 km, the published runs) unless
     ``p.solar.pressure_scaled_airmass``, which scales the air mass with p(h)/p(21.62 km).

@@ -1,5 +1,5 @@
 """Solar power: sun vector (12), wing normal (13), obliquity (14), panel efficiency (15),
-solar power (16), and the direct-normal irradiance fit of REFERENCE.md.
+solar power (16), and the direct-normal irradiance fit of docs/reference.md ("Solar input").
 
 Frame (the whole project): local north-east-up about the station centre.  Position x north,
 y east, h up (paper eqs. 7-9); heading psi clockwise from north (psi = 0 flies north,
@@ -80,7 +80,7 @@ def solar_power(mu: Any, dni: Any, p: AircraftParams) -> Any:
 
 
 def dni_at_altitude(e0: Any, airmass: Any, pressure_ratio: Any, solar: SolarInput) -> Any:
-    """Direct-normal irradiance, W/m^2 (REFERENCE.md fit of the SMARTS runs):
+    """Direct-normal irradiance, W/m^2 (docs/reference.md, "Solar input": the fit of the SMARTS runs):
 
     DNI = E0 k exp(-tau (m p/p_ref)^beta)
 
