@@ -127,6 +127,7 @@ def test_cli_config_error_names_the_key(tmp_path):
     assert r.returncode == 2 and "station.radius_km" in r.stderr
 
 
+@pytest.mark.slow  # ~2 s: a vehicle process starts (casadi, trim, sun table)
 def test_cli_sigint_exits_cleanly_in_lockstep(tmp_path):
     port = _free_udp_port()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:

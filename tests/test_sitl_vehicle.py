@@ -378,6 +378,25 @@ def test_signing_refuses_unsigned_commands_telemetry_continues(harness):
     assert sys_status.errors_count1 == 10
 
 
+def test_a_bug_in_a_handler_is_logged_with_traceback_counted_and_flown_through(harness, caplog):
+    h = harness(Clock.lockstep(), wall=ManualClock())
+    h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD)
+
+    def broken(service: Any, m: Any, src: tuple[int, int]) -> None:
+        raise RuntimeError("deliberate bug")
+
+    svc = h.v.service
+    svc._handlers = {**svc._handlers, hale.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: broken}
+    with caplog.at_level("ERROR", logger="sitl_aircraft"):
+        h.send(h.mav.param_request_list_encode(1, 1))
+        assert h.command(31000).result == hale.MAV_RESULT_UNSUPPORTED  # still answering
+    assert h.v.stats.handler_errors == 1
+    rec = [r for r in caplog.records if "PARAM_REQUEST_LIST" in r.getMessage()]
+    assert rec and rec[0].exc_info is not None and "deliberate bug" in caplog.text
+    h.send(h.mav.command_long_encode(1, 1, hale.MAV_CMD_REQUEST_MESSAGE, 0, hale.MAVLINK_MSG_ID_HALE_STATE, 0, 0, 0, 0, 0, 0))
+    assert h.wait(lambda m: m.get_type() == "HALE_STATE").flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD
+
+
 def _lockstep_run(model: VehicleModel, n_plans: int) -> tuple[np.ndarray, list[bytes]]:
     h = Harness(model, Clock.lockstep(), hours=1.0)
     try:
