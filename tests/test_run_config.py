@@ -292,7 +292,7 @@ def test_rehearse_like_repeats_the_run(big_battery: pathlib.Path, tmp_path: path
     assert res.returncode == 0, res.stderr
     third = pathlib.Path(json.loads(res.stdout)["mcap"])
     c = states(third)
-    assert 0 < len(c) < len(a) and c == a[: len(c)]
+    assert 0 < len(c) < len(a) and c[:-1] == a[: len(c) - 1]  # it ends holding at its end
     for p in (first, second):
         assert {tp.STATE_TOPIC, tp.CONFIG_TOPIC, tp.PARAMS_TOPIC, tp.SUMMARY_TOPIC,
                 tp.PLAN_TOPIC, tp.SOLVE_TOPIC} <= check_schemas(p)
@@ -300,13 +300,19 @@ def test_rehearse_like_repeats_the_run(big_battery: pathlib.Path, tmp_path: path
 
 @pytest.mark.slow
 def test_rehearse_like_repeats_an_nmpc_run(tmp_path: pathlib.Path) -> None:
+    """The NMPC configuration (a planning file, then gone) comes from the recording; no CPU
+    time limit, so that a loaded machine cannot make the two runs differ."""
+    planning = tmp_path / "planning.toml"
+    planning.write_text("[nmpc]\nmove_cost_bank = 2.5\n[nmpc.ipopt]\nmax_cpu_time = 600.0\n")
     res = _cli("rehearse", "--planner", "nmpc", "--hours", "0.05", "--out", str(tmp_path / "a"),
-               "--transcription", "rk4", "--quiet", "--json")
+               "--nmpc-config", str(planning), "--quiet", "--json")
     assert res.returncode == 0, res.stderr
     first = pathlib.Path(json.loads(res.stdout)["mcap"])
+    planning.unlink()
     res = _cli("rehearse", "--like", str(first), "--out", str(tmp_path / "b"), "--quiet", "--json")
     assert res.returncode == 0, res.stderr
     second = pathlib.Path(json.loads(res.stdout)["mcap"])
-    assert RecordedConfig.from_recording(second).nmpc.transcription == "rk4"
+    nmpc = RecordedConfig.from_recording(second).nmpc
+    assert nmpc.move_cost_bank == 2.5 and nmpc.ipopt.max_cpu_time == 600.0
     a, b = ([m.data for m in open_recording(p).iter_messages([tp.STATE_TOPIC])] for p in (first, second))
     assert a == b
