@@ -3,8 +3,10 @@
 This module holds the one reader every downstream tool (``replay``, ``report``, ``export``) uses:
 :func:`load_flight` decodes a recording (complete or truncated, see
 :mod:`gcs_planner.recording`) into a :class:`Flight` of numpy arrays in SI units, sorted by
-vehicle time, with the vehicle's limits and site resolved from ``/params`` or ``/config``
-(falling back to the preset the configuration names, else ``martin2018``).
+vehicle time, with the vehicle's values (battery capacity, mass, altitude band, station, site,
+solar input) taken from the recorded ``/config`` (:mod:`gcs_planner.run_config`): no preset or
+aircraft file is read.  Only an older recording without a full ``/config`` falls back to the
+preset its ``/config`` names (else ``martin2018``), with a warning saying what is assumed.
 
 Exports:
 
