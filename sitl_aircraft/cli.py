@@ -58,7 +58,7 @@ def _parser() -> argparse.ArgumentParser:
     pace.add_argument("--lockstep", action="store_true", help="run as fast as the plans allow, hold for the next plan")
     pace.add_argument("--free-run", action="store_true", help="run as fast as possible, never wait (benchmarks)")
     ap.add_argument("--sysid", type=int, default=1, help="MAVLink system id (1-255)")
-    ap.add_argument("--config", default=None, help="vehicle TOML (aircraft, dt, station, failsafe, lockstep, telemetry, autopilot)")
+    ap.add_argument("--config", default=None, help="vehicle TOML (aircraft, dt, station, failsafe, lockstep, telemetry, autopilot, disturbances: wind, gusts, sensor noise)")
     ap.add_argument("--signing-key", default=None, help="file with the 32-byte MAVLink 2 signing key")
     ap.add_argument("--hours", type=float, default=24.0, help="vehicle hours to fly, then exit")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])

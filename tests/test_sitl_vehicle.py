@@ -26,7 +26,7 @@ from sitl_aircraft.params import ConfigError
 from sitl_aircraft.vehicle import (
     PARAM_SPECS,
     Clock,
-    FaultInjection,
+    Disturbances,
     ManualClock,
     Vehicle,
     VehicleConfig,
@@ -184,21 +184,23 @@ def vtime(m: Any) -> float:
 def test_config_rejects_unknown_keys_naming_them():
     with pytest.raises(ConfigError, match="station.radius_m"):
         vehicle_config_from_dict({"station": {"radius_m": 3}})
-    with pytest.raises(ConfigError, match="unknown key extras"):  # test hooks are not configuration
+    with pytest.raises(ConfigError, match="unknown key extras"):  # the table is called [disturbances]
         vehicle_config_from_dict({"extras": {"gust_std": 1.0}})
     cfg = vehicle_config_from_dict({"telemetry": {"attitude": 0.5}})
     assert cfg.telemetry.attitude == 0.5
 
 
-def test_fault_injection_is_validated_naming_the_key():
-    with pytest.raises(ConfigError, match="faults.gust_std"):
-        FaultInjection(gust_std=-1.0)
-    with pytest.raises(ConfigError, match="faults.seed"):
-        FaultInjection(seed=1.5)  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match="faults.gusts"):
-        FaultInjection.from_dict({"gusts": 1.0})
-    fi = FaultInjection.from_dict({"wind_north": 3, "sensor_noise": True})
-    assert fi.wind_north == 3.0 and isinstance(fi.wind_north, float) and fi.sensor_noise and fi == FaultInjection(wind_north=3.0, sensor_noise=True)
+def test_disturbances_are_validated_naming_the_key():
+    with pytest.raises(ConfigError, match="disturbances.gust_std"):
+        Disturbances(gust_std=-1.0)
+    with pytest.raises(ConfigError, match="disturbances.seed"):
+        Disturbances(seed=1.5)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="disturbances.gusts"):
+        Disturbances.from_dict({"gusts": 1.0})
+    with pytest.raises(ConfigError, match="disturbances.gust_std = -1.0 is out of range"):
+        vehicle_config_from_dict({"disturbances": {"gust_std": -1.0}})
+    fi = Disturbances.from_dict({"wind_north": 3, "sensor_noise": True})
+    assert fi.wind_north == 3.0 and isinstance(fi.wind_north, float) and fi.sensor_noise and fi == Disturbances(wind_north=3.0, sensor_noise=True)
 
 
 def test_heartbeat_telemetry_and_home(harness, model):
@@ -565,14 +567,13 @@ def test_statustext_rate_limit_in_wall_time(harness):
 
 
 @pytest.mark.slow  # 2 x 3 min of vehicle time
-def test_fault_injection_wind_gusts_and_noise_are_seeded(model):
-    faults = FaultInjection(wind_north=3.0, gust_std=1.0, sensor_noise=True, seed=7)
+def test_disturbances_wind_gusts_and_noise_are_seeded(model):
+    cfg = vehicle_config_from_dict({"disturbances": {"wind_north": 3.0, "gust_std": 1.0, "sensor_noise": True, "seed": 7}})
     runs = []
     for _ in range(2):
         with Link("udpin:127.0.0.1:0", source_system=255, source_component=190) as sink:
             with Link(f"udpout:127.0.0.1:{sink.local_address[1]}", source_system=1, source_component=1) as link:
-                v = Vehicle(model.cfg, link, start=1482330000.0, clock=Clock.free_run(), hours=0.05, model=model, record=True,
-                            faults=faults)
+                v = Vehicle(cfg, link, start=1482330000.0, clock=Clock.free_run(), hours=0.05, model=model, record=True)
                 v.run()
                 msgs = [r.msg for r in sink.recv(0.2, max_datagrams=10000) if r.msg.get_type() == "HALE_STATE"]
         runs.append((v.trajectory()[0], [m.get_payload() for m in msgs]))

@@ -6,7 +6,7 @@
 * :mod:`.physics` -- the compiled model (:class:`VehicleModel`) and the truth state stepped in segments.
 * :mod:`.telemetry` -- the messages the vehicle sends and their stream rates (:data:`STREAMS`).
 * :mod:`.service` -- the MAVLink service: commands, parameters (:data:`PARAM_SPECS`), modes, plans, heartbeats.
-* :mod:`.faults` -- test hooks (:class:`FaultInjection`: wind, gusts, sensor noise), not configuration.
+* :mod:`.disturbances` -- test hooks (:class:`Disturbances`: wind, gusts, sensor noise), not configuration.
 * :mod:`.vehicle` -- :class:`Vehicle`, the loop composing them.
 """
 
@@ -23,7 +23,7 @@ from .config import (
     start_time,
     vehicle_config_from_dict,
 )
-from .faults import FaultInjection
+from .disturbances import Disturbances
 from .physics import VehicleModel
 from .service import COMPONENT_ID, PARAM_SPECS, ParamSpec, VehicleStats
 from .telemetry import STREAMS
@@ -44,7 +44,7 @@ __all__ = [
     "WallClock",
     "MonotonicClock",
     "ManualClock",
-    "FaultInjection",
+    "Disturbances",
     "VehicleModel",
     "Vehicle",
     "VehicleStats",

@@ -1,8 +1,8 @@
 """The vehicle's production configuration: frozen dataclasses validated from TOML (``--config``).
 
 Every table is optional; unknown keys and out-of-range values are refused naming the key
-(:func:`sitl_aircraft.params.build_config`).  Test hooks (wind, gusts, sensor noise) are not
-configuration: see :mod:`sitl_aircraft.vehicle.faults`.
+(:func:`sitl_aircraft.params.build_config`).  Wind, gusts and sensor noise are the
+``[disturbances]`` table (:mod:`sitl_aircraft.vehicle.disturbances`).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from typing import Any
 from ..integrator import DEFAULT_RATES
 from ..mission import dawn_utc, season
 from ..params import AircraftParams, ConfigError, build_config, read_toml
+from .disturbances import CALM, Disturbances
 
 __all__ = [
     "StationConfig",
@@ -102,6 +103,7 @@ class VehicleConfig:
     lockstep: LockstepConfig = field(default=LockstepConfig(), metadata={"doc": "lockstep"})
     telemetry: TelemetryConfig = field(default=TelemetryConfig(), metadata={"doc": "telemetry rates"})
     autopilot: AutopilotConfig = field(default=AutopilotConfig(), metadata={"doc": "autopilot"})
+    disturbances: Disturbances = field(default=CALM, metadata={"doc": "wind, gusts, sensor noise (hostile conditions)"})
 
     def __post_init__(self) -> None:
         st = self.station

@@ -21,7 +21,7 @@ from ..params import AircraftParams, load_params
 from ..sun import SunTable
 from ..trim import TrimSolver, initial_state
 from .config import VehicleConfig
-from .faults import NO_FAULTS, FaultInjection
+from .disturbances import CALM, Disturbances
 
 __all__ = ["VehicleModel", "Physics", "Flown"]
 
@@ -77,13 +77,13 @@ class Physics:
 
     ``record`` keeps every step's augmented state and aux row (:meth:`trajectory`)."""
 
-    def __init__(self, model: VehicleModel, t_start: float, n_steps: int, *, faults: FaultInjection = NO_FAULTS, record: bool = False) -> None:
+    def __init__(self, model: VehicleModel, t_start: float, n_steps: int, *, disturbances: Disturbances = CALM, record: bool = False) -> None:
         self.model = model
         self.dt = model.cfg.dt
         self.t_start = float(t_start)
         self.n_steps = int(n_steps)
         self.k = 0
-        self.faults = faults
+        self.disturbances = disturbances
         p = model.params
         self._sun = model.sun_columns(self.t_start, self.n_steps)
         tr = model.trim0
@@ -91,7 +91,7 @@ class Physics:
         self.xa = np.concatenate([x0, [tr.thrust, tr.alpha, tr.bank]])
         self.aux_last = np.array([0.0, tr.power, 0.0, 0.0, 0.0, tr.thrust, tr.alpha, tr.bank, tr.thrust])
         self.battery_empty = False
-        self._gust_rng = np.random.default_rng(int(faults.seed))
+        self._gust_rng = np.random.default_rng(int(disturbances.seed))
         self._gust = np.zeros(2)
         self._record = record
         self._rec_x: list[np.ndarray] = []
@@ -110,7 +110,7 @@ class Physics:
 
     def wind(self, n: int) -> np.ndarray:
         """(2, n) wind (north, east) of the next ``n`` steps: steady plus gusts."""
-        fi = self.faults
+        fi = self.disturbances
         w = np.empty((2, n))
         w[0], w[1] = fi.wind_north, fi.wind_east
         if fi.gust_std > 0.0:

@@ -21,7 +21,7 @@ from ..dialect import hale
 from ..link import Link
 from ..params import AircraftParams
 from .clock import Pacer, TextLimiter, WallClock
-from .faults import NO_FAULTS, FaultInjection
+from .disturbances import CALM, Disturbances
 from .physics import Flown, Physics
 
 if TYPE_CHECKING:
@@ -64,7 +64,7 @@ class Telemetry:
 
     It reads the state it reports from the vehicle's parts: the truth state (``physics``), the
     autopilot (``ap``), the lockstep hold (``pacer``) and the boundary counters (``stats``, the
-    link's).  ``faults`` may add sensor noise to the telemetered states.
+    link's).  ``disturbances`` may add sensor noise to the telemetered states.
     """
 
     def __init__(
@@ -78,7 +78,7 @@ class Telemetry:
         pacer: Pacer,
         stats: "VehicleStats",
         wall: WallClock,
-        faults: FaultInjection = NO_FAULTS,
+        disturbances: Disturbances = CALM,
     ) -> None:
         p = self.p = params
         self.link = link
@@ -89,7 +89,7 @@ class Telemetry:
         self.stats = stats
         self.dt = physics.dt
         self.t_start = physics.t_start
-        self.faults = faults
+        self.disturbances = disturbances
         self._texts = TextLimiter(wall)
         self._streams: list[tuple[int, int, Callable[[tuple], None]]] = []
         self._segment_t = self.t_start
@@ -100,10 +100,10 @@ class Telemetry:
         self._deg_per_m_e = math.degrees(1.0 / (_WGS84_A / math.sqrt(w) * math.cos(lat0)))
         self._home_lat = int(round(p.site.latitude_deg * 1e7))
         self._home_lon = int(round(p.site.longitude_deg * 1e7))
-        self._noise_rng = np.random.default_rng(int(faults.seed) + 1)
+        self._noise_rng = np.random.default_rng(int(disturbances.seed) + 1)
         self._noise_sigma = np.array(
-            [faults.noise_position, faults.noise_position, faults.noise_altitude, faults.noise_speed,
-             math.radians(faults.noise_angle_deg), math.radians(faults.noise_angle_deg)]
+            [disturbances.noise_position, disturbances.noise_position, disturbances.noise_altitude, disturbances.noise_speed,
+             math.radians(disturbances.noise_angle_deg), math.radians(disturbances.noise_angle_deg)]
         )
 
     # -- streams ----------------------------------------------------------------------------
@@ -138,7 +138,7 @@ class Telemetry:
         n = xs.shape[1]
         sel = [(m, fn) for (m, _, fn) in self._streams]
         meas = xs[:6]
-        if self.faults.sensor_noise:
+        if self.disturbances.sensor_noise:
             meas = meas + (self._noise_rng.standard_normal((n, 6)) * self._noise_sigma).T
         prev_cols = np.hstack([prev[:, None], xs[:, :-1]])
         rates = (xs[7:10] + xs[[4]] * [[0.0], [1.0], [0.0]] - prev_cols[7:10] - prev_cols[[4]] * [[0.0], [1.0], [0.0]]) / self.dt

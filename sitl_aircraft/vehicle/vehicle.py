@@ -25,7 +25,6 @@ from ..params import ConfigError
 from ..plan import PlanAssembler
 from .clock import Clock, MonotonicClock, Pacer, WallClock
 from .config import VehicleConfig
-from .faults import NO_FAULTS, FaultInjection
 from .physics import Physics, VehicleModel
 from .service import MavlinkService, ParamTable, VehicleStats
 from .telemetry import Telemetry
@@ -58,8 +57,8 @@ class Vehicle:
     ``start`` UNIX s of vehicle time at the first step (dawn of a season), ``hours`` the
     vehicle time to fly, ``clock`` the pacing, ``wall_clock`` the wall time it is paced
     against (default the real monotonic clock; tests pass a
-    :class:`~sitl_aircraft.vehicle.clock.ManualClock`).  Test hooks: ``faults`` (wind, gusts,
-    sensor noise; default none) and ``record`` (keep every step's augmented state and aux row,
+    :class:`~sitl_aircraft.vehicle.clock.ManualClock`).  Wind, gusts and sensor noise come
+    from ``cfg.disturbances``.  Test hook: ``record`` (keep every step's augmented state and aux row,
     :meth:`trajectory`).  Call :meth:`run` (blocking; stop it from another thread with the
     ``stop`` event).
     """
@@ -76,7 +75,6 @@ class Vehicle:
         model: VehicleModel | None = None,
         record: bool = False,
         wall_clock: WallClock | None = None,
-        faults: FaultInjection = NO_FAULTS,
     ) -> None:
         if not (0.0 < hours <= 240.0):
             raise ConfigError(f"hours = {hours} out of range (0, 240]")
@@ -92,12 +90,13 @@ class Vehicle:
         self.dt = cfg.dt
         self.t_start = float(start)
         self.n_steps = int(round(hours * 3600.0 / self.dt))
-        self.physics = Physics(self.model, self.t_start, self.n_steps, faults=faults, record=record)
+        disturbances = cfg.disturbances
+        self.physics = Physics(self.model, self.t_start, self.n_steps, disturbances=disturbances, record=record)
         self.ap = Autopilot(p, self.model.solver, cfg.autopilot.orbit_radius or p.limits.station_radius)
         self.stats = VehicleStats()
         self.pacer = Pacer(clock, self.wall, self.dt, cfg.lockstep.failsafe_speedup)
         self.telemetry = Telemetry(
-            p, link, sysid=sysid, physics=self.physics, ap=self.ap, pacer=self.pacer, stats=self.stats, wall=self.wall, faults=faults
+            p, link, sysid=sysid, physics=self.physics, ap=self.ap, pacer=self.pacer, stats=self.stats, wall=self.wall, disturbances=disturbances
         )
         self.params = ParamTable(cfg, p, self.telemetry.set_rates)
         self.service = MavlinkService(

@@ -1,8 +1,7 @@
-"""Test hooks: disturbances injected into the truth model and the telemetry.
+"""Hostile conditions of a rehearsal: disturbances of the truth model and the telemetry.
 
-Not part of the vehicle's configuration (:mod:`sitl_aircraft.vehicle.config`, the TOML file):
-a test or a study builds a :class:`FaultInjection` and hands it to
-:class:`~sitl_aircraft.vehicle.vehicle.Vehicle` (``faults=``).  The default injects nothing.
+The ``[disturbances]`` table of the vehicle's TOML (:class:`~sitl_aircraft.vehicle.config.VehicleConfig`);
+all off by default.  The planner is not told: it sees their effect through telemetry.
 
 * Wind: a steady wind (north, east) plus gusts, a first-order Gauss-Markov process per axis
   with standard deviation ``gust_std`` and correlation time ``gust_tau``.
@@ -10,7 +9,7 @@ a test or a study builds a :class:`FaultInjection` and hands it to
   flight-path angle and heading); the truth model is not affected.
 
 Gusts and noise draw from two generators seeded from ``seed`` (gusts ``seed``, noise
-``seed + 1``), so a run with the same faults is repeatable bit for bit.
+``seed + 1``), so a run with the same disturbances is repeatable bit for bit.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from typing import Any, Mapping
 
 from ..params import ConfigError, build_config
 
-__all__ = ["FaultInjection", "NO_FAULTS"]
+__all__ = ["Disturbances", "CALM"]
 
 
 def _fd(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
@@ -29,7 +28,7 @@ def _fd(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
 
 
 @dataclass(frozen=True)
-class FaultInjection:
+class Disturbances:
     """Disturbances of a vehicle run, all off by default (see the module docstring)."""
 
     wind_north: float = _fd(0.0, -100.0, 100.0, "steady wind towards north", "m/s")
@@ -48,25 +47,25 @@ class FaultInjection:
             v = getattr(self, f.name)
             if f.name == "sensor_noise":
                 if not isinstance(v, bool):
-                    raise ConfigError(f"faults.sensor_noise: expected true or false, got {v!r}")
+                    raise ConfigError(f"disturbances.sensor_noise: expected true or false, got {v!r}")
                 continue
             lo, hi = f.metadata["range"]
             if f.name == "seed":
                 if isinstance(v, bool) or not isinstance(v, int):
-                    raise ConfigError(f"faults.seed: expected an integer, got {v!r}")
+                    raise ConfigError(f"disturbances.seed: expected an integer, got {v!r}")
             elif isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"faults.{f.name}: expected a number, got {v!r}")
+                raise ConfigError(f"disturbances.{f.name}: expected a number, got {v!r}")
             else:
                 v = float(v)
                 object.__setattr__(self, f.name, v)
             if not (lo <= v <= hi):  # also rejects NaN
-                raise ConfigError(f"faults.{f.name} = {v} is out of range [{lo}, {hi}] {f.metadata.get('unit', '')}".rstrip())
+                raise ConfigError(f"disturbances.{f.name} = {v} is out of range [{lo}, {hi}] {f.metadata.get('unit', '')}".rstrip())
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "FaultInjection":
+    def from_dict(cls, data: Mapping[str, Any]) -> "Disturbances":
         """Validate a mapping (unknown keys are refused, naming them)."""
-        return build_config(cls, data, "faults")
+        return build_config(cls, data, "disturbances")
 
 
 #: No disturbance at all (the default of a vehicle).
-NO_FAULTS = FaultInjection()
+CALM = Disturbances()
