@@ -1,11 +1,13 @@
-"""Benchmark: the standalone NMPC closed loop (no MAVLink) for the 24 h winter day.
+"""Benchmark: the NMPC in the planner loop over the in-memory link (no MAVLink) for the 24 h winter day.
 
     .venv/bin/python benchmarks/bench_nmpc.py [--transcription implicit-euler|rk4|radau]
         [--radau-degree 2] [--hours 24] [--season winter] [--json]
 
 Prints the end-of-day battery and total energy, the maximum distance from the station, the
 per-solve wall time p50/p95/max, IPOPT iterations, failures and how far the plans' promised
-energy is from what the truth model delivered.
+energy is from what the truth model delivered.  The loop is :class:`gcs_planner.planner.PlannerLoop`
+(the one that flies: state prediction, failure policy, plan acceptance by the vehicle's
+autopilot), see :mod:`gcs_planner.nmpc.standalone`.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         print(json.dumps(s))
         return 0
-    print(f"NMPC standalone closed loop, {a.season}, {s['hours']:.1f} h, transcription {s['transcription']}")
+    print(f"NMPC in the planner loop (in-memory link), {a.season}, {s['hours']:.1f} h, transcription {s['transcription']}")
     print(f"  E_end        {s['E_end_MJ']:8.2f} MJ   (paper 33.98 MJ; target >= {TARGETS['E_end_MJ']})")
     print(f"  TE_end       {s['TE_end_MJ']:8.2f} MJ")
     print(f"  max radius   {s['max_radius_m']:8.1f} m    (hard limit {TARGETS['max_radius_m']:.0f} m)")
@@ -43,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
           f"  total {s['solve_s_total']:.1f} s   (target p95 <= {TARGETS['solve_s_p95']} s)")
     print(f"  iterations   p50 {s['iter_p50']:.0f}  p95 {s['iter_p95']:.0f}  max {s['iter_max']}  mean {s['iter_mean']:.1f}")
     print(f"  solves       {s['n_solves']}  failed first try {s['n_failed']}"
-          f" (recovered: cold retry {s['n_cold_retry']}, previous tail {s['n_tail']}, orbit {s['n_orbit']})")
+          f" (recovered: cold retry {s['n_cold_retry']}, previous tail {s['n_tail']}, orbit {s['n_orbit']});"
+          f" plans accepted {s['n_plans']}, refused {s['n_rejected']}")
     print(f"  plan - truth total energy: {s['plan_minus_truth_TE_per_period_kJ']:.2f} kJ per 80 s period,"
           f" {s['plan_minus_truth_TE_sum_MJ']:.2f} MJ summed; tracking error p50 {s['track_err_m_p50']:.1f} m,"
           f" max {s['track_err_m_max']:.1f} m")

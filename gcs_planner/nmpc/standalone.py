@@ -1,12 +1,13 @@
-"""The NMPC closed with the truth model, without MAVLink: the paper's receding horizon.
+"""The NMPC closed with the truth model, without MAVLink: the planner loop over an in-memory link.
 
-Every ``shift_s`` (80 s) of simulated time: solve from the CURRENT truth state, then fly the
-plan for 80 s on the truth model (RK4 at 1 s, :class:`~sitl_aircraft.integrator.ClosedLoop`, the vehicle's autopilot:
-the autopilot's plan-tracking law on the planned states, linearly interpolated between the
-nodes, with the planned controls held on [t_k, t_{k+1}) as feed-forward), in chunks of 10 s.
-
-Failure policy (always counted): retry cold from the trim orbit; then fly the previous plan's
-tail; then the orbit (LOITER) for the period.
+:func:`run_day` runs the code that flies: :class:`~gcs_planner.planner.PlannerLoop` (80 s
+cadence, :class:`~gcs_planner.planner.StatePredictor`, the failure policy warm -> cold retry
+-> previous tail -> orbit, plan uplink with acknowledgement) with the NMPC planner
+(:func:`~gcs_planner.planners.make_planner`), in lockstep, over a
+:class:`~gcs_planner.memory_link.MemoryLink` to an in-process vehicle that flies the truth
+model with the vehicle's autopilot and plan acceptance.  It is a rehearsal
+(:func:`gcs_planner.rehearse.rehearse`) without the subprocess, the sockets and the recording,
+so tuning the NMPC here tunes what flies.
 
     python -m gcs_planner.nmpc.standalone --season winter --hours 24
 """
@@ -18,54 +19,120 @@ import json
 import math
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from sitl_aircraft.guidance import OrbitRef
-from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
-from sitl_aircraft.mission import SEASONS, dawn_utc, season as get_season
+from sitl_aircraft.mission import SEASONS, TimingGrid, dawn_utc, season as get_season
 from sitl_aircraft.params import AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
-from sitl_aircraft.trim import TrimSolver
 
+from ..memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
+from ..planner import LoopConfig, LoopResult, PlannerLoop
+from ..planners import make_planner
+from ..topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, SolveRecord, VehicleState
 from .config import TRANSCRIPTIONS, NmpcConfig
-from .solver import NmpcSolution, NmpcSolver
+from .solver import NmpcSolver
 
 __all__ = ["StandaloneResult", "run_day", "main"]
+
+#: The loop's failure-policy steps, in order (SolveRecord.policy).
+POLICIES = ("warm", "cold-retry", "previous-tail", "orbit")
 
 
 @dataclass
 class StandaloneResult:
-    """A flown closed loop: the truth at every 1 s step and the statistics of every solve."""
+    """A flown closed loop: the truth at every 1 s step, what the loop did (its
+    :class:`~gcs_planner.planner.LoopResult`: one :class:`SolveRecord` per period), the plans
+    the vehicle accepted (PlanRecord payloads) and the summary a rehearsal would print."""
 
     season: str
     transcription: str
     t: np.ndarray  # UNIX s, (n+1,)
-    states: np.ndarray  # (n+1, 7)
-    aux: np.ndarray  # (n, 9) p_solar, p_required, p_battery, p_curtailed, mu, T_cmd, alpha, phi, thrust
+    states: np.ndarray  # (n+1, 7) truth x, y, h, V, gamma, psi, E
+    aux: np.ndarray  # (n, 9) p_solar, p_required, p_battery, p_curtailed, mu, T_cmd, alpha_cmd, bank_cmd, thrust
     h0: float
     mass_g: float
-    solve_s: list[float] = field(default_factory=list)
-    iterations: list[int] = field(default_factory=list)
-    statuses: list[str] = field(default_factory=list)
-    warm_started: list[bool] = field(default_factory=list)
-    outcomes: list[str] = field(default_factory=list)  # ok, cold-retry, tail, orbit
-    predicted_te: list[float] = field(default_factory=list)  # plan's TE at the end of each period
-    flown_te: list[float] = field(default_factory=list)  # truth's TE there
-    track_err_m: list[float] = field(default_factory=list)  # max |truth - plan| position per period
+    loop: LoopResult
+    plans: list[dict[str, Any]] = field(default_factory=list)
+    events: list[EventRecord] = field(default_factory=list)
+    rehearsal_summary: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
+
+    # -- per solve -----------------------------------------------------------------------------
+    @property
+    def solves(self) -> list[SolveRecord]:
+        return self.loop.solves
+
+    @property
+    def outcomes(self) -> list[str]:
+        """The failure policy's outcome of each period: warm, cold-retry, previous-tail, orbit."""
+        return [s.policy for s in self.solves]
+
+    @property
+    def solver_solves(self) -> list[SolveRecord]:
+        """The periods flown on a plan the planner solved (warm or cold retry)."""
+        return [s for s in self.solves if s.policy in ("warm", "cold-retry")]
+
+    @property
+    def solve_s(self) -> list[float]:
+        return [s.solve_s for s in self.solver_solves]
+
+    @property
+    def iterations(self) -> list[int]:
+        return [s.iterations for s in self.solver_solves]
+
+    @property
+    def statuses(self) -> list[str]:
+        return [s.status for s in self.solves]
+
+    @property
+    def final_state(self) -> VehicleState | None:
+        return self.loop.final_state
 
     @property
     def total_energy(self) -> np.ndarray:
         return self.states[:, 6] + self.mass_g * (self.states[:, 2] - self.h0)
 
+    # -- plans against the truth -----------------------------------------------------------------
+    def _truth_index(self, t: float) -> int | None:
+        i = int(round(t - self.t[0]))
+        return i if 0 <= i < self.t.size and abs(self.t[i] - t) < 1e-6 else None
+
+    def plan_vs_truth(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per accepted plan: (plan's total energy minus the truth's at its next_due, J), and the
+        largest horizontal distance between the truth and the plan's track while it was flown
+        (t0 to next_due, m)."""
+        d_te, err = [], []
+        for p in self.plans:
+            st = np.asarray(p["states"], dtype=float)
+            tn = p["t0"] + p["dt"] * np.arange(st.shape[0])
+            i_due = self._truth_index(p["next_due"])
+            if i_due is not None and np.isfinite(st[:, 6]).all():
+                e_p = np.interp(p["next_due"], tn, st[:, 6])
+                h_p = np.interp(p["next_due"], tn, st[:, 2])
+                d_te.append(e_p + self.mass_g * (h_p - self.h0) - self.total_energy[i_due])
+            i0 = self._truth_index(p["t0"])
+            if i0 is not None:
+                i1 = i_due if i_due is not None else self.t.size - 1
+                tt = self.t[i0:i1]
+                if tt.size:
+                    dx = self.states[i0:i1, 0] - np.interp(tt, tn, st[:, 0])
+                    dy = self.states[i0:i1, 1] - np.interp(tt, tn, st[:, 1])
+                    err.append(float(np.max(np.hypot(dx, dy))))
+        return np.asarray(d_te), np.asarray(err)
+
     def summary(self) -> dict[str, Any]:
+        """The rehearsal's summary keys (:func:`gcs_planner.rehearse.summarise`) and the tuning
+        statistics of the NMPC (solve times and iterations of the planner's own solves)."""
         s = np.asarray(self.solve_s) if self.solve_s else np.zeros(1)
         it = np.asarray(self.iterations) if self.iterations else np.zeros(1)
         r = np.hypot(self.states[:, 0], self.states[:, 1])
-        d_te = np.asarray(self.flown_te) - np.asarray(self.predicted_te)
+        d_te, err = self.plan_vs_truth()
+        pol = Counter(self.outcomes)
+        rs = self.rehearsal_summary
         out = {
             "season": self.season,
             "transcription": self.transcription,
@@ -76,11 +143,16 @@ class StandaloneResult:
             "h_max_m": float(self.states[:, 2].max()),
             "h_end_m": float(self.states[-1, 2]),
             "max_radius_m": float(r.max()),
-            "n_solves": len(self.solve_s),
-            "n_failed": int(sum(o != "ok" for o in self.outcomes)),
-            "n_cold_retry": int(sum(o == "cold-retry" for o in self.outcomes)),
-            "n_tail": int(sum(o == "tail" for o in self.outcomes)),
-            "n_orbit": int(sum(o == "orbit" for o in self.outcomes)),
+            "n_solves": len(self.solves),
+            "n_failed": int(sum(o != "warm" for o in self.outcomes)),
+            "n_cold_retry": pol["cold-retry"],
+            "n_tail": pol["previous-tail"],
+            "n_orbit": pol["orbit"],
+            "n_unrecovered": pol["previous-tail"] + pol["orbit"],
+            "n_rejected": self.loop.rejected,
+            "n_plans": self.loop.plans,
+            "planner_bugs": int(getattr(self.loop, "planner_bugs", 0)),
+            "policies": {k: pol[k] for k in POLICIES},
             "solve_s_p50": float(np.percentile(s, 50)),
             "solve_s_p95": float(np.percentile(s, 95)),
             "solve_s_max": float(s.max()),
@@ -89,12 +161,13 @@ class StandaloneResult:
             "iter_p95": float(np.percentile(it, 95)),
             "iter_max": int(it.max()),
             "iter_mean": float(it.mean()),
-            "plan_minus_truth_TE_per_period_kJ": float(-d_te.mean() / 1e3) if d_te.size else 0.0,
-            "plan_minus_truth_TE_sum_MJ": float(-d_te.sum() / 1e6) if d_te.size else 0.0,
-            "track_err_m_p50": float(np.percentile(self.track_err_m, 50)) if self.track_err_m else 0.0,
-            "track_err_m_max": float(max(self.track_err_m)) if self.track_err_m else 0.0,
+            "plan_minus_truth_TE_per_period_kJ": float(d_te.mean() / 1e3) if d_te.size else 0.0,
+            "plan_minus_truth_TE_sum_MJ": float(d_te.sum() / 1e6) if d_te.size else 0.0,
+            "track_err_m_p50": float(np.percentile(err, 50)) if err.size else 0.0,
+            "track_err_m_max": float(err.max()) if err.size else 0.0,
             "curtailed_MJ": float(self.aux[:, 3].sum() / 1e6),
             "solar_in_MJ": float(self.aux[:, 0].sum() / 1e6),
+            "vehicle_breaches": int(rs.get("vehicle_breaches", 0)),
             "wall_s": self.wall_s,
         }
         return out
@@ -110,105 +183,55 @@ def run_day(
     x0: np.ndarray | None = None,
     solver: NmpcSolver | None = None,
     ipopt_extra: dict[str, Any] | None = None,
+    grid: TimingGrid | None = None,
+    fail_solves: tuple[int, ...] = (),
+    wire_rounding: bool = True,
     progress: bool = False,
 ) -> StandaloneResult:
-    """Fly ``hours`` of the season's day from dawn (+ ``start_offset_s``) with the NMPC.
+    """Fly ``hours`` of the season's day from dawn (+ ``start_offset_s``) with the NMPC in the
+    planner loop, in lockstep over the in-memory link (see the module docstring).
 
-    ``x0`` defaults to the dawn state of the baselines (Table 10: the trim orbit at h_min,
-    battery at 20 %), also when starting later.  Returns the truth at every second and the
-    solve statistics.
+    ``solver`` reuses an :class:`NmpcSolver` (its config, grid and station); otherwise one is
+    built from ``config`` / ``ipopt_extra`` / ``grid``.  ``x0`` replaces the vehicle's dawn
+    state (Table 10: the trim orbit at h_min, battery at 20 %).  ``fail_solves`` injects
+    planner failures (``LoopConfig.fail_solves``); ``wire_rounding`` rounds states and plans
+    like MAVLink does (float32), as in a rehearsal.
     """
-    from gcs_planner.baselines import initial_state
+    from ..rehearse import RehearsalConfig, summarise
 
     tic = time.perf_counter()
     p = params or load_params()
-    cfg = config or (solver.config if solver else NmpcConfig())
-    se = get_season(season)
-    trim_solver = TrimSolver(p)
-    nmpc = solver or NmpcSolver(p, cfg, trim_solver=trim_solver, ipopt_extra=ipopt_extra)
-    t_start = dawn_utc(se, p.site) + start_offset_s
-    shift = nmpc.grid.shift_s
-    chunk = 10
-    n_periods = int(round(hours * 3600.0 / shift))
-    steps_per_period = int(round(shift))
-    if abs(shift - steps_per_period) > 1e-9 or steps_per_period % chunk:
-        raise ValueError(f"shift_s ({shift}) must be a whole multiple of {chunk} s for the 1 s truth loop")
-    sun = SunTable.compute(p.site, p.solar, t_start - 600.0, t_start + n_periods * shift + nmpc.grid.horizon_s + 600.0)
-    loop = ClosedLoop(p, 1.0, DEFAULT_RATES, chunks=(chunk, 1))
-    no_wind = np.zeros((2, chunk))
-    trim = trim_solver.min_power_orbit()
-    x = np.asarray(x0, float).copy() if x0 is not None else initial_state(p, trim_solver)
-    u_prev = np.array([trim.thrust, trim.alpha, trim.bank])
-    u_cmd = u_prev.copy()  # the autopilot's last (rate-limited) command
-    h0 = p.limits.h_min
-    n = n_periods * steps_per_period
-    states = np.empty((n + 1, 7))
-    aux = np.empty((n, 9))
-    states[0] = x
-    res = StandaloneResult(season=season, transcription=cfg.transcription, t=t_start + np.arange(n + 1.0), states=states,
-                           aux=aux, h0=h0, mass_g=p.mass * p.atmosphere.g)
-    last_good: NmpcSolution | None = None
-    for k in range(n_periods):
-        t = t_start + k * shift
-        sol = nmpc.solve(x, u_prev, t, sun, h0, warm=last_good)
-        spent = sol.solve_s
-        outcome = "ok"
-        if not sol.success:
-            sol = nmpc.solve_cold(x, u_prev, t, sun, h0)
-            spent += sol.solve_s
-            outcome = "cold-retry" if sol.success else "failed"
-        res.solve_s.append(spent)
-        res.iterations.append(sol.iterations)
-        res.statuses.append(sol.return_status)
-        res.warm_started.append(sol.warm_started)
-        plan: NmpcSolution | None = None
-        if sol.success:
-            plan = sol
-            last_good = sol
-        elif last_good is not None and last_good.t[-1] >= t + shift:
-            plan = last_good
-            outcome = "tail"
-        else:
-            outcome = "orbit"
-        res.outcomes.append(outcome)
-        i0 = k * steps_per_period
-        err = 0.0
-        for c in range(steps_per_period // chunk):
-            tc = t + c * chunk + np.arange(chunk, dtype=float)
-            sun_cols = np.vstack(list(sun.sample(tc)))
-            if plan is not None:
-                refs = plan.track_refs(tc)
-                xs, ax = loop.track(np.concatenate([x, u_cmd]), refs, sun_cols, no_wind)
-                err = max(err, float(np.max(np.hypot(np.r_[x[0], xs[0, :-1]] - refs[0], np.r_[x[1], xs[1, :-1]] - refs[1]))))
-            else:
-                ref = OrbitRef(trim.V, 0.0, max(x[2], h0), 1.0, nmpc.station.radius, trim.thrust, trim.alpha, trim.bank)
-                xs, ax = loop.orbit(np.concatenate([x, u_cmd]), ref, sun_cols, no_wind)
-            j = i0 + c * chunk
-            states[j + 1 : j + chunk + 1] = xs[:7].T
-            aux[j : j + chunk] = ax.T
-            x, u_cmd = xs[:7, -1], xs[7:, -1]
-        # the previous applied controls for the next first move: the plan's feed-forward at
-        # the hand-over (what the plan applied; the autopilot's feedback is not the plan's), or
-        # the last command when no plan was flown
-        t_next = t + shift
-        if plan is not None:
-            u_prev = plan.track_refs(np.array([t_next]))[6:9, 0]
-        else:
-            u_prev = aux[i0 + steps_per_period - 1, 5:8].copy()
-        if plan is not None:
-            res.track_err_m.append(err)
-            e_p, h_p = plan.predicted_energy(t + shift)
-            res.predicted_te.append(e_p + res.mass_g * (h_p - h0))
-            res.flown_te.append(x[6] + res.mass_g * (x[2] - h0))
-        if progress and (k % 45 == 0 or k == n_periods - 1):
-            hrs = (k + 1) * shift / 3600.0
-            print(
-                f"  {hrs:5.2f} h  E {x[6] / 1e6:7.2f} MJ  h {x[2]:8.1f} m  r {math.hypot(x[0], x[1]):6.0f} m"
-                f"  solve {spent:.3f} s  it {sol.iterations:3d}  {outcome}",
-                file=sys.stderr, flush=True,
-            )
-    res.wall_s = time.perf_counter() - tic
-    return res
+    nmpc = solver or NmpcSolver(p, config or NmpcConfig(), ipopt_extra=ipopt_extra, grid=grid)
+    cfg = nmpc.config
+    grid, station = nmpc.grid, nmpc.station
+    t_start = dawn_utc(get_season(season), p.site) + start_offset_s
+    t_end = t_start + hours * 3600.0
+    # the planner's sun and the vehicle's run length as a rehearsal makes them
+    sun = SunTable.compute(p.site, p.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
+    planner = make_planner("nmpc", p, sun, cfg, nmpc_solver=nmpc, grid=grid, station=station)
+    vehicle = MemoryVehicle(p, t_start, hours + 0.5, station=station, x0=x0, wire_rounding=wire_rounding)
+    rec = MemoryRecorder(topics=(PLAN_TOPIC, EVENT_TOPIC))
+    link = MemoryLink(vehicle, recorder=rec)
+    n_periods = max(1, int(math.ceil(hours * 3600.0 / grid.shift_s - 1e-9)))
+
+    def report(st: VehicleState | None, sr: SolveRecord | None) -> None:
+        k = len(loop.result.solves)
+        if st is None or sr is None or not (k % 45 == 1 or k == n_periods):
+            return
+        print(f"  {(st.t - t_start) / 3600.0:5.2f} h  E {st.E / 1e6:7.2f} MJ  h {st.h:8.1f} m  r {math.hypot(st.x, st.y):6.0f} m"
+              f"  solve {sr.solve_s:.3f} s  it {sr.iterations:3d}  {sr.policy}", file=sys.stderr, flush=True)
+
+    loop = PlannerLoop(link, planner, p, sun, recorder=rec, station=station, progress=report if progress else None,
+                       config=LoopConfig(grid=grid, lockstep=True, fail_solves=tuple(fail_solves)))
+    res = loop.run(t_end)
+    wall = time.perf_counter() - tic
+    t, xs, aux = vehicle.trajectory()
+    out = StandaloneResult(
+        season=season, transcription=cfg.transcription, t=t, states=xs[:, :7].copy(), aux=aux, h0=p.limits.h_min,
+        mass_g=p.mass * p.atmosphere.g, loop=res, plans=rec.payloads(PLAN_TOPIC), events=link.events(), wall_s=wall,
+    )
+    out.rehearsal_summary = summarise(res, p, RehearsalConfig(season=season, planner="nmpc", hours=hours), wall, None, None)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -220,11 +243,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rk4-substeps", type=int, default=4)
     ap.add_argument("--radau-degree", type=int, default=3)
     ap.add_argument("--params", default="martin2018", help="preset or TOML file of the aircraft")
+    ap.add_argument("--fail-solves", default="", help="comma-separated solve indices that fail (fault injection)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--progress", action="store_true")
     a = ap.parse_args(argv)
     cfg = NmpcConfig(transcription=a.transcription, rk4_substeps=a.rk4_substeps, radau_degree=a.radau_degree)
-    r = run_day(a.season, a.hours, params=load_params(a.params), config=cfg, start_offset_s=a.start_hour * 3600.0, progress=a.progress)
+    fails = tuple(int(x) for x in a.fail_solves.split(",") if x.strip())
+    r = run_day(a.season, a.hours, params=load_params(a.params), config=cfg, start_offset_s=a.start_hour * 3600.0,
+                fail_solves=fails, progress=a.progress)
     s = r.summary()
     if a.json:
         print(json.dumps(s))
