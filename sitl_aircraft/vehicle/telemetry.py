@@ -18,6 +18,7 @@ import numpy as np
 from .. import __version__
 from ..autopilot import MODE_GUIDED, MODE_INITIALISING, MODE_LOITER, Autopilot
 from ..dialect import hale
+from ..geodesy import ne_to_latlon
 from ..link import Link
 from ..params import AircraftParams
 from .clock import Pacer, TextLimiter, WallClock
@@ -30,9 +31,6 @@ if TYPE_CHECKING:
 __all__ = ["STREAMS", "Telemetry", "steps_of"]
 
 log = logging.getLogger(__name__)
-
-_WGS84_A = 6378137.0
-_WGS84_E2 = 6.69437999014e-3
 
 #: Telemetry streams: (param name, config field, message id).
 STREAMS = (
@@ -94,10 +92,6 @@ class Telemetry:
         self._streams: list[tuple[int, int, Callable[[tuple], None]]] = []
         self._segment_t = self.t_start
         self.mode_reported = MODE_INITIALISING
-        lat0 = math.radians(p.site.latitude_deg)
-        w = 1.0 - _WGS84_E2 * math.sin(lat0) ** 2
-        self._deg_per_m_n = math.degrees(1.0 / (_WGS84_A * (1.0 - _WGS84_E2) / w**1.5))
-        self._deg_per_m_e = math.degrees(1.0 / (_WGS84_A / math.sqrt(w) * math.cos(lat0)))
         self._home_lat = int(round(p.site.latitude_deg * 1e7))
         self._home_lon = int(round(p.site.longitude_deg * 1e7))
         self._noise_rng = np.random.default_rng(int(disturbances.seed) + 1)
@@ -262,9 +256,8 @@ class Telemetry:
         )
 
     def _latlon(self, x: float, y: float) -> tuple[int, int]:
-        lat = self.p.site.latitude_deg + x * self._deg_per_m_n
-        lon = self.p.site.longitude_deg + y * self._deg_per_m_e
-        return int(round(lat * 1e7)), int(round(lon * 1e7))
+        lat, lon = ne_to_latlon(self.p.site.latitude_deg, self.p.site.longitude_deg, x, y)
+        return int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7))
 
     @staticmethod
     def _ground_velocity(m: list, w: list) -> tuple[float, float, float]:
