@@ -51,10 +51,10 @@ import numpy as np
 
 from sitl_aircraft.guidance import OrbitRef
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
-from sitl_aircraft.mission import Season, dawn_utc
+from sitl_aircraft.layout import AUGMENTED, AUX, STATE
+from sitl_aircraft.mission import Season, Station, dawn_utc
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
-from sitl_aircraft.mission import Station
 from sitl_aircraft.trim import TrimSolver, TrimTable, initial_state  # initial_state: moved to the vehicle, re-exported
 
 __all__ = ["BaselineFlyer", "BaselineResult", "fly_baseline", "initial_state", "DEFAULT_CLIMB_DEG", "KINDS"]
@@ -88,16 +88,16 @@ class BaselineResult:
 
     @property
     def battery(self) -> np.ndarray:
-        return self.states[:, 6]
+        return self.states[:, STATE.E]
 
     @property
     def total_energy(self) -> np.ndarray:
         """E_batt + m g (h - h0), J (eqs. 25-26)."""
-        return self.states[:, 6] + self.mass_g * (self.states[:, 2] - self.h0)
+        return self.states[:, STATE.E] + self.mass_g * (self.states[:, STATE.h] - self.h0)
 
     def summary(self) -> dict[str, float | str]:
         te = self.total_energy
-        r = np.hypot(self.states[:, 0], self.states[:, 1])
+        r = np.hypot(self.states[:, STATE.x], self.states[:, STATE.y])
         return {
             "kind": self.kind,
             "season": self.season,
@@ -106,7 +106,7 @@ class BaselineResult:
             "E_max_MJ": float(self.battery.max() / 1e6),
             "TE_end_MJ": float(te[-1] / 1e6),
             "TE_max_MJ": float(te.max() / 1e6),
-            "h_max_m": float(self.states[:, 2].max()),
+            "h_max_m": float(self.states[:, STATE.h].max()),
             "max_radius_m": float(r.max()),
             "solar_in_MJ": float(self.p_solar.sum() * (self.t[1] - self.t[0]) / 1e6),
             "curtailed_MJ": float(self.p_curtailed.sum() * (self.t[1] - self.t[0]) / 1e6),
@@ -197,15 +197,16 @@ class BaselineFlyer:
         sun = ca.DM(sun_cols)
         wind = ca.DM.zeros(2, self.chunk)
         xa = np.concatenate([np.asarray(x, dtype=float), self.u if u0 is None else np.asarray(u0, dtype=float)])
-        states, aux, stages = np.empty((n, 7)), np.empty((n, 9)), np.empty(n, dtype=int)
+        states, aux, stages = np.empty((n, len(STATE))), np.empty((n, len(AUX))), np.empty(n, dtype=int)
         for i0 in range(0, n, self.chunk):
-            self.stage = self.next_stage(float(xa[2]), float(xa[6]))
-            xs, ax = self.loop.orbit(xa, self.reference(self.stage, float(xa[2])), sun[:, i0 : i0 + self.chunk], wind)
-            states[i0 : i0 + self.chunk] = xs[:7].T
+            h = float(xa[AUGMENTED.h])
+            self.stage = self.next_stage(h, float(xa[AUGMENTED.E]))
+            xs, ax = self.loop.orbit(xa, self.reference(self.stage, h), sun[:, i0 : i0 + self.chunk], wind)
+            states[i0 : i0 + self.chunk] = xs[AUGMENTED.state].T
             aux[i0 : i0 + self.chunk] = ax.T
             stages[i0 : i0 + self.chunk] = self.stage
             xa = xs[:, -1]
-        self.u = xa[7:].copy()
+        self.u = xa[AUGMENTED.commands].copy()
         if not commit:
             self.stage, self.h_level, self.u = saved
         return states, aux, stages
@@ -239,7 +240,7 @@ def fly_baseline(
     lim = p.limits
     return BaselineResult(
         kind=kind, season=season.name, t=t0 + dt * np.arange(n + 1), states=states,
-        p_solar=aux[:, 0], p_required=aux[:, 1], p_battery=aux[:, 2], p_curtailed=aux[:, 3], stage=stages,
+        p_solar=aux[:, AUX.p_solar], p_required=aux[:, AUX.p_required], p_battery=aux[:, AUX.p_battery], p_curtailed=aux[:, AUX.p_curtailed], stage=stages,
         h0=lim.h_min, capacity=p.battery.capacity, mass_g=p.mass * p.atmosphere.g,
         wall_s=time.perf_counter() - tic, climb_gamma=climb_gamma, stage_times=stage_times,
     )

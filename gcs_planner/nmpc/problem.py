@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from sitl_aircraft.layout import CONTROL, STATE, Field, Layout
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.model import dynamics
 from sitl_aircraft.model.dynamics import SunSample
@@ -40,12 +41,22 @@ from sitl_aircraft.params import AircraftParams
 
 from .config import NmpcConfig
 
-__all__ = ["NmpcProblem", "N_X", "N_U", "N_S", "N_SUN", "STATE_SCALE", "CONTROL_SCALE"]
+__all__ = ["NmpcProblem", "N_X", "N_U", "N_S", "N_SUN", "SLACK", "BLOCK_U", "BLOCK_S", "BLOCK_X", "BLOCK_EXTRA",
+           "STATE_SCALE", "CONTROL_SCALE"]
 
-N_X = 7  # x, y, h, V, gamma, psi, E
-N_U = 4  # T, alpha, phi, P_battery
-N_S = 4  # s_T, s_alpha, s_phi, s_r
-N_SUN = 5
+N_X = len(STATE)  # x, y, h, V, gamma, psi, E
+N_U = len(CONTROL)  # T, alpha, bank, P_battery
+#: The l1 slacks of a block: the three control moves and the excess over the soft radius.
+SLACK = Layout("slack", (Field("s_T", "N", "thrust move"), Field("s_alpha", "rad", "angle-of-attack move"),
+                         Field("s_bank", "rad", "bank move"), Field("s_r", "m", "excess over the soft radius")))
+N_S = len(SLACK)
+N_SUN = len(SunSample._fields)
+#: One block of decision variables (grid interval k): its controls, its slacks, the state at its
+#: right node, then the transcription's extra variables from ``BLOCK_EXTRA`` on.
+BLOCK_U = slice(0, N_U)
+BLOCK_S = slice(N_U, N_U + N_S)
+BLOCK_X = slice(N_U + N_S, N_U + N_S + N_X)
+BLOCK_EXTRA = N_U + N_S + N_X
 
 #: Scales of the states (x, y, h, V, gamma, psi, E): m, m, m, m/s, rad, rad, J.
 STATE_SCALE = np.array([1000.0, 1000.0, 1000.0, 10.0, 0.05, 1.0, 1e6])
@@ -80,20 +91,20 @@ class NmpcProblem:
     def rates(self, x: Any, u: Any, sun: Any) -> list[Any]:
         """Time derivative of the 7 states under controls (T, alpha, phi, P_battery):
         eqs. (4)-(9) and E_dot = P_battery (24).  Works on CasADi symbols."""
-        _, _, h, v, gam, psi, _ = (x[i] for i in range(N_X))
-        r = dynamics.flight_rates(h, v, gam, psi, u[0], u[1], u[2], self.params, self._mu_air)
-        return [r.x_dot, r.y_dot, r.h_dot, r.v_dot, r.gamma_dot, r.psi_dot, u[3]]
+        h, v, gam, psi = x[STATE.h], x[STATE.V], x[STATE.gamma], x[STATE.psi]
+        r = dynamics.flight_rates(h, v, gam, psi, u[CONTROL.T], u[CONTROL.alpha], u[CONTROL.bank], self.params, self._mu_air)
+        return [r.x_dot, r.y_dot, r.h_dot, r.v_dot, r.gamma_dot, r.psi_dot, u[CONTROL.P_battery]]  # the STATE layout
 
     def net_power(self, x: Any, u: Any, sun: Any) -> Any:
         """P_solar - P_N (W), the power the battery may take (eq. 23 with P_battery moved out)."""
-        _, _, h, v, gam, psi, _ = (x[i] for i in range(N_X))
-        s = SunSample(sun[0], sun[1], sun[2], sun[3], sun[4])
-        pw = dynamics.powers(h, v, gam, psi, u[0], u[1], u[2], s, self.params)
+        h, v, gam, psi = x[STATE.h], x[STATE.V], x[STATE.gamma], x[STATE.psi]
+        s = SunSample(*(sun[i] for i in range(N_SUN)))
+        pw = dynamics.powers(h, v, gam, psi, u[CONTROL.T], u[CONTROL.alpha], u[CONTROL.bank], s, self.params)
         return pw.solar - pw.required
 
     def total_energy(self, x: Any, h0: Any) -> Any:
         """E_batt + m g (h - h0), J (eqs. 25-26)."""
-        return dynamics.total_energy(x[6], x[2], h0, self.params)
+        return dynamics.total_energy(x[STATE.E], x[STATE.h], h0, self.params)
 
     # ---- bounds -------------------------------------------------------------------------------
     def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:

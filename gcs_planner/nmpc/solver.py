@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
@@ -28,7 +29,10 @@ from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver
 
 from .config import NmpcConfig
-from .problem import CONTROL_SCALE, N_S, N_U, N_X, RADIUS_G_SCALE, SLACK_SCALE, STATE_SCALE, NmpcProblem
+from .problem import (
+    BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, CONTROL_SCALE, N_S, N_X, RADIUS_G_SCALE, SLACK, SLACK_SCALE, STATE_SCALE,
+    NmpcProblem,
+)
 from .transcription import Transcription, make_transcription
 from .warmstart import OrbitGuess, TailRollout, WarmStart, fill_slacks, shift_warm
 
@@ -92,7 +96,7 @@ class NmpcSolver:
     # ------------------------------------------------------------------------------- building
     @property
     def block_size(self) -> int:
-        return N_U + N_S + N_X + self.transcription.n_extra
+        return BLOCK_EXTRA + self.transcription.n_extra
 
     @property
     def block_g_size(self) -> int:
@@ -116,11 +120,11 @@ class NmpcSolver:
         for k in range(n):
             o = k * nb
             w = z[o : o + nb] * scale_blk
-            u, s, x, ex = w[0:4], w[4:8], w[8:15], w[15:nb]
+            u, s, x, ex = w[BLOCK_U], w[BLOCK_S], w[BLOCK_X], w[BLOCK_EXTRA:nb]
             gd, gp = tr.defects(x_prev, x, u, suns[k], suns[k + 1], ex)
-            r2 = x[0] * x[0] + x[1] * x[1]
+            r2 = x[STATE.x] * x[STATE.x] + x[STATE.y] * x[STATE.y]
             g += gd + gp
-            g.append(((r2 - r_soft * r_soft) / (2.0 * r_soft) - s[3]) / RADIUS_G_SCALE)
+            g.append(((r2 - r_soft * r_soft) / (2.0 * r_soft) - s[SLACK.s_r]) / RADIUS_G_SCALE)
             g.append(r2 / (r_hard * r_hard) - 1.0)
             for i in range(3):
                 du = u[i] - u_last[i]
@@ -238,8 +242,9 @@ class NmpcSolver:
         limits) does not make the first interval infeasible.  Positions are kept."""
         lb, ub = self.problem.state_bounds()
         x = x0.copy()
-        x[2:5] = np.clip(x[2:5], lb[2:5], ub[2:5])
-        x[6] = min(max(x[6], lb[6]), ub[6])
+        hg = STATE.span("h", "gamma")
+        x[hg] = np.clip(x[hg], lb[hg], ub[hg])
+        x[STATE.E] = min(max(x[STATE.E], lb[STATE.E]), ub[STATE.E])
         lbu, ubu = self.problem.control_bounds()
         return x, np.clip(u_prev, lbu[:3], ubu[:3])
 
@@ -251,19 +256,20 @@ class NmpcSolver:
         self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_nodes: np.ndarray, h0: float, ws: WarmStart, use_warm: bool, tic: float
     ) -> NmpcSolution:
         pb, n, nb = self.problem, self.problem.n, self.block_size
-        off = TWO_PI * math.floor(x0[5] / TWO_PI + 0.5)  # wrap the heading into (-pi, pi]
+        psi = BLOCK_X.start + STATE.psi  # the heading in a block
+        off = TWO_PI * math.floor(x0[STATE.psi] / TWO_PI + 0.5)  # wrap the heading into (-pi, pi]
         x0w = x0.copy()
-        x0w[5] -= off
+        x0w[STATE.psi] -= off
         w = ws.w.copy()
-        w[:, N_U + N_S + 5] -= off
+        w[:, psi] -= off
         if self.transcription.n_extra:
-            w[:, N_U + N_S + N_X + self.transcription.extra_psi_index] -= off
+            w[:, BLOCK_EXTRA + self.transcription.extra_psi_index] -= off
         # keep the heading guess continuous with the (wrapped) initial state
-        jump = TWO_PI * np.round((w[0, N_U + N_S + 5] - x0w[5]) / TWO_PI)
+        jump = TWO_PI * np.round((w[0, psi] - x0w[STATE.psi]) / TWO_PI)
         if jump:
-            w[:, N_U + N_S + 5] -= jump
+            w[:, psi] -= jump
             if self.transcription.n_extra:
-                w[:, N_U + N_S + N_X + self.transcription.extra_psi_index] -= jump
+                w[:, BLOCK_EXTRA + self.transcription.extra_psi_index] -= jump
         fill_slacks(pb, w, u_prev)
         z0 = np.clip(w.ravel() / self._scale, self._lbx, self._ubx)
         p = pb.pack_params(x0w, u_prev, tuple(sun_nodes), h0)
@@ -281,16 +287,16 @@ class NmpcSolver:
         zs = np.asarray(res["x"]).ravel()
         ok = bool(st.get("success", False)) and status in SUCCESS_STATUSES and bool(np.all(np.isfinite(zs)))
         blocks = (zs * self._scale).reshape(n, nb)
-        blocks[:, N_U + N_S + 5] += off
+        blocks[:, psi] += off
         if self.transcription.n_extra:
-            blocks[:, N_U + N_S + N_X + self.transcription.extra_psi_index] += off
-        states = np.vstack([x0, blocks[:, N_U + N_S : N_U + N_S + N_X]])  # node 0 = the admissible x0
-        controls = blocks[:, :N_U].copy()
+            blocks[:, BLOCK_EXTRA + self.transcription.extra_psi_index] += off
+        states = np.vstack([x0, blocks[:, BLOCK_X]])  # node 0 = the admissible x0
+        controls = blocks[:, BLOCK_U].copy()
         lam_x = np.asarray(res["lam_x"]).ravel().reshape(n, nb)
         lam_g = np.asarray(res["lam_g"]).ravel().reshape(n, self.block_g_size)
         warm = WarmStart(t0=t0, w=blocks, lam_x=lam_x, lam_g=lam_g) if ok else None
         return NmpcSolution(
             trajectory=Trajectory(t0=t0, dt=self.grid.node_s, states=states, controls=controls), success=ok,
             return_status=status, iterations=int(st.get("iter_count", -1)), solve_s=time.perf_counter() - tic,
-            objective=float(res["f"]), warm=warm, warm_started=use_warm, slacks=blocks[:, N_U : N_U + N_S].copy(),
+            objective=float(res["f"]), warm=warm, warm_started=use_warm, slacks=blocks[:, BLOCK_S].copy(),
         )

@@ -15,10 +15,11 @@ import numpy as np
 
 from sitl_aircraft.guidance import OrbitRef
 from sitl_aircraft.integrator import ClosedLoop
+from sitl_aircraft.layout import AUGMENTED, AUX, CONTROL, STATE
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimError, TrimSolver
 
-from .problem import N_S, N_U, N_X, NmpcProblem
+from .problem import BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, N_U, N_X, SLACK, NmpcProblem
 from .transcription import Transcription
 
 __all__ = ["WarmStart", "OrbitGuess", "TailRollout", "shift_warm", "fill_slacks"]
@@ -44,13 +45,15 @@ class WarmStart:
 def fill_slacks(problem: NmpcProblem, w: np.ndarray, u_prev: np.ndarray) -> None:
     """Set the move and radius slacks of the blocks ``w`` (in place) to the values the controls
     and positions imply: s = |u_k - u_{k-1}| (within the move limit), s_r = radius excess."""
-    u = w[:, :3]
-    prev = np.vstack([np.asarray(u_prev, float)[None, :3], u[:-1]])
+    g = CONTROL.guidance
+    moves = slice(BLOCK_S.start + SLACK.s_T, BLOCK_S.start + SLACK.s_bank + 1)
+    u = w[:, g]
+    prev = np.vstack([np.asarray(u_prev, float)[None, g], u[:-1]])
     _, ub = problem.slack_bounds()
-    w[:, N_U : N_U + 3] = np.clip(np.abs(u - prev), 0.0, ub[:3])
-    xs = w[:, N_U + N_S : N_U + N_S + N_X]
-    r2 = xs[:, 0] ** 2 + xs[:, 1] ** 2
-    w[:, N_U + 3] = np.maximum((r2 - problem.station.radius**2) / (2.0 * problem.station.radius), 0.0)
+    w[:, moves] = np.clip(np.abs(u - prev), 0.0, ub[SLACK.s_T : SLACK.s_bank + 1])
+    xs = w[:, BLOCK_X]
+    r2 = xs[:, STATE.x] ** 2 + xs[:, STATE.y] ** 2
+    w[:, BLOCK_S.start + SLACK.s_r] = np.maximum((r2 - problem.station.radius**2) / (2.0 * problem.station.radius), 0.0)
 
 
 class TailRollout:
@@ -90,21 +93,23 @@ class TailRollout:
         nb = w.shape[1]
         out = np.empty((n_new, nb))
         last = w[-1].copy()
-        x = last[N_U + N_S : N_U + N_S + N_X].copy()
-        u = last[:N_U].copy()
+        x = last[BLOCK_X].copy()
+        u = last[BLOCK_U].copy()
         dt = p.dt
         for i in range(n_new):
             xn, net = self._fn(x, u, sun_rows[i])
             xn = np.asarray(xn).ravel()
-            pb = float(np.clip(float(net), lbu[3], ubu[3]))
-            xn[6] = min(max(x[6] + dt * pb, lbx[6]), ubx[6])
-            pb = (xn[6] - x[6]) / dt
-            xn[2:5] = np.clip(xn[2:5], lbx[2:5], ubx[2:5])
+            E, P, hg = STATE.E, CONTROL.P_battery, STATE.span("h", "gamma")
+            pb = float(np.clip(float(net), lbu[P], ubu[P]))
+            xn[E] = min(max(x[E] + dt * pb, lbx[E]), ubx[E])
+            pb = (xn[E] - x[E]) / dt
+            xn[hg] = np.clip(xn[hg], lbx[hg], ubx[hg])
             blk = last.copy()
-            blk[:N_U] = [u[0], u[1], u[2], pb]
-            blk[N_U + N_S : N_U + N_S + N_X] = xn
+            blk[BLOCK_U] = u
+            blk[BLOCK_U.start + P] = pb
+            blk[BLOCK_X] = xn
             if transcription.n_extra:
-                blk[N_U + N_S + N_X :] = transcription.guess_extra(x, xn)
+                blk[BLOCK_EXTRA:] = transcription.guess_extra(x, xn)
             out[i] = blk
             x = xn
         return out
@@ -163,25 +168,25 @@ class OrbitGuess:
         p = self.problem
         lim = p.params.limits
         n, dt, sub = p.n, p.dt, self._sub
-        h = float(np.clip(x0[2], lim.h_min, lim.h_max))
+        h = float(np.clip(x0[STATE.h], lim.h_min, lim.h_max))
         tr = self._trim(h)
         ref = OrbitRef(tr.V, 0.0, h, 1.0, p.station.radius, tr.thrust, tr.alpha, tr.bank)
         t_steps = t0 + (dt / sub) * np.arange(n * sub)
         sun_cols = np.vstack(list(sun.sample(t_steps)))
-        nb = N_U + N_S + N_X + transcription.n_extra
+        nb = BLOCK_EXTRA + transcription.n_extra
         w = np.zeros((n, nb))
         x = np.asarray(x0, float).copy()
         lbx, ubx = p.state_bounds()
         no_wind = np.zeros((2, sub))
         for k in range(n):
-            xs, aux = self.loop.orbit(np.concatenate([x, u_prev[:3]]), ref, sun_cols[:, k * sub : (k + 1) * sub], no_wind)
-            xn = xs[:7, -1].copy()
+            xs, aux = self.loop.orbit(np.concatenate([x, u_prev[CONTROL.guidance]]), ref, sun_cols[:, k * sub : (k + 1) * sub], no_wind)
+            xn = xs[AUGMENTED.state, -1].copy()
             xn = np.clip(xn, lbx, ubx)
-            w[k, :3] = aux[5:8].mean(axis=1)
-            w[k, 3] = (xn[6] - x[6]) / dt
-            w[k, N_U + N_S : N_U + N_S + N_X] = xn
+            w[k, BLOCK_U.start + CONTROL.T : BLOCK_U.start + CONTROL.bank + 1] = aux[AUX.T_cmd : AUX.bank_cmd + 1].mean(axis=1)
+            w[k, BLOCK_U.start + CONTROL.P_battery] = (xn[STATE.E] - x[STATE.E]) / dt
+            w[k, BLOCK_X] = xn
             if transcription.n_extra:
-                w[k, N_U + N_S + N_X :] = transcription.guess_extra(x, xn)
+                w[k, BLOCK_EXTRA:] = transcription.guess_extra(x, xn)
             x = xn
         fill_slacks(p, w, u_prev)
         return WarmStart(t0=t0, w=w)
