@@ -37,7 +37,6 @@ the states and events on the topics the real link writes them to.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -47,16 +46,19 @@ import numpy as np
 
 from sitl_aircraft.autopilot import MODE_GUIDED, MODE_NAMES, Autopilot
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
+from sitl_aircraft.layout import AUGMENTED, AUX
 from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams
-from sitl_aircraft.plan import MAX_PLAN_DURATION_S, Plan, PlanRejected, PlanResult, validate_plan
+from sitl_aircraft.plan import MAX_PLAN_DURATION_S, PlanRejected, PlanResult, validate_plan
 from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver, initial_state
+from sitl_aircraft.vehicle.physics import augmented_state, battery_change, monitor_segment, trim_aux
 
 from .link import MODE_NUMBERS, STATE_HISTORY, LinkTimeout, PlanUplinkError, UplinkReport
 from .topics import EVENT_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
-__all__ = ["MemoryVehicle", "MemoryLink", "MemoryUplink", "MemoryRecorder", "wire_plan"]
+__all__ = ["MemoryVehicle", "MemoryLink", "MemoryUplink", "MemoryRecorder", "StateHistory", "wire_plan"]
 
 log = logging.getLogger(__name__)
 
@@ -75,21 +77,35 @@ def _p32(v: float) -> float:
     return float(np.float32(v))
 
 
-def wire_plan(plan: Plan) -> Plan:
-    """The plan as the vehicle reassembles it from HALE_PLAN_CHUNK: node values float32, t0 and
-    next_due in whole microseconds, dt in whole milliseconds (the plan type's own ``on_wire``
-    where it has one)."""
-    on_wire = getattr(plan, "on_wire", None)
-    if on_wire is not None:
-        return on_wire()
-    return dataclasses.replace(
-        plan,
-        t0=int(round(plan.t0 * 1e6)) / 1e6,
-        dt=int(round(plan.dt * 1000.0)) / 1000.0,
-        next_due=int(round(plan.next_due * 1e6)) / 1e6,
-        states=_f32(plan.states),
-        controls=_f32(plan.controls),
-    )
+def wire_plan(plan: Trajectory) -> Trajectory:
+    """The plan as the vehicle reassembles it from HALE_PLAN_CHUNK (:meth:`Trajectory.on_wire`:
+    node values float32, t0 and next_due in whole microseconds, dt in whole milliseconds)."""
+    return plan.on_wire()
+
+
+class StateHistory:
+    """The telemetry states a link has received: the last :data:`~gcs_planner.link.STATE_HISTORY`
+    by vehicle time (whole microseconds), how many arrived and the largest distance from the
+    station centre seen (m)."""
+
+    def __init__(self) -> None:
+        self._by_us: collections.OrderedDict[int, VehicleState] = collections.OrderedDict()
+        self.n_states = 0
+        self.max_radius = 0.0
+
+    def add(self, key_us: int, st: VehicleState) -> None:
+        """Keep ``st``, the state of vehicle time ``key_us`` (UNIX us)."""
+        h = self._by_us
+        h[key_us] = st
+        h.move_to_end(key_us)
+        if len(h) > STATE_HISTORY:
+            h.popitem(last=False)
+        self.n_states += 1
+        self.max_radius = max(self.max_radius, (st.x * st.x + st.y * st.y) ** 0.5)
+
+    def at(self, t: float) -> VehicleState | None:
+        """The state kept for vehicle time ``t`` (UNIX s), or None."""
+        return self._by_us.get(int(round(t * 1e6)))
 
 
 class MemoryVehicle:
@@ -142,13 +158,13 @@ class MemoryVehicle:
         self._sun = np.vstack(list(table.sample(self.t_start + self.dt * np.arange(self.n_steps))))
         tr = self.solver.min_power_orbit()
         x = initial_state(p, self.solver) if x0 is None else np.asarray(x0, dtype=float)
-        self.xa = np.concatenate([x, [tr.thrust, tr.alpha, tr.bank]])
-        self.aux_last = np.array([0.0, tr.power, 0.0, 0.0, 0.0, tr.thrust, tr.alpha, tr.bank, tr.thrust])
+        self.xa = augmented_state(x, tr)
+        self.aux_last = trim_aux(tr)
         self.k = 0
         self.holding = False
         self.battery_empty = False
         self.outbox: list[tuple] = []  # ("state", VehicleState) | ("text", severity, text)
-        self.accepted: list[Plan] = []  # every plan accepted, as the vehicle holds it
+        self.accepted: list[Trajectory] = []  # every plan accepted, as the vehicle holds it
         self.plans_rejected: dict[str, int] = {}
         self._rec_x: list[np.ndarray] = []
         self._rec_aux: list[np.ndarray] = []
@@ -161,10 +177,12 @@ class MemoryVehicle:
         return self.t_start + self.k * self.dt
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The truth flown: times (n+1,), augmented states (n+1, 10) from the start, aux rows
-        (n, 9) of each step (p_solar, p_required, p_battery, p_curtailed, mu, commands, thrust)."""
+        """The truth flown: times (n+1,), augmented states (n+1, 10) from the start
+        (:data:`~sitl_aircraft.layout.AUGMENTED`), aux rows (n, 9) of each step
+        (:data:`~sitl_aircraft.layout.AUX`: p_solar, p_required, p_battery, p_curtailed, mu,
+        commands, thrust)."""
         xs = np.hstack([self._x0[:, None]] + self._rec_x).T
-        aux = np.hstack(self._rec_aux).T if self._rec_aux else np.empty((0, 9))
+        aux = np.hstack(self._rec_aux).T if self._rec_aux else np.empty((0, len(AUX)))
         return self.t_start + self.dt * np.arange(xs.shape[0]), xs, aux
 
     def _flags_state(self, kk: np.ndarray, xs: np.ndarray, aux: np.ndarray, holding: bool) -> list[VehicleState]:
@@ -172,21 +190,25 @@ class MemoryVehicle:
         ap = self.ap
         t_us = np.rint((self.t_start + kk * self.dt) * 1e6).astype(np.int64)
         boot_ms = np.rint(kk * self.dt * 1000.0).astype(np.int64) & 0xFFFFFFFF
-        psi = np.mod(xs[5], _TWO_PI)
-        small = np.vstack([xs[3], xs[4], psi, aux[:5], aux[8], xs[8], xs[9]])
+        A = AUGMENTED
+        wire32 = {  # the VehicleState fields HALE_STATE carries as float32
+            "V": xs[A.V], "gamma": xs[A.gamma], "psi": np.mod(xs[A.psi], _TWO_PI),
+            "p_solar": aux[AUX.p_solar], "p_required": aux[AUX.p_required], "p_battery": aux[AUX.p_battery],
+            "p_curtailed": aux[AUX.p_curtailed], "mu": aux[AUX.mu], "thrust": aux[AUX.thrust],
+            "alpha": xs[A.alpha_cmd], "bank": xs[A.bank_cmd],
+        }
+        wire64 = {"x": xs[A.x], "y": xs[A.y], "h": xs[A.h], "E": xs[A.E]}  # and as float64
+        small = np.vstack(list(wire32.values()))
         if self.wire_rounding:
             small = _f32(small)
-        cols = np.vstack([xs[0], xs[1], xs[2], xs[6]]).T.tolist()
-        small_l = small.T.tolist()
+        names = (*wire32, *wire64)
+        values = np.vstack([small, *wire64.values()]).T.tolist()
         mode = MODE_NAMES.get(ap.mode, str(ap.mode))
         breaches = ap.breach.radius_count + ap.breach.altitude_count
         out = []
         for j, (tu, bm) in enumerate(zip(t_us.tolist(), boot_ms.tolist())):
-            x, y, h, e = cols[j]
-            v, gam, ps, ps_, pr, pb, pc, mu, thr, al, bk = small_l[j]
             out.append(VehicleState(
-                t=tu * 1e-6, x=x, y=y, h=h, V=v, gamma=gam, psi=ps, E=e, p_solar=ps_, p_required=pr, p_battery=pb,
-                p_curtailed=pc, mu=mu, thrust=thr, alpha=al, bank=bk, mode=mode, plan_id=ap.flying_plan_id,
+                t=tu * 1e-6, **dict(zip(names, values[j])), mode=mode, plan_id=ap.flying_plan_id,
                 battery_empty=self.battery_empty, holding=holding, breaches=breaches, time_boot=bm * 1e-3,
             ))
         return out
@@ -196,7 +218,7 @@ class MemoryVehicle:
             self.outbox.append(("text", int(sev), text))
 
     # -- commands -----------------------------------------------------------------------------
-    def receive_plan(self, plan: Plan) -> tuple[int, str]:
+    def receive_plan(self, plan: Trajectory) -> tuple[int, str]:
         """A complete plan arrives at vehicle time now: (HALE_PLAN_RESULT, text).  Validated and
         scheduled as on the vehicle (an accepted plan ends the lockstep hold)."""
         if self.wire_rounding:
@@ -216,7 +238,7 @@ class MemoryVehicle:
 
     def set_mode(self, mode: int) -> None:
         """Operator mode change (DO_SET_MODE); raises :class:`sitl_aircraft.autopilot.ModeError`."""
-        self._texts(self.ap.set_mode(mode, float(self.xa[2])))
+        self._texts(self.ap.set_mode(mode, float(self.xa[AUGMENTED.h])))
 
     # -- flying -------------------------------------------------------------------------------
     def hold_steps(self) -> int:
@@ -236,7 +258,7 @@ class MemoryVehicle:
         reaching the hold, one more state with the hold flag is sent (as the SITL does)."""
         k0 = self.k
         while self.k < self.n_steps:
-            self._texts(self.ap.update(self.t, float(self.xa[2]), gcs_lost=False, plan_timeout=self.plan_timeout))
+            self._texts(self.ap.update(self.t, float(self.xa[AUGMENTED.h]), gcs_lost=False, plan_timeout=self.plan_timeout))
             n = min(self.hold_steps(), self.n_steps - self.k, MAX_SEGMENT)
             if n <= 0:
                 if not self.holding:
@@ -267,15 +289,11 @@ class MemoryVehicle:
         self._rec_aux.append(aux)
         self.xa = xs[:, -1].copy()
         self.aux_last = aux[:, -1].copy()
-        empty = xs[6] <= 1.0
-        if empty.any() and not self.battery_empty:
-            self.battery_empty = True
-            self._texts([(1, "Battery empty: no thrust, gliding")])
-        elif self.battery_empty and not empty[-1]:
-            self.battery_empty = False
-            self._texts([(5, "Battery charging again")])
+        self.battery_empty, text = battery_change(xs, self.battery_empty)
+        if text is not None:
+            self._texts([text])
         self.k = k + n
-        self._texts(ap.monitor(xs[0], xs[1], xs[2], self.station_radius, self.alt_min, self.alt_max))
+        self._texts(monitor_segment(ap, xs, self.station_radius, self.alt_min, self.alt_max))
         kk = k + 1.0 + np.arange(n)
         for st in self._flags_state(kk, xs, aux, False):
             self.outbox.append(("state", st))
@@ -285,7 +303,7 @@ class MemoryVehicle:
 class MemoryUplink:
     """A plan handed to the in-process vehicle: the plan sent, the vehicle's answer."""
 
-    plan: Plan
+    plan: Trajectory
     result: int
     text: str
 
@@ -315,15 +333,23 @@ class MemoryLink:
         self.vehicle = vehicle
         self.recorder = recorder
         self.state: VehicleState | None = None
-        self._history: collections.OrderedDict[int, VehicleState] = collections.OrderedDict()
-        self.n_states = 0
-        self.max_radius = 0.0
+        self._history = StateHistory()
         self._events: collections.deque[EventRecord] = collections.deque(maxlen=1000)
         self._statustext: collections.deque[str] = collections.deque(maxlen=200)
         self._mode: str | None = None
         self._vehicle_time: float | None = None
 
     # -- what the vehicle sent ------------------------------------------------------------------
+    @property
+    def n_states(self) -> int:
+        """States received."""
+        return self._history.n_states
+
+    @property
+    def max_radius(self) -> float:
+        """Largest distance from the station centre seen, m."""
+        return self._history.max_radius
+
     @property
     def discontinuities(self) -> int:
         """Vehicle restarts and clock jumps seen: never, in memory."""
@@ -337,13 +363,7 @@ class MemoryLink:
             if item[0] == "state":
                 st: VehicleState = item[1]
                 self.state = st
-                key = int(round(st.t * 1e6))
-                self._history[key] = st
-                self._history.move_to_end(key)
-                if len(self._history) > STATE_HISTORY:
-                    self._history.popitem(last=False)
-                self.n_states += 1
-                self.max_radius = max(self.max_radius, (st.x * st.x + st.y * st.y) ** 0.5)
+                self._history.add(int(round(st.t * 1e6)), st)
                 self._vehicle_time = st.t
                 if self.recorder is not None:
                     self.recorder.write(STATE_TOPIC, st.as_dict(), st.t)
@@ -384,7 +404,7 @@ class MemoryLink:
 
     def state_at(self, t: float) -> VehicleState | None:
         """The state sent for vehicle time ``t`` among the last few hundred, or None."""
-        return self._history.get(int(round(t * 1e6)))
+        return self._history.at(t)
 
     def statustexts(self) -> list[str]:
         return list(self._statustext)
@@ -410,7 +430,7 @@ class MemoryLink:
         self.vehicle.set_mode(MODE_NUMBERS[name])
         self._handle_outbox()
 
-    def start_plan(self, plan: Plan) -> MemoryUplink:
+    def start_plan(self, plan: Trajectory) -> MemoryUplink:
         """Hand ``plan`` to the vehicle at its time now; :meth:`finish_plan` reports the answer."""
         result, text = self.vehicle.receive_plan(plan)
         return MemoryUplink(plan, result, text)
@@ -423,7 +443,7 @@ class MemoryLink:
             raise PlanUplinkError(up.plan.plan_id, up.result, up.text)
         return UplinkReport(up.plan.plan_id, 0, 0, 1, 0.0)
 
-    def send_plan(self, plan: Plan, **kw: Any) -> UplinkReport:
+    def send_plan(self, plan: Trajectory, **kw: Any) -> UplinkReport:
         return self.finish_plan(self.start_plan(plan), **kw)
 
     # -- lifetime -------------------------------------------------------------------------------

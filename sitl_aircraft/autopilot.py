@@ -40,8 +40,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .guidance import OrbitRef
+from .layout import AUX, REFERENCE
 from .params import AircraftParams
-from .plan import Plan
+from .trajectory import Trajectory
 from .trim import Trim, TrimError, TrimSolver
 
 __all__ = [
@@ -61,7 +62,7 @@ MODE_GUIDED = 15
 MODE_INITIALISING = 16
 MODE_NAMES = {MODE_LOITER: "LOITER", MODE_GUIDED: "GUIDED", MODE_INITIALISING: "INITIALISING"}
 SETTABLE_MODES = (MODE_LOITER, MODE_GUIDED)
-N_AUX = 9  # p_solar, p_required, p_battery, p_curtailed, mu, thrust_cmd, alpha_cmd, bank_cmd, thrust produced
+N_AUX = len(AUX)  # p_solar, p_required, p_battery, p_curtailed, mu, T_cmd, alpha_cmd, bank_cmd, thrust produced
 
 
 class ModeError(ValueError):
@@ -69,7 +70,8 @@ class ModeError(ValueError):
 
 
 class Segment(NamedTuple):
-    """What to fly next: ``kind`` "track" (``refs`` (9, n)) or "orbit" (``ref``), for ``n`` steps."""
+    """What to fly next: ``kind`` "track" (``refs`` (9, n), :data:`~sitl_aircraft.layout.REFERENCE`
+    rows) or "orbit" (``ref``), for ``n`` steps."""
 
     kind: str
     n: int
@@ -103,7 +105,7 @@ class Autopilot:
         self._fs_from_guided = False
         self._fs_plan_id = 0
         self._flying_plan = False
-        self._schedule: list[Plan] = []  # sorted by t0
+        self._schedule: list[Trajectory] = []  # sorted by t0
         self._trims: dict[int, Trim] = {}
         self.loiter_ref: OrbitRef = self._orbit_ref(params.limits.h_min)
         self.breach = _Breach()
@@ -111,11 +113,11 @@ class Autopilot:
 
     # -- plans ------------------------------------------------------------------------------
     @property
-    def newest_plan(self) -> Plan | None:
+    def newest_plan(self) -> Trajectory | None:
         """The last accepted plan (the one that sets next_due), if any."""
         return max(self._schedule, key=lambda p: p.plan_id) if self._schedule else None
 
-    def plan_at(self, t: float) -> Plan | None:
+    def plan_at(self, t: float) -> Trajectory | None:
         """The scheduled plan in force at ``t`` (latest t0 <= t), or None; it may have ended."""
         best = None
         for p in self._schedule:
@@ -146,7 +148,7 @@ class Autopilot:
                 continue
             return max(t, p.t_end)
 
-    def accept(self, plan: Plan, t: float) -> None:
+    def accept(self, plan: Trajectory, t: float) -> None:
         """Schedule a validated plan; it supersedes every scheduled plan starting at or after
         its t0 and plans that ended before ``t`` are forgotten."""
         before = [p for p in self._schedule if p.t0 < plan.t0 - 1e-9 and p.t_end > t]
@@ -223,7 +225,7 @@ class Autopilot:
                 end = min(end, newest.next_due + plan_timeout)
             n = max(1, min(n_max, int(math.ceil((end - t) / dt - 1e-9))))
             ts = t + dt * np.arange(n)
-            refs = np.empty((9, n))
+            refs = np.empty((len(REFERENCE), n))
             for p in self._schedule:  # sorted by t0: later plans overwrite from their t0 on
                 mask = ts >= p.t0 - 1e-9
                 if mask.any():

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from .layout import AUGMENTED, AUX, CONTROL, STATE
 from .model import backend, dynamics, propulsion
 from .model.atmosphere import density
 from .params import AircraftParams
@@ -33,11 +34,11 @@ if TYPE_CHECKING:
 
 __all__ = ["StepAux", "TruthStep", "RateLimits", "ClosedLoop", "DEFAULT_RATES", "N_STATE", "N_AUG", "N_CONTROL", "N_SUN", "N_WIND"]
 
-N_STATE = 7  # x, y, h, V, gamma, psi, E
-N_CONTROL = 3  # T, alpha, phi
-N_SUN = 5  # n, e, u, e0, airmass
+N_STATE = len(STATE)  # x, y, h, V, gamma, psi, E
+N_CONTROL = CONTROL.guidance.stop - CONTROL.guidance.start  # type: ignore[attr-defined]  # T, alpha, bank
+N_SUN = len(dynamics.SunSample._fields)  # n, e, u, e0, airmass
 N_WIND = 2  # wind north, east (m/s), steady over the step
-N_AUG = N_STATE + 3  # the state plus the last command: thrust, alpha, bank
+N_AUG = len(AUGMENTED)  # the state plus the last command: thrust, alpha, bank
 
 
 class StepAux(NamedTuple):
@@ -62,12 +63,24 @@ def _powered_thrust(h: Any, v: Any, e_batt: Any, thrust: Any, p_solar: Any, p: A
     return thrust * scale
 
 
-def _rates(x: Any, u: Any, sun: Any, wind: Any, p: AircraftParams, mu_air: float) -> tuple[list[Any], list[Any]]:
+class _RateAux(NamedTuple):
+    """What the state derivative also gives at one evaluation: solar power, power required,
+    obliquity and thrust produced."""
+
+    p_solar: Any
+    p_required: Any
+    mu: Any
+    thrust: Any
+
+
+def _rates(x: Any, u: Any, sun: Any, wind: Any, p: AircraftParams, mu_air: float) -> tuple[list[Any], _RateAux]:
+    """State derivative in :data:`~sitl_aircraft.layout.STATE` order and the step's aux values;
+    ``u`` is the guidance controls (T, alpha, bank)."""
     import casadi as ca
 
-    _, _, h, v, gam, psi, e_batt = (x[i] for i in range(N_STATE))
-    thrust, alpha, phi = u[0], u[1], u[2]
-    s = dynamics.SunSample(sun[0], sun[1], sun[2], sun[3], sun[4])
+    h, v, gam, psi, e_batt = x[STATE.h], x[STATE.V], x[STATE.gamma], x[STATE.psi], x[STATE.E]
+    thrust, alpha, phi = u[CONTROL.T], u[CONTROL.alpha], u[CONTROL.bank]
+    s = dynamics.SunSample(*(sun[i] for i in range(N_SUN)))
     pw0 = dynamics.powers(h, v, gam, psi, thrust, alpha, phi, s, p)
     t_eff = _powered_thrust(h, v, e_batt, thrust, pw0.solar, p)
     r = dynamics.flight_rates(h, v, gam, psi, t_eff, alpha, phi, p, mu_air)
@@ -75,8 +88,8 @@ def _rates(x: Any, u: Any, sun: Any, wind: Any, p: AircraftParams, mu_air: float
     p_req = propulsion.power_required(t_eff, v, rho, p.propulsion)
     b = p.battery
     p_batt = ca.fmin(ca.fmax(pw0.solar - p_req, -b.discharge_limit), b.charge_limit)
-    xdot = [r.x_dot + wind[0], r.y_dot + wind[1], r.h_dot, r.v_dot, r.gamma_dot, r.psi_dot, p_batt]
-    return xdot, [pw0.solar, p_req, pw0.mu, t_eff]
+    rates = {"x": r.x_dot + wind[0], "y": r.y_dot + wind[1], "h": r.h_dot, "V": r.v_dot, "gamma": r.gamma_dot, "psi": r.psi_dot, "E": p_batt}
+    return [rates[name] for name in STATE], _RateAux(pw0.solar, p_req, pw0.mu, t_eff)
 
 
 @dataclass
@@ -113,12 +126,15 @@ class TruthStep:
         k4, a4 = f(x + dt * k3)
         xn = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         cap = p.battery.capacity
-        e_raw = xn[6]
+        e_raw = xn[STATE.E]
         e_new = ca.fmin(ca.fmax(e_raw, 0.0), cap)
-        xn = ca.vertcat(xn[:6], e_new)
-        p_batt = (e_new - x[6]) / dt
+        xn = ca.vertcat(xn[STATE.flight], e_new)  # type: ignore[attr-defined]
+        p_batt = (e_new - x[STATE.E]) / dt
         curtailed = (e_raw - e_new) / dt
-        aux = ca.vertcat(0.5 * (a1[0] + a4[0]), 0.5 * (a1[1] + a4[1]), p_batt, ca.fmax(curtailed, 0.0), a1[2], a1[3])
+        aux = ca.vertcat(*StepAux(
+            p_solar=0.5 * (a1.p_solar + a4.p_solar), p_required=0.5 * (a1.p_required + a4.p_required), p_battery=p_batt,
+            p_curtailed=ca.fmax(curtailed, 0.0), mu=a1.mu, thrust=a1.thrust,
+        ))
         self._fn = ca.Function("truth_step", [x, u, sun, wind], [xn, aux], ["x", "u", "sun", "wind"], ["x_next", "aux"])
 
     def __call__(self, x: np.ndarray, u: np.ndarray, sun: dynamics.SunSample, wind: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, StepAux]:
@@ -152,12 +168,13 @@ class ClosedLoop:
     prediction of it: the baselines, the planner's state prediction, the NMPC's initial guess.
     ``rates=None`` flies without a command rate limiter.
 
-    The integrated state is the 10-vector ``xa`` = (x, y, h, V, gamma, psi, E, T, alpha, phi):
-    the flight state plus the last command.  ``track(xa, refs, sun, wind)`` and
+    The integrated state is ``xa``, :data:`~sitl_aircraft.layout.AUGMENTED` (x, y, h, V, gamma,
+    psi, E, T_cmd, alpha_cmd, bank_cmd): the flight state plus the last command.  ``track(xa, refs, sun, wind)`` and
     ``orbit(xa, ref, sun, wind)`` fly ``n`` steps (n = columns of ``sun``, any n >= 1: it is
     split into the compiled chunk sizes) and return the augmented states after each step
-    (10, n) and the aux rows (9, n): p_solar, p_required, p_battery, p_curtailed (W, step
-    means), mu, the guidance commands T, alpha, phi before the rate limiter, thrust produced.
+    (10, n) and the aux rows (9, n), :data:`~sitl_aircraft.layout.AUX`: p_solar, p_required,
+    p_battery, p_curtailed (W, step means), mu, the guidance commands T, alpha, bank before the
+    rate limiter, thrust produced.
     ``refs`` is (9, n) :class:`~sitl_aircraft.guidance.TrackRef` rows, ``ref`` an
     :class:`~sitl_aircraft.guidance.OrbitRef` (8,), ``wind`` (2, n) north/east m/s.
     """
@@ -178,14 +195,18 @@ class ClosedLoop:
 
         def close(ug: tuple[Any, Any, Any], ref: Any, name: str) -> Any:
             ugv = ca.vertcat(*ug)
-            up = xa[N_STATE:]
+            up = xa[AUGMENTED.commands]  # type: ignore[attr-defined]
             u = up + ca.fmin(ca.fmax(ugv - up, -dmax), dmax)
-            xn, aux = self.step.function(xa[:N_STATE], u, sun, wind)
-            return ca.Function(name, [xa, ref, sun, wind], [ca.vertcat(xn, u), ca.vertcat(aux[:5], ugv, aux[5])])
+            xn, aux = self.step.function(xa[AUGMENTED.state], u, sun, wind)  # type: ignore[attr-defined]
+            # the aux row by name: the step's power flows and thrust, the guidance commands
+            row = dict(zip(StepAux._fields, ca.vertsplit(aux)))
+            row.update(zip(AUGMENTED.names[AUGMENTED.commands], ca.vertsplit(ugv)))  # type: ignore[attr-defined]
+            # AUGMENTED is the state, then the commands
+            return ca.Function(name, [xa, ref, sun, wind], [ca.vertcat(xn, u), ca.vertcat(*(row[field] for field in AUX))])
 
         tref = ca.SX.sym("tref", len(TrackRef._fields))
         oref = ca.SX.sym("oref", len(OrbitRef._fields))
-        s = [xa[i] for i in range(6)]
+        s = [xa[AUGMENTED.index(name)] for name in STATE.names[STATE.flight]]  # type: ignore[attr-defined]
         ftrack = close(track_controls(*s, TrackRef(*(tref[i] for i in range(tref.shape[0]))), params), tref, "track_step")
         forbit = close(orbit_controls(*s, OrbitRef(*(oref[i] for i in range(oref.shape[0]))), params), oref, "orbit_step")
         self.chunks = tuple(sorted(set(chunks), reverse=True))

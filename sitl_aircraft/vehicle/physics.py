@@ -2,9 +2,10 @@
 
 One compiled closed loop per mode (:class:`sitl_aircraft.integrator.ClosedLoop`), called for
 whole segments (up to 600 steps) between decisions of the autopilot.  The augmented state is
-(x, y, h, V, gamma, psi, E, thrust, alpha, bank): the truth state plus the rate-limited
-commands; each step also gives an aux row (p_solar, p_required, p_battery, p_curtailed, mu,
-thrust_cmd, alpha_cmd, bank_cmd, thrust produced).
+:data:`~sitl_aircraft.layout.AUGMENTED` (x, y, h, V, gamma, psi, E, T_cmd, alpha_cmd,
+bank_cmd): the truth state plus the rate-limited commands; each step also gives an aux row,
+:data:`~sitl_aircraft.layout.AUX` (p_solar, p_required, p_battery, p_curtailed, mu, T_cmd,
+alpha_cmd, bank_cmd, thrust produced).
 """
 
 from __future__ import annotations
@@ -17,13 +18,52 @@ import numpy as np
 
 from ..autopilot import Autopilot, Segment
 from ..integrator import ClosedLoop, RateLimits
+from ..layout import AUGMENTED, AUX
 from ..params import AircraftParams, load_params
 from ..sun import SunTable
-from ..trim import TrimSolver, initial_state
+from ..trim import Trim, TrimSolver, initial_state
 from .config import VehicleConfig
 from .disturbances import CALM, Disturbances
 
-__all__ = ["VehicleModel", "Physics", "Flown"]
+__all__ = ["VehicleModel", "Physics", "Flown", "augmented_state", "trim_aux", "battery_change", "monitor_segment"]
+
+#: Battery energy (J) at or below which the battery counts as empty.
+BATTERY_EMPTY_J = 1.0
+
+
+def augmented_state(x: np.ndarray, trim: Trim) -> np.ndarray:
+    """The augmented state of the state ``x`` (:data:`~sitl_aircraft.layout.STATE`) with the
+    trim's controls as the last commands."""
+    xa = np.empty(len(AUGMENTED))
+    xa[AUGMENTED.state] = x  # type: ignore[attr-defined]
+    xa[AUGMENTED.T_cmd], xa[AUGMENTED.alpha_cmd], xa[AUGMENTED.bank_cmd] = trim.thrust, trim.alpha, trim.bank
+    return xa
+
+
+def trim_aux(trim: Trim) -> np.ndarray:
+    """The aux row before the first step: the trim's power and commands, thrust produced."""
+    aux = np.zeros(len(AUX))
+    aux[AUX.p_required] = trim.power
+    aux[AUX.T_cmd], aux[AUX.alpha_cmd], aux[AUX.bank_cmd] = trim.thrust, trim.alpha, trim.bank
+    aux[AUX.thrust] = trim.thrust
+    return aux
+
+
+def battery_change(xs: np.ndarray, was_empty: bool) -> tuple[bool, tuple[int, str] | None]:
+    """Battery empty after the flown augmented states ``xs`` (columns), and the STATUSTEXT
+    (severity, text) of a change from ``was_empty``, if any."""
+    empty = xs[AUGMENTED.E] <= BATTERY_EMPTY_J
+    if empty.any() and not was_empty:
+        return True, (1, "Battery empty: no thrust, gliding")
+    if was_empty and not empty[-1]:
+        return False, (5, "Battery charging again")
+    return was_empty, None
+
+
+def monitor_segment(ap: Autopilot, xs: np.ndarray, radius: float, alt_min: float, alt_max: float) -> list[tuple[int, str]]:
+    """Station-keeping breaches over the flown augmented states ``xs`` (columns), counted by
+    the autopilot's monitor."""
+    return ap.monitor(xs[AUGMENTED.x], xs[AUGMENTED.y], xs[AUGMENTED.h], radius, alt_min, alt_max)
 
 
 class VehicleModel:
@@ -56,8 +96,9 @@ class VehicleModel:
 
 @dataclass(frozen=True)
 class Flown:
-    """A flown segment: ``k`` steps done before it, the (10, n) augmented states and (9, n) aux
-    rows after each step, the state before it (``prev``), the (2, n) wind and the STATUSTEXT
+    """A flown segment: ``k`` steps done before it, the (10, n) augmented states
+    (:data:`~sitl_aircraft.layout.AUGMENTED`) and (9, n) aux rows (:data:`~sitl_aircraft.layout.AUX`)
+    after each step, the state before it (``prev``), the (2, n) wind and the STATUSTEXT
     (severity, text) of a battery change, if any."""
 
     k: int
@@ -87,9 +128,8 @@ class Physics:
         p = model.params
         self._sun = model.sun_columns(self.t_start, self.n_steps)
         tr = model.trim0
-        x0 = initial_state(p, model.solver)
-        self.xa = np.concatenate([x0, [tr.thrust, tr.alpha, tr.bank]])
-        self.aux_last = np.array([0.0, tr.power, 0.0, 0.0, 0.0, tr.thrust, tr.alpha, tr.bank, tr.thrust])
+        self.xa = augmented_state(initial_state(p, model.solver), tr)
+        self.aux_last = trim_aux(tr)
         self.battery_empty = False
         self._gust_rng = np.random.default_rng(int(disturbances.seed))
         self._gust = np.zeros(2)
@@ -105,7 +145,7 @@ class Physics:
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
         """With ``record``: the (n, 10) augmented states after each step and (n, 9) aux rows."""
         if not self._rec_x:
-            return np.empty((0, 10)), np.empty((0, 9))
+            return np.empty((0, len(AUGMENTED))), np.empty((0, len(AUX)))
         return np.hstack(self._rec_x).T, np.hstack(self._rec_aux).T
 
     def wind(self, n: int) -> np.ndarray:
@@ -139,19 +179,11 @@ class Physics:
         prev = self.xa
         self.xa = xs[:, -1].copy()
         self.aux_last = aux[:, -1].copy()
-        text = None
-        empty = xs[6] <= 1.0
-        if empty.any() and not self.battery_empty:
-            self.battery_empty = True
-            text = (1, "Battery empty: no thrust, gliding")
-        elif self.battery_empty and not empty[-1]:
-            self.battery_empty = False
-            text = (5, "Battery charging again")
+        self.battery_empty, text = battery_change(xs, self.battery_empty)
         self.k = k + n
         return Flown(k, xs, aux, prev, wind, text)
 
     @staticmethod
     def breaches(ap: Autopilot, flown: Flown, radius: float, alt_min: float, alt_max: float) -> list[tuple[int, str]]:
         """Station-keeping breaches over a flown segment (counted by the autopilot's monitor)."""
-        xs = flown.xs
-        return ap.monitor(xs[0], xs[1], xs[2], radius, alt_min, alt_max)
+        return monitor_segment(ap, flown.xs, radius, alt_min, alt_max)

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..autopilot import Autopilot, ModeError
 from ..dialect import hale
+from ..layout import AUGMENTED
 from ..link import Link, Received
 from ..params import AircraftParams
 from ..plan import PlanAssembler, PlanRejected, PlanResult, validate_plan
@@ -270,7 +271,7 @@ class MavlinkService:
         if b is None or c is None or not (b & hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
             return hale.MAV_RESULT_DENIED
         try:
-            ev = self.ap.set_mode(c, float(self.physics.xa[2]))
+            ev = self.ap.set_mode(c, float(self.physics.xa[AUGMENTED.h]))
         except ModeError as exc:
             self.tm.text(4, str(exc))
             return hale.MAV_RESULT_DENIED

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import TYPE_CHECKING, Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple
 
 import numpy as np
 
@@ -19,6 +19,7 @@ from .. import __version__
 from ..autopilot import MODE_GUIDED, MODE_INITIALISING, MODE_LOITER, Autopilot
 from ..dialect import hale
 from ..geodesy import ne_to_latlon
+from ..layout import AUGMENTED, AUX, STATE
 from ..link import Link
 from ..params import AircraftParams
 from .clock import Pacer, TextLimiter, WallClock
@@ -28,9 +29,12 @@ from .physics import Flown, Physics
 if TYPE_CHECKING:
     from .service import VehicleStats
 
-__all__ = ["STREAMS", "Telemetry", "steps_of"]
+__all__ = ["STREAMS", "Telemetry", "TelemetryRow", "steps_of"]
 
 log = logging.getLogger(__name__)
+
+#: The flight states within the augmented state (what the sensors measure).
+_A_FLIGHT = AUGMENTED.span("x", "psi")
 
 #: Telemetry streams: (param name, config field, message id).
 STREAMS = (
@@ -55,6 +59,24 @@ def steps_of(rate_hz: float, dt: float) -> int:
 
 def _i16(v: float) -> int:
     return max(-32768, min(32767, int(round(v))))
+
+
+class TelemetryRow(NamedTuple):
+    """What the stream encoders read for one physics step: ``k`` steps done after it, the truth
+    augmented state ``x`` (:data:`~sitl_aircraft.layout.AUGMENTED`), the measured flight states
+    ``meas`` (:data:`~sitl_aircraft.layout.STATE` x..psi, with sensor noise if any), the aux row
+    ``aux`` (:data:`~sitl_aircraft.layout.AUX`), the attitude rates (rad/s: pitch = alpha +
+    gamma, roll = bank, yaw = heading) and the wind (m/s)."""
+
+    k: int
+    x: list[float]
+    meas: list[float]
+    aux: list[float]
+    pitch_rate: float
+    roll_rate: float
+    yaw_rate: float
+    wind_north: float
+    wind_east: float
 
 
 class Telemetry:
@@ -89,16 +111,16 @@ class Telemetry:
         self.t_start = physics.t_start
         self.disturbances = disturbances
         self._texts = TextLimiter(wall)
-        self._streams: list[tuple[int, int, Callable[[tuple], None]]] = []
+        self._streams: list[tuple[int, int, Callable[[TelemetryRow], None]]] = []
         self._segment_t = self.t_start
         self.mode_reported = MODE_INITIALISING
         self._home_lat = int(round(p.site.latitude_deg * 1e7))
         self._home_lon = int(round(p.site.longitude_deg * 1e7))
         self._noise_rng = np.random.default_rng(int(disturbances.seed) + 1)
-        self._noise_sigma = np.array(
-            [disturbances.noise_position, disturbances.noise_position, disturbances.noise_altitude, disturbances.noise_speed,
-             math.radians(disturbances.noise_angle_deg), math.radians(disturbances.noise_angle_deg)]
-        )
+        sigma = {"x": disturbances.noise_position, "y": disturbances.noise_position, "h": disturbances.noise_altitude,
+                 "V": disturbances.noise_speed, "gamma": math.radians(disturbances.noise_angle_deg),
+                 "psi": math.radians(disturbances.noise_angle_deg)}
+        self._noise_sigma = np.array([sigma[name] for name in STATE.names[STATE.flight]])  # type: ignore[attr-defined]
 
     # -- streams ----------------------------------------------------------------------------
     def steps_of(self, rate_hz: float) -> int:
@@ -131,20 +153,17 @@ class Telemetry:
         self._segment_t = self.t_start + k * self.dt
         n = xs.shape[1]
         sel = [(m, fn) for (m, _, fn) in self._streams]
-        meas = xs[:6]
+        meas = xs[_A_FLIGHT]
         if self.disturbances.sensor_noise:
-            meas = meas + (self._noise_rng.standard_normal((n, 6)) * self._noise_sigma).T
+            meas = meas + (self._noise_rng.standard_normal((n, meas.shape[0])) * self._noise_sigma).T
         prev_cols = np.hstack([prev[:, None], xs[:, :-1]])
-        rates = (xs[7:10] + xs[[4]] * [[0.0], [1.0], [0.0]] - prev_cols[7:10] - prev_cols[[4]] * [[0.0], [1.0], [0.0]]) / self.dt
-        dpsi = np.arctan2(np.sin(xs[5] - prev_cols[5]), np.cos(xs[5] - prev_cols[5])) / self.dt
-        cols = {
-            "x": xs.T.tolist(),
-            "m": meas.T.tolist(),
-            "a": aux.T.tolist(),
-            "r": rates.T.tolist(),
-            "dpsi": dpsi.tolist(),
-            "w": wind.T.tolist(),
-        }
+        a = AUGMENTED
+        pitch_rate = (xs[a.alpha_cmd] + xs[a.gamma] - prev_cols[a.alpha_cmd] - prev_cols[a.gamma]) / self.dt
+        roll_rate = (xs[a.bank_cmd] - prev_cols[a.bank_cmd]) / self.dt
+        dpsi = xs[a.psi] - prev_cols[a.psi]
+        yaw_rate = np.arctan2(np.sin(dpsi), np.cos(dpsi)) / self.dt
+        cols = (xs.T.tolist(), meas.T.tolist(), aux.T.tolist(), pitch_rate.tolist(), roll_rate.tolist(), yaw_rate.tolist(),
+                wind[0].tolist(), wind[1].tolist())
         sent = 0
         for j in range(n):
             kk = k + j + 1  # steps done after this one
@@ -152,7 +171,7 @@ class Telemetry:
             for m, fn in sel:
                 if kk % m == 0:
                     if row is None:
-                        row = (kk, cols["x"][j], cols["m"][j], cols["a"][j], cols["r"][j], cols["dpsi"][j], cols["w"][j])
+                        row = TelemetryRow(kk, *(c[j] for c in cols))
                     fn(row)
                     sent += 1
         self.stats.telemetry_frames += sent
@@ -200,8 +219,7 @@ class Telemetry:
         kk = ph.k
         t_us = int(round(ph.t * 1e6))
         self.send(hale.MAVLink_system_time_message(t_us, int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF))
-        row = (kk, ph.xa.tolist(), ph.xa[:6].tolist(), ph.aux_last.tolist(), [0.0, 0.0, 0.0], 0.0, [0.0, 0.0])
-        self._tm_hale_state(row)
+        self._tm_hale_state(TelemetryRow(kk, ph.xa.tolist(), ph.xa[_A_FLIGHT].tolist(), ph.aux_last.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def home(self, t: float | None = None) -> None:
         """HOME_POSITION stamped with vehicle time ``t`` (default now)."""
@@ -239,18 +257,19 @@ class Telemetry:
             self.heartbeat()
 
     # -- stream encoders --------------------------------------------------------------------
-    def _tm_heartbeat(self, row: tuple) -> None:
+    def _tm_heartbeat(self, row: TelemetryRow) -> None:
         self.heartbeat()
 
-    def _tm_hale_state(self, row: tuple) -> None:
-        kk, x, _, a, _, _, _ = row
-        m = row[2]
+    def _tm_hale_state(self, row: TelemetryRow) -> None:
+        kk, x, m, a = row.k, row.x, row.meas, row.aux
         t_us = int(round((self.t_start + kk * self.dt) * 1e6))
         ap = self.ap
         self.send(
             hale.MAVLink_hale_state_message(
-                t_us, int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF, m[0], m[1], m[2], m[3], m[4], m[5] % (2.0 * math.pi), x[6],
-                a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], x[8], x[9],
+                t_us, int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF, m[STATE.x], m[STATE.y], m[STATE.h], m[STATE.V], m[STATE.gamma],
+                m[STATE.psi] % (2.0 * math.pi), x[AUGMENTED.E],
+                a[AUX.p_solar], a[AUX.p_required], a[AUX.p_battery], a[AUX.p_curtailed], a[AUX.mu],
+                a[AUX.T_cmd], a[AUX.alpha_cmd], a[AUX.bank_cmd], a[AUX.thrust], x[AUGMENTED.alpha_cmd], x[AUGMENTED.bank_cmd],
                 ap.mode, ap.flying_plan_id, ap.breach.radius_count, ap.breach.altitude_count, self._flags(),
             )
         )
@@ -260,43 +279,50 @@ class Telemetry:
         return int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7))
 
     @staticmethod
-    def _ground_velocity(m: list, w: list) -> tuple[float, float, float]:
-        v, gam, psi = m[3], m[4], m[5]
+    def _ground_velocity(row: TelemetryRow) -> tuple[float, float, float]:
+        """Measured ground velocity north, east, up (m/s): airspeed vector plus wind."""
+        m = row.meas
+        v, gam, psi = m[STATE.V], m[STATE.gamma], m[STATE.psi]
         vh = v * math.cos(gam)
-        return vh * math.cos(psi) + w[0], vh * math.sin(psi) + w[1], v * math.sin(gam)
+        return vh * math.cos(psi) + row.wind_north, vh * math.sin(psi) + row.wind_east, v * math.sin(gam)
 
-    def _tm_attitude(self, row: tuple) -> None:
-        kk, x, m, _, r, dpsi, _ = row
-        yaw = math.atan2(math.sin(m[5]), math.cos(m[5]))
-        self.send(hale.MAVLink_attitude_message(int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF, x[9], x[8] + m[4], yaw, r[2], r[1], dpsi))
+    def _tm_attitude(self, row: TelemetryRow) -> None:
+        x, m = row.x, row.meas
+        yaw = math.atan2(math.sin(m[STATE.psi]), math.cos(m[STATE.psi]))
+        self.send(hale.MAVLink_attitude_message(
+            int(round(row.k * self.dt * 1000.0)) & 0xFFFFFFFF, x[AUGMENTED.bank_cmd], x[AUGMENTED.alpha_cmd] + m[STATE.gamma], yaw,
+            row.roll_rate, row.pitch_rate, row.yaw_rate,
+        ))
 
-    def _tm_global_position(self, row: tuple) -> None:
-        kk, _, m, _, _, _, w = row
-        lat, lon = self._latlon(m[0], m[1])
-        vn, ve, vu = self._ground_velocity(m, w)
-        hdg = int(round(math.degrees(m[5] % (2.0 * math.pi)) * 100.0)) % 36000
-        alt = int(round(m[2] * 1000.0))
+    def _tm_global_position(self, row: TelemetryRow) -> None:
+        kk, m = row.k, row.meas
+        lat, lon = self._latlon(m[STATE.x], m[STATE.y])
+        vn, ve, vu = self._ground_velocity(row)
+        hdg = int(round(math.degrees(m[STATE.psi] % (2.0 * math.pi)) * 100.0)) % 36000
+        alt = int(round(m[STATE.h] * 1000.0))
         self.send(
             hale.MAVLink_global_position_int_message(
                 int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF, lat, lon, alt, alt, _i16(vn * 100.0), _i16(ve * 100.0), _i16(-vu * 100.0), hdg
             )
         )
 
-    def _tm_gps_raw(self, row: tuple) -> None:
-        kk, _, m, _, _, _, w = row
-        lat, lon = self._latlon(m[0], m[1])
-        vn, ve, _ = self._ground_velocity(m, w)
+    def _tm_gps_raw(self, row: TelemetryRow) -> None:
+        kk, m = row.k, row.meas
+        lat, lon = self._latlon(m[STATE.x], m[STATE.y])
+        vn, ve, _ = self._ground_velocity(row)
         gs = math.hypot(vn, ve)
         cog = int(round(math.degrees(math.atan2(ve, vn) % (2.0 * math.pi)) * 100.0)) % 36000
         t_us = int(round((self.t_start + kk * self.dt) * 1e6))
-        self.send(hale.MAVLink_gps_raw_int_message(t_us, hale.GPS_FIX_TYPE_3D_FIX, lat, lon, int(round(m[2] * 1000.0)), 100, 150, min(65534, int(round(gs * 100.0))), cog, 14))
+        self.send(hale.MAVLink_gps_raw_int_message(
+            t_us, hale.GPS_FIX_TYPE_3D_FIX, lat, lon, int(round(m[STATE.h] * 1000.0)), 100, 150, min(65534, int(round(gs * 100.0))), cog, 14
+        ))
 
-    def _tm_vfr_hud(self, row: tuple) -> None:
-        _, x, m, a, _, _, w = row
-        vn, ve, vu = self._ground_velocity(m, w)
-        throttle = int(round(100.0 * a[8] / self.p.limits.thrust_max))
-        hdg = int(round(math.degrees(m[5] % (2.0 * math.pi)))) % 360
-        self.send(hale.MAVLink_vfr_hud_message(m[3], math.hypot(vn, ve), hdg, max(0, min(100, throttle)), m[2], vu))
+    def _tm_vfr_hud(self, row: TelemetryRow) -> None:
+        m = row.meas
+        vn, ve, vu = self._ground_velocity(row)
+        throttle = int(round(100.0 * row.aux[AUX.thrust] / self.p.limits.thrust_max))
+        hdg = int(round(math.degrees(m[STATE.psi] % (2.0 * math.pi)))) % 360
+        self.send(hale.MAVLink_vfr_hud_message(m[STATE.V], math.hypot(vn, ve), hdg, max(0, min(100, throttle)), m[STATE.h], vu))
 
     def _sensors(self) -> tuple[int, int, int]:
         s = hale
@@ -309,10 +335,9 @@ class Telemetry:
         health = present & ~s.MAV_SYS_STATUS_SENSOR_BATTERY if self.physics.battery_empty else present
         return present, present, health
 
-    def _tm_sys_status(self, row: tuple) -> None:
-        x = row[1]
+    def _tm_sys_status(self, row: TelemetryRow) -> None:
         cap = self.p.battery.capacity
-        pct = int(round(100.0 * x[6] / cap))
+        pct = int(round(100.0 * row.x[AUGMENTED.E] / cap))
         ls, st = self.link.stats, self.stats
         present, enabled, health = self._sensors()
         self.send(
@@ -323,9 +348,8 @@ class Telemetry:
             )
         )
 
-    def _tm_battery(self, row: tuple) -> None:
-        _, x, _, a, _, _, _ = row
-        e, p_batt = x[6], a[2]
+    def _tm_battery(self, row: TelemetryRow) -> None:
+        e, p_batt = row.x[AUGMENTED.E], row.aux[AUX.p_battery]
         cap = self.p.battery.capacity
         frac = e / cap
         if e <= 1.0:
@@ -347,9 +371,9 @@ class Telemetry:
             )
         )
 
-    def _tm_system_time(self, row: tuple) -> None:
-        kk = row[0]
+    def _tm_system_time(self, row: TelemetryRow) -> None:
+        kk = row.k
         self.send(hale.MAVLink_system_time_message(int(round((self.t_start + kk * self.dt) * 1e6)), int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF))
 
-    def _tm_home_stream(self, row: tuple) -> None:
+    def _tm_home_stream(self, row: TelemetryRow) -> None:
         self.home(self._segment_t)  # stamped with the start of the segment being encoded

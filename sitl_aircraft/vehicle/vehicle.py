@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import __version__
 from ..autopilot import MODE_GUIDED, MODE_INITIALISING, MODE_NAMES, Autopilot
+from ..layout import AUGMENTED
 from ..link import Link
 from ..params import ConfigError
 from ..plan import PlanAssembler
@@ -117,13 +118,14 @@ class Vehicle:
 
     @property
     def xa(self) -> np.ndarray:
-        """The augmented state now (x, y, h, V, gamma, psi, E, thrust, alpha, bank)."""
+        """The augmented state now (:data:`~sitl_aircraft.layout.AUGMENTED`: x, y, h, V, gamma,
+        psi, E, T_cmd, alpha_cmd, bank_cmd)."""
         return self.physics.xa
 
     @property
     def state(self) -> np.ndarray:
         """(x, y, h, V, gamma, psi, E) now, SI."""
-        return self.physics.xa[:7].copy()
+        return self.physics.xa[AUGMENTED.state].copy()  # type: ignore[attr-defined]
 
     @property
     def mode_name(self) -> str:
@@ -173,14 +175,14 @@ class Vehicle:
             cpu_seconds=time.process_time() - cpu0,
             steps=self.k - k0,
             frames_sent=self.link.stats.tx_frames,
-            final_state=tuple(float(v) for v in self.xa[:7]),
+            final_state=tuple(float(v) for v in self.xa[AUGMENTED.state]),  # type: ignore[attr-defined]
             mode=self.mode_name,
             stats=dataclasses.asdict(self.stats),
             link=dict(dataclasses.asdict(self.link.stats)),
         )
 
     def _decide(self) -> None:
-        ev = self.ap.update(self.t, float(self.xa[2]), gcs_lost=self.service.gcs_lost(), plan_timeout=self.params["FS_PLAN_TMO"])
+        ev = self.ap.update(self.t, float(self.xa[AUGMENTED.h]), gcs_lost=self.service.gcs_lost(), plan_timeout=self.params["FS_PLAN_TMO"])
         self.telemetry.events(ev)
 
     def _hold_steps(self) -> int:
@@ -202,7 +204,7 @@ class Vehicle:
         if step.send_hold:
             self.telemetry.hold()
         if step.grace_out:
-            self.telemetry.events(self.ap.enter_failsafe("lockstep: no plan within the grace", float(self.xa[2])))
+            self.telemetry.events(self.ap.enter_failsafe("lockstep: no plan within the grace", float(self.xa[AUGMENTED.h])))
             self.pacer.fall_back(self.k)
             return
         self.service.poll(step.wait)
