@@ -36,7 +36,7 @@ from sitl_aircraft.plan import Plan, PlanResult, encode_plan
 from .recorder import Recorder, RecorderError
 from .topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
-__all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport", "PendingUplink"]
+__all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport", "PendingUplink", "StateHistory", "BadTelemetry"]
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +92,31 @@ class PendingUplink:
 
 #: States kept for :meth:`VehicleLink.state_at` (at 1 Hz: the last 8 minutes of vehicle time).
 STATE_HISTORY = 512
+
+
+class StateHistory:
+    """The telemetry states a link has received: the last :data:`STATE_HISTORY`
+    by vehicle time (whole microseconds), how many arrived and the largest distance from the
+    station centre seen (m)."""
+
+    def __init__(self) -> None:
+        self._by_us: collections.OrderedDict[int, VehicleState] = collections.OrderedDict()
+        self.n_states = 0
+        self.max_radius = 0.0
+
+    def add(self, key_us: int, st: VehicleState) -> None:
+        """Keep ``st``, the state of vehicle time ``key_us`` (UNIX us)."""
+        h = self._by_us
+        h[key_us] = st
+        h.move_to_end(key_us)
+        if len(h) > STATE_HISTORY:
+            h.popitem(last=False)
+        self.n_states += 1
+        self.max_radius = max(self.max_radius, (st.x * st.x + st.y * st.y) ** 0.5)
+
+    def at(self, t: float) -> VehicleState | None:
+        """The state kept for vehicle time ``t`` (UNIX s), or None."""
+        return self._by_us.get(int(round(t * 1e6)))
 
 
 class BadTelemetry(ValueError):
@@ -152,9 +177,7 @@ class VehicleLink:
         self._rx_frames: list[tuple[bytes, float]] = []  # received frames not yet recorded
         self._vehicle_time: float | None = None
         self.state: VehicleState | None = None
-        self._history: collections.OrderedDict[int, VehicleState] = collections.OrderedDict()
-        self.n_states = 0
-        self.max_radius = 0.0  # m, largest distance from the station centre seen
+        self._history = StateHistory()  # the last states by vehicle time, count, farthest radius
         self.bad_frames = 0  # valid MAVLink frames with absurd content, dropped
         self.handler_errors = 0  # bugs met while handling a frame (logged with traceback)
         self.record_errors = 0  # recorder writes that failed
@@ -316,13 +339,7 @@ class VehicleLink:
             with self._cv:
                 prev = self.state
                 self.state = st
-                key = int(m.time_unix_us)
-                self._history[key] = st
-                self._history.move_to_end(key)
-                if len(self._history) > STATE_HISTORY:
-                    self._history.popitem(last=False)
-                self.n_states += 1
-                self.max_radius = max(self.max_radius, (st.x * st.x + st.y * st.y) ** 0.5)
+                self._history.add(int(m.time_unix_us), st)
                 self._measure_clock(st)
                 self._vehicle_time = st.t
                 pending, self._pending_frames = self._pending_frames, []
@@ -427,12 +444,24 @@ class VehicleLink:
             raise LinkTimeout("no vehicle state")
         return st
 
+    @property
+    def n_states(self) -> int:
+        """HALE_STATEs received."""
+        with self._cv:
+            return self._history.n_states
+
+    @property
+    def max_radius(self) -> float:
+        """Largest distance from the station centre seen, m."""
+        with self._cv:
+            return self._history.max_radius
+
     def state_at(self, t: float) -> VehicleState | None:
         """The state the vehicle sent for vehicle time ``t`` (UNIX s, to the microsecond) among
         the last few hundred received, or None.  In lockstep the state at a hold point is the
         same in every run, whatever else has arrived since."""
         with self._cv:
-            return self._history.get(int(round(t * 1e6)))
+            return self._history.at(t)
 
     def statustexts(self) -> list[str]:
         with self._cv:

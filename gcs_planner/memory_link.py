@@ -55,10 +55,10 @@ from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver, initial_state
 from sitl_aircraft.vehicle.physics import augmented_state, battery_change, monitor_segment, trim_aux
 
-from .link import MODE_NUMBERS, STATE_HISTORY, LinkTimeout, PlanUplinkError, UplinkReport
+from .link import MODE_NUMBERS, LinkTimeout, PlanUplinkError, StateHistory, UplinkReport
 from .topics import EVENT_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
-__all__ = ["MemoryVehicle", "MemoryLink", "MemoryUplink", "MemoryRecorder", "StateHistory", "wire_plan"]
+__all__ = ["MemoryVehicle", "MemoryLink", "MemoryUplink", "MemoryRecorder"]
 
 log = logging.getLogger(__name__)
 
@@ -75,37 +75,6 @@ def _f32(v: Any) -> Any:
 def _p32(v: float) -> float:
     """A parameter value as the vehicle keeps it (float32, as PARAM_VALUE carries it)."""
     return float(np.float32(v))
-
-
-def wire_plan(plan: Trajectory) -> Trajectory:
-    """The plan as the vehicle reassembles it from HALE_PLAN_CHUNK (:meth:`Trajectory.on_wire`:
-    node values float32, t0 and next_due in whole microseconds, dt in whole milliseconds)."""
-    return plan.on_wire()
-
-
-class StateHistory:
-    """The telemetry states a link has received: the last :data:`~gcs_planner.link.STATE_HISTORY`
-    by vehicle time (whole microseconds), how many arrived and the largest distance from the
-    station centre seen (m)."""
-
-    def __init__(self) -> None:
-        self._by_us: collections.OrderedDict[int, VehicleState] = collections.OrderedDict()
-        self.n_states = 0
-        self.max_radius = 0.0
-
-    def add(self, key_us: int, st: VehicleState) -> None:
-        """Keep ``st``, the state of vehicle time ``key_us`` (UNIX us)."""
-        h = self._by_us
-        h[key_us] = st
-        h.move_to_end(key_us)
-        if len(h) > STATE_HISTORY:
-            h.popitem(last=False)
-        self.n_states += 1
-        self.max_radius = max(self.max_radius, (st.x * st.x + st.y * st.y) ** 0.5)
-
-    def at(self, t: float) -> VehicleState | None:
-        """The state kept for vehicle time ``t`` (UNIX s), or None."""
-        return self._by_us.get(int(round(t * 1e6)))
 
 
 class MemoryVehicle:
@@ -222,7 +191,7 @@ class MemoryVehicle:
         """A complete plan arrives at vehicle time now: (HALE_PLAN_RESULT, text).  Validated and
         scheduled as on the vehicle (an accepted plan ends the lockstep hold)."""
         if self.wire_rounding:
-            plan = wire_plan(plan)
+            plan = plan.on_wire()  # as the vehicle reassembles it from HALE_PLAN_CHUNK
         now = self.t
         try:
             validate_plan(plan, self.p, now, max_age_s=self.plan_max_age, max_duration_s=self.plan_max_duration)
