@@ -31,7 +31,8 @@ from typing import Any, Callable
 
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
-from sitl_aircraft.plan import Plan, PlanResult, encode_plan
+from sitl_aircraft.plan import PlanResult, encode_plan
+from sitl_aircraft.trajectory import Trajectory
 
 from .recorder import Recorder, RecorderError
 from .topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
@@ -83,7 +84,7 @@ class UplinkReport:
 class PendingUplink:
     """A plan whose chunks are on the way: the plan, its encoded chunks, counters."""
 
-    plan: Plan
+    plan: Trajectory
     chunks: list
     wall0: float
     sent: int = 0
@@ -496,7 +497,7 @@ class VehicleLink:
         return params
 
     # -- plans ------------------------------------------------------------------------------
-    def start_plan(self, plan: Plan) -> "PendingUplink":
+    def start_plan(self, plan: Trajectory) -> "PendingUplink":
         """Send all chunks of ``plan`` without waiting; :meth:`finish_plan` collects the ack."""
         chunks = encode_plan(plan, self.link.mav, target_system=self.target[0], target_component=self.target[1])
         with self._cv:
@@ -539,7 +540,7 @@ class VehicleLink:
             raise PlanUplinkError(pid, int(ack.result), texts[-1] if texts else "")
         raise LinkTimeout(f"plan {pid}: no acknowledgement after {max_rounds} rounds")
 
-    def send_plan(self, plan: Plan, **kw: Any) -> UplinkReport:
+    def send_plan(self, plan: Trajectory, **kw: Any) -> UplinkReport:
         """Uplink ``plan`` and wait for its acknowledgement (see :meth:`finish_plan`)."""
         return self.finish_plan(self.start_plan(plan), **kw)
 

@@ -36,11 +36,11 @@ from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
 from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
-from sitl_aircraft.plan import Plan
 from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trajectory import Trajectory
 
-from .nmpc.solver import NmpcError
 from .link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
+from .nmpc.solver import NmpcError
 from .planners import BaselinePlanner, Planner, PlannerOutput
 from .recorder import Recorder
 from .topics import PLAN_TOPIC, SOLVE_TOPIC, PlanRecord, SolveRecord, VehicleState
@@ -86,7 +86,7 @@ class StatePredictor:
         self.loop = ClosedLoop(params, 1.0, rates or DEFAULT_RATES)
 
     @staticmethod
-    def references(plans: list[Plan], times: np.ndarray) -> np.ndarray:
+    def references(plans: list[Trajectory], times: np.ndarray) -> np.ndarray:
         """(9, n) track references at ``times``: later plans take over from their t0 on, as on
         the vehicle."""
         refs = np.empty((len(REFERENCE), times.size))
@@ -97,7 +97,7 @@ class StatePredictor:
                 refs[:, mask] = p.references(times[mask])
         return refs
 
-    def predict(self, st: VehicleState, t_target: float, plans: list[Plan]) -> np.ndarray:
+    def predict(self, st: VehicleState, t_target: float, plans: list[Trajectory]) -> np.ndarray:
         """State (7,) at ``t_target`` (UNIX s) from the measured state ``st`` under ``plans``."""
         x = np.array(st.flight_state, dtype=float)
         n = int(round(t_target - st.t))
@@ -190,7 +190,7 @@ class PlannerLoop:
         self._plan_id = max(int(round(t0 / self.cfg.grid.node_s)) * 4, self._plan_id + 1)
         return self._plan_id
 
-    def _to_plan(self, out: PlannerOutput, t0: float) -> Plan:
+    def _to_plan(self, out: PlannerOutput, t0: float) -> Trajectory:
         """The planner's trajectory as the plan to uplink: an id, the next plan due after one
         shift (or at the end of the run), the guidance controls clipped into the envelope."""
         self._next_plan_id(t0)
@@ -202,7 +202,7 @@ class PlannerLoop:
         ctrl[:, CONTROL.bank] = np.clip(ctrl[:, CONTROL.bank], -lim.bank_max, lim.bank_max)
         return out.trajectory.replace(plan_id=self._plan_id, next_due=min(t0 + self.cfg.grid.shift_s, self._t_end), controls=ctrl)
 
-    def _record_plan(self, plan: Plan, out: PlannerOutput, name: str) -> None:
+    def _record_plan(self, plan: Trajectory, out: PlannerOutput, name: str) -> None:
         """Record the plan as the vehicle received it (the wire's float32 guidance), with the
         planner's battery prediction."""
         if self.recorder is None:
@@ -210,7 +210,7 @@ class PlannerLoop:
         rec = PlanRecord.of(plan.on_wire(), planner=name, wall_solve_s=float(out.solve_s))
         self.recorder.write(PLAN_TOPIC, rec.as_dict(), plan.t0)
 
-    def _fallback_uplink(self, t0: float, x0: np.ndarray, u_prev: np.ndarray, why: str) -> Plan | None:
+    def _fallback_uplink(self, t0: float, x0: np.ndarray, u_prev: np.ndarray, why: str) -> Trajectory | None:
         """Replace a refused or lost plan starting at ``t0`` by the orbit plan (synchronously);
         LOITER if even that fails."""
         self.result.rejected += 1
@@ -228,7 +228,7 @@ class PlannerLoop:
         return plan
 
     # -- the loop --------------------------------------------------------------------------------
-    def _confirm(self, pending: tuple, plans: list[Plan], quiet: bool = False) -> bool:
+    def _confirm(self, pending: tuple, plans: list[Trajectory], quiet: bool = False) -> bool:
         """Wait for the acknowledgement of the plan in flight; on refusal or loss put the orbit
         plan in its place (in ``plans`` too).  True if the plan was accepted."""
         up, out, name, x0, u0 = pending
@@ -277,7 +277,7 @@ class PlannerLoop:
         self._t_end = t_end
         st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)
         self.result.first_state = st
-        plans: list[Plan] = []
+        plans: list[Trajectory] = []
         t_k = self._first_start(st)
         x_pred = self.predictor.predict(st, t_k, plans)
         u_prev = np.array([st.thrust, st.alpha, st.bank])

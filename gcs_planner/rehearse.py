@@ -35,7 +35,7 @@ from .link import LinkTimeout, VehicleLink
 from .planner import LoopConfig, LoopResult, PlannerLoop
 from .planners import make_planner
 from .planning_config import StationOverride
-from .recorder import Recorder, version_metadata
+from .recorder import Recorder
 from .run_config import config_record
 from .topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
 

@@ -38,7 +38,6 @@ from .params import AircraftParams
 from .trajectory import Trajectory
 
 __all__ = [
-    "Plan",
     "PlanRejected",
     "PlanResult",
     "validate_plan",
@@ -106,13 +105,8 @@ class PlanRejected(Exception):
         return mask
 
 
-#: A plan is a :class:`~sitl_aircraft.trajectory.Trajectory` with a ``plan_id`` and a
-#: ``next_due``: the same type from the solver to the recording.
-Plan = Trajectory
-
-
 def validate_plan(
-    plan: Plan,
+    plan: Trajectory,
     params: AircraftParams,
     now: float,
     *,
@@ -172,7 +166,7 @@ def _us(t: float) -> int:
     return int(round(t * 1e6))
 
 
-def encode_plan(plan: Plan, mav: Any, *, target_system: int = 1, target_component: int = 1) -> list:
+def encode_plan(plan: Trajectory, mav: Any, *, target_system: int = 1, target_component: int = 1) -> list:
     """The HALE_PLAN_CHUNK messages of ``plan`` (objects of ``mav``, a dialect ``MAVLink``;
     pack or send them in order).  Times go as UNIX microseconds, dt as milliseconds, values as
     float32.  Raises ValueError if the plan needs more than 64 chunks or its times do not fit."""
@@ -235,7 +229,7 @@ class PlanAssembler:
 
     def __init__(self, *, max_partial: int = 4, max_age_s: float = 120.0, remember: int = 8) -> None:
         self._partials: OrderedDict[int, _Partial] = OrderedDict()
-        self._done: OrderedDict[int, Plan] = OrderedDict()
+        self._done: OrderedDict[int, Trajectory] = OrderedDict()
         self._max_partial = max_partial
         self._max_age = max_age_s
         self._remember = remember
@@ -253,10 +247,10 @@ class PlanAssembler:
         refused from now on (UNKNOWN_PLAN).  Complete but invalid plans do not move this mark."""
         self.newest_id = max(self.newest_id, int(plan_id))
 
-    def add(self, msg: Any, now: float) -> Plan | None:
+    def add(self, msg: Any, now: float) -> Trajectory | None:
         """Add one chunk received at vehicle time ``now`` (UNIX s).
 
-        Returns the complete :class:`Plan` when this chunk completes it (also when it repeats a
+        Returns the complete :class:`~sitl_aircraft.trajectory.Trajectory` when this chunk completes it (also when it repeats a
         chunk of a plan completed before: acknowledge again), else None.  Raises
         :class:`PlanRejected` for an inconsistent chunk (the partial plan is dropped) or to
         report missing chunks (the partial plan is kept).
@@ -324,7 +318,7 @@ class PlanAssembler:
         return None
 
     @staticmethod
-    def _chunk_matches(plan: Plan, header: tuple, first: int, data: np.ndarray) -> bool:
+    def _chunk_matches(plan: Trajectory, header: tuple, first: int, data: np.ndarray) -> bool:
         t0_us, dt_ms, due_us, _, total = header
         if (t0_us, dt_ms, due_us, total) != (_us(plan.t0), int(round(plan.dt * 1000)), _us(plan.next_due), plan.n_intervals + 1):
             return False
@@ -336,7 +330,7 @@ class PlanAssembler:
         ref[m:, :3] = data[m:, :3]  # the last node's controls are not part of the plan
         return _same_f32(ref, data)
 
-    def _build(self, pid: int, part: _Partial) -> Plan:
+    def _build(self, pid: int, part: _Partial) -> Trajectory:
         t0_us, dt_ms, due_us, count, total = part.header
         rows = np.vstack([part.chunks[k] for k in range(count)])
         nc = len(CONTROL_FIELDS)  # chunk rows: the guidance controls, then the flight states

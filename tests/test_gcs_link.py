@@ -18,7 +18,7 @@ from gcs_planner.rehearse import free_udp_port
 from gcs_planner.topics import STATE_TOPIC
 from sitl_aircraft.autopilot import Autopilot
 from sitl_aircraft.link import Link
-from sitl_aircraft.plan import Plan
+from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver
 
 
@@ -76,7 +76,7 @@ def test_plan_ids_grow_with_the_start_time(params, sun_tables):
 
 def _plan(pid, t0):
     states = np.tile([0.0, -3000.0, 18288.0, 32.6, 0.0, 0.0], (113, 1))
-    return Plan(plan_id=pid, t0=t0, dt=8.0, next_due=t0 + 80.0, states=states, controls=np.tile([74.4, 0.068, 0.036], (112, 1)))
+    return Trajectory(plan_id=pid, t0=t0, dt=8.0, next_due=t0 + 80.0, states=states, controls=np.tile([74.4, 0.068, 0.036], (112, 1)))
 
 
 def test_a_new_plan_keeps_the_one_in_force(params):

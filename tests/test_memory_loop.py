@@ -13,7 +13,8 @@ from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 from gcs_planner.nmpc.standalone import main, run_day
 from gcs_planner.topics import EVENT_TOPIC, STATE_TOPIC
 from sitl_aircraft.mission import dawn_utc, season
-from sitl_aircraft.plan import Plan, PlanResult
+from sitl_aircraft.plan import PlanResult
+from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver
 
 
@@ -66,11 +67,11 @@ def test_memory_runs_repeat_exactly(params, solver):
     assert {k: v for k, v in sa.items() if k not in timing} == {k: v for k, v in sb.items() if k not in timing}
 
 
-def _plan(trim, t0: float, plan_id: int, *, thrust: float | None = None, n: int = 20) -> Plan:
+def _plan(trim, t0: float, plan_id: int, *, thrust: float | None = None, n: int = 20) -> Trajectory:
     """A level circle-ish plan at the trim (constant states: enough for the link's semantics)."""
     states = np.tile([0.0, -trim.radius, trim.h, trim.V, 0.0, 0.0], (n + 1, 1))
     controls = np.tile([trim.thrust if thrust is None else thrust, trim.alpha, trim.bank], (n, 1))
-    return Plan(plan_id=plan_id, t0=t0, dt=8.0, next_due=t0 + 80.0, states=states, controls=controls)
+    return Trajectory(plan_id=plan_id, t0=t0, dt=8.0, next_due=t0 + 80.0, states=states, controls=controls)
 
 
 def test_link_holds_flies_to_next_due_and_refuses_like_the_vehicle(params):

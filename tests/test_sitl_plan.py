@@ -1,4 +1,4 @@
-"""Plan object, wire encoding, reassembly and every rejection reason (no sockets, fast)."""
+"""Plans (trajectories): the object, wire encoding, reassembly and every rejection reason (no sockets, fast)."""
 
 from __future__ import annotations
 
@@ -10,14 +10,21 @@ import pytest
 from sitl_aircraft.autopilot import MODE_GUIDED, Autopilot
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.params import load_params
-from sitl_aircraft.plan import Plan, PlanAssembler, PlanRejected, PlanResult, encode_plan, validate_plan
+from sitl_aircraft.plan import (
+    PlanAssembler,
+    PlanRejected,
+    PlanResult,
+    encode_plan,
+    validate_plan,
+)
+from sitl_aircraft.trajectory import Trajectory
 
 P = load_params("martin2018")
 T0 = 1482330000.0
 MAV = hale.MAVLink(None, 255, 190)
 
 
-def orbit_plan(pid: int = 1, t0: float = T0, n: int = 112, dt: float = 8.0, *, phase: float = 0.0, R: float = 3000.0) -> Plan:
+def orbit_plan(pid: int = 1, t0: float = T0, n: int = 112, dt: float = 8.0, *, phase: float = 0.0, R: float = 3000.0) -> Trajectory:
     """A plan along the clockwise station circle (west point heading north at phase 0)."""
     V, h = 32.59, 18288.0
     w = V / R
@@ -25,10 +32,10 @@ def orbit_plan(pid: int = 1, t0: float = T0, n: int = 112, dt: float = 8.0, *, p
     th = w * tau
     states = np.column_stack([R * np.sin(th), -R * np.cos(th), np.full(n + 1, h), np.full(n + 1, V), np.zeros(n + 1), th])
     controls = np.tile([75.0, 0.07, 0.03], (n, 1))
-    return Plan(plan_id=pid, t0=t0, dt=dt, next_due=t0 + 80.0, states=states, controls=controls)
+    return Trajectory(plan_id=pid, t0=t0, dt=dt, next_due=t0 + 80.0, states=states, controls=controls)
 
 
-def roundtrip(plan: Plan, order=None) -> Plan:
+def roundtrip(plan: Trajectory, order=None) -> Trajectory:
     chunks = encode_plan(plan, MAV)
     # through real frames: pack and parse
     rx = hale.MAVLink(None, 1, 1)
@@ -52,7 +59,7 @@ def test_plan_api_reference_and_tail():
     assert r.x == pytest.approx(0.5 * (p.states[0, 0] + p.states[1, 0]))
     assert r.thrust == 75.0 and r.alpha == 0.07
     # heading interpolates along the short arc across the wrap
-    q = Plan(plan_id=2, t0=T0, dt=8.0, next_due=T0 + 8.0, states=np.array([[0, 0, 18288, 30, 0, 2 * math.pi - 0.1], [0, 0, 18288, 30, 0, 0.1]]), controls=[[75, 0.07, 0]])
+    q = Trajectory(plan_id=2, t0=T0, dt=8.0, next_due=T0 + 8.0, states=np.array([[0, 0, 18288, 30, 0, 2 * math.pi - 0.1], [0, 0, 18288, 30, 0, 0.1]]), controls=[[75, 0.07, 0]])
     assert math.cos(q.reference(T0 + 4.0).psi) == pytest.approx(1.0)
     tl = p.tail(T0 + 83.0)
     assert tl.t0 == T0 + 80.0 and tl.n_intervals == 102 and tl.t_end == p.t_end
@@ -60,7 +67,7 @@ def test_plan_api_reference_and_tail():
     with pytest.raises(ValueError):
         p.tail(p.t_end)
     with pytest.raises(ValueError):
-        Plan(plan_id=1, t0=T0, dt=8.0, next_due=T0 + 8, states=np.zeros((3, 6)), controls=np.zeros((3, 3)))
+        Trajectory(plan_id=1, t0=T0, dt=8.0, next_due=T0 + 8, states=np.zeros((3, 6)), controls=np.zeros((3, 3)))
 
 
 def test_encode_assemble_roundtrip_any_order():
@@ -118,7 +125,7 @@ def test_lost_resend_is_reported_again_at_the_highest_missing():
     assert ei.value.missing == (5,)
 
 
-def _bad(plan: Plan, now: float = T0, **kw) -> int:
+def _bad(plan: Trajectory, now: float = T0, **kw) -> int:
     with pytest.raises(PlanRejected) as ei:
         validate_plan(plan, P, now, max_age_s=30.0, **kw)
     return ei.value.reason

@@ -21,8 +21,9 @@ from sitl_aircraft.autopilot import MODE_GUIDED, MODE_LOITER
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 from sitl_aircraft.mission import dawn_utc, season
-from sitl_aircraft.plan import Plan, PlanResult, encode_plan
 from sitl_aircraft.params import ConfigError
+from sitl_aircraft.plan import PlanResult, encode_plan
+from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.vehicle import (
     PARAM_SPECS,
     Clock,
@@ -138,7 +139,7 @@ class Harness:
     def state(self, timeout: float = 5.0) -> Any:
         return self.wait(lambda m: m.get_type() == "HALE_STATE", timeout)
 
-    def upload(self, plan: Plan, drop: tuple[int, ...] = ()) -> Any:
+    def upload(self, plan: Trajectory, drop: tuple[int, ...] = ()) -> Any:
         for i, c in enumerate(encode_plan(plan, self.mav)):
             if i not in drop:
                 self.send(c)
@@ -167,13 +168,13 @@ def harness(model):
         h.close()
 
 
-def plan_from(model: VehicleModel, pid: int, t0: float, t_start: float, *, n: int = 112, dt: float = 8.0) -> Plan:
+def plan_from(model: VehicleModel, pid: int, t0: float, t_start: float, *, n: int = 112, dt: float = 8.0) -> Trajectory:
     """A plan along the LOITER circle from where the vehicle is at t0 (it starts on it)."""
     tr = model.trim0
     w = tr.V / tr.radius
     th = w * (t0 - t_start + dt * np.arange(n + 1))
     states = np.column_stack([tr.radius * np.sin(th), -tr.radius * np.cos(th), np.full(n + 1, tr.h), np.full(n + 1, tr.V), np.zeros(n + 1), th])
-    return Plan(plan_id=pid, t0=t0, dt=dt, next_due=t0 + 80.0, states=states, controls=np.tile([tr.thrust, tr.alpha, tr.bank], (n, 1)))
+    return Trajectory(plan_id=pid, t0=t0, dt=dt, next_due=t0 + 80.0, states=states, controls=np.tile([tr.thrust, tr.alpha, tr.bank], (n, 1)))
 
 
 def vtime(m: Any) -> float:
@@ -291,11 +292,11 @@ def test_plan_ack_missing_chunks_and_rejection_on_the_wire(harness, model):
     # a bad plan: rejected with a reason and a STATUSTEXT, the vehicle keeps flying plan 1
     co = p.controls.copy()
     co[10, 2] = 1.0
-    bad = Plan(plan_id=2, t0=vtime(h.state()), dt=8.0, next_due=vtime(h.state()) + 80.0, states=p.states, controls=co)
+    bad = Trajectory(plan_id=2, t0=vtime(h.state()), dt=8.0, next_due=vtime(h.state()) + 80.0, states=p.states, controls=co)
     assert h.upload(bad).result == PlanResult.OUT_OF_LIMITS
     h.wait(lambda m: m.get_type() == "STATUSTEXT" and "OUT_OF_LIMITS" in m.text)
     assert h.wait(lambda m: m.get_type() == "HALE_STATE").active_plan_id == 1
-    old = Plan(plan_id=3, t0=now - 300.0, dt=8.0, next_due=now - 220.0, states=p.states, controls=p.controls)
+    old = Trajectory(plan_id=3, t0=now - 300.0, dt=8.0, next_due=now - 220.0, states=p.states, controls=p.controls)
     assert h.upload(old).result == PlanResult.START_IN_PAST
 
 
@@ -430,7 +431,7 @@ def _fuzz_datagrams(seed: int, n: int, mav: Any) -> list[bytes]:
     good = [
         mav.heartbeat_encode(hale.MAV_TYPE_GCS, 0, 0, 0, 0).pack(mav),
         mav.command_long_encode(1, 1, hale.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0).pack(mav),
-    ] + [c.pack(mav) for c in encode_plan(Plan(plan_id=7, t0=1e9, dt=8.0, next_due=1e9 + 80, states=np.ones((13, 6)), controls=np.ones((12, 3))), mav)]
+    ] + [c.pack(mav) for c in encode_plan(Trajectory(plan_id=7, t0=1e9, dt=8.0, next_due=1e9 + 80, states=np.ones((13, 6)), controls=np.ones((12, 3))), mav)]
     absurd = [float("nan"), float("inf"), -float("inf"), 1e38, -1e38, 0.0, -1.0, 3.0e9]
     names = [s.name.encode() for s in PARAM_SPECS] + [b"X" * 16, b"\xff\xfe"]
     classes = list(hale.mavlink_map.values())
