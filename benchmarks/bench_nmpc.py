@@ -5,7 +5,7 @@
 
 Prints the end-of-day battery and total energy, the maximum distance from the station, the
 per-solve wall time p50/p95/max, IPOPT iterations, failures and how far the plans' promised
-energy is from what the truth model delivered.  The loop is :class:`gcs_planner.planner.PlannerLoop`
+energy is from what the truth model delivered.  The loop is :class:`gcs_planner.loop.PlannerLoop`
 (the one that flies: state prediction, failure policy, plan acceptance by the vehicle's
 autopilot), see :mod:`gcs_planner.nmpc.standalone`.
 """

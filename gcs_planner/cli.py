@@ -43,7 +43,7 @@ def _cmd_trim(args: argparse.Namespace) -> int:
 
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
-    from .baselines import fly_baseline
+    from gcs_planner.planners.baselines import fly_baseline
 
     p = load_params(args.aircraft)
     res = fly_baseline(p, season(args.season), args.kind, hours=args.hours, climb_gamma=math.radians(args.climb_deg))
@@ -78,9 +78,9 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
     options given on the command line on top."""
     from pathlib import Path
 
-    from .rehearse import RehearsalConfig
+    from gcs_planner.rehearse import RehearsalConfig
 
-    from .planning_config import PlanningConfig, load_planning_config
+    from gcs_planner.planning_config import PlanningConfig, load_planning_config
 
     progress = not args.json and not args.quiet
     like = getattr(args, "like", None)
@@ -97,7 +97,7 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
             aircraft=_opt(args, "aircraft"), planner_aircraft=args.planner_aircraft,
             lockstep=lockstep, speedup=args.speedup or 1.0, progress=progress,
         )
-    from .run_config import RecordedConfig
+    from gcs_planner.log.run_config import RecordedConfig
 
     rc = RecordedConfig.from_recording(like)
     over: dict[str, Any] = {"out_dir": Path(_opt(args, "out")), "progress": progress}
@@ -122,7 +122,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     import shutil
     import tempfile
 
-    from .rehearse import print_summary, rehearse
+    from gcs_planner.rehearse import print_summary, rehearse
 
     workdir = tempfile.mkdtemp(prefix="gcs-like-") if args.like is not None else None
     try:
@@ -151,7 +151,7 @@ def _run_ok(s: dict[str, Any]) -> bool:
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
-    from .rehearse import fly, print_summary
+    from gcs_planner.rehearse import fly, print_summary
 
     s = fly(args.connect, _rehearsal_config(args))
     if args.json:
@@ -164,7 +164,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 def _cmd_recover(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .recording import RecordingError, recover
+    from gcs_planner.log.reader import RecordingError, recover
 
     src = Path(args.log)
     dst = Path(args.output) if args.output else src.with_name(src.stem + ".recovered.mcap")
@@ -194,7 +194,7 @@ TABLE12_MJ = {  # paper Table 12, end-of-day battery energy (docs/reference.md, 
 def _cmd_table12(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .rehearse import RehearsalConfig, rehearse
+    from gcs_planner.rehearse import RehearsalConfig, rehearse
 
     seasons = args.seasons or list(SEASONS)
     planners = args.planners or ["orbit", "state-machine", "nmpc"]
@@ -226,7 +226,7 @@ def _cmd_table12(args: argparse.Namespace) -> int:
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .rehearse import RehearsalConfig, rehearse
+    from gcs_planner.rehearse import RehearsalConfig, rehearse
 
     s = rehearse(RehearsalConfig(season=args.season, planner="nmpc", hours=args.hours, out_dir=Path(args.out), progress=False))
     if args.json:
@@ -246,7 +246,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc", like: bool = False) -> None:
-    from .planners import PLANNERS
+    from gcs_planner.planners import PLANNERS
 
     defaults = {"season": "winter", "planner": planner_default, "hours": 24.0, "start_hours": 0.0,
                 "out": "logs", "aircraft": "martin2018"}
@@ -286,7 +286,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--radius", type=float, default=None, help="orbit radius, m (default: station radius)")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
-    from .baselines import DEFAULT_CLIMB_DEG, KINDS
+    from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG, KINDS
 
     sp = add("baseline", _cmd_baseline, "Fly a reference trajectory of the paper with the model alone")
     sp.add_argument("--season", choices=list(SEASONS), default="winter")
@@ -316,7 +316,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="logs")
     sp.add_argument("--json", action="store_true")
 
-    from . import export, replay, report
+    from gcs_planner.tools import export, replay, report
 
     for mod in (replay, export, report):
         mod.add_cli(add)
@@ -331,10 +331,11 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``gcs-planner``."""
-    from .export import ExportError
-    from .replay import ReplayError
-    from .report import ReportError
-    from .run_config import AssumedConfigWarning, RunConfigError
+    from gcs_planner.log.flight import FlightError
+    from gcs_planner.tools.export import ExportError
+    from gcs_planner.tools.replay import ReplayError
+    from gcs_planner.tools.report import ReportError
+    from gcs_planner.log.run_config import AssumedConfigWarning, RunConfigError
 
     args = _parser().parse_args(argv)
     show = warnings.showwarning
@@ -354,7 +355,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"gcs-planner: configuration error: {exc}", file=sys.stderr)
         return 2
-    except (ExportError, ReplayError, ReportError) as exc:
+    except (ExportError, FlightError, ReplayError, ReportError) as exc:
         print(f"gcs-planner: {exc}", file=sys.stderr)
         return 2
     except (RuntimeError, OSError) as exc:  # RehearsalError, LinkError, RecordingError, ...

@@ -2,7 +2,7 @@
 
 One :class:`VehicleLink` per vehicle.  :meth:`VehicleLink.pump` reads what the UDP socket
 holds, records every frame in both directions, decodes telemetry into
-:class:`~gcs_planner.topics.VehicleState` (SI; scaled integers and sentinels are converted
+:class:`~gcs_planner.log.topics.VehicleState` (SI; scaled integers and sentinels are converted
 here, at the boundary).  Every wait of the link pumps, and the planner pumps between solves;
 the socket's receive buffer (1 MB asked; the kernel caps it at net.core.rmem_max, and a
 warning says so when it is small) holds what arrives during a solve.
@@ -34,8 +34,8 @@ from sitl_aircraft.link import Link
 from sitl_aircraft.plan import PlanResult, encode_plan
 from sitl_aircraft.trajectory import Trajectory
 
-from .recorder import Recorder, RecorderError
-from .topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
+from gcs_planner.log.writer import Recorder, RecorderError
+from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
 __all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport", "PendingUplink", "StateHistory", "BadTelemetry"]
 

@@ -1,7 +1,7 @@
 """An in-memory link to an in-process lockstep vehicle: the planner loop without MAVLink.
 
 :class:`MemoryLink` offers the members of :class:`gcs_planner.link.VehicleLink` that
-:class:`gcs_planner.planner.PlannerLoop` uses (``pump``, ``state``, ``wait_for``,
+:class:`gcs_planner.loop.PlannerLoop` uses (``pump``, ``state``, ``wait_for``,
 ``wait_state``, ``state_at``, ``start_plan`` / ``finish_plan`` / ``send_plan``, ``set_mode``,
 ``event`` / ``events``, ``discontinuities``, ``max_radius``) with the same semantics, for a
 :class:`MemoryVehicle` that lives in the same process.  So tuning the NMPC in memory
@@ -21,7 +21,7 @@ wall-clock timeout, which is shorter than the vehicle's lockstep grace).  Not mo
 vehicle's ``[disturbances]`` (wind, gusts, sensor noise: calm air, exact telemetry), the
 ground-station heartbeat failsafe, restarts and clock jumps (``discontinuities`` stays 0).
 
-Telemetry is one :class:`~gcs_planner.topics.VehicleState` per vehicle second, filled as the
+Telemetry is one :class:`~gcs_planner.log.topics.VehicleState` per vehicle second, filled as the
 vehicle fills HALE_STATE (``sitl_aircraft.vehicle.telemetry``): power flows from the
 integrator's aux rows, thrust produced, alpha and bank flown, mode, active plan, breaches and
 flags taken after each flown segment, one more state with the hold flag when the clock holds.
@@ -30,7 +30,7 @@ float fields (V, gamma, psi, powers, thrust, alpha, bank) to float32, the plan's
 to float32, t0 / next_due to the microsecond and dt to the millisecond, so a memory run
 equals a MAVLink rehearsal of the same case.  No MAVLink is encoded.
 
-An optional recorder (:class:`gcs_planner.recorder.Recorder` or :class:`MemoryRecorder`) gets
+An optional recorder (:class:`gcs_planner.log.writer.Recorder` or :class:`MemoryRecorder`) gets
 the states and events on the topics the real link writes them to.
 """
 
@@ -55,8 +55,8 @@ from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver, initial_state
 from sitl_aircraft.vehicle.physics import augmented_state, battery_change, monitor_segment, trim_aux
 
-from .link import MODE_NUMBERS, LinkTimeout, PlanUplinkError, StateHistory, UplinkReport
-from .topics import EVENT_TOPIC, STATE_TOPIC, EventRecord, VehicleState
+from gcs_planner.link import MODE_NUMBERS, LinkTimeout, PlanUplinkError, StateHistory, UplinkReport
+from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
 __all__ = ["MemoryVehicle", "MemoryLink", "MemoryUplink", "MemoryRecorder"]
 

@@ -27,7 +27,7 @@ from typing import Any, Mapping
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams, ConfigError, build_config, read_toml
 
-from .nmpc.config import NmpcConfig, nmpc_config_from_dict
+from gcs_planner.nmpc.config import NmpcConfig, nmpc_config_from_dict
 
 __all__ = ["StationOverride", "PlanningConfig", "planning_config_from_dict", "load_planning_config"]
 

@@ -1,7 +1,7 @@
 """A SITL mission rehearsal: start the vehicle, plan for it over loopback, record, summarise.
 
 ``gcs-planner rehearse`` starts ``sitl-aircraft`` as a subprocess (lockstep by default) that
-sends to a UDP port this process listens on, runs :class:`~gcs_planner.planner.PlannerLoop`
+sends to a UDP port this process listens on, runs :class:`~gcs_planner.loop.PlannerLoop`
 until the requested vehicle time, and ends both cleanly (also on Ctrl-C: the recording is
 finished and the vehicle stopped).  ``gcs-planner fly`` runs the same loop for a vehicle that
 is already running.
@@ -31,13 +31,13 @@ from sitl_aircraft.mission import Station, TimingGrid, dawn_utc, season as get_s
 from sitl_aircraft.params import PRESETS, AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
 
-from .link import LinkTimeout, VehicleLink
-from .planner import LoopConfig, LoopResult, PlannerLoop
-from .planners import make_planner
-from .planning_config import StationOverride
-from .recorder import Recorder
-from .run_config import config_record
-from .topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
+from gcs_planner.link import LinkTimeout, VehicleLink
+from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
+from gcs_planner.planners import make_planner
+from gcs_planner.planning_config import StationOverride
+from gcs_planner.log.writer import Recorder
+from gcs_planner.log.run_config import config_record
+from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
 
 __all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "RehearsalError"]
 
@@ -193,7 +193,7 @@ def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams) -> tuple[
     params_model = load_params(cfg.planner_aircraft) if cfg.planner_aircraft else params_truth
     solver = None
     if cfg.planner == "nmpc":
-        from .nmpc import NmpcConfig, NmpcSolver
+        from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 
         solver = NmpcSolver(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=cfg.station_for(params_model))
     return params_model, solver

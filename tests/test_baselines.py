@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from gcs_planner.baselines import fly_baseline
+from gcs_planner.planners.baselines import fly_baseline
 from gcs_planner.cli import main
 from sitl_aircraft.mission import season
 

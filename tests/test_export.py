@@ -1,4 +1,4 @@
-"""Tests of gcs_planner.export: the flight loader, tlog and CSV export.
+"""Tests of gcs_planner.tools.export: the flight loader, tlog and CSV export.
 
 ``write_synthetic_recording`` (also used by test_replay.py and test_report.py) writes a plausible
 recording with the Recorder: 1 Hz VehicleStates of an 8-minute fabiform-ish orbit, a plan with
@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs_planner import topics as tp
-from gcs_planner.export import ExportError, export_csv, export_tlog, load_flight
-from gcs_planner.recorder import Recorder
+from gcs_planner.log import topics as tp
+from gcs_planner.log.flight import load_flight
+from gcs_planner.tools.export import ExportError, export_csv, export_tlog
+from gcs_planner.log.writer import Recorder
 from sitl_aircraft.mission import SEASONS, dawn_utc
 from sitl_aircraft.params import load_params
 
@@ -51,7 +52,7 @@ def write_synthetic_recording(
     """Write a synthetic recording starting at the season's dawn; return what was written:
     ``downlink``/``uplink`` lists of (vehicle time [s], frame bytes), ``t0``, ``n_states``.
 
-    ``config``: True writes the full ``/config`` of :func:`gcs_planner.run_config.config_record`
+    ``config``: True writes the full ``/config`` of :func:`gcs_planner.log.run_config.config_record`
     (vehicle ``params``, default martin2018, named ``aircraft``); ``"names"`` the older
     name-only record; False none."""
     params = params if params is not None else load_params("martin2018")
@@ -69,7 +70,7 @@ def write_synthetic_recording(
                                     "aircraft": aircraft, "hours": hours}, t0)
     elif config:
         from gcs_planner.rehearse import RehearsalConfig
-        from gcs_planner.run_config import config_record
+        from gcs_planner.log.run_config import config_record
 
         cfg = RehearsalConfig(season=season, planner=planner, hours=hours, aircraft=aircraft)
         rec.write(tp.CONFIG_TOPIC, config_record(cfg, vehicle_params=params, t_start=t0,
@@ -186,7 +187,7 @@ def test_load_flight(recording: tuple[pathlib.Path, dict[str, Any]]) -> None:
 def test_older_recording_falls_back_with_a_warning(tmp_path: pathlib.Path) -> None:
     """A name-only /config (older recordings) is said to be one, and only then the aircraft it
     names is assumed; a gone aircraft file falls back to martin2018, named in the warning."""
-    from gcs_planner.run_config import AssumedConfigWarning
+    from gcs_planner.log.run_config import AssumedConfigWarning
 
     old = tmp_path / "old.mcap"
     write_synthetic_recording(old, hours=0.05, frames=False, config="names",

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_planner.baselines import initial_state
-from gcs_planner.planner import LoopConfig, PlannerLoop
+from gcs_planner.planners.baselines import initial_state
+from gcs_planner.loop import LoopConfig, PlannerLoop
 from gcs_planner.nmpc import NmpcError
 from gcs_planner.planners import BaselinePlanner, PlannerOutput
 from sitl_aircraft.mission import dawn_utc, season

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from gcs_planner.link import VehicleLink
-from gcs_planner.planner import PlannerLoop
+from gcs_planner.loop import PlannerLoop
 from gcs_planner.planners import BaselinePlanner
-from gcs_planner.recorder import Recorder
-from gcs_planner.recording import open_recording
+from gcs_planner.log.writer import Recorder
+from gcs_planner.log.reader import open_recording
 from gcs_planner.rehearse import free_udp_port
-from gcs_planner.topics import STATE_TOPIC
+from gcs_planner.log.topics import STATE_TOPIC
 from sitl_aircraft.autopilot import Autopilot
 from sitl_aircraft.link import Link
 from sitl_aircraft.trajectory import Trajectory

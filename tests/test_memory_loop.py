@@ -11,7 +11,7 @@ from gcs_planner.link import LinkTimeout, PlanUplinkError
 from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
 from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 from gcs_planner.nmpc.standalone import main, run_day
-from gcs_planner.topics import EVENT_TOPIC, STATE_TOPIC
+from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC
 from sitl_aircraft.mission import dawn_utc, season
 from sitl_aircraft.plan import PlanResult
 from sitl_aircraft.trajectory import Trajectory

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from gcs_planner.baselines import initial_state
+from gcs_planner.planners.baselines import initial_state
 from gcs_planner.nmpc import IpoptOptions, NmpcConfig, NmpcSolver, nmpc_config_from_dict
 from gcs_planner.planning_config import planning_config_from_dict
 from gcs_planner.nmpc.problem import NmpcProblem

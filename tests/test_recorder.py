@@ -1,4 +1,4 @@
-"""Tests of the MCAP recorder (gcs_planner.recorder) and reader/recovery (gcs_planner.recording).
+"""Tests of the MCAP recorder (gcs_planner.log.writer) and reader/recovery (gcs_planner.log.reader).
 
 Write-read-compare in the style of pyulog: write known frames and payloads, read them back and
 compare; then kill (do not close) a recorder, chop files at many offsets and corrupt them, and
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
-from gcs_planner.recorder import (
+from gcs_planner.log.writer import (
     DOWNLINK_TOPIC,
     KNOWN_TOPICS,
     LOCATION_TOPIC,
@@ -27,7 +27,7 @@ from gcs_planner.recorder import (
     RecorderError,
     to_jsonable,
 )
-from gcs_planner.recording import RecordingError, open_recording, recover
+from gcs_planner.log.reader import RecordingError, open_recording, recover
 
 T0_S = 1_750_000_000.0  # vehicle time of the first message [s since the UNIX epoch]
 

@@ -19,12 +19,12 @@ import pytest
 
 from gcs_planner.cli import main
 from gcs_planner.link import VehicleLink
-from gcs_planner.planner import LoopConfig, PlannerLoop
+from gcs_planner.loop import LoopConfig, PlannerLoop
 from gcs_planner.planners import make_planner
-from gcs_planner.recorder import Recorder
-from gcs_planner.recording import open_recording, recover
+from gcs_planner.log.writer import Recorder
+from gcs_planner.log.reader import open_recording, recover
 from gcs_planner.rehearse import RehearsalConfig, free_udp_port, rehearse
-from gcs_planner.topics import EVENT_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
+from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
 
 pytestmark = pytest.mark.slow
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.recording import open_recording
+from gcs_planner.log.reader import open_recording
 from gcs_planner.rehearse import RehearsalConfig, rehearse
-from gcs_planner.topics import PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
+from gcs_planner.log.topics import PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
 
 pytestmark = pytest.mark.slow
 

@@ -1,4 +1,4 @@
-"""Tests of gcs_planner.replay: Rerun conversion (checked with ``rerun rrd verify``) and MAVLink
+"""Tests of gcs_planner.tools.replay: Rerun conversion (checked with ``rerun rrd verify``) and MAVLink
 playback over UDP."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs_planner.replay import (
+from gcs_planner.tools.replay import (
     ReplayError,
     body_to_enu_quaternion,
     parse_url,

@@ -1,4 +1,4 @@
-"""Tests of gcs_planner.report: figures and the Table-12 summary of synthetic recordings."""
+"""Tests of gcs_planner.tools.report: figures and the Table-12 summary of synthetic recordings."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import pathlib
 
 import pytest
 
-from gcs_planner.report import ReportError, make_report, summary_rows
-from gcs_planner.export import load_flight
-from gcs_planner.run_config import AssumedConfigWarning
+from gcs_planner.tools.report import ReportError, make_report, summary_rows
+from gcs_planner.log.flight import load_flight
+from gcs_planner.log.run_config import AssumedConfigWarning
 from test_export import truncate_copy, write_synthetic_recording
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -1,4 +1,4 @@
-"""Tests of gcs_planner.run_config: the /config a recording carries, read back without any
+"""Tests of gcs_planner.log.run_config: the /config a recording carries, read back without any
 preset or aircraft file, the JSON schemas of every channel, and ``rehearse --like``."""
 
 from __future__ import annotations
@@ -13,13 +13,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs_planner import topics as tp
-from gcs_planner.export import export_csv, export_tlog, load_flight
-from gcs_planner.planner import LoopConfig
-from gcs_planner.recorder import Recorder
-from gcs_planner.recording import open_recording
+from gcs_planner.log import topics as tp
+from gcs_planner.log.flight import load_flight
+from gcs_planner.tools.export import export_csv, export_tlog
+from gcs_planner.loop import LoopConfig
+from gcs_planner.log.writer import Recorder
+from gcs_planner.log.reader import open_recording
 from gcs_planner.rehearse import RehearsalConfig
-from gcs_planner.run_config import (
+from gcs_planner.log.run_config import (
     CONFIG_FORMAT,
     CONFIG_KEYS,
     NoRecordedConfig,
@@ -165,7 +166,7 @@ def test_tools_use_the_recorded_aircraft(big_battery: pathlib.Path, tmp_path: pa
     res = _cli("replay", str(rec), "--rrd", str(tmp_path / "run.rrd"))
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "run.rrd").stat().st_size > 10_000
-    from gcs_planner.replay import _describe
+    from gcs_planner.tools.replay import _describe
 
     assert f"battery capacity {cap / 1e6:.2f} MJ" in _describe(f)
 

@@ -39,7 +39,7 @@ from sitl_aircraft.model import dynamics
 from sitl_aircraft.model.dynamics import SunSample
 from sitl_aircraft.params import AircraftParams
 
-from .config import NmpcConfig
+from gcs_planner.nmpc.config import NmpcConfig
 
 __all__ = ["NmpcProblem", "N_X", "N_U", "N_S", "N_SUN", "SLACK", "BLOCK_U", "BLOCK_S", "BLOCK_X", "BLOCK_EXTRA",
            "STATE_SCALE", "CONTROL_SCALE"]

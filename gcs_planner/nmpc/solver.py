@@ -28,13 +28,13 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver
 
-from .config import NmpcConfig
-from .problem import (
+from gcs_planner.nmpc.config import NmpcConfig
+from gcs_planner.nmpc.problem import (
     BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, CONTROL_SCALE, N_S, N_X, RADIUS_G_SCALE, SLACK, SLACK_SCALE, STATE_SCALE,
     NmpcProblem,
 )
-from .transcription import Transcription, make_transcription
-from .warmstart import OrbitGuess, TailRollout, WarmStart, fill_slacks, shift_warm
+from gcs_planner.nmpc.transcription import Transcription, make_transcription
+from gcs_planner.nmpc.warmstart import OrbitGuess, TailRollout, WarmStart, fill_slacks, shift_warm
 
 __all__ = ["NmpcError", "NmpcSolution", "NmpcSolver", "SUCCESS_STATUSES"]
 

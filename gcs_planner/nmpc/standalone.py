@@ -1,7 +1,7 @@
 """The NMPC closed with the truth model, without MAVLink: the planner loop over an in-memory link.
 
-:func:`run_day` runs the code that flies: :class:`~gcs_planner.planner.PlannerLoop` (80 s
-cadence, :class:`~gcs_planner.planner.StatePredictor`, the failure policy warm -> cold retry
+:func:`run_day` runs the code that flies: :class:`~gcs_planner.loop.PlannerLoop` (80 s
+cadence, :class:`~gcs_planner.loop.StatePredictor`, the failure policy warm -> cold retry
 -> previous tail -> orbit, plan uplink with acknowledgement) with the NMPC planner
 (:func:`~gcs_planner.planners.make_planner`), in lockstep, over a
 :class:`~gcs_planner.memory_link.MemoryLink` to an in-process vehicle that flies the truth
@@ -29,12 +29,12 @@ from sitl_aircraft.mission import SEASONS, TimingGrid, dawn_utc, season as get_s
 from sitl_aircraft.params import AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
 
-from ..memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
-from ..planner import LoopConfig, LoopResult, PlannerLoop
-from ..planners import make_planner
-from ..topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, SolveRecord, VehicleState
-from .config import TRANSCRIPTIONS, NmpcConfig
-from .solver import NmpcSolver
+from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
+from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
+from gcs_planner.planners import make_planner
+from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, SolveRecord, VehicleState
+from gcs_planner.nmpc.config import TRANSCRIPTIONS, NmpcConfig
+from gcs_planner.nmpc.solver import NmpcSolver
 
 __all__ = ["StandaloneResult", "run_day", "main"]
 
@@ -45,7 +45,7 @@ POLICIES = ("warm", "cold-retry", "previous-tail", "orbit")
 @dataclass
 class StandaloneResult:
     """A flown closed loop: the truth at every 1 s step, what the loop did (its
-    :class:`~gcs_planner.planner.LoopResult`: one :class:`SolveRecord` per period), the plans
+    :class:`~gcs_planner.loop.LoopResult`: one :class:`SolveRecord` per period), the plans
     the vehicle accepted (PlanRecord payloads) and the summary a rehearsal would print."""
 
     season: str
@@ -197,7 +197,7 @@ def run_day(
     planner failures (``LoopConfig.fail_solves``); ``wire_rounding`` rounds states and plans
     like MAVLink does (float32), as in a rehearsal.
     """
-    from ..rehearse import RehearsalConfig, summarise
+    from gcs_planner.rehearse import RehearsalConfig, summarise
 
     tic = time.perf_counter()
     p = params or load_params()

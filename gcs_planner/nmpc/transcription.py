@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import TRANSCRIPTIONS
-from .problem import N_U, N_X, POWER_SCALE, STATE_SCALE, NmpcProblem
+from gcs_planner.nmpc.config import TRANSCRIPTIONS
+from gcs_planner.nmpc.problem import N_U, N_X, POWER_SCALE, STATE_SCALE, NmpcProblem
 
 __all__ = ["Transcription", "ImplicitEuler", "RK4", "Radau", "make_transcription"]
 

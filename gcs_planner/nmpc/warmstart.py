@@ -19,8 +19,8 @@ from sitl_aircraft.layout import AUGMENTED, AUX, CONTROL, STATE
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimError, TrimSolver
 
-from .problem import BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, N_U, N_X, SLACK, NmpcProblem
-from .transcription import Transcription
+from gcs_planner.nmpc.problem import BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, N_U, N_X, SLACK, NmpcProblem
+from gcs_planner.nmpc.transcription import Transcription
 
 __all__ = ["WarmStart", "OrbitGuess", "TailRollout", "shift_warm", "fill_slacks"]
 

@@ -39,7 +39,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from .export import Flight, Progress, iter_frames, load_flight, open_checked, sun_vectors
+from gcs_planner.log.flight import Flight, Progress, iter_frames, load_flight, open_checked, sun_vectors
 
 __all__ = [
     "ReplayError",
@@ -653,7 +653,7 @@ def replay_mavlink(
     reader = open_checked(path, ReplayError)
     directions = tuple(directions)
     counts = reader.topics()
-    from .recorder import DOWNLINK_TOPIC, UPLINK_TOPIC
+    from gcs_planner.log.writer import DOWNLINK_TOPIC, UPLINK_TOPIC
 
     topic_of = {"downlink": DOWNLINK_TOPIC, "uplink": UPLINK_TOPIC}
     total = sum(counts.get(topic_of.get(d, ""), 0) for d in directions)

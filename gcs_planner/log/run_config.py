@@ -18,7 +18,7 @@ Top-level keys of the record (:data:`CONFIG_KEYS`; the JSON Schema of the channe
 ``vehicle_params``  the vehicle's (truth) :class:`~sitl_aircraft.params.AircraftParams`, in full
 ``planner_params``  the planner's model parameters, in full (differ under model mismatch)
 ``nmpc``            the :class:`~gcs_planner.nmpc.NmpcConfig`, in full
-``loop``            the :class:`~gcs_planner.planner.LoopConfig`
+``loop``            the :class:`~gcs_planner.loop.LoopConfig`
 ``rehearsal``       the :class:`~gcs_planner.rehearse.RehearsalConfig` fields (season,
                     planner, hours, start offset, lockstep/speedup, preset or file names, fault
                     injection, vehicle arguments...), all but ``nmpc_config`` (in ``nmpc``)
@@ -138,7 +138,7 @@ class AssumedConfigWarning(UserWarning):
 
 # ---------------------------------------------------------------------------------------- building
 def _jsonable(obj: Any) -> Any:
-    from .recorder import to_jsonable
+    from gcs_planner.log.writer import to_jsonable
 
     return to_jsonable(obj)
 
@@ -148,7 +148,7 @@ def _iso(t: float) -> str:
 
 
 def _default_nmpc() -> Any:
-    from .nmpc.config import NmpcConfig
+    from gcs_planner.nmpc.config import NmpcConfig
 
     return NmpcConfig()
 
@@ -191,11 +191,11 @@ def config_record(
         loop: the loop configuration (a dataclass), or None.
         vehicle_command: the vehicle's command line (``rehearse``).
         connect: the link URL (``fly``).
-        versions: software versions (default: :func:`~gcs_planner.recorder.version_metadata`).
+        versions: software versions (default: :func:`~gcs_planner.log.writer.version_metadata`).
     """
     from sitl_aircraft.mission import SEASONS, dawn_utc
 
-    from .recorder import version_metadata
+    from gcs_planner.log.writer import version_metadata
 
     if nmpc is None:
         nmpc = _nmpc_of(cfg)
@@ -237,7 +237,7 @@ def config_schema() -> dict[str, Any]:
     configuration dataclasses' fields with their units (generated from the dataclasses)."""
     from sitl_aircraft.params import Site
 
-    from . import topics
+    from gcs_planner.log import topics
 
     def section(cls: Any, docs: Mapping[str, tuple[str, str]] | None = None) -> dict[str, Any]:
         if docs:
@@ -258,19 +258,19 @@ def config_schema() -> dict[str, Any]:
     props["vehicle_params"].update(section(AircraftParams))
     props["planner_params"].update(section(AircraftParams))
     try:
-        from .nmpc.config import NmpcConfig
+        from gcs_planner.nmpc.config import NmpcConfig
 
         props["nmpc"].update(section(NmpcConfig))
     except ImportError:  # pragma: no cover - casadi missing: the key is still described
         props["nmpc"]["type"] = "object"
     try:
-        from .planner import LoopConfig
+        from gcs_planner.loop import LoopConfig
 
         props["loop"].update(section(LoopConfig, _LOOP_DOCS))
     except ImportError:  # pragma: no cover
         props["loop"]["type"] = "object"
     try:
-        from .rehearse import RehearsalConfig
+        from gcs_planner.rehearse import RehearsalConfig
 
         reh = section(RehearsalConfig, _REHEARSAL_DOCS)
         for name in _REHEARSAL_SEPARATE:
@@ -284,7 +284,7 @@ def config_schema() -> dict[str, Any]:
     return {
         "title": "hale.Config",
         "description": "The run's configuration in full, as validated (one message at the start; "
-                       "see gcs_planner.run_config). SI units unless a key says otherwise.",
+                       "see gcs_planner.log.run_config). SI units unless a key says otherwise.",
         "type": "object",
         "properties": props,
         "required": ["format", "vehicle_params", "planner_params", "nmpc"],
@@ -389,7 +389,7 @@ class RecordedConfig:
         vehicle_params: the vehicle's (truth) parameters.
         planner_params: the planner's parameters.
         nmpc: the NMPC configuration (:class:`~gcs_planner.nmpc.NmpcConfig`).
-        loop: the loop configuration (:class:`~gcs_planner.planner.LoopConfig`), or None.
+        loop: the loop configuration (:class:`~gcs_planner.loop.LoopConfig`), or None.
         rehearsal: the recorded rehearsal fields (validated against ``RehearsalConfig``).
         vehicle_command: the vehicle's command line; connect: the ``fly`` URL.
         versions: software versions of the run.
@@ -448,7 +448,7 @@ class RecordedConfig:
 
     @classmethod
     def _validated(cls, data: Mapping[str, Any], where: str) -> "RecordedConfig":
-        from .nmpc.config import nmpc_config_from_dict
+        from gcs_planner.nmpc.config import nmpc_config_from_dict
 
         for key in ("vehicle_params", "planner_params", "nmpc"):
             if key not in data:
@@ -461,12 +461,12 @@ class RecordedConfig:
             raise ConfigError("site does not match vehicle_params.site")
         loop = None
         if data.get("loop") is not None:
-            from .planner import LoopConfig
+            from gcs_planner.loop import LoopConfig
 
             loop = _build(LoopConfig, data["loop"], "loop")
         rehearsal = data.get("rehearsal") or {}
         if rehearsal:
-            from .rehearse import RehearsalConfig
+            from gcs_planner.rehearse import RehearsalConfig
 
             _build(RehearsalConfig, rehearsal, "rehearsal", skip=_REHEARSAL_SEPARATE)
         kind = data.get("kind", "rehearse")
@@ -528,7 +528,7 @@ class RecordedConfig:
         """
         from sitl_aircraft.mission import SEASONS, dawn_utc
 
-        from .rehearse import RehearsalConfig
+        from gcs_planner.rehearse import RehearsalConfig
 
         names = {f.name for f in dataclasses.fields(RehearsalConfig)}
         bad = sorted(set(overrides) - names)
@@ -594,8 +594,8 @@ def read_config_payload(path: pathlib.Path | str) -> Mapping[str, Any] | None:
     Raises:
         RunConfigError: the recording cannot be read or its ``/config`` is not JSON.
     """
-    from .recording import RecordingError, open_recording
-    from .topics import CONFIG_TOPIC
+    from gcs_planner.log.reader import RecordingError, open_recording
+    from gcs_planner.log.topics import CONFIG_TOPIC
 
     try:
         reader = open_recording(path)
@@ -673,7 +673,7 @@ def _toml_lines(table: Mapping[str, Any], prefix: str = "") -> list[str]:
 
 def write_aircraft_toml(params: AircraftParams, path: pathlib.Path) -> pathlib.Path:
     """Write ``params`` in full as an aircraft TOML file (``load_params(path) == params``)."""
-    text = "# aircraft parameters taken from a recording's /config (gcs_planner.run_config)\n"
+    text = "# aircraft parameters taken from a recording's /config (gcs_planner.log.run_config)\n"
     text += "\n".join(_toml_lines(params_to_dict(params))) + "\n"
     path = pathlib.Path(path)
     path.write_text(text, encoding="utf-8")

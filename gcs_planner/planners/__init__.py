@@ -26,7 +26,7 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 
-from .baselines import DEFAULT_CLIMB_DEG, BaselineFlyer
+from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG, BaselineFlyer
 
 __all__ = ["PlannerOutput", "Planner", "BaselinePlanner", "NmpcPlanner", "make_planner", "PLANNERS"]
 
@@ -112,7 +112,7 @@ class NmpcPlanner:
 
     def __init__(self, params: AircraftParams, sun: SunTable, config: Any = None, h0: float | None = None, solver: Any = None,
                  *, grid: TimingGrid | None = None, station: Station | None = None) -> None:
-        from .nmpc import NmpcConfig, NmpcSolver
+        from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 
         self.sun = sun
         self.h0 = params.limits.h_min if h0 is None else h0

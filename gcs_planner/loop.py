@@ -39,11 +39,11 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 
-from .link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
-from .nmpc.solver import NmpcError
-from .planners import BaselinePlanner, Planner, PlannerOutput
-from .recorder import Recorder
-from .topics import PLAN_TOPIC, SOLVE_TOPIC, PlanRecord, SolveRecord, VehicleState
+from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
+from gcs_planner.nmpc.solver import NmpcError
+from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
+from gcs_planner.log.writer import Recorder
+from gcs_planner.log.topics import PLAN_TOPIC, SOLVE_TOPIC, PlanRecord, SolveRecord, VehicleState
 
 __all__ = ["LoopConfig", "LoopResult", "PlannerLoop", "StatePredictor"]
 

@@ -1,4 +1,4 @@
-"""Reading MCAP recordings written by :mod:`gcs_planner.recorder`, complete or truncated.
+"""Reading MCAP recordings written by :mod:`gcs_planner.log.writer`, complete or truncated.
 
 * :func:`open_recording` opens a file. A *complete* file (trailing magic, footer and summary with a
   valid CRC) is read through its summary and chunk indexes. Any other file (the process was killed:
@@ -626,7 +626,7 @@ def recover(
             header = scan.header
             profile = header.profile if header else ""
             library = header.library if header else "unknown"
-            library += "; recovered by gcs_planner.recording"
+            library += "; recovered by gcs_planner.log.reader"
             writer.start(profile=profile, library=library)
             schema_map: dict[int, int] = {0: 0}
             channel_map: dict[int, int] = {}

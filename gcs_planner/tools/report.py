@@ -31,7 +31,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from .export import Flight, load_flight, sun_vectors, sunsets
+from gcs_planner.log.flight import Flight, load_flight, sun_vectors, sunsets
 
 __all__ = ["ReportError", "ORBIT_WINDOW_S", "add_cli", "make_report", "summary_rows"]
 

@@ -13,7 +13,7 @@ Topics
 ``/planner/solve``     :class:`SolveRecord`, each planner call (NMPC statistics)
 ``/events``            :class:`EventRecord`, mode changes, failsafes, breaches, rejections...
 ``/config``            the run configuration in full (one message at the start; see
-                       :mod:`gcs_planner.run_config`)
+                       :mod:`gcs_planner.log.run_config`)
 ``/params``            the vehicle's parameter set as read over MAVLink
 ``/summary``           the run's summary (one message at the end, :data:`SUMMARY_FIELDS`)
 ``/mavlink/downlink``, ``/mavlink/uplink``  raw MAVLink 2 frames

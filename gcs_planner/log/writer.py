@@ -14,7 +14,7 @@ Conventions (docs/design.md, "MCAP recording"):
 * Positions are also written as ``foxglove.LocationFix`` on ``/telemetry/location`` so standard
   viewers (Foxglove, Lichtblick) show them on a map.
 * The file is flushed on a cadence in vehicle time (with a wall-clock backstop) so a killed process
-  loses at most ``flush_period_s`` of data; :func:`gcs_planner.recording.recover` rebuilds a valid
+  loses at most ``flush_period_s`` of data; :func:`gcs_planner.log.reader.recover` rebuilds a valid
   indexed file from what reached the disk.
 
 Usage::
@@ -185,9 +185,9 @@ _NULL_NOTE: Final = " Floats that are not finite are written as null."
 
 
 def _dataclass_schema(name: str, cls: type, description: str) -> TopicSchema:
-    """The schema of a payload dataclass of :mod:`gcs_planner.topics`, generated from its fields
+    """The schema of a payload dataclass of :mod:`gcs_planner.log.topics`, generated from its fields
     (type, unit, description); more keys are allowed (readers ignore them)."""
-    from . import topics
+    from gcs_planner.log import topics
 
     schema = topics.json_schema(cls, title=name, description=description + _NULL_NOTE)
     schema["additionalProperties"] = True
@@ -195,7 +195,7 @@ def _dataclass_schema(name: str, cls: type, description: str) -> TopicSchema:
 
 
 def _state_schema() -> TopicSchema:
-    from . import topics
+    from gcs_planner.log import topics
 
     return _dataclass_schema(
         "hale.VehicleState", topics.VehicleState,
@@ -205,7 +205,7 @@ def _state_schema() -> TopicSchema:
 
 
 def _plan_schema() -> TopicSchema:
-    from . import topics
+    from gcs_planner.log import topics
 
     return _dataclass_schema(
         "hale.Plan", topics.PlanRecord,
@@ -215,7 +215,7 @@ def _plan_schema() -> TopicSchema:
 
 
 def _solve_schema() -> TopicSchema:
-    from . import topics
+    from gcs_planner.log import topics
 
     return _dataclass_schema(
         "hale.SolveStats", topics.SolveRecord,
@@ -225,7 +225,7 @@ def _solve_schema() -> TopicSchema:
 
 
 def _event_schema() -> TopicSchema:
-    from . import topics
+    from gcs_planner.log import topics
 
     return _dataclass_schema(
         "hale.Event", topics.EventRecord,
@@ -234,7 +234,7 @@ def _event_schema() -> TopicSchema:
 
 
 def _config_schema() -> TopicSchema:
-    from .run_config import config_schema
+    from gcs_planner.log.run_config import config_schema
 
     return TopicSchema(name="hale.Config", schema=MappingProxyType(config_schema()))
 
@@ -242,7 +242,7 @@ def _config_schema() -> TopicSchema:
 def _params_schema() -> TopicSchema:
     """The vehicle's MAVLink parameters (``PARAM_VALUE``, REAL32), listed from the vehicle's
     parameter table with their units."""
-    from . import topics
+    from gcs_planner.log import topics
 
     import importlib
 
@@ -265,7 +265,7 @@ def _params_schema() -> TopicSchema:
 
 
 def _summary_schema() -> TopicSchema:
-    from . import topics
+    from gcs_planner.log import topics
 
     kinds = {k: {"type": "number"} for k in topics.SUMMARY_FIELDS}
     for k in ("season", "planner", "mcap"):
@@ -324,7 +324,7 @@ class _SchemaRegistry(Mapping[str, TopicSchema]):
 
 
 #: Registry of the JSON topics this project writes, topic -> schema (generated from the
-#: payload dataclasses of :mod:`gcs_planner.topics` and the run configuration). Read-only.
+#: payload dataclasses of :mod:`gcs_planner.log.topics` and the run configuration). Read-only.
 KNOWN_TOPICS: Final[Mapping[str, TopicSchema]] = _SchemaRegistry(
     {
         "/telemetry/state": _state_schema,
@@ -620,7 +620,7 @@ class Recorder:
         except importlib.metadata.PackageNotFoundError:
             mcap_version = "unknown"
         return (
-            f"{PROJECT_DISTRIBUTION}/{project_version()} gcs_planner.recorder "
+            f"{PROJECT_DISTRIBUTION}/{project_version()} gcs_planner.log.writer "
             f"(mcap-python/{mcap_version})"
         )
 
@@ -839,7 +839,7 @@ class Recorder:
 
         Raises:
             RecorderError: the summary could not be written (the file is closed regardless; use
-                :func:`gcs_planner.recording.recover` on it).
+                :func:`gcs_planner.log.reader.recover` on it).
         """
         with self._lock:
             if self._closed:
