@@ -39,6 +39,7 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 
+from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
@@ -59,7 +60,6 @@ class LoopConfig:
     lead_s: float = 40.0  # --speedup: start planning this long before the next plan is due
     min_lead_s: float = 8.0  # --speedup: a plan must reach the vehicle this long before its start
     state_timeout_wall: float = 30.0
-    fail_solves: tuple[int, ...] = ()  # fault injection (tests): these solve indices fail
 
 
 @dataclass
@@ -123,11 +123,13 @@ class PlannerLoop:
         recorder: Recorder | None = None,
         config: LoopConfig = LoopConfig(),
         station: Station | None = None,
+        faults: FaultInjection = NO_FAULTS,
         progress: Callable[[VehicleState | None, SolveRecord | None], None] | None = None,
     ) -> None:
         self.link, self.planner, self.params, self.sun = link, planner, params, sun
         self.recorder = recorder
         self.cfg = config
+        self.faults = faults  # test hook
         self.progress = progress
         self.predictor = StatePredictor(params, sun)
         self.orbit = BaselinePlanner(params, "orbit", sun, grid=config.grid, station=station) if planner.name != "orbit" else planner
@@ -155,7 +157,7 @@ class PlannerLoop:
         """Run the failure policy; returns the output to fly and its record."""
         idx = self._n_solves
         self._n_solves += 1
-        inject = idx in self.cfg.fail_solves
+        inject = idx in self.faults.fail_solves
         tic = time.perf_counter()
         attempts, policy = 1, "warm"
         out = self._call(self.planner.plan, x0, u_prev, t0, inject)

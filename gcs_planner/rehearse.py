@@ -31,6 +31,7 @@ from sitl_aircraft.mission import Station, TimingGrid, dawn_utc, season as get_s
 from sitl_aircraft.params import PRESETS, AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
 
+from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.link import LinkTimeout, VehicleLink
 from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
 from gcs_planner.planners import make_planner
@@ -64,8 +65,6 @@ class RehearsalConfig:
     lockstep: bool = True
     speedup: float = 50.0
     vehicle_args: tuple[str, ...] = ()
-    fail_solves: tuple[int, ...] = ()
-    drop_chunks: tuple[tuple[int, int], ...] = ()  # (n-th plan, chunk) dropped once: fault injection
     progress: bool = True
     mcap_name: str | None = None
     nmpc_config: Any = None  # NmpcConfig (default: the published runs')
@@ -199,15 +198,20 @@ def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams) -> tuple[
     return params_model, solver
 
 
-def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalConfig, rec: Recorder, t_start: float, stop: threading.Event) -> LoopResult:
+def _loop_config(cfg: RehearsalConfig) -> LoopConfig:
+    """The loop's configuration for a rehearsal or flight (the one recorded and the one flown)."""
+    return LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep)
+
+
+def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalConfig, rec: Recorder, t_start: float,
+          stop: threading.Event, faults: FaultInjection = NO_FAULTS) -> LoopResult:
     params_model, solver = model
     sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
     station = cfg.station_for(params_model)
     planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver, grid=cfg.grid, station=station)
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
-        link, planner, params_model, sun, recorder=rec, progress=progress, station=station,
-        config=LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep, fail_solves=cfg.fail_solves),
+        link, planner, params_model, sun, recorder=rec, progress=progress, station=station, config=_loop_config(cfg), faults=faults,
     )
     try:
         return loop.run(t_start + cfg.hours * 3600.0, should_stop=stop.is_set)
@@ -215,8 +219,9 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
         progress.close()
 
 
-def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
-    """Run one rehearsal end to end; returns the summary (see :func:`summarise`)."""
+def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[str, Any]:
+    """Run one rehearsal end to end; returns the summary (see :func:`summarise`).  ``faults``:
+    test hooks (:mod:`gcs_planner.faults`)."""
     params = load_params(cfg.aircraft)
     s = get_season(cfg.season)
     t_start = dawn_utc(s, params.site) + round(cfg.start_offset_h * 3600.0 / 8.0) * 8.0
@@ -239,25 +244,15 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
     cmd += ["--config", str(vcfg)]
     cmd += list(cfg.vehicle_args)
     stop = threading.Event()
-    drops = set(cfg.drop_chunks)
-
-    seen: list[int] = []
-
-    def chunk_filter(plan_id: int, chunk: int, attempt: int) -> bool:
-        """Fault injection: drop chunk ``chunk`` of the n-th plan (1-based) on its first send."""
-        if plan_id not in seen:
-            seen.append(plan_id)
-        return not (attempt == 0 and (seen.index(plan_id) + 1, chunk) in drops)
 
     tic = time.monotonic()
     model = _planner_model(cfg, params)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.season, "planner": cfg.planner})
         rec.write(CONFIG_TOPIC, config_record(
-            cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd,
-            loop=LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep, fail_solves=cfg.fail_solves),
+            cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd, loop=_loop_config(cfg),
         ), t_start)
-        link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=chunk_filter,
+        link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=faults.chunk_filter(),
                            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)))
         with open(vehicle_log, "w") as vlog:
             proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent)
@@ -268,7 +263,7 @@ def rehearse(cfg: RehearsalConfig) -> dict[str, Any]:
                         _setup_link(link, rec)
                     except LinkTimeout as exc:
                         raise RehearsalError(f"the vehicle did not come up ({exc}); see {vehicle_log}") from None
-                    res = _loop(link, model, cfg, rec, t_start, stop)
+                    res = _loop(link, model, cfg, rec, t_start, stop, faults)
             finally:
                 _stop_process(proc)
                 link.close()
@@ -335,8 +330,7 @@ def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
                 # a vehicle holding its clock for the first plan runs in lockstep
                 cfg = dataclasses.replace(cfg, lockstep=st.holding)
                 rec.write(CONFIG_TOPIC, config_record(
-                    cfg, vehicle_params=params, planner_params=model[0], t_start=st.t, connect=url,
-                    loop=LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep, fail_solves=cfg.fail_solves),
+                    cfg, vehicle_params=params, planner_params=model[0], t_start=st.t, connect=url, loop=_loop_config(cfg),
                 ), st.t)
                 res = _loop(link, model, cfg, rec, st.t, stop)
         finally:

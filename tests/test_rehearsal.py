@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from gcs_planner.cli import main
+from gcs_planner.faults import FaultInjection
 from gcs_planner.link import VehicleLink
 from gcs_planner.loop import LoopConfig, PlannerLoop
 from gcs_planner.planners import make_planner
@@ -93,7 +94,7 @@ def test_noon_nmpc_gains_over_orbit(tmp_path):
 
 
 def test_injected_solver_failures_are_recovered(tmp_path):
-    s = rehearse(RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False, fail_solves=(2, 3, 5)))
+    s = rehearse(RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False), FaultInjection(fail_solves=(2, 3, 5)))
     assert s["n_solves"] == 9 and s["n_failed"] == 3 and s["n_rejected"] == 0
     solves = [m.json() for m in open_recording(Path(s["mcap"])).iter_messages([SOLVE_TOPIC])]
     assert [x["policy"] for x in solves][2:6] == ["previous-tail", "previous-tail", "warm", "previous-tail"]
@@ -103,7 +104,7 @@ def test_injected_solver_failures_are_recovered(tmp_path):
 
 
 def test_lost_plan_chunk_is_resent(tmp_path):
-    s = rehearse(RehearsalConfig(planner="orbit", hours=MINUTES, out_dir=tmp_path, progress=False, drop_chunks=((3, 7), (5, 18))))
+    s = rehearse(RehearsalConfig(planner="orbit", hours=MINUTES, out_dir=tmp_path, progress=False), FaultInjection(drop_chunks=((3, 7), (5, 18))))
     assert s["n_rejected"] == 0 and s["n_solves"] == 9
     resent = [e for e in _events(Path(s["mcap"])) if e["kind"] == "chunk-resent"]
     ids = [m.json()["plan_id"] for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])]

@@ -8,25 +8,11 @@ from pathlib import Path
 import pytest
 
 from gcs_planner.log.reader import open_recording
-from gcs_planner.rehearse import RehearsalConfig, rehearse
 from gcs_planner.log.topics import PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
+from gcs_planner.rehearse import RehearsalConfig, rehearse
+from helpers import flight_content
 
 pytestmark = pytest.mark.slow
-
-#: Fields that are wall-clock facts, not results: solve times, and whether the vehicle got to
-#: a hold point before the next plan did (it then repeats the held state once per wall second).
-WALL_FIELDS = ("solve_s", "total_s", "wall_solve_s", "holding")
-
-
-def _content(path: Path) -> dict[str, list]:
-    rec = open_recording(path)
-    out: dict[str, list] = {STATE_TOPIC: [], PLAN_TOPIC: [], SOLVE_TOPIC: []}
-    for m in rec.iter_messages(list(out)):
-        payload = {k: v for k, v in m.json().items() if k not in WALL_FIELDS}
-        item = (m.log_time_ns, payload)
-        if not (m.topic == STATE_TOPIC and out[STATE_TOPIC] and out[STATE_TOPIC][-1] == item):  # a hold's repeats
-            out[m.topic].append(item)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +26,7 @@ def two_runs(tmp_path_factory):
 
 
 def test_two_lockstep_rehearsals_record_the_same_states_and_plans(two_runs):
-    a, b = (_content(Path(s["mcap"])) for s in two_runs)
+    a, b = (flight_content(Path(s["mcap"])) for s in two_runs)
     assert len(a[STATE_TOPIC]) >= 0.25 * 3600 - 5
     assert len(a[PLAN_TOPIC]) >= 11
     for topic in (STATE_TOPIC, PLAN_TOPIC, SOLVE_TOPIC):

@@ -30,6 +30,7 @@ from gcs_planner.log.run_config import (
     write_aircraft_toml,
 )
 from sitl_aircraft.params import load_params
+from helpers import flight_content
 from test_export import write_synthetic_recording
 
 BIG_BATTERY_KG = 160.0  # martin2018 has 136.7 kg
@@ -65,15 +66,14 @@ def test_record_holds_everything_and_reads_back(big_battery: pathlib.Path) -> No
     truth = load_params(big_battery)
     model = load_params("martin2018")
     rc0 = RehearsalConfig(season="summer", planner="nmpc", hours=0.5, start_offset_h=2.0,
-                          aircraft=str(big_battery), planner_aircraft="martin2018",
-                          fail_solves=(2,), drop_chunks=((1, 3),))
+                          aircraft=str(big_battery), planner_aircraft="martin2018")
     data = config_record(rc0, vehicle_params=truth, planner_params=model, t_start=1.7e9,
                          loop=LoopConfig(), vehicle_command=["a", "b"])
     assert data["format"] == CONFIG_FORMAT and set(data) == set(CONFIG_KEYS)
     assert data["vehicle_params"]["battery"]["mass"] == BIG_BATTERY_KG
     assert data["planner_params"]["battery"]["mass"] == model.battery.mass
     assert data["site"] == data["vehicle_params"]["site"]
-    assert data["rehearsal"]["start_offset_h"] == 2.0 and data["rehearsal"]["drop_chunks"] == [[1, 3]]
+    assert data["rehearsal"]["start_offset_h"] == 2.0 and "fail_solves" not in data["rehearsal"]  # test hooks are not recorded
     assert data["t_start_utc"].startswith(data["date_utc"]) and data["dawn_utc"]
     assert "transcription" in data["nmpc"] and "ipopt" in data["nmpc"]
     rc = RecordedConfig.from_dict(_json_round_trip(data), "x.mcap")
@@ -92,13 +92,12 @@ def test_aircraft_toml_round_trip(big_battery: pathlib.Path, tmp_path: pathlib.P
 
 def test_rehearsal_config_from_the_record(big_battery: pathlib.Path, tmp_path: pathlib.Path) -> None:
     truth = load_params(big_battery)
-    data = _record(truth, season="fall", start_offset_h=1.5, aircraft=str(big_battery),
-                   fail_solves=(3,))
+    data = _record(truth, season="fall", start_offset_h=1.5, aircraft=str(big_battery))
     big_battery.unlink()  # the file is gone: the record has the values
     rc = RecordedConfig.from_dict(_json_round_trip(data), "x.mcap")
     cfg = rc.rehearsal_config(tmp_path / "work", hours=0.2)
     assert cfg.season == "fall" and cfg.start_offset_h == 1.5 and cfg.planner == "orbit"
-    assert cfg.hours == 0.2 and cfg.fail_solves == (3,) and cfg.planner_aircraft is None
+    assert cfg.hours == 0.2 and cfg.planner_aircraft is None
     assert load_params(cfg.aircraft) == truth
     with pytest.raises(RunConfigError, match="not a rehearsal option"):
         rc.rehearsal_config(tmp_path / "work", colour="red")
@@ -278,8 +277,8 @@ def test_rehearse_like_repeats_the_run(big_battery: pathlib.Path, tmp_path: path
     assert res.returncode == 0, res.stderr
     second = pathlib.Path(json.loads(res.stdout)["mcap"])
 
-    def states(p: pathlib.Path) -> list[bytes]:
-        return [m.data for m in open_recording(p).iter_messages([tp.STATE_TOPIC])]
+    def states(p: pathlib.Path) -> list:
+        return flight_content(p, (tp.STATE_TOPIC,))[tp.STATE_TOPIC]
 
     a, b = states(first), states(second)
     assert len(a) > 150 and a == b
@@ -315,5 +314,5 @@ def test_rehearse_like_repeats_an_nmpc_run(tmp_path: pathlib.Path) -> None:
     second = pathlib.Path(json.loads(res.stdout)["mcap"])
     nmpc = RecordedConfig.from_recording(second).nmpc
     assert nmpc.move_cost_bank == 2.5 and nmpc.ipopt.max_cpu_time == 600.0
-    a, b = ([m.data for m in open_recording(p).iter_messages([tp.STATE_TOPIC])] for p in (first, second))
+    a, b = (flight_content(p) for p in (first, second))
     assert a == b

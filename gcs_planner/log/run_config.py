@@ -97,13 +97,11 @@ _NOT_REPEATED: Final = ("out_dir", "progress", "mcap_name")
 
 #: Descriptions of the loop configuration's fields (the dataclass has comments only).
 _LOOP_DOCS: Final[Mapping[str, tuple[str, str]]] = {
-    "shift_s": ("s", "re-plan period (vehicle time)"),
-    "dt_node": ("s", "time between plan nodes"),
+    "grid": ("", "the timing grid: node_s, shift_s, horizon_s (s)"),
     "lockstep": ("", "the vehicle holds its clock for the next plan"),
     "lead_s": ("s", "--speedup: start planning this long before the next plan is due"),
     "min_lead_s": ("s", "--speedup: a plan must reach the vehicle this long before its start"),
     "state_timeout_wall": ("s", "wall time without a state before the link counts as lost"),
-    "fail_solves": ("-", "fault injection: these solve indices fail"),
 }
 _REHEARSAL_DOCS: Final[Mapping[str, tuple[str, str]]] = {
     "season": ("", "season (its dawn is the start)"),
@@ -116,8 +114,6 @@ _REHEARSAL_DOCS: Final[Mapping[str, tuple[str, str]]] = {
     "lockstep": ("", "lockstep pacing (else speedup)"),
     "speedup": ("-", "vehicle time per wall time when not in lockstep"),
     "vehicle_args": ("", "extra arguments of the vehicle's command line"),
-    "fail_solves": ("-", "fault injection: these solves fail"),
-    "drop_chunks": ("-", "fault injection: (n-th plan, chunk) dropped once"),
     "progress": ("", "progress line shown"),
     "mcap_name": ("", "name of the recording, if given"),
 }

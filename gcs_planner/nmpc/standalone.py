@@ -29,6 +29,7 @@ from sitl_aircraft.mission import SEASONS, TimingGrid, dawn_utc, season as get_s
 from sitl_aircraft.params import AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
 
+from gcs_planner.faults import FaultInjection
 from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
 from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
 from gcs_planner.planners import make_planner
@@ -194,7 +195,7 @@ def run_day(
     ``solver`` reuses an :class:`NmpcSolver` (its config, grid and station); otherwise one is
     built from ``config`` / ``ipopt_extra`` / ``grid``.  ``x0`` replaces the vehicle's dawn
     state (Table 10: the trim orbit at h_min, battery at 20 %).  ``fail_solves`` injects
-    planner failures (``LoopConfig.fail_solves``); ``wire_rounding`` rounds states and plans
+    planner failures (a :class:`~gcs_planner.faults.FaultInjection`); ``wire_rounding`` rounds states and plans
     like MAVLink does (float32), as in a rehearsal.
     """
     from gcs_planner.rehearse import RehearsalConfig, summarise
@@ -222,7 +223,7 @@ def run_day(
               f"  solve {sr.solve_s:.3f} s  it {sr.iterations:3d}  {sr.policy}", file=sys.stderr, flush=True)
 
     loop = PlannerLoop(link, planner, p, sun, recorder=rec, station=station, progress=report if progress else None,
-                       config=LoopConfig(grid=grid, lockstep=True, fail_solves=tuple(fail_solves)))
+                       config=LoopConfig(grid=grid, lockstep=True), faults=FaultInjection(fail_solves=tuple(fail_solves)))
     res = loop.run(t_end)
     wall = time.perf_counter() - tic
     t, xs, aux = vehicle.trajectory()
