@@ -27,6 +27,7 @@
 from __future__ import annotations
 
 import errno
+import logging
 import select
 import socket
 import struct
@@ -35,6 +36,8 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
 from .dialect import hale
+
+log = logging.getLogger(__name__)
 
 __all__ = ["Link", "LinkError", "LinkStats", "Received", "parse_url", "SIGNING_EPOCH", "signing_timestamp_now"]
 
@@ -78,6 +81,7 @@ class LinkStats:
     rx_bad: int = 0  # garbage, bad CRC, bad length, truncated
     rx_unknown: int = 0  # valid frames of message ids not in the dialect
     rx_unsigned: int = 0  # refused: not signed while signing is required
+    rx_parser_bugs: int = 0  # datagrams the parser failed on unexpectedly (logged with traceback)
     rx_bad_signature: int = 0  # refused: wrong key, replayed or stale timestamp
     rx_foreign: int = 0  # valid frames from another system than ``peer_system``, dropped
     rx_passed: int = 0  # frames of ids not in ``decode_ids``, handed on undecoded
@@ -253,8 +257,12 @@ class Link:
         rx.expected_length = hale.HEADER_LEN_V1 + 2
         try:
             msgs = rx.parse_buffer(data) or []
-        except (hale.MAVError, struct.error, ValueError, TypeError, IndexError, KeyError, OverflowError) as exc:
+        except (hale.MAVError, struct.error) as exc:  # what pymavlink raises for bad bytes
             self._bad(f"parser: {type(exc).__name__}")
+            return
+        except Exception:  # anything else is a bug (ours or pymavlink's): say so, drop the datagram
+            self.stats.rx_parser_bugs += 1
+            log.exception("parser failed on a %d-byte datagram (dropped; the link goes on)", len(data))
             return
         valid = False
         for m in msgs:

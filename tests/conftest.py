@@ -1,4 +1,5 @@
-"""Shared fixtures: parameter presets and sun tables are computed once per session."""
+"""Shared fixtures: parameter presets and sun tables are computed once per session (sun tables
+on first use).  Shared helpers are in ``helpers.py``."""
 
 from __future__ import annotations
 
@@ -14,10 +15,19 @@ def params() -> AircraftParams:
     return load_params("martin2018")
 
 
+class _SunTables(dict):
+    """The sun table of each season's day (dawn - 1 h to dawn + 26 h), computed on first use."""
+
+    def __init__(self, params: AircraftParams) -> None:
+        super().__init__()
+        self.params = params
+
+    def __missing__(self, name: str) -> SunTable:
+        t0 = dawn_utc(SEASONS[name], self.params.site)
+        self[name] = SunTable.compute(self.params.site, self.params.solar, t0 - 3600.0, t0 + 26 * 3600.0)
+        return self[name]
+
+
 @pytest.fixture(scope="session")
 def sun_tables(params: AircraftParams) -> dict[str, SunTable]:
-    out = {}
-    for name, s in SEASONS.items():
-        t0 = dawn_utc(s, params.site)
-        out[name] = SunTable.compute(params.site, params.solar, t0 - 3600.0, t0 + 26 * 3600.0)
-    return out
+    return _SunTables(params)

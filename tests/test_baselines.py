@@ -20,31 +20,45 @@ TABLE12_MJ = {  # end-of-day battery energy, paper Table 12 (docs/reference.md, 
 TOLERANCE = {"orbit": 0.02, "state-machine": 0.05}
 
 
+class _Flown(dict):
+    """Baseline days flown on first use (about 1.5 s each), kept for the module."""
+
+    def __init__(self, params, sun_tables) -> None:
+        super().__init__()
+        self.params, self.sun_tables = params, sun_tables
+
+    def __missing__(self, key):
+        s, k = key
+        self[key] = fly_baseline(self.params, season(s), k, sun=self.sun_tables[s])
+        return self[key]
+
+
 @pytest.fixture(scope="module")
 def flown(params, sun_tables):
-    return {
-        (s, k): fly_baseline(params, season(s), k, sun=sun_tables[s])
-        for s in TABLE12_MJ
-        for k in ("orbit", "state-machine")
-    }
+    return _Flown(params, sun_tables)
 
 
-@pytest.mark.parametrize("season_name", list(TABLE12_MJ))
+#: Winter in the fast lane, the other seasons in the full suite.
+SEASONS = [s if s == "winter" else pytest.param(s, marks=pytest.mark.slow) for s in TABLE12_MJ]
+
+
+@pytest.mark.parametrize("season_name", SEASONS)
 @pytest.mark.parametrize("kind", ["orbit", "state-machine"])
 def test_end_of_day_battery_matches_table12(flown, season_name, kind):
     e_end = flown[(season_name, kind)].summary()["E_end_MJ"]
     assert e_end == pytest.approx(TABLE12_MJ[season_name][kind], rel=TOLERANCE[kind])
 
 
-@pytest.mark.parametrize("season_name", list(TABLE12_MJ))
+@pytest.mark.parametrize("season_name", SEASONS)
 def test_state_machine_at_least_orbit(flown, season_name):
     sm = flown[(season_name, "state-machine")].summary()["E_end_MJ"]
     orbit = flown[(season_name, "orbit")].summary()["E_end_MJ"]
     assert sm >= orbit * 0.995
 
 
-def test_physical_bounds(flown, params):
-    for res in flown.values():
+@pytest.mark.parametrize("season_name", SEASONS)
+def test_physical_bounds(flown, params, season_name):
+    for res in (flown[(season_name, "orbit")], flown[(season_name, "state-machine")]):
         assert np.all(res.battery <= params.battery.capacity)
         assert np.all(res.battery >= 0.0)
         assert np.all(res.states[:, 2] >= params.limits.h_min - 10.0)
@@ -59,6 +73,7 @@ def test_orbit_is_steady(flown):
     assert np.ptp(res.states[:, 3]) < 0.05
 
 
+@pytest.mark.slow
 def test_state_machine_stages_in_order(flown):
     res = flown[("summer", "state-machine")]
     assert np.all(np.diff(res.stage) >= 0)
