@@ -267,7 +267,7 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     pace.add_argument("--lockstep", action="store_true", default=None, help="lockstep pacing (the default; overrides a --like recording's pace)")
     sp.add_argument("--transcription", choices=["implicit-euler", "rk4", "radau"], default=None,
                     help="NMPC transcription (default implicit-euler, as the published runs)")
-    sp.add_argument("--nmpc-config", default=None, help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] (transcription, weights, [nmpc.ipopt])")
+    sp.add_argument("--planning-config", "--nmpc-config", dest="nmpc_config", metavar="FILE", default=None, help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] (transcription, weights, [nmpc.ipopt])")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 

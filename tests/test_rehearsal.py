@@ -246,3 +246,15 @@ def test_ctrl_c_ends_both_cleanly(tmp_path):
     rec = open_recording(next(tmp_path.glob("*.mcap")))
     assert not rec.truncated and rec.topics()["/summary"] == 1
     assert not _alive(_vehicle_pid(next(tmp_path.glob("*.mcap"))))
+
+
+def test_the_planning_grid_reaches_the_loop_and_the_nmpc(tmp_path):
+    """A planning file's [grid] is the grid flown: 40 s re-plans of a 10 min horizon at 8 s."""
+    planning = tmp_path / "grid.toml"
+    planning.write_text("[grid]\nshift_s = 40.0\nhorizon_s = 600.0\n")
+    out = tmp_path / "run"
+    assert main(["rehearse", "--planner", "nmpc", "--hours", "0.1", "--out", str(out), "--planning-config", str(planning),
+                 "--quiet", "--json"]) == 0
+    plans = [m.json() for m in open_recording(next(out.glob("*.mcap"))).iter_messages([PLAN_TOPIC])]
+    assert len(plans) == 9  # 360 s / 40 s
+    assert all(p["next_due"] - p["t0"] == 40.0 and len(p["controls"]) == 75 for p in plans)
