@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import enum
+import functools
 import importlib.metadata
 import json
 import math
@@ -44,6 +45,8 @@ from typing import IO, Any, Final, Literal
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.writer import CompressionType, IndexType, Writer
+
+from gcs_planner.log import topics
 
 __all__ = [
     "DOWNLINK_TOPIC",
@@ -187,50 +190,25 @@ _NULL_NOTE: Final = " Floats that are not finite are written as null."
 def _dataclass_schema(name: str, cls: type, description: str) -> TopicSchema:
     """The schema of a payload dataclass of :mod:`gcs_planner.log.topics`, generated from its fields
     (type, unit, description); more keys are allowed (readers ignore them)."""
-    from gcs_planner.log import topics
-
     schema = topics.json_schema(cls, title=name, description=description + _NULL_NOTE)
     schema["additionalProperties"] = True
     return TopicSchema(name=name, schema=MappingProxyType(schema))
 
 
-def _state_schema() -> TopicSchema:
-    from gcs_planner.log import topics
-
-    return _dataclass_schema(
-        "hale.VehicleState", topics.VehicleState,
-        "Vehicle state decoded from telemetry (HALE_STATE), north-east-up frame about the "
-        "station centre. SI units and radians; each field gives its unit.",
-    )
-
-
-def _plan_schema() -> TopicSchema:
-    from gcs_planner.log import topics
-
-    return _dataclass_schema(
-        "hale.Plan", topics.PlanRecord,
-        "A time-tagged plan as uplinked to the vehicle, with its whole predicted horizon (times "
-        "in vehicle seconds since the UNIX epoch, SI units).",
-    )
-
-
-def _solve_schema() -> TopicSchema:
-    from gcs_planner.log import topics
-
-    return _dataclass_schema(
-        "hale.SolveStats", topics.SolveRecord,
-        "Statistics of one planner call (status, iterations, wall times, objective, policy "
-        "taken on failure).",
-    )
-
-
-def _event_schema() -> TopicSchema:
-    from gcs_planner.log import topics
-
-    return _dataclass_schema(
-        "hale.Event", topics.EventRecord,
-        "A discrete event of the run (mode change, failsafe, plan acked/rejected, error).",
-    )
+#: The channels whose payload is a dataclass: topic -> (schema name, dataclass, description).
+_DATACLASS_TOPICS: Final = {
+    topics.STATE_TOPIC: ("hale.VehicleState", topics.VehicleState,
+                         "Vehicle state decoded from telemetry (HALE_STATE), north-east-up frame about the "
+                         "station centre. SI units and radians; each field gives its unit."),
+    topics.PLAN_TOPIC: ("hale.Plan", topics.PlanRecord,
+                        "A time-tagged plan as uplinked to the vehicle, with its whole predicted horizon (times "
+                        "in vehicle seconds since the UNIX epoch, SI units)."),
+    topics.SOLVE_TOPIC: ("hale.SolveStats", topics.SolveRecord,
+                         "Statistics of one planner call (status, iterations, wall times, objective, policy "
+                         "taken on failure)."),
+    topics.EVENT_TOPIC: ("hale.Event", topics.EventRecord,
+                         "A discrete event of the run (mode change, failsafe, plan acked/rejected, error)."),
+}
 
 
 def _config_schema() -> TopicSchema:
@@ -242,19 +220,9 @@ def _config_schema() -> TopicSchema:
 def _params_schema() -> TopicSchema:
     """The vehicle's MAVLink parameters (``PARAM_VALUE``, REAL32), listed from the vehicle's
     parameter table with their units."""
-    from gcs_planner.log import topics
+    from sitl_aircraft.vehicle import PARAM_SPECS
 
-    import importlib
-
-    table: dict[str, tuple[str, str]] = {}
-    for where in ("sitl_aircraft.vehicle.service", "sitl_aircraft.vehicle", "sitl_aircraft.sim"):
-        try:
-            specs = getattr(importlib.import_module(where), "PARAM_SPECS")
-        except (ImportError, AttributeError):  # moved, or the vehicle package is not installed
-            continue
-        for spec in specs:
-            table[spec.name] = (spec.unit, f"{spec.doc} (range {spec.lo:g} to {spec.hi:g})")
-        break
+    table = {spec.name: (spec.unit, f"{spec.doc} (range {spec.lo:g} to {spec.hi:g})") for spec in PARAM_SPECS}
     number = {k: {"type": "number"} for k in table}
     schema = topics.table_schema(
         "hale.Params", "The vehicle's parameter set as read over MAVLink (PARAM_VALUE, REAL32).",
@@ -265,8 +233,6 @@ def _params_schema() -> TopicSchema:
 
 
 def _summary_schema() -> TopicSchema:
-    from gcs_planner.log import topics
-
     kinds = {k: {"type": "number"} for k in topics.SUMMARY_FIELDS}
     for k in ("season", "planner", "mcap"):
         kinds[k] = {"type": "string"}
@@ -327,11 +293,8 @@ class _SchemaRegistry(Mapping[str, TopicSchema]):
 #: payload dataclasses of :mod:`gcs_planner.log.topics` and the run configuration). Read-only.
 KNOWN_TOPICS: Final[Mapping[str, TopicSchema]] = _SchemaRegistry(
     {
-        "/telemetry/state": _state_schema,
+        **{topic: functools.partial(_dataclass_schema, *spec) for topic, spec in _DATACLASS_TOPICS.items()},
         LOCATION_TOPIC: LOCATION_FIX_SCHEMA,
-        "/planner/plan": _plan_schema,
-        "/planner/solve": _solve_schema,
-        "/events": _event_schema,
         "/config": _config_schema,
         "/params": _params_schema,
         "/summary": _summary_schema,
