@@ -223,15 +223,23 @@ def _cmd_table12(args: argparse.Namespace) -> int:
     return 0 if all(_run_ok(r) for r in rows) else 1
 
 
+#: Battery at the end of the winter day in the loop that ``benchmark`` requires, MJ (33.25 MJ
+#: measured; the exit status is 1 below this).
+BENCHMARK_E_END_MJ = 33.2
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from gcs_planner.rehearse import RehearsalConfig, rehearse
 
     s = rehearse(RehearsalConfig(season=args.season, planner="nmpc", hours=args.hours, out_dir=Path(args.out), progress=False))
+    # the energy the NMPC must keep reaching (a whole winter day; the paper: 33.98 MJ)
+    floor = BENCHMARK_E_END_MJ if (args.season, args.hours) == ("winter", 24.0) else None
+    ok = _run_ok(s) and (floor is None or s["E_end_MJ"] >= floor)
     if args.json:
         _print_json(s)
-        return 0 if _run_ok(s) else 1
+        return 0 if ok else 1
     print(f"Benchmark: {args.hours:g} h {args.season} rehearsal, NMPC, lockstep, everything recorded")
     print(f"  wall time            {s['wall_s']:8.1f} s   (target <= 120 s for 24 h)")
     print(f"  solve time p50       {s['solve_s_p50'] * 1e3:8.1f} ms")
@@ -241,8 +249,9 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     print(f"  solves / failed      {s['n_solves']} / {s['n_failed']}")
     print(f"  frames over the link {s['frames_rx'] + s['frames_tx']} ({s['frames_per_s']:.0f} per wall second)")
     print(f"  recording            {s['mcap_bytes'] / 1e6:8.2f} MB  {s['mcap']}")
-    print(f"  battery at end       {s['E_end_MJ']:8.2f} MJ")
-    return 0 if _run_ok(s) else 1
+    target = f"  (target >= {floor:.1f} MJ)" if floor is not None else ""
+    print(f"  battery at end       {s['E_end_MJ']:8.2f} MJ{target}")
+    return 0 if ok else 1
 
 
 def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc", like: bool = False) -> None:
