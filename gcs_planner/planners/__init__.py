@@ -74,12 +74,9 @@ class BaselinePlanner:
         station: Station | None = None,
         climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
     ) -> None:
-        grid = grid or TimingGrid()
+        self.grid = grid = grid or TimingGrid()
         self.name = kind
-        self.shift_s = grid.shift_s
         self.sun = sun
-        self.n_nodes = grid.n_steps
-        self.dt_node = grid.node_s
         self.flyer = BaselineFlyer(params, kind, climb_gamma=climb_gamma, dt=1.0, chunk=int(round(grid.node_s)), station=station)
 
     def observe(self, x: np.ndarray, t: float) -> None:
@@ -88,19 +85,20 @@ class BaselinePlanner:
 
     def plan(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
         tic = time.perf_counter()
-        steps_per_node = int(round(self.dt_node / self.flyer.dt))
-        n_steps = self.n_nodes * steps_per_node
+        g = self.grid
+        steps_per_node = int(round(g.node_s / self.flyer.dt))
+        n_steps = g.n_steps * steps_per_node
         sun_cols = np.vstack(list(self.sun.sample(t0 + self.flyer.dt * np.arange(n_steps))))
         # the stretch the vehicle flies before the next plan advances the state machine's
         # memory (as if it flew it), the rest of the horizon is a prediction only
-        n_fly = min(n_steps, int(round(self.shift_s / self.flyer.dt)))
+        n_fly = min(n_steps, int(round(g.shift_s / self.flyer.dt)))
         s1, a1, _ = self.flyer.fly(np.asarray(x0, dtype=float), sun_cols[:, :n_fly], u0=u_prev, commit=True)
         s2, a2, _ = self.flyer.fly(s1[-1], sun_cols[:, n_fly:], commit=False)
         states, aux = np.vstack([s1, s2]), np.vstack([a1, a2])
         nodes = np.vstack([x0, states[steps_per_node - 1 :: steps_per_node]])
-        per = aux.reshape(self.n_nodes, steps_per_node, -1).mean(axis=1)
+        per = aux.reshape(g.n_steps, steps_per_node, -1).mean(axis=1)
         controls = per[:, [AUX.T_cmd, AUX.alpha_cmd, AUX.bank_cmd, AUX.p_battery]]  # the CONTROL layout
-        traj = Trajectory(t0=t0, dt=self.dt_node, states=nodes, controls=controls)
+        traj = Trajectory(t0=t0, dt=g.node_s, states=nodes, controls=controls)
         return PlannerOutput(trajectory=traj, success=True, status=self.name, solve_s=time.perf_counter() - tic)
 
 
