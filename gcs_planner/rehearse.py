@@ -224,7 +224,8 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
     test hooks (:mod:`gcs_planner.faults`)."""
     params = load_params(cfg.aircraft)
     s = get_season(cfg.season)
-    t_start = dawn_utc(s, params.site) + round(cfg.start_offset_h * 3600.0 / 8.0) * 8.0
+    node = cfg.grid.node_s  # the start lies on the node grid from dawn
+    t_start = dawn_utc(s, params.site) + round(cfg.start_offset_h * 3600.0 / node) * node
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     name = cfg.mcap_name or f"rehearsal-{cfg.season}-{cfg.planner}-{stamp}.mcap"

@@ -605,3 +605,19 @@ def test_empty_battery_no_thrust_reported_keeps_gliding():
     st = [m for m in msgs if m.get_type() == "HALE_STATE"][-1]
     assert st.flags & hale.HALE_STATE_FLAG_BATTERY_EMPTY and st.thrust == 0.0
     assert [m for m in msgs if m.get_type() == "HEARTBEAT"][-1].system_status == hale.MAV_STATE_EMERGENCY
+
+
+def test_a_hold_reports_the_measurement_not_the_truth(harness, model):
+    """With sensor noise, the held instant's HALE_STATE repeats the noisy measurement sent when
+    the vehicle got there: the truth never reaches the ground station."""
+    cfg = vehicle_config_from_dict({"disturbances": {"sensor_noise": True, "noise_position": 50.0, "seed": 3}})
+    h = harness(Clock.lockstep(), cfg=cfg, wall=ManualClock())
+    now = vtime(h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD))
+    assert h.upload(plan_from(model, 1, now, h.t_start, n=112)).result == PlanResult.ACCEPTED  # due 80 s later
+    flown = h.gather(lambda ms: any(m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD
+                                    and vtime(m) == now + 80.0 for m in ms))
+    at_hold = [m for m in flown if m.get_type() == "HALE_STATE" and vtime(m) == now + 80.0]
+    assert len(at_hold) == 2  # the last flown step, then the hold's report of the same instant
+    assert (at_hold[0].x, at_hold[0].y) == (at_hold[1].x, at_hold[1].y)
+    truth = h.v.trajectory()[0][-1]  # the augmented state at the hold
+    assert abs(at_hold[1].x - truth[0]) + abs(at_hold[1].y - truth[1]) > 1.0  # noise of 50 m (1 sigma)

@@ -25,6 +25,8 @@ from typing import IO, Any, Final
 
 import numpy as np
 
+from sitl_aircraft.geodesy import ne_to_latlon
+
 from gcs_planner.log import topics as tp
 from gcs_planner.log.writer import DOWNLINK_TOPIC, UPLINK_TOPIC
 from gcs_planner.log.reader import RecordedMessage, RecordingError, RecordingReader, open_recording
@@ -49,8 +51,6 @@ __all__ = [
 STATE_UNITS: Final[Mapping[str, str]] = {
     f.name: tp.field_unit(tp.VehicleState, f.name) for f in dataclasses.fields(tp.VehicleState)
 }
-#: Earth radius used for the local tangent-plane conversion north/east <-> lat/lon [m].
-EARTH_RADIUS_M: Final = 6_371_008.8
 #: Raw-frame channel of each direction.
 FRAME_TOPICS: Final[Mapping[str, str]] = {"downlink": DOWNLINK_TOPIC, "uplink": UPLINK_TOPIC}
 
@@ -164,14 +164,9 @@ class VehicleInfo:
     solar: Any = None  # sitl_aircraft.params.SolarInput of the vehicle
 
     def latlon(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """North ``x`` and east ``y`` [m] of the station to latitude and longitude [deg]
-        (local tangent plane; error well below a metre within tens of km)."""
-        lat0 = math.radians(self.latitude_deg)
-        lat = self.latitude_deg + np.degrees(np.asarray(x, dtype=float) / EARTH_RADIUS_M)
-        lon = self.longitude_deg + np.degrees(
-            np.asarray(y, dtype=float) / (EARTH_RADIUS_M * math.cos(lat0))
-        )
-        return lat, lon
+        """North ``x`` and east ``y`` [m] of the station to latitude and longitude [deg], with
+        the vehicle's own geodesy (:mod:`sitl_aircraft.geodesy`)."""
+        return ne_to_latlon(self.latitude_deg, self.longitude_deg, np.asarray(x, dtype=float), np.asarray(y, dtype=float))
 
 
 @dataclasses.dataclass(frozen=True)

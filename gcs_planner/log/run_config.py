@@ -20,8 +20,8 @@ Top-level keys of the record (:data:`CONFIG_KEYS`; the JSON Schema of the channe
 ``nmpc``            the :class:`~gcs_planner.nmpc.NmpcConfig`, in full
 ``loop``            the :class:`~gcs_planner.loop.LoopConfig`
 ``rehearsal``       the :class:`~gcs_planner.rehearse.RehearsalConfig` fields (season,
-                    planner, hours, start offset, lockstep/speedup, preset or file names, fault
-                    injection, vehicle arguments...), all but ``nmpc_config`` (in ``nmpc``)
+                    planner, hours, start offset, lockstep/speedup, preset or file names,
+                    grid, station, vehicle arguments...), all but ``nmpc_config`` (in ``nmpc``)
 ``vehicle_command`` the vehicle's command line (``rehearse``; empty for ``fly``)
 ``connect``         the link URL of ``fly`` (null for ``rehearse``)
 ``versions``        software versions
@@ -84,7 +84,7 @@ CONFIG_KEYS: Final[Mapping[str, str]] = {
     "planner_params": "the planner's aircraft parameters, in full (SI)",
     "nmpc": "the NMPC configuration, in full",
     "loop": "the planner loop's configuration",
-    "rehearsal": "the rehearsal's configuration (names of presets and files, pace, fault injection)",
+    "rehearsal": "the rehearsal's configuration (names of presets and files, pace, grid, station)",
     "vehicle_command": "the vehicle's command line (rehearse)",
     "connect": "the link URL (fly)",
     "versions": "software versions",

@@ -143,7 +143,7 @@ class PlanRecord:
     """A plan as uplinked: node times and the predicted horizon of the planner."""
 
     plan_id: int
-    planner: str  # nmpc, orbit, state-machine, fallback-tail, fallback-orbit
+    planner: str  # nmpc, orbit, state-machine, or the policy that replaced it: previous-tail, orbit
     t0: float  # UNIX s of node 0
     dt: float  # s between nodes
     next_due: float  # UNIX s the next plan is due
@@ -170,7 +170,7 @@ class PlanRecord:
 
 document(PlanRecord, {
     "plan_id": ("-", "plan id (grows with the start time)"),
-    "planner": ("", "planner that made the plan: nmpc, orbit, state-machine, fallback-tail, fallback-orbit"),
+    "planner": ("", "planner that made the plan: nmpc, orbit, state-machine, or the failure policy's previous-tail, orbit"),
     "t0": ("s", "vehicle time of node 0, UNIX seconds"),
     "dt": ("s", "time between nodes"),
     "next_due": ("s", "vehicle time the next plan is due, UNIX seconds"),
@@ -220,7 +220,7 @@ document(SolveRecord, {
 class EventRecord:
     """Something an operator wants to see in a log: kind, severity and a sentence."""
 
-    kind: str  # mode, failsafe, breach, plan-rejected, plan-accepted, chunk-resent, solver-failure, vehicle-restart, clock-jump, statustext, link
+    kind: str  # mode, plan-rejected, chunk-resent, solver-failure, resync, vehicle-restart, clock-jump, statustext, link, vehicle
     text: str
     severity: str = "info"  # info, warning, error
     data: dict[str, Any] = field(default_factory=dict)
@@ -230,8 +230,8 @@ class EventRecord:
 
 
 document(EventRecord, {
-    "kind": ("", "mode, failsafe, breach, plan-rejected, plan-accepted, chunk-resent, solver-failure, "
-                 "vehicle-restart, clock-jump, statustext, link"),
+    "kind": ("", "mode, plan-rejected, chunk-resent, solver-failure, resync, vehicle-restart, clock-jump, "
+                 "statustext (failsafes and breaches, as the vehicle reports them), link, vehicle (its process)"),
     "text": ("", "what happened, one sentence"),
     "severity": ("", "info, warning or error"),
     "data": ("", "details of the event (keys depend on the kind)"),

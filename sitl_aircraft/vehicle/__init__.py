@@ -6,7 +6,7 @@
 * :mod:`.physics` -- the compiled model (:class:`VehicleModel`) and the truth state stepped in segments.
 * :mod:`.telemetry` -- the messages the vehicle sends and their stream rates (:data:`STREAMS`).
 * :mod:`.service` -- the MAVLink service: commands, parameters (:data:`PARAM_SPECS`), modes, plans, heartbeats.
-* :mod:`.disturbances` -- test hooks (:class:`Disturbances`: wind, gusts, sensor noise), not configuration.
+* :mod:`.disturbances` -- hostile conditions (:class:`Disturbances`: wind, gusts, sensor noise), the ``[disturbances]`` table.
 * :mod:`.vehicle` -- :class:`Vehicle`, the loop composing them.
 """
 

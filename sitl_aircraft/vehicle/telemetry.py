@@ -110,6 +110,7 @@ class Telemetry:
         self.dt = physics.dt
         self.t_start = physics.t_start
         self.disturbances = disturbances
+        self._last_meas: tuple[int, list[float]] | None = None  # (step, noisy flight state) last drawn
         self._texts = TextLimiter(wall)
         self._streams: list[tuple[int, int, Callable[[TelemetryRow], None]]] = []
         self._segment_t = self.t_start
@@ -156,6 +157,7 @@ class Telemetry:
         meas = xs[_A_FLIGHT]
         if self.disturbances.sensor_noise:
             meas = meas + (self._noise_rng.standard_normal((n, meas.shape[0])) * self._noise_sigma).T
+            self._last_meas = (k + n, meas[:, -1].tolist())  # what a hold at the segment's end reports
         prev_cols = np.hstack([prev[:, None], xs[:, :-1]])
         a = AUGMENTED
         pitch_rate = (xs[a.alpha_cmd] + xs[a.gamma] - prev_cols[a.alpha_cmd] - prev_cols[a.gamma]) / self.dt
@@ -219,7 +221,10 @@ class Telemetry:
         kk = ph.k
         t_us = int(round(ph.t * 1e6))
         self.send(hale.MAVLink_system_time_message(t_us, int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF))
-        self._tm_hale_state(TelemetryRow(kk, ph.xa.tolist(), ph.xa[_A_FLIGHT].tolist(), ph.aux_last.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0))
+        # the measurement of the held instant: with sensor noise the one already drawn for it
+        # (the truth never reaches the ground station directly)
+        meas = self._last_meas[1] if self._last_meas is not None and self._last_meas[0] == kk else ph.xa[_A_FLIGHT].tolist()
+        self._tm_hale_state(TelemetryRow(kk, ph.xa.tolist(), meas, ph.aux_last.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def home(self, t: float | None = None) -> None:
         """HOME_POSITION stamped with vehicle time ``t`` (default now)."""
