@@ -96,6 +96,7 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
             start_offset_h=_opt(args, "start_hours"), out_dir=Path(_opt(args, "out")),
             aircraft=_opt(args, "aircraft"), planner_aircraft=args.planner_aircraft,
             lockstep=lockstep, speedup=args.speedup or 1.0, progress=progress,
+            vehicle_config=getattr(args, "vehicle_config", None),
         )
     from gcs_planner.log.run_config import RecordedConfig
 
@@ -110,6 +111,8 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         over.update(lockstep=False, speedup=args.speedup)
     elif args.lockstep:
         over["lockstep"] = True
+    if getattr(args, "vehicle_config", None):
+        over["vehicle_config"] = args.vehicle_config
     if args.nmpc_config:
         planning = load_planning_config(args.nmpc_config)
         over.update(nmpc_config=planning.nmpc, grid=planning.grid, station=planning.station)
@@ -260,7 +263,10 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     defaults = {"season": "winter", "planner": planner_default, "hours": 24.0, "start_hours": 0.0,
                 "out": "logs", "aircraft": "martin2018"}
     sp.set_defaults(run_defaults=defaults, like=None)
-    if like:
+    if like:  # rehearse: this ground station starts the vehicle
+        sp.add_argument("--vehicle-config", default=None, metavar="FILE",
+                        help="the vehicle's TOML: [failsafe], [telemetry], [autopilot], [disturbances] (wind, gusts, "
+                             "sensor noise); its aircraft and station fence are the rehearsal's")
         sp.add_argument("--like", default=None, metavar="LOG.mcap",
                         help="fly the run recorded in LOG.mcap again (its /config: aircraft values, season, "
                              "start, hours, planner, NMPC and grid, pace); the options given here override")

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as dt
-import json
 import os
 import signal
 import socket
@@ -30,6 +29,7 @@ from sitl_aircraft.dialect import hale
 from sitl_aircraft.mission import Station, TimingGrid, dawn_utc, season as get_season
 from sitl_aircraft.params import PRESETS, AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
+from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config
 
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.link import LinkTimeout, VehicleLink
@@ -37,7 +37,7 @@ from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
 from gcs_planner.planners import make_planner
 from gcs_planner.planning_config import StationOverride
 from gcs_planner.log.writer import Recorder
-from gcs_planner.log.run_config import config_record
+from gcs_planner.log.run_config import config_record, write_vehicle_toml
 from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
 
 __all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "RehearsalError"]
@@ -67,6 +67,7 @@ class RehearsalConfig:
     vehicle_args: tuple[str, ...] = ()
     progress: bool = True
     mcap_name: str | None = None
+    vehicle_config: str | None = None  # the vehicle's TOML (failsafe, telemetry, disturbances...); aircraft and fence set here
     nmpc_config: Any = None  # NmpcConfig (default: the published runs')
     grid: TimingGrid = field(default_factory=TimingGrid)  # the one planning grid
     station: StationOverride = field(default_factory=StationOverride)  # radii over the aircraft's
@@ -239,10 +240,12 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
         "--hours", f"{cfg.hours + 0.5:g}", *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
     ]
     # the vehicle flies the same aircraft and fences the same station as the planner
-    vcfg = mcap.with_suffix(".vehicle.toml")
-    aircraft = cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve())
-    vcfg.write_text(f"aircraft = {json.dumps(aircraft)}\n[station]\nradius = {cfg.station_for(params).radius_hard!r}\n")
-    cmd += ["--config", str(vcfg)]
+    vehicle_cfg = load_vehicle_config(cfg.vehicle_config) if cfg.vehicle_config else VehicleConfig()
+    vehicle_cfg = dataclasses.replace(
+        vehicle_cfg, aircraft=cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve()),
+        station=dataclasses.replace(vehicle_cfg.station, radius=cfg.station_for(params).radius_hard),
+    )
+    cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
     cmd += list(cfg.vehicle_args)
     stop = threading.Event()
 
@@ -252,6 +255,7 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.season, "planner": cfg.planner})
         rec.write(CONFIG_TOPIC, config_record(
             cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd, loop=_loop_config(cfg),
+            vehicle_config=vehicle_cfg,
         ), t_start)
         link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=faults.chunk_filter(),
                            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)))

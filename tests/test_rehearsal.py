@@ -258,3 +258,32 @@ def test_the_planning_grid_reaches_the_loop_and_the_nmpc(tmp_path):
     plans = [m.json() for m in open_recording(next(out.glob("*.mcap"))).iter_messages([PLAN_TOPIC])]
     assert len(plans) == 9  # 360 s / 40 s
     assert all(p["next_due"] - p["t0"] == 40.0 and len(p["controls"]) == 75 for p in plans)
+
+
+def test_hostile_conditions_are_flown_recorded_and_repeated(tmp_path):
+    """A rehearsal in wind and gusts with noisy sensors (the vehicle's [disturbances]): the
+    vehicle's configuration is recorded in full, and --like flies it again identically (the
+    vehicle file gone)."""
+    from helpers import flight_content
+
+    from gcs_planner.log.run_config import RecordedConfig
+
+    windy = tmp_path / "windy.toml"
+    windy.write_text("[disturbances]\nwind_north = 6.0\ngust_std = 1.5\nsensor_noise = true\nseed = 11\n")
+    runs = []
+    for args in (["--vehicle-config", str(windy)], None):
+        out = tmp_path / f"run{len(runs)}"
+        like = [] if args is not None else ["--like", str(runs[0])]
+        assert main(["rehearse", "--planner", "orbit", "--hours", "0.05", "--out", str(out), "--quiet", "--json",
+                     *(args or []), *like]) == 0
+        runs.append(next(out.glob("*.mcap")))
+        if args is not None:
+            windy.unlink()
+    a, b = (RecordedConfig.from_recording(p).vehicle_config for p in runs)
+    assert a.disturbances.wind_north == 6.0 and a.disturbances.sensor_noise and a.disturbances == b.disturbances
+    assert a.station.radius == 3300.0  # the fence is the station's hard radius
+    fa, fb = (flight_content(p, (STATE_TOPIC,))[STATE_TOPIC] for p in runs)
+    assert len(fa) > 150 and fa == fb
+    calm = rehearse(RehearsalConfig(planner="orbit", hours=0.05, out_dir=tmp_path / "calm", progress=False))
+    fc = flight_content(Path(calm["mcap"]), (STATE_TOPIC,))[STATE_TOPIC]
+    assert fc[-1][1]["x"] != fa[-1][1]["x"]  # the wind moved the aircraft

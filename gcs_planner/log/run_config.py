@@ -85,6 +85,7 @@ CONFIG_KEYS: Final[Mapping[str, str]] = {
     "nmpc": "the NMPC configuration, in full",
     "loop": "the planner loop's configuration",
     "rehearsal": "the rehearsal's configuration (names of presets and files, pace, grid, station)",
+    "vehicle_config": "the vehicle's configuration (failsafe, lockstep, telemetry, autopilot, station fence, disturbances), in full (rehearse)",
     "vehicle_command": "the vehicle's command line (rehearse)",
     "connect": "the link URL (fly)",
     "versions": "software versions",
@@ -116,6 +117,7 @@ _REHEARSAL_DOCS: Final[Mapping[str, tuple[str, str]]] = {
     "vehicle_args": ("", "extra arguments of the vehicle's command line"),
     "progress": ("", "progress line shown"),
     "mcap_name": ("", "name of the recording, if given"),
+    "vehicle_config": ("", "the vehicle TOML given, as named (values in vehicle_config)"),
 }
 
 
@@ -172,6 +174,7 @@ def config_record(
     nmpc: Any = None,
     loop: Any = None,
     vehicle_command: list[str] | tuple[str, ...] | None = None,
+    vehicle_config: Any = None,
     connect: str | None = None,
     versions: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
@@ -186,6 +189,7 @@ def config_record(
         nmpc: the NMPC configuration (default: ``cfg.nmpc_config``, else the defaults).
         loop: the loop configuration (a dataclass), or None.
         vehicle_command: the vehicle's command line (``rehearse``).
+        vehicle_config: the vehicle's :class:`~sitl_aircraft.vehicle.VehicleConfig` (``rehearse``).
         connect: the link URL (``fly``).
         versions: software versions (default: :func:`~gcs_planner.log.writer.version_metadata`).
     """
@@ -222,6 +226,7 @@ def config_record(
         "nmpc": _jsonable(dataclasses.asdict(nmpc)),
         "loop": _jsonable(dataclasses.asdict(loop)) if loop is not None else None,
         "rehearsal": rehearsal,
+        "vehicle_config": _jsonable(dataclasses.asdict(vehicle_config)) if vehicle_config is not None else None,
         "vehicle_command": [str(a) for a in (vehicle_command or ())],
         "connect": connect,
         "versions": dict(versions if versions is not None else version_metadata()),
@@ -387,6 +392,7 @@ class RecordedConfig:
         nmpc: the NMPC configuration (:class:`~gcs_planner.nmpc.NmpcConfig`).
         loop: the loop configuration (:class:`~gcs_planner.loop.LoopConfig`), or None.
         rehearsal: the recorded rehearsal fields (validated against ``RehearsalConfig``).
+        vehicle_config: the vehicle's configuration (:class:`~sitl_aircraft.vehicle.VehicleConfig`), or None.
         vehicle_command: the vehicle's command line; connect: the ``fly`` URL.
         versions: software versions of the run.
         raw: the record as read.
@@ -404,6 +410,7 @@ class RecordedConfig:
     nmpc: Any
     loop: Any
     rehearsal: Mapping[str, Any]
+    vehicle_config: Any
     vehicle_command: tuple[str, ...]
     connect: str | None
     versions: Mapping[str, str]
@@ -479,6 +486,11 @@ class RecordedConfig:
                 raise ConfigError(f"{key}: expected a number, got {v!r}")
         if t_start is None:
             raise ConfigError("missing key t_start")
+        vehicle_config = None
+        if data.get("vehicle_config") is not None:
+            from sitl_aircraft.vehicle import vehicle_config_from_dict
+
+            vehicle_config = vehicle_config_from_dict(dict(data["vehicle_config"]))  # validated, naming the key
         cmd = data.get("vehicle_command") or []
         if not isinstance(cmd, list) or not all(isinstance(a, str) for a in cmd):
             raise ConfigError("vehicle_command: expected a list of strings")
@@ -490,7 +502,7 @@ class RecordedConfig:
             hours=float(hours) if hours is not None else math.nan, t_start=float(t_start),
             start_offset_h=float(offset) if offset is not None else None,
             vehicle_params=truth, planner_params=model, nmpc=nmpc, loop=loop,
-            rehearsal=dict(rehearsal), vehicle_command=tuple(cmd), connect=data.get("connect"),
+            rehearsal=dict(rehearsal), vehicle_config=vehicle_config, vehicle_command=tuple(cmd), connect=data.get("connect"),
             versions=dict(versions), raw=dict(data),
         )
 
@@ -555,6 +567,8 @@ class RecordedConfig:
             kwargs["planner_aircraft"] = str(write_aircraft_toml(self.planner_params, workdir / "planner_aircraft.toml"))
         if "nmpc_config" in names:
             kwargs["nmpc_config"] = self.nmpc
+        if self.vehicle_config is not None and self.kind == "rehearse":
+            kwargs["vehicle_config"] = str(write_vehicle_toml(self.vehicle_config, workdir / "vehicle.toml"))
         kwargs.update(overrides)
         return RehearsalConfig(**kwargs)
 
@@ -665,6 +679,19 @@ def _toml_lines(table: Mapping[str, Any], prefix: str = "") -> list[str]:
         if isinstance(v, Mapping):
             lines += ["", f"[{prefix}{k}]", *_toml_lines(v, f"{prefix}{k}.")]
     return lines
+
+
+def write_vehicle_toml(config: Any, path: pathlib.Path) -> pathlib.Path:
+    """Write a :class:`~sitl_aircraft.vehicle.VehicleConfig` in full as the vehicle's TOML
+    (``load_vehicle_config(path) == config``)."""
+    from sitl_aircraft.vehicle import load_vehicle_config
+
+    path = pathlib.Path(path)
+    path.write_text("# the vehicle's configuration (gcs_planner)\n" + "\n".join(_toml_lines(dataclasses.asdict(config))) + "\n",
+                    encoding="utf-8")
+    if load_vehicle_config(path) != config:  # pragma: no cover - the writer is exact for these types
+        raise RunConfigError(f"{path}: the vehicle configuration does not survive TOML")
+    return path
 
 
 def write_aircraft_toml(params: AircraftParams, path: pathlib.Path) -> pathlib.Path:
