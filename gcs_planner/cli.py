@@ -350,7 +350,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from gcs_planner.tools.export import ExportError
     from gcs_planner.tools.replay import ReplayError
     from gcs_planner.tools.report import ReportError
+    from gcs_planner.link import LinkTimeout
+    from gcs_planner.log.reader import RecordingError
     from gcs_planner.log.run_config import AssumedConfigWarning, RunConfigError
+    from gcs_planner.log.writer import RecorderError
+    from gcs_planner.rehearse import RehearsalError
 
     args = _parser().parse_args(argv)
     show = warnings.showwarning
@@ -373,7 +377,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ExportError, FlightError, ReplayError, ReportError) as exc:
         print(f"gcs-planner: {exc}", file=sys.stderr)
         return 2
-    except (RuntimeError, OSError) as exc:  # RehearsalError, LinkError, RecordingError, ...
+    except (RehearsalError, RecordingError, RecorderError, LinkTimeout, OSError) as exc:  # OSError: LinkError, files
         print(f"gcs-planner: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

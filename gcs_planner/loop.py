@@ -99,13 +99,13 @@ class StatePredictor:
 
     def predict(self, st: VehicleState, t_target: float, plans: list[Trajectory]) -> np.ndarray:
         """State (7,) at ``t_target`` (UNIX s) from the measured state ``st`` under ``plans``."""
-        x = np.array(st.flight_state, dtype=float)
+        x = np.array(st.model_state, dtype=float)
         n = int(round(t_target - st.t))
         if n <= 0 or not plans:
             return x
         times = st.t + np.arange(n, dtype=float)
         sun = np.vstack(list(self.sun.sample(times)))
-        xa = np.concatenate([x, [st.thrust, st.alpha, st.bank]])
+        xa = np.concatenate([x, st.guidance])  # the AUGMENTED layout
         xs, _ = self.loop.track(xa, self.references(plans, times), sun, np.zeros((2, n)))
         return xs[AUGMENTED.state, -1]
 
@@ -176,7 +176,7 @@ class PlannerLoop:
         if policy != "warm":
             self.link.event("solver-failure", f"{self.planner.name} at t0={t0:.0f}: {first_status}; flying {policy}", "warning", t=t0, policy=policy)
         rec = SolveRecord(
-            plan_id=max(int(round(t0 / self.cfg.grid.node_s)) * 4, self._plan_id + 1), planner=self.planner.name if policy in ("warm", "cold-retry") else policy,
+            plan_id=self._plan_id_for(t0), planner=self.planner.name if policy in ("warm", "cold-retry") else policy,
             t_start=t0, success=policy == "warm", status=first_status if policy == "warm" else f"{first_status} -> {policy}",
             iterations=int(out.iterations), solve_s=float(out.solve_s), total_s=time.perf_counter() - tic,
             attempts=attempts, policy=policy, objective=float(out.objective),
@@ -185,11 +185,15 @@ class PlannerLoop:
             self._prev = out
         return out, rec
 
+    def _plan_id_for(self, t0: float) -> int:
+        """The id the next plan starting at ``t0`` gets.  Plan ids grow with the plan start (4 per
+        node step), so a new ground-station session continues above the ids an earlier one left
+        on the vehicle; a replacement plan for the same start gets the next id."""
+        return max(int(round(t0 / self.cfg.grid.node_s)) * 4, self._plan_id + 1)
+
     def _next_plan_id(self, t0: float) -> int:
-        """Plan ids grow with the plan start (4 per node step), so a new ground-station session
-        continues above the ids an earlier one left on the vehicle; a replacement plan for the
-        same start gets the next id."""
-        self._plan_id = max(int(round(t0 / self.cfg.grid.node_s)) * 4, self._plan_id + 1)
+        """Take the id of the next plan starting at ``t0`` (:meth:`_plan_id_for`)."""
+        self._plan_id = self._plan_id_for(t0)
         return self._plan_id
 
     def _to_plan(self, out: PlannerOutput, t0: float) -> Trajectory:
@@ -282,7 +286,7 @@ class PlannerLoop:
         plans: list[Trajectory] = []
         t_k = self._first_start(st)
         x_pred = self.predictor.predict(st, t_k, plans)
-        u_prev = np.array([st.thrust, st.alpha, st.bank])
+        u_prev = np.array(st.guidance)
         epoch = self.link.discontinuities
         pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None
         while t_k < t_end - 1e-6 and not should_stop():

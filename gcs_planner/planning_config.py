@@ -39,6 +39,10 @@ class StationOverride:
     radius: float = field(default=0.0, metadata={"range": (0.0, 1e6), "doc": "soft station radius; 0: the aircraft's", "unit": "m"})
     radius_hard: float = field(default=0.0, metadata={"range": (0.0, 1e6), "doc": "hard station radius; 0: the aircraft's margin above radius", "unit": "m"})
 
+    def resolve(self, params: AircraftParams) -> Station:
+        """The station flown with the aircraft ``params``: its limits, these radii where set."""
+        return Station.of(params, self.radius, self.radius_hard)
+
 
 @dataclass(frozen=True)
 class PlanningConfig:
@@ -48,21 +52,22 @@ class PlanningConfig:
     station: StationOverride = field(default_factory=StationOverride, metadata={"doc": "station override"})
     nmpc: NmpcConfig = field(default_factory=NmpcConfig, metadata={"doc": "NMPC settings"})
 
-    def station_for(self, params: AircraftParams) -> Station:
-        """The station flown with aircraft ``params`` (its limits, overridden where set here)."""
-        return Station.of(params, self.station.radius, self.station.radius_hard)
-
     def replace(self, **changes: Any) -> "PlanningConfig":
         return dataclasses.replace(self, **changes)
 
 
 def planning_config_from_dict(data: Mapping[str, Any]) -> PlanningConfig:
-    """Validate the mapping of a planning file (tables ``grid``, ``station``, ``nmpc``)."""
+    """Validate the mapping of a planning file (tables ``grid``, ``station``, ``nmpc``).  A file
+    without tables (but ``[ipopt]``) is an NMPC file of old: its keys are the ``[nmpc]`` table's."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"planning config: expected a table, got {type(data).__name__}")
-    unknown = sorted(set(data) - {"grid", "station", "nmpc"})
+    tables = {"grid", "station", "nmpc"}
+    if data and not any(isinstance(v, Mapping) and k != "ipopt" for k, v in data.items()):
+        data = {"nmpc": data}  # an NMPC file of old: its keys (and [ipopt]) without a table
+    unknown = sorted(set(data) - tables)
     if unknown:
-        raise ConfigError(f"unknown table [{unknown[0]}]; allowed: [grid], [station], [nmpc]")
+        what = f"table [{unknown[0]}]" if isinstance(data[unknown[0]], Mapping) else f"key {unknown[0]}"
+        raise ConfigError(f"unknown {what}; allowed: [grid], [station], [nmpc]")
     kwargs: dict[str, Any] = {}
     if "grid" in data:
         kwargs["grid"] = build_config(TimingGrid, data["grid"], "grid")

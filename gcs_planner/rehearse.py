@@ -72,10 +72,6 @@ class RehearsalConfig:
     grid: TimingGrid = field(default_factory=TimingGrid)  # the one planning grid
     station: StationOverride = field(default_factory=StationOverride)  # radii over the aircraft's
 
-    def station_for(self, params: AircraftParams) -> Station:
-        """The station flown (the aircraft's limits, overridden by ``station``)."""
-        return Station.of(params, self.station.radius, self.station.radius_hard)
-
 
 def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 that is free right now."""
@@ -185,9 +181,9 @@ def _setup_link(link: VehicleLink, rec: Recorder | None, t_wait: float = 60.0) -
     return link.fetch_params()
 
 
-def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams) -> tuple[AircraftParams, Any]:
-    """The planner's parameters and, for the NMPC, its solver, built before the link opens
-    (building holds the interpreter for about a second)."""
+def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams, station: Station) -> tuple[AircraftParams, Any]:
+    """The planner's parameters and, for the NMPC, its solver for ``station``, built before the
+    link opens (building holds the interpreter for about a second)."""
     import pvlib  # noqa: F401  (the sun table's import, done before the link opens as well)
 
     params_model = load_params(cfg.planner_aircraft) if cfg.planner_aircraft else params_truth
@@ -195,7 +191,7 @@ def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams) -> tuple[
     if cfg.planner == "nmpc":
         from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 
-        solver = NmpcSolver(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=cfg.station_for(params_model))
+        solver = NmpcSolver(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=station)
     return params_model, solver
 
 
@@ -205,10 +201,9 @@ def _loop_config(cfg: RehearsalConfig) -> LoopConfig:
 
 
 def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalConfig, rec: Recorder, t_start: float,
-          stop: threading.Event, faults: FaultInjection = NO_FAULTS) -> LoopResult:
+          stop: threading.Event, station: Station, faults: FaultInjection = NO_FAULTS) -> LoopResult:
     params_model, solver = model
     sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
-    station = cfg.station_for(params_model)
     planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver, grid=cfg.grid, station=station)
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
@@ -224,6 +219,7 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
     """Run one rehearsal end to end; returns the summary (see :func:`summarise`).  ``faults``:
     test hooks (:mod:`gcs_planner.faults`)."""
     params = load_params(cfg.aircraft)
+    station = cfg.station.resolve(params)  # the one station: planners, NMPC, the vehicle's fence and orbit
     s = get_season(cfg.season)
     node = cfg.grid.node_s  # the start lies on the node grid from dawn
     t_start = dawn_utc(s, params.site) + round(cfg.start_offset_h * 3600.0 / node) * node
@@ -243,14 +239,15 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
     vehicle_cfg = load_vehicle_config(cfg.vehicle_config) if cfg.vehicle_config else VehicleConfig()
     vehicle_cfg = dataclasses.replace(
         vehicle_cfg, aircraft=cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve()),
-        station=dataclasses.replace(vehicle_cfg.station, radius=cfg.station_for(params).radius_hard),
+        station=dataclasses.replace(vehicle_cfg.station, radius=station.radius_hard),
+        autopilot=dataclasses.replace(vehicle_cfg.autopilot, orbit_radius=vehicle_cfg.autopilot.orbit_radius or station.radius),
     )
     cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
     cmd += list(cfg.vehicle_args)
     stop = threading.Event()
 
     tic = time.monotonic()
-    model = _planner_model(cfg, params)
+    model = _planner_model(cfg, params, station)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.season, "planner": cfg.planner})
         rec.write(CONFIG_TOPIC, config_record(
@@ -268,7 +265,7 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
                         _setup_link(link, rec)
                     except LinkTimeout as exc:
                         raise RehearsalError(f"the vehicle did not come up ({exc}); see {vehicle_log}") from None
-                    res = _loop(link, model, cfg, rec, t_start, stop, faults)
+                    res = _loop(link, model, cfg, rec, t_start, stop, station, faults)
             finally:
                 _stop_process(proc)
                 link.close()
@@ -318,11 +315,12 @@ def _stop_process(proc: subprocess.Popen) -> None:
 def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
     """Plan for a vehicle that is already running (``gcs-planner fly --connect URL``)."""
     params = load_params(cfg.aircraft)
+    station = cfg.station.resolve(params)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     mcap = cfg.out_dir / (cfg.mcap_name or f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}.mcap")
     stop = threading.Event()
     tic = time.monotonic()
-    model = _planner_model(cfg, params)
+    model = _planner_model(cfg, params, station)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         link = VehicleLink(url, recorder=rec)
         try:
@@ -337,7 +335,7 @@ def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
                 rec.write(CONFIG_TOPIC, config_record(
                     cfg, vehicle_params=params, planner_params=model[0], t_start=st.t, connect=url, loop=_loop_config(cfg),
                 ), st.t)
-                res = _loop(link, model, cfg, rec, st.t, stop)
+                res = _loop(link, model, cfg, rec, st.t, stop, station)
         finally:
             link.close()
         summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link)

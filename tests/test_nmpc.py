@@ -177,6 +177,10 @@ def test_config_errors_name_the_key():
         planning_config_from_dict({"grid": {"shift_s": 84.0}})
     with pytest.raises(ConfigError, match=r"unknown table \[nmcp\]"):
         planning_config_from_dict({"nmcp": {}})
+    with pytest.raises(ConfigError, match=r"unknown key seed; allowed"):
+        planning_config_from_dict({"grid": {}, "seed": 3})
+    # a file of NMPC keys without a table (the old --nmpc-config form) is the [nmpc] table
+    assert planning_config_from_dict({"transcription": "radau"}).nmpc.transcription == "radau"
     with pytest.raises(ConfigError, match=r"nmpc\.transcription"):
         nmpc_config_from_dict({"transcription": "euler"})
     with pytest.raises(ConfigError, match=r"nmpc\.ipopt\.max_iter: expected an integer"):
@@ -195,5 +199,5 @@ def test_station_comes_from_the_aircraft_unless_the_mission_overrides_it(params)
     assert (solver.station.radius, solver.station.radius_hard) == (5000.0, 5500.0)
     lb, ub = solver.problem.state_bounds()
     assert lb[0] == -5500.0 and ub[1] == 5500.0
-    st = planning_config_from_dict({"station": {"radius": 4000.0}}).station_for(params)
+    st = planning_config_from_dict({"station": {"radius": 4000.0}}).station.resolve(params)
     assert (st.radius, st.radius_hard) == (4000.0, 4300.0)

@@ -48,7 +48,7 @@ import warnings
 from collections.abc import Mapping
 from typing import Any, Final
 
-from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, load_params, params_from_dict, params_to_dict
+from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, build_config, load_params, params_from_dict, params_to_dict
 
 __all__ = [
     "CONFIG_FORMAT",
@@ -507,22 +507,12 @@ class RecordedConfig:
         )
 
     def station_radii(self) -> tuple[float, float]:
-        """(soft, hard) station radius flown [m]: the vehicle's ``limits.station_radius*``,
-        overridden by a recorded station setting (a ``station`` table with ``radius`` and
-        ``radius_hard`` anywhere in ``rehearsal``; 0 keeps the aircraft's)."""
-        lim = self.vehicle_params.limits
-        found = _find_station(self.rehearsal)
-        if found is None:
-            return lim.station_radius, lim.station_radius_hard
-        r, rh = found
-        try:
-            from sitl_aircraft.mission import Station
+        """(soft, hard) station radius flown [m]: the vehicle's ``limits.station_radius*`` with
+        the recorded rehearsal's ``station`` override on top (validated when the record was read)."""
+        from gcs_planner.planning_config import StationOverride
 
-            st = Station.of(self.vehicle_params, r, rh)
-            return st.radius, st.radius_hard
-        except (ImportError, AttributeError, ConfigError):
-            r = r or lim.station_radius
-            return r, rh or (lim.station_radius_hard - lim.station_radius + r)
+        st = build_config(StationOverride, self.rehearsal.get("station") or {}, "rehearsal.station").resolve(self.vehicle_params)
+        return st.radius, st.radius_hard
 
     # ------------------------------------------------------------------------------ --like
     def rehearsal_config(self, workdir: pathlib.Path, **overrides: Any) -> Any:
@@ -571,20 +561,6 @@ class RecordedConfig:
             kwargs["vehicle_config"] = str(write_vehicle_toml(self.vehicle_config, workdir / "vehicle.toml"))
         kwargs.update(overrides)
         return RehearsalConfig(**kwargs)
-
-
-def _find_station(obj: Any, depth: int = 0) -> tuple[float, float] | None:
-    if not isinstance(obj, Mapping) or depth > 4:
-        return None
-    st = obj.get("station")
-    if isinstance(st, Mapping) and isinstance(st.get("radius"), (int, float)):
-        rh = st.get("radius_hard", 0.0)
-        return float(st["radius"]), float(rh if isinstance(rh, (int, float)) else 0.0)
-    for v in obj.values():
-        got = _find_station(v, depth + 1)
-        if got is not None:
-            return got
-    return None
 
 
 def _params(data: Any, key: str) -> AircraftParams:

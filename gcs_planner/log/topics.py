@@ -96,9 +96,18 @@ class VehicleState:
         return dict(self.__dict__)
 
     @property
-    def flight_state(self) -> tuple[float, float, float, float, float, float, float]:
-        """(x, y, h, V, gamma, psi, E): the model's state vector."""
-        return (self.x, self.y, self.h, self.V, self.gamma, self.psi, self.E)
+    def model_state(self) -> tuple[float, ...]:
+        """The model's state vector in the :data:`~sitl_aircraft.layout.STATE` order (x, y, h, V,
+        gamma, psi, E); the field names are the layout's."""
+        from sitl_aircraft.layout import STATE
+
+        return tuple(getattr(self, name) for name in STATE.names)
+
+    @property
+    def guidance(self) -> tuple[float, float, float]:
+        """What the autopilot last commanded, in the :data:`~sitl_aircraft.layout.CONTROL`
+        guidance order (thrust N, alpha rad, bank rad)."""
+        return (self.thrust, self.alpha, self.bank)
 
 
 #: Field -> (unit, description) of the payload dataclasses; filled by :func:`document` next

@@ -57,6 +57,12 @@ BLOCK_U = slice(0, N_U)
 BLOCK_S = slice(N_U, N_U + N_S)
 BLOCK_X = slice(N_U + N_S, N_U + N_S + N_X)
 BLOCK_EXTRA = N_U + N_S + N_X
+#: The guidance controls (T, alpha, bank) whose moves are limited, and the slack of each move.
+MOVES = ((CONTROL.T, SLACK.s_T), (CONTROL.alpha, SLACK.s_alpha), (CONTROL.bank, SLACK.s_bank))
+N_G = len(MOVES)
+#: Constraints of a block beyond the transcription's: soft and hard radius, two per move limit.
+N_G_STATION = 2
+N_G_MOVES = 2 * N_G
 
 #: Scales of the states (x, y, h, V, gamma, psi, E): m, m, m, m/s, rad, rad, J.
 STATE_SCALE = np.array([1000.0, 1000.0, 1000.0, 10.0, 0.05, 1.0, 1e6])
@@ -136,17 +142,18 @@ class NmpcProblem:
     # ---- parameters ---------------------------------------------------------------------------
     @property
     def n_par(self) -> int:
-        return N_X + 3 + N_SUN * (self.n + 1) + 1
+        return N_X + N_G + N_SUN * (self.n + 1) + 1
 
     def pack_params(self, x0: np.ndarray, u_prev: np.ndarray, sun: SunSample, h0: float) -> np.ndarray:
-        """Parameter vector: x0 (7), u_prev (3), sun at the N+1 nodes (node-major, 5 each), h0."""
+        """Parameter vector: x0 (7), u_prev (the 3 guidance controls), sun at the N+1 nodes
+        (node-major, 5 each), h0."""
         sun_m = np.vstack([np.broadcast_to(np.asarray(a, dtype=float), (self.n + 1,)) for a in sun])  # (5, N+1)
-        return np.concatenate([np.asarray(x0, float), np.asarray(u_prev, float)[:3], sun_m.T.ravel(), [float(h0)]])
+        return np.concatenate([np.asarray(x0, float), np.asarray(u_prev, float)[:N_G], sun_m.T.ravel(), [float(h0)]])
 
     def unpack_params(self, p: Any) -> tuple[Any, Any, list[Any], Any]:
         """(x0, u_prev, [sun_0 .. sun_N], h0) of a (symbolic) parameter vector."""
         x0 = p[0:N_X]
-        u_prev = p[N_X : N_X + 3]
-        o = N_X + 3
+        u_prev = p[N_X : N_X + N_G]
+        o = N_X + N_G
         suns = [p[o + N_SUN * i : o + N_SUN * (i + 1)] for i in range(self.n + 1)]
         return x0, u_prev, suns, p[self.n_par - 1]

@@ -30,7 +30,7 @@ from sitl_aircraft.trim import TrimSolver
 
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.problem import (
-    BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, CONTROL_SCALE, N_S, N_X, RADIUS_G_SCALE, SLACK, SLACK_SCALE, STATE_SCALE,
+    BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, CONTROL_SCALE, MOVES, N_G, N_G_MOVES, N_G_STATION, N_S, N_X, RADIUS_G_SCALE, SLACK, SLACK_SCALE, STATE_SCALE,
     NmpcProblem,
 )
 from gcs_planner.nmpc.transcription import Transcription, make_transcription
@@ -100,7 +100,7 @@ class NmpcSolver:
 
     @property
     def block_g_size(self) -> int:
-        return self.transcription.n_dyn + self.transcription.n_pow + 2 + 6
+        return self.transcription.n_dyn + self.transcription.n_pow + N_G_STATION + N_G_MOVES
 
     def _build(self) -> None:
         import casadi as ca
@@ -126,10 +126,10 @@ class NmpcSolver:
             g += gd + gp
             g.append(((r2 - r_soft * r_soft) / (2.0 * r_soft) - s[SLACK.s_r]) / RADIUS_G_SCALE)
             g.append(r2 / (r_hard * r_hard) - 1.0)
-            for i in range(3):
+            for i, k in MOVES:  # control i's move, its slack k
                 du = u[i] - u_last[i]
-                g.append((s[i] + du) / SLACK_SCALE[i])
-                g.append((s[i] - du) / SLACK_SCALE[i])
+                g.append((s[k] + du) / SLACK_SCALE[k])
+                g.append((s[k] - du) / SLACK_SCALE[k])
             j = j - pb.total_energy(x, h0) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
             x_prev, u_last = x, u
         gv = ca.vertcat(*g)
@@ -144,8 +144,8 @@ class NmpcSolver:
         ub_blk = np.concatenate([ubu, ubs, ubx_s, ube]) / scale_blk
         self._lbx, self._ubx = np.tile(lb_blk, n), np.tile(ub_blk, n)
         nd, npw = tr.n_dyn, tr.n_pow
-        lbg_blk = np.concatenate([np.zeros(nd), np.zeros(npw), [-np.inf, -np.inf], np.zeros(6)])
-        ubg_blk = np.concatenate([np.zeros(nd), np.full(npw, np.inf), [0.0, 0.0], np.full(6, np.inf)])
+        lbg_blk = np.concatenate([np.zeros(nd), np.zeros(npw), np.full(N_G_STATION, -np.inf), np.zeros(N_G_MOVES)])
+        ubg_blk = np.concatenate([np.zeros(nd), np.full(npw, np.inf), np.zeros(N_G_STATION), np.full(N_G_MOVES, np.inf)])
         self._lbg, self._ubg = np.tile(lbg_blk, n), np.tile(ubg_blk, n)
         ip = cfg.ipopt
         base = {
@@ -216,14 +216,14 @@ class NmpcSolver:
         warm: WarmStart | NmpcSolution | None = None,
     ) -> NmpcSolution:
         """Solve the horizon starting at UNIX time ``t0`` from state ``x0`` (7, SI) with the
-        previous applied controls ``u_prev`` (T, alpha, phi).  ``warm``: the previous solution
+        previous applied controls ``u_prev`` (T, alpha, bank).  ``warm``: the previous solution
         (or its :class:`WarmStart`), shifted here to ``t0``; None solves cold from the trim
         orbit.  ``h0``: the reference altitude of the potential energy (default h_min)."""
         tic = time.perf_counter()
         x0 = np.asarray(x0, dtype=float).ravel()
-        u_prev = np.asarray(u_prev, dtype=float).ravel()[:3]
-        if x0.size != N_X or not np.all(np.isfinite(x0)) or u_prev.size != 3 or not np.all(np.isfinite(u_prev)):
-            raise NmpcError(f"NMPC needs a finite 7-state and 3 previous controls, got x0={x0}, u_prev={u_prev}")
+        u_prev = np.asarray(u_prev, dtype=float).ravel()[:N_G]
+        if x0.size != N_X or not np.all(np.isfinite(x0)) or u_prev.size != N_G or not np.all(np.isfinite(u_prev)):
+            raise NmpcError(f"NMPC needs a finite {N_X}-state and {N_G} previous controls, got x0={x0}, u_prev={u_prev}")
         h0 = self.params.limits.h_min if h0 is None else float(h0)
         x0, u_prev = self._admissible(x0, u_prev)
         sun_nodes = self.sun_at_nodes(sun_table, t0)
@@ -246,7 +246,7 @@ class NmpcSolver:
         x[hg] = np.clip(x[hg], lb[hg], ub[hg])
         x[STATE.E] = min(max(x[STATE.E], lb[STATE.E]), ub[STATE.E])
         lbu, ubu = self.problem.control_bounds()
-        return x, np.clip(u_prev, lbu[:3], ubu[:3])
+        return x, np.clip(u_prev, lbu[:N_G], ubu[:N_G])
 
     def solve_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_table: SunTable, h0: float | None = None) -> NmpcSolution:
         """The cold retry: the trim-orbit guess, no multipliers, IPOPT's cold start."""

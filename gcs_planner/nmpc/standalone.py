@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sitl_aircraft.layout import AUGMENTED, AUX, STATE
 from sitl_aircraft.mission import SEASONS, TimingGrid, dawn_utc, season as get_season
 from sitl_aircraft.params import AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
@@ -52,8 +53,8 @@ class StandaloneResult:
     season: str
     transcription: str
     t: np.ndarray  # UNIX s, (n+1,)
-    states: np.ndarray  # (n+1, 7) truth x, y, h, V, gamma, psi, E
-    aux: np.ndarray  # (n, 9) p_solar, p_required, p_battery, p_curtailed, mu, T_cmd, alpha_cmd, bank_cmd, thrust
+    states: np.ndarray  # (n+1, len(STATE)) the truth, sitl_aircraft.layout.STATE
+    aux: np.ndarray  # (n, len(AUX)) the closed loop's outputs, sitl_aircraft.layout.AUX
     h0: float
     mass_g: float
     loop: LoopResult
@@ -95,7 +96,7 @@ class StandaloneResult:
 
     @property
     def total_energy(self) -> np.ndarray:
-        return self.states[:, 6] + self.mass_g * (self.states[:, 2] - self.h0)
+        return self.states[:, STATE.E] + self.mass_g * (self.states[:, STATE.h] - self.h0)
 
     # -- plans against the truth -----------------------------------------------------------------
     def _truth_index(self, t: float) -> int | None:
@@ -111,17 +112,17 @@ class StandaloneResult:
             st = np.asarray(p["states"], dtype=float)
             tn = p["t0"] + p["dt"] * np.arange(st.shape[0])
             i_due = self._truth_index(p["next_due"])
-            if i_due is not None and np.isfinite(st[:, 6]).all():
-                e_p = np.interp(p["next_due"], tn, st[:, 6])
-                h_p = np.interp(p["next_due"], tn, st[:, 2])
+            if i_due is not None and np.isfinite(st[:, STATE.E]).all():
+                e_p = np.interp(p["next_due"], tn, st[:, STATE.E])
+                h_p = np.interp(p["next_due"], tn, st[:, STATE.h])
                 d_te.append(e_p + self.mass_g * (h_p - self.h0) - self.total_energy[i_due])
             i0 = self._truth_index(p["t0"])
             if i0 is not None:
                 i1 = i_due if i_due is not None else self.t.size - 1
                 tt = self.t[i0:i1]
                 if tt.size:
-                    dx = self.states[i0:i1, 0] - np.interp(tt, tn, st[:, 0])
-                    dy = self.states[i0:i1, 1] - np.interp(tt, tn, st[:, 1])
+                    dx = self.states[i0:i1, STATE.x] - np.interp(tt, tn, st[:, STATE.x])
+                    dy = self.states[i0:i1, STATE.y] - np.interp(tt, tn, st[:, STATE.y])
                     err.append(float(np.max(np.hypot(dx, dy))))
         return np.asarray(d_te), np.asarray(err)
 
@@ -130,7 +131,7 @@ class StandaloneResult:
         statistics of the NMPC (solve times and iterations of the planner's own solves)."""
         s = np.asarray(self.solve_s) if self.solve_s else np.zeros(1)
         it = np.asarray(self.iterations) if self.iterations else np.zeros(1)
-        r = np.hypot(self.states[:, 0], self.states[:, 1])
+        r = np.hypot(self.states[:, STATE.x], self.states[:, STATE.y])
         d_te, err = self.plan_vs_truth()
         pol = Counter(self.outcomes)
         rs = self.rehearsal_summary
@@ -138,11 +139,11 @@ class StandaloneResult:
             "season": self.season,
             "transcription": self.transcription,
             "hours": float((self.t[-1] - self.t[0]) / 3600.0),
-            "E_end_MJ": float(self.states[-1, 6] / 1e6),
+            "E_end_MJ": float(self.states[-1, STATE.E] / 1e6),
             "TE_end_MJ": float(self.total_energy[-1] / 1e6),
-            "E_max_MJ": float(self.states[:, 6].max() / 1e6),
-            "h_max_m": float(self.states[:, 2].max()),
-            "h_end_m": float(self.states[-1, 2]),
+            "E_max_MJ": float(self.states[:, STATE.E].max() / 1e6),
+            "h_max_m": float(self.states[:, STATE.h].max()),
+            "h_end_m": float(self.states[-1, STATE.h]),
             "max_radius_m": float(r.max()),
             "n_solves": len(self.solves),
             "n_failed": int(sum(o != "warm" for o in self.outcomes)),
@@ -152,7 +153,7 @@ class StandaloneResult:
             "n_unrecovered": pol["previous-tail"] + pol["orbit"],
             "n_rejected": self.loop.rejected,
             "n_plans": self.loop.plans,
-            "planner_bugs": int(getattr(self.loop, "planner_bugs", 0)),
+            "planner_bugs": int(self.loop.planner_bugs),
             "policies": {k: pol[k] for k in POLICIES},
             "solve_s_p50": float(np.percentile(s, 50)),
             "solve_s_p95": float(np.percentile(s, 95)),
@@ -166,8 +167,8 @@ class StandaloneResult:
             "plan_minus_truth_TE_sum_MJ": float(d_te.sum() / 1e6) if d_te.size else 0.0,
             "track_err_m_p50": float(np.percentile(err, 50)) if err.size else 0.0,
             "track_err_m_max": float(err.max()) if err.size else 0.0,
-            "curtailed_MJ": float(self.aux[:, 3].sum() / 1e6),
-            "solar_in_MJ": float(self.aux[:, 0].sum() / 1e6),
+            "curtailed_MJ": float(self.aux[:, AUX.p_curtailed].sum() / 1e6),
+            "solar_in_MJ": float(self.aux[:, AUX.p_solar].sum() / 1e6),
             "vehicle_breaches": int(rs.get("vehicle_breaches", 0)),
             "wall_s": self.wall_s,
         }
@@ -210,7 +211,7 @@ def run_day(
     # the planner's sun and the vehicle's run length as a rehearsal makes them
     sun = SunTable.compute(p.site, p.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
     planner = make_planner("nmpc", p, sun, cfg, nmpc_solver=nmpc, grid=grid, station=station)
-    vehicle = MemoryVehicle(p, t_start, hours + 0.5, station=station, x0=x0, wire_rounding=wire_rounding)
+    vehicle = MemoryVehicle(p, t_start, hours + 0.5, station=station, orbit_radius=station.radius, x0=x0, wire_rounding=wire_rounding)
     rec = MemoryRecorder(topics=(PLAN_TOPIC, EVENT_TOPIC))
     link = MemoryLink(vehicle, recorder=rec)
     n_periods = max(1, int(math.ceil(hours * 3600.0 / grid.shift_s - 1e-9)))
@@ -228,7 +229,7 @@ def run_day(
     wall = time.perf_counter() - tic
     t, xs, aux = vehicle.trajectory()
     out = StandaloneResult(
-        season=season, transcription=cfg.transcription, t=t, states=xs[:, :7].copy(), aux=aux, h0=p.limits.h_min,
+        season=season, transcription=cfg.transcription, t=t, states=xs[:, AUGMENTED.state].copy(), aux=aux, h0=p.limits.h_min,
         mass_g=p.mass * p.atmosphere.g, loop=res, plans=rec.payloads(PLAN_TOPIC), events=link.events(), wall_s=wall,
     )
     out.rehearsal_summary = summarise(res, p, RehearsalConfig(season=season, planner="nmpc", hours=hours), wall, None, None)

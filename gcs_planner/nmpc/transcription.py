@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from sitl_aircraft.layout import CONTROL
+
 from gcs_planner.nmpc.config import TRANSCRIPTIONS
 from gcs_planner.nmpc.problem import N_U, N_X, POWER_SCALE, STATE_SCALE, NmpcProblem
 
@@ -101,7 +103,7 @@ class ImplicitEuler(Transcription):
         p, dt = self.problem, self.dt
         f = p.rates(xk1, u, sun_k1)
         g = _scaled([xk1[i] - xk[i] - dt * f[i] for i in range(N_X)])
-        return g, [(p.net_power(xk1, u, sun_k1) - u[3]) / POWER_SCALE]
+        return g, [(p.net_power(xk1, u, sun_k1) - u[CONTROL.P_battery]) / POWER_SCALE]
 
 
 class RK4(Transcription):
@@ -133,7 +135,7 @@ class RK4(Transcription):
             x = x + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             q = q + hs / 6.0 * (n1 + 2 * n2 + 2 * n3 + n4)
         g = _scaled([xk1[i] - x[i] for i in range(N_X)])
-        return g, [(q / dt - u[3]) / POWER_SCALE]
+        return g, [(q / dt - u[CONTROL.P_battery]) / POWER_SCALE]
 
 
 class Radau(Transcription):
@@ -193,7 +195,7 @@ class Radau(Transcription):
             f = p.rates(xs[j], u, s)
             g += _scaled([xp[i] - dt * f[i] for i in range(N_X)])
             q = q + self.B[j] * p.net_power(xs[j], u, s)
-        return g, [(q - u[3]) / POWER_SCALE]
+        return g, [(q - u[CONTROL.P_battery]) / POWER_SCALE]
 
 
 def make_transcription(problem: NmpcProblem) -> Transcription:

@@ -26,6 +26,8 @@ from typing import Any, Final
 
 import numpy as np
 
+from sitl_aircraft.layout import CONTROL, STATE
+
 from gcs_planner.log import topics as tp
 from gcs_planner.log.writer import DOWNLINK_TOPIC, LOCATION_TOPIC, UPLINK_TOPIC
 from gcs_planner.log.reader import RecordingError
@@ -140,15 +142,17 @@ def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
 
 
 def _plan_row(t_log: float, plan: tp.PlanRecord) -> list[Any]:
-    st = np.asarray(plan.states, dtype=float) if plan.states else np.zeros((0, 7))
-    ct = np.asarray(plan.controls, dtype=float) if plan.controls else np.zeros((0, 4))
-    if st.ndim != 2 or st.shape[1] < 7:
-        st = np.full((0, 7), np.nan)
-    if ct.ndim != 2 or ct.shape[1] < 4:
-        ct = np.full((0, 4), np.nan)
-    first = st[0] if len(st) else np.full(7, np.nan)
-    last = st[-1] if len(st) else np.full(7, np.nan)
-    r = np.hypot(st[:, 0], st[:, 1]) if len(st) else np.array([np.nan])
+    ns, nc = len(STATE), len(CONTROL)
+    st = np.asarray(plan.states, dtype=float) if plan.states else np.zeros((0, ns))
+    ct = np.asarray(plan.controls, dtype=float) if plan.controls else np.zeros((0, nc))
+    if st.ndim != 2 or st.shape[1] < ns:
+        st = np.full((0, ns), np.nan)
+    if ct.ndim != 2 or ct.shape[1] < nc:
+        ct = np.full((0, nc), np.nan)
+    first = st[0] if len(st) else np.full(ns, np.nan)
+    last = st[-1] if len(st) else np.full(ns, np.nan)
+    r = np.hypot(st[:, STATE.x], st[:, STATE.y]) if len(st) else np.array([np.nan])
+    xyh = STATE.span("x", "h")
 
     def stat(a: np.ndarray, fn: Callable[[np.ndarray], Any]) -> float:
         return float(fn(a)) if a.size else math.nan
@@ -165,16 +169,16 @@ def _plan_row(t_log: float, plan: tp.PlanRecord) -> list[Any]:
         (len(ct) * plan.dt) if len(ct) else math.nan,
         plan.predicted_E_end,
         plan.wall_solve_s,
-        *first[:3],
-        first[6],
-        *last[:3],
-        last[6],
+        *first[xyh],
+        first[STATE.E],
+        *last[xyh],
+        last[STATE.E],
         stat(r, np.max),
-        stat(st[:, 2], np.min),
-        stat(st[:, 2], np.max),
-        stat(ct[:, 0], np.mean),
-        stat(np.degrees(ct[:, 1]), np.mean),
-        stat(np.degrees(np.abs(ct[:, 2])), np.max),
+        stat(st[:, STATE.h], np.min),
+        stat(st[:, STATE.h], np.max),
+        stat(ct[:, CONTROL.T], np.mean),
+        stat(np.degrees(ct[:, CONTROL.alpha]), np.mean),
+        stat(np.degrees(np.abs(ct[:, CONTROL.bank])), np.max),
     ]
 
 

@@ -39,6 +39,8 @@ from typing import Any, Final
 
 import numpy as np
 
+from sitl_aircraft.layout import STATE
+
 from gcs_planner.log.flight import Flight, Progress, iter_frames, load_flight, open_checked, sun_vectors
 
 __all__ = [
@@ -311,14 +313,14 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     # ---- predicted horizons of the plans, and the same on the map
     for t_plan, plan in flight.plans:
         st = np.asarray(plan.states, dtype=float)
-        if st.ndim != 2 or st.shape[0] < 2 or st.shape[1] < 3:
+        if st.ndim != 2 or st.shape[0] < 2 or st.shape[1] <= STATE.h:
             continue
         rec.set_time(TIMELINE, timestamp=np.datetime64(int(round(t_plan * 1e6)), "us"))
         color = (20, 190, 210) if plan.planner == "nmpc" else (230, 150, 30)
-        rec.log("world/horizon", rr.LineStrips3D([_enu(st[:, 0], st[:, 1], st[:, 2])],
+        rec.log("world/horizon", rr.LineStrips3D([_enu(st[:, STATE.x], st[:, STATE.y], st[:, STATE.h])],
                                                  colors=[color], radii=5.0,
                                                  labels=[f"plan {plan.plan_id} ({plan.planner})"]))
-        lat, lon = v.latlon(st[:, 0], st[:, 1])
+        lat, lon = v.latlon(st[:, STATE.x], st[:, STATE.y])
         rec.log("map/horizon", rr.GeoLineStrings(lat_lon=[np.column_stack([lat, lon])],
                                                  colors=[color], radii=rr.Radius.ui_points(2.0)))
     tick("plans")
