@@ -49,10 +49,11 @@ from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
 from sitl_aircraft.layout import AUGMENTED, AUX
 from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams
-from sitl_aircraft.plan import MAX_PLAN_DURATION_S, PlanRejected, PlanResult, validate_plan
+from sitl_aircraft.plan import PlanRejected, PlanResult, validate_plan
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver, initial_state
+from sitl_aircraft.vehicle import VehicleConfig
 from sitl_aircraft.vehicle.physics import augmented_state, battery_change, monitor_segment, trim_aux
 
 from gcs_planner.link import MODE_NUMBERS, LinkTimeout, PlanUplinkError, StateHistory, UplinkReport
@@ -77,6 +78,10 @@ def _p32(v: float) -> float:
     return float(np.float32(v))
 
 
+#: The SITL vehicle's defaults, which the in-process vehicle shares.
+_VEHICLE = VehicleConfig()
+
+
 class MemoryVehicle:
     """The SITL vehicle in lockstep, in process (see the module docstring).
 
@@ -99,10 +104,10 @@ class MemoryVehicle:
         station: Station | None = None,
         orbit_radius: float | None = None,
         alt_band: tuple[float, float] | None = None,
-        plan_max_age: float = 30.0,
-        plan_timeout: float = 600.0,
-        plan_max_duration: float = MAX_PLAN_DURATION_S,
-        lookahead: float = 8.0,
+        plan_max_age: float = _VEHICLE.failsafe.plan_max_age,
+        plan_timeout: float = _VEHICLE.failsafe.plan_timeout,
+        plan_max_duration: float = _VEHICLE.failsafe.plan_max_duration,
+        lookahead: float = _VEHICLE.lockstep.lookahead,
         x0: np.ndarray | None = None,
         trim_solver: TrimSolver | None = None,
         loop: ClosedLoop | None = None,

@@ -112,3 +112,14 @@ def test_cli_prints_the_summary(capsys):
 
     s = json.loads(out)
     assert s["n_solves"] == 3 and s["n_orbit"] == 0 and s["E_end_MJ"] > 0.0
+
+
+def test_cli_takes_the_planning_file_a_rehearsal_takes(capsys, tmp_path):
+    planning = tmp_path / "p.toml"
+    planning.write_text("[grid]\nshift_s = 40.0\n[nmpc]\nmove_cost_bank = 2.5\n")
+    assert main(["--hours", "0.05", "--planning-config", str(planning), "--json"]) == 0
+    import json
+
+    assert json.loads(capsys.readouterr().out)["n_solves"] == 5  # 180 s at 40 s
+    assert main(["--planning-config", str(tmp_path / "missing.toml")]) == 2
+    assert "cannot read the planning configuration" in capsys.readouterr().err

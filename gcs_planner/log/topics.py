@@ -366,10 +366,7 @@ def json_schema(cls: type, *, title: str | None = None, description: str | None 
     per field with its JSON type, its ``unit`` and a ``description`` ending in the unit;
     nested dataclasses become nested objects.  Floats that are not finite are recorded as
     null (said in the description of the object)."""
-    try:
-        hints = typing.get_type_hints(cls)
-    except Exception:  # an annotation that cannot be resolved: still list the fields
-        hints = {}
+    hints = typing.get_type_hints(cls)  # every payload's annotations resolve (tests check each schema)
     props: dict[str, Any] = {}
     required: list[str] = []
     for f in dataclasses.fields(cls):  # type: ignore[arg-type]

@@ -3,8 +3,8 @@
 Decision variables, in N = horizon/dt blocks (one per grid interval k = 0..N-1, so that the
 warm start shifts whole blocks):
 
-    u_k  = (T, alpha, phi, P_battery)       controls held on [t_k, t_{k+1})
-    s_k  = (s_T, s_alpha, s_phi, s_r)        l1 slacks: |u_k - u_{k-1}| <= s <= move limit,
+    u_k  = (T, alpha, bank, P_battery)       controls held on [t_k, t_{k+1})
+    s_k  = (s_T, s_alpha, s_bank, s_r)        l1 slacks: |u_k - u_{k-1}| <= s <= move limit,
                                              radius beyond the soft limit <= s_r
     x_k+1 = (x, y, h, V, gamma, psi, E)      the state at node k+1 (node 0 is a parameter)
     z_k                                      transcription-specific (collocation states)
@@ -66,9 +66,9 @@ N_G_MOVES = 2 * N_G
 
 #: Scales of the states (x, y, h, V, gamma, psi, E): m, m, m, m/s, rad, rad, J.
 STATE_SCALE = np.array([1000.0, 1000.0, 1000.0, 10.0, 0.05, 1.0, 1e6])
-#: Scales of the controls (T, alpha, phi, P_battery): N, rad, rad, W.
+#: Scales of the controls (T, alpha, bank, P_battery): N, rad, rad, W.
 CONTROL_SCALE = np.array([100.0, 0.05, 0.05, 1000.0])
-#: Scales of the slacks (s_T, s_alpha, s_phi in control units per step, s_r in m).
+#: Scales of the slacks (s_T, s_alpha, s_bank in control units per step, s_r in m).
 SLACK_SCALE = np.array([10.0, 0.01, 0.01, 10.0])
 #: Typical magnitudes that divide the constraints: power balance (W), soft radius (m).
 POWER_SCALE = 1000.0
@@ -95,7 +95,7 @@ class NmpcProblem:
 
     # ---- the model, written once in sitl_aircraft.model --------------------------------------
     def rates(self, x: Any, u: Any, sun: Any) -> list[Any]:
-        """Time derivative of the 7 states under controls (T, alpha, phi, P_battery):
+        """Time derivative of the 7 states under controls (T, alpha, bank, P_battery):
         eqs. (4)-(9) and E_dot = P_battery (24).  Works on CasADi symbols."""
         h, v, gam, psi = x[STATE.h], x[STATE.V], x[STATE.gamma], x[STATE.psi]
         r = dynamics.flight_rates(h, v, gam, psi, u[CONTROL.T], u[CONTROL.alpha], u[CONTROL.bank], self.params, self._mu_air)
@@ -122,7 +122,7 @@ class NmpcProblem:
         return lb, ub
 
     def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Physical lower/upper bounds of (T, alpha, phi, P_battery)."""
+        """Physical lower/upper bounds of (T, alpha, bank, P_battery)."""
         lim, b = self.params.limits, self.params.battery
         lb = np.array([lim.thrust_min, lim.alpha_min, -lim.bank_max, -b.discharge_limit])
         ub = np.array([lim.thrust_max, lim.alpha_max, lim.bank_max, b.charge_limit])
@@ -135,7 +135,7 @@ class NmpcProblem:
 
     @property
     def move_costs(self) -> np.ndarray:
-        """l1 costs of (s_T, s_alpha, s_phi, s_r) in MJ per unit."""
+        """l1 costs of (s_T, s_alpha, s_bank, s_r) in MJ per unit."""
         c = self.config
         return np.array([c.move_cost_thrust, c.move_cost_alpha, c.move_cost_bank, c.radius_weight])
 

@@ -26,14 +26,15 @@ from typing import Any
 import numpy as np
 
 from sitl_aircraft.layout import AUGMENTED, AUX, STATE
-from sitl_aircraft.mission import SEASONS, TimingGrid, dawn_utc, season as get_season
-from sitl_aircraft.params import AircraftParams, load_params
+from sitl_aircraft.mission import SEASONS, Station, TimingGrid, dawn_utc, season as get_season
+from sitl_aircraft.params import AircraftParams, ConfigError, load_params
 from sitl_aircraft.sun import SunTable
 
 from gcs_planner.faults import FaultInjection
 from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
 from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
 from gcs_planner.planners import make_planner
+from gcs_planner.planning_config import PlanningConfig, load_planning_config
 from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, SolveRecord, VehicleState
 from gcs_planner.nmpc.config import TRANSCRIPTIONS, NmpcConfig
 from gcs_planner.nmpc.solver import NmpcSolver
@@ -186,6 +187,7 @@ def run_day(
     solver: NmpcSolver | None = None,
     ipopt_extra: dict[str, Any] | None = None,
     grid: TimingGrid | None = None,
+    station: Station | None = None,
     fail_solves: tuple[int, ...] = (),
     wire_rounding: bool = True,
     progress: bool = False,
@@ -194,7 +196,7 @@ def run_day(
     planner loop, in lockstep over the in-memory link (see the module docstring).
 
     ``solver`` reuses an :class:`NmpcSolver` (its config, grid and station); otherwise one is
-    built from ``config`` / ``ipopt_extra`` / ``grid``.  ``x0`` replaces the vehicle's dawn
+    built from ``config`` / ``ipopt_extra`` / ``grid`` / ``station`` (default: the aircraft's).  ``x0`` replaces the vehicle's dawn
     state (Table 10: the trim orbit at h_min, battery at 20 %).  ``fail_solves`` injects
     planner failures (a :class:`~gcs_planner.faults.FaultInjection`); ``wire_rounding`` rounds states and plans
     like MAVLink does (float32), as in a rehearsal.
@@ -203,7 +205,7 @@ def run_day(
 
     tic = time.perf_counter()
     p = params or load_params()
-    nmpc = solver or NmpcSolver(p, config or NmpcConfig(), ipopt_extra=ipopt_extra, grid=grid)
+    nmpc = solver or NmpcSolver(p, config or NmpcConfig(), ipopt_extra=ipopt_extra, grid=grid, station=station)
     cfg = nmpc.config
     grid, station = nmpc.grid, nmpc.station
     t_start = dawn_utc(get_season(season), p.site) + start_offset_s
@@ -241,18 +243,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--season", default="winter", choices=list(SEASONS))
     ap.add_argument("--hours", type=float, default=24.0)
     ap.add_argument("--start-hour", type=float, default=0.0, help="start this many hours after dawn")
-    ap.add_argument("--transcription", default="implicit-euler", choices=TRANSCRIPTIONS)
-    ap.add_argument("--rk4-substeps", type=int, default=4)
-    ap.add_argument("--radau-degree", type=int, default=3)
+    ap.add_argument("--planning-config", default=None, metavar="FILE",
+                    help="planning TOML ([grid], [station], [nmpc]) as for gcs-planner rehearse")
+    ap.add_argument("--transcription", default=None, choices=TRANSCRIPTIONS, help="overrides the planning file's")
     ap.add_argument("--params", default="martin2018", help="preset or TOML file of the aircraft")
     ap.add_argument("--fail-solves", default="", help="comma-separated solve indices that fail (fault injection)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--progress", action="store_true")
     a = ap.parse_args(argv)
-    cfg = NmpcConfig(transcription=a.transcription, rk4_substeps=a.rk4_substeps, radau_degree=a.radau_degree)
-    fails = tuple(int(x) for x in a.fail_solves.split(",") if x.strip())
-    r = run_day(a.season, a.hours, params=load_params(a.params), config=cfg, start_offset_s=a.start_hour * 3600.0,
-                fail_solves=fails, progress=a.progress)
+    try:
+        params = load_params(a.params)
+        planning = load_planning_config(a.planning_config) if a.planning_config else PlanningConfig()
+        fails = tuple(int(x) for x in a.fail_solves.split(",") if x.strip())
+    except (ConfigError, ValueError) as exc:
+        print(f"standalone: {exc}", file=sys.stderr)
+        return 2
+    cfg = planning.nmpc.replace(transcription=a.transcription) if a.transcription else planning.nmpc
+    r = run_day(a.season, a.hours, params=params, config=cfg, start_offset_s=a.start_hour * 3600.0, grid=planning.grid,
+                station=planning.station.resolve(params), fail_solves=fails, progress=a.progress)
     s = r.summary()
     if a.json:
         print(json.dumps(s))
