@@ -171,6 +171,9 @@ def _cmd_recover(args: argparse.Namespace) -> int:
 
     src = Path(args.log)
     dst = Path(args.output) if args.output else src.with_name(src.stem + ".recovered.mcap")
+    if dst.exists() and not args.force:
+        print(f"gcs-planner: {dst} exists; give --force to overwrite it, or -o OTHER.mcap", file=sys.stderr)
+        return 2
     try:
         rep = recover(src, dst, overwrite=args.force)
     except RecordingError as exc:

@@ -27,7 +27,7 @@ import numpy as np
 
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.mission import Station, TimingGrid, dawn_utc, season as get_season
-from sitl_aircraft.params import PRESETS, AircraftParams, load_params
+from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, load_params
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config
 
@@ -71,6 +71,19 @@ class RehearsalConfig:
     nmpc_config: Any = None  # NmpcConfig (default: the published runs')
     grid: TimingGrid = field(default_factory=TimingGrid)  # the one planning grid
     station: StationOverride = field(default_factory=StationOverride)  # radii over the aircraft's
+
+    def __post_init__(self) -> None:
+        """Refuse absurd numbers at once (the vehicle would refuse them too, after a wait)."""
+        for name, lo, hi, lo_open, unit in (("hours", 0.0, MAX_HOURS, True, "h"), ("start_offset_h", 0.0, 48.0, False, "h after dawn"),
+                                            ("speedup", 1e-3, 1e5, True, "x wall time")):
+            v = getattr(self, name)
+            number = isinstance(v, (int, float)) and not isinstance(v, bool)
+            if not (number and (lo < v if lo_open else lo <= v) and v <= hi):  # NaN fails too
+                raise ConfigError(f"{name} = {v!r} is out of range {'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}")
+
+
+#: The longest rehearsal, h (the vehicle's own limit is 240 h).
+MAX_HOURS = 239.5
 
 
 def free_udp_port() -> int:

@@ -355,4 +355,8 @@ def load_params(source: str | Path = "martin2018") -> AircraftParams:
     path = Path(source)
     if not path.is_file():
         raise ConfigError(f"no preset or file named {str(source)!r}; presets: {', '.join(PRESETS)}")
-    return _from_toml(path.read_text(), str(path), path.stem)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read an aircraft TOML file: {exc}") from None
+    return _from_toml(text, str(path), path.stem)

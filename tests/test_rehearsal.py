@@ -287,3 +287,17 @@ def test_hostile_conditions_are_flown_recorded_and_repeated(tmp_path):
     calm = rehearse(RehearsalConfig(planner="orbit", hours=0.05, out_dir=tmp_path / "calm", progress=False))
     fc = flight_content(Path(calm["mcap"]), (STATE_TOPIC,))[STATE_TOPIC]
     assert fc[-1][1]["x"] != fa[-1][1]["x"]  # the wind moved the aircraft
+
+
+@pytest.mark.parametrize("option, value, says", [
+    ("--hours", "-1", "hours = -1.0 is out of range"), ("--hours", "nan", "hours = nan"), ("--hours", "1e9", "hours = 1000000000.0"),
+    ("--hours", "0", "hours = 0.0"), ("--speedup", "-3", "speedup = -3.0"), ("--speedup", "nan", "speedup = nan"),
+    ("--start-hours", "nan", "start_offset_h = nan"), ("--start-hours", "1e9", "start_offset_h = 1000000000.0"),
+    ("--aircraft", "/bin/ls", "cannot read an aircraft TOML file"), ("--vehicle-config", "/bin/ls", "cannot read a vehicle TOML file"),
+])
+def test_absurd_options_are_refused_at_once_in_one_line(option, value, says, tmp_path):
+    """No vehicle is started, no recording is left, no traceback: one line and exit status 2."""
+    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--quiet", "--out", str(tmp_path),
+                          option, value], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and says in res.stderr and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not list(tmp_path.glob("*.mcap"))

@@ -125,7 +125,11 @@ def load_vehicle_config(path: str | Path) -> VehicleConfig:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"no vehicle config file {str(p)!r}")
-    data = read_toml(p.read_text(), str(p))
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read a vehicle TOML file: {exc}") from None
+    data = read_toml(text, str(p))
     try:
         return vehicle_config_from_dict(data, p.parent)
     except ConfigError as exc:
