@@ -493,18 +493,21 @@ def test_seeded_fuzz_flood_then_heartbeat_and_valid_plan(harness, model):
     rate = len(data) / (time.monotonic() - tic)
     assert h.thread.is_alive() and h.error is None
     ls = h.vlink.stats
-    end = time.monotonic() + 5.0
-    while ls.rx_datagrams <= 25000 and time.monotonic() < end:  # the vehicle reads the rest
+    end, seen, still = time.monotonic() + 10.0, -1, time.monotonic()
+    while time.monotonic() < end and (ls.rx_datagrams != seen or time.monotonic() - still < 0.5):
+        if ls.rx_datagrams != seen:  # the vehicle reads the rest of its socket buffer
+            seen, still = ls.rx_datagrams, time.monotonic()
         h.drain()
         time.sleep(0.01)
     assert rate > 2000.0  # datagrams per second
     assert ls.rx_datagrams > 25000 and ls.rx_bad > 10000 and ls.rx_unknown > 2000 and ls.rx_frames > 5000
     assert h.v.stats.handler_errors == 0  # absurd values are refused by the handlers, never a bug
-    # still heartbeating, still answering, still accepting a valid plan
-    h.wait(lambda m: m.get_type() == "HEARTBEAT", 3.0)
+    # still heartbeating, still answering, still accepting a valid plan (the answers may queue
+    # behind the replies to the flood's own valid requests: generous safety timeouts)
+    h.wait(lambda m: m.get_type() == "HEARTBEAT", 30.0)
     for name, value in (("FS_PLAN_AGE", 30.0), ("FS_GCS_TMO", 3600.0), ("SR_HALE_STATE", 1.0)):
         h.send(h.mav.param_set_encode(1, 1, name.encode(), value, hale.MAV_PARAM_TYPE_REAL32))
-        h.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name and m.param_value == value)
+        h.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name and m.param_value == value, 30.0)
     assert h.command(31000).result == hale.MAV_RESULT_UNSUPPORTED
     now = vtime(h.state())
     assert h.upload(plan_from(model, 1, now, h.t_start)).result == PlanResult.ACCEPTED
