@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from sitl_aircraft.mission import Station, TimingGrid
-from sitl_aircraft.params import AircraftParams, ConfigError, build_config, read_toml
+from sitl_aircraft.params import AircraftParams, ConfigError, build_config, read_toml_file
 
 from gcs_planner.nmpc.config import NmpcConfig, nmpc_config_from_dict
 
@@ -81,11 +81,8 @@ def planning_config_from_dict(data: Mapping[str, Any]) -> PlanningConfig:
 def load_planning_config(source: str | Path) -> PlanningConfig:
     """Read and validate a planning TOML file; errors name the file and the key."""
     path = Path(source)
+    data = read_toml_file(path, "the planning configuration")
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the planning configuration: {exc}") from None
-    try:
-        return planning_config_from_dict(read_toml(text, str(path)))
+        return planning_config_from_dict(data)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None

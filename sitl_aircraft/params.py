@@ -40,6 +40,7 @@ __all__ = [
     "params_to_dict",
     "build_config",
     "read_toml",
+    "read_toml_file",
 ]
 
 PRESETS = ("martin2018", "table1")
@@ -328,8 +329,21 @@ def read_toml(text: str, where: str) -> dict[str, Any]:
         raise ConfigError(f"{where}: not valid TOML: {exc}") from exc
 
 
+def read_toml_file(path: Path, what: str) -> dict[str, Any]:
+    """The table of the TOML file ``path`` (a ``what`` file: "an aircraft TOML file"); an
+    unreadable, binary or malformed file raises :class:`ConfigError` naming the file."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read {what}: {exc}") from None
+    return read_toml(text, str(path))
+
+
 def _from_toml(text: str, where: str, default_name: str) -> AircraftParams:
-    data = read_toml(text, where)
+    return _from_table(read_toml(text, where), where, default_name)
+
+
+def _from_table(data: dict[str, Any], where: str, default_name: str) -> AircraftParams:
     base = data.pop("base", None)
     own_name = data.pop("name", default_name)
     if base is not None:
@@ -355,8 +369,4 @@ def load_params(source: str | Path = "martin2018") -> AircraftParams:
     path = Path(source)
     if not path.is_file():
         raise ConfigError(f"no preset or file named {str(source)!r}; presets: {', '.join(PRESETS)}")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read an aircraft TOML file: {exc}") from None
-    return _from_toml(text, str(path), path.stem)
+    return _from_table(read_toml_file(path, "an aircraft TOML file"), str(path), path.stem)

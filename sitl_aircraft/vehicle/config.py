@@ -16,7 +16,7 @@ from typing import Any
 
 from ..integrator import DEFAULT_RATES
 from ..mission import dawn_utc, season
-from ..params import AircraftParams, ConfigError, build_config, read_toml
+from ..params import AircraftParams, ConfigError, build_config, read_toml_file
 from .disturbances import CALM, Disturbances
 
 __all__ = [
@@ -125,11 +125,7 @@ def load_vehicle_config(path: str | Path) -> VehicleConfig:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"no vehicle config file {str(p)!r}")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read a vehicle TOML file: {exc}") from None
-    data = read_toml(text, str(p))
+    data = read_toml_file(p, "a vehicle TOML file")
     try:
         return vehicle_config_from_dict(data, p.parent)
     except ConfigError as exc:
