@@ -41,6 +41,13 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=300)
 
 
+def _rehearsal(*args: str) -> pathlib.Path:
+    """Run ``gcs-planner rehearse ARGS --quiet --json``; it must succeed; its recording."""
+    res = _cli("rehearse", *args, "--quiet", "--json")
+    assert res.returncode == 0, res.stderr
+    return pathlib.Path(json.loads(res.stdout)["mcap"])
+
+
 def _json_round_trip(d: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps(d, allow_nan=False))
 
@@ -267,15 +274,10 @@ def test_payload_dataclasses_document_every_field() -> None:
 def test_rehearse_like_repeats_the_run(big_battery: pathlib.Path, tmp_path: pathlib.Path) -> None:
     """A short lockstep rehearsal with an aircraft TOML, the TOML deleted, and its --like
     re-run: the same /telemetry/state messages, the same configuration."""
-    res = _cli("rehearse", "--planner", "orbit", "--hours", "0.05", "--season", "spring",
-               "--start-hours", "1", "--aircraft", str(big_battery), "--out", str(tmp_path / "a"),
-               "--quiet", "--json")
-    assert res.returncode == 0, res.stderr
-    first = pathlib.Path(json.loads(res.stdout)["mcap"])
+    first = _rehearsal("--planner", "orbit", "--hours", "0.05", "--season", "spring",
+                       "--start-hours", "1", "--aircraft", str(big_battery), "--out", str(tmp_path / "a"))
     big_battery.unlink()
-    res = _cli("rehearse", "--like", str(first), "--out", str(tmp_path / "b"), "--quiet", "--json")
-    assert res.returncode == 0, res.stderr
-    second = pathlib.Path(json.loads(res.stdout)["mcap"])
+    second = _rehearsal("--like", str(first), "--out", str(tmp_path / "b"))
 
     def states(p: pathlib.Path) -> list:
         return flight_content(p, (tp.STATE_TOPIC,))[tp.STATE_TOPIC]
@@ -287,10 +289,7 @@ def test_rehearse_like_repeats_the_run(big_battery: pathlib.Path, tmp_path: path
     assert (cb.season, cb.planner, cb.hours, cb.t_start, cb.nmpc, cb.loop) == \
            (ca.season, ca.planner, ca.hours, ca.t_start, ca.nmpc, ca.loop)
     # an option given on the command line overrides the recording
-    res = _cli("rehearse", "--like", str(first), "--hours", "0.02", "--out", str(tmp_path / "c"),
-               "--quiet", "--json")
-    assert res.returncode == 0, res.stderr
-    third = pathlib.Path(json.loads(res.stdout)["mcap"])
+    third = _rehearsal("--like", str(first), "--hours", "0.02", "--out", str(tmp_path / "c"))
     c = states(third)
     assert 0 < len(c) < len(a) and c[:-1] == a[: len(c) - 1]  # it ends holding at its end
     for p in (first, second):
@@ -304,14 +303,10 @@ def test_rehearse_like_repeats_an_nmpc_run(tmp_path: pathlib.Path) -> None:
     time limit, so that a loaded machine cannot make the two runs differ."""
     planning = tmp_path / "planning.toml"
     planning.write_text("[nmpc]\nmove_cost_bank = 2.5\n[nmpc.ipopt]\nmax_cpu_time = 600.0\n")
-    res = _cli("rehearse", "--planner", "nmpc", "--hours", "0.05", "--out", str(tmp_path / "a"),
-               "--nmpc-config", str(planning), "--quiet", "--json")
-    assert res.returncode == 0, res.stderr
-    first = pathlib.Path(json.loads(res.stdout)["mcap"])
+    first = _rehearsal("--planner", "nmpc", "--hours", "0.05", "--out", str(tmp_path / "a"),
+               "--nmpc-config", str(planning))
     planning.unlink()
-    res = _cli("rehearse", "--like", str(first), "--out", str(tmp_path / "b"), "--quiet", "--json")
-    assert res.returncode == 0, res.stderr
-    second = pathlib.Path(json.loads(res.stdout)["mcap"])
+    second = _rehearsal("--like", str(first), "--out", str(tmp_path / "b"))
     nmpc = RecordedConfig.from_recording(second).nmpc
     assert nmpc.move_cost_bank == 2.5 and nmpc.ipopt.max_cpu_time == 600.0
     a, b = (flight_content(p) for p in (first, second))
