@@ -15,7 +15,7 @@ from typing import Any
 
 from .params import AircraftParams, ConfigError, Site
 
-__all__ = ["Season", "SEASONS", "season", "dawn_utc", "TimingGrid", "Station"]
+__all__ = ["Season", "SEASONS", "season", "dawn_utc", "sunrise_utc", "local_midnight_utc", "parse_date", "utc_offset_of", "TimingGrid", "Station"]
 
 
 def _f(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
@@ -112,3 +112,44 @@ def dawn_utc(s: Season, site: Site) -> float:
     """Dawn start of the season's run as UNIX time (s, UTC)."""
     midnight = dt.datetime.combine(s.date, dt.time(0), tzinfo=dt.timezone.utc)
     return midnight.timestamp() + s.dawn_local_s - site.utc_offset_h * 3600.0
+
+
+def utc_offset_of(longitude_deg: float) -> float:
+    """The nautical time zone of a longitude: local standard time minus UTC, whole hours
+    (round(longitude / 15 deg); -7 h at Albuquerque)."""
+    return float(round(longitude_deg / 15.0))
+
+
+def parse_date(text: str) -> dt.date:
+    """A ``YYYY-MM-DD`` date of the command line or a sweep spec."""
+    try:
+        return dt.date.fromisoformat(str(text).strip())
+    except ValueError:
+        raise ConfigError(f"date {text!r} is not YYYY-MM-DD (e.g. 2016-12-21)") from None
+
+
+def local_midnight_utc(date: dt.date, site: Site) -> float:
+    """UNIX time (s) of local standard midnight starting ``date`` at ``site``."""
+    midnight = dt.datetime.combine(date, dt.time(0), tzinfo=dt.timezone.utc)
+    return midnight.timestamp() - site.utc_offset_h * 3600.0
+
+
+def sunrise_utc(date: dt.date, site: Site) -> float:
+    """Dawn of ``date`` at ``site`` as the project defines it: the geometric sunrise, when the
+    centre of the sun (pvlib's SPA, no refraction) rises through the horizon on that local
+    (standard-time) date, rounded to the second; UNIX s.  It is the instant the model's solar
+    power starts (:class:`sitl_aircraft.sun.SunTable` counts daylight from zenith 90 deg).  The
+    paper's four start times (:data:`SEASONS`) lie within 60 s of it (tests/test_sun.py).
+
+    Raises :class:`ConfigError` on a date without a sunrise there (polar day or night).
+    """
+    from .sun import SunTable
+    from .params import SolarInput
+
+    t0 = local_midnight_utc(date, site)
+    solar = SolarInput(solar_constant=1361.0, k=1.0, tau=0.0, beta=1.0, reference_altitude=0.0)
+    rises, _ = SunTable.compute(site, solar, t0, t0 + 86400.0).crossings()
+    if not rises:
+        raise ConfigError(f"the sun does not rise on {date} at {site.latitude_deg:g} deg latitude "
+                          "(polar day or night); give an exact start time instead")
+    return float(round(rises[0]))

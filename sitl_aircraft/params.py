@@ -41,6 +41,8 @@ __all__ = [
     "build_config",
     "read_toml",
     "read_toml_file",
+    "parse_override",
+    "apply_overrides",
 ]
 
 PRESETS = ("martin2018", "table1")
@@ -120,6 +122,8 @@ class Panel:
     c2: float = _f(1e-9, 10.0, "c2 of eq. (15) (keeps log10 finite at G = 0)", "W/m^2")
     c3: float = _f(-1.0, 1.0, "c3 of eq. (15)", "m^2/W")
     c4: float = _f(-10.0, 10.0, "c4 of eq. (15)")
+    efficiency_scale: float = field(default=1.0, metadata={"range": (0.0, 2.0), "unit": "-", "doc": (
+        "factor on eta of eq. (15) for what-ifs (soiled or degraded panels); 1 for the published runs")})
 
 
 @dataclass(frozen=True)
@@ -195,6 +199,8 @@ class SolarInput:
     beta: float = _f(0.0, 2.0, "DNI fit air-mass exponent", "-")
     reference_altitude: float = _f(0.0, 40000.0, "altitude of the DNI fit", "m")
     pressure_scaled_airmass: bool = field(default=False, metadata={"doc": "scale air mass with p(h)"})
+    irradiance_scale: float = field(default=1.0, metadata={"range": (0.0, 2.0), "unit": "-", "doc": (
+        "factor on the DNI for what-ifs (haze, a darker forecast); 1 for the published runs")})
 
 
 @dataclass(frozen=True)
@@ -370,3 +376,45 @@ def load_params(source: str | Path = "martin2018") -> AircraftParams:
     if not path.is_file():
         raise ConfigError(f"no preset or file named {str(source)!r}; presets: {', '.join(PRESETS)}")
     return _from_table(read_toml_file(path, "an aircraft TOML file"), str(path), path.stem)
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of a command line (``battery.specific_energy_Wh_per_kg=250``) as
+    (dotted key, value); the value is read as a TOML value (number, boolean, string, list),
+    a bare word as a string."""
+    key, sep, raw = text.partition("=")
+    key, raw = key.strip(), raw.strip()
+    if not sep or not key or not raw:
+        raise ConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. battery.specific_energy_Wh_per_kg=250")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def apply_overrides(params: AircraftParams, overrides: Mapping[str, Any]) -> AircraftParams:
+    """``params`` with values replaced by their dotted names (``battery.mass``, ``mass``,
+    ``site.latitude_deg``), validated like an aircraft TOML file: an unknown key or a value
+    out of range raises :class:`ConfigError` naming it."""
+    if not overrides:
+        return params
+    data = params_to_dict(params)
+    for key, value in overrides.items():
+        *tables, leaf = key.split(".")
+        node = data
+        for i, t in enumerate(tables):
+            sub = node.get(t)
+            if not isinstance(sub, dict):
+                where = ".".join(tables[: i + 1])
+                raise ConfigError(f"unknown aircraft value {key!r}: {where!r} is not a table; tables: "
+                                  f"{', '.join(k for k, v in data.items() if isinstance(v, dict))}")
+            node = sub
+        if leaf not in node or isinstance(node[leaf], dict):
+            raise ConfigError(f"unknown aircraft value {key!r}; keys{' of ' + '.'.join(tables) if tables else ''}: "
+                              f"{', '.join(k for k, v in node.items() if not isinstance(v, dict))}")
+        node[leaf] = value
+    try:
+        return params_from_dict(data, params.name)
+    except ConfigError as exc:
+        raise ConfigError(f"--set: {exc}") from None

@@ -73,10 +73,11 @@ def solar_power(mu: Any, dni: Any, p: AircraftParams) -> Any:
 
     ``mu`` is clipped smoothly at zero (no power with the sun behind the wing); ``dni`` is the
     direct-normal irradiance F at the aircraft, W/m^2 (diffuse light ignored, as in the paper).
+    ``panel.efficiency_scale`` multiplies eta (1 in the published runs; a what-if knob).
     """
     mu_pos = smooth_max0(mu, OBLIQUITY_SMOOTHING)
     g = mu_pos * dni
-    return g * panel_efficiency(g, p.panel) * p.aero.wing_area
+    return g * (panel_efficiency(g, p.panel) * p.panel.efficiency_scale) * p.aero.wing_area
 
 
 def dni_at_altitude(e0: Any, airmass: Any, pressure_ratio: Any, solar: SolarInput) -> Any:
@@ -87,6 +88,7 @@ def dni_at_altitude(e0: Any, airmass: Any, pressure_ratio: Any, solar: SolarInpu
     ``e0`` extraterrestrial irradiance, W/m^2, already multiplied by the fraction of the sun
     above the horizon (0 at night; see :class:`sitl_aircraft.sun.SunTable`); ``airmass`` the
     relative Kasten-Young air mass of the geometric zenith (finite, >= 1); ``pressure_ratio``
-    p(h)/p(reference altitude), 1 for the published runs.
+    p(h)/p(reference altitude), 1 for the published runs.  ``solar.irradiance_scale``
+    multiplies the result (1 in the published runs; a what-if knob).
     """
-    return e0 * solar.k * lib(e0, airmass, pressure_ratio).exp(-solar.tau * (airmass * pressure_ratio) ** solar.beta)
+    return e0 * (solar.k * solar.irradiance_scale) * lib(e0, airmass, pressure_ratio).exp(-solar.tau * (airmass * pressure_ratio) ** solar.beta)
