@@ -7,9 +7,11 @@ human summary, or one JSON object with ``--json``; errors exit with status 2 and
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
+import typing
 import warnings
 from typing import Any, Callable, Sequence
 
@@ -17,6 +19,13 @@ from sitl_aircraft.mission import SEASONS, season
 from sitl_aircraft.params import ConfigError, load_params
 
 __all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """Command-line errors in one line (``PROG: error: ...; see --help``), exit status 2."""
+
+    def error(self, message: str) -> "typing.NoReturn":
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _print_json(obj: Any) -> None:
@@ -42,16 +51,35 @@ def _cmd_trim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _site_overrides(args: argparse.Namespace) -> dict[str, float]:
+    """The aircraft overrides of ``--site`` (none without it)."""
+    from sitl_aircraft.mission import parse_site
+
+    return parse_site(args.site) if getattr(args, "site", None) is not None else {}
+
+
 def _cmd_baseline(args: argparse.Namespace) -> int:
+    import datetime as dt
+
+    from sitl_aircraft.mission import Station, start_utc
+    from sitl_aircraft.params import apply_overrides
+
     from gcs_planner.planners.baselines import fly_baseline
 
-    p = load_params(args.aircraft)
-    res = fly_baseline(p, season(args.season), args.kind, hours=args.hours, climb_gamma=math.radians(args.climb_deg))
-    s = res.summary()
+    p = apply_overrides(load_params(args.aircraft), _site_overrides(args))
+    t0 = start_utc(p, season=args.season, date=args.date, start=args.start)
+    station = Station.of(p, args.radius or 0.0)
+    case = args.date or (f"from {args.start}" if args.start else (args.season or "winter"))
+    res = fly_baseline(p, season(args.season or "winter") if args.date is None and args.start is None else None, args.kind,
+                       hours=args.hours, climb_gamma=math.radians(args.climb_deg), t_start=t0, station=station)
+    t_iso = dt.datetime.fromtimestamp(t0, dt.timezone.utc).isoformat().replace("+00:00", "Z")
+    s = {**res.summary(), "date": args.date, "t_start_utc": t_iso, "latitude_deg": p.site.latitude_deg,
+         "longitude_deg": p.site.longitude_deg, "utc_offset_h": p.site.utc_offset_h, "station_radius_m": station.radius}
     if args.json:
         _print_json({"aircraft": p.name, **s})
     else:
-        print(f"Baseline {args.kind}, {args.season}, aircraft {p.name}, {args.hours:g} h from dawn")
+        print(f"Baseline {args.kind}, {case}, aircraft {p.name}, {args.hours:g} h from {t_iso} at "
+              f"{p.site.latitude_deg:g}, {p.site.longitude_deg:g} (UTC{p.site.utc_offset_h:+g} h), station radius {station.radius:g} m")
         print(f"  battery at end  {s['E_end_MJ']:8.2f} MJ ({s['E_end_kWh']:.2f} kWh)")
         print(f"  battery max     {s['E_max_MJ']:8.2f} MJ")
         print(f"  total at end    {s['TE_end_MJ']:8.2f} MJ (battery + m g (h - h0))")
@@ -90,13 +118,17 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         if args.transcription:
             nmpc = nmpc.replace(transcription=args.transcription)
         lockstep = bool(args.lockstep) or not args.speedup
+        station = planning.station
+        if args.radius is not None:
+            station = dataclasses.replace(station, radius=args.radius)
         return RehearsalConfig(
-            nmpc_config=nmpc, grid=planning.grid, station=planning.station,
+            nmpc_config=nmpc, grid=planning.grid, station=station,
             season=_opt(args, "season"), planner=_opt(args, "planner"), hours=_opt(args, "hours"),
             start_offset_h=_opt(args, "start_hours"), out_dir=Path(_opt(args, "out")),
             aircraft=_opt(args, "aircraft"), planner_aircraft=args.planner_aircraft,
             lockstep=lockstep, speedup=args.speedup or 1.0, progress=progress,
             vehicle_config=getattr(args, "vehicle_config", None),
+            date=args.date, start=args.start, aircraft_overrides=tuple(_site_overrides(args).items()),
         )
     from gcs_planner.log.run_config import RecordedConfig
 
@@ -116,6 +148,24 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
     if args.nmpc_config:
         planning = load_planning_config(args.nmpc_config)
         over.update(nmpc_config=planning.nmpc, grid=planning.grid, station=planning.station)
+    # when: the option given replaces the recorded season, date or exact start
+    if args.season is not None:
+        over.update(date=None, start=None)
+    if args.date is not None:
+        over.update(date=args.date, start=None)
+    if args.start is not None:
+        over.update(start=args.start, date=None)
+    if args.site is not None:  # on top of the recorded overrides
+        recorded = {str(k): v for k, v in (rc.rehearsal.get("aircraft_overrides") or ())}
+        over["aircraft_overrides"] = tuple({**recorded, **_site_overrides(args)}.items())
+    if args.radius is not None:
+        from sitl_aircraft.params import build_config
+
+        from gcs_planner.planning_config import StationOverride
+
+        base = over.get("station") or build_config(StationOverride, rc.rehearsal.get("station") or {}, "rehearsal.station")
+        # a hard radius only from a planning file given with it, else the aircraft's margin
+        over["station"] = StationOverride(radius=args.radius, radius_hard=base.radius_hard if args.nmpc_config else 0.0)
     if args.transcription:
         over["nmpc_config"] = over.get("nmpc_config", rc.nmpc).replace(transcription=args.transcription)
     return rc.rehearsal_config(Path(workdir), **over)
@@ -271,12 +321,12 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                         help="the vehicle's TOML: [failsafe], [telemetry], [autopilot], [disturbances] (wind, gusts, "
                              "sensor noise); its aircraft and station fence are the rehearsal's")
         sp.add_argument("--like", default=None, metavar="LOG.mcap",
-                        help="fly the run recorded in LOG.mcap again (its /config: aircraft values, season, "
-                             "start, hours, planner, NMPC and grid, pace); the options given here override")
-    sp.add_argument("--season", choices=list(SEASONS), default=None, help="season (default winter)")
+                        help="fly the run recorded in LOG.mcap again (its /config: aircraft values and site, season, date or exact start, "
+                             "start offset, hours, planner, NMPC and grid, pace); the options given here override")
+    _add_where_when(sp, run=True)
     sp.add_argument("--planner", choices=list(PLANNERS), default=None, help=f"planner (default {planner_default})")
     sp.add_argument("--hours", type=float, default=None, help="vehicle time to fly, h (default 24)")
-    sp.add_argument("--start-hours", type=float, default=None, help="start this many hours after the season's dawn (default 0)")
+    sp.add_argument("--start-hours", type=float, default=None, help="start this many hours after the dawn (of the season or the date) or the exact --start (default 0)")
     sp.add_argument("--out", default=None, help="directory of the recording (default: logs)")
     sp.add_argument("--aircraft", default=None, help="the vehicle's aircraft preset or TOML file (default martin2018)")
     sp.add_argument("--planner-aircraft", default=None, help="the planner's model, if different (model mismatch)")
@@ -290,8 +340,25 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def _add_where_when(sp: argparse.ArgumentParser, run: bool = False) -> None:
+    """``--season`` | ``--date`` | ``--start``, ``--site``, ``--radius`` (rehearse, fly, baseline)."""
+    when = sp.add_mutually_exclusive_group()
+    when.add_argument("--season", choices=list(SEASONS), default=None,
+                      help="start at this season's published dawn at the site (default winter)")
+    when.add_argument("--date", default=None, metavar="YYYY-MM-DD",
+                      help="start at this local date's dawn at the site: the geometric sunrise (default: the season's)")
+    when.add_argument("--start", default=None, metavar="ISO8601", help="start at this instant, ISO 8601, naive = UTC (default: the season's dawn)")
+    sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]",
+                    help="station centre, deg north and east (default: the aircraft's [site], Albuquerque 35.0853,-106.6056 "
+                         "for martin2018); UTC offset default round(LON / 15) h")
+    sp.add_argument("--radius", type=float, default=None, metavar="M",
+                    help="soft station radius, m: the NMPC's penalty, the orbit, the vehicle's LOITER circle; the hard radius "
+                         "(constraint, fence) keeps the aircraft's margin above it (default: the aircraft's limits.station_radius, "
+                         "3000 m for martin2018" + (", or the planning file's [station])" if run else ")"))
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="gcs-planner", description=__doc__.splitlines()[0])
+    ap = _Parser(prog="gcs-planner", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
 
     def add(name: str, fn: Callable[[argparse.Namespace], int], help_: str) -> argparse.ArgumentParser:
@@ -307,10 +374,10 @@ def _parser() -> argparse.ArgumentParser:
     from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG, KINDS
 
     sp = add("baseline", _cmd_baseline, "Fly a reference trajectory of the paper with the model alone")
-    sp.add_argument("--season", choices=list(SEASONS), default="winter")
+    _add_where_when(sp)
     sp.add_argument("--kind", choices=list(KINDS), default="orbit")
     sp.add_argument("--aircraft", default="martin2018", help="preset (martin2018, table1) or TOML file")
-    sp.add_argument("--hours", type=float, default=24.0, help="duration from dawn, h")
+    sp.add_argument("--hours", type=float, default=24.0, help="duration from the start, h (default 24)")
     sp.add_argument("--climb-deg", type=float, default=DEFAULT_CLIMB_DEG, help="state machine climb angle, deg")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -334,9 +401,10 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="logs")
     sp.add_argument("--json", action="store_true")
 
+    from gcs_planner.forecast import cli as forecast_cli
     from gcs_planner.tools import export, replay, report
 
-    for mod in (replay, export, report):
+    for mod in (replay, export, report, forecast_cli):
         mod.add_cli(add)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
@@ -349,6 +417,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``gcs-planner``."""
+    from gcs_planner.forecast.model import ForecastError
     from gcs_planner.log.flight import FlightError
     from gcs_planner.tools.export import ExportError
     from gcs_planner.tools.replay import ReplayError
@@ -377,7 +446,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"gcs-planner: configuration error: {exc}", file=sys.stderr)
         return 2
-    except (ExportError, FlightError, ReplayError, ReportError) as exc:
+    except (ExportError, FlightError, ReplayError, ReportError, ForecastError) as exc:
         print(f"gcs-planner: {exc}", file=sys.stderr)
         return 2
     except (RehearsalError, RecordingError, RecorderError, LinkTimeout, OSError) as exc:  # OSError: LinkError, files

@@ -26,10 +26,10 @@ from typing import Any, Iterator, TextIO
 import numpy as np
 
 from sitl_aircraft.dialect import hale
-from sitl_aircraft.mission import Station, TimingGrid, dawn_utc, season as get_season
-from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, load_params
+from sitl_aircraft.mission import SEASONS, Station, TimingGrid, parse_date, parse_start, start_utc
+from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, apply_overrides, load_params
 from sitl_aircraft.sun import SunTable
-from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config
+from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config, with_station
 
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.link import LinkTimeout, VehicleLink
@@ -37,7 +37,7 @@ from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
 from gcs_planner.planners import make_planner
 from gcs_planner.planning_config import StationOverride
 from gcs_planner.log.writer import Recorder
-from gcs_planner.log.run_config import config_record, write_vehicle_toml
+from gcs_planner.log.run_config import config_record, write_aircraft_toml, write_vehicle_toml
 from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
 
 __all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "RehearsalError"]
@@ -53,12 +53,13 @@ class RehearsalError(RuntimeError):
 
 @dataclass(frozen=True)
 class RehearsalConfig:
-    """One rehearsal: season, planner, duration (h), where the recording goes."""
+    """One rehearsal: where and when (season, or date, or exact start; site and aircraft values
+    by ``aircraft_overrides``), planner, duration (h), where the recording goes."""
 
-    season: str = "winter"
+    season: str = "winter"  # its published dawn is the start, unless date or start is given
     planner: str = "nmpc"
     hours: float = 24.0
-    start_offset_h: float = 0.0  # start this long after the season's dawn
+    start_offset_h: float = 0.0  # start this long after the dawn (of the season or the date) or the exact start
     out_dir: Path = Path("logs")
     aircraft: str = "martin2018"  # the vehicle's (truth) parameters
     planner_aircraft: str | None = None  # the planner's model (default: the vehicle's)
@@ -71,15 +72,63 @@ class RehearsalConfig:
     nmpc_config: Any = None  # NmpcConfig (default: the published runs')
     grid: TimingGrid = field(default_factory=TimingGrid)  # the one planning grid
     station: StationOverride = field(default_factory=StationOverride)  # radii over the aircraft's
+    date: str | None = None  # YYYY-MM-DD: start at this local date's dawn at the site (mission.sunrise_utc)
+    start: str | None = None  # ISO 8601 (naive = UTC): the exact start
+    aircraft_overrides: tuple[tuple[str, Any], ...] = ()  # dotted aircraft values (site.latitude_deg, ...), vehicle's and planner's
 
     def __post_init__(self) -> None:
-        """Refuse absurd numbers at once (the vehicle would refuse them too, after a wait)."""
+        """Refuse absurd numbers, dates, sites and aircraft values at once (the vehicle would
+        refuse them too, after a wait)."""
         for name, lo, hi, lo_open, unit in (("hours", 0.0, MAX_HOURS, True, "h"), ("start_offset_h", 0.0, 48.0, False, "h after dawn"),
                                             ("speedup", 1e-3, 1e5, True, "x wall time")):
             v = getattr(self, name)
             number = isinstance(v, (int, float)) and not isinstance(v, bool)
             if not (number and (lo < v if lo_open else lo <= v) and v <= hi):  # NaN fails too
                 raise ConfigError(f"{name} = {v!r} is out of range {'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}")
+        if self.date is not None and self.start is not None:
+            raise ConfigError("give a date or an exact start, not both")
+        if self.date is not None:
+            parse_date(self.date)
+        if self.start is not None:
+            parse_start(self.start)
+        if self.date is None and self.start is None and self.season not in SEASONS:
+            raise ConfigError(f"unknown season {self.season!r}; choose one of {', '.join(SEASONS)}")
+        over = dict(self.aircraft_overrides)
+        if len(over) != len(self.aircraft_overrides) or not all(isinstance(k, str) for k in over):
+            raise ConfigError(f"aircraft_overrides: expected distinct dotted names, got {self.aircraft_overrides!r}")
+        # the values and the date's dawn checked on the aircraft when it is a preset (a file is
+        # read when the run starts: a recording's configuration must not depend on it)
+        base = load_params(self.aircraft if self.aircraft in PRESETS else "martin2018")
+        params = apply_overrides(base, over)
+        if self.date is not None and (self.aircraft in PRESETS or {"site.latitude_deg", "site.longitude_deg"} <= set(over)):
+            self.t_start(params)
+
+    def t_start(self, params: AircraftParams) -> float:
+        """The start of the run flown with the (overridden) aircraft ``params``, UNIX s: the
+        exact ``start``, else the dawn of ``date`` at the site, else the season's published
+        dawn; then ``start_offset_h`` later, on the node grid (:func:`sitl_aircraft.mission.start_utc`)."""
+        node = self.grid.node_s
+        offset_h = round(self.start_offset_h * 3600.0 / node) * node / 3600.0
+        return start_utc(params, season=self.season, date=self.date, start=self.start, offset_h=offset_h)
+
+    def vehicle_params(self) -> AircraftParams:
+        """The vehicle's aircraft: ``aircraft`` with ``aircraft_overrides``."""
+        return apply_overrides(load_params(self.aircraft), dict(self.aircraft_overrides))
+
+    def planner_params(self, vehicle: AircraftParams | None = None) -> AircraftParams:
+        """The planner's aircraft: ``planner_aircraft`` with ``aircraft_overrides``, else the vehicle's."""
+        if self.planner_aircraft:
+            return apply_overrides(load_params(self.planner_aircraft), dict(self.aircraft_overrides))
+        return vehicle if vehicle is not None else self.vehicle_params()
+
+    @property
+    def case(self) -> str:
+        """What the start is named by: the date, ``start-<ISO>``, or the season."""
+        if self.date is not None:
+            return str(parse_date(self.date))
+        if self.start is not None:
+            return "start-" + _iso(parse_start(self.start)).replace(":", "")
+        return self.season
 
 
 #: The longest rehearsal, h (the vehicle's own limit is 240 h).
@@ -133,9 +182,23 @@ def _percentile(xs: list[float], q: float) -> float:
     return float(np.percentile(xs, q)) if xs else 0.0
 
 
-def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wall_s: float, mcap: Path | None, link: VehicleLink | None) -> dict[str, Any]:
-    """The rehearsal's summary (the ``--json`` object)."""
+def _iso(t: float) -> str:
+    return dt.datetime.fromtimestamp(t, dt.timezone.utc).isoformat().replace("+00:00", "Z")
+
+
+def _local_date(t: float, params: AircraftParams) -> str:
+    """The local (standard-time) date at the site of UNIX time ``t``."""
+    return (dt.datetime.fromtimestamp(t, dt.timezone.utc) + dt.timedelta(hours=params.site.utc_offset_h)).date().isoformat()
+
+
+def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wall_s: float, mcap: Path | None, link: VehicleLink | None,
+              *, t_start: float | None = None, station: Station | None = None) -> dict[str, Any]:
+    """The rehearsal's summary (the ``--json`` object).  ``t_start``: the run's start (default
+    the first state's time); ``station``: the station kept (default the aircraft's)."""
     st = res.final_state
+    if t_start is None and res.first_state is not None:
+        t_start = res.first_state.t
+    site = params.site
     solves = res.solves
     times = [s.solve_s for s in solves if s.policy in ("warm", "cold-retry")]
     h0 = params.limits.h_min
@@ -143,7 +206,7 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
     stats = link.link.stats if link is not None else None
     vehicle_hours = (st.t - res.first_state.t) / 3600.0 if st is not None and res.first_state is not None else 0.0
     return {
-        "season": cfg.season,
+        "season": cfg.season if cfg.date is None and cfg.start is None else None,
         "planner": cfg.planner,
         "hours": vehicle_hours,
         "E_end_MJ": st.E / 1e6 if st is not None else float("nan"),
@@ -169,6 +232,12 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "interrupted": res.interrupted,
         "mcap": str(mcap) if mcap is not None else None,
         "mcap_bytes": mcap.stat().st_size if mcap is not None and mcap.exists() else 0,
+        "date": _local_date(t_start, params) if t_start is not None else None,
+        "t_start_utc": _iso(t_start) if t_start is not None else None,
+        "latitude_deg": site.latitude_deg,
+        "longitude_deg": site.longitude_deg,
+        "utc_offset_h": site.utc_offset_h,
+        "station_radius_m": (station or Station.of(params)).radius,
     }
 
 
@@ -199,7 +268,7 @@ def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams, station: 
     link opens (building holds the interpreter for about a second)."""
     import pvlib  # noqa: F401  (the sun table's import, done before the link opens as well)
 
-    params_model = load_params(cfg.planner_aircraft) if cfg.planner_aircraft else params_truth
+    params_model = cfg.planner_params(params_truth)
     solver = None
     if cfg.planner == "nmpc":
         from gcs_planner.nmpc import NmpcConfig, NmpcSolver
@@ -231,30 +300,31 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
 def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[str, Any]:
     """Run one rehearsal end to end; returns the summary (see :func:`summarise`).  ``faults``:
     test hooks (:mod:`gcs_planner.faults`)."""
-    params = load_params(cfg.aircraft)
+    params = cfg.vehicle_params()
     station = cfg.station.resolve(params)  # the one station: planners, NMPC, the vehicle's fence and orbit
-    s = get_season(cfg.season)
-    node = cfg.grid.node_s  # the start lies on the node grid from dawn
-    t_start = dawn_utc(s, params.site) + round(cfg.start_offset_h * 3600.0 / node) * node
+    t_start = cfg.t_start(params)  # on the node grid from dawn (or the exact start)
+    vehicle_cfg = load_vehicle_config(cfg.vehicle_config) if cfg.vehicle_config else VehicleConfig()
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    name = cfg.mcap_name or f"rehearsal-{cfg.season}-{cfg.planner}-{stamp}.mcap"
+    name = cfg.mcap_name or f"rehearsal-{cfg.case}-{cfg.planner}-{stamp}.mcap"
     mcap = cfg.out_dir / name
     port = free_udp_port()
     vehicle_log = mcap.with_suffix(".vehicle.log")
+    if cfg.start_offset_h == 0 and cfg.start is None:
+        when = ["--date", cfg.date] if cfg.date is not None else ["--season", cfg.season]
+    else:
+        when = ["--start", _iso(t_start)]
     cmd = [
-        sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}",
-        *(["--season", cfg.season] if cfg.start_offset_h == 0 else
-          ["--start", dt.datetime.fromtimestamp(t_start, dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")]),
+        sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", *when,
         "--hours", f"{cfg.hours + 0.5:g}", *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
     ]
-    # the vehicle flies the same aircraft and fences the same station as the planner
-    vehicle_cfg = load_vehicle_config(cfg.vehicle_config) if cfg.vehicle_config else VehicleConfig()
-    vehicle_cfg = dataclasses.replace(
-        vehicle_cfg, aircraft=cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve()),
-        station=dataclasses.replace(vehicle_cfg.station, radius=station.radius_hard),
-        autopilot=dataclasses.replace(vehicle_cfg.autopilot, orbit_radius=vehicle_cfg.autopilot.orbit_radius or station.radius),
-    )
+    # the vehicle flies the same aircraft (with the overrides: written in full beside the
+    # recording) and fences the same station as the planner
+    if cfg.aircraft_overrides:
+        aircraft = str(write_aircraft_toml(params, mcap.with_suffix(".aircraft.toml")).resolve())
+    else:
+        aircraft = cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve())
+    vehicle_cfg = with_station(dataclasses.replace(vehicle_cfg, aircraft=aircraft), station)
     cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
     cmd += list(cfg.vehicle_args)
     stop = threading.Event()
@@ -262,7 +332,7 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
     tic = time.monotonic()
     model = _planner_model(cfg, params, station)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
-        rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.season, "planner": cfg.planner})
+        rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.case, "planner": cfg.planner})
         rec.write(CONFIG_TOPIC, config_record(
             cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd, loop=_loop_config(cfg),
             vehicle_config=vehicle_cfg,
@@ -283,7 +353,7 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
                 _stop_process(proc)
                 link.close()
         wall = time.monotonic() - tic
-        summary = summarise(res, params, cfg, wall, mcap, link)
+        summary = summarise(res, params, cfg, wall, mcap, link, t_start=t_start, station=station)
         rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else t_start)
     summary["mcap_bytes"] = mcap.stat().st_size
     return summary
@@ -326,8 +396,9 @@ def _stop_process(proc: subprocess.Popen) -> None:
 
 
 def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
-    """Plan for a vehicle that is already running (``gcs-planner fly --connect URL``)."""
-    params = load_params(cfg.aircraft)
+    """Plan for a vehicle that is already running (``gcs-planner fly --connect URL``).  The
+    vehicle's clock is the start; a date or start in ``cfg`` is recorded, not enforced."""
+    params = cfg.vehicle_params()
     station = cfg.station.resolve(params)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     mcap = cfg.out_dir / (cfg.mcap_name or f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}.mcap")
@@ -351,7 +422,7 @@ def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
                 res = _loop(link, model, cfg, rec, st.t, stop, station)
         finally:
             link.close()
-        summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link)
+        summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link, t_start=st.t, station=station)
         rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else 0.0)
     return summary
 
@@ -359,7 +430,9 @@ def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
 def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
     """The closing table of a rehearsal."""
     rows = [
-        ("season / planner", f"{s['season']} / {s['planner']}"),
+        ("season / planner", f"{s['season'] or s['date']} / {s['planner']}"),
+        ("start, site", f"{s['t_start_utc']}, {s['latitude_deg']:.4f} {s['longitude_deg']:.4f} (UTC{s['utc_offset_h']:+g} h), "
+                        f"station radius {s['station_radius_m']:.0f} m"),
         ("vehicle time flown", f"{s['hours']:.2f} h"),
         ("battery at end", f"{s['E_end_MJ']:.2f} MJ ({s['E_end_kWh']:.2f} kWh)"),
         ("total energy at end", f"{s['TE_end_MJ']:.2f} MJ"),

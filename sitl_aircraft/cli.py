@@ -1,28 +1,35 @@
 """``sitl-aircraft``: the simulated HALE aircraft on MAVLink 2 / UDP.
 
-    sitl-aircraft --gcs URL [--season S | --start ISO8601] [--speedup X | --lockstep | --free-run]
-                  [--sysid N] [--config FILE] [--signing-key FILE] [--hours H] [--log-level L]
+    sitl-aircraft --gcs URL [--season S | --date YYYY-MM-DD | --start ISO8601] [--site LAT,LON[,UTC_OFFSET_H]]
+                  [--radius M] [--speedup X | --lockstep | --free-run] [--sysid N] [--config FILE]
+                  [--signing-key FILE] [--hours H] [--log-level L]
 
 The vehicle sends first (``udpout:127.0.0.1:14550`` by default, where a ground station
 listens, as ArduPilot and PX4 do).  It starts on the station at the minimum-power trim of
-Table 10 at the season's dawn (or ``--start``).  SIGINT/SIGTERM stop it cleanly (exit 0);
+Table 10 at the season's published dawn, the dawn of ``--date`` at its site (the geometric
+sunrise, :func:`sitl_aircraft.mission.sunrise_utc`), or ``--start``.  ``--site`` moves the
+station (the aircraft's ``[site]``; the UTC offset, if not given, is round(longitude / 15)),
+``--radius`` its soft radius (the LOITER circle; the breach fence keeps the aircraft's margin
+above it).  SIGINT/SIGTERM stop it cleanly (exit 0);
 configuration errors exit 2.  Logging goes to stderr.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
 import logging
 import signal
 import sys
+import typing
 import threading
 from pathlib import Path
 from typing import Sequence
 
 from .link import Link, LinkError
-from .mission import SEASONS
-from .params import ConfigError
-from .vehicle import COMPONENT_ID, Clock, Vehicle, VehicleConfig, VehicleModel, load_vehicle_config, start_time
+from .mission import SEASONS, Station, parse_site
+from .params import ConfigError, apply_overrides, load_params
+from .vehicle import COMPONENT_ID, Clock, Vehicle, VehicleConfig, VehicleModel, load_vehicle_config, start_time, with_station
 
 __all__ = ["main", "read_signing_key"]
 
@@ -47,12 +54,25 @@ def read_signing_key(path: str | Path) -> bytes:
     raise ConfigError(f"signing key {str(p)!r} must hold 32 raw bytes or 64 hex digits (got {len(data)} bytes)")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Command-line errors in one line (``PROG: error: ...; see --help``), exit status 2."""
+
+    def error(self, message: str) -> "typing.NoReturn":
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="sitl-aircraft", description=__doc__.splitlines()[0])
+    ap = _Parser(prog="sitl-aircraft", description=__doc__.splitlines()[0])
     ap.add_argument("--gcs", default="udpout:127.0.0.1:14550", help="link URL (udpout:H:P, udpin:H:P, udp:H:P)")
     when = ap.add_mutually_exclusive_group()
-    when.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's dawn (default winter)")
-    when.add_argument("--start", default=None, help="start time, ISO 8601 (naive = UTC)")
+    when.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn (default winter)")
+    when.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="start at this local date's dawn (geometric sunrise) at the site")
+    when.add_argument("--start", default=None, metavar="ISO8601", help="start time, ISO 8601 (naive = UTC)")
+    ap.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]",
+                    help="station centre, deg (default: the aircraft's [site]); UTC offset default round(LON / 15) h")
+    ap.add_argument("--radius", type=float, default=None, metavar="M",
+                    help="soft station radius: LOITER circle; the breach fence keeps the aircraft's margin above it "
+                         "(default: the aircraft's limits.station_radius)")
     pace = ap.add_mutually_exclusive_group()
     pace.add_argument("--speedup", type=float, default=None, help="vehicle time runs X times wall time (default 1)")
     pace.add_argument("--lockstep", action="store_true", help="run as fast as the plans allow, hold for the next plan")
@@ -85,15 +105,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             clock = Clock.paced(1.0 if args.speedup is None else args.speedup)
         key = read_signing_key(args.signing_key) if args.signing_key else None
-        model = VehicleModel(cfg)
-        t0 = start_time(args.season, args.start, model.params)
+        params = load_params(cfg.aircraft)
+        if args.site is not None:
+            params = apply_overrides(params, parse_site(args.site))
+        if args.radius is not None:
+            cfg = with_station(cfg, Station.of(params, args.radius))
+        t0 = start_time(args.season, args.start, params, date=args.date)
+        model = VehicleModel(cfg, params)
         link = Link(args.gcs, source_system=args.sysid, source_component=COMPONENT_ID, signing_key=key)
     except (ConfigError, LinkError) as exc:
         log.error("%s", exc)
         return 2
     try:
         vehicle = Vehicle(cfg, link, start=t0, clock=clock, hours=args.hours, sysid=args.sysid, model=model)
-        log.info("flying from %s for %.2f h, clock %s, link %s", t0, args.hours, clock.kind, args.gcs)
+        site = model.params.site
+        log.info("flying from %s (%s) at %.4f, %.4f (UTC%+g h) for %.2f h, clock %s, link %s", t0,
+                 _dt.datetime.fromtimestamp(t0, _dt.timezone.utc).isoformat().replace("+00:00", "Z"),
+                 site.latitude_deg, site.longitude_deg, site.utc_offset_h, args.hours, clock.kind, args.gcs)
         summary = vehicle.run(stop)
     except ConfigError as exc:
         log.error("%s", exc)

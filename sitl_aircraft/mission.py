@@ -15,7 +15,8 @@ from typing import Any
 
 from .params import AircraftParams, ConfigError, Site
 
-__all__ = ["Season", "SEASONS", "season", "dawn_utc", "sunrise_utc", "local_midnight_utc", "parse_date", "utc_offset_of", "TimingGrid", "Station"]
+__all__ = ["Season", "SEASONS", "season", "dawn_utc", "sunrise_utc", "local_midnight_utc", "parse_date", "parse_site",
+           "parse_start", "start_utc", "utc_offset_of", "TimingGrid", "Station"]
 
 
 def _f(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
@@ -108,6 +109,9 @@ def season(name: str) -> Season:
         raise ConfigError(f"unknown season {name!r}; choose one of {', '.join(SEASONS)}") from None
 
 
+_named_season = season  # (start_utc's keyword argument ``season`` hides the function)
+
+
 def dawn_utc(s: Season, site: Site) -> float:
     """Dawn start of the season's run as UNIX time (s, UTC)."""
     midnight = dt.datetime.combine(s.date, dt.time(0), tzinfo=dt.timezone.utc)
@@ -153,3 +157,51 @@ def sunrise_utc(date: dt.date, site: Site) -> float:
         raise ConfigError(f"the sun does not rise on {date} at {site.latitude_deg:g} deg latitude "
                           "(polar day or night); give an exact start time instead")
     return float(round(rises[0]))
+
+
+def parse_site(text: str) -> dict[str, float]:
+    """``LAT,LON`` or ``LAT,LON,UTC_OFFSET_H`` (degrees north and east, hours) of a command line
+    as the aircraft overrides ``site.latitude_deg``, ``site.longitude_deg``, ``site.utc_offset_h``;
+    without an offset it is :func:`utc_offset_of` the longitude.  Raises :class:`ConfigError`
+    (one line) on anything else or a value out of range."""
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        if len(parts) not in (2, 3):
+            raise ValueError
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise ConfigError(f"--site {text!r} is not LAT,LON or LAT,LON,UTC_OFFSET_H (e.g. 47.6,-122.3)") from None
+    lat, lon = values[0], values[1]
+    off = values[2] if len(values) == 3 else utc_offset_of(lon)
+    for name, v, lo, hi, unit in (("latitude", lat, -90.0, 90.0, "deg"), ("longitude", lon, -180.0, 180.0, "deg"),
+                                  ("UTC offset", off, -14.0, 14.0, "h")):
+        if not (lo <= v <= hi):  # NaN fails too
+            raise ConfigError(f"--site {text!r}: {name} {v:g} is out of range [{lo:g}, {hi:g}] {unit}")
+    return {"site.latitude_deg": lat, "site.longitude_deg": lon, "site.utc_offset_h": off}
+
+
+def parse_start(text: str) -> float:
+    """UNIX time of an ISO 8601 date-time (naive means UTC)."""
+    try:
+        d = dt.datetime.fromisoformat(str(text).strip())
+    except ValueError:
+        raise ConfigError(f"--start {text!r} is not an ISO 8601 date-time (e.g. 2016-06-20T11:57:10Z)") from None
+    if d.tzinfo is None:
+        d = d.replace(tzinfo=dt.timezone.utc)
+    return d.timestamp()
+
+
+def start_utc(params: AircraftParams, *, season: str | None = None, date: str | dt.date | None = None,
+              start: str | float | None = None, offset_h: float = 0.0) -> float:
+    """The start of a run, UNIX s: the exact ``start`` (ISO 8601, naive = UTC, or UNIX s) if
+    given, else the dawn of ``date`` at ``params.site`` (:func:`sunrise_utc`), else the
+    published dawn of ``season`` (default winter, :func:`dawn_utc`); then ``offset_h`` hours
+    later.  Raises :class:`ConfigError` on a bad date or start, an unknown season, or a date
+    without a sunrise at the site."""
+    if start is not None:
+        t = float(start) if isinstance(start, (int, float)) and not isinstance(start, bool) else parse_start(str(start))
+    elif date is not None:
+        t = sunrise_utc(date if isinstance(date, dt.date) else parse_date(date), params.site)
+    else:
+        t = dawn_utc(_named_season(season or "winter"), params.site)
+    return t + float(offset_h) * 3600.0

@@ -10,18 +10,22 @@ Top-level keys of the record (:data:`CONFIG_KEYS`; the JSON Schema of the channe
 
 ``format``          ``"hale.config/2"``: the layout of this record
 ``kind``            ``"rehearse"`` (this process started the vehicle) or ``"fly"``
-``season``, ``planner``, ``hours``  what was flown (also in ``rehearsal``)
+``season``, ``planner``, ``hours``  what was flown (also in ``rehearsal``; ``season`` is
+                    empty when a date or an exact start was flown)
+``date``            the local date whose dawn the run starts from (``--date``), or null
 ``t_start``         vehicle time of the start, UNIX s; ``t_start_utc``, ``date_utc``,
-                    ``dawn_utc`` (the season's dawn at the site) as ISO 8601 UTC
-``start_offset_h``  start after the season's dawn, h
+                    ``dawn_utc`` (the dawn at the site the start counts from: the season's
+                    published one or the date's; null for an exact start) as ISO 8601 UTC
+``start_offset_h``  start after that dawn (or the exact start), h
 ``site``            the station's site (``vehicle_params.site``)
 ``vehicle_params``  the vehicle's (truth) :class:`~sitl_aircraft.params.AircraftParams`, in full
 ``planner_params``  the planner's model parameters, in full (differ under model mismatch)
 ``nmpc``            the :class:`~gcs_planner.nmpc.NmpcConfig`, in full
 ``loop``            the :class:`~gcs_planner.loop.LoopConfig`
 ``rehearsal``       the :class:`~gcs_planner.rehearse.RehearsalConfig` fields (season,
-                    planner, hours, start offset, lockstep/speedup, preset or file names,
-                    grid, station, vehicle arguments...), all but ``nmpc_config`` (in ``nmpc``)
+                    planner, hours, date, exact start, start offset, aircraft overrides,
+                    lockstep/speedup, preset or file names, grid, station, vehicle
+                    arguments...), all but ``nmpc_config`` (in ``nmpc``)
 ``vehicle_command`` the vehicle's command line (``rehearse``; empty for ``fly``)
 ``connect``         the link URL of ``fly`` (null for ``rehearse``)
 ``versions``        software versions
@@ -71,14 +75,15 @@ CONFIG_FORMAT: Final = "hale.config/2"
 CONFIG_KEYS: Final[Mapping[str, str]] = {
     "format": f"layout of this record ({CONFIG_FORMAT})",
     "kind": "rehearse (this ground station started the vehicle) or fly (vehicle already running)",
-    "season": "season flown",
+    "season": "season flown (empty when a date or an exact start was flown)",
+    "date": "the local date whose dawn the run starts from (--date), or null",
     "planner": "planner (nmpc, orbit, state-machine)",
     "hours": "vehicle hours requested [h]",
     "t_start": "vehicle time of the start, UNIX seconds [s]",
     "t_start_utc": "start, ISO 8601 UTC",
     "date_utc": "date of the start, UTC",
-    "dawn_utc": "the season's dawn at the site, ISO 8601 UTC",
-    "start_offset_h": "start after the season's dawn [h]",
+    "dawn_utc": "the dawn at the site the start counts from (the season's published one or the date's), ISO 8601 UTC; null for an exact start",
+    "start_offset_h": "start after that dawn, or after the exact start [h]",
     "site": "the station's site (latitude, longitude, UTC offset)",
     "vehicle_params": "the vehicle's (truth) aircraft parameters, in full (SI)",
     "planner_params": "the planner's aircraft parameters, in full (SI)",
@@ -105,10 +110,13 @@ _LOOP_DOCS: Final[Mapping[str, tuple[str, str]]] = {
     "state_timeout_wall": ("s", "wall time without a state before the link counts as lost"),
 }
 _REHEARSAL_DOCS: Final[Mapping[str, tuple[str, str]]] = {
-    "season": ("", "season (its dawn is the start)"),
+    "season": ("", "season (its published dawn is the start unless date or start is given)"),
     "planner": ("", "planner"),
     "hours": ("h", "vehicle hours to fly"),
-    "start_offset_h": ("h", "start this long after the season's dawn"),
+    "start_offset_h": ("h", "start this long after the dawn (of the season or the date) or the exact start"),
+    "date": ("", "YYYY-MM-DD: start at this local date's dawn (geometric sunrise) at the site"),
+    "start": ("", "exact start, ISO 8601 (naive = UTC)"),
+    "aircraft_overrides": ("", "aircraft values by dotted name ([key, value] pairs; the site of --site), applied to the vehicle's and the planner's aircraft"),
     "out_dir": ("", "directory of the recording"),
     "aircraft": ("", "the vehicle's aircraft preset or TOML file, as given (values in vehicle_params)"),
     "planner_aircraft": ("", "the planner's aircraft preset or TOML file, as given (values in planner_params)"),
@@ -193,7 +201,7 @@ def config_record(
         connect: the link URL (``fly``).
         versions: software versions (default: :func:`~gcs_planner.log.writer.version_metadata`).
     """
-    from sitl_aircraft.mission import SEASONS, dawn_utc
+    from sitl_aircraft.mission import SEASONS, start_utc
 
     from gcs_planner.log.writer import version_metadata
 
@@ -205,14 +213,22 @@ def config_record(
         if f.name not in _REHEARSAL_SEPARATE
     }
     season = str(getattr(cfg, "season", ""))
-    dawn = dawn_utc(SEASONS[season], vehicle_params.site) if season in SEASONS else None
+    date, start = getattr(cfg, "date", None), getattr(cfg, "start", None)
+    if date is not None or start is not None:
+        season = ""
+    try:  # the instant the start offset counts from: the exact start, the date's dawn, the season's
+        ref = start_utc(vehicle_params, season=season, date=date, start=start) if (season in SEASONS or date or start) else None
+    except ConfigError:  # a fly record of a vehicle at a site without this date's dawn
+        ref = None
+    dawn = ref if start is None else None
     offset = getattr(cfg, "start_offset_h", None)
-    if connect is not None and dawn is not None:  # fly: the start is the vehicle's clock
-        offset = (t_start - dawn) / 3600.0
+    if connect is not None and ref is not None:  # fly: the start is the vehicle's clock
+        offset = (t_start - ref) / 3600.0
     return {
         "format": CONFIG_FORMAT,
         "kind": "fly" if connect is not None else "rehearse",
         "season": season,
+        "date": str(date) if date is not None else None,
         "planner": str(getattr(cfg, "planner", "")),
         "hours": float(getattr(cfg, "hours", math.nan)),
         "t_start": float(t_start),
@@ -249,6 +265,7 @@ def config_schema() -> dict[str, Any]:
     props: dict[str, Any] = {k: {"description": d} for k, d in CONFIG_KEYS.items()}
     for key in ("format", "kind", "season", "planner", "t_start_utc", "date_utc", "dawn_utc", "connect"):
         props[key]["type"] = "string"
+    props["date"]["type"] = "string"
     for key in ("hours", "t_start", "start_offset_h"):
         props[key]["type"] = "number"
     props["hours"]["unit"] = props["start_offset_h"]["unit"] = "h"
@@ -558,7 +575,14 @@ class RecordedConfig:
         if "nmpc_config" in names:
             kwargs["nmpc_config"] = self.nmpc
         if self.vehicle_config is not None and self.kind == "rehearse":
-            kwargs["vehicle_config"] = str(write_vehicle_toml(self.vehicle_config, workdir / "vehicle.toml"))
+            # the fence and the LOITER circle the rehearsal set from its station follow the
+            # station again (another --radius or planning file), the ones the file set stay
+            vc, (soft, hard) = self.vehicle_config, self.station_radii()
+            if vc.station.radius == hard:
+                vc = dataclasses.replace(vc, station=dataclasses.replace(vc.station, radius=0.0))
+            if vc.autopilot.orbit_radius == soft:
+                vc = dataclasses.replace(vc, autopilot=dataclasses.replace(vc.autopilot, orbit_radius=0.0))
+            kwargs["vehicle_config"] = str(write_vehicle_toml(vc, workdir / "vehicle.toml"))
         kwargs.update(overrides)
         return RehearsalConfig(**kwargs)
 

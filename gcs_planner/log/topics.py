@@ -249,7 +249,7 @@ document(EventRecord, {
 
 #: Key -> (unit, description) of the ``/summary`` payload (``rehearse.summarise``).
 SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
-    "season": ("", "season flown"),
+    "season": ("", "season flown (null when a date or an exact start was flown)"),
     "planner": ("", "planner"),
     "hours": ("h", "vehicle time flown"),
     "E_end_MJ": ("MJ", "battery energy at the end"),
@@ -275,6 +275,12 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "interrupted": ("", "the run was interrupted (Ctrl-C)"),
     "mcap": ("", "path of the recording"),
     "mcap_bytes": ("B", "size of the recording when the summary was written"),
+    "date": ("", "local (standard-time) date of the start at the site"),
+    "t_start_utc": ("", "start, ISO 8601 UTC"),
+    "latitude_deg": ("deg", "station latitude"),
+    "longitude_deg": ("deg", "station longitude (east positive)"),
+    "utc_offset_h": ("h", "local standard time minus UTC at the site"),
+    "station_radius_m": ("m", "soft station radius kept (the orbit's)"),
 }
 
 

@@ -234,7 +234,7 @@ def _params_schema() -> TopicSchema:
 
 def _summary_schema() -> TopicSchema:
     kinds = {k: {"type": "number"} for k in topics.SUMMARY_FIELDS}
-    for k in ("season", "planner", "mcap"):
+    for k in ("season", "planner", "mcap", "date", "t_start_utc"):
         kinds[k] = {"type": "string"}
     for k in ("n_solves", "n_failed", "n_unrecovered", "n_rejected", "n_plans", "iterations_max",
               "frames_rx", "frames_tx", "vehicle_breaches", "mcap_bytes"):

@@ -214,7 +214,7 @@ class BaselineFlyer:
 
 def fly_baseline(
     p: AircraftParams,
-    season: Season,
+    season: Season | None,
     kind: Literal["orbit", "state-machine"],
     *,
     hours: float = 24.0,
@@ -223,11 +223,18 @@ def fly_baseline(
     dt: float = 1.0,
     chunk: int = 10,
     sun: SunTable | None = None,
+    t_start: float | None = None,
+    station: Station | None = None,
 ) -> BaselineResult:
-    """Fly one baseline from the season's dawn for ``hours`` hours."""
+    """Fly one baseline for ``hours`` hours from ``t_start`` (UNIX s; default the season's
+    published dawn at ``p.site``, :func:`sitl_aircraft.mission.start_utc` for a date or an
+    exact start) on ``station`` (default the aircraft's).  ``sun`` must cover the span flown
+    (default: tabulated for it, multi-day runs included)."""
+    if t_start is None and season is None:
+        raise ValueError("fly_baseline: give a season or a start time")
     tic = time.perf_counter()
-    flyer = BaselineFlyer(p, kind, climb_gamma=climb_gamma, drain_margin=drain_margin, dt=dt, chunk=chunk)
-    t0 = dawn_utc(season, p.site)
+    flyer = BaselineFlyer(p, kind, climb_gamma=climb_gamma, drain_margin=drain_margin, dt=dt, chunk=chunk, station=station)
+    t0 = float(t_start) if t_start is not None else dawn_utc(season, p.site)
     n = int(round(hours * 3600.0 / (dt * chunk))) * chunk
     sun = sun or SunTable.compute(p.site, p.solar, t0 - 600.0, t0 + n * dt + 600.0)
     sun_cols = np.vstack(list(sun.sample(t0 + dt * np.arange(n))))
@@ -239,7 +246,7 @@ def fly_baseline(
     stage_times = {f"stage{stages[i + 1]}": float(i * dt / 3600.0) for i in changes}
     lim = p.limits
     return BaselineResult(
-        kind=kind, season=season.name, t=t0 + dt * np.arange(n + 1), states=states,
+        kind=kind, season=season.name if season is not None else "", t=t0 + dt * np.arange(n + 1), states=states,
         p_solar=aux[:, AUX.p_solar], p_required=aux[:, AUX.p_required], p_battery=aux[:, AUX.p_battery], p_curtailed=aux[:, AUX.p_curtailed], stage=stages,
         h0=lim.h_min, capacity=p.battery.capacity, mass_g=p.mass * p.atmosphere.g,
         wall_s=time.perf_counter() - tic, climb_gamma=climb_gamma, stage_times=stage_times,

@@ -19,8 +19,8 @@ from .config import (
     TelemetryConfig,
     VehicleConfig,
     load_vehicle_config,
-    parse_start,
     start_time,
+    with_station,
     vehicle_config_from_dict,
 )
 from .disturbances import Disturbances
@@ -38,8 +38,8 @@ __all__ = [
     "VehicleConfig",
     "load_vehicle_config",
     "vehicle_config_from_dict",
-    "parse_start",
     "start_time",
+    "with_station",
     "Clock",
     "WallClock",
     "MonotonicClock",

@@ -8,14 +8,13 @@ Every table is optional; unknown keys and out-of-range values are refused naming
 from __future__ import annotations
 
 import dataclasses
-import datetime as _dt
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..integrator import DEFAULT_RATES
-from ..mission import dawn_utc, season
+from ..mission import Station, start_utc
 from ..params import AircraftParams, ConfigError, build_config, read_toml_file
 from .disturbances import CALM, Disturbances
 
@@ -28,8 +27,8 @@ __all__ = [
     "VehicleConfig",
     "vehicle_config_from_dict",
     "load_vehicle_config",
-    "parse_start",
     "start_time",
+    "with_station",
 ]
 
 
@@ -132,19 +131,18 @@ def load_vehicle_config(path: str | Path) -> VehicleConfig:
         raise ConfigError(f"{p}: {exc}") from None
 
 
-def parse_start(text: str) -> float:
-    """UNIX time of an ISO 8601 date-time (naive means UTC)."""
-    try:
-        d = _dt.datetime.fromisoformat(text)
-    except ValueError:
-        raise ConfigError(f"--start {text!r} is not an ISO 8601 date-time (e.g. 2016-06-20T11:57:10Z)") from None
-    if d.tzinfo is None:
-        d = d.replace(tzinfo=_dt.timezone.utc)
-    return d.timestamp()
+def start_time(season_name: str | None, start_iso: str | None, params: AircraftParams, date: str | None = None) -> float:
+    """Vehicle start (UNIX s): ``--start`` if given, else the dawn of ``--date`` at the
+    aircraft's site, else the season's published dawn (default winter)
+    (:func:`sitl_aircraft.mission.start_utc`)."""
+    return start_utc(params, season=season_name, date=date, start=start_iso)
 
 
-def start_time(season_name: str | None, start_iso: str | None, params: AircraftParams) -> float:
-    """Vehicle start (UNIX s): ``--start`` if given, else the season's dawn (default winter)."""
-    if start_iso is not None:
-        return parse_start(start_iso)
-    return dawn_utc(season(season_name or "winter"), params.site)
+def with_station(cfg: VehicleConfig, station: Station) -> VehicleConfig:
+    """``cfg`` fencing ``station``: the breach radius (``[station] radius``) its hard radius, the
+    LOITER circle (``[autopilot] orbit_radius``) its soft radius unless the file sets one.  How
+    ``gcs-planner rehearse`` and ``sitl-aircraft --radius`` set the vehicle's station."""
+    return dataclasses.replace(
+        cfg, station=dataclasses.replace(cfg.station, radius=station.radius_hard),
+        autopilot=dataclasses.replace(cfg.autopilot, orbit_radius=cfg.autopilot.orbit_radius or station.radius),
+    )
