@@ -183,6 +183,7 @@ def run_day(
     params: AircraftParams | None = None,
     config: NmpcConfig | None = None,
     start_offset_s: float = 0.0,
+    start_utc: float | None = None,
     x0: np.ndarray | None = None,
     solver: NmpcSolver | None = None,
     ipopt_extra: dict[str, Any] | None = None,
@@ -193,7 +194,8 @@ def run_day(
     progress: bool = False,
 ) -> StandaloneResult:
     """Fly ``hours`` of the season's day from dawn (+ ``start_offset_s``) with the NMPC in the
-    planner loop, in lockstep over the in-memory link (see the module docstring).
+    planner loop, in lockstep over the in-memory link (see the module docstring).  ``start_utc``
+    (UNIX s) replaces the season's dawn.
 
     ``solver`` reuses an :class:`NmpcSolver` (its config, grid and station); otherwise one is
     built from ``config`` / ``ipopt_extra`` / ``grid`` / ``station`` (default: the aircraft's).  ``x0`` replaces the vehicle's dawn
@@ -208,7 +210,7 @@ def run_day(
     nmpc = solver or NmpcSolver(p, config or NmpcConfig(), ipopt_extra=ipopt_extra, grid=grid, station=station)
     cfg = nmpc.config
     grid, station = nmpc.grid, nmpc.station
-    t_start = dawn_utc(get_season(season), p.site) + start_offset_s
+    t_start = (dawn_utc(get_season(season), p.site) if start_utc is None else float(start_utc)) + start_offset_s
     t_end = t_start + hours * 3600.0
     # the planner's sun and the vehicle's run length as a rehearsal makes them
     sun = SunTable.compute(p.site, p.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)

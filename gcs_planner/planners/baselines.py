@@ -57,12 +57,12 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver, TrimTable, initial_state  # initial_state: moved to the vehicle, re-exported
 
+from .stages import DEFAULT_DRAIN_MARGIN, DEFAULT_FULL_MARGIN, StageRule, next_stage
+
 __all__ = ["BaselineFlyer", "BaselineResult", "fly_baseline", "initial_state", "DEFAULT_CLIMB_DEG", "KINDS"]
 
 KINDS = ("orbit", "state-machine")
 DEFAULT_CLIMB_DEG = 2.0
-DEFAULT_DRAIN_MARGIN = 0.02
-DEFAULT_FULL_MARGIN = 0.001
 DAY_S = 86400.0
 
 
@@ -148,25 +148,10 @@ class BaselineFlyer:
         self.table = TrimTable.compute(self.solver, climb_gamma, radius=self.radius) if kind == "state-machine" else None
         self.loop = ClosedLoop(p, dt, DEFAULT_RATES, chunks=(chunk, 1))
         self.u = np.array([self.level0.thrust, self.level0.alpha, self.level0.bank])  # last command
-        self.full = (1.0 - full_margin) * p.battery.capacity  # J: "the battery is full"
-        self.draining = (1.0 - drain_margin) * p.battery.capacity  # J: below: "it drains"
+        self.rule = StageRule.of(p, drain_margin, full_margin)
         self.stage = 1
         self.h_level = p.limits.h_min
-
-    def next_stage(self, h: float, e: float) -> int:
-        """Stage (1-5, Sec. II.D) after seeing altitude ``h`` (m) and battery ``e`` (J)."""
-        lim = self.p.limits
-        st = self.stage
-        if st == 1 and e >= self.full:
-            st = 2
-        elif st == 2 and (h >= lim.h_max - 1.0 or e < self.draining):
-            st = 3
-            self.h_level = max(h, lim.h_min)  # hold the altitude where the climb ended
-        elif st == 3 and e < self.draining:
-            st = 4
-        elif st == 4 and h <= lim.h_min + 15.0:  # level off before the floor
-            st = 5
-        return st
+        self._sun_up: bool | None = None  # the sun's side of the horizon at the last decision
 
     def reference(self, stage: int, h: float) -> OrbitRef:
         """The orbit reference of ``stage`` at altitude ``h`` (m)."""
@@ -192,7 +177,7 @@ class BaselineFlyer:
         """
         import casadi as ca
 
-        saved = (self.stage, self.h_level, self.u.copy())
+        saved = (self.stage, self.h_level, self.u.copy(), self._sun_up)
         n = sun_cols.shape[1]
         sun = ca.DM(sun_cols)
         wind = ca.DM.zeros(2, self.chunk)
@@ -200,7 +185,10 @@ class BaselineFlyer:
         states, aux, stages = np.empty((n, len(STATE))), np.empty((n, len(AUX))), np.empty(n, dtype=int)
         for i0 in range(0, n, self.chunk):
             h = float(xa[AUGMENTED.h])
-            self.stage = self.next_stage(h, float(xa[AUGMENTED.E]))
+            up = bool(sun_cols[2, i0] > 0.0)
+            rose = up and self._sun_up is False
+            self._sun_up = up
+            self.stage, self.h_level = next_stage(self.rule, self.stage, self.h_level, h, float(xa[AUGMENTED.E]), rose)
             xs, ax = self.loop.orbit(xa, self.reference(self.stage, h), sun[:, i0 : i0 + self.chunk], wind)
             states[i0 : i0 + self.chunk] = xs[AUGMENTED.state].T
             aux[i0 : i0 + self.chunk] = ax.T
@@ -208,7 +196,7 @@ class BaselineFlyer:
             xa = xs[:, -1]
         self.u = xa[AUGMENTED.commands].copy()
         if not commit:
-            self.stage, self.h_level, self.u = saved
+            self.stage, self.h_level, self.u, self._sun_up = saved
         return states, aux, stages
 
 

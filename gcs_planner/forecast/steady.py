@@ -1,0 +1,161 @@
+"""The baselines flown as a sequence of steady orbits: fast, vectorised over cases.
+
+Both baselines (paper Sec. II.C/II.D) always fly a steady circle on the station: a trim of
+:class:`sitl_aircraft.trim.TrimTable` (level, climbing at a fixed flight-path angle, or the
+zero-thrust glide) at the current altitude.  Over such a stretch the flight states are known
+without integrating the ~14 s phugoid, and only the battery and the altitude change slowly.
+This module steps them with a long step ``dt`` (default 30 s):
+
+* altitude: h += V sin(gamma) dt, clamped to the climb's end (h_max) and the glide's
+  level-off;
+* battery (eqs. 23-24): the solar power of eqs. (14)-(16) is averaged over the orbit's
+  heading (``n_phase`` headings equally spaced around the circle, the aircraft's attitude of
+  the trim), each heading's battery power clipped to the charge and discharge limits
+  separately; the energy is clipped at capacity (the surplus is curtailed) but not at zero:
+  a negative battery energy is the shortfall, the energy a battery would have needed to keep
+  flying the same way (an empty battery of the truth model would make the aircraft glide).  The solar
+  and power functions are the aircraft model's own (:mod:`sitl_aircraft.model.dynamics`).
+* stages: the state machine's rule (:mod:`gcs_planner.planners.stages`) at every step.
+
+What it leaves out: the autopilot's transients (the first minute from a state off the
+circle, the pitch-over at a stage change) and the heading's phase around the orbit at a given
+instant.  Against the 1 s RK4 truth-model baseline the end-of-day battery agrees within the
+figures that tests/test_forecast.py asserts and the benchmark prints (docs/design.md,
+"Forecast").
+
+Every quantity is an array over cases (one date, site and start per case), so a year of days
+at several latitudes is one numpy computation per aircraft.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from sitl_aircraft.mission import Station
+from sitl_aircraft.model import dynamics
+from sitl_aircraft.params import AircraftParams
+from sitl_aircraft.trim import TrimSolver, TrimTable
+
+from gcs_planner.planners.stages import LEVEL_OFF_M, StageRule, next_stage
+
+__all__ = ["SteadyFlyer", "SteadyRun", "trim_table", "STEADY_DT_S", "KINDS"]
+
+KINDS = ("orbit", "state-machine")
+#: Step of the steady-orbit integration, s.
+STEADY_DT_S = 20.0
+
+
+@lru_cache(maxsize=16)
+def trim_table(params: AircraftParams, climb_gamma: float, radius: float) -> TrimTable:
+    """The state machine's trim schedule of an aircraft (cached: about 0.2 s to build)."""
+    return TrimTable.compute(TrimSolver(params), climb_gamma, radius=radius)
+
+
+@dataclass
+class SteadyRun:
+    """Time series of a batch of cases, arrays (n_cases, n_steps + 1): UNIX ``t`` (s),
+    altitude ``h`` (m), battery ``E`` (J; negative: the shortfall), ``stage``; per step (n_cases, n_steps) the mean
+    ``p_solar``, ``p_required``, ``p_battery`` and ``p_curtailed`` (W)."""
+
+    t: np.ndarray
+    h: np.ndarray
+    E: np.ndarray
+    stage: np.ndarray
+    p_solar: np.ndarray
+    p_required: np.ndarray
+    p_battery: np.ndarray
+    p_curtailed: np.ndarray
+
+
+class SteadyFlyer:
+    """One aircraft flying one baseline as steady orbits, for any number of cases at once.
+
+    ``kind`` is ``orbit`` (the minimum-power level orbit at h_min, Sec. II.C) or
+    ``state-machine`` (Sec. II.D, climbing at ``climb_gamma`` rad).
+    """
+
+    def __init__(self, params: AircraftParams, kind: str, station: Station, *, climb_gamma: float,
+                 dt: float = STEADY_DT_S) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"unknown baseline {kind!r}; choose one of {', '.join(KINDS)}")
+        self.p, self.kind, self.dt = params, kind, float(dt)
+        self.table = trim_table(params, float(climb_gamma), float(station.radius))
+        self.rule = StageRule.of(params)
+        self.radius = float(station.radius)
+        tb = self.table
+        self._tabs = np.stack([tb.level, tb.climb, tb.glide])
+        self._index = np.arange(len(tb.h), dtype=float)  # fractional row of an altitude: interp(h, table.h, index)
+
+    def _rows(self, kind: int, h: np.ndarray) -> np.ndarray:
+        """Trim rows (n, 6: V, T, alpha, bank, gamma, power) of table ``kind`` (0 level, 1 climb,
+        2 glide) at altitudes ``h``, linearly interpolated (clamped to the table)."""
+        f = np.minimum(np.interp(h, self.table.h, self._index), len(self._index) - 1.000001)
+        i = f.astype(int)
+        w = (f - i)[:, None]
+        tab = self._tabs[kind]
+        return tab[i] * (1.0 - w) + tab[i + 1] * w
+
+    def _reference(self, stage: np.ndarray, h: np.ndarray, h_level: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The trim rows flown in each case's stage and the altitude they are flown at."""
+        if self.kind == "orbit":
+            return self._orbit_row, self._orbit_h
+        h_hold = np.where(stage == 3, h_level, self.p.limits.h_min)
+        ref = self._rows(0, h_hold)
+        h_fly = h_hold
+        for st, kind in ((2, 1), (4, 2)):
+            moving = stage == st
+            if moving.any():
+                ref = np.where(moving[:, None], self._rows(kind, h), ref)
+                h_fly = np.where(moving, h, h_fly)
+        return ref, h_fly
+
+    def fly(self, t0: np.ndarray, h0: np.ndarray, e0: np.ndarray, psi0: np.ndarray, stage0: np.ndarray, h_level0: np.ndarray,
+            suns: list, n_steps: int) -> SteadyRun:
+        """Fly ``n_steps`` steps of ``dt`` from UNIX times ``t0`` (n_cases,) with altitude ``h0``,
+        battery ``e0``, heading ``psi0``, state-machine stage ``stage0`` and held altitude
+        ``h_level0``; ``suns`` one :class:`~sitl_aircraft.sun.SunTable` per case covering its span."""
+        p, dt, rule = self.p, self.dt, self.rule
+        n = len(t0)
+        t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
+        # the sun at each step's midpoint, and its elevation at the step start
+        sun = [s.sample(m) for s, m in zip(suns, t[:, :-1] + 0.5 * dt)]
+        sun = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+        up = np.stack([s.sample(tt).u for s, tt in zip(suns, t[:, :-1])]) > 0.0
+        b, lim = p.battery, p.limits
+        cap = b.capacity
+        h = np.asarray(h0, dtype=float).copy()
+        e = np.asarray(e0, dtype=float).copy()
+        psi = np.asarray(psi0, dtype=float).copy()
+        stage = np.asarray(stage0).astype(int).copy()
+        h_level = np.asarray(h_level0, dtype=float).copy()
+        sun_up = up[:, 0].copy()
+        self._orbit_h = np.full(n, lim.h_min)
+        self._orbit_row = self._rows(0, self._orbit_h)
+        out_h, out_e, out_st = np.empty((n, n_steps + 1)), np.empty((n, n_steps + 1)), np.empty((n, n_steps + 1), dtype=np.int8)
+        ps, pr, pb, pc = (np.empty((n, n_steps)) for _ in range(4))
+        out_h[:, 0], out_e[:, 0], out_st[:, 0] = h, e, stage
+        for k in range(n_steps):
+            if self.kind == "state-machine":
+                rose = up[:, k] & ~sun_up
+                sun_up = up[:, k]
+                stage, h_level = next_stage(rule, stage, h_level, h, e, rose)
+            ref, h_fly = self._reference(stage, h, h_level)
+            v, thrust, alpha, bank, gam, p_req = ref.T
+            turn = v * np.cos(gam) / self.radius * dt  # heading change over the step (clockwise)
+            sk = dynamics.SunSample(*(a[:, k] for a in sun))
+            pw = dynamics.powers(h_fly, v, gam, psi + 0.5 * turn, thrust, alpha, bank, sk, p)
+            e_raw = e + dt * np.clip(pw.solar - p_req, -b.discharge_limit, b.charge_limit)
+            e_new = np.minimum(e_raw, cap)  # below 0: the energy the battery would have had to give (the shortfall)
+            ps[:, k], pr[:, k] = pw.solar, p_req
+            pb[:, k], pc[:, k] = (e_new - e) / dt, np.maximum(e_raw - e_new, 0.0) / dt
+            e = e_new
+            psi = np.mod(psi + turn, 2.0 * math.pi)
+            # altitude: the climb and the glide move it, a level stage holds its altitude
+            h_next = h_fly + v * np.sin(gam) * dt
+            h = np.where(stage == 2, np.minimum(h_next, lim.h_max), np.where(stage == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), h_fly))
+            out_h[:, k + 1], out_e[:, k + 1], out_st[:, k + 1] = h, e, stage
+        return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc)
