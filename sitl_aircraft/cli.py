@@ -119,9 +119,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         vehicle = Vehicle(cfg, link, start=t0, clock=clock, hours=args.hours, sysid=args.sysid, model=model)
         site = model.params.site
-        log.info("flying from %s (%s) at %.4f, %.4f (UTC%+g h) for %.2f h, clock %s, link %s", t0,
-                 _dt.datetime.fromtimestamp(t0, _dt.timezone.utc).isoformat().replace("+00:00", "Z"),
-                 site.latitude_deg, site.longitude_deg, site.utc_offset_h, args.hours, clock.kind, args.gcs)
+        log.info("flying from %s (%s) at %.4f, %.4f (UTC%+g h), LOITER radius %.0f m, fence %.0f m, for %.2f h, clock %s, link %s",
+                 t0, _dt.datetime.fromtimestamp(t0, _dt.timezone.utc).isoformat().replace("+00:00", "Z"),
+                 site.latitude_deg, site.longitude_deg, site.utc_offset_h,
+                 cfg.autopilot.orbit_radius or model.params.limits.station_radius,
+                 cfg.station.radius or model.params.limits.station_radius_hard, args.hours, clock.kind, args.gcs)
         summary = vehicle.run(stop)
     except ConfigError as exc:
         log.error("%s", exc)

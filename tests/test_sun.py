@@ -60,3 +60,40 @@ def test_sample_outside_table_raises(sun_tables):
     tab = sun_tables["winter"]
     with pytest.raises(ValueError):
         tab.sample(tab.t[-1] + 3600.0)
+
+
+# ------------------------------------------------------------------------------ dawn
+#: How many seconds each published start time (Table 3, mission.SEASONS) lies before the
+#: geometric sunrise of the same date at Albuquerque (mission.sunrise_utc).
+PUBLISHED_LEAD_S = {"winter": 30.0, "spring": 46.0, "summer": 1.0, "fall": 43.0}
+
+
+@pytest.mark.parametrize("name", list(SEASONS))
+def test_published_start_times_are_the_geometric_sunrise(name, params):
+    """The project's dawn (geometric sunrise, pvlib SPA, local standard-time date) is within
+    60 s of each of the four published start times at the published site."""
+    from sitl_aircraft.mission import dawn_utc, sunrise_utc
+
+    s = SEASONS[name]
+    rise = sunrise_utc(s.date, params.site)
+    assert rise == round(rise)  # rounded to the second
+    lead = rise - dawn_utc(s, params.site)
+    assert abs(lead) < 60.0
+    assert lead == pytest.approx(PUBLISHED_LEAD_S[name], abs=1.0)
+
+
+def test_dawn_is_where_the_sun_table_turns_daylight_on(params):
+    """At sunrise_utc the sun's centre crosses the geometric horizon: zenith 90 deg within a
+    second, and the table's daylight (e0) is zero a minute before and on a minute after."""
+    import datetime as dt
+
+    from sitl_aircraft.mission import sunrise_utc
+    from sitl_aircraft.sun import SunTable
+
+    rise = sunrise_utc(dt.date(2026, 6, 21), params.site)
+    t = rise + np.arange(-2.0, 2.5, 0.5)
+    z = pvlib.solarposition.get_solarposition(pd.to_datetime(t, unit="s", utc=True), params.site.latitude_deg,
+                                              params.site.longitude_deg, method="nrel_numpy")["zenith"].to_numpy()
+    assert z[0] > 90.0 > z[-1]
+    tab = SunTable.compute(params.site, params.solar, rise - 600.0, rise + 600.0)
+    assert tab.sample(rise - 60.0).e0 == 0.0 and tab.sample(rise + 60.0).e0 > 0.0
