@@ -1,0 +1,284 @@
+"""Running a sweep's cases: model-mode batches (one vectorised :func:`forecast_many` each),
+rehearsals one by one; in this process, on a local process pool, or on a Dask cluster.
+
+A batch is a list of :class:`~gcs_planner.sweep.spec.Case` of one group (aircraft and its
+values, planner, station radius, hours, reserve); :func:`run_batch` returns one result row
+(a dict) per case, in order.  It is a plain module-level function of picklable arguments, so
+the same batches run on any executor.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Sequence
+
+from sitl_aircraft.params import ConfigError
+
+from .spec import Case
+
+__all__ = ["run_sweep", "run_batch", "make_batches", "execute", "default_workers", "RESULT_COLUMNS"]
+
+#: The result columns after the swept values.
+RESULT_COLUMNS = ("t_start_utc", "E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "E_gain_MJ", "t_min_utc",
+                  "t_full_utc", "E_sunset_MJ", "wall_s", "status", "error", "mcap")
+#: Most cases of one model-mode batch (memory: about 0.4 MB per case for a day).
+MAX_BATCH = 128
+
+
+def _empty(status: str = "ok", error: str | None = None) -> dict[str, Any]:
+    row = {k: None for k in RESULT_COLUMNS}
+    row.update(status=status, error=error)
+    return row
+
+
+def _params_and_start(case: Case) -> tuple[Any, float]:
+    """The case's aircraft (its values and site applied) and start (UNIX s); ConfigError on a
+    date without a dawn at the site."""
+    from sitl_aircraft.mission import start_utc
+    from sitl_aircraft.params import apply_overrides, load_params
+
+    params = apply_overrides(load_params(case.aircraft), {**dict(case.overrides), **case.site_overrides()})
+    return params, start_utc(params, season=case.season if case.date is None else None, date=case.date)
+
+
+def _model_batch(cases: Sequence[Case]) -> list[dict[str, Any]]:
+    from sitl_aircraft.mission import Station
+    from sitl_aircraft.params import apply_overrides, load_params
+    from sitl_aircraft.trim import initial_state
+
+    from gcs_planner.forecast.model import forecast_many, iso_utc
+
+    c0 = cases[0]
+    params = apply_overrides(load_params(c0.aircraft), dict(c0.overrides))
+    station = Station.of(params, c0.station_radius_m)
+    x0 = initial_state(params)
+    rows: list[dict[str, Any] | None] = [None] * len(cases)
+    ok, t0s, sites = [], [], []
+    for i, c in enumerate(cases):
+        try:
+            p_site, t0 = _params_and_start(c)
+        except ConfigError as exc:
+            rows[i] = _empty("failed", str(exc))
+            continue
+        ok.append(i)
+        t0s.append(t0)
+        sites.append(p_site.site)
+    if ok:
+        fcs = forecast_many(params, station, t0s, [x0] * len(ok), planner=c0.planner, hours=c0.hours,
+                            reserve_soc=c0.reserve_soc, sites=sites)
+        for i, f in zip(ok, fcs):
+            s = f.summary()
+            row = _empty()
+            row.update({k: s[k] for k in ("E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "t_min_utc",
+                                          "t_full_utc", "E_sunset_MJ", "wall_s")})
+            row["t_start_utc"] = iso_utc(float(f.t[0]))
+            # end minus start: >= 0 means the same day can be flown again (perpetual)
+            row["E_gain_MJ"] = float(f.E[-1] - f.E[0]) / 1e6
+            rows[i] = row
+    return rows  # type: ignore[return-value]
+
+
+def _rehearsal_case(case: Case, out_dir: Path) -> dict[str, Any]:
+    import numpy as np
+
+    from gcs_planner.log.flight import load_flight
+    from gcs_planner.planning_config import StationOverride
+    from gcs_planner.rehearse import RehearsalConfig, rehearse
+
+    try:
+        _params_and_start(case)  # a date without a dawn: a failed row, before any vehicle starts
+    except ConfigError as exc:
+        return _empty("failed", str(exc))
+    over = {**dict(case.overrides), **case.site_overrides()}
+    cfg = RehearsalConfig(season=case.season or "winter", date=case.date, planner=case.planner, hours=case.hours,
+                          out_dir=Path(out_dir) / "logs", aircraft=case.aircraft, aircraft_overrides=tuple(over.items()),
+                          station=StationOverride(radius=case.station_radius_m), progress=False,
+                          mcap_name=f"sweep-{case.key}-{case.planner}.mcap")
+    s = rehearse(cfg)
+    row = _empty()
+    row.update(E_end_MJ=s["E_end_MJ"], wall_s=s["wall_s"], mcap=s["mcap"], t_start_utc=s.get("t_start_utc"))
+    fl = load_flight(Path(s["mcap"]))
+    E = np.asarray(fl.states["E"], dtype=float)
+    t = np.asarray(fl.states["t"], dtype=float)
+    capacity = cfg.vehicle_params().battery.capacity
+    reserve = case.reserve_soc * capacity
+    if E.size:
+        from gcs_planner.forecast.model import iso_utc
+
+        k = int(np.argmin(E))
+        empty = bool(np.any(np.asarray(fl.states.get("battery_empty", np.zeros(E.size)), dtype=bool)))
+        row.update(E_start_MJ=float(E[0]) / 1e6, E_min_MJ=float(E[k]) / 1e6, t_min_utc=iso_utc(float(t[k])),
+                   margin_MJ=float(E[k] - reserve) / 1e6, survives=bool(E[k] >= reserve and not empty and E[k] > 0.0),
+                   E_gain_MJ=float(s["E_end_MJ"] - E[0] / 1e6))
+        full = np.nonzero(E >= capacity * (1.0 - 1e-6))[0]
+        row["t_full_utc"] = iso_utc(float(t[full[0]])) if len(full) else None
+    if s["interrupted"] or s.get("n_unrecovered", 0):
+        row.update(status="failed", error="interrupted" if s["interrupted"] else f"{s['n_unrecovered']} solves unrecovered")
+    return row
+
+
+def run_batch(cases: Sequence[Case], out_dir: str | None = None) -> list[dict[str, Any]]:
+    """Result rows of a batch (one group; model-mode batches vectorised, rehearsals one by
+    one).  An error of one case is its row's ``status = "failed"`` and ``error``."""
+    tic = time.perf_counter()
+    if cases[0].mode == "model":
+        try:
+            rows = _model_batch(cases)
+        except Exception as exc:  # noqa: BLE001 - the batch's rows say what went wrong
+            rows = [_empty("failed", f"{type(exc).__name__}: {exc}") for _ in cases]
+    else:
+        rows = []
+        for c in cases:
+            try:
+                rows.append(_rehearsal_case(c, Path(out_dir or ".")))
+            except Exception as exc:  # noqa: BLE001
+                rows.append(_empty("failed", f"{type(exc).__name__}: {exc}"))
+    wall = (time.perf_counter() - tic) / len(cases)
+    for r in rows:
+        if r["wall_s"] is None:
+            r["wall_s"] = wall
+    return rows
+
+
+def make_batches(cases: Sequence[Case], workers: int, max_batch: int = MAX_BATCH) -> list[list[Case]]:
+    """Model-mode cases grouped (:meth:`Case.group`) and cut into batches of at most
+    ``max_batch``, at least about four per worker; every rehearsal its own batch."""
+    groups: dict[tuple, list[Case]] = {}
+    singles: list[list[Case]] = []
+    for c in cases:
+        if c.mode == "model":
+            groups.setdefault(c.group(), []).append(c)
+        else:
+            singles.append([c])
+    n_model = sum(len(g) for g in groups.values())
+    size = max(1, min(max_batch, math.ceil(n_model / max(1, 4 * workers)))) if n_model else 1
+    out = [g[i:i + size] for g in groups.values() for i in range(0, len(g), size)]
+    return out + singles
+
+
+def execute(batches: Sequence[list[Case]], *, workers: int = 1, scheduler: str | None = None, out_dir: str | None = None,
+            ) -> Iterator[tuple[list[Case], list[dict[str, Any]]]]:
+    """Run the batches and yield (batch, rows) as each finishes: in this process
+    (``workers`` 1), on a process pool of ``workers``, or on the Dask cluster at ``scheduler``."""
+    if not batches:
+        return
+    if scheduler:
+        yield from _on_dask(batches, scheduler, out_dir)
+    elif workers <= 1 or len(batches) == 1:
+        for b in batches:
+            yield b, run_batch(b, out_dir)
+    else:
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futs = {pool.submit(run_batch, b, out_dir): b for b in batches}
+            try:
+                for f in cf.as_completed(futs):
+                    yield futs[f], f.result()
+            except BaseException:
+                for f in futs:
+                    f.cancel()
+                raise
+
+
+def _on_dask(batches: Sequence[list[Case]], scheduler: str, out_dir: str | None) -> Iterator[tuple[list[Case], list[dict[str, Any]]]]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:  # pragma: no cover - a dependency
+        raise ConfigError(f"--scheduler needs the distributed package: {exc}") from None
+    try:
+        client = Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there ({exc})") from None
+    try:
+        futs = {}
+        for b in batches:
+            # pure=False: a re-run is a new task, not a cached result
+            f = client.submit(run_batch, b, out_dir, pure=False)
+            futs[f.key] = (f, b)
+        for f in as_completed([f for f, _ in futs.values()]):
+            yield futs[f.key][1], f.result()
+    finally:
+        client.close()
+
+
+class _Bar:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, total: int, enabled: bool, stream: Any = None) -> None:
+        self.total, self.enabled, self.stream = total, enabled and total > 0, stream or sys.stderr
+        self.done = self.failed = 0
+        self.tic = time.perf_counter()
+
+    def step(self, n: int, failed: int) -> None:
+        self.done += n
+        self.failed += failed
+        if not self.enabled:
+            return
+        el = time.perf_counter() - self.tic
+        frac = self.done / self.total
+        eta = el / frac - el if frac > 0 else 0.0
+        bar = "#" * int(30 * frac)
+        self.stream.write(f"\rsweep [{bar:<30}] {self.done}/{self.total} cases, {self.failed} failed, "
+                          f"{el:6.1f} s, ETA {eta:6.1f} s ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def default_workers(cases: Sequence[Case]) -> int:
+    """All cores for model-mode sweeps; half of them (a vehicle and a planner each) for rehearsals."""
+    n = os.cpu_count() or 1
+    return max(1, n // 2) if any(c.mode == "rehearsal" for c in cases) else n
+
+
+def run_sweep(spec: Any, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
+              progress: bool = True, figures: bool = True) -> dict[str, Any]:
+    """Run the cases of ``spec`` (:class:`~gcs_planner.sweep.spec.SweepSpec`) not finished in
+    ``out_dir`` yet; write ``results.csv`` (after every batch), ``results.parquet`` and the
+    figures; return ``{n_cases, n_failed, n_skipped, wall_s, out, figures, results}`` (the
+    spec's rows, in case order)."""
+    from .figures import make_figures
+    from .storage import ResultStore, clean
+
+    tic = time.perf_counter()
+    out = Path(out_dir)
+    cases = spec.cases()
+    keys = [c.key for c in cases]
+    if len(set(keys)) != len(keys):
+        raise ConfigError(f"{spec.source}: the spec repeats a case (a dimension lists a value twice)")
+    store = ResultStore(out)
+    done = store.finished()
+    todo = [c for c in cases if c.key not in done]
+    workers = workers or default_workers(todo)
+    batches = make_batches(todo, 8 if scheduler else workers)  # (a cluster's size is not known here)
+    bar = _Bar(len(todo), progress)
+    try:
+        for batch, rows in execute(batches, workers=workers, scheduler=scheduler, out_dir=str(out)):
+            full = [{**c.columns(spec.set_keys), **r} for c, r in zip(batch, rows)]
+            store.add(full)
+            store.write_csv(keys)
+            bar.step(len(batch), sum(r["status"] != "ok" for r in rows))
+    finally:
+        bar.close()
+        if store.rows:
+            store.write_csv(keys)
+            store.write_parquet(keys)
+    results = [{k: clean(v) for k, v in store.rows[k].items()} for k in keys if k in store.rows]
+    figs = [str(p) for p in make_figures(results, _varying(spec), out, spec.title)] if figures else []
+    return {"n_cases": len(cases), "n_failed": sum(r.get("status") != "ok" for r in results), "n_skipped": len(cases) - len(todo),
+            "n_run": len(todo), "wall_s": time.perf_counter() - tic, "out": str(out), "figures": figs, "results": results}
+
+
+def _varying(spec: Any) -> list[str]:
+    """Result columns that vary (a season sweep varies ``season``)."""
+    return spec.varying()
