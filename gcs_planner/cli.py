@@ -248,35 +248,43 @@ TABLE12_MJ = {  # paper Table 12, end-of-day battery energy (docs/reference.md, 
 
 
 def _cmd_table12(args: argparse.Namespace) -> int:
+    """Table 12 as the ``table12`` preset of ``sweep`` (rehearsals, 4 seasons x 3 planners)."""
+    import dataclasses as dc
     from pathlib import Path
 
-    from gcs_planner.rehearse import RehearsalConfig, rehearse
+    from gcs_planner.sweep.runner import run_sweep
+    from gcs_planner.sweep.spec import load_spec
 
-    seasons = args.seasons or list(SEASONS)
-    planners = args.planners or ["orbit", "state-machine", "nmpc"]
-    rows = []
-    for s in seasons:
-        for pl in planners:
-            cfg = RehearsalConfig(season=s, planner=pl, hours=args.hours, out_dir=Path(args.out), progress=not args.json)
-            print(f"rehearsing {s} / {pl} ...", file=sys.stderr, flush=True)
-            r = rehearse(cfg)
-            rows.append(r)
+    spec = load_spec("table12")
+    dims = dict(spec.dims)
+    seasons = args.seasons or dims["season"]
+    planners = args.planners or dims["planner"]
+    dims.update(season=seasons, planner=planners, hours=[args.hours])
+    spec = dc.replace(spec, dims=dims)
+    s = run_sweep(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler, progress=not args.json, figures=False)
+    ok = s["n_failed"] == 0
     if args.json:
-        _print_json(rows)
-        return 0 if all(_run_ok(r) for r in rows) else 1
+        _print_json({k: s[k] for k in ("n_cases", "n_failed", "n_skipped", "wall_s", "out", "results")})
+        return 0 if ok else 1
     capacity_MJ = load_params().battery.capacity / 1e6
-    print(f"Table 12 in the loop ({args.hours:g} h from dawn): end-of-day battery, MJ (paper in brackets)")
+    print(f"Table 12 in the loop ({args.hours:g} h from dawn): end-of-day battery, MJ (paper in brackets); "
+          f"{s['n_cases']} rehearsals ({s['n_skipped']} already in {args.out}), {s['wall_s']:.0f} s")
     print(f"  {'season':<8}" + "".join(f"{p:>24}" for p in planners) + f"{'NMPC gain':>12}")
-    for s in seasons:
-        line = f"  {s:<8}"
-        by = {r["planner"]: r for r in rows if r["season"] == s}
+    for season_name in seasons:
+        line = f"  {season_name:<8}"
+        by = {r["planner"]: r for r in s["results"] if r.get("season") == season_name}
         for p in planners:
-            line += f"{by[p]['E_end_MJ']:>14.2f} ({TABLE12_MJ[s][p]:6.2f})"
-        if "nmpc" in by and "orbit" in by:
+            r = by.get(p, {})
+            e = r.get("E_end_MJ") if r.get("status") == "ok" else None
+            line += (f"{e:>14.2f}" if e is not None else f"{'failed':>14}") + f" ({TABLE12_MJ[season_name][p]:6.2f})"
+        if all(by.get(p, {}).get("status") == "ok" for p in ("nmpc", "orbit")):
             line += f"{100 * (by['nmpc']['E_end_MJ'] - by['orbit']['E_end_MJ']) / capacity_MJ:>10.1f} %"
         print(line)
     print("  (NMPC gain: over the orbit, in % of battery capacity; the paper's winter gain is 8.2 %)")
-    return 0 if all(_run_ok(r) for r in rows) else 1
+    for r in s["results"]:
+        if r.get("status") != "ok":
+            print(f"  {r.get('season')} / {r.get('planner')} failed: {r.get('error')}", file=sys.stderr)
+    return 0 if ok else 1
 
 
 #: Battery at the end of the winter day in the loop that ``benchmark`` requires, MJ (33.25 MJ
@@ -388,11 +396,15 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink URL to listen on (default udpin:127.0.0.1:14550)")
     _add_run_options(sp)
 
-    sp = add("table12", _cmd_table12, "Rehearse 4 seasons x 3 planners and print Table 12 beside the paper's")
+    sp = add("table12", _cmd_table12, "Rehearse 4 seasons x 3 planners (the sweep preset table12) and print Table 12 beside the paper's")
     sp.add_argument("--seasons", nargs="*", choices=list(SEASONS), default=None)
     sp.add_argument("--planners", nargs="*", choices=["orbit", "state-machine", "nmpc"], default=None)
     sp.add_argument("--hours", type=float, default=24.0)
-    sp.add_argument("--out", default="logs")
+    sp.add_argument("--out", default="logs/table12", help="the sweep's directory (results.csv, recordings in logs/); "
+                    "finished cases there are not flown again (default logs/table12)")
+    where = sp.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, help="rehearsals at once (default: half the cores)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run them on this Dask scheduler (tcp://HOST:PORT)")
     sp.add_argument("--json", action="store_true")
 
     sp = add("benchmark", _cmd_benchmark, "Time a full-day NMPC rehearsal with everything recording")
@@ -402,9 +414,10 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true")
 
     from gcs_planner.forecast import cli as forecast_cli
+    from gcs_planner.sweep import cli as sweep_cli
     from gcs_planner.tools import export, replay, report
 
-    for mod in (replay, export, report, forecast_cli):
+    for mod in (replay, export, report, forecast_cli, sweep_cli):
         mod.add_cli(add)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
