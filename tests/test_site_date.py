@@ -201,3 +201,25 @@ def test_bad_site_or_date_is_one_line(tmp_path: pathlib.Path, args: tuple[str, .
         assert proc.returncode == 2, (proc.args, stdout, err)
         assert "Traceback" not in err and len(err.splitlines()) == 1 and what in err, (proc.args, err)
     assert not out.exists()
+
+
+# ------------------------------------------------------------------------------ multi-day
+def test_sun_tables_cover_runs_longer_than_a_day() -> None:
+    """A 30 h run from the solstice dawn at 47.6 N: the vehicle's sun columns and the
+    model-alone baseline see the second day's sunrise (the tables span the run, not a day)."""
+    import numpy as np
+
+    from sitl_aircraft.vehicle import VehicleConfig, VehicleModel
+
+    from gcs_planner.planners.baselines import fly_baseline
+
+    p = apply_overrides(load_params(), parse_site(SEATTLE))
+    second_dawn = sunrise_utc(dt.date(2026, 6, 22), p.site)
+    n = 30 * 3600
+    cols = np.asarray(VehicleModel(VehicleConfig(), p).sun_columns(SEATTLE_DAWN, n))
+    up = cols[2] > 0.0  # sun vector's up component, step k at SEATTLE_DAWN + k
+    k = int(second_dawn - SEATTLE_DAWN)
+    assert not up[k - 120] and up[k + 120] and up[n - 1]
+    res = fly_baseline(p, None, "orbit", hours=30.0, t_start=SEATTLE_DAWN)
+    day2 = res.t[1:] > second_dawn + 600.0
+    assert res.t[-1] == SEATTLE_DAWN + n and (res.p_solar[day2] > 0.0).all()
