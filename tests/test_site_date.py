@@ -57,6 +57,8 @@ def test_start_utc_exact_start_wins_then_the_date_then_the_season() -> None:
     assert start_utc(p) == dawn_utc(SEASONS["winter"], p.site)  # default: the winter's published dawn
     assert start_utc(p, season="summer") == dawn_utc(SEASONS["summer"], p.site)
     assert start_utc(seattle, season="summer", date=SOLSTICE) == SEATTLE_DAWN
+    # a season at another site: the published local clock time (04:57:10) in the site's zone
+    assert start_utc(seattle, season="summer") == dt.datetime(2016, 6, 20, 12, 57, 10, tzinfo=dt.timezone.utc).timestamp()
     assert start_utc(seattle, date=dt.date(2026, 6, 21), offset_h=1.5) == SEATTLE_DAWN + 5400.0
     exact = "2026-06-21T13:00:00.5+01:00"
     assert start_utc(seattle, season="summer", date=SOLSTICE, start=exact) == dt.datetime(2026, 6, 21, 12, 0, 0, 500000, tzinfo=dt.timezone.utc).timestamp()
@@ -92,6 +94,8 @@ def test_rehearsal_config_refuses_bad_dates_and_sites_at_once() -> None:
     cfg = RehearsalConfig(date=SOLSTICE, aircraft_overrides=tuple(parse_site(SEATTLE).items()), start_offset_h=0.01)
     assert cfg.t_start(cfg.vehicle_params()) == SEATTLE_DAWN + 32.0  # 36 s after dawn, on the 8 s node grid
     assert cfg.case == SOLSTICE
+    exact = RehearsalConfig(start="2026-06-21T12:00:00Z", start_offset_h=1.0)
+    assert exact.t_start(exact.vehicle_params()) == dt.datetime(2026, 6, 21, 13, tzinfo=dt.timezone.utc).timestamp()
 
 
 # ------------------------------------------------------------------------------ the vehicle
