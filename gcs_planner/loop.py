@@ -20,6 +20,12 @@ Failure policy (always recorded on /planner/solve and /events):
     (if it still covers at least one shift);  4. the minimum-power orbit from the predicted state.
 A plan the vehicle refuses is replaced by the orbit plan; if that is refused too, the vehicle
 is commanded to LOITER and the loop carries on with the next period.
+
+Energy forecast: every ``forecast_period_s`` of vehicle time the loop starts a state-machine
+forecast through the coming night from the measured state in a worker process
+(:class:`gcs_planner.forecast.in_loop.LoopForecaster`), records each answer on
+``/planner/forecast`` at the state's time, hands it to ``on_forecast`` (the progress line) and
+raises a warning event when ``survives`` turns false.
 """
 
 from __future__ import annotations
@@ -40,11 +46,12 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 
 from gcs_planner.faults import NO_FAULTS, FaultInjection
+from gcs_planner.forecast.in_loop import LoopForecaster
 from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
 from gcs_planner.log.writer import Recorder
-from gcs_planner.log.topics import PLAN_TOPIC, SOLVE_TOPIC, PlanRecord, SolveRecord, VehicleState
+from gcs_planner.log.topics import FORECAST_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, ForecastRecord, PlanRecord, SolveRecord, VehicleState
 
 __all__ = ["LoopConfig", "LoopResult", "PlannerLoop", "StatePredictor"]
 
@@ -60,6 +67,14 @@ class LoopConfig:
     lead_s: float = 40.0  # --speedup: start planning this long before the next plan is due
     min_lead_s: float = 8.0  # --speedup: a plan must reach the vehicle this long before its start
     state_timeout_wall: float = 30.0
+    forecast_period_s: float = 600.0  # energy forecast through the coming night this often (0: never)
+    reserve_soc: float = 0.0  # the forecasts' reserve, fraction of capacity
+
+    def __post_init__(self) -> None:
+        if not (self.forecast_period_s == 0.0 or 60.0 <= self.forecast_period_s <= 86400.0):
+            raise ValueError(f"forecast_period_s = {self.forecast_period_s!r} must be 0 (off) or in [60, 86400] s")
+        if not (0.0 <= self.reserve_soc < 1.0):
+            raise ValueError(f"reserve_soc = {self.reserve_soc!r} must be in [0, 1)")
 
 
 @dataclass
@@ -74,6 +89,7 @@ class LoopResult:
     max_radius: float = 0.0
     interrupted: bool = False
     planner_bugs: int = 0  # planner calls that raised unexpectedly (logged with traceback)
+    forecasts: list[dict] = field(default_factory=list)  # the forecasts' answers (ForecastRecord dicts), oldest first
 
 
 class StatePredictor:
@@ -125,6 +141,7 @@ class PlannerLoop:
         station: Station | None = None,
         faults: FaultInjection = NO_FAULTS,
         progress: Callable[[VehicleState | None, SolveRecord | None], None] | None = None,
+        on_forecast: Callable[[dict], None] | None = None,
     ) -> None:
         self.link, self.planner, self.params, self.sun = link, planner, params, sun
         self.recorder = recorder
@@ -138,6 +155,30 @@ class PlannerLoop:
         self._prev: PlannerOutput | None = None
         self._n_solves = 0
         self._t_end = math.inf  # end of the run (vehicle time): the last plan is due there
+        self.forecaster = LoopForecaster(params, station or Station.of(params), config.forecast_period_s, config.reserve_soc)
+        self.on_forecast = on_forecast
+        self._survives: bool | None = None
+
+    # -- the energy forecast ---------------------------------------------------------------------
+    def _forecast(self, st: VehicleState | None, wait: bool = False) -> None:
+        """Start a forecast from ``st`` if one is due; record the answers that are ready."""
+        fc = self.forecaster
+        if st is not None and fc.due(st.t):
+            fc.submit(st.t, np.array(st.model_state, dtype=float))
+        for t, summary in fc.poll(wait=wait):
+            rec = ForecastRecord.of(t, summary)
+            self.result.forecasts.append(rec.as_dict())
+            if self.recorder is not None:
+                self.recorder.write(FORECAST_TOPIC, rec.as_dict(), t)
+            if self.on_forecast is not None:
+                self.on_forecast(rec.as_dict())
+            if not rec.survives and self._survives is not False:
+                text = (f"FORECAST: the battery does not last through the night (margin {rec.margin_MJ:+.2f} MJ, "
+                        f"lowest {rec.E_min_MJ:.2f} MJ at {rec.t_min_utc}, state machine)")
+                self.link.event("forecast", text, "warning", t=t, margin_MJ=rec.margin_MJ)  # logged as a warning line too
+            elif rec.survives and self._survives is False:
+                self.link.event("forecast", f"FORECAST: the battery lasts through the night again (margin {rec.margin_MJ:+.2f} MJ)", "info", t=t)
+            self._survives = rec.survives
 
     # -- one planning step with the failure policy ----------------------------------------------
     def _call(self, fn: Callable[..., PlannerOutput], x0: np.ndarray, u_prev: np.ndarray, t0: float, inject: bool) -> PlannerOutput | None:
@@ -335,6 +376,7 @@ class PlannerLoop:
                 self._prev = None
                 self.link.event("resync", f"{what}: new plan schedule from vehicle time {t_next:.0f}", "warning", t=st.t)
             x_pred = self.predictor.predict(st, t_next, plans)
+            self._forecast(st)
             if self.progress is not None:
                 self.progress(st, rec)
             t_k = t_next
@@ -346,6 +388,10 @@ class PlannerLoop:
         except LinkTimeout:
             st = self.link.state
         self.result.final_state = st
+        try:
+            self._forecast(None, wait=not should_stop())
+        finally:
+            self.forecaster.close()
         self.result.max_radius = self.link.max_radius
         self.result.interrupted = should_stop()
         return self.result

@@ -152,6 +152,11 @@ class Progress:
         self._last_wall = 0.0
         self._last_hour = -1
         self.wall0 = time.monotonic()
+        self.margin: str = "   -   "
+
+    def set_forecast(self, forecast: dict[str, Any]) -> None:
+        """Show the latest forecast's night margin (``/planner/forecast``) on the line."""
+        self.margin = f"{forecast['margin_MJ']:+6.1f} MJ" + ("" if forecast["survives"] else " !")
 
     def __call__(self, st: VehicleState | None, rec: SolveRecord | None) -> None:
         if not self.enabled or st is None:
@@ -160,7 +165,7 @@ class Progress:
         frac = min(max(el_h / self.hours, 0.0), 1.0)
         solve = f"{rec.solve_s * 1e3:5.0f} ms" if rec is not None else "   -"
         line = (f"[{'#' * int(frac * 30):<30}] {el_h:5.2f}/{self.hours:g} h  battery {st.E / 1e6:6.2f} MJ  "
-                f"h {st.h:7.0f} m  {st.mode:<7} solve {solve}  wall {time.monotonic() - self.wall0:5.0f} s")
+                f"h {st.h:7.0f} m  night margin {self.margin}  {st.mode:<7} solve {solve}  wall {time.monotonic() - self.wall0:5.0f} s")
         now = time.monotonic()
         if self.tty:
             if now - self._last_wall > 0.2:
@@ -229,6 +234,8 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "frames_tx": stats.tx_frames if stats else 0,
         "frames_per_s": ((stats.rx_frames + stats.rx_passed + stats.tx_frames) / wall_s) if stats and wall_s > 0 else 0.0,
         "vehicle_breaches": st.breaches if st is not None else 0,
+        "n_forecasts": len(res.forecasts),
+        "forecast_margin_min_MJ": min((f["margin_MJ"] for f in res.forecasts), default=None),
         "interrupted": res.interrupted,
         "mcap": str(mcap) if mcap is not None else None,
         "mcap_bytes": mcap.stat().st_size if mcap is not None and mcap.exists() else 0,
@@ -290,6 +297,7 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
         link, planner, params_model, sun, recorder=rec, progress=progress, station=station, config=_loop_config(cfg), faults=faults,
+        on_forecast=progress.set_forecast,
     )
     try:
         return loop.run(t_start + cfg.hours * 3600.0, should_stop=stop.is_set)

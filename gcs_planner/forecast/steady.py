@@ -42,11 +42,13 @@ from sitl_aircraft.trim import TrimSolver, TrimTable
 
 from gcs_planner.planners.stages import LEVEL_OFF_M, StageRule, next_stage
 
-__all__ = ["SteadyFlyer", "SteadyRun", "trim_table", "STEADY_DT_S", "KINDS"]
+__all__ = ["SteadyFlyer", "SteadyRun", "trim_table", "STEADY_DT_S", "N_SUB", "KINDS"]
 
 KINDS = ("orbit", "state-machine")
 #: Step of the steady-orbit integration, s.
-STEADY_DT_S = 20.0
+STEADY_DT_S = 60.0
+#: Headings per step at which the solar power is evaluated (each step turns about 37 deg).
+N_SUB = 3
 
 
 @lru_cache(maxsize=16)
@@ -79,13 +81,14 @@ class SteadyFlyer:
     """
 
     def __init__(self, params: AircraftParams, kind: str, station: Station, *, climb_gamma: float,
-                 dt: float = STEADY_DT_S) -> None:
+                 dt: float = STEADY_DT_S, n_sub: int = N_SUB) -> None:
         if kind not in KINDS:
             raise ValueError(f"unknown baseline {kind!r}; choose one of {', '.join(KINDS)}")
         self.p, self.kind, self.dt = params, kind, float(dt)
         self.table = trim_table(params, float(climb_gamma), float(station.radius))
         self.rule = StageRule.of(params)
         self.radius = float(station.radius)
+        self._sub = (np.arange(n_sub) + 0.5) / n_sub  # fractions of a step's turn where the sun is evaluated
         tb = self.table
         self._tabs = np.stack([tb.level, tb.climb, tb.glide])
         self._index = np.arange(len(tb.h), dtype=float)  # fractional row of an altitude: interp(h, table.h, index)
@@ -146,11 +149,13 @@ class SteadyFlyer:
             ref, h_fly = self._reference(stage, h, h_level)
             v, thrust, alpha, bank, gam, p_req = ref.T
             turn = v * np.cos(gam) / self.radius * dt  # heading change over the step (clockwise)
-            sk = dynamics.SunSample(*(a[:, k] for a in sun))
-            pw = dynamics.powers(h_fly, v, gam, psi + 0.5 * turn, thrust, alpha, bank, sk, p)
-            e_raw = e + dt * np.clip(pw.solar - p_req, -b.discharge_limit, b.charge_limit)
+            sk = dynamics.SunSample(*(a[:, k, None] for a in sun))
+            col = (lambda a: a[:, None])
+            # the headings flown during the step: the midpoints of n_sub equal parts of its turn
+            pw = dynamics.powers(col(h_fly), col(v), col(gam), col(psi) + col(turn) * self._sub, col(thrust), col(alpha), col(bank), sk, p)
+            e_raw = e + dt * np.clip(pw.solar - col(p_req), -b.discharge_limit, b.charge_limit).mean(axis=1)
             e_new = np.minimum(e_raw, cap)  # below 0: the energy the battery would have had to give (the shortfall)
-            ps[:, k], pr[:, k] = pw.solar, p_req
+            ps[:, k], pr[:, k] = pw.solar.mean(axis=1), p_req
             pb[:, k], pc[:, k] = (e_new - e) / dt, np.maximum(e_raw - e_new, 0.0) / dt
             e = e_new
             psi = np.mod(psi + turn, 2.0 * math.pi)

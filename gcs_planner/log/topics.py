@@ -44,6 +44,8 @@ __all__ = [
     "PlanRecord",
     "SolveRecord",
     "EventRecord",
+    "ForecastRecord",
+    "FORECAST_TOPIC",
     "from_dict",
     "FIELD_DOCS",
     "SUMMARY_FIELDS",
@@ -61,6 +63,7 @@ EVENT_TOPIC = "/events"
 CONFIG_TOPIC = "/config"
 PARAMS_TOPIC = "/params"
 SUMMARY_TOPIC = "/summary"
+FORECAST_TOPIC = "/planner/forecast"
 
 
 @dataclass(frozen=True)
@@ -247,6 +250,57 @@ document(EventRecord, {
 })
 
 
+@dataclass(frozen=True)
+class ForecastRecord:
+    """An energy forecast the ground station made in the loop from a measured state
+    (:mod:`gcs_planner.forecast`): the answer of ``gcs-planner forecast`` for it."""
+
+    t_state: float  # UNIX s of the state it starts from
+    planner: str
+    hours: float
+    E_start_MJ: float
+    E_end_MJ: float
+    E_min_MJ: float
+    t_min_utc: str
+    reserve_MJ: float
+    margin_MJ: float
+    survives: bool
+    t_full_utc: str | None = None
+    t_empty_utc: str | None = None
+    E_sunset_MJ: float | None = None
+    t_sunset_utc: str | None = None
+    t_end_utc: str = ""
+    wall_s: float = 0.0
+
+    @classmethod
+    def of(cls, t_state: float, summary: dict[str, Any]) -> "ForecastRecord":
+        names = {f.name for f in dataclasses.fields(cls)} - {"t_state"}
+        return cls(t_state=t_state, **{k: summary[k] for k in names if k in summary})
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+document(ForecastRecord, {
+    "t_state": ("s", "vehicle time of the state the forecast starts from, UNIX seconds"),
+    "planner": ("", "strategy flown in the forecast (state-machine)"),
+    "hours": ("h", "length of the forecast (through the coming night)"),
+    "E_start_MJ": ("MJ", "battery at the start"),
+    "E_end_MJ": ("MJ", "battery at the end"),
+    "E_min_MJ": ("MJ", "lowest battery"),
+    "t_min_utc": ("", "when the battery is lowest, ISO 8601 UTC"),
+    "reserve_MJ": ("MJ", "reserve the battery must keep"),
+    "margin_MJ": ("MJ", "lowest battery above the reserve; negative: energy missing"),
+    "survives": ("", "never below the reserve, never empty"),
+    "t_full_utc": ("", "first time the battery is full, ISO 8601 UTC, or null"),
+    "t_empty_utc": ("", "the battery runs out, ISO 8601 UTC, or null"),
+    "E_sunset_MJ": ("MJ", "battery at the first sunset of the forecast, or null"),
+    "t_sunset_utc": ("", "that sunset, ISO 8601 UTC, or null"),
+    "t_end_utc": ("", "end of the forecast, ISO 8601 UTC"),
+    "wall_s": ("s", "wall time the forecast took"),
+})
+
+
 #: Key -> (unit, description) of the ``/summary`` payload (``rehearse.summarise``).
 SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "season": ("", "season flown (null when a date or an exact start was flown)"),
@@ -263,6 +317,8 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "n_unrecovered": ("-", "NMPC calls that fell back to the previous tail or an orbit"),
     "n_rejected": ("-", "plans the vehicle rejected"),
     "n_plans": ("-", "plans uplinked"),
+    "n_forecasts": ("-", "energy forecasts through the coming night made in the loop (/planner/forecast)"),
+    "forecast_margin_min_MJ": ("MJ", "smallest night margin of those forecasts (null: none made)"),
     "solve_s_p50": ("s", "median wall time of a successful solve"),
     "solve_s_p95": ("s", "95th percentile wall time of a successful solve"),
     "solve_s_max": ("s", "longest successful solve, wall time"),

@@ -208,6 +208,9 @@ _DATACLASS_TOPICS: Final = {
                          "taken on failure)."),
     topics.EVENT_TOPIC: ("hale.Event", topics.EventRecord,
                          "A discrete event of the run (mode change, failsafe, plan acked/rejected, error)."),
+    topics.FORECAST_TOPIC: ("hale.Forecast", topics.ForecastRecord,
+                            "An energy forecast through the coming night from a measured state (battery margin, "
+                            "survival, full and sunset times)."),
 }
 
 

@@ -1,0 +1,108 @@
+"""The forecast the ground station keeps during a run: through the coming night, from the
+measured state, every ``period_s`` of vehicle time, in a worker process.
+
+The worker process keeps the forecasts off the vehicle's clock: a lockstep vehicle never
+waits for one, and the loop only collects the answers that are ready (:meth:`poll`).  Each
+forecast depends only on the state and time it starts from, so it is the same in every run.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import math
+import multiprocessing
+from typing import Any
+
+import numpy as np
+
+from sitl_aircraft.mission import Station
+from sitl_aircraft.params import AircraftParams
+from sitl_aircraft.sun import SunTable
+
+__all__ = ["LoopForecaster", "night_horizon_h", "AFTER_SUNRISE_H"]
+
+log = logging.getLogger("gcs_planner.forecast")
+
+#: The forecast through a night ends this long after the sunrise that ends it, h: the battery
+#: keeps draining until the morning sun carries the aircraft (its lowest point).
+AFTER_SUNRISE_H = 3.0
+
+
+def night_horizon_h(params: AircraftParams, t: float) -> float:
+    """Hours from ``t`` (UNIX s) through the coming night: to :data:`AFTER_SUNRISE_H` after the
+    first sunrise that follows a sunset (at night: the next sunrise); 24 h where the sun does
+    not set or rise within two days (polar day or night)."""
+    sun = SunTable.compute(params.site, params.solar, t, t + 2.0 * 86400.0, step=300.0)
+    rises, sets = sun.crossings()
+    up = sun.u[0] > 0.0
+    after = [s for s in sets if s > t] if up else [t]
+    if not after:
+        return 24.0
+    rise = next((r for r in rises if r > after[0]), None)
+    if rise is None:
+        return 24.0
+    return (rise - t) / 3600.0 + AFTER_SUNRISE_H
+
+
+def _forecast_job(params: AircraftParams, station: Station, t: float, state: np.ndarray, reserve_soc: float) -> dict[str, Any]:
+    """One forecast in the worker (module level: it is pickled by name)."""
+    from .model import forecast
+
+    return forecast(params, station, t, state, planner="state-machine", hours=night_horizon_h(params, t), reserve_soc=reserve_soc).summary()
+
+
+class LoopForecaster:
+    """Forecasts with the state machine through the coming night every ``period_s`` of vehicle
+    time (``period_s`` 0: never)."""
+
+    def __init__(self, params: AircraftParams, station: Station, period_s: float = 600.0, reserve_soc: float = 0.0) -> None:
+        self.params, self.station, self.period_s, self.reserve_soc = params, station, float(period_s), float(reserve_soc)
+        self._pool: cf.ProcessPoolExecutor | None = None
+        self._pending: list[tuple[float, cf.Future]] = []
+        self._last_t = -math.inf
+        self.failures = 0
+
+    @property
+    def enabled(self) -> bool:
+        return self.period_s > 0.0 and self.failures < 3
+
+    def due(self, t: float) -> bool:
+        """Whether the state at vehicle time ``t`` starts the next forecast."""
+        return self.enabled and t >= self._last_t + self.period_s - 1e-6
+
+    def submit(self, t: float, state: np.ndarray) -> None:
+        """Start a forecast from ``state`` (7,) at ``t``."""
+        self._last_t = t
+        if self._pool is None:
+            self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+        try:
+            fut = self._pool.submit(_forecast_job, self.params, self.station, float(t), np.asarray(state, dtype=float), self.reserve_soc)
+        except (cf.process.BrokenProcessPool, RuntimeError) as exc:
+            self._failed(f"the forecast worker is gone ({exc})")
+            return
+        self._pending.append((float(t), fut))
+
+    def _failed(self, why: str) -> None:
+        self.failures += 1
+        log.warning("forecast: %s%s", why, "; no more forecasts in this run" if not self.enabled else "")
+
+    def poll(self, wait: bool = False) -> list[tuple[float, dict[str, Any]]]:
+        """The forecasts finished so far, oldest first, as (t_state, summary); with ``wait``
+        all of them (at the end of a run)."""
+        out = []
+        while self._pending and (wait or self._pending[0][1].done()):
+            t, fut = self._pending.pop(0)
+            try:
+                out.append((t, fut.result(timeout=60.0)))
+            except (ValueError, cf.TimeoutError, cf.process.BrokenProcessPool) as exc:  # a state it cannot take, a dead worker
+                self._failed(f"no forecast from t = {t:.0f}: {exc}")
+            except Exception:  # a bug in the forecast: say so with the traceback; the run goes on
+                log.exception("bug in the forecast from t = %.0f", t)
+                self._failed("a forecast failed")
+        return out
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
