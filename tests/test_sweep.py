@@ -1,0 +1,167 @@
+"""gcs-planner sweep: specs validated at load, model-mode rows, re-runs skip finished cases,
+a polar night is a failed row, the Dask cluster gives the local rows, figures, table12 preset."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+import gcs_planner.rehearse  # noqa: F401  (imported outside capsys: its Progress binds sys.stderr at import)
+from gcs_planner.cli import main
+from gcs_planner.sweep.runner import make_batches, run_sweep
+from gcs_planner.sweep.spec import load_spec, spec_from_mapping
+from sitl_aircraft.params import ConfigError
+
+SMALL = {"sweep": {"latitude_deg": [20.0, 40.0], "date": {"from": "2026-01-01", "to": "2026-01-05", "step_days": 2}}}
+#: columns that differ between two runs of the same case (wall-clock)
+WALL = {"wall_s"}
+
+
+def _same(a: list[dict], b: list[dict]) -> None:
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b):
+        assert {k: v for k, v in ra.items() if k not in WALL} == {k: v for k, v in rb.items() if k not in WALL}
+
+
+def test_spec_expands_the_product_and_date_ranges() -> None:
+    spec = spec_from_mapping({"reserve_soc": 0.1, "sweep": {**SMALL["sweep"], "planner": ["orbit", "state-machine"],
+                                                            "battery.specific_energy_Wh_per_kg": [200, 250]}})
+    cases = spec.cases()
+    assert len(cases) == 2 * 2 * 3 * 2
+    assert sorted({c.date for c in cases}) == ["2026-01-01", "2026-01-03", "2026-01-05"]
+    assert {c.overrides for c in cases} == {(("battery.specific_energy_Wh_per_kg", 200),), (("battery.specific_energy_Wh_per_kg", 250),)}
+    assert len({c.key for c in cases}) == len(cases)
+    assert spec.cases()[0].key == cases[0].key  # stable
+    assert set(spec.varying()) == {"planner", "date", "latitude_deg", "battery.specific_energy_Wh_per_kg"}
+    # one batch per group of (aircraft values, planner, radius, hours): dates and sites share a batch
+    batches = make_batches(cases, workers=1)
+    assert len(batches) == 4 and all(len(b) == 6 for b in batches)
+    year = spec_from_mapping({"sweep": {"date": {"from": "2026-01-01", "to": "2026-12-31"}}})
+    assert len(year.cases()) == 365
+
+
+@pytest.mark.parametrize("data, words", [
+    ({"sweep": {"planer": ["orbit"]}}, "'planer'"),
+    ({"sweep": {"planner": ["fast"]}}, "planner"),
+    ({"sweep": {"mode": "sim"}}, "mode"),
+    ({"sweep": {"latitude_deg": [95.0]}}, "latitude_deg"),
+    ({"sweep": {"date": ["2026-13-01"]}}, "2026-13-01"),
+    ({"sweep": {"date": {"from": "2026-01-01"}}}, "date"),
+    ({"sweep": {"date": "2026-01-01", "season": "winter"}}, "season and date"),
+    ({"sweep": {"battery.mass": [-1.0]}}, "battery.mass"),
+    ({"sweep": {"battery.bogus": [1.0]}}, "battery.bogus"),
+    ({"sweep": {"site.latitude_deg": [1.0]}}, "latitude_deg"),
+    ({"sweep": {"hours": [0.0]}}, "hours"),
+    ({"sweep": {"station_radius_m": [5.0]}}, "station_radius_m"),
+    ({"sweep": {"latitude_deg": []}}, "empty"),
+    ({"reserve_soc": 1.5, "sweep": {"hours": 24}}, "reserve_soc"),
+    ({"speed": 2, "sweep": {"hours": 24}}, "speed"),
+    ({"aircraft": "nope", "sweep": {"hours": 24}}, "nope"),
+    ({}, "[sweep]"),
+])
+def test_bad_specs_are_one_line_errors(data: dict, words: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        spec_from_mapping(data, "spec.toml")
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+def test_bad_spec_file_on_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text('[sweep]\nlatitude_deg = [10, "north"]\n')
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "latitude_deg" in err and "\n" not in err
+    f.write_text("[sweep\n")
+    assert main(["sweep", str(f)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+    assert main(["sweep", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_model_sweep_rows_rerun_and_calendar(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    spec_file = tmp_path / "small.toml"
+    spec_file.write_text('[sweep]\nlatitude_deg = [20.0, 40.0]\ndate = {from = "2026-01-01", to = "2026-01-05", step_days = 2}\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec_file), "--out", str(out), "--workers", "1", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert (s["n_cases"], s["n_failed"]) == (6, 0) and len(s["results"]) == 6
+    r = {(x["latitude_deg"], x["date"]): x for x in s["results"]}
+    low, high = r[(20.0, "2026-01-03")], r[(40.0, "2026-01-03")]
+    # the published aircraft keeps a winter station at 20 deg, not at 40 deg (its battery runs short)
+    assert low["survives"] and low["margin_MJ"] > 0 and low["E_gain_MJ"] > 0
+    assert not high["survives"] and high["margin_MJ"] < 0 and high["E_gain_MJ"] < 0
+    assert math.isclose(low["E_gain_MJ"], low["E_end_MJ"] - low["E_start_MJ"], abs_tol=1e-9)
+    for col in ("E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "wall_s", "status", "case_key"):
+        assert col in low
+    assert (out / "results.csv").is_file() and (out / "results.parquet").is_file()
+    png = out / "calendar.png"
+    assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    import pandas as pd
+
+    assert len(pd.read_parquet(out / "results.parquet")) == 6
+    # a re-run with one more latitude runs the new cases only, and the old rows come back equal
+    spec_file.write_text('[sweep]\nlatitude_deg = [20.0, 40.0, 30.0]\ndate = {from = "2026-01-01", to = "2026-01-05", step_days = 2}\n')
+    assert main(["sweep", str(spec_file), "--out", str(out), "--workers", "1", "--json"]) == 0
+    s2 = json.loads(capsys.readouterr().out)
+    assert (s2["n_cases"], s2["n_skipped"]) == (9, 6)
+    first = {x["case_key"]: x for x in s2["results"]}
+    _same(s["results"], [first[x["case_key"]] for x in s["results"]])
+    assert [x["wall_s"] for x in s["results"]] == [first[x["case_key"]]["wall_s"] for x in s["results"]]  # not run again
+
+
+def test_polar_night_is_a_failed_row(tmp_path: Path) -> None:
+    spec = spec_from_mapping({"sweep": {"latitude_deg": [80.0, 30.0], "date": ["2026-12-21"]}})
+    s = run_sweep(spec, tmp_path, workers=1, progress=False)
+    polar, ok = s["results"]
+    assert polar["status"] == "failed" and "does not rise" in polar["error"] and polar["E_end_MJ"] is None
+    assert ok["status"] == "ok" and s["n_failed"] == 1
+
+
+def test_radius_and_line_figures(tmp_path: Path) -> None:
+    spec = spec_from_mapping({"sweep": {"station_radius_m": [3000.0, 6000.0], "planner": "orbit", "hours": 6}})
+    s = run_sweep(spec, tmp_path, workers=1, progress=False)
+    assert [Path(f).name for f in s["figures"]] == ["radius.png"]
+    assert [r["status"] for r in s["results"]] == ["ok", "ok"]
+    assert s["results"][0]["E_end_MJ"] != s["results"][1]["E_end_MJ"]  # the orbit's bank, hence power and sun, change
+    s = run_sweep(spec_from_mapping({"sweep": {"latitude_deg": [0.0, 30.0], "hours": 6}}), tmp_path / "l", workers=1, progress=False)
+    assert [Path(f).name for f in s["figures"]] == ["line-latitude_deg.png"]
+
+
+def test_table12_preset_is_a_rehearsal_spec() -> None:
+    spec = load_spec("table12")
+    cases = spec.cases()
+    assert len(cases) == 12 and {c.mode for c in cases} == {"rehearsal"}
+    assert {c.season for c in cases} == {"winter", "spring", "summer", "fall"}
+    assert {c.planner for c in cases} == {"orbit", "state-machine", "nmpc"}
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_gives_the_local_rows(tmp_path: Path) -> None:
+    """2 latitudes x 3 dates on a LocalCluster of two worker processes: the same rows as the
+    local pool's."""
+    from distributed import LocalCluster
+
+    spec = spec_from_mapping(SMALL)
+    local = run_sweep(spec, tmp_path / "local", workers=2, progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        dask = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+        assert (dask["n_cases"], dask["n_failed"]) == (6, 0)
+        _same(local["results"], dask["results"])
+        again = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+        assert again["n_skipped"] == 6
+    assert Path(dask["figures"][0]).name == "calendar.png"
+
+
+@pytest.mark.slow
+def test_rehearsal_sweep_row(tmp_path: Path) -> None:
+    """A short rehearsal case: its row has the recording and the energy it recorded."""
+    spec = spec_from_mapping({"sweep": {"mode": "rehearsal", "planner": "orbit", "date": "2026-06-01",
+                                        "latitude_deg": 30.0, "hours": 0.25}})
+    s = run_sweep(spec, tmp_path, workers=1, progress=False)
+    (r,) = s["results"]
+    assert r["status"] == "ok", r["error"]
+    assert Path(r["mcap"]).is_file() and r["E_min_MJ"] <= r["E_start_MJ"]
+    assert r["t_start_utc"].startswith("2026-06-01")
