@@ -110,6 +110,9 @@ def start_from_file(path: Path, params: AircraftParams, station: Station) -> For
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise ForecastError(f"{path}: {name} must be a finite number, got {v!r}")
         x.append(float(v))
+    cap = params.battery.capacity
+    if not (0.0 <= x[STATE.E] <= cap * 1.0001):
+        raise ForecastError(f"{path}: battery energy E = {x[STATE.E]:g} J is outside [0, {cap:.6g}] J of aircraft {params.name}")
     return ForecastStart(t, np.array(x), params, station, str(path))
 
 

@@ -60,7 +60,8 @@ class LoopForecaster:
         self.params, self.station, self.period_s, self.reserve_soc = params, station, float(period_s), float(reserve_soc)
         self._pool: cf.ProcessPoolExecutor | None = None
         self._pending: list[tuple[float, cf.Future]] = []
-        self._last_t = -math.inf
+        self._t_first: float | None = None  # the schedule: t_first + k period
+        self._next_t = -math.inf
         self.failures = 0
 
     @property
@@ -69,11 +70,16 @@ class LoopForecaster:
 
     def due(self, t: float) -> bool:
         """Whether the state at vehicle time ``t`` starts the next forecast."""
-        return self.enabled and t >= self._last_t + self.period_s - 1e-6
+        return self.enabled and t >= self._next_t - 1e-6
 
     def submit(self, t: float, state: np.ndarray) -> None:
-        """Start a forecast from ``state`` (7,) at ``t``."""
-        self._last_t = t
+        """Start a forecast from ``state`` (7,) at ``t``; the next is due at the next multiple of
+        the period after the first forecast (the loop's states come every re-plan period, so a
+        forecast starts from the first state at or after its due time)."""
+        if self._t_first is None:
+            self._t_first = t
+        k = math.floor((t - self._t_first) / self.period_s + 1e-9) + 1
+        self._next_t = self._t_first + k * self.period_s
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
         try:

@@ -1,0 +1,239 @@
+"""Energy forecasts: the steady-orbit model against the 1 s truth, the operator's answer, the
+command line, and the forecast the ground station keeps in the loop."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gcs_planner.cli import main
+from gcs_planner.forecast.in_loop import AFTER_SUNRISE_H, night_horizon_h
+from gcs_planner.forecast.model import Forecast, forecast
+from gcs_planner.log.flight import load_flight
+from gcs_planner.planners.baselines import fly_baseline
+from gcs_planner.planners.stages import StageRule, infer_stage, next_stage
+from sitl_aircraft.layout import STATE
+from sitl_aircraft.mission import SEASONS, Station, dawn_utc
+from sitl_aircraft.params import load_params
+from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trim import initial_state
+
+P = load_params()
+STATION = Station.of(P)
+
+
+def _dawn(season: str) -> float:
+    return dawn_utc(SEASONS[season], P.site)
+
+
+def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict | None, str]:
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, (json.loads(out) if code == 0 and "--json" in args else None), err
+
+
+# -- the steady-orbit model against the 1 s RK4 truth with the autopilot --------------------------
+
+@pytest.mark.parametrize("season", ["winter", pytest.param("spring", marks=pytest.mark.slow),
+                                    pytest.param("summer", marks=pytest.mark.slow), pytest.param("fall", marks=pytest.mark.slow)])
+def test_steady_orbit_day_matches_the_truth_model(season: str) -> None:
+    """The orbit baseline's whole day: end-of-day battery within 0.02 MJ of the 1 s truth."""
+    truth = fly_baseline(P, SEASONS[season], "orbit")
+    f = forecast(P, STATION, _dawn(season), initial_state(P), planner="orbit", hours=24.0)
+    assert f.E[-1] / 1e6 == pytest.approx(truth.battery[-1] / 1e6, abs=0.02)
+    assert f.E.min() / 1e6 == pytest.approx(truth.battery.min() / 1e6, abs=0.02)
+
+
+@pytest.mark.parametrize("season", ["winter", "spring", pytest.param("summer", marks=pytest.mark.slow),
+                                    pytest.param("fall", marks=pytest.mark.slow)])
+def test_steady_state_machine_day_matches_the_truth_model(season: str) -> None:
+    """The state machine's day: within 0.3 MJ (0.5 % in spring) of the 1 s truth, climbing to the
+    same ceiling; the steady glide reaches h_min about 100 s early (docs/design.md, "Forecast")."""
+    truth = fly_baseline(P, SEASONS[season], "state-machine")
+    f = forecast(P, STATION, _dawn(season), initial_state(P), planner="state-machine", hours=24.0)
+    assert f.E[-1] / 1e6 == pytest.approx(truth.battery[-1] / 1e6, abs=0.3)
+    assert f.h.max() == pytest.approx(truth.states[:, STATE.h].max(), abs=100.0)
+
+
+def test_a_24_h_forecast_is_interactive() -> None:
+    """Correctness of the speed claim's setting (the time itself is in benchmarks/): a day of
+    60 s steps, 1441 samples, from a state."""
+    f = forecast(P, STATION, _dawn("winter"), initial_state(P), hours=24.0)
+    assert f.t.size == 1441 and f.t[-1] - f.t[0] == pytest.approx(86400.0)
+
+
+# -- the answer ---------------------------------------------------------------------------------
+
+def _synthetic(E_MJ: list[float], reserve_MJ: float = 0.0) -> Forecast:
+    t = 1.7e9 + 3600.0 * np.arange(len(E_MJ))
+    return Forecast(planner="state-machine", t=t, h=np.full(t.size, 18288.0), E=np.array(E_MJ) * 1e6, capacity=100e6,
+                    reserve=reserve_MJ * 1e6, sunsets=[float(t[2]) + 1800.0], sunrises=[], wall_s=0.1)
+
+
+def test_summary_margin_full_sunset_and_shortfall() -> None:
+    s = _synthetic([30, 60, 100, 80, 40, 25], reserve_MJ=10).summary()
+    assert s["E_min_MJ"] == 25 and s["margin_MJ"] == 15 and s["survives"]
+    assert s["t_full_utc"] == "2023-11-15T00:13:20Z" and s["t_min_utc"] == "2023-11-15T03:13:20Z"
+    assert s["E_sunset_MJ"] == pytest.approx(90.0)  # halfway between 100 and 80
+    low = _synthetic([30, 20, 5, -12, -20, -8], reserve_MJ=10).summary()
+    assert not low["survives"] and low["margin_MJ"] == -30 and low["E_min_MJ"] == 0 and low["E_end_MJ"] == 0
+    assert low["t_empty_utc"] == "2023-11-15T01:13:20Z" and low["t_full_utc"] is None
+    assert not _synthetic([30, 0.0, 5]).summary()["survives"]  # an empty battery does not survive
+
+
+def test_the_stage_rule_starts_a_new_day_at_sunrise() -> None:
+    rule = StageRule.of(P)
+    assert next_stage(rule, 5, P.limits.h_min, P.limits.h_min, 50e6, sunrise=False)[0] == 5
+    assert next_stage(rule, 5, P.limits.h_min, P.limits.h_min, 50e6, sunrise=True)[0] == 1
+    stages, _ = next_stage(rule, np.array([1, 2, 3, 4]), np.full(4, 20e3), np.array([18288.0, 24289.0, 20e3, 18300.0]),
+                           np.array([rule.full, rule.full, rule.draining - 1, 1e6]))
+    assert list(stages) == [2, 3, 4, 5]
+    st, hl = infer_stage(rule, np.array([18288.0, 21000.0, 21000.0, 21000.0]), np.array([0.0, 0.03, 0.0, -0.01]),
+                         np.array([30e6, rule.full, rule.full, rule.draining - 1]))
+    assert list(st) == [1, 2, 3, 4] and hl[2] == 21000.0
+
+
+def test_a_two_day_forecast_climbs_again_on_the_second_day() -> None:
+    f = forecast(P, STATION, _dawn("summer"), initial_state(P), hours=48.0)
+    day2 = f.t >= f.t[0] + 86400.0
+    assert f.h[day2].max() > P.limits.h_max - 10.0
+
+
+def test_night_horizon_goes_through_the_coming_night() -> None:
+    t = _dawn("winter")
+    rises, sets = SunTable.compute(P.site, P.solar, t - 600, t + 2 * 86400).crossings()
+    next_rise = next(r for r in rises if r > sets[0])
+    assert night_horizon_h(P, t + 60.0) == pytest.approx((next_rise - t - 60.0) / 3600.0 + AFTER_SUNRISE_H, abs=0.01)
+    at_night = sets[0] + 3600.0
+    assert night_horizon_h(P, at_night) == pytest.approx((next_rise - at_night) / 3600.0 + AFTER_SUNRISE_H, abs=0.01)
+
+
+# -- the command line ---------------------------------------------------------------------------
+
+def test_winter_from_dawn_survives_and_a_200_Wh_per_kg_battery_does_not(capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path) -> None:
+    code, s, _ = _run(capsys, "forecast", "--season", "winter", "--json")
+    assert code == 0 and s["survives"] and s["margin_MJ"] > 15.0
+    assert s["E_end_MJ"] == pytest.approx(20.17, abs=0.05)  # the state machine's winter day (Table 12: 19.91)
+    code, s, _ = _run(capsys, "forecast", "--season", "winter", "--set", "battery.specific_energy_Wh_per_kg=200",
+                      "--set", "battery.specific_energy_Wh_per_kg=250,propulsion.payload_power=400", "--out", str(tmp_path), "--json")
+    assert code == 0 and not s["survives"] and s["margin_MJ"] < 0 and s["t_empty_utc"] is not None
+    assert s["capacity_MJ"] == pytest.approx(200 * 136.7 * 3600 / 1e6)
+    assert [v["set"] for v in s["variants"]] == [{"battery.specific_energy_Wh_per_kg": 200},
+                                                  {"battery.specific_energy_Wh_per_kg": 250, "propulsion.payload_power": 400}]
+    assert pathlib.Path(s["figure"]).stat().st_size > 20_000
+
+
+def test_forecast_from_a_state_file(capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path) -> None:
+    x = initial_state(P)
+    state = {"t_utc": "2016-12-21T22:00:00Z", **{k: float(v) for k, v in zip(STATE, x)}}
+    state["E"] = 170e6
+    path = tmp_path / "state.json"
+    path.write_text(json.dumps(state))
+    code, s, _ = _run(capsys, "forecast", "--state", str(path), "--hours", "12", "--reserve-soc", "0.2", "--json")
+    assert code == 0 and s["t_start_utc"] == "2016-12-21T22:00:00Z" and s["E_start_MJ"] == pytest.approx(170.0) and s["survives"]
+    assert s["reserve_MJ"] == pytest.approx(0.2 * P.battery.capacity / 1e6)
+    assert s["margin_MJ"] == pytest.approx(s["E_min_MJ"] - s["reserve_MJ"])
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--set", "battery.nope=3"], "unknown aircraft value 'battery.nope'"),
+    (["--set", "battery.mass=-3"], "out of range"),
+    (["--set", "junk"], "expected KEY=VALUE"),
+    (["--hours", "nan"], "--hours"),
+    (["--hours", "1e9"], "out of range"),
+    (["--reserve-soc", "1.5"], "out of range"),
+    (["--at", "1"], "--at needs --from"),
+    (["--from", "/nonexistent.mcap"], "nonexistent"),
+    (["--state", "/nonexistent.json"], "cannot read the state file"),
+    (["--date", "2026-02-30"], "not YYYY-MM-DD"),
+    (["--site", "78,15", "--date", "2026-12-21"], "does not rise"),
+])
+def test_bad_input_is_one_line(capsys: pytest.CaptureFixture[str], args: list[str], words: str) -> None:
+    with pytest.raises(SystemExit) if args[0] in ("--hours", "--reserve-soc") else _nothing():
+        code, _, err = _run(capsys, "forecast", *args)
+        assert code == 2
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1 and words in lines[0] and "Traceback" not in err, err
+    if args[0] in ("--hours", "--reserve-soc"):  # argparse's one-line usage error
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err
+
+
+class _nothing:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> bool:
+        return False
+
+
+@pytest.mark.parametrize("content, words", [
+    ("{", "cannot read the state file"),
+    ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0, "E": "x"}', "E must be a finite number"),
+    ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0}', "missing 'E'"),
+    ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0, "E": 1e6, "foo": 1}', "unknown key 'foo'"),
+    ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0, "E": 1e12}', "outside [0,"),
+    ('[1, 2]', "one JSON object"),
+])
+def test_bad_state_file_is_one_line(capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path, content: str, words: str) -> None:
+    path = tmp_path / "s.json"
+    path.write_text(content)
+    code, _, err = _run(capsys, "forecast", "--state", str(path))
+    assert code == 2 and words in err and len(err.strip().splitlines()) == 1, err
+
+
+# -- against a rehearsal, and in the loop ---------------------------------------------------------
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs_planner.cli", *args], capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.slow
+def test_forecast_from_a_recorded_state_matches_the_rehearsal(tmp_path: pathlib.Path) -> None:
+    """A state-machine rehearsal's state 1 h after dawn, flown 2 h ahead with the state machine,
+    ends within 0.5 % of the battery the rehearsal had then; the loop's own forecasts are on
+    /planner/forecast every 10 min of vehicle time and repeat a forecast made afterwards."""
+    res = _cli("rehearse", "--planner", "state-machine", "--hours", "3", "--out", str(tmp_path), "--quiet", "--json")
+    assert res.returncode == 0, res.stderr
+    mcap = json.loads(res.stdout)["mcap"]
+    fc = _cli("forecast", "--from", mcap, "--at", "1", "--hours", "2", "--json")
+    assert fc.returncode == 0, fc.stderr
+    s = json.loads(fc.stdout)
+    fl = load_flight(mcap)
+    t = fl.t
+    k = int(np.argmin(np.abs(t - (t[0] + 3 * 3600.0))))
+    assert abs(t[k] - (t[0] + 3 * 3600.0)) <= 1.0
+    actual = fl.states["E"][k] / 1e6
+    assert s["E_end_MJ"] == pytest.approx(actual, rel=0.005)
+
+    from gcs_planner.log.reader import open_recording
+
+    recs = [m.json() for m in open_recording(mcap).iter_messages(["/planner/forecast"])]
+    assert len(recs) == 18
+    starts = np.array([r["t_state"] for r in recs])
+    due = starts[0] + 600.0 * np.arange(starts.size)  # every 10 min, from the first state at or after each
+    assert starts[0] == pytest.approx(t[0]) and np.all((starts >= due - 1e-6) & (starts < due + 80.0))
+    first = recs[0]
+    x0 = np.array([fl.states[name][0] for name in STATE])
+    again = forecast(fl.recorded.vehicle_params, Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard), t[0], x0,
+                     hours=night_horizon_h(fl.recorded.vehicle_params, t[0])).summary()
+    assert first["margin_MJ"] == pytest.approx(again["margin_MJ"], abs=1e-9) and first["survives"]
+
+
+@pytest.mark.slow
+def test_the_loop_warns_when_the_night_is_not_survivable(tmp_path: pathlib.Path) -> None:
+    aircraft = tmp_path / "small.toml"
+    aircraft.write_text('base = "martin2018"\n[battery]\nspecific_energy_Wh_per_kg = 200.0\n')
+    res = _cli("rehearse", "--planner", "orbit", "--hours", "0.25", "--aircraft", str(aircraft), "--out", str(tmp_path), "--quiet", "--json")
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["n_forecasts"] >= 1 and s["forecast_margin_min_MJ"] < 0
+    assert "FORECAST: the battery does not last through the night" in res.stderr
+    events = [e for _, e in load_flight(s["mcap"]).events if e.kind == "forecast"]
+    assert len(events) == 1 and events[0].severity == "warning" and math.isfinite(events[0].data["margin_MJ"])
