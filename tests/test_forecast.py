@@ -237,3 +237,30 @@ def test_the_loop_warns_when_the_night_is_not_survivable(tmp_path: pathlib.Path)
     assert "FORECAST: the battery does not last through the night" in res.stderr
     events = [e for _, e in load_flight(s["mcap"]).events if e.kind == "forecast"]
     assert len(events) == 1 and events[0].severity == "warning" and math.isfinite(events[0].data["margin_MJ"])
+
+
+def test_forecast_from_a_live_vehicle() -> None:
+    """``--connect``: the latest HALE_STATE of a running vehicle (paced, so its clock moves)."""
+    from gcs_planner.rehearse import free_udp_port
+
+    port = free_udp_port()
+    veh = subprocess.Popen([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--season", "summer",
+                            "--speedup", "5", "--hours", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        res = _cli("forecast", "--connect", f"udpin:127.0.0.1:{port}", "--timeout", "60", "--hours", "6", "--json")
+    finally:
+        veh.terminate()
+        veh.wait(timeout=10)
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    t0 = dawn_utc(SEASONS["summer"], P.site)
+    start = np.datetime64(s["t_start_utc"].rstrip("Z")).astype("datetime64[s]").astype(float)
+    assert 0.0 <= start - t0 < 3600.0 and s["E_start_MJ"] == pytest.approx(P.battery.initial_energy / 1e6, abs=0.5)
+    assert s["source"] == f"udpin:127.0.0.1:{port}" and s["hours"] == pytest.approx(6.0)
+
+
+def test_no_live_vehicle_is_one_line() -> None:
+    from gcs_planner.rehearse import free_udp_port
+
+    res = _cli("forecast", "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--timeout", "0.5")
+    assert res.returncode == 2 and "no vehicle state at" in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr

@@ -126,7 +126,7 @@ def _start_from_link(url: str, params: AircraftParams, station: Station, timeout
         raise ForecastError(f"no vehicle state at {url}: {exc}") from None
     finally:
         link.close()
-    return ForecastStart(st.t, np.array(st.model_state(), dtype=float), params, station, url)
+    return ForecastStart(st.t, np.array(st.model_state, dtype=float), params, station, url)
 
 
 def _resolve_start(args: argparse.Namespace) -> ForecastStart:
