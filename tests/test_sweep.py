@@ -118,6 +118,15 @@ def test_polar_night_is_a_failed_row(tmp_path: Path) -> None:
     polar, ok = s["results"]
     assert polar["status"] == "failed" and "does not rise" in polar["error"] and polar["E_end_MJ"] is None
     assert ok["status"] == "ok" and s["n_failed"] == 1
+    # a re-run skips the finished case and runs the failed one again
+    again = run_sweep(spec, tmp_path, workers=1, progress=False)
+    assert (again["n_skipped"], again["n_failed"]) == (1, 1)
+    # a smaller spec reports its own rows; the file keeps the others after them
+    import pandas as pd
+
+    one = run_sweep(spec_from_mapping({"sweep": {"latitude_deg": 30.0, "date": "2026-12-21"}}), tmp_path, workers=1, progress=False)
+    assert (one["n_cases"], one["n_skipped"], len(one["results"])) == (1, 1, 1)
+    assert list(pd.read_csv(tmp_path / "results.csv")["latitude_deg"]) == [30.0, 80.0]
 
 
 def test_radius_and_line_figures(tmp_path: Path) -> None:
