@@ -482,13 +482,18 @@ class VehicleLink:
         self.command_long(hale.MAV_CMD_DO_SET_MODE, float(hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MODE_NUMBERS[name]))
 
     def fetch_params(self, timeout_s: float = 5.0) -> dict[str, float]:
-        """All vehicle parameters (PARAM_REQUEST_LIST), recorded on /params."""
+        """All vehicle parameters (PARAM_REQUEST_LIST), recorded on /params at the vehicle time of
+        the first state (waited for up to ``timeout_s``)."""
         self._param_count = -1
         self.send(self.link.mav.param_request_list_encode(*self.target))
         try:
             self.wait_for(lambda: self._param_count >= 0 and len(self.params) >= self._param_count, timeout_s, "the parameter list")
         except LinkTimeout:
             self.event("link", f"parameter list incomplete: {len(self.params)} of {self._param_count}", "warning")
+        try:  # /params is recorded at a vehicle time: the first state may still be on its way
+            self.wait_for(lambda: self._vehicle_time is not None, timeout_s, "the vehicle's first state")
+        except LinkTimeout:
+            log.warning("no vehicle state yet: the parameter list is not recorded")
         with self._cv:
             params = dict(self.params)
             t = self._vehicle_time

@@ -145,10 +145,12 @@ def free_udp_port() -> int:
 class Progress:
     """One status line on stderr: vehicle time, battery, altitude, last solve time."""
 
-    def __init__(self, t0: float, hours: float, stream: TextIO = sys.stderr, enabled: bool = True) -> None:
-        self.t0, self.hours, self.stream = t0, hours, stream
+    def __init__(self, t0: float, hours: float, stream: TextIO | None = None, enabled: bool = True) -> None:
+        """``stream``: where the line goes (default: ``sys.stderr`` as it is when the run starts)."""
+        self.t0, self.hours = t0, hours
+        self.stream = stream if stream is not None else sys.stderr
         self.enabled = enabled
-        self.tty = stream.isatty()
+        self.tty = enabled and self.stream.isatty()
         self._last_wall = 0.0
         self._last_hour = -1
         self.wall0 = time.monotonic()
