@@ -264,3 +264,11 @@ def test_no_live_vehicle_is_one_line() -> None:
 
     res = _cli("forecast", "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--timeout", "0.5")
     assert res.returncode == 2 and "no vehicle state at" in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+@pytest.mark.slow
+def test_an_nmpc_forecast_flies_the_nmpc_loop(capsys: pytest.CaptureFixture[str]) -> None:
+    code, s, _ = _run(capsys, "forecast", "--season", "winter", "--planner", "nmpc", "--hours", "0.3", "--json")
+    assert code == 0 and s["planner"] == "nmpc" and s["hours"] == pytest.approx(0.3, abs=0.01)
+    orbit = forecast(P, STATION, _dawn("winter"), initial_state(P), planner="orbit", hours=0.3).summary()
+    assert s["E_end_MJ"] == pytest.approx(orbit["E_end_MJ"], abs=0.5)  # 18 min at dawn: little to gain or lose
