@@ -42,6 +42,7 @@ from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
 from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
+from sitl_aircraft.plan import PLAN_ID_MODULUS, next_plan_id, plan_id_newer
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 
@@ -229,8 +230,12 @@ class PlannerLoop:
     def _plan_id_for(self, t0: float) -> int:
         """The id the next plan starting at ``t0`` gets.  Plan ids grow with the plan start (4 per
         node step), so a new ground-station session continues above the ids an earlier one left
-        on the vehicle; a replacement plan for the same start gets the next id."""
-        return max(int(round(t0 / self.cfg.grid.node_s)) * 4, self._plan_id + 1)
+        on the vehicle; a replacement plan for the same start gets the next id.  Modulo 2^32,
+        skipping the reserved 0, as the vehicle compares them (:func:`sitl_aircraft.plan.plan_id_newer`)."""
+        cand = (int(round(t0 / self.cfg.grid.node_s)) * 4) % PLAN_ID_MODULUS
+        if self._plan_id == 0:
+            return cand or 1
+        return cand if plan_id_newer(cand, self._plan_id) else next_plan_id(self._plan_id)
 
     def _next_plan_id(self, t0: float) -> int:
         """Take the id of the next plan starting at ``t0`` (:meth:`_plan_id_for`)."""

@@ -12,7 +12,7 @@ each (:func:`encode_plan`), acknowledged with HALE_PLAN_ACK.  The vehicle reasse
 
 Protocol rules the assembler enforces (the ground station must follow them):
 
-* plan ids increase; id 0 is reserved; chunk ``k`` carries nodes ``6k .. 6k+5``;
+* plan ids increase modulo 2^32 (4294967295 is followed by 1); id 0 is reserved; chunk ``k`` carries nodes ``6k .. 6k+5``;
 * every chunk repeats the plan header (t0, dt, next_due, chunk_count, node_total) exactly;
 * an identical repeat of a chunk is harmless (lost acks make resends normal); a repeat with
   different content is rejected (DUPLICATE_OR_INCONSISTENT) and the partial plan dropped;
@@ -47,6 +47,9 @@ __all__ = [
     "STATE_FIELDS",
     "CONTROL_FIELDS",
     "MAX_PLAN_DURATION_S",
+    "PLAN_MARGINS",
+    "plan_id_newer",
+    "next_plan_id",
 ]
 
 #: Plan-chunk field names of the flight states and guidance controls, in layout order.
@@ -105,6 +108,35 @@ class PlanRejected(Exception):
         return mask
 
 
+#: Margins of a plan's states beyond the aircraft's envelope (:func:`validate_plan`): a plan
+#: starts from a measured or predicted state, which noise, wind or a glide on an empty battery
+#: may put a little outside the envelope; anything beyond these is no plan for this aircraft.
+PLAN_MARGINS = {
+    "h": 1000.0,  # m below limits.h_min and above limits.h_max
+    "gamma": math.radians(5.0),  # rad beyond limits.gamma_max
+    "radius": 1500.0,  # m beyond the hard station radius (STN_RADIUS on the vehicle)
+}
+#: Airspeed range of plan states, m/s (the NMPC's default bounds are 15-60 m/s).
+PLAN_V_RANGE = (10.0, 80.0)
+#: Largest |heading| of plan states, rad (headings are continuous within a plan, not wrapped).
+PLAN_PSI_MAX = 1000.0
+#: Serial-number arithmetic of plan ids (RFC 1982 on 32 bits).
+PLAN_ID_MODULUS = 2**32
+
+
+def plan_id_newer(a: int, b: int) -> bool:
+    """True if plan id ``a`` is newer than ``b`` modulo 2^32: ``a - b`` mod 2^32 in (0, 2^31).
+    So 1 is newer than 4294967295 (the ids wrap around), and an id 2^31 or more behind is older."""
+    d = (int(a) - int(b)) % PLAN_ID_MODULUS
+    return 0 < d < PLAN_ID_MODULUS // 2
+
+
+def next_plan_id(pid: int) -> int:
+    """The id after ``pid`` modulo 2^32, skipping the reserved 0."""
+    n = (int(pid) + 1) % PLAN_ID_MODULUS
+    return n or 1
+
+
 def validate_plan(
     plan: Trajectory,
     params: AircraftParams,
@@ -112,19 +144,23 @@ def validate_plan(
     *,
     max_age_s: float,
     max_duration_s: float = MAX_PLAN_DURATION_S,
+    station_radius: float | None = None,
 ) -> None:
     """Check a complete plan against the aircraft limits at vehicle time ``now`` (UNIX s).
 
     Raises :class:`PlanRejected` with: NAN_OR_INF (any non-finite value; the last node's
     controls do not exist), UNKNOWN_PLAN (id 0), BAD_TIMING (dt outside [0.1, 600] s, next_due
-    outside (t0, t_end]), TOO_LONG (horizon over ``max_duration_s``), START_IN_PAST (t0 more
-    than ``max_age_s`` before ``now``, or the plan already ended), OUT_OF_LIMITS (thrust, alpha,
-    bank outside the flight envelope by more than float32 rounding; states outside the
-    plausible range: 0 <= h <= 40 km, 1 <= V <= 200 m/s, |gamma| <= 90 deg, |x|, |y| <= 1000 km).
+    outside (t0, t_end], t0 further ahead of ``now`` than the plan's own horizon), TOO_LONG
+    (horizon over ``max_duration_s``), START_IN_PAST (t0 more than ``max_age_s`` before ``now``,
+    or the plan already ended), OUT_OF_LIMITS (thrust, alpha, bank outside the flight envelope
+    by more than float32 rounding; states outside the envelope plus :data:`PLAN_MARGINS`:
+    h_min - 1 km <= h <= h_max + 1 km, 10 <= V <= 80 m/s, |gamma| <= gamma_max + 5 deg, distance
+    from the centre <= ``station_radius`` (default ``limits.station_radius_hard``) + 1.5 km,
+    |psi| <= 1000 rad).
     """
     pid = plan.plan_id
-    if pid <= 0:
-        raise PlanRejected(PlanResult.UNKNOWN_PLAN, "plan id 0 is reserved", plan_id=pid)
+    if pid <= 0 or pid >= PLAN_ID_MODULUS:
+        raise PlanRejected(PlanResult.UNKNOWN_PLAN, f"plan id {pid} is reserved or does not fit 32 bits", plan_id=pid)
     scalars = np.array([plan.t0, plan.dt, plan.next_due])
     states, controls = plan.states[:, _FLIGHT], plan.controls[:, _GUIDANCE]  # what the vehicle flies
     if not (np.isfinite(scalars).all() and np.isfinite(states).all() and np.isfinite(controls).all()):
@@ -136,21 +172,27 @@ def validate_plan(
         raise PlanRejected(PlanResult.BAD_TIMING, f"next_due {plan.next_due:.3f} outside (t0, t_end] = ({plan.t0:.3f}, {plan.t_end:.3f}]", plan_id=pid)
     if plan.t_end - plan.t0 > max_duration_s + 1e-6:
         raise PlanRejected(PlanResult.TOO_LONG, f"horizon {plan.t_end - plan.t0:.0f} s exceeds {max_duration_s:.0f} s", plan_id=pid)
+    if plan.t0 - now > plan.t_end - plan.t0 + 1e-6:
+        raise PlanRejected(
+            PlanResult.BAD_TIMING, f"t0 is {plan.t0 - now:.0f} s ahead: more than the plan's horizon {plan.t_end - plan.t0:.0f} s", plan_id=pid
+        )
     if plan.t0 < now - max_age_s:
         raise PlanRejected(PlanResult.START_IN_PAST, f"t0 is {now - plan.t0:.1f} s in the past (max {max_age_s:.1f} s)", plan_id=pid)
     if plan.t_end <= now:
         raise PlanRejected(PlanResult.START_IN_PAST, f"plan ended {now - plan.t_end:.1f} s ago", plan_id=pid)
     lim = params.limits
     c, s = plan.controls, plan.states
+    r_max = (station_radius if station_radius is not None else lim.station_radius_hard) + PLAN_MARGINS["radius"]
+    g_max = lim.gamma_max + PLAN_MARGINS["gamma"]
     checks = (
         ("thrust", c[:, CONTROL.T], lim.thrust_min, lim.thrust_max, "N"),
         ("alpha", c[:, CONTROL.alpha], lim.alpha_min, lim.alpha_max, "rad"),
         ("bank", c[:, CONTROL.bank], -lim.bank_max, lim.bank_max, "rad"),
-        ("h", s[:, STATE.h], 0.0, 40000.0, "m"),
-        ("V", s[:, STATE.V], 1.0, 200.0, "m/s"),
-        ("gamma", s[:, STATE.gamma], -0.5 * math.pi, 0.5 * math.pi, "rad"),
-        ("x", s[:, STATE.x], -1e6, 1e6, "m"),
-        ("y", s[:, STATE.y], -1e6, 1e6, "m"),
+        ("h", s[:, STATE.h], max(0.0, lim.h_min - PLAN_MARGINS["h"]), lim.h_max + PLAN_MARGINS["h"], "m"),
+        ("V", s[:, STATE.V], PLAN_V_RANGE[0], PLAN_V_RANGE[1], "m/s"),
+        ("gamma", s[:, STATE.gamma], -g_max, g_max, "rad"),
+        ("radius", np.hypot(s[:, STATE.x], s[:, STATE.y]), 0.0, r_max, "m"),
+        ("psi", s[:, STATE.psi], -PLAN_PSI_MAX, PLAN_PSI_MAX, "rad"),
     )
     for name, v, lo, hi, unit in checks:
         tol = 1e-6 * max(1.0, abs(lo), abs(hi))  # float32 rounding on the wire
@@ -243,9 +285,10 @@ class PlanAssembler:
         return [k for k in range(part.header[3]) if k not in part.chunks]
 
     def accepted(self, plan_id: int) -> None:
-        """Record that ``plan_id`` passed validation and was scheduled: chunks of lower ids are
-        refused from now on (UNKNOWN_PLAN).  Complete but invalid plans do not move this mark."""
-        self.newest_id = max(self.newest_id, int(plan_id))
+        """Record that ``plan_id`` passed validation and was scheduled: chunks of older ids
+        (modulo 2^32, :func:`plan_id_newer`) are refused from now on (UNKNOWN_PLAN).  Complete but invalid plans do not move this mark."""
+        if self.newest_id == 0 or plan_id_newer(plan_id, self.newest_id):
+            self.newest_id = int(plan_id)
 
     def add(self, msg: Any, now: float) -> Trajectory | None:
         """Add one chunk received at vehicle time ``now`` (UNIX s).
@@ -281,7 +324,7 @@ class PlanAssembler:
             if self._chunk_matches(done, header, first, data):
                 return done
             raise PlanRejected(PlanResult.DUPLICATE_OR_INCONSISTENT, f"chunk {k} differs from the accepted plan {pid}", plan_id=pid)
-        if pid < self.newest_id:
+        if self.newest_id and pid != self.newest_id and not plan_id_newer(pid, self.newest_id):
             raise PlanRejected(
                 PlanResult.UNKNOWN_PLAN, f"plan id {pid} is older than plan {self.newest_id} (ids must increase)", plan_id=pid
             )

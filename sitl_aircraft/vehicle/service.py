@@ -400,7 +400,8 @@ class MavlinkService:
             self._plan_ack(pid, done, src, chunk_count=n_chunks)
             return
         try:
-            validate_plan(plan, self.p, now, max_age_s=self.params["FS_PLAN_AGE"], max_duration_s=self.cfg.failsafe.plan_max_duration)
+            validate_plan(plan, self.p, now, max_age_s=self.params["FS_PLAN_AGE"], max_duration_s=self.cfg.failsafe.plan_max_duration,
+                          station_radius=self.params["STN_RADIUS"])
         except PlanRejected as rej:
             self._plan_results[pid] = rej.reason
             rej.chunk_count = n_chunks
