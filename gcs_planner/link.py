@@ -37,7 +37,8 @@ from sitl_aircraft.trajectory import Trajectory
 from gcs_planner.log.writer import Recorder, RecorderError
 from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
-__all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport", "PendingUplink", "StateHistory", "BadTelemetry"]
+__all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport", "PendingUplink", "StateHistory", "BadTelemetry",
+           "StateJump", "StateEnvelope"]
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +125,90 @@ class BadTelemetry(ValueError):
     """A valid MAVLink frame whose content cannot be a vehicle's (non-finite, implausible)."""
 
 
+class StateJump(BadTelemetry):
+    """A HALE_STATE no aircraft can reach from the previous accepted state in the time between."""
+
+
+@dataclass(frozen=True)
+class StateEnvelope:
+    """The HALE_STATEs the ground station accepts: inside the flight envelope with a margin,
+    and reachable from the previous accepted state.
+
+    Envelope (with the aircraft, :meth:`of`): altitude in [-``h_margin``, h_max + ``h_margin``]
+    (below h_min is allowed: an empty battery glides), airspeed in [``v_min``, ``v_max``],
+    |gamma| <= gamma_max + ``gamma_margin`` (at most pi/2), battery energy in
+    [-``e_margin`` x capacity, (1 + ``e_margin``) x capacity], distance from the station
+    centre at most ``radius_factor`` x the hard station radius.  Without an aircraft the
+    defaults are those of any plan on the wire (h 0-40 km, V 1-200 m/s, |gamma| <= 90 deg,
+    1000 km).  Continuity, in the vehicle's own elapsed time (``time_boot`` difference; vehicle
+    time may jump, the aircraft cannot): horizontal distance <= ``ground_speed_max`` x dt +
+    ``jump_margin_xy``, altitude change <= ``climb_rate_max`` x dt + ``jump_margin_h``, battery
+    change <= ``power_max`` x dt + ``jump_margin_e``.  The margins cover sensor noise and wind
+    of the vehicle's ``[disturbances]``.
+    """
+
+    h_lo: float = -500.0
+    h_hi: float = 40000.0
+    v_min: float = 1.0
+    v_max: float = 200.0
+    gamma_max: float = math.pi / 2
+    e_lo: float = -1e6
+    e_hi: float = 1e10
+    r_max: float = 1e6
+    ground_speed_max: float = 300.0  # m/s: airspeed bound plus the largest wind of [disturbances]
+    climb_rate_max: float = 150.0  # m/s
+    power_max: float = 1e5  # W
+    jump_margin_xy: float = 3000.0  # m
+    jump_margin_h: float = 3000.0  # m
+    jump_margin_e: float = 2e6  # J
+
+    #: Margins of :meth:`of` (documented in docs/design.md, "Errors").
+    H_MARGIN = 2000.0  # m
+    GAMMA_MARGIN = math.radians(30.0)
+    E_MARGIN = 0.01  # of the capacity
+    RADIUS_FACTOR = 10.0  # hard station radii
+
+    @classmethod
+    def of(cls, params: Any, radius_hard: float | None = None) -> "StateEnvelope":
+        """The envelope of aircraft ``params`` (an :class:`~sitl_aircraft.params.AircraftParams`)
+        about a station with hard radius ``radius_hard`` (default the aircraft's)."""
+        lim = params.limits
+        cap = float(params.capacity)
+        r = float(radius_hard if radius_hard else lim.station_radius_hard)
+        return cls(h_lo=-cls.H_MARGIN, h_hi=lim.h_max + cls.H_MARGIN, v_min=1.0, v_max=150.0,
+                   gamma_max=min(math.pi / 2, lim.gamma_max + cls.GAMMA_MARGIN),
+                   e_lo=-cls.E_MARGIN * cap, e_hi=(1.0 + cls.E_MARGIN) * cap, r_max=cls.RADIUS_FACTOR * r)
+
+    def check(self, st: VehicleState) -> None:
+        """Raise :class:`BadTelemetry` if ``st`` is outside the envelope."""
+        r = math.hypot(st.x, st.y)
+        for name, v, lo, hi in (("h", st.h, self.h_lo, self.h_hi), ("V", st.V, self.v_min, self.v_max),
+                                ("gamma", st.gamma, -self.gamma_max, self.gamma_max), ("E", st.E, self.e_lo, self.e_hi),
+                                ("radius", r, 0.0, self.r_max), ("psi", st.psi, -4 * math.pi, 4 * math.pi)):
+            if not (lo <= v <= hi):
+                raise BadTelemetry(f"HALE_STATE {name} = {v:.6g} outside [{lo:.6g}, {hi:.6g}]")
+
+    def check_step(self, prev: VehicleState, st: VehicleState) -> None:
+        """Raise :class:`StateJump` if ``st`` cannot follow ``prev`` (same vehicle boot)."""
+        dt = max(0.0, st.time_boot - prev.time_boot)
+        dxy = math.hypot(st.x - prev.x, st.y - prev.y)
+        dh, de = abs(st.h - prev.h), abs(st.E - prev.E)
+        if dxy > self.ground_speed_max * dt + self.jump_margin_xy:
+            raise StateJump(f"HALE_STATE moved {dxy:.0f} m in {dt:.1f} s")
+        if dh > self.climb_rate_max * dt + self.jump_margin_h:
+            raise StateJump(f"HALE_STATE altitude changed {dh:.0f} m in {dt:.1f} s")
+        if de > self.power_max * dt + self.jump_margin_e:
+            raise StateJump(f"HALE_STATE battery changed {de / 1e6:.2f} MJ in {dt:.1f} s")
+
+
+#: Consecutive rejected jumps, each continuous with the one before, after which the stream is
+#: taken as the vehicle's again (a vehicle that really moved, e.g. a simulator reset without a
+#: restart); counted in ``state_reanchors``.
+REANCHOR_AFTER = 10
+#: Wall seconds between two ``link`` events about dropped foreign frames.
+FOREIGN_EVENT_PERIOD_S = 10.0
+
+
 #: Vehicle times accepted from telemetry (UNIX s): 2000-01-01 to 2100-01-01.
 PLAUSIBLE_TIME = (946684800.0, 4102444800.0)
 
@@ -169,8 +254,11 @@ class VehicleLink:
         target_component: int = 1,
         chunk_filter: Callable[[int, int, int], bool] | None = None,
         heartbeat_period_s: float | None = None,
+        envelope: StateEnvelope | None = None,
     ) -> None:
         self.recorder = recorder
+        self.envelope = envelope or StateEnvelope()
+        self.signing = signing_key is not None
         self.target = (target_system, target_component)
         self.chunk_filter = chunk_filter
         self._cv = threading.Condition()
@@ -183,6 +271,12 @@ class VehicleLink:
         self.handler_errors = 0  # bugs met while handling a frame (logged with traceback)
         self.record_errors = 0  # recorder writes that failed
         self.frames_unrecorded = 0  # frames before the first vehicle time beyond the buffer
+        self.states_rejected = 0  # HALE_STATEs outside the envelope or non-finite (also in bad_frames)
+        self.state_jumps = 0  # HALE_STATEs no aircraft could reach from the previous one (also in bad_frames)
+        self.state_reanchors = 0  # runs of REANCHOR_AFTER continuous "jumps" taken as the vehicle's
+        self._jump_run: list[VehicleState] = []
+        self._foreign_reported = 0  # dropped frames already reported in an event
+        self._foreign_wall = -math.inf
         self.heartbeat: Any = None
         self.heartbeat_wall: float | None = None
         self.params: dict[str, float] = {}
@@ -199,7 +293,7 @@ class VehicleLink:
         self._seen_hold = False
         self._closed = threading.Event()
         self.link = Link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, signing_key=signing_key,
-                         on_frame=self._on_frame, peer_system=target_system, decode_ids=DECODED_IDS)
+                         on_frame=self._on_frame, peer_system=target_system, decode_ids=DECODED_IDS, bind_on_heartbeat=True)
         if self.link.receive_buffer < 256 * 1024:
             log.warning("UDP receive buffer is only %d bytes (net.core.rmem_max): telemetry arriving during a "
                         "long solve may be dropped", self.link.receive_buffer)
@@ -289,7 +383,32 @@ class VehicleLink:
                 self._record_frame("downlink", raw, wall)
             for r in batch[j:]:  # not recorded (no recorder)
                 self._handle_checked(r.msg)
+            self._report_foreign()
             return len(batch)
+
+    def _report_foreign(self) -> None:
+        """A ``link`` event (at most one per :data:`FOREIGN_EVENT_PERIOD_S` of wall time) when
+        frames from other senders than the bound vehicle were dropped since the last one."""
+        s = self.link.stats
+        n = s.rx_dropped_foreign + s.rx_foreign + s.rx_bad_signature + s.rx_unsigned
+        now = time.monotonic()
+        if n > self._foreign_reported and now - self._foreign_wall >= FOREIGN_EVENT_PERIOD_S:
+            self._foreign_wall = now
+            new, self._foreign_reported = n - self._foreign_reported, n
+            self.event("link", f"dropped {new} frames not from the bound vehicle (last foreign sender {s.last_foreign})", "warning",
+                       dropped=new, rx_dropped_foreign=s.rx_dropped_foreign, rx_foreign=s.rx_foreign,
+                       rx_bad_signature=s.rx_bad_signature, rx_unsigned=s.rx_unsigned)
+
+    @property
+    def security_stats(self) -> dict[str, int]:
+        """What the link refused: frames from other senders (``rx_dropped_foreign``: other
+        endpoints, sysids or compids, and frames before the vehicle's heartbeat), wrongly signed
+        or unsigned frames (``rx_bad_signature``), states outside the envelope or out of reach
+        (``states_rejected``, ``state_jumps``), vehicle re-bindings (``rebinds``)."""
+        s = self.link.stats
+        return {"rx_dropped_foreign": s.rx_dropped_foreign + s.rx_foreign + s.rx_before_bind,
+                "rx_bad_signature": s.rx_bad_signature + s.rx_unsigned,
+                "states_rejected": self.states_rejected, "state_jumps": self.state_jumps, "rebinds": s.rebinds}
 
     def _handle_checked(self, m: Any) -> None:
         """Handle one decoded message; one whose content cannot be converted (absurd values)
@@ -298,6 +417,10 @@ class VehicleLink:
             self._handle(m)
         except BadTelemetry as exc:
             self.bad_frames += 1
+            if isinstance(exc, StateJump):
+                self.state_jumps += 1
+            elif m.get_msgId() == hale.MAVLINK_MSG_ID_HALE_STATE:
+                self.states_rejected += 1
             if self.bad_frames <= 10:
                 log.warning("dropped a %s message: %s", m.get_type(), exc)
         except Exception:  # a bug in a handler: say so with the traceback, keep the link
@@ -337,6 +460,8 @@ class VehicleLink:
         mid = m.get_msgId()
         if mid == hale.MAVLINK_MSG_ID_HALE_STATE:
             st = state_from_msg(m)
+            self.envelope.check(st)
+            self._check_reach(st)
             with self._cv:
                 prev = self.state
                 self.state = st
@@ -386,6 +511,33 @@ class VehicleLink:
                 self.params[name.rstrip("\x00")] = float(m.param_value)
                 self._param_count = int(m.param_count)
                 self._cv.notify_all()
+
+    def _check_reach(self, st: VehicleState) -> None:
+        """Raise :class:`StateJump` for a state out of reach of the previous accepted one.  A
+        boot time that goes back is a restart (the frame comes from the bound, with signing the
+        correctly signed, vehicle) and resets the reference."""
+        with self._cv:
+            prev = self.state
+        if prev is None or st.time_boot + 1e-6 < prev.time_boot:
+            self._jump_run = []
+            return
+        try:
+            self.envelope.check_step(prev, st)
+        except StateJump:
+            run = self._jump_run
+            try:
+                if run:
+                    self.envelope.check_step(run[-1], st)
+            except StateJump:
+                run.clear()
+            run.append(st)
+            if len(run) < REANCHOR_AFTER:
+                raise
+            self._jump_run = []
+            self.state_reanchors += 1
+            self.event("link", f"vehicle state taken as continuous again after {REANCHOR_AFTER} consecutive jumps", "warning")
+            return
+        self._jump_run = []
 
     def _check_continuity(self, prev: VehicleState, st: VehicleState) -> None:
         if st.time_boot + 1e-6 < prev.time_boot:

@@ -21,12 +21,24 @@
   id, 48-bit timestamp in 10 us units since 2015-01-01, starting from the wall clock and
   strictly increasing); incoming frames must carry a valid signature except the message ids in
   ``unsigned_ok`` (default: RADIO_STATUS, as the MAVLink spec suggests).  Rejected frames are
-  counted (``rx_unsigned``, ``rx_bad_signature``) and not returned.
+  counted (``rx_unsigned``, ``rx_bad_signature``) and not returned.  The signature is checked
+  before the stream's timestamp is looked at or stored (:class:`_VerifyingMAVLink`):
+  pymavlink's own ``check_signature`` stores the timestamp first, so one forged frame with a
+  timestamp near 2^48 would lock the real, correctly signed peer out.
+* Peer binding (``bind_on_heartbeat``, the ground station): the link binds to the endpoint
+  (address, port) and the sysid/compid of the first valid (with signing: correctly signed)
+  HEARTBEAT of ``peer_system`` whose type is not GCS.  Before that only such a heartbeat gets
+  through (``rx_before_bind``); after it every frame from another endpoint or another
+  sysid/compid is dropped before parsing or recording (``rx_dropped_foreign``) and replies go
+  to the bound endpoint only, never to the last sender.  With signing, a correctly signed
+  HEARTBEAT of the bound sysid/compid from a new endpoint (the vehicle restarted on a new
+  port) moves the binding (``rebinds``); without signing the binding never moves.
 """
 
 from __future__ import annotations
 
 import errno
+import hashlib
 import logging
 import select
 import socket
@@ -49,6 +61,34 @@ FrameHook = Callable[[str, bytes, float], None]
 
 class LinkError(OSError):
     """The transport could not be opened (bad URL, address in use, unresolvable host)."""
+
+
+class _VerifyingMAVLink(hale.MAVLink):
+    """The dialect's parser with a signature check that changes no state for a frame whose
+    signature is wrong: the SHA-256 signature first, then the stream's timestamp (newer than
+    the last one of its (link id, sysid, compid) stream, or a new stream at most one minute
+    behind ours, as in pymavlink), and only then the timestamp is stored."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803 (pymavlink's names)
+        sg = self.signing
+        if sg.secret_key is None or len(msgbuf) < hale.MAVLINK_SIGNATURE_BLOCK_LEN + 1:
+            return False
+        h = hashlib.sha256()
+        h.update(sg.secret_key)
+        h.update(bytes(msgbuf[:-6]))
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
+        timestamp = tlow + (thigh << 32)
+        stream_key = (msgbuf[-13], srcSystem, srcComponent)
+        last = sg.stream_timestamps.get(stream_key)
+        if last is not None and timestamp <= last:
+            return False  # replayed or out of order
+        if last is None and timestamp + 6000 * 1000 < sg.timestamp:
+            return False  # a new stream more than a minute behind ours
+        sg.stream_timestamps[stream_key] = timestamp
+        sg.timestamp = max(sg.timestamp, timestamp)
+        return True
 
 
 def signing_timestamp_now() -> int:
@@ -84,6 +124,10 @@ class LinkStats:
     rx_parser_bugs: int = 0  # datagrams the parser failed on unexpectedly (logged with traceback)
     rx_bad_signature: int = 0  # refused: wrong key, replayed or stale timestamp
     rx_foreign: int = 0  # valid frames from another system than ``peer_system``, dropped
+    rx_dropped_foreign: int = 0  # bound: frames from another endpoint or sysid/compid than the bound peer, dropped
+    rx_before_bind: int = 0  # bind_on_heartbeat: frames before the binding heartbeat, dropped
+    rebinds: int = 0  # signed: the bound peer's signed heartbeat came from a new endpoint
+    last_foreign: tuple[str, int] | None = None  # endpoint of the last frame dropped as foreign
     rx_passed: int = 0  # frames of ids not in ``decode_ids``, handed on undecoded
     tx_frames: int = 0
     tx_bytes: int = 0
@@ -123,8 +167,12 @@ class Link:
         signing_timestamp: int | None = None,
         peer_system: int | None = None,
         decode_ids: Iterable[int] | None = None,
+        bind_on_heartbeat: bool = False,
     ) -> None:
         kind, host, port = parse_url(url)
+        self.bind_on_heartbeat = bool(bind_on_heartbeat)
+        #: (address, port, sysid, compid) of the bound peer (``bind_on_heartbeat``), or None.
+        self.bound: tuple[str, int, int, int] | None = None
         self.url = url
         self.kind = kind
         self.peer_system = peer_system
@@ -150,7 +198,7 @@ class Link:
             raise LinkError(exc.errno, f"cannot open {url}: {exc}") from exc
         self.mav = hale.MAVLink(None, source_system, source_component)
         self.mav.robust_parsing = True
-        self._rx = hale.MAVLink(None, source_system, source_component)
+        self._rx = _VerifyingMAVLink(None, source_system, source_component)
         self._rx.robust_parsing = True
         self._unsigned_ok = frozenset(int(i) for i in unsigned_ok)
         self.signing = signing_key is not None
@@ -178,7 +226,8 @@ class Link:
 
     @property
     def peer(self) -> tuple[str, int] | None:
-        """Where :meth:`send` goes: the udpout target, or the last valid sender for udpin."""
+        """Where :meth:`send` goes: the udpout target, the bound peer (``bind_on_heartbeat``), or
+        the last valid sender for udpin."""
         return self._peer
 
     def fileno(self) -> int:
@@ -249,7 +298,11 @@ class Link:
         st.rx_datagrams += 1
         st.rx_bytes += len(data)
         now = time.time()
-        if self.decode_ids is not None and not self.signing and self._pass_through(data, now):
+        bound = self.bound
+        if bound is not None and (addr[0], addr[1]) != bound[:2] and not self.signing:
+            self._foreign(addr)  # not the bound endpoint: not even parsed
+            return
+        if self.decode_ids is not None and not self.signing and self._pass_through(data, now, addr):
             return
         rx = self._rx
         rx.buf = bytearray()  # each datagram on its own
@@ -289,19 +342,53 @@ class Link:
             if self.peer_system is not None and m.get_srcSystem() != self.peer_system:
                 st.rx_foreign += 1
                 continue
+            if self.bind_on_heartbeat and not self._admit(m, addr):
+                continue
             raw = bytes(m.get_msgbuf())
             st.rx_frames += 1
             valid = True
             out.append(Received(m, raw, addr, now, bool(getattr(m, "_signed", False))))
             if self.on_frame is not None:
                 self.on_frame("rx", raw, now)
-        if valid and self.kind == "udpin":
+        if valid and self.kind == "udpin" and not self.bind_on_heartbeat:
             self._peer = addr
         # truncated trailing bytes of the datagram are simply dropped
         if rx.buf_len() > 0:
             self._bad("truncated")
 
-    def _pass_through(self, data: bytes, now: float) -> bool:
+    def _admit(self, m: Any, addr: tuple[str, int]) -> bool:
+        """Peer binding (``bind_on_heartbeat``): True if the frame comes from the bound peer,
+        binding (or, signed, re-binding) it at its heartbeat; dropped frames are counted."""
+        ids = (m.get_srcSystem(), m.get_srcComponent())
+        endpoint = (addr[0], addr[1])
+        bound = self.bound
+        if bound is not None and endpoint == bound[:2] and ids == bound[2:]:
+            return True
+        binding = (m.get_msgId() == hale.MAVLINK_MSG_ID_HEARTBEAT and m.type != hale.MAV_TYPE_GCS
+                   and (not self.signing or bool(getattr(m, "_signed", False))))
+        if bound is None and binding:
+            self._bind(endpoint, ids)
+            return True
+        if bound is not None and binding and self.signing and ids == bound[2:]:
+            self.stats.rebinds += 1  # the key holder from a new port: the vehicle restarted
+            self._bind(endpoint, ids)
+            return True
+        if bound is None:
+            self.stats.rx_before_bind += 1
+        else:
+            self._foreign(addr)
+        return False
+
+    def _bind(self, endpoint: tuple[str, int], ids: tuple[int, int]) -> None:
+        self.bound = (endpoint[0], endpoint[1], ids[0], ids[1])
+        self._peer = endpoint
+        log.info("bound to the peer at %s:%d, system %d component %d", *self.bound)
+
+    def _foreign(self, addr: tuple[str, int]) -> None:
+        self.stats.rx_dropped_foreign += 1
+        self.stats.last_foreign = (addr[0], addr[1])
+
+    def _pass_through(self, data: bytes, now: float, addr: tuple[str, int] | None = None) -> bool:
         """A datagram holding exactly one MAVLink 2 frame of an id not in ``decode_ids`` goes to
         ``on_frame`` as it came, without decoding (counted in ``rx_passed``); True if it did."""
         if len(data) < 12 or data[0] != hale.PROTOCOL_MARKER_V2:
@@ -313,6 +400,14 @@ class Link:
         if self.peer_system is not None and data[5] != self.peer_system:
             self.stats.rx_foreign += 1
             return True
+        if self.bind_on_heartbeat:
+            bound = self.bound
+            if bound is None:
+                self.stats.rx_before_bind += 1
+                return True
+            if addr is not None and ((addr[0], addr[1]) != bound[:2] or (data[5], data[6]) != bound[2:]):
+                self._foreign(addr)
+                return True
         self.stats.rx_passed += 1
         if self.on_frame is not None:
             self.on_frame("rx", bytes(data), now)

@@ -32,6 +32,7 @@ def test_absurd_valid_frames_are_dropped_and_counted(tmp_path):
     with Recorder(tmp_path / "gcs.mcap") as rec, VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec) as link:
         veh = Link(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
         good_t = 1482329710_000000
+        veh.send(veh.mav.heartbeat_encode(1, 3, 0, 15, 4))  # the link binds to the vehicle at its heartbeat
         veh.send(_state(veh.mav, good_t))
         link.wait_state(timeout_s=5)
         rng = random.Random(7)
@@ -52,7 +53,7 @@ def test_absurd_valid_frames_are_dropped_and_counted(tmp_path):
         st = link.wait_state(after=good_t * 1e-6 + 1.0, timeout_s=5)
         assert st.t == pytest.approx(good_t * 1e-6 + 1.0)
         assert link.bad_frames > 100 and link.record_errors == 0
-        assert link.link.stats.rx_foreign == 1 and link.link.peer[1] == veh.local_address[1]
+        assert link.link.stats.rx_dropped_foreign == 1 and link.link.peer[1] == veh.local_address[1]
         veh.close()
     times = [m.json()["t"] for m in open_recording(tmp_path / "gcs.mcap").iter_messages([STATE_TOPIC])]
     assert times == [good_t * 1e-6, good_t * 1e-6 + 1.0]
