@@ -129,11 +129,14 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
             lockstep=lockstep, speedup=args.speedup or 1.0, progress=progress,
             vehicle_config=getattr(args, "vehicle_config", None),
             date=args.date, start=args.start, aircraft_overrides=tuple(_site_overrides(args).items()),
+            signing=not args.no_signing,
         )
     from gcs_planner.log.run_config import RecordedConfig
 
     rc = RecordedConfig.from_recording(like)
     over: dict[str, Any] = {"out_dir": Path(_opt(args, "out")), "progress": progress}
+    if args.no_signing:
+        over["signing"] = False
     for opt, name in (("season", "season"), ("planner", "planner"), ("hours", "hours"),
                       ("start_hours", "start_offset_h"), ("aircraft", "aircraft"),
                       ("planner_aircraft", "planner_aircraft")):
@@ -206,7 +209,16 @@ def _run_ok(s: dict[str, Any]) -> bool:
 def _cmd_fly(args: argparse.Namespace) -> int:
     from gcs_planner.rehearse import fly, print_summary
 
-    s = fly(args.connect, _rehearsal_config(args))
+    from sitl_aircraft.cli import read_signing_key
+
+    if args.signing_key and args.no_signing:
+        raise ConfigError("give --signing-key FILE or --no-signing, not both")
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    if key is None and not args.no_signing:
+        import logging
+
+        logging.getLogger(__name__).warning("fly without --signing-key: the link is not signed (anyone on the network can send as the vehicle)")
+    s = fly(args.connect, _rehearsal_config(args), signing_key=key)
     if args.json:
         _print_json(s)
     else:
@@ -344,6 +356,8 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     sp.add_argument("--transcription", choices=["implicit-euler", "rk4", "radau"], default=None,
                     help="NMPC transcription (default implicit-euler, as the published runs)")
     sp.add_argument("--planning-config", "--nmpc-config", dest="nmpc_config", metavar="FILE", default=None, help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] (transcription, weights, [nmpc.ipopt])")
+    sp.add_argument("--no-signing", action="store_true",
+                    help="no MAVLink 2 signing (default: " + ("a fresh key per run for both directions)" if like else "sign with --signing-key FILE)"))
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -394,6 +408,8 @@ def _parser() -> argparse.ArgumentParser:
 
     sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running")
     sp.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink URL to listen on (default udpin:127.0.0.1:14550)")
+    sp.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="the vehicle's MAVLink 2 signing key (32 raw bytes or 64 hex digits, as sitl-aircraft --signing-key)")
     _add_run_options(sp)
 
     sp = add("table12", _cmd_table12, "Rehearse 4 seasons x 3 planners (the sweep preset table12) and print Table 12 beside the paper's")

@@ -173,7 +173,7 @@ class StateEnvelope:
         """The envelope of aircraft ``params`` (an :class:`~sitl_aircraft.params.AircraftParams`)
         about a station with hard radius ``radius_hard`` (default the aircraft's)."""
         lim = params.limits
-        cap = float(params.capacity)
+        cap = float(params.battery.capacity)
         r = float(radius_hard if radius_hard else lim.station_radius_hard)
         return cls(h_lo=-cls.H_MARGIN, h_hi=lim.h_max + cls.H_MARGIN, v_min=1.0, v_max=150.0,
                    gamma_max=min(math.pi / 2, lim.gamma_max + cls.GAMMA_MARGIN),
@@ -281,6 +281,9 @@ class VehicleLink:
         self.heartbeat_wall: float | None = None
         self.params: dict[str, float] = {}
         self._acks: dict[int, Any] = {}
+        self._in_flight: set[int] = set()  # plan ids between start_plan and finish_plan
+        self.acks_ignored = 0  # HALE_PLAN_ACKs for plan ids not in flight (stale, duplicated or forged)
+        self.acks_overruled = 0  # refusals or lost acks overruled by telemetry: the vehicle flies the plan
         self._statustext: collections.deque[str] = collections.deque(maxlen=200)
         self._events: collections.deque[EventRecord] = collections.deque(maxlen=1000)
         self._restarts = 0
@@ -659,6 +662,7 @@ class VehicleLink:
         chunks = encode_plan(plan, self.link.mav, target_system=self.target[0], target_component=self.target[1])
         with self._cv:
             self._acks.pop(plan.plan_id, None)
+            self._in_flight.add(plan.plan_id)
         up = PendingUplink(plan, chunks, time.monotonic())
         self._send_chunks(up, list(range(len(chunks))), 0)
         return up
@@ -670,31 +674,71 @@ class VehicleLink:
             up.sent += 1
             up.resent += rnd > 0
 
+    def _flies(self, pid: int) -> bool:
+        """The vehicle's newest state says it flies plan ``pid`` (call with ``_cv`` held)."""
+        return self.state is not None and int(self.state.plan_id) == pid
+
+    def _drop_stray_acks(self) -> None:
+        """Forget (and count) acknowledgements of plan ids not in flight (call with ``_cv`` held)."""
+        stray = [k for k in self._acks if k not in self._in_flight]
+        for k in stray:
+            del self._acks[k]
+        self.acks_ignored += len(stray)
+
     def finish_plan(self, up: "PendingUplink", *, ack_timeout_s: float = 1.0, max_rounds: int = 6) -> UplinkReport:
         """Wait for the acknowledgement of a plan sent with :meth:`start_plan`, resending lost
-        chunks.  Returns when the vehicle acknowledged ACCEPTED; raises
-        :class:`PlanUplinkError` when it refused the plan and :class:`LinkTimeout` when no
-        acknowledgement came after ``max_rounds`` rounds."""
+        chunks.  Returns when the vehicle acknowledged ACCEPTED, or when its telemetry says it
+        flies the plan (HALE_STATE active_plan_id: a lost ack, or a refusal the vehicle did not
+        send, is overruled and counted in ``acks_overruled``); raises :class:`PlanUplinkError`
+        when it refused the plan and :class:`LinkTimeout` when no acknowledgement came after
+        ``max_rounds`` rounds.  Acknowledgements of ids not in flight are dropped and counted
+        (``acks_ignored``).  Either error means the plan is not known to fly: the caller
+        re-plans with a start still ahead of the vehicle (``PlannerLoop``)."""
         pid, n = up.plan.plan_id, len(up.chunks)
+        try:
+            return self._finish(up, pid, n, ack_timeout_s, max_rounds)
+        finally:
+            with self._cv:
+                self._in_flight.discard(pid)
+                self._acks.pop(pid, None)
+                self._drop_stray_acks()
+
+    def _finish(self, up: "PendingUplink", pid: int, n: int, ack_timeout_s: float, max_rounds: int) -> UplinkReport:
+        def report(rnd: int) -> UplinkReport:
+            return UplinkReport(pid, up.sent, up.resent, rnd, time.monotonic() - up.wall0)
+
+        def overruled(rnd: int, why: str) -> UplinkReport:
+            self.acks_overruled += 1
+            self.event("ack-overruled", f"plan {pid}: {why}, but the vehicle reports flying it", "warning", plan_id=pid)
+            return report(rnd)
+
         for rnd in range(1, max_rounds + 1):
             try:
-                self.wait_for(lambda: pid in self._acks, ack_timeout_s, f"the acknowledgement of plan {pid}")
+                self.wait_for(lambda: pid in self._acks or self._flies(pid), ack_timeout_s, f"the acknowledgement of plan {pid}")
             except LinkTimeout:
                 # the last chunk makes the vehicle report what is missing (or accept)
                 self.event("chunk-resent", f"plan {pid}: no acknowledgement, resending chunk {n - 1}", "warning", plan_id=pid, chunks=[n - 1])
                 self._send_chunks(up, [n - 1], rnd)
                 continue
             with self._cv:
-                ack = self._acks.pop(pid)
-            if ack.result == PlanResult.ACCEPTED:
-                return UplinkReport(pid, up.sent, up.resent, rnd, time.monotonic() - up.wall0)
+                ack = self._acks.pop(pid, None)
+                self._drop_stray_acks()
+                flies = self._flies(pid)
+            if ack is None or ack.result == PlanResult.ACCEPTED:
+                return report(rnd) if ack is not None else overruled(rnd, "no acknowledgement")
             if ack.result == PlanResult.MISSING_CHUNKS:
                 todo = [k for k in range(n) if ack.missing_mask >> k & 1] or [n - 1]
                 self.event("chunk-resent", f"plan {pid}: resending chunks {todo}", "warning", plan_id=pid, chunks=todo)
                 self._send_chunks(up, todo, rnd)
                 continue
+            if flies:
+                return overruled(rnd, f"refused ({PlanResult.name(int(ack.result))})")
             texts = self.statustexts()
             raise PlanUplinkError(pid, int(ack.result), texts[-1] if texts else "")
+        with self._cv:
+            flies = self._flies(pid)
+        if flies:
+            return overruled(max_rounds, "no acknowledgement")
         raise LinkTimeout(f"plan {pid}: no acknowledgement after {max_rounds} rounds")
 
     def send_plan(self, plan: Trajectory, **kw: Any) -> UplinkReport:

@@ -13,10 +13,13 @@ import contextlib
 import dataclasses
 import datetime as dt
 import os
+import secrets
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -32,7 +35,7 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config, with_station
 
 from gcs_planner.faults import NO_FAULTS, FaultInjection
-from gcs_planner.link import LinkTimeout, VehicleLink
+from gcs_planner.link import LinkTimeout, StateEnvelope, VehicleLink
 from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
 from gcs_planner.planners import make_planner
 from gcs_planner.planning_config import StationOverride
@@ -75,6 +78,7 @@ class RehearsalConfig:
     date: str | None = None  # YYYY-MM-DD: start at this local date's dawn at the site (mission.sunrise_utc)
     start: str | None = None  # ISO 8601 (naive = UTC): the exact start
     aircraft_overrides: tuple[tuple[str, Any], ...] = ()  # dotted aircraft values (site.latitude_deg, ...), vehicle's and planner's
+    signing: bool = True  # MAVLink 2 signing both ways (rehearse: a fresh key per run; fly: the --signing-key file)
 
     def __post_init__(self) -> None:
         """Refuse absurd numbers, dates, sites and aircraft values at once (the vehicle would
@@ -247,6 +251,9 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "longitude_deg": site.longitude_deg,
         "utc_offset_h": site.utc_offset_h,
         "station_radius_m": (station or Station.of(params)).radius,
+        "signing": bool(link.signing) if link is not None else False,
+        **(link.security_stats if link is not None else {"rx_dropped_foreign": 0, "rx_bad_signature": 0, "states_rejected": 0,
+                                                         "state_jumps": 0, "rebinds": 0}),
     }
 
 
@@ -307,6 +314,22 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
         progress.close()
 
 
+@contextlib.contextmanager
+def signing_key_file() -> Iterator[tuple[bytes, Path]]:
+    """A fresh 32-byte signing key and the file holding it (raw bytes, mode 0600, in a private
+    temporary directory of mode 0700), both removed afterwards.  The key is never recorded."""
+    key = secrets.token_bytes(32)
+    d = Path(tempfile.mkdtemp(prefix="hale-signing-"))
+    try:
+        path = d / "signing.key"
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(key)
+        yield key, path
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
 def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[str, Any]:
     """Run one rehearsal end to end; returns the summary (see :func:`summarise`).  ``faults``:
     test hooks (:mod:`gcs_planner.faults`)."""
@@ -337,8 +360,17 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
     vehicle_cfg = with_station(dataclasses.replace(vehicle_cfg, aircraft=aircraft), station)
     cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
     cmd += list(cfg.vehicle_args)
-    stop = threading.Event()
+    with contextlib.ExitStack() as keys:
+        key = None
+        if cfg.signing:  # a fresh key for this run, handed to the vehicle in a file only the user can read
+            key, key_path = keys.enter_context(signing_key_file())
+            cmd += ["--signing-key", str(key_path)]
+        return _rehearse(cfg, faults, params, station, t_start, vehicle_cfg, mcap, port, vehicle_log, cmd, key)
 
+
+def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftParams, station: Station, t_start: float,
+              vehicle_cfg: VehicleConfig, mcap: Path, port: int, vehicle_log: Path, cmd: list[str], key: bytes | None) -> dict[str, Any]:
+    stop = threading.Event()
     tic = time.monotonic()
     model = _planner_model(cfg, params, station)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
@@ -347,8 +379,9 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
             cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd, loop=_loop_config(cfg),
             vehicle_config=vehicle_cfg,
         ), t_start)
-        link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=faults.chunk_filter(),
-                           heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)))
+        link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=faults.chunk_filter(), signing_key=key,
+                           heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)),
+                           envelope=StateEnvelope.of(params, station.radius_hard))
         with open(vehicle_log, "w") as vlog:
             proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent)
             rec.write(EVENT_TOPIC, EventRecord("vehicle", f"vehicle process {proc.pid} started", data={"pid": proc.pid}).as_dict(), t_start)
@@ -405,9 +438,11 @@ def _stop_process(proc: subprocess.Popen) -> None:
         proc.wait(timeout=5.0)
 
 
-def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
+def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dict[str, Any]:
     """Plan for a vehicle that is already running (``gcs-planner fly --connect URL``).  The
-    vehicle's clock is the start; a date or start in ``cfg`` is recorded, not enforced."""
+    vehicle's clock is the start; a date or start in ``cfg`` is recorded, not enforced.
+    ``signing_key``: the vehicle's 32-byte key (``--signing-key FILE``); None: unsigned."""
+    cfg = dataclasses.replace(cfg, signing=signing_key is not None)
     params = cfg.vehicle_params()
     station = cfg.station.resolve(params)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
@@ -416,7 +451,7 @@ def fly(url: str, cfg: RehearsalConfig) -> dict[str, Any]:
     tic = time.monotonic()
     model = _planner_model(cfg, params, station)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
-        link = VehicleLink(url, recorder=rec)
+        link = VehicleLink(url, recorder=rec, signing_key=signing_key, envelope=StateEnvelope.of(params, station.radius_hard))
         try:
             with _sigint_sets(stop):
                 try:
@@ -451,6 +486,8 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
         ("solve time p50 / p95 / max", f"{s['solve_s_p50'] * 1e3:.0f} / {s['solve_s_p95'] * 1e3:.0f} / {s['solve_s_max'] * 1e3:.0f} ms"),
         ("iterations mean / max", f"{s['iterations_mean']:.1f} / {s['iterations_max']}"),
         ("frames rx / tx", f"{s['frames_rx']} / {s['frames_tx']} ({s['frames_per_s']:.0f}/s)"),
+        ("link signed / refused", f"{'yes' if s.get('signing') else 'no'} / {s.get('rx_dropped_foreign', 0)} foreign, "
+                                  f"{s.get('rx_bad_signature', 0)} bad signature, {s.get('states_rejected', 0) + s.get('state_jumps', 0)} bad states"),
         ("wall time", f"{s['wall_s']:.1f} s"),
         ("recording", f"{s['mcap']} ({s['mcap_bytes'] / 1e6:.1f} MB)"),
     ]

@@ -337,6 +337,12 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "longitude_deg": ("deg", "station longitude (east positive)"),
     "utc_offset_h": ("h", "local standard time minus UTC at the site"),
     "station_radius_m": ("m", "soft station radius kept (the orbit's)"),
+    "signing": ("", "the link was signed (MAVLink 2 signing both ways)"),
+    "rx_dropped_foreign": ("-", "frames dropped as not from the bound vehicle (other endpoint, sysid or compid; before its heartbeat)"),
+    "rx_bad_signature": ("-", "frames dropped for a wrong or missing signature, or a replayed timestamp"),
+    "states_rejected": ("-", "HALE_STATEs dropped as non-finite or outside the flight envelope"),
+    "state_jumps": ("-", "HALE_STATEs dropped as out of reach of the previous state"),
+    "rebinds": ("-", "times a correctly signed vehicle heartbeat moved the binding to a new endpoint"),
 }
 
 

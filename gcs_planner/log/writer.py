@@ -240,9 +240,11 @@ def _summary_schema() -> TopicSchema:
     for k in ("season", "planner", "mcap", "date", "t_start_utc"):
         kinds[k] = {"type": "string"}
     for k in ("n_solves", "n_failed", "n_unrecovered", "n_rejected", "n_plans", "iterations_max",
-              "frames_rx", "frames_tx", "vehicle_breaches", "mcap_bytes"):
+              "frames_rx", "frames_tx", "vehicle_breaches", "mcap_bytes", "rx_dropped_foreign", "rx_bad_signature",
+              "states_rejected", "state_jumps", "rebinds"):
         kinds[k] = {"type": "integer"}
     kinds["interrupted"] = {"type": "boolean"}
+    kinds["signing"] = {"type": "boolean"}
     schema = topics.table_schema(
         "hale.Summary", "Summary of the run, written once at its end." + _NULL_NOTE,
         topics.SUMMARY_FIELDS, kinds,
