@@ -135,8 +135,13 @@ def test_a_5_km_station_from_the_aircraft_file_is_flown_by_the_nmpc(tmp_path):
 
 
 def test_vehicle_restart_is_detected_and_flown_through(tmp_path):
+    """The restarted vehicle comes from a new port: with signing its signed heartbeat moves the
+    binding (an unsigned link never moves it: anyone could send that heartbeat)."""
     port = free_udp_port()
-    cmd = [sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--lockstep", "--hours", "1"]
+    key = bytes(range(32))
+    (tmp_path / "key").write_bytes(key)
+    cmd = [sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--lockstep", "--hours", "1",
+           "--signing-key", str(tmp_path / "key")]
     from sitl_aircraft.mission import dawn_utc, season
     from sitl_aircraft.params import load_params
     from sitl_aircraft.sun import SunTable
@@ -148,7 +153,7 @@ def test_vehicle_restart_is_detected_and_flown_through(tmp_path):
     first = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     second = None
     try:
-        with Recorder(mcap) as rec, VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec) as link:
+        with Recorder(mcap) as rec, VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, signing_key=key) as link:
             link.wait_heartbeat(60)
             loop = PlannerLoop(link, make_planner("orbit", p, sun), p, sun, recorder=rec, config=LoopConfig())
             done: dict = {}
@@ -161,7 +166,7 @@ def test_vehicle_restart_is_detected_and_flown_through(tmp_path):
             runner.join(timeout=120)
             assert not runner.is_alive()
             res = done["r"]
-            assert link.restarts == 1
+            assert link.restarts == 1 and link.link.stats.rebinds == 1
             assert res.final_state is not None and res.final_state.t >= t0 + 600.0
             kinds = [e.kind for e in link.events()]
             assert "vehicle-restart" in kinds and "resync" in kinds
