@@ -58,6 +58,9 @@ __all__ = ["LoopConfig", "LoopResult", "PlannerLoop", "StatePredictor"]
 
 log = logging.getLogger(__name__)
 
+#: Consecutive waits in which a live vehicle took no plan before the loop gives up (with a summary).
+MAX_STALLS = 5
+
 
 @dataclass(frozen=True)
 class LoopConfig:
@@ -91,6 +94,8 @@ class LoopResult:
     interrupted: bool = False
     planner_bugs: int = 0  # planner calls that raised unexpectedly (logged with traceback)
     forecasts: list[dict] = field(default_factory=list)  # the forecasts' answers (ForecastRecord dicts), oldest first
+    stalls: int = 0  # waits in which the (live) vehicle did not reach the plan's start: re-planned from its time
+    aborted: str | None = None  # why the loop ended early with a live vehicle (it stopped taking plans)
 
 
 class StatePredictor:
@@ -159,6 +164,8 @@ class PlannerLoop:
         self.forecaster = LoopForecaster(params, station or Station.of(params), config.forecast_period_s, config.reserve_soc)
         self.on_forecast = on_forecast
         self._survives: bool | None = None
+        self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
+        self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
 
     # -- the energy forecast ---------------------------------------------------------------------
     def _forecast(self, st: VehicleState | None, wait: bool = False) -> None:
@@ -262,22 +269,51 @@ class PlannerLoop:
         rec = PlanRecord.of(plan.on_wire(), planner=name, wall_solve_s=float(out.solve_s))
         self.recorder.write(PLAN_TOPIC, rec.as_dict(), plan.t0)
 
+    def _fresh_start(self, t0: float) -> float:
+        """A start for a replacement of the plan that was to start at ``t0`` that is still ahead of
+        the vehicle: ``t0`` itself, or the vehicle's newest time (lockstep: it holds there), or
+        paced the first node-grid time ``min_lead_s`` ahead of it."""
+        st = self.link.state
+        if st is None:
+            return t0
+        if self.cfg.lockstep:
+            return max(t0, st.t)
+        grid = self.cfg.grid.node_s
+        return max(t0, math.ceil((st.t + self.cfg.min_lead_s) / grid - 1e-9) * grid)
+
     def _fallback_uplink(self, t0: float, x0: np.ndarray, u_prev: np.ndarray, why: str) -> Trajectory | None:
-        """Replace a refused or lost plan starting at ``t0`` by the orbit plan (synchronously);
-        LOITER if even that fails."""
+        """Replace a refused or lost plan starting at ``t0`` by the orbit plan (synchronously),
+        starting no earlier than the vehicle is now (never a start it refuses as START_IN_PAST),
+        due at the next slot of the schedule after its start; tried twice, then LOITER."""
         self.result.rejected += 1
         self.link.event("plan-rejected", why, "error", t=t0)
-        out = self.orbit.plan(x0, u_prev, t0)
-        plan = self._to_plan(out, t0)
-        try:
-            self.link.send_plan(plan)
-        except (PlanUplinkError, LinkTimeout) as exc:
-            self.link.event("plan-rejected", f"orbit fallback refused too ({exc}); commanding LOITER", "error", t=t0)
-            self.link.set_mode("LOITER")
-            return None
-        self._record_plan(plan, out, "orbit")
-        self.result.plans += 1
-        return plan
+        self._fallback_due = None
+        err: Exception | None = None
+        for _ in range(2):
+            start = self._fresh_start(t0)
+            if start >= self._t_end - 1e-6:
+                return None  # the run is over
+            x = x0
+            if start > t0 + 1e-6 and self.link.state is not None:  # the vehicle moved on: from its newest state
+                x = np.array(self.link.state.model_state, dtype=float)
+            out = self.orbit.plan(x, u_prev, start)
+            shift = self.cfg.grid.shift_s
+            due = min(t0 + shift * max(1, math.ceil((start - t0) / shift + 1e-9)), self._t_end)
+            if due <= start + 1e-6:
+                due = min(start + shift, self._t_end)
+            plan = self._to_plan(out, start).replace(next_due=due)
+            try:
+                self.link.send_plan(plan)
+            except (PlanUplinkError, LinkTimeout) as exc:
+                err = exc
+                continue
+            self._record_plan(plan, out, "orbit")
+            self.result.plans += 1
+            self._fallback_due = due
+            return plan
+        self.link.event("plan-rejected", f"orbit fallback refused too ({err}); commanding LOITER", "error", t=t0)
+        self.link.set_mode("LOITER")
+        return None
 
     # -- the loop --------------------------------------------------------------------------------
     def _confirm(self, pending: tuple, plans: list[Trajectory], quiet: bool = False) -> bool:
@@ -308,11 +344,32 @@ class PlannerLoop:
             raise LinkTimeout("no vehicle state yet")
         return st
 
-    def _wait_vehicle(self, t: float, epoch: int) -> None:
-        """Wait until the vehicle's clock reaches ``t`` (or it restarted, or its clock jumped)."""
+    def _wait_vehicle(self, t: float, epoch: int) -> bool:
+        """Wait until the vehicle's clock reaches ``t`` (or it restarted, or its clock jumped):
+        True.  False when it did not within the agreed wait but is alive (heard from within
+        ``state_timeout_wall``): a plan did not reach it, re-plan from its time.  LinkTimeout when
+        the vehicle is gone."""
         link = self.link
-        link.wait_for(lambda: link.discontinuities != epoch or (link.state is not None and link.state.t >= t - 1e-6),
-                      self.cfg.state_timeout_wall, f"vehicle time {t:.0f}")
+        try:
+            link.wait_for(lambda: link.discontinuities != epoch or (link.state is not None and link.state.t >= t - 1e-6),
+                          self._wait_s, f"vehicle time {t:.0f}")
+            return True
+        except LinkTimeout:
+            heard = getattr(link, "heartbeat_wall", None)
+            if heard is None or time.monotonic() - heard > self.cfg.state_timeout_wall or link.state is None:
+                raise
+            return False
+
+    def _agree_grace(self) -> None:
+        """Lockstep: wait for the vehicle at most half its LS_GRACE (read from its parameters),
+        so a re-plan reaches it before its own grace runs out into LOITER; at most
+        ``state_timeout_wall``.  Paced: ``state_timeout_wall``."""
+        grace = (getattr(self.link, "params", None) or {}).get("LS_GRACE")
+        self._wait_s = self.cfg.state_timeout_wall
+        if self.cfg.lockstep and grace is not None and math.isfinite(grace) and grace > 0:
+            self._wait_s = max(0.05, min(self.cfg.state_timeout_wall, 0.5 * float(grace)))
+            self.link.event("link", f"lockstep: waiting at most {self._wait_s:.1f} s wall for the vehicle (half its LS_GRACE "
+                            f"{grace:.1f} s)", "info", wait_s=self._wait_s, ls_grace=float(grace))
 
     def _first_start(self, st: VehicleState) -> float:
         """Start of the first plan: now in lockstep (the vehicle holds for it), else the first
@@ -327,6 +384,7 @@ class PlannerLoop:
         at ``t_end``, so a lockstep vehicle ends the run holding there."""
         cfg = self.cfg
         self._t_end = t_end
+        self._agree_grace()
         st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)
         self.result.first_state = st
         plans: list[Trajectory] = []
@@ -335,12 +393,22 @@ class PlannerLoop:
         u_prev = np.array(st.guidance)
         epoch = self.link.discontinuities
         pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None
+        stalls = 0
         while t_k < t_end - 1e-6 and not should_stop():
             self.planner.observe(x_pred, t_k)
             out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             if pending is not None and not self._confirm(pending, plans):
-                # the previous plan did not get through: its orbit replacement is flying now
+                # the previous plan did not get through: its orbit replacement is flying now (due
+                # at t_k or, when the vehicle had moved on, a later slot); without one, start
+                # from where the vehicle is
                 st = self._latest()
+                if self._fallback_due is not None and self._fallback_due > t_k + 1e-6:
+                    t_k = self._fallback_due
+                elif self._fallback_due is None and st.t > t_k - (0.0 if cfg.lockstep else cfg.min_lead_s) - 1e-6:
+                    t_k = self._first_start(st)
+                if t_k >= t_end - 1e-6:
+                    pending = None
+                    break
                 x_pred = self.predictor.predict(st, t_k, plans)
                 out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             plan = self._to_plan(out, t_k)
@@ -356,9 +424,18 @@ class PlannerLoop:
             # lockstep: the vehicle runs ahead to the next plan's due time; let it start this
             # plan before planning the next, so the loop is never more than one plan ahead.
             # Otherwise: plan when the vehicle is lead_s before the next plan is due.
-            self._wait_vehicle(t_k if cfg.lockstep else t_next - cfg.lead_s, epoch)
+            reached = self._wait_vehicle(t_k if cfg.lockstep else t_next - cfg.lead_s, epoch)
             st = latest = self._latest()
             late = latest.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6
+            if reached:
+                stalls = 0
+            else:
+                self.result.stalls += 1
+                stalls += 1
+                if stalls > MAX_STALLS:
+                    self.result.aborted = f"the vehicle took no plan in {stalls} waits of {self._wait_s:.0f} s"
+                    self.link.event("link", self.result.aborted, "error", t=latest.t)
+                    break
             if cfg.lockstep:
                 # predict from the state at the hold point t_k, the same in every run, not from
                 # whichever later state the link happened to read (runs repeat bit for bit)
@@ -367,13 +444,18 @@ class PlannerLoop:
                     st = held
                 else:
                     log.warning("no vehicle state at the hold point %.0f: predicting from t = %.0f", t_k, st.t)
-            if self.link.discontinuities != epoch or late:
+            if self.link.discontinuities != epoch or late or not reached:
                 # the vehicle restarted or its clock jumped (plans for the old timeline are
-                # void), or we fell behind it
-                what = "vehicle restart or clock jump" if self.link.discontinuities != epoch else "planner late"
+                # void), we fell behind it, or it did not get to the plan's start (a plan lost
+                # on the way, whatever its ack said): re-plan from its time
+                what = ("vehicle restart or clock jump" if self.link.discontinuities != epoch else "planner late" if reached
+                        else f"vehicle held at {latest.t:.0f} short of {t_k:.0f}")
                 epoch = self.link.discontinuities
                 st = latest
-                if what != "planner late":
+                if not reached:
+                    self._confirm(pending, plans, quiet=True)
+                    pending, plans = None, []
+                elif what != "planner late":
                     self._confirm(pending, plans, quiet=True)
                     pending, plans = None, []
                     st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)

@@ -106,3 +106,94 @@ def test_a_real_refusal_and_silence_are_errors_for_the_loop_to_replan(pair):
     with pytest.raises(LinkTimeout):
         link.finish_plan(up, ack_timeout_s=0.2, max_rounds=2)
     assert not link._in_flight
+
+
+# -- the loop: re-plans start ahead of the vehicle, lost and forged acks never end a run ---------
+
+import threading  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
+
+from gcs_planner.loop import LoopConfig, PlannerLoop  # noqa: E402
+from gcs_planner.planners import BaselinePlanner  # noqa: E402
+
+
+class _SendLink:
+    """A link that takes every plan and says where the vehicle is."""
+
+    def __init__(self, t: float) -> None:
+        self.state = SimpleNamespace(t=t, model_state=[0.0, -3000.0, 18288.0, 32.6, 0.0, 0.0, 3e7])
+        self.sent: list[Trajectory] = []
+        self.modes: list[str] = []
+
+    def event(self, *a, **k):
+        pass
+
+    def send_plan(self, plan):
+        self.sent.append(plan)
+
+    def set_mode(self, mode):
+        self.modes.append(mode)
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_a_replacement_plan_starts_ahead_of_the_vehicle_on_the_schedule(params, sun_tables, lockstep):
+    sun = sun_tables["winter"]
+    t0 = float(sun.t[100]) // 8 * 8
+    link = _SendLink(t0 + 85.0)  # the vehicle flew on past the lost plan's start (and past next_due)
+    loop = PlannerLoop(link, BaselinePlanner(params, "orbit", sun), params, sun, config=LoopConfig(lockstep=lockstep))
+    loop._t_end = t0 + 3600.0
+    fb = loop._fallback_uplink(t0, np.array(link.state.model_state), np.array([74.4, 0.068, 0.036]), "lost")
+    assert fb is link.sent[-1] and fb.t0 >= link.state.t  # never a start the vehicle refuses as START_IN_PAST
+    assert fb.next_due == t0 + 160.0 and loop._fallback_due == fb.next_due  # the next slot of the schedule
+    link.state.t = t0 - 50.0  # the vehicle had not got there: the planned start stands
+    fb = loop._fallback_uplink(t0, np.array(link.state.model_state), np.array([74.4, 0.068, 0.036]), "lost")
+    assert fb.t0 == t0 and fb.next_due == t0 + 80.0
+
+
+class _LossyLink(VehicleLink):
+    """Loses the acks of the 2nd and 3rd plans and turns the 5th plan's ACCEPTED into a refusal."""
+
+    def __init__(self, *a, **k) -> None:
+        super().__init__(*a, **k)
+        self.seen: list[int] = []
+
+    def _handle(self, m):
+        if m.get_msgId() == hale.MAVLINK_MSG_ID_HALE_PLAN_ACK:
+            if m.plan_id not in self.seen:
+                self.seen.append(m.plan_id)
+            i = self.seen.index(m.plan_id)
+            if i in (1, 2):
+                return
+            if i == 4 and m.result == PlanResult.ACCEPTED:
+                m.result = PlanResult.OUT_OF_LIMITS
+        super()._handle(m)
+
+
+def test_lost_and_forged_acks_never_end_a_lockstep_run(params, sun_tables):
+    from sitl_aircraft.mission import dawn_utc, season
+    from sitl_aircraft.vehicle import Clock, Vehicle, VehicleConfig, VehicleModel
+
+    model = VehicleModel(VehicleConfig())
+    port = free_udp_port()
+    link = _LossyLink(f"udpin:127.0.0.1:{port}")
+    vlink = Link(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    t_start = dawn_utc(season("winter"), model.params.site)
+    veh = Vehicle(model.cfg, vlink, start=t_start, clock=Clock.lockstep(), hours=1.0, model=model)
+    stop = threading.Event()
+    th = threading.Thread(target=veh.run, args=(stop,), daemon=True)
+    th.start()
+    try:
+        link.wait_heartbeat(10.0)
+        link.fetch_params()
+        sun = sun_tables["winter"]
+        loop = PlannerLoop(link, BaselinePlanner(params, "orbit", sun), params, sun)
+        res = loop.run(t_start + 10 * 80.0)
+    finally:
+        stop.set()
+        th.join(10.0)
+        link.close()
+        vlink.close()
+    assert res.final_state is not None and res.final_state.t >= t_start + 10 * 80.0 - 1e-6
+    assert link.acks_overruled == 3 and res.rejected == 0 and res.aborted is None
+    assert "START_IN_PAST" not in veh.service.stats.plans_rejected
+    assert loop._wait_s == pytest.approx(0.5 * link.params["LS_GRACE"])
