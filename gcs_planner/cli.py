@@ -202,8 +202,15 @@ def _status(s: dict[str, Any]) -> int:
     return 0 if _run_ok(s) else 1
 
 
+#: Largest share of the run's vehicle time flown in LOITER (failsafe) for a run that succeeded.
+FAILSAFE_SHARE_MAX = 0.10
+
+
 def _run_ok(s: dict[str, Any]) -> bool:
-    return not s["interrupted"] and s["n_unrecovered"] == 0 and s["hours"] > 0
+    """A run succeeded: not interrupted, every NMPC solve recovered, vehicle time flown, the
+    vehicle flew at least one plan, at most FAILSAFE_SHARE_MAX of it in LOITER, no early end."""
+    return (not s["interrupted"] and s["n_unrecovered"] == 0 and s["hours"] > 0 and s.get("plans_flown", 1) > 0
+            and s.get("failsafe_share", 0.0) <= FAILSAFE_SHARE_MAX and not s.get("aborted"))
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:

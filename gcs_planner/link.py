@@ -99,12 +99,29 @@ STATE_HISTORY = 512
 class StateHistory:
     """The telemetry states a link has received: the last :data:`STATE_HISTORY`
     by vehicle time (whole microseconds), how many arrived and the largest distance from the
-    station centre seen (m)."""
+    station centre seen (m); the vehicle time spanned (``span_s``: the sum of the steps forward
+    between consecutive states, each under an hour), the part of it flown in LOITER (``failsafe_s``:
+    the failsafe, or LOITER commanded when no plan got through) and the plans the vehicle
+    reported flying (``plans_flown``: distinct non-zero active plan ids)."""
 
     def __init__(self) -> None:
         self._by_us: collections.OrderedDict[int, VehicleState] = collections.OrderedDict()
         self.n_states = 0
         self.max_radius = 0.0
+        self.span_s = 0.0
+        self.failsafe_s = 0.0
+        self._flown: set[int] = set()
+        self._last: VehicleState | None = None
+
+    @property
+    def plans_flown(self) -> int:
+        """Distinct plans the vehicle reported flying."""
+        return len(self._flown)
+
+    @property
+    def failsafe_share(self) -> float:
+        """Share of the vehicle time spanned that was flown in LOITER (0 with no span)."""
+        return self.failsafe_s / self.span_s if self.span_s > 0 else 0.0
 
     def add(self, key_us: int, st: VehicleState) -> None:
         """Keep ``st``, the state of vehicle time ``key_us`` (UNIX us)."""
@@ -115,6 +132,13 @@ class StateHistory:
             h.popitem(last=False)
         self.n_states += 1
         self.max_radius = max(self.max_radius, (st.x * st.x + st.y * st.y) ** 0.5)
+        if st.plan_id:
+            self._flown.add(int(st.plan_id))
+        last, self._last = self._last, st
+        if last is not None and 0.0 < st.t - last.t < 3600.0:
+            self.span_s += st.t - last.t
+            if last.mode == "LOITER":
+                self.failsafe_s += st.t - last.t
 
     def at(self, t: float) -> VehicleState | None:
         """The state kept for vehicle time ``t`` (UNIX s), or None."""
@@ -605,6 +629,15 @@ class VehicleLink:
         """HALE_STATEs received."""
         with self._cv:
             return self._history.n_states
+
+    @property
+    def flight_stats(self) -> dict[str, float | int]:
+        """What the vehicle reported flying: ``plans_flown`` (distinct active plan ids),
+        ``failsafe_s`` and ``failsafe_share`` (vehicle time in LOITER, and its share of the time
+        spanned; :class:`StateHistory`)."""
+        with self._cv:
+            h = self._history
+            return {"plans_flown": h.plans_flown, "failsafe_s": h.failsafe_s, "failsafe_share": h.failsafe_share}
 
     @property
     def max_radius(self) -> float:

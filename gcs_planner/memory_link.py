@@ -325,6 +325,12 @@ class MemoryLink:
         return self._history.max_radius
 
     @property
+    def flight_stats(self) -> dict[str, float | int]:
+        """As :attr:`gcs_planner.link.VehicleLink.flight_stats`."""
+        h = self._history
+        return {"plans_flown": h.plans_flown, "failsafe_s": h.failsafe_s, "failsafe_share": h.failsafe_share}
+
+    @property
     def discontinuities(self) -> int:
         """Vehicle restarts and clock jumps seen: never, in memory."""
         return 0

@@ -231,6 +231,9 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "n_unrecovered": sum(1 for s in solves if s.policy in ("previous-tail", "orbit")) if cfg.planner == "nmpc" else 0,
         "n_rejected": res.rejected,
         "n_plans": res.plans,
+        **(link.flight_stats if link is not None else {"plans_flown": res.plans, "failsafe_s": 0.0, "failsafe_share": 0.0}),
+        "stalls": res.stalls,
+        "aborted": res.aborted,
         "solve_s_p50": _percentile(times, 50),
         "solve_s_p95": _percentile(times, 95),
         "solve_s_max": max(times) if times else 0.0,
@@ -488,6 +491,8 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
         ("frames rx / tx", f"{s['frames_rx']} / {s['frames_tx']} ({s['frames_per_s']:.0f}/s)"),
         ("link signed / refused", f"{'yes' if s.get('signing') else 'no'} / {s.get('rx_dropped_foreign', 0)} foreign, "
                                   f"{s.get('rx_bad_signature', 0)} bad signature, {s.get('states_rejected', 0) + s.get('state_jumps', 0)} bad states"),
+        ("plans flown / in LOITER", f"{s.get('plans_flown', 0)} / {100.0 * s.get('failsafe_share', 0.0):.1f} % of vehicle time"
+                                    + (f" (ended early: {s['aborted']})" if s.get("aborted") else "")),
         ("wall time", f"{s['wall_s']:.1f} s"),
         ("recording", f"{s['mcap']} ({s['mcap_bytes'] / 1e6:.1f} MB)"),
     ]

@@ -197,3 +197,34 @@ def test_lost_and_forged_acks_never_end_a_lockstep_run(params, sun_tables):
     assert link.acks_overruled == 3 and res.rejected == 0 and res.aborted is None
     assert "START_IN_PAST" not in veh.service.stats.plans_rejected
     assert loop._wait_s == pytest.approx(0.5 * link.params["LS_GRACE"])
+
+
+# -- exit codes that tell the truth -------------------------------------------------------------
+
+def test_state_history_counts_plans_flown_and_the_failsafe_share():
+    from gcs_planner.link import StateHistory
+    from gcs_planner.log.topics import VehicleState
+
+    def st(t: float, mode: str, pid: int) -> VehicleState:
+        return VehicleState(t=t, x=0.0, y=-3000.0, h=18288.0, V=32.6, gamma=0.0, psi=0.0, E=3e7, p_solar=0.0, p_required=2863.0,
+                            p_battery=-2863.0, p_curtailed=0.0, mu=0.5, thrust=74.0, alpha=0.068, bank=0.036, mode=mode,
+                            plan_id=pid, battery_empty=False, holding=False, breaches=0, time_boot=t)
+
+    h = StateHistory()
+    for k in range(100):
+        h.add(k * 1_000_000, st(float(k), "LOITER" if 50 <= k < 70 else "GUIDED", 0 if k < 10 else 1 + k // 40))
+    h.add(99 * 1_000_000, st(99.0, "GUIDED", 3))  # a repeated hold state adds no time
+    assert h.span_s == 99.0 and h.failsafe_s == 20.0 and h.plans_flown == 3
+    assert h.failsafe_share == pytest.approx(20.0 / 99.0)
+
+
+def test_exit_status_fails_runs_that_flew_no_plan_or_loitered_too_long():
+    from gcs_planner.cli import FAILSAFE_SHARE_MAX, _status
+
+    ok = {"interrupted": False, "n_unrecovered": 0, "hours": 1.0, "plans_flown": 40, "failsafe_share": 0.0, "aborted": None}
+    assert _status(ok) == 0
+    assert _status({**ok, "plans_flown": 0}) == 1
+    assert _status({**ok, "failsafe_share": FAILSAFE_SHARE_MAX}) == 0
+    assert _status({**ok, "failsafe_share": FAILSAFE_SHARE_MAX + 0.01}) == 1
+    assert _status({**ok, "aborted": "the vehicle took no plan"}) == 1
+    assert _status({**ok, "interrupted": True}) == 130
