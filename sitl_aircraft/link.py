@@ -186,13 +186,23 @@ class Link:
         try:
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             if kind == "udpin":
-                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                self._sock.bind((host, port))
+                # no SO_REUSEADDR: a second listener on the same port (a second `fly`) must fail,
+                # not share the vehicle's datagrams and steer it too
+                try:
+                    self._sock.bind((host, port))
+                except OSError as exc:
+                    if exc.errno == errno.EADDRINUSE:
+                        raise LinkError(exc.errno, f"UDP port {port} ({host}) is already in use: another ground station "
+                                                   f"listens there") from None
+                    raise
                 self._peer: tuple[str, int] | None = None
             else:
                 self._peer = (socket.gethostbyname(host), port)
                 self._sock.bind(("0.0.0.0", 0))
             self._sock.setblocking(False)
+        except LinkError:
+            self._sock.close()
+            raise
         except OSError as exc:
             self._sock.close()
             raise LinkError(exc.errno, f"cannot open {url}: {exc}") from exc
