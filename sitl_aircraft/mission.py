@@ -15,7 +15,7 @@ from typing import Any
 
 from .params import AircraftParams, ConfigError, Site
 
-__all__ = ["Season", "SEASONS", "season", "dawn_utc", "sunrise_utc", "local_midnight_utc", "parse_date", "parse_site",
+__all__ = ["Season", "SEASONS", "season", "dawn_utc", "sunrise_utc", "local_midnight_utc", "parse_date", "parse_site", "check_start", "START_RANGE",
            "parse_start", "start_utc", "utc_offset_of", "TimingGrid", "Station"]
 
 
@@ -124,12 +124,36 @@ def utc_offset_of(longitude_deg: float) -> float:
     return float(round(longitude_deg / 15.0))
 
 
-def parse_date(text: str) -> dt.date:
-    """A ``YYYY-MM-DD`` date of the command line or a sweep spec."""
+#: Start times a run may have (UNIX s): 2000-01-01 to 2099-12-01 UTC, so that a run of up to
+#: 10 days stays inside the vehicle times the ground station accepts (2000-2100,
+#: ``gcs_planner.link.PLAUSIBLE_TIME``) and every MAVLink time field fits.
+START_RANGE = (946684800.0, 4099766400.0)
+
+
+def check_start(t: float, what: str = "start") -> float:
+    """``t`` (UNIX s) if it is a start :data:`START_RANGE` allows, else :class:`ConfigError`."""
+    lo, hi = START_RANGE
+    if not (lo <= t <= hi):  # NaN fails too
+        raise ConfigError(f"{what} {_utc_text(t)} is out of range [2000-01-01, 2099-12-01] UTC")
+    return t
+
+
+def _utc_text(t: float) -> str:
     try:
-        return dt.date.fromisoformat(str(text).strip())
+        return dt.datetime.fromtimestamp(t, dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    except (OverflowError, OSError, ValueError):
+        return f"{t!r} s"
+
+
+def parse_date(text: str) -> dt.date:
+    """A ``YYYY-MM-DD`` date of the command line or a sweep spec, in 2000-2099."""
+    try:
+        d = dt.date.fromisoformat(str(text).strip())
     except ValueError:
         raise ConfigError(f"date {text!r} is not YYYY-MM-DD (e.g. 2016-12-21)") from None
+    if not (2000 <= d.year <= 2099 and (d.year, d.month) <= (2099, 11)):
+        raise ConfigError(f"date {text!r} is out of range [2000-01-01, 2099-11-30]")
+    return d
 
 
 def local_midnight_utc(date: dt.date, site: Site) -> float:
@@ -188,7 +212,13 @@ def parse_start(text: str) -> float:
         raise ConfigError(f"--start {text!r} is not an ISO 8601 date-time (e.g. 2016-06-20T11:57:10Z)") from None
     if d.tzinfo is None:
         d = d.replace(tzinfo=dt.timezone.utc)
-    return d.timestamp()
+    try:
+        t = d.timestamp()
+    except (OverflowError, OSError, ValueError):
+        t = float("nan")
+    if not (START_RANGE[0] <= t <= START_RANGE[1]):
+        raise ConfigError(f"--start {text!r} is out of range [2000-01-01, 2099-12-01] UTC")
+    return t
 
 
 def start_utc(params: AircraftParams, *, season: str | None = None, date: str | dt.date | None = None,
@@ -204,4 +234,4 @@ def start_utc(params: AircraftParams, *, season: str | None = None, date: str | 
         t = sunrise_utc(date if isinstance(date, dt.date) else parse_date(date), params.site)
     else:
         t = dawn_utc(_named_season(season or "winter"), params.site)
-    return t + float(offset_h) * 3600.0
+    return check_start(t + float(offset_h) * 3600.0)

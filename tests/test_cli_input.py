@@ -38,3 +38,34 @@ def test_fly_on_a_port_in_use_is_one_line_and_exit_1(capsys, tmp_path):
         s.close()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"UDP port {port}" in err[0] and "Traceback" not in err[0]
+
+
+@pytest.mark.parametrize("args", [["--start", "1000-01-01"], ["--start", "9999-12-31T00:00:00"], ["--start", "1970-01-01"],
+                                  ["--date", "1000-01-01"], ["--date", "2100-06-01"]])
+def test_vehicle_start_out_of_range_is_refused_at_once(args):
+    r = subprocess.run([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", "udpout:127.0.0.1:9", *args],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "out of range" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_start_range_of_the_planner(capsys):
+    from sitl_aircraft.mission import START_RANGE, check_start, parse_start
+    from sitl_aircraft.params import ConfigError
+
+    assert parse_start("2026-06-21T12:00:00") == pytest.approx(1782043200.0)
+    for bad in (START_RANGE[0] - 1.0, START_RANGE[1] + 1.0, float("nan"), float("inf")):
+        with pytest.raises(ConfigError):
+            check_start(bad)
+    assert gcs_main(["rehearse", "--start", "1000-01-01"]) == 2
+    assert gcs_main(["baseline", "--start", "1000-01-01", "--kind", "orbit"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("out of range") == 2 and "Traceback" not in err
+
+
+@pytest.mark.parametrize("args", [["--hours", "0"], ["--hours", "nan"], ["--hours", "-1"], ["--hours", "1e9"], ["--speedup", "nan"],
+                                  ["--speedup", "-3"], ["--start-hours", "1e9"], ["--start-hours", "nan"], ["--radius", "nan"]])
+def test_rehearse_numbers_are_checked_before_anything_starts(capsys, tmp_path, args):
+    assert gcs_main(["rehearse", *args, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0]
+    assert not list(tmp_path.iterdir())  # no stub recording
