@@ -436,11 +436,12 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="logs")
     sp.add_argument("--json", action="store_true")
 
+    from gcs_planner.dayopt import cli as dayopt_cli
     from gcs_planner.forecast import cli as forecast_cli
     from gcs_planner.sweep import cli as sweep_cli
     from gcs_planner.tools import export, replay, report
 
-    for mod in (replay, export, report, forecast_cli, sweep_cli):
+    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli):
         mod.add_cli(add)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")

@@ -1,0 +1,151 @@
+"""``gcs-planner optimize-day``: the whole-day optimum from dawn or from a recorded state.
+
+    gcs-planner optimize-day [--season S | --date D | --start ISO] [--site LAT,LON] [--radius M]
+                             [--hours H] [--transcription T] [--objective battery|total]
+                             [--grids 32,16,8] [--from LOG.mcap [--at H]] [--out DIR] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from sitl_aircraft.mission import SEASONS, parse_site, start_utc
+from sitl_aircraft.params import ConfigError, apply_overrides, load_params
+
+from gcs_planner.nmpc.config import TRANSCRIPTIONS
+
+from .nlp import OBJECTIVES
+from .optimize import DEFAULT_GRIDS, MAX_HOURS, DayOptError
+
+__all__ = ["add_cli"]
+
+#: One day, h: the default span from dawn.
+DAY_H = 24.0
+
+
+def _grids(text: str) -> tuple[float, ...]:
+    try:
+        gs = tuple(float(g) for g in text.split(",") if g.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--grids must be comma-separated seconds, got {text!r}") from None
+    if not gs:
+        raise argparse.ArgumentTypeError("--grids is empty")
+    return gs
+
+
+def _finite(lo: float, hi: float, what: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what} must be a number, got {text!r}") from None
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise argparse.ArgumentTypeError(f"{what} {text} is out of range [{lo:g}, {hi:g}]")
+        return v
+    return parse
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    try:
+        return _run(args)
+    except DayOptError as exc:
+        print(f"gcs-planner optimize-day: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from gcs_planner.planning_config import StationOverride
+    from sitl_aircraft.trim import initial_state
+
+    from .optimize import optimize_day
+    from .resim import resimulate
+
+    u_prev = None
+    if args.log is not None:
+        from gcs_planner.forecast.cli import start_from_recording
+
+        if args.aircraft is not None or args.site is not None or args.radius is not None:
+            raise ConfigError("--from uses the recording's aircraft, site and station")
+        if args.season is not None or args.date is not None or args.start is not None:
+            raise ConfigError("--from starts at the recorded state; --season, --date and --start do not apply")
+        if args.at is None:
+            raise ConfigError("--from needs --at HOURS (after the recording's first state)")
+        st = start_from_recording(args.log, args.at)
+        params, station, t0, x0 = st.params, st.station, st.t, st.state
+        source = st.source
+        hours = args.hours if args.hours is not None else DAY_H - args.at
+        if hours <= 0.0:
+            raise DayOptError(f"--at {args.at:g} h leaves nothing of the day; give --hours")
+    else:
+        if args.at is not None:
+            raise ConfigError("--at needs --from LOG.mcap")
+        params = load_params(args.aircraft or "martin2018")
+        if args.site is not None:
+            params = apply_overrides(params, parse_site(args.site))
+        station = StationOverride(radius=args.radius or 0.0).resolve(params)
+        t0 = start_utc(params, season=args.season, date=args.date, start=args.start)
+        x0 = initial_state(params)
+        from sitl_aircraft.trim import TrimSolver
+
+        tr = TrimSolver(params).min_power_orbit(radius=station.radius)
+        u_prev = np.array([tr.thrust, tr.alpha, tr.bank])
+        source = "the dawn state"
+        hours = args.hours if args.hours is not None else DAY_H
+    log = None if args.json else (lambda line: print(line, flush=True))
+    if log is not None:
+        print(f"Day optimum from {source}, {hours:g} h, {args.transcription}, maximising the "
+              f"{'battery' if args.objective == 'battery' else 'total'} energy at the end; grids {', '.join(f'{g:g} s' for g in args.grids)}")
+    opt = optimize_day(params, station, t0, x0, hours=hours, transcription=args.transcription, objective=args.objective,
+                       grids=args.grids, u_prev=u_prev, log=log)
+    rs = resimulate(params, opt.trajectory(), opt.sun)
+    opt.resim = rs.summary(opt.trajectory())
+    s: dict[str, Any] = {"source": source, **opt.summary()}
+    if args.out is not None:
+        from .figure import day_figure, save_npz
+
+        out = Path(args.out)
+        stem = f"dayopt-{s['t_start_utc'].replace(':', '')}-{args.transcription}-{opt.final.dt:g}s"
+        s["figure"] = str(day_figure(opt, rs, out / f"{stem}.png"))
+        s["npz"] = str(save_npz(opt, rs, out / f"{stem}.npz"))
+    if args.json:
+        print(json.dumps(s, allow_nan=False, default=float))
+        return 0 if opt.final.success else 1
+    print(f"  status {s['status']}, {s['n_var']} variables on the finest grid, solves {s['solve_s']:.1f} s in all")
+    print(f"  battery at the end {s['E_end_MJ']:.3f} MJ (total energy {s['TE_end_MJ']:.3f} MJ); re-simulated with the "
+          f"autopilot on the 1 s truth {s['resim_E_end_MJ']:.3f} MJ")
+    full = (f"{s['t_full_from_h']:.2f} h to {s['t_full_to_h']:.2f} h" if s["t_full_from_h"] is not None else "never")
+    print(f"  battery full {full}; peak altitude {s['h_peak_m']:.0f} m at {s['t_peak_h']:.2f} h; "
+          f"airspeed {s['V_min_mps']:.1f} to {s['V_max_mps']:.1f} m/s")
+    if args.out is not None:
+        print(f"  figure {s['figure']}\n  solution {s['npz']}")
+    return 0 if opt.final.success else 1
+
+
+def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]) -> None:
+    """Register ``optimize-day``."""
+    sp = add("optimize-day", _cmd, "The whole-day optimum (one NLP, coarse to fine) and its re-simulation on the truth")
+    when = sp.add_mutually_exclusive_group()
+    when.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn (default winter)")
+    when.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="start at this date's dawn at the site")
+    when.add_argument("--start", default=None, metavar="ISO8601", help="start at this exact time (dawn state)")
+    sp.add_argument("--from", dest="log", type=Path, default=None, metavar="LOG.mcap", help="start from a recorded state (with --at)")
+    sp.add_argument("--at", type=_finite(0.0, 1e4, "--at"), default=None, metavar="H", help="with --from: hours after the recording's first state")
+    sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)")
+    sp.add_argument("--radius", type=_finite(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m")
+    sp.add_argument("--aircraft", default=None, help="aircraft preset or TOML file (default martin2018)")
+    sp.add_argument("--hours", type=_finite(1e-3, MAX_HOURS, "--hours"), default=None,
+                    help="span, h (default: the rest of the day: 24 from dawn, 24 - --at from a recording)")
+    sp.add_argument("--transcription", choices=list(TRANSCRIPTIONS), default="implicit-euler", help="default implicit-euler")
+    sp.add_argument("--objective", choices=list(OBJECTIVES), default="battery",
+                    help="battery: E at the end (default); total: E + m g (h - h_min)")
+    sp.add_argument("--grids", type=_grids, default=DEFAULT_GRIDS, metavar="S,S,...",
+                    help=f"node steps, coarse to fine (default {','.join(f'{g:g}' for g in DEFAULT_GRIDS)}); each divides the first")
+    sp.add_argument("--out", type=Path, default=None, metavar="DIR", help="write the figure (PNG) and the solution (.npz) here")
+    sp.add_argument("--json", action="store_true", help="print one JSON object")

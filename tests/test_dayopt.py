@@ -1,0 +1,133 @@
+"""The whole-day optimum (gcs_planner/dayopt, ``gcs-planner optimize-day``): a short span
+solves on the NMPC's model, beats the state machine, keeps the bounds and the station; its
+re-simulation on the truth is reported; bad input is one line; the winter day at 8 s."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+
+import numpy as np
+import pytest
+
+from gcs_planner.cli import main
+from gcs_planner.dayopt.optimize import DayOptError, optimize_day
+from gcs_planner.dayopt.resim import resimulate
+from gcs_planner.planners.baselines import fly_baseline
+from sitl_aircraft.layout import STATE
+from sitl_aircraft.mission import SEASONS, Station, dawn_utc
+from sitl_aircraft.params import load_params
+from sitl_aircraft.trim import initial_state
+
+P = load_params()
+STATION = Station.of(P)
+KEYS = ("E_end_MJ", "TE_end_MJ", "t_full_from_h", "t_full_to_h", "h_peak_m", "t_peak_h", "V_min_mps", "V_max_mps",
+        "n_var", "solve_s", "status", "resim_E_end_MJ")
+
+
+def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict | None, str]:
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, (json.loads(out) if code in (0, 1) and "--json" in args else None), err
+
+
+@pytest.fixture(scope="module")
+def short_opt():
+    t0 = dawn_utc(SEASONS["winter"], P.site)
+    return optimize_day(P, STATION, t0, initial_state(P), hours=2.0, grids=(60.0,))
+
+
+def test_a_short_span_solves_and_beats_the_state_machine(short_opt) -> None:
+    opt = short_opt
+    assert opt.final.success, opt.final.status
+    assert opt.t[-1] - opt.t[0] == pytest.approx(2 * 3600.0)
+    sm = fly_baseline(P, SEASONS["winter"], "state-machine", hours=2.0)
+    e_sm = float(np.interp(opt.t[-1], sm.t, sm.states[:, STATE.E]))
+    assert opt.states[-1, STATE.E] >= e_sm - 1e3, (opt.states[-1, STATE.E], e_sm)
+
+
+def test_the_optimum_keeps_the_bounds_and_the_station(short_opt) -> None:
+    st, u = short_opt.states, short_opt.controls
+    lim, tol = P.limits, 1e-6
+    assert np.all(st[:, STATE.h] >= lim.h_min - 1e-3) and np.all(st[:, STATE.h] <= lim.h_max + 1e-3)
+    assert np.all(st[:, STATE.V] >= 15.0 - tol) and np.all(st[:, STATE.V] <= 60.0 + tol)
+    assert np.all(np.abs(st[:, STATE.gamma]) <= lim.gamma_max + tol)
+    assert np.all(st[:, STATE.E] >= -1.0) and np.all(st[:, STATE.E] <= P.battery.capacity + 1.0)
+    assert np.hypot(st[:, STATE.x], st[:, STATE.y]).max() <= STATION.radius + 1.0
+    assert np.all(u[:, 1] >= lim.alpha_min - tol) and np.all(u[:, 1] <= lim.alpha_max + tol)
+    assert np.all(np.abs(u[:, 2]) <= lim.bank_max + tol)
+    assert np.all(np.abs(u[:, 3]) <= 11e3 + 1.0)
+    # move limits: the NMPC's per 8 s, scaled to the step
+    du = np.abs(np.diff(u[:, :3], axis=0))
+    assert np.all(du <= np.array([50.0, 0.03, 0.0213]) * 60.0 / 8.0 + 1e-6)
+
+
+def test_the_resimulation_flies_the_optimum_on_the_truth(short_opt) -> None:
+    rs = resimulate(P, short_opt.trajectory(), short_opt.sun)
+    s = rs.summary(short_opt.trajectory())
+    assert rs.t.size == 2 * 3600 + 1 and math.isfinite(s["E_end_MJ"])
+    # flown, a 60 s optimum is worth far less than it promises (its sun and its turns are
+    # sampled at 60 s, and the autopilot cuts its chords: it leaves the station); 8 s below
+    assert 0.0 < s["E_end_MJ"] < short_opt.states[-1, STATE.E] / 1e6
+    assert math.isfinite(s["r_max_m"]) and math.isfinite(s["track_err_m_max"])
+
+
+@pytest.mark.slow
+def test_an_8_s_optimum_is_flown_as_planned() -> None:
+    """Two hours from the winter dawn at 16 then 8 s: the autopilot on the truth keeps the
+    station and ends within 2 % of the optimum's battery."""
+    t0 = dawn_utc(SEASONS["winter"], P.site)
+    opt = optimize_day(P, STATION, t0, initial_state(P), hours=2.0, grids=(16.0, 8.0))
+    assert opt.final.success, opt.final.status
+    s = resimulate(P, opt.trajectory(), opt.sun).summary(opt.trajectory())
+    assert s["E_end_MJ"] == pytest.approx(opt.states[-1, STATE.E] / 1e6, rel=0.02)
+    assert s["r_max_m"] <= STATION.radius_hard
+
+
+def test_the_command_line_reports_every_key_and_writes_figure_and_solution(capsys: pytest.CaptureFixture[str],
+                                                                        tmp_path: pathlib.Path) -> None:
+    code, s, err = _run(capsys, "optimize-day", "--hours", "1", "--grids", "60,30", "--out", str(tmp_path), "--json")
+    assert code == 0, err
+    assert s is not None and all(k in s for k in KEYS), s
+    assert s["status"] == "Solve_Succeeded" and s["node_s"] == 30.0 and len(s["grids"]) == 2
+    assert s["n_var"] == 15 * 120 and math.isfinite(s["resim_E_end_MJ"])
+    assert pathlib.Path(s["figure"]).stat().st_size > 10_000
+    with np.load(s["npz"]) as z:
+        assert z["states"].shape == (121, 7) and z["controls"].shape == (120, 4) and "resim_states" in z
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--hours", "0"], "out of range"),
+    (["--hours", "x"], "must be a number"),
+    (["--grids", "32,20", "--hours", "1"], "does not divide"),
+    (["--grids", "32,a"], "comma-separated"),
+    (["--at", "1"], "--at needs --from"),
+    (["--from", "/nonexistent.mcap", "--at", "1"], "nonexistent"),
+    (["--from", "/nonexistent.mcap"], "--from needs --at"),
+    (["--transcription", "euler"], "invalid choice"),
+    (["--date", "2026-02-30"], "not YYYY-MM-DD"),
+    (["--site", "78,15", "--date", "2026-12-21"], "does not rise"),
+])
+def test_bad_input_is_one_line(capsys: pytest.CaptureFixture[str], args: list[str], words: str) -> None:
+    try:
+        code = main(["optimize-day", *args])
+    except SystemExit as exc:  # argparse's one-line usage error
+        code = exc.code
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("Day optimum")]
+    assert code == 2 and len(lines) == 1 and words in lines[0] and "Traceback" not in err, err
+
+
+def test_a_bad_span_is_refused() -> None:
+    with pytest.raises(DayOptError, match="shorter than two steps"):
+        optimize_day(P, STATION, dawn_utc(SEASONS["winter"], P.site), initial_state(P), hours=0.01, grids=(60.0,))
+
+
+@pytest.mark.slow
+def test_the_winter_day_at_8_s_reaches_the_papers_optimum() -> None:
+    """Issue 10: implicit Euler on the 8 s grid, 24 h from the winter dawn: within 0.5 % of 33.98 MJ."""
+    opt = optimize_day(P, STATION, dawn_utc(SEASONS["winter"], P.site), initial_state(P), hours=24.0)
+    assert opt.final.success, opt.final.status
+    assert opt.final.dt == 8.0 and opt.final.n_var == 15 * 10800
+    assert opt.states[-1, STATE.E] / 1e6 == pytest.approx(33.98, rel=0.005)
