@@ -60,6 +60,10 @@ log = logging.getLogger(__name__)
 
 #: Consecutive waits in which a live vehicle took no plan before the loop gives up (with a summary).
 MAX_STALLS = 5
+#: During a solve the link is drained (and its telemetry recorded) at most this often, wall s:
+#: between IPOPT iterations (the NMPC's ``set_iteration_hook``), so a killed run loses at most the
+#: recorder's flush period of vehicle time, not the 80 s the vehicle flies during a solve.
+DRAIN_PERIOD_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -166,6 +170,20 @@ class PlannerLoop:
         self._survives: bool | None = None
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
+        self._drained = -math.inf
+        self.drains = 0  # link drains during solves
+        hook = getattr(planner, "set_iteration_hook", None)
+        if hook is not None and isinstance(link, VehicleLink):
+            hook(self._drain)
+
+    def _drain(self) -> None:
+        """Between IPOPT iterations: read (and record) what the link holds, at most every
+        :data:`DRAIN_PERIOD_S`."""
+        now = time.monotonic()
+        if now - self._drained >= DRAIN_PERIOD_S:
+            self._drained = now
+            self.drains += 1
+            self.link.pump()
 
     # -- the energy forecast ---------------------------------------------------------------------
     def _forecast(self, st: VehicleState | None, wait: bool = False) -> None:
@@ -481,4 +499,7 @@ class PlannerLoop:
             self.forecaster.close()
         self.result.max_radius = self.link.max_radius
         self.result.interrupted = should_stop()
+        hook = getattr(self.planner, "set_iteration_hook", None)
+        if hook is not None:
+            hook(None)  # the solver may outlive this loop and its link
         return self.result
