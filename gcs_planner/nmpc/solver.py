@@ -94,7 +94,7 @@ def _iteration_hook_class() -> type:
             return "ret"
 
         def get_sparsity_in(self, i: int) -> Any:
-            return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)
+            return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)  # must match the NLP's
 
         def eval(self, arg: Any) -> list:
             fn = self._solver.on_iteration
@@ -119,6 +119,9 @@ def _IterationHook(solver: "NmpcSolver", nx: int, ng: int, npar: int) -> Any:  #
 _HOOK_CLASS: type | None = None
 #: Build the solvers with the iteration callback (False: without, for measuring its cost).
 ITERATION_CALLBACK = True
+#: Every how many IPOPT iterations the callback runs (each call copies the iterate into Python,
+#: about 0.1-0.3 ms here; an iteration takes 3-10 ms).
+ITERATION_CALLBACK_STEP = 3
 
 
 class NmpcSolver:
@@ -241,7 +244,7 @@ class NmpcSolver:
         )
         self._hook = _IterationHook(self, z.shape[0], gv.shape[0], par.shape[0])  # kept alive with the solver
         for opts in (cold, warm) if ITERATION_CALLBACK else ():
-            opts.update({"iteration_callback": self._hook, "iteration_callback_step": 1, "iteration_callback_ignore_errors": True})
+            opts.update({"iteration_callback": self._hook, "iteration_callback_step": ITERATION_CALLBACK_STEP, "iteration_callback_ignore_errors": True})
         self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
         self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, warm)
         self.n_builds += 1
