@@ -228,3 +228,62 @@ def test_exit_status_fails_runs_that_flew_no_plan_or_loitered_too_long():
     assert _status({**ok, "failsafe_share": FAILSAFE_SHARE_MAX + 0.01}) == 1
     assert _status({**ok, "aborted": "the vehicle took no plan"}) == 1
     assert _status({**ok, "interrupted": True}) == 130
+
+
+class _LyingLink(VehicleLink):
+    """Plans 3 to 12 never reach the vehicle (every chunk lost) but are 'acknowledged' (a forged
+    ACCEPTED): the vehicle runs out of plans and holds while the loop waits for it."""
+
+    def __init__(self, *a, **k) -> None:
+        self.order: list[int] = []
+        super().__init__(*a, chunk_filter=self._lose, **k)
+
+    def _index(self, pid: int) -> int:
+        if pid not in self.order:
+            self.order.append(pid)
+        return self.order.index(pid)
+
+    def _lose(self, pid: int, k: int, rnd: int) -> bool:
+        return not (2 <= self._index(pid) <= 11)
+
+    def finish_plan(self, up, **kw):
+        if 2 <= self._index(up.plan.plan_id) <= 11:
+            with self._cv:
+                self._in_flight.discard(up.plan.plan_id)
+            from gcs_planner.link import UplinkReport
+            return UplinkReport(up.plan.plan_id, len(up.chunks), 0, 1, 0.0)
+        return super().finish_plan(up, **kw)
+
+
+@pytest.mark.slow  # about 15 s: the vehicle holds for its grace
+def test_a_stalled_lockstep_vehicle_is_replanned_from_its_time(params, sun_tables):
+    from sitl_aircraft.mission import dawn_utc, season
+    from sitl_aircraft.vehicle import Clock, Vehicle, VehicleModel, vehicle_config_from_dict
+
+    cfg = vehicle_config_from_dict({"lockstep": {"grace": 3.0, "failsafe_speedup": 50.0}})
+    model = VehicleModel(cfg)
+    port = free_udp_port()
+    link = _LyingLink(f"udpin:127.0.0.1:{port}")
+    vlink = Link(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    t_start = dawn_utc(season("winter"), model.params.site)
+    veh = Vehicle(cfg, vlink, start=t_start, clock=Clock.lockstep(), hours=2.0, model=model)
+    stop = threading.Event()
+    th = threading.Thread(target=veh.run, args=(stop,), daemon=True)
+    th.start()
+    t_end = t_start + 25 * 80.0
+    try:
+        link.wait_heartbeat(10.0)
+        link.fetch_params()
+        sun = sun_tables["winter"]
+        loop = PlannerLoop(link, BaselinePlanner(params, "orbit", sun), params, sun)
+        res = loop.run(t_end)
+    finally:
+        stop.set()
+        th.join(10.0)
+        link.close()
+        vlink.close()
+    assert loop._wait_s == pytest.approx(1.5)  # half the vehicle's LS_GRACE
+    assert res.stalls >= 1 and res.aborted is None
+    assert any(e.kind == "resync" and "short of" in e.text for e in link.events())
+    assert res.final_state is not None and res.final_state.t >= t_end - 1e-6
+    assert res.final_state.plan_id == link.order[-1]  # flying the loop's plans again
