@@ -69,3 +69,17 @@ def test_rehearse_numbers_are_checked_before_anything_starts(capsys, tmp_path, a
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "Traceback" not in err[0]
     assert not list(tmp_path.iterdir())  # no stub recording
+
+
+@pytest.mark.slow  # about 20 s
+def test_a_rehearsal_whose_every_plan_is_refused_exits_1_with_its_summary(tmp_path):
+    import json
+
+    vcfg = tmp_path / "refuse.toml"  # every plan (15 min) is longer than the vehicle accepts: TOO_LONG
+    vcfg.write_text("[failsafe]\nplan_max_duration = 60.0\n[lockstep]\ngrace = 2.0\nfailsafe_speedup = 20.0\n")
+    r = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "0.1", "--out",
+                        str(tmp_path), "--vehicle-config", str(vcfg), "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1, r.stderr[-2000:]
+    s = json.loads(r.stdout)
+    assert s["plans_flown"] == 0 and s["n_plans"] == 0 and s["failsafe_share"] > 0.1 and s["n_rejected"] > 0
+    assert "Traceback" not in r.stderr
