@@ -83,3 +83,11 @@ def test_a_rehearsal_whose_every_plan_is_refused_exits_1_with_its_summary(tmp_pa
     s = json.loads(r.stdout)
     assert s["plans_flown"] == 0 and s["n_plans"] == 0 and s["failsafe_share"] > 0.1 and s["n_rejected"] > 0
     assert "Traceback" not in r.stderr
+
+
+def test_an_nmpc_table_without_its_ipopt_table_takes_the_defaults():
+    from gcs_planner.nmpc import NmpcConfig
+    from gcs_planner.planning_config import planning_config_from_dict
+
+    cfg = planning_config_from_dict({"nmpc": {"transcription": "radau"}})
+    assert cfg.nmpc.transcription == "radau" and cfg.nmpc.ipopt == NmpcConfig().ipopt
