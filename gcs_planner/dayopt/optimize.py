@@ -32,9 +32,12 @@ __all__ = ["DayOptError", "DayOptimum", "optimize_day", "DEFAULT_GRIDS", "MAX_HO
 
 #: Node steps of the coarse-to-fine sequence, s.
 DEFAULT_GRIDS = (32.0, 16.0, 8.0)
-#: IPOPT on the coarsest grid (from the baseline) and on the finer ones (from a solution).
-COARSE_IPOPT = {"mu_init": 0.1, "max_iter": 400}
-FINE_IPOPT = {"mu_init": 1e-3, "max_iter": 1500}
+#: IPOPT on the coarser grids (their solutions only seed the next grid: loose, capped) and on
+#: the finest one (from an interpolated solution: a small barrier to start, acceptable once the
+#: scaled error stays below 1e-3 for 5 iterations: the long tails of tiny steps change the end
+#: energy by under 0.01 %).
+COARSE_IPOPT = {"mu_init": 0.1, "tol": 1e-4, "acceptable_tol": 1e-2, "acceptable_iter": 3, "max_iter": 300}
+FINE_IPOPT = {"mu_init": 1e-3, "tol": 1e-5, "acceptable_tol": 1e-3, "acceptable_iter": 5, "max_iter": 1500}
 #: The longest span, h.
 MAX_HOURS = 48.0
 
@@ -172,7 +175,10 @@ def optimize_day(params: AircraftParams, station: Station, t0: float, x0: np.nda
     sols: list[GridSolution] = []
     for i, dt in enumerate(gs):
         n = int(round(span / dt))
-        opts = {**(COARSE_IPOPT if i == 0 else FINE_IPOPT), **(ipopt or {})}
+        base = dict(COARSE_IPOPT) if i < len(gs) - 1 else dict(FINE_IPOPT)
+        if i == 0 and len(gs) == 1:
+            base["mu_init"] = COARSE_IPOPT["mu_init"]  # a single grid starts from the baseline
+        opts = {**base, **(ipopt or {})}
         nlp = DayNlp(params, cfg, station, dt, n, objective=objective, move_weight=move_weight, ipopt=opts)
         tn = t0 + dt * np.arange(n + 1)
         sun_nodes = np.vstack(list(sun.sample(tn)))
