@@ -128,7 +128,7 @@ def test_a_bad_span_is_refused() -> None:
 def test_the_summer_day_at_8_s_reaches_the_papers_optimum() -> None:
     """Implicit Euler on the 8 s grid, 24 h from the summer dawn: within 0.5 % of the paper's
     82.95 MJ (measured 82.73 MJ, 5 min of solves here).  Issue 10 asks this of winter (33.98
-    MJ); the winter solve did not finish within the time it was given here (docs/design.md,
+    MJ); the winter solve ends at a local optimum of 30.92 MJ after 25 min here (docs/design.md,
     "Day optimum"), so it is not a test yet."""
     opt = optimize_day(P, STATION, dawn_utc(SEASONS["summer"], P.site), initial_state(P), hours=24.0)
     assert opt.final.success, opt.final.status
