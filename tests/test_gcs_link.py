@@ -110,4 +110,13 @@ def test_fly_a_paced_vehicle(tmp_path):
 
     s = json.loads(gcs.stdout)
     assert s["n_solves"] >= 3 and s["n_failed"] == 0 and s["n_rejected"] == 0
-    assert "failsafe" not in out.lower(), out
+    assert s["failsafe_s"] == 0.0 and s["plans_flown"] >= 3
+    # the vehicle keeps flying after the ground station has left (until terminated): its "GCS
+    # heartbeat lost" then is right; during the flight (vehicle time at 10x the wall time since
+    # the vehicle started) there must be none
+    import datetime as dt
+
+    stamps = [(dt.datetime.strptime(ln[:23], "%Y-%m-%d %H:%M:%S,%f"), ln) for ln in out.splitlines() if ln[:4].isdigit()]
+    t0 = stamps[0][0]
+    during = [ln for w, ln in stamps if "failsafe" in ln.lower() and (w - t0).total_seconds() * 10.0 < s["hours"] * 3600.0]
+    assert not during, out
