@@ -34,6 +34,7 @@ from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, apply_ove
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config, with_station
 
+from gcs_planner.child_process import die_with_parent
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.link import LinkTimeout, StateEnvelope, VehicleLink
 from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
@@ -386,7 +387,7 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
                            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)),
                            envelope=StateEnvelope.of(params, station.radius_hard))
         with open(vehicle_log, "w") as vlog:
-            proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_die_with_parent)
+            proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=die_with_parent)
             rec.write(EVENT_TOPIC, EventRecord("vehicle", f"vehicle process {proc.pid} started", data={"pid": proc.pid}).as_dict(), t_start)
             try:
                 with _sigint_sets(stop):
@@ -403,16 +404,6 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
         rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else t_start)
     summary["mcap_bytes"] = mcap.stat().st_size
     return summary
-
-
-def _die_with_parent() -> None:
-    """In the vehicle subprocess (Linux): get SIGTERM when the ground station dies, so a killed
-    rehearsal leaves no vehicle behind.  Elsewhere a no-op."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        PR_SET_PDEATHSIG = 1
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 @contextlib.contextmanager

@@ -272,3 +272,41 @@ def test_an_nmpc_forecast_flies_the_nmpc_loop(capsys: pytest.CaptureFixture[str]
     assert code == 0 and s["planner"] == "nmpc" and s["hours"] == pytest.approx(0.3, abs=0.01)
     orbit = forecast(P, STATION, _dawn("winter"), initial_state(P), planner="orbit", hours=0.3).summary()
     assert s["E_end_MJ"] == pytest.approx(orbit["E_end_MJ"], abs=0.5)  # 18 min at dawn: little to gain or lose
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in pathlib.Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(d.name))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_killed_ground_station_leaves_no_forecast_worker_or_vehicle(tmp_path: pathlib.Path) -> None:
+    import os
+    import signal
+    import time
+
+    gcs = subprocess.Popen([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "6",
+                            "--out", str(tmp_path), "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(kids := _children(gcs.pid)) < 3 and time.monotonic() < deadline:  # vehicle, forecast worker, its tracker
+            time.sleep(0.05)
+        assert len(kids) >= 3, kids
+    finally:
+        os.kill(gcs.pid, signal.SIGKILL)
+        gcs.wait(timeout=10)
+    deadline = time.monotonic() + 10.0
+    while any(pathlib.Path(f"/proc/{k}").exists() and "Z" not in pathlib.Path(f"/proc/{k}/stat").read_text().rsplit(")", 1)[1].split()[0]
+              for k in kids) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    alive = [k for k in kids if pathlib.Path(f"/proc/{k}").exists()
+             and "Z" not in pathlib.Path(f"/proc/{k}/stat").read_text().rsplit(")", 1)[1].split()[0]]
+    assert not alive

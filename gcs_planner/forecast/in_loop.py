@@ -12,6 +12,7 @@ import concurrent.futures as cf
 import logging
 import math
 import multiprocessing
+import os
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,8 @@ import numpy as np
 from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
+
+from gcs_planner.child_process import die_with_parent
 
 __all__ = ["LoopForecaster", "night_horizon_h", "AFTER_SUNRISE_H"]
 
@@ -81,7 +84,8 @@ class LoopForecaster:
         k = math.floor((t - self._t_first) / self.period_s + 1e-9) + 1
         self._next_t = self._t_first + k * self.period_s
         if self._pool is None:
-            self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                                initializer=die_with_parent, initargs=(os.getpid(),))  # a killed ground station leaves no worker
         try:
             fut = self._pool.submit(_forecast_job, self.params, self.station, float(t), np.asarray(state, dtype=float), self.reserve_soc)
         except (cf.process.BrokenProcessPool, RuntimeError) as exc:
