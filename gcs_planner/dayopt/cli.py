@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from gcs_planner.cli_args import bounded
 from sitl_aircraft.mission import SEASONS, parse_site, start_utc
 from sitl_aircraft.params import ConfigError, apply_overrides, load_params
 
@@ -36,18 +36,6 @@ def _grids(text: str) -> tuple[float, ...]:
     if not gs:
         raise argparse.ArgumentTypeError("--grids is empty")
     return gs
-
-
-def _finite(lo: float, hi: float, what: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{what} must be a number, got {text!r}") from None
-        if not (math.isfinite(v) and lo <= v <= hi):
-            raise argparse.ArgumentTypeError(f"{what} {text} is out of range [{lo:g}, {hi:g}]")
-        return v
-    return parse
 
 
 def _cmd(args: argparse.Namespace) -> int:
@@ -136,11 +124,11 @@ def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argpa
     when.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="start at this date's dawn at the site")
     when.add_argument("--start", default=None, metavar="ISO8601", help="start at this exact time (dawn state)")
     sp.add_argument("--from", dest="log", type=Path, default=None, metavar="LOG.mcap", help="start from a recorded state (with --at)")
-    sp.add_argument("--at", type=_finite(0.0, 1e4, "--at"), default=None, metavar="H", help="with --from: hours after the recording's first state")
+    sp.add_argument("--at", type=bounded(0.0, 1e4, "--at"), default=None, metavar="H", help="with --from: hours after the recording's first state")
     sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)")
-    sp.add_argument("--radius", type=_finite(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m")
+    sp.add_argument("--radius", type=bounded(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m")
     sp.add_argument("--aircraft", default=None, help="aircraft preset or TOML file (default martin2018)")
-    sp.add_argument("--hours", type=_finite(1e-3, MAX_HOURS, "--hours"), default=None,
+    sp.add_argument("--hours", type=bounded(1e-3, MAX_HOURS, "--hours"), default=None,
                     help="span, h (default: the rest of the day: 24 from dawn, 24 - --at from a recording)")
     sp.add_argument("--transcription", choices=list(TRANSCRIPTIONS), default="implicit-euler", help="default implicit-euler")
     sp.add_argument("--objective", choices=list(OBJECTIVES), default="battery",

@@ -23,6 +23,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from gcs_planner.cli_args import bounded
 from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import SEASONS, Station, parse_site, start_utc
 from sitl_aircraft.params import AircraftParams, ConfigError, apply_overrides, load_params, parse_override
@@ -195,18 +196,6 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
     return 0
 
 
-def _finite(lo: float, hi: float, what: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{what} must be a number, got {text!r}") from None
-        if not (lo <= v <= hi):
-            raise argparse.ArgumentTypeError(f"{what} {text} is out of range [{lo:g}, {hi:g}]")
-        return v
-    return parse
-
-
 def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]) -> None:
     """Register ``forecast``; it raises ConfigError / ForecastError on bad input."""
     sp = add("forecast", _cmd_forecast, "Forecast the battery through the coming night from a state, with what-ifs")
@@ -217,18 +206,18 @@ def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argpa
     src.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn in the dawn state (the default: winter)")
     src.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="start at this date's dawn (geometric sunrise at the site) in the dawn state")
     src.add_argument("--start", default=None, metavar="ISO8601", help="start at this exact time in the dawn state")
-    sp.add_argument("--at", type=_finite(0.0, 1e4, "--at"), default=None, metavar="HOURS", help="with --from: the state this long after the recording's first (default: its last)")
+    sp.add_argument("--at", type=bounded(0.0, 1e4, "--at"), default=None, metavar="HOURS", help="with --from: the state this long after the recording's first (default: its last)")
     sp.add_argument("--planner", choices=list(PLANNERS), default="state-machine", help="strategy flown (default state-machine; nmpc takes minutes)")
-    sp.add_argument("--hours", type=_finite(1e-3, MAX_FORECAST_H, "--hours"), default=24.0, help="forecast length, h (default 24)")
+    sp.add_argument("--hours", type=bounded(1e-3, MAX_FORECAST_H, "--hours"), default=24.0, help="forecast length, h (default 24)")
     sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]",
                     help="a what-if variant: aircraft values by dotted name (battery.specific_energy_Wh_per_kg=250, "
                          "propulsion.payload_power=400, panel.efficiency_scale=0.9, solar.irradiance_scale=0.8) or "
                          "station.radius; repeat for several variants on one figure")
-    sp.add_argument("--reserve-soc", type=_finite(0.0, 0.99, "--reserve-soc"), default=0.0, metavar="F",
+    sp.add_argument("--reserve-soc", type=bounded(0.0, 0.99, "--reserve-soc"), default=0.0, metavar="F",
                     help="reserve as a fraction of capacity; survives = never below it (default 0)")
     sp.add_argument("--aircraft", default=None, help="aircraft preset or TOML file (default martin2018; --from uses the recording's)")
     sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)")
-    sp.add_argument("--radius", type=_finite(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m (default: the aircraft's)")
-    sp.add_argument("--timeout", type=_finite(0.1, 600.0, "--timeout"), default=10.0, help="with --connect: seconds to wait for a state (default 10)")
+    sp.add_argument("--radius", type=bounded(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m (default: the aircraft's)")
+    sp.add_argument("--timeout", type=bounded(0.1, 600.0, "--timeout"), default=10.0, help="with --connect: seconds to wait for a state (default 10)")
     sp.add_argument("--out", type=Path, default=None, metavar="DIR", help="write the figure (PNG) here")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
