@@ -10,3 +10,11 @@
 * ``tools`` -- replay, export, report.  ``rehearse`` -- a rehearsal or a live flight end to end;
   ``cli`` -- the ``gcs-planner`` command.
 """
+
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
+
+try:
+    __version__: str = _version("hale-gcs")
+except PackageNotFoundError:  # run from a source tree that is not installed
+    __version__ = "unknown"

@@ -11,21 +11,16 @@ import dataclasses
 import json
 import math
 import sys
-import typing
 import warnings
 from typing import Any, Callable, Sequence
 
+from sitl_aircraft.cli import DefaultsHelpFormatter, Parser
 from sitl_aircraft.mission import SEASONS, season
 from sitl_aircraft.params import ConfigError, load_params
 
+from gcs_planner import __version__
+
 __all__ = ["main"]
-
-
-class _Parser(argparse.ArgumentParser):
-    """Command-line errors in one line (``PROG: error: ...; see --help``), exit status 2."""
-
-    def error(self, message: str) -> "typing.NoReturn":
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _print_json(obj: Any) -> None:
@@ -338,6 +333,9 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc", like: bool = False) -> None:
+    """The options of a run: the planner's (rehearse and fly) and, for ``rehearse`` (``like``),
+    the options of the vehicle it starts (when, pace, the vehicle's TOML, ``--like``).  ``fly``
+    plans for a vehicle that runs on its own clock and pace: it has none of those."""
     from gcs_planner.planners import PLANNERS
 
     defaults = {"season": "winter", "planner": planner_default, "hours": 24.0, "start_hours": 0.0,
@@ -346,23 +344,36 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     if like:  # rehearse: this ground station starts the vehicle
         sp.add_argument("--vehicle-config", default=None, metavar="FILE",
                         help="the vehicle's TOML: [failsafe], [telemetry], [autopilot], [disturbances] (wind, gusts, "
-                             "sensor noise); its aircraft and station fence are the rehearsal's")
+                             "sensor noise); its aircraft and station fence are the rehearsal's (default: the built-in vehicle "
+                             "configuration)")
         sp.add_argument("--like", default=None, metavar="LOG.mcap",
                         help="fly the run recorded in LOG.mcap again (its /config: aircraft values and site, season, date or exact start, "
-                             "start offset, hours, planner, NMPC and grid, pace); the options given here override")
-    _add_where_when(sp, run=True)
+                             "start offset, hours, planner, NMPC and grid, pace); the options given here override (default: a new run)")
+        _add_where_when(sp, run=True)
+        sp.add_argument("--start-hours", type=float, default=None, metavar="H",
+                        help="start this many hours after the dawn (of the season or the date) or the exact --start, h (default 0)")
+        pace = sp.add_mutually_exclusive_group()
+        pace.add_argument("--speedup", type=float, default=None, metavar="X",
+                          help="pace the vehicle at X times wall time instead of lockstep (default: lockstep)")
+        pace.add_argument("--lockstep", action="store_true", default=None, help="lockstep pacing (the default; overrides a --like recording's pace)")
+    else:  # fly: the running vehicle's clock is the start, its pace is detected
+        sp.set_defaults(season=None, date=None, start=None, start_hours=None, speedup=None, lockstep=None)
+        _add_site_radius(sp, run=True, planner_only=True)
     sp.add_argument("--planner", choices=list(PLANNERS), default=None, help=f"planner (default {planner_default})")
-    sp.add_argument("--hours", type=float, default=None, help="vehicle time to fly, h (default 24)")
-    sp.add_argument("--start-hours", type=float, default=None, help="start this many hours after the dawn (of the season or the date) or the exact --start (default 0)")
-    sp.add_argument("--out", default=None, help="directory of the recording (default: logs)")
-    sp.add_argument("--aircraft", default=None, help="the vehicle's aircraft preset or TOML file (default martin2018)")
-    sp.add_argument("--planner-aircraft", default=None, help="the planner's model, if different (model mismatch)")
-    pace = sp.add_mutually_exclusive_group()
-    pace.add_argument("--speedup", type=float, default=None, help="pace the vehicle at X times wall time instead of lockstep")
-    pace.add_argument("--lockstep", action="store_true", default=None, help="lockstep pacing (the default; overrides a --like recording's pace)")
+    sp.add_argument("--hours", type=float, default=None, metavar="H", help="vehicle time to fly, h (default 24)")
+    sp.add_argument("--out", default=None, metavar="DIR", help="directory of the recording (default: logs)")
+    sp.add_argument("--aircraft", default=None, metavar="NAME|FILE",
+                    help=("the vehicle's aircraft preset or TOML file (default martin2018)" if like else
+                          "the running vehicle's aircraft preset or TOML file: the telemetry envelope, the station and the "
+                          "planner's model (default martin2018)"))
+    sp.add_argument("--planner-aircraft", default=None, metavar="NAME|FILE",
+                    help="the planner's model, if different: model mismatch (default: the vehicle's aircraft)")
     sp.add_argument("--transcription", choices=["implicit-euler", "rk4", "radau"], default=None,
                     help="NMPC transcription (default implicit-euler, as the published runs)")
-    sp.add_argument("--planning-config", "--nmpc-config", dest="nmpc_config", metavar="FILE", default=None, help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] (transcription, weights, [nmpc.ipopt])")
+    sp.add_argument("--planning-config", "--nmpc-config", dest="nmpc_config", metavar="FILE", default=None,
+                    help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] "
+                         "(transcription, weights, [nmpc.ipopt]) (default: the published runs' 8 s nodes, 80 s re-plans, "
+                         "900 s horizon and NMPC settings)")
     sp.add_argument("--no-signing", action="store_true",
                     help="no MAVLink 2 signing (default: " + ("a fresh key per run for both directions)" if like else "sign with --signing-key FILE)"))
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -370,65 +381,81 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
 
 
 def _add_where_when(sp: argparse.ArgumentParser, run: bool = False) -> None:
-    """``--season`` | ``--date`` | ``--start``, ``--site``, ``--radius`` (rehearse, fly, baseline)."""
+    """``--season`` | ``--date`` | ``--start``, ``--site``, ``--radius`` (rehearse, baseline)."""
     when = sp.add_mutually_exclusive_group()
     when.add_argument("--season", choices=list(SEASONS), default=None,
                       help="start at this season's published dawn at the site (default winter)")
     when.add_argument("--date", default=None, metavar="YYYY-MM-DD",
                       help="start at this local date's dawn at the site: the geometric sunrise (default: the season's)")
     when.add_argument("--start", default=None, metavar="ISO8601", help="start at this instant, ISO 8601, naive = UTC (default: the season's dawn)")
+    _add_site_radius(sp, run=run)
+
+
+def _add_site_radius(sp: argparse.ArgumentParser, run: bool = False, planner_only: bool = False) -> None:
+    """``--site`` and ``--radius``; ``planner_only`` (fly): they are the planner's, the running
+    vehicle keeps its own site, LOITER circle and fence."""
+    whose = "the planner's " if planner_only else ""
     sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]",
-                    help="station centre, deg north and east (default: the aircraft's [site], Albuquerque 35.0853,-106.6056 "
-                         "for martin2018); UTC offset default round(LON / 15) h")
+                    help=f"{whose}station centre, deg north and east (default: the aircraft's [site], Albuquerque 35.0853,-106.6056 "
+                         "for martin2018); UTC offset, h, default round(LON / 15)")
+    what = ("the NMPC's penalty and the orbit; the running vehicle keeps its own LOITER circle and fence" if planner_only else
+            "the NMPC's penalty, the orbit, the vehicle's LOITER circle; the hard radius (constraint, fence) keeps the "
+            "aircraft's margin above it")
     sp.add_argument("--radius", type=float, default=None, metavar="M",
-                    help="soft station radius, m: the NMPC's penalty, the orbit, the vehicle's LOITER circle; the hard radius "
-                         "(constraint, fence) keeps the aircraft's margin above it (default: the aircraft's limits.station_radius, "
+                    help=f"{whose}soft station radius, m: {what} (default: the aircraft's limits.station_radius, "
                          "3000 m for martin2018" + (", or the planning file's [station])" if run else ")"))
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="gcs-planner", description=__doc__.splitlines()[0])
+    ap = Parser(prog="gcs-planner", description=__doc__.splitlines()[0], formatter_class=DefaultsHelpFormatter)
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
 
     def add(name: str, fn: Callable[[argparse.Namespace], int], help_: str) -> argparse.ArgumentParser:
-        sp = sub.add_parser(name, help=help_, description=help_)
+        sp = sub.add_parser(name, help=help_, description=help_, formatter_class=DefaultsHelpFormatter)
         sp.set_defaults(func=fn)
         return sp
 
     sp = add("trim", _cmd_trim, "Minimum-power circular orbit at h_min (paper eq. 28)")
-    sp.add_argument("--aircraft", default="martin2018", help="preset (martin2018, table1) or TOML file")
-    sp.add_argument("--radius", type=float, default=None, help="orbit radius, m (default: station radius)")
+    sp.add_argument("--aircraft", default="martin2018", metavar="NAME|FILE", help="preset (martin2018, table1) or TOML file")
+    sp.add_argument("--radius", type=float, default=None, metavar="M",
+                    help="orbit radius, m (default: the aircraft's limits.station_radius, 3000 m for martin2018)")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG, KINDS
 
     sp = add("baseline", _cmd_baseline, "Fly a reference trajectory of the paper with the model alone")
     _add_where_when(sp)
-    sp.add_argument("--kind", choices=list(KINDS), default="orbit")
-    sp.add_argument("--aircraft", default="martin2018", help="preset (martin2018, table1) or TOML file")
-    sp.add_argument("--hours", type=float, default=24.0, help="duration from the start, h (default 24)")
-    sp.add_argument("--climb-deg", type=float, default=DEFAULT_CLIMB_DEG, help="state machine climb angle, deg")
+    sp.add_argument("--kind", choices=list(KINDS), default="orbit", help="the reference trajectory (Sec. II.C orbit, II.D state machine)")
+    sp.add_argument("--aircraft", default="martin2018", metavar="NAME|FILE", help="preset (martin2018, table1) or TOML file")
+    sp.add_argument("--hours", type=float, default=24.0, metavar="H", help="duration from the start, h (default 24)")
+    sp.add_argument("--climb-deg", type=float, default=DEFAULT_CLIMB_DEG, metavar="DEG", help="state machine climb angle, deg")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     sp = add("rehearse", _cmd_rehearse, "Fly a day in the loop: SITL vehicle on loopback, planner, MCAP recording")
     _add_run_options(sp, like=True)
 
     sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running")
-    sp.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink URL to listen on (default udpin:127.0.0.1:14550)")
+    sp.add_argument("--connect", default="udpin:127.0.0.1:14550", metavar="URL",
+                    help="pymavlink URL to listen on (default udpin:127.0.0.1:14550)")
     sp.add_argument("--signing-key", default=None, metavar="FILE",
-                    help="the vehicle's MAVLink 2 signing key (32 raw bytes or 64 hex digits, as sitl-aircraft --signing-key)")
+                    help="the vehicle's MAVLink 2 signing key (32 raw bytes or 64 hex digits, as sitl-aircraft --signing-key; "
+                         "default: unsigned, with a warning)")
     _add_run_options(sp)
 
     sp = add("table12", _cmd_table12, "Rehearse 4 seasons x 3 planners (the sweep preset table12) and print Table 12 beside the paper's")
-    sp.add_argument("--seasons", nargs="*", choices=list(SEASONS), default=None)
-    sp.add_argument("--planners", nargs="*", choices=["orbit", "state-machine", "nmpc"], default=None)
-    sp.add_argument("--hours", type=float, default=24.0)
+    sp.add_argument("--seasons", nargs="*", choices=list(SEASONS), default=None, metavar="SEASON",
+                    help=f"seasons to fly, of {', '.join(SEASONS)} (default: all four)")
+    sp.add_argument("--planners", nargs="*", choices=["orbit", "state-machine", "nmpc"], default=None, metavar="PLANNER",
+                    help="planners to fly, of orbit, state-machine, nmpc (default: all three)")
+    sp.add_argument("--hours", type=float, default=24.0, metavar="H", help="vehicle time of each rehearsal from dawn, h (default 24)")
     sp.add_argument("--out", default="logs/table12", help="the sweep's directory (results.csv, recordings in logs/); "
                     "finished cases there are not flown again (default logs/table12)")
     where = sp.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None, help="rehearsals at once (default: half the cores)")
-    where.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run them on this Dask scheduler (tcp://HOST:PORT)")
-    sp.add_argument("--json", action="store_true")
+    where.add_argument("--workers", type=int, default=None, metavar="N", help="rehearsals at once (default: half the cores)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run them on this Dask scheduler, tcp://HOST:PORT (default: a local process pool)")
+    sp.add_argument("--json", action="store_true", help="print one JSON object (the sweep's summary and rows)")
 
     sp = add("benchmark", _cmd_benchmark, "Time a full-day NMPC rehearsal with everything recording")
     sp.add_argument("--season", choices=list(SEASONS), default="winter")

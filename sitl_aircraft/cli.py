@@ -21,17 +21,16 @@ import datetime as _dt
 import logging
 import signal
 import sys
-import typing
 import threading
+import typing
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
-from .link import Link, LinkError
-from .mission import SEASONS, Station, parse_site
-from .params import ConfigError, apply_overrides, load_params
-from .vehicle import COMPONENT_ID, Clock, Vehicle, VehicleConfig, VehicleModel, load_vehicle_config, start_time, with_station
+from . import __version__
+from .mission import SEASONS
+from .params import ConfigError
 
-__all__ = ["main", "read_signing_key"]
+__all__ = ["DefaultsHelpFormatter", "main", "read_signing_key"]
 
 log = logging.getLogger("sitl_aircraft")
 
@@ -54,40 +53,77 @@ def read_signing_key(path: str | Path) -> bytes:
     raise ConfigError(f"signing key {str(p)!r} must hold 32 raw bytes or 64 hex digits (got {len(data)} bytes)")
 
 
-class _Parser(argparse.ArgumentParser):
-    """Command-line errors in one line (``PROG: error: ...; see --help``), exit status 2."""
+class Parser(argparse.ArgumentParser):
+    """Command-line errors in one line (``PROG: error: ...; see --help``), exit status 2
+    (``sitl-aircraft`` and ``gcs-planner``)."""
 
-    def error(self, message: str) -> "typing.NoReturn":
+    def error(self, message: str) -> typing.NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """``--help`` that shows every option's default (``sitl-aircraft`` and ``gcs-planner``):
+    an option whose help does not say its default gets ``(default: VALUE)``, ``(default: none)``
+    when it is off unless given, or ``(required)``; flags and positional arguments are left as
+    they are."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (not action.option_strings or action.nargs == 0 or action.default is argparse.SUPPRESS
+                or "default" in text.lower()):
+            return text
+        if action.required:
+            return f"{text} (required)".lstrip()
+        shown = "none" if action.default in (None, [], ()) else "%(default)s"
+        return f"{text} (default: {shown})".lstrip()
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="sitl-aircraft", description=__doc__.splitlines()[0])
-    ap.add_argument("--gcs", default="udpout:127.0.0.1:14550", help="link URL (udpout:H:P, udpin:H:P, udp:H:P)")
+    ap = Parser(prog="sitl-aircraft", description=__doc__.splitlines()[0], formatter_class=DefaultsHelpFormatter)
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    ap.add_argument("--gcs", default="udpout:127.0.0.1:14550", metavar="URL", help="link URL (udpout:H:P, udpin:H:P, udp:H:P)")
     when = ap.add_mutually_exclusive_group()
     when.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn (default winter)")
-    when.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="start at this local date's dawn (geometric sunrise) at the site")
-    when.add_argument("--start", default=None, metavar="ISO8601", help="start time, ISO 8601 (naive = UTC)")
+    when.add_argument("--date", default=None, metavar="YYYY-MM-DD",
+                      help="start at this local date's dawn (geometric sunrise) at the site (default: the season's)")
+    when.add_argument("--start", default=None, metavar="ISO8601", help="start time, ISO 8601, naive = UTC (default: the season's dawn)")
     ap.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]",
-                    help="station centre, deg (default: the aircraft's [site]); UTC offset default round(LON / 15) h")
+                    help="station centre, deg north and east (default: the aircraft's [site]); UTC offset, h, default round(LON / 15)")
     ap.add_argument("--radius", type=float, default=None, metavar="M",
-                    help="soft station radius: LOITER circle; the breach fence keeps the aircraft's margin above it "
+                    help="soft station radius, m: LOITER circle; the breach fence keeps the aircraft's margin above it "
                          "(default: the aircraft's limits.station_radius)")
     pace = ap.add_mutually_exclusive_group()
-    pace.add_argument("--speedup", type=float, default=None, help="vehicle time runs X times wall time (default 1)")
+    pace.add_argument("--speedup", type=float, default=None, metavar="X", help="vehicle time runs X times wall time (default 1)")
     pace.add_argument("--lockstep", action="store_true", help="run as fast as the plans allow, hold for the next plan")
     pace.add_argument("--free-run", action="store_true", help="run as fast as possible, never wait (benchmarks)")
-    ap.add_argument("--sysid", type=int, default=1, help="MAVLink system id (1-255)")
-    ap.add_argument("--config", default=None, help="vehicle TOML (aircraft, dt, station, failsafe, lockstep, telemetry, autopilot, disturbances: wind, gusts, sensor noise)")
-    ap.add_argument("--signing-key", default=None, help="file with the 32-byte MAVLink 2 signing key")
-    ap.add_argument("--hours", type=float, default=24.0, help="vehicle hours to fly, then exit")
-    ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    ap.add_argument("--sysid", type=int, default=1, metavar="N", help="MAVLink system id, 1-255")
+    ap.add_argument("--config", default=None, metavar="FILE",
+                    help="vehicle TOML (aircraft, dt, station, failsafe, lockstep, telemetry, autopilot, disturbances: wind, gusts, "
+                         "sensor noise; default: the built-in defaults, aircraft martin2018)")
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="file with the 32-byte MAVLink 2 signing key (32 raw bytes or 64 hex digits; default: unsigned)")
+    ap.add_argument("--hours", type=float, default=24.0, metavar="H", help="vehicle time to fly, then exit, h")
+    ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="stderr logging level")
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sitl-aircraft``."""
     args = _parser().parse_args(argv)
+    from .link import Link, LinkError
+    from .mission import Station, parse_site
+    from .params import apply_overrides, load_params
+    from .vehicle import (
+        COMPONENT_ID,
+        Clock,
+        Vehicle,
+        VehicleConfig,
+        VehicleModel,
+        load_vehicle_config,
+        start_time,
+        with_station,
+    )
+
     logging.basicConfig(level=args.log_level, format="%(asctime)s sitl-aircraft %(levelname)s %(message)s", stream=sys.stderr)
     stop = threading.Event()
 
@@ -120,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         vehicle = Vehicle(cfg, link, start=t0, clock=clock, hours=args.hours, sysid=args.sysid, model=model)
         site = model.params.site
         log.info("flying from %s (%s) at %.4f, %.4f (UTC%+g h), LOITER radius %.0f m, fence %.0f m, for %.2f h, clock %s, link %s",
-                 t0, _dt.datetime.fromtimestamp(t0, _dt.timezone.utc).isoformat().replace("+00:00", "Z"),
+                 t0, _dt.datetime.fromtimestamp(t0, _dt.UTC).isoformat().replace("+00:00", "Z"),
                  site.latitude_deg, site.longitude_deg, site.utc_offset_h,
                  cfg.autopilot.orbit_radius or model.params.limits.station_radius,
                  cfg.station.radius or model.params.limits.station_radius_hard, args.hours, clock.kind, args.gcs)
