@@ -1,20 +1,47 @@
 """The ground station: plans for a solar HALE aircraft over MAVLink and records every run.
 
-* ``loop`` -- the planner loop (every 80 s of vehicle time: predict, plan, uplink, record) and
-  its one failure policy; ``link`` / ``memory_link`` -- the vehicle over MAVLink 2/UDP, or in
-  process (the standalone NMPC runs the same loop on it).
-* ``planners`` -- the NMPC (``nmpc``: problem, transcription, solver, warm start) and the
-  paper's baselines (``planners.baselines``), one interface; ``planning_config`` -- the timing
-  grid, the station and the NMPC settings.
-* ``log`` -- topics, MCAP writer and reader, run configuration, flight loader.
-* ``tools`` -- replay, export, report.  ``rehearse`` -- a rehearsal or a live flight end to end;
-  ``cli`` -- the ``gcs-planner`` command.
+The public Python API (:mod:`gcs_planner.api`, imported on first use so that ``import
+gcs_planner`` stays fast and loads neither CasADi nor pandas):
+
+* :func:`load` -- a recording decoded into numpy tables (SI units);
+  :func:`dataframes` -- its states, solves, plans and events as pandas DataFrames;
+* :func:`trim` -- the minimum-power orbit (paper eq. 28); :func:`baseline` -- the paper's
+  orbit and state-machine days with the model alone;
+* :func:`run_rehearsal` -- a day in the loop with the SITL vehicle, recorded;
+  :func:`forecast_from` -- will the battery last the night, from a recorded state;
+* ``__version__`` -- the installed version (``gcs-planner --version``).
+
+The modules: ``loop`` (the 80 s planner loop and its failure policy), ``link`` /
+``memory_link`` (the vehicle over MAVLink 2/UDP or in process), ``planners`` and ``nmpc``,
+``planning_config``, ``log`` (topics, MCAP writer and reader, run configuration, flight
+loader), ``tools`` (replay, export, report), ``forecast``, ``sweep``, ``dayopt``, ``rehearse``
+and ``cli`` (the ``gcs-planner`` command).
 """
 
 from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _version
+from typing import Any
 
 try:
     __version__: str = _version("hale-gcs")
 except PackageNotFoundError:  # run from a source tree that is not installed
     __version__ = "unknown"
+
+#: The public functions, all from :mod:`gcs_planner.api`.
+_API = ("load", "dataframes", "trim", "baseline", "run_rehearsal", "forecast_from")
+
+__all__ = ["__version__", "baseline", "dataframes", "forecast_from", "load", "run_rehearsal", "trim"]
+
+
+def __getattr__(name: str) -> Any:
+    """The API functions, imported from :mod:`gcs_planner.api` on first use (PEP 562; their
+    names are no submodule's, so importing a submodule never hides one)."""
+    if name in _API:
+        from gcs_planner import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'gcs_planner' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_API})
