@@ -19,6 +19,7 @@ from sitl_aircraft.mission import SEASONS, season
 from sitl_aircraft.params import ConfigError, load_params
 
 from gcs_planner import __version__
+from gcs_planner.cli_args import bounded
 
 __all__ = ["main"]
 
@@ -301,34 +302,17 @@ def _cmd_table12(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
-#: Battery at the end of the winter day in the loop that ``benchmark`` requires, MJ (33.25 MJ
-#: measured; the exit status is 1 below this).
-BENCHMARK_E_END_MJ = 33.2
-
-
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from gcs_planner.rehearse import RehearsalConfig, rehearse
+    from gcs_planner.benchmark import print_benchmark, run_benchmark
 
-    s = rehearse(RehearsalConfig(season=args.season, planner="nmpc", hours=args.hours, out_dir=Path(args.out), progress=False))
-    # the energy the NMPC must keep reaching (a whole winter day; the paper: 33.98 MJ)
-    floor = BENCHMARK_E_END_MJ if (args.season, args.hours) == ("winter", 24.0) else None
-    ok = _run_ok(s) and (floor is None or s["E_end_MJ"] >= floor)
+    r = run_benchmark(args.season, args.hours, Path(args.out), plain=not args.no_plain)
+    ok = r["ok"] and _run_ok(r["rehearsal"])
     if args.json:
-        _print_json(s)
-        return 0 if ok else 1
-    print(f"Benchmark: {args.hours:g} h {args.season} rehearsal, NMPC, lockstep, everything recorded")
-    print(f"  wall time            {s['wall_s']:8.1f} s   (target <= 120 s for 24 h)")
-    print(f"  solve time p50       {s['solve_s_p50'] * 1e3:8.1f} ms")
-    print(f"  solve time p95       {s['solve_s_p95'] * 1e3:8.1f} ms  (target <= 250 ms)")
-    print(f"  solve time max       {s['solve_s_max'] * 1e3:8.1f} ms")
-    print(f"  iterations mean/max  {s['iterations_mean']:8.1f} / {s['iterations_max']}")
-    print(f"  solves / failed      {s['n_solves']} / {s['n_failed']}")
-    print(f"  frames over the link {s['frames_rx'] + s['frames_tx']} ({s['frames_per_s']:.0f} per wall second)")
-    print(f"  recording            {s['mcap_bytes'] / 1e6:8.2f} MB  {s['mcap']}")
-    target = f"  (target >= {floor:.1f} MJ)" if floor is not None else ""
-    print(f"  battery at end       {s['E_end_MJ']:8.2f} MJ{target}")
+        _print_json(r)
+    else:
+        print_benchmark(r)
     return 0 if ok else 1
 
 
@@ -457,11 +441,12 @@ def _parser() -> argparse.ArgumentParser:
                        help="run them on this Dask scheduler, tcp://HOST:PORT (default: a local process pool)")
     sp.add_argument("--json", action="store_true", help="print one JSON object (the sweep's summary and rows)")
 
-    sp = add("benchmark", _cmd_benchmark, "Time a full-day NMPC rehearsal with everything recording")
-    sp.add_argument("--season", choices=list(SEASONS), default="winter")
-    sp.add_argument("--hours", type=float, default=24.0)
-    sp.add_argument("--out", default="logs")
-    sp.add_argument("--json", action="store_true")
+    sp = add("benchmark", _cmd_benchmark, "Time a full-day NMPC rehearsal against the plain loop of the same NMPC, in one run")
+    sp.add_argument("--season", choices=list(SEASONS), default="winter", help="season of the day (default: winter)")
+    sp.add_argument("--hours", type=bounded(0.1, 240.0, "--hours"), default=24.0, metavar="H", help="hours flown, each loop (default: 24)")
+    sp.add_argument("--out", default="logs", metavar="DIR", help="where the rehearsal's recording goes (default: logs)")
+    sp.add_argument("--no-plain", action="store_true", help="skip the plain loop (no ratio)")
+    sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     from gcs_planner.dayopt import cli as dayopt_cli
     from gcs_planner.forecast import cli as forecast_cli

@@ -165,7 +165,9 @@ class PlanRecord:
     wall_solve_s: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        # a shallow copy: the fields are scalars and lists of lists of floats that nothing
+        # mutates (dataclasses.asdict deep-copies them: 8-16 ms a plan, 10-20 s a day)
+        return dict(self.__dict__)
 
     @classmethod
     def of(cls, traj: Any, planner: str, wall_solve_s: float = 0.0) -> "PlanRecord":

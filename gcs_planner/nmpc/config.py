@@ -64,6 +64,10 @@ class IpoptOptions:
     mumps_scaling: bool = field(
         default=False, metadata={"doc": "MUMPS's own scaling and permuting (off: ~20 % faster per iteration here)"}
     )
+    # MUMPS's fill-reducing ordering (ICNTL(7)): 2 = AMF.  The same iterates as IPOPT's default
+    # (7, automatic), 10-20 % less CPU a solve on the banded KKT of this horizon (winter, 1 h in
+    # the loop, process time with the same E_end and iteration counts: 7.1-7.5 s against 8.3-8.8 s)
+    mumps_pivot_order: int = _i(2, 0, 7, "MUMPS ordering (ICNTL 7): 0 AMD, 2 AMF, 4 PORD, 5 METIS, 6 QAMD, 7 auto")
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ from gcs_planner.nmpc.problem import (
 from gcs_planner.nmpc.transcription import Transcription, make_transcription
 from gcs_planner.nmpc.warmstart import OrbitGuess, TailRollout, WarmStart, fill_slacks, shift_warm
 
-__all__ = ["NmpcError", "NmpcSolution", "NmpcSolver", "SUCCESS_STATUSES"]
+__all__ = ["NmpcError", "NmpcSolution", "NmpcSolver", "HorizonNlp", "horizon_nlp", "SUCCESS_STATUSES"]
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 TWO_PI = 2.0 * math.pi
@@ -124,6 +124,71 @@ ITERATION_CALLBACK = True
 ITERATION_CALLBACK_STEP = 3
 
 
+@dataclass(frozen=True)
+class HorizonNlp:
+    """Eq. (27) transcribed on the horizon: the CasADi NLP ``nlp`` (``x``: the N blocks scaled,
+    ``p``: :meth:`NmpcProblem.pack_params`, ``f``, ``g``), the block scales ``scale`` (physical =
+    scaled x scale) and the scaled bounds ``lbx``/``ubx``/``lbg``/``ubg``."""
+
+    nlp: dict[str, Any]
+    scale: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+
+
+def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
+    """The one NLP of the receding horizon for ``pb`` with transcription ``tr`` (block layout of
+    :mod:`gcs_planner.nmpc.problem`); every solver of it (:class:`NmpcSolver`, the benchmark's
+    plain loop) is built from this."""
+    import casadi as ca
+
+    cfg = pb.config
+    n = pb.n
+    nb = BLOCK_EXTRA + tr.n_extra
+    ng = tr.n_dyn + tr.n_pow + N_G_STATION + N_G_MOVES
+    scale_blk = np.concatenate([CONTROL_SCALE, SLACK_SCALE, STATE_SCALE, tr.extra_scale])
+    z = ca.SX.sym("z", n * nb)
+    par = ca.SX.sym("p", pb.n_par)
+    x0, u_prev, suns, h0 = pb.unpack_params(par)
+    costs = pb.move_costs
+    r_soft, r_hard = pb.station.radius, pb.station.radius_hard
+    g: list[Any] = []
+    j = 0.0
+    x_prev, u_last = x0, u_prev
+    for k in range(n):
+        o = k * nb
+        w = z[o : o + nb] * scale_blk
+        u, s, x, ex = w[BLOCK_U], w[BLOCK_S], w[BLOCK_X], w[BLOCK_EXTRA:nb]
+        gd, gp = tr.defects(x_prev, x, u, suns[k], suns[k + 1], ex)
+        r2 = x[STATE.x] * x[STATE.x] + x[STATE.y] * x[STATE.y]
+        g += gd + gp
+        g.append(((r2 - r_soft * r_soft) / (2.0 * r_soft) - s[SLACK.s_r]) / RADIUS_G_SCALE)
+        g.append(r2 / (r_hard * r_hard) - 1.0)
+        for i, m in MOVES:  # control i's move, its slack m
+            du = u[i] - u_last[i]
+            g.append((s[m] + du) / SLACK_SCALE[m])
+            g.append((s[m] - du) / SLACK_SCALE[m])
+        j = j - pb.total_energy(x, h0) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
+        x_prev, u_last = x, u
+    gv = ca.vertcat(*g)
+    assert gv.shape[0] == n * ng
+    lbx_s, ubx_s = pb.state_bounds()
+    lbu, ubu = pb.control_bounds()
+    lbs, ubs = pb.slack_bounds()
+    lbe, ube = tr.extra_bounds()
+    lb_blk = np.concatenate([lbu, lbs, lbx_s, lbe]) / scale_blk
+    ub_blk = np.concatenate([ubu, ubs, ubx_s, ube]) / scale_blk
+    nd, npw = tr.n_dyn, tr.n_pow
+    lbg_blk = np.concatenate([np.zeros(nd), np.zeros(npw), np.full(N_G_STATION, -np.inf), np.zeros(N_G_MOVES)])
+    ubg_blk = np.concatenate([np.zeros(nd), np.full(npw, np.inf), np.zeros(N_G_STATION), np.full(N_G_MOVES, np.inf)])
+    return HorizonNlp(
+        nlp={"x": z, "p": par, "f": cfg.objective_scale * j, "g": gv}, scale=np.tile(scale_blk, n),
+        lbx=np.tile(lb_blk, n), ubx=np.tile(ub_blk, n), lbg=np.tile(lbg_blk, n), ubg=np.tile(ubg_blk, n),
+    )
+
+
 class NmpcSolver:
     """The NMPC of the paper for one parameter set and configuration, built once."""
 
@@ -166,48 +231,11 @@ class NmpcSolver:
     def _build(self) -> None:
         import casadi as ca
 
-        pb, tr, cfg = self.problem, self.transcription, self.config
-        n, nb, ng = pb.n, self.block_size, self.block_g_size
-        scale_blk = np.concatenate([CONTROL_SCALE, SLACK_SCALE, STATE_SCALE, tr.extra_scale])
-        self._scale = np.tile(scale_blk, n)
-        z = ca.SX.sym("z", n * nb)
-        par = ca.SX.sym("p", pb.n_par)
-        x0, u_prev, suns, h0 = pb.unpack_params(par)
-        costs = pb.move_costs
-        r_soft, r_hard = pb.station.radius, pb.station.radius_hard
-        g: list[Any] = []
-        j = 0.0
-        x_prev, u_last = x0, u_prev
-        for k in range(n):
-            o = k * nb
-            w = z[o : o + nb] * scale_blk
-            u, s, x, ex = w[BLOCK_U], w[BLOCK_S], w[BLOCK_X], w[BLOCK_EXTRA:nb]
-            gd, gp = tr.defects(x_prev, x, u, suns[k], suns[k + 1], ex)
-            r2 = x[STATE.x] * x[STATE.x] + x[STATE.y] * x[STATE.y]
-            g += gd + gp
-            g.append(((r2 - r_soft * r_soft) / (2.0 * r_soft) - s[SLACK.s_r]) / RADIUS_G_SCALE)
-            g.append(r2 / (r_hard * r_hard) - 1.0)
-            for i, k in MOVES:  # control i's move, its slack k
-                du = u[i] - u_last[i]
-                g.append((s[k] + du) / SLACK_SCALE[k])
-                g.append((s[k] - du) / SLACK_SCALE[k])
-            j = j - pb.total_energy(x, h0) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
-            x_prev, u_last = x, u
-        gv = ca.vertcat(*g)
-        assert gv.shape[0] == n * ng
-        nlp = {"x": z, "p": par, "f": cfg.objective_scale * j, "g": gv}
-        # bounds (scaled), by block
-        lbx_s, ubx_s = pb.state_bounds()
-        lbu, ubu = pb.control_bounds()
-        lbs, ubs = pb.slack_bounds()
-        lbe, ube = tr.extra_bounds()
-        lb_blk = np.concatenate([lbu, lbs, lbx_s, lbe]) / scale_blk
-        ub_blk = np.concatenate([ubu, ubs, ubx_s, ube]) / scale_blk
-        self._lbx, self._ubx = np.tile(lb_blk, n), np.tile(ub_blk, n)
-        nd, npw = tr.n_dyn, tr.n_pow
-        lbg_blk = np.concatenate([np.zeros(nd), np.zeros(npw), np.full(N_G_STATION, -np.inf), np.zeros(N_G_MOVES)])
-        ubg_blk = np.concatenate([np.zeros(nd), np.full(npw, np.inf), np.zeros(N_G_STATION), np.full(N_G_MOVES, np.inf)])
-        self._lbg, self._ubg = np.tile(lbg_blk, n), np.tile(ubg_blk, n)
+        cfg = self.config
+        self.nlp = horizon_nlp(self.problem, self.transcription)
+        nlp = self.nlp.nlp
+        self._scale = self.nlp.scale
+        self._lbx, self._ubx, self._lbg, self._ubg = self.nlp.lbx, self.nlp.ubx, self.nlp.lbg, self.nlp.ubg
         ip = cfg.ipopt
         base = {
             "expand": True,
@@ -225,8 +253,10 @@ class NmpcSolver:
             "ipopt.max_cpu_time": ip.max_cpu_time,
             "ipopt.hessian_approximation": ip.hessian_approximation,
         }
-        if not ip.mumps_scaling and ip.linear_solver == "mumps":
-            base.update({"ipopt.mumps_scaling": 0, "ipopt.mumps_permuting_scaling": 0})
+        if ip.linear_solver == "mumps":
+            base["ipopt.mumps_pivot_order"] = ip.mumps_pivot_order
+            if not ip.mumps_scaling:
+                base.update({"ipopt.mumps_scaling": 0, "ipopt.mumps_permuting_scaling": 0})
         base.update({f"ipopt.{k}": v for k, v in self._ipopt_extra.items()})
         cold = dict(base, **{"ipopt.mu_init": ip.mu_init_cold})
         warm = dict(
@@ -242,7 +272,7 @@ class NmpcSolver:
                 "ipopt.warm_start_slack_bound_frac": ip.warm_start_slack_bound_push,
             },
         )
-        self._hook = _IterationHook(self, z.shape[0], gv.shape[0], par.shape[0])  # kept alive with the solver
+        self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, self.problem.n_par)  # kept alive with the solver
         for opts in (cold, warm) if ITERATION_CALLBACK else ():
             opts.update({"iteration_callback": self._hook, "iteration_callback_step": ITERATION_CALLBACK_STEP, "iteration_callback_ignore_errors": True})
         self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)

@@ -1,0 +1,90 @@
+"""``gcs-planner benchmark``: a full-day rehearsal timed against the plain loop, in one run.
+
+The machine this runs on is shared and noisy, so a wall time means something only next to a
+baseline measured in the same run: the benchmark flies the plain receding-horizon loop
+(:mod:`gcs_planner.nmpc.plain_loop`: the same NLP, no SITL, no MAVLink, no recording, primal
+warm start) and then the product's rehearsal (vehicle subprocess, signed MAVLink, state
+prediction, failure policy, MCAP recording) over the same day, and prints the ratio of their
+wall times with the rehearsal's solve times, failures and end-of-day battery.
+
+Targets (issue 10; the exit status is 1 when one is missed): the rehearsal at most
+:data:`TARGET_RATIO` of the plain loop's wall time, solve p95 at most :data:`TARGET_P95_S`, no
+unrecovered solver failure, and for the 24 h winter day a battery of at least
+:data:`TARGET_E_END_MJ` at the end (the paper: 33.98 MJ).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["TARGET_RATIO", "TARGET_P95_S", "TARGET_E_END_MJ", "run_benchmark", "verdict", "print_benchmark"]
+
+#: The rehearsal's wall time over the plain loop's, at most.
+TARGET_RATIO = 0.66
+#: The rehearsal's 95th percentile of the solve wall time, s, at most.
+TARGET_P95_S = 0.150
+#: Battery at the end of the 24 h winter day in the loop, MJ, at least.
+TARGET_E_END_MJ = 33.6
+
+
+def run_benchmark(season: str = "winter", hours: float = 24.0, out: Path = Path("logs"), plain: bool = True) -> dict[str, Any]:
+    """Fly the plain loop (unless ``plain`` is False) and the rehearsal; return both summaries,
+    the ratio and the verdict of each target."""
+    from gcs_planner.nmpc.plain_loop import plain_day
+    from gcs_planner.rehearse import RehearsalConfig, rehearse
+
+    res: dict[str, Any] = {"season": season, "hours": hours}
+    if plain:
+        res["plain"] = plain_day(season, hours).summary()
+    tic = time.perf_counter()
+    s = rehearse(RehearsalConfig(season=season, planner="nmpc", hours=hours, out_dir=out, progress=False))
+    res["rehearsal_wall_s"] = time.perf_counter() - tic
+    res["rehearsal"] = s
+    if plain:
+        res["ratio"] = res["rehearsal_wall_s"] / res["plain"]["wall_s"]
+    res["checks"] = verdict(s, res.get("ratio"), season, hours)
+    res["ok"] = all(res["checks"].values())
+    return res
+
+
+def verdict(s: dict[str, Any], ratio: float | None, season: str, hours: float) -> dict[str, bool]:
+    """Each target met or not, for the rehearsal's summary ``s`` and the wall-time ``ratio``
+    (None: no plain loop flown); the energy target only for the 24 h winter day."""
+    checks = {
+        "no_unrecovered_failure": s["n_unrecovered"] == 0 and not s["interrupted"] and not s.get("aborted"),
+        "solve_p95": s["solve_s_p95"] <= TARGET_P95_S,
+    }
+    if ratio is not None:
+        checks["ratio"] = ratio <= TARGET_RATIO
+    if (season, hours) == ("winter", 24.0):
+        checks["E_end"] = s["E_end_MJ"] >= TARGET_E_END_MJ
+    return checks
+
+
+def _mark(ok: bool | None) -> str:
+    return "" if ok is None else ("  ok" if ok else "  MISSED")
+
+
+def print_benchmark(r: dict[str, Any]) -> None:
+    s, c = r["rehearsal"], r["checks"]
+    print(f"Benchmark: {r['hours']:g} h {r['season']}, NMPC")
+    if "plain" in r:
+        pl = r["plain"]
+        print(f"  plain loop (no SITL, no link, no recording): {pl['wall_s']:7.1f} s wall, {pl['n_solves']} solves,"
+              f" {pl['iter_mean']:.1f} iterations mean, solve p50 {pl['solve_s_p50'] * 1e3:.0f} ms,"
+              f" p95 {pl['solve_s_p95'] * 1e3:.0f} ms, battery at the end {pl['E_end_MJ']:.2f} MJ")
+    print(f"  rehearsal (SITL, signed MAVLink, recording): {r['rehearsal_wall_s']:7.1f} s wall")
+    if "ratio" in r:
+        print(f"  ratio rehearsal / plain   {r['ratio']:8.3f}     (target <= {TARGET_RATIO}){_mark(c.get('ratio'))}")
+    print(f"  solve time p50            {s['solve_s_p50'] * 1e3:8.1f} ms")
+    print(f"  solve time p95            {s['solve_s_p95'] * 1e3:8.1f} ms  (target <= {TARGET_P95_S * 1e3:.0f} ms){_mark(c['solve_p95'])}")
+    print(f"  solve time max            {s['solve_s_max'] * 1e3:8.1f} ms")
+    print(f"  iterations mean / max     {s['iterations_mean']:8.1f} / {s['iterations_max']}")
+    print(f"  solves / failed first try {s['n_solves']} / {s['n_failed']}  (unrecovered: {s['n_unrecovered']})"
+          f"{_mark(c['no_unrecovered_failure'])}")
+    print(f"  frames over the link      {s['frames_rx'] + s['frames_tx']} ({s['frames_per_s']:.0f} per wall second)")
+    print(f"  recording                 {s['mcap_bytes'] / 1e6:8.2f} MB  {s['mcap']}")
+    target = f"  (target >= {TARGET_E_END_MJ} MJ){_mark(c['E_end'])}" if "E_end" in c else ""
+    print(f"  battery at the end        {s['E_end_MJ']:8.2f} MJ{target}")
