@@ -318,7 +318,9 @@ def test_failsafe_on_plan_run_out_and_back_to_guided(harness, model):
 
 def test_failsafe_on_gcs_heartbeat_loss(harness, model):
     cfg = vehicle_config_from_dict({"failsafe": {"gcs_timeout": 5.0}})
-    h = harness(Clock.paced(100.0), cfg=cfg, wall=ManualClock())
+    # real time: FS_GCS_TMO of vehicle time and of wall time pass together (fast pacing:
+    # tests/test_qgc_connect.py)
+    h = harness(Clock.paced(1.0), cfg=cfg, wall=ManualClock())
     h.beat()  # arms the failsafe
     now = vtime(h.fly(1.0))
     assert h.upload(plan_from(model, 1, now, h.t_start)).result == PlanResult.ACCEPTED

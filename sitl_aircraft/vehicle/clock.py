@@ -225,11 +225,12 @@ class Pacer:
         self.ls_paced = False
         self.holding = False
 
-    def gcs_wall_limit(self, gcs_timeout: float, grace: float) -> float | None:
+    def gcs_wall_limit(self, gcs_timeout: float, grace: float) -> float:
         """Wall seconds without a ground-station heartbeat that make it lost once
-        ``gcs_timeout`` vehicle seconds passed (None: at once, free run)."""
-        if self.clock.kind == "free":
-            return None
+        ``gcs_timeout`` vehicle seconds passed too: ``grace`` while lockstep waits on the
+        planner, else ``gcs_timeout`` itself (paced at any speedup, lockstep after the grace ran
+        out, free run), so a ground station heartbeating once per wall second is never lost
+        because vehicle time runs fast."""
         if self.clock.kind == "lockstep" and not self.ls_paced:
             return grace
-        return gcs_timeout / self.speed
+        return gcs_timeout

@@ -78,6 +78,8 @@ class TelemetryConfig:
     battery_status: float = _fd(0.2, 0.0, 100.0, "BATTERY_STATUS", "Hz")
     system_time: float = _fd(0.2, 0.0, 100.0, "SYSTEM_TIME", "Hz")
     home_position: float = _fd(0.1, 0.0, 100.0, "HOME_POSITION", "Hz")
+    extended_sys_state: float = _fd(0.2, 0.0, 100.0, "EXTENDED_SYS_STATE", "Hz")
+    position_target: float = _fd(0.5, 0.0, 100.0, "POSITION_TARGET_GLOBAL_INT (the guidance target)", "Hz")
 
 
 @dataclass(frozen=True)

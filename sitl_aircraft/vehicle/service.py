@@ -1,15 +1,20 @@
 """The vehicle's MAVLink service: incoming frames, commands, parameters, modes, plans.
 
 Incoming frames are handled one by one.  A handler fed absurd values refuses them and says so
-(COMMAND_ACK DENIED, PARAM_VALUE with the old value, HALE_PLAN_ACK with the reason, STATUSTEXT).
-Frames the vehicle does not act on, or that are not addressed to it, are counted as ignored.
-A bug in a handler (any other exception) is logged with its traceback, counted in
-``handler_errors`` (also in SYS_STATUS errors_count3) and the vehicle flies on.
+(COMMAND_ACK DENIED, PARAM_VALUE with the old value, HALE_PLAN_ACK with the reason, MISSION_ACK
+with a MAV_MISSION_RESULT, STATUSTEXT).  Frames the vehicle does not act on, or that are not
+addressed to it, are counted as ignored.  A bug in a handler (any other exception) is logged
+with its traceback, counted in ``handler_errors`` (also in SYS_STATUS errors_count3) and the
+vehicle flies on.
 
 Ground-station heartbeats arm the GCS-loss failsafe: lost when ``FS_GCS_TMO`` vehicle seconds
-and the matching wall time passed without one (see :meth:`MavlinkService.gcs_lost`).
+and as many wall seconds (LS_GRACE while lockstep waits for a plan) passed without one (see
+:meth:`MavlinkService.gcs_lost`); FS_GCS_ENABL 0 turns it off.
 
-Parameters (PARAM_REQUEST_LIST/READ/SET, REAL32): see :data:`PARAM_SPECS`.
+Parameters (PARAM_REQUEST_LIST/READ/SET, REAL32): see :data:`PARAM_SPECS`, ArduPlane names
+among them.  The mission protocol (missions, the station as a fence, rally points) is
+:mod:`.mission_protocol`, MAVFTP :mod:`.mavftp`; REQUEST_DATA_STREAM sets the stream groups of
+:data:`DATA_STREAMS`.
 """
 
 from __future__ import annotations
@@ -28,12 +33,14 @@ from ..layout import AUGMENTED
 from ..link import Link, Received
 from ..params import AircraftParams
 from ..plan import PlanAssembler, PlanRejected, PlanResult, validate_plan
+from . import mavftp
 from .clock import Pacer, WallClock
 from .config import VehicleConfig
+from .mission_protocol import MissionProtocol
 from .physics import Physics
-from .telemetry import STREAMS, Telemetry
+from .telemetry import BATTERY_NOMINAL_V, STREAMS, Telemetry, joules_per_mah
 
-__all__ = ["COMPONENT_ID", "ParamSpec", "PARAM_SPECS", "ParamTable", "VehicleStats", "MavlinkService"]
+__all__ = ["COMPONENT_ID", "DATA_STREAMS", "ParamSpec", "PARAM_SPECS", "ParamTable", "VehicleStats", "MavlinkService"]
 
 log = logging.getLogger(__name__)
 COMPONENT_ID = hale.MAV_COMP_ID_AUTOPILOT1
@@ -41,25 +48,67 @@ COMPONENT_ID = hale.MAV_COMP_ID_AUTOPILOT1
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One MAVLink parameter: name (<= 16 chars), range, unit, meaning."""
+    """One MAVLink parameter: name (<= 16 chars), range, unit, meaning.
+
+    ``alias_of`` names the parameter whose value this one is (an ArduPlane name for a value
+    the vehicle has under its own name: setting either sets both); ``integer`` parameters
+    take whole numbers only (all travel as REAL32, float-cast)."""
 
     name: str
     lo: float
     hi: float
     unit: str
     doc: str
+    alias_of: str | None = None
+    integer: bool = False
 
+
+#: The station's monitored fence kinds as ArduPlane's FENCE_TYPE bits: maximum altitude (1),
+#: circle (2), minimum altitude (8); polygons (4) are not supported.
+FENCE_ALT_MAX_BIT, FENCE_CIRCLE_BIT, FENCE_ALT_MIN_BIT = 1, 2, 8
+FENCE_TYPES_SUPPORTED = FENCE_ALT_MAX_BIT | FENCE_CIRCLE_BIT | FENCE_ALT_MIN_BIT
 
 PARAM_SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec("STN_RADIUS", 10.0, 1e6, "m", "station radius (breach monitor)"),
-    ParamSpec("STN_ALT_MIN", 0.0, 40000.0, "m", "altitude band, lower edge"),
-    ParamSpec("STN_ALT_MAX", 0.0, 40000.0, "m", "altitude band, upper edge"),
-    ParamSpec("FS_GCS_TMO", 1.0, 3600.0, "s", "GCS heartbeat timeout"),
+    ParamSpec("STN_RADIUS", 10.0, 1e6, "m", "station radius (breach monitor, fence circle)"),
+    ParamSpec("STN_ALT_MIN", 0.0, 40000.0, "m", "altitude band, lower edge (MSL)"),
+    ParamSpec("STN_ALT_MAX", 0.0, 40000.0, "m", "altitude band, upper edge (MSL)"),
+    ParamSpec("FS_GCS_TMO", 1.0, 3600.0, "s", "GCS heartbeat timeout (vehicle and wall time)"),
     ParamSpec("FS_PLAN_TMO", 0.0, 86400.0, "s", "plan timeout after next_due"),
     ParamSpec("FS_PLAN_AGE", 0.0, 3600.0, "s", "oldest plan start accepted"),
     ParamSpec("LS_LOOKAHEAD", 0.0, 3600.0, "s", "lockstep plan lookahead"),
     ParamSpec("LS_GRACE", 0.1, 3600.0, "s", "lockstep wall-clock grace"),
+    # ArduPlane names where the meaning is the same
+    ParamSpec("FS_GCS_ENABL", 0.0, 1.0, "-", "GCS-lost failsafe: 0 off, 1 on (ArduPlane 1: heartbeat)", integer=True),
+    ParamSpec("FS_LONG_TIMEOUT", 1.0, 3600.0, "s", "GCS-lost timeout (= FS_GCS_TMO)", alias_of="FS_GCS_TMO"),
+    ParamSpec("FENCE_ENABLE", 0.0, 1.0, "-", "station fence monitor: 0 off, 1 on", integer=True),
+    ParamSpec("FENCE_TYPE", 0.0, float(FENCE_TYPES_SUPPORTED), "-", "fences monitored: bits 1 alt max, 2 circle, 8 alt min",
+              integer=True),
+    ParamSpec("FENCE_RADIUS", 10.0, 1e6, "m", "fence circle radius (= STN_RADIUS)", alias_of="STN_RADIUS"),
+    ParamSpec("FENCE_ALT_MIN", 0.0, 40000.0, "m", "fence floor (= STN_ALT_MIN)", alias_of="STN_ALT_MIN"),
+    ParamSpec("FENCE_ALT_MAX", 0.0, 40000.0, "m", "fence ceiling (= STN_ALT_MAX)", alias_of="STN_ALT_MAX"),
+    ParamSpec("BATT_CAPACITY", 1.0, 2e9, "mAh", f"battery monitor capacity, mAh at {BATTERY_NOMINAL_V:g} V (remaining %)",
+              integer=True),
 ) + tuple(ParamSpec(name, 0.0, 100.0, "Hz", f"rate of {fld}") for name, fld, _ in STREAMS)
+
+#: REQUEST_DATA_STREAM groups (MAV_DATA_STREAM) and the streams (SR_* parameters) each one sets,
+#: after ArduPlane's grouping of the messages the vehicle has; HALE_STATE and HOME_POSITION are
+#: in no group (the planner's lifeline is not changed by a stock ground station's rate request).
+_DS = hale
+DATA_STREAMS: Mapping[int, tuple[str, ...]] = MappingProxyType({
+    _DS.MAV_DATA_STREAM_RAW_SENSORS: (),
+    _DS.MAV_DATA_STREAM_EXTENDED_STATUS: ("SR_SYS_STATUS", "SR_GPS_RAW", "SR_POS_TARGET", "SR_EXT_STATE"),
+    _DS.MAV_DATA_STREAM_RC_CHANNELS: (),
+    _DS.MAV_DATA_STREAM_RAW_CONTROLLER: (),
+    _DS.MAV_DATA_STREAM_POSITION: ("SR_GLOBAL_POS",),
+    _DS.MAV_DATA_STREAM_EXTRA1: ("SR_ATTITUDE",),
+    _DS.MAV_DATA_STREAM_EXTRA2: ("SR_VFR_HUD",),
+    _DS.MAV_DATA_STREAM_EXTRA3: ("SR_BATTERY", "SR_SYSTEM_TIME"),
+    _DS.MAV_DATA_STREAM_ALL: ("SR_SYS_STATUS", "SR_GPS_RAW", "SR_POS_TARGET", "SR_EXT_STATE", "SR_GLOBAL_POS", "SR_ATTITUDE",
+                              "SR_VFR_HUD", "SR_BATTERY", "SR_SYSTEM_TIME"),
+})
+
+_SPECS_BY_NAME: Mapping[str, ParamSpec] = MappingProxyType({s.name: s for s in PARAM_SPECS})
+_PARAM_INDEX: Mapping[str, int] = MappingProxyType({s.name: i for i, s in enumerate(PARAM_SPECS)})
 
 
 @dataclass
@@ -81,9 +130,9 @@ class VehicleStats:
 
 class ParamTable:
     """The parameter values (float32-rounded), from the configuration and the aircraft;
-    ``on_rates`` is called with the values when a stream rate (SR_*) changes."""
+    ``on_change`` is called with the values at the start and whenever one changes."""
 
-    def __init__(self, cfg: VehicleConfig, params: AircraftParams, on_rates: Callable[[Mapping[str, float]], None]) -> None:
+    def __init__(self, cfg: VehicleConfig, params: AircraftParams, on_change: Callable[[Mapping[str, float]], None]) -> None:
         lim = params.limits
         v = {
             "STN_RADIUS": cfg.station.radius or lim.station_radius_hard,
@@ -94,12 +143,19 @@ class ParamTable:
             "FS_PLAN_AGE": cfg.failsafe.plan_max_age,
             "LS_LOOKAHEAD": cfg.lockstep.lookahead,
             "LS_GRACE": cfg.lockstep.grace,
+            "FS_GCS_ENABL": 1.0,
+            "FENCE_ENABLE": 1.0,
+            "FENCE_TYPE": float(FENCE_TYPES_SUPPORTED),
+            "BATT_CAPACITY": float(round(params.battery.capacity / joules_per_mah())),
         }
         for name, fld, _ in STREAMS:
             v[name] = float(getattr(cfg.telemetry, fld))
+        for s in PARAM_SPECS:
+            if s.alias_of is not None:
+                v[s.name] = v[s.alias_of]
         self.values: dict[str, float] = {k: float(np.float32(x)) for k, x in v.items()}
-        self._on_rates = on_rates
-        on_rates(self.values)
+        self._on_change = on_change
+        on_change(self.values)
 
     def __getitem__(self, name: str) -> float:
         return self.values[name]
@@ -107,21 +163,47 @@ class ParamTable:
     def __contains__(self, name: object) -> bool:
         return name in self.values
 
+    @staticmethod
+    def spec(name: str) -> ParamSpec | None:
+        return _SPECS_BY_NAME.get(name)
+
+    @staticmethod
+    def index(name: str) -> int:
+        return _PARAM_INDEX[name]
+
     def set(self, name: str, value: float) -> tuple[bool, str]:
-        """Set a parameter; (accepted, reason).  Refuses unknown names, non-finite values,
-        values out of range and an inverted altitude band."""
-        spec = next((s for s in PARAM_SPECS if s.name == name), None)
+        """Set a parameter (and its aliases); (accepted, reason).  Refuses unknown names,
+        non-finite values, values out of range, fractions for integer parameters, unsupported
+        FENCE_TYPE bits and an inverted altitude band."""
+        spec = _SPECS_BY_NAME.get(name)
         if spec is None:
             return False, f"unknown parameter {name!r}"
         if not math.isfinite(value) or not (spec.lo <= value <= spec.hi):
             return False, f"{name} = {value:g} outside [{spec.lo:g}, {spec.hi:g}] {spec.unit}"
+        if spec.integer and value != int(value):
+            return False, f"{name} takes whole numbers, got {value:g}"
+        canon = spec.alias_of or name
+        if canon == "FENCE_TYPE" and int(value) & ~FENCE_TYPES_SUPPORTED:
+            return False, "FENCE_TYPE: only bits 1 (alt max), 2 (circle), 8 (alt min) are supported"
         pv = self.values
-        if name == "STN_ALT_MIN" and value >= pv["STN_ALT_MAX"] or name == "STN_ALT_MAX" and value <= pv["STN_ALT_MIN"]:
+        if canon == "STN_ALT_MIN" and value >= pv["STN_ALT_MAX"] or canon == "STN_ALT_MAX" and value <= pv["STN_ALT_MIN"]:
             return False, "STN_ALT_MIN must stay below STN_ALT_MAX"
-        pv[name] = float(np.float32(value))
-        if name.startswith("SR_"):
-            self._on_rates(pv)
+        v = float(np.float32(value))
+        for s in PARAM_SPECS:
+            if s.name == canon or s.alias_of == canon:
+                pv[s.name] = v
+        self._on_change(pv)
         return True, ""
+
+    def fence_limits(self) -> tuple[float, float, float]:
+        """The monitored (radius, alt_min, alt_max), m: a fence that FENCE_ENABLE or FENCE_TYPE
+        turn off becomes unbounded (inf, -inf, inf)."""
+        pv = self.values
+        on = pv["FENCE_ENABLE"] >= 1.0
+        bits = int(pv["FENCE_TYPE"]) if on else 0
+        return (pv["STN_RADIUS"] if bits & FENCE_CIRCLE_BIT else math.inf,
+                pv["STN_ALT_MIN"] if bits & FENCE_ALT_MIN_BIT else -math.inf,
+                pv["STN_ALT_MAX"] if bits & FENCE_ALT_MAX_BIT else math.inf)
 
 
 def _as_int(v: float) -> int | None:
@@ -165,12 +247,19 @@ class MavlinkService:
         self._plan_results: dict[int, int] = {}
         self._last_gcs_hb_t: float | None = None
         self._last_gcs_hb_wall = 0.0
+        p = params.site
+        self.missions = MissionProtocol(
+            send=telemetry.send, text=telemetry.text, wall=wall,
+            centre_e7=(int(round(p.latitude_deg * 1e7)), int(round(p.longitude_deg * 1e7))),
+            radius=lambda: self.params["STN_RADIUS"], set_radius=lambda r: self.params.set("STN_RADIUS", r),
+        )
 
     # -- receiving --------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
         """Handle the frames waiting, after waiting up to ``timeout`` wall seconds for one."""
         for r in self.wall.wait(timeout, lambda t: self.link.recv(timeout=t, max_datagrams=2000)):
             self.handle(r)
+        self.missions.tick()
 
     def _for_me(self, m: Any) -> bool:
         ts = getattr(m, "target_system", 0)
@@ -204,17 +293,15 @@ class MavlinkService:
             self._last_gcs_hb_wall = self.wall.now()
 
     def gcs_lost(self) -> bool:
-        """The ground station is lost: no GCS heartbeat for FS_GCS_TMO vehicle seconds and the
-        wall time that matches the pacing (LS_GRACE in lockstep); armed by the first one."""
-        if self._last_gcs_hb_t is None:
-            return False  # armed by the first ground-station heartbeat
+        """The ground station is lost: no GCS heartbeat for FS_GCS_TMO vehicle seconds *and*
+        FS_GCS_TMO wall seconds (LS_GRACE wall seconds while lockstep waits on the planner,
+        :meth:`Pacer.gcs_wall_limit`); armed by the first one; never with FS_GCS_ENABL 0."""
+        if self._last_gcs_hb_t is None or self.params["FS_GCS_ENABL"] < 1.0:
+            return False  # armed by the first ground-station heartbeat; or switched off
         tmo = self.params["FS_GCS_TMO"]
         if self.physics.t - self._last_gcs_hb_t <= tmo:
             return False
-        wall_limit = self.pacer.gcs_wall_limit(tmo, self.params["LS_GRACE"])
-        if wall_limit is None:
-            return True
-        return self.wall.now() - self._last_gcs_hb_wall > wall_limit
+        return self.wall.now() - self._last_gcs_hb_wall > self.pacer.gcs_wall_limit(tmo, self.params["LS_GRACE"])
 
     # -- commands ---------------------------------------------------------------------------
     def _ack(self, command: int, result: int, src: tuple[int, int]) -> None:
@@ -295,6 +382,10 @@ class MavlinkService:
             return hale.MAV_RESULT_ACCEPTED, self.tm.heartbeat
         if mid == hale.MAVLINK_MSG_ID_HALE_STATE or mid == hale.MAVLINK_MSG_ID_SYSTEM_TIME:
             return hale.MAV_RESULT_ACCEPTED, self.tm.hold
+        if mid == hale.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return hale.MAV_RESULT_ACCEPTED, self.tm.extended_sys_state
+        if mid == hale.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT:
+            return hale.MAV_RESULT_ACCEPTED, self.tm.position_target
         return hale.MAV_RESULT_DENIED, None
 
     @staticmethod
@@ -327,12 +418,25 @@ class MavlinkService:
         ok, _ = self.params.set(name, rate)
         return hale.MAV_RESULT_ACCEPTED if ok else hale.MAV_RESULT_DENIED
 
+    def _on_request_data_stream(self, m: Any, src: tuple[int, int]) -> None:
+        """REQUEST_DATA_STREAM: the rate (Hz of vehicle time, at most one message per physics
+        step; 0 or start_stop 0: off) of every stream in the group (:data:`DATA_STREAMS`)."""
+        if not self._for_me(m):
+            self.stats.rx_ignored += 1
+            return
+        names = DATA_STREAMS.get(int(m.req_stream_id))
+        if names is None:
+            self.stats.rx_ignored += 1
+            return
+        rate = min(float(m.req_message_rate), 1.0 / self.dt) if m.start_stop else 0.0
+        for name in names:
+            self.params.set(name, rate)
+
     # -- parameters -------------------------------------------------------------------------
     def _param_value(self, name: str) -> None:
-        names = [s.name for s in PARAM_SPECS]
         self.tm.send(
             hale.MAVLink_param_value_message(
-                name.encode("ascii"), self.params[name], hale.MAV_PARAM_TYPE_REAL32, len(names), names.index(name)
+                name.encode("ascii"), self.params[name], hale.MAV_PARAM_TYPE_REAL32, len(PARAM_SPECS), self.params.index(name)
             )
         )
 
@@ -366,6 +470,40 @@ class MavlinkService:
             self.tm.text(4, f"PARAM_SET refused: {why}")
         if name in self.params:
             self._param_value(name)  # the new value, or the old one echoed
+            spec = self.params.spec(name)
+            if ok and spec is not None:
+                canon = spec.alias_of or name
+                for s in PARAM_SPECS:  # its aliases changed too: say so
+                    if s.name != name and (s.name == canon or s.alias_of == canon):
+                        self._param_value(s.name)
+
+    # -- mission protocol, MAVFTP -------------------------------------------------------------
+    def _on_mission(self, m: Any, src: tuple[int, int]) -> None:
+        """MISSION_* frames, handed to :class:`MissionProtocol`."""
+        if not self._for_me(m):
+            self.stats.rx_ignored += 1
+            return
+        mp, mid = self.missions, m.get_msgId()
+        if mid == hale.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
+            handled = mp.on_request_list(m, src)
+        elif mid in (hale.MAVLINK_MSG_ID_MISSION_REQUEST_INT, hale.MAVLINK_MSG_ID_MISSION_REQUEST):
+            handled = mp.on_request_item(m, src)
+        elif mid == hale.MAVLINK_MSG_ID_MISSION_COUNT:
+            handled = mp.on_count(m, src)
+        elif mid in (hale.MAVLINK_MSG_ID_MISSION_ITEM_INT, hale.MAVLINK_MSG_ID_MISSION_ITEM):
+            handled = mp.on_item(m, src, is_int=mid == hale.MAVLINK_MSG_ID_MISSION_ITEM_INT)
+        elif mid == hale.MAVLINK_MSG_ID_MISSION_ACK:
+            handled = mp.on_ack(m, src)
+        else:
+            handled = mp.on_clear_all(m, src)
+        if not handled:
+            self.stats.rx_ignored += 1
+
+    def _on_ftp(self, m: Any, src: tuple[int, int]) -> None:
+        if m.target_system not in (0, self.sysid) or m.target_component not in (0, COMPONENT_ID):
+            self.stats.rx_ignored += 1
+            return
+        self.tm.send(hale.MAVLink_file_transfer_protocol_message(0, src[0], src[1], list(mavftp.answer(m.payload))))
 
     # -- plans ------------------------------------------------------------------------------
     def _plan_ack(self, plan_id: int, result: int, src: tuple[int, int], *, chunk_count: int = 0, mask: int = 0) -> None:
@@ -430,4 +568,10 @@ class MavlinkService:
         hale.MAVLINK_MSG_ID_PARAM_REQUEST_READ: _on_param_request_read,
         hale.MAVLINK_MSG_ID_PARAM_SET: _on_param_set,
         hale.MAVLINK_MSG_ID_HALE_PLAN_CHUNK: _on_plan_chunk,
+        hale.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: _on_request_data_stream,
+        hale.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _on_ftp,
+        **dict.fromkeys((
+            hale.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, hale.MAVLINK_MSG_ID_MISSION_REQUEST_INT, hale.MAVLINK_MSG_ID_MISSION_REQUEST,
+            hale.MAVLINK_MSG_ID_MISSION_COUNT, hale.MAVLINK_MSG_ID_MISSION_ITEM_INT, hale.MAVLINK_MSG_ID_MISSION_ITEM,
+            hale.MAVLINK_MSG_ID_MISSION_ACK, hale.MAVLINK_MSG_ID_MISSION_CLEAR_ALL), _on_mission),
     })

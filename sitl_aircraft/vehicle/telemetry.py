@@ -19,7 +19,7 @@ from .. import __version__
 from ..autopilot import MODE_GUIDED, MODE_INITIALISING, MODE_LOITER, Autopilot
 from ..dialect import hale
 from ..geodesy import ne_to_latlon
-from ..layout import AUGMENTED, AUX, STATE
+from ..layout import AUGMENTED, AUX, REFERENCE, STATE
 from ..link import Link
 from ..params import AircraftParams
 from .clock import Pacer, TextLimiter, WallClock
@@ -29,7 +29,7 @@ from .physics import Flown, Physics
 if TYPE_CHECKING:
     from .service import VehicleStats
 
-__all__ = ["STREAMS", "Telemetry", "TelemetryRow", "steps_of"]
+__all__ = ["STREAMS", "BATTERY_NOMINAL_V", "Telemetry", "TelemetryRow", "joules_per_mah", "steps_of"]
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +47,26 @@ STREAMS = (
     ("SR_BATTERY", "battery_status", hale.MAVLINK_MSG_ID_BATTERY_STATUS),
     ("SR_SYSTEM_TIME", "system_time", hale.MAVLINK_MSG_ID_SYSTEM_TIME),
     ("SR_HOME", "home_position", hale.MAVLINK_MSG_ID_HOME_POSITION),
+    ("SR_EXT_STATE", "extended_sys_state", hale.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+    ("SR_POS_TARGET", "position_target", hale.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT),
 )
+
+#: POSITION_TARGET_GLOBAL_INT type_mask: a plan's reference (position, velocity, yaw) ...
+_TARGET_TRACK = (hale.POSITION_TARGET_TYPEMASK_AX_IGNORE | hale.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                 | hale.POSITION_TARGET_TYPEMASK_AZ_IGNORE | hale.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+#: ... or the centre of the LOITER circle at its altitude (position only)
+_TARGET_ORBIT = (_TARGET_TRACK | hale.POSITION_TARGET_TYPEMASK_VX_IGNORE | hale.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                 | hale.POSITION_TARGET_TYPEMASK_VZ_IGNORE | hale.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+
+
+#: The nominal pack voltage at which battery energies become ArduPilot's mAh (the model's
+#: battery is an energy store without a voltage): 1 mAh = 3.6 C x 50 V = 180 J.
+BATTERY_NOMINAL_V = 50.0
+
+
+def joules_per_mah() -> float:
+    """Energy of one mAh at :data:`BATTERY_NOMINAL_V`, J."""
+    return 3.6 * BATTERY_NOMINAL_V
 
 
 def steps_of(rate_hz: float, dt: float) -> int:
@@ -114,6 +133,7 @@ class Telemetry:
         self._texts = TextLimiter(wall)
         self._streams: list[tuple[int, int, Callable[[TelemetryRow], None]]] = []
         self._segment_t = self.t_start
+        self._pv: Mapping[str, float] = {}
         self.mode_reported = MODE_INITIALISING
         self._home_lat = int(round(p.site.latitude_deg * 1e7))
         self._home_lon = int(round(p.site.longitude_deg * 1e7))
@@ -128,6 +148,12 @@ class Telemetry:
         """Interval of a stream in physics steps (0: off)."""
         return steps_of(rate_hz, self.dt)
 
+    def use_params(self, values: Mapping[str, float]) -> None:
+        """Follow the parameter values: stream rates (SR_*), the battery monitor's capacity
+        (BATT_CAPACITY) and the fence bits of SYS_STATUS (FENCE_ENABLE, FENCE_TYPE)."""
+        self._pv = values
+        self.set_rates(values)
+
     def set_rates(self, rates: Mapping[str, float]) -> None:
         """Rebuild the streams from the SR_* parameter values (Hz in vehicle time)."""
         enc = {
@@ -140,6 +166,8 @@ class Telemetry:
             hale.MAVLINK_MSG_ID_BATTERY_STATUS: self._tm_battery,
             hale.MAVLINK_MSG_ID_SYSTEM_TIME: self._tm_system_time,
             hale.MAVLINK_MSG_ID_HOME_POSITION: self._tm_home_stream,
+            hale.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._tm_extended_sys_state,
+            hale.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: self._tm_position_target,
         }
         streams = [(self.steps_of(1.0), hale.MAVLINK_MSG_ID_HEARTBEAT, self._tm_heartbeat)]
         for name, _, mid in STREAMS:
@@ -237,7 +265,9 @@ class Telemetry:
 
     def autopilot_version(self) -> None:
         major, minor, patch = (int(x) for x in (__version__.split(".") + ["0", "0"])[:3])
-        caps = (hale.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | hale.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | hale.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        caps = (hale.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | hale.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | hale.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | hale.MAV_PROTOCOL_CAPABILITY_MISSION_INT | hale.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | hale.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
         sw = (major << 24) | (minor << 16) | (patch << 8) | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
         self.send(hale.MAVLink_autopilot_version_message(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid))
 
@@ -330,18 +360,35 @@ class Telemetry:
         self.send(hale.MAVLink_vfr_hud_message(m[STATE.V], math.hypot(vn, ve), hdg, max(0, min(100, throttle)), m[STATE.h], vu))
 
     def _sensors(self) -> tuple[int, int, int]:
+        """SYS_STATUS present, enabled, health bits.  GEOFENCE (the station) is always present,
+        enabled while FENCE_ENABLE is 1 and FENCE_TYPE not 0, unhealthy while a monitored
+        fence is breached."""
         s = hale
         present = (
             s.MAV_SYS_STATUS_SENSOR_3D_GYRO | s.MAV_SYS_STATUS_SENSOR_3D_ACCEL | s.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
             | s.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | s.MAV_SYS_STATUS_SENSOR_GPS | s.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
             | s.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | s.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
             | s.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | s.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | s.MAV_SYS_STATUS_SENSOR_BATTERY
+            | s.MAV_SYS_STATUS_GEOFENCE
         )
-        health = present & ~s.MAV_SYS_STATUS_SENSOR_BATTERY if self.physics.battery_empty else present
-        return present, present, health
+        enabled = present
+        if self._pv.get("FENCE_ENABLE", 1.0) < 1.0 or self._pv.get("FENCE_TYPE", 1.0) == 0.0:
+            enabled &= ~s.MAV_SYS_STATUS_GEOFENCE
+        health = present
+        if self.physics.battery_empty:
+            health &= ~s.MAV_SYS_STATUS_SENSOR_BATTERY
+        if enabled & s.MAV_SYS_STATUS_GEOFENCE and (self.ap.breach.radius_now or self.ap.breach.altitude_now):
+            health &= ~s.MAV_SYS_STATUS_GEOFENCE
+        return present, enabled, health
+
+    def monitor_capacity(self) -> float:
+        """The battery monitor's capacity, J: BATT_CAPACITY (mAh at the nominal voltage), the
+        aircraft's capacity before the parameters are known."""
+        mah = self._pv.get("BATT_CAPACITY")
+        return self.p.battery.capacity if mah is None else mah * joules_per_mah()
 
     def _tm_sys_status(self, row: TelemetryRow) -> None:
-        cap = self.p.battery.capacity
+        cap = self.monitor_capacity()
         pct = int(round(100.0 * row.x[AUGMENTED.E] / cap))
         ls, st = self.link.stats, self.stats
         present, enabled, health = self._sensors()
@@ -355,7 +402,7 @@ class Telemetry:
 
     def _tm_battery(self, row: TelemetryRow) -> None:
         e, p_batt = row.x[AUGMENTED.E], row.aux[AUX.p_battery]
-        cap = self.p.battery.capacity
+        cap = self.monitor_capacity()
         frac = e / cap
         if e <= 1.0:
             charge = hale.MAV_BATTERY_CHARGE_STATE_EMERGENCY
@@ -382,3 +429,37 @@ class Telemetry:
 
     def _tm_home_stream(self, row: TelemetryRow) -> None:
         self.home(self._segment_t)  # stamped with the start of the segment being encoded
+
+    def extended_sys_state(self) -> None:
+        """EXTENDED_SYS_STATE: a fixed-wing in the air (VTOL state undefined)."""
+        self.send(hale.MAVLink_extended_sys_state_message(hale.MAV_VTOL_STATE_UNDEFINED, hale.MAV_LANDED_STATE_IN_AIR))
+
+    def _tm_extended_sys_state(self, row: TelemetryRow) -> None:
+        self.extended_sys_state()
+
+    def position_target(self, t: float | None = None) -> None:
+        """POSITION_TARGET_GLOBAL_INT at vehicle time ``t`` (default now): where the guidance
+        is heading.  Flying a plan: the plan's reference at ``t`` (position, altitude MSL,
+        velocity NED from V, gamma, psi, yaw = psi); otherwise the centre of the LOITER
+        circle at its altitude (position only)."""
+        t = self.physics.t if t is None else t
+        ap = self.ap
+        plan = ap.plan_at(t) if ap.flying_plan_id else None
+        boot_ms = int(round((t - self.t_start) * 1000.0)) & 0xFFFFFFFF
+        if plan is not None:
+            ref = plan.references(np.array([t]))[:, 0]
+            x, y, h, v, gam, psi = (float(ref[i]) for i in (REFERENCE.x, REFERENCE.y, REFERENCE.h, REFERENCE.V, REFERENCE.gamma, REFERENCE.psi))
+            lat, lon = self._latlon(x, y)
+            vh = v * math.cos(gam)
+            self.send(hale.MAVLink_position_target_global_int_message(
+                boot_ms, hale.MAV_FRAME_GLOBAL_INT, _TARGET_TRACK, lat, lon, h, vh * math.cos(psi), vh * math.sin(psi), -v * math.sin(gam),
+                0.0, 0.0, 0.0, math.atan2(math.sin(psi), math.cos(psi)), 0.0,
+            ))
+            return
+        self.send(hale.MAVLink_position_target_global_int_message(
+            boot_ms, hale.MAV_FRAME_GLOBAL_INT, _TARGET_ORBIT, self._home_lat, self._home_lon, float(ap.loiter_ref.h),
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        ))
+
+    def _tm_position_target(self, row: TelemetryRow) -> None:
+        self.position_target(self.t_start + row.k * self.dt)

@@ -99,7 +99,7 @@ class Vehicle:
         self.telemetry = Telemetry(
             p, link, sysid=sysid, physics=self.physics, ap=self.ap, pacer=self.pacer, stats=self.stats, wall=self.wall, disturbances=disturbances
         )
-        self.params = ParamTable(cfg, p, self.telemetry.set_rates)
+        self.params = ParamTable(cfg, p, self.telemetry.use_params)
         self.service = MavlinkService(
             cfg, link, sysid=sysid, params=p, ap=self.ap, physics=self.physics, pacer=self.pacer, telemetry=self.telemetry,
             param_table=self.params, stats=self.stats, wall=self.wall,
@@ -214,6 +214,5 @@ class Vehicle:
         flown = self.physics.fly(seg)
         if flown.battery_text is not None:
             self.telemetry.text(*flown.battery_text)
-        pv = self.params
-        self.telemetry.events(self.physics.breaches(self.ap, flown, pv["STN_RADIUS"], pv["STN_ALT_MIN"], pv["STN_ALT_MAX"]))
+        self.telemetry.events(self.physics.breaches(self.ap, flown, *self.params.fence_limits()))
         self.telemetry.segment(flown)
