@@ -7,8 +7,10 @@ aerodynamic damping (time constant ~90 s).  One explicit 8 s step would be unsta
 planner's transcriptions are implicit (see gcs_planner.nmpc).
 
 Battery (paper eqs. 23-24, limits of docs/reference.md, "Aircraft preset martin2018"): the battery takes P_solar - P_N within its
-charge and discharge limits, never exceeds its capacity (the surplus solar power is
-curtailed) and never goes below zero: with an empty battery (or one at its discharge limit)
+charge and discharge limits, never exceeds its capacity (the battery management's
+``soc_max``; the surplus solar power is curtailed) and never goes below zero (``soc_min``);
+an equivalent-circuit battery stores p - R I^2 of the terminal power p
+(:mod:`sitl_aircraft.model.battery`).  With an empty battery (or one at its discharge limit)
 the motor gets only the power there is, and the thrust is scaled down accordingly (the
 aircraft glides).
 
@@ -25,7 +27,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from .layout import AUGMENTED, AUX, CONTROL, STATE
-from .model import backend, dynamics, propulsion
+from .model import backend, battery, dynamics, propulsion
 from .model.atmosphere import density
 from .params import AircraftParams
 
@@ -57,7 +59,7 @@ def _powered_thrust(h: Any, v: Any, e_batt: Any, thrust: Any, p_solar: Any, p: A
     discharge limit, then scaled by available / demanded propulsion power."""
     rho = density(h, p.atmosphere)
     p_prop = propulsion.propulsion_power(thrust, v, rho, p.propulsion)
-    discharge = backend.where(e_batt > 0.0, p.battery.discharge_limit, 0.0)
+    discharge = backend.where(e_batt > p.battery.energy_min, p.battery.discharge_limit, 0.0)
     avail = p_solar + discharge - p.propulsion.payload_power
     scale = backend.clip(avail / backend.fmax(p_prop, 1e-9), 0.0, 1.0)
     return thrust * scale
@@ -88,7 +90,7 @@ def _rates(x: Any, u: Any, sun: Any, wind: Any, p: AircraftParams, mu_air: float
     p_req = propulsion.power_required(t_eff, v, rho, p.propulsion)
     b = p.battery
     p_batt = ca.fmin(ca.fmax(pw0.solar - p_req, -b.discharge_limit), b.charge_limit)
-    rates = {"x": r.x_dot + wind[0], "y": r.y_dot + wind[1], "h": r.h_dot, "V": r.v_dot, "gamma": r.gamma_dot, "psi": r.psi_dot, "E": p_batt}
+    rates = {"x": r.x_dot + wind[0], "y": r.y_dot + wind[1], "h": r.h_dot, "V": r.v_dot, "gamma": r.gamma_dot, "psi": r.psi_dot, "E": battery.energy_rate(p_batt, b)}
     return [rates[name] for name in STATE], _RateAux(pw0.solar, p_req, pw0.mu, t_eff)
 
 
@@ -125,9 +127,8 @@ class TruthStep:
         k3, _ = f(x + 0.5 * dt * k2)
         k4, a4 = f(x + dt * k3)
         xn = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        cap = p.battery.capacity
         e_raw = xn[STATE.E]
-        e_new = ca.fmin(ca.fmax(e_raw, 0.0), cap)
+        e_new = ca.fmin(ca.fmax(e_raw, p.battery.energy_min), p.battery.energy_max)
         xn = ca.vertcat(xn[STATE.flight], e_new)  # type: ignore[attr-defined]
         p_batt = (e_new - x[STATE.E]) / dt
         curtailed = (e_raw - e_new) / dt

@@ -8,6 +8,19 @@ package (``sitl_aircraft/presets``):
   reproduce the paper's Table 10 trim and Table 12 energies.  Default.
 * ``table1`` -- the values printed in the paper's Table 1 (213 kg, 1.58 m propeller, 59.5 kWh,
   80 000 ft ceiling).  With them the Table 10 trim is not reproducible; kept for comparison.
+* ``hosseini2013`` -- the small solar UAV of Hosseini & Mesbahi 2013 (surveillance, Li-S
+  battery) in the reading that fits the paper's figures (b = 7.11 m, S = 1.566 m^2) with the
+  values the paper leaves out (docs/survey.md).
+* ``hosseini2013-printed`` -- the same aircraft exactly as printed (b = 0.711 m,
+  S = 0.1566 m^2); it cannot fly (``gcs-planner survey`` says which balance fails).
+
+Model variants, each selected by a ``model`` key of its table (defaults: Martin et al.):
+``aero.model`` (``fits`` of eqs. 10-11 | ``drag_polar`` C_D = C_D0 + K C_L^2),
+``propulsion.model`` (``actuator_disk`` eq. 19 | ``constant_efficiency`` T V / eta_prop),
+``panel.model`` (``fit`` eq. 15 | ``constant``), ``solar.model`` (``dni_fit`` | ``constant``
+irradiance P_sd), ``battery.model`` (``ideal`` | ``equivalent_circuit`` of a Li-S pack),
+``atmosphere.model`` (``isothermal_stratosphere`` eq. 17 | ``standard_troposphere``) and
+``sensor.model`` (``none`` | ``linear`` coverage range).
 
 Loading validates every key: an unknown key, a wrong type or a value outside its documented
 range raises :class:`ConfigError` naming the key (``aircraft.mass``) and the allowed range.
@@ -33,6 +46,7 @@ __all__ = [
     "Limits",
     "Site",
     "SolarInput",
+    "Sensor",
     "AircraftParams",
     "PRESETS",
     "load_params",
@@ -45,7 +59,7 @@ __all__ = [
     "apply_overrides",
 ]
 
-PRESETS = ("martin2018", "table1")
+PRESETS = ("martin2018", "table1", "hosseini2013", "hosseini2013-printed")
 
 
 class ConfigError(ValueError):
@@ -57,6 +71,16 @@ def _f(lo: float, hi: float, doc: str, unit: str = "") -> Any:
     return field(metadata={"range": (lo, hi), "doc": doc, "unit": unit})
 
 
+def _fd(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
+    """An optional float field (``default``) with an inclusive allowed range [lo, hi]."""
+    return field(default=default, metadata={"range": (lo, hi), "doc": doc, "unit": unit})
+
+
+def _choice(default: str, choices: tuple[str, ...], doc: str) -> Any:
+    """An optional string field restricted to ``choices`` (the first the default)."""
+    return field(default=default, metadata={"choices": choices, "doc": doc})
+
+
 @dataclass(frozen=True)
 class Aero:
     """Aerodynamic model, paper eqs. (1)-(3), (10), (11); Tables 4 and 5.
@@ -65,12 +89,23 @@ class Aero:
     Re = rho V c / mu with chord c = sqrt(S AR)/AR (the published runs).
     """
 
-    wing_area: float = _f(1.0, 1e3, "wing (and solar panel) area S", "m^2")
+    wing_area: float = _f(0.01, 1e3, "wing (and solar panel) area S", "m^2")
     aspect_ratio: float = _f(1.0, 100.0, "aspect ratio AR", "-")
     sutherland_mu_ref: float = _f(1e-7, 1e-4, "Sutherland constant C1 of mu = C1 T^1.5/(T+S)", "Pa s K^-0.5")
     sutherland_s: float = _f(1.0, 1000.0, "Sutherland temperature S", "K")
     cl: tuple[float, ...] = field(metadata={"len": 6, "doc": "a1..a6 of eq. (10), Table 4"})
     cd: tuple[float, ...] = field(metadata={"len": 9, "doc": "b1..b9 of eq. (11), Table 5"})
+    model: str = _choice("fits", ("fits", "drag_polar"), (
+        "fits: C_L, C_D of eqs. (10)-(11) (Martin et al.); drag_polar: C_L = cl_alpha alpha, "
+        "C_D = cd0 + K C_L^2, K = 1/(pi oswald AR) (Hosseini & Mesbahi eq. 12)"))
+    cd0: float = _fd(0.02, 0.0, 1.0, "parasitic drag coefficient C_D0 of the drag polar", "-")
+    oswald: float = _fd(1.0, 0.1, 1.0, "Oswald efficiency e of the drag polar", "-")
+    cl_alpha: float = _fd(2.0 * math.pi, 0.1, 10.0, "lift-curve slope of the drag polar (alpha from zero lift)", "1/rad")
+
+    @property
+    def induced_drag_factor(self) -> float:
+        """K = 1 / (pi e AR) of the drag polar (Hosseini & Mesbahi eq. 12), dimensionless."""
+        return 1.0 / (math.pi * self.oswald * self.aspect_ratio)
 
     @property
     def chord(self) -> float:
@@ -85,6 +120,10 @@ class Propulsion:
     prop_radius: float = _f(0.05, 20.0, "propeller disk radius R_prop", "m")
     motor_efficiency: float = _f(0.01, 1.0, "motor efficiency eta_motor", "-")
     payload_power: float = _f(0.0, 1e5, "payload power P_payload", "W")
+    model: str = _choice("actuator_disk", ("actuator_disk", "constant_efficiency"), (
+        "actuator_disk: eta_prop of eq. (19) (Martin et al.); constant_efficiency: eta_prop = "
+        "prop_efficiency (Hosseini & Mesbahi eq. 2)"))
+    prop_efficiency: float = _fd(0.7, 0.01, 1.0, "propeller efficiency eta_prop of the constant-efficiency model", "-")
 
     @property
     def disk_area(self) -> float:
@@ -101,11 +140,50 @@ class Battery:
     initial_soc: float = _f(0.0, 1.0, "state of charge at dawn", "-")
     charge_limit: float = _f(0.0, 1e6, "maximum charge power P_battery_max", "W")
     discharge_limit: float = _f(0.0, 1e6, "maximum discharge power -P_battery_min", "W")
+    model: str = _choice("ideal", ("ideal", "equivalent_circuit"), (
+        "ideal: dE/dt = P_battery (Martin et al. eq. 24); equivalent_circuit: open-circuit voltage "
+        "and internal resistance (Hosseini & Mesbahi eqs. 6-9, losses R I^2)"))
+    open_circuit_voltage: float = _fd(12.6, 0.1, 2000.0, "open-circuit voltage V_oc of the circuit model", "V")
+    internal_resistance: float = _fd(0.0125, 0.0, 100.0, "internal resistance R of the circuit model", "ohm")
+    capacity_Ah: float = _fd(26.4, 0.001, 1e6, "charge capacity Q of the circuit model", "Ah")
+    soc_min: float = _fd(0.0, 0.0, 1.0, "lowest state of charge the battery management allows (eq. 7)", "-")
+    soc_max: float = _fd(1.0, 0.0, 1.0, "highest state of charge the battery management allows (eq. 7)", "-")
+
+    def __post_init__(self) -> None:
+        if self.soc_min >= self.soc_max:
+            raise ConfigError(f"battery.soc_min ({self.soc_min}) must be below battery.soc_max ({self.soc_max})")
+        if not (self.soc_min <= self.initial_soc <= self.soc_max):
+            raise ConfigError(f"battery.initial_soc ({self.initial_soc}) must lie in [soc_min, soc_max] = "
+                              f"[{self.soc_min}, {self.soc_max}]")
+        if self.model == "equivalent_circuit":
+            pack = self.capacity_Ah * self.open_circuit_voltage
+            stated = self.mass * self.specific_energy_Wh_per_kg
+            if abs(stated - pack) > 0.01 * pack:
+                raise ConfigError(
+                    f"battery: mass x specific_energy_Wh_per_kg = {stated:.1f} Wh but capacity_Ah x "
+                    f"open_circuit_voltage = {pack:.1f} Wh; give specific_energy_Wh_per_kg = "
+                    f"{pack / self.mass:.3f}")
+            p_max = self.open_circuit_voltage**2 / (4.0 * self.internal_resistance) if self.internal_resistance > 0 else math.inf
+            if self.discharge_limit >= p_max:
+                raise ConfigError(f"battery.discharge_limit ({self.discharge_limit} W) must be below the circuit's "
+                                  f"maximum power V_oc^2 / (4 R) = {p_max:.1f} W (eq. 9)")
 
     @property
     def capacity(self) -> float:
-        """Battery capacity E_batt_max, J."""
+        """Battery capacity E_batt_max, J (the circuit model: Q V_oc, the energy at open-circuit voltage)."""
+        if self.model == "equivalent_circuit":
+            return self.capacity_Ah * 3600.0 * self.open_circuit_voltage
         return self.mass * self.specific_energy_Wh_per_kg * 3600.0
+
+    @property
+    def energy_min(self) -> float:
+        """Lowest stored energy the battery management allows, J (soc_min x capacity)."""
+        return self.soc_min * self.capacity
+
+    @property
+    def energy_max(self) -> float:
+        """Highest stored energy the battery management allows, J (soc_max x capacity)."""
+        return self.soc_max * self.capacity
 
     @property
     def initial_energy(self) -> float:
@@ -124,6 +202,12 @@ class Panel:
     c4: float = _f(-10.0, 10.0, "c4 of eq. (15)")
     efficiency_scale: float = field(default=1.0, metadata={"range": (0.0, 2.0), "unit": "-", "doc": (
         "factor on eta of eq. (15) for what-ifs (soiled or degraded panels); 1 for the published runs")})
+    model: str = _choice("fit", ("fit", "constant"), (
+        "fit: eta(G) of eq. (15) (Martin et al.); constant: eta = efficiency (Hosseini & Mesbahi eq. 3)"))
+    efficiency: float = _fd(0.22, 0.0, 1.0, "cell efficiency eta_sol of the constant model", "-")
+    pitch_reference: str = _choice("body", ("body", "flight_path"), (
+        "body: the panels pitch with alpha + gamma (Martin et al., below eq. 13); flight_path: with "
+        "gamma alone (Hosseini & Mesbahi eq. 5)"))
 
 
 @dataclass(frozen=True)
@@ -135,6 +219,12 @@ class Atmosphere:
     rho_11: float = _f(0.1, 1.0, "air density at 11 km", "kg/m^3")
     t_11: float = _f(150.0, 300.0, "air temperature at 11 km (and above, isothermal)", "K")
     p_11: float = _f(1e4, 5e4, "air pressure at 11 km (for the air-mass pressure option)", "Pa")
+    model: str = _choice("isothermal_stratosphere", ("isothermal_stratosphere", "standard_troposphere"), (
+        "isothermal_stratosphere: eq. (17), 11-20 km (Martin et al.); standard_troposphere: the 1976 "
+        "Standard Atmosphere's 0-11 km layer (constant lapse rate), for low-altitude aircraft"))
+    t_0: float = _fd(288.15, 150.0, 350.0, "sea-level temperature of the troposphere model", "K")
+    p_0: float = _fd(101325.0, 5e4, 1.2e5, "sea-level pressure of the troposphere model", "Pa")
+    lapse_rate: float = _fd(0.0065, 0.0, 0.02, "temperature lapse rate of the troposphere model", "K/m")
 
 
 @dataclass(frozen=True)
@@ -201,6 +291,35 @@ class SolarInput:
     pressure_scaled_airmass: bool = field(default=False, metadata={"doc": "scale air mass with p(h)"})
     irradiance_scale: float = field(default=1.0, metadata={"range": (0.0, 2.0), "unit": "-", "doc": (
         "factor on the DNI for what-ifs (haze, a darker forecast); 1 for the published runs")})
+    model: str = _choice("dni_fit", ("dni_fit", "constant"), (
+        "dni_fit: the DNI fit above (Martin et al.); constant: constant_irradiance whenever the sun is "
+        "up (Hosseini & Mesbahi's P_sd)"))
+    constant_irradiance: float = _fd(380.0, 0.0, 2000.0, "irradiance P_sd of the constant model", "W/m^2")
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """Surveillance sensor, Hosseini & Mesbahi eq. (1), Table 4: coverage range c(z) grows as
+    z tan(theta) up to h_max, falls linearly to zero at h_0 and is zero above."""
+
+    model: str = _choice("none", ("none", "linear"), "none: no sensor; linear: the coverage range of eq. (1)")
+    fov_deg: float = _fd(30.0, 0.1, 89.0, "field-of-view angle theta", "deg")
+    h_max: float = _fd(500.0, 1.0, 1e5, "altitude of the largest coverage range h_max", "m")
+    h_0: float = _fd(750.0, 1.0, 1e5, "altitude above which the coverage is zero h_0", "m")
+
+    def __post_init__(self) -> None:
+        if self.h_0 <= self.h_max:
+            raise ConfigError(f"sensor.h_0 ({self.h_0}) must be above sensor.h_max ({self.h_max})")
+
+    @property
+    def fov(self) -> float:
+        """Field-of-view angle theta, rad."""
+        return math.radians(self.fov_deg)
+
+    @property
+    def c_max(self) -> float:
+        """Largest coverage range h_max tan(theta), m."""
+        return self.h_max * math.tan(self.fov)
 
 
 @dataclass(frozen=True)
@@ -217,6 +336,7 @@ class AircraftParams:
     limits: Limits = field(metadata={"doc": "limits"})
     site: Site = field(metadata={"doc": "site"})
     solar: SolarInput = field(metadata={"doc": "solar input"})
+    sensor: Sensor = field(default_factory=Sensor, metadata={"doc": "surveillance sensor (none by default)"})
 
     def __post_init__(self) -> None:
         lim = self.limits

@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 from ..params import AircraftParams
 from .aero import lift_drag
 from .atmosphere import density, pressure, viscosity
-from .backend import lib
+from .backend import lib, where
 from .propulsion import power_required
 from .solar import dni_at_altitude, obliquity, solar_power
 
@@ -35,6 +35,8 @@ __all__ = [
     "pressure_ratio",
     "total_energy",
     "ModelConstants",
+    "load_factors",
+    "controls_from_load_factors",
 ]
 
 STATE_NAMES = ("x", "y", "h", "V", "gamma", "psi", "E")
@@ -91,6 +93,34 @@ def flight_rates(
     )
 
 
+def load_factors(h: Any, v: Any, alpha: Any, phi: Any, p: AircraftParams, mu: float) -> tuple[Any, Any]:
+    """The seed's vertical and horizontal load factors (n_v, n_h) = (L cos phi, L sin phi) / W,
+    Hosseini & Mesbahi eq. (11), of our controls alpha, phi (rad); dimensionless."""
+    m = lib(h, v, alpha, phi)
+    lift, _ = lift_drag(density(h, p.atmosphere), v, alpha, mu, p.aero)
+    w = p.mass * p.atmosphere.g
+    return lift * m.cos(phi) / w, lift * m.sin(phi) / w
+
+
+def controls_from_load_factors(n_v: Any, n_h: Any, thrust: Any, h: Any, v: Any, p: AircraftParams) -> tuple[Any, Any, Any]:
+    """Our controls (T, alpha, phi) of the seed's (n_v, n_h, T) at altitude h (m) and speed v
+    (m/s), for the drag polar (Hosseini & Mesbahi eqs. 11-12):
+
+        n = sqrt(n_v^2 + n_h^2),  C_L = n W / (rho V^2 S / 2),  alpha = C_L / cl_alpha,
+        phi = atan2(n_h, n_v),    T unchanged.
+
+    With these, :func:`flight_rates` is the seed's eq. (10) term by term (L cos phi / W = n_v,
+    L sin phi / W = n_h, D from eq. 12).  Raises ValueError for the fits of Martin et al.
+    (their C_L(alpha, Re) is not inverted here)."""
+    if p.aero.model != "drag_polar":
+        raise ValueError("controls_from_load_factors needs aero.model = 'drag_polar'")
+    m = lib(n_v, n_h, thrust, h, v)
+    atan2 = m.arctan2 if m.__name__ == "numpy" else m.atan2
+    n = m.sqrt(n_v * n_v + n_h * n_h)
+    cl = n * p.mass * p.atmosphere.g / (0.5 * density(h, p.atmosphere) * v * v * p.aero.wing_area)
+    return thrust, cl / p.aero.cl_alpha, atan2(n_h, n_v)
+
+
 class SunSample(NamedTuple):
     """The sun at one instant: unit vector toward it (north, east, up), extraterrestrial
     irradiance E0 times the daylight fraction (W/m^2; 0 at night) and the relative air mass
@@ -108,7 +138,11 @@ def dni(h: Any, sun: SunSample, p: AircraftParams) -> Any:
 
     At the fit's reference altitude (21.62 km, the published runs) unless
     ``p.solar.pressure_scaled_airmass``, which scales the air mass with p(h)/p(21.62 km).
+    ``solar.model = "constant"``: the constant P_sd of Hosseini & Mesbahi (eq. 3) whenever the
+    sun is up (``sun.e0 > 0``), 0 otherwise.
     """
+    if p.solar.model == "constant":
+        return where(sun.e0 > 0.0, p.solar.constant_irradiance * p.solar.irradiance_scale, 0.0)
     ratio = pressure_ratio(h, p) if p.solar.pressure_scaled_airmass else 1.0
     return dni_at_altitude(sun.e0, sun.airmass, ratio, p.solar)
 
@@ -118,10 +152,12 @@ def powers(
 ) -> Powers:
     """Solar power in and power required out, eqs. (14)-(16) and (18)-(22), W.
 
-    Pitch theta = alpha + gamma (paper, below eq. 13).
+    Pitch theta = alpha + gamma (paper, below eq. 13), or gamma alone with
+    ``panel.pitch_reference = "flight_path"`` (Hosseini & Mesbahi eq. 5).
     """
     rho = density(h, p.atmosphere)
-    mu = obliquity(alpha + gamma, phi, psi, sun.n, sun.e, sun.u)
+    pitch = gamma if p.panel.pitch_reference == "flight_path" else alpha + gamma
+    mu = obliquity(pitch, phi, psi, sun.n, sun.e, sun.u)
     return Powers(
         solar=solar_power(mu, dni(h, sun, p), p),
         required=power_required(thrust, v, rho, p.propulsion),

@@ -1,5 +1,9 @@
 """Solar power: sun vector (12), wing normal (13), obliquity (14), panel efficiency (15),
-solar power (16), and the direct-normal irradiance fit of docs/reference.md ("Solar input").
+solar power (16), and the direct-normal irradiance fit of docs/reference.md ("Solar input");
+or Hosseini & Mesbahi's P_sun = eta_sol P_sd S cos i (eq. 3) with a constant cell efficiency
+(``panel.model = "constant"``).  The incidence of their eqs. (4)-(5), cos i = s_A . z with
+s_A = R1(phi) R2(gamma) R3(psi) s_E, is the same dot product as eq. (14) here with the pitch
+gamma (``panel.pitch_reference = "flight_path"``; tests/test_model_variants.py).
 
 Frame (the whole project): local north-east-up about the station centre.  Position x north,
 y east, h up (paper eqs. 7-9); heading psi clockwise from north (psi = 0 flies north,
@@ -64,7 +68,10 @@ def obliquity(pitch: Any, bank: Any, heading: Any, sun_n: Any, sun_e: Any, sun_u
 
 
 def panel_efficiency(g_sol: Any, panel: Panel) -> Any:
-    """Panel efficiency eta(G) = c1 log10(G + c2) - c3 G + c4, eq. (15); G in W/m^2."""
+    """Panel efficiency eta(G) = c1 log10(G + c2) - c3 G + c4, eq. (15); G in W/m^2 (the
+    constant ``panel.efficiency`` for ``panel.model = "constant"``)."""
+    if panel.model == "constant":
+        return panel.efficiency
     return panel.c1 * lib(g_sol).log10(g_sol + panel.c2) - panel.c3 * g_sol + panel.c4
 
 
