@@ -151,10 +151,10 @@ def test_write_read_compare(tmp_path: pathlib.Path) -> None:
     channels = rr.channels()
     assert channels[LOCATION_TOPIC].schema_encoding == "jsonschema"
     schema = json.loads(channels[LOCATION_TOPIC].schema_data)
-    assert set(schema["properties"]) == {
+    assert set(schema["properties"]) >= {
         "timestamp", "frame_id", "latitude", "longitude", "altitude",
         "position_covariance", "position_covariance_type",
-    }  # fmt: skip
+    }  # fmt: skip  (the published definition's fields; tests/test_foxglove_schemas.py validates)
 
     # topic filter
     assert [m.topic for m in rr.iter_messages([UPLINK_TOPIC])] == [UPLINK_TOPIC]
