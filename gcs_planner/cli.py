@@ -466,9 +466,9 @@ def _parser() -> argparse.ArgumentParser:
     from gcs_planner.dayopt import cli as dayopt_cli
     from gcs_planner.forecast import cli as forecast_cli
     from gcs_planner.sweep import cli as sweep_cli
-    from gcs_planner.tools import export, replay, report
+    from gcs_planner.tools import dialect, export, replay, report
 
-    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli):
+    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect):
         mod.add_cli(add)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
