@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from sitl_aircraft.vehicle import PARAM_SPECS
+
 BIN = Path(sys.executable).parent
 
 
@@ -83,7 +85,7 @@ def procs():
 def test_mavproxy_connects_names_mode_lists_params_and_changes_mode(procs, tmp_path):
     port = _free_udp_port()
     mavproxy = subprocess.Popen(
-        [str(BIN / "mavproxy.py"), f"--master=udpin:127.0.0.1:{port}", "--default-modules=param,mode,cmdlong",
+        [str(BIN / "mavproxy.py"), f"--master=udpin:127.0.0.1:{port}", "--default-modules=param,mode,cmdlong,ftp,fence,wp",
          "--state-basedir", str(tmp_path)],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
     )
@@ -101,7 +103,11 @@ def test_mavproxy_connects_names_mode_lists_params_and_changes_mode(procs, tmp_p
 
     out.wait_for("Detected vehicle 1:1")
     pos = out.wait_for("Mode GUIDED")  # the mode is named from HEARTBEAT.custom_mode
-    pos = max(pos, out.wait_for("Received 17 parameters"))  # MAVProxy fetched the whole list
+    # MAVProxy asks for the parameter file by MAVFTP first; the vehicle's NAK sends it to the list
+    pos = max(pos, out.wait_for(f"Received {len(PARAM_SPECS)} parameters"))
+    cmd("fence list")  # the station, downloaded by the mission protocol as one circle
+    pos = out.wait_for("Requesting 1 fence items", start=pos)
+    pos = out.wait_for("5003", start=pos)  # MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, as MAVProxy lists it
     cmd("param show STN_RADIUS")
     pos = out.wait_for("STN_RADIUS       3300.0", start=pos)
     cmd("mode LOITER")
@@ -116,6 +122,8 @@ def test_mavproxy_connects_names_mode_lists_params_and_changes_mode(procs, tmp_p
     pos = out.wait_for("STN_RADIUS       4000.0", start=pos)
     cmd("mode GUIDED")
     out.wait_for("Mode GUIDED", start=pos)
+    # SYS_STATUS has the GEOFENCE bits: the station is a fence, on station it is healthy
+    assert "fence present" in out.text and "fence enabled" in out.text and "fence breach" not in out.text
     assert _stop(sitl) == 0, sitl.stderr.read()  # type: ignore[union-attr]
     assert "stopped after" in sitl.stderr.read()  # type: ignore[union-attr]
 
