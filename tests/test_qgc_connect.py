@@ -21,6 +21,7 @@ from sitl_aircraft.link import Link
 from sitl_aircraft.plan import PlanResult
 from sitl_aircraft.vehicle import PARAM_SPECS, Clock, ManualClock, VehicleConfig, VehicleModel, mavftp, vehicle_config_from_dict
 from sitl_aircraft.vehicle.mission_protocol import ITEM_TIMEOUT_S, MAX_RETRIES, Item, check_fence_item
+from sitl_aircraft.vehicle.service import FENCE_ALT_MAX_BIT, FENCE_ALT_MIN_BIT, FENCE_CIRCLE_BIT, ParamTable
 from sitl_aircraft.vehicle.telemetry import joules_per_mah
 
 FENCE, MISSION, RALLY = hale.MAV_MISSION_TYPE_FENCE, hale.MAV_MISSION_TYPE_MISSION, hale.MAV_MISSION_TYPE_RALLY
@@ -145,7 +146,13 @@ def test_emulated_qgroundcontrol_connect_every_request_answered(harness, model):
     assert h.wait(_is("MISSION_ITEM_INT", mission_type=FENCE)).command == hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
     h.send(h.mav.mission_request_int_encode(1, 1, 0, MISSION))
     assert h.wait(_is("MISSION_ACK", mission_type=MISSION)).type == hale.MAV_MISSION_INVALID_SEQUENCE
-    # stream rates (QGC's ArduPilot plugin): EXTRA1 (ATTITUDE) every 5 s of vehicle time
+    h.send(h.mav.mission_request_list_encode(1, 1, 7))  # no such mission type
+    assert h.wait(_is("MISSION_ACK", mission_type=7)).type == hale.MAV_MISSION_UNSUPPORTED
+    # stream rates (QGC's ArduPilot plugin, MAVProxy's ALL): HALE_STATE is in no group
+    h.send(h.mav.request_data_stream_encode(1, 1, hale.MAV_DATA_STREAM_ALL, 0, 0))
+    assert _param(h, "SR_VFR_HUD") == 0.0 and _param(h, "SR_POS_TARGET") == 0.0 and _param(h, "SR_HALE_STATE") == 1.0
+    h.send(h.mav.request_data_stream_encode(1, 1, hale.MAV_DATA_STREAM_EXTRA2, 1, 1))
+    assert _param(h, "SR_VFR_HUD") == 1.0
     h.send(h.mav.request_data_stream_encode(1, 1, hale.MAV_DATA_STREAM_EXTRA1, 0, 1))  # rate 0: off
     assert _param(h, "SR_ATTITUDE") == 0.0
     h.send(h.mav.request_data_stream_encode(1, 1, hale.MAV_DATA_STREAM_EXTRA1, 2, 1))  # 2 Hz: one per physics step (1 s)
@@ -182,6 +189,21 @@ def test_mavftp_answers_every_opcode_without_a_file_system():
     seq, session, *_ = ask(4, seq=65535, session=9)
     assert (seq, session) == (0, 9)  # seq + 1, wrapping; the request's session
     assert mavftp.answer(b"\x05\x00\x04")[2:7] == bytes((0, mavftp.NAK, 1, 0, 0)) and mavftp.answer(b"")[12] == mavftp.ERR_INVALID_DATA_SIZE
+
+
+def test_fence_parameters_choose_what_the_breach_monitor_watches(model):
+    seen: list[dict[str, float]] = []
+    pt = ParamTable(model.cfg, model.params, lambda v: seen.append(dict(v)))
+    assert pt.fence_limits() == (pytest.approx(3300.0), pytest.approx(18188.0), pytest.approx(24389.0, abs=1.0))
+    assert pt.set("FENCE_ALT_MAX", 20000.0) == (True, "") and pt["STN_ALT_MAX"] == 20000.0 and seen[-1]["FENCE_ALT_MAX"] == 20000.0
+    assert pt.set("STN_ALT_MIN", 15000.0)[0] and pt["FENCE_ALT_MIN"] == 15000.0
+    assert pt.set("FENCE_ALT_MIN", 21000.0)[0] is False  # above the ceiling: refused
+    assert pt.set("FENCE_TYPE", float(FENCE_CIRCLE_BIT | FENCE_ALT_MIN_BIT))[0]  # no ceiling
+    assert pt.fence_limits() == (pytest.approx(3300.0), 15000.0, math.inf)
+    assert pt.set("FENCE_TYPE", float(FENCE_ALT_MAX_BIT))[0]  # the ceiling only
+    assert pt.fence_limits() == (math.inf, -math.inf, 20000.0)
+    assert pt.set("FENCE_ENABLE", 0.0)[0] and pt.fence_limits() == (math.inf, -math.inf, math.inf)
+    assert pt.set("FENCE_TYPE", 4.0)[0] is False and pt.set("FENCE_ENABLE", 2.0)[0] is False
 
 
 def test_fence_centre_tolerance():
