@@ -6,7 +6,10 @@ import pathlib
 
 import pytest
 
-from gcs_planner.tools.report import ReportError, make_report, summary_rows
+import datetime as dt
+import math
+
+from gcs_planner.tools.report import ReportError, make_report, orbit_window_text, summary_rows, sun_times
 from gcs_planner.log.flight import load_flight
 from gcs_planner.log.run_config import AssumedConfigWarning
 from test_export import truncate_copy, write_synthetic_recording
@@ -38,8 +41,8 @@ def test_report_two_recordings(recordings: list[pathlib.Path], tmp_path: pathlib
     files = make_report(recordings, tmp_path / "rep", orbit_time=0.5)
     _check_files(files)
     names = {f.name for f in files}
-    assert {"energy.png", "power_nmpc_winter.png", "path_nmpc_winter.png",
-            "orbit_nmpc_winter.png", "power_orbit_winter.png", "summary.md"} <= names
+    assert {"energy.png", "power_nmpc_winter.png", "path_nmpc_winter.png", "timeline_nmpc_winter.png",
+            "orbit_nmpc_winter.png", "power_orbit_winter.png", "timeline_orbit_winter.png", "summary.md"} <= names
     text = (tmp_path / "rep" / "summary.md").read_text()
     assert "| nmpc | winter |" in text and "| orbit | winter |" in text
     assert "[kWh]" in text and "improvement" in text
@@ -93,3 +96,102 @@ def test_cli_hook(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> Non
 
     assert main(["report", str(recordings[0]), "--out", str(tmp_path / "r"), "--orbit-at", "0.25"]) == 0
     assert (tmp_path / "r" / "summary.md").exists()
+
+
+# ---------------------------------------------------------------------------------------- clock time
+def _write_recording(path: pathlib.Path, t0: float, seconds: int, *, loiter: tuple[int, int] = (0, 0),
+                     summary: dict | None = None) -> pathlib.Path:
+    """A small recording: full /config (martin2018 at Albuquerque, UTC-7), a state a second
+    for ``seconds`` from UNIX ``t0`` on the station circle, LOITER in the seconds ``loiter``,
+    held for the first 3 s, events, and ``summary`` as /summary."""
+    from sitl_aircraft.params import load_params
+
+    from gcs_planner.log import topics as tp
+    from gcs_planner.log.run_config import config_record
+    from gcs_planner.log.writer import Recorder
+    from gcs_planner.rehearse import RehearsalConfig
+
+    params = load_params("martin2018")
+    cap = params.battery.capacity
+    with Recorder(path, flush_period_s=5.0) as rec:
+        rec.write(tp.CONFIG_TOPIC, config_record(RehearsalConfig(planner="orbit", hours=seconds / 3600.0),
+                                                 vehicle_params=params, t_start=t0), t0)
+        for i in range(seconds):
+            th = i * 33.0 / 3000.0
+            mode = "LOITER" if loiter[0] <= i < loiter[1] else "GUIDED"
+            st = tp.VehicleState(t=t0 + i, x=3000.0 * math.cos(th), y=3000.0 * math.sin(th), h=18288.0, V=33.0, gamma=0.0,
+                                 psi=th + math.pi / 2, E=0.5 * cap - 2800.0 * i, p_solar=0.0, p_required=2800.0,
+                                 p_battery=-2800.0, mode=mode, holding=i < 3)
+            rec.write(tp.STATE_TOPIC, st.as_dict(), st.t)
+            if i == loiter[0] and loiter[1] > loiter[0]:
+                rec.write(tp.EVENT_TOPIC, tp.EventRecord("statustext", "GCS heartbeat lost: LOITER", "warning").as_dict(), st.t)
+        if summary is not None:
+            rec.write(tp.SUMMARY_TOPIC, summary, t0 + seconds - 1)
+    return path
+
+
+def _winter_dawn() -> float:
+    from sitl_aircraft.mission import SEASONS, dawn_utc
+    from sitl_aircraft.params import load_params
+
+    return dawn_utc(SEASONS["winter"], load_params("martin2018").site)
+
+
+def _local(t: float, offset_h: float = -7.0) -> str:
+    return dt.datetime.fromtimestamp(round(t + offset_h * 3600.0), dt.timezone.utc).strftime("%H:%M")
+
+
+def test_a_recording_shorter_than_the_orbit_window_is_summarised_as_drawn(tmp_path: pathlib.Path) -> None:
+    """Issue 13: summary.md said "2 h after the start, 8 min" of a recording of 3 minutes whose
+    orbit figure shows its whole 3 minutes; now both give the window drawn."""
+    t0 = _winter_dawn()
+    rec = _write_recording(tmp_path / "short.mcap", t0, 180)
+    files = make_report([rec], tmp_path / "rep")
+    _check_files(files)
+    text = (tmp_path / "rep" / "summary.md").read_text()
+    window = orbit_window_text(load_flight(rec), 2.0)
+    assert "0.00 h after the start, 3.0 min (moved from 2 h: the recording ends 0.05 h after its start)" in window
+    assert f"from {_local(t0)} local ({_local(t0, 0.0)} UTC)" in window
+    row = next(line for line in text.splitlines() if line.startswith("| `short.mcap` | UTC-7 |"))
+    assert window in row
+    assert "2 h after the start of each recording, 8 min" not in text  # the old, contradicting sentence
+
+
+def test_summary_in_clock_time_with_sunset_and_link_health(tmp_path: pathlib.Path) -> None:
+    """A recording across the winter sunset: start local and UTC, the sunset at the time
+    sunrise_utc's definition gives (the sun's centre through the horizon), the night shaded,
+    the LOITER span, and the /summary's link counters, in summary.md and summary_rows."""
+    from sitl_aircraft.mission import SEASONS
+    from sitl_aircraft.params import load_params
+    from sitl_aircraft.sun import SunTable
+
+    site = load_params("martin2018").site
+    midnight = dt.datetime.combine(SEASONS["winter"].date, dt.time(0), tzinfo=dt.timezone.utc).timestamp() + 7 * 3600.0
+    sunset = SunTable.compute(site, load_params("martin2018").solar, midnight, midnight + 86400.0).crossings()[1][0]
+    t0 = float(round(sunset - 600.0))
+    counters = {"plans_flown": 7, "n_rejected": 1, "failsafe_s": 120.0, "stalls": 2, "rx_dropped_foreign": 31,
+                "rx_bad_signature": 4, "states_rejected": 5, "state_jumps": 0, "rebinds": 0}
+    rec = _write_recording(tmp_path / "dusk.mcap", t0, 1200, loiter=(300, 420), summary=counters)
+    f = load_flight(rec)
+    sun = sun_times(f)
+    assert sun.up_at_start and sun.rises == [] and len(sun.sets) == 1 and abs(sun.sets[0] - sunset) < 1.0
+    files = make_report([rec], tmp_path / "rep")
+    _check_files(files)
+    assert (tmp_path / "rep" / "timeline_orbit_winter.png").stat().st_size > 20_000
+    text = (tmp_path / "rep" / "summary.md").read_text()
+    local0 = dt.datetime.fromtimestamp(t0 - 7 * 3600.0, dt.timezone.utc).strftime("%Y-%m-%d %H:%M")
+    utc0 = dt.datetime.fromtimestamp(t0, dt.timezone.utc).strftime("%Y-%m-%d %H:%M")
+    assert f"| `dusk.mcap` | UTC-7 | {local0} | {utc0} |" in text
+    assert f"| — | {_local(sunset)} |" in text  # no sunrise, the sunset
+    assert "| `dusk.mcap` | 7 | 1 | 120 | 2 | 31 | 4 | 5 | 0 | 0 | 0 |" in text
+    (row,) = summary_rows([f])
+    assert row["rx_dropped_foreign"] == 31 and row["failsafe_s"] == 120.0 and row["telemetry_gaps"] == 0
+    assert row["soc_min"] == pytest.approx(f.soc[-1]) and row["soc_min"] < 0.5
+
+
+def test_link_health_without_a_summary_is_a_dash(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
+    cut = truncate_copy(recordings[0], tmp_path / "cut.mcap", 0.3)
+    make_report([cut], tmp_path / "rep")
+    text = (tmp_path / "rep" / "summary.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| `cut.mcap` | — |"))
+    assert row.count("—") == 9

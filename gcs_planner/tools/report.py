@@ -1,20 +1,30 @@
 """Figures and tables of recorded flights, like the paper's (Martin et al. 2018).
 
 :func:`make_report` reads one or more recordings (complete or truncated) and writes PNG figures
-with matplotlib (Agg canvas, no display needed) and a markdown summary:
+with matplotlib (Agg canvas, no display needed) and a markdown summary.  Time axes are the
+site's clock: local standard time (UTC + the recorded site's ``utc_offset_h``, from ``/config``)
+along the bottom, UTC along the top, the night shaded and sunrise and sunset marked (the
+geometric sunrise and sunset of :class:`sitl_aircraft.sun.SunTable`, as
+:func:`sitl_aircraft.mission.sunrise_utc` defines dawn).
 
 * ``energy.png``: battery and total energy over the flight for all recordings on one axis
-  (Figs. 16-17), in MJ with a kWh axis.
+  (Figs. 16-17), in MJ with a kWh axis, against the local time of day (recordings of several
+  dates overlay).
 * ``power_<label>.png``: solar power in, power required out and battery power with the altitude
   (Fig. 14), with vertical lines at 1) battery full, 2) sunset, 3) minimum height reached.
+* ``timeline_<label>.png``: the state of charge in %, the flight mode (GUIDED, the LOITER
+  failsafe) and lockstep holds, the recorded events by kind and severity, and the link's
+  health: states received per minute and the summary's counters (plans flown and refused,
+  time in LOITER, stalls, frames dropped, states rejected).
 * ``path_<label>.png``: the path from above and in 3D with the direction toward the sun
   (Figs. 9-10).
 * ``orbit_<label>.png``: one orbit in detail (default 2 h after the start, 8 min): the path
   from above coloured by solar power with a golden pointer toward the sun, and panels of
   airspeed, angle of attack, bank, thrust and altitude (Fig. 11).
 * ``summary.md``: the Table-12 numbers (maximum total energy, final battery and final total
-  energy in MJ and kWh, improvement over an orbit recording of the same season) and the solver
-  statistics of every recording.
+  energy in MJ and kWh, improvement over an orbit recording of the same season), the clock
+  times (start, sunrise, sunset, the detailed orbit's window as the figure shows it), the
+  state of charge, the link's health and the solver statistics of every recording.
 
 Total energy is E + m g (h - h_min) (the paper's battery plus potential energy). Legends name
 the planner and season (``/config`` keys ``planner`` and ``season``, else the file name).
@@ -23,17 +33,19 @@ the planner and season (``/config`` keys ``planner`` and ``season``, else the fi
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import math
 import pathlib
 import re
 from collections.abc import Callable, Sequence
-from typing import Any, Final
+from typing import Any, Final, NamedTuple
 
 import numpy as np
 
-from gcs_planner.log.flight import Flight, load_flight, sun_vectors, sunsets
+from gcs_planner.log.flight import Flight, load_flight, sun_vectors
 
-__all__ = ["ReportError", "ORBIT_WINDOW_S", "add_cli", "make_report", "summary_rows"]
+__all__ = ["LINK_COUNTERS", "ORBIT_WINDOW_S", "ReportError", "SunTimes", "add_cli", "make_report", "orbit_window_text", "summary_rows",
+           "sun_times", "telemetry_gaps"]
 
 #: Length of the detailed orbit window [s] (the paper's orbit lasts about 8 min).
 ORBIT_WINDOW_S: Final = 480.0
@@ -73,8 +85,131 @@ def _kwh_axis(ax: Any) -> None:
         "energy [kWh]")
 
 
-def _time_label(flight: Flight) -> str:
-    return "time since the start of the recording [h]"
+# ---------------------------------------------------------------------------------------- clock time
+def _local_midnight(t: float, offset_h: float) -> float:
+    """UNIX s of the local (standard-time) midnight that starts the local date of ``t``."""
+    return math.floor((t + offset_h * 3600.0) / 86400.0) * 86400.0 - offset_h * 3600.0
+
+
+def _clock_text(t: float, offset_h: float = 0.0, date: bool = False) -> str:
+    """``HH:MM`` (``YYYY-MM-DD HH:MM`` with ``date``) of UNIX ``t`` at UTC + ``offset_h``."""
+    d = dt.datetime.fromtimestamp(round(t + offset_h * 3600.0), dt.timezone.utc)
+    return d.strftime("%Y-%m-%d %H:%M" if date else "%H:%M")
+
+
+def _zone(offset_h: float) -> str:
+    """``UTC-7`` for an offset of -7 h (``UTC+5:30`` for 5.5 h)."""
+    sign = "-" if offset_h < 0 else "+"
+    h, m = divmod(round(abs(offset_h) * 60.0), 60)
+    return f"UTC{sign}{h}" + (f":{m:02d}" if m else "")
+
+
+class _Clock:
+    """The time axis of a flight's figures: hours since the local midnight of its first
+    state's date (``x``), drawn as the local clock (``+1d`` past midnight) with UTC on top."""
+
+    def __init__(self, flight: Flight) -> None:
+        self.offset_h = float(flight.vehicle.utc_offset_h)
+        self.t0 = float(flight.t[0])
+        self.day0 = _local_midnight(self.t0, self.offset_h)
+
+    def x(self, t: Any) -> Any:
+        """Vehicle time [UNIX s] to local clock hours since the first local midnight."""
+        return (np.asarray(t, dtype=float) - self.day0) / 3600.0
+
+    @property
+    def label(self) -> str:
+        return (f"local standard time at the site ({_zone(self.offset_h)}), "
+                f"{_clock_text(self.t0, self.offset_h, date=True)[:10]}")
+
+
+def _hhmm(x: float, days: bool = True) -> str:
+    """Clock hours ``x`` (may pass 24) as ``HH:MM``, with ``+Nd`` for the following days."""
+    minutes = round(x * 60.0)
+    day, rest = divmod(minutes, 24 * 60)
+    text = f"{rest // 60:02d}:{rest % 60:02d}"
+    return f"{text} +{day}d" if days and day > 0 else text
+
+
+def _utc_axis(ax: Any, span_h: float, offset_h: float) -> None:
+    """A UTC clock axis along the top of ``ax`` (whose x is local clock hours)."""
+    from matplotlib.ticker import FuncFormatter, MultipleLocator
+
+    off = float(offset_h)
+    top = ax.secondary_xaxis("top", functions=(lambda x: x - off, lambda x: x + off))
+    top.xaxis.set_major_locator(MultipleLocator(_tick_step(span_h)))
+    top.xaxis.set_major_formatter(FuncFormatter(lambda x, _: _hhmm(x, days=False)))
+    top.set_xlabel("UTC", fontsize=8)
+    top.tick_params(labelsize=8)
+
+
+def _clock_axes(ax: Any, span_h: float, offset_h: float | None, label: str, utc: bool = True) -> None:
+    """Local clock ticks on ``ax``'s x axis and, with ``utc`` and a known ``offset_h``, a UTC
+    axis along the top."""
+    from matplotlib.ticker import FuncFormatter, MultipleLocator
+
+    ax.xaxis.set_major_locator(MultipleLocator(_tick_step(span_h)))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: _hhmm(x)))
+    ax.set_xlabel(label)
+    if utc and offset_h is not None:
+        _utc_axis(ax, span_h, offset_h)
+
+
+def _tick_step(span_h: float) -> float:
+    """Clock tick spacing [h] for a span of ``span_h`` hours (5-10 ticks)."""
+    return next((s for lim, s in ((0.1, 1 / 60), (0.2, 1 / 30), (0.4, 1 / 12), (1.0, 0.25), (3.0, 0.5), (8.0, 1.0), (16.0, 2.0), (30.0, 3.0))
+                 if span_h <= lim), 6.0)
+
+
+class SunTimes(NamedTuple):
+    """Sunrises and sunsets [UNIX s] within a flight, and whether the sun is up at its start."""
+
+    rises: list[float]
+    sets: list[float]
+    up_at_start: bool
+
+
+def sun_times(flight: Flight) -> SunTimes:
+    """Sunrise and sunset times [UNIX s] within the flight at its recorded site: the sun's
+    centre through the horizon (geometric zenith 90 deg, pvlib SPA through
+    :class:`sitl_aircraft.sun.SunTable`; the dawn of :func:`sitl_aircraft.mission.sunrise_utc`)."""
+    from sitl_aircraft.params import Site, load_params
+    from sitl_aircraft.sun import SunTable
+
+    v = flight.vehicle
+    site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg, utc_offset_h=v.utc_offset_h)
+    solar = v.solar if v.solar is not None else load_params("martin2018").solar  # the direction does not depend on it
+    t0, t1 = float(flight.t[0]), float(flight.t[-1])
+    table = SunTable.compute(site, solar, t0, max(t1, t0 + 60.0))
+    rises, sets = table.crossings()
+    return SunTimes([r for r in rises if t0 <= r <= t1], [x for x in sets if t0 <= x <= t1], bool(table.u[0] > 0.0))
+
+
+def _nights(t0: float, t1: float, sun: SunTimes) -> list[tuple[float, float]]:
+    """(start, end) [UNIX s] of the dark spans within [t0, t1]."""
+    out, start = [], (None if sun.up_at_start else t0)
+    for tc, kind in sorted([(r, "rise") for r in sun.rises] + [(x, "set") for x in sun.sets]):
+        if kind == "set":
+            start = tc
+        elif start is not None:
+            out.append((start, tc))
+            start = None
+    if start is not None:
+        out.append((start, t1))
+    return [(a, b) for a, b in out if b > a]
+
+
+def _sun_marks(ax: Any, f: Flight, clock: _Clock, sun: SunTimes, *, text: bool = True, shade: bool = True,
+               color: str = "goldenrod") -> None:
+    """Shade the night and mark sunrise and sunset (with their local clock time) on ``ax``."""
+    if shade:
+        for a, b in _nights(float(f.t[0]), float(f.t[-1]), sun):
+            ax.axvspan(clock.x(a), clock.x(b), color="0.9", zorder=0, lw=0)
+    for tc, name in [(r, "sunrise") for r in sun.rises] + [(x, "sunset") for x in sun.sets]:
+        ax.axvline(clock.x(tc), color=color, lw=1.0, ls="-.", zorder=1)
+        if text:
+            ax.annotate(f"{name} {_clock_text(tc, clock.offset_h)}", (clock.x(tc), 0.0), xycoords=("data", "axes fraction"),
+                        rotation=90, xytext=(3, 4), textcoords="offset points", va="bottom", fontsize=7, color="darkgoldenrod")
 
 
 def _first(mask: np.ndarray) -> int | None:
@@ -92,34 +227,59 @@ def _station(ax: Any, flight: Flight) -> None:
 
 
 def _orbit_window(flight: Flight, orbit_h: float) -> tuple[int, int, str]:
-    """Index range [i0, i1) of the detailed orbit and a note if it had to be moved."""
+    """Index range [i0, i1) of the detailed orbit and a note if it had to be moved: the
+    ORBIT_WINDOW_S from ``orbit_h`` after the start, moved to the recording's last
+    ORBIT_WINDOW_S when it ends before (the whole recording when it is shorter)."""
     t = flight.t
     start = t[0] + orbit_h * 3600.0
     note = ""
     if start + ORBIT_WINDOW_S > t[-1]:
         start = max(t[0], t[-1] - ORBIT_WINDOW_S)
-        note = (f" (moved: the recording ends {(t[-1] - t[0]) / 3600.0:.2f} h after its start)")
+        note = (f" (moved from {orbit_h:g} h: the recording ends {(t[-1] - t[0]) / 3600.0:.2f} h after its start)")
     i0 = int(np.searchsorted(t, start))
     i1 = int(np.searchsorted(t, start + ORBIT_WINDOW_S, side="right"))
     return i0, max(i1, min(i0 + 2, t.size)), note
 
 
+def orbit_window_text(flight: Flight, orbit_h: float) -> str:
+    """The detailed orbit's window as the orbit figure's title and ``summary.md`` give it:
+    local and UTC clock time of its start, hours after the recording's start, its length."""
+    i0, i1, note = _orbit_window(flight, orbit_h)
+    t0, off = float(flight.t[i0]), float(flight.vehicle.utc_offset_h)
+    return (f"from {_clock_text(t0, off)} local ({_clock_text(t0)} UTC), {(t0 - flight.t[0]) / 3600.0:.2f} h after the start, "
+            f"{(flight.t[i1 - 1] - t0) / 60.0:.1f} min{note}")
+
+
 # ---------------------------------------------------------------------------------------- figures
-def _fig_energy(flights: Sequence[Flight], out: pathlib.Path, written: list[pathlib.Path]) -> None:
+def _fig_energy(flights: Sequence[Flight], suns: Sequence[SunTimes], out: pathlib.Path, written: list[pathlib.Path]) -> None:
     fig = _figure(9.0, 5.0)
     ax = fig.add_subplot()
     colors = [f"C{i % 10}" for i in range(len(flights))]
-    for f, c in zip(flights, colors):
-        ax.plot(f.hours, f.states["E"] / 1e6, "-", color=c, lw=1.6, label=f"{f.label}: battery")
-        ax.plot(f.hours, f.total_energy / 1e6, "--", color=c, lw=1.6,
+    clocks = [_Clock(f) for f in flights]
+    for f, c, clock, sun in zip(flights, colors, clocks, suns):
+        x = clock.x(f.t)
+        ax.plot(x, f.states["E"] / 1e6, "-", color=c, lw=1.6, label=f"{f.label}: battery")
+        ax.plot(x, f.total_energy / 1e6, "--", color=c, lw=1.6,
                 label=f"{f.label}: total (battery + potential)")
+        one = len(flights) == 1
+        _sun_marks(ax, f, clock, sun, text=one, shade=one, color="goldenrod" if one else c)
     top = max(float(np.nanmax(f.total_energy)) for f in flights)
     caps = {round(f.vehicle.capacity / 1e6, 3) for f in flights if top > 0.6 * f.vehicle.capacity}
     for cap in sorted(caps):
         ax.axhline(cap, color="0.5", lw=0.8, ls=":")
         ax.annotate("battery capacity", (0.0, cap), xycoords=("axes fraction", "data"),
                     xytext=(4, 3), textcoords="offset points", fontsize=8, color="0.4")
-    ax.set_xlabel(_time_label(flights[0]))
+    offsets = {c.offset_h for c in clocks}
+    dates = {c.label for c in clocks}
+    span = max(float(c.x(f.t[-1]) - c.x(f.t[0])) for c, f in zip(clocks, flights))
+    if len(dates) == 1:
+        label = clocks[0].label
+    else:  # several dates (or sites): the local time of day of each, overlaid
+        label = "local standard time of day at each recording's site and date" + (
+            f" ({_zone(next(iter(offsets)))})" if len(offsets) == 1 else "")
+    _clock_axes(ax, span, next(iter(offsets)) if len(offsets) == 1 else None, label)
+    if len(flights) > 1:
+        ax.plot([], [], color="0.4", lw=1.0, ls="-.", label="sunrise / sunset (recording's colour)")
     ax.set_ylabel("energy [MJ]")
     _kwh_axis(ax)
     ax.set_title("Battery and total energy (cf. Figs. 16-17)")
@@ -128,45 +288,158 @@ def _fig_energy(flights: Sequence[Flight], out: pathlib.Path, written: list[path
     _save(fig, out / "energy.png", written)
 
 
-def _fig_power(f: Flight, slug: str, out: pathlib.Path, written: list[pathlib.Path]) -> None:
+def _fig_power(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, written: list[pathlib.Path]) -> None:
     s = f.states
     fig = _figure(9.0, 5.0)
     ax = fig.add_subplot()
-    hrs = f.hours
-    ax.plot(hrs, s["p_solar"] / 1e3, color="C1", lw=1.2, label="solar power in")
-    ax.plot(hrs, s["p_required"] / 1e3, color="C3", lw=1.2,
+    clock = _Clock(f)
+    x = clock.x(f.t)
+    ax.plot(x, s["p_solar"] / 1e3, color="C1", lw=1.2, label="solar power in")
+    ax.plot(x, s["p_required"] / 1e3, color="C3", lw=1.2,
             label="power required out (propulsion + payload)")
-    ax.plot(hrs, s["p_battery"] / 1e3, color="C0", lw=0.8, alpha=0.7,
+    ax.plot(x, s["p_battery"] / 1e3, color="C0", lw=0.8, alpha=0.7,
             label="battery power (+ charging)")
-    ax.set_xlabel(_time_label(f))
+    _clock_axes(ax, float(x[-1] - x[0]), clock.offset_h, clock.label)
     ax.set_ylabel("power [kW]")
     ax.grid(alpha=0.3)
+    for a, b in _nights(float(f.t[0]), float(f.t[-1]), sun):
+        ax.axvspan(clock.x(a), clock.x(b), color="0.9", zorder=0, lw=0)
     ax2 = ax.twinx()
-    ax2.plot(hrs, s["h"] / 1e3, color="C2", lw=1.6, label="altitude")
+    ax2.plot(x, s["h"] / 1e3, color="C2", lw=1.6, label="altitude")
     ax2.set_ylabel("altitude [km]", color="C2")
-    # 1) battery full, 2) sunset, 3) minimum height reached after sunset
-    marks: list[tuple[float, str]] = []
+    # 1) battery full, 2) sunset, 3) minimum height reached after sunset; and the sunrise
+    marks: list[tuple[float, str, str]] = []
     i_full = _first(s["E"] >= 0.999 * f.vehicle.capacity)
     if i_full is not None:
-        marks.append((float(hrs[i_full]), "1) battery full"))
-    for t_set in sunsets(f):
-        h_set = (t_set - f.t[0]) / 3600.0
-        marks.append((h_set, "2) sunset"))
-        after = (f.t >= t_set) & (s["h"] <= f.vehicle.h_min + 5.0)
-        i_min = _first(after)
+        marks.append((float(x[i_full]), f"1) battery full {_clock_text(f.t[i_full], clock.offset_h)}", "k"))
+    for t_rise in sun.rises:
+        marks.append((float(clock.x(t_rise)), f"sunrise {_clock_text(t_rise, clock.offset_h)}", "darkgoldenrod"))
+    for t_set in sun.sets[:1]:
+        marks.append((float(clock.x(t_set)), f"2) sunset {_clock_text(t_set, clock.offset_h)}", "darkgoldenrod"))
+        i_min = _first((f.t >= t_set) & (s["h"] <= f.vehicle.h_min + 5.0))
         if i_min is not None:
-            marks.append((float(hrs[i_min]), "3) minimum height"))
-        break
-    for x, text in marks:
-        ax.axvline(x, color="k", lw=0.8, ls="--")
-        ax.annotate(text, (x, 1.0), xycoords=("data", "axes fraction"), rotation=90,
-                    xytext=(3, -4), textcoords="offset points", va="top", fontsize=8)
+            marks.append((float(x[i_min]), f"3) minimum height {_clock_text(f.t[i_min], clock.offset_h)}", "k"))
+    for xm, text, color in marks:
+        ax.axvline(xm, color=color, lw=0.8, ls="--")
+        ax.annotate(text, (xm, 1.0), xycoords=("data", "axes fraction"), rotation=90,
+                    xytext=(3, -4), textcoords="offset points", va="top", fontsize=8, color=color)
     lines = ax.get_legend_handles_labels()
     lines2 = ax2.get_legend_handles_labels()
     fig.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="outside lower center",
                ncols=4)
-    ax.set_title(f"Power in and out, and altitude: {f.label} (cf. Fig. 14)")
+    ax.set_title(f"Power in and out, and altitude: {f.label} (cf. Fig. 14; night shaded)")
     _save(fig, out / f"power_{slug}.png", written)
+
+
+#: Colours of the flight modes on the timeline (others grey).
+_MODE_COLORS: Final = {"GUIDED": "tab:green", "LOITER": "tab:red", "AUTO": "tab:blue", "MANUAL": "tab:purple"}
+_SEVERITY_COLORS: Final = {"info": "tab:blue", "warning": "tab:orange", "error": "tab:red"}
+#: Summary counters of the link's and the plans' health, as the timeline and summary.md show them.
+LINK_COUNTERS: Final = (
+    ("plans_flown", "plans flown", "d"), ("n_rejected", "plans refused", "d"), ("failsafe_s", "time in LOITER [s]", ".0f"),
+    ("stalls", "lockstep stalls", "d"), ("rx_dropped_foreign", "frames from others dropped", "d"),
+    ("rx_bad_signature", "bad signatures", "d"), ("states_rejected", "states rejected", "d"),
+    ("state_jumps", "state jumps", "d"), ("rebinds", "re-binds", "d"),
+)
+
+
+def _spans(values: np.ndarray) -> list[tuple[int, int, Any]]:
+    """Runs [i0, i1) of equal consecutive values, with the value."""
+    if values.size == 0:
+        return []
+    change = np.flatnonzero(values[1:] != values[:-1]) + 1
+    starts = np.r_[0, change]
+    ends = np.r_[change, values.size]
+    return [(int(a), int(b), values[a]) for a, b in zip(starts, ends)]
+
+
+def telemetry_gaps(flight: Flight, gap_s: float = 5.0) -> int:
+    """Gaps of more than ``gap_s`` s of vehicle time between consecutive recorded states."""
+    return int(np.count_nonzero(np.diff(flight.t) > gap_s))
+
+
+def _fig_timeline(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, written: list[pathlib.Path]) -> None:
+    s = f.states
+    clock = _Clock(f)
+    x = clock.x(f.t)
+    fig = _figure(11.0, 7.5)
+    gs = fig.add_gridspec(4, 2, height_ratios=[2.2, 0.7, 1.2, 1.3], width_ratios=[4.0, 1.25])
+    ax_soc = fig.add_subplot(gs[0, 0])
+    ax_mode = fig.add_subplot(gs[1, 0], sharex=ax_soc)
+    ax_ev = fig.add_subplot(gs[2, 0], sharex=ax_soc)
+    ax_link = fig.add_subplot(gs[3, 0], sharex=ax_soc)
+    ax_txt = fig.add_subplot(gs[:, 1])
+    # state of charge
+    ax_soc.plot(x, 100.0 * f.soc, color="C0", lw=1.6, label="state of charge")
+    ax_soc.set_ylim(0.0, 105.0)
+    ax_soc.set_ylabel("state of charge [%]")
+    ax_soc.grid(alpha=0.3)
+    _sun_marks(ax_soc, f, clock, sun)
+    ax_soc.legend(fontsize=8, loc="upper left")
+    # flight mode and lockstep holds
+    dt_end = float(np.median(np.diff(x))) if x.size > 1 else 1.0 / 3600.0
+    for i0, i1, mode in _spans(s["mode"]):
+        xe = x[i1] if i1 < x.size else x[-1] + dt_end
+        ax_mode.broken_barh([(x[i0], xe - x[i0])], (1.1, 0.8), color=_MODE_COLORS.get(str(mode), "0.6"), lw=0)
+    for i0, i1, hold in _spans(s["holding"]):
+        if hold:
+            xe = x[i1] if i1 < x.size else x[-1] + dt_end
+            ax_mode.broken_barh([(x[i0], max(xe - x[i0], dt_end))], (0.1, 0.8), color="0.35", lw=0)
+    for mode in dict.fromkeys(str(m) for m in s["mode"]):
+        ax_mode.plot([], [], lw=6, color=_MODE_COLORS.get(mode, "0.6"), label=mode or "(no mode)")
+    if s["holding"].any():
+        ax_mode.plot([], [], lw=6, color="0.35", label="holding for a plan (lockstep)")
+    ax_mode.set_ylim(0.0, 2.0)
+    ax_mode.set_yticks([0.5, 1.5], ["holding", "mode"], fontsize=8)
+    ax_mode.legend(fontsize=7, loc="upper left", ncols=4, bbox_to_anchor=(0.0, -0.05))
+    # events by kind, coloured by severity; solves that needed the failure policy
+    kinds = sorted({e.kind for _, e in f.events} | ({"solver policy"} if any(r.policy != "warm" for _, r in f.solves) else set()))
+    row = {k: i for i, k in enumerate(kinds)}
+    for sev, color in _SEVERITY_COLORS.items():
+        pts = [(clock.x(t), row[e.kind]) for t, e in f.events if e.severity == sev]
+        if pts:
+            xs, ys = zip(*pts)
+            ax_ev.scatter(xs, ys, s=22, marker="|" if sev == "info" else "o", color=color, label=sev, zorder=3)
+    bad = [(clock.x(t), row["solver policy"]) for t, r in f.solves if r.policy != "warm"] if "solver policy" in row else []
+    if bad:
+        xs, ys = zip(*bad)
+        ax_ev.scatter(xs, ys, s=22, marker="x", color="tab:orange", label="solve not warm (cold retry, tail, orbit)", zorder=3)
+    ax_ev.set_yticks(range(len(kinds)), kinds, fontsize=7)
+    ax_ev.set_ylim(-0.7, max(len(kinds), 1) - 0.3)
+    ax_ev.grid(alpha=0.3, axis="x")
+    ax_ev.set_ylabel("events", fontsize=8)
+    if kinds:
+        ax_ev.legend(fontsize=7, loc="upper left", ncols=4, bbox_to_anchor=(0.0, -0.05))
+    # link health: states received per minute of vehicle time
+    minute = np.floor((f.t - f.t[0]) / 60.0).astype(int)
+    counts = np.bincount(minute)
+    if counts.size > 1 and f.t[-1] - f.t[0] < 60.0 * counts.size - 1.0:  # the last minute is not whole
+        counts = counts[:-1]
+    xm = clock.x(f.t[0] + 60.0 * np.arange(counts.size))
+    ax_link.step(xm, counts, where="post", color="C4", lw=1.2, label="states received per minute")
+    ax_link.set_ylim(0.0, max(65.0, float(counts.max()) * 1.1))
+    ax_link.set_ylabel("states / min", fontsize=8)
+    ax_link.grid(alpha=0.3)
+    ax_link.legend(fontsize=7, loc="lower left")
+    for a in (ax_soc, ax_mode, ax_ev):
+        a.tick_params(labelbottom=False)
+    _clock_axes(ax_link, float(x[-1] - x[0]), None, clock.label)
+    _utc_axis(ax_soc, float(x[-1] - x[0]), clock.offset_h)
+    # the summary's counters
+    ax_txt.axis("off")
+    lines = ["Link and plan health", ""]
+    if f.summary:
+        for key, name, fmt in LINK_COUNTERS:
+            v = f.summary.get(key)
+            lines.append(f"{name:<27}{format(v, fmt) if isinstance(v, (int, float)) else '—':>7}")
+    else:
+        lines.append("no /summary in the recording" + (" (truncated)" if f.truncated else ""))
+    lines += ["", f"{'telemetry gaps > 5 s':<27}{telemetry_gaps(f):>7}",
+              f"{'lowest state of charge':<27}{100.0 * float(np.nanmin(f.soc)):>6.1f}%",
+              f"{'final state of charge':<27}{100.0 * float(f.soc[-1]):>6.1f}%"]
+    ax_txt.text(0.0, 1.0, "\n".join(lines), va="top", ha="left", family="monospace", fontsize=7.5, transform=ax_txt.transAxes)
+    fig.suptitle(f"Timeline: {f.label} (night shaded)")
+    _save(fig, out / f"timeline_{slug}.png", written)
 
 
 def _sun_pointer(ax: Any, sun: np.ndarray | None, length_km: float, *, at: tuple[float, float] = (0.0, 0.0)) -> None:
@@ -197,7 +470,9 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     fig = _figure(13.0, 6.0)
     ax = fig.add_subplot(1, 2, 1)
     _station(ax, f)
-    sc = ax.scatter(east, north, c=f.hours, s=1.0, cmap="viridis", rasterized=True)
+    clock = _Clock(f)
+    x_clock = clock.x(f.t)
+    sc = ax.scatter(east, north, c=x_clock, s=1.0, cmap="viridis", rasterized=True)
     ax.plot(east[0], north[0], "k^", ms=6, label="start")
     _sun_pointer(ax, sun, 0.9 * r_km)
     ax.set_aspect("equal")
@@ -208,11 +483,14 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     ax.set_ylabel("north [km]")
     ax.set_title("from above")
     ax.legend(fontsize=7, loc="lower left")
-    fig.colorbar(sc, ax=ax, label=_time_label(f), shrink=0.8)
+    from matplotlib.ticker import FuncFormatter
+
+    fig.colorbar(sc, ax=ax, label=f"local time ({_zone(clock.offset_h)})", shrink=0.8,
+                 format=FuncFormatter(lambda v, _: _hhmm(v)))
 
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
     keep = np.unique(np.linspace(0, f.n_states - 1, min(f.n_states, 20000)).astype(int))
-    ax3.scatter(east[keep], north[keep], h[keep], c=f.hours[keep], s=0.6, cmap="viridis",
+    ax3.scatter(east[keep], north[keep], h[keep], c=x_clock[keep], s=0.6, cmap="viridis",
                 rasterized=True)
     a = np.linspace(0, 2 * math.pi, 100)
     r = f.vehicle.station_radius / 1e3
@@ -231,17 +509,18 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     ax3.set_ylabel("north [km]")
     ax3.set_zlabel("altitude [km]")
     ax3.set_title("in 3D (golden: toward the sun)")
-    when = (t_sun - f.t[0]) / 3600.0
-    fig.suptitle(f"Flight path: {f.label} (cf. Figs. 9-10; sun at {when:.2f} h)")
+    fig.suptitle(f"Flight path: {f.label} (cf. Figs. 9-10; sun at {_clock_text(t_sun, clock.offset_h)} local, "
+                 f"{_clock_text(t_sun)} UTC)")
     _save(fig, out / f"path_{slug}.png", written)
 
 
 def _fig_orbit(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
                written: list[pathlib.Path]) -> None:
     s = f.states
-    i0, i1, note = _orbit_window(f, orbit_h)
+    i0, i1, _ = _orbit_window(f, orbit_h)
     sl = slice(i0, i1)
-    minutes = (f.t[sl] - f.t[i0]) / 60.0
+    clock = _Clock(f)
+    x_clock = clock.x(f.t[sl])
     east, north = s["y"][sl] / 1e3, s["x"][sl] / 1e3
     mid = f.t[(i0 + i1 - 1) // 2]
     sun_arr = sun_vectors(f, np.array([mid]))
@@ -278,24 +557,23 @@ def _fig_orbit(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     for k, (name, values) in enumerate(panels):
         a = fig.add_subplot(gs[k, 1], sharex=first)
         first = first or a
-        a.plot(minutes, values, lw=1.3)
+        a.plot(x_clock, values, lw=1.3)
         a.set_ylabel(name, fontsize=8)
         a.grid(alpha=0.3)
         a.tick_params(labelsize=8)
         if k < len(panels) - 1:
             a.tick_params(labelbottom=False)
-    a.set_xlabel("time in the window [min]")
-    start_h = (f.t[i0] - f.t[0]) / 3600.0
-    fig.suptitle(f"One orbit in detail: {f.label}, {start_h:.2f} h after the start, "
-                 f"{(f.t[i1 - 1] - f.t[i0]) / 60.0:.1f} min{note} (cf. Fig. 11)")
+    _clock_axes(a, float(x_clock[-1] - x_clock[0]), clock.offset_h, f"local time ({_zone(clock.offset_h)})", utc=False)
+    fig.suptitle(f"One orbit in detail: {f.label}, {orbit_window_text(f, orbit_h)} (cf. Fig. 11)", fontsize=10)
     _save(fig, out / f"orbit_{slug}.png", written)
 
 
 # ---------------------------------------------------------------------------------------- summary
 def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
     """The Table-12 numbers and solver statistics of each flight (energies in MJ and kWh,
-    times in s wall; the battery capacity and the final state of charge from the recorded
-    aircraft). ``improvement_kWh`` is the final total energy minus that of the first
+    times in s wall; the battery capacity and the final and lowest state of charge from the
+    recorded aircraft; the start as ``YYYY-MM-DD HH:MM`` UTC and local; the link's counters of
+    :data:`LINK_COUNTERS` from the recording's ``/summary``, None without one). ``improvement_kWh`` is the final total energy minus that of the first
     ``orbit`` flight of the same season (None if there is none, or for the orbit itself)."""
     rows = []
     for f in flights:
@@ -312,6 +590,12 @@ def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
             "E_end_MJ": float(f.states["E"][-1] / 1e6),
             "capacity_MJ": float(f.vehicle.capacity / 1e6),
             "soc_end": float(f.soc[-1]),
+            "soc_min": float(np.nanmin(f.soc)),
+            "t_start_utc": _clock_text(float(f.t[0]), 0.0, date=True),
+            "t_start_local": _clock_text(float(f.t[0]), f.vehicle.utc_offset_h, date=True),
+            "utc_offset_h": float(f.vehicle.utc_offset_h),
+            "telemetry_gaps": telemetry_gaps(f),
+            **{key: (f.summary or {}).get(key) for key, _, _ in LINK_COUNTERS},
             "TE_end_MJ": float(te[-1] / 1e6),
             "max_radius_m": float(np.nanmax(f.radius)),
             "n_solves": len(f.solves),
@@ -338,7 +622,7 @@ def _n(v: float | None, fmt: str = ".2f") -> str:
     return "—" if v is None or not math.isfinite(v) else format(v, fmt)
 
 
-def _write_summary(flights: Sequence[Flight], figures: Sequence[pathlib.Path],
+def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures: Sequence[pathlib.Path],
                    out: pathlib.Path, orbit_h: float) -> pathlib.Path:
     rows = summary_rows(flights)
     k = _MJ_PER_KWH
@@ -346,14 +630,15 @@ def _write_summary(flights: Sequence[Flight], figures: Sequence[pathlib.Path],
         "# Flight report",
         "",
         "Total energy = battery + m g (h - h_min). Improvement: final total energy minus that of "
-        "the orbit recording of the same season (as in the paper's Table 12).",
+        "the orbit recording of the same season (as in the paper's Table 12). Clock times are "
+        "local standard time at the recording's site (UTC + its offset) and UTC, as on the figures.",
         "",
         "## Energy (cf. Table 12)",
         "",
         "| recording | planner | season | duration [h] | max total energy [MJ] | [kWh] "
         "| final battery [MJ] | [kWh] | final total energy [MJ] | [kWh] | improvement [kWh] "
-        "| max distance [m] | battery capacity [MJ] | final SOC [%] |",
-        "|---|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
+        "| max distance [m] | battery capacity [MJ] | final SOC [%] | lowest SOC [%] |",
+        "|---|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
         note = " (truncated)" if r["truncated"] else ""
@@ -363,8 +648,33 @@ def _write_summary(flights: Sequence[Flight], figures: Sequence[pathlib.Path],
             f"| {r['E_end_MJ']:.2f} | {r['E_end_MJ'] / k:.2f} "
             f"| {r['TE_end_MJ']:.2f} | {r['TE_end_MJ'] / k:.2f} "
             f"| {_n(r['improvement_kWh'])} | {r['max_radius_m']:.0f} "
-            f"| {r['capacity_MJ']:.2f} | {100.0 * r['soc_end']:.1f} |"
+            f"| {r['capacity_MJ']:.2f} | {100.0 * r['soc_end']:.1f} | {100.0 * r['soc_min']:.1f} |"
         )
+    lines += [
+        "",
+        "## Clock time",
+        "",
+        "| recording | zone | start (local) | start (UTC) | end (local) | sunrise (local) | sunset (local) | detailed orbit |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for f, r, sun in zip(flights, rows, suns):
+        off = r["utc_offset_h"]
+        rises = ", ".join(_clock_text(t, off) for t in sun.rises) or "—"
+        sets = ", ".join(_clock_text(t, off) for t in sun.sets) or "—"
+        lines.append(f"| `{r['file']}` | {_zone(off)} | {r['t_start_local']} | {r['t_start_utc']} "
+                     f"| {_clock_text(float(f.t[-1]), off, date=True)} | {rises} | {sets} | {orbit_window_text(f, orbit_h)} |")
+    lines += [
+        "",
+        "## Link and plan health",
+        "",
+        "From each recording's `/summary` (— where it has none) and its recorded states.",
+        "",
+        "| recording | " + " | ".join(name for _, name, _ in LINK_COUNTERS) + " | telemetry gaps > 5 s |",
+        "|---|" + "--:|" * (len(LINK_COUNTERS) + 1),
+    ]
+    for r in rows:
+        cells = [format(r[key], fmt) if isinstance(r[key], (int, float)) else "—" for key, _, fmt in LINK_COUNTERS]
+        lines.append(f"| `{r['file']}` | " + " | ".join(cells) + f" | {r['telemetry_gaps']} |")
     lines += [
         "",
         "## Solver",
@@ -381,8 +691,8 @@ def _write_summary(flights: Sequence[Flight], figures: Sequence[pathlib.Path],
         )
     lines += ["", "## Figures", ""]
     lines += [f"![{p.stem}]({p.name})" for p in figures]
-    lines += ["", f"Detailed orbit: {orbit_h:g} h after the start of each recording, "
-              f"{ORBIT_WINDOW_S / 60:.0f} min.", ""]
+    lines += ["", f"Detailed orbit: {ORBIT_WINDOW_S / 60:.0f} min from {orbit_h:g} h after the start of each recording, "
+              "or its last 8 min when it ends before (column *detailed orbit* above, as in each orbit figure's title).", ""]
     for f in flights:
         if f.truncated:
             lines.append(f"* `{f.path.name}` is truncated ({f.stop_reason}); shown up to where "
@@ -391,7 +701,8 @@ def _write_summary(flights: Sequence[Flight], figures: Sequence[pathlib.Path],
             lines.append(f"* `{f.path.name}`: {f.skipped} payloads could not be decoded.")
         lines.append(f"* `{f.path.name}`: vehicle data from {f.vehicle.source} (battery "
                      f"{f.vehicle.capacity / 1e6:.2f} MJ, mass {f.vehicle.mass:.1f} kg, h_min "
-                     f"{f.vehicle.h_min:.0f} m).")
+                     f"{f.vehicle.h_min:.0f} m; site {f.vehicle.latitude_deg:.4f}, {f.vehicle.longitude_deg:.4f}, "
+                     f"{_zone(f.vehicle.utc_offset_h)}).")
     path = out / "summary.md"
     try:
         path.write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -413,7 +724,8 @@ def make_report(
         paths: one or more ``.mcap`` recordings (truncated ones are used up to where they end).
         out_dir: output directory (created).
         orbit_time: start of the detailed orbit after the start of each recording [h]; default
-            2 h. Moved to the last 8 minutes when a recording is shorter.
+            2 h. Moved to the last 8 minutes when a recording ends before (the whole recording
+            when it is shorter); the orbit figure and ``summary.md`` give the window used.
         progress: show progress lines on stderr while reading.
 
     Returns:
@@ -435,18 +747,20 @@ def make_report(
     except OSError as exc:
         raise ReportError(f"cannot create {out}: {exc}") from exc
     written: list[pathlib.Path] = []
-    _fig_energy(flights, out, written)
+    suns = [sun_times(f) for f in flights]
+    _fig_energy(flights, suns, out, written)
     used: set[str] = set()
-    for f in flights:
+    for f, sun in zip(flights, suns):
         slug = _slug(f.label)
         base, k = slug, 2
         while slug in used:
             slug, k = f"{base}_{k}", k + 1
         used.add(slug)
-        _fig_power(f, slug, out, written)
+        _fig_power(f, sun, slug, out, written)
+        _fig_timeline(f, sun, slug, out, written)
         _fig_path(f, slug, float(orbit_h), out, written)
         _fig_orbit(f, slug, float(orbit_h), out, written)
-    written.append(_write_summary(flights, written, out, float(orbit_h)))
+    written.append(_write_summary(flights, suns, written, out, float(orbit_h)))
     return written
 
 
