@@ -29,6 +29,7 @@ import importlib.resources
 import json
 import math
 from collections.abc import Mapping, Sequence
+from types import SimpleNamespace
 from typing import Any, Final
 
 from google.protobuf.descriptor import Descriptor, EnumDescriptor, FieldDescriptor
@@ -258,17 +259,30 @@ class Station:
 
     @classmethod
     def of_config(cls, config: Mapping[str, Any]) -> Station | None:
-        """The station of a ``/config`` payload (site and the vehicle's limits), or None when the
-        payload does not hold one (an older or partial record)."""
+        """The station of a ``/config`` payload: the site, the vehicle's limits and the run's
+        station override (``rehearsal.station``, resolved as
+        :meth:`sitl_aircraft.mission.Station.of` does), or None when the payload holds none (an
+        older or partial record)."""
+        from sitl_aircraft.mission import Station as Radii
+        from sitl_aircraft.params import ConfigError
+
         try:
-            site = config["site"]
-            lim = config["vehicle_params"]["limits"]
-            values = (site["latitude_deg"], site["longitude_deg"], lim["station_radius"],
-                      lim["station_radius_hard"], lim["h_min"])
-            numbers = [float(v) for v in values]
-        except (KeyError, TypeError, ValueError):
+            site, lim = config["site"], config["vehicle_params"]["limits"]
+            override = (config.get("rehearsal") or {}).get("station") or {}
+            numbers = [float(v) for v in (site["latitude_deg"], site["longitude_deg"], lim["station_radius"],
+                                          lim["station_radius_hard"], lim["h_min"],
+                                          override.get("radius") or 0.0, override.get("radius_hard") or 0.0)]
+        except (AttributeError, KeyError, TypeError, ValueError):
             return None
-        return cls(*numbers) if all(math.isfinite(v) for v in numbers) else None
+        if not all(math.isfinite(v) for v in numbers):
+            return None
+        lat, lon, r, rh, h_min, r_set, rh_set = numbers
+        limits = SimpleNamespace(limits=SimpleNamespace(station_radius=r, station_radius_hard=rh))
+        try:
+            radii = Radii.of(limits, r_set, rh_set)  # type: ignore[arg-type]  # only the limits are read
+        except ConfigError:  # radii out of range: no station to draw
+            return None
+        return cls(lat, lon, radii.radius, radii.radius_hard, h_min)
 
 
 def _finite(payload: Mapping[str, Any], *keys: str) -> tuple[float, ...] | None:

@@ -44,6 +44,7 @@ __all__ = [
     "PlanRecord",
     "SolveRecord",
     "EventRecord",
+    "EVENT_DATA_FIELDS",
     "ForecastRecord",
     "FORECAST_TOPIC",
     "from_dict",
@@ -228,6 +229,25 @@ document(SolveRecord, {
 })
 
 
+#: Key -> (unit, description, JSON type) of what an event's ``data`` may hold (which keys
+#: depends on the kind); the ``hale.Event`` schema lists them.
+EVENT_DATA_FIELDS: Mapping[str, tuple[str, str, str]] = {
+    "pid": ("-", "process id of the vehicle (kind vehicle)", "integer"),
+    "plan_id": ("-", "plan concerned (solver-failure, chunk-resent, ack-overruled)", "integer"),
+    "planner": ("", "planner that was called (solver-failure)", "string"),
+    "policy": ("", "failure policy flown (solver-failure)", "string"),
+    "chunks": ("-", "indices of the plan chunks resent (chunk-resent)", "integer[]"),
+    "margin_MJ": ("MJ", "night margin of the forecast (forecast)", "number"),
+    "dropped": ("-", "frames dropped since the last such event (link)", "integer"),
+    "rx_dropped_foreign": ("-", "frames dropped as not from the bound vehicle so far (link)", "integer"),
+    "rx_foreign": ("-", "frames from other senders so far (link)", "integer"),
+    "rx_bad_signature": ("-", "frames with a wrong signature so far (link)", "integer"),
+    "rx_unsigned": ("-", "unsigned frames on a signed link so far (link)", "integer"),
+    "wait_s": ("s", "wall time the ground station waits for the vehicle in lockstep (link)", "number"),
+    "ls_grace": ("s", "the vehicle's lockstep grace LS_GRACE (link)", "number"),
+}
+
+
 @dataclass(frozen=True)
 class EventRecord:
     """Something an operator wants to see in a log: kind, severity and a sentence."""
@@ -235,7 +255,7 @@ class EventRecord:
     kind: str  # mode, plan-rejected, chunk-resent, solver-failure, resync, vehicle-restart, clock-jump, statustext, link, vehicle
     text: str
     severity: str = "info"  # info, warning, error
-    data: dict[str, Any] = field(default_factory=dict)
+    data: dict[str, Any] = field(default_factory=dict, metadata={"keys": EVENT_DATA_FIELDS})
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -453,6 +473,10 @@ def json_schema(cls: type, *, title: str | None = None, description: str | None 
         choices = f.metadata.get("choices") if f.metadata else None
         if choices:
             prop["enum"] = list(choices)
+        keys = f.metadata.get("keys") if f.metadata else None
+        if keys:  # a free-form mapping whose possible keys are documented
+            prop["properties"] = _keys_schema(keys)
+            prop["additionalProperties"] = True
         props[f.name] = prop
         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:  # type: ignore[misc]
             required.append(f.name)
@@ -469,6 +493,21 @@ def json_schema(cls: type, *, title: str | None = None, description: str | None 
     if required:
         schema["required"] = required
     return schema
+
+
+def _keys_schema(keys: Mapping[str, tuple[str, str, str]]) -> dict[str, Any]:
+    """Properties of a table key -> (unit, description, JSON type; ``T[]``: array of T)."""
+    props: dict[str, Any] = {}
+    for key, (unit, doc, kind) in keys.items():
+        prop: dict[str, Any] = ({"type": "array", "items": {"type": kind[:-2]}} if kind.endswith("[]")
+                                else {"type": kind})
+        desc = _describe(unit, doc)
+        if desc:
+            prop["description"] = desc
+        if unit:
+            prop["unit"] = unit
+        props[key] = prop
+    return props
 
 
 def table_schema(title: str, description: str, table: Mapping[str, tuple[str, str]],

@@ -1,0 +1,307 @@
+"""A recording in Foxglove's terms (gcs_planner/log/foxglove.py, the recorder's schemas):
+
+* every JSON channel's schema lists its fields, and every recorded message validates against the
+  schema of its channel (jsonschema; a null stands for a value that is absent or not finite,
+  docs/recording.md);
+* the ``foxglove.*`` schemas are generated from Foxglove's published definitions (the pinned
+  foxglove-schemas-protobuf package) and every Foxglove message validates strictly;
+* events and status text are on a ``foxglove.Log`` channel, the station, the flown path and the
+  planned horizon on ``foxglove.SceneUpdate`` and ``foxglove.GeoJSON`` channels;
+* the schemas are accepted by the JSON-schema reader of Foxglove and Lichtblick
+  (``parseJsonSchema`` of their mcap-support package), apart from the two documented exceptions.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import pathlib
+from typing import Any
+
+import jsonschema
+import numpy as np
+import pytest
+from test_export import write_synthetic_recording
+
+from gcs_planner.log import foxglove as fx
+from gcs_planner.log import topics as tp
+from gcs_planner.log.reader import open_recording
+from gcs_planner.log.writer import LOCATION_TOPIC, Recorder
+from sitl_aircraft.geodesy import latlon_to_ne
+from sitl_aircraft.layout import STATE
+
+#: Channels whose schema Foxglove's JSON-schema reader rejects (documented in docs/recording.md,
+#: "Known limits"): matrices (the plan's states and controls) and the run configuration's
+#: free-form parts.
+FOXGLOVE_UNREADABLE = {tp.PLAN_TOPIC, tp.CONFIG_TOPIC}
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    path = tmp_path_factory.mktemp("fx") / "synthetic.mcap"
+    write_synthetic_recording(path, hours=0.1)
+    return path
+
+
+@pytest.fixture(scope="module")
+def rehearsal(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    from gcs_planner.rehearse import RehearsalConfig, rehearse
+
+    out = tmp_path_factory.mktemp("fxr")
+    summary = rehearse(RehearsalConfig(planner="orbit", season="winter", hours=0.05, out_dir=out, progress=False))
+    return pathlib.Path(summary["mcap"])
+
+
+def _nullable(schema: Any) -> Any:
+    """The schema as the hale.* channels are meant: a null stands for an absent or non-finite
+    value of any type (JSON has no NaN; Foxglove's reader accepts no type unions, so the
+    recorded schemas name the type of the value alone)."""
+    if isinstance(schema, list):
+        return [_nullable(s) for s in schema]
+    if not isinstance(schema, dict):
+        return schema
+    out = {k: _nullable(v) for k, v in schema.items()}
+    if isinstance(out.get("type"), str):
+        out["type"] = [out["type"], "null"]
+    if "enum" in out:
+        out["enum"] = [*out["enum"], None]
+    return out
+
+
+def _nullable_validator(schema: dict[str, Any]) -> jsonschema.protocols.Validator:
+    return jsonschema.Draft202012Validator(_nullable(schema))
+
+
+def _check_recording(path: pathlib.Path) -> dict[str, int]:
+    reader = open_recording(path)
+    counts = {}
+    for topic, ch in reader.channels().items():
+        if ch.message_encoding != "json":
+            assert ch.message_encoding == "mavlink2" and ch.metadata["dialect"] == "hale", topic
+            continue
+        assert ch.schema_encoding == "jsonschema", topic
+        schema = json.loads(ch.schema_data)
+        jsonschema.Draft202012Validator.check_schema(schema)
+        assert schema.get("type") == "object" and schema.get("properties"), f"{topic}: {ch.schema_name} lists no fields"
+        strict = ch.schema_name.startswith("foxglove.")
+        validator = jsonschema.Draft202012Validator(schema) if strict else _nullable_validator(schema)
+        n = 0
+        for msg in reader.iter_messages([topic]):
+            errors = sorted(validator.iter_errors(msg.json()), key=lambda e: e.path)
+            assert not errors, f"{topic} at {msg.log_time_ns}: {errors[0].message} at {list(errors[0].path)}"
+            n += 1
+        counts[topic] = n
+    return counts
+
+
+def test_every_message_validates_against_its_schema(synthetic: pathlib.Path) -> None:
+    counts = _check_recording(synthetic)
+    for topic in (tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.SUMMARY_TOPIC,
+                  LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC, fx.MAP_TOPIC):
+        assert counts.get(topic, 0) > 0, topic
+
+
+@pytest.mark.slow
+def test_a_rehearsal_validates_against_its_schemas(rehearsal: pathlib.Path) -> None:
+    counts = _check_recording(rehearsal)
+    for topic in (tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.PARAMS_TOPIC,
+                  tp.SUMMARY_TOPIC, tp.FORECAST_TOPIC, LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC, fx.MAP_TOPIC):
+        assert counts.get(topic, 0) > 0, topic
+    assert _foxglove_reader_problems(rehearsal) == {}
+
+
+def test_a_wrong_message_does_not_validate() -> None:
+    """The validation above can fail: a wrong type or an unknown enum value is caught."""
+    state = _nullable_validator(tp.json_schema(tp.VehicleState))
+    assert not list(state.iter_errors({**_state_payload(), "V": None}))  # null: not finite
+    assert list(state.iter_errors({**_state_payload(), "h": "high"}))
+    assert list(state.iter_errors({k: v for k, v in _state_payload().items() if k != "x"}))  # required
+    log = jsonschema.Draft202012Validator(fx.foxglove_schema("Log"))
+    good = fx.to_json(fx.message("Log", level=2, message="m", name="n"))
+    assert not list(log.iter_errors(good))
+    assert list(log.iter_errors({**good, "level": 9}))
+    fix = jsonschema.Draft202012Validator(fx.foxglove_schema("LocationFix"))
+    assert list(fix.iter_errors({"position_covariance": [0.0] * 8}))  # the definition's length 9
+
+
+def _state_payload() -> dict[str, Any]:
+    return tp.VehicleState(t=1.7e9, x=0.0, y=0.0, h=18e3, V=30.0, gamma=0.0, psi=0.0, E=3e7).as_dict()
+
+
+# ------------------------------------------------------------------------------ published definitions
+def test_foxglove_schemas_come_from_the_published_definitions(synthetic: pathlib.Path) -> None:
+    channels = open_recording(synthetic).channels()
+    for topic, name in ((LOCATION_TOPIC, "LocationFix"), (fx.LOG_TOPIC, "Log"), (fx.SCENE_TOPIC, "SceneUpdate"),
+                        (fx.MAP_TOPIC, "GeoJSON")):
+        ch = channels[topic]
+        assert ch.schema_name == f"foxglove.{name}"
+        recorded = json.loads(ch.schema_data)
+        assert recorded == fx.foxglove_schema(name)
+        cls = getattr(importlib.import_module(f"foxglove_schemas_protobuf.{name}_pb2"), name)
+        assert list(recorded["properties"]) == [f.name for f in cls.DESCRIPTOR.fields]  # every field, in order
+        assert fx.FOXGLOVE_SCHEMAS_DISTRIBUTION in recorded["$comment"]
+    fix = fx.foxglove_schema("LocationFix")["properties"]
+    assert fix["timestamp"]["properties"]["nsec"] == {"type": "integer", "minimum": 0, "maximum": 999_999_999}
+    assert fix["position_covariance"]["minItems"] == fix["position_covariance"]["maxItems"] == 9
+    assert [c["title"] for c in fix["position_covariance_type"]["oneOf"]] == ["UNKNOWN", "APPROXIMATED",
+                                                                             "DIAGONAL_KNOWN", "KNOWN"]
+    assert fix["latitude"] == {"type": "number", "description": "Latitude in degrees"}
+    level = fx.foxglove_schema("Log")["properties"]["level"]["oneOf"]
+    assert {c["title"]: c["const"] for c in level} == {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4,
+                                                        "FATAL": 5}
+    lines = fx.foxglove_schema("SceneUpdate")["properties"]["entities"]["items"]["properties"]["lines"]
+    assert lines["items"]["properties"]["points"]["items"]["title"] == "foxglove.Point3"
+    lifetime = fx.foxglove_schema("SceneUpdate")["properties"]["entities"]["items"]["properties"]["lifetime"]
+    assert lifetime["title"] == "duration" and "minimum" not in lifetime["properties"]["sec"]
+
+
+def test_location_fix_matches_the_recorded_position(synthetic: pathlib.Path) -> None:
+    fixes = list(open_recording(synthetic).iter_messages([LOCATION_TOPIC]))
+    assert fixes
+    for m in fixes:
+        fix = m.json()
+        assert fix["timestamp"]["sec"] * 1_000_000_000 + fix["timestamp"]["nsec"] == m.log_time_ns
+        assert fix["position_covariance"] == [0.0] * 9 and fix["position_covariance_type"] == 0
+        assert abs(fix["latitude"] - 35.0853) < 0.1 and abs(fix["longitude"] + 106.6056) < 0.1
+
+
+# ------------------------------------------------------------------------------ views
+def test_events_are_on_the_log_channel(synthetic: pathlib.Path) -> None:
+    reader = open_recording(synthetic)
+    events = [(m.log_time_ns, m.json()) for m in reader.iter_messages([tp.EVENT_TOPIC])]
+    logs = [(m.log_time_ns, m.json()) for m in reader.iter_messages([fx.LOG_TOPIC])]
+    assert len(logs) == len(events) >= 3
+    levels = set()
+    for (t_ev, ev), (t_log, log) in zip(events, logs, strict=True):
+        assert t_log == t_ev
+        assert log["message"] == ev["text"] and log["name"] == ev["kind"]
+        assert log["level"] == fx.LOG_LEVELS[ev["severity"]]
+        assert log["timestamp"]["sec"] * 1_000_000_000 + log["timestamp"]["nsec"] == t_ev
+        levels.add(log["level"])
+    assert levels == {2, 3, 4}  # info, warning, error in the synthetic run
+
+
+def _entities(path: pathlib.Path) -> dict[str, list[dict[str, Any]]]:
+    out: dict[str, list[dict[str, Any]]] = {}
+    for m in open_recording(path).iter_messages([fx.SCENE_TOPIC]):
+        for ent in m.json()["entities"]:
+            assert ent["frame_id"] == fx.SCENE_FRAME
+            out.setdefault(ent["id"], []).append(ent)
+    return out
+
+
+def test_scene_shows_station_path_and_horizon(synthetic: pathlib.Path) -> None:
+    reader = open_recording(synthetic)
+    config = next(reader.iter_messages([tp.CONFIG_TOPIC])).json()
+    lim = config["vehicle_params"]["limits"]
+    ents = _entities(synthetic)
+    (station,) = ents["station"]
+    radii = [np.hypot([p["x"] for p in ln["points"]], [p["y"] for p in ln["points"]]) for ln in station["lines"]]
+    assert np.allclose(radii[0], lim["station_radius"]) and np.allclose(radii[1], lim["station_radius_hard"])
+    assert all(p["z"] == lim["h_min"] for ln in station["lines"] for p in ln["points"])
+    assert station["lines"][0]["type"] == 1  # LINE_LOOP
+
+    plans = [m.json() for m in reader.iter_messages([tp.PLAN_TOPIC])]
+    horizons = ents["horizon"]
+    assert len(horizons) == len(plans)
+    for plan, ent in zip(plans, horizons, strict=True):  # east-north-up: x east, y north
+        st = np.asarray(plan["states"])
+        pts = ent["lines"][0]["points"]
+        assert [p["x"] for p in pts] == list(st[:, STATE.y]) and [p["y"] for p in pts] == list(st[:, STATE.x])
+        assert [p["z"] for p in pts] == list(st[:, STATE.h])
+
+    states = [m.json() for m in reader.iter_messages([tp.STATE_TOPIC])]
+    segments = [ents[k][0] for k in sorted(k for k in ents if k.startswith("path/"))]
+    flown = [p for i, seg in enumerate(segments) for p in seg["lines"][0]["points"][(1 if i else 0):]]
+    assert len(segments) == math.ceil((len(states) - 1) / fx.PATH_SEGMENT_POINTS)
+    assert [(p["y"], p["x"], p["z"]) for p in flown] == [(s["x"], s["y"], s["h"]) for s in states]
+
+
+def test_map_shows_station_and_horizon(synthetic: pathlib.Path) -> None:
+    reader = open_recording(synthetic)
+    config = next(reader.iter_messages([tp.CONFIG_TOPIC])).json()
+    site, lim = config["site"], config["vehicle_params"]["limits"]
+    maps = [json.loads(m.json()["geojson"]) for m in reader.iter_messages([fx.MAP_TOPIC])]
+    plans = [m.json() for m in reader.iter_messages([tp.PLAN_TOPIC])]
+    assert len(maps) == 1 + len(plans)  # the station at /config, then one per plan
+    for collection in maps:
+        soft, hard = collection["features"][:2]
+        for feature, radius in ((soft, lim["station_radius"]), (hard, lim["station_radius_hard"])):
+            ring = np.asarray(feature["geometry"]["coordinates"][0])
+            assert (ring[0] == ring[-1]).all()
+            x, y = latlon_to_ne(site["latitude_deg"], site["longitude_deg"], ring[:, 1], ring[:, 0])
+            assert np.allclose(np.hypot(x, y), radius, atol=0.05)
+    line = maps[-1]["features"][2]["geometry"]
+    assert line["type"] == "LineString"
+    coords = np.asarray(line["coordinates"])
+    x, y = latlon_to_ne(site["latitude_deg"], site["longitude_deg"], coords[:, 1], coords[:, 0])
+    st = np.asarray(plans[-1]["states"])
+    assert np.allclose(x, st[:, STATE.x], atol=0.05) and np.allclose(y, st[:, STATE.y], atol=0.05)
+
+
+def test_views_can_be_turned_off_and_ignore_foreign_payloads(tmp_path: pathlib.Path) -> None:
+    with Recorder(tmp_path / "off.mcap", foxglove=False) as rec:
+        rec.write(tp.EVENT_TOPIC, tp.EventRecord("mode", "mode GUIDED").as_dict(), 1.7e9)
+    assert set(open_recording(tmp_path / "off.mcap").topics()) == {tp.EVENT_TOPIC}
+    with Recorder(tmp_path / "on.mcap") as rec:
+        rec.write(tp.EVENT_TOPIC, {"a": 1}, 1.7e9)  # no text: no log line
+        rec.write(tp.STATE_TOPIC, {"V": 25.0}, 1.7e9)  # no position: no path
+        rec.write(tp.PLAN_TOPIC, {"states": [["x"]]}, 1.7e9)  # no finite point: no horizon
+        rec.write(tp.CONFIG_TOPIC, {"site": None}, 1.7e9)  # no station
+        rec.write(tp.EVENT_TOPIC, tp.EventRecord("link", "x", "warning").as_dict(), 1.7e9 + 1)
+    assert open_recording(tmp_path / "on.mcap").topics() == {tp.EVENT_TOPIC: 2, tp.STATE_TOPIC: 1, tp.PLAN_TOPIC: 1,
+                                                             tp.CONFIG_TOPIC: 1, fx.LOG_TOPIC: 1}
+
+
+# ------------------------------------------------------------------------------ Foxglove's reader
+def _reader_problems(schema: dict[str, Any], path: str = "$") -> list[str]:
+    """What the JSON-schema reader of Foxglove and Lichtblick (``parseJsonSchema`` of their
+    mcap-support package) throws on: an object without ``properties``; a field without one of
+    the types boolean, string, number, integer, object, array (or a ``oneOf`` of numeric
+    ``const`` values); an array whose items are not of one of the scalar types or objects."""
+    if schema.get("type") != "object":
+        return [f"{path}: type {schema.get('type')!r}, not 'object'"]
+    if not isinstance(schema.get("properties"), dict):
+        return [f"{path}: an object without properties"]
+    out = []
+    for name, field in schema["properties"].items():
+        where = f"{path}.{name}"
+        if isinstance(field.get("oneOf"), list):
+            if not all(type(alt.get("const")) in (int, float) for alt in field["oneOf"]):
+                out.append(f"{where}: oneOf of other than numbers")
+            continue
+        kind = field.get("type")
+        if kind == "object":
+            out += _reader_problems(field, where)
+        elif kind == "array":
+            items = field.get("items")
+            item = items.get("type") if isinstance(items, dict) else None
+            if item == "object":
+                out += _reader_problems(items, where + "[]")
+            elif item not in ("boolean", "string", "number", "integer"):
+                out.append(f"{where}[]: items of type {item!r}")
+        elif kind == "string":
+            if field.get("contentEncoding") not in (None, "base64"):
+                out.append(f"{where}: contentEncoding {field['contentEncoding']!r}")
+        elif kind not in ("boolean", "number", "integer"):
+            out.append(f"{where}: type {kind!r}")
+    return out
+
+
+def _foxglove_reader_problems(path: pathlib.Path) -> dict[str, list[str]]:
+    out = {}
+    for topic, ch in open_recording(path).channels().items():
+        if ch.message_encoding == "json" and topic not in FOXGLOVE_UNREADABLE:
+            problems = _reader_problems(json.loads(ch.schema_data))
+            if problems:
+                out[topic] = problems
+    return out
+
+
+def test_foxglove_reader_accepts_the_schemas(synthetic: pathlib.Path) -> None:
+    assert _foxglove_reader_problems(synthetic) == {}
+    assert _reader_problems({"type": "object", "properties": {"m": {"type": "array", "items": {"type": "array"}}}})
+    assert _reader_problems({"type": "object", "properties": {"d": {"type": "object"}}})
+    plan = _reader_problems(json.loads(open_recording(synthetic).channels()[tp.PLAN_TOPIC].schema_data))
+    assert plan == ["$.states[]: items of type 'array'", "$.controls[]: items of type 'array'"]  # documented
