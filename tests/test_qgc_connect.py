@@ -118,6 +118,8 @@ def test_emulated_qgroundcontrol_connect_every_request_answered(harness, model):
                 hale.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY, hale.MAV_PROTOCOL_CAPABILITY_MAVLINK2):
         assert caps & bit
     assert not caps & hale.MAV_PROTOCOL_CAPABILITY_FTP
+    assert h.command(hale.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == hale.MAV_RESULT_ACCEPTED
+    assert h.wait(_is("AUTOPILOT_VERSION")).capabilities == caps
     # MAVFTP probe (the parameter file): a NAK at once, then the parameter protocol
     seq, _, op, size, req, *_, err = _ftp(h, 41, 4, b"@PARAM/param.pck?withdefaults=1")  # OpenFileRO
     assert (seq, op, size, req, err) == (42, mavftp.NAK, 1, 4, mavftp.ERR_FILE_NOT_FOUND)
@@ -135,7 +137,7 @@ def test_emulated_qgroundcontrol_connect_every_request_answered(harness, model):
         assert name in got
     assert got["FENCE_RADIUS"].param_value == got["STN_RADIUS"].param_value == pytest.approx(3300.0)
     assert got["FS_LONG_TIMEOUT"].param_value == got["FS_GCS_TMO"].param_value == 10.0
-    assert got["BATT_CAPACITY"].param_value == round(model.params.battery.capacity / joules_per_mah())
+    assert got["BATT_CAPACITY"].param_value == round(model.params.battery.capacity / joules_per_mah()) == 956900  # docs/gcs_compat.md
     # mission, fence and rally downloads
     assert _download(h, MISSION) == [] and _download(h, RALLY) == []
     (fence,) = _download(h, FENCE)
@@ -255,6 +257,7 @@ def test_uploads_refused_with_the_right_reason_and_a_fence_circle_accepted(harne
     assert h.wait(_is("MISSION_REQUEST_INT", mission_type=FENCE)).seq == 0
     _item(h, FENCE, hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, hale.MAV_FRAME_GLOBAL, 4000.0, lat, lon)
     assert h.wait(_is("MISSION_ACK", mission_type=FENCE)).type == hale.MAV_MISSION_ACCEPTED
+    h.wait(lambda m: m.get_type() == "STATUSTEXT" and "station radius 4000 m" in m.text)
     assert _param(h, "STN_RADIUS") == _param(h, "FENCE_RADIUS") == 4000.0  # live: the breach monitor's radius
     assert _download(h, FENCE)[0].param1 == 4000.0
     # the legacy MISSION_ITEM (degrees as floats) works the same
@@ -293,7 +296,7 @@ def test_an_upload_from_a_vanished_ground_station_is_retried_then_cancelled(harn
 
 
 def test_live_ardupilot_parameters_change_behaviour(harness, model):
-    cfg = vehicle_config_from_dict({"failsafe": {"gcs_timeout": 5.0}})
+    cfg = vehicle_config_from_dict({"failsafe": {"gcs_timeout": 5.0}, "telemetry": {"battery_status": 1.0}})
     h = harness(Clock.paced(1.0), cfg=cfg, wall=ManualClock())
     h.beat()
     # FS_LONG_TIMEOUT is FS_GCS_TMO (setting it echoes both), and sets the GCS-loss timeout
@@ -312,6 +315,7 @@ def test_live_ardupilot_parameters_change_behaviour(harness, model):
     h.wait(lambda m: m.get_type() == "STATUSTEXT" and "heartbeat lost" in m.text)
     assert h.wait(_is("HEARTBEAT")).custom_mode == MODE_LOITER
     assert _set(h, "FS_GCS_ENABL", 0.5) == 1.0  # whole numbers only: refused, old value echoed
+    assert _set(h, "FS_GCS_ENABL", 2.0) == 1.0  # ArduPlane's 2 (heartbeat and RC): refused
     # FENCE_RADIUS is STN_RADIUS: inside the LOITER circle (3000 m) it is breached
     assert _set(h, "FENCE_RADIUS", 2000.0) == 2000.0 and _param(h, "STN_RADIUS") == 2000.0
     st = h.fly(2.0)
@@ -322,7 +326,10 @@ def test_live_ardupilot_parameters_change_behaviour(harness, model):
         h.vt += 2.0
         h.wall.advance(2.0 + 1e-7)
         msgs = h.gather(lambda ms: bool(ms) and ms[-1].get_type() == "HALE_STATE" and vtime(ms[-1]) >= h.vt - 1e-6)
-        return [m for m in msgs if m.get_type() == "SYS_STATUS"][-1], msgs[-1]
+        bs = [m for m in msgs if m.get_type() == "BATTERY_STATUS"][-1]
+        ss = [m for m in msgs if m.get_type() == "SYS_STATUS"][-1]
+        assert bs.battery_remaining == pytest.approx(ss.battery_remaining, abs=1.0)  # the same monitor
+        return ss, msgs[-1]
 
     ss, _ = sys_status()
     assert ss.onboard_control_sensors_enabled & GEOFENCE and not ss.onboard_control_sensors_health & GEOFENCE  # breached
