@@ -6,6 +6,8 @@
 * :mod:`.physics` -- the compiled model (:class:`VehicleModel`) and the truth state stepped in segments.
 * :mod:`.telemetry` -- the messages the vehicle sends and their stream rates (:data:`STREAMS`).
 * :mod:`.service` -- the MAVLink service: commands, parameters (:data:`PARAM_SPECS`), modes, plans, heartbeats.
+* :mod:`.mission_protocol` -- the mission protocol: empty mission and rally, the station as a fence circle.
+* :mod:`.mavftp` -- MAVFTP answered without a file system (a NAK, so tools fall back at once).
 * :mod:`.disturbances` -- hostile conditions (:class:`Disturbances`: wind, gusts, sensor noise), the ``[disturbances]`` table.
 * :mod:`.vehicle` -- :class:`Vehicle`, the loop composing them.
 """

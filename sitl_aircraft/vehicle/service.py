@@ -93,17 +93,16 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
 #: REQUEST_DATA_STREAM groups (MAV_DATA_STREAM) and the streams (SR_* parameters) each one sets,
 #: after ArduPlane's grouping of the messages the vehicle has; HALE_STATE and HOME_POSITION are
 #: in no group (the planner's lifeline is not changed by a stock ground station's rate request).
-_DS = hale
 DATA_STREAMS: Mapping[int, tuple[str, ...]] = MappingProxyType({
-    _DS.MAV_DATA_STREAM_RAW_SENSORS: (),
-    _DS.MAV_DATA_STREAM_EXTENDED_STATUS: ("SR_SYS_STATUS", "SR_GPS_RAW", "SR_POS_TARGET", "SR_EXT_STATE"),
-    _DS.MAV_DATA_STREAM_RC_CHANNELS: (),
-    _DS.MAV_DATA_STREAM_RAW_CONTROLLER: (),
-    _DS.MAV_DATA_STREAM_POSITION: ("SR_GLOBAL_POS",),
-    _DS.MAV_DATA_STREAM_EXTRA1: ("SR_ATTITUDE",),
-    _DS.MAV_DATA_STREAM_EXTRA2: ("SR_VFR_HUD",),
-    _DS.MAV_DATA_STREAM_EXTRA3: ("SR_BATTERY", "SR_SYSTEM_TIME"),
-    _DS.MAV_DATA_STREAM_ALL: ("SR_SYS_STATUS", "SR_GPS_RAW", "SR_POS_TARGET", "SR_EXT_STATE", "SR_GLOBAL_POS", "SR_ATTITUDE",
+    hale.MAV_DATA_STREAM_RAW_SENSORS: (),
+    hale.MAV_DATA_STREAM_EXTENDED_STATUS: ("SR_SYS_STATUS", "SR_GPS_RAW", "SR_POS_TARGET", "SR_EXT_STATE"),
+    hale.MAV_DATA_STREAM_RC_CHANNELS: (),
+    hale.MAV_DATA_STREAM_RAW_CONTROLLER: (),
+    hale.MAV_DATA_STREAM_POSITION: ("SR_GLOBAL_POS",),
+    hale.MAV_DATA_STREAM_EXTRA1: ("SR_ATTITUDE",),
+    hale.MAV_DATA_STREAM_EXTRA2: ("SR_VFR_HUD",),
+    hale.MAV_DATA_STREAM_EXTRA3: ("SR_BATTERY", "SR_SYSTEM_TIME"),
+    hale.MAV_DATA_STREAM_ALL: ("SR_SYS_STATUS", "SR_GPS_RAW", "SR_POS_TARGET", "SR_EXT_STATE", "SR_GLOBAL_POS", "SR_ATTITUDE",
                               "SR_VFR_HUD", "SR_BATTERY", "SR_SYSTEM_TIME"),
 })
 
