@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+import datetime as dt
+import math
 import pathlib
 
 import pytest
+from test_export import truncate_copy, write_synthetic_recording
 
-import datetime as dt
-import math
-
-from gcs_planner.tools.report import ReportError, make_report, orbit_window_text, summary_rows, sun_times
 from gcs_planner.log.flight import load_flight
 from gcs_planner.log.run_config import AssumedConfigWarning
-from test_export import truncate_copy, write_synthetic_recording
+from gcs_planner.tools.report import (
+    ReportError,
+    make_report,
+    orbit_window_text,
+    summary_rows,
+    sun_times,
+)
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -92,7 +97,9 @@ def test_bad_input(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> No
 
 
 def test_cli_hook(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
-    from gcs_planner.cli import main  # the real command line, with the module's add_cli hook
+    from gcs_planner.cli import (
+        main,  # the real command line, with the module's add_cli hook
+    )
 
     assert main(["report", str(recordings[0]), "--out", str(tmp_path / "r"), "--orbit-at", "0.25"]) == 0
     assert (tmp_path / "r" / "summary.md").exists()
@@ -104,12 +111,11 @@ def _write_recording(path: pathlib.Path, t0: float, seconds: int, *, loiter: tup
     """A small recording: full /config (martin2018 at Albuquerque, UTC-7), a state a second
     for ``seconds`` from UNIX ``t0`` on the station circle, LOITER in the seconds ``loiter``,
     held for the first 3 s, events, and ``summary`` as /summary."""
-    from sitl_aircraft.params import load_params
-
     from gcs_planner.log import topics as tp
     from gcs_planner.log.run_config import config_record
     from gcs_planner.log.writer import Recorder
     from gcs_planner.rehearse import RehearsalConfig
+    from sitl_aircraft.params import load_params
 
     params = load_params("martin2018")
     cap = params.battery.capacity
@@ -138,7 +144,7 @@ def _winter_dawn() -> float:
 
 
 def _local(t: float, offset_h: float = -7.0) -> str:
-    return dt.datetime.fromtimestamp(round(t + offset_h * 3600.0), dt.timezone.utc).strftime("%H:%M")
+    return dt.datetime.fromtimestamp(round(t + offset_h * 3600.0), dt.UTC).strftime("%H:%M")
 
 
 def test_a_recording_shorter_than_the_orbit_window_is_summarised_as_drawn(tmp_path: pathlib.Path) -> None:
@@ -166,7 +172,7 @@ def test_summary_in_clock_time_with_sunset_and_link_health(tmp_path: pathlib.Pat
     from sitl_aircraft.sun import SunTable
 
     site = load_params("martin2018").site
-    midnight = dt.datetime.combine(SEASONS["winter"].date, dt.time(0), tzinfo=dt.timezone.utc).timestamp() + 7 * 3600.0
+    midnight = dt.datetime.combine(SEASONS["winter"].date, dt.time(0), tzinfo=dt.UTC).timestamp() + 7 * 3600.0
     sunset = SunTable.compute(site, load_params("martin2018").solar, midnight, midnight + 86400.0).crossings()[1][0]
     t0 = float(round(sunset - 600.0))
     counters = {"plans_flown": 7, "n_rejected": 1, "failsafe_s": 120.0, "stalls": 2, "rx_dropped_foreign": 31,
@@ -179,8 +185,8 @@ def test_summary_in_clock_time_with_sunset_and_link_health(tmp_path: pathlib.Pat
     _check_files(files)
     assert (tmp_path / "rep" / "timeline_orbit_winter.png").stat().st_size > 20_000
     text = (tmp_path / "rep" / "summary.md").read_text()
-    local0 = dt.datetime.fromtimestamp(t0 - 7 * 3600.0, dt.timezone.utc).strftime("%Y-%m-%d %H:%M")
-    utc0 = dt.datetime.fromtimestamp(t0, dt.timezone.utc).strftime("%Y-%m-%d %H:%M")
+    local0 = dt.datetime.fromtimestamp(t0 - 7 * 3600.0, dt.UTC).strftime("%Y-%m-%d %H:%M")
+    utc0 = dt.datetime.fromtimestamp(t0, dt.UTC).strftime("%Y-%m-%d %H:%M")
     assert f"| `dusk.mcap` | UTC-7 | {local0} | {utc0} |" in text
     assert f"| — | {_local(sunset)} |" in text  # no sunrise, the sunset
     assert "| `dusk.mcap` | 7 | 1 | 120 | 2 | 31 | 4 | 5 | 0 | 0 | 0 |" in text

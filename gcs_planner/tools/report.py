@@ -93,7 +93,7 @@ def _local_midnight(t: float, offset_h: float) -> float:
 
 def _clock_text(t: float, offset_h: float = 0.0, date: bool = False) -> str:
     """``HH:MM`` (``YYYY-MM-DD HH:MM`` with ``date``) of UNIX ``t`` at UTC + ``offset_h``."""
-    d = dt.datetime.fromtimestamp(round(t + offset_h * 3600.0), dt.timezone.utc)
+    d = dt.datetime.fromtimestamp(round(t + offset_h * 3600.0), dt.UTC)
     return d.strftime("%Y-%m-%d %H:%M" if date else "%H:%M")
 
 
@@ -319,10 +319,14 @@ def _fig_power(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, written: 
         i_min = _first((f.t >= t_set) & (s["h"] <= f.vehicle.h_min + 5.0))
         if i_min is not None:
             marks.append((float(x[i_min]), f"3) minimum height {_clock_text(f.t[i_min], clock.offset_h)}", "k"))
-    for xm, text, color in marks:
+    span = max(float(x[-1] - x[0]), 1e-9)
+    last = -math.inf
+    for xm, text, color in sorted(marks):
+        left = xm - last < 0.03 * span  # next to the previous mark: its label on the other side
+        last = xm
         ax.axvline(xm, color=color, lw=0.8, ls="--")
-        ax.annotate(text, (xm, 1.0), xycoords=("data", "axes fraction"), rotation=90,
-                    xytext=(3, -4), textcoords="offset points", va="top", fontsize=8, color=color)
+        ax.annotate(text, (xm, 1.0), xycoords=("data", "axes fraction"), rotation=90, xytext=(-3 if left else 3, -4),
+                    textcoords="offset points", va="top", ha="right" if left else "left", fontsize=8, color=color)
     lines = ax.get_legend_handles_labels()
     lines2 = ax2.get_legend_handles_labels()
     fig.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="outside lower center",
@@ -462,7 +466,7 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
 
     s = f.states
     east, north, h = s["y"] / 1e3, s["x"] / 1e3, s["h"] / 1e3
-    i0, i1, _ = _orbit_window(f, orbit_h)
+    i0, _i1, _ = _orbit_window(f, orbit_h)
     t_sun = f.t[min(i0, f.n_states - 1)]
     sun_arr = sun_vectors(f, np.array([t_sun]))
     sun = sun_arr[0] if sun_arr is not None else None
@@ -483,10 +487,10 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     ax.set_ylabel("north [km]")
     ax.set_title("from above")
     ax.legend(fontsize=7, loc="lower left")
-    from matplotlib.ticker import FuncFormatter
+    from matplotlib.ticker import FuncFormatter, MultipleLocator
 
     fig.colorbar(sc, ax=ax, label=f"local time ({_zone(clock.offset_h)})", shrink=0.8,
-                 format=FuncFormatter(lambda v, _: _hhmm(v)))
+                 ticks=MultipleLocator(_tick_step(float(x_clock[-1] - x_clock[0]))), format=FuncFormatter(lambda v, _: _hhmm(v)))
 
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
     keep = np.unique(np.linspace(0, f.n_states - 1, min(f.n_states, 20000)).astype(int))
@@ -629,15 +633,15 @@ def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures:
     lines = [
         "# Flight report",
         "",
-        "Total energy = battery + m g (h - h_min). Improvement: final total energy minus that of "
+        ("Total energy = battery + m g (h - h_min). Improvement: final total energy minus that of "
         "the orbit recording of the same season (as in the paper's Table 12). Clock times are "
-        "local standard time at the recording's site (UTC + its offset) and UTC, as on the figures.",
+        "local standard time at the recording's site (UTC + its offset) and UTC, as on the figures."),
         "",
         "## Energy (cf. Table 12)",
         "",
-        "| recording | planner | season | duration [h] | max total energy [MJ] | [kWh] "
+        ("| recording | planner | season | duration [h] | max total energy [MJ] | [kWh] "
         "| final battery [MJ] | [kWh] | final total energy [MJ] | [kWh] | improvement [kWh] "
-        "| max distance [m] | battery capacity [MJ] | final SOC [%] | lowest SOC [%] |",
+        "| max distance [m] | battery capacity [MJ] | final SOC [%] | lowest SOC [%] |"),
         "|---|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
@@ -679,8 +683,8 @@ def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures:
         "",
         "## Solver",
         "",
-        "| recording | solves | failed | solve time mean [s] | p95 [s] | max [s] "
-        "| iterations mean | max |",
+        ("| recording | solves | failed | solve time mean [s] | p95 [s] | max [s] "
+        "| iterations mean | max |"),
         "|---|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
@@ -691,8 +695,8 @@ def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures:
         )
     lines += ["", "## Figures", ""]
     lines += [f"![{p.stem}]({p.name})" for p in figures]
-    lines += ["", f"Detailed orbit: {ORBIT_WINDOW_S / 60:.0f} min from {orbit_h:g} h after the start of each recording, "
-              "or its last 8 min when it ends before (column *detailed orbit* above, as in each orbit figure's title).", ""]
+    lines += ["", (f"Detailed orbit: {ORBIT_WINDOW_S / 60:.0f} min from {orbit_h:g} h after the start of each recording, "
+              "or its last 8 min when it ends before (column *detailed orbit* above, as in each orbit figure's title)."), ""]
     for f in flights:
         if f.truncated:
             lines.append(f"* `{f.path.name}` is truncated ({f.stop_reason}); shown up to where "
