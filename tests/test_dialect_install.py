@@ -164,3 +164,21 @@ def test_mavproxy_decodes_hale_state_after_install(pymavlink_copy: pathlib.Path)
         proc.wait(10)
     out = "".join(lines)
     assert "HALE_STATE {" in out and "active_plan_id : 7" in out, out[-3000:]
+
+
+def test_the_xml_generates_c_headers_as_documented(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """docs/recording.md: ``gcs-planner dialect xml > hale.xml`` beside the standard common.xml and
+    ``mavgen.py --lang C --wire-protocol 2.0 hale.xml`` (what QGroundControl builds from)."""
+    assert main(["dialect", "xml"]) == 0
+    (tmp_path / "hale.xml").write_text(capsys.readouterr().out, encoding="utf-8")
+    for name in ("common.xml", "standard.xml", "minimal.xml"):
+        shutil.copyfile(dialect.target_dir() / name, tmp_path / name)
+    res = subprocess.run([str(BIN / "mavgen.py"), "--lang", "C", "--wire-protocol", "2.0", "--output", "c", "hale.xml"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120, check=False)
+    assert res.returncode == 0, res.stderr[-2000:]
+    header = (tmp_path / "c" / "hale" / "mavlink_msg_hale_state.h").read_text()
+    assert "#define MAVLINK_MSG_ID_HALE_STATE 54002" in header
+    doc = (pathlib.Path(__file__).parents[1] / "docs" / "recording.md").read_text(encoding="utf-8")
+    assert "gcs-planner dialect xml > hale.xml" in doc and "mavgen.py --lang C --wire-protocol 2.0 hale.xml" in doc
+    ids = ", ".join(f"{m} ({getattr(hale, 'MAVLINK_MSG_ID_' + m)})" for m in ("HALE_PLAN_CHUNK", "HALE_PLAN_ACK", "HALE_STATE"))
+    assert f"`common.xml` plus {ids}" in doc

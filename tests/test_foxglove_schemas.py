@@ -305,3 +305,51 @@ def test_foxglove_reader_accepts_the_schemas(synthetic: pathlib.Path) -> None:
     assert _reader_problems({"type": "object", "properties": {"d": {"type": "object"}}})
     plan = _reader_problems(json.loads(open_recording(synthetic).channels()[tp.PLAN_TOPIC].schema_data))
     assert plan == ["$.states[]: items of type 'array'", "$.controls[]: items of type 'array'"]  # documented
+
+
+# ------------------------------------------------------------------------------ the docs
+DOC = pathlib.Path(__file__).parents[1] / "docs" / "recording.md"
+
+
+def _doc_tables() -> tuple[dict[str, list[str]], dict[str, dict[str, list[str]]], dict[str, list[str]]]:
+    """(channel table: topic -> cells, field tables: topic -> field -> cells, event data keys)."""
+    channels: dict[str, list[str]] = {}
+    fields: dict[str, dict[str, list[str]]] = {}
+    data: dict[str, list[str]] = {}
+    section, table = "", None
+    for line in DOC.read_text(encoding="utf-8").splitlines():
+        if line.startswith("#"):
+            section, table = line, None
+            continue
+        if line.startswith("An event's `data`"):
+            table = data
+        if not line.startswith("| `"):
+            continue
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        key = cells[0].strip("`")
+        if section == "## Channels":
+            channels[key] = cells
+        elif table is data:
+            data[key] = cells
+        elif section.startswith("### `"):
+            fields.setdefault(section.split("`")[1], {})[key] = cells
+    return channels, fields, data
+
+
+def test_docs_describe_every_channel_and_field(synthetic: pathlib.Path) -> None:
+    from gcs_planner.log.writer import KNOWN_TOPICS
+
+    channels, fields, data = _doc_tables()
+    recorded = open_recording(synthetic).channels()
+    for topic in {*recorded, tp.PARAMS_TOPIC, tp.FORECAST_TOPIC}:
+        assert topic in channels, f"docs/recording.md does not list {topic}"
+        ch = recorded.get(topic)
+        if ch is not None:
+            schema = f"`{ch.schema_name}`" if ch.schema_name else "(none)"
+            assert channels[topic][1:3] == [schema, f"`{ch.message_encoding}`"], topic
+    for topic in (tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.FORECAST_TOPIC):
+        props = KNOWN_TOPICS[topic].schema["properties"]
+        assert list(fields[topic]) == list(props), topic
+        for name, prop in props.items():
+            assert fields[topic][name][2] == prop.get("unit", ""), f"{topic}.{name}"
+    assert {k: v[2] for k, v in data.items()} == {k: u for k, (u, _, _) in tp.EVENT_DATA_FIELDS.items()}
