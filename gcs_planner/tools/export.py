@@ -26,15 +26,26 @@ from typing import Any, Final
 
 import numpy as np
 
+from gcs_planner.log import topics as tp
+from gcs_planner.log.flight import (
+    FRAME_TOPICS,
+    STATE_FIELDS,
+    STATE_UNITS,
+    Flight,
+    Progress,
+    iter_frames,
+    load_flight,
+    open_checked,
+)
+from gcs_planner.log.foxglove import LOG_TOPIC, MAP_TOPIC, SCENE_TOPIC
+from gcs_planner.log.reader import RecordingError
+from gcs_planner.log.writer import DOWNLINK_TOPIC, LOCATION_TOPIC, UPLINK_TOPIC
 from sitl_aircraft.layout import CONTROL, STATE
 
-from gcs_planner.log import topics as tp
-from gcs_planner.log.writer import DOWNLINK_TOPIC, LOCATION_TOPIC, UPLINK_TOPIC
-from gcs_planner.log.reader import RecordingError
-
-from gcs_planner.log.flight import FRAME_TOPICS, STATE_FIELDS, STATE_UNITS, Flight, Progress, iter_frames, load_flight, open_checked
-
 _TLOG_STAMP: Final = struct.Struct(">Q")
+#: The recorder's Foxglove views, derived from the events, states, plans and configuration: no
+#: tables of their own (``events.csv`` has the log lines, ``states.csv`` the flown path).
+FOXGLOVE_VIEWS: Final = (LOG_TOPIC, SCENE_TOPIC, MAP_TOPIC)
 _SOLVE_UNITS: Final[Mapping[str, str]] = {
     f.name: ("s wall" if f.name in ("solve_s", "total_s") else tp.field_unit(tp.SolveRecord, f.name))
     for f in dataclasses.fields(tp.SolveRecord)
@@ -221,7 +232,8 @@ def export_csv(
     row per plan: times, horizon length, first/last predicted state, extremes and mean controls),
     ``solves.csv``, ``events.csv`` (``data`` as JSON), ``location.csv`` (if recorded), and for any
     other JSON topic (``/config``, ``/params``, ``/summary``, ...) a CSV of its flattened keys
-    (``battery.mass``), one row per message. The header names each column with its unit in
+    (``battery.mass``), one row per message; the Foxglove views (``/log``, ``/scene``, ``/map``)
+    are derived from those and get none. The header names each column with its unit in
     brackets; times are vehicle time [s since the UNIX epoch].
 
     Returns:
@@ -280,7 +292,7 @@ def export_csv(
 def _export_other_topics(flight: Flight, out: pathlib.Path) -> list[pathlib.Path]:
     """location.csv and flattened CSVs of the JSON topics that have no table of their own."""
     done = {tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, DOWNLINK_TOPIC,
-            UPLINK_TOPIC}
+            UPLINK_TOPIC, *FOXGLOVE_VIEWS}
     others = [t for t in flight.topics if t not in done]
     if not others:
         return []
