@@ -1,7 +1,9 @@
 """``gcs-planner``: the ground-station planner's command line.
 
-Subcommands: ``trim`` (eq. 28), ``baseline`` (Sec. II.C/II.D).  Every subcommand prints a
-human summary, or one JSON object with ``--json``; errors exit with status 2 and a message.
+Subcommands (``gcs-planner --help`` lists them all): ``trim`` (eq. 28), ``baseline`` (Sec.
+II.C/II.D), ``rehearse``, ``fly`` and the tools registered by their modules.  Every subcommand
+prints a human summary, or one JSON object with ``--json``; its ``--help`` shows every option's
+default; ``--version`` prints the installed version; errors exit with status 2 and a message.
 """
 
 from __future__ import annotations
