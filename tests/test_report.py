@@ -201,3 +201,15 @@ def test_link_health_without_a_summary_is_a_dash(recordings: list[pathlib.Path],
     text = (tmp_path / "rep" / "summary.md").read_text()
     row = next(line for line in text.splitlines() if line.startswith("| `cut.mcap` | — |"))
     assert row.count("—") == 9
+
+
+def test_clock_labels() -> None:
+    """The figures' clock: local time past midnight gets +Nd, zones are named as UTC offsets."""
+    from gcs_planner.tools.report import _clock_text, _hhmm, _local_midnight, _zone
+
+    assert (_hhmm(7.25), _hhmm(25.5), _hhmm(49.0), _hhmm(25.5, days=False)) == ("07:15", "01:30 +1d", "01:00 +2d", "01:30")
+    assert (_zone(-7.0), _zone(5.5), _zone(0.0)) == ("UTC-7", "UTC+5:30", "UTC+0")
+    t = dt.datetime(2016, 12, 21, 14, 15, tzinfo=dt.UTC).timestamp()  # 07:15 at UTC-7
+    assert _clock_text(t, -7.0) == "07:15" and _clock_text(t, -7.0, date=True) == "2016-12-21 07:15"
+    assert _local_midnight(t, -7.0) == dt.datetime(2016, 12, 21, 7, 0, tzinfo=dt.UTC).timestamp()
+    assert _clock_text(t + 18 * 3600.0, -7.0, date=True) == "2016-12-22 01:15"

@@ -390,7 +390,8 @@ def _fig_timeline(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, writte
             xe = x[i1] if i1 < x.size else x[-1] + dt_end
             ax_mode.broken_barh([(x[i0], max(xe - x[i0], dt_end))], (0.1, 0.8), color="0.35", lw=0)
     for mode in dict.fromkeys(str(m) for m in s["mode"]):
-        ax_mode.plot([], [], lw=6, color=_MODE_COLORS.get(mode, "0.6"), label=mode or "(no mode)")
+        ax_mode.plot([], [], lw=6, color=_MODE_COLORS.get(mode, "0.6"),
+                     label={"LOITER": "LOITER (failsafe orbit)", "": "(no mode)"}.get(mode, mode))
     if s["holding"].any():
         ax_mode.plot([], [], lw=6, color="0.35", label="holding for a plan (lockstep)")
     ax_mode.set_ylim(0.0, 2.0)
