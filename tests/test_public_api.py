@@ -75,6 +75,13 @@ def test_dataframes_of_a_synthetic_recording(tmp_path):
     np.testing.assert_allclose(st["soc"].to_numpy(), f.states["E"] / f.vehicle.capacity)
     assert len(frames["solves"]) == len(f.solves) and len(frames["plans"]) == len(f.plans)
     assert (frames["plans"]["n_nodes"] > 1).all()
+    # a forecast from the state recorded 0.1 h in: it starts there, with the recorded battery
+    night = gp.forecast_from(path, at_h=0.1, hours=12.0)
+    k = int(np.searchsorted(f.t, f.t[0] + 360.0))
+    assert night.t[0] == pytest.approx(f.t[k]) and night.E[0] == pytest.approx(f.states["E"][k])
+    assert night.summary()["hours"] == pytest.approx(12.0, abs=0.01)
+    with pytest.raises(Exception, match="outside the recording"):
+        gp.forecast_from(path, at_h=5.0)
 
 
 @pytest.mark.slow  # a short rehearsal through the vehicle subprocess: about 7 s here, more on a loaded machine
