@@ -247,7 +247,7 @@ def test_csv(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.P
     names = {f.name for f in files}
     assert {"states.csv", "plans.csv", "solves.csv", "events.csv", "config.csv",
             "location.csv", "summary.csv"} <= names
-    assert not names & {"log.csv", "scene.csv", "map.csv"}  # the Foxglove views: derived, no tables
+    assert not names & {"log.csv", "scene.csv", "map_station.csv", "map_horizon.csv"}  # the Foxglove views: derived, no tables
     with open(tmp_path / "csv" / "states.csv", newline="") as fh:
         rows = list(csv.reader(fh))
     assert rows[0][:4] == ["t [s]", "x [m]", "y [m]", "h [m]"]

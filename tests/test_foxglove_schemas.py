@@ -98,7 +98,8 @@ def _check_recording(path: pathlib.Path) -> dict[str, int]:
 def test_every_message_validates_against_its_schema(synthetic: pathlib.Path) -> None:
     counts = _check_recording(synthetic)
     for topic in (tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.SUMMARY_TOPIC,
-                  LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC, fx.MAP_TOPIC):
+                  LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC, fx.MAP_STATION_TOPIC,
+                  fx.MAP_HORIZON_TOPIC):
         assert counts.get(topic, 0) > 0, topic
 
 
@@ -106,7 +107,8 @@ def test_every_message_validates_against_its_schema(synthetic: pathlib.Path) -> 
 def test_a_rehearsal_validates_against_its_schemas(rehearsal: pathlib.Path) -> None:
     counts = _check_recording(rehearsal)
     for topic in (tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.PARAMS_TOPIC,
-                  tp.SUMMARY_TOPIC, tp.FORECAST_TOPIC, LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC, fx.MAP_TOPIC):
+                  tp.SUMMARY_TOPIC, tp.FORECAST_TOPIC, LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC,
+                  fx.MAP_STATION_TOPIC, fx.MAP_HORIZON_TOPIC):
         assert counts.get(topic, 0) > 0, topic
     assert _foxglove_reader_problems(rehearsal) == {}
 
@@ -133,7 +135,7 @@ def _state_payload() -> dict[str, Any]:
 def test_foxglove_schemas_come_from_the_published_definitions(synthetic: pathlib.Path) -> None:
     channels = open_recording(synthetic).channels()
     for topic, name in ((LOCATION_TOPIC, "LocationFix"), (fx.LOG_TOPIC, "Log"), (fx.SCENE_TOPIC, "SceneUpdate"),
-                        (fx.MAP_TOPIC, "GeoJSON")):
+                        (fx.MAP_STATION_TOPIC, "GeoJSON"), (fx.MAP_HORIZON_TOPIC, "GeoJSON")):
         ch = channels[topic]
         assert ch.schema_name == f"foxglove.{name}"
         recorded = json.loads(ch.schema_data)
@@ -222,22 +224,27 @@ def test_map_shows_station_and_horizon(synthetic: pathlib.Path) -> None:
     reader = open_recording(synthetic)
     config = next(reader.iter_messages([tp.CONFIG_TOPIC])).json()
     site, lim = config["site"], config["vehicle_params"]["limits"]
-    maps = [json.loads(m.json()["geojson"]) for m in reader.iter_messages([fx.MAP_TOPIC])]
+
+    def features(topic: str) -> list[list[dict[str, Any]]]:
+        return [json.loads(m.json()["geojson"])["features"] for m in reader.iter_messages([topic])]
+
+    def ne(coords: Any) -> tuple[np.ndarray, np.ndarray]:
+        c = np.asarray(coords)  # GeoJSON: [longitude, latitude]
+        return latlon_to_ne(site["latitude_deg"], site["longitude_deg"], c[:, 1], c[:, 0])
+
+    ((soft, hard),) = features(fx.MAP_STATION_TOPIC)  # once
+    for feature, radius in ((soft, lim["station_radius"]), (hard, lim["station_radius_hard"])):
+        ring = feature["geometry"]["coordinates"][0]
+        assert feature["geometry"]["type"] == "Polygon" and ring[0] == ring[-1]
+        assert np.allclose(np.hypot(*ne(ring)), radius, atol=0.05)
     plans = [m.json() for m in reader.iter_messages([tp.PLAN_TOPIC])]
-    assert len(maps) == 1 + len(plans)  # the station at /config, then one per plan
-    for collection in maps:
-        soft, hard = collection["features"][:2]
-        for feature, radius in ((soft, lim["station_radius"]), (hard, lim["station_radius_hard"])):
-            ring = np.asarray(feature["geometry"]["coordinates"][0])
-            assert (ring[0] == ring[-1]).all()
-            x, y = latlon_to_ne(site["latitude_deg"], site["longitude_deg"], ring[:, 1], ring[:, 0])
-            assert np.allclose(np.hypot(x, y), radius, atol=0.05)
-    line = maps[-1]["features"][2]["geometry"]
-    assert line["type"] == "LineString"
-    coords = np.asarray(line["coordinates"])
-    x, y = latlon_to_ne(site["latitude_deg"], site["longitude_deg"], coords[:, 1], coords[:, 0])
-    st = np.asarray(plans[-1]["states"])
-    assert np.allclose(x, st[:, STATE.x], atol=0.05) and np.allclose(y, st[:, STATE.y], atol=0.05)
+    horizons = features(fx.MAP_HORIZON_TOPIC)
+    assert len(horizons) == len(plans)
+    for plan, (line,) in zip(plans, horizons, strict=True):
+        assert line["geometry"]["type"] == "LineString" and line["properties"]["plan_id"] == plan["plan_id"]
+        x, y = ne(line["geometry"]["coordinates"])
+        st = np.asarray(plan["states"])
+        assert np.allclose(x, st[:, STATE.x], atol=0.05) and np.allclose(y, st[:, STATE.y], atol=0.05)
 
 
 def test_views_can_be_turned_off_and_ignore_foreign_payloads(tmp_path: pathlib.Path) -> None:

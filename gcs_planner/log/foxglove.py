@@ -40,7 +40,8 @@ __all__ = [
     "FOXGLOVE_SCHEMAS_DISTRIBUTION",
     "LOG_LEVELS",
     "LOG_TOPIC",
-    "MAP_TOPIC",
+    "MAP_HORIZON_TOPIC",
+    "MAP_STATION_TOPIC",
     "SCENE_FRAME",
     "SCENE_TOPIC",
     "FoxgloveViews",
@@ -56,8 +57,10 @@ FOXGLOVE_SCHEMAS_DISTRIBUTION: Final = "foxglove-schemas-protobuf"
 LOG_TOPIC: Final = "/log"
 #: Station circles, flown path and planned horizon as ``foxglove.SceneUpdate`` (3D panel).
 SCENE_TOPIC: Final = "/scene"
-#: Station circles and planned horizon as ``foxglove.GeoJSON`` (Map panel).
-MAP_TOPIC: Final = "/map"
+#: The station's circles as ``foxglove.GeoJSON`` (Map panel), once.
+MAP_STATION_TOPIC: Final = "/map/station"
+#: The planned horizon as ``foxglove.GeoJSON`` (Map panel), with each plan.
+MAP_HORIZON_TOPIC: Final = "/map/horizon"
 #: Frame of the 3D entities: east-north-up about the station centre, m.
 SCENE_FRAME: Final = "station"
 #: Event severity -> ``foxglove.Log.Level`` (UNKNOWN 0, DEBUG 1, INFO 2, WARNING 3, ERROR 4, FATAL 5).
@@ -309,11 +312,11 @@ class FoxgloveViews:
     * ``/events`` (an object with a string ``text``) -> ``/log``: level from ``severity``
       (:data:`LOG_LEVELS`), ``name`` the event's ``kind``, ``message`` its text.
     * ``/config`` -> the station (:class:`Station`): ``/scene`` entity ``station`` (soft and
-      hard circle at h_min) and a ``/map`` FeatureCollection.
+      hard circle at h_min) and ``/map/station`` (the circles as polygons).
     * ``/telemetry/state`` -> the flown path, ``/scene`` entities ``path/NNNNN`` of
       :data:`PATH_SEGMENT_POINTS` points each (each joined to the one before).
     * ``/planner/plan`` -> ``/scene`` entity ``horizon`` (replaced by each plan) and, once the
-      station is known, a ``/map`` FeatureCollection of the circles and the horizon.
+      station is known, ``/map/horizon`` (the horizon as a line).
     """
 
     #: The topics whose payloads :meth:`feed` reads.
@@ -338,7 +341,7 @@ class FoxgloveViews:
             self.station = Station.of_config(payload) or self.station
             if self.station is None:
                 return []
-            return [self._scene(t_s, [_station_entity(self.station, t_s)]), _map(self.station, None)]
+            return [self._scene(t_s, [_station_entity(self.station, t_s)]), _map_station(self.station)]
         return []
 
     def finish(self) -> tuple[float, list[tuple[str, str, dict[str, Any]]]]:
@@ -373,7 +376,7 @@ class FoxgloveViews:
         out = [self._scene(t_s, [_line("horizon", t_s, _LINE_STRIP, points, _BLUE, 20.0,
                                             plan_id=str(plan.get("plan_id", "")))])]
         if self.station is not None:
-            out.append(_map(self.station, points))
+            out.append(_map_horizon(self.station, points, plan.get("plan_id")))
         return out
 
     def _path_segment(self) -> tuple[str, str, dict[str, Any]]:
@@ -414,19 +417,26 @@ def _station_entity(s: Station, t_s: float) -> dict[str, Any]:
     return ent
 
 
-def _map(s: Station, horizon: Sequence[tuple[float, float, float]] | None) -> tuple[str, str, dict[str, Any]]:
-    """A ``/map`` message: the station's circles as polygons and the horizon as a line."""
+def _geojson(topic: str, features: list[dict[str, Any]]) -> tuple[str, str, dict[str, Any]]:
+    text = json.dumps({"type": "FeatureCollection", "features": features}, separators=(",", ":"))
+    return (topic, "foxglove.GeoJSON", to_json(message("GeoJSON", geojson=text)))
+
+
+def _map_station(s: Station) -> tuple[str, str, dict[str, Any]]:
+    """A ``/map/station`` message: the soft and the hard circle as polygons."""
     features = []
     for name, radius in (("station (soft radius)", s.radius), ("station (hard radius)", s.radius_hard)):
         ring = _lonlat(s, _circle_ne(radius, s.h_min))
         ring.append(ring[0])
         features.append({"type": "Feature", "properties": {"name": name, "radius_m": radius},
                          "geometry": {"type": "Polygon", "coordinates": [ring]}})
-    if horizon:
-        features.append({"type": "Feature", "properties": {"name": "planned horizon"},
-                         "geometry": {"type": "LineString", "coordinates": _lonlat(s, horizon)}})
-    text = json.dumps({"type": "FeatureCollection", "features": features}, separators=(",", ":"))
-    return (MAP_TOPIC, "foxglove.GeoJSON", to_json(message("GeoJSON", geojson=text)))
+    return _geojson(MAP_STATION_TOPIC, features)
+
+
+def _map_horizon(s: Station, horizon: Sequence[tuple[float, float, float]], plan_id: Any) -> tuple[str, str, dict[str, Any]]:
+    """A ``/map/horizon`` message: the planned positions as a line."""
+    return _geojson(MAP_HORIZON_TOPIC, [{"type": "Feature", "properties": {"name": "planned horizon", "plan_id": plan_id},
+                                         "geometry": {"type": "LineString", "coordinates": _lonlat(s, horizon)}}])
 
 
 def _lonlat(s: Station, points: Sequence[tuple[float, float, float]]) -> list[list[float]]:

@@ -15,7 +15,7 @@ Conventions (docs/design.md, "MCAP recording"):
   viewers (Foxglove, Lichtblick) show them on a map; the recorder derives more Foxglove views from
   what it records (:class:`gcs_planner.log.foxglove.FoxgloveViews`): events as ``foxglove.Log`` on
   ``/log``, the station, the flown path and the planned horizon as ``foxglove.SceneUpdate`` on
-  ``/scene`` and ``foxglove.GeoJSON`` on ``/map``.  Every channel is described in
+  ``/scene`` and ``foxglove.GeoJSON`` on ``/map/station`` and ``/map/horizon``.  Every channel is described in
   ``docs/recording.md``.
 * The file is flushed on a cadence in vehicle time (with a wall-clock backstop) so a killed process
   loses at most ``flush_period_s`` of data; :func:`gcs_planner.log.reader.recover` rebuilds a valid
@@ -261,7 +261,8 @@ KNOWN_TOPICS: Final[Mapping[str, TopicSchema]] = _SchemaRegistry(
         LOCATION_TOPIC: functools.partial(_foxglove_schema, "LocationFix"),
         fx.LOG_TOPIC: functools.partial(_foxglove_schema, "Log"),
         fx.SCENE_TOPIC: functools.partial(_foxglove_schema, "SceneUpdate"),
-        fx.MAP_TOPIC: functools.partial(_foxglove_schema, "GeoJSON"),
+        fx.MAP_STATION_TOPIC: functools.partial(_foxglove_schema, "GeoJSON"),
+        fx.MAP_HORIZON_TOPIC: functools.partial(_foxglove_schema, "GeoJSON"),
         "/config": _config_schema,
         "/params": _params_schema,
         "/summary": _summary_schema,
@@ -453,7 +454,7 @@ class Recorder:
             process; costs latency). The file is always fsynced on close.
         overwrite: replace an existing file; by default an existing file is an error.
         foxglove: also write the Foxglove views derived from the recorded payloads (``/log``,
-            ``/scene``, ``/map``; see :class:`~gcs_planner.log.foxglove.FoxgloveViews`).
+            ``/scene``, ``/map/station``, ``/map/horizon``; see :class:`~gcs_planner.log.foxglove.FoxgloveViews`).
 
     Raises:
         RecorderError: the file cannot be created, or a setting is out of range.

@@ -37,7 +37,7 @@ from gcs_planner.log.flight import (
     load_flight,
     open_checked,
 )
-from gcs_planner.log.foxglove import LOG_TOPIC, MAP_TOPIC, SCENE_TOPIC
+from gcs_planner.log.foxglove import LOG_TOPIC, MAP_HORIZON_TOPIC, MAP_STATION_TOPIC, SCENE_TOPIC
 from gcs_planner.log.reader import RecordingError
 from gcs_planner.log.writer import DOWNLINK_TOPIC, LOCATION_TOPIC, UPLINK_TOPIC
 from sitl_aircraft.layout import CONTROL, STATE
@@ -45,7 +45,7 @@ from sitl_aircraft.layout import CONTROL, STATE
 _TLOG_STAMP: Final = struct.Struct(">Q")
 #: The recorder's Foxglove views, derived from the events, states, plans and configuration: no
 #: tables of their own (``events.csv`` has the log lines, ``states.csv`` the flown path).
-FOXGLOVE_VIEWS: Final = (LOG_TOPIC, SCENE_TOPIC, MAP_TOPIC)
+FOXGLOVE_VIEWS: Final = (LOG_TOPIC, SCENE_TOPIC, MAP_STATION_TOPIC, MAP_HORIZON_TOPIC)
 _SOLVE_UNITS: Final[Mapping[str, str]] = {
     f.name: ("s wall" if f.name in ("solve_s", "total_s") else tp.field_unit(tp.SolveRecord, f.name))
     for f in dataclasses.fields(tp.SolveRecord)
@@ -232,7 +232,7 @@ def export_csv(
     row per plan: times, horizon length, first/last predicted state, extremes and mean controls),
     ``solves.csv``, ``events.csv`` (``data`` as JSON), ``location.csv`` (if recorded), and for any
     other JSON topic (``/config``, ``/params``, ``/summary``, ...) a CSV of its flattened keys
-    (``battery.mass``), one row per message; the Foxglove views (``/log``, ``/scene``, ``/map``)
+    (``battery.mass``), one row per message; the Foxglove views (``/log``, ``/scene``, ``/map/*``)
     are derived from those and get none. The header names each column with its unit in
     brackets; times are vehicle time [s since the UNIX epoch].
 
