@@ -184,6 +184,15 @@ def test_events_are_on_the_log_channel(synthetic: pathlib.Path) -> None:
     assert levels == {2, 3, 4}  # info, warning, error in the synthetic run
 
 
+def test_status_text_keeps_its_mavlink_severity(tmp_path: pathlib.Path) -> None:
+    with Recorder(tmp_path / "st.mcap") as rec:
+        for sev in range(8):
+            ev = tp.EventRecord("statustext", f"severity {sev}", "error" if sev <= 3 else "info", {"mav_severity": sev})
+            rec.write(tp.EVENT_TOPIC, ev.as_dict(), 1.7e9 + sev)
+    levels = [m.json()["level"] for m in open_recording(tmp_path / "st.mcap").iter_messages([fx.LOG_TOPIC])]
+    assert levels == [5, 5, 5, 4, 3, 2, 2, 1]  # FATAL x3, ERROR, WARNING, INFO x2, DEBUG
+
+
 def _entities(path: pathlib.Path) -> dict[str, list[dict[str, Any]]]:
     out: dict[str, list[dict[str, Any]]] = {}
     for m in open_recording(path).iter_messages([fx.SCENE_TOPIC]):

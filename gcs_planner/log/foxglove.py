@@ -42,6 +42,7 @@ __all__ = [
     "LOG_TOPIC",
     "MAP_HORIZON_TOPIC",
     "MAP_STATION_TOPIC",
+    "MAV_SEVERITY_LEVELS",
     "SCENE_FRAME",
     "SCENE_TOPIC",
     "FoxgloveViews",
@@ -65,6 +66,9 @@ MAP_HORIZON_TOPIC: Final = "/map/horizon"
 SCENE_FRAME: Final = "station"
 #: Event severity -> ``foxglove.Log.Level`` (UNKNOWN 0, DEBUG 1, INFO 2, WARNING 3, ERROR 4, FATAL 5).
 LOG_LEVELS: Final[Mapping[str, int]] = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+#: MAVLink ``MAV_SEVERITY`` (STATUSTEXT.severity) -> ``foxglove.Log.Level``: EMERGENCY, ALERT,
+#: CRITICAL -> FATAL; ERROR -> ERROR; WARNING -> WARNING; NOTICE, INFO -> INFO; DEBUG -> DEBUG.
+MAV_SEVERITY_LEVELS: Final[Mapping[int, int]] = {0: 5, 1: 5, 2: 5, 3: 4, 4: 3, 5: 2, 6: 2, 7: 1}
 #: Flown-path points per 3D segment (one entity each, kept for the whole recording).
 PATH_SEGMENT_POINTS: Final = 60
 #: Points of a drawn station circle.
@@ -310,7 +314,8 @@ class FoxgloveViews:
     the same log time.  Not thread-safe (the recorder calls it under its lock).
 
     * ``/events`` (an object with a string ``text``) -> ``/log``: level from ``severity``
-      (:data:`LOG_LEVELS`), ``name`` the event's ``kind``, ``message`` its text.
+      (:data:`LOG_LEVELS`; a status text whose ``data`` carries its ``mav_severity``: from that,
+      :data:`MAV_SEVERITY_LEVELS`), ``name`` the event's ``kind``, ``message`` its text.
     * ``/config`` -> the station (:class:`Station`): ``/scene`` entity ``station`` (soft and
       hard circle at h_min) and ``/map/station`` (the circles as polygons).
     * ``/telemetry/state`` -> the flown path, ``/scene`` entities ``path/NNNNN`` of
@@ -354,8 +359,13 @@ class FoxgloveViews:
         text = ev.get("text")
         if not isinstance(text, str):
             return []
-        msg = message("Log", level=LOG_LEVELS.get(str(ev.get("severity", "info")).lower(), 0), message=text,
-                      name=str(ev.get("kind", "")), file="", line=0)
+        data = ev.get("data")
+        mav = data.get("mav_severity") if isinstance(data, Mapping) else None
+        if isinstance(mav, int) and mav in MAV_SEVERITY_LEVELS:  # a STATUSTEXT with its own severity
+            level = MAV_SEVERITY_LEVELS[mav]
+        else:
+            level = LOG_LEVELS.get(str(ev.get("severity", "info")).lower(), 0)
+        msg = message("Log", level=level, message=text, name=str(ev.get("kind", "")), file="", line=0)
         stamp(msg.timestamp, t_s)
         return [(LOG_TOPIC, "foxglove.Log", to_json(msg))]
 

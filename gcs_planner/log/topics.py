@@ -238,6 +238,7 @@ EVENT_DATA_FIELDS: Mapping[str, tuple[str, str, str]] = {
     "policy": ("", "failure policy flown (solver-failure)", "string"),
     "chunks": ("-", "indices of the plan chunks resent (chunk-resent)", "integer[]"),
     "margin_MJ": ("MJ", "night margin of the forecast (forecast)", "number"),
+    "mav_severity": ("-", "the vehicle's MAV_SEVERITY of the message, 0 emergency to 7 debug (statustext)", "integer"),
     "dropped": ("-", "frames dropped since the last such event (link)", "integer"),
     "rx_dropped_foreign": ("-", "frames dropped as not from the bound vehicle so far (link)", "integer"),
     "rx_foreign": ("-", "frames from other senders so far (link)", "integer"),
