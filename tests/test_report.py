@@ -161,6 +161,7 @@ def test_a_recording_shorter_than_the_orbit_window_is_summarised_as_drawn(tmp_pa
     row = next(line for line in text.splitlines() if line.startswith("| `short.mcap` | UTC-7 |"))
     assert window in row
     assert "2 h after the start of each recording, 8 min" not in text  # the old, contradicting sentence
+    assert orbit_window_text(load_flight(rec), 0.0).endswith("3.0 min (cut short: the recording ends 0.05 h after its start)")
 
 
 def test_summary_in_clock_time_with_sunset_and_link_health(tmp_path: pathlib.Path) -> None:

@@ -234,8 +234,10 @@ def _orbit_window(flight: Flight, orbit_h: float) -> tuple[int, int, str]:
     start = t[0] + orbit_h * 3600.0
     note = ""
     if start + ORBIT_WINDOW_S > t[-1]:
-        start = max(t[0], t[-1] - ORBIT_WINDOW_S)
-        note = (f" (moved from {orbit_h:g} h: the recording ends {(t[-1] - t[0]) / 3600.0:.2f} h after its start)")
+        moved = max(t[0], t[-1] - ORBIT_WINDOW_S)
+        how = f"moved from {orbit_h:g} h" if moved != start else "cut short"
+        start = moved
+        note = f" ({how}: the recording ends {(t[-1] - t[0]) / 3600.0:.2f} h after its start)"
     i0 = int(np.searchsorted(t, start))
     i1 = int(np.searchsorted(t, start + ORBIT_WINDOW_S, side="right"))
     return i0, max(i1, min(i0 + 2, t.size)), note
