@@ -15,8 +15,8 @@ Conventions (docs/design.md, "MCAP recording"):
   viewers (Foxglove, Lichtblick) show them on a map; the recorder derives more Foxglove views from
   what it records (:class:`gcs_planner.log.foxglove.FoxgloveViews`): events as ``foxglove.Log`` on
   ``/log``, the station, the flown path and the planned horizon as ``foxglove.SceneUpdate`` on
-  ``/scene`` and ``foxglove.GeoJSON`` on ``/map/station`` and ``/map/horizon``.  Every channel is described in
-  ``docs/recording.md``.
+  ``/scene`` and ``foxglove.GeoJSON`` on ``/map/station`` and ``/map/horizon``.  Every channel
+  is described in ``docs/recording.md``.
 * The file is flushed on a cadence in vehicle time (with a wall-clock backstop) so a killed process
   loses at most ``flush_period_s`` of data; :func:`gcs_planner.log.reader.recover` rebuilds a valid
   indexed file from what reached the disk.
@@ -114,9 +114,7 @@ class TopicSchema:
 def _foxglove_schema(name: str) -> TopicSchema:
     """``foxglove.<name>``, generated from Foxglove's published definition
     (:func:`gcs_planner.log.foxglove.foxglove_schema`)."""
-    from gcs_planner.log.foxglove import foxglove_schema
-
-    return TopicSchema(name=f"foxglove.{name}", schema=MappingProxyType(foxglove_schema(name)))
+    return TopicSchema(name=f"foxglove.{name}", schema=MappingProxyType(fx.foxglove_schema(name)))
 
 
 #: Permissive schema for topics that are not in :data:`KNOWN_TOPICS`.
