@@ -102,13 +102,11 @@ def _stub_docs(proto_file: str) -> dict[str, Any]:
 
     def member_docs(body: list[ast.stmt]) -> dict[str, str]:
         docs: dict[str, str] = {}
-        for i, node in enumerate(body):
-            name = None
+        for i, node in enumerate(body):  # a field's docstring follows its annotation (or property)
             if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-                name = node.target.id
                 nxt = body[i + 1] if i + 1 < len(body) else None
                 if isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
-                    docs[name] = nxt.value.value.strip()
+                    docs[node.target.id] = nxt.value.value.strip()
             elif isinstance(node, ast.FunctionDef) and ast.get_docstring(node):
                 docs[node.name] = (ast.get_docstring(node) or "").strip()
         return docs
