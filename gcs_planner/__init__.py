@@ -18,14 +18,7 @@ loader), ``tools`` (replay, export, report), ``forecast``, ``sweep``, ``dayopt``
 and ``cli`` (the ``gcs-planner`` command).
 """
 
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _version
 from typing import Any
-
-try:
-    __version__: str = _version("hale-gcs")
-except PackageNotFoundError:  # run from a source tree that is not installed
-    __version__ = "unknown"
 
 #: The public functions, all from :mod:`gcs_planner.api`.
 _API = ("load", "dataframes", "trim", "baseline", "run_rehearsal", "forecast_from")
@@ -34,8 +27,12 @@ __all__ = ["__version__", "baseline", "dataframes", "forecast_from", "load", "ru
 
 
 def __getattr__(name: str) -> Any:
-    """The API functions, imported from :mod:`gcs_planner.api` on first use (PEP 562; their
-    names are no submodule's, so importing a submodule never hides one)."""
+    """``__version__`` and the API functions, imported from :mod:`gcs_planner.api` on first use
+    (PEP 562; their names are no submodule's, so importing a submodule never hides one)."""
+    if name == "__version__":  # the installed distribution's, read on first use
+        from sitl_aircraft import __version__
+
+        return __version__
     if name in _API:
         from gcs_planner import api
 
@@ -44,4 +41,4 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *_API})
+    return sorted({*globals(), "__version__", *_API})
