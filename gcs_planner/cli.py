@@ -338,8 +338,11 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     """The options of a run: the planner's (rehearse and fly) and, for ``rehearse`` (``like``),
     the options of the vehicle it starts (when, pace, the vehicle's TOML, ``--like``).  ``fly``
     plans for a vehicle that runs on its own clock and pace: it has none of those."""
+    from sitl_aircraft.mission import TimingGrid
+
     from gcs_planner.planners import PLANNERS
 
+    grid = TimingGrid()
     defaults = {"season": "winter", "planner": planner_default, "hours": 24.0, "start_hours": 0.0,
                 "out": "logs", "aircraft": "martin2018"}
     sp.set_defaults(run_defaults=defaults, like=None)
@@ -374,8 +377,8 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                     help="NMPC transcription (default implicit-euler, as the published runs)")
     sp.add_argument("--planning-config", "--nmpc-config", dest="nmpc_config", metavar="FILE", default=None,
                     help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] "
-                         "(transcription, weights, [nmpc.ipopt]) (default: the published runs' 8 s nodes, 80 s re-plans, "
-                         "900 s horizon and NMPC settings)")
+                         f"(transcription, weights, [nmpc.ipopt]) (default: the published runs' {grid.node_s:g} s nodes, "
+                         f"{grid.shift_s:g} s re-plans, {grid.horizon_s:g} s horizon and NMPC settings)")
     sp.add_argument("--no-signing", action="store_true",
                     help="no MAVLink 2 signing (default: " + ("a fresh key per run for both directions)" if like else "sign with --signing-key FILE)"))
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
