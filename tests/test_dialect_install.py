@@ -112,6 +112,11 @@ def test_install_is_idempotent_and_keeps_foreign_files(pymavlink_copy: pathlib.P
         dialect.uninstall(target)
     assert (v20 / "hale.py").read_text() == "# someone else's hale dialect\n"
     assert [c.action for c in dialect.install(target, force=True)] == ["replaced", "created"]
+    # another version of the project's own files (an older install) is replaced without --force
+    (v20 / "hale.xml").write_text(dialect.shipped()["xml"].read_text().replace("<version>", "<!-- old --><version>"))
+    assert [c.action for c in dialect.install(target)] == ["unchanged", "replaced"]
+    (v20 / "hale.py").write_text(dialect.shipped()["py"].read_text() + "\n# older\n")
+    assert [c.action for c in dialect.uninstall(target)] == ["removed", "removed"]
     # the originals the copy links to were never touched
     assert not (dialect.pymavlink_dir() / "dialects" / "v20" / "hale.xml").exists()
 

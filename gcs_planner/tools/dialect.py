@@ -36,6 +36,11 @@ __all__ = ["Change", "DialectError", "add_cli", "install", "pymavlink_dir", "shi
 
 #: Where in a pymavlink installation MAVLink 2 dialects live.
 V20_SUBDIR: Final = pathlib.Path("dialects", "v20")
+#: A line every version of the project's files has (another version of ours is replaced freely).
+_MARKERS: Final = {
+    "py": b"removed by sitl_aircraft.dialect.generate",
+    "xml": b"HALE ground-station planner dialect (sitl_aircraft / gcs_planner)",
+}
 
 
 class DialectError(Exception):
@@ -79,6 +84,16 @@ def target_dir(pymavlink: pathlib.Path | str | None = None) -> pathlib.Path:
     return v20
 
 
+def _state(kind: str, src: pathlib.Path, dst: pathlib.Path) -> Literal["absent", "same", "ours", "foreign"]:
+    """Whether ``dst`` is missing, this very file, another version of the project's, or not ours."""
+    if not dst.exists():
+        return "absent"
+    data = dst.read_bytes()
+    if data == src.read_bytes():
+        return "same"
+    return "ours" if _MARKERS[kind] in data else "foreign"
+
+
 def _copy(src: pathlib.Path, dst: pathlib.Path) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", dir=dst.parent)
     try:
@@ -95,8 +110,8 @@ def install(pymavlink: pathlib.Path | str | None = None, *, force: bool = False)
     """Copy ``hale.py`` and ``hale.xml`` into ``dialects/v20/`` of a pymavlink package (default:
     the active environment's), so ``mavutil`` tools and MAVProxy accept ``--dialect hale``.
 
-    A file already there that this project did not ship (different bytes) is replaced only with
-    ``force``; identical files are left as they are.
+    Identical files are left as they are, another version of the project's files is replaced, a
+    file that is not the project's only with ``force``.
 
     Returns:
         What was done to each of the two files.
@@ -110,11 +125,12 @@ def install(pymavlink: pathlib.Path | str | None = None, *, force: bool = False)
     plan = []
     for kind in ("py", "xml"):
         src, dst = files[kind], v20 / files[kind].name
-        if not dst.exists():
+        state = _state(kind, src, dst)
+        if state == "absent":
             plan.append((src, dst, "created"))
-        elif dst.read_bytes() == src.read_bytes():
+        elif state == "same":
             plan.append((src, dst, "unchanged"))
-        elif force:
+        elif state == "ours" or force:
             plan.append((src, dst, "replaced"))
         else:
             raise DialectError(f"{dst} exists and is not this project's {src.name}; pass --force to replace it")
@@ -131,8 +147,8 @@ def install(pymavlink: pathlib.Path | str | None = None, *, force: bool = False)
 
 def uninstall(pymavlink: pathlib.Path | str | None = None, *, force: bool = False) -> list[Change]:
     """Remove the files :func:`install` put into a pymavlink package (and their compiled
-    ``__pycache__`` copies); a ``hale`` file there that differs from the project's is kept
-    unless ``force``.
+    ``__pycache__`` copies), also of another version of the project; a ``hale`` file there that
+    is not the project's is kept unless ``force``.
 
     Raises:
         DialectError: not a pymavlink package, a foreign file (without ``force``), or a file
@@ -141,8 +157,8 @@ def uninstall(pymavlink: pathlib.Path | str | None = None, *, force: bool = Fals
     v20 = target_dir(pymavlink)
     files = shipped()
     targets = [(files[k], v20 / files[k].name) for k in ("py", "xml")]
-    for src, dst in targets:
-        if dst.exists() and not force and dst.read_bytes() != src.read_bytes():
+    for kind, (src, dst) in zip(("py", "xml"), targets, strict=True):
+        if not force and _state(kind, src, dst) == "foreign":
             raise DialectError(f"{dst} is not this project's {src.name} (not removed); pass --force to remove it")
     changes = []
     try:
