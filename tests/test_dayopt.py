@@ -1,6 +1,7 @@
 """The whole-day optimum (gcs_planner/dayopt, ``gcs-planner optimize-day``): a short span
 solves on the NMPC's model, beats the state machine, keeps the bounds and the station; its
-re-simulation on the truth is reported; bad input is one line; the winter day at 8 s."""
+re-simulation on the truth is reported; bad input is one line; a flown day (a solution, a
+recording) seeds it; the summer day at 8 s (winter: benchmarks/bench_dayopt.py)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 from gcs_planner.cli import main
+from gcs_planner.dayopt.guess import DaySeed, SeedError
 from gcs_planner.dayopt.optimize import DayOptError, optimize_day
 from gcs_planner.dayopt.resim import resimulate
 from gcs_planner.planners.baselines import fly_baseline
@@ -23,7 +25,7 @@ from sitl_aircraft.trim import initial_state
 P = load_params()
 STATION = Station.of(P)
 KEYS = ("E_end_MJ", "TE_end_MJ", "t_full_from_h", "t_full_to_h", "h_peak_m", "t_peak_h", "V_min_mps", "V_max_mps",
-        "n_var", "solve_s", "status", "resim_E_end_MJ")
+        "n_var", "solve_s", "seed", "seed_s", "status", "resim_E_end_MJ")
 
 
 def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict | None, str]:
@@ -85,11 +87,41 @@ def test_an_8_s_optimum_is_flown_as_planned() -> None:
     assert s["r_max_m"] <= STATION.radius_hard
 
 
+def test_a_solution_seeds_its_own_grid_at_its_optimum(short_opt) -> None:
+    """The optimum as a flown day (states at its nodes, controls held): re-solved from it, the
+    same grid is back at the same end energy in a few iterations."""
+    o = short_opt
+    seed = DaySeed(t=o.t, states=o.states, controls=o.controls[:, :3], source="the optimum")
+    again = optimize_day(P, STATION, float(o.t[0]), o.states[0], hours=2.0, grids=(60.0,), seed=seed)
+    assert again.final.success, again.final.status
+    assert again.states[-1, STATE.E] == pytest.approx(o.states[-1, STATE.E], rel=1e-4)
+    assert again.final.iterations < o.final.iterations
+
+
+def test_a_seed_shorter_than_the_span_is_refused(short_opt) -> None:
+    o = short_opt
+    seed = DaySeed(t=o.t[:60], states=o.states[:60], controls=o.controls[:59, :3], source="an hour")
+    with pytest.raises(SeedError, match="not the whole 0 to 2.000 h"):
+        optimize_day(P, STATION, float(o.t[0]), o.states[0], hours=2.0, grids=(60.0,), seed=seed)
+
+
+def test_a_recording_seeds_the_command_line(capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path) -> None:
+    from test_export import write_synthetic_recording
+
+    log = tmp_path / "orbit.mcap"
+    write_synthetic_recording(log, hours=1.0)
+    code, s, err = _run(capsys, "optimize-day", "--hours", "1", "--grids", "60", "--seed", str(log), "--json")
+    assert code == 0, err
+    assert s is not None and s["seed"] == f"recording {log}" and s["seed_s"] > 0.0 and s["status"] == "Solve_Succeeded"
+
+
 def test_the_command_line_reports_every_key_and_writes_figure_and_solution(capsys: pytest.CaptureFixture[str],
                                                                         tmp_path: pathlib.Path) -> None:
-    code, s, err = _run(capsys, "optimize-day", "--hours", "1", "--grids", "60,30", "--out", str(tmp_path), "--json")
+    code, s, err = _run(capsys, "optimize-day", "--hours", "1", "--grids", "60,30", "--seed", "baseline", "--out", str(tmp_path),
+                        "--json")
     assert code == 0, err
     assert s is not None and all(k in s for k in KEYS), s
+    assert s["seed"] == "baseline" and s["seed_s"] == 0.0
     assert s["status"] == "Solve_Succeeded" and s["node_s"] == 30.0 and len(s["grids"]) == 2
     assert s["n_var"] == 15 * 120 and math.isfinite(s["resim_E_end_MJ"])
     assert pathlib.Path(s["figure"]).stat().st_size > 10_000
@@ -106,6 +138,7 @@ def test_the_command_line_reports_every_key_and_writes_figure_and_solution(capsy
     (["--from", "/nonexistent.mcap", "--at", "1"], "nonexistent"),
     (["--from", "/nonexistent.mcap"], "--from needs --at"),
     (["--transcription", "euler"], "invalid choice"),
+    (["--seed", "/nonexistent.mcap", "--hours", "1"], "nonexistent"),
     (["--date", "2026-02-30"], "not YYYY-MM-DD"),
     (["--site", "78,15", "--date", "2026-12-21"], "does not rise"),
 ])

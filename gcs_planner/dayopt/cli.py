@@ -2,7 +2,8 @@
 
     gcs-planner optimize-day [--season S | --date D | --start ISO] [--site LAT,LON] [--radius M]
                              [--hours H] [--transcription T] [--objective battery|total]
-                             [--grids 32,16,8] [--from LOG.mcap [--at H]] [--out DIR] [--json]
+                             [--grids 32,16,8] [--seed nmpc|baseline|LOG.mcap]
+                             [--from LOG.mcap [--at H]] [--out DIR] [--json]
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from sitl_aircraft.params import ConfigError, apply_overrides, load_params
 
 from gcs_planner.nmpc.config import TRANSCRIPTIONS
 
+from .guess import DaySeed, SeedError
 from .nlp import OBJECTIVES
 from .optimize import DEFAULT_GRIDS, MAX_HOURS, DayOptError
 
@@ -26,6 +28,8 @@ __all__ = ["add_cli"]
 
 #: One day, h: the default span from dawn.
 DAY_H = 24.0
+#: The default --seed.
+DEFAULT_SEED = "nmpc"
 
 
 def _grids(text: str) -> tuple[float, ...]:
@@ -38,10 +42,27 @@ def _grids(text: str) -> tuple[float, ...]:
     return gs
 
 
+def _seed(choice: str, params: Any, station: Any, t0: float, x0: Any, hours: float,
+          log: Callable[[str], None] | None) -> DaySeed | None:
+    """The first grid's guess: None (the state machine's day), the NMPC's closed-loop day from
+    ``x0`` or a recording's states."""
+    from .guess import nmpc_seed, recording_seed
+
+    if choice == "baseline":
+        return None
+    if choice == "nmpc":
+        seed = nmpc_seed(params, station, t0, hours, x0)
+    else:
+        seed = recording_seed(Path(choice))
+    if log is not None:
+        log(f"  seed: {seed.source}, {seed.seed_s:.1f} s")
+    return seed
+
+
 def _cmd(args: argparse.Namespace) -> int:
     try:
         return _run(args)
-    except DayOptError as exc:
+    except (DayOptError, SeedError) as exc:
         print(f"gcs-planner optimize-day: {exc}", file=sys.stderr)
         return 2
 
@@ -52,7 +73,7 @@ def _run(args: argparse.Namespace) -> int:
     from gcs_planner.planning_config import StationOverride
     from sitl_aircraft.trim import initial_state
 
-    from .optimize import optimize_day
+    from .optimize import check_span, optimize_day
     from .resim import resimulate
 
     u_prev = None
@@ -90,11 +111,14 @@ def _run(args: argparse.Namespace) -> int:
     if log is not None:
         print(f"Day optimum from {source}, {hours:g} h, {args.transcription}, maximising the "
               f"{'battery' if args.objective == 'battery' else 'total'} energy at the end; grids {', '.join(f'{g:g} s' for g in args.grids)}")
+    check_span(params, x0, hours, args.grids)  # before a seed that takes minutes
+    seed = _seed(args.seed, params, station, t0, x0, hours, log)
     opt = optimize_day(params, station, t0, x0, hours=hours, transcription=args.transcription, objective=args.objective,
-                       grids=args.grids, u_prev=u_prev, log=log)
+                       grids=args.grids, u_prev=u_prev, seed=seed, log=log)
     rs = resimulate(params, opt.trajectory(), opt.sun)
     opt.resim = rs.summary(opt.trajectory())
-    s: dict[str, Any] = {"source": source, **opt.summary()}
+    s: dict[str, Any] = {"source": source, **opt.summary(),
+                         "seed": "baseline" if seed is None else seed.source, "seed_s": 0.0 if seed is None else seed.seed_s}
     if args.out is not None:
         from .figure import day_figure, save_npz
 
@@ -105,7 +129,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(s, allow_nan=False, default=float))
         return 0 if opt.final.success else 1
-    print(f"  status {s['status']}, {s['n_var']} variables on the finest grid, solves {s['solve_s']:.1f} s in all")
+    print(f"  status {s['status']}, {s['n_var']} variables on the finest grid, solves {s['solve_s']:.1f} s in all, "
+          f"seed {s['seed_s']:.1f} s")
     print(f"  battery at the end {s['E_end_MJ']:.3f} MJ (total energy {s['TE_end_MJ']:.3f} MJ); re-simulated with the "
           f"autopilot on the 1 s truth {s['resim_E_end_MJ']:.3f} MJ")
     full = (f"{s['t_full_from_h']:.2f} h to {s['t_full_to_h']:.2f} h" if s["t_full_from_h"] is not None else "never")
@@ -135,5 +160,8 @@ def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argpa
                     help="battery: E at the end (default); total: E + m g (h - h_min)")
     sp.add_argument("--grids", type=_grids, default=DEFAULT_GRIDS, metavar="S,S,...",
                     help=f"node steps, coarse to fine (default {','.join(f'{g:g}' for g in DEFAULT_GRIDS)}); each divides the first")
+    sp.add_argument("--seed", default=DEFAULT_SEED, metavar="nmpc|baseline|LOG.mcap",
+                    help="the first grid's guess: nmpc (the NMPC in the planner loop flown on the truth over the span, "
+                         "minutes; default), baseline (the state machine's day) or a recording's states")
     sp.add_argument("--out", type=Path, default=None, metavar="DIR", help="write the figure (PNG) and the solution (.npz) here")
     sp.add_argument("--json", action="store_true", help="print one JSON object")

@@ -1,5 +1,6 @@
 """Initial guesses of the day NLP: the state machine's 1 s day sampled at the nodes (the
-coarsest grid), and a coarser solution interpolated onto a finer grid (every other grid).
+coarsest grid), a flown day (:class:`DaySeed`: the NMPC's closed-loop day on the truth, or a
+recording) sampled at the nodes, and a coarser solution interpolated onto a finer grid.
 
 Both give (N, nb) physical blocks in the NMPC's layout (:mod:`gcs_planner.nmpc.problem`),
 heading unwrapped, slacks filled from the controls and positions (:func:`fill_slacks`).
@@ -8,6 +9,8 @@ heading unwrapped, slacks filled from the controls and positions (:func:`fill_sl
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -21,7 +24,7 @@ from gcs_planner.nmpc.problem import BLOCK_EXTRA, BLOCK_U, BLOCK_X, NmpcProblem
 from gcs_planner.nmpc.transcription import Transcription
 from gcs_planner.nmpc.warmstart import fill_slacks
 
-__all__ = ["baseline_guess", "interpolate_guess"]
+__all__ = ["DaySeed", "SeedError", "baseline_guess", "interpolate_guess", "nmpc_seed", "recording_seed", "seed_guess"]
 
 
 def _blocks(problem: NmpcProblem, tr: Transcription, states: np.ndarray, controls: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
@@ -94,3 +97,68 @@ def interpolate_guess(coarse_t: np.ndarray, coarse_states: np.ndarray, coarse_co
     tc = 0.5 * (tn[:-1] + tn[1:])
     ctrl = np.column_stack([np.interp(tc, tm, coarse_controls[:, j]) for j in range(coarse_controls.shape[1])])
     return _blocks(problem, tr, st, ctrl, u_prev)
+
+
+class SeedError(ValueError):
+    """A flown day that cannot seed the span (too short, not finite, unreadable)."""
+
+
+@dataclass(frozen=True)
+class DaySeed:
+    """A flown day as a guess: UNIX ``t`` (n+1,) s, ``states`` (n+1, 7) in the
+    :data:`~sitl_aircraft.layout.STATE` order, and the controls flown from each ``t[i]`` to
+    ``t[i+1]``, ``controls`` (n, 3): thrust N, alpha rad, bank rad (eqs. 1-6's inputs);
+    ``source`` says where it came from; ``seed_s`` the wall time it took to get, s."""
+
+    t: np.ndarray
+    states: np.ndarray
+    controls: np.ndarray
+    source: str
+    seed_s: float = 0.0
+
+
+def nmpc_seed(params: AircraftParams, station: Station, t0: float, hours: float, x0: np.ndarray) -> DaySeed:
+    """The NMPC in the planner loop flown on the truth for ``hours`` from state ``x0`` at UNIX
+    ``t0`` (:func:`gcs_planner.nmpc.standalone.run_day`, in memory, a few minutes for a day):
+    its 1 s truth states and the thrust produced, alpha and bank commanded."""
+    import time
+
+    from sitl_aircraft.layout import AUX
+
+    from gcs_planner.nmpc.standalone import run_day
+
+    tic = time.perf_counter()
+    res = run_day("winter", hours, params=params, start_utc=t0, x0=np.asarray(x0, float), station=station)
+    ctrl = res.aux[:, [AUX.thrust, AUX.alpha_cmd, AUX.bank_cmd]]
+    return DaySeed(t=res.t, states=res.states, controls=ctrl, source="the NMPC in the loop",
+                   seed_s=time.perf_counter() - tic)
+
+
+def recording_seed(path: Path) -> DaySeed:
+    """The states of a recording (``/telemetry/state``: position, airspeed, angles, battery,
+    thrust produced, alpha and bank) as a seed."""
+    import time
+
+    from gcs_planner.log.flight import load_flight
+
+    tic = time.perf_counter()
+    fl = load_flight(path, error=SeedError)
+    s = fl.states
+    st = np.column_stack([s[k] for k in STATE.names]).astype(float)
+    ctrl = np.column_stack([s["thrust"], s["alpha"], s["bank"]]).astype(float)[:-1]
+    return DaySeed(t=np.asarray(s["t"], float), states=st, controls=ctrl, source=f"recording {path}",
+                   seed_s=time.perf_counter() - tic)
+
+
+def seed_guess(seed: DaySeed, problem: NmpcProblem, tr: Transcription, t0: float, n: int, u_prev: np.ndarray) -> np.ndarray:
+    """``seed`` sampled on the grid of ``n`` steps of ``problem.dt`` from UNIX ``t0`` (states
+    at the nodes, controls between the samples' midpoints, :func:`interpolate_guess`)."""
+    t_end = t0 + n * problem.dt
+    t = np.asarray(seed.t, float)
+    if t.size < 2 or not (np.all(np.isfinite(seed.states)) and np.all(np.isfinite(seed.controls))):
+        raise SeedError(f"the seed ({seed.source}) has fewer than two samples or values that are not finite")
+    if t[0] > t0 + 1.0 or t[-1] < t_end - 60.0:
+        raise SeedError(f"the seed ({seed.source}) spans {(t[0] - t0) / 3600:.3f} h to {(t[-1] - t0) / 3600:.3f} h "
+                        f"from the start, not the whole 0 to {(t_end - t0) / 3600:.3f} h")
+    ctrl = np.column_stack([seed.controls, np.zeros(seed.controls.shape[0])])
+    return interpolate_guess(t, seed.states, ctrl, problem, tr, t0, n, u_prev)

@@ -1,8 +1,9 @@
 """The whole-day optimum, coarse to fine: :func:`optimize_day`.
 
-Each grid (default 64 s, then 16 s, then 8 s nodes) is one :class:`~gcs_planner.dayopt.nlp.DayNlp`
-solved from the previous grid's solution interpolated onto it; the coarsest starts from the
-state machine's 1 s day (:func:`~gcs_planner.dayopt.guess.baseline_guess`).  The finest
+Each grid (default 32 s, then 16 s, then 8 s nodes) is one :class:`~gcs_planner.dayopt.nlp.DayNlp`
+solved from the previous grid's solution interpolated onto it; the coarsest starts from a
+flown day (:class:`~gcs_planner.dayopt.guess.DaySeed`, e.g. the NMPC's closed loop on the
+truth) or from the state machine's 1 s day (:func:`~gcs_planner.dayopt.guess.baseline_guess`).  The finest
 solution is the answer (:class:`DayOptimum`); :func:`~gcs_planner.dayopt.resim.resimulate`
 flies it with the vehicle's autopilot on the truth.
 """
@@ -25,10 +26,10 @@ from sitl_aircraft.trajectory import Trajectory
 
 from gcs_planner.nmpc.config import NmpcConfig
 
-from .guess import baseline_guess, interpolate_guess
+from .guess import DaySeed, baseline_guess, interpolate_guess, seed_guess
 from .nlp import DayNlp, GridSolution
 
-__all__ = ["DayOptError", "DayOptimum", "optimize_day", "DEFAULT_GRIDS", "MAX_HOURS"]
+__all__ = ["DayOptError", "DayOptimum", "check_span", "optimize_day", "DEFAULT_GRIDS", "MAX_HOURS"]
 
 #: Node steps of the coarse-to-fine sequence, s.
 DEFAULT_GRIDS = (32.0, 16.0, 8.0)
@@ -129,7 +130,8 @@ def _iso(t: float) -> str:
     return dt.datetime.fromtimestamp(round(t), dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def _check(params: AircraftParams, x0: np.ndarray, hours: float, grids: Sequence[float]) -> tuple[np.ndarray, list[float]]:
+def check_span(params: AircraftParams, x0: np.ndarray, hours: float, grids: Sequence[float]) -> tuple[np.ndarray, list[float]]:
+    """The start state (7) and the grid steps, s, checked (:class:`DayOptError` otherwise)."""
     x = np.asarray(x0, dtype=float).reshape(-1)
     if x.shape != (len(STATE),) or not np.all(np.isfinite(x)):
         raise DayOptError(f"the start state must be {len(STATE)} finite numbers ({', '.join(STATE)})")
@@ -151,13 +153,15 @@ def _check(params: AircraftParams, x0: np.ndarray, hours: float, grids: Sequence
 def optimize_day(params: AircraftParams, station: Station, t0: float, x0: np.ndarray, *, hours: float = 24.0,
                  transcription: str = "implicit-euler", objective: str = "battery", grids: Sequence[float] = DEFAULT_GRIDS,
                  u_prev: np.ndarray | None = None, config: NmpcConfig | None = None, move_weight: float = 0.01,
-                 guess_kind: str = "state-machine", ipopt: dict[str, Any] | None = None, log: Any = None) -> DayOptimum:
+                 guess_kind: str = "state-machine", seed: DaySeed | None = None, ipopt: dict[str, Any] | None = None,
+                 log: Any = None) -> DayOptimum:
     """Maximise the battery (or total) energy at ``t0 + hours`` from state ``x0`` at UNIX ``t0``
     on ``station``, solving on each grid of ``grids`` in turn.  ``u_prev``: the guidance
-    controls flown before ``t0`` (None: unknown, the first step's moves are free).  ``log``:
+    controls flown before ``t0`` (None: unknown, the first step's moves are free).  ``seed``:
+    the flown day the first grid starts from (None: the ``guess_kind`` baseline).  ``log``:
     called with a line per grid."""
     tic = time.perf_counter()
-    x0, gs = _check(params, x0, hours, grids)
+    x0, gs = check_span(params, x0, hours, grids)
     cfg = (config or NmpcConfig()).replace(transcription=transcription)
     span = round(hours * 3600.0 / gs[0]) * gs[0]  # whole steps of the coarsest grid
     sun = SunTable.compute(params.site, params.solar, t0 - 600.0, t0 + span + 1200.0)
@@ -176,13 +180,15 @@ def optimize_day(params: AircraftParams, station: Station, t0: float, x0: np.nda
     for i, dt in enumerate(gs):
         n = int(round(span / dt))
         base = dict(COARSE_IPOPT) if i < len(gs) - 1 else dict(FINE_IPOPT)
-        if i == 0 and len(gs) == 1:
+        if i == 0 and len(gs) == 1 and seed is None:
             base["mu_init"] = COARSE_IPOPT["mu_init"]  # a single grid starts from the baseline
         opts = {**base, **(ipopt or {})}
         nlp = DayNlp(params, cfg, station, dt, n, objective=objective, move_weight=move_weight, ipopt=opts)
         tn = t0 + dt * np.arange(n + 1)
         sun_nodes = np.vstack(list(sun.sample(tn)))
-        if not sols:
+        if not sols and seed is not None:
+            guess = seed_guess(seed, nlp.problem, nlp.transcription, t0, n, u_prev)
+        elif not sols:
             guess = baseline_guess(params, station, nlp.problem, nlp.transcription, t0, x0, n, sun, u_prev, guess_kind)
         else:
             c = sols[-1]
