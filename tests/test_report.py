@@ -107,10 +107,10 @@ def test_cli_hook(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> Non
 
 # ---------------------------------------------------------------------------------------- clock time
 def _write_recording(path: pathlib.Path, t0: float, seconds: int, *, loiter: tuple[int, int] = (0, 0),
-                     summary: dict | None = None) -> pathlib.Path:
-    """A small recording: full /config (martin2018 at Albuquerque, UTC-7), a state a second
-    for ``seconds`` from UNIX ``t0`` on the station circle, LOITER in the seconds ``loiter``,
-    held for the first 3 s, events, and ``summary`` as /summary."""
+                     summary: dict | None = None, step: int = 1) -> pathlib.Path:
+    """A small recording: full /config (martin2018 at Albuquerque, UTC-7), a state every
+    ``step`` s for ``seconds`` from UNIX ``t0`` on the station circle, LOITER in the seconds
+    ``loiter``, held for the first 3 s, events, and ``summary`` as /summary."""
     from gcs_planner.log import topics as tp
     from gcs_planner.log.run_config import config_record
     from gcs_planner.log.writer import Recorder
@@ -122,14 +122,14 @@ def _write_recording(path: pathlib.Path, t0: float, seconds: int, *, loiter: tup
     with Recorder(path, flush_period_s=5.0) as rec:
         rec.write(tp.CONFIG_TOPIC, config_record(RehearsalConfig(planner="orbit", hours=seconds / 3600.0),
                                                  vehicle_params=params, t_start=t0), t0)
-        for i in range(seconds):
+        for i in range(0, seconds, step):
             th = i * 33.0 / 3000.0
             mode = "LOITER" if loiter[0] <= i < loiter[1] else "GUIDED"
             st = tp.VehicleState(t=t0 + i, x=3000.0 * math.cos(th), y=3000.0 * math.sin(th), h=18288.0, V=33.0, gamma=0.0,
                                  psi=th + math.pi / 2, E=0.5 * cap - 2800.0 * i, p_solar=0.0, p_required=2800.0,
                                  p_battery=-2800.0, mode=mode, holding=i < 3)
             rec.write(tp.STATE_TOPIC, st.as_dict(), st.t)
-            if i == loiter[0] and loiter[1] > loiter[0]:
+            if i == loiter[0] and loiter[1] > loiter[0]:  # (a multiple of step)
                 rec.write(tp.EVENT_TOPIC, tp.EventRecord("statustext", "GCS heartbeat lost: LOITER", "warning").as_dict(), st.t)
         if summary is not None:
             rec.write(tp.SUMMARY_TOPIC, summary, t0 + seconds - 1)
@@ -214,3 +214,16 @@ def test_clock_labels() -> None:
     assert _clock_text(t, -7.0) == "07:15" and _clock_text(t, -7.0, date=True) == "2016-12-21 07:15"
     assert _local_midnight(t, -7.0) == dt.datetime(2016, 12, 21, 7, 0, tzinfo=dt.UTC).timestamp()
     assert _clock_text(t + 18 * 3600.0, -7.0, date=True) == "2016-12-22 01:15"
+
+
+def test_a_second_day_is_marked(tmp_path: pathlib.Path) -> None:
+    """26 h from the winter dawn: two sunrises, the second on the next local day (+1d), in
+    summary.md as on the figures' clock."""
+    t0 = _winter_dawn() - 600.0
+    rec = _write_recording(tmp_path / "days.mcap", t0, 26 * 3600, step=60)
+    sun = sun_times(load_flight(rec))
+    assert len(sun.rises) == 2 and len(sun.sets) == 1 and not sun.up_at_start
+    make_report([rec], tmp_path / "rep")
+    text = (tmp_path / "rep" / "summary.md").read_text()
+    rises = f"{_local(sun.rises[0])}, {_local(sun.rises[1])} +1d"
+    assert f"| {rises} | {_local(sun.sets[0])} |" in text

@@ -124,8 +124,9 @@ class _Clock:
 
 
 def _hhmm(x: float, days: bool = True) -> str:
-    """Clock hours ``x`` (may pass 24) as ``HH:MM``, with ``+Nd`` for the following days."""
-    minutes = round(x * 60.0)
+    """Clock hours ``x`` (may pass 24) as ``HH:MM``, with ``+Nd`` for the following days (to the
+    second, then the minute it is in, as :func:`_clock_text` and a clock)."""
+    minutes = round(x * 3600.0) // 60
     day, rest = divmod(minutes, 24 * 60)
     text = f"{rest // 60:02d}:{rest % 60:02d}"
     return f"{text} +{day}d" if days and day > 0 else text
@@ -665,9 +666,9 @@ def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures:
         "|---|---|---|---|---|---|---|---|",
     ]
     for f, r, sun in zip(flights, rows, suns):
-        off = r["utc_offset_h"]
-        rises = ", ".join(_clock_text(t, off) for t in sun.rises) or "—"
-        sets = ", ".join(_clock_text(t, off) for t in sun.sets) or "—"
+        off, clock = r["utc_offset_h"], _Clock(f)  # "+1d": the day after the start's local date, as on the figures
+        rises = ", ".join(_hhmm(clock.x(t)) for t in sun.rises) or "—"
+        sets = ", ".join(_hhmm(clock.x(t)) for t in sun.sets) or "—"
         lines.append(f"| `{r['file']}` | {_zone(off)} | {r['t_start_local']} | {r['t_start_utc']} "
                      f"| {_clock_text(float(f.t[-1]), off, date=True)} | {rises} | {sets} | {orbit_window_text(f, orbit_h)} |")
     lines += [
