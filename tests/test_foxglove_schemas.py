@@ -319,8 +319,10 @@ def test_foxglove_reader_accepts_the_schemas(synthetic: pathlib.Path) -> None:
     assert _foxglove_reader_problems(synthetic) == {}
     assert _reader_problems({"type": "object", "properties": {"m": {"type": "array", "items": {"type": "array"}}}})
     assert _reader_problems({"type": "object", "properties": {"d": {"type": "object"}}})
-    plan = _reader_problems(json.loads(open_recording(synthetic).channels()[tp.PLAN_TOPIC].schema_data))
+    channels = open_recording(synthetic).channels()
+    plan = _reader_problems(json.loads(channels[tp.PLAN_TOPIC].schema_data))
     assert plan == ["$.states[]: items of type 'array'", "$.controls[]: items of type 'array'"]  # documented
+    assert _reader_problems(json.loads(channels[tp.CONFIG_TOPIC].schema_data))  # documented too: fix the docs when not
 
 
 # ------------------------------------------------------------------------------ the docs
