@@ -418,6 +418,8 @@ def _fig_timeline(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, writte
     ax_ev.set_ylabel("events", fontsize=8)
     if kinds:
         ax_ev.legend(fontsize=7, loc="upper left", ncols=4, bbox_to_anchor=(0.0, -0.05))
+    else:
+        ax_ev.text(0.5, 0.5, "no events recorded", transform=ax_ev.transAxes, ha="center", va="center", fontsize=8, color="0.4")
     # link health: states received per minute of vehicle time
     minute = np.floor((f.t - f.t[0]) / 60.0).astype(int)
     counts = np.bincount(minute)
