@@ -440,7 +440,8 @@ def _parser() -> argparse.ArgumentParser:
     sp = add("rehearse", _cmd_rehearse, "Fly a day in the loop: SITL vehicle on loopback, planner, MCAP recording")
     _add_run_options(sp, like=True)
 
-    sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running")
+    sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running: its clock is the start and its pace is "
+                              "detected (lockstep when it holds for the first plan)")
     sp.add_argument("--connect", default="udpin:127.0.0.1:14550", metavar="URL",
                     help="pymavlink URL to listen on (default udpin:127.0.0.1:14550)")
     sp.add_argument("--signing-key", default=None, metavar="FILE",

@@ -2,7 +2,7 @@
 
     sitl-aircraft --gcs URL [--season S | --date YYYY-MM-DD | --start ISO8601] [--site LAT,LON[,UTC_OFFSET_H]]
                   [--radius M] [--speedup X | --lockstep | --free-run] [--sysid N] [--config FILE]
-                  [--signing-key FILE] [--hours H] [--log-level L]
+                  [--signing-key FILE] [--hours H] [--log-level L] [--version]
 
 The vehicle sends first (``udpout:127.0.0.1:14550`` by default, where a ground station
 listens, as ArduPilot and PX4 do).  It starts on the station at the minimum-power trim of
@@ -11,7 +11,8 @@ sunrise, :func:`sitl_aircraft.mission.sunrise_utc`), or ``--start``.  ``--site``
 station (the aircraft's ``[site]``; the UTC offset, if not given, is round(longitude / 15)),
 ``--radius`` its soft radius (the LOITER circle; the breach fence keeps the aircraft's margin
 above it).  SIGINT/SIGTERM stop it cleanly (exit 0);
-configuration errors exit 2.  Logging goes to stderr.
+configuration errors exit 2.  Logging goes to stderr.  ``--help`` shows every option's default,
+``--version`` the installed version.
 """
 
 from __future__ import annotations
