@@ -1,7 +1,9 @@
 """``gcs-planner``: the ground-station planner's command line.
 
-Subcommands: ``trim`` (eq. 28), ``baseline`` (Sec. II.C/II.D).  Every subcommand prints a
-human summary, or one JSON object with ``--json``; errors exit with status 2 and a message.
+Subcommands (``gcs-planner --help`` lists them all): ``trim`` (eq. 28), ``baseline`` (Sec.
+II.C/II.D), ``rehearse``, ``fly`` and the tools registered by their modules.  Every subcommand
+prints a human summary, or one JSON object with ``--json``; its ``--help`` shows every option's
+default; ``--version`` prints the installed version; errors exit with status 2 and a message.
 """
 
 from __future__ import annotations
@@ -320,8 +322,11 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     """The options of a run: the planner's (rehearse and fly) and, for ``rehearse`` (``like``),
     the options of the vehicle it starts (when, pace, the vehicle's TOML, ``--like``).  ``fly``
     plans for a vehicle that runs on its own clock and pace: it has none of those."""
+    from sitl_aircraft.mission import TimingGrid
+
     from gcs_planner.planners import PLANNERS
 
+    grid = TimingGrid()
     defaults = {"season": "winter", "planner": planner_default, "hours": 24.0, "start_hours": 0.0,
                 "out": "logs", "aircraft": "martin2018"}
     sp.set_defaults(run_defaults=defaults, like=None)
@@ -356,8 +361,8 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                     help="NMPC transcription (default implicit-euler, as the published runs)")
     sp.add_argument("--planning-config", "--nmpc-config", dest="nmpc_config", metavar="FILE", default=None,
                     help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] "
-                         "(transcription, weights, [nmpc.ipopt]) (default: the published runs' 8 s nodes, 80 s re-plans, "
-                         "900 s horizon and NMPC settings)")
+                         f"(transcription, weights, [nmpc.ipopt]) (default: the published runs' {grid.node_s:g} s nodes, "
+                         f"{grid.shift_s:g} s re-plans, {grid.horizon_s:g} s horizon and NMPC settings)")
     sp.add_argument("--no-signing", action="store_true",
                     help="no MAVLink 2 signing (default: " + ("a fresh key per run for both directions)" if like else "sign with --signing-key FILE)"))
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -419,7 +424,8 @@ def _parser() -> argparse.ArgumentParser:
     sp = add("rehearse", _cmd_rehearse, "Fly a day in the loop: SITL vehicle on loopback, planner, MCAP recording")
     _add_run_options(sp, like=True)
 
-    sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running")
+    sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running: its clock is the start and its pace is "
+                              "detected (lockstep when it holds for the first plan)")
     sp.add_argument("--connect", default="udpin:127.0.0.1:14550", metavar="URL",
                     help="pymavlink URL to listen on (default udpin:127.0.0.1:14550)")
     sp.add_argument("--signing-key", default=None, metavar="FILE",
@@ -451,9 +457,9 @@ def _parser() -> argparse.ArgumentParser:
     from gcs_planner.dayopt import cli as dayopt_cli
     from gcs_planner.forecast import cli as forecast_cli
     from gcs_planner.sweep import cli as sweep_cli
-    from gcs_planner.tools import export, replay, report
+    from gcs_planner.tools import dialect, export, replay, report
 
-    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli):
+    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect):
         mod.add_cli(add)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
