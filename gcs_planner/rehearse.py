@@ -229,7 +229,7 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "wall_s": wall_s,
         "n_solves": len(solves),
         "n_failed": sum(1 for s in solves if s.policy != "warm"),
-        "n_unrecovered": sum(1 for s in solves if s.policy in ("previous-tail", "orbit")) if cfg.planner == "nmpc" else 0,
+        "n_unrecovered": sum(1 for s in solves if s.policy in ("previous-tail", "orbit")) if cfg.planner in ("nmpc", "day-optimal") else 0,
         "n_rejected": res.rejected,
         "n_plans": res.plans,
         **(link.flight_stats if link is not None else {"plans_flown": res.plans, "failsafe_s": 0.0, "failsafe_share": 0.0}),
@@ -302,11 +302,16 @@ def _loop_config(cfg: RehearsalConfig) -> LoopConfig:
     return LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep)
 
 
+def _stderr_line(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalConfig, rec: Recorder, t_start: float,
           stop: threading.Event, station: Station, faults: FaultInjection = NO_FAULTS) -> LoopResult:
     params_model, solver = model
     sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
-    planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver, grid=cfg.grid, station=station)
+    planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver, grid=cfg.grid, station=station,
+                           t_end=t_start + cfg.hours * 3600.0, log=_stderr_line if cfg.progress else None)
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
         link, planner, params_model, sun, recorder=rec, progress=progress, station=station, config=_loop_config(cfg), faults=faults,

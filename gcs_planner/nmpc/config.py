@@ -90,6 +90,7 @@ class NmpcConfig:
     radius_weight: float = _f(10.0, 0.0, 1e6, "l1 cost beyond the soft station radius", "MJ/(m node)")
     # objective and envelope
     objective_scale: float = _f(0.01, 1e-6, 1e3, "factor on the whole objective (IPOPT sees O(1) numbers)")
+    altitude_weight: float = _f(1.0, 0.0, 10.0, "weight of the potential energy m g (h - h0) against the battery's in the objective (1: the paper's total energy)")
     v_min: float = _f(15.0, 1.0, 200.0, "airspeed lower bound (keeps 1/V finite)", "m/s")
     v_max: float = _f(60.0, 1.0, 300.0, "airspeed upper bound", "m/s")
     e_min: float = _f(0.0, 0.0, 1e12, "battery energy lower bound", "J")

@@ -170,7 +170,7 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
             du = u[i] - u_last[i]
             g.append((s[m] + du) / SLACK_SCALE[m])
             g.append((s[m] - du) / SLACK_SCALE[m])
-        j = j - pb.total_energy(x, h0) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
+        j = j - (x[STATE.E] + cfg.altitude_weight * pb.mass_g * (x[STATE.h] - h0)) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
         x_prev, u_last = x, u
     gv = ca.vertcat(*g)
     assert gv.shape[0] == n * ng

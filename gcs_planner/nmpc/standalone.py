@@ -192,6 +192,7 @@ def run_day(
     fail_solves: tuple[int, ...] = (),
     wire_rounding: bool = True,
     progress: bool = False,
+    planner_name: str = "nmpc",
 ) -> StandaloneResult:
     """Fly ``hours`` of the season's day from dawn (+ ``start_offset_s``) with the NMPC in the
     planner loop, in lockstep over the in-memory link (see the module docstring).  ``start_utc``
@@ -201,7 +202,8 @@ def run_day(
     built from ``config`` / ``ipopt_extra`` / ``grid`` / ``station`` (default: the aircraft's).  ``x0`` replaces the vehicle's dawn
     state (Table 10: the trim orbit at h_min, battery at 20 %).  ``fail_solves`` injects
     planner failures (a :class:`~gcs_planner.faults.FaultInjection`); ``wire_rounding`` rounds states and plans
-    like MAVLink does (float32), as in a rehearsal.
+    like MAVLink does (float32), as in a rehearsal.  ``planner_name``: another planner of
+    :func:`~gcs_planner.planners.make_planner` in the same loop (``day-optimal``).
     """
     from gcs_planner.rehearse import RehearsalConfig, summarise
 
@@ -214,7 +216,7 @@ def run_day(
     t_end = t_start + hours * 3600.0
     # the planner's sun and the vehicle's run length as a rehearsal makes them
     sun = SunTable.compute(p.site, p.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
-    planner = make_planner("nmpc", p, sun, cfg, nmpc_solver=nmpc, grid=grid, station=station)
+    planner = make_planner(planner_name, p, sun, cfg, nmpc_solver=nmpc, grid=grid, station=station, t_end=t_end)
     vehicle = MemoryVehicle(p, t_start, hours + 0.5, station=station, orbit_radius=station.radius, x0=x0, wire_rounding=wire_rounding)
     rec = MemoryRecorder(topics=(PLAN_TOPIC, EVENT_TOPIC))
     link = MemoryLink(vehicle, recorder=rec)
@@ -236,7 +238,7 @@ def run_day(
         season=season, transcription=cfg.transcription, t=t, states=xs[:, AUGMENTED.state].copy(), aux=aux, h0=p.limits.h_min,
         mass_g=p.mass * p.atmosphere.g, loop=res, plans=rec.payloads(PLAN_TOPIC), events=link.events(), wall_s=wall,
     )
-    out.rehearsal_summary = summarise(res, p, RehearsalConfig(season=season, planner="nmpc", hours=hours), wall, None, None)
+    out.rehearsal_summary = summarise(res, p, RehearsalConfig(season=season, planner=planner_name, hours=hours), wall, None, None)
     return out
 
 

@@ -30,7 +30,7 @@ from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG, BaselineFlyer
 
 __all__ = ["PlannerOutput", "Planner", "BaselinePlanner", "NmpcPlanner", "make_planner", "PLANNERS"]
 
-PLANNERS = ("nmpc", "orbit", "state-machine")
+PLANNERS = ("nmpc", "orbit", "state-machine", "day-optimal")
 
 
 @dataclass
@@ -141,13 +141,21 @@ class NmpcPlanner:
 
 def make_planner(
     name: str, params: AircraftParams, sun: SunTable, nmpc_config: Any = None, nmpc_solver: Any = None,
-    *, grid: TimingGrid | None = None, station: Station | None = None,
+    *, grid: TimingGrid | None = None, station: Station | None = None, t_end: float | None = None, log: Any = None,
 ) -> Planner:
-    """The planner called ``name`` (nmpc, orbit, state-machine) on the planning ``grid`` for the
-    ``station`` (defaults: 8 s / 80 s / 900 s, the aircraft's station); ``nmpc_solver`` reuses
-    an :class:`~gcs_planner.nmpc.NmpcSolver` built beforehand (building takes about a second)."""
+    """The planner called ``name`` (nmpc, orbit, state-machine, day-optimal) on the planning
+    ``grid`` for the ``station`` (defaults: 8 s / 80 s / 900 s, the aircraft's station);
+    ``nmpc_solver`` reuses an :class:`~gcs_planner.nmpc.NmpcSolver` built beforehand (building
+    takes about a second).  ``t_end``: the run's end, UNIX s (the day-optimal planner's horizon;
+    required for it); ``log``: where it reports its day solves."""
     if name == "nmpc":
         return NmpcPlanner(params, sun, nmpc_config, solver=nmpc_solver, grid=grid, station=station)
     if name in ("orbit", "state-machine"):
         return BaselinePlanner(params, name, sun, grid=grid, station=station)
+    if name == "day-optimal":
+        from gcs_planner.planners.day_optimal import DayOptimalPlanner
+
+        if t_end is None:
+            raise ValueError("the day-optimal planner needs the run's end (t_end)")
+        return DayOptimalPlanner(params, sun, t_end=t_end, grid=grid, station=station, config=nmpc_config, log=log)
     raise ValueError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")
