@@ -531,7 +531,7 @@ class VehicleLink:
             with self._cv:
                 self._statustext.append(text)
             sev = "error" if m.severity <= hale.MAV_SEVERITY_ERROR else "warning" if m.severity <= hale.MAV_SEVERITY_WARNING else "info"
-            self.event("statustext", text, sev)
+            self.event("statustext", text, sev, mav_severity=int(m.severity))
         elif mid == hale.MAVLINK_MSG_ID_PARAM_VALUE:
             name = m.param_id if isinstance(m.param_id, str) else bytes(m.param_id).decode("ascii", "replace")
             with self._cv:

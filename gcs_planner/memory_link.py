@@ -353,7 +353,8 @@ class MemoryLink:
             else:
                 _, sev, text = item
                 self._statustext.append(text)
-                self.event("statustext", text, "error" if sev <= 3 else "warning" if sev <= 4 else "info")
+                self.event("statustext", text, "error" if sev <= 3 else "warning" if sev <= 4 else "info",
+                           mav_severity=int(sev))
         return len(box)
 
     def pump(self, timeout: float = 0.0) -> int:

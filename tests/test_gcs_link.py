@@ -120,3 +120,27 @@ def test_fly_a_paced_vehicle(tmp_path):
     t0 = stamps[0][0]
     during = [ln for w, ln in stamps if "failsafe" in ln.lower() and (w - t0).total_seconds() * 10.0 < s["hours"] * 3600.0]
     assert not during, out
+
+
+def test_status_text_keeps_the_vehicles_severity(tmp_path):
+    """A STATUSTEXT's MAV_SEVERITY goes into its event's data, so /log gets the finer level."""
+    from gcs_planner.log import foxglove as fx
+    from gcs_planner.log.topics import EVENT_TOPIC
+
+    port = free_udp_port()
+    with Recorder(tmp_path / "gcs.mcap") as rec, VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec) as link:
+        veh = Link(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+        t_us = 1482329710_000000
+        veh.send(veh.mav.heartbeat_encode(1, 3, 0, 15, 4))
+        veh.send(_state(veh.mav, t_us))
+        link.wait_state(timeout_s=5)
+        for sev in (2, 5):  # CRITICAL, NOTICE
+            veh.send(veh.mav.statustext_encode(sev, f"severity {sev}".encode()))
+        veh.send(_state(veh.mav, t_us + 1_000_000))
+        link.wait_state(after=t_us * 1e-6 + 1.0, timeout_s=5)
+        veh.close()
+    reader = open_recording(tmp_path / "gcs.mcap")
+    texts = [m.json() for m in reader.iter_messages([EVENT_TOPIC]) if m.json()["kind"] == "statustext"]
+    assert [(e["severity"], e["data"]) for e in texts] == [("error", {"mav_severity": 2}), ("info", {"mav_severity": 5})]
+    levels = [m.json()["level"] for m in reader.iter_messages([fx.LOG_TOPIC]) if m.json()["name"] == "statustext"]
+    assert levels == [5, 2]  # FATAL (CRITICAL), INFO (NOTICE)

@@ -96,7 +96,8 @@ def test_link_holds_flies_to_next_due_and_refuses_like_the_vehicle(params):
     with pytest.raises(PlanUplinkError) as exc:
         link.send_plan(_plan(trim, t0 + 80.0, 11, thrust=params.limits.thrust_max + 50.0))
     assert exc.value.reason == PlanResult.OUT_OF_LIMITS
-    assert any(e.kind == "statustext" and "OUT_OF_LIMITS" in e.text for e in link.events())
+    assert any(e.kind == "statustext" and "OUT_OF_LIMITS" in e.text and isinstance(e.data.get("mav_severity"), int)
+               for e in link.events())  # the vehicle's MAV_SEVERITY kept for /log
     assert any(p["kind"] == "statustext" for _, p in rec.messages[EVENT_TOPIC])
     with pytest.raises(LinkTimeout):
         link.wait_state(after=t0 + 81.0)

@@ -43,7 +43,6 @@ __all__ = [
     "load_flight",
     "open_checked",
     "sun_vectors",
-    "sunsets",
 ]
 
 #: Unit of every :class:`~gcs_planner.log.topics.VehicleState` field (CSV headers, plots), from
@@ -524,23 +523,6 @@ def sun_vectors(flight: Flight, t: np.ndarray) -> np.ndarray | None:
         return None
     s = table.sample(t)
     return np.column_stack([np.asarray(s[1]), np.asarray(s[0]), np.asarray(s[2])])
-
-
-def sunsets(flight: Flight) -> list[float]:
-    """Sunset times [s since the epoch] within the flight (geometric zenith crossing 90 deg)."""
-    try:
-        from sitl_aircraft.params import Site
-        from sitl_aircraft.sun import SunTable
-    except ImportError:
-        return []
-    v = flight.vehicle
-    site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg,
-                utc_offset_h=v.utc_offset_h)
-    try:
-        table = SunTable.compute(site, _solar(flight), float(flight.t[0]), float(flight.t[-1]))
-    except ImportError:
-        return []
-    return table.crossings()[1]
 
 
 def _solar(flight: Flight) -> Any:
