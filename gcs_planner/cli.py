@@ -459,7 +459,9 @@ def _parser() -> argparse.ArgumentParser:
     from gcs_planner.sweep import cli as sweep_cli
     from gcs_planner.tools import dialect, export, replay, report
 
-    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect):
+    from gcs_planner.survey import cli as survey_cli
+
+    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect, survey_cli):
         mod.add_cli(add)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")

@@ -25,9 +25,10 @@ from .backend import fmax, fmin, lib
 
 __all__ = ["coverage_range", "coverage_range_exact", "COVERAGE_SMOOTHING"]
 
-#: Corner width w of the smoothed coverage range, m: the smoothed c(z) is within w/2 = 1 m of
-#: eq. (1) (0.35 % of the 288.7 m peak of the seed's sensor).
-COVERAGE_SMOOTHING = 2.0
+#: Corner width w of the smoothed coverage range, m: the smoothed c(z) is within w/2 = 5 m of
+#: eq. (1) (1.7 % of the 288.7 m peak of the seed's sensor, at the corners only).  Narrower
+#: corners stall IPOPT on the survey (docs/survey.md: 2 m never converged, 10 m did).
+COVERAGE_SMOOTHING = 10.0
 
 
 def _slopes(s: Sensor) -> tuple[float, float]:
