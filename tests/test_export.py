@@ -297,3 +297,68 @@ def test_cli_hook(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: path
     with pytest.raises(SystemExit):
         main(["export", str(path)])
     shutil.rmtree(tmp_path / "c")
+
+
+def old_form_copy(src: pathlib.Path, dst: pathlib.Path) -> pathlib.Path:
+    """``src`` rewritten as recordings before the Foxglove-readable forms were: the frames bare
+    on schema-less ``mavlink2`` channels, a plan's states and controls as lists in the layouts'
+    order, the rehearsal's aircraft overrides as [key, value] pairs."""
+    import json
+
+    from mcap.writer import Writer
+
+    from gcs_planner.log.reader import open_recording
+    from sitl_aircraft.layout import CONTROL, STATE
+
+    reader = open_recording(src)
+    channels = reader.channels()
+    with open(dst, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        ids: dict[str, int] = {}
+        for msg in reader.iter_messages():
+            ch = channels[msg.topic]
+            frames = ch.schema_name == "hale.MavlinkFrame"
+            if msg.topic not in ids:
+                schema = 0 if frames else w.register_schema(ch.schema_name, ch.schema_encoding, ch.schema_data)
+                ids[msg.topic] = w.register_channel(msg.topic, "mavlink2" if frames else "json", schema,
+                                                    dict(ch.metadata))
+            data = msg.data
+            if frames:
+                data = msg.frame
+            elif msg.topic == tp.PLAN_TOPIC:
+                plan = msg.json()
+                plan["states"] = [[row[n] for n in STATE.names] for row in plan["states"]]
+                plan["controls"] = [[row[n] for n in CONTROL.names] for row in plan["controls"]]
+                data = json.dumps(plan).encode()
+            elif msg.topic == tp.CONFIG_TOPIC:
+                config = msg.json()
+                reh = config.get("rehearsal") or {}
+                if "aircraft_overrides" in reh:
+                    reh["aircraft_overrides"] = [[o["key"], o["value"]] for o in reh["aircraft_overrides"]]
+                data = json.dumps(config).encode()
+            w.add_message(ids[msg.topic], msg.log_time_ns, data, msg.publish_time_ns)
+        w.finish()
+    return dst
+
+
+def test_older_forms_read_the_same(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path) -> None:
+    """A recording of the older forms (bare mavlink2 frames, plan rows as lists) loads and
+    exports (tlog: the frames replay sends too; CSV) the same as one of the current forms."""
+    path, _ = recording
+    old = old_form_copy(path, tmp_path / "old.mcap")
+    from gcs_planner.log.reader import open_recording
+
+    assert open_recording(old).channels()["/mavlink/downlink"].message_encoding == "mavlink2"
+    first = next(open_recording(old).iter_messages([tp.PLAN_TOPIC])).json()
+    assert isinstance(first["states"][0], list)
+    new_f, old_f = load_flight(path), load_flight(old)
+    assert old_f.plans == new_f.plans and len(new_f.plans) >= 20 and old_f.skipped == 0
+    assert isinstance(new_f.plans[0][1].states[0], list) and len(new_f.plans[0][1].states[0]) == 7
+    np.testing.assert_array_equal(new_f.plans[3][1].trajectory().states, old_f.plans[3][1].trajectory().states)
+    assert export_tlog(old, tmp_path / "old.tlog") == export_tlog(path, tmp_path / "new.tlog")
+    assert (tmp_path / "old.tlog").read_bytes() == (tmp_path / "new.tlog").read_bytes()
+    export_csv(old, tmp_path / "old_csv")
+    export_csv(path, tmp_path / "new_csv")
+    for name in ("plans.csv", "states.csv"):
+        assert (tmp_path / "old_csv" / name).read_text() == (tmp_path / "new_csv" / name).read_text()

@@ -7,8 +7,9 @@
   foxglove-schemas-protobuf package) and every Foxglove message validates strictly;
 * events and status text are on a ``foxglove.Log`` channel, the station, the flown path and the
   planned horizon on ``foxglove.SceneUpdate`` and ``foxglove.GeoJSON`` channels;
-* the schemas are accepted by the JSON-schema reader of Foxglove and Lichtblick
-  (``parseJsonSchema`` of their mcap-support package), apart from the two documented exceptions.
+* every channel of a recording is accepted by the channel reader of Foxglove and Lichtblick
+  (``parseChannel`` and ``parseJsonSchema`` of their mcap-support package): no channel is listed
+  as a problem when the file opens (the raw frames too, and an older recording's are not).
 """
 
 from __future__ import annotations
@@ -27,14 +28,14 @@ from test_export import write_synthetic_recording
 from gcs_planner.log import foxglove as fx
 from gcs_planner.log import topics as tp
 from gcs_planner.log.reader import open_recording
-from gcs_planner.log.writer import LOCATION_TOPIC, Recorder
+from gcs_planner.log.writer import (
+    DOWNLINK_TOPIC,
+    LOCATION_TOPIC,
+    UPLINK_TOPIC,
+    Recorder,
+)
 from sitl_aircraft.geodesy import latlon_to_ne
-from sitl_aircraft.layout import STATE
-
-#: Channels whose schema Foxglove's JSON-schema reader rejects (documented in docs/recording.md,
-#: "Known limits"): matrices (the plan's states and controls) and the run configuration's
-#: free-form parts.
-FOXGLOVE_UNREADABLE = {tp.PLAN_TOPIC, tp.CONFIG_TOPIC}
+from sitl_aircraft.layout import CONTROL, STATE
 
 
 @pytest.fixture(scope="module")
@@ -77,10 +78,9 @@ def _check_recording(path: pathlib.Path) -> dict[str, int]:
     reader = open_recording(path)
     counts = {}
     for topic, ch in reader.channels().items():
-        if ch.message_encoding != "json":
-            assert ch.message_encoding == "mavlink2" and ch.metadata["dialect"] == "hale", topic
-            continue
-        assert ch.schema_encoding == "jsonschema", topic
+        assert ch.message_encoding == "json" and ch.schema_encoding == "jsonschema", topic
+        if topic in (DOWNLINK_TOPIC, UPLINK_TOPIC):
+            assert ch.schema_name == "hale.MavlinkFrame" and ch.metadata["dialect"] == "hale", topic
         schema = json.loads(ch.schema_data)
         jsonschema.Draft202012Validator.check_schema(schema)
         assert schema.get("type") == "object" and schema.get("properties"), f"{topic}: {ch.schema_name} lists no fields"
@@ -97,7 +97,7 @@ def _check_recording(path: pathlib.Path) -> dict[str, int]:
 
 def test_every_message_validates_against_its_schema(synthetic: pathlib.Path) -> None:
     counts = _check_recording(synthetic)
-    for topic in (tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.SUMMARY_TOPIC,
+    for topic in (DOWNLINK_TOPIC, UPLINK_TOPIC, tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.SUMMARY_TOPIC,
                   LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC, fx.MAP_STATION_TOPIC,
                   fx.MAP_HORIZON_TOPIC):
         assert counts.get(topic, 0) > 0, topic
@@ -106,7 +106,7 @@ def test_every_message_validates_against_its_schema(synthetic: pathlib.Path) -> 
 @pytest.mark.slow
 def test_a_rehearsal_validates_against_its_schemas(rehearsal: pathlib.Path) -> None:
     counts = _check_recording(rehearsal)
-    for topic in (tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.PARAMS_TOPIC,
+    for topic in (DOWNLINK_TOPIC, UPLINK_TOPIC, tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.PARAMS_TOPIC,
                   tp.SUMMARY_TOPIC, tp.FORECAST_TOPIC, LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC,
                   fx.MAP_STATION_TOPIC, fx.MAP_HORIZON_TOPIC):
         assert counts.get(topic, 0) > 0, topic
@@ -217,7 +217,7 @@ def test_scene_shows_station_path_and_horizon(synthetic: pathlib.Path) -> None:
     horizons = ents["horizon"]
     assert len(horizons) == len(plans)
     for plan, ent in zip(plans, horizons, strict=True):  # east-north-up: x east, y north
-        st = np.asarray(plan["states"])
+        st = np.asarray(tp.from_dict(tp.PlanRecord, plan).states)
         pts = ent["lines"][0]["points"]
         assert [p["x"] for p in pts] == list(st[:, STATE.y]) and [p["y"] for p in pts] == list(st[:, STATE.x])
         assert [p["z"] for p in pts] == list(st[:, STATE.h])
@@ -252,7 +252,7 @@ def test_map_shows_station_and_horizon(synthetic: pathlib.Path) -> None:
     for plan, (line,) in zip(plans, horizons, strict=True):
         assert line["geometry"]["type"] == "LineString" and line["properties"]["plan_id"] == plan["plan_id"]
         x, y = ne(line["geometry"]["coordinates"])
-        st = np.asarray(plan["states"])
+        st = np.asarray(tp.from_dict(tp.PlanRecord, plan).states)
         assert np.allclose(x, st[:, STATE.x], atol=0.05) and np.allclose(y, st[:, STATE.y], atol=0.05)
 
 
@@ -306,23 +306,38 @@ def _reader_problems(schema: dict[str, Any], path: str = "$") -> list[str]:
 
 
 def _foxglove_reader_problems(path: pathlib.Path) -> dict[str, list[str]]:
+    """The channels that reader lists as problems when the file opens, with why: its
+    ``parseChannel`` knows the message encodings json (with a jsonschema schema), protobuf,
+    flatbuffer, ros1 and cdr, and throws on any other; a JSON schema must pass
+    :func:`_reader_problems`.  (This project writes json channels only.)"""
     out = {}
     for topic, ch in open_recording(path).channels().items():
-        if ch.message_encoding == "json" and topic not in FOXGLOVE_UNREADABLE:
+        if ch.message_encoding != "json":
+            out[topic] = [f"Unsupported encoding {ch.message_encoding}"]
+        elif ch.schema_encoding != "jsonschema":
+            out[topic] = [f"Message encoding json with schema encoding {ch.schema_encoding!r} is not supported"]
+        elif ch.schema_data:
             problems = _reader_problems(json.loads(ch.schema_data))
             if problems:
                 out[topic] = problems
     return out
 
 
-def test_foxglove_reader_accepts_the_schemas(synthetic: pathlib.Path) -> None:
+def test_foxglove_reader_accepts_every_channel(synthetic: pathlib.Path, tmp_path: pathlib.Path) -> None:
     assert _foxglove_reader_problems(synthetic) == {}
     assert _reader_problems({"type": "object", "properties": {"m": {"type": "array", "items": {"type": "array"}}}})
     assert _reader_problems({"type": "object", "properties": {"d": {"type": "object"}}})
-    channels = open_recording(synthetic).channels()
-    plan = _reader_problems(json.loads(channels[tp.PLAN_TOPIC].schema_data))
-    assert plan == ["$.states[]: items of type 'array'", "$.controls[]: items of type 'array'"]  # documented
-    assert _reader_problems(json.loads(channels[tp.CONFIG_TOPIC].schema_data))  # documented too: fix the docs when not
+    assert not _reader_problems({"type": "object", "properties": {"b": {"type": "string", "contentEncoding": "base64"}}})
+    # the rules tell: an older recording (bare mavlink2 frames, plan rows as lists) has problems
+    from test_export import old_form_copy
+
+    old = _foxglove_reader_problems(old_form_copy(synthetic, tmp_path / "old.mcap"))
+    assert old == {DOWNLINK_TOPIC: ["Unsupported encoding mavlink2"], UPLINK_TOPIC: ["Unsupported encoding mavlink2"]}
+    rows = tp.json_schema(tp.PlanRecord)["properties"]
+    for name, layout in (("states", STATE), ("controls", CONTROL)):  # every component with its unit
+        props = rows[name]["items"]["properties"]
+        assert list(props) == list(layout.names)
+        assert [p["unit"] for p in props.values()] == [f.unit for f in layout.fields]
 
 
 # ------------------------------------------------------------------------------ the docs
@@ -330,7 +345,8 @@ DOC = pathlib.Path(__file__).parents[1] / "docs" / "recording.md"
 
 
 def _doc_tables() -> tuple[dict[str, list[str]], dict[str, dict[str, list[str]]], dict[str, list[str]]]:
-    """(channel table: topic -> cells, field tables: topic -> field -> cells, event data keys)."""
+    """(channel table: topic -> cells, field tables: topic -> field -> cells, event data keys;
+    the tables of a plan's rows are in the field tables as ``states[]`` and ``controls[]``)."""
     channels: dict[str, list[str]] = {}
     fields: dict[str, dict[str, list[str]]] = {}
     data: dict[str, list[str]] = {}
@@ -341,14 +357,16 @@ def _doc_tables() -> tuple[dict[str, list[str]], dict[str, dict[str, list[str]]]
             continue
         if line.startswith("An event's `data`"):
             table = data
+        if line.startswith("Each object of `"):
+            table = fields.setdefault(line.split("`")[1] + "[]", {})
         if not line.startswith("| `"):
             continue
         cells = [c.strip() for c in line.strip("|").split("|")]
         key = cells[0].strip("`")
         if section == "## Channels":
             channels[key] = cells
-        elif table is data:
-            data[key] = cells
+        elif table is not None:
+            table[key] = cells
         elif section.startswith("### `"):
             fields.setdefault(section.split("`")[1], {})[key] = cells
     return channels, fields, data
@@ -371,3 +389,5 @@ def test_docs_describe_every_channel_and_field(synthetic: pathlib.Path) -> None:
         for name, prop in props.items():
             assert fields[topic][name][2] == prop.get("unit", ""), f"{topic}.{name}"
     assert {k: v[2] for k, v in data.items()} == {k: u for k, (u, _, _) in tp.EVENT_DATA_FIELDS.items()}
+    for name, layout in (("states", STATE), ("controls", CONTROL)):  # a plan's rows: the layouts, with units
+        assert {k: v[2] for k, v in fields[f"{name}[]"].items()} == {f.name: f.unit for f in layout.fields}

@@ -7,6 +7,7 @@ check that reading never fails unexpectedly and recovery yields valid files.
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 import json
 import math
@@ -117,10 +118,11 @@ def test_write_read_compare(tmp_path: pathlib.Path) -> None:
     for m in rr.iter_messages():
         msgs.setdefault(m.topic, []).append(m)
     down, up = msgs[DOWNLINK_TOPIC][0], msgs[UPLINK_TOPIC][0]
-    assert down.raw == frame(1) and up.raw == frame(2)
+    assert down.frame == frame(1) and up.frame == frame(2)
     assert down.log_time_ns == round(T0_S * 1e9) and down.publish_time_ns == 123
     assert up.log_time_ns == round((T0_S + 0.5) * 1e9) and up.publish_time_ns == 456
-    assert down.message_encoding == "mavlink2" and down.schema_name == ""
+    assert down.message_encoding == "json" and down.schema_name == "hale.MavlinkFrame"
+    assert set(down.json()) == {"frame", "msgid", "sysid", "compid"}  # the frame base64, its header's ids
     assert down.channel_metadata["dialect"] == "hale_test"
     assert down.channel_metadata["direction"] == "downlink"
     assert up.channel_metadata["direction"] == "uplink"
@@ -174,14 +176,15 @@ def test_valid_for_official_reader(tmp_path: pathlib.Path, compression: str) -> 
         assert len(summary.chunk_indexes) > 1  # chunks were cut
         assert all(ci.message_index_offsets for ci in summary.chunk_indexes)
         encodings = {ch.topic: ch.message_encoding for ch in summary.channels.values()}
-        assert encodings[DOWNLINK_TOPIC] == "mavlink2" and encodings[LOCATION_TOPIC] == "json"
+        assert encodings[DOWNLINK_TOPIC] == "json" and encodings[LOCATION_TOPIC] == "json"
         assert {s.name for s in summary.schemas.values()} == {
+            "hale.MavlinkFrame",
             "hale.VehicleState",
             "foxglove.LocationFix",
         }
         got = [(ch.topic, m.log_time, m.data) for _, ch, m in reader.iter_messages()]
     assert len(got) == n_expected
-    frames = [(t, d) for topic, t, d in got if topic == DOWNLINK_TOPIC]
+    frames = [(t, base64.b64decode(json.loads(d)["frame"])) for topic, t, d in got if topic == DOWNLINK_TOPIC]
     assert frames == expected[DOWNLINK_TOPIC]
     # a linear read validating chunk and data-section CRCs also works
     with open(path, "rb") as f:

@@ -7,6 +7,7 @@ recording cut short.
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -129,7 +130,8 @@ def test_a_5_km_station_from_the_aircraft_file_is_flown_by_the_nmpc(tmp_path):
     wide.write_text('base = "martin2018"\n[limits]\nstation_radius = 5000.0\nstation_radius_hard = 5500.0\n')
     s = rehearse(RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False, aircraft=str(wide)))
     assert s["n_failed"] == 0 and s["n_rejected"] == 0 and s["vehicle_breaches"] == 0
-    radii = [np.hypot(*np.asarray(m.json()["states"])[:, :2].T).max() for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])]
+    radii = [max(math.hypot(row["x"], row["y"]) for row in m.json()["states"])
+             for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])]
     assert 4500.0 < max(radii) <= 5500.0 + 1.0  # beyond the 3.3 km of the default station
     assert s["max_radius_m"] <= 5500.0
 

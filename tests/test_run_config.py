@@ -311,3 +311,22 @@ def test_rehearse_like_repeats_an_nmpc_run(tmp_path: pathlib.Path) -> None:
     assert nmpc.move_cost_bank == 2.5 and nmpc.ipopt.max_cpu_time == 600.0
     a, b = (flight_content(p) for p in (first, second))
     assert a == b
+
+
+def test_aircraft_overrides_are_recorded_as_objects_and_read_in_both_forms(tmp_path: pathlib.Path) -> None:
+    """Foxglove types no list of pairs: the overrides are recorded as {key, value} objects;
+    --like reads them, and the [key, value] pairs of older recordings, into the same rehearsal."""
+    over = (("site.latitude_deg", 47.6), ("site.longitude_deg", -122.3))
+    data = _json_round_trip(_record(aircraft_overrides=over))
+    assert data["rehearsal"]["aircraft_overrides"] == [{"key": "site.latitude_deg", "value": 47.6},
+                                                       {"key": "site.longitude_deg", "value": -122.3}]
+    old = json.loads(json.dumps(data))
+    old["rehearsal"]["aircraft_overrides"] = [list(p) for p in over]
+    for record in (data, old):
+        rc = RecordedConfig.from_dict(record)
+        assert rc.rehearsal["aircraft_overrides"] == [list(p) for p in over]  # the pairs cli --like merges
+        assert rc.rehearsal_config(tmp_path / "like").aircraft_overrides == over
+    bad = json.loads(json.dumps(data))
+    bad["rehearsal"]["aircraft_overrides"][1] = {"key": "site.latitude_deg"}
+    with pytest.raises(RunConfigError, match=r"rehearsal.aircraft_overrides\[1\]"):
+        RecordedConfig.from_dict(bad, "x.mcap")

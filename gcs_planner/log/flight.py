@@ -271,11 +271,14 @@ def iter_frames(
     reader: RecordingReader,
     directions: Iterable[str] = ("downlink",),
     error: type[Exception] = FlightError,
-) -> Iterator[RecordedMessage]:
-    """The raw MAVLink frames of the given directions (``"downlink"``, ``"uplink"``), file order.
+) -> Iterator[tuple[RecordedMessage, bytes]]:
+    """The raw MAVLink frames of the given directions (``"downlink"``, ``"uplink"``), file order:
+    (message, the frame's bytes), of this recorder's JSON frame channels or an older
+    recording's ``mavlink2`` ones (:attr:`~gcs_planner.log.reader.RecordedMessage.frame`).
 
     Raises:
-        error: an unknown direction, or a corrupt chunk in a complete file.
+        error: an unknown direction, a message that holds no frame, or a corrupt chunk in a
+            complete file.
     """
     wanted = []
     for d in directions:
@@ -283,7 +286,8 @@ def iter_frames(
             raise error(f"unknown frame direction {d!r}; use 'downlink' or 'uplink'")
         wanted.append(FRAME_TOPICS[d])
     try:
-        yield from reader.iter_messages(wanted)
+        for msg in reader.iter_messages(wanted):
+            yield msg, msg.frame
     except RecordingError as exc:
         raise error(str(exc)) from exc
 

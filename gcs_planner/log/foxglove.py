@@ -465,15 +465,17 @@ def _circle_ne(radius: float, h: float) -> list[tuple[float, float, float]]:
 
 
 def _plan_points(states: Any) -> list[tuple[float, float, float]]:
-    """(x north, y east, h) of a recorded plan's states (the layout's order), the finite ones."""
+    """(x north, y east, h) of a recorded plan's states (objects named by the state layout, or
+    an older recording's lists in its order), the finite ones."""
     from sitl_aircraft.layout import STATE
 
     if not isinstance(states, list):
         return []
     out = []
     for row in states:
+        keys = ("x", "y", "h") if isinstance(row, Mapping) else (STATE.x, STATE.y, STATE.h)
         try:
-            p = (float(row[STATE.x]), float(row[STATE.y]), float(row[STATE.h]))
+            p = (float(row[keys[0]]), float(row[keys[1]]), float(row[keys[2]]))
         except (IndexError, KeyError, TypeError, ValueError):
             continue
         if all(math.isfinite(v) for v in p):

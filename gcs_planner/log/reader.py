@@ -19,6 +19,7 @@ since the UNIX epoch.
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 import io
 import json
@@ -48,6 +49,8 @@ from mcap.summary import Summary
 from mcap.writer import CompressionType, IndexType, Writer
 
 __all__ = [
+    "FRAME_SCHEMA_NAME",
+    "MAVLINK2_ENCODING",
     "ChannelInfo",
     "RecordedMessage",
     "RecordingError",
@@ -73,6 +76,13 @@ _CORRUPTION_ERRORS: Final = (McapError, EndOfFile, struct.error, ValueError, zst
 _CHUNK_ERRORS: Final = (*_CORRUPTION_ERRORS, RuntimeError, IndexError, KeyError)
 
 
+#: Schema of the raw-frame channels (``/mavlink/downlink``, ``/mavlink/uplink``): JSON objects
+#: whose ``frame`` is the MAVLink frame, base64 (docs/recording.md, "The raw MAVLink frames").
+FRAME_SCHEMA_NAME: Final = "hale.MavlinkFrame"
+#: Message encoding of the raw-frame channels of older recordings: each message the frame itself.
+MAVLINK2_ENCODING: Final = "mavlink2"
+
+
 class RecordingError(Exception):
     """A recording cannot be read or recovered; the message names the file and the reason."""
 
@@ -85,8 +95,9 @@ class RecordedMessage:
         topic: channel topic, e.g. ``"/mavlink/downlink"``.
         log_time_ns: vehicle time [ns since the UNIX epoch].
         publish_time_ns: wall time [ns since the UNIX epoch].
-        data: the payload bytes (JSON text for ``json`` channels, a raw frame for ``mavlink2``).
-        message_encoding: channel message encoding (``"json"``, ``"mavlink2"``, ...).
+        data: the payload bytes (JSON text for ``json`` channels, a raw frame for the
+            ``mavlink2`` channels of older recordings).
+        message_encoding: channel message encoding (``"json"``, or ``"mavlink2"``).
         channel_metadata: channel metadata (e.g. ``dialect`` and ``direction`` of frame channels).
         schema_name: schema name (``""`` for schema-less channels).
         sequence: per-channel sequence number assigned by the recorder.
@@ -103,8 +114,27 @@ class RecordedMessage:
 
     @property
     def raw(self) -> bytes:
-        """The payload bytes (for ``mavlink2`` channels: the complete MAVLink frame)."""
+        """The payload bytes as recorded."""
         return self.data
+
+    @property
+    def frame(self) -> bytes:
+        """The complete MAVLink frame of a raw-frame channel message: the ``frame`` of a
+        ``hale.MavlinkFrame`` message, base64-decoded, or the bytes of an older recording's
+        ``mavlink2`` message.
+
+        Raises:
+            RecordingError: the message is not on a frame channel, or its frame is not base64.
+        """
+        if self.message_encoding == MAVLINK2_ENCODING:
+            return self.data
+        if self.schema_name != FRAME_SCHEMA_NAME:
+            raise RecordingError(f"message on {self.topic} is not a MAVLink frame ({self.schema_name or 'no schema'})")
+        try:
+            return base64.b64decode(json.loads(self.data)["frame"], validate=True)
+        except (ValueError, KeyError, TypeError) as exc:  # bad JSON or base64 (binascii.Error), no frame
+            raise RecordingError(f"message on {self.topic} at {self.log_time_ns} ns holds no base64 "
+                                 f"MAVLink frame: {exc}") from None
 
     @property
     def log_time_s(self) -> float:
@@ -119,7 +149,7 @@ class RecordedMessage:
         """
         if self.message_encoding != "json":
             raise RecordingError(
-                f"message on {self.topic} is {self.message_encoding!r}-encoded, not JSON; use .raw"
+                f"message on {self.topic} is {self.message_encoding!r}-encoded, not JSON; use .frame"
             )
         try:
             return json.loads(self.data)

@@ -116,7 +116,7 @@ _REHEARSAL_DOCS: Final[Mapping[str, tuple[str, str]]] = {
     "start_offset_h": ("h", "start this long after the dawn (of the season or the date) or the exact start"),
     "date": ("", "YYYY-MM-DD: start at this local date's dawn (geometric sunrise) at the site"),
     "start": ("", "exact start, ISO 8601 (naive = UTC)"),
-    "aircraft_overrides": ("", "aircraft values by dotted name ([key, value] pairs; the site of --site), applied to the vehicle's and the planner's aircraft"),
+    "aircraft_overrides": ("", "aircraft values by dotted name (the site of --site), applied to the vehicle's and the planner's aircraft"),
     "out_dir": ("", "directory of the recording"),
     "aircraft": ("", "the vehicle's aircraft preset or TOML file, as given (values in vehicle_params)"),
     "planner_aircraft": ("", "the planner's aircraft preset or TOML file, as given (values in planner_params)"),
@@ -212,6 +212,8 @@ def config_record(
         for f in dataclasses.fields(cfg)
         if f.name not in _REHEARSAL_SEPARATE
     }
+    if "aircraft_overrides" in rehearsal:  # pairs: recorded as objects (viewers type no list of pairs)
+        rehearsal["aircraft_overrides"] = [{"key": k, "value": v} for k, v in rehearsal["aircraft_overrides"]]
     season = str(getattr(cfg, "season", ""))
     date, start = getattr(cfg, "date", None), getattr(cfg, "start", None)
     if date is not None or start is not None:
@@ -271,7 +273,11 @@ def config_schema() -> dict[str, Any]:
     props["hours"]["unit"] = props["start_offset_h"]["unit"] = "h"
     props["t_start"]["unit"] = "s"
     props["vehicle_command"].update({"type": "array", "items": {"type": "string"}})
-    props["versions"].update({"type": "object", "additionalProperties": {"type": "string"}})
+    from gcs_planner.log.writer import PROJECT_DISTRIBUTION
+
+    props["versions"].update({"type": "object", "additionalProperties": {"type": "string"}, "properties": {
+        k: {"type": "string", "description": f"version of {k}"}
+        for k in ("python", "numpy", PROJECT_DISTRIBUTION, "casadi", "pymavlink", "mcap")}})
     props["site"].update(section(Site))
     props["vehicle_params"].update(section(AircraftParams))
     props["planner_params"].update(section(AircraftParams))
@@ -293,10 +299,19 @@ def config_schema() -> dict[str, Any]:
         reh = section(RehearsalConfig, _REHEARSAL_DOCS)
         for name in _REHEARSAL_SEPARATE:
             reh["properties"].pop(name, None)
+        reh["properties"]["aircraft_overrides"].update({"type": "array", "items": {
+            "type": "object", "title": "aircraft override", "required": ["key", "value"], "properties": {
+                "key": {"type": "string", "description": "dotted name of the aircraft value (site.latitude_deg, ...)"},
+                "value": {"type": "number", "description": "the value, in the unit of that aircraft value"}}}})
+        reh["properties"]["aircraft_overrides"]["description"] = (
+            "aircraft values by dotted name (the site of --site), applied to the vehicle's and the planner's aircraft")
         props["rehearsal"].update(reh)
     except ImportError:  # pragma: no cover
         props["rehearsal"]["type"] = "object"
-    for key in ("site", "vehicle_params", "planner_params", "nmpc", "loop", "rehearsal"):
+    from sitl_aircraft.vehicle import VehicleConfig
+
+    props["vehicle_config"].update(section(VehicleConfig))
+    for key in ("site", "vehicle_params", "planner_params", "nmpc", "loop", "rehearsal", "vehicle_config"):
         props[key]["description"] = CONFIG_KEYS[key]  # the section's own, not the class doc
         props[key].pop("title", None)
     return {
@@ -484,7 +499,7 @@ class RecordedConfig:
             from gcs_planner.loop import LoopConfig
 
             loop = _build(LoopConfig, data["loop"], "loop")
-        rehearsal = data.get("rehearsal") or {}
+        rehearsal = _pairs_of_overrides(data.get("rehearsal") or {})
         if rehearsal:
             from gcs_planner.rehearse import RehearsalConfig
 
@@ -585,6 +600,21 @@ class RecordedConfig:
             kwargs["vehicle_config"] = str(write_vehicle_toml(vc, workdir / "vehicle.toml"))
         kwargs.update(overrides)
         return RehearsalConfig(**kwargs)
+
+
+def _pairs_of_overrides(rehearsal: Any) -> Any:
+    """The recorded rehearsal with its ``aircraft_overrides`` as [key, value] pairs, the form
+    :class:`~gcs_planner.rehearse.RehearsalConfig` takes: recorded as ``{"key", "value"}``
+    objects, as pairs by recordings before those (both read)."""
+    over = rehearsal.get("aircraft_overrides") if isinstance(rehearsal, Mapping) else None
+    if not isinstance(over, list) or not any(isinstance(o, Mapping) for o in over):
+        return rehearsal
+    pairs = []
+    for i, o in enumerate(over):
+        if not isinstance(o, Mapping) or set(o) != {"key", "value"}:
+            raise ConfigError(f"rehearsal.aircraft_overrides[{i}]: expected an object of key and value, got {o!r}")
+        pairs.append([o["key"], o["value"]])
+    return {**rehearsal, "aircraft_overrides": pairs}
 
 
 def _params(data: Any, key: str) -> AircraftParams:

@@ -32,6 +32,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Mapping, TypeVar
 
+from sitl_aircraft.layout import CONTROL, STATE, Layout
+
 __all__ = [
     "STATE_TOPIC",
     "PLAN_TOPIC",
@@ -54,6 +56,7 @@ __all__ = [
     "field_doc",
     "field_unit",
     "json_schema",
+    "layout_rows",
     "table_schema",
 ]
 
@@ -151,30 +154,68 @@ document(VehicleState, {
 })
 
 
+def layout_rows(rows: Any, layout: Layout, what: str) -> list[list[Any]]:
+    """The rows of a recorded matrix as lists in ``layout``'s order: from the objects a
+    recording holds (component name -> value; a missing one is None) or from the lists of an
+    older recording (returned as they are).
+
+    Raises:
+        TypeError: ``rows`` is not a list of objects or of lists (names ``what``).
+    """
+    if not isinstance(rows, list):
+        raise TypeError(f"{what}: expected a list of rows, got {type(rows).__name__}")
+    if not rows or not isinstance(rows[0], Mapping):
+        if not all(isinstance(r, list) for r in rows):
+            raise TypeError(f"{what}: expected rows as objects or lists")
+        return rows  # the older form: lists in the layout's order
+    names = layout.names
+    if not all(isinstance(r, Mapping) for r in rows):
+        raise TypeError(f"{what}: expected every row as an object")
+    return [[r.get(n) for n in names] for r in rows]
+
+
+def _row_objects(rows: list[list[Any]], layout: Layout) -> list[dict[str, Any]]:
+    names = layout.names
+    return [dict(zip(names, r)) for r in rows]
+
+
 @dataclass(frozen=True)
 class PlanRecord:
-    """A plan as uplinked: node times and the predicted horizon of the planner."""
+    """A plan as uplinked: node times and the predicted horizon of the planner.
+
+    ``states`` and ``controls`` are held as rows of numbers in the
+    :data:`~sitl_aircraft.layout.STATE` and :data:`~sitl_aircraft.layout.CONTROL` order and
+    recorded (:meth:`as_dict`) as one object per node named by those layouts (``{"x": ..,
+    "y": .., ...}``), so that viewers show each component with its unit; both forms are accepted
+    when a record is built (recordings before the named rows hold lists)."""
 
     plan_id: int
     planner: str  # nmpc, orbit, state-machine, or the policy that replaced it: previous-tail, orbit
     t0: float  # UNIX s of node 0
     dt: float  # s between nodes
     next_due: float  # UNIX s the next plan is due
-    states: list[list[float]]  # (N+1) x [x, y, h, V, gamma, psi, E] predicted
-    controls: list[list[float]]  # N x [T, alpha, phi, P_battery]
+    states: list[list[float]] = field(metadata={"layout": STATE})  # (N+1) x [x, y, h, V, gamma, psi, E] predicted
+    controls: list[list[float]] = field(metadata={"layout": CONTROL})  # N x [T, alpha, bank, P_battery]
     predicted_E_end: float = 0.0  # J at the end of the horizon
     wall_solve_s: float = 0.0
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "states", layout_rows(self.states, STATE, "plan states"))
+        object.__setattr__(self, "controls", layout_rows(self.controls, CONTROL, "plan controls"))
+
     def as_dict(self) -> dict[str, Any]:
-        # a shallow copy: the fields are scalars and lists of lists of floats that nothing
-        # mutates (dataclasses.asdict deep-copies them: 8-16 ms a plan, 10-20 s a day)
-        return dict(self.__dict__)
+        """The recorded form: the rows as objects named by the layouts (a shallow copy
+        otherwise: dataclasses.asdict deep-copies, 8-16 ms a plan, 10-20 s a day)."""
+        d = dict(self.__dict__)
+        d["states"] = _row_objects(self.states, STATE)
+        d["controls"] = _row_objects(self.controls, CONTROL)
+        return d
 
     @classmethod
     def of(cls, traj: Any, planner: str, wall_solve_s: float = 0.0) -> "PlanRecord":
         """The record of an uplinked :class:`~sitl_aircraft.trajectory.Trajectory`."""
         d = traj.as_dict()
-        return cls(planner=planner, predicted_E_end=float(traj.states[-1, -1]), wall_solve_s=wall_solve_s, **d)
+        return cls(planner=planner, predicted_E_end=float(traj.states[-1, STATE.E]), wall_solve_s=wall_solve_s, **d)
 
     def trajectory(self) -> Any:
         """The recorded plan as a :class:`~sitl_aircraft.trajectory.Trajectory`."""
@@ -189,8 +230,8 @@ document(PlanRecord, {
     "t0": ("s", "vehicle time of node 0, UNIX seconds"),
     "dt": ("s", "time between nodes"),
     "next_due": ("s", "vehicle time the next plan is due, UNIX seconds"),
-    "states": ("SI", "predicted states, (N+1) x [x m, y m, h m, V m/s, gamma rad, psi rad, E J]"),
-    "controls": ("SI", "planned controls, N x [thrust N, alpha rad, bank rad, P_battery W]"),
+    "states": ("", "predicted states at the nodes t0 + i dt, i = 0..N: one object per node (the state layout: x, y, h, V, gamma, psi, E)"),
+    "controls": ("", "planned controls, held from node i to i+1, i = 0..N-1: one object per interval (the control layout: T, alpha, bank, P_battery)"),
     "predicted_E_end": ("J", "predicted battery energy at the end of the horizon"),
     "wall_solve_s": ("s", "wall time of the solve that made the plan"),
 })
@@ -476,6 +517,9 @@ def json_schema(cls: type, *, title: str | None = None, description: str | None 
         choices = f.metadata.get("choices") if f.metadata else None
         if choices:
             prop["enum"] = list(choices)
+        layout = f.metadata.get("layout") if f.metadata else None
+        if layout is not None:  # rows of a matrix, recorded as objects named by the layout
+            prop = {**prop, "type": "array", "items": _layout_schema(layout)}
         keys = f.metadata.get("keys") if f.metadata else None
         if keys:  # a free-form mapping whose possible keys are documented
             prop["properties"] = _keys_schema(keys)
@@ -496,6 +540,14 @@ def json_schema(cls: type, *, title: str | None = None, description: str | None 
     if required:
         schema["required"] = required
     return schema
+
+
+def _layout_schema(layout: Layout) -> dict[str, Any]:
+    """Object schema of one row of ``layout``: every component a number with its unit."""
+    props = {}
+    for f in layout.fields:
+        props[f.name] = {"type": "number", "description": _describe(f.unit, f.doc), "unit": f.unit}
+    return {"type": "object", "title": layout.title, "properties": props, "required": list(layout.names)}
 
 
 def _keys_schema(keys: Mapping[str, tuple[str, str, str]]) -> dict[str, Any]:

@@ -7,8 +7,11 @@ Conventions (docs/design.md, "MCAP recording"):
   allows unordered log times.
 * **publish_time** is the *wall* time of the ground station in integer nanoseconds since the UNIX
   epoch (``time.time_ns()`` unless the caller passes one, e.g. the receive time of a frame).
-* Raw MAVLink frames go to one schema-less channel per direction, ``/mavlink/downlink`` and
-  ``/mavlink/uplink``, with ``message_encoding="mavlink2"`` and the dialect in the channel metadata.
+* Raw MAVLink frames go to one channel per direction, ``/mavlink/downlink`` and
+  ``/mavlink/uplink``: JSON messages ``hale.MavlinkFrame`` holding the frame exactly as on the
+  wire (base64) with its header's ids, the dialect in the channel metadata.  (Older recordings
+  have schema-less ``mavlink2`` channels of the bare frames; Foxglove reports a channel of a
+  message encoding it does not know as an error, a JSON one it reads.)
 * Decoded data (telemetry, plans, solver statistics, events, configuration, ...) are JSON messages
   on JSON-schema channels; see :data:`KNOWN_TOPICS`. Unknown topics get a permissive schema.
 * Positions are also written as ``foxglove.LocationFix`` on ``/telemetry/location`` so standard
@@ -30,6 +33,7 @@ Usage::
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 import datetime as _dt
 import enum
@@ -52,6 +56,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from gcs_planner.log import foxglove as fx
 from gcs_planner.log import topics
+from gcs_planner.log.reader import FRAME_SCHEMA_NAME
 
 __all__ = [
     "DOWNLINK_TOPIC",
@@ -81,8 +86,6 @@ UPLINK_TOPIC: Final = "/mavlink/uplink"
 #: Topic of ``foxglove.LocationFix`` positions.
 LOCATION_TOPIC: Final = "/telemetry/location"
 
-#: Message encoding of the raw frame channels (well-known-ish name; the dialect is in the metadata).
-MAVLINK_ENCODING: Final = "mavlink2"
 #: Name of the metadata record with the software versions, written when the recorder opens.
 VERSIONS_METADATA: Final = "versions"
 #: Name of the metadata record describing the recorder settings.
@@ -115,6 +118,39 @@ def _foxglove_schema(name: str) -> TopicSchema:
     """``foxglove.<name>``, generated from Foxglove's published definition
     (:func:`gcs_planner.log.foxglove.foxglove_schema`)."""
     return TopicSchema(name=f"foxglove.{name}", schema=MappingProxyType(fx.foxglove_schema(name)))
+
+
+#: Schema of the raw-frame channels (one MAVLink frame a message, ids from its header).
+FRAME_SCHEMA: Final = TopicSchema(
+    name=FRAME_SCHEMA_NAME,
+    schema=MappingProxyType({
+        "title": FRAME_SCHEMA_NAME,
+        "description": "One MAVLink frame exactly as on the wire (magic byte through CRC and signature), "
+                       "base64, with the ids of its header; the dialect is in the channel metadata.",
+        "type": "object",
+        "properties": {
+            "frame": {"type": "string", "contentEncoding": "base64",
+                      "description": "the complete frame, base64 (MAVLink 2, or 1 if the peer sent one)"},
+            "msgid": {"type": "integer", "description": "message id of the frame's header", "unit": "-"},
+            "sysid": {"type": "integer", "description": "system id of the sender", "unit": "-"},
+            "compid": {"type": "integer", "description": "component id of the sender", "unit": "-"},
+        },
+        "required": ["frame"],
+    }),
+)
+
+
+def _frame_payload(raw: bytes) -> bytes:
+    """The ``hale.MavlinkFrame`` JSON of one frame: the bytes base64, the header's ids when the
+    frame starts with a MAVLink 2 (0xFD) or 1 (0xFE) magic byte and is long enough to have them."""
+    text = base64.b64encode(raw)
+    if len(raw) >= 10 and raw[0] == 0xFD:
+        ids = (raw[7] | raw[8] << 8 | raw[9] << 16, raw[5], raw[6])
+    elif len(raw) >= 6 and raw[0] == 0xFE:
+        ids = (raw[5], raw[3], raw[4])
+    else:
+        return b'{"frame":"%s"}' % text
+    return b'{"frame":"%s","msgid":%d,"sysid":%d,"compid":%d}' % (text, *ids)
 
 
 #: Permissive schema for topics that are not in :data:`KNOWN_TOPICS`.
@@ -598,7 +634,8 @@ class Recorder:
         t_vehicle_s: float,
         t_wall_ns: int | None = None,
     ) -> None:
-        """Record one raw MAVLink 2 frame as sent/received on the wire.
+        """Record one raw MAVLink frame as sent/received on the wire (a ``hale.MavlinkFrame``
+        JSON message: the bytes base64, the header's ids).
 
         Args:
             direction: ``"downlink"`` (vehicle -> GCS) or ``"uplink"`` (GCS -> vehicle).
@@ -618,21 +655,8 @@ class Recorder:
             raise RecorderError(
                 f"write_frame: raw must be non-empty bytes, got {type(raw).__name__}"
             )
-        log_ns = _time_ns(t_vehicle_s, "t_vehicle_s")
-        pub_ns = _wall_ns(t_wall_ns)
-        with self._lock:
-            self._check_open("write_frame")
-            channel_id = self._channel_ids.get(topic)
-            if channel_id is None:
-                channel_id = self._register_channel_locked(
-                    topic,
-                    MAVLINK_ENCODING,
-                    0,
-                    {"dialect": self._dialect, "direction": direction, "mavlink_version": "2"},
-                )
-            self._add_message_locked(
-                topic, channel_id, log_ns, pub_ns, bytes(raw), float(t_vehicle_s)
-            )
+        metadata = {"dialect": self._dialect, "direction": direction, "mavlink_version": "2"}
+        self._write_json(topic, FRAME_SCHEMA, _frame_payload(bytes(raw)), t_vehicle_s, t_wall_ns, metadata)
 
     def write(
         self,
@@ -825,6 +849,7 @@ class Recorder:
         data: bytes,
         t_vehicle_s: float,
         t_wall_ns: int | None,
+        metadata: Mapping[str, str] | None = None,
     ) -> None:
         log_ns = _time_ns(t_vehicle_s, "t_vehicle_s")
         pub_ns = _wall_ns(t_wall_ns)
@@ -838,7 +863,7 @@ class Recorder:
                         name=schema.name, encoding="jsonschema", data=schema.encoded()
                     )
                     self._schema_ids[schema.name] = schema_id
-                channel_id = self._register_channel_locked(topic, "json", schema_id, {})
+                channel_id = self._register_channel_locked(topic, "json", schema_id, dict(metadata or {}))
             self._add_message_locked(topic, channel_id, log_ns, pub_ns, data, float(t_vehicle_s))
 
     def _register_channel_locked(

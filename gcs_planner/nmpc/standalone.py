@@ -35,7 +35,7 @@ from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
 from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
 from gcs_planner.planners import make_planner
 from gcs_planner.planning_config import PlanningConfig, load_planning_config
-from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, SolveRecord, VehicleState
+from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, PlanRecord, SolveRecord, VehicleState
 from gcs_planner.nmpc.config import TRANSCRIPTIONS, NmpcConfig
 from gcs_planner.nmpc.solver import NmpcSolver
 
@@ -110,7 +110,7 @@ class StandaloneResult:
         (t0 to next_due, m)."""
         d_te, err = [], []
         for p in self.plans:
-            st = np.asarray(p["states"], dtype=float)
+            st = np.asarray(PlanRecord(**p).states, dtype=float)  # the recorded rows, in the STATE order
             tn = p["t0"] + p["dt"] * np.arange(st.shape[0])
             i_due = self._truth_index(p["next_due"])
             if i_due is not None and np.isfinite(st[:, STATE.E]).all():

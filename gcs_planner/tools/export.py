@@ -94,9 +94,9 @@ def export_tlog(
     try:
         out_path.parent.mkdir(parents=True, exist_ok=True)
         with open(tmp, "wb") as f:
-            for msg in iter_frames(reader, directions, ExportError):
+            for msg, frame in iter_frames(reader, directions, ExportError):
                 f.write(_TLOG_STAMP.pack(msg.log_time_ns // 1000))
-                f.write(msg.data)
+                f.write(frame)
                 n += 1
                 if n % 8192 == 0:
                     bar.update(n)

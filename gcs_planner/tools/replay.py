@@ -669,7 +669,7 @@ def replay_mavlink(
         t_ref_ns: int | None = None
         wall_ref = 0.0
         last_ns = -1
-        for msg in iter_frames(reader, directions, ReplayError):
+        for msg, frame in iter_frames(reader, directions, ReplayError):
             if t_ref_ns is None or msg.log_time_ns < last_ns:
                 t_ref_ns, wall_ref = msg.log_time_ns, time.monotonic()
             last_ns = msg.log_time_ns
@@ -678,7 +678,7 @@ def replay_mavlink(
                 wait = due - time.monotonic()
                 if wait > 0:
                     sleep(wait)
-            sink.send(msg.data)
+            sink.send(frame)
             sent += 1
             if sent % 64 == 0:
                 sink.drain()
