@@ -142,6 +142,7 @@ def test_write_read_compare(tmp_path: pathlib.Path) -> None:
     assert [m.json()["iterations"] for m in msgs["/planner/solve"]] == [20, 21, 22]
     assert msgs["/planner/solve"][0].schema_name == "hale.SolveStats"
     assert msgs["/custom/thing"][0].schema_name == "hale.Untyped"
+    assert json.loads(rr.channels()["/custom/thing"].schema_data)["properties"] == {}  # Foxglove reads an object with properties
 
     loc = msgs[LOCATION_TOPIC][0]
     assert loc.schema_name == "foxglove.LocationFix"

@@ -153,28 +153,15 @@ def _frame_payload(raw: bytes) -> bytes:
     return b'{"frame":"%s","msgid":%d,"sysid":%d,"compid":%d}' % (text, *ids)
 
 
-#: Permissive schema for topics that are not in :data:`KNOWN_TOPICS`.
+#: Permissive schema for topics that are not in :data:`KNOWN_TOPICS` (its empty ``properties``
+#: let Foxglove's reader accept the channel and show the messages as they are).
 UNTYPED_SCHEMA: Final = TopicSchema(
     name="hale.Untyped",
     schema=MappingProxyType(
-        {"title": "hale.Untyped", "description": "Any JSON object.", "type": "object"}
+        {"title": "hale.Untyped", "description": "Any JSON object.", "type": "object", "properties": {},
+         "additionalProperties": True}
     ),
 )
-
-
-def _object_schema(name: str, description: str) -> TopicSchema:
-    """A permissive object schema with a title and description (content defined by the producer)."""
-    return TopicSchema(
-        name=name,
-        schema=MappingProxyType(
-            {
-                "title": name,
-                "description": description,
-                "type": "object",
-                "additionalProperties": True,
-            }
-        ),
-    )
 
 
 _NULL_NOTE: Final = " Floats that are not finite are written as null."
