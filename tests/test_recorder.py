@@ -412,3 +412,19 @@ def test_to_jsonable() -> None:
     out = to_jsonable({"x": Inner(math.inf, np.array([[1, 2], [3, 4]])), 3: np.float32(-np.inf)})
     assert out == {"x": {"a": None, "b": [[1, 2], [3, 4]]}, "3": None}
     assert json.dumps(out, allow_nan=False)
+
+
+def test_frame_messages_carry_the_frame_and_its_header_ids(tmp_path: pathlib.Path) -> None:
+    """docs/recording.md, "The raw MAVLink frames": the bytes exactly, base64, with the ids of
+    the frame's header; the channel metadata names the dialect, direction and MAVLink version."""
+    from pymavlink.dialects.v20 import common
+
+    mav = common.MAVLink(None, srcSystem=7, srcComponent=190)
+    raw = bytes(mav.global_position_int_encode(1, 2, 3, 4, 5, 6, 7, 8, 9).pack(mav))
+    with Recorder(tmp_path / "f.mcap") as rec:
+        rec.write_frame("uplink", raw, T0_S)
+        rec.write_frame("uplink", b"\x01\x02", T0_S)  # not a MAVLink frame: kept, without ids
+    msgs = list(open_recording(tmp_path / "f.mcap").iter_messages([UPLINK_TOPIC]))
+    assert msgs[0].json() == {"frame": base64.b64encode(raw).decode(), "msgid": 33, "sysid": 7, "compid": 190}
+    assert msgs[0].frame == raw and msgs[1].frame == b"\x01\x02" and set(msgs[1].json()) == {"frame"}
+    assert msgs[0].channel_metadata == {"dialect": "hale", "direction": "uplink", "mavlink_version": "2"}
