@@ -63,7 +63,7 @@ class Audit:
 def references(plan: SurveyPlan, dt: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Times (n,) and TrackRef rows (n, 9) every ``dt`` s from the plan's start (see module)."""
     t = plan.t
-    ts = t[0] + dt * np.arange(int(round((t[-1] - t[0]) / dt)))
+    ts = t[0] + dt * np.arange(round(float(t[-1] - t[0]) / dt))
     k = np.clip(np.searchsorted(t, ts, side="right") - 1, 0, len(t) - 2)
     f = (ts - t[k]) / (t[k + 1] - t[k])
 

@@ -17,16 +17,17 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from gcs_planner.cli_args import bounded
 from sitl_aircraft.mission import parse_site
-from sitl_aircraft.params import ConfigError, apply_overrides, load_params
+from sitl_aircraft.params import apply_overrides, load_params
 
 from .mission import DEFAULT_DATE, Mission, SurveyError
 
-__all__ = ["add_cli", "run_survey", "SEED_RESULTS"]
+__all__ = ["SEED_RESULTS", "add_cli", "run_survey"]
 
 #: The seed's results (Hosseini & Mesbahi 2013, eqs. 18-19): C in its "km" (km*s) and SOC(t_f).
 SEED_RESULTS = {"coverage": (16226.0, 0.383), "coverage+energy": (16372.0, 0.706)}
@@ -98,6 +99,8 @@ def run_survey(params: Any, mission: Mission, objective: str, t: Any, soc_weight
     from .mission import check_balances
     from .nlp import solve_survey
 
+    if params.sensor.model == "none":
+        raise SurveyError(f"aircraft {params.name} has no sensor (give it a [sensor] table with model = \"linear\")")
     sun = SunTable.compute(params.site, params.solar, t[0] - 120.0, t[-1] + 120.0)
     check_balances(params, mission, sun, float(t[0]), float(t[-1]))
     plan = solve_survey(params, mission, objective, t, sun, soc_weight=soc_weight, max_wall_s=max_wall_s)
@@ -106,7 +109,7 @@ def run_survey(params: Any, mission: Mission, objective: str, t: Any, soc_weight
     seed_c, seed_soc = SEED_RESULTS[objective]
     s = {
         "aircraft": params.name, "objective": objective, "soc_weight": soc_weight if objective == "coverage+energy" else 0.0,
-        "nodes": int(len(t)), "dt_s": float(np.diff(t).max()),
+        "nodes": len(t), "dt_s": float(np.diff(t).max()),
         "C_kms": c_kms, "C_ms": float(plan.col("C")[-1]), "SOC_end": float(plan.soc[-1]),
         "SOC_end_determined": objective != "coverage",
         "z_max_m": float(plan.col("h").max()), "V_min_mps": float(plan.col("V").min()), "V_max_mps": float(plan.col("V").max()),
@@ -115,6 +118,7 @@ def run_survey(params: Any, mission: Mission, objective: str, t: Any, soc_weight
         "audit_V_min_mps": float(aud.states[:, STATE.V].min()), "audit_V_max_mps": float(aud.states[:, STATE.V].max()),
         "seed_C_kms": seed_c, "seed_SOC_end": seed_soc,
         "status": plan.status, "success": plan.success, "iterations": plan.iterations, "solve_s": plan.solve_s,
+        "attempts": plan.extras["attempts"],
         "audit_s": aud.wall_s, "date": mission.date, "latitude_deg": params.site.latitude_deg,
         "longitude_deg": params.site.longitude_deg, "utc_offset_h": params.site.utc_offset_h,
     }

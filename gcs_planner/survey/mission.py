@@ -22,7 +22,7 @@ from sitl_aircraft.model.solar import solar_power
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 
-__all__ = ["DEFAULT_DATE", "Mission", "SurveyError", "InfeasibleAircraft", "check_balances", "mission_times"]
+__all__ = ["DEFAULT_DATE", "InfeasibleAircraft", "Mission", "SurveyError", "check_balances", "mission_times"]
 
 #: The seed's date (Fig. 2: April 1st, 2012, San Diego).
 DEFAULT_DATE = "2012-04-01"
@@ -76,7 +76,7 @@ def mission_times(p: AircraftParams, m: Mission) -> tuple[float, float]:
         raise SurveyError(f"--date {m.date!r} is not YYYY-MM-DD") from None
     if not (2000 <= day.year <= 2099):
         raise SurveyError(f"--date {m.date}: the sun is tabulated for 2000..2099 only")
-    midnight = dt.datetime(day.year, day.month, day.day, tzinfo=dt.timezone.utc).timestamp() - p.site.utc_offset_h * 3600.0
+    midnight = dt.datetime(day.year, day.month, day.day, tzinfo=dt.UTC).timestamp() - p.site.utc_offset_h * 3600.0
     return midnight + m.start_local_h * 3600.0, midnight + m.end_local_h * 3600.0
 
 

@@ -30,7 +30,8 @@ Transcription (docs/survey.md, "The NLP"): N intervals of length dt between N + 
   C + SOC with C in km*s weighs one SOC unit like 1 km*s, 6e-5 of its C).
 
 Built with casadi's Opti on one SX interval function mapped over the intervals; solved with
-IPOPT.  SI units throughout.
+IPOPT, first with its adaptive barrier strategy, then, if that does not converge, again from
+the same guess with the monotone one (:data:`MU_STRATEGIES`).  SI units throughout.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ from sitl_aircraft.sun import SunTable
 
 from .mission import Mission, SurveyError
 
-__all__ = ["OBJECTIVES", "NODE", "CTRL", "SurveyPlan", "solve_survey", "sub_points"]
+__all__ = ["CTRL", "NODE", "OBJECTIVES", "SurveyPlan", "solve_survey", "sub_points"]
 
 OBJECTIVES = ("coverage", "coverage+energy")
 #: The NLP's node states and interval controls, in order.
@@ -63,7 +64,10 @@ _CI = {n: i for i, n in enumerate(CTRL)}
 #: control steps and bank) next to an objective of order 1.
 REGULARISATION = 1e-3
 #: IPOPT's options (besides the iteration and wall-time limits).
-IPOPT_OPTIONS: dict[str, Any] = {"tol": 1e-7, "acceptable_tol": 1e-5, "acceptable_iter": 10, "mu_strategy": "adaptive"}
+IPOPT_OPTIONS: dict[str, Any] = {"tol": 1e-7, "acceptable_tol": 1e-5, "acceptable_iter": 10}
+#: IPOPT's barrier strategies, tried in turn from the same guess until one converges (measured:
+#: adaptive is faster on the hourly and 300 s grids, monotone converged where it did not, 1800 s).
+MU_STRATEGIES = ("adaptive", "monotone")
 #: Sub-point spacing of the interval averages, s.
 SUB_STEP_S = 30.0
 
@@ -108,8 +112,7 @@ class SurveyPlan:
 def _interval_function(p: AircraftParams, m: Mission, frac: np.ndarray) -> Any:
     import casadi as ca
 
-    g, mass = p.atmosphere.g, p.mass
-    w = mass * g
+    g = p.atmosphere.g
     mu_air = dynamics.ModelConstants.of(p).mu
     nm = len(frac)
     x0 = ca.SX.sym("x0", len(NODE))
@@ -149,7 +152,7 @@ def _interval_function(p: AircraftParams, m: Mission, frac: np.ndarray) -> Any:
     n_v, n_h = dynamics.load_factors(hm, vm, alpha, phi, p, mu_air)
     path = ca.vertcat(lift_ratio, n_h, n_v, r.psi_dot, p_sun - pb - p_eng)
     return ca.Function("survey_interval", [x0, x1, u, sun, dt], [defects, path, p_sun, p_eng, cov],
-                       ["x0", "x1", "u", "sun", "dt"], ["defects", "path", "p_sun", "p_eng", "cov"]), w
+                       ["x0", "x1", "u", "sun", "dt"], ["defects", "path", "p_sun", "p_eng", "cov"])
 
 
 def _sun_blocks(sun: SunTable, t: np.ndarray, frac: np.ndarray) -> np.ndarray:
@@ -207,12 +210,10 @@ def solve_survey(p: AircraftParams, m: Mission, objective: str, t: np.ndarray, s
 
     if objective not in OBJECTIVES:
         raise SurveyError(f"objective {objective!r} is not one of {', '.join(OBJECTIVES)}")
-    if p.sensor.model == "none":
-        raise SurveyError(f"aircraft {p.name} has no sensor ([sensor] model = \"linear\")")
     n = len(t) - 1
     dts = np.diff(t)
     frac = sub_points(float(dts.max()))
-    fi, w = _interval_function(p, m, frac)
+    fi = _interval_function(p, m, frac)
     fmap = fi.map(n, "serial")
     lim, b = p.limits, p.battery
     cap = b.capacity
@@ -266,20 +267,30 @@ def solve_survey(p: AircraftParams, m: Mission, objective: str, t: np.ndarray, s
     opts = {**{f"ipopt.{k}": v for k, v in IPOPT_OPTIONS.items()}, "ipopt.max_iter": max_iter,
             "ipopt.max_wall_time": max_wall_s, "ipopt.print_level": 5 if verbose else 0, "print_time": False,
             "ipopt.sb": "yes", "expand": True}
-    opti.solver("ipopt", opts)
     tic = time.perf_counter()
-    try:
-        get = opti.solve().value
-        success = True
-    except RuntimeError:  # IPOPT did not converge: keep its last iterate and status
-        get = opti.debug.value
-        success = False
+    attempts = []
+    iterations = 0
+    for strategy in MU_STRATEGIES:  # the failure policy: the next strategy from the same guess
+        left = max_wall_s - (time.perf_counter() - tic)
+        if attempts and left < 5.0:
+            break
+        opti.solver("ipopt", {**opts, "ipopt.mu_strategy": strategy, "ipopt.max_wall_time": max(left, 1.0)})
+        try:
+            get = opti.solve().value
+            success = True
+        except RuntimeError:  # IPOPT did not converge: keep its last iterate and status
+            get = opti.debug.value
+            success = False
+        stats = opti.stats()
+        iterations += int(stats.get("iter_count", 0))
+        attempts.append(f"{strategy}: {stats.get('return_status', 'unknown')}")
+        if success:
+            break
     solve_s = time.perf_counter() - tic
-    stats = opti.stats()
     Xv = np.asarray(get(X)).T
     Uv = np.asarray(get(U)).reshape(len(CTRL), n).T
     return SurveyPlan(p, m, objective, t, Xv, Uv, str(stats.get("return_status", "unknown")), success and bool(stats.get("success", False)),
-                      solve_s, int(stats.get("iter_count", -1)), c_ref)
+                      solve_s, iterations, c_ref, {"attempts": attempts})
 
 
 def interval_values(plan: SurveyPlan, sun: SunTable) -> dict[str, np.ndarray]:
@@ -288,7 +299,7 @@ def interval_values(plan: SurveyPlan, sun: SunTable) -> dict[str, np.ndarray]:
 
     p, m = plan.params, plan.mission
     frac = sub_points(float(np.diff(plan.t).max()))
-    fi, _ = _interval_function(p, m, frac)
+    fi = _interval_function(p, m, frac)
     n = len(plan.t) - 1
     fmap = fi.map(n, "serial")
     out = fmap(ca.DM(plan.X[:-1].T), ca.DM(plan.X[1:].T), ca.DM(plan.U.T), ca.DM(_sun_blocks(sun, plan.t, frac)),

@@ -23,7 +23,7 @@ from typing import Any
 from ..params import Battery
 from .backend import fmax, lib
 
-__all__ = ["current", "energy_rate", "loss", "soc", "soc_rate", "seed_terminal_power"]
+__all__ = ["current", "energy_rate", "loss", "seed_terminal_power", "soc", "soc_rate"]
 
 
 def current(p_battery: Any, b: Battery) -> Any:

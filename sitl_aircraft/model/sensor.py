@@ -23,7 +23,7 @@ from typing import Any
 from ..params import Sensor
 from .backend import fmax, fmin, lib
 
-__all__ = ["coverage_range", "coverage_range_exact", "COVERAGE_SMOOTHING"]
+__all__ = ["COVERAGE_SMOOTHING", "coverage_range", "coverage_range_exact"]
 
 #: Corner width w of the smoothed coverage range, m: the smoothed c(z) is within w/2 = 5 m of
 #: eq. (1) (1.7 % of the 288.7 m peak of the seed's sensor, at the corners only).  Narrower
