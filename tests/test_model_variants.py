@@ -147,6 +147,9 @@ def test_truth_step_stores_what_the_circuit_gives(hp):
     x[STATE.E] = hp.battery.energy_min
     xn, aux = step(x, np.array([drag, alpha, phi]), dynamics.SunSample(0.0, 0.0, -0.3, 0.0, 37.92))
     assert xn[STATE.E] == hp.battery.energy_min and aux.thrust == pytest.approx(0.0, abs=1e-12)
+    x[STATE.E] = hp.battery.energy_max
+    xn, aux = step(x, np.array([drag, alpha, phi]), dynamics.SunSample(0.0, 0.0, 1.0, 1360.0, 1.0))
+    assert xn[STATE.E] == hp.battery.energy_max and aux.p_curtailed > 0.0
 
 
 def test_coverage_range_eq1_smoothing_bound(hp):
