@@ -7,6 +7,7 @@ check that reading never fails unexpectedly and recovery yields valid files.
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 import json
 import math
@@ -117,10 +118,11 @@ def test_write_read_compare(tmp_path: pathlib.Path) -> None:
     for m in rr.iter_messages():
         msgs.setdefault(m.topic, []).append(m)
     down, up = msgs[DOWNLINK_TOPIC][0], msgs[UPLINK_TOPIC][0]
-    assert down.raw == frame(1) and up.raw == frame(2)
+    assert down.frame == frame(1) and up.frame == frame(2)
     assert down.log_time_ns == round(T0_S * 1e9) and down.publish_time_ns == 123
     assert up.log_time_ns == round((T0_S + 0.5) * 1e9) and up.publish_time_ns == 456
-    assert down.message_encoding == "mavlink2" and down.schema_name == ""
+    assert down.message_encoding == "json" and down.schema_name == "hale.MavlinkFrame"
+    assert set(down.json()) == {"frame", "msgid", "sysid", "compid"}  # the frame base64, its header's ids
     assert down.channel_metadata["dialect"] == "hale_test"
     assert down.channel_metadata["direction"] == "downlink"
     assert up.channel_metadata["direction"] == "uplink"
@@ -140,6 +142,7 @@ def test_write_read_compare(tmp_path: pathlib.Path) -> None:
     assert [m.json()["iterations"] for m in msgs["/planner/solve"]] == [20, 21, 22]
     assert msgs["/planner/solve"][0].schema_name == "hale.SolveStats"
     assert msgs["/custom/thing"][0].schema_name == "hale.Untyped"
+    assert json.loads(rr.channels()["/custom/thing"].schema_data)["properties"] == {}  # Foxglove reads an object with properties
 
     loc = msgs[LOCATION_TOPIC][0]
     assert loc.schema_name == "foxglove.LocationFix"
@@ -174,14 +177,15 @@ def test_valid_for_official_reader(tmp_path: pathlib.Path, compression: str) -> 
         assert len(summary.chunk_indexes) > 1  # chunks were cut
         assert all(ci.message_index_offsets for ci in summary.chunk_indexes)
         encodings = {ch.topic: ch.message_encoding for ch in summary.channels.values()}
-        assert encodings[DOWNLINK_TOPIC] == "mavlink2" and encodings[LOCATION_TOPIC] == "json"
+        assert encodings[DOWNLINK_TOPIC] == "json" and encodings[LOCATION_TOPIC] == "json"
         assert {s.name for s in summary.schemas.values()} == {
+            "hale.MavlinkFrame",
             "hale.VehicleState",
             "foxglove.LocationFix",
         }
         got = [(ch.topic, m.log_time, m.data) for _, ch, m in reader.iter_messages()]
     assert len(got) == n_expected
-    frames = [(t, d) for topic, t, d in got if topic == DOWNLINK_TOPIC]
+    frames = [(t, base64.b64decode(json.loads(d)["frame"])) for topic, t, d in got if topic == DOWNLINK_TOPIC]
     assert frames == expected[DOWNLINK_TOPIC]
     # a linear read validating chunk and data-section CRCs also works
     with open(path, "rb") as f:
@@ -408,3 +412,19 @@ def test_to_jsonable() -> None:
     out = to_jsonable({"x": Inner(math.inf, np.array([[1, 2], [3, 4]])), 3: np.float32(-np.inf)})
     assert out == {"x": {"a": None, "b": [[1, 2], [3, 4]]}, "3": None}
     assert json.dumps(out, allow_nan=False)
+
+
+def test_frame_messages_carry_the_frame_and_its_header_ids(tmp_path: pathlib.Path) -> None:
+    """docs/recording.md, "The raw MAVLink frames": the bytes exactly, base64, with the ids of
+    the frame's header; the channel metadata names the dialect, direction and MAVLink version."""
+    from pymavlink.dialects.v20 import common
+
+    mav = common.MAVLink(None, srcSystem=7, srcComponent=190)
+    raw = bytes(mav.global_position_int_encode(1, 2, 3, 4, 5, 6, 7, 8, 9).pack(mav))
+    with Recorder(tmp_path / "f.mcap") as rec:
+        rec.write_frame("uplink", raw, T0_S)
+        rec.write_frame("uplink", b"\x01\x02", T0_S)  # not a MAVLink frame: kept, without ids
+    msgs = list(open_recording(tmp_path / "f.mcap").iter_messages([UPLINK_TOPIC]))
+    assert msgs[0].json() == {"frame": base64.b64encode(raw).decode(), "msgid": 33, "sysid": 7, "compid": 190}
+    assert msgs[0].frame == raw and msgs[1].frame == b"\x01\x02" and set(msgs[1].json()) == {"frame"}
+    assert msgs[0].channel_metadata == {"dialect": "hale", "direction": "uplink", "mavlink_version": "2"}

@@ -43,7 +43,6 @@ __all__ = [
     "load_flight",
     "open_checked",
     "sun_vectors",
-    "sunsets",
 ]
 
 #: Unit of every :class:`~gcs_planner.log.topics.VehicleState` field (CSV headers, plots), from
@@ -272,11 +271,14 @@ def iter_frames(
     reader: RecordingReader,
     directions: Iterable[str] = ("downlink",),
     error: type[Exception] = FlightError,
-) -> Iterator[RecordedMessage]:
-    """The raw MAVLink frames of the given directions (``"downlink"``, ``"uplink"``), file order.
+) -> Iterator[tuple[RecordedMessage, bytes]]:
+    """The raw MAVLink frames of the given directions (``"downlink"``, ``"uplink"``), file order:
+    (message, the frame's bytes), of this recorder's JSON frame channels or an older
+    recording's ``mavlink2`` ones (:attr:`~gcs_planner.log.reader.RecordedMessage.frame`).
 
     Raises:
-        error: an unknown direction, or a corrupt chunk in a complete file.
+        error: an unknown direction, a message that holds no frame, or a corrupt chunk in a
+            complete file.
     """
     wanted = []
     for d in directions:
@@ -284,7 +286,8 @@ def iter_frames(
             raise error(f"unknown frame direction {d!r}; use 'downlink' or 'uplink'")
         wanted.append(FRAME_TOPICS[d])
     try:
-        yield from reader.iter_messages(wanted)
+        for msg in reader.iter_messages(wanted):
+            yield msg, msg.frame
     except RecordingError as exc:
         raise error(str(exc)) from exc
 
@@ -524,23 +527,6 @@ def sun_vectors(flight: Flight, t: np.ndarray) -> np.ndarray | None:
         return None
     s = table.sample(t)
     return np.column_stack([np.asarray(s[1]), np.asarray(s[0]), np.asarray(s[2])])
-
-
-def sunsets(flight: Flight) -> list[float]:
-    """Sunset times [s since the epoch] within the flight (geometric zenith crossing 90 deg)."""
-    try:
-        from sitl_aircraft.params import Site
-        from sitl_aircraft.sun import SunTable
-    except ImportError:
-        return []
-    v = flight.vehicle
-    site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg,
-                utc_offset_h=v.utc_offset_h)
-    try:
-        table = SunTable.compute(site, _solar(flight), float(flight.t[0]), float(flight.t[-1]))
-    except ImportError:
-        return []
-    return table.crossings()[1]
 
 
 def _solar(flight: Flight) -> Any:
