@@ -30,8 +30,8 @@ Transcription (docs/survey.md, "The NLP"): N intervals of length dt between N + 
   C + SOC with C in km*s weighs one SOC unit like 1 km*s, 6e-5 of its C).
 
 Built with casadi's Opti on one SX interval function mapped over the intervals; solved with
-IPOPT, first with its adaptive barrier strategy, then, if that does not converge, again from
-the same guess with the monotone one (:data:`MU_STRATEGIES`).  SI units throughout.
+IPOPT, first with its monotone barrier strategy, then, if that does not converge, again from
+the same guess with the adaptive one (:data:`MU_STRATEGIES`).  SI units throughout.
 """
 
 from __future__ import annotations
@@ -66,8 +66,9 @@ REGULARISATION = 1e-3
 #: IPOPT's options (besides the iteration and wall-time limits).
 IPOPT_OPTIONS: dict[str, Any] = {"tol": 1e-7, "acceptable_tol": 1e-5, "acceptable_iter": 10}
 #: IPOPT's barrier strategies, tried in turn from the same guess until one converges (measured:
-#: adaptive is faster on the hourly and 300 s grids, monotone converged where it did not, 1800 s).
-MU_STRATEGIES = ("adaptive", "monotone")
+#: monotone solved every case tried, coverage+energy on a 300 s grid in 52 s where adaptive took
+#: 225 s; adaptive did not converge on an 1800 s grid with coverage alone).
+MU_STRATEGIES = ("monotone", "adaptive")
 #: Sub-point spacing of the interval averages, s.
 SUB_STEP_S = 30.0
 

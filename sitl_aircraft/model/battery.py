@@ -23,7 +23,7 @@ from typing import Any
 from ..params import Battery
 from .backend import fmax, lib
 
-__all__ = ["current", "energy_rate", "loss", "seed_terminal_power", "soc", "soc_rate"]
+__all__ = ["current", "energy_rate", "loss", "seed_terminal_power", "soc_rate"]
 
 
 def current(p_battery: Any, b: Battery) -> Any:
@@ -51,11 +51,6 @@ def loss(p_battery: Any, b: Battery) -> Any:
         return 0.0 * p_battery
     i = current(p_battery, b)
     return b.internal_resistance * i * i
-
-
-def soc(e_batt: Any, b: Battery) -> Any:
-    """State of charge E / capacity, dimensionless."""
-    return e_batt / b.capacity
 
 
 def soc_rate(p_battery: Any, b: Battery) -> Any:
