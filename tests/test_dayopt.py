@@ -95,7 +95,16 @@ def test_a_solution_seeds_its_own_grid_at_its_optimum(short_opt) -> None:
     again = optimize_day(P, STATION, float(o.t[0]), o.states[0], hours=2.0, grids=(60.0,), seed=seed)
     assert again.final.success, again.final.status
     assert again.states[-1, STATE.E] == pytest.approx(o.states[-1, STATE.E], rel=1e-4)
-    assert again.final.iterations < o.final.iterations
+    assert again.grids[0].iterations < o.grids[0].iterations
+
+
+def test_the_regulariser_homotopy_ends_the_solves(short_opt) -> None:
+    """The finest grid is solved again with the move weight 1e-3, from the 0.01 solution and its
+    multipliers: a few iterations, no less battery at the end."""
+    first, last = short_opt.grids
+    assert (first.move_weight, last.move_weight) == (0.01, 0.001) and last.dt == first.dt
+    assert last.success and last.iterations <= first.iterations
+    assert last.states[-1, STATE.E] >= first.states[-1, STATE.E] - 1e3
 
 
 def test_a_seed_shorter_than_the_span_is_refused(short_opt) -> None:
@@ -122,7 +131,9 @@ def test_the_command_line_reports_every_key_and_writes_figure_and_solution(capsy
     assert code == 0, err
     assert s is not None and all(k in s for k in KEYS), s
     assert s["seed"] == "baseline" and s["seed_s"] == 0.0
-    assert s["status"] == "Solve_Succeeded" and s["node_s"] == 30.0 and len(s["grids"]) == 2
+    assert s["status"] == "Solve_Succeeded" and s["node_s"] == 30.0
+    # 60 s, 30 s, then 30 s again with the final move weight, warm-started
+    assert [(g["node_s"], g["move_weight"]) for g in s["grids"]] == [(60.0, 0.01), (30.0, 0.01), (30.0, 0.001)]
     assert s["n_var"] == 15 * 120 and math.isfinite(s["resim_E_end_MJ"])
     assert pathlib.Path(s["figure"]).stat().st_size > 10_000
     with np.load(s["npz"]) as z:
@@ -159,10 +170,10 @@ def test_a_bad_span_is_refused() -> None:
 
 @pytest.mark.slow
 def test_the_summer_day_at_8_s_reaches_the_papers_optimum() -> None:
-    """Implicit Euler on the 8 s grid, 24 h from the summer dawn: within 0.5 % of the paper's
-    82.95 MJ (measured 82.73 MJ, 5 min of solves here).  Issue 10 asks this of winter (33.98
-    MJ); the winter solve ends at a local optimum of 30.92 MJ after 25 min here (docs/design.md,
-    "Day optimum"), so it is not a test yet."""
+    """Implicit Euler on the 8 s grid, 24 h from the summer dawn, from the baseline (32, 16, 8 s
+    and the move-weight homotopy): within 0.5 % of the paper's 82.95 MJ.  Winter (33.98 MJ,
+    seeded from the NMPC's closed-loop day) takes longer than a test should here:
+    benchmarks/bench_dayopt.py checks it."""
     opt = optimize_day(P, STATION, dawn_utc(SEASONS["summer"], P.site), initial_state(P), hours=24.0)
     assert opt.final.success, opt.final.status
     assert opt.final.dt == 8.0 and opt.final.n_var == 15 * 10800

@@ -2,7 +2,7 @@
 
     gcs-planner optimize-day [--season S | --date D | --start ISO] [--site LAT,LON] [--radius M]
                              [--hours H] [--transcription T] [--objective battery|total]
-                             [--grids 32,16,8] [--seed nmpc|baseline|LOG.mcap]
+                             [--seed nmpc|baseline|LOG.mcap] [--grids 8 | 32,16,8]
                              [--from LOG.mcap [--at H]] [--out DIR] [--json]
 """
 
@@ -22,7 +22,7 @@ from gcs_planner.nmpc.config import TRANSCRIPTIONS
 
 from .guess import DaySeed, SeedError
 from .nlp import OBJECTIVES
-from .optimize import DEFAULT_GRIDS, MAX_HOURS, DayOptError
+from .optimize import DEFAULT_GRIDS, MAX_HOURS, SEEDED_GRIDS, DayOptError
 
 __all__ = ["add_cli"]
 
@@ -107,14 +107,15 @@ def _run(args: argparse.Namespace) -> int:
         u_prev = np.array([tr.thrust, tr.alpha, tr.bank])
         source = "the dawn state"
         hours = args.hours if args.hours is not None else DAY_H
+    grids = args.grids or (DEFAULT_GRIDS if args.seed == "baseline" else SEEDED_GRIDS)
     log = None if args.json else (lambda line: print(line, flush=True))
     if log is not None:
         print(f"Day optimum from {source}, {hours:g} h, {args.transcription}, maximising the "
-              f"{'battery' if args.objective == 'battery' else 'total'} energy at the end; grids {', '.join(f'{g:g} s' for g in args.grids)}")
-    check_span(params, x0, hours, args.grids)  # before a seed that takes minutes
+              f"{'battery' if args.objective == 'battery' else 'total'} energy at the end; grids {', '.join(f'{g:g} s' for g in grids)}")
+    check_span(params, x0, hours, grids)  # before a seed that takes minutes
     seed = _seed(args.seed, params, station, t0, x0, hours, log)
     opt = optimize_day(params, station, t0, x0, hours=hours, transcription=args.transcription, objective=args.objective,
-                       grids=args.grids, u_prev=u_prev, seed=seed, log=log)
+                       grids=grids, u_prev=u_prev, seed=seed, log=log)
     rs = resimulate(params, opt.trajectory(), opt.sun)
     opt.resim = rs.summary(opt.trajectory())
     s: dict[str, Any] = {"source": source, **opt.summary(),
@@ -158,8 +159,9 @@ def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argpa
     sp.add_argument("--transcription", choices=list(TRANSCRIPTIONS), default="implicit-euler", help="default implicit-euler")
     sp.add_argument("--objective", choices=list(OBJECTIVES), default="battery",
                     help="battery: E at the end (default); total: E + m g (h - h_min)")
-    sp.add_argument("--grids", type=_grids, default=DEFAULT_GRIDS, metavar="S,S,...",
-                    help=f"node steps, coarse to fine (default {','.join(f'{g:g}' for g in DEFAULT_GRIDS)}); each divides the first")
+    sp.add_argument("--grids", type=_grids, default=None, metavar="S,S,...",
+                    help=f"node steps, coarse to fine, each dividing the first (default {','.join(f'{g:g}' for g in SEEDED_GRIDS)} "
+                         f"from a flown --seed, {','.join(f'{g:g}' for g in DEFAULT_GRIDS)} from the baseline)")
     sp.add_argument("--seed", default=DEFAULT_SEED, metavar="nmpc|baseline|LOG.mcap",
                     help="the first grid's guess: nmpc (the NMPC in the planner loop flown on the truth over the span, "
                          "minutes; default), baseline (the state machine's day) or a recording's states")

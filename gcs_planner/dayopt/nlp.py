@@ -14,7 +14,9 @@ energy E_N + m g (h_N - h_min) (``"total"``), in MJ, minus ``move_weight`` times
 l1 move costs (a regulariser: the end energy alone leaves the controls free wherever the
 battery is full).  The soft station radius is a constraint at every node (its slack fixed at
 0): the NMPC's 10 MJ per metre and node makes it one in effect, and as a cost it would
-outweigh the end energy by orders of magnitude; the hard radius stays as it is.  Over a grid step of dt
+outweigh the end energy by orders of magnitude; the hard radius stays as it is.  The move
+weight is a parameter of the NLP: :meth:`DayNlp.solve` can re-solve with a smaller one from a
+solution and its multipliers (IPOPT's warm start), a homotopy on the regulariser.  Over a grid step of dt
 the move limits are the NMPC's per-8 s limits times dt / 8 s (the same rates).
 """
 
@@ -43,6 +45,10 @@ __all__ = ["DayNlp", "GridSolution", "OBJECTIVES", "NMPC_NODE_S"]
 OBJECTIVES = ("battery", "total")
 #: The grid step the NMPC's move limits and radius weight are given for, s.
 NMPC_NODE_S = 8.0
+#: IPOPT from a solution and its multipliers (the regulariser's homotopy): the barrier where
+#: the previous solve stopped, the start left where it is.
+WARM_IPOPT = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
+              "warm_start_slack_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9}
 
 
 def stage_problem(params: AircraftParams, config: NmpcConfig, station: Station, dt: float) -> NmpcProblem:
@@ -68,6 +74,9 @@ class GridSolution:
     build_s: float
     n_var: int
     objective: float
+    move_weight: float = 0.0
+    lam_x: np.ndarray | None = None  # IPOPT's multipliers (scaled variables), for a warm start
+    lam_g: np.ndarray | None = None
 
     @property
     def states(self) -> np.ndarray:
@@ -95,6 +104,7 @@ class DayNlp:
             raise ValueError(f"unknown objective {objective!r}; choose one of {', '.join(OBJECTIVES)}")
         tic = time.perf_counter()
         self.params, self.config, self.station, self.dt, self.n = params, config, station, float(dt), int(n)
+        self.move_weight = float(move_weight)
         pb = self.problem = stage_problem(params, config, station, dt)
         tr: Transcription = make_transcription(pb)
         self.transcription = tr
@@ -102,7 +112,6 @@ class DayNlp:
         scale_blk = np.concatenate([CONTROL_SCALE, SLACK_SCALE, STATE_SCALE, tr.extra_scale])
         self.scale_blk = scale_blk
         costs = pb.move_costs.copy()
-        costs[:SLACK.s_r] *= move_weight
         costs[SLACK.s_r] = 0.0  # the soft radius is a constraint here (its slack is fixed at 0)
         r_soft, r_hard = station.radius, station.radius_hard
 
@@ -129,9 +138,10 @@ class DayNlp:
         # ---- the whole span, mapped
         N = self.n
         Z = ca.MX.sym("z", nb * N)
-        P = ca.MX.sym("p", N_X + N_G + N_SUN * (N + 1))
+        P = ca.MX.sym("p", N_X + N_G + N_SUN * (N + 1) + 1)
         x0, u0 = P[0:N_X], P[N_X : N_X + N_G]
-        sun = ca.reshape(P[N_X + N_G :], N_SUN, N + 1)
+        sun = ca.reshape(P[N_X + N_G : N_X + N_G + N_SUN * (N + 1)], N_SUN, N + 1)
+        mw = P[-1]  # the move weight
         Zm = ca.reshape(Z, nb, N)
         Wm = Zm * ca.repmat(ca.DM(scale_blk), 1, N)
         Xs = Wm[BLOCK_X.start : BLOCK_X.stop, :]
@@ -143,7 +153,7 @@ class DayNlp:
         e_end = xN[STATE.E]
         if objective == "total":
             e_end = e_end + pb.mass_g * (xN[STATE.h] - params.limits.h_min)
-        f = -e_end / 1e6 + ca.sum2(C)
+        f = -e_end / 1e6 + mw * ca.sum2(C)
         self.n_var = nb * N
         nlp = {"x": Z, "p": P, "f": f, "g": ca.vec(G)}
         opts = {
@@ -157,6 +167,8 @@ class DayNlp:
             opts.update({"ipopt.mumps_scaling": 0, "ipopt.mumps_permuting_scaling": 0})
         opts.update({f"ipopt.{k}": v for k, v in (ipopt or {}).items()})
         self.solver = ca.nlpsol("day_opt", "ipopt", nlp, opts)
+        self._nlp, self._opts = nlp, opts
+        self._warm_solver: Any = None
 
         # ---- bounds (scaled), by block; constraint bounds by block
         lbx, ubx = pb.state_bounds()
@@ -175,25 +187,40 @@ class DayNlp:
         self.lbg, self.ubg = np.tile(lbg, N), np.tile(ubg, N)
         self.build_s = time.perf_counter() - tic
 
+    def warm_solver(self) -> Any:
+        """The same NLP with IPOPT started from given primal and dual values (built once)."""
+        import casadi as ca
+
+        if self._warm_solver is None:
+            opts = {**self._opts, **{f"ipopt.{k}": v for k, v in WARM_IPOPT.items()}}
+            self._warm_solver = ca.nlpsol("day_opt_warm", "ipopt", self._nlp, opts)
+        return self._warm_solver
+
     def solve(self, t0: float, x0: np.ndarray, u_prev: np.ndarray, sun_nodes: np.ndarray, guess: np.ndarray, *,
-              first_move_free: bool = False) -> GridSolution:
+              first_move_free: bool = False, move_weight: float | None = None, warm: GridSolution | None = None) -> GridSolution:
         """Solve from state ``x0`` (7) at UNIX ``t0``; ``u_prev`` the guidance controls before
         (T, alpha, bank); ``sun_nodes`` (5, N+1); ``guess`` (N, nb) physical blocks.
-        ``first_move_free``: no move limit on the first step (``u_prev`` unknown)."""
+        ``first_move_free``: no move limit on the first step (``u_prev`` unknown).
+        ``move_weight``: replaces the one given at construction.  ``warm``: a solution of this
+        NLP whose multipliers start IPOPT (:data:`WARM_IPOPT`; ``guess`` should be its blocks)."""
         N, nb = self.n, self.nb
         lbx, ubx = np.tile(self.lb_blk, N), np.tile(self.ub_blk, N)
         if first_move_free:
             ubx[BLOCK_S.start : BLOCK_S.start + SLACK.s_r] = np.inf
         z0 = np.clip(np.asarray(guess, float).ravel() / np.tile(self.scale_blk, N), lbx, ubx)
-        p = np.concatenate([x0, np.asarray(u_prev, float)[:N_G], np.asarray(sun_nodes, float).T.ravel()])
+        mw = self.move_weight if move_weight is None else float(move_weight)
+        p = np.concatenate([x0, np.asarray(u_prev, float)[:N_G], np.asarray(sun_nodes, float).T.ravel(), [mw]])
+        solver = self.solver if warm is None else self.warm_solver()
+        lam = {} if warm is None else {"lam_x0": warm.lam_x, "lam_g0": warm.lam_g}
         tic = time.perf_counter()
-        res = self.solver(x0=z0, p=p, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
+        res = solver(x0=z0, p=p, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, **lam)
         wall = time.perf_counter() - tic
-        st = self.solver.stats()
+        st = solver.stats()
         status = str(st.get("return_status", "unknown"))
         z = np.asarray(res["x"]).ravel()
         ok = bool(st.get("success", False)) and status in SUCCESS_STATUSES and bool(np.all(np.isfinite(z)))
         w = (z * np.tile(self.scale_blk, N)).reshape(N, nb)
         return GridSolution(dt=self.dt, t0=t0, x0=np.asarray(x0, float).copy(), w=w, status=status, success=ok,
                             iterations=int(st.get("iter_count", -1)), solve_s=wall, build_s=self.build_s,
-                            n_var=self.n_var, objective=float(res["f"]))
+                            n_var=self.n_var, objective=float(res["f"]), move_weight=mw,
+                            lam_x=np.asarray(res["lam_x"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel())

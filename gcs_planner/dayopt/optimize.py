@@ -29,16 +29,21 @@ from gcs_planner.nmpc.config import NmpcConfig
 from .guess import DaySeed, baseline_guess, interpolate_guess, seed_guess
 from .nlp import DayNlp, GridSolution
 
-__all__ = ["DayOptError", "DayOptimum", "check_span", "optimize_day", "DEFAULT_GRIDS", "MAX_HOURS"]
+__all__ = ["DEFAULT_GRIDS", "MAX_HOURS", "SEEDED_GRIDS", "DayOptError", "DayOptimum", "check_span", "optimize_day"]
 
-#: Node steps of the coarse-to-fine sequence, s.
+#: Node steps of the coarse-to-fine sequence from the baseline, s.
 DEFAULT_GRIDS = (32.0, 16.0, 8.0)
+#: From a flown day (a :class:`~gcs_planner.dayopt.guess.DaySeed`): the finest grid alone, s.
+SEEDED_GRIDS = (8.0,)
 #: IPOPT on the coarser grids (their solutions only seed the next grid: loose, capped) and on
 #: the finest one (from an interpolated solution: a small barrier to start, acceptable once the
 #: scaled error stays below 1e-3 for 5 iterations: the long tails of tiny steps change the end
 #: energy by under 0.01 %).
 COARSE_IPOPT = {"mu_init": 0.1, "tol": 1e-4, "acceptable_tol": 1e-2, "acceptable_iter": 3, "max_iter": 300}
 FINE_IPOPT = {"mu_init": 1e-3, "tol": 1e-5, "acceptable_tol": 1e-3, "acceptable_iter": 5, "max_iter": 1500}
+#: The regulariser's homotopy: after the finest grid at ``move_weight``, the same NLP again with
+#: this move weight, warm-started from that solution and its multipliers.
+FINAL_MOVE_WEIGHT = 1e-3
 #: The longest span, h.
 MAX_HOURS = 48.0
 
@@ -116,12 +121,18 @@ class DayOptimum:
             "build_s": float(sum(g.build_s for g in self.grids)),
             "status": f.status,
             "success": bool(f.success),
-            "grids": [{"node_s": g.dt, "n_var": g.n_var, "iterations": g.iterations, "solve_s": g.solve_s,
+            "grids": [{"node_s": g.dt, "move_weight": g.move_weight, "n_var": g.n_var, "iterations": g.iterations, "solve_s": g.solve_s,
                        "status": g.status, "E_end_MJ": float(g.states[-1, STATE.E] / 1e6)} for g in self.grids],
             "resim_E_end_MJ": None if self.resim is None else self.resim["E_end_MJ"],
             "resim": self.resim,
             "wall_s": self.wall_s,
         }
+
+
+def _log(log: Any, sol: GridSolution) -> None:
+    if log is not None:
+        log(f"  {sol.dt:4.0f} s nodes, move weight {sol.move_weight:g}: {sol.n_var} variables, built in {sol.build_s:.1f} s, "
+            f"{sol.iterations} iterations in {sol.solve_s:.1f} s, {sol.status}, E_end {sol.states[-1, STATE.E] / 1e6:.3f} MJ")
 
 
 def _iso(t: float) -> str:
@@ -153,13 +164,15 @@ def check_span(params: AircraftParams, x0: np.ndarray, hours: float, grids: Sequ
 def optimize_day(params: AircraftParams, station: Station, t0: float, x0: np.ndarray, *, hours: float = 24.0,
                  transcription: str = "implicit-euler", objective: str = "battery", grids: Sequence[float] = DEFAULT_GRIDS,
                  u_prev: np.ndarray | None = None, config: NmpcConfig | None = None, move_weight: float = 0.01,
+                 final_move_weight: float | None = FINAL_MOVE_WEIGHT,
                  guess_kind: str = "state-machine", seed: DaySeed | None = None, ipopt: dict[str, Any] | None = None,
                  log: Any = None) -> DayOptimum:
     """Maximise the battery (or total) energy at ``t0 + hours`` from state ``x0`` at UNIX ``t0``
     on ``station``, solving on each grid of ``grids`` in turn.  ``u_prev``: the guidance
     controls flown before ``t0`` (None: unknown, the first step's moves are free).  ``seed``:
-    the flown day the first grid starts from (None: the ``guess_kind`` baseline).  ``log``:
-    called with a line per grid."""
+    the flown day the first grid starts from (None: the ``guess_kind`` baseline).
+    ``final_move_weight``: smaller than ``move_weight``, the finest grid is solved once more
+    with it (None: not).  ``log``: called with a line per solve."""
     tic = time.perf_counter()
     x0, gs = check_span(params, x0, hours, grids)
     cfg = (config or NmpcConfig()).replace(transcription=transcription)
@@ -195,8 +208,11 @@ def optimize_day(params: AircraftParams, station: Station, t0: float, x0: np.nda
             guess = interpolate_guess(c.times, c.states, c.controls, nlp.problem, nlp.transcription, t0, n, u_prev)
         sol = nlp.solve(t0, x0, u_prev, sun_nodes, guess, first_move_free=free)
         sols.append(sol)
-        if log is not None:
-            log(f"  {dt:4.0f} s nodes: {sol.n_var} variables, built in {sol.build_s:.1f} s, {sol.iterations} iterations "
-                f"in {sol.solve_s:.1f} s, {sol.status}, E_end {sol.states[-1, STATE.E] / 1e6:.3f} MJ")
+        _log(log, sol)
+        if i == len(gs) - 1 and final_move_weight is not None and final_move_weight < move_weight:
+            sol = nlp.solve(t0, x0, u_prev, sun_nodes, sol.w, first_move_free=free, move_weight=final_move_weight, warm=sol)
+            sol.build_s = 0.0  # the same NLP
+            sols.append(sol)
+            _log(log, sol)
     return DayOptimum(params=params, station=station, transcription=transcription, objective=objective, grids=sols, sun=sun,
                       u_prev=u_prev, wall_s=time.perf_counter() - tic)
