@@ -26,13 +26,12 @@ from sitl_aircraft.mission import parse_site
 from sitl_aircraft.params import apply_overrides, load_params
 
 from .mission import DEFAULT_DATE, Mission, SurveyError
+from .nlp import DEFAULT_SOC_WEIGHT
 
 __all__ = ["SEED_RESULTS", "add_cli", "run_survey"]
 
 #: The seed's results (Hosseini & Mesbahi 2013, eqs. 18-19): C in its "km" (km*s) and SOC(t_f).
 SEED_RESULTS = {"coverage": (16226.0, 0.383), "coverage+energy": (16372.0, 0.706)}
-#: Default weight of SOC(t_f) next to C(t_f) / C_ref (nlp module docstring).
-DEFAULT_SOC_WEIGHT = 0.1
 #: The seed's node count.
 SEED_NODES = 24
 

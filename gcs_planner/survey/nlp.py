@@ -52,7 +52,7 @@ from sitl_aircraft.sun import SunTable
 
 from .mission import Mission, SurveyError
 
-__all__ = ["CTRL", "NODE", "OBJECTIVES", "SurveyPlan", "solve_survey", "sub_points"]
+__all__ = ["CTRL", "DEFAULT_SOC_WEIGHT", "NODE", "OBJECTIVES", "SurveyPlan", "solve_survey", "sub_points"]
 
 OBJECTIVES = ("coverage", "coverage+energy")
 #: The NLP's node states and interval controls, in order.
@@ -60,6 +60,8 @@ NODE = ("x", "y", "h", "V", "psi", "E", "C")
 CTRL = ("T", "alpha", "phi", "gamma", "P_battery")
 _NI = {n: i for i, n in enumerate(NODE)}
 _CI = {n: i for i, n in enumerate(CTRL)}
+#: Default weight W of SOC(t_f) next to C(t_f) / C_ref in the coverage+energy objective.
+DEFAULT_SOC_WEIGHT = 0.1
 #: Weight of the control-smoothness and bank regularisation (mean of squared scaled
 #: control steps and bank) next to an objective of order 1.
 REGULARISATION = 1e-3
@@ -203,7 +205,7 @@ def _guess(p: AircraftParams, m: Mission, t: np.ndarray, sun: SunTable) -> tuple
 
 
 def solve_survey(p: AircraftParams, m: Mission, objective: str, t: np.ndarray, sun: SunTable,
-                 soc_weight: float = 1.0, max_iter: int = 3000, max_wall_s: float = 290.0,
+                 soc_weight: float = DEFAULT_SOC_WEIGHT, max_iter: int = 3000, max_wall_s: float = 290.0,
                  verbose: bool = False) -> SurveyPlan:
     """Build and solve the survey NLP on the node times ``t`` (UNIX s, uniform); see the
     module docstring."""
