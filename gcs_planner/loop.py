@@ -30,11 +30,13 @@ raises a warning event when ``survives`` turns false.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -60,10 +62,11 @@ log = logging.getLogger(__name__)
 
 #: Consecutive waits in which a live vehicle took no plan before the loop gives up (with a summary).
 MAX_STALLS = 5
-#: During a solve the link is drained (and its telemetry recorded) at most this often, wall s:
-#: between IPOPT iterations (the NMPC's ``set_iteration_hook``), so a killed run loses at most the
-#: recorder's flush period of vehicle time, not the 80 s the vehicle flies during a solve.
-DRAIN_PERIOD_S = 0.02
+#: While the planner runs, a thread reads (and records) the vehicle link, waiting at most this
+#: long, wall s, for each batch of frames: the solver releases Python's lock (CasADi calls do),
+#: so the link is handled on the other core while IPOPT iterates, and a killed run loses at most
+#: the recorder's flush period of vehicle time, not the 80 s the vehicle flies during a solve.
+DRAIN_WAIT_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -170,20 +173,34 @@ class PlannerLoop:
         self._survives: bool | None = None
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
-        self._drained = -math.inf
-        self.drains = 0  # link drains during solves
-        hook = getattr(planner, "set_iteration_hook", None)
-        if hook is not None and isinstance(link, VehicleLink):
-            hook(self._drain)
+        self.drains = 0  # batches of frames the link thread handled while the planner ran
 
-    def _drain(self) -> None:
-        """Between IPOPT iterations: read (and record) what the link holds, at most every
-        :data:`DRAIN_PERIOD_S`."""
-        now = time.monotonic()
-        if now - self._drained >= DRAIN_PERIOD_S:
-            self._drained = now
-            self.drains += 1
-            self.link.pump()
+    @contextlib.contextmanager
+    def _draining(self) -> Iterator[None]:
+        """While the block runs (the planner's call), a thread pumps the MAVLink link: the main
+        thread is inside the solver then and touches neither the link nor the recorder.  The
+        in-memory link is pumped by the loop alone (it flies its vehicle when pumped)."""
+        if not isinstance(self.link, VehicleLink):
+            yield
+            return
+        stop = threading.Event()
+
+        def run() -> None:
+            while not stop.is_set():
+                try:
+                    if self.link.pump(timeout=DRAIN_WAIT_S):
+                        self.drains += 1
+                except Exception:  # a bug: say so; the loop goes on and pumps after the solve
+                    log.exception("bug in the link thread during a solve (it stops; the loop goes on)")
+                    return
+
+        th = threading.Thread(target=run, name="link-during-solve", daemon=True)
+        th.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            th.join()
 
     # -- the energy forecast ---------------------------------------------------------------------
     def _forecast(self, st: VehicleState | None, wait: bool = False) -> None:
@@ -211,7 +228,8 @@ class PlannerLoop:
         if inject:
             return PlannerOutput.failed("injected failure")
         try:
-            return fn(x0, u_prev, t0)
+            with self._draining():
+                return fn(x0, u_prev, t0)
         except NmpcError as exc:  # input the NMPC cannot take (outside the sun table, NaN)
             log.warning("planner %s refused its input: %s", self.planner.name, exc)
             return PlannerOutput.failed(f"error: {exc}")
@@ -499,7 +517,4 @@ class PlannerLoop:
             self.forecaster.close()
         self.result.max_radius = self.link.max_radius
         self.result.interrupted = should_stop()
-        hook = getattr(self.planner, "set_iteration_hook", None)
-        if hook is not None:
-            hook(None)  # the solver may outlive this loop and its link
         return self.result

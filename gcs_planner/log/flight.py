@@ -295,7 +295,7 @@ def iter_frames(
 STATE_FIELDS: Final = tuple(f.name for f in dataclasses.fields(tp.VehicleState))
 _STATE_TYPES: Final = {f.name: f.type for f in dataclasses.fields(tp.VehicleState)}
 _SEASONS: Final = ("winter", "spring", "summer", "fall")
-_PLANNERS: Final = ("state-machine", "nmpc", "orbit")
+_PLANNERS: Final = ("state-machine", "day-optimal", "nmpc", "orbit")
 
 
 def _guess_from_name(stem: str, choices: Sequence[str]) -> str:

@@ -53,7 +53,10 @@ class IpoptOptions:
     max_iter: int = _i(200, 1, 100000, "IPOPT max_iter")
     max_cpu_time: float = _f(5.0, 0.01, 1e5, "IPOPT max_cpu_time", "s")
     mu_init_cold: float = _f(1e-1, 1e-12, 1e3, "IPOPT mu_init for a cold solve")
-    mu_init_warm: float = _f(1e-4, 1e-12, 1e3, "IPOPT mu_init for a warm-started solve")
+    # mu_init_warm: winter 24 h in the loop (in memory), E_end / mean / p95 iterations:
+    # 1e-4 -> 33.25 MJ / 21.4 / 36 (the earlier default), 1e-5 -> 33.42 MJ / 13.9 / 30;
+    # 1e-6 took 47 iterations a solve over the first hour, 1e-3 41
+    mu_init_warm: float = _f(1e-5, 1e-12, 1e3, "IPOPT mu_init for a warm-started solve")
     warm_start_bound_push: float = _f(1e-6, 1e-12, 1.0, "IPOPT warm_start_bound_push")
     warm_start_mult_bound_push: float = _f(1e-6, 1e-12, 1.0, "IPOPT warm_start_mult_bound_push")
     warm_start_slack_bound_push: float = _f(1e-6, 1e-12, 1.0, "IPOPT warm_start_slack_bound_push")
