@@ -28,8 +28,8 @@ def test_day_optimal_in_the_loop_resolves_and_flies_its_plan(params, monkeypatch
     """40 min from the winter dawn, re-solved every 20 min: two day solves (the first seeded by
     the NMPC flown over the span, the second from the first; a failed one keeps the first),
     every 80 s period flown from a stored day solution without a failure.  The tracking of a
-    plan made up to 20 min earlier leaves the hard radius (3300 m) by up to about 220 m here
-    (3515 m measured; docs/design.md, "Day-optimal planner"): the bound catches worse."""
+    plan made up to 20 min earlier may leave the hard radius (3300 m) by a few hundred metres
+    (docs/design.md, "Day-optimal planner"): the bound catches worse."""
     import gcs_planner.planners.day_optimal as mod
 
     monkeypatch.setattr(mod, "REPLAN_S", 1200.0)

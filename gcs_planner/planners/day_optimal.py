@@ -34,9 +34,8 @@ __all__ = ["DayOptimalPlanner", "REPLAN_S", "DAY_GRID_S"]
 
 #: Vehicle time between day re-solves, s.
 REPLAN_S = 3600.0
-#: Node step of the day NLP in the loop, s: the planning grid's.  On 32 s nodes the plan's
-#: chords cut the circle and its implicit-Euler steps damp what the truth flies (winter, 1 h
-#: from dawn in the loop: 25.8 MJ and 4.5 km from the centre, against 32.0 MJ and 3.06 km at 8 s).
+#: Node step of the day NLP in the loop, s: the planning grid's (on 32 s nodes the plan's chords
+#: cut the station circle and its implicit-Euler steps damp what the truth flies).
 DAY_GRID_S = 8.0
 #: IPOPT for a re-solve (it starts from the previous day solution: a small barrier, loose stop).
 REPLAN_IPOPT = {"mu_init": 1e-3, "tol": 1e-4, "acceptable_tol": 1e-3, "acceptable_iter": 3, "max_iter": 500}
