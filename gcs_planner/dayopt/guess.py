@@ -107,7 +107,7 @@ class SeedError(ValueError):
 class DaySeed:
     """A flown day as a guess: UNIX ``t`` (n+1,) s, ``states`` (n+1, 7) in the
     :data:`~sitl_aircraft.layout.STATE` order, and the controls flown from each ``t[i]`` to
-    ``t[i+1]``, ``controls`` (n, 3): thrust N, alpha rad, bank rad (eqs. 1-6's inputs);
+    ``t[i+1]``, ``controls`` (n, 3): thrust N, alpha rad, bank rad (the model's inputs, Sec. II.A);
     ``source`` says where it came from; ``seed_s`` the wall time it took to get, s."""
 
     t: np.ndarray
