@@ -62,10 +62,17 @@ log = logging.getLogger(__name__)
 
 #: Consecutive waits in which a live vehicle took no plan before the loop gives up (with a summary).
 MAX_STALLS = 5
-#: While the planner runs, a thread reads (and records) the vehicle link, waiting at most this
-#: long, wall s, for each batch of frames: the solver releases Python's lock (CasADi calls do),
-#: so the link is handled on the other core while IPOPT iterates, and a killed run loses at most
-#: the recorder's flush period of vehicle time, not the 80 s the vehicle flies during a solve.
+#: During an NMPC solve the link is drained (and its telemetry recorded) at most this often, wall
+#: s: between IPOPT iterations (the NMPC's ``set_iteration_hook``), so a killed run loses at most
+#: the recorder's flush period of vehicle time, not the 40 s the vehicle flies during a solve.
+DRAIN_PERIOD_S = 0.02
+#: A planner call that takes longer than this, wall s (a day-optimal solve, minutes), also gets a
+#: thread that reads (and records) the link while it runs (the solver releases Python's lock:
+#: CasADi calls do).  Not from the start: a thread contending for Python's lock with the
+#: solver's own Python steps made every solve slower (winter, 3 h rehearsals, this machine under
+#: load: solve p50 259-296 ms with a thread from the start, 189 ms without).
+DRAIN_AFTER_S = 1.0
+#: The thread waits at most this long, wall s, for each batch of frames.
 DRAIN_WAIT_S = 0.005
 
 
@@ -173,19 +180,35 @@ class PlannerLoop:
         self._survives: bool | None = None
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
-        self.drains = 0  # batches of frames the link thread handled while the planner ran
+        self._drained = -math.inf
+        self.drains = 0  # link drains during planner calls (between IPOPT iterations or on the thread)
+        hook = getattr(planner, "set_iteration_hook", None)
+        if hook is not None and isinstance(link, VehicleLink):
+            hook(self._drain)
+
+    def _drain(self) -> None:
+        """Between IPOPT iterations: read (and record) what the link holds, at most every
+        :data:`DRAIN_PERIOD_S`."""
+        now = time.monotonic()
+        if now - self._drained >= DRAIN_PERIOD_S:
+            self._drained = now
+            self.drains += 1
+            self.link.pump()
 
     @contextlib.contextmanager
     def _draining(self) -> Iterator[None]:
-        """While the block runs (the planner's call), a thread pumps the MAVLink link: the main
-        thread is inside the solver then and touches neither the link nor the recorder.  The
-        in-memory link is pumped by the loop alone (it flies its vehicle when pumped)."""
+        """While the block runs (the planner's call) longer than :data:`DRAIN_AFTER_S`, a thread
+        pumps the MAVLink link: the main thread is inside the solver then and touches neither
+        the link nor the recorder.  The in-memory link is pumped by the loop alone (it flies its
+        vehicle when pumped)."""
         if not isinstance(self.link, VehicleLink):
             yield
             return
         stop = threading.Event()
 
         def run() -> None:
+            if stop.wait(DRAIN_AFTER_S):
+                return
             while not stop.is_set():
                 try:
                     if self.link.pump(timeout=DRAIN_WAIT_S):
@@ -517,4 +540,7 @@ class PlannerLoop:
             self.forecaster.close()
         self.result.max_radius = self.link.max_radius
         self.result.interrupted = should_stop()
+        hook = getattr(self.planner, "set_iteration_hook", None)
+        if hook is not None:
+            hook(None)  # the solver may outlive this loop and its link
         return self.result

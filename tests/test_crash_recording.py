@@ -1,6 +1,6 @@
 """Issue 11: nothing lost on a crash.  ``kill -9`` of a rehearsal, ``gcs-planner recover``: the
 recording holds the vehicle's telemetry up to at most 10 s of vehicle time before the kill, also
-when the kill falls in a solve (a thread of the loop reads and records the link while the planner runs).
+when the kill falls in a solve (the loop drains the link between IPOPT iterations).
 
 The vehicle's time at the kill comes from its own log (``--log-level DEBUG``: every accepted plan
 with its wall time): in lockstep it flies a period (80 s) in about 15 ms of wall time and the
@@ -58,17 +58,19 @@ def _vehicle_time_at(log: Path, wall: float) -> float:
     return t
 
 
-#: Long solves: every NMPC call also sleeps 3 s (with Python's lock released, as IPOPT runs), so
-#: a solve takes seconds of wall time while the vehicle's 80 s of the period arrive during it
-#: and the loop's link thread records them.
+#: Long solves: every IPOPT iteration also sleeps 0.1 s (in the loop's drain, which then runs at
+#: every iteration), so a solve takes a few seconds of wall time while the vehicle's 80 s of the
+#: period were flown at its start.
 LONG_SOLVES = """
 import time
-import gcs_planner.planners as P
-_plan = P.NmpcPlanner.plan
-def slow_plan(self, *a):
-    time.sleep(3.0)
-    return _plan(self, *a)
-P.NmpcPlanner.plan = slow_plan
+import gcs_planner.loop as L
+import gcs_planner.nmpc.solver as S
+S.ITERATION_CALLBACK_STEP = 1
+_drain = L.PlannerLoop._drain
+def slow_drain(self):
+    _drain(self)
+    time.sleep(0.1)
+L.PlannerLoop._drain = slow_drain
 """
 
 

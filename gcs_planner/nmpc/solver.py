@@ -6,6 +6,10 @@ warm one (``warm_start_init_point yes``, small ``mu_init``) fed the shifted prev
 primal and dual.  Both are created in the constructor; :attr:`NmpcSolver.n_builds` counts NLP
 constructions (always 1).
 
+Between IPOPT iterations the solver calls :attr:`NmpcSolver.on_iteration` (when set; an
+IPOPT ``iteration_callback``): the planner loop drains the vehicle link there, so telemetry is
+recorded (and flushed) while a long solve runs, not left in the socket buffer.
+
 A failed solve is not an exception: the :class:`NmpcSolution` says ``success=False`` with
 IPOPT's ``return_status``; the caller applies the failure policy (retry cold with
 :meth:`NmpcSolver.solve_cold`, then the previous plan's tail, then the orbit).
@@ -14,6 +18,7 @@ IPOPT's ``return_status``; the caller applies the failure policy (retry cold wit
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -63,6 +68,60 @@ class NmpcSolution:
     warm: WarmStart | None
     warm_started: bool = False
     slacks: np.ndarray = field(default_factory=lambda: np.zeros((0, N_S)))
+
+
+def _iteration_hook_class() -> type:
+    import casadi as ca
+
+    class IterationHook(ca.Callback):
+        """IPOPT's iteration callback: calls the solver's ``on_iteration`` (never stops the solve)."""
+
+        def __init__(self, solver: "NmpcSolver", nx: int, ng: int, npar: int) -> None:
+            ca.Callback.__init__(self)
+            self._solver, self._dims = solver, {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": npar, "f": 1}
+            self.construct("nmpc_iteration", {})
+
+        def get_n_in(self) -> int:
+            return ca.nlpsol_n_out()
+
+        def get_n_out(self) -> int:
+            return 1
+
+        def get_name_in(self, i: int) -> str:
+            return ca.nlpsol_out(i)
+
+        def get_name_out(self, i: int) -> str:
+            return "ret"
+
+        def get_sparsity_in(self, i: int) -> Any:
+            return ca.Sparsity.dense(self._dims.get(ca.nlpsol_out(i), 0), 1)  # must match the NLP's
+
+        def eval(self, arg: Any) -> list:
+            fn = self._solver.on_iteration
+            if fn is not None:
+                try:
+                    fn()
+                except Exception:  # noqa: BLE001 - a bug in the hook must not stop the solve
+                    self._solver.iteration_hook_errors += 1
+                    logging.getLogger(__name__).exception("bug in the NMPC iteration hook")
+            return [0]
+
+    return IterationHook
+
+
+def _IterationHook(solver: "NmpcSolver", nx: int, ng: int, npar: int) -> Any:  # noqa: N802 (a class made on first use)
+    global _HOOK_CLASS
+    if _HOOK_CLASS is None:
+        _HOOK_CLASS = _iteration_hook_class()
+    return _HOOK_CLASS(solver, nx, ng, npar)
+
+
+_HOOK_CLASS: type | None = None
+#: Build the solvers with the iteration callback (False: without, for measuring its cost).
+ITERATION_CALLBACK = True
+#: Every how many IPOPT iterations the callback runs (each call copies the iterate into Python,
+#: about 0.1-0.3 ms here; an iteration takes 3-10 ms).
+ITERATION_CALLBACK_STEP = 3
 
 
 @dataclass(frozen=True)
@@ -154,6 +213,8 @@ class NmpcSolver:
         self.station = self.problem.station
         self.transcription: Transcription = make_transcription(self.problem)
         self.n_builds = 0
+        self.on_iteration: Any = None  # called with no arguments between IPOPT iterations (None: nothing)
+        self.iteration_hook_errors = 0  # exceptions raised by on_iteration (logged, the solve goes on)
         self._build()
         self._guess = OrbitGuess(self.problem, trim_solver)
         self._rollout = TailRollout(self.problem)
@@ -211,6 +272,9 @@ class NmpcSolver:
                 "ipopt.warm_start_slack_bound_frac": ip.warm_start_slack_bound_push,
             },
         )
+        self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, self.problem.n_par)  # kept alive with the solver
+        for opts in (cold, warm) if ITERATION_CALLBACK else ():
+            opts.update({"iteration_callback": self._hook, "iteration_callback_step": ITERATION_CALLBACK_STEP, "iteration_callback_ignore_errors": True})
         self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
         self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, warm)
         self.n_builds += 1

@@ -120,6 +120,10 @@ class NmpcPlanner:
     def observe(self, x: np.ndarray, t: float) -> None:
         """Nothing to update: the NMPC is stateless apart from its warm start."""
 
+    def set_iteration_hook(self, fn: Any) -> None:
+        """Call ``fn()`` between IPOPT iterations (None: nothing); the loop drains its link there."""
+        self.solver.on_iteration = fn
+
     def _out(self, sol: Any) -> PlannerOutput:
         if sol.success:
             self._last = sol
