@@ -119,14 +119,34 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         station = planning.station
         if args.radius is not None:
             station = dataclasses.replace(station, radius=args.radius)
+        when = {"date": args.date, "start": args.start}
+        start_at = getattr(args, "start_at", None)
+        objective = getattr(args, "objective", None)
+        if objective is not None and objective != "energy":  # a surveillance rehearsal (docs/survey.md, "In the loop")
+            from sitl_aircraft.params import load_params
+
+            from gcs_planner.rehearse import survey_start, surveillance_nmpc
+
+            params = load_params(_opt(args, "aircraft"))
+            if _site_overrides(args):
+                from sitl_aircraft.params import apply_overrides
+
+                params = apply_overrides(params, _site_overrides(args))
+            nmpc = surveillance_nmpc(nmpc, objective, params, bool(args.nmpc_config))
+            if args.date is None and args.start is None and args.season is None:
+                when["start"] = survey_start(params)  # the seed's 01:00 local time on 2012-04-01
+            start_at = start_at or "origin"
+        elif objective is not None:
+            nmpc = nmpc.replace(objective=objective)
         return RehearsalConfig(
             nmpc_config=nmpc, grid=planning.grid, station=station,
+            start_position=start_at or "orbit", start_altitude=getattr(args, "start_altitude", None) or 0.0,
             season=_opt(args, "season"), planner=_opt(args, "planner"), hours=_opt(args, "hours"),
             start_offset_h=_opt(args, "start_hours"), out_dir=Path(_opt(args, "out")),
             aircraft=_opt(args, "aircraft"), planner_aircraft=args.planner_aircraft,
             lockstep=lockstep, speedup=args.speedup or 1.0, progress=progress,
             vehicle_config=getattr(args, "vehicle_config", None),
-            date=args.date, start=args.start, aircraft_overrides=tuple(_site_overrides(args).items()),
+            date=when["date"], start=when["start"], aircraft_overrides=tuple(_site_overrides(args).items()),
             signing=not args.no_signing,
         )
     from gcs_planner.log.run_config import RecordedConfig
@@ -341,6 +361,15 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
         _add_where_when(sp, run=True)
         sp.add_argument("--start-hours", type=float, default=None, metavar="H",
                         help="start this many hours after the dawn (of the season or the date) or the exact --start, h (default 0)")
+        sp.add_argument("--objective", choices=["energy", "coverage", "coverage+energy"], default=None,
+                        help="the NMPC's objective: energy (the paper's, default), coverage or coverage+energy (an aircraft with a "
+                             "[sensor]: a surveillance rehearsal, by default from the origin at 01:00 local time on 2012-04-01, "
+                             "docs/survey.md)")
+        sp.add_argument("--start-at", choices=["orbit", "origin"], default=None,
+                        help="the vehicle's start: orbit (the dawn orbit at h_min, default) or origin (over the centre; default "
+                             "with a coverage objective)")
+        sp.add_argument("--start-altitude", type=float, default=None, metavar="M",
+                        help="start this high above h_min with --start-at origin, m (default 0)")
         pace = sp.add_mutually_exclusive_group()
         pace.add_argument("--speedup", type=float, default=None, metavar="X",
                           help="pace the vehicle at X times wall time instead of lockstep (default: lockstep)")

@@ -33,6 +33,7 @@ from sitl_aircraft.mission import SEASONS, Station, TimingGrid, parse_date, pars
 from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, apply_overrides, load_params
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config, with_station
+from sitl_aircraft.vehicle.config import StartConfig
 
 from gcs_planner.child_process import die_with_parent
 from gcs_planner.faults import NO_FAULTS, FaultInjection
@@ -80,6 +81,8 @@ class RehearsalConfig:
     start: str | None = None  # ISO 8601 (naive = UTC): the exact start
     aircraft_overrides: tuple[tuple[str, Any], ...] = ()  # dotted aircraft values (site.latitude_deg, ...), vehicle's and planner's
     signing: bool = True  # MAVLink 2 signing both ways (rehearse: a fresh key per run; fly: the --signing-key file)
+    start_position: str = "orbit"  # the vehicle's start: orbit (Table 10's dawn orbit) or origin (over the centre; the survey's Table 1)
+    start_altitude: float = 0.0  # m above h_min at the origin start
 
     def __post_init__(self) -> None:
         """Refuse absurd numbers, dates, sites and aircraft values at once (the vehicle would
@@ -92,6 +95,11 @@ class RehearsalConfig:
                 raise ConfigError(f"{name} = {v!r} is out of range {'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}")
         if self.date is not None and self.start is not None:
             raise ConfigError("give a date or an exact start, not both")
+        if self.start_position not in START_POSITIONS:
+            raise ConfigError(f"start_position = {self.start_position!r} is not one of {', '.join(START_POSITIONS)}")
+        a = self.start_altitude
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 <= a <= 40000.0:
+            raise ConfigError(f"start_altitude = {a!r} is out of range [0, 40000] m above h_min")
         if self.date is not None:
             parse_date(self.date)
         if self.start is not None:
@@ -138,6 +146,37 @@ class RehearsalConfig:
 
 #: The longest rehearsal, h (the vehicle's own limit is 240 h).
 MAX_HOURS = 239.5
+
+#: Where the vehicle may start (:class:`~sitl_aircraft.vehicle.config.StartConfig`).
+START_POSITIONS = ("orbit", "origin")
+
+#: The surveillance mission's start (Hosseini & Mesbahi Table 1): 2012-04-01 01:00 local time.
+SURVEY_DATE, SURVEY_START_LOCAL_H = "2012-04-01", 1.0
+
+
+def survey_start(params: AircraftParams) -> str:
+    """The surveillance mission's start at the aircraft's site, ISO 8601 UTC: 01:00 local time
+    (the site's ``utc_offset_h``, -7 h at the seed's San Diego) on 2012-04-01."""
+    local = dt.datetime.fromisoformat(SURVEY_DATE) + dt.timedelta(hours=SURVEY_START_LOCAL_H)
+    return (local - dt.timedelta(hours=params.site.utc_offset_h)).isoformat()
+
+
+def surveillance_nmpc(base: Any, objective: str, params: AircraftParams, from_file: bool) -> Any:
+    """The NMPC configuration of a surveillance rehearsal: ``base`` with ``objective``
+    (:data:`gcs_planner.nmpc.config.OBJECTIVES`).  Unless the planning file (``from_file``)
+    sets them, an aircraft whose least-power trim speed lies below ``base.v_min`` (the
+    published runs' 15 m/s: the small hosseini2013 flies at 10 m/s) gets the speed range of the
+    survey's envelope (:class:`gcs_planner.survey.mission.Mission`: 10 to 25 m/s, the seed's
+    V_0 and V_max)."""
+    from sitl_aircraft.trim import TrimSolver
+
+    from gcs_planner.survey.mission import Mission
+
+    cfg = base.replace(objective=objective)
+    if not from_file and TrimSolver(params).min_power_orbit().V < cfg.v_min:
+        m = Mission()
+        cfg = cfg.replace(v_min=m.v_min, v_max=m.v_max)
+    return cfg
 
 
 def free_udp_port() -> int:
@@ -204,9 +243,10 @@ def _local_date(t: float, params: AircraftParams) -> str:
 
 
 def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wall_s: float, mcap: Path | None, link: VehicleLink | None,
-              *, t_start: float | None = None, station: Station | None = None) -> dict[str, Any]:
+              *, t_start: float | None = None, station: Station | None = None, coverage_kms: float | None = None) -> dict[str, Any]:
     """The rehearsal's summary (the ``--json`` object).  ``t_start``: the run's start (default
-    the first state's time); ``station``: the station kept (default the aircraft's)."""
+    the first state's time); ``station``: the station kept (default the aircraft's);
+    ``coverage_kms``: the coverage recorded on ``/mission/coverage`` (None: not recorded)."""
     st = res.final_state
     if t_start is None and res.first_state is not None:
         t_start = res.first_state.t
@@ -258,7 +298,30 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "signing": bool(link.signing) if link is not None else False,
         **(link.security_stats if link is not None else {"rx_dropped_foreign": 0, "rx_bad_signature": 0, "states_rejected": 0,
                                                          "state_jumps": 0, "rebinds": 0}),
+        "objective": _objective(cfg) if cfg.planner == "nmpc" else None,
+        "coverage_kms": coverage_kms,
     }
+
+
+def _start_speed(cfg: RehearsalConfig, params: AircraftParams) -> float:
+    """The airspeed of an origin start, m/s: the NMPC's v_min when the least-power speed lies
+    below it (hosseini2013: 10 m/s, the seed's V_0, instead of 5.9), else 0 (that speed)."""
+    from sitl_aircraft.trim import TrimSolver
+
+    if cfg.planner != "nmpc" or cfg.nmpc_config is None:
+        return 0.0
+    return float(cfg.nmpc_config.v_min) if TrimSolver(params).min_power_orbit().V < cfg.nmpc_config.v_min else 0.0
+
+
+def _objective(cfg: RehearsalConfig) -> str:
+    """The NMPC objective of ``cfg`` (energy unless its NMPC configuration says otherwise)."""
+    return str(getattr(cfg.nmpc_config, "objective", "energy")) if cfg.nmpc_config is not None else "energy"
+
+
+def _meters_coverage(cfg: RehearsalConfig, params: AircraftParams) -> bool:
+    """Whether the run records ``/mission/coverage``: an NMPC with a coverage objective for an
+    aircraft with a sensor."""
+    return cfg.planner == "nmpc" and _objective(cfg) != "energy" and params.sensor.model != "none"
 
 
 #: Telemetry the ground station asks for (vehicle-time seconds between messages): the full
@@ -367,6 +430,9 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
     else:
         aircraft = cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve())
     vehicle_cfg = with_station(dataclasses.replace(vehicle_cfg, aircraft=aircraft), station)
+    if cfg.start_position != "orbit":
+        vehicle_cfg = dataclasses.replace(vehicle_cfg, start=StartConfig(position=cfg.start_position, altitude=float(cfg.start_altitude),
+                                                                         speed=_start_speed(cfg, params)))
     cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
     cmd += list(cfg.vehicle_args)
     with contextlib.ExitStack() as keys:
@@ -384,6 +450,8 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
     model = _planner_model(cfg, params, station)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.case, "planner": cfg.planner})
+        if _meters_coverage(cfg, params):
+            rec.meter_coverage(params.sensor)
         rec.write(CONFIG_TOPIC, config_record(
             cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd, loop=_loop_config(cfg),
             vehicle_config=vehicle_cfg,
@@ -405,7 +473,7 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
                 _stop_process(proc)
                 link.close()
         wall = time.monotonic() - tic
-        summary = summarise(res, params, cfg, wall, mcap, link, t_start=t_start, station=station)
+        summary = summarise(res, params, cfg, wall, mcap, link, t_start=t_start, station=station, coverage_kms=rec.coverage_kms)
         rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else t_start)
     summary["mcap_bytes"] = mcap.stat().st_size
     return summary
@@ -450,6 +518,8 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
     tic = time.monotonic()
     model = _planner_model(cfg, params, station)
     with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
+        if _meters_coverage(cfg, params):
+            rec.meter_coverage(params.sensor)
         link = VehicleLink(url, recorder=rec, signing_key=signing_key, envelope=StateEnvelope.of(params, station.radius_hard))
         try:
             with _sigint_sets(stop):
@@ -466,7 +536,8 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
                 res = _loop(link, model, cfg, rec, st.t, stop, station)
         finally:
             link.close()
-        summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link, t_start=st.t, station=station)
+        summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link, t_start=st.t, station=station,
+                            coverage_kms=rec.coverage_kms)
         rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else 0.0)
     return summary
 
@@ -481,6 +552,7 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
         ("battery at end", f"{s['E_end_MJ']:.2f} MJ ({s['E_end_kWh']:.2f} kWh)"),
         ("total energy at end", f"{s['TE_end_MJ']:.2f} MJ"),
         ("max distance from station", f"{s['max_radius_m']:.0f} m"),
+        *([("coverage (eq. 13)", f"{s['coverage_kms']:.1f} km*s ({s.get('objective')})")] if s.get("coverage_kms") is not None else []),
         ("solves / failed / unrecovered", f"{s['n_solves']} / {s['n_failed']} / {s['n_unrecovered']}"),
         ("solve time p50 / p95 / max", f"{s['solve_s_p50'] * 1e3:.0f} / {s['solve_s_p95'] * 1e3:.0f} / {s['solve_s_max'] * 1e3:.0f} ms"),
         ("iterations mean / max", f"{s['iterations_mean']:.1f} / {s['iterations_max']}"),

@@ -17,34 +17,19 @@ failsafe and both baselines): feed-forward trim controls plus feedback
     path     alpha   = alpha_ff + k_gamma (gamma_cmd - gamma), gamma_cmd = gamma_ff + k_h (h_ref - h)
     speed    T       = T_ff + m k_V (V_ref - V)
 
-all clipped to the flight envelope.  Holding gamma through alpha also damps the phugoid.
+all clipped to the flight envelope.  The gains are the aircraft's (``[gains]`` of its file,
+:class:`~sitl_aircraft.params.Gains`).  Holding gamma through alpha also damps the phugoid.
 Works on floats, numpy arrays and CasADi symbols.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 from .model.backend import clip, lib
-from .params import AircraftParams
+from .params import AircraftParams, Gains
 
 __all__ = ["Gains", "OrbitRef", "TrackRef", "orbit_controls", "track_controls", "wrap_angle"]
-
-
-@dataclass(frozen=True)
-class Gains:
-    """Feedback gains (SI): k_r 1/m, k_psi rad/rad, k_gamma rad/rad, k_V 1/s, k_h rad/m."""
-
-    k_r: float = 1.0 / 1000.0
-    k_psi: float = 0.5
-    k_gamma: float = 0.5
-    k_v: float = 0.1
-    k_h: float = 2e-4
-    gamma_cmd_max: float = 0.087
-    k_y: float = 1.0 / 200.0
-    k_x: float = 1.0 / 100.0
-    v_cmd_max: float = 5.0
 
 
 class OrbitRef(NamedTuple):
@@ -67,8 +52,10 @@ def wrap_angle(a: Any) -> Any:
     return m.atan2(m.sin(a), m.cos(a)) if m.__name__ != "numpy" else m.arctan2(m.sin(a), m.cos(a))
 
 
-def orbit_controls(x: Any, y: Any, h: Any, v: Any, gamma: Any, psi: Any, ref: OrbitRef, p: AircraftParams, g: Gains = Gains()) -> tuple[Any, Any, Any]:
-    """(T, alpha, phi) that fly the clockwise orbit ``ref`` about the origin."""
+def orbit_controls(x: Any, y: Any, h: Any, v: Any, gamma: Any, psi: Any, ref: OrbitRef, p: AircraftParams, g: Gains | None = None) -> tuple[Any, Any, Any]:
+    """(T, alpha, phi) that fly the clockwise orbit ``ref`` about the origin; gains ``g``
+    (default the aircraft's, ``p.gains``)."""
+    g = p.gains if g is None else g
     m = lib(x, y, h, v, gamma, psi)
     atan2 = m.atan2 if m.__name__ != "numpy" else m.arctan2
     lim = p.limits
@@ -97,8 +84,10 @@ class TrackRef(NamedTuple):
     bank: Any
 
 
-def track_controls(x: Any, y: Any, h: Any, v: Any, gamma: Any, psi: Any, ref: TrackRef, p: AircraftParams, g: Gains = Gains()) -> tuple[Any, Any, Any]:
-    """(T, alpha, phi) that follow the planned trajectory point ``ref``."""
+def track_controls(x: Any, y: Any, h: Any, v: Any, gamma: Any, psi: Any, ref: TrackRef, p: AircraftParams, g: Gains | None = None) -> tuple[Any, Any, Any]:
+    """(T, alpha, phi) that follow the planned trajectory point ``ref``; gains ``g`` (default
+    the aircraft's, ``p.gains``)."""
+    g = p.gains if g is None else g
     m = lib(x, y, h, v, gamma, psi)
     lim = p.limits
     cr, sr = m.cos(ref.psi), m.sin(ref.psi)

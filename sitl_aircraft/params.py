@@ -13,6 +13,8 @@ package (``sitl_aircraft/presets``):
   values the paper leaves out (docs/survey.md).
 * ``hosseini2013-printed`` -- the same aircraft exactly as printed (b = 0.711 m,
   S = 0.1566 m^2); it cannot fly (``gcs-planner survey`` says which balance fails).
+* ``martin2018-surveillance`` -- martin2018 with an example sensor (not from either paper) for
+  a surveillance rehearsal of the high-altitude aircraft (docs/survey.md).
 
 Model variants, each selected by a ``model`` key of its table (defaults: Martin et al.):
 ``aero.model`` (``fits`` of eqs. 10-11 | ``drag_polar`` C_D = C_D0 + K C_L^2),
@@ -47,6 +49,7 @@ __all__ = [
     "Site",
     "SolarInput",
     "Sensor",
+    "Gains",
     "AircraftParams",
     "PRESETS",
     "load_params",
@@ -59,7 +62,7 @@ __all__ = [
     "apply_overrides",
 ]
 
-PRESETS = ("martin2018", "table1", "hosseini2013", "hosseini2013-printed")
+PRESETS = ("martin2018", "table1", "hosseini2013", "hosseini2013-printed", "martin2018-surveillance")
 
 
 class ConfigError(ValueError):
@@ -323,6 +326,26 @@ class Sensor:
 
 
 @dataclass(frozen=True)
+class Gains:
+    """Feedback gains of the autopilot's guidance laws (:mod:`sitl_aircraft.guidance`), SI:
+    k_r 1/m, k_psi rad/rad, k_gamma rad/rad, k_V 1/s, k_h rad/m, k_y 1/m, k_x 1/s.  The
+    ``[gains]`` table of an aircraft file; the defaults suit the high-altitude aircraft
+    (martin2018).  A light, slow aircraft needs a slower path-angle loop: with k_gamma = 0.5 the
+    loop of the 4 kg hosseini2013 at 10 m/s is faster than the 1 s physics step and diverges
+    (its preset sets k_gamma = 0.05, k_h = 2e-3, the survey audit's gains)."""
+
+    k_r: float = _fd(1.0 / 1000.0, 0.0, 1.0, "orbit radius gain (vector-field circle)", "1/m")
+    k_psi: float = _fd(0.5, 0.0, 10.0, "bank per heading error", "rad/rad")
+    k_gamma: float = _fd(0.5, 0.0, 10.0, "angle of attack per path-angle error", "rad/rad")
+    k_v: float = _fd(0.1, 0.0, 10.0, "thrust per mass per speed error", "1/s")
+    k_h: float = _fd(2e-4, 0.0, 1.0, "path-angle command per altitude error", "rad/m")
+    gamma_cmd_max: float = _fd(0.087, 0.0, 1.0, "largest path-angle correction", "rad")
+    k_y: float = _fd(1.0 / 200.0, 0.0, 1.0, "heading correction per cross-track error (atan)", "1/m")
+    k_x: float = _fd(1.0 / 100.0, 0.0, 1.0, "speed correction per along-track error", "1/s")
+    v_cmd_max: float = _fd(5.0, 0.0, 100.0, "largest speed correction", "m/s")
+
+
+@dataclass(frozen=True)
 class AircraftParams:
     """Everything the aircraft and energy model needs (paper Sec. II.A)."""
 
@@ -337,6 +360,7 @@ class AircraftParams:
     site: Site = field(metadata={"doc": "site"})
     solar: SolarInput = field(metadata={"doc": "solar input"})
     sensor: Sensor = field(default_factory=Sensor, metadata={"doc": "surveillance sensor (none by default)"})
+    gains: Gains = field(default_factory=Gains, metadata={"doc": "autopilot feedback gains (guidance laws)"})
 
     def __post_init__(self) -> None:
         lim = self.limits

@@ -16,6 +16,8 @@ Topics
                        :mod:`gcs_planner.log.run_config`)
 ``/params``            the vehicle's parameter set as read over MAVLink
 ``/summary``           the run's summary (one message at the end, :data:`SUMMARY_FIELDS`)
+``/mission/coverage``  :class:`CoverageRecord`, the sensor's coverage at each state (a surveillance
+                       rehearsal; written by the recorder from ``/telemetry/state``)
 ``/mavlink/downlink``, ``/mavlink/uplink``  raw MAVLink 2 frames
 
 Schemas: every JSON channel's JSON Schema is generated from the payload dataclass
@@ -49,6 +51,9 @@ __all__ = [
     "EVENT_DATA_FIELDS",
     "ForecastRecord",
     "FORECAST_TOPIC",
+    "COVERAGE_TOPIC",
+    "CoverageRecord",
+    "CoverageMeter",
     "from_dict",
     "FIELD_DOCS",
     "SUMMARY_FIELDS",
@@ -68,6 +73,7 @@ CONFIG_TOPIC = "/config"
 PARAMS_TOPIC = "/params"
 SUMMARY_TOPIC = "/summary"
 FORECAST_TOPIC = "/planner/forecast"
+COVERAGE_TOPIC = "/mission/coverage"
 
 
 @dataclass(frozen=True)
@@ -412,6 +418,8 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "states_rejected": ("-", "HALE_STATEs dropped as non-finite or outside the flight envelope"),
     "state_jumps": ("-", "HALE_STATEs dropped as out of reach of the previous state"),
     "rebinds": ("-", "times a correctly signed vehicle heartbeat moved the binding to a new endpoint"),
+    "objective": ("", "the NMPC's objective: energy, coverage or coverage+energy (null: another planner)"),
+    "coverage_kms": ("km*s", "coverage integral of Hosseini & Mesbahi eq. (13) over the run, /mission/coverage (null: not recorded)"),
 }
 
 
@@ -580,3 +588,50 @@ def table_schema(title: str, description: str, table: Mapping[str, tuple[str, st
         props[key] = prop
     return {"title": title, "description": description, "type": "object",
             "properties": props, "additionalProperties": True}
+
+
+@dataclass(frozen=True)
+class CoverageRecord:
+    """The surveillance sensor's coverage at one vehicle state (Hosseini & Mesbahi 2013): the
+    coverage range c(h) of eq. (1) (exact, unsmoothed) and the coverage integral C of eq. (13)
+    from the run's first state to ``t`` (trapezoid over the states received), in m*s and in
+    the paper's "km" (km*s)."""
+
+    t: float
+    h: float
+    c_m: float
+    C_ms: float
+    C_kms: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+document(CoverageRecord, {
+    "t": ("s", "vehicle time of the state, UNIX seconds"),
+    "h": ("m", "altitude of the state"),
+    "c_m": ("m", "coverage range c(h) of Hosseini & Mesbahi eq. (1), exact"),
+    "C_ms": ("m*s", "coverage integral of eq. (13) since the run's first state (trapezoid over the states)"),
+    "C_kms": ("km*s", "the same in the paper's unit (its \"km\")"),
+})
+
+
+class CoverageMeter:
+    """Integrates the coverage of eq. (13) over the states of a run: ``feed(t, h)`` returns
+    the :class:`CoverageRecord` of that state (c(h) exact, eq. 1; C by the trapezoid rule over
+    the states fed, in vehicle time order; a state not later than the last adds nothing)."""
+
+    def __init__(self, sensor: Any) -> None:
+        self.sensor = sensor
+        self.C_ms = 0.0
+        self._last: tuple[float, float] | None = None
+
+    def feed(self, t: float, h: float) -> CoverageRecord:
+        from sitl_aircraft.model.sensor import coverage_range_exact
+
+        c = float(coverage_range_exact(float(h), self.sensor))
+        if self._last is not None and t > self._last[0]:
+            self.C_ms += 0.5 * (c + self._last[1]) * (t - self._last[0])
+        if self._last is None or t > self._last[0]:
+            self._last = (float(t), c)
+        return CoverageRecord(t=float(t), h=float(h), c_m=c, C_ms=self.C_ms, C_kms=self.C_ms / 1e3)

@@ -188,6 +188,9 @@ _DATACLASS_TOPICS: Final = {
                          "taken on failure)."),
     topics.EVENT_TOPIC: ("hale.Event", topics.EventRecord,
                          "A discrete event of the run (mode change, failsafe, plan acked/rejected, error)."),
+    topics.COVERAGE_TOPIC: ("hale.Coverage", topics.CoverageRecord,
+                            "The surveillance sensor's coverage at each vehicle state: coverage range c(h) of "
+                            "Hosseini & Mesbahi eq. (1) and the coverage integral of eq. (13) since the first state."),
     topics.FORECAST_TOPIC: ("hale.Forecast", topics.ForecastRecord,
                             "An energy forecast through the coming night from a measured state (battery margin, "
                             "survival, full and sunset times)."),
@@ -514,6 +517,7 @@ class Recorder:
         self._closed = False
         self._views = fx.FoxgloveViews() if foxglove else None
         self._views_lock = threading.Lock()
+        self._coverage: topics.CoverageMeter | None = None
 
         self._schema_ids: dict[str, int] = {}  # schema name -> id
         self._channel_ids: dict[str, int] = {}  # topic -> id
@@ -686,6 +690,27 @@ class Recorder:
             with self._views_lock:
                 derived = self._views.feed(topic, source, float(t_vehicle_s))
             self._write_derived(derived, t_vehicle_s, t_wall_ns)
+        if self._coverage is not None and topic == topics.STATE_TOPIC:
+            source = payload if isinstance(payload, Mapping) else to_jsonable(payload)
+            h = source.get("h")
+            if isinstance(h, (int, float)) and math.isfinite(h):
+                with self._views_lock:
+                    cov = self._coverage.feed(float(source.get("t", t_vehicle_s)), float(h))
+                self._write_json(topics.COVERAGE_TOPIC, KNOWN_TOPICS[topics.COVERAGE_TOPIC], _fast_dumps(cov.as_dict()) or _dumps(cov.as_dict()),
+                                 t_vehicle_s, t_wall_ns)
+
+    @property
+    def coverage_kms(self) -> float | None:
+        """The coverage integral recorded so far, km*s (None: not metered)."""
+        return self._coverage.C_ms / 1e3 if self._coverage is not None else None
+
+    def meter_coverage(self, sensor: Any) -> None:
+        """From now on, record the coverage of ``sensor`` (:class:`sitl_aircraft.params.Sensor`)
+        on ``/mission/coverage`` with every ``/telemetry/state`` written
+        (:class:`~gcs_planner.log.topics.CoverageMeter`)."""
+        if getattr(sensor, "model", "none") == "none":
+            raise RecorderError("meter_coverage: the aircraft has no sensor")
+        self._coverage = topics.CoverageMeter(sensor)
 
     def write_location(
         self,

@@ -8,6 +8,13 @@ GEKKO objective was the total energy in MJ summed over every horizon node).  Wei
   the published runs' GEKKO ``DCOST`` (thrust 0.002, alpha 1.4, bank 2.0).
 * ``radius_weight``: l1 cost of exceeding the soft station radius, MJ per metre per node
   (the published runs' ``WSPHI`` = 10).
+* ``objective``: which stage terms the horizon maximises (docs/survey.md, "In the loop"):
+  ``energy`` (the paper's eq. 27: the total energy E + m g (h - h0) in MJ summed over the
+  nodes; the default, exactly the published runs' objective), ``coverage`` (the sensor's
+  smoothed coverage range c(h) of Hosseini & Mesbahi eq. 1 integrated over the horizon: the
+  stage cost of eq. 13's C, c(h_k) dt in km*s, times ``coverage_weight`` MJ/(km*s)) or
+  ``coverage+energy`` (both; the energy term times ``energy_weight``).  The coverage objectives
+  need an aircraft with a sensor (``[sensor] model = "linear"``).
 
 Loading validates every key: an unknown key, a wrong type or a value outside its range raises
 :class:`~sitl_aircraft.params.ConfigError` naming the key (``nmpc.dt``), the style of
@@ -22,10 +29,13 @@ from typing import Any, Mapping
 
 from sitl_aircraft.params import ConfigError, build_config
 
-__all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "nmpc_config_from_dict"]
+__all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "OBJECTIVES", "nmpc_config_from_dict"]
 
 #: Selectable transcriptions (see :mod:`gcs_planner.nmpc.transcription`).
 TRANSCRIPTIONS = ("implicit-euler", "rk4", "radau")
+
+#: Selectable objectives (module docstring): the energy of eq. (27), the coverage of eq. (13), both.
+OBJECTIVES = ("energy", "coverage", "coverage+energy")
 
 
 def _f(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
@@ -93,6 +103,9 @@ class NmpcConfig:
     radius_weight: float = _f(10.0, 0.0, 1e6, "l1 cost beyond the soft station radius", "MJ/(m node)")
     # objective and envelope
     objective_scale: float = _f(0.01, 1e-6, 1e3, "factor on the whole objective (IPOPT sees O(1) numbers)")
+    objective: str = field(default="energy", metadata={"doc": "stage terms maximised: energy (eq. 27), coverage (eq. 13), or both", "choices": OBJECTIVES})
+    coverage_weight: float = _f(1e-3, 0.0, 1e6, "weight of the coverage c(h) dt summed over the nodes (objectives coverage, coverage+energy)", "MJ/(km s)")
+    energy_weight: float = _f(1.0, 0.0, 1e6, "factor on the total-energy term (objective coverage+energy; energy alone is always 1)")
     altitude_weight: float = _f(1.0, 0.0, 10.0, "weight of the potential energy m g (h - h0) against the battery's in the objective (1: the paper's total energy)")
     v_min: float = _f(15.0, 1.0, 200.0, "airspeed lower bound (keeps 1/V finite)", "m/s")
     v_max: float = _f(60.0, 1.0, 300.0, "airspeed upper bound", "m/s")

@@ -1,4 +1,5 @@
-"""The NMPC solver: eq. (27) transcribed, built ONCE with ``nlpsol('ipopt', ..., expand=True)``
+"""The NMPC solver: eq. (27) transcribed (or the coverage objective of
+:mod:`gcs_planner.nmpc.config`), built ONCE with ``nlpsol('ipopt', ..., expand=True)``
 and re-solved with new parameters (initial state, previous controls, sun at the nodes, h0).
 
 Two IPOPT instances share the one NLP: a cold one (trim-orbit guess, ``mu_init`` large) and a
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from sitl_aircraft.layout import STATE
+from sitl_aircraft.model import sensor
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
@@ -86,6 +88,7 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
     import casadi as ca
 
     cfg = pb.config
+    coverage, energy = _objective_terms(pb)
     n = pb.n
     nb = BLOCK_EXTRA + tr.n_extra
     ng = tr.n_dyn + tr.n_pow + N_G_STATION + N_G_MOVES
@@ -111,7 +114,15 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
             du = u[i] - u_last[i]
             g.append((s[m] + du) / SLACK_SCALE[m])
             g.append((s[m] - du) / SLACK_SCALE[m])
-        j = j - (x[STATE.E] + cfg.altitude_weight * pb.mass_g * (x[STATE.h] - h0)) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
+        if energy == 1.0 and not coverage:  # the published runs' objective (eq. 27), exactly
+            j = j - (x[STATE.E] + cfg.altitude_weight * pb.mass_g * (x[STATE.h] - h0)) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
+        else:
+            stage = 0.0
+            if energy:  # MJ
+                stage = stage + energy * (x[STATE.E] + cfg.altitude_weight * pb.mass_g * (x[STATE.h] - h0)) / 1e6
+            if coverage:  # MJ/(km s) x the coverage of the node's step, c(h_k) dt in km*s (eq. 13's integrand)
+                stage = stage + coverage * sensor.coverage_range(x[STATE.h], pb.params.sensor) * pb.dt / 1e3
+            j = j - stage + sum(costs[i] * s[i] for i in range(N_S))
         x_prev, u_last = x, u
     gv = ca.vertcat(*g)
     assert gv.shape[0] == n * ng
@@ -128,6 +139,17 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
         nlp={"x": z, "p": par, "f": cfg.objective_scale * j, "g": gv}, scale=np.tile(scale_blk, n),
         lbx=np.tile(lb_blk, n), ubx=np.tile(ub_blk, n), lbg=np.tile(lbg_blk, n), ubg=np.tile(ubg_blk, n),
     )
+
+
+def _objective_terms(pb: NmpcProblem) -> tuple[float, float]:
+    """The weights (coverage MJ/(km s), energy factor) of ``pb.config.objective``; a coverage
+    objective for an aircraft without a sensor is refused (:class:`NmpcError`)."""
+    cfg = pb.config
+    if cfg.objective == "energy":
+        return 0.0, 1.0
+    if pb.params.sensor.model == "none":
+        raise NmpcError(f"objective {cfg.objective!r} needs an aircraft with a sensor; {pb.params.name} has none ([sensor] model = \"linear\")")
+    return cfg.coverage_weight, (cfg.energy_weight if cfg.objective == "coverage+energy" else 0.0)
 
 
 class NmpcSolver:

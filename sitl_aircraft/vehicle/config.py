@@ -24,6 +24,7 @@ __all__ = [
     "LockstepConfig",
     "TelemetryConfig",
     "AutopilotConfig",
+    "StartConfig",
     "VehicleConfig",
     "vehicle_config_from_dict",
     "load_vehicle_config",
@@ -94,6 +95,21 @@ class AutopilotConfig:
 
 
 @dataclass(frozen=True)
+class StartConfig:
+    """Where the vehicle starts (the ``[start]`` table).  ``orbit`` (default): the dawn state of
+    Table 10, the minimum-power orbit at h_min west of the centre heading north
+    (:func:`sitl_aircraft.trim.initial_state`); ``origin``: over the station centre at
+    ``altitude`` above h_min, heading ``heading_deg`` (0 north), in level flight at ``speed``
+    (0: the least-power speed) with the trim's controls, the battery at its initial charge
+    (Hosseini & Mesbahi's Table 1 start: the origin at z = 0, psi = 0, V = V_0)."""
+
+    position: str = field(default="orbit", metadata={"doc": "orbit: Table 10's dawn orbit; origin: over the centre", "choices": ("orbit", "origin")})
+    altitude: float = _fd(0.0, 0.0, 40000.0, "start altitude above limits.h_min (position origin)", "m")
+    heading_deg: float = _fd(0.0, -360.0, 360.0, "start heading, clockwise from north (position origin)", "deg")
+    speed: float = _fd(0.0, 0.0, 300.0, "start airspeed (position origin); 0: the least-power speed there", "m/s")
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """The vehicle's configuration (TOML, ``--config``); every table optional."""
 
@@ -105,6 +121,7 @@ class VehicleConfig:
     telemetry: TelemetryConfig = field(default=TelemetryConfig(), metadata={"doc": "telemetry rates"})
     autopilot: AutopilotConfig = field(default=AutopilotConfig(), metadata={"doc": "autopilot"})
     disturbances: Disturbances = field(default=CALM, metadata={"doc": "wind, gusts, sensor noise (hostile conditions)"})
+    start: StartConfig = field(default=StartConfig(), metadata={"doc": "the start state"})
 
     def __post_init__(self) -> None:
         st = self.station

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..autopilot import Autopilot, Segment
 from ..integrator import ClosedLoop, RateLimits
-from ..layout import AUGMENTED, AUX
+from ..layout import AUGMENTED, AUX, STATE
 from ..params import AircraftParams, load_params
 from ..sun import SunTable
 from ..trim import Trim, TrimSolver, initial_state
@@ -64,6 +64,21 @@ def monitor_segment(ap: Autopilot, xs: np.ndarray, radius: float, alt_min: float
     """Station-keeping breaches over the flown augmented states ``xs`` (columns), counted by
     the autopilot's monitor."""
     return ap.monitor(xs[AUGMENTED.x], xs[AUGMENTED.y], xs[AUGMENTED.h], radius, alt_min, alt_max)
+
+
+def start_state(cfg: VehicleConfig, p: AircraftParams, solver: TrimSolver, trim0: Trim) -> tuple[np.ndarray, Trim]:
+    """The vehicle's first state (x, y, h, V, gamma, psi, E), SI, and the trim whose controls
+    are the first commands, as ``cfg.start`` says (:class:`~sitl_aircraft.vehicle.config.StartConfig`):
+    Table 10's dawn orbit (``trim0``), or over the origin at h_min + altitude (at most h_max)
+    with the given heading, in the least-power level flight there (at ``speed`` if set; the
+    circle of the station radius)."""
+    st = cfg.start
+    if st.position != "origin":
+        return initial_state(p, solver), trim0
+    h = min(p.limits.h_min + st.altitude, p.limits.h_max)
+    tr = solver.solve(h, p.limits.station_radius, V=st.speed or None, guess=trim0)
+    x = np.array([0.0, 0.0, h, tr.V, 0.0, math.radians(st.heading_deg), p.battery.initial_energy])
+    return x, tr
 
 
 class VehicleModel:
@@ -127,8 +142,8 @@ class Physics:
         self.disturbances = disturbances
         p = model.params
         self._sun = model.sun_columns(self.t_start, self.n_steps)
-        tr = model.trim0
-        self.xa = augmented_state(initial_state(p, model.solver), tr)
+        x0, tr = start_state(model.cfg, p, model.solver, model.trim0)
+        self.xa = augmented_state(x0, tr)
         self.aux_last = trim_aux(tr)
         self.battery_empty = False
         self._gust_rng = np.random.default_rng(int(disturbances.seed))
