@@ -12,7 +12,8 @@ blueprint:
 * **Map** (Rerun MapView): the track, the aircraft, the station circles and the plan horizon.
 * **Time series**: battery and total energy [MJ], altitude [m], airspeed [m/s], solar, required
   and battery power [W], bank and angle of attack [deg], thrust [N], solve time [s wall] and
-  iterations.
+  iterations; with ``/mission/coverage`` (a surveillance run) the coverage range [m] and the
+  coverage integral [km*s].
 * **Events** as a text log.
 
 The timeline ``vehicle_time`` is the recorded vehicle time (a timestamp timeline). Long series are
@@ -151,7 +152,7 @@ _SERIES: Final = (
 )
 
 
-def build_blueprint(*, has_solver: bool = True) -> Any:
+def build_blueprint(*, has_solver: bool = True, has_coverage: bool = False) -> Any:
     """The Rerun blueprint of a replay (see the module docstring)."""
     import rerun as rr
     import rerun.blueprint as rrb
@@ -185,6 +186,8 @@ def build_blueprint(*, has_solver: bool = True) -> Any:
         ts("plots/attitude", "Bank, angle of attack [deg]"),
         ts("plots/thrust", "Thrust [N]"),
     ]
+    if has_coverage:
+        plots += [ts("plots/coverage/range", "Coverage range [m]"), ts("plots/coverage/integral", "Coverage [km*s]")]
     if has_solver:
         plots += [ts("plots/solver/solve_time", "Solve time [s wall]"),
                   ts("plots/solver/iterations", "Iterations")]
@@ -206,6 +209,17 @@ def _times(t_s: np.ndarray) -> np.ndarray:
     return (np.round(np.asarray(t_s, dtype=float) * 1e6).astype(np.int64) * 1000).astype(
         "datetime64[ns]"
     )
+
+
+def _log_coverage(rec: Any, cov: Any) -> None:
+    """The recording's ``/mission/coverage`` as two time series: c(h) [m], the integral [km*s]."""
+    import rerun as rr
+
+    tcol = [rr.TimeColumn(TIMELINE, timestamp=_times(cov.t))]
+    for entity, name, values, color in (("plots/coverage/range", "coverage range c(h) [m]", cov.c_m, (40, 150, 60)),
+                                        ("plots/coverage/integral", "coverage C [km*s]", cov.C_kms, (120, 60, 170))):
+        rec.log(entity, rr.SeriesLines(names=name, colors=[color], widths=1.5), static=True)
+        rec.send_columns(entity, indexes=tcol, columns=rr.Scalars.columns(scalars=values))
 
 
 def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Progress) -> None:
@@ -440,7 +454,10 @@ def replay_rerun(
     if not (isinstance(marker_span_m, (int, float)) and 0.0 < marker_span_m < 1e5):
         raise ReplayError(f"marker_span_m must be in (0, 1e5) m, got {marker_span_m!r}")
     flight = load_flight(path, error=ReplayError, progress=progress)
-    blueprint = build_blueprint(has_solver=bool(flight.solves))
+    from gcs_planner.tools.report import read_coverage
+
+    coverage = read_coverage(flight.path)
+    blueprint = build_blueprint(has_solver=bool(flight.solves), has_coverage=coverage is not None)
     rec = rr.RecordingStream(
         application_id="hale_gcs_replay",
         recording_id=uuid.uuid4(),
@@ -474,6 +491,8 @@ def replay_rerun(
         rec.log("recording", rr.TextDocument(_describe(flight), media_type="text/markdown"),
                 static=True)
         _log_flight(rec, flight, marker_span_m=float(marker_span_m), progress=bar)
+        if coverage is not None:
+            _log_coverage(rec, coverage)
         rec.flush()
     finally:
         if out is not None:

@@ -21,7 +21,7 @@ geometric sunrise and sunset of :class:`sitl_aircraft.sun.SunTable`, as
 * ``orbit_<label>.png``: one orbit in detail (default 2 h after the start, 8 min): the path
   from above coloured by solar power with a golden pointer toward the sun, and panels of
   airspeed, angle of attack, bank, thrust and altitude (Fig. 11).
-* ``summary.md``: the Table-12 numbers (maximum total energy, final battery and final total
+* ``summary.md`` (with a coverage table for a recording with ``/mission/coverage``): the Table-12 numbers (maximum total energy, final battery and final total
   energy in MJ and kWh, improvement over an orbit recording of the same season), the clock
   times (start, sunrise, sunset, the detailed orbit's window as the figure shows it), the
   state of charge, the link's health and the solver statistics of every recording.
@@ -579,6 +579,37 @@ def _fig_orbit(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
 
 
 # ---------------------------------------------------------------------------------------- summary
+class Coverage(NamedTuple):
+    """A recording's ``/mission/coverage`` (:class:`~gcs_planner.log.topics.CoverageRecord`):
+    vehicle times (UNIX s), the coverage range c(h) of Hosseini & Mesbahi eq. (1) (m) and the
+    coverage integral of eq. (13) since the first state (km*s)."""
+
+    t: np.ndarray
+    c_m: np.ndarray
+    C_kms: np.ndarray
+
+
+def read_coverage(path: pathlib.Path | str) -> Coverage | None:
+    """The coverage recorded in ``path`` in vehicle-time order, or None if it has none (a run
+    without a coverage objective); undecodable payloads are skipped."""
+    import json
+
+    from gcs_planner.log.reader import open_recording
+    from gcs_planner.log.topics import COVERAGE_TOPIC, CoverageRecord, from_dict
+
+    rows = []
+    for msg in open_recording(path).iter_messages([COVERAGE_TOPIC]):
+        try:
+            r = from_dict(CoverageRecord, json.loads(msg.data))
+        except (ValueError, TypeError):
+            continue
+        rows.append((r.t, r.c_m, r.C_kms))
+    if not rows:
+        return None
+    a = np.array(sorted(rows), dtype=float)
+    return Coverage(a[:, 0], a[:, 1], a[:, 2])
+
+
 def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
     """The Table-12 numbers and solver statistics of each flight (energies in MJ and kWh,
     times in s wall; the battery capacity and the final and lowest state of charge from the
@@ -617,6 +648,7 @@ def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
             "iterations_max": int(iters.max()) if iters.size else None,
             "truncated": f.truncated,
             "improvement_kWh": None,
+            **_coverage_row(f),
         })
     for row in rows:
         if row["planner"] == "orbit":
@@ -626,6 +658,19 @@ def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
         if ref is not None:
             row["improvement_kWh"] = (row["TE_end_MJ"] - ref["TE_end_MJ"]) / _MJ_PER_KWH
     return rows
+
+
+def _coverage_row(f: Flight) -> dict[str, Any]:
+    """The coverage keys of a summary row: ``coverage_kms`` (the integral of eq. 13 at the
+    recording's end, km*s), ``coverage_mean_m`` (its mean range, m), ``objective``; None
+    without ``/mission/coverage``."""
+    cov = read_coverage(f.path)
+    objective = (f.summary or {}).get("objective")
+    if cov is None:
+        return {"coverage_kms": None, "coverage_mean_m": None, "objective": objective}
+    span = float(cov.t[-1] - cov.t[0])
+    return {"coverage_kms": float(cov.C_kms[-1]), "coverage_mean_m": float(cov.C_kms[-1] * 1e3 / span) if span > 0 else None,
+            "objective": objective}
 
 
 def _n(v: float | None, fmt: str = ".2f") -> str:
@@ -699,6 +744,19 @@ def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures:
             f"| {_n(r['solve_s_p95'], '.3f')} | {_n(r['solve_s_max'], '.3f')} "
             f"| {_n(r['iterations_mean'], '.1f')} | {_n(r['iterations_max'], 'd') if r['iterations_max'] is not None else '—'} |"
         )
+    covered = [r for r in rows if r["coverage_kms"] is not None]
+    if covered:
+        lines += [
+            "",
+            "## Coverage (Hosseini & Mesbahi eq. 13)",
+            "",
+            "From each recording's `/mission/coverage`: the sensor's exact coverage range c(h) of eq. (1) integrated over the flight.",
+            "",
+            "| recording | objective | coverage [km*s] | mean range [m] |",
+            "|---|---|--:|--:|",
+        ]
+        for r in covered:
+            lines.append(f"| `{r['file']}` | {r['objective'] or '—'} | {r['coverage_kms']:.1f} | {_n(r['coverage_mean_m'], '.1f')} |")
     lines += ["", "## Figures", ""]
     lines += [f"![{p.stem}]({p.name})" for p in figures]
     lines += ["", (f"Detailed orbit: {ORBIT_WINDOW_S / 60:.0f} min from {orbit_h:g} h after the start of each recording, "
