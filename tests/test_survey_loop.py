@@ -60,9 +60,11 @@ def _objective(params, cfg, z, p):
     return float(ca.Function("f", [h.nlp["x"], h.nlp["p"]], [h.nlp["f"]])(z, p))
 
 
-def test_coverage_stage_term_in_its_units(small):
-    """The objectives differ by exactly the coverage term: objective_scale x coverage_weight
-    (MJ/(km s)) x sum over nodes of c(h_k) dt (km*s), c the smoothed eq. (1)."""
+def test_coverage_stage_terms_and_their_units(small):
+    """The coverage objectives replace eq. (27)'s energy in MJ by dimensionless stage terms:
+    coverage_weight x c(h_k) / c_max (c the smoothed eq. 1) and energy_weight x total energy in
+    full batteries, summed over the nodes, times objective_scale; the move and radius costs
+    are the same."""
     rng = np.random.default_rng(3)
     base = NmpcConfig(v_min=10.0, v_max=25.0)
     pb = NmpcProblem(small, base)
@@ -71,21 +73,21 @@ def test_coverage_stage_term_in_its_units(small):
     z = lo + rng.uniform(0.1, 0.9, lo.size) * (hi - lo)
     sun = (np.full(pb.n + 1, 0.3), np.full(pb.n + 1, 1.0), np.zeros(pb.n + 1), np.full(pb.n + 1, 0.5), np.full(pb.n + 1, 400.0))
     p = pb.pack_params(np.array([0, 0, 100.0, 10.0, 0, 0, 1e6]), np.array([2.0, 0.07, 0.0]), sun, 0.0)
-    f_energy = _objective(small, base, z, p)
-    f_both = _objective(small, base.replace(objective="coverage+energy", coverage_weight=0.02), z, p)
-    f_cov = _objective(small, base.replace(objective="coverage", coverage_weight=0.02), z, p)
-    blocks = (z * nlp.scale).reshape(pb.n, -1)
     from gcs_planner.nmpc.problem import BLOCK_X
 
-    h = blocks[:, BLOCK_X][:, STATE.h]
-    cov_kms = float(np.sum(sensor.coverage_range(h, small.sensor)) * pb.dt / 1e3)
-    assert cov_kms > 0
-    assert f_both == pytest.approx(f_energy - base.objective_scale * 0.02 * cov_kms, rel=1e-9, abs=1e-12)
-    energy = base.objective_scale * np.sum(blocks[:, BLOCK_X][:, STATE.E] + small.mass * small.atmosphere.g * h) / 1e6
-    assert f_cov == pytest.approx(f_energy + energy - base.objective_scale * 0.02 * cov_kms, rel=1e-9, abs=1e-12)
+    x = (z * nlp.scale).reshape(pb.n, -1)[:, BLOCK_X]
+    h = x[:, STATE.h]
+    te = x[:, STATE.E] + small.mass * small.atmosphere.g * h  # h0 = 0
+    cov = float(np.sum(sensor.coverage_range(h, small.sensor)) / small.sensor.c_max)
+    assert cov > 0
+    k = base.objective_scale
+    moves = _objective(small, base, z, p) + k * np.sum(te) / 1e6  # the published objective without its energy
+    f_cov = _objective(small, base.replace(objective="coverage", coverage_weight=2.0), z, p)
+    assert f_cov == pytest.approx(moves - k * 2.0 * cov, rel=1e-9)
+    f_both = _objective(small, base.replace(objective="coverage+energy", coverage_weight=2.0, energy_weight=0.3), z, p)
+    assert f_both == pytest.approx(moves - k * (2.0 * cov + 0.3 * np.sum(te) / small.battery.capacity), rel=1e-9)
     # the energy objective ignores the coverage weights: the published runs' objective
-    f_e2 = _objective(small, base.replace(coverage_weight=5.0, energy_weight=3.0), z, p)
-    assert f_e2 == f_energy
+    assert _objective(small, base.replace(coverage_weight=5.0, energy_weight=3.0), z, p) == _objective(small, base, z, p)
 
 
 def test_altitude_bounds_are_the_aircraft_limits(small):
@@ -205,17 +207,17 @@ def _rehearse_cli(tmp_path, *args):
 
 
 @pytest.mark.slow
-def test_half_hour_surveillance_rehearsal_of_the_small_aircraft(tmp_path):
+def test_two_hour_surveillance_rehearsal_of_the_small_aircraft(tmp_path):
     """`rehearse --aircraft hosseini2013 --objective coverage+energy` at the seed's site and
     start (San Diego, 2012-04-01 01:00 UTC-7) from the origin at z = 0: exit 0, every plan
     flown, the coverage on its own channel, in the summary, the report and the replay."""
-    s = _rehearse_cli(tmp_path, "--aircraft", "hosseini2013", "--objective", "coverage+energy", "--hours", "0.5")
+    s = _rehearse_cli(tmp_path, "--aircraft", "hosseini2013", "--objective", "coverage+energy", "--hours", "2")
     assert s["t_start_utc"] == "2012-04-01T08:00:00Z" and s["objective"] == "coverage+energy"
-    assert s["hours"] == pytest.approx(0.5)
-    assert s["n_unrecovered"] == 0 and s["plans_flown"] >= 20 and s["failsafe_share"] == 0.0
+    assert s["hours"] == pytest.approx(2.0)
+    assert s["n_unrecovered"] == 0 and s["plans_flown"] >= 80 and s["failsafe_share"] == 0.0
     assert s["coverage_kms"] > 0.0
     cov = read_coverage(s["mcap"])
-    assert cov is not None and len(cov.t) > 1700
+    assert cov is not None and len(cov.t) > 7000
     assert cov.C_kms[-1] == pytest.approx(s["coverage_kms"])
     assert (s["latitude_deg"], s["longitude_deg"], s["utc_offset_h"]) == (32.7157, -117.1611, -7.0)
     from gcs_planner.tools.report import make_report

@@ -10,11 +10,15 @@ GEKKO objective was the total energy in MJ summed over every horizon node).  Wei
   (the published runs' ``WSPHI`` = 10).
 * ``objective``: which stage terms the horizon maximises (docs/survey.md, "In the loop"):
   ``energy`` (the paper's eq. 27: the total energy E + m g (h - h0) in MJ summed over the
-  nodes; the default, exactly the published runs' objective), ``coverage`` (the sensor's
-  smoothed coverage range c(h) of Hosseini & Mesbahi eq. 1 integrated over the horizon: the
-  stage cost of eq. 13's C, c(h_k) dt in km*s, times ``coverage_weight`` MJ/(km*s)) or
-  ``coverage+energy`` (both; the energy term times ``energy_weight``).  The coverage objectives
-  need an aircraft with a sensor (``[sensor] model = "linear"``).
+  nodes; the default, exactly the published runs' objective), ``coverage`` or
+  ``coverage+energy``.  The coverage objectives sum dimensionless stage terms over the nodes
+  k = 1..N: ``coverage_weight`` x c(h_k) / c_max (the smoothed coverage range of Hosseini &
+  Mesbahi eq. 1 over its peak: the node's share of eq. 13's integral, c(h_k) dt, over the best
+  possible c_max dt) plus, for ``coverage+energy``, ``energy_weight`` x (E_k + m g (h_k - h0)) /
+  E_capacity (the total energy in full batteries); the move and radius costs are added as
+  they are (their MJ read as units of this objective).  The
+  defaults 1 and 0.1 weigh a full battery like a tenth of the best coverage, the survey's
+  ``--soc-weight`` 0.1.  They need an aircraft with a sensor (``[sensor] model = "linear"``).
 
 Loading validates every key: an unknown key, a wrong type or a value outside its range raises
 :class:`~sitl_aircraft.params.ConfigError` naming the key (``nmpc.dt``), the style of
@@ -104,8 +108,8 @@ class NmpcConfig:
     # objective and envelope
     objective_scale: float = _f(0.01, 1e-6, 1e3, "factor on the whole objective (IPOPT sees O(1) numbers)")
     objective: str = field(default="energy", metadata={"doc": "stage terms maximised: energy (eq. 27), coverage (eq. 13), or both", "choices": OBJECTIVES})
-    coverage_weight: float = _f(1e-3, 0.0, 1e6, "weight of the coverage c(h) dt summed over the nodes (objectives coverage, coverage+energy)", "MJ/(km s)")
-    energy_weight: float = _f(1.0, 0.0, 1e6, "factor on the total-energy term (objective coverage+energy; energy alone is always 1)")
+    coverage_weight: float = _f(1.0, 0.0, 1e6, "weight of c(h_k)/c_max per node (objectives coverage, coverage+energy)", "1/node")
+    energy_weight: float = _f(0.1, 0.0, 1e6, "weight of the total energy in full batteries per node (objective coverage+energy)", "1/node")
     altitude_weight: float = _f(1.0, 0.0, 10.0, "weight of the potential energy m g (h - h0) against the battery's in the objective (1: the paper's total energy)")
     v_min: float = _f(15.0, 1.0, 200.0, "airspeed lower bound (keeps 1/V finite)", "m/s")
     v_max: float = _f(60.0, 1.0, 300.0, "airspeed upper bound", "m/s")

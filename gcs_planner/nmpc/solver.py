@@ -89,6 +89,7 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
 
     cfg = pb.config
     coverage, energy = _objective_terms(pb)
+    e_cap, c_max = pb.params.battery.capacity, pb.params.sensor.c_max
     n = pb.n
     nb = BLOCK_EXTRA + tr.n_extra
     ng = tr.n_dyn + tr.n_pow + N_G_STATION + N_G_MOVES
@@ -116,12 +117,12 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
             g.append((s[m] - du) / SLACK_SCALE[m])
         if energy == 1.0 and not coverage:  # the published runs' objective (eq. 27), exactly
             j = j - (x[STATE.E] + cfg.altitude_weight * pb.mass_g * (x[STATE.h] - h0)) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
-        else:
+        else:  # dimensionless stage terms (gcs_planner.nmpc.config): c(h_k) dt / (c_max dt), total energy / capacity
             stage = 0.0
-            if energy:  # MJ
-                stage = stage + energy * (x[STATE.E] + cfg.altitude_weight * pb.mass_g * (x[STATE.h] - h0)) / 1e6
-            if coverage:  # MJ/(km s) x the coverage of the node's step, c(h_k) dt in km*s (eq. 13's integrand)
-                stage = stage + coverage * sensor.coverage_range(x[STATE.h], pb.params.sensor) * pb.dt / 1e3
+            if energy:
+                stage = stage + energy * (x[STATE.E] + cfg.altitude_weight * pb.mass_g * (x[STATE.h] - h0)) / e_cap
+            if coverage:
+                stage = stage + coverage * sensor.coverage_range(x[STATE.h], pb.params.sensor) / c_max
             j = j - stage + sum(costs[i] * s[i] for i in range(N_S))
         x_prev, u_last = x, u
     gv = ca.vertcat(*g)
@@ -142,8 +143,9 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
 
 
 def _objective_terms(pb: NmpcProblem) -> tuple[float, float]:
-    """The weights (coverage MJ/(km s), energy factor) of ``pb.config.objective``; a coverage
-    objective for an aircraft without a sensor is refused (:class:`NmpcError`)."""
+    """The weights (coverage, energy) of ``pb.config.objective``: (0, 1) for the published
+    runs' energy objective; a coverage objective for an aircraft without a sensor is refused
+    (:class:`NmpcError`)."""
     cfg = pb.config
     if cfg.objective == "energy":
         return 0.0, 1.0
