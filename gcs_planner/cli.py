@@ -189,6 +189,12 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         over["station"] = StationOverride(radius=args.radius, radius_hard=base.radius_hard if args.nmpc_config else 0.0)
     if args.transcription:
         over["nmpc_config"] = over.get("nmpc_config", rc.nmpc).replace(transcription=args.transcription)
+    if getattr(args, "objective", None) is not None:  # the recorded NMPC (speeds too) with this objective
+        over["nmpc_config"] = over.get("nmpc_config", rc.nmpc).replace(objective=args.objective)
+    if getattr(args, "start_at", None) is not None:
+        over["start_position"] = args.start_at
+    if getattr(args, "start_altitude", None) is not None:
+        over["start_altitude"] = args.start_altitude
     return rc.rehearsal_config(Path(workdir), **over)
 
 

@@ -172,6 +172,9 @@ def surveillance_nmpc(base: Any, objective: str, params: AircraftParams, from_fi
 
     from gcs_planner.survey.mission import Mission
 
+    if params.sensor.model == "none":
+        raise ConfigError(f"objective {objective!r} needs an aircraft with a [sensor]; {params.name} has none "
+                          "(martin2018-surveillance is martin2018 with an example sensor)")
     cfg = base.replace(objective=objective)
     if not from_file and TrimSolver(params).min_power_orbit().V < cfg.v_min:
         m = Mission()

@@ -166,6 +166,13 @@ def test_vehicle_starts_at_the_origin(small):
         vehicle_config_from_dict({"start": {"position": "home"}})
 
 
+def test_surveillance_rehearsal_of_an_aircraft_without_sensor_is_refused_in_one_line(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--aircraft", "martin2018", "--objective", "coverage",
+                          "--hours", "0.1", "--out", str(tmp_path), "--quiet"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert out.stderr.strip().count("\n") == 0 and "needs an aircraft with a [sensor]" in out.stderr
+
+
 def test_survey_start_is_the_seeds():
     assert survey_start(load_params("hosseini2013")) == "2012-04-01T08:00:00"
 
