@@ -167,7 +167,8 @@ class ClosedLoop:
 
     This is the autopilot of the vehicle (GUIDED tracking and LOITER orbit) and of every
     prediction of it: the baselines, the planner's state prediction, the NMPC's initial guess.
-    ``rates=None`` flies without a command rate limiter.
+    ``rates=None`` flies without a command rate limiter.  The guidance laws fly the aircraft's
+    feedback gains (``params.gains``, the ``[gains]`` table of its file).
 
     The integrated state is ``xa``, :data:`~sitl_aircraft.layout.AUGMENTED` (x, y, h, V, gamma,
     psi, E, T_cmd, alpha_cmd, bank_cmd): the flight state plus the last command.  ``track(xa, refs, sun, wind)`` and
