@@ -81,7 +81,8 @@ class DayOptimalPlanner:
                 d = self.day
                 seed = DaySeed(t=d.times, states=d.states, controls=d.controls[:, :3], source="the previous day solution")
             opt = optimize_day(self.params, self.station, t0, np.asarray(x0, float), hours=hours, grids=(self.day_grid_s,),
-                               u_prev=u_prev, config=self.config, seed=seed, ipopt=REPLAN_IPOPT)
+                               u_prev=u_prev, config=self.config, seed=seed, ipopt=REPLAN_IPOPT,
+                               **({} if self.day is None else {"final_move_weight": None}))  # re-solves: one solve
         except (DayOptError, SeedError) as exc:
             return False, f"no day solve: {exc}", 0, time.perf_counter() - tic
         wall = time.perf_counter() - tic
