@@ -197,8 +197,8 @@ def test_recorder_writes_coverage_with_the_states(small, tmp_path):
         rec.meter_coverage(small.sensor)
         for k in range(5):
             rec.write(STATE_TOPIC, {"t": T0 + k, "x": 0.0, "y": 0.0, "h": 100.0 * k, "V": 10.0}, T0 + k)
-        assert rec.coverage_kms == pytest.approx(sum(0.5 * (a + b) for a, b in zip(
-            *(sensor.coverage_range_exact(100.0 * np.arange(5)[s], small.sensor) for s in (slice(0, 4), slice(1, 5))))) / 1e3)
+        c = sensor.coverage_range_exact(100.0 * np.arange(5), small.sensor)
+        assert rec.coverage_kms == pytest.approx(float(np.sum(0.5 * (c[1:] + c[:-1]))) / 1e3)  # 1 s apart
     cov = read_coverage(path)
     assert cov is not None and len(cov.t) == 5
     assert cov.C_kms[-1] == pytest.approx(rec.coverage_kms)

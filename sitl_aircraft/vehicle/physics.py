@@ -18,7 +18,7 @@ import numpy as np
 
 from ..autopilot import Autopilot, Segment
 from ..integrator import ClosedLoop, RateLimits
-from ..layout import AUGMENTED, AUX, STATE
+from ..layout import AUGMENTED, AUX
 from ..params import AircraftParams, load_params
 from ..sun import SunTable
 from ..trim import Trim, TrimSolver, initial_state
