@@ -270,7 +270,9 @@ def _flooded_rehearsal(tmp_path, monkeypatch, name, flood_n):
 def test_a_flooded_nmpc_rehearsal_flies_like_an_undisturbed_one(tmp_path, monkeypatch):
     calm, calm_key, _ = _flooded_rehearsal(tmp_path, monkeypatch, "calm", 0)
     s, key, flooder = _flooded_rehearsal(tmp_path, monkeypatch, "flood", 30000)
-    assert flooder.sent >= 25000, flooder.sent
+    # the flood went on through the whole run, at least at half its 3000 frames/s (30000 frames
+    # last 10 s at full rate: longer than a rehearsal of 0.5 h takes now)
+    assert flooder.sent >= min(25000, 0.5 * 3000.0 * s["wall_s"]), (flooder.sent, s["wall_s"])
     assert s["signing"] and calm["signing"] and key != calm_key
     assert s["n_unrecovered"] == 0 and s["hours"] == pytest.approx(0.5)
     assert abs(s["E_end_MJ"] - calm["E_end_MJ"]) <= 0.002 * calm["E_end_MJ"]
