@@ -12,39 +12,20 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_sitl_vehicle import Harness, plan_from, vtime
+from test_sitl_vehicle import Harness, harness, model, plan_from, vtime  # noqa: F401 (the vehicle tests' fixtures)
 
 from sitl_aircraft.autopilot import MODE_GUIDED, MODE_LOITER
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.geodesy import ne_to_latlon
 from sitl_aircraft.link import Link
 from sitl_aircraft.plan import PlanResult
-from sitl_aircraft.vehicle import PARAM_SPECS, Clock, ManualClock, VehicleConfig, VehicleModel, mavftp, vehicle_config_from_dict
+from sitl_aircraft.vehicle import PARAM_SPECS, Clock, ManualClock, VehicleModel, mavftp, vehicle_config_from_dict
 from sitl_aircraft.vehicle.mission_protocol import ITEM_TIMEOUT_S, MAX_RETRIES, Item, check_fence_item
 from sitl_aircraft.vehicle.service import FENCE_ALT_MAX_BIT, FENCE_ALT_MIN_BIT, FENCE_CIRCLE_BIT, ParamTable
 from sitl_aircraft.vehicle.telemetry import joules_per_mah
 
 FENCE, MISSION, RALLY = hale.MAV_MISSION_TYPE_FENCE, hale.MAV_MISSION_TYPE_MISSION, hale.MAV_MISSION_TYPE_RALLY
 GEOFENCE = hale.MAV_SYS_STATUS_GEOFENCE
-
-
-@pytest.fixture(scope="module")
-def model() -> VehicleModel:
-    return VehicleModel(VehicleConfig())
-
-
-@pytest.fixture
-def harness(model):
-    made: list[Harness] = []
-
-    def make(clock: Clock, **kw) -> Harness:
-        h = Harness(model, clock, **kw)
-        made.append(h)
-        return h
-
-    yield make
-    for h in made:
-        h.close()
 
 
 def _is(kind: str, **fields: Any):
