@@ -22,6 +22,7 @@ from sitl_aircraft.params import ConfigError, load_params
 
 from gcs_planner import __version__
 from gcs_planner.cli_args import bounded
+from gcs_planner.nmpc.config import TRANSCRIPTIONS
 
 __all__ = ["main"]
 
@@ -392,8 +393,8 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                           "planner's model (default martin2018)"))
     sp.add_argument("--planner-aircraft", default=None, metavar="NAME|FILE",
                     help="the planner's model, if different: model mismatch (default: the vehicle's aircraft)")
-    sp.add_argument("--transcription", choices=["implicit-euler", "rk4", "radau"], default=None,
-                    help="NMPC transcription (default implicit-euler, as the published runs)")
+    sp.add_argument("--transcription", choices=list(TRANSCRIPTIONS), default=None,
+                    help="NMPC transcription (default trapezoidal; implicit-euler as the published runs)")
     sp.add_argument("--planning-config", "--nmpc-config", dest="nmpc_config", metavar="FILE", default=None,
                     help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] "
                          f"(transcription, weights, [nmpc.ipopt]) (default: the published runs' {grid.node_s:g} s nodes, "

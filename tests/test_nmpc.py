@@ -12,9 +12,9 @@ import pytest
 from gcs_planner.planners.baselines import initial_state
 from gcs_planner.nmpc import IpoptOptions, NmpcConfig, NmpcSolver, nmpc_config_from_dict
 from gcs_planner.planning_config import planning_config_from_dict
-from gcs_planner.nmpc.problem import NmpcProblem
+from gcs_planner.nmpc.problem import POWER_SCALE, STATE_SCALE, NmpcProblem
 from gcs_planner.nmpc.standalone import run_day
-from gcs_planner.nmpc.transcription import ImplicitEuler, Radau
+from gcs_planner.nmpc.transcription import ImplicitEuler, Radau, Trapezoidal
 from sitl_aircraft.guidance import OrbitRef
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
 from sitl_aircraft.mission import dawn_utc, season
@@ -143,6 +143,42 @@ def test_radau_degree_one_is_implicit_euler(params, trim, winter):
     u = np.array([80.0, 0.07, 0.03, 1000.0])
     for a, b in zip(ie(x0, x1, u, s, s, np.zeros(0)), ra(x0, x1, u, s, s, np.zeros(0))):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-12)
+
+
+def test_trapezoidal_step_is_what_the_truth_flies(params, trim, winter):
+    """One 8 s step of the trim orbit in the morning sun, the exact circle and the battery
+    charged by the fine quadrature of the net power (0.05 s steps, the sun linear in time as
+    the transcriptions take it): the trapezoidal defects are second-order errors, a small
+    fraction of implicit Euler's, in physical units (m of position, W of battery power)."""
+    t0, sun = winter
+    pb = NmpcProblem(params, NmpcConfig(transcription="trapezoidal"))
+    tk = t0 + 2.0 * 3600.0
+    sk, sk1 = (np.array(list(sun.sample(t))) for t in (tk, tk + pb.dt))
+    u = np.array([trim.thrust, trim.alpha, trim.bank, 0.0])
+
+    def state(t, psi0=0.3, e0=40e6):
+        x = np.array([0.0, 0.0, trim.h, trim.V, 0.0, psi0, e0])
+        w = float(pb.rates(x, u, sk)[5])  # the turn rate of the trim
+        x[5] = psi0 + w * t
+        x[0], x[1] = trim.V / w * math.sin(x[5]), -trim.V / w * math.cos(x[5])
+        return x
+
+    h = 0.05
+    ts = np.arange(0.0, pb.dt + h / 2, h)
+    net = np.array([float(pb.net_power(state(t), u, sk + (t / pb.dt) * (sk1 - sk))) for t in ts])
+    p_true = float(np.sum(0.5 * h * (net[1:] + net[:-1]))) / pb.dt
+    x0, x1 = state(0.0), state(pb.dt)
+    x1[6] = x0[6] + pb.dt * p_true
+    u[3] = p_true
+    res = {}
+    for cls in (Trapezoidal, ImplicitEuler):
+        gd, gp = cls(pb).defect_function()(x0, x1, u, sk, sk1, np.zeros(0))
+        res[cls.name] = (np.asarray(gd).ravel() * STATE_SCALE, float(gp) * POWER_SCALE)
+    (gt, pt), (ge, pe) = res["trapezoidal"], res["implicit-euler"]
+    pos_t, pos_e = math.hypot(gt[0], gt[1]), math.hypot(ge[0], ge[1])
+    assert pos_e > 1.0  # implicit Euler's chord error on the circle, m
+    assert pos_t < 0.05 * pos_e and pos_t < 0.3  # measured 0.16 m against 11.3 m
+    assert abs(pt) < 2.0 and abs(pt) < 0.1 * abs(pe)  # W; measured 0.85 W against 35 W
 
 
 def test_short_closed_loop_at_noon_beats_the_orbit(params, trim, sun_tables, solver):

@@ -36,7 +36,7 @@ from sitl_aircraft.params import ConfigError, build_config
 __all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "OBJECTIVES", "nmpc_config_from_dict"]
 
 #: Selectable transcriptions (see :mod:`gcs_planner.nmpc.transcription`).
-TRANSCRIPTIONS = ("implicit-euler", "rk4", "radau")
+TRANSCRIPTIONS = ("implicit-euler", "trapezoidal", "rk4", "radau")
 
 #: Selectable objectives (module docstring): the energy of eq. (27), the coverage of eq. (13), both.
 OBJECTIVES = ("energy", "coverage", "coverage+energy")
@@ -93,7 +93,11 @@ class NmpcConfig:
     15 min horizon of 8 s steps, re-solved every 80 s) for the station
     (:class:`~sitl_aircraft.mission.Station`); both are handed to the solver, not set here."""
 
-    transcription: str = field(default="implicit-euler", metadata={"doc": "transcription", "choices": TRANSCRIPTIONS})
+    # trapezoidal, not the published runs' implicit Euler: the truth flies its plans (winter 24 h
+    # in the loop, plan minus truth total energy per 80 s period 0.02 kJ against 2.8 kJ) and the
+    # day ends higher, at the same iterations: winter 33.61 MJ against 33.42, spring 59.00 against
+    # 58.69, summer 82.63 against 82.32 (docs/design.md, "Transcriptions")
+    transcription: str = field(default="trapezoidal", metadata={"doc": "transcription", "choices": TRANSCRIPTIONS})
     rk4_substeps: int = _i(4, 1, 64, "RK4 sub-steps per grid step (transcription rk4)")
     radau_degree: int = _i(3, 1, 9, "collocation points per grid step (transcription radau)")
     # move limits per step and their l1 costs (published runs)

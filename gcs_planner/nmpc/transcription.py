@@ -3,9 +3,13 @@
 Each turns one grid interval [t_k, t_{k+1}] with the controls u_k held into equality defects
 (scaled by the state scales) and the power balance of eq. (23) (scaled by 1 kW, >= 0):
 
-* ``implicit-euler`` (default, the published runs: GEKKO with 2 nodes per step behaves like
-  it):  x_{k+1} = x_k + dt f(x_{k+1}, u_k, sun_{k+1});  P_solar - P_batt - P_N >= 0 at node
+* ``implicit-euler`` (the published runs: GEKKO with 2 nodes per step behaves like it):  x_{k+1} = x_k + dt f(x_{k+1}, u_k, sun_{k+1});  P_solar - P_batt - P_N >= 0 at node
   k+1.  A-stable: it damps the ~14 s phugoid that one explicit 8 s step would amplify.
+* ``trapezoidal`` (the default): x_{k+1} = x_k + dt/2 (f(x_k, u_k, sun_k) + f(x_{k+1}, u_k,
+  sun_{k+1})); the power balance is the trapezoid of the two nodes' net power.  Second order
+  with implicit Euler's variables: the truth flies its plans (an 8 s step of the trim orbit:
+  0.16 m and 0.85 W off the exact circle and charge, against 11 m and 35 W).  A-stable but not
+  L-stable: an 8 s step leaves the 14 s phugoid undamped rather than amplified.
 * ``rk4``: multiple shooting with ``rk4_substeps`` explicit RK4 sub-steps (2 s at 4: stable
   and accurate for the phugoid), the sun linear in time within the step.  The battery takes
   P_batt constant on the step, bounded by the RK4 quadrature of P_solar - P_N over the step:
@@ -26,7 +30,7 @@ from sitl_aircraft.layout import CONTROL
 from gcs_planner.nmpc.config import TRANSCRIPTIONS
 from gcs_planner.nmpc.problem import N_U, N_X, POWER_SCALE, STATE_SCALE, NmpcProblem
 
-__all__ = ["Transcription", "ImplicitEuler", "RK4", "Radau", "make_transcription"]
+__all__ = ["Transcription", "ImplicitEuler", "Trapezoidal", "RK4", "Radau", "make_transcription"]
 
 
 class Transcription:
@@ -104,6 +108,20 @@ class ImplicitEuler(Transcription):
         f = p.rates(xk1, u, sun_k1)
         g = _scaled([xk1[i] - xk[i] - dt * f[i] for i in range(N_X)])
         return g, [(p.net_power(xk1, u, sun_k1) - u[CONTROL.P_battery]) / POWER_SCALE]
+
+
+class Trapezoidal(Transcription):
+    """The trapezoidal rule on the grid (Crank-Nicolson), the controls held: second order, the
+    same variables as implicit Euler; the power balance is the trapezoid of the two nodes."""
+
+    name = "trapezoidal"
+
+    def defects(self, xk, xk1, u, sun_k, sun_k1, z):  # type: ignore[override]
+        p, dt = self.problem, self.dt
+        f0, f1 = p.rates(xk, u, sun_k), p.rates(xk1, u, sun_k1)
+        g = _scaled([xk1[i] - xk[i] - 0.5 * dt * (f0[i] + f1[i]) for i in range(N_X)])
+        q = 0.5 * (p.net_power(xk, u, sun_k) + p.net_power(xk1, u, sun_k1))
+        return g, [(q - u[CONTROL.P_battery]) / POWER_SCALE]
 
 
 class RK4(Transcription):
@@ -201,7 +219,7 @@ class Radau(Transcription):
 def make_transcription(problem: NmpcProblem) -> Transcription:
     """The transcription named by ``problem.config.transcription``."""
     name = problem.config.transcription
-    cls = {"implicit-euler": ImplicitEuler, "rk4": RK4, "radau": Radau}.get(name)
+    cls = {"implicit-euler": ImplicitEuler, "trapezoidal": Trapezoidal, "rk4": RK4, "radau": Radau}.get(name)
     if cls is None:  # config validation normally catches this
         raise ValueError(f"unknown transcription {name!r}; choose one of {', '.join(TRANSCRIPTIONS)}")
     return cls(problem)
