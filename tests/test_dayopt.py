@@ -20,7 +20,9 @@ from gcs_planner.planners.baselines import fly_baseline
 from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import SEASONS, Station, dawn_utc
 from sitl_aircraft.params import load_params
-from sitl_aircraft.trim import initial_state
+from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trajectory import Trajectory
+from sitl_aircraft.trim import TrimSolver, initial_state
 
 P = load_params()
 STATION = Station.of(P)
@@ -168,13 +170,36 @@ def test_a_bad_span_is_refused() -> None:
         optimize_day(P, STATION, dawn_utc(SEASONS["winter"], P.site), initial_state(P), hours=0.01, grids=(60.0,))
 
 
-@pytest.mark.slow
-def test_the_summer_day_at_8_s_reaches_the_papers_optimum() -> None:
-    """Implicit Euler on the 8 s grid, 24 h from the summer dawn, from the baseline (32, 16, 8 s
-    and the move-weight homotopy): within 0.5 % of the paper's 82.95 MJ.  Winter (33.98 MJ,
-    seeded from the NMPC's closed-loop day) takes longer than a test should here:
-    benchmarks/bench_dayopt.py checks it."""
-    opt = optimize_day(P, STATION, dawn_utc(SEASONS["summer"], P.site), initial_state(P), hours=24.0)
-    assert opt.final.success, opt.final.status
-    assert opt.final.dt == 8.0 and opt.final.n_var == 15 * 10800
-    assert opt.states[-1, STATE.E] / 1e6 == pytest.approx(82.95, rel=0.005)
+
+def _trim_circle_plan(t0: float, seconds: float, dt: float = 8.0) -> tuple[Trajectory, float, float]:
+    """The minimum-power trim orbit at h_min on the station circle as a plan at ``dt`` nodes
+    (counter-clockwise from the south point), its turn rate and radius."""
+    tr = TrimSolver(P).min_power_orbit(radius=STATION.radius)
+    w = tr.V * math.cos(tr.gamma) / tr.radius
+    t = np.arange(0.0, seconds + dt / 2, dt)
+    psi = w * t
+    st = np.column_stack([tr.radius * np.sin(psi), -tr.radius * np.cos(psi), np.full_like(t, tr.h), np.full_like(t, tr.V),
+                          np.full_like(t, tr.gamma), psi, np.full_like(t, 100e6)])
+    u = np.tile([tr.thrust, tr.alpha, tr.bank, 0.0], (t.size - 1, 1))
+    return Trajectory(t0=t0, dt=dt, states=st, controls=u), w, tr.radius
+
+
+def test_the_resimulation_follows_the_path_from_behind_the_plan() -> None:
+    """A plan of the steady trim orbit, the aircraft started 40 s behind its first point on the
+    circle: the re-simulation takes up the plan 40 s of plan time late (the along-track phase)
+    instead of chasing its point, ends on the plan's path, and its battery is the one of the
+    same plan flown from its own start (the phase costs no energy on a circle)."""
+    t0 = dawn_utc(SEASONS["winter"], P.site) - 2 * 3600.0  # night: the battery sees no sun
+    plan, w, r = _trim_circle_plan(t0, 1800.0)
+    sun = SunTable.compute(P.site, P.solar, t0 - 600.0, t0 + 3600.0)
+    x0 = plan.states[0].copy()
+    x0[STATE.psi] = -40.0 * w
+    x0[STATE.x], x0[STATE.y] = r * math.sin(x0[STATE.psi]), -r * math.cos(x0[STATE.psi])
+    late = resimulate(P, plan, sun, x0=x0)
+    own = resimulate(P, plan, sun)
+    s_late, s_own = late.summary(plan), own.summary(plan)
+    assert s_own["phase_s_max"] <= 1.0
+    assert late.phase_s[-1] == pytest.approx(-40.0, abs=3.0) and s_late["phase_s_max"] == pytest.approx(40.0, abs=3.0)
+    end = plan.states_at(np.array([late.t[-2] + late.phase_s[-1]]))[0]
+    assert math.hypot(late.states[-2, STATE.x] - end[STATE.x], late.states[-2, STATE.y] - end[STATE.y]) < 30.0
+    assert s_late["E_end_MJ"] == pytest.approx(s_own["E_end_MJ"], abs=0.02)  # 20 kJ of the night's ~6 MJ

@@ -1,8 +1,17 @@
 """The day optimum flown again: its states and controls as the references of the vehicle's
 own closed-loop autopilot (:meth:`sitl_aircraft.integrator.ClosedLoop.track`, tracking law
-and command rate limits) on the 1 s RK4 truth step, no wind, as
-:class:`gcs_planner.loop.StatePredictor` flies a plan; no NMPC.  What the bound is worth
-when flown."""
+and command rate limits) on the 1 s RK4 truth step, no wind, no NMPC.  What the bound is
+worth when flown.
+
+The autopilot follows the plan's *path*, not its clock: every grid step the horizontal
+references (x, y, heading) are taken at the plan time whose position is nearest the truth
+(the along-track phase), while altitude, airspeed, path angle and the feed-forward controls
+stay those of the clock time.  On the station circle where along the circle the aircraft is
+does not change its energy, but a point-tracking law that falls behind the plan's point
+(at the altitude peak, where the plan rides h_max fast) chases it for the rest of the day at
+full speed; re-phasing is what an operator re-uploading the plan from the aircraft's position
+does.  ``phase_s_max`` in the summary is the largest phase shift, in seconds of plan time.
+"""
 
 from __future__ import annotations
 
@@ -13,17 +22,22 @@ from typing import Any
 import numpy as np
 
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
-from sitl_aircraft.layout import AUGMENTED, AUX, CONTROL, STATE
+from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE, STATE, AUX
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 
-__all__ = ["Resim", "resimulate"]
+__all__ = ["Resim", "resimulate", "PHASE_WINDOW_S"]
+
+#: How far the along-track phase may move per re-phasing, s of plan time either way (the
+#: circle's period is about 10 min: a window well inside half of it cannot jump a lap).
+PHASE_WINDOW_S = 60.0
 
 
 @dataclass
 class Resim:
-    """The truth at 1 s: UNIX ``t`` (n+1,), ``states`` (n+1, 7), ``aux`` (n, len(AUX))."""
+    """The truth at 1 s: UNIX ``t`` (n+1,), ``states`` (n+1, 7), ``aux`` (n, len(AUX)), the
+    along-track phase ``phase_s`` (n,) used at each step (plan time minus clock time, s)."""
 
     t: np.ndarray
     states: np.ndarray
@@ -31,12 +45,13 @@ class Resim:
     h0: float
     mass_g: float
     wall_s: float
+    phase_s: np.ndarray
 
     def summary(self, plan: Trajectory) -> dict[str, Any]:
         st = self.states
         te = st[:, STATE.E] + self.mass_g * (st[:, STATE.h] - self.h0)
-        ps = plan.states_at(self.t)
-        err = np.hypot(st[:, STATE.x] - ps[:, STATE.x], st[:, STATE.y] - ps[:, STATE.y])
+        ps = plan.states_at(self.t[:-1] + self.phase_s)
+        err = np.hypot(st[:-1, STATE.x] - ps[:, STATE.x], st[:-1, STATE.y] - ps[:, STATE.y])
         return {
             "E_end_MJ": float(st[-1, STATE.E] / 1e6),
             "TE_end_MJ": float(te[-1] / 1e6),
@@ -46,21 +61,51 @@ class Resim:
             "V_min_mps": float(st[:, STATE.V].min()),
             "V_max_mps": float(st[:, STATE.V].max()),
             "track_err_m_max": float(err.max()),
+            "phase_s_max": float(np.abs(self.phase_s).max()),
             "curtailed_MJ": float(self.aux[:, AUX.p_curtailed].sum() / 1e6),
             "wall_s": self.wall_s,
         }
 
 
+def _nearest_phase(plan: Trajectory, t: float, phase: float, xy: np.ndarray) -> float:
+    """The phase (s) within :data:`PHASE_WINDOW_S` of ``phase`` whose plan position at
+    ``t + phase`` is nearest ``xy``, to 1 s (clamped to the plan's span)."""
+    cand = phase + np.arange(-PHASE_WINDOW_S, PHASE_WINDOW_S + 1.0)
+    tc = np.clip(t + cand, plan.t0, plan.t_end)
+    p = plan.states_at(tc)
+    d2 = (p[:, STATE.x] - xy[0]) ** 2 + (p[:, STATE.y] - xy[1]) ** 2
+    return float(tc[int(np.argmin(d2))] - t)
+
+
 def resimulate(params: AircraftParams, plan: Trajectory, sun: SunTable, x0: np.ndarray | None = None) -> Resim:
-    """Fly ``plan`` from its first state (or ``x0``) to its end at 1 s steps."""
+    """Fly ``plan`` from its first state (or ``x0``) to its end at 1 s steps, re-phased every
+    grid step (module docstring)."""
     tic = time.perf_counter()
-    loop = ClosedLoop(params, 1.0, DEFAULT_RATES)
+    step = max(1, int(round(plan.dt)))
+    loop = ClosedLoop(params, 1.0, DEFAULT_RATES, chunks=(step, 1))
     n = int(round(plan.t_end - plan.t0))
     times = plan.t0 + np.arange(n, dtype=float)
     x = np.asarray(plan.states[0] if x0 is None else x0, dtype=float)
     xa = np.concatenate([x, plan.controls[0, CONTROL.guidance]])
     sun_cols = np.vstack(list(sun.sample(times)))
-    xs, aux = loop.track(xa, plan.references(times), sun_cols, np.zeros((2, n)))
-    states = np.vstack([x, xs[AUGMENTED.state].T])
-    return Resim(t=np.append(times, plan.t0 + n), states=states, aux=aux.T, h0=params.limits.h_min,
-                 mass_g=params.mass * params.atmosphere.g, wall_s=time.perf_counter() - tic)
+    refs = plan.references(times)
+    horiz = [REFERENCE.index(k) for k in ("x", "y", "psi")]
+    no_wind = np.zeros((2, step))
+    xs_parts, aux_parts = [], []
+    phase = np.zeros(n)
+    ph = 0.0
+    for i in range(0, n, step):
+        j = min(i + step, n)
+        ph = _nearest_phase(plan, times[i], ph, xa[[STATE.x, STATE.y]]) if i else 0.0
+        r = refs[:, i:j].copy()
+        if ph:
+            r[horiz] = plan.references(times[i:j] + ph)[horiz]
+        phase[i:j] = ph
+        xs, aux = loop.track(xa, r, sun_cols[:, i:j], no_wind[:, : j - i])
+        xs_parts.append(xs)
+        aux_parts.append(aux)
+        xa = xs[:, -1]
+    xs_all = np.hstack(xs_parts)
+    states = np.vstack([x, xs_all[AUGMENTED.state].T])
+    return Resim(t=np.append(times, plan.t0 + n), states=states, aux=np.hstack(aux_parts).T, h0=params.limits.h_min,
+                 mass_g=params.mass * params.atmosphere.g, wall_s=time.perf_counter() - tic, phase_s=phase)
