@@ -43,15 +43,15 @@ def _grids(text: str) -> tuple[float, ...]:
 
 
 def _seed(choice: str, params: Any, station: Any, t0: float, x0: Any, hours: float,
-          log: Callable[[str], None] | None) -> DaySeed | None:
+          log: Callable[[str], None] | None, transcription: str) -> DaySeed | None:
     """The first grid's guess: None (the state machine's day), the NMPC's closed-loop day from
-    ``x0`` or a recording's states."""
+    ``x0`` (with the day NLP's ``transcription``) or a recording's states."""
     from .guess import nmpc_seed, recording_seed
 
     if choice == "baseline":
         return None
     if choice == "nmpc":
-        seed = nmpc_seed(params, station, t0, hours, x0)
+        seed = nmpc_seed(params, station, t0, hours, x0, transcription)
     else:
         seed = recording_seed(Path(choice))
     if log is not None:
@@ -113,7 +113,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"Day optimum from {source}, {hours:g} h, {args.transcription}, maximising the "
               f"{'battery' if args.objective == 'battery' else 'total'} energy at the end; grids {', '.join(f'{g:g} s' for g in grids)}")
     check_span(params, x0, hours, grids)  # before a seed that takes minutes
-    seed = _seed(args.seed, params, station, t0, x0, hours, log)
+    seed = _seed(args.seed, params, station, t0, x0, hours, log, args.transcription)
     opt = optimize_day(params, station, t0, x0, hours=hours, transcription=args.transcription, objective=args.objective,
                        grids=grids, u_prev=u_prev, seed=seed, log=log)
     rs = resimulate(params, opt.trajectory(), opt.sun)

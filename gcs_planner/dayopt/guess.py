@@ -117,18 +117,24 @@ class DaySeed:
     seed_s: float = 0.0
 
 
-def nmpc_seed(params: AircraftParams, station: Station, t0: float, hours: float, x0: np.ndarray) -> DaySeed:
+def nmpc_seed(params: AircraftParams, station: Station, t0: float, hours: float, x0: np.ndarray,
+              transcription: str | None = None) -> DaySeed:
     """The NMPC in the planner loop flown on the truth for ``hours`` from state ``x0`` at UNIX
     ``t0`` (:func:`gcs_planner.nmpc.standalone.run_day`, in memory, a few minutes for a day):
-    its 1 s truth states and the thrust produced, alpha and bank commanded."""
+    its 1 s truth states and the thrust produced, alpha and bank commanded.  ``transcription``:
+    the NMPC's (default its configured one); the day NLP's own is the better seed (winter,
+    implicit Euler: seeded by the trapezoidal NMPC it had not converged after 20 min of CPU,
+    by the implicit-Euler NMPC it converges in about 5)."""
     import time
 
     from sitl_aircraft.layout import AUX
 
+    from gcs_planner.nmpc.config import NmpcConfig
     from gcs_planner.nmpc.standalone import run_day
 
     tic = time.perf_counter()
-    res = run_day("winter", hours, params=params, start_utc=t0, x0=np.asarray(x0, float), station=station)
+    cfg = NmpcConfig() if transcription is None else NmpcConfig(transcription=transcription)
+    res = run_day("winter", hours, params=params, config=cfg, start_utc=t0, x0=np.asarray(x0, float), station=station)
     ctrl = res.aux[:, [AUX.thrust, AUX.alpha_cmd, AUX.bank_cmd]]
     return DaySeed(t=res.t, states=res.states, controls=ctrl, source="the NMPC in the loop",
                    seed_s=time.perf_counter() - tic)

@@ -76,7 +76,7 @@ class DayOptimalPlanner:
         tic = time.perf_counter()
         try:
             if self.day is None:  # the NMPC flown over the span on the truth, in memory
-                seed = nmpc_seed(self.params, self.station, t0, hours + 0.05, np.asarray(x0, float))
+                seed = nmpc_seed(self.params, self.station, t0, hours + 0.05, np.asarray(x0, float), self.config.transcription)
             else:
                 d = self.day
                 seed = DaySeed(t=d.times, states=d.states, controls=d.controls[:, :3], source="the previous day solution")
