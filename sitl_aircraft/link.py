@@ -16,7 +16,7 @@
   sees every frame in both directions (the ground station's recorder).
 * ``decode_ids`` (a receiver that needs only some messages, like the ground station): frames
   of other ids are handed to ``on_frame`` as received, without decoding or CRC check (still
-  recorded; not returned).  Not with signing, where every frame is verified.
+  recorded; not returned).  With signing, only once their signature has verified.
 * Signing (MAVLink 2, 32-byte key): with ``signing_key`` every outgoing frame is signed (link
   id, 48-bit timestamp in 10 us units since 2015-01-01, starting from the wall clock and
   strictly increasing); incoming frames must carry a valid signature except the message ids in
@@ -312,7 +312,7 @@ class Link:
         if bound is not None and (addr[0], addr[1]) != bound[:2] and not self.signing:
             self._foreign(addr)  # not the bound endpoint: not even parsed
             return
-        if self.decode_ids is not None and not self.signing and self._pass_through(data, now, addr):
+        if self.decode_ids is not None and self._pass_through(data, now, addr):
             return
         rx = self._rx
         rx.buf = bytearray()  # each datagram on its own
@@ -400,12 +400,19 @@ class Link:
 
     def _pass_through(self, data: bytes, now: float, addr: tuple[str, int] | None = None) -> bool:
         """A datagram holding exactly one MAVLink 2 frame of an id not in ``decode_ids`` goes to
-        ``on_frame`` as it came, without decoding (counted in ``rx_passed``); True if it did."""
+        ``on_frame`` as it came, without decoding (counted in ``rx_passed``); True if it did.
+        With signing only a signed frame whose signature and stream timestamp verify
+        (:meth:`_VerifyingMAVLink.check_signature`, the parser's own check, which stores the
+        timestamp as the parser would); any other goes to the parser, which counts it.  The
+        signature covers the CRC's bytes, so the CRC is not checked again."""
         if len(data) < 12 or data[0] != hale.PROTOCOL_MARKER_V2:
             return False
-        size = 12 + data[1] + (hale.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] & hale.MAVLINK_IFLAG_SIGNED else 0)
+        signed = bool(data[2] & hale.MAVLINK_IFLAG_SIGNED)
+        size = 12 + data[1] + (hale.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0)
         msg_id = data[7] | data[8] << 8 | data[9] << 16
         if size != len(data) or msg_id in self.decode_ids:  # type: ignore[operator]
+            return False
+        if self.signing and not (signed and self._rx.check_signature(bytearray(data), data[5], data[6])):
             return False
         if self.peer_system is not None and data[5] != self.peer_system:
             self.stats.rx_foreign += 1

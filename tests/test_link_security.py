@@ -224,6 +224,33 @@ def test_seeded_hostile_frames_change_nothing(params):
         veh.close()
 
 
+def test_a_signed_link_hands_on_undecoded_only_frames_whose_signature_verifies():
+    """``decode_ids`` with signing: a correctly signed ATTITUDE is recorded undecoded
+    (``rx_passed``); the same frame replayed, one signed with another key and an unsigned one
+    go to the parser, which refuses and counts them; none of them reaches ``on_frame``."""
+    import socket
+
+    seen: list[bytes] = []
+    port = free_udp_port()
+    with Link(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190, signing_key=KEY,
+              decode_ids={hale.MAVLINK_MSG_ID_HEARTBEAT}, on_frame=lambda d, raw, w: seen.append(raw)) as rx:
+        good, wrong, plain = _vehicle(port, KEY), _vehicle(port, bytes(32)), _vehicle(port)
+        att = good.mav.attitude_encode(1000, 0.1, 0.02, 1.5, 0.0, 0.0, 0.01)
+        raw = good.send(att)
+        wrong.send(wrong.mav.attitude_encode(1001, 0.1, 0.02, 1.5, 0.0, 0.0, 0.01))
+        plain.send(plain.mav.attitude_encode(1002, 0.1, 0.02, 1.5, 0.0, 0.0, 0.01))
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.sendto(raw, ("127.0.0.1", port))  # a replay: the same timestamp again
+        time.sleep(0.1)
+        for _ in range(5):
+            rx.recv(timeout=0.02)
+        st = rx.stats
+        for link in (good, wrong, plain):
+            link.close()
+    assert seen == [raw]
+    assert st.rx_passed == 1 and st.rx_unsigned == 1 and st.rx_bad_signature == 2
+
+
 def test_signing_key_file_is_private_and_removed():
     with signing_key_file() as (key, path):
         assert len(key) == 32 and path.read_bytes() == key
