@@ -109,6 +109,16 @@ def test_the_regulariser_homotopy_ends_the_solves(short_opt) -> None:
     assert last.states[-1, STATE.E] >= first.states[-1, STATE.E] - 1e3
 
 
+def test_a_homotopy_solve_that_fails_leaves_the_solution_it_started_from(short_opt) -> None:
+    import dataclasses
+
+    first, last = short_opt.grids
+    failed = dataclasses.replace(last, success=False, status="Maximum_Iterations_Exceeded", w=last.w * 0.0)
+    opt = dataclasses.replace(short_opt, grids=[first, failed])
+    assert opt.final is first and opt.summary()["E_end_MJ"] == pytest.approx(first.states[-1, STATE.E] / 1e6)
+    assert opt.summary()["success"] and [g["status"] for g in opt.summary()["grids"]][-1] == "Maximum_Iterations_Exceeded"
+
+
 def test_a_seed_shorter_than_the_span_is_refused(short_opt) -> None:
     o = short_opt
     seed = DaySeed(t=o.t[:60], states=o.states[:60], controls=o.controls[:59, :3], source="an hour")

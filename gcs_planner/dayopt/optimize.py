@@ -69,7 +69,10 @@ class DayOptimum:
 
     @property
     def final(self) -> GridSolution:
-        return self.grids[-1]
+        """The answer: the last solve on the finest grid that succeeded (a homotopy re-solve
+        that did not converge leaves the solution it started from), else the last solve."""
+        fine = [g for g in self.grids if g.dt == self.grids[-1].dt and g.success]
+        return fine[-1] if fine else self.grids[-1]
 
     @property
     def t(self) -> np.ndarray:
