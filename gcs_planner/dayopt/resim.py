@@ -3,14 +3,15 @@ own closed-loop autopilot (:meth:`sitl_aircraft.integrator.ClosedLoop.track`, tr
 and command rate limits) on the 1 s RK4 truth step, no wind, no NMPC.  What the bound is
 worth when flown.
 
-The autopilot follows the plan's *path*, not its clock: every grid step the horizontal
-references (x, y, heading) are taken at the plan time whose position is nearest the truth
-(the along-track phase), while altitude, airspeed, path angle and the feed-forward controls
-stay those of the clock time.  On the station circle where along the circle the aircraft is
-does not change its energy, but a point-tracking law that falls behind the plan's point
-(at the altitude peak, where the plan rides h_max fast) chases it for the rest of the day at
-full speed; re-phasing is what an operator re-uploading the plan from the aircraft's position
-does.  ``phase_s_max`` in the summary is the largest phase shift, in seconds of plan time.
+The autopilot tracks the plan's point at the clock time, as it flies any plan, until it has
+lost it: when the truth is more than :data:`REPHASE_M` from the point it tracks (checked every
+grid step), the horizontal references (x, y, heading) are re-phased to the plan time whose
+position is nearest the truth (the along-track phase), while altitude, airspeed, path angle
+and the feed-forward controls stay those of the clock time.  Without it, a point-tracking law
+that falls kilometres behind the plan's point (at the altitude peak, where the plan rides
+h_max fast) chases it at full speed for the rest of the day; re-phasing is what an operator
+re-uploading the plan from the aircraft's position does.  ``phase_s_max`` in the summary is
+the largest phase shift, in seconds of plan time.
 """
 
 from __future__ import annotations
@@ -27,11 +28,14 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 
-__all__ = ["Resim", "resimulate", "PHASE_WINDOW_S"]
+__all__ = ["Resim", "resimulate", "PHASE_WINDOW_S", "REPHASE_M"]
 
 #: How far the along-track phase may move per re-phasing, s of plan time either way (the
 #: circle's period is about 10 min: a window well inside half of it cannot jump a lap).
 PHASE_WINDOW_S = 60.0
+#: The plan's point counts as lost beyond this distance, m (the station's soft-to-hard margin:
+#: the tracking law's along-track feedback holds errors far below it).
+REPHASE_M = 300.0
 
 
 @dataclass
@@ -78,8 +82,8 @@ def _nearest_phase(plan: Trajectory, t: float, phase: float, xy: np.ndarray) -> 
 
 
 def resimulate(params: AircraftParams, plan: Trajectory, sun: SunTable, x0: np.ndarray | None = None) -> Resim:
-    """Fly ``plan`` from its first state (or ``x0``) to its end at 1 s steps, re-phased every
-    grid step (module docstring)."""
+    """Fly ``plan`` from its first state (or ``x0``) to its end at 1 s steps, re-phased when
+    the plan's point is lost (module docstring)."""
     tic = time.perf_counter()
     step = max(1, int(round(plan.dt)))
     loop = ClosedLoop(params, 1.0, DEFAULT_RATES, chunks=(step, 1))
@@ -96,7 +100,10 @@ def resimulate(params: AircraftParams, plan: Trajectory, sun: SunTable, x0: np.n
     ph = 0.0
     for i in range(0, n, step):
         j = min(i + step, n)
-        ph = _nearest_phase(plan, times[i], ph, xa[[STATE.x, STATE.y]]) if i else 0.0
+        if i:
+            p = plan.states_at(np.array([times[i] + ph]))[0]
+            if np.hypot(xa[STATE.x] - p[STATE.x], xa[STATE.y] - p[STATE.y]) > REPHASE_M:
+                ph = _nearest_phase(plan, times[i], ph, xa[[STATE.x, STATE.y]])
         r = refs[:, i:j].copy()
         if ph:
             r[horiz] = plan.references(times[i:j] + ph)[horiz]
