@@ -85,6 +85,8 @@ def print_benchmark(r: dict[str, Any]) -> None:
     print(f"  solves / failed first try {s['n_solves']} / {s['n_failed']}  (unrecovered: {s['n_unrecovered']})"
           f"{_mark(c['no_unrecovered_failure'])}")
     print(f"  frames over the link      {s['frames_rx'] + s['frames_tx']} ({s['frames_per_s']:.0f} per wall second)")
+    print(f"  link CPU (receive, verify, decode, record) {s['link_cpu_s']:6.1f} s"
+          f" ({1e6 * s['link_cpu_s'] / max(s['frames_rx'], 1):.0f} us a frame received)")
     print(f"  recording                 {s['mcap_bytes'] / 1e6:8.2f} MB  {s['mcap']}")
     target = f"  (target >= {TARGET_E_END_MJ} MJ){_mark(c['E_end'])}" if "E_end" in c else ""
     print(f"  battery at the end        {s['E_end_MJ']:8.2f} MJ{target}")

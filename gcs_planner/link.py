@@ -292,6 +292,7 @@ class VehicleLink:
         self.state: VehicleState | None = None
         self._history = StateHistory()  # the last states by vehicle time, count, farthest radius
         self.bad_frames = 0  # valid MAVLink frames with absurd content, dropped
+        self.pump_cpu_s = 0.0  # CPU time of the pumping thread inside pump(): receive, verify, decode, handle, record
         self.handler_errors = 0  # bugs met while handling a frame (logged with traceback)
         self.record_errors = 0  # recorder writes that failed
         self.frames_unrecorded = 0  # frames before the first vehicle time beyond the buffer
@@ -396,22 +397,30 @@ class VehicleLink:
         if self._closed.is_set():
             return 0
         with self._pump_lock:
+            tic = time.thread_time()
             try:
-                batch = self.link.recv(timeout=timeout, max_datagrams=5000)
-            except OSError as exc:  # socket closed under us
-                log.warning("link receive failed: %s", exc)
-                return 0
-            frames, self._rx_frames = self._rx_frames, []
-            j = 0
-            for raw, wall in frames:
-                if j < len(batch) and raw is batch[j].raw:  # a decoded frame: handle it first
-                    self._handle_checked(batch[j].msg)
-                    j += 1
-                self._record_frame("downlink", raw, wall)
-            for r in batch[j:]:  # not recorded (no recorder)
-                self._handle_checked(r.msg)
-            self._report_foreign()
-            return len(batch)
+                return self._pump_locked(timeout)
+            finally:
+                self.pump_cpu_s += time.thread_time() - tic
+
+    def _pump_locked(self, timeout: float) -> int:
+        """:meth:`pump` under its lock."""
+        try:
+            batch = self.link.recv(timeout=timeout, max_datagrams=5000)
+        except OSError as exc:  # socket closed under us
+            log.warning("link receive failed: %s", exc)
+            return 0
+        frames, self._rx_frames = self._rx_frames, []
+        j = 0
+        for raw, wall in frames:
+            if j < len(batch) and raw is batch[j].raw:  # a decoded frame: handle it first
+                self._handle_checked(batch[j].msg)
+                j += 1
+            self._record_frame("downlink", raw, wall)
+        for r in batch[j:]:  # not recorded (no recorder)
+            self._handle_checked(r.msg)
+        self._report_foreign()
+        return len(batch)
 
     def _report_foreign(self) -> None:
         """A ``link`` event (at most one per :data:`FOREIGN_EVENT_PERIOD_S` of wall time) when

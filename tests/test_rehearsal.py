@@ -69,6 +69,8 @@ def test_dawn_nmpc_rehearsal(dawn_nmpc, params):
     assert s["n_solves"] == 9 and s["n_failed"] == 0 and s["n_rejected"] == 0
     assert s["max_radius_m"] <= params.limits.station_radius_hard
     assert s["solve_s_max"] < 5.0
+    # the link's own CPU is measured: some microseconds a frame, less than the run's wall time
+    assert 0.0 < s["link_cpu_s"] < s["wall_s"] and 1e-6 < s["link_cpu_s"] / s["frames_rx"] < 1e-3
     # at dawn the battery pays for the flight: about 2.9 kW for 12 min, minus a little sun
     spent = params.battery.initial_energy / 1e6 - s["E_end_MJ"]
     assert 0.5 < spent < 2.5

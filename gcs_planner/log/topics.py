@@ -402,6 +402,7 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "frames_rx": ("-", "MAVLink frames received"),
     "frames_tx": ("-", "MAVLink frames sent"),
     "frames_per_s": ("1/s", "MAVLink frames per wall second"),
+    "link_cpu_s": ("s", "CPU time the ground station spent receiving, verifying, decoding, handling and recording frames (its link's pump)"),
     "vehicle_breaches": ("-", "station-keeping breaches counted by the vehicle"),
     "interrupted": ("", "the run was interrupted (Ctrl-C)"),
     "mcap": ("", "path of the recording"),
