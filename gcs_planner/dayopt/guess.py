@@ -123,8 +123,8 @@ def nmpc_seed(params: AircraftParams, station: Station, t0: float, hours: float,
     ``t0`` (:func:`gcs_planner.nmpc.standalone.run_day`, in memory, a few minutes for a day):
     its 1 s truth states and the thrust produced, alpha and bank commanded.  ``transcription``:
     the NMPC's (default its configured one); the day NLP's own is the better seed (winter,
-    implicit Euler: seeded by the trapezoidal NMPC it had not converged after 20 min of CPU,
-    by the implicit-Euler NMPC it converges in about 5)."""
+    implicit Euler: seeded by the trapezoidal NMPC it had not converged after 20 min of CPU;
+    by the implicit-Euler NMPC it converged in 831 iterations, docs/design.md, "Day optimum")."""
     import time
 
     from sitl_aircraft.layout import AUX

@@ -47,9 +47,9 @@ OBJECTIVES = ("battery", "total")
 NMPC_NODE_S = 8.0
 #: IPOPT from a solution and its multipliers (the regulariser's homotopy): the barrier where
 #: the previous solve stopped, the start left where it is.
-#: The homotopy's re-solve (``solve(warm=...)``) is capped at 400 iterations: winter, implicit
-#: Euler takes 55; one that has not converged by then is dropped (``DayOptimum.final`` keeps the
-#: solution it started from).
+#: The homotopy's re-solve (``solve(warm=...)``) is capped at 400 iterations: the ones that
+#: converged took 17-71 (docs/design.md, "Day optimum"); one that has not by then is dropped
+#: (``DayOptimum.final`` keeps the solution it started from).
 WARM_IPOPT = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
               "warm_start_slack_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9, "max_iter": 400}
 

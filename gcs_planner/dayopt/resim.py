@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
-from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE, STATE, AUX
+from sitl_aircraft.layout import AUGMENTED, AUX, CONTROL, REFERENCE, STATE
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
@@ -104,8 +104,9 @@ def resimulate(params: AircraftParams, plan: Trajectory, sun: SunTable, x0: np.n
             p = plan.states_at(np.array([times[i] + ph]))[0]
             if np.hypot(xa[STATE.x] - p[STATE.x], xa[STATE.y] - p[STATE.y]) > REPHASE_M:
                 ph = _nearest_phase(plan, times[i], ph, xa[[STATE.x, STATE.y]])
-        r = refs[:, i:j].copy()
+        r = refs[:, i:j]
         if ph:
+            r = r.copy()
             r[horiz] = plan.references(times[i:j] + ph)[horiz]
         phase[i:j] = ph
         xs, aux = loop.track(xa, r, sun_cols[:, i:j], no_wind[:, : j - i])
