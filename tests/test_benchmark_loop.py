@@ -41,7 +41,8 @@ def test_the_plain_loop_solves_the_products_nlp(params):
     from gcs_planner.nmpc.warmstart import OrbitGuess
 
     w = OrbitGuess(pb, trim).guess(x0, t0, sun, u_prev, tr).w
-    r = bare(x0=np.clip(w.ravel() / nlp.scale, nlp.lbx, nlp.ubx), p=pb.pack_params(x0, u_prev, tuple(sn), params.limits.h_min),
+    z0 = np.clip(w.ravel() / nlp.scale, nlp.lbx, nlp.ubx)
+    r = bare(x0=z0, p=nlp.params(pb.pack_params(x0, u_prev, tuple(sn), params.limits.h_min), z0, 0.0),  # a cold solve: no proximal term
              lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
     assert bare.stats()["success"]
     assert float(r["f"]) == pytest.approx(product.objective, abs=0.05)

@@ -237,3 +237,25 @@ def test_station_comes_from_the_aircraft_unless_the_mission_overrides_it(params)
     assert lb[0] == -5500.0 and ub[1] == 5500.0
     st = planning_config_from_dict({"station": {"radius": 4000.0}}).station.resolve(params)
     assert (st.radius, st.radius_hard) == (4000.0, 4300.0)
+
+
+def test_the_proximal_term_acts_on_warm_solves_only(params, trim, winter):
+    """``prox_weight`` leaves cold solves as they were (weight 0 there) and moves a warm solve's
+    published objective (eq. 27, reported without the term) by less than 0.01 % here; the move
+    slacks, which have no lower bound of their own, still come out at |u_k - u_k-1| >= 0."""
+    t0, sun = winter
+    plain = NmpcSolver(params, NmpcConfig().replace(prox_weight=0.0))
+    prox = NmpcSolver(params, NmpcConfig())
+    assert prox.config.prox_weight > 0.0 and prox.nlp.prox and not plain.nlp.prox
+    args = (initial_state(params), _u(trim), t0 + 2 * 3600.0, sun)
+    c0, c1 = plain.solve(*args), prox.solve(*args)
+    assert c0.success and c1.success
+    assert c1.iterations == c0.iterations and c1.objective == pytest.approx(c0.objective, rel=1e-9)
+    tr = c0.trajectory
+    nxt = (tr.states[10], tr.controls[9, :3], tr.times[10], sun)
+    w0, w1 = plain.solve(*nxt, warm=c0), prox.solve(*nxt, warm=c0)
+    assert w0.success and w1.success and w1.warm_started
+    assert w1.objective == pytest.approx(w0.objective, rel=1e-4)
+    du = np.abs(np.diff(np.vstack([tr.controls[9:10, :3], w1.trajectory.controls[:, :3]]), axis=0))
+    assert np.all(w1.slacks[:, :3] >= du - 1e-6 * np.array([100.0, 0.05, 0.05]))
+    assert np.all(w1.slacks[:, :3] >= -1e-9)

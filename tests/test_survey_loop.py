@@ -57,7 +57,7 @@ def _objective(params, cfg, z, p):
 
     pb = NmpcProblem(params, cfg)
     h = horizon_nlp(pb, make_transcription(pb))
-    return float(ca.Function("f", [h.nlp["x"], h.nlp["p"]], [h.nlp["f"]])(z, p))
+    return float(ca.Function("f", [h.nlp["x"], h.nlp["p"]], [h.nlp["f"]])(z, h.params(p, z, 0.0)))  # no proximal term
 
 
 def test_coverage_stage_terms_and_their_units(small):

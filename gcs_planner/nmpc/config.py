@@ -111,6 +111,13 @@ class NmpcConfig:
     radius_weight: float = _f(10.0, 0.0, 1e6, "l1 cost beyond the soft station radius", "MJ/(m node)")
     # objective and envelope
     objective_scale: float = _f(0.01, 1e-6, 1e3, "factor on the whole objective (IPOPT sees O(1) numbers)")
+    # prox_weight: a warm solve also pays w/2 sum_k |(u_k - u_k,warm) / scale|^2 for moving the
+    # guidance controls (T, alpha, bank; scales 100 N, 0.05 rad, 0.05 rad) away from the shifted
+    # previous plan.  It convexifies the step where the plan's far half is re-routed (the Hessian
+    # needs IPOPT's inertia correction less often) and the plan converges across solves as a
+    # proximal-point iteration.  Winter 24 h in the loop, in memory, E_end / mean / p95 warm
+    # iterations: 0 -> 33.66 MJ / 12.4 / 36; 3e-4 -> 33.63 / 10.2 / 26; 1e-3 -> 33.47 / 9.2 / 23
+    prox_weight: float = _f(3e-4, 0.0, 1.0, "weight of the warm solves' proximal term on the scaled guidance controls (0: the published objective)")
     objective: str = field(default="energy", metadata={"doc": "stage terms maximised: energy (eq. 27), coverage (eq. 13), or both", "choices": OBJECTIVES})
     coverage_weight: float = _f(1.0, 0.0, 1e6, "weight of c(h_k)/c_max per node (objectives coverage, coverage+energy)", "1/node")
     energy_weight: float = _f(0.1, 0.0, 1e6, "weight of the total energy in full batteries per node (objective coverage+energy)", "1/node")

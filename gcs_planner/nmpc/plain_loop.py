@@ -97,8 +97,9 @@ def plain_day(
         fill_slacks(problem, w, u_prev)
         sun_nodes = np.vstack(list(sun.sample(t + grid.node_s * np.arange(n + 1))))
         s0 = time.perf_counter()
-        res = solver(x0=np.clip(w.ravel() / nlp.scale, nlp.lbx, nlp.ubx), p=problem.pack_params(x, u_prev, tuple(sun_nodes), p.limits.h_min),
-                     lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        z0 = np.clip(w.ravel() / nlp.scale, nlp.lbx, nlp.ubx)
+        par = nlp.params(problem.pack_params(x, u_prev, tuple(sun_nodes), p.limits.h_min), z0, cfg.prox_weight if iters else 0.0)
+        res = solver(x0=z0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
         solve_s.append(time.perf_counter() - s0)
         st = solver.stats()
         iters.append(int(st.get("iter_count", -1)))

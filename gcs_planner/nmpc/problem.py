@@ -15,6 +15,7 @@ from :meth:`~sitl_aircraft.sun.SunTable.sample`) and h_0 of the potential energy
 
 Objective (published runs): minimise  scale * sum_k [ -E_total(x_k+1)/MJ + c . s_k ],
 E_total = E_batt + m g (h - h_0), so the total energy is maximised at every horizon node.
+A warm solve adds a proximal term on the guidance controls (``NmpcConfig.prox_weight``).
 
 Constraints per block: the transcription's dynamics defects and power balance
 (eq. 23: P_solar - P_battery - P_N >= 0, dt-integrated by some transcriptions), the soft radius

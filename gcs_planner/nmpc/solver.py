@@ -47,6 +47,8 @@ __all__ = ["NmpcError", "NmpcSolution", "NmpcSolver", "HorizonNlp", "horizon_nlp
 
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 TWO_PI = 2.0 * math.pi
+#: The block entries the proximal term (NmpcConfig.prox_weight) holds near the warm start: T, alpha, bank.
+PROX_CONTROLS = tuple(BLOCK_U.start + i for i, _ in MOVES)
 
 
 class NmpcError(RuntimeError):
@@ -58,7 +60,7 @@ class NmpcSolution:
     """One solve.  ``trajectory``: the planned horizon (node 0 = the given initial state,
     heading continuous with it; states x..E, controls T, alpha, bank, P_battery held on
     [t_k, t_{k+1})); IPOPT's ``return_status`` and ``iterations``; ``solve_s`` wall time of
-    the call; ``objective`` as IPOPT saw it; ``warm`` the data for the next warm start;
+    the call; ``objective`` as IPOPT saw it without the proximal term (scaled eq. 27); ``warm`` the data for the next warm start;
     ``warm_started`` whether this solve was; ``slacks`` (N, 4) the l1 slacks."""
 
     trajectory: Trajectory
@@ -138,6 +140,25 @@ class HorizonNlp:
     ubx: np.ndarray
     lbg: np.ndarray
     ubg: np.ndarray
+    n_blocks: int
+    prox: bool = False
+
+    def params(self, p: np.ndarray, z_ref: np.ndarray, prox_weight: float) -> np.ndarray:
+        """The NLP's parameter vector: ``p`` (:meth:`NmpcProblem.pack_params`), then, when the
+        NLP has the proximal term (``prox``), its weight and the guidance controls of the
+        reference ``z_ref`` (scaled decision variables: the warm start)."""
+        if not self.prox:
+            return p
+        ref = np.asarray(z_ref, float).reshape(self.n_blocks, -1)[:, PROX_CONTROLS]
+        return np.concatenate([p, [float(prox_weight)], ref.ravel()])
+
+    def prox_term(self, z: np.ndarray, z_ref: np.ndarray, prox_weight: float) -> float:
+        """The proximal term's value at ``z`` (in the units of ``f``), so that eq. (27)'s
+        objective is ``f`` minus it."""
+        if not self.prox or prox_weight == 0.0:
+            return 0.0
+        d = (np.asarray(z, float) - np.asarray(z_ref, float)).reshape(self.n_blocks, -1)[:, PROX_CONTROLS]
+        return 0.5 * float(prox_weight) * float(np.sum(d * d))
 
 
 def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
@@ -184,11 +205,21 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
                 stage = stage + coverage * sensor.coverage_range(x[STATE.h], pb.params.sensor) / c_max
             j = j - stage + sum(costs[i] * s[i] for i in range(N_S))
         x_prev, u_last = x, u
-    gv = ca.vertcat(*g)
+    gv = ca.cse(ca.vertcat(*g))  # the trapezoid's two nodes share their state-only terms: 20 % fewer instructions
     assert gv.shape[0] == n * ng
+    p_all, f = par, cfg.objective_scale * j
+    if cfg.prox_weight > 0.0:  # w/2 |u - u_ref|^2 on the scaled guidance controls (NmpcConfig.prox_weight)
+        wp, ur = ca.SX.sym("prox_w"), ca.SX.sym("u_ref", n * len(PROX_CONTROLS))
+        uz = ca.vertcat(*[z[k * nb + i] for k in range(n) for i in PROX_CONTROLS])
+        f = f + 0.5 * wp * ca.sumsqr(uz - ur)
+        p_all = ca.vertcat(par, wp, ur)
     lbx_s, ubx_s = pb.state_bounds()
     lbu, ubu = pb.control_bounds()
     lbs, ubs = pb.slack_bounds()
+    # s >= |u_k - u_k-1| (the two move rows) implies s >= 0: that bound as well makes the active
+    # set degenerate where a control holds (three active constraints on two variables), where
+    # the interior point crawls; without it the winter day ends 0.03 MJ higher
+    lbs[[m for _, m in MOVES]] = -np.inf
     lbe, ube = tr.extra_bounds()
     lb_blk = np.concatenate([lbu, lbs, lbx_s, lbe]) / scale_blk
     ub_blk = np.concatenate([ubu, ubs, ubx_s, ube]) / scale_blk
@@ -196,8 +227,9 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
     lbg_blk = np.concatenate([np.zeros(nd), np.zeros(npw), np.full(N_G_STATION, -np.inf), np.zeros(N_G_MOVES)])
     ubg_blk = np.concatenate([np.zeros(nd), np.full(npw, np.inf), np.zeros(N_G_STATION), np.full(N_G_MOVES, np.inf)])
     return HorizonNlp(
-        nlp={"x": z, "p": par, "f": cfg.objective_scale * j, "g": gv}, scale=np.tile(scale_blk, n),
+        nlp={"x": z, "p": p_all, "f": f, "g": gv}, scale=np.tile(scale_blk, n),
         lbx=np.tile(lb_blk, n), ubx=np.tile(ub_blk, n), lbg=np.tile(lbg_blk, n), ubg=np.tile(ubg_blk, n),
+        n_blocks=n, prox=cfg.prox_weight > 0.0,
     )
 
 
@@ -296,7 +328,7 @@ class NmpcSolver:
                 "ipopt.warm_start_slack_bound_frac": ip.warm_start_slack_bound_push,
             },
         )
-        self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, self.problem.n_par)  # kept alive with the solver
+        self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, int(nlp["p"].shape[0]))  # kept alive with the solver
         for opts in (cold, warm) if ITERATION_CALLBACK else ():
             opts.update({"iteration_callback": self._hook, "iteration_callback_step": ITERATION_CALLBACK_STEP, "iteration_callback_ignore_errors": True})
         self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
@@ -390,7 +422,8 @@ class NmpcSolver:
                 w[:, BLOCK_EXTRA + self.transcription.extra_psi_index] -= jump
         fill_slacks(pb, w, u_prev)
         z0 = np.clip(w.ravel() / self._scale, self._lbx, self._ubx)
-        p = pb.pack_params(x0w, u_prev, tuple(sun_nodes), h0)
+        prox_w = self.config.prox_weight if use_warm else 0.0
+        p = self.nlp.params(pb.pack_params(x0w, u_prev, tuple(sun_nodes), h0), z0, prox_w)
         args: dict[str, Any] = dict(x0=z0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
         if use_warm:
             assert ws.lam_x is not None and ws.lam_g is not None
@@ -416,5 +449,5 @@ class NmpcSolver:
         return NmpcSolution(
             trajectory=Trajectory(t0=t0, dt=self.grid.node_s, states=states, controls=controls), success=ok,
             return_status=status, iterations=int(st.get("iter_count", -1)), solve_s=time.perf_counter() - tic,
-            objective=float(res["f"]), warm=warm, warm_started=use_warm, slacks=blocks[:, BLOCK_S].copy(),
+            objective=float(res["f"]) - self.nlp.prox_term(zs, z0, prox_w), warm=warm, warm_started=use_warm, slacks=blocks[:, BLOCK_S].copy(),
         )
