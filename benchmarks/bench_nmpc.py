@@ -1,7 +1,7 @@
 """Benchmark: the NMPC in the planner loop over the in-memory link (no MAVLink) for the 24 h winter day.
 
-    .venv/bin/python benchmarks/bench_nmpc.py [--transcription implicit-euler|rk4|radau]
-        [--radau-degree 2] [--hours 24] [--season winter] [--json]
+    .venv/bin/python benchmarks/bench_nmpc.py [--transcription trapezoidal|implicit-euler|rk4|radau]
+        [--radau-degree 2] [--prox-weight W] [--hours 24] [--season winter] [--json]
 
 Prints the end-of-day battery and total energy, the maximum distance from the station, the
 per-solve wall time p50/p95/max, IPOPT iterations, failures and how far the plans' promised
@@ -26,12 +26,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--season", default="winter")
     ap.add_argument("--hours", type=float, default=24.0)
-    ap.add_argument("--transcription", default="implicit-euler", choices=TRANSCRIPTIONS)
+    ap.add_argument("--transcription", default=NmpcConfig().transcription, choices=TRANSCRIPTIONS)
     ap.add_argument("--rk4-substeps", type=int, default=4)
     ap.add_argument("--radau-degree", type=int, default=2)
+    ap.add_argument("--prox-weight", type=float, default=NmpcConfig().prox_weight, help="NmpcConfig.prox_weight (0: none)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    cfg = NmpcConfig(transcription=a.transcription, rk4_substeps=a.rk4_substeps, radau_degree=a.radau_degree)
+    cfg = NmpcConfig(transcription=a.transcription, rk4_substeps=a.rk4_substeps, radau_degree=a.radau_degree, prox_weight=a.prox_weight)
     r = run_day(a.season, a.hours, config=cfg, progress=not a.json)
     s = r.summary()
     if a.json:
