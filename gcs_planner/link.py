@@ -391,22 +391,22 @@ class VehicleLink:
             if self._closed.wait(self._heartbeat_period()):
                 return
 
-    def pump(self, timeout: float = 0.0) -> int:
-        """Handle the frames waiting (after waiting up to ``timeout`` s of wall time for the
-        first).  Returns the number of frames handled."""
+    def pump(self, timeout: float = 0.0, max_frames: int = 5000) -> int:
+        """Handle the frames waiting, at most ``max_frames`` (after waiting up to ``timeout`` s
+        of wall time for the first).  Returns the number of frames handled."""
         if self._closed.is_set():
             return 0
         with self._pump_lock:
             tic = time.thread_time()
             try:
-                return self._pump_locked(timeout)
+                return self._pump_locked(timeout, max_frames)
             finally:
                 self.pump_cpu_s += time.thread_time() - tic
 
-    def _pump_locked(self, timeout: float) -> int:
+    def _pump_locked(self, timeout: float, max_frames: int) -> int:
         """:meth:`pump` under its lock."""
         try:
-            batch = self.link.recv(timeout=timeout, max_datagrams=5000)
+            batch = self.link.recv(timeout=timeout, max_datagrams=max_frames)
         except OSError as exc:  # socket closed under us
             log.warning("link receive failed: %s", exc)
             return 0

@@ -63,9 +63,13 @@ log = logging.getLogger(__name__)
 #: Consecutive waits in which a live vehicle took no plan before the loop gives up (with a summary).
 MAX_STALLS = 5
 #: During an NMPC solve the link is drained (and its telemetry recorded) at most this often, wall
-#: s: between IPOPT iterations (the NMPC's ``set_iteration_hook``), so a killed run loses at most
-#: the recorder's flush period of vehicle time, not the 40 s the vehicle flies during a solve.
+#: s: while the solver's process works, or between IPOPT iterations for a solver in this process
+#: (the NMPC's ``set_iteration_hook``), so a killed run loses at most the recorder's flush period
+#: of vehicle time, not the 80 s the vehicle flies during a solve.
 DRAIN_PERIOD_S = 0.02
+#: Frames handled by one such drain, at most (about 7 ms): a solver in a process of its own
+#: (gcs_planner.nmpc.worker) waits for the drain to end before its answer is read.
+DRAIN_BATCH = 100
 #: A planner call that takes longer than this, wall s (a day-optimal solve, minutes), also gets a
 #: thread that reads (and records) the link while it runs (the solver releases Python's lock:
 #: CasADi calls do).  Not from the start: a thread contending for Python's lock with the
@@ -181,7 +185,7 @@ class PlannerLoop:
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
         self._drained = -math.inf
-        self.drains = 0  # link drains during planner calls (between IPOPT iterations or on the thread)
+        self.drains = 0  # link drains during planner calls (while the solver works or on the thread)
         hook = getattr(planner, "set_iteration_hook", None)
         if hook is not None and isinstance(link, VehicleLink):
             hook(self._drain)
@@ -193,7 +197,7 @@ class PlannerLoop:
         if now - self._drained >= DRAIN_PERIOD_S:
             self._drained = now
             self.drains += 1
-            self.link.pump()
+            self.link.pump(max_frames=DRAIN_BATCH)
 
     @contextlib.contextmanager
     def _draining(self) -> Iterator[None]:

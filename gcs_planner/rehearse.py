@@ -350,18 +350,22 @@ def _setup_link(link: VehicleLink, rec: Recorder | None, t_wait: float = 60.0) -
     return link.fetch_params()
 
 
-def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams, station: Station) -> tuple[AircraftParams, Any]:
-    """The planner's parameters and, for the NMPC, its solver for ``station``, built before the
-    link opens (building holds the interpreter for about a second)."""
+@contextlib.contextmanager
+def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams, station: Station) -> Iterator[tuple[AircraftParams, Any]]:
+    """The planner's parameters and, for the NMPC, its solver for ``station`` in a process of its
+    own (:mod:`gcs_planner.nmpc.worker`: the link is handled on this process while it solves),
+    started before the link opens and ended with the block."""
     import pvlib  # noqa: F401  (the sun table's import, done before the link opens as well)
 
     params_model = cfg.planner_params(params_truth)
-    solver = None
-    if cfg.planner == "nmpc":
-        from gcs_planner.nmpc import NmpcConfig, NmpcSolver
+    if cfg.planner != "nmpc":
+        yield params_model, None
+        return
+    from gcs_planner.nmpc import NmpcConfig
+    from gcs_planner.nmpc.worker import SolverProcess
 
-        solver = NmpcSolver(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=station)
-    return params_model, solver
+    with SolverProcess(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=station) as solver:
+        yield params_model, solver
 
 
 def _loop_config(cfg: RehearsalConfig) -> LoopConfig:
@@ -451,8 +455,7 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
               vehicle_cfg: VehicleConfig, mcap: Path, port: int, vehicle_log: Path, cmd: list[str], key: bytes | None) -> dict[str, Any]:
     stop = threading.Event()
     tic = time.monotonic()
-    model = _planner_model(cfg, params, station)
-    with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
+    with _planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.case, "planner": cfg.planner})
         if _meters_coverage(cfg, params):
             rec.meter_coverage(params.sensor)
@@ -520,8 +523,7 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
     mcap = cfg.out_dir / (cfg.mcap_name or f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}.mcap")
     stop = threading.Event()
     tic = time.monotonic()
-    model = _planner_model(cfg, params, station)
-    with Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
+    with _planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         if _meters_coverage(cfg, params):
             rec.meter_coverage(params.sensor)
         link = VehicleLink(url, recorder=rec, signing_key=signing_key, envelope=StateEnvelope.of(params, station.radius_hard))

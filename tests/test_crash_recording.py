@@ -1,6 +1,6 @@
 """Issue 11: nothing lost on a crash.  ``kill -9`` of a rehearsal, ``gcs-planner recover``: the
 recording holds the vehicle's telemetry up to at most 10 s of vehicle time before the kill, also
-when the kill falls in a solve (the loop drains the link between IPOPT iterations).
+when the kill falls in a solve (the loop drains the link while the solver's process works).
 
 The vehicle's time at the kill comes from its own log (``--log-level DEBUG``: every accepted plan
 with its wall time): in lockstep it flies a period (80 s) in about 15 ms of wall time and the
@@ -58,19 +58,22 @@ def _vehicle_time_at(log: Path, wall: float) -> float:
     return t
 
 
-#: Long solves: every IPOPT iteration also sleeps 0.1 s (in the loop's drain, which then runs at
-#: every iteration), so a solve takes a few seconds of wall time while the vehicle's 80 s of the
-#: period were flown at its start.
+#: Long solves: the answer of the solver's process is held back for 3 s of wall time while the
+#: loop drains the link (as it does while the solver works), so a solve takes a few seconds of
+#: wall time while the vehicle's 80 s of the period were flown at its start.
 LONG_SOLVES = """
 import time
-import gcs_planner.loop as L
-import gcs_planner.nmpc.solver as S
-S.ITERATION_CALLBACK_STEP = 1
-_drain = L.PlannerLoop._drain
-def slow_drain(self):
-    _drain(self)
-    time.sleep(0.1)
-L.PlannerLoop._drain = slow_drain
+import gcs_planner.nmpc.worker as W
+_receive = W.SolverProcess._receive
+def slow_receive(self):
+    answer = _receive(self)
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end:
+        if self.on_iteration is not None:
+            self.on_iteration()
+        time.sleep(W.WAIT_S)
+    return answer
+W.SolverProcess._receive = slow_receive
 """
 
 

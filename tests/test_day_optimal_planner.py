@@ -26,7 +26,8 @@ def test_day_optimal_is_a_planner_and_needs_the_runs_end(params):
 @pytest.mark.slow
 def test_day_optimal_in_the_loop_resolves_and_flies_its_plan(params, monkeypatch):
     """40 min from the winter dawn, re-solved every 20 min: two day solves (the first seeded by
-    the NMPC flown over the span, the second from the first; a failed one keeps the first),
+    the NMPC flown over the span, the second from the first, or from the NMPC again when that
+    fails; one that fails both ways keeps the first),
     every 80 s period flown from a stored day solution without a failure.  The tracking of a
     plan made up to 20 min earlier may leave the hard radius (3300 m) by a few hundred metres
     (docs/design.md, "Day-optimal planner"): the bound catches worse."""

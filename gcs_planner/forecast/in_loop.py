@@ -21,7 +21,7 @@ from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 
-from gcs_planner.child_process import die_with_parent
+from gcs_planner.child_process import background_worker
 
 __all__ = ["LoopForecaster", "night_horizon_h", "AFTER_SUNRISE_H"]
 
@@ -85,7 +85,7 @@ class LoopForecaster:
         self._next_t = self._t_first + k * self.period_s
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                                initializer=die_with_parent, initargs=(os.getpid(),))  # a killed ground station leaves no worker
+                                                initializer=background_worker, initargs=(os.getpid(),))  # a killed ground station leaves no worker; it gives way to the solver
         try:
             fut = self._pool.submit(_forecast_job, self.params, self.station, float(t), np.asarray(state, dtype=float), self.reserve_soc)
         except (cf.process.BrokenProcessPool, RuntimeError) as exc:

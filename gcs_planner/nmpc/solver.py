@@ -257,11 +257,15 @@ class NmpcSolver:
         *,
         grid: TimingGrid | None = None,
         station: Station | None = None,
+        iteration_callback: bool = True,
     ) -> None:
         """``grid``: the planning grid (default 8 s / 80 s / 900 s); ``station``: the station
         (default the aircraft's); ``ipopt_extra``: further IPOPT options passed verbatim
-        (names without ``ipopt.``)."""
+        (names without ``ipopt.``); ``iteration_callback``: False builds IPOPT without the
+        callback that runs :attr:`on_iteration` (a solver in a process of its own,
+        :mod:`gcs_planner.nmpc.worker`)."""
         self.params = params
+        self._iteration_callback = iteration_callback
         self._ipopt_extra = dict(ipopt_extra or {})
         self.config = config or NmpcConfig()
         self.grid = grid or TimingGrid()
@@ -329,7 +333,7 @@ class NmpcSolver:
             },
         )
         self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, int(nlp["p"].shape[0]))  # kept alive with the solver
-        for opts in (cold, warm) if ITERATION_CALLBACK else ():
+        for opts in (cold, warm) if ITERATION_CALLBACK and self._iteration_callback else ():
             opts.update({"iteration_callback": self._hook, "iteration_callback_step": ITERATION_CALLBACK_STEP, "iteration_callback_ignore_errors": True})
         self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
         self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, warm)

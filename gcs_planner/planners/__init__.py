@@ -121,7 +121,8 @@ class NmpcPlanner:
         """Nothing to update: the NMPC is stateless apart from its warm start."""
 
     def set_iteration_hook(self, fn: Any) -> None:
-        """Call ``fn()`` between IPOPT iterations (None: nothing); the loop drains its link there."""
+        """Call ``fn()`` while the solver works (between IPOPT iterations, or while the solver's
+        process solves; None: nothing); the loop drains its link there."""
         self.solver.on_iteration = fn
 
     def _out(self, sol: Any) -> PlannerOutput:

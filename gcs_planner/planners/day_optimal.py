@@ -4,14 +4,14 @@ Every :attr:`DayOptimalPlanner.replan_s` (default one hour) of vehicle time it r
 rest of the run, from the state the loop hands it to the run's end, as one NLP
 (:func:`gcs_planner.dayopt.optimize.optimize_day`: the battery at the end maximised on the
 NMPC's model, blocks and transcription, here on one grid of :attr:`day_grid_s` nodes); the
-first solve starts from the state machine's day (or the flown ``seed``), each later one from the
-previous day solution.  Every 80 s in between it uplinks the next 15 min of the stored day
+first solve starts from the NMPC flown over the span in memory, each later one from the
+previous day solution (and, when that fails, once more from the NMPC).  Every 80 s in between it uplinks the next 15 min of the stored day
 solution, sampled on the planning grid (states linear between the day's nodes, controls held at
 each 8 s step's midpoint), with node 0 the loop's state: the vehicle's autopilot tracks it like
 any plan, and the hourly re-solve from the measured state takes up what the tracking lost.
 
-A day solve that fails keeps the previous day solution (status ``kept (...)``) until the next
-re-solve is due; without one the planner fails and the loop's failure policy flies the orbit.
+A day solve that fails both ways keeps the previous day solution (status ``kept (...)``) until
+the next re-solve is due; without one the planner fails and the loop's failure policy flies the orbit.
 """
 
 from __future__ import annotations
@@ -74,17 +74,25 @@ class DayOptimalPlanner:
             return False, "too little of the run left for a day solve", 0, 0.0
         hours = n * self.day_grid_s / 3600.0
         tic = time.perf_counter()
-        try:
-            if self.day is None:  # the NMPC flown over the span on the truth, in memory
+
+        def solve(from_nmpc: bool) -> Any:
+            if from_nmpc:  # the NMPC flown over the span on the truth, in memory
                 seed = nmpc_seed(self.params, self.station, t0, hours + 0.05, np.asarray(x0, float), self.config.transcription)
             else:
                 d = self.day
                 seed = DaySeed(t=d.times, states=d.states, controls=d.controls[:, :3], source="the previous day solution")
-            opt = optimize_day(self.params, self.station, t0, np.asarray(x0, float), hours=hours, grids=(self.day_grid_s,),
-                               u_prev=u_prev, config=self.config, seed=seed, ipopt=REPLAN_IPOPT,
-                               **({} if self.day is None else {"final_move_weight": None}))  # re-solves: one solve
+            return optimize_day(self.params, self.station, t0, np.asarray(x0, float), hours=hours, grids=(self.day_grid_s,),
+                                u_prev=u_prev, config=self.config, seed=seed, ipopt=REPLAN_IPOPT,
+                                **({} if from_nmpc else {"final_move_weight": None}))  # re-solves: one solve
+
+        iterations = 0
+        try:
+            opt = solve(self.day is None)
+            if not opt.final.success and self.day is not None:  # the previous solution led nowhere: from the NMPC once more
+                iterations = opt.final.iterations
+                opt = solve(True)
         except (DayOptError, SeedError) as exc:
-            return False, f"no day solve: {exc}", 0, time.perf_counter() - tic
+            return False, f"no day solve: {exc}", iterations, time.perf_counter() - tic
         wall = time.perf_counter() - tic
         f = opt.final
         self.n_day_solves += 1
@@ -94,9 +102,9 @@ class DayOptimalPlanner:
                      f" battery at the end {f.states[-1, STATE.E] / 1e6:.2f} MJ")
         self.t_solved = t0  # a failed re-solve is not tried again before the next one is due
         if not f.success:
-            return False, f.status, f.iterations, wall
+            return False, f.status, iterations + f.iterations, wall
         self.day = opt.trajectory()
-        return True, f.status, f.iterations, wall
+        return True, f.status, iterations + f.iterations, wall
 
     def plan(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
         x0 = np.asarray(x0, float)
