@@ -30,8 +30,10 @@ BACKGROUND_NICE = 10
 
 
 def background_worker(parent_pid: int | None = None) -> None:
-    """The initializer of a background worker process: :func:`die_with_parent`, and a lower
-    CPU priority (:data:`BACKGROUND_NICE`; where the system refuses it, as before)."""
+    """The initializer of a background worker process: :func:`die_with_parent`, Ctrl-C
+    ignored (it reaches the whole process group; the parent ends the run and then the worker),
+    and a lower CPU priority (:data:`BACKGROUND_NICE`; where the system refuses it, as before)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent_pid)
     try:
         os.nice(BACKGROUND_NICE)

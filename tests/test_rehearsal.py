@@ -257,6 +257,28 @@ def test_ctrl_c_ends_both_cleanly(tmp_path):
     assert not _alive(_vehicle_pid(next(tmp_path.glob("*.mcap"))))
 
 
+def test_ctrl_c_at_the_terminal_reaches_no_worker(tmp_path):
+    """Ctrl-C at a terminal signals the whole process group: the NMPC's solver process and the
+    forecast worker ignore it (no traceback of theirs reaches the user), the run ends with its
+    summary and 130, and no child is left."""
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "nmpc", "--hours", "24",
+                             "--out", str(tmp_path), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and not any(f.stat().st_size > 2_000_000 for f in tmp_path.glob("*.mcap")):
+        time.sleep(0.1)  # some forecasts done: the forecast worker is up
+    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    os.killpg(proc.pid, signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out
+    assert "(interrupted)" in out and "Traceback" not in out, out
+    assert len(children) >= 2  # the solver process and the forecast worker (and the resource tracker)
+    time.sleep(1.0)
+    assert not [c for c in children if _alive(int(c))]
+
+
 def test_the_planning_grid_reaches_the_loop_and_the_nmpc(tmp_path):
     """A planning file's [grid] is the grid flown: 40 s re-plans of a 10 min horizon at 8 s."""
     planning = tmp_path / "grid.toml"
