@@ -332,8 +332,9 @@ class NmpcSolver:
                 "ipopt.warm_start_slack_bound_frac": ip.warm_start_slack_bound_push,
             },
         )
-        self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, int(nlp["p"].shape[0]))  # kept alive with the solver
-        for opts in (cold, warm) if ITERATION_CALLBACK and self._iteration_callback else ():
+        use_hook = ITERATION_CALLBACK and self._iteration_callback
+        self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, int(nlp["p"].shape[0])) if use_hook else None  # kept alive with the solver
+        for opts in (cold, warm) if use_hook else ():
             opts.update({"iteration_callback": self._hook, "iteration_callback_step": ITERATION_CALLBACK_STEP, "iteration_callback_ignore_errors": True})
         self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
         self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, warm)

@@ -5,7 +5,7 @@ once on one interpreter: solve (IPOPT, in C++) and handle the link (receive, ver
 record about 430 frames a period, in Python, some 30 ms).  The link cannot run on a thread
 beside the solve: CasADi releases Python's lock during a solve but takes it back for every
 function evaluation (its interrupt check), and while another thread runs Python each such take
-waits for the interpreter's switch interval (5 ms).  So the solves ran the link in their IPOPT
+waits for the interpreter's switch interval (``benchmarks/bench_solver_thread.py``).  So the solves ran the link in their IPOPT
 callback, and every solve's wall time carried the period's telemetry.
 
 :class:`SolverProcess` is an :class:`~gcs_planner.nmpc.solver.NmpcSolver` (the same one, built
