@@ -148,12 +148,12 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
             lockstep=lockstep, speedup=args.speedup or 1.0, progress=progress,
             vehicle_config=getattr(args, "vehicle_config", None),
             date=when["date"], start=when["start"], aircraft_overrides=tuple(_site_overrides(args).items()),
-            signing=not args.no_signing,
+            signing=not args.no_signing, compile_nmpc=args.compile,
         )
     from gcs_planner.log.run_config import RecordedConfig
 
     rc = RecordedConfig.from_recording(like)
-    over: dict[str, Any] = {"out_dir": Path(_opt(args, "out")), "progress": progress}
+    over: dict[str, Any] = {"out_dir": Path(_opt(args, "out")), "progress": progress, "compile_nmpc": args.compile}
     if args.no_signing:
         over["signing"] = False
     for opt, name in (("season", "season"), ("planner", "planner"), ("hours", "hours"),
@@ -401,6 +401,10 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                          f"{grid.shift_s:g} s re-plans, {grid.horizon_s:g} s horizon and NMPC settings)")
     sp.add_argument("--no-signing", action="store_true",
                     help="no MAVLink 2 signing (default: " + ("a fresh key per run for both directions)" if like else "sign with --signing-key FILE)"))
+    sp.add_argument("--compile", action="store_true",
+                    help="compile the NMPC's functions for this machine first if they are not yet (once per NMPC and machine, "
+                         "about 1-2 min with gcc; kept in ~/.cache/gcs-planner or $GCS_PLANNER_CACHE; the same results, about 16 %% "
+                         "less solve time; default: use them if compiled before)")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 

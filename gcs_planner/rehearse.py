@@ -83,6 +83,7 @@ class RehearsalConfig:
     signing: bool = True  # MAVLink 2 signing both ways (rehearse: a fresh key per run; fly: the --signing-key file)
     start_position: str = "orbit"  # the vehicle's start: orbit (Table 10's dawn orbit) or origin (over the centre; the survey's Table 1)
     start_altitude: float = 0.0  # m above h_min at the origin start
+    compile_nmpc: bool = False  # compile the NMPC's functions first where this machine has none compiled (gcs_planner.nmpc.compiled)
 
     def __post_init__(self) -> None:
         """Refuse absurd numbers, dates, sites and aircraft values at once (the vehicle would
@@ -246,9 +247,11 @@ def _local_date(t: float, params: AircraftParams) -> str:
 
 
 def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wall_s: float, mcap: Path | None, link: VehicleLink | None,
-              *, t_start: float | None = None, station: Station | None = None, coverage_kms: float | None = None) -> dict[str, Any]:
+              *, t_start: float | None = None, station: Station | None = None, coverage_kms: float | None = None,
+              solver: Any = None) -> dict[str, Any]:
     """The rehearsal's summary (the ``--json`` object).  ``t_start``: the run's start (default
     the first state's time); ``station``: the station kept (default the aircraft's);
+    ``solver``: the NMPC's (its compiled functions are reported);
     ``coverage_kms``: the coverage recorded on ``/mission/coverage`` (None: not recorded)."""
     st = res.final_state
     if t_start is None and res.first_state is not None:
@@ -283,6 +286,7 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "solve_s_max": max(times) if times else 0.0,
         "iterations_mean": float(np.mean([s.iterations for s in solves])) if solves else 0.0,
         "iterations_max": max((s.iterations for s in solves), default=0),
+        "nmpc_compiled": (getattr(solver, "library", None) is not None) if solver is not None else None,
         "frames_rx": stats.rx_frames + stats.rx_passed if stats else 0,
         "frames_tx": stats.tx_frames if stats else 0,
         "frames_per_s": ((stats.rx_frames + stats.rx_passed + stats.tx_frames) / wall_s) if stats and wall_s > 0 else 0.0,
@@ -364,7 +368,7 @@ def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams, station: 
     from gcs_planner.nmpc import NmpcConfig
     from gcs_planner.nmpc.worker import SolverProcess
 
-    with SolverProcess(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=station) as solver:
+    with SolverProcess(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=station, compile=cfg.compile_nmpc) as solver:
         yield params_model, solver
 
 
@@ -480,7 +484,8 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
                 _stop_process(proc)
                 link.close()
         wall = time.monotonic() - tic
-        summary = summarise(res, params, cfg, wall, mcap, link, t_start=t_start, station=station, coverage_kms=rec.coverage_kms)
+        summary = summarise(res, params, cfg, wall, mcap, link, t_start=t_start, station=station, coverage_kms=rec.coverage_kms,
+                            solver=model[1])
         rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else t_start)
     summary["mcap_bytes"] = mcap.stat().st_size
     return summary
@@ -543,7 +548,7 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
         finally:
             link.close()
         summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link, t_start=st.t, station=station,
-                            coverage_kms=rec.coverage_kms)
+                            coverage_kms=rec.coverage_kms, solver=model[1])
         rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else 0.0)
     return summary
 
@@ -562,6 +567,8 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
         ("solves / failed / unrecovered", f"{s['n_solves']} / {s['n_failed']} / {s['n_unrecovered']}"),
         ("solve time p50 / p95 / max", f"{s['solve_s_p50'] * 1e3:.0f} / {s['solve_s_p95'] * 1e3:.0f} / {s['solve_s_max'] * 1e3:.0f} ms"),
         ("iterations mean / max", f"{s['iterations_mean']:.1f} / {s['iterations_max']}"),
+        *([("NMPC functions", "compiled (gcc -O1)" if s["nmpc_compiled"] else "CasADi's virtual machine (not compiled: --compile)")]
+          if s.get("nmpc_compiled") is not None else []),
         ("frames rx / tx", f"{s['frames_rx']} / {s['frames_tx']} ({s['frames_per_s']:.0f}/s)"),
         ("link signed / refused", f"{'yes' if s.get('signing') else 'no'} / {s.get('rx_dropped_foreign', 0)} foreign, "
                                   f"{s.get('rx_bad_signature', 0)} bad signature, {s.get('states_rejected', 0) + s.get('state_jumps', 0)} bad states"),

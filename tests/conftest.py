@@ -31,3 +31,14 @@ class _SunTables(dict):
 @pytest.fixture(scope="session")
 def sun_tables(params: AircraftParams) -> dict[str, SunTable]:
     return _SunTables(params)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _own_compiled_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Compiled NMPC functions (gcs_planner.nmpc.compiled) in a cache of the test session's
+    own: the tests neither use nor fill the user's (child processes inherit the variable)."""
+    import os
+
+    from gcs_planner.nmpc.compiled import CACHE_ENV
+
+    os.environ[CACHE_ENV] = str(tmp_path_factory.mktemp("compiled-nmpc"))

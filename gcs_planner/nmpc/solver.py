@@ -5,7 +5,9 @@ and re-solved with new parameters (initial state, previous controls, sun at the 
 Two IPOPT instances share the one NLP: a cold one (trim-orbit guess, ``mu_init`` large) and a
 warm one (``warm_start_init_point yes``, small ``mu_init``) fed the shifted previous solution,
 primal and dual.  Both are created in the constructor; :attr:`NmpcSolver.n_builds` counts NLP
-constructions (always 1).
+constructions (always 1).  Their NLP functions run compiled to machine code where this
+machine has them compiled (:mod:`gcs_planner.nmpc.compiled`: the same iterates, 16 % less
+time an iteration), else on CasADi's virtual machine.
 
 Between IPOPT iterations the solver calls :attr:`NmpcSolver.on_iteration` (when set; an
 IPOPT ``iteration_callback``): the planner loop drains the vehicle link there, so telemetry is
@@ -23,6 +25,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,6 +38,7 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver
 
+from gcs_planner.nmpc import compiled
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.problem import (
     BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, CONTROL_SCALE, MOVES, N_G, N_G_MOVES, N_G_STATION, N_S, N_X, RADIUS_G_SCALE, SLACK, SLACK_SCALE, STATE_SCALE,
@@ -42,6 +46,8 @@ from gcs_planner.nmpc.problem import (
 )
 from gcs_planner.nmpc.transcription import Transcription, make_transcription
 from gcs_planner.nmpc.warmstart import OrbitGuess, TailRollout, WarmStart, fill_slacks, shift_warm
+
+log = logging.getLogger(__name__)
 
 __all__ = ["NmpcError", "NmpcSolution", "NmpcSolver", "HorizonNlp", "horizon_nlp", "SUCCESS_STATUSES"]
 
@@ -258,13 +264,19 @@ class NmpcSolver:
         grid: TimingGrid | None = None,
         station: Station | None = None,
         iteration_callback: bool = True,
+        compile: bool = False,
     ) -> None:
         """``grid``: the planning grid (default 8 s / 80 s / 900 s); ``station``: the station
         (default the aircraft's); ``ipopt_extra``: further IPOPT options passed verbatim
         (names without ``ipopt.``); ``iteration_callback``: False builds IPOPT without the
         callback that runs :attr:`on_iteration` (a solver in a process of its own,
-        :mod:`gcs_planner.nmpc.worker`)."""
+        :mod:`gcs_planner.nmpc.worker`); ``compile``: compile the NLP's functions for this
+        machine when no compiled library is cached (:mod:`gcs_planner.nmpc.compiled`; a cached
+        one is used either way: :attr:`library`)."""
         self.params = params
+        self._compile = compile
+        self.library: Path | None = None  # the compiled functions in use (None: CasADi's virtual machine)
+        self.compile_s = 0.0  # wall s this solver spent compiling them
         self._iteration_callback = iteration_callback
         self._ipopt_extra = dict(ipopt_extra or {})
         self.config = config or NmpcConfig()
@@ -336,9 +348,36 @@ class NmpcSolver:
         self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, int(nlp["p"].shape[0])) if use_hook else None  # kept alive with the solver
         for opts in (cold, warm) if use_hook else ():
             opts.update({"iteration_callback": self._hook, "iteration_callback_step": ITERATION_CALLBACK_STEP, "iteration_callback_ignore_errors": True})
-        self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
-        self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, warm)
+        self._cold = self._warm = None
+        self.library = self._library(nlp, warm)
+        if self.library is not None:  # the same functions compiled (gcs_planner.nmpc.compiled): the same iterates
+            try:
+                lib = str(self.library)
+                self._cold = ca.nlpsol("nmpc_cold", "ipopt", lib, {k: v for k, v in cold.items() if k != "expand"})
+                self._warm = ca.nlpsol("nmpc_warm", "ipopt", lib, {k: v for k, v in warm.items() if k != "expand"})
+            except RuntimeError as exc:  # a library CasADi cannot load (damaged, another machine's)
+                log.warning("the compiled NMPC functions %s could not be loaded (%s); CasADi's virtual machine instead",
+                            self.library, str(exc).strip().splitlines()[-1] if str(exc).strip() else "no message")
+                self.library = None
+        if self.library is None:
+            self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
+            self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, warm)
         self.n_builds += 1
+
+    def _library(self, nlp: dict[str, Any], warm_opts: dict[str, Any]) -> Path | None:
+        """The cached compiled library of ``nlp``; compiled first when the solver was built
+        with ``compile`` (a warning, and None, when that fails)."""
+        import casadi as ca
+
+        key = compiled.nlp_key(nlp)
+        lib = compiled.find(key)
+        if lib is None and self._compile:
+            log.info("compiling the NMPC's functions for this machine (once; about 1-2 min) into %s", compiled.cache_dir())
+            try:
+                lib, self.compile_s = compiled.compile_library(ca.nlpsol("nmpc_source", "ipopt", nlp, warm_opts), key)
+            except compiled.CompileError as exc:
+                log.warning("%s", exc)
+        return lib
 
     # ------------------------------------------------------------------------------- solving
     def sun_at_nodes(self, sun: SunTable, t0: float) -> np.ndarray:

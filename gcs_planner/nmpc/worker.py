@@ -35,6 +35,7 @@ from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 
+from gcs_planner.nmpc.compiled import COMPILE_TIMEOUT_S
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.solver import NmpcError, NmpcSolution
 
@@ -45,11 +46,13 @@ log = logging.getLogger(__name__)
 #: Wall seconds between two calls of ``on_iteration`` while the child solves (the loop's drain
 #: rate-limits itself further, ``gcs_planner.loop.DRAIN_PERIOD_S``).
 WAIT_S = 0.002
-#: Wall seconds a new child may take to import CasADi and build the NLP.
+#: Wall seconds a new child may take to import CasADi and build the NLP (and, asked to compile
+#: its functions, that too: :data:`gcs_planner.nmpc.compiled.COMPILE_TIMEOUT_S` more).
 START_TIMEOUT_S = 120.0
 
 
-def _serve(conn: Any, parent_pid: int, params: AircraftParams, config: NmpcConfig, grid: TimingGrid, station: Station) -> None:
+def _serve(conn: Any, parent_pid: int, params: AircraftParams, config: NmpcConfig, grid: TimingGrid, station: Station,
+           compile: bool = False) -> None:
     """The child: build the solver, then answer ``("sun", table)``, ``("solve", args)``,
     ``("solve_cold", args)`` and ``("close",)`` until the parent goes."""
     from gcs_planner.child_process import die_with_parent
@@ -58,11 +61,11 @@ def _serve(conn: Any, parent_pid: int, params: AircraftParams, config: NmpcConfi
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent_pid)
     try:
-        solver = NmpcSolver(params, config, grid=grid, station=station, iteration_callback=False)
+        solver = NmpcSolver(params, config, grid=grid, station=station, iteration_callback=False, compile=compile)
     except NmpcError as exc:
         conn.send(("error", str(exc)))
         return
-    conn.send(("ready", None))
+    conn.send(("ready", (str(solver.library) if solver.library is not None else None, solver.compile_s)))
     sun: SunTable | None = None
     while True:
         try:
@@ -95,11 +98,16 @@ class SolverProcess:
     """An :class:`~gcs_planner.nmpc.solver.NmpcSolver` for ``params``, ``config``, ``grid`` and
     ``station`` in a child process (module docstring).  ``solve`` and ``solve_cold`` take the
     solver's arguments; ``solve_s`` of a solution is the wall time of the whole call, the
-    round trip to the child included."""
+    round trip to the child included.  ``compile``: the child compiles the NLP's functions
+    when this machine has no compiled library of them yet (:mod:`gcs_planner.nmpc.compiled`);
+    :attr:`library` is the one the child uses (None: CasADi's virtual machine)."""
 
     def __init__(self, params: AircraftParams, config: NmpcConfig | None = None, *, grid: TimingGrid | None = None,
-                 station: Station | None = None) -> None:
+                 station: Station | None = None, compile: bool = False) -> None:
         self.params = params
+        self.compile = compile
+        self.library: str | None = None
+        self.compile_s = 0.0  # wall s the first child spent compiling
         self.config = config or NmpcConfig()
         self.grid = grid or TimingGrid()
         self.station = station or Station.of(params)
@@ -115,15 +123,16 @@ class SolverProcess:
     # ------------------------------------------------------------------------------- the child
     def _start(self) -> None:
         parent, child = self._ctx.Pipe()
-        proc = self._ctx.Process(target=_serve, args=(child, os.getpid(), self.params, self.config, self.grid, self.station),
+        proc = self._ctx.Process(target=_serve, args=(child, os.getpid(), self.params, self.config, self.grid, self.station, self.compile),
                                  name="nmpc-solver", daemon=True)
         proc.start()
         child.close()
         self._proc, self._conn, self._sun_sent = proc, parent, None
         self.n_starts += 1
-        if not parent.poll(START_TIMEOUT_S):
+        timeout = START_TIMEOUT_S + (COMPILE_TIMEOUT_S if self.compile else 0.0)
+        if not parent.poll(timeout):
             self._stop()
-            raise NmpcError(f"the NMPC solver process did not start within {START_TIMEOUT_S:.0f} s")
+            raise NmpcError(f"the NMPC solver process did not start within {timeout:.0f} s")
         try:
             tag, val = parent.recv()
         except (EOFError, OSError) as exc:
@@ -132,6 +141,8 @@ class SolverProcess:
         if tag != "ready":
             self._stop()
             raise NmpcError(val)
+        self.library, compile_s = val
+        self.compile_s = self.compile_s or compile_s
 
     def _stop(self) -> None:
         if self._conn is not None:

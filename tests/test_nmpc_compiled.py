@@ -1,0 +1,99 @@
+"""The NMPC's functions compiled for this machine (gcs_planner.nmpc.compiled): the solves of
+CasADi's virtual machine to the last digit, one library per NLP kept and found again, and a
+missing compiler, a failing one or a damaged library costing only the speed."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+
+import numpy as np
+import pytest
+
+from gcs_planner.nmpc import NmpcConfig, NmpcSolver
+from gcs_planner.nmpc import compiled
+from gcs_planner.nmpc.worker import SolverProcess
+from gcs_planner.planners.baselines import initial_state
+from sitl_aircraft.mission import TimingGrid, dawn_utc, season
+from sitl_aircraft.trim import TrimSolver
+
+#: A short horizon (12 steps): its functions compile in seconds, the full horizon's in about 80 s.
+GRID = TimingGrid(node_s=8.0, shift_s=16.0, horizon_s=96.0)
+
+needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on this machine")
+
+
+@pytest.fixture(scope="module")
+def case(params, sun_tables):
+    t0 = dawn_utc(season("winter"), params.site) + 3 * 3600.0
+    m = TrimSolver(params).min_power_orbit()
+    return t0, sun_tables["winter"], initial_state(params), np.array([m.thrust, m.alpha, m.bank])
+
+
+def _two_solves(solver, case):
+    t0, sun, x0, u = case
+    a = solver.solve(x0, u, t0, sun)
+    tr = a.trajectory
+    b = solver.solve(tr.states[2], tr.controls[1, :3], tr.times[2], sun, warm=a)
+    return a, b
+
+
+@needs_cc
+def test_compiled_functions_solve_to_the_last_digit(params, case):
+    plain = NmpcSolver(params, NmpcConfig(), grid=GRID)
+    assert plain.library is None  # nothing compiled yet: the virtual machine
+    built = NmpcSolver(params, NmpcConfig(), grid=GRID, compile=True)
+    assert built.library is not None and built.library.parent == compiled.cache_dir() and built.compile_s > 0.0
+    again = NmpcSolver(params, NmpcConfig(), grid=GRID)  # a later solver finds the library and does not compile
+    assert again.library == built.library and again.compile_s == 0.0
+    for p, c in zip(_two_solves(plain, case), _two_solves(again, case)):
+        assert c.success and c.return_status == p.return_status and c.iterations == p.iterations
+        assert c.objective == p.objective
+        np.testing.assert_array_equal(c.trajectory.states, p.trajectory.states)
+        np.testing.assert_array_equal(c.trajectory.controls, p.trajectory.controls)
+    # the solver process uses it too, and says so
+    with SolverProcess(params, NmpcConfig(), grid=GRID) as w:
+        assert w.library == str(built.library)
+        t0, sun, x0, u = case
+        assert w.solve(x0, u, t0, sun).objective == _two_solves(plain, case)[0].objective
+
+
+def test_each_nlp_has_its_own_library(params):
+    a = NmpcSolver(params, NmpcConfig(), grid=GRID)
+    key = compiled.nlp_key(a.nlp.nlp)
+    assert key == compiled.nlp_key(NmpcSolver(params, NmpcConfig(), grid=GRID).nlp.nlp)  # the same NLP: the same name
+    other = NmpcSolver(params, NmpcConfig(move_cost_bank=2.5), grid=GRID)
+    assert compiled.nlp_key(other.nlp.nlp) != key
+    assert compiled.nlp_key(NmpcSolver(params, NmpcConfig(transcription="implicit-euler"), grid=GRID).nlp.nlp) != key
+
+
+def test_a_damaged_library_is_a_warning_and_the_virtual_machine(params, case, caplog):
+    cfg = NmpcConfig(move_cost_thrust=0.003)  # an NLP of its own
+    key = compiled.nlp_key(NmpcSolver(params, cfg, grid=GRID).nlp.nlp)
+    path = compiled.cache_dir() / f"{key}.so"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"not a shared library")
+    try:
+        with caplog.at_level(logging.WARNING, logger="gcs_planner.nmpc.solver"):
+            s = NmpcSolver(params, cfg, grid=GRID)
+        assert s.library is None
+        assert "could not be loaded" in caplog.text
+        assert _two_solves(s, case)[1].success
+    finally:
+        path.unlink()
+
+
+@pytest.mark.parametrize("cc, message", [("no-such-compiler-here", "no C compiler"), ("false", "failed on the NMPC's functions")])
+def test_no_compiler_or_a_failing_one_costs_only_the_speed(params, case, caplog, monkeypatch, cc, message):
+    if cc == "false" and shutil.which("false") is None:
+        pytest.skip("no `false` program")
+    monkeypatch.setenv("CC", cc)
+    cfg = NmpcConfig(move_cost_alpha=1.5)  # an NLP of its own, never compiled
+    with caplog.at_level(logging.WARNING, logger="gcs_planner.nmpc.solver"):
+        s = NmpcSolver(params, cfg, grid=GRID, compile=True)
+    assert s.library is None and message in caplog.text
+    assert len(caplog.records) == 1 and "\n" not in caplog.records[0].getMessage()  # one line
+    assert not any(p.name.startswith(".") for p in compiled.cache_dir().glob("*"))  # no partial library left
+    assert _two_solves(s, case)[1].success
+    with pytest.raises(compiled.CompileError, match=message):
+        compiled.compile_library(s._warm, compiled.nlp_key(s.nlp.nlp))
