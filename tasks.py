@@ -6,6 +6,9 @@
 
 Needs only Python >= 3.11 and access to the package registry.  The environment lives in
 ``.venv`` next to this file; it is (re)installed when pyproject.toml or constraints.txt change.
+``rehearse`` also compiles the NMPC's functions for this machine the first time
+(``gcs-planner rehearse --compile``: about 1-2 min once, with gcc; without a compiler the
+rehearsal runs as it is, a little slower).
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ def main(argv: list[str]) -> int:
     if job == "test":
         cmd = [str(BIN / "python"), "-m", "pytest", *rest]
     else:
-        cmd = [str(BIN / "gcs-planner"), "rehearse", *rest]
+        cmd = [str(BIN / "gcs-planner"), "rehearse", "--compile", *rest]
     return subprocess.call(cmd, cwd=ROOT)
 
 

@@ -368,7 +368,11 @@ def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams, station: 
     from gcs_planner.nmpc import NmpcConfig
     from gcs_planner.nmpc.worker import SolverProcess
 
-    with SolverProcess(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=station, compile=cfg.compile_nmpc) as solver:
+    def compiling(where: str) -> None:
+        print(f"gcs-planner: compiling the NMPC's functions for this machine into {where} (once; about 1-2 min)", file=sys.stderr, flush=True)
+
+    with SolverProcess(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=station, compile=cfg.compile_nmpc,
+                       on_compile=compiling) as solver:
         yield params_model, solver
 
 

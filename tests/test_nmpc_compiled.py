@@ -97,3 +97,34 @@ def test_no_compiler_or_a_failing_one_costs_only_the_speed(params, case, caplog,
     assert _two_solves(s, case)[1].success
     with pytest.raises(compiled.CompileError, match=message):
         compiled.compile_library(s._warm, compiled.nlp_key(s.nlp.nlp))
+
+
+@needs_cc
+def test_the_solver_process_compiles_when_asked_and_says_so(params, case):
+    cfg = NmpcConfig(move_cost_thrust=0.0025)  # an NLP of its own
+    calls = []
+    with SolverProcess(params, cfg, grid=GRID, compile=True, on_compile=calls.append) as w:
+        assert calls == [str(compiled.cache_dir())] and w.library is not None and w.compile_s > 0.0
+        t0, sun, x0, u = case
+        assert w.solve(x0, u, t0, sun).objective == NmpcSolver(params, cfg, grid=GRID).solve(x0, u, t0, sun).objective
+
+
+@needs_cc
+@pytest.mark.slow
+def test_rehearse_compile_compiles_once_and_reports_it(tmp_path, capfd):
+    """``gcs-planner rehearse --compile``: one line on stderr while compiling, the summary says
+    compiled; the next rehearsal finds the library and compiles nothing."""
+    import json
+
+    from gcs_planner.cli import main
+
+    planning = tmp_path / "grid.toml"
+    planning.write_text("[grid]\nshift_s = 16.0\nhorizon_s = 104.0\n")  # 13 steps: compiles in seconds
+    args = ["rehearse", "--hours", "0.05", "--out", str(tmp_path), "--planning-config", str(planning), "--quiet", "--json"]
+    assert main([*args, "--compile"]) == 0
+    out, err = capfd.readouterr()
+    assert json.loads(out)["nmpc_compiled"] is True
+    assert [line for line in err.splitlines() if "compiling the NMPC's functions" in line] and "Traceback" not in err
+    assert main(args) == 0
+    out, err = capfd.readouterr()
+    assert json.loads(out)["nmpc_compiled"] is True and "compiling" not in err

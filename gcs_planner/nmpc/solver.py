@@ -265,6 +265,7 @@ class NmpcSolver:
         station: Station | None = None,
         iteration_callback: bool = True,
         compile: bool = False,
+        on_compile: Any = None,
     ) -> None:
         """``grid``: the planning grid (default 8 s / 80 s / 900 s); ``station``: the station
         (default the aircraft's); ``ipopt_extra``: further IPOPT options passed verbatim
@@ -272,9 +273,11 @@ class NmpcSolver:
         callback that runs :attr:`on_iteration` (a solver in a process of its own,
         :mod:`gcs_planner.nmpc.worker`); ``compile``: compile the NLP's functions for this
         machine when no compiled library is cached (:mod:`gcs_planner.nmpc.compiled`; a cached
-        one is used either way: :attr:`library`)."""
+        one is used either way: :attr:`library`); ``on_compile``: called (no arguments) when
+        that compiling starts."""
         self.params = params
         self._compile = compile
+        self._on_compile = on_compile
         self.library: Path | None = None  # the compiled functions in use (None: CasADi's virtual machine)
         self.compile_s = 0.0  # wall s this solver spent compiling them
         self._iteration_callback = iteration_callback
@@ -373,6 +376,8 @@ class NmpcSolver:
         lib = compiled.find(key)
         if lib is None and self._compile:
             log.info("compiling the NMPC's functions for this machine (once; about 1-2 min) into %s", compiled.cache_dir())
+            if self._on_compile is not None:
+                self._on_compile()
             try:
                 lib, self.compile_s = compiled.compile_library(ca.nlpsol("nmpc_source", "ipopt", nlp, warm_opts), key)
             except compiled.CompileError as exc:

@@ -35,7 +35,7 @@ from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 
-from gcs_planner.nmpc.compiled import COMPILE_TIMEOUT_S
+from gcs_planner.nmpc.compiled import COMPILE_TIMEOUT_S, cache_dir
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.solver import NmpcError, NmpcSolution
 
@@ -61,7 +61,8 @@ def _serve(conn: Any, parent_pid: int, params: AircraftParams, config: NmpcConfi
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent_pid)
     try:
-        solver = NmpcSolver(params, config, grid=grid, station=station, iteration_callback=False, compile=compile)
+        solver = NmpcSolver(params, config, grid=grid, station=station, iteration_callback=False, compile=compile,
+                            on_compile=lambda: conn.send(("compiling", str(cache_dir()))))
     except NmpcError as exc:
         conn.send(("error", str(exc)))
         return
@@ -99,13 +100,15 @@ class SolverProcess:
     ``station`` in a child process (module docstring).  ``solve`` and ``solve_cold`` take the
     solver's arguments; ``solve_s`` of a solution is the wall time of the whole call, the
     round trip to the child included.  ``compile``: the child compiles the NLP's functions
-    when this machine has no compiled library of them yet (:mod:`gcs_planner.nmpc.compiled`);
+    when this machine has no compiled library of them yet (:mod:`gcs_planner.nmpc.compiled`;
+    ``on_compile`` is called with the cache directory when it starts);
     :attr:`library` is the one the child uses (None: CasADi's virtual machine)."""
 
     def __init__(self, params: AircraftParams, config: NmpcConfig | None = None, *, grid: TimingGrid | None = None,
-                 station: Station | None = None, compile: bool = False) -> None:
+                 station: Station | None = None, compile: bool = False, on_compile: Any = None) -> None:
         self.params = params
         self.compile = compile
+        self.on_compile = on_compile  # called with the cache directory when the child starts compiling
         self.library: str | None = None
         self.compile_s = 0.0  # wall s the first child spent compiling
         self.config = config or NmpcConfig()
@@ -135,6 +138,13 @@ class SolverProcess:
             raise NmpcError(f"the NMPC solver process did not start within {timeout:.0f} s")
         try:
             tag, val = parent.recv()
+            if tag == "compiling":  # then the answer comes after the compile
+                if self.on_compile is not None:
+                    self.on_compile(val)
+                if not parent.poll(timeout):
+                    self._stop()
+                    raise NmpcError(f"the NMPC solver process did not compile its functions within {timeout:.0f} s")
+                tag, val = parent.recv()
         except (EOFError, OSError) as exc:
             self._stop()
             raise NmpcError(f"the NMPC solver process ended while starting (exit code {proc.exitcode})") from exc
