@@ -100,6 +100,7 @@ def test_no_compiler_or_a_failing_one_costs_only_the_speed(params, case, caplog,
 
 
 @needs_cc
+@pytest.mark.slow
 def test_the_solver_process_compiles_when_asked_and_says_so(params, case):
     cfg = NmpcConfig(move_cost_thrust=0.0025)  # an NLP of its own
     calls = []
