@@ -10,8 +10,7 @@ import shutil
 import numpy as np
 import pytest
 
-from gcs_planner.nmpc import NmpcConfig, NmpcSolver
-from gcs_planner.nmpc import compiled
+from gcs_planner.nmpc import NmpcConfig, NmpcSolver, compiled
 from gcs_planner.nmpc.worker import SolverProcess
 from gcs_planner.planners.baselines import initial_state
 from sitl_aircraft.mission import TimingGrid, dawn_utc, season

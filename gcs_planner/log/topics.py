@@ -399,6 +399,7 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "solve_s_max": ("s", "longest successful solve, wall time"),
     "iterations_mean": ("-", "mean solver iterations"),
     "iterations_max": ("-", "most solver iterations"),
+    "nmpc_compiled": ("-", "whether the NMPC's functions ran compiled for this machine (null: no NMPC in the run)"),
     "frames_rx": ("-", "MAVLink frames received"),
     "frames_tx": ("-", "MAVLink frames sent"),
     "frames_per_s": ("1/s", "MAVLink frames per wall second"),

@@ -228,6 +228,7 @@ def _summary_schema() -> TopicSchema:
         kinds[k] = {"type": "integer"}
     kinds["interrupted"] = {"type": "boolean"}
     kinds["signing"] = {"type": "boolean"}
+    kinds["nmpc_compiled"] = {"type": "boolean"}
     schema = topics.table_schema(
         "hale.Summary", "Summary of the run, written once at its end." + _NULL_NOTE,
         topics.SUMMARY_FIELDS, kinds,

@@ -6,7 +6,7 @@ virtual machine; the same functions generated as C (``Function.generate_dependen
 compiled with ``gcc -O1`` give the same numbers, bit for bit (the same operations in the same
 order, no fused multiply-add), in less time: winter, 135 warm and cold solves of the first
 three hours after dawn replayed alternately in one process, 4.18 ms an iteration against 4.98
-(16 % less; ``-O0`` gives nothing, 5.06).  Compiling the 11 MB of C takes about 80 s here, so
+(16 % less; 14 % in another run, ``benchmarks/bench_compiled.py``; ``-O0`` gives nothing, 5.06).  Compiling the 11 MB of C takes about 80 s here, so
 it is done once and the library kept in a cache directory (:func:`cache_dir`), named by a hash
 of the NLP itself (its serialized expression graph, the CasADi version and the flags): a
 changed aircraft, grid, objective or transcription is a different NLP and another library;
@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import logging
 import os
 import shutil
 import subprocess
@@ -33,9 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CompileError", "FLAGS", "cache_dir", "nlp_key", "find", "compile_library", "compiler"]
-
-log = logging.getLogger(__name__)
+__all__ = ["FLAGS", "CompileError", "cache_dir", "compile_library", "compiler", "find", "nlp_key"]
 
 #: The C compiler's flags: -O1 is where the gain is (module docstring); no -march, no fast-math
 #: (the results stay those of the virtual machine).
@@ -112,7 +109,7 @@ def compile_library(solver: Any, key: str) -> tuple[Path, float]:
             out = path.parent / f".{key}.{os.getpid()}.so"
             try:
                 proc = subprocess.run([cc, *FLAGS, str(Path(tmp) / f"{key}.c"), "-o", str(out), "-lm"],
-                                      capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
+                                      capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S, check=False)
                 if proc.returncode != 0:
                     last = (proc.stderr.strip().splitlines() or ["no message"])[-1]
                     raise CompileError(f"{Path(cc).name} failed on the NMPC's functions (exit {proc.returncode}): {last}")

@@ -6,7 +6,7 @@ Two IPOPT instances share the one NLP: a cold one (trim-orbit guess, ``mu_init``
 warm one (``warm_start_init_point yes``, small ``mu_init``) fed the shifted previous solution,
 primal and dual.  Both are created in the constructor; :attr:`NmpcSolver.n_builds` counts NLP
 constructions (always 1).  Their NLP functions run compiled to machine code where this
-machine has them compiled (:mod:`gcs_planner.nmpc.compiled`: the same iterates, 16 % less
+machine has them compiled (:mod:`gcs_planner.nmpc.compiled`: the same iterates, 14-16 % less
 time an iteration), else on CasADi's virtual machine.
 
 Between IPOPT iterations the solver calls :attr:`NmpcSolver.on_iteration` (when set; an
