@@ -403,7 +403,7 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                     help="no MAVLink 2 signing (default: " + ("a fresh key per run for both directions)" if like else "sign with --signing-key FILE)"))
     sp.add_argument("--compile", action="store_true",
                     help="compile the NMPC's functions for this machine first if they are not yet (once per NMPC and machine, "
-                         "about 1-2 min with gcc; kept in ~/.cache/gcs-planner or $GCS_PLANNER_CACHE; the same results, about 16 %% "
+                         "about 1-2 min with gcc; kept in ~/.cache/gcs-planner or $GCS_PLANNER_CACHE; the same results, about 15 %% "
                          "less solve time; default: use them if compiled before)")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
