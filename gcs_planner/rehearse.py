@@ -287,6 +287,7 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "iterations_mean": float(np.mean([s.iterations for s in solves])) if solves else 0.0,
         "iterations_max": max((s.iterations for s in solves), default=0),
         "nmpc_compiled": (getattr(solver, "library", None) is not None) if solver is not None else None,
+        "nmpc_compile_s": float(getattr(solver, "compile_s", 0.0)) if solver is not None else 0.0,
         "frames_rx": stats.rx_frames + stats.rx_passed if stats else 0,
         "frames_tx": stats.tx_frames if stats else 0,
         "frames_per_s": ((stats.rx_frames + stats.rx_passed + stats.tx_frames) / wall_s) if stats and wall_s > 0 else 0.0,
@@ -571,7 +572,8 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
         ("solves / failed / unrecovered", f"{s['n_solves']} / {s['n_failed']} / {s['n_unrecovered']}"),
         ("solve time p50 / p95 / max", f"{s['solve_s_p50'] * 1e3:.0f} / {s['solve_s_p95'] * 1e3:.0f} / {s['solve_s_max'] * 1e3:.0f} ms"),
         ("iterations mean / max", f"{s['iterations_mean']:.1f} / {s['iterations_max']}"),
-        *([("NMPC functions", "compiled (gcc -O1)" if s["nmpc_compiled"] else "CasADi's virtual machine (not compiled: --compile)")]
+        *([("NMPC functions", ("compiled (gcc -O1" + (f", in {s['nmpc_compile_s']:.0f} s of this run's wall time)" if s.get("nmpc_compile_s") else ")"))
+            if s["nmpc_compiled"] else "CasADi's virtual machine (not compiled: --compile)")]
           if s.get("nmpc_compiled") is not None else []),
         ("frames rx / tx", f"{s['frames_rx']} / {s['frames_tx']} ({s['frames_per_s']:.0f}/s)"),
         ("link signed / refused", f"{'yes' if s.get('signing') else 'no'} / {s.get('rx_dropped_foreign', 0)} foreign, "

@@ -123,8 +123,10 @@ def test_rehearse_compile_compiles_once_and_reports_it(tmp_path, capfd):
     args = ["rehearse", "--hours", "0.05", "--out", str(tmp_path), "--planning-config", str(planning), "--quiet", "--json"]
     assert main([*args, "--compile"]) == 0
     out, err = capfd.readouterr()
-    assert json.loads(out)["nmpc_compiled"] is True
+    s = json.loads(out)
+    assert s["nmpc_compiled"] is True and 0.0 < s["nmpc_compile_s"] < s["wall_s"]
     assert [line for line in err.splitlines() if "compiling the NMPC's functions" in line] and "Traceback" not in err
     assert main(args) == 0
     out, err = capfd.readouterr()
-    assert json.loads(out)["nmpc_compiled"] is True and "compiling" not in err
+    s = json.loads(out)
+    assert s["nmpc_compiled"] is True and s["nmpc_compile_s"] == 0.0 and "compiling" not in err

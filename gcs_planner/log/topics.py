@@ -400,6 +400,7 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "iterations_mean": ("-", "mean solver iterations"),
     "iterations_max": ("-", "most solver iterations"),
     "nmpc_compiled": ("-", "whether the NMPC's functions ran compiled for this machine (null: no NMPC in the run)"),
+    "nmpc_compile_s": ("s", "wall time this run spent compiling them (part of wall_s; 0: compiled before, or not compiled)"),
     "frames_rx": ("-", "MAVLink frames received"),
     "frames_tx": ("-", "MAVLink frames sent"),
     "frames_per_s": ("1/s", "MAVLink frames per wall second"),
