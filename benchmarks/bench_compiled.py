@@ -76,8 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         print(json.dumps(out))
     else:
+        built = f"compiled here in {compiled.compile_s:.0f} s" if compiled.compile_s else "compiled before"
         print(f"{out['solves']} solves, {iterations['vm']} iterations each way: {ms['vm']:.2f} ms an iteration on CasADi's "
-              f"virtual machine, {ms['compiled']:.2f} ms compiled ({100 * saving:.0f} % less); the same results: {alike}")
+              f"virtual machine, {ms['compiled']:.2f} ms compiled ({100 * saving:.0f} % less; {built}); the same results: {alike}")
     return 0 if alike and saving >= 0.05 else 1
 
 

@@ -6,9 +6,9 @@ baseline measured in the same run: the benchmark flies the plain receding-horizo
 warm start) and then the product's rehearsal (vehicle subprocess, signed MAVLink, state
 prediction, failure policy, MCAP recording) over the same day, and prints the ratio of their
 wall times with the rehearsal's solve times, failures and end-of-day battery.  The rehearsal
-runs the NMPC's functions compiled (:mod:`gcs_planner.nmpc.compiled`; compiled first, outside
-the timings, where this machine has not yet); the plain loop is plain CasADi, on its virtual
-machine.
+runs the NMPC's functions compiled (:mod:`gcs_planner.nmpc.compiled`; where this machine has
+not compiled them yet, the rehearsal does first and its ``nmpc_compile_s`` is left out of its
+wall time); the plain loop is plain CasADi, on its virtual machine.
 
 Targets (issue 10; the exit status is 1 when one is missed): the rehearsal at most
 :data:`TARGET_RATIO` of the plain loop's wall time, solve p95 at most :data:`TARGET_P95_S`, no
@@ -39,30 +39,17 @@ def run_benchmark(season: str = "winter", hours: float = 24.0, out: Path = Path(
     from gcs_planner.rehearse import RehearsalConfig, rehearse
 
     res: dict[str, Any] = {"season": season, "hours": hours}
-    cfg = RehearsalConfig(season=season, planner="nmpc", hours=hours, out_dir=out, progress=False, compile_nmpc=True)
-    res["compile"] = _compile(cfg)
     if plain:
         res["plain"] = plain_day(season, hours).summary()
     tic = time.perf_counter()
-    s = rehearse(cfg)
-    res["rehearsal_wall_s"] = time.perf_counter() - tic
+    s = rehearse(RehearsalConfig(season=season, planner="nmpc", hours=hours, out_dir=out, progress=False, compile_nmpc=True))
+    res["rehearsal_wall_s"] = time.perf_counter() - tic - s["nmpc_compile_s"]
     res["rehearsal"] = s
     if plain:
         res["ratio"] = res["rehearsal_wall_s"] / res["plain"]["wall_s"]
     res["checks"] = verdict(s, res.get("ratio"), season, hours)
     res["ok"] = all(res["checks"].values())
     return res
-
-
-def _compile(cfg: Any) -> dict[str, Any]:
-    """The rehearsal's NMPC with its functions compiled for this machine (done here, before any
-    timing, where they are not yet): the library and the seconds it took (0: it was there)."""
-    from gcs_planner.nmpc import NmpcConfig, NmpcSolver
-
-    vehicle = cfg.vehicle_params()  # as the rehearsal builds its NMPC (gcs_planner.rehearse)
-    solver = NmpcSolver(cfg.planner_params(vehicle), cfg.nmpc_config or NmpcConfig(), grid=cfg.grid,
-                        station=cfg.station.resolve(vehicle), iteration_callback=False, compile=True)
-    return {"library": str(solver.library) if solver.library is not None else None, "compile_s": solver.compile_s}
 
 
 def verdict(s: dict[str, Any], ratio: float | None, season: str, hours: float) -> dict[str, bool]:
@@ -86,10 +73,9 @@ def _mark(ok: bool | None) -> str:
 def print_benchmark(r: dict[str, Any]) -> None:
     s, c = r["rehearsal"], r["checks"]
     print(f"Benchmark: {r['hours']:g} h {r['season']}, NMPC")
-    comp = r.get("compile") or {}
-    if comp.get("library"):
-        how = f"compiled here in {comp['compile_s']:.0f} s" if comp.get("compile_s") else "compiled before"
-        print(f"  NMPC functions: compiled ({how}: {comp['library']})")
+    if s.get("nmpc_compiled"):
+        how = f"compiled in this run, {s['nmpc_compile_s']:.0f} s, not timed" if s.get("nmpc_compile_s") else "compiled before"
+        print(f"  NMPC functions: compiled ({how})")
     else:
         print("  NMPC functions: CasADi's virtual machine (no C compiler, or compiling failed: see the warning)")
     if "plain" in r:

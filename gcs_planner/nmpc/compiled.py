@@ -6,7 +6,7 @@ virtual machine; the same functions generated as C (``Function.generate_dependen
 compiled with ``gcc -O1`` give the same numbers, bit for bit (the same operations in the same
 order, no fused multiply-add), in less time: winter, 135 warm and cold solves of the first
 three hours after dawn replayed alternately in one process, 4.18 ms an iteration against 4.98
-(16 % less; 14 % in another run, ``benchmarks/bench_compiled.py``; ``-O0`` gives nothing, 5.06).  Compiling the 11 MB of C takes about 80 s here, so
+(16 % less; 14 % in another run, ``benchmarks/bench_compiled.py``).  Compiling the 11 MB of C takes about 80 s here, so
 it is done once and the library kept in a cache directory (:func:`cache_dir`), named by a hash
 of the NLP itself (its serialized expression graph, the CasADi version and the flags): a
 changed aircraft, grid, objective or transcription is a different NLP and another library;
@@ -34,8 +34,7 @@ from typing import Any
 
 __all__ = ["FLAGS", "CompileError", "cache_dir", "compile_library", "compiler", "find", "nlp_key"]
 
-#: The C compiler's flags: -O1 is where the gain is (module docstring); no -march, no fast-math
-#: (the results stay those of the virtual machine).
+#: The C compiler's flags: no -march, no fast-math (the results stay those of the virtual machine).
 FLAGS = ("-O1", "-fPIC", "-shared")
 #: The environment variable that names the cache directory.
 CACHE_ENV = "GCS_PLANNER_CACHE"

@@ -351,7 +351,6 @@ class NmpcSolver:
         self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, int(nlp["p"].shape[0])) if use_hook else None  # kept alive with the solver
         for opts in (cold, warm) if use_hook else ():
             opts.update({"iteration_callback": self._hook, "iteration_callback_step": ITERATION_CALLBACK_STEP, "iteration_callback_ignore_errors": True})
-        self._cold = self._warm = None
         self.library = self._library(nlp, warm)
         if self.library is not None:  # the same functions compiled (gcs_planner.nmpc.compiled): the same iterates
             try:
@@ -378,10 +377,12 @@ class NmpcSolver:
             log.info("compiling the NMPC's functions for this machine (once; about 1-2 min) into %s", compiled.cache_dir())
             if self._on_compile is not None:
                 self._on_compile()
+            tic = time.perf_counter()
             try:
-                lib, self.compile_s = compiled.compile_library(ca.nlpsol("nmpc_source", "ipopt", nlp, warm_opts), key)
+                lib, _ = compiled.compile_library(ca.nlpsol("nmpc_source", "ipopt", nlp, warm_opts), key)
             except compiled.CompileError as exc:
                 log.warning("%s", exc)
+            self.compile_s = time.perf_counter() - tic  # the source's solver built too: all this costs the caller
         return lib
 
     # ------------------------------------------------------------------------------- solving
