@@ -297,7 +297,7 @@ def _cmd_table12(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from gcs_planner.sweep.runner import run_sweep
-    from gcs_planner.sweep.spec import load_spec
+    from gcs_planner.sweep.spec import describe_row, load_spec
 
     spec = load_spec("table12")
     dims = dict(spec.dims)
@@ -327,7 +327,7 @@ def _cmd_table12(args: argparse.Namespace) -> int:
     print("  (NMPC gain: over the orbit, in % of battery capacity; the paper's winter gain is 8.2 %)")
     for r in s["results"]:
         if r.get("status") != "ok":
-            print(f"  {r.get('season')} / {r.get('planner')} failed: {r.get('error')}", file=sys.stderr)
+            print(f"  failed: {describe_row(r, spec.set_keys)}: {r.get('error')}", file=sys.stderr)
     return 0 if ok else 1
 
 

@@ -499,7 +499,13 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
 @contextlib.contextmanager
 def _sigint_sets(stop: threading.Event) -> Iterator[None]:
     """Ctrl-C sets ``stop`` (the loop ends at its next period and the recording is finished)
-    instead of raising in the middle of a solve or a write."""
+    instead of raising in the middle of a solve or a write.  Only the main thread can install a
+    signal handler: run in another thread (a Dask worker's, an application's), the handler in
+    place is left as it is and ``stop`` is the caller's to set (the sweep runs each rehearsal
+    case in a process of its own, :mod:`gcs_planner.sweep.runner`)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
     previous = signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:

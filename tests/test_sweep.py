@@ -174,3 +174,116 @@ def test_rehearsal_sweep_row(tmp_path: Path) -> None:
     assert r["status"] == "ok", r["error"]
     assert Path(r["mcap"]).is_file() and r["E_min_MJ"] <= r["E_start_MJ"]
     assert r["t_start_utc"].startswith("2026-06-01")
+
+
+def _free_tcp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _descendants(pid: int) -> set[int]:
+    import psutil
+
+    try:
+        return {p.pid for p in psutil.Process(pid).children(recursive=True)}
+    except psutil.NoSuchProcess:
+        return set()
+
+
+def _stop(proc: "subprocess.Popen[bytes]") -> None:
+    import signal
+    import subprocess
+
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)  # dask's own clean shutdown (the worker's nanny ends its worker process)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(tmp_path: Path) -> None:
+    """The README's one-machine cluster (``dask scheduler`` and ``dask worker`` on 127.0.0.1,
+    started as subprocesses): a two-case rehearsal sweep there gives the local pool's rows
+    (energies to the printed digits, the same status), its recordings land in the sweep's
+    directory (resolved before submission), the worker's working directory stays empty, and
+    no process the cases started outlives them."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from distributed import Client
+
+    spec = spec_from_mapping({"sweep": {"mode": "rehearsal", "planner": "orbit", "date": "2026-06-01",
+                                        "latitude_deg": [20.0, 40.0], "hours": 0.05}})
+    local = run_sweep(spec, tmp_path / "local", workers=2, progress=False, figures=False)
+    assert [r["status"] for r in local["results"]] == ["ok", "ok"], [r["error"] for r in local["results"]]
+
+    dask_bin = Path(sys.executable).with_name("dask")
+    port, dash = _free_tcp_port(), _free_tcp_port()
+    address = f"tcp://127.0.0.1:{port}"
+    worker_cwd, scratch, client_cwd = (tmp_path / d for d in ("worker-cwd", "scratch", "client-cwd"))
+    for d in (worker_cwd, scratch, client_cwd):
+        d.mkdir()
+    logs = [open(tmp_path / f"{n}.log", "wb") for n in ("scheduler", "worker")]
+    scheduler = subprocess.Popen([str(dask_bin), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                  "--dashboard-address", f"127.0.0.1:{dash}"], cwd=scratch, stdout=logs[0], stderr=subprocess.STDOUT)
+    worker = None
+    try:
+        worker = subprocess.Popen([str(dask_bin), "worker", address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1",
+                                   "--no-dashboard", "--local-directory", str(scratch)],
+                                  cwd=worker_cwd, stdout=logs[1], stderr=subprocess.STDOUT)
+        with Client(address, timeout="30s") as c:
+            c.wait_for_workers(1, timeout=60)
+        before = _descendants(worker.pid)
+        cwd = os.getcwd()
+        os.chdir(client_cwd)  # a relative --out is the client's, not the worker's
+        try:
+            on_dask = run_sweep(spec, "out", scheduler=address, progress=False, figures=False)
+        finally:
+            os.chdir(cwd)
+        out = client_cwd / "out"
+        assert on_dask["out"] == str(out)
+        assert [r["status"] for r in on_dask["results"]] == ["ok", "ok"], [r["error"] for r in on_dask["results"]]
+        for a, b in zip(local["results"], on_dask["results"]):
+            assert (a["latitude_deg"], a["status"]) == (b["latitude_deg"], b["status"])
+            for k in ("E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ"):
+                assert f"{a[k]:.2f}" == f"{b[k]:.2f}", k
+            assert Path(b["mcap"]).parent == out / "logs" and Path(b["mcap"]).is_file()
+        assert list(worker_cwd.iterdir()) == []
+        assert sorted(p.name for p in client_cwd.iterdir()) == ["out"]
+        deadline = time.monotonic() + 10.0
+        while _descendants(worker.pid) - before and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _descendants(worker.pid) - before  # no case, vehicle or forecast worker left behind
+    finally:
+        if worker is not None:
+            _stop(worker)
+        _stop(scheduler)
+        for f in logs:
+            f.close()
+    assert list(worker_cwd.iterdir()) == []
+
+
+def test_failed_rehearsal_case_line_names_the_whole_case(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                         capsys: pytest.CaptureFixture) -> None:
+    """A rehearsal case that cannot start (a polar night) is a failed row whose line on stderr
+    names every value of the case, the aircraft's own (longitude, radius) where the spec gives
+    none; nothing is written outside the sweep's directory (a relative --out is the caller's)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "polar.toml").write_text('[sweep]\nmode = "rehearsal"\nplanner = "orbit"\ndate = "2026-12-21"\n'
+                                         'latitude_deg = 80.0\nhours = 0.05\n"battery.specific_energy_Wh_per_kg" = 300\n')
+    assert main(["sweep", "polar.toml", "--out", "out", "--workers", "1"]) == 0
+    err = capsys.readouterr().err
+    (line,) = [ln for ln in err.splitlines() if "failed:" in ln]
+    for words in ("2026-12-21", "80.0000", "-106.6056", "radius 3000 m", "orbit", "0.05 h", "rehearsal", "martin2018",
+                  "battery.specific_energy_Wh_per_kg=300", "does not rise"):
+        assert words in line, (words, line)
+    assert "None" not in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "polar.toml"]

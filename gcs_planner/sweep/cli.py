@@ -16,7 +16,7 @@ from typing import Any, Callable
 from sitl_aircraft.params import ConfigError
 
 from .runner import run_sweep
-from .spec import load_spec
+from .spec import describe_row, load_spec
 
 __all__ = ["add_cli", "cmd_sweep"]
 
@@ -44,7 +44,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"  figure {f}")
     failed = [r for r in s["results"] if r.get("status") != "ok"]
     for r in failed[:5]:
-        print(f"  failed: {r.get('date') or r.get('season')} lat {r.get('latitude_deg')}: {r.get('error')}", file=sys.stderr)
+        print(f"  failed: {describe_row(r, spec.set_keys)}: {r.get('error')}", file=sys.stderr)
     return 0
 
 

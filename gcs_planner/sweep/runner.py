@@ -5,12 +5,23 @@ A batch is a list of :class:`~gcs_planner.sweep.spec.Case` of one group (aircraf
 values, planner, station radius, hours, reserve); :func:`run_batch` returns one result row
 (a dict) per case, in order.  It is a plain module-level function of picklable arguments, so
 the same batches run on any executor.
+
+A rehearsal case runs in a process of its own (``python -m gcs_planner.sweep.runner``, the
+case as JSON on stdin, its row as JSON on stdout), started from the worker with the sweep's
+``DIR/logs`` as its working directory: there the rehearsal has the main thread (its Ctrl-C
+handler) and may start its vehicle, solver and forecast processes (a Dask worker runs tasks
+in a thread of a daemonic process, which can do neither), everything it writes lands in the
+sweep's directory, and whatever it started ends with it.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import os
+import signal
+import subprocess
 import sys
 import time
 import traceback
@@ -83,7 +94,63 @@ def _model_batch(cases: Sequence[Case]) -> list[dict[str, Any]]:
     return rows  # type: ignore[return-value]
 
 
+#: The prefix of the row line a rehearsal case's process prints on stdout.
+ROW_PREFIX = "sweep-row "
+#: Wall seconds a rehearsal case's process gets to finish its recording after Ctrl-C (then it is killed).
+STOP_GRACE_S = 30.0
+
+
 def _rehearsal_case(case: Case, out_dir: Path) -> dict[str, Any]:
+    """The row of a rehearsal case, flown in a process of its own (see the module's docstring)
+    whose working directory is ``out_dir/logs``; ``out_dir`` must be absolute (resolved where
+    the sweep was started: a worker's working directory is not the user's)."""
+    if not out_dir.is_absolute():
+        raise ConfigError(f"the sweep's directory {out_dir} is not absolute (resolve it before the cases are submitted)")
+    logs = out_dir / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    job = json.dumps({"case": dataclasses.asdict(case), "out_dir": str(out_dir), "parent_pid": os.getpid()})
+    proc = subprocess.Popen([sys.executable, "-m", "gcs_planner.sweep.runner"], cwd=logs, stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = proc.communicate(job)
+    except BaseException:  # Ctrl-C or a cancelled task: the case finishes its recording, then ends
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.communicate(timeout=STOP_GRACE_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+        raise
+    for line in reversed(out.splitlines()):
+        if line.startswith(ROW_PREFIX):
+            return dict(json.loads(line[len(ROW_PREFIX):]))
+    last = next((ln.strip() for ln in reversed(err.splitlines()) if ln.strip()), "no message")
+    return _empty("failed", f"the case's process ended with status {proc.returncode} and no row: {last}")
+
+
+def _case_from_json(d: dict[str, Any]) -> Case:
+    """A :class:`Case` from its ``dataclasses.asdict`` (JSON: the overrides as lists)."""
+    return Case(**{**d, "overrides": tuple((str(k), v) for k, v in d["overrides"])})
+
+
+def _case_process_main() -> int:
+    """The process of one rehearsal case: ``{"case", "out_dir", "parent_pid"}`` as JSON on
+    stdin, one line ``sweep-row {...}`` on stdout.  An error of the case is its failed row."""
+    from gcs_planner.child_process import die_with_parent
+
+    job = json.loads(sys.stdin.read())
+    die_with_parent(int(job["parent_pid"]))  # a killed worker leaves no case (and so no vehicle) running
+    try:
+        row = _rehearsal_here(_case_from_json(job["case"]), Path(job["out_dir"]))
+    except Exception as exc:  # noqa: BLE001 - the case's row says what went wrong
+        row = _empty("failed", f"{type(exc).__name__}: {exc}")
+    sys.stdout.write(ROW_PREFIX + json.dumps(row) + "\n")
+    sys.stdout.flush()
+    return 0
+
+
+def _rehearsal_here(case: Case, out_dir: Path) -> dict[str, Any]:
+    """The row of a rehearsal case flown in this process (the main thread: its Ctrl-C handler)."""
     import numpy as np
 
     from gcs_planner.log.flight import load_flight
@@ -134,9 +201,12 @@ def run_batch(cases: Sequence[Case], out_dir: str | None = None) -> list[dict[st
     else:
         rows = []
         for c in cases:
+            if out_dir is None:
+                rows.append(_empty("failed", "a rehearsal case needs the sweep's directory (out_dir)"))
+                continue
             try:
-                rows.append(_rehearsal_case(c, Path(out_dir or ".")))
-            except Exception as exc:  # noqa: BLE001
+                rows.append(_rehearsal_case(c, Path(out_dir)))
+            except (ConfigError, OSError, ValueError) as exc:  # a relative directory, no process, no row
                 rows.append(_empty("failed", f"{type(exc).__name__}: {exc}"))
     wall = (time.perf_counter() - tic) / len(cases)
     for r in rows:
@@ -251,7 +321,7 @@ def run_sweep(spec: Any, out_dir: str | Path, *, workers: int | None = None, sch
     from .storage import ResultStore, clean
 
     tic = time.perf_counter()
-    out = Path(out_dir)
+    out = Path(out_dir).expanduser().resolve()  # here, not on a worker (whose working directory is its own)
     cases = spec.cases()
     keys = [c.key for c in cases]
     if len(set(keys)) != len(keys):
@@ -282,3 +352,7 @@ def run_sweep(spec: Any, out_dir: str | Path, *, workers: int | None = None, sch
 def _varying(spec: Any) -> list[str]:
     """Result columns that vary (a season sweep varies ``season``)."""
     return spec.varying()
+
+
+if __name__ == "__main__":
+    sys.exit(_case_process_main())

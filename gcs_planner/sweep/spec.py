@@ -35,7 +35,7 @@ from typing import Any, Mapping, Sequence
 from sitl_aircraft.mission import SEASONS, parse_date, utc_offset_of
 from sitl_aircraft.params import PRESETS, ConfigError, apply_overrides, load_params, read_toml, read_toml_file
 
-__all__ = ["Case", "SweepSpec", "load_spec", "spec_from_mapping", "MODES", "DIMENSIONS", "SETTINGS"]
+__all__ = ["Case", "SweepSpec", "load_spec", "spec_from_mapping", "describe_row", "MODES", "DIMENSIONS", "SETTINGS"]
 
 MODES = ("model", "rehearsal")
 PLANNERS = ("state-machine", "orbit", "nmpc")
@@ -86,6 +86,26 @@ class Case:
         lon = self.longitude_deg if self.longitude_deg is not None else site.longitude_deg
         return {"site.latitude_deg": float(lat), "site.longitude_deg": float(lon), "site.utc_offset_h": utc_offset_of(lon)}
 
+    def describe(self) -> str:
+        """The whole case in one line, the aircraft's own values where the case keeps them:
+        ``2026-06-01 at 30.0000, -106.6056 (UTC-7 h), radius 3000 m, orbit, 0.05 h, rehearsal,
+        martin2018, battery.specific_energy_Wh_per_kg=250`` (degrees, m, h)."""
+        start = self.date if self.date is not None else f"{self.season} (its published dawn)"
+        try:
+            base = _base(self.aircraft)
+        except ConfigError:  # an aircraft file gone since the sweep ran
+            site, radius = "the aircraft's site", (f"{self.station_radius_m:g} m" if self.station_radius_m else "the aircraft's")
+        else:
+            lat = self.latitude_deg if self.latitude_deg is not None else base.site.latitude_deg
+            lon = self.longitude_deg if self.longitude_deg is not None else base.site.longitude_deg
+            off = utc_offset_of(lon) if self.longitude_deg is not None else base.site.utc_offset_h
+            site = f"{lat:.4f}, {lon:.4f} (UTC{off:+g} h)"
+            radius = f"{self.station_radius_m or base.limits.station_radius:g} m"
+        values = "".join(f", {k}={v}" for k, v in self.overrides)
+        reserve = f", reserve {self.reserve_soc:g}" if self.reserve_soc else ""
+        return (f"{start} at {site}, radius {radius}, {self.planner}, {self.hours:g} h, {self.mode}, "
+                f"{self.aircraft}{values}{reserve}")
+
     def group(self) -> tuple:
         """What a model-mode batch shares (one aircraft, planner, station, horizon, reserve)."""
         return (self.aircraft, self.overrides, self.planner, self.station_radius_m, self.hours, self.reserve_soc)
@@ -131,6 +151,21 @@ class SweepSpec:
                             station_radius_m=radius, hours=hours, aircraft=aircraft, overrides=tuple(over),
                             reserve_soc=self.reserve_soc))
         return out
+
+
+def describe_row(row: Mapping[str, Any], set_keys: Sequence[str] = ()) -> str:
+    """:meth:`Case.describe` of a result row (its swept columns; ``set_keys``: the spec's
+    aircraft values by dotted name)."""
+    def num(k: str, default: Any = None) -> Any:
+        v = row.get(k)
+        return default if v is None or (isinstance(v, float) and math.isnan(v)) else v
+
+    case = Case(mode=str(row.get("mode") or "model"), planner=str(row.get("planner")), season=row.get("season") or None,
+                date=row.get("date") or None, latitude_deg=num("latitude_deg"), longitude_deg=num("longitude_deg"),
+                station_radius_m=float(num("station_radius_m", 0.0)), hours=float(num("hours", 0.0)),
+                aircraft=str(row.get("aircraft") or "martin2018"),
+                overrides=tuple((k, row[k]) for k in set_keys if row.get(k) is not None), reserve_soc=float(num("reserve_soc", 0.0)))
+    return case.describe()
 
 
 def _as_list(key: str, value: Any) -> list[Any]:
