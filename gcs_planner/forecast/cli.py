@@ -155,7 +155,7 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
     from .figure import forecast_figure
 
     start = _resolve_start(args)
-    variants = [parse_variant(v) for v in args.set] or [{}]
+    variants = [{}] + [parse_variant(v) for v in args.set]  # the nominal case first, always
     results = []
     for over in variants:
         station_over = {k: over[k] for k in over if k.startswith("station.")}

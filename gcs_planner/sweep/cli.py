@@ -42,6 +42,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(_summary_line(s))
     for f in s["figures"]:
         print(f"  figure {f}")
+    from .figures import calendar_lines  # per calendar panel and latitude: days that survive / are perpetual
+
+    for line in calendar_lines(s["results"], spec.varying()):
+        print(line)
     failed = [r for r in s["results"] if r.get("status") != "ok"]
     for r in failed[:5]:
         print(f"  failed: {describe_row(r, spec.set_keys)}: {r.get('error')}", file=sys.stderr)

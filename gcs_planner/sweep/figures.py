@@ -1,11 +1,13 @@
 """Figures of a sweep (matplotlib, Agg, PNG into the sweep's directory), chosen by which
 dimensions vary:
 
-* ``date`` and ``latitude_deg``: the feasibility calendar, day of year x latitude, colour the
-  margin (MJ above the reserve at the battery's lowest; negative a shortfall), the survival
-  contour (margin 0) solid, the perpetual contour (end minus start of the day, ``E_gain_MJ``
-  = 0: the day can be flown again) dashed.  One figure per combination of the other varying
-  dimensions.
+* ``date`` and ``latitude_deg``: the feasibility calendar (``calendar.png``), day of year (months
+  marked) x latitude, one panel per combination of the other varying dimensions (e.g. the
+  battery's specific energy), all on one colour scale: the colour is ``E_gain_MJ`` (battery at
+  the end minus at the start of the day, MJ; >= 0: the day can be flown again, perpetual),
+  the perpetual days outlined in black, the days that do not survive the night (``survives``
+  false: below the reserve or empty) hatched; on the right of each latitude row the number of
+  days that survive and that are perpetual (:func:`calendar_counts`).
 * ``station_radius_m``: the paper's Fig. 15 radius study, end-of-day energy against the
   station radius, one line per combination of the others.
 * one dimension alone: ``E_end_MJ`` and ``margin_MJ`` against it.
@@ -20,10 +22,17 @@ import re
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["make_figures", "calendar_figure"]
+__all__ = ["make_figures", "calendar_figure", "draw_calendar", "calendar_counts", "calendar_lines", "PERPETUAL_LABEL",
+           "SURVIVES_LABEL", "FAILS_LABEL"]
 
 #: Dimensions (result columns) a figure can vary along.
 _SWEPT = ("mode", "planner", "season", "date", "latitude_deg", "longitude_deg", "station_radius_m", "hours", "aircraft")
+#: Most panels of one calendar figure (more make further files on the same colour scale).
+MAX_PANELS = 6
+#: Legend entries of the calendar.
+PERPETUAL_LABEL = "perpetual (E_gain >= 0): inside the black outline"
+SURVIVES_LABEL = "survives the night: not hatched"
+FAILS_LABEL = "does not survive the night: hatched"
 
 
 def _plt() -> Any:
@@ -53,47 +62,205 @@ def _split(rows: Sequence[dict[str, Any]], varying: Sequence[str], along: Sequen
     return [(dict(zip(others, key)), g) for key, g in groups.items()]
 
 
-def calendar_figure(rows: Sequence[dict[str, Any]], path: Path, title: str = "") -> Path:
-    """The feasibility calendar of ``rows`` (one aircraft and planner; dates x latitudes)."""
+def _doy(r: dict[str, Any]) -> int:
+    return dt.date.fromisoformat(r["date"]).timetuple().tm_yday
+
+
+def _ok(r: dict[str, Any]) -> bool:
+    return r.get("status") == "ok"
+
+
+def _perpetual(r: dict[str, Any]) -> bool:
+    """A finished day whose battery ends at least where it started (``E_gain_MJ`` >= 0)."""
+    return _ok(r) and r.get("E_gain_MJ") is not None and float(r["E_gain_MJ"]) >= 0.0
+
+
+def _survives(r: dict[str, Any]) -> bool:
+    return _ok(r) and bool(r.get("survives"))
+
+
+def _panel_name(label: dict[str, Any]) -> str:
+    return ", ".join(f"{k} {v}" for k, v in label.items())
+
+
+def calendar_counts(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per latitude (ascending) of one calendar panel: ``latitude_deg``, ``days`` (distinct
+    dates), ``survives`` and ``perpetual`` (days, ``E_gain_MJ`` >= 0) and ``failed`` (rows
+    that did not finish, e.g. no dawn)."""
+    out = []
+    for lat in sorted({float(r["latitude_deg"]) for r in rows}):
+        g = [r for r in rows if float(r["latitude_deg"]) == lat]
+        out.append({"latitude_deg": lat, "days": len({r["date"] for r in g}), "survives": sum(map(_survives, g)),
+                    "perpetual": sum(map(_perpetual, g)), "failed": sum(not _ok(r) for r in g)})
+    return out
+
+
+def calendar_lines(rows: Sequence[dict[str, Any]], varying: Sequence[str]) -> list[str]:
+    """The calendar's counts as printed lines, per panel (the other varying dimensions) and
+    latitude row; none unless date and latitude both vary."""
+    if "date" not in varying or "latitude_deg" not in varying:
+        return []
+    lines = []
+    for label, g in _split(rows, varying, ["date", "latitude_deg"]):
+        counts = calendar_counts(g)
+        lines.append(f"  calendar{' ' + _panel_name(label) if label else ''}: days that survive the night / are perpetual "
+                     f"(E_gain >= 0), per latitude")
+        for c in counts:
+            lines.append(f"    lat {c['latitude_deg']:+6.1f} deg: survives {c['survives']:3d} / {c['days']}, "
+                         f"perpetual {c['perpetual']:3d} / {c['days']}" + (f", {c['failed']} failed" if c["failed"] else ""))
+    return lines
+
+
+def _edges(centres: Sequence[float], half: float) -> list[float]:
+    """Cell edges around sorted ``centres`` (midpoints; ``half`` beyond a lone value)."""
+    c = list(centres)
+    if len(c) == 1:
+        return [c[0] - half, c[0] + half]
+    mids = [(a + b) / 2.0 for a, b in zip(c[:-1], c[1:])]
+    return [c[0] - (mids[0] - c[0])] + mids + [c[-1] + (c[-1] - mids[-1])]
+
+
+def _outline(mask: Any, xe: Sequence[float], ye: Sequence[float]) -> list[list[tuple[float, float]]]:
+    """Segments of the boundary of the True cells of ``mask`` (lat x day) on the edges."""
+    n, m = mask.shape
+    segs = []
+    for i in range(n):
+        for j in range(m):
+            if not mask[i, j]:
+                continue
+            if i == 0 or not mask[i - 1, j]:
+                segs.append([(xe[j], ye[i]), (xe[j + 1], ye[i])])
+            if i == n - 1 or not mask[i + 1, j]:
+                segs.append([(xe[j], ye[i + 1]), (xe[j + 1], ye[i + 1])])
+            if j == 0 or not mask[i, j - 1]:
+                segs.append([(xe[j], ye[i]), (xe[j], ye[i + 1])])
+            if j == m - 1 or not mask[i, j + 1]:
+                segs.append([(xe[j + 1], ye[i]), (xe[j + 1], ye[i + 1])])
+    return segs
+
+
+def _month_ticks(ax: Any, year: int) -> None:
+    """Major ticks at the first of each month (labelled Jan..Dec), day-of-year axis."""
+    starts = [dt.date(year, mo, 1).timetuple().tm_yday for mo in range(1, 13)]
+    ax.set_xticks(starts, [dt.date(year, mo, 1).strftime("%b") for mo in range(1, 13)], ha="left")
+
+
+def calendar_norm(rows: Sequence[dict[str, Any]]) -> Any:
+    """The colour scale of ``E_gain_MJ`` shared by every panel: diverging at 0 (red: the day
+    loses energy, green: perpetual), symmetric about 0 to the largest magnitude, MJ."""
+    from matplotlib.colors import Normalize
+
+    g = [abs(float(r["E_gain_MJ"])) for r in rows if _ok(r) and r.get("E_gain_MJ") is not None]
+    lim = max(g) if g and max(g) > 0 else 1.0
+    return Normalize(vmin=-lim, vmax=lim)
+
+
+def calendar_cmap() -> Any:
+    """Reds below 0 (darker: more energy lost over the day), greens from 0 up (perpetual):
+    the hue changes at E_gain = 0, so a pale cell still reads on the right side."""
     import numpy as np
+    from matplotlib import colormaps
+    from matplotlib.colors import ListedColormap
 
-    plt = _plt()
-    doys = sorted({dt.date.fromisoformat(r["date"]).timetuple().tm_yday for r in rows})
-    lats = sorted({float(r["latitude_deg"]) for r in rows})
-    margin = np.full((len(lats), len(doys)), np.nan)
-    gain = np.full_like(margin, np.nan)
-    di = {d: i for i, d in enumerate(doys)}
-    li = {l: i for i, l in enumerate(lats)}
-    for r in rows:
-        if r.get("status") != "ok":
-            continue
-        i, j = li[float(r["latitude_deg"])], di[dt.date.fromisoformat(r["date"]).timetuple().tm_yday]
-        margin[i, j], gain[i, j] = _num(r.get("margin_MJ")), _num(r.get("E_gain_MJ"))
-    fig, ax = plt.subplots(figsize=(10, 4.8), constrained_layout=True)
-    lim = np.nanmax(np.abs(margin)) if np.isfinite(margin).any() else 1.0
-    X, Y = np.meshgrid(doys, lats)
-    mesh = ax.pcolormesh(X, Y, np.ma.masked_invalid(margin), cmap="RdYlGn", vmin=-lim, vmax=lim, shading="nearest")
-    fig.colorbar(mesh, ax=ax, label="margin at the lowest battery, MJ (negative: shortfall)")
-    handles = []
-    if len(doys) > 1 and len(lats) > 1:
-        from matplotlib.lines import Line2D
+    neg = colormaps["Reds"](np.linspace(0.85, 0.15, 128))
+    pos = colormaps["Greens"](np.linspace(0.3, 0.9, 128))
+    return ListedColormap(np.vstack([neg, pos]), name="e_gain")
 
-        if np.isfinite(margin).any() and np.nanmin(margin) < 0.0 < np.nanmax(margin):
-            ax.contour(X, Y, margin, levels=[0.0], colors="k", linewidths=1.6)
-        if np.isfinite(gain).any() and np.nanmin(gain) < 0.0 < np.nanmax(gain):
-            ax.contour(X, Y, gain, levels=[0.0], colors="k", linewidths=1.2, linestyles="--")
-        handles = [Line2D([], [], color="k", lw=1.6, label="survives (margin 0)"),
-                   Line2D([], [], color="k", lw=1.2, ls="--", label="perpetual (end = start of day)")]
-        ax.legend(handles=handles, loc="upper right", fontsize=8)
-    failed = [r for r in rows if r.get("status") != "ok"]
-    if failed:
-        ax.scatter([dt.date.fromisoformat(r["date"]).timetuple().tm_yday for r in failed],
-                   [float(r["latitude_deg"]) for r in failed], marker="x", color="0.3", s=12, label="failed (no dawn)")
-    ax.set_xlabel("day of year")
-    ax.set_ylabel("latitude, deg")
-    ax.set_title(title or "Feasibility calendar")
+
+def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]]]], title: str = "", norm: Any = None) -> Any:
+    """The feasibility calendar figure (matplotlib Figure): one panel per (label, rows) (one
+    aircraft variant and planner each; dates x latitudes), all on ``norm`` (default
+    :func:`calendar_norm` of all rows) and one colour bar; returns the figure."""
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import LineCollection
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch, Rectangle
+
+    all_rows = [r for _, g in panels for r in g]
+    norm = norm or calendar_norm(all_rows)
+    n = len(panels)
+    fig = Figure(figsize=(11, 1.2 + 3.3 * n), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.atleast_1d(fig.subplots(n, 1, sharex=True, sharey=True, squeeze=False)[:, 0])
+    year = min(dt.date.fromisoformat(r["date"]) for r in all_rows).year
+    mesh = None
+    any_failed = any(not _ok(r) for r in all_rows)
+    for ax, (label, rows) in zip(axes, panels):
+        doys = sorted({_doy(r) for r in rows})
+        lats = sorted({float(r["latitude_deg"]) for r in rows})
+        gain = np.full((len(lats), len(doys)), np.nan)
+        surv = np.zeros(gain.shape, dtype=bool)
+        perp = np.zeros(gain.shape, dtype=bool)
+        done = np.zeros(gain.shape, dtype=bool)
+        di = {d: i for i, d in enumerate(doys)}
+        li = {v: i for i, v in enumerate(lats)}
+        for r in rows:
+            i, j = li[float(r["latitude_deg"])], di[_doy(r)]
+            done[i, j] = _ok(r)
+            if _ok(r):
+                gain[i, j] = _num(r.get("E_gain_MJ"))
+                surv[i, j], perp[i, j] = _survives(r), _perpetual(r)
+        xe = _edges(doys, 0.5)
+        ye = _edges(lats, 2.5)
+        mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(gain), cmap=calendar_cmap(), norm=norm, shading="flat")
+        mesh.set_gid("calendar-mesh")
+        for i in range(len(lats)):  # hatch each run of days that do not survive
+            j = 0
+            while j < len(doys):
+                if done[i, j] and not surv[i, j]:
+                    k = j
+                    while k + 1 < len(doys) and done[i, k + 1] and not surv[i, k + 1]:
+                        k += 1
+                    ax.add_patch(Rectangle((xe[j], ye[i]), xe[k + 1] - xe[j], ye[i + 1] - ye[i], fill=False, hatch="///",
+                                           edgecolor="0.2", lw=0.0, zorder=2))
+                    j = k + 1
+                else:
+                    j += 1
+        segs = _outline(perp, xe, ye)
+        if segs:
+            ax.add_collection(LineCollection(segs, colors="k", linewidths=1.8, zorder=3, capstyle="projecting"))
+        failed = [r for r in rows if not _ok(r)]
+        if failed:
+            ax.scatter([_doy(r) for r in failed], [float(r["latitude_deg"]) for r in failed], marker="x", color="0.3", s=12,
+                       zorder=4)
+        ax.set_xlim(xe[0], xe[-1])
+        ax.set_ylim(ye[0], ye[-1])
+        ax.set_yticks(lats)
+        ax.set_ylabel("latitude, deg")
+        ax.set_title(_panel_name(label) or "", fontsize=10, loc="left")
+        counts = {c["latitude_deg"]: c for c in calendar_counts(rows)}
+        right = ax.twinx()
+        right.set_ylim(ax.get_ylim())
+        right.set_yticks(lats, [f"{counts[v]['survives']} | {counts[v]['perpetual']}" for v in lats], fontsize=8)
+        right.set_ylabel(f"days survive | perpetual\n(of {len(doys)})", fontsize=8)
+        right.set_gid("counts")
+        _month_ticks(ax, year)
+        ax.tick_params(axis="x", labelbottom=True)
+        top = ax.secondary_xaxis("top")
+        top.tick_params(labelsize=7)
+        if ax is axes[0]:
+            top.set_xlabel("day of year", fontsize=8)
+    axes[-1].set_xlabel(f"date ({year}; ticks: the first of each month)")
+    fig.colorbar(mesh, ax=list(axes), label="E_gain: battery at the end minus the start of the day, MJ\n(>= 0: perpetual)",
+                 shrink=0.9)
+    handles = [Patch(facecolor="none", edgecolor="k", lw=1.8, label=PERPETUAL_LABEL),
+               Patch(facecolor="white", edgecolor="0.5", lw=0.5, label=SURVIVES_LABEL),
+               Patch(facecolor="white", edgecolor="0.2", lw=0.5, hatch="///", label=FAILS_LABEL)]
+    if any_failed:
+        handles.append(Line2D([], [], marker="x", color="0.3", ls="none", label="failed (no dawn)"))
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8)
+    fig.suptitle(title or "Feasibility calendar")
+    return fig
+
+
+def calendar_figure(rows: Sequence[dict[str, Any]], path: Path, title: str = "",
+                    panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]]]] | None = None, norm: Any = None) -> Path:
+    """Write the feasibility calendar (PNG) of ``rows`` (one panel) or of ``panels`` ((label,
+    rows) each, on one colour scale) to ``path``."""
+    fig = draw_calendar(panels if panels is not None else [({}, rows)], title, norm)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -151,12 +318,11 @@ def make_figures(rows: Sequence[dict[str, Any]], varying: Sequence[str], out_dir
     if not rows or not varying:
         return paths
     if "date" in varying and "latitude_deg" in varying:
-        for label, g in itertools.islice(_split(rows, varying, ["date", "latitude_deg"]), max_figures):
-            name = "calendar" + (f"-{_slug(label)}" if label else "") + ".png"
-            t = title or "Feasibility calendar"
-            if label:
-                t += " (" + ", ".join(f"{k} {v}" for k, v in label.items()) + ")"
-            paths.append(calendar_figure(g, out_dir / name, t))
+        groups = _split(rows, varying, ["date", "latitude_deg"])[:max_figures * MAX_PANELS]
+        norm = calendar_norm([r for _, g in groups for r in g])  # one colour scale over every panel and file
+        for k in range(0, len(groups), MAX_PANELS):
+            name = "calendar.png" if k == 0 else f"calendar-{k // MAX_PANELS + 1}.png"
+            paths.append(calendar_figure([], out_dir / name, title or "Feasibility calendar", groups[k:k + MAX_PANELS], norm))
     if "station_radius_m" in varying:
         paths.append(_radius_figure(rows, varying, out_dir / "radius.png", title))
     if len(varying) == 1 and varying[0] not in ("station_radius_m",):
