@@ -234,9 +234,9 @@ def test_calendar_months_one_colour_scale_and_legend(calendar_run) -> None:
     meshes = [c for ax in fig.axes for c in ax.collections if c.get_gid() == "calendar-mesh"]
     assert len(meshes) == 2
     assert len({(m.norm.vmin, m.norm.vmax) for m in meshes}) == 1  # one colour scale
-    assert meshes[0].norm.vmin == -meshes[0].norm.vmax
-    ok_gain = [abs(r["E_gain_MJ"]) for r in rows if r["status"] == "ok"]
-    assert meshes[0].norm.vmax == pytest.approx(max(ok_gain))
+    ok_gain = [r["E_gain_MJ"] for r in rows if r["status"] == "ok"]
+    assert (meshes[0].norm.vmin, meshes[0].norm.vmax) == pytest.approx((min(ok_gain), max(ok_gain)))  # all panels' rows
+    assert meshes[0].norm(0.0) == 0.5
     assert sum(a.get_label() == "<colorbar>" for a in fig.axes) == 1
     panel_axes = [a for a in fig.axes if any(c.get_gid() == "calendar-mesh" for c in a.collections)]
     for ax in panel_axes:

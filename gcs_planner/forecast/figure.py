@@ -250,14 +250,14 @@ def draw_forecast(forecasts: Sequence[Forecast], title: str = "") -> Any:
         ax.grid(alpha=0.3)
         ax.set_xlim(x0, x1)
     span_h = (ref.t[-1] - ref.t[0]) / 3600.0
-    step = max(1, int(round(span_h / 10.0)))
+    step = next((k for k in (1, 2, 3, 4, 6, 12, 24) if span_h / k <= 12.0), 24)  # hours between ticks
     fmt = mdates.DateFormatter("%H:%M\n%d %b")
-    ax_h.xaxis.set_major_locator(mdates.HourLocator(interval=step))
+    ax_h.xaxis.set_major_locator(mdates.HourLocator(byhour=range(0, 24, step)) if step < 24 else mdates.DayLocator())
     ax_h.xaxis.set_major_formatter(fmt)
     ax_h.set_xlabel(f"local standard time ({_offset_name(off)})")
     shift = off / 24.0
     utc = ax_e.secondary_xaxis("top", functions=(lambda v: v - shift, lambda v: v + shift))
-    utc.xaxis.set_major_locator(mdates.HourLocator(interval=step))
+    utc.xaxis.set_major_locator(mdates.HourLocator(byhour=range(0, 24, step)) if step < 24 else mdates.DayLocator())
     utc.xaxis.set_major_formatter(mdates.DateFormatter("%H:%M\n%d %b"))
     utc.set_xlabel("UTC")
     utc.set_gid("utc")

@@ -146,13 +146,15 @@ def _month_ticks(ax: Any, year: int) -> None:
 
 
 def calendar_norm(rows: Sequence[dict[str, Any]]) -> Any:
-    """The colour scale of ``E_gain_MJ`` shared by every panel: diverging at 0 (red: the day
-    loses energy, green: perpetual), symmetric about 0 to the largest magnitude, MJ."""
-    from matplotlib.colors import Normalize
+    """The colour scale of ``E_gain_MJ`` shared by every panel: from the lowest to the highest
+    value of all ``rows`` (MJ), each side of 0 on its own half of the colour map (red: the day
+    loses energy, green: perpetual), so the hue changes exactly at 0."""
+    from matplotlib.colors import TwoSlopeNorm
 
-    g = [abs(float(r["E_gain_MJ"])) for r in rows if _ok(r) and r.get("E_gain_MJ") is not None]
-    lim = max(g) if g and max(g) > 0 else 1.0
-    return Normalize(vmin=-lim, vmax=lim)
+    g = [float(r["E_gain_MJ"]) for r in rows if _ok(r) and r.get("E_gain_MJ") is not None]
+    big = max((abs(v) for v in g), default=1.0) or 1.0
+    eps = 0.02 * big  # one side empty: a sliver of it, so 0 stays the centre
+    return TwoSlopeNorm(vcenter=0.0, vmin=min(min(g, default=-big), -eps), vmax=max(max(g, default=big), eps))
 
 
 def calendar_cmap() -> Any:
