@@ -67,25 +67,142 @@ def parse_variant(text: str) -> dict[str, Any]:
 
 def start_from_recording(path: Path, at_h: float | None) -> ForecastStart:
     """The recorded state ``at_h`` hours after the recording's first state (the last one if
-    None), with the recording's vehicle aircraft and station."""
-    from gcs_planner.log.flight import load_flight
+    None), with the recording's vehicle aircraft and station.
 
-    fl = load_flight(path)
-    if fl.recorded is None:
+    The same state as :func:`gcs_planner.log.flight.load_flight` gives (the states sorted by
+    vehicle time, the first at or after first + ``at_h`` h less 1 us), read through the MCAP
+    index: the ``/config`` chunk, the state topic's log times from the message indexes, and
+    only the chunks around the first, the last and the asked state.  A file without an index
+    (truncated, or still being written) is read whole, with a line on stderr when it is large.
+    """
+    import bisect
+    import sys
+    import warnings
+
+    from gcs_planner.log import topics as tp
+    from gcs_planner.log.reader import RecordingError, open_recording
+    from gcs_planner.log.run_config import AssumedConfigWarning, RunConfigError, vehicle_params_of
+
+    tol_s = 1e-5  # payload t vs log time [s]: the recorder writes round(t * 1e9) ns
+    win_ns = 1_000_000  # half-width of the span of log time read about a state [ns]
+
+    class Unindexed(Exception):
+        """The index cannot place the states: read all of them."""
+
+    def decoded(msgs: Any, strict: bool) -> list[tuple[float, np.ndarray]]:
+        """(t [s], x (7,) SI) of the states among ``msgs`` that load_flight decodes, file order;
+        ``strict``: raise Unindexed on a state the index cannot place."""
+        out = []
+        for msg in msgs:
+            try:
+                data = json.loads(msg.data)
+            except ValueError:
+                continue
+            if not isinstance(data, dict):
+                continue
+            data.setdefault("t", msg.log_time_ns * 1e-9)
+            try:
+                st = tp.from_dict(tp.VehicleState, data)
+                t_s = float(st.t)
+                x = np.array([np.nan if getattr(st, n) is None else getattr(st, n) for n in STATE], dtype=float)
+            except (TypeError, ValueError):  # a field missing, or not a number
+                continue
+            if not math.isfinite(t_s):
+                continue
+            if strict and abs(t_s - msg.log_time_ns * 1e-9) > tol_s:
+                raise Unindexed
+            out.append((t_s, x))
+        return out
+
+    if not Path(path).is_file():
+        raise ForecastError(f"recording {path} {'is not a file' if Path(path).exists() else 'does not exist'}")
+    try:
+        reader = open_recording(path)
+        config = None
+        for msg in reader.iter_messages([tp.CONFIG_TOPIC]):
+            try:
+                data = json.loads(msg.data)
+            except ValueError:
+                continue
+            if isinstance(data, dict):
+                config = data  # the run's configuration: the first one
+                break
+        times = reader.message_times(tp.STATE_TOPIC)  # sorted log times [ns], None: no index
+
+        def window(lo_ns: int, hi_ns: int) -> list[tuple[float, np.ndarray]]:
+            return decoded(reader.iter_messages([tp.STATE_TOPIC], start_ns=lo_ns, end_ns=hi_ns), True)
+
+        def first_from(t_s: float | None) -> tuple[float, np.ndarray] | None:
+            """The first state (by t, then file order) with t >= t_s (any if None)."""
+            assert times
+            j = 0 if t_s is None else bisect.bisect_left(times, int((t_s - tol_s) * 1e9) - win_ns)
+            if j == len(times):
+                return None
+            lo = times[j]  # every state logged before lo has t < t_s
+            hi = lo + 2 * win_ns
+            while True:
+                got = [s for s in window(lo, hi) if t_s is None or s[0] >= t_s]
+                best = min(got, key=lambda s: s[0]) if got else None  # min keeps the first of equals
+                if best is not None and best[0] <= hi * 1e-9 - tol_s or hi >= times[-1]:
+                    return best  # no state logged after hi comes before it
+                k = bisect.bisect_right(times, hi)
+                hi = times[min(k + 8, len(times) - 1)] + win_ns
+
+        def last() -> tuple[float, np.ndarray] | None:
+            """The last state (by t, then file order)."""
+            assert times
+            hi = times[-1]
+            lo = hi - 2 * win_ns
+            while True:
+                best = None
+                for s in window(lo, hi):
+                    if best is None or s[0] >= best[0]:  # the last of equals, as a stable sort has it
+                        best = s
+                if best is not None and best[0] >= lo * 1e-9 + tol_s or lo <= times[0]:
+                    return best  # no state logged before lo comes after it
+                k = bisect.bisect_left(times, lo)
+                lo = times[max(k - 9, 0)] - win_ns
+
+        try:
+            if not times:
+                raise Unindexed  # no index (None), or no states in it: the scan says which
+            first, final = first_from(None), last()
+            if first is None or final is None:
+                raise Unindexed
+            t0, t_last = first[0], final[0]
+            if at_h is not None and not (math.isfinite(at_h) and 0.0 <= at_h <= (t_last - t0) / 3600.0 + 1e-9):
+                raise ForecastError(f"--at {at_h!r} h is outside the recording (0 to {(t_last - t0) / 3600.0:.3f} h)")
+            pick = final if at_h is None else first_from(t0 + at_h * 3600.0 - 1e-6) or final
+        except Unindexed:
+            if times is None and reader.size_bytes > 16 * 2**20:
+                print(f"forecast: {path} has no index (truncated, or still being written): reading all "
+                      f"{reader.size_bytes / 2**20:.0f} MB of it", file=sys.stderr, flush=True)
+            states = decoded(reader.iter_messages([tp.STATE_TOPIC]), False)
+            if not states:
+                raise ForecastError(f"{path}: no vehicle states recorded") from None
+            t = np.array([s[0] for s in states])
+            order = np.argsort(t, kind="stable")
+            t = t[order]
+            t0 = float(t[0])
+            if at_h is None:
+                k = t.size - 1
+            else:
+                if not (math.isfinite(at_h) and 0.0 <= at_h <= (t[-1] - t[0]) / 3600.0 + 1e-9):
+                    raise ForecastError(f"--at {at_h!r} h is outside the recording (0 to {(t[-1] - t[0]) / 3600.0:.3f} h)") from None
+                k = min(int(np.searchsorted(t, t[0] + at_h * 3600.0 - 1e-6)), t.size - 1)
+            pick = states[int(order[k])]
+    except RecordingError as exc:
+        raise ForecastError(f"cannot read {path}: {exc}") from None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AssumedConfigWarning)  # no full /config: refused below
+        try:
+            _, _, rc = vehicle_params_of(config, str(path))
+        except RunConfigError as exc:
+            raise ForecastError(str(exc)) from None
+    if rc is None:
         raise ForecastError(f"{path}: no /config record (an older recording): its aircraft is unknown")
-    t = fl.t
-    if t.size == 0:
-        raise ForecastError(f"{path}: no vehicle states recorded")
-    if at_h is None:
-        k = t.size - 1
-    else:
-        if not (math.isfinite(at_h) and 0.0 <= at_h <= (t[-1] - t[0]) / 3600.0 + 1e-9):
-            raise ForecastError(f"--at {at_h!r} h is outside the recording (0 to {(t[-1] - t[0]) / 3600.0:.3f} h)")
-        k = min(int(np.searchsorted(t, t[0] + at_h * 3600.0 - 1e-6)), t.size - 1)
-    x = np.array([fl.states[name][k] for name in STATE], dtype=float)
-    v = fl.vehicle
-    station = Station(v.station_radius, v.station_radius_hard)
-    return ForecastStart(float(t[k]), x, fl.recorded.vehicle_params, station, f"{path} at {(t[k] - t[0]) / 3600.0:.3f} h")
+    t_k, x = pick
+    return ForecastStart(t_k, x, rc.vehicle_params, Station(*rc.station_radii()), f"{path} at {(t_k - t0) / 3600.0:.3f} h")
 
 
 def start_from_file(path: Path, params: AircraftParams, station: Station) -> ForecastStart:

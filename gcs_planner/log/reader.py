@@ -10,7 +10,10 @@
   never modified.
 
 Message order: :meth:`RecordingReader.iter_messages` yields messages in *file order* (the order
-they were written), not sorted by log time. Log time is vehicle time, which can go backwards on a
+they were written), not sorted by log time.  It can be limited to a span of log time: a complete
+file then reads only the chunks whose span (chunk index) meets it, and
+:meth:`RecordingReader.message_times` lists a topic's log times from the chunks' message indexes
+without decompressing any chunk (together: one message near a given time in milliseconds). Log time is vehicle time, which can go backwards on a
 vehicle restart; sort by ``log_time_ns`` yourself if you need vehicle-time order.
 
 Times: ``log_time_ns`` is vehicle time, ``publish_time_ns`` wall time, both integer nanoseconds
@@ -66,6 +69,9 @@ _MAGIC_SIZE: Final = len(MCAP_MAGIC)
 _FOOTER_OPCODE: Final = 0x02
 _FOOTER_BODY_SIZE: Final = 8 + 8 + 4
 _FOOTER_RECORD_SIZE: Final = 1 + 8 + _FOOTER_BODY_SIZE
+_MESSAGE_INDEX_OPCODE: Final = 0x07
+#: Opcode, length, channel id and records length of a MessageIndex record [bytes].
+_MESSAGE_INDEX_HEAD: Final = struct.Struct("<BQHI")
 
 #: Exceptions the mcap readers raise on short or corrupt input. mcap 1.6 raises ``EndOfFile`` only
 #: when a read returns nothing at all; a short read surfaces as ``struct.error`` (short integer),
@@ -525,9 +531,18 @@ class RecordingReader:
                 self._metadata[record.name] = dict(record.metadata)
 
     # --------------------------------------------------------------------------- queries
-    def iter_messages(self, topics: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+    def iter_messages(
+        self,
+        topics: Iterable[str] | None = None,
+        *,
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+    ) -> Iterator[RecordedMessage]:
         """Yield the messages (all, or of the given topics) in file order (not log-time order).
 
+        ``start_ns`` / ``end_ns`` (log time, vehicle ns since the UNIX epoch, both inclusive)
+        keep only the messages logged within them; a complete file then reads only the chunks
+        whose span of log time (chunk index) meets them, a truncated one is still read whole.
         For a truncated file only the readable part is yielded, the same every time.
 
         Raises:
@@ -537,17 +552,83 @@ class RecordingReader:
         if topics is not None:
             wanted = frozenset([topics] if isinstance(topics, str) else topics)
         if self._summary is None:
-            yield from self._iter_streamed(_Scan(self.path, self.size_bytes), wanted, collect=False)
+            streamed = self._iter_streamed(_Scan(self.path, self.size_bytes), wanted, collect=False)
+            if start_ns is None and end_ns is None:
+                yield from streamed
+                return
+            lo = -1 if start_ns is None else start_ns
+            hi = 2**64 if end_ns is None else end_ns
+            yield from (m for m in streamed if lo <= m.log_time_ns <= hi)
             return
-        yield from self._iter_indexed(self._summary, wanted)
+        yield from self._iter_indexed(self._summary, wanted, start_ns, end_ns)
+
+    def message_times(self, topic: str) -> list[int] | None:
+        """The log times [ns, vehicle time since the UNIX epoch] of every message on ``topic``,
+        sorted, read from the chunks' message indexes alone (no chunk is decompressed).
+
+        None when the file has no usable index for it: a truncated file (no summary), chunks
+        written without message indexes, or a message index that does not check out (wrong
+        record, channel or length); read the messages themselves then.  ``[]``: no message
+        on ``topic``.
+        """
+        summary = self._summary
+        if summary is None:
+            return None
+        ids = {cid for cid, ch in summary.channels.items() if ch.topic == topic}
+        times: list[int] = []
+        if not ids:
+            return times
+        try:
+            with open(self.path, "rb") as f:
+                for chunk_index in summary.chunk_indexes:
+                    offsets = chunk_index.message_index_offsets
+                    if not offsets:
+                        return None  # a chunk without message indexes: it may hold the topic
+                    for cid in ids & offsets.keys():
+                        got = self._index_times(f, offsets[cid], cid)
+                        if got is None:
+                            return None
+                        times.extend(got)
+        except OSError:
+            return None
+        times.sort()
+        return times
+
+    def _index_times(self, f: IO[bytes], offset: int, channel_id: int) -> list[int] | None:
+        """The log times of the MessageIndex record at ``offset`` for ``channel_id`` [ns], or
+        None if there is no such intact record there."""
+        head_size = _MESSAGE_INDEX_HEAD.size
+        if not _MAGIC_SIZE <= offset <= self.size_bytes - head_size:
+            return None
+        f.seek(offset)
+        head = f.read(head_size)
+        if len(head) != head_size:
+            return None
+        opcode, length, cid, records_len = _MESSAGE_INDEX_HEAD.unpack(head)
+        if (opcode != _MESSAGE_INDEX_OPCODE or cid != channel_id or records_len % 16
+                or length != 2 + 4 + records_len or offset + head_size + records_len > self.size_bytes):
+            return None
+        body = f.read(records_len)
+        if len(body) != records_len:
+            return None
+        pairs = struct.unpack(f"<{records_len // 8}Q", body)  # (log time, offset in the chunk) each
+        return list(pairs[0::2])
 
     def _iter_indexed(
-        self, summary: Summary, wanted: frozenset[str] | None
+        self,
+        summary: Summary,
+        wanted: frozenset[str] | None,
+        start_ns: int | None = None,
+        end_ns: int | None = None,
     ) -> Iterator[RecordedMessage]:
         """Messages of a complete file, chunk by chunk through the chunk indexes (file order);
-        chunks without a wanted topic (per their message indexes) are skipped unread."""
+        chunks without a wanted topic (per their message indexes) or outside the span of log
+        time [start_ns, end_ns] (per their chunk index) are skipped unread."""
         infos = {cid: _channel_info(ch, summary.schemas) for cid, ch in summary.channels.items()}
         chunk_indexes = sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
+        lo = -1 if start_ns is None else start_ns
+        hi = 2**64 if end_ns is None else end_ns
+        timed = start_ns is not None or end_ns is not None
         try:
             with open(self.path, "rb") as f:
                 for chunk_index in chunk_indexes:
@@ -555,6 +636,8 @@ class RecordingReader:
                     if wanted is not None and ids and not any(
                         cid in infos and infos[cid].topic in wanted for cid in ids
                     ):
+                        continue
+                    if timed and (chunk_index.message_end_time < lo or chunk_index.message_start_time > hi):
                         continue
                     chunk = _read_record_at(f, chunk_index.chunk_start_offset, self.size_bytes)
                     if not isinstance(chunk, Chunk):
@@ -565,7 +648,7 @@ class RecordingReader:
                         if not isinstance(record, Message):
                             continue
                         info = infos[record.channel_id]
-                        if wanted is None or info.topic in wanted:
+                        if (wanted is None or info.topic in wanted) and lo <= record.log_time <= hi:
                             yield _message(info, record)
         except (*_CHUNK_ERRORS, OSError) as exc:
             raise RecordingError(
