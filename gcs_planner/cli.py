@@ -35,7 +35,7 @@ def _cmd_trim(args: argparse.Namespace) -> int:
     from sitl_aircraft.trim import TrimSolver
 
     p = load_params(args.aircraft)
-    tr = TrimSolver(p).min_power_orbit(radius=args.radius)
+    tr = TrimSolver(p).station_orbit(args.radius)  # too tight a circle: one line naming the smallest radius
     d = tr.as_dict()
     if args.json:
         _print_json({"aircraft": p.name, **d})

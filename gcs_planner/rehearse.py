@@ -422,8 +422,13 @@ def signing_key_file() -> Iterator[tuple[bytes, Path]]:
 def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[str, Any]:
     """Run one rehearsal end to end; returns the summary (see :func:`summarise`).  ``faults``:
     test hooks (:mod:`gcs_planner.faults`)."""
+    from sitl_aircraft.trim import TrimSolver
+
     params = cfg.vehicle_params()
     station = cfg.station.resolve(params)  # the one station: planners, NMPC, the vehicle's fence and orbit
+    # the vehicle starts on the station's orbit at h_min: too tight a circle is one line naming
+    # the smallest radius (StationRadiusError) now, not a vehicle that never comes up
+    TrimSolver(params).station_orbit(station.radius)
     t_start = cfg.t_start(params)  # on the node grid from dawn (or the exact start)
     vehicle_cfg = load_vehicle_config(cfg.vehicle_config) if cfg.vehicle_config else VehicleConfig()
     cfg.out_dir.mkdir(parents=True, exist_ok=True)

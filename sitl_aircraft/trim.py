@@ -25,13 +25,21 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .model import aero, atmosphere, dynamics, propulsion
-from .params import AircraftParams
+from .params import AircraftParams, ConfigError
 
-__all__ = ["Trim", "TrimError", "TrimSolver", "TrimTable", "initial_state"]
+__all__ = ["Trim", "TrimError", "StationRadiusError", "TrimSolver", "TrimTable", "initial_state", "MAX_RADIUS_M"]
+
+#: The largest ground radius searched for a steady orbit, m (a station's own upper limit).
+MAX_RADIUS_M = 1e6
 
 
 class TrimError(RuntimeError):
     """No steady flight exists for the requested condition (or IPOPT failed to find it)."""
+
+
+class StationRadiusError(TrimError, ConfigError):
+    """A station circle too tight to be flown as a steady level orbit at h_min (the bank limit
+    holds the turn): a configuration error whose message names the smallest radius that can be."""
 
 
 @dataclass(frozen=True)
@@ -127,6 +135,53 @@ class TrimSolver:
         lim = self.p.limits
         return self.solve(lim.h_min if h is None else h, lim.station_radius if radius is None else radius)
 
+    def _has_orbit(self, h: float, radius: float) -> bool:
+        try:
+            self.solve(h, radius)
+        except TrimError:
+            return False
+        return True
+
+    def smallest_radius(self, h: float | None = None, tol: float = 0.5) -> float:
+        """The smallest ground radius (m) of a steady level orbit at altitude ``h`` (m; default
+        h_min), found by bisecting the trim over the radius to within ``tol`` (m) and rounded up
+        to the metre (so the radius returned has an orbit).  About V^2 / (g tan(bank_max)) at the
+        slowest speed the wing holds level (the bank limit binds, not the thrust).  TrimError
+        when no radius up to :data:`MAX_RADIUS_M` has one (no level flight at that altitude)."""
+        h = self.p.limits.h_min if h is None else float(h)
+        lo, hi = 10.0, 1000.0
+        if self._has_orbit(h, lo):
+            return lo
+        while not self._has_orbit(h, hi):
+            lo, hi = hi, 2.0 * hi
+            if hi > MAX_RADIUS_M:
+                raise TrimError(f"no steady level flight of {self.p.name} at h = {h:.0f} m at any radius up to {MAX_RADIUS_M / 1e3:.0f} km")
+        while hi - lo > tol:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if self._has_orbit(h, mid) else (mid, hi)
+        r = float(math.ceil(hi))
+        return r if self._has_orbit(h, r) else hi
+
+    def station_orbit(self, radius: float | None = None) -> Trim:
+        """The minimum-power level orbit at h_min on a station of ``radius`` (m; default the
+        aircraft's): what the vehicle starts on and the orbit baseline flies.
+        :class:`StationRadiusError` when the circle is too tight for a steady orbit there,
+        naming the smallest radius that has one (and the one the state machine's climb to h_max
+        needs in full)."""
+        lim = self.p.limits
+        r = lim.station_radius if radius is None else float(radius)
+        try:
+            return self.min_power_orbit(radius=r)
+        except TrimError:
+            r_min = self.smallest_radius(lim.h_min)  # TrimError (no level flight at all) propagates
+            if r >= r_min:
+                raise
+            r_top = self.smallest_radius(lim.h_max)
+            raise StationRadiusError(
+                f"station radius {r:g} m is too tight for {self.p.name}: no steady orbit at h_min = {lim.h_min:.0f} m within "
+                f"its bank limit of {lim.bank_max_deg:g} deg; the smallest radius there is {r_min:.0f} m "
+                f"({r_top:.0f} m for the state machine to climb to h_max = {lim.h_max:.0f} m)") from None
+
 
 @dataclass(frozen=True)
 class TrimTable:
@@ -135,6 +190,12 @@ class TrimTable:
     ``level``: minimum-power level orbit; ``climb``: the same speed climbing at ``climb_gamma``;
     ``glide``: the same speed with minimum thrust and the shallowest steady descent.
     Each array row is (V, T, alpha, bank, gamma, power).
+
+    The table runs from h_min up to h_max, or up to the highest altitude (to a few metres)
+    where the station's circle can still be flown steadily (:attr:`ceiling`): the air thins
+    with height, the slowest level speed rises and a tight circle would need more bank than
+    the limit allows (a circle flown at h_min only: its one row, twice).  A station too tight
+    even at h_min is a :class:`StationRadiusError`.
     """
 
     h: np.ndarray
@@ -143,21 +204,53 @@ class TrimTable:
     glide: np.ndarray
     climb_gamma: float
 
+    #: The altitude resolution of the ceiling, m.
+    CEILING_TOL_M = 5.0
+
+    @property
+    def ceiling(self) -> float:
+        """The table's top, m: h_max, or lower where the station's circle stops being flyable."""
+        return float(self.h[-1])
+
     @classmethod
     def compute(cls, solver: TrimSolver, climb_gamma: float, radius: float | None = None, step: float = 250.0) -> "TrimTable":
+        """Rows every ``step`` m from h_min to h_max (or the ceiling) on a circle of ``radius``
+        (m; default the aircraft's station radius), climbing at ``climb_gamma`` (rad)."""
         lim = solver.p.limits
         r = lim.station_radius if radius is None else radius
         hs = np.append(np.arange(lim.h_min, lim.h_max, step), lim.h_max)
-        rows: dict[str, list] = {"level": [], "climb": [], "glide": []}
-        prev = None
+
+        def row(h: float, guess: Trim | None) -> tuple[Trim, Trim, Trim]:
+            lv = solver.solve(h, r, guess=guess)
+            cl = solver.solve(h, r, V=lv.V, gamma=climb_gamma, guess=lv)
+            gl = solver.solve(h, r, V=lv.V, thrust=lim.thrust_min, gamma=None, guess=lv)
+            return lv, cl, gl
+
+        solver.station_orbit(r)  # a circle too tight at h_min: the error names the smallest radius
+        done: list[tuple[float, tuple[Trim, Trim, Trim]]] = []
         for h in hs:
-            lv = solver.solve(float(h), r, guess=prev)
-            cl = solver.solve(float(h), r, V=lv.V, gamma=climb_gamma, guess=lv)
-            gl = solver.solve(float(h), r, V=lv.V, thrust=lim.thrust_min, gamma=None, guess=lv)
-            prev = lv
-            for key, tr in (("level", lv), ("climb", cl), ("glide", gl)):
-                rows[key].append((tr.V, tr.thrust, tr.alpha, tr.bank, tr.gamma, tr.power))
-        return cls(h=hs, climb_gamma=climb_gamma, **{k: np.array(v) for k, v in rows.items()})
+            try:
+                done.append((float(h), row(float(h), done[-1][1][0] if done else None)))
+            except TrimError:
+                if not done:
+                    raise
+                lo, hi = done[-1][0], float(h)  # the circle flies at lo, not at hi: the ceiling is between
+                top = None
+                while hi - lo > cls.CEILING_TOL_M:
+                    mid = 0.5 * (lo + hi)
+                    try:
+                        top = (mid, row(mid, done[-1][1][0]))
+                        lo = mid
+                    except TrimError:
+                        hi = mid
+                if top is not None and top[0] == lo:
+                    done.append(top)
+                break
+        if len(done) == 1:  # a circle flown at h_min only: its row twice (a table interpolates between two rows)
+            done.append(done[0])
+        rows = {key: np.array([(t.V, t.thrust, t.alpha, t.bank, t.gamma, t.power) for _, trims in done for t in trims[i:i + 1]])
+                for i, key in enumerate(("level", "climb", "glide"))}
+        return cls(h=np.array([h for h, _ in done]), climb_gamma=climb_gamma, **rows)
 
     def at(self, kind: str, h: float) -> tuple[float, float, float, float, float, float]:
         """(V, T, alpha, bank, gamma, power) of ``kind`` at altitude ``h`` (clamped to the table)."""

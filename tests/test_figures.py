@@ -123,6 +123,7 @@ def test_labels_do_not_overlap(drawn) -> None:
     assert len(anns) >= 10
     boxes = [(a.get_gid(), a.get_window_extent(r)) for a in anns]
     for i, (na, a) in enumerate(boxes):
+        assert anns[i].get_visible() and anns[i]._check_xy(r), na  # drawn (not dropped as off its axes)
         ax_box = anns[i].axes.get_window_extent(r)  # inside its panel
         assert ax_box.x0 - 1 <= a.x0 and a.x1 <= ax_box.x1 + 1 and ax_box.y0 - 1 <= a.y0 and a.y1 <= ax_box.y1 + 1, na
         for nb, b in boxes[i + 1:]:

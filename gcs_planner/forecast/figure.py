@@ -52,9 +52,10 @@ def _hhmm(t: float, offset_h: float) -> str:
     return dt.datetime.fromtimestamp(round(t) + offset_h * 3600.0, dt.timezone.utc).strftime("%H:%M")
 
 
-def _nights(f: Forecast) -> list[tuple[float, float]]:
-    """(start, end) UNIX s of the nights within the forecast span."""
-    t0, t1 = float(f.t[0]), float(f.t[-1])
+def _nights(f: Forecast, t0: float | None = None, t1: float | None = None) -> list[tuple[float, float]]:
+    """(start, end) UNIX s of the nights of ``f``'s sun within [t0, t1] (s; default: its span)."""
+    t0 = float(f.t[0]) if t0 is None else t0
+    t1 = float(f.t[-1]) if t1 is None else t1
     events = sorted([(s, "set") for s in f.sunsets] + [(r, "rise") for r in f.sunrises])
     out = []
     dark = not events or events[0][1] == "rise"  # before the first sunrise it is night
@@ -111,7 +112,7 @@ def _place(fig: Any, items: Sequence[tuple[Any, Any, list[tuple[float, float]]]]
             ann.xyann = (dx, dy)
             ann.set_horizontalalignment("left" if dx > 0 else "right")
             ann.set_verticalalignment("bottom" if dy > 0 else "top")
-            bb = ann.get_window_extent(renderer).expanded(1.0, 1.0).padded(_GAP_PX)
+            bb = ann.get_window_extent(renderer).padded(_GAP_PX)
             out = (max(inside.x0 - bb.x0, 0) + max(bb.x1 - inside.x1, 0)) * bb.height \
                 + (max(inside.y0 - bb.y0, 0) + max(bb.y1 - inside.y1, 0)) * bb.width
             cost = out + sum(_overlap(bb, p) for p in placed)
@@ -151,8 +152,9 @@ def draw_forecast(forecasts: Sequence[Forecast], title: str = "") -> Any:
     fig = Figure(figsize=(11, 9.5), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     ax_e, ax_s, ax_h = fig.subplots(3, 1, sharex=True, height_ratios=[2.2, 1.4, 1.0])
-    x0, x1 = _clock(ref.t[0], off)[0], _clock(ref.t[-1], off)[0]
-    for a, b in _nights(ref):
+    x0 = _clock(min(float(f.t[0]) for f in forecasts), off)[0]  # every variant's whole span
+    x1 = _clock(max(float(f.t[-1]) for f in forecasts), off)[0]
+    for a, b in _nights(ref, min(float(f.t[0]) for f in forecasts), max(float(f.t[-1]) for f in forecasts)):
         for ax in (ax_e, ax_s, ax_h):
             ax.axvspan(_clock(a, off)[0], _clock(b, off)[0], color="0.88", zorder=0, lw=0)
 
@@ -202,19 +204,22 @@ def draw_forecast(forecasts: Sequence[Forecast], title: str = "") -> Any:
     for ax in (ax_e, ax_s):
         ax.axhline(0.0, color="k", lw=0.7)
     ax_s.axhline(100.0, color="0.4", lw=0.7, ls=":")
-    ax_e.set_ylim(min(ax_e.get_ylim()[0], e_low * 1.08 if e_low < 0 else -2.0), None)
+    top = max(f.capacity for f in forecasts) / 1e6
+    ax_e.set_ylim(min(ax_e.get_ylim()[0], e_low * 1.08 if e_low < 0 else -2.0), top * 1.12)  # headroom: the sun's labels
     soc_min = min(min(100.0 * float(np.min(f.E)) / f.capacity for f in forecasts), 0.0)
-    ax_s.set_ylim(soc_min * 1.08 - 3.0, 108.0)
+    ax_s.set_ylim(soc_min * 1.08 - 3.0, 110.0)
 
     suns = sorted({round(t) for f in forecasts for t in f.sunsets if f.t[0] <= t <= f.t[-1]})
     rises = sorted({round(t) for f in forecasts for t in f.sunrises if f.t[0] <= t <= f.t[-1]})
     for kind, times in (("sunset", suns), ("sunrise", rises)):
-        for t in times:
+        for n_sun, t in enumerate(times):
             xs = _clock(t, off)[0]
             for ax in (ax_e, ax_s, ax_h):
                 ax.axvline(xs, color="0.35", lw=0.9, ls="-." if kind == "sunset" else ":", zorder=1)
+            if n_sun >= 2:  # lines for all; clock times for the first two (they change by minutes a day)
+                continue
             ann = ax_e.annotate(f"{kind} {_hhmm(t, off)}", (xs, 1.0), xycoords=("data", "axes fraction"),
-                                textcoords="offset points", xytext=(3, -3), fontsize=8, color="0.2", gid=f"event:{kind}:",
+                                textcoords="offset points", annotation_clip=False, xytext=(3, -3), fontsize=8, color="0.2", gid=f"event:{kind}:",
                                 bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
             labels.append((ann, ax_e, _top_candidates()))
     if suns or rises:
@@ -229,14 +234,14 @@ def draw_forecast(forecasts: Sequence[Forecast], title: str = "") -> Any:
 
     if e_low < 0.0:
         ann = ax_e.annotate("energy missing (battery empty)", (0.0, 0.0), xycoords=("axes fraction", "data"),
-                            textcoords="offset points", xytext=(4, -4), fontsize=8, color="#a3281e", gid="event:missing:",
+                            textcoords="offset points", annotation_clip=False, xytext=(4, -4), fontsize=8, color="#a3281e", gid="event:missing:",
                             bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
         labels.insert(0, (ann, ax_e, [(4, -4 - 12 * k) for k in range(8)]))
     order = {"lowest": 0, "empty": 1, "full": 2}
     for kind, name, xm, ym, colour, text, marker in sorted(marks, key=lambda m: order[m[0]]):
         ax_e.plot([xm], [ym], marker=marker, ms=7, color=colour, mec="k", mew=0.6, ls="none", zorder=5,
                   gid=f"marker:{kind}:{name}", clip_on=False)
-        ann = ax_e.annotate(text, (xm, ym), textcoords="offset points", xytext=(6, 9), fontsize=8, color=colour,
+        ann = ax_e.annotate(text, (xm, ym), textcoords="offset points", annotation_clip=False, xytext=(6, 9), fontsize=8, color=colour,
                             gid=f"event:{kind}:{name}", arrowprops=dict(arrowstyle="-", lw=0.6, color=colour, shrinkA=0, shrinkB=3),
                             bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
         labels.append((ann, ax_e, _point_candidates()))

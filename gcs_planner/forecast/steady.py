@@ -53,7 +53,10 @@ N_SUB = 3
 
 @lru_cache(maxsize=16)
 def trim_table(params: AircraftParams, climb_gamma: float, radius: float) -> TrimTable:
-    """The state machine's trim schedule of an aircraft (cached: about 0.2 s to build)."""
+    """The state machine's trim schedule of an aircraft on a circle of ``radius`` (m), climbing
+    at ``climb_gamma`` (rad), up to h_max or the circle's ceiling (cached: about 0.2 s to
+    build).  :class:`~sitl_aircraft.trim.StationRadiusError` (a configuration error naming the
+    smallest radius) when the circle is too tight at h_min."""
     return TrimTable.compute(TrimSolver(params), climb_gamma, radius=radius)
 
 
@@ -86,7 +89,7 @@ class SteadyFlyer:
             raise ValueError(f"unknown baseline {kind!r}; choose one of {', '.join(KINDS)}")
         self.p, self.kind, self.dt = params, kind, float(dt)
         self.table = trim_table(params, float(climb_gamma), float(station.radius))
-        self.rule = StageRule.of(params)
+        self.rule = StageRule.of(params).below(self.table.ceiling)  # a tight circle's table ends below h_max
         self.radius = float(station.radius)
         self._sub = (np.arange(n_sub) + 0.5) / n_sub  # fractions of a step's turn where the sun is evaluated
         tb = self.table
@@ -161,6 +164,6 @@ class SteadyFlyer:
             psi = np.mod(psi + turn, 2.0 * math.pi)
             # altitude: the climb and the glide move it, a level stage holds its altitude
             h_next = h_fly + v * np.sin(gam) * dt
-            h = np.where(stage == 2, np.minimum(h_next, lim.h_max), np.where(stage == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), h_fly))
+            h = np.where(stage == 2, np.minimum(h_next, rule.h_max), np.where(stage == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), h_fly))
             out_h[:, k + 1], out_e[:, k + 1], out_st[:, k + 1] = h, e, stage
         return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc)

@@ -144,11 +144,13 @@ class BaselineFlyer:
         self.climb_gamma = climb_gamma
         self.solver = trim_solver or TrimSolver(p)
         self.radius = (station or Station.of(p)).radius
-        self.level0 = self.solver.min_power_orbit(radius=self.radius)
+        self.level0 = self.solver.station_orbit(self.radius)  # too tight a circle: a StationRadiusError naming the smallest
         self.table = TrimTable.compute(self.solver, climb_gamma, radius=self.radius) if kind == "state-machine" else None
         self.loop = ClosedLoop(p, dt, DEFAULT_RATES, chunks=(chunk, 1))
         self.u = np.array([self.level0.thrust, self.level0.alpha, self.level0.bank])  # last command
         self.rule = StageRule.of(p, drain_margin, full_margin)
+        if self.table is not None:  # the climb ends where the circle stops being flyable (below h_max on a tight one)
+            self.rule = self.rule.below(self.table.ceiling)
         self.stage = 1
         self.h_level = p.limits.h_min
         self._sun_up: bool | None = None  # the sun's side of the horizon at the last decision

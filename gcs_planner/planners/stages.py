@@ -13,6 +13,7 @@ vectorised quasi-steady forecast (:mod:`gcs_planner.forecast.steady`) both call 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,6 +47,12 @@ class StageRule:
     def of(cls, p: AircraftParams, drain_margin: float = DEFAULT_DRAIN_MARGIN, full_margin: float = DEFAULT_FULL_MARGIN) -> "StageRule":
         cap = p.battery.capacity
         return cls(full=(1.0 - full_margin) * cap, draining=(1.0 - drain_margin) * cap, h_min=p.limits.h_min, h_max=p.limits.h_max)
+
+    def below(self, ceiling: float) -> "StageRule":
+        """The rule with the climb ending at ``ceiling`` (m) where that is below h_max: the
+        highest altitude at which the station's circle is flown steadily
+        (:attr:`sitl_aircraft.trim.TrimTable.ceiling`)."""
+        return dataclasses.replace(self, h_max=min(self.h_max, float(ceiling)))
 
 
 def next_stage(rule: StageRule, stage: Any, h_level: Any, h: Any, e: Any, sunrise: Any = False) -> tuple[Any, Any]:
