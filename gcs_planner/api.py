@@ -151,11 +151,12 @@ def run_rehearsal(*, site: str | None = None, progress: bool = False, **options:
     return run(RehearsalConfig(progress=progress, **options))
 
 
-def forecast_from(recording: str | pathlib.Path, *, at_h: float | None = None, planner: str = "state-machine", hours: float = 24.0,
+def forecast_from(recording: str | pathlib.Path, *, at_h: float | None = None, planner: str | None = None, hours: float = 0.0,
              reserve_soc: float = 0.0) -> Forecast:
     """Will the battery last the night, from the state recorded ``at_h`` hours after a
     recording's first state (default its last), with the recorded aircraft and station, as
-    ``gcs-planner forecast --from``: ``planner`` flown for ``hours`` h, the reserve
+    ``gcs-planner forecast --from``: ``planner`` flown (default: the recording's own, the NMPC
+    as its day model) through the coming night and for at least ``hours`` h, the reserve
     ``reserve_soc`` (0-1) of the capacity.  Returns :class:`gcs_planner.forecast.Forecast`
     (``t`` UNIX s, ``h`` m, ``E`` J; ``summary()``: ``margin_MJ``, ``survives``, ...).
 
@@ -164,8 +165,8 @@ def forecast_from(recording: str | pathlib.Path, *, at_h: float | None = None, p
         or a bad horizon or reserve.
     """
     from gcs_planner.forecast.cli import start_from_recording
-    from gcs_planner.forecast.model import forecast as run
+    from gcs_planner.forecast.model import forecast as run, planner_of_run
 
     start = start_from_recording(pathlib.Path(recording), at_h)
-    return run(start.params, start.station, start.t, start.state_for(start.params), planner=planner, hours=hours,
+    return run(start.params, start.station, start.t, start.state_for(start.params), planner=planner or planner_of_run(start.planner), hours=hours,
                reserve_soc=reserve_soc)

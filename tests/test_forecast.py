@@ -13,14 +13,13 @@ import numpy as np
 import pytest
 
 from gcs_planner.cli import main
-from gcs_planner.forecast.in_loop import AFTER_SUNRISE_H, night_horizon_h
-from gcs_planner.forecast.model import Forecast, forecast
+from gcs_planner.forecast.model import Forecast, forecast, night_window
 from gcs_planner.log.flight import load_flight
 from gcs_planner.planners.baselines import fly_baseline
 from gcs_planner.planners.stages import StageRule, infer_stage, next_stage
 from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import SEASONS, Station, dawn_utc
-from sitl_aircraft.params import load_params
+from sitl_aircraft.params import apply_overrides, load_params
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import initial_state
 
@@ -30,6 +29,11 @@ STATION = Station.of(P)
 
 def _dawn(season: str) -> float:
     return dawn_utc(SEASONS[season], P.site)
+
+
+def _at(f: Forecast, t: float) -> float:
+    """The forecast's battery at UNIX ``t``, J."""
+    return float(np.interp(t, f.t, f.E))
 
 
 def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict | None, str]:
@@ -46,8 +50,9 @@ def test_steady_orbit_day_matches_the_truth_model(season: str) -> None:
     """The orbit baseline's whole day: end-of-day battery within 0.02 MJ of the 1 s truth."""
     truth = fly_baseline(P, SEASONS[season], "orbit")
     f = forecast(P, STATION, _dawn(season), initial_state(P), planner="orbit", hours=24.0)
-    assert f.E[-1] / 1e6 == pytest.approx(truth.battery[-1] / 1e6, abs=0.02)
-    assert f.E.min() / 1e6 == pytest.approx(truth.battery.min() / 1e6, abs=0.02)
+    day = f.t <= f.t[0] + 86400.0
+    assert _at(f, f.t[0] + 86400.0) / 1e6 == pytest.approx(truth.battery[-1] / 1e6, abs=0.02)
+    assert f.E[day].min() / 1e6 == pytest.approx(truth.battery.min() / 1e6, abs=0.02)
 
 
 @pytest.mark.parametrize("season", ["winter", "spring", pytest.param("summer", marks=pytest.mark.slow),
@@ -57,15 +62,26 @@ def test_steady_state_machine_day_matches_the_truth_model(season: str) -> None:
     same ceiling; the steady glide reaches h_min about 100 s early (docs/design.md, "Forecast")."""
     truth = fly_baseline(P, SEASONS[season], "state-machine")
     f = forecast(P, STATION, _dawn(season), initial_state(P), planner="state-machine", hours=24.0)
-    assert f.E[-1] / 1e6 == pytest.approx(truth.battery[-1] / 1e6, abs=0.3)
+    assert _at(f, f.t[0] + 86400.0) / 1e6 == pytest.approx(truth.battery[-1] / 1e6, abs=0.3)
     assert f.h.max() == pytest.approx(truth.states[:, STATE.h].max(), abs=100.0)
 
 
-def test_a_24_h_forecast_is_interactive() -> None:
-    """Correctness of the speed claim's setting (the time itself is in benchmarks/): a day of
-    60 s steps, 1441 samples, from a state."""
-    f = forecast(P, STATION, _dawn("winter"), initial_state(P), hours=24.0)
-    assert f.t.size == 1441 and f.t[-1] - f.t[0] == pytest.approx(86400.0)
+def test_a_forecast_covers_the_whole_night_to_the_mornings_lowest_point() -> None:
+    """From the winter dawn state every planner's forecast runs through the next night to the
+    morning's lowest battery, 45-50 min after the next sunrise (the battery still drains
+    then); a longer ``hours`` is flown in full; the lowest point is the night's end."""
+    t0 = _dawn("winter")
+    _, rise = night_window(P.site, P.solar, t0)
+    for planner in ("nmpc", "state-machine", "orbit"):
+        f = forecast(P, STATION, t0, initial_state(P), planner=planner)
+        s = f.summary()
+        assert 40 * 60 <= f.night_end - rise <= 55 * 60 and f.t[-1] == f.night_end, planner
+        assert s["t_min_utc"] == s["t_night_end_utc"] and s["E_min_MJ"] == pytest.approx(f.E[-1] / 1e6)
+        assert np.all(np.diff(f.E[f.t >= rise][:5]) < 0)  # still draining just after sunrise
+    longer = forecast(P, STATION, t0, initial_state(P), hours=48.0)
+    assert longer.t[-1] - t0 == pytest.approx(48 * 3600.0) and longer.night_end == forecast(P, STATION, t0, initial_state(P)).night_end
+    # the state machine's lowest point of that night (the issue's --hours 48 figure: 15.63 MJ at 08:02 local)
+    assert forecast(P, STATION, t0, initial_state(P), planner="state-machine").summary()["E_min_MJ"] == pytest.approx(15.63, abs=0.05)
 
 
 # -- the answer ---------------------------------------------------------------------------------
@@ -94,9 +110,20 @@ def test_the_stage_rule_starts_a_new_day_at_sunrise() -> None:
     stages, _ = next_stage(rule, np.array([1, 2, 3, 4]), np.full(4, 20e3), np.array([18288.0, 24289.0, 20e3, 18300.0]),
                            np.array([rule.full, rule.full, rule.draining - 1, 1e6]))
     assert list(stages) == [2, 3, 4, 5]
-    st, hl = infer_stage(rule, np.array([18288.0, 21000.0, 21000.0, 21000.0]), np.array([0.0, 0.03, 0.0, -0.01]),
+    st, hl = infer_stage(rule, np.array([18288.0, 21000.0, 21000.0, 21000.0]), np.array([0.0, 500.0, -100.0, -100.0]),
                          np.array([30e6, rule.full, rule.full, rule.draining - 1]))
     assert list(st) == [1, 2, 3, 4] and hl[2] == 21000.0
+
+
+def test_the_state_machines_stage_comes_from_the_energy_balance_not_the_path_angle() -> None:
+    """A state above h_min with a full battery: climbing in the morning sun and holding in the
+    evening whatever its flight-path angle (an NMPC climbs and dives on every orbit)."""
+    t0 = _dawn("winter")
+    for dt_h, gamma, climbs in ((4.0, -0.05, True), (4.0, 0.05, True), (9.0, 0.05, False), (9.0, -0.05, False)):
+        x = initial_state(P)
+        x[STATE.h], x[STATE.gamma], x[STATE.E] = 21000.0, gamma, P.battery.capacity
+        f = forecast(P, STATION, t0 + dt_h * 3600.0, x, planner="state-machine")
+        assert (f.h[10] > 21000.0 + 50.0) == climbs, (dt_h, gamma)
 
 
 def test_a_two_day_forecast_climbs_again_on_the_second_day() -> None:
@@ -105,26 +132,34 @@ def test_a_two_day_forecast_climbs_again_on_the_second_day() -> None:
     assert f.h[day2].max() > P.limits.h_max - 10.0
 
 
-def test_night_horizon_goes_through_the_coming_night() -> None:
+def test_the_night_a_state_faces() -> None:
+    """In daylight (from the apparent sunrise on: the dawn state, 30 s before the geometric
+    one, included) the next sunset and the sunrise after it; at night the coming sunrise."""
     t = _dawn("winter")
     rises, sets = SunTable.compute(P.site, P.solar, t - 600, t + 2 * 86400).crossings()
     next_rise = next(r for r in rises if r > sets[0])
-    assert night_horizon_h(P, t + 60.0) == pytest.approx((next_rise - t - 60.0) / 3600.0 + AFTER_SUNRISE_H, abs=0.01)
-    at_night = sets[0] + 3600.0
-    assert night_horizon_h(P, at_night) == pytest.approx((next_rise - at_night) / 3600.0 + AFTER_SUNRISE_H, abs=0.01)
+    for t_day in (t, t + 60.0, sets[0] - 60.0):
+        ss, rr = night_window(P.site, P.solar, t_day)
+        assert ss == pytest.approx(sets[0], abs=1.0) and rr == pytest.approx(next_rise, abs=1.0)
+    assert night_window(P.site, P.solar, sets[0] + 3600.0) == (None, pytest.approx(next_rise, abs=1.0))
+    assert night_window(P.site, P.solar, t - 3600.0)[1] == pytest.approx(rises[0] if rises[0] < sets[0] else t, abs=120.0)
+    arctic = apply_overrides(P, {"site.latitude_deg": 78.0, "site.longitude_deg": 15.0})  # December: polar night
+    assert night_window(arctic.site, arctic.solar, t) == (None, None)
 
 
 # -- the command line ---------------------------------------------------------------------------
 
 def test_winter_from_dawn_survives_and_a_200_Wh_per_kg_battery_does_not(capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path) -> None:
     code, s, _ = _run(capsys, "forecast", "--season", "winter", "--json")
-    assert code == 0 and s["survives"] and s["margin_MJ"] > 15.0
-    assert s["E_end_MJ"] == pytest.approx(20.17, abs=0.05)  # the state machine's winter day (Table 12: 19.91)
+    assert code == 0 and s["survives"] and s["planner"] == "nmpc" and s["margin_MJ"] > 25.0
+    assert s["t_min_utc"] == s["t_night_end_utc"] > "2016-12-22T14:15"  # the next morning's lowest point, after sunrise
     code, s, _ = _run(capsys, "forecast", "--season", "winter", "--set", "battery.specific_energy_Wh_per_kg=200",
                       "--set", "battery.specific_energy_Wh_per_kg=250,propulsion.payload_power=400", "--out", str(tmp_path), "--json")
-    assert code == 0 and not s["survives"] and s["margin_MJ"] < 0 and s["t_empty_utc"] is not None
-    assert s["capacity_MJ"] == pytest.approx(200 * 136.7 * 3600 / 1e6)
-    assert [v["set"] for v in s["variants"]] == [{"battery.specific_energy_Wh_per_kg": 200},
+    assert code == 0 and s["survives"] and s["set"] == {}  # the top level: the nominal case, always flown first
+    weak = s["variants"][1]
+    assert not weak["survives"] and weak["margin_MJ"] < 0 and weak["t_empty_utc"] is not None
+    assert weak["capacity_MJ"] == pytest.approx(200 * 136.7 * 3600 / 1e6)
+    assert [v["set"] for v in s["variants"]] == [{}, {"battery.specific_energy_Wh_per_kg": 200},
                                                   {"battery.specific_energy_Wh_per_kg": 250, "propulsion.payload_power": 400}]
     assert pathlib.Path(s["figure"]).stat().st_size > 20_000
 
@@ -136,7 +171,9 @@ def test_forecast_from_a_state_file(capsys: pytest.CaptureFixture[str], tmp_path
     path = tmp_path / "state.json"
     path.write_text(json.dumps(state))
     code, s, _ = _run(capsys, "forecast", "--state", str(path), "--hours", "12", "--reserve-soc", "0.2", "--json")
-    assert code == 0 and s["t_start_utc"] == "2016-12-21T22:00:00Z" and s["E_start_MJ"] == pytest.approx(170.0) and s["survives"]
+    assert code == 0 and s["t_start_utc"] == "2016-12-21T22:00:00Z" and s["E_start_MJ"] == pytest.approx(170.0)
+    # 15:00 local with 170 MJ: 12 h would look fine, the whole night (to the morning's lowest point) does not clear a 20 % reserve
+    assert s["t_min_utc"] == s["t_night_end_utc"] > "2016-12-22T14:15" and not s["survives"]
     assert s["reserve_MJ"] == pytest.approx(0.2 * P.battery.capacity / 1e6)
     assert s["margin_MJ"] == pytest.approx(s["E_min_MJ"] - s["reserve_MJ"])
 
@@ -202,15 +239,19 @@ def test_forecast_from_a_recorded_state_matches_the_rehearsal(tmp_path: pathlib.
     res = _cli("rehearse", "--planner", "state-machine", "--hours", "3", "--out", str(tmp_path), "--quiet", "--json")
     assert res.returncode == 0, res.stderr
     mcap = json.loads(res.stdout)["mcap"]
-    fc = _cli("forecast", "--from", mcap, "--at", "1", "--hours", "2", "--json")
+    fc = _cli("forecast", "--from", mcap, "--at", "1", "--json")
     assert fc.returncode == 0, fc.stderr
     s = json.loads(fc.stdout)
+    assert s["planner"] == "state-machine"  # the recording's own planner
     fl = load_flight(mcap)
     t = fl.t
+    k1 = int(np.argmin(np.abs(t - (t[0] + 3600.0))))
     k = int(np.argmin(np.abs(t - (t[0] + 3 * 3600.0))))
     assert abs(t[k] - (t[0] + 3 * 3600.0)) <= 1.0
-    actual = fl.states["E"][k] / 1e6
-    assert s["E_end_MJ"] == pytest.approx(actual, rel=0.005)
+    f = forecast(fl.recorded.vehicle_params, Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard), t[k1],
+                 np.array([fl.states[name][k1] for name in STATE]), planner="state-machine")
+    assert f.summary()["E_min_MJ"] == pytest.approx(s["E_min_MJ"], abs=1e-9)
+    assert _at(f, t[k]) / 1e6 == pytest.approx(fl.states["E"][k] / 1e6, rel=0.005)
 
     from gcs_planner.log.reader import open_recording
 
@@ -222,7 +263,7 @@ def test_forecast_from_a_recorded_state_matches_the_rehearsal(tmp_path: pathlib.
     first = recs[0]
     x0 = np.array([fl.states[name][0] for name in STATE])
     again = forecast(fl.recorded.vehicle_params, Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard), t[0], x0,
-                     hours=night_horizon_h(fl.recorded.vehicle_params, t[0])).summary()
+                     planner="state-machine").summary()
     assert first["margin_MJ"] == pytest.approx(again["margin_MJ"], abs=1e-9) and first["survives"]
 
 
@@ -256,7 +297,7 @@ def test_forecast_from_a_live_vehicle() -> None:
     t0 = dawn_utc(SEASONS["summer"], P.site)
     start = np.datetime64(s["t_start_utc"].rstrip("Z")).astype("datetime64[s]").astype(float)
     assert 0.0 <= start - t0 < 3600.0 and s["E_start_MJ"] == pytest.approx(P.battery.initial_energy / 1e6, abs=0.5)
-    assert s["source"] == f"udpin:127.0.0.1:{port}" and s["hours"] == pytest.approx(6.0)
+    assert s["source"] == f"udpin:127.0.0.1:{port}" and s["hours"] > 24.0  # at least 6 h: through the night
 
 
 def test_no_live_vehicle_is_one_line() -> None:
@@ -267,11 +308,23 @@ def test_no_live_vehicle_is_one_line() -> None:
 
 
 @pytest.mark.slow
-def test_an_nmpc_forecast_flies_the_nmpc_loop(capsys: pytest.CaptureFixture[str]) -> None:
-    code, s, _ = _run(capsys, "forecast", "--season", "winter", "--planner", "nmpc", "--hours", "0.3", "--json")
-    assert code == 0 and s["planner"] == "nmpc" and s["hours"] == pytest.approx(0.3, abs=0.01)
-    orbit = forecast(P, STATION, _dawn("winter"), initial_state(P), planner="orbit", hours=0.3).summary()
-    assert s["E_end_MJ"] == pytest.approx(orbit["E_end_MJ"], abs=0.5)  # 18 min at dawn: little to gain or lose
+def test_the_nmpc_day_model_agrees_with_the_nmpc_loop_over_a_night_and_a_morning(capsys: pytest.CaptureFixture[str],
+                                                                                  tmp_path: pathlib.Path) -> None:
+    """``--planner nmpc-loop`` flies the NMPC itself (in its loop, on the 1 s truth) from a state
+    at night; the default ``nmpc`` day model gives the same lowest battery within 2 % and the
+    same time within 20 min (the whole-day comparison: benchmarks/bench_forecast.py)."""
+    x = initial_state(P)
+    state = {"t_utc": "2016-12-21T12:30:00Z", **{k: float(v) for k, v in zip(STATE, x)}}  # 05:30 local, 1.75 h before sunrise
+    state["E"] = 60e6
+    path = tmp_path / "night.json"
+    path.write_text(json.dumps(state))
+    code, loop, _ = _run(capsys, "forecast", "--state", str(path), "--planner", "nmpc-loop", "--json")
+    assert code == 0 and loop["planner"] == "nmpc-loop"
+    code, model, _ = _run(capsys, "forecast", "--state", str(path), "--json")
+    assert code == 0 and model["planner"] == "nmpc"
+    assert model["E_min_MJ"] == pytest.approx(loop["E_min_MJ"], rel=0.02)
+    t_loop, t_model = (np.datetime64(s["t_min_utc"].rstrip("Z")).astype("datetime64[s]").astype(float) for s in (loop, model))
+    assert abs(t_loop - t_model) <= 20 * 60.0
 
 
 def _children(pid: int) -> list[int]:

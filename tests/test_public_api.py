@@ -79,7 +79,7 @@ def test_dataframes_of_a_synthetic_recording(tmp_path):
     night = gp.forecast_from(path, at_h=0.1, hours=12.0)
     k = int(np.searchsorted(f.t, f.t[0] + 360.0))
     assert night.t[0] == pytest.approx(f.t[k]) and night.E[0] == pytest.approx(f.states["E"][k])
-    assert night.summary()["hours"] == pytest.approx(12.0, abs=0.01)
+    assert night.summary()["hours"] >= 12.0 and night.night_end == night.t[-1]  # at least 12 h: through the night
     with pytest.raises(Exception, match="outside the recording"):
         gp.forecast_from(path, at_h=5.0)
 

@@ -2,12 +2,15 @@
 
     gcs-planner forecast (--from LOG.mcap [--at HOURS] | --connect URL | --state FILE.json
                           | [--season S | --date D | --start ISO] [--site LAT,LON])
-                         [--planner state-machine|orbit|nmpc] [--hours H] [--set KEY=VALUE[,KEY=VALUE] ...]
+                         [--planner nmpc|state-machine|orbit|nmpc-loop] [--hours H] [--set KEY=VALUE[,KEY=VALUE] ...]
                          [--reserve-soc F] [--aircraft A] [--radius M] [--out DIR] [--json]
 
 The start state comes from a recording (its state ``--at`` hours after its first, with the
 recorded aircraft and station), a live vehicle (its latest HALE_STATE), a JSON state file,
 or, with none of these, the aircraft's dawn state (Table 10) at a season, date or start.
+The planner flown is the one that flies the aircraft (the recording's, else the NMPC, as its
+day model: :mod:`gcs_planner.forecast.nmpc_day`); the forecast runs through the coming night
+to the morning's lowest battery (:func:`gcs_planner.forecast.model.night_window`).
 Each ``--set`` is one what-if variant (several values of one variant joined by commas); the
 answer of the first variant is the top level of ``--json``, every variant is in ``variants``.
 """
@@ -28,7 +31,7 @@ from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import SEASONS, Station, parse_site, start_utc
 from sitl_aircraft.params import AircraftParams, ConfigError, apply_overrides, load_params, parse_override
 
-from .model import MAX_FORECAST_H, PLANNERS, ForecastError, forecast
+from .model import MAX_FORECAST_H, PLANNERS, ForecastError, forecast, planner_of_run
 
 __all__ = ["add_cli", "ForecastStart", "start_from_recording", "start_from_file", "parse_variant"]
 
@@ -39,9 +42,12 @@ _NEXT_KEY = re.compile(r",\s*(?=[A-Za-z_][\w.]*\s*=)")
 class ForecastStart:
     """Where a forecast starts: UNIX ``t``, the state (7,), the aircraft and the station."""
 
-    def __init__(self, t: float, state: np.ndarray | None, params: AircraftParams, station: Station, source: str) -> None:
-        """``state`` None: the dawn state (Table 10) of whichever aircraft variant is flown."""
+    def __init__(self, t: float, state: np.ndarray | None, params: AircraftParams, station: Station, source: str,
+                 planner: str | None = None) -> None:
+        """``state`` None: the dawn state (Table 10) of whichever aircraft variant is flown;
+        ``planner`` the planner that flies the aircraft (a recording's), None: the NMPC."""
         self.t, self.params, self.station, self.source = float(t), params, station, source
+        self.planner = planner
         self.state = None if state is None else np.asarray(state, dtype=float)
 
     def state_for(self, params: AircraftParams) -> np.ndarray:
@@ -202,7 +208,8 @@ def start_from_recording(path: Path, at_h: float | None) -> ForecastStart:
     if rc is None:
         raise ForecastError(f"{path}: no /config record (an older recording): its aircraft is unknown")
     t_k, x = pick
-    return ForecastStart(t_k, x, rc.vehicle_params, Station(*rc.station_radii()), f"{path} at {(t_k - t0) / 3600.0:.3f} h")
+    return ForecastStart(t_k, x, rc.vehicle_params, Station(*rc.station_radii()), f"{path} at {(t_k - t0) / 3600.0:.3f} h",
+                         planner=str(config.get("planner") or "") or None)
 
 
 def start_from_file(path: Path, params: AircraftParams, station: Station) -> ForecastStart:
@@ -272,6 +279,8 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
     from .figure import forecast_figure
 
     start = _resolve_start(args)
+    if args.planner is None:
+        args.planner = planner_of_run(start.planner)
     variants = [{}] + [parse_variant(v) for v in args.set]  # the nominal case first, always
     results = []
     for over in variants:
@@ -298,12 +307,17 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
         out = {**summaries[0], "source": start.source, "figure": str(figure) if figure else None, "variants": summaries}
         print(json.dumps(out, allow_nan=False))
         return 0
-    print(f"Forecast from {start.source} ({summaries[0]['t_start_utc']}), {args.planner}, {args.hours:g} h, "
+    span = f"through the night to {summaries[0]['t_night_end_utc'] or summaries[0]['t_end_utc']}" + (f", at least {args.hours:g} h" if args.hours else "")
+    print(f"Forecast from {start.source} ({summaries[0]['t_start_utc']}), {args.planner}, {span}, "
           f"reserve {100 * args.reserve_soc:g} % of capacity")
     for s in summaries:
         print(f"  {s['label']}:")
         verdict = "survives" if s["survives"] else "DOES NOT SURVIVE"
-        print(f"    {verdict}: lowest battery {s['E_min_MJ']:.2f} MJ at {s['t_min_utc']}, margin {s['margin_MJ']:+.2f} MJ")
+        if s["t_empty_utc"] is not None:
+            low = f"the battery runs empty at {s['t_empty_utc']}, {s['reserve_MJ'] - s['margin_MJ']:.2f} MJ missing at {s['t_min_utc']}"
+        else:
+            low = f"lowest battery {s['E_min_MJ']:.2f} MJ at {s['t_min_utc']}"
+        print(f"    {verdict}: {low}, margin {s['margin_MJ']:+.2f} MJ")
         print(f"    battery at the end {s['E_end_MJ']:.2f} MJ ({s['t_end_utc']}), at sunset "
               + (f"{s['E_sunset_MJ']:.2f} MJ ({s['t_sunset_utc']})" if s["E_sunset_MJ"] is not None else "-")
               + f", full {s['t_full_utc'] or 'never'}")
@@ -324,8 +338,12 @@ def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argpa
     src.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="start at this date's dawn (geometric sunrise at the site) in the dawn state")
     src.add_argument("--start", default=None, metavar="ISO8601", help="start at this exact time in the dawn state")
     sp.add_argument("--at", type=bounded(0.0, 1e4, "--at"), default=None, metavar="HOURS", help="with --from: the state this long after the recording's first (default: its last)")
-    sp.add_argument("--planner", choices=list(PLANNERS), default="state-machine", help="strategy flown (default state-machine; nmpc takes minutes)")
-    sp.add_argument("--hours", type=bounded(1e-3, MAX_FORECAST_H, "--hours"), default=24.0, help="forecast length, h (default 24)")
+    sp.add_argument("--planner", choices=list(PLANNERS), default=None,
+                    help="strategy flown (default: the planner that flies it: a recording's, else the NMPC, as its day model "
+                         "in under a second; nmpc-loop flies the NMPC itself, minutes)")
+    sp.add_argument("--hours", type=bounded(0.0, MAX_FORECAST_H, "--hours"), default=0.0,
+                    help="fly at least this long, h (default 0: through the coming night to the morning's lowest battery, "
+                         "which every forecast covers)")
     sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]",
                     help="a what-if variant: aircraft values by dotted name (battery.specific_energy_Wh_per_kg=250, "
                          "propulsion.payload_power=400, panel.efficiency_scale=0.9, solar.irradiance_scale=0.8) or "

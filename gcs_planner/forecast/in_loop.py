@@ -19,48 +19,31 @@ import numpy as np
 
 from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams
-from sitl_aircraft.sun import SunTable
 
 from gcs_planner.child_process import background_worker
 
-__all__ = ["LoopForecaster", "night_horizon_h", "AFTER_SUNRISE_H"]
+__all__ = ["LoopForecaster"]
 
 log = logging.getLogger("gcs_planner.forecast")
 
-#: The forecast through a night ends this long after the sunrise that ends it, h: the battery
-#: keeps draining until the morning sun carries the aircraft (its lowest point).
-AFTER_SUNRISE_H = 3.0
 
-
-def night_horizon_h(params: AircraftParams, t: float) -> float:
-    """Hours from ``t`` (UNIX s) through the coming night: to :data:`AFTER_SUNRISE_H` after the
-    first sunrise that follows a sunset (at night: the next sunrise); 24 h where the sun does
-    not set or rise within two days (polar day or night)."""
-    sun = SunTable.compute(params.site, params.solar, t, t + 2.0 * 86400.0, step=300.0)
-    rises, sets = sun.crossings()
-    up = sun.u[0] > 0.0
-    after = [s for s in sets if s > t] if up else [t]
-    if not after:
-        return 24.0
-    rise = next((r for r in rises if r > after[0]), None)
-    if rise is None:
-        return 24.0
-    return (rise - t) / 3600.0 + AFTER_SUNRISE_H
-
-
-def _forecast_job(params: AircraftParams, station: Station, t: float, state: np.ndarray, reserve_soc: float) -> dict[str, Any]:
-    """One forecast in the worker (module level: it is pickled by name)."""
+def _forecast_job(params: AircraftParams, station: Station, planner: str, t: float, state: np.ndarray, reserve_soc: float) -> dict[str, Any]:
+    """One forecast through the coming night in the worker (module level: it is pickled by name)."""
     from .model import forecast
 
-    return forecast(params, station, t, state, planner="state-machine", hours=night_horizon_h(params, t), reserve_soc=reserve_soc).summary()
+    return forecast(params, station, t, state, planner=planner, reserve_soc=reserve_soc).summary()
 
 
 class LoopForecaster:
-    """Forecasts with the state machine through the coming night every ``period_s`` of vehicle
-    time (``period_s`` 0: never)."""
+    """Forecasts through the coming night (:func:`gcs_planner.forecast.model.night_window`)
+    every ``period_s`` of vehicle time (``period_s`` 0: never), flying ``planner`` (a forecast
+    planner: :func:`gcs_planner.forecast.model.planner_of_run` of the run's own), as
+    ``gcs-planner forecast`` does from the same state."""
 
-    def __init__(self, params: AircraftParams, station: Station, period_s: float = 600.0, reserve_soc: float = 0.0) -> None:
+    def __init__(self, params: AircraftParams, station: Station, period_s: float = 600.0, reserve_soc: float = 0.0,
+                 planner: str = "nmpc") -> None:
         self.params, self.station, self.period_s, self.reserve_soc = params, station, float(period_s), float(reserve_soc)
+        self.planner = planner
         self._pool: cf.ProcessPoolExecutor | None = None
         self._pending: list[tuple[float, cf.Future]] = []
         self._t_first: float | None = None  # the schedule: t_first + k period
@@ -87,7 +70,7 @@ class LoopForecaster:
             self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
                                                 initializer=background_worker, initargs=(os.getpid(),))  # a killed ground station leaves no worker; it gives way to the solver
         try:
-            fut = self._pool.submit(_forecast_job, self.params, self.station, float(t), np.asarray(state, dtype=float), self.reserve_soc)
+            fut = self._pool.submit(_forecast_job, self.params, self.station, self.planner, float(t), np.asarray(state, dtype=float), self.reserve_soc)
         except (cf.process.BrokenProcessPool, RuntimeError) as exc:
             self._failed(f"the forecast worker is gone ({exc})")
             return

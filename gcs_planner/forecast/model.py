@@ -1,10 +1,18 @@
 """Energy forecasts: fly the aircraft model forward from a state and answer the operator.
 
 Will the battery last the night, with what margin, when is it full, what does it hold at
-sunset.  The baselines (``orbit``, ``state-machine``) are flown as steady orbits
+sunset.  Every planner but ``nmpc-loop`` is flown as steady orbits
 (:mod:`gcs_planner.forecast.steady`, vectorised over cases: a sweep's whole batch is one
-call of :func:`forecast_many`); ``nmpc`` flies the NMPC in its loop over the in-memory link
+call of :func:`forecast_many`): ``nmpc`` the NMPC's day as a steady schedule
+(:mod:`gcs_planner.forecast.nmpc_day`, a second or less), ``orbit`` and ``state-machine`` the
+baselines; ``nmpc-loop`` flies the NMPC itself in its loop over the in-memory link
 (:func:`gcs_planner.nmpc.standalone.run_day`, minutes per day).
+
+The night: every forecast covers at least the state's coming night (:func:`night_window`):
+from the state through the next sunset and the sunrise after it to the morning's lowest
+battery, the first step after that sunrise at which the battery stops falling (the net power
+into it has turned positive).  A longer ``hours`` is flown in full; a shorter one is extended
+to the end of the night.
 
 Units: SI inside (J, m, s, UNIX time); the summary's keys carry their unit (``_MJ``,
 ``_utc`` ISO 8601).
@@ -22,7 +30,7 @@ import numpy as np
 
 from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import Station
-from sitl_aircraft.params import AircraftParams, ConfigError
+from sitl_aircraft.params import AircraftParams, ConfigError, Site
 from sitl_aircraft.sun import SunTable
 
 from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG
@@ -30,9 +38,17 @@ from gcs_planner.planners.stages import StageRule, infer_stage
 
 from .steady import STEADY_DT_S, SteadyFlyer
 
-__all__ = ["Forecast", "ForecastError", "forecast", "forecast_many", "PLANNERS", "iso_utc", "MAX_FORECAST_H"]
+__all__ = ["Forecast", "ForecastError", "forecast", "forecast_many", "night_window", "planner_of_run", "PLANNERS",
+           "iso_utc", "MAX_FORECAST_H"]
 
-PLANNERS = ("state-machine", "orbit", "nmpc")
+PLANNERS = ("nmpc", "state-machine", "orbit", "nmpc-loop")
+#: Planners flown as steady orbits (the rest fly the loop).
+STEADY_PLANNERS = ("nmpc", "state-machine", "orbit")
+#: The night's search ends at the latest this long after its sunrise, h: the battery of every
+#: aircraft measured turns within 1.5 h (the morning's lowest point).
+MORNING_MAX_H = 6.0
+#: sin of the apparent horizon's elevation (-0.833 deg: the standard sunrise).
+APPARENT_HORIZON = math.sin(math.radians(-0.833))
 #: The longest forecast, h (ten days).
 MAX_FORECAST_H = 240.0
 
@@ -66,6 +82,7 @@ class Forecast:
     label: str = ""
     overrides: dict[str, Any] = field(default_factory=dict)
     utc_offset_h: float = 0.0
+    night_end: float | None = None  # UNIX s: the morning's lowest point that ends the night window
 
     def summary(self) -> dict[str, Any]:
         """The answer: ``E_end_MJ``, ``E_min_MJ`` and ``t_min_utc`` (lowest battery and when),
@@ -73,7 +90,8 @@ class Forecast:
         it, the battery's shortfall included), ``survives`` (never below the reserve, never empty),
         ``t_full_utc`` (first time the battery is full, else None), ``E_sunset_MJ`` (at the first
         sunset of the forecast, else None), ``t_empty_utc`` (the battery runs out, else None),
-        ``wall_s``; and what was asked."""
+        ``wall_s``; and what was asked.  The series always covers the coming night
+        (``t_night_end_utc``: its morning's lowest point)."""
         k_min = int(np.argmin(self.E))
         full = np.nonzero(self.E >= self.capacity * (1.0 - 1e-6))[0]
         empty = np.nonzero(self.E <= 0.0)[0]
@@ -101,6 +119,7 @@ class Forecast:
             "t_sunset_utc": iso_utc(sunset),
             "capacity_MJ": self.capacity / 1e6,
             "h_end_m": float(self.h[-1]),
+            "t_night_end_utc": iso_utc(self.night_end),
             "wall_s": self.wall_s,
         }
 
@@ -111,52 +130,107 @@ def _check(params: AircraftParams, state: np.ndarray, hours: float, reserve_soc:
         raise ForecastError(f"the start state must be {len(STATE)} finite numbers ({', '.join(STATE)}), got {state!r}")
     if not (0.0 <= x[STATE.E] <= params.battery.capacity * 1.0001):
         raise ForecastError(f"battery energy {x[STATE.E] / 1e6:.3f} MJ is outside [0, {params.battery.capacity / 1e6:.3f}] MJ of this aircraft")
-    if not (0.0 < hours <= MAX_FORECAST_H):
-        raise ForecastError(f"forecast hours = {hours!r} is out of range (0, {MAX_FORECAST_H:g}] h")
+    if not (0.0 <= hours <= MAX_FORECAST_H):
+        raise ForecastError(f"forecast hours = {hours!r} is out of range [0, {MAX_FORECAST_H:g}] h")
     if not (0.0 <= reserve_soc < 1.0):
         raise ForecastError(f"reserve state of charge = {reserve_soc!r} is out of range [0, 1)")
     return x
 
 
-def _sun(params: AircraftParams, t0: float, hours: float) -> SunTable:
-    return SunTable.compute(params.site, params.solar, t0 - 600.0, t0 + hours * 3600.0 + 600.0)
+def night_window(site: Site, solar: Any, t0: float) -> tuple[float | None, float | None]:
+    """(sunset, sunrise) of the night a state at UNIX ``t0`` faces: with the sun up, the next
+    sunset and the sunrise after it; with the sun down, (None, the next sunrise).  (None, None)
+    where the sun does not set or rise within two days (polar day or night).  The sun counts
+    as up from the apparent sunrise (its centre 0.833 deg below the horizon, refraction and
+    its radius), so the dawn state of a day faces the night that ends that day, not the few
+    minutes before its own geometric sunrise."""
+    sun = SunTable.compute(site, solar, t0, t0 + 2.0 * 86400.0, step=300.0)
+    rises, sets = sun.crossings()
+    up = float(sun.sample(np.array([t0])).u[0]) > APPARENT_HORIZON
+    sunset = next((s for s in sets if s > t0), None) if up else None
+    if up and sunset is None:
+        return None, None
+    rise = next((r for r in rises if r > (sunset if sunset is not None else t0)), None)
+    return (sunset, rise) if rise is not None else (None, None)
+
+
+def _night_steps(site: Site, solar: Any, t0: float, hours: float, dt: float) -> tuple[int, float | None]:
+    """Steps of ``dt`` to fly from ``t0``: ``hours`` or through the night's sunrise plus
+    :data:`MORNING_MAX_H`, whichever is longer; and that sunrise (None: no night, 24 h)."""
+    _, rise = night_window(site, solar, t0)
+    span = max(hours * 3600.0, (rise - t0 + MORNING_MAX_H * 3600.0) if rise is not None else (hours or 24.0) * 3600.0)
+    return max(1, int(math.ceil(span / dt - 1e-9))), rise
+
+
+def _night_end(t: np.ndarray, E: np.ndarray, rise: float | None) -> int | None:
+    """Index of the morning's lowest point: the lowest battery within :data:`MORNING_MAX_H`
+    after ``rise`` (None without a sunrise, or if the battery still falls at the end)."""
+    if rise is None:
+        return None
+    k0 = int(np.searchsorted(t, rise))
+    k1 = int(np.searchsorted(t, rise + MORNING_MAX_H * 3600.0, side="right"))
+    if k0 >= t.size:
+        return None
+    k = k0 + int(np.argmin(E[k0:k1]))
+    return k if k < k1 - 1 else None
+
+
+def _cut(t: np.ndarray, E: np.ndarray, t0: float, hours: float, rise: float | None) -> tuple[int, float | None]:
+    """Samples kept of a forecast (through its night and at least ``hours``) and the night's end."""
+    k_end = _night_end(t, E, rise)
+    night_end = float(t[k_end]) if k_end is not None else None
+    k_hours = int(np.searchsorted(t, t0 + hours * 3600.0 - 1e-6))
+    keep = max(k_hours, k_end if k_end is not None else t.size - 1) + 1
+    return min(keep, t.size), night_end
+
+
+def planner_of_run(planner: str | None) -> str:
+    """The forecast planner that models a run's planner: the NMPC's day for ``nmpc`` and
+    ``day-optimal`` (the day optimum the NMPC approaches), the baselines for themselves."""
+    return planner if planner in ("orbit", "state-machine") else "nmpc"
 
 
 def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float], states: Sequence[np.ndarray], *,
-                  planner: str = "state-machine", hours: float = 24.0, reserve_soc: float = 0.0,
+                  planner: str = "nmpc", hours: float = 0.0, reserve_soc: float = 0.0,
                   climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG), dt: float = STEADY_DT_S,
                   sites: Sequence[Any] | None = None) -> list[Forecast]:
     """Forecasts of one aircraft from many starts (UNIX ``t0``, states (7,)), in one vectorised
-    steady-orbit run; ``sites`` gives each case its own site (default: the aircraft's)."""
+    steady-orbit run, each through its coming night and at least ``hours``; ``sites`` gives
+    each case its own site (default: the aircraft's)."""
     tic = time.perf_counter()
-    if planner == "nmpc":
-        return [forecast(params, station, t, x, planner="nmpc", hours=hours, reserve_soc=reserve_soc) for t, x in zip(t0, states)]
+    if planner not in STEADY_PLANNERS:
+        return [forecast(params, station, t, x, planner=planner, hours=hours, reserve_soc=reserve_soc) for t, x in zip(t0, states)]
     xs = np.stack([_check(params, x, hours, reserve_soc) for x in states])
+    t0 = np.asarray(t0, dtype=float)
     sites = list(sites) if sites is not None else [params.site] * len(xs)
-    suns = [SunTable.compute(site, params.solar, t - 600.0, t + hours * 3600.0 + 600.0) for site, t in zip(sites, t0)]
+    steps = [_night_steps(site, params.solar, t, hours, dt) for site, t in zip(sites, t0)]
+    n = max(k for k, _ in steps)
+    suns = [SunTable.compute(site, params.solar, t - 600.0, t + n * dt + 600.0) for site, t in zip(sites, t0)]
     flyer = SteadyFlyer(params, planner, station, climb_gamma=climb_gamma, dt=dt)
-    stage, h_level = infer_stage(StageRule.of(params), xs[:, STATE.h], xs[:, STATE.gamma], xs[:, STATE.E])
-    n = max(1, int(math.ceil(hours * 3600.0 / dt - 1e-9)))
-    run = flyer.fly(np.asarray(t0, dtype=float), xs[:, STATE.h], xs[:, STATE.E], xs[:, STATE.psi], stage, h_level, suns, n)
+    # the state machine's stage at a state seen without its history: from the energy balance
+    surplus = flyer.level_surplus(t0, np.clip(xs[:, STATE.h], params.limits.h_min, params.limits.h_max), xs[:, STATE.psi], suns)
+    stage, h_level = infer_stage(StageRule.of(params), xs[:, STATE.h], surplus, xs[:, STATE.E])
+    run = flyer.fly(t0, xs[:, STATE.h], xs[:, STATE.E], xs[:, STATE.psi], stage, h_level, suns, n)
     wall = (time.perf_counter() - tic) / len(xs)
     out = []
     for i, (sun, site) in enumerate(zip(suns, sites)):
+        keep, night_end = _cut(run.t[i], run.E[i], t0[i], hours, steps[i][1])
         rises, sets = sun.crossings()
-        out.append(Forecast(planner=planner, t=run.t[i], h=run.h[i], E=run.E[i], capacity=params.battery.capacity,
+        out.append(Forecast(planner=planner, t=run.t[i, :keep], h=run.h[i, :keep], E=run.E[i, :keep], capacity=params.battery.capacity,
                             reserve=reserve_soc * params.battery.capacity, sunsets=sets, sunrises=rises, wall_s=wall,
-                            utc_offset_h=site.utc_offset_h))
+                            utc_offset_h=site.utc_offset_h, night_end=night_end))
     return out
 
 
-def forecast(params: AircraftParams, station: Station, t0: float, state: np.ndarray, *, planner: str = "state-machine",
-             hours: float = 24.0, reserve_soc: float = 0.0, climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
+def forecast(params: AircraftParams, station: Station, t0: float, state: np.ndarray, *, planner: str = "nmpc",
+             hours: float = 0.0, reserve_soc: float = 0.0, climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
              dt: float = STEADY_DT_S, nmpc_config: Any = None) -> Forecast:
-    """Fly ``planner`` for ``hours`` from ``state`` (x, y, h, V, gamma, psi, E; SI) at UNIX time
-    ``t0`` with the aircraft ``params`` on ``station``; the reserve is ``reserve_soc`` of the
-    capacity."""
+    """Fly ``planner`` from ``state`` (x, y, h, V, gamma, psi, E; SI) at UNIX time ``t0`` with
+    the aircraft ``params`` on ``station`` through the coming night and for at least ``hours``
+    (0: the night alone); the reserve is ``reserve_soc`` of the capacity."""
     if planner not in PLANNERS:
         raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
-    if planner != "nmpc":
+    if planner in STEADY_PLANNERS:
         return forecast_many(params, station, [t0], [state], planner=planner, hours=hours, reserve_soc=reserve_soc,
                              climb_gamma=climb_gamma, dt=dt)[0]
     from gcs_planner.nmpc import NmpcConfig, NmpcSolver
@@ -164,10 +238,12 @@ def forecast(params: AircraftParams, station: Station, t0: float, state: np.ndar
 
     tic = time.perf_counter()
     x = _check(params, state, hours, reserve_soc)
+    n, rise = _night_steps(params.site, params.solar, t0, hours, 60.0)
     solver = NmpcSolver(params, nmpc_config or NmpcConfig(), station=station)
-    r = run_day(hours=hours, params=params, solver=solver, start_utc=t0, x0=x)
-    sun = _sun(params, t0, hours)
+    r = run_day(hours=n / 60.0, params=params, solver=solver, start_utc=t0, x0=x)
+    keep, night_end = _cut(r.t, r.states[:, STATE.E], t0, hours, rise)
+    sun = SunTable.compute(params.site, params.solar, t0 - 600.0, t0 + n * 60.0 + 600.0)
     rises, sets = sun.crossings()
-    return Forecast(planner="nmpc", t=r.t, h=r.states[:, STATE.h], E=r.states[:, STATE.E], capacity=params.battery.capacity,
-                    reserve=reserve_soc * params.battery.capacity, sunsets=sets, sunrises=rises,
-                    wall_s=time.perf_counter() - tic, utc_offset_h=params.site.utc_offset_h)
+    return Forecast(planner=planner, t=r.t[:keep], h=r.states[:keep, STATE.h], E=r.states[:keep, STATE.E],
+                    capacity=params.battery.capacity, reserve=reserve_soc * params.battery.capacity, sunsets=sets,
+                    sunrises=rises, wall_s=time.perf_counter() - tic, utc_offset_h=params.site.utc_offset_h, night_end=night_end)

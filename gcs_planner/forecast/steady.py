@@ -44,7 +44,7 @@ from gcs_planner.planners.stages import LEVEL_OFF_M, StageRule, next_stage
 
 __all__ = ["SteadyFlyer", "SteadyRun", "trim_table", "STEADY_DT_S", "N_SUB", "KINDS"]
 
-KINDS = ("orbit", "state-machine")
+KINDS = ("orbit", "state-machine", "nmpc")
 #: Step of the steady-orbit integration, s.
 STEADY_DT_S = 60.0
 #: Headings per step at which the solar power is evaluated (each step turns about 37 deg).
@@ -119,11 +119,25 @@ class SteadyFlyer:
                 h_fly = np.where(moving, h, h_fly)
         return ref, h_fly
 
+    def level_surplus(self, t: np.ndarray, h: np.ndarray, psi: np.ndarray, suns: list) -> np.ndarray:
+        """Solar power minus the level orbit's power required, W, of each case (n,) at UNIX
+        ``t``, altitude ``h`` and heading ``psi`` (the orbit's attitude, n_sub headings over one
+        step's turn): positive where the sun carries the level flight."""
+        sun = [s.sample(np.array([tt + 0.5 * self.dt])) for s, tt in zip(suns, t)]
+        sk = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+        v, thrust, alpha, bank, gam, p_req = self._rows(0, np.asarray(h, dtype=float)).T
+        col = (lambda a: a[:, None])
+        turn = v * np.cos(gam) / self.radius * self.dt
+        pw = dynamics.powers(col(h), col(v), col(gam), col(psi) + col(turn) * self._sub, col(thrust), col(alpha), col(bank), sk, self.p)
+        return pw.solar.mean(axis=1) - p_req
+
     def fly(self, t0: np.ndarray, h0: np.ndarray, e0: np.ndarray, psi0: np.ndarray, stage0: np.ndarray, h_level0: np.ndarray,
             suns: list, n_steps: int) -> SteadyRun:
         """Fly ``n_steps`` steps of ``dt`` from UNIX times ``t0`` (n_cases,) with altitude ``h0``,
         battery ``e0``, heading ``psi0``, state-machine stage ``stage0`` and held altitude
         ``h_level0``; ``suns`` one :class:`~sitl_aircraft.sun.SunTable` per case covering its span."""
+        if self.kind == "nmpc":
+            return self._fly_nmpc(t0, h0, e0, psi0, suns, n_steps)
         p, dt, rule = self.p, self.dt, self.rule
         n = len(t0)
         t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
@@ -166,4 +180,77 @@ class SteadyFlyer:
             h_next = h_fly + v * np.sin(gam) * dt
             h = np.where(stage == 2, np.minimum(h_next, rule.h_max), np.where(stage == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), h_fly))
             out_h[:, k + 1], out_e[:, k + 1], out_st[:, k + 1] = h, e, stage
+        return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc)
+
+    def _fly_nmpc(self, t0: np.ndarray, h0: np.ndarray, e0: np.ndarray, psi0: np.ndarray, suns: list, n_steps: int) -> SteadyRun:
+        """The NMPC's day as steady orbits (:mod:`gcs_planner.forecast.nmpc_day`): the sun's
+        power plus the NMPC's gain over the level orbit (:func:`~gcs_planner.forecast.nmpc_day.nmpc_gain`)
+        goes to the battery first, to the altitude once the battery is full (a climb at the
+        flight-path angle that takes the surplus, at most the aircraft's limit, up to h_max;
+        above it the surplus is curtailed); a deficit is paid from the altitude first (a
+        descent at the power the sun gives, at most the zero-thrust glide), from the battery
+        once at h_min.  Stages recorded: 1 charging at its altitude, 2 climbing, 3 level at
+        h_max curtailing, 4 descending, 5 level on the battery."""
+        from .nmpc_day import CLIMB_GAIN, nmpc_gain
+
+        p, dt = self.p, self.dt
+        b, lim = p.battery, p.limits
+        cap = b.capacity
+        h_lo, h_hi = lim.h_min, self.rule.h_max
+        n = len(t0)
+        t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
+        sun = [s.sample(m) for s, m in zip(suns, t[:, :-1] + 0.5 * dt)]
+        sun = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+        gain = nmpc_gain(np.degrees(np.arcsin(np.clip(sun.u, -1.0, 1.0))), p)
+        # the level orbit's solar power at every step, tabulated at three altitudes and
+        # interpolated linearly between them (the sun's power changes slowly with altitude);
+        # the heading turns with the orbit at h_min's speed
+        h_tab = np.array([h_lo, 0.5 * (h_lo + h_hi), h_hi])
+        rows = self._rows(0, h_tab)
+        turn0 = rows[0, 0] / self.radius * dt
+        psi = np.asarray(psi0, dtype=float)[:, None, None] + turn0 * (np.arange(n_steps)[None, :, None] + self._sub[None, None, :])
+        sub = dynamics.SunSample(*(a[:, :, None] for a in sun))
+        p_tab = np.stack([dynamics.powers(h_j, r[0], r[4], psi, r[1], r[2], r[3], sub, p).solar.mean(axis=2)
+                          for h_j, r in zip(h_tab, rows)])  # (3, n, n_steps)
+        idx = np.arange(len(self.table.h), dtype=float)
+        tabs = np.concatenate([self._tabs[0][:, [0, 5]], self._tabs[1][:, [5]], self._tabs[2][:, [4, 5]]], axis=1)  # V, P_lev, P_climb, gamma_glide, P_glide
+        h = np.clip(np.asarray(h0, dtype=float).copy(), h_lo, h_hi)
+        e = np.asarray(e0, dtype=float).copy()
+        s_climb = math.sin(self.table.climb_gamma)
+        s_max = math.sin(lim.gamma_max)
+        out_h, out_e, out_st = np.empty((n, n_steps + 1)), np.empty((n, n_steps + 1)), np.empty((n, n_steps + 1), dtype=np.int8)
+        ps, pr, pb, pc = (np.empty((n, n_steps)) for _ in range(4))
+        out_h[:, 0], out_e[:, 0], out_st[:, 0] = h, e, 1
+        for k in range(n_steps):
+            fr = np.minimum(np.interp(h, self.table.h, idx), len(idx) - 1.000001)
+            i = fr.astype(int)
+            w = (fr - i)[:, None]
+            v, p_lev, p_climb, g_glide, p_glide = (tabs[i] * (1.0 - w) + tabs[i + 1] * w).T
+            p_sun = np.where(h <= h_tab[1], p_tab[0, :, k] + (p_tab[1, :, k] - p_tab[0, :, k]) * (h - h_tab[0]) / (h_tab[1] - h_tab[0]),
+                             p_tab[1, :, k] + (p_tab[2, :, k] - p_tab[1, :, k]) * (h - h_tab[1]) / max(h_tab[2] - h_tab[1], 1e-9))
+            p_sun = p_sun + gain[:, k]
+            net = p_sun - p_lev
+            # surplus: the battery first, then the climb, then curtailed
+            room = np.maximum(cap - e, 0.0) / dt
+            charge = np.clip(np.minimum(net, room), 0.0, b.charge_limit)
+            rest = np.where(net > 0.0, np.maximum(net - charge - (1.0 - CLIMB_GAIN) * gain[:, k], 0.0), 0.0)
+            dp_climb = np.maximum(p_climb - p_lev, 1e-6) / s_climb  # W per unit sin(gamma) of climb
+            s_up = np.where(h < h_hi - 1.0, np.minimum(rest / dp_climb, s_max), 0.0)
+            curtailed = rest - s_up * dp_climb
+            # deficit: the altitude first (down to the zero-thrust glide), then the battery
+            above = h > h_lo + 1.0
+            s_glide = np.sin(g_glide)  # < 0
+            dp_down = np.maximum(p_lev - p_glide, 1e-6) / -s_glide  # W saved per unit sin(gamma) of descent
+            s_dn = np.where((net < 0.0) & above, np.maximum(net / dp_down, s_glide), 0.0)
+            h_new = np.clip(h + v * (s_up + s_dn) * dt, h_lo, h_hi)
+            # the part of a descent step flown level at h_min pays its deficit from the battery
+            flown = np.where(s_dn < 0.0, np.clip((h - h_new) / np.maximum(-v * s_dn * dt, 1e-9), 0.0, 1.0), 1.0)
+            p_batt = np.where(net >= 0.0, charge, np.where(above, (net - s_dn * dp_down) * flown + net * (1.0 - flown), net))
+            p_batt = np.maximum(p_batt, -b.discharge_limit)
+            e_new = np.minimum(e + p_batt * dt, cap)  # below 0: the shortfall
+            ps[:, k], pb[:, k], pc[:, k] = p_sun, (e_new - e) / dt, curtailed
+            pr[:, k] = p_sun - p_batt - curtailed
+            out_st[:, k + 1] = np.where(s_up > 0.0, 2, np.where(s_dn < 0.0, 4, np.where(net >= 0.0, np.where(curtailed > 0.0, 3, 1), 5)))
+            e, h = e_new, h_new
+            out_h[:, k + 1], out_e[:, k + 1] = h, e
         return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc)

@@ -73,15 +73,18 @@ def next_stage(rule: StageRule, stage: Any, h_level: Any, h: Any, e: Any, sunris
     return new, h_level
 
 
-def infer_stage(rule: StageRule, h: Any, gamma: Any, e: Any) -> tuple[Any, Any]:
+def infer_stage(rule: StageRule, h: Any, surplus: Any, e: Any) -> tuple[Any, Any]:
     """The stage a state machine would be in at a state seen without its history (a recorded
-    or live state): at h_min, stage 1 (it climbs if the battery fills); above it, climbing
-    (gamma > 0.5 deg) with a battery not draining, stage 2; level with a battery not
-    draining, stage 3 (holding ``h``); otherwise stage 4 (gliding down).  Returns (stage, h_level)."""
+    or live state), from the energy balance rather than one instant's flight-path angle (an
+    NMPC climbs and dives on every orbit): at h_min, stage 1 (it climbs if the battery
+    fills); above it with a battery not draining, stage 2 (climbing) where the sun carries the
+    level flight there (``surplus``, solar power minus the level orbit's power, W, > 0), else
+    stage 3 (holding ``h`` until the battery drains); with a draining battery stage 4
+    (gliding down).  Returns (stage, h_level)."""
     h = np.asarray(h, dtype=float)
     up = h > rule.h_min + LEVEL_OFF_M
     ok = np.asarray(e) >= rule.draining
-    climbing = np.asarray(gamma) > np.radians(0.5)
+    climbing = np.asarray(surplus) > 0.0
     stage = np.where(~up, 1, np.where(ok & climbing, 2, np.where(ok, 3, 4)))
     h_level = np.maximum(h, rule.h_min)
     if stage.ndim == 0:
