@@ -363,3 +363,26 @@ def test_a_killed_ground_station_leaves_no_forecast_worker_or_vehicle(tmp_path: 
     alive = [k for k in kids if pathlib.Path(f"/proc/{k}").exists()
              and "Z" not in pathlib.Path(f"/proc/{k}/stat").read_text().rsplit(")", 1)[1].split()[0]]
     assert not alive
+
+
+def test_the_night_ends_at_the_mornings_lowest_point_at_every_latitude_and_season() -> None:
+    """A sweep's batch (forecast_many, the dates and latitudes of a year sweep): each forecast's
+    night ends where the battery has turned (the hour after it never lower), so no answer stops
+    while the battery still falls; a 48 h forecast from the same start keeps the same night."""
+    from gcs_planner.forecast.model import forecast_many
+    import datetime as dt
+
+    from sitl_aircraft.mission import sunrise_utc
+    from sitl_aircraft.params import Site
+
+    lats = [-40.0, -20.0, 0.0, 20.0, 40.0]
+    dates = ["2026-01-15", "2026-04-15", "2026-07-15", "2026-10-15"]
+    sites = [Site(lat, -106.6056, -7.0) for lat in lats for _ in dates]
+    t0s = [sunrise_utc(dt.date.fromisoformat(d), site) for site, d in zip(sites, dates * len(lats))]
+    for planner in ("nmpc", "state-machine"):
+        fcs = forecast_many(P, STATION, t0s, [initial_state(P)] * len(t0s), planner=planner, sites=sites)
+        longer = forecast_many(P, STATION, t0s, [initial_state(P)] * len(t0s), planner=planner, hours=48.0, sites=sites)
+        for f, g in zip(fcs, longer):
+            assert f.night_end is not None and f.t[-1] == f.night_end and g.night_end == f.night_end
+            after = (g.t > f.night_end) & (g.t <= f.night_end + 3600.0)
+            assert g.E[after].min() >= f.E[-1] - 1.0, (planner, f.summary()["t_start_utc"])
