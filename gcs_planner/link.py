@@ -237,6 +237,14 @@ FOREIGN_EVENT_PERIOD_S = 10.0
 PLAUSIBLE_TIME = (946684800.0, 4102444800.0)
 
 
+def _unix_s(iso: str) -> float:
+    """An ISO 8601 time (naive: UTC) as UNIX seconds."""
+    import datetime as dt
+
+    t = dt.datetime.fromisoformat(str(iso).replace("Z", "+00:00"))
+    return (t if t.tzinfo is not None else t.replace(tzinfo=dt.timezone.utc)).timestamp()
+
+
 def state_from_msg(m: Any) -> VehicleState:
     """HALE_STATE (SI on the wire) → :class:`VehicleState`.  Raises :class:`BadTelemetry` for
     a state that is not finite or whose time is implausible (the frame is dropped and counted)."""
@@ -677,6 +685,34 @@ class VehicleLink:
     def set_mode(self, name: str) -> None:
         """Command an ArduPlane mode by name (GUIDED, LOITER)."""
         self.command_long(hale.MAV_CMD_DO_SET_MODE, float(hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MODE_NUMBERS[name]))
+
+    def send_forecast(self, summary: dict[str, Any]) -> bool:
+        """Uplink a night forecast for the vehicle to show to stock ground stations
+        (docs/gcs_compat.md, "The night forecast"): three NAMED_VALUE_FLOATs stamped with the
+        vehicle's boot time of its latest state (``time_boot_ms``): ``NIGHT_MJ`` the margin
+        (``margin_MJ``, MJ), ``T_EMPTY_H`` the hours from that instant to ``t_empty_utc`` (-1:
+        the battery does not run out), ``NIGHT_OK`` ``survives`` as 1 or 0.
+
+        Returns False, sending nothing, before the first state or for a summary whose values are
+        missing or not finite (logged)."""
+        with self._cv:
+            st = self.state
+        if st is None:
+            return False
+        try:
+            margin = float(summary["margin_MJ"])
+            survives = summary["survives"]
+            t_empty = summary.get("t_empty_utc")
+            hours = -1.0 if t_empty is None else max(0.0, (_unix_s(t_empty) - st.t) / 3600.0)
+            if not isinstance(survives, bool) or not (math.isfinite(margin) and math.isfinite(hours)):
+                raise ValueError(f"margin {margin!r}, survives {survives!r}, empty {t_empty!r}")
+        except (KeyError, TypeError, ValueError) as exc:
+            log.warning("forecast not uplinked: %s", exc)
+            return False
+        boot_ms = int(round(st.time_boot * 1000.0)) & 0xFFFFFFFF
+        for name, value in (("NIGHT_MJ", margin), ("T_EMPTY_H", hours), ("NIGHT_OK", 1.0 if survives else 0.0)):
+            self.send(self.link.mav.named_value_float_encode(boot_ms, name.encode("ascii"), value))
+        return True
 
     def fetch_params(self, timeout_s: float = 5.0) -> dict[str, float]:
         """All vehicle parameters (PARAM_REQUEST_LIST), recorded on /params at the vehicle time of

@@ -24,8 +24,10 @@ is commanded to LOITER and the loop carries on with the next period.
 Energy forecast: every ``forecast_period_s`` of vehicle time the loop starts a state-machine
 forecast through the coming night from the measured state in a worker process
 (:class:`gcs_planner.forecast.in_loop.LoopForecaster`), records each answer on
-``/planner/forecast`` at the state's time, hands it to ``on_forecast`` (the progress line) and
-raises a warning event when ``survives`` turns false.
+``/planner/forecast`` at the state's time, hands it to ``on_forecast`` (the progress line),
+uplinks it to the vehicle (:meth:`gcs_planner.link.VehicleLink.send_forecast`: the vehicle shows
+it to stock ground stations, docs/gcs_compat.md) and raises a warning event when ``survives``
+turns false.
 """
 
 from __future__ import annotations
@@ -242,6 +244,12 @@ class PlannerLoop:
                 self.recorder.write(FORECAST_TOPIC, rec.as_dict(), t)
             if self.on_forecast is not None:
                 self.on_forecast(rec.as_dict())
+            uplink = getattr(self.link, "send_forecast", None)  # the vehicle shows it to stock ground stations (the memory link has none)
+            if uplink is not None:
+                try:
+                    uplink(rec.as_dict())
+                except OSError as exc:  # a link that cannot send now: the next forecast tries again
+                    log.warning("forecast not uplinked: %s", exc)
             if not rec.survives and self._survives is not False:
                 text = (f"FORECAST: the battery does not last through the night (margin {rec.margin_MJ:+.2f} MJ, "
                         f"lowest {rec.E_min_MJ:.2f} MJ at {rec.t_min_utc}, state machine)")

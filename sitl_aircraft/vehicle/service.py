@@ -15,6 +15,14 @@ Parameters (PARAM_REQUEST_LIST/READ/SET, REAL32): see :data:`PARAM_SPECS`, ArduP
 among them.  The mission protocol (missions, the station as a fence, rally points) is
 :mod:`.mission_protocol`, MAVFTP :mod:`.mavftp`; REQUEST_DATA_STREAM sets the stream groups of
 :data:`DATA_STREAMS`.
+
+The ground station's night forecast arrives as three NAMED_VALUE_FLOATs (``NIGHT_MJ``,
+``T_EMPTY_H``, ``NIGHT_OK``, :data:`~.telemetry.FORECAST_NAMES`) with one ``time_boot_ms``, the
+vehicle's boot time the values are stated at.  They are taken only from a sender that
+heartbeats as a ground station, only finite and in range, never stamped ahead of the vehicle's
+clock or older than :data:`~.telemetry.FORECAST_MAX_AGE_S` or than the forecast held, and only
+as a whole consistent set (:meth:`MavlinkService.forecast_value`); anything else is dropped and
+counted (``forecast_dropped``), never fatal.  :class:`~.telemetry.Telemetry` then shows it.
 """
 
 from __future__ import annotations
@@ -38,7 +46,7 @@ from .clock import Pacer, WallClock
 from .config import VehicleConfig
 from .mission_protocol import MissionProtocol
 from .physics import Physics
-from .telemetry import BATTERY_NOMINAL_V, STREAMS, Telemetry, joules_per_mah
+from .telemetry import BATTERY_NOMINAL_V, FORECAST_MAX_AGE_S, FORECAST_NAMES, STREAMS, NightForecast, Telemetry, joules_per_mah
 
 __all__ = ["COMPONENT_ID", "DATA_STREAMS", "ParamSpec", "PARAM_SPECS", "ParamTable", "VehicleStats", "MavlinkService"]
 
@@ -125,6 +133,8 @@ class VehicleStats:
     statustext_sent: int = 0
     statustext_dropped: int = 0
     telemetry_frames: int = 0
+    forecasts_taken: int = 0  # night forecasts from the ground station shown
+    forecast_dropped: int = 0  # forecast values refused (sender, value, time or an inconsistent set)
 
 
 class ParamTable:
@@ -246,6 +256,9 @@ class MavlinkService:
         self._plan_results: dict[int, int] = {}
         self._last_gcs_hb_t: float | None = None
         self._last_gcs_hb_wall = 0.0
+        self._gcs_sources: set[tuple[int, int]] = set()  # (sysid, compid) heard heartbeating as a GCS
+        self._fc_pending: tuple[tuple[int, int], int, dict[str, float]] | None = None  # (sender, time_boot_ms, values)
+        self._fc_anchor_ms = -1  # time_boot_ms of the forecast held
         p = params.site
         self.missions = MissionProtocol(
             send=telemetry.send, text=telemetry.text, wall=wall,
@@ -290,6 +303,8 @@ class MavlinkService:
         if m.type == hale.MAV_TYPE_GCS:
             self._last_gcs_hb_t = self.physics.t
             self._last_gcs_hb_wall = self.wall.now()
+            if len(self._gcs_sources) < 64:
+                self._gcs_sources.add(src)
 
     def gcs_lost(self) -> bool:
         """The ground station is lost: no GCS heartbeat for FS_GCS_TMO vehicle seconds *and*
@@ -504,6 +519,63 @@ class MavlinkService:
             return
         self.tm.send(hale.MAVLink_file_transfer_protocol_message(0, src[0], src[1], list(mavftp.answer(m.payload))))
 
+    # -- the night forecast -------------------------------------------------------------------
+    def _on_named_value_float(self, m: Any, src: tuple[int, int]) -> None:
+        raw = m.name
+        name = (raw.decode("ascii", "replace") if isinstance(raw, (bytes, bytearray)) else str(raw)).rstrip("\0")
+        if name not in FORECAST_NAMES:
+            self.stats.rx_ignored += 1
+            return
+        why = self.forecast_value(name, float(m.value), int(m.time_boot_ms), src)
+        if why:
+            self.stats.forecast_dropped += 1
+            log.debug("forecast value %s = %r from %s dropped: %s", name, m.value, src, why)
+
+    def forecast_value(self, name: str, value: float, time_boot_ms: int, src: tuple[int, int]) -> str:
+        """One value of the ground station's night forecast; "" if taken, else why it is dropped.
+
+        Taken from a sender heard heartbeating as a GCS, finite and in range (``NIGHT_MJ``
+        from -10 to +1 battery capacities: a shortfall may exceed the battery, a margin cannot;
+        ``T_EMPTY_H`` -1 or 0..240 h, ``NIGHT_OK`` 0 or 1),
+        stamped at most 1 s ahead of the vehicle's clock and at most FORECAST_MAX_AGE_S behind
+        it, not older than the forecast held.  When the three values of one sender and one
+        ``time_boot_ms`` are in and agree (survivable: no empty battery, no negative margin),
+        the forecast is shown (:meth:`Telemetry.set_forecast`)."""
+        if src not in self._gcs_sources:
+            return "the sender is not a ground station (no GCS heartbeat from it)"
+        if not math.isfinite(value):
+            return "not a finite number"
+        cap_mj = self.p.battery.capacity / 1e6
+        if name == "NIGHT_MJ" and not -10.0 * cap_mj <= value <= cap_mj:
+            return f"{value:g} MJ outside [-10, 1] battery capacities ({cap_mj:g} MJ)"
+        if name == "T_EMPTY_H" and not (value == -1.0 or 0.0 <= value <= 240.0):
+            return f"{value:g} h is neither -1 nor within 0..240 h"
+        if name == "NIGHT_OK" and value not in (0.0, 1.0):
+            return f"{value:g} is neither 0 nor 1"
+        now = self.physics.k * self.dt
+        anchor = time_boot_ms / 1000.0
+        if anchor > now + 1.0 or anchor < now - FORECAST_MAX_AGE_S:
+            return f"stamped {anchor:.3f} s since boot, the vehicle is at {now:.3f} s"
+        if time_boot_ms < self._fc_anchor_ms:
+            return "older than the forecast held"
+        pending = self._fc_pending
+        if pending is None or pending[0] != src or pending[1] != time_boot_ms or name in pending[2]:
+            pending = self._fc_pending = (src, time_boot_ms, {})
+        values = pending[2]
+        values[name] = value
+        if len(values) < len(FORECAST_NAMES):
+            return ""
+        self._fc_pending = None
+        margin_mj, t_empty_h, ok = (values[n] for n in FORECAST_NAMES)
+        survives = ok == 1.0
+        if survives and (t_empty_h >= 0.0 or margin_mj < 0.0):
+            return "inconsistent: survivable with an empty battery or a negative margin"
+        self._fc_anchor_ms = time_boot_ms
+        self.stats.forecasts_taken += 1
+        self.tm.set_forecast(NightForecast(margin=margin_mj * 1e6, t_empty=None if t_empty_h < 0.0 else anchor + t_empty_h * 3600.0,
+                                           survives=survives, t_anchor=anchor))
+        return ""
+
     # -- plans ------------------------------------------------------------------------------
     def _plan_ack(self, plan_id: int, result: int, src: tuple[int, int], *, chunk_count: int = 0, mask: int = 0) -> None:
         active = self.ap.plan_at(self.physics.t)
@@ -569,6 +641,7 @@ class MavlinkService:
         hale.MAVLINK_MSG_ID_HALE_PLAN_CHUNK: _on_plan_chunk,
         hale.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: _on_request_data_stream,
         hale.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _on_ftp,
+        hale.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _on_named_value_float,
         **dict.fromkeys((
             hale.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, hale.MAVLINK_MSG_ID_MISSION_REQUEST_INT, hale.MAVLINK_MSG_ID_MISSION_REQUEST,
             hale.MAVLINK_MSG_ID_MISSION_COUNT, hale.MAVLINK_MSG_ID_MISSION_ITEM_INT, hale.MAVLINK_MSG_ID_MISSION_ITEM,

@@ -5,6 +5,13 @@ configured rate in simulated time; rates are rounded to whole physics steps (at 
 message of a kind per step).  Local north-east-up (x, y, h) becomes lat/lon about the station
 centre ``params.site`` here and only here (WGS-84 local radii; altitude is MSL, home altitude
 0).  STATUSTEXT is rate-limited (20 burst, 10 per wall second); dropped texts are counted.
+
+The ground station's night forecast (:class:`NightForecast`, validated by the service before it
+gets here) is shown the way stock ground stations show an autopilot's values: NAMED_VALUE_FLOAT
+``NIGHT_MJ``, ``T_EMPTY_H`` and ``NIGHT_OK`` when it arrives and every
+:data:`FORECAST_RESEND_S` of vehicle time, BATTERY_STATUS ``time_remaining`` counting down to
+its empty battery, and a STATUSTEXT when the night stops (warning) or starts again (notice)
+being survivable (docs/gcs_compat.md, "The night forecast").
 """
 
 from __future__ import annotations
@@ -29,7 +36,8 @@ from .physics import Flown, Physics
 if TYPE_CHECKING:
     from .service import VehicleStats
 
-__all__ = ["STREAMS", "BATTERY_NOMINAL_V", "Telemetry", "TelemetryRow", "joules_per_mah", "steps_of"]
+__all__ = ["STREAMS", "BATTERY_NOMINAL_V", "FORECAST_NAMES", "FORECAST_MAX_AGE_S", "FORECAST_RESEND_S", "NightForecast",
+           "Telemetry", "TelemetryRow", "joules_per_mah", "steps_of"]
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +70,30 @@ _TARGET_ORBIT = (_TARGET_TRACK | hale.POSITION_TARGET_TYPEMASK_VX_IGNORE | hale.
 #: The nominal pack voltage at which battery energies become ArduPilot's mAh (the model's
 #: battery is an energy store without a voltage): 1 mAh = 3.6 C x 50 V = 180 J.
 BATTERY_NOMINAL_V = 50.0
+
+
+#: NAMED_VALUE_FLOAT names of the night forecast, both ways: the night margin (MJ, the lowest
+#: battery above the reserve; negative: the energy missing), the hours from the message's
+#: ``time_boot_ms`` to the empty battery (-1: it does not run empty within the forecast) and
+#: whether the night is survivable (1 or 0).
+FORECAST_NAMES = ("NIGHT_MJ", "T_EMPTY_H", "NIGHT_OK")
+#: The forecast's NAMED_VALUE_FLOATs are sent again this often, s of vehicle time.
+FORECAST_RESEND_S = 60.0
+#: A forecast older than this (s of vehicle time since the instant it was anchored at) is no
+#: longer shown: BATTERY_STATUS goes back to its own estimate, the NAMED_VALUE_FLOATs stop.
+FORECAST_MAX_AGE_S = 3600.0
+
+
+class NightForecast(NamedTuple):
+    """The ground station's forecast through the coming night, as the vehicle holds it (SI):
+    ``margin`` J (lowest battery above the reserve; negative: missing), ``t_empty`` s since boot
+    when the battery runs out (None: not within the forecast), ``survives``, and ``t_anchor`` s
+    since boot, the instant the ground station stated it at."""
+
+    margin: float
+    t_empty: float | None
+    survives: bool
+    t_anchor: float
 
 
 def joules_per_mah() -> float:
@@ -142,6 +174,8 @@ class Telemetry:
                  "V": disturbances.noise_speed, "gamma": math.radians(disturbances.noise_angle_deg),
                  "psi": math.radians(disturbances.noise_angle_deg)}
         self._noise_sigma = np.array([sigma[name] for name in STATE.names[STATE.flight]])  # type: ignore[attr-defined]
+        self.forecast: NightForecast | None = None  # the ground station's latest night forecast
+        self._forecast_sent = -math.inf  # boot time the forecast's values were last sent, s
 
     # -- streams ----------------------------------------------------------------------------
     def steps_of(self, rate_hz: float) -> int:
@@ -205,6 +239,8 @@ class Telemetry:
                     fn(row)
                     sent += 1
         self.stats.telemetry_frames += sent
+        if self.forecast is not None and (k + n) * self.dt - self._forecast_sent >= FORECAST_RESEND_S - 1e-9:
+            self.forecast_values((k + n) * self.dt)
 
     # -- status -----------------------------------------------------------------------------
     def _flags(self) -> int:
@@ -270,6 +306,47 @@ class Telemetry:
                 | hale.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
         sw = (major << 24) | (minor << 16) | (patch << 8) | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
         self.send(hale.MAVLink_autopilot_version_message(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid))
+
+    # -- the night forecast -----------------------------------------------------------------
+    def _boot_s(self) -> float:
+        """Vehicle time since boot now, s."""
+        return self.physics.k * self.dt
+
+    def fresh_forecast(self, t_boot: float) -> NightForecast | None:
+        """The forecast, if it is not older than :data:`FORECAST_MAX_AGE_S` at ``t_boot`` (s)."""
+        fc = self.forecast
+        if fc is None or t_boot - fc.t_anchor > FORECAST_MAX_AGE_S:
+            return None
+        return fc
+
+    def set_forecast(self, fc: NightForecast) -> None:
+        """Take a validated night forecast: its values go out at once, and a STATUSTEXT says
+        so when the night stops (WARNING) or starts again (NOTICE) being survivable."""
+        was = self.fresh_forecast(self._boot_s())
+        self.forecast = fc
+        now = self._boot_s()
+        if not fc.survives and (was is None or was.survives):
+            parts = [f"short {-fc.margin / 1e6:.1f} MJ"] if fc.margin < 0.0 else []
+            if fc.t_empty is not None:
+                parts.append(f"empty in {max(0.0, fc.t_empty - now) / 3600.0:.1f} h")
+            self.text(hale.MAV_SEVERITY_WARNING, "Night forecast: " + (", ".join(parts) or "not survivable"))
+        elif fc.survives and was is not None and not was.survives:
+            self.text(hale.MAV_SEVERITY_NOTICE, f"Night forecast: lasts again, margin {fc.margin / 1e6:.1f} MJ")
+        self.forecast_values(now)
+
+    def forecast_values(self, t_boot: float | None = None) -> None:
+        """The forecast's NAMED_VALUE_FLOATs (:data:`FORECAST_NAMES`) stamped ``t_boot`` (s since
+        boot, default now): margin MJ, hours from then to empty (-1: not within the forecast),
+        survivable 1/0.  Nothing once the forecast is stale."""
+        t_boot = self._boot_s() if t_boot is None else t_boot
+        fc = self.fresh_forecast(t_boot)
+        self._forecast_sent = t_boot
+        if fc is None:
+            return
+        ms = int(round(t_boot * 1000.0)) & 0xFFFFFFFF
+        t_empty_h = -1.0 if fc.t_empty is None else max(0.0, fc.t_empty - t_boot) / 3600.0
+        for name, value in zip(FORECAST_NAMES, (fc.margin / 1e6, t_empty_h, 1.0 if fc.survives else 0.0)):
+            self.send(hale.MAVLink_named_value_float_message(ms, name.encode("ascii"), value))
 
     # -- texts and events -------------------------------------------------------------------
     def text(self, severity: int, text: str) -> None:
@@ -414,7 +491,11 @@ class Telemetry:
             charge = hale.MAV_BATTERY_CHARGE_STATE_LOW
         else:
             charge = hale.MAV_BATTERY_CHARGE_STATE_OK
-        t_rem = int(min(2**31 - 1, e / -p_batt)) if p_batt < -1e-6 else 0
+        fc = self.fresh_forecast(row.k * self.dt)
+        if fc is not None:  # the night forecast's time to empty (0, none: it lasts the night)
+            t_rem = 0 if fc.t_empty is None else max(1, min(2**31 - 1, int(round(fc.t_empty - row.k * self.dt))))
+        else:  # at the present draw
+            t_rem = int(min(2**31 - 1, e / -p_batt)) if p_batt < -1e-6 else 0
         consumed_hj = int(round((self.p.battery.initial_energy - e) / 100.0))
         self.send(
             hale.MAVLink_battery_status_message(
