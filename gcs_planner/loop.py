@@ -21,8 +21,8 @@ Failure policy (always recorded on /planner/solve and /events):
 A plan the vehicle refuses is replaced by the orbit plan; if that is refused too, the vehicle
 is commanded to LOITER and the loop carries on with the next period.
 
-Energy forecast: every ``forecast_period_s`` of vehicle time the loop starts a state-machine
-forecast through the coming night from the measured state in a worker process
+Energy forecast: every ``forecast_period_s`` of vehicle time the loop starts a forecast of its
+own planner through the coming night from the measured state in a worker process
 (:class:`gcs_planner.forecast.in_loop.LoopForecaster`), records each answer on
 ``/planner/forecast`` at the state's time, hands it to ``on_forecast`` (the progress line),
 uplinks it to the vehicle (:meth:`gcs_planner.link.VehicleLink.send_forecast`: the vehicle shows
@@ -52,6 +52,7 @@ from sitl_aircraft.trajectory import Trajectory
 
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.forecast.in_loop import LoopForecaster
+from gcs_planner.forecast.model import planner_of_run
 from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
@@ -181,7 +182,8 @@ class PlannerLoop:
         self._prev: PlannerOutput | None = None
         self._n_solves = 0
         self._t_end = math.inf  # end of the run (vehicle time): the last plan is due there
-        self.forecaster = LoopForecaster(params, station or Station.of(params), config.forecast_period_s, config.reserve_soc)
+        self.forecaster = LoopForecaster(params, station or Station.of(params), config.forecast_period_s, config.reserve_soc,
+                                         planner=planner_of_run(planner.name))
         self.on_forecast = on_forecast
         self._survives: bool | None = None
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
