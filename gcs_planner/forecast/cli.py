@@ -86,7 +86,7 @@ def start_from_recording(path: Path, at_h: float | None) -> ForecastStart:
     import warnings
 
     from gcs_planner.log import topics as tp
-    from gcs_planner.log.reader import RecordingError, open_recording
+    from gcs_planner.log.reader import MCAP_MAGIC, RecordingError, open_recording
     from gcs_planner.log.run_config import AssumedConfigWarning, RunConfigError, vehicle_params_of
 
     tol_s = 1e-5  # payload t vs log time [s]: the recorder writes round(t * 1e9) ns
@@ -122,6 +122,23 @@ def start_from_recording(path: Path, at_h: float | None) -> ForecastStart:
 
     if not Path(path).is_file():
         raise ForecastError(f"recording {path} {'is not a file' if Path(path).exists() else 'does not exist'}")
+    noted = []
+
+    def note_slow(size: int) -> None:
+        """One line on stderr before a large file is read whole."""
+        if size > 16 * 2**20 and not noted:
+            noted.append(True)
+            print(f"forecast: {path} has no index (truncated, or still being written): reading all "
+                  f"{size / 2**20:.0f} MB of it", file=sys.stderr, flush=True)
+
+    try:
+        with open(path, "rb") as f:  # no MCAP magic at the end: no summary, opening it reads it whole
+            size = f.seek(0, 2)
+            f.seek(max(0, size - len(MCAP_MAGIC)))
+            if f.read() != MCAP_MAGIC:
+                note_slow(size)
+    except OSError:
+        pass  # open_recording says what is wrong with it
     try:
         reader = open_recording(path)
         config = None
@@ -180,9 +197,8 @@ def start_from_recording(path: Path, at_h: float | None) -> ForecastStart:
                 raise ForecastError(f"--at {at_h!r} h is outside the recording (0 to {(t_last - t0) / 3600.0:.3f} h)")
             pick = final if at_h is None else first_from(t0 + at_h * 3600.0 - 1e-6) or final
         except Unindexed:
-            if times is None and reader.size_bytes > 16 * 2**20:
-                print(f"forecast: {path} has no index (truncated, or still being written): reading all "
-                      f"{reader.size_bytes / 2**20:.0f} MB of it", file=sys.stderr, flush=True)
+            if times is None:
+                note_slow(reader.size_bytes)
             states = decoded(reader.iter_messages([tp.STATE_TOPIC]), False)
             if not states:
                 raise ForecastError(f"{path}: no vehicle states recorded") from None
