@@ -92,7 +92,8 @@ def test_model_sweep_rows_rerun_and_calendar(tmp_path: Path, capsys: pytest.Capt
     # the published aircraft keeps a winter station at 20 deg, not at 40 deg (its battery runs short)
     assert low["survives"] and low["margin_MJ"] > 0 and low["E_gain_MJ"] > 0
     assert not high["survives"] and high["margin_MJ"] < 0 and high["E_gain_MJ"] < 0
-    assert math.isclose(low["E_gain_MJ"], low["E_end_MJ"] - low["E_start_MJ"], abs_tol=1e-9)
+    # E_gain: 24 h after the start (the same time of day); the row's end is the next morning's lowest battery, later and lower
+    assert low["E_gain_MJ"] >= low["E_end_MJ"] - low["E_start_MJ"] - 1e-9 and low["t_min_utc"] > low["t_start_utc"]
     for col in ("E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "wall_s", "status", "case_key"):
         assert col in low
     assert (out / "results.csv").is_file() and (out / "results.parquet").is_file()

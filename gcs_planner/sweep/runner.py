@@ -28,6 +28,8 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
+import numpy as np
+
 from sitl_aircraft.params import ConfigError
 
 from .spec import Case
@@ -88,8 +90,10 @@ def _model_batch(cases: Sequence[Case]) -> list[dict[str, Any]]:
             row.update({k: s[k] for k in ("E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "t_min_utc",
                                           "t_full_utc", "E_sunset_MJ", "wall_s")})
             row["t_start_utc"] = iso_utc(float(f.t[0]))
-            # end minus start: >= 0 means the same day can be flown again (perpetual)
-            row["E_gain_MJ"] = float(f.E[-1] - f.E[0]) / 1e6
+            # the battery ``hours`` after the start minus the start (the same time of day for a
+            # 24 h case): >= 0 means the same day can be flown again (perpetual); the forecast
+            # itself runs on through the night to the morning's lowest battery
+            row["E_gain_MJ"] = float(np.interp(f.t[0] + c0.hours * 3600.0, f.t, f.E) - f.E[0]) / 1e6
             rows[i] = row
     return rows  # type: ignore[return-value]
 
