@@ -1,6 +1,7 @@
 """Speed of operator-side energy planning (issue 9, "Speed").
 
-(a) A 24 h state-machine forecast from the winter dawn state (``forecast``, steady orbits):
+(a) A state-machine forecast from the winter dawn state through the next night, at least 24 h
+    (``forecast``, steady orbits):
     wall time of the first call in this process (cold: trim schedule, sun table, imports
     warmed) and of later calls (warm, the median of 5).  Target: warm <= 1 s.
 (b) The model-mode sweep of a whole year at 9 latitudes (-40 to 40 deg, every 10 deg: the sun
@@ -56,7 +57,7 @@ def main() -> int:
         warm_runs.append(time.perf_counter() - tic)
     warm = statistics.median(warm_runs)
     s = f.summary()
-    print("(a) 24 h state-machine forecast from the winter dawn state")
+    print("(a) state-machine forecast from the winter dawn state through the next night (at least 24 h)")
     print(f"    cold (first call in the process) {cold:6.2f} s")
     print(f"    warm (median of 5)               {warm:6.2f} s   (target <= {FORECAST_TARGET_S:g} s)")
     print(f"    E_end {s['E_end_MJ']:.2f} MJ, margin {s['margin_MJ']:+.2f} MJ, survives {s['survives']}")
