@@ -3,7 +3,9 @@
 The ``[disturbances]`` table of the vehicle's TOML (:class:`~sitl_aircraft.vehicle.config.VehicleConfig`);
 all off by default.  The planner is not told: it sees their effect through telemetry.
 
-* Wind: a steady wind (north, east) plus gusts, a first-order Gauss-Markov process per axis
+* Wind: a wind field by altitude and time (``wind``: calm, ``SPEED@FROM_DEG``, the built-in
+  climatology ``climatology[:P]`` at the site and date, or a CSV table; :mod:`sitl_aircraft.wind`),
+  plus a steady wind (north, east), plus gusts, a first-order Gauss-Markov process per axis
   with standard deviation ``gust_std`` and correlation time ``gust_tau``.
 * Sensor noise: white noise on the telemetered states (position, altitude, airspeed,
   flight-path angle and heading); the truth model is not affected.
@@ -31,6 +33,10 @@ def _fd(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
 class Disturbances:
     """Disturbances of a vehicle run, all off by default (see the module docstring)."""
 
+    wind: str = field(default="calm", metadata={"doc": (
+        "wind field by altitude and time: calm, SPEED@FROM_DEG (m/s @ deg, the direction it blows from), "
+        "climatology[:P] (the built-in radiosonde climatology at the site, the run's days, speed percentile P, 25-99), "
+        "or FILE.csv (altitude_m,speed_mps,from_deg[,time_utc])")})
     wind_north: float = _fd(0.0, -100.0, 100.0, "steady wind towards north", "m/s")
     wind_east: float = _fd(0.0, -100.0, 100.0, "steady wind towards east", "m/s")
     gust_std: float = _fd(0.0, 0.0, 50.0, "gust standard deviation per axis (first-order Gauss-Markov); 0: off", "m/s")
@@ -45,6 +51,14 @@ class Disturbances:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if f.name == "wind":
+                if not isinstance(v, str):
+                    raise ConfigError(f"disturbances.wind: expected a text (calm, SPEED@FROM_DEG, climatology[:P], FILE.csv), got {v!r}")
+                from ..wind import parse_wind
+
+                if not v.strip().lower().startswith("climatology"):
+                    parse_wind(v)  # the site and dates of a climatology are the run's: checked there
+                continue
             if f.name == "sensor_noise":
                 if not isinstance(v, bool):
                     raise ConfigError(f"disturbances.sensor_noise: expected true or false, got {v!r}")

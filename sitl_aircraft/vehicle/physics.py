@@ -22,11 +22,15 @@ from ..layout import AUGMENTED, AUX
 from ..params import AircraftParams, load_params
 from ..sun import SunTable
 from ..trim import Trim, TrimSolver, initial_state
+from ..wind import parse_wind
 from .config import VehicleConfig
 from .disturbances import CALM, Disturbances
 
 __all__ = ["VehicleModel", "Physics", "Flown", "augmented_state", "trim_aux", "battery_change", "monitor_segment"]
 
+#: Steps of one piece of a segment flown in an altitude-varying wind (the wind is taken at the
+#: piece's starting altitude: at most 5 deg of climb, about 170 m in 60 s).
+WIND_PIECE_STEPS = 60
 #: Battery energy (J) at or below which the battery counts as empty.
 BATTERY_EMPTY_J = 1.0
 
@@ -146,6 +150,7 @@ class Physics:
         self.xa = augmented_state(x0, tr)
         self.aux_last = trim_aux(tr)
         self.battery_empty = False
+        self._field = parse_wind(disturbances.wind, site=p.site, t_start=self.t_start, t_end=self.t_start + self.n_steps * self.dt)
         self._gust_rng = np.random.default_rng(int(disturbances.seed))
         self._gust = np.zeros(2)
         self._record = record
@@ -164,10 +169,16 @@ class Physics:
         return np.hstack(self._rec_x).T, np.hstack(self._rec_aux).T
 
     def wind(self, n: int) -> np.ndarray:
-        """(2, n) wind (north, east) of the next ``n`` steps: steady plus gusts."""
+        """(2, n) wind (north, east) of the next ``n`` steps: the wind field at the altitude the
+        segment starts at and each step's time, plus the steady wind, plus gusts."""
         fi = self.disturbances
         w = np.empty((2, n))
         w[0], w[1] = fi.wind_north, fi.wind_east
+        if not self._field.calm:
+            t = self.t + self.dt * (np.arange(n) + 0.5)
+            wn, we = self._field.at(np.full(n, self.xa[AUGMENTED.h]), t)
+            w[0] += wn
+            w[1] += we
         if fi.gust_std > 0.0:
             a = math.exp(-self.dt / fi.gust_tau)
             b = math.sqrt(1.0 - a * a) * fi.gust_std
@@ -180,7 +191,18 @@ class Physics:
         return w
 
     def fly(self, seg: Segment) -> Flown:
-        """Integrate the segment ``seg`` (from the autopilot) and advance the clock."""
+        """Integrate the segment ``seg`` (from the autopilot) and advance the clock.  With a
+        wind field that varies in altitude, a segment is flown in pieces of at most
+        :data:`WIND_PIECE_STEPS` steps, each with the wind at its starting altitude."""
+        if not self._field.calm and seg.n > WIND_PIECE_STEPS:
+            parts = []
+            for j in range(0, seg.n, WIND_PIECE_STEPS):
+                m = min(WIND_PIECE_STEPS, seg.n - j)
+                refs = None if seg.refs is None else seg.refs[:, j : j + m]
+                parts.append(self.fly(seg._replace(n=m, refs=refs)))
+            first = parts[0]
+            return Flown(first.k, np.hstack([q.xs for q in parts]), np.hstack([q.aux for q in parts]), first.prev,
+                         np.hstack([q.wind for q in parts]), next((q.battery_text for q in parts if q.battery_text is not None), None))
         n, k = seg.n, self.k
         sun = self._sun[:, k : k + n]
         wind = self.wind(n)

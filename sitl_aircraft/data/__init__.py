@@ -1,0 +1,1 @@
+"""Data that ships with the product (derived once from public sources; see each folder)."""

@@ -1,0 +1,1 @@
+"""The built-in stratospheric wind climatology (``climatology.npz``, made by :mod:`.derive`)."""
