@@ -4,19 +4,23 @@
 (sysid 1), HALE_STATEs with NaN, inf, 1e38 or a position far off, forged HALE_PLAN_ACKs,
 frames signed with a wrong key and the timestamp 2^48 - 10 (the signing lockout), and
 garbage.  :class:`Flooder` sends them to a UDP port from a socket of its own, at a given rate,
-in a thread.
+in a thread; :func:`flood_process` (``python -m gcs_planner.flood PORT``) in a process of its
+own, as an outsider would (no share of the ground station's interpreter).
 """
 
 from __future__ import annotations
 
+import argparse
 import random
 import socket
+import subprocess
+import sys
 import threading
 import time
 
 from sitl_aircraft.dialect import hale
 
-__all__ = ["hostile_frames", "Flooder", "LOCKOUT_TIMESTAMP"]
+__all__ = ["hostile_frames", "Flooder", "flood_process", "LOCKOUT_TIMESTAMP"]
 
 #: The signing timestamp of the lockout attack (10 us units): any later real frame is "older".
 LOCKOUT_TIMESTAMP = 2**48 - 10
@@ -99,3 +103,30 @@ class Flooder(threading.Thread):
 
     def stop(self) -> None:
         self._stop_evt.set()
+
+
+def flood_process(port: int, n: int, rate: float, *, delay_s: float = 0.0, seed: int = 11) -> subprocess.Popen:
+    """Start ``python -m gcs_planner.flood`` sending ``n`` hostile datagrams to
+    ``127.0.0.1:port`` at ``rate`` per wall second, ``delay_s`` wall seconds after it has drawn
+    them; it prints the number sent on stdout when done (``stdout=PIPE``)."""
+    return subprocess.Popen([sys.executable, "-m", "gcs_planner.flood", str(port), "--n", str(n), "--rate", str(rate),
+                             "--delay", str(delay_s), "--seed", str(seed)], stdout=subprocess.PIPE, text=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="send hostile MAVLink datagrams to a UDP port on 127.0.0.1")
+    ap.add_argument("port", type=int)
+    ap.add_argument("--n", type=int, default=100000, help="datagrams (default 100000)")
+    ap.add_argument("--rate", type=float, default=100000 / 7.0, help="datagrams per wall second (default 100000 in 7 s)")
+    ap.add_argument("--delay", type=float, default=0.0, help="wall seconds to wait before the first, s")
+    ap.add_argument("--seed", type=int, default=11)
+    a = ap.parse_args(argv)
+    f = Flooder(a.port, n=a.n, rate=a.rate, seed=a.seed)
+    time.sleep(max(0.0, a.delay))
+    f.run()
+    print(f.sent, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

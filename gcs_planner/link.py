@@ -34,7 +34,7 @@ from sitl_aircraft.link import Link
 from sitl_aircraft.plan import PlanResult, encode_plan
 from sitl_aircraft.trajectory import Trajectory
 
-from gcs_planner.log.writer import Recorder, RecorderError
+from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
 from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
 __all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport", "PendingUplink", "StateHistory", "BadTelemetry",
@@ -344,6 +344,8 @@ class VehicleLink:
             return
         try:
             getattr(self.recorder, method)(*args, **kw)
+        except RecorderStoppedError:
+            self.record_errors += 1  # the recording stopped at a failed write, said then
         except RecorderError as exc:
             self.record_errors += 1
             if self.record_errors <= 10:
@@ -430,18 +432,29 @@ class VehicleLink:
         self._report_foreign()
         return len(batch)
 
-    def _report_foreign(self) -> None:
-        """A ``link`` event (at most one per :data:`FOREIGN_EVENT_PERIOD_S` of wall time) when
-        frames from other senders than the bound vehicle were dropped since the last one."""
+    def _report_foreign(self, final: bool = False) -> None:
+        """A ``link`` event (at most one per :data:`FOREIGN_EVENT_PERIOD_S` of wall time; with
+        ``final`` now) when frames were refused since the last one: ``dropped`` the new ones,
+        ``rx_dropped_foreign`` and ``rx_bad_signature`` the totals so far as the summary counts
+        them (:attr:`security_stats`), ``sender`` the last refused sender (``HOST:PORT``)."""
         s = self.link.stats
-        n = s.rx_dropped_foreign + s.rx_foreign + s.rx_bad_signature + s.rx_unsigned
+        n = s.refused
         now = time.monotonic()
-        if n > self._foreign_reported and now - self._foreign_wall >= FOREIGN_EVENT_PERIOD_S:
+        if n > self._foreign_reported and (final or now - self._foreign_wall >= FOREIGN_EVENT_PERIOD_S):
             self._foreign_wall = now
             new, self._foreign_reported = n - self._foreign_reported, n
-            self.event("link", f"dropped {new} frames not from the bound vehicle (last foreign sender {s.last_foreign})", "warning",
-                       dropped=new, rx_dropped_foreign=s.rx_dropped_foreign, rx_foreign=s.rx_foreign,
-                       rx_bad_signature=s.rx_bad_signature, rx_unsigned=s.rx_unsigned)
+            who = f"{s.last_refused[0]}:{s.last_refused[1]}" if s.last_refused is not None else "unknown"
+            sec = self.security_stats
+            self.event("link", f"dropped {new} frames not from the bound vehicle or not signed by it (last from {who}; "
+                               f"{sec['rx_dropped_foreign']} foreign and {sec['rx_bad_signature']} bad signatures so far)",
+                       "warning", dropped=new, rx_dropped_foreign=sec["rx_dropped_foreign"],
+                       rx_bad_signature=sec["rx_bad_signature"], sender=who)
+
+    def refusals(self) -> dict[str, int]:
+        """:attr:`security_stats`, after recording a last ``link`` event with the frames refused
+        since the previous one, so the summary's counters are the last event's."""
+        self._report_foreign(final=True)
+        return self.security_stats
 
     @property
     def security_stats(self) -> dict[str, int]:

@@ -56,7 +56,7 @@ from gcs_planner.forecast.model import planner_of_run
 from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
-from gcs_planner.log.writer import Recorder
+from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
 from gcs_planner.log.topics import FORECAST_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, ForecastRecord, PlanRecord, SolveRecord, VehicleState
 
 __all__ = ["LoopConfig", "LoopResult", "PlannerLoop", "StatePredictor"]
@@ -187,6 +187,7 @@ class PlannerLoop:
         self.on_forecast = on_forecast
         self._survives: bool | None = None
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
+        self._own_loiter = False  # this ground station commanded LOITER and has not sent GUIDED since
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
         self._drained = -math.inf
         self.drains = 0  # link drains during planner calls (while the solver works or on the thread)
@@ -242,8 +243,7 @@ class PlannerLoop:
         for t, summary in fc.poll(wait=wait):
             rec = ForecastRecord.of(t, summary)
             self.result.forecasts.append(rec.as_dict())
-            if self.recorder is not None:
-                self.recorder.write(FORECAST_TOPIC, rec.as_dict(), t)
+            self._write(FORECAST_TOPIC, rec.as_dict(), t)
             if self.on_forecast is not None:
                 self.on_forecast(rec.as_dict())
             uplink = getattr(self.link, "send_forecast", None)  # the vehicle shows it to stock ground stations (the memory link has none)
@@ -340,7 +340,20 @@ class PlannerLoop:
         if self.recorder is None:
             return
         rec = PlanRecord.of(plan.on_wire(), planner=name, wall_solve_s=float(out.solve_s))
-        self.recorder.write(PLAN_TOPIC, rec.as_dict(), plan.t0)
+        self._write(PLAN_TOPIC, rec.as_dict(), plan.t0)
+
+    def _write(self, topic: str, payload: dict, t: float) -> None:
+        """Record ``payload`` on ``topic`` at vehicle time ``t`` (s); a failed write is logged,
+        never raised: after a failed write to the file (disk full) the recorder writes nothing
+        more, says so in ``Recorder.failure``, and the rehearsal ends the run on it."""
+        if self.recorder is None:
+            return
+        try:
+            self.recorder.write(topic, payload, t)
+        except RecorderStoppedError:
+            pass  # said once, when the write failed
+        except RecorderError as exc:
+            log.warning("recording %s failed: %s", topic, exc)
 
     def _fresh_start(self, t0: float) -> float:
         """A start for a replacement of the plan that was to start at ``t0`` that is still ahead of
@@ -383,10 +396,23 @@ class PlannerLoop:
             self._record_plan(plan, out, "orbit")
             self.result.plans += 1
             self._fallback_due = due
+            self._plan_through()
             return plan
         self.link.event("plan-rejected", f"orbit fallback refused too ({err}); commanding LOITER", "error", t=t0)
         self.link.set_mode("LOITER")
+        self._own_loiter = True  # this ground station's LOITER, not the operator's: undone by the next plan it gets through
         return None
+
+    def _plan_through(self) -> None:
+        """A plan is on its way or got through: after this ground station's own LOITER (:meth:`_fallback_uplink`)
+        command GUIDED again, so the vehicle flies the plans it accepts (a LOITER commanded by
+        anyone else is left alone: the vehicle keeps it, docs/design.md "Failsafes")."""
+        if self._own_loiter:
+            self._own_loiter = False
+            self.link.set_mode("GUIDED")
+            st = self.link.state
+            self.link.event("mode", "a plan got through after this ground station's LOITER: commanding GUIDED", "warning",
+                            t=st.t if st is not None else None)
 
     # -- the loop --------------------------------------------------------------------------------
     def _confirm(self, pending: tuple, plans: list[Trajectory], quiet: bool = False) -> bool:
@@ -407,6 +433,7 @@ class PlannerLoop:
             return False
         self._record_plan(up.plan, out, name)
         self.result.plans += 1
+        self._plan_through()
         return True
 
     def _latest(self) -> VehicleState:
@@ -467,6 +494,7 @@ class PlannerLoop:
         epoch = self.link.discontinuities
         pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None
         stalls = 0
+        stuck_t = -math.inf  # the vehicle time of the last stall
         while t_k < t_end - 1e-6 and not should_stop():
             self.planner.observe(x_pred, t_k)
             out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
@@ -486,9 +514,9 @@ class PlannerLoop:
                 out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             plan = self._to_plan(out, t_k)
             pending = (self.link.start_plan(plan), out, rec.planner, x_pred, u_prev)
+            self._plan_through()  # after its own LOITER: GUIDED right behind the plan, so the vehicle flies it to t_k and on
             self.result.solves.append(rec)
-            if self.recorder is not None:
-                self.recorder.write(SOLVE_TOPIC, rec.as_dict(), t_k)
+            self._write(SOLVE_TOPIC, rec.as_dict(), t_k)
             plans = (plans + [plan])[-3:]  # assumed accepted; confirmed before the next uplink
             # the next plan's first move is limited against what this plan would fly next (the
             # control from the hand-over on, which is also the warm start's first control)
@@ -501,12 +529,16 @@ class PlannerLoop:
             st = latest = self._latest()
             late = latest.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6
             if reached:
-                stalls = 0
+                if latest.t > stuck_t + 1e-6:  # its clock moved on: not a wedge (a wait for the time it holds at is no progress)
+                    stalls = 0
             else:
                 self.result.stalls += 1
                 stalls += 1
+                stuck_t = latest.t
                 if stalls > MAX_STALLS:
-                    self.result.aborted = f"the vehicle took no plan in {stalls} waits of {self._wait_s:.0f} s"
+                    self.result.aborted = (f"wedged: the vehicle's clock stayed at {latest.t:.0f} (mode {latest.mode}"
+                                           f"{', holding' if latest.holding else ''}) through {stalls} waits of {self._wait_s:.0f} s "
+                                           "for a plan's start")
                     self.link.event("link", self.result.aborted, "error", t=latest.t)
                     break
             if cfg.lockstep:
@@ -542,9 +574,10 @@ class PlannerLoop:
             t_k = t_next
         if pending is not None:
             self._confirm(pending, plans)
-        # let the vehicle fly the last plan to the end of the run (not when interrupted)
+        # let the vehicle fly the last plan to the end of the run (not when interrupted or aborted)
         try:
-            st = self._latest() if should_stop() else self.link.wait_state(after=t_end, timeout_s=cfg.state_timeout_wall)
+            ended = should_stop() or self.result.aborted is not None
+            st = self._latest() if ended else self.link.wait_state(after=t_end, timeout_s=cfg.state_timeout_wall)
         except LinkTimeout:
             st = self.link.state
         self.result.final_state = st

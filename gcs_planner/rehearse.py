@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as dt
+import functools
 import os
 import secrets
 import shutil
@@ -31,8 +32,10 @@ import numpy as np
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.mission import SEASONS, Station, TimingGrid, parse_date, parse_start, start_utc
 from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, apply_overrides, load_params
+from sitl_aircraft.signals import StopFlag
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config, with_station
+from sitl_aircraft.wind import parse_wind
 from sitl_aircraft.vehicle.config import StartConfig
 
 from gcs_planner.child_process import die_with_parent
@@ -41,7 +44,7 @@ from gcs_planner.link import LinkTimeout, StateEnvelope, VehicleLink
 from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
 from gcs_planner.planners import make_planner
 from gcs_planner.planning_config import StationOverride
-from gcs_planner.log.writer import Recorder
+from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
 from gcs_planner.log.run_config import config_record, write_aircraft_toml, write_vehicle_toml
 from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
 
@@ -74,6 +77,7 @@ class RehearsalConfig:
     progress: bool = True
     mcap_name: str | None = None
     vehicle_config: str | None = None  # the vehicle's TOML (failsafe, telemetry, disturbances...); aircraft and fence set here
+    wind: str | None = None  # the truth's wind field (sitl_aircraft.wind.parse_wind), over the vehicle TOML's
     nmpc_config: Any = None  # NmpcConfig (default: the published runs')
     grid: TimingGrid = field(default_factory=TimingGrid)  # the one planning grid
     station: StationOverride = field(default_factory=StationOverride)  # radii over the aircraft's
@@ -305,7 +309,7 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "utc_offset_h": site.utc_offset_h,
         "station_radius_m": (station or Station.of(params)).radius,
         "signing": bool(link.signing) if link is not None else False,
-        **(link.security_stats if link is not None else {"rx_dropped_foreign": 0, "rx_bad_signature": 0, "states_rejected": 0,
+        **(link.refusals() if link is not None else {"rx_dropped_foreign": 0, "rx_bad_signature": 0, "states_rejected": 0,
                                                          "state_jumps": 0, "rebinds": 0}),
         "objective": _objective(cfg) if cfg.planner == "nmpc" else None,
         "coverage_kms": coverage_kms,
@@ -387,7 +391,7 @@ def _stderr_line(line: str) -> None:
 
 
 def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalConfig, rec: Recorder, t_start: float,
-          stop: threading.Event, station: Station, faults: FaultInjection = NO_FAULTS) -> LoopResult:
+          stop: StopFlag, station: Station, faults: FaultInjection = NO_FAULTS) -> LoopResult:
     params_model, solver = model
     sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
     planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver, grid=cfg.grid, station=station,
@@ -398,9 +402,25 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
         on_forecast=progress.set_forecast,
     )
     try:
-        return loop.run(t_start + cfg.hours * 3600.0, should_stop=stop.is_set)
+        # a failed write to the recording (disk full) ends the run too, with its summary
+        res = loop.run(t_start + cfg.hours * 3600.0, should_stop=lambda: stop.is_set() or rec.failure is not None)
     finally:
         progress.close()
+    if rec.failure is not None:
+        res.aborted = res.aborted or f"recording failed: {rec.failure}"
+        res.interrupted = stop.is_set()
+    return res
+
+
+def _write_summary(rec: Recorder, summary: dict[str, Any], t: float) -> None:
+    """Record the summary on /summary; after a failed write to the file (disk full) it is not
+    recorded (the summary says why in ``aborted``; printed either way)."""
+    try:
+        rec.write(SUMMARY_TOPIC, summary, t)
+    except RecorderStoppedError:
+        pass
+    except RecorderError as exc:
+        _stderr_line(f"summary not recorded: {exc}")
 
 
 @contextlib.contextmanager
@@ -431,6 +451,9 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
     TrimSolver(params).station_orbit(station.radius)
     t_start = cfg.t_start(params)  # on the node grid from dawn (or the exact start)
     vehicle_cfg = load_vehicle_config(cfg.vehicle_config) if cfg.vehicle_config else VehicleConfig()
+    if cfg.wind is not None:  # validated here (one line), before the vehicle starts
+        vehicle_cfg = dataclasses.replace(vehicle_cfg, disturbances=dataclasses.replace(vehicle_cfg.disturbances, wind=cfg.wind))
+        parse_wind(cfg.wind, site=params.site, t_start=t_start, t_end=t_start + cfg.hours * 3600.0)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     name = cfg.mcap_name or f"rehearsal-{cfg.case}-{cfg.planner}-{stamp}.mcap"
@@ -467,7 +490,7 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
 
 def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftParams, station: Station, t_start: float,
               vehicle_cfg: VehicleConfig, mcap: Path, port: int, vehicle_log: Path, cmd: list[str], key: bytes | None) -> dict[str, Any]:
-    stop = threading.Event()
+    stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop
     tic = time.monotonic()
     with _planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.case, "planner": cfg.planner})
@@ -481,7 +504,8 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
                            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)),
                            envelope=StateEnvelope.of(params, station.radius_hard))
         with open(vehicle_log, "w") as vlog:
-            proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=die_with_parent)
+            proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True,
+                                    preexec_fn=functools.partial(die_with_parent, os.getpid()))
             rec.write(EVENT_TOPIC, EventRecord("vehicle", f"vehicle process {proc.pid} started", data={"pid": proc.pid}).as_dict(), t_start)
             try:
                 with _sigint_sets(stop):
@@ -496,15 +520,17 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
         wall = time.monotonic() - tic
         summary = summarise(res, params, cfg, wall, mcap, link, t_start=t_start, station=station, coverage_kms=rec.coverage_kms,
                             solver=model[1])
-        rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else t_start)
+        _write_summary(rec, summary, res.final_state.t if res.final_state else t_start)
     summary["mcap_bytes"] = mcap.stat().st_size
     return summary
 
 
 @contextlib.contextmanager
-def _sigint_sets(stop: threading.Event) -> Iterator[None]:
+def _sigint_sets(stop: StopFlag) -> Iterator[None]:
     """Ctrl-C sets ``stop`` (the loop ends at its next period and the recording is finished)
-    instead of raising in the middle of a solve or a write.  Only the main thread can install a
+    instead of raising in the middle of a solve or a write.  The handler only assigns a bool
+    (:meth:`StopFlag.handler`: no lock, so Ctrl-C pressed or sent many times within microseconds
+    cannot deadlock it on itself).  Only the main thread can install a
     signal handler: run in another thread (a Dask worker's, an application's), the handler in
     place is left as it is and ``stop`` is the caller's to set (the sweep runs each rehearsal
     case in a process of its own, :mod:`gcs_planner.sweep.runner`)."""
@@ -512,7 +538,7 @@ def _sigint_sets(stop: threading.Event) -> Iterator[None]:
         yield
         return
     previous = signal.getsignal(signal.SIGINT)
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, stop.handler)
     try:
         yield
     finally:
@@ -542,7 +568,7 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
     station = cfg.station.resolve(params)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     mcap = cfg.out_dir / (cfg.mcap_name or f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}.mcap")
-    stop = threading.Event()
+    stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop
     tic = time.monotonic()
     with _planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
         if _meters_coverage(cfg, params):
@@ -565,7 +591,7 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
             link.close()
         summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link, t_start=st.t, station=station,
                             coverage_kms=rec.coverage_kms, solver=model[1])
-        rec.write(SUMMARY_TOPIC, summary, res.final_state.t if res.final_state else 0.0)
+        _write_summary(rec, summary, res.final_state.t if res.final_state else 0.0)
     return summary
 
 

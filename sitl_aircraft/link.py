@@ -33,6 +33,15 @@
   to the bound endpoint only, never to the last sender.  With signing, a correctly signed
   HEARTBEAT of the bound sysid/compid from a new endpoint (the vehicle restarted on a new
   port) moves the binding (``rebinds``); without signing the binding never moves.
+* Early drop (``bind_on_heartbeat``): a flood must not cost the bound peer's frames, so every
+  datagram is screened from its first bytes before the parser sees it (:meth:`Link._screen`,
+  about a microsecond): once bound, a datagram from another endpoint is dropped unless it is a
+  HEARTBEAT of the bound sysid/compid whose SHA-256 signature verifies (a restarted vehicle,
+  signing only); before the binding, unless it is a HEARTBEAT of ``peer_system`` (with
+  signing: correctly signed).  Screened datagrams do not count against :meth:`Link.recv`'s
+  ``max_datagrams`` (at most :data:`MAX_SCREENED` more are read per call), so one call empties
+  a socket buffer full of hostile datagrams and still hands on the peer's frames.  Every
+  refused datagram names its sender (``LinkStats.last_refused``).
 """
 
 from __future__ import annotations
@@ -56,6 +65,9 @@ __all__ = ["Link", "LinkError", "LinkStats", "Received", "parse_url", "SIGNING_E
 #: UNIX time of the MAVLink signing epoch (2015-01-01T00:00:00Z).
 SIGNING_EPOCH = 1420070400.0
 _MAX_DATAGRAM = 65535
+#: Datagrams :meth:`Link.recv` reads and drops by their first bytes in one call, at most, beyond
+#: its ``max_datagrams`` (a 4 MB socket buffer holds about 8000 small ones; some 1 us each).
+MAX_SCREENED = 20000
 FrameHook = Callable[[str, bytes, float], None]
 
 
@@ -128,11 +140,19 @@ class LinkStats:
     rx_before_bind: int = 0  # bind_on_heartbeat: frames before the binding heartbeat, dropped
     rebinds: int = 0  # signed: the bound peer's signed heartbeat came from a new endpoint
     last_foreign: tuple[str, int] | None = None  # endpoint of the last frame dropped as foreign
+    last_refused: tuple[str, int] | None = None  # endpoint of the last datagram refused (foreign, before the binding, signature)
+    rx_screened: int = 0  # datagrams refused from their first bytes, before parsing (also in their own counter)
     rx_passed: int = 0  # frames of ids not in ``decode_ids``, handed on undecoded
     tx_frames: int = 0
     tx_bytes: int = 0
     tx_errors: int = 0
     bad_reasons: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def refused(self) -> int:
+        """Frames refused as not the peer's: other senders, before the binding, wrong, missing
+        or replayed signatures."""
+        return self.rx_dropped_foreign + self.rx_foreign + self.rx_before_bind + self.rx_bad_signature + self.rx_unsigned
 
 
 @dataclass(frozen=True)
@@ -287,31 +307,83 @@ class Link:
 
     def recv(self, timeout: float = 0.0, max_datagrams: int = 1000) -> list[Received]:
         """Read the datagrams waiting (after waiting up to ``timeout`` s for the first), at most
-        ``max_datagrams``, and return their valid frames in order."""
+        ``max_datagrams`` that get past the early drop (:meth:`_screen`; at most
+        :data:`MAX_SCREENED` dropped ones more), and return their valid frames in order."""
         out: list[Received] = []
         if timeout > 0.0 and not self.wait(timeout):
             return out
-        for _ in range(max_datagrams):
+        screen = self.bind_on_heartbeat
+        parsed = screened = 0
+        recvfrom = self._sock.recvfrom
+        while parsed < max_datagrams and screened < MAX_SCREENED:
             try:
-                data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+                data, addr = recvfrom(_MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as exc:
                 if exc.errno in (errno.ECONNREFUSED, errno.ENETUNREACH, errno.EHOSTUNREACH):
                     continue  # an ICMP error from an earlier send: UDP is lossy, read on
                 raise  # e.g. the socket was closed
+            if screen and self._screen(data, addr):
+                screened += 1
+                continue
+            parsed += 1
+            refused = self.stats.refused
             self._datagram(data, addr, out)
+            if self.stats.refused != refused:
+                self.stats.last_refused = (addr[0], addr[1])
         return out
+
+    def _screen(self, data: bytes, addr: tuple[str, int]) -> bool:
+        """Early drop (``bind_on_heartbeat``, module docstring): True, counted, if the datagram
+        cannot be the bound peer's (or, before the binding, its heartbeat), judged from its
+        first frame's header and signature without parsing."""
+        bound = self.bound
+        if bound is not None and addr[0] == bound[0] and addr[1] == bound[1]:
+            return False  # the peer's endpoint: parsed, every frame checked
+        if bound is not None and not self.signing:
+            self._refuse(addr, "rx_dropped_foreign")  # not the bound endpoint: not even parsed
+            return True
+        n = len(data)
+        ids = (data[5], data[6]) if n >= 12 and data[0] == hale.PROTOCOL_MARKER_V2 else None
+        heartbeat = ids is not None and data[7] == data[8] == data[9] == 0
+        if not self.signing:  # before the binding: only the peer's heartbeat (MAVLink 2 or 1)
+            v1 = n >= 8 and data[0] == hale.PROTOCOL_MARKER_V1 and data[5] == 0
+            sysid = ids[0] if ids is not None else (data[3] if v1 else None)
+            if (heartbeat or v1) and (self.peer_system is None or sysid == self.peer_system):
+                return False
+            self._refuse(addr, "rx_before_bind")
+            return True
+        signed = ids is not None and bool(data[2] & hale.MAVLINK_IFLAG_SIGNED)
+        if ids is not None and not signed and (data[7] | data[8] << 8 | data[9] << 16) not in self._unsigned_ok:
+            self._refuse(addr, "rx_unsigned")
+            return True
+        if signed:
+            size = 12 + data[1] + hale.MAVLINK_SIGNATURE_BLOCK_LEN
+            if size > n or hashlib.sha256(self._rx.signing.secret_key + data[:size - 6]).digest()[:6] != data[size - 6:size]:
+                self._refuse(addr, "rx_bad_signature")
+                return True
+            wanted = bound[2:] if bound is not None else ids
+            if heartbeat and ids == wanted and (bound is not None or self.peer_system is None or ids[0] == self.peer_system):
+                return False  # the key holder's heartbeat: the parser binds or re-binds
+        self._refuse(addr, "rx_dropped_foreign" if bound is not None else "rx_before_bind")
+        return True
+
+    def _refuse(self, addr: tuple[str, int], counter: str) -> None:
+        """Count a datagram refused by :meth:`_screen` (in ``counter``) and its sender."""
+        st = self.stats
+        st.rx_datagrams += 1
+        setattr(st, counter, getattr(st, counter) + 1)
+        st.rx_screened += 1
+        st.last_refused = (addr[0], addr[1])
+        if counter == "rx_dropped_foreign":
+            st.last_foreign = st.last_refused
 
     def _datagram(self, data: bytes, addr: tuple[str, int], out: list[Received]) -> None:
         st = self.stats
         st.rx_datagrams += 1
         st.rx_bytes += len(data)
         now = time.time()
-        bound = self.bound
-        if bound is not None and (addr[0], addr[1]) != bound[:2] and not self.signing:
-            self._foreign(addr)  # not the bound endpoint: not even parsed
-            return
         if self.decode_ids is not None and self._pass_through(data, now, addr):
             return
         rx = self._rx

@@ -65,7 +65,9 @@ def test_spoofed_heartbeats_and_a_second_sender_are_dropped_and_the_uplink_stays
         time.sleep(0.1)
         assert any(r.msg.get_msgId() == hale.MAVLINK_MSG_ID_COMMAND_LONG for r in veh.recv(0.5))
         assert spoof.recv(0.2) == []
-        assert [e for e in link.events() if e.kind == "link" and "dropped" in e.text]  # recorded, rate-limited
+        evs = [e for e in link.events() if e.kind == "link" and "dropped" in e.text]  # recorded, rate-limited
+        assert evs and evs[-1].data["sender"] == f"127.0.0.1:{spoof.local_address[1]}"
+        assert link.refusals()["rx_dropped_foreign"] == 300
         veh.close()
         spoof.close()
 
@@ -312,3 +314,65 @@ def test_a_flooded_nmpc_rehearsal_flies_like_an_undisturbed_one(tmp_path, monkey
     assert all(abs(m.json()["x"]) < 4000 for m in rec.iter_messages([STATE_TOPIC]))
     summary = next(iter(rec.iter_messages([SUMMARY_TOPIC]))).json()
     assert summary["rx_dropped_foreign"] == s["rx_dropped_foreign"]
+
+
+@pytest.mark.parametrize("key", [KEY, None], ids=["signed", "unsigned"])
+def test_a_flood_is_dropped_before_parsing_and_costs_the_vehicle_no_frame(params, key):
+    """Issue 27: hostile datagrams from another port in bursts of 1000 (10^5 in all, the flood
+    generator's), a vehicle state after each burst, one drain of the loop's size
+    (``pump(max_frames=DRAIN_BATCH)``) per burst: every state arrives, each in the drain after
+    its burst, and the summary's counters are the last event's, naming the sender."""
+    from gcs_planner.loop import DRAIN_BATCH
+
+    port = free_udp_port()
+    frames = hostile_frames(random.Random(27), 1000)
+    with VehicleLink(f"udpin:127.0.0.1:{port}", signing_key=key, envelope=StateEnvelope.of(params)) as link:
+        veh = _vehicle(port, key=key)
+        veh.send(_heartbeat(veh.mav))
+        veh.send(_state(veh.mav, T_US))
+        link.wait_state(timeout_s=5)
+        with Link(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1) as bad:
+            tic = time.process_time()
+            for k in range(1, 101):
+                for f in frames:
+                    bad.send_raw(f)
+                veh.send(_state(veh.mav, T_US + k * 1_000_000, boot_ms=1000 + 1000 * k))
+                time.sleep(0.002)
+                link.pump(max_frames=DRAIN_BATCH)
+                assert link.state.t == pytest.approx(T_US * 1e-6 + k, abs=1e-3), k  # this burst's state is through
+            cpu = time.process_time() - tic
+            sender = f"127.0.0.1:{bad.local_address[1]}"
+        assert link.n_states == 101 and link.state_jumps == link.states_rejected == 0
+        s = link.refusals()
+        assert s["rx_dropped_foreign"] + s["rx_bad_signature"] == 100_000
+        ev = [e for e in link.events() if e.kind == "link" and "dropped" in e.text][-1]
+        assert ev.data["sender"] == sender
+        assert (ev.data["rx_dropped_foreign"], ev.data["rx_bad_signature"]) == (s["rx_dropped_foreign"], s["rx_bad_signature"])
+        assert link.link.stats.rx_screened == 100_000  # none reached the parser
+        assert cpu < 3.0, cpu  # sending and dropping 10^5 datagrams (some 20 us each sent, 1 us dropped)
+        veh.close()
+
+
+@pytest.mark.slow
+def test_10_to_5_hostile_frames_in_7_s_leave_a_2_h_rehearsal_unchanged(tmp_path):
+    """Issue 27: the flood of ``benchmarks/bench_flood.py`` (10^5 frames in 7 s from a process of
+    its own, 3 s after the start) at the ground station's port of a signed 2 h NMPC rehearsal:
+    the same E_end to the last digit, every state of the undisturbed run recorded, and the summary's counters those
+    of the recording's last ``link`` event, which names the flooder's address."""
+    import importlib.util
+    import pathlib
+
+    spec = importlib.util.spec_from_file_location("bench_flood", pathlib.Path(__file__).parents[1] / "benchmarks" / "bench_flood.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    common = dict(planner="nmpc", hours=2.0, progress=False)
+    calm, _ = bench.run(RehearsalConfig(out_dir=tmp_path / "calm", **common), 0, 1.0, 11)
+    flood, sent = bench.run(RehearsalConfig(out_dir=tmp_path / "flood", **common), 100_000, 100_000 / 7.0, 11, 3.0)
+    assert sent == 100_000 and flood["wall_s"] > 10.0  # the flood fell inside the run
+    assert flood["E_end_MJ"] == calm["E_end_MJ"] and flood["n_unrecovered"] == 0
+    rc, rf = bench.recorded(calm["mcap"]), bench.recorded(flood["mcap"])
+    assert rc["times"] <= rf["times"]  # every state of the undisturbed flight recorded (a held state may repeat)
+    assert flood["rx_dropped_foreign"] + flood["rx_bad_signature"] == 100_000
+    ev = rf["last_link_event"]["data"]
+    assert (ev["rx_dropped_foreign"], ev["rx_bad_signature"]) == (flood["rx_dropped_foreign"], flood["rx_bad_signature"])
+    assert ev["sender"].startswith("127.0.0.1:")

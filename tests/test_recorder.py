@@ -428,3 +428,45 @@ def test_frame_messages_carry_the_frame_and_its_header_ids(tmp_path: pathlib.Pat
     assert msgs[0].json() == {"frame": base64.b64encode(raw).decode(), "msgid": 33, "sysid": 7, "compid": 190}
     assert msgs[0].frame == raw and msgs[1].frame == b"\x01\x02" and set(msgs[1].json()) == {"frame"}
     assert msgs[0].channel_metadata == {"dialect": "hale", "direction": "uplink", "mavlink_version": "2"}
+
+
+# ------------------------------------------------------------------------------ disk full
+def test_disk_full_stops_the_recorder_names_the_file_and_keeps_what_was_flushed(tmp_path: pathlib.Path) -> None:
+    """Issue 27: the file object's writes fail with ENOSPC from the 40th second of vehicle time
+    on: the write that meets it raises RecorderIOError naming the file and the error, every
+    later one RecorderStoppedError without touching the file, close() neither finishes the file
+    nor raises, and what was flushed before (every 5 s) is recovered."""
+    import errno
+
+    from gcs_planner.log.writer import RecorderIOError, RecorderStoppedError
+
+    path = tmp_path / "full.mcap"
+    rec = Recorder(path, flush_period_s=5.0)
+    real_write = rec._file.write
+    full = {"on": False}
+
+    def write(b):  # a disk that fills up
+        if full["on"]:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_write(b)
+
+    rec._file.write = write  # type: ignore[method-assign]
+    failed_at = None
+    for i in range(600):
+        t = T0_S + 0.1 * i
+        full["on"] = t >= T0_S + 40.0
+        try:
+            rec.write("/telemetry/state", {"i": i}, t)
+        except RecorderStoppedError:
+            assert failed_at is not None
+        except RecorderIOError as exc:
+            assert failed_at is None and str(path) in str(exc) and "No space left on device" in str(exc)
+            failed_at = t
+    assert failed_at is not None and rec.failure is not None and str(path) in rec.failure
+    size = path.stat().st_size
+    rec.close()  # no error: the failure is already said
+    assert rec.closed and path.stat().st_size == size
+    report = recover(path, tmp_path / "fixed.mcap")
+    got = [json.loads(m.data)["i"] for m in open_recording(tmp_path / "fixed.mcap").iter_messages(["/telemetry/state"])]
+    assert report.messages_recovered >= len(got) > 0
+    assert got == list(range(len(got))) and (T0_S + 0.1 * got[-1]) >= failed_at - 5.0 - 0.5

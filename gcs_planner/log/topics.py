@@ -289,10 +289,9 @@ EVENT_DATA_FIELDS: Mapping[str, tuple[str, str, str]] = {
     "margin_MJ": ("MJ", "night margin of the forecast (forecast)", "number"),
     "mav_severity": ("-", "the vehicle's MAV_SEVERITY of the message, 0 emergency to 7 debug (statustext)", "integer"),
     "dropped": ("-", "frames dropped since the last such event (link)", "integer"),
-    "rx_dropped_foreign": ("-", "frames dropped as not from the bound vehicle so far (link)", "integer"),
-    "rx_foreign": ("-", "frames from other senders so far (link)", "integer"),
-    "rx_bad_signature": ("-", "frames with a wrong signature so far (link)", "integer"),
-    "rx_unsigned": ("-", "unsigned frames on a signed link so far (link)", "integer"),
+    "rx_dropped_foreign": ("-", "frames dropped as not from the bound vehicle so far, as the summary counts them (link)", "integer"),
+    "rx_bad_signature": ("-", "frames with a wrong, missing or replayed signature so far, as the summary counts them (link)", "integer"),
+    "sender": ("", "HOST:PORT of the last refused sender (link)", "string"),
     "wait_s": ("s", "wall time the ground station waits for the vehicle in lockstep (link)", "number"),
     "ls_grace": ("s", "the vehicle's lockstep grace LS_GRACE (link)", "number"),
 }

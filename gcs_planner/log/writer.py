@@ -69,6 +69,8 @@ __all__ = [
     "Recorder",
     "RecorderClosedError",
     "RecorderError",
+    "RecorderIOError",
+    "RecorderStoppedError",
     "RecorderStats",
     "TopicSchema",
     "project_version",
@@ -304,6 +306,16 @@ class RecorderClosedError(RecorderError):
     """A write was attempted on a recorder that is already closed."""
 
 
+class RecorderIOError(RecorderError):
+    """The file could not be written (disk full, file too large, an I/O error).  The recorder
+    writes nothing more after the first one (:attr:`Recorder.failure`): what it flushed before
+    stays readable (``gcs-planner recover FILE``)."""
+
+
+class RecorderStoppedError(RecorderIOError):
+    """A write after the recorder's first I/O failure: nothing was written (:attr:`Recorder.failure`)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class RecorderStats:
     """Counters of a :class:`Recorder`.
@@ -481,6 +493,12 @@ class Recorder:
         foxglove: also write the Foxglove views derived from the recorded payloads (``/log``,
             ``/scene``, ``/map/station``, ``/map/horizon``; see :class:`~gcs_planner.log.foxglove.FoxgloveViews`).
 
+    After the first failed write to the file (:class:`RecorderIOError`: disk full, file too
+    large, I/O error) the recorder writes nothing more: every later write raises
+    :class:`RecorderIOError` at once, :attr:`failure` says what failed (the file's name and the
+    error), and :meth:`close` closes the file without finishing it and without raising, so
+    the chunks flushed before stay as they are (``gcs-planner recover FILE`` reads them).
+
     Raises:
         RecorderError: the file cannot be created, or a setting is out of range.
     """
@@ -516,6 +534,7 @@ class Recorder:
         self._fsync = bool(fsync)
         self._lock = threading.Lock()
         self._closed = False
+        self._failure: str | None = None  # the first failed write to the file; nothing is written after it
         self._views = fx.FoxgloveViews() if foxglove else None
         self._views_lock = threading.Lock()
         self._coverage: topics.CoverageMeter | None = None
@@ -595,6 +614,18 @@ class Recorder:
     def closed(self) -> bool:
         """Whether :meth:`close` has run."""
         return self._closed
+
+    @property
+    def failure(self) -> str | None:
+        """The first failed write to the file (its name and the error), or None: after one the
+        recorder writes nothing more (class docstring)."""
+        return self._failure
+
+    def _fail(self, what: str, exc: BaseException) -> RecorderIOError:
+        """Remember the first I/O failure (call with the lock held); the error to raise."""
+        if self._failure is None:
+            self._failure = f"{what} {self._path} failed: {exc}"
+        return RecorderIOError(self._failure)
 
     @property
     def stats(self) -> RecorderStats:
@@ -788,10 +819,11 @@ class Recorder:
             )
         with self._lock:
             self._check_open("add_metadata")
+            self._check_failed(f"add_metadata({name})")
             try:
                 self._writer.add_metadata(name, dict(data))
             except OSError as exc:
-                raise RecorderError(f"add_metadata({name}) on {self._path} failed: {exc}") from exc
+                raise self._fail(f"add_metadata({name}) on", exc) from exc
 
     def flush(self, *, fsync: bool = False) -> None:
         """Finish the current chunk and hand everything to the OS now (``os.fsync`` if asked).
@@ -801,6 +833,7 @@ class Recorder:
         """
         with self._lock:
             self._check_open("flush")
+            self._check_failed("flush")
             self._flush_locked(fsync=fsync)
 
     def close(self) -> None:
@@ -808,12 +841,14 @@ class Recorder:
 
         Idempotent: a second call does nothing.
 
+        After a failed write (:attr:`failure`) the file is only closed: not finished, no error.
+
         Raises:
-            RecorderError: the summary could not be written (the file is closed regardless; use
-                :func:`gcs_planner.log.reader.recover` on it).
+            RecorderIOError: the summary could not be written (the file is closed regardless;
+                ``gcs-planner recover FILE`` reads it).
         """
         error: BaseException | None = None
-        if self._views is not None and not self._closed:
+        if self._views is not None and not self._closed and self._failure is None:
             with self._views_lock:
                 t_last, derived = self._views.finish()
             try:
@@ -824,16 +859,21 @@ class Recorder:
             if self._closed:
                 return
             self._closed = True
+            failed = self._failure is not None
             try:
-                self._writer.finish()
-                self._file.flush()
-                os.fsync(self._file.fileno())
+                if not failed:
+                    self._writer.finish()
+                    self._file.flush()
+                    os.fsync(self._file.fileno())
             except (McapError, OSError) as exc:
                 error = exc
             finally:
-                self._file.close()
-            if error is not None:
-                raise RecorderError(f"closing recording {self._path} failed: {error}") from error
+                try:
+                    self._file.close()
+                except OSError as exc:  # the buffered tail could not be written either
+                    error = error or exc
+            if error is not None and not failed:
+                raise self._fail("closing recording", error) from error
 
     def __enter__(self) -> Recorder:
         return self
@@ -849,6 +889,10 @@ class Recorder:
     def _check_open(self, call: str) -> None:
         if self._closed:
             raise RecorderClosedError(f"{call}: recording {self._path} is already closed")
+
+    def _check_failed(self, call: str) -> None:
+        if self._failure is not None:
+            raise RecorderStoppedError(f"{call}: nothing more is written after {self._failure}")
 
     def _write_derived(self, derived: list[tuple[str, str, dict[str, Any]]], t_vehicle_s: float,
                        t_wall_ns: int | None) -> None:
@@ -868,6 +912,7 @@ class Recorder:
         pub_ns = _wall_ns(t_wall_ns)
         with self._lock:
             self._check_open(f"write({topic})")
+            self._check_failed(f"write({topic})")
             channel_id = self._channel_ids.get(topic)
             if channel_id is None:
                 schema_id = self._schema_ids.get(schema.name)
@@ -909,7 +954,7 @@ class Recorder:
                 sequence=sequence,
             )
         except OSError as exc:
-            raise RecorderError(f"writing {topic} to {self._path} failed: {exc}") from exc
+            raise self._fail(f"writing {topic} to", exc) from exc
         self._messages_by_topic[topic] = self._messages_by_topic.get(topic, 0) + 1
         self._bytes_by_topic[topic] = self._bytes_by_topic.get(topic, 0) + len(data)
         self._maybe_flush_locked(t_vehicle_s)
@@ -936,6 +981,6 @@ class Recorder:
             if fsync:
                 os.fsync(self._file.fileno())
         except (McapError, OSError) as exc:
-            raise RecorderError(f"flushing recording {self._path} failed: {exc}") from exc
+            raise self._fail("flushing recording", exc) from exc
         self._flushes += 1
         self._last_flush_wall_s = time.monotonic()
