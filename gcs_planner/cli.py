@@ -501,7 +501,9 @@ def _parser() -> argparse.ArgumentParser:
 
     from gcs_planner.survey import cli as survey_cli
 
-    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect, survey_cli):
+    from gcs_planner.log import importer
+
+    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect, survey_cli, importer):
         mod.add_cli(add)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
@@ -516,6 +518,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``gcs-planner``."""
     from gcs_planner.forecast.model import ForecastError
     from gcs_planner.log.flight import FlightError
+    from gcs_planner.log.importer import ImportError_
     from gcs_planner.tools.export import ExportError
     from gcs_planner.tools.replay import ReplayError
     from gcs_planner.tools.report import ReportError
@@ -543,7 +546,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"gcs-planner: configuration error: {exc}", file=sys.stderr)
         return 2
-    except (ExportError, FlightError, ReplayError, ReportError, ForecastError) as exc:
+    except (ExportError, FlightError, ReplayError, ReportError, ForecastError, ImportError_) as exc:
         print(f"gcs-planner: {exc}", file=sys.stderr)
         return 2
     except (RehearsalError, RecordingError, RecorderError, LinkTimeout, OSError) as exc:  # OSError: LinkError, files

@@ -71,9 +71,16 @@ def parse_variant(text: str) -> dict[str, Any]:
     return out
 
 
-def start_from_recording(path: Path, at_h: float | None) -> ForecastStart:
+def start_from_recording(path: Path, at_h: float | None, aircraft: str | None = None,
+                         radius: float | None = None) -> ForecastStart:
     """The recorded state ``at_h`` hours after the recording's first state (the last one if
     None), with the recording's vehicle aircraft and station.
+
+    An autopilot's log (tlog, DataFlash, ULog) is imported first
+    (:func:`gcs_planner.log.importer.as_recording`); it has no aircraft, so ``aircraft`` (a
+    preset or TOML file) is its model, with the site at the log's home and the station radius
+    ``radius`` [m] or the aircraft's (:func:`~gcs_planner.log.importer.aircraft_for_import`).
+    ``aircraft`` and ``radius`` are refused for a recording of this project (it has its own).
 
     The same state as :func:`gcs_planner.log.flight.load_flight` gives (the states sorted by
     vehicle time, the first at or after first + ``at_h`` h less 1 us), read through the MCAP
@@ -122,6 +129,9 @@ def start_from_recording(path: Path, at_h: float | None) -> ForecastStart:
 
     if not Path(path).is_file():
         raise ForecastError(f"recording {path} {'is not a file' if Path(path).exists() else 'does not exist'}")
+    from gcs_planner.log.importer import aircraft_for_import, as_recording, is_import
+
+    given, path = Path(path), as_recording(path, ForecastError)  # an autopilot log: its MCAP
     noted = []
 
     def note_slow(size: int) -> None:
@@ -215,6 +225,30 @@ def start_from_recording(path: Path, at_h: float | None) -> ForecastStart:
             pick = states[int(order[k])]
     except RecordingError as exc:
         raise ForecastError(f"cannot read {path}: {exc}") from None
+    if is_import(config):
+        assert config is not None
+        if aircraft is None:
+            raise ForecastError(f"{given}: an autopilot's log names no aircraft for the forecast's model: give "
+                                "--aircraft NAME|FILE (its site is moved to the log's home)")
+        params, station = aircraft_for_import(config, aircraft, radius, str(given))
+        t_k, x = pick
+        note = ""
+        if not math.isfinite(x[STATE.E]):  # no capacity parameter in the log: the aircraft's pack
+            from gcs_planner.log.importer import energy_from_battery
+
+            got = energy_from_battery(open_recording(path), t_k, params.battery.capacity)
+            if got is not None:
+                x[STATE.E], note = got[0], f"; {got[1]}"
+        missing = [n for n, v in zip(STATE, x) if not math.isfinite(v)]
+        if missing:
+            why = {"E": "the log has no battery energy (no pack capacity parameter, no voltage and consumed charge)",
+                   "gamma": "the flight-path angle is undefined at rest", "V": "no airspeed in the log"}
+            raise ForecastError(f"{given} at {(t_k - t0) / 3600.0:.3f} h: no {', '.join(missing)} in the state: "
+                                + "; ".join(why.get(n, "absent in the log") for n in missing))
+        return ForecastStart(t_k, x, params, station, f"{given} at {(t_k - t0) / 3600.0:.3f} h (aircraft {params.name}{note})")
+    if aircraft is not None or radius is not None:
+        raise ConfigError("--from uses the recording's aircraft, site and station; change them with --set "
+                          "(--aircraft and --radius are for an autopilot's log)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AssumedConfigWarning)  # no full /config: refused below
         try:
@@ -274,9 +308,9 @@ def _resolve_start(args: argparse.Namespace) -> ForecastStart:
     from gcs_planner.planning_config import StationOverride
 
     if args.log is not None:
-        if args.aircraft is not None or args.site is not None or args.radius is not None:
-            raise ConfigError("--from uses the recording's aircraft, site and station; change them with --set")
-        return start_from_recording(args.log, args.at)
+        if args.site is not None:
+            raise ConfigError("--from uses the recording's site (an autopilot's log: its home); change the rest with --set")
+        return start_from_recording(args.log, args.at, args.aircraft, args.radius)
     if args.at is not None:
         raise ConfigError("--at needs --from LOG.mcap")
     params = load_params(args.aircraft or "martin2018")
@@ -347,7 +381,8 @@ def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argpa
     """Register ``forecast``; it raises ConfigError / ForecastError on bad input."""
     sp = add("forecast", _cmd_forecast, "Forecast the battery through the coming night from a state, with what-ifs")
     src = sp.add_mutually_exclusive_group()
-    src.add_argument("--from", dest="log", type=Path, default=None, metavar="LOG.mcap", help="start from a recorded state")
+    src.add_argument("--from", dest="log", type=Path, default=None, metavar="LOG.mcap",
+                     help="start from a recorded state (also an autopilot's tlog, DataFlash .BIN/.log or PX4 .ulg, with --aircraft)")
     src.add_argument("--connect", default=None, metavar="URL", help="start from a live vehicle's latest state (pymavlink URL, e.g. udpin:127.0.0.1:14550)")
     src.add_argument("--state", type=Path, default=None, metavar="FILE.json", help="start from a state file (t_utc, x, y, h, V, gamma, psi, E in SI)")
     src.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn in the dawn state (the default: winter)")
@@ -366,7 +401,8 @@ def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argpa
                          "station.radius; repeat for several variants on one figure")
     sp.add_argument("--reserve-soc", type=bounded(0.0, 0.99, "--reserve-soc"), default=0.0, metavar="F",
                     help="reserve as a fraction of capacity; survives = never below it (default 0)")
-    sp.add_argument("--aircraft", default=None, help="aircraft preset or TOML file (default martin2018; --from uses the recording's)")
+    sp.add_argument("--aircraft", default=None, help="aircraft preset or TOML file (default martin2018; --from uses the recording's, "
+                    "and needs it for an autopilot's log: tlog, DataFlash .BIN/.log, PX4 .ulg)")
     sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)")
     sp.add_argument("--radius", type=bounded(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m (default: the aircraft's)")
     sp.add_argument("--timeout", type=bounded(0.1, 600.0, "--timeout"), default=10.0, help="with --connect: seconds to wait for a state (default 10)")

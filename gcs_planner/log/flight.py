@@ -261,6 +261,9 @@ def open_checked(
         raise error(f"recording {p} does not exist")
     if not p.is_file():
         raise error(f"recording {p} is not a file")
+    from gcs_planner.log.importer import as_recording
+
+    p = as_recording(p, error)  # an autopilot log: its MCAP, converted once
     try:
         return open_recording(p)
     except RecordingError as exc:
@@ -338,8 +341,11 @@ def _vehicle_info(
     Raises:
         error: the ``/config`` is a full record but invalid (one line naming the key).
     """
+    from gcs_planner.log.importer import imported_vehicle_info, is_import
     from gcs_planner.log.run_config import RunConfigError, vehicle_params_of
 
+    if is_import(config):  # an imported autopilot log: no aircraft, its own values only
+        return imported_vehicle_info(config, where, error), None
     try:
         base, source, rc = vehicle_params_of(config or None, where)
     except RunConfigError as exc:
@@ -415,7 +421,7 @@ def load_flight(
         error: the file is missing or not MCAP, or has no ``/telemetry/state`` message.
     """
     reader = open_checked(path, error)
-    p = pathlib.Path(path)
+    p = reader.path  # an autopilot log's: its converted MCAP
     counts = reader.topics()
     wanted = (
         tp.STATE_TOPIC,

@@ -241,15 +241,16 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     # ---- static scene: frame, station cylinder, whole path, marker geometry
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     strips, colors, radii = [], [], []
-    for radius, color, width in (
+    has_station = math.isfinite(v.station_radius) and math.isfinite(v.h_min)  # an imported autopilot log has none
+    for radius, color, width in ((
         (v.station_radius, (40, 170, 40), 8.0),
         (v.station_radius_hard, (210, 50, 50), 5.0),
-    ):
+    ) if has_station else ()):
         for z in (v.h_min, v.h_max):
             strips.append(_circle(radius, z))
             colors.append(color)
             radii.append(width)
-    for a in np.linspace(0.0, 2.0 * math.pi, 12, endpoint=False):
+    for a in np.linspace(0.0, 2.0 * math.pi, 12 if has_station else 0, endpoint=False):
         e, nn = v.station_radius * math.sin(a), v.station_radius * math.cos(a)
         strips.append(np.array([[e, nn, v.h_min], [e, nn, v.h_max]]))
         colors.append((40, 170, 40))
@@ -259,7 +260,7 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
         rr.LineStrips3D(strips, colors=colors, radii=radii),
         static=True,
     )
-    rec.log("world/station/centre", rr.Points3D([[0.0, 0.0, v.h_min]], radii=30.0,
+    rec.log("world/station/centre", rr.Points3D([[0.0, 0.0, v.h_min if has_station else 0.0]], radii=30.0,
                                                 colors=[(40, 170, 40)],
                                                 labels=["station"]), static=True)
     keep = _decimate(n, 20000)
@@ -310,7 +311,7 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
         s["t"], np.arange(s["t"][0], s["t"][-1], 10.0)), [n - 1]]))
     sun = sun_vectors(flight, s["t"][idx])
     if sun is not None:
-        length = 0.35 * v.station_radius
+        length = 0.35 * (v.station_radius if has_station else max(float(np.nanmax(flight.radius)), 100.0))
         up = sun[:, 2] > 0.0
         sun_colors = np.where(up[:, None], np.array(_GOLD), np.array(_GREY)).astype(np.uint8)
         rec.send_columns(
@@ -340,7 +341,7 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     tick("plans")
 
     # ---- map: station, track, aircraft
-    for radius, color in ((v.station_radius, (40, 170, 40)), (v.station_radius_hard, (210, 50, 50))):
+    for radius, color in ((v.station_radius, (40, 170, 40)), (v.station_radius_hard, (210, 50, 50))) if has_station else ():
         c = _circle(radius, 0.0)
         lat, lon = v.latlon(c[:, 1], c[:, 0])
         rec.log(f"map/station/r{int(radius)}",

@@ -223,6 +223,8 @@ def _station(ax: Any, flight: Flight) -> None:
     v = flight.vehicle
     for r, style, name in ((v.station_radius, "-", "station radius"),
                            (v.station_radius_hard, ":", "hard radius")):
+        if not math.isfinite(r):  # an imported autopilot log: no station
+            continue
         ax.plot(r * np.sin(a) / 1e3, r * np.cos(a) / 1e3, style, color="0.45", lw=1.0,
                 label=f"{name} {r / 1e3:g} km")
 
@@ -452,6 +454,13 @@ def _fig_timeline(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, writte
     _save(fig, out / f"timeline_{slug}.png", written)
 
 
+def _extent_km(f: Flight) -> float:
+    """Half-width of a top view [km]: the hard station radius, or for an imported autopilot log
+    (no station) the farthest the flight went from its home."""
+    r = f.vehicle.station_radius_hard
+    return (r if math.isfinite(r) else max(float(np.nanmax(f.radius)), 1.0)) / 1e3
+
+
 def _sun_pointer(ax: Any, sun: np.ndarray | None, length_km: float, *, at: tuple[float, float] = (0.0, 0.0)) -> None:
     """A golden arrow toward the sun's azimuth on a top view (east, north in km)."""
     if sun is None:
@@ -476,7 +485,7 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     t_sun = f.t[min(i0, f.n_states - 1)]
     sun_arr = sun_vectors(f, np.array([t_sun]))
     sun = sun_arr[0] if sun_arr is not None else None
-    r_km = f.vehicle.station_radius_hard / 1e3
+    r_km = _extent_km(f)
     fig = _figure(13.0, 6.0)
     ax = fig.add_subplot(1, 2, 1)
     _station(ax, f)
@@ -503,7 +512,7 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     ax3.scatter(east[keep], north[keep], h[keep], c=x_clock[keep], s=0.6, cmap="viridis",
                 rasterized=True)
     a = np.linspace(0, 2 * math.pi, 100)
-    r = f.vehicle.station_radius / 1e3
+    r = f.vehicle.station_radius / 1e3 if math.isfinite(f.vehicle.station_radius) else r_km
     for z in (f.vehicle.h_min / 1e3,):
         ax3.plot(r * np.sin(a), r * np.cos(a), np.full_like(a, z), color="0.5", lw=0.8)
     if sun is not None:
@@ -545,7 +554,7 @@ def _fig_orbit(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
         ax.annotate("", xy=(east[min(5, east.size - 1)], north[min(5, east.size - 1)]),
                     xytext=(east[0], north[0]),
                     arrowprops={"arrowstyle": "->", "color": "k"})
-    r_km = f.vehicle.station_radius_hard / 1e3
+    r_km = _extent_km(f)
     _sun_pointer(ax, sun_arr[0] if sun_arr is not None else None, 0.6 * r_km,
                  at=(float(np.nanmean(east)), float(np.nanmean(north))))
     ax.set_aspect("equal")
