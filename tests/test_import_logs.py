@@ -343,3 +343,32 @@ def test_px4_ulog_imports(tmp_path: pathlib.Path) -> None:
     cut.write_bytes(ulg.read_bytes()[:200])
     with pytest.raises(LogReadError, match="cut.ulg"):
         read_log(cut)
+
+
+@needs_logs
+def test_dataflash_text_log_reads_as_the_binary(imported: dict[str, pathlib.Path], tmp_path: pathlib.Path) -> None:
+    """A DataFlash text log (.log: FMT lines, then one message a line) of the BIN's first 120 s
+    imports to the same states as the BIN."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(BIN))
+    lines, seen, t0 = [], set(), None
+    while (m := conn.recv_match(type=["GPS", "POS", "CTUN", "ATT", "XKF1", "BAT", "MODE", "MSG", "PARM", "ORGN"])) is not None:
+        typ = m.get_type()
+        t0 = m._timestamp if t0 is None else t0
+        if m._timestamp - t0 > 120.0:
+            break
+        if typ not in seen:
+            fmt = conn.formats[conn.name_to_id[typ]]
+            lines.append(f"FMT, {fmt.type}, {fmt.len}, {fmt.name}, {fmt.format}, {','.join(fmt.columns)}")
+            seen.add(typ)
+        lines.append(", ".join([typ, *(str(getattr(m, c)) for c in m._fieldnames)]))
+    text = tmp_path / "flight.log"
+    text.write_text("\n".join(lines) + "\n")
+    res = import_log(text, tmp_path / "text.mcap")
+    assert res.kind == "ardupilot-dataflash" and res.states > 1000
+    a, b = load_flight(res.out).states, load_flight(imported["bin"]).states
+    n = a["t"].size
+    np.testing.assert_allclose(a["t"], b["t"][:n], atol=1e-5)
+    for key in ("x", "y", "h", "V", "E", "psi", "bank"):
+        np.testing.assert_allclose(a[key], b[key][:n], rtol=1e-5, atol=1e-4, err_msg=key)
