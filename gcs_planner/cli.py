@@ -274,12 +274,19 @@ def _cmd_recover(args: argparse.Namespace) -> int:
         print(f"gcs-planner: {exc}", file=sys.stderr)
         return 2
     info = {"src": str(rep.src), "dst": str(rep.dst), "truncated": rep.source_truncated,
-            "messages": rep.messages_recovered, "bytes_lost": rep.bytes_lost}
+            "messages": rep.messages_recovered, "bytes_lost": rep.bytes_lost, "messages_lost": rep.messages_lost,
+            "damaged": list(rep.damaged), "bytes_damaged": rep.bytes_damaged, "stop_reason": rep.stop_reason,
+            "skipped_records": rep.skipped_records}
     if args.json:
         _print_json(info)
     else:
-        state = "truncated" if rep.source_truncated else "complete"
-        print(f"{src} ({state}): {rep.messages_recovered} messages recovered to {dst}, {rep.bytes_lost} bytes unreadable")
+        state = "truncated" if rep.source_truncated else "damaged" if rep.damaged else "complete"
+        lost = f" ({rep.messages_lost} messages lost)" if rep.messages_lost else ""
+        print(f"{src} ({state}): {rep.messages_recovered} messages recovered to {dst}{lost}, {rep.bytes_lost} bytes unreadable")
+        for span in rep.damaged:
+            print(f"  skipped {span}")
+        if rep.stop_reason:
+            print(f"  stopped at {rep.stop_reason}")
     return 0
 
 

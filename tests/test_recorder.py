@@ -28,7 +28,9 @@ from gcs_planner.log.writer import (
     RecorderError,
     to_jsonable,
 )
-from gcs_planner.log.reader import RecordingError, open_recording, recover
+from gcs_planner.log.reader import RecordingError, _read_record_at, open_recording, recover
+from mcap.records import Message
+from mcap.stream_reader import breakup_chunk
 
 T0_S = 1_750_000_000.0  # vehicle time of the first message [s since the UNIX epoch]
 
@@ -289,7 +291,7 @@ def test_truncation_at_many_offsets(tmp_path: pathlib.Path) -> None:
     assert fewer and previous == len(full)  # a cut in the summary loses no message
 
 
-def test_corrupt_chunk_stops_cleanly(tmp_path: pathlib.Path) -> None:
+def test_a_corrupt_chunk_costs_only_its_own_messages(tmp_path: pathlib.Path) -> None:
     src = tmp_path / "full.mcap"
     write_sample(src, n=200, chunk_size_bytes=1024)
     total = open_recording(src).message_count
@@ -306,8 +308,12 @@ def test_corrupt_chunk_stops_cleanly(tmp_path: pathlib.Path) -> None:
     with pytest.raises(RecordingError, match="recover"):
         list(rr.iter_messages())  # the chunk fails its CRC
     report = recover(bad, tmp_path / "fixed.mcap")
-    assert report.source_truncated and report.stop_reason and "chunk" in report.stop_reason
-    assert 0 < report.messages_recovered < total
+    with open(src, "rb") as f:  # the messages of the damaged chunk, read from the intact original
+        lost = sum(1 for r in breakup_chunk(_read_record_at(f, chunk.chunk_start_offset, src.stat().st_size))
+                   if isinstance(r, Message))
+    assert not report.source_truncated and report.stop_reason is None
+    assert len(report.damaged) == 1 and "chunk" in report.damaged[0] and report.bytes_damaged == chunk.chunk_length
+    assert report.messages_recovered == total - lost and report.messages_lost == lost > 0
     assert open_recording(tmp_path / "fixed.mcap").message_count == report.messages_recovered
 
 
@@ -470,3 +476,39 @@ def test_disk_full_stops_the_recorder_names_the_file_and_keeps_what_was_flushed(
     got = [json.loads(m.data)["i"] for m in open_recording(tmp_path / "fixed.mcap").iter_messages(["/telemetry/state"])]
     assert report.messages_recovered >= len(got) > 0
     assert got == list(range(len(got))) and (T0_S + 0.1 * got[-1]) >= failed_at - 5.0 - 0.5
+
+
+@pytest.mark.parametrize("hit_length", [False, True], ids=["chunk-data", "chunk-length-field"])
+def test_recover_keeps_every_intact_chunk_after_a_corrupt_first_one(tmp_path: pathlib.Path, capsys, hit_length: bool) -> None:
+    """Issue 27: 16 flipped bytes in chunk 0 (also its length field): ``gcs-planner recover
+    --json`` keeps every message of the other chunks, says which span it skipped and how many
+    messages were lost; the tools' hint names the command."""
+    from gcs_planner.cli import main
+
+    src = tmp_path / "good.mcap"
+    write_sample(src, n=600, chunk_size_bytes=2048)
+    with open(src, "rb") as f:
+        summary = make_reader(f).get_summary()
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    c0 = chunks[0]
+    size = src.stat().st_size
+    with open(src, "rb") as f:
+        lost = sum(1 for r in breakup_chunk(_read_record_at(f, c0.chunk_start_offset, size)) if isinstance(r, Message))
+    total = summary.statistics.message_count
+    data = bytearray(src.read_bytes())
+    rng = np.random.default_rng(16)
+    for k in rng.choice(np.arange(c0.chunk_start_offset + 60, c0.chunk_start_offset + c0.chunk_length), 16, replace=False):
+        data[int(k)] ^= 0xFF
+    if hit_length:
+        data[c0.chunk_start_offset + 3] ^= 0x40  # the record length: the stream reader loses its place
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match=f"gcs-planner recover {bad}"):
+        list(open_recording(bad).iter_messages())
+    assert main(["recover", str(bad), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(chunks) > 20 and 0 < lost < total / 10
+    assert out["messages"] == total - lost and out["messages_lost"] == lost
+    assert len(out["damaged"]) == 1 and out["damaged"][0].startswith(f"bytes {c0.chunk_start_offset}-")
+    fixed = open_recording(out["dst"])
+    assert fixed.indexed and fixed.message_count == total - lost

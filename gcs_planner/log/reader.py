@@ -26,6 +26,7 @@ import base64
 import dataclasses
 import io
 import json
+import mmap
 import os
 import pathlib
 import struct
@@ -70,6 +71,12 @@ _FOOTER_OPCODE: Final = 0x02
 _FOOTER_BODY_SIZE: Final = 8 + 8 + 4
 _FOOTER_RECORD_SIZE: Final = 1 + 8 + _FOOTER_BODY_SIZE
 _MESSAGE_INDEX_OPCODE: Final = 0x07
+_CHUNK_OPCODE: Final = 0x06
+_DATA_END_OPCODE: Final = 0x0F
+#: A Chunk record's fixed head: opcode, record length, message start/end time, uncompressed
+#: size and CRC, then the compression string's length.
+_CHUNK_HEAD: Final = struct.Struct("<BQQQQII")
+_COMPRESSIONS: Final = (b"", b"zstd", b"lz4")
 #: Opcode, length, channel id and records length of a MessageIndex record [bytes].
 _MESSAGE_INDEX_HEAD: Final = struct.Struct("<BQHI")
 
@@ -189,6 +196,11 @@ class RecoveryReport:
         skipped_records: readable records that could not be carried over (a message whose channel
             or a channel whose schema is not in the readable part of the file).
         stop_reason: why reading ``src`` stopped early, or None.
+        damaged: the corrupt spans skipped in the middle of ``src``, each ``"bytes A-B: why"``
+            (reading went on at the next intact chunk after each).
+        bytes_damaged: bytes in those spans (also in ``bytes_lost``).
+        messages_lost: messages of ``src`` not recovered, when its intact summary says how many
+            it holds; else None.
     """
 
     src: pathlib.Path
@@ -202,6 +214,9 @@ class RecoveryReport:
     attachments: int
     skipped_records: int
     stop_reason: str | None
+    damaged: tuple[str, ...] = ()
+    bytes_damaged: int = 0
+    messages_lost: int | None = None
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -317,14 +332,19 @@ def _read_summary(path: pathlib.Path, size: int) -> Summary | None:
 
 
 class _Scan:
-    """One streaming pass over a (possibly truncated) file, yielding its data-section records.
+    """One streaming pass over a (possibly truncated or damaged) file, yielding its data-section
+    records.
 
-    Chunks are validated (CRC) and broken up; their records are yielded. Iteration stops cleanly
-    at the first record that is incomplete or corrupt. After iteration:
+    Chunks are validated (CRC) and broken up; their records are yielded.  A corrupt chunk or
+    record in the middle is skipped: reading goes on at the next intact chunk (a Chunk record
+    whose head is consistent, which reads whole and passes its CRC, found by scanning forward
+    from the damage), and the span is noted in ``damaged``.  Iteration stops at the end of the
+    file or at damage with no intact chunk after it. After iteration:
 
-    * ``end_offset``: bytes from the start of the file that were read successfully.
-    * ``complete``: the trailing magic after the footer was read (the whole file is intact).
+    * ``end_offset``: bytes from the start of the file up to where reading stopped.
+    * ``complete``: the trailing magic after the footer was read.
     * ``stop_reason``: why reading stopped early, or None.
+    * ``damaged``: (start, end, why) of each span skipped; ``bytes_damaged`` their sum.
     * ``header``: the Header record, if read.
     """
 
@@ -335,55 +355,109 @@ class _Scan:
         self.complete = False
         self.stop_reason: str | None = None
         self.header: Header | None = None
+        self.damaged: list[tuple[int, int, str]] = []
+
+    @property
+    def bytes_damaged(self) -> int:
+        return sum(end - start for start, end, _ in self.damaged)
 
     def __iter__(self) -> Iterator[McapRecord]:
         # The magic was checked by _check_file; the first record starts right after it.
         self.end_offset = _MAGIC_SIZE
         self.complete = False
         self.stop_reason = None
+        self.damaged = []
         in_data_section = True
         try:
             f = open(self._path, "rb")
         except OSError as exc:
             raise RecordingError(f"cannot read recording {self._path}: {exc}") from exc
         with f:
-            bounded = _BoundedReader(f, self._size)
-            reader = StreamReader(
-                bounded,  # type: ignore[arg-type]  # only .read() is used
-                skip_magic=False,
-                emit_chunks=True,
-                validate_crcs=True,
-                record_size_limit=self._size,
-            )
-            records = iter(reader.records)
-            while True:
-                start = self.end_offset  # start of the record about to be read
-                try:
-                    record = next(records)
-                except StopIteration:  # footer and trailing magic read: the file is intact
-                    self.complete = True
-                    self.end_offset = bounded.pos
-                    return
-                except _CORRUPTION_ERRORS as exc:
-                    self.stop_reason = _describe_stop(exc, start, self._size)
-                    return
-                if isinstance(record, Chunk):
+            base, resumed = 0, False
+            while True:  # one stretch of intact records; after damage, the next from the next chunk
+                f.seek(base)
+                bounded = _BoundedReader(f, self._size - base)
+                reader = StreamReader(
+                    bounded,  # type: ignore[arg-type]  # only .read() is used
+                    skip_magic=resumed,
+                    emit_chunks=True,
+                    validate_crcs=True,
+                    record_size_limit=self._size,
+                )
+                records = iter(reader.records)
+                damage: tuple[int, str] | None = None
+                while damage is None:
+                    start = self.end_offset  # start of the record about to be read
                     try:
-                        inner = breakup_chunk(record, validate_crc=True)
-                    except _CHUNK_ERRORS as exc:
-                        self.stop_reason = f"corrupt chunk at byte {start}: {exc}"
+                        record = next(records)
+                    except StopIteration:  # footer and trailing magic read: the file is intact
+                        self.complete = True
+                        self.end_offset = base + bounded.pos
                         return
-                    self.end_offset = bounded.pos
-                    if in_data_section:
-                        yield from inner
-                    continue
-                self.end_offset = bounded.pos
-                if isinstance(record, Header):
-                    self.header = record
-                if isinstance(record, DataEnd):
-                    in_data_section = False  # what follows is the (redundant) summary section
-                elif in_data_section:
-                    yield record
+                    except _CORRUPTION_ERRORS as exc:
+                        damage = (start, _describe_stop(exc, start, self._size))
+                        break
+                    end = base + bounded.pos
+                    if isinstance(record, Chunk):
+                        try:
+                            inner = breakup_chunk(record, validate_crc=True)
+                        except _CHUNK_ERRORS as exc:  # the chunk read whole: go on right after it
+                            self.damaged.append((start, end, f"corrupt chunk at byte {start}: {exc}"))
+                            self.end_offset = end
+                            continue
+                        self.end_offset = end
+                        if in_data_section:
+                            yield from inner
+                        continue
+                    self.end_offset = end
+                    if isinstance(record, Header):
+                        self.header = record
+                    if isinstance(record, DataEnd):
+                        in_data_section = False  # what follows is the (redundant) summary section
+                    elif in_data_section:
+                        yield record
+                at, why = damage
+                f.seek(at)
+                if self.damaged and f.read(1) == bytes([_DATA_END_OPCODE]):
+                    # the data section's CRC covers the damage skipped: all of it was read, and
+                    # the summary section after it holds only indexes of it
+                    self.end_offset = self._size
+                    return
+                nxt = self._next_chunk(f, at + 1) if in_data_section else None
+                if nxt is None:
+                    self.stop_reason = why
+                    return
+                self.damaged.append((at, nxt, why))
+                self.end_offset = base = nxt
+                resumed = True
+
+    def _next_chunk(self, f: IO[bytes], offset: int) -> int | None:
+        """The offset of the first intact Chunk record at or after ``offset``, or None."""
+        size = self._size
+        try:
+            data = mmap.mmap(f.fileno(), size, access=mmap.ACCESS_READ)
+        except (OSError, ValueError):
+            return None
+        with data:
+            pos = offset
+            while True:
+                pos = data.find(b"\x06", pos)
+                if pos < 0 or pos + _CHUNK_HEAD.size > size:
+                    return None
+                _op, length, t0, t1, _usize, _crc, clen = _CHUNK_HEAD.unpack_from(data, pos)
+                head = pos + _CHUNK_HEAD.size
+                body_fixed = 8 + 8 + 8 + 4 + 4 + clen + 8
+                if (clen <= 4 and data[head:head + clen] in _COMPRESSIONS and t0 <= t1 and body_fixed <= length
+                        and pos + 9 + length <= size and head + clen + 8 <= size
+                        and struct.unpack_from("<Q", data, head + clen)[0] == length - body_fixed):
+                    try:
+                        chunk = _read_record_at(f, pos, size)
+                        if isinstance(chunk, Chunk):
+                            breakup_chunk(chunk, validate_crc=True)
+                            return pos
+                    except _CHUNK_ERRORS:
+                        pass
+                pos += 1
 
 
 def _describe_stop(exc: BaseException, offset: int, size: int) -> str:
@@ -652,8 +726,8 @@ class RecordingReader:
                             yield _message(info, record)
         except (*_CHUNK_ERRORS, OSError) as exc:
             raise RecordingError(
-                f"recording {self.path} has a corrupt chunk ({exc}); run recover() on it to "
-                "salvage the readable part"
+                f"recording {self.path} has a corrupt chunk ({exc}); `gcs-planner recover "
+                f"{self.path}` keeps every intact chunk"
             ) from exc
 
     def topics(self) -> dict[str, int]:
@@ -721,6 +795,7 @@ def recover(
         raise RecordingError(f"recover: destination {dst_path} exists; pass overwrite=True")
 
     scan = _Scan(src_path, size)
+    summary = _read_summary(src_path, size)  # an intact summary's channels and schemas fill in damaged ones
     tmp_path = dst_path.with_name(dst_path.name + ".recovering")
     counts = {"messages": 0, "channels": 0, "schemas": 0, "metadata": 0, "attachments": 0}
     skipped = 0
@@ -766,6 +841,17 @@ def recover(
                     counts["channels"] += 1
                 elif isinstance(record, Message):
                     channel_id = channel_map.get(record.channel_id)
+                    if channel_id is None and summary is not None and record.channel_id in summary.channels:
+                        # its Channel record was in a damaged chunk: the intact summary repeats it
+                        ch = summary.channels[record.channel_id]
+                        sc = summary.schemas.get(ch.schema_id)
+                        if ch.schema_id not in schema_map and sc is not None:
+                            schema_map[sc.id] = writer.register_schema(sc.name, sc.encoding, bytes(sc.data))
+                            counts["schemas"] += 1
+                        if ch.schema_id in schema_map:
+                            channel_id = channel_map[ch.id] = writer.register_channel(
+                                ch.topic, ch.message_encoding, schema_map[ch.schema_id], dict(ch.metadata))
+                            counts["channels"] += 1
                     if channel_id is None:
                         skipped += 1
                         continue
@@ -802,15 +888,19 @@ def recover(
     return RecoveryReport(
         src=src_path,
         dst=dst_path,
-        source_truncated=not scan.complete,
+        source_truncated=not (scan.complete or (summary is not None and scan.stop_reason is None)),
         messages_recovered=counts["messages"],
-        bytes_lost=size - scan.end_offset,
+        bytes_lost=size - scan.end_offset + scan.bytes_damaged,
         channels=counts["channels"],
         schemas=counts["schemas"],
         metadata_records=counts["metadata"],
         attachments=counts["attachments"],
         skipped_records=skipped,
         stop_reason=scan.stop_reason,
+        damaged=tuple(f"bytes {a}-{b}: {why}" for a, b, why in scan.damaged),
+        bytes_damaged=scan.bytes_damaged,
+        messages_lost=(max(0, summary.statistics.message_count - counts["messages"])
+                       if summary is not None and summary.statistics is not None else None),
     )
 
 
