@@ -372,3 +372,26 @@ def test_dataflash_text_log_reads_as_the_binary(imported: dict[str, pathlib.Path
     np.testing.assert_allclose(a["t"], b["t"][:n], atol=1e-5)
     for key in ("x", "y", "h", "V", "E", "psi", "bank"):
         np.testing.assert_allclose(a[key], b[key][:n], rtol=1e-5, atol=1e-4, err_msg=key)
+
+
+@needs_logs
+def test_imports_open_in_foxglove(imported: dict[str, pathlib.Path]) -> None:
+    """Every channel of an import passes Foxglove's JSON-schema reader and every message its
+    schema (a null where a value is absent)."""
+    import jsonschema
+    from test_foxglove_schemas import _foxglove_reader_problems, _nullable_validator
+
+    for path in imported.values():
+        assert _foxglove_reader_problems(path) == {}
+        reader = open_recording(path)
+        for topic, ch in reader.channels().items():
+            schema = json.loads(ch.schema_data)
+            strict = ch.schema_name.startswith("foxglove.")
+            validator = jsonschema.Draft202012Validator(schema) if strict else _nullable_validator(schema)
+            for k, msg in enumerate(reader.iter_messages([topic])):
+                if k > 200:
+                    break
+                errors = list(validator.iter_errors(msg.json()))
+                assert not errors, f"{path.name} {topic}: {errors[0].message}"
+        assert {"/telemetry/state", "/telemetry/location", BATTERY_TOPIC, "/events", "/log", "/params",
+                "/config", "/scene"} <= set(reader.channels())

@@ -157,10 +157,11 @@ def _config_schema() -> Any:
     return TopicSchema(name="hale.ImportConfig", schema=MappingProxyType(schema))
 
 
-def _params_schema() -> Any:
+def _params_schema(names: Any = ()) -> Any:
+    """The parameters' schema: one number property per parameter name of the log."""
     from gcs_planner.log.writer import TopicSchema
 
-    schema = {"title": "hale.ImportedParams", "type": "object", "properties": {},
+    schema = {"title": "hale.ImportedParams", "type": "object", "properties": {n: {"type": "number"} for n in sorted(names)},
               "description": "The autopilot's parameters as its log holds them (name -> the last value; units as the "
                              "autopilot defines them).", "additionalProperties": {"type": "number"}}
     return TopicSchema(name="hale.ImportedParams", schema=MappingProxyType(schema))
@@ -235,7 +236,7 @@ def import_log(src: pathlib.Path | str, out: pathlib.Path | str, *, overwrite: b
     try:
         with Recorder(tmp, dialect="ardupilotmega", overwrite=True, flush_period_s=3600.0) as rec:
             rec._write_json(tp.CONFIG_TOPIC, _config_schema(), _json(config), t_first, None)  # its own schema
-            rec._write_json(tp.PARAMS_TOPIC, _params_schema(), _json(log.params), t_first, None)
+            rec._write_json(tp.PARAMS_TOPIC, _params_schema(log.params), _json(log.params), t_first, None)
             battery_schema = _battery_schema()
             for b in log.battery:
                 rec._write_json(BATTERY_TOPIC, battery_schema, _json(b), b["t"], None)
