@@ -395,3 +395,19 @@ def test_imports_open_in_foxglove(imported: dict[str, pathlib.Path]) -> None:
                 assert not errors, f"{path.name} {topic}: {errors[0].message}"
         assert {"/telemetry/state", "/telemetry/location", BATTERY_TOPIC, "/events", "/log", "/params",
                 "/config", "/scene"} <= set(reader.channels())
+
+
+def test_tools_take_a_px4_ulog(tmp_path: pathlib.Path) -> None:
+    from gcs_planner.cli import main
+
+    ulg = tmp_path / "flight.ulg"
+    _write_ulog(ulg)
+    assert main(["report", str(ulg), "--out", str(tmp_path / "report")]) == 0
+    assert main(["replay", str(ulg), "--rrd", str(tmp_path / "r.rrd")]) == 0
+    assert main(["export", str(ulg), "--csv", str(tmp_path / "csv")]) == 0
+    aircraft = tmp_path / "px4.toml"
+    aircraft.write_text(RC_PLANE.replace("1600.0", "500.0").replace("2000.0", "1000.0"))
+    res = _cli("forecast", "--from", str(ulg), "--at", "0.01", "--aircraft", str(aircraft), "--json")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["E_end_MJ"] < out["E_start_MJ"] and out["t_full_utc"] is None
