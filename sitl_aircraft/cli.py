@@ -22,7 +22,6 @@ import datetime as _dt
 import logging
 import signal
 import sys
-import threading
 import typing
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,6 +29,7 @@ from pathlib import Path
 from . import __version__
 from .mission import SEASONS
 from .params import ConfigError
+from .signals import StopFlag
 
 __all__ = ["DefaultsHelpFormatter", "main", "read_signing_key"]
 
@@ -126,13 +126,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s sitl-aircraft %(levelname)s %(message)s", stream=sys.stderr)
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = StopFlag()  # its handler only sets a bool: safe however many signals come at once
+    stop.install(signal.SIGINT, signal.SIGTERM)
     try:
         cfg = load_vehicle_config(args.config) if args.config else VehicleConfig()
         if args.lockstep:

@@ -23,6 +23,7 @@ from ..autopilot import MODE_GUIDED, MODE_INITIALISING, MODE_NAMES, Autopilot
 from ..layout import AUGMENTED
 from ..link import Link
 from ..params import ConfigError
+from ..signals import StopFlag
 from ..plan import PlanAssembler
 from .clock import Clock, MonotonicClock, Pacer, WallClock
 from .config import VehicleConfig
@@ -149,8 +150,9 @@ class Vehicle:
         return self.physics.trajectory()
 
     # -- the loop ---------------------------------------------------------------------------
-    def run(self, stop: threading.Event | None = None) -> RunSummary:
-        """Fly until ``hours`` of vehicle time have passed or ``stop`` is set."""
+    def run(self, stop: threading.Event | StopFlag | None = None) -> RunSummary:
+        """Fly until ``hours`` of vehicle time have passed or ``stop`` is set (read once per step;
+        ``sitl-aircraft`` hands it a :class:`~sitl_aircraft.signals.StopFlag` its signal handlers set)."""
         wall0, cpu0 = time.perf_counter(), time.process_time()
         self.pacer.start(self.k)
         self.telemetry.heartbeat(MODE_INITIALISING)
