@@ -116,7 +116,7 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         nmpc = planning.nmpc
         if args.transcription:
             nmpc = nmpc.replace(transcription=args.transcription)
-        lockstep = bool(args.lockstep) or not args.speedup
+        lockstep = bool(args.lockstep) or args.speedup is None  # --speedup 0 is refused (RehearsalConfig), not lockstep
         station = planning.station
         if args.radius is not None:
             station = dataclasses.replace(station, radius=args.radius)
@@ -145,7 +145,7 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
             season=_opt(args, "season"), planner=_opt(args, "planner"), hours=_opt(args, "hours"),
             start_offset_h=_opt(args, "start_hours"), out_dir=Path(_opt(args, "out")),
             aircraft=_opt(args, "aircraft"), planner_aircraft=args.planner_aircraft,
-            lockstep=lockstep, speedup=args.speedup or 1.0, progress=progress,
+            lockstep=lockstep, speedup=args.speedup if args.speedup is not None else 1.0, progress=progress,
             vehicle_config=getattr(args, "vehicle_config", None),
             date=when["date"], start=when["start"], aircraft_overrides=tuple(_site_overrides(args).items()),
             signing=not args.no_signing, compile_nmpc=args.compile,
@@ -161,7 +161,7 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
                       ("planner_aircraft", "planner_aircraft")):
         if getattr(args, opt) is not None:
             over[name] = getattr(args, opt)
-    if args.speedup:
+    if args.speedup is not None:
         over.update(lockstep=False, speedup=args.speedup)
     elif args.lockstep:
         over["lockstep"] = True
@@ -386,7 +386,8 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                         help="start this high above h_min with --start-at origin, m (default 0)")
         pace = sp.add_mutually_exclusive_group()
         pace.add_argument("--speedup", type=float, default=None, metavar="X",
-                          help="pace the vehicle at X times wall time instead of lockstep (default: lockstep)")
+                          help="pace the vehicle at X times wall time instead of lockstep, 0.001-100000 (default: "
+                               "lockstep; 0 is refused: lockstep is --lockstep)")
         pace.add_argument("--lockstep", action="store_true", default=None, help="lockstep pacing (the default; overrides a --like recording's pace)")
     else:  # fly: the running vehicle's clock is the start, its pace is detected
         sp.set_defaults(season=None, date=None, start=None, start_hours=None, speedup=None, lockstep=None)

@@ -412,6 +412,33 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
     return res
 
 
+def reserve_name(out_dir: Path, stem: str) -> Path:
+    """``out_dir/stem.mcap``, or ``stem-2.mcap``, ``stem-3.mcap``, ... when taken: created empty
+    and exclusively, so two runs started in the same second in one directory never share a file."""
+    for k in range(1, 10000):
+        path = out_dir / (f"{stem}.mcap" if k == 1 else f"{stem}-{k}.mcap")
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+            return path
+        except FileExistsError:
+            continue
+    raise RehearsalError(f"no free recording name like {stem}.mcap in {out_dir}")
+
+
+@contextlib.contextmanager
+def _unlink_if_empty(path: Path) -> Iterator[None]:
+    """Remove ``path`` afterwards if it is still empty (reserved by :func:`reserve_name` for a
+    recording that never started)."""
+    try:
+        yield
+    finally:
+        try:
+            if path.stat().st_size == 0:
+                path.unlink()
+        except OSError:
+            pass
+
+
 def _write_summary(rec: Recorder, summary: dict[str, Any], t: float) -> None:
     """Record the summary on /summary; after a failed write to the file (disk full) it is not
     recorded (the summary says why in ``aborted``; printed either way)."""
@@ -456,8 +483,7 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
         parse_wind(cfg.wind, site=params.site, t_start=t_start, t_end=t_start + cfg.hours * 3600.0)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    name = cfg.mcap_name or f"rehearsal-{cfg.case}-{cfg.planner}-{stamp}.mcap"
-    mcap = cfg.out_dir / name
+    mcap = cfg.out_dir / cfg.mcap_name if cfg.mcap_name else reserve_name(cfg.out_dir, f"rehearsal-{cfg.case}-{cfg.planner}-{stamp}")
     port = free_udp_port()
     vehicle_log = mcap.with_suffix(".vehicle.log")
     if cfg.start_offset_h == 0 and cfg.start is None:
@@ -481,6 +507,7 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
     cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
     cmd += list(cfg.vehicle_args)
     with contextlib.ExitStack() as keys:
+        keys.enter_context(_unlink_if_empty(mcap))  # a run that never started recording leaves no file
         key = None
         if cfg.signing:  # a fresh key for this run, handed to the vehicle in a file only the user can read
             key, key_path = keys.enter_context(signing_key_file())
@@ -492,7 +519,9 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
               vehicle_cfg: VehicleConfig, mcap: Path, port: int, vehicle_log: Path, cmd: list[str], key: bytes | None) -> dict[str, Any]:
     stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop
     tic = time.monotonic()
-    with _planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
+    # overwrite: the file reserve_name created for this run (an explicit mcap_name must not exist)
+    with _planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=FLUSH_PERIOD_S,
+                                                                 overwrite=not cfg.mcap_name) as rec:
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.case, "planner": cfg.planner})
         if _meters_coverage(cfg, params):
             rec.meter_coverage(params.sensor)
@@ -567,13 +596,17 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
     params = cfg.vehicle_params()
     station = cfg.station.resolve(params)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
-    mcap = cfg.out_dir / (cfg.mcap_name or f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}.mcap")
+    mcap = cfg.out_dir / cfg.mcap_name if cfg.mcap_name else reserve_name(cfg.out_dir, f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}")
     stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop
     tic = time.monotonic()
-    with _planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=FLUSH_PERIOD_S) as rec:
+    # the link before the recorder: a port in use is an error that leaves no file (the recorder
+    # is attached before the link is first pumped, so no frame goes unrecorded)
+    with _unlink_if_empty(mcap), _planner_model(cfg, params, station) as model, \
+            VehicleLink(url, signing_key=signing_key, envelope=StateEnvelope.of(params, station.radius_hard)) as link, \
+            Recorder(mcap, flush_period_s=FLUSH_PERIOD_S, overwrite=not cfg.mcap_name) as rec:
+        link.recorder = rec
         if _meters_coverage(cfg, params):
             rec.meter_coverage(params.sensor)
-        link = VehicleLink(url, recorder=rec, signing_key=signing_key, envelope=StateEnvelope.of(params, station.radius_hard))
         try:
             with _sigint_sets(stop):
                 try:

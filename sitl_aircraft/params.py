@@ -472,11 +472,36 @@ def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]
     return out
 
 
+#: Deepest nesting of tables and arrays a configuration file may have (the deepest of ours is 4).
+MAX_TOML_DEPTH = 32
+
+
+def _too_deep(value: Any, limit: int) -> bool:
+    """Whether ``value`` nests tables/arrays more than ``limit`` levels (iterative: no recursion)."""
+    todo = [(value, 0)]
+    while todo:
+        v, d = todo.pop()
+        if d > limit:
+            return True
+        if isinstance(v, dict):
+            todo.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            todo.extend((x, d + 1) for x in v)
+    return False
+
+
 def read_toml(text: str, where: str) -> dict[str, Any]:
+    """The table of TOML ``text`` (from ``where``, named in errors); malformed TOML or tables and
+    arrays nested more than :data:`MAX_TOML_DEPTH` levels raise :class:`ConfigError`."""
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: not valid TOML: {exc}") from exc
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ConfigError(f"{where}: tables or arrays nested too deeply (at most {MAX_TOML_DEPTH} levels)") from None
+    if _too_deep(data, MAX_TOML_DEPTH):
+        raise ConfigError(f"{where}: tables or arrays nested too deeply (at most {MAX_TOML_DEPTH} levels)")
+    return data
 
 
 def read_toml_file(path: Path, what: str) -> dict[str, Any]:
@@ -534,6 +559,10 @@ def parse_override(text: str) -> tuple[str, Any]:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw
+    except RecursionError:
+        raise ConfigError(f"--set {key}: the value nests arrays or tables too deeply") from None
+    if _too_deep(value, MAX_TOML_DEPTH):
+        raise ConfigError(f"--set {key}: the value nests arrays or tables too deeply (at most {MAX_TOML_DEPTH} levels)")
     return key, value
 
 

@@ -285,10 +285,24 @@ def start_from_file(path: Path, params: AircraftParams, station: Station) -> For
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise ForecastError(f"{path}: {name} must be a finite number, got {v!r}")
         x.append(float(v))
-    cap = params.battery.capacity
-    if not (0.0 <= x[STATE.E] <= cap * 1.0001):
-        raise ForecastError(f"{path}: battery energy E = {x[STATE.E]:g} J is outside [0, {cap:.6g}] J of aircraft {params.name}")
+    for name, v, lo, hi, unit in state_ranges(params, station, x):
+        if not (lo <= v <= hi):
+            raise ForecastError(f"{path}: {name} = {v:g} {unit} is outside [{lo:.6g}, {hi:.6g}] {unit} of aircraft {params.name}")
     return ForecastStart(t, np.array(x), params, station, str(path))
+
+
+def state_ranges(params: AircraftParams, station: Station, x: list[float]) -> list[tuple[str, float, float, float, str]]:
+    """(field, value, lo, hi, unit) of the state ``x`` a forecast starts from: the envelope the
+    ground station accepts telemetry in (docs/design.md, "Errors": altitude 0 .. h_max + 2 km
+    (below h_min: an empty battery glides), airspeed 1-150 m/s, |gamma| <= gamma_max + 30 deg,
+    |x|, |y| <= 10 hard station radii, |psi| <= 4 pi), the battery in [0, capacity]."""
+    from gcs_planner.link import StateEnvelope
+
+    env = StateEnvelope.of(params, station.radius_hard)
+    return [("h", x[STATE.h], 0.0, env.h_hi, "m"), ("V", x[STATE.V], env.v_min, env.v_max, "m/s"),
+            ("gamma", x[STATE.gamma], -env.gamma_max, env.gamma_max, "rad"), ("x", x[STATE.x], -env.r_max, env.r_max, "m"),
+            ("y", x[STATE.y], -env.r_max, env.r_max, "m"), ("psi", x[STATE.psi], -4 * math.pi, 4 * math.pi, "rad"),
+            ("E", x[STATE.E], 0.0, params.battery.capacity * 1.0001, "J")]
 
 
 def _start_from_link(url: str, params: AircraftParams, station: Station, timeout_s: float) -> ForecastStart:
