@@ -1,0 +1,323 @@
+"""The standard-MAVLink link (gcs_planner/standard_link.py) against our SITL speaking ArduPlane's
+subset (sitl-aircraft --protocol ardupilot), and against vehicles that send too little or rubbish.
+
+The flights run the real processes: the vehicle serves TCP as ArduPilot SITL does, the ground
+station connects with `gcs-planner fly --connect tcp:...`, and a second TCP client (an operator's
+pymavlink) watches the vehicle's own stream (positions, modes, every COMMAND_ACK) and switches its
+mode, as a person with MAVProxy would.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as apm
+
+from sitl_aircraft.geodesy import latlon_to_ne
+from sitl_aircraft.layout import STATE
+from sitl_aircraft.trajectory import Trajectory
+
+from gcs_planner.standard_link import FENCE_MARGIN, setpoint_from_plan
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+SITE = (35.0853, -106.6056)  # martin2018's station centre
+GUIDANCE = (apm.MAV_CMD_DO_REPOSITION, 43000, 43001)
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# -- the setpoint of a plan ----------------------------------------------------------------------
+def _circle_plan(cx: float, cy: float, r: float, h: float = 19000.0, v: float = 33.0, ccw: bool = False, n: int = 112) -> Trajectory:
+    """A plan flying a circle of radius r about (cx, cy) at airspeed v, clockwise unless ccw."""
+    dt = 8.0
+    w = (v / r) * (-1.0 if ccw else 1.0)  # rad/s of the bearing from the centre, clockwise positive
+    t = np.arange(n + 1) * dt
+    ang = w * t
+    states = np.zeros((n + 1, len(STATE)))
+    states[:, STATE.x] = cx + r * np.cos(ang)
+    states[:, STATE.y] = cy + r * np.sin(ang)
+    states[:, STATE.h] = h
+    states[:, STATE.V] = v
+    states[:, STATE.psi] = ang + (math.pi / 2 if not ccw else -math.pi / 2)
+    states[:, STATE.E] = 50e6
+    controls = np.zeros((n, 4))
+    return Trajectory(t0=1.5e9, dt=dt, states=states, controls=controls, plan_id=7, next_due=1.5e9 + 80.0)
+
+
+def test_setpoint_is_the_circle_the_plan_flies_inside_the_fence() -> None:
+    plan = _circle_plan(0.0, 0.0, 3000.0)
+    sp = setpoint_from_plan(plan, plan.t0 + 100.0, fence_radius=3300.0)
+    assert math.hypot(sp.x, sp.y) < 5.0 and abs(sp.radius - 3000.0) < 5.0
+    assert not sp.ccw and sp.h == pytest.approx(19000.0) and sp.V == pytest.approx(33.0)
+    # an offset circle that would cross the fence: shrunk to stay inside (radius first)
+    sp = setpoint_from_plan(_circle_plan(500.0, 0.0, 2900.0), plan.t0 + 100.0, fence_radius=3300.0)
+    margin = max(FENCE_MARGIN, 0.05 * 3300.0)
+    assert math.hypot(sp.x, sp.y) + sp.radius <= 3300.0 - margin + 1e-6
+    assert abs(sp.x - 500.0) < 5.0  # the centre kept, the radius shrunk
+    # a circle beyond the fence even at the smallest radius: the centre moves towards home
+    sp = setpoint_from_plan(_circle_plan(3200.0, 0.0, 300.0), plan.t0 + 100.0, fence_radius=3300.0, r_min=300.0)
+    assert math.hypot(sp.x, sp.y) + sp.radius <= 3300.0 - margin + 1e-6 and sp.radius == pytest.approx(300.0)
+    # the turn's direction, the altitude band and the airspeed range
+    sp = setpoint_from_plan(_circle_plan(0.0, 0.0, 2000.0, h=30000.0, v=80.0, ccw=True), plan.t0 + 50.0, fence_radius=3300.0,
+                            alt_band=(18288.0, 24000.0), speed_band=(20.0, 60.0))
+    assert sp.ccw and sp.h == pytest.approx(24000.0 - 20.0) and sp.V == pytest.approx(60.0)
+
+
+def test_sitl_loiters_both_ways_about_the_point_it_was_given() -> None:
+    """The SITL's GUIDED loiter (--protocol ardupilot): about the DO_REPOSITION point at its
+    radius, altitude and speed, clockwise or (mirrored) counter-clockwise."""
+    from sitl_aircraft.layout import AUGMENTED as A
+    from sitl_aircraft.vehicle import VehicleConfig, VehicleModel
+    from sitl_aircraft.vehicle.ardupilot_protocol import ArduPlaneAutopilot, ArduPlanePhysics
+
+    model = VehicleModel(VehicleConfig())
+    for ccw in (False, True):
+        ph = ArduPlanePhysics(model, 1482329710.0, 3000, record=True)
+        ap = ArduPlaneAutopilot(model.params, model.solver, 3000.0)
+        ap.set_target(x=400.0, y=-300.0, radius=2500.0, h=18500.0, V=34.0, ccw=ccw)
+        for _ in range(40):
+            ph.fly(ap.segment(ph.t, 60, 1.0, 600.0))
+        xs, _ = ph.trajectory()
+        last = xs[-900:]
+        r = np.hypot(last[:, A.x] - 400.0, last[:, A.y] + 300.0)
+        turn = np.diff(np.unwrap(last[:, A.psi])).mean()
+        assert abs(r.mean() - 2500.0) < 20.0 and r.std() < 20.0
+        assert abs(last[-1, A.h] - 18500.0) < 20.0 and abs(last[-1, A.V] - 34.0) < 0.5
+        assert (turn < 0) == ccw and abs(turn) == pytest.approx(34.0 / 2500.0, rel=0.05)
+        assert (last[-1, A.bank_cmd] < 0) == ccw
+
+
+# -- bad input: one clear line, nothing commanded --------------------------------------------------
+def _fake_vehicle(port: int, kind: str, stop: threading.Event, received: list) -> None:
+    """Send to udp 127.0.0.1:port what a broken vehicle would, and keep what the ground station
+    sends back (decoded)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.05)
+    mav = apm.MAVLink(None, 1, 1)
+    parser = apm.MAVLink(None, 255, 0)
+    parser.robust_parsing = True
+    rng = np.random.default_rng(1)
+    boot = 100.0
+    t_unix = 1.7e9
+    cap = 956900.0
+    try:
+        while not stop.is_set():
+            out = []
+            if kind == "garbage":
+                out.append(bytes(rng.integers(0, 256, 200, dtype=np.uint8)))
+            else:
+                out.append(apm.MAVLink_heartbeat_message(apm.MAV_TYPE_FIXED_WING, apm.MAV_AUTOPILOT_ARDUPILOTMEGA, 217, 15, 4, 3).pack(mav))
+            if kind in ("stale", "nan"):
+                ms = int(boot * 1000)
+                v = float("nan") if kind == "nan" else 33.0
+                pos_ms = ms - 30000 if kind == "stale" else ms
+                lat, lon = int(SITE[0] * 1e7), int(SITE[1] * 1e7) + 20000
+                out += [
+                    apm.MAVLink_system_time_message(int(t_unix * 1e6), ms).pack(mav),
+                    apm.MAVLink_gps_raw_int_message(int(t_unix * 1e6), 3, lat, lon, 19000000, 100, 150, 3300, 0, 14).pack(mav),
+                    apm.MAVLink_attitude_message(ms, 0.04, 0.07, 1.5, 0, 0, 0).pack(mav),
+                    apm.MAVLink_vfr_hud_message(v, v, 90, 40, 19000.0, 0.0).pack(mav),
+                    apm.MAVLink_battery_status_message(0, 1, 3, 32767, [50000] + [65535] * 9, 100, 600000, -1, 37, 0, 1).pack(mav),
+                    apm.MAVLink_param_value_message(b"BATT_CAPACITY", cap, apm.MAV_PARAM_TYPE_REAL32, 1, 0).pack(mav),
+                    apm.MAVLink_global_position_int_message(pos_ms, lat, lon, 19000000, 19000000, 0, 3300, 0, 9000).pack(mav),
+                ]
+            for raw in out:
+                sock.sendto(bytes(raw), ("127.0.0.1", port))
+            boot += 0.1
+            t_unix += 0.1
+            try:
+                data, _ = sock.recvfrom(65535)
+            except (socket.timeout, BlockingIOError):
+                continue
+            except OSError:
+                continue
+            for m in parser.parse_buffer(data) or []:
+                received.append(m)
+    finally:
+        sock.close()
+
+
+@pytest.mark.parametrize("kind, says", [
+    ("heartbeat", "HEARTBEAT only"),
+    ("garbage", "no valid MAVLink"),
+    ("stale", "stale position"),
+    ("nan", "not finite"),
+])
+def test_bad_vehicle_gets_one_clear_line_and_no_command(kind: str, says: str, tmp_path: Path) -> None:
+    port = _free_udp_port()
+    stop, received = threading.Event(), []
+    th = threading.Thread(target=_fake_vehicle, args=(port, kind, stop, received), daemon=True)
+    th.start()
+    try:
+        r = subprocess.run([str(BIN / "gcs-planner"), "fly", "--connect", f"udpin:127.0.0.1:{port}", "--autopilot", "ardupilot",
+                            "--wait", "3", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--quiet"],
+                           capture_output=True, text=True, timeout=120, cwd=ROOT)
+    finally:
+        stop.set()
+        th.join(timeout=5)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("gcs-planner: no plan sent") and says in lines[0], lines[0]
+    cmds = [m for m in received if m.get_type() in ("COMMAND_INT", "COMMAND_LONG") and m.command in GUIDANCE + (apm.MAV_CMD_DO_SET_MODE,)]
+    assert cmds == []
+    assert not any(m.get_type() in ("SET_MODE", "SET_POSITION_TARGET_GLOBAL_INT") for m in received)
+
+
+# -- flying the standard path end to end ---------------------------------------------------------
+class Operator:
+    """A second TCP client of the vehicle (an operator's pymavlink): watches positions, modes and
+    every COMMAND_ACK the vehicle sends (to whoever), and switches modes."""
+
+    def __init__(self, port: int) -> None:
+        from sitl_aircraft.tcp_link import TcpLink
+
+        self.link = TcpLink(f"tcp:127.0.0.1:{port}", source_system=254, source_component=190, dialect=apm)
+        self.acks: list[tuple[float, int, int]] = []  # (wall, command, result)
+        self.radius_max = 0.0
+        self.modes: list[tuple[float, int]] = []
+        self.positions = 0
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._th = threading.Thread(target=self._run, daemon=True)
+        self._th.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            for r in self.link.recv(timeout=0.05):
+                m, now = r.msg, time.monotonic()
+                t = m.get_type()
+                with self._lock:
+                    if t == "COMMAND_ACK":
+                        self.acks.append((now, int(m.command), int(m.result)))
+                    elif t == "HEARTBEAT" and m.type != apm.MAV_TYPE_GCS:
+                        if not self.modes or self.modes[-1][1] != m.custom_mode:
+                            self.modes.append((now, int(m.custom_mode)))
+                    elif t == "GLOBAL_POSITION_INT":
+                        x, y = latlon_to_ne(SITE[0], SITE[1], m.lat * 1e-7, m.lon * 1e-7)
+                        self.radius_max = max(self.radius_max, float(math.hypot(x, y)))
+                        self.positions += 1
+            if int(time.monotonic()) != int(time.monotonic() - 0.05):
+                self.link.send(apm.MAVLink_heartbeat_message(apm.MAV_TYPE_GCS, apm.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
+
+    def guidance_acks(self, after: float = -math.inf, before: float = math.inf) -> list[tuple[float, int, int]]:
+        with self._lock:
+            return [a for a in self.acks if a[1] in GUIDANCE and after < a[0] < before]
+
+    def set_mode(self, mode: int) -> float:
+        self.link.send(apm.MAVLink_set_mode_message(1, apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode))
+        return time.monotonic()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._th.join(timeout=2)
+        self.link.close()
+
+
+def _start_vehicle(port: int, speedup: float, hours: float, tmp_path: Path) -> subprocess.Popen:
+    log = open(tmp_path / "vehicle.log", "w")
+    proc = subprocess.Popen([str(BIN / "sitl-aircraft"), "--protocol", "ardupilot", "--gcs", f"tcpin:127.0.0.1:{port}",
+                             "--speedup", str(speedup), "--hours", str(hours), "--log-level", "WARNING"],
+                            stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+            return proc
+        except OSError:
+            time.sleep(0.2)
+    proc.kill()
+    raise RuntimeError("the vehicle did not serve TCP")
+
+
+def _fly(port: int, planner: str, hours: float, tmp_path: Path) -> subprocess.Popen:
+    return subprocess.Popen([str(BIN / "gcs-planner"), "fly", "--connect", f"tcp:127.0.0.1:{port}", "--planner", planner,
+                             "--hours", str(hours), "--out", str(tmp_path), "--json", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env={**os.environ})
+
+
+@pytest.mark.slow
+def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: Path) -> None:
+    """30 min of vehicle time at 20x: the NMPC's horizon commanded as GUIDED setpoints; the
+    vehicle's own positions (seen by the operator) stay inside its 3300 m fence, every command
+    is acknowledged ACCEPTED, the vehicle stays in GUIDED and flies the planner's plans."""
+    port = _free_tcp_port()
+    veh = _start_vehicle(port, 20.0, 1.0, tmp_path)
+    op = Operator(port)
+    try:
+        gcs = _fly(port, "nmpc", 0.5, tmp_path)
+        out, err = gcs.communicate(timeout=600)
+        # exit status 1 is also an NMPC solve the failure policy had to replace (CPU load on a
+        # shared machine at 20x): the link's facts are asserted below, the run's end printed
+        assert gcs.returncode in (0, 1) and out, err[-3000:]
+        s = json.loads(out)
+        print({k: s[k] for k in ("n_solves", "n_failed", "n_unrecovered", "solve_s_p95", "E_end_MJ", "max_radius_m", "commands_sent")})
+    finally:
+        op.close()
+        veh.terminate()
+        veh.wait(timeout=20)
+    assert s["autopilot"] == "ardupilot" and s["hours"] >= 0.49
+    assert s["commands_sent"] >= 20
+    assert s["commands_accepted"] == s["commands_sent"] == s["commands_acknowledged"]
+    assert s["commands_unacknowledged"] == 0 and s["commands_refused"] == 0
+    acks = op.guidance_acks()
+    assert len(acks) >= s["commands_sent"] and all(res == apm.MAV_RESULT_ACCEPTED for _, _, res in acks)
+    assert op.positions > 100 and op.radius_max < s["fence_radius_m"] == 3300.0
+    assert [m for _, m in op.modes] == [15]  # GUIDED throughout
+    assert s["plans_flown"] >= 10 and s["failsafe_share"] == 0.0 and s["aborted"] is None
+    assert s["states_rejected"] == 0 and s["vehicle_breaches"] == 0
+
+
+@pytest.mark.slow
+def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp_path: Path) -> None:
+    port = _free_tcp_port()
+    veh = _start_vehicle(port, 20.0, 1.0, tmp_path)
+    op = Operator(port)
+    try:
+        gcs = _fly(port, "orbit", 0.4, tmp_path)
+        deadline = time.monotonic() + 90
+        while not op.guidance_acks() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert op.guidance_acks(), "the planner never commanded the vehicle"
+        time.sleep(3.0)
+        assert len(op.guidance_acks(after=time.monotonic() - 3.0)) >= 1  # it commands as the plan advances (~0.4 s wall a node)
+        t_loiter = op.set_mode(apm.PLANE_MODE_LOITER)
+        time.sleep(8.0)
+        late = op.guidance_acks(after=t_loiter + 1.0)
+        t_guided = op.set_mode(apm.PLANE_MODE_GUIDED)
+        time.sleep(5.0)
+        resumed = op.guidance_acks(after=t_guided)
+        out, err = gcs.communicate(timeout=300)
+        assert gcs.returncode in (0, 1), err[-3000:]
+        s = json.loads(out)
+    finally:
+        op.close()
+        veh.terminate()
+        veh.wait(timeout=20)
+    assert late == [], f"commands reached the vehicle {[round(a[0] - t_loiter, 2) for a in late]} s after LOITER"
+    assert resumed and resumed[0][0] - t_guided < 2.0 and resumed[0][2] == apm.MAV_RESULT_ACCEPTED
+    assert s["guidance_stops"] == 1 and s["guidance_resumes"] == 1
+    assert [m for _, m in op.modes][:3] == [15, 12, 15]
