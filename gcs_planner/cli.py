@@ -246,6 +246,21 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.signing_key and args.no_signing:
         raise ConfigError("give --signing-key FILE or --no-signing, not both")
     key = read_signing_key(args.signing_key) if args.signing_key else None
+    from gcs_planner.standard_fly import fly_standard, resolve_autopilot
+
+    autopilot = args.autopilot
+    if autopilot == "auto" and args.connect.startswith("tcp:"):
+        autopilot = "ardupilot" if key is None else "auto"
+    autopilot = resolve_autopilot(args.connect, autopilot, args.wait)
+    if autopilot != "hale":  # a standard autopilot: docs/gcs_compat.md, "The standard protocol"
+        if key is not None:
+            raise ConfigError("--signing-key: the standard-MAVLink link is not signed (give --no-signing or none)")
+        s = fly_standard(args.connect, _rehearsal_config(args), take_control=args.take_control, wait_s=args.wait)
+        if args.json:
+            _print_json(s)
+        else:
+            print_summary(s)
+        return _status(s)
     if key is None and not args.no_signing:
         import logging
 
@@ -475,7 +490,17 @@ def _parser() -> argparse.ArgumentParser:
     sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running: its clock is the start and its pace is "
                               "detected (lockstep when it holds for the first plan)")
     sp.add_argument("--connect", default="udpin:127.0.0.1:14550", metavar="URL",
-                    help="pymavlink URL to listen on (default udpin:127.0.0.1:14550)")
+                    help="pymavlink URL to listen on, or tcp:HOST:PORT to connect to (ArduPilot SITL: tcp:127.0.0.1:5760) "
+                         "(default udpin:127.0.0.1:14550)")
+    sp.add_argument("--autopilot", choices=["auto", "hale", "ardupilot", "px4"], default="auto",
+                    help="the vehicle's protocol: hale (our SITL's plans), ardupilot (standard MAVLink, ArduPlane's GUIDED), "
+                         "px4 (not supported yet), auto: from the vehicle (hale if it sends HALE_STATE, else its HEARTBEAT's "
+                         "autopilot; tcp: ardupilot)")
+    sp.add_argument("--take-control", action="store_true",
+                    help="standard link: the planner may change the vehicle's mode (GUIDED at the start); without it it never "
+                         "arms, takes off or changes the mode, and commands only while the operator has the vehicle in GUIDED")
+    sp.add_argument("--wait", type=bounded(1.0, 3600.0, "--wait"), default=30.0, metavar="S",
+                    help="wall seconds to wait for the vehicle's heartbeat and first usable state (default 30)")
     sp.add_argument("--signing-key", default=None, metavar="FILE",
                     help="the vehicle's MAVLink 2 signing key (32 raw bytes or 64 hex digits, as sitl-aircraft --signing-key; "
                          "default: unsigned, with a warning)")

@@ -82,7 +82,11 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
 def _parser() -> argparse.ArgumentParser:
     ap = Parser(prog="sitl-aircraft", description=__doc__.splitlines()[0], formatter_class=DefaultsHelpFormatter)
     ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    ap.add_argument("--gcs", default="udpout:127.0.0.1:14550", metavar="URL", help="link URL (udpout:H:P, udpin:H:P, udp:H:P)")
+    ap.add_argument("--gcs", default="udpout:127.0.0.1:14550", metavar="URL",
+                    help="link URL (udpout:H:P, udpin:H:P, udp:H:P; tcpin:H:P serves TCP clients as ArduPilot SITL does)")
+    ap.add_argument("--protocol", choices=["hale", "ardupilot"], default="hale",
+                    help="hale: the project's plans and HALE_STATE; ardupilot: only the standard subset ArduPlane answers "
+                         "(GUIDED loiter point, speed and altitude commands; docs/gcs_compat.md)")
     when = ap.add_mutually_exclusive_group()
     when.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn (default winter)")
     when.add_argument("--date", default=None, metavar="YYYY-MM-DD",
@@ -144,11 +148,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             cfg = with_station(cfg, Station.of(params, args.radius))
         t0 = start_time(args.season, args.start, params, date=args.date)
         model = VehicleModel(cfg, params)
-        link = Link(args.gcs, source_system=args.sysid, source_component=COMPONENT_ID, signing_key=key)
+        from .tcp_link import open_link
+
+        link = open_link(args.gcs, source_system=args.sysid, source_component=COMPONENT_ID, signing_key=key)
     except (ConfigError, LinkError) as exc:
         log.error("%s", exc)
         return 2
     try:
+        if args.protocol == "ardupilot":
+            from .vehicle.ardupilot_protocol import ArduPlaneVehicle as Vehicle  # noqa: N814
         vehicle = Vehicle(cfg, link, start=t0, clock=clock, hours=args.hours, sysid=args.sysid, model=model)
         site = model.params.site
         log.info("flying from %s (%s) at %.4f, %.4f (UTC%+g h), LOITER radius %.0f m, fence %.0f m, for %.2f h, clock %s, link %s",
