@@ -42,7 +42,7 @@ from sitl_aircraft.params import AircraftParams
 
 from gcs_planner.nmpc.config import NmpcConfig
 
-__all__ = ["NmpcProblem", "N_X", "N_U", "N_S", "N_SUN", "SLACK", "BLOCK_U", "BLOCK_S", "BLOCK_X", "BLOCK_EXTRA",
+__all__ = ["NmpcProblem", "N_X", "N_U", "N_S", "N_SUN", "N_WIND", "N_ENV", "SLACK", "BLOCK_U", "BLOCK_S", "BLOCK_X", "BLOCK_EXTRA",
            "STATE_SCALE", "CONTROL_SCALE"]
 
 N_X = len(STATE)  # x, y, h, V, gamma, psi, E
@@ -52,6 +52,16 @@ SLACK = Layout("slack", (Field("s_T", "N", "thrust move"), Field("s_alpha", "rad
                          Field("s_bank", "rad", "bank move"), Field("s_r", "m", "excess over the soft radius")))
 N_S = len(SLACK)
 N_SUN = len(SunSample._fields)
+#: The wind over the horizon in the parameters (north, east, m/s).
+N_WIND = 2
+#: A node's environment in the NLP: the sun sample, then the wind.
+N_ENV = N_SUN + N_WIND
+
+
+def _size(v: Any) -> int:
+    """Entries of a node's environment (a CasADi vector, a sequence or a SunSample)."""
+    numel = getattr(v, "numel", None)
+    return int(numel()) if callable(numel) else len(v)
 #: One block of decision variables (grid interval k): its controls, its slacks, the state at its
 #: right node, then the transcription's extra variables from ``BLOCK_EXTRA`` on.
 BLOCK_U = slice(0, N_U)
@@ -97,10 +107,16 @@ class NmpcProblem:
     # ---- the model, written once in sitl_aircraft.model --------------------------------------
     def rates(self, x: Any, u: Any, sun: Any) -> list[Any]:
         """Time derivative of the 7 states under controls (T, alpha, bank, P_battery):
-        eqs. (4)-(9) and E_dot = P_battery (24).  Works on CasADi symbols."""
+        eqs. (4)-(9) and E_dot = P_battery (24), the ground track carried by the wind as in the
+        truth (:mod:`sitl_aircraft.integrator`): ``sun`` is a node's environment, the sun
+        sample (5) and, in the NLP, the wind (north, east, m/s) after it.  Works on CasADi
+        symbols."""
         h, v, gam, psi = x[STATE.h], x[STATE.V], x[STATE.gamma], x[STATE.psi]
         r = dynamics.flight_rates(h, v, gam, psi, u[CONTROL.T], u[CONTROL.alpha], u[CONTROL.bank], self.params, self._mu_air)
-        return [r.x_dot, r.y_dot, r.h_dot, r.v_dot, r.gamma_dot, r.psi_dot, u[CONTROL.P_battery]]  # the STATE layout
+        x_dot, y_dot = r.x_dot, r.y_dot
+        if _size(sun) >= N_ENV:
+            x_dot, y_dot = x_dot + sun[N_SUN], y_dot + sun[N_SUN + 1]
+        return [x_dot, y_dot, r.h_dot, r.v_dot, r.gamma_dot, r.psi_dot, u[CONTROL.P_battery]]  # the STATE layout
 
     def net_power(self, x: Any, u: Any, sun: Any) -> Any:
         """P_solar - P_N (W), the power the battery may take (eq. 23 with P_battery moved out)."""
@@ -143,13 +159,15 @@ class NmpcProblem:
     # ---- parameters ---------------------------------------------------------------------------
     @property
     def n_par(self) -> int:
-        return N_X + N_G + N_SUN * (self.n + 1) + 1
+        return N_X + N_G + N_SUN * (self.n + 1) + 1 + N_WIND
 
-    def pack_params(self, x0: np.ndarray, u_prev: np.ndarray, sun: SunSample, h0: float) -> np.ndarray:
+    def pack_params(self, x0: np.ndarray, u_prev: np.ndarray, sun: SunSample, h0: float,
+                    wind: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
         """Parameter vector: x0 (7), u_prev (the 3 guidance controls), sun at the N+1 nodes
-        (node-major, 5 each), h0."""
+        (node-major, 5 each), h0, the wind over the horizon (north, east, m/s)."""
         sun_m = np.vstack([np.broadcast_to(np.asarray(a, dtype=float), (self.n + 1,)) for a in sun])  # (5, N+1)
-        return np.concatenate([np.asarray(x0, float), np.asarray(u_prev, float)[:N_G], sun_m.T.ravel(), [float(h0)]])
+        return np.concatenate([np.asarray(x0, float), np.asarray(u_prev, float)[:N_G], sun_m.T.ravel(), [float(h0)],
+                               np.asarray(wind, dtype=float).reshape(N_WIND)])
 
     def unpack_params(self, p: Any) -> tuple[Any, Any, list[Any], Any]:
         """(x0, u_prev, [sun_0 .. sun_N], h0) of a (symbolic) parameter vector."""
@@ -157,4 +175,8 @@ class NmpcProblem:
         u_prev = p[N_X : N_X + N_G]
         o = N_X + N_G
         suns = [p[o + N_SUN * i : o + N_SUN * (i + 1)] for i in range(self.n + 1)]
-        return x0, u_prev, suns, p[self.n_par - 1]
+        return x0, u_prev, suns, p[o + N_SUN * (self.n + 1)]
+
+    def wind_of(self, p: Any) -> Any:
+        """The wind (north, east, m/s) of a (symbolic) parameter vector."""
+        return p[self.n_par - N_WIND : self.n_par]

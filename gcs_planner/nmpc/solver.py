@@ -183,6 +183,8 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
     z = ca.SX.sym("z", n * nb)
     par = ca.SX.sym("p", pb.n_par)
     x0, u_prev, suns, h0 = pb.unpack_params(par)
+    wind = pb.wind_of(par)
+    suns = [ca.vertcat(s, wind) for s in suns]  # each node's environment: the sun, then the wind (NmpcProblem.rates)
     costs = pb.move_costs
     r_soft, r_hard = pb.station.radius, pb.station.radius_hard
     g: list[Any] = []
@@ -414,11 +416,13 @@ class NmpcSolver:
         sun_table: SunTable,
         h0: float | None = None,
         warm: WarmStart | NmpcSolution | None = None,
+        wind: tuple[float, float] = (0.0, 0.0),
     ) -> NmpcSolution:
         """Solve the horizon starting at UNIX time ``t0`` from state ``x0`` (7, SI) with the
         previous applied controls ``u_prev`` (T, alpha, bank).  ``warm``: the previous solution
         (or its :class:`WarmStart`), shifted here to ``t0``; None solves cold from the trim
-        orbit.  ``h0``: the reference altitude of the potential energy (default h_min)."""
+        orbit.  ``h0``: the reference altitude of the potential energy (default h_min);
+        ``wind``: the wind over the horizon (north, east, m/s) that carries the ground track."""
         tic = time.perf_counter()
         x0 = np.asarray(x0, dtype=float).ravel()
         u_prev = np.asarray(u_prev, dtype=float).ravel()[:N_G]
@@ -433,7 +437,10 @@ class NmpcSolver:
         use_warm = ws is not None and ws.has_duals
         if ws is None:
             ws = self.initial_guess(x0, t0, sun_table, u_prev)
-        return self._run(x0, u_prev, t0, sun_nodes, h0, ws, use_warm, tic)
+        wind = tuple(float(w) for w in wind)
+        if len(wind) != 2 or not all(math.isfinite(w) and abs(w) <= 150.0 for w in wind):
+            raise NmpcError(f"NMPC needs a finite wind (north, east) of at most 150 m/s, got {wind}")
+        return self._run(x0, u_prev, t0, sun_nodes, h0, ws, use_warm, tic, wind)
 
     def _admissible(self, x0: np.ndarray, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The initial state and previous controls clipped into the bounds of the problem
@@ -448,12 +455,14 @@ class NmpcSolver:
         lbu, ubu = self.problem.control_bounds()
         return x, np.clip(u_prev, lbu[:N_G], ubu[:N_G])
 
-    def solve_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_table: SunTable, h0: float | None = None) -> NmpcSolution:
+    def solve_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_table: SunTable, h0: float | None = None,
+                   wind: tuple[float, float] = (0.0, 0.0)) -> NmpcSolution:
         """The cold retry: the trim-orbit guess, no multipliers, IPOPT's cold start."""
-        return self.solve(x0, u_prev, t0, sun_table, h0, warm=None)
+        return self.solve(x0, u_prev, t0, sun_table, h0, warm=None, wind=wind)
 
     def _run(
-        self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_nodes: np.ndarray, h0: float, ws: WarmStart, use_warm: bool, tic: float
+        self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_nodes: np.ndarray, h0: float, ws: WarmStart, use_warm: bool, tic: float,
+        wind: tuple[float, float] = (0.0, 0.0),
     ) -> NmpcSolution:
         pb, n, nb = self.problem, self.problem.n, self.block_size
         psi = BLOCK_X.start + STATE.psi  # the heading in a block
@@ -473,7 +482,7 @@ class NmpcSolver:
         fill_slacks(pb, w, u_prev)
         z0 = np.clip(w.ravel() / self._scale, self._lbx, self._ubx)
         prox_w = self.config.prox_weight if use_warm else 0.0
-        p = self.nlp.params(pb.pack_params(x0w, u_prev, tuple(sun_nodes), h0), z0, prox_w)
+        p = self.nlp.params(pb.pack_params(x0w, u_prev, tuple(sun_nodes), h0, wind), z0, prox_w)
         args: dict[str, Any] = dict(x0=z0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
         if use_warm:
             assert ws.lam_x is not None and ws.lam_g is not None

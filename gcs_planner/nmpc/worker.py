@@ -82,8 +82,9 @@ def _serve(conn: Any, parent_pid: int, params: AircraftParams, config: NmpcConfi
         try:
             if sun is None:
                 raise NmpcError("no sun table sent before the solve")
-            x0, u_prev, t0, h0, warm = msg[1]
-            sol = solver.solve(x0, u_prev, t0, sun, h0, warm=warm) if kind == "solve" else solver.solve_cold(x0, u_prev, t0, sun, h0)
+            x0, u_prev, t0, h0, warm, wind = msg[1]
+            sol = (solver.solve(x0, u_prev, t0, sun, h0, warm=warm, wind=wind) if kind == "solve"
+                   else solver.solve_cold(x0, u_prev, t0, sun, h0, wind=wind))
             reply: tuple[str, Any] = ("ok", sol)
         except NmpcError as exc:
             reply = ("error", str(exc))
@@ -181,13 +182,14 @@ class SolverProcess:
 
     # ------------------------------------------------------------------------------- solving
     def solve(self, x0: Any, u_prev: Any, t0: float, sun_table: SunTable, h0: float | None = None,
-              warm: Any = None) -> NmpcSolution:
+              warm: Any = None, wind: tuple[float, float] = (0.0, 0.0)) -> NmpcSolution:
         """:meth:`NmpcSolver.solve <gcs_planner.nmpc.solver.NmpcSolver.solve>` in the child."""
-        return self._call("solve", (x0, u_prev, t0, h0, warm), sun_table)
+        return self._call("solve", (x0, u_prev, t0, h0, warm, tuple(wind)), sun_table)
 
-    def solve_cold(self, x0: Any, u_prev: Any, t0: float, sun_table: SunTable, h0: float | None = None) -> NmpcSolution:
+    def solve_cold(self, x0: Any, u_prev: Any, t0: float, sun_table: SunTable, h0: float | None = None,
+                   wind: tuple[float, float] = (0.0, 0.0)) -> NmpcSolution:
         """:meth:`NmpcSolver.solve_cold <gcs_planner.nmpc.solver.NmpcSolver.solve_cold>` in the child."""
-        return self._call("solve_cold", (x0, u_prev, t0, h0, None), sun_table)
+        return self._call("solve_cold", (x0, u_prev, t0, h0, None, tuple(wind)), sun_table)
 
     def _call(self, kind: str, args: tuple[Any, ...], sun_table: SunTable) -> NmpcSolution:
         tic = time.perf_counter()

@@ -21,7 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from sitl_aircraft.mission import Station, TimingGrid
-from sitl_aircraft.layout import AUX
+from sitl_aircraft.layout import AUX, STATE
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
@@ -109,10 +109,12 @@ class NmpcPlanner:
     name = "nmpc"
 
     def __init__(self, params: AircraftParams, sun: SunTable, config: Any = None, h0: float | None = None, solver: Any = None,
-                 *, grid: TimingGrid | None = None, station: Station | None = None) -> None:
+                 *, grid: TimingGrid | None = None, station: Station | None = None, wind: Any = None) -> None:
         from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 
         self.sun = sun
+        self.wind = wind  # a sitl_aircraft.wind.WindField the planner knows (None: calm)
+        self.grid = grid or TimingGrid()
         self.h0 = params.limits.h_min if h0 is None else h0
         self.solver = solver if solver is not None else NmpcSolver(params, config or NmpcConfig(), grid=grid, station=station)
         self._last: Any = None
@@ -133,24 +135,34 @@ class NmpcPlanner:
             status=str(sol.return_status), iterations=int(sol.iterations), solve_s=float(sol.solve_s), objective=float(sol.objective),
         )
 
+    def wind_at(self, x0: np.ndarray, t0: float) -> tuple[float, float]:
+        """The wind the horizon from ``x0`` at ``t0`` flies in (north, east, m/s): the known
+        field at the state's altitude, halfway through the horizon; calm without one."""
+        if self.wind is None or self.wind.calm:
+            return (0.0, 0.0)
+        n, e = self.wind.at(float(x0[STATE.h]), t0 + 0.5 * self.grid.horizon_s)
+        return (float(n), float(e))
+
     def plan(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
-        return self._out(self.solver.solve(x0, u_prev, t0, self.sun, self.h0, warm=self._last))
+        return self._out(self.solver.solve(x0, u_prev, t0, self.sun, self.h0, warm=self._last, wind=self.wind_at(x0, t0)))
 
     def plan_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
-        return self._out(self.solver.solve_cold(x0, u_prev, t0, self.sun, self.h0))
+        return self._out(self.solver.solve_cold(x0, u_prev, t0, self.sun, self.h0, wind=self.wind_at(x0, t0)))
 
 
 def make_planner(
     name: str, params: AircraftParams, sun: SunTable, nmpc_config: Any = None, nmpc_solver: Any = None,
     *, grid: TimingGrid | None = None, station: Station | None = None, t_end: float | None = None, log: Any = None,
+    wind: Any = None,
 ) -> Planner:
     """The planner called ``name`` (nmpc, orbit, state-machine, day-optimal) on the planning
     ``grid`` for the ``station`` (defaults: 8 s / 80 s / 900 s, the aircraft's station);
     ``nmpc_solver`` reuses an :class:`~gcs_planner.nmpc.NmpcSolver` built beforehand (building
     takes about a second).  ``t_end``: the run's end, UNIX s (the day-optimal planner's horizon;
-    required for it); ``log``: where it reports its day solves."""
+    required for it); ``log``: where it reports its day solves; ``wind``: the wind field the
+    NMPC knows (a :class:`sitl_aircraft.wind.WindField`; None: calm)."""
     if name == "nmpc":
-        return NmpcPlanner(params, sun, nmpc_config, solver=nmpc_solver, grid=grid, station=station)
+        return NmpcPlanner(params, sun, nmpc_config, solver=nmpc_solver, grid=grid, station=station, wind=wind)
     if name in ("orbit", "state-machine"):
         return BaselinePlanner(params, name, sun, grid=grid, station=station)
     if name == "day-optimal":
