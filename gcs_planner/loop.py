@@ -117,6 +117,8 @@ class LoopResult:
     forecasts: list[dict] = field(default_factory=list)  # the forecasts' answers (ForecastRecord dicts), oldest first
     stalls: int = 0  # waits in which the (live) vehicle did not reach the plan's start: re-planned from its time
     aborted: str | None = None  # why the loop ended early with a live vehicle (it stopped taking plans)
+    breaches: int = 0  # station-keeping breaches (station radius, altitude band) the vehicle counted during the run
+    battery_empty: float | None = None  # vehicle time (UNIX s) of the first state with an empty battery; then a best-effort glide
 
 
 class StatePredictor:
@@ -188,6 +190,7 @@ class PlannerLoop:
         self._survives: bool | None = None
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
         self._own_loiter = False  # this ground station commanded LOITER and has not sent GUIDED since
+        self._breach_last: int | None = None  # the vehicle's breach counter at the latest state looked at
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
         self._drained = -math.inf
         self.drains = 0  # link drains during planner calls (while the solver works or on the thread)
@@ -282,6 +285,12 @@ class PlannerLoop:
         inject = idx in self.faults.fail_solves
         tic = time.perf_counter()
         attempts, policy = 1, "warm"
+        if self.result.battery_empty is not None:  # nothing to optimise without energy: the orbit plan, flown as a glide
+            out = self.orbit.plan(x0, u_prev, t0)
+            rec = SolveRecord(plan_id=self._plan_id_for(t0), planner="glide", t_start=t0, success=False, status="battery empty -> glide",
+                              iterations=int(out.iterations), solve_s=float(out.solve_s), total_s=time.perf_counter() - tic,
+                              attempts=1, policy="glide", objective=float(out.objective))
+            return out, rec
         out = self._call(self.planner.plan, x0, u_prev, t0, inject)
         first_status = out.status if out is not None else "none"
         if (out is None or not out.success) and hasattr(self.planner, "plan_cold"):
@@ -460,6 +469,34 @@ class PlannerLoop:
                 raise
             return False
 
+    def _watch_battery(self, st: VehicleState | None) -> None:
+        """The first state with an empty battery (the vehicle's flag): say so on /events; from then
+        on every plan is the best-effort glide (:meth:`plan_with_policy`)."""
+        if st is None or not st.battery_empty or self.result.battery_empty is not None:
+            return
+        self.result.battery_empty = st.t
+        self.link.event("battery-empty", f"the battery is empty at h {st.h:.0f} m: flying a best-effort glide (the orbit plan, "
+                        "the vehicle's altitude band relaxed to the ground) to the end of the run", "error", t=st.t, h=st.h)
+
+    def _watch_breaches(self, st: VehicleState | None) -> None:
+        """Count the station-keeping breaches the vehicle reports (its HALE_STATE counters, from the
+        run's first state on; a restart's counters from zero) and say so on /events when they rise."""
+        if st is None:
+            return
+        if self._breach_last is None:  # the run's first state: breaches before it are not this run's
+            self._breach_last = st.breaches
+            return
+        if st.breaches < self._breach_last:  # a restarted vehicle counts from zero again
+            self._breach_last = 0
+        new = st.breaches - self._breach_last
+        if new > 0:
+            self._breach_last = st.breaches
+            self.result.breaches += new
+            r = math.hypot(st.x, st.y)
+            self.link.event("breach", f"the vehicle left its station radius or altitude band {new} more time(s), "
+                            f"{self.result.breaches} in this run (now h {st.h:.0f} m, {r:.0f} m from the centre)", "error",
+                            t=st.t, breaches=self.result.breaches, h=st.h, r=r)
+
     def _agree_grace(self) -> None:
         """Lockstep: wait for the vehicle at most half its LS_GRACE (read from its parameters),
         so a re-plan reaches it before its own grace runs out into LOITER; at most
@@ -487,6 +524,8 @@ class PlannerLoop:
         self._agree_grace()
         st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)
         self.result.first_state = st
+        self._watch_breaches(st)
+        self._watch_battery(st)
         plans: list[Trajectory] = []
         t_k = self._first_start(st)
         x_pred = self.predictor.predict(st, t_k, plans)
@@ -527,6 +566,8 @@ class PlannerLoop:
             # Otherwise: plan when the vehicle is lead_s before the next plan is due.
             reached = self._wait_vehicle(t_k if cfg.lockstep else t_next - cfg.lead_s, epoch)
             st = latest = self._latest()
+            self._watch_breaches(latest)
+            self._watch_battery(latest)
             late = latest.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6
             if reached:
                 if latest.t > stuck_t + 1e-6:  # its clock moved on: not a wedge (a wait for the time it holds at is no progress)
@@ -581,6 +622,8 @@ class PlannerLoop:
         except LinkTimeout:
             st = self.link.state
         self.result.final_state = st
+        self._watch_breaches(st)
+        self._watch_battery(st)
         try:
             self._forecast(None, wait=not should_stop())
         finally:

@@ -297,6 +297,8 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "frames_per_s": ((stats.rx_frames + stats.rx_passed + stats.tx_frames) / wall_s) if stats and wall_s > 0 else 0.0,
         "link_cpu_s": link.pump_cpu_s if link is not None else 0.0,
         "vehicle_breaches": st.breaches if st is not None else 0,
+        "breaches": res.breaches,
+        "battery_empty": _iso(res.battery_empty) if res.battery_empty is not None else None,
         "n_forecasts": len(res.forecasts),
         "forecast_margin_min_MJ": min((f["margin_MJ"] for f in res.forecasts), default=None),
         "interrupted": res.interrupted,

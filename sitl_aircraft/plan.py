@@ -145,8 +145,11 @@ def validate_plan(
     max_age_s: float,
     max_duration_s: float = MAX_PLAN_DURATION_S,
     station_radius: float | None = None,
+    glide: bool = False,
 ) -> None:
     """Check a complete plan against the aircraft limits at vehicle time ``now`` (UNIX s).
+    ``glide``: the vehicle's battery is empty, so the altitude band is relaxed down to the
+    ground (0 m): a best-effort glide below h_min is accepted, not refused as OUT_OF_LIMITS.
 
     Raises :class:`PlanRejected` with: NAN_OR_INF (any non-finite value; the last node's
     controls do not exist), UNKNOWN_PLAN (id 0), BAD_TIMING (dt outside [0.1, 600] s, next_due
@@ -188,7 +191,7 @@ def validate_plan(
         ("thrust", c[:, CONTROL.T], lim.thrust_min, lim.thrust_max, "N"),
         ("alpha", c[:, CONTROL.alpha], lim.alpha_min, lim.alpha_max, "rad"),
         ("bank", c[:, CONTROL.bank], -lim.bank_max, lim.bank_max, "rad"),
-        ("h", s[:, STATE.h], max(0.0, lim.h_min - PLAN_MARGINS["h"]), lim.h_max + PLAN_MARGINS["h"], "m"),
+        ("h", s[:, STATE.h], 0.0 if glide else max(0.0, lim.h_min - PLAN_MARGINS["h"]), lim.h_max + PLAN_MARGINS["h"], "m"),
         ("V", s[:, STATE.V], PLAN_V_RANGE[0], PLAN_V_RANGE[1], "m/s"),
         ("gamma", s[:, STATE.gamma], -g_max, g_max, "rad"),
         ("radius", np.hypot(s[:, STATE.x], s[:, STATE.y]), 0.0, r_max, "m"),

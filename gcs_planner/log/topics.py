@@ -405,6 +405,8 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "frames_per_s": ("1/s", "MAVLink frames per wall second"),
     "link_cpu_s": ("s", "CPU time the ground station spent receiving, verifying, decoding, handling and recording frames (its link's pump)"),
     "vehicle_breaches": ("-", "station-keeping breaches counted by the vehicle"),
+    "breaches": ("-", "station-keeping breaches (station radius, altitude band) during the run; any makes the exit status 1"),
+    "battery_empty": ("", "UTC ISO 8601 of the first state with an empty battery, then a best-effort glide (null: never); makes the exit status 1"),
     "interrupted": ("", "the run was interrupted (Ctrl-C)"),
     "mcap": ("", "path of the recording"),
     "mcap_bytes": ("B", "size of the recording when the summary was written"),

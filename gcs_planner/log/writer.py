@@ -222,11 +222,11 @@ def _params_schema() -> TopicSchema:
 
 def _summary_schema() -> TopicSchema:
     kinds = {k: {"type": "number"} for k in topics.SUMMARY_FIELDS}
-    for k in ("season", "planner", "mcap", "date", "t_start_utc", "aborted"):
+    for k in ("season", "planner", "mcap", "date", "t_start_utc", "aborted", "battery_empty"):
         kinds[k] = {"type": "string"}
     for k in ("n_solves", "n_failed", "n_unrecovered", "n_rejected", "n_plans", "iterations_max",
               "frames_rx", "frames_tx", "vehicle_breaches", "mcap_bytes", "rx_dropped_foreign", "rx_bad_signature",
-              "states_rejected", "state_jumps", "rebinds", "plans_flown", "stalls"):
+              "states_rejected", "state_jumps", "rebinds", "plans_flown", "stalls", "breaches"):
         kinds[k] = {"type": "integer"}
     kinds["interrupted"] = {"type": "boolean"}
     kinds["signing"] = {"type": "boolean"}

@@ -610,7 +610,7 @@ class MavlinkService:
             return
         try:
             validate_plan(plan, self.p, now, max_age_s=self.params["FS_PLAN_AGE"], max_duration_s=self.cfg.failsafe.plan_max_duration,
-                          station_radius=self.params["STN_RADIUS"])
+                          station_radius=self.params["STN_RADIUS"], glide=self.physics.battery_empty)
         except PlanRejected as rej:
             self._plan_results[pid] = rej.reason
             rej.chunk_count = n_chunks
