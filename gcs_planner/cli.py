@@ -293,7 +293,8 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     info = {"src": str(rep.src), "dst": str(rep.dst), "truncated": rep.source_truncated,
             "messages": rep.messages_recovered, "bytes_lost": rep.bytes_lost, "messages_lost": rep.messages_lost,
             "damaged": list(rep.damaged), "bytes_damaged": rep.bytes_damaged, "stop_reason": rep.stop_reason,
-            "skipped_records": rep.skipped_records}
+            "skipped_records": rep.skipped_records, "onboard": str(rep.onboard) if rep.onboard else None,
+            "onboard_states": rep.onboard_states}
     if args.json:
         _print_json(info)
     else:
@@ -304,6 +305,8 @@ def _cmd_recover(args: argparse.Namespace) -> int:
             print(f"  skipped {span}")
         if rep.stop_reason:
             print(f"  stopped at {rep.stop_reason}")
+        if rep.onboard_states:
+            print(f"  {rep.onboard_states} states the recording lacked taken from the vehicle's onboard log {rep.onboard}")
     return 0
 
 

@@ -53,6 +53,9 @@ __all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "
 
 #: Vehicle seconds between recording flushes: a killed run loses at most about this much.
 FLUSH_PERIOD_S = 10.0
+#: The vehicle's onboard log beside the recording (``LOG.onboard``; sitl_aircraft.onboard_log),
+#: removed when the recording was finished without a failed write.
+ONBOARD_SUFFIX = ".onboard"
 
 
 class RehearsalError(RuntimeError):
@@ -507,6 +510,9 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
         vehicle_cfg = dataclasses.replace(vehicle_cfg, start=StartConfig(position=cfg.start_position, altitude=float(cfg.start_altitude),
                                                                          speed=_start_speed(cfg, params)))
     cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
+    # the vehicle's onboard log: what it flew beyond what this process recorded (a kill -9 in
+    # lockstep), merged by `gcs-planner recover`
+    cmd += ["--onboard-log", str(mcap.with_suffix(ONBOARD_SUFFIX))]
     cmd += list(cfg.vehicle_args)
     with contextlib.ExitStack() as keys:
         keys.enter_context(_unlink_if_empty(mcap))  # a run that never started recording leaves no file
@@ -531,6 +537,7 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
             cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd, loop=_loop_config(cfg),
             vehicle_config=vehicle_cfg,
         ), t_start)
+        rec.flush()  # /config is in the file before the vehicle flies its first period
         link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=faults.chunk_filter(), signing_key=key,
                            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)),
                            envelope=StateEnvelope.of(params, station.radius_hard))
@@ -538,6 +545,7 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
             proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True,
                                     preexec_fn=functools.partial(die_with_parent, os.getpid()))
             rec.write(EVENT_TOPIC, EventRecord("vehicle", f"vehicle process {proc.pid} started", data={"pid": proc.pid}).as_dict(), t_start)
+            rec.flush()
             try:
                 with _sigint_sets(stop):
                     try:
@@ -552,6 +560,8 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
         summary = summarise(res, params, cfg, wall, mcap, link, t_start=t_start, station=station, coverage_kms=rec.coverage_kms,
                             solver=model[1])
         _write_summary(rec, summary, res.final_state.t if res.final_state else t_start)
+    if rec.failure is None:  # the recording is complete: the vehicle's onboard log adds nothing to it
+        mcap.with_suffix(ONBOARD_SUFFIX).unlink(missing_ok=True)
     summary["mcap_bytes"] = mcap.stat().st_size
     return summary
 

@@ -108,6 +108,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key", default=None, metavar="FILE",
                     help="file with the 32-byte MAVLink 2 signing key (32 raw bytes or 64 hex digits; default: unsigned)")
     ap.add_argument("--hours", type=float, default=24.0, metavar="H", help="vehicle time to fly, then exit, h")
+    ap.add_argument("--onboard-log", default=None, metavar="FILE",
+                    help="keep an onboard log: every HALE_STATE sent, as sent, in FILE (gcs-planner recover merges it)")
     ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="stderr logging level")
     return ap
 
@@ -151,6 +153,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .tcp_link import open_link
 
         link = open_link(args.gcs, source_system=args.sysid, source_component=COMPONENT_ID, signing_key=key)
+        onboard = None
+        if args.onboard_log:
+            from .onboard_log import OnboardLog
+
+            try:
+                onboard = OnboardLog(args.onboard_log)
+            except OSError as exc:
+                raise ConfigError(f"--onboard-log {args.onboard_log}: {exc}") from None
+            link.on_packed = onboard.frame
     except (ConfigError, LinkError) as exc:
         log.error("%s", exc)
         return 2

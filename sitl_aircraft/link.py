@@ -198,6 +198,9 @@ class Link:
         self.peer_system = peer_system
         self.decode_ids = frozenset(decode_ids) if decode_ids is not None else None
         self.on_frame = on_frame
+        #: Called with every frame :meth:`send` packs, before it is sent (sent or not: the
+        #: vehicle's onboard log, :mod:`sitl_aircraft.onboard_log`).
+        self.on_packed: Callable[[bytes], None] | None = None
         self.stats = LinkStats()
         try:
             self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -276,6 +279,8 @@ class Link:
         """Pack and send one message to the peer; returns the raw frame (also when there is no
         peer yet and nothing was sent)."""
         raw = self.pack(msg)
+        if self.on_packed is not None:
+            self.on_packed(raw)
         self.send_raw(raw)
         return raw
 

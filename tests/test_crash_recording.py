@@ -1,19 +1,21 @@
-"""Issue 11: nothing lost on a crash.  ``kill -9`` of a rehearsal, ``gcs-planner recover``: the
-recording holds the vehicle's telemetry up to at most 10 s of vehicle time before the kill, also
-when the kill falls in a solve (the loop drains the link while the solver's process works).
+"""Issues 11 and 27: nothing lost on a crash.  ``kill -9`` of a lockstep NMPC rehearsal at
+random moments, ``gcs-planner recover``: the recovered file holds the vehicle's flight to within
+10 s of vehicle time of the vehicle's own record, and always its ``/config``.
 
-The vehicle's time at the kill comes from its own log (``--log-level DEBUG``: every accepted plan
-with its wall time): in lockstep it flies a period (80 s) in about 15 ms of wall time and the
-ground station needs some 0.1-0.3 s of wall time to read and record those 80 s of telemetry, so
-a plan accepted more than 0.3 s before the kill counts as flown to its ``next_due`` (where the
-vehicle held), one accepted later from its t0 (the ground station died while the vehicle flew
-it or while its telemetry was on the way: no recording can hold what arrives after the kill).  The vehicle may fly a plan it
-received before the kill after it, so its closing line is only an upper bound."""
+The vehicle's own record is what it says it flew: its closing line ("stopped after N s of
+vehicle time", written when it stops on the ground station's death) and its onboard log (every
+HALE_STATE it sent, ``LOG.onboard``).  Nothing is forgiven: in lockstep the vehicle flies a
+period (80 s) in about 15 ms of wall time, so a kill nearly always falls after the period was
+flown and before the ground station recorded its telemetry, and the vehicle may fly a plan it
+received before the kill after it; the recording alone then lacks up to a period, and
+``recover`` takes those states from the vehicle's onboard log (``sitl_aircraft.onboard_log``),
+as an autopilot's DataFlash log completes a ground station's tlog.  /config is flushed before
+the vehicle starts, so a kill within a second of "flying from" leaves it too."""
 
 from __future__ import annotations
 
-import datetime as dt
 import json
+import random
 import re
 import signal
 import subprocess
@@ -24,7 +26,7 @@ from pathlib import Path
 import pytest
 
 from gcs_planner.log.reader import open_recording, recover
-from gcs_planner.log.topics import STATE_TOPIC
+from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC
 
 
 def _vehicle_seconds(log: Path, timeout: float = 30.0) -> float | None:
@@ -38,24 +40,6 @@ def _vehicle_seconds(log: Path, timeout: float = 30.0) -> float | None:
             return float(m.group(1))
         time.sleep(0.2)
     return None
-
-
-#: Wall time the ground station may take to read and record a period's telemetry (module docstring).
-LATENCY_S = 0.3
-_ACCEPTED = re.compile(r"^(\S+ \S+) sitl-aircraft DEBUG plan \d+ accepted: t0 ([\d.]+), next_due ([\d.]+)", re.M)
-
-
-def _vehicle_time_at(log: Path, wall: float) -> float:
-    """The vehicle's time at wall time ``wall`` (UNIX s) from its accepted plans (module docstring)."""
-    t = -1.0
-    for stamp, t0, due in _ACCEPTED.findall(log.read_text(errors="replace")):
-        w = dt.datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp()  # the vehicle logs local time
-        if w < wall - LATENCY_S:
-            t = max(t, float(due))
-        elif w < wall:
-            t = max(t, float(t0))
-    assert t > 0, "no plan accepted before the kill"
-    return t
 
 
 #: Long solves: the answer of the solver's process is held back for 3 s of wall time while the
@@ -77,47 +61,65 @@ W.SolverProcess._receive = slow_receive
 """
 
 
+#: Kill moments: wall seconds after the vehicle's "flying from" line, drawn once (seeded): five
+#: within the first 1.5 s (the /config case), the rest anywhere in the first minute of flight.
+_RNG = random.Random(27)
+KILLS = [round(_RNG.uniform(0.0, 1.5), 3) for _ in range(5)] + [round(_RNG.uniform(1.5, 12.0), 3) for _ in range(5)]
+
+
+def _onboard_times(path: Path) -> list[float]:
+    """Vehicle times (UNIX s) of the HALE_STATEs in the vehicle's onboard log."""
+    from gcs_planner.link import state_from_msg
+    from sitl_aircraft.dialect import hale
+    from sitl_aircraft.onboard_log import read_frames
+
+    mav = hale.MAVLink(None, 255, 190)
+    out = []
+    for raw in read_frames(path):
+        mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, hale.HEADER_LEN_V1 + 2
+        out += [state_from_msg(m).t for m in mav.parse_buffer(raw) or [] if m.get_msgId() == hale.MAVLINK_MSG_ID_HALE_STATE]
+    return out
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("kill_after_s,long_solves", [(0.0, False), (0.037, False), (0.11, False), (0.21, False), (0.55, False),
-                                                      (1.3, False), (2.9, False), (0.9, True), (2.2, True), (4.1, True), (6.3, True)])
-def test_kill_9_of_a_rehearsal_loses_at_most_10_s_of_vehicle_time(tmp_path, kill_after_s, long_solves):
+@pytest.mark.parametrize("kill_after_s,long_solves", [(k, False) for k in KILLS] + [(0.9, True), (4.1, True)])
+def test_kill_9_of_a_lockstep_rehearsal_keeps_the_vehicles_flight_and_its_config(tmp_path, kill_after_s, long_solves):
     script = ("from pathlib import Path\nfrom gcs_planner.rehearse import RehearsalConfig, rehearse\n"
               + (LONG_SOLVES if long_solves else "") +
               "if __name__ == '__main__':\n"
-              f"    rehearse(RehearsalConfig(planner='nmpc', hours=6.0, out_dir=Path({str(tmp_path)!r}), progress=False,\n"
-              "                             vehicle_args=('--log-level', 'DEBUG')))\n")
+              f"    rehearse(RehearsalConfig(planner='nmpc', hours=6.0, out_dir=Path({str(tmp_path)!r}), progress=False))\n")
     cmd = [sys.executable, "-c", script]  # gcs-planner rehearse --planner nmpc --hours 6, without the CLI around it
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline:  # some plans flown, then a kill at a different phase of the period
+        while time.monotonic() < deadline:
             logs = list(tmp_path.glob("*.vehicle.log"))
-            if logs and len(_ACCEPTED.findall(logs[0].read_text(errors="replace"))) >= (2 if long_solves else 5):
+            if logs and "flying from" in logs[0].read_text(errors="replace"):
                 break
-            time.sleep(0.2)
+            time.sleep(0.005)
         time.sleep(kill_after_s)
         assert proc.poll() is None, "the rehearsal ended before the kill"
-        kill_wall = time.time()
         proc.send_signal(signal.SIGKILL)
         proc.wait(10.0)
     finally:
         if proc.poll() is None:
             proc.kill()
-    mcap = next(tmp_path.glob("rehearsal-*.mcap"))
-    vlog = mcap.with_suffix(".vehicle.log")
-    flown = _vehicle_seconds(vlog)
+    mcap = next(p for p in tmp_path.glob("rehearsal-*.mcap") if "recovered" not in p.name)
+    flown = _vehicle_seconds(mcap.with_suffix(".vehicle.log"))
     if flown is None:
         subprocess.run(["pkill", "-9", "-f", str(tmp_path)], check=False)
-    at_kill = _vehicle_time_at(vlog, kill_wall)
+    onboard = _onboard_times(mcap.with_suffix(".onboard"))
+    assert onboard, "the vehicle sent no state"
+    t_start = onboard[0]  # the vehicle's first state is at its start
+    vehicle_last = max(max(onboard), t_start + (flown if flown is not None else 0.0) - 0.5)  # (the closing line rounds)
+    recorded = [m.json()["t"] for m in open_recording(mcap).iter_messages([STATE_TOPIC])]  # what the ground station held
     out = tmp_path / "recovered.mcap"
-    recover(mcap, out)
+    report = recover(mcap, out)
     rec = open_recording(out)
     times = [m.json()["t"] for m in rec.iter_messages([STATE_TOPIC])]
-    assert len(times) > 100
-    t_start = times[0]  # the vehicle's first state is at its start
-    if flown is not None:
-        assert at_kill <= t_start + flown + 0.5  # (its closing line rounds to the second)
-    lost = at_kill - max(times)
-    print(json.dumps({"kill_after_s": kill_after_s, "long_solves": long_solves, "vehicle_s_at_kill": at_kill - t_start, "vehicle_s_at_stop": flown,
-                      "recorded_s": max(times) - t_start, "lost_s": lost}))
-    assert lost <= 10.0
+    print(json.dumps({"kill_after_s": kill_after_s, "long_solves": long_solves, "vehicle_s": vehicle_last - t_start,
+                      "vehicle_s_at_stop": flown, "recorded_s": (max(recorded) - t_start) if recorded else None,
+                      "recovered_s": max(times) - t_start, "from_onboard": report.onboard_states, "mcap_bytes": mcap.stat().st_size}))
+    assert rec.topics().get(CONFIG_TOPIC) == 1  # always the run's configuration
+    assert max(times) >= vehicle_last - 10.0
+    assert times == sorted(times)  # the onboard states follow the recorded ones (a held state may repeat)

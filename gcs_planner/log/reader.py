@@ -201,6 +201,9 @@ class RecoveryReport:
         bytes_damaged: bytes in those spans (also in ``bytes_lost``).
         messages_lost: messages of ``src`` not recovered, when its intact summary says how many
             it holds; else None.
+        onboard: the vehicle's onboard log merged, or None.
+        onboard_states: states taken from it (those after the last recorded one), each written
+            on ``/telemetry/state`` with its frame on ``/mavlink/downlink``.
     """
 
     src: pathlib.Path
@@ -217,6 +220,8 @@ class RecoveryReport:
     damaged: tuple[str, ...] = ()
     bytes_damaged: int = 0
     messages_lost: int | None = None
+    onboard: pathlib.Path | None = None
+    onboard_states: int = 0
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -771,8 +776,16 @@ def recover(
     *,
     overwrite: bool = False,
     compression: CompressionType = CompressionType.ZSTD,
+    onboard: pathlib.Path | str | None = None,
 ) -> RecoveryReport:
     """Rewrite the readable part of ``src`` (possibly truncated) into a valid, indexed ``dst``.
+
+    ``onboard``: the vehicle's onboard log (:mod:`sitl_aircraft.onboard_log`; default
+    ``src`` with the suffix ``.onboard`` when that exists): its HALE_STATEs after the last state
+    recorded in ``src`` are added (``/telemetry/state`` and their frames on
+    ``/mavlink/downlink``, log time the state's time, publish time 0: the ground station never
+    received them) with an ``/events`` record saying so; an unreadable or foreign log is
+    reported in ``stop_reason`` terms by :class:`RecordingError`.
 
     Schemas, channels, messages (in file order, with their log/publish times and sequence numbers),
     metadata and attachments are carried over; the header profile is kept and the library string
@@ -794,6 +807,8 @@ def recover(
     if dst_path.exists() and not overwrite:
         raise RecordingError(f"recover: destination {dst_path} exists; pass overwrite=True")
 
+    onboard_path = pathlib.Path(onboard) if onboard is not None else src_path.with_suffix(".onboard")
+    onboard_frames = _onboard_frames(onboard_path) if onboard is not None or onboard_path.exists() else None
     scan = _Scan(src_path, size)
     summary = _read_summary(src_path, size)  # an intact summary's channels and schemas fill in damaged ones
     tmp_path = dst_path.with_name(dst_path.name + ".recovering")
@@ -818,6 +833,8 @@ def recover(
             writer.start(profile=profile, library=library)
             schema_map: dict[int, int] = {0: 0}
             channel_map: dict[int, int] = {}
+            topic_ids: dict[str, int] = {}  # topic -> channel id in dst
+            last_state_ns = -1
             pending = [] if first is None else [first]
             for record in _chain(pending, records):
                 if isinstance(record, Schema):
@@ -838,6 +855,7 @@ def recover(
                         schema_map[record.schema_id],
                         dict(record.metadata),
                     )
+                    topic_ids.setdefault(record.topic, channel_map[record.id])
                     counts["channels"] += 1
                 elif isinstance(record, Message):
                     channel_id = channel_map.get(record.channel_id)
@@ -851,6 +869,7 @@ def recover(
                         if ch.schema_id in schema_map:
                             channel_id = channel_map[ch.id] = writer.register_channel(
                                 ch.topic, ch.message_encoding, schema_map[ch.schema_id], dict(ch.metadata))
+                            topic_ids.setdefault(ch.topic, channel_id)
                             counts["channels"] += 1
                     if channel_id is None:
                         skipped += 1
@@ -863,6 +882,8 @@ def recover(
                         record.sequence,
                     )
                     counts["messages"] += 1
+                    if channel_id == topic_ids.get(_STATE_TOPIC):
+                        last_state_ns = max(last_state_ns, record.log_time)
                 elif isinstance(record, Metadata):
                     writer.add_metadata(record.name, dict(record.metadata))
                     counts["metadata"] += 1
@@ -875,6 +896,10 @@ def recover(
                         bytes(record.data),
                     )
                     counts["attachments"] += 1
+            merged = 0
+            if onboard_frames:
+                merged = _merge_onboard(writer, topic_ids, onboard_frames, last_state_ns, onboard_path)
+                counts["messages"] += 2 * merged + (1 if merged else 0)  # states, their frames, one event
             writer.finish()
             out.flush()
             os.fsync(out.fileno())
@@ -899,9 +924,77 @@ def recover(
         stop_reason=scan.stop_reason,
         damaged=tuple(f"bytes {a}-{b}: {why}" for a, b, why in scan.damaged),
         bytes_damaged=scan.bytes_damaged,
-        messages_lost=(max(0, summary.statistics.message_count - counts["messages"])
+        messages_lost=(max(0, summary.statistics.message_count - (counts["messages"] - 2 * merged - (1 if merged else 0)))
                        if summary is not None and summary.statistics is not None else None),
+        onboard=onboard_path if onboard_frames is not None else None,
+        onboard_states=merged,
     )
+
+
+_STATE_TOPIC: Final = "/telemetry/state"
+
+
+def _onboard_frames(path: pathlib.Path) -> list[bytes]:
+    """The frames of the onboard log ``path`` (:func:`sitl_aircraft.onboard_log.read_frames`)."""
+    from sitl_aircraft.onboard_log import read_frames
+
+    try:
+        return read_frames(path)
+    except (OSError, ValueError) as exc:
+        raise RecordingError(f"recover: cannot read the onboard log {path}: {exc}") from exc
+
+
+def _merge_onboard(writer: Writer, topic_ids: dict[str, int], frames: list[bytes], last_state_ns: int,
+                   path: pathlib.Path) -> int:
+    """Add the onboard log's HALE_STATEs after ``last_state_ns`` (ns of vehicle time) to
+    ``writer``; the number added.  Frames that do not parse or hold no plausible state are
+    skipped."""
+    from sitl_aircraft.dialect import hale
+
+    from gcs_planner.link import BadTelemetry, state_from_msg
+    from gcs_planner.log.writer import DOWNLINK_TOPIC, FRAME_SCHEMA, KNOWN_TOPICS, _dumps, _frame_payload, to_jsonable
+
+    def channel(topic: str, schema: Any, metadata: dict[str, str]) -> int:
+        if topic not in topic_ids:
+            sid = writer.register_schema(schema.name, "jsonschema", schema.encoded())
+            topic_ids[topic] = writer.register_channel(topic, "json", sid, metadata)
+        return topic_ids[topic]
+
+    parser = hale.MAVLink(None, 255, 190)
+    parser.robust_parsing = True
+    states = []
+    for raw in frames:
+        parser.buf, parser.buf_index, parser.expected_length = bytearray(), 0, hale.HEADER_LEN_V1 + 2
+        try:
+            msgs = parser.parse_buffer(raw) or []
+        except (hale.MAVError, struct.error):
+            continue
+        for m in msgs:
+            if m.get_msgId() != hale.MAVLINK_MSG_ID_HALE_STATE:
+                continue
+            try:
+                st = state_from_msg(m)
+            except BadTelemetry:
+                continue
+            t_ns = int(round(st.t * 1e9))
+            if t_ns > last_state_ns:
+                states.append((t_ns, st, raw))
+    if not states:
+        return 0
+    sc = channel(_STATE_TOPIC, KNOWN_TOPICS[_STATE_TOPIC], {})
+    dc = channel(DOWNLINK_TOPIC, FRAME_SCHEMA, {"dialect": "hale", "direction": "downlink", "mavlink_version": "2"})
+    last, n = last_state_ns, 0
+    for t_ns, st, raw in states:
+        if t_ns <= last:  # a held state repeated (or a restart's earlier times): once, in order
+            continue
+        last, n = t_ns, n + 1
+        writer.add_message(sc, t_ns, _dumps(to_jsonable(st.as_dict())), 0)
+        writer.add_message(dc, t_ns, _frame_payload(raw), 0)
+    ec = channel("/events", KNOWN_TOPICS["/events"], {})
+    text = (f"{n} states up to {(last - states[0][0]) / 1e9:.0f} s of vehicle time after the recording's last from the "
+            f"vehicle's onboard log {path.name} (flown after the last state this recording held)")
+    writer.add_message(ec, last, _dumps({"kind": "recover", "text": text, "severity": "warning", "data": {}}), 0)
+    return n
 
 
 def _chain(first: list[McapRecord], rest: Iterator[McapRecord]) -> Iterator[McapRecord]:
