@@ -38,7 +38,8 @@ planned horizon, not its first node.  Every time the reference instant now + :da
 autopilot's lag) crosses a node of the plan in force there, the setpoint of that instant is
 computed from the plan (:func:`setpoint_from_plan`): the loiter circle that fits the planned path
 around it (least squares over +-:data:`FIT_HALF_WINDOW_S`; the station centre at the planned
-distance when the path is nearly straight), the planned altitude and airspeed, then kept inside
+distance when the path is nearly straight; centre and radius moving at most :data:`STEP_MAX_M`
+a node), the planned altitude and airspeed, then kept inside
 the vehicle's fence (FENCE_RADIUS about home, less :data:`FENCE_MARGIN`) and the altitude band
 (FENCE_ALT_MIN / FENCE_ALT_MAX above home, the aircraft's h_min / h_max).  What changed beyond
 the dead bands goes out as COMMAND_INT: ``MAV_CMD_DO_REPOSITION`` (centre, radius in param3,
@@ -103,8 +104,13 @@ MAX_AGE_S = 2.0
 BATTERY_MAX_AGE_S = 10.0
 #: The autopilot's lag: the setpoint sent is the plan's at now + this, s of vehicle time.
 LAG_S = 16.0
-#: Half the window of planned positions the loiter circle is fitted to, s.
-FIT_HALF_WINDOW_S = 40.0
+#: Half the window of planned positions the loiter circle is fitted to, s (a longer arc gives a
+#: steadier centre: at +-40 s the fitted centre of the NMPC's 3 km orbits wandered by a kilometre
+#: and every jump of the circle made the aircraft swing out past the fence).
+FIT_HALF_WINDOW_S = 120.0
+#: The loiter centre and radius move at most this far per setpoint (one node, 8 s), m: the
+#: aircraft follows a circle that drifts, a jump it flies out of in a wide turn.
+STEP_MAX_M = 100.0
 #: Margin kept inside the fence circle: the larger of this many metres and 5 % of its radius.
 FENCE_MARGIN = 50.0
 #: Margin kept inside the altitude band, m.
@@ -167,16 +173,17 @@ def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | No
 
 def setpoint_from_plan(plan: Trajectory, t_ref: float, *, fence_radius: float, home: tuple[float, float] = (0.0, 0.0),
                        alt_band: tuple[float, float] = (-math.inf, math.inf), speed_band: tuple[float, float] = (0.0, math.inf),
-                       r_min: float = 50.0) -> Setpoint:
+                       r_min: float = 50.0, previous: Setpoint | None = None) -> Setpoint:
     """The GUIDED setpoint of ``plan`` at vehicle time ``t_ref`` (UNIX s): the circle fitted to the
     planned positions within +-:data:`FIT_HALF_WINDOW_S` of it (turning the way the plan turns),
     the planned altitude and airspeed there; then kept inside the fence circle of
     ``fence_radius`` m about ``home`` (x, y m) less the margin (the radius shrunk to ``r_min`` m at
     least, then the centre moved towards home), the altitude inside ``alt_band`` (m MSL, less
-    :data:`ALT_MARGIN`) and the airspeed inside ``speed_band`` (m/s)."""
+    :data:`ALT_MARGIN`) and the airspeed inside ``speed_band`` (m/s).  With the ``previous``
+    setpoint the centre and the radius move at most :data:`STEP_MAX_M` from it."""
     t0, t1 = plan.t0, plan.t0 + plan.dt * plan.n_intervals
     tr = min(max(t_ref, t0), t1)
-    times = np.clip(np.linspace(tr - FIT_HALF_WINDOW_S, tr + FIT_HALF_WINDOW_S, 11), t0, t1)
+    times = np.clip(np.linspace(tr - FIT_HALF_WINDOW_S, tr + FIT_HALF_WINDOW_S, 31), t0, t1)
     refs = plan.references(times)
     xs, ys = refs[REFERENCE.x], refs[REFERENCE.y]
     here = plan.references(np.array([tr]))[:, 0]
@@ -194,6 +201,12 @@ def setpoint_from_plan(plan: Trajectory, t_ref: float, *, fence_radius: float, h
         cx, cy, r = fit
         ccw = turn < 0.0
     r = max(r, r_min)
+    if previous is not None:
+        step = math.hypot(cx - previous.x, cy - previous.y)
+        if step > STEP_MAX_M:
+            k = STEP_MAX_M / step
+            cx, cy = previous.x + (cx - previous.x) * k, previous.y + (cy - previous.y) * k
+        r = min(max(r, previous.radius - STEP_MAX_M), previous.radius + STEP_MAX_M)
     d = math.hypot(cx - hx, cy - hy)
     if d + r > avail:
         r = max(r_min, avail - d)
@@ -289,7 +302,7 @@ class StandardLink:
         self._plans: list[Trajectory] = []
         self._node_key: tuple[int, int] | None = None
         self._sent: Setpoint | None = None  # the last setpoint commanded (all of it acknowledged or in flight)
-        self._pending: dict[int, _Command] = {}
+        self._pending: dict[int, list[_Command]] = {}  # per command id, oldest first (acks name only the command)
         self._plan_results: dict[int, list[tuple[int, int]]] = {}  # plan id -> [(command, result)]
         self._commanded_plan = 0  # plan whose setpoint the vehicle accepted last (in GUIDED)
         self._guiding = False
@@ -483,7 +496,8 @@ class StandardLink:
         a, b = self._mode_name(old), self._mode_name(new)
         self.event("mode", f"mode {a} -> {b}", "info" if b == "GUIDED" else "warning")
         if a == "GUIDED":
-            dropped = len(self._pending)
+            dropped = sum(len(q) for q in self._pending.values())
+            self.command_stats["dropped"] += dropped
             self._pending.clear()
             self._guiding = False
             self.event("guidance", f"operator switched to {b}: guidance stopped (no setpoints until GUIDED"
@@ -828,7 +842,7 @@ class StandardLink:
         lim = self.p.limits
         r_min = max(50.0, 0.9 * st.V ** 2 / (self.p.atmosphere.g * math.tan(max(lim.bank_max, 1e-3))))
         sp = setpoint_from_plan(plan, t_ref, fence_radius=fence_r, home=home, alt_band=self._alt_band(),
-                                speed_band=self._speed_band(), r_min=r_min)
+                                speed_band=self._speed_band(), r_min=r_min, previous=self._sent)
         self._command_setpoint(sp)
 
     def _command_setpoint(self, sp: Setpoint) -> None:
@@ -849,15 +863,21 @@ class StandardLink:
     def _send_command(self, command: int, plan_id: int, frame: int, p1: float, p2: float, p3: float, p4: float,
                       x: int, y: int, z: float) -> None:
         msg = apm.MAVLink_command_int_message(*self.target, frame, command, 0, 0, p1, p2, p3, p4, x, y, float(z))
-        self._pending[command] = _Command(command, msg, plan_id, time.monotonic())
+        self._pending.setdefault(command, []).append(_Command(command, msg, plan_id, time.monotonic()))
         self.command_stats["sent"] += 1
         self.send(msg)
 
     def _retry(self) -> None:
+        """Send the newest command of each kind again when its ack is late; the older ones of
+        its kind are then superseded (counted; an ack for one is taken as the newest's)."""
         now = time.monotonic()
-        for cmd, c in list(self._pending.items()):
+        for cmd, queue in list(self._pending.items()):
+            c = queue[-1]
             if now - c.wall < ACK_TIMEOUT_S:
                 continue
+            if len(queue) > 1:
+                self.command_stats["superseded"] += len(queue) - 1
+                del queue[:-1]
             if c.tries >= MAX_TRIES:
                 del self._pending[cmd]
                 self.command_stats["unacknowledged"] += 1
@@ -874,7 +894,10 @@ class StandardLink:
         cmd, res = int(m.command), int(m.result)
         name = COMMAND_NAMES.get(cmd, str(cmd))
         rname = RESULT_NAMES.get(res, str(res))
-        c = self._pending.pop(cmd, None)
+        queue = self._pending.get(cmd)
+        c = queue.pop(0) if queue else None
+        if queue is not None and not queue:
+            del self._pending[cmd]
         self._acks_by_command[cmd] = m
         if c is None:
             if cmd in (apm.MAV_CMD_DO_REPOSITION, MAV_CMD_GUIDED_CHANGE_SPEED, MAV_CMD_GUIDED_CHANGE_ALTITUDE):
@@ -913,7 +936,7 @@ class StandardLink:
         pid = int(up.plan.plan_id)
 
         def settled() -> bool:
-            return not any(c.plan_id == pid for c in self._pending.values())
+            return not any(c.plan_id == pid for q in self._pending.values() for c in q)
 
         try:
             self.wait_for(settled, ack_timeout_s * max_rounds + 1.0, f"the acknowledgements of plan {pid}")

@@ -62,7 +62,7 @@ __all__ = [
     "apply_overrides",
 ]
 
-PRESETS = ("martin2018", "table1", "hosseini2013", "hosseini2013-printed", "martin2018-surveillance")
+PRESETS = ("martin2018", "table1", "hosseini2013", "hosseini2013-printed", "martin2018-surveillance", "arduplane-sitl")
 
 
 class ConfigError(ValueError):

@@ -281,12 +281,14 @@ def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: P
         veh.wait(timeout=20)
     assert s["autopilot"] == "ardupilot" and s["hours"] >= 0.49
     assert s["commands_sent"] >= 20
-    assert s["commands_accepted"] == s["commands_sent"] == s["commands_acknowledged"]
+    # every command answered: acknowledged, or superseded by a newer one of its kind that was
+    assert s["commands_sent"] == s["commands_acknowledged"] + s["commands_superseded"]
+    assert s["commands_accepted"] == s["commands_acknowledged"] and s["commands_superseded"] <= 0.01 * s["commands_sent"]
     assert s["commands_unacknowledged"] == 0 and s["commands_refused"] == 0
     acks = op.guidance_acks()
     assert len(acks) >= s["commands_sent"] and all(res == apm.MAV_RESULT_ACCEPTED for _, _, res in acks)
     assert op.positions > 100 and op.radius_max < s["fence_radius_m"] == 3300.0
-    assert [m for _, m in op.modes] == [15]  # GUIDED throughout
+    assert [m for _, m in op.modes if m != 16] == [15]  # GUIDED throughout (16: the boot's INITIALISING)
     assert s["plans_flown"] >= 10 and s["failsafe_share"] == 0.0 and s["aborted"] is None
     assert s["states_rejected"] == 0 and s["vehicle_breaches"] == 0
 
@@ -297,7 +299,7 @@ def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp
     veh = _start_vehicle(port, 20.0, 1.0, tmp_path)
     op = Operator(port)
     try:
-        gcs = _fly(port, "orbit", 0.4, tmp_path)
+        gcs = _fly(port, "nmpc", 0.4, tmp_path)  # its setpoints change at every node (an orbit's would not: nothing to stop)
         deadline = time.monotonic() + 90
         while not op.guidance_acks() and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -311,7 +313,7 @@ def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp
         time.sleep(5.0)
         resumed = op.guidance_acks(after=t_guided)
         out, err = gcs.communicate(timeout=300)
-        assert gcs.returncode in (0, 1), err[-3000:]
+        assert gcs.returncode in (0, 1) and out, err[-3000:]
         s = json.loads(out)
     finally:
         op.close()
@@ -320,4 +322,41 @@ def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp
     assert late == [], f"commands reached the vehicle {[round(a[0] - t_loiter, 2) for a in late]} s after LOITER"
     assert resumed and resumed[0][0] - t_guided < 2.0 and resumed[0][2] == apm.MAV_RESULT_ACCEPTED
     assert s["guidance_stops"] == 1 and s["guidance_resumes"] == 1
-    assert [m for _, m in op.modes][:3] == [15, 12, 15]
+    assert [m for _, m in op.modes if m != 16][:3] == [15, 12, 15]
+
+
+# -- the aircraft of ArduPlane SITL's plane ------------------------------------------------------
+SHARED_TLOG = ROOT.parent / "shared" / "logs" / "arduplane" / "guided-station.tlog"
+
+
+def test_arduplane_sitl_preset_draws_the_power_the_real_flight_drew() -> None:
+    """The preset `arduplane-sitl` flies, in the model, the steady 150 m circle of the logged GUIDED
+    flight at its mean airspeed on the battery power ArduPlane SITL drew then (BATTERY_STATUS
+    current x voltage in GUIDED, read here with pymavlink), holds BATT_CAPACITY x SIM_BATT_VOLTAGE,
+    has no solar array, and cannot fly slower than AIRSPEED_MIN (about 10 m/s) level."""
+    from pymavlink import mavutil
+
+    from sitl_aircraft.params import load_params
+    from sitl_aircraft.trim import TrimSolver
+
+    if not SHARED_TLOG.exists():
+        pytest.skip("the shared ArduPlane logs are not here")
+    m = mavutil.mavlink_connection(str(SHARED_TLOG))
+    mode, power, speed, alt = None, [], [], []
+    while (msg := m.recv_match(type=["HEARTBEAT", "BATTERY_STATUS", "VFR_HUD", "GLOBAL_POSITION_INT"])) is not None:
+        t = msg.get_type()
+        if t == "HEARTBEAT" and msg.type == apm.MAV_TYPE_FIXED_WING:
+            mode = msg.custom_mode
+        elif mode == 15 and t == "BATTERY_STATUS":
+            power.append(msg.current_battery * 0.01 * msg.voltages[0] * 1e-3)
+        elif mode == 15 and t == "VFR_HUD":
+            speed.append(msg.airspeed)
+        elif mode == 15 and t == "GLOBAL_POSITION_INT":
+            alt.append(msg.alt * 1e-3)
+    p = load_params("arduplane-sitl")
+    solver = TrimSolver(p)
+    tr = solver.solve(float(np.mean(alt)), 150.0, V=float(np.mean(speed)))
+    assert len(power) > 100 and tr.power == pytest.approx(float(np.mean(power)), rel=0.03)
+    assert p.battery.capacity == pytest.approx(3300 * 3.6 * 12.6, rel=1e-3) and p.mass == 2.0
+    assert p.panel.model == "constant" and p.panel.efficiency == 0.0
+    assert 9.0 < solver.min_power_orbit(radius=400.0).V < 11.0
