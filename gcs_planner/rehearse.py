@@ -631,6 +631,7 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
                 rec.write(CONFIG_TOPIC, config_record(
                     cfg, vehicle_params=params, planner_params=model[0], t_start=st.t, connect=url, loop=_loop_config(cfg),
                 ), st.t)
+                rec.flush()  # /config is in the file before the first plan
                 res = _loop(link, model, cfg, rec, st.t, stop, station)
         finally:
             link.close()
