@@ -146,7 +146,8 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
             start_offset_h=_opt(args, "start_hours"), out_dir=Path(_opt(args, "out")),
             aircraft=_opt(args, "aircraft"), planner_aircraft=args.planner_aircraft,
             lockstep=lockstep, speedup=args.speedup if args.speedup is not None else 1.0, progress=progress,
-            vehicle_config=getattr(args, "vehicle_config", None),
+            vehicle_config=getattr(args, "vehicle_config", None), wind=getattr(args, "wind", None),
+            hide_wind=bool(getattr(args, "hide_wind", False)),
             date=when["date"], start=when["start"], aircraft_overrides=tuple(_site_overrides(args).items()),
             signing=not args.no_signing, compile_nmpc=args.compile,
         )
@@ -167,6 +168,10 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         over["lockstep"] = True
     if getattr(args, "vehicle_config", None):
         over["vehicle_config"] = args.vehicle_config
+    if getattr(args, "wind", None) is not None:
+        over["wind"] = args.wind
+    if getattr(args, "hide_wind", False):
+        over["hide_wind"] = True
     if args.nmpc_config:
         planning = load_planning_config(args.nmpc_config)
         over.update(nmpc_config=planning.nmpc, grid=planning.grid, station=planning.station)
@@ -389,6 +394,13 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                         help="the vehicle's TOML: [failsafe], [telemetry], [autopilot], [disturbances] (wind, gusts, "
                              "sensor noise); its aircraft and station fence are the rehearsal's (default: the built-in vehicle "
                              "configuration)")
+        sp.add_argument("--wind", default=None, metavar="FIELD",
+                        help="the truth's wind: calm, SPEED@FROM_DEG (15@270: 15 m/s from the west), climatology[:P] (the "
+                             "built-in radiosonde climatology at the site and date, speed percentile P, default 50) or "
+                             "FILE.csv (altitude_m,speed_mps,from_deg[,time_utc]); over the vehicle TOML's [disturbances] wind; "
+                             "the NMPC knows it (the field at the aircraft's altitude over each horizon)")
+        sp.add_argument("--hide-wind", action="store_true",
+                        help="the planner flies as if calm whatever --wind gives the truth (what knowing the wind is worth)")
         sp.add_argument("--like", default=None, metavar="LOG.mcap",
                         help="fly the run recorded in LOG.mcap again (its /config: aircraft values and site, season, date or exact start, "
                              "start offset, hours, planner, NMPC and grid, pace); the options given here override (default: a new run)")
@@ -535,13 +547,13 @@ def _parser() -> argparse.ArgumentParser:
     from gcs_planner.dayopt import cli as dayopt_cli
     from gcs_planner.forecast import cli as forecast_cli
     from gcs_planner.sweep import cli as sweep_cli
-    from gcs_planner.tools import dialect, export, replay, report
+    from gcs_planner.tools import dialect, export, replay, report, wind
 
     from gcs_planner.survey import cli as survey_cli
 
     from gcs_planner.log import importer
 
-    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect, survey_cli, importer):
+    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect, survey_cli, importer, wind):
         mod.add_cli(add)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")

@@ -38,12 +38,12 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
-from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE
+from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE, STATE
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.plan import PLAN_ID_MODULUS, next_plan_id, plan_id_newer
@@ -126,8 +126,9 @@ class StatePredictor:
     limits, :class:`sitl_aircraft.integrator.ClosedLoop`) along the plans sent, to predict
     where the vehicle will be at the start of the next plan (1 s RK4 steps)."""
 
-    def __init__(self, params: AircraftParams, sun: SunTable, rates: RateLimits | None = None) -> None:
+    def __init__(self, params: AircraftParams, sun: SunTable, rates: RateLimits | None = None, wind: Any = None) -> None:
         self.sun = sun
+        self.wind = wind  # the wind field the planner knows (sitl_aircraft.wind.WindField; None: calm)
         self.loop = ClosedLoop(params, 1.0, rates or DEFAULT_RATES)
 
     @staticmethod
@@ -151,7 +152,10 @@ class StatePredictor:
         times = st.t + np.arange(n, dtype=float)
         sun = np.vstack(list(self.sun.sample(times)))
         xa = np.concatenate([x, st.guidance])  # the AUGMENTED layout
-        xs, _ = self.loop.track(xa, self.references(plans, times), sun, np.zeros((2, n)))
+        wind = np.zeros((2, n))
+        if self.wind is not None and not self.wind.calm:  # at the measured altitude, each step's time
+            wind[0], wind[1] = self.wind.at(np.full(n, x[STATE.h]), times + 0.5)
+        xs, _ = self.loop.track(xa, self.references(plans, times), sun, wind)
         return xs[AUGMENTED.state, -1]
 
 
@@ -177,7 +181,7 @@ class PlannerLoop:
         self.cfg = config
         self.faults = faults  # test hook
         self.progress = progress
-        self.predictor = StatePredictor(params, sun)
+        self.predictor = StatePredictor(params, sun, wind=getattr(planner, "wind", None))
         self.orbit = BaselinePlanner(params, "orbit", sun, grid=config.grid, station=station) if planner.name != "orbit" else planner
         self.result = LoopResult()
         self._plan_id = 0

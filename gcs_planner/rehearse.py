@@ -80,7 +80,8 @@ class RehearsalConfig:
     progress: bool = True
     mcap_name: str | None = None
     vehicle_config: str | None = None  # the vehicle's TOML (failsafe, telemetry, disturbances...); aircraft and fence set here
-    wind: str | None = None  # the truth's wind field (sitl_aircraft.wind.parse_wind), over the vehicle TOML's
+    wind: str | None = None  # the truth's wind field (sitl_aircraft.wind.parse_wind), over the vehicle TOML's; the NMPC knows it
+    hide_wind: bool = False  # the planner flies calm whatever the truth's wind (to measure what knowing it is worth)
     nmpc_config: Any = None  # NmpcConfig (default: the published runs')
     grid: TimingGrid = field(default_factory=TimingGrid)  # the one planning grid
     station: StationOverride = field(default_factory=StationOverride)  # radii over the aircraft's
@@ -399,8 +400,9 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
           stop: StopFlag, station: Station, faults: FaultInjection = NO_FAULTS) -> LoopResult:
     params_model, solver = model
     sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
+    wind = None if cfg.hide_wind else parse_wind(cfg.wind, site=params_model.site, t_start=t_start, t_end=t_start + cfg.hours * 3600.0)
     planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver, grid=cfg.grid, station=station,
-                           t_end=t_start + cfg.hours * 3600.0, log=_stderr_line if cfg.progress else None)
+                           t_end=t_start + cfg.hours * 3600.0, log=_stderr_line if cfg.progress else None, wind=wind)
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
         link, planner, params_model, sun, recorder=rec, progress=progress, station=station, config=_loop_config(cfg), faults=faults,

@@ -18,6 +18,7 @@ configuration errors exit 2.  Logging goes to stderr.  ``--help`` shows every op
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as _dt
 import logging
 import signal
@@ -101,6 +102,9 @@ def _parser() -> argparse.ArgumentParser:
     pace.add_argument("--speedup", type=float, default=None, metavar="X", help="vehicle time runs X times wall time (default 1)")
     pace.add_argument("--lockstep", action="store_true", help="run as fast as the plans allow, hold for the next plan")
     pace.add_argument("--free-run", action="store_true", help="run as fast as possible, never wait (benchmarks)")
+    ap.add_argument("--wind", default=None, metavar="FIELD",
+                    help="wind by altitude and time: calm, SPEED@FROM_DEG, climatology[:P] (the built-in radiosonde "
+                         "climatology at the site and date, speed percentile P) or FILE.csv (altitude_m,speed_mps,from_deg[,time_utc])")
     ap.add_argument("--sysid", type=int, default=1, metavar="N", help="MAVLink system id, 1-255")
     ap.add_argument("--config", default=None, metavar="FILE",
                     help="vehicle TOML (aircraft, dt, station, failsafe, lockstep, telemetry, autopilot, disturbances: wind, gusts, "
@@ -148,6 +152,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             params = apply_overrides(params, parse_site(args.site))
         if args.radius is not None:
             cfg = with_station(cfg, Station.of(params, args.radius))
+        if args.wind is not None:  # the truth's wind field over the TOML's [disturbances] wind
+            cfg = dataclasses.replace(cfg, disturbances=dataclasses.replace(cfg.disturbances, wind=args.wind))
         t0 = start_time(args.season, args.start, params, date=args.date)
         model = VehicleModel(cfg, params)
         from .tcp_link import open_link

@@ -151,3 +151,23 @@ def test_the_truth_is_carried_by_the_wind_and_repeats(tmp_path: pathlib.Path) ->
     bad = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "0.2",
                           "--out", str(tmp_path), "--wind", "15@"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "SPEED@FROM_DEG" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.slow
+def test_the_nmpc_that_knows_the_wind_keeps_the_station_and_the_blind_one_does_not(tmp_path: pathlib.Path) -> None:
+    """A west wind of 10-22 m/s rising with altitude (15 m/s at 20 km): the NMPC given the
+    field holds the hard radius (3300 m) with no breach; the same run with the wind hidden from
+    the planner (``--hide-wind``) is carried out of the station and breaches."""
+    profile = tmp_path / "profile.csv"
+    profile.write_text("altitude_m,speed_mps,from_deg\n18000,10,270\n20000,15,270\n22000,18,270\n24500,22,270\n")
+    aware = _rehearse_nmpc(tmp_path / "aware", "--wind", str(profile))
+    blind = _rehearse_nmpc(tmp_path / "blind", "--wind", str(profile), "--hide-wind")
+    assert aware["vehicle_breaches"] == 0 and aware["max_radius_m"] <= 3300.0 and aware["n_unrecovered"] == 0, aware
+    assert blind["max_radius_m"] > 3300.0 and blind["vehicle_breaches"] >= 1, blind
+
+
+def _rehearse_nmpc(out: pathlib.Path, *extra: str) -> dict:
+    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--hours", "0.3", "--out", str(out), "--quiet",
+                          "--json", *extra], capture_output=True, text=True, timeout=900)
+    assert res.stdout, res.stderr
+    return json.loads(res.stdout)
