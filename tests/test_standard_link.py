@@ -360,3 +360,20 @@ def test_arduplane_sitl_preset_draws_the_power_the_real_flight_drew() -> None:
     assert p.battery.capacity == pytest.approx(3300 * 3.6 * 12.6, rel=1e-3) and p.mass == 2.0
     assert p.panel.model == "constant" and p.panel.efficiency == 0.0
     assert 9.0 < solver.min_power_orbit(radius=400.0).V < 11.0
+
+
+def test_autopilot_auto_tells_the_hale_vehicle_from_the_ardupilot_one() -> None:
+    """`fly --autopilot auto`: both SITLs heartbeat as ArduPilot; the hale one also sends HALE_STATE."""
+    from gcs_planner.standard_link import detect_autopilot
+
+    ports = {"hale": _free_udp_port(), "ardupilot": _free_udp_port()}
+    procs = {p: subprocess.Popen([str(BIN / "sitl-aircraft"), "--protocol", p, "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "5",
+                                  "--hours", "0.1", "--log-level", "WARNING"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+             for p, port in ports.items()}
+    try:
+        found = {p: detect_autopilot(f"udpin:127.0.0.1:{port}", timeout_s=60.0) for p, port in ports.items()}
+    finally:
+        for proc in procs.values():
+            proc.terminate()
+            proc.wait(timeout=20)
+    assert found == {"hale": "hale", "ardupilot": "ardupilot"}
