@@ -96,7 +96,7 @@ MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
 COMMAND_NAMES = {apm.MAV_CMD_DO_REPOSITION: "DO_REPOSITION", MAV_CMD_GUIDED_CHANGE_SPEED: "GUIDED_CHANGE_SPEED",
                  MAV_CMD_GUIDED_CHANGE_ALTITUDE: "GUIDED_CHANGE_ALTITUDE", apm.MAV_CMD_DO_SET_MODE: "DO_SET_MODE",
                  apm.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL", apm.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE"}
-RESULT_NAMES = {v.name and k: v.name.removeprefix("MAV_RESULT_") for k, v in apm.enums["MAV_RESULT"].items()}
+RESULT_NAMES = {k: v.name.removeprefix("MAV_RESULT_") for k, v in apm.enums["MAV_RESULT"].items()}
 
 #: Oldest position, attitude and airspeed a state is made of, s of vehicle time.
 MAX_AGE_S = 2.0
@@ -298,6 +298,8 @@ class StandardLink:
         self.record_errors = 0
         self.frames_unrecorded = 0
         self.pump_cpu_s = 0.0
+        self._breaches = 0  # fence or altitude-band exits seen in the states (the vehicle's own count is not standard)
+        self._outside = False
         # guidance
         self._plans: list[Trajectory] = []
         self._node_key: tuple[int, int] | None = None
@@ -606,8 +608,6 @@ class StandardLink:
                 raise BadTelemetry(f"implausible jump: {str(exc).replace('HALE_STATE ', '')}") from None
         return st
 
-    _breaches = 0
-
     def _energy(self, cap_mah: float) -> float | None:
         """Battery energy, J (module docstring), or None (the reason kept)."""
         bs = self._msgs.get("BATTERY_STATUS")
@@ -654,7 +654,7 @@ class StandardLink:
             self.event("vehicle-restart", f"vehicle restarted (boot time {prev.time_boot:.1f} s -> {st.time_boot:.1f} s)", "warning")
         fence, band = self._fence(), self._alt_band(fence_only=True)
         out = math.hypot(st.x - fence[1][0], st.y - fence[1][1]) > fence[0] or not (band[0] <= st.h <= band[1])
-        if out and not getattr(self, "_outside", False):
+        if out and not self._outside:
             self._breaches += 1
         self._outside = out
 
