@@ -194,12 +194,15 @@ class MemoryVehicle:
     # -- commands -----------------------------------------------------------------------------
     def receive_plan(self, plan: Trajectory) -> tuple[int, str]:
         """A complete plan arrives at vehicle time now: (HALE_PLAN_RESULT, text).  Validated and
-        scheduled as on the vehicle (an accepted plan ends the lockstep hold)."""
+        scheduled as on the vehicle (an accepted plan ends the lockstep hold); with an empty
+        battery the altitude band is relaxed to the ground (``validate_plan(glide=True)``), so
+        the ground station's best-effort glide is accepted below h_min as on the SITL."""
         if self.wire_rounding:
             plan = plan.on_wire()  # as the vehicle reassembles it from HALE_PLAN_CHUNK
         now = self.t
         try:
-            validate_plan(plan, self.p, now, max_age_s=self.plan_max_age, max_duration_s=self.plan_max_duration)
+            validate_plan(plan, self.p, now, max_age_s=self.plan_max_age, max_duration_s=self.plan_max_duration,
+                          glide=self.battery_empty)  # an empty battery: the band relaxed to the ground, as on the SITL
         except PlanRejected as rej:
             name = PlanResult.name(rej.reason)
             self.plans_rejected[name] = self.plans_rejected.get(name, 0) + 1

@@ -31,11 +31,10 @@ def _run(out: Path, aircraft: str) -> tuple[int, dict, float]:
     return p.returncode, json.loads(p.stdout), time.monotonic() - tic
 
 
-@pytest.mark.slow  # about 80 s: a nominal and a weak-battery 1.5 h lockstep NMPC rehearsal at night
-@pytest.mark.xfail(strict=False, reason="measured 66 s against a nominal 16 s (2x: 32 s): the NMPC's failing solves and cold "
-                   "retries as the battery runs out (up to max_cpu_time 5 s each) cost about 30-50 s before the glide starts; "
-                   "the rest of the test (normal end, exit 1, battery_empty, breach events, no OUT_OF_LIMITS) held")
+@pytest.mark.slow  # about 35 s: a nominal and a weak-battery 1.5 h lockstep NMPC rehearsal at night
 def test_an_emptied_battery_is_flown_to_the_end_and_reported(tmp_path):
+    # the wall-time bound: before the battery screen (NmpcPlanner.battery_short) the weak run took
+    # 35-66 s against a nominal 16 s, IPOPT failing warm and cold on the infeasible horizons
     rc0, nominal, wall0 = _run(tmp_path / "nominal", "martin2018")
     assert rc0 == 0 and nominal["battery_empty"] is None and nominal["breaches"] == 0
     weak = tmp_path / "weak.toml"
@@ -80,3 +79,91 @@ def test_an_empty_battery_relaxes_the_plans_altitude_band_to_the_ground():
     with pytest.raises(PlanRejected, match="h\\["):
         validate_plan(plan, params, 1000.0, max_age_s=60.0)
     validate_plan(plan, params, 1000.0, max_age_s=60.0, glide=True)
+
+
+def _night_t0() -> float:
+    from datetime import datetime, timezone
+
+    return datetime.fromisoformat(START).replace(tzinfo=timezone.utc).timestamp()
+
+
+def test_the_in_memory_loop_flies_an_emptied_battery_to_its_normal_end():
+    """run_day (gcs_planner.nmpc.standalone) with a battery that empties in the first minutes:
+    the in-memory vehicle accepts the glide below the band as the SITL does, so the run ends at
+    its normal time with battery_empty, the truth recorded to the end (it raised LinkTimeout)."""
+    from gcs_planner.nmpc.standalone import run_day
+    from sitl_aircraft.layout import STATE
+    from sitl_aircraft.params import apply_overrides
+
+    weak = apply_overrides(load_params("martin2018"), {"battery.specific_energy_Wh_per_kg": 12.0})
+    t0, hours = _night_t0(), 1.0
+    r = run_day("winter", hours, params=weak, start_utc=t0)
+    assert r.loop.aborted is None and r.loop.rejected == 0
+    assert r.loop.battery_empty is not None and t0 < r.loop.battery_empty < t0 + 1200.0  # about 8 min in
+    s = r.summary()
+    assert s["battery_empty"] is not None and s["battery_empty"].rstrip("Z") >= START
+    assert r.t[-1] >= t0 + hours * 3600.0 and s["hours"] >= hours  # the truth flown to the run's end
+    assert s["E_end_MJ"] == pytest.approx(0.0, abs=0.01)
+    assert r.states[-1, STATE.h] < weak.limits.h_min - 1000.0  # plans below the band were accepted
+    assert not any(e.kind == "plan-rejected" for e in r.events)
+    after = [sr for sr in r.solves if sr.t_start >= r.loop.battery_empty]
+    assert after and all(sr.policy == "glide" for sr in after)
+    before = [sr for sr in r.solves if sr.t_start < r.loop.battery_empty]
+    assert before and all(sr.status.startswith("Battery_Short") for sr in before)  # no IPOPT on what cannot be solved
+
+
+def _screen_case(e_share: float, t0: float):
+    """A planner, the trim state at h_min with the battery at ``e_share`` of the horizon's need at t0."""
+    from gcs_planner.planners import NmpcPlanner
+    from sitl_aircraft.layout import STATE
+    from sitl_aircraft.sun import SunTable
+    from sitl_aircraft.trim import initial_state
+
+    p = load_params("martin2018")
+    planner = NmpcPlanner(p, SunTable.compute(p.site, p.solar, t0 - 3600.0, t0 + 7200.0))
+    p_min, _, _ = planner._cheapest_orbit()
+    x0 = initial_state(p).copy()
+    x0[STATE.E] = e_share * p_min * planner.grid.n_steps * planner.grid.node_s
+    return planner, x0
+
+
+def _trim_controls() -> np.ndarray:
+    """The guidance controls (T, alpha, bank) of the trim orbit the state flies (the move limits start there)."""
+    from sitl_aircraft.trim import TrimSolver
+
+    tr = TrimSolver(load_params("martin2018")).min_power_orbit()
+    return np.array([tr.thrust, tr.alpha, tr.bank])
+
+
+def test_the_battery_screen_refuses_only_a_night_horizon_the_battery_cannot_pay_for():
+    from gcs_planner.planners import BATTERY_SCREEN_MARGIN
+    from sitl_aircraft.layout import STATE
+
+    t0 = _night_t0()
+    planner, x0 = _screen_case(BATTERY_SCREEN_MARGIN - 0.01, t0)
+    assert planner.battery_short(x0, t0).startswith("Battery_Short")
+    out = planner.plan(x0, np.zeros(3), t0)
+    assert not out.success and out.status.startswith("Battery_Short") and planner.screened == 1
+    assert planner.battery_short(_screen_case(1.0, t0)[1], t0) is None
+    high = x0.copy()
+    high[STATE.h] += 1500.0  # the height above h_min pays for the rest
+    assert planner.battery_short(high, t0) is None
+    noon = t0 + 12 * 3600.0  # 11:00 local: the sun may pay for it, so the NMPC is asked
+    planner, x0 = _screen_case(0.1, noon)
+    assert planner.battery_short(x0, noon) is None
+
+
+def test_what_the_battery_screen_refuses_ipopt_cannot_solve():
+    """At the screen's edge (just below its margin) the NLP has no solution: the screen spares
+    IPOPT only failures (its cold solve there ends infeasible or at its limits)."""
+    from gcs_planner.planners import BATTERY_SCREEN_MARGIN
+
+    t0 = _night_t0()
+    planner, x0 = _screen_case(BATTERY_SCREEN_MARGIN - 0.005, t0)
+    assert planner.battery_short(x0, t0) is not None
+    sol = planner.solver.solve_cold(x0, _trim_controls(), t0, planner.sun, planner.h0)
+    assert not sol.success, sol.return_status
+    planner, x0 = _screen_case(1.02, t0)  # and a little more battery than the need is solved
+    assert planner.battery_short(x0, t0) is None
+    sol = planner.solver.solve_cold(x0, _trim_controls(), t0, planner.sun, planner.h0)
+    assert sol.success, sol.return_status

@@ -171,6 +171,8 @@ class StandaloneResult:
             "curtailed_MJ": float(self.aux[:, AUX.p_curtailed].sum() / 1e6),
             "solar_in_MJ": float(self.aux[:, AUX.p_solar].sum() / 1e6),
             "vehicle_breaches": int(rs.get("vehicle_breaches", 0)),
+            "breaches": int(self.loop.breaches),
+            "battery_empty": rs.get("battery_empty"),  # UTC ISO of the first state with an empty battery (then a glide), or None
             "wall_s": self.wall_s,
         }
         return out
@@ -271,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         for k, v in s.items():
             print(f"{k:36s} {v:.4g}" if isinstance(v, float) else f"{k:36s} {v}")
-    return 0 if s["n_orbit"] == 0 else 1
+    return 0 if s["n_orbit"] == 0 and s["battery_empty"] is None else 1
 
 
 if __name__ == "__main__":

@@ -102,9 +102,23 @@ class BaselinePlanner:
         return PlannerOutput(trajectory=traj, success=True, status=self.name, solve_s=time.perf_counter() - tic)
 
 
+#: The battery screen fires when what the battery and the height can give is below this share of
+#: the least the horizon needs (the bound is within 0.3 % of where IPOPT stops finding a solution).
+BATTERY_SCREEN_MARGIN = 0.95
+
+
 class NmpcPlanner:
     """The paper's NMPC (Sec. II.B) as a planner: warm-started from its previous solution,
-    with a cold retry for the failure policy."""
+    with a cold retry for the failure policy.
+
+    Before solving, a battery screen (:meth:`battery_short`): with the sun down over the whole
+    horizon, the NLP is infeasible when the battery (above the energy bound ``e_min``) and the
+    height and speed above the cheapest orbit cannot pay for the horizon at the minimum-power
+    level orbit at h_min (``h >= h_min`` and ``E >= e_min`` are hard bounds of every node).
+    IPOPT then spends its whole budget (up to ``max_cpu_time`` a solve, warm and cold) failing;
+    the screen answers that failure at once (status ``Battery_Short: ...``) and the loop flies
+    its failure policy (the previous plan's tail, else the orbit) until the battery is empty
+    and the glide takes over."""
 
     name = "nmpc"
 
@@ -117,7 +131,10 @@ class NmpcPlanner:
         self.grid = grid or TimingGrid()
         self.h0 = params.limits.h_min if h0 is None else h0
         self.solver = solver if solver is not None else NmpcSolver(params, config or NmpcConfig(), grid=grid, station=station)
+        self.params = params
         self._last: Any = None
+        self._floor: tuple[float, float, float] | None | bool = False  # (W, m/s, thrust work share) of the cheapest orbit; None: no trim
+        self.screened = 0  # solves the battery screen answered without IPOPT
 
     def observe(self, x: np.ndarray, t: float) -> None:
         """Nothing to update: the NMPC is stateless apart from its warm start."""
@@ -143,10 +160,66 @@ class NmpcPlanner:
         n, e = self.wind.at(float(x0[STATE.h]), t0 + 0.5 * self.grid.horizon_s)
         return (float(n), float(e))
 
+    def _cheapest_orbit(self) -> tuple[float, float, float] | None:
+        """(electric power W, speed m/s, propulsive efficiency T V / (P - P_payload)) of the
+        minimum-power level orbit at h_min within the hard station radius; None if it has no trim."""
+        if self._floor is False:
+            from sitl_aircraft.trim import TrimError, TrimSolver
+
+            p = self.params
+            station = getattr(self.solver, "station", None) or Station.of(p)
+            try:
+                tr = TrimSolver(p).min_power_orbit(radius=station.radius_hard)
+                prop = tr.power - p.propulsion.payload_power
+                self._floor = (float(tr.power), float(tr.V), float(tr.thrust * tr.V / prop)) if prop > 0 else None
+            except (TrimError, ValueError, ArithmeticError):
+                self._floor = None
+        return self._floor  # type: ignore[return-value]
+
+    def battery_short(self, x0: np.ndarray, t0: float) -> str | None:
+        """Why the horizon from ``x0`` at ``t0`` cannot be flown inside the NMPC's bounds, or None
+        (see the class docstring).  Only with the sun down at every node (no solar power to count);
+        the need is the cheapest orbit's power over the horizon, the offer the battery above
+        ``e_min`` plus the mechanical energy above that orbit (m g (h - h_min) and the kinetic energy
+        above its speed) at the orbit's propulsive efficiency (a generous exchange: less thrust is
+        spent more efficiently), and it fires only below :data:`BATTERY_SCREEN_MARGIN` of the need."""
+        floor = self._cheapest_orbit()
+        if floor is None:
+            return None
+        grid = getattr(self.solver, "grid", None) or self.grid
+        horizon = grid.n_steps * grid.node_s
+        sun = self.sun.sample(t0 + grid.node_s * np.arange(grid.n_steps + 1))
+        if np.any(np.asarray(sun.e0) > 0.0):
+            return None
+        p_min, v_min, eta = floor
+        p = self.params
+        e_min = float(getattr(getattr(self.solver, "config", None), "e_min", 0.0))
+        mech = p.mass * (p.atmosphere.g * max(0.0, float(x0[STATE.h]) - p.limits.h_min)
+                         + 0.5 * max(0.0, float(x0[STATE.V]) ** 2 - v_min ** 2))
+        offer = float(x0[STATE.E]) - e_min + mech / eta
+        need = p_min * horizon
+        if offer >= BATTERY_SCREEN_MARGIN * need:
+            return None
+        return (f"Battery_Short: {offer / 1e6:.3f} MJ (battery above e_min and height) for a {horizon:.0f} s night horizon "
+                f"that needs {need / 1e6:.3f} MJ at the cheapest orbit ({p_min:.0f} W): not solved")
+
+    def _screen(self, x0: np.ndarray, t0: float) -> PlannerOutput | None:
+        why = self.battery_short(x0, t0)
+        if why is None:
+            return None
+        self.screened += 1
+        return PlannerOutput.failed(why)
+
     def plan(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
+        short = self._screen(x0, t0)
+        if short is not None:
+            return short
         return self._out(self.solver.solve(x0, u_prev, t0, self.sun, self.h0, warm=self._last, wind=self.wind_at(x0, t0)))
 
     def plan_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
+        short = self._screen(x0, t0)
+        if short is not None:
+            return short
         return self._out(self.solver.solve_cold(x0, u_prev, t0, self.sun, self.h0, wind=self.wind_at(x0, t0)))
 
 
