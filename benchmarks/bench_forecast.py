@@ -43,24 +43,13 @@ CASES = {  # season, hours flown, aircraft overrides
 
 def fly_nmpc(season: str, hours: float, params):
     """The NMPC flown in its loop: (t, states) of the 1 s truth.  A run whose battery runs
-    out ends where the vehicle has nothing flyable left (the in-memory loop's lockstep wait
-    then times out): the truth flown until then is kept."""
-    import gcs_planner.nmpc.standalone as standalone
-    from gcs_planner.link import LinkTimeout
+    out flies its best-effort glide to the run's end (the loop's battery_empty)."""
+    from gcs_planner.nmpc.standalone import run_day
 
-    class UntilStuck(standalone.PlannerLoop):
-        def run(self, t_end):
-            try:
-                return super().run(t_end)
-            except LinkTimeout as exc:
-                print(f"    the loop stopped: {exc}", file=sys.stderr)
-                return self.result
-
-    standalone.PlannerLoop = UntilStuck
-    try:
-        r = standalone.run_day(season, hours, params=params)
-    finally:
-        standalone.PlannerLoop = UntilStuck.__mro__[1]
+    r = run_day(season, hours, params=params)
+    if r.loop.battery_empty is not None:
+        print(f"    the battery is empty at {(r.loop.battery_empty - r.t[0]) / 3600:.2f} h: glided to the end of the run",
+              file=sys.stderr)
     return r.t, r.states
 
 
