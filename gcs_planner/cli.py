@@ -210,9 +210,13 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
 
     from gcs_planner.rehearse import print_summary, rehearse
 
+    from gcs_planner.live import open_live
+
     workdir = tempfile.mkdtemp(prefix="gcs-like-") if args.like is not None else None
     try:
-        s = rehearse(_rehearsal_config(args, workdir))
+        cfg = _rehearsal_config(args, workdir)
+        with open_live(args.live, announce=_live_line) as live:
+            s = rehearse(cfg, live=live)
     finally:
         if workdir is not None:
             shutil.rmtree(workdir, ignore_errors=True)
@@ -223,6 +227,10 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
         print(f"Rehearsal {s['season']} / {s['planner']}{like}{' (interrupted)' if s['interrupted'] else ''}:")
         print_summary(s)
     return _status(s)
+
+
+def _live_line(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def _status(s: dict[str, Any]) -> int:
@@ -262,6 +270,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if autopilot != "hale":  # a standard autopilot: docs/gcs_compat.md, "The standard protocol"
         if key is not None:
             raise ConfigError("--signing-key: the standard-MAVLink link is not signed (give --no-signing or none)")
+        if args.live:
+            raise ConfigError("--live: not yet with a standard-MAVLink autopilot (the hale link only)")
         s = fly_standard(args.connect, _rehearsal_config(args), take_control=args.take_control, wait_s=args.wait)
         if args.json:
             _print_json(s)
@@ -272,7 +282,11 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         import logging
 
         logging.getLogger(__name__).warning("fly without --signing-key: the link is not signed (anyone on the network can send as the vehicle)")
-    s = fly(args.connect, _rehearsal_config(args), signing_key=key)
+    from gcs_planner.live import open_live
+
+    cfg = _rehearsal_config(args)
+    with open_live(args.live, announce=_live_line) as live:
+        s = fly(args.connect, cfg, signing_key=key, live=live)
     if args.json:
         _print_json(s)
     else:
@@ -445,6 +459,9 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                     help="compile the NMPC's functions for this machine first if they are not yet (once per NMPC and machine, "
                          "about 1-2 min with gcc; kept in ~/.cache/gcs-planner or $GCS_PLANNER_CACHE; the same results, about 15 %% "
                          "less solve time; default: use them if compiled before)")
+    sp.add_argument("--live", action="append", default=None, metavar="OUTPUT",
+                    help="watch the run live, repeatable: foxglove[:[HOST:]PORT] (a Foxglove WebSocket server publishing every "
+                         "channel recorded, on 127.0.0.1:8765 by default; another HOST is warned about) (default: none)")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -577,6 +594,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from gcs_planner.log.run_config import AssumedConfigWarning, RunConfigError
     from gcs_planner.log.writer import RecorderError
     from gcs_planner.rehearse import RehearsalError
+    from gcs_planner.live import LiveError
 
     args = _parser().parse_args(argv)
     show = warnings.showwarning
@@ -596,7 +614,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"gcs-planner: configuration error: {exc}", file=sys.stderr)
         return 2
-    except (ExportError, FlightError, ReplayError, ReportError, ForecastError, ImportError_) as exc:
+    except (ExportError, FlightError, ReplayError, ReportError, ForecastError, ImportError_, LiveError) as exc:
         print(f"gcs-planner: {exc}", file=sys.stderr)
         return 2
     except (RehearsalError, RecordingError, RecorderError, LinkTimeout, OSError) as exc:  # OSError: LinkError, files

@@ -473,9 +473,10 @@ def signing_key_file() -> Iterator[tuple[bytes, Path]]:
         shutil.rmtree(d, ignore_errors=True)
 
 
-def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[str, Any]:
+def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS, live: Any = None) -> dict[str, Any]:
     """Run one rehearsal end to end; returns the summary (see :func:`summarise`).  ``faults``:
-    test hooks (:mod:`gcs_planner.faults`)."""
+    test hooks (:mod:`gcs_planner.faults`); ``live``: the run's live outputs
+    (:class:`gcs_planner.live.LiveOutputs`), teed from its recorder, their counters in the summary."""
     from sitl_aircraft.trim import TrimSolver
 
     params = cfg.vehicle_params()
@@ -522,16 +523,19 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS) -> dict[s
         if cfg.signing:  # a fresh key for this run, handed to the vehicle in a file only the user can read
             key, key_path = keys.enter_context(signing_key_file())
             cmd += ["--signing-key", str(key_path)]
-        return _rehearse(cfg, faults, params, station, t_start, vehicle_cfg, mcap, port, vehicle_log, cmd, key)
+        return _rehearse(cfg, faults, params, station, t_start, vehicle_cfg, mcap, port, vehicle_log, cmd, key, live)
 
 
 def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftParams, station: Station, t_start: float,
-              vehicle_cfg: VehicleConfig, mcap: Path, port: int, vehicle_log: Path, cmd: list[str], key: bytes | None) -> dict[str, Any]:
+              vehicle_cfg: VehicleConfig, mcap: Path, port: int, vehicle_log: Path, cmd: list[str], key: bytes | None,
+              live: Any = None) -> dict[str, Any]:
     stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop
     tic = time.monotonic()
     # overwrite: the file reserve_name created for this run (an explicit mcap_name must not exist)
     with _planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=FLUSH_PERIOD_S,
                                                                  overwrite=not cfg.mcap_name) as rec:
+        if live is not None:
+            live.attach(rec)
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.case, "planner": cfg.planner})
         if _meters_coverage(cfg, params):
             rec.meter_coverage(params.sensor)
@@ -561,6 +565,8 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
         wall = time.monotonic() - tic
         summary = summarise(res, params, cfg, wall, mcap, link, t_start=t_start, station=station, coverage_kms=rec.coverage_kms,
                             solver=model[1])
+        if live is not None:
+            summary.update(live.summary())
         _write_summary(rec, summary, res.final_state.t if res.final_state else t_start)
     if rec.failure is None:  # the recording is complete: the vehicle's onboard log adds nothing to it
         mcap.with_suffix(ONBOARD_SUFFIX).unlink(missing_ok=True)
@@ -602,10 +608,11 @@ def _stop_process(proc: subprocess.Popen) -> None:
         proc.wait(timeout=5.0)
 
 
-def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dict[str, Any]:
+def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None, live: Any = None) -> dict[str, Any]:
     """Plan for a vehicle that is already running (``gcs-planner fly --connect URL``).  The
     vehicle's clock is the start; a date or start in ``cfg`` is recorded, not enforced.
-    ``signing_key``: the vehicle's 32-byte key (``--signing-key FILE``); None: unsigned."""
+    ``signing_key``: the vehicle's 32-byte key (``--signing-key FILE``); None: unsigned.
+    ``live``: the run's live outputs (:class:`gcs_planner.live.LiveOutputs`)."""
     cfg = dataclasses.replace(cfg, signing=signing_key is not None)
     params = cfg.vehicle_params()
     station = cfg.station.resolve(params)
@@ -619,6 +626,8 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
             VehicleLink(url, signing_key=signing_key, envelope=StateEnvelope.of(params, station.radius_hard)) as link, \
             Recorder(mcap, flush_period_s=FLUSH_PERIOD_S, overwrite=not cfg.mcap_name) as rec:
         link.recorder = rec
+        if live is not None:
+            live.attach(rec)
         if _meters_coverage(cfg, params):
             rec.meter_coverage(params.sensor)
         try:
@@ -639,6 +648,8 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None) -> dic
             link.close()
         summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link, t_start=st.t, station=station,
                             coverage_kms=rec.coverage_kms, solver=model[1])
+        if live is not None:
+            summary.update(live.summary())
         _write_summary(rec, summary, res.final_state.t if res.final_state else 0.0)
     return summary
 
@@ -665,6 +676,7 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
                                   f"{s.get('rx_bad_signature', 0)} bad signature, {s.get('states_rejected', 0) + s.get('state_jumps', 0)} bad states"),
         ("plans flown / in LOITER", f"{s.get('plans_flown', 0)} / {100.0 * s.get('failsafe_share', 0.0):.1f} % of vehicle time"
                                     + (f" (ended early: {s['aborted']})" if s.get("aborted") else "")),
+        *([("live sent / dropped", f"{s['live_sent']} / {s['live_dropped']} messages")] if "live_sent" in s else []),
         ("wall time", f"{s['wall_s']:.1f} s"),
         ("recording", f"{s['mcap']} ({s['mcap_bytes'] / 1e6:.1f} MB)"),
     ]

@@ -538,6 +538,7 @@ class Recorder:
         self._views = fx.FoxgloveViews() if foxglove else None
         self._views_lock = threading.Lock()
         self._coverage: topics.CoverageMeter | None = None
+        self._tees: tuple[Any, ...] = ()  # live outputs fed every message written (add_tee)
 
         self._schema_ids: dict[str, int] = {}  # schema name -> id
         self._channel_ids: dict[str, int] = {}  # topic -> id
@@ -648,6 +649,16 @@ class Recorder:
                 last_flush_vehicle_s=self._last_flush_vehicle_s,
                 closed=self._closed,
             )
+
+    def add_tee(self, tee: Any) -> None:
+        """From now on, hand every message written to the file also to ``tee`` (a live output,
+        :mod:`gcs_planner.live`): ``tee(topic, schema, metadata, data, log_ns, pub_ns)`` with the
+        :class:`TopicSchema`, the channel metadata (or None), the JSON bytes as written, the log
+        and publish times [ns since the UNIX epoch].  Called under the recorder's lock in the
+        order written, right after the message reached the writer; it must not block (queue and
+        return).  An exception it raises is swallowed: a live output never stops the recording."""
+        with self._lock:
+            self._tees = (*self._tees, tee)
 
     # ------------------------------------------------------------------ writing
     def write_frame(
@@ -923,6 +934,11 @@ class Recorder:
                     self._schema_ids[schema.name] = schema_id
                 channel_id = self._register_channel_locked(topic, "json", schema_id, dict(metadata or {}))
             self._add_message_locked(topic, channel_id, log_ns, pub_ns, data, float(t_vehicle_s))
+            for tee in self._tees:  # the live outputs: the same message, from the same call
+                try:
+                    tee(topic, schema, metadata, data, log_ns, pub_ns)
+                except Exception:  # noqa: BLE001 - a live output never stops the recording
+                    pass
 
     def _register_channel_locked(
         self, topic: str, encoding: str, schema_id: int, metadata: dict[str, str]

@@ -1,0 +1,93 @@
+"""Watch a run live (``rehearse`` / ``fly`` ``--live``): outputs fed by a tee at the recorder.
+
+Every live output takes the messages the recorder writes to the MCAP, from the same call
+(:meth:`gcs_planner.log.writer.Recorder.add_tee`), through a bounded queue that drops and
+counts when the output is slow or gone (:class:`~gcs_planner.live.tee.LiveTee`), so a viewer
+never slows or stops the run and what is shown live is what is recorded.
+
+* ``foxglove[:[HOST:]PORT]``: a Foxglove WebSocket server (:mod:`gcs_planner.live.foxglove`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterable, Iterator
+from typing import Any
+
+from gcs_planner.live.foxglove import LiveError
+
+__all__ = ["LiveError", "LiveOutputs", "open_live", "parse_live"]
+
+#: The kinds of ``--live`` outputs.
+KINDS = ("foxglove",)
+
+
+def parse_live(spec: str) -> tuple[str, str | None]:
+    """``KIND[:REST]`` -> (kind, rest or None).
+
+    Raises:
+        LiveError: an unknown kind (one line naming the known ones).
+    """
+    kind, sep, rest = str(spec).partition(":")
+    if kind not in KINDS:
+        raise LiveError(f"--live {spec}: unknown output {kind!r}; give one of {', '.join(k + '[:...]' for k in KINDS)}")
+    if kind == "foxglove":
+        from gcs_planner.live.foxglove import parse_foxglove_spec
+
+        parse_foxglove_spec(rest or None)  # validated now, before a vehicle starts
+    return kind, (rest if sep else None)
+
+
+class LiveOutputs:
+    """The live outputs of a run: started by :func:`open_live`, attached to its recorder, their
+    counters reported in the run's summary (:meth:`summary`)."""
+
+    def __init__(self, outputs: list[Any]) -> None:
+        self.outputs = outputs
+
+    def attach(self, recorder: Any) -> None:
+        """Tee ``recorder`` (a :class:`~gcs_planner.log.writer.Recorder`) into every output."""
+        for out in self.outputs:
+            recorder.add_tee(out.tee)
+
+    def summary(self) -> dict[str, Any]:
+        """``live_dropped`` / ``live_sent`` (messages, all outputs) and ``live`` (each output's
+        counters), for the run's summary."""
+        each = {out.name: out.stats() for out in self.outputs}
+        return {"live_sent": sum(s["delivered"] for s in each.values()),
+                "live_dropped": sum(s["dropped"] for s in each.values()), "live": each}
+
+    def close(self) -> None:
+        for out in self.outputs:
+            out.close()
+
+
+@contextlib.contextmanager
+def open_live(specs: Iterable[str] | None, announce: Any = None) -> Iterator[LiveOutputs | None]:
+    """Start the outputs of ``specs`` (``--live`` values); None if there are none.  ``announce``:
+    called with one line per output started (where to connect).
+
+    Raises:
+        LiveError: a bad spec or an output that cannot start (the ones started are stopped).
+    """
+    specs = list(specs or ())
+    if not specs:
+        yield None
+        return
+    outputs: list[Any] = []
+    try:
+        for spec in specs:
+            kind, rest = parse_live(spec)
+            if kind == "foxglove":
+                from gcs_planner.live.foxglove import FoxgloveLive, parse_foxglove_spec
+
+                host, port = parse_foxglove_spec(rest)
+                out = FoxgloveLive(host, port)
+                outputs.append(out)
+                if announce is not None:
+                    announce(f"live: Foxglove WebSocket server at {out.url} (Foxglove: Open connection -> Foxglove WebSocket)")
+        live = LiveOutputs(outputs)
+        yield live
+    finally:
+        for out in outputs:
+            out.close()

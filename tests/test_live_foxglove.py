@@ -1,0 +1,286 @@
+"""``--live foxglove``: the recorder teed into a Foxglove WebSocket server (gcs_planner.live).
+
+A real client (``websockets`` with the SDK server's subprotocol) connects, subscribes and
+decodes what it receives with the advertised schemas; what it gets is what the MCAP holds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import jsonschema
+import pytest
+from websockets.sync.client import connect
+
+from test_foxglove_schemas import _nullable_validator
+
+from gcs_planner.live import LiveError, LiveOutputs, open_live, parse_live
+from gcs_planner.live.foxglove import SUBPROTOCOL, FoxgloveLive, parse_foxglove_spec
+from gcs_planner.live.tee import LiveTee
+from gcs_planner.log.reader import open_recording
+from gcs_planner.log.writer import Recorder
+
+pytestmark = pytest.mark.filterwarnings("ignore:connect\\(\\) must be used as a context manager:DeprecationWarning")
+
+GCS = [sys.executable, "-m", "gcs_planner.cli"]
+
+
+class FoxgloveClient:
+    """A minimal client of the Foxglove WebSocket protocol (serverInfo, advertise, subscribe,
+    binary messageData: op 1, subscription id u32, log time u64, payload)."""
+
+    def __init__(self, url: str) -> None:
+        self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5, max_size=None)
+        self.channels: dict[int, dict] = {}  # channel id -> advertised channel
+        self.subs: dict[int, int] = {}  # subscription id -> channel id
+        self.messages: list[tuple[str, int, bytes]] = []  # (topic, log time ns, payload)
+        self.server_info: dict | None = None
+        self.other: list[dict] = []  # other text ops (status, unadvertise, ...)
+        self.retried = 0  # subscriptions sent again after the server refused them as unknown
+        self.advertised_at: dict[str, float] = {}  # topic -> monotonic time of its advertisement [s]
+
+    def subscribe(self, ids: list[int]) -> None:
+        subs = []
+        for cid in ids:
+            self._next_sid = sid = getattr(self, "_next_sid", 0) + 1
+            self.subs[sid] = cid
+            subs.append({"id": sid, "channelId": cid})
+        if subs:
+            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def pump(self, seconds: float, topics: set[str] | None = None) -> None:
+        """Read for ``seconds``, subscribing to each advertised channel of ``topics`` (None: all)."""
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            try:
+                msg = self.ws.recv(timeout=min(left, 0.5))
+            except TimeoutError:
+                continue
+            except Exception:  # the server stopped with the run
+                self.ended_at = time.monotonic()
+                return
+            if isinstance(msg, str):
+                op = json.loads(msg)
+                if op["op"] == "serverInfo":
+                    self.server_info = op
+                elif op["op"] == "advertise":
+                    new = []
+                    for ch in op["channels"]:
+                        self.channels[ch["id"]] = ch
+                        self.advertised_at[ch["topic"]] = time.monotonic()
+                        if topics is None or ch["topic"] in topics:
+                            new.append(ch["id"])
+                    self.subscribe(new)
+                else:
+                    self.other.append(op)
+                    m = re.fullmatch(r"Unknown channel ID: (\d+)", op.get("message", ""))
+                    if m:  # the SDK server's race: a subscribe right after the advertisement may be refused; once more
+                        cid = int(m.group(1))
+                        self.subs = {s: c for s, c in self.subs.items() if c != cid}
+                        self.retried += 1
+                        time.sleep(0.05)
+                        self.subscribe([cid])
+            elif msg[0] == 1:
+                sid, log_ns = struct.unpack_from("<IQ", msg, 1)
+                self.messages.append((self.channels[self.subs[sid]]["topic"], log_ns, bytes(msg[13:])))
+
+    def topic_of(self) -> dict[str, dict]:
+        return {ch["topic"]: ch for ch in self.channels.values()}
+
+    def close(self) -> None:
+        self.ws.close()
+
+
+def _listening_address(port: int) -> str:
+    """The local address of the TCP socket listening on ``port`` (from /proc/net/tcp{,6})."""
+    for name in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(name) as f:
+            for line in f.readlines()[1:]:
+                local, state = line.split()[1], line.split()[3]
+                addr, p = local.split(":")
+                if int(p, 16) == port and state == "0A":  # LISTEN
+                    if len(addr) == 8:
+                        return socket.inet_ntop(socket.AF_INET, bytes.fromhex(addr)[::-1])
+                    return socket.inet_ntop(socket.AF_INET6, b"".join(bytes.fromhex(addr[i:i + 8])[::-1] for i in range(0, 32, 8)))
+    raise AssertionError(f"nothing listens on port {port}")
+
+
+def _validator(channel: dict) -> jsonschema.protocols.Validator:
+    """The validator of an advertised channel's schema: foxglove.* strictly, hale.* with null
+    standing for an absent or non-finite value (as tests/test_foxglove_schemas.py reads them)."""
+    schema = json.loads(channel["schema"])
+    if channel["schemaName"].startswith("foxglove."):
+        return jsonschema.Draft202012Validator(schema)
+    return _nullable_validator(schema)
+
+
+# ------------------------------------------------------------------ the server and the tee, in process
+
+def test_specs_are_parsed_and_bad_ones_are_one_line() -> None:
+    assert parse_foxglove_spec(None) == ("127.0.0.1", 8765)
+    assert parse_foxglove_spec("9000") == ("127.0.0.1", 9000)
+    assert parse_foxglove_spec("0.0.0.0:9000") == ("0.0.0.0", 9000)
+    assert parse_live("foxglove") == ("foxglove", None)
+    for bad, words in (("foxglove:http", "port"), ("foxglove:70000", "port"), ("foxglove:somehost:1", "IP address"),
+                       ("grafana", "unknown output")):
+        with pytest.raises(LiveError, match=words) as e:
+            parse_live(bad)
+        assert "\n" not in str(e.value)
+
+
+def test_a_busy_port_is_one_line() -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(LiveError, match=f"cannot listen on 127.0.0.1:{port}: .*in use") as e:
+            FoxgloveLive("127.0.0.1", port)
+        assert "\n" not in str(e.value)
+
+
+def test_server_binds_loopback_only() -> None:
+    live = FoxgloveLive("127.0.0.1", 0)
+    try:
+        assert _listening_address(live.port) == "127.0.0.1"
+    finally:
+        live.close()
+
+
+def test_another_address_is_warned_about(caplog: pytest.LogCaptureFixture) -> None:
+    live = FoxgloveLive("0.0.0.0", 0)
+    try:
+        assert _listening_address(live.port) == "0.0.0.0"
+    finally:
+        live.close()
+    assert any("not only on this machine" in r.getMessage() for r in caplog.records)
+
+
+def test_live_equals_recorded_and_late_clients_get_config(tmp_path: Path) -> None:
+    """Every message a subscribed client receives is the recorded one (topic, log time, bytes),
+    the schemas advertised are the recorded ones, and a client that connects after /config and
+    /params were written receives them when it subscribes."""
+    path = tmp_path / "run.mcap"
+    with open_live(["foxglove:0"]) as live, Recorder(path) as rec:
+        assert isinstance(live, LiveOutputs)
+        live.attach(rec)
+        fox = live.outputs[0]
+        t0 = 1.7e9
+        rec.write("/config", {"planner": "orbit", "hours": 0.1}, t0)
+        rec.write("/params", {"FENCE_RADIUS": 3300.0}, t0)
+        early = FoxgloveClient(fox.url)
+        early.pump(1.0)
+        for k in range(50):
+            rec.write("/telemetry/state", {"t": t0 + k, "h": 18000.0 + k, "V": 25.0}, t0 + k)
+            rec.write_location(35.0, -106.6, 18000.0 + k, t0 + k)
+            rec.write_frame("downlink", bytes([0xFD, 9, 0, 0, k, 1, 1, 0, 0, 0]) + bytes(11), t0 + k)
+            early.pump(0.02)
+        early.pump(1.0)
+        late = FoxgloveClient(fox.url)
+        late.pump(1.5, topics={"/config", "/params"})
+        stats = live.summary()
+    early.close()
+    late.close()
+    recorded = {(m.topic, m.log_time_ns, m.data) for m in open_recording(path).iter_messages()}
+    schemas = {t: c for t, c in open_recording(path).channels().items()}
+    got = early.messages
+    assert {t for t, _, _ in got} >= {"/telemetry/state", "/telemetry/location", "/mavlink/downlink", "/config", "/params"}
+    assert len(got) >= 100
+    assert set(got) <= recorded  # live is what is recorded, byte for byte
+    advertised = early.topic_of()
+    assert set(advertised) <= set(schemas) and "/telemetry/location" in advertised
+    for topic, _, data in got:
+        ch = advertised[topic]
+        assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
+        assert ch["schemaName"] == schemas[topic].schema_name
+        assert ch["schema"].encode() == schemas[topic].schema_data
+        if topic in ("/config", "/params", "/telemetry/state"):  # made-up payloads here; the rehearsal's are validated below
+            continue
+        _validator(ch).validate(json.loads(data))
+    assert advertised["/telemetry/location"]["schemaName"] == "foxglove.LocationFix"
+    assert advertised["/mavlink/downlink"]["metadata"]["dialect"] == "hale"
+    late_topics = sorted(t for t, _, _ in late.messages)
+    assert late_topics == ["/config", "/params"]
+    assert json.loads(dict((t, d) for t, _, d in late.messages)["/config"]) == {"planner": "orbit", "hours": 0.1}
+    assert stats["live_dropped"] == 0 and stats["live_sent"] >= len(got)
+
+
+def test_a_full_queue_drops_and_counts_without_blocking() -> None:
+    gate = threading.Event()
+    tee = LiveTee("stuck", lambda m: gate.wait(), maxsize=4)
+    tic = time.monotonic()
+    for k in range(100):
+        tee("/x", None, None, b"{}", k, k)
+    assert time.monotonic() - tic < 0.5
+    assert tee.dropped >= 95 and tee.queued + tee.dropped == 100
+    gate.set()
+    tee.close()
+    assert tee.delivered == tee.queued
+
+
+# ------------------------------------------------------------------ a rehearsal, live
+
+def _start(out: Path, *extra: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(out), "--json", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _url(proc: subprocess.Popen) -> str:
+    for line in proc.stderr:
+        m = re.search(r"(ws://127\.0\.0\.1:\d+)", line)
+        if m:
+            return m.group(1)
+    raise AssertionError("no live line on stderr")
+
+
+@pytest.mark.slow
+def test_rehearsal_live_client_receives_the_recorded_channels(tmp_path: Path) -> None:
+    proc = _start(tmp_path, "--live", "foxglove:0")
+    url = _url(proc)
+    client = FoxgloveClient(url)
+    watched = {"/telemetry/location", "/planner/plan", "/planner/forecast", "/config", "/params"}
+    client.pump(120.0 if proc.poll() is None else 0, topics=watched)  # returns when the server stops with the run
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    s = json.loads(out)
+    path = Path(s["mcap"])
+    rec = open_recording(path)
+    recorded = {(m.topic, m.log_time_ns, m.data) for m in rec.iter_messages()}
+    assert set(client.topic_of()) <= set(rec.channels())
+    assert {"/telemetry/location", "/planner/plan", "/planner/forecast", "/config", "/telemetry/state",
+            "/mavlink/downlink"} <= set(client.topic_of())
+    got = {t for t, _, _ in client.messages}
+    why = (client.subs, client.other, s["live"])
+    assert {"/telemetry/location", "/planner/plan", "/planner/forecast", "/config", "/params"} <= got, why
+    assert set(client.messages) <= recorded
+    for topic, _, data in client.messages:
+        _validator(client.topic_of()[topic]).validate(json.loads(data))
+    assert s["live_dropped"] == 0 and s["live_sent"] > 1000
+
+
+@pytest.mark.slow
+def test_a_client_that_never_reads_does_not_change_the_run(tmp_path: Path) -> None:
+    base = _start(tmp_path / "a")
+    out, err = base.communicate(timeout=300)
+    assert base.returncode == 0, err
+    plain = json.loads(out)
+    proc = _start(tmp_path / "b", "--live", "foxglove:0")
+    url = _url(proc)
+    stuck = FoxgloveClient(url)
+    stuck.pump(0.5)  # reads the first advertisements, subscribes to everything, then never reads again
+    out, err = proc.communicate(timeout=300)
+    stuck.close()
+    assert proc.returncode == 0, err
+    live = json.loads(out)
+    assert live["E_end_MJ"] == plain["E_end_MJ"]
+    assert live["hours"] == plain["hours"] and live["n_plans"] == plain["n_plans"]
+    assert "live_dropped" in live and live["live"]["foxglove"]["subscriptions"] > 0
