@@ -31,15 +31,16 @@ def _run(out: Path, aircraft: str) -> tuple[int, dict, float]:
     return p.returncode, json.loads(p.stdout), time.monotonic() - tic
 
 
-@pytest.mark.slow  # about 35 s: a nominal and a weak-battery 1.5 h lockstep NMPC rehearsal at night
+@pytest.mark.slow  # 15-45 s: a nominal and a weak-battery 1.5 h lockstep NMPC rehearsal at night
 def test_an_emptied_battery_is_flown_to_the_end_and_reported(tmp_path):
     # the wall-time bound: before the battery screen (NmpcPlanner.battery_short) the weak run took
-    # 35-66 s against a nominal 16 s, IPOPT failing warm and cold on the infeasible horizons
+    # 35-66 s against a nominal 16 s, IPOPT failing warm and cold on the infeasible horizons; now 7.2 s against 8.0 s
     rc0, nominal, wall0 = _run(tmp_path / "nominal", "martin2018")
     assert rc0 == 0 and nominal["battery_empty"] is None and nominal["breaches"] == 0
     weak = tmp_path / "weak.toml"
     weak.write_text('base = "martin2018"\n[battery]\nspecific_energy_Wh_per_kg = 12.0\n')
     rc, s, wall = _run(tmp_path / "weak", str(weak))
+    print(f"weak battery {wall:.1f} s wall against a nominal {wall0:.1f} s")
     assert wall <= 2.0 * wall0, (wall, wall0)
     assert rc == 1
     assert s["hours"] == pytest.approx(HOURS, abs=1e-6) and s["aborted"] is None  # flown to its normal end
