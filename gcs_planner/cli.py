@@ -569,8 +569,9 @@ def _parser() -> argparse.ArgumentParser:
     from gcs_planner.survey import cli as survey_cli
 
     from gcs_planner.log import importer
+    from gcs_planner.live import layout as live_layout
 
-    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect, survey_cli, importer, wind):
+    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect, survey_cli, importer, wind, live_layout):
         mod.add_cli(add)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
