@@ -461,7 +461,8 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                          "less solve time; default: use them if compiled before)")
     sp.add_argument("--live", action="append", default=None, metavar="OUTPUT",
                     help="watch the run live, repeatable: foxglove[:[HOST:]PORT] (a Foxglove WebSocket server publishing every "
-                         "channel recorded, on 127.0.0.1:8765 by default; another HOST is warned about) (default: none)")
+                         "channel recorded, on 127.0.0.1:8765 by default; another HOST is warned about), rerun[:URL|:FILE.rrd] (the replay's "
+                         "Rerun views: a spawned viewer, a running one at URL, or a file) (default: none)")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 

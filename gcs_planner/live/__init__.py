@@ -6,6 +6,7 @@ counts when the output is slow or gone (:class:`~gcs_planner.live.tee.LiveTee`),
 never slows or stops the run and what is shown live is what is recorded.
 
 * ``foxglove[:[HOST:]PORT]``: a Foxglove WebSocket server (:mod:`gcs_planner.live.foxglove`).
+* ``rerun[:URL|:FILE.rrd]``: the replay's Rerun blueprint, live (:mod:`gcs_planner.live.rerun`).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from gcs_planner.live.foxglove import LiveError
 __all__ = ["LiveError", "LiveOutputs", "open_live", "parse_live"]
 
 #: The kinds of ``--live`` outputs.
-KINDS = ("foxglove",)
+KINDS = ("foxglove", "rerun")
 
 
 def parse_live(spec: str) -> tuple[str, str | None]:
@@ -35,6 +36,10 @@ def parse_live(spec: str) -> tuple[str, str | None]:
         from gcs_planner.live.foxglove import parse_foxglove_spec
 
         parse_foxglove_spec(rest or None)  # validated now, before a vehicle starts
+    if kind == "rerun":
+        from gcs_planner.live.rerun import parse_rerun_spec
+
+        parse_rerun_spec(rest or None)
     return kind, (rest if sep else None)
 
 
@@ -86,6 +91,13 @@ def open_live(specs: Iterable[str] | None, announce: Any = None) -> Iterator[Liv
                 outputs.append(out)
                 if announce is not None:
                     announce(f"live: Foxglove WebSocket server at {out.url} (Foxglove: Open connection -> Foxglove WebSocket)")
+            elif kind == "rerun":
+                from gcs_planner.live.rerun import RerunLive, parse_rerun_spec
+
+                out = RerunLive(*parse_rerun_spec(rest))
+                outputs.append(out)
+                if announce is not None:
+                    announce(f"live: Rerun to {out.target}")
         live = LiveOutputs(outputs)
         yield live
     finally:

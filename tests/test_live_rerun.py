@@ -1,0 +1,55 @@
+"""``--live rerun``: the replay's entities streamed as the run goes (to a file here: no viewer)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gcs_planner.live import LiveError, open_live, parse_live
+from gcs_planner.live.rerun import parse_rerun_spec
+
+GCS = [sys.executable, "-m", "gcs_planner.cli"]
+RERUN = Path(sys.executable).with_name("rerun")
+
+
+def test_specs() -> None:
+    assert parse_rerun_spec(None) == ("spawn", None)
+    assert parse_rerun_spec("rerun+http://127.0.0.1:9876/proxy") == ("connect", "rerun+http://127.0.0.1:9876/proxy")
+    assert parse_rerun_spec("out/live.rrd") == ("save", "out/live.rrd")
+    with pytest.raises(LiveError, match="rerun\\+http") as e:
+        parse_live("rerun:localhost")
+    assert "\n" not in str(e.value)
+
+
+def test_spawn_without_a_display_is_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(LiveError, match="no display") as e:
+        with open_live(["rerun"]):
+            pass
+    assert "\n" not in str(e.value)
+    run = subprocess.run([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--live", "rerun", "--quiet"],
+                         capture_output=True, text=True, timeout=120, env={k: v for k, v in os.environ.items()
+                                                                          if k not in ("DISPLAY", "WAYLAND_DISPLAY")})
+    assert run.returncode == 2 and run.stderr.strip().count("\n") == 0 and "no display" in run.stderr
+
+
+@pytest.mark.slow
+def test_rehearsal_streams_the_replay_entities(tmp_path: Path) -> None:
+    rrd = tmp_path / "live.rrd"
+    run = subprocess.run([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--json", "--quiet",
+                          "--live", f"rerun:{rrd}"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    s = json.loads(run.stdout)
+    assert s["live"]["rerun"]["failed"] == 0 and s["live_dropped"] == 0 and s["live_sent"] > 1000
+    verify = subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
+    assert verify.returncode == 0 and "verified without error" in verify.stdout + verify.stderr
+    stats = subprocess.run([str(RERUN), "rrd", "stats", str(rrd)], capture_output=True, text=True, timeout=120).stdout
+    for entity in ("/world/aircraft", "/world/path/flown", "/world/horizon", "/world/station", "/map/track", "/events",
+                   "/plots/energy/battery", "/plots/altitude", "/plots/airspeed", "/plots/solver/solve_time"):
+        assert f"{entity}:" in stats, entity
