@@ -15,6 +15,11 @@ and counting), on the same entity paths as ``gcs-planner replay`` and the same t
 * ``/events``: the event log (``events``);
 * ``/config``: the station's circles at h_min and h_max (``world/station``, static).
 
+States and positions are logged at most every :attr:`RerunLive.min_state_interval_s` of wall
+time (20 a second: a lockstep rehearsal records thousands a second, and logging each would
+cost the run's process CPU); the flown path joins the states logged.  A real-time ``fly``
+(a state a second) loses none.
+
 Where to: ``rerun`` spawns a viewer (needs a display; it listens on 127.0.0.1), ``rerun:URL``
 connects to a running one (``rerun+http://127.0.0.1:9876/proxy``, Rerun's gRPC address), and
 ``rerun:FILE.rrd`` writes the stream to a file as the run goes.  What the replay derives
@@ -28,6 +33,7 @@ import json
 import math
 import os
 import sys
+import time
 import uuid
 from typing import Any
 
@@ -84,6 +90,9 @@ class RerunLive:
     """
 
     name = "rerun"
+    #: Wall time between two states (and two positions) logged [s]: a lockstep rehearsal
+    #: records thousands a second, a viewer shows 20; plans, solves and events are all logged.
+    min_state_interval_s: float = 0.05
 
     def __init__(self, mode: str, target: str | None, *, queue_size: int = 4096) -> None:
         import rerun as rr
@@ -111,6 +120,8 @@ class RerunLive:
         except (RuntimeError, OSError, ValueError) as exc:
             raise LiveError(f"--live rerun: cannot open {self.target}: {exc}") from None
         self._last_pos: np.ndarray | None = None
+        self._last_state_wall = self._last_fix_wall = -math.inf
+        self.states_skipped = 0
         self._static_done = False
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for entity, (_, _, name) in _SERIES.items():
@@ -133,6 +144,11 @@ class RerunLive:
         handler(self, json.loads(data))
 
     def _state(self, s: dict[str, Any]) -> None:
+        now = time.monotonic()
+        if now - self._last_state_wall < self.min_state_interval_s:  # a lockstep run: thousands a second
+            self.states_skipped += 1
+            return
+        self._last_state_wall = now
         rr = self._rr
         from gcs_planner.tools.replay import body_to_enu_quaternion
 
@@ -150,6 +166,10 @@ class RerunLive:
                 self.rec.log(entity, rr.Scalars(v))
 
     def _location(self, fix: dict[str, Any]) -> None:
+        now = time.monotonic()
+        if now - self._last_fix_wall < self.min_state_interval_s:
+            return
+        self._last_fix_wall = now
         rr = self._rr
         lat, lon = _f(fix.get("latitude")), _f(fix.get("longitude"))
         if math.isfinite(lat) and math.isfinite(lon):
@@ -197,7 +217,7 @@ class RerunLive:
 
     def stats(self) -> dict[str, Any]:
         """The tee's counters (messages) and where the stream goes."""
-        return {**self.tee.stats(), "url": self.target}
+        return {**self.tee.stats(), "url": self.target, "states_skipped": self.states_skipped}
 
     def close(self) -> None:
         """Deliver what is queued (at most 2 s), flush and end the stream."""
