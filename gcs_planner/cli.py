@@ -215,7 +215,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     workdir = tempfile.mkdtemp(prefix="gcs-like-") if args.like is not None else None
     try:
         cfg = _rehearsal_config(args, workdir)
-        with open_live(args.live, announce=_live_line) as live:
+        with open_live(args.live, announce=_live_line, mirrors=args.mirror, mirror_control=args.mirror_control) as live:
             s = rehearse(cfg, live=live)
     finally:
         if workdir is not None:
@@ -270,8 +270,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if autopilot != "hale":  # a standard autopilot: docs/gcs_compat.md, "The standard protocol"
         if key is not None:
             raise ConfigError("--signing-key: the standard-MAVLink link is not signed (give --no-signing or none)")
-        if args.live:
-            raise ConfigError("--live: not yet with a standard-MAVLink autopilot (the hale link only)")
+        if args.live or args.mirror:
+            raise ConfigError("--live, --mirror: not yet with a standard-MAVLink autopilot (the hale link only)")
         s = fly_standard(args.connect, _rehearsal_config(args), take_control=args.take_control, wait_s=args.wait)
         if args.json:
             _print_json(s)
@@ -285,7 +285,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     from gcs_planner.live import open_live
 
     cfg = _rehearsal_config(args)
-    with open_live(args.live, announce=_live_line) as live:
+    with open_live(args.live, announce=_live_line, mirrors=args.mirror, mirror_control=args.mirror_control) as live:
         s = fly(args.connect, cfg, signing_key=key, live=live)
     if args.json:
         _print_json(s)
@@ -463,6 +463,11 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
                     help="watch the run live, repeatable: foxglove[:[HOST:]PORT] (a Foxglove WebSocket server publishing every "
                          "channel recorded, on 127.0.0.1:8765 by default; another HOST is warned about), rerun[:URL|:FILE.rrd] (the replay's "
                          "Rerun views: a spawned viewer, a running one at URL, or a file) (default: none)")
+    sp.add_argument("--mirror", action="append", default=None, metavar="URL",
+                    help="forward the vehicle's MAVLink stream to a second ground station, repeatable: udpout:HOST:PORT "
+                         "(QGroundControl, MAVProxy listening there); read-only unless --mirror-control (default: none)")
+    sp.add_argument("--mirror-control", action="store_true",
+                    help="forward the mirrors' commands to the vehicle (on a signed link only those signed with its key)")
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 

@@ -547,6 +547,8 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
         link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=faults.chunk_filter(), signing_key=key,
                            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)),
                            envelope=StateEnvelope.of(params, station.radius_hard))
+        if live is not None:
+            live.attach_link(link)
         with open(vehicle_log, "w") as vlog:
             proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True,
                                     preexec_fn=functools.partial(die_with_parent, os.getpid()))
@@ -628,6 +630,7 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None, live: 
         link.recorder = rec
         if live is not None:
             live.attach(rec)
+            live.attach_link(link)
         if _meters_coverage(cfg, params):
             rec.meter_coverage(params.sensor)
         try:

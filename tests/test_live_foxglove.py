@@ -276,7 +276,9 @@ def test_a_client_that_never_reads_does_not_change_the_run(tmp_path: Path) -> No
     proc = _start(tmp_path / "b", "--live", "foxglove:0")
     url = _url(proc)
     stuck = FoxgloveClient(url)
-    stuck.pump(0.5)  # reads the first advertisements, subscribes to everything, then never reads again
+    deadline = time.monotonic() + 60.0  # reads until the frames and states flow, subscribed to everything, then never again
+    while not {"/mavlink/downlink", "/telemetry/state"} <= {t for t, _, _ in stuck.messages} and time.monotonic() < deadline:
+        stuck.pump(0.05)
     out, err = proc.communicate(timeout=300)
     stuck.close()
     assert proc.returncode == 0, err

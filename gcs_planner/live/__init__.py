@@ -7,6 +7,9 @@ never slows or stops the run and what is shown live is what is recorded.
 
 * ``foxglove[:[HOST:]PORT]``: a Foxglove WebSocket server (:mod:`gcs_planner.live.foxglove`).
 * ``rerun[:URL|:FILE.rrd]``: the replay's Rerun blueprint, live (:mod:`gcs_planner.live.rerun`).
+
+``--mirror udpout:HOST:PORT`` outputs are fed the same way: the vehicle's frames to a second
+ground station (:mod:`gcs_planner.live.mirror`).
 """
 
 from __future__ import annotations
@@ -55,6 +58,13 @@ class LiveOutputs:
         for out in self.outputs:
             recorder.add_tee(out.tee)
 
+    def attach_link(self, link: Any) -> None:
+        """Hand the vehicle's link (:class:`gcs_planner.link.VehicleLink`) to the outputs that
+        send to the vehicle (``--mirror-control``)."""
+        for out in self.outputs:
+            if hasattr(out, "attach_link"):
+                out.attach_link(link)
+
     def summary(self) -> dict[str, Any]:
         """``live_dropped`` / ``live_sent`` (messages, all outputs) and ``live`` (each output's
         counters), for the run's summary."""
@@ -68,15 +78,18 @@ class LiveOutputs:
 
 
 @contextlib.contextmanager
-def open_live(specs: Iterable[str] | None, announce: Any = None) -> Iterator[LiveOutputs | None]:
-    """Start the outputs of ``specs`` (``--live`` values); None if there are none.  ``announce``:
-    called with one line per output started (where to connect).
+def open_live(specs: Iterable[str] | None, announce: Any = None, *, mirrors: Iterable[str] | None = None,
+              mirror_control: bool = False) -> Iterator[LiveOutputs | None]:
+    """Start the outputs of ``specs`` (``--live`` values) and ``mirrors`` (``--mirror`` URLs,
+    forwarding the mirror's commands to the vehicle only with ``mirror_control``); None if
+    there are none.  ``announce``: called with one line per output started (where to connect).
 
     Raises:
         LiveError: a bad spec or an output that cannot start (the ones started are stopped).
     """
     specs = list(specs or ())
-    if not specs:
+    mirrors = list(mirrors or ())
+    if not specs and not mirrors:
         yield None
         return
     outputs: list[Any] = []
@@ -98,6 +111,13 @@ def open_live(specs: Iterable[str] | None, announce: Any = None) -> Iterator[Liv
                 outputs.append(out)
                 if announce is not None:
                     announce(f"live: Rerun to {out.target}")
+        for url in mirrors:
+            from gcs_planner.live.mirror import MavlinkMirror
+
+            out = MavlinkMirror(url, control=mirror_control)
+            outputs.append(out)
+            if announce is not None:
+                announce(f"live: the vehicle's MAVLink to {url}" + (" (its commands forwarded)" if mirror_control else " (read-only)"))
         live = LiveOutputs(outputs)
         yield live
     finally:
