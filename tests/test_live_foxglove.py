@@ -286,3 +286,45 @@ def test_a_client_that_never_reads_does_not_change_the_run(tmp_path: Path) -> No
     assert live["E_end_MJ"] == plain["E_end_MJ"]
     assert live["hours"] == plain["hours"] and live["n_plans"] == plain["n_plans"]
     assert "live_dropped" in live and live["live"]["foxglove"]["subscriptions"] > 0
+
+
+def test_cli_busy_port_is_one_line_before_anything_starts(tmp_path: Path) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        run = subprocess.run([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--quiet",
+                              "--live", f"foxglove:{port}"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.strip().count("\n") == 0 and f"cannot listen on 127.0.0.1:{port}" in run.stderr and "in use" in run.stderr
+    assert not list(tmp_path.glob("*.mcap"))  # no vehicle, no recording
+
+
+@pytest.mark.slow
+def test_fly_live(tmp_path: Path) -> None:
+    """``fly --live foxglove``: a running (paced) vehicle's channels reach a client as recorded."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    veh = subprocess.Popen([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "20",
+                            "--hours", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        gcs = subprocess.Popen([*GCS, "fly", "--connect", f"udpin:127.0.0.1:{port}", "--no-signing", "--hours", "0.03", "--planner",
+                                "orbit", "--out", str(tmp_path), "--quiet", "--json", "--live", "foxglove:0"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        client = FoxgloveClient(_url(gcs))
+        client.pump(120.0, topics={"/telemetry/location", "/telemetry/state", "/config", "/params", "/planner/plan"})
+        out, err = gcs.communicate(timeout=60)
+    finally:
+        veh.terminate()
+        veh.wait(10)
+    # the orbit planner picks up a freshly started vehicle off its circle and may breach once (exit 1):
+    # what matters here is that the run finished with its summary and what the client saw
+    assert gcs.returncode in (0, 1) and out.strip(), err
+    s = json.loads(out)
+    assert not s["aborted"] and s["hours"] > 0.02
+    recorded = {(m.topic, m.log_time_ns, m.data) for m in open_recording(Path(s["mcap"])).iter_messages()}
+    got = {t for t, _, _ in client.messages}
+    assert {"/telemetry/location", "/telemetry/state", "/config", "/params", "/planner/plan"} <= got, (got, client.other)
+    assert set(client.messages) <= recorded and s["live_dropped"] == 0
