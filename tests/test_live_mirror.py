@@ -65,6 +65,7 @@ def _listen(port: int, out: dict, stop: threading.Event) -> None:
         m.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("control, signing", [(False, True), (True, True), (True, False)],
                          ids=["read-only", "control-signed-link", "control-unsigned-link"])
 def test_rehearsal_mirror(tmp_path: Path, control: bool, signing: bool) -> None:

@@ -93,6 +93,8 @@ class RerunLive:
     #: Wall time between two states (and two positions) logged [s]: a lockstep rehearsal
     #: records thousands a second, a viewer shows 20; plans, solves and events are all logged.
     min_state_interval_s: float = 0.05
+    #: Wall time the end of the run waits for the stream to reach the viewer or file [s].
+    flush_timeout_s: float = 2.0
 
     def __init__(self, mode: str, target: str | None, *, queue_size: int = 4096) -> None:
         import rerun as rr
@@ -223,7 +225,7 @@ class RerunLive:
         """Deliver what is queued (at most 2 s), flush and end the stream."""
         self.tee.close()
         try:
-            self.rec.flush()
+            self.rec.flush(timeout_sec=self.flush_timeout_s)  # a vanished viewer: at most this long
             self.rec.disconnect()
         except Exception:  # noqa: BLE001 - a vanished viewer
             pass
