@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from gcs_planner.live import LiveError, open_live, parse_live
-from gcs_planner.live.rerun import parse_rerun_spec
+from gcs_planner.live.rerun import parse_rerun_spec, viewer_command
 
 GCS = [sys.executable, "-m", "gcs_planner.cli"]
 RERUN = Path(sys.executable).with_name("rerun")
@@ -53,3 +53,50 @@ def test_rehearsal_streams_the_replay_entities(tmp_path: Path) -> None:
     for entity in ("/world/aircraft", "/world/path/flown", "/world/horizon", "/world/station", "/map/track", "/events",
                    "/plots/energy/battery", "/plots/altitude", "/plots/airspeed", "/plots/solver/solve_time"):
         assert f"{entity}:" in stats, entity
+
+
+def test_the_spawned_viewer_listens_on_loopback_only() -> None:
+    cmd = viewer_command(9876)
+    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1" and cmd[cmd.index("--port") + 1] == "9876"
+
+
+def _listening(port: int) -> set[str]:
+    import socket as so
+
+    found = set()
+    for name in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(name) as f:
+            for line in f.readlines()[1:]:
+                local, state = line.split()[1], line.split()[3]
+                addr, p = local.split(":")
+                if int(p, 16) == port and state == "0A" and len(addr) == 8:
+                    found.add(so.inet_ntop(so.AF_INET, bytes.fromhex(addr)[::-1]))
+                elif int(p, 16) == port and state == "0A":
+                    found.add(addr)
+    return found
+
+
+@pytest.mark.slow
+def test_rehearsal_streams_to_a_running_rerun_server(tmp_path: Path) -> None:
+    """``--live rerun:URL``: a Rerun gRPC server (``rerun --serve-grpc``, headless) takes the stream."""
+    import socket as so
+    import time
+
+    with so.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = subprocess.Popen([str(RERUN), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while not _listening(port) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert _listening(port) == {"127.0.0.1"}
+        run = subprocess.run([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--json", "--quiet",
+                              "--live", f"rerun:rerun+http://127.0.0.1:{port}/proxy"], capture_output=True, text=True, timeout=300)
+    finally:
+        server.terminate()
+        server.wait(10)
+    assert run.returncode == 0, run.stderr
+    s = json.loads(run.stdout)
+    assert s["live"]["rerun"]["failed"] == 0 and s["live_sent"] > 1000 and s["live_dropped"] == 0

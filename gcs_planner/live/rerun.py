@@ -20,7 +20,8 @@ time (20 a second: a lockstep rehearsal records thousands a second, and logging 
 cost the run's process CPU); the flown path joins the states logged.  A real-time ``fly``
 (a state a second) loses none.
 
-Where to: ``rerun`` spawns a viewer (needs a display; it listens on 127.0.0.1), ``rerun:URL``
+Where to: ``rerun`` spawns Rerun's viewer (needs a display; started with ``--bind 127.0.0.1``,
+port 9876: :func:`viewer_command`; it stays open after the run), ``rerun:URL``
 connects to a running one (``rerun+http://127.0.0.1:9876/proxy``, Rerun's gRPC address), and
 ``rerun:FILE.rrd`` writes the stream to a file as the run goes.  What the replay derives
 from the whole flight (the sun, the decimated full path, total energy, state of charge, the
@@ -33,6 +34,7 @@ import json
 import math
 import os
 import sys
+import subprocess
 import time
 import uuid
 from typing import Any
@@ -42,7 +44,18 @@ import numpy as np
 from gcs_planner.live.foxglove import LiveError
 from gcs_planner.live.tee import LiveTee, Message
 
-__all__ = ["RerunLive", "parse_rerun_spec"]
+__all__ = ["RerunLive", "parse_rerun_spec", "viewer_command"]
+
+#: The port of the viewer ``--live rerun`` spawns (Rerun's default).
+SPAWN_PORT = 9876
+
+
+def viewer_command(port: int) -> list[str]:
+    """The command of the viewer ``--live rerun`` spawns: Rerun's own viewer, its server bound
+    to 127.0.0.1 (``rr.spawn`` leaves the viewer's default, every interface)."""
+    from gcs_planner.tools.replay import _viewer_executable
+
+    return [_viewer_executable() or "rerun", "--port", str(int(port)), "--bind", "127.0.0.1", "--expect-data-soon"]
 
 #: The time series of a state, entity -> (field, scale, name).
 _SERIES = {
@@ -103,6 +116,7 @@ class RerunLive:
 
         self._rr = rr
         self.target = target or "spawned viewer"
+        self.viewer: subprocess.Popen | None = None  # the viewer spawned (left running when the run ends)
         self.rec = rr.RecordingStream(application_id="hale_gcs_live", recording_id=uuid.uuid4(), send_properties=True)
         blueprint = build_blueprint(has_solver=True)
         try:
@@ -114,9 +128,9 @@ class RerunLive:
                 if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
                     raise LiveError("--live rerun: no display to open the Rerun viewer on; give rerun:URL of a running "
                                     "viewer or rerun:FILE.rrd")
-                from gcs_planner.tools.replay import _viewer_executable
-
-                rr.spawn(default_blueprint=blueprint, executable_path=_viewer_executable(), recording=self.rec)
+                self.viewer = subprocess.Popen(viewer_command(SPAWN_PORT), stdin=subprocess.DEVNULL, start_new_session=True)
+                self.target = f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"
+                self.rec.connect_grpc(self.target, default_blueprint=blueprint)
         except LiveError:
             raise
         except (RuntimeError, OSError, ValueError) as exc:
