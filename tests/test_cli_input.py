@@ -81,7 +81,9 @@ def test_a_rehearsal_whose_every_plan_is_refused_exits_1_with_its_summary(tmp_pa
                         str(tmp_path), "--vehicle-config", str(vcfg), "--json"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 1, r.stderr[-2000:]
     s = json.loads(r.stdout)
-    assert s["plans_flown"] == 0 and s["n_plans"] == 0 and s["failsafe_share"] > 0.1 and s["n_rejected"] > 0
+    assert s["plans_flown"] == 0 and s["n_plans"] == 0 and s["n_rejected"] > 0 and s["failsafe_s"] > 0.0
+    # the vehicle holds for a plan it never accepts: the run ends as wedged, and says so
+    assert "wedged" in (s["aborted"] or "")
     assert "Traceback" not in r.stderr
 
 
