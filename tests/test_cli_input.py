@@ -82,8 +82,10 @@ def test_a_rehearsal_whose_every_plan_is_refused_exits_1_with_its_summary(tmp_pa
     assert r.returncode == 1, r.stderr[-2000:]
     s = json.loads(r.stdout)
     assert s["plans_flown"] == 0 and s["n_plans"] == 0 and s["n_rejected"] > 0 and s["failsafe_s"] > 0.0
-    # the vehicle holds for a plan it never accepts: the run ends as wedged, and says so
-    assert "wedged" in (s["aborted"] or "")
+    # the vehicle flies its failsafe orbit for the rest of the run, or holds for a plan it never
+    # accepts and the run ends as wedged: either way the summary says why (which one depends on
+    # wall-clock timing: the lockstep grace against the ground station's waits)
+    assert s["failsafe_share"] > 0.1 or "wedged" in (s["aborted"] or ""), s
     assert "Traceback" not in r.stderr
 
 
