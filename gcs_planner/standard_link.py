@@ -33,7 +33,7 @@ aircraft's envelope or out of reach of the previous state (:class:`gcs_planner.l
 as the hale link checks HALE_STATE).  Each refusal is counted (``states_rejected``) and said in
 one log line per reason.
 
-Guidance out (ArduPlane's GUIDED, as ``../shared/logs/arduplane/README.md`` measured it): the
+Guidance out (ArduPlane's GUIDED, as a real ArduPlane 4.7 flight answered it): the
 planned horizon, not its first node.  Every time the reference instant now + :data:`LAG_S` (the
 autopilot's lag) crosses a node of the plan in force there, the setpoint of that instant is
 computed from the plan (:func:`setpoint_from_plan`): the loiter circle that fits the planned path
