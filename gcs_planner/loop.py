@@ -512,6 +512,15 @@ class PlannerLoop:
             self.link.event("link", f"lockstep: waiting at most {self._wait_s:.1f} s wall for the vehicle (half its LS_GRACE "
                             f"{grace:.1f} s)", "info", wait_s=self._wait_s, ls_grace=float(grace))
 
+    def _loiter_plan(self, st: VehicleState) -> list[Trajectory]:
+        """What a paced vehicle flies until the first plan starts (its orbit, as the orbit
+        baseline plans it from the measured state), so that plan starts where the vehicle will
+        be; in lockstep the first plan starts now and nothing is flown before it."""
+        if self.cfg.lockstep:
+            return []
+        out = self.orbit.plan(np.array(st.model_state, dtype=float), np.array(st.guidance, dtype=float), st.t)
+        return [out.trajectory] if out.success and out.trajectory is not None else []
+
     def _first_start(self, st: VehicleState) -> float:
         """Start of the first plan: now in lockstep (the vehicle holds for it), else the first
         node-grid time at least ``lead_s`` ahead."""
@@ -532,7 +541,7 @@ class PlannerLoop:
         self._watch_battery(st)
         plans: list[Trajectory] = []
         t_k = self._first_start(st)
-        x_pred = self.predictor.predict(st, t_k, plans)
+        x_pred = self.predictor.predict(st, t_k, plans or self._loiter_plan(st))
         u_prev = np.array(st.guidance)
         epoch = self.link.discontinuities
         pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None

@@ -228,7 +228,8 @@ def test_killed_rehearsal_is_readable_and_recoverable(tmp_path):
     assert times.size > 100
     assert np.all(np.diff(times) <= 1.0 + 1e-6)
     rep = recover(files[0], tmp_path / "fixed.mcap")
-    assert rep.source_truncated and open_recording(tmp_path / "fixed.mcap").topics()[STATE_TOPIC] == times.size
+    # every recorded state, and the vehicle's own record of what it flew after them (its onboard log, merged)
+    assert rep.source_truncated and open_recording(tmp_path / "fixed.mcap").topics()[STATE_TOPIC] == times.size + rep.onboard_states
     pid = _vehicle_pid(files[0])
     deadline = time.monotonic() + 10.0
     while _alive(pid) and time.monotonic() < deadline:  # it gets SIGTERM when its parent dies
