@@ -3,6 +3,9 @@ on first use).  Shared helpers are in ``helpers.py``."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import pytest
 
 from sitl_aircraft.mission import SEASONS, dawn_utc
@@ -42,3 +45,64 @@ def _own_compiled_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
     from gcs_planner.nmpc.compiled import CACHE_ENV
 
     os.environ[CACHE_ENV] = str(tmp_path_factory.mktemp("compiled-nmpc"))
+
+
+# -- the order tests run in ----------------------------------------------------------------------
+#: Where the last run's durations are kept (pytest's cache, .pytest_cache/).
+_DURATIONS_KEY = "hale/durations"
+#: The durations that order a run without a cache: tests of 0.5 s or more (the others count as short).
+_DURATIONS_FILE = Path(__file__).with_name("durations.json")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Longest first, a module's tests together (its module-scoped fixtures are set up once a
+    worker): the modules by their longest test, in a module its tests by duration.  Durations
+    are those of the last run here (pytest's cache), else those of tests/durations.json
+    (seconds, from a whole run on a two-core machine, for a fresh clone; a test not there is
+    short); a new slow test counts as longer than the short ones; ties keep their collected
+    order.  With several workers (pytest-xdist, as pyproject.toml asks) the long runs start at
+    once and the short tests fill the gaps at the end, instead of a long run starting last and
+    running alone.  xdist hands each worker two tests at a time, so the longest few are dealt
+    each with one of the shortest: two long runs never queue in one worker while another is free."""
+    cache = getattr(config, "cache", None)
+    known: dict[str, float] = json.loads(_DURATIONS_FILE.read_text()) if _DURATIONS_FILE.exists() else {}
+    known.update(cache.get(_DURATIONS_KEY, {}) if cache is not None else {})
+
+    def weight(item: pytest.Item) -> float:
+        if item.nodeid in known:
+            return known[item.nodeid]
+        return 2.0 if item.get_closest_marker("slow") else 0.1
+
+    module_of = {id(item): item.nodeid.split("::")[0] for item in items}
+    longest: dict[str, float] = {}
+    for item in items:
+        longest[module_of[id(item)]] = max(longest.get(module_of[id(item)], 0.0), weight(item))
+    order = {m: i for i, m in enumerate(sorted(longest, key=lambda m: -longest[m]))}  # stable
+    items.sort(key=lambda item: (order[module_of[id(item)]], -weight(item)))
+    k = min(_DEALT, len(items) // 2)
+    heavy, light, rest = items[:k], items[len(items) - k:][::-1], items[k:len(items) - k]
+    items[:] = [x for pair in zip(heavy, light) for x in pair] + rest
+
+
+#: How many of the longest tests are dealt each with a short one.
+_DEALT = 6
+
+
+#: Seconds per test id of this run (setup, call and teardown), gathered where the reports arrive.
+_durations: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """Keep this run's durations for the next run's order (not in a worker: the controlling
+    process receives every worker's reports and writes once)."""
+    config = session.config
+    cache = getattr(config, "cache", None)
+    if cache is None or hasattr(config, "workerinput") or not _durations:
+        return
+    known = cache.get(_DURATIONS_KEY, {})
+    known.update({k: round(v, 3) for k, v in _durations.items()})
+    cache.set(_DURATIONS_KEY, known)

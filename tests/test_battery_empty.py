@@ -88,6 +88,7 @@ def _night_t0() -> float:
     return datetime.fromisoformat(START).replace(tzinfo=timezone.utc).timestamp()
 
 
+@pytest.mark.slow
 def test_the_in_memory_loop_flies_an_emptied_battery_to_its_normal_end():
     """run_day (gcs_planner.nmpc.standalone) with a battery that empties in the first minutes:
     the in-memory vehicle accepts the glide below the band as the SITL does, so the run ends at
@@ -136,6 +137,7 @@ def _trim_controls() -> np.ndarray:
     return np.array([tr.thrust, tr.alpha, tr.bank])
 
 
+@pytest.mark.slow
 def test_the_battery_screen_refuses_only_a_night_horizon_the_battery_cannot_pay_for():
     from gcs_planner.planners import BATTERY_SCREEN_MARGIN
     from sitl_aircraft.layout import STATE
@@ -154,6 +156,7 @@ def test_the_battery_screen_refuses_only_a_night_horizon_the_battery_cannot_pay_
     assert planner.battery_short(x0, noon) is None
 
 
+@pytest.mark.slow
 def test_what_the_battery_screen_refuses_ipopt_cannot_solve():
     """At the screen's edge (just below its margin) the NLP has no solution: the screen spares
     IPOPT only failures (its cold solve there ends infeasible or at its limits)."""

@@ -136,6 +136,7 @@ def test_a_recording_seeds_the_command_line(capsys: pytest.CaptureFixture[str], 
     assert s is not None and s["seed"] == f"recording {log}" and s["seed_s"] > 0.0 and s["status"] == "Solve_Succeeded"
 
 
+@pytest.mark.slow
 def test_the_command_line_reports_every_key_and_writes_figure_and_solution(capsys: pytest.CaptureFixture[str],
                                                                         tmp_path: pathlib.Path) -> None:
     code, s, err = _run(capsys, "optimize-day", "--hours", "1", "--grids", "60,30", "--seed", "baseline", "--out", str(tmp_path),

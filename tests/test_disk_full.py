@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from gcs_planner.log.reader import open_recording, recover
 from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC
 
@@ -24,6 +26,7 @@ def _small_disk() -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (LIMIT_BYTES, LIMIT_BYTES))
 
 
+@pytest.mark.slow
 def test_a_full_disk_ends_the_run_with_its_summary_and_a_recoverable_file(tmp_path: Path) -> None:
     out = tmp_path / "logs"
     p = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "2",

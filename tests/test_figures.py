@@ -195,6 +195,7 @@ def _csv_rows(out: Path) -> list[dict]:
     return [{k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in r.items()} for r in df.to_dict("records")]
 
 
+@pytest.mark.slow
 def test_printed_counts_per_row_match_results_csv(calendar_run) -> None:
     out, printed = calendar_run
     import pandas as pd

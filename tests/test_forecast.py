@@ -280,6 +280,7 @@ def test_the_loop_warns_when_the_night_is_not_survivable(tmp_path: pathlib.Path)
     assert len(events) == 1 and events[0].severity == "warning" and math.isfinite(events[0].data["margin_MJ"])
 
 
+@pytest.mark.slow
 def test_forecast_from_a_live_vehicle() -> None:
     """``--connect``: the latest HALE_STATE of a running vehicle (paced, so its clock moves)."""
     from gcs_planner.rehearse import free_udp_port
@@ -365,6 +366,7 @@ def test_a_killed_ground_station_leaves_no_forecast_worker_or_vehicle(tmp_path: 
     assert not alive
 
 
+@pytest.mark.slow
 def test_the_night_ends_at_the_mornings_lowest_point_at_every_latitude_and_season() -> None:
     """A sweep's batch (forecast_many, the dates and latitudes of a year sweep): each forecast's
     night ends where the battery has turned (the hour after it never lower), so no answer stops

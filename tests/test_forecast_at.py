@@ -87,6 +87,7 @@ class _Spy:
         monkeypatch.setattr(RecordingReader, "iter_messages", spy)
 
 
+@pytest.mark.slow
 def test_the_indexed_read_gives_the_full_decodes_state(recording: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
     span = _span_h(recording)
     assert open_recording(recording).indexed and span > 0.19

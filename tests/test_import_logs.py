@@ -397,6 +397,7 @@ def test_imports_open_in_foxglove(imported: dict[str, pathlib.Path]) -> None:
                 "/config", "/scene"} <= set(reader.channels())
 
 
+@pytest.mark.slow
 def test_tools_take_a_px4_ulog(tmp_path: pathlib.Path) -> None:
     from gcs_planner.cli import main
 

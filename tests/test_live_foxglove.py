@@ -164,6 +164,7 @@ def test_another_address_is_warned_about(caplog: pytest.LogCaptureFixture) -> No
     assert any("not only on this machine" in r.getMessage() for r in caplog.records)
 
 
+@pytest.mark.slow
 def test_live_equals_recorded_and_late_clients_get_config(tmp_path: Path) -> None:
     """Every message a subscribed client receives is the recorded one (topic, log time, bytes),
     the schemas advertised are the recorded ones, and a client that connects after /config and

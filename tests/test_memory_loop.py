@@ -55,6 +55,7 @@ def test_failure_policy_is_the_loops(params, solver):
     assert r.t[-1] == pytest.approx(r.t[0] + 360.0)
 
 
+@pytest.mark.slow
 def test_memory_runs_repeat_exactly(params, solver):
     a = run_day("winter", 0.1, params=params, solver=solver, start_offset_s=3 * 3600.0)
     b = run_day("winter", 0.1, params=params, solver=solver, start_offset_s=3 * 3600.0)
@@ -106,6 +107,7 @@ def test_link_holds_flies_to_next_due_and_refuses_like_the_vehicle(params):
     assert link.discontinuities == 0 and link.max_radius > 0.0
 
 
+@pytest.mark.slow
 def test_cli_prints_the_summary(capsys):
     assert main(["--season", "winter", "--hours", "0.05", "--json"]) == 0
     out = capsys.readouterr().out
@@ -115,6 +117,7 @@ def test_cli_prints_the_summary(capsys):
     assert s["n_solves"] == 3 and s["n_orbit"] == 0 and s["E_end_MJ"] > 0.0
 
 
+@pytest.mark.slow
 def test_cli_takes_the_planning_file_a_rehearsal_takes(capsys, tmp_path):
     planning = tmp_path / "p.toml"
     planning.write_text("[grid]\nshift_s = 40.0\n[nmpc]\nmove_cost_bank = 2.5\n")

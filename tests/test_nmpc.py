@@ -239,6 +239,7 @@ def test_station_comes_from_the_aircraft_unless_the_mission_overrides_it(params)
     assert (st.radius, st.radius_hard) == (4000.0, 4300.0)
 
 
+@pytest.mark.slow
 def test_the_proximal_term_acts_on_warm_solves_only(params, trim, winter):
     """``prox_weight`` leaves cold solves as they were (weight 0 there) and moves a warm solve's
     published objective (eq. 27, reported without the term) by less than 0.01 % here; the move

@@ -37,6 +37,7 @@ def _two_solves(solver, case):
     return a, b
 
 
+@pytest.mark.slow
 @needs_cc
 def test_compiled_functions_solve_to_the_last_digit(params, case):
     plain = NmpcSolver(params, NmpcConfig(), grid=GRID)

@@ -32,6 +32,7 @@ def worker(params):
         yield w
 
 
+@pytest.mark.slow
 def test_the_child_solves_as_the_process_does(params, setup, worker):
     t0, sun, x0, u = setup
     local = NmpcSolver(params, NmpcConfig())
@@ -53,6 +54,7 @@ def test_the_child_solves_as_the_process_does(params, setup, worker):
     assert worker.solve_cold(*nxt).iterations == local.solve_cold(*nxt).iterations
 
 
+@pytest.mark.slow
 def test_bad_input_and_a_dead_child_are_nmpc_errors(params, setup, worker):
     t0, sun, x0, u = setup
     with pytest.raises(NmpcError, match="not covered by the sun table"):

@@ -78,6 +78,7 @@ def test_attitude_quaternion() -> None:
     assert q(np.zeros(5), np.zeros(5), np.zeros(5)).shape == (5, 4)
 
 
+@pytest.mark.slow
 def test_rrd_verifies(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path,
                       strict_rerun: Any) -> None:
     path, _ = recording

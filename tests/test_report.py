@@ -42,6 +42,7 @@ def _check_files(files: list[pathlib.Path]) -> None:
     assert files[-1].name == "summary.md"
 
 
+@pytest.mark.slow
 def test_report_two_recordings(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
     files = make_report(recordings, tmp_path / "rep", orbit_time=0.5)
     _check_files(files)

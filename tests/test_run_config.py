@@ -140,6 +140,7 @@ def test_no_or_older_config(tmp_path: pathlib.Path) -> None:
 
 
 # ------------------------------------------------------------------------------ downstream tools
+@pytest.mark.slow
 def test_tools_use_the_recorded_aircraft(big_battery: pathlib.Path, tmp_path: pathlib.Path) -> None:
     """Recorded with an aircraft TOML that is then deleted: report, export (tlog, CSV) and
     replay --rrd still work and use the recorded battery (SOC, summary), not martin2018."""
@@ -177,6 +178,7 @@ def test_tools_use_the_recorded_aircraft(big_battery: pathlib.Path, tmp_path: pa
     assert f"battery capacity {cap / 1e6:.2f} MJ" in _describe(f)
 
 
+@pytest.mark.slow
 def test_cli_bad_config_is_one_line(tmp_path: pathlib.Path) -> None:
     """A /config with a wrong key: report, export and rehearse --like say so in one line."""
     bad = tmp_path / "bad.mcap"

@@ -62,6 +62,7 @@ def test_a_moderately_nested_toml_is_refused_too_before_anything_recurses_on_it(
         parse_override("battery.x=" + "[" * DEPTH + "]" * DEPTH)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cmd", [["gcs_planner.cli", "rehearse", "--aircraft"], ["gcs_planner.cli", "rehearse", "--vehicle-config"],
                                  ["gcs_planner.cli", "rehearse", "--planning-config"], ["gcs_planner.cli", "sweep"],
                                  ["sitl_aircraft.cli", "--config"]],
@@ -112,6 +113,7 @@ def test_a_recording_name_taken_gets_the_next_free_one_even_under_a_race(tmp_pat
     assert tmp_path / "rehearsal-winter-orbit-20261224-120000-20.mcap" in got
 
 
+@pytest.mark.slow
 def test_two_rehearsals_started_in_the_same_second_in_one_out_dir_keep_both_recordings(tmp_path, monkeypatch):
     class Frozen(dt.datetime):
         @classmethod

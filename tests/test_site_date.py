@@ -99,6 +99,7 @@ def test_rehearsal_config_refuses_bad_dates_and_sites_at_once() -> None:
 
 
 # ------------------------------------------------------------------------------ the vehicle
+@pytest.mark.slow
 def test_sitl_aircraft_date_site_radius() -> None:
     """``sitl-aircraft --date --site --radius``: its first state is at the date's dawn at the
     site, its GPS is at the site, its fence (STN_RADIUS) the radius plus the aircraft's margin."""
@@ -124,6 +125,7 @@ def test_sitl_aircraft_date_site_radius() -> None:
 
 
 # ------------------------------------------------------------------------------ the baselines
+@pytest.mark.slow
 def test_baseline_at_another_site_and_date() -> None:
     res = _cli("gcs_planner.cli", "baseline", "--site", SEATTLE, "--date", SOLSTICE, "--radius", "5000", "--hours", "0.5", "--json")
     assert res.returncode == 0, res.stderr
@@ -146,6 +148,7 @@ def test_fly_baseline_keeps_its_season_callers() -> None:
 
 
 # ------------------------------------------------------------------------------ rehearse
+@pytest.mark.slow
 def test_rehearse_at_another_site_and_date_and_like(tmp_path: pathlib.Path) -> None:
     """A short CLI rehearsal at 47.6 N 122.3 W on 2026-06-21 with a 5000 m station: its /config,
     its states and the vehicle's fence say so, and ``--like`` flies the same again."""
@@ -185,6 +188,7 @@ def test_rehearse_at_another_site_and_date_and_like(tmp_path: pathlib.Path) -> N
     assert flight_content(first) == flight_content(second)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, what", [
     (("--date", "2026-13-01"), "date '2026-13-01' is not YYYY-MM-DD"),
     (("--site", "95,0"), "latitude 95 is out of range"),
@@ -208,6 +212,7 @@ def test_bad_site_or_date_is_one_line(tmp_path: pathlib.Path, args: tuple[str, .
 
 
 # ------------------------------------------------------------------------------ multi-day
+@pytest.mark.slow
 def test_sun_tables_cover_runs_longer_than_a_day() -> None:
     """A 30 h run from the solstice dawn at 47.6 N: the vehicle's sun columns and the
     model-alone baseline see the second day's sunrise (the tables span the run, not a day)."""

@@ -159,6 +159,7 @@ def _fake_vehicle(port: int, kind: str, stop: threading.Event, received: list) -
         sock.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind, says", [
     ("heartbeat", "HEARTBEAT only"),
     ("garbage", "no valid MAVLink"),
@@ -362,6 +363,7 @@ def test_arduplane_sitl_preset_draws_the_power_the_real_flight_drew() -> None:
     assert 9.0 < solver.min_power_orbit(radius=400.0).V < 11.0
 
 
+@pytest.mark.slow
 def test_autopilot_auto_tells_the_hale_vehicle_from_the_ardupilot_one() -> None:
     """`fly --autopilot auto`: both SITLs heartbeat as ArduPilot; the hale one also sends HALE_STATE."""
     from gcs_planner.standard_link import detect_autopilot

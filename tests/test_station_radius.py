@@ -77,6 +77,7 @@ def _run(args: list[str], timeout: float = 120.0) -> tuple[subprocess.CompletedP
     return res, time.monotonic() - tic
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args", [
     ["forecast", "--radius", "1000"],
     ["forecast", "--set", "station.radius=500"],
@@ -101,6 +102,7 @@ def test_a_tight_circle_is_refused_in_one_line(args: list[str], solver: TrimSolv
         assert list(tmp_path.iterdir()) == []  # refused before a recording or a vehicle started
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args", [
     ["forecast", "--radius", "2000"],
     ["forecast", "--radius", "2500"],
@@ -115,6 +117,7 @@ def test_a_circle_flyable_at_h_min_flies(args: list[str]) -> None:
     assert out["E_end_MJ"] > 0.0
 
 
+@pytest.mark.slow
 def test_the_state_machine_climbs_to_the_circles_ceiling(solver: TrimSolver) -> None:
     """On 2000 m (flyable at h_min, not at h_max) the state machine's summer climb ends at the
     ceiling of the circle's trims; on the aircraft's 3000 m at h_max."""

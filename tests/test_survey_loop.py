@@ -60,6 +60,7 @@ def _objective(params, cfg, z, p):
     return float(ca.Function("f", [h.nlp["x"], h.nlp["p"]], [h.nlp["f"]])(z, h.params(p, z, 0.0)))  # no proximal term
 
 
+@pytest.mark.slow
 def test_coverage_stage_terms_and_their_units(small):
     """The coverage objectives replace eq. (27)'s energy in MJ by dimensionless stage terms:
     coverage_weight x c(h_k) / c_max (c the smoothed eq. 1) and energy_weight x total energy in

@@ -272,6 +272,7 @@ def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(tmp_path: Path) -> None:
     assert list(worker_cwd.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_failed_rehearsal_case_line_names_the_whole_case(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                          capsys: pytest.CaptureFixture) -> None:
     """A rehearsal case that cannot start (a polar night) is a failed row whose line on stderr
