@@ -13,6 +13,24 @@ from sitl_aircraft.params import AircraftParams, load_params
 from sitl_aircraft.sun import SunTable
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Byte-compile the project's own packages once, before any worker or subprocess starts.
+    Where PYTHONDONTWRITEBYTECODE is set (as on the CI machines) no interpreter writes a .pyc,
+    so each vehicle, ground station and worker process would compile every module it imports
+    from source again, the generated 25 000-line MAVLink dialect (sitl_aircraft/dialect/hale.py)
+    in a few CPU seconds; a .pyc already there is read all the same.  compileall rewrites only
+    the stale ones (sources newer than their .pyc), and Python checks each against its source."""
+    if hasattr(config, "workerinput"):  # an xdist worker: its controller did it
+        return
+    import compileall
+
+    import gcs_planner
+    import sitl_aircraft
+
+    for pkg in (sitl_aircraft, gcs_planner):
+        compileall.compile_dir(Path(pkg.__file__).parent, quiet=1)
+
+
 @pytest.fixture(scope="session")
 def params() -> AircraftParams:
     return load_params("martin2018")
