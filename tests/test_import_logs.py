@@ -69,6 +69,7 @@ def _locations(path: pathlib.Path) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------- tlog
+@pytest.mark.slow
 @needs_logs
 def test_tlog_matches_pymavlink(imported: dict[str, pathlib.Path]) -> None:
     from pymavlink import mavutil
@@ -170,6 +171,7 @@ def _cli(*argv: str) -> subprocess.CompletedProcess[str]:
                           text=True, timeout=300)
 
 
+@pytest.mark.slow
 @needs_logs
 @pytest.mark.parametrize("log", [TLOG, BIN], ids=["tlog", "bin"])
 def test_tools_take_the_logs(log: pathlib.Path, tmp_path: pathlib.Path) -> None:
@@ -199,6 +201,7 @@ def test_tools_take_the_logs(log: pathlib.Path, tmp_path: pathlib.Path) -> None:
     assert res.stderr.strip().splitlines()[-1].endswith("give --aircraft NAME|FILE (its site is moved to the log's home)")
 
 
+@pytest.mark.slow
 @needs_logs
 def test_import_command_and_truncated_logs(tmp_path: pathlib.Path) -> None:
     res = _cli("import", str(TLOG), "-o", str(tmp_path / "t.mcap"), "--json")
@@ -374,6 +377,7 @@ def test_dataflash_text_log_reads_as_the_binary(imported: dict[str, pathlib.Path
         np.testing.assert_allclose(a[key], b[key][:n], rtol=1e-5, atol=1e-4, err_msg=key)
 
 
+@pytest.mark.slow
 @needs_logs
 def test_imports_open_in_foxglove(imported: dict[str, pathlib.Path]) -> None:
     """Every channel of an import passes Foxglove's JSON-schema reader and every message its

@@ -39,6 +39,7 @@ def test_memory_run_equals_a_rehearsal(tmp_path, params, solver):
     assert (mem["n_solves"], mem["n_failed"], mem["n_plans"]) == (reh["n_solves"], reh["n_failed"], reh["n_plans"])
 
 
+@pytest.mark.slow
 def test_failure_policy_is_the_loops(params, solver):
     """Injected failures go through PlannerLoop's policy: no plan yet -> the orbit; later ->
     the previous plan's tail; each recorded as a solver-failure event with its policy."""

@@ -181,6 +181,7 @@ def test_trapezoidal_step_is_what_the_truth_flies(params, trim, winter):
     assert abs(pt) < 2.0 and abs(pt) < 0.1 * abs(pe)  # W; measured 0.85 W against 35 W
 
 
+@pytest.mark.slow
 def test_short_closed_loop_at_noon_beats_the_orbit(params, trim, sun_tables, solver):
     hours = 10.0 / 60.0
     r = run_day("winter", hours, params=params, start_offset_s=NOON_OFFSET_S, solver=solver)
