@@ -77,8 +77,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     worker): the modules by their longest test, in a module its tests by duration.  Durations
     are those of the last run here (pytest's cache), else those of tests/durations.json
     (seconds, from a whole run with three workers on a two-core machine, for a fresh clone; a
-    test not there took under 0.5 s); a new slow test counts as longer than the short ones; ties keep their collected
-    order.  With several workers (pytest-xdist, as pyproject.toml asks) the long runs start at
+    test not there took under 0.5 s); a new slow test counts as longer than the short ones; ties
+    keep their collected order.  With several workers (pytest-xdist, as pyproject.toml asks) the long runs start at
     once and the short tests fill the gaps at the end, instead of a long run starting last and
     running alone.  xdist hands each worker two tests at a time, so the longest few are dealt
     each with one of the shortest: two long runs never queue in one worker while another is free."""
