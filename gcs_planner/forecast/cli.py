@@ -3,7 +3,7 @@
     gcs-planner forecast (--from LOG.mcap [--at HOURS] | --connect URL | --state FILE.json
                           | [--season S | --date D | --start ISO] [--site LAT,LON])
                          [--planner nmpc|state-machine|orbit|nmpc-loop] [--hours H] [--set KEY=VALUE[,KEY=VALUE] ...]
-                         [--reserve-soc F] [--aircraft A] [--radius M] [--out DIR] [--json]
+                         [--reserve-soc F] [--aircraft A] [--radius M] [--wind FIELD] [--out DIR] [--json]
 
 The start state comes from a recording (its state ``--at`` hours after its first, with the
 recorded aircraft and station), a live vehicle (its latest HALE_STATE), a JSON state file,
@@ -11,6 +11,10 @@ or, with none of these, the aircraft's dawn state (Table 10) at a season, date o
 The planner flown is the one that flies the aircraft (the recording's, else the NMPC, as its
 day model: :mod:`gcs_planner.forecast.nmpc_day`); the forecast runs through the coming night
 to the morning's lowest battery (:func:`gcs_planner.forecast.model.night_window`).
+The wind flown (``--wind``: calm, ``SPEED@FROM_DEG``, ``climatology[:P]`` or a ``FILE.csv``, as
+``rehearse --wind``) is a recording's own by default (its vehicle's ``[disturbances] wind`` in
+``/config``), else calm; the answer says whether the station can be held in it and from when
+it cannot (:mod:`sitl_aircraft.station_hold`), apart from whether the battery lasts.
 Each ``--set`` is one what-if variant (several values of one variant joined by commas); the
 answer of the first variant is the top level of ``--json``, every variant is in ``variants``.
 """
@@ -43,11 +47,13 @@ class ForecastStart:
     """Where a forecast starts: UNIX ``t``, the state (7,), the aircraft and the station."""
 
     def __init__(self, t: float, state: np.ndarray | None, params: AircraftParams, station: Station, source: str,
-                 planner: str | None = None) -> None:
+                 planner: str | None = None, wind: str | None = None) -> None:
         """``state`` None: the dawn state (Table 10) of whichever aircraft variant is flown;
-        ``planner`` the planner that flies the aircraft (a recording's), None: the NMPC."""
+        ``planner`` the planner that flies the aircraft (a recording's), None: the NMPC;
+        ``wind`` the wind the aircraft flies in (a recording's, :func:`sitl_aircraft.wind.parse_wind`'s text), None: calm."""
         self.t, self.params, self.station, self.source = float(t), params, station, source
         self.planner = planner
+        self.wind = wind
         self.state = None if state is None else np.asarray(state, dtype=float)
 
     def state_for(self, params: AircraftParams) -> np.ndarray:
@@ -258,8 +264,10 @@ def start_from_recording(path: Path, at_h: float | None, aircraft: str | None = 
     if rc is None:
         raise ForecastError(f"{path}: no /config record (an older recording): its aircraft is unknown")
     t_k, x = pick
+    vc = rc.vehicle_config
+    wind = str(vc.disturbances.wind) if vc is not None else None  # the truth's wind field, as recorded
     return ForecastStart(t_k, x, rc.vehicle_params, Station(*rc.station_radii()), f"{path} at {(t_k - t0) / 3600.0:.3f} h",
-                         planner=str(config.get("planner") or "") or None)
+                         planner=str(config.get("planner") or "") or None, wind=wind)
 
 
 def start_from_file(path: Path, params: AircraftParams, station: Station) -> ForecastStart:
@@ -346,6 +354,7 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
     if args.planner is None:
         args.planner = planner_of_run(start.planner)
     variants = [{}] + [parse_variant(v) for v in args.set]  # the nominal case first, always
+    wind_text = args.wind if args.wind is not None else start.wind
     results = []
     for over in variants:
         station_over = {k: over[k] for k in over if k.startswith("station.")}
@@ -358,7 +367,9 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
                 raise ConfigError(f"unknown mission value {sorted(bad)[0]!r}; mission values: station.radius, station.radius_hard")
             station = Station(float(station_over.get("station.radius", station.radius)),
                               float(station_over.get("station.radius_hard", max(station.radius_hard, station_over.get("station.radius", 0.0)))))
-        f = forecast(p, station, start.t, start.state_for(p), planner=args.planner, hours=args.hours, reserve_soc=args.reserve_soc)
+        wind = _wind_field(wind_text, p, start.t, args.hours)
+        f = forecast(p, station, start.t, start.state_for(p), planner=args.planner, hours=args.hours, reserve_soc=args.reserve_soc,
+                     wind=wind)
         f.overrides = over
         f.label = ", ".join(f"{k}={v}" for k, v in over.items()) or "as configured"
         results.append(f)
@@ -385,10 +396,26 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
         print(f"    battery at the end {s['E_end_MJ']:.2f} MJ ({s['t_end_utc']}), at sunset "
               + (f"{s['E_sunset_MJ']:.2f} MJ ({s['t_sunset_utc']})" if s["E_sunset_MJ"] is not None else "-")
               + f", full {s['t_full_utc'] or 'never'}")
+        if not s["station_held"]:
+            print(f"    STATION LOST to the wind ({s['wind']}) from {s['t_station_lost_utc']}: {s['station_lost_reason']}")
+        elif s["wind"] != "calm":
+            print(f"    station held in the wind ({s['wind']})" + (f" at some allowed altitude, not at all the altitudes "
+                                                                    f"flown here: they drift up to {s['drift_max_m'] / 1e3:.1f} km"
+                                                                    if s["drift_max_m"] > 0.0 else ""))
         print(f"    computed in {s['wall_s']:.2f} s")
     if figure is not None:
         print(f"  figure {figure}")
     return 0
+
+
+def _wind_field(text: str | None, params: AircraftParams, t0: float, hours: float) -> Any:
+    """The wind field ``text`` gives at the aircraft's site over the forecast's span (None: calm)."""
+    from sitl_aircraft.wind import parse_wind
+
+    if text is None:
+        return None
+    # the forecast flies ``hours`` or through the coming night, whichever is longer: at most about 42 h
+    return parse_wind(text, site=params.site, t_start=t0, t_end=t0 + (max(hours, 0.0) + 48.0) * 3600.0)
 
 
 def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]) -> None:
@@ -420,5 +447,9 @@ def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argpa
     sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)")
     sp.add_argument("--radius", type=bounded(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m (default: the aircraft's)")
     sp.add_argument("--timeout", type=bounded(0.1, 600.0, "--timeout"), default=10.0, help="with --connect: seconds to wait for a state (default 10)")
+    sp.add_argument("--wind", default=None, metavar="FIELD",
+                    help="the wind flown: calm, SPEED@FROM_DEG (15@270: 15 m/s from the west), climatology[:P] (the built-in "
+                         "climatology at the site and dates, speed percentile P, default 50) or FILE.csv "
+                         "(altitude_m,speed_mps,from_deg[,time_utc]); default: a recording's own wind, else calm")
     sp.add_argument("--out", type=Path, default=None, metavar="DIR", help="write the figure (PNG) here")
     sp.add_argument("--json", action="store_true", help="print one JSON object")

@@ -83,6 +83,10 @@ class Forecast:
     overrides: dict[str, Any] = field(default_factory=dict)
     utc_offset_h: float = 0.0
     night_end: float | None = None  # UNIX s: the morning's lowest point that ends the night window
+    wind: str = "calm"  # the wind field flown (its sitl_aircraft.wind describe())
+    drift: np.ndarray | None = None  # m carried downwind at each t (None: calm air)
+    t_station_lost: float | None = None  # UNIX s: from when no allowed altitude holds the station in the wind
+    station_lost_reason: str | None = None  # why, one line
 
     def summary(self) -> dict[str, Any]:
         """The answer: ``E_end_MJ``, ``E_min_MJ`` and ``t_min_utc`` (lowest battery and when),
@@ -91,7 +95,14 @@ class Forecast:
         ``t_full_utc`` (first time the battery is full, else None), ``E_sunset_MJ`` (at the first
         sunset of the forecast, else None), ``t_empty_utc`` (the battery runs out, else None),
         ``wall_s``; and what was asked.  The series always covers the coming night
-        (``t_night_end_utc``: its morning's lowest point)."""
+        (``t_night_end_utc``: its morning's lowest point).
+
+        The wind, apart from the battery: ``wind`` (the field flown), ``station_held`` (False
+        once the wind at every allowed altitude is stronger than the aircraft can fly against:
+        :mod:`sitl_aircraft.station_hold`), ``t_station_lost_utc`` (from when, else None),
+        ``station_lost_reason`` and ``drift_max_m`` (the farthest the wind carries the
+        aircraft downwind at the altitudes flown, m).  ``survives`` is the battery's verdict
+        alone: a station lost to the wind is not a battery that runs out."""
         k_min = int(np.argmin(self.E))
         full = np.nonzero(self.E >= self.capacity * (1.0 - 1e-6))[0]
         empty = np.nonzero(self.E <= 0.0)[0]
@@ -120,6 +131,11 @@ class Forecast:
             "capacity_MJ": self.capacity / 1e6,
             "h_end_m": float(self.h[-1]),
             "t_night_end_utc": iso_utc(self.night_end),
+            "wind": self.wind,
+            "station_held": self.t_station_lost is None,
+            "t_station_lost_utc": iso_utc(self.t_station_lost),
+            "station_lost_reason": self.station_lost_reason,
+            "drift_max_m": float(np.max(self.drift)) if self.drift is not None and self.drift.size else 0.0,
             "wall_s": self.wall_s,
         }
 
@@ -193,13 +209,15 @@ def planner_of_run(planner: str | None) -> str:
 def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float], states: Sequence[np.ndarray], *,
                   planner: str = "nmpc", hours: float = 0.0, reserve_soc: float = 0.0,
                   climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG), dt: float = STEADY_DT_S,
-                  sites: Sequence[Any] | None = None) -> list[Forecast]:
+                  sites: Sequence[Any] | None = None, winds: Sequence[Any] | None = None) -> list[Forecast]:
     """Forecasts of one aircraft from many starts (UNIX ``t0``, states (7,)), in one vectorised
     steady-orbit run, each through its coming night and at least ``hours``; ``sites`` gives
-    each case its own site (default: the aircraft's)."""
+    each case its own site (default: the aircraft's), ``winds`` its own wind field
+    (:class:`sitl_aircraft.wind.WindField`, None: calm; default: calm for all)."""
     tic = time.perf_counter()
     if planner not in STEADY_PLANNERS:
-        return [forecast(params, station, t, x, planner=planner, hours=hours, reserve_soc=reserve_soc) for t, x in zip(t0, states)]
+        return [forecast(params, station, t, x, planner=planner, hours=hours, reserve_soc=reserve_soc,
+                         wind=winds[i] if winds is not None else None) for i, (t, x) in enumerate(zip(t0, states))]
     xs = np.stack([_check(params, x, hours, reserve_soc) for x in states])
     t0 = np.asarray(t0, dtype=float)
     sites = list(sites) if sites is not None else [params.site] * len(xs)
@@ -210,29 +228,46 @@ def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float],
     # the state machine's stage at a state seen without its history: from the energy balance
     surplus = flyer.level_surplus(t0, np.clip(xs[:, STATE.h], params.limits.h_min, params.limits.h_max), xs[:, STATE.psi], suns)
     stage, h_level = infer_stage(StageRule.of(params), xs[:, STATE.h], surplus, xs[:, STATE.E])
-    run = flyer.fly(t0, xs[:, STATE.h], xs[:, STATE.E], xs[:, STATE.psi], stage, h_level, suns, n)
+    winds = list(winds) if winds is not None else [None] * len(xs)
+    if len(winds) != len(xs):
+        raise ForecastError(f"{len(winds)} wind fields for {len(xs)} forecasts")
+    run = flyer.fly(t0, xs[:, STATE.h], xs[:, STATE.E], xs[:, STATE.psi], stage, h_level, suns, n, winds=winds)
     wall = (time.perf_counter() - tic) / len(xs)
     out = []
     for i, (sun, site) in enumerate(zip(suns, sites)):
         keep, night_end = _cut(run.t[i], run.E[i], t0[i], hours, steps[i][1])
         rises, sets = sun.crossings()
-        out.append(Forecast(planner=planner, t=run.t[i, :keep], h=run.h[i, :keep], E=run.E[i, :keep], capacity=params.battery.capacity,
-                            reserve=reserve_soc * params.battery.capacity, sunsets=sets, sunrises=rises, wall_s=wall,
-                            utc_offset_h=site.utc_offset_h, night_end=night_end))
+        f = Forecast(planner=planner, t=run.t[i, :keep], h=run.h[i, :keep], E=run.E[i, :keep], capacity=params.battery.capacity,
+                     reserve=reserve_soc * params.battery.capacity, sunsets=sets, sunrises=rises, wall_s=wall,
+                     utc_offset_h=site.utc_offset_h, night_end=night_end)
+        if winds[i] is not None:
+            f.wind = winds[i].describe()
+        if run.drift is not None and run.wind_excess is not None:
+            f.drift = run.drift[i, :keep]
+            lost = np.nonzero(run.wind_excess[i, :keep] > 0.0)[0]
+            if lost.size:
+                f.t_station_lost = float(run.t[i, lost[0]])
+                f.station_lost_reason = flyer.wind_steps.lost_text(i, int(lost[0])) if flyer.wind_steps is not None else None
+        out.append(f)
     return out
 
 
 def forecast(params: AircraftParams, station: Station, t0: float, state: np.ndarray, *, planner: str = "nmpc",
              hours: float = 0.0, reserve_soc: float = 0.0, climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
-             dt: float = STEADY_DT_S, nmpc_config: Any = None) -> Forecast:
+             dt: float = STEADY_DT_S, nmpc_config: Any = None, wind: Any = None) -> Forecast:
     """Fly ``planner`` from ``state`` (x, y, h, V, gamma, psi, E; SI) at UNIX time ``t0`` with
     the aircraft ``params`` on ``station`` through the coming night and for at least ``hours``
-    (0: the night alone); the reserve is ``reserve_soc`` of the capacity."""
+    (0: the night alone); the reserve is ``reserve_soc`` of the capacity; ``wind`` the wind
+    field flown (:class:`sitl_aircraft.wind.WindField`; None: calm air).  ``nmpc-loop`` flies
+    calm air only (its in-memory vehicle has no wind): a wind is a :class:`ForecastError`."""
     if planner not in PLANNERS:
         raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     if planner in STEADY_PLANNERS:
         return forecast_many(params, station, [t0], [state], planner=planner, hours=hours, reserve_soc=reserve_soc,
-                             climb_gamma=climb_gamma, dt=dt)[0]
+                             climb_gamma=climb_gamma, dt=dt, winds=[wind])[0]
+    if wind is not None and not wind.calm:
+        raise ForecastError(f"planner nmpc-loop flies calm air (its in-memory vehicle has no wind): forecast the wind "
+                            f"{wind.describe()} with nmpc (the NMPC's day model), or give --wind calm")
     from gcs_planner.nmpc import NmpcConfig, NmpcSolver
     from gcs_planner.nmpc.standalone import run_day
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ from sitl_aircraft.trim import TrimSolver, TrimTable
 
 from gcs_planner.planners.stages import LEVEL_OFF_M, StageRule, next_stage
 
-__all__ = ["SteadyFlyer", "SteadyRun", "trim_table", "STEADY_DT_S", "N_SUB", "KINDS"]
+__all__ = ["SteadyFlyer", "SteadyRun", "WindSteps", "trim_table", "STEADY_DT_S", "N_SUB", "KINDS"]
 
 KINDS = ("orbit", "state-machine", "nmpc")
 #: Step of the steady-orbit integration, s.
@@ -74,6 +75,8 @@ class SteadyRun:
     p_required: np.ndarray
     p_battery: np.ndarray
     p_curtailed: np.ndarray
+    drift: np.ndarray | None = None  # (n_cases, n_steps + 1) m carried downwind (None: calm air)
+    wind_excess: np.ndarray | None = None  # (n_cases, n_steps + 1) m/s: WindSteps.excess (None: calm air)
 
 
 class SteadyFlyer:
@@ -91,6 +94,7 @@ class SteadyFlyer:
         self.table = trim_table(params, float(climb_gamma), float(station.radius))
         self.rule = StageRule.of(params).below(self.table.ceiling)  # a tight circle's table ends below h_max
         self.radius = float(station.radius)
+        self.wind_steps: WindSteps | None = None  # the wind of the last fly() (None: calm air)
         self._sub = (np.arange(n_sub) + 0.5) / n_sub  # fractions of a step's turn where the sun is evaluated
         tb = self.table
         self._tabs = np.stack([tb.level, tb.climb, tb.glide])
@@ -132,12 +136,15 @@ class SteadyFlyer:
         return pw.solar.mean(axis=1) - p_req
 
     def fly(self, t0: np.ndarray, h0: np.ndarray, e0: np.ndarray, psi0: np.ndarray, stage0: np.ndarray, h_level0: np.ndarray,
-            suns: list, n_steps: int) -> SteadyRun:
+            suns: list, n_steps: int, winds: list | None = None) -> SteadyRun:
         """Fly ``n_steps`` steps of ``dt`` from UNIX times ``t0`` (n_cases,) with altitude ``h0``,
         battery ``e0``, heading ``psi0``, state-machine stage ``stage0`` and held altitude
-        ``h_level0``; ``suns`` one :class:`~sitl_aircraft.sun.SunTable` per case covering its span."""
+        ``h_level0``; ``suns`` one :class:`~sitl_aircraft.sun.SunTable` per case covering its span;
+        ``winds`` one :class:`sitl_aircraft.wind.WindField` (or None: calm) per case, flown as
+        :class:`WindSteps` says (None, or every case calm: calm air, the same numbers as before)."""
+        ws = self.wind_steps = WindSteps.of(self.p, np.asarray(t0, dtype=float), n_steps, self.dt, winds)
         if self.kind == "nmpc":
-            return self._fly_nmpc(t0, h0, e0, psi0, suns, n_steps)
+            return self._fly_nmpc(t0, h0, e0, psi0, suns, n_steps, ws)
         p, dt, rule = self.p, self.dt, self.rule
         n = len(t0)
         t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
@@ -165,6 +172,8 @@ class SteadyFlyer:
                 stage, h_level = next_stage(rule, stage, h_level, h, e, rose)
             ref, h_fly = self._reference(stage, h, h_level)
             v, thrust, alpha, bank, gam, p_req = ref.T
+            if ws is not None:  # holding the station in the wind: flown into it where it outruns the orbit
+                p_req = p_req + ws.step(k, h_fly, self._orbit_power(h_fly))
             turn = v * np.cos(gam) / self.radius * dt  # heading change over the step (clockwise)
             sk = dynamics.SunSample(*(a[:, k, None] for a in sun))
             col = (lambda a: a[:, None])
@@ -180,9 +189,15 @@ class SteadyFlyer:
             h_next = h_fly + v * np.sin(gam) * dt
             h = np.where(stage == 2, np.minimum(h_next, rule.h_max), np.where(stage == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), h_fly))
             out_h[:, k + 1], out_e[:, k + 1], out_st[:, k + 1] = h, e, stage
-        return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc)
+        return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc,
+                         **(ws.series() if ws is not None else {}))
 
-    def _fly_nmpc(self, t0: np.ndarray, h0: np.ndarray, e0: np.ndarray, psi0: np.ndarray, suns: list, n_steps: int) -> SteadyRun:
+    def _orbit_power(self, h: np.ndarray) -> np.ndarray:
+        """The level orbit's power required at altitudes ``h``, W (the calm air's cost of holding the station)."""
+        return self._rows(0, h)[:, 5]
+
+    def _fly_nmpc(self, t0: np.ndarray, h0: np.ndarray, e0: np.ndarray, psi0: np.ndarray, suns: list, n_steps: int,
+                  ws: "WindSteps | None" = None) -> SteadyRun:
         """The NMPC's day as steady orbits (:mod:`gcs_planner.forecast.nmpc_day`): the sun's
         power plus the NMPC's gain over the level orbit (:func:`~gcs_planner.forecast.nmpc_day.nmpc_gain`)
         goes to the battery first, to the altitude once the battery is full (a climb at the
@@ -226,6 +241,9 @@ class SteadyFlyer:
             i = fr.astype(int)
             w = (fr - i)[:, None]
             v, p_lev, p_climb, g_glide, p_glide = (tabs[i] * (1.0 - w) + tabs[i + 1] * w).T
+            if ws is not None:  # the wind's extra power at every stage's altitude (flown into the wind)
+                extra = ws.step(k, h, p_lev)
+                p_lev, p_climb, p_glide = p_lev + extra, p_climb + extra, p_glide + extra
             p_sun = np.where(h <= h_tab[1], p_tab[0, :, k] + (p_tab[1, :, k] - p_tab[0, :, k]) * (h - h_tab[0]) / (h_tab[1] - h_tab[0]),
                              p_tab[1, :, k] + (p_tab[2, :, k] - p_tab[1, :, k]) * (h - h_tab[1]) / max(h_tab[2] - h_tab[1], 1e-9))
             p_sun = p_sun + gain[:, k]
@@ -253,4 +271,81 @@ class SteadyFlyer:
             out_st[:, k + 1] = np.where(s_up > 0.0, 2, np.where(s_dn < 0.0, 4, np.where(net >= 0.0, np.where(curtailed > 0.0, 3, 1), 5)))
             e, h = e_new, h_new
             out_h[:, k + 1], out_e[:, k + 1] = h, e
-        return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc)
+        return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc,
+                         **(ws.series() if ws is not None else {}))
+
+
+class WindSteps:
+    """The wind of a batch of cases over the steps of a steady run, and what it does to them
+    (:mod:`sitl_aircraft.station_hold`): the aircraft holds its station by flying into the wind.
+
+    * power: where the wind at the altitude flown is faster than the slowest straight flight
+      there, the aircraft flies into it at the wind's speed (at most its fastest,
+      :attr:`~sitl_aircraft.station_hold.HoldEnvelope.v_max`) and needs that straight flight's
+      power when it is more than the calm orbit's (:meth:`step`: the extra, W);
+    * drift: a wind faster than ``v_max`` at the altitude flown carries it downwind at the
+      difference (``drift``, m, accumulated over the steps);
+    * the verdict: ``excess`` at each step's start, the wind speed minus ``v_max`` at the best
+      of the allowed altitudes (m/s; > 0: no altitude holds the station,
+      :meth:`~sitl_aircraft.station_hold.HoldEnvelope.excess`).
+
+    The wind is taken at each step's midpoint (power, drift) and start (verdict), at the
+    envelope's altitudes, linearly between them on its north and east components."""
+
+    def __init__(self, env: Any, dt: float, mid: tuple[np.ndarray, np.ndarray], start: tuple[np.ndarray, np.ndarray]) -> None:
+        self.env, self.dt = env, dt
+        self._mid = mid  # north, east (n_cases, n_steps, n_alt)
+        speed = np.hypot(*start)  # (n_cases, n_steps + 1, n_alt)
+        self.excess = env.excess(speed)
+        self._start_speed = speed
+        n = mid[0].shape[0]
+        self._drift = [np.zeros(n)]
+        self._idx = np.arange(env.h.size, dtype=float)
+
+    @classmethod
+    def of(cls, params: AircraftParams, t0: np.ndarray, n_steps: int, dt: float, winds: list | None) -> "WindSteps | None":
+        """The batch's wind (None when every case is calm: the calm run's numbers, untouched)."""
+        if winds is None or all(w is None or w.calm for w in winds):
+            return None
+        from sitl_aircraft.station_hold import hold_envelope
+
+        env = hold_envelope(params)
+        steps = np.arange(n_steps + 1) * dt
+        shape = (len(t0), n_steps + 1, env.h.size)
+        north, east = np.zeros(shape), np.zeros(shape)
+        mn, me = np.zeros((len(t0), n_steps, env.h.size)), np.zeros((len(t0), n_steps, env.h.size))
+        for i, (t, w) in enumerate(zip(t0, winds)):
+            if w is None or w.calm:
+                continue
+            north[i], east[i] = w.at(env.h[None, :], (t + steps)[:, None])
+            mn[i], me[i] = w.at(env.h[None, :], (t + steps[:-1] + 0.5 * dt)[:, None])
+        return cls(env, dt, (mn, me), (north, east))
+
+    def speed(self, k: int, h: np.ndarray) -> np.ndarray:
+        """The wind speed (m/s) of each case at its altitude ``h`` (n,) at step ``k``'s midpoint."""
+        f = np.clip(np.interp(h, self.env.h, self._idx), 0.0, self._idx[-1] - 1e-6)
+        i = f.astype(int)
+        w = f - i
+        j = np.minimum(i + 1, self._idx.size - 1)
+        rows = np.arange(h.size)
+        comp = [c[rows, k, i] * (1.0 - w) + c[rows, k, j] * w for c in self._mid]
+        return np.hypot(*comp)
+
+    def step(self, k: int, h: np.ndarray, p_orbit: np.ndarray) -> np.ndarray:
+        """Step ``k`` at altitudes ``h`` (n,): the extra power (W) over the calm orbit's
+        ``p_orbit`` (n,) that holding the station takes, and the step's drift (recorded)."""
+        env = self.env
+        w = self.speed(k, h)
+        v_max = env.v_max_at(h)
+        p_into = env.power(h, np.minimum(w, v_max))
+        extra = np.where(w > np.interp(h, env.h, env.v_min), np.maximum(p_into - p_orbit, 0.0), 0.0)
+        self._drift.append(self._drift[-1] + np.maximum(w - v_max, 0.0) * self.dt)
+        return extra
+
+    def series(self) -> dict[str, np.ndarray]:
+        """``drift`` (n_cases, n_steps + 1) m and ``wind_excess`` (n_cases, n_steps + 1) m/s, for :class:`SteadyRun`."""
+        return {"drift": np.stack(self._drift, axis=1), "wind_excess": self.excess}
+
+    def lost_text(self, i: int, k: int) -> str:
+        """Why case ``i`` cannot hold its station at step ``k``'s start (one line)."""
+        return self.env.describe_excess(self._start_speed[i, k])
