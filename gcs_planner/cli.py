@@ -247,10 +247,10 @@ FAILSAFE_SHARE_MAX = 0.10
 def _run_ok(s: dict[str, Any]) -> bool:
     """A run succeeded: not interrupted, every NMPC solve recovered, vehicle time flown, the
     vehicle flew at least one plan, at most FAILSAFE_SHARE_MAX of it in LOITER, no early end, no
-    station-keeping breach, the battery never empty."""
+    station-keeping breach, the battery never empty, the station held (not lost to the wind)."""
     return (not s["interrupted"] and s["n_unrecovered"] == 0 and s["hours"] > 0 and s.get("plans_flown", 1) > 0
             and s.get("failsafe_share", 0.0) <= FAILSAFE_SHARE_MAX and not s.get("aborted")
-            and s.get("breaches", 0) == 0 and s.get("battery_empty") is None)
+            and s.get("breaches", 0) == 0 and s.get("battery_empty") is None and s.get("station_held", True))
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:

@@ -119,6 +119,8 @@ class LoopResult:
     aborted: str | None = None  # why the loop ended early with a live vehicle (it stopped taking plans)
     breaches: int = 0  # station-keeping breaches (station radius, altitude band) the vehicle counted during the run
     battery_empty: float | None = None  # vehicle time (UNIX s) of the first state with an empty battery; then a best-effort glide
+    station_lost: float | None = None  # vehicle time (UNIX s) from when the station was not held (PlannerLoop._watch_station)
+    station_lost_reason: str | None = None  # why, one line
 
 
 class StatePredictor:
@@ -175,8 +177,13 @@ class PlannerLoop:
         faults: FaultInjection = NO_FAULTS,
         progress: Callable[[VehicleState | None, SolveRecord | None], None] | None = None,
         on_forecast: Callable[[dict], None] | None = None,
+        wind: Any = None,
     ) -> None:
+        """``wind``: the wind field the ground station knows (a :class:`sitl_aircraft.wind.WindField`;
+        default the planner's own, None: calm), flown by the forecasts and watched for a station
+        that cannot be held (:meth:`_watch_station`)."""
         self.link, self.planner, self.params, self.sun = link, planner, params, sun
+        self.wind = wind if wind is not None else getattr(planner, "wind", None)
         self.recorder = recorder
         self.cfg = config
         self.faults = faults  # test hook
@@ -189,12 +196,14 @@ class PlannerLoop:
         self._n_solves = 0
         self._t_end = math.inf  # end of the run (vehicle time): the last plan is due there
         self.forecaster = LoopForecaster(params, station or Station.of(params), config.forecast_period_s, config.reserve_soc,
-                                         planner=planner_of_run(planner.name))
+                                         planner=planner_of_run(planner.name), wind=self.wind)
         self.on_forecast = on_forecast
         self._survives: bool | None = None
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
         self._own_loiter = False  # this ground station commanded LOITER and has not sent GUIDED since
         self._breach_last: int | None = None  # the vehicle's breach counter at the latest state looked at
+        self.station = station or Station.of(params)
+        self._outside_since: float | None = None  # vehicle time of the first state of the stretch beyond the hard radius
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
         self._drained = -math.inf
         self.drains = 0  # link drains during planner calls (while the solver works or on the thread)
@@ -501,6 +510,45 @@ class PlannerLoop:
                             f"{self.result.breaches} in this run (now h {st.h:.0f} m, {r:.0f} m from the centre)", "error",
                             t=st.t, breaches=self.result.breaches, h=st.h, r=r)
 
+    def _watch_station(self, st: VehicleState | None) -> bool:
+        """Whether the station can still be held; False ends the run.  With a wind the planner
+        knows, the station is lost once the wind at every allowed altitude is more than the
+        aircraft can hold within the hard radius (:mod:`sitl_aircraft.station_hold`): the run ends then, saying
+        so on /events and in ``aborted``, instead of drifting away.  A vehicle beyond the hard
+        radius is watched too (:meth:`_station_at_end`)."""
+        if st is None:
+            return True
+        if math.hypot(st.x, st.y) > self.station.radius_hard:
+            self._outside_since = st.t if self._outside_since is None else self._outside_since
+        else:
+            self._outside_since = None
+        wind = self.wind
+        if wind is None or wind.calm or self.result.station_lost is not None:
+            return self.result.station_lost is None
+        from sitl_aircraft.station_hold import hold_envelope
+
+        env = hold_envelope(self.params)
+        north, east = wind.at(env.h, st.t)
+        speed = np.hypot(north, east)
+        if float(env.excess(speed, self.station.radius_hard)) <= 0.0:
+            return True
+        self.result.station_lost = st.t
+        self.result.station_lost_reason = env.describe_excess(speed, self.station.radius_hard)
+        self.result.aborted = f"station lost: {self.result.station_lost_reason}"
+        self.link.event("station", self.result.aborted, "error", t=st.t, h=st.h, r=math.hypot(st.x, st.y))
+        return False
+
+    def _station_at_end(self, st: VehicleState | None) -> None:
+        """A run that ends with the vehicle beyond the hard radius lost its station from the
+        first state of that stretch (as the loop saw its states)."""
+        if st is None or self.result.station_lost is not None:
+            return
+        r = math.hypot(st.x, st.y)
+        if r > self.station.radius_hard:
+            self.result.station_lost = self._outside_since if self._outside_since is not None else st.t
+            self.result.station_lost_reason = (f"the vehicle ended the run {r:.0f} m from the centre, beyond the hard radius "
+                                               f"{self.station.radius_hard:.0f} m")
+
     def _agree_grace(self) -> None:
         """Lockstep: wait for the vehicle at most half its LS_GRACE (read from its parameters),
         so a re-plan reaches it before its own grace runs out into LOITER; at most
@@ -539,6 +587,7 @@ class PlannerLoop:
         self.result.first_state = st
         self._watch_breaches(st)
         self._watch_battery(st)
+        self._watch_station(st)
         plans: list[Trajectory] = []
         t_k = self._first_start(st)
         x_pred = self.predictor.predict(st, t_k, plans or self._loiter_plan(st))
@@ -547,7 +596,7 @@ class PlannerLoop:
         pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None
         stalls = 0
         stuck_t = -math.inf  # the vehicle time of the last stall
-        while t_k < t_end - 1e-6 and not should_stop():
+        while t_k < t_end - 1e-6 and not should_stop() and self.result.station_lost is None:
             self.planner.observe(x_pred, t_k)
             out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             if pending is not None and not self._confirm(pending, plans):
@@ -581,6 +630,8 @@ class PlannerLoop:
             st = latest = self._latest()
             self._watch_breaches(latest)
             self._watch_battery(latest)
+            if not self._watch_station(latest):
+                break
             late = latest.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6
             if reached:
                 if latest.t > stuck_t + 1e-6:  # its clock moved on: not a wedge (a wait for the time it holds at is no progress)
@@ -637,6 +688,7 @@ class PlannerLoop:
         self.result.final_state = st
         self._watch_breaches(st)
         self._watch_battery(st)
+        self._station_at_end(st)
         try:
             self._forecast(None, wait=not should_stop())
         finally:

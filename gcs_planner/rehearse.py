@@ -303,6 +303,9 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "vehicle_breaches": st.breaches if st is not None else 0,
         "breaches": res.breaches,
         "battery_empty": _iso(res.battery_empty) if res.battery_empty is not None else None,
+        "station_held": res.station_lost is None,
+        "t_station_lost_utc": _iso(res.station_lost) if res.station_lost is not None else None,
+        "station_lost_reason": res.station_lost_reason,
         "n_forecasts": len(res.forecasts),
         "forecast_margin_min_MJ": min((f["margin_MJ"] for f in res.forecasts), default=None),
         "interrupted": res.interrupted,
@@ -406,7 +409,7 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
         link, planner, params_model, sun, recorder=rec, progress=progress, station=station, config=_loop_config(cfg), faults=faults,
-        on_forecast=progress.set_forecast,
+        on_forecast=progress.set_forecast, wind=wind,
     )
     try:
         # a failed write to the recording (disk full) ends the run too, with its summary
@@ -667,6 +670,8 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
         ("battery at end", f"{s['E_end_MJ']:.2f} MJ ({s['E_end_kWh']:.2f} kWh)"),
         ("total energy at end", f"{s['TE_end_MJ']:.2f} MJ"),
         ("max distance from station", f"{s['max_radius_m']:.0f} m"),
+        *([("station held", "yes" if s["station_held"] else f"NO, lost from {s['t_station_lost_utc']}: {s['station_lost_reason']}")]
+          if "station_held" in s else []),
         *([("coverage (eq. 13)", f"{s['coverage_kms']:.1f} km*s ({s.get('objective')})")] if s.get("coverage_kms") is not None else []),
         ("solves / failed / unrecovered", f"{s['n_solves']} / {s['n_failed']} / {s['n_unrecovered']}"),
         ("solve time p50 / p95 / max", f"{s['solve_s_p50'] * 1e3:.0f} / {s['solve_s_p95'] * 1e3:.0f} / {s['solve_s_max'] * 1e3:.0f} ms"),

@@ -1,23 +1,29 @@
 """The wind an aircraft can hold its station in, and what holding it costs.
 
-An aircraft holds its place over the ground in a wind by flying into it: facing the wind at an
-airspeed equal to the wind speed it stands still over the ground, and any airspeed above that
-lets it make its way back upwind to the centre after each turn.  The strongest wind it can
-hold against at altitude ``h`` is therefore its fastest steady straight level flight there
-(:attr:`HoldEnvelope.v_max`), bounded by the aircraft model's own limits (the smallest angle
-of attack of the fits, the thrust limit: the trim of :class:`sitl_aircraft.trim.TrimSolver`);
-in a stronger wind it is carried downwind at the difference and leaves any station, its hard
-radius first.  The station cannot be held at all once the wind at *every* allowed altitude
-(h_min to h_max) is above that speed (:meth:`HoldEnvelope.excess` > 0): no choice of flight
+Two ways keep an aircraft over its station in a wind (both within the hard radius ``R``):
+
+* turning: circles (or, once the circle's downwind side needs more bank than the limit, loops
+  with an upwind leg between them) at the slowest straight level airspeed ``v_min``.  Each
+  full turn, of air radius v_min^2 / (g tan(bank_max)), lasts 2 pi v_min / (g tan(bank_max))
+  and the wind carries the aircraft w times that downwind; the upwind leg (v_min > w) gains
+  it back.  The excursion stays within the station's diameter 2 R while
+  w <= g R tan(bank_max) / (pi v_min) (:meth:`HoldEnvelope.w_turn`);
+* facing the wind: at an airspeed equal to the wind speed the aircraft stands still over the
+  ground, from ``v_min`` up to its fastest straight level flight ``v_max``.
+
+``v_min`` and ``v_max`` (:class:`HoldEnvelope`) are the trim's (:class:`sitl_aircraft.trim.TrimSolver`:
+the minimum power, and the highest speed within the aircraft model's limits: the smallest angle
+of attack of the fits, the thrust limit), by altitude from h_min to h_max.  A wind between
+the two ways (w_turn < w < v_min), or above v_max, cannot be held at that altitude; above v_max
+it carries the aircraft away at the difference.  The station cannot be held at all once the
+wind at *every* allowed altitude is one of those (:meth:`HoldEnvelope.excess` > 0): no flight
 level helps then.
 
-What it costs: in a wind weaker than the slowest straight flight the aircraft orbits as in
-calm air (its airspeed, hence its power, is the orbit's; only the bank varies round the
-circle); in a stronger one it flies into the wind at the wind's speed, and the power required
-is that of straight level flight at that airspeed (:meth:`HoldEnvelope.power`), at most at
-:attr:`HoldEnvelope.v_max`.
+What it costs: turning, the power of the calm orbit (the airspeed is the orbit's; only the bank
+varies round the circle); facing the wind, that of straight level flight at the wind's speed
+(:meth:`HoldEnvelope.power`), at most at ``v_max``.
 
-Units: SI (m, m/s, W, UNIX s).
+Units: SI (m, m/s, W, rad).
 """
 
 from __future__ import annotations
@@ -54,6 +60,7 @@ class HoldEnvelope:
     v_max: np.ndarray
     v_grid: np.ndarray
     p_grid: np.ndarray
+    turn_rate_g: float = 0.0  # g tan(bank_max), m/s^2: the sharpest level turn's lateral acceleration
 
     def _row(self, h: Any) -> tuple[np.ndarray, np.ndarray]:
         f = np.clip(np.interp(np.asarray(h, dtype=float), self.h, np.arange(self.h.size, dtype=float)), 0.0, self.h.size - 1.000001)
@@ -81,17 +88,30 @@ class HoldEnvelope:
             out = out + wj * p
         return out
 
-    def excess(self, speed: Any) -> np.ndarray:
-        """How much the wind exceeds what the aircraft can hold at the best altitude, m/s:
-        ``speed`` (..., n) the wind speed at the envelope's altitudes ``h``; the minimum over
-        them of speed - v_max.  Positive: the station cannot be held at any allowed altitude."""
-        return np.min(np.asarray(speed, dtype=float) - self.v_max, axis=-1)
+    def w_turn(self, radius_hard: float) -> np.ndarray:
+        """The strongest wind (n,) m/s the aircraft holds by turning within a hard radius of
+        ``radius_hard`` m at each of the envelope's altitudes (the module docstring)."""
+        return self.turn_rate_g * float(radius_hard) / (math.pi * self.v_min)
 
-    def describe_excess(self, speed: np.ndarray) -> str:
+    def shortfall(self, speed: Any, radius_hard: float) -> np.ndarray:
+        """By how much (m/s, (..., n)) a wind of ``speed`` (..., n) at the envelope's altitudes
+        is outside both ways of holding the station there (<= 0: held, turning or facing it)."""
+        w = np.asarray(speed, dtype=float)
+        turning = w - self.w_turn(radius_hard)
+        facing = np.maximum(self.v_min - w, w - self.v_max)
+        return np.minimum(turning, facing)
+
+    def excess(self, speed: Any, radius_hard: float) -> np.ndarray:
+        """The shortfall at the best altitude, m/s (:meth:`shortfall`'s minimum over the
+        altitudes ``h``): positive, the station cannot be held at any allowed altitude."""
+        return np.min(self.shortfall(speed, radius_hard), axis=-1)
+
+    def describe_excess(self, speed: np.ndarray, radius_hard: float) -> str:
         """One line on why a wind of ``speed`` (n,) m/s at the envelope's altitudes cannot be held."""
-        j = int(np.argmin(speed - self.v_max))
-        return (f"the wind at every altitude from {self.h[0]:.0f} to {self.h[-1]:.0f} m is stronger than the aircraft can fly "
-                f"against (least: {speed[j]:.1f} m/s at {self.h[j]:.0f} m, where it flies at most {self.v_max[j]:.1f} m/s)")
+        j = int(np.argmin(self.shortfall(speed, radius_hard)))
+        return (f"the wind at every altitude from {self.h[0]:.0f} to {self.h[-1]:.0f} m is more than the aircraft can hold "
+                f"within the hard radius {radius_hard:.0f} m (nearest: {speed[j]:.1f} m/s at {self.h[j]:.0f} m, where it holds "
+                f"up to {self.w_turn(radius_hard)[j]:.1f} m/s turning or {self.v_min[j]:.1f}-{self.v_max[j]:.1f} m/s facing the wind)")
 
 
 def _fastest(solver: TrimSolver, h: float, v_lo: float) -> float:
@@ -137,4 +157,5 @@ def hold_envelope(params: AircraftParams) -> HoldEnvelope:
         power.append(ps)
     if not all(math.isfinite(v) for v in v_max):
         raise TrimError(f"no straight level flight of {params.name} over its altitude band")
-    return HoldEnvelope(h=hs, v_min=np.array(v_min), v_max=np.array(v_max), v_grid=np.array(grid), p_grid=np.array(power))
+    return HoldEnvelope(h=hs, v_min=np.array(v_min), v_max=np.array(v_max), v_grid=np.array(grid), p_grid=np.array(power),
+                        turn_rate_g=params.atmosphere.g * math.tan(lim.bank_max))

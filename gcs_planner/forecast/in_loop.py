@@ -27,23 +27,26 @@ __all__ = ["LoopForecaster"]
 log = logging.getLogger("gcs_planner.forecast")
 
 
-def _forecast_job(params: AircraftParams, station: Station, planner: str, t: float, state: np.ndarray, reserve_soc: float) -> dict[str, Any]:
+def _forecast_job(params: AircraftParams, station: Station, planner: str, t: float, state: np.ndarray, reserve_soc: float,
+                  wind: Any = None) -> dict[str, Any]:
     """One forecast through the coming night in the worker (module level: it is pickled by name)."""
     from .model import forecast
 
-    return forecast(params, station, t, state, planner=planner, reserve_soc=reserve_soc).summary()
+    return forecast(params, station, t, state, planner=planner, reserve_soc=reserve_soc, wind=wind).summary()
 
 
 class LoopForecaster:
     """Forecasts through the coming night (:func:`gcs_planner.forecast.model.night_window`)
     every ``period_s`` of vehicle time (``period_s`` 0: never), flying ``planner`` (a forecast
     planner: :func:`gcs_planner.forecast.model.planner_of_run` of the run's own), as
-    ``gcs-planner forecast`` does from the same state."""
+    ``gcs-planner forecast`` does from the same state, in the wind the planner knows (``wind``,
+    a :class:`sitl_aircraft.wind.WindField`; None: calm)."""
 
     def __init__(self, params: AircraftParams, station: Station, period_s: float = 600.0, reserve_soc: float = 0.0,
-                 planner: str = "nmpc") -> None:
+                 planner: str = "nmpc", wind: Any = None) -> None:
         self.params, self.station, self.period_s, self.reserve_soc = params, station, float(period_s), float(reserve_soc)
         self.planner = planner
+        self.wind = None if wind is None or wind.calm else wind
         self._pool: cf.ProcessPoolExecutor | None = None
         self._pending: list[tuple[float, cf.Future]] = []
         self._t_first: float | None = None  # the schedule: t_first + k period
@@ -70,7 +73,8 @@ class LoopForecaster:
             self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
                                                 initializer=background_worker, initargs=(os.getpid(),))  # a killed ground station leaves no worker; it gives way to the solver
         try:
-            fut = self._pool.submit(_forecast_job, self.params, self.station, self.planner, float(t), np.asarray(state, dtype=float), self.reserve_soc)
+            fut = self._pool.submit(_forecast_job, self.params, self.station, self.planner, float(t), np.asarray(state, dtype=float), self.reserve_soc,
+                                     self.wind)
         except (cf.process.BrokenProcessPool, RuntimeError) as exc:
             self._failed(f"the forecast worker is gone ({exc})")
             return

@@ -98,7 +98,7 @@ class Forecast:
         (``t_night_end_utc``: its morning's lowest point).
 
         The wind, apart from the battery: ``wind`` (the field flown), ``station_held`` (False
-        once the wind at every allowed altitude is stronger than the aircraft can fly against:
+        once the wind at every allowed altitude is more than the aircraft can hold within the hard radius:
         :mod:`sitl_aircraft.station_hold`), ``t_station_lost_utc`` (from when, else None),
         ``station_lost_reason`` and ``drift_max_m`` (the farthest the wind carries the
         aircraft downwind at the altitudes flown, m).  ``survives`` is the battery's verdict

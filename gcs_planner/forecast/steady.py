@@ -94,6 +94,7 @@ class SteadyFlyer:
         self.table = trim_table(params, float(climb_gamma), float(station.radius))
         self.rule = StageRule.of(params).below(self.table.ceiling)  # a tight circle's table ends below h_max
         self.radius = float(station.radius)
+        self.radius_hard = float(station.radius_hard)
         self.wind_steps: WindSteps | None = None  # the wind of the last fly() (None: calm air)
         self._sub = (np.arange(n_sub) + 0.5) / n_sub  # fractions of a step's turn where the sun is evaluated
         tb = self.table
@@ -142,7 +143,7 @@ class SteadyFlyer:
         ``h_level0``; ``suns`` one :class:`~sitl_aircraft.sun.SunTable` per case covering its span;
         ``winds`` one :class:`sitl_aircraft.wind.WindField` (or None: calm) per case, flown as
         :class:`WindSteps` says (None, or every case calm: calm air, the same numbers as before)."""
-        ws = self.wind_steps = WindSteps.of(self.p, np.asarray(t0, dtype=float), n_steps, self.dt, winds)
+        ws = self.wind_steps = WindSteps.of(self.p, np.asarray(t0, dtype=float), n_steps, self.dt, winds, self.radius_hard)
         if self.kind == "nmpc":
             return self._fly_nmpc(t0, h0, e0, psi0, suns, n_steps, ws)
         p, dt, rule = self.p, self.dt, self.rule
@@ -285,25 +286,27 @@ class WindSteps:
       power when it is more than the calm orbit's (:meth:`step`: the extra, W);
     * drift: a wind faster than ``v_max`` at the altitude flown carries it downwind at the
       difference (``drift``, m, accumulated over the steps);
-    * the verdict: ``excess`` at each step's start, the wind speed minus ``v_max`` at the best
-      of the allowed altitudes (m/s; > 0: no altitude holds the station,
-      :meth:`~sitl_aircraft.station_hold.HoldEnvelope.excess`).
+    * the verdict: ``excess`` at each step's start, how far the wind is outside what the
+      aircraft can hold within the hard radius at the best of the allowed altitudes (m/s; > 0:
+      no altitude holds the station, :meth:`~sitl_aircraft.station_hold.HoldEnvelope.excess`).
 
     The wind is taken at each step's midpoint (power, drift) and start (verdict), at the
     envelope's altitudes, linearly between them on its north and east components."""
 
-    def __init__(self, env: Any, dt: float, mid: tuple[np.ndarray, np.ndarray], start: tuple[np.ndarray, np.ndarray]) -> None:
-        self.env, self.dt = env, dt
+    def __init__(self, env: Any, dt: float, mid: tuple[np.ndarray, np.ndarray], start: tuple[np.ndarray, np.ndarray],
+                 radius_hard: float) -> None:
+        self.env, self.dt, self.radius_hard = env, dt, float(radius_hard)
         self._mid = mid  # north, east (n_cases, n_steps, n_alt)
         speed = np.hypot(*start)  # (n_cases, n_steps + 1, n_alt)
-        self.excess = env.excess(speed)
+        self.excess = env.excess(speed, self.radius_hard)
         self._start_speed = speed
         n = mid[0].shape[0]
         self._drift = [np.zeros(n)]
         self._idx = np.arange(env.h.size, dtype=float)
 
     @classmethod
-    def of(cls, params: AircraftParams, t0: np.ndarray, n_steps: int, dt: float, winds: list | None) -> "WindSteps | None":
+    def of(cls, params: AircraftParams, t0: np.ndarray, n_steps: int, dt: float, winds: list | None,
+           radius_hard: float) -> "WindSteps | None":
         """The batch's wind (None when every case is calm: the calm run's numbers, untouched)."""
         if winds is None or all(w is None or w.calm for w in winds):
             return None
@@ -319,7 +322,7 @@ class WindSteps:
                 continue
             north[i], east[i] = w.at(env.h[None, :], (t + steps)[:, None])
             mn[i], me[i] = w.at(env.h[None, :], (t + steps[:-1] + 0.5 * dt)[:, None])
-        return cls(env, dt, (mn, me), (north, east))
+        return cls(env, dt, (mn, me), (north, east), radius_hard)
 
     def speed(self, k: int, h: np.ndarray) -> np.ndarray:
         """The wind speed (m/s) of each case at its altitude ``h`` (n,) at step ``k``'s midpoint."""
@@ -348,4 +351,4 @@ class WindSteps:
 
     def lost_text(self, i: int, k: int) -> str:
         """Why case ``i`` cannot hold its station at step ``k``'s start (one line)."""
-        return self.env.describe_excess(self._start_speed[i, k])
+        return self.env.describe_excess(self._start_speed[i, k], self.radius_hard)

@@ -6,8 +6,11 @@ dimensions vary:
   battery's specific energy), all on one colour scale: the colour is ``E_gain_MJ`` (battery at
   the end minus at the start of the day, MJ; >= 0: the day can be flown again, perpetual),
   the perpetual days outlined in black, the days that do not survive the night (``survives``
-  false: below the reserve or empty) hatched; on the right of each latitude row the number of
-  days that survive and that are perpetual (:func:`calendar_counts`).
+  false: below the reserve or empty) hatched ``///`` (the battery), the days whose station is
+  lost to the wind (``station_held`` false: the wind at every allowed altitude is stronger than
+  the aircraft can fly against) hatched ``\\\\`` in blue (the wind; both: crossed); on the right of
+  each latitude row the number of days that survive and that are perpetual, and, in a sweep with
+  a wind, the days the wind leaves the station held (:func:`calendar_counts`).
 * ``station_radius_m``: the paper's Fig. 15 radius study, end-of-day energy against the
   station radius, one line per combination of the others.
 * one dimension alone: ``E_end_MJ`` and ``margin_MJ`` against it.
@@ -23,16 +26,17 @@ from pathlib import Path
 from typing import Any, Sequence
 
 __all__ = ["make_figures", "calendar_figure", "draw_calendar", "calendar_counts", "calendar_lines", "PERPETUAL_LABEL",
-           "SURVIVES_LABEL", "FAILS_LABEL"]
+           "SURVIVES_LABEL", "FAILS_LABEL", "WIND_LABEL"]
 
 #: Dimensions (result columns) a figure can vary along.
-_SWEPT = ("mode", "planner", "season", "date", "latitude_deg", "longitude_deg", "station_radius_m", "hours", "aircraft")
+_SWEPT = ("mode", "planner", "season", "date", "latitude_deg", "longitude_deg", "station_radius_m", "hours", "aircraft", "wind")
 #: Most panels of one calendar figure (more make further files on the same colour scale).
 MAX_PANELS = 6
 #: Legend entries of the calendar.
 PERPETUAL_LABEL = "perpetual (E_gain >= 0): inside the black outline"
 SURVIVES_LABEL = "survives the night: not hatched"
-FAILS_LABEL = "does not survive the night: hatched"
+FAILS_LABEL = "battery: does not survive the night: hatched ///"
+WIND_LABEL = "wind: the station cannot be held at any altitude: blue \\\\\\"
 
 
 def _plt() -> Any:
@@ -79,19 +83,32 @@ def _survives(r: dict[str, Any]) -> bool:
     return _ok(r) and bool(r.get("survives"))
 
 
+def _wind_lost(r: dict[str, Any]) -> bool:
+    """A finished day whose station the wind takes (``station_held`` false; a row without the
+    column, calm, holds it)."""
+    return _ok(r) and r.get("station_held") is False
+
+
+def _windy(rows: Sequence[dict[str, Any]]) -> bool:
+    """Rows of a sweep that flies a wind (any row's ``wind`` not calm)."""
+    return any(str(r.get("wind") or "calm") != "calm" for r in rows)
+
+
 def _panel_name(label: dict[str, Any]) -> str:
     return ", ".join(f"{k} {v}" for k, v in label.items())
 
 
 def calendar_counts(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per latitude (ascending) of one calendar panel: ``latitude_deg``, ``days`` (distinct
-    dates), ``survives`` and ``perpetual`` (days, ``E_gain_MJ`` >= 0) and ``failed`` (rows
-    that did not finish, e.g. no dawn)."""
+    dates), ``survives`` and ``perpetual`` (days, ``E_gain_MJ`` >= 0), ``wind_lost`` (days
+    the wind takes the station: infeasible for the wind, whatever the battery) and ``failed``
+    (rows that did not finish, e.g. no dawn)."""
     out = []
     for lat in sorted({float(r["latitude_deg"]) for r in rows}):
         g = [r for r in rows if float(r["latitude_deg"]) == lat]
         out.append({"latitude_deg": lat, "days": len({r["date"] for r in g}), "survives": sum(map(_survives, g)),
-                    "perpetual": sum(map(_perpetual, g)), "failed": sum(not _ok(r) for r in g)})
+                    "perpetual": sum(map(_perpetual, g)), "wind_lost": sum(map(_wind_lost, g)),
+                    "failed": sum(not _ok(r) for r in g)})
     return out
 
 
@@ -101,13 +118,16 @@ def calendar_lines(rows: Sequence[dict[str, Any]], varying: Sequence[str]) -> li
     if "date" not in varying or "latitude_deg" not in varying:
         return []
     lines = []
+    windy = _windy(rows)
     for label, g in _split(rows, varying, ["date", "latitude_deg"]):
         counts = calendar_counts(g)
         lines.append(f"  calendar{' ' + _panel_name(label) if label else ''}: days that survive the night / are perpetual "
-                     f"(E_gain >= 0), per latitude")
+                     f"(E_gain >= 0){' / lose the station to the wind' if windy else ''}, per latitude")
         for c in counts:
             lines.append(f"    lat {c['latitude_deg']:+6.1f} deg: survives {c['survives']:3d} / {c['days']}, "
-                         f"perpetual {c['perpetual']:3d} / {c['days']}" + (f", {c['failed']} failed" if c["failed"] else ""))
+                         f"perpetual {c['perpetual']:3d} / {c['days']}"
+                         + (f", wind {c['wind_lost']:3d} / {c['days']}" if windy else "")
+                         + (f", {c['failed']} failed" if c["failed"] else ""))
     return lines
 
 
@@ -195,6 +215,7 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
         gain = np.full((len(lats), len(doys)), np.nan)
         surv = np.zeros(gain.shape, dtype=bool)
         perp = np.zeros(gain.shape, dtype=bool)
+        held = np.ones(gain.shape, dtype=bool)
         done = np.zeros(gain.shape, dtype=bool)
         di = {d: i for i, d in enumerate(doys)}
         li = {v: i for i, v in enumerate(lats)}
@@ -203,23 +224,27 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
             done[i, j] = _ok(r)
             if _ok(r):
                 gain[i, j] = _num(r.get("E_gain_MJ"))
-                surv[i, j], perp[i, j] = _survives(r), _perpetual(r)
+                surv[i, j], perp[i, j], held[i, j] = _survives(r), _perpetual(r), not _wind_lost(r)
         xe = _edges(doys, 0.5)
         ye = _edges(lats, 2.5)
         mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(gain), cmap=calendar_cmap(), norm=norm, shading="flat")
         mesh.set_gid("calendar-mesh")
-        for i in range(len(lats)):  # hatch each run of days that do not survive
-            j = 0
-            while j < len(doys):
-                if done[i, j] and not surv[i, j]:
-                    k = j
-                    while k + 1 < len(doys) and done[i, k + 1] and not surv[i, k + 1]:
-                        k += 1
-                    ax.add_patch(Rectangle((xe[j], ye[i]), xe[k + 1] - xe[j], ye[i + 1] - ye[i], fill=False, hatch="///",
-                                           edgecolor="0.2", lw=0.0, zorder=2))
-                    j = k + 1
-                else:
-                    j += 1
+        # hatch each run of days that do not survive (the battery), and of days the wind takes (the station)
+        for bad, hatch, colour, gid in ((done & ~surv, "///", "0.2", "battery"), (done & ~held, "\\\\\\", "tab:blue", "wind")):
+            for i in range(len(lats)):
+                j = 0
+                while j < len(doys):
+                    if bad[i, j]:
+                        k = j
+                        while k + 1 < len(doys) and bad[i, k + 1]:
+                            k += 1
+                        patch = Rectangle((xe[j], ye[i]), xe[k + 1] - xe[j], ye[i + 1] - ye[i], fill=False, hatch=hatch,
+                                          edgecolor=colour, lw=0.0, zorder=2)
+                        patch.set_gid(f"infeasible-{gid}")
+                        ax.add_patch(patch)
+                        j = k + 1
+                    else:
+                        j += 1
         segs = _outline(perp, xe, ye)
         if segs:
             ax.add_collection(LineCollection(segs, colors="k", linewidths=1.8, zorder=3, capstyle="projecting"))
@@ -235,8 +260,10 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
         counts = {c["latitude_deg"]: c for c in calendar_counts(rows)}
         right = ax.twinx()
         right.set_ylim(ax.get_ylim())
-        right.set_yticks(lats, [f"{counts[v]['survives']} | {counts[v]['perpetual']}" for v in lats], fontsize=8)
-        right.set_ylabel(f"days survive | perpetual\n(of {len(doys)})", fontsize=8)
+        windy = _windy(all_rows)
+        right.set_yticks(lats, [f"{counts[v]['survives']} | {counts[v]['perpetual']}"
+                                + (f" | {counts[v]['days'] - counts[v]['wind_lost']}" if windy else "") for v in lats], fontsize=8)
+        right.set_ylabel(f"days survive | perpetual{' | station held' if windy else ''}\n(of {len(doys)})", fontsize=8)
         right.set_gid("counts")
         _month_ticks(ax, year)
         ax.tick_params(axis="x", labelbottom=True)
@@ -250,6 +277,8 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
     handles = [Patch(facecolor="none", edgecolor="k", lw=1.8, label=PERPETUAL_LABEL),
                Patch(facecolor="white", edgecolor="0.5", lw=0.5, label=SURVIVES_LABEL),
                Patch(facecolor="white", edgecolor="0.2", lw=0.5, hatch="///", label=FAILS_LABEL)]
+    if _windy(all_rows):
+        handles.append(Patch(facecolor="white", edgecolor="tab:blue", lw=0.5, hatch="\\\\\\", label=WIND_LABEL))
     if any_failed:
         handles.append(Line2D([], [], marker="x", color="0.3", ls="none", label="failed (no dawn)"))
     fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8)

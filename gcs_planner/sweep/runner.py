@@ -38,7 +38,16 @@ __all__ = ["run_sweep", "run_batch", "make_batches", "execute", "default_workers
 
 #: The result columns after the swept values.
 RESULT_COLUMNS = ("t_start_utc", "E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "E_gain_MJ", "t_min_utc",
-                  "t_full_utc", "E_sunset_MJ", "wall_s", "status", "error", "mcap")
+                  "t_full_utc", "E_sunset_MJ", "station_held", "t_station_lost_utc", "drift_max_m", "infeasible",
+                  "wall_s", "status", "error", "mcap")
+
+
+def infeasible(survives: Any, station_held: Any) -> str:
+    """Why a finished case cannot be flown: "" (it can), "battery" (the battery does not last
+    the night), "wind" (the wind at every allowed altitude is stronger than the aircraft can
+    hold the station in), or "battery+wind"."""
+    why = [k for k, bad in (("battery", survives is False), ("wind", station_held is False)) if bad]
+    return "+".join(why)
 #: Most cases of one model-mode batch (memory: about 0.4 MB per case for a day).
 MAX_BATCH = 128
 
@@ -64,6 +73,8 @@ def _model_batch(cases: Sequence[Case]) -> list[dict[str, Any]]:
     from sitl_aircraft.params import apply_overrides, load_params
     from sitl_aircraft.trim import initial_state
 
+    from sitl_aircraft.wind import parse_wind
+
     from gcs_planner.forecast.model import forecast_many, iso_utc
 
     c0 = cases[0]
@@ -71,24 +82,29 @@ def _model_batch(cases: Sequence[Case]) -> list[dict[str, Any]]:
     station = Station.of(params, c0.station_radius_m)
     x0 = initial_state(params)
     rows: list[dict[str, Any] | None] = [None] * len(cases)
-    ok, t0s, sites = [], [], []
+    ok, t0s, sites, winds = [], [], [], []
     for i, c in enumerate(cases):
         try:
             p_site, t0 = _params_and_start(c)
+            # the case's wind at its site over its span (the forecast runs through the next night)
+            wind = parse_wind(c.wind, site=p_site.site, t_start=t0, t_end=t0 + (c.hours + 48.0) * 3600.0)
         except ConfigError as exc:
             rows[i] = _empty("failed", str(exc))
             continue
         ok.append(i)
         t0s.append(t0)
         sites.append(p_site.site)
+        winds.append(None if wind.calm else wind)
     if ok:
         fcs = forecast_many(params, station, t0s, [x0] * len(ok), planner=c0.planner, hours=c0.hours,
-                            reserve_soc=c0.reserve_soc, sites=sites)
+                            reserve_soc=c0.reserve_soc, sites=sites, winds=winds)
         for i, f in zip(ok, fcs):
             s = f.summary()
             row = _empty()
             row.update({k: s[k] for k in ("E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "t_min_utc",
-                                          "t_full_utc", "E_sunset_MJ", "wall_s")})
+                                          "t_full_utc", "E_sunset_MJ", "station_held", "t_station_lost_utc", "drift_max_m",
+                                          "wall_s")})
+            row["infeasible"] = infeasible(s["survives"], s["station_held"])
             row["t_start_utc"] = iso_utc(float(f.t[0]))
             # the battery ``hours`` after the start minus the start (the same time of day for a
             # 24 h case): >= 0 means the same day can be flown again (perpetual); the forecast
@@ -169,7 +185,7 @@ def _rehearsal_here(case: Case, out_dir: Path) -> dict[str, Any]:
     cfg = RehearsalConfig(season=case.season or "winter", date=case.date, planner=case.planner, hours=case.hours,
                           out_dir=Path(out_dir) / "logs", aircraft=case.aircraft, aircraft_overrides=tuple(over.items()),
                           station=StationOverride(radius=case.station_radius_m), progress=False,
-                          mcap_name=f"sweep-{case.key}-{case.planner}.mcap")
+                          mcap_name=f"sweep-{case.key}-{case.planner}.mcap", wind=None if case.wind == "calm" else case.wind)
     s = rehearse(cfg)
     row = _empty()
     row.update(E_end_MJ=s["E_end_MJ"], wall_s=s["wall_s"], mcap=s["mcap"], t_start_utc=s.get("t_start_utc"))
@@ -188,6 +204,8 @@ def _rehearsal_here(case: Case, out_dir: Path) -> dict[str, Any]:
                    E_gain_MJ=float(s["E_end_MJ"] - E[0] / 1e6))
         full = np.nonzero(E >= capacity * (1.0 - 1e-6))[0]
         row["t_full_utc"] = iso_utc(float(t[full[0]])) if len(full) else None
+    row.update(station_held=bool(s.get("station_held", True)), t_station_lost_utc=s.get("t_station_lost_utc"))
+    row["infeasible"] = infeasible(row["survives"], row["station_held"])
     if s["interrupted"] or s.get("n_unrecovered", 0):
         row.update(status="failed", error="interrupted" if s["interrupted"] else f"{s['n_unrecovered']} solves unrecovered")
     return row

@@ -13,6 +13,8 @@
     longitude_deg = -106.6056    # the UTC offset is round(longitude / 15) h
     station_radius_m = 3000
     hours = 24
+    wind = ["climatology:50", "climatology:90"]   # the wind flown: calm (the default), SPEED@FROM_DEG,
+                                 # climatology[:P] at each case's site and dates, or FILE.csv
     "battery.specific_energy_Wh_per_kg" = [200, 250]                # any aircraft value
 
 The cases are the Cartesian product of the dimensions, in the order above (the last varies
@@ -40,7 +42,7 @@ __all__ = ["Case", "SweepSpec", "load_spec", "spec_from_mapping", "describe_row"
 MODES = ("model", "rehearsal")
 PLANNERS = ("state-machine", "orbit", "nmpc")
 #: The named dimensions of ``[sweep]`` (anything else there is an aircraft value by dotted name).
-DIMENSIONS = ("mode", "planner", "season", "date", "latitude_deg", "longitude_deg", "station_radius_m", "hours", "aircraft")
+DIMENSIONS = ("mode", "planner", "season", "date", "latitude_deg", "longitude_deg", "station_radius_m", "hours", "aircraft", "wind")
 #: Settings above ``[sweep]``.
 SETTINGS = ("aircraft", "reserve_soc", "out", "title")
 #: The longest date range of a spec, days (ten years).
@@ -67,14 +69,18 @@ class Case:
     aircraft: str
     overrides: tuple[tuple[str, Any], ...] = ()  # dotted aircraft values
     reserve_soc: float = 0.0
+    wind: str = "calm"  # the wind flown (sitl_aircraft.wind.parse_wind's text) at the case's site and dates
 
     @property
     def key(self) -> str:
-        """A stable key of the case (16 hex digits of a SHA-1 of its values)."""
+        """A stable key of the case (16 hex digits of a SHA-1 of its values; a calm case's key
+        is the one it had before sweeps had a wind)."""
         d = {"mode": self.mode, "planner": self.planner, "season": self.season, "date": self.date,
              "lat": self.latitude_deg, "lon": self.longitude_deg, "radius": self.station_radius_m,
              "hours": self.hours, "aircraft": self.aircraft, "set": [list(kv) for kv in self.overrides],
              "reserve": self.reserve_soc}
+        if self.wind != "calm":
+            d["wind"] = self.wind
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     def site_overrides(self) -> dict[str, float]:
@@ -103,8 +109,9 @@ class Case:
             radius = f"{self.station_radius_m or base.limits.station_radius:g} m"
         values = "".join(f", {k}={v}" for k, v in self.overrides)
         reserve = f", reserve {self.reserve_soc:g}" if self.reserve_soc else ""
+        wind = f", wind {self.wind}" if self.wind != "calm" else ""
         return (f"{start} at {site}, radius {radius}, {self.planner}, {self.hours:g} h, {self.mode}, "
-                f"{self.aircraft}{values}{reserve}")
+                f"{self.aircraft}{values}{reserve}{wind}")
 
     def group(self) -> tuple:
         """What a model-mode batch shares (one aircraft, planner, station, horizon, reserve)."""
@@ -116,7 +123,7 @@ class Case:
         return {"case_key": self.key, "mode": self.mode, "planner": self.planner, "season": self.season, "date": self.date,
                 "latitude_deg": self.latitude_deg, "longitude_deg": self.longitude_deg,
                 "station_radius_m": self.station_radius_m, "hours": self.hours, "aircraft": self.aircraft,
-                **{k: over.get(k) for k in set_keys}, "reserve_soc": self.reserve_soc}
+                **{k: over.get(k) for k in set_keys}, "reserve_soc": self.reserve_soc, "wind": self.wind}
 
 
 @dataclass(frozen=True)
@@ -142,14 +149,15 @@ class SweepSpec:
                                                       else [(None, x) for x in d.get("date", [None])])
         set_lists = [[(k, v) for v in d[k]] for k in self.set_keys]
         out = []
-        for mode, planner, aircraft, over, (season, date), lat, lon, radius, hours in itertools.product(
+        for mode, planner, aircraft, over, (season, date), lat, lon, radius, hours, wind in itertools.product(
                 d["mode"], d["planner"], d["aircraft"], list(itertools.product(*set_lists)), starts,
-                d.get("latitude_deg", [None]), d.get("longitude_deg", [None]), d["station_radius_m"], d["hours"]):
+                d.get("latitude_deg", [None]), d.get("longitude_deg", [None]), d["station_radius_m"], d["hours"],
+                d.get("wind", ["calm"])):
             if season is None and date is None:
                 season = "winter"
             out.append(Case(mode=mode, planner=planner, season=season, date=date, latitude_deg=lat, longitude_deg=lon,
                             station_radius_m=radius, hours=hours, aircraft=aircraft, overrides=tuple(over),
-                            reserve_soc=self.reserve_soc))
+                            reserve_soc=self.reserve_soc, wind=wind))
         return out
 
 
@@ -164,7 +172,8 @@ def describe_row(row: Mapping[str, Any], set_keys: Sequence[str] = ()) -> str:
                 date=row.get("date") or None, latitude_deg=num("latitude_deg"), longitude_deg=num("longitude_deg"),
                 station_radius_m=float(num("station_radius_m", 0.0)), hours=float(num("hours", 0.0)),
                 aircraft=str(row.get("aircraft") or "martin2018"),
-                overrides=tuple((k, row[k]) for k in set_keys if row.get(k) is not None), reserve_soc=float(num("reserve_soc", 0.0)))
+                overrides=tuple((k, row[k]) for k in set_keys if row.get(k) is not None), reserve_soc=float(num("reserve_soc", 0.0)),
+                wind=str(row.get("wind") or "calm"))
     return case.describe()
 
 
@@ -196,6 +205,20 @@ def _dates(value: Any) -> list[str]:
             raise ConfigError(f"[sweep] date: {a} to {b} is not a range of 0 to {MAX_DAYS} days")
         return [str(a + dt.timedelta(days=i)) for i in range(0, (b - a).days + 1, step)]
     return [str(parse_date(str(v))) for v in _as_list("date", value)]
+
+
+def _wind(v: Any, base: Any) -> str:
+    """One ``wind`` value, checked as :func:`sitl_aircraft.wind.parse_wind` reads it (the
+    climatology at the aircraft's site: each case's own is placed when it runs)."""
+    from sitl_aircraft.wind import parse_wind
+
+    if not isinstance(v, str):
+        raise ConfigError(f"[sweep] wind = {v!r}: calm, SPEED@FROM_DEG, climatology[:P] or FILE.csv (a text)")
+    try:
+        field = parse_wind(v, site=base.site)
+    except ConfigError as exc:
+        raise ConfigError(f"[sweep] {exc}") from None
+    return "calm" if field.calm else v.strip()
 
 
 def spec_from_mapping(data: Mapping[str, Any], source: str = "<spec>") -> SweepSpec:
@@ -261,6 +284,8 @@ def _validate(data: Mapping[str, Any], sweep: Mapping[str, Any], source: str) ->
         if 0.0 < r < 10.0:
             raise ConfigError(f"[sweep] station_radius_m = {r!r} is below 10 m")
     dims["hours"] = [_number("hours", v, 0.0, 239.5, "h", lo_open=True) for v in _as_list("hours", sweep.get("hours", 24.0))]
+    if "wind" in sweep:
+        dims["wind"] = [_wind(v, next(iter(bases.values()))) for v in _as_list("wind", sweep["wind"])]
 
     set_keys = []
     for key, value in sweep.items():
