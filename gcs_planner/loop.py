@@ -204,6 +204,7 @@ class PlannerLoop:
         self._breach_last: int | None = None  # the vehicle's breach counter at the latest state looked at
         self.station = station or Station.of(params)
         self._outside_since: float | None = None  # vehicle time of the first state of the stretch beyond the hard radius
+        self._wind_checked: float | None = None  # vehicle time of the last look at the known wind (_watch_station)
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
         self._drained = -math.inf
         self.drains = 0  # link drains during planner calls (while the solver works or on the thread)
@@ -528,11 +529,20 @@ class PlannerLoop:
         from sitl_aircraft.station_hold import hold_envelope
 
         env = hold_envelope(self.params)
+        since, self._wind_checked = self._wind_checked, st.t
         north, east = wind.at(env.h, st.t)
         speed = np.hypot(north, east)
         if float(env.excess(speed, self.station.radius_hard)) <= 0.0:
             return True
-        self.result.station_lost = st.t
+        # from when: the first second since the last look at which the known wind was already lost
+        ts = np.arange(max(since, st.t - 3600.0) if since is not None else st.t, st.t, 1.0)
+        t_lost = st.t
+        if ts.size:
+            n_s, e_s = wind.at(env.h[None, :], ts[:, None])
+            lost = env.excess(np.hypot(n_s, e_s), self.station.radius_hard) > 0.0
+            tail = np.nonzero(~lost)[0]  # the stretch lost up to now: after the last second it was held
+            t_lost = float(ts[tail[-1] + 1]) if tail.size and tail[-1] + 1 < ts.size else (float(ts[0]) if not tail.size else st.t)
+        self.result.station_lost = t_lost
         self.result.station_lost_reason = env.describe_excess(speed, self.station.radius_hard)
         self.result.aborted = f"station lost: {self.result.station_lost_reason}"
         self.link.event("station", self.result.aborted, "error", t=st.t, h=st.h, r=math.hypot(st.x, st.y))

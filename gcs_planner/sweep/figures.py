@@ -36,7 +36,7 @@ MAX_PANELS = 6
 PERPETUAL_LABEL = "perpetual (E_gain >= 0): inside the black outline"
 SURVIVES_LABEL = "survives the night: not hatched"
 FAILS_LABEL = "battery: does not survive the night: hatched ///"
-WIND_LABEL = "wind: the station cannot be held at any altitude: blue \\\\\\"
+WIND_LABEL = "wind: no altitude holds the station: blue \\\\\\"
 
 
 def _plt() -> Any:
@@ -281,7 +281,7 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
         handles.append(Patch(facecolor="white", edgecolor="tab:blue", lw=0.5, hatch="\\\\\\", label=WIND_LABEL))
     if any_failed:
         handles.append(Line2D([], [], marker="x", color="0.3", ls="none", label="failed (no dawn)"))
-    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8)
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 3), fontsize=8)
     fig.suptitle(title or "Feasibility calendar")
     return fig
 
