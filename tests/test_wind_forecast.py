@@ -206,11 +206,11 @@ def test_a_sweep_at_the_50th_and_90th_percentile_separates_battery_from_wind(tmp
     s = json.loads(capsys.readouterr().out)
     assert (s["n_cases"], s["n_failed"]) == (12, 0)
     r = {(x["latitude_deg"], x["date"], x["wind"]): x for x in s["results"]}
-    assert all("battery" in r[(40.0, d, w)]["infeasible"] for d in ("2026-01-01", "2026-01-05") for w in ("climatology:50", "climatology:90"))
-    assert all(r[(34.0, d, "climatology:50")]["infeasible"] == "" for d in ("2026-01-01", "2026-01-05"))
+    assert all("battery" in (r[(40.0, d, w)]["infeasible"] or "") for d in ("2026-01-01", "2026-01-05") for w in ("climatology:50", "climatology:90"))
+    assert all(r[(34.0, d, "climatology:50")]["infeasible"] is None for d in ("2026-01-01", "2026-01-05"))
     windy = [r[(34.0, d, "climatology:90")] for d in ("2026-01-01", "2026-01-05")]
     assert any(x["infeasible"] == "wind" and x["survives"] and not x["station_held"] and x["t_station_lost_utc"] for x in windy)
-    assert all(r[(20.0, d, w)]["infeasible"] == "" for d in ("2026-01-01", "2026-01-05") for w in ("climatology:50", "climatology:90"))
+    assert all(r[(20.0, d, w)]["infeasible"] is None for d in ("2026-01-01", "2026-01-05") for w in ("climatology:50", "climatology:90"))
     assert (out / "calendar.png").is_file()
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
     assert {"wind", "station_held", "t_station_lost_utc", "infeasible"} <= set(header)

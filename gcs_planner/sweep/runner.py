@@ -42,12 +42,12 @@ RESULT_COLUMNS = ("t_start_utc", "E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_M
                   "wall_s", "status", "error", "mcap")
 
 
-def infeasible(survives: Any, station_held: Any) -> str:
-    """Why a finished case cannot be flown: "" (it can), "battery" (the battery does not last
-    the night), "wind" (the wind at every allowed altitude is stronger than the aircraft can
-    hold the station in), or "battery+wind"."""
+def infeasible(survives: Any, station_held: Any) -> str | None:
+    """Why a finished case cannot be flown: None (it can), "battery" (the battery does not last
+    the night), "wind" (the wind at every allowed altitude is more than the aircraft can hold
+    the station in within the hard radius), or "battery+wind"."""
     why = [k for k, bad in (("battery", survives is False), ("wind", station_held is False)) if bad]
-    return "+".join(why)
+    return "+".join(why) or None
 #: Most cases of one model-mode batch (memory: about 0.4 MB per case for a day).
 MAX_BATCH = 128
 
