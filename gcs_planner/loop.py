@@ -204,7 +204,7 @@ class PlannerLoop:
         self._breach_last: int | None = None  # the vehicle's breach counter at the latest state looked at
         self.station = station or Station.of(params)
         self._outside_since: float | None = None  # vehicle time of the first state of the stretch beyond the hard radius
-        self._wind_checked: float | None = None  # vehicle time of the last look at the known wind (_watch_station)
+        self._wind_checked: float | None = None  # vehicle time up to which the known wind was looked at (_watch_station)
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
         self._drained = -math.inf
         self.drains = 0  # link drains during planner calls (while the solver works or on the thread)
@@ -512,11 +512,13 @@ class PlannerLoop:
                             t=st.t, breaches=self.result.breaches, h=st.h, r=r)
 
     def _watch_station(self, st: VehicleState | None) -> bool:
-        """Whether the station can still be held; False ends the run.  With a wind the planner
-        knows, the station is lost once the wind at every allowed altitude is more than the
-        aircraft can hold within the hard radius (:mod:`sitl_aircraft.station_hold`): the run ends then, saying
-        so on /events and in ``aborted``, instead of drifting away.  A vehicle beyond the hard
-        radius is watched too (:meth:`_station_at_end`)."""
+        """Whether the station can still be held; False ends the run.  With a wind the ground
+        station knows, the station is lost once the wind at every allowed altitude is more than
+        the aircraft can hold within the hard radius (:mod:`sitl_aircraft.station_hold`); the
+        wind is looked at every second over the coming horizon (a plan into a wind that carries
+        it off the station would be refused by the vehicle), and the run ends as soon as such a
+        second is found, saying from when on /events and in ``aborted``, instead of drifting
+        away.  A vehicle beyond the hard radius is watched too (:meth:`_station_at_end`)."""
         if st is None:
             return True
         if math.hypot(st.x, st.y) > self.station.radius_hard:
@@ -529,23 +531,21 @@ class PlannerLoop:
         from sitl_aircraft.station_hold import hold_envelope
 
         env = hold_envelope(self.params)
-        since, self._wind_checked = self._wind_checked, st.t
-        north, east = wind.at(env.h, st.t)
+        t_to = st.t + self.cfg.grid.horizon_s
+        t_from = st.t if self._wind_checked is None else max(st.t, min(self._wind_checked, t_to))
+        ts = np.arange(t_from, t_to + 0.5, 1.0)
+        north, east = wind.at(env.h[None, :], ts[:, None])
         speed = np.hypot(north, east)
-        if float(env.excess(speed, self.station.radius_hard)) <= 0.0:
+        lost = env.excess(speed, self.station.radius_hard) > 0.0
+        self._wind_checked = float(ts[-1]) if ts.size else t_to
+        if not lost.any():
             return True
-        # from when: the first second since the last look at which the known wind was already lost
-        ts = np.arange(max(since, st.t - 3600.0) if since is not None else st.t, st.t, 1.0)
-        t_lost = st.t
-        if ts.size:
-            n_s, e_s = wind.at(env.h[None, :], ts[:, None])
-            lost = env.excess(np.hypot(n_s, e_s), self.station.radius_hard) > 0.0
-            tail = np.nonzero(~lost)[0]  # the stretch lost up to now: after the last second it was held
-            t_lost = float(ts[tail[-1] + 1]) if tail.size and tail[-1] + 1 < ts.size else (float(ts[0]) if not tail.size else st.t)
-        self.result.station_lost = t_lost
-        self.result.station_lost_reason = env.describe_excess(speed, self.station.radius_hard)
-        self.result.aborted = f"station lost: {self.result.station_lost_reason}"
-        self.link.event("station", self.result.aborted, "error", t=st.t, h=st.h, r=math.hypot(st.x, st.y))
+        k = int(np.argmax(lost))
+        self.result.station_lost = float(ts[k])
+        self.result.station_lost_reason = env.describe_excess(speed[k], self.station.radius_hard)
+        when = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(round(float(ts[k]))))
+        self.result.aborted = f"station lost from {when} (the known wind): {self.result.station_lost_reason}"
+        self.link.event("station", self.result.aborted, "error", t=st.t, h=st.h, r=math.hypot(st.x, st.y), t_lost=float(ts[k]))
         return False
 
     def _station_at_end(self, st: VehicleState | None) -> None:

@@ -67,6 +67,10 @@ class HoldEnvelope:
         i = f.astype(int)
         return i, f - i
 
+    def v_min_at(self, h: Any) -> np.ndarray:
+        """The slowest (minimum-power) straight level airspeed at altitudes ``h`` (m), m/s."""
+        return np.interp(np.asarray(h, dtype=float), self.h, self.v_min)
+
     def v_max_at(self, h: Any) -> np.ndarray:
         """The fastest straight level airspeed at altitudes ``h`` (m), m/s (linear in h, clamped)."""
         return np.interp(np.asarray(h, dtype=float), self.h, self.v_max)

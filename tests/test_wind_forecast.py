@@ -75,15 +75,15 @@ def test_the_wind_the_aircraft_holds_its_station_in() -> None:
 
 def test_a_wind_no_altitude_holds_is_said_apart_from_the_battery() -> None:
     """30 m/s from the west: too strong to turn in within the 3300 m hard radius and too slow
-    to face at every allowed altitude.  The forecast says the station is lost from its start;
-    the battery's answer is the calm one (no extra power turning), and it survives."""
+    to face at every allowed altitude.  The forecast says the station is lost from its start,
+    and, apart from it, that the battery lasts the night (turning costs no extra power)."""
     x = initial_state(P)
     calm = forecast(P, STATION, T0, x, planner="state-machine").summary()
     windy = forecast(P, STATION, T0, x, planner="state-machine", wind=parse_wind("30@270")).summary()
     assert calm["station_held"] and calm["t_station_lost_utc"] is None and calm["wind"] == "calm" and calm["drift_max_m"] == 0.0
     assert not windy["station_held"] and windy["t_station_lost_utc"] == windy["t_start_utc"]
     assert "hard radius 3300 m" in windy["station_lost_reason"]
-    assert windy["survives"] and windy["margin_MJ"] == pytest.approx(calm["margin_MJ"], abs=1e-9)
+    assert windy["survives"] and windy["margin_MJ"] > 0.0 and windy["t_empty_utc"] is None
     # a wind it can fly against at h_min costs energy there (facing it, 38 m/s), holds the station
     faced = forecast(P, STATION, T0, x, planner="nmpc", wind=parse_wind("38@270")).summary()
     assert faced["station_held"] and faced["margin_MJ"] < forecast(P, STATION, T0, x, planner="nmpc").summary()["margin_MJ"] - 5.0
@@ -129,12 +129,13 @@ def _cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gcs_planner.cli", *args], capture_output=True, text=True, timeout=timeout)
 
 
-def test_a_rehearsal_in_a_wind_no_altitude_holds_ends_saying_so(tmp_path: pathlib.Path) -> None:
+def test_a_rehearsal_in_a_wind_no_altitude_holds_ends_saying_so(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Calm for 330 s, then within a second a west wind of 80 m/s, faster than the aircraft
-    flies anywhere: the orbit rehearsal of 0.5 h ends at a re-plan soon after it (the loop
-    looks every 80 s re-plan period), exit status 1, the summary's station_held false, from
-    when (to the second) and the one-line reason; a forecast from its recording (the recorded
-    wind by default) loses the station at the same time, to its 60 s step."""
+    flies anywhere: the orbit rehearsal of 0.5 h ends as soon as the gale is within its
+    planning horizon (15 min: no plan into it would keep the station), exit status 1, the
+    summary's station_held false, from when (to the second) and the one-line reason; a
+    forecast from its recording (the recorded wind by default) loses the station at the same
+    time, to its 60 s step."""
     t0 = start_utc(P, season="winter")
     t_calm, t_full = t0 + 330.0, t0 + 331.0
     path = _ramp(tmp_path / "gale.csv", t_calm, t_full)
@@ -143,18 +144,18 @@ def test_a_rehearsal_in_a_wind_no_altitude_holds_ends_saying_so(tmp_path: pathli
     res = _cli("rehearse", "--planner", "orbit", "--hours", "0.5", "--wind", str(path), "--out", str(tmp_path), "--quiet", "--json")
     assert res.returncode == 1, res.stderr
     s = json.loads(res.stdout)
-    assert s["station_held"] is False and s["aborted"].startswith("station lost: the wind at every altitude")
+    assert s["station_held"] is False and s["aborted"].startswith(f"station lost from {s['t_station_lost_utc']} (the known wind): "
+                                                                  "the wind at every altitude")
     lost = dt.datetime.fromisoformat(s["t_station_lost_utc"].replace("Z", "+00:00")).timestamp()
-    assert 0.0 <= lost - expect <= 1.0 and s["hours"] * 3600.0 <= (expect - t0) + 2 * 80.0 + 1.0, s
+    assert 0.0 <= lost - expect <= 1.0 and s["hours"] * 3600.0 <= 80.0 and s["wall_s"] < 60.0, s
     assert "station lost" in res.stderr
-    fc = _cli("forecast", "--from", s["mcap"], "--at", "0", "--json")
-    assert fc.returncode == 0, fc.stderr
-    f = json.loads(fc.stdout)
+    assert main(["forecast", "--from", s["mcap"], "--at", "0", "--json"]) == 0
+    f = json.loads(capsys.readouterr().out)
     assert f["wind"] == str(path) and f["station_held"] is False
     t_f = dt.datetime.fromisoformat(f["t_station_lost_utc"].replace("Z", "+00:00")).timestamp()
     assert 0.0 <= t_f - expect < 60.0 + 1e-6
-    calm = _cli("forecast", "--from", s["mcap"], "--at", "0", "--wind", "calm", "--json")
-    assert json.loads(calm.stdout)["station_held"] is True
+    assert main(["forecast", "--from", s["mcap"], "--at", "0", "--wind", "calm", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["station_held"] is True
 
 
 @pytest.mark.slow

@@ -50,6 +50,8 @@ KINDS = ("orbit", "state-machine", "nmpc")
 STEADY_DT_S = 60.0
 #: Headings per step at which the solar power is evaluated (each step turns about 37 deg).
 N_SUB = 3
+#: Track angles round the ground circle at which the solar power is evaluated in a wind.
+N_TRACK = 16
 
 
 @lru_cache(maxsize=16)
@@ -143,7 +145,7 @@ class SteadyFlyer:
         ``h_level0``; ``suns`` one :class:`~sitl_aircraft.sun.SunTable` per case covering its span;
         ``winds`` one :class:`sitl_aircraft.wind.WindField` (or None: calm) per case, flown as
         :class:`WindSteps` says (None, or every case calm: calm air, the same numbers as before)."""
-        ws = self.wind_steps = WindSteps.of(self.p, np.asarray(t0, dtype=float), n_steps, self.dt, winds, self.radius_hard)
+        ws = self.wind_steps = WindSteps.of(self.p, np.asarray(t0, dtype=float), n_steps, self.dt, winds, self.radius_hard, self.radius)
         if self.kind == "nmpc":
             return self._fly_nmpc(t0, h0, e0, psi0, suns, n_steps, ws)
         p, dt, rule = self.p, self.dt, self.rule
@@ -180,9 +182,16 @@ class SteadyFlyer:
             col = (lambda a: a[:, None])
             # the headings flown during the step: the midpoints of n_sub equal parts of its turn
             pw = dynamics.powers(col(h_fly), col(v), col(gam), col(psi) + col(turn) * self._sub, col(thrust), col(alpha), col(bank), sk, p)
-            e_raw = e + dt * np.clip(pw.solar - col(p_req), -b.discharge_limit, b.charge_limit).mean(axis=1)
+            net = np.clip(pw.solar - col(p_req), -b.discharge_limit, b.charge_limit).mean(axis=1)
+            p_sun = pw.solar.mean(axis=1)
+            if ws is not None:  # in a wind: the headings of the ground circle (or into the wind), by the time spent at each
+                hd, bk, wt, windy = ws.headings(k, h_fly, v * np.cos(gam))
+                pw_w = dynamics.powers(col(h_fly), col(v), col(gam), hd, col(thrust), col(alpha), bk, sk, p)
+                net = np.where(windy, (wt * np.clip(pw_w.solar - col(p_req), -b.discharge_limit, b.charge_limit)).sum(axis=1), net)
+                p_sun = np.where(windy, (wt * pw_w.solar).sum(axis=1), p_sun)
+            e_raw = e + dt * net
             e_new = np.minimum(e_raw, cap)  # below 0: the energy the battery would have had to give (the shortfall)
-            ps[:, k], pr[:, k] = pw.solar.mean(axis=1), p_req
+            ps[:, k], pr[:, k] = p_sun, p_req
             pb[:, k], pc[:, k] = (e_new - e) / dt, np.maximum(e_raw - e_new, 0.0) / dt
             e = e_new
             psi = np.mod(psi + turn, 2.0 * math.pi)
@@ -228,6 +237,11 @@ class SteadyFlyer:
         sub = dynamics.SunSample(*(a[:, :, None] for a in sun))
         p_tab = np.stack([dynamics.powers(h_j, r[0], r[4], psi, r[1], r[2], r[3], sub, p).solar.mean(axis=2)
                           for h_j, r in zip(h_tab, rows)])  # (3, n, n_steps)
+        if ws is not None:  # in a wind: the headings of the ground circle (or into the wind), by the time spent at each
+            for j, (h_j, r) in enumerate(zip(h_tab, rows)):
+                hd, bk, wt, windy = ws.headings_all(h_j, r[0] * math.cos(r[4]))
+                solar = (wt * dynamics.powers(h_j, r[0], r[4], hd, r[1], r[2], bk, sub, p).solar).sum(axis=2)
+                p_tab[j] = np.where(windy[:, None], solar, p_tab[j])
         idx = np.arange(len(self.table.h), dtype=float)
         tabs = np.concatenate([self._tabs[0][:, [0, 5]], self._tabs[1][:, [5]], self._tabs[2][:, [4, 5]]], axis=1)  # V, P_lev, P_climb, gamma_glide, P_glide
         h = np.clip(np.asarray(h0, dtype=float).copy(), h_lo, h_hi)
@@ -294,8 +308,9 @@ class WindSteps:
     envelope's altitudes, linearly between them on its north and east components."""
 
     def __init__(self, env: Any, dt: float, mid: tuple[np.ndarray, np.ndarray], start: tuple[np.ndarray, np.ndarray],
-                 radius_hard: float) -> None:
+                 radius_hard: float, radius: float = 0.0, g: float = 9.80665, bank_max: float = 0.0) -> None:
         self.env, self.dt, self.radius_hard = env, dt, float(radius_hard)
+        self.radius, self.g, self.bank_max = float(radius or radius_hard), float(g), float(bank_max)  # the ground circle flown
         self._mid = mid  # north, east (n_cases, n_steps, n_alt)
         speed = np.hypot(*start)  # (n_cases, n_steps + 1, n_alt)
         self.excess = env.excess(speed, self.radius_hard)
@@ -303,10 +318,11 @@ class WindSteps:
         n = mid[0].shape[0]
         self._drift = [np.zeros(n)]
         self._idx = np.arange(env.h.size, dtype=float)
+        self.windy = np.zeros(n, dtype=bool)  # the cases that fly a wind (set by of())
 
     @classmethod
     def of(cls, params: AircraftParams, t0: np.ndarray, n_steps: int, dt: float, winds: list | None,
-           radius_hard: float) -> "WindSteps | None":
+           radius_hard: float, radius: float = 0.0) -> "WindSteps | None":
         """The batch's wind (None when every case is calm: the calm run's numbers, untouched)."""
         if winds is None or all(w is None or w.calm for w in winds):
             return None
@@ -322,7 +338,9 @@ class WindSteps:
                 continue
             north[i], east[i] = w.at(env.h[None, :], (t + steps)[:, None])
             mn[i], me[i] = w.at(env.h[None, :], (t + steps[:-1] + 0.5 * dt)[:, None])
-        return cls(env, dt, (mn, me), (north, east), radius_hard)
+        out = cls(env, dt, (mn, me), (north, east), radius_hard, radius, params.atmosphere.g, params.limits.bank_max)
+        out.windy = np.array([w is not None and not w.calm for w in winds])
+        return out
 
     def speed(self, k: int, h: np.ndarray) -> np.ndarray:
         """The wind speed (m/s) of each case at its altitude ``h`` (n,) at step ``k``'s midpoint."""
@@ -344,6 +362,57 @@ class WindSteps:
         extra = np.where(w > np.interp(h, env.h, env.v_min), np.maximum(p_into - p_orbit, 0.0), 0.0)
         self._drift.append(self._drift[-1] + np.maximum(w - v_max, 0.0) * self.dt)
         return extra
+
+    def _headings(self, north: np.ndarray, east: np.ndarray, v_h: Any, v_min: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Headings (..., N_TRACK) rad, their banks (rad) and their shares of the time (summing
+        to 1) of an aircraft holding its station in the wind (north, east) (...) m/s at
+        horizontal airspeed ``v_h``: round the clockwise ground circle of the station radius
+        (the track angles equally spaced, the heading turned into the wind by the crab angle c,
+        the bank of the ground circle tan(phi) = v_g^2 / (g R cos c) within the limit, each
+        weighted by the time it takes, 1 / ground speed v_g), or, in a wind faster than
+        ``v_min``, facing it wings level."""
+        chi = (np.arange(N_TRACK) + 0.5) * (2.0 * math.pi / N_TRACK)
+        n, e, vh = north[..., None], east[..., None], np.asarray(v_h, dtype=float)[..., None]
+        cross = -n * np.sin(chi) + e * np.cos(chi)  # the wind across the track (to its right)
+        s = np.clip(-cross / vh, -0.999, 0.999)
+        psi = chi + np.arcsin(s)
+        ground = vh * np.sqrt(1.0 - s * s) + n * np.cos(chi) + e * np.sin(chi)
+        wt = 1.0 / np.maximum(ground, 0.05 * vh)
+        wt = wt / wt.sum(axis=-1, keepdims=True)
+        bank = np.minimum(np.arctan(ground ** 2 / (self.g * self.radius * np.sqrt(1.0 - s * s))), self.bank_max)
+        facing = (np.hypot(north, east) > v_min)[..., None]
+        psi = np.where(facing, np.arctan2(-e, -n), psi)
+        wt = np.where(facing, 1.0 / N_TRACK, wt)
+        bank = np.where(facing, 0.0, bank)
+        return psi, bank, wt
+
+    def _at(self, h: Any, k: Any = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """(north, east) at the midpoints of steps ``k`` at altitudes ``h`` ((n,) or a scalar), linear in altitude."""
+        f = float(np.clip(np.interp(h, self.env.h, self._idx), 0.0, self._idx[-1] - 1e-6)) if np.ndim(h) == 0 else None
+        if f is not None:
+            i, w = int(f), f - int(f)
+            return tuple(c[:, k, i] * (1.0 - w) + c[:, k, min(i + 1, self._idx.size - 1)] * w for c in self._mid)  # type: ignore[return-value]
+        fa = np.clip(np.interp(h, self.env.h, self._idx), 0.0, self._idx[-1] - 1e-6)
+        i = fa.astype(int)
+        w = fa - i
+        j = np.minimum(i + 1, self._idx.size - 1)
+        rows = np.arange(np.size(h))
+        return tuple(c[rows, k, i] * (1.0 - w) + c[rows, k, j] * w for c in self._mid)  # type: ignore[return-value]
+
+    def headings(self, k: int, h: np.ndarray, v_h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step ``k``: headings, banks and time shares (n, N_TRACK) at altitudes ``h`` (n,) and
+        horizontal airspeeds ``v_h`` (n,), and which cases fly a wind (n,) bool (the calm ones
+        keep the calm model's headings)."""
+        north, east = self._at(h, k)
+        psi, bank, wt = self._headings(north, east, v_h, self.env.v_min_at(h))
+        return psi, bank, wt, self.windy
+
+    def headings_all(self, h: float, v_h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every step at altitude ``h``: headings, banks and time shares (n, n_steps, N_TRACK) at the
+        horizontal airspeed ``v_h``, and which cases fly a wind (n,)."""
+        north, east = self._at(float(h))
+        psi, bank, wt = self._headings(north, east, v_h, float(self.env.v_min_at(h)))
+        return psi, bank, wt, self.windy
 
     def series(self) -> dict[str, np.ndarray]:
         """``drift`` (n_cases, n_steps + 1) m and ``wind_excess`` (n_cases, n_steps + 1) m/s, for :class:`SteadyRun`."""

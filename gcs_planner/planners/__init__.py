@@ -73,10 +73,15 @@ class BaselinePlanner:
         grid: TimingGrid | None = None,
         station: Station | None = None,
         climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
+        wind: Any = None,
     ) -> None:
+        """``wind``: the wind field the baseline knows (a :class:`sitl_aircraft.wind.WindField`;
+        None: calm): its predicted orbit is carried by it as the truth's is, so the plan's ground
+        track is the one the vehicle flies (a calm plan in a wind makes the autopilot chase it)."""
         self.grid = grid = grid or TimingGrid()
         self.name = kind
         self.sun = sun
+        self.wind = wind
         self.flyer = BaselineFlyer(params, kind, climb_gamma=climb_gamma, dt=1.0, chunk=int(round(grid.node_s)), station=station)
 
     def observe(self, x: np.ndarray, t: float) -> None:
@@ -92,8 +97,9 @@ class BaselinePlanner:
         # the stretch the vehicle flies before the next plan advances the state machine's
         # memory (as if it flew it), the rest of the horizon is a prediction only
         n_fly = min(n_steps, int(round(g.shift_s / self.flyer.dt)))
-        s1, a1, _ = self.flyer.fly(np.asarray(x0, dtype=float), sun_cols[:, :n_fly], u0=u_prev, commit=True)
-        s2, a2, _ = self.flyer.fly(s1[-1], sun_cols[:, n_fly:], commit=False)
+        w = self.wind
+        s1, a1, _ = self.flyer.fly(np.asarray(x0, dtype=float), sun_cols[:, :n_fly], u0=u_prev, commit=True, wind=w, t0=t0)
+        s2, a2, _ = self.flyer.fly(s1[-1], sun_cols[:, n_fly:], commit=False, wind=w, t0=t0 + n_fly * self.flyer.dt)
         states, aux = np.vstack([s1, s2]), np.vstack([a1, a2])
         nodes = np.vstack([x0, states[steps_per_node - 1 :: steps_per_node]])
         per = aux.reshape(g.n_steps, steps_per_node, -1).mean(axis=1)
@@ -233,11 +239,11 @@ def make_planner(
     ``nmpc_solver`` reuses an :class:`~gcs_planner.nmpc.NmpcSolver` built beforehand (building
     takes about a second).  ``t_end``: the run's end, UNIX s (the day-optimal planner's horizon;
     required for it); ``log``: where it reports its day solves; ``wind``: the wind field the
-    NMPC knows (a :class:`sitl_aircraft.wind.WindField`; None: calm)."""
+    NMPC and the baselines know (a :class:`sitl_aircraft.wind.WindField`; None: calm)."""
     if name == "nmpc":
         return NmpcPlanner(params, sun, nmpc_config, solver=nmpc_solver, grid=grid, station=station, wind=wind)
     if name in ("orbit", "state-machine"):
-        return BaselinePlanner(params, name, sun, grid=grid, station=station)
+        return BaselinePlanner(params, name, sun, grid=grid, station=station, wind=wind)
     if name == "day-optimal":
         from gcs_planner.planners.day_optimal import DayOptimalPlanner
 

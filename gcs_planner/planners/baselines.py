@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -169,10 +169,13 @@ class BaselineFlyer:
         v, t_, a, b, _, _ = self.table.at("level", h_hold)
         return OrbitRef(v, 0.0, h_hold, 1.0, radius, t_, a, b)
 
-    def fly(self, x: np.ndarray, sun_cols: np.ndarray, *, u0: np.ndarray | None = None, commit: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def fly(self, x: np.ndarray, sun_cols: np.ndarray, *, u0: np.ndarray | None = None, commit: bool = True,
+            wind: Any = None, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fly ``sun_cols.shape[1]`` steps (a multiple of ``chunk``) from state ``x`` (7,) with
         the vehicle's autopilot (orbit law and command rate limits), the last command ``u0``
-        (default: the one this flyer left off with).
+        (default: the one this flyer left off with), in the wind field ``wind`` (a
+        :class:`sitl_aircraft.wind.WindField` taken at each chunk's starting altitude and each
+        step's time from UNIX ``t0``, as the truth flies it; None: calm air).
 
         Returns states after each step (n, 7), aux rows (n, 9) and stages (n,).  With
         ``commit=False`` the stage and command memory are restored afterwards (a prediction).
@@ -182,6 +185,7 @@ class BaselineFlyer:
         saved = (self.stage, self.h_level, self.u.copy(), self._sun_up)
         n = sun_cols.shape[1]
         sun = ca.DM(sun_cols)
+        field = None if wind is None or wind.calm else wind
         wind = ca.DM.zeros(2, self.chunk)
         xa = np.concatenate([np.asarray(x, dtype=float), self.u if u0 is None else np.asarray(u0, dtype=float)])
         states, aux, stages = np.empty((n, len(STATE))), np.empty((n, len(AUX))), np.empty(n, dtype=int)
@@ -191,6 +195,9 @@ class BaselineFlyer:
             rose = up and self._sun_up is False
             self._sun_up = up
             self.stage, self.h_level = next_stage(self.rule, self.stage, self.h_level, h, float(xa[AUGMENTED.E]), rose)
+            if field is not None:
+                wn, we = field.at(np.full(self.chunk, h), t0 + self.dt * (i0 + np.arange(self.chunk) + 0.5))
+                wind = ca.DM(np.vstack([wn, we]))
             xs, ax = self.loop.orbit(xa, self.reference(self.stage, h), sun[:, i0 : i0 + self.chunk], wind)
             states[i0 : i0 + self.chunk] = xs[AUGMENTED.state].T
             aux[i0 : i0 + self.chunk] = ax.T
