@@ -64,6 +64,9 @@ def test_the_wind_the_aircraft_holds_its_station_in() -> None:
     assert np.all(np.diff(w_turn) < 0.0) and np.all(w_turn < ENV.v_min)
     # about g R tan(5 deg) / (pi v_min): 27.7 m/s at h_min for the published aircraft and 3300 m
     assert w_turn[0] == pytest.approx(P.atmosphere.g * 3300.0 * math.tan(math.radians(5.0)) / (math.pi * ENV.v_min[0]))
+    # the numbers README gives: turning up to 27.7 m/s at h_min and 17.5 m/s at h_max, facing 32.6-40.8 and 51.5-68.1 m/s
+    assert (round(w_turn[0], 1), round(w_turn[-1], 1)) == (27.7, 17.5)
+    assert [round(float(v), 1) for v in (ENV.v_min[0], ENV.v_max[0], ENV.v_min[-1], ENV.v_max[-1])] == [32.6, 40.8, 51.5, 68.1]
     held = lambda w: float(ENV.excess(np.full(ENV.h.size, w), STATION.radius_hard)) <= 0.0  # noqa: E731
     assert held(0.0) and held(15.0) and held(0.5 * (ENV.v_min[0] + ENV.v_max[0]))
     assert not held(ENV.v_max[-1] + 1.0)  # faster than the aircraft anywhere
@@ -188,6 +191,10 @@ def test_a_forecast_from_a_windy_rehearsal_agrees_with_it(tmp_path: pathlib.Path
                  np.array([fl.states[name][k1] for name in STATE]), planner="state-machine", wind=parse_wind(str(profile)))
     assert f.summary()["E_min_MJ"] == pytest.approx(out["E_min_MJ"], abs=1e-9)
     assert float(np.interp(t[k], f.t, f.E)) / 1e6 == pytest.approx(fl.states["E"][k] / 1e6, rel=0.005)
+    # calm air's forecast of the same rehearsal misses it (the wind's downwind bank faces the morning sun)
+    calm = forecast(fl.recorded.vehicle_params, Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard), t[k1],
+                    np.array([fl.states[name][k1] for name in STATE]), planner="state-machine")
+    assert abs(float(np.interp(t[k], calm.t, calm.E)) / fl.states["E"][k] - 1.0) > 0.02
 
 
 def test_a_sweep_at_the_50th_and_90th_percentile_separates_battery_from_wind(tmp_path: pathlib.Path,
