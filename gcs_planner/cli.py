@@ -260,6 +260,11 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
     if args.signing_key and args.no_signing:
         raise ConfigError("give --signing-key FILE or --no-signing, not both")
+    if getattr(args, "wind", None) is not None:  # one line before waiting for a vehicle (the site's climatology: when flown)
+        from sitl_aircraft.params import load_params
+        from sitl_aircraft.wind import parse_wind
+
+        parse_wind(args.wind, site=load_params(args.aircraft or "martin2018").site)
     key = read_signing_key(args.signing_key) if args.signing_key else None
     from gcs_planner.standard_fly import fly_standard, resolve_autopilot
 
@@ -438,6 +443,11 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     else:  # fly: the running vehicle's clock is the start, its pace is detected
         sp.set_defaults(season=None, date=None, start=None, start_hours=None, speedup=None, lockstep=None)
         _add_site_radius(sp, run=True, planner_only=True)
+        sp.add_argument("--wind", default=None, metavar="FIELD",
+                        help="the wind the ground station knows: calm (default), SPEED@FROM_DEG (15@270: 15 m/s from the west), "
+                             "climatology[:P] (the built-in climatology at the site and date, speed percentile P) or FILE.csv "
+                             "(altitude_m,speed_mps,from_deg[,time_utc]); the planners and forecasts fly it, and a wind no "
+                             "altitude holds the station in ends the run (recorded in /config)")
     sp.add_argument("--planner", choices=list(PLANNERS), default=None, help=f"planner (default {planner_default})")
     sp.add_argument("--hours", type=float, default=None, metavar="H", help="vehicle time to fly, h (default 24)")
     sp.add_argument("--out", default=None, metavar="DIR", help="directory of the recording (default: logs)")

@@ -621,6 +621,8 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None, live: 
     cfg = dataclasses.replace(cfg, signing=signing_key is not None)
     params = cfg.vehicle_params()
     station = cfg.station.resolve(params)
+    if cfg.wind is not None:  # the wind the ground station knows: one line now, not after connecting
+        parse_wind(cfg.wind, site=params.site)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     mcap = cfg.out_dir / cfg.mcap_name if cfg.mcap_name else reserve_name(cfg.out_dir, f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}")
     stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop

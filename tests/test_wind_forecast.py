@@ -247,3 +247,34 @@ def test_a_bad_sweep_wind_is_one_line(tmp_path: pathlib.Path, capsys: pytest.Cap
     assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--json"]) == 2
     err = capsys.readouterr().err
     assert "percentile" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_fly_knows_the_wind_it_is_given(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``fly --wind FIELD``: the ground station flying a running (lockstep) vehicle knows the
+    field, ends the run when a gale within its horizon leaves no altitude that holds the
+    station (exit 1, station_held false, from when), and records the field in /config, so a
+    forecast from the recording flies it by default; a bad field is one line before connecting."""
+    from gcs_planner.rehearse import free_udp_port
+
+    t0 = start_utc(P, season="winter")
+    path = _ramp(tmp_path / "gale.csv", t0 + 330.0, t0 + 331.0)
+    expect = _lost_from(t0 + 330.0, t0 + 331.0)
+    port = free_udp_port()
+    veh = subprocess.Popen([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--season", "winter",
+                            "--lockstep", "--hours", "1", "--wind", str(path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        gcs = _cli("fly", "--connect", f"udpin:127.0.0.1:{port}", "--hours", "0.5", "--planner", "orbit", "--wind", str(path),
+                   "--out", str(tmp_path), "--quiet", "--json", timeout=120)
+    finally:
+        veh.terminate()
+        veh.communicate(timeout=10)
+    assert gcs.returncode == 1, gcs.stderr
+    s = json.loads(gcs.stdout)
+    lost = dt.datetime.fromisoformat(s["t_station_lost_utc"].replace("Z", "+00:00")).timestamp()
+    assert s["station_held"] is False and s["aborted"].startswith("station lost from") and 0.0 <= lost - expect <= 1.0, s
+    assert main(["forecast", "--from", s["mcap"], "--at", "0", "--json"]) == 0
+    f = json.loads(capsys.readouterr().out)
+    assert f["wind"] == str(path) and f["station_held"] is False
+    bad = _cli("fly", "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--wind", "15@", "--out", str(tmp_path), timeout=20)
+    assert bad.returncode == 2 and "SPEED@FROM_DEG" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

@@ -265,7 +265,8 @@ def start_from_recording(path: Path, at_h: float | None, aircraft: str | None = 
         raise ForecastError(f"{path}: no /config record (an older recording): its aircraft is unknown")
     t_k, x = pick
     vc = rc.vehicle_config
-    wind = str(vc.disturbances.wind) if vc is not None else None  # the truth's wind field, as recorded
+    # the truth's wind field as recorded (a rehearsal's vehicle), else the one the ground station knew (fly --wind)
+    wind = str(vc.disturbances.wind) if vc is not None else (rc.rehearsal or {}).get("wind")
     return ForecastStart(t_k, x, rc.vehicle_params, Station(*rc.station_radii()), f"{path} at {(t_k - t0) / 3600.0:.3f} h",
                          planner=str(config.get("planner") or "") or None, wind=wind)
 
