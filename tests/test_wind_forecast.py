@@ -278,3 +278,20 @@ def test_fly_knows_the_wind_it_is_given(tmp_path: pathlib.Path, capsys: pytest.C
     assert f["wind"] == str(path) and f["station_held"] is False
     bad = _cli("fly", "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--wind", "15@", "--out", str(tmp_path), timeout=20)
     assert bad.returncode == 2 and "SPEED@FROM_DEG" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_the_report_shows_the_wind_and_the_drift(tmp_path: pathlib.Path) -> None:
+    """A 0.2 h orbit rehearsal in 15 m/s from the west: the report's summary has its wind, the
+    station held, and the drift of the orbit downwind (the wind blows to 90 deg: the drift has
+    an eastward part; the clockwise orbit law's lag turns it south of east)."""
+    from gcs_planner.tools.report import make_report
+
+    res = _cli("rehearse", "--planner", "orbit", "--hours", "0.2", "--wind", "15@270", "--out", str(tmp_path), "--quiet", "--json")
+    s = json.loads(res.stdout)
+    make_report([pathlib.Path(s["mcap"])], tmp_path / "report")
+    text = (tmp_path / "report" / "summary.md").read_text()
+    assert "## Wind and drift" in text
+    row = next(line for line in text.splitlines() if line.startswith("| `") and "15@270" in line).split("|")
+    held, drift, bearing = row[3].strip(), float(row[6]), float(row[7])
+    assert held == "yes" and drift > 100.0 and 0.0 < bearing < 180.0, row

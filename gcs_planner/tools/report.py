@@ -17,14 +17,17 @@ geometric sunrise and sunset of :class:`sitl_aircraft.sun.SunTable`, as
   health: states received per minute and the summary's counters (plans flown and refused,
   time in LOITER, stalls, frames dropped, states rejected).
 * ``path_<label>.png``: the path from above and in 3D with the direction toward the sun
-  (Figs. 9-10).
+  (Figs. 9-10); in a wind, its field in the title and the drift (the station centre to the
+  flight's mean position) drawn from above.
 * ``orbit_<label>.png``: one orbit in detail (default 2 h after the start, 8 min): the path
   from above coloured by solar power with a golden pointer toward the sun, and panels of
   airspeed, angle of attack, bank, thrust and altitude (Fig. 11).
 * ``summary.md`` (with a coverage table for a recording with ``/mission/coverage``): the Table-12 numbers (maximum total energy, final battery and final total
   energy in MJ and kWh, improvement over an orbit recording of the same season), the clock
   times (start, sunrise, sunset, the detailed orbit's window as the figure shows it), the
-  state of charge, the link's health and the solver statistics of every recording.
+  state of charge, the link's health and the solver statistics of every recording; with a
+  wind, or a station lost, the wind and drift (the field flown, station held and from when it
+  was lost, the farthest and the mean position's distance from the centre and its bearing).
 
 Total energy is E + m g (h - h_min) (the paper's battery plus potential energy). Legends name
 the planner and season (``/config`` keys ``planner`` and ``season``, else the file name).
@@ -45,6 +48,7 @@ import numpy as np
 from gcs_planner.log.flight import Flight, load_flight, sun_vectors
 
 __all__ = ["LINK_COUNTERS", "ORBIT_WINDOW_S", "ReportError", "SunTimes", "add_cli", "make_report", "orbit_window_text", "summary_rows",
+           "recorded_wind",
            "sun_times", "telemetry_gaps"]
 
 #: Length of the detailed orbit window [s] (the paper's orbit lasts about 8 min).
@@ -528,8 +532,14 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     ax3.set_ylabel("north [km]")
     ax3.set_zlabel("altitude [km]")
     ax3.set_title("in 3D (golden: toward the sun)")
+    wind = recorded_wind(f)
+    drift = _wind_row(f)
+    if wind != "calm":
+        ax.plot([0.0, float(np.nanmean(east))], [0.0, float(np.nanmean(north))], "-", color="tab:red", lw=1.5,
+                label=f"drift {drift['drift_m']:.0f} m")
+        ax.legend(fontsize=7, loc="lower left")
     fig.suptitle(f"Flight path: {f.label} (cf. Figs. 9-10; sun at {_clock_text(t_sun, clock.offset_h)} local, "
-                 f"{_clock_text(t_sun)} UTC)")
+                 f"{_clock_text(t_sun)} UTC)" + (f"; wind {wind}" if wind != "calm" else ""))
     _save(fig, out / f"path_{slug}.png", written)
 
 
@@ -658,6 +668,7 @@ def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
             "truncated": f.truncated,
             "improvement_kWh": None,
             **_coverage_row(f),
+            **_wind_row(f),
         })
     for row in rows:
         if row["planner"] == "orbit":
@@ -667,6 +678,29 @@ def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
         if ref is not None:
             row["improvement_kWh"] = (row["TE_end_MJ"] - ref["TE_end_MJ"]) / _MJ_PER_KWH
     return rows
+
+
+def recorded_wind(f: Flight) -> str:
+    """The wind a recording was flown in, as its ``/config`` records it: the vehicle's
+    ``[disturbances] wind`` (a rehearsal's truth), else the one the ground station knew
+    (``fly --wind``), else calm."""
+    rc = f.recorded
+    vc = getattr(rc, "vehicle_config", None)
+    if vc is not None:
+        return str(vc.disturbances.wind)
+    return str((getattr(rc, "rehearsal", None) or {}).get("wind") or "calm")
+
+
+def _wind_row(f: Flight) -> dict[str, Any]:
+    """The wind keys of a summary row: ``wind`` (:func:`recorded_wind`), ``station_held`` and
+    ``t_station_lost_utc`` (the recording's ``/summary``; None without), and the drift of the
+    orbit: ``drift_m``, how far the mean position of the flight is from the station centre, and
+    ``drift_to_deg``, toward which bearing (deg clockwise from north; None within 1 m)."""
+    summ = f.summary or {}
+    x, y = float(np.nanmean(f.states["x"])), float(np.nanmean(f.states["y"]))
+    drift = math.hypot(x, y)
+    return {"wind": recorded_wind(f), "station_held": summ.get("station_held"), "t_station_lost_utc": summ.get("t_station_lost_utc"),
+            "drift_m": drift, "drift_to_deg": (math.degrees(math.atan2(y, x)) % 360.0) if drift >= 1.0 else None}
 
 
 def _coverage_row(f: Flight) -> dict[str, Any]:
@@ -753,6 +787,21 @@ def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures:
             f"| {_n(r['solve_s_p95'], '.3f')} | {_n(r['solve_s_max'], '.3f')} "
             f"| {_n(r['iterations_mean'], '.1f')} | {_n(r['iterations_max'], 'd') if r['iterations_max'] is not None else '—'} |"
         )
+    if any(r["wind"] != "calm" or r["station_held"] is False for r in rows):
+        lines += [
+            "",
+            "## Wind and drift",
+            "",
+            ("The wind each recording was flown in (its `/config`), whether the station was held (its `/summary`), "
+             "and the drift: how far the mean position of the flight is from the station centre, and toward which bearing."),
+            "",
+            "| recording | wind | station held | lost from (UTC) | max distance [m] | drift [m] | drift toward [deg] |",
+            "|---|---|---|---|--:|--:|--:|",
+        ]
+        for r in rows:
+            held = "—" if r["station_held"] is None else ("yes" if r["station_held"] else "**no**")
+            lines.append(f"| `{r['file']}` | {r['wind']} | {held} | {r['t_station_lost_utc'] or '—'} | {r['max_radius_m']:.0f} "
+                         f"| {r['drift_m']:.0f} | {_n(r['drift_to_deg'], '.0f')} |")
     covered = [r for r in rows if r["coverage_kms"] is not None]
     if covered:
         lines += [
