@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     from gcs_planner.nmpc import NmpcConfig, NmpcSolver
     from gcs_planner.nmpc.compiled import CACHE_ENV
-    from gcs_planner.nmpc.standalone import run_day
+    from gcs_planner.runs.standalone import run_day
     from sitl_aircraft.params import load_params
 
     p, cfg = load_params(), NmpcConfig()

@@ -23,11 +23,12 @@ import sys
 import tempfile
 from pathlib import Path
 
-from gcs_planner import rehearse as rehearse_mod
+from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.flood import flood_process
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC
-from gcs_planner.rehearse import RehearsalConfig, rehearse
+from gcs_planner.run_settings import RehearsalConfig
+from gcs_planner.runs.rehearse import rehearse
 
 
 def run(cfg: RehearsalConfig, frames: int, rate: float, seed: int, delay_s: float = 3.0) -> tuple[dict, int]:

@@ -1,7 +1,7 @@
 """The default forecast against the NMPC that flies: the same night, asked at every hour.
 
 For each case the NMPC is flown in its loop on the 1 s truth (the in-memory loop of
-``python -m gcs_planner.nmpc.standalone``, whose battery equals a rehearsal's within 1 kJ), or
+``python -m gcs_planner.runs.standalone``, whose battery equals a rehearsal's within 1 kJ), or
 read from a rehearsal's recording (``--mcap``); then from its state at 0, 3, 6, ... 21 h the
 default forecast (``planner="nmpc"``, the NMPC's day model) is asked through the coming night,
 and compared with what the flown day then did over the same window:
@@ -44,7 +44,7 @@ CASES = {  # season, hours flown, aircraft overrides
 def fly_nmpc(season: str, hours: float, params):
     """The NMPC flown in its loop: (t, states) of the 1 s truth.  A run whose battery runs
     out flies its best-effort glide to the run's end (the loop's battery_empty)."""
-    from gcs_planner.nmpc.standalone import run_day
+    from gcs_planner.runs.standalone import run_day
 
     r = run_day(season, hours, params=params)
     if r.loop.battery_empty is not None:

@@ -7,7 +7,7 @@ Prints the end-of-day battery and total energy, the maximum distance from the st
 per-solve wall time p50/p95/max, IPOPT iterations, failures and how far the plans' promised
 energy is from what the truth model delivered.  The loop is :class:`gcs_planner.loop.PlannerLoop`
 (the one that flies: state prediction, failure policy, plan acceptance by the vehicle's
-autopilot), see :mod:`gcs_planner.nmpc.standalone`.
+autopilot), see :mod:`gcs_planner.runs.standalone`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import json
 import sys
 
 from gcs_planner.nmpc import TRANSCRIPTIONS, NmpcConfig
-from gcs_planner.nmpc.standalone import run_day
+from gcs_planner.runs.standalone import run_day
 
 TARGETS = {"E_end_MJ": 33.0, "max_radius_m": 3300.0, "solve_s_p95": 0.25}
 

@@ -132,16 +132,16 @@ def run_rehearsal(*, site: str | None = None, progress: bool = False, **options:
     """A day in the loop, as ``gcs-planner rehearse``: the SITL vehicle as a subprocess on
     loopback, the planner, an MCAP recording; returns the summary (the ``--json`` object: its
     ``mcap`` is the recording's path).  ``options`` are the fields of
-    :class:`gcs_planner.rehearse.RehearsalConfig` (``planner``, ``hours``, ``season``, ``date``,
+    :class:`gcs_planner.runs.rehearse.RehearsalConfig` (``planner``, ``hours``, ``season``, ``date``,
     ``start``, ``start_offset_h``, ``out_dir``, ``aircraft``, ...); ``site``
     ``"LAT,LON[,UTC_OFFSET_H]"`` as on the command line.
 
     Raises:
-        sitl_aircraft.params.ConfigError: a bad option; gcs_planner.rehearse.RehearsalError: the
+        sitl_aircraft.params.ConfigError: a bad option; gcs_planner.runs.rehearse.RehearsalError: the
         vehicle did not come up.
     """
-    from gcs_planner.rehearse import RehearsalConfig
-    from gcs_planner.rehearse import rehearse as run
+    from gcs_planner.run_settings import RehearsalConfig
+    from gcs_planner.runs.rehearse import rehearse as run
     from sitl_aircraft.mission import parse_site
 
     if "out_dir" in options:
@@ -166,7 +166,8 @@ def forecast_from(recording: str | pathlib.Path, *, at_h: float | None = None, p
     """
     from gcs_planner.forecast.cli import start_from_recording
     from gcs_planner.forecast.model import forecast as run, planner_of_run
+    from gcs_planner.runs.standalone import fly_nmpc_loop
 
     start = start_from_recording(pathlib.Path(recording), at_h)
     return run(start.params, start.station, start.t, start.state_for(start.params), planner=planner or planner_of_run(start.planner), hours=hours,
-               reserve_soc=reserve_soc)
+               reserve_soc=reserve_soc, fly_loop=fly_nmpc_loop)

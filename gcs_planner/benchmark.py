@@ -36,7 +36,8 @@ def run_benchmark(season: str = "winter", hours: float = 24.0, out: Path = Path(
     """Fly the plain loop (unless ``plain`` is False) and the rehearsal; return both summaries,
     the ratio and the verdict of each target."""
     from gcs_planner.nmpc.plain_loop import plain_day
-    from gcs_planner.rehearse import RehearsalConfig, rehearse
+    from gcs_planner.run_settings import RehearsalConfig
+    from gcs_planner.runs.rehearse import rehearse
 
     res: dict[str, Any] = {"season": season, "hours": hours}
     if plain:

@@ -17,7 +17,7 @@ import warnings
 from typing import Any, Callable, Sequence
 
 from sitl_aircraft.cli import DefaultsHelpFormatter, Parser
-from sitl_aircraft.mission import SEASONS, season
+from sitl_aircraft.mission import SEASONS, season, utc_iso
 from sitl_aircraft.params import ConfigError, load_params
 
 from gcs_planner import __version__
@@ -71,7 +71,7 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
     case = args.date or (f"from {args.start}" if args.start else (args.season or "winter"))
     res = fly_baseline(p, season(args.season or "winter") if args.date is None and args.start is None else None, args.kind,
                        hours=args.hours, climb_gamma=math.radians(args.climb_deg), t_start=t0, station=station)
-    t_iso = dt.datetime.fromtimestamp(t0, dt.timezone.utc).isoformat().replace("+00:00", "Z")
+    t_iso = utc_iso(t0)
     s = {**res.summary(), "date": args.date, "t_start_utc": t_iso, "latitude_deg": p.site.latitude_deg,
          "longitude_deg": p.site.longitude_deg, "utc_offset_h": p.site.utc_offset_h, "station_radius_m": station.radius}
     if args.json:
@@ -105,7 +105,7 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
     options given on the command line on top."""
     from pathlib import Path
 
-    from gcs_planner.rehearse import RehearsalConfig
+    from gcs_planner.run_settings import RehearsalConfig
 
     from gcs_planner.planning_config import PlanningConfig, load_planning_config
 
@@ -126,7 +126,7 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         if objective is not None and objective != "energy":  # a surveillance rehearsal (docs/survey.md, "In the loop")
             from sitl_aircraft.params import load_params
 
-            from gcs_planner.rehearse import survey_start, surveillance_nmpc
+            from gcs_planner.runs.rehearse import survey_start, surveillance_nmpc
 
             params = load_params(_opt(args, "aircraft"))
             if _site_overrides(args):
@@ -208,7 +208,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     import shutil
     import tempfile
 
-    from gcs_planner.rehearse import print_summary, rehearse
+    from gcs_planner.runs.rehearse import print_summary, rehearse
 
     from gcs_planner.live import open_live
 
@@ -254,14 +254,14 @@ def _run_ok(s: dict[str, Any]) -> bool:
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
-    from gcs_planner.rehearse import fly, print_summary
+    from gcs_planner.runs.rehearse import fly, print_summary
 
     from sitl_aircraft.cli import read_signing_key
 
     if args.signing_key and args.no_signing:
         raise ConfigError("give --signing-key FILE or --no-signing, not both")
     key = read_signing_key(args.signing_key) if args.signing_key else None
-    from gcs_planner.standard_fly import fly_standard, resolve_autopilot
+    from gcs_planner.runs.standard_fly import fly_standard, resolve_autopilot
 
     autopilot = args.autopilot
     if autopilot == "auto" and args.connect.startswith("tcp:"):
@@ -297,7 +297,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 def _cmd_recover(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from gcs_planner.log.reader import RecordingError, recover
+    from gcs_planner.log.reader import RecordingError
+    from gcs_planner.tools.recover import recover
 
     src = Path(args.log)
     dst = Path(args.output) if args.output else src.with_name(src.stem + ".recovered.mcap")
@@ -577,8 +578,10 @@ def _parser() -> argparse.ArgumentParser:
     from gcs_planner.log import importer
     from gcs_planner.live import layout as live_layout
 
-    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect, survey_cli, importer, wind, live_layout):
+    for mod in (replay, export, report, sweep_cli, dialect, survey_cli, importer, wind, live_layout):
         mod.add_cli(add)
+    forecast_cli.add_cli(add, fly_loop=_fly_nmpc_loop)
+    dayopt_cli.add_cli(add, fly_seed=_nmpc_seed)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
     sp.add_argument("log", help="the (possibly truncated) .mcap file")
@@ -586,6 +589,20 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--force", action="store_true", help="overwrite the output file")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     return ap
+
+
+def _fly_nmpc_loop(*args: Any, **kwargs: Any) -> Any:
+    """:func:`gcs_planner.runs.standalone.fly_nmpc_loop`, imported when a forecast flies it."""
+    from gcs_planner.runs.standalone import fly_nmpc_loop
+
+    return fly_nmpc_loop(*args, **kwargs)
+
+
+def _nmpc_seed(*args: Any, **kwargs: Any) -> Any:
+    """:func:`gcs_planner.runs.standalone.nmpc_seed`, imported when the day optimizer flies it."""
+    from gcs_planner.runs.standalone import nmpc_seed
+
+    return nmpc_seed(*args, **kwargs)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -600,7 +617,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from gcs_planner.log.reader import RecordingError
     from gcs_planner.log.run_config import AssumedConfigWarning, RunConfigError
     from gcs_planner.log.writer import RecorderError
-    from gcs_planner.rehearse import RehearsalError
+    from gcs_planner.runs.rehearse import RehearsalError
     from gcs_planner.live import LiveError
 
     args = _parser().parse_args(argv)

@@ -1,6 +1,6 @@
 """Test hooks of the ground station: failures injected on purpose, never configuration.
 
-A :class:`FaultInjection` is handed to :func:`gcs_planner.rehearse.rehearse` or
+A :class:`FaultInjection` is handed to :func:`gcs_planner.runs.rehearse.rehearse` or
 :class:`gcs_planner.loop.PlannerLoop` by a test or a study of the failure policy; it is not
 part of any configuration file and is not recorded in ``/config`` (a recording of a faulted
 run says so in its events: every injected failure is a ``solver-failure`` or

@@ -313,6 +313,7 @@ class VehicleLink:
         self.heartbeat: Any = None
         self.heartbeat_wall: float | None = None
         self.params: dict[str, float] = {}
+        self.drains_while_solving = True  # frames arrive while the planner solves: the loop reads them then
         self._acks: dict[int, Any] = {}
         self._in_flight: set[int] = set()  # plan ids between start_plan and finish_plan
         self.acks_ignored = 0  # HALE_PLAN_ACKs for plan ids not in flight (stale, duplicated or forged)

@@ -53,7 +53,9 @@ from sitl_aircraft.trajectory import Trajectory
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.forecast.in_loop import LoopForecaster
 from gcs_planner.forecast.model import planner_of_run
-from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
+from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError
+from gcs_planner.run_settings import LoopConfig
+from gcs_planner.seams import PlannerLink, RecordSink
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
 from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
@@ -81,25 +83,6 @@ DRAIN_BATCH = 100
 DRAIN_AFTER_S = 1.0
 #: The thread waits at most this long, wall s, for each batch of frames.
 DRAIN_WAIT_S = 0.005
-
-
-@dataclass(frozen=True)
-class LoopConfig:
-    """Timing of the loop (vehicle-time seconds unless ``_wall``)."""
-
-    grid: TimingGrid = field(default_factory=TimingGrid)  # node step and re-plan period
-    lockstep: bool = True
-    lead_s: float = 40.0  # --speedup: start planning this long before the next plan is due
-    min_lead_s: float = 8.0  # --speedup: a plan must reach the vehicle this long before its start
-    state_timeout_wall: float = 30.0
-    forecast_period_s: float = 600.0  # energy forecast through the coming night this often (0: never)
-    reserve_soc: float = 0.0  # the forecasts' reserve, fraction of capacity
-
-    def __post_init__(self) -> None:
-        if not (self.forecast_period_s == 0.0 or 60.0 <= self.forecast_period_s <= 86400.0):
-            raise ValueError(f"forecast_period_s = {self.forecast_period_s!r} must be 0 (off) or in [60, 86400] s")
-        if not (0.0 <= self.reserve_soc < 1.0):
-            raise ValueError(f"reserve_soc = {self.reserve_soc!r} must be in [0, 1)")
 
 
 @dataclass
@@ -164,12 +147,12 @@ class PlannerLoop:
 
     def __init__(
         self,
-        link: VehicleLink,
+        link: PlannerLink,
         planner: Planner,
         params: AircraftParams,
         sun: SunTable,
         *,
-        recorder: Recorder | None = None,
+        recorder: RecordSink | None = None,
         config: LoopConfig = LoopConfig(),
         station: Station | None = None,
         faults: FaultInjection = NO_FAULTS,
@@ -181,7 +164,7 @@ class PlannerLoop:
         self.cfg = config
         self.faults = faults  # test hook
         self.progress = progress
-        self.predictor = StatePredictor(params, sun, wind=getattr(planner, "wind", None))
+        self.predictor = StatePredictor(params, sun, wind=planner.wind)
         self.orbit = BaselinePlanner(params, "orbit", sun, grid=config.grid, station=station) if planner.name != "orbit" else planner
         self.result = LoopResult()
         self._plan_id = 0
@@ -198,9 +181,8 @@ class PlannerLoop:
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
         self._drained = -math.inf
         self.drains = 0  # link drains during planner calls (while the solver works or on the thread)
-        hook = getattr(planner, "set_iteration_hook", None)
-        if hook is not None and isinstance(link, VehicleLink):
-            hook(self._drain)
+        if planner.set_iteration_hook is not None and link.drains_while_solving:
+            planner.set_iteration_hook(self._drain)
 
     def _drain(self) -> None:
         """Between IPOPT iterations: read (and record) what the link holds, at most every
@@ -217,7 +199,7 @@ class PlannerLoop:
         pumps the MAVLink link: the main thread is inside the solver then and touches neither
         the link nor the recorder.  The in-memory link is pumped by the loop alone (it flies its
         vehicle when pumped)."""
-        if not isinstance(self.link, VehicleLink):
+        if not self.link.drains_while_solving:
             yield
             return
         stop = threading.Event()
@@ -253,12 +235,10 @@ class PlannerLoop:
             self._write(FORECAST_TOPIC, rec.as_dict(), t)
             if self.on_forecast is not None:
                 self.on_forecast(rec.as_dict())
-            uplink = getattr(self.link, "send_forecast", None)  # the vehicle shows it to stock ground stations (the memory link has none)
-            if uplink is not None:
-                try:
-                    uplink(rec.as_dict())
-                except OSError as exc:  # a link that cannot send now: the next forecast tries again
-                    log.warning("forecast not uplinked: %s", exc)
+            try:  # the vehicle shows it to stock ground stations
+                self.link.send_forecast(rec.as_dict())
+            except OSError as exc:  # a link that cannot send now: the next forecast tries again
+                log.warning("forecast not uplinked: %s", exc)
             if not rec.survives and self._survives is not False:
                 text = (f"FORECAST: the battery does not last through the night (margin {rec.margin_MJ:+.2f} MJ, "
                         f"lowest {rec.E_min_MJ:.2f} MJ at {rec.t_min_utc}, state machine)")
@@ -297,9 +277,9 @@ class PlannerLoop:
             return out, rec
         out = self._call(self.planner.plan, x0, u_prev, t0, inject)
         first_status = out.status if out is not None else "none"
-        if (out is None or not out.success) and hasattr(self.planner, "plan_cold"):
+        if (out is None or not out.success) and self.planner.plan_cold is not None:
             attempts, policy = 2, "cold-retry"
-            out = self._call(getattr(self.planner, "plan_cold"), x0, u_prev, t0, inject)
+            out = self._call(self.planner.plan_cold, x0, u_prev, t0, inject)
         if out is None or not out.success:
             prev = self._prev.trajectory if self._prev is not None else None
             if prev is not None and prev.t_end - t0 >= self.cfg.grid.shift_s:
@@ -468,7 +448,7 @@ class PlannerLoop:
                           self._wait_s, f"vehicle time {t:.0f}")
             return True
         except LinkTimeout:
-            heard = getattr(link, "heartbeat_wall", None)
+            heard = link.heartbeat_wall
             if heard is None or time.monotonic() - heard > self.cfg.state_timeout_wall or link.state is None:
                 raise
             return False
@@ -505,7 +485,7 @@ class PlannerLoop:
         """Lockstep: wait for the vehicle at most half its LS_GRACE (read from its parameters),
         so a re-plan reaches it before its own grace runs out into LOITER; at most
         ``state_timeout_wall``.  Paced: ``state_timeout_wall``."""
-        grace = (getattr(self.link, "params", None) or {}).get("LS_GRACE")
+        grace = self.link.params.get("LS_GRACE")
         self._wait_s = self.cfg.state_timeout_wall
         if self.cfg.lockstep and grace is not None and math.isfinite(grace) and grace > 0:
             self._wait_s = max(0.05, min(self.cfg.state_timeout_wall, 0.5 * float(grace)))
@@ -643,7 +623,6 @@ class PlannerLoop:
             self.forecaster.close()
         self.result.max_radius = self.link.max_radius
         self.result.interrupted = should_stop()
-        hook = getattr(self.planner, "set_iteration_hook", None)
-        if hook is not None:
-            hook(None)  # the solver may outlive this loop and its link
+        if self.planner.set_iteration_hook is not None:
+            self.planner.set_iteration_hook(None)  # the solver may outlive this loop and its link
         return self.result

@@ -5,7 +5,7 @@
 ``wait_state``, ``state_at``, ``start_plan`` / ``finish_plan`` / ``send_plan``, ``set_mode``,
 ``event`` / ``events``, ``discontinuities``, ``max_radius``) with the same semantics, for a
 :class:`MemoryVehicle` that lives in the same process.  So tuning the NMPC in memory
-(:mod:`gcs_planner.nmpc.standalone`) runs the loop, the state prediction, the failure policy
+(:mod:`gcs_planner.runs.standalone`) runs the loop, the state prediction, the failure policy
 and the plan acceptance that fly.
 
 The vehicle is the SITL's, in lockstep and in vehicle time only (no threads, sockets or wall
@@ -315,6 +315,9 @@ class MemoryLink:
         self._statustext: collections.deque[str] = collections.deque(maxlen=200)
         self._mode: str | None = None
         self._vehicle_time: float | None = None
+        self.heartbeat_wall: float | None = None  # no heartbeats in memory
+        self.params: dict[str, float] = {}  # nor parameters: the loop keeps its own state timeout
+        self.drains_while_solving = False  # the vehicle flies only when pumped
 
     # -- what the vehicle sent ------------------------------------------------------------------
     @property
@@ -360,9 +363,10 @@ class MemoryLink:
                            mav_severity=int(sev))
         return len(box)
 
-    def pump(self, timeout: float = 0.0) -> int:
+    def pump(self, timeout: float = 0.0, max_frames: int = 5000) -> int:
         """Let the vehicle fly to its hold point and read what it sent; returns the number of
-        messages read (``timeout`` is ignored: nothing is waited for)."""
+        messages read (``timeout`` and ``max_frames`` are ignored: nothing is waited for, all
+        is read)."""
         self.vehicle.advance()
         return self._handle_outbox()
 
@@ -429,6 +433,10 @@ class MemoryLink:
 
     def send_plan(self, plan: Trajectory, **kw: Any) -> UplinkReport:
         return self.finish_plan(self.start_plan(plan), **kw)
+
+    def send_forecast(self, summary: dict[str, Any]) -> bool:
+        """The in-process vehicle shows no forecast: False."""
+        return False
 
     # -- lifetime -------------------------------------------------------------------------------
     def close(self) -> None:

@@ -280,6 +280,7 @@ class StandardLink:
         self.heartbeat: Any = None
         self.heartbeat_wall: float | None = None
         self.params: dict[str, float] = {}
+        self.drains_while_solving = False  # read between solves and in every wait (its setpoints go out then)
         self._msgs: dict[str, tuple[Any, float, float]] = {}  # type -> (message, wall, vehicle boot s when it arrived)
         self._boot_now = -math.inf  # the newest time_boot_ms heard, s
         self._boot_offset: float | None = None  # UNIX s at boot 0 (SYSTEM_TIME)
@@ -957,6 +958,10 @@ class StandardLink:
         with self._pump_lock:
             self._guide()
         return self.finish_plan(up, **kw)
+
+    def send_forecast(self, summary: dict[str, Any]) -> bool:
+        """A stock autopilot has no place for the ground station's night forecast: False."""
+        return False
 
     # -- lifetime ---------------------------------------------------------------------------
     def settle(self, timeout_s: float = 2.0) -> None:

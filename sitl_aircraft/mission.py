@@ -16,7 +16,7 @@ from typing import Any
 from .params import AircraftParams, ConfigError, Site
 
 __all__ = ["Season", "SEASONS", "season", "dawn_utc", "sunrise_utc", "local_midnight_utc", "parse_date", "parse_site", "check_start", "START_RANGE",
-           "parse_start", "start_utc", "utc_offset_of", "TimingGrid", "Station"]
+           "parse_start", "start_utc", "utc_iso", "utc_offset_of", "TimingGrid", "Station"]
 
 
 def _f(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
@@ -136,6 +136,12 @@ def check_start(t: float, what: str = "start") -> float:
     if not (lo <= t <= hi):  # NaN fails too
         raise ConfigError(f"{what} {_utc_text(t)} is out of range [2000-01-01, 2099-12-01] UTC")
     return t
+
+
+def utc_iso(t: float) -> str:
+    """ISO 8601 UTC of UNIX time ``t`` [s], microseconds kept, ``Z`` for UTC
+    (``2024-01-15T14:03:00Z``): how every summary, record and command line writes a time."""
+    return dt.datetime.fromtimestamp(t, dt.timezone.utc).isoformat().replace("+00:00", "Z")
 
 
 def _utc_text(t: float) -> str:

@@ -89,10 +89,10 @@ def _night_t0() -> float:
 
 
 def test_the_in_memory_loop_flies_an_emptied_battery_to_its_normal_end():
-    """run_day (gcs_planner.nmpc.standalone) with a battery that empties in the first minutes:
+    """run_day (gcs_planner.runs.standalone) with a battery that empties in the first minutes:
     the in-memory vehicle accepts the glide below the band as the SITL does, so the run ends at
     its normal time with battery_empty, the truth recorded to the end (it raised LinkTimeout)."""
-    from gcs_planner.nmpc.standalone import run_day
+    from gcs_planner.runs.standalone import run_day
     from sitl_aircraft.layout import STATE
     from sitl_aircraft.params import apply_overrides
 

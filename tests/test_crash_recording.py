@@ -25,7 +25,8 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.log.reader import open_recording, recover
+from gcs_planner.log.reader import open_recording
+from gcs_planner.tools.recover import recover
 from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC
 
 
@@ -84,7 +85,7 @@ def _onboard_times(path: Path) -> list[float]:
 @pytest.mark.slow
 @pytest.mark.parametrize("kill_after_s,long_solves", [(k, False) for k in KILLS] + [(0.9, True), (4.1, True)])
 def test_kill_9_of_a_lockstep_rehearsal_keeps_the_vehicles_flight_and_its_config(tmp_path, kill_after_s, long_solves):
-    script = ("from pathlib import Path\nfrom gcs_planner.rehearse import RehearsalConfig, rehearse\n"
+    script = ("from pathlib import Path\nfrom gcs_planner.run_settings import RehearsalConfig\nfrom gcs_planner.runs.rehearse import rehearse\n"
               + (LONG_SOLVES if long_solves else "") +
               "if __name__ == '__main__':\n"
               f"    rehearse(RehearsalConfig(planner='nmpc', hours=6.0, out_dir=Path({str(tmp_path)!r}), progress=False))\n")

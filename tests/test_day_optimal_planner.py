@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_planner.nmpc.standalone import run_day
-from gcs_planner.planners import PLANNERS, make_planner
-from gcs_planner.planners.day_optimal import DayOptimalPlanner
+from gcs_planner.dayopt.planner import DayOptimalPlanner
+from gcs_planner.planners import PLANNERS
+from gcs_planner.runs.planners import make_planner
+from gcs_planner.runs.standalone import nmpc_seed, run_day
 from sitl_aircraft.layout import STATE
 
 
@@ -19,8 +20,11 @@ def test_day_optimal_is_a_planner_and_needs_the_runs_end(params):
     t0 = dawn_utc(season("winter"), params.site)
     sun = SunTable.compute(params.site, params.solar, t0, t0 + 7200.0)
     with pytest.raises(ValueError, match="run's end"):
-        make_planner("day-optimal", params, sun)
-    assert isinstance(make_planner("day-optimal", params, sun, t_end=sun.t[0] + 3600.0), DayOptimalPlanner)
+        make_planner("day-optimal", params, sun, fly_seed=nmpc_seed)
+    with pytest.raises(ValueError, match="seed flyer"):
+        make_planner("day-optimal", params, sun, t_end=sun.t[0] + 3600.0)
+    planner = make_planner("day-optimal", params, sun, t_end=sun.t[0] + 3600.0, fly_seed=nmpc_seed)
+    assert isinstance(planner, DayOptimalPlanner) and planner.fly_seed is nmpc_seed
 
 
 @pytest.mark.slow
@@ -31,7 +35,7 @@ def test_day_optimal_in_the_loop_resolves_and_flies_its_plan(params, monkeypatch
     every 80 s period flown from a stored day solution without a failure.  The tracking of a
     plan made up to 20 min earlier may leave the hard radius (3300 m) by a few hundred metres
     (docs/design.md, "Day-optimal planner"): the bound catches worse."""
-    import gcs_planner.planners.day_optimal as mod
+    import gcs_planner.dayopt.planner as mod
 
     monkeypatch.setattr(mod, "REPLAN_S", 1200.0)
     r = run_day("winter", 40 / 60, params=params, planner_name="day-optimal")

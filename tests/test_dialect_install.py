@@ -46,7 +46,8 @@ def _env(site: pathlib.Path) -> dict[str, str]:
 @pytest.fixture(scope="module")
 def tlog(tmp_path_factory: pytest.TempPathFactory) -> tuple[pathlib.Path, pathlib.Path]:
     """A short orbit rehearsal (3 planning periods) and its tlog as ``gcs-planner export`` writes it."""
-    from gcs_planner.rehearse import RehearsalConfig, rehearse
+    from gcs_planner.run_settings import RehearsalConfig
+    from gcs_planner.runs.rehearse import rehearse
 
     out = tmp_path_factory.mktemp("tlog")
     summary = rehearse(RehearsalConfig(planner="orbit", season="winter", hours=0.07, out_dir=out, progress=False))

@@ -13,7 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from gcs_planner.log.reader import open_recording, recover
+from gcs_planner.log.reader import open_recording
+from gcs_planner.tools.recover import recover
 from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC
 
 LIMIT_BYTES = 1_500_000  # a 2 h orbit rehearsal records about 6 MB

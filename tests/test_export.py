@@ -69,7 +69,7 @@ def write_synthetic_recording(
         rec.write(tp.CONFIG_TOPIC, {"planner": planner, "season": season,
                                     "aircraft": aircraft, "hours": hours}, t0)
     elif config:
-        from gcs_planner.rehearse import RehearsalConfig
+        from gcs_planner.run_settings import RehearsalConfig
         from gcs_planner.log.run_config import config_record
 
         cfg = RehearsalConfig(season=season, planner=planner, hours=hours, aircraft=aircraft)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from gcs_planner.planners.baselines import initial_state
-from gcs_planner.loop import LoopConfig, PlannerLoop
+from gcs_planner.run_settings import LoopConfig
+from gcs_planner.loop import PlannerLoop
 from gcs_planner.faults import FaultInjection
 from gcs_planner.nmpc import NmpcError
 from gcs_planner.planners import BaselinePlanner, PlannerOutput
@@ -14,6 +15,8 @@ from sitl_aircraft.mission import dawn_utc, season
 
 
 class FakeLink:
+    drains_while_solving = False
+
     def __init__(self) -> None:
         self.events = []
 
@@ -25,6 +28,8 @@ class FlakyPlanner:
     """A planner that fails when told to (warm and cold), else flies the orbit."""
 
     name = "nmpc"
+    wind = None
+    set_iteration_hook = None
 
     def __init__(self, inner: BaselinePlanner, fail_warm: set[int], fail_cold: set[int]) -> None:
         self.inner, self.fail_warm, self.fail_cold, self.calls = inner, fail_warm, fail_cold, 0

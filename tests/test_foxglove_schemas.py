@@ -47,7 +47,8 @@ def synthetic(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
 
 @pytest.fixture(scope="module")
 def rehearsal(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
-    from gcs_planner.rehearse import RehearsalConfig, rehearse
+    from gcs_planner.run_settings import RehearsalConfig
+    from gcs_planner.runs.rehearse import rehearse
 
     out = tmp_path_factory.mktemp("fxr")
     summary = rehearse(RehearsalConfig(planner="orbit", season="winter", hours=0.05, out_dir=out, progress=False))

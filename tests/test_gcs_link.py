@@ -14,7 +14,7 @@ from gcs_planner.loop import PlannerLoop
 from gcs_planner.planners import BaselinePlanner
 from gcs_planner.log.writer import Recorder
 from gcs_planner.log.reader import open_recording
-from gcs_planner.rehearse import free_udp_port
+from gcs_planner.runs.rehearse import free_udp_port
 from gcs_planner.log.topics import STATE_TOPIC
 from sitl_aircraft.autopilot import Autopilot
 from sitl_aircraft.link import Link

@@ -12,12 +12,13 @@ import time
 
 import pytest
 
-from gcs_planner import rehearse as rehearse_mod
+from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.flood import LOCKOUT_TIMESTAMP, Flooder, hostile_frames
 from gcs_planner.link import StateEnvelope, VehicleLink
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC, SUMMARY_TOPIC
-from gcs_planner.rehearse import RehearsalConfig, free_udp_port, rehearse, signing_key_file
+from gcs_planner.run_settings import RehearsalConfig
+from gcs_planner.runs.rehearse import free_udp_port, rehearse, signing_key_file
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 

@@ -1,4 +1,4 @@
-"""The planner loop over the in-memory link (gcs_planner.memory_link, gcs_planner.nmpc.standalone):
+"""The planner loop over the in-memory link (gcs_planner.memory_link, gcs_planner.runs.standalone):
 the same result as a MAVLink rehearsal, the loop's failure policy, repeatable runs, and the
 link's lockstep semantics (hold, acceptance, refusal)."""
 
@@ -10,7 +10,7 @@ import pytest
 from gcs_planner.link import LinkTimeout, PlanUplinkError
 from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
 from gcs_planner.nmpc import NmpcConfig, NmpcSolver
-from gcs_planner.nmpc.standalone import main, run_day
+from gcs_planner.runs.standalone import main, run_day
 from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC
 from sitl_aircraft.mission import dawn_utc, season
 from sitl_aircraft.plan import PlanResult
@@ -29,7 +29,8 @@ def test_memory_run_equals_a_rehearsal(tmp_path, params, solver):
     rounding reproduced, the 0.2 h dawn run ends on the same battery energy.  Measured: equal
     to the last bit (0 J apart; without the rounding the runs end 0.12 MJ apart), asserted to
     1 kJ."""
-    from gcs_planner.rehearse import RehearsalConfig, rehearse
+    from gcs_planner.run_settings import RehearsalConfig
+    from gcs_planner.runs.rehearse import rehearse
 
     reh = rehearse(RehearsalConfig(season="winter", planner="nmpc", hours=0.2, out_dir=tmp_path, progress=False))
     mem = run_day("winter", 0.2, params=params, solver=solver).summary()

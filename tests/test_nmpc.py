@@ -13,7 +13,7 @@ from gcs_planner.planners.baselines import initial_state
 from gcs_planner.nmpc import IpoptOptions, NmpcConfig, NmpcSolver, nmpc_config_from_dict
 from gcs_planner.planning_config import planning_config_from_dict
 from gcs_planner.nmpc.problem import POWER_SCALE, STATE_SCALE, NmpcProblem
-from gcs_planner.nmpc.standalone import run_day
+from gcs_planner.runs.standalone import run_day
 from gcs_planner.nmpc.transcription import ImplicitEuler, Radau, Trapezoidal
 from sitl_aircraft.guidance import OrbitRef
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop

@@ -45,7 +45,7 @@ def test_import_is_light():
 
 def test_a_submodule_import_does_not_hide_a_function():
     import gcs_planner.forecast
-    import gcs_planner.rehearse  # noqa: F401
+    import gcs_planner.runs.rehearse  # noqa: F401
 
     assert gp.run_rehearsal.__module__ == gp.forecast_from.__module__ == "gcs_planner.api"
 

@@ -28,7 +28,8 @@ from gcs_planner.log.writer import (
     RecorderError,
     to_jsonable,
 )
-from gcs_planner.log.reader import RecordingError, _read_record_at, open_recording, recover
+from gcs_planner.log.reader import RecordingError, _read_record_at, open_recording
+from gcs_planner.tools.recover import recover
 from mcap.records import Message
 from mcap.stream_reader import breakup_chunk
 

@@ -21,11 +21,14 @@ import pytest
 from gcs_planner.cli import main
 from gcs_planner.faults import FaultInjection
 from gcs_planner.link import VehicleLink
-from gcs_planner.loop import LoopConfig, PlannerLoop
-from gcs_planner.planners import make_planner
+from gcs_planner.run_settings import LoopConfig
+from gcs_planner.loop import PlannerLoop
+from gcs_planner.runs.planners import make_planner
 from gcs_planner.log.writer import Recorder
-from gcs_planner.log.reader import open_recording, recover
-from gcs_planner.rehearse import RehearsalConfig, free_udp_port, rehearse
+from gcs_planner.log.reader import open_recording
+from gcs_planner.tools.recover import recover
+from gcs_planner.run_settings import RehearsalConfig
+from gcs_planner.runs.rehearse import free_udp_port, rehearse
 from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
 
 pytestmark = pytest.mark.slow

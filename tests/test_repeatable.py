@@ -9,7 +9,8 @@ import pytest
 
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
-from gcs_planner.rehearse import RehearsalConfig, rehearse
+from gcs_planner.run_settings import RehearsalConfig
+from gcs_planner.runs.rehearse import rehearse
 from helpers import flight_content
 
 pytestmark = pytest.mark.slow

@@ -114,7 +114,7 @@ def _write_recording(path: pathlib.Path, t0: float, seconds: int, *, loiter: tup
     from gcs_planner.log import topics as tp
     from gcs_planner.log.run_config import config_record
     from gcs_planner.log.writer import Recorder
-    from gcs_planner.rehearse import RehearsalConfig
+    from gcs_planner.run_settings import RehearsalConfig
     from sitl_aircraft.params import load_params
 
     params = load_params("martin2018")

@@ -16,10 +16,10 @@ import pytest
 from gcs_planner.log import topics as tp
 from gcs_planner.log.flight import load_flight
 from gcs_planner.tools.export import export_csv, export_tlog
-from gcs_planner.loop import LoopConfig
+from gcs_planner.run_settings import LoopConfig
 from gcs_planner.log.writer import Recorder
 from gcs_planner.log.reader import open_recording
-from gcs_planner.rehearse import RehearsalConfig
+from gcs_planner.run_settings import RehearsalConfig
 from gcs_planner.log.run_config import (
     CONFIG_FORMAT,
     CONFIG_KEYS,

@@ -16,10 +16,11 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner import rehearse as rehearse_mod
+from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.cli import main as gcs_main
 from gcs_planner.planning_config import load_planning_config
-from gcs_planner.rehearse import RehearsalConfig, rehearse, reserve_name
+from gcs_planner.run_settings import RehearsalConfig
+from gcs_planner.runs.rehearse import rehearse, reserve_name
 from gcs_planner.sweep.spec import load_spec
 from sitl_aircraft.params import ConfigError, load_params, parse_override
 from sitl_aircraft.vehicle.config import load_vehicle_config

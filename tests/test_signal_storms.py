@@ -17,7 +17,7 @@ import pytest
 
 from sitl_aircraft.signals import StopFlag
 
-from gcs_planner.rehearse import free_udp_port
+from gcs_planner.runs.rehearse import free_udp_port
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc, PR_SET_PDEATHSIG")
 

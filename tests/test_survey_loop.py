@@ -30,7 +30,7 @@ from gcs_planner.nmpc.config import nmpc_config_from_dict
 from gcs_planner.nmpc.problem import NmpcProblem
 from gcs_planner.nmpc.solver import NmpcError, NmpcSolver, horizon_nlp
 from gcs_planner.nmpc.transcription import make_transcription
-from gcs_planner.rehearse import survey_start, surveillance_nmpc
+from gcs_planner.runs.rehearse import survey_start, surveillance_nmpc
 from gcs_planner.tools.report import read_coverage
 
 T0 = 1333267200.0  # 2012-04-01 08:00 UTC = 01:00 local daylight time in San Diego (the seed's start)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-import gcs_planner.rehearse  # noqa: F401  (imported outside capsys: its Progress binds sys.stderr at import)
+import gcs_planner.runs.rehearse  # noqa: F401  (imported outside capsys: its Progress binds sys.stderr at import)
 from gcs_planner.cli import main
 from gcs_planner.sweep.runner import make_batches, run_sweep
 from gcs_planner.sweep.spec import load_spec, spec_from_mapping

@@ -20,7 +20,7 @@ from sitl_aircraft.params import ConfigError, apply_overrides, load_params
 
 from gcs_planner.nmpc.config import TRANSCRIPTIONS
 
-from .guess import DaySeed, SeedError
+from .guess import DaySeed, SeedError, SeedFlyer
 from .nlp import OBJECTIVES
 from .optimize import DEFAULT_GRIDS, MAX_HOURS, SEEDED_GRIDS, DayOptError
 
@@ -43,15 +43,15 @@ def _grids(text: str) -> tuple[float, ...]:
 
 
 def _seed(choice: str, params: Any, station: Any, t0: float, x0: Any, hours: float,
-          log: Callable[[str], None] | None, transcription: str) -> DaySeed | None:
+          log: Callable[[str], None] | None, transcription: str, fly_seed: SeedFlyer) -> DaySeed | None:
     """The first grid's guess: None (the state machine's day), the NMPC's closed-loop day from
-    ``x0`` (with the day NLP's ``transcription``) or a recording's states."""
-    from .guess import nmpc_seed, recording_seed
+    ``x0`` (with the day NLP's ``transcription``, flown by ``fly_seed``) or a recording's states."""
+    from .guess import recording_seed
 
     if choice == "baseline":
         return None
     if choice == "nmpc":
-        seed = nmpc_seed(params, station, t0, hours, x0, transcription)
+        seed = fly_seed(params, station, t0, hours, x0, transcription)
     else:
         seed = recording_seed(Path(choice))
     if log is not None:
@@ -113,7 +113,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"Day optimum from {source}, {hours:g} h, {args.transcription}, maximising the "
               f"{'battery' if args.objective == 'battery' else 'total'} energy at the end; grids {', '.join(f'{g:g} s' for g in grids)}")
     check_span(params, x0, hours, grids)  # before a seed that takes minutes
-    seed = _seed(args.seed, params, station, t0, x0, hours, log, args.transcription)
+    seed = _seed(args.seed, params, station, t0, x0, hours, log, args.transcription, args.fly_seed)
     opt = optimize_day(params, station, t0, x0, hours=hours, transcription=args.transcription, objective=args.objective,
                        grids=grids, u_prev=u_prev, seed=seed, log=log)
     rs = resimulate(params, opt.trajectory(), opt.sun)
@@ -142,9 +142,11 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if opt.final.success else 1
 
 
-def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]) -> None:
-    """Register ``optimize-day``."""
+def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser], *,
+            fly_seed: SeedFlyer) -> None:
+    """Register ``optimize-day``; ``fly_seed`` flies its ``--seed nmpc`` (the NMPC in its loop)."""
     sp = add("optimize-day", _cmd, "The whole-day optimum (one NLP, coarse to fine) and its re-simulation on the truth")
+    sp.set_defaults(fly_seed=fly_seed)
     when = sp.add_mutually_exclusive_group()
     when.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn (default winter)")
     when.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="start at this date's dawn at the site")

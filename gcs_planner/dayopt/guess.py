@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from gcs_planner.nmpc.problem import BLOCK_EXTRA, BLOCK_U, BLOCK_X, NmpcProblem
 from gcs_planner.nmpc.transcription import Transcription
 from gcs_planner.nmpc.warmstart import fill_slacks
 
-__all__ = ["DaySeed", "SeedError", "baseline_guess", "interpolate_guess", "nmpc_seed", "recording_seed", "seed_guess"]
+__all__ = ["DaySeed", "SeedError", "baseline_guess", "interpolate_guess", "recording_seed", "seed_guess", "SeedFlyer"]
 
 
 def _blocks(problem: NmpcProblem, tr: Transcription, states: np.ndarray, controls: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
@@ -117,27 +118,15 @@ class DaySeed:
     seed_s: float = 0.0
 
 
-def nmpc_seed(params: AircraftParams, station: Station, t0: float, hours: float, x0: np.ndarray,
-              transcription: str | None = None) -> DaySeed:
-    """The NMPC in the planner loop flown on the truth for ``hours`` from state ``x0`` at UNIX
-    ``t0`` (:func:`gcs_planner.nmpc.standalone.run_day`, in memory, a few minutes for a day):
-    its 1 s truth states and the thrust produced, alpha and bank commanded.  ``transcription``:
-    the NMPC's (default its configured one); the day NLP's own is the better seed (winter,
-    implicit Euler: seeded by the trapezoidal NMPC it had not converged after 20 min of CPU;
-    by the implicit-Euler NMPC it converged in 831 iterations, docs/design.md, "Day optimum")."""
-    import time
+class SeedFlyer(Protocol):
+    """Flies the NMPC in its planner loop on the truth for ``hours`` from the state ``x0`` (SI)
+    at UNIX ``t0``, with the aircraft ``params`` on ``station`` and the NMPC's ``transcription``
+    (None: its configured one): the flown day as a :class:`DaySeed` (its 1 s truth states and
+    the thrust produced, alpha and bank commanded).  A run provides it
+    (:func:`gcs_planner.runs.standalone.nmpc_seed`): the day optimizer never imports the loop."""
 
-    from sitl_aircraft.layout import AUX
-
-    from gcs_planner.nmpc.config import NmpcConfig
-    from gcs_planner.nmpc.standalone import run_day
-
-    tic = time.perf_counter()
-    cfg = NmpcConfig() if transcription is None else NmpcConfig(transcription=transcription)
-    res = run_day("winter", hours, params=params, config=cfg, start_utc=t0, x0=np.asarray(x0, float), station=station)
-    ctrl = res.aux[:, [AUX.thrust, AUX.alpha_cmd, AUX.bank_cmd]]
-    return DaySeed(t=res.t, states=res.states, controls=ctrl, source="the NMPC in the loop",
-                   seed_s=time.perf_counter() - tic)
+    def __call__(self, params: AircraftParams, station: Station, t0: float, hours: float, x0: np.ndarray,
+                 transcription: str | None = None) -> DaySeed: ...
 
 
 def recording_seed(path: Path) -> DaySeed:

@@ -19,6 +19,7 @@ import numpy as np
 
 from sitl_aircraft.layout import CONTROL, STATE
 from sitl_aircraft.mission import Station
+from sitl_aircraft.model import dynamics
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver
@@ -89,7 +90,7 @@ class DayOptimum:
     @property
     def total_energy(self) -> np.ndarray:
         p = self.params
-        return self.states[:, STATE.E] + p.mass * p.atmosphere.g * (self.states[:, STATE.h] - p.limits.h_min)
+        return dynamics.total_energy(self.states[:, STATE.E], self.states[:, STATE.h], p.limits.h_min, p)
 
     def trajectory(self) -> Trajectory:
         """The solution as a plan (states at the nodes, controls held on each step)."""

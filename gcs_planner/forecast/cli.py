@@ -31,7 +31,7 @@ from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import SEASONS, Station, parse_site, start_utc
 from sitl_aircraft.params import AircraftParams, ConfigError, apply_overrides, load_params, parse_override
 
-from .model import MAX_FORECAST_H, PLANNERS, ForecastError, forecast, planner_of_run
+from .model import MAX_FORECAST_H, PLANNERS, ForecastError, LoopFlyer, forecast, planner_of_run
 
 __all__ = ["add_cli", "ForecastStart", "start_from_recording", "start_from_file", "parse_variant"]
 
@@ -358,7 +358,8 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
                 raise ConfigError(f"unknown mission value {sorted(bad)[0]!r}; mission values: station.radius, station.radius_hard")
             station = Station(float(station_over.get("station.radius", station.radius)),
                               float(station_over.get("station.radius_hard", max(station.radius_hard, station_over.get("station.radius", 0.0)))))
-        f = forecast(p, station, start.t, start.state_for(p), planner=args.planner, hours=args.hours, reserve_soc=args.reserve_soc)
+        f = forecast(p, station, start.t, start.state_for(p), planner=args.planner, hours=args.hours, reserve_soc=args.reserve_soc,
+                     fly_loop=args.fly_loop)
         f.overrides = over
         f.label = ", ".join(f"{k}={v}" for k, v in over.items()) or "as configured"
         results.append(f)
@@ -391,9 +392,12 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]) -> None:
-    """Register ``forecast``; it raises ConfigError / ForecastError on bad input."""
+def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser], *,
+            fly_loop: LoopFlyer) -> None:
+    """Register ``forecast``; it raises ConfigError / ForecastError on bad input.  ``fly_loop``
+    flies ``--planner nmpc-loop`` (the NMPC in its loop)."""
     sp = add("forecast", _cmd_forecast, "Forecast the battery through the coming night from a state, with what-ifs")
+    sp.set_defaults(fly_loop=fly_loop)
     src = sp.add_mutually_exclusive_group()
     src.add_argument("--from", dest="log", type=Path, default=None, metavar="LOG.mcap",
                      help="start from a recorded state (also an autopilot's tlog, DataFlash .BIN/.log or PX4 .ulg, with --aircraft)")

@@ -5,8 +5,9 @@ sunset.  Every planner but ``nmpc-loop`` is flown as steady orbits
 (:mod:`gcs_planner.forecast.steady`, vectorised over cases: a sweep's whole batch is one
 call of :func:`forecast_many`): ``nmpc`` the NMPC's day as a steady schedule
 (:mod:`gcs_planner.forecast.nmpc_day`, a second or less), ``orbit`` and ``state-machine`` the
-baselines; ``nmpc-loop`` flies the NMPC itself in its loop over the in-memory link
-(:func:`gcs_planner.nmpc.standalone.run_day`, minutes per day).
+baselines; ``nmpc-loop`` flies the NMPC itself in its loop over the in-memory link, minutes
+per day: that needs a run, so the caller passes one in (a :class:`LoopFlyer`, e.g.
+:func:`gcs_planner.runs.standalone.fly_nmpc_loop`); this package never imports the loop.
 
 The night: every forecast covers at least the state's coming night (:func:`night_window`):
 from the state through the next sunset and the sunrise after it to the morning's lowest
@@ -24,7 +25,7 @@ import datetime as dt
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 
@@ -39,7 +40,7 @@ from gcs_planner.planners.stages import StageRule, infer_stage
 from .steady import STEADY_DT_S, SteadyFlyer
 
 __all__ = ["Forecast", "ForecastError", "forecast", "forecast_many", "night_window", "planner_of_run", "PLANNERS",
-           "iso_utc", "MAX_FORECAST_H"]
+           "iso_utc", "LoopFlyer", "MAX_FORECAST_H"]
 
 PLANNERS = ("nmpc", "state-machine", "orbit", "nmpc-loop")
 #: Planners flown as steady orbits (the rest fly the loop).
@@ -55,6 +56,16 @@ MAX_FORECAST_H = 240.0
 
 class ForecastError(ValueError):
     """A forecast that cannot be made (bad start state, horizon out of range)."""
+
+
+class LoopFlyer(Protocol):
+    """Flies the NMPC in its planner loop on the truth, in memory: from ``state`` (SI, the 7
+    states) at UNIX ``t0`` for ``hours``, with the aircraft ``params`` on ``station`` and the
+    NMPC configuration ``nmpc_config`` (None: the defaults).  Returns the 1 s truth: times
+    (UNIX s, (n+1,)) and states ((n+1, 7), :data:`sitl_aircraft.layout.STATE`)."""
+
+    def __call__(self, params: AircraftParams, station: Station, t0: float, state: np.ndarray, hours: float,
+                 nmpc_config: Any = None) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 def iso_utc(t: float | None) -> str | None:
@@ -193,13 +204,14 @@ def planner_of_run(planner: str | None) -> str:
 def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float], states: Sequence[np.ndarray], *,
                   planner: str = "nmpc", hours: float = 0.0, reserve_soc: float = 0.0,
                   climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG), dt: float = STEADY_DT_S,
-                  sites: Sequence[Any] | None = None) -> list[Forecast]:
+                  sites: Sequence[Any] | None = None, fly_loop: LoopFlyer | None = None) -> list[Forecast]:
     """Forecasts of one aircraft from many starts (UNIX ``t0``, states (7,)), in one vectorised
     steady-orbit run, each through its coming night and at least ``hours``; ``sites`` gives
-    each case its own site (default: the aircraft's)."""
+    each case its own site (default: the aircraft's); ``fly_loop`` flies ``nmpc-loop``."""
     tic = time.perf_counter()
     if planner not in STEADY_PLANNERS:
-        return [forecast(params, station, t, x, planner=planner, hours=hours, reserve_soc=reserve_soc) for t, x in zip(t0, states)]
+        return [forecast(params, station, t, x, planner=planner, hours=hours, reserve_soc=reserve_soc, fly_loop=fly_loop)
+                for t, x in zip(t0, states)]
     xs = np.stack([_check(params, x, hours, reserve_soc) for x in states])
     t0 = np.asarray(t0, dtype=float)
     sites = list(sites) if sites is not None else [params.site] * len(xs)
@@ -224,26 +236,25 @@ def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float],
 
 def forecast(params: AircraftParams, station: Station, t0: float, state: np.ndarray, *, planner: str = "nmpc",
              hours: float = 0.0, reserve_soc: float = 0.0, climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
-             dt: float = STEADY_DT_S, nmpc_config: Any = None) -> Forecast:
+             dt: float = STEADY_DT_S, nmpc_config: Any = None, fly_loop: LoopFlyer | None = None) -> Forecast:
     """Fly ``planner`` from ``state`` (x, y, h, V, gamma, psi, E; SI) at UNIX time ``t0`` with
     the aircraft ``params`` on ``station`` through the coming night and for at least ``hours``
-    (0: the night alone); the reserve is ``reserve_soc`` of the capacity."""
+    (0: the night alone); the reserve is ``reserve_soc`` of the capacity.  ``nmpc-loop`` is
+    flown by ``fly_loop`` (required for it)."""
     if planner not in PLANNERS:
         raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     if planner in STEADY_PLANNERS:
         return forecast_many(params, station, [t0], [state], planner=planner, hours=hours, reserve_soc=reserve_soc,
                              climb_gamma=climb_gamma, dt=dt)[0]
-    from gcs_planner.nmpc import NmpcConfig, NmpcSolver
-    from gcs_planner.nmpc.standalone import run_day
-
+    if fly_loop is None:
+        raise ConfigError(f"planner {planner!r} flies the NMPC in its loop: it needs a loop flyer (fly_loop)")
     tic = time.perf_counter()
     x = _check(params, state, hours, reserve_soc)
     n, rise = _night_steps(params.site, params.solar, t0, hours, 60.0)
-    solver = NmpcSolver(params, nmpc_config or NmpcConfig(), station=station)
-    r = run_day(hours=n / 60.0, params=params, solver=solver, start_utc=t0, x0=x)
-    keep, night_end = _cut(r.t, r.states[:, STATE.E], t0, hours, rise)
+    t, states = fly_loop(params, station, t0, x, n / 60.0, nmpc_config)
+    keep, night_end = _cut(t, states[:, STATE.E], t0, hours, rise)
     sun = SunTable.compute(params.site, params.solar, t0 - 600.0, t0 + n * 60.0 + 600.0)
     rises, sets = sun.crossings()
-    return Forecast(planner=planner, t=r.t[:keep], h=r.states[:keep, STATE.h], E=r.states[:keep, STATE.E],
+    return Forecast(planner=planner, t=t[:keep], h=states[:keep, STATE.h], E=states[:keep, STATE.E],
                     capacity=params.battery.capacity, reserve=reserve_soc * params.battery.capacity, sunsets=sets,
                     sunrises=rises, wall_s=time.perf_counter() - tic, utc_offset_h=params.site.utc_offset_h, night_end=night_end)

@@ -28,8 +28,10 @@ import numpy as np
 from sitl_aircraft.geodesy import ne_to_latlon
 
 from gcs_planner.log import topics as tp
-from gcs_planner.log.writer import DOWNLINK_TOPIC, UPLINK_TOPIC
+from gcs_planner.log.importer import as_recording, is_import
 from gcs_planner.log.reader import RecordedMessage, RecordingError, RecordingReader, open_recording
+from gcs_planner.log.run_config import RunConfigError, vehicle_params_of
+from gcs_planner.log.topics import DOWNLINK_TOPIC, UPLINK_TOPIC
 
 __all__ = [
     "FlightError",
@@ -261,8 +263,6 @@ def open_checked(
         raise error(f"recording {p} does not exist")
     if not p.is_file():
         raise error(f"recording {p} is not a file")
-    from gcs_planner.log.importer import as_recording
-
     p = as_recording(p, error)  # an autopilot log: its MCAP, converted once
     try:
         return open_recording(p)
@@ -325,6 +325,32 @@ def _leaves(obj: Any, out: dict[str, Any] | None = None) -> dict[str, Any]:
     return out
 
 
+def imported_vehicle_info(config: Mapping[str, Any], where: str, error: type[Exception]) -> Any:
+    """The :class:`~gcs_planner.log.flight.VehicleInfo` of an import: the home as the station
+    centre and the battery capacity from the log's parameter (J, NaN without one); what the log
+    cannot give (station radii, altitude band, mass, payload power) is NaN, so the plots and
+    tables that need it stay empty instead of showing another aircraft's values.
+
+    Raises:
+        error: the record has no usable site.
+    """
+    site = config.get("site")
+    try:
+        lat, lon = float(site["latitude_deg"]), float(site["longitude_deg"])  # type: ignore[index]
+        offset = float(site.get("utc_offset_h") or 0.0)  # type: ignore[union-attr]
+    except (KeyError, TypeError, ValueError):
+        raise error(f"{where}: the import's /config has no site (latitude_deg, longitude_deg)") from None
+    bat = config.get("battery") or {}
+    cap = bat.get("capacity_J") if isinstance(bat, Mapping) else None
+    nan = math.nan
+    src = config.get("source") or {}
+    return VehicleInfo(latitude_deg=lat, longitude_deg=lon, station_radius=nan, station_radius_hard=nan, h_min=nan,
+                       h_max=nan, mass=nan, g=9.80665, capacity=float(cap) if isinstance(cap, (int, float)) else nan,
+                       payload_power=nan, utc_offset_h=offset, solar=None,
+                       source=(f"import of {src.get('name', '?')} ({src.get('kind', '?')}): aircraft unknown; battery "
+                               + (f"capacity from {bat.get('capacity_param')}" if cap else "capacity absent")))
+
+
 def _vehicle_info(
     config: Mapping[str, Any] | None, params: Mapping[str, Any], where: str,
     error: type[Exception] = FlightError,
@@ -341,9 +367,6 @@ def _vehicle_info(
     Raises:
         error: the ``/config`` is a full record but invalid (one line naming the key).
     """
-    from gcs_planner.log.importer import imported_vehicle_info, is_import
-    from gcs_planner.log.run_config import RunConfigError, vehicle_params_of
-
     if is_import(config):  # an imported autopilot log: no aircraft, its own values only
         return imported_vehicle_info(config, where, error), None
     try:

@@ -28,7 +28,6 @@ import argparse
 import atexit
 import contextlib
 import dataclasses
-import datetime as _dt
 import io
 import json
 import math
@@ -41,7 +40,11 @@ from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Any, Final
 
+from sitl_aircraft.mission import utc_iso
+
 from gcs_planner.log import topics as tp
+from gcs_planner.log.encoding import version_metadata
+from gcs_planner.log.schemas import TopicSchema
 from gcs_planner.log.autopilot_logs import ABSENT_ALWAYS, LOG_KINDS, LogReadError, SourceLog, log_kind, read_log
 
 __all__ = [
@@ -54,7 +57,6 @@ __all__ = [
     "energy_from_battery",
     "as_recording",
     "import_log",
-    "imported_vehicle_info",
     "is_import",
 ]
 
@@ -134,8 +136,6 @@ class ImportResult:
 
 # ---------------------------------------------------------------------------------------- schemas
 def _config_schema() -> Any:
-    from gcs_planner.log.writer import TopicSchema
-
     types_: dict[str, Mapping[str, Any]] = {
         "format": {"type": "string"}, "kind": {"type": "string"}, "time_base": {"type": "string"},
         "utc_at_boot": {"type": "number"}, "t_start": {"type": "number"}, "t_end": {"type": "number"},
@@ -159,8 +159,6 @@ def _config_schema() -> Any:
 
 def _params_schema(names: Any = ()) -> Any:
     """The parameters' schema: one number property per parameter name of the log."""
-    from gcs_planner.log.writer import TopicSchema
-
     schema = {"title": "hale.ImportedParams", "type": "object", "properties": {n: {"type": "number"} for n in sorted(names)},
               "description": "The autopilot's parameters as its log holds them (name -> the last value; units as the "
                              "autopilot defines them).", "additionalProperties": {"type": "number"}}
@@ -168,22 +166,14 @@ def _params_schema(names: Any = ()) -> Any:
 
 
 def _battery_schema() -> Any:
-    from gcs_planner.log.writer import TopicSchema
-
     schema = tp.table_schema("hale.Battery", "The battery as the autopilot's monitor reports it (SI).", BATTERY_DOCS,
                              {k: {"type": "number"} for k in BATTERY_DOCS})
     return TopicSchema(name="hale.Battery", schema=MappingProxyType(schema))
 
 
 # ---------------------------------------------------------------------------------------- writing
-def _iso(t: float) -> str:
-    return _dt.datetime.fromtimestamp(t, _dt.timezone.utc).isoformat().replace("+00:00", "Z")
-
-
 def import_record(log: SourceLog) -> dict[str, Any]:
     """The ``/config`` of an import (:data:`IMPORT_CONFIG_DOCS`)."""
-    from gcs_planner.log.writer import version_metadata
-
     assert log.home is not None
     lat, lon, alt = log.home
     cap_j = log.capacity_J
@@ -199,7 +189,7 @@ def import_record(log: SourceLog) -> dict[str, Any]:
         "utc_at_boot": log.utc_at_boot,
         "t_start": log.states[0]["t"],
         "t_end": log.states[-1]["t"],
-        "t_start_utc": _iso(log.states[0]["t"]),
+        "t_start_utc": utc_iso(log.states[0]["t"]),
         "battery": {"capacity_param": log.capacity_param or None, "capacity_mAh": log.capacity_mAh,
                     "capacity_J": cap_j, "rule": _ENERGY_RULE},
         "absent": sorted(set(log.absent) | set(ABSENT_ALWAYS)),
@@ -276,34 +266,6 @@ def _nulls(obj: Any) -> Any:
 def is_import(config: Any) -> bool:
     """The ``/config`` payload is an import's (:data:`IMPORT_FORMAT`)."""
     return isinstance(config, Mapping) and config.get("kind") == "import" and config.get("format") == IMPORT_FORMAT
-
-
-def imported_vehicle_info(config: Mapping[str, Any], where: str, error: type[Exception]) -> Any:
-    """The :class:`~gcs_planner.log.flight.VehicleInfo` of an import: the home as the station
-    centre and the battery capacity from the log's parameter (J, NaN without one); what the log
-    cannot give (station radii, altitude band, mass, payload power) is NaN, so the plots and
-    tables that need it stay empty instead of showing another aircraft's values.
-
-    Raises:
-        error: the record has no usable site.
-    """
-    from gcs_planner.log.flight import VehicleInfo
-
-    site = config.get("site")
-    try:
-        lat, lon = float(site["latitude_deg"]), float(site["longitude_deg"])  # type: ignore[index]
-        offset = float(site.get("utc_offset_h") or 0.0)  # type: ignore[union-attr]
-    except (KeyError, TypeError, ValueError):
-        raise error(f"{where}: the import's /config has no site (latitude_deg, longitude_deg)") from None
-    bat = config.get("battery") or {}
-    cap = bat.get("capacity_J") if isinstance(bat, Mapping) else None
-    nan = math.nan
-    src = config.get("source") or {}
-    return VehicleInfo(latitude_deg=lat, longitude_deg=lon, station_radius=nan, station_radius_hard=nan, h_min=nan,
-                       h_max=nan, mass=nan, g=9.80665, capacity=float(cap) if isinstance(cap, (int, float)) else nan,
-                       payload_power=nan, utc_offset_h=offset, solar=None,
-                       source=(f"import of {src.get('name', '?')} ({src.get('kind', '?')}): aircraft unknown; battery "
-                               + (f"capacity from {bat.get('capacity_param')}" if cap else "capacity absent")))
 
 
 def aircraft_for_import(config: Mapping[str, Any], aircraft: str, radius: float | None, where: str) -> tuple[Any, Any]:

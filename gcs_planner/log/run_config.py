@@ -22,7 +22,7 @@ Top-level keys of the record (:data:`CONFIG_KEYS`; the JSON Schema of the channe
 ``planner_params``  the planner's model parameters, in full (differ under model mismatch)
 ``nmpc``            the :class:`~gcs_planner.nmpc.NmpcConfig`, in full
 ``loop``            the :class:`~gcs_planner.loop.LoopConfig`
-``rehearsal``       the :class:`~gcs_planner.rehearse.RehearsalConfig` fields (season,
+``rehearsal``       the :class:`~gcs_planner.runs.rehearse.RehearsalConfig` fields (season,
                     planner, hours, date, exact start, start offset, aircraft overrides,
                     lockstep/speedup, preset or file names, grid, station, vehicle
                     arguments...), all but ``nmpc_config`` (in ``nmpc``)
@@ -42,7 +42,6 @@ old record names, with a :class:`AssumedConfigWarning` naming what it assumes.
 from __future__ import annotations
 
 import dataclasses
-import datetime as _dt
 import json
 import math
 import pathlib
@@ -53,6 +52,10 @@ from collections.abc import Mapping
 from typing import Any, Final
 
 from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, build_config, load_params, params_from_dict, params_to_dict
+from sitl_aircraft.mission import utc_iso
+
+from gcs_planner.log.encoding import PROJECT_DISTRIBUTION, to_jsonable, version_metadata
+from gcs_planner.run_settings import LoopConfig, RehearsalConfig
 
 __all__ = [
     "CONFIG_FORMAT",
@@ -144,13 +147,7 @@ class AssumedConfigWarning(UserWarning):
 
 # ---------------------------------------------------------------------------------------- building
 def _jsonable(obj: Any) -> Any:
-    from gcs_planner.log.writer import to_jsonable
-
     return to_jsonable(obj)
-
-
-def _iso(t: float) -> str:
-    return _dt.datetime.fromtimestamp(t, _dt.timezone.utc).isoformat().replace("+00:00", "Z")
 
 
 def _default_nmpc() -> Any:
@@ -189,7 +186,7 @@ def config_record(
     """The ``/config`` record of a run (see the module docstring for its keys).
 
     Args:
-        cfg: the :class:`~gcs_planner.rehearse.RehearsalConfig` (any dataclass with ``season``,
+        cfg: the :class:`~gcs_planner.runs.rehearse.RehearsalConfig` (any dataclass with ``season``,
             ``planner``, ``hours``; every field is recorded under ``rehearsal``).
         vehicle_params: the vehicle's (truth) parameters, validated.
         t_start: vehicle time of the start [UNIX s].
@@ -202,8 +199,6 @@ def config_record(
         versions: software versions (default: :func:`~gcs_planner.log.writer.version_metadata`).
     """
     from sitl_aircraft.mission import SEASONS, start_utc
-
-    from gcs_planner.log.writer import version_metadata
 
     if nmpc is None:
         nmpc = _nmpc_of(cfg)
@@ -234,9 +229,9 @@ def config_record(
         "planner": str(getattr(cfg, "planner", "")),
         "hours": float(getattr(cfg, "hours", math.nan)),
         "t_start": float(t_start),
-        "t_start_utc": _iso(t_start),
-        "date_utc": _iso(t_start)[:10],
-        "dawn_utc": _iso(dawn) if dawn is not None else None,
+        "t_start_utc": utc_iso(t_start),
+        "date_utc": utc_iso(t_start)[:10],
+        "dawn_utc": utc_iso(dawn) if dawn is not None else None,
         "start_offset_h": float(offset) if offset is not None else None,
         "site": params_to_dict(vehicle_params.site),
         "vehicle_params": _jsonable(params_to_dict(vehicle_params)),
@@ -273,8 +268,6 @@ def config_schema() -> dict[str, Any]:
     props["hours"]["unit"] = props["start_offset_h"]["unit"] = "h"
     props["t_start"]["unit"] = "s"
     props["vehicle_command"].update({"type": "array", "items": {"type": "string"}})
-    from gcs_planner.log.writer import PROJECT_DISTRIBUTION
-
     props["versions"].update({"type": "object", "additionalProperties": {"type": "string"}, "properties": {
         k: {"type": "string", "description": f"version of {k}"}
         for k in ("python", "numpy", PROJECT_DISTRIBUTION, "casadi", "pymavlink", "mcap")}})
@@ -287,27 +280,17 @@ def config_schema() -> dict[str, Any]:
         props["nmpc"].update(section(NmpcConfig))
     except ImportError:  # pragma: no cover - casadi missing: the key is still described
         props["nmpc"]["type"] = "object"
-    try:
-        from gcs_planner.loop import LoopConfig
-
-        props["loop"].update(section(LoopConfig, _LOOP_DOCS))
-    except ImportError:  # pragma: no cover
-        props["loop"]["type"] = "object"
-    try:
-        from gcs_planner.rehearse import RehearsalConfig
-
-        reh = section(RehearsalConfig, _REHEARSAL_DOCS)
-        for name in _REHEARSAL_SEPARATE:
-            reh["properties"].pop(name, None)
-        reh["properties"]["aircraft_overrides"].update({"type": "array", "items": {
-            "type": "object", "title": "aircraft override", "required": ["key", "value"], "properties": {
-                "key": {"type": "string", "description": "dotted name of the aircraft value (site.latitude_deg, ...)"},
-                "value": {"type": "number", "description": "the value, in the unit of that aircraft value"}}}})
-        reh["properties"]["aircraft_overrides"]["description"] = (
-            "aircraft values by dotted name (the site of --site), applied to the vehicle's and the planner's aircraft")
-        props["rehearsal"].update(reh)
-    except ImportError:  # pragma: no cover
-        props["rehearsal"]["type"] = "object"
+    props["loop"].update(section(LoopConfig, _LOOP_DOCS))
+    reh = section(RehearsalConfig, _REHEARSAL_DOCS)
+    for name in _REHEARSAL_SEPARATE:
+        reh["properties"].pop(name, None)
+    reh["properties"]["aircraft_overrides"].update({"type": "array", "items": {
+        "type": "object", "title": "aircraft override", "required": ["key", "value"], "properties": {
+            "key": {"type": "string", "description": "dotted name of the aircraft value (site.latitude_deg, ...)"},
+            "value": {"type": "number", "description": "the value, in the unit of that aircraft value"}}}})
+    reh["properties"]["aircraft_overrides"]["description"] = (
+        "aircraft values by dotted name (the site of --site), applied to the vehicle's and the planner's aircraft")
+    props["rehearsal"].update(reh)
     from sitl_aircraft.vehicle import VehicleConfig
 
     props["vehicle_config"].update(section(VehicleConfig))
@@ -496,13 +479,9 @@ class RecordedConfig:
             raise ConfigError("site does not match vehicle_params.site")
         loop = None
         if data.get("loop") is not None:
-            from gcs_planner.loop import LoopConfig
-
             loop = _build(LoopConfig, data["loop"], "loop")
         rehearsal = _pairs_of_overrides(data.get("rehearsal") or {})
         if rehearsal:
-            from gcs_planner.rehearse import RehearsalConfig
-
             _build(RehearsalConfig, rehearsal, "rehearsal", skip=_REHEARSAL_SEPARATE)
         kind = data.get("kind", "rehearse")
         if kind not in ("rehearse", "fly"):
@@ -548,7 +527,7 @@ class RecordedConfig:
 
     # ------------------------------------------------------------------------------ --like
     def rehearsal_config(self, workdir: pathlib.Path, **overrides: Any) -> Any:
-        """The :class:`~gcs_planner.rehearse.RehearsalConfig` that flies this run again: the
+        """The :class:`~gcs_planner.runs.rehearse.RehearsalConfig` that flies this run again: the
         recorded fields, the recorded aircraft values written as TOML files into ``workdir``
         (they must exist while the rehearsal starts), the recorded NMPC configuration; then
         ``overrides`` (fields of ``RehearsalConfig``) on top.
@@ -557,8 +536,6 @@ class RecordedConfig:
             RunConfigError: an override names no field, or the recording is not rehearsable.
         """
         from sitl_aircraft.mission import SEASONS, dawn_utc
-
-        from gcs_planner.rehearse import RehearsalConfig
 
         names = {f.name for f in dataclasses.fields(RehearsalConfig)}
         bad = sorted(set(overrides) - names)
@@ -604,7 +581,7 @@ class RecordedConfig:
 
 def _pairs_of_overrides(rehearsal: Any) -> Any:
     """The recorded rehearsal with its ``aircraft_overrides`` as [key, value] pairs, the form
-    :class:`~gcs_planner.rehearse.RehearsalConfig` takes: recorded as ``{"key", "value"}``
+    :class:`~gcs_planner.runs.rehearse.RehearsalConfig` takes: recorded as ``{"key", "value"}``
     objects, as pairs by recordings before those (both read)."""
     over = rehearsal.get("aircraft_overrides") if isinstance(rehearsal, Mapping) else None
     if not isinstance(over, list) or not any(isinstance(o, Mapping) for o in over):

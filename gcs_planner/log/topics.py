@@ -52,6 +52,10 @@ __all__ = [
     "ForecastRecord",
     "FORECAST_TOPIC",
     "COVERAGE_TOPIC",
+    "DOWNLINK_TOPIC",
+    "UPLINK_TOPIC",
+    "LOCATION_TOPIC",
+    "FRAME_SCHEMA_NAME",
     "CoverageRecord",
     "CoverageMeter",
     "from_dict",
@@ -74,6 +78,14 @@ PARAMS_TOPIC = "/params"
 SUMMARY_TOPIC = "/summary"
 FORECAST_TOPIC = "/planner/forecast"
 COVERAGE_TOPIC = "/mission/coverage"
+#: Raw MAVLink 2 frames received from the vehicle, and sent to it (:data:`FRAME_SCHEMA_NAME`).
+DOWNLINK_TOPIC = "/mavlink/downlink"
+UPLINK_TOPIC = "/mavlink/uplink"
+#: ``foxglove.LocationFix`` positions.
+LOCATION_TOPIC = "/telemetry/location"
+#: Schema of the raw-frame channels: JSON objects whose ``frame`` is the MAVLink frame, base64
+#: (docs/recording.md, "The raw MAVLink frames").
+FRAME_SCHEMA_NAME = "hale.MavlinkFrame"
 
 
 @dataclass(frozen=True)

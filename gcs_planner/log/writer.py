@@ -21,7 +21,7 @@ Conventions (docs/design.md, "MCAP recording"):
   ``/scene`` and ``foxglove.GeoJSON`` on ``/map/station`` and ``/map/horizon``.  Every channel
   is described in ``docs/recording.md``.
 * The file is flushed on a cadence in vehicle time (with a wall-clock backstop) so a killed process
-  loses at most ``flush_period_s`` of data; :func:`gcs_planner.log.reader.recover` rebuilds a valid
+  loses at most ``flush_period_s`` of data; :func:`gcs_planner.tools.recover.recover` rebuilds a valid
   indexed file from what reached the disk.
 
 Usage::
@@ -56,7 +56,18 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from gcs_planner.log import foxglove as fx
 from gcs_planner.log import topics
-from gcs_planner.log.reader import FRAME_SCHEMA_NAME
+from gcs_planner.log.encoding import (
+    PROJECT_DISTRIBUTION,
+    RecorderError,
+    dumps as _dumps,
+    fast_dumps as _fast_dumps,
+    frame_payload as _frame_payload,
+    project_version,
+    to_jsonable,
+    version_metadata,
+)
+from gcs_planner.log.schemas import FRAME_SCHEMA, KNOWN_TOPICS, UNTYPED_SCHEMA, TopicSchema
+from gcs_planner.log.topics import DOWNLINK_TOPIC, LOCATION_TOPIC, UPLINK_TOPIC
 
 __all__ = [
     "DOWNLINK_TOPIC",
@@ -81,20 +92,10 @@ __all__ = [
 Direction = Literal["downlink", "uplink"]
 Compression = Literal["zstd", "lz4", "none"]
 
-#: Topic of raw MAVLink 2 frames received from the vehicle.
-DOWNLINK_TOPIC: Final = "/mavlink/downlink"
-#: Topic of raw MAVLink 2 frames sent to the vehicle.
-UPLINK_TOPIC: Final = "/mavlink/uplink"
-#: Topic of ``foxglove.LocationFix`` positions.
-LOCATION_TOPIC: Final = "/telemetry/location"
-
 #: Name of the metadata record with the software versions, written when the recorder opens.
 VERSIONS_METADATA: Final = "versions"
 #: Name of the metadata record describing the recorder settings.
 RECORDER_METADATA: Final = "recorder"
-#: Distribution name of this project (``pyproject.toml``).
-PROJECT_DISTRIBUTION: Final = "hale-gcs"
-
 _FRAME_TOPICS: Final = MappingProxyType({"downlink": DOWNLINK_TOPIC, "uplink": UPLINK_TOPIC})
 _COMPRESSIONS: Final = MappingProxyType(
     {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
@@ -102,204 +103,6 @@ _COMPRESSIONS: Final = MappingProxyType(
 #: Largest log/publish time MCAP can store (uint64 nanoseconds).
 _MAX_TIME_NS: Final = 2**64 - 1
 _MAX_SEQUENCE: Final = 2**32
-
-
-@dataclasses.dataclass(frozen=True)
-class TopicSchema:
-    """JSON schema of a topic: ``name`` is the MCAP schema name, ``schema`` the JSON Schema."""
-
-    name: str
-    schema: Mapping[str, Any]
-
-    def encoded(self) -> bytes:
-        """The schema as compact UTF-8 JSON bytes, as stored in the MCAP Schema record."""
-        return json.dumps(dict(self.schema), separators=(",", ":")).encode()
-
-
-def _foxglove_schema(name: str) -> TopicSchema:
-    """``foxglove.<name>``, generated from Foxglove's published definition
-    (:func:`gcs_planner.log.foxglove.foxglove_schema`)."""
-    return TopicSchema(name=f"foxglove.{name}", schema=MappingProxyType(fx.foxglove_schema(name)))
-
-
-#: Schema of the raw-frame channels (one MAVLink frame a message, ids from its header).
-FRAME_SCHEMA: Final = TopicSchema(
-    name=FRAME_SCHEMA_NAME,
-    schema=MappingProxyType({
-        "title": FRAME_SCHEMA_NAME,
-        "description": "One MAVLink frame exactly as on the wire (magic byte through CRC and signature), "
-                       "base64, with the ids of its header; the dialect is in the channel metadata.",
-        "type": "object",
-        "properties": {
-            "frame": {"type": "string", "contentEncoding": "base64",
-                      "description": "the complete frame, base64 (MAVLink 2, or 1 if the peer sent one)"},
-            "msgid": {"type": "integer", "description": "message id of the frame's header", "unit": "-"},
-            "sysid": {"type": "integer", "description": "system id of the sender", "unit": "-"},
-            "compid": {"type": "integer", "description": "component id of the sender", "unit": "-"},
-        },
-        "required": ["frame"],
-    }),
-)
-
-
-def _frame_payload(raw: bytes) -> bytes:
-    """The ``hale.MavlinkFrame`` JSON of one frame: the bytes base64, the header's ids when the
-    frame starts with a MAVLink 2 (0xFD) or 1 (0xFE) magic byte and is long enough to have them."""
-    text = base64.b64encode(raw)
-    if len(raw) >= 10 and raw[0] == 0xFD:
-        ids = (raw[7] | raw[8] << 8 | raw[9] << 16, raw[5], raw[6])
-    elif len(raw) >= 6 and raw[0] == 0xFE:
-        ids = (raw[5], raw[3], raw[4])
-    else:
-        return b'{"frame":"%s"}' % text
-    return b'{"frame":"%s","msgid":%d,"sysid":%d,"compid":%d}' % (text, *ids)
-
-
-#: Permissive schema for topics that are not in :data:`KNOWN_TOPICS` (its empty ``properties``
-#: let Foxglove's reader accept the channel and show the messages as they are).
-UNTYPED_SCHEMA: Final = TopicSchema(
-    name="hale.Untyped",
-    schema=MappingProxyType(
-        {"title": "hale.Untyped", "description": "Any JSON object.", "type": "object", "properties": {},
-         "additionalProperties": True}
-    ),
-)
-
-
-_NULL_NOTE: Final = " Floats that are not finite are written as null."
-
-
-def _dataclass_schema(name: str, cls: type, description: str) -> TopicSchema:
-    """The schema of a payload dataclass of :mod:`gcs_planner.log.topics`, generated from its fields
-    (type, unit, description); more keys are allowed (readers ignore them)."""
-    schema = topics.json_schema(cls, title=name, description=description + _NULL_NOTE)
-    schema["additionalProperties"] = True
-    return TopicSchema(name=name, schema=MappingProxyType(schema))
-
-
-#: The channels whose payload is a dataclass: topic -> (schema name, dataclass, description).
-_DATACLASS_TOPICS: Final = {
-    topics.STATE_TOPIC: ("hale.VehicleState", topics.VehicleState,
-                         "Vehicle state decoded from telemetry (HALE_STATE), north-east-up frame about the "
-                         "station centre. SI units and radians; each field gives its unit."),
-    topics.PLAN_TOPIC: ("hale.Plan", topics.PlanRecord,
-                        "A time-tagged plan as uplinked to the vehicle, with its whole predicted horizon (times "
-                        "in vehicle seconds since the UNIX epoch, SI units)."),
-    topics.SOLVE_TOPIC: ("hale.SolveStats", topics.SolveRecord,
-                         "Statistics of one planner call (status, iterations, wall times, objective, policy "
-                         "taken on failure)."),
-    topics.EVENT_TOPIC: ("hale.Event", topics.EventRecord,
-                         "A discrete event of the run (mode change, failsafe, plan acked/rejected, error)."),
-    topics.COVERAGE_TOPIC: ("hale.Coverage", topics.CoverageRecord,
-                            "The surveillance sensor's coverage at each vehicle state: coverage range c(h) of "
-                            "Hosseini & Mesbahi eq. (1) and the coverage integral of eq. (13) since the first state."),
-    topics.FORECAST_TOPIC: ("hale.Forecast", topics.ForecastRecord,
-                            "An energy forecast through the coming night from a measured state (battery margin, "
-                            "survival, full and sunset times)."),
-}
-
-
-def _config_schema() -> TopicSchema:
-    from gcs_planner.log.run_config import config_schema
-
-    return TopicSchema(name="hale.Config", schema=MappingProxyType(config_schema()))
-
-
-def _params_schema() -> TopicSchema:
-    """The vehicle's MAVLink parameters (``PARAM_VALUE``, REAL32), listed from the vehicle's
-    parameter table with their units."""
-    from sitl_aircraft.vehicle import PARAM_SPECS
-
-    table = {spec.name: (spec.unit, f"{spec.doc} (range {spec.lo:g} to {spec.hi:g})") for spec in PARAM_SPECS}
-    number = {k: {"type": "number"} for k in table}
-    schema = topics.table_schema(
-        "hale.Params", "The vehicle's parameter set as read over MAVLink (PARAM_VALUE, REAL32).",
-        table, number,
-    )
-    schema["additionalProperties"] = {"type": "number"}
-    return TopicSchema(name="hale.Params", schema=MappingProxyType(schema))
-
-
-def _summary_schema() -> TopicSchema:
-    kinds = {k: {"type": "number"} for k in topics.SUMMARY_FIELDS}
-    for k in ("season", "planner", "mcap", "date", "t_start_utc", "aborted", "battery_empty"):
-        kinds[k] = {"type": "string"}
-    for k in ("n_solves", "n_failed", "n_unrecovered", "n_rejected", "n_plans", "iterations_max",
-              "frames_rx", "frames_tx", "vehicle_breaches", "mcap_bytes", "rx_dropped_foreign", "rx_bad_signature",
-              "states_rejected", "state_jumps", "rebinds", "plans_flown", "stalls", "breaches"):
-        kinds[k] = {"type": "integer"}
-    kinds["interrupted"] = {"type": "boolean"}
-    kinds["signing"] = {"type": "boolean"}
-    kinds["nmpc_compiled"] = {"type": "boolean"}
-    schema = topics.table_schema(
-        "hale.Summary", "Summary of the run, written once at its end." + _NULL_NOTE,
-        topics.SUMMARY_FIELDS, kinds,
-    )
-    return TopicSchema(name="hale.Summary", schema=MappingProxyType(schema))
-
-
-def _versions_schema() -> TopicSchema:
-    schema = {
-        "title": "hale.Versions",
-        "description": "Software versions of the run (distribution name -> version).",
-        "type": "object",
-        "properties": {
-            k: {"type": "string", "description": f"version of {k}"}
-            for k in ("python", "numpy", PROJECT_DISTRIBUTION, "casadi", "pymavlink", "mcap")
-        },
-        "additionalProperties": {"type": "string"},
-    }
-    return TopicSchema(name="hale.Versions", schema=MappingProxyType(schema))
-
-
-class _SchemaRegistry(Mapping[str, TopicSchema]):
-    """Topic -> schema, each built on first use (the schemas are generated from dataclasses,
-    some of them in modules the recorder must not import when it is itself imported)."""
-
-    def __init__(self, builders: Mapping[str, Any]) -> None:
-        self._builders = dict(builders)
-        self._built: dict[str, TopicSchema] = {}
-        self._lock = threading.Lock()
-
-    def __getitem__(self, topic: str) -> TopicSchema:
-        with self._lock:
-            got = self._built.get(topic)
-            if got is None:
-                builder = self._builders[topic]
-                got = builder if isinstance(builder, TopicSchema) else builder()
-                self._built[topic] = got
-            return got
-
-    def __iter__(self):  # type: ignore[no-untyped-def]
-        return iter(self._builders)
-
-    def __len__(self) -> int:
-        return len(self._builders)
-
-    def __repr__(self) -> str:
-        return f"KNOWN_TOPICS({', '.join(self._builders)})"
-
-
-#: Registry of the JSON topics this project writes, topic -> schema (generated from the
-#: payload dataclasses of :mod:`gcs_planner.log.topics` and the run configuration). Read-only.
-KNOWN_TOPICS: Final[Mapping[str, TopicSchema]] = _SchemaRegistry(
-    {
-        **{topic: functools.partial(_dataclass_schema, *spec) for topic, spec in _DATACLASS_TOPICS.items()},
-        LOCATION_TOPIC: functools.partial(_foxglove_schema, "LocationFix"),
-        fx.LOG_TOPIC: functools.partial(_foxglove_schema, "Log"),
-        fx.SCENE_TOPIC: functools.partial(_foxglove_schema, "SceneUpdate"),
-        fx.MAP_STATION_TOPIC: functools.partial(_foxglove_schema, "GeoJSON"),
-        fx.MAP_HORIZON_TOPIC: functools.partial(_foxglove_schema, "GeoJSON"),
-        "/config": _config_schema,
-        "/params": _params_schema,
-        "/summary": _summary_schema,
-        "/versions": _versions_schema,
-    }
-)
-
-
-class RecorderError(Exception):
-    """A recording could not be created or written; the message names the file and the call."""
 
 
 class RecorderClosedError(RecorderError):
@@ -339,112 +142,6 @@ class RecorderStats:
     flushes: int
     last_flush_vehicle_s: float | None
     closed: bool
-
-
-def to_jsonable(obj: Any, *, _path: str = "$") -> Any:
-    """Convert ``obj`` into plain JSON types (dict/list/str/int/float/bool/None).
-
-    * ``float`` NaN and +-inf (also numpy) become ``None`` (JSON has no NaN).
-    * numpy scalars become Python scalars, numpy arrays become (nested) lists.
-    * dataclass instances become dicts of their fields; mappings become dicts with ``str`` keys.
-    * tuples, lists, sets and frozensets become lists; enums become their value; ``datetime``,
-      ``date`` and ``Path`` become strings (ISO 8601 for dates).
-
-    Raises:
-        RecorderError: for a value of another type (the message names the offending JSON path).
-    """
-    if obj is None or isinstance(obj, (bool, str)):
-        return obj
-    if isinstance(obj, enum.Enum):
-        return to_jsonable(obj.value, _path=_path)
-    if isinstance(obj, int):
-        return int(obj)
-    if isinstance(obj, float):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.generic):
-        return to_jsonable(obj.item(), _path=_path)
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist(), _path=_path)
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {
-            f.name: to_jsonable(getattr(obj, f.name), _path=f"{_path}.{f.name}")
-            for f in dataclasses.fields(obj)
-        }
-    if isinstance(obj, Mapping):
-        out: dict[str, Any] = {}
-        for key, value in obj.items():
-            if isinstance(key, enum.Enum):
-                key = key.value
-            if isinstance(key, np.generic):
-                key = key.item()
-            key_ok = isinstance(key, (str, int, float, bool)) and not (
-                isinstance(key, float) and not math.isfinite(key)
-            )
-            if not key_ok:
-                raise RecorderError(
-                    f"cannot serialize mapping key {key!r} of type {type(key).__name__} at "
-                    f"{_path} to JSON; use str keys"
-                )
-            skey = key if isinstance(key, str) else json.dumps(key)
-            out[skey] = to_jsonable(value, _path=f"{_path}.{skey}")
-        return out
-    if isinstance(obj, (list, tuple, set, frozenset)):
-        items = sorted(obj, key=repr) if isinstance(obj, (set, frozenset)) else obj
-        return [to_jsonable(v, _path=f"{_path}[{i}]") for i, v in enumerate(items)]
-    if isinstance(obj, (_dt.datetime, _dt.date, _dt.time)):
-        return obj.isoformat()
-    if isinstance(obj, pathlib.PurePath):
-        return str(obj)
-    raise RecorderError(
-        f"cannot serialize value of type {type(obj).__name__} at {_path} to JSON; convert it to "
-        "numbers, strings, lists or dicts first"
-    )
-
-
-def _fast_dumps(payload: dict[str, Any]) -> bytes | None:
-    """Serialise plain JSON data directly (the common case: floats, lists, strings); None if the
-    payload needs :func:`to_jsonable` (NaN/inf, numpy values, dataclasses, ...)."""
-    try:
-        return json.dumps(payload, allow_nan=False, separators=(",", ":"), ensure_ascii=False).encode()
-    except (TypeError, ValueError):
-        return None
-
-
-def _dumps(payload: Any) -> bytes:
-    """Serialize an already JSON-able value to compact UTF-8 JSON bytes (NaN rejected)."""
-    try:
-        text = json.dumps(payload, separators=(",", ":"), allow_nan=False, ensure_ascii=False)
-        return text.encode()
-    except (ValueError, UnicodeEncodeError) as exc:
-        raise RecorderError(f"payload cannot be encoded as JSON: {exc}") from exc
-
-
-def project_version() -> str:
-    """Installed version of this project (``hale-gcs``), or ``"unknown"`` if not installed."""
-    try:
-        return importlib.metadata.version(PROJECT_DISTRIBUTION)
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown"
-
-
-def version_metadata() -> dict[str, str]:
-    """Versions of Python and of the libraries that shape a run, for the ``versions`` metadata.
-
-    casadi is included only if installed (its version is read from the package metadata, casadi
-    itself is not imported).
-    """
-    versions = {
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        PROJECT_DISTRIBUTION: project_version(),
-    }
-    for dist in ("casadi", "pymavlink", "mcap"):
-        try:
-            versions[dist] = importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            if dist != "casadi":
-                versions[dist] = "unknown"
-    return versions
 
 
 def _time_ns(t_s: float, what: str) -> int:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -28,7 +29,7 @@ from sitl_aircraft.trajectory import Trajectory
 
 from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG, BaselineFlyer
 
-__all__ = ["PlannerOutput", "Planner", "BaselinePlanner", "NmpcPlanner", "make_planner", "PLANNERS"]
+__all__ = ["PlannerOutput", "Planner", "BaselinePlanner", "NmpcPlanner", "PLANNERS"]
 
 PLANNERS = ("nmpc", "orbit", "state-machine", "day-optimal")
 
@@ -51,9 +52,21 @@ class PlannerOutput:
 
 
 class Planner(Protocol):
-    """What the loop needs of a planner."""
+    """What the loop needs of a planner (``tests/test_seams.py`` checks every planner).
+
+    Attributes:
+        name: the planner's name (:data:`PLANNERS`).
+        wind: the wind field the planner knows (a :class:`sitl_aircraft.wind.WindField`; None:
+            calm); the loop's state prediction flies it too.
+        plan_cold: a second try from no warm start after a failed :meth:`plan` (None: none).
+        set_iteration_hook: sets a function the solver calls while it works, so the loop can
+            read its link meanwhile (None: the planner has no long solves).
+    """
 
     name: str
+    wind: Any
+    plan_cold: Callable[[np.ndarray, np.ndarray, float], PlannerOutput] | None
+    set_iteration_hook: Callable[[Callable[[], None] | None], None] | None
 
     def plan(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput: ...
 
@@ -63,6 +76,10 @@ class Planner(Protocol):
 
 class BaselinePlanner:
     """The orbit or the state machine (Sec. II.C/II.D) as a planner in the loop."""
+
+    wind = None  # flown in calm air
+    plan_cold = None  # a steady law: no second try
+    set_iteration_hook = None  # no long solves
 
     def __init__(
         self,
@@ -221,27 +238,3 @@ class NmpcPlanner:
         if short is not None:
             return short
         return self._out(self.solver.solve_cold(x0, u_prev, t0, self.sun, self.h0, wind=self.wind_at(x0, t0)))
-
-
-def make_planner(
-    name: str, params: AircraftParams, sun: SunTable, nmpc_config: Any = None, nmpc_solver: Any = None,
-    *, grid: TimingGrid | None = None, station: Station | None = None, t_end: float | None = None, log: Any = None,
-    wind: Any = None,
-) -> Planner:
-    """The planner called ``name`` (nmpc, orbit, state-machine, day-optimal) on the planning
-    ``grid`` for the ``station`` (defaults: 8 s / 80 s / 900 s, the aircraft's station);
-    ``nmpc_solver`` reuses an :class:`~gcs_planner.nmpc.NmpcSolver` built beforehand (building
-    takes about a second).  ``t_end``: the run's end, UNIX s (the day-optimal planner's horizon;
-    required for it); ``log``: where it reports its day solves; ``wind``: the wind field the
-    NMPC knows (a :class:`sitl_aircraft.wind.WindField`; None: calm)."""
-    if name == "nmpc":
-        return NmpcPlanner(params, sun, nmpc_config, solver=nmpc_solver, grid=grid, station=station, wind=wind)
-    if name in ("orbit", "state-machine"):
-        return BaselinePlanner(params, name, sun, grid=grid, station=station)
-    if name == "day-optimal":
-        from gcs_planner.planners.day_optimal import DayOptimalPlanner
-
-        if t_end is None:
-            raise ValueError("the day-optimal planner needs the run's end (t_end)")
-        return DayOptimalPlanner(params, sun, t_end=t_end, grid=grid, station=station, config=nmpc_config, log=log)
-    raise ValueError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")

@@ -159,7 +159,8 @@ def _rehearsal_here(case: Case, out_dir: Path) -> dict[str, Any]:
 
     from gcs_planner.log.flight import load_flight
     from gcs_planner.planning_config import StationOverride
-    from gcs_planner.rehearse import RehearsalConfig, rehearse
+    from gcs_planner.run_settings import RehearsalConfig
+    from gcs_planner.runs.rehearse import rehearse
 
     try:
         _params_and_start(case)  # a date without a dawn: a failed row, before any vehicle starts

@@ -27,7 +27,8 @@ from .config import (
 )
 from .disturbances import Disturbances
 from .physics import VehicleModel
-from .service import COMPONENT_ID, PARAM_SPECS, ParamSpec, VehicleStats
+from .service import COMPONENT_ID, PARAM_SPECS, ParamSpec
+from .stats import VehicleStats
 from .telemetry import STREAMS
 from .vehicle import RunSummary, Vehicle
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Callable, Mapping
 
@@ -46,9 +46,10 @@ from .clock import Pacer, WallClock
 from .config import VehicleConfig
 from .mission_protocol import MissionProtocol
 from .physics import Physics
+from .stats import VehicleStats
 from .telemetry import BATTERY_NOMINAL_V, FORECAST_MAX_AGE_S, FORECAST_NAMES, STREAMS, NightForecast, Telemetry, joules_per_mah
 
-__all__ = ["COMPONENT_ID", "DATA_STREAMS", "ParamSpec", "PARAM_SPECS", "ParamTable", "VehicleStats", "MavlinkService"]
+__all__ = ["COMPONENT_ID", "DATA_STREAMS", "ParamSpec", "PARAM_SPECS", "ParamTable", "MavlinkService"]
 
 log = logging.getLogger(__name__)
 COMPONENT_ID = hale.MAV_COMP_ID_AUTOPILOT1
@@ -116,25 +117,6 @@ DATA_STREAMS: Mapping[int, tuple[str, ...]] = MappingProxyType({
 
 _SPECS_BY_NAME: Mapping[str, ParamSpec] = MappingProxyType({s.name: s for s in PARAM_SPECS})
 _PARAM_INDEX: Mapping[str, int] = MappingProxyType({s.name: i for i, s in enumerate(PARAM_SPECS)})
-
-
-@dataclass
-class VehicleStats:
-    """Counters of the vehicle's MAVLink boundary (also in SYS_STATUS errors_count1..4)."""
-
-    rx_handled: int = 0
-    rx_ignored: int = 0  # valid frames of messages the vehicle does not act on, or not addressed to it
-    handler_errors: int = 0  # bugs met while handling a frame (logged with traceback)
-    commands_unsupported: int = 0
-    commands_denied: int = 0
-    params_refused: int = 0
-    plans_accepted: int = 0
-    plans_rejected: dict[str, int] = field(default_factory=dict)
-    statustext_sent: int = 0
-    statustext_dropped: int = 0
-    telemetry_frames: int = 0
-    forecasts_taken: int = 0  # night forecasts from the ground station shown
-    forecast_dropped: int = 0  # forecast values refused (sender, value, time or an inconsistent set)
 
 
 class ParamTable:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple
+from typing import Any, Callable, Mapping, NamedTuple
 
 import numpy as np
 
@@ -32,9 +32,7 @@ from ..params import AircraftParams
 from .clock import Pacer, TextLimiter, WallClock
 from .disturbances import CALM, Disturbances
 from .physics import Flown, Physics
-
-if TYPE_CHECKING:
-    from .service import VehicleStats
+from .stats import VehicleStats
 
 __all__ = ["STREAMS", "BATTERY_NOMINAL_V", "FORECAST_NAMES", "FORECAST_MAX_AGE_S", "FORECAST_RESEND_S", "NightForecast",
            "Telemetry", "TelemetryRow", "joules_per_mah", "steps_of"]
@@ -147,7 +145,7 @@ class Telemetry:
         physics: Physics,
         ap: Autopilot,
         pacer: Pacer,
-        stats: "VehicleStats",
+        stats: VehicleStats,
         wall: WallClock,
         disturbances: Disturbances = CALM,
     ) -> None:

@@ -28,7 +28,8 @@ from ..plan import PlanAssembler
 from .clock import Clock, MonotonicClock, Pacer, WallClock
 from .config import VehicleConfig
 from .physics import Physics, VehicleModel
-from .service import MavlinkService, ParamTable, VehicleStats
+from .service import MavlinkService, ParamTable
+from .stats import VehicleStats
 from .telemetry import Telemetry
 
 __all__ = ["Vehicle", "RunSummary"]

@@ -3,13 +3,13 @@
 :func:`run_day` runs the code that flies: :class:`~gcs_planner.loop.PlannerLoop` (80 s
 cadence, :class:`~gcs_planner.loop.StatePredictor`, the failure policy warm -> cold retry
 -> previous tail -> orbit, plan uplink with acknowledgement) with the NMPC planner
-(:func:`~gcs_planner.planners.make_planner`), in lockstep, over a
+(:func:`~gcs_planner.runs.planners.make_planner`), in lockstep, over a
 :class:`~gcs_planner.memory_link.MemoryLink` to an in-process vehicle that flies the truth
 model with the vehicle's autopilot and plan acceptance.  It is a rehearsal
-(:func:`gcs_planner.rehearse.rehearse`) without the subprocess, the sockets and the recording,
+(:func:`gcs_planner.runs.rehearse.rehearse`) without the subprocess, the sockets and the recording,
 so tuning the NMPC here tunes what flies.
 
-    python -m gcs_planner.nmpc.standalone --season winter --hours 24
+    python -m gcs_planner.runs.standalone --season winter --hours 24
 """
 
 from __future__ import annotations
@@ -32,14 +32,17 @@ from sitl_aircraft.sun import SunTable
 
 from gcs_planner.faults import FaultInjection
 from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
-from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
-from gcs_planner.planners import make_planner
+from gcs_planner.loop import LoopResult, PlannerLoop
+from gcs_planner.run_settings import LoopConfig, RehearsalConfig
+from gcs_planner.runs.planners import make_planner
+from gcs_planner.runs.summary import summarise
 from gcs_planner.planning_config import PlanningConfig, load_planning_config
 from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, PlanRecord, SolveRecord, VehicleState
 from gcs_planner.nmpc.config import TRANSCRIPTIONS, NmpcConfig
 from gcs_planner.nmpc.solver import NmpcSolver
+from gcs_planner.dayopt.guess import DaySeed
 
-__all__ = ["StandaloneResult", "run_day", "main"]
+__all__ = ["StandaloneResult", "run_day", "fly_nmpc_loop", "nmpc_seed", "main"]
 
 #: The loop's failure-policy steps, in order (SolveRecord.policy).
 POLICIES = ("warm", "cold-retry", "previous-tail", "orbit")
@@ -128,7 +131,7 @@ class StandaloneResult:
         return np.asarray(d_te), np.asarray(err)
 
     def summary(self) -> dict[str, Any]:
-        """The rehearsal's summary keys (:func:`gcs_planner.rehearse.summarise`) and the tuning
+        """The rehearsal's summary keys (:func:`gcs_planner.runs.summary.summarise`) and the tuning
         statistics of the NMPC (solve times and iterations of the planner's own solves)."""
         s = np.asarray(self.solve_s) if self.solve_s else np.zeros(1)
         it = np.asarray(self.iterations) if self.iterations else np.zeros(1)
@@ -205,10 +208,8 @@ def run_day(
     state (Table 10: the trim orbit at h_min, battery at 20 %).  ``fail_solves`` injects
     planner failures (a :class:`~gcs_planner.faults.FaultInjection`); ``wire_rounding`` rounds states and plans
     like MAVLink does (float32), as in a rehearsal.  ``planner_name``: another planner of
-    :func:`~gcs_planner.planners.make_planner` in the same loop (``day-optimal``).
+    :func:`~gcs_planner.runs.planners.make_planner` in the same loop (``day-optimal``).
     """
-    from gcs_planner.rehearse import RehearsalConfig, summarise
-
     tic = time.perf_counter()
     p = params or load_params()
     nmpc = solver or NmpcSolver(p, config or NmpcConfig(), ipopt_extra=ipopt_extra, grid=grid, station=station)
@@ -218,7 +219,8 @@ def run_day(
     t_end = t_start + hours * 3600.0
     # the planner's sun and the vehicle's run length as a rehearsal makes them
     sun = SunTable.compute(p.site, p.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
-    planner = make_planner(planner_name, p, sun, cfg, nmpc_solver=nmpc, grid=grid, station=station, t_end=t_end)
+    planner = make_planner(planner_name, p, sun, cfg, nmpc_solver=nmpc, grid=grid, station=station, t_end=t_end,
+                           fly_seed=nmpc_seed)
     vehicle = MemoryVehicle(p, t_start, hours + 0.5, station=station, orbit_radius=station.radius, x0=x0, wire_rounding=wire_rounding)
     rec = MemoryRecorder(topics=(PLAN_TOPIC, EVENT_TOPIC))
     link = MemoryLink(vehicle, recorder=rec)
@@ -244,8 +246,33 @@ def run_day(
     return out
 
 
+def fly_nmpc_loop(params: AircraftParams, station: Station, t0: float, state: np.ndarray, hours: float,
+                  nmpc_config: NmpcConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The forecasts' ``nmpc-loop`` (a :class:`gcs_planner.forecast.model.LoopFlyer`): the NMPC
+    flown in its loop (:func:`run_day`) from ``state`` (SI) at UNIX ``t0`` for ``hours``; the
+    1 s truth's times (UNIX s) and states (:data:`~sitl_aircraft.layout.STATE`)."""
+    solver = NmpcSolver(params, nmpc_config or NmpcConfig(), station=station)
+    r = run_day(hours=hours, params=params, solver=solver, start_utc=t0, x0=np.asarray(state, float))
+    return r.t, r.states
+
+
+def nmpc_seed(params: AircraftParams, station: Station, t0: float, hours: float, x0: np.ndarray,
+              transcription: str | None = None) -> DaySeed:
+    """The day optimizer's seed (a :class:`gcs_planner.dayopt.guess.SeedFlyer`): the NMPC in
+    the planner loop flown on the truth (:func:`run_day`, in memory, a few minutes for a day)
+    for ``hours`` from state ``x0`` at UNIX ``t0``: its 1 s truth states and the thrust
+    produced, alpha and bank commanded.  ``transcription``: the NMPC's (default its configured
+    one); the day NLP's own is the better seed (docs/design.md, "Day optimum")."""
+    tic = time.perf_counter()
+    cfg = NmpcConfig() if transcription is None else NmpcConfig(transcription=transcription)
+    res = run_day("winter", hours, params=params, config=cfg, start_utc=t0, x0=np.asarray(x0, float), station=station)
+    ctrl = res.aux[:, [AUX.thrust, AUX.alpha_cmd, AUX.bank_cmd]]
+    return DaySeed(t=res.t, states=res.states, controls=ctrl, source="the NMPC in the loop",
+                   seed_s=time.perf_counter() - tic)
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m gcs_planner.nmpc.standalone", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m gcs_planner.runs.standalone", description=__doc__.split("\n\n")[0])
     ap.add_argument("--season", default="winter", choices=list(SEASONS))
     ap.add_argument("--hours", type=float, default=24.0)
     ap.add_argument("--start-hour", type=float, default=0.0, help="start this many hours after dawn")

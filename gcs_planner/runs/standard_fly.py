@@ -1,7 +1,7 @@
 """``gcs-planner fly --autopilot ardupilot``: the planner loop of ``fly`` on the standard-MAVLink
 link (:class:`gcs_planner.standard_link.StandardLink`) instead of the hale one.
 
-The same loop, planner, recording and summary as :func:`gcs_planner.rehearse.fly`; what differs
+The same loop, planner, recording and summary as :func:`gcs_planner.runs.rehearse.fly`; what differs
 is the link and what it needs before the first plan: the vehicle's HEARTBEAT, the parameters it
 reads by name (BATT_CAPACITY, the fence), a usable state (a 3D fix, a clock, fresh position,
 attitude, airspeed and battery).  A vehicle that gives none of these within ``wait_s`` wall
@@ -31,7 +31,7 @@ __all__ = ["fly_standard", "resolve_autopilot"]
 def resolve_autopilot(url: str, autopilot: str, wait_s: float = 30.0) -> str:
     """``autopilot`` as given, or for ``auto`` what the vehicle at ``url`` needs
     (:func:`gcs_planner.standard_link.detect_autopilot`); ``px4`` is refused (not built yet)."""
-    from gcs_planner.rehearse import RehearsalError
+    from gcs_planner.runs.rehearse import RehearsalError
 
     if autopilot == "auto":
         try:
@@ -46,8 +46,8 @@ def resolve_autopilot(url: str, autopilot: str, wait_s: float = 30.0) -> str:
 
 def fly_standard(url: str, cfg: Any, *, take_control: bool = False, wait_s: float = 30.0) -> dict[str, Any]:
     """Plan for a running vehicle over standard MAVLink (module docstring); the summary of
-    :func:`gcs_planner.rehearse.summarise` plus the command counts."""
-    from gcs_planner import rehearse as R
+    :func:`gcs_planner.runs.rehearse.summarise` plus the command counts."""
+    from gcs_planner.runs import rehearse as R
 
     cfg = dataclasses.replace(cfg, signing=False, lockstep=False)
     params = cfg.vehicle_params()

@@ -1,10 +1,11 @@
-"""The whole-day optimum as a planner in the loop (``--planner day-optimal``, issue 10).
+"""The whole-day optimum as a planner in the loop (``--planner day-optimal``).
 
 Every :attr:`DayOptimalPlanner.replan_s` (default one hour) of vehicle time it re-optimises the
 rest of the run, from the state the loop hands it to the run's end, as one NLP
 (:func:`gcs_planner.dayopt.optimize.optimize_day`: the battery at the end maximised on the
 NMPC's model, blocks and transcription, here on one grid of :attr:`day_grid_s` nodes); the
-first solve starts from the NMPC flown over the span in memory, each later one from the
+first solve starts from the NMPC flown over the span in memory (by the run's
+:class:`~gcs_planner.dayopt.guess.SeedFlyer`), each later one from the
 previous day solution (and, when that fails, once more from the NMPC).  Every 80 s in between it uplinks the next 15 min of the stored day
 solution, sampled on the planning grid (states linear between the day's nodes, controls held at
 each 8 s step's midpoint), with node 0 the loop's state: the vehicle's autopilot tracks it like
@@ -30,6 +31,9 @@ from sitl_aircraft.trajectory import Trajectory
 
 from gcs_planner.planners import PlannerOutput
 
+from .guess import DaySeed, SeedError, SeedFlyer
+from .optimize import DayOptError, optimize_day
+
 __all__ = ["DayOptimalPlanner", "REPLAN_S", "DAY_GRID_S"]
 
 #: Vehicle time between day re-solves, s.
@@ -45,11 +49,15 @@ class DayOptimalPlanner:
     """The day optimum re-solved every ``replan_s`` to ``t_end`` (UNIX s, the run's end)."""
 
     name = "day-optimal"
+    wind = None  # the day NLP flies calm air
+    plan_cold = None  # a failed re-solve keeps the stored day solution
+    set_iteration_hook = None  # its long day solves are drained by the loop's thread
 
-    def __init__(self, params: AircraftParams, sun: SunTable, *, t_end: float, grid: TimingGrid | None = None,
-                 station: Station | None = None, config: Any = None, replan_s: float | None = None,
-                 day_grid_s: float = DAY_GRID_S, log: Any = None) -> None:
+    def __init__(self, params: AircraftParams, sun: SunTable, *, t_end: float, fly_seed: SeedFlyer,
+                 grid: TimingGrid | None = None, station: Station | None = None, config: Any = None,
+                 replan_s: float | None = None, day_grid_s: float = DAY_GRID_S, log: Any = None) -> None:
         self.params, self.sun = params, sun
+        self.fly_seed = fly_seed
         self.grid = grid or TimingGrid()
         self.station = station or Station.of(params)
         self.config = config
@@ -66,9 +74,6 @@ class DayOptimalPlanner:
         """Nothing: the state the loop hands :meth:`plan` is what a re-solve starts from."""
 
     def _resolve(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> tuple[bool, str, int, float]:
-        from gcs_planner.dayopt.guess import DaySeed, SeedError, nmpc_seed
-        from gcs_planner.dayopt.optimize import DayOptError, optimize_day
-
         n = int((self.t_end - t0) // self.day_grid_s)
         if n < 2:
             return False, "too little of the run left for a day solve", 0, 0.0
@@ -77,7 +82,7 @@ class DayOptimalPlanner:
 
         def solve(from_nmpc: bool) -> Any:
             if from_nmpc:  # the NMPC flown over the span on the truth, in memory
-                seed = nmpc_seed(self.params, self.station, t0, hours + 0.05, np.asarray(x0, float), self.config.transcription)
+                seed = self.fly_seed(self.params, self.station, t0, hours + 0.05, np.asarray(x0, float), self.config.transcription)
             else:
                 d = self.day
                 seed = DaySeed(t=d.times, states=d.states, controls=d.controls[:, :3], source="the previous day solution")

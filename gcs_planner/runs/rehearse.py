@@ -30,7 +30,7 @@ from typing import Any, Iterator, TextIO
 import numpy as np
 
 from sitl_aircraft.dialect import hale
-from sitl_aircraft.mission import SEASONS, Station, TimingGrid, parse_date, parse_start, start_utc
+from sitl_aircraft.mission import Station, utc_iso
 from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, apply_overrides, load_params
 from sitl_aircraft.signals import StopFlag
 from sitl_aircraft.sun import SunTable
@@ -41,9 +41,11 @@ from sitl_aircraft.vehicle.config import StartConfig
 from gcs_planner.child_process import die_with_parent
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.link import LinkTimeout, StateEnvelope, VehicleLink
-from gcs_planner.loop import LoopConfig, LoopResult, PlannerLoop
-from gcs_planner.planners import make_planner
-from gcs_planner.planning_config import StationOverride
+from gcs_planner.loop import LoopResult, PlannerLoop
+from gcs_planner.run_settings import LoopConfig, RehearsalConfig
+from gcs_planner.runs.planners import make_planner
+from gcs_planner.runs.standalone import nmpc_seed
+from gcs_planner.runs.summary import objective_of, summarise
 from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
 from gcs_planner.log.run_config import config_record, write_aircraft_toml, write_vehicle_toml
 from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
@@ -61,103 +63,6 @@ ONBOARD_SUFFIX = ".onboard"
 class RehearsalError(RuntimeError):
     """The rehearsal could not run (vehicle did not start, link lost)."""
 
-
-@dataclass(frozen=True)
-class RehearsalConfig:
-    """One rehearsal: where and when (season, or date, or exact start; site and aircraft values
-    by ``aircraft_overrides``), planner, duration (h), where the recording goes."""
-
-    season: str = "winter"  # its published dawn is the start, unless date or start is given
-    planner: str = "nmpc"
-    hours: float = 24.0
-    start_offset_h: float = 0.0  # start this long after the dawn (of the season or the date) or the exact start
-    out_dir: Path = Path("logs")
-    aircraft: str = "martin2018"  # the vehicle's (truth) parameters
-    planner_aircraft: str | None = None  # the planner's model (default: the vehicle's)
-    lockstep: bool = True
-    speedup: float = 50.0
-    vehicle_args: tuple[str, ...] = ()
-    progress: bool = True
-    mcap_name: str | None = None
-    vehicle_config: str | None = None  # the vehicle's TOML (failsafe, telemetry, disturbances...); aircraft and fence set here
-    wind: str | None = None  # the truth's wind field (sitl_aircraft.wind.parse_wind), over the vehicle TOML's; the NMPC knows it
-    hide_wind: bool = False  # the planner flies calm whatever the truth's wind (to measure what knowing it is worth)
-    nmpc_config: Any = None  # NmpcConfig (default: the published runs')
-    grid: TimingGrid = field(default_factory=TimingGrid)  # the one planning grid
-    station: StationOverride = field(default_factory=StationOverride)  # radii over the aircraft's
-    date: str | None = None  # YYYY-MM-DD: start at this local date's dawn at the site (mission.sunrise_utc)
-    start: str | None = None  # ISO 8601 (naive = UTC): the exact start
-    aircraft_overrides: tuple[tuple[str, Any], ...] = ()  # dotted aircraft values (site.latitude_deg, ...), vehicle's and planner's
-    signing: bool = True  # MAVLink 2 signing both ways (rehearse: a fresh key per run; fly: the --signing-key file)
-    start_position: str = "orbit"  # the vehicle's start: orbit (Table 10's dawn orbit) or origin (over the centre; the survey's Table 1)
-    start_altitude: float = 0.0  # m above h_min at the origin start
-    compile_nmpc: bool = False  # compile the NMPC's functions first where this machine has none compiled (gcs_planner.nmpc.compiled)
-
-    def __post_init__(self) -> None:
-        """Refuse absurd numbers, dates, sites and aircraft values at once (the vehicle would
-        refuse them too, after a wait)."""
-        for name, lo, hi, lo_open, unit in (("hours", 0.0, MAX_HOURS, True, "h"), ("start_offset_h", 0.0, 48.0, False, "h after dawn"),
-                                            ("speedup", 1e-3, 1e5, True, "x wall time")):
-            v = getattr(self, name)
-            number = isinstance(v, (int, float)) and not isinstance(v, bool)
-            if not (number and (lo < v if lo_open else lo <= v) and v <= hi):  # NaN fails too
-                raise ConfigError(f"{name} = {v!r} is out of range {'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}")
-        if self.date is not None and self.start is not None:
-            raise ConfigError("give a date or an exact start, not both")
-        if self.start_position not in START_POSITIONS:
-            raise ConfigError(f"start_position = {self.start_position!r} is not one of {', '.join(START_POSITIONS)}")
-        a = self.start_altitude
-        if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 <= a <= 40000.0:
-            raise ConfigError(f"start_altitude = {a!r} is out of range [0, 40000] m above h_min")
-        if self.date is not None:
-            parse_date(self.date)
-        if self.start is not None:
-            parse_start(self.start)
-        if self.date is None and self.start is None and self.season not in SEASONS:
-            raise ConfigError(f"unknown season {self.season!r}; choose one of {', '.join(SEASONS)}")
-        over = dict(self.aircraft_overrides)
-        if len(over) != len(self.aircraft_overrides) or not all(isinstance(k, str) for k in over):
-            raise ConfigError(f"aircraft_overrides: expected distinct dotted names, got {self.aircraft_overrides!r}")
-        # the values and the date's dawn checked on the aircraft when it is a preset (a file is
-        # read when the run starts: a recording's configuration must not depend on it)
-        base = load_params(self.aircraft if self.aircraft in PRESETS else "martin2018")
-        params = apply_overrides(base, over)
-        if self.date is not None and (self.aircraft in PRESETS or {"site.latitude_deg", "site.longitude_deg"} <= set(over)):
-            self.t_start(params)
-
-    def t_start(self, params: AircraftParams) -> float:
-        """The start of the run flown with the (overridden) aircraft ``params``, UNIX s: the
-        exact ``start``, else the dawn of ``date`` at the site, else the season's published
-        dawn; then ``start_offset_h`` later, on the node grid (:func:`sitl_aircraft.mission.start_utc`)."""
-        node = self.grid.node_s
-        offset_h = round(self.start_offset_h * 3600.0 / node) * node / 3600.0
-        return start_utc(params, season=self.season, date=self.date, start=self.start, offset_h=offset_h)
-
-    def vehicle_params(self) -> AircraftParams:
-        """The vehicle's aircraft: ``aircraft`` with ``aircraft_overrides``."""
-        return apply_overrides(load_params(self.aircraft), dict(self.aircraft_overrides))
-
-    def planner_params(self, vehicle: AircraftParams | None = None) -> AircraftParams:
-        """The planner's aircraft: ``planner_aircraft`` with ``aircraft_overrides``, else the vehicle's."""
-        if self.planner_aircraft:
-            return apply_overrides(load_params(self.planner_aircraft), dict(self.aircraft_overrides))
-        return vehicle if vehicle is not None else self.vehicle_params()
-
-    @property
-    def case(self) -> str:
-        """What the start is named by: the date, ``start-<ISO>``, or the season."""
-        if self.date is not None:
-            return str(parse_date(self.date))
-        if self.start is not None:
-            return "start-" + _iso(parse_start(self.start)).replace(":", "")
-        return self.season
-
-
-#: The longest rehearsal, h (the vehicle's own limit is 240 h).
-MAX_HOURS = 239.5
-
-#: Where the vehicle may start (:class:`~sitl_aircraft.vehicle.config.StartConfig`).
-START_POSITIONS = ("orbit", "origin")
 
 #: The surveillance mission's start (Hosseini & Mesbahi Table 1): 2012-04-01 01:00 local time.
 SURVEY_DATE, SURVEY_START_LOCAL_H = "2012-04-01", 1.0
@@ -241,87 +146,6 @@ class Progress:
             self.stream.flush()
 
 
-def _percentile(xs: list[float], q: float) -> float:
-    return float(np.percentile(xs, q)) if xs else 0.0
-
-
-def _iso(t: float) -> str:
-    return dt.datetime.fromtimestamp(t, dt.timezone.utc).isoformat().replace("+00:00", "Z")
-
-
-def _local_date(t: float, params: AircraftParams) -> str:
-    """The local (standard-time) date at the site of UNIX time ``t``."""
-    return (dt.datetime.fromtimestamp(t, dt.timezone.utc) + dt.timedelta(hours=params.site.utc_offset_h)).date().isoformat()
-
-
-def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wall_s: float, mcap: Path | None, link: VehicleLink | None,
-              *, t_start: float | None = None, station: Station | None = None, coverage_kms: float | None = None,
-              solver: Any = None) -> dict[str, Any]:
-    """The rehearsal's summary (the ``--json`` object).  ``t_start``: the run's start (default
-    the first state's time); ``station``: the station kept (default the aircraft's);
-    ``solver``: the NMPC's (its compiled functions are reported);
-    ``coverage_kms``: the coverage recorded on ``/mission/coverage`` (None: not recorded)."""
-    st = res.final_state
-    if t_start is None and res.first_state is not None:
-        t_start = res.first_state.t
-    site = params.site
-    solves = res.solves
-    times = [s.solve_s for s in solves if s.policy in ("warm", "cold-retry")]
-    h0 = params.limits.h_min
-    te = (st.E + params.mass * params.atmosphere.g * (st.h - h0)) if st is not None else float("nan")
-    stats = link.link.stats if link is not None else None
-    vehicle_hours = (st.t - res.first_state.t) / 3600.0 if st is not None and res.first_state is not None else 0.0
-    return {
-        "season": cfg.season if cfg.date is None and cfg.start is None else None,
-        "planner": cfg.planner,
-        "hours": vehicle_hours,
-        "E_end_MJ": st.E / 1e6 if st is not None else float("nan"),
-        "E_end_kWh": st.E / 3.6e6 if st is not None else float("nan"),
-        "TE_end_MJ": te / 1e6,
-        "h_end_m": st.h if st is not None else float("nan"),
-        "max_radius_m": max(res.max_radius, link.max_radius if link is not None else 0.0),
-        "wall_s": wall_s,
-        "n_solves": len(solves),
-        "n_failed": sum(1 for s in solves if s.policy != "warm"),
-        "n_unrecovered": sum(1 for s in solves if s.policy in ("previous-tail", "orbit")) if cfg.planner in ("nmpc", "day-optimal") else 0,
-        "n_rejected": res.rejected,
-        "n_plans": res.plans,
-        **(link.flight_stats if link is not None else {"plans_flown": res.plans, "failsafe_s": 0.0, "failsafe_share": 0.0}),
-        "stalls": res.stalls,
-        "aborted": res.aborted,
-        "solve_s_p50": _percentile(times, 50),
-        "solve_s_p95": _percentile(times, 95),
-        "solve_s_max": max(times) if times else 0.0,
-        "iterations_mean": float(np.mean([s.iterations for s in solves])) if solves else 0.0,
-        "iterations_max": max((s.iterations for s in solves), default=0),
-        "nmpc_compiled": (getattr(solver, "library", None) is not None) if solver is not None else None,
-        "nmpc_compile_s": float(getattr(solver, "compile_s", 0.0)) if solver is not None else 0.0,
-        "frames_rx": stats.rx_frames + stats.rx_passed if stats else 0,
-        "frames_tx": stats.tx_frames if stats else 0,
-        "frames_per_s": ((stats.rx_frames + stats.rx_passed + stats.tx_frames) / wall_s) if stats and wall_s > 0 else 0.0,
-        "link_cpu_s": link.pump_cpu_s if link is not None else 0.0,
-        "vehicle_breaches": st.breaches if st is not None else 0,
-        "breaches": res.breaches,
-        "battery_empty": _iso(res.battery_empty) if res.battery_empty is not None else None,
-        "n_forecasts": len(res.forecasts),
-        "forecast_margin_min_MJ": min((f["margin_MJ"] for f in res.forecasts), default=None),
-        "interrupted": res.interrupted,
-        "mcap": str(mcap) if mcap is not None else None,
-        "mcap_bytes": mcap.stat().st_size if mcap is not None and mcap.exists() else 0,
-        "date": _local_date(t_start, params) if t_start is not None else None,
-        "t_start_utc": _iso(t_start) if t_start is not None else None,
-        "latitude_deg": site.latitude_deg,
-        "longitude_deg": site.longitude_deg,
-        "utc_offset_h": site.utc_offset_h,
-        "station_radius_m": (station or Station.of(params)).radius,
-        "signing": bool(link.signing) if link is not None else False,
-        **(link.refusals() if link is not None else {"rx_dropped_foreign": 0, "rx_bad_signature": 0, "states_rejected": 0,
-                                                         "state_jumps": 0, "rebinds": 0}),
-        "objective": _objective(cfg) if cfg.planner == "nmpc" else None,
-        "coverage_kms": coverage_kms,
-    }
-
-
 def _start_speed(cfg: RehearsalConfig, params: AircraftParams) -> float:
     """The airspeed of an origin start, m/s: the NMPC's v_min when the least-power speed lies
     below it (hosseini2013: 10 m/s, the seed's V_0, instead of 5.9), else 0 (that speed)."""
@@ -332,15 +156,10 @@ def _start_speed(cfg: RehearsalConfig, params: AircraftParams) -> float:
     return float(cfg.nmpc_config.v_min) if TrimSolver(params).min_power_orbit().V < cfg.nmpc_config.v_min else 0.0
 
 
-def _objective(cfg: RehearsalConfig) -> str:
-    """The NMPC objective of ``cfg`` (energy unless its NMPC configuration says otherwise)."""
-    return str(getattr(cfg.nmpc_config, "objective", "energy")) if cfg.nmpc_config is not None else "energy"
-
-
 def _meters_coverage(cfg: RehearsalConfig, params: AircraftParams) -> bool:
     """Whether the run records ``/mission/coverage``: an NMPC with a coverage objective for an
     aircraft with a sensor."""
-    return cfg.planner == "nmpc" and _objective(cfg) != "energy" and params.sensor.model != "none"
+    return cfg.planner == "nmpc" and objective_of(cfg) != "energy" and params.sensor.model != "none"
 
 
 #: Telemetry the ground station asks for (vehicle-time seconds between messages): the full
@@ -402,7 +221,8 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
     sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
     wind = None if cfg.hide_wind else parse_wind(cfg.wind, site=params_model.site, t_start=t_start, t_end=t_start + cfg.hours * 3600.0)
     planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver, grid=cfg.grid, station=station,
-                           t_end=t_start + cfg.hours * 3600.0, log=_stderr_line if cfg.progress else None, wind=wind)
+                           t_end=t_start + cfg.hours * 3600.0, log=_stderr_line if cfg.progress else None, wind=wind,
+                           fly_seed=nmpc_seed)
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
         link, planner, params_model, sun, recorder=rec, progress=progress, station=station, config=_loop_config(cfg), faults=faults,
@@ -497,7 +317,7 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS, live: Any
     if cfg.start_offset_h == 0 and cfg.start is None:
         when = ["--date", cfg.date] if cfg.date is not None else ["--season", cfg.season]
     else:
-        when = ["--start", _iso(t_start)]
+        when = ["--start", utc_iso(t_start)]
     cmd = [
         sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", *when,
         "--hours", f"{cfg.hours + 0.5:g}", *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
