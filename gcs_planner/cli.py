@@ -606,19 +606,11 @@ def _nmpc_seed(*args: Any, **kwargs: Any) -> Any:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``gcs-planner``."""
-    from gcs_planner.forecast.model import ForecastError
-    from gcs_planner.log.flight import FlightError
-    from gcs_planner.log.importer import ImportError_
-    from gcs_planner.tools.export import ExportError
-    from gcs_planner.tools.replay import ReplayError
-    from gcs_planner.tools.report import ReportError
-    from gcs_planner.link import LinkTimeout
-    from gcs_planner.log.reader import RecordingError
-    from gcs_planner.log.run_config import AssumedConfigWarning, RunConfigError
-    from gcs_planner.log.writer import RecorderError
-    from gcs_planner.runs.rehearse import RehearsalError
-    from gcs_planner.live import LiveError
+    """Entry point of ``gcs-planner``: every error a user can meet is one line on stderr and an
+    exit status (:mod:`gcs_planner.errors`: 2 for input a command cannot use, 1 for a run that
+    could not go on; 130 on Ctrl-C)."""
+    from gcs_planner.errors import BAD_INPUT, RUN_FAILED, GcsError
+    from gcs_planner.log.run_config import AssumedConfigWarning
 
     args = _parser().parse_args(argv)
     show = warnings.showwarning
@@ -632,18 +624,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = one_line
     try:
         return int(args.func(args))
-    except RunConfigError as exc:
+    except GcsError as exc:
         print(f"gcs-planner: {exc}", file=sys.stderr)
-        return 2
+        return exc.exit_status
     except ConfigError as exc:
         print(f"gcs-planner: configuration error: {exc}", file=sys.stderr)
-        return 2
-    except (ExportError, FlightError, ReplayError, ReportError, ForecastError, ImportError_, LiveError) as exc:
+        return BAD_INPUT
+    except OSError as exc:  # a socket or a file the system refused
         print(f"gcs-planner: {exc}", file=sys.stderr)
-        return 2
-    except (RehearsalError, RecordingError, RecorderError, LinkTimeout, OSError) as exc:  # OSError: LinkError, files
-        print(f"gcs-planner: {exc}", file=sys.stderr)
-        return 1
+        return RUN_FAILED
     except KeyboardInterrupt:
         print("gcs-planner: interrupted", file=sys.stderr)
         return 130

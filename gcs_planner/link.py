@@ -34,6 +34,7 @@ from sitl_aircraft.link import Link
 from sitl_aircraft.plan import PlanResult, encode_plan
 from sitl_aircraft.trajectory import Trajectory
 
+from gcs_planner.errors import RunError
 from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
 from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
@@ -57,11 +58,11 @@ MAX_PENDING_FRAMES = 10000
 GCS_COMPID = hale.MAV_COMP_ID_MISSIONPLANNER
 
 
-class LinkTimeout(TimeoutError):
+class LinkTimeout(RunError, TimeoutError):
     """The vehicle did not answer in time (no heartbeat, state or acknowledgement)."""
 
 
-class PlanUplinkError(RuntimeError):
+class PlanUplinkError(RunError, RuntimeError):
     """The vehicle refused a plan (reason code and text from HALE_PLAN_ACK / STATUSTEXT)."""
 
     def __init__(self, plan_id: int, reason: int, text: str) -> None:
@@ -313,6 +314,7 @@ class VehicleLink:
         self.heartbeat: Any = None
         self.heartbeat_wall: float | None = None
         self.params: dict[str, float] = {}
+        self._recorded_state_key: tuple[int, int] | None = None  # (time_unix_us, time_boot_ms) of the last state recorded
         self.drains_while_solving = True  # frames arrive while the planner solves: the loop reads them then
         self._acks: dict[int, Any] = {}
         self._in_flight: set[int] = set()  # plan ids between start_plan and finish_plan
@@ -530,7 +532,12 @@ class VehicleLink:
                 self._cv.notify_all()
             for d, raw, wall in pending:
                 self._record("write_frame", d, raw, st.t, int(wall * 1e9))
-            self._record("write", STATE_TOPIC, st.as_dict(), st.t)
+            # a held state the vehicle repeats while it waits (lockstep) is recorded once: how
+            # often it repeats depends on wall time, and repeat runs record the same states
+            key = (int(m.time_unix_us), int(m.time_boot_ms))
+            if key != self._recorded_state_key:
+                self._recorded_state_key = key
+                self._record("write", STATE_TOPIC, st.as_dict(), st.t)
             if prev is not None:
                 self._check_continuity(prev, st)
         elif mid == hale.MAVLINK_MSG_ID_HEARTBEAT:

@@ -21,6 +21,7 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver, TrimTable
 
+from gcs_planner.errors import InputError
 from gcs_planner.nmpc.problem import BLOCK_EXTRA, BLOCK_U, BLOCK_X, NmpcProblem
 from gcs_planner.nmpc.transcription import Transcription
 from gcs_planner.nmpc.warmstart import fill_slacks
@@ -100,7 +101,7 @@ def interpolate_guess(coarse_t: np.ndarray, coarse_states: np.ndarray, coarse_co
     return _blocks(problem, tr, st, ctrl, u_prev)
 
 
-class SeedError(ValueError):
+class SeedError(InputError, ValueError):
     """A flown day that cannot seed the span (too short, not finite, unreadable)."""
 
 

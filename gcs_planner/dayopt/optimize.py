@@ -25,6 +25,7 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver
 from sitl_aircraft.trajectory import Trajectory
 
+from gcs_planner.errors import InputError
 from gcs_planner.nmpc.config import NmpcConfig
 
 from .guess import DaySeed, baseline_guess, interpolate_guess, seed_guess
@@ -49,7 +50,7 @@ FINAL_MOVE_WEIGHT = 1e-3
 MAX_HOURS = 48.0
 
 
-class DayOptError(ValueError):
+class DayOptError(InputError, ValueError):
     """A day optimisation that cannot be set up (bad span, grid or start state)."""
 
 

@@ -34,6 +34,7 @@ from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams, ConfigError, Site
 from sitl_aircraft.sun import SunTable
 
+from gcs_planner.errors import InputError
 from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG
 from gcs_planner.planners.stages import StageRule, infer_stage
 
@@ -54,7 +55,7 @@ APPARENT_HORIZON = math.sin(math.radians(-0.833))
 MAX_FORECAST_H = 240.0
 
 
-class ForecastError(ValueError):
+class ForecastError(InputError, ValueError):
     """A forecast that cannot be made (bad start state, horizon out of range)."""
 
 

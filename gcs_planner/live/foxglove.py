@@ -28,6 +28,7 @@ import time
 from collections.abc import Mapping
 from typing import Any, Final
 
+from gcs_planner.errors import InputError
 from gcs_planner.live.tee import LiveTee, Message
 
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "LATCHED_TOPICS", "FoxgloveLive", "LiveError", "parse_foxglove_spec"]
@@ -47,7 +48,7 @@ RESEND_DELAY_S: Final = 0.05
 SUBPROTOCOL: Final = "foxglove.sdk.v1"
 
 
-class LiveError(RuntimeError):
+class LiveError(InputError, RuntimeError):
     """A live output could not start (bad spec, busy port, no viewer); one line."""
 
 

@@ -47,6 +47,8 @@ from typing import Any, Final
 
 from sitl_aircraft.geodesy import latlon_to_ne
 
+from gcs_planner.errors import InputError
+
 __all__ = [
     "ABSENT_ALWAYS",
     "LOG_KINDS",
@@ -73,7 +75,7 @@ _DF_MAGIC: Final = b"\xa3\x95"
 _MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
 
 
-class LogReadError(Exception):
+class LogReadError(InputError):
     """A log cannot be read (not a log, truncated before any position, corrupt): one line
     naming the file and the reason."""
 

@@ -21,6 +21,8 @@ from typing import Any, Final
 
 import numpy as np
 
+from gcs_planner.errors import RunError
+
 __all__ = ["PROJECT_DISTRIBUTION", "RecorderError", "dumps", "fast_dumps", "frame_payload", "project_version",
            "to_jsonable", "version_metadata"]
 
@@ -28,7 +30,7 @@ __all__ = ["PROJECT_DISTRIBUTION", "RecorderError", "dumps", "fast_dumps", "fram
 PROJECT_DISTRIBUTION: Final = "hale-gcs"
 
 
-class RecorderError(Exception):
+class RecorderError(RunError):
     """A recording could not be created or written; the message names the file and the call."""
 
 

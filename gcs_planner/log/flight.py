@@ -27,6 +27,7 @@ import numpy as np
 
 from sitl_aircraft.geodesy import ne_to_latlon
 
+from gcs_planner.errors import InputError
 from gcs_planner.log import topics as tp
 from gcs_planner.log.importer import as_recording, is_import
 from gcs_planner.log.reader import RecordedMessage, RecordingError, RecordingReader, open_recording
@@ -56,7 +57,7 @@ STATE_UNITS: Final[Mapping[str, str]] = {
 FRAME_TOPICS: Final[Mapping[str, str]] = {"downlink": DOWNLINK_TOPIC, "uplink": UPLINK_TOPIC}
 
 
-class FlightError(Exception):
+class FlightError(InputError):
     """A recording could not be loaded: the message names the file and the reason."""
 
 

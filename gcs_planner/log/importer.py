@@ -42,6 +42,7 @@ from typing import Any, Final
 
 from sitl_aircraft.mission import utc_iso
 
+from gcs_planner.errors import InputError
 from gcs_planner.log import topics as tp
 from gcs_planner.log.encoding import version_metadata
 from gcs_planner.log.schemas import TopicSchema
@@ -98,7 +99,7 @@ BATTERY_DOCS: Final[Mapping[str, tuple[str, str]]] = {
 _ENERGY_RULE: Final = "E = U (C - Q): measured voltage U times the capacity parameter C less the consumed charge Q"
 
 
-class ImportError_(Exception):
+class ImportError_(InputError):
     """An import could not be made (the log is unreadable, the output exists): one line."""
 
 

@@ -51,6 +51,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.summary import Summary
 from mcap.writer import CompressionType, IndexType, Writer
 
+from gcs_planner.errors import RunError
 from gcs_planner.log.topics import FRAME_SCHEMA_NAME
 
 __all__ = [
@@ -91,7 +92,7 @@ _CHUNK_ERRORS: Final = (*_CORRUPTION_ERRORS, RuntimeError, IndexError, KeyError)
 MAVLINK2_ENCODING: Final = "mavlink2"
 
 
-class RecordingError(Exception):
+class RecordingError(RunError):
     """A recording cannot be read or recovered; the message names the file and the reason."""
 
 

@@ -54,6 +54,7 @@ from typing import Any, Final
 from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, build_config, load_params, params_from_dict, params_to_dict
 from sitl_aircraft.mission import utc_iso
 
+from gcs_planner.errors import InputError
 from gcs_planner.log.encoding import PROJECT_DISTRIBUTION, to_jsonable, version_metadata
 from gcs_planner.run_settings import LoopConfig, RehearsalConfig
 
@@ -132,7 +133,7 @@ _REHEARSAL_DOCS: Final[Mapping[str, tuple[str, str]]] = {
 }
 
 
-class RunConfigError(ValueError):
+class RunConfigError(InputError, ValueError):
     """A recording's ``/config`` is unusable (a wrong key, a value out of range, not a table);
     the message is one line naming the recording and the key."""
 

@@ -38,6 +38,7 @@ from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config, with_stati
 from sitl_aircraft.wind import parse_wind
 from sitl_aircraft.vehicle.config import StartConfig
 
+from gcs_planner.errors import RunError
 from gcs_planner.child_process import die_with_parent
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.link import LinkTimeout, StateEnvelope, VehicleLink
@@ -60,7 +61,7 @@ FLUSH_PERIOD_S = 10.0
 ONBOARD_SUFFIX = ".onboard"
 
 
-class RehearsalError(RuntimeError):
+class RehearsalError(RunError, RuntimeError):
     """The rehearsal could not run (vehicle did not start, link lost)."""
 
 

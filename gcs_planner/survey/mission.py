@@ -22,13 +22,15 @@ from sitl_aircraft.model.solar import solar_power
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 
+from gcs_planner.errors import InputError
+
 __all__ = ["DEFAULT_DATE", "InfeasibleAircraft", "Mission", "SurveyError", "check_balances", "mission_times"]
 
 #: The seed's date (Fig. 2: April 1st, 2012, San Diego).
 DEFAULT_DATE = "2012-04-01"
 
 
-class SurveyError(ValueError):
+class SurveyError(InputError, ValueError):
     """A survey that cannot be set up or solved; the message is one line a user can act on."""
 
 

@@ -32,6 +32,8 @@ from typing import Final, Literal
 from sitl_aircraft.dialect import DIALECT_NAME
 from sitl_aircraft.dialect.generate import PY_PATH, XML_PATH
 
+from gcs_planner.errors import InputError
+
 __all__ = ["Change", "DialectError", "add_cli", "install", "pymavlink_dir", "shipped", "target_dir", "uninstall"]
 
 #: Where in a pymavlink installation MAVLink 2 dialects live.
@@ -43,7 +45,7 @@ _MARKERS: Final = {
 }
 
 
-class DialectError(Exception):
+class DialectError(InputError):
     """The dialect cannot be installed or removed: the message names the file and the reason."""
 
 

@@ -26,6 +26,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from gcs_planner.errors import InputError
 from gcs_planner.log import topics as tp
 from gcs_planner.log.flight import (
     FRAME_TOPICS,
@@ -54,7 +55,7 @@ _SOLVE_UNITS: Final[Mapping[str, str]] = {
 __all__ = ["ExportError", "add_cli", "export_csv", "export_tlog"]
 
 
-class ExportError(Exception):
+class ExportError(InputError):
     """An export could not be made: the message names the file and the reason."""
 
 

@@ -42,6 +42,7 @@ import numpy as np
 
 from sitl_aircraft.layout import STATE
 
+from gcs_planner.errors import InputError
 from gcs_planner.log.flight import Flight, Progress, iter_frames, load_flight, open_checked, sun_vectors
 
 __all__ = [
@@ -63,7 +64,7 @@ _GOLD: Final = (255, 190, 0)
 _GREY: Final = (140, 140, 140)
 
 
-class ReplayError(Exception):
+class ReplayError(InputError):
     """A replay could not be made; the message names the file or URL and the reason."""
 
 

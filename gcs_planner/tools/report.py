@@ -42,6 +42,7 @@ from typing import Any, Final, NamedTuple
 
 import numpy as np
 
+from gcs_planner.errors import InputError
 from gcs_planner.log.flight import Flight, load_flight, sun_vectors
 
 __all__ = ["LINK_COUNTERS", "ORBIT_WINDOW_S", "ReportError", "SunTimes", "add_cli", "make_report", "orbit_window_text", "summary_rows",
@@ -56,7 +57,7 @@ _MJ_PER_KWH: Final = 3.6
 _DPI: Final = 110
 
 
-class ReportError(Exception):
+class ReportError(InputError):
     """A report could not be made; the message names the file and the reason."""
 
 
