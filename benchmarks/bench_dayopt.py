@@ -6,7 +6,7 @@ Runs ``gcs-planner optimize-day --season S --seed SEED --json`` in-process (24 h
 season's dawn, the default grids and the move-weight homotopy) and prints the end-of-day battery, the paper's value (Table
 12, the NMPC's E_end), their difference, the seed's and the solves' wall time and the
 iterations per grid.  Exit status 1 when the optimum misses the paper by more than 0.5 %
-(issue 10) or IPOPT did not succeed.
+or IPOPT did not succeed.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from gcs_planner.cli import main as gcs_main
 
 #: Table 12 (Martin et al.), the NMPC's end-of-day battery energy, MJ.
 PAPER_E_END_MJ = {"winter": 33.98, "spring": 59.31, "summer": 82.95, "fall": 59.25}
-#: Issue 10: the day optimum within this fraction of the paper.
+#: The day optimum within this fraction of the paper.
 REL_TOL = 0.005
 
 

@@ -1,4 +1,4 @@
-"""Speed of operator-side energy planning (issue 9, "Speed").
+"""Speed of operator-side energy planning.
 
 (a) A state-machine forecast from the winter dawn state through the next night, at least 24 h
     (``forecast``, steady orbits):

@@ -10,7 +10,7 @@ runs the NMPC's functions compiled (:mod:`gcs_planner.nmpc.compiled`; where this
 not compiled them yet, the rehearsal does first and its ``nmpc_compile_s`` is left out of its
 wall time); the plain loop is plain CasADi, on its virtual machine.
 
-Targets (issue 10; the exit status is 1 when one is missed): the rehearsal at most
+Targets (the exit status is 1 when one is missed): the rehearsal at most
 :data:`TARGET_RATIO` of the plain loop's wall time, solve p95 at most :data:`TARGET_P95_S`, no
 unrecovered solver failure, and for the 24 h winter day a battery of at least
 :data:`TARGET_E_END_MJ` at the end (the paper: 33.98 MJ).

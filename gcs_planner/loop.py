@@ -78,8 +78,7 @@ DRAIN_BATCH = 100
 #: A planner call that takes longer than this, wall s (a day-optimal solve, minutes), also gets a
 #: thread that reads (and records) the link while it runs (the solver releases Python's lock:
 #: CasADi calls do).  Not from the start: a thread contending for Python's lock with the
-#: solver's own Python steps made every solve slower (winter, 3 h rehearsals, this machine under
-#: load: solve p50 259-296 ms with a thread from the start, 189 ms without).
+#: solver's own Python steps makes every solve slower (docs/design.md, "IPOPT settings").
 DRAIN_AFTER_S = 1.0
 #: The thread waits at most this long, wall s, for each batch of frames.
 DRAIN_WAIT_S = 0.005

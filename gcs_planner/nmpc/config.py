@@ -55,21 +55,15 @@ class IpoptOptions:
     """IPOPT settings (linear solver MUMPS: the PyPI casadi wheel has no HSL)."""
 
     linear_solver: str = field(default="mumps", metadata={"doc": "IPOPT linear solver", "choices": ("mumps", "spral")})
-    # tol 1e-4 on the scaled NLP (objective_scale 0.01): warm solves take ~24 iterations
-    # instead of ~35 at 1e-6; the plan changes by far less than the truth's tracking error
+    # tolerances, acceptable_iter, mu_init_warm, MUMPS settings: why these values
+    # (docs/design.md, "IPOPT settings")
     tol: float = _f(1e-4, 1e-12, 1e-1, "IPOPT tol (scaled NLP error)")
     acceptable_tol: float = _f(1e-3, 1e-12, 1.0, "IPOPT acceptable_tol")
-    # acceptable_iter: winter 24 h standalone loop, E_end / total solve time (two runs sharing
-    # the 2 cores): 1 -> 32.84 MJ / 38 s, 2 -> 32.97 MJ / 54 s, 3 -> 33.30 MJ / 82 s,
-    # 5 -> 33.44 MJ / 130 s.  3 keeps the day above 33 MJ and inside the 120 s budget.
     acceptable_iter: int = _i(3, 0, 1000, "IPOPT acceptable_iter")
     constr_viol_tol: float = _f(1e-6, 1e-12, 1.0, "IPOPT constr_viol_tol")
     max_iter: int = _i(200, 1, 100000, "IPOPT max_iter")
     max_cpu_time: float = _f(5.0, 0.01, 1e5, "IPOPT max_cpu_time", "s")
     mu_init_cold: float = _f(1e-1, 1e-12, 1e3, "IPOPT mu_init for a cold solve")
-    # mu_init_warm: winter 24 h in the loop (in memory), E_end / mean / p95 iterations:
-    # 1e-4 -> 33.25 MJ / 21.4 / 36 (the earlier default), 1e-5 -> 33.42 MJ / 13.9 / 30;
-    # 1e-6 took 47 iterations a solve over the first hour, 1e-3 41
     mu_init_warm: float = _f(1e-5, 1e-12, 1e3, "IPOPT mu_init for a warm-started solve")
     warm_start_bound_push: float = _f(1e-6, 1e-12, 1.0, "IPOPT warm_start_bound_push")
     warm_start_mult_bound_push: float = _f(1e-6, 1e-12, 1.0, "IPOPT warm_start_mult_bound_push")
@@ -79,11 +73,10 @@ class IpoptOptions:
     )
     print_level: int = _i(0, 0, 12, "IPOPT print_level")
     mumps_scaling: bool = field(
-        default=False, metadata={"doc": "MUMPS's own scaling and permuting (off: ~20 % faster per iteration here)"}
+        default=False, metadata={"doc": "MUMPS's own scaling and permuting (off: faster per iteration here)"}
     )
-    # MUMPS's fill-reducing ordering (ICNTL(7)): 2 = AMF.  The same iterates as IPOPT's default
-    # (7, automatic), 10-20 % less CPU a solve on the banded KKT of this horizon (winter, 1 h in
-    # the loop, process time with the same E_end and iteration counts: 7.1-7.5 s against 8.3-8.8 s)
+    # MUMPS's fill-reducing ordering (ICNTL(7)): 2 = AMF, the same iterates as the automatic
+    # choice and less CPU on the banded KKT system of this horizon
     mumps_pivot_order: int = _i(2, 0, 7, "MUMPS ordering (ICNTL 7): 0 AMD, 2 AMF, 4 PORD, 5 METIS, 6 QAMD, 7 auto")
 
 

@@ -10,7 +10,7 @@ and the plan flown for 80 s by the vehicle's autopilot on the 1 s RK4 truth
 no state prediction, no failure policy (a failed solve's plan is flown as it is).
 
 ``gcs-planner benchmark`` runs it and a full rehearsal in one process, one after the other, and
-prints the ratio of their wall times (issue 10: the rehearsal at most 0.66x of this).
+prints the ratio of their wall times (the benchmark asks the rehearsal to take at most 0.66x of this).
 """
 
 from __future__ import annotations

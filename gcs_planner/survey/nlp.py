@@ -67,9 +67,8 @@ DEFAULT_SOC_WEIGHT = 0.1
 REGULARISATION = 1e-3
 #: IPOPT's options (besides the iteration and wall-time limits).
 IPOPT_OPTIONS: dict[str, Any] = {"tol": 1e-7, "acceptable_tol": 1e-5, "acceptable_iter": 10}
-#: IPOPT's barrier strategies, tried in turn from the same guess until one converges (measured:
-#: monotone solved every case tried, coverage+energy on a 300 s grid in 52 s where adaptive took
-#: 225 s; adaptive did not converge on an 1800 s grid with coverage alone).
+#: IPOPT's barrier strategies, tried in turn from the same guess until one converges (monotone
+#: first: it solved every case tried, faster; docs/design.md, "IPOPT settings").
 MU_STRATEGIES = ("monotone", "adaptive")
 #: Sub-point spacing of the interval averages, s.
 SUB_STEP_S = 30.0
