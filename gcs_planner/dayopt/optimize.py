@@ -19,11 +19,13 @@ import numpy as np
 
 from sitl_aircraft.layout import CONTROL, STATE
 from sitl_aircraft.mission import Station
+from sitl_aircraft.model import dynamics
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver
 from sitl_aircraft.trajectory import Trajectory
 
+from gcs_planner.errors import InputError
 from gcs_planner.nmpc.config import NmpcConfig
 
 from .guess import DaySeed, baseline_guess, interpolate_guess, seed_guess
@@ -48,7 +50,7 @@ FINAL_MOVE_WEIGHT = 1e-3
 MAX_HOURS = 48.0
 
 
-class DayOptError(ValueError):
+class DayOptError(InputError, ValueError):
     """A day optimisation that cannot be set up (bad span, grid or start state)."""
 
 
@@ -89,7 +91,7 @@ class DayOptimum:
     @property
     def total_energy(self) -> np.ndarray:
         p = self.params
-        return self.states[:, STATE.E] + p.mass * p.atmosphere.g * (self.states[:, STATE.h] - p.limits.h_min)
+        return dynamics.total_energy(self.states[:, STATE.E], self.states[:, STATE.h], p.limits.h_min, p)
 
     def trajectory(self) -> Trajectory:
         """The solution as a plan (states at the nodes, controls held on each step)."""

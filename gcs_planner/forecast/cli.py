@@ -35,7 +35,7 @@ from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import SEASONS, Station, parse_site, start_utc
 from sitl_aircraft.params import AircraftParams, ConfigError, apply_overrides, load_params, parse_override
 
-from .model import MAX_FORECAST_H, PLANNERS, ForecastError, forecast, planner_of_run
+from .model import MAX_FORECAST_H, PLANNERS, ForecastError, LoopFlyer, forecast, planner_of_run
 
 __all__ = ["add_cli", "ForecastStart", "start_from_recording", "start_from_file", "parse_variant"]
 
@@ -370,7 +370,7 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
                               float(station_over.get("station.radius_hard", max(station.radius_hard, station_over.get("station.radius", 0.0)))))
         wind = _wind_field(wind_text, p, start.t, args.hours)
         f = forecast(p, station, start.t, start.state_for(p), planner=args.planner, hours=args.hours, reserve_soc=args.reserve_soc,
-                     wind=wind)
+                     fly_loop=args.fly_loop, wind=wind)
         f.overrides = over
         f.label = ", ".join(f"{k}={v}" for k, v in over.items()) or "as configured"
         results.append(f)
@@ -419,9 +419,12 @@ def _wind_field(text: str | None, params: AircraftParams, t0: float, hours: floa
     return parse_wind(text, site=params.site, t_start=t0, t_end=t0 + (max(hours, 0.0) + 48.0) * 3600.0)
 
 
-def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]) -> None:
-    """Register ``forecast``; it raises ConfigError / ForecastError on bad input."""
+def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser], *,
+            fly_loop: LoopFlyer) -> None:
+    """Register ``forecast``; it raises ConfigError / ForecastError on bad input.  ``fly_loop``
+    flies ``--planner nmpc-loop`` (the NMPC in its loop)."""
     sp = add("forecast", _cmd_forecast, "Forecast the battery through the coming night from a state, with what-ifs")
+    sp.set_defaults(fly_loop=fly_loop)
     src = sp.add_mutually_exclusive_group()
     src.add_argument("--from", dest="log", type=Path, default=None, metavar="LOG.mcap",
                      help="start from a recorded state (also an autopilot's tlog, DataFlash .BIN/.log or PX4 .ulg, with --aircraft)")
