@@ -138,7 +138,7 @@ def _fastest(solver: TrimSolver, h: float, v_lo: float) -> float:
 
 @lru_cache(maxsize=16)
 def hold_envelope(params: AircraftParams) -> HoldEnvelope:
-    """The :class:`HoldEnvelope` of an aircraft (cached: about 0.5 s to build).
+    """The :class:`HoldEnvelope` of an aircraft (cached: some 300 trim solves).
     :class:`~sitl_aircraft.trim.TrimError` when it has no level flight at some allowed altitude."""
     solver = TrimSolver(params)
     lim = params.limits
