@@ -494,8 +494,8 @@ class PlannerLoop:
         """Whether the station can still be held; False ends the run.  With a wind the ground
         station knows, the station is lost once the wind at every allowed altitude is more than
         the aircraft can hold within the hard radius (:mod:`sitl_aircraft.station_hold`); the
-        wind is looked at every second over the coming horizon (a plan into a wind that carries
-        it off the station would be refused by the vehicle), and the run ends as soon as such a
+        wind is looked at every second over the coming horizon, past the run's end too (a plan
+        into a wind that carries it off the station would be refused by the vehicle), and the run ends as soon as such a
         second is found, saying from when on /events and in ``aborted``, instead of drifting
         away.  A vehicle beyond the hard radius is watched too (:meth:`_station_at_end`)."""
         if st is None:
@@ -510,7 +510,7 @@ class PlannerLoop:
         from sitl_aircraft.station_hold import hold_envelope
 
         env = hold_envelope(self.params)
-        t_to = st.t + self.cfg.grid.horizon_s
+        t_to = st.t + self.cfg.grid.horizon_s  # past the run's end too: the last plans fly the whole horizon
         t_from = st.t if self._wind_checked is None else max(st.t, min(self._wind_checked, t_to))
         ts = np.arange(t_from, t_to + 0.5, 1.0)
         north, east = wind.at(env.h[None, :], ts[:, None])
