@@ -10,7 +10,7 @@ runs the NMPC's functions compiled (:mod:`gcs_planner.nmpc.compiled`; where this
 not compiled them yet, the rehearsal does first and its ``nmpc_compile_s`` is left out of its
 wall time); the plain loop is plain CasADi, on its virtual machine.
 
-Targets (issue 10; the exit status is 1 when one is missed): the rehearsal at most
+Targets (the exit status is 1 when one is missed): the rehearsal at most
 :data:`TARGET_RATIO` of the plain loop's wall time, solve p95 at most :data:`TARGET_P95_S`, no
 unrecovered solver failure, and for the 24 h winter day a battery of at least
 :data:`TARGET_E_END_MJ` at the end (the paper: 33.98 MJ).
@@ -36,7 +36,8 @@ def run_benchmark(season: str = "winter", hours: float = 24.0, out: Path = Path(
     """Fly the plain loop (unless ``plain`` is False) and the rehearsal; return both summaries,
     the ratio and the verdict of each target."""
     from gcs_planner.nmpc.plain_loop import plain_day
-    from gcs_planner.rehearse import RehearsalConfig, rehearse
+    from gcs_planner.run_settings import RehearsalConfig
+    from gcs_planner.runs.rehearse import rehearse
 
     res: dict[str, Any] = {"season": season, "hours": hours}
     if plain:

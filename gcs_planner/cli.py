@@ -17,7 +17,7 @@ import warnings
 from typing import Any, Callable, Sequence
 
 from sitl_aircraft.cli import DefaultsHelpFormatter, Parser
-from sitl_aircraft.mission import SEASONS, season
+from sitl_aircraft.mission import SEASONS, season, utc_iso
 from sitl_aircraft.params import ConfigError, load_params
 
 from gcs_planner import __version__
@@ -71,7 +71,7 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
     case = args.date or (f"from {args.start}" if args.start else (args.season or "winter"))
     res = fly_baseline(p, season(args.season or "winter") if args.date is None and args.start is None else None, args.kind,
                        hours=args.hours, climb_gamma=math.radians(args.climb_deg), t_start=t0, station=station)
-    t_iso = dt.datetime.fromtimestamp(t0, dt.timezone.utc).isoformat().replace("+00:00", "Z")
+    t_iso = utc_iso(t0)
     s = {**res.summary(), "date": args.date, "t_start_utc": t_iso, "latitude_deg": p.site.latitude_deg,
          "longitude_deg": p.site.longitude_deg, "utc_offset_h": p.site.utc_offset_h, "station_radius_m": station.radius}
     if args.json:
@@ -105,7 +105,7 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
     options given on the command line on top."""
     from pathlib import Path
 
-    from gcs_planner.rehearse import RehearsalConfig
+    from gcs_planner.run_settings import RehearsalConfig
 
     from gcs_planner.planning_config import PlanningConfig, load_planning_config
 
@@ -126,7 +126,7 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         if objective is not None and objective != "energy":  # a surveillance rehearsal (docs/survey.md, "In the loop")
             from sitl_aircraft.params import load_params
 
-            from gcs_planner.rehearse import survey_start, surveillance_nmpc
+            from gcs_planner.runs.rehearse import survey_start, surveillance_nmpc
 
             params = load_params(_opt(args, "aircraft"))
             if _site_overrides(args):
@@ -208,7 +208,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     import shutil
     import tempfile
 
-    from gcs_planner.rehearse import print_summary, rehearse
+    from gcs_planner.runs.rehearse import print_summary, rehearse
 
     from gcs_planner.live import open_live
 
@@ -247,21 +247,26 @@ FAILSAFE_SHARE_MAX = 0.10
 def _run_ok(s: dict[str, Any]) -> bool:
     """A run succeeded: not interrupted, every NMPC solve recovered, vehicle time flown, the
     vehicle flew at least one plan, at most FAILSAFE_SHARE_MAX of it in LOITER, no early end, no
-    station-keeping breach, the battery never empty."""
+    station-keeping breach, the battery never empty, the station held (not lost to the wind)."""
     return (not s["interrupted"] and s["n_unrecovered"] == 0 and s["hours"] > 0 and s.get("plans_flown", 1) > 0
             and s.get("failsafe_share", 0.0) <= FAILSAFE_SHARE_MAX and not s.get("aborted")
-            and s.get("breaches", 0) == 0 and s.get("battery_empty") is None)
+            and s.get("breaches", 0) == 0 and s.get("battery_empty") is None and s.get("station_held", True))
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
-    from gcs_planner.rehearse import fly, print_summary
+    from gcs_planner.runs.rehearse import fly, print_summary
 
     from sitl_aircraft.cli import read_signing_key
 
     if args.signing_key and args.no_signing:
         raise ConfigError("give --signing-key FILE or --no-signing, not both")
+    if getattr(args, "wind", None) is not None:  # one line before waiting for a vehicle (the site's climatology: when flown)
+        from sitl_aircraft.params import load_params
+        from sitl_aircraft.wind import parse_wind
+
+        parse_wind(args.wind, site=load_params(args.aircraft or "martin2018").site)
     key = read_signing_key(args.signing_key) if args.signing_key else None
-    from gcs_planner.standard_fly import fly_standard, resolve_autopilot
+    from gcs_planner.runs.standard_fly import fly_standard, resolve_autopilot
 
     autopilot = args.autopilot
     if autopilot == "auto" and args.connect.startswith("tcp:"):
@@ -297,7 +302,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 def _cmd_recover(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from gcs_planner.log.reader import RecordingError, recover
+    from gcs_planner.log.reader import RecordingError
+    from gcs_planner.tools.recover import recover
 
     src = Path(args.log)
     dst = Path(args.output) if args.output else src.with_name(src.stem + ".recovered.mcap")
@@ -438,6 +444,11 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     else:  # fly: the running vehicle's clock is the start, its pace is detected
         sp.set_defaults(season=None, date=None, start=None, start_hours=None, speedup=None, lockstep=None)
         _add_site_radius(sp, run=True, planner_only=True)
+        sp.add_argument("--wind", default=None, metavar="FIELD",
+                        help="the wind the ground station knows: calm (default), SPEED@FROM_DEG (15@270: 15 m/s from the west), "
+                             "climatology[:P] (the built-in climatology at the site and date, speed percentile P) or FILE.csv "
+                             "(altitude_m,speed_mps,from_deg[,time_utc]); the planners and forecasts fly it, and a wind no "
+                             "altitude holds the station in ends the run (recorded in /config)")
     sp.add_argument("--planner", choices=list(PLANNERS), default=None, help=f"planner (default {planner_default})")
     sp.add_argument("--hours", type=float, default=None, metavar="H", help="vehicle time to fly, h (default 24)")
     sp.add_argument("--out", default=None, metavar="DIR", help="directory of the recording (default: logs)")
@@ -577,8 +588,10 @@ def _parser() -> argparse.ArgumentParser:
     from gcs_planner.log import importer
     from gcs_planner.live import layout as live_layout
 
-    for mod in (replay, export, report, forecast_cli, dayopt_cli, sweep_cli, dialect, survey_cli, importer, wind, live_layout):
+    for mod in (replay, export, report, sweep_cli, dialect, survey_cli, importer, wind, live_layout):
         mod.add_cli(add)
+    forecast_cli.add_cli(add, fly_loop=_fly_nmpc_loop)
+    dayopt_cli.add_cli(add, fly_seed=_nmpc_seed)
 
     sp = add("recover", _cmd_recover, "Rebuild a valid MCAP file from a truncated recording")
     sp.add_argument("log", help="the (possibly truncated) .mcap file")
@@ -588,20 +601,26 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _fly_nmpc_loop(*args: Any, **kwargs: Any) -> Any:
+    """:func:`gcs_planner.runs.standalone.fly_nmpc_loop`, imported when a forecast flies it."""
+    from gcs_planner.runs.standalone import fly_nmpc_loop
+
+    return fly_nmpc_loop(*args, **kwargs)
+
+
+def _nmpc_seed(*args: Any, **kwargs: Any) -> Any:
+    """:func:`gcs_planner.runs.standalone.nmpc_seed`, imported when the day optimizer flies it."""
+    from gcs_planner.runs.standalone import nmpc_seed
+
+    return nmpc_seed(*args, **kwargs)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``gcs-planner``."""
-    from gcs_planner.forecast.model import ForecastError
-    from gcs_planner.log.flight import FlightError
-    from gcs_planner.log.importer import ImportError_
-    from gcs_planner.tools.export import ExportError
-    from gcs_planner.tools.replay import ReplayError
-    from gcs_planner.tools.report import ReportError
-    from gcs_planner.link import LinkTimeout
-    from gcs_planner.log.reader import RecordingError
-    from gcs_planner.log.run_config import AssumedConfigWarning, RunConfigError
-    from gcs_planner.log.writer import RecorderError
-    from gcs_planner.rehearse import RehearsalError
-    from gcs_planner.live import LiveError
+    """Entry point of ``gcs-planner``: every error a user can meet is one line on stderr and an
+    exit status (:mod:`gcs_planner.errors`: 2 for input a command cannot use, 1 for a run that
+    could not go on; 130 on Ctrl-C)."""
+    from gcs_planner.errors import BAD_INPUT, RUN_FAILED, GcsError
+    from gcs_planner.log.run_config import AssumedConfigWarning
 
     args = _parser().parse_args(argv)
     show = warnings.showwarning
@@ -615,18 +634,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = one_line
     try:
         return int(args.func(args))
-    except RunConfigError as exc:
+    except GcsError as exc:
         print(f"gcs-planner: {exc}", file=sys.stderr)
-        return 2
+        return exc.exit_status
     except ConfigError as exc:
         print(f"gcs-planner: configuration error: {exc}", file=sys.stderr)
-        return 2
-    except (ExportError, FlightError, ReplayError, ReportError, ForecastError, ImportError_, LiveError) as exc:
+        return BAD_INPUT
+    except OSError as exc:  # a socket or a file the system refused
         print(f"gcs-planner: {exc}", file=sys.stderr)
-        return 2
-    except (RehearsalError, RecordingError, RecorderError, LinkTimeout, OSError) as exc:  # OSError: LinkError, files
-        print(f"gcs-planner: {exc}", file=sys.stderr)
-        return 1
+        return RUN_FAILED
     except KeyboardInterrupt:
         print("gcs-planner: interrupted", file=sys.stderr)
         return 130

@@ -53,7 +53,9 @@ from sitl_aircraft.trajectory import Trajectory
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.forecast.in_loop import LoopForecaster
 from gcs_planner.forecast.model import planner_of_run
-from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError, VehicleLink
+from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError
+from gcs_planner.run_settings import LoopConfig
+from gcs_planner.seams import PlannerLink, RecordSink
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
 from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
@@ -76,30 +78,10 @@ DRAIN_BATCH = 100
 #: A planner call that takes longer than this, wall s (a day-optimal solve, minutes), also gets a
 #: thread that reads (and records) the link while it runs (the solver releases Python's lock:
 #: CasADi calls do).  Not from the start: a thread contending for Python's lock with the
-#: solver's own Python steps made every solve slower (winter, 3 h rehearsals, this machine under
-#: load: solve p50 259-296 ms with a thread from the start, 189 ms without).
+#: solver's own Python steps makes every solve slower (docs/design.md, "IPOPT settings").
 DRAIN_AFTER_S = 1.0
 #: The thread waits at most this long, wall s, for each batch of frames.
 DRAIN_WAIT_S = 0.005
-
-
-@dataclass(frozen=True)
-class LoopConfig:
-    """Timing of the loop (vehicle-time seconds unless ``_wall``)."""
-
-    grid: TimingGrid = field(default_factory=TimingGrid)  # node step and re-plan period
-    lockstep: bool = True
-    lead_s: float = 40.0  # --speedup: start planning this long before the next plan is due
-    min_lead_s: float = 8.0  # --speedup: a plan must reach the vehicle this long before its start
-    state_timeout_wall: float = 30.0
-    forecast_period_s: float = 600.0  # energy forecast through the coming night this often (0: never)
-    reserve_soc: float = 0.0  # the forecasts' reserve, fraction of capacity
-
-    def __post_init__(self) -> None:
-        if not (self.forecast_period_s == 0.0 or 60.0 <= self.forecast_period_s <= 86400.0):
-            raise ValueError(f"forecast_period_s = {self.forecast_period_s!r} must be 0 (off) or in [60, 86400] s")
-        if not (0.0 <= self.reserve_soc < 1.0):
-            raise ValueError(f"reserve_soc = {self.reserve_soc!r} must be in [0, 1)")
 
 
 @dataclass
@@ -119,6 +101,8 @@ class LoopResult:
     aborted: str | None = None  # why the loop ended early with a live vehicle (it stopped taking plans)
     breaches: int = 0  # station-keeping breaches (station radius, altitude band) the vehicle counted during the run
     battery_empty: float | None = None  # vehicle time (UNIX s) of the first state with an empty battery; then a best-effort glide
+    station_lost: float | None = None  # vehicle time (UNIX s) from when the station was not held (PlannerLoop._watch_station)
+    station_lost_reason: str | None = None  # why, one line
 
 
 class StatePredictor:
@@ -164,24 +148,29 @@ class PlannerLoop:
 
     def __init__(
         self,
-        link: VehicleLink,
+        link: PlannerLink,
         planner: Planner,
         params: AircraftParams,
         sun: SunTable,
         *,
-        recorder: Recorder | None = None,
+        recorder: RecordSink | None = None,
         config: LoopConfig = LoopConfig(),
         station: Station | None = None,
         faults: FaultInjection = NO_FAULTS,
         progress: Callable[[VehicleState | None, SolveRecord | None], None] | None = None,
         on_forecast: Callable[[dict], None] | None = None,
+        wind: Any = None,
     ) -> None:
+        """``wind``: the wind field the ground station knows (a :class:`sitl_aircraft.wind.WindField`;
+        default the planner's own, None: calm), flown by the forecasts and watched for a station
+        that cannot be held (:meth:`_watch_station`)."""
         self.link, self.planner, self.params, self.sun = link, planner, params, sun
+        self.wind = wind if wind is not None else getattr(planner, "wind", None)
         self.recorder = recorder
         self.cfg = config
         self.faults = faults  # test hook
         self.progress = progress
-        self.predictor = StatePredictor(params, sun, wind=getattr(planner, "wind", None))
+        self.predictor = StatePredictor(params, sun, wind=planner.wind)
         self.orbit = BaselinePlanner(params, "orbit", sun, grid=config.grid, station=station) if planner.name != "orbit" else planner
         self.result = LoopResult()
         self._plan_id = 0
@@ -189,18 +178,20 @@ class PlannerLoop:
         self._n_solves = 0
         self._t_end = math.inf  # end of the run (vehicle time): the last plan is due there
         self.forecaster = LoopForecaster(params, station or Station.of(params), config.forecast_period_s, config.reserve_soc,
-                                         planner=planner_of_run(planner.name))
+                                         planner=planner_of_run(planner.name), wind=self.wind)
         self.on_forecast = on_forecast
         self._survives: bool | None = None
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
         self._own_loiter = False  # this ground station commanded LOITER and has not sent GUIDED since
         self._breach_last: int | None = None  # the vehicle's breach counter at the latest state looked at
+        self.station = station or Station.of(params)
+        self._outside_since: float | None = None  # vehicle time of the first state of the stretch beyond the hard radius
+        self._wind_checked: float | None = None  # vehicle time up to which the known wind was looked at (_watch_station)
         self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
         self._drained = -math.inf
         self.drains = 0  # link drains during planner calls (while the solver works or on the thread)
-        hook = getattr(planner, "set_iteration_hook", None)
-        if hook is not None and isinstance(link, VehicleLink):
-            hook(self._drain)
+        if planner.set_iteration_hook is not None and link.drains_while_solving:
+            planner.set_iteration_hook(self._drain)
 
     def _drain(self) -> None:
         """Between IPOPT iterations: read (and record) what the link holds, at most every
@@ -217,7 +208,7 @@ class PlannerLoop:
         pumps the MAVLink link: the main thread is inside the solver then and touches neither
         the link nor the recorder.  The in-memory link is pumped by the loop alone (it flies its
         vehicle when pumped)."""
-        if not isinstance(self.link, VehicleLink):
+        if not self.link.drains_while_solving:
             yield
             return
         stop = threading.Event()
@@ -253,12 +244,10 @@ class PlannerLoop:
             self._write(FORECAST_TOPIC, rec.as_dict(), t)
             if self.on_forecast is not None:
                 self.on_forecast(rec.as_dict())
-            uplink = getattr(self.link, "send_forecast", None)  # the vehicle shows it to stock ground stations (the memory link has none)
-            if uplink is not None:
-                try:
-                    uplink(rec.as_dict())
-                except OSError as exc:  # a link that cannot send now: the next forecast tries again
-                    log.warning("forecast not uplinked: %s", exc)
+            try:  # the vehicle shows it to stock ground stations
+                self.link.send_forecast(rec.as_dict())
+            except OSError as exc:  # a link that cannot send now: the next forecast tries again
+                log.warning("forecast not uplinked: %s", exc)
             if not rec.survives and self._survives is not False:
                 text = (f"FORECAST: the battery does not last through the night (margin {rec.margin_MJ:+.2f} MJ, "
                         f"lowest {rec.E_min_MJ:.2f} MJ at {rec.t_min_utc}, state machine)")
@@ -297,9 +286,9 @@ class PlannerLoop:
             return out, rec
         out = self._call(self.planner.plan, x0, u_prev, t0, inject)
         first_status = out.status if out is not None else "none"
-        if (out is None or not out.success) and hasattr(self.planner, "plan_cold"):
+        if (out is None or not out.success) and self.planner.plan_cold is not None:
             attempts, policy = 2, "cold-retry"
-            out = self._call(getattr(self.planner, "plan_cold"), x0, u_prev, t0, inject)
+            out = self._call(self.planner.plan_cold, x0, u_prev, t0, inject)
         if out is None or not out.success:
             prev = self._prev.trajectory if self._prev is not None else None
             if prev is not None and prev.t_end - t0 >= self.cfg.grid.shift_s:
@@ -468,7 +457,7 @@ class PlannerLoop:
                           self._wait_s, f"vehicle time {t:.0f}")
             return True
         except LinkTimeout:
-            heard = getattr(link, "heartbeat_wall", None)
+            heard = link.heartbeat_wall
             if heard is None or time.monotonic() - heard > self.cfg.state_timeout_wall or link.state is None:
                 raise
             return False
@@ -501,11 +490,59 @@ class PlannerLoop:
                             f"{self.result.breaches} in this run (now h {st.h:.0f} m, {r:.0f} m from the centre)", "error",
                             t=st.t, breaches=self.result.breaches, h=st.h, r=r)
 
+    def _watch_station(self, st: VehicleState | None) -> bool:
+        """Whether the station can still be held; False ends the run.  With a wind the ground
+        station knows, the station is lost once the wind at every allowed altitude is more than
+        the aircraft can hold within the hard radius (:mod:`sitl_aircraft.station_hold`); the
+        wind is looked at every second over the coming horizon, past the run's end too (a plan
+        into a wind that carries it off the station would be refused by the vehicle), and the run ends as soon as such a
+        second is found, saying from when on /events and in ``aborted``, instead of drifting
+        away.  A vehicle beyond the hard radius is watched too (:meth:`_station_at_end`)."""
+        if st is None:
+            return True
+        if math.hypot(st.x, st.y) > self.station.radius_hard:
+            self._outside_since = st.t if self._outside_since is None else self._outside_since
+        else:
+            self._outside_since = None
+        wind = self.wind
+        if wind is None or wind.calm or self.result.station_lost is not None:
+            return self.result.station_lost is None
+        from sitl_aircraft.station_hold import hold_envelope
+
+        env = hold_envelope(self.params)
+        t_to = st.t + self.cfg.grid.horizon_s  # past the run's end too: the last plans fly the whole horizon
+        t_from = st.t if self._wind_checked is None else max(st.t, min(self._wind_checked, t_to))
+        ts = np.arange(t_from, t_to + 0.5, 1.0)
+        north, east = wind.at(env.h[None, :], ts[:, None])
+        speed = np.hypot(north, east)
+        lost = env.excess(speed, self.station.radius_hard) > 0.0
+        self._wind_checked = float(ts[-1]) if ts.size else t_to
+        if not lost.any():
+            return True
+        k = int(np.argmax(lost))
+        self.result.station_lost = float(ts[k])
+        self.result.station_lost_reason = env.describe_excess(speed[k], self.station.radius_hard)
+        when = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(round(float(ts[k]))))
+        self.result.aborted = f"station lost from {when} (the known wind): {self.result.station_lost_reason}"
+        self.link.event("station", self.result.aborted, "error", t=st.t, h=st.h, r=math.hypot(st.x, st.y), t_lost=float(ts[k]))
+        return False
+
+    def _station_at_end(self, st: VehicleState | None) -> None:
+        """A run that ends with the vehicle beyond the hard radius lost its station from the
+        first state of that stretch (as the loop saw its states)."""
+        if st is None or self.result.station_lost is not None:
+            return
+        r = math.hypot(st.x, st.y)
+        if r > self.station.radius_hard:
+            self.result.station_lost = self._outside_since if self._outside_since is not None else st.t
+            self.result.station_lost_reason = (f"the vehicle ended the run {r:.0f} m from the centre, beyond the hard radius "
+                                               f"{self.station.radius_hard:.0f} m")
+
     def _agree_grace(self) -> None:
         """Lockstep: wait for the vehicle at most half its LS_GRACE (read from its parameters),
         so a re-plan reaches it before its own grace runs out into LOITER; at most
         ``state_timeout_wall``.  Paced: ``state_timeout_wall``."""
-        grace = (getattr(self.link, "params", None) or {}).get("LS_GRACE")
+        grace = self.link.params.get("LS_GRACE")
         self._wait_s = self.cfg.state_timeout_wall
         if self.cfg.lockstep and grace is not None and math.isfinite(grace) and grace > 0:
             self._wait_s = max(0.05, min(self.cfg.state_timeout_wall, 0.5 * float(grace)))
@@ -539,6 +576,7 @@ class PlannerLoop:
         self.result.first_state = st
         self._watch_breaches(st)
         self._watch_battery(st)
+        self._watch_station(st)
         plans: list[Trajectory] = []
         t_k = self._first_start(st)
         x_pred = self.predictor.predict(st, t_k, plans or self._loiter_plan(st))
@@ -547,7 +585,7 @@ class PlannerLoop:
         pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None
         stalls = 0
         stuck_t = -math.inf  # the vehicle time of the last stall
-        while t_k < t_end - 1e-6 and not should_stop():
+        while t_k < t_end - 1e-6 and not should_stop() and self.result.station_lost is None:
             self.planner.observe(x_pred, t_k)
             out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             if pending is not None and not self._confirm(pending, plans):
@@ -581,6 +619,8 @@ class PlannerLoop:
             st = latest = self._latest()
             self._watch_breaches(latest)
             self._watch_battery(latest)
+            if not self._watch_station(latest):
+                break
             late = latest.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6
             if reached:
                 if latest.t > stuck_t + 1e-6:  # its clock moved on: not a wedge (a wait for the time it holds at is no progress)
@@ -637,13 +677,13 @@ class PlannerLoop:
         self.result.final_state = st
         self._watch_breaches(st)
         self._watch_battery(st)
+        self._station_at_end(st)
         try:
             self._forecast(None, wait=not should_stop())
         finally:
             self.forecaster.close()
         self.result.max_radius = self.link.max_radius
         self.result.interrupted = should_stop()
-        hook = getattr(self.planner, "set_iteration_hook", None)
-        if hook is not None:
-            hook(None)  # the solver may outlive this loop and its link
+        if self.planner.set_iteration_hook is not None:
+            self.planner.set_iteration_hook(None)  # the solver may outlive this loop and its link
         return self.result
