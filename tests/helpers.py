@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
+import json
+import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
+
+import pytest
 
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
+
+T = TypeVar("T")
 
 #: Fields that are wall-clock facts, not results: solve times, and whether the vehicle got to
 #: a hold point before the next plan did (it then repeats the held state once per wall second).
@@ -21,3 +29,26 @@ def flight_content(path: Path, topics: tuple[str, ...] = (STATE_TOPIC, PLAN_TOPI
         if not (m.topic == STATE_TOPIC and out[STATE_TOPIC] and out[STATE_TOPIC][-1] == item):
             out[m.topic].append(item)
     return out
+
+
+def run_once(tmp_path_factory: pytest.TempPathFactory, name: str, make: Callable[[Path], T]) -> T:
+    """``make(directory)`` once for the whole test run, its JSON-able result shared by every
+    xdist worker (each worker would otherwise fly the same rehearsal or import the same log
+    again): the first worker to get the lock makes it in a directory of the run's own temporary
+    root, the others wait for it and read its result.  Without xdist, once a session.  The
+    files made are shared: tests only read them (a test that changes one copies it first)."""
+    import fcntl
+
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # shared by the run's workers
+    d = root / f"once-{name}"
+    with open(root / f"once-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        done = d / "result.json"
+        if done.exists():
+            return json.loads(done.read_text())
+        d.mkdir(exist_ok=True)
+        result = make(d)
+        done.write_text(json.dumps(result))
+        return result

@@ -13,6 +13,7 @@ from pathlib import Path
 import matplotlib.dates as mdates
 import numpy as np
 import pytest
+from helpers import run_once
 
 from gcs_planner.cli import main
 from gcs_planner.forecast.figure import _clock, draw_forecast, event_labels, forecast_figure
@@ -177,15 +178,18 @@ KEY = "battery.specific_energy_Wh_per_kg"
 
 @pytest.fixture(scope="module")
 def calendar_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
-    d = tmp_path_factory.mktemp("cal")
-    (d / "cal.toml").write_text(CAL_SPEC)
-    import contextlib
-    import io
+    def sweep(d: Path) -> list[str]:
+        (d / "cal.toml").write_text(CAL_SPEC)
+        import contextlib
+        import io
 
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
-        assert main(["sweep", str(d / "cal.toml"), "--out", str(d / "out"), "--workers", "1"]) == 0
-    return d / "out", buf.getvalue()
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
+            assert main(["sweep", str(d / "cal.toml"), "--out", str(d / "out"), "--workers", "1"]) == 0
+        return [str(d / "out"), buf.getvalue()]
+
+    out, printed = run_once(tmp_path_factory, "calendar-sweep", sweep)  # read only
+    return Path(out), printed
 
 
 def _csv_rows(out: Path) -> list[dict]:

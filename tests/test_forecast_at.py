@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import run_once
 
 from gcs_planner.forecast.cli import start_from_recording
 from gcs_planner.forecast.model import ForecastError
@@ -56,11 +57,13 @@ def _assert_same(path: pathlib.Path, at_h: float | None, spy: "_Spy | None" = No
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
-    out = tmp_path_factory.mktemp("rec")
-    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "0.2",
-                          "--out", str(out), "--quiet", "--json"], capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr
-    return pathlib.Path(json.loads(res.stdout)["mcap"])
+    def fly(out: pathlib.Path) -> str:
+        res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "0.2",
+                              "--out", str(out), "--quiet", "--json"], capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stderr
+        return json.loads(res.stdout)["mcap"]
+
+    return pathlib.Path(run_once(tmp_path_factory, "forecast-at-recording", fly))  # read only, or copied first
 
 
 def _span_h(path: pathlib.Path) -> float:

@@ -18,6 +18,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import run_once
 
 from gcs_planner.log.autopilot_logs import LogReadError, read_log
 from gcs_planner.log.flight import load_flight
@@ -50,13 +51,16 @@ station_radius_hard = 1200.0
 def imported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pathlib.Path]:
     if not (TLOG.is_file() and BIN.is_file()):
         pytest.skip(f"the real ArduPlane logs are not there ({LOGS})")
-    d = tmp_path_factory.mktemp("imported")
-    out = {}
-    for name, src in (("tlog", TLOG), ("bin", BIN)):
-        res = import_log(src, d / f"{name}.mcap")
-        assert res.states > 1000
-        out[name] = res.out
-    return out
+
+    def import_both(d: pathlib.Path) -> dict[str, str]:
+        out = {}
+        for name, src in (("tlog", TLOG), ("bin", BIN)):
+            res = import_log(src, d / f"{name}.mcap")
+            assert res.states > 1000
+            out[name] = str(res.out)
+        return out
+
+    return {k: pathlib.Path(v) for k, v in run_once(tmp_path_factory, "imported-logs", import_both).items()}  # read only
 
 
 def _battery(path: pathlib.Path) -> list[dict]:

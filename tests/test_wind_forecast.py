@@ -132,6 +132,7 @@ def _cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gcs_planner.cli", *args], capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_a_rehearsal_in_a_wind_no_altitude_holds_ends_saying_so(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Calm for 330 s, then within a second a west wind of 80 m/s, faster than the aircraft
     flies anywhere: the orbit rehearsal of 0.5 h ends as soon as the gale is within its
@@ -197,6 +198,7 @@ def test_a_forecast_from_a_windy_rehearsal_agrees_with_it(tmp_path: pathlib.Path
     assert abs(float(np.interp(t[k], calm.t, calm.E)) / fl.states["E"][k] - 1.0) > 0.02
 
 
+@pytest.mark.slow
 def test_a_sweep_at_the_50th_and_90th_percentile_separates_battery_from_wind(tmp_path: pathlib.Path,
                                                                              capsys: pytest.CaptureFixture[str]) -> None:
     """Latitude x date in January with the climatology at its 50th and 90th percentile: at 40
