@@ -17,8 +17,8 @@ def pytest_configure(config: pytest.Config) -> None:
     """Byte-compile the project's own packages once, before any worker or subprocess starts.
     Where PYTHONDONTWRITEBYTECODE is set (as on the CI machines) no interpreter writes a .pyc,
     so each vehicle, ground station and worker process would compile every module it imports
-    from source again, the generated 25 000-line MAVLink dialect (sitl_aircraft/dialect/hale.py)
-    in a few CPU seconds; a .pyc already there is read all the same.  compileall rewrites only
+    from source again, the generated MAVLink dialect (sitl_aircraft/dialect/hale.py, the largest
+    by far) first; a .pyc already there is read all the same.  compileall rewrites only
     the stale ones (sources newer than their .pyc), and Python checks each against its source."""
     if hasattr(config, "workerinput"):  # an xdist worker: its controller did it
         return
@@ -76,7 +76,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     """Longest first, a module's tests together (its module-scoped fixtures are set up once a
     worker): the modules by their longest test, in a module its tests by duration.  Durations
     are those of the last run here (pytest's cache), else those of tests/durations.json
-    (seconds, from a whole run with three workers on a two-core machine, for a fresh clone; a
+    (seconds, from a whole run with xdist workers on a two-core machine, for a fresh clone; a
     test not there took under 0.5 s); a new slow test counts as longer than the short ones; ties
     keep their collected order.  With several workers (pytest-xdist, as pyproject.toml asks) the long runs start at
     once and the short tests fill the gaps at the end, instead of a long run starting last and
