@@ -41,7 +41,8 @@ around it (least squares over +-:data:`FIT_HALF_WINDOW_S`; the station centre at
 distance when the path is nearly straight; centre and radius moving at most :data:`STEP_MAX_M`
 a node), the planned altitude and airspeed, then kept inside
 the vehicle's fence (FENCE_RADIUS about home, less :data:`FENCE_MARGIN`) and the altitude band
-(FENCE_ALT_MIN / FENCE_ALT_MAX above home, the aircraft's h_min / h_max).  What changed beyond
+(FENCE_ALT_MIN / FENCE_ALT_MAX above home, the aircraft's h_min / h_max) and the airspeed range
+(AIRSPEED_MIN / AIRSPEED_MAX, the aircraft's ``limits.airspeed_*``).  What changed beyond
 the dead bands goes out as COMMAND_INT: ``MAV_CMD_DO_REPOSITION`` (centre, radius in param3,
 direction in param4, altitude MSL), ``MAV_CMD_GUIDED_CHANGE_SPEED`` (airspeed) and
 ``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (MSL).  Every COMMAND_ACK is checked: a command without one
@@ -802,8 +803,11 @@ class StandardLink:
         return lo, hi
 
     def _speed_band(self) -> tuple[float, float]:
-        pv = self.params
-        return pv.get("AIRSPEED_MIN", 0.0), pv.get("AIRSPEED_MAX", math.inf)
+        """(lo, hi) m/s: the vehicle's AIRSPEED_MIN .. AIRSPEED_MAX when it has them, within the
+        aircraft's airspeed range (``limits.airspeed_min`` / ``airspeed_max``) where it has one."""
+        pv, lim = self.params, self.p.limits
+        return (max(pv.get("AIRSPEED_MIN", 0.0), lim.airspeed_min),
+                min(pv.get("AIRSPEED_MAX", math.inf), lim.airspeed_max or math.inf))
 
     def _plan_at(self, t: float) -> Trajectory | None:
         best = None

@@ -244,6 +244,10 @@ class Limits:
     thrust_max: float = _f(0.0, 1e5, "maximum thrust", "N")
     station_radius: float = _f(10.0, 1e6, "station-keeping radius R_max (soft in the NMPC)", "m")
     station_radius_hard: float = _f(10.0, 1e6, "hard station radius", "m")
+    # the autopilot's airspeed range (ArduPlane's AIRSPEED_MIN / AIRSPEED_MAX); 0: none, the
+    # envelope alone bounds the speed
+    airspeed_min: float = _fd(0.0, 0.0, 300.0, "slowest airspeed the autopilot flies; 0: none", "m/s")
+    airspeed_max: float = _fd(0.0, 0.0, 300.0, "fastest airspeed the autopilot flies; 0: none", "m/s")
 
     @property
     def alpha_min(self) -> float:
@@ -372,6 +376,8 @@ class AircraftParams:
             raise ConfigError("limits.thrust_min must not exceed limits.thrust_max")
         if lim.station_radius_hard < lim.station_radius:
             raise ConfigError("limits.station_radius_hard must be at least limits.station_radius")
+        if lim.airspeed_min and lim.airspeed_max and lim.airspeed_min >= lim.airspeed_max:
+            raise ConfigError(f"limits.airspeed_min ({lim.airspeed_min}) must be below limits.airspeed_max ({lim.airspeed_max})")
 
     def replace(self, **changes: Any) -> "AircraftParams":
         """A copy with top-level fields replaced (validated again)."""

@@ -31,6 +31,8 @@ __all__ = ["Trim", "TrimError", "StationRadiusError", "TrimSolver", "TrimTable",
 
 #: The largest ground radius searched for a steady orbit, m (a station's own upper limit).
 MAX_RADIUS_M = 1e6
+#: The airspeeds a free-speed trim is searched in, m/s.
+SPEED_SEARCH_MPS = (5.0, 100.0)
 
 
 class TrimError(RuntimeError):
@@ -104,11 +106,13 @@ class TrimSolver:
         """Minimum-power steady circle of ground radius ``radius`` (m) at altitude ``h`` (m).
 
         ``V``, ``thrust`` and ``gamma`` fix those quantities when given (``gamma=None`` frees
-        the flight-path angle).  Bank and alpha are bounded by the flight envelope.
+        the flight-path angle).  Bank and alpha are bounded by the flight envelope, a free
+        airspeed by :meth:`speed_range`.
         """
         lim = self.p.limits
-        lb = [5.0, lim.thrust_min, lim.alpha_min, -lim.bank_max, -lim.gamma_max]
-        ub = [100.0, lim.thrust_max, lim.alpha_max, lim.bank_max, lim.gamma_max]
+        v_lo, v_hi = self.speed_range()
+        lb = [v_lo, lim.thrust_min, lim.alpha_min, -lim.bank_max, -lim.gamma_max]
+        ub = [v_hi, lim.thrust_max, lim.alpha_max, lim.bank_max, lim.gamma_max]
         for i, fixed in ((0, V), (1, thrust), (4, gamma)):
             if fixed is not None:
                 lb[i] = ub[i] = fixed
@@ -161,6 +165,13 @@ class TrimSolver:
             lo, hi = (lo, mid) if self._has_orbit(h, mid) else (mid, hi)
         r = float(math.ceil(hi))
         return r if self._has_orbit(h, r) else hi
+
+    def speed_range(self) -> tuple[float, float]:
+        """The airspeeds (m/s) a trim with a free speed is sought in: 5 to 100 m/s, within the
+        autopilot's airspeed range (``limits.airspeed_min`` / ``airspeed_max``) where the
+        aircraft has one."""
+        lim = self.p.limits
+        return max(SPEED_SEARCH_MPS[0], lim.airspeed_min), min(SPEED_SEARCH_MPS[1], lim.airspeed_max or SPEED_SEARCH_MPS[1])
 
     def station_orbit(self, radius: float | None = None) -> Trim:
         """The minimum-power level orbit at h_min on a station of ``radius`` (m; default the

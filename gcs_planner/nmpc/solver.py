@@ -40,6 +40,7 @@ from sitl_aircraft.trim import TrimSolver
 
 from gcs_planner.nmpc import compiled
 from gcs_planner.nmpc.config import NmpcConfig
+from gcs_planner.nmpc.fit import fit_to_aircraft
 from gcs_planner.nmpc.problem import (
     BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, CONTROL_SCALE, MOVES, N_G, N_G_MOVES, N_G_STATION, N_S, N_X, RADIUS_G_SCALE, SLACK, SLACK_SCALE, STATE_SCALE,
     NmpcProblem,
@@ -276,7 +277,9 @@ class NmpcSolver:
         :mod:`gcs_planner.nmpc.worker`); ``compile``: compile the NLP's functions for this
         machine when no compiled library is cached (:mod:`gcs_planner.nmpc.compiled`; a cached
         one is used either way: :attr:`library`); ``on_compile``: called (no arguments) when
-        that compiling starts."""
+        that compiling starts.  :attr:`config` is ``config`` (default the published one) fitted
+        to the aircraft (:func:`gcs_planner.nmpc.fit.fit_to_aircraft`: unchanged for the
+        published aircraft)."""
         self.params = params
         self._compile = compile
         self._on_compile = on_compile
@@ -284,8 +287,10 @@ class NmpcSolver:
         self.compile_s = 0.0  # wall s this solver spent compiling them
         self._iteration_callback = iteration_callback
         self._ipopt_extra = dict(ipopt_extra or {})
-        self.config = config or NmpcConfig()
         self.grid = grid or TimingGrid()
+        trim_solver = trim_solver or TrimSolver(params)
+        # the published settings where they fit the aircraft, fitted where not (gcs_planner.nmpc.fit)
+        self.config = fit_to_aircraft(config or NmpcConfig(), params, self.grid, station, trim_solver)
         self.problem = NmpcProblem(params, self.config, self.grid, station)
         self.station = self.problem.station
         self.transcription: Transcription = make_transcription(self.problem)

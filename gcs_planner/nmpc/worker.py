@@ -37,6 +37,7 @@ from sitl_aircraft.sun import SunTable
 
 from gcs_planner.nmpc.compiled import COMPILE_TIMEOUT_S, cache_dir
 from gcs_planner.nmpc.config import NmpcConfig
+from gcs_planner.nmpc.fit import fit_to_aircraft
 from gcs_planner.nmpc.solver import NmpcError, NmpcSolution
 
 __all__ = ["SolverProcess", "WAIT_S"]
@@ -112,9 +113,9 @@ class SolverProcess:
         self.on_compile = on_compile  # called with the cache directory when the child starts compiling
         self.library: str | None = None
         self.compile_s = 0.0  # wall s the first child spent compiling
-        self.config = config or NmpcConfig()
         self.grid = grid or TimingGrid()
         self.station = station or Station.of(params)
+        self.config = fit_to_aircraft(config or NmpcConfig(), params, self.grid, self.station)  # as the child's solver fits it
         self.on_iteration: Any = None  # called with no arguments while the child solves (None: nothing)
         self.iteration_hook_errors = 0
         self.n_starts = 0

@@ -207,6 +207,12 @@ def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams, station: 
         yield params_model, solver
 
 
+def _flown_nmpc(model: tuple[AircraftParams, Any]) -> Any:
+    """The NMPC configuration the run's solver flies (fitted to the planner's aircraft,
+    :func:`gcs_planner.nmpc.fit.fit_to_aircraft`), for /config; None without an NMPC."""
+    return getattr(model[1], "config", None)
+
+
 def _loop_config(cfg: RehearsalConfig) -> LoopConfig:
     """The loop's configuration for a rehearsal or flight (the one recorded and the one flown)."""
     return LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep)
@@ -362,7 +368,7 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
             rec.meter_coverage(params.sensor)
         rec.write(CONFIG_TOPIC, config_record(
             cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd, loop=_loop_config(cfg),
-            vehicle_config=vehicle_cfg,
+            vehicle_config=vehicle_cfg, nmpc=_flown_nmpc(model),
         ), t_start)
         rec.flush()  # /config is in the file before the vehicle flies its first period
         link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=faults.chunk_filter(), signing_key=key,
@@ -465,6 +471,7 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None, live: 
                 cfg = dataclasses.replace(cfg, lockstep=st.holding)
                 rec.write(CONFIG_TOPIC, config_record(
                     cfg, vehicle_params=params, planner_params=model[0], t_start=st.t, connect=url, loop=_loop_config(cfg),
+                    nmpc=_flown_nmpc(model),
                 ), st.t)
                 rec.flush()  # /config is in the file before the first plan
                 res = _loop(link, model, cfg, rec, st.t, stop, station)

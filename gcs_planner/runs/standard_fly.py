@@ -71,6 +71,7 @@ def fly_standard(url: str, cfg: Any, *, take_control: bool = False, wait_s: floa
                     link.set_mode("GUIDED")
                 rec.write(CONFIG_TOPIC, config_record(
                     cfg, vehicle_params=params, planner_params=model[0], t_start=st.t, connect=url, loop=R._loop_config(cfg),
+                    nmpc=R._flown_nmpc(model),
                 ), st.t)
                 res = R._loop(link, model, cfg, rec, st.t, stop, station)
         finally:

@@ -26,7 +26,9 @@ What changes against the hale protocol (:mod:`.service`, :mod:`.telemetry`):
     or not on the globe, more than 1000 km from home, an unsupported frame.  A radius below the
     smallest steady circle of the aircraft at that altitude is flown at that smallest radius.
   - ``MAV_CMD_GUIDED_CHANGE_SPEED`` (43000, COMMAND_INT or COMMAND_LONG): param1 speed type
-    (0 airspeed; others DENIED), param2 m/s in [:data:`AIRSPEED_RANGE`] (else DENIED).  Not in
+    (0 airspeed; others DENIED), param2 m/s within the trim solver's speed range, 5-100 m/s and
+    the aircraft's airspeed range (``limits.airspeed_min`` .. ``airspeed_max``, ArduPlane's
+    AIRSPEED_MIN .. AIRSPEED_MAX) where it has one (else DENIED, as ArduPlane).  Not in
     GUIDED: FAILED.  A speed the aircraft cannot hold level at the target altitude and radius is
     flown at the slowest steady speed there.
   - ``MAV_CMD_GUIDED_CHANGE_ALTITUDE`` (43001, COMMAND_INT): z m in frame GLOBAL (MSL) or
@@ -62,7 +64,7 @@ from .service import MavlinkService, ParamTable
 from .telemetry import BATTERY_NOMINAL_V, Telemetry, TelemetryRow, joules_per_mah
 from .vehicle import Vehicle
 
-__all__ = ["ARDUPLANE_MODES", "MODE_RTL", "AIRSPEED_RANGE", "GuidedTarget", "ArduPlaneAutopilot", "ArduPlaneVehicle"]
+__all__ = ["ARDUPLANE_MODES", "MODE_RTL", "GuidedTarget", "ArduPlaneAutopilot", "ArduPlaneVehicle"]
 
 #: ArduPlane's custom modes (HEARTBEAT.custom_mode) by number.
 ARDUPLANE_MODES: Mapping[int, str] = MappingProxyType({
@@ -72,8 +74,6 @@ ARDUPLANE_MODES: Mapping[int, str] = MappingProxyType({
 })
 MODE_RTL = 11
 FLOWN_MODES = (MODE_GUIDED, MODE_LOITER, MODE_RTL)
-#: Airspeeds GUIDED_CHANGE_SPEED takes, m/s (the trim solver's range; ArduPlane: AIRSPEED_MIN..MAX).
-AIRSPEED_RANGE = (5.0, 100.0)
 #: DO_REPOSITION targets farther than this from home are refused, m.
 MAX_TARGET_DISTANCE_M = 1.0e6
 MAV_CMD_GUIDED_CHANGE_SPEED = 43000
@@ -402,7 +402,8 @@ class ArduPlaneService(MavlinkService):
             return hale.MAV_RESULT_FAILED
         if not _finite(speed_type, speed) or int(speed_type) != hale.SPEED_TYPE_AIRSPEED:
             return hale.MAV_RESULT_DENIED
-        if not (AIRSPEED_RANGE[0] <= speed <= AIRSPEED_RANGE[1]):
+        lo, hi = self.ap.solver.speed_range()
+        if not (lo <= speed <= hi):
             return hale.MAV_RESULT_DENIED
         self.ap.set_target(V=float(speed))
         return hale.MAV_RESULT_ACCEPTED
