@@ -308,7 +308,8 @@ class StandardLink:
         self._sent: Setpoint | None = None  # the last setpoint commanded (all of it acknowledged or in flight)
         self._pending: dict[int, list[_Command]] = {}  # per command id, oldest first (acks name only the command)
         self._plan_results: dict[int, list[tuple[int, int]]] = {}  # plan id -> [(command, result)]
-        self._commanded_plan = 0  # plan whose setpoint the vehicle accepted last (in GUIDED)
+        self._commanded_plan = 0  # plan whose setpoint the vehicle flies (accepted last, or the same as the one accepted)
+        self._refused_since_sent = False  # a command of the setpoint sent last was refused or never acknowledged
         self._guiding = False
         self.command_stats: dict[str, int] = collections.Counter()
         self._acks_by_command: dict[int, Any] = {}
@@ -851,7 +852,11 @@ class StandardLink:
         self._command_setpoint(sp)
 
     def _command_setpoint(self, sp: Setpoint) -> None:
+        """Send what of ``sp`` differs from the setpoint commanded beyond the dead bands.  When
+        nothing does and that setpoint is held (every command of it ACCEPTED, none in flight),
+        the vehicle flies ``sp``'s plan from now on: it becomes the commanded plan."""
         old = self._sent
+        sent = self.command_stats["sent"]
         site = self.p.site
         if (old is None or math.hypot(sp.x - old.x, sp.y - old.y) > DEAD_BAND["centre"] or abs(sp.radius - old.radius) > DEAD_BAND["radius"]
                 or sp.ccw != old.ccw or abs(sp.h - old.h) > DEAD_BAND["altitude"]):
@@ -863,6 +868,10 @@ class StandardLink:
                                0.0, 0.0, 0, 0, 0.0)
         if old is None or abs(sp.h - old.h) > DEAD_BAND["altitude"]:
             self._send_command(MAV_CMD_GUIDED_CHANGE_ALTITUDE, sp.plan_id, apm.MAV_FRAME_GLOBAL, 0.0, 0.0, 0.0, 0.0, 0, 0, sp.h)
+        if self.command_stats["sent"] > sent:
+            self._refused_since_sent = False
+        elif not self._pending and not self._refused_since_sent and self._commanded_plan:
+            self._commanded_plan = sp.plan_id
         self._sent = sp
 
     def _send_command(self, command: int, plan_id: int, frame: int, p1: float, p2: float, p3: float, p4: float,
@@ -886,6 +895,7 @@ class StandardLink:
             if c.tries >= MAX_TRIES:
                 del self._pending[cmd]
                 self.command_stats["unacknowledged"] += 1
+                self._refused_since_sent = True
                 self._plan_results.setdefault(c.plan_id, []).append((cmd, -1))
                 self.event("command-ack", f"{COMMAND_NAMES.get(cmd, cmd)}: no COMMAND_ACK after {MAX_TRIES} tries", "error",
                            command=cmd, plan_id=c.plan_id)
@@ -918,6 +928,7 @@ class StandardLink:
             self.event("command-ack", f"{name} for plan {c.plan_id}: ACCEPTED", "info", command=cmd, result=res, plan_id=c.plan_id)
         else:
             self.command_stats["refused"] += 1
+            self._refused_since_sent = True
             texts = self.statustexts()
             self.event("command-ack", f"{name} for plan {c.plan_id}: {rname}" + (f" ({texts[-1]})" if texts else ""), "warning",
                        command=cmd, result=res, plan_id=c.plan_id)

@@ -259,3 +259,65 @@ def test_the_proximal_term_acts_on_warm_solves_only(params, trim, winter):
     du = np.abs(np.diff(np.vstack([tr.controls[9:10, :3], w1.trajectory.controls[:, :3]]), axis=0))
     assert np.all(w1.slacks[:, :3] >= du - 1e-6 * np.array([100.0, 0.05, 0.05]))
     assert np.all(w1.slacks[:, :3] >= -1e-9)
+
+
+# -- the published settings on an aircraft they were not chosen for ---------------------------------
+def test_published_settings_are_kept_for_the_published_aircraft_and_fitted_to_the_rc_plane():
+    """gcs_planner.nmpc.fit: martin2018 (and the other high-altitude presets) get the published
+    configuration itself; ArduPlane SITL's plane gets its airspeed range, energy weights scaled
+    with its 0.15 MJ battery and Radau (its phugoid, 4.5 s at 10 m/s, is shorter than the 8 s
+    node); a planning file's own values are kept; the surveillance objectives are left alone."""
+    from sitl_aircraft.params import load_params
+
+    from gcs_planner.nmpc.fit import ENERGY_WEIGHTS, fit_to_aircraft, phugoid_period
+
+    pub = NmpcConfig()
+    for name in ("martin2018", "table1", "martin2018-surveillance"):
+        assert fit_to_aircraft(pub, load_params(name)) is pub
+    rc = load_params("arduplane-sitl")
+    f = fit_to_aircraft(pub, rc)
+    ratio = rc.battery.capacity / load_params("martin2018").battery.capacity
+    assert (f.v_min, f.v_max, f.transcription) == (10.0, 30.0, "radau")
+    for name in ENERGY_WEIGHTS:
+        assert getattr(f, name) == pytest.approx(getattr(pub, name) * ratio)
+    assert f.objective_scale == pytest.approx(pub.objective_scale / ratio)
+    assert fit_to_aircraft(f, rc) is f  # fitting twice changes nothing (a recorded configuration flown again)
+    assert phugoid_period(10.0, 9.80665) == pytest.approx(4.53, abs=0.01)
+    assert phugoid_period(10.0, 9.80665) < 8.0 < phugoid_period(32.6, 9.80665)
+    own = pub.replace(v_min=12.0, transcription="implicit-euler", radius_weight=0.5)
+    g = fit_to_aircraft(own, rc)
+    assert (g.v_min, g.transcription, g.radius_weight, g.v_max) == (12.0, "implicit-euler", 0.5, 30.0)
+    cov = pub.replace(objective="coverage")
+    assert fit_to_aircraft(cov, rc) is cov
+
+
+def test_nmpc_plans_the_rc_planes_least_power_orbit():
+    """With the fitted settings the NMPC solves for ArduPlane SITL's plane from its LOITER orbit,
+    cold and warm, and plans what the aircraft can fly: the least-power orbit at AIRSPEED_MIN on
+    the station at h_min, the battery draining at the trim's power (the published settings:
+    infeasible from that state; the trapezoid on the 8 s grid: level flight at zero thrust)."""
+    from sitl_aircraft.layout import STATE
+    from sitl_aircraft.mission import Station, start_utc
+    from sitl_aircraft.params import load_params
+    from sitl_aircraft.sun import SunTable
+    from sitl_aircraft.trim import initial_state
+
+    p = load_params("arduplane-sitl")
+    ts = TrimSolver(p)
+    tr = ts.min_power_orbit()
+    x0 = initial_state(p, ts)
+    t0 = start_utc(p, season="winter")
+    sun = SunTable.compute(p.site, p.solar, t0 - 3600.0, t0 + 3 * 3600.0)
+    solver = NmpcSolver(p, NmpcConfig(), ts, station=Station.of(p, 400.0))
+    assert solver.config.transcription == "radau" and solver.config.v_min == 10.0
+    sol = solver.solve(x0, np.array([tr.thrust, tr.alpha, tr.bank]), t0, sun)
+    assert sol.success, sol.return_status
+    for _ in range(2):
+        t0 += 80.0
+        sol = solver.solve(sol.trajectory.states[10], sol.trajectory.controls[9, :3], t0, sun, warm=sol)
+        assert sol.success and sol.warm_started, sol.return_status
+    x, u = sol.trajectory.states, sol.trajectory.controls
+    assert np.all(x[:, STATE.V] > 10.0 - 1e-3) and np.all(x[:, STATE.V] < 10.5)
+    assert np.all(np.abs(x[:, STATE.gamma]) < 0.01) and np.all(np.abs(x[:, STATE.h] - p.limits.h_min) < 5.0)
+    assert np.hypot(x[:, STATE.x], x[:, STATE.y]).max() < 405.0
+    assert -u[:, 3].mean() == pytest.approx(tr.power, rel=0.05)  # the battery pays the orbit, nothing charges it

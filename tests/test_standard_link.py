@@ -192,9 +192,10 @@ class Operator:
     """A second TCP client of the vehicle (an operator's pymavlink): watches positions, modes and
     every COMMAND_ACK the vehicle sends (to whoever), and switches modes."""
 
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, site: tuple[float, float] = SITE) -> None:
         from sitl_aircraft.tcp_link import TcpLink
 
+        self.site = site  # the station centre the radius is measured from
         self.link = TcpLink(f"tcp:127.0.0.1:{port}", source_system=254, source_component=190, dialect=apm)
         self.acks: list[tuple[float, int, int]] = []  # (wall, command, result)
         self.radius_max = 0.0
@@ -217,7 +218,7 @@ class Operator:
                         if not self.modes or self.modes[-1][1] != m.custom_mode:
                             self.modes.append((now, int(m.custom_mode)))
                     elif t == "GLOBAL_POSITION_INT":
-                        x, y = latlon_to_ne(SITE[0], SITE[1], m.lat * 1e-7, m.lon * 1e-7)
+                        x, y = latlon_to_ne(self.site[0], self.site[1], m.lat * 1e-7, m.lon * 1e-7)
                         self.radius_max = max(self.radius_max, float(math.hypot(x, y)))
                         self.positions += 1
             if int(time.monotonic()) != int(time.monotonic() - 0.05):
@@ -237,10 +238,12 @@ class Operator:
         self.link.close()
 
 
-def _start_vehicle(port: int, speedup: float, hours: float, tmp_path: Path) -> subprocess.Popen:
+def _start_vehicle(port: int, speedup: float, hours: float, tmp_path: Path, *extra: str) -> subprocess.Popen:
+    """Our SITL answering as ArduPlane, serving TCP on ``port``; ``extra``: more of its options
+    (``--config FILE`` for its aircraft, ``--site``)."""
     log = open(tmp_path / "vehicle.log", "w")
     proc = subprocess.Popen([str(BIN / "sitl-aircraft"), "--protocol", "ardupilot", "--gcs", f"tcpin:127.0.0.1:{port}",
-                             "--speedup", str(speedup), "--hours", str(hours), "--log-level", "WARNING"],
+                             "--speedup", str(speedup), "--hours", str(hours), "--log-level", "WARNING", *extra],
                             stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -323,6 +326,72 @@ def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp
     assert resumed and resumed[0][0] - t_guided < 2.0 and resumed[0][2] == apm.MAV_RESULT_ACCEPTED
     assert s["guidance_stops"] == 1 and s["guidance_resumes"] == 1
     assert [m for _, m in op.modes if m != 16][:3] == [15, 12, 15]
+
+
+# -- the aircraft of ArduPlane SITL's plane ------------------------------------------------------
+#: ArduPilot SITL's default home (CMAC, Canberra): a station away from the preset's own site.
+CMAC = (-35.363261, 149.165230)
+
+
+@pytest.mark.slow
+def test_nmpc_keeps_the_rc_planes_station_in_its_400_m_fence(tmp_path: Path) -> None:
+    """`fly --connect tcp:... --aircraft arduplane-sitl --site LAT,LON --radius 400` (the NMPC, the
+    default planner) against our SITL flying ArduPlane SITL's plane (`--config` with the aircraft
+    arduplane-sitl: FENCE_RADIUS 400 m, no solar array) at the same site, 30 min of vehicle time
+    at 30x: exit 0, GUIDED throughout, every position the operator sees within the fence, every
+    command ACCEPTED, the plans flown, the NMPC fitted to the aircraft (/config), and the energy
+    the RC plane's: its 0.15 MJ pack draining at its least-power orbit's 24 W, no solar power."""
+    from gcs_planner.log.reader import open_recording
+    from sitl_aircraft.params import load_params
+    from sitl_aircraft.trim import TrimSolver
+
+    site = f"{CMAC[0]},{CMAC[1]}"
+    (tmp_path / "vehicle.toml").write_text('aircraft = "arduplane-sitl"\n')
+    port = _free_tcp_port()
+    veh = _start_vehicle(port, 30.0, 1.0, tmp_path, "--config", str(tmp_path / "vehicle.toml"), f"--site={site}")
+    op = Operator(port, CMAC)
+    try:
+        r = subprocess.run([str(BIN / "gcs-planner"), "fly", "--connect", f"tcp:127.0.0.1:{port}", "--aircraft", "arduplane-sitl",
+                            f"--site={site}", "--radius", "400", "--hours", "0.5", "--out", str(tmp_path), "--json", "--quiet"],
+                           capture_output=True, text=True, timeout=900, cwd=ROOT)
+        assert r.returncode == 0 and r.stdout, r.stderr[-3000:]
+        s = json.loads(r.stdout)
+        print({k: s[k] for k in ("n_solves", "n_failed", "solve_s_p50", "solve_s_p95", "E_end_MJ", "max_radius_m", "commands_sent",
+                                 "plans_flown", "wall_s")}, "operator max radius", round(op.radius_max, 1))
+    finally:
+        op.close()
+        veh.terminate()
+        veh.wait(timeout=20)
+    assert s["autopilot"] == "ardupilot" and s["planner"] == "nmpc" and s["hours"] >= 0.49
+    assert (s["latitude_deg"], s["longitude_deg"]) == CMAC
+    # the fence: FENCE_RADIUS as the vehicle answered it, every position inside it
+    assert s["fence_radius_m"] == 400.0 and s["station_radius_m"] == 400.0
+    assert op.positions > 500 and op.radius_max < 400.0 and s["max_radius_m"] < 400.0
+    assert [m for _, m in op.modes if m != 16] == [15]  # GUIDED throughout (16: the boot's INITIALISING)
+    # every command acknowledged ACCEPTED, seen by the vehicle's other client too
+    assert s["commands_sent"] >= 3 and s["commands_sent"] == s["commands_acknowledged"] == s["commands_accepted"]
+    assert s["commands_refused"] == s["commands_unacknowledged"] == s["commands_superseded"] == 0
+    acks = op.guidance_acks()
+    assert len(acks) == s["commands_sent"] and all(res == apm.MAV_RESULT_ACCEPTED for _, _, res in acks)
+    # the NMPC planned every re-plan and the vehicle flew its plans
+    assert s["n_solves"] >= 20 and s["n_unrecovered"] == 0 and s["plans_flown"] >= 15
+    assert s["failsafe_share"] == 0.0 and s["aborted"] is None and s["states_rejected"] == 0 and s["vehicle_breaches"] == 0
+    # the RC plane's energy: its pack, no solar power, drawn at its least-power orbit
+    p = load_params("arduplane-sitl")
+    states, config = [], None
+    for m in open_recording(s["mcap"]).iter_messages():
+        if m.topic == "/telemetry/state":
+            states.append(m.json())
+        elif m.topic == "/config":
+            config = m.json()
+    assert config["planner_params"]["name"] == "arduplane-sitl"
+    assert (config["nmpc"]["v_min"], config["nmpc"]["v_max"], config["nmpc"]["transcription"]) == (10.0, 30.0, "radau")
+    assert all(st["p_solar"] == 0.0 for st in states)
+    e0, e1 = states[0]["E"], states[-1]["E"]
+    assert e1 == pytest.approx(s["E_end_MJ"] * 1e6) and 0.0 < e1 < e0 <= p.battery.capacity + 200.0
+    power = (e0 - e1) / (states[-1]["t"] - states[0]["t"])
+    assert power == pytest.approx(TrimSolver(p).min_power_orbit().power, rel=0.25)  # about 24 W (martin2018: 2.9 kW)
+    assert s["TE_end_MJ"] < p.battery.capacity / 1e6
 
 
 # -- the aircraft of ArduPlane SITL's plane ------------------------------------------------------
