@@ -29,12 +29,12 @@ def make_planner(
     ``nmpc_solver`` reuses an :class:`~gcs_planner.nmpc.NmpcSolver` built beforehand (building
     takes about a second).  ``t_end``: the run's end, UNIX s (the day-optimal planner's horizon;
     required for it); ``log``: where it reports its day solves; ``wind``: the wind field the
-    NMPC knows (a :class:`sitl_aircraft.wind.WindField`; None: calm); ``fly_seed``: what flies
+    NMPC and the baselines know (a :class:`sitl_aircraft.wind.WindField`; None: calm); ``fly_seed``: what flies
     the day-optimal planner's seed (required for it)."""
     if name == "nmpc":
         return NmpcPlanner(params, sun, nmpc_config, solver=nmpc_solver, grid=grid, station=station, wind=wind)
     if name in ("orbit", "state-machine"):
-        return BaselinePlanner(params, name, sun, grid=grid, station=station)
+        return BaselinePlanner(params, name, sun, grid=grid, station=station, wind=wind)
     if name == "day-optimal":
         if t_end is None or fly_seed is None:
             raise ValueError("the day-optimal planner needs the run's end (t_end) and a seed flyer (fly_seed)")

@@ -233,7 +233,7 @@ def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalCo
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
         link, planner, params_model, sun, recorder=rec, progress=progress, station=station, config=_loop_config(cfg), faults=faults,
-        on_forecast=progress.set_forecast,
+        on_forecast=progress.set_forecast, wind=wind,
     )
     try:
         # a failed write to the recording (disk full) ends the run too, with its summary
@@ -445,6 +445,8 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None, live: 
     cfg = dataclasses.replace(cfg, signing=signing_key is not None)
     params = cfg.vehicle_params()
     station = cfg.station.resolve(params)
+    if cfg.wind is not None:  # the wind the ground station knows: one line now, not after connecting
+        parse_wind(cfg.wind, site=params.site)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     mcap = cfg.out_dir / cfg.mcap_name if cfg.mcap_name else reserve_name(cfg.out_dir, f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}")
     stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop
@@ -495,6 +497,8 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
         ("battery at end", f"{s['E_end_MJ']:.2f} MJ ({s['E_end_kWh']:.2f} kWh)"),
         ("total energy at end", f"{s['TE_end_MJ']:.2f} MJ"),
         ("max distance from station", f"{s['max_radius_m']:.0f} m"),
+        *([("station held", "yes" if s["station_held"] else f"NO, lost from {s['t_station_lost_utc']}: {s['station_lost_reason']}")]
+          if "station_held" in s else []),
         *([("coverage (eq. 13)", f"{s['coverage_kms']:.1f} km*s ({s.get('objective')})")] if s.get("coverage_kms") is not None else []),
         ("solves / failed / unrecovered", f"{s['n_solves']} / {s['n_failed']} / {s['n_unrecovered']}"),
         ("solve time p50 / p95 / max", f"{s['solve_s_p50'] * 1e3:.0f} / {s['solve_s_p95'] * 1e3:.0f} / {s['solve_s_max'] * 1e3:.0f} ms"),
