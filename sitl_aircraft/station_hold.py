@@ -120,7 +120,7 @@ class HoldEnvelope:
 
 def _fastest(solver: TrimSolver, h: float, v_lo: float) -> float:
     """The fastest straight level airspeed at ``h`` (m) above ``v_lo`` (m/s, which flies), by bisection."""
-    lo, hi = v_lo, 100.0  # the trim's own airspeed bound
+    lo, hi = v_lo, solver.speed_range()[1]  # the trim's own airspeed bound, within the aircraft's airspeed range
     try:
         solver.solve(h, MAX_RADIUS_M, V=hi)
         return hi

@@ -38,13 +38,13 @@ import math
 from dataclasses import fields
 from typing import Any
 
+from gcs_planner.nmpc.config import NmpcConfig
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams, load_params
 from sitl_aircraft.trim import TrimError, TrimSolver
 
-from gcs_planner.nmpc.config import NmpcConfig
-
-__all__ = ["PUBLISHED_AIRCRAFT", "ENERGY_DECADE", "STIFF_TRANSCRIPTION", "fit_to_aircraft", "phugoid_period", "fitted_changes"]
+__all__ = ["PUBLISHED_AIRCRAFT", "ENERGY_DECADE", "STIFF_TRANSCRIPTION", "fit_to_aircraft", "phugoid_period",
+           "fitted_changes"]
 
 log = logging.getLogger(__name__)
 
@@ -71,8 +71,8 @@ def phugoid_period(speed: float, g: float) -> float:
     return 2.0 * math.pi * speed / (math.sqrt(2.0) * g)
 
 
-def fit_to_aircraft(config: NmpcConfig, params: AircraftParams, grid: TimingGrid | None = None, station: Station | None = None,
-                    trim_solver: TrimSolver | None = None) -> NmpcConfig:
+def fit_to_aircraft(config: NmpcConfig, params: AircraftParams, grid: TimingGrid | None = None,
+                    station: Station | None = None, trim_solver: TrimSolver | None = None) -> NmpcConfig:
     """``config`` with the published settings that do not fit ``params`` replaced (module
     docstring), on the planning ``grid`` (default 8 s nodes) for the ``station`` (default the
     aircraft's: its soft radius is the least-power orbit's).  ``trim_solver``: the aircraft's,
