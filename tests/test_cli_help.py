@@ -1,4 +1,4 @@
-"""Issue 13, the command lines: ``--version`` on both commands (the installed distribution's
+"""The command lines: ``--version`` on both commands (the installed distribution's
 version, the same as the packages' ``__version__``), every subcommand's ``--help`` works and
 shows each option's default (or says it is a flag or required), and ``fly`` offers none of the
 options that only apply to a vehicle the ground station starts itself."""

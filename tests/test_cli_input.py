@@ -1,4 +1,4 @@
-"""Issue 11: input checked before anything starts, in one line and without a traceback: a UDP
+"""Input checked before anything starts, in one line and without a traceback: a UDP
 port already in use, numbers out of range or not finite, unreadable files and directories."""
 
 from __future__ import annotations

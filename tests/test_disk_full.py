@@ -1,4 +1,4 @@
-"""Issue 27: a full disk ends a rehearsal cleanly, with its summary naming the file and the
+"""A full disk ends a rehearsal cleanly, with its summary naming the file and the
 error, and the recording so far recoverable.
 
 The disk fills up through RLIMIT_FSIZE in the ground station's process (SIGXFSZ ignored, so a

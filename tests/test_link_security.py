@@ -1,4 +1,4 @@
-"""The ground station's link under attack (issue 11): peer binding, state checks, signing.
+"""The ground station's link under attack: peer binding, state checks, signing.
 
 Attacks are drawn from seeded generators (:mod:`gcs_planner.flood`)."""
 
@@ -319,7 +319,7 @@ def test_a_flooded_nmpc_rehearsal_flies_like_an_undisturbed_one(tmp_path, monkey
 
 @pytest.mark.parametrize("key", [KEY, None], ids=["signed", "unsigned"])
 def test_a_flood_is_dropped_before_parsing_and_costs_the_vehicle_no_frame(params, key):
-    """Issue 27: hostile datagrams from another port in bursts of 1000 (10^5 in all, the flood
+    """Hostile datagrams from another port in bursts of 1000 (10^5 in all, the flood
     generator's), a vehicle state after each burst, one drain of the loop's size
     (``pump(max_frames=DRAIN_BATCH)``) per burst: every state arrives, each in the drain after
     its burst, and the summary's counters are the last event's, naming the sender."""
@@ -356,7 +356,7 @@ def test_a_flood_is_dropped_before_parsing_and_costs_the_vehicle_no_frame(params
 
 @pytest.mark.slow
 def test_10_to_5_hostile_frames_in_7_s_leave_a_2_h_rehearsal_unchanged(tmp_path):
-    """Issue 27: the flood of ``benchmarks/bench_flood.py`` (10^5 frames in 7 s from a process of
+    """The flood of ``benchmarks/bench_flood.py`` (10^5 frames in 7 s from a process of
     its own, 3 s after the start) at the ground station's port of a signed 2 h NMPC rehearsal:
     the same E_end to the last digit, every state of the undisturbed run recorded, and the summary's counters those
     of the recording's last ``link`` event, which names the flooder's address."""

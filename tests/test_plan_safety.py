@@ -1,4 +1,4 @@
-"""Issue 11: tight plan validation on the vehicle (envelope plus margins, t0 no further ahead
+"""Tight plan validation on the vehicle (envelope plus margins, t0 no further ahead
 than one horizon, bounded heading, plan ids modulo 2^32), seeded random bad plans, and on the
 wire: the vehicle's refusal with its reason code and STATUSTEXT, the id wrap-around."""
 
@@ -46,16 +46,16 @@ def _with_state(plan, col: int, value: float, node: int = 7):
 @pytest.mark.parametrize(
     "col,value",
     [
-        (2, 39000.0),  # h 39 km (issue 11)
+        (2, 39000.0),  # h 39 km
         (2, LIM.h_max + PLAN_MARGINS["h"] + 10.0),
         (2, LIM.h_min - PLAN_MARGINS["h"] - 10.0),
         (3, PLAN_V_RANGE[1] + 1.0),
         (3, PLAN_V_RANGE[0] - 1.0),
-        (4, 1.5),  # gamma 1.5 rad (issue 11)
+        (4, 1.5),  # gamma 1.5 rad
         (4, -(LIM.gamma_max + PLAN_MARGINS["gamma"] + 1e-3)),
-        (0, 900e3),  # x 900 km (issue 11)
+        (0, 900e3),  # x 900 km
         (1, -(LIM.station_radius_hard + PLAN_MARGINS["radius"] + 10.0)),
-        (5, 1e30),  # psi 1e30 (issue 11)
+        (5, 1e30),  # psi 1e30
         (5, -PLAN_PSI_MAX - 1.0),
     ],
 )
@@ -80,7 +80,7 @@ def test_t0_no_further_ahead_than_one_horizon():
     good = orbit_plan()  # 896 s horizon
     assert _reason(good, now=T0 - 800.0) is None
     assert _reason(good, now=T0 - 900.0) == PlanResult.BAD_TIMING
-    assert _reason(good, now=T0 - 365 * 86400.0) == PlanResult.BAD_TIMING  # a year ahead (issue 11)
+    assert _reason(good, now=T0 - 365 * 86400.0) == PlanResult.BAD_TIMING  # a year ahead
 
 
 def test_seeded_random_bad_plans_are_all_refused_with_a_reason():

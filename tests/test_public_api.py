@@ -1,4 +1,4 @@
-"""Issue 13, the Python API: ``import gcs_planner`` is fast and gives a small documented surface
+"""The Python API: ``import gcs_planner`` is fast and gives a small documented surface
 with ``__version__``; a notebook-style session uses only that surface (the README's example,
 run as written: a short rehearsal recorded, loaded into DataFrames, something computed)."""
 

@@ -439,7 +439,7 @@ def test_frame_messages_carry_the_frame_and_its_header_ids(tmp_path: pathlib.Pat
 
 # ------------------------------------------------------------------------------ disk full
 def test_disk_full_stops_the_recorder_names_the_file_and_keeps_what_was_flushed(tmp_path: pathlib.Path) -> None:
-    """Issue 27: the file object's writes fail with ENOSPC from the 40th second of vehicle time
+    """The file object's writes fail with ENOSPC from the 40th second of vehicle time
     on: the write that meets it raises RecorderIOError naming the file and the error, every
     later one RecorderStoppedError without touching the file, close() neither finishes the file
     nor raises, and what was flushed before (every 5 s) is recovered."""
@@ -481,7 +481,7 @@ def test_disk_full_stops_the_recorder_names_the_file_and_keeps_what_was_flushed(
 
 @pytest.mark.parametrize("hit_length", [False, True], ids=["chunk-data", "chunk-length-field"])
 def test_recover_keeps_every_intact_chunk_after_a_corrupt_first_one(tmp_path: pathlib.Path, capsys, hit_length: bool) -> None:
-    """Issue 27: 16 flipped bytes in chunk 0 (also its length field): ``gcs-planner recover
+    """16 flipped bytes in chunk 0 (also its length field): ``gcs-planner recover
     --json`` keeps every message of the other chunks, says which span it skipped and how many
     messages were lost; the tools' hint names the command."""
     from gcs_planner.cli import main

@@ -149,7 +149,7 @@ def _local(t: float, offset_h: float = -7.0) -> str:
 
 
 def test_a_recording_shorter_than_the_orbit_window_is_summarised_as_drawn(tmp_path: pathlib.Path) -> None:
-    """Issue 13: summary.md said "2 h after the start, 8 min" of a recording of 3 minutes whose
+    """Summary.md said "2 h after the start, 8 min" of a recording of 3 minutes whose
     orbit figure shows its whole 3 minutes; now both give the window drawn."""
     t0 = _winter_dawn()
     rec = _write_recording(tmp_path / "short.mcap", t0, 180)

@@ -1,4 +1,4 @@
-"""Issue 27, the low items: every config reader refuses a deeply nested TOML in one line,
+"""Every config reader refuses a deeply nested TOML in one line,
 ``--speedup 0`` is refused, ``forecast --state`` refuses states outside the envelope naming the
 field and its range, two rehearsals started in the same second in one ``--out`` get files of
 their own, and ``fly`` on a busy port leaves no file."""

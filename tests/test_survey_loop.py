@@ -1,4 +1,4 @@
-"""The surveillance mission in the loop (issue 12, docs/survey.md "In the loop"): the NMPC's
+"""The surveillance mission in the loop (docs/survey.md "In the loop"): the NMPC's
 coverage objective, the autopilot gains per aircraft, the vehicle's origin start, the
 ``/mission/coverage`` channel, its replay and report; slow: rehearsals of hosseini2013 and of
 martin2018-surveillance."""

@@ -1,4 +1,4 @@
-"""Issue 11: acknowledgements are advisory.  A lost or forged HALE_PLAN_ACK never ends a run:
+"""Acknowledgements are advisory.  A lost or forged HALE_PLAN_ACK never ends a run:
 the ground station believes the vehicle's telemetry (HALE_STATE active_plan_id) over a missing
 or contradicting ack, ignores and counts acks for plans not in flight, and re-plans with a start
 still ahead of the vehicle when a plan is not known to fly (no socket vehicle beyond a fake)."""
