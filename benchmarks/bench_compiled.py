@@ -67,18 +67,31 @@ def main(argv: list[str] | None = None) -> int:
                 sols[name] = s._run(*args, time.perf_counter())
                 seconds[name] += time.perf_counter() - tic
                 iterations[name] += sols[name].iterations
-            alike &= sols["vm"].iterations == sols["compiled"].iterations and sols["vm"].objective == sols["compiled"].objective
+            alike &= (
+                sols["vm"].iterations == sols["compiled"].iterations
+                and sols["vm"].objective == sols["compiled"].objective
+            )
     ms = {k: 1e3 * seconds[k] / max(iterations[k], 1) for k in seconds}
     saving = 1.0 - ms["compiled"] / ms["vm"]
-    out = {"solves": len(inputs) * a.repeat, "iterations": iterations["vm"], "ms_per_iteration_vm": ms["vm"],
-           "ms_per_iteration_compiled": ms["compiled"], "saving": saving, "alike": alike, "library": str(compiled.library),
-           "compile_s": compiled.compile_s}
+    out = {
+        "solves": len(inputs) * a.repeat,
+        "iterations": iterations["vm"],
+        "ms_per_iteration_vm": ms["vm"],
+        "ms_per_iteration_compiled": ms["compiled"],
+        "saving": saving,
+        "alike": alike,
+        "library": str(compiled.library),
+        "compile_s": compiled.compile_s,
+    }
     if a.json:
         print(json.dumps(out))
     else:
         built = f"compiled here in {compiled.compile_s:.0f} s" if compiled.compile_s else "compiled before"
-        print(f"{out['solves']} solves, {iterations['vm']} iterations each way: {ms['vm']:.2f} ms an iteration on CasADi's "
-              f"virtual machine, {ms['compiled']:.2f} ms compiled ({100 * saving:.0f} % less; {built}); the same results: {alike}")
+        print(
+            f"{out['solves']} solves, {iterations['vm']} iterations each way: {ms['vm']:.2f} ms an iteration on "
+            f"CasADi's virtual machine, {ms['compiled']:.2f} ms compiled ({100 * saving:.0f} % less; {built}); the "
+            f"same results: {alike}"
+        )
     return 0 if alike and saving >= 0.05 else 1
 
 

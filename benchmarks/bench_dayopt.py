@@ -3,8 +3,8 @@
     .venv/bin/python benchmarks/bench_dayopt.py [--season winter] [--seed nmpc|baseline|LOG.mcap] [--json]
 
 Runs ``gcs-planner optimize-day --season S --seed SEED --json`` in-process (24 h from the
-season's dawn, the default grids and the move-weight homotopy) and prints the end-of-day battery, the paper's value (Table
-12, the NMPC's E_end), their difference, the seed's and the solves' wall time and the
+season's dawn, the default grids and the move-weight homotopy) and prints the end-of-day battery, the paper's value
+(Table 12, the NMPC's E_end), their difference, the seed's and the solves' wall time and the
 iterations per grid.  Exit status 1 when the optimum misses the paper by more than 0.5 %
 or IPOPT did not succeed.
 """
@@ -41,23 +41,43 @@ def main(argv: list[str] | None = None) -> int:
     paper = PAPER_E_END_MJ[args.season]
     rel = s["E_end_MJ"] / paper - 1.0
     ok = abs(rel) <= REL_TOL and s["success"]
-    out = {"season": args.season, "seed": s["seed"], "E_end_MJ": s["E_end_MJ"], "paper_MJ": paper, "rel": rel,
-           "status": s["status"], "seed_s": s["seed_s"], "solve_s": s["solve_s"], "build_s": s["build_s"],
-           "wall_s": s["wall_s"], "resim_E_end_MJ": s["resim_E_end_MJ"],
-           "resim_track_err_m_max": s["resim"]["track_err_m_max"], "n_var": s["n_var"],
-           "grids": [{k: g[k] for k in ("node_s", "move_weight", "iterations", "solve_s", "status", "E_end_MJ")} for g in s["grids"]],
-           "ok": ok}
+    out = {
+        "season": args.season,
+        "seed": s["seed"],
+        "E_end_MJ": s["E_end_MJ"],
+        "paper_MJ": paper,
+        "rel": rel,
+        "status": s["status"],
+        "seed_s": s["seed_s"],
+        "solve_s": s["solve_s"],
+        "build_s": s["build_s"],
+        "wall_s": s["wall_s"],
+        "resim_E_end_MJ": s["resim_E_end_MJ"],
+        "resim_track_err_m_max": s["resim"]["track_err_m_max"],
+        "n_var": s["n_var"],
+        "grids": [
+            {k: g[k] for k in ("node_s", "move_weight", "iterations", "solve_s", "status", "E_end_MJ")}
+            for g in s["grids"]
+        ],
+        "ok": ok,
+    }
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{args.season}: day optimum {s['E_end_MJ']:.3f} MJ ({s['status']}), paper {paper:.2f} MJ, "
-              f"{100 * rel:+.2f} % (limit {100 * REL_TOL:.1f} %); re-simulated {s['resim_E_end_MJ']:.3f} MJ "
-              f"(off the plan by up to {s['resim']['track_err_m_max']:.0f} m)")
-        print(f"  seed ({s['seed']}) {s['seed_s']:.1f} s, solves {s['solve_s']:.1f} s, builds {s['build_s']:.1f} s, "
-              f"wall {s['wall_s']:.1f} s")
+        print(
+            f"{args.season}: day optimum {s['E_end_MJ']:.3f} MJ ({s['status']}), paper {paper:.2f} MJ, "
+            f"{100 * rel:+.2f} % (limit {100 * REL_TOL:.1f} %); re-simulated {s['resim_E_end_MJ']:.3f} MJ "
+            f"(off the plan by up to {s['resim']['track_err_m_max']:.0f} m)"
+        )
+        print(
+            f"  seed ({s['seed']}) {s['seed_s']:.1f} s, solves {s['solve_s']:.1f} s, builds {s['build_s']:.1f} s, "
+            f"wall {s['wall_s']:.1f} s"
+        )
         for g in s["grids"]:
-            print(f"  {g['node_s']:4.0f} s, move weight {g['move_weight']:g}: {g['iterations']} iterations, {g['solve_s']:.1f} s, {g['status']}, "
-                  f"E_end {g['E_end_MJ']:.3f} MJ")
+            print(
+                f"  {g['node_s']:4.0f} s, move weight {g['move_weight']:g}: {g['iterations']} iterations, "
+                f"{g['solve_s']:.1f} s, {g['status']}, E_end {g['E_end_MJ']:.3f} MJ"
+            )
     return 0 if ok else 1
 
 

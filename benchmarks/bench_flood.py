@@ -23,11 +23,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.flood import flood_process
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC
 from gcs_planner.run_settings import RehearsalConfig
+from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.runs.rehearse import rehearse
 
 
@@ -88,16 +88,38 @@ def main() -> int:
     rc, rf = recorded(calm["mcap"]), recorded(flood["mcap"])
     ev = rf["last_link_event"].get("data", {})
     agree = all(ev.get(k) == flood[k] for k in ("rx_dropped_foreign", "rx_bad_signature")) if ev else sent <= 0
-    print(json.dumps({
-        "hours": args.hours, "planner": args.planner, "signing": flood["signing"], "hostile_frames_sent": sent,
-        "E_end_MJ_calm": calm["E_end_MJ"], "E_end_MJ_flood": flood["E_end_MJ"], "E_end_diff_MJ": diff, "E_end_diff_rel": rel,
-        "states_calm": rc["states"], "states_flood": rf["states"], "state_times_lost": len(rc["times"] - rf["times"]),
-        "wall_s_calm": calm["wall_s"], "wall_s_flood": flood["wall_s"], "max_radius_m_flood": flood["max_radius_m"],
-        "n_unrecovered_flood": flood["n_unrecovered"], **{k: flood[k] for k in keys},
-        "last_link_event": rf["last_link_event"].get("text"), "counters_agree": agree,
-    }, indent=2))
-    ok = (diff == 0.0 and rc["times"] <= rf["times"] and flood["hours"] >= args.hours - 1e-6
-          and flood["n_unrecovered"] == 0 and agree)
+    print(
+        json.dumps(
+            {
+                "hours": args.hours,
+                "planner": args.planner,
+                "signing": flood["signing"],
+                "hostile_frames_sent": sent,
+                "E_end_MJ_calm": calm["E_end_MJ"],
+                "E_end_MJ_flood": flood["E_end_MJ"],
+                "E_end_diff_MJ": diff,
+                "E_end_diff_rel": rel,
+                "states_calm": rc["states"],
+                "states_flood": rf["states"],
+                "state_times_lost": len(rc["times"] - rf["times"]),
+                "wall_s_calm": calm["wall_s"],
+                "wall_s_flood": flood["wall_s"],
+                "max_radius_m_flood": flood["max_radius_m"],
+                "n_unrecovered_flood": flood["n_unrecovered"],
+                **{k: flood[k] for k in keys},
+                "last_link_event": rf["last_link_event"].get("text"),
+                "counters_agree": agree,
+            },
+            indent=2,
+        )
+    )
+    ok = (
+        diff == 0.0
+        and rc["times"] <= rf["times"]
+        and flood["hours"] >= args.hours - 1e-6
+        and flood["n_unrecovered"] == 0
+        and agree
+    )
     return 0 if ok else 1
 
 

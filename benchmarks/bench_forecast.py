@@ -48,8 +48,10 @@ def fly_nmpc(season: str, hours: float, params):
 
     r = run_day(season, hours, params=params)
     if r.loop.battery_empty is not None:
-        print(f"    the battery is empty at {(r.loop.battery_empty - r.t[0]) / 3600:.2f} h: glided to the end of the run",
-              file=sys.stderr)
+        print(
+            f"    the battery is empty at {(r.loop.battery_empty - r.t[0]) / 3600:.2f} h: glided to the end of the run",
+            file=sys.stderr,
+        )
     return r.t, r.states
 
 
@@ -72,8 +74,10 @@ def check(name: str, t: np.ndarray, xs: np.ndarray, params, weak: bool) -> tuple
     t_empty = float(t[empty[0]]) if len(empty) else None
     forecast(params, station, t[0], xs[0])  # warm: the trim schedule, the imports
     ok, walls = True, []
-    print(f"{name}: {len(t) / 3600:.1f} h flown, battery {e[0] / 1e6:.2f} -> {e[-1] / 1e6:.2f} MJ"
-          + (f", empty at {(t_empty - t[0]) / 3600:.2f} h" if t_empty else ""))
+    print(
+        f"{name}: {len(t) / 3600:.1f} h flown, battery {e[0] / 1e6:.2f} -> {e[-1] / 1e6:.2f} MJ"
+        + (f", empty at {(t_empty - t[0]) / 3600:.2f} h" if t_empty else "")
+    )
     for h in ASK_H:
         k = int(np.searchsorted(t, t[0] + h * 3600.0))
         if k >= len(t) or (t_empty is not None and t[k] >= t_empty):
@@ -86,9 +90,11 @@ def check(name: str, t: np.ndarray, xs: np.ndarray, params, weak: bool) -> tuple
             fe = np.nonzero(f.E <= 0.0)[0]
             tf = float(f.t[fe[0]]) if len(fe) else None
             good = (not s["survives"]) and tf is not None and t_empty is not None and abs(tf - t_empty) <= EMPTY_TOL_S
-            print(f"  at {h:2d} h: survives {s['survives']!s:5}  empty at "
-                  + (f"{(tf - t[0]) / 3600:6.2f} h ({(tf - t_empty) / 60:+5.1f} min)" if tf and t_empty else "-")
-                  + f"  {walls[-1]:.2f} s  {'ok' if good else 'MISSED'}")
+            print(
+                f"  at {h:2d} h: survives {s['survives']!s:5}  empty at "
+                + (f"{(tf - t[0]) / 3600:6.2f} h ({(tf - t_empty) / 60:+5.1f} min)" if tf and t_empty else "-")
+                + f"  {walls[-1]:.2f} s  {'ok' if good else 'MISSED'}"
+            )
         else:
             end = f.night_end if f.night_end is not None else float(f.t[-1])
             if end > t[-1]:
@@ -101,9 +107,11 @@ def check(name: str, t: np.ndarray, xs: np.ndarray, params, weak: bool) -> tuple
             err = (s["E_min_MJ"] * 1e6 - e_true) / e_true
             f_t = float(f.t[int(np.argmin(f.E))])
             good = abs(err) <= E_TOL and abs(f_t - t_true) <= T_TOL_S and s["survives"] == survives_true
-            print(f"  at {h:2d} h: lowest {s['E_min_MJ']:7.2f} MJ vs {e_true / 1e6:7.2f} ({100 * err:+5.2f} %), "
-                  f"at {(f_t - t[0]) / 3600:6.2f} h vs {(t_true - t[0]) / 3600:6.2f} h ({(f_t - t_true) / 60:+5.1f} min), "
-                  f"survives {s['survives']} vs {survives_true}  {walls[-1]:.2f} s  {'ok' if good else 'MISSED'}")
+            print(
+                f"  at {h:2d} h: lowest {s['E_min_MJ']:7.2f} MJ vs {e_true / 1e6:7.2f} ({100 * err:+5.2f} %), "
+                f"at {(f_t - t[0]) / 3600:6.2f} h vs {(t_true - t[0]) / 3600:6.2f} h ({(f_t - t_true) / 60:+5.1f} "
+                f"min), survives {s['survives']} vs {survives_true}  {walls[-1]:.2f} s  {'ok' if good else 'MISSED'}"
+            )
         ok &= good
     return ok, walls
 
@@ -111,8 +119,13 @@ def check(name: str, t: np.ndarray, xs: np.ndarray, params, weak: bool) -> tuple
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default="winter,summer,weak", help="comma-separated: winter, summer, weak")
-    ap.add_argument("--mcap", action="append", default=[], metavar="CASE=LOG.mcap",
-                    help="read a case's flown day from a rehearsal's recording instead of flying it in memory")
+    ap.add_argument(
+        "--mcap",
+        action="append",
+        default=[],
+        metavar="CASE=LOG.mcap",
+        help="read a case's flown day from a rehearsal's recording instead of flying it in memory",
+    )
     args = ap.parse_args()
 
     from sitl_aircraft.params import apply_overrides, load_params
@@ -132,8 +145,10 @@ def main() -> int:
         all_ok &= ok
         walls += w
     warm_ok = max(walls) <= WARM_TARGET_S
-    print(f"forecast wall time, warm: median {statistics.median(walls):.2f} s, max {max(walls):.2f} s "
-          f"(target {WARM_TARGET_S:g} s: {'met' if warm_ok else 'MISSED'})")
+    print(
+        f"forecast wall time, warm: median {statistics.median(walls):.2f} s, max {max(walls):.2f} s "
+        f"(target {WARM_TARGET_S:g} s: {'met' if warm_ok else 'MISSED'})"
+    )
     print("all targets met" if all_ok and warm_ok else "TARGET MISSED")
     return 0 if all_ok and warm_ok else 1
 

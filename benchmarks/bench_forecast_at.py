@@ -35,8 +35,11 @@ def _gcs_planner() -> list[str]:
 
 def _make_recording(out: pathlib.Path) -> pathlib.Path:
     t = time.perf_counter()
-    res = subprocess.run([*_gcs_planner(), "rehearse", "--planner", "orbit", "--hours", "24", "--out", str(out), "--quiet", "--json"],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [*_gcs_planner(), "rehearse", "--planner", "orbit", "--hours", "24", "--out", str(out), "--quiet", "--json"],
+        capture_output=True,
+        text=True,
+    )
     if res.returncode != 0:
         raise SystemExit(f"bench_forecast_at: the rehearsal failed: {res.stderr.strip().splitlines()[-1:]}")
     path = pathlib.Path(json.loads(res.stdout)["mcap"])
@@ -54,10 +57,22 @@ def _span_h(path: pathlib.Path) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("log", nargs="?", type=pathlib.Path, default=None, metavar="LOG.mcap",
-                    help="the recording (default: make a 24 h orbit rehearsal)")
-    ap.add_argument("--at", type=float, action="append", default=None, metavar="H",
-                    help="hours after the first state (repeatable; default 0, the middle, the end)")
+    ap.add_argument(
+        "log",
+        nargs="?",
+        type=pathlib.Path,
+        default=None,
+        metavar="LOG.mcap",
+        help="the recording (default: make a 24 h orbit rehearsal)",
+    )
+    ap.add_argument(
+        "--at",
+        type=float,
+        action="append",
+        default=None,
+        metavar="H",
+        help="hours after the first state (repeatable; default 0, the middle, the end)",
+    )
     ap.add_argument("--repeat", type=int, default=3, help="runs of each --at (default 3)")
     ap.add_argument("--target", type=float, default=3.0, help="longest run allowed, s (default 3)")
     ap.add_argument("--json", action="store_true")
@@ -81,23 +96,39 @@ def main(argv: list[str] | None = None) -> int:
             runs[key] = []
             for _ in range(a.repeat):
                 t = time.perf_counter()
-                res = subprocess.run([*_gcs_planner(), "forecast", "--from", str(path), "--at", repr(at), "--json"],
-                                     capture_output=True, text=True, env=env)
+                res = subprocess.run(
+                    [*_gcs_planner(), "forecast", "--from", str(path), "--at", repr(at), "--json"],
+                    capture_output=True,
+                    text=True,
+                    env=env,
+                )
                 runs[key].append(time.perf_counter() - t)
                 if res.returncode != 0:
                     failed.append(f"--at {at:g}: {res.stderr.strip()}")
         worst = max(max(v) for v in runs.values())
         ok = not failed and worst <= a.target
-        out = {"log": str(path), "size_MB": path.stat().st_size / 2**20, "span_h": span, "target_s": a.target,
-               "runs_s": runs, "median_s": {k: statistics.median(v) for k, v in runs.items()}, "worst_s": worst,
-               "full_decode_s": full_decode_s, "failed": failed, "ok": ok}
+        out = {
+            "log": str(path),
+            "size_MB": path.stat().st_size / 2**20,
+            "span_h": span,
+            "target_s": a.target,
+            "runs_s": runs,
+            "median_s": {k: statistics.median(v) for k, v in runs.items()},
+            "worst_s": worst,
+            "full_decode_s": full_decode_s,
+            "failed": failed,
+            "ok": ok,
+        }
     if a.json:
         print(json.dumps(out))
     else:
         print(f"forecast --from {out['log']} ({out['size_MB']:.0f} MB, {span:.2f} h) --at H, whole command, s:")
         for k, v in runs.items():
             print(f"  --at {k:>8}: " + "  ".join(f"{x:.2f}" for x in v) + f"   (median {statistics.median(v):.2f})")
-        print(f"  worst {worst:.2f} s, target {a.target:g} s; the full decode (load_flight) alone takes {full_decode_s:.2f} s here")
+        print(
+            f"  worst {worst:.2f} s, target {a.target:g} s; the full decode (load_flight) alone takes "
+            f"{full_decode_s:.2f} s here"
+        )
         for f in failed:
             print(f"  FAILED {f}")
         print("OK" if ok else "MISSED")

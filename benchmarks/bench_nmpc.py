@@ -29,28 +29,46 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--transcription", default=NmpcConfig().transcription, choices=TRANSCRIPTIONS)
     ap.add_argument("--rk4-substeps", type=int, default=4)
     ap.add_argument("--radau-degree", type=int, default=2)
-    ap.add_argument("--prox-weight", type=float, default=NmpcConfig().prox_weight, help="NmpcConfig.prox_weight (0: none)")
+    ap.add_argument(
+        "--prox-weight", type=float, default=NmpcConfig().prox_weight, help="NmpcConfig.prox_weight (0: none)"
+    )
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    cfg = NmpcConfig(transcription=a.transcription, rk4_substeps=a.rk4_substeps, radau_degree=a.radau_degree, prox_weight=a.prox_weight)
+    cfg = NmpcConfig(
+        transcription=a.transcription,
+        rk4_substeps=a.rk4_substeps,
+        radau_degree=a.radau_degree,
+        prox_weight=a.prox_weight,
+    )
     r = run_day(a.season, a.hours, config=cfg, progress=not a.json)
     s = r.summary()
     if a.json:
         print(json.dumps(s))
         return 0
-    print(f"NMPC in the planner loop (in-memory link), {a.season}, {s['hours']:.1f} h, transcription {s['transcription']}")
+    print(
+        f"NMPC in the planner loop (in-memory link), {a.season}, {s['hours']:.1f} h, transcription {s['transcription']}"
+    )
     print(f"  E_end        {s['E_end_MJ']:8.2f} MJ   (paper 33.98 MJ; target >= {TARGETS['E_end_MJ']})")
     print(f"  TE_end       {s['TE_end_MJ']:8.2f} MJ")
     print(f"  max radius   {s['max_radius_m']:8.1f} m    (hard limit {TARGETS['max_radius_m']:.0f} m)")
-    print(f"  solve time   p50 {s['solve_s_p50']:.3f} s  p95 {s['solve_s_p95']:.3f} s  max {s['solve_s_max']:.3f} s"
-          f"  total {s['solve_s_total']:.1f} s   (target p95 <= {TARGETS['solve_s_p95']} s)")
-    print(f"  iterations   p50 {s['iter_p50']:.0f}  p95 {s['iter_p95']:.0f}  max {s['iter_max']}  mean {s['iter_mean']:.1f}")
-    print(f"  solves       {s['n_solves']}  failed first try {s['n_failed']}"
-          f" (recovered: cold retry {s['n_cold_retry']}, previous tail {s['n_tail']}, orbit {s['n_orbit']});"
-          f" plans accepted {s['n_plans']}, refused {s['n_rejected']}")
-    print(f"  plan - truth total energy: {s['plan_minus_truth_TE_per_period_kJ']:.2f} kJ per 80 s period,"
-          f" {s['plan_minus_truth_TE_sum_MJ']:.2f} MJ summed; tracking error p50 {s['track_err_m_p50']:.1f} m,"
-          f" max {s['track_err_m_max']:.1f} m")
+    print(
+        f"  solve time   p50 {s['solve_s_p50']:.3f} s  p95 {s['solve_s_p95']:.3f} s  max {s['solve_s_max']:.3f} s"
+        f"  total {s['solve_s_total']:.1f} s   (target p95 <= {TARGETS['solve_s_p95']} s)"
+    )
+    print(
+        f"  iterations   p50 {s['iter_p50']:.0f}  p95 {s['iter_p95']:.0f}  max {s['iter_max']}  mean "
+        f"{s['iter_mean']:.1f}"
+    )
+    print(
+        f"  solves       {s['n_solves']}  failed first try {s['n_failed']}"
+        f" (recovered: cold retry {s['n_cold_retry']}, previous tail {s['n_tail']}, orbit {s['n_orbit']});"
+        f" plans accepted {s['n_plans']}, refused {s['n_rejected']}"
+    )
+    print(
+        f"  plan - truth total energy: {s['plan_minus_truth_TE_per_period_kJ']:.2f} kJ per 80 s period,"
+        f" {s['plan_minus_truth_TE_sum_MJ']:.2f} MJ summed; tracking error p50 {s['track_err_m_p50']:.1f} m,"
+        f" max {s['track_err_m_max']:.1f} m"
+    )
     print(f"  wall         {s['wall_s']:.1f} s")
     return 0
 

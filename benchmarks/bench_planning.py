@@ -37,11 +37,10 @@ def main() -> int:
     ap.add_argument("--baseline-days", type=int, default=3, help="days of the 1 s RK4 baseline flown to extrapolate")
     args = ap.parse_args()
 
+    from gcs_planner.forecast.model import forecast
     from sitl_aircraft.mission import SEASONS, Station, start_utc, sunrise_utc
     from sitl_aircraft.params import apply_overrides, load_params
     from sitl_aircraft.trim import initial_state
-
-    from gcs_planner.forecast.model import forecast
 
     p = load_params()
     station = Station.of(p)
@@ -70,8 +69,17 @@ def main() -> int:
 
     first = dt.date(2026, 1, 1)
     last = first + dt.timedelta(days=args.days - 1)
-    spec = spec_from_mapping({"sweep": {"mode": "model", "planner": "state-machine", "latitude_deg": LATITUDES,
-                                        "date": {"from": str(first), "to": str(last), "step_days": 1}}}, "benchmark")
+    spec = spec_from_mapping(
+        {
+            "sweep": {
+                "mode": "model",
+                "planner": "state-machine",
+                "latitude_deg": LATITUDES,
+                "date": {"from": str(first), "to": str(last), "step_days": 1},
+            }
+        },
+        "benchmark",
+    )
     n = len(spec.cases())
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as out:
         tic = time.perf_counter()
@@ -97,13 +105,22 @@ def main() -> int:
     per_day = statistics.mean(base_times)
     serial = per_day * n
     parallel = serial / max(1, args.workers)
-    print(f"(b) model-mode sweep: {args.days} days x {len(LATITUDES)} latitudes = {n} cases, state machine, "
-          f"{args.workers} local workers")
-    print(f"    wall time                        {sweep_s:6.1f} s   (target <= {SWEEP_TARGET_S:g} s), "
-          f"{1e3 * sweep_s / n:.1f} ms per case; {r['n_failed']} failed")
-    print(f"    survive the night {n_survive} / {n}, perpetual (end >= start) {n_perpetual} / {n}; figures {', '.join(figures)}")
-    print(f"    1 s RK4 baseline: {per_day:.2f} s per day (mean of {len(base_times)}), {n} days = "
-          f"{serial:.0f} s serial, {parallel:.0f} s over {args.workers} workers")
+    print(
+        f"(b) model-mode sweep: {args.days} days x {len(LATITUDES)} latitudes = {n} cases, state machine, "
+        f"{args.workers} local workers"
+    )
+    print(
+        f"    wall time                        {sweep_s:6.1f} s   (target <= {SWEEP_TARGET_S:g} s), "
+        f"{1e3 * sweep_s / n:.1f} ms per case; {r['n_failed']} failed"
+    )
+    print(
+        f"    survive the night {n_survive} / {n}, perpetual (end >= start) {n_perpetual} / {n}; figures "
+        f"{', '.join(figures)}"
+    )
+    print(
+        f"    1 s RK4 baseline: {per_day:.2f} s per day (mean of {len(base_times)}), {n} days = "
+        f"{serial:.0f} s serial, {parallel:.0f} s over {args.workers} workers"
+    )
     print(f"    speed-up over the baseline on the same workers: {parallel / sweep_s:.1f}x")
 
     ok = warm <= FORECAST_TARGET_S and sweep_s <= SWEEP_TARGET_S and r["n_failed"] == 0

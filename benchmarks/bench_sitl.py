@@ -59,7 +59,10 @@ def main() -> None:
     print(f"setup (trim, closed loops, sun table): {setup:.2f} s")
     print(f"wall {s.wall_seconds:.2f} s  ->  real-time factor {s.real_time_factor:.0f}x (target >= 2000x)")
     print(f"CPU  {s.cpu_seconds:.2f} s  ->  {s.cpu_seconds / (s.sim_seconds / 3600):.3f} CPU s per simulated hour")
-    print(f"telemetry frames sent {s.frames_sent} ({s.frames_sent / s.sim_seconds:.1f} per simulated s), received by the sink {counter[0]}")
+    print(
+        f"telemetry frames sent {s.frames_sent} ({s.frames_sent / s.sim_seconds:.1f} per simulated s), received by "
+        f"the sink {counter[0]}"
+    )
     print(f"end: battery {s.final_state[6] / 1e6:.2f} MJ, altitude {s.final_state[2]:.0f} m, mode {s.mode}")
 
 

@@ -61,8 +61,10 @@ def main(argv: list[str] | None = None) -> int:
         stop.set()
         th.join()
     ratio = beside / alone
-    print(f"NMPC cold solve alone {alone * 1e3:.0f} ms, beside a busy Python thread {beside * 1e3:.0f} ms: {ratio:.1f}x"
-          f"  (a thread would do below 1.5x){'' if ratio >= 1.5 else '  CHANGED'}")
+    print(
+        f"NMPC cold solve alone {alone * 1e3:.0f} ms, beside a busy Python thread {beside * 1e3:.0f} ms: {ratio:.1f}x"
+        f"  (a thread would do below 1.5x){'' if ratio >= 1.5 else '  CHANGED'}"
+    )
     return 0 if ratio >= 1.5 else 1
 
 

@@ -22,8 +22,23 @@ PROFILE = "altitude_m,speed_mps,from_deg\n18000,10,270\n20000,15,270\n22000,18,2
 
 
 def rehearse(out: Path, hours: float, *extra: str) -> dict:
-    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--hours", str(hours), "--out", str(out), "--quiet",
-                          "--json", *extra], capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--hours",
+            str(hours),
+            "--out",
+            str(out),
+            "--quiet",
+            "--json",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+    )
     if not res.stdout:
         raise SystemExit(f"bench_wind: the rehearsal failed: {res.stderr.strip().splitlines()[-1:]}")
     return json.loads(res.stdout)
@@ -39,8 +54,10 @@ def main() -> int:
         calm = rehearse(Path(tmp) / "calm", args.hours)
         windy = rehearse(Path(tmp) / "windy", args.hours, "--wind", str(profile))
     for name, s in (("calm", calm), ("wind", windy)):
-        print(f"{name:5s}: battery at the end {s['E_end_MJ']:7.2f} MJ, farthest {s['max_radius_m']:6.0f} m, breaches "
-              f"{s.get('vehicle_breaches', 0)}, unrecovered solves {s['n_unrecovered']}, wall {s['wall_s']:.0f} s")
+        print(
+            f"{name:5s}: battery at the end {s['E_end_MJ']:7.2f} MJ, farthest {s['max_radius_m']:6.0f} m, breaches "
+            f"{s.get('vehicle_breaches', 0)}, unrecovered solves {s['n_unrecovered']}, wall {s['wall_s']:.0f} s"
+        )
     print(f"the wind costs {calm['E_end_MJ'] - windy['E_end_MJ']:.2f} MJ over {args.hours:g} h")
     ok = windy.get("vehicle_breaches", 0) == 0 and windy["max_radius_m"] <= 3300.0 and windy["n_unrecovered"] == 0
     print("the station is held" if ok else "STATION NOT HELD")

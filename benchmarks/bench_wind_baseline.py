@@ -19,8 +19,27 @@ from pathlib import Path
 
 
 def rehearse(out: Path, hours: float, wind: str, *extra: str) -> dict:
-    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", str(hours), "--wind", wind,
-                          "--out", str(out), "--quiet", "--json", *extra], capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            str(hours),
+            "--wind",
+            wind,
+            "--out",
+            str(out),
+            "--quiet",
+            "--json",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+    )
     if not res.stdout:
         raise SystemExit(f"bench_wind_baseline: the rehearsal failed: {res.stderr.strip().splitlines()[-1:]}")
     return json.loads(res.stdout)
@@ -35,9 +54,15 @@ def main() -> int:
         blind = rehearse(Path(tmp) / "blind", args.hours, args.wind, "--hide-wind")
         aware = rehearse(Path(tmp) / "aware", args.hours, args.wind)
     for name, s in (("blind", blind), ("known", aware)):
-        print(f"{name}: battery at the end {s['E_end_MJ']:.2f} MJ, farthest {s['max_radius_m']:.0f} m, breaches {s['breaches']}")
-    ok = (aware["E_end_MJ"] > blind["E_end_MJ"] and aware["max_radius_m"] <= blind["max_radius_m"]
-          and aware["breaches"] <= blind["breaches"])
+        print(
+            f"{name}: battery at the end {s['E_end_MJ']:.2f} MJ, farthest {s['max_radius_m']:.0f} m, "
+            f"breaches {s['breaches']}"
+        )
+    ok = (
+        aware["E_end_MJ"] > blind["E_end_MJ"]
+        and aware["max_radius_m"] <= blind["max_radius_m"]
+        and aware["breaches"] <= blind["breaches"]
+    )
     print("knowing the wind helps the orbit" if ok else "KNOWING THE WIND DOES NOT HELP THE ORBIT")
     return 0 if ok else 1
 

@@ -80,10 +80,16 @@ def dataframes(recording: str | pathlib.Path | Flight) -> dict[str, pd.DataFrame
     out = {"states": _indexed(states, f.t, units)}
     solve_cols = [name for name in tp.SolveRecord.__dataclass_fields__]
     solves = pd.DataFrame([[getattr(r, c) for c in solve_cols] for _, r in f.solves], columns=solve_cols)
-    out["solves"] = _indexed(solves, [t for t, _ in f.solves], {c: tp.field_unit(tp.SolveRecord, c) for c in solve_cols})
+    out["solves"] = _indexed(
+        solves, [t for t, _ in f.solves], {c: tp.field_unit(tp.SolveRecord, c) for c in solve_cols}
+    )
     plan_cols = ["plan_id", "planner", "t0", "dt", "next_due", "predicted_E_end", "wall_solve_s"]
-    plans = pd.DataFrame([[getattr(p, c) for c in plan_cols] + [len(p.states)] for _, p in f.plans], columns=[*plan_cols, "n_nodes"])
-    out["plans"] = _indexed(plans, [t for t, _ in f.plans], {**{c: tp.field_unit(tp.PlanRecord, c) for c in plan_cols}, "n_nodes": "-"})
+    plans = pd.DataFrame(
+        [[getattr(p, c) for c in plan_cols] + [len(p.states)] for _, p in f.plans], columns=[*plan_cols, "n_nodes"]
+    )
+    out["plans"] = _indexed(
+        plans, [t for t, _ in f.plans], {**{c: tp.field_unit(tp.PlanRecord, c) for c in plan_cols}, "n_nodes": "-"}
+    )
     events = pd.DataFrame([[e.kind, e.severity, e.text] for _, e in f.events], columns=["kind", "severity", "text"])
     out["events"] = _indexed(events, [t for t, _ in f.events], {"kind": "", "severity": "", "text": ""})
     return out
@@ -99,9 +105,18 @@ def trim(aircraft: str = "martin2018", radius: float | None = None) -> Trim:
     return TrimSolver(load_params(aircraft)).min_power_orbit(radius=radius)
 
 
-def baseline(kind: str = "state-machine", *, season: str | None = None, date: str | None = None, start: str | None = None,
-             site: str | None = None, radius: float | None = None, hours: float = 24.0, aircraft: str = "martin2018",
-             climb_deg: float | None = None) -> BaselineResult:
+def baseline(
+    kind: str = "state-machine",
+    *,
+    season: str | None = None,
+    date: str | None = None,
+    start: str | None = None,
+    site: str | None = None,
+    radius: float | None = None,
+    hours: float = 24.0,
+    aircraft: str = "martin2018",
+    climb_deg: float | None = None,
+) -> BaselineResult:
     """One of the paper's reference trajectories flown with the model alone (Sec. II.C orbit,
     II.D state machine), as ``gcs-planner baseline``: from the dawn of ``season`` (default
     winter) or ``date`` (YYYY-MM-DD) at the site, or the exact ``start`` (ISO 8601, naive =
@@ -124,8 +139,15 @@ def baseline(kind: str = "state-machine", *, season: str | None = None, date: st
     t0 = start_utc(p, season=season, date=date, start=start)
     by_season = named_season(season or "winter") if date is None and start is None else None
     climb = math.radians(DEFAULT_CLIMB_DEG if climb_deg is None else climb_deg)
-    return fly_baseline(p, by_season, kind, hours=hours, climb_gamma=climb, t_start=t0,  # type: ignore[arg-type]
-                        station=Station.of(p, radius or 0.0))
+    return fly_baseline(
+        p,
+        by_season,
+        kind,
+        hours=hours,
+        climb_gamma=climb,
+        t_start=t0,  # type: ignore[arg-type]
+        station=Station.of(p, radius or 0.0),
+    )
 
 
 def run_rehearsal(*, site: str | None = None, progress: bool = False, **options: Any) -> dict[str, Any]:
@@ -151,8 +173,14 @@ def run_rehearsal(*, site: str | None = None, progress: bool = False, **options:
     return run(RehearsalConfig(progress=progress, **options))
 
 
-def forecast_from(recording: str | pathlib.Path, *, at_h: float | None = None, planner: str | None = None, hours: float = 0.0,
-             reserve_soc: float = 0.0) -> Forecast:
+def forecast_from(
+    recording: str | pathlib.Path,
+    *,
+    at_h: float | None = None,
+    planner: str | None = None,
+    hours: float = 0.0,
+    reserve_soc: float = 0.0,
+) -> Forecast:
     """Will the battery last the night, from the state recorded ``at_h`` hours after a
     recording's first state (default its last), with the recorded aircraft and station, as
     ``gcs-planner forecast --from``: ``planner`` flown (default: the recording's own, the NMPC
@@ -165,9 +193,18 @@ def forecast_from(recording: str | pathlib.Path, *, at_h: float | None = None, p
         or a bad horizon or reserve.
     """
     from gcs_planner.forecast.cli import start_from_recording
-    from gcs_planner.forecast.model import forecast as run, planner_of_run
+    from gcs_planner.forecast.model import forecast as run
+    from gcs_planner.forecast.model import planner_of_run
     from gcs_planner.runs.standalone import fly_nmpc_loop
 
     start = start_from_recording(pathlib.Path(recording), at_h)
-    return run(start.params, start.station, start.t, start.state_for(start.params), planner=planner or planner_of_run(start.planner), hours=hours,
-               reserve_soc=reserve_soc, fly_loop=fly_nmpc_loop)
+    return run(
+        start.params,
+        start.station,
+        start.t,
+        start.state_for(start.params),
+        planner=planner or planner_of_run(start.planner),
+        hours=hours,
+        reserve_soc=reserve_soc,
+        fly_loop=fly_nmpc_loop,
+    )

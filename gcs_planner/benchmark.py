@@ -32,7 +32,9 @@ TARGET_P95_S = 0.150
 TARGET_E_END_MJ = 33.6
 
 
-def run_benchmark(season: str = "winter", hours: float = 24.0, out: Path = Path("logs"), plain: bool = True) -> dict[str, Any]:
+def run_benchmark(
+    season: str = "winter", hours: float = 24.0, out: Path = Path("logs"), plain: bool = True
+) -> dict[str, Any]:
     """Fly the plain loop (unless ``plain`` is False) and the rehearsal; return both summaries,
     the ratio and the verdict of each target."""
     from gcs_planner.nmpc.plain_loop import plain_day
@@ -43,7 +45,9 @@ def run_benchmark(season: str = "winter", hours: float = 24.0, out: Path = Path(
     if plain:
         res["plain"] = plain_day(season, hours).summary()
     tic = time.perf_counter()
-    s = rehearse(RehearsalConfig(season=season, planner="nmpc", hours=hours, out_dir=out, progress=False, compile_nmpc=True))
+    s = rehearse(
+        RehearsalConfig(season=season, planner="nmpc", hours=hours, out_dir=out, progress=False, compile_nmpc=True)
+    )
     res["rehearsal_wall_s"] = time.perf_counter() - tic - s["nmpc_compile_s"]
     res["rehearsal"] = s
     if plain:
@@ -75,27 +79,40 @@ def print_benchmark(r: dict[str, Any]) -> None:
     s, c = r["rehearsal"], r["checks"]
     print(f"Benchmark: {r['hours']:g} h {r['season']}, NMPC")
     if s.get("nmpc_compiled"):
-        how = f"compiled in this run, {s['nmpc_compile_s']:.0f} s, not timed" if s.get("nmpc_compile_s") else "compiled before"
+        how = (
+            f"compiled in this run, {s['nmpc_compile_s']:.0f} s, not timed"
+            if s.get("nmpc_compile_s")
+            else "compiled before"
+        )
         print(f"  NMPC functions: compiled ({how})")
     else:
         print("  NMPC functions: CasADi's virtual machine (no C compiler, or compiling failed: see the warning)")
     if "plain" in r:
         pl = r["plain"]
-        print(f"  plain loop (plain CasADi; no SITL, no link, no recording): {pl['wall_s']:7.1f} s wall, {pl['n_solves']} solves,"
-              f" {pl['iter_mean']:.1f} iterations mean, solve p50 {pl['solve_s_p50'] * 1e3:.0f} ms,"
-              f" p95 {pl['solve_s_p95'] * 1e3:.0f} ms, battery at the end {pl['E_end_MJ']:.2f} MJ")
+        print(
+            f"  plain loop (plain CasADi; no SITL, no link, no recording): {pl['wall_s']:7.1f} s wall, "
+            f"{pl['n_solves']} solves, {pl['iter_mean']:.1f} iterations mean, solve p50 {pl['solve_s_p50'] * 1e3:.0f} "
+            f"ms, p95 {pl['solve_s_p95'] * 1e3:.0f} ms, battery at the end {pl['E_end_MJ']:.2f} MJ"
+        )
     print(f"  rehearsal (SITL, signed MAVLink, recording): {r['rehearsal_wall_s']:7.1f} s wall")
     if "ratio" in r:
         print(f"  ratio rehearsal / plain   {r['ratio']:8.3f}     (target <= {TARGET_RATIO}){_mark(c.get('ratio'))}")
     print(f"  solve time p50            {s['solve_s_p50'] * 1e3:8.1f} ms")
-    print(f"  solve time p95            {s['solve_s_p95'] * 1e3:8.1f} ms  (target <= {TARGET_P95_S * 1e3:.0f} ms){_mark(c['solve_p95'])}")
+    print(
+        f"  solve time p95            {s['solve_s_p95'] * 1e3:8.1f} ms  (target <= {TARGET_P95_S * 1e3:.0f} "
+        f"ms){_mark(c['solve_p95'])}"
+    )
     print(f"  solve time max            {s['solve_s_max'] * 1e3:8.1f} ms")
     print(f"  iterations mean / max     {s['iterations_mean']:8.1f} / {s['iterations_max']}")
-    print(f"  solves / failed first try {s['n_solves']} / {s['n_failed']}  (unrecovered: {s['n_unrecovered']})"
-          f"{_mark(c['no_unrecovered_failure'])}")
+    print(
+        f"  solves / failed first try {s['n_solves']} / {s['n_failed']}  (unrecovered: {s['n_unrecovered']})"
+        f"{_mark(c['no_unrecovered_failure'])}"
+    )
     print(f"  frames over the link      {s['frames_rx'] + s['frames_tx']} ({s['frames_per_s']:.0f} per wall second)")
-    print(f"  link CPU (receive, verify, decode, record) {s['link_cpu_s']:6.1f} s"
-          f" ({1e6 * s['link_cpu_s'] / max(s['frames_rx'], 1):.0f} us a frame received)")
+    print(
+        f"  link CPU (receive, verify, decode, record) {s['link_cpu_s']:6.1f} s"
+        f" ({1e6 * s['link_cpu_s'] / max(s['frames_rx'], 1):.0f} us a frame received)"
+    )
     print(f"  recording                 {s['mcap_bytes'] / 1e6:8.2f} MB  {s['mcap']}")
     target = f"  (target >= {TARGET_E_END_MJ} MJ){_mark(c['E_end'])}" if "E_end" in c else ""
     print(f"  battery at the end        {s['E_end_MJ']:8.2f} MJ{target}")

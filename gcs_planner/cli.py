@@ -16,13 +16,12 @@ import sys
 import warnings
 from typing import Any, Callable, Sequence
 
-from sitl_aircraft.cli import DefaultsHelpFormatter, Parser
-from sitl_aircraft.mission import SEASONS, season, utc_iso
-from sitl_aircraft.params import ConfigError, load_params
-
 from gcs_planner import __version__
 from gcs_planner.cli_args import bounded
 from gcs_planner.nmpc.config import TRANSCRIPTIONS
+from sitl_aircraft.cli import DefaultsHelpFormatter, Parser
+from sitl_aircraft.mission import SEASONS, season, utc_iso
+from sitl_aircraft.params import ConfigError, load_params
 
 __all__ = ["main"]
 
@@ -58,27 +57,42 @@ def _site_overrides(args: argparse.Namespace) -> dict[str, float]:
 
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
-    import datetime as dt
-
-    from sitl_aircraft.mission import Station, start_utc
-    from sitl_aircraft.params import apply_overrides
 
     from gcs_planner.planners.baselines import fly_baseline
+    from sitl_aircraft.mission import Station, start_utc
+    from sitl_aircraft.params import apply_overrides
 
     p = apply_overrides(load_params(args.aircraft), _site_overrides(args))
     t0 = start_utc(p, season=args.season, date=args.date, start=args.start)
     station = Station.of(p, args.radius or 0.0)
     case = args.date or (f"from {args.start}" if args.start else (args.season or "winter"))
-    res = fly_baseline(p, season(args.season or "winter") if args.date is None and args.start is None else None, args.kind,
-                       hours=args.hours, climb_gamma=math.radians(args.climb_deg), t_start=t0, station=station)
+    res = fly_baseline(
+        p,
+        season(args.season or "winter") if args.date is None and args.start is None else None,
+        args.kind,
+        hours=args.hours,
+        climb_gamma=math.radians(args.climb_deg),
+        t_start=t0,
+        station=station,
+    )
     t_iso = utc_iso(t0)
-    s = {**res.summary(), "date": args.date, "t_start_utc": t_iso, "latitude_deg": p.site.latitude_deg,
-         "longitude_deg": p.site.longitude_deg, "utc_offset_h": p.site.utc_offset_h, "station_radius_m": station.radius}
+    s = {
+        **res.summary(),
+        "date": args.date,
+        "t_start_utc": t_iso,
+        "latitude_deg": p.site.latitude_deg,
+        "longitude_deg": p.site.longitude_deg,
+        "utc_offset_h": p.site.utc_offset_h,
+        "station_radius_m": station.radius,
+    }
     if args.json:
         _print_json({"aircraft": p.name, **s})
     else:
-        print(f"Baseline {args.kind}, {case}, aircraft {p.name}, {args.hours:g} h from {t_iso} at "
-              f"{p.site.latitude_deg:g}, {p.site.longitude_deg:g} (UTC{p.site.utc_offset_h:+g} h), station radius {station.radius:g} m")
+        print(
+            f"Baseline {args.kind}, {case}, aircraft {p.name}, {args.hours:g} h from {t_iso} at "
+            f"{p.site.latitude_deg:g}, {p.site.longitude_deg:g} (UTC{p.site.utc_offset_h:+g} h), station radius "
+            f"{station.radius:g} m"
+        )
         print(f"  battery at end  {s['E_end_MJ']:8.2f} MJ ({s['E_end_kWh']:.2f} kWh)")
         print(f"  battery max     {s['E_max_MJ']:8.2f} MJ")
         print(f"  total at end    {s['TE_end_MJ']:8.2f} MJ (battery + m g (h - h0))")
@@ -105,9 +119,8 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
     options given on the command line on top."""
     from pathlib import Path
 
-    from gcs_planner.run_settings import RehearsalConfig
-
     from gcs_planner.planning_config import PlanningConfig, load_planning_config
+    from gcs_planner.run_settings import RehearsalConfig
 
     progress = not args.json and not args.quiet
     like = getattr(args, "like", None)
@@ -124,9 +137,8 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         start_at = getattr(args, "start_at", None)
         objective = getattr(args, "objective", None)
         if objective is not None and objective != "energy":  # a surveillance rehearsal (docs/survey.md, "In the loop")
+            from gcs_planner.runs.rehearse import surveillance_nmpc, survey_start
             from sitl_aircraft.params import load_params
-
-            from gcs_planner.runs.rehearse import survey_start, surveillance_nmpc
 
             params = load_params(_opt(args, "aircraft"))
             if _site_overrides(args):
@@ -140,16 +152,29 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         elif objective is not None:
             nmpc = nmpc.replace(objective=objective)
         return RehearsalConfig(
-            nmpc_config=nmpc, grid=planning.grid, station=station,
-            start_position=start_at or "orbit", start_altitude=getattr(args, "start_altitude", None) or 0.0,
-            season=_opt(args, "season"), planner=_opt(args, "planner"), hours=_opt(args, "hours"),
-            start_offset_h=_opt(args, "start_hours"), out_dir=Path(_opt(args, "out")),
-            aircraft=_opt(args, "aircraft"), planner_aircraft=args.planner_aircraft,
-            lockstep=lockstep, speedup=args.speedup if args.speedup is not None else 1.0, progress=progress,
-            vehicle_config=getattr(args, "vehicle_config", None), wind=getattr(args, "wind", None),
+            nmpc_config=nmpc,
+            grid=planning.grid,
+            station=station,
+            start_position=start_at or "orbit",
+            start_altitude=getattr(args, "start_altitude", None) or 0.0,
+            season=_opt(args, "season"),
+            planner=_opt(args, "planner"),
+            hours=_opt(args, "hours"),
+            start_offset_h=_opt(args, "start_hours"),
+            out_dir=Path(_opt(args, "out")),
+            aircraft=_opt(args, "aircraft"),
+            planner_aircraft=args.planner_aircraft,
+            lockstep=lockstep,
+            speedup=args.speedup if args.speedup is not None else 1.0,
+            progress=progress,
+            vehicle_config=getattr(args, "vehicle_config", None),
+            wind=getattr(args, "wind", None),
             hide_wind=bool(getattr(args, "hide_wind", False)),
-            date=when["date"], start=when["start"], aircraft_overrides=tuple(_site_overrides(args).items()),
-            signing=not args.no_signing, compile_nmpc=args.compile,
+            date=when["date"],
+            start=when["start"],
+            aircraft_overrides=tuple(_site_overrides(args).items()),
+            signing=not args.no_signing,
+            compile_nmpc=args.compile,
         )
     from gcs_planner.log.run_config import RecordedConfig
 
@@ -157,9 +182,14 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
     over: dict[str, Any] = {"out_dir": Path(_opt(args, "out")), "progress": progress, "compile_nmpc": args.compile}
     if args.no_signing:
         over["signing"] = False
-    for opt, name in (("season", "season"), ("planner", "planner"), ("hours", "hours"),
-                      ("start_hours", "start_offset_h"), ("aircraft", "aircraft"),
-                      ("planner_aircraft", "planner_aircraft")):
+    for opt, name in (
+        ("season", "season"),
+        ("planner", "planner"),
+        ("hours", "hours"),
+        ("start_hours", "start_offset_h"),
+        ("aircraft", "aircraft"),
+        ("planner_aircraft", "planner_aircraft"),
+    ):
         if getattr(args, opt) is not None:
             over[name] = getattr(args, opt)
     if args.speedup is not None:
@@ -186,11 +216,12 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         recorded = {str(k): v for k, v in (rc.rehearsal.get("aircraft_overrides") or ())}
         over["aircraft_overrides"] = tuple({**recorded, **_site_overrides(args)}.items())
     if args.radius is not None:
+        from gcs_planner.planning_config import StationOverride
         from sitl_aircraft.params import build_config
 
-        from gcs_planner.planning_config import StationOverride
-
-        base = over.get("station") or build_config(StationOverride, rc.rehearsal.get("station") or {}, "rehearsal.station")
+        base = over.get("station") or build_config(
+            StationOverride, rc.rehearsal.get("station") or {}, "rehearsal.station"
+        )
         # a hard radius only from a planning file given with it, else the aircraft's margin
         over["station"] = StationOverride(radius=args.radius, radius_hard=base.radius_hard if args.nmpc_config else 0.0)
     if args.transcription:
@@ -208,9 +239,8 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     import shutil
     import tempfile
 
-    from gcs_planner.runs.rehearse import print_summary, rehearse
-
     from gcs_planner.live import open_live
+    from gcs_planner.runs.rehearse import print_summary, rehearse
 
     workdir = tempfile.mkdtemp(prefix="gcs-like-") if args.like is not None else None
     try:
@@ -248,19 +278,28 @@ def _run_ok(s: dict[str, Any]) -> bool:
     """A run succeeded: not interrupted, every NMPC solve recovered, vehicle time flown, the
     vehicle flew at least one plan, at most FAILSAFE_SHARE_MAX of it in LOITER, no early end, no
     station-keeping breach, the battery never empty, the station held (not lost to the wind)."""
-    return (not s["interrupted"] and s["n_unrecovered"] == 0 and s["hours"] > 0 and s.get("plans_flown", 1) > 0
-            and s.get("failsafe_share", 0.0) <= FAILSAFE_SHARE_MAX and not s.get("aborted")
-            and s.get("breaches", 0) == 0 and s.get("battery_empty") is None and s.get("station_held", True))
+    return (
+        not s["interrupted"]
+        and s["n_unrecovered"] == 0
+        and s["hours"] > 0
+        and s.get("plans_flown", 1) > 0
+        and s.get("failsafe_share", 0.0) <= FAILSAFE_SHARE_MAX
+        and not s.get("aborted")
+        and s.get("breaches", 0) == 0
+        and s.get("battery_empty") is None
+        and s.get("station_held", True)
+    )
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
     from gcs_planner.runs.rehearse import fly, print_summary
-
     from sitl_aircraft.cli import read_signing_key
 
     if args.signing_key and args.no_signing:
         raise ConfigError("give --signing-key FILE or --no-signing, not both")
-    if getattr(args, "wind", None) is not None:  # one line before waiting for a vehicle (the site's climatology: when flown)
+    if (
+        getattr(args, "wind", None) is not None
+    ):  # one line before waiting for a vehicle (the site's climatology: when flown)
         from sitl_aircraft.params import load_params
         from sitl_aircraft.wind import parse_wind
 
@@ -286,7 +325,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if key is None and not args.no_signing:
         import logging
 
-        logging.getLogger(__name__).warning("fly without --signing-key: the link is not signed (anyone on the network can send as the vehicle)")
+        logging.getLogger(__name__).warning(
+            "fly without --signing-key: the link is not signed (anyone on the network can send as the vehicle)"
+        )
     from gcs_planner.live import open_live
 
     cfg = _rehearsal_config(args)
@@ -315,23 +356,37 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     except RecordingError as exc:
         print(f"gcs-planner: {exc}", file=sys.stderr)
         return 2
-    info = {"src": str(rep.src), "dst": str(rep.dst), "truncated": rep.source_truncated,
-            "messages": rep.messages_recovered, "bytes_lost": rep.bytes_lost, "messages_lost": rep.messages_lost,
-            "damaged": list(rep.damaged), "bytes_damaged": rep.bytes_damaged, "stop_reason": rep.stop_reason,
-            "skipped_records": rep.skipped_records, "onboard": str(rep.onboard) if rep.onboard else None,
-            "onboard_states": rep.onboard_states}
+    info = {
+        "src": str(rep.src),
+        "dst": str(rep.dst),
+        "truncated": rep.source_truncated,
+        "messages": rep.messages_recovered,
+        "bytes_lost": rep.bytes_lost,
+        "messages_lost": rep.messages_lost,
+        "damaged": list(rep.damaged),
+        "bytes_damaged": rep.bytes_damaged,
+        "stop_reason": rep.stop_reason,
+        "skipped_records": rep.skipped_records,
+        "onboard": str(rep.onboard) if rep.onboard else None,
+        "onboard_states": rep.onboard_states,
+    }
     if args.json:
         _print_json(info)
     else:
         state = "truncated" if rep.source_truncated else "damaged" if rep.damaged else "complete"
         lost = f" ({rep.messages_lost} messages lost)" if rep.messages_lost else ""
-        print(f"{src} ({state}): {rep.messages_recovered} messages recovered to {dst}{lost}, {rep.bytes_lost} bytes unreadable")
+        print(
+            f"{src} ({state}): {rep.messages_recovered} messages recovered to {dst}{lost}, "
+            f"{rep.bytes_lost} bytes unreadable"
+        )
         for span in rep.damaged:
             print(f"  skipped {span}")
         if rep.stop_reason:
             print(f"  stopped at {rep.stop_reason}")
         if rep.onboard_states:
-            print(f"  {rep.onboard_states} states the recording lacked taken from the vehicle's onboard log {rep.onboard}")
+            print(
+                f"  {rep.onboard_states} states the recording lacked taken from the vehicle's onboard log {rep.onboard}"
+            )
     return 0
 
 
@@ -357,14 +412,18 @@ def _cmd_table12(args: argparse.Namespace) -> int:
     planners = args.planners or dims["planner"]
     dims.update(season=seasons, planner=planners, hours=[args.hours])
     spec = dc.replace(spec, dims=dims)
-    s = run_sweep(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler, progress=not args.json, figures=False)
+    s = run_sweep(
+        spec, Path(args.out), workers=args.workers, scheduler=args.scheduler, progress=not args.json, figures=False
+    )
     ok = s["n_failed"] == 0
     if args.json:
         _print_json({k: s[k] for k in ("n_cases", "n_failed", "n_skipped", "wall_s", "out", "results")})
         return 0 if ok else 1
     capacity_MJ = load_params().battery.capacity / 1e6
-    print(f"Table 12 in the loop ({args.hours:g} h from dawn): end-of-day battery, MJ (paper in brackets); "
-          f"{s['n_cases']} rehearsals ({s['n_skipped']} already in {args.out}), {s['wall_s']:.0f} s")
+    print(
+        f"Table 12 in the loop ({args.hours:g} h from dawn): end-of-day battery, MJ (paper in brackets); "
+        f"{s['n_cases']} rehearsals ({s['n_skipped']} already in {args.out}), {s['wall_s']:.0f} s"
+    )
     print(f"  {'season':<8}" + "".join(f"{p:>24}" for p in planners) + f"{'NMPC gain':>12}")
     for season_name in seasons:
         line = f"  {season_name:<8}"
@@ -401,84 +460,178 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
     """The options of a run: the planner's (rehearse and fly) and, for ``rehearse`` (``like``),
     the options of the vehicle it starts (when, pace, the vehicle's TOML, ``--like``).  ``fly``
     plans for a vehicle that runs on its own clock and pace: it has none of those."""
+    from gcs_planner.planners import PLANNERS
     from sitl_aircraft.mission import TimingGrid
 
-    from gcs_planner.planners import PLANNERS
-
     grid = TimingGrid()
-    defaults = {"season": "winter", "planner": planner_default, "hours": 24.0, "start_hours": 0.0,
-                "out": "logs", "aircraft": "martin2018"}
+    defaults = {
+        "season": "winter",
+        "planner": planner_default,
+        "hours": 24.0,
+        "start_hours": 0.0,
+        "out": "logs",
+        "aircraft": "martin2018",
+    }
     sp.set_defaults(run_defaults=defaults, like=None)
     if like:  # rehearse: this ground station starts the vehicle
-        sp.add_argument("--vehicle-config", default=None, metavar="FILE",
-                        help="the vehicle's TOML: [failsafe], [telemetry], [autopilot], [disturbances] (wind, gusts, "
-                             "sensor noise); its aircraft and station fence are the rehearsal's (default: the built-in vehicle "
-                             "configuration)")
-        sp.add_argument("--wind", default=None, metavar="FIELD",
-                        help="the truth's wind: calm, SPEED@FROM_DEG (15@270: 15 m/s from the west), climatology[:P] (the "
-                             "built-in radiosonde climatology at the site and date, speed percentile P, default 50) or "
-                             "FILE.csv (altitude_m,speed_mps,from_deg[,time_utc]); over the vehicle TOML's [disturbances] wind; "
-                             "the NMPC knows it (the field at the aircraft's altitude over each horizon)")
-        sp.add_argument("--hide-wind", action="store_true",
-                        help="the planner flies as if calm whatever --wind gives the truth (what knowing the wind is worth)")
-        sp.add_argument("--like", default=None, metavar="LOG.mcap",
-                        help="fly the run recorded in LOG.mcap again (its /config: aircraft values and site, season, date or exact start, "
-                             "start offset, hours, planner, NMPC and grid, pace); the options given here override (default: a new run)")
+        sp.add_argument(
+            "--vehicle-config",
+            default=None,
+            metavar="FILE",
+            help="the vehicle's TOML: [failsafe], [telemetry], [autopilot], [disturbances] (wind, gusts, "
+            "sensor noise); its aircraft and station fence are the rehearsal's (default: the built-in vehicle "
+            "configuration)",
+        )
+        sp.add_argument(
+            "--wind",
+            default=None,
+            metavar="FIELD",
+            help="the truth's wind: calm, SPEED@FROM_DEG (15@270: 15 m/s from the west), climatology[:P] (the "
+            "built-in radiosonde climatology at the site and date, speed percentile P, default 50) or "
+            "FILE.csv (altitude_m,speed_mps,from_deg[,time_utc]); over the vehicle TOML's [disturbances] wind; "
+            "the NMPC knows it (the field at the aircraft's altitude over each horizon)",
+        )
+        sp.add_argument(
+            "--hide-wind",
+            action="store_true",
+            help="the planner flies as if calm whatever --wind gives the truth (what knowing the wind is worth)",
+        )
+        sp.add_argument(
+            "--like",
+            default=None,
+            metavar="LOG.mcap",
+            help="fly the run recorded in LOG.mcap again (its /config: aircraft values and site, season, date or exact "
+            "start, start offset, hours, planner, NMPC and grid, pace); the options given here override "
+            "(default: a new run)",
+        )
         _add_where_when(sp, run=True)
-        sp.add_argument("--start-hours", type=float, default=None, metavar="H",
-                        help="start this many hours after the dawn (of the season or the date) or the exact --start, h (default 0)")
-        sp.add_argument("--objective", choices=["energy", "coverage", "coverage+energy"], default=None,
-                        help="the NMPC's objective: energy (the paper's, default), coverage or coverage+energy (an aircraft with a "
-                             "[sensor]: a surveillance rehearsal, by default from the origin at 01:00 local time on 2012-04-01, "
-                             "docs/survey.md)")
-        sp.add_argument("--start-at", choices=["orbit", "origin"], default=None,
-                        help="the vehicle's start: orbit (the dawn orbit at h_min, default) or origin (over the centre; default "
-                             "with a coverage objective)")
-        sp.add_argument("--start-altitude", type=float, default=None, metavar="M",
-                        help="start this high above h_min with --start-at origin, m (default 0)")
+        sp.add_argument(
+            "--start-hours",
+            type=float,
+            default=None,
+            metavar="H",
+            help="start this many hours after the dawn (of the season or the date) or the exact --start, h (default 0)",
+        )
+        sp.add_argument(
+            "--objective",
+            choices=["energy", "coverage", "coverage+energy"],
+            default=None,
+            help="the NMPC's objective: energy (the paper's, default), coverage or coverage+energy (an aircraft with a "
+            "[sensor]: a surveillance rehearsal, by default from the origin at 01:00 local time on 2012-04-01, "
+            "docs/survey.md)",
+        )
+        sp.add_argument(
+            "--start-at",
+            choices=["orbit", "origin"],
+            default=None,
+            help="the vehicle's start: orbit (the dawn orbit at h_min, default) or origin (over the centre; default "
+            "with a coverage objective)",
+        )
+        sp.add_argument(
+            "--start-altitude",
+            type=float,
+            default=None,
+            metavar="M",
+            help="start this high above h_min with --start-at origin, m (default 0)",
+        )
         pace = sp.add_mutually_exclusive_group()
-        pace.add_argument("--speedup", type=float, default=None, metavar="X",
-                          help="pace the vehicle at X times wall time instead of lockstep, 0.001-100000 (default: "
-                               "lockstep; 0 is refused: lockstep is --lockstep)")
-        pace.add_argument("--lockstep", action="store_true", default=None, help="lockstep pacing (the default; overrides a --like recording's pace)")
+        pace.add_argument(
+            "--speedup",
+            type=float,
+            default=None,
+            metavar="X",
+            help="pace the vehicle at X times wall time instead of lockstep, 0.001-100000 (default: "
+            "lockstep; 0 is refused: lockstep is --lockstep)",
+        )
+        pace.add_argument(
+            "--lockstep",
+            action="store_true",
+            default=None,
+            help="lockstep pacing (the default; overrides a --like recording's pace)",
+        )
     else:  # fly: the running vehicle's clock is the start, its pace is detected
         sp.set_defaults(season=None, date=None, start=None, start_hours=None, speedup=None, lockstep=None)
         _add_site_radius(sp, run=True, planner_only=True)
-        sp.add_argument("--wind", default=None, metavar="FIELD",
-                        help="the wind the ground station knows: calm (default), SPEED@FROM_DEG (15@270: 15 m/s from the west), "
-                             "climatology[:P] (the built-in climatology at the site and date, speed percentile P) or FILE.csv "
-                             "(altitude_m,speed_mps,from_deg[,time_utc]); the planners and forecasts fly it, and a wind no "
-                             "altitude holds the station in ends the run (recorded in /config)")
+        sp.add_argument(
+            "--wind",
+            default=None,
+            metavar="FIELD",
+            help="the wind the ground station knows: calm (default), SPEED@FROM_DEG (15@270: 15 m/s from the west), "
+            "climatology[:P] (the built-in climatology at the site and date, speed percentile P) or FILE.csv "
+            "(altitude_m,speed_mps,from_deg[,time_utc]); the planners and forecasts fly it, and a wind no "
+            "altitude holds the station in ends the run (recorded in /config)",
+        )
     sp.add_argument("--planner", choices=list(PLANNERS), default=None, help=f"planner (default {planner_default})")
     sp.add_argument("--hours", type=float, default=None, metavar="H", help="vehicle time to fly, h (default 24)")
     sp.add_argument("--out", default=None, metavar="DIR", help="directory of the recording (default: logs)")
-    sp.add_argument("--aircraft", default=None, metavar="NAME|FILE",
-                    help=("the vehicle's aircraft preset or TOML file (default martin2018)" if like else
-                          "the running vehicle's aircraft preset or TOML file: the telemetry envelope, the station and the "
-                          "planner's model (default martin2018)"))
-    sp.add_argument("--planner-aircraft", default=None, metavar="NAME|FILE",
-                    help="the planner's model, if different: model mismatch (default: the vehicle's aircraft)")
-    sp.add_argument("--transcription", choices=list(TRANSCRIPTIONS), default=None,
-                    help="NMPC transcription (default trapezoidal; implicit-euler as the published runs)")
-    sp.add_argument("--planning-config", "--nmpc-config", dest="nmpc_config", metavar="FILE", default=None,
-                    help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] "
-                         f"(transcription, weights, [nmpc.ipopt]) (default: the published runs' {grid.node_s:g} s nodes, "
-                         f"{grid.shift_s:g} s re-plans, {grid.horizon_s:g} s horizon and NMPC settings)")
-    sp.add_argument("--no-signing", action="store_true",
-                    help="no MAVLink 2 signing (default: " + ("a fresh key per run for both directions)" if like else "sign with --signing-key FILE)"))
-    sp.add_argument("--compile", action="store_true",
-                    help="compile the NMPC's functions for this machine first if they are not yet (once per NMPC and machine, "
-                         "about 1-2 min with gcc; kept in ~/.cache/gcs-planner or $GCS_PLANNER_CACHE; the same results, about 15 %% "
-                         "less solve time; default: use them if compiled before)")
-    sp.add_argument("--live", action="append", default=None, metavar="OUTPUT",
-                    help="watch the run live, repeatable: foxglove[:[HOST:]PORT] (a Foxglove WebSocket server publishing every "
-                         "channel recorded, on 127.0.0.1:8765 by default; another HOST is warned about), rerun[:URL|:FILE.rrd] (the replay's "
-                         "Rerun views: a spawned viewer, a running one at URL, or a file) (default: none)")
-    sp.add_argument("--mirror", action="append", default=None, metavar="URL",
-                    help="forward the vehicle's MAVLink stream to a second ground station, repeatable: udpout:HOST:PORT "
-                         "(QGroundControl, MAVProxy listening there); read-only unless --mirror-control (default: none)")
-    sp.add_argument("--mirror-control", action="store_true",
-                    help="forward the mirrors' commands to the vehicle (on a signed link only those signed with its key)")
+    sp.add_argument(
+        "--aircraft",
+        default=None,
+        metavar="NAME|FILE",
+        help=(
+            "the vehicle's aircraft preset or TOML file (default martin2018)"
+            if like
+            else "the running vehicle's aircraft preset or TOML file: the telemetry envelope, the station and the "
+            "planner's model (default martin2018)"
+        ),
+    )
+    sp.add_argument(
+        "--planner-aircraft",
+        default=None,
+        metavar="NAME|FILE",
+        help="the planner's model, if different: model mismatch (default: the vehicle's aircraft)",
+    )
+    sp.add_argument(
+        "--transcription",
+        choices=list(TRANSCRIPTIONS),
+        default=None,
+        help="NMPC transcription (default trapezoidal; implicit-euler as the published runs)",
+    )
+    sp.add_argument(
+        "--planning-config",
+        "--nmpc-config",
+        dest="nmpc_config",
+        metavar="FILE",
+        default=None,
+        help="planning TOML: [grid] (node_s, shift_s, horizon_s), [station] (radius, radius_hard), [nmpc] "
+        f"(transcription, weights, [nmpc.ipopt]) (default: the published runs' {grid.node_s:g} s nodes, "
+        f"{grid.shift_s:g} s re-plans, {grid.horizon_s:g} s horizon and NMPC settings)",
+    )
+    sp.add_argument(
+        "--no-signing",
+        action="store_true",
+        help="no MAVLink 2 signing (default: "
+        + ("a fresh key per run for both directions)" if like else "sign with --signing-key FILE)"),
+    )
+    sp.add_argument(
+        "--compile",
+        action="store_true",
+        help="compile the NMPC's functions for this machine first if they are not yet (once per NMPC and machine, "
+        "about 1-2 min with gcc; kept in ~/.cache/gcs-planner or $GCS_PLANNER_CACHE; the same results, about 15 %% "
+        "less solve time; default: use them if compiled before)",
+    )
+    sp.add_argument(
+        "--live",
+        action="append",
+        default=None,
+        metavar="OUTPUT",
+        help="watch the run live, repeatable: foxglove[:[HOST:]PORT] (a Foxglove WebSocket server publishing every "
+        "channel recorded, on 127.0.0.1:8765 by default; another HOST is warned about), rerun[:URL|:FILE.rrd] (the "
+        "replay's Rerun views: a spawned viewer, a running one at URL, or a file) (default: none)",
+    )
+    sp.add_argument(
+        "--mirror",
+        action="append",
+        default=None,
+        metavar="URL",
+        help="forward the vehicle's MAVLink stream to a second ground station, repeatable: udpout:HOST:PORT "
+        "(QGroundControl, MAVProxy listening there); read-only unless --mirror-control (default: none)",
+    )
+    sp.add_argument(
+        "--mirror-control",
+        action="store_true",
+        help="forward the mirrors' commands to the vehicle (on a signed link only those signed with its key)",
+    )
     sp.add_argument("--quiet", action="store_true", help="no progress bar")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -486,11 +639,24 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
 def _add_where_when(sp: argparse.ArgumentParser, run: bool = False) -> None:
     """``--season`` | ``--date`` | ``--start``, ``--site``, ``--radius`` (rehearse, baseline)."""
     when = sp.add_mutually_exclusive_group()
-    when.add_argument("--season", choices=list(SEASONS), default=None,
-                      help="start at this season's published dawn at the site (default winter)")
-    when.add_argument("--date", default=None, metavar="YYYY-MM-DD",
-                      help="start at this local date's dawn at the site: the geometric sunrise (default: the season's)")
-    when.add_argument("--start", default=None, metavar="ISO8601", help="start at this instant, ISO 8601, naive = UTC (default: the season's dawn)")
+    when.add_argument(
+        "--season",
+        choices=list(SEASONS),
+        default=None,
+        help="start at this season's published dawn at the site (default winter)",
+    )
+    when.add_argument(
+        "--date",
+        default=None,
+        metavar="YYYY-MM-DD",
+        help="start at this local date's dawn at the site: the geometric sunrise (default: the season's)",
+    )
+    when.add_argument(
+        "--start",
+        default=None,
+        metavar="ISO8601",
+        help="start at this instant, ISO 8601, naive = UTC (default: the season's dawn)",
+    )
     _add_site_radius(sp, run=run)
 
 
@@ -498,15 +664,27 @@ def _add_site_radius(sp: argparse.ArgumentParser, run: bool = False, planner_onl
     """``--site`` and ``--radius``; ``planner_only`` (fly): they are the planner's, the running
     vehicle keeps its own site, LOITER circle and fence."""
     whose = "the planner's " if planner_only else ""
-    sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]",
-                    help=f"{whose}station centre, deg north and east (default: the aircraft's [site], Albuquerque 35.0853,-106.6056 "
-                         "for martin2018); UTC offset, h, default round(LON / 15)")
-    what = ("the NMPC's penalty and the orbit; the running vehicle keeps its own LOITER circle and fence" if planner_only else
-            "the NMPC's penalty, the orbit, the vehicle's LOITER circle; the hard radius (constraint, fence) keeps the "
-            "aircraft's margin above it")
-    sp.add_argument("--radius", type=float, default=None, metavar="M",
-                    help=f"{whose}soft station radius, m: {what} (default: the aircraft's limits.station_radius, "
-                         "3000 m for martin2018" + (", or the planning file's [station])" if run else ")"))
+    sp.add_argument(
+        "--site",
+        default=None,
+        metavar="LAT,LON[,UTC_OFFSET_H]",
+        help=f"{whose}station centre, deg north and east (default: the aircraft's [site], Albuquerque "
+        "35.0853,-106.6056 for martin2018); UTC offset, h, default round(LON / 15)",
+    )
+    what = (
+        "the NMPC's penalty and the orbit; the running vehicle keeps its own LOITER circle and fence"
+        if planner_only
+        else "the NMPC's penalty, the orbit, the vehicle's LOITER circle; the hard radius (constraint, fence) keeps "
+        "the aircraft's margin above it"
+    )
+    sp.add_argument(
+        "--radius",
+        type=float,
+        default=None,
+        metavar="M",
+        help=f"{whose}soft station radius, m: {what} (default: the aircraft's limits.station_radius, "
+        "3000 m for martin2018" + (", or the planning file's [station])" if run else ")"),
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -520,73 +698,153 @@ def _parser() -> argparse.ArgumentParser:
         return sp
 
     sp = add("trim", _cmd_trim, "Minimum-power circular orbit at h_min (paper eq. 28)")
-    sp.add_argument("--aircraft", default="martin2018", metavar="NAME|FILE", help="preset (martin2018, table1) or TOML file")
-    sp.add_argument("--radius", type=float, default=None, metavar="M",
-                    help="orbit radius, m (default: the aircraft's limits.station_radius, 3000 m for martin2018)")
+    sp.add_argument(
+        "--aircraft", default="martin2018", metavar="NAME|FILE", help="preset (martin2018, table1) or TOML file"
+    )
+    sp.add_argument(
+        "--radius",
+        type=float,
+        default=None,
+        metavar="M",
+        help="orbit radius, m (default: the aircraft's limits.station_radius, 3000 m for martin2018)",
+    )
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG, KINDS
 
     sp = add("baseline", _cmd_baseline, "Fly a reference trajectory of the paper with the model alone")
     _add_where_when(sp)
-    sp.add_argument("--kind", choices=list(KINDS), default="orbit", help="the reference trajectory (Sec. II.C orbit, II.D state machine)")
-    sp.add_argument("--aircraft", default="martin2018", metavar="NAME|FILE", help="preset (martin2018, table1) or TOML file")
+    sp.add_argument(
+        "--kind",
+        choices=list(KINDS),
+        default="orbit",
+        help="the reference trajectory (Sec. II.C orbit, II.D state machine)",
+    )
+    sp.add_argument(
+        "--aircraft", default="martin2018", metavar="NAME|FILE", help="preset (martin2018, table1) or TOML file"
+    )
     sp.add_argument("--hours", type=float, default=24.0, metavar="H", help="duration from the start, h (default 24)")
-    sp.add_argument("--climb-deg", type=float, default=DEFAULT_CLIMB_DEG, metavar="DEG", help="state machine climb angle, deg")
+    sp.add_argument(
+        "--climb-deg", type=float, default=DEFAULT_CLIMB_DEG, metavar="DEG", help="state machine climb angle, deg"
+    )
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     sp = add("rehearse", _cmd_rehearse, "Fly a day in the loop: SITL vehicle on loopback, planner, MCAP recording")
     _add_run_options(sp, like=True)
 
-    sp = add("fly", _cmd_fly, "Plan for a vehicle that is already running: its clock is the start and its pace is "
-                              "detected (lockstep when it holds for the first plan)")
-    sp.add_argument("--connect", default="udpin:127.0.0.1:14550", metavar="URL",
-                    help="pymavlink URL to listen on, or tcp:HOST:PORT to connect to (ArduPilot SITL: tcp:127.0.0.1:5760) "
-                         "(default udpin:127.0.0.1:14550)")
-    sp.add_argument("--autopilot", choices=["auto", "hale", "ardupilot", "px4"], default="auto",
-                    help="the vehicle's protocol: hale (our SITL's plans), ardupilot (standard MAVLink, ArduPlane's GUIDED), "
-                         "px4 (not supported yet), auto: from the vehicle (hale if it sends HALE_STATE, else its HEARTBEAT's "
-                         "autopilot; tcp: ardupilot)")
-    sp.add_argument("--take-control", action="store_true",
-                    help="standard link: the planner may change the vehicle's mode (GUIDED at the start); without it it never "
-                         "arms, takes off or changes the mode, and commands only while the operator has the vehicle in GUIDED")
-    sp.add_argument("--wait", type=bounded(1.0, 3600.0, "--wait"), default=30.0, metavar="S",
-                    help="wall seconds to wait for the vehicle's heartbeat and first usable state (default 30)")
-    sp.add_argument("--signing-key", default=None, metavar="FILE",
-                    help="the vehicle's MAVLink 2 signing key (32 raw bytes or 64 hex digits, as sitl-aircraft --signing-key; "
-                         "default: unsigned, with a warning)")
+    sp = add(
+        "fly",
+        _cmd_fly,
+        "Plan for a vehicle that is already running: its clock is the start and its pace is "
+        "detected (lockstep when it holds for the first plan)",
+    )
+    sp.add_argument(
+        "--connect",
+        default="udpin:127.0.0.1:14550",
+        metavar="URL",
+        help="pymavlink URL to listen on, or tcp:HOST:PORT to connect to (ArduPilot SITL: tcp:127.0.0.1:5760) "
+        "(default udpin:127.0.0.1:14550)",
+    )
+    sp.add_argument(
+        "--autopilot",
+        choices=["auto", "hale", "ardupilot", "px4"],
+        default="auto",
+        help="the vehicle's protocol: hale (our SITL's plans), ardupilot (standard MAVLink, ArduPlane's GUIDED), "
+        "px4 (not supported yet), auto: from the vehicle (hale if it sends HALE_STATE, else its HEARTBEAT's "
+        "autopilot; tcp: ardupilot)",
+    )
+    sp.add_argument(
+        "--take-control",
+        action="store_true",
+        help="standard link: the planner may change the vehicle's mode (GUIDED at the start); without it it never "
+        "arms, takes off or changes the mode, and commands only while the operator has the vehicle in GUIDED",
+    )
+    sp.add_argument(
+        "--wait",
+        type=bounded(1.0, 3600.0, "--wait"),
+        default=30.0,
+        metavar="S",
+        help="wall seconds to wait for the vehicle's heartbeat and first usable state (default 30)",
+    )
+    sp.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="the vehicle's MAVLink 2 signing key (32 raw bytes or 64 hex digits, as sitl-aircraft --signing-key; "
+        "default: unsigned, with a warning)",
+    )
     _add_run_options(sp)
 
-    sp = add("table12", _cmd_table12, "Rehearse 4 seasons x 3 planners (the sweep preset table12) and print Table 12 beside the paper's")
-    sp.add_argument("--seasons", nargs="*", choices=list(SEASONS), default=None, metavar="SEASON",
-                    help=f"seasons to fly, of {', '.join(SEASONS)} (default: all four)")
-    sp.add_argument("--planners", nargs="*", choices=["orbit", "state-machine", "nmpc"], default=None, metavar="PLANNER",
-                    help="planners to fly, of orbit, state-machine, nmpc (default: all three)")
-    sp.add_argument("--hours", type=float, default=24.0, metavar="H", help="vehicle time of each rehearsal from dawn, h (default 24)")
-    sp.add_argument("--out", default="logs/table12", help="the sweep's directory (results.csv, recordings in logs/); "
-                    "finished cases there are not flown again (default logs/table12)")
+    sp = add(
+        "table12",
+        _cmd_table12,
+        "Rehearse 4 seasons x 3 planners (the sweep preset table12) and print Table 12 beside the paper's",
+    )
+    sp.add_argument(
+        "--seasons",
+        nargs="*",
+        choices=list(SEASONS),
+        default=None,
+        metavar="SEASON",
+        help=f"seasons to fly, of {', '.join(SEASONS)} (default: all four)",
+    )
+    sp.add_argument(
+        "--planners",
+        nargs="*",
+        choices=["orbit", "state-machine", "nmpc"],
+        default=None,
+        metavar="PLANNER",
+        help="planners to fly, of orbit, state-machine, nmpc (default: all three)",
+    )
+    sp.add_argument(
+        "--hours",
+        type=float,
+        default=24.0,
+        metavar="H",
+        help="vehicle time of each rehearsal from dawn, h (default 24)",
+    )
+    sp.add_argument(
+        "--out",
+        default="logs/table12",
+        help="the sweep's directory (results.csv, recordings in logs/); "
+        "finished cases there are not flown again (default logs/table12)",
+    )
     where = sp.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None, metavar="N", help="rehearsals at once (default: half the cores)")
-    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                       help="run them on this Dask scheduler, tcp://HOST:PORT (default: a local process pool)")
+    where.add_argument(
+        "--workers", type=int, default=None, metavar="N", help="rehearsals at once (default: half the cores)"
+    )
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run them on this Dask scheduler, tcp://HOST:PORT (default: a local process pool)",
+    )
     sp.add_argument("--json", action="store_true", help="print one JSON object (the sweep's summary and rows)")
 
-    sp = add("benchmark", _cmd_benchmark, "Time a full-day NMPC rehearsal against the plain loop of the same NMPC, in one run")
+    sp = add(
+        "benchmark",
+        _cmd_benchmark,
+        "Time a full-day NMPC rehearsal against the plain loop of the same NMPC, in one run",
+    )
     sp.add_argument("--season", choices=list(SEASONS), default="winter", help="season of the day (default: winter)")
-    sp.add_argument("--hours", type=bounded(0.1, 240.0, "--hours"), default=24.0, metavar="H", help="hours flown, each loop (default: 24)")
+    sp.add_argument(
+        "--hours",
+        type=bounded(0.1, 240.0, "--hours"),
+        default=24.0,
+        metavar="H",
+        help="hours flown, each loop (default: 24)",
+    )
     sp.add_argument("--out", default="logs", metavar="DIR", help="where the rehearsal's recording goes (default: logs)")
     sp.add_argument("--no-plain", action="store_true", help="skip the plain loop (no ratio)")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     from gcs_planner.dayopt import cli as dayopt_cli
     from gcs_planner.forecast import cli as forecast_cli
+    from gcs_planner.live import layout as live_layout
+    from gcs_planner.log import importer
+    from gcs_planner.survey import cli as survey_cli
     from gcs_planner.sweep import cli as sweep_cli
     from gcs_planner.tools import dialect, export, replay, report, wind
-
-    from gcs_planner.survey import cli as survey_cli
-
-    from gcs_planner.log import importer
-    from gcs_planner.live import layout as live_layout
 
     for mod in (replay, export, report, sweep_cli, dialect, survey_cli, importer, wind, live_layout):
         mod.add_cli(add)

@@ -11,6 +11,7 @@ __all__ = ["bounded"]
 
 def bounded(lo: float, hi: float, what: str) -> Callable[[str], float]:
     """An argparse type: a finite number in [lo, hi], else a one-line usage error naming ``what``."""
+
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -19,4 +20,5 @@ def bounded(lo: float, hi: float, what: str) -> Callable[[str], float]:
         if not (math.isfinite(v) and lo <= v <= hi):
             raise argparse.ArgumentTypeError(f"{what} {text} is out of range [{lo:g}, {hi:g}]")
         return v
+
     return parse

@@ -29,17 +29,27 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from gcs_planner.errors import RunError
+from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
+from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 from sitl_aircraft.plan import PlanResult, encode_plan
 from sitl_aircraft.trajectory import Trajectory
 
-from gcs_planner.errors import RunError
-from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
-from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
-
-__all__ = ["VehicleLink", "LinkTimeout", "PlanUplinkError", "MODE_NAMES", "MODE_NUMBERS", "UplinkReport", "PendingUplink", "StateHistory", "BadTelemetry",
-           "StateJump", "StateEnvelope"]
+__all__ = [
+    "VehicleLink",
+    "LinkTimeout",
+    "PlanUplinkError",
+    "MODE_NAMES",
+    "MODE_NUMBERS",
+    "UplinkReport",
+    "PendingUplink",
+    "StateHistory",
+    "BadTelemetry",
+    "StateJump",
+    "StateEnvelope",
+]
 
 log = logging.getLogger(__name__)
 
@@ -48,11 +58,17 @@ MODE_NAMES = {0: "MANUAL", 11: "RTL", 12: "LOITER", 15: "GUIDED", 16: "INITIALIS
 MODE_NUMBERS = {v: k for k, v in MODE_NAMES.items()}
 GCS_SYSID = 255
 #: Messages the ground station decodes; the rest of the vehicle's stream is recorded as it came.
-DECODED_IDS = frozenset({
-    hale.MAVLINK_MSG_ID_HEARTBEAT, hale.MAVLINK_MSG_ID_HALE_STATE, hale.MAVLINK_MSG_ID_HALE_PLAN_ACK,
-    hale.MAVLINK_MSG_ID_STATUSTEXT, hale.MAVLINK_MSG_ID_PARAM_VALUE, hale.MAVLINK_MSG_ID_COMMAND_ACK,
-    hale.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-})
+DECODED_IDS = frozenset(
+    {
+        hale.MAVLINK_MSG_ID_HEARTBEAT,
+        hale.MAVLINK_MSG_ID_HALE_STATE,
+        hale.MAVLINK_MSG_ID_HALE_PLAN_ACK,
+        hale.MAVLINK_MSG_ID_STATUSTEXT,
+        hale.MAVLINK_MSG_ID_PARAM_VALUE,
+        hale.MAVLINK_MSG_ID_COMMAND_ACK,
+        hale.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    }
+)
 #: Frames kept before the first vehicle time is known (their log time); beyond, not recorded.
 MAX_PENDING_FRAMES = 10000
 GCS_COMPID = hale.MAV_COMP_ID_MISSIONPLANNER
@@ -200,16 +216,28 @@ class StateEnvelope:
         lim = params.limits
         cap = float(params.battery.capacity)
         r = float(radius_hard if radius_hard else lim.station_radius_hard)
-        return cls(h_lo=-cls.H_MARGIN, h_hi=lim.h_max + cls.H_MARGIN, v_min=1.0, v_max=150.0,
-                   gamma_max=min(math.pi / 2, lim.gamma_max + cls.GAMMA_MARGIN),
-                   e_lo=-cls.E_MARGIN * cap, e_hi=(1.0 + cls.E_MARGIN) * cap, r_max=cls.RADIUS_FACTOR * r)
+        return cls(
+            h_lo=-cls.H_MARGIN,
+            h_hi=lim.h_max + cls.H_MARGIN,
+            v_min=1.0,
+            v_max=150.0,
+            gamma_max=min(math.pi / 2, lim.gamma_max + cls.GAMMA_MARGIN),
+            e_lo=-cls.E_MARGIN * cap,
+            e_hi=(1.0 + cls.E_MARGIN) * cap,
+            r_max=cls.RADIUS_FACTOR * r,
+        )
 
     def check(self, st: VehicleState) -> None:
         """Raise :class:`BadTelemetry` if ``st`` is outside the envelope."""
         r = math.hypot(st.x, st.y)
-        for name, v, lo, hi in (("h", st.h, self.h_lo, self.h_hi), ("V", st.V, self.v_min, self.v_max),
-                                ("gamma", st.gamma, -self.gamma_max, self.gamma_max), ("E", st.E, self.e_lo, self.e_hi),
-                                ("radius", r, 0.0, self.r_max), ("psi", st.psi, -4 * math.pi, 4 * math.pi)):
+        for name, v, lo, hi in (
+            ("h", st.h, self.h_lo, self.h_hi),
+            ("V", st.V, self.v_min, self.v_max),
+            ("gamma", st.gamma, -self.gamma_max, self.gamma_max),
+            ("E", st.E, self.e_lo, self.e_hi),
+            ("radius", r, 0.0, self.r_max),
+            ("psi", st.psi, -4 * math.pi, 4 * math.pi),
+        ):
             if not (lo <= v <= hi):
                 raise BadTelemetry(f"HALE_STATE {name} = {v:.6g} outside [{lo:.6g}, {hi:.6g}]")
 
@@ -253,18 +281,48 @@ def state_from_msg(m: Any) -> VehicleState:
     t = m.time_unix_us * 1e-6
     if not (PLAUSIBLE_TIME[0] <= t <= PLAUSIBLE_TIME[1]):
         raise BadTelemetry(f"HALE_STATE time {m.time_unix_us} us is implausible")
-    values = (m.x, m.y, m.h, m.V, m.gamma, m.psi, m.E_batt, m.P_solar, m.P_required, m.P_battery, m.P_curtailed, m.mu,
-              m.thrust, m.alpha, m.bank)
+    values = (
+        m.x,
+        m.y,
+        m.h,
+        m.V,
+        m.gamma,
+        m.psi,
+        m.E_batt,
+        m.P_solar,
+        m.P_required,
+        m.P_battery,
+        m.P_curtailed,
+        m.mu,
+        m.thrust,
+        m.alpha,
+        m.bank,
+    )
     if not all(math.isfinite(v) for v in values):
         raise BadTelemetry("HALE_STATE has a non-finite value")
     return VehicleState(
-        t=t, x=float(m.x), y=float(m.y), h=float(m.h), V=float(m.V), gamma=float(m.gamma),
-        psi=float(m.psi), E=float(m.E_batt), p_solar=float(m.P_solar), p_required=float(m.P_required),
-        p_battery=float(m.P_battery), p_curtailed=float(m.P_curtailed), mu=float(m.mu), thrust=float(m.thrust),
-        alpha=float(m.alpha), bank=float(m.bank), mode=MODE_NAMES.get(int(m.custom_mode), str(m.custom_mode)),
-        plan_id=int(m.active_plan_id), battery_empty=bool(flags & hale.HALE_STATE_FLAG_BATTERY_EMPTY),
+        t=t,
+        x=float(m.x),
+        y=float(m.y),
+        h=float(m.h),
+        V=float(m.V),
+        gamma=float(m.gamma),
+        psi=float(m.psi),
+        E=float(m.E_batt),
+        p_solar=float(m.P_solar),
+        p_required=float(m.P_required),
+        p_battery=float(m.P_battery),
+        p_curtailed=float(m.P_curtailed),
+        mu=float(m.mu),
+        thrust=float(m.thrust),
+        alpha=float(m.alpha),
+        bank=float(m.bank),
+        mode=MODE_NAMES.get(int(m.custom_mode), str(m.custom_mode)),
+        plan_id=int(m.active_plan_id),
+        battery_empty=bool(flags & hale.HALE_STATE_FLAG_BATTERY_EMPTY),
         holding=bool(flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD),
-        breaches=int(m.radius_breaches) + int(m.altitude_breaches), time_boot=m.time_boot_ms * 1e-3,
+        breaches=int(m.radius_breaches) + int(m.altitude_breaches),
+        time_boot=m.time_boot_ms * 1e-3,
     )
 
 
@@ -314,7 +372,9 @@ class VehicleLink:
         self.heartbeat: Any = None
         self.heartbeat_wall: float | None = None
         self.params: dict[str, float] = {}
-        self._recorded_state_key: tuple[int, int] | None = None  # (time_unix_us, time_boot_ms) of the last state recorded
+        self._recorded_state_key: tuple[int, int] | None = (
+            None  # (time_unix_us, time_boot_ms) of the last state recorded
+        )
         self.drains_while_solving = True  # frames arrive while the planner solves: the loop reads them then
         self._acks: dict[int, Any] = {}
         self._in_flight: set[int] = set()  # plan ids between start_plan and finish_plan
@@ -331,11 +391,22 @@ class VehicleLink:
         self._clock_ref: tuple[float, float] | None = None
         self._seen_hold = False
         self._closed = threading.Event()
-        self.link = Link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, signing_key=signing_key,
-                         on_frame=self._on_frame, peer_system=target_system, decode_ids=DECODED_IDS, bind_on_heartbeat=True)
+        self.link = Link(
+            url,
+            source_system=GCS_SYSID,
+            source_component=GCS_COMPID,
+            signing_key=signing_key,
+            on_frame=self._on_frame,
+            peer_system=target_system,
+            decode_ids=DECODED_IDS,
+            bind_on_heartbeat=True,
+        )
         if self.link.receive_buffer < 256 * 1024:
-            log.warning("UDP receive buffer is only %d bytes (net.core.rmem_max): telemetry arriving during a "
-                        "long solve may be dropped", self.link.receive_buffer)
+            log.warning(
+                "UDP receive buffer is only %d bytes (net.core.rmem_max): telemetry arriving during a "
+                "long solve may be dropped",
+                self.link.receive_buffer,
+            )
         self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="gcs-heartbeat", daemon=True)
         self._hb_thread.start()
 
@@ -448,10 +519,16 @@ class VehicleLink:
             new, self._foreign_reported = n - self._foreign_reported, n
             who = f"{s.last_refused[0]}:{s.last_refused[1]}" if s.last_refused is not None else "unknown"
             sec = self.security_stats
-            self.event("link", f"dropped {new} frames not from the bound vehicle or not signed by it (last from {who}; "
-                               f"{sec['rx_dropped_foreign']} foreign and {sec['rx_bad_signature']} bad signatures so far)",
-                       "warning", dropped=new, rx_dropped_foreign=sec["rx_dropped_foreign"],
-                       rx_bad_signature=sec["rx_bad_signature"], sender=who)
+            self.event(
+                "link",
+                f"dropped {new} frames not from the bound vehicle or not signed by it (last from {who}; "
+                f"{sec['rx_dropped_foreign']} foreign and {sec['rx_bad_signature']} bad signatures so far)",
+                "warning",
+                dropped=new,
+                rx_dropped_foreign=sec["rx_dropped_foreign"],
+                rx_bad_signature=sec["rx_bad_signature"],
+                sender=who,
+            )
 
     def refusals(self) -> dict[str, int]:
         """:attr:`security_stats`, after recording a last ``link`` event with the frames refused
@@ -466,9 +543,13 @@ class VehicleLink:
         or unsigned frames (``rx_bad_signature``), states outside the envelope or out of reach
         (``states_rejected``, ``state_jumps``), vehicle re-bindings (``rebinds``)."""
         s = self.link.stats
-        return {"rx_dropped_foreign": s.rx_dropped_foreign + s.rx_foreign + s.rx_before_bind,
-                "rx_bad_signature": s.rx_bad_signature + s.rx_unsigned,
-                "states_rejected": self.states_rejected, "state_jumps": self.state_jumps, "rebinds": s.rebinds}
+        return {
+            "rx_dropped_foreign": s.rx_dropped_foreign + s.rx_foreign + s.rx_before_bind,
+            "rx_bad_signature": s.rx_bad_signature + s.rx_unsigned,
+            "states_rejected": self.states_rejected,
+            "state_jumps": self.state_jumps,
+            "rebinds": s.rebinds,
+        }
 
     def _handle_checked(self, m: Any) -> None:
         """Handle one decoded message; one whose content cannot be converted (absurd values)
@@ -514,7 +595,9 @@ class VehicleLink:
             return self.link.send(msg)
 
     def _send_heartbeat(self) -> None:
-        self.send(self.link.mav.heartbeat_encode(hale.MAV_TYPE_GCS, hale.MAV_AUTOPILOT_INVALID, 0, 0, hale.MAV_STATE_ACTIVE))
+        self.send(
+            self.link.mav.heartbeat_encode(hale.MAV_TYPE_GCS, hale.MAV_AUTOPILOT_INVALID, 0, 0, hale.MAV_STATE_ACTIVE)
+        )
 
     def _handle(self, m: Any) -> None:
         mid = m.get_msgId()
@@ -549,8 +632,12 @@ class VehicleLink:
                 self.heartbeat_wall = time.monotonic()
                 self._cv.notify_all()
             if old is not None and old.custom_mode != m.custom_mode:
-                self.event("mode", f"mode {MODE_NAMES.get(old.custom_mode, old.custom_mode)} -> {MODE_NAMES.get(m.custom_mode, m.custom_mode)}",
-                           "warning" if m.custom_mode != MODE_NUMBERS["GUIDED"] else "info")
+                self.event(
+                    "mode",
+                    f"mode {MODE_NAMES.get(old.custom_mode, old.custom_mode)} -> "
+                    f"{MODE_NAMES.get(m.custom_mode, m.custom_mode)}",
+                    "warning" if m.custom_mode != MODE_NUMBERS["GUIDED"] else "info",
+                )
         elif mid == hale.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             with self._cv:
                 ref = self.state
@@ -568,7 +655,13 @@ class VehicleLink:
             text = text.rstrip("\x00")
             with self._cv:
                 self._statustext.append(text)
-            sev = "error" if m.severity <= hale.MAV_SEVERITY_ERROR else "warning" if m.severity <= hale.MAV_SEVERITY_WARNING else "info"
+            sev = (
+                "error"
+                if m.severity <= hale.MAV_SEVERITY_ERROR
+                else "warning"
+                if m.severity <= hale.MAV_SEVERITY_WARNING
+                else "info"
+            )
             self.event("statustext", text, sev, mav_severity=int(m.severity))
         elif mid == hale.MAVLINK_MSG_ID_PARAM_VALUE:
             name = m.param_id if isinstance(m.param_id, str) else bytes(m.param_id).decode("ascii", "replace")
@@ -600,7 +693,9 @@ class VehicleLink:
                 raise
             self._jump_run = []
             self.state_reanchors += 1
-            self.event("link", f"vehicle state taken as continuous again after {REANCHOR_AFTER} consecutive jumps", "warning")
+            self.event(
+                "link", f"vehicle state taken as continuous again after {REANCHOR_AFTER} consecutive jumps", "warning"
+            )
             return
         self._jump_run = []
 
@@ -608,7 +703,11 @@ class VehicleLink:
         if st.time_boot + 1e-6 < prev.time_boot:
             with self._cv:
                 self._restarts += 1
-            self.event("vehicle-restart", f"vehicle restarted (boot time {prev.time_boot:.1f} s -> {st.time_boot:.1f} s)", "warning")
+            self.event(
+                "vehicle-restart",
+                f"vehicle restarted (boot time {prev.time_boot:.1f} s -> {st.time_boot:.1f} s)",
+                "warning",
+            )
         elif st.t < prev.t - 1e-6 or (st.t - prev.t) - (st.time_boot - prev.time_boot) > 1.0:
             with self._cv:
                 self._jumps += 1
@@ -652,6 +751,7 @@ class VehicleLink:
 
     def wait_state(self, after: float | None = None, timeout_s: float = 30.0) -> VehicleState:
         """The first HALE_STATE with vehicle time >= ``after`` (any, if None)."""
+
         def ok() -> bool:
             return self.state is not None and (after is None or self.state.t >= after - 1e-6)
 
@@ -705,7 +805,9 @@ class VehicleLink:
 
     def set_mode(self, name: str) -> None:
         """Command an ArduPlane mode by name (GUIDED, LOITER)."""
-        self.command_long(hale.MAV_CMD_DO_SET_MODE, float(hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MODE_NUMBERS[name]))
+        self.command_long(
+            hale.MAV_CMD_DO_SET_MODE, float(hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MODE_NUMBERS[name])
+        )
 
     def send_forecast(self, summary: dict[str, Any]) -> bool:
         """Uplink a night forecast for the vehicle to show to stock ground stations
@@ -741,7 +843,11 @@ class VehicleLink:
         self._param_count = -1
         self.send(self.link.mav.param_request_list_encode(*self.target))
         try:
-            self.wait_for(lambda: self._param_count >= 0 and len(self.params) >= self._param_count, timeout_s, "the parameter list")
+            self.wait_for(
+                lambda: self._param_count >= 0 and len(self.params) >= self._param_count,
+                timeout_s,
+                "the parameter list",
+            )
         except LinkTimeout:
             self.event("link", f"parameter list incomplete: {len(self.params)} of {self._param_count}", "warning")
         try:  # /params is recorded at a vehicle time: the first state may still be on its way
@@ -813,10 +919,18 @@ class VehicleLink:
 
         for rnd in range(1, max_rounds + 1):
             try:
-                self.wait_for(lambda: pid in self._acks or self._flies(pid), ack_timeout_s, f"the acknowledgement of plan {pid}")
+                self.wait_for(
+                    lambda: pid in self._acks or self._flies(pid), ack_timeout_s, f"the acknowledgement of plan {pid}"
+                )
             except LinkTimeout:
                 # the last chunk makes the vehicle report what is missing (or accept)
-                self.event("chunk-resent", f"plan {pid}: no acknowledgement, resending chunk {n - 1}", "warning", plan_id=pid, chunks=[n - 1])
+                self.event(
+                    "chunk-resent",
+                    f"plan {pid}: no acknowledgement, resending chunk {n - 1}",
+                    "warning",
+                    plan_id=pid,
+                    chunks=[n - 1],
+                )
                 self._send_chunks(up, [n - 1], rnd)
                 continue
             with self._cv:

@@ -42,24 +42,31 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
-from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE, STATE
-from sitl_aircraft.mission import Station, TimingGrid
-from sitl_aircraft.params import AircraftParams
-from sitl_aircraft.plan import PLAN_ID_MODULUS, next_plan_id, plan_id_newer
-from sitl_aircraft.sun import SunTable
-from sitl_aircraft.trajectory import Trajectory
-
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.forecast.in_loop import LoopForecaster
 from gcs_planner.forecast.model import planner_of_run
 from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError
-from gcs_planner.run_settings import LoopConfig
-from gcs_planner.seams import PlannerLink, RecordSink
+from gcs_planner.log.topics import (
+    FORECAST_TOPIC,
+    PLAN_TOPIC,
+    SOLVE_TOPIC,
+    ForecastRecord,
+    PlanRecord,
+    SolveRecord,
+    VehicleState,
+)
+from gcs_planner.log.writer import RecorderError, RecorderStoppedError
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
-from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
-from gcs_planner.log.topics import FORECAST_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, ForecastRecord, PlanRecord, SolveRecord, VehicleState
+from gcs_planner.run_settings import LoopConfig
+from gcs_planner.seams import PlannerLink, RecordSink
+from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
+from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE, STATE
+from sitl_aircraft.mission import Station
+from sitl_aircraft.params import AircraftParams
+from sitl_aircraft.plan import PLAN_ID_MODULUS, next_plan_id, plan_id_newer
+from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trajectory import Trajectory
 
 __all__ = ["LoopConfig", "LoopResult", "PlannerLoop", "StatePredictor"]
 
@@ -100,8 +107,12 @@ class LoopResult:
     stalls: int = 0  # waits in which the (live) vehicle did not reach the plan's start: re-planned from its time
     aborted: str | None = None  # why the loop ended early with a live vehicle (it stopped taking plans)
     breaches: int = 0  # station-keeping breaches (station radius, altitude band) the vehicle counted during the run
-    battery_empty: float | None = None  # vehicle time (UNIX s) of the first state with an empty battery; then a best-effort glide
-    station_lost: float | None = None  # vehicle time (UNIX s) from when the station was not held (PlannerLoop._watch_station)
+    battery_empty: float | None = (
+        None  # vehicle time (UNIX s) of the first state with an empty battery; then a best-effort glide
+    )
+    station_lost: float | None = (
+        None  # vehicle time (UNIX s) from when the station was not held (PlannerLoop._watch_station)
+    )
     station_lost_reason: str | None = None  # why, one line
 
 
@@ -110,7 +121,9 @@ class StatePredictor:
     limits, :class:`sitl_aircraft.integrator.ClosedLoop`) along the plans sent, to predict
     where the vehicle will be at the start of the next plan (1 s RK4 steps)."""
 
-    def __init__(self, params: AircraftParams, sun: SunTable, rates: RateLimits | None = None, wind: Any = None) -> None:
+    def __init__(
+        self, params: AircraftParams, sun: SunTable, rates: RateLimits | None = None, wind: Any = None
+    ) -> None:
         self.sun = sun
         self.wind = wind  # the wind field the planner knows (sitl_aircraft.wind.WindField; None: calm)
         self.loop = ClosedLoop(params, 1.0, rates or DEFAULT_RATES)
@@ -171,23 +184,39 @@ class PlannerLoop:
         self.faults = faults  # test hook
         self.progress = progress
         self.predictor = StatePredictor(params, sun, wind=planner.wind)
-        self.orbit = BaselinePlanner(params, "orbit", sun, grid=config.grid, station=station) if planner.name != "orbit" else planner
+        self.orbit = (
+            BaselinePlanner(params, "orbit", sun, grid=config.grid, station=station)
+            if planner.name != "orbit"
+            else planner
+        )
         self.result = LoopResult()
         self._plan_id = 0
         self._prev: PlannerOutput | None = None
         self._n_solves = 0
         self._t_end = math.inf  # end of the run (vehicle time): the last plan is due there
-        self.forecaster = LoopForecaster(params, station or Station.of(params), config.forecast_period_s, config.reserve_soc,
-                                         planner=planner_of_run(planner.name), wind=self.wind)
+        self.forecaster = LoopForecaster(
+            params,
+            station or Station.of(params),
+            config.forecast_period_s,
+            config.reserve_soc,
+            planner=planner_of_run(planner.name),
+            wind=self.wind,
+        )
         self.on_forecast = on_forecast
         self._survives: bool | None = None
         self._fallback_due: float | None = None  # next_due of the last fallback plan uplinked
         self._own_loiter = False  # this ground station commanded LOITER and has not sent GUIDED since
         self._breach_last: int | None = None  # the vehicle's breach counter at the latest state looked at
         self.station = station or Station.of(params)
-        self._outside_since: float | None = None  # vehicle time of the first state of the stretch beyond the hard radius
-        self._wind_checked: float | None = None  # vehicle time up to which the known wind was looked at (_watch_station)
-        self._wait_s = config.state_timeout_wall  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
+        self._outside_since: float | None = (
+            None  # vehicle time of the first state of the stretch beyond the hard radius
+        )
+        self._wind_checked: float | None = (
+            None  # vehicle time up to which the known wind was looked at (_watch_station)
+        )
+        self._wait_s = (
+            config.state_timeout_wall
+        )  # wall seconds a wait for the vehicle may take (run: agreed with LS_GRACE)
         self._drained = -math.inf
         self.drains = 0  # link drains during planner calls (while the solver works or on the thread)
         if planner.set_iteration_hook is not None and link.drains_while_solving:
@@ -249,15 +278,26 @@ class PlannerLoop:
             except OSError as exc:  # a link that cannot send now: the next forecast tries again
                 log.warning("forecast not uplinked: %s", exc)
             if not rec.survives and self._survives is not False:
-                text = (f"FORECAST: the battery does not last through the night (margin {rec.margin_MJ:+.2f} MJ, "
-                        f"lowest {rec.E_min_MJ:.2f} MJ at {rec.t_min_utc}, state machine)")
-                self.link.event("forecast", text, "warning", t=t, margin_MJ=rec.margin_MJ)  # logged as a warning line too
+                text = (
+                    f"FORECAST: the battery does not last through the night (margin {rec.margin_MJ:+.2f} MJ, "
+                    f"lowest {rec.E_min_MJ:.2f} MJ at {rec.t_min_utc}, state machine)"
+                )
+                self.link.event(
+                    "forecast", text, "warning", t=t, margin_MJ=rec.margin_MJ
+                )  # logged as a warning line too
             elif rec.survives and self._survives is False:
-                self.link.event("forecast", f"FORECAST: the battery lasts through the night again (margin {rec.margin_MJ:+.2f} MJ)", "info", t=t)
+                self.link.event(
+                    "forecast",
+                    f"FORECAST: the battery lasts through the night again (margin {rec.margin_MJ:+.2f} MJ)",
+                    "info",
+                    t=t,
+                )
             self._survives = rec.survives
 
     # -- one planning step with the failure policy ----------------------------------------------
-    def _call(self, fn: Callable[..., PlannerOutput], x0: np.ndarray, u_prev: np.ndarray, t0: float, inject: bool) -> PlannerOutput | None:
+    def _call(
+        self, fn: Callable[..., PlannerOutput], x0: np.ndarray, u_prev: np.ndarray, t0: float, inject: bool
+    ) -> PlannerOutput | None:
         if inject:
             return PlannerOutput.failed("injected failure")
         try:
@@ -278,11 +318,23 @@ class PlannerLoop:
         inject = idx in self.faults.fail_solves
         tic = time.perf_counter()
         attempts, policy = 1, "warm"
-        if self.result.battery_empty is not None:  # nothing to optimise without energy: the orbit plan, flown as a glide
+        if (
+            self.result.battery_empty is not None
+        ):  # nothing to optimise without energy: the orbit plan, flown as a glide
             out = self.orbit.plan(x0, u_prev, t0)
-            rec = SolveRecord(plan_id=self._plan_id_for(t0), planner="glide", t_start=t0, success=False, status="battery empty -> glide",
-                              iterations=int(out.iterations), solve_s=float(out.solve_s), total_s=time.perf_counter() - tic,
-                              attempts=1, policy="glide", objective=float(out.objective))
+            rec = SolveRecord(
+                plan_id=self._plan_id_for(t0),
+                planner="glide",
+                t_start=t0,
+                success=False,
+                status="battery empty -> glide",
+                iterations=int(out.iterations),
+                solve_s=float(out.solve_s),
+                total_s=time.perf_counter() - tic,
+                attempts=1,
+                policy="glide",
+                objective=float(out.objective),
+            )
             return out, rec
         out = self._call(self.planner.plan, x0, u_prev, t0, inject)
         first_status = out.status if out is not None else "none"
@@ -292,18 +344,33 @@ class PlannerLoop:
         if out is None or not out.success:
             prev = self._prev.trajectory if self._prev is not None else None
             if prev is not None and prev.t_end - t0 >= self.cfg.grid.shift_s:
-                tail = PlannerOutput(trajectory=prev.tail(t0), success=True, status="previous-tail", objective=self._prev.objective)
+                tail = PlannerOutput(
+                    trajectory=prev.tail(t0), success=True, status="previous-tail", objective=self._prev.objective
+                )
                 attempts, policy, out = attempts + 1, "previous-tail", tail
             else:
                 attempts, policy = attempts + 1, "orbit"
                 out = self.orbit.plan(x0, u_prev, t0)
         if policy != "warm":
-            self.link.event("solver-failure", f"{self.planner.name} at t0={t0:.0f}: {first_status}; flying {policy}", "warning", t=t0, policy=policy)
+            self.link.event(
+                "solver-failure",
+                f"{self.planner.name} at t0={t0:.0f}: {first_status}; flying {policy}",
+                "warning",
+                t=t0,
+                policy=policy,
+            )
         rec = SolveRecord(
-            plan_id=self._plan_id_for(t0), planner=self.planner.name if policy in ("warm", "cold-retry") else policy,
-            t_start=t0, success=policy == "warm", status=first_status if policy == "warm" else f"{first_status} -> {policy}",
-            iterations=int(out.iterations), solve_s=float(out.solve_s), total_s=time.perf_counter() - tic,
-            attempts=attempts, policy=policy, objective=float(out.objective),
+            plan_id=self._plan_id_for(t0),
+            planner=self.planner.name if policy in ("warm", "cold-retry") else policy,
+            t_start=t0,
+            success=policy == "warm",
+            status=first_status if policy == "warm" else f"{first_status} -> {policy}",
+            iterations=int(out.iterations),
+            solve_s=float(out.solve_s),
+            total_s=time.perf_counter() - tic,
+            attempts=attempts,
+            policy=policy,
+            objective=float(out.objective),
         )
         if policy in ("warm", "cold-retry"):
             self._prev = out
@@ -334,7 +401,9 @@ class PlannerLoop:
         ctrl[:, CONTROL.T] = np.clip(ctrl[:, CONTROL.T], lim.thrust_min, lim.thrust_max)
         ctrl[:, CONTROL.alpha] = np.clip(ctrl[:, CONTROL.alpha], lim.alpha_min, lim.alpha_max)
         ctrl[:, CONTROL.bank] = np.clip(ctrl[:, CONTROL.bank], -lim.bank_max, lim.bank_max)
-        return out.trajectory.replace(plan_id=self._plan_id, next_due=min(t0 + self.cfg.grid.shift_s, self._t_end), controls=ctrl)
+        return out.trajectory.replace(
+            plan_id=self._plan_id, next_due=min(t0 + self.cfg.grid.shift_s, self._t_end), controls=ctrl
+        )
 
     def _record_plan(self, plan: Trajectory, out: PlannerOutput, name: str) -> None:
         """Record the plan as the vehicle received it (the wire's float32 guidance), with the
@@ -402,7 +471,9 @@ class PlannerLoop:
             return plan
         self.link.event("plan-rejected", f"orbit fallback refused too ({err}); commanding LOITER", "error", t=t0)
         self.link.set_mode("LOITER")
-        self._own_loiter = True  # this ground station's LOITER, not the operator's: undone by the next plan it gets through
+        self._own_loiter = (
+            True  # this ground station's LOITER, not the operator's: undone by the next plan it gets through
+        )
         return None
 
     def _plan_through(self) -> None:
@@ -413,8 +484,12 @@ class PlannerLoop:
             self._own_loiter = False
             self.link.set_mode("GUIDED")
             st = self.link.state
-            self.link.event("mode", "a plan got through after this ground station's LOITER: commanding GUIDED", "warning",
-                            t=st.t if st is not None else None)
+            self.link.event(
+                "mode",
+                "a plan got through after this ground station's LOITER: commanding GUIDED",
+                "warning",
+                t=st.t if st is not None else None,
+            )
 
     # -- the loop --------------------------------------------------------------------------------
     def _confirm(self, pending: tuple, plans: list[Trajectory], quiet: bool = False) -> bool:
@@ -453,8 +528,11 @@ class PlannerLoop:
         the vehicle is gone."""
         link = self.link
         try:
-            link.wait_for(lambda: link.discontinuities != epoch or (link.state is not None and link.state.t >= t - 1e-6),
-                          self._wait_s, f"vehicle time {t:.0f}")
+            link.wait_for(
+                lambda: link.discontinuities != epoch or (link.state is not None and link.state.t >= t - 1e-6),
+                self._wait_s,
+                f"vehicle time {t:.0f}",
+            )
             return True
         except LinkTimeout:
             heard = link.heartbeat_wall
@@ -468,8 +546,14 @@ class PlannerLoop:
         if st is None or not st.battery_empty or self.result.battery_empty is not None:
             return
         self.result.battery_empty = st.t
-        self.link.event("battery-empty", f"the battery is empty at h {st.h:.0f} m: flying a best-effort glide (the orbit plan, "
-                        "the vehicle's altitude band relaxed to the ground) to the end of the run", "error", t=st.t, h=st.h)
+        self.link.event(
+            "battery-empty",
+            f"the battery is empty at h {st.h:.0f} m: flying a best-effort glide (the orbit plan, "
+            "the vehicle's altitude band relaxed to the ground) to the end of the run",
+            "error",
+            t=st.t,
+            h=st.h,
+        )
 
     def _watch_breaches(self, st: VehicleState | None) -> None:
         """Count the station-keeping breaches the vehicle reports (its HALE_STATE counters, from the
@@ -486,9 +570,16 @@ class PlannerLoop:
             self._breach_last = st.breaches
             self.result.breaches += new
             r = math.hypot(st.x, st.y)
-            self.link.event("breach", f"the vehicle left its station radius or altitude band {new} more time(s), "
-                            f"{self.result.breaches} in this run (now h {st.h:.0f} m, {r:.0f} m from the centre)", "error",
-                            t=st.t, breaches=self.result.breaches, h=st.h, r=r)
+            self.link.event(
+                "breach",
+                f"the vehicle left its station radius or altitude band {new} more time(s), "
+                f"{self.result.breaches} in this run (now h {st.h:.0f} m, {r:.0f} m from the centre)",
+                "error",
+                t=st.t,
+                breaches=self.result.breaches,
+                h=st.h,
+                r=r,
+            )
 
     def _watch_station(self, st: VehicleState | None) -> bool:
         """Whether the station can still be held; False ends the run.  With a wind the ground
@@ -524,7 +615,9 @@ class PlannerLoop:
         self.result.station_lost_reason = env.describe_excess(speed[k], self.station.radius_hard)
         when = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(round(float(ts[k]))))
         self.result.aborted = f"station lost from {when} (the known wind): {self.result.station_lost_reason}"
-        self.link.event("station", self.result.aborted, "error", t=st.t, h=st.h, r=math.hypot(st.x, st.y), t_lost=float(ts[k]))
+        self.link.event(
+            "station", self.result.aborted, "error", t=st.t, h=st.h, r=math.hypot(st.x, st.y), t_lost=float(ts[k])
+        )
         return False
 
     def _station_at_end(self, st: VehicleState | None) -> None:
@@ -535,8 +628,10 @@ class PlannerLoop:
         r = math.hypot(st.x, st.y)
         if r > self.station.radius_hard:
             self.result.station_lost = self._outside_since if self._outside_since is not None else st.t
-            self.result.station_lost_reason = (f"the vehicle ended the run {r:.0f} m from the centre, beyond the hard radius "
-                                               f"{self.station.radius_hard:.0f} m")
+            self.result.station_lost_reason = (
+                f"the vehicle ended the run {r:.0f} m from the centre, beyond the hard radius "
+                f"{self.station.radius_hard:.0f} m"
+            )
 
     def _agree_grace(self) -> None:
         """Lockstep: wait for the vehicle at most half its LS_GRACE (read from its parameters),
@@ -546,8 +641,14 @@ class PlannerLoop:
         self._wait_s = self.cfg.state_timeout_wall
         if self.cfg.lockstep and grace is not None and math.isfinite(grace) and grace > 0:
             self._wait_s = max(0.05, min(self.cfg.state_timeout_wall, 0.5 * float(grace)))
-            self.link.event("link", f"lockstep: waiting at most {self._wait_s:.1f} s wall for the vehicle (half its LS_GRACE "
-                            f"{grace:.1f} s)", "info", wait_s=self._wait_s, ls_grace=float(grace))
+            self.link.event(
+                "link",
+                f"lockstep: waiting at most {self._wait_s:.1f} s wall for the vehicle (half its LS_GRACE "
+                f"{grace:.1f} s)",
+                "info",
+                wait_s=self._wait_s,
+                ls_grace=float(grace),
+            )
 
     def _loiter_plan(self, st: VehicleState) -> list[Trajectory]:
         """What a paced vehicle flies until the first plan starts (its orbit, as the orbit
@@ -604,13 +705,16 @@ class PlannerLoop:
                 out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             plan = self._to_plan(out, t_k)
             pending = (self.link.start_plan(plan), out, rec.planner, x_pred, u_prev)
-            self._plan_through()  # after its own LOITER: GUIDED right behind the plan, so the vehicle flies it to t_k and on
+            # after its own LOITER: GUIDED right behind the plan, so the vehicle flies it to t_k and on
+            self._plan_through()
             self.result.solves.append(rec)
             self._write(SOLVE_TOPIC, rec.as_dict(), t_k)
             plans = (plans + [plan])[-3:]  # assumed accepted; confirmed before the next uplink
             # the next plan's first move is limited against what this plan would fly next (the
             # control from the hand-over on, which is also the warm start's first control)
-            u_prev = plan.controls[min(int(round(cfg.grid.shift_s / plan.dt)), plan.n_intervals - 1), CONTROL.guidance].copy()
+            u_prev = plan.controls[
+                min(int(round(cfg.grid.shift_s / plan.dt)), plan.n_intervals - 1), CONTROL.guidance
+            ].copy()
             t_next = t_k + cfg.grid.shift_s
             # lockstep: the vehicle runs ahead to the next plan's due time; let it start this
             # plan before planning the next, so the loop is never more than one plan ahead.
@@ -623,16 +727,20 @@ class PlannerLoop:
                 break
             late = latest.t > t_next - (0.0 if cfg.lockstep else cfg.min_lead_s) + 1e-6
             if reached:
-                if latest.t > stuck_t + 1e-6:  # its clock moved on: not a wedge (a wait for the time it holds at is no progress)
+                if (
+                    latest.t > stuck_t + 1e-6
+                ):  # its clock moved on: not a wedge (a wait for the time it holds at is no progress)
                     stalls = 0
             else:
                 self.result.stalls += 1
                 stalls += 1
                 stuck_t = latest.t
                 if stalls > MAX_STALLS:
-                    self.result.aborted = (f"wedged: the vehicle's clock stayed at {latest.t:.0f} (mode {latest.mode}"
-                                           f"{', holding' if latest.holding else ''}) through {stalls} waits of {self._wait_s:.0f} s "
-                                           "for a plan's start")
+                    self.result.aborted = (
+                        f"wedged: the vehicle's clock stayed at {latest.t:.0f} (mode {latest.mode}"
+                        f"{', holding' if latest.holding else ''}) through {stalls} waits of {self._wait_s:.0f} s "
+                        "for a plan's start"
+                    )
                     self.link.event("link", self.result.aborted, "error", t=latest.t)
                     break
             if cfg.lockstep:
@@ -647,8 +755,13 @@ class PlannerLoop:
                 # the vehicle restarted or its clock jumped (plans for the old timeline are
                 # void), we fell behind it, or it did not get to the plan's start (a plan lost
                 # on the way, whatever its ack said): re-plan from its time
-                what = ("vehicle restart or clock jump" if self.link.discontinuities != epoch else "planner late" if reached
-                        else f"vehicle held at {latest.t:.0f} short of {t_k:.0f}")
+                what = (
+                    "vehicle restart or clock jump"
+                    if self.link.discontinuities != epoch
+                    else "planner late"
+                    if reached
+                    else f"vehicle held at {latest.t:.0f} short of {t_k:.0f}"
+                )
                 epoch = self.link.discontinuities
                 st = latest
                 if not reached:
@@ -660,7 +773,9 @@ class PlannerLoop:
                     st = self.link.wait_state(timeout_s=cfg.state_timeout_wall)
                 t_next = self._first_start(st)
                 self._prev = None
-                self.link.event("resync", f"{what}: new plan schedule from vehicle time {t_next:.0f}", "warning", t=st.t)
+                self.link.event(
+                    "resync", f"{what}: new plan schedule from vehicle time {t_next:.0f}", "warning", t=st.t
+                )
             x_pred = self.predictor.predict(st, t_next, plans)
             self._forecast(st)
             if self.progress is not None:

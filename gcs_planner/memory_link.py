@@ -44,6 +44,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from gcs_planner.link import MODE_NUMBERS, LinkTimeout, PlanUplinkError, StateHistory, UplinkReport
+from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 from sitl_aircraft.autopilot import MODE_GUIDED, MODE_NAMES, Autopilot
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
 from sitl_aircraft.layout import AUGMENTED, AUX
@@ -55,9 +57,6 @@ from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver, initial_state
 from sitl_aircraft.vehicle import VehicleConfig
 from sitl_aircraft.vehicle.physics import augmented_state, battery_change, monitor_segment, trim_aux
-
-from gcs_planner.link import MODE_NUMBERS, LinkTimeout, PlanUplinkError, StateHistory, UplinkReport
-from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 
 __all__ = ["MemoryVehicle", "MemoryLink", "MemoryUplink", "MemoryRecorder"]
 
@@ -166,10 +165,17 @@ class MemoryVehicle:
         boot_ms = np.rint(kk * self.dt * 1000.0).astype(np.int64) & 0xFFFFFFFF
         A = AUGMENTED
         wire32 = {  # the VehicleState fields HALE_STATE carries as float32
-            "V": xs[A.V], "gamma": xs[A.gamma], "psi": np.mod(xs[A.psi], _TWO_PI),
-            "p_solar": aux[AUX.p_solar], "p_required": aux[AUX.p_required], "p_battery": aux[AUX.p_battery],
-            "p_curtailed": aux[AUX.p_curtailed], "mu": aux[AUX.mu], "thrust": aux[AUX.thrust],
-            "alpha": xs[A.alpha_cmd], "bank": xs[A.bank_cmd],
+            "V": xs[A.V],
+            "gamma": xs[A.gamma],
+            "psi": np.mod(xs[A.psi], _TWO_PI),
+            "p_solar": aux[AUX.p_solar],
+            "p_required": aux[AUX.p_required],
+            "p_battery": aux[AUX.p_battery],
+            "p_curtailed": aux[AUX.p_curtailed],
+            "mu": aux[AUX.mu],
+            "thrust": aux[AUX.thrust],
+            "alpha": xs[A.alpha_cmd],
+            "bank": xs[A.bank_cmd],
         }
         wire64 = {"x": xs[A.x], "y": xs[A.y], "h": xs[A.h], "E": xs[A.E]}  # and as float64
         small = np.vstack(list(wire32.values()))
@@ -181,10 +187,18 @@ class MemoryVehicle:
         breaches = ap.breach.radius_count + ap.breach.altitude_count
         out = []
         for j, (tu, bm) in enumerate(zip(t_us.tolist(), boot_ms.tolist())):
-            out.append(VehicleState(
-                t=tu * 1e-6, **dict(zip(names, values[j])), mode=mode, plan_id=ap.flying_plan_id,
-                battery_empty=self.battery_empty, holding=holding, breaches=breaches, time_boot=bm * 1e-3,
-            ))
+            out.append(
+                VehicleState(
+                    t=tu * 1e-6,
+                    **dict(zip(names, values[j])),
+                    mode=mode,
+                    plan_id=ap.flying_plan_id,
+                    battery_empty=self.battery_empty,
+                    holding=holding,
+                    breaches=breaches,
+                    time_boot=bm * 1e-3,
+                )
+            )
         return out
 
     def _texts(self, events: list[tuple[int, str]]) -> None:
@@ -201,8 +215,14 @@ class MemoryVehicle:
             plan = plan.on_wire()  # as the vehicle reassembles it from HALE_PLAN_CHUNK
         now = self.t
         try:
-            validate_plan(plan, self.p, now, max_age_s=self.plan_max_age, max_duration_s=self.plan_max_duration,
-                          glide=self.battery_empty)  # an empty battery: the band relaxed to the ground, as on the SITL
+            validate_plan(
+                plan,
+                self.p,
+                now,
+                max_age_s=self.plan_max_age,
+                max_duration_s=self.plan_max_duration,
+                glide=self.battery_empty,
+            )  # an empty battery: the band relaxed to the ground, as on the SITL
         except PlanRejected as rej:
             name = PlanResult.name(rej.reason)
             self.plans_rejected[name] = self.plans_rejected.get(name, 0) + 1
@@ -235,13 +255,17 @@ class MemoryVehicle:
         reaching the hold, one more state with the hold flag is sent (as the SITL does)."""
         k0 = self.k
         while self.k < self.n_steps:
-            self._texts(self.ap.update(self.t, float(self.xa[AUGMENTED.h]), gcs_lost=False, plan_timeout=self.plan_timeout))
+            self._texts(
+                self.ap.update(self.t, float(self.xa[AUGMENTED.h]), gcs_lost=False, plan_timeout=self.plan_timeout)
+            )
             n = min(self.hold_steps(), self.n_steps - self.k, MAX_SEGMENT)
             if n <= 0:
                 if not self.holding:
                     self.holding = True
                     kk = np.array([float(self.k)])
-                    self.outbox.append(("state", self._flags_state(kk, self.xa[:, None], self.aux_last[:, None], True)[0]))
+                    self.outbox.append(
+                        ("state", self._flags_state(kk, self.xa[:, None], self.aux_last[:, None], True)[0])
+                    )
                 break
             self.holding = False
             self._fly(n)
@@ -359,8 +383,12 @@ class MemoryLink:
             else:
                 _, sev, text = item
                 self._statustext.append(text)
-                self.event("statustext", text, "error" if sev <= 3 else "warning" if sev <= 4 else "info",
-                           mav_severity=int(sev))
+                self.event(
+                    "statustext",
+                    text,
+                    "error" if sev <= 3 else "warning" if sev <= 4 else "info",
+                    mav_severity=int(sev),
+                )
         return len(box)
 
     def pump(self, timeout: float = 0.0, max_frames: int = 5000) -> int:
@@ -385,8 +413,11 @@ class MemoryLink:
 
     def wait_state(self, after: float | None = None, timeout_s: float = 30.0) -> VehicleState:
         """The first state with vehicle time >= ``after`` (the newest, if None)."""
-        self.wait_for(lambda: self.state is not None and (after is None or self.state.t >= after - 1e-6), timeout_s,
-                      "vehicle state" + (f" at t >= {after:.1f}" if after is not None else ""))
+        self.wait_for(
+            lambda: self.state is not None and (after is None or self.state.t >= after - 1e-6),
+            timeout_s,
+            "vehicle state" + (f" at t >= {after:.1f}" if after is not None else ""),
+        )
         assert self.state is not None
         return self.state
 

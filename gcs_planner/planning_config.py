@@ -24,10 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from gcs_planner.nmpc.config import NmpcConfig, nmpc_config_from_dict
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams, ConfigError, build_config, read_toml_file
-
-from gcs_planner.nmpc.config import NmpcConfig, nmpc_config_from_dict
 
 __all__ = ["StationOverride", "PlanningConfig", "planning_config_from_dict", "load_planning_config"]
 
@@ -36,8 +35,17 @@ __all__ = ["StationOverride", "PlanningConfig", "planning_config_from_dict", "lo
 class StationOverride:
     """A mission's station radii; 0 keeps the aircraft's (``limits.station_radius*``)."""
 
-    radius: float = field(default=0.0, metadata={"range": (0.0, 1e6), "doc": "soft station radius; 0: the aircraft's", "unit": "m"})
-    radius_hard: float = field(default=0.0, metadata={"range": (0.0, 1e6), "doc": "hard station radius; 0: the aircraft's margin above radius", "unit": "m"})
+    radius: float = field(
+        default=0.0, metadata={"range": (0.0, 1e6), "doc": "soft station radius; 0: the aircraft's", "unit": "m"}
+    )
+    radius_hard: float = field(
+        default=0.0,
+        metadata={
+            "range": (0.0, 1e6),
+            "doc": "hard station radius; 0: the aircraft's margin above radius",
+            "unit": "m",
+        },
+    )
 
     def resolve(self, params: AircraftParams) -> Station:
         """The station flown with the aircraft ``params``: its limits, these radii where set."""

@@ -13,10 +13,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gcs_planner.planning_config import StationOverride
 from sitl_aircraft.mission import SEASONS, TimingGrid, parse_date, parse_start, start_utc, utc_iso
 from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, apply_overrides, load_params
-
-from gcs_planner.planning_config import StationOverride
 
 __all__ = ["LoopConfig", "MAX_HOURS", "RehearsalConfig", "START_POSITIONS"]
 
@@ -38,25 +37,38 @@ class RehearsalConfig:
     vehicle_args: tuple[str, ...] = ()
     progress: bool = True
     mcap_name: str | None = None
-    vehicle_config: str | None = None  # the vehicle's TOML (failsafe, telemetry, disturbances...); aircraft and fence set here
-    wind: str | None = None  # the truth's wind field (sitl_aircraft.wind.parse_wind), over the vehicle TOML's; the NMPC knows it
+    vehicle_config: str | None = (
+        None  # the vehicle's TOML (failsafe, telemetry, disturbances...); aircraft and fence set here
+    )
+    wind: str | None = (
+        None  # the truth's wind field (sitl_aircraft.wind.parse_wind), over the vehicle TOML's; the NMPC knows it
+    )
     hide_wind: bool = False  # the planner flies calm whatever the truth's wind (to measure what knowing it is worth)
     nmpc_config: Any = None  # NmpcConfig (default: the published runs')
     grid: TimingGrid = field(default_factory=TimingGrid)  # the one planning grid
     station: StationOverride = field(default_factory=StationOverride)  # radii over the aircraft's
     date: str | None = None  # YYYY-MM-DD: start at this local date's dawn at the site (mission.sunrise_utc)
     start: str | None = None  # ISO 8601 (naive = UTC): the exact start
-    aircraft_overrides: tuple[tuple[str, Any], ...] = ()  # dotted aircraft values (site.latitude_deg, ...), vehicle's and planner's
+    aircraft_overrides: tuple[
+        tuple[str, Any], ...
+    ] = ()  # dotted aircraft values (site.latitude_deg, ...), vehicle's and planner's
     signing: bool = True  # MAVLink 2 signing both ways (rehearse: a fresh key per run; fly: the --signing-key file)
-    start_position: str = "orbit"  # the vehicle's start: orbit (Table 10's dawn orbit) or origin (over the centre; the survey's Table 1)
+    start_position: str = (
+        "orbit"  # the vehicle's start: orbit (Table 10's dawn orbit) or origin (over the centre; the survey's Table 1)
+    )
     start_altitude: float = 0.0  # m above h_min at the origin start
-    compile_nmpc: bool = False  # compile the NMPC's functions first where this machine has none compiled (gcs_planner.nmpc.compiled)
+    compile_nmpc: bool = (
+        False  # compile the NMPC's functions first where this machine has none compiled (gcs_planner.nmpc.compiled)
+    )
 
     def __post_init__(self) -> None:
         """Refuse absurd numbers, dates, sites and aircraft values at once (the vehicle would
         refuse them too, after a wait)."""
-        for name, lo, hi, lo_open, unit in (("hours", 0.0, MAX_HOURS, True, "h"), ("start_offset_h", 0.0, 48.0, False, "h after dawn"),
-                                            ("speedup", 1e-3, 1e5, True, "x wall time")):
+        for name, lo, hi, lo_open, unit in (
+            ("hours", 0.0, MAX_HOURS, True, "h"),
+            ("start_offset_h", 0.0, 48.0, False, "h after dawn"),
+            ("speedup", 1e-3, 1e5, True, "x wall time"),
+        ):
             v = getattr(self, name)
             number = isinstance(v, (int, float)) and not isinstance(v, bool)
             if not (number and (lo < v if lo_open else lo <= v) and v <= hi):  # NaN fails too
@@ -81,7 +93,9 @@ class RehearsalConfig:
         # read when the run starts: a recording's configuration must not depend on it)
         base = load_params(self.aircraft if self.aircraft in PRESETS else "martin2018")
         params = apply_overrides(base, over)
-        if self.date is not None and (self.aircraft in PRESETS or {"site.latitude_deg", "site.longitude_deg"} <= set(over)):
+        if self.date is not None and (
+            self.aircraft in PRESETS or {"site.latitude_deg", "site.longitude_deg"} <= set(over)
+        ):
             self.t_start(params)
 
     def t_start(self, params: AircraftParams) -> float:

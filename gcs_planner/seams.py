@@ -19,9 +19,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol, runtime_checkable
 
-from sitl_aircraft.trajectory import Trajectory
-
 from gcs_planner.log.topics import EventRecord, VehicleState
+from sitl_aircraft.trajectory import Trajectory
 
 __all__ = ["PlannerLink", "RecordSink"]
 

@@ -68,6 +68,17 @@ from typing import Any, Callable
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as apm
 
+from gcs_planner.link import (
+    PLAUSIBLE_TIME,
+    BadTelemetry,
+    LinkTimeout,
+    PlanUplinkError,
+    StateEnvelope,
+    StateHistory,
+    UplinkReport,
+)
+from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
+from gcs_planner.log.writer import Recorder, RecorderError
 from sitl_aircraft.geodesy import latlon_to_ne, ne_to_latlon
 from sitl_aircraft.layout import REFERENCE
 from sitl_aircraft.mission import Station
@@ -75,18 +86,35 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.tcp_link import open_link
 from sitl_aircraft.trajectory import Trajectory
 
-from gcs_planner.link import PLAUSIBLE_TIME, BadTelemetry, LinkTimeout, PlanUplinkError, StateEnvelope, StateHistory, UplinkReport
-from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
-from gcs_planner.log.writer import Recorder, RecorderError
-
 __all__ = ["StandardLink", "Setpoint", "setpoint_from_plan", "ARDUPLANE_MODES", "CommandRefused", "AUTOPILOTS"]
 
 log = logging.getLogger(__name__)
 
 #: ArduPlane's custom modes (HEARTBEAT.custom_mode).
-ARDUPLANE_MODES = {0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO", 5: "FBWA", 6: "FBWB", 7: "CRUISE",
-                   8: "AUTOTUNE", 10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF", 14: "AVOID_ADSB", 15: "GUIDED",
-                   16: "INITIALISING", 17: "QSTABILIZE", 18: "QHOVER", 19: "QLOITER", 20: "QLAND", 21: "QRTL", 24: "THERMAL"}
+ARDUPLANE_MODES = {
+    0: "MANUAL",
+    1: "CIRCLE",
+    2: "STABILIZE",
+    3: "TRAINING",
+    4: "ACRO",
+    5: "FBWA",
+    6: "FBWB",
+    7: "CRUISE",
+    8: "AUTOTUNE",
+    10: "AUTO",
+    11: "RTL",
+    12: "LOITER",
+    13: "TAKEOFF",
+    14: "AVOID_ADSB",
+    15: "GUIDED",
+    16: "INITIALISING",
+    17: "QSTABILIZE",
+    18: "QHOVER",
+    19: "QLOITER",
+    20: "QLAND",
+    21: "QRTL",
+    24: "THERMAL",
+}
 MODE_NUMBERS = {v: k for k, v in ARDUPLANE_MODES.items()}
 #: ``--autopilot`` choices (``auto``: from the vehicle, :func:`detect_autopilot`).
 AUTOPILOTS = ("auto", "hale", "ardupilot", "px4")
@@ -94,9 +122,14 @@ AUTOPILOTS = ("auto", "hale", "ardupilot", "px4")
 GCS_SYSID, GCS_COMPID = 255, apm.MAV_COMP_ID_MISSIONPLANNER
 MAV_CMD_GUIDED_CHANGE_SPEED = 43000
 MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
-COMMAND_NAMES = {apm.MAV_CMD_DO_REPOSITION: "DO_REPOSITION", MAV_CMD_GUIDED_CHANGE_SPEED: "GUIDED_CHANGE_SPEED",
-                 MAV_CMD_GUIDED_CHANGE_ALTITUDE: "GUIDED_CHANGE_ALTITUDE", apm.MAV_CMD_DO_SET_MODE: "DO_SET_MODE",
-                 apm.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL", apm.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE"}
+COMMAND_NAMES = {
+    apm.MAV_CMD_DO_REPOSITION: "DO_REPOSITION",
+    MAV_CMD_GUIDED_CHANGE_SPEED: "GUIDED_CHANGE_SPEED",
+    MAV_CMD_GUIDED_CHANGE_ALTITUDE: "GUIDED_CHANGE_ALTITUDE",
+    apm.MAV_CMD_DO_SET_MODE: "DO_SET_MODE",
+    apm.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL",
+    apm.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE",
+}
 RESULT_NAMES = {k: v.name.removeprefix("MAV_RESULT_") for k, v in apm.enums["MAV_RESULT"].items()}
 
 #: Oldest position, attitude and airspeed a state is made of, s of vehicle time.
@@ -122,12 +155,27 @@ DEAD_BAND = {"centre": 5.0, "radius": 5.0, "speed": 0.1, "altitude": 1.0}
 ACK_TIMEOUT_S = 1.0
 MAX_TRIES = 5
 #: Telemetry the link asks for, s between messages (vehicle time): every state part at 1 Hz.
-STREAMS_S = {apm.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1.0, apm.MAVLINK_MSG_ID_ATTITUDE: 1.0, apm.MAVLINK_MSG_ID_VFR_HUD: 1.0,
-             apm.MAVLINK_MSG_ID_WIND: 1.0, apm.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0, apm.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-             apm.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0, apm.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0}
+STREAMS_S = {
+    apm.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1.0,
+    apm.MAVLINK_MSG_ID_ATTITUDE: 1.0,
+    apm.MAVLINK_MSG_ID_VFR_HUD: 1.0,
+    apm.MAVLINK_MSG_ID_WIND: 1.0,
+    apm.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    apm.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    apm.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    apm.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+}
 #: Parameters read by name: the pack's capacity (required), the fence and the airspeed range.
-PARAMS_WANTED = ("BATT_CAPACITY", "FENCE_ENABLE", "FENCE_TYPE", "FENCE_RADIUS", "FENCE_ALT_MIN", "FENCE_ALT_MAX",
-                 "AIRSPEED_MIN", "AIRSPEED_MAX")
+PARAMS_WANTED = (
+    "BATT_CAPACITY",
+    "FENCE_ENABLE",
+    "FENCE_TYPE",
+    "FENCE_RADIUS",
+    "FENCE_ALT_MIN",
+    "FENCE_ALT_MAX",
+    "AIRSPEED_MIN",
+    "AIRSPEED_MAX",
+)
 PARAMS_REQUIRED = ("BATT_CAPACITY",)
 
 
@@ -172,9 +220,17 @@ def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | No
     return cx, cy, math.sqrt(r2)
 
 
-def setpoint_from_plan(plan: Trajectory, t_ref: float, *, fence_radius: float, home: tuple[float, float] = (0.0, 0.0),
-                       alt_band: tuple[float, float] = (-math.inf, math.inf), speed_band: tuple[float, float] = (0.0, math.inf),
-                       r_min: float = 50.0, previous: Setpoint | None = None) -> Setpoint:
+def setpoint_from_plan(
+    plan: Trajectory,
+    t_ref: float,
+    *,
+    fence_radius: float,
+    home: tuple[float, float] = (0.0, 0.0),
+    alt_band: tuple[float, float] = (-math.inf, math.inf),
+    speed_band: tuple[float, float] = (0.0, math.inf),
+    r_min: float = 50.0,
+    previous: Setpoint | None = None,
+) -> Setpoint:
     """The GUIDED setpoint of ``plan`` at vehicle time ``t_ref`` (UNIX s): the circle fitted to the
     planned positions within +-:data:`FIT_HALF_WINDOW_S` of it (turning the way the plan turns),
     the planned altitude and airspeed there; then kept inside the fence circle of
@@ -257,10 +313,21 @@ class StandardLink:
 
     signing = False
 
-    def __init__(self, url: str, *, params: AircraftParams, station: Station | None = None, recorder: Recorder | None = None,
-                 envelope: StateEnvelope | None = None, autopilot: str = "ardupilot", take_control: bool = False,
-                 lag_s: float = LAG_S, target_system: int = 1, target_component: int = 1,
-                 heartbeat_period_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        url: str,
+        *,
+        params: AircraftParams,
+        station: Station | None = None,
+        recorder: Recorder | None = None,
+        envelope: StateEnvelope | None = None,
+        autopilot: str = "ardupilot",
+        take_control: bool = False,
+        lag_s: float = LAG_S,
+        target_system: int = 1,
+        target_component: int = 1,
+        heartbeat_period_s: float = 1.0,
+    ) -> None:
         if autopilot != "ardupilot":
             raise ValueError(f"the standard link speaks ArduPlane's GUIDED only, not {autopilot!r}")
         self.url = url
@@ -308,13 +375,22 @@ class StandardLink:
         self._sent: Setpoint | None = None  # the last setpoint commanded (all of it acknowledged or in flight)
         self._pending: dict[int, list[_Command]] = {}  # per command id, oldest first (acks name only the command)
         self._plan_results: dict[int, list[tuple[int, int]]] = {}  # plan id -> [(command, result)]
-        self._commanded_plan = 0  # plan whose setpoint the vehicle flies (accepted last, or the same as the one accepted)
+        self._commanded_plan = (
+            0  # plan whose setpoint the vehicle flies (accepted last, or the same as the one accepted)
+        )
         self._refused_since_sent = False  # a command of the setpoint sent last was refused or never acknowledged
         self._guiding = False
         self.command_stats: dict[str, int] = collections.Counter()
         self._acks_by_command: dict[int, Any] = {}
-        self.link = open_link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, peer_system=target_system,
-                              on_frame=self._on_frame, dialect=apm, bind_on_heartbeat=True)
+        self.link = open_link(
+            url,
+            source_system=GCS_SYSID,
+            source_component=GCS_COMPID,
+            peer_system=target_system,
+            on_frame=self._on_frame,
+            dialect=apm,
+            bind_on_heartbeat=True,
+        )
         self._hb_thread = threading.Thread(target=self._heartbeat_loop, name="gcs-heartbeat-std", daemon=True)
         self._hb_thread.start()
 
@@ -365,7 +441,11 @@ class StandardLink:
     def _heartbeat_loop(self) -> None:
         while not self._closed.is_set():
             try:
-                self.send(apm.MAVLink_heartbeat_message(apm.MAV_TYPE_GCS, apm.MAV_AUTOPILOT_INVALID, 0, 0, apm.MAV_STATE_ACTIVE, 3))
+                self.send(
+                    apm.MAVLink_heartbeat_message(
+                        apm.MAV_TYPE_GCS, apm.MAV_AUTOPILOT_INVALID, 0, 0, apm.MAV_STATE_ACTIVE, 3
+                    )
+                )
             except OSError as exc:
                 log.debug("heartbeat not sent: %s", exc)
             if self._closed.wait(self.heartbeat_period_s):
@@ -386,9 +466,13 @@ class StandardLink:
         """Command an ArduPlane mode by name, only with ``take_control``; without it say so and
         send nothing.  True if sent."""
         if not self.take_control:
-            self.event("guidance", f"not commanding mode {name}: the operator has control (no --take-control)", "warning")
+            self.event(
+                "guidance", f"not commanding mode {name}: the operator has control (no --take-control)", "warning"
+            )
             return False
-        self.command_long(apm.MAV_CMD_DO_SET_MODE, float(apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MODE_NUMBERS[name]))
+        self.command_long(
+            apm.MAV_CMD_DO_SET_MODE, float(apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MODE_NUMBERS[name])
+        )
         self.event("guidance", f"commanding mode {name} (--take-control)", "warning")
         return True
 
@@ -452,10 +536,16 @@ class StandardLink:
                 self.heartbeat, self.heartbeat_wall = m, now
                 self._cv.notify_all()
             if old is None:
-                self.event("link", f"vehicle heartbeat: autopilot {m.autopilot}, mode {self._mode_name(m.custom_mode)}", "info")
+                self.event(
+                    "link", f"vehicle heartbeat: autopilot {m.autopilot}, mode {self._mode_name(m.custom_mode)}", "info"
+                )
                 if self._mode_name(m.custom_mode) != "GUIDED":
-                    self.event("guidance", f"vehicle in {self._mode_name(m.custom_mode)}: waiting for the operator to switch to "
-                               f"GUIDED" + ("" if not self.take_control else " (or --take-control commands it)"), "warning")
+                    self.event(
+                        "guidance",
+                        f"vehicle in {self._mode_name(m.custom_mode)}: waiting for the operator to switch to "
+                        f"GUIDED" + ("" if not self.take_control else " (or --take-control commands it)"),
+                        "warning",
+                    )
             elif old.custom_mode != m.custom_mode:
                 self._mode_changed(old.custom_mode, m.custom_mode)
             return
@@ -482,11 +572,25 @@ class StandardLink:
             text = (m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")).rstrip("\x00")
             with self._cv:
                 self._statustext.append(text)
-            sev = "error" if m.severity <= apm.MAV_SEVERITY_ERROR else "warning" if m.severity <= apm.MAV_SEVERITY_WARNING else "info"
+            sev = (
+                "error"
+                if m.severity <= apm.MAV_SEVERITY_ERROR
+                else "warning"
+                if m.severity <= apm.MAV_SEVERITY_WARNING
+                else "info"
+            )
             self.event("statustext", text, sev, mav_severity=int(m.severity))
         elif mid in (apm.MAVLINK_MSG_ID_ATTITUDE, apm.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
             self._boot(m.time_boot_ms)
-        if name in ("ATTITUDE", "VFR_HUD", "WIND", "BATTERY_STATUS", "SYS_STATUS", "GLOBAL_POSITION_INT", "HOME_POSITION"):
+        if name in (
+            "ATTITUDE",
+            "VFR_HUD",
+            "WIND",
+            "BATTERY_STATUS",
+            "SYS_STATUS",
+            "GLOBAL_POSITION_INT",
+            "HOME_POSITION",
+        ):
             self._msgs[name] = (m, now, self._boot_now)
         if mid == apm.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             st = self._make_state(m)
@@ -505,8 +609,13 @@ class StandardLink:
             self.command_stats["dropped"] += dropped
             self._pending.clear()
             self._guiding = False
-            self.event("guidance", f"operator switched to {b}: guidance stopped (no setpoints until GUIDED"
-                       + (f"; {dropped} pending commands dropped)" if dropped else ")"), "warning", mode=b)
+            self.event(
+                "guidance",
+                f"operator switched to {b}: guidance stopped (no setpoints until GUIDED"
+                + (f"; {dropped} pending commands dropped)" if dropped else ")"),
+                "warning",
+                mode=b,
+            )
         elif b == "GUIDED":
             self._sent = None  # everything again
             self._node_key = None
@@ -518,7 +627,10 @@ class StandardLink:
         if self.heartbeat is None:
             s = self.link.stats
             if s.rx_frames == 0 and (s.rx_bytes > 0 or s.rx_bad > 0):
-                return f"no valid MAVLink from the vehicle: {s.rx_bytes} bytes received, {s.rx_bad} unparsable, no HEARTBEAT"
+                return (
+                    f"no valid MAVLink from the vehicle: {s.rx_bytes} bytes received, {s.rx_bad} "
+                    f"unparsable, no HEARTBEAT"
+                )
             if s.rx_frames > 0:
                 return f"{s.rx_frames} MAVLink frames but no vehicle HEARTBEAT (system {self.target[0]})"
             return "nothing received from the vehicle"
@@ -533,7 +645,9 @@ class StandardLink:
             self._refuse("no HEARTBEAT from the vehicle yet")
             return None
         if self._fix < 3:
-            self._refuse(f"waiting for a 3D GPS fix (GPS_RAW_INT fix_type {self._fix if self._fix >= 0 else 'not heard'})")
+            self._refuse(
+                f"waiting for a 3D GPS fix (GPS_RAW_INT fix_type {self._fix if self._fix >= 0 else 'not heard'})"
+            )
             return None
         if self._boot_offset is None:
             self._refuse("no vehicle clock yet (SYSTEM_TIME with a UNIX time in 2000-2100)")
@@ -545,8 +659,10 @@ class StandardLink:
         boot = gpi.time_boot_ms * 1e-3
         if self._boot_now - boot > MAX_AGE_S:
             self.states_rejected += 1
-            self._refuse(f"stale position: GLOBAL_POSITION_INT at boot {boot:.1f} s, {self._boot_now - boot:.1f} s behind the "
-                         f"vehicle's clock (more than {MAX_AGE_S:g} s): not planning from it")
+            self._refuse(
+                f"stale position: GLOBAL_POSITION_INT at boot {boot:.1f} s, {self._boot_now - boot:.1f} s behind the "
+                f"vehicle's clock (more than {MAX_AGE_S:g} s): not planning from it"
+            )
             return None
         parts = {}
         for name, max_age in (("ATTITUDE", MAX_AGE_S), ("VFR_HUD", MAX_AGE_S)):
@@ -558,7 +674,9 @@ class StandardLink:
             age = boot - (m.time_boot_ms * 1e-3 if name == "ATTITUDE" else at)
             if abs(age) > max_age:
                 self.states_rejected += 1
-                self._refuse(f"stale {name}: {abs(age):.1f} s from the position (more than {max_age:g} s): not planning from it")
+                self._refuse(
+                    f"stale {name}: {abs(age):.1f} s from the position (more than {max_age:g} s): not planning from it"
+                )
                 return None
             parts[name] = m
         batt = self._msgs.get("BATTERY_STATUS") or self._msgs.get("SYS_STATUS")
@@ -590,12 +708,27 @@ class StandardLink:
         values = (x, y, h, v, gamma, psi, e, float(att.pitch), float(att.roll))
         if not all(math.isfinite(q) for q in values):
             self.states_rejected += 1
-            raise BadTelemetry("implausible state: a value is not finite (NaN or inf in GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD or the battery)")
+            raise BadTelemetry(
+                "implausible state: a value is not finite (NaN or inf in GLOBAL_POSITION_INT, ATTITUDE, "
+                "VFR_HUD or the battery)"
+            )
         mode = self._mode_name(self.heartbeat.custom_mode)
         st = VehicleState(
-            t=self._boot_offset + boot, x=x, y=y, h=h, V=v, gamma=gamma, psi=psi, E=e, thrust=thrust,
-            alpha=float(att.pitch) - gamma, bank=float(att.roll), mode=mode,
-            plan_id=self._commanded_plan if mode == "GUIDED" else 0, breaches=self._breaches, time_boot=boot,
+            t=self._boot_offset + boot,
+            x=x,
+            y=y,
+            h=h,
+            V=v,
+            gamma=gamma,
+            psi=psi,
+            E=e,
+            thrust=thrust,
+            alpha=float(att.pitch) - gamma,
+            bank=float(att.roll),
+            mode=mode,
+            plan_id=self._commanded_plan if mode == "GUIDED" else 0,
+            breaches=self._breaches,
+            time_boot=boot,
         )
         try:
             self.envelope.check(st)
@@ -629,7 +762,9 @@ class StandardLink:
         if remaining is None and ss is not None and ss[0].battery_remaining >= 0:
             remaining = ss[0].battery_remaining
         if volts is None:
-            self._refuse("no battery voltage (BATTERY_STATUS voltages[0] / SYS_STATUS voltage_battery unknown): no energy")
+            self._refuse(
+                "no battery voltage (BATTERY_STATUS voltages[0] / SYS_STATUS voltage_battery unknown): no energy"
+            )
             return None
         if consumed is not None:
             charge_mah = max(0.0, cap_mah - consumed)
@@ -654,7 +789,11 @@ class StandardLink:
         gpi = self._msgs["GLOBAL_POSITION_INT"][0]
         self._record("write_location", gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3, st.t, frame_id="wgs84")
         if prev is not None and st.time_boot + 1e-6 < prev.time_boot:
-            self.event("vehicle-restart", f"vehicle restarted (boot time {prev.time_boot:.1f} s -> {st.time_boot:.1f} s)", "warning")
+            self.event(
+                "vehicle-restart",
+                f"vehicle restarted (boot time {prev.time_boot:.1f} s -> {st.time_boot:.1f} s)",
+                "warning",
+            )
         fence, band = self._fence(), self._alt_band(fence_only=True)
         out = math.hypot(st.x - fence[1][0], st.y - fence[1][1]) > fence[0] or not (band[0] <= st.h <= band[1])
         if out and not self._outside:
@@ -691,8 +830,13 @@ class StandardLink:
     @property
     def security_stats(self) -> dict[str, int]:
         s = self.link.stats
-        return {"rx_dropped_foreign": s.rx_dropped_foreign + s.rx_foreign + s.rx_before_bind, "rx_bad_signature": 0,
-                "states_rejected": self.states_rejected, "state_jumps": self.state_jumps, "rebinds": 0}
+        return {
+            "rx_dropped_foreign": s.rx_dropped_foreign + s.rx_foreign + s.rx_before_bind,
+            "rx_bad_signature": 0,
+            "states_rejected": self.states_rejected,
+            "state_jumps": self.state_jumps,
+            "rebinds": 0,
+        }
 
     def refusals(self) -> dict[str, int]:
         """:attr:`security_stats` (the summary's counters)."""
@@ -738,8 +882,11 @@ class StandardLink:
                 if name not in self.params:
                     self.send(apm.MAVLink_param_request_read_message(*self.target, name.encode("ascii"), -1))
             try:
-                self.wait_for(lambda: all(n in self.params for n in PARAMS_WANTED), min(1.0, max(0.0, deadline - time.monotonic())),
-                              "the parameters")
+                self.wait_for(
+                    lambda: all(n in self.params for n in PARAMS_WANTED),
+                    min(1.0, max(0.0, deadline - time.monotonic())),
+                    "the parameters",
+                )
                 break
             except LinkTimeout:
                 if all(n in self.params for n in PARAMS_REQUIRED) and time.monotonic() > deadline - timeout_s + 2.0:
@@ -756,6 +903,7 @@ class StandardLink:
     def wait_state(self, after: float | None = None, timeout_s: float = 30.0) -> VehicleState:
         """The first state with vehicle time >= ``after`` (any if None); LinkTimeout saying why
         there is none (:meth:`why_no_state`)."""
+
         def ok() -> bool:
             return self.state is not None and (after is None or self.state.t >= after - 1e-6)
 
@@ -807,8 +955,10 @@ class StandardLink:
         """(lo, hi) m/s: the vehicle's AIRSPEED_MIN .. AIRSPEED_MAX when it has them, within the
         aircraft's airspeed range (``limits.airspeed_min`` / ``airspeed_max``) where it has one."""
         pv, lim = self.params, self.p.limits
-        return (max(pv.get("AIRSPEED_MIN", 0.0), lim.airspeed_min),
-                min(pv.get("AIRSPEED_MAX", math.inf), lim.airspeed_max or math.inf))
+        return (
+            max(pv.get("AIRSPEED_MIN", 0.0), lim.airspeed_min),
+            min(pv.get("AIRSPEED_MAX", math.inf), lim.airspeed_max or math.inf),
+        )
 
     def _plan_at(self, t: float) -> Trajectory | None:
         best = None
@@ -846,9 +996,17 @@ class StandardLink:
             self._guiding = True
         fence_r, home = self._fence()
         lim = self.p.limits
-        r_min = max(50.0, 0.9 * st.V ** 2 / (self.p.atmosphere.g * math.tan(max(lim.bank_max, 1e-3))))
-        sp = setpoint_from_plan(plan, t_ref, fence_radius=fence_r, home=home, alt_band=self._alt_band(),
-                                speed_band=self._speed_band(), r_min=r_min, previous=self._sent)
+        r_min = max(50.0, 0.9 * st.V**2 / (self.p.atmosphere.g * math.tan(max(lim.bank_max, 1e-3))))
+        sp = setpoint_from_plan(
+            plan,
+            t_ref,
+            fence_radius=fence_r,
+            home=home,
+            alt_band=self._alt_band(),
+            speed_band=self._speed_band(),
+            r_min=r_min,
+            previous=self._sent,
+        )
         self._command_setpoint(sp)
 
     def _command_setpoint(self, sp: Setpoint) -> None:
@@ -858,24 +1016,62 @@ class StandardLink:
         old = self._sent
         sent = self.command_stats["sent"]
         site = self.p.site
-        if (old is None or math.hypot(sp.x - old.x, sp.y - old.y) > DEAD_BAND["centre"] or abs(sp.radius - old.radius) > DEAD_BAND["radius"]
-                or sp.ccw != old.ccw or abs(sp.h - old.h) > DEAD_BAND["altitude"]):
+        if (
+            old is None
+            or math.hypot(sp.x - old.x, sp.y - old.y) > DEAD_BAND["centre"]
+            or abs(sp.radius - old.radius) > DEAD_BAND["radius"]
+            or sp.ccw != old.ccw
+            or abs(sp.h - old.h) > DEAD_BAND["altitude"]
+        ):
             lat, lon = ne_to_latlon(site.latitude_deg, site.longitude_deg, sp.x, sp.y)
-            self._send_command(apm.MAV_CMD_DO_REPOSITION, sp.plan_id, apm.MAV_FRAME_GLOBAL, -1.0, 0.0, sp.radius,
-                               1.0 if sp.ccw else 0.0, int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), sp.h)
+            self._send_command(
+                apm.MAV_CMD_DO_REPOSITION,
+                sp.plan_id,
+                apm.MAV_FRAME_GLOBAL,
+                -1.0,
+                0.0,
+                sp.radius,
+                1.0 if sp.ccw else 0.0,
+                int(round(float(lat) * 1e7)),
+                int(round(float(lon) * 1e7)),
+                sp.h,
+            )
         if old is None or abs(sp.V - old.V) > DEAD_BAND["speed"]:
-            self._send_command(MAV_CMD_GUIDED_CHANGE_SPEED, sp.plan_id, apm.MAV_FRAME_GLOBAL, float(apm.SPEED_TYPE_AIRSPEED), sp.V,
-                               0.0, 0.0, 0, 0, 0.0)
+            self._send_command(
+                MAV_CMD_GUIDED_CHANGE_SPEED,
+                sp.plan_id,
+                apm.MAV_FRAME_GLOBAL,
+                float(apm.SPEED_TYPE_AIRSPEED),
+                sp.V,
+                0.0,
+                0.0,
+                0,
+                0,
+                0.0,
+            )
         if old is None or abs(sp.h - old.h) > DEAD_BAND["altitude"]:
-            self._send_command(MAV_CMD_GUIDED_CHANGE_ALTITUDE, sp.plan_id, apm.MAV_FRAME_GLOBAL, 0.0, 0.0, 0.0, 0.0, 0, 0, sp.h)
+            self._send_command(
+                MAV_CMD_GUIDED_CHANGE_ALTITUDE, sp.plan_id, apm.MAV_FRAME_GLOBAL, 0.0, 0.0, 0.0, 0.0, 0, 0, sp.h
+            )
         if self.command_stats["sent"] > sent:
             self._refused_since_sent = False
         elif not self._pending and not self._refused_since_sent and self._commanded_plan:
             self._commanded_plan = sp.plan_id
         self._sent = sp
 
-    def _send_command(self, command: int, plan_id: int, frame: int, p1: float, p2: float, p3: float, p4: float,
-                      x: int, y: int, z: float) -> None:
+    def _send_command(
+        self,
+        command: int,
+        plan_id: int,
+        frame: int,
+        p1: float,
+        p2: float,
+        p3: float,
+        p4: float,
+        x: int,
+        y: int,
+        z: float,
+    ) -> None:
         msg = apm.MAVLink_command_int_message(*self.target, frame, command, 0, 0, p1, p2, p3, p4, x, y, float(z))
         self._pending.setdefault(command, []).append(_Command(command, msg, plan_id, time.monotonic()))
         self.command_stats["sent"] += 1
@@ -897,8 +1093,13 @@ class StandardLink:
                 self.command_stats["unacknowledged"] += 1
                 self._refused_since_sent = True
                 self._plan_results.setdefault(c.plan_id, []).append((cmd, -1))
-                self.event("command-ack", f"{COMMAND_NAMES.get(cmd, cmd)}: no COMMAND_ACK after {MAX_TRIES} tries", "error",
-                           command=cmd, plan_id=c.plan_id)
+                self.event(
+                    "command-ack",
+                    f"{COMMAND_NAMES.get(cmd, cmd)}: no COMMAND_ACK after {MAX_TRIES} tries",
+                    "error",
+                    command=cmd,
+                    plan_id=c.plan_id,
+                )
                 continue
             c.tries += 1
             c.wall = now
@@ -925,13 +1126,26 @@ class StandardLink:
         if res == apm.MAV_RESULT_ACCEPTED:
             self.command_stats["accepted"] += 1
             self._commanded_plan = c.plan_id
-            self.event("command-ack", f"{name} for plan {c.plan_id}: ACCEPTED", "info", command=cmd, result=res, plan_id=c.plan_id)
+            self.event(
+                "command-ack",
+                f"{name} for plan {c.plan_id}: ACCEPTED",
+                "info",
+                command=cmd,
+                result=res,
+                plan_id=c.plan_id,
+            )
         else:
             self.command_stats["refused"] += 1
             self._refused_since_sent = True
             texts = self.statustexts()
-            self.event("command-ack", f"{name} for plan {c.plan_id}: {rname}" + (f" ({texts[-1]})" if texts else ""), "warning",
-                       command=cmd, result=res, plan_id=c.plan_id)
+            self.event(
+                "command-ack",
+                f"{name} for plan {c.plan_id}: {rname}" + (f" ({texts[-1]})" if texts else ""),
+                "warning",
+                command=cmd,
+                result=res,
+                plan_id=c.plan_id,
+            )
 
     # -- plans ------------------------------------------------------------------------------
     def start_plan(self, plan: Trajectory) -> StandardUplink:
@@ -944,7 +1158,9 @@ class StandardLink:
         self.command_stats["plans"] += 1
         return StandardUplink(plan, time.monotonic())
 
-    def finish_plan(self, up: StandardUplink, *, ack_timeout_s: float = ACK_TIMEOUT_S, max_rounds: int = MAX_TRIES) -> UplinkReport:
+    def finish_plan(
+        self, up: StandardUplink, *, ack_timeout_s: float = ACK_TIMEOUT_S, max_rounds: int = MAX_TRIES
+    ) -> UplinkReport:
         """Wait until the setpoint commands sent for ``up.plan`` so far are acknowledged (at most
         ``ack_timeout_s`` x ``max_rounds`` + 1 wall s); raise :class:`CommandRefused` when the
         vehicle refused them all or acknowledged none.  Not in GUIDED (nothing commanded):

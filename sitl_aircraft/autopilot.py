@@ -244,14 +244,19 @@ class Autopilot:
         return Segment("orbit", n, None, self.loiter_ref, 0)
 
     # -- station keeping --------------------------------------------------------------------
-    def monitor(self, x: np.ndarray, y: np.ndarray, h: np.ndarray, radius: float, alt_min: float, alt_max: float) -> list[tuple[int, str]]:
+    def monitor(
+        self, x: np.ndarray, y: np.ndarray, h: np.ndarray, radius: float, alt_min: float, alt_max: float
+    ) -> list[tuple[int, str]]:
         """Count breaches over a flown segment (arrays of the states after each step)."""
         ev: list[tuple[int, str]] = []
         b = self.breach
         r = np.hypot(x, y)
         out_r = r > radius
         out_h = (h < alt_min) | (h > alt_max)
-        for arr, attr, cnt, what in ((out_r, "radius_now", "radius_count", "station radius"), (out_h, "altitude_now", "altitude_count", "altitude band")):
+        for arr, attr, cnt, what in (
+            (out_r, "radius_now", "radius_count", "station radius"),
+            (out_h, "altitude_now", "altitude_count", "altitude band"),
+        ):
             prev = getattr(b, attr)
             seq = np.concatenate(([prev], arr))
             rising = int(np.count_nonzero(seq[1:] & ~seq[:-1]))
@@ -261,7 +266,9 @@ class Autopilot:
                 if what == "station radius":
                     ev.append((4, f"Breach: outside station radius {radius:.0f} m (r={float(r[arr][0]):.0f} m)"))
                 else:
-                    ev.append((4, f"Breach: altitude {float(h[arr][0]):.0f} m outside [{alt_min:.0f}, {alt_max:.0f}] m"))
+                    ev.append(
+                        (4, f"Breach: altitude {float(h[arr][0]):.0f} m outside [{alt_min:.0f}, {alt_max:.0f}] m")
+                    )
             elif falling and not arr[-1]:
                 ev.append((6, f"Back inside the {what}"))
             setattr(b, attr, bool(arr[-1]))
@@ -279,4 +286,3 @@ class Autopilot:
                 tr = self.solver.min_power_orbit(radius=self.orbit_radius)
             self._trims[hh] = tr
         return OrbitRef(tr.V, 0.0, float(hh), 1.0, self.orbit_radius, tr.thrust, tr.alpha, tr.bank)
-

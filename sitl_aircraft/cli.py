@@ -71,8 +71,12 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
-        if (not action.option_strings or action.nargs == 0 or action.default is argparse.SUPPRESS
-                or "default" in text.lower()):
+        if (
+            not action.option_strings
+            or action.nargs == 0
+            or action.default is argparse.SUPPRESS
+            or "default" in text.lower()
+        ):
             return text
         if action.required:
             return f"{text} (required)".lstrip()
@@ -83,45 +87,94 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
 def _parser() -> argparse.ArgumentParser:
     ap = Parser(prog="sitl-aircraft", description=__doc__.splitlines()[0], formatter_class=DefaultsHelpFormatter)
     ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    ap.add_argument("--gcs", default="udpout:127.0.0.1:14550", metavar="URL",
-                    help="link URL (udpout:H:P, udpin:H:P, udp:H:P; tcpin:H:P serves TCP clients as ArduPilot SITL does)")
-    ap.add_argument("--protocol", choices=["hale", "ardupilot"], default="hale",
-                    help="hale: the project's plans and HALE_STATE; ardupilot: only the standard subset ArduPlane answers "
-                         "(GUIDED loiter point, speed and altitude commands; docs/gcs_compat.md)")
+    ap.add_argument(
+        "--gcs",
+        default="udpout:127.0.0.1:14550",
+        metavar="URL",
+        help="link URL (udpout:H:P, udpin:H:P, udp:H:P; tcpin:H:P serves TCP clients as ArduPilot SITL does)",
+    )
+    ap.add_argument(
+        "--protocol",
+        choices=["hale", "ardupilot"],
+        default="hale",
+        help="hale: the project's plans and HALE_STATE; ardupilot: only the standard subset ArduPlane answers "
+        "(GUIDED loiter point, speed and altitude commands; docs/gcs_compat.md)",
+    )
     when = ap.add_mutually_exclusive_group()
-    when.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn (default winter)")
-    when.add_argument("--date", default=None, metavar="YYYY-MM-DD",
-                      help="start at this local date's dawn (geometric sunrise) at the site (default: the season's)")
-    when.add_argument("--start", default=None, metavar="ISO8601", help="start time, ISO 8601, naive = UTC (default: the season's dawn)")
-    ap.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]",
-                    help="station centre, deg north and east (default: the aircraft's [site]); UTC offset, h, default round(LON / 15)")
-    ap.add_argument("--radius", type=float, default=None, metavar="M",
-                    help="soft station radius, m: LOITER circle; the breach fence keeps the aircraft's margin above it "
-                         "(default: the aircraft's limits.station_radius)")
+    when.add_argument(
+        "--season", choices=list(SEASONS), default=None, help="start at this season's published dawn (default winter)"
+    )
+    when.add_argument(
+        "--date",
+        default=None,
+        metavar="YYYY-MM-DD",
+        help="start at this local date's dawn (geometric sunrise) at the site (default: the season's)",
+    )
+    when.add_argument(
+        "--start",
+        default=None,
+        metavar="ISO8601",
+        help="start time, ISO 8601, naive = UTC (default: the season's dawn)",
+    )
+    ap.add_argument(
+        "--site",
+        default=None,
+        metavar="LAT,LON[,UTC_OFFSET_H]",
+        help="station centre, deg north and east (default: the aircraft's [site]); UTC offset, h, "
+        "default round(LON / 15)",
+    )
+    ap.add_argument(
+        "--radius",
+        type=float,
+        default=None,
+        metavar="M",
+        help="soft station radius, m: LOITER circle; the breach fence keeps the aircraft's margin above it "
+        "(default: the aircraft's limits.station_radius)",
+    )
     pace = ap.add_mutually_exclusive_group()
-    pace.add_argument("--speedup", type=float, default=None, metavar="X", help="vehicle time runs X times wall time (default 1)")
+    pace.add_argument(
+        "--speedup", type=float, default=None, metavar="X", help="vehicle time runs X times wall time (default 1)"
+    )
     pace.add_argument("--lockstep", action="store_true", help="run as fast as the plans allow, hold for the next plan")
     pace.add_argument("--free-run", action="store_true", help="run as fast as possible, never wait (benchmarks)")
-    ap.add_argument("--wind", default=None, metavar="FIELD",
-                    help="wind by altitude and time: calm, SPEED@FROM_DEG, climatology[:P] (the built-in radiosonde "
-                         "climatology at the site and date, speed percentile P) or FILE.csv (altitude_m,speed_mps,from_deg[,time_utc])")
+    ap.add_argument(
+        "--wind",
+        default=None,
+        metavar="FIELD",
+        help="wind by altitude and time: calm, SPEED@FROM_DEG, climatology[:P] (the built-in radiosonde "
+        "climatology at the site and date, speed percentile P) or FILE.csv (altitude_m,speed_mps,from_deg[,time_utc])",
+    )
     ap.add_argument("--sysid", type=int, default=1, metavar="N", help="MAVLink system id, 1-255")
-    ap.add_argument("--config", default=None, metavar="FILE",
-                    help="vehicle TOML (aircraft, dt, station, failsafe, lockstep, telemetry, autopilot, disturbances: wind, gusts, "
-                         "sensor noise; default: the built-in defaults, aircraft martin2018)")
-    ap.add_argument("--signing-key", default=None, metavar="FILE",
-                    help="file with the 32-byte MAVLink 2 signing key (32 raw bytes or 64 hex digits; default: unsigned)")
+    ap.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="vehicle TOML (aircraft, dt, station, failsafe, lockstep, telemetry, autopilot, disturbances: wind, "
+        "gusts, sensor noise; default: the built-in defaults, aircraft martin2018)",
+    )
+    ap.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="file with the 32-byte MAVLink 2 signing key (32 raw bytes or 64 hex digits; default: unsigned)",
+    )
     ap.add_argument("--hours", type=float, default=24.0, metavar="H", help="vehicle time to fly, then exit, h")
-    ap.add_argument("--onboard-log", default=None, metavar="FILE",
-                    help="keep an onboard log: every HALE_STATE sent, as sent, in FILE (gcs-planner recover merges it)")
-    ap.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="stderr logging level")
+    ap.add_argument(
+        "--onboard-log",
+        default=None,
+        metavar="FILE",
+        help="keep an onboard log: every HALE_STATE sent, as sent, in FILE (gcs-planner recover merges it)",
+    )
+    ap.add_argument(
+        "--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="stderr logging level"
+    )
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sitl-aircraft``."""
     args = _parser().parse_args(argv)
-    from .link import Link, LinkError
+    from .link import LinkError
     from .mission import Station, parse_site
     from .params import apply_overrides, load_params
     from .vehicle import (
@@ -135,7 +188,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         with_station,
     )
 
-    logging.basicConfig(level=args.log_level, format="%(asctime)s sitl-aircraft %(levelname)s %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=args.log_level, format="%(asctime)s sitl-aircraft %(levelname)s %(message)s", stream=sys.stderr
+    )
     stop = StopFlag()  # its handler only sets a bool: safe however many signals come at once
     stop.install(signal.SIGINT, signal.SIGTERM)
     try:
@@ -176,11 +231,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .vehicle.ardupilot_protocol import ArduPlaneVehicle as Vehicle  # noqa: N814
         vehicle = Vehicle(cfg, link, start=t0, clock=clock, hours=args.hours, sysid=args.sysid, model=model)
         site = model.params.site
-        log.info("flying from %s (%s) at %.4f, %.4f (UTC%+g h), LOITER radius %.0f m, fence %.0f m, for %.2f h, clock %s, link %s",
-                 t0, _dt.datetime.fromtimestamp(t0, _dt.UTC).isoformat().replace("+00:00", "Z"),
-                 site.latitude_deg, site.longitude_deg, site.utc_offset_h,
-                 cfg.autopilot.orbit_radius or model.params.limits.station_radius,
-                 cfg.station.radius or model.params.limits.station_radius_hard, args.hours, clock.kind, args.gcs)
+        log.info(
+            "flying from %s (%s) at %.4f, %.4f (UTC%+g h), LOITER radius %.0f m, fence %.0f m, for %.2f "
+            "h, clock %s, link %s",
+            t0,
+            _dt.datetime.fromtimestamp(t0, _dt.UTC).isoformat().replace("+00:00", "Z"),
+            site.latitude_deg,
+            site.longitude_deg,
+            site.utc_offset_h,
+            cfg.autopilot.orbit_radius or model.params.limits.station_radius,
+            cfg.station.radius or model.params.limits.station_radius_hard,
+            args.hours,
+            clock.kind,
+            args.gcs,
+        )
         summary = vehicle.run(stop)
     except ConfigError as exc:
         log.error("%s", exc)
@@ -189,7 +253,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         link.close()
     log.info(
         "stopped after %.0f s of vehicle time in %.1f s wall (%.0fx), %d frames sent, mode %s",
-        summary.sim_seconds, summary.wall_seconds, summary.real_time_factor, summary.frames_sent, summary.mode,
+        summary.sim_seconds,
+        summary.wall_seconds,
+        summary.real_time_factor,
+        summary.frames_sent,
+        summary.mode,
     )
     return 0
 

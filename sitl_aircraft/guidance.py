@@ -52,7 +52,9 @@ def wrap_angle(a: Any) -> Any:
     return m.atan2(m.sin(a), m.cos(a)) if m.__name__ != "numpy" else m.arctan2(m.sin(a), m.cos(a))
 
 
-def orbit_controls(x: Any, y: Any, h: Any, v: Any, gamma: Any, psi: Any, ref: OrbitRef, p: AircraftParams, g: Gains | None = None) -> tuple[Any, Any, Any]:
+def orbit_controls(
+    x: Any, y: Any, h: Any, v: Any, gamma: Any, psi: Any, ref: OrbitRef, p: AircraftParams, g: Gains | None = None
+) -> tuple[Any, Any, Any]:
     """(T, alpha, phi) that fly the clockwise orbit ``ref`` about the origin; gains ``g``
     (default the aircraft's, ``p.gains``)."""
     g = p.gains if g is None else g
@@ -84,7 +86,9 @@ class TrackRef(NamedTuple):
     bank: Any
 
 
-def track_controls(x: Any, y: Any, h: Any, v: Any, gamma: Any, psi: Any, ref: TrackRef, p: AircraftParams, g: Gains | None = None) -> tuple[Any, Any, Any]:
+def track_controls(
+    x: Any, y: Any, h: Any, v: Any, gamma: Any, psi: Any, ref: TrackRef, p: AircraftParams, g: Gains | None = None
+) -> tuple[Any, Any, Any]:
     """(T, alpha, phi) that follow the planned trajectory point ``ref``; gains ``g`` (default
     the aircraft's, ``p.gains``)."""
     g = p.gains if g is None else g

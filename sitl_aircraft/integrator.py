@@ -6,8 +6,8 @@ error per step is ~(omega h)^6/144 = 6e-5, i.e. negligible next to the phugoid's
 aerodynamic damping (time constant ~90 s).  One explicit 8 s step would be unstable; the
 planner's transcriptions are implicit (see gcs_planner.nmpc).
 
-Battery (paper eqs. 23-24, limits of docs/reference.md, "Aircraft preset martin2018"): the battery takes P_solar - P_N within its
-charge and discharge limits, never exceeds its capacity (the battery management's
+Battery (paper eqs. 23-24, limits of docs/reference.md, "Aircraft preset martin2018"): the battery takes P_solar - P_N
+within its charge and discharge limits, never exceeds its capacity (the battery management's
 ``soc_max``; the surplus solar power is curtailed) and never goes below zero (``soc_min``);
 an equivalent-circuit battery stores p - R I^2 of the terminal power p
 (:mod:`sitl_aircraft.model.battery`).  With an empty battery (or one at its discharge limit)
@@ -34,7 +34,18 @@ from .params import AircraftParams
 if TYPE_CHECKING:
     from .guidance import OrbitRef
 
-__all__ = ["StepAux", "TruthStep", "RateLimits", "ClosedLoop", "DEFAULT_RATES", "N_STATE", "N_AUG", "N_CONTROL", "N_SUN", "N_WIND"]
+__all__ = [
+    "StepAux",
+    "TruthStep",
+    "RateLimits",
+    "ClosedLoop",
+    "DEFAULT_RATES",
+    "N_STATE",
+    "N_AUG",
+    "N_CONTROL",
+    "N_SUN",
+    "N_WIND",
+]
 
 N_STATE = len(STATE)  # x, y, h, V, gamma, psi, E
 N_CONTROL = CONTROL.guidance.stop - CONTROL.guidance.start  # type: ignore[attr-defined]  # T, alpha, bank
@@ -90,7 +101,15 @@ def _rates(x: Any, u: Any, sun: Any, wind: Any, p: AircraftParams, mu_air: float
     p_req = propulsion.power_required(t_eff, v, rho, p.propulsion)
     b = p.battery
     p_batt = ca.fmin(ca.fmax(pw0.solar - p_req, -b.discharge_limit), b.charge_limit)
-    rates = {"x": r.x_dot + wind[0], "y": r.y_dot + wind[1], "h": r.h_dot, "V": r.v_dot, "gamma": r.gamma_dot, "psi": r.psi_dot, "E": battery.energy_rate(p_batt, b)}
+    rates = {
+        "x": r.x_dot + wind[0],
+        "y": r.y_dot + wind[1],
+        "h": r.h_dot,
+        "V": r.v_dot,
+        "gamma": r.gamma_dot,
+        "psi": r.psi_dot,
+        "E": battery.energy_rate(p_batt, b),
+    }
     return [rates[name] for name in STATE], _RateAux(pw0.solar, p_req, pw0.mu, t_eff)
 
 
@@ -132,13 +151,21 @@ class TruthStep:
         xn = ca.vertcat(xn[STATE.flight], e_new)  # type: ignore[attr-defined]
         p_batt = (e_new - x[STATE.E]) / dt
         curtailed = (e_raw - e_new) / dt
-        aux = ca.vertcat(*StepAux(
-            p_solar=0.5 * (a1.p_solar + a4.p_solar), p_required=0.5 * (a1.p_required + a4.p_required), p_battery=p_batt,
-            p_curtailed=ca.fmax(curtailed, 0.0), mu=a1.mu, thrust=a1.thrust,
-        ))
+        aux = ca.vertcat(
+            *StepAux(
+                p_solar=0.5 * (a1.p_solar + a4.p_solar),
+                p_required=0.5 * (a1.p_required + a4.p_required),
+                p_battery=p_batt,
+                p_curtailed=ca.fmax(curtailed, 0.0),
+                mu=a1.mu,
+                thrust=a1.thrust,
+            )
+        )
         self._fn = ca.Function("truth_step", [x, u, sun, wind], [xn, aux], ["x", "u", "sun", "wind"], ["x_next", "aux"])
 
-    def __call__(self, x: np.ndarray, u: np.ndarray, sun: dynamics.SunSample, wind: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, StepAux]:
+    def __call__(
+        self, x: np.ndarray, u: np.ndarray, sun: dynamics.SunSample, wind: tuple[float, float] = (0.0, 0.0)
+    ) -> tuple[np.ndarray, StepAux]:
         xn, aux = self._fn(x, u, list(sun), list(wind))
         return np.asarray(xn).ravel(), StepAux(*np.asarray(aux).ravel().tolist())
 
@@ -181,7 +208,13 @@ class ClosedLoop:
     :class:`~sitl_aircraft.guidance.OrbitRef` (8,), ``wind`` (2, n) north/east m/s.
     """
 
-    def __init__(self, params: AircraftParams, dt: float, rates: RateLimits | None = DEFAULT_RATES, chunks: tuple[int, ...] = (60, 10, 1)) -> None:
+    def __init__(
+        self,
+        params: AircraftParams,
+        dt: float,
+        rates: RateLimits | None = DEFAULT_RATES,
+        chunks: tuple[int, ...] = (60, 10, 1),
+    ) -> None:
         import casadi as ca
 
         from .guidance import OrbitRef, TrackRef, orbit_controls, track_controls
@@ -204,13 +237,19 @@ class ClosedLoop:
             row = dict(zip(StepAux._fields, ca.vertsplit(aux)))
             row.update(zip(AUGMENTED.names[AUGMENTED.commands], ca.vertsplit(ugv)))  # type: ignore[attr-defined]
             # AUGMENTED is the state, then the commands
-            return ca.Function(name, [xa, ref, sun, wind], [ca.vertcat(xn, u), ca.vertcat(*(row[field] for field in AUX))])
+            return ca.Function(
+                name, [xa, ref, sun, wind], [ca.vertcat(xn, u), ca.vertcat(*(row[field] for field in AUX))]
+            )
 
         tref = ca.SX.sym("tref", len(TrackRef._fields))
         oref = ca.SX.sym("oref", len(OrbitRef._fields))
         s = [xa[AUGMENTED.index(name)] for name in STATE.names[STATE.flight]]  # type: ignore[attr-defined]
-        ftrack = close(track_controls(*s, TrackRef(*(tref[i] for i in range(tref.shape[0]))), params), tref, "track_step")
-        forbit = close(orbit_controls(*s, OrbitRef(*(oref[i] for i in range(oref.shape[0]))), params), oref, "orbit_step")
+        ftrack = close(
+            track_controls(*s, TrackRef(*(tref[i] for i in range(tref.shape[0]))), params), tref, "track_step"
+        )
+        forbit = close(
+            orbit_controls(*s, OrbitRef(*(oref[i] for i in range(oref.shape[0]))), params), oref, "orbit_step"
+        )
         self.chunks = tuple(sorted(set(chunks), reverse=True))
         if self.chunks[-1] != 1:
             raise ValueError("chunk sizes must include 1")
@@ -246,6 +285,8 @@ class ClosedLoop:
         """Fly the plan references ``refs`` (9, n); see the class docstring."""
         return self._run(self._track, xa, self._ca.DM(refs), True, sun, self._ca.DM(wind))
 
-    def orbit(self, xa: np.ndarray, ref: OrbitRef | np.ndarray, sun: Any, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def orbit(
+        self, xa: np.ndarray, ref: OrbitRef | np.ndarray, sun: Any, wind: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Fly the orbit ``ref`` for n steps; see the class docstring."""
         return self._run(self._orbit, xa, self._ca.DM(list(ref)), False, sun, self._ca.DM(wind))

@@ -89,19 +89,24 @@ REFERENCE.guidance = REFERENCE.span("T", "bank")  # type: ignore[attr-defined]
 
 #: The closed loop's state (:class:`sitl_aircraft.integrator.ClosedLoop`): the model's state
 #: and the autopilot's last, rate-limited commands.
-AUGMENTED = Layout("augmented state", STATE.fields + tuple(Field(f"{f.name}_cmd", f.unit, f"commanded {f.doc}") for f in _GUIDANCE))
+AUGMENTED = Layout(
+    "augmented state", STATE.fields + tuple(Field(f"{f.name}_cmd", f.unit, f"commanded {f.doc}") for f in _GUIDANCE)
+)
 AUGMENTED.state = AUGMENTED.span("x", "E")  # type: ignore[attr-defined]
 AUGMENTED.commands = AUGMENTED.span("T_cmd", "bank_cmd")  # type: ignore[attr-defined]
 
 #: The closed loop's per-step outputs (the integrator's ``aux`` rows).
-AUX = Layout("aux", (
-    Field("p_solar", "W", "solar power into the system"),
-    Field("p_required", "W", "propulsion and payload power"),
-    Field("p_battery", "W", "battery power, positive charging"),
-    Field("p_curtailed", "W", "solar power that did not fit"),
-    Field("mu", "-", "obliquity of the panels (eq. 14)"),
-    Field("T_cmd", "N", "thrust command"),
-    Field("alpha_cmd", "rad", "angle-of-attack command"),
-    Field("bank_cmd", "rad", "bank command"),
-    Field("thrust", "N", "thrust produced"),
-))
+AUX = Layout(
+    "aux",
+    (
+        Field("p_solar", "W", "solar power into the system"),
+        Field("p_required", "W", "propulsion and payload power"),
+        Field("p_battery", "W", "battery power, positive charging"),
+        Field("p_curtailed", "W", "solar power that did not fit"),
+        Field("mu", "-", "obliquity of the panels (eq. 14)"),
+        Field("T_cmd", "N", "thrust command"),
+        Field("alpha_cmd", "rad", "angle-of-attack command"),
+        Field("bank_cmd", "rad", "bank command"),
+        Field("thrust", "N", "thrust produced"),
+    ),
+)

@@ -112,7 +112,9 @@ def parse_url(url: str) -> tuple[str, str, int]:
     """(kind, host, port) of a pymavlink UDP URL; kind is ``"udpin"`` or ``"udpout"``."""
     parts = url.split(":")
     if len(parts) != 3 or parts[0] not in ("udpin", "udpout", "udp"):
-        raise LinkError(errno.EINVAL, f"unsupported link URL {url!r}: use udpout:HOST:PORT, udpin:HOST:PORT or udp:HOST:PORT")
+        raise LinkError(
+            errno.EINVAL, f"unsupported link URL {url!r}: use udpout:HOST:PORT, udpin:HOST:PORT or udp:HOST:PORT"
+        )
     kind = "udpout" if parts[0] == "udpout" else "udpin"
     try:
         port = int(parts[2])
@@ -140,7 +142,9 @@ class LinkStats:
     rx_before_bind: int = 0  # bind_on_heartbeat: frames before the binding heartbeat, dropped
     rebinds: int = 0  # signed: the bound peer's signed heartbeat came from a new endpoint
     last_foreign: tuple[str, int] | None = None  # endpoint of the last frame dropped as foreign
-    last_refused: tuple[str, int] | None = None  # endpoint of the last datagram refused (foreign, before the binding, signature)
+    last_refused: tuple[str, int] | None = (
+        None  # endpoint of the last datagram refused (foreign, before the binding, signature)
+    )
     rx_screened: int = 0  # datagrams refused from their first bytes, before parsing (also in their own counter)
     rx_passed: int = 0  # frames of ids not in ``decode_ids``, handed on undecoded
     tx_frames: int = 0
@@ -152,7 +156,9 @@ class LinkStats:
     def refused(self) -> int:
         """Frames refused as not the peer's: other senders, before the binding, wrong, missing
         or replayed signatures."""
-        return self.rx_dropped_foreign + self.rx_foreign + self.rx_before_bind + self.rx_bad_signature + self.rx_unsigned
+        return (
+            self.rx_dropped_foreign + self.rx_foreign + self.rx_before_bind + self.rx_bad_signature + self.rx_unsigned
+        )
 
 
 @dataclass(frozen=True)
@@ -215,8 +221,10 @@ class Link:
                     self._sock.bind((host, port))
                 except OSError as exc:
                     if exc.errno == errno.EADDRINUSE:
-                        raise LinkError(exc.errno, f"UDP port {port} ({host}) is already in use: another ground station "
-                                                   f"listens there") from None
+                        raise LinkError(
+                            exc.errno,
+                            f"UDP port {port} ({host}) is already in use: another ground station listens there",
+                        ) from None
                     raise
                 self._peer: tuple[str, int] | None = None
             else:
@@ -365,11 +373,18 @@ class Link:
             return True
         if signed:
             size = 12 + data[1] + hale.MAVLINK_SIGNATURE_BLOCK_LEN
-            if size > n or hashlib.sha256(self._rx.signing.secret_key + data[:size - 6]).digest()[:6] != data[size - 6:size]:
+            if (
+                size > n
+                or hashlib.sha256(self._rx.signing.secret_key + data[: size - 6]).digest()[:6] != data[size - 6 : size]
+            ):
                 self._refuse(addr, "rx_bad_signature")
                 return True
             wanted = bound[2:] if bound is not None else ids
-            if heartbeat and ids == wanted and (bound is not None or self.peer_system is None or ids[0] == self.peer_system):
+            if (
+                heartbeat
+                and ids == wanted
+                and (bound is not None or self.peer_system is None or ids[0] == self.peer_system)
+            ):
                 return False  # the key holder's heartbeat: the parser binds or re-binds
         self._refuse(addr, "rx_dropped_foreign" if bound is not None else "rx_before_bind")
         return True
@@ -451,8 +466,11 @@ class Link:
         bound = self.bound
         if bound is not None and endpoint == bound[:2] and ids == bound[2:]:
             return True
-        binding = (m.get_msgId() == hale.MAVLINK_MSG_ID_HEARTBEAT and m.type != hale.MAV_TYPE_GCS
-                   and (not self.signing or bool(getattr(m, "_signed", False))))
+        binding = (
+            m.get_msgId() == hale.MAVLINK_MSG_ID_HEARTBEAT
+            and m.type != hale.MAV_TYPE_GCS
+            and (not self.signing or bool(getattr(m, "_signed", False)))
+        )
         if bound is None and binding:
             self._bind(endpoint, ids)
             return True

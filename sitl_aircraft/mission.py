@@ -7,16 +7,30 @@ after local (standard time) midnight at Albuquerque (UTC-7).
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import dataclass
-
 import math
-from dataclasses import field
+from dataclasses import dataclass, field
 from typing import Any
 
 from .params import AircraftParams, ConfigError, Site
 
-__all__ = ["Season", "SEASONS", "season", "dawn_utc", "sunrise_utc", "local_midnight_utc", "parse_date", "parse_site", "check_start", "START_RANGE",
-           "parse_start", "start_utc", "utc_iso", "utc_offset_of", "TimingGrid", "Station"]
+__all__ = [
+    "Season",
+    "SEASONS",
+    "season",
+    "dawn_utc",
+    "sunrise_utc",
+    "local_midnight_utc",
+    "parse_date",
+    "parse_site",
+    "check_start",
+    "START_RANGE",
+    "parse_start",
+    "start_utc",
+    "utc_iso",
+    "utc_offset_of",
+    "TimingGrid",
+    "Station",
+]
 
 
 def _f(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
@@ -39,7 +53,9 @@ class TimingGrid:
     def __post_init__(self) -> None:
         m = self.shift_s / self.node_s
         if abs(m - round(m)) > 1e-9 or round(m) < 1 or round(m) >= self.n_steps:
-            raise ConfigError(f"grid.shift_s ({self.shift_s}) must be a multiple of grid.node_s ({self.node_s}) below grid.horizon_s")
+            raise ConfigError(
+                f"grid.shift_s ({self.shift_s}) must be a multiple of grid.node_s ({self.node_s}) below grid.horizon_s"
+            )
         if abs(self.node_s - round(self.node_s)) > 1e-9:
             raise ConfigError(f"grid.node_s ({self.node_s}) must be a whole number of seconds (the 1 s truth step)")
 
@@ -69,7 +85,10 @@ class Station:
 
     def __post_init__(self) -> None:
         if not (10.0 <= self.radius <= self.radius_hard <= 1e6):
-            raise ConfigError(f"station radii must satisfy 10 m <= radius ({self.radius}) <= radius_hard ({self.radius_hard}) <= 1000 km")
+            raise ConfigError(
+                f"station radii must satisfy 10 m <= radius ({self.radius}) <= radius_hard "
+                f"({self.radius_hard}) <= 1000 km"
+            )
 
     @classmethod
     def of(cls, params: AircraftParams, radius: float = 0.0, radius_hard: float = 0.0) -> "Station":
@@ -177,15 +196,17 @@ def sunrise_utc(date: dt.date, site: Site) -> float:
 
     Raises :class:`ConfigError` on a date without a sunrise there (polar day or night).
     """
-    from .sun import SunTable
     from .params import SolarInput
+    from .sun import SunTable
 
     t0 = local_midnight_utc(date, site)
     solar = SolarInput(solar_constant=1361.0, k=1.0, tau=0.0, beta=1.0, reference_altitude=0.0)
     rises, _ = SunTable.compute(site, solar, t0, t0 + 86400.0).crossings()
     if not rises:
-        raise ConfigError(f"the sun does not rise on {date} at {site.latitude_deg:g} deg latitude "
-                          "(polar day or night); give an exact start time instead")
+        raise ConfigError(
+            f"the sun does not rise on {date} at {site.latitude_deg:g} deg latitude "
+            "(polar day or night); give an exact start time instead"
+        )
     return float(round(rises[0]))
 
 
@@ -203,8 +224,11 @@ def parse_site(text: str) -> dict[str, float]:
         raise ConfigError(f"--site {text!r} is not LAT,LON or LAT,LON,UTC_OFFSET_H (e.g. 47.6,-122.3)") from None
     lat, lon = values[0], values[1]
     off = values[2] if len(values) == 3 else utc_offset_of(lon)
-    for name, v, lo, hi, unit in (("latitude", lat, -90.0, 90.0, "deg"), ("longitude", lon, -180.0, 180.0, "deg"),
-                                  ("UTC offset", off, -14.0, 14.0, "h")):
+    for name, v, lo, hi, unit in (
+        ("latitude", lat, -90.0, 90.0, "deg"),
+        ("longitude", lon, -180.0, 180.0, "deg"),
+        ("UTC offset", off, -14.0, 14.0, "h"),
+    ):
         if not (lo <= v <= hi):  # NaN fails too
             raise ConfigError(f"--site {text!r}: {name} {v:g} is out of range [{lo:g}, {hi:g}] {unit}")
     return {"site.latitude_deg": lat, "site.longitude_deg": lon, "site.utc_offset_h": off}
@@ -227,8 +251,14 @@ def parse_start(text: str) -> float:
     return t
 
 
-def start_utc(params: AircraftParams, *, season: str | None = None, date: str | dt.date | None = None,
-              start: str | float | None = None, offset_h: float = 0.0) -> float:
+def start_utc(
+    params: AircraftParams,
+    *,
+    season: str | None = None,
+    date: str | dt.date | None = None,
+    start: str | float | None = None,
+    offset_h: float = 0.0,
+) -> float:
     """The start of a run, UNIX s: the exact ``start`` (ISO 8601, naive = UTC, or UNIX s) if
     given, else the dawn of ``date`` at ``params.site`` (:func:`sunrise_utc`), else the
     published dawn of ``season`` (default winter, :func:`dawn_utc`); then ``offset_h`` hours

@@ -73,6 +73,6 @@ def read_frames(path: str | Path) -> list[bytes]:
         (n,) = _LEN.unpack_from(data, pos)
         if pos + _LEN.size + n > len(data):
             break
-        out.append(data[pos + _LEN.size:pos + _LEN.size + n])
+        out.append(data[pos + _LEN.size : pos + _LEN.size + n])
         pos += _LEN.size + n
     return out

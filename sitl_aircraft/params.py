@@ -98,12 +98,19 @@ class Aero:
     sutherland_s: float = _f(1.0, 1000.0, "Sutherland temperature S", "K")
     cl: tuple[float, ...] = field(metadata={"len": 6, "doc": "a1..a6 of eq. (10), Table 4"})
     cd: tuple[float, ...] = field(metadata={"len": 9, "doc": "b1..b9 of eq. (11), Table 5"})
-    model: str = _choice("fits", ("fits", "drag_polar"), (
-        "fits: C_L, C_D of eqs. (10)-(11) (Martin et al.); drag_polar: C_L = cl_alpha alpha, "
-        "C_D = cd0 + K C_L^2, K = 1/(pi oswald AR) (Hosseini & Mesbahi eq. 12)"))
+    model: str = _choice(
+        "fits",
+        ("fits", "drag_polar"),
+        (
+            "fits: C_L, C_D of eqs. (10)-(11) (Martin et al.); drag_polar: C_L = cl_alpha alpha, "
+            "C_D = cd0 + K C_L^2, K = 1/(pi oswald AR) (Hosseini & Mesbahi eq. 12)"
+        ),
+    )
     cd0: float = _fd(0.02, 0.0, 1.0, "parasitic drag coefficient C_D0 of the drag polar", "-")
     oswald: float = _fd(1.0, 0.1, 1.0, "Oswald efficiency e of the drag polar", "-")
-    cl_alpha: float = _fd(2.0 * math.pi, 0.1, 10.0, "lift-curve slope of the drag polar (alpha from zero lift)", "1/rad")
+    cl_alpha: float = _fd(
+        2.0 * math.pi, 0.1, 10.0, "lift-curve slope of the drag polar (alpha from zero lift)", "1/rad"
+    )
 
     @property
     def induced_drag_factor(self) -> float:
@@ -123,9 +130,14 @@ class Propulsion:
     prop_radius: float = _f(0.05, 20.0, "propeller disk radius R_prop", "m")
     motor_efficiency: float = _f(0.01, 1.0, "motor efficiency eta_motor", "-")
     payload_power: float = _f(0.0, 1e5, "payload power P_payload", "W")
-    model: str = _choice("actuator_disk", ("actuator_disk", "constant_efficiency"), (
-        "actuator_disk: eta_prop of eq. (19) (Martin et al.); constant_efficiency: eta_prop = "
-        "prop_efficiency (Hosseini & Mesbahi eq. 2)"))
+    model: str = _choice(
+        "actuator_disk",
+        ("actuator_disk", "constant_efficiency"),
+        (
+            "actuator_disk: eta_prop of eq. (19) (Martin et al.); constant_efficiency: eta_prop = "
+            "prop_efficiency (Hosseini & Mesbahi eq. 2)"
+        ),
+    )
     prop_efficiency: float = _fd(0.7, 0.01, 1.0, "propeller efficiency eta_prop of the constant-efficiency model", "-")
 
     @property
@@ -143,9 +155,14 @@ class Battery:
     initial_soc: float = _f(0.0, 1.0, "state of charge at dawn", "-")
     charge_limit: float = _f(0.0, 1e6, "maximum charge power P_battery_max", "W")
     discharge_limit: float = _f(0.0, 1e6, "maximum discharge power -P_battery_min", "W")
-    model: str = _choice("ideal", ("ideal", "equivalent_circuit"), (
-        "ideal: dE/dt = P_battery (Martin et al. eq. 24); equivalent_circuit: open-circuit voltage "
-        "and internal resistance (Hosseini & Mesbahi eqs. 6-9, losses R I^2)"))
+    model: str = _choice(
+        "ideal",
+        ("ideal", "equivalent_circuit"),
+        (
+            "ideal: dE/dt = P_battery (Martin et al. eq. 24); equivalent_circuit: open-circuit voltage "
+            "and internal resistance (Hosseini & Mesbahi eqs. 6-9, losses R I^2)"
+        ),
+    )
     open_circuit_voltage: float = _fd(12.6, 0.1, 2000.0, "open-circuit voltage V_oc of the circuit model", "V")
     internal_resistance: float = _fd(0.0125, 0.0, 100.0, "internal resistance R of the circuit model", "ohm")
     capacity_Ah: float = _fd(26.4, 0.001, 1e6, "charge capacity Q of the circuit model", "Ah")
@@ -156,8 +173,10 @@ class Battery:
         if self.soc_min >= self.soc_max:
             raise ConfigError(f"battery.soc_min ({self.soc_min}) must be below battery.soc_max ({self.soc_max})")
         if not (self.soc_min <= self.initial_soc <= self.soc_max):
-            raise ConfigError(f"battery.initial_soc ({self.initial_soc}) must lie in [soc_min, soc_max] = "
-                              f"[{self.soc_min}, {self.soc_max}]")
+            raise ConfigError(
+                f"battery.initial_soc ({self.initial_soc}) must lie in [soc_min, soc_max] = "
+                f"[{self.soc_min}, {self.soc_max}]"
+            )
         if self.model == "equivalent_circuit":
             pack = self.capacity_Ah * self.open_circuit_voltage
             stated = self.mass * self.specific_energy_Wh_per_kg
@@ -165,11 +184,18 @@ class Battery:
                 raise ConfigError(
                     f"battery: mass x specific_energy_Wh_per_kg = {stated:.1f} Wh but capacity_Ah x "
                     f"open_circuit_voltage = {pack:.1f} Wh; give specific_energy_Wh_per_kg = "
-                    f"{pack / self.mass:.3f}")
-            p_max = self.open_circuit_voltage**2 / (4.0 * self.internal_resistance) if self.internal_resistance > 0 else math.inf
+                    f"{pack / self.mass:.3f}"
+                )
+            p_max = (
+                self.open_circuit_voltage**2 / (4.0 * self.internal_resistance)
+                if self.internal_resistance > 0
+                else math.inf
+            )
             if self.discharge_limit >= p_max:
-                raise ConfigError(f"battery.discharge_limit ({self.discharge_limit} W) must be below the circuit's "
-                                  f"maximum power V_oc^2 / (4 R) = {p_max:.1f} W (eq. 9)")
+                raise ConfigError(
+                    f"battery.discharge_limit ({self.discharge_limit} W) must be below the circuit's "
+                    f"maximum power V_oc^2 / (4 R) = {p_max:.1f} W (eq. 9)"
+                )
 
     @property
     def capacity(self) -> float:
@@ -203,14 +229,28 @@ class Panel:
     c2: float = _f(1e-9, 10.0, "c2 of eq. (15) (keeps log10 finite at G = 0)", "W/m^2")
     c3: float = _f(-1.0, 1.0, "c3 of eq. (15)", "m^2/W")
     c4: float = _f(-10.0, 10.0, "c4 of eq. (15)")
-    efficiency_scale: float = field(default=1.0, metadata={"range": (0.0, 2.0), "unit": "-", "doc": (
-        "factor on eta of eq. (15) for what-ifs (soiled or degraded panels); 1 for the published runs")})
-    model: str = _choice("fit", ("fit", "constant"), (
-        "fit: eta(G) of eq. (15) (Martin et al.); constant: eta = efficiency (Hosseini & Mesbahi eq. 3)"))
+    efficiency_scale: float = field(
+        default=1.0,
+        metadata={
+            "range": (0.0, 2.0),
+            "unit": "-",
+            "doc": ("factor on eta of eq. (15) for what-ifs (soiled or degraded panels); 1 for the published runs"),
+        },
+    )
+    model: str = _choice(
+        "fit",
+        ("fit", "constant"),
+        ("fit: eta(G) of eq. (15) (Martin et al.); constant: eta = efficiency (Hosseini & Mesbahi eq. 3)"),
+    )
     efficiency: float = _fd(0.22, 0.0, 1.0, "cell efficiency eta_sol of the constant model", "-")
-    pitch_reference: str = _choice("body", ("body", "flight_path"), (
-        "body: the panels pitch with alpha + gamma (Martin et al., below eq. 13); flight_path: with "
-        "gamma alone (Hosseini & Mesbahi eq. 5)"))
+    pitch_reference: str = _choice(
+        "body",
+        ("body", "flight_path"),
+        (
+            "body: the panels pitch with alpha + gamma (Martin et al., below eq. 13); flight_path: with "
+            "gamma alone (Hosseini & Mesbahi eq. 5)"
+        ),
+    )
 
 
 @dataclass(frozen=True)
@@ -222,9 +262,14 @@ class Atmosphere:
     rho_11: float = _f(0.1, 1.0, "air density at 11 km", "kg/m^3")
     t_11: float = _f(150.0, 300.0, "air temperature at 11 km (and above, isothermal)", "K")
     p_11: float = _f(1e4, 5e4, "air pressure at 11 km (for the air-mass pressure option)", "Pa")
-    model: str = _choice("isothermal_stratosphere", ("isothermal_stratosphere", "standard_troposphere"), (
-        "isothermal_stratosphere: eq. (17), 11-20 km (Martin et al.); standard_troposphere: the 1976 "
-        "Standard Atmosphere's 0-11 km layer (constant lapse rate), for low-altitude aircraft"))
+    model: str = _choice(
+        "isothermal_stratosphere",
+        ("isothermal_stratosphere", "standard_troposphere"),
+        (
+            "isothermal_stratosphere: eq. (17), 11-20 km (Martin et al.); standard_troposphere: the 1976 "
+            "Standard Atmosphere's 0-11 km layer (constant lapse rate), for low-altitude aircraft"
+        ),
+    )
     t_0: float = _fd(288.15, 150.0, 350.0, "sea-level temperature of the troposphere model", "K")
     p_0: float = _fd(101325.0, 5e4, 1.2e5, "sea-level pressure of the troposphere model", "Pa")
     lapse_rate: float = _fd(0.0065, 0.0, 0.02, "temperature lapse rate of the troposphere model", "K/m")
@@ -296,11 +341,22 @@ class SolarInput:
     beta: float = _f(0.0, 2.0, "DNI fit air-mass exponent", "-")
     reference_altitude: float = _f(0.0, 40000.0, "altitude of the DNI fit", "m")
     pressure_scaled_airmass: bool = field(default=False, metadata={"doc": "scale air mass with p(h)"})
-    irradiance_scale: float = field(default=1.0, metadata={"range": (0.0, 2.0), "unit": "-", "doc": (
-        "factor on the DNI for what-ifs (haze, a darker forecast); 1 for the published runs")})
-    model: str = _choice("dni_fit", ("dni_fit", "constant"), (
-        "dni_fit: the DNI fit above (Martin et al.); constant: constant_irradiance whenever the sun is "
-        "up (Hosseini & Mesbahi's P_sd)"))
+    irradiance_scale: float = field(
+        default=1.0,
+        metadata={
+            "range": (0.0, 2.0),
+            "unit": "-",
+            "doc": ("factor on the DNI for what-ifs (haze, a darker forecast); 1 for the published runs"),
+        },
+    )
+    model: str = _choice(
+        "dni_fit",
+        ("dni_fit", "constant"),
+        (
+            "dni_fit: the DNI fit above (Martin et al.); constant: constant_irradiance whenever the sun is "
+            "up (Hosseini & Mesbahi's P_sd)"
+        ),
+    )
     constant_irradiance: float = _fd(380.0, 0.0, 2000.0, "irradiance P_sd of the constant model", "W/m^2")
 
 
@@ -377,7 +433,9 @@ class AircraftParams:
         if lim.station_radius_hard < lim.station_radius:
             raise ConfigError("limits.station_radius_hard must be at least limits.station_radius")
         if lim.airspeed_min and lim.airspeed_max and lim.airspeed_min >= lim.airspeed_max:
-            raise ConfigError(f"limits.airspeed_min ({lim.airspeed_min}) must be below limits.airspeed_max ({lim.airspeed_max})")
+            raise ConfigError(
+                f"limits.airspeed_min ({lim.airspeed_min}) must be below limits.airspeed_max ({lim.airspeed_max})"
+            )
 
     def replace(self, **changes: Any) -> "AircraftParams":
         """A copy with top-level fields replaced (validated again)."""
@@ -403,9 +461,7 @@ def build_config(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
     unknown = sorted(set(data) - set(fields))
     if unknown:
         where = f"{path}." if path else ""
-        raise ConfigError(
-            f"unknown key {where}{unknown[0]!s}; allowed keys: {', '.join(sorted(fields))}"
-        )
+        raise ConfigError(f"unknown key {where}{unknown[0]!s}; allowed keys: {', '.join(sorted(fields))}")
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
         key = f"{path}.{name}" if path else name
@@ -586,12 +642,16 @@ def apply_overrides(params: AircraftParams, overrides: Mapping[str, Any]) -> Air
             sub = node.get(t)
             if not isinstance(sub, dict):
                 where = ".".join(tables[: i + 1])
-                raise ConfigError(f"unknown aircraft value {key!r}: {where!r} is not a table; tables: "
-                                  f"{', '.join(k for k, v in data.items() if isinstance(v, dict))}")
+                raise ConfigError(
+                    f"unknown aircraft value {key!r}: {where!r} is not a table; tables: "
+                    f"{', '.join(k for k, v in data.items() if isinstance(v, dict))}"
+                )
             node = sub
         if leaf not in node or isinstance(node[leaf], dict):
-            raise ConfigError(f"unknown aircraft value {key!r}; keys{' of ' + '.'.join(tables) if tables else ''}: "
-                              f"{', '.join(k for k, v in node.items() if not isinstance(v, dict))}")
+            raise ConfigError(
+                f"unknown aircraft value {key!r}; keys{' of ' + '.'.join(tables) if tables else ''}: "
+                f"{', '.join(k for k, v in node.items() if not isinstance(v, dict))}"
+            )
         node[leaf] = value
     try:
         return params_from_dict(data, params.name)

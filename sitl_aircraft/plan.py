@@ -12,7 +12,8 @@ each (:func:`encode_plan`), acknowledged with HALE_PLAN_ACK.  The vehicle reasse
 
 Protocol rules the assembler enforces (the ground station must follow them):
 
-* plan ids increase modulo 2^32 (4294967295 is followed by 1); id 0 is reserved; chunk ``k`` carries nodes ``6k .. 6k+5``;
+* plan ids increase modulo 2^32 (4294967295 is followed by 1); id 0 is reserved; chunk
+  ``k`` carries nodes ``6k .. 6k+5``;
 * every chunk repeats the plan header (t0, dt, next_due, chunk_count, node_total) exactly;
 * an identical repeat of a chunk is harmless (lost acks make resends normal); a repeat with
   different content is rejected (DUPLICATE_OR_INCONSISTENT) and the partial plan dropped;
@@ -90,7 +91,9 @@ class PlanRejected(Exception):
     MISSING_CHUNKS) and ``chunk_count`` the number of chunks the vehicle expects (0: unknown).
     """
 
-    def __init__(self, reason: int, text: str, *, plan_id: int = 0, missing: tuple[int, ...] = (), chunk_count: int = 0) -> None:
+    def __init__(
+        self, reason: int, text: str, *, plan_id: int = 0, missing: tuple[int, ...] = (), chunk_count: int = 0
+    ) -> None:
         super().__init__(f"plan {plan_id} rejected ({PlanResult.name(reason)}): {text}")
         self.reason = int(reason)
         self.text = text
@@ -170,17 +173,29 @@ def validate_plan(
         bad = "states" if not np.isfinite(states).all() else "controls" if not np.isfinite(controls).all() else "timing"
         raise PlanRejected(PlanResult.NAN_OR_INF, f"non-finite value in the {bad}", plan_id=pid)
     if not (_DT_RANGE[0] <= plan.dt <= _DT_RANGE[1]):
-        raise PlanRejected(PlanResult.BAD_TIMING, f"dt = {plan.dt} s outside [{_DT_RANGE[0]}, {_DT_RANGE[1]}] s", plan_id=pid)
+        raise PlanRejected(
+            PlanResult.BAD_TIMING, f"dt = {plan.dt} s outside [{_DT_RANGE[0]}, {_DT_RANGE[1]}] s", plan_id=pid
+        )
     if not (plan.t0 < plan.next_due <= plan.t_end + 1e-6):
-        raise PlanRejected(PlanResult.BAD_TIMING, f"next_due {plan.next_due:.3f} outside (t0, t_end] = ({plan.t0:.3f}, {plan.t_end:.3f}]", plan_id=pid)
+        raise PlanRejected(
+            PlanResult.BAD_TIMING,
+            f"next_due {plan.next_due:.3f} outside (t0, t_end] = ({plan.t0:.3f}, {plan.t_end:.3f}]",
+            plan_id=pid,
+        )
     if plan.t_end - plan.t0 > max_duration_s + 1e-6:
-        raise PlanRejected(PlanResult.TOO_LONG, f"horizon {plan.t_end - plan.t0:.0f} s exceeds {max_duration_s:.0f} s", plan_id=pid)
+        raise PlanRejected(
+            PlanResult.TOO_LONG, f"horizon {plan.t_end - plan.t0:.0f} s exceeds {max_duration_s:.0f} s", plan_id=pid
+        )
     if plan.t0 - now > plan.t_end - plan.t0 + 1e-6:
         raise PlanRejected(
-            PlanResult.BAD_TIMING, f"t0 is {plan.t0 - now:.0f} s ahead: more than the plan's horizon {plan.t_end - plan.t0:.0f} s", plan_id=pid
+            PlanResult.BAD_TIMING,
+            f"t0 is {plan.t0 - now:.0f} s ahead: more than the plan's horizon {plan.t_end - plan.t0:.0f} s",
+            plan_id=pid,
         )
     if plan.t0 < now - max_age_s:
-        raise PlanRejected(PlanResult.START_IN_PAST, f"t0 is {now - plan.t0:.1f} s in the past (max {max_age_s:.1f} s)", plan_id=pid)
+        raise PlanRejected(
+            PlanResult.START_IN_PAST, f"t0 is {now - plan.t0:.1f} s in the past (max {max_age_s:.1f} s)", plan_id=pid
+        )
     if plan.t_end <= now:
         raise PlanRejected(PlanResult.START_IN_PAST, f"plan ended {now - plan.t_end:.1f} s ago", plan_id=pid)
     lim = params.limits
@@ -191,7 +206,13 @@ def validate_plan(
         ("thrust", c[:, CONTROL.T], lim.thrust_min, lim.thrust_max, "N"),
         ("alpha", c[:, CONTROL.alpha], lim.alpha_min, lim.alpha_max, "rad"),
         ("bank", c[:, CONTROL.bank], -lim.bank_max, lim.bank_max, "rad"),
-        ("h", s[:, STATE.h], 0.0 if glide else max(0.0, lim.h_min - PLAN_MARGINS["h"]), lim.h_max + PLAN_MARGINS["h"], "m"),
+        (
+            "h",
+            s[:, STATE.h],
+            0.0 if glide else max(0.0, lim.h_min - PLAN_MARGINS["h"]),
+            lim.h_max + PLAN_MARGINS["h"],
+            "m",
+        ),
         ("V", s[:, STATE.V], PLAN_V_RANGE[0], PLAN_V_RANGE[1], "m/s"),
         ("gamma", s[:, STATE.gamma], -g_max, g_max, "rad"),
         ("radius", np.hypot(s[:, STATE.x], s[:, STATE.y]), 0.0, r_max, "m"),
@@ -239,8 +260,26 @@ def encode_plan(plan: Trajectory, mav: Any, *, target_system: int = 1, target_co
             cols[name] = _pad(states[a:b, j])
         out.append(
             mav.hale_plan_chunk_encode(
-                target_system, target_component, plan.plan_id, k, n_chunks, t0_us, dt_ms, due_us, n_nodes, a, b - a,
-                cols["thrust"], cols["alpha"], cols["bank"], cols["x"], cols["y"], cols["h"], cols["V"], cols["gamma"], cols["psi"],
+                target_system,
+                target_component,
+                plan.plan_id,
+                k,
+                n_chunks,
+                t0_us,
+                dt_ms,
+                due_us,
+                n_nodes,
+                a,
+                b - a,
+                cols["thrust"],
+                cols["alpha"],
+                cols["bank"],
+                cols["x"],
+                cols["y"],
+                cols["h"],
+                cols["V"],
+                cols["gamma"],
+                cols["psi"],
             )
         )
     return out
@@ -289,15 +328,16 @@ class PlanAssembler:
 
     def accepted(self, plan_id: int) -> None:
         """Record that ``plan_id`` passed validation and was scheduled: chunks of older ids
-        (modulo 2^32, :func:`plan_id_newer`) are refused from now on (UNKNOWN_PLAN).  Complete but invalid plans do not move this mark."""
+        (modulo 2^32, :func:`plan_id_newer`) are refused from now on (UNKNOWN_PLAN).  Complete but invalid plans do not
+        move this mark."""
         if self.newest_id == 0 or plan_id_newer(plan_id, self.newest_id):
             self.newest_id = int(plan_id)
 
     def add(self, msg: Any, now: float) -> Trajectory | None:
         """Add one chunk received at vehicle time ``now`` (UNIX s).
 
-        Returns the complete :class:`~sitl_aircraft.trajectory.Trajectory` when this chunk completes it (also when it repeats a
-        chunk of a plan completed before: acknowledge again), else None.  Raises
+        Returns the complete :class:`~sitl_aircraft.trajectory.Trajectory` when this chunk completes it (also when it
+        repeats a chunk of a plan completed before: acknowledge again), else None.  Raises
         :class:`PlanRejected` for an inconsistent chunk (the partial plan is dropped) or to
         report missing chunks (the partial plan is kept).
         """
@@ -309,11 +349,17 @@ class PlanAssembler:
         if pid == 0:
             raise PlanRejected(PlanResult.UNKNOWN_PLAN, "plan id 0 is reserved", plan_id=pid)
         if count > MAX_CHUNKS or total > MAX_CHUNKS * NODES_PER_CHUNK:
-            raise PlanRejected(PlanResult.TOO_LONG, f"{count} chunks / {total} nodes (max {MAX_CHUNKS} chunks)", plan_id=pid)
+            raise PlanRejected(
+                PlanResult.TOO_LONG, f"{count} chunks / {total} nodes (max {MAX_CHUNKS} chunks)", plan_id=pid
+            )
         expected_count = -(-total // NODES_PER_CHUNK)
         if (
-            total < 2 or count != expected_count or not (0 <= k < count) or first != k * NODES_PER_CHUNK
-            or n != min(NODES_PER_CHUNK, total - first) or dt_ms == 0
+            total < 2
+            or count != expected_count
+            or not (0 <= k < count)
+            or first != k * NODES_PER_CHUNK
+            or n != min(NODES_PER_CHUNK, total - first)
+            or dt_ms == 0
         ):
             self._partials.pop(pid, None)
             raise PlanRejected(
@@ -321,15 +367,21 @@ class PlanAssembler:
                 f"chunk {k}/{count}: nodes {first}+{n} of {total} do not tile the plan in chunks of {NODES_PER_CHUNK}",
                 plan_id=pid,
             )
-        data = np.array([msg.thrust, msg.alpha, msg.bank, msg.x, msg.y, msg.h, msg.V, msg.gamma, msg.psi], dtype=float)[:, :n].T
+        data = np.array([msg.thrust, msg.alpha, msg.bank, msg.x, msg.y, msg.h, msg.V, msg.gamma, msg.psi], dtype=float)[
+            :, :n
+        ].T
         done = self._done.get(pid)
         if done is not None:
             if self._chunk_matches(done, header, first, data):
                 return done
-            raise PlanRejected(PlanResult.DUPLICATE_OR_INCONSISTENT, f"chunk {k} differs from the accepted plan {pid}", plan_id=pid)
+            raise PlanRejected(
+                PlanResult.DUPLICATE_OR_INCONSISTENT, f"chunk {k} differs from the accepted plan {pid}", plan_id=pid
+            )
         if self.newest_id and pid != self.newest_id and not plan_id_newer(pid, self.newest_id):
             raise PlanRejected(
-                PlanResult.UNKNOWN_PLAN, f"plan id {pid} is older than plan {self.newest_id} (ids must increase)", plan_id=pid
+                PlanResult.UNKNOWN_PLAN,
+                f"plan id {pid} is older than plan {self.newest_id} (ids must increase)",
+                plan_id=pid,
             )
         part = self._partials.get(pid)
         if part is None:
@@ -340,13 +392,20 @@ class PlanAssembler:
         elif part.header != header:
             self._partials.pop(pid, None)
             raise PlanRejected(
-                PlanResult.DUPLICATE_OR_INCONSISTENT, f"chunk {k} header differs from the plan's earlier chunks", plan_id=pid,
+                PlanResult.DUPLICATE_OR_INCONSISTENT,
+                f"chunk {k} header differs from the plan's earlier chunks",
+                plan_id=pid,
                 chunk_count=count,
             )
         prev = part.chunks.get(k)
         if prev is not None and not _same_f32(prev, data):
             self._partials.pop(pid, None)
-            raise PlanRejected(PlanResult.DUPLICATE_OR_INCONSISTENT, f"chunk {k} repeated with different content", plan_id=pid, chunk_count=count)
+            raise PlanRejected(
+                PlanResult.DUPLICATE_OR_INCONSISTENT,
+                f"chunk {k} repeated with different content",
+                plan_id=pid,
+                chunk_count=count,
+            )
         part.chunks[k] = data
         if len(part.chunks) == count:
             del self._partials[pid]
@@ -359,14 +418,23 @@ class PlanAssembler:
             miss = tuple(j for j in range(count) if j not in part.chunks)
             part.report_at = max(miss)
             raise PlanRejected(
-                PlanResult.MISSING_CHUNKS, f"missing chunks {_ranges(miss)} of {count}", plan_id=pid, missing=miss, chunk_count=count
+                PlanResult.MISSING_CHUNKS,
+                f"missing chunks {_ranges(miss)} of {count}",
+                plan_id=pid,
+                missing=miss,
+                chunk_count=count,
             )
         return None
 
     @staticmethod
     def _chunk_matches(plan: Trajectory, header: tuple, first: int, data: np.ndarray) -> bool:
         t0_us, dt_ms, due_us, _, total = header
-        if (t0_us, dt_ms, due_us, total) != (_us(plan.t0), int(round(plan.dt * 1000)), _us(plan.next_due), plan.n_intervals + 1):
+        if (t0_us, dt_ms, due_us, total) != (
+            _us(plan.t0),
+            int(round(plan.dt * 1000)),
+            _us(plan.next_due),
+            plan.n_intervals + 1,
+        ):
             return False
         n = data.shape[0]
         ctrl = np.zeros((n, len(CONTROL_FIELDS)))
@@ -380,8 +448,14 @@ class PlanAssembler:
         t0_us, dt_ms, due_us, count, total = part.header
         rows = np.vstack([part.chunks[k] for k in range(count)])
         nc = len(CONTROL_FIELDS)  # chunk rows: the guidance controls, then the flight states
-        return Trajectory(t0=t0_us / 1e6, dt=dt_ms / 1000.0, states=rows[:, nc:], controls=rows[: total - 1, :nc],
-                          plan_id=pid, next_due=due_us / 1e6)
+        return Trajectory(
+            t0=t0_us / 1e6,
+            dt=dt_ms / 1000.0,
+            states=rows[:, nc:],
+            controls=rows[: total - 1, :nc],
+            plan_id=pid,
+            next_due=due_us / 1e6,
+        )
 
     def _expire(self, now: float) -> None:
         for pid in [p for p, part in self._partials.items() if now - part.first_seen > self._max_age]:

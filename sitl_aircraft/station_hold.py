@@ -63,7 +63,11 @@ class HoldEnvelope:
     turn_rate_g: float = 0.0  # g tan(bank_max), m/s^2: the sharpest level turn's lateral acceleration
 
     def _row(self, h: Any) -> tuple[np.ndarray, np.ndarray]:
-        f = np.clip(np.interp(np.asarray(h, dtype=float), self.h, np.arange(self.h.size, dtype=float)), 0.0, self.h.size - 1.000001)
+        f = np.clip(
+            np.interp(np.asarray(h, dtype=float), self.h, np.arange(self.h.size, dtype=float)),
+            0.0,
+            self.h.size - 1.000001,
+        )
         i = f.astype(int)
         return i, f - i
 
@@ -113,9 +117,12 @@ class HoldEnvelope:
     def describe_excess(self, speed: np.ndarray, radius_hard: float) -> str:
         """One line on why a wind of ``speed`` (n,) m/s at the envelope's altitudes cannot be held."""
         j = int(np.argmin(self.shortfall(speed, radius_hard)))
-        return (f"the wind at every altitude from {self.h[0]:.0f} to {self.h[-1]:.0f} m is more than the aircraft can hold "
-                f"within the hard radius {radius_hard:.0f} m (nearest: {speed[j]:.1f} m/s at {self.h[j]:.0f} m, where it holds "
-                f"up to {self.w_turn(radius_hard)[j]:.1f} m/s turning or {self.v_min[j]:.1f}-{self.v_max[j]:.1f} m/s facing the wind)")
+        return (
+            f"the wind at every altitude from {self.h[0]:.0f} to {self.h[-1]:.0f} m is more than the aircraft can hold "
+            f"within the hard radius {radius_hard:.0f} m (nearest: {speed[j]:.1f} m/s at {self.h[j]:.0f} m, where it "
+            f"holds up to {self.w_turn(radius_hard)[j]:.1f} m/s turning or {self.v_min[j]:.1f}-{self.v_max[j]:.1f} "
+            f"m/s facing the wind)"
+        )
 
 
 def _fastest(solver: TrimSolver, h: float, v_lo: float) -> float:
@@ -142,7 +149,11 @@ def hold_envelope(params: AircraftParams) -> HoldEnvelope:
     :class:`~sitl_aircraft.trim.TrimError` when it has no level flight at some allowed altitude."""
     solver = TrimSolver(params)
     lim = params.limits
-    hs = np.linspace(lim.h_min, lim.h_max, N_ALTITUDES) if lim.h_max > lim.h_min else np.array([lim.h_min, lim.h_min + 1.0])
+    hs = (
+        np.linspace(lim.h_min, lim.h_max, N_ALTITUDES)
+        if lim.h_max > lim.h_min
+        else np.array([lim.h_min, lim.h_min + 1.0])
+    )
     v_min, v_max, grid, power = [], [], [], []
     for h in hs:
         slow = solver.solve(float(h), MAX_RADIUS_M)
@@ -161,5 +172,11 @@ def hold_envelope(params: AircraftParams) -> HoldEnvelope:
         power.append(ps)
     if not all(math.isfinite(v) for v in v_max):
         raise TrimError(f"no straight level flight of {params.name} over its altitude band")
-    return HoldEnvelope(h=hs, v_min=np.array(v_min), v_max=np.array(v_max), v_grid=np.array(grid), p_grid=np.array(power),
-                        turn_rate_g=params.atmosphere.g * math.tan(lim.bank_max))
+    return HoldEnvelope(
+        h=hs,
+        v_min=np.array(v_min),
+        v_max=np.array(v_max),
+        v_grid=np.array(grid),
+        p_grid=np.array(power),
+        turn_rate_g=params.atmosphere.g * math.tan(lim.bank_max),
+    )

@@ -47,7 +47,9 @@ class SunTable:
     azimuth: np.ndarray
 
     @classmethod
-    def compute(cls, site: Site, solar: SolarInput, t_start: float, t_end: float, step: float = GRID_STEP_S) -> "SunTable":
+    def compute(
+        cls, site: Site, solar: SolarInput, t_start: float, t_end: float, step: float = GRID_STEP_S
+    ) -> "SunTable":
         """Tabulate the sun from ``t_start`` to ``t_end`` (UNIX s) every ``step`` s with pvlib."""
         import pandas as pd
         import pvlib
@@ -61,10 +63,15 @@ class SunTable:
         zen = np.radians(zen_deg)
         am = pvlib.atmosphere.get_relative_airmass(np.minimum(zen_deg, 90.0), model="kastenyoung1989")
         am = np.nan_to_num(np.asarray(am, dtype=float), nan=HORIZON_AIRMASS)
-        e0 = np.asarray(pvlib.irradiance.get_extra_radiation(times, solar_constant=solar.solar_constant, method="spencer"), dtype=float)
+        e0 = np.asarray(
+            pvlib.irradiance.get_extra_radiation(times, solar_constant=solar.solar_constant, method="spencer"),
+            dtype=float,
+        )
         day = (zen_deg < 90.0).astype(float)
         sz = np.sin(zen)
-        return cls(t=t, n=np.cos(az) * sz, e=np.sin(az) * sz, u=np.cos(zen), e0=e0 * day, airmass=am, zenith=zen, azimuth=az)
+        return cls(
+            t=t, n=np.cos(az) * sz, e=np.sin(az) * sz, u=np.cos(zen), e0=e0 * day, airmass=am, zenith=zen, azimuth=az
+        )
 
     def sample(self, t: Any) -> SunSample:
         """The sun at UNIX time(s) ``t`` by linear interpolation (floats for a scalar ``t``)."""

@@ -49,8 +49,10 @@ def parse_tcp_url(url: str) -> tuple[str, str, int]:
     if len(parts) == 3 and parts[0] == "udp":
         parts[0] = "udpin"
     if len(parts) != 3 or parts[0] not in ("tcp", "tcpin", "udpin", "udpout"):
-        raise LinkError(errno.EINVAL, f"unsupported link URL {url!r}: use tcp:HOST:PORT, tcpin:HOST:PORT, udpin:HOST:PORT or "
-                                      f"udpout:HOST:PORT")
+        raise LinkError(
+            errno.EINVAL,
+            f"unsupported link URL {url!r}: use tcp:HOST:PORT, tcpin:HOST:PORT, udpin:HOST:PORT or udpout:HOST:PORT",
+        )
     try:
         port = int(parts[2])
     except ValueError:
@@ -63,7 +65,9 @@ def parse_tcp_url(url: str) -> tuple[str, str, int]:
 class _Conn:
     """One TCP connection and its parser (frames may be split between reads)."""
 
-    def __init__(self, sock: socket.socket, addr: tuple[str, int], source_system: int, source_component: int, dialect: Any = hale) -> None:
+    def __init__(
+        self, sock: socket.socket, addr: tuple[str, int], source_system: int, source_component: int, dialect: Any = hale
+    ) -> None:
         self.sock = sock
         self.addr = addr
         self.parser = dialect.MAVLink(None, source_system, source_component)
@@ -77,8 +81,17 @@ class TcpLink:
     signing = False
     bound = None
 
-    def __init__(self, url: str, *, source_system: int, source_component: int, on_frame: FrameHook | None = None,
-                 peer_system: int | None = None, connect_timeout_s: float = 5.0, dialect: Any = hale) -> None:
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int,
+        source_component: int,
+        on_frame: FrameHook | None = None,
+        peer_system: int | None = None,
+        connect_timeout_s: float = 5.0,
+        dialect: Any = hale,
+    ) -> None:
         self.kind, host, port = parse_tcp_url(url)
         self.dialect = dialect
         self.url = url
@@ -109,7 +122,9 @@ class TcpLink:
             except OSError as exc:
                 u.close()
                 if exc.errno == errno.EADDRINUSE:
-                    raise LinkError(exc.errno, f"UDP port {port} ({host}) is already in use: another ground station listens there") from None
+                    raise LinkError(
+                        exc.errno, f"UDP port {port} ({host}) is already in use: another ground station listens there"
+                    ) from None
                 raise LinkError(exc.errno, f"cannot open {url}: {exc}") from exc
             self._udp = u
             self._udp_parser = dialect.MAVLink(None, source_system, source_component)
@@ -136,7 +151,9 @@ class TcpLink:
             sock = socket.create_connection(self._addr, timeout=timeout)
         except OSError as exc:
             if raise_errors:
-                raise LinkError(exc.errno or errno.ECONNREFUSED, f"cannot connect to {self.url}: {exc.strerror or exc}") from None
+                raise LinkError(
+                    exc.errno or errno.ECONNREFUSED, f"cannot connect to {self.url}: {exc.strerror or exc}"
+                ) from None
             self._next_connect = time.monotonic() + 1.0
             return
         sock.setblocking(False)
@@ -378,15 +395,38 @@ class TcpLink:
         self.close()
 
 
-def open_link(url: str, *, source_system: int, source_component: int, signing_key: bytes | None = None,
-              on_frame: FrameHook | None = None, peer_system: int | None = None, decode_ids: Iterable[int] | None = None,
-              bind_on_heartbeat: bool = False, dialect: Any = None) -> Link | TcpLink:
+def open_link(
+    url: str,
+    *,
+    source_system: int,
+    source_component: int,
+    signing_key: bytes | None = None,
+    on_frame: FrameHook | None = None,
+    peer_system: int | None = None,
+    decode_ids: Iterable[int] | None = None,
+    bind_on_heartbeat: bool = False,
+    dialect: Any = None,
+) -> Link | TcpLink:
     """The link of ``url``: :class:`TcpLink` for ``tcp:`` / ``tcpin:`` or another ``dialect`` than
     the hale one (no signing: refused with a key), else :class:`~sitl_aircraft.link.Link` (UDP)."""
     if url.split(":", 1)[0] in ("tcp", "tcpin") or (dialect is not None and dialect is not hale):
         if signing_key is not None:
             raise LinkError(errno.EINVAL, f"MAVLink signing is not supported on this link ({url}): give no key")
-        return TcpLink(url, source_system=source_system, source_component=source_component, on_frame=on_frame,
-                       peer_system=peer_system, dialect=dialect or hale)
-    return Link(url, source_system=source_system, source_component=source_component, signing_key=signing_key, on_frame=on_frame,
-                peer_system=peer_system, decode_ids=decode_ids, bind_on_heartbeat=bind_on_heartbeat)
+        return TcpLink(
+            url,
+            source_system=source_system,
+            source_component=source_component,
+            on_frame=on_frame,
+            peer_system=peer_system,
+            dialect=dialect or hale,
+        )
+    return Link(
+        url,
+        source_system=source_system,
+        source_component=source_component,
+        signing_key=signing_key,
+        on_frame=on_frame,
+        peer_system=peer_system,
+        decode_ids=decode_ids,
+        bind_on_heartbeat=bind_on_heartbeat,
+    )

@@ -64,7 +64,9 @@ class Trajectory:
         if st.shape[0] < 2:
             raise ValueError(f"a trajectory needs N >= 1 intervals, got {st.shape[0]} node(s)")
         if co.shape[0] != st.shape[0] - 1:
-            raise ValueError(f"trajectory controls must be (N, {len(CONTROL)}) = ({st.shape[0] - 1}, {len(CONTROL)}), got {co.shape}")
+            raise ValueError(
+                f"trajectory controls must be (N, {len(CONTROL)}) = ({st.shape[0] - 1}, {len(CONTROL)}), got {co.shape}"
+            )
         st.setflags(write=False)
         co.setflags(write=False)
         object.__setattr__(self, "states", st)
@@ -152,9 +154,12 @@ class Trajectory:
         st[:, STATE.flight] = st[:, STATE.flight].astype(np.float32)  # type: ignore[attr-defined]
         co[:, CONTROL.guidance] = co[:, CONTROL.guidance].astype(np.float32)  # type: ignore[attr-defined]
         return dataclasses.replace(
-            self, t0=round(self.t0 * 1e6) / 1e6, dt=round(self.dt * 1000.0) / 1000.0,
+            self,
+            t0=round(self.t0 * 1e6) / 1e6,
+            dt=round(self.dt * 1000.0) / 1000.0,
             next_due=round(self.next_due * 1e6) / 1e6 if math.isfinite(self.next_due) else self.next_due,
-            states=st, controls=co,
+            states=st,
+            controls=co,
         )
 
     def replace(self, **changes: Any) -> "Trajectory":
@@ -165,16 +170,27 @@ class Trajectory:
     def as_dict(self) -> dict[str, Any]:
         """JSON form (NaN stays NaN; the recorder writes it as null)."""
         return {
-            "plan_id": self.plan_id, "t0": self.t0, "dt": self.dt, "next_due": self.next_due,
-            "states": self.states.tolist(), "controls": self.controls.tolist(),
+            "plan_id": self.plan_id,
+            "t0": self.t0,
+            "dt": self.dt,
+            "next_due": self.next_due,
+            "states": self.states.tolist(),
+            "controls": self.controls.tolist(),
         }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Trajectory":
         """Inverse of :meth:`as_dict` (JSON nulls become NaN)."""
+
         def arr(v: Any) -> np.ndarray:
             return np.array([[np.nan if x is None else x for x in row] for row in v], dtype=float)
 
         nd = d.get("next_due")
-        return cls(t0=float(d["t0"]), dt=float(d["dt"]), states=arr(d["states"]), controls=arr(d["controls"]),
-                   plan_id=int(d.get("plan_id", 0)), next_due=math.nan if nd is None else float(nd))
+        return cls(
+            t0=float(d["t0"]),
+            dt=float(d["dt"]),
+            states=arr(d["states"]),
+            controls=arr(d["controls"]),
+            plan_id=int(d.get("plan_id", 0)),
+            next_due=math.nan if nd is None else float(nd),
+        )

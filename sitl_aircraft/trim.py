@@ -65,10 +65,20 @@ class Trim:
         """Fields with units in the key, as printed by ``gcs-planner trim --json``."""
         d = asdict(self)
         return {
-            "h_m": d["h"], "radius_m": d["radius"], "V_mps": d["V"], "thrust_N": d["thrust"],
-            "alpha_rad": d["alpha"], "alpha_deg": math.degrees(d["alpha"]), "bank_rad": d["bank"],
-            "bank_deg": math.degrees(d["bank"]), "gamma_rad": d["gamma"], "power_W": d["power"],
-            "reynolds": d["reynolds"], "rho_kgpm3": d["rho"], "CL": d["CL"], "CD": d["CD"],
+            "h_m": d["h"],
+            "radius_m": d["radius"],
+            "V_mps": d["V"],
+            "thrust_N": d["thrust"],
+            "alpha_rad": d["alpha"],
+            "alpha_deg": math.degrees(d["alpha"]),
+            "bank_rad": d["bank"],
+            "bank_deg": math.degrees(d["bank"]),
+            "gamma_rad": d["gamma"],
+            "power_W": d["power"],
+            "reynolds": d["reynolds"],
+            "rho_kgpm3": d["rho"],
+            "CL": d["CL"],
+            "CD": d["CD"],
         }
 
 
@@ -129,9 +139,18 @@ class TrimSolver:
         rho = float(atmosphere.density(h, self.p.atmosphere))
         re = float(aero.reynolds(rho, v, self._mu, self.p.aero))
         return Trim(
-            h=h, radius=radius, V=v, thrust=t, alpha=a, bank=phi, gamma=gam,
-            power=float(propulsion.power_required(t, v, rho, self.p.propulsion)), reynolds=re, rho=rho,
-            CL=float(aero.lift_coefficient(a, re, self.p.aero)), CD=float(aero.drag_coefficient(a, re, self.p.aero)),
+            h=h,
+            radius=radius,
+            V=v,
+            thrust=t,
+            alpha=a,
+            bank=phi,
+            gamma=gam,
+            power=float(propulsion.power_required(t, v, rho, self.p.propulsion)),
+            reynolds=re,
+            rho=rho,
+            CL=float(aero.lift_coefficient(a, re, self.p.aero)),
+            CD=float(aero.drag_coefficient(a, re, self.p.aero)),
         )
 
     def min_power_orbit(self, h: float | None = None, radius: float | None = None) -> Trim:
@@ -159,7 +178,10 @@ class TrimSolver:
         while not self._has_orbit(h, hi):
             lo, hi = hi, 2.0 * hi
             if hi > MAX_RADIUS_M:
-                raise TrimError(f"no steady level flight of {self.p.name} at h = {h:.0f} m at any radius up to {MAX_RADIUS_M / 1e3:.0f} km")
+                raise TrimError(
+                    f"no steady level flight of {self.p.name} at h = {h:.0f} m at any radius up to "
+                    f"{MAX_RADIUS_M / 1e3:.0f} km"
+                )
         while hi - lo > tol:
             mid = 0.5 * (lo + hi)
             lo, hi = (lo, mid) if self._has_orbit(h, mid) else (mid, hi)
@@ -171,7 +193,9 @@ class TrimSolver:
         autopilot's airspeed range (``limits.airspeed_min`` / ``airspeed_max``) where the
         aircraft has one."""
         lim = self.p.limits
-        return max(SPEED_SEARCH_MPS[0], lim.airspeed_min), min(SPEED_SEARCH_MPS[1], lim.airspeed_max or SPEED_SEARCH_MPS[1])
+        return max(SPEED_SEARCH_MPS[0], lim.airspeed_min), min(
+            SPEED_SEARCH_MPS[1], lim.airspeed_max or SPEED_SEARCH_MPS[1]
+        )
 
     def station_orbit(self, radius: float | None = None) -> Trim:
         """The minimum-power level orbit at h_min on a station of ``radius`` (m; default the
@@ -189,9 +213,10 @@ class TrimSolver:
                 raise
             r_top = self.smallest_radius(lim.h_max)
             raise StationRadiusError(
-                f"station radius {r:g} m is too tight for {self.p.name}: no steady orbit at h_min = {lim.h_min:.0f} m within "
-                f"its bank limit of {lim.bank_max_deg:g} deg; the smallest radius there is {r_min:.0f} m "
-                f"({r_top:.0f} m for the state machine to climb to h_max = {lim.h_max:.0f} m)") from None
+                f"station radius {r:g} m is too tight for {self.p.name}: no steady orbit at h_min = {lim.h_min:.0f} m "
+                f"within its bank limit of {lim.bank_max_deg:g} deg; the smallest radius there is {r_min:.0f} m "
+                f"({r_top:.0f} m for the state machine to climb to h_max = {lim.h_max:.0f} m)"
+            ) from None
 
 
 @dataclass(frozen=True)
@@ -224,7 +249,9 @@ class TrimTable:
         return float(self.h[-1])
 
     @classmethod
-    def compute(cls, solver: TrimSolver, climb_gamma: float, radius: float | None = None, step: float = 250.0) -> "TrimTable":
+    def compute(
+        cls, solver: TrimSolver, climb_gamma: float, radius: float | None = None, step: float = 250.0
+    ) -> "TrimTable":
         """Rows every ``step`` m from h_min to h_max (or the ceiling) on a circle of ``radius``
         (m; default the aircraft's station radius), climbing at ``climb_gamma`` (rad)."""
         lim = solver.p.limits
@@ -259,8 +286,12 @@ class TrimTable:
                 break
         if len(done) == 1:  # a circle flown at h_min only: its row twice (a table interpolates between two rows)
             done.append(done[0])
-        rows = {key: np.array([(t.V, t.thrust, t.alpha, t.bank, t.gamma, t.power) for _, trims in done for t in trims[i:i + 1]])
-                for i, key in enumerate(("level", "climb", "glide"))}
+        rows = {
+            key: np.array(
+                [(t.V, t.thrust, t.alpha, t.bank, t.gamma, t.power) for _, trims in done for t in trims[i : i + 1]]
+            )
+            for i, key in enumerate(("level", "climb", "glide"))
+        }
         return cls(h=np.array([h for h, _ in done]), climb_gamma=climb_gamma, **rows)
 
     def at(self, kind: str, h: float) -> tuple[float, float, float, float, float, float]:

@@ -34,7 +34,16 @@ import numpy as np
 
 from .params import ConfigError
 
-__all__ = ["WindField", "Calm", "TableWind", "parse_wind", "climatology_profile", "CALM_WIND", "components", "speed_from"]
+__all__ = [
+    "WindField",
+    "Calm",
+    "TableWind",
+    "parse_wind",
+    "climatology_profile",
+    "CALM_WIND",
+    "components",
+    "speed_from",
+]
 
 #: The speed percentiles the climatology tabulates (fractions).
 _CLIMATOLOGY = Path(__file__).with_name("data") / "wind" / "climatology.npz"
@@ -128,7 +137,10 @@ class TableWind(WindField):
         out = []
         for tab in (n_tab, e_tab):
             lo = np.stack([np.interp(hh, hs, row) for row in tab])  # (k, ...) every time slice at h
-            pick = np.take_along_axis(lo, i[None, ...], axis=0)[0] * (1.0 - w) + np.take_along_axis(lo, (i + 1)[None, ...], axis=0)[0] * w
+            pick = (
+                np.take_along_axis(lo, i[None, ...], axis=0)[0] * (1.0 - w)
+                + np.take_along_axis(lo, (i + 1)[None, ...], axis=0)[0] * w
+            )
             out.append(pick)
         return out[0], out[1]
 
@@ -159,7 +171,9 @@ def _csv(path: Path) -> TableWind:
         raise ConfigError(f"wind file {path}: the header must be altitude_m,speed_mps,from_deg[,time_utc]")
     extra = set(rows[0]) - set(need) - {"time_utc"}
     if extra:
-        raise ConfigError(f"wind file {path}: unknown column {sorted(extra)[0]!r}; columns: altitude_m,speed_mps,from_deg[,time_utc]")
+        raise ConfigError(
+            f"wind file {path}: unknown column {sorted(extra)[0]!r}; columns: altitude_m,speed_mps,from_deg[,time_utc]"
+        )
     timed = "time_utc" in rows[0]
     by_time: dict[float, list[tuple[float, float, float]]] = {}
     for k, r in enumerate(rows, start=2):
@@ -168,8 +182,17 @@ def _csv(path: Path) -> TableWind:
             t = _iso(r["time_utc"]) if timed else 0.0
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"wind file {path}, line {k}: {exc}") from None
-        if not (math.isfinite(h) and math.isfinite(s) and math.isfinite(d) and 0.0 <= s <= MAX_WIND_MPS and -1000.0 <= h <= 60000.0):
-            raise ConfigError(f"wind file {path}, line {k}: altitude_m in [-1000, 60000] m, speed_mps in [0, {MAX_WIND_MPS:g}], from_deg finite")
+        if not (
+            math.isfinite(h)
+            and math.isfinite(s)
+            and math.isfinite(d)
+            and 0.0 <= s <= MAX_WIND_MPS
+            and -1000.0 <= h <= 60000.0
+        ):
+            raise ConfigError(
+                f"wind file {path}, line {k}: altitude_m in [-1000, 60000] m, speed_mps in [0, "
+                f"{MAX_WIND_MPS:g}], from_deg finite"
+            )
         by_time.setdefault(t, []).append((h, s, d))
     times = sorted(by_time)
     alts = sorted({h for rows_t in by_time.values() for h, _, _ in rows_t})
@@ -178,7 +201,10 @@ def _csv(path: Path) -> TableWind:
         got = sorted(by_time[t])
         hs = [h for h, _, _ in got]
         if len(set(hs)) != len(hs):
-            raise ConfigError(f"wind file {path}: altitude {hs[[hs.count(x) > 1 for x in hs].index(True)]:g} m given twice at one time")
+            raise ConfigError(
+                f"wind file {path}: altitude {hs[[hs.count(x) > 1 for x in hs].index(True)]:g} m "
+                f"given twice at one time"
+            )
         n, e = components([s for _, s, _ in got], [d for _, _, d in got])
         north.append(tuple(np.interp(alts, hs, n)))
         east.append(tuple(np.interp(alts, hs, e)))
@@ -199,7 +225,9 @@ def _climatology() -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
-def climatology_profile(latitude_deg: float, day_of_year: int, percentile: float = 50.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+def climatology_profile(
+    latitude_deg: float, day_of_year: int, percentile: float = 50.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """The built-in climatology's profile: (altitude_m (6,), speed_mps (6,), from_deg (6,),
     note) at ``latitude_deg`` (between the two stations that bracket it, linearly on the
     wind components; beyond the outermost stations, 34 deg N and S, the nearest one, said in
@@ -215,14 +243,19 @@ def climatology_profile(latitude_deg: float, day_of_year: int, percentile: float
     day = min(int(day_of_year), 365) - 1
     pc = c["percentile"] * 100.0
     speed = c["speed_cms"][:, day].astype(float) / 100.0  # (station, percentile, altitude)
-    sp = np.stack([[np.interp(percentile, pc, speed[s, :, a]) for a in range(speed.shape[2])] for s in range(speed.shape[0])])
+    sp = np.stack(
+        [[np.interp(percentile, pc, speed[s, :, a]) for a in range(speed.shape[2])] for s in range(speed.shape[0])]
+    )
     frm = c["from_cdeg"][:, day].astype(float) / 100.0  # (station, altitude)
     n, e = components(sp, frm)
     note = ""
     if latitude_deg <= lats[0] or latitude_deg >= lats[-1]:
         j = 0 if latitude_deg <= lats[0] else len(lats) - 1
         if abs(latitude_deg - lats[j]) > 0.5:
-            note = f"latitude {latitude_deg:g} deg is beyond the climatology's stations: {c['name'][j]} ({lats[j]:.2f} deg) is used"
+            note = (
+                f"latitude {latitude_deg:g} deg is beyond the climatology's stations: {c['name'][j]} "
+                f"({lats[j]:.2f} deg) is used"
+            )
         nn, ee = n[j], e[j]
     else:
         j = int(np.searchsorted(lats, latitude_deg)) - 1
@@ -237,7 +270,9 @@ def _climatology_field(text: str, site: Any, t_start: float, t_end: float) -> Ta
     try:
         p = float(p_s) if p_s else 50.0
     except ValueError:
-        raise ConfigError(f"wind {text!r}: expected climatology or climatology:P (P the speed percentile, 25-99)") from None
+        raise ConfigError(
+            f"wind {text!r}: expected climatology or climatology:P (P the speed percentile, 25-99)"
+        ) from None
     if site is None:
         raise ConfigError("wind climatology needs a site (its latitude)")
     # one profile per day of the run, at local noon, interpolated in time between them

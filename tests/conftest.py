@@ -98,7 +98,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     order = {m: i for i, m in enumerate(sorted(longest, key=lambda m: -longest[m]))}  # stable
     items.sort(key=lambda item: (order[module_of[id(item)]], -weight(item)))
     k = min(_DEALT, len(items) // 2)
-    heavy, light, rest = items[:k], items[len(items) - k:][::-1], items[k:len(items) - k]
+    heavy, light, rest = items[:k], items[len(items) - k :][::-1], items[k : len(items) - k]
     items[:] = [x for pair in zip(heavy, light) for x in pair] + rest
 
 

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from gcs_planner.planners.baselines import fly_baseline
 from gcs_planner.cli import main
+from gcs_planner.planners.baselines import fly_baseline
 from sitl_aircraft.mission import season
 
 TABLE12_MJ = {  # end-of-day battery energy, paper Table 12 (docs/reference.md, "Published results")

@@ -26,8 +26,27 @@ START, HOURS = "2016-12-21T06:00:00", 1.5  # 23:00 local at Albuquerque: night f
 def _run(out: Path, aircraft: str) -> tuple[int, dict, float]:
     out.mkdir(parents=True, exist_ok=True)
     tic = time.monotonic()
-    p = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--aircraft", aircraft, "--start", START,
-                        "--hours", f"{HOURS:g}", "--out", str(out), "--json", "--quiet"], capture_output=True, text=True, timeout=900)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--aircraft",
+            aircraft,
+            "--start",
+            START,
+            "--hours",
+            f"{HOURS:g}",
+            "--out",
+            str(out),
+            "--json",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     return p.returncode, json.loads(p.stdout), time.monotonic() - tic
 
 
@@ -56,8 +75,16 @@ def test_an_emptied_battery_is_flown_to_the_end_and_reported(tmp_path):
 
 
 def test_breaches_and_an_empty_battery_make_the_exit_status_nonzero():
-    ok = {"interrupted": False, "n_unrecovered": 0, "hours": 1.0, "plans_flown": 40, "failsafe_share": 0.0, "aborted": None,
-          "breaches": 0, "battery_empty": None}
+    ok = {
+        "interrupted": False,
+        "n_unrecovered": 0,
+        "hours": 1.0,
+        "plans_flown": 40,
+        "failsafe_share": 0.0,
+        "aborted": None,
+        "breaches": 0,
+        "battery_empty": None,
+    }
     assert _status(ok) == 0
     assert _status({**ok, "breaches": 2}) == 1
     assert _status({**ok, "battery_empty": "2016-12-21T06:08:00Z"}) == 1

@@ -36,14 +36,26 @@ def test_the_plain_loop_solves_the_products_nlp(params):
     product = NmpcSolver(params, cfg).solve(x0, u_prev, t0, sun)
     assert product.success
     sn = np.vstack(list(sun.sample(t0 + 8.0 * np.arange(pb.n + 1))))
-    bare = ca.nlpsol("bare", "ipopt", nlp.nlp, {"expand": True, "print_time": False, "ipopt.sb": "yes",
-                                                 "ipopt.print_level": 0, "ipopt.tol": 1e-6})
+    bare = ca.nlpsol(
+        "bare",
+        "ipopt",
+        nlp.nlp,
+        {"expand": True, "print_time": False, "ipopt.sb": "yes", "ipopt.print_level": 0, "ipopt.tol": 1e-6},
+    )
     from gcs_planner.nmpc.warmstart import OrbitGuess
 
     w = OrbitGuess(pb, trim).guess(x0, t0, sun, u_prev, tr).w
     z0 = np.clip(w.ravel() / nlp.scale, nlp.lbx, nlp.ubx)
-    r = bare(x0=z0, p=nlp.params(pb.pack_params(x0, u_prev, tuple(sn), params.limits.h_min), z0, 0.0),  # a cold solve: no proximal term
-             lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    r = bare(
+        x0=z0,
+        p=nlp.params(
+            pb.pack_params(x0, u_prev, tuple(sn), params.limits.h_min), z0, 0.0
+        ),  # a cold solve: no proximal term
+        lbx=nlp.lbx,
+        ubx=nlp.ubx,
+        lbg=nlp.lbg,
+        ubg=nlp.ubg,
+    )
     assert bare.stats()["success"]
     assert float(r["f"]) == pytest.approx(product.objective, abs=0.05)
 

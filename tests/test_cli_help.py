@@ -46,7 +46,9 @@ def _undocumented_defaults(ap: argparse.ArgumentParser) -> list[str]:
 def test_both_commands_print_the_installed_version():
     assert gcs_planner.__version__ == sitl_aircraft.__version__ == VERSION
     for module, prog in (("gcs_planner.cli", "gcs-planner"), ("sitl_aircraft.cli", "sitl-aircraft")):
-        r = subprocess.run([sys.executable, "-m", module, "--version"], capture_output=True, text=True, timeout=60, check=False)
+        r = subprocess.run(
+            [sys.executable, "-m", module, "--version"], capture_output=True, text=True, timeout=60, check=False
+        )
         assert r.returncode == 0, r.stderr
         assert r.stdout.strip() == f"{prog} {VERSION}"
 
@@ -78,7 +80,16 @@ def test_the_checker_finds_an_option_without_a_default():
 
 
 #: Options of a vehicle the ground station starts (its clock, pace and configuration).
-VEHICLE_ONLY = ("--season", "--date", "--start", "--start-hours", "--speedup", "--lockstep", "--vehicle-config", "--like")
+VEHICLE_ONLY = (
+    "--season",
+    "--date",
+    "--start",
+    "--start-hours",
+    "--speedup",
+    "--lockstep",
+    "--vehicle-config",
+    "--like",
+)
 
 
 def test_fly_offers_no_option_of_a_vehicle_it_did_not_start(capsys):

@@ -33,18 +33,44 @@ def test_a_second_listener_on_a_port_is_an_error_naming_the_port():
 def test_fly_on_a_port_in_use_is_one_line_and_exit_1(capsys, tmp_path):
     s, port = _listening()
     try:
-        assert gcs_main(["fly", "--connect", f"udpin:127.0.0.1:{port}", "--no-signing", "--hours", "0.1", "--out", str(tmp_path)]) == 1
+        assert (
+            gcs_main(
+                [
+                    "fly",
+                    "--connect",
+                    f"udpin:127.0.0.1:{port}",
+                    "--no-signing",
+                    "--hours",
+                    "0.1",
+                    "--out",
+                    str(tmp_path),
+                ]
+            )
+            == 1
+        )
     finally:
         s.close()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"UDP port {port}" in err[0] and "Traceback" not in err[0]
 
 
-@pytest.mark.parametrize("args", [["--start", "1000-01-01"], ["--start", "9999-12-31T00:00:00"], ["--start", "1970-01-01"],
-                                  ["--date", "1000-01-01"], ["--date", "2100-06-01"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--start", "1000-01-01"],
+        ["--start", "9999-12-31T00:00:00"],
+        ["--start", "1970-01-01"],
+        ["--date", "1000-01-01"],
+        ["--date", "2100-06-01"],
+    ],
+)
 def test_vehicle_start_out_of_range_is_refused_at_once(args):
-    r = subprocess.run([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", "udpout:127.0.0.1:9", *args],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "sitl_aircraft.cli", "--gcs", "udpout:127.0.0.1:9", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "out of range" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -62,8 +88,20 @@ def test_start_range_of_the_planner(capsys):
     assert err.count("out of range") == 2 and "Traceback" not in err
 
 
-@pytest.mark.parametrize("args", [["--hours", "0"], ["--hours", "nan"], ["--hours", "-1"], ["--hours", "1e9"], ["--speedup", "nan"],
-                                  ["--speedup", "-3"], ["--start-hours", "1e9"], ["--start-hours", "nan"], ["--radius", "nan"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--hours", "0"],
+        ["--hours", "nan"],
+        ["--hours", "-1"],
+        ["--hours", "1e9"],
+        ["--speedup", "nan"],
+        ["--speedup", "-3"],
+        ["--start-hours", "1e9"],
+        ["--start-hours", "nan"],
+        ["--radius", "nan"],
+    ],
+)
 def test_rehearse_numbers_are_checked_before_anything_starts(capsys, tmp_path, args):
     assert gcs_main(["rehearse", *args, "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -77,8 +115,26 @@ def test_a_rehearsal_whose_every_plan_is_refused_exits_1_with_its_summary(tmp_pa
 
     vcfg = tmp_path / "refuse.toml"  # every plan (15 min) is longer than the vehicle accepts: TOO_LONG
     vcfg.write_text("[failsafe]\nplan_max_duration = 60.0\n[lockstep]\ngrace = 2.0\nfailsafe_speedup = 20.0\n")
-    r = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "0.1", "--out",
-                        str(tmp_path), "--vehicle-config", str(vcfg), "--json"], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            "0.1",
+            "--out",
+            str(tmp_path),
+            "--vehicle-config",
+            str(vcfg),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 1, r.stderr[-2000:]
     s = json.loads(r.stdout)
     assert s["plans_flown"] == 0 and s["n_plans"] == 0 and s["n_rejected"] > 0 and s["failsafe_s"] > 0.0

@@ -26,8 +26,8 @@ from pathlib import Path
 import pytest
 
 from gcs_planner.log.reader import open_recording
-from gcs_planner.tools.recover import recover
 from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC
+from gcs_planner.tools.recover import recover
 
 
 def _vehicle_seconds(log: Path, timeout: float = 30.0) -> float | None:
@@ -78,17 +78,22 @@ def _onboard_times(path: Path) -> list[float]:
     out = []
     for raw in read_frames(path):
         mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, hale.HEADER_LEN_V1 + 2
-        out += [state_from_msg(m).t for m in mav.parse_buffer(raw) or [] if m.get_msgId() == hale.MAVLINK_MSG_ID_HALE_STATE]
+        out += [
+            state_from_msg(m).t for m in mav.parse_buffer(raw) or [] if m.get_msgId() == hale.MAVLINK_MSG_ID_HALE_STATE
+        ]
     return out
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kill_after_s,long_solves", [(k, False) for k in KILLS] + [(0.9, True), (4.1, True)])
 def test_kill_9_of_a_lockstep_rehearsal_keeps_the_vehicles_flight_and_its_config(tmp_path, kill_after_s, long_solves):
-    script = ("from pathlib import Path\nfrom gcs_planner.run_settings import RehearsalConfig\nfrom gcs_planner.runs.rehearse import rehearse\n"
-              + (LONG_SOLVES if long_solves else "") +
-              "if __name__ == '__main__':\n"
-              f"    rehearse(RehearsalConfig(planner='nmpc', hours=6.0, out_dir=Path({str(tmp_path)!r}), progress=False))\n")
+    script = (
+        "from pathlib import Path\nfrom gcs_planner.run_settings import RehearsalConfig\n"
+        "from gcs_planner.runs.rehearse import rehearse\n"
+        + (LONG_SOLVES if long_solves else "")
+        + "if __name__ == '__main__':\n"
+        f"    rehearse(RehearsalConfig(planner='nmpc', hours=6.0, out_dir=Path({str(tmp_path)!r}), progress=False))\n"
+    )
     cmd = [sys.executable, "-c", script]  # gcs-planner rehearse --planner nmpc --hours 6, without the CLI around it
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -113,14 +118,27 @@ def test_kill_9_of_a_lockstep_rehearsal_keeps_the_vehicles_flight_and_its_config
     assert onboard, "the vehicle sent no state"
     t_start = onboard[0]  # the vehicle's first state is at its start
     vehicle_last = max(max(onboard), t_start + (flown if flown is not None else 0.0) - 0.5)  # (the closing line rounds)
-    recorded = [m.json()["t"] for m in open_recording(mcap).iter_messages([STATE_TOPIC])]  # what the ground station held
+    recorded = [
+        m.json()["t"] for m in open_recording(mcap).iter_messages([STATE_TOPIC])
+    ]  # what the ground station held
     out = tmp_path / "recovered.mcap"
     report = recover(mcap, out)
     rec = open_recording(out)
     times = [m.json()["t"] for m in rec.iter_messages([STATE_TOPIC])]
-    print(json.dumps({"kill_after_s": kill_after_s, "long_solves": long_solves, "vehicle_s": vehicle_last - t_start,
-                      "vehicle_s_at_stop": flown, "recorded_s": (max(recorded) - t_start) if recorded else None,
-                      "recovered_s": max(times) - t_start, "from_onboard": report.onboard_states, "mcap_bytes": mcap.stat().st_size}))
+    print(
+        json.dumps(
+            {
+                "kill_after_s": kill_after_s,
+                "long_solves": long_solves,
+                "vehicle_s": vehicle_last - t_start,
+                "vehicle_s_at_stop": flown,
+                "recorded_s": (max(recorded) - t_start) if recorded else None,
+                "recovered_s": max(times) - t_start,
+                "from_onboard": report.onboard_states,
+                "mcap_bytes": mcap.stat().st_size,
+            }
+        )
+    )
     assert rec.topics().get(CONFIG_TOPIC) == 1  # always the run's configuration
     assert max(times) >= vehicle_last - 10.0
     assert times == sorted(times)  # the onboard states follow the recorded ones (a held state may repeat)

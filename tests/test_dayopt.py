@@ -26,8 +26,22 @@ from sitl_aircraft.trim import TrimSolver, initial_state
 
 P = load_params()
 STATION = Station.of(P)
-KEYS = ("E_end_MJ", "TE_end_MJ", "t_full_from_h", "t_full_to_h", "h_peak_m", "t_peak_h", "V_min_mps", "V_max_mps",
-        "n_var", "solve_s", "seed", "seed_s", "status", "resim_E_end_MJ")
+KEYS = (
+    "E_end_MJ",
+    "TE_end_MJ",
+    "t_full_from_h",
+    "t_full_to_h",
+    "h_peak_m",
+    "t_peak_h",
+    "V_min_mps",
+    "V_max_mps",
+    "n_var",
+    "solve_s",
+    "seed",
+    "seed_s",
+    "status",
+    "resim_E_end_MJ",
+)
 
 
 def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict | None, str]:
@@ -116,7 +130,9 @@ def test_a_homotopy_solve_that_fails_leaves_the_solution_it_started_from(short_o
     failed = dataclasses.replace(last, success=False, status="Maximum_Iterations_Exceeded", w=last.w * 0.0)
     opt = dataclasses.replace(short_opt, grids=[first, failed])
     assert opt.final is first and opt.summary()["E_end_MJ"] == pytest.approx(first.states[-1, STATE.E] / 1e6)
-    assert opt.summary()["success"] and [g["status"] for g in opt.summary()["grids"]][-1] == "Maximum_Iterations_Exceeded"
+    assert (
+        opt.summary()["success"] and [g["status"] for g in opt.summary()["grids"]][-1] == "Maximum_Iterations_Exceeded"
+    )
 
 
 def test_a_seed_shorter_than_the_span_is_refused(short_opt) -> None:
@@ -137,10 +153,22 @@ def test_a_recording_seeds_the_command_line(capsys: pytest.CaptureFixture[str], 
 
 
 @pytest.mark.slow
-def test_the_command_line_reports_every_key_and_writes_figure_and_solution(capsys: pytest.CaptureFixture[str],
-                                                                        tmp_path: pathlib.Path) -> None:
-    code, s, err = _run(capsys, "optimize-day", "--hours", "1", "--grids", "60,30", "--seed", "baseline", "--out", str(tmp_path),
-                        "--json")
+def test_the_command_line_reports_every_key_and_writes_figure_and_solution(
+    capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path
+) -> None:
+    code, s, err = _run(
+        capsys,
+        "optimize-day",
+        "--hours",
+        "1",
+        "--grids",
+        "60,30",
+        "--seed",
+        "baseline",
+        "--out",
+        str(tmp_path),
+        "--json",
+    )
     assert code == 0, err
     assert s is not None and all(k in s for k in KEYS), s
     assert s["seed"] == "baseline" and s["seed_s"] == 0.0
@@ -153,19 +181,22 @@ def test_the_command_line_reports_every_key_and_writes_figure_and_solution(capsy
         assert z["states"].shape == (121, 7) and z["controls"].shape == (120, 4) and "resim_states" in z
 
 
-@pytest.mark.parametrize("args, words", [
-    (["--hours", "0"], "out of range"),
-    (["--hours", "x"], "must be a number"),
-    (["--grids", "32,20", "--hours", "1"], "does not divide"),
-    (["--grids", "32,a"], "comma-separated"),
-    (["--at", "1"], "--at needs --from"),
-    (["--from", "/nonexistent.mcap", "--at", "1"], "nonexistent"),
-    (["--from", "/nonexistent.mcap"], "--from needs --at"),
-    (["--transcription", "euler"], "invalid choice"),
-    (["--seed", "/nonexistent.mcap", "--hours", "1"], "nonexistent"),
-    (["--date", "2026-02-30"], "not YYYY-MM-DD"),
-    (["--site", "78,15", "--date", "2026-12-21"], "does not rise"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--hours", "0"], "out of range"),
+        (["--hours", "x"], "must be a number"),
+        (["--grids", "32,20", "--hours", "1"], "does not divide"),
+        (["--grids", "32,a"], "comma-separated"),
+        (["--at", "1"], "--at needs --from"),
+        (["--from", "/nonexistent.mcap", "--at", "1"], "nonexistent"),
+        (["--from", "/nonexistent.mcap"], "--from needs --at"),
+        (["--transcription", "euler"], "invalid choice"),
+        (["--seed", "/nonexistent.mcap", "--hours", "1"], "nonexistent"),
+        (["--date", "2026-02-30"], "not YYYY-MM-DD"),
+        (["--site", "78,15", "--date", "2026-12-21"], "does not rise"),
+    ],
+)
 def test_bad_input_is_one_line(capsys: pytest.CaptureFixture[str], args: list[str], words: str) -> None:
     try:
         code = main(["optimize-day", *args])
@@ -181,7 +212,6 @@ def test_a_bad_span_is_refused() -> None:
         optimize_day(P, STATION, dawn_utc(SEASONS["winter"], P.site), initial_state(P), hours=0.01, grids=(60.0,))
 
 
-
 def _trim_circle_plan(t0: float, seconds: float, dt: float = 8.0) -> tuple[Trajectory, float, float]:
     """The minimum-power trim orbit at h_min on the station circle as a plan at ``dt`` nodes
     (counter-clockwise from the south point), its turn rate and radius."""
@@ -189,8 +219,17 @@ def _trim_circle_plan(t0: float, seconds: float, dt: float = 8.0) -> tuple[Traje
     w = tr.V * math.cos(tr.gamma) / tr.radius
     t = np.arange(0.0, seconds + dt / 2, dt)
     psi = w * t
-    st = np.column_stack([tr.radius * np.sin(psi), -tr.radius * np.cos(psi), np.full_like(t, tr.h), np.full_like(t, tr.V),
-                          np.full_like(t, tr.gamma), psi, np.full_like(t, 100e6)])
+    st = np.column_stack(
+        [
+            tr.radius * np.sin(psi),
+            -tr.radius * np.cos(psi),
+            np.full_like(t, tr.h),
+            np.full_like(t, tr.V),
+            np.full_like(t, tr.gamma),
+            psi,
+            np.full_like(t, 100e6),
+        ]
+    )
     u = np.tile([tr.thrust, tr.alpha, tr.bank, 0.0], (t.size - 1, 1))
     return Trajectory(t0=t0, dt=dt, states=st, controls=u), w, tr.radius
 

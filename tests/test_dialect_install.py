@@ -34,8 +34,12 @@ BIN = pathlib.Path(sys.executable).parent
 def pymavlink_copy(tmp_path: pathlib.Path) -> pathlib.Path:
     """A copy of the active pymavlink package: directories real, files linked to the originals."""
     root = tmp_path / "site"
-    shutil.copytree(dialect.pymavlink_dir(), root / "pymavlink", copy_function=os.symlink,
-                    ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(
+        dialect.pymavlink_dir(),
+        root / "pymavlink",
+        copy_function=os.symlink,
+        ignore=shutil.ignore_patterns("__pycache__"),
+    )
     return root
 
 
@@ -57,14 +61,20 @@ def tlog(tmp_path_factory: pytest.TempPathFactory) -> tuple[pathlib.Path, pathli
 
 
 def _mavlogdump(site: pathlib.Path, tlog: pathlib.Path, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(BIN / "mavlogdump.py"), "--dialect", "hale", "--format", "json", *args, str(tlog)],
-                          env=_env(site), capture_output=True, text=True, timeout=120, check=False)
+    return subprocess.run(
+        [str(BIN / "mavlogdump.py"), "--dialect", "hale", "--format", "json", *args, str(tlog)],
+        env=_env(site),
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
 
 
 @pytest.mark.slow
-def test_mavlogdump_decodes_an_exported_tlog_after_install(pymavlink_copy: pathlib.Path,
-                                                           tlog: tuple[pathlib.Path, pathlib.Path],
-                                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_mavlogdump_decodes_an_exported_tlog_after_install(
+    pymavlink_copy: pathlib.Path, tlog: tuple[pathlib.Path, pathlib.Path], capsys: pytest.CaptureFixture[str]
+) -> None:
     mcap, tlog_path = tlog
     before = _mavlogdump(pymavlink_copy, tlog_path, "--types", "HALE_STATE")
     assert before.returncode != 0 and "hale" in before.stderr  # stock pymavlink has no hale dialect
@@ -83,13 +93,17 @@ def test_mavlogdump_decodes_an_exported_tlog_after_install(pymavlink_copy: pathl
     assert len(states) == len(recorded) > 200
     for m in states:  # a HALE_STATE frame is stamped with its own vehicle time
         assert m["meta"]["timestamp"] == pytest.approx(m["data"]["time_unix_us"] * 1e-6, abs=1e-3)
-    assert [m["data"]["h"] for m in states] == pytest.approx([s["h"] for s in recorded], abs=1e-3)  # float32 on the wire
+    assert [m["data"]["h"] for m in states] == pytest.approx(
+        [s["h"] for s in recorded], abs=1e-3
+    )  # float32 on the wire
 
     # the frames of one 80 s planning period carry the vehicle's 1 Hz clock, not one stamp
     plans = [m.json() for m in open_recording(mcap).iter_messages([tp.PLAN_TOPIC])]
     assert len(plans) >= 3
     for plan in plans[1:3]:
-        stamps = {round(m["meta"]["timestamp"], 3) for m in msgs if plan["t0"] <= m["meta"]["timestamp"] < plan["next_due"]}
+        stamps = {
+            round(m["meta"]["timestamp"], 3) for m in msgs if plan["t0"] <= m["meta"]["timestamp"] < plan["next_due"]
+        }
         assert plan["next_due"] - plan["t0"] == pytest.approx(80.0)
         assert len(stamps) >= 75, sorted(stamps)
 
@@ -145,17 +159,55 @@ def test_mavproxy_decodes_hale_state_after_install(pymavlink_copy: pathlib.Path)
     dialect.install(pymavlink_copy / "pymavlink")
     port = _free_udp_port()
     proc = subprocess.Popen(
-        [str(BIN / "mavproxy.py"), f"--master=udpin:127.0.0.1:{port}", "--dialect", "hale", "--default-modules=",
-         "--state-basedir", str(pymavlink_copy)],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(pymavlink_copy),
-        cwd=pymavlink_copy)
+        [
+            str(BIN / "mavproxy.py"),
+            f"--master=udpin:127.0.0.1:{port}",
+            "--dialect",
+            "hale",
+            "--default-modules=",
+            "--state-basedir",
+            str(pymavlink_copy),
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=_env(pymavlink_copy),
+        cwd=pymavlink_copy,
+    )
     lines: list[str] = []
     threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()  # type: ignore[arg-type]
     mav = hale.MAVLink(None, srcSystem=1, srcComponent=1)
-    frames = [mav.heartbeat_encode(hale.MAV_TYPE_FIXED_WING, hale.MAV_AUTOPILOT_GENERIC, 0, 0, 4).pack(mav),
-              mav.hale_state_encode(1_482_329_710_000_000, 0, 1.0, 2.0, 18_288.0, 32.5, 0.0, 0.0, 3.4e7, 0.0,
-                                    2863.0, 0.0, 0.0, 0.0, 74.4, 0.068, 0.036, 74.4, 0.068, 0.036, 15, 7, 0, 0,
-                                    0).pack(mav)]
+    frames = [
+        mav.heartbeat_encode(hale.MAV_TYPE_FIXED_WING, hale.MAV_AUTOPILOT_GENERIC, 0, 0, 4).pack(mav),
+        mav.hale_state_encode(
+            1_482_329_710_000_000,
+            0,
+            1.0,
+            2.0,
+            18_288.0,
+            32.5,
+            0.0,
+            0.0,
+            3.4e7,
+            0.0,
+            2863.0,
+            0.0,
+            0.0,
+            0.0,
+            74.4,
+            0.068,
+            0.036,
+            74.4,
+            0.068,
+            0.036,
+            15,
+            7,
+            0,
+            0,
+            0,
+        ).pack(mav),
+    ]
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
             deadline = time.monotonic() + 30.0
@@ -179,12 +231,20 @@ def test_the_xml_generates_c_headers_as_documented(tmp_path: pathlib.Path, capsy
     (tmp_path / "hale.xml").write_text(capsys.readouterr().out, encoding="utf-8")
     for name in ("common.xml", "standard.xml", "minimal.xml"):
         shutil.copyfile(dialect.target_dir() / name, tmp_path / name)
-    res = subprocess.run([str(BIN / "mavgen.py"), "--lang", "C", "--wire-protocol", "2.0", "--output", "c", "hale.xml"],
-                         cwd=tmp_path, capture_output=True, text=True, timeout=120, check=False)
+    res = subprocess.run(
+        [str(BIN / "mavgen.py"), "--lang", "C", "--wire-protocol", "2.0", "--output", "c", "hale.xml"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     header = (tmp_path / "c" / "hale" / "mavlink_msg_hale_state.h").read_text()
     assert "#define MAVLINK_MSG_ID_HALE_STATE 54002" in header
     doc = (pathlib.Path(__file__).parents[1] / "docs" / "recording.md").read_text(encoding="utf-8")
     assert "gcs-planner dialect xml > hale.xml" in doc and "mavgen.py --lang C --wire-protocol 2.0 hale.xml" in doc
-    ids = ", ".join(f"{m} ({getattr(hale, 'MAVLINK_MSG_ID_' + m)})" for m in ("HALE_PLAN_CHUNK", "HALE_PLAN_ACK", "HALE_STATE"))
+    ids = ", ".join(
+        f"{m} ({getattr(hale, 'MAVLINK_MSG_ID_' + m)})" for m in ("HALE_PLAN_CHUNK", "HALE_PLAN_ACK", "HALE_STATE")
+    )
     assert f"`common.xml` plus {ids}" in doc

@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from gcs_planner.log.reader import open_recording
-from gcs_planner.tools.recover import recover
 from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC
+from gcs_planner.tools.recover import recover
 
 LIMIT_BYTES = 1_500_000  # a 2 h orbit rehearsal records about 6 MB
 
@@ -30,9 +30,26 @@ def _small_disk() -> None:
 @pytest.mark.slow
 def test_a_full_disk_ends_the_run_with_its_summary_and_a_recoverable_file(tmp_path: Path) -> None:
     out = tmp_path / "logs"
-    p = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "2",
-                        "--out", str(out), "--json", "--quiet"], preexec_fn=_small_disk, capture_output=True, text=True,
-                       timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            "2",
+            "--out",
+            str(out),
+            "--json",
+            "--quiet",
+        ],
+        preexec_fn=_small_disk,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 1, p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.splitlines()) <= 3, p.stderr
     s = json.loads(p.stdout)

@@ -12,12 +12,30 @@ import pytest
 import gcs_planner
 from gcs_planner.errors import BAD_INPUT, RUN_FAILED, GcsError
 
-INPUT = ["log.run_config.RunConfigError", "log.importer.ImportError_", "log.autopilot_logs.LogReadError",
-         "log.flight.FlightError", "dayopt.optimize.DayOptError", "dayopt.guess.SeedError", "survey.mission.SurveyError",
-         "forecast.model.ForecastError", "tools.replay.ReplayError", "tools.dialect.DialectError",
-         "tools.report.ReportError", "tools.export.ExportError", "live.foxglove.LiveError"]
-RUN = ["log.reader.RecordingError", "log.encoding.RecorderError", "log.writer.RecorderIOError", "link.LinkTimeout",
-       "link.PlanUplinkError", "standard_link.CommandRefused", "runs.rehearse.RehearsalError"]
+INPUT = [
+    "log.run_config.RunConfigError",
+    "log.importer.ImportError_",
+    "log.autopilot_logs.LogReadError",
+    "log.flight.FlightError",
+    "dayopt.optimize.DayOptError",
+    "dayopt.guess.SeedError",
+    "survey.mission.SurveyError",
+    "forecast.model.ForecastError",
+    "tools.replay.ReplayError",
+    "tools.dialect.DialectError",
+    "tools.report.ReportError",
+    "tools.export.ExportError",
+    "live.foxglove.LiveError",
+]
+RUN = [
+    "log.reader.RecordingError",
+    "log.encoding.RecorderError",
+    "log.writer.RecorderIOError",
+    "link.LinkTimeout",
+    "link.PlanUplinkError",
+    "standard_link.CommandRefused",
+    "runs.rehearse.RehearsalError",
+]
 INTERNAL = ["nmpc.solver.NmpcError", "nmpc.compiled.CompileError", "link.BadTelemetry"]
 
 
@@ -40,8 +58,12 @@ def test_no_other_error_class_escapes_the_root() -> None:
     for info in pkgutil.walk_packages(gcs_planner.__path__, "gcs_planner."):
         mod = importlib.import_module(info.name)
         for obj in vars(mod).values():
-            if isinstance(obj, type) and issubclass(obj, Exception) and not issubclass(obj, Warning) \
-                    and obj.__module__ == info.name:
+            if (
+                isinstance(obj, type)
+                and issubclass(obj, Exception)
+                and not issubclass(obj, Warning)
+                and obj.__module__ == info.name
+            ):
                 found.add(obj)
     roots = {c for c in found if c.__module__ == "gcs_planner.errors"}
     unplaced = {c for c in found - listed - roots if not any(issubclass(c, x) for x in listed)}

@@ -19,8 +19,8 @@ import pytest
 
 from gcs_planner.log import topics as tp
 from gcs_planner.log.flight import load_flight
-from gcs_planner.tools.export import ExportError, export_csv, export_tlog
 from gcs_planner.log.writer import Recorder
+from gcs_planner.tools.export import ExportError, export_csv, export_tlog
 from sitl_aircraft.mission import SEASONS, dawn_utc
 from sitl_aircraft.params import load_params
 
@@ -66,15 +66,17 @@ def write_synthetic_recording(
     n = int(hours * 3600 * rate_hz) + 1
     rec = Recorder(path, flush_period_s=5.0)
     if config == "names":
-        rec.write(tp.CONFIG_TOPIC, {"planner": planner, "season": season,
-                                    "aircraft": aircraft, "hours": hours}, t0)
+        rec.write(tp.CONFIG_TOPIC, {"planner": planner, "season": season, "aircraft": aircraft, "hours": hours}, t0)
     elif config:
-        from gcs_planner.run_settings import RehearsalConfig
         from gcs_planner.log.run_config import config_record
+        from gcs_planner.run_settings import RehearsalConfig
 
         cfg = RehearsalConfig(season=season, planner=planner, hours=hours, aircraft=aircraft)
-        rec.write(tp.CONFIG_TOPIC, config_record(cfg, vehicle_params=params, t_start=t0,
-                                                 vehicle_command=["sitl-aircraft"]), t0)
+        rec.write(
+            tp.CONFIG_TOPIC,
+            config_record(cfg, vehicle_params=params, t_start=t0, vehicle_command=["sitl-aircraft"]),
+            t0,
+        )
     rec.write(tp.EVENT_TOPIC, tp.EventRecord("mode", "mode GUIDED").as_dict(), t0)
     plan_id = 0
     for i in range(n):
@@ -94,9 +96,23 @@ def write_synthetic_recording(
         E += p_batt / rate_hz
         thrust = 74.4 + 12.0 * math.sin(2 * math.pi * ts / 480.0)
         state = tp.VehicleState(
-            t=t, x=x, y=y, h=h, V=V, gamma=gamma, psi=psi, E=E, p_solar=p_solar,
-            p_required=p_req, p_battery=p_batt, thrust=thrust, alpha=alpha, bank=bank,
-            mode="GUIDED", plan_id=plan_id, time_boot=ts,
+            t=t,
+            x=x,
+            y=y,
+            h=h,
+            V=V,
+            gamma=gamma,
+            psi=psi,
+            E=E,
+            p_solar=p_solar,
+            p_required=p_req,
+            p_battery=p_batt,
+            thrust=thrust,
+            alpha=alpha,
+            bank=bank,
+            mode="GUIDED",
+            plan_id=plan_id,
+            time_boot=ts,
         )
         rec.write(tp.STATE_TOPIC, state.as_dict(), t)
         if i % int(10 * rate_hz) == 0:
@@ -106,11 +122,17 @@ def write_synthetic_recording(
             msgs = [
                 mav.heartbeat_encode(1, 0, 0x81, 0, 4),
                 mav.global_position_int_encode(
-                    tb, int((35.0853 + x / 111_195.0) * 1e7), int((-106.6056 + y / 91_000.0) * 1e7),
-                    int(h * 1000), int((h - 1600) * 1000), int(V * math.cos(psi) * 100),
-                    int(V * math.sin(psi) * 100), 0, int(math.degrees(psi) * 100) % 36000),
-                mav.attitude_encode(tb, bank, alpha + gamma, psi - 2 * math.pi * (psi > math.pi),
-                                    0.0, 0.0, omega),
+                    tb,
+                    int((35.0853 + x / 111_195.0) * 1e7),
+                    int((-106.6056 + y / 91_000.0) * 1e7),
+                    int(h * 1000),
+                    int((h - 1600) * 1000),
+                    int(V * math.cos(psi) * 100),
+                    int(V * math.sin(psi) * 100),
+                    0,
+                    int(math.degrees(psi) * 100) % 36000,
+                ),
+                mav.attitude_encode(tb, bank, alpha + gamma, psi - 2 * math.pi * (psi > math.pi), 0.0, 0.0, omega),
             ]
             for m in msgs:
                 raw = bytes(m.pack(mav))
@@ -120,28 +142,60 @@ def write_synthetic_recording(
             plan_id += 1
             k = np.arange(113)
             thk = th + omega * 8.0 * k
-            states = np.column_stack([
-                R * np.cos(thk), R * np.sin(thk), np.full(113, h), np.full(113, V),
-                np.zeros(113), (thk + math.pi / 2) % (2 * math.pi), E + 2000.0 * 8.0 * k,
-            ])
-            controls = np.column_stack([np.full(112, 74.4), np.full(112, alpha),
-                                        np.full(112, bank), np.full(112, p_batt)])
-            plan = tp.PlanRecord(plan_id, planner, t, 8.0, t + 80.0, states.tolist(),
-                                 controls.tolist(), predicted_E_end=float(states[-1, 6]),
-                                 wall_solve_s=0.08)
+            states = np.column_stack(
+                [
+                    R * np.cos(thk),
+                    R * np.sin(thk),
+                    np.full(113, h),
+                    np.full(113, V),
+                    np.zeros(113),
+                    (thk + math.pi / 2) % (2 * math.pi),
+                    E + 2000.0 * 8.0 * k,
+                ]
+            )
+            controls = np.column_stack(
+                [np.full(112, 74.4), np.full(112, alpha), np.full(112, bank), np.full(112, p_batt)]
+            )
+            plan = tp.PlanRecord(
+                plan_id,
+                planner,
+                t,
+                8.0,
+                t + 80.0,
+                states.tolist(),
+                controls.tolist(),
+                predicted_E_end=float(states[-1, 6]),
+                wall_solve_s=0.08,
+            )
             rec.write(tp.PLAN_TOPIC, plan.as_dict(), t)
             ok = plan_id % 7 != 3
-            rec.write(tp.SOLVE_TOPIC, tp.SolveRecord(
-                plan_id, planner, t, ok, "Solve_Succeeded" if ok else "Maximum_Iterations_Exceeded",
-                12 + plan_id % 5, 0.05 + 0.01 * (plan_id % 4), 0.06, 1 if ok else 2,
-                "warm" if ok else "cold-retry", objective=-1.0).as_dict(), t)
+            rec.write(
+                tp.SOLVE_TOPIC,
+                tp.SolveRecord(
+                    plan_id,
+                    planner,
+                    t,
+                    ok,
+                    "Solve_Succeeded" if ok else "Maximum_Iterations_Exceeded",
+                    12 + plan_id % 5,
+                    0.05 + 0.01 * (plan_id % 4),
+                    0.06,
+                    1 if ok else 2,
+                    "warm" if ok else "cold-retry",
+                    objective=-1.0,
+                ).as_dict(),
+                t,
+            )
             if not ok:
-                rec.write(tp.EVENT_TOPIC, tp.EventRecord(
-                    "solver-failure", f"plan {plan_id}: retried cold", "warning",
-                    {"plan_id": plan_id}).as_dict(), t)
+                rec.write(
+                    tp.EVENT_TOPIC,
+                    tp.EventRecord(
+                        "solver-failure", f"plan {plan_id}: retried cold", "warning", {"plan_id": plan_id}
+                    ).as_dict(),
+                    t,
+                )
             if frames:
-                raw = bytes(up.command_long_encode(1, 1, 31000, 0, plan_id, 0, 0, 0, 0, 0, 0)
-                            .pack(up))
+                raw = bytes(up.command_long_encode(1, 1, 31000, 0, plan_id, 0, 0, 0, 0, 0, 0).pack(up))
                 rec.write_frame("uplink", raw, t)
                 written["uplink"].append((t, raw))
     rec.write(tp.EVENT_TOPIC, tp.EventRecord("breach", "outside 3000 m", "error").as_dict(), t)
@@ -190,10 +244,12 @@ def test_older_recording_falls_back_with_a_warning(tmp_path: pathlib.Path) -> No
     from gcs_planner.log.run_config import AssumedConfigWarning
 
     old = tmp_path / "old.mcap"
-    write_synthetic_recording(old, hours=0.05, frames=False, config="names",
-                              aircraft=str(tmp_path / "gone.toml"))
-    with pytest.warns(AssumedConfigWarning, match=r"older than .*assuming preset martin2018 "
-                                                  r"\(aircraft file .*gone.toml.* is gone\)"):
+    write_synthetic_recording(old, hours=0.05, frames=False, config="names", aircraft=str(tmp_path / "gone.toml"))
+    with pytest.warns(
+        AssumedConfigWarning,
+        match=r"older than .*assuming preset martin2018 "
+        r"\(aircraft file .*gone.toml.* is gone\)",
+    ):
         f = load_flight(old)
     assert f.recorded is None and f.vehicle.source.startswith("assumed preset martin2018")
     assert f.vehicle.h_min == H_MIN
@@ -245,9 +301,13 @@ def test_csv(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.P
     path, written = recording
     files = export_csv(path, tmp_path / "csv")
     names = {f.name for f in files}
-    assert {"states.csv", "plans.csv", "solves.csv", "events.csv", "config.csv",
-            "location.csv", "summary.csv"} <= names
-    assert not names & {"log.csv", "scene.csv", "map_station.csv", "map_horizon.csv"}  # the Foxglove views: derived, no tables
+    assert {"states.csv", "plans.csv", "solves.csv", "events.csv", "config.csv", "location.csv", "summary.csv"} <= names
+    assert not names & {
+        "log.csv",
+        "scene.csv",
+        "map_station.csv",
+        "map_horizon.csv",
+    }  # the Foxglove views: derived, no tables
     with open(tmp_path / "csv" / "states.csv", newline="") as fh:
         rows = list(csv.reader(fh))
     assert rows[0][:4] == ["t [s]", "x [m]", "y [m]", "h [m]"]
@@ -321,8 +381,9 @@ def old_form_copy(src: pathlib.Path, dst: pathlib.Path) -> pathlib.Path:
             frames = ch.schema_name == "hale.MavlinkFrame"
             if msg.topic not in ids:
                 schema = 0 if frames else w.register_schema(ch.schema_name, ch.schema_encoding, ch.schema_data)
-                ids[msg.topic] = w.register_channel(msg.topic, "mavlink2" if frames else "json", schema,
-                                                    dict(ch.metadata))
+                ids[msg.topic] = w.register_channel(
+                    msg.topic, "mavlink2" if frames else "json", schema, dict(ch.metadata)
+                )
             data = msg.data
             if frames:
                 data = msg.frame

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_planner.planners.baselines import initial_state
-from gcs_planner.run_settings import LoopConfig
-from gcs_planner.loop import PlannerLoop
 from gcs_planner.faults import FaultInjection
+from gcs_planner.loop import PlannerLoop
 from gcs_planner.nmpc import NmpcError
 from gcs_planner.planners import BaselinePlanner, PlannerOutput
+from gcs_planner.planners.baselines import initial_state
+from gcs_planner.run_settings import LoopConfig
 from sitl_aircraft.mission import dawn_utc, season
 
 
@@ -87,7 +87,9 @@ def test_orbit_when_no_tail(setup):
 
 def test_injected_failures(setup):
     params, sun, t0, x0 = setup
-    loop = PlannerLoop(FakeLink(), BaselinePlanner(params, "state-machine", sun), params, sun, faults=FaultInjection(fail_solves=(0,)))
+    loop = PlannerLoop(
+        FakeLink(), BaselinePlanner(params, "state-machine", sun), params, sun, faults=FaultInjection(fail_solves=(0,))
+    )
     _, rec = loop.plan_with_policy(x0, np.zeros(3), t0)
     assert rec.policy == "orbit" and rec.status.startswith("injected failure")
 

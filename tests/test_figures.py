@@ -73,7 +73,9 @@ def test_axes_in_MJ_and_per_variant_state_of_charge(drawn) -> None:
         assert np.allclose(soc.get_ydata(), 100.0 * f.E / f.capacity)
         assert soc.get_xdata()[0] == pytest.approx(_clock(f.t[0], f.utc_offset_h)[0])
     nominal = fcs[0].capacity
-    assert 100.0 * fcs[2].E[0] / nominal != pytest.approx(100.0 * fcs[2].E[0] / fcs[2].capacity)  # the old axis would differ
+    assert 100.0 * fcs[2].E[0] / nominal != pytest.approx(
+        100.0 * fcs[2].E[0] / fcs[2].capacity
+    )  # the old axis would differ
     # the full battery of each variant reads 100 % on its own line
     for f in fcs:
         soc = next(ln for ln in ax_s.lines if ln.get_gid() == f"soc:{f.label}")
@@ -108,7 +110,11 @@ def test_events_are_marked_and_labelled_consistently_with_the_summary(drawn) -> 
         assert (f"event:full:{f.label}" in labels) == (s["t_full_utc"] is not None)
         assert (f"event:empty:{f.label}" in labels) == (s["t_empty_utc"] is not None)
     empty = markers[f"marker:empty:{fcs[1].label}"]
-    t_empty = dt.datetime.strptime(fcs[1].summary()["t_empty_utc"], "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=dt.timezone.utc).timestamp()
+    t_empty = (
+        dt.datetime.strptime(fcs[1].summary()["t_empty_utc"], "%Y-%m-%dT%H:%M:%SZ")
+        .replace(tzinfo=dt.timezone.utc)
+        .timestamp()
+    )
     assert empty.get_xdata()[0] == pytest.approx(_clock(t_empty, off)[0]) and empty.get_ydata()[0] == 0.0
     assert "event:sunset:" in labels and "event:sunrise:" in labels and "event:missing:" in labels
     sunset = dt.datetime.strptime(fcs[0].summary()["t_sunset_utc"], "%Y-%m-%dT%H:%M:%SZ")
@@ -127,7 +133,7 @@ def test_labels_do_not_overlap(drawn) -> None:
         assert anns[i].get_visible() and anns[i]._check_xy(r), na  # drawn (not dropped as off its axes)
         ax_box = anns[i].axes.get_window_extent(r)  # inside its panel
         assert ax_box.x0 - 1 <= a.x0 and a.x1 <= ax_box.x1 + 1 and ax_box.y0 - 1 <= a.y0 and a.y1 <= ax_box.y1 + 1, na
-        for nb, b in boxes[i + 1:]:
+        for nb, b in boxes[i + 1 :]:
             assert not a.overlaps(b), (na, nb)
 
 
@@ -157,7 +163,21 @@ def test_forecast_figure_writes_a_png(tmp_path: Path) -> None:
 
 
 def test_cli_keeps_the_nominal_case_first(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    assert main(["forecast", "--season", "winter", "--set", "battery.specific_energy_Wh_per_kg=200", "--out", str(tmp_path), "--json"]) == 0
+    assert (
+        main(
+            [
+                "forecast",
+                "--season",
+                "winter",
+                "--set",
+                "battery.specific_energy_Wh_per_kg=200",
+                "--out",
+                str(tmp_path),
+                "--json",
+            ]
+        )
+        == 0
+    )
     s = json.loads(capsys.readouterr().out)
     assert s["label"] == "as configured" and s["set"] == {} and s["survives"]
     assert [v["set"] for v in s["variants"]] == [{}, {"battery.specific_energy_Wh_per_kg": 200}]
@@ -196,7 +216,9 @@ def _csv_rows(out: Path) -> list[dict]:
     import pandas as pd
 
     df = pd.read_csv(out / "results.csv")
-    return [{k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in r.items()} for r in df.to_dict("records")]
+    return [
+        {k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in r.items()} for r in df.to_dict("records")
+    ]
 
 
 @pytest.mark.slow
@@ -228,8 +250,16 @@ def test_printed_counts_per_row_match_results_csv(calendar_run) -> None:
 
 
 def test_calendar_months_one_colour_scale_and_legend(calendar_run) -> None:
-    from gcs_planner.sweep.figures import (FAILS_LABEL, PERPETUAL_LABEL, SURVIVES_LABEL, _split, calendar_cmap,
-                                           calendar_counts, calendar_norm, draw_calendar)
+    from gcs_planner.sweep.figures import (
+        FAILS_LABEL,
+        PERPETUAL_LABEL,
+        SURVIVES_LABEL,
+        _split,
+        calendar_cmap,
+        calendar_counts,
+        calendar_norm,
+        draw_calendar,
+    )
 
     out, _ = calendar_run
     assert (out / "calendar.png").is_file() and not (out / "calendar-2.png").exists()  # one figure, both panels
@@ -246,7 +276,9 @@ def test_calendar_months_one_colour_scale_and_legend(calendar_run) -> None:
     assert sum(a.get_label() == "<colorbar>" for a in fig.axes) == 1
     panel_axes = [a for a in fig.axes if any(c.get_gid() == "calendar-mesh" for c in a.collections)]
     for ax in panel_axes:
-        assert [t.get_text() for t in ax.get_xticklabels()] == [dt.date(2026, m, 1).strftime("%b") for m in range(1, 13)]
+        assert [t.get_text() for t in ax.get_xticklabels()] == [
+            dt.date(2026, m, 1).strftime("%b") for m in range(1, 13)
+        ]
     texts = [t.get_text() for lg in fig.legends for t in lg.get_texts()]
     assert texts[:3] == [PERPETUAL_LABEL, SURVIVES_LABEL, FAILS_LABEL] and "failed (no dawn)" in texts
     # green exactly where perpetual: the colour changes hue at E_gain = 0

@@ -44,8 +44,16 @@ def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict | No
 
 # -- the steady-orbit model against the 1 s RK4 truth with the autopilot --------------------------
 
-@pytest.mark.parametrize("season", ["winter", pytest.param("spring", marks=pytest.mark.slow),
-                                    pytest.param("summer", marks=pytest.mark.slow), pytest.param("fall", marks=pytest.mark.slow)])
+
+@pytest.mark.parametrize(
+    "season",
+    [
+        "winter",
+        pytest.param("spring", marks=pytest.mark.slow),
+        pytest.param("summer", marks=pytest.mark.slow),
+        pytest.param("fall", marks=pytest.mark.slow),
+    ],
+)
 def test_steady_orbit_day_matches_the_truth_model(season: str) -> None:
     """The orbit baseline's whole day: end-of-day battery within 0.02 MJ of the 1 s truth."""
     truth = fly_baseline(P, SEASONS[season], "orbit")
@@ -55,8 +63,10 @@ def test_steady_orbit_day_matches_the_truth_model(season: str) -> None:
     assert f.E[day].min() / 1e6 == pytest.approx(truth.battery.min() / 1e6, abs=0.02)
 
 
-@pytest.mark.parametrize("season", ["winter", "spring", pytest.param("summer", marks=pytest.mark.slow),
-                                    pytest.param("fall", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "season",
+    ["winter", "spring", pytest.param("summer", marks=pytest.mark.slow), pytest.param("fall", marks=pytest.mark.slow)],
+)
 def test_steady_state_machine_day_matches_the_truth_model(season: str) -> None:
     """The state machine's day: within 0.3 MJ (0.5 % in spring) of the 1 s truth, climbing to the
     same ceiling; the steady glide reaches h_min about 100 s early (docs/design.md, "Forecast")."""
@@ -79,17 +89,32 @@ def test_a_forecast_covers_the_whole_night_to_the_mornings_lowest_point() -> Non
         assert s["t_min_utc"] == s["t_night_end_utc"] and s["E_min_MJ"] == pytest.approx(f.E[-1] / 1e6)
         assert np.all(np.diff(f.E[f.t >= rise][:5]) < 0)  # still draining just after sunrise
     longer = forecast(P, STATION, t0, initial_state(P), hours=48.0)
-    assert longer.t[-1] - t0 == pytest.approx(48 * 3600.0) and longer.night_end == forecast(P, STATION, t0, initial_state(P)).night_end
+    assert (
+        longer.t[-1] - t0 == pytest.approx(48 * 3600.0)
+        and longer.night_end == forecast(P, STATION, t0, initial_state(P)).night_end
+    )
     # the state machine's lowest point of that night (the issue's --hours 48 figure: 15.63 MJ at 08:02 local)
-    assert forecast(P, STATION, t0, initial_state(P), planner="state-machine").summary()["E_min_MJ"] == pytest.approx(15.63, abs=0.05)
+    assert forecast(P, STATION, t0, initial_state(P), planner="state-machine").summary()["E_min_MJ"] == pytest.approx(
+        15.63, abs=0.05
+    )
 
 
 # -- the answer ---------------------------------------------------------------------------------
 
+
 def _synthetic(E_MJ: list[float], reserve_MJ: float = 0.0) -> Forecast:
     t = 1.7e9 + 3600.0 * np.arange(len(E_MJ))
-    return Forecast(planner="state-machine", t=t, h=np.full(t.size, 18288.0), E=np.array(E_MJ) * 1e6, capacity=100e6,
-                    reserve=reserve_MJ * 1e6, sunsets=[float(t[2]) + 1800.0], sunrises=[], wall_s=0.1)
+    return Forecast(
+        planner="state-machine",
+        t=t,
+        h=np.full(t.size, 18288.0),
+        E=np.array(E_MJ) * 1e6,
+        capacity=100e6,
+        reserve=reserve_MJ * 1e6,
+        sunsets=[float(t[2]) + 1800.0],
+        sunrises=[],
+        wall_s=0.1,
+    )
 
 
 def test_summary_margin_full_sunset_and_shortfall() -> None:
@@ -107,11 +132,20 @@ def test_the_stage_rule_starts_a_new_day_at_sunrise() -> None:
     rule = StageRule.of(P)
     assert next_stage(rule, 5, P.limits.h_min, P.limits.h_min, 50e6, sunrise=False)[0] == 5
     assert next_stage(rule, 5, P.limits.h_min, P.limits.h_min, 50e6, sunrise=True)[0] == 1
-    stages, _ = next_stage(rule, np.array([1, 2, 3, 4]), np.full(4, 20e3), np.array([18288.0, 24289.0, 20e3, 18300.0]),
-                           np.array([rule.full, rule.full, rule.draining - 1, 1e6]))
+    stages, _ = next_stage(
+        rule,
+        np.array([1, 2, 3, 4]),
+        np.full(4, 20e3),
+        np.array([18288.0, 24289.0, 20e3, 18300.0]),
+        np.array([rule.full, rule.full, rule.draining - 1, 1e6]),
+    )
     assert list(stages) == [2, 3, 4, 5]
-    st, hl = infer_stage(rule, np.array([18288.0, 21000.0, 21000.0, 21000.0]), np.array([0.0, 500.0, -100.0, -100.0]),
-                         np.array([30e6, rule.full, rule.full, rule.draining - 1]))
+    st, hl = infer_stage(
+        rule,
+        np.array([18288.0, 21000.0, 21000.0, 21000.0]),
+        np.array([0.0, 500.0, -100.0, -100.0]),
+        np.array([30e6, rule.full, rule.full, rule.draining - 1]),
+    )
     assert list(st) == [1, 2, 3, 4] and hl[2] == 21000.0
 
 
@@ -142,25 +176,44 @@ def test_the_night_a_state_faces() -> None:
         ss, rr = night_window(P.site, P.solar, t_day)
         assert ss == pytest.approx(sets[0], abs=1.0) and rr == pytest.approx(next_rise, abs=1.0)
     assert night_window(P.site, P.solar, sets[0] + 3600.0) == (None, pytest.approx(next_rise, abs=1.0))
-    assert night_window(P.site, P.solar, t - 3600.0)[1] == pytest.approx(rises[0] if rises[0] < sets[0] else t, abs=120.0)
+    assert night_window(P.site, P.solar, t - 3600.0)[1] == pytest.approx(
+        rises[0] if rises[0] < sets[0] else t, abs=120.0
+    )
     arctic = apply_overrides(P, {"site.latitude_deg": 78.0, "site.longitude_deg": 15.0})  # December: polar night
     assert night_window(arctic.site, arctic.solar, t) == (None, None)
 
 
 # -- the command line ---------------------------------------------------------------------------
 
-def test_winter_from_dawn_survives_and_a_200_Wh_per_kg_battery_does_not(capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path) -> None:
+
+def test_winter_from_dawn_survives_and_a_200_Wh_per_kg_battery_does_not(
+    capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path
+) -> None:
     code, s, _ = _run(capsys, "forecast", "--season", "winter", "--json")
     assert code == 0 and s["survives"] and s["planner"] == "nmpc" and s["margin_MJ"] > 25.0
     assert s["t_min_utc"] == s["t_night_end_utc"] > "2016-12-22T14:15"  # the next morning's lowest point, after sunrise
-    code, s, _ = _run(capsys, "forecast", "--season", "winter", "--set", "battery.specific_energy_Wh_per_kg=200",
-                      "--set", "battery.specific_energy_Wh_per_kg=250,propulsion.payload_power=400", "--out", str(tmp_path), "--json")
+    code, s, _ = _run(
+        capsys,
+        "forecast",
+        "--season",
+        "winter",
+        "--set",
+        "battery.specific_energy_Wh_per_kg=200",
+        "--set",
+        "battery.specific_energy_Wh_per_kg=250,propulsion.payload_power=400",
+        "--out",
+        str(tmp_path),
+        "--json",
+    )
     assert code == 0 and s["survives"] and s["set"] == {}  # the top level: the nominal case, always flown first
     weak = s["variants"][1]
     assert not weak["survives"] and weak["margin_MJ"] < 0 and weak["t_empty_utc"] is not None
     assert weak["capacity_MJ"] == pytest.approx(200 * 136.7 * 3600 / 1e6)
-    assert [v["set"] for v in s["variants"]] == [{}, {"battery.specific_energy_Wh_per_kg": 200},
-                                                  {"battery.specific_energy_Wh_per_kg": 250, "propulsion.payload_power": 400}]
+    assert [v["set"] for v in s["variants"]] == [
+        {},
+        {"battery.specific_energy_Wh_per_kg": 200},
+        {"battery.specific_energy_Wh_per_kg": 250, "propulsion.payload_power": 400},
+    ]
     assert pathlib.Path(s["figure"]).stat().st_size > 20_000
 
 
@@ -172,25 +225,29 @@ def test_forecast_from_a_state_file(capsys: pytest.CaptureFixture[str], tmp_path
     path.write_text(json.dumps(state))
     code, s, _ = _run(capsys, "forecast", "--state", str(path), "--hours", "12", "--reserve-soc", "0.2", "--json")
     assert code == 0 and s["t_start_utc"] == "2016-12-21T22:00:00Z" and s["E_start_MJ"] == pytest.approx(170.0)
-    # 15:00 local with 170 MJ: 12 h would look fine, the whole night (to the morning's lowest point) does not clear a 20 % reserve
+    # 15:00 local with 170 MJ: 12 h would look fine, the whole night (to the morning's lowest point) does not clear a
+    # 20 % reserve
     assert s["t_min_utc"] == s["t_night_end_utc"] > "2016-12-22T14:15" and not s["survives"]
     assert s["reserve_MJ"] == pytest.approx(0.2 * P.battery.capacity / 1e6)
     assert s["margin_MJ"] == pytest.approx(s["E_min_MJ"] - s["reserve_MJ"])
 
 
-@pytest.mark.parametrize("args, words", [
-    (["--set", "battery.nope=3"], "unknown aircraft value 'battery.nope'"),
-    (["--set", "battery.mass=-3"], "out of range"),
-    (["--set", "junk"], "expected KEY=VALUE"),
-    (["--hours", "nan"], "--hours"),
-    (["--hours", "1e9"], "out of range"),
-    (["--reserve-soc", "1.5"], "out of range"),
-    (["--at", "1"], "--at needs --from"),
-    (["--from", "/nonexistent.mcap"], "nonexistent"),
-    (["--state", "/nonexistent.json"], "cannot read the state file"),
-    (["--date", "2026-02-30"], "not YYYY-MM-DD"),
-    (["--site", "78,15", "--date", "2026-12-21"], "does not rise"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--set", "battery.nope=3"], "unknown aircraft value 'battery.nope'"),
+        (["--set", "battery.mass=-3"], "out of range"),
+        (["--set", "junk"], "expected KEY=VALUE"),
+        (["--hours", "nan"], "--hours"),
+        (["--hours", "1e9"], "out of range"),
+        (["--reserve-soc", "1.5"], "out of range"),
+        (["--at", "1"], "--at needs --from"),
+        (["--from", "/nonexistent.mcap"], "nonexistent"),
+        (["--state", "/nonexistent.json"], "cannot read the state file"),
+        (["--date", "2026-02-30"], "not YYYY-MM-DD"),
+        (["--site", "78,15", "--date", "2026-12-21"], "does not rise"),
+    ],
+)
 def test_bad_input_is_one_line(capsys: pytest.CaptureFixture[str], args: list[str], words: str) -> None:
     with pytest.raises(SystemExit) if args[0] in ("--hours", "--reserve-soc") else _nothing():
         code, _, err = _run(capsys, "forecast", *args)
@@ -210,15 +267,20 @@ class _nothing:
         return False
 
 
-@pytest.mark.parametrize("content, words", [
-    ("{", "cannot read the state file"),
-    ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0, "E": "x"}', "E must be a finite number"),
-    ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0}', "missing 'E'"),
-    ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0, "E": 1e6, "foo": 1}', "unknown key 'foo'"),
-    ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0, "E": 1e12}', "outside [0,"),
-    ('[1, 2]', "one JSON object"),
-])
-def test_bad_state_file_is_one_line(capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path, content: str, words: str) -> None:
+@pytest.mark.parametrize(
+    "content, words",
+    [
+        ("{", "cannot read the state file"),
+        ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0, "E": "x"}', "E must be a finite number"),
+        ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0}', "missing 'E'"),
+        ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0, "E": 1e6, "foo": 1}', "unknown key 'foo'"),
+        ('{"t": 1.7e9, "h": 18288, "V": 32, "gamma": 0, "E": 1e12}', "outside [0,"),
+        ("[1, 2]", "one JSON object"),
+    ],
+)
+def test_bad_state_file_is_one_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path, content: str, words: str
+) -> None:
     path = tmp_path / "s.json"
     path.write_text(content)
     code, _, err = _run(capsys, "forecast", "--state", str(path))
@@ -226,6 +288,7 @@ def test_bad_state_file_is_one_line(capsys: pytest.CaptureFixture[str], tmp_path
 
 
 # -- against a rehearsal, and in the loop ---------------------------------------------------------
+
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gcs_planner.cli", *args], capture_output=True, text=True, timeout=600)
@@ -248,8 +311,13 @@ def test_forecast_from_a_recorded_state_matches_the_rehearsal(tmp_path: pathlib.
     k1 = int(np.argmin(np.abs(t - (t[0] + 3600.0))))
     k = int(np.argmin(np.abs(t - (t[0] + 3 * 3600.0))))
     assert abs(t[k] - (t[0] + 3 * 3600.0)) <= 1.0
-    f = forecast(fl.recorded.vehicle_params, Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard), t[k1],
-                 np.array([fl.states[name][k1] for name in STATE]), planner="state-machine")
+    f = forecast(
+        fl.recorded.vehicle_params,
+        Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard),
+        t[k1],
+        np.array([fl.states[name][k1] for name in STATE]),
+        planner="state-machine",
+    )
     assert f.summary()["E_min_MJ"] == pytest.approx(s["E_min_MJ"], abs=1e-9)
     assert _at(f, t[k]) / 1e6 == pytest.approx(fl.states["E"][k] / 1e6, rel=0.005)
 
@@ -262,8 +330,13 @@ def test_forecast_from_a_recorded_state_matches_the_rehearsal(tmp_path: pathlib.
     assert starts[0] == pytest.approx(t[0]) and np.all((starts >= due - 1e-6) & (starts < due + 80.0))
     first = recs[0]
     x0 = np.array([fl.states[name][0] for name in STATE])
-    again = forecast(fl.recorded.vehicle_params, Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard), t[0], x0,
-                     planner="state-machine").summary()
+    again = forecast(
+        fl.recorded.vehicle_params,
+        Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard),
+        t[0],
+        x0,
+        planner="state-machine",
+    ).summary()
     assert first["margin_MJ"] == pytest.approx(again["margin_MJ"], abs=1e-9) and first["survives"]
 
 
@@ -271,7 +344,19 @@ def test_forecast_from_a_recorded_state_matches_the_rehearsal(tmp_path: pathlib.
 def test_the_loop_warns_when_the_night_is_not_survivable(tmp_path: pathlib.Path) -> None:
     aircraft = tmp_path / "small.toml"
     aircraft.write_text('base = "martin2018"\n[battery]\nspecific_energy_Wh_per_kg = 200.0\n')
-    res = _cli("rehearse", "--planner", "orbit", "--hours", "0.25", "--aircraft", str(aircraft), "--out", str(tmp_path), "--quiet", "--json")
+    res = _cli(
+        "rehearse",
+        "--planner",
+        "orbit",
+        "--hours",
+        "0.25",
+        "--aircraft",
+        str(aircraft),
+        "--out",
+        str(tmp_path),
+        "--quiet",
+        "--json",
+    )
     assert res.returncode == 0, res.stderr
     s = json.loads(res.stdout)
     assert s["n_forecasts"] >= 1 and s["forecast_margin_min_MJ"] < 0
@@ -286,8 +371,23 @@ def test_forecast_from_a_live_vehicle() -> None:
     from gcs_planner.runs.rehearse import free_udp_port
 
     port = free_udp_port()
-    veh = subprocess.Popen([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--season", "summer",
-                            "--speedup", "5", "--hours", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    veh = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_aircraft.cli",
+            "--gcs",
+            f"udpout:127.0.0.1:{port}",
+            "--season",
+            "summer",
+            "--speedup",
+            "5",
+            "--hours",
+            "1",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         res = _cli("forecast", "--connect", f"udpin:127.0.0.1:{port}", "--timeout", "60", "--hours", "6", "--json")
     finally:
@@ -305,17 +405,23 @@ def test_no_live_vehicle_is_one_line() -> None:
     from gcs_planner.runs.rehearse import free_udp_port
 
     res = _cli("forecast", "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--timeout", "0.5")
-    assert res.returncode == 2 and "no vehicle state at" in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert res.returncode == 2 and "no vehicle state at" in res.stderr and len(res.stderr.strip().splitlines()) == 1, (
+        res.stderr
+    )
 
 
 @pytest.mark.slow
-def test_the_nmpc_day_model_agrees_with_the_nmpc_loop_over_a_night_and_a_morning(capsys: pytest.CaptureFixture[str],
-                                                                                  tmp_path: pathlib.Path) -> None:
+def test_the_nmpc_day_model_agrees_with_the_nmpc_loop_over_a_night_and_a_morning(
+    capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path
+) -> None:
     """``--planner nmpc-loop`` flies the NMPC itself (in its loop, on the 1 s truth) from a state
     at night; the default ``nmpc`` day model gives the same lowest battery within 2 % and the
     same time within 20 min (the whole-day comparison: benchmarks/bench_forecast.py)."""
     x = initial_state(P)
-    state = {"t_utc": "2016-12-21T12:30:00Z", **{k: float(v) for k, v in zip(STATE, x)}}  # 05:30 local, 1.75 h before sunrise
+    state = {
+        "t_utc": "2016-12-21T12:30:00Z",
+        **{k: float(v) for k, v in zip(STATE, x)},
+    }  # 05:30 local, 1.75 h before sunrise
     state["E"] = 60e6
     path = tmp_path / "night.json"
     path.write_text(json.dumps(state))
@@ -324,7 +430,9 @@ def test_the_nmpc_day_model_agrees_with_the_nmpc_loop_over_a_night_and_a_morning
     code, model, _ = _run(capsys, "forecast", "--state", str(path), "--json")
     assert code == 0 and model["planner"] == "nmpc"
     assert model["E_min_MJ"] == pytest.approx(loop["E_min_MJ"], rel=0.02)
-    t_loop, t_model = (np.datetime64(s["t_min_utc"].rstrip("Z")).astype("datetime64[s]").astype(float) for s in (loop, model))
+    t_loop, t_model = (
+        np.datetime64(s["t_min_utc"].rstrip("Z")).astype("datetime64[s]").astype(float) for s in (loop, model)
+    )
     assert abs(t_loop - t_model) <= 20 * 60.0
 
 
@@ -347,22 +455,49 @@ def test_a_killed_ground_station_leaves_no_forecast_worker_or_vehicle(tmp_path: 
     import signal
     import time
 
-    gcs = subprocess.Popen([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "6",
-                            "--out", str(tmp_path), "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    gcs = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            "6",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 60.0
-        while len(kids := _children(gcs.pid)) < 3 and time.monotonic() < deadline:  # vehicle, forecast worker, its tracker
+        while (
+            len(kids := _children(gcs.pid)) < 3 and time.monotonic() < deadline
+        ):  # vehicle, forecast worker, its tracker
             time.sleep(0.05)
         assert len(kids) >= 3, kids
     finally:
         os.kill(gcs.pid, signal.SIGKILL)
         gcs.wait(timeout=10)
     deadline = time.monotonic() + 10.0
-    while any(pathlib.Path(f"/proc/{k}").exists() and "Z" not in pathlib.Path(f"/proc/{k}/stat").read_text().rsplit(")", 1)[1].split()[0]
-              for k in kids) and time.monotonic() < deadline:
+    while (
+        any(
+            pathlib.Path(f"/proc/{k}").exists()
+            and "Z" not in pathlib.Path(f"/proc/{k}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            for k in kids
+        )
+        and time.monotonic() < deadline
+    ):
         time.sleep(0.2)
-    alive = [k for k in kids if pathlib.Path(f"/proc/{k}").exists()
-             and "Z" not in pathlib.Path(f"/proc/{k}/stat").read_text().rsplit(")", 1)[1].split()[0]]
+    alive = [
+        k
+        for k in kids
+        if pathlib.Path(f"/proc/{k}").exists()
+        and "Z" not in pathlib.Path(f"/proc/{k}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    ]
     assert not alive
 
 
@@ -371,9 +506,9 @@ def test_the_night_ends_at_the_mornings_lowest_point_at_every_latitude_and_seaso
     """A sweep's batch (forecast_many, the dates and latitudes of a year sweep): each forecast's
     night ends where the battery has turned (the hour after it never lower), so no answer stops
     while the battery still falls; a 48 h forecast from the same start keeps the same night."""
-    from gcs_planner.forecast.model import forecast_many
     import datetime as dt
 
+    from gcs_planner.forecast.model import forecast_many
     from sitl_aircraft.mission import sunrise_utc
     from sitl_aircraft.params import Site
 

@@ -51,15 +51,35 @@ def _assert_same(path: pathlib.Path, at_h: float | None, spy: "_Spy | None" = No
             spy.active = False
     assert got.t == t, (at_h, got.t, t)
     np.testing.assert_array_equal(got.state, x)
-    assert got.params == params and (got.station.radius, got.station.radius_hard) == (station.radius, station.radius_hard)
+    assert got.params == params and (got.station.radius, got.station.radius_hard) == (
+        station.radius,
+        station.radius_hard,
+    )
     assert got.source == source
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
     def fly(out: pathlib.Path) -> str:
-        res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "0.2",
-                              "--out", str(out), "--quiet", "--json"], capture_output=True, text=True, timeout=600)
+        res = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "gcs_planner.cli",
+                "rehearse",
+                "--planner",
+                "orbit",
+                "--hours",
+                "0.2",
+                "--out",
+                str(out),
+                "--quiet",
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         assert res.returncode == 0, res.stderr
         return json.loads(res.stdout)["mcap"]
 
@@ -91,7 +111,9 @@ class _Spy:
 
 
 @pytest.mark.slow
-def test_the_indexed_read_gives_the_full_decodes_state(recording: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_indexed_read_gives_the_full_decodes_state(
+    recording: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     span = _span_h(recording)
     assert open_recording(recording).indexed and span > 0.19
     spy = _Spy(monkeypatch)
@@ -110,8 +132,9 @@ def test_message_times_are_the_log_times_of_the_messages(recording: pathlib.Path
     assert got == [t for t in times if lo <= t <= hi]
 
 
-def test_a_truncated_recording_is_scanned_and_gives_the_same_state(recording: pathlib.Path, tmp_path: pathlib.Path,
-                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_truncated_recording_is_scanned_and_gives_the_same_state(
+    recording: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     cut = tmp_path / "cut.mcap"
     data = recording.read_bytes()
     cut.write_bytes(data[: int(len(data) * 0.6)])
@@ -150,8 +173,9 @@ def test_a_recording_still_being_written_is_read(recording: pathlib.Path, tmp_pa
     _assert_same(path, 0.02)
 
 
-def test_repeated_and_backward_times_bad_payloads_and_small_chunks(recording: pathlib.Path, tmp_path: pathlib.Path,
-                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+def test_repeated_and_backward_times_bad_payloads_and_small_chunks(
+    recording: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Holds (one state repeated with its time), a restart (time going back), payloads that do
     not decode (among them the first and the last by time), and chunks of a few states: the
     index path gives the full decode's state at every time, on the chunk boundaries too."""
@@ -180,7 +204,11 @@ def test_repeated_and_backward_times_bad_payloads_and_small_chunks(recording: pa
     span = _span_h(path)
     spy = _Spy(monkeypatch)
     fl = load_flight(path)
-    ats = [0.0, span, None] + [float((t - fl.t[0]) / 3600.0) for t in fl.t[::7]] + [float((t - fl.t[0]) / 3600.0 + 0.3 / 3600) for t in fl.t[::11]]
+    ats = (
+        [0.0, span, None]
+        + [float((t - fl.t[0]) / 3600.0) for t in fl.t[::7]]
+        + [float((t - fl.t[0]) / 3600.0 + 0.3 / 3600) for t in fl.t[::11]]
+    )
     for at in ats:
         if at is None or at <= span + 1e-9:
             _assert_same(path, at, spy)
@@ -194,7 +222,11 @@ def test_out_of_range_at_is_one_line(recording: pathlib.Path, tmp_path: pathlib.
     with open(cut, "r+b") as f:
         f.truncate(cut.stat().st_size // 2)
     for path in (recording, cut):
-        res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "forecast", "--from", str(path), "--at", "5"],
-                             capture_output=True, text=True, timeout=120)
+        res = subprocess.run(
+            [sys.executable, "-m", "gcs_planner.cli", "forecast", "--from", str(path), "--at", "5"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
         assert res.returncode == 2 and len(lines) == 1 and "outside the recording (0 to" in lines[0], res.stderr

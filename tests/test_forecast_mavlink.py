@@ -22,12 +22,11 @@ import numpy as np
 import pytest
 from test_sitl_vehicle import harness, model  # noqa: F401 (the vehicle tests' fixtures)
 
+from gcs_planner.log.reader import open_recording
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 from sitl_aircraft.vehicle import Clock, ManualClock
 from sitl_aircraft.vehicle.telemetry import FORECAST_NAMES, FORECAST_RESEND_S
-
-from gcs_planner.log.reader import open_recording
 
 
 def _fly(h: Any, seconds: float) -> list[Any]:
@@ -35,8 +34,10 @@ def _fly(h: Any, seconds: float) -> list[Any]:
     HALE_STATE of the instant reached (the last one)."""
     h.vt += seconds
     h.wall.advance(seconds / h.clock.speedup + 1e-7)
-    return h.gather(lambda ms: bool(ms) and ms[-1].get_type() == "HALE_STATE" and ms[-1].time_unix_us / 1e6 >= h.vt - 1e-6,
-                    timeout=5.0 + seconds / 100.0)
+    return h.gather(
+        lambda ms: bool(ms) and ms[-1].get_type() == "HALE_STATE" and ms[-1].time_unix_us / 1e6 >= h.vt - 1e-6,
+        timeout=5.0 + seconds / 100.0,
+    )
 
 
 def _boot_ms(h: Any) -> int:
@@ -44,8 +45,15 @@ def _boot_ms(h: Any) -> int:
     return int(_fly(h, 1.0)[-1].time_boot_ms)
 
 
-def _send(h: Any, boot_ms: int, margin_mj: float, t_empty_h: float, ok: float, names: tuple[str, ...] = FORECAST_NAMES,
-          link: Link | None = None) -> None:
+def _send(
+    h: Any,
+    boot_ms: int,
+    margin_mj: float,
+    t_empty_h: float,
+    ok: float,
+    names: tuple[str, ...] = FORECAST_NAMES,
+    link: Link | None = None,
+) -> None:
     values = dict(zip(FORECAST_NAMES, (margin_mj, t_empty_h, ok)))
     mav = (link or h.gcs).mav
     for name in names:
@@ -91,7 +99,11 @@ def test_a_forecast_is_shown_as_named_values_battery_time_and_texts(vehicle) -> 
     _send(h, boot, 20.25, -1.0, 1.0)
     got = _shown(h.sync())
     assert set(got) == set(FORECAST_NAMES)
-    assert got["NIGHT_MJ"].value == pytest.approx(20.25) and got["T_EMPTY_H"].value == -1.0 and got["NIGHT_OK"].value == 1.0
+    assert (
+        got["NIGHT_MJ"].value == pytest.approx(20.25)
+        and got["T_EMPTY_H"].value == -1.0
+        and got["NIGHT_OK"].value == 1.0
+    )
     assert got["NIGHT_MJ"].time_boot_ms >= boot
     assert not _texts(h.sync())  # survivable from the start: nothing to warn about
     assert _battery(h)[0].time_remaining == 0  # the night is survivable: no time to empty
@@ -118,8 +130,22 @@ def test_a_forecast_is_shown_as_named_values_battery_time_and_texts(vehicle) -> 
     assert h.v.stats.forecasts_taken == 4 and h.v.stats.forecast_dropped == 0
 
 
-@pytest.mark.parametrize("case", ["nan", "inf", "margin-out-of-range", "t-empty-negative", "t-empty-too-far", "ok-not-0-or-1",
-                                  "stamped-ahead", "stale", "inconsistent", "partial", "not-a-ground-station"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "nan",
+        "inf",
+        "margin-out-of-range",
+        "t-empty-negative",
+        "t-empty-too-far",
+        "ok-not-0-or-1",
+        "stamped-ahead",
+        "stale",
+        "inconsistent",
+        "partial",
+        "not-a-ground-station",
+    ],
+)
 def test_bad_forecast_values_are_dropped_never_fatal(vehicle, case: str) -> None:
     h = vehicle
     if case == "stale":
@@ -182,7 +208,9 @@ def test_the_signed_link_drops_an_unsigned_forecast(harness) -> None:  # noqa: F
     h = harness(Clock.paced(10.0), wall=ManualClock(), vkey=key, gkey=key)
     h.beat()
     boot = _boot_ms(h)
-    forger = Link(f"udpout:127.0.0.1:{h.vlink.local_address[1]}", source_system=255, source_component=190)  # the GCS's ids, no key
+    forger = Link(
+        f"udpout:127.0.0.1:{h.vlink.local_address[1]}", source_system=255, source_component=190
+    )  # the GCS's ids, no key
     _send(h, boot, -5.0, 5.0, 0.0, link=forger)
     forger.close()
     assert not _shown(h.sync()) and h.vlink.stats.rx_unsigned >= 3
@@ -192,9 +220,35 @@ def test_the_signed_link_drops_an_unsigned_forecast(harness) -> None:  # noqa: F
 
 # -- the ground station's side ----------------------------------------------------------------
 
+
 def _hale_state(mav: Any, t_us: int, boot_ms: int) -> Any:
-    return mav.hale_state_encode(t_us, boot_ms, 0.0, -3000.0, 18288.0, 32.6, 0.0, 0.0, 3e7, 0, 2863, -2863, 0, 0.5, 74, 0.068, 0.036,
-                                 74, 0.068, 0.036, 15, 0, 0, 0, 0)
+    return mav.hale_state_encode(
+        t_us,
+        boot_ms,
+        0.0,
+        -3000.0,
+        18288.0,
+        32.6,
+        0.0,
+        0.0,
+        3e7,
+        0,
+        2863,
+        -2863,
+        0,
+        0.5,
+        74,
+        0.068,
+        0.036,
+        74,
+        0.068,
+        0.036,
+        15,
+        0,
+        0,
+        0,
+        0,
+    )
 
 
 def test_the_ground_station_uplinks_a_forecast_as_three_named_values() -> None:
@@ -206,15 +260,21 @@ def test_the_ground_station_uplinks_a_forecast_as_three_named_values() -> None:
     with VehicleLink(f"udpin:127.0.0.1:{port}") as link:
         veh = Link(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
         try:
-            assert not link.send_forecast({"margin_MJ": 1.0, "survives": True, "t_empty_utc": None})  # no state yet: nothing
+            assert not link.send_forecast(
+                {"margin_MJ": 1.0, "survives": True, "t_empty_utc": None}
+            )  # no state yet: nothing
             veh.send(veh.mav.heartbeat_encode(hale.MAV_TYPE_FIXED_WING, hale.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 15, 4))
             veh.send(_hale_state(veh.mav, t_us, boot_ms))
             link.wait_state(timeout_s=5)
             t_empty = dt.datetime.fromtimestamp(t_us / 1e6 + 5.5 * 3600, dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
             assert link.send_forecast({"margin_MJ": -12.25, "survives": False, "t_empty_utc": t_empty, "E_min_MJ": 0.0})
             assert link.send_forecast({"margin_MJ": 20.5, "survives": True, "t_empty_utc": None})
-            for bad in ({"margin_MJ": math.nan, "survives": True, "t_empty_utc": None}, {"margin_MJ": 1.0, "survives": "yes"},
-                        {"survives": True}, {"margin_MJ": 1.0, "survives": False, "t_empty_utc": "not a time"}):
+            for bad in (
+                {"margin_MJ": math.nan, "survives": True, "t_empty_utc": None},
+                {"margin_MJ": 1.0, "survives": "yes"},
+                {"survives": True},
+                {"margin_MJ": 1.0, "survives": False, "t_empty_utc": "not a time"},
+            ):
                 assert not link.send_forecast(bad)
             got: list[Any] = []
             end = 50
@@ -256,9 +316,20 @@ def test_the_loop_uplinks_each_forecast_it_polls(params, sun_tables) -> None:
 
             blank = {"float": 0.0, "str": "", "bool": False, "int": 0}  # every field of the record, whatever it holds
             base = {f.name: blank.get(str(f.type).split(" ")[0], None) for f in dataclasses.fields(ForecastRecord)}
-            return [(1.0e9 + k, {**base, "margin_MJ": m, "survives": m > 0, "t_empty_utc": None if m > 0 else "2001-09-10T01:00:00Z",
-                                 "t_min_utc": "2001-09-09T01:46:40Z", "E_min_MJ": max(m, 0.0)})
-                    for k, m in enumerate((5.0, -3.0, 2.0))]
+            return [
+                (
+                    1.0e9 + k,
+                    {
+                        **base,
+                        "margin_MJ": m,
+                        "survives": m > 0,
+                        "t_empty_utc": None if m > 0 else "2001-09-10T01:00:00Z",
+                        "t_min_utc": "2001-09-09T01:46:40Z",
+                        "E_min_MJ": max(m, 0.0),
+                    },
+                )
+                for k, m in enumerate((5.0, -3.0, 2.0))
+            ]
 
     sun = sun_tables["winter"]
     link = FakeLink()
@@ -266,16 +337,38 @@ def test_the_loop_uplinks_each_forecast_it_polls(params, sun_tables) -> None:
     loop.forecaster = FakeForecaster()  # type: ignore[assignment]
     loop._forecast(None)  # noqa: SLF001 (the polled forecasts' handling)
     assert [s["margin_MJ"] for s in link.sent] == pytest.approx([5.0, -3.0, 2.0])
-    assert [s["survives"] for s in link.sent] == [True, False, True] and link.sent[1]["t_empty_utc"] == "2001-09-10T01:00:00Z"
+    assert [s["survives"] for s in link.sent] == [True, False, True] and link.sent[1][
+        "t_empty_utc"
+    ] == "2001-09-10T01:00:00Z"
     assert [e[0] for e in link.events] == ["forecast", "forecast"]  # the warning and the recovery, as before
 
 
 # -- the whole path: rehearsals -----------------------------------------------------------------
 
+
 def _rehearse(out: pathlib.Path, *extra: str) -> dict[str, Any]:
-    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "0.4",
-                          "--speedup", "60", "--out", str(out), "--quiet", "--json", *extra],
-                         capture_output=True, text=True, timeout=600)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            "0.4",
+            "--speedup",
+            "60",
+            "--out",
+            str(out),
+            "--quiet",
+            "--json",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert res.returncode == 0, res.stderr
     return json.loads(res.stdout)
 
@@ -307,7 +400,7 @@ def _check_run(summary: dict[str, Any]) -> tuple[list[dict], list[tuple[str, flo
     states = [m.json() for m in open_recording(mcap).iter_messages(["/telemetry/state"])]
     t_start = states[0]["t"] - states[0]["time_boot"]  # vehicle time at boot
     for k, fc in enumerate(forecasts):
-        margin, t_empty_h, ok = (m for _, m in up[3 * k: 3 * k + 3])
+        margin, t_empty_h, ok = (m for _, m in up[3 * k : 3 * k + 3])
         assert margin.value == np.float32(fc["margin_MJ"]) and ok.value == (1.0 if fc["survives"] else 0.0)
         anchor = t_start + margin.time_boot_ms / 1000.0
         if fc["t_empty_utc"] is None:
@@ -326,7 +419,9 @@ def test_a_rehearsal_uplinks_each_forecast_and_the_vehicle_shows_it(tmp_path: pa
     s = _rehearse(tmp_path)
     forecasts, down, _ = _check_run(s)
     assert all(fc["survives"] for fc in forecasts)
-    assert {m.value for _, m in down if m.name == "NIGHT_OK"} == {1.0} and {m.value for _, m in down if m.name == "T_EMPTY_H"} == {-1.0}
+    assert {m.value for _, m in down if m.name == "NIGHT_OK"} == {1.0} and {
+        m.value for _, m in down if m.name == "T_EMPTY_H"
+    } == {-1.0}
     texts = [m.text for _, _, m in _frames(s["mcap"], hale.MAVLINK_MSG_ID_STATUSTEXT)]
     assert not [t for t in texts if t.startswith("Night forecast")]
 
@@ -338,7 +433,9 @@ def test_a_weak_battery_warns_on_the_wire(tmp_path: pathlib.Path) -> None:
     s = _rehearse(tmp_path, "--aircraft", str(aircraft))
     forecasts, down, t_start = _check_run(s)
     assert not any(fc["survives"] for fc in forecasts) and all(fc["t_empty_utc"] for fc in forecasts)
-    texts = [(t, m) for _, t, m in _frames(s["mcap"], hale.MAVLINK_MSG_ID_STATUSTEXT) if m.text.startswith("Night forecast")]
+    texts = [
+        (t, m) for _, t, m in _frames(s["mcap"], hale.MAVLINK_MSG_ID_STATUSTEXT) if m.text.startswith("Night forecast")
+    ]
     assert len(texts) == 1 and texts[0][1].severity == hale.MAV_SEVERITY_WARNING and "empty in" in texts[0][1].text
     assert {m.value for _, m in down if m.name == "NIGHT_OK"} == {0.0}
     # BATTERY_STATUS counts down to the forecast's empty battery once the vehicle holds it

@@ -98,18 +98,44 @@ def _check_recording(path: pathlib.Path) -> dict[str, int]:
 
 def test_every_message_validates_against_its_schema(synthetic: pathlib.Path) -> None:
     counts = _check_recording(synthetic)
-    for topic in (DOWNLINK_TOPIC, UPLINK_TOPIC, tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.SUMMARY_TOPIC,
-                  LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC, fx.MAP_STATION_TOPIC,
-                  fx.MAP_HORIZON_TOPIC):
+    for topic in (
+        DOWNLINK_TOPIC,
+        UPLINK_TOPIC,
+        tp.STATE_TOPIC,
+        tp.PLAN_TOPIC,
+        tp.SOLVE_TOPIC,
+        tp.EVENT_TOPIC,
+        tp.CONFIG_TOPIC,
+        tp.SUMMARY_TOPIC,
+        LOCATION_TOPIC,
+        fx.LOG_TOPIC,
+        fx.SCENE_TOPIC,
+        fx.MAP_STATION_TOPIC,
+        fx.MAP_HORIZON_TOPIC,
+    ):
         assert counts.get(topic, 0) > 0, topic
 
 
 @pytest.mark.slow
 def test_a_rehearsal_validates_against_its_schemas(rehearsal: pathlib.Path) -> None:
     counts = _check_recording(rehearsal)
-    for topic in (DOWNLINK_TOPIC, UPLINK_TOPIC, tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC, tp.PARAMS_TOPIC,
-                  tp.SUMMARY_TOPIC, tp.FORECAST_TOPIC, LOCATION_TOPIC, fx.LOG_TOPIC, fx.SCENE_TOPIC,
-                  fx.MAP_STATION_TOPIC, fx.MAP_HORIZON_TOPIC):
+    for topic in (
+        DOWNLINK_TOPIC,
+        UPLINK_TOPIC,
+        tp.STATE_TOPIC,
+        tp.PLAN_TOPIC,
+        tp.SOLVE_TOPIC,
+        tp.EVENT_TOPIC,
+        tp.CONFIG_TOPIC,
+        tp.PARAMS_TOPIC,
+        tp.SUMMARY_TOPIC,
+        tp.FORECAST_TOPIC,
+        LOCATION_TOPIC,
+        fx.LOG_TOPIC,
+        fx.SCENE_TOPIC,
+        fx.MAP_STATION_TOPIC,
+        fx.MAP_HORIZON_TOPIC,
+    ):
         assert counts.get(topic, 0) > 0, topic
     assert _foxglove_reader_problems(rehearsal) == {}
 
@@ -135,8 +161,13 @@ def _state_payload() -> dict[str, Any]:
 # ------------------------------------------------------------------------------ published definitions
 def test_foxglove_schemas_come_from_the_published_definitions(synthetic: pathlib.Path) -> None:
     channels = open_recording(synthetic).channels()
-    for topic, name in ((LOCATION_TOPIC, "LocationFix"), (fx.LOG_TOPIC, "Log"), (fx.SCENE_TOPIC, "SceneUpdate"),
-                        (fx.MAP_STATION_TOPIC, "GeoJSON"), (fx.MAP_HORIZON_TOPIC, "GeoJSON")):
+    for topic, name in (
+        (LOCATION_TOPIC, "LocationFix"),
+        (fx.LOG_TOPIC, "Log"),
+        (fx.SCENE_TOPIC, "SceneUpdate"),
+        (fx.MAP_STATION_TOPIC, "GeoJSON"),
+        (fx.MAP_HORIZON_TOPIC, "GeoJSON"),
+    ):
         ch = channels[topic]
         assert ch.schema_name == f"foxglove.{name}"
         recorded = json.loads(ch.schema_data)
@@ -147,12 +178,22 @@ def test_foxglove_schemas_come_from_the_published_definitions(synthetic: pathlib
     fix = fx.foxglove_schema("LocationFix")["properties"]
     assert fix["timestamp"]["properties"]["nsec"] == {"type": "integer", "minimum": 0, "maximum": 999_999_999}
     assert fix["position_covariance"]["minItems"] == fix["position_covariance"]["maxItems"] == 9
-    assert [c["title"] for c in fix["position_covariance_type"]["oneOf"]] == ["UNKNOWN", "APPROXIMATED",
-                                                                             "DIAGONAL_KNOWN", "KNOWN"]
+    assert [c["title"] for c in fix["position_covariance_type"]["oneOf"]] == [
+        "UNKNOWN",
+        "APPROXIMATED",
+        "DIAGONAL_KNOWN",
+        "KNOWN",
+    ]
     assert fix["latitude"] == {"type": "number", "description": "Latitude in degrees"}
     level = fx.foxglove_schema("Log")["properties"]["level"]["oneOf"]
-    assert {c["title"]: c["const"] for c in level} == {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4,
-                                                        "FATAL": 5}
+    assert {c["title"]: c["const"] for c in level} == {
+        "UNKNOWN": 0,
+        "DEBUG": 1,
+        "INFO": 2,
+        "WARNING": 3,
+        "ERROR": 4,
+        "FATAL": 5,
+    }
     lines = fx.foxglove_schema("SceneUpdate")["properties"]["entities"]["items"]["properties"]["lines"]
     assert lines["items"]["properties"]["points"]["items"]["title"] == "foxglove.Point3"
     lifetime = fx.foxglove_schema("SceneUpdate")["properties"]["entities"]["items"]["properties"]["lifetime"]
@@ -225,7 +266,7 @@ def test_scene_shows_station_path_and_horizon(synthetic: pathlib.Path) -> None:
 
     states = [m.json() for m in reader.iter_messages([tp.STATE_TOPIC])]
     segments = [ents[k][0] for k in sorted(k for k in ents if k.startswith("path/"))]
-    flown = [p for i, seg in enumerate(segments) for p in seg["lines"][0]["points"][(1 if i else 0):]]
+    flown = [p for i, seg in enumerate(segments) for p in seg["lines"][0]["points"][(1 if i else 0) :]]
     assert len(segments) == math.ceil((len(states) - 1) / fx.PATH_SEGMENT_POINTS)
     assert [(p["y"], p["x"], p["z"]) for p in flown] == [(s["x"], s["y"], s["h"]) for s in states]
 
@@ -267,8 +308,13 @@ def test_views_can_be_turned_off_and_ignore_foreign_payloads(tmp_path: pathlib.P
         rec.write(tp.PLAN_TOPIC, {"states": [["x"]]}, 1.7e9)  # no finite point: no horizon
         rec.write(tp.CONFIG_TOPIC, {"site": None}, 1.7e9)  # no station
         rec.write(tp.EVENT_TOPIC, tp.EventRecord("link", "x", "warning").as_dict(), 1.7e9 + 1)
-    assert open_recording(tmp_path / "on.mcap").topics() == {tp.EVENT_TOPIC: 2, tp.STATE_TOPIC: 1, tp.PLAN_TOPIC: 1,
-                                                             tp.CONFIG_TOPIC: 1, fx.LOG_TOPIC: 1}
+    assert open_recording(tmp_path / "on.mcap").topics() == {
+        tp.EVENT_TOPIC: 2,
+        tp.STATE_TOPIC: 1,
+        tp.PLAN_TOPIC: 1,
+        tp.CONFIG_TOPIC: 1,
+        fx.LOG_TOPIC: 1,
+    }
 
 
 # ------------------------------------------------------------------------------ Foxglove's reader
@@ -328,7 +374,9 @@ def test_foxglove_reader_accepts_every_channel(synthetic: pathlib.Path, tmp_path
     assert _foxglove_reader_problems(synthetic) == {}
     assert _reader_problems({"type": "object", "properties": {"m": {"type": "array", "items": {"type": "array"}}}})
     assert _reader_problems({"type": "object", "properties": {"d": {"type": "object"}}})
-    assert not _reader_problems({"type": "object", "properties": {"b": {"type": "string", "contentEncoding": "base64"}}})
+    assert not _reader_problems(
+        {"type": "object", "properties": {"b": {"type": "string", "contentEncoding": "base64"}}}
+    )
     # the rules tell: an older recording (bare mavlink2 frames, plan rows as lists) has problems
     from test_export import old_form_copy
 

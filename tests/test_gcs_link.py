@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from gcs_planner.link import VehicleLink
+from gcs_planner.log.reader import open_recording
+from gcs_planner.log.topics import STATE_TOPIC
+from gcs_planner.log.writer import Recorder
 from gcs_planner.loop import PlannerLoop
 from gcs_planner.planners import BaselinePlanner
-from gcs_planner.log.writer import Recorder
-from gcs_planner.log.reader import open_recording
 from gcs_planner.runs.rehearse import free_udp_port
-from gcs_planner.log.topics import STATE_TOPIC
 from sitl_aircraft.autopilot import Autopilot
 from sitl_aircraft.link import Link
 from sitl_aircraft.trajectory import Trajectory
@@ -23,8 +23,33 @@ from sitl_aircraft.trim import TrimSolver
 
 
 def _state(mav, t_us, x=0.0, h=18288.0, E=3e7):
-    return mav.hale_state_encode(t_us, 1000, x, -3000.0, h, 32.6, 0.0, 0.0, E, 0, 2863, -2863, 0, 0.5, 74, 0.068, 0.036,
-                                 74, 0.068, 0.036, 15, 0, 0, 0, 0)
+    return mav.hale_state_encode(
+        t_us,
+        1000,
+        x,
+        -3000.0,
+        h,
+        32.6,
+        0.0,
+        0.0,
+        E,
+        0,
+        2863,
+        -2863,
+        0,
+        0.5,
+        74,
+        0.068,
+        0.036,
+        74,
+        0.068,
+        0.036,
+        15,
+        0,
+        0,
+        0,
+        0,
+    )
 
 
 def test_absurd_valid_frames_are_dropped_and_counted(tmp_path):
@@ -77,7 +102,9 @@ def test_plan_ids_grow_with_the_start_time(params, sun_tables):
 
 def _plan(pid, t0):
     states = np.tile([0.0, -3000.0, 18288.0, 32.6, 0.0, 0.0], (113, 1))
-    return Trajectory(plan_id=pid, t0=t0, dt=8.0, next_due=t0 + 80.0, states=states, controls=np.tile([74.4, 0.068, 0.036], (112, 1)))
+    return Trajectory(
+        plan_id=pid, t0=t0, dt=8.0, next_due=t0 + 80.0, states=states, controls=np.tile([74.4, 0.068, 0.036], (112, 1))
+    )
 
 
 def test_a_new_plan_keeps_the_one_in_force(params):
@@ -97,11 +124,44 @@ def test_fly_a_paced_vehicle(tmp_path):
     time, the heartbeat keeps up with the vehicle's clock, no failsafe.  (10x leaves a solve
     4 s of wall time: enough on a loaded 2-core machine, where 20x was not.)"""
     port = free_udp_port()
-    veh = subprocess.Popen([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "10", "--hours", "1"],
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    veh = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_aircraft.cli",
+            "--gcs",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            "10",
+            "--hours",
+            "1",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
-        gcs = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}", "--hours", "0.06",
-                              "--planner", "nmpc", "--out", str(tmp_path), "--quiet", "--json"], capture_output=True, text=True, timeout=120)
+        gcs = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "gcs_planner.cli",
+                "fly",
+                "--connect",
+                f"udpin:127.0.0.1:{port}",
+                "--hours",
+                "0.06",
+                "--planner",
+                "nmpc",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
     finally:
         veh.terminate()
         out, _ = veh.communicate(timeout=10)
@@ -116,9 +176,13 @@ def test_fly_a_paced_vehicle(tmp_path):
     # the vehicle started) there must be none
     import datetime as dt
 
-    stamps = [(dt.datetime.strptime(ln[:23], "%Y-%m-%d %H:%M:%S,%f"), ln) for ln in out.splitlines() if ln[:4].isdigit()]
+    stamps = [
+        (dt.datetime.strptime(ln[:23], "%Y-%m-%d %H:%M:%S,%f"), ln) for ln in out.splitlines() if ln[:4].isdigit()
+    ]
     t0 = stamps[0][0]
-    during = [ln for w, ln in stamps if "failsafe" in ln.lower() and (w - t0).total_seconds() * 10.0 < s["hours"] * 3600.0]
+    during = [
+        ln for w, ln in stamps if "failsafe" in ln.lower() and (w - t0).total_seconds() * 10.0 < s["hours"] * 3600.0
+    ]
     assert not during, out
 
 
@@ -141,6 +205,9 @@ def test_status_text_keeps_the_vehicles_severity(tmp_path):
         veh.close()
     reader = open_recording(tmp_path / "gcs.mcap")
     texts = [m.json() for m in reader.iter_messages([EVENT_TOPIC]) if m.json()["kind"] == "statustext"]
-    assert [(e["severity"], e["data"]) for e in texts] == [("error", {"mav_severity": 2}), ("info", {"mav_severity": 5})]
+    assert [(e["severity"], e["data"]) for e in texts] == [
+        ("error", {"mav_severity": 2}),
+        ("info", {"mav_severity": 5}),
+    ]
     levels = [m.json()["level"] for m in reader.iter_messages([fx.LOG_TOPIC]) if m.json()["name"] == "statustext"]
     assert levels == [5, 2]  # FATAL (CRITICAL), INFO (NOTICE)

@@ -31,8 +31,9 @@ TLOG = LOGS / "guided-station.tlog"
 BIN = LOGS / "guided-station.BIN"
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-needs_logs = pytest.mark.skipif(not (TLOG.is_file() and BIN.is_file()),
-                                reason=f"the real ArduPlane logs are not there ({LOGS})")
+needs_logs = pytest.mark.skipif(
+    not (TLOG.is_file() and BIN.is_file()), reason=f"the real ArduPlane logs are not there ({LOGS})"
+)
 
 #: An RC plane for the forecast's model: no solar array (panel efficiency 0), its altitude band.
 RC_PLANE = """\
@@ -60,7 +61,9 @@ def imported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pathlib.Path
             out[name] = str(res.out)
         return out
 
-    return {k: pathlib.Path(v) for k, v in run_once(tmp_path_factory, "imported-logs", import_both).items()}  # read only
+    return {
+        k: pathlib.Path(v) for k, v in run_once(tmp_path_factory, "imported-logs", import_both).items()
+    }  # read only
 
 
 def _battery(path: pathlib.Path) -> list[dict]:
@@ -171,8 +174,9 @@ def test_dataflash_matches_pymavlink(imported: dict[str, pathlib.Path]) -> None:
 
 # ---------------------------------------------------------------------------------------- the tools
 def _cli(*argv: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "gcs_planner.cli", *argv], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "gcs_planner.cli", *argv], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.mark.slow
@@ -202,7 +206,9 @@ def test_tools_take_the_logs(log: pathlib.Path, tmp_path: pathlib.Path) -> None:
     # without an aircraft: one line saying what is missing
     res = _cli("forecast", "--from", str(log), "--at", "0.05")
     assert res.returncode == 2 and "Traceback" not in res.stderr
-    assert res.stderr.strip().splitlines()[-1].endswith("give --aircraft NAME|FILE (its site is moved to the log's home)")
+    assert (
+        res.stderr.strip().splitlines()[-1].endswith("give --aircraft NAME|FILE (its site is moved to the log's home)")
+    )
 
 
 @pytest.mark.slow
@@ -291,8 +297,10 @@ def _write_ulog(path: pathlib.Path, n: int = 60) -> dict[str, float]:
     w.fmt("vehicle_local_position", [("float", "vx"), ("float", "vy"), ("float", "vz")])
     w.fmt("vehicle_attitude", [("float[4]", "q")])
     w.fmt("airspeed_validated", [("float", "true_airspeed_m_s")])
-    w.fmt("battery_status", [("float", "voltage_v"), ("float", "current_a"), ("float", "discharged_mah"),
-                             ("float", "remaining")])
+    w.fmt(
+        "battery_status",
+        [("float", "voltage_v"), ("float", "current_a"), ("float", "discharged_mah"), ("float", "remaining")],
+    )
     w.fmt("vehicle_status", [("uint8_t", "nav_state")])
     w.fmt("home_position", [("double", "lat"), ("double", "lon"), ("float", "alt")])
     w.info("sys_name", "PX4")
@@ -308,8 +316,14 @@ def _write_ulog(path: pathlib.Path, n: int = 60) -> dict[str, float]:
         ang = k * 0.1
         w.data("vehicle_gps_position", timestamp=ts, time_utc_usec=utc0 + ts, fix_type=3)
         w.data("vehicle_status", timestamp=ts, nav_state=21 if k >= 10 else 4)
-        w.data("battery_status", timestamp=ts, voltage_v=16.0 - 0.01 * k, current_a=10.0, discharged_mah=100.0 + k,
-               remaining=0.9)
+        w.data(
+            "battery_status",
+            timestamp=ts,
+            voltage_v=16.0 - 0.01 * k,
+            current_a=10.0,
+            discharged_mah=100.0 + k,
+            remaining=0.9,
+        )
         w.data("airspeed_validated", timestamp=ts, true_airspeed_m_s=15.0 + 0.1 * k)
         yaw = ang + math.pi / 2
         w.data("vehicle_attitude", timestamp=ts, q=[math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
@@ -360,7 +374,9 @@ def test_dataflash_text_log_reads_as_the_binary(imported: dict[str, pathlib.Path
 
     conn = mavutil.mavlink_connection(str(BIN))
     lines, seen, t0 = [], set(), None
-    while (m := conn.recv_match(type=["GPS", "POS", "CTUN", "ATT", "XKF1", "BAT", "MODE", "MSG", "PARM", "ORGN"])) is not None:
+    while (
+        m := conn.recv_match(type=["GPS", "POS", "CTUN", "ATT", "XKF1", "BAT", "MODE", "MSG", "PARM", "ORGN"])
+    ) is not None:
         typ = m.get_type()
         t0 = m._timestamp if t0 is None else t0
         if m._timestamp - t0 > 120.0:
@@ -401,8 +417,16 @@ def test_imports_open_in_foxglove(imported: dict[str, pathlib.Path]) -> None:
                     break
                 errors = list(validator.iter_errors(msg.json()))
                 assert not errors, f"{path.name} {topic}: {errors[0].message}"
-        assert {"/telemetry/state", "/telemetry/location", BATTERY_TOPIC, "/events", "/log", "/params",
-                "/config", "/scene"} <= set(reader.channels())
+        assert {
+            "/telemetry/state",
+            "/telemetry/location",
+            BATTERY_TOPIC,
+            "/events",
+            "/log",
+            "/params",
+            "/config",
+            "/scene",
+        } <= set(reader.channels())
 
 
 @pytest.mark.slow

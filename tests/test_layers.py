@@ -31,9 +31,13 @@ def test_the_code_keeps_every_layer_contract() -> None:
 
 def test_an_upward_import_inside_a_function_and_an_import_circle_break_the_contracts(tmp_path: pathlib.Path) -> None:
     for pkg in ("sitl_aircraft", "gcs_planner"):
-        shutil.copytree(ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.npz", "*.c"))
+        shutil.copytree(
+            ROOT / pkg, tmp_path / pkg, ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.npz", "*.c")
+        )
     shutil.copy(ROOT / "pyproject.toml", tmp_path)
-    with open(tmp_path / "gcs_planner" / "log" / "topics.py", "a", encoding="utf-8") as f:  # the recording knows the CLI
+    with open(
+        tmp_path / "gcs_planner" / "log" / "topics.py", "a", encoding="utf-8"
+    ) as f:  # the recording knows the CLI
         f.write("\n\ndef _upward() -> None:\n    from gcs_planner.cli import main  # noqa: F401\n")
     with open(tmp_path / "sitl_aircraft" / "vehicle" / "clock.py", "a", encoding="utf-8") as f:  # clock <-> vehicle
         f.write("\n\ndef _circle() -> None:\n    from sitl_aircraft.vehicle.vehicle import Vehicle  # noqa: F401\n")

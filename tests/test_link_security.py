@@ -7,17 +7,16 @@ from __future__ import annotations
 import os
 import random
 import stat
-import threading
 import time
 
 import pytest
 
-from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.flood import LOCKOUT_TIMESTAMP, Flooder, hostile_frames
 from gcs_planner.link import StateEnvelope, VehicleLink
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC, SUMMARY_TOPIC
 from gcs_planner.run_settings import RehearsalConfig
+from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.runs.rehearse import free_udp_port, rehearse, signing_key_file
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
@@ -27,12 +26,39 @@ KEY = bytes(range(32))
 
 
 def _state(mav, t_us, x=0.0, h=18288.0, V=32.6, E=3e7, boot_ms=1000):
-    return mav.hale_state_encode(t_us, boot_ms, x, -3000.0, h, V, 0.0, 0.0, E, 0, 2863, -2863, 0, 0.5, 74, 0.068, 0.036,
-                                 74, 0.068, 0.036, 15, 0, 0, 0, 0)
+    return mav.hale_state_encode(
+        t_us,
+        boot_ms,
+        x,
+        -3000.0,
+        h,
+        V,
+        0.0,
+        0.0,
+        E,
+        0,
+        2863,
+        -2863,
+        0,
+        0.5,
+        74,
+        0.068,
+        0.036,
+        74,
+        0.068,
+        0.036,
+        15,
+        0,
+        0,
+        0,
+        0,
+    )
 
 
 def _heartbeat(mav):
-    return mav.heartbeat_encode(hale.MAV_TYPE_FIXED_WING, hale.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, 15, hale.MAV_STATE_ACTIVE)
+    return mav.heartbeat_encode(
+        hale.MAV_TYPE_FIXED_WING, hale.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, 15, hale.MAV_STATE_ACTIVE
+    )
 
 
 def _vehicle(port, key=None, sysid=1):
@@ -54,7 +80,11 @@ def test_spoofed_heartbeats_and_a_second_sender_are_dropped_and_the_uplink_stays
         spoof = _vehicle(port)  # sysid 1 from another port: a second sender on the port
         rng = random.Random(1)
         for k in range(300):
-            spoof.send(_heartbeat(spoof.mav) if rng.random() < 0.5 else _state(spoof.mav, T_US + (k + 1) * 1_000_000, x=rng.uniform(-500, 500)))
+            spoof.send(
+                _heartbeat(spoof.mav)
+                if rng.random() < 0.5
+                else _state(spoof.mav, T_US + (k + 1) * 1_000_000, x=rng.uniform(-500, 500))
+            )
         veh.send(_state(veh.mav, T_US + 1_000_000, boot_ms=2000))
         st = link.wait_state(after=T_US * 1e-6 + 1.0, timeout_s=5)
         _settle(link)
@@ -90,8 +120,19 @@ def test_signed_link_does_not_bind_to_an_unsigned_spoofer_first(params):
         spoof.close()
 
 
-@pytest.mark.parametrize("field,value", [("x", float("nan")), ("h", float("inf")), ("E", 1e38), ("V", -float("inf")),
-                                         ("x", 1e38), ("h", 1e38), ("V", 1e38), ("E", float("nan"))])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("x", float("nan")),
+        ("h", float("inf")),
+        ("E", 1e38),
+        ("V", -float("inf")),
+        ("x", 1e38),
+        ("h", 1e38),
+        ("V", 1e38),
+        ("E", float("nan")),
+    ],
+)
 def test_nan_inf_and_1e38_states_never_reach_the_planner(params, field, value):
     port = free_udp_port()
     with VehicleLink(f"udpin:127.0.0.1:{port}", envelope=StateEnvelope.of(params)) as link:
@@ -125,7 +166,9 @@ def test_a_jump_no_aircraft_can_make_is_rejected_not_a_restart(params):
         veh.send(_state(veh.mav, T_US + 3_000_000, x=30.0, boot_ms=4000))  # a real step
         st = link.wait_state(after=T_US * 1e-6 + 3.0, timeout_s=5)
         assert st.x == 30.0 and link.state_jumps == 2 and link.restarts == 0 and link.discontinuities == 0
-        veh.send(_state(veh.mav, T_US + 4_000_000, x=500.0, boot_ms=100))  # boot time back: the (bound) vehicle restarted
+        veh.send(
+            _state(veh.mav, T_US + 4_000_000, x=500.0, boot_ms=100)
+        )  # boot time back: the (bound) vehicle restarted
         link.wait_state(after=T_US * 1e-6 + 4.0, timeout_s=5)
         assert link.restarts == 1
         veh.close()
@@ -178,7 +221,9 @@ def test_a_wrong_signature_with_timestamp_2_48_minus_10_locks_nobody_out(end, pa
             gcs_sock.recv(1.0)
             attacker = Link(f"udpout:127.0.0.1:{veh.local_address[1]}", source_system=255, source_component=190)
             for _ in range(20):
-                forged = _forged(bytes(rng.randrange(256) for _ in range(32)), LOCKOUT_TIMESTAMP - rng.randrange(5), 255, 190)
+                forged = _forged(
+                    bytes(rng.randrange(256) for _ in range(32)), LOCKOUT_TIMESTAMP - rng.randrange(5), 255, 190
+                )
                 attacker.send_raw(bytes(forged.heartbeat_encode(hale.MAV_TYPE_GCS, 0, 0, 0, 4).pack(forged)))
             time.sleep(0.05)
             assert veh.recv(0.2) == [] and veh.stats.rx_bad_signature == 20
@@ -235,8 +280,14 @@ def test_a_signed_link_hands_on_undecoded_only_frames_whose_signature_verifies()
 
     seen: list[bytes] = []
     port = free_udp_port()
-    with Link(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190, signing_key=KEY,
-              decode_ids={hale.MAVLINK_MSG_ID_HEARTBEAT}, on_frame=lambda d, raw, w: seen.append(raw)) as rx:
+    with Link(
+        f"udpin:127.0.0.1:{port}",
+        source_system=255,
+        source_component=190,
+        signing_key=KEY,
+        decode_ids={hale.MAVLINK_MSG_ID_HEARTBEAT},
+        on_frame=lambda d, raw, w: seen.append(raw),
+    ) as rx:
         good, wrong, plain = _vehicle(port, KEY), _vehicle(port, bytes(32)), _vehicle(port)
         att = good.mav.attitude_encode(1000, 0.1, 0.02, 1.5, 0.0, 0.0, 0.01)
         raw = good.send(att)
@@ -279,6 +330,7 @@ def _flooded_rehearsal(tmp_path, monkeypatch, name, flood_n):
 
             def __exit__(self, *exc):
                 return cm.__exit__(*exc)
+
         return Ctx()
 
     port = free_udp_port()
@@ -348,7 +400,10 @@ def test_a_flood_is_dropped_before_parsing_and_costs_the_vehicle_no_frame(params
         assert s["rx_dropped_foreign"] + s["rx_bad_signature"] == 100_000
         ev = [e for e in link.events() if e.kind == "link" and "dropped" in e.text][-1]
         assert ev.data["sender"] == sender
-        assert (ev.data["rx_dropped_foreign"], ev.data["rx_bad_signature"]) == (s["rx_dropped_foreign"], s["rx_bad_signature"])
+        assert (ev.data["rx_dropped_foreign"], ev.data["rx_bad_signature"]) == (
+            s["rx_dropped_foreign"],
+            s["rx_bad_signature"],
+        )
         assert link.link.stats.rx_screened == 100_000  # none reached the parser
         assert cpu < 3.0, cpu  # sending and dropping 10^5 datagrams (some 20 us each sent, 1 us dropped)
         veh.close()
@@ -363,7 +418,9 @@ def test_10_to_5_hostile_frames_in_7_s_leave_a_2_h_rehearsal_unchanged(tmp_path)
     import importlib.util
     import pathlib
 
-    spec = importlib.util.spec_from_file_location("bench_flood", pathlib.Path(__file__).parents[1] / "benchmarks" / "bench_flood.py")
+    spec = importlib.util.spec_from_file_location(
+        "bench_flood", pathlib.Path(__file__).parents[1] / "benchmarks" / "bench_flood.py"
+    )
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     common = dict(planner="nmpc", hours=2.0, progress=False)
@@ -375,5 +432,8 @@ def test_10_to_5_hostile_frames_in_7_s_leave_a_2_h_rehearsal_unchanged(tmp_path)
     assert rc["times"] <= rf["times"]  # every state of the undisturbed flight recorded (a held state may repeat)
     assert flood["rx_dropped_foreign"] + flood["rx_bad_signature"] == 100_000
     ev = rf["last_link_event"]["data"]
-    assert (ev["rx_dropped_foreign"], ev["rx_bad_signature"]) == (flood["rx_dropped_foreign"], flood["rx_bad_signature"])
+    assert (ev["rx_dropped_foreign"], ev["rx_bad_signature"]) == (
+        flood["rx_dropped_foreign"],
+        flood["rx_bad_signature"],
+    )
     assert ev["sender"].startswith("127.0.0.1:")

@@ -19,9 +19,8 @@ from pathlib import Path
 
 import jsonschema
 import pytest
-from websockets.sync.client import connect
-
 from test_foxglove_schemas import _nullable_validator
+from websockets.sync.client import connect
 
 from gcs_planner.live import LiveError, LiveOutputs, open_live, parse_live
 from gcs_planner.live.foxglove import SUBPROTOCOL, FoxgloveLive, parse_foxglove_spec
@@ -110,7 +109,9 @@ def _listening_address(port: int) -> str:
                 if int(p, 16) == port and state == "0A":  # LISTEN
                     if len(addr) == 8:
                         return socket.inet_ntop(socket.AF_INET, bytes.fromhex(addr)[::-1])
-                    return socket.inet_ntop(socket.AF_INET6, b"".join(bytes.fromhex(addr[i:i + 8])[::-1] for i in range(0, 32, 8)))
+                    return socket.inet_ntop(
+                        socket.AF_INET6, b"".join(bytes.fromhex(addr[i : i + 8])[::-1] for i in range(0, 32, 8))
+                    )
     raise AssertionError(f"nothing listens on port {port}")
 
 
@@ -125,13 +126,18 @@ def _validator(channel: dict) -> jsonschema.protocols.Validator:
 
 # ------------------------------------------------------------------ the server and the tee, in process
 
+
 def test_specs_are_parsed_and_bad_ones_are_one_line() -> None:
     assert parse_foxglove_spec(None) == ("127.0.0.1", 8765)
     assert parse_foxglove_spec("9000") == ("127.0.0.1", 9000)
     assert parse_foxglove_spec("0.0.0.0:9000") == ("0.0.0.0", 9000)
     assert parse_live("foxglove") == ("foxglove", None)
-    for bad, words in (("foxglove:http", "port"), ("foxglove:70000", "port"), ("foxglove:somehost:1", "IP address"),
-                       ("grafana", "unknown output")):
+    for bad, words in (
+        ("foxglove:http", "port"),
+        ("foxglove:70000", "port"),
+        ("foxglove:somehost:1", "IP address"),
+        ("grafana", "unknown output"),
+    ):
         with pytest.raises(LiveError, match=words) as e:
             parse_live(bad)
         assert "\n" not in str(e.value)
@@ -193,7 +199,13 @@ def test_live_equals_recorded_and_late_clients_get_config(tmp_path: Path) -> Non
     recorded = {(m.topic, m.log_time_ns, m.data) for m in open_recording(path).iter_messages()}
     schemas = {t: c for t, c in open_recording(path).channels().items()}
     got = early.messages
-    assert {t for t, _, _ in got} >= {"/telemetry/state", "/telemetry/location", "/mavlink/downlink", "/config", "/params"}
+    assert {t for t, _, _ in got} >= {
+        "/telemetry/state",
+        "/telemetry/location",
+        "/mavlink/downlink",
+        "/config",
+        "/params",
+    }
     assert len(got) >= 100
     assert set(got) <= recorded  # live is what is recorded, byte for byte
     advertised = early.topic_of()
@@ -203,7 +215,11 @@ def test_live_equals_recorded_and_late_clients_get_config(tmp_path: Path) -> Non
         assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
         assert ch["schemaName"] == schemas[topic].schema_name
         assert ch["schema"].encode() == schemas[topic].schema_data
-        if topic in ("/config", "/params", "/telemetry/state"):  # made-up payloads here; the rehearsal's are validated below
+        if topic in (
+            "/config",
+            "/params",
+            "/telemetry/state",
+        ):  # made-up payloads here; the rehearsal's are validated below
             continue
         _validator(ch).validate(json.loads(data))
     assert advertised["/telemetry/location"]["schemaName"] == "foxglove.LocationFix"
@@ -229,10 +245,16 @@ def test_a_full_queue_drops_and_counts_without_blocking() -> None:
 
 # ------------------------------------------------------------------ a rehearsal, live
 
+
 def _start(out: Path, *extra: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(out), "--json", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    return subprocess.Popen(
+        [*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(out), "--json", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
 
 
 def _url(proc: subprocess.Popen) -> str:
@@ -257,8 +279,14 @@ def test_rehearsal_live_client_receives_the_recorded_channels(tmp_path: Path) ->
     rec = open_recording(path)
     recorded = {(m.topic, m.log_time_ns, m.data) for m in rec.iter_messages()}
     assert set(client.topic_of()) <= set(rec.channels())
-    assert {"/telemetry/location", "/planner/plan", "/planner/forecast", "/config", "/telemetry/state",
-            "/mavlink/downlink"} <= set(client.topic_of())
+    assert {
+        "/telemetry/location",
+        "/planner/plan",
+        "/planner/forecast",
+        "/config",
+        "/telemetry/state",
+        "/mavlink/downlink",
+    } <= set(client.topic_of())
     got = {t for t, _, _ in client.messages}
     why = (client.subs, client.other, s["live"])
     assert {"/telemetry/location", "/planner/plan", "/planner/forecast", "/config", "/params"} <= got, why
@@ -277,8 +305,13 @@ def test_a_client_that_never_reads_does_not_change_the_run(tmp_path: Path) -> No
     proc = _start(tmp_path / "b", "--live", "foxglove:0")
     url = _url(proc)
     stuck = FoxgloveClient(url)
-    deadline = time.monotonic() + 60.0  # reads until the frames and states flow, subscribed to everything, then never again
-    while not {"/mavlink/downlink", "/telemetry/state"} <= {t for t, _, _ in stuck.messages} and time.monotonic() < deadline:
+    deadline = (
+        time.monotonic() + 60.0
+    )  # reads until the frames and states flow, subscribed to everything, then never again
+    while (
+        not {"/mavlink/downlink", "/telemetry/state"} <= {t for t, _, _ in stuck.messages}
+        and time.monotonic() < deadline
+    ):
         stuck.pump(0.05)
     out, err = proc.communicate(timeout=300)
     stuck.close()
@@ -294,10 +327,30 @@ def test_cli_busy_port_is_one_line_before_anything_starts(tmp_path: Path) -> Non
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        run = subprocess.run([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--quiet",
-                              "--live", f"foxglove:{port}"], capture_output=True, text=True, timeout=120)
+        run = subprocess.run(
+            [
+                *GCS,
+                "rehearse",
+                "--planner",
+                "orbit",
+                "--hours",
+                "0.1",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+                "--live",
+                f"foxglove:{port}",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
     assert run.returncode == 2
-    assert run.stderr.strip().count("\n") == 0 and f"cannot listen on 127.0.0.1:{port}" in run.stderr and "in use" in run.stderr
+    assert (
+        run.stderr.strip().count("\n") == 0
+        and f"cannot listen on 127.0.0.1:{port}" in run.stderr
+        and "in use" in run.stderr
+    )
     assert not list(tmp_path.glob("*.mcap"))  # no vehicle, no recording
 
 
@@ -307,13 +360,46 @@ def test_fly_live(tmp_path: Path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    veh = subprocess.Popen([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "20",
-                            "--hours", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    veh = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_aircraft.cli",
+            "--gcs",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            "20",
+            "--hours",
+            "1",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        gcs = subprocess.Popen([*GCS, "fly", "--connect", f"udpin:127.0.0.1:{port}", "--no-signing", "--hours", "0.03", "--planner",
-                                "orbit", "--out", str(tmp_path), "--quiet", "--json", "--live", "foxglove:0"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        gcs = subprocess.Popen(
+            [
+                *GCS,
+                "fly",
+                "--connect",
+                f"udpin:127.0.0.1:{port}",
+                "--no-signing",
+                "--hours",
+                "0.03",
+                "--planner",
+                "orbit",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+                "--json",
+                "--live",
+                "foxglove:0",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
         client = FoxgloveClient(_url(gcs))
         client.pump(120.0, topics={"/telemetry/location", "/telemetry/state", "/config", "/params", "/planner/plan"})
         out, err = gcs.communicate(timeout=60)
@@ -327,5 +413,8 @@ def test_fly_live(tmp_path: Path) -> None:
     assert not s["aborted"] and s["hours"] > 0.02
     recorded = {(m.topic, m.log_time_ns, m.data) for m in open_recording(Path(s["mcap"])).iter_messages()}
     got = {t for t, _, _ in client.messages}
-    assert {"/telemetry/location", "/telemetry/state", "/config", "/params", "/planner/plan"} <= got, (got, client.other)
+    assert {"/telemetry/location", "/telemetry/state", "/config", "/params", "/planner/plan"} <= got, (
+        got,
+        client.other,
+    )
     assert set(client.messages) <= recorded and s["live_dropped"] == 0

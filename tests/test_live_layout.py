@@ -16,8 +16,16 @@ from gcs_planner.log.writer import KNOWN_TOPICS
 GCS = [sys.executable, "-m", "gcs_planner.cli"]
 
 #: What the layout must show (the issue's list).
-WANTED = {"/telemetry/location", "/map/station", "/map/horizon", "/scene", "/telemetry/state", "/planner/forecast",
-          "/planner/solve", "/log"}
+WANTED = {
+    "/telemetry/location",
+    "/map/station",
+    "/map/horizon",
+    "/scene",
+    "/telemetry/state",
+    "/planner/forecast",
+    "/planner/solve",
+    "/log",
+}
 
 
 def _paths(obj) -> list[str]:
@@ -67,8 +75,12 @@ def test_layout_names_known_topics_and_fields() -> None:
 
 @pytest.mark.slow
 def test_layout_names_only_channels_a_recording_has(tmp_path: Path) -> None:
-    run = subprocess.run([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--json", "--quiet"],
-                         capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--json", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr
     rec = open_recording(Path(json.loads(run.stdout)["mcap"]))
     channels = set(rec.channels())

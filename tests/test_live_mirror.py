@@ -14,11 +14,10 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from sitl_aircraft.dialect import hale
-
 from gcs_planner.live import LiveError, open_live
-from gcs_planner.log.reader import open_recording
 from gcs_planner.live.mirror import parse_mirror_url, signature_ok, split_frames
+from gcs_planner.log.reader import open_recording
+from sitl_aircraft.dialect import hale
 
 GCS = [sys.executable, "-m", "gcs_planner.cli"]
 
@@ -66,27 +65,47 @@ def _listen(port: int, out: dict, stop: threading.Event) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("control, signing", [(False, True), (True, True), (True, False)],
-                         ids=["read-only", "control-signed-link", "control-unsigned-link"])
+@pytest.mark.parametrize(
+    "control, signing",
+    [(False, True), (True, True), (True, False)],
+    ids=["read-only", "control-signed-link", "control-unsigned-link"],
+)
 def test_rehearsal_mirror(tmp_path: Path, control: bool, signing: bool) -> None:
     port = _free_udp_port()
     got: dict = {}
     stop = threading.Event()
     th = threading.Thread(target=_listen, args=(port, got, stop), daemon=True)
     th.start()
-    cmd = [*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--json", "--quiet",
-           "--mirror", f"udpout:127.0.0.1:{port}", *(["--mirror-control"] if control else []),
-           *([] if signing else ["--no-signing"])]
+    cmd = [
+        *GCS,
+        "rehearse",
+        "--planner",
+        "orbit",
+        "--hours",
+        "0.1",
+        "--out",
+        str(tmp_path),
+        "--json",
+        "--quiet",
+        "--mirror",
+        f"udpout:127.0.0.1:{port}",
+        *(["--mirror-control"] if control else []),
+        *([] if signing else ["--no-signing"]),
+    ]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     stop.set()
     th.join(5)
     assert run.returncode == 0, run.stderr
     s = json.loads(run.stdout)
-    assert got.get("HEARTBEAT", 0) > 5 and got.get("GLOBAL_POSITION_INT", 0) > 100 and got.get("BATTERY_STATUS", 0) > 5, got
+    assert (
+        got.get("HEARTBEAT", 0) > 5 and got.get("GLOBAL_POSITION_INT", 0) > 100 and got.get("BATTERY_STATUS", 0) > 5
+    ), got
     m = s["live"][f"mirror udpout:127.0.0.1:{port}"]
     assert m["sent"] > 1000 and m["dropped"] == 0 and m["signed"] is signing and m["control"] is control
     assert got.get("commands_sent", 0) >= 1 and m["rx"] >= 1
-    mirrored = [f for f in open_recording(Path(s["mcap"])).iter_messages(["/mavlink/uplink"]) if f.json().get("sysid") == 250]
+    mirrored = [
+        f for f in open_recording(Path(s["mcap"])).iter_messages(["/mavlink/uplink"]) if f.json().get("sysid") == 250
+    ]
     if control and not signing:  # forwarded to the vehicle through the planner's link, and recorded as sent
         assert m["forwarded"] >= 1 and m["refused"] == 0 and len(mirrored) == m["forwarded"]
     else:  # read-only, or unsigned on a signed link: never to the vehicle

@@ -33,25 +33,56 @@ def test_spawn_without_a_display_is_one_line(monkeypatch: pytest.MonkeyPatch) ->
         with open_live(["rerun"]):
             pass
     assert "\n" not in str(e.value)
-    run = subprocess.run([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--live", "rerun", "--quiet"],
-                         capture_output=True, text=True, timeout=120, env={k: v for k, v in os.environ.items()
-                                                                          if k not in ("DISPLAY", "WAYLAND_DISPLAY")})
+    run = subprocess.run(
+        [*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--live", "rerun", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")},
+    )
     assert run.returncode == 2 and run.stderr.strip().count("\n") == 0 and "no display" in run.stderr
 
 
 @pytest.mark.slow
 def test_rehearsal_streams_the_replay_entities(tmp_path: Path) -> None:
     rrd = tmp_path / "live.rrd"
-    run = subprocess.run([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--json", "--quiet",
-                          "--live", f"rerun:{rrd}"], capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [
+            *GCS,
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            "0.1",
+            "--out",
+            str(tmp_path),
+            "--json",
+            "--quiet",
+            "--live",
+            f"rerun:{rrd}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr
     s = json.loads(run.stdout)
     assert s["live"]["rerun"]["failed"] == 0 and s["live_dropped"] == 0 and s["live_sent"] > 1000
     verify = subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert verify.returncode == 0 and "verified without error" in verify.stdout + verify.stderr
     stats = subprocess.run([str(RERUN), "rrd", "stats", str(rrd)], capture_output=True, text=True, timeout=120).stdout
-    for entity in ("/world/aircraft", "/world/path/flown", "/world/horizon", "/world/station", "/map/track", "/events",
-                   "/plots/energy/battery", "/plots/altitude", "/plots/airspeed", "/plots/solver/solve_time"):
+    for entity in (
+        "/world/aircraft",
+        "/world/path/flown",
+        "/world/horizon",
+        "/world/station",
+        "/map/track",
+        "/events",
+        "/plots/energy/battery",
+        "/plots/altitude",
+        "/plots/airspeed",
+        "/plots/solver/solve_time",
+    ):
         assert f"{entity}:" in stats, entity
 
 
@@ -85,15 +116,35 @@ def test_rehearsal_streams_to_a_running_rerun_server(tmp_path: Path) -> None:
     with so.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    server = subprocess.Popen([str(RERUN), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(
+        [str(RERUN), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 30
         while not _listening(port) and time.monotonic() < deadline:
             time.sleep(0.2)
         assert _listening(port) == {"127.0.0.1"}
-        run = subprocess.run([*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--json", "--quiet",
-                              "--live", f"rerun:rerun+http://127.0.0.1:{port}/proxy"], capture_output=True, text=True, timeout=300)
+        run = subprocess.run(
+            [
+                *GCS,
+                "rehearse",
+                "--planner",
+                "orbit",
+                "--hours",
+                "0.1",
+                "--out",
+                str(tmp_path),
+                "--json",
+                "--quiet",
+                "--live",
+                f"rerun:rerun+http://127.0.0.1:{port}/proxy",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
     finally:
         server.terminate()
         server.wait(10)

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from gcs_planner.link import LinkTimeout, PlanUplinkError
+from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC
 from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
 from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 from gcs_planner.runs.standalone import main, run_day
-from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC
 from sitl_aircraft.mission import dawn_utc, season
 from sitl_aircraft.plan import PlanResult
 from sitl_aircraft.trajectory import Trajectory
@@ -99,8 +99,10 @@ def test_link_holds_flies_to_next_due_and_refuses_like_the_vehicle(params):
     with pytest.raises(PlanUplinkError) as exc:
         link.send_plan(_plan(trim, t0 + 80.0, 11, thrust=params.limits.thrust_max + 50.0))
     assert exc.value.reason == PlanResult.OUT_OF_LIMITS
-    assert any(e.kind == "statustext" and "OUT_OF_LIMITS" in e.text and isinstance(e.data.get("mav_severity"), int)
-               for e in link.events())  # the vehicle's MAV_SEVERITY kept for /log
+    assert any(
+        e.kind == "statustext" and "OUT_OF_LIMITS" in e.text and isinstance(e.data.get("mav_severity"), int)
+        for e in link.events()
+    )  # the vehicle's MAV_SEVERITY kept for /log
     assert any(p["kind"] == "statustext" for _, p in rec.messages[EVENT_TOPIC])
     with pytest.raises(LinkTimeout):
         link.wait_state(after=t0 + 81.0)

@@ -27,7 +27,13 @@ def hp():
 def test_presets_and_defaults(hp):
     m = load_params("martin2018")
     assert (m.aero.model, m.propulsion.model, m.battery.model, m.panel.model, m.solar.model, m.sensor.model) == (
-        "fits", "actuator_disk", "ideal", "fit", "dni_fit", "none")
+        "fits",
+        "actuator_disk",
+        "ideal",
+        "fit",
+        "dni_fit",
+        "none",
+    )
     assert m.battery.energy_min == 0.0 and m.battery.energy_max == m.battery.capacity
     assert hp.aero.wing_area == 1.566 and math.isclose(hp.aero.aspect_ratio, 7.11**2 / 1.566, rel_tol=1e-6)
     assert math.isclose(hp.battery.capacity, 26.4 * 3600 * 12.6)
@@ -53,9 +59,14 @@ def _seed_rates(n_v, n_h, thrust, h, v, gamma, psi, p):
     q = 0.5 * density(h, p.atmosphere) * v * v
     cl = n * m * g / (q * s)
     drag = q * s * (p.aero.cd0 + p.aero.induced_drag_factor * cl * cl)
-    return (v * math.cos(psi) * math.cos(gamma), v * math.sin(psi) * math.cos(gamma), v * math.sin(gamma),
-            ((thrust - drag) / (m * g) - math.sin(gamma)) * g, g / v * (n_v - math.cos(gamma)),
-            g / v * n_h / math.cos(gamma))
+    return (
+        v * math.cos(psi) * math.cos(gamma),
+        v * math.sin(psi) * math.cos(gamma),
+        v * math.sin(gamma),
+        ((thrust - drag) / (m * g) - math.sin(gamma)) * g,
+        g / v * (n_v - math.cos(gamma)),
+        g / v * n_h / math.cos(gamma),
+    )
 
 
 def test_seed_controls_map_onto_ours(hp):
@@ -130,7 +141,9 @@ def test_li_s_circuit_eqs_6_to_9(hp):
     x = ca.SX.sym("p")
     f = ca.Function("f", [x], [battery.energy_rate(x, b)])
     assert float(f(-20.0)) == pytest.approx(battery.energy_rate(-20.0, b), rel=1e-14)
-    assert np.allclose(battery.energy_rate(np.array([-20.0, 20.0]), b), [battery.energy_rate(-20.0, b), battery.energy_rate(20.0, b)])
+    assert np.allclose(
+        battery.energy_rate(np.array([-20.0, 20.0]), b), [battery.energy_rate(-20.0, b), battery.energy_rate(20.0, b)]
+    )
 
 
 def test_truth_step_stores_what_the_circuit_gives(hp):
@@ -177,13 +190,16 @@ def test_troposphere():
     assert density(3000.0, hp.atmosphere) == pytest.approx(0.9093, abs=1e-3)  # 1976 standard: 0.90925
 
 
-@pytest.mark.parametrize("key, value, words", [
-    ("battery.specific_energy_Wh_per_kg", 350.0, "specific_energy_Wh_per_kg"),
-    ("battery.soc_min", 0.95, "soc_min"),
-    ("sensor.h_0", 400.0, "sensor.h_0"),
-    ("aero.model", "polar", "aero.model"),
-    ("battery.discharge_limit", 5000.0, "V_oc^2"),
-])
+@pytest.mark.parametrize(
+    "key, value, words",
+    [
+        ("battery.specific_energy_Wh_per_kg", 350.0, "specific_energy_Wh_per_kg"),
+        ("battery.soc_min", 0.95, "soc_min"),
+        ("sensor.h_0", 400.0, "sensor.h_0"),
+        ("aero.model", "polar", "aero.model"),
+        ("battery.discharge_limit", 5000.0, "V_oc^2"),
+    ],
+)
 def test_bad_variant_values_refused(hp, key, value, words):
     with pytest.raises(ConfigError, match=words.replace("^", r"\^")):
         apply_overrides(hp, {key: value})

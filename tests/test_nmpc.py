@@ -9,12 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from gcs_planner.planners.baselines import initial_state
 from gcs_planner.nmpc import IpoptOptions, NmpcConfig, NmpcSolver, nmpc_config_from_dict
-from gcs_planner.planning_config import planning_config_from_dict
 from gcs_planner.nmpc.problem import POWER_SCALE, STATE_SCALE, NmpcProblem
-from gcs_planner.runs.standalone import run_day
 from gcs_planner.nmpc.transcription import ImplicitEuler, Radau, Trapezoidal
+from gcs_planner.planners.baselines import initial_state
+from gcs_planner.planning_config import planning_config_from_dict
+from gcs_planner.runs.standalone import run_day
 from sitl_aircraft.guidance import OrbitRef
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
 from sitl_aircraft.mission import dawn_utc, season
@@ -61,7 +61,9 @@ def test_builds_once_and_resolves_with_new_parameters(solver, params, trim, wint
     np.testing.assert_allclose(tb.states[0], x1)
     assert abs(tb.states[1, 5] - x1[5]) < 0.3  # heading continuous with the given state (<= 0.23 rad per step)
     lim = params.limits
-    assert np.all(tb.controls[:, 1] >= lim.alpha_min - 1e-6) and np.all(np.abs(tb.controls[:, 2]) <= lim.bank_max + 1e-6)
+    assert np.all(tb.controls[:, 1] >= lim.alpha_min - 1e-6) and np.all(
+        np.abs(tb.controls[:, 2]) <= lim.bank_max + 1e-6
+    )
     assert np.all(np.hypot(tb.states[:, 0], tb.states[:, 1]) <= solver.station.radius_hard + 1.0)
     assert np.all(tb.states[:, 6] <= params.battery.capacity + 1.0)
     # the track reference holds the controls on [t_k, t_k+1) and interpolates the states
@@ -269,9 +271,8 @@ def test_published_settings_are_kept_for_the_published_aircraft_and_fitted_to_th
     configuration itself; ArduPlane SITL's plane gets its airspeed range, energy weights scaled
     with its 0.15 MJ battery and Radau (its phugoid, 4.5 s at 10 m/s, is shorter than the 8 s
     node); a planning file's own values are kept; the surveillance objectives are left alone."""
-    from sitl_aircraft.params import load_params
-
     from gcs_planner.nmpc.fit import ENERGY_WEIGHTS, fit_to_aircraft, phugoid_period
+    from sitl_aircraft.params import load_params
 
     pub = NmpcConfig()
     for name in ("martin2018", "table1", "martin2018-surveillance"):

@@ -83,7 +83,9 @@ def test_a_damaged_library_is_a_warning_and_the_virtual_machine(params, case, ca
         path.unlink()
 
 
-@pytest.mark.parametrize("cc, message", [("no-such-compiler-here", "no C compiler"), ("false", "failed on the NMPC's functions")])
+@pytest.mark.parametrize(
+    "cc, message", [("no-such-compiler-here", "no C compiler"), ("false", "failed on the NMPC's functions")]
+)
 def test_no_compiler_or_a_failing_one_costs_only_the_speed(params, case, caplog, monkeypatch, cc, message):
     if cc == "false" and shutil.which("false") is None:
         pytest.skip("no `false` program")
@@ -121,7 +123,17 @@ def test_rehearse_compile_compiles_once_and_reports_it(tmp_path, capfd):
 
     planning = tmp_path / "grid.toml"
     planning.write_text("[grid]\nshift_s = 16.0\nhorizon_s = 104.0\n")  # 13 steps: compiles in seconds
-    args = ["rehearse", "--hours", "0.05", "--out", str(tmp_path), "--planning-config", str(planning), "--quiet", "--json"]
+    args = [
+        "rehearse",
+        "--hours",
+        "0.05",
+        "--out",
+        str(tmp_path),
+        "--planning-config",
+        str(planning),
+        "--quiet",
+        "--json",
+    ]
     assert main([*args, "--compile"]) == 0
     out, err = capfd.readouterr()
     s = json.loads(out)

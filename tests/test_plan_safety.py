@@ -4,10 +4,10 @@ wire: the vehicle's refusal with its reason code and STATUSTEXT, the id wrap-aro
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
+from test_sitl_plan import MAV, T0, P, orbit_plan
+from test_sitl_vehicle import harness, model, plan_from, vtime  # noqa: F401  (fixtures)
 
 from sitl_aircraft.plan import (
     PLAN_MARGINS,
@@ -22,9 +22,6 @@ from sitl_aircraft.plan import (
     validate_plan,
 )
 from sitl_aircraft.vehicle import Clock
-
-from test_sitl_plan import MAV, P, T0, orbit_plan
-from test_sitl_vehicle import harness, model, plan_from, vtime  # noqa: F401  (fixtures)
 
 LIM = P.limits
 
@@ -100,7 +97,11 @@ def test_seeded_random_bad_plans_are_all_refused_with_a_reason():
             col = int(rng.choice(list(bounds)))
             lo, hi = bounds[col]
             span = hi - lo
-            v = hi + span * 10.0 ** rng.uniform(-3, 30) if rng.random() < 0.5 else lo - span * 10.0 ** rng.uniform(-3, 30)
+            v = (
+                hi + span * 10.0 ** rng.uniform(-3, 30)
+                if rng.random() < 0.5
+                else lo - span * 10.0 ** rng.uniform(-3, 30)
+            )
             plan, want = _with_state(good, col, v, int(rng.integers(good.states.shape[0]))), PlanResult.OUT_OF_LIMITS
         elif kind == 1:  # a control outside the envelope
             col = int(rng.integers(3))

@@ -28,7 +28,15 @@ def _readme_example() -> str:
 
 def test_the_surface_and_its_version():
     assert gp.__version__ == importlib.metadata.version("hale-gcs")
-    assert sorted(gp.__all__) == ["__version__", "baseline", "dataframes", "forecast_from", "load", "run_rehearsal", "trim"]
+    assert sorted(gp.__all__) == [
+        "__version__",
+        "baseline",
+        "dataframes",
+        "forecast_from",
+        "load",
+        "run_rehearsal",
+        "trim",
+    ]
     for name in gp.__all__[1:]:
         fn = getattr(gp, name)
         assert callable(fn) and fn.__doc__, name
@@ -38,7 +46,10 @@ def test_the_surface_and_its_version():
 
 def test_import_is_light():
     """``import gcs_planner`` loads neither CasADi nor pandas nor pvlib (the README says so)."""
-    code = "import sys, gcs_planner; print(sorted(m for m in ('casadi', 'pandas', 'pvlib', 'matplotlib') if m in sys.modules))"
+    code = (
+        "import sys, gcs_planner; print(sorted(m for m in ('casadi', 'pandas', 'pvlib', 'matplotlib') "
+        "if m in sys.modules))"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert r.stdout.strip() == "[]"
 

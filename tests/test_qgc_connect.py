@@ -68,8 +68,12 @@ def _upload_first(h: Harness, mission_type: int, count: int) -> Any:
     return h.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK") and m.mission_type == mission_type)
 
 
-def _item(h: Harness, mission_type: int, command: int, frame: int, p1: float, lat_e7: int, lon_e7: int, seq: int = 0) -> Any:
-    h.send(h.mav.mission_item_int_encode(1, 1, seq, frame, command, 0, 1, p1, 0, 0, 0, lat_e7, lon_e7, 0.0, mission_type))
+def _item(
+    h: Harness, mission_type: int, command: int, frame: int, p1: float, lat_e7: int, lon_e7: int, seq: int = 0
+) -> Any:
+    h.send(
+        h.mav.mission_item_int_encode(1, 1, seq, frame, command, 0, 1, p1, 0, 0, 0, lat_e7, lon_e7, 0.0, mission_type)
+    )
 
 
 def _fly(h: Harness, seconds: float) -> list[Any]:
@@ -93,10 +97,17 @@ def test_emulated_qgroundcontrol_connect_every_request_answered(harness, model):
     h = harness(Clock.paced(20.0))
     h.beat()  # QGC heartbeats at 1 Hz
     # AUTOPILOT_VERSION: mission protocol with fence and rally
-    assert h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == hale.MAV_RESULT_ACCEPTED
+    assert (
+        h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result
+        == hale.MAV_RESULT_ACCEPTED
+    )
     caps = h.wait(_is("AUTOPILOT_VERSION")).capabilities
-    for bit in (hale.MAV_PROTOCOL_CAPABILITY_MISSION_INT, hale.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
-                hale.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY, hale.MAV_PROTOCOL_CAPABILITY_MAVLINK2):
+    for bit in (
+        hale.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+        hale.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
+        hale.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,
+        hale.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+    ):
         assert caps & bit
     assert not caps & hale.MAV_PROTOCOL_CAPABILITY_FTP
     assert h.command(hale.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == hale.MAV_RESULT_ACCEPTED
@@ -113,12 +124,22 @@ def test_emulated_qgroundcontrol_connect_every_request_answered(harness, model):
         got[m.param_id] = m
     assert sorted(m.param_index for m in got.values()) == list(range(len(PARAM_SPECS)))
     assert {m.param_count for m in got.values()} == {len(PARAM_SPECS)}
-    for name in ("FS_GCS_ENABL", "FS_LONG_TIMEOUT", "FENCE_ENABLE", "FENCE_TYPE", "FENCE_RADIUS", "FENCE_ALT_MIN", "FENCE_ALT_MAX",
-                 "BATT_CAPACITY"):
+    for name in (
+        "FS_GCS_ENABL",
+        "FS_LONG_TIMEOUT",
+        "FENCE_ENABLE",
+        "FENCE_TYPE",
+        "FENCE_RADIUS",
+        "FENCE_ALT_MIN",
+        "FENCE_ALT_MAX",
+        "BATT_CAPACITY",
+    ):
         assert name in got
     assert got["FENCE_RADIUS"].param_value == got["STN_RADIUS"].param_value == pytest.approx(3300.0)
     assert got["FS_LONG_TIMEOUT"].param_value == got["FS_GCS_TMO"].param_value == 10.0
-    assert got["BATT_CAPACITY"].param_value == round(model.params.battery.capacity / joules_per_mah()) == 956900  # docs/gcs_compat.md
+    assert (
+        got["BATT_CAPACITY"].param_value == round(model.params.battery.capacity / joules_per_mah()) == 956900
+    )  # docs/gcs_compat.md
     # mission, fence and rally downloads
     assert _download(h, MISSION) == [] and _download(h, RALLY) == []
     (fence,) = _download(h, FENCE)
@@ -138,19 +159,26 @@ def test_emulated_qgroundcontrol_connect_every_request_answered(harness, model):
     assert _param(h, "SR_VFR_HUD") == 1.0
     h.send(h.mav.request_data_stream_encode(1, 1, hale.MAV_DATA_STREAM_EXTRA1, 0, 1))  # rate 0: off
     assert _param(h, "SR_ATTITUDE") == 0.0
-    h.send(h.mav.request_data_stream_encode(1, 1, hale.MAV_DATA_STREAM_EXTRA1, 2, 1))  # 2 Hz: one per physics step (1 s)
+    h.send(
+        h.mav.request_data_stream_encode(1, 1, hale.MAV_DATA_STREAM_EXTRA1, 2, 1)
+    )  # 2 Hz: one per physics step (1 s)
     assert _param(h, "SR_ATTITUDE") == 1.0
     h.send(h.mav.request_data_stream_encode(1, 1, hale.MAV_DATA_STREAM_EXTENDED_STATUS, 4, 0))  # stop
     assert _param(h, "SR_SYS_STATUS") == 0.0 and _param(h, "SR_GPS_RAW") == 0.0 and _param(h, "SR_HALE_STATE") == 1.0
     h.send(h.mav.request_data_stream_encode(1, 1, hale.MAV_DATA_STREAM_EXTENDED_STATUS, 1, 1))
-    att = [m for m in h.gather(lambda ms: sum(m.get_type() == "ATTITUDE" for m in ms) == 4) if m.get_type() == "ATTITUDE"]
+    att = [
+        m for m in h.gather(lambda ms: sum(m.get_type() == "ATTITUDE" for m in ms) == 4) if m.get_type() == "ATTITUDE"
+    ]
     assert set(np.diff([m.time_boot_ms for m in att]).tolist()) == {1000}
     # SYS_STATUS: the fence present, enabled and healthy (on station)
     ss = h.wait(_is("SYS_STATUS"))
     assert ss.onboard_control_sensors_present & GEOFENCE and ss.onboard_control_sensors_enabled & GEOFENCE
     assert ss.onboard_control_sensors_health & GEOFENCE
     # EXTENDED_SYS_STATE on request and streamed
-    assert h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_EXTENDED_SYS_STATE).result == hale.MAV_RESULT_ACCEPTED
+    assert (
+        h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_EXTENDED_SYS_STATE).result
+        == hale.MAV_RESULT_ACCEPTED
+    )
     es = h.wait(_is("EXTENDED_SYS_STATE"))
     assert es.landed_state == hale.MAV_LANDED_STATE_IN_AIR and es.vtol_state == hale.MAV_VTOL_STATE_UNDEFINED
     assert h.v.stats.handler_errors == 0
@@ -171,14 +199,21 @@ def test_mavftp_answers_every_opcode_without_a_file_system():
     assert ask(0)[2:4] == (mavftp.ACK, 0) and ask(2)[2] == mavftp.ACK
     seq, session, *_ = ask(4, seq=65535, session=9)
     assert (seq, session) == (0, 9)  # seq + 1, wrapping; the request's session
-    assert mavftp.answer(b"\x05\x00\x04")[2:7] == bytes((0, mavftp.NAK, 1, 0, 0)) and mavftp.answer(b"")[12] == mavftp.ERR_INVALID_DATA_SIZE
+    assert (
+        mavftp.answer(b"\x05\x00\x04")[2:7] == bytes((0, mavftp.NAK, 1, 0, 0))
+        and mavftp.answer(b"")[12] == mavftp.ERR_INVALID_DATA_SIZE
+    )
 
 
 def test_fence_parameters_choose_what_the_breach_monitor_watches(model):
     seen: list[dict[str, float]] = []
     pt = ParamTable(model.cfg, model.params, lambda v: seen.append(dict(v)))
     assert pt.fence_limits() == (pytest.approx(3300.0), pytest.approx(18188.0), pytest.approx(24389.0, abs=1.0))
-    assert pt.set("FENCE_ALT_MAX", 20000.0) == (True, "") and pt["STN_ALT_MAX"] == 20000.0 and seen[-1]["FENCE_ALT_MAX"] == 20000.0
+    assert (
+        pt.set("FENCE_ALT_MAX", 20000.0) == (True, "")
+        and pt["STN_ALT_MAX"] == 20000.0
+        and seen[-1]["FENCE_ALT_MAX"] == 20000.0
+    )
     assert pt.set("STN_ALT_MIN", 15000.0)[0] and pt["FENCE_ALT_MIN"] == 15000.0
     assert pt.set("FENCE_ALT_MIN", 21000.0)[0] is False  # above the ceiling: refused
     assert pt.set("FENCE_TYPE", float(FENCE_CIRCLE_BIT | FENCE_ALT_MIN_BIT))[0]  # no ceiling
@@ -191,7 +226,9 @@ def test_fence_parameters_choose_what_the_breach_monitor_watches(model):
 
 def test_fence_centre_tolerance():
     c = (350853000, -1066056000)
-    ok = Item(0, hale.MAV_FRAME_GLOBAL, hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, (3300.0, 0, 0, 0), c[0] + 8, c[1] - 10, 0.0)
+    ok = Item(
+        0, hale.MAV_FRAME_GLOBAL, hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, (3300.0, 0, 0, 0), c[0] + 8, c[1] - 10, 0.0
+    )
     assert check_fence_item(ok, c) == hale.MAV_MISSION_ACCEPTED  # < 1 m
     north = ok.__class__(**{**ok.__dict__, "x": c[0] + 100})  # 1.1 m north
     east = ok.__class__(**{**ok.__dict__, "y": c[1] + 200})  # 1.8 m east
@@ -207,7 +244,11 @@ def test_uploads_refused_with_the_right_reason_and_a_fence_circle_accepted(harne
     gi = hale.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     # a waypoint mission: the vehicle asks for item 0 and refuses it
     req = _upload_first(h, MISSION, 2)
-    assert req.get_type() == "MISSION_REQUEST_INT" and req.seq == 0 and (req.target_system, req.target_component) == (255, 190)
+    assert (
+        req.get_type() == "MISSION_REQUEST_INT"
+        and req.seq == 0
+        and (req.target_system, req.target_component) == (255, 190)
+    )
     _item(h, MISSION, hale.MAV_CMD_NAV_WAYPOINT, gi, 0.0, lat, lon)
     assert h.wait(_is("MISSION_ACK", mission_type=MISSION)).type == hale.MAV_MISSION_UNSUPPORTED
     h.wait(lambda m: m.get_type() == "STATUSTEXT" and "refused" in m.text)
@@ -222,11 +263,46 @@ def test_uploads_refused_with_the_right_reason_and_a_fence_circle_accepted(harne
     assert _upload_first(h, FENCE, 2).type == hale.MAV_MISSION_NO_SPACE
     assert _upload_first(h, FENCE, 0).type == hale.MAV_MISSION_DENIED
     for cmd, frame, p1, x, y, want in (
-        (hale.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, hale.MAV_FRAME_GLOBAL, 4.0, lat, lon, hale.MAV_MISSION_UNSUPPORTED),
-        (hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, hale.MAV_FRAME_GLOBAL, 4000.0, lat + 1000, lon, hale.MAV_MISSION_INVALID_PARAM5_X),
-        (hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, hale.MAV_FRAME_GLOBAL, 4000.0, lat, lon - 1000, hale.MAV_MISSION_INVALID_PARAM6_Y),
-        (hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, hale.MAV_FRAME_GLOBAL, 5.0, lat, lon, hale.MAV_MISSION_INVALID_PARAM1),
-        (hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, hale.MAV_FRAME_GLOBAL, float("nan"), lat, lon, hale.MAV_MISSION_INVALID_PARAM1),
+        (
+            hale.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+            hale.MAV_FRAME_GLOBAL,
+            4.0,
+            lat,
+            lon,
+            hale.MAV_MISSION_UNSUPPORTED,
+        ),
+        (
+            hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+            hale.MAV_FRAME_GLOBAL,
+            4000.0,
+            lat + 1000,
+            lon,
+            hale.MAV_MISSION_INVALID_PARAM5_X,
+        ),
+        (
+            hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+            hale.MAV_FRAME_GLOBAL,
+            4000.0,
+            lat,
+            lon - 1000,
+            hale.MAV_MISSION_INVALID_PARAM6_Y,
+        ),
+        (
+            hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+            hale.MAV_FRAME_GLOBAL,
+            5.0,
+            lat,
+            lon,
+            hale.MAV_MISSION_INVALID_PARAM1,
+        ),
+        (
+            hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+            hale.MAV_FRAME_GLOBAL,
+            float("nan"),
+            lat,
+            lon,
+            hale.MAV_MISSION_INVALID_PARAM1,
+        ),
     ):
         assert _upload_first(h, FENCE, 1).get_type() == "MISSION_REQUEST_INT"
         _item(h, FENCE, cmd, frame, p1, x, y)
@@ -244,13 +320,34 @@ def test_uploads_refused_with_the_right_reason_and_a_fence_circle_accepted(harne
     # the legacy MISSION_ITEM (degrees as floats) works the same
     assert _upload_first(h, FENCE, 1).get_type() == "MISSION_REQUEST_INT"
     s = model.params.site
-    h.send(h.mav.mission_item_encode(1, 1, 0, hale.MAV_FRAME_GLOBAL, hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1, 3500.0, 0, 0, 0,
-                                     s.latitude_deg, s.longitude_deg, 0.0, FENCE))
+    h.send(
+        h.mav.mission_item_encode(
+            1,
+            1,
+            0,
+            hale.MAV_FRAME_GLOBAL,
+            hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+            0,
+            1,
+            3500.0,
+            0,
+            0,
+            0,
+            s.latitude_deg,
+            s.longitude_deg,
+            0.0,
+            FENCE,
+        )
+    )
     assert h.wait(_is("MISSION_ACK", mission_type=FENCE)).type == hale.MAV_MISSION_ACCEPTED
     assert _param(h, "STN_RADIUS") == 3500.0
     # MISSION_CLEAR_ALL: mission and rally cleared (they are empty), the station stays
-    for mt, want in ((MISSION, hale.MAV_MISSION_ACCEPTED), (RALLY, hale.MAV_MISSION_ACCEPTED), (FENCE, hale.MAV_MISSION_DENIED),
-                     (hale.MAV_MISSION_TYPE_ALL, hale.MAV_MISSION_DENIED)):
+    for mt, want in (
+        (MISSION, hale.MAV_MISSION_ACCEPTED),
+        (RALLY, hale.MAV_MISSION_ACCEPTED),
+        (FENCE, hale.MAV_MISSION_DENIED),
+        (hale.MAV_MISSION_TYPE_ALL, hale.MAV_MISSION_DENIED),
+    ):
         h.send(h.mav.mission_clear_all_encode(1, 1, mt))
         assert h.wait(_is("MISSION_ACK", mission_type=mt)).type == want
     assert h.v.stats.handler_errors == 0
@@ -272,7 +369,9 @@ def test_an_upload_from_a_vanished_ground_station_is_retried_then_cancelled(harn
     assert _upload_first(h, FENCE, 1).get_type() == "MISSION_REQUEST_INT"
     with Link(f"udpout:127.0.0.1:{h.vlink.local_address[1]}", source_system=254, source_component=190) as other:
         other.send(other.mav.mission_count_encode(1, 1, 1, FENCE))
-        h.wait(lambda m: m.get_type() == "MISSION_ACK" and m.type == hale.MAV_MISSION_DENIED)  # answered to where it came from
+        h.wait(
+            lambda m: m.get_type() == "MISSION_ACK" and m.type == hale.MAV_MISSION_DENIED
+        )  # answered to where it came from
     assert h.v.service.missions.upload is not None  # ours goes on
 
 
@@ -313,7 +412,9 @@ def test_live_ardupilot_parameters_change_behaviour(harness, model):
         return ss, msgs[-1]
 
     ss, _ = sys_status()
-    assert ss.onboard_control_sensors_enabled & GEOFENCE and not ss.onboard_control_sensors_health & GEOFENCE  # breached
+    assert (
+        ss.onboard_control_sensors_enabled & GEOFENCE and not ss.onboard_control_sensors_health & GEOFENCE
+    )  # breached
     # FENCE_TYPE without the circle bit (alt max + alt min): not monitored, healthy
     assert _set(h, "FENCE_TYPE", 9.0) == 9.0
     st = h.fly(2.0)
@@ -351,7 +452,9 @@ def test_gcs_heartbeat_at_speedup_30_is_not_lost_the_timeout_counts_wall_time(ha
     assert st.custom_mode == MODE_GUIDED and not st.flags & hale.HALE_STATE_FLAG_FAILSAFE
     assert not [m for m in h.sync() if m.get_type() == "STATUSTEXT" and "lost" in m.text]
     msgs = _fly(h, 30.0 * 9.5)  # 9.5 wall s (285 vehicle s) of silence: not lost yet
-    assert not _lost(msgs) and msgs[-1].custom_mode == MODE_GUIDED and not msgs[-1].flags & hale.HALE_STATE_FLAG_FAILSAFE
+    assert (
+        not _lost(msgs) and msgs[-1].custom_mode == MODE_GUIDED and not msgs[-1].flags & hale.HALE_STATE_FLAG_FAILSAFE
+    )
     msgs = _fly(h, 30.0 * 1.0)  # 10.5 wall s: lost
     assert _lost(msgs) and msgs[-1].custom_mode == MODE_LOITER and msgs[-1].flags & hale.HALE_STATE_FLAG_FAILSAFE
 
@@ -370,7 +473,10 @@ def test_gcs_heartbeat_in_slow_motion_needs_the_vehicle_time_too(harness):
 def test_position_target_is_where_the_plan_is_heading(harness, model):
     h = harness(Clock.paced(20.0))
     # before a plan: the centre of the waiting circle, at its altitude (position only)
-    assert h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT).result == hale.MAV_RESULT_ACCEPTED
+    assert (
+        h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT).result
+        == hale.MAV_RESULT_ACCEPTED
+    )
     pt = h.wait(_is("POSITION_TARGET_GLOBAL_INT"))
     assert (pt.lat_int, pt.lon_int) == _centre_e7(model) and pt.coordinate_frame == hale.MAV_FRAME_GLOBAL_INT
     assert pt.type_mask & hale.POSITION_TARGET_TYPEMASK_VX_IGNORE
@@ -378,8 +484,11 @@ def test_position_target_is_where_the_plan_is_heading(harness, model):
     plan = plan_from(model, 1, now, h.t_start)
     assert h.upload(plan).result == PlanResult.ACCEPTED
     h.wait(lambda m: m.get_type() == "HALE_STATE" and m.active_plan_id == 1)
-    pts = [m for m in h.gather(lambda ms: sum(m.get_type() == "POSITION_TARGET_GLOBAL_INT" for m in ms) == 2)
-           if m.get_type() == "POSITION_TARGET_GLOBAL_INT"]
+    pts = [
+        m
+        for m in h.gather(lambda ms: sum(m.get_type() == "POSITION_TARGET_GLOBAL_INT" for m in ms) == 2)
+        if m.get_type() == "POSITION_TARGET_GLOBAL_INT"
+    ]
     pt = pts[-1]  # streamed at SR_POS_TARGET
     assert not pt.type_mask & hale.POSITION_TARGET_TYPEMASK_VX_IGNORE
     t = h.t_start + pt.time_boot_ms / 1000.0

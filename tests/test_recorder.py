@@ -17,7 +17,10 @@ import threading
 import numpy as np
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import Message
+from mcap.stream_reader import breakup_chunk
 
+from gcs_planner.log.reader import RecordingError, _read_record_at, open_recording
 from gcs_planner.log.writer import (
     DOWNLINK_TOPIC,
     KNOWN_TOPICS,
@@ -28,10 +31,7 @@ from gcs_planner.log.writer import (
     RecorderError,
     to_jsonable,
 )
-from gcs_planner.log.reader import RecordingError, _read_record_at, open_recording
 from gcs_planner.tools.recover import recover
-from mcap.records import Message
-from mcap.stream_reader import breakup_chunk
 
 T0_S = 1_750_000_000.0  # vehicle time of the first message [s since the UNIX epoch]
 
@@ -145,7 +145,9 @@ def test_write_read_compare(tmp_path: pathlib.Path) -> None:
     assert [m.json()["iterations"] for m in msgs["/planner/solve"]] == [20, 21, 22]
     assert msgs["/planner/solve"][0].schema_name == "hale.SolveStats"
     assert msgs["/custom/thing"][0].schema_name == "hale.Untyped"
-    assert json.loads(rr.channels()["/custom/thing"].schema_data)["properties"] == {}  # Foxglove reads an object with properties
+    assert (
+        json.loads(rr.channels()["/custom/thing"].schema_data)["properties"] == {}
+    )  # Foxglove reads an object with properties
 
     loc = msgs[LOCATION_TOPIC][0]
     assert loc.schema_name == "foxglove.LocationFix"
@@ -158,8 +160,13 @@ def test_write_read_compare(tmp_path: pathlib.Path) -> None:
     assert channels[LOCATION_TOPIC].schema_encoding == "jsonschema"
     schema = json.loads(channels[LOCATION_TOPIC].schema_data)
     assert set(schema["properties"]) >= {
-        "timestamp", "frame_id", "latitude", "longitude", "altitude",
-        "position_covariance", "position_covariance_type",
+        "timestamp",
+        "frame_id",
+        "latitude",
+        "longitude",
+        "altitude",
+        "position_covariance",
+        "position_covariance_type",
     }  # fmt: skip  (the published definition's fields; tests/test_foxglove_schemas.py validates)
 
     # topic filter
@@ -310,8 +317,11 @@ def test_a_corrupt_chunk_costs_only_its_own_messages(tmp_path: pathlib.Path) -> 
         list(rr.iter_messages())  # the chunk fails its CRC
     report = recover(bad, tmp_path / "fixed.mcap")
     with open(src, "rb") as f:  # the messages of the damaged chunk, read from the intact original
-        lost = sum(1 for r in breakup_chunk(_read_record_at(f, chunk.chunk_start_offset, src.stat().st_size))
-                   if isinstance(r, Message))
+        lost = sum(
+            1
+            for r in breakup_chunk(_read_record_at(f, chunk.chunk_start_offset, src.stat().st_size))
+            if isinstance(r, Message)
+        )
     assert not report.source_truncated and report.stop_reason is None
     assert len(report.damaged) == 1 and "chunk" in report.damaged[0] and report.bytes_damaged == chunk.chunk_length
     assert report.messages_recovered == total - lost and report.messages_lost == lost > 0
@@ -480,7 +490,9 @@ def test_disk_full_stops_the_recorder_names_the_file_and_keeps_what_was_flushed(
 
 
 @pytest.mark.parametrize("hit_length", [False, True], ids=["chunk-data", "chunk-length-field"])
-def test_recover_keeps_every_intact_chunk_after_a_corrupt_first_one(tmp_path: pathlib.Path, capsys, hit_length: bool) -> None:
+def test_recover_keeps_every_intact_chunk_after_a_corrupt_first_one(
+    tmp_path: pathlib.Path, capsys, hit_length: bool
+) -> None:
     """16 flipped bytes in chunk 0 (also its length field): ``gcs-planner recover
     --json`` keeps every message of the other chunks, says which span it skipped and how many
     messages were lost; the tools' hint names the command."""
@@ -498,7 +510,9 @@ def test_recover_keeps_every_intact_chunk_after_a_corrupt_first_one(tmp_path: pa
     total = summary.statistics.message_count
     data = bytearray(src.read_bytes())
     rng = np.random.default_rng(16)
-    for k in rng.choice(np.arange(c0.chunk_start_offset + 60, c0.chunk_start_offset + c0.chunk_length), 16, replace=False):
+    for k in rng.choice(
+        np.arange(c0.chunk_start_offset + 60, c0.chunk_start_offset + c0.chunk_length), 16, replace=False
+    ):
         data[int(k)] ^= 0xFF
     if hit_length:
         data[c0.chunk_start_offset + 3] ^= 0x40  # the record length: the stream reader loses its place

@@ -21,15 +21,14 @@ import pytest
 from gcs_planner.cli import main
 from gcs_planner.faults import FaultInjection
 from gcs_planner.link import VehicleLink
-from gcs_planner.run_settings import LoopConfig
-from gcs_planner.loop import PlannerLoop
-from gcs_planner.runs.planners import make_planner
-from gcs_planner.log.writer import Recorder
 from gcs_planner.log.reader import open_recording
-from gcs_planner.tools.recover import recover
-from gcs_planner.run_settings import RehearsalConfig
-from gcs_planner.runs.rehearse import free_udp_port, rehearse
 from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
+from gcs_planner.log.writer import Recorder
+from gcs_planner.loop import PlannerLoop
+from gcs_planner.run_settings import LoopConfig, RehearsalConfig
+from gcs_planner.runs.planners import make_planner
+from gcs_planner.runs.rehearse import free_udp_port, rehearse
+from gcs_planner.tools.recover import recover
 
 pytestmark = pytest.mark.slow
 
@@ -80,7 +79,17 @@ def test_dawn_nmpc_rehearsal(dawn_nmpc, params):
     rec = open_recording(Path(s["mcap"]))
     topics = rec.topics()
     assert not rec.truncated
-    for t in ("/mavlink/downlink", "/mavlink/uplink", STATE_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, "/config", "/params", "/summary", "/telemetry/location"):
+    for t in (
+        "/mavlink/downlink",
+        "/mavlink/uplink",
+        STATE_TOPIC,
+        PLAN_TOPIC,
+        SOLVE_TOPIC,
+        "/config",
+        "/params",
+        "/summary",
+        "/telemetry/location",
+    ):
         assert topics.get(t, 0) > 0, t
     assert topics[STATE_TOPIC] >= MINUTES * 3600 - 5
     assert topics[PLAN_TOPIC] == 9
@@ -100,7 +109,10 @@ def test_noon_nmpc_gains_over_orbit(tmp_path):
 
 
 def test_injected_solver_failures_are_recovered(tmp_path):
-    s = rehearse(RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False), FaultInjection(fail_solves=(2, 3, 5)))
+    s = rehearse(
+        RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False),
+        FaultInjection(fail_solves=(2, 3, 5)),
+    )
     assert s["n_solves"] == 9 and s["n_failed"] == 3 and s["n_rejected"] == 0
     solves = [m.json() for m in open_recording(Path(s["mcap"])).iter_messages([SOLVE_TOPIC])]
     assert [x["policy"] for x in solves][2:6] == ["previous-tail", "previous-tail", "warm", "previous-tail"]
@@ -110,7 +122,10 @@ def test_injected_solver_failures_are_recovered(tmp_path):
 
 
 def test_lost_plan_chunk_is_resent(tmp_path):
-    s = rehearse(RehearsalConfig(planner="orbit", hours=MINUTES, out_dir=tmp_path, progress=False), FaultInjection(drop_chunks=((3, 7), (5, 18))))
+    s = rehearse(
+        RehearsalConfig(planner="orbit", hours=MINUTES, out_dir=tmp_path, progress=False),
+        FaultInjection(drop_chunks=((3, 7), (5, 18))),
+    )
     assert s["n_rejected"] == 0 and s["n_solves"] == 9
     resent = [e for e in _events(Path(s["mcap"])) if e["kind"] == "chunk-resent"]
     ids = [m.json()["plan_id"] for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])]
@@ -123,7 +138,9 @@ def test_model_mismatch(tmp_path):
     still runs without failures and stays on station."""
     model = tmp_path / "optimistic.toml"
     model.write_text('base = "martin2018"\nmass = 332.2\n[propulsion]\nmotor_efficiency = 0.97\n')
-    s = rehearse(RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False, planner_aircraft=str(model)))
+    s = rehearse(
+        RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False, planner_aircraft=str(model))
+    )
     assert s["n_failed"] == 0 and s["n_rejected"] == 0
     assert s["max_radius_m"] < 3300.0
 
@@ -135,8 +152,10 @@ def test_a_5_km_station_from_the_aircraft_file_is_flown_by_the_nmpc(tmp_path):
     wide.write_text('base = "martin2018"\n[limits]\nstation_radius = 5000.0\nstation_radius_hard = 5500.0\n')
     s = rehearse(RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False, aircraft=str(wide)))
     assert s["n_failed"] == 0 and s["n_rejected"] == 0 and s["vehicle_breaches"] == 0
-    radii = [max(math.hypot(row["x"], row["y"]) for row in m.json()["states"])
-             for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])]
+    radii = [
+        max(math.hypot(row["x"], row["y"]) for row in m.json()["states"])
+        for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])
+    ]
     assert 4500.0 < max(radii) <= 5500.0 + 1.0  # beyond the 3.3 km of the default station
     assert s["max_radius_m"] <= 5500.0
 
@@ -147,8 +166,18 @@ def test_vehicle_restart_is_detected_and_flown_through(tmp_path):
     port = free_udp_port()
     key = bytes(range(32))
     (tmp_path / "key").write_bytes(key)
-    cmd = [sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--lockstep", "--hours", "1",
-           "--signing-key", str(tmp_path / "key")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sitl_aircraft.cli",
+        "--gcs",
+        f"udpout:127.0.0.1:{port}",
+        "--lockstep",
+        "--hours",
+        "1",
+        "--signing-key",
+        str(tmp_path / "key"),
+    ]
     from sitl_aircraft.mission import dawn_utc, season
     from sitl_aircraft.params import load_params
     from sitl_aircraft.sun import SunTable
@@ -208,8 +237,21 @@ def test_killed_rehearsal_is_readable_and_recoverable(tmp_path):
 
     out = tmp_path / "killed"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "2", "--out", str(out), "--quiet"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            "2",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     try:
         deadline = time.monotonic() + 60
@@ -232,7 +274,10 @@ def test_killed_rehearsal_is_readable_and_recoverable(tmp_path):
     assert np.all(np.diff(times) <= 1.0 + 1e-6)
     rep = recover(files[0], tmp_path / "fixed.mcap")
     # every recorded state, and the vehicle's own record of what it flew after them (its onboard log, merged)
-    assert rep.source_truncated and open_recording(tmp_path / "fixed.mcap").topics()[STATE_TOPIC] == times.size + rep.onboard_states
+    assert (
+        rep.source_truncated
+        and open_recording(tmp_path / "fixed.mcap").topics()[STATE_TOPIC] == times.size + rep.onboard_states
+    )
     pid = _vehicle_pid(files[0])
     deadline = time.monotonic() + 10.0
     while _alive(pid) and time.monotonic() < deadline:  # it gets SIGTERM when its parent dies
@@ -247,8 +292,24 @@ def test_ctrl_c_ends_both_cleanly(tmp_path):
     summary), the vehicle is stopped, and the exit status says interrupted (130)."""
     import time
 
-    proc = subprocess.Popen([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "24",
-                             "--out", str(tmp_path), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            "24",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not any(f.stat().st_size > 200_000 for f in tmp_path.glob("*.mcap")):
         time.sleep(0.1)
@@ -267,9 +328,25 @@ def test_ctrl_c_at_the_terminal_reaches_no_worker(tmp_path):
     summary and 130, and no child is left."""
     import time
 
-    proc = subprocess.Popen([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "nmpc", "--hours", "24",
-                             "--out", str(tmp_path), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "nmpc",
+            "--hours",
+            "24",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and not any(f.stat().st_size > 2_000_000 for f in tmp_path.glob("*.mcap")):
         time.sleep(0.1)  # some forecasts done: the forecast worker is up
@@ -288,8 +365,24 @@ def test_the_planning_grid_reaches_the_loop_and_the_nmpc(tmp_path):
     planning = tmp_path / "grid.toml"
     planning.write_text("[grid]\nshift_s = 40.0\nhorizon_s = 600.0\n")
     out = tmp_path / "run"
-    assert main(["rehearse", "--planner", "nmpc", "--hours", "0.1", "--out", str(out), "--planning-config", str(planning),
-                 "--quiet", "--json"]) == 0
+    assert (
+        main(
+            [
+                "rehearse",
+                "--planner",
+                "nmpc",
+                "--hours",
+                "0.1",
+                "--out",
+                str(out),
+                "--planning-config",
+                str(planning),
+                "--quiet",
+                "--json",
+            ]
+        )
+        == 0
+    )
     plans = [m.json() for m in open_recording(next(out.glob("*.mcap"))).iter_messages([PLAN_TOPIC])]
     assert len(plans) == 9  # 360 s / 40 s
     assert all(p["next_due"] - p["t0"] == 40.0 and len(p["controls"]) == 75 for p in plans)
@@ -309,8 +402,24 @@ def test_hostile_conditions_are_flown_recorded_and_repeated(tmp_path):
     for args in (["--vehicle-config", str(windy)], None):
         out = tmp_path / f"run{len(runs)}"
         like = [] if args is not None else ["--like", str(runs[0])]
-        assert main(["rehearse", "--planner", "orbit", "--hours", "0.05", "--out", str(out), "--quiet", "--json",
-                     *(args or []), *like]) == 0
+        assert (
+            main(
+                [
+                    "rehearse",
+                    "--planner",
+                    "orbit",
+                    "--hours",
+                    "0.05",
+                    "--out",
+                    str(out),
+                    "--quiet",
+                    "--json",
+                    *(args or []),
+                    *like,
+                ]
+            )
+            == 0
+        )
         runs.append(next(out.glob("*.mcap")))
         if args is not None:
             windy.unlink()
@@ -324,15 +433,40 @@ def test_hostile_conditions_are_flown_recorded_and_repeated(tmp_path):
     assert fc[-1][1]["x"] != fa[-1][1]["x"]  # the wind moved the aircraft
 
 
-@pytest.mark.parametrize("option, value, says", [
-    ("--hours", "-1", "hours = -1.0 is out of range"), ("--hours", "nan", "hours = nan"), ("--hours", "1e9", "hours = 1000000000.0"),
-    ("--hours", "0", "hours = 0.0"), ("--speedup", "-3", "speedup = -3.0"), ("--speedup", "nan", "speedup = nan"),
-    ("--start-hours", "nan", "start_offset_h = nan"), ("--start-hours", "1e9", "start_offset_h = 1000000000.0"),
-    ("--aircraft", "/bin/ls", "cannot read an aircraft TOML file"), ("--vehicle-config", "/bin/ls", "cannot read a vehicle TOML file"),
-])
+@pytest.mark.parametrize(
+    "option, value, says",
+    [
+        ("--hours", "-1", "hours = -1.0 is out of range"),
+        ("--hours", "nan", "hours = nan"),
+        ("--hours", "1e9", "hours = 1000000000.0"),
+        ("--hours", "0", "hours = 0.0"),
+        ("--speedup", "-3", "speedup = -3.0"),
+        ("--speedup", "nan", "speedup = nan"),
+        ("--start-hours", "nan", "start_offset_h = nan"),
+        ("--start-hours", "1e9", "start_offset_h = 1000000000.0"),
+        ("--aircraft", "/bin/ls", "cannot read an aircraft TOML file"),
+        ("--vehicle-config", "/bin/ls", "cannot read a vehicle TOML file"),
+    ],
+)
 def test_absurd_options_are_refused_at_once_in_one_line(option, value, says, tmp_path):
     """No vehicle is started, no recording is left, no traceback: one line and exit status 2."""
-    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--quiet", "--out", str(tmp_path),
-                          option, value], capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--quiet",
+            "--out",
+            str(tmp_path),
+            option,
+            value,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode == 2 and says in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and not list(tmp_path.glob("*.mcap"))

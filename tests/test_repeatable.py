@@ -6,12 +6,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from helpers import flight_content
 
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
 from gcs_planner.run_settings import RehearsalConfig
 from gcs_planner.runs.rehearse import rehearse
-from helpers import flight_content
 
 pytestmark = pytest.mark.slow
 
@@ -21,7 +21,9 @@ def two_runs(tmp_path_factory):
     runs = []
     for i in range(2):
         out = tmp_path_factory.mktemp(f"run{i}")
-        cfg = RehearsalConfig(season="winter", planner="nmpc", hours=0.25, start_offset_h=5.0, out_dir=out, progress=False)
+        cfg = RehearsalConfig(
+            season="winter", planner="nmpc", hours=0.25, start_offset_h=5.0, out_dir=out, progress=False
+        )
         runs.append(rehearse(cfg))
     return runs
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from test_export import truncate_copy, write_synthetic_recording
 
 from gcs_planner.tools.replay import (
     ReplayError,
@@ -22,7 +23,6 @@ from gcs_planner.tools.replay import (
     replay_mavlink,
     replay_rerun,
 )
-from test_export import truncate_copy, write_synthetic_recording
 
 RERUN = pathlib.Path(sys.executable).with_name("rerun")
 
@@ -46,15 +46,13 @@ def strict_rerun() -> Any:
 
 def _verify(rrd: pathlib.Path) -> None:
     assert RERUN.exists(), f"rerun CLI not found next to {sys.executable}"
-    res = subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True, text=True,
-                         timeout=120)
+    res = subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "verified without error" in res.stdout + res.stderr
 
 
 def _entities(rrd: pathlib.Path) -> str:
-    res = subprocess.run([str(RERUN), "rrd", "stats", str(rrd)], capture_output=True, text=True,
-                         timeout=120)
+    res = subprocess.run([str(RERUN), "rrd", "stats", str(rrd)], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     return res.stdout
 
@@ -79,21 +77,33 @@ def test_attitude_quaternion() -> None:
 
 
 @pytest.mark.slow
-def test_rrd_verifies(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path,
-                      strict_rerun: Any) -> None:
+def test_rrd_verifies(
+    recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path, strict_rerun: Any
+) -> None:
     path, _ = recording
     out = replay_rerun(path, tmp_path / "flight.rrd", progress=False)
     assert out == tmp_path / "flight.rrd" and out.stat().st_size > 10_000
     _verify(out)
     stats = _entities(out)
-    for entity in ("/world/aircraft", "/world/path/flown", "/world/station", "/world/sun",
-                   "/world/horizon", "/map/track", "/plots/energy/battery", "/plots/thrust",
-                   "/plots/solver/solve_time", "/plots/solver/iterations", "/events"):
+    for entity in (
+        "/world/aircraft",
+        "/world/path/flown",
+        "/world/station",
+        "/world/sun",
+        "/world/horizon",
+        "/map/track",
+        "/plots/energy/battery",
+        "/plots/thrust",
+        "/plots/solver/solve_time",
+        "/plots/solver/iterations",
+        "/events",
+    ):
         assert entity in stats, entity
 
 
-def test_truncated_replays(recording: tuple[pathlib.Path, dict[str, Any]],
-                           tmp_path: pathlib.Path, strict_rerun: Any) -> None:
+def test_truncated_replays(
+    recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path, strict_rerun: Any
+) -> None:
     path, _ = recording
     cut = truncate_copy(path, tmp_path / "cut.mcap", 0.55)
     out = replay_rerun(cut, tmp_path / "cut.rrd", progress=False)
@@ -176,8 +186,11 @@ def test_mavlink_udpin_serves_the_peer(tmp_path: pathlib.Path) -> None:
     gcs.bind(("127.0.0.1", 0))
     gcs.settimeout(0.2)
     result: dict[str, int] = {}
-    th = threading.Thread(target=lambda: result.update(n=replay_mavlink(
-        path, f"udpin:127.0.0.1:{port}", math.inf, wait_peer_s=5.0, progress=False)))
+    th = threading.Thread(
+        target=lambda: result.update(
+            n=replay_mavlink(path, f"udpin:127.0.0.1:{port}", math.inf, wait_peer_s=5.0, progress=False)
+        )
+    )
     th.start()
     got: list[bytes] = []
     deadline = time.monotonic() + 5.0
@@ -200,13 +213,17 @@ def test_cli_hook(recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: path
     from gcs_planner.cli import main  # the real command line, with the module's add_cli hook
 
     path, _ = recording
-    assert main(["replay", str(path), "--rrd", str(tmp_path / "c.rrd")]) == 0 and (tmp_path / "c.rrd").stat().st_size > 0
+    assert (
+        main(["replay", str(path), "--rrd", str(tmp_path / "c.rrd")]) == 0 and (tmp_path / "c.rrd").stat().st_size > 0
+    )
     with pytest.raises(SystemExit):
         main(["replay", str(path), "--rrd", "a.rrd", "--mavlink", "udpout:1.2.3.4:5"])
     assert main(["replay", str(path), "--rrd", str(tmp_path / "d.rrd"), "--speed", "3"]) == 2  # ReplayError: --speed
 
 
-def test_viewer_without_display_says_so(recording: tuple[pathlib.Path, dict[str, Any]], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+def test_viewer_without_display_says_so(
+    recording: tuple[pathlib.Path, dict[str, Any]], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
     from gcs_planner.cli import main
 
     monkeypatch.delenv("DISPLAY", raising=False)

@@ -47,8 +47,16 @@ def test_report_two_recordings(recordings: list[pathlib.Path], tmp_path: pathlib
     files = make_report(recordings, tmp_path / "rep", orbit_time=0.5)
     _check_files(files)
     names = {f.name for f in files}
-    assert {"energy.png", "power_nmpc_winter.png", "path_nmpc_winter.png", "timeline_nmpc_winter.png",
-            "orbit_nmpc_winter.png", "power_orbit_winter.png", "timeline_orbit_winter.png", "summary.md"} <= names
+    assert {
+        "energy.png",
+        "power_nmpc_winter.png",
+        "path_nmpc_winter.png",
+        "timeline_nmpc_winter.png",
+        "orbit_nmpc_winter.png",
+        "power_orbit_winter.png",
+        "timeline_orbit_winter.png",
+        "summary.md",
+    } <= names
     text = (tmp_path / "rep" / "summary.md").read_text()
     assert "| nmpc | winter |" in text and "| orbit | winter |" in text
     assert "[kWh]" in text and "improvement" in text
@@ -62,8 +70,7 @@ def test_report_two_recordings(recordings: list[pathlib.Path], tmp_path: pathlib
     assert rows["nmpc"]["n_solves"] >= 40 and rows["nmpc"]["n_failed"] >= 1
 
 
-def test_report_default_orbit_time_and_truncated(recordings: list[pathlib.Path],
-                                                 tmp_path: pathlib.Path) -> None:
+def test_report_default_orbit_time_and_truncated(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
     """Default orbit at 2 h is moved into a 1 h recording; a chopped file still reports."""
     cut = truncate_copy(recordings[0], tmp_path / "cut.mcap", 0.5)
     files = make_report([cut], tmp_path / "rep")
@@ -107,8 +114,15 @@ def test_cli_hook(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> Non
 
 
 # ---------------------------------------------------------------------------------------- clock time
-def _write_recording(path: pathlib.Path, t0: float, seconds: int, *, loiter: tuple[int, int] = (0, 0),
-                     summary: dict | None = None, step: int = 1) -> pathlib.Path:
+def _write_recording(
+    path: pathlib.Path,
+    t0: float,
+    seconds: int,
+    *,
+    loiter: tuple[int, int] = (0, 0),
+    summary: dict | None = None,
+    step: int = 1,
+) -> pathlib.Path:
     """A small recording: full /config (martin2018 at Albuquerque, UTC-7), a state every
     ``step`` s for ``seconds`` from UNIX ``t0`` on the station circle, LOITER in the seconds
     ``loiter``, held for the first 3 s, events, and ``summary`` as /summary."""
@@ -121,17 +135,36 @@ def _write_recording(path: pathlib.Path, t0: float, seconds: int, *, loiter: tup
     params = load_params("martin2018")
     cap = params.battery.capacity
     with Recorder(path, flush_period_s=5.0) as rec:
-        rec.write(tp.CONFIG_TOPIC, config_record(RehearsalConfig(planner="orbit", hours=seconds / 3600.0),
-                                                 vehicle_params=params, t_start=t0), t0)
+        rec.write(
+            tp.CONFIG_TOPIC,
+            config_record(RehearsalConfig(planner="orbit", hours=seconds / 3600.0), vehicle_params=params, t_start=t0),
+            t0,
+        )
         for i in range(0, seconds, step):
             th = i * 33.0 / 3000.0
             mode = "LOITER" if loiter[0] <= i < loiter[1] else "GUIDED"
-            st = tp.VehicleState(t=t0 + i, x=3000.0 * math.cos(th), y=3000.0 * math.sin(th), h=18288.0, V=33.0, gamma=0.0,
-                                 psi=th + math.pi / 2, E=0.5 * cap - 2800.0 * i, p_solar=0.0, p_required=2800.0,
-                                 p_battery=-2800.0, mode=mode, holding=i < 3)
+            st = tp.VehicleState(
+                t=t0 + i,
+                x=3000.0 * math.cos(th),
+                y=3000.0 * math.sin(th),
+                h=18288.0,
+                V=33.0,
+                gamma=0.0,
+                psi=th + math.pi / 2,
+                E=0.5 * cap - 2800.0 * i,
+                p_solar=0.0,
+                p_required=2800.0,
+                p_battery=-2800.0,
+                mode=mode,
+                holding=i < 3,
+            )
             rec.write(tp.STATE_TOPIC, st.as_dict(), st.t)
             if i == loiter[0] and loiter[1] > loiter[0]:  # (a multiple of step)
-                rec.write(tp.EVENT_TOPIC, tp.EventRecord("statustext", "GCS heartbeat lost: LOITER", "warning").as_dict(), st.t)
+                rec.write(
+                    tp.EVENT_TOPIC,
+                    tp.EventRecord("statustext", "GCS heartbeat lost: LOITER", "warning").as_dict(),
+                    st.t,
+                )
         if summary is not None:
             rec.write(tp.SUMMARY_TOPIC, summary, t0 + seconds - 1)
     return path
@@ -162,7 +195,9 @@ def test_a_recording_shorter_than_the_orbit_window_is_summarised_as_drawn(tmp_pa
     row = next(line for line in text.splitlines() if line.startswith("| `short.mcap` | UTC-7 |"))
     assert window in row
     assert "2 h after the start of each recording, 8 min" not in text  # the old, contradicting sentence
-    assert orbit_window_text(load_flight(rec), 0.0).endswith("3.0 min (cut short: the recording ends 0.05 h after its start)")
+    assert orbit_window_text(load_flight(rec), 0.0).endswith(
+        "3.0 min (cut short: the recording ends 0.05 h after its start)"
+    )
 
 
 def test_summary_in_clock_time_with_sunset_and_link_health(tmp_path: pathlib.Path) -> None:
@@ -177,8 +212,17 @@ def test_summary_in_clock_time_with_sunset_and_link_health(tmp_path: pathlib.Pat
     midnight = dt.datetime.combine(SEASONS["winter"].date, dt.time(0), tzinfo=dt.UTC).timestamp() + 7 * 3600.0
     sunset = SunTable.compute(site, load_params("martin2018").solar, midnight, midnight + 86400.0).crossings()[1][0]
     t0 = float(round(sunset - 600.0))
-    counters = {"plans_flown": 7, "n_rejected": 1, "failsafe_s": 120.0, "stalls": 2, "rx_dropped_foreign": 31,
-                "rx_bad_signature": 4, "states_rejected": 5, "state_jumps": 0, "rebinds": 0}
+    counters = {
+        "plans_flown": 7,
+        "n_rejected": 1,
+        "failsafe_s": 120.0,
+        "stalls": 2,
+        "rx_dropped_foreign": 31,
+        "rx_bad_signature": 4,
+        "states_rejected": 5,
+        "state_jumps": 0,
+        "rebinds": 0,
+    }
     rec = _write_recording(tmp_path / "dusk.mcap", t0, 1200, loiter=(300, 420), summary=counters)
     f = load_flight(rec)
     sun = sun_times(f)
@@ -209,7 +253,12 @@ def test_clock_labels() -> None:
     """The figures' clock: local time past midnight gets +Nd, zones are named as UTC offsets."""
     from gcs_planner.tools.report import _clock_text, _hhmm, _local_midnight, _zone
 
-    assert (_hhmm(7.25), _hhmm(25.5), _hhmm(49.0), _hhmm(25.5, days=False)) == ("07:15", "01:30 +1d", "01:00 +2d", "01:30")
+    assert (_hhmm(7.25), _hhmm(25.5), _hhmm(49.0), _hhmm(25.5, days=False)) == (
+        "07:15",
+        "01:30 +1d",
+        "01:00 +2d",
+        "01:30",
+    )
     assert (_zone(-7.0), _zone(5.5), _zone(0.0)) == ("UTC-7", "UTC+5:30", "UTC+0")
     t = dt.datetime(2016, 12, 21, 14, 15, tzinfo=dt.UTC).timestamp()  # 07:15 at UTC-7
     assert _clock_text(t, -7.0) == "07:15" and _clock_text(t, -7.0, date=True) == "2016-12-21 07:15"

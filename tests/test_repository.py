@@ -6,7 +6,9 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-SOURCES = [p for d in ("sitl_aircraft", "gcs_planner", "benchmarks", "tests") for p in (ROOT / d).rglob("*.py")] + [ROOT / "tasks.py"]
+SOURCES = [p for d in ("sitl_aircraft", "gcs_planner", "benchmarks", "tests") for p in (ROOT / d).rglob("*.py")] + [
+    ROOT / "tasks.py"
+]
 
 
 def test_no_source_points_outside_the_repository():

@@ -12,14 +12,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import flight_content
+from test_export import write_synthetic_recording
 
 from gcs_planner.log import topics as tp
 from gcs_planner.log.flight import load_flight
-from gcs_planner.tools.export import export_csv, export_tlog
-from gcs_planner.run_settings import LoopConfig
-from gcs_planner.log.writer import Recorder
 from gcs_planner.log.reader import open_recording
-from gcs_planner.run_settings import RehearsalConfig
 from gcs_planner.log.run_config import (
     CONFIG_FORMAT,
     CONFIG_KEYS,
@@ -29,16 +27,16 @@ from gcs_planner.log.run_config import (
     config_record,
     write_aircraft_toml,
 )
+from gcs_planner.log.writer import Recorder
+from gcs_planner.run_settings import LoopConfig, RehearsalConfig
+from gcs_planner.tools.export import export_csv, export_tlog
 from sitl_aircraft.params import load_params
-from helpers import flight_content
-from test_export import write_synthetic_recording
 
 BIG_BATTERY_KG = 160.0  # martin2018 has 136.7 kg
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs_planner.cli", *args], capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run([sys.executable, "-m", "gcs_planner.cli", *args], capture_output=True, text=True, timeout=300)
 
 
 def _rehearsal(*args: str) -> pathlib.Path:
@@ -64,23 +62,37 @@ def big_battery(tmp_path: pathlib.Path) -> pathlib.Path:
 def _record(params: Any = None, **cfg: Any) -> dict[str, Any]:
     params = params or load_params("martin2018")
     rc = RehearsalConfig(**{"planner": "orbit", "hours": 0.1, **cfg})
-    return config_record(rc, vehicle_params=params, t_start=1.7e9,
-                         loop=LoopConfig(lockstep=rc.lockstep), vehicle_command=["sitl-aircraft"])
+    return config_record(
+        rc,
+        vehicle_params=params,
+        t_start=1.7e9,
+        loop=LoopConfig(lockstep=rc.lockstep),
+        vehicle_command=["sitl-aircraft"],
+    )
 
 
 # ------------------------------------------------------------------------------ the record
 def test_record_holds_everything_and_reads_back(big_battery: pathlib.Path) -> None:
     truth = load_params(big_battery)
     model = load_params("martin2018")
-    rc0 = RehearsalConfig(season="summer", planner="nmpc", hours=0.5, start_offset_h=2.0,
-                          aircraft=str(big_battery), planner_aircraft="martin2018")
-    data = config_record(rc0, vehicle_params=truth, planner_params=model, t_start=1.7e9,
-                         loop=LoopConfig(), vehicle_command=["a", "b"])
+    rc0 = RehearsalConfig(
+        season="summer",
+        planner="nmpc",
+        hours=0.5,
+        start_offset_h=2.0,
+        aircraft=str(big_battery),
+        planner_aircraft="martin2018",
+    )
+    data = config_record(
+        rc0, vehicle_params=truth, planner_params=model, t_start=1.7e9, loop=LoopConfig(), vehicle_command=["a", "b"]
+    )
     assert data["format"] == CONFIG_FORMAT and set(data) == set(CONFIG_KEYS)
     assert data["vehicle_params"]["battery"]["mass"] == BIG_BATTERY_KG
     assert data["planner_params"]["battery"]["mass"] == model.battery.mass
     assert data["site"] == data["vehicle_params"]["site"]
-    assert data["rehearsal"]["start_offset_h"] == 2.0 and "fail_solves" not in data["rehearsal"]  # test hooks are not recorded
+    assert (
+        data["rehearsal"]["start_offset_h"] == 2.0 and "fail_solves" not in data["rehearsal"]
+    )  # test hooks are not recorded
     assert data["t_start_utc"].startswith(data["date_utc"]) and data["dawn_utc"]
     assert "transcription" in data["nmpc"] and "ipopt" in data["nmpc"]
     rc = RecordedConfig.from_dict(_json_round_trip(data), "x.mcap")
@@ -110,15 +122,18 @@ def test_rehearsal_config_from_the_record(big_battery: pathlib.Path, tmp_path: p
         rc.rehearsal_config(tmp_path / "work", colour="red")
 
 
-@pytest.mark.parametrize("mutate, match", [
-    (lambda d: d.__setitem__("colour", 1), "unknown /config key 'colour'"),
-    (lambda d: d["nmpc"].__setitem__("horizon", 3), "unknown key nmpc.horizon"),
-    (lambda d: d["vehicle_params"]["battery"].__setitem__("mass", -1.0), "vehicle_params: battery.mass"),
-    (lambda d: d["rehearsal"].__setitem__("lockstep", "yes"), "rehearsal.lockstep"),
-    (lambda d: d["loop"].__setitem__("shift", 1.0), "unknown key loop.shift"),
-    (lambda d: d.__setitem__("format", "hale.config/99"), "format"),
-    (lambda d: d.pop("vehicle_params"), "missing key vehicle_params"),
-])
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda d: d.__setitem__("colour", 1), "unknown /config key 'colour'"),
+        (lambda d: d["nmpc"].__setitem__("horizon", 3), "unknown key nmpc.horizon"),
+        (lambda d: d["vehicle_params"]["battery"].__setitem__("mass", -1.0), "vehicle_params: battery.mass"),
+        (lambda d: d["rehearsal"].__setitem__("lockstep", "yes"), "rehearsal.lockstep"),
+        (lambda d: d["loop"].__setitem__("shift", 1.0), "unknown key loop.shift"),
+        (lambda d: d.__setitem__("format", "hale.config/99"), "format"),
+        (lambda d: d.pop("vehicle_params"), "missing key vehicle_params"),
+    ],
+)
 def test_bad_record_is_one_line(mutate: Any, match: str) -> None:
     data = _json_round_trip(_record())
     mutate(data)
@@ -249,8 +264,16 @@ def test_every_channel_schema_lists_its_fields(tmp_path: pathlib.Path) -> None:
     with Recorder(tmp_path / "params.mcap") as r:  # the vehicle's parameters as the link records them
         r.write(tp.PARAMS_TOPIC, {"STN_RADIUS": 3300.0, "FS_GCS_TMO": 10.0, "SR_HALE_STATE": 1.0}, 1.7e9)
     checked = check_schemas(rec) | check_schemas(tmp_path / "params.mcap")
-    assert {tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, tp.CONFIG_TOPIC,
-            tp.SUMMARY_TOPIC, tp.PARAMS_TOPIC, "/telemetry/location"} <= checked
+    assert {
+        tp.STATE_TOPIC,
+        tp.PLAN_TOPIC,
+        tp.SOLVE_TOPIC,
+        tp.EVENT_TOPIC,
+        tp.CONFIG_TOPIC,
+        tp.SUMMARY_TOPIC,
+        tp.PARAMS_TOPIC,
+        "/telemetry/location",
+    } <= checked
     state = json.loads(open_recording(rec).channels()[tp.STATE_TOPIC].schema_data)
     assert state["properties"]["h"]["unit"] == "m" and state["properties"]["h"]["type"] == "number"
     assert state["properties"]["mode"]["type"] == "string"
@@ -276,8 +299,20 @@ def test_payload_dataclasses_document_every_field() -> None:
 def test_rehearse_like_repeats_the_run(big_battery: pathlib.Path, tmp_path: pathlib.Path) -> None:
     """A short lockstep rehearsal with an aircraft TOML, the TOML deleted, and its --like
     re-run: the same /telemetry/state messages, the same configuration."""
-    first = _rehearsal("--planner", "orbit", "--hours", "0.05", "--season", "spring",
-                       "--start-hours", "1", "--aircraft", str(big_battery), "--out", str(tmp_path / "a"))
+    first = _rehearsal(
+        "--planner",
+        "orbit",
+        "--hours",
+        "0.05",
+        "--season",
+        "spring",
+        "--start-hours",
+        "1",
+        "--aircraft",
+        str(big_battery),
+        "--out",
+        str(tmp_path / "a"),
+    )
     big_battery.unlink()
     second = _rehearsal("--like", str(first), "--out", str(tmp_path / "b"))
 
@@ -288,15 +323,27 @@ def test_rehearse_like_repeats_the_run(big_battery: pathlib.Path, tmp_path: path
     assert len(a) > 150 and a == b
     ca, cb = RecordedConfig.from_recording(first), RecordedConfig.from_recording(second)
     assert cb.vehicle_params == ca.vehicle_params and cb.vehicle_params.battery.mass == BIG_BATTERY_KG
-    assert (cb.season, cb.planner, cb.hours, cb.t_start, cb.nmpc, cb.loop) == \
-           (ca.season, ca.planner, ca.hours, ca.t_start, ca.nmpc, ca.loop)
+    assert (cb.season, cb.planner, cb.hours, cb.t_start, cb.nmpc, cb.loop) == (
+        ca.season,
+        ca.planner,
+        ca.hours,
+        ca.t_start,
+        ca.nmpc,
+        ca.loop,
+    )
     # an option given on the command line overrides the recording
     third = _rehearsal("--like", str(first), "--hours", "0.02", "--out", str(tmp_path / "c"))
     c = states(third)
     assert 0 < len(c) < len(a) and c[:-1] == a[: len(c) - 1]  # it ends holding at its end
     for p in (first, second):
-        assert {tp.STATE_TOPIC, tp.CONFIG_TOPIC, tp.PARAMS_TOPIC, tp.SUMMARY_TOPIC,
-                tp.PLAN_TOPIC, tp.SOLVE_TOPIC} <= check_schemas(p)
+        assert {
+            tp.STATE_TOPIC,
+            tp.CONFIG_TOPIC,
+            tp.PARAMS_TOPIC,
+            tp.SUMMARY_TOPIC,
+            tp.PLAN_TOPIC,
+            tp.SOLVE_TOPIC,
+        } <= check_schemas(p)
 
 
 @pytest.mark.slow
@@ -305,8 +352,9 @@ def test_rehearse_like_repeats_an_nmpc_run(tmp_path: pathlib.Path) -> None:
     time limit, so that a loaded machine cannot make the two runs differ."""
     planning = tmp_path / "planning.toml"
     planning.write_text("[nmpc]\nmove_cost_bank = 2.5\n[nmpc.ipopt]\nmax_cpu_time = 600.0\n")
-    first = _rehearsal("--planner", "nmpc", "--hours", "0.05", "--out", str(tmp_path / "a"),
-               "--nmpc-config", str(planning))
+    first = _rehearsal(
+        "--planner", "nmpc", "--hours", "0.05", "--out", str(tmp_path / "a"), "--nmpc-config", str(planning)
+    )
     planning.unlink()
     second = _rehearsal("--like", str(first), "--out", str(tmp_path / "b"))
     nmpc = RecordedConfig.from_recording(second).nmpc
@@ -320,8 +368,10 @@ def test_aircraft_overrides_are_recorded_as_objects_and_read_in_both_forms(tmp_p
     --like reads them, and the [key, value] pairs of older recordings, into the same rehearsal."""
     over = (("site.latitude_deg", 47.6), ("site.longitude_deg", -122.3))
     data = _json_round_trip(_record(aircraft_overrides=over))
-    assert data["rehearsal"]["aircraft_overrides"] == [{"key": "site.latitude_deg", "value": 47.6},
-                                                       {"key": "site.longitude_deg", "value": -122.3}]
+    assert data["rehearsal"]["aircraft_overrides"] == [
+        {"key": "site.latitude_deg", "value": 47.6},
+        {"key": "site.longitude_deg", "value": -122.3},
+    ]
     old = json.loads(json.dumps(data))
     old["rehearsal"]["aircraft_overrides"] = [list(p) for p in over]
     for record in (data, old):

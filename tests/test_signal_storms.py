@@ -15,9 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from sitl_aircraft.signals import StopFlag
-
 from gcs_planner.runs.rehearse import free_udp_port
+from sitl_aircraft.signals import StopFlag
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc, PR_SET_PDEATHSIG")
 
@@ -82,7 +81,16 @@ def test_a_signal_storm_stops_the_vehicle_cleanly(tmp_path):
         procs = []
         for i in range(batch):
             log = tmp_path / f"vehicle{b}-{i}.log"
-            cmd = [sys.executable, "-m", "sitl_aircraft.cli", "--lockstep", "--gcs", f"udpout:127.0.0.1:{free_udp_port()}", "--hours", "1"]
+            cmd = [
+                sys.executable,
+                "-m",
+                "sitl_aircraft.cli",
+                "--lockstep",
+                "--gcs",
+                f"udpout:127.0.0.1:{free_udp_port()}",
+                "--hours",
+                "1",
+            ]
             procs.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("w")), log))
         for proc, log in procs:
             _wait_text(log, "flying from", proc)
@@ -98,13 +106,30 @@ def test_a_signal_storm_stops_the_vehicle_cleanly(tmp_path):
             text = log.read_text()
             assert rc == 0, text[-1000:]
             assert "stopped after" in text and "Traceback" not in text
-    assert sorted(took)[len(took) // 2] < 1e-3  # storms of tens of us (a loaded machine preempts the sender now and then)
+    assert (
+        sorted(took)[len(took) // 2] < 1e-3
+    )  # storms of tens of us (a loaded machine preempts the sender now and then)
 
 
 def _rehearsal(out: Path, planner: str) -> subprocess.Popen:
     out.mkdir(parents=True, exist_ok=True)
-    return subprocess.Popen([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--hours", "2", "--planner", planner,
-                             "--out", str(out), "--json"], stdout=subprocess.DEVNULL, stderr=(out / "gs.err").open("w"))
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--hours",
+            "2",
+            "--planner",
+            planner,
+            "--out",
+            str(out),
+            "--json",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=(out / "gs.err").open("w"),
+    )
 
 
 def _vehicle_log(out: Path, proc: subprocess.Popen) -> Path:

@@ -10,18 +10,15 @@ import subprocess
 import sys
 
 import pytest
-
-from sitl_aircraft.mission import SEASONS, dawn_utc, parse_site, start_utc, sunrise_utc, utc_offset_of
-from sitl_aircraft.params import ConfigError, Site, apply_overrides, load_params
+from helpers import flight_content
 
 from gcs_planner.log import topics as tp
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.run_config import RecordedConfig
-from gcs_planner.run_settings import RehearsalConfig
-
-from helpers import flight_content
-
 from gcs_planner.log.writer import LOCATION_TOPIC
+from gcs_planner.run_settings import RehearsalConfig
+from sitl_aircraft.mission import SEASONS, dawn_utc, parse_site, start_utc, sunrise_utc, utc_offset_of
+from sitl_aircraft.params import ConfigError, Site, apply_overrides, load_params
 
 SEATTLE = "47.6,-122.3"
 SOLSTICE = "2026-06-21"
@@ -39,13 +36,23 @@ def _iso(t: float) -> str:
 
 # ------------------------------------------------------------------------------ parse_site, start_utc
 def test_parse_site() -> None:
-    assert parse_site("47.6,-122.3") == {"site.latitude_deg": 47.6, "site.longitude_deg": -122.3, "site.utc_offset_h": -8.0}
+    assert parse_site("47.6,-122.3") == {
+        "site.latitude_deg": 47.6,
+        "site.longitude_deg": -122.3,
+        "site.utc_offset_h": -8.0,
+    }
     assert parse_site(" 35.0853, -106.6056 ")["site.utc_offset_h"] == -7.0  # the published runs' UTC-7
     assert parse_site("51.5,-0.1,1")["site.utc_offset_h"] == 1.0  # given: kept (summer time, if one wants)
     assert utc_offset_of(172.5) == 12.0 and utc_offset_of(-172.5) == -12.0
-    for bad, what in (("95,0", "latitude 95 is out of range"), ("0,181", "longitude 181 is out of range"),
-                      ("0,0,15", "UTC offset 15 is out of range"), ("nan,0", "latitude nan"),
-                      ("47.6", "is not LAT,LON"), ("a,b", "is not LAT,LON"), ("1,2,3,4", "is not LAT,LON")):
+    for bad, what in (
+        ("95,0", "latitude 95 is out of range"),
+        ("0,181", "longitude 181 is out of range"),
+        ("0,0,15", "UTC offset 15 is out of range"),
+        ("nan,0", "latitude nan"),
+        ("47.6", "is not LAT,LON"),
+        ("a,b", "is not LAT,LON"),
+        ("1,2,3,4", "is not LAT,LON"),
+    ):
         with pytest.raises(ConfigError, match=what) as exc:
             parse_site(bad)
         assert "\n" not in str(exc.value)
@@ -58,11 +65,18 @@ def test_start_utc_exact_start_wins_then_the_date_then_the_season() -> None:
     assert start_utc(p, season="summer") == dawn_utc(SEASONS["summer"], p.site)
     assert start_utc(seattle, season="summer", date=SOLSTICE) == SEATTLE_DAWN
     # a season at another site: the published local clock time (04:57:10) in the site's zone
-    assert start_utc(seattle, season="summer") == dt.datetime(2016, 6, 20, 12, 57, 10, tzinfo=dt.timezone.utc).timestamp()
+    assert (
+        start_utc(seattle, season="summer") == dt.datetime(2016, 6, 20, 12, 57, 10, tzinfo=dt.timezone.utc).timestamp()
+    )
     assert start_utc(seattle, date=dt.date(2026, 6, 21), offset_h=1.5) == SEATTLE_DAWN + 5400.0
     exact = "2026-06-21T13:00:00.5+01:00"
-    assert start_utc(seattle, season="summer", date=SOLSTICE, start=exact) == dt.datetime(2026, 6, 21, 12, 0, 0, 500000, tzinfo=dt.timezone.utc).timestamp()
-    assert start_utc(p, start="2026-06-21T12:00:00") == dt.datetime(2026, 6, 21, 12, tzinfo=dt.timezone.utc).timestamp()  # naive: UTC
+    assert (
+        start_utc(seattle, season="summer", date=SOLSTICE, start=exact)
+        == dt.datetime(2026, 6, 21, 12, 0, 0, 500000, tzinfo=dt.timezone.utc).timestamp()
+    )
+    assert (
+        start_utc(p, start="2026-06-21T12:00:00") == dt.datetime(2026, 6, 21, 12, tzinfo=dt.timezone.utc).timestamp()
+    )  # naive: UTC
     with pytest.raises(ConfigError, match="sun does not rise"):
         start_utc(apply_overrides(p, parse_site("78,15")), date="2026-12-21")
     with pytest.raises(ConfigError, match="not YYYY-MM-DD"):
@@ -83,12 +97,15 @@ def test_dawn_is_on_the_local_standard_date() -> None:
 
 def test_rehearsal_config_refuses_bad_dates_and_sites_at_once() -> None:
     site = tuple(parse_site("78,15").items())
-    for kw, what in ((dict(date="2026-13-01"), "not YYYY-MM-DD"), (dict(start="noon"), "not an ISO 8601"),
-                     (dict(date=SOLSTICE, start="2026-06-21T12:00:00Z"), "not both"),
-                     (dict(date="2026-12-21", aircraft_overrides=site), "sun does not rise"),
-                     (dict(aircraft_overrides=(("site.latitude_deg", 95.0),)), "out of range"),
-                     (dict(aircraft_overrides=(("site.altitude", 1.0),)), "unknown aircraft value"),
-                     (dict(season="monsoon"), "unknown season")):
+    for kw, what in (
+        (dict(date="2026-13-01"), "not YYYY-MM-DD"),
+        (dict(start="noon"), "not an ISO 8601"),
+        (dict(date=SOLSTICE, start="2026-06-21T12:00:00Z"), "not both"),
+        (dict(date="2026-12-21", aircraft_overrides=site), "sun does not rise"),
+        (dict(aircraft_overrides=(("site.latitude_deg", 95.0),)), "out of range"),
+        (dict(aircraft_overrides=(("site.altitude", 1.0),)), "unknown aircraft value"),
+        (dict(season="monsoon"), "unknown season"),
+    ):
         with pytest.raises(ConfigError, match=what):
             RehearsalConfig(**kw)
     cfg = RehearsalConfig(date=SOLSTICE, aircraft_overrides=tuple(parse_site(SEATTLE).items()), start_offset_h=0.01)
@@ -108,9 +125,27 @@ def test_sitl_aircraft_date_site_radius() -> None:
 
     port = free_udp_port()
     link = VehicleLink(f"udpin:127.0.0.1:{port}")
-    proc = subprocess.Popen([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--lockstep",
-                             "--date", SOLSTICE, "--site", SEATTLE, "--radius", "5000", "--hours", "1"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_aircraft.cli",
+            "--gcs",
+            f"udpout:127.0.0.1:{port}",
+            "--lockstep",
+            "--date",
+            SOLSTICE,
+            "--site",
+            SEATTLE,
+            "--radius",
+            "5000",
+            "--hours",
+            "1",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         link.wait_heartbeat(timeout_s=60.0)
         st = link.wait_state(timeout_s=30.0)
@@ -127,14 +162,34 @@ def test_sitl_aircraft_date_site_radius() -> None:
 # ------------------------------------------------------------------------------ the baselines
 @pytest.mark.slow
 def test_baseline_at_another_site_and_date() -> None:
-    res = _cli("gcs_planner.cli", "baseline", "--site", SEATTLE, "--date", SOLSTICE, "--radius", "5000", "--hours", "0.5", "--json")
+    res = _cli(
+        "gcs_planner.cli",
+        "baseline",
+        "--site",
+        SEATTLE,
+        "--date",
+        SOLSTICE,
+        "--radius",
+        "5000",
+        "--hours",
+        "0.5",
+        "--json",
+    )
     assert res.returncode == 0, res.stderr
     s = json.loads(res.stdout)
-    assert (s["t_start_utc"], s["latitude_deg"], s["longitude_deg"], s["utc_offset_h"], s["station_radius_m"]) == \
-           (_iso(SEATTLE_DAWN), 47.6, -122.3, -8.0, 5000.0)
+    assert (s["t_start_utc"], s["latitude_deg"], s["longitude_deg"], s["utc_offset_h"], s["station_radius_m"]) == (
+        _iso(SEATTLE_DAWN),
+        47.6,
+        -122.3,
+        -8.0,
+        5000.0,
+    )
     assert s["max_radius_m"] == pytest.approx(5000.0, abs=1.0)
     default = json.loads(_cli("gcs_planner.cli", "baseline", "--hours", "0.5", "--json").stdout)
-    assert default["t_start_utc"] == _iso(dawn_utc(SEASONS["winter"], load_params().site)) and default["season"] == "winter"
+    assert (
+        default["t_start_utc"] == _iso(dawn_utc(SEASONS["winter"], load_params().site))
+        and default["season"] == "winter"
+    )
 
 
 def test_fly_baseline_keeps_its_season_callers() -> None:
@@ -152,14 +207,37 @@ def test_fly_baseline_keeps_its_season_callers() -> None:
 def test_rehearse_at_another_site_and_date_and_like(tmp_path: pathlib.Path) -> None:
     """A short CLI rehearsal at 47.6 N 122.3 W on 2026-06-21 with a 5000 m station: its /config,
     its states and the vehicle's fence say so, and ``--like`` flies the same again."""
-    res = _cli("gcs_planner.cli", "rehearse", "--hours", "0.05", "--planner", "orbit", "--site", SEATTLE, "--date", SOLSTICE,
-               "--radius", "5000", "--out", str(tmp_path / "a"), "--quiet", "--json")
+    res = _cli(
+        "gcs_planner.cli",
+        "rehearse",
+        "--hours",
+        "0.05",
+        "--planner",
+        "orbit",
+        "--site",
+        SEATTLE,
+        "--date",
+        SOLSTICE,
+        "--radius",
+        "5000",
+        "--out",
+        str(tmp_path / "a"),
+        "--quiet",
+        "--json",
+    )
     assert res.returncode == 0, res.stderr
     s = json.loads(res.stdout)
     first = pathlib.Path(s["mcap"])
     assert first.name.startswith(f"rehearsal-{SOLSTICE}-orbit-")
-    assert (s["season"], s["date"], s["t_start_utc"], s["latitude_deg"], s["longitude_deg"], s["utc_offset_h"],
-            s["station_radius_m"]) == (None, SOLSTICE, _iso(SEATTLE_DAWN), 47.6, -122.3, -8.0, 5000.0)
+    assert (
+        s["season"],
+        s["date"],
+        s["t_start_utc"],
+        s["latitude_deg"],
+        s["longitude_deg"],
+        s["utc_offset_h"],
+        s["station_radius_m"],
+    ) == (None, SOLSTICE, _iso(SEATTLE_DAWN), 47.6, -122.3, -8.0, 5000.0)
     assert 4900.0 < s["max_radius_m"] < 5100.0
     rc = RecordedConfig.from_recording(first)
     site = rc.vehicle_params.site
@@ -184,25 +262,39 @@ def test_rehearse_at_another_site_and_date_and_like(tmp_path: pathlib.Path) -> N
     assert again.returncode == 0, again.stderr
     second = pathlib.Path(json.loads(again.stdout)["mcap"])
     rc2 = RecordedConfig.from_recording(second)
-    assert (rc2.vehicle_params, rc2.t_start, rc2.raw["date"], rc2.station_radii()) == (rc.vehicle_params, rc.t_start, SOLSTICE, (5000.0, 5300.0))
+    assert (rc2.vehicle_params, rc2.t_start, rc2.raw["date"], rc2.station_radii()) == (
+        rc.vehicle_params,
+        rc.t_start,
+        SOLSTICE,
+        (5000.0, 5300.0),
+    )
     assert flight_content(first) == flight_content(second)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("args, what", [
-    (("--date", "2026-13-01"), "date '2026-13-01' is not YYYY-MM-DD"),
-    (("--site", "95,0"), "latitude 95 is out of range"),
-    (("--site", "78,15", "--date", "2026-12-21"), "the sun does not rise on 2026-12-21 at 78 deg latitude"),
-    (("--date", SOLSTICE, "--season", "winter"), "not allowed with argument"),
-    (("--start", "noon"), "is not an ISO 8601 date-time"),
-])
+@pytest.mark.parametrize(
+    "args, what",
+    [
+        (("--date", "2026-13-01"), "date '2026-13-01' is not YYYY-MM-DD"),
+        (("--site", "95,0"), "latitude 95 is out of range"),
+        (("--site", "78,15", "--date", "2026-12-21"), "the sun does not rise on 2026-12-21 at 78 deg latitude"),
+        (("--date", SOLSTICE, "--season", "winter"), "not allowed with argument"),
+        (("--start", "noon"), "is not an ISO 8601 date-time"),
+    ],
+)
 def test_bad_site_or_date_is_one_line(tmp_path: pathlib.Path, args: tuple[str, ...], what: str) -> None:
     """rehearse, baseline and sitl-aircraft: one line, exit 2, no traceback, no recording."""
     out = tmp_path / "logs"
-    runs = [subprocess.Popen([sys.executable, "-m", module, *cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            for module, cmd in (("gcs_planner.cli", ("rehearse", "--hours", "0.05", "--planner", "orbit", "--out", str(out), *args)),
-                                ("gcs_planner.cli", ("baseline", "--hours", "0.05", *args)),
-                                ("sitl_aircraft.cli", ("--hours", "0.01", "--free-run", *args)))]
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-m", module, *cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for module, cmd in (
+            ("gcs_planner.cli", ("rehearse", "--hours", "0.05", "--planner", "orbit", "--out", str(out), *args)),
+            ("gcs_planner.cli", ("baseline", "--hours", "0.05", *args)),
+            ("sitl_aircraft.cli", ("--hours", "0.01", "--free-run", *args)),
+        )
+    ]
     for proc in runs:
         stdout, err = proc.communicate(timeout=120.0)
         err = err.strip()
@@ -218,9 +310,8 @@ def test_sun_tables_cover_runs_longer_than_a_day() -> None:
     model-alone baseline see the second day's sunrise (the tables span the run, not a day)."""
     import numpy as np
 
-    from sitl_aircraft.vehicle import VehicleConfig, VehicleModel
-
     from gcs_planner.planners.baselines import fly_baseline
+    from sitl_aircraft.vehicle import VehicleConfig, VehicleModel
 
     p = apply_overrides(load_params(), parse_site(SEATTLE))
     second_dawn = sunrise_utc(dt.date(2026, 6, 22), p.site)

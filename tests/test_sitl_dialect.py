@@ -30,7 +30,11 @@ def test_ids_are_free_in_every_shipped_dialect():
 def test_payloads_fit_and_mavlink2():
     mav = hale.MAVLink(None, 1, 1)
     assert hale.WIRE_PROTOCOL_VERSION == "2.0"
-    for cls in (hale.MAVLink_hale_plan_chunk_message, hale.MAVLink_hale_plan_ack_message, hale.MAVLink_hale_state_message):
+    for cls in (
+        hale.MAVLink_hale_plan_chunk_message,
+        hale.MAVLink_hale_plan_ack_message,
+        hale.MAVLink_hale_state_message,
+    ):
         assert cls.unpacker.size <= 255, cls.msgname
     raw = hale.MAVLink_hale_plan_ack_message(1, 1, 5, 4, 19, 1 << 63, 3).pack(mav)
     m = hale.MAVLink(None, 2, 1).parse_buffer(raw)[0]

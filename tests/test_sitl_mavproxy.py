@@ -85,15 +85,36 @@ def procs():
 def test_mavproxy_connects_names_mode_lists_params_and_changes_mode(procs, tmp_path):
     port = _free_udp_port()
     mavproxy = subprocess.Popen(
-        [str(BIN / "mavproxy.py"), f"--master=udpin:127.0.0.1:{port}", "--default-modules=param,mode,cmdlong,ftp,fence,wp",
-         "--state-basedir", str(tmp_path)],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+        [
+            str(BIN / "mavproxy.py"),
+            f"--master=udpin:127.0.0.1:{port}",
+            "--default-modules=param,mode,cmdlong,ftp,fence,wp",
+            "--state-basedir",
+            str(tmp_path),
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
     )
     procs.append(mavproxy)
     out = _Reader(mavproxy)
     sitl = subprocess.Popen(
-        [str(BIN / "sitl-aircraft"), "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "5", "--hours", "1", "--season", "summer"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        [
+            str(BIN / "sitl-aircraft"),
+            "--gcs",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            "5",
+            "--hours",
+            "1",
+            "--season",
+            "summer",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     procs.append(sitl)
 
@@ -131,7 +152,12 @@ def test_mavproxy_connects_names_mode_lists_params_and_changes_mode(procs, tmp_p
 def test_cli_config_error_names_the_key(tmp_path):
     bad = tmp_path / "vehicle.toml"
     bad.write_text("[station]\nradius_km = 3\n")
-    r = subprocess.run([str(BIN / "sitl-aircraft"), "--config", str(bad), "--hours", "0.01"], capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [str(BIN / "sitl-aircraft"), "--config", str(bad), "--hours", "0.01"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "station.radius_km" in r.stderr
 
 
@@ -141,8 +167,12 @@ def test_cli_sigint_exits_cleanly_in_lockstep(tmp_path):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
         gcs.bind(("127.0.0.1", port))
         gcs.settimeout(30.0)
-        p = subprocess.Popen([str(BIN / "sitl-aircraft"), "--gcs", f"udpout:127.0.0.1:{port}", "--lockstep"],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen(
+            [str(BIN / "sitl-aircraft"), "--gcs", f"udpout:127.0.0.1:{port}", "--lockstep"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             gcs.recv(65535)  # the vehicle is up (it holds, waiting for a plan, heartbeating)
             assert _stop(p, signal.SIGINT) == 0

@@ -24,13 +24,17 @@ T0 = 1482330000.0
 MAV = hale.MAVLink(None, 255, 190)
 
 
-def orbit_plan(pid: int = 1, t0: float = T0, n: int = 112, dt: float = 8.0, *, phase: float = 0.0, R: float = 3000.0) -> Trajectory:
+def orbit_plan(
+    pid: int = 1, t0: float = T0, n: int = 112, dt: float = 8.0, *, phase: float = 0.0, R: float = 3000.0
+) -> Trajectory:
     """A plan along the clockwise station circle (west point heading north at phase 0)."""
     V, h = 32.59, 18288.0
     w = V / R
     tau = dt * np.arange(n + 1) + phase
     th = w * tau
-    states = np.column_stack([R * np.sin(th), -R * np.cos(th), np.full(n + 1, h), np.full(n + 1, V), np.zeros(n + 1), th])
+    states = np.column_stack(
+        [R * np.sin(th), -R * np.cos(th), np.full(n + 1, h), np.full(n + 1, V), np.zeros(n + 1), th]
+    )
     controls = np.tile([75.0, 0.07, 0.03], (n, 1))
     return Trajectory(plan_id=pid, t0=t0, dt=dt, next_due=t0 + 80.0, states=states, controls=controls)
 
@@ -42,7 +46,7 @@ def roundtrip(plan: Trajectory, order=None) -> Trajectory:
     msgs = [rx.parse_buffer(c.pack(MAV))[0] for c in chunks]
     asm = PlanAssembler()
     out = None
-    for i in (order if order is not None else range(len(msgs))):
+    for i in order if order is not None else range(len(msgs)):
         try:
             out = asm.add(msgs[i], plan.t0)
         except PlanRejected as rej:  # out of order: the last chunk came early
@@ -59,7 +63,14 @@ def test_plan_api_reference_and_tail():
     assert r.x == pytest.approx(0.5 * (p.states[0, 0] + p.states[1, 0]))
     assert r.thrust == 75.0 and r.alpha == 0.07
     # heading interpolates along the short arc across the wrap
-    q = Trajectory(plan_id=2, t0=T0, dt=8.0, next_due=T0 + 8.0, states=np.array([[0, 0, 18288, 30, 0, 2 * math.pi - 0.1], [0, 0, 18288, 30, 0, 0.1]]), controls=[[75, 0.07, 0]])
+    q = Trajectory(
+        plan_id=2,
+        t0=T0,
+        dt=8.0,
+        next_due=T0 + 8.0,
+        states=np.array([[0, 0, 18288, 30, 0, 2 * math.pi - 0.1], [0, 0, 18288, 30, 0, 0.1]]),
+        controls=[[75, 0.07, 0]],
+    )
     assert math.cos(q.reference(T0 + 4.0).psi) == pytest.approx(1.0)
     tl = p.tail(T0 + 83.0)
     assert tl.t0 == T0 + 80.0 and tl.n_intervals == 102 and tl.t_end == p.t_end

@@ -46,8 +46,17 @@ def model() -> VehicleModel:
 class Harness:
     """A vehicle thread plus a ground-station link listening on a free port."""
 
-    def __init__(self, model: VehicleModel, clock: Clock, *, cfg: VehicleConfig | None = None, vkey: bytes | None = None,
-                 gkey: bytes | None = None, hours: float = 1.0, wall: ManualClock | None = None) -> None:
+    def __init__(
+        self,
+        model: VehicleModel,
+        clock: Clock,
+        *,
+        cfg: VehicleConfig | None = None,
+        vkey: bytes | None = None,
+        gkey: bytes | None = None,
+        hours: float = 1.0,
+        wall: ManualClock | None = None,
+    ) -> None:
         self.gcs = Link("udpin:127.0.0.1:0", source_system=255, source_component=190, signing_key=gkey)
         port = self.gcs.local_address[1]
         self.vlink = Link(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1, signing_key=vkey)
@@ -55,8 +64,16 @@ class Harness:
         self.clock = clock
         self.wall = wall
         self.vt = self.t_start  # vehicle time the manual wall clock has been advanced to
-        self.v = Vehicle(cfg or model.cfg, self.vlink, start=self.t_start, clock=clock, hours=hours, model=model, record=True,
-                         wall_clock=wall)
+        self.v = Vehicle(
+            cfg or model.cfg,
+            self.vlink,
+            start=self.t_start,
+            clock=clock,
+            hours=hours,
+            model=model,
+            record=True,
+            wall_clock=wall,
+        )
         self.stop = threading.Event()
         self.error: BaseException | None = None
         self.summary = None
@@ -173,8 +190,24 @@ def plan_from(model: VehicleModel, pid: int, t0: float, t_start: float, *, n: in
     tr = model.trim0
     w = tr.V / tr.radius
     th = w * (t0 - t_start + dt * np.arange(n + 1))
-    states = np.column_stack([tr.radius * np.sin(th), -tr.radius * np.cos(th), np.full(n + 1, tr.h), np.full(n + 1, tr.V), np.zeros(n + 1), th])
-    return Trajectory(plan_id=pid, t0=t0, dt=dt, next_due=t0 + 80.0, states=states, controls=np.tile([tr.thrust, tr.alpha, tr.bank], (n, 1)))
+    states = np.column_stack(
+        [
+            tr.radius * np.sin(th),
+            -tr.radius * np.cos(th),
+            np.full(n + 1, tr.h),
+            np.full(n + 1, tr.V),
+            np.zeros(n + 1),
+            th,
+        ]
+    )
+    return Trajectory(
+        plan_id=pid,
+        t0=t0,
+        dt=dt,
+        next_due=t0 + 80.0,
+        states=states,
+        controls=np.tile([tr.thrust, tr.alpha, tr.bank], (n, 1)),
+    )
 
 
 def vtime(m: Any) -> float:
@@ -201,7 +234,12 @@ def test_disturbances_are_validated_naming_the_key():
     with pytest.raises(ConfigError, match="disturbances.gust_std = -1.0 is out of range"):
         vehicle_config_from_dict({"disturbances": {"gust_std": -1.0}})
     fi = Disturbances.from_dict({"wind_north": 3, "sensor_noise": True})
-    assert fi.wind_north == 3.0 and isinstance(fi.wind_north, float) and fi.sensor_noise and fi == Disturbances(wind_north=3.0, sensor_noise=True)
+    assert (
+        fi.wind_north == 3.0
+        and isinstance(fi.wind_north, float)
+        and fi.sensor_noise
+        and fi == Disturbances(wind_north=3.0, sensor_noise=True)
+    )
 
 
 def test_heartbeat_telemetry_and_home(harness, model):
@@ -209,7 +247,17 @@ def test_heartbeat_telemetry_and_home(harness, model):
     hb = h.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == MODE_GUIDED)
     assert hb.type == hale.MAV_TYPE_FIXED_WING and hb.autopilot == hale.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.base_mode & hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and hb.system_status == hale.MAV_STATE_ACTIVE
-    want = {"HEARTBEAT", "SYS_STATUS", "BATTERY_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD", "SYSTEM_TIME", "HALE_STATE"}
+    want = {
+        "HEARTBEAT",
+        "SYS_STATUS",
+        "BATTERY_STATUS",
+        "ATTITUDE",
+        "GLOBAL_POSITION_INT",
+        "GPS_RAW_INT",
+        "VFR_HUD",
+        "SYSTEM_TIME",
+        "HALE_STATE",
+    }
     msgs = h.gather(lambda ms: want <= {m.get_type() for m in ms} and ms[-1].get_type() == "HALE_STATE")
     st = [m for m in msgs if m.get_type() == "HALE_STATE"][-1]
     assert st.h == pytest.approx(18288.0, abs=1.0) and math.hypot(st.x, st.y) == pytest.approx(3000.0, abs=5.0)
@@ -225,7 +273,10 @@ def test_heartbeat_telemetry_and_home(harness, model):
 def test_commands_ack_unsupported_request_message_and_interval(harness):
     h = harness(Clock.paced(100.0))
     assert h.command(31000).result == hale.MAV_RESULT_UNSUPPORTED  # MAV_CMD_USER_1
-    assert h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == hale.MAV_RESULT_ACCEPTED
+    assert (
+        h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result
+        == hale.MAV_RESULT_ACCEPTED
+    )
     av = h.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION")
     assert av.capabilities & hale.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     assert h.command(hale.MAV_CMD_REQUEST_MESSAGE, 99999).result == hale.MAV_RESULT_DENIED
@@ -233,21 +284,31 @@ def test_commands_ack_unsupported_request_message_and_interval(harness):
     # ATTITUDE every 5 s of vehicle time
     ack = h.command(hale.MAV_CMD_SET_MESSAGE_INTERVAL, hale.MAVLINK_MSG_ID_ATTITUDE, 5e6)
     assert ack.result == hale.MAV_RESULT_ACCEPTED  # frames after the ack are of the new schedule
-    att = [m for m in h.gather(lambda ms: sum(m.get_type() == "ATTITUDE" for m in ms) == 4) if m.get_type() == "ATTITUDE"]
+    att = [
+        m for m in h.gather(lambda ms: sum(m.get_type() == "ATTITUDE" for m in ms) == 4) if m.get_type() == "ATTITUDE"
+    ]
     gaps = np.diff([m.time_boot_ms for m in att])
     assert set(gaps.tolist()) == {5000}
     assert h.command(hale.MAV_CMD_GET_MESSAGE_INTERVAL, hale.MAVLINK_MSG_ID_ATTITUDE).result == hale.MAV_RESULT_ACCEPTED
     assert h.wait(lambda m: m.get_type() == "MESSAGE_INTERVAL").interval_us == 5_000_000
     # off
-    assert h.command(hale.MAV_CMD_SET_MESSAGE_INTERVAL, hale.MAVLINK_MSG_ID_ATTITUDE, -1).result == hale.MAV_RESULT_ACCEPTED
+    assert (
+        h.command(hale.MAV_CMD_SET_MESSAGE_INTERVAL, hale.MAVLINK_MSG_ID_ATTITUDE, -1).result
+        == hale.MAV_RESULT_ACCEPTED
+    )
     t_off = vtime(h.state())
     later = h.gather(lambda ms: bool(ms) and ms[-1].get_type() == "HALE_STATE" and vtime(ms[-1]) >= t_off + 30.0)
     assert not [m for m in later if m.get_type() == "ATTITUDE"]  # 30 s of vehicle time without
     assert h.command(hale.MAV_CMD_SET_MESSAGE_INTERVAL, 424242, 1e6).result == hale.MAV_RESULT_DENIED
     # modes: DO_SET_MODE and SET_MODE
-    assert h.command(hale.MAV_CMD_DO_SET_MODE, hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_LOITER).result == hale.MAV_RESULT_ACCEPTED
+    assert (
+        h.command(hale.MAV_CMD_DO_SET_MODE, hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_LOITER).result
+        == hale.MAV_RESULT_ACCEPTED
+    )
     h.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == MODE_LOITER)
-    assert h.command(hale.MAV_CMD_DO_SET_MODE, hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3).result == hale.MAV_RESULT_DENIED
+    assert (
+        h.command(hale.MAV_CMD_DO_SET_MODE, hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3).result == hale.MAV_RESULT_DENIED
+    )
     h.send(h.mav.set_mode_encode(1, hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODE_GUIDED))
     h.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == MODE_GUIDED)
 
@@ -269,7 +330,9 @@ def test_parameter_protocol_with_refusal(harness):
         assert "refused" in h.wait(lambda m: m.get_type() == "STATUSTEXT").text  # sent before the echo
         assert h.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "STN_RADIUS").param_value == 5000.0
     h.send(h.mav.param_set_encode(1, 1, b"STN_ALT_MIN", 30000.0, hale.MAV_PARAM_TYPE_REAL32))  # above STN_ALT_MAX
-    assert h.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "STN_ALT_MIN").param_value == pytest.approx(18188.0)
+    assert h.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "STN_ALT_MIN").param_value == pytest.approx(
+        18188.0
+    )
     h.send(h.mav.param_request_read_encode(1, 1, b"FS_GCS_TMO", -1))
     assert h.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "FS_GCS_TMO").param_value == 10.0
     h.send(h.mav.param_request_read_encode(1, 1, b"", 0))
@@ -292,7 +355,9 @@ def test_plan_ack_missing_chunks_and_rejection_on_the_wire(harness, model):
     # a bad plan: rejected with a reason and a STATUSTEXT, the vehicle keeps flying plan 1
     co = p.controls.copy()
     co[10, 2] = 1.0
-    bad = Trajectory(plan_id=2, t0=vtime(h.state()), dt=8.0, next_due=vtime(h.state()) + 80.0, states=p.states, controls=co)
+    bad = Trajectory(
+        plan_id=2, t0=vtime(h.state()), dt=8.0, next_due=vtime(h.state()) + 80.0, states=p.states, controls=co
+    )
     assert h.upload(bad).result == PlanResult.OUT_OF_LIMITS
     h.wait(lambda m: m.get_type() == "STATUSTEXT" and "OUT_OF_LIMITS" in m.text)
     assert h.wait(lambda m: m.get_type() == "HALE_STATE").active_plan_id == 1
@@ -352,7 +417,11 @@ def test_gcs_heartbeat_loss_in_lockstep_needs_the_wall_grace_too(harness, model)
     h.beat()
     assert h.upload(plan_from(model, 1, h.t_start, h.t_start)).result == PlanResult.ACCEPTED
     hold = h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD)
-    assert vtime(hold) == h.t_start + 80.0 and hold.custom_mode == MODE_GUIDED and not hold.flags & hale.HALE_STATE_FLAG_FAILSAFE
+    assert (
+        vtime(hold) == h.t_start + 80.0
+        and hold.custom_mode == MODE_GUIDED
+        and not hold.flags & hale.HALE_STATE_FLAG_FAILSAFE
+    )
     assert not [m for m in h.sync() if m.get_type() == "STATUSTEXT"]
     wall.advance(2.01)
     h.wait(lambda m: m.get_type() == "STATUSTEXT" and "heartbeat lost" in m.text)
@@ -361,12 +430,17 @@ def test_gcs_heartbeat_loss_in_lockstep_needs_the_wall_grace_too(harness, model)
 
 def test_signing_refuses_unsigned_commands_telemetry_continues(harness):
     h = harness(Clock.paced(50.0), vkey=KEY, gkey=KEY)
-    assert h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == hale.MAV_RESULT_ACCEPTED
+    assert (
+        h.command(hale.MAV_CMD_REQUEST_MESSAGE, hale.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result
+        == hale.MAV_RESULT_ACCEPTED
+    )
     hb = h.wait(lambda m: m.get_type() == "HEARTBEAT")
     assert getattr(hb, "_signed", False)
     # an intruder without the key, and one with a wrong key, on the same port
     for key in (None, bytes(32)):
-        with Link(f"udpout:127.0.0.1:{h.vlink.local_address[1]}", source_system=200, source_component=1, signing_key=key) as bad:
+        with Link(
+            f"udpout:127.0.0.1:{h.vlink.local_address[1]}", source_system=200, source_component=1, signing_key=key
+        ) as bad:
             for _ in range(5):
                 bad.send(bad.mav.command_long_encode(1, 1, hale.MAV_CMD_DO_SET_MODE, 0, 1, MODE_LOITER, 0, 0, 0, 0, 0))
     ls = h.vlink.stats
@@ -398,7 +472,11 @@ def test_a_bug_in_a_handler_is_logged_with_traceback_counted_and_flown_through(h
     assert h.v.stats.handler_errors == 1
     rec = [r for r in caplog.records if "PARAM_REQUEST_LIST" in r.getMessage()]
     assert rec and rec[0].exc_info is not None and "deliberate bug" in caplog.text
-    h.send(h.mav.command_long_encode(1, 1, hale.MAV_CMD_REQUEST_MESSAGE, 0, hale.MAVLINK_MSG_ID_HALE_STATE, 0, 0, 0, 0, 0, 0))
+    h.send(
+        h.mav.command_long_encode(
+            1, 1, hale.MAV_CMD_REQUEST_MESSAGE, 0, hale.MAVLINK_MSG_ID_HALE_STATE, 0, 0, 0, 0, 0, 0
+        )
+    )
     assert h.wait(lambda m: m.get_type() == "HALE_STATE").flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD
 
 
@@ -408,11 +486,17 @@ def _lockstep_run(model: VehicleModel, n_plans: int) -> tuple[np.ndarray, list[b
         states = []
         t = h.t_start
         for pid in range(1, n_plans + 1):
-            st = h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD and vtime(m) == t)
+            st = h.wait(
+                lambda m: (
+                    m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD and vtime(m) == t
+                )
+            )
             states.append(st.get_payload())
             assert h.upload(plan_from(model, pid, t, h.t_start)).result == PlanResult.ACCEPTED
             t += 80.0
-        h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD and vtime(m) == t)
+        h.wait(
+            lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD and vtime(m) == t
+        )
     finally:
         h.close()
     x, _ = h.v.trajectory()
@@ -433,7 +517,15 @@ def _fuzz_datagrams(seed: int, n: int, mav: Any) -> list[bytes]:
     good = [
         mav.heartbeat_encode(hale.MAV_TYPE_GCS, 0, 0, 0, 0).pack(mav),
         mav.command_long_encode(1, 1, hale.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0).pack(mav),
-    ] + [c.pack(mav) for c in encode_plan(Trajectory(plan_id=7, t0=1e9, dt=8.0, next_due=1e9 + 80, states=np.ones((13, 6)), controls=np.ones((12, 3))), mav)]
+    ] + [
+        c.pack(mav)
+        for c in encode_plan(
+            Trajectory(
+                plan_id=7, t0=1e9, dt=8.0, next_due=1e9 + 80, states=np.ones((13, 6)), controls=np.ones((12, 3))
+            ),
+            mav,
+        )
+    ]
     absurd = [float("nan"), float("inf"), -float("inf"), 1e38, -1e38, 0.0, -1.0, 3.0e9]
     names = [s.name.encode() for s in PARAM_SPECS] + [b"X" * 16, b"\xff\xfe"]
     classes = list(hale.mavlink_map.values())
@@ -458,17 +550,39 @@ def _fuzz_datagrams(seed: int, n: int, mav: Any) -> list[bytes]:
         elif kind == 5:  # valid frames with absurd values
             pick = rng.integers(0, 4)
             if pick == 0:
-                m = mav.command_long_encode(int(rng.integers(0, 3)), int(rng.integers(0, 3)), int(rng.integers(0, 65536)), 0,
-                                            *[absurd[int(i)] for i in rng.integers(0, len(absurd), 7)])
+                m = mav.command_long_encode(
+                    int(rng.integers(0, 3)),
+                    int(rng.integers(0, 3)),
+                    int(rng.integers(0, 65536)),
+                    0,
+                    *[absurd[int(i)] for i in rng.integers(0, len(absurd), 7)],
+                )
             elif pick == 1:
-                m = mav.param_set_encode(1, 1, names[int(rng.integers(len(names)))], absurd[int(rng.integers(len(absurd)))], int(rng.integers(0, 256)))
+                m = mav.param_set_encode(
+                    1,
+                    1,
+                    names[int(rng.integers(len(names)))],
+                    absurd[int(rng.integers(len(absurd)))],
+                    int(rng.integers(0, 256)),
+                )
             elif pick == 2:
                 m = mav.set_mode_encode(1, int(rng.integers(0, 256)), int(rng.integers(0, 2**32)))
             else:
                 vals = [absurd[int(i)] for i in rng.integers(0, len(absurd), 6)]
-                m = mav.hale_plan_chunk_encode(1, 1, int(rng.integers(0, 2**32)), int(rng.integers(0, 70)), int(rng.integers(0, 70)),
-                                               int(rng.integers(0, 2**63)), int(rng.integers(0, 2**32)), int(rng.integers(0, 2**63)),
-                                               int(rng.integers(0, 65536)), int(rng.integers(0, 65536)), int(rng.integers(0, 256)), *[vals] * 9)
+                m = mav.hale_plan_chunk_encode(
+                    1,
+                    1,
+                    int(rng.integers(0, 2**32)),
+                    int(rng.integers(0, 70)),
+                    int(rng.integers(0, 70)),
+                    int(rng.integers(0, 2**63)),
+                    int(rng.integers(0, 2**32)),
+                    int(rng.integers(0, 2**63)),
+                    int(rng.integers(0, 65536)),
+                    int(rng.integers(0, 65536)),
+                    int(rng.integers(0, 256)),
+                    *[vals] * 9,
+                )
             out.append(m.pack(mav))
         else:  # a random message type with random payload bytes and a valid CRC
             cls = classes[int(rng.integers(len(classes)))]
@@ -574,7 +688,9 @@ def test_statustext_rate_limit_in_wall_time(harness):
 
 @pytest.mark.slow  # 2 x 3 min of vehicle time
 def test_disturbances_wind_gusts_and_noise_are_seeded(model):
-    cfg = vehicle_config_from_dict({"disturbances": {"wind_north": 3.0, "gust_std": 1.0, "sensor_noise": True, "seed": 7}})
+    cfg = vehicle_config_from_dict(
+        {"disturbances": {"wind_north": 3.0, "gust_std": 1.0, "sensor_noise": True, "seed": 7}}
+    )
     runs = []
     for _ in range(2):
         with Link("udpin:127.0.0.1:0", source_system=255, source_component=190) as sink:
@@ -619,8 +735,12 @@ def test_a_hold_reports_the_measurement_not_the_truth(harness, model):
     h = harness(Clock.lockstep(), cfg=cfg, wall=ManualClock())
     now = vtime(h.wait(lambda m: m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD))
     assert h.upload(plan_from(model, 1, now, h.t_start, n=112)).result == PlanResult.ACCEPTED  # due 80 s later
-    flown = h.gather(lambda ms: any(m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD
-                                    and vtime(m) == now + 80.0 for m in ms))
+    flown = h.gather(
+        lambda ms: any(
+            m.get_type() == "HALE_STATE" and m.flags & hale.HALE_STATE_FLAG_LOCKSTEP_HOLD and vtime(m) == now + 80.0
+            for m in ms
+        )
+    )
     at_hold = [m for m in flown if m.get_type() == "HALE_STATE" and vtime(m) == now + 80.0]
     assert len(at_hold) == 2  # the last flown step, then the hold's report of the same instant
     assert (at_hold[0].x, at_hold[0].y) == (at_hold[1].x, at_hold[1].y)

@@ -23,11 +23,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as apm
 
+from gcs_planner.standard_link import FENCE_MARGIN, setpoint_from_plan
 from sitl_aircraft.geodesy import latlon_to_ne
 from sitl_aircraft.layout import STATE
 from sitl_aircraft.trajectory import Trajectory
-
-from gcs_planner.standard_link import FENCE_MARGIN, setpoint_from_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -48,7 +47,9 @@ def _free_udp_port() -> int:
 
 
 # -- the setpoint of a plan ----------------------------------------------------------------------
-def _circle_plan(cx: float, cy: float, r: float, h: float = 19000.0, v: float = 33.0, ccw: bool = False, n: int = 112) -> Trajectory:
+def _circle_plan(
+    cx: float, cy: float, r: float, h: float = 19000.0, v: float = 33.0, ccw: bool = False, n: int = 112
+) -> Trajectory:
     """A plan flying a circle of radius r about (cx, cy) at airspeed v, clockwise unless ccw."""
     dt = 8.0
     w = (v / r) * (-1.0 if ccw else 1.0)  # rad/s of the bearing from the centre, clockwise positive
@@ -79,8 +80,13 @@ def test_setpoint_is_the_circle_the_plan_flies_inside_the_fence() -> None:
     sp = setpoint_from_plan(_circle_plan(3200.0, 0.0, 300.0), plan.t0 + 100.0, fence_radius=3300.0, r_min=300.0)
     assert math.hypot(sp.x, sp.y) + sp.radius <= 3300.0 - margin + 1e-6 and sp.radius == pytest.approx(300.0)
     # the turn's direction, the altitude band and the airspeed range
-    sp = setpoint_from_plan(_circle_plan(0.0, 0.0, 2000.0, h=30000.0, v=80.0, ccw=True), plan.t0 + 50.0, fence_radius=3300.0,
-                            alt_band=(18288.0, 24000.0), speed_band=(20.0, 60.0))
+    sp = setpoint_from_plan(
+        _circle_plan(0.0, 0.0, 2000.0, h=30000.0, v=80.0, ccw=True),
+        plan.t0 + 50.0,
+        fence_radius=3300.0,
+        alt_band=(18288.0, 24000.0),
+        speed_band=(20.0, 60.0),
+    )
     assert sp.ccw and sp.h == pytest.approx(24000.0 - 20.0) and sp.V == pytest.approx(60.0)
 
 
@@ -128,7 +134,11 @@ def _fake_vehicle(port: int, kind: str, stop: threading.Event, received: list) -
             if kind == "garbage":
                 out.append(bytes(rng.integers(0, 256, 200, dtype=np.uint8)))
             else:
-                out.append(apm.MAVLink_heartbeat_message(apm.MAV_TYPE_FIXED_WING, apm.MAV_AUTOPILOT_ARDUPILOTMEGA, 217, 15, 4, 3).pack(mav))
+                out.append(
+                    apm.MAVLink_heartbeat_message(
+                        apm.MAV_TYPE_FIXED_WING, apm.MAV_AUTOPILOT_ARDUPILOTMEGA, 217, 15, 4, 3
+                    ).pack(mav)
+                )
             if kind in ("stale", "nan"):
                 ms = int(boot * 1000)
                 v = float("nan") if kind == "nan" else 33.0
@@ -136,12 +146,18 @@ def _fake_vehicle(port: int, kind: str, stop: threading.Event, received: list) -
                 lat, lon = int(SITE[0] * 1e7), int(SITE[1] * 1e7) + 20000
                 out += [
                     apm.MAVLink_system_time_message(int(t_unix * 1e6), ms).pack(mav),
-                    apm.MAVLink_gps_raw_int_message(int(t_unix * 1e6), 3, lat, lon, 19000000, 100, 150, 3300, 0, 14).pack(mav),
+                    apm.MAVLink_gps_raw_int_message(
+                        int(t_unix * 1e6), 3, lat, lon, 19000000, 100, 150, 3300, 0, 14
+                    ).pack(mav),
                     apm.MAVLink_attitude_message(ms, 0.04, 0.07, 1.5, 0, 0, 0).pack(mav),
                     apm.MAVLink_vfr_hud_message(v, v, 90, 40, 19000.0, 0.0).pack(mav),
-                    apm.MAVLink_battery_status_message(0, 1, 3, 32767, [50000] + [65535] * 9, 100, 600000, -1, 37, 0, 1).pack(mav),
+                    apm.MAVLink_battery_status_message(
+                        0, 1, 3, 32767, [50000] + [65535] * 9, 100, 600000, -1, 37, 0, 1
+                    ).pack(mav),
                     apm.MAVLink_param_value_message(b"BATT_CAPACITY", cap, apm.MAV_PARAM_TYPE_REAL32, 1, 0).pack(mav),
-                    apm.MAVLink_global_position_int_message(pos_ms, lat, lon, 19000000, 19000000, 0, 3300, 0, 9000).pack(mav),
+                    apm.MAVLink_global_position_int_message(
+                        pos_ms, lat, lon, 19000000, 19000000, 0, 3300, 0, 9000
+                    ).pack(mav),
                 ]
             for raw in out:
                 sock.sendto(bytes(raw), ("127.0.0.1", port))
@@ -160,21 +176,44 @@ def _fake_vehicle(port: int, kind: str, stop: threading.Event, received: list) -
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind, says", [
-    ("heartbeat", "HEARTBEAT only"),
-    ("garbage", "no valid MAVLink"),
-    ("stale", "stale position"),
-    ("nan", "not finite"),
-])
+@pytest.mark.parametrize(
+    "kind, says",
+    [
+        ("heartbeat", "HEARTBEAT only"),
+        ("garbage", "no valid MAVLink"),
+        ("stale", "stale position"),
+        ("nan", "not finite"),
+    ],
+)
 def test_bad_vehicle_gets_one_clear_line_and_no_command(kind: str, says: str, tmp_path: Path) -> None:
     port = _free_udp_port()
     stop, received = threading.Event(), []
     th = threading.Thread(target=_fake_vehicle, args=(port, kind, stop, received), daemon=True)
     th.start()
     try:
-        r = subprocess.run([str(BIN / "gcs-planner"), "fly", "--connect", f"udpin:127.0.0.1:{port}", "--autopilot", "ardupilot",
-                            "--wait", "3", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--quiet"],
-                           capture_output=True, text=True, timeout=120, cwd=ROOT)
+        r = subprocess.run(
+            [
+                str(BIN / "gcs-planner"),
+                "fly",
+                "--connect",
+                f"udpin:127.0.0.1:{port}",
+                "--autopilot",
+                "ardupilot",
+                "--wait",
+                "3",
+                "--planner",
+                "orbit",
+                "--hours",
+                "0.1",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=ROOT,
+        )
     finally:
         stop.set()
         th.join(timeout=5)
@@ -183,7 +222,11 @@ def test_bad_vehicle_gets_one_clear_line_and_no_command(kind: str, says: str, tm
     assert "Traceback" not in r.stderr
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith("gcs-planner: no plan sent") and says in lines[0], lines[0]
-    cmds = [m for m in received if m.get_type() in ("COMMAND_INT", "COMMAND_LONG") and m.command in GUIDANCE + (apm.MAV_CMD_DO_SET_MODE,)]
+    cmds = [
+        m
+        for m in received
+        if m.get_type() in ("COMMAND_INT", "COMMAND_LONG") and m.command in GUIDANCE + (apm.MAV_CMD_DO_SET_MODE,)
+    ]
     assert cmds == []
     assert not any(m.get_type() in ("SET_MODE", "SET_POSITION_TARGET_GLOBAL_INT") for m in received)
 
@@ -243,9 +286,25 @@ def _start_vehicle(port: int, speedup: float, hours: float, tmp_path: Path, *ext
     """Our SITL answering as ArduPlane, serving TCP on ``port``; ``extra``: more of its options
     (``--config FILE`` for its aircraft, ``--site``)."""
     log = open(tmp_path / "vehicle.log", "w")
-    proc = subprocess.Popen([str(BIN / "sitl-aircraft"), "--protocol", "ardupilot", "--gcs", f"tcpin:127.0.0.1:{port}",
-                             "--speedup", str(speedup), "--hours", str(hours), "--log-level", "WARNING", *extra],
-                            stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    proc = subprocess.Popen(
+        [
+            str(BIN / "sitl-aircraft"),
+            "--protocol",
+            "ardupilot",
+            "--gcs",
+            f"tcpin:127.0.0.1:{port}",
+            "--speedup",
+            str(speedup),
+            "--hours",
+            str(hours),
+            "--log-level",
+            "WARNING",
+            *extra,
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        cwd=ROOT,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         try:
@@ -258,9 +317,27 @@ def _start_vehicle(port: int, speedup: float, hours: float, tmp_path: Path, *ext
 
 
 def _fly(port: int, planner: str, hours: float, tmp_path: Path) -> subprocess.Popen:
-    return subprocess.Popen([str(BIN / "gcs-planner"), "fly", "--connect", f"tcp:127.0.0.1:{port}", "--planner", planner,
-                             "--hours", str(hours), "--out", str(tmp_path), "--json", "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env={**os.environ})
+    return subprocess.Popen(
+        [
+            str(BIN / "gcs-planner"),
+            "fly",
+            "--connect",
+            f"tcp:127.0.0.1:{port}",
+            "--planner",
+            planner,
+            "--hours",
+            str(hours),
+            "--out",
+            str(tmp_path),
+            "--json",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ},
+    )
 
 
 @pytest.mark.slow
@@ -278,7 +355,20 @@ def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: P
         # shared machine at 20x): the link's facts are asserted below, the run's end printed
         assert gcs.returncode in (0, 1) and out, err[-3000:]
         s = json.loads(out)
-        print({k: s[k] for k in ("n_solves", "n_failed", "n_unrecovered", "solve_s_p95", "E_end_MJ", "max_radius_m", "commands_sent")})
+        print(
+            {
+                k: s[k]
+                for k in (
+                    "n_solves",
+                    "n_failed",
+                    "n_unrecovered",
+                    "solve_s_p95",
+                    "E_end_MJ",
+                    "max_radius_m",
+                    "commands_sent",
+                )
+            }
+        )
     finally:
         op.close()
         veh.terminate()
@@ -287,7 +377,9 @@ def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: P
     assert s["commands_sent"] >= 20
     # every command answered: acknowledged, or superseded by a newer one of its kind that was
     assert s["commands_sent"] == s["commands_acknowledged"] + s["commands_superseded"]
-    assert s["commands_accepted"] == s["commands_acknowledged"] and s["commands_superseded"] <= 0.01 * s["commands_sent"]
+    assert (
+        s["commands_accepted"] == s["commands_acknowledged"] and s["commands_superseded"] <= 0.01 * s["commands_sent"]
+    )
     assert s["commands_unacknowledged"] == 0 and s["commands_refused"] == 0
     acks = op.guidance_acks()
     assert len(acks) >= s["commands_sent"] and all(res == apm.MAV_RESULT_ACCEPTED for _, _, res in acks)
@@ -303,13 +395,17 @@ def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp
     veh = _start_vehicle(port, 20.0, 1.0, tmp_path)
     op = Operator(port)
     try:
-        gcs = _fly(port, "nmpc", 0.4, tmp_path)  # its setpoints change at every node (an orbit's would not: nothing to stop)
+        gcs = _fly(
+            port, "nmpc", 0.4, tmp_path
+        )  # its setpoints change at every node (an orbit's would not: nothing to stop)
         deadline = time.monotonic() + 90
         while not op.guidance_acks() and time.monotonic() < deadline:
             time.sleep(0.1)
         assert op.guidance_acks(), "the planner never commanded the vehicle"
         time.sleep(3.0)
-        assert len(op.guidance_acks(after=time.monotonic() - 3.0)) >= 1  # it commands as the plan advances (~0.4 s wall a node)
+        assert (
+            len(op.guidance_acks(after=time.monotonic() - 3.0)) >= 1
+        )  # it commands as the plan advances (~0.4 s wall a node)
         t_loiter = op.set_mode(apm.PLANE_MODE_LOITER)
         time.sleep(8.0)
         late = op.guidance_acks(after=t_loiter + 1.0)
@@ -352,13 +448,49 @@ def test_nmpc_keeps_the_rc_planes_station_in_its_400_m_fence(tmp_path: Path) -> 
     veh = _start_vehicle(port, 30.0, 1.0, tmp_path, "--config", str(tmp_path / "vehicle.toml"), f"--site={site}")
     op = Operator(port, CMAC)
     try:
-        r = subprocess.run([str(BIN / "gcs-planner"), "fly", "--connect", f"tcp:127.0.0.1:{port}", "--aircraft", "arduplane-sitl",
-                            f"--site={site}", "--radius", "400", "--hours", "0.5", "--out", str(tmp_path), "--json", "--quiet"],
-                           capture_output=True, text=True, timeout=900, cwd=ROOT)
+        r = subprocess.run(
+            [
+                str(BIN / "gcs-planner"),
+                "fly",
+                "--connect",
+                f"tcp:127.0.0.1:{port}",
+                "--aircraft",
+                "arduplane-sitl",
+                f"--site={site}",
+                "--radius",
+                "400",
+                "--hours",
+                "0.5",
+                "--out",
+                str(tmp_path),
+                "--json",
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=900,
+            cwd=ROOT,
+        )
         assert r.returncode == 0 and r.stdout, r.stderr[-3000:]
         s = json.loads(r.stdout)
-        print({k: s[k] for k in ("n_solves", "n_failed", "solve_s_p50", "solve_s_p95", "E_end_MJ", "max_radius_m", "commands_sent",
-                                 "plans_flown", "wall_s")}, "operator max radius", round(op.radius_max, 1))
+        print(
+            {
+                k: s[k]
+                for k in (
+                    "n_solves",
+                    "n_failed",
+                    "solve_s_p50",
+                    "solve_s_p95",
+                    "E_end_MJ",
+                    "max_radius_m",
+                    "commands_sent",
+                    "plans_flown",
+                    "wall_s",
+                )
+            },
+            "operator max radius",
+            round(op.radius_max, 1),
+        )
     finally:
         op.close()
         veh.terminate()
@@ -376,7 +508,9 @@ def test_nmpc_keeps_the_rc_planes_station_in_its_400_m_fence(tmp_path: Path) -> 
     assert len(acks) == s["commands_sent"] and all(res == apm.MAV_RESULT_ACCEPTED for _, _, res in acks)
     # the NMPC planned every re-plan and the vehicle flew its plans
     assert s["n_solves"] >= 20 and s["n_unrecovered"] == 0 and s["plans_flown"] >= 15
-    assert s["failsafe_share"] == 0.0 and s["aborted"] is None and s["states_rejected"] == 0 and s["vehicle_breaches"] == 0
+    assert (
+        s["failsafe_share"] == 0.0 and s["aborted"] is None and s["states_rejected"] == 0 and s["vehicle_breaches"] == 0
+    )
     # the RC plane's energy: its pack, no solar power, drawn at its least-power orbit
     p = load_params("arduplane-sitl")
     states, config = [], None
@@ -438,9 +572,27 @@ def test_autopilot_auto_tells_the_hale_vehicle_from_the_ardupilot_one() -> None:
     from gcs_planner.standard_link import detect_autopilot
 
     ports = {"hale": _free_udp_port(), "ardupilot": _free_udp_port()}
-    procs = {p: subprocess.Popen([str(BIN / "sitl-aircraft"), "--protocol", p, "--gcs", f"udpout:127.0.0.1:{port}", "--speedup", "5",
-                                  "--hours", "0.1", "--log-level", "WARNING"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
-             for p, port in ports.items()}
+    procs = {
+        p: subprocess.Popen(
+            [
+                str(BIN / "sitl-aircraft"),
+                "--protocol",
+                p,
+                "--gcs",
+                f"udpout:127.0.0.1:{port}",
+                "--speedup",
+                "5",
+                "--hours",
+                "0.1",
+                "--log-level",
+                "WARNING",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            cwd=ROOT,
+        )
+        for p, port in ports.items()
+    }
     try:
         found = {p: detect_autopilot(f"udpin:127.0.0.1:{port}", timeout_s=60.0) for p, port in ports.items()}
     finally:

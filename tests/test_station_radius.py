@@ -37,7 +37,9 @@ def test_smallest_radius_is_the_edge_of_the_steady_orbit(solver: TrimSolver) -> 
     # the bank limit binds: the slowest level speed turning at bank_max, V^2 / (g tan(bank_max))
     tr = solver.min_power_orbit(radius=r_min)
     assert math.isclose(abs(tr.bank), math.radians(lim.bank_max_deg), rel_tol=1e-3)
-    assert math.isclose(r_min, tr.V ** 2 / (solver.p.atmosphere.g * math.tan(math.radians(lim.bank_max_deg))), rel_tol=2e-3)
+    assert math.isclose(
+        r_min, tr.V**2 / (solver.p.atmosphere.g * math.tan(math.radians(lim.bank_max_deg))), rel_tol=2e-3
+    )
     # thinner air at h_max: a faster orbit, a wider circle; of the state machine's trims the level orbit binds there
     r_top = solver.smallest_radius(lim.h_max)
     assert r_top > 2.0 * r_min
@@ -78,15 +80,18 @@ def _run(args: list[str], timeout: float = 120.0) -> tuple[subprocess.CompletedP
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("args", [
-    ["forecast", "--radius", "1000"],
-    ["forecast", "--set", "station.radius=500"],
-    ["baseline", "--radius", "1000"],
-    ["baseline", "--radius", "300", "--kind", "state-machine"],
-    ["rehearse", "--radius", "100"],
-    ["rehearse", "--radius", "100", "--planner", "orbit", "--hours", "0.05"],
-    ["trim", "--radius", "100"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["forecast", "--radius", "1000"],
+        ["forecast", "--set", "station.radius=500"],
+        ["baseline", "--radius", "1000"],
+        ["baseline", "--radius", "300", "--kind", "state-machine"],
+        ["rehearse", "--radius", "100"],
+        ["rehearse", "--radius", "100", "--planner", "orbit", "--hours", "0.05"],
+        ["trim", "--radius", "100"],
+    ],
+)
 def test_a_tight_circle_is_refused_in_one_line(args: list[str], solver: TrimSolver, tmp_path) -> None:
     if args[0] == "rehearse":
         args = [*args, "--out", str(tmp_path)]
@@ -103,12 +108,15 @@ def test_a_tight_circle_is_refused_in_one_line(args: list[str], solver: TrimSolv
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("args", [
-    ["forecast", "--radius", "2000"],
-    ["forecast", "--radius", "2500"],
-    ["forecast", "--set", "station.radius=2500"],
-    ["baseline", "--radius", "2000"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["forecast", "--radius", "2000"],
+        ["forecast", "--radius", "2500"],
+        ["forecast", "--set", "station.radius=2500"],
+        ["baseline", "--radius", "2000"],
+    ],
+)
 def test_a_circle_flyable_at_h_min_flies(args: list[str]) -> None:
     res, _ = _run([*args, "--json"])
     assert res.returncode == 0, res.stderr
@@ -122,8 +130,24 @@ def test_the_state_machine_climbs_to_the_circles_ceiling(solver: TrimSolver) -> 
     """On 2000 m (flyable at h_min, not at h_max) the state machine's summer climb ends at the
     ceiling of the circle's trims; on the aircraft's 3000 m at h_max."""
     lim = solver.p.limits
-    for radius, top in ((2000.0, TrimTable.compute(solver, math.radians(2.0), radius=2000.0).ceiling), (3000.0, lim.h_max)):
-        res, _ = _run(["baseline", "--kind", "state-machine", "--season", "summer", "--hours", "14", "--radius", f"{radius:g}", "--json"])
+    for radius, top in (
+        (2000.0, TrimTable.compute(solver, math.radians(2.0), radius=2000.0).ceiling),
+        (3000.0, lim.h_max),
+    ):
+        res, _ = _run(
+            [
+                "baseline",
+                "--kind",
+                "state-machine",
+                "--season",
+                "summer",
+                "--hours",
+                "14",
+                "--radius",
+                f"{radius:g}",
+                "--json",
+            ]
+        )
         assert res.returncode == 0, res.stderr
         h = json.loads(res.stdout)["h_max_m"]
         assert top - 50.0 < h < top + 20.0, (radius, h, top)

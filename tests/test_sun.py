@@ -92,8 +92,9 @@ def test_dawn_is_where_the_sun_table_turns_daylight_on(params):
 
     rise = sunrise_utc(dt.date(2026, 6, 21), params.site)
     t = rise + np.arange(-2.0, 2.5, 0.5)
-    z = pvlib.solarposition.get_solarposition(pd.to_datetime(t, unit="s", utc=True), params.site.latitude_deg,
-                                              params.site.longitude_deg, method="nrel_numpy")["zenith"].to_numpy()
+    z = pvlib.solarposition.get_solarposition(
+        pd.to_datetime(t, unit="s", utc=True), params.site.latitude_deg, params.site.longitude_deg, method="nrel_numpy"
+    )["zenith"].to_numpy()
     assert z[0] > 90.0 > z[-1]
     tab = SunTable.compute(params.site, params.solar, rise - 600.0, rise + 600.0)
     assert tab.sample(rise - 60.0).e0 == 0.0 and tab.sample(rise + 60.0).e0 > 0.0

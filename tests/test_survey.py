@@ -45,11 +45,14 @@ def test_printed_preset_refused_naming_the_balance(capsys):
     assert "Traceback" not in err and "IPOPT" not in err
 
 
-@pytest.mark.parametrize("over, balance", [
-    ({"mass": 40.0, "limits.alpha_max_deg": 2.0}, "lift"),
-    ({"aero.cd0": 0.021}, "energy"),  # night flight at z = 0 needs more than the 30 W limit
-    ({"battery.initial_soc": 0.6}, "energy"),  # the first night drains more than 0.35 SOC
-])
+@pytest.mark.parametrize(
+    "over, balance",
+    [
+        ({"mass": 40.0, "limits.alpha_max_deg": 2.0}, "lift"),
+        ({"aero.cd0": 0.021}, "energy"),  # night flight at z = 0 needs more than the 30 W limit
+        ({"battery.initial_soc": 0.6}, "energy"),  # the first night drains more than 0.35 SOC
+    ],
+)
 def test_balances_named(setup, over, balance):
     p, m, t0, t1, sun = setup
     with pytest.raises(InfeasibleAircraft) as exc:
@@ -58,13 +61,16 @@ def test_balances_named(setup, over, balance):
     assert check_balances(p, m, sun, t0, t1).power == pytest.approx(29.92, abs=0.01)  # the fitting preset flies
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["--nodes", "1"], "--nodes 1 is out of range"),
-    (["--date", "1999-04-01"], "2000..2099"),
-    (["--date", "April"], "YYYY-MM-DD"),
-    (["--aircraft", "martin2018"], "has no sensor"),
-    (["--aircraft", "nosuch"], "no preset or file"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--nodes", "1"], "--nodes 1 is out of range"),
+        (["--date", "1999-04-01"], "2000..2099"),
+        (["--date", "April"], "YYYY-MM-DD"),
+        (["--aircraft", "martin2018"], "has no sensor"),
+        (["--aircraft", "nosuch"], "no preset or file"),
+    ],
+)
 def test_bad_input_one_line(capsys, argv, words):
     assert main(["survey", *argv]) == 2
     err = capsys.readouterr().err.strip()
@@ -145,7 +151,17 @@ def test_cli_json_and_figures(tmp_path, capsys):
     code = main(["survey", "--objective", "coverage", "--dt", "1800", "--json", "--out", str(tmp_path)])
     s = json.loads(capsys.readouterr().out)
     assert code == 0
-    for key in ("C_kms", "SOC_end", "z_max_m", "V_min_mps", "V_max_mps", "closure_m", "audit_SOC_end", "status", "solve_s"):
+    for key in (
+        "C_kms",
+        "SOC_end",
+        "z_max_m",
+        "V_min_mps",
+        "V_max_mps",
+        "closure_m",
+        "audit_SOC_end",
+        "status",
+        "solve_s",
+    ):
         assert key in s
     assert s["SOC_end_determined"] is False and s["C_kms"] == pytest.approx(s["C_ms"] / 1e3)
     assert len(s["figures"]) == 5 and all((tmp_path / f.split("/")[-1]).stat().st_size > 10000 for f in s["figures"])

@@ -13,6 +13,15 @@ import sys
 import numpy as np
 import pytest
 
+from gcs_planner.log.topics import STATE_TOPIC, CoverageMeter
+from gcs_planner.log.writer import Recorder, RecorderError
+from gcs_planner.nmpc import NmpcConfig
+from gcs_planner.nmpc.config import nmpc_config_from_dict
+from gcs_planner.nmpc.problem import NmpcProblem
+from gcs_planner.nmpc.solver import NmpcError, NmpcSolver, horizon_nlp
+from gcs_planner.nmpc.transcription import make_transcription
+from gcs_planner.runs.rehearse import surveillance_nmpc, survey_start
+from gcs_planner.tools.report import read_coverage
 from sitl_aircraft.guidance import OrbitRef
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
 from sitl_aircraft.layout import STATE
@@ -22,16 +31,6 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver
 from sitl_aircraft.vehicle import VehicleConfig, vehicle_config_from_dict
 from sitl_aircraft.vehicle.physics import Physics, VehicleModel, augmented_state
-
-from gcs_planner.log.topics import STATE_TOPIC, CoverageMeter
-from gcs_planner.log.writer import Recorder, RecorderError
-from gcs_planner.nmpc import NmpcConfig
-from gcs_planner.nmpc.config import nmpc_config_from_dict
-from gcs_planner.nmpc.problem import NmpcProblem
-from gcs_planner.nmpc.solver import NmpcError, NmpcSolver, horizon_nlp
-from gcs_planner.nmpc.transcription import make_transcription
-from gcs_planner.runs.rehearse import survey_start, surveillance_nmpc
-from gcs_planner.tools.report import read_coverage
 
 T0 = 1333267200.0  # 2012-04-01 08:00 UTC = 01:00 local daylight time in San Diego (the seed's start)
 
@@ -72,7 +71,13 @@ def test_coverage_stage_terms_and_their_units(small):
     nlp = horizon_nlp(pb, make_transcription(pb))
     lo, hi = np.where(np.isfinite(nlp.lbx), nlp.lbx, -1.0), np.where(np.isfinite(nlp.ubx), nlp.ubx, 1.0)
     z = lo + rng.uniform(0.1, 0.9, lo.size) * (hi - lo)
-    sun = (np.full(pb.n + 1, 0.3), np.full(pb.n + 1, 1.0), np.zeros(pb.n + 1), np.full(pb.n + 1, 0.5), np.full(pb.n + 1, 400.0))
+    sun = (
+        np.full(pb.n + 1, 0.3),
+        np.full(pb.n + 1, 1.0),
+        np.zeros(pb.n + 1),
+        np.full(pb.n + 1, 0.5),
+        np.full(pb.n + 1, 400.0),
+    )
     p = pb.pack_params(np.array([0, 0, 100.0, 10.0, 0, 0, 1e6]), np.array([2.0, 0.07, 0.0]), sun, 0.0)
     from gcs_planner.nmpc.problem import BLOCK_X
 
@@ -88,7 +93,9 @@ def test_coverage_stage_terms_and_their_units(small):
     f_both = _objective(small, base.replace(objective="coverage+energy", coverage_weight=2.0, energy_weight=0.3), z, p)
     assert f_both == pytest.approx(moves - k * (2.0 * cov + 0.3 * np.sum(te) / small.battery.capacity), rel=1e-9)
     # the energy objective ignores the coverage weights: the published runs' objective
-    assert _objective(small, base.replace(coverage_weight=5.0, energy_weight=3.0), z, p) == _objective(small, base, z, p)
+    assert _objective(small, base.replace(coverage_weight=5.0, energy_weight=3.0), z, p) == _objective(
+        small, base, z, p
+    )
 
 
 def test_altitude_bounds_are_the_aircraft_limits(small):
@@ -97,8 +104,12 @@ def test_altitude_bounds_are_the_aircraft_limits(small):
     assert (lb[STATE.h], ub[STATE.h]) == (0.0, 5000.0)
     assert (pb.config.v_min, pb.config.v_max) == (10.0, 25.0)
     big = load_params("martin2018-surveillance")
-    assert surveillance_nmpc(NmpcConfig(), "coverage", big, False).v_min == NmpcConfig().v_min  # its speeds are the published ones
-    assert surveillance_nmpc(NmpcConfig(v_min=12.0), "coverage", small, True).v_min == 12.0  # a planning file's speeds are kept
+    assert (
+        surveillance_nmpc(NmpcConfig(), "coverage", big, False).v_min == NmpcConfig().v_min
+    )  # its speeds are the published ones
+    assert (
+        surveillance_nmpc(NmpcConfig(v_min=12.0), "coverage", small, True).v_min == 12.0
+    )  # a planning file's speeds are kept
 
 
 def test_coverage_objective_climbs_to_the_sensor_by_day(small):
@@ -147,8 +158,9 @@ def test_small_aircraft_holds_its_orbit_with_its_gains_not_the_defaults(small):
     for name, p in (("own", small), ("default", small.replace(gains=Gains()))):
         tr = TrimSolver(p).solve(100.0, 3000.0, V=10.0)
         xa = augmented_state(np.array([0, -3000.0, 100.0, 10.0, 0, 0, p.battery.initial_energy]), tr)
-        xs, _ = ClosedLoop(p, 1.0, DEFAULT_RATES).orbit(xa, OrbitRef(10.0, 0.0, 100.0, 1.0, 3000.0, tr.thrust, tr.alpha, tr.bank),
-                                                        cols, np.zeros((2, n)))
+        xs, _ = ClosedLoop(p, 1.0, DEFAULT_RATES).orbit(
+            xa, OrbitRef(10.0, 0.0, 100.0, 1.0, 3000.0, tr.thrust, tr.alpha, tr.bank), cols, np.zeros((2, n))
+        )
         swing[name] = float(np.degrees(np.abs(xs[STATE.gamma, 60:])).max())
     assert swing["own"] < 0.5
     assert swing["default"] > 3.0
@@ -156,7 +168,9 @@ def test_small_aircraft_holds_its_orbit_with_its_gains_not_the_defaults(small):
 
 # ------------------------------------------------------------------------------ start state
 def test_vehicle_starts_at_the_origin(small):
-    cfg = vehicle_config_from_dict({"aircraft": "hosseini2013", "start": {"position": "origin", "speed": 10.0, "heading_deg": 90.0}})
+    cfg = vehicle_config_from_dict(
+        {"aircraft": "hosseini2013", "start": {"position": "origin", "speed": 10.0, "heading_deg": 90.0}}
+    )
     ph = Physics(VehicleModel(cfg), T0, 10)
     x = ph.xa[:7]
     assert x[STATE.x] == x[STATE.y] == 0.0 and x[STATE.h] == 0.0
@@ -168,8 +182,26 @@ def test_vehicle_starts_at_the_origin(small):
 
 
 def test_surveillance_rehearsal_of_an_aircraft_without_sensor_is_refused_in_one_line(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--aircraft", "martin2018", "--objective", "coverage",
-                          "--hours", "0.1", "--out", str(tmp_path), "--quiet"], capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--aircraft",
+            "martin2018",
+            "--objective",
+            "coverage",
+            "--hours",
+            "0.1",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 2
     assert out.stderr.strip().count("\n") == 0 and "needs an aircraft with a [sensor]" in out.stderr
 
@@ -208,8 +240,12 @@ def test_recorder_writes_coverage_with_the_states(small, tmp_path):
 
 # ------------------------------------------------------------------------------ in the loop
 def _rehearse_cli(tmp_path, *args):
-    out = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", *args, "--out", str(tmp_path), "--json", "--quiet"],
-                         capture_output=True, text=True, timeout=1500)
+    out = subprocess.run(
+        [sys.executable, "-m", "gcs_planner.cli", "rehearse", *args, "--out", str(tmp_path), "--json", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=1500,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     return json.loads(out.stdout)
 
@@ -243,8 +279,17 @@ def test_two_hour_surveillance_rehearsal_of_the_small_aircraft(tmp_path):
 def test_surveillance_rehearsal_of_the_high_altitude_aircraft(tmp_path):
     """martin2018 with the example sensor (docs/survey.md): a short coverage+energy rehearsal
     from the origin at the winter dawn."""
-    s = _rehearse_cli(tmp_path, "--aircraft", "martin2018-surveillance", "--objective", "coverage+energy", "--season", "winter",
-                      "--hours", "0.25")
+    s = _rehearse_cli(
+        tmp_path,
+        "--aircraft",
+        "martin2018-surveillance",
+        "--objective",
+        "coverage+energy",
+        "--season",
+        "winter",
+        "--hours",
+        "0.25",
+    )
     assert s["season"] == "winter" and s["objective"] == "coverage+energy"
     assert s["n_unrecovered"] == 0 and s["plans_flown"] >= 10 and s["failsafe_share"] == 0.0
     assert s["coverage_kms"] > 0.0

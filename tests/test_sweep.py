@@ -4,7 +4,7 @@ a polar night is a failed row, the Dask cluster gives the local rows, figures, t
 from __future__ import annotations
 
 import json
-import math
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -27,12 +27,23 @@ def _same(a: list[dict], b: list[dict]) -> None:
 
 
 def test_spec_expands_the_product_and_date_ranges() -> None:
-    spec = spec_from_mapping({"reserve_soc": 0.1, "sweep": {**SMALL["sweep"], "planner": ["orbit", "state-machine"],
-                                                            "battery.specific_energy_Wh_per_kg": [200, 250]}})
+    spec = spec_from_mapping(
+        {
+            "reserve_soc": 0.1,
+            "sweep": {
+                **SMALL["sweep"],
+                "planner": ["orbit", "state-machine"],
+                "battery.specific_energy_Wh_per_kg": [200, 250],
+            },
+        }
+    )
     cases = spec.cases()
     assert len(cases) == 2 * 2 * 3 * 2
     assert sorted({c.date for c in cases}) == ["2026-01-01", "2026-01-03", "2026-01-05"]
-    assert {c.overrides for c in cases} == {(("battery.specific_energy_Wh_per_kg", 200),), (("battery.specific_energy_Wh_per_kg", 250),)}
+    assert {c.overrides for c in cases} == {
+        (("battery.specific_energy_Wh_per_kg", 200),),
+        (("battery.specific_energy_Wh_per_kg", 250),),
+    }
     assert len({c.key for c in cases}) == len(cases)
     assert spec.cases()[0].key == cases[0].key  # stable
     assert set(spec.varying()) == {"planner", "date", "latitude_deg", "battery.specific_energy_Wh_per_kg"}
@@ -43,25 +54,28 @@ def test_spec_expands_the_product_and_date_ranges() -> None:
     assert len(year.cases()) == 365
 
 
-@pytest.mark.parametrize("data, words", [
-    ({"sweep": {"planer": ["orbit"]}}, "'planer'"),
-    ({"sweep": {"planner": ["fast"]}}, "planner"),
-    ({"sweep": {"mode": "sim"}}, "mode"),
-    ({"sweep": {"latitude_deg": [95.0]}}, "latitude_deg"),
-    ({"sweep": {"date": ["2026-13-01"]}}, "2026-13-01"),
-    ({"sweep": {"date": {"from": "2026-01-01"}}}, "date"),
-    ({"sweep": {"date": "2026-01-01", "season": "winter"}}, "season and date"),
-    ({"sweep": {"battery.mass": [-1.0]}}, "battery.mass"),
-    ({"sweep": {"battery.bogus": [1.0]}}, "battery.bogus"),
-    ({"sweep": {"site.latitude_deg": [1.0]}}, "latitude_deg"),
-    ({"sweep": {"hours": [0.0]}}, "hours"),
-    ({"sweep": {"station_radius_m": [5.0]}}, "station_radius_m"),
-    ({"sweep": {"latitude_deg": []}}, "empty"),
-    ({"reserve_soc": 1.5, "sweep": {"hours": 24}}, "reserve_soc"),
-    ({"speed": 2, "sweep": {"hours": 24}}, "speed"),
-    ({"aircraft": "nope", "sweep": {"hours": 24}}, "nope"),
-    ({}, "[sweep]"),
-])
+@pytest.mark.parametrize(
+    "data, words",
+    [
+        ({"sweep": {"planer": ["orbit"]}}, "'planer'"),
+        ({"sweep": {"planner": ["fast"]}}, "planner"),
+        ({"sweep": {"mode": "sim"}}, "mode"),
+        ({"sweep": {"latitude_deg": [95.0]}}, "latitude_deg"),
+        ({"sweep": {"date": ["2026-13-01"]}}, "2026-13-01"),
+        ({"sweep": {"date": {"from": "2026-01-01"}}}, "date"),
+        ({"sweep": {"date": "2026-01-01", "season": "winter"}}, "season and date"),
+        ({"sweep": {"battery.mass": [-1.0]}}, "battery.mass"),
+        ({"sweep": {"battery.bogus": [1.0]}}, "battery.bogus"),
+        ({"sweep": {"site.latitude_deg": [1.0]}}, "latitude_deg"),
+        ({"sweep": {"hours": [0.0]}}, "hours"),
+        ({"sweep": {"station_radius_m": [5.0]}}, "station_radius_m"),
+        ({"sweep": {"latitude_deg": []}}, "empty"),
+        ({"reserve_soc": 1.5, "sweep": {"hours": 24}}, "reserve_soc"),
+        ({"speed": 2, "sweep": {"hours": 24}}, "speed"),
+        ({"aircraft": "nope", "sweep": {"hours": 24}}, "nope"),
+        ({}, "[sweep]"),
+    ],
+)
 def test_bad_specs_are_one_line_errors(data: dict, words: str) -> None:
     with pytest.raises(ConfigError) as e:
         spec_from_mapping(data, "spec.toml")
@@ -82,7 +96,9 @@ def test_bad_spec_file_on_the_command_line(tmp_path: Path, capsys: pytest.Captur
 
 def test_model_sweep_rows_rerun_and_calendar(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     spec_file = tmp_path / "small.toml"
-    spec_file.write_text('[sweep]\nlatitude_deg = [20.0, 40.0]\ndate = {from = "2026-01-01", to = "2026-01-05", step_days = 2}\n')
+    spec_file.write_text(
+        '[sweep]\nlatitude_deg = [20.0, 40.0]\ndate = {from = "2026-01-01", to = "2026-01-05", step_days = 2}\n'
+    )
     out = tmp_path / "out"
     assert main(["sweep", str(spec_file), "--out", str(out), "--workers", "1", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
@@ -92,7 +108,8 @@ def test_model_sweep_rows_rerun_and_calendar(tmp_path: Path, capsys: pytest.Capt
     # the published aircraft keeps a winter station at 20 deg, not at 40 deg (its battery runs short)
     assert low["survives"] and low["margin_MJ"] > 0 and low["E_gain_MJ"] > 0
     assert not high["survives"] and high["margin_MJ"] < 0 and high["E_gain_MJ"] < 0
-    # E_gain: 24 h after the start (the same time of day); the row's end is the next morning's lowest battery, later and lower
+    # E_gain: 24 h after the start (the same time of day); the row's end is the next morning's lowest battery, later and
+    # lower
     assert low["E_gain_MJ"] >= low["E_end_MJ"] - low["E_start_MJ"] - 1e-9 and low["t_min_utc"] > low["t_start_utc"]
     for col in ("E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "wall_s", "status", "case_key"):
         assert col in low
@@ -104,13 +121,17 @@ def test_model_sweep_rows_rerun_and_calendar(tmp_path: Path, capsys: pytest.Capt
 
     assert len(pd.read_parquet(out / "results.parquet")) == 6
     # a re-run with one more latitude runs the new cases only, and the old rows come back equal
-    spec_file.write_text('[sweep]\nlatitude_deg = [20.0, 40.0, 30.0]\ndate = {from = "2026-01-01", to = "2026-01-05", step_days = 2}\n')
+    spec_file.write_text(
+        '[sweep]\nlatitude_deg = [20.0, 40.0, 30.0]\ndate = {from = "2026-01-01", to = "2026-01-05", step_days = 2}\n'
+    )
     assert main(["sweep", str(spec_file), "--out", str(out), "--workers", "1", "--json"]) == 0
     s2 = json.loads(capsys.readouterr().out)
     assert (s2["n_cases"], s2["n_skipped"]) == (9, 6)
     first = {x["case_key"]: x for x in s2["results"]}
     _same(s["results"], [first[x["case_key"]] for x in s["results"]])
-    assert [x["wall_s"] for x in s["results"]] == [first[x["case_key"]]["wall_s"] for x in s["results"]]  # not run again
+    assert [x["wall_s"] for x in s["results"]] == [
+        first[x["case_key"]]["wall_s"] for x in s["results"]
+    ]  # not run again
 
 
 def test_polar_night_is_a_failed_row(tmp_path: Path) -> None:
@@ -125,7 +146,9 @@ def test_polar_night_is_a_failed_row(tmp_path: Path) -> None:
     # a smaller spec reports its own rows; the file keeps the others after them
     import pandas as pd
 
-    one = run_sweep(spec_from_mapping({"sweep": {"latitude_deg": 30.0, "date": "2026-12-21"}}), tmp_path, workers=1, progress=False)
+    one = run_sweep(
+        spec_from_mapping({"sweep": {"latitude_deg": 30.0, "date": "2026-12-21"}}), tmp_path, workers=1, progress=False
+    )
     assert (one["n_cases"], one["n_skipped"], len(one["results"])) == (1, 1, 1)
     assert list(pd.read_csv(tmp_path / "results.csv")["latitude_deg"]) == [30.0, 80.0]
 
@@ -136,7 +159,12 @@ def test_radius_and_line_figures(tmp_path: Path) -> None:
     assert [Path(f).name for f in s["figures"]] == ["radius.png"]
     assert [r["status"] for r in s["results"]] == ["ok", "ok"]
     assert s["results"][0]["E_end_MJ"] != s["results"][1]["E_end_MJ"]  # the orbit's bank, hence power and sun, change
-    s = run_sweep(spec_from_mapping({"sweep": {"latitude_deg": [0.0, 30.0], "hours": 6}}), tmp_path / "l", workers=1, progress=False)
+    s = run_sweep(
+        spec_from_mapping({"sweep": {"latitude_deg": [0.0, 30.0], "hours": 6}}),
+        tmp_path / "l",
+        workers=1,
+        progress=False,
+    )
     assert [Path(f).name for f in s["figures"]] == ["line-latitude_deg.png"]
 
 
@@ -168,8 +196,9 @@ def test_dask_local_cluster_gives_the_local_rows(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_rehearsal_sweep_row(tmp_path: Path) -> None:
     """A short rehearsal case: its row has the recording and the energy it recorded."""
-    spec = spec_from_mapping({"sweep": {"mode": "rehearsal", "planner": "orbit", "date": "2026-06-01",
-                                        "latitude_deg": 30.0, "hours": 0.25}})
+    spec = spec_from_mapping(
+        {"sweep": {"mode": "rehearsal", "planner": "orbit", "date": "2026-06-01", "latitude_deg": 30.0, "hours": 0.25}}
+    )
     s = run_sweep(spec, tmp_path, workers=1, progress=False)
     (r,) = s["results"]
     assert r["status"] == "ok", r["error"]
@@ -221,8 +250,17 @@ def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(tmp_path: Path) -> None:
 
     from distributed import Client
 
-    spec = spec_from_mapping({"sweep": {"mode": "rehearsal", "planner": "orbit", "date": "2026-06-01",
-                                        "latitude_deg": [20.0, 40.0], "hours": 0.05}})
+    spec = spec_from_mapping(
+        {
+            "sweep": {
+                "mode": "rehearsal",
+                "planner": "orbit",
+                "date": "2026-06-01",
+                "latitude_deg": [20.0, 40.0],
+                "hours": 0.05,
+            }
+        }
+    )
     local = run_sweep(spec, tmp_path / "local", workers=2, progress=False, figures=False)
     assert [r["status"] for r in local["results"]] == ["ok", "ok"], [r["error"] for r in local["results"]]
 
@@ -233,13 +271,42 @@ def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(tmp_path: Path) -> None:
     for d in (worker_cwd, scratch, client_cwd):
         d.mkdir()
     logs = [open(tmp_path / f"{n}.log", "wb") for n in ("scheduler", "worker")]
-    scheduler = subprocess.Popen([str(dask_bin), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                                  "--dashboard-address", f"127.0.0.1:{dash}"], cwd=scratch, stdout=logs[0], stderr=subprocess.STDOUT)
+    scheduler = subprocess.Popen(
+        [
+            str(dask_bin),
+            "scheduler",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--dashboard-address",
+            f"127.0.0.1:{dash}",
+        ],
+        cwd=scratch,
+        stdout=logs[0],
+        stderr=subprocess.STDOUT,
+    )
     worker = None
     try:
-        worker = subprocess.Popen([str(dask_bin), "worker", address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1",
-                                   "--no-dashboard", "--local-directory", str(scratch)],
-                                  cwd=worker_cwd, stdout=logs[1], stderr=subprocess.STDOUT)
+        worker = subprocess.Popen(
+            [
+                str(dask_bin),
+                "worker",
+                address,
+                "--host",
+                "127.0.0.1",
+                "--nworkers",
+                "1",
+                "--nthreads",
+                "1",
+                "--no-dashboard",
+                "--local-directory",
+                str(scratch),
+            ],
+            cwd=worker_cwd,
+            stdout=logs[1],
+            stderr=subprocess.STDOUT,
+        )
         with Client(address, timeout="30s") as c:
             c.wait_for_workers(1, timeout=60)
         before = _descendants(worker.pid)
@@ -273,19 +340,32 @@ def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_failed_rehearsal_case_line_names_the_whole_case(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                         capsys: pytest.CaptureFixture) -> None:
+def test_failed_rehearsal_case_line_names_the_whole_case(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
     """A rehearsal case that cannot start (a polar night) is a failed row whose line on stderr
     names every value of the case, the aircraft's own (longitude, radius) where the spec gives
     none; nothing is written outside the sweep's directory (a relative --out is the caller's)."""
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "polar.toml").write_text('[sweep]\nmode = "rehearsal"\nplanner = "orbit"\ndate = "2026-12-21"\n'
-                                         'latitude_deg = 80.0\nhours = 0.05\n"battery.specific_energy_Wh_per_kg" = 300\n')
+    (tmp_path / "polar.toml").write_text(
+        '[sweep]\nmode = "rehearsal"\nplanner = "orbit"\ndate = "2026-12-21"\n'
+        'latitude_deg = 80.0\nhours = 0.05\n"battery.specific_energy_Wh_per_kg" = 300\n'
+    )
     assert main(["sweep", "polar.toml", "--out", "out", "--workers", "1"]) == 0
     err = capsys.readouterr().err
     (line,) = [ln for ln in err.splitlines() if "failed:" in ln]
-    for words in ("2026-12-21", "80.0000", "-106.6056", "radius 3000 m", "orbit", "0.05 h", "rehearsal", "martin2018",
-                  "battery.specific_energy_Wh_per_kg=300", "does not rise"):
+    for words in (
+        "2026-12-21",
+        "80.0000",
+        "-106.6056",
+        "radius 3000 m",
+        "orbit",
+        "0.05 h",
+        "rehearsal",
+        "martin2018",
+        "battery.specific_energy_Wh_per_kg=300",
+        "does not rise",
+    ):
         assert words in line, (words, line)
     assert "None" not in line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "polar.toml"]

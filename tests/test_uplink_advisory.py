@@ -20,13 +20,40 @@ T_US = 1482329712_000000
 
 def _state(mav, k: int, active: int = 0):
     """The k-th state of a steady vehicle 1 s apart (boot time keeps pace), flying ``active``."""
-    return mav.hale_state_encode(T_US + k * 1_000_000, 1000 + 1000 * k, 0.0, -3000.0, 18288.0, 32.6, 0.0, 0.0, 3e7, 0, 2863, -2863, 0,
-                                 0.5, 74, 0.068, 0.036, 74, 0.068, 0.036, 15, active, 0, 0, 0)
+    return mav.hale_state_encode(
+        T_US + k * 1_000_000,
+        1000 + 1000 * k,
+        0.0,
+        -3000.0,
+        18288.0,
+        32.6,
+        0.0,
+        0.0,
+        3e7,
+        0,
+        2863,
+        -2863,
+        0,
+        0.5,
+        74,
+        0.068,
+        0.036,
+        74,
+        0.068,
+        0.036,
+        15,
+        active,
+        0,
+        0,
+        0,
+    )
 
 
 def _plan(pid: int, t0: float) -> Trajectory:
     states = np.tile([0.0, -3000.0, 18288.0, 32.6, 0.0, 0.0], (113, 1))
-    return Trajectory(plan_id=pid, t0=t0, dt=8.0, next_due=t0 + 80.0, states=states, controls=np.tile([74.4, 0.068, 0.036], (112, 1)))
+    return Trajectory(
+        plan_id=pid, t0=t0, dt=8.0, next_due=t0 + 80.0, states=states, controls=np.tile([74.4, 0.068, 0.036], (112, 1))
+    )
 
 
 @pytest.fixture
@@ -113,9 +140,9 @@ def test_a_real_refusal_and_silence_are_errors_for_the_loop_to_replan(pair):
 import threading  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
-from gcs_planner.run_settings import LoopConfig
 from gcs_planner.loop import PlannerLoop  # noqa: E402
 from gcs_planner.planners import BaselinePlanner  # noqa: E402
+from gcs_planner.run_settings import LoopConfig  # noqa: E402
 
 
 class _SendLink:
@@ -203,14 +230,36 @@ def test_lost_and_forged_acks_never_end_a_lockstep_run(params, sun_tables):
 
 # -- exit codes that tell the truth -------------------------------------------------------------
 
+
 def test_state_history_counts_plans_flown_and_the_failsafe_share():
     from gcs_planner.link import StateHistory
     from gcs_planner.log.topics import VehicleState
 
     def st(t: float, mode: str, pid: int) -> VehicleState:
-        return VehicleState(t=t, x=0.0, y=-3000.0, h=18288.0, V=32.6, gamma=0.0, psi=0.0, E=3e7, p_solar=0.0, p_required=2863.0,
-                            p_battery=-2863.0, p_curtailed=0.0, mu=0.5, thrust=74.0, alpha=0.068, bank=0.036, mode=mode,
-                            plan_id=pid, battery_empty=False, holding=False, breaches=0, time_boot=t)
+        return VehicleState(
+            t=t,
+            x=0.0,
+            y=-3000.0,
+            h=18288.0,
+            V=32.6,
+            gamma=0.0,
+            psi=0.0,
+            E=3e7,
+            p_solar=0.0,
+            p_required=2863.0,
+            p_battery=-2863.0,
+            p_curtailed=0.0,
+            mu=0.5,
+            thrust=74.0,
+            alpha=0.068,
+            bank=0.036,
+            mode=mode,
+            plan_id=pid,
+            battery_empty=False,
+            holding=False,
+            breaches=0,
+            time_boot=t,
+        )
 
     h = StateHistory()
     for k in range(100):
@@ -223,7 +272,14 @@ def test_state_history_counts_plans_flown_and_the_failsafe_share():
 def test_exit_status_fails_runs_that_flew_no_plan_or_loitered_too_long():
     from gcs_planner.cli import FAILSAFE_SHARE_MAX, _status
 
-    ok = {"interrupted": False, "n_unrecovered": 0, "hours": 1.0, "plans_flown": 40, "failsafe_share": 0.0, "aborted": None}
+    ok = {
+        "interrupted": False,
+        "n_unrecovered": 0,
+        "hours": 1.0,
+        "plans_flown": 40,
+        "failsafe_share": 0.0,
+        "aborted": None,
+    }
     assert _status(ok) == 0
     assert _status({**ok, "plans_flown": 0}) == 1
     assert _status({**ok, "failsafe_share": FAILSAFE_SHARE_MAX}) == 0
@@ -253,6 +309,7 @@ class _LyingLink(VehicleLink):
             with self._cv:
                 self._in_flight.discard(up.plan.plan_id)
             from gcs_planner.link import UplinkReport
+
             return UplinkReport(up.plan.plan_id, len(up.chunks), 0, 1, 0.0)
         return super().finish_plan(up, **kw)
 

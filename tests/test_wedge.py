@@ -31,8 +31,12 @@ PAUSE_COST_S = 30.0 + 10.0
 
 def _rehearse(out: Path) -> subprocess.Popen:
     out.mkdir(parents=True, exist_ok=True)
-    return subprocess.Popen([*GCS, "rehearse", "--hours", f"{HOURS:g}", "--out", str(out), "--json", "--quiet"],
-                            stdout=subprocess.PIPE, stderr=(out / "gs.err").open("w"), text=True)
+    return subprocess.Popen(
+        [*GCS, "rehearse", "--hours", f"{HOURS:g}", "--out", str(out), "--json", "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=(out / "gs.err").open("w"),
+        text=True,
+    )
 
 
 def _vehicle_pid(gs: subprocess.Popen, out: Path, timeout: float = 120.0) -> int:
@@ -80,7 +84,10 @@ def test_a_paused_vehicle_is_flown_to_the_end_of_the_run(tmp_path):
         bound = 1.5 * wall_nominal + pause + PAUSE_COST_S
         rc, s = _finish(gs, bound + 120.0)
         wall = time.monotonic() - tic
-        what = f"try {i}: paused {pause:.1f} s at {delay:.1f} s after the vehicle flew; wall {wall:.0f} s (nominal {wall_nominal:.0f} s)"
+        what = (
+            f"try {i}: paused {pause:.1f} s at {delay:.1f} s after the vehicle flew; wall {wall:.0f} s (nominal "
+            f"{wall_nominal:.0f} s)"
+        )
         assert wall <= bound, what
         # the vehicle flew on: the whole run, its plans, and the summary says so
         assert s["aborted"] is None and rc == 0, (what, s["aborted"], rc)

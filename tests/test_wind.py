@@ -61,7 +61,9 @@ def test_between_stations_and_beyond_them() -> None:
     n_mid, e_mid = components(mid[1], mid[2])
     assert np.allclose(n_mid, 0.5 * (n_lo + n_hi), atol=0.05) and np.allclose(e_mid, 0.5 * (e_lo + e_hi), atol=0.05)
     far = climatology_profile(50.0, 100, 50.0)
-    assert "beyond the climatology's stations" in far[3] and np.allclose(far[1], climatology_profile(34.0833, 100, 50.0)[1])
+    assert "beyond the climatology's stations" in far[3] and np.allclose(
+        far[1], climatology_profile(34.0833, 100, 50.0)[1]
+    )
     with pytest.raises(ConfigError, match="percentile"):
         climatology_profile(0.0, 100, 10.0)
 
@@ -77,37 +79,47 @@ def test_uniform_wind_and_its_direction_convention() -> None:
 
 def test_a_csv_table_is_interpolated_in_altitude_and_time(tmp_path: pathlib.Path) -> None:
     path = tmp_path / "wind.csv"
-    path.write_text("altitude_m,speed_mps,from_deg,time_utc\n"
-                    "18000,10,0,2026-01-01T00:00:00Z\n22000,20,0,2026-01-01T00:00:00Z\n"
-                    "18000,30,90,2026-01-01T06:00:00Z\n22000,30,90,2026-01-01T06:00:00Z\n")
+    path.write_text(
+        "altitude_m,speed_mps,from_deg,time_utc\n"
+        "18000,10,0,2026-01-01T00:00:00Z\n22000,20,0,2026-01-01T00:00:00Z\n"
+        "18000,30,90,2026-01-01T06:00:00Z\n22000,30,90,2026-01-01T06:00:00Z\n"
+    )
     w = parse_wind(str(path))
     t0 = 1767225600.0  # 2026-01-01T00:00Z
     n, e = w.at(np.array([20000.0, 17000.0, 30000.0]), t0)
-    assert np.allclose(n, [-15.0, -10.0, -20.0]) and np.allclose(e, 0.0)  # from north: towards south; clamped at the ends
+    assert np.allclose(n, [-15.0, -10.0, -20.0]) and np.allclose(
+        e, 0.0
+    )  # from north: towards south; clamped at the ends
     n, e = w.at(20000.0, t0 + 3 * 3600.0)
     assert float(n) == pytest.approx(-7.5) and float(e) == pytest.approx(-15.0)
 
 
-@pytest.mark.parametrize("text, words", [
-    ("fast", "expected calm, SPEED@FROM_DEG"),
-    ("x@270", "expected SPEED@FROM_DEG"),
-    ("-3@270", "speed must be in"),
-    ("500@270", "speed must be in"),
-    ("climatology:5", "out of range [25, 99]"),
-    ("/nonexistent/wind.csv", "cannot read it"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("fast", "expected calm, SPEED@FROM_DEG"),
+        ("x@270", "expected SPEED@FROM_DEG"),
+        ("-3@270", "speed must be in"),
+        ("500@270", "speed must be in"),
+        ("climatology:5", "out of range [25, 99]"),
+        ("/nonexistent/wind.csv", "cannot read it"),
+    ],
+)
 def test_bad_wind_is_one_clear_error(text: str, words: str) -> None:
     with pytest.raises(ConfigError, match=words.replace("[", r"\[").replace("]", r"\]")):
         parse_wind(text, site=P.site, t_start=1.7e9, t_end=1.7e9)
 
 
-@pytest.mark.parametrize("content, words", [
-    ("h,speed\n1,2\n", "the header must be"),
-    ("altitude_m,speed_mps,from_deg,gust\n1,2,3,4\n", "unknown column 'gust'"),
-    ("altitude_m,speed_mps,from_deg\n18000,abc,0\n", "line 2"),
-    ("altitude_m,speed_mps,from_deg\n18000,nan,0\n", "line 2"),
-    ("altitude_m,speed_mps,from_deg\n18000,5,0\n18000,6,0\n", "given twice"),
-])
+@pytest.mark.parametrize(
+    "content, words",
+    [
+        ("h,speed\n1,2\n", "the header must be"),
+        ("altitude_m,speed_mps,from_deg,gust\n1,2,3,4\n", "unknown column 'gust'"),
+        ("altitude_m,speed_mps,from_deg\n18000,abc,0\n", "line 2"),
+        ("altitude_m,speed_mps,from_deg\n18000,nan,0\n", "line 2"),
+        ("altitude_m,speed_mps,from_deg\n18000,5,0\n18000,6,0\n", "given twice"),
+    ],
+)
 def test_bad_wind_file_is_one_clear_error(tmp_path: pathlib.Path, content: str, words: str) -> None:
     path = tmp_path / "w.csv"
     path.write_text(content)
@@ -118,20 +130,56 @@ def test_bad_wind_file_is_one_clear_error(tmp_path: pathlib.Path, content: str, 
 
 
 def test_the_wind_command(tmp_path: pathlib.Path) -> None:
-    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "wind", "--site", "34.08,74.83", "--date", "2026-01-15",
-                          "--percentile", "50", "--json"], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "wind",
+            "--site",
+            "34.08,74.83",
+            "--date",
+            "2026-01-15",
+            "--percentile",
+            "50",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert set(out) >= {"altitude_m", "speed_mps", "from_deg"} and len(out["speed_mps"]) == 6
     st = _station("35N")
     assert np.allclose(out["speed_mps"], st.wnd_mag[14, 1], atol=1.0)  # within 1 m/s of the file's day
-    bad = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "wind", "--wind", "junk"], capture_output=True, text=True, timeout=120)
+    bad = subprocess.run(
+        [sys.executable, "-m", "gcs_planner.cli", "wind", "--wind", "junk"], capture_output=True, text=True, timeout=120
+    )
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
 
 
 def _rehearse(tmp_path: pathlib.Path, *extra: str) -> dict:
-    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "0.2",
-                          "--out", str(tmp_path), "--quiet", "--json", *extra], capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            "0.2",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+            "--json",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.stdout, res.stderr
     return json.loads(res.stdout)
 
@@ -147,9 +195,29 @@ def test_the_truth_is_carried_by_the_wind_and_repeats(tmp_path: pathlib.Path) ->
     again = _rehearse(tmp_path / "w2", "--wind", "15@270")
     assert calm["max_radius_m"] < 3100.0 and windy["max_radius_m"] > calm["max_radius_m"] + 300.0
     a, b = load_flight(windy["mcap"]), load_flight(again["mcap"])
-    assert np.array_equal(a.states["y"], b.states["y"]) and a.states["y"].mean() > load_flight(calm["mcap"]).states["y"].mean() + 200.0
-    bad = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--planner", "orbit", "--hours", "0.2",
-                          "--out", str(tmp_path), "--wind", "15@"], capture_output=True, text=True, timeout=60)
+    assert (
+        np.array_equal(a.states["y"], b.states["y"])
+        and a.states["y"].mean() > load_flight(calm["mcap"]).states["y"].mean() + 200.0
+    )
+    bad = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--planner",
+            "orbit",
+            "--hours",
+            "0.2",
+            "--out",
+            str(tmp_path),
+            "--wind",
+            "15@",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert bad.returncode == 2 and "SPEED@FROM_DEG" in bad.stderr and "Traceback" not in bad.stderr
 
 
@@ -167,7 +235,23 @@ def test_the_nmpc_that_knows_the_wind_keeps_the_station_and_the_blind_one_does_n
 
 
 def _rehearse_nmpc(out: pathlib.Path, *extra: str) -> dict:
-    res = subprocess.run([sys.executable, "-m", "gcs_planner.cli", "rehearse", "--hours", "0.3", "--out", str(out), "--quiet",
-                          "--json", *extra], capture_output=True, text=True, timeout=900)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "rehearse",
+            "--hours",
+            "0.3",
+            "--out",
+            str(out),
+            "--quiet",
+            "--json",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert res.stdout, res.stderr
     return json.loads(res.stdout)

@@ -64,9 +64,15 @@ def test_the_wind_the_aircraft_holds_its_station_in() -> None:
     assert np.all(np.diff(w_turn) < 0.0) and np.all(w_turn < ENV.v_min)
     # about g R tan(5 deg) / (pi v_min): 27.7 m/s at h_min for the published aircraft and 3300 m
     assert w_turn[0] == pytest.approx(P.atmosphere.g * 3300.0 * math.tan(math.radians(5.0)) / (math.pi * ENV.v_min[0]))
-    # the numbers README gives: turning up to 27.7 m/s at h_min and 17.5 m/s at h_max, facing 32.6-40.8 and 51.5-68.1 m/s
+    # the numbers README gives: turning up to 27.7 m/s at h_min and 17.5 m/s at h_max, facing 32.6-40.8 and 51.5-68.1
+    # m/s
     assert (round(w_turn[0], 1), round(w_turn[-1], 1)) == (27.7, 17.5)
-    assert [round(float(v), 1) for v in (ENV.v_min[0], ENV.v_max[0], ENV.v_min[-1], ENV.v_max[-1])] == [32.6, 40.8, 51.5, 68.1]
+    assert [round(float(v), 1) for v in (ENV.v_min[0], ENV.v_max[0], ENV.v_min[-1], ENV.v_max[-1])] == [
+        32.6,
+        40.8,
+        51.5,
+        68.1,
+    ]
     held = lambda w: float(ENV.excess(np.full(ENV.h.size, w), STATION.radius_hard)) <= 0.0  # noqa: E731
     assert held(0.0) and held(15.0) and held(0.5 * (ENV.v_min[0] + ENV.v_max[0]))
     assert not held(ENV.v_max[-1] + 1.0)  # faster than the aircraft anywhere
@@ -83,13 +89,21 @@ def test_a_wind_no_altitude_holds_is_said_apart_from_the_battery() -> None:
     x = initial_state(P)
     calm = forecast(P, STATION, T0, x, planner="state-machine").summary()
     windy = forecast(P, STATION, T0, x, planner="state-machine", wind=parse_wind("30@270")).summary()
-    assert calm["station_held"] and calm["t_station_lost_utc"] is None and calm["wind"] == "calm" and calm["drift_max_m"] == 0.0
+    assert (
+        calm["station_held"]
+        and calm["t_station_lost_utc"] is None
+        and calm["wind"] == "calm"
+        and calm["drift_max_m"] == 0.0
+    )
     assert not windy["station_held"] and windy["t_station_lost_utc"] == windy["t_start_utc"]
     assert "hard radius 3300 m" in windy["station_lost_reason"]
     assert windy["survives"] and windy["margin_MJ"] > 0.0 and windy["t_empty_utc"] is None
     # a wind it can fly against at h_min costs energy there (facing it, 38 m/s), holds the station
     faced = forecast(P, STATION, T0, x, planner="nmpc", wind=parse_wind("38@270")).summary()
-    assert faced["station_held"] and faced["margin_MJ"] < forecast(P, STATION, T0, x, planner="nmpc").summary()["margin_MJ"] - 5.0
+    assert (
+        faced["station_held"]
+        and faced["margin_MJ"] < forecast(P, STATION, T0, x, planner="nmpc").summary()["margin_MJ"] - 5.0
+    )
 
 
 def test_a_calm_field_forecasts_the_calm_numbers() -> None:
@@ -100,7 +114,9 @@ def test_a_calm_field_forecasts_the_calm_numbers() -> None:
         assert np.array_equal(a.E, b.E) and np.array_equal(a.h, b.h)
 
 
-def test_the_forecast_says_from_when_the_station_is_lost(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_forecast_says_from_when_the_station_is_lost(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """Calm until 2 h after dawn, then a west wind rising to 80 m/s an hour later: the station
     is lost from when the wind leaves no altitude that holds it (to the forecast's 60 s step);
     the command line says so, a bad --wind is one line."""
@@ -109,7 +125,10 @@ def test_the_forecast_says_from_when_the_station_is_lost(tmp_path: pathlib.Path,
     expect = _lost_from(t_calm, t_full)
     f = forecast(P, STATION, T0, initial_state(P), planner="nmpc", wind=parse_wind(str(path)))
     s = f.summary()
-    assert not s["station_held"] and 0.0 <= f.t_station_lost - expect < 60.0 + 1e-6, (s["t_station_lost_utc"], iso_utc(expect))
+    assert not s["station_held"] and 0.0 <= f.t_station_lost - expect < 60.0 + 1e-6, (
+        s["t_station_lost_utc"],
+        iso_utc(expect),
+    )
     assert s["drift_max_m"] > 100e3  # 80 m/s is faster than the aircraft: carried away
     assert main(["forecast", "--season", "winter", "--wind", str(path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -129,11 +148,15 @@ def test_nmpc_loop_refuses_a_wind() -> None:
 
 
 def _cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs_planner.cli", *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "gcs_planner.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 @pytest.mark.slow
-def test_a_rehearsal_in_a_wind_no_altitude_holds_ends_saying_so(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_rehearsal_in_a_wind_no_altitude_holds_ends_saying_so(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """Calm for 330 s, then within a second a west wind of 80 m/s, faster than the aircraft
     flies anywhere: the orbit rehearsal of 0.5 h ends as soon as the gale is within its
     planning horizon (15 min: no plan into it would keep the station), exit status 1, the
@@ -145,11 +168,24 @@ def test_a_rehearsal_in_a_wind_no_altitude_holds_ends_saying_so(tmp_path: pathli
     path = _ramp(tmp_path / "gale.csv", t_calm, t_full)
     expect = _lost_from(t_calm, t_full)
     assert expect - t_calm <= 1.0
-    res = _cli("rehearse", "--planner", "orbit", "--hours", "0.5", "--wind", str(path), "--out", str(tmp_path), "--quiet", "--json")
+    res = _cli(
+        "rehearse",
+        "--planner",
+        "orbit",
+        "--hours",
+        "0.5",
+        "--wind",
+        str(path),
+        "--out",
+        str(tmp_path),
+        "--quiet",
+        "--json",
+    )
     assert res.returncode == 1, res.stderr
     s = json.loads(res.stdout)
-    assert s["station_held"] is False and s["aborted"].startswith(f"station lost from {s['t_station_lost_utc']} (the known wind): "
-                                                                  "the wind at every altitude")
+    assert s["station_held"] is False and s["aborted"].startswith(
+        f"station lost from {s['t_station_lost_utc']} (the known wind): the wind at every altitude"
+    )
     lost = dt.datetime.fromisoformat(s["t_station_lost_utc"].replace("Z", "+00:00")).timestamp()
     assert 0.0 <= lost - expect <= 1.0 and s["hours"] * 3600.0 <= 80.0 and s["wall_s"] < 60.0, s
     assert "station lost" in res.stderr
@@ -172,8 +208,19 @@ def test_a_forecast_from_a_windy_rehearsal_agrees_with_it(tmp_path: pathlib.Path
 
     profile = tmp_path / "profile.csv"
     profile.write_text("altitude_m,speed_mps,from_deg\n18000,10,270\n20000,15,270\n22000,18,270\n24500,22,270\n")
-    res = _cli("rehearse", "--planner", "state-machine", "--hours", "3", "--wind", str(profile), "--out", str(tmp_path),
-               "--quiet", "--json")
+    res = _cli(
+        "rehearse",
+        "--planner",
+        "state-machine",
+        "--hours",
+        "3",
+        "--wind",
+        str(profile),
+        "--out",
+        str(tmp_path),
+        "--quiet",
+        "--json",
+    )
     assert res.stdout, res.stderr
     s = json.loads(res.stdout)
     assert s["station_held"] is True and s["aborted"] is None
@@ -188,19 +235,31 @@ def test_a_forecast_from_a_windy_rehearsal_agrees_with_it(tmp_path: pathlib.Path
     assert abs(t[k] - (t[0] + 3 * 3600.0)) <= 1.0
     from sitl_aircraft.layout import STATE
 
-    f = forecast(fl.recorded.vehicle_params, Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard), t[k1],
-                 np.array([fl.states[name][k1] for name in STATE]), planner="state-machine", wind=parse_wind(str(profile)))
+    f = forecast(
+        fl.recorded.vehicle_params,
+        Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard),
+        t[k1],
+        np.array([fl.states[name][k1] for name in STATE]),
+        planner="state-machine",
+        wind=parse_wind(str(profile)),
+    )
     assert f.summary()["E_min_MJ"] == pytest.approx(out["E_min_MJ"], abs=1e-9)
     assert float(np.interp(t[k], f.t, f.E)) / 1e6 == pytest.approx(fl.states["E"][k] / 1e6, rel=0.005)
     # calm air's forecast of the same rehearsal misses it (the wind's downwind bank faces the morning sun)
-    calm = forecast(fl.recorded.vehicle_params, Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard), t[k1],
-                    np.array([fl.states[name][k1] for name in STATE]), planner="state-machine")
+    calm = forecast(
+        fl.recorded.vehicle_params,
+        Station(fl.vehicle.station_radius, fl.vehicle.station_radius_hard),
+        t[k1],
+        np.array([fl.states[name][k1] for name in STATE]),
+        planner="state-machine",
+    )
     assert abs(float(np.interp(t[k], calm.t, calm.E)) / fl.states["E"][k] - 1.0) > 0.02
 
 
 @pytest.mark.slow
-def test_a_sweep_at_the_50th_and_90th_percentile_separates_battery_from_wind(tmp_path: pathlib.Path,
-                                                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_sweep_at_the_50th_and_90th_percentile_separates_battery_from_wind(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """Latitude x date in January with the climatology at its 50th and 90th percentile: at 40
     deg the battery does not last the night (whatever the wind); at 34 deg (Srinagar) the 90th
     percentile's jet leaves no altitude that holds the station on a day whose battery lasts,
@@ -209,18 +268,30 @@ def test_a_sweep_at_the_50th_and_90th_percentile_separates_battery_from_wind(tmp
     from gcs_planner.sweep.figures import WIND_LABEL, draw_calendar
 
     spec = tmp_path / "wind.toml"
-    spec.write_text('[sweep]\nlatitude_deg = [20.0, 34.0, 40.0]\ndate = ["2026-01-01", "2026-01-05"]\n'
-                    'wind = ["climatology:50", "climatology:90"]\n')
+    spec.write_text(
+        '[sweep]\nlatitude_deg = [20.0, 34.0, 40.0]\ndate = ["2026-01-01", "2026-01-05"]\n'
+        'wind = ["climatology:50", "climatology:90"]\n'
+    )
     out = tmp_path / "out"
     assert main(["sweep", str(spec), "--out", str(out), "--workers", "1", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert (s["n_cases"], s["n_failed"]) == (12, 0)
     r = {(x["latitude_deg"], x["date"], x["wind"]): x for x in s["results"]}
-    assert all("battery" in (r[(40.0, d, w)]["infeasible"] or "") for d in ("2026-01-01", "2026-01-05") for w in ("climatology:50", "climatology:90"))
+    assert all(
+        "battery" in (r[(40.0, d, w)]["infeasible"] or "")
+        for d in ("2026-01-01", "2026-01-05")
+        for w in ("climatology:50", "climatology:90")
+    )
     assert all(r[(34.0, d, "climatology:50")]["infeasible"] is None for d in ("2026-01-01", "2026-01-05"))
     windy = [r[(34.0, d, "climatology:90")] for d in ("2026-01-01", "2026-01-05")]
-    assert any(x["infeasible"] == "wind" and x["survives"] and not x["station_held"] and x["t_station_lost_utc"] for x in windy)
-    assert all(r[(20.0, d, w)]["infeasible"] is None for d in ("2026-01-01", "2026-01-05") for w in ("climatology:50", "climatology:90"))
+    assert any(
+        x["infeasible"] == "wind" and x["survives"] and not x["station_held"] and x["t_station_lost_utc"] for x in windy
+    )
+    assert all(
+        r[(20.0, d, w)]["infeasible"] is None
+        for d in ("2026-01-01", "2026-01-05")
+        for w in ("climatology:50", "climatology:90")
+    )
     assert (out / "calendar.png").is_file()
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
     assert {"wind", "station_held", "t_station_lost_utc", "infeasible"} <= set(header)
@@ -236,11 +307,34 @@ def test_a_sweep_at_the_50th_and_90th_percentile_separates_battery_from_wind(tmp
 
     from gcs_planner.sweep.spec import Case
 
-    calm = Case(mode="model", planner="state-machine", season=None, date="2026-01-01", latitude_deg=20.0, longitude_deg=None,
-                station_radius_m=0.0, hours=24.0, aircraft="martin2018")
-    old = {"mode": "model", "planner": "state-machine", "season": None, "date": "2026-01-01", "lat": 20.0, "lon": None,
-           "radius": 0.0, "hours": 24.0, "aircraft": "martin2018", "set": [], "reserve": 0.0}
-    assert calm.key == hashlib.sha1(json.dumps(old, sort_keys=True).encode()).hexdigest()[:16] and "wind" not in calm.describe()
+    calm = Case(
+        mode="model",
+        planner="state-machine",
+        season=None,
+        date="2026-01-01",
+        latitude_deg=20.0,
+        longitude_deg=None,
+        station_radius_m=0.0,
+        hours=24.0,
+        aircraft="martin2018",
+    )
+    old = {
+        "mode": "model",
+        "planner": "state-machine",
+        "season": None,
+        "date": "2026-01-01",
+        "lat": 20.0,
+        "lon": None,
+        "radius": 0.0,
+        "hours": 24.0,
+        "aircraft": "martin2018",
+        "set": [],
+        "reserve": 0.0,
+    }
+    assert (
+        calm.key == hashlib.sha1(json.dumps(old, sort_keys=True).encode()).hexdigest()[:16]
+        and "wind" not in calm.describe()
+    )
 
 
 def test_a_bad_sweep_wind_is_one_line(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -263,22 +357,57 @@ def test_fly_knows_the_wind_it_is_given(tmp_path: pathlib.Path, capsys: pytest.C
     path = _ramp(tmp_path / "gale.csv", t0 + 330.0, t0 + 331.0)
     expect = _lost_from(t0 + 330.0, t0 + 331.0)
     port = free_udp_port()
-    veh = subprocess.Popen([sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", "--season", "winter",
-                            "--lockstep", "--hours", "1", "--wind", str(path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    veh = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_aircraft.cli",
+            "--gcs",
+            f"udpout:127.0.0.1:{port}",
+            "--season",
+            "winter",
+            "--lockstep",
+            "--hours",
+            "1",
+            "--wind",
+            str(path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
-        gcs = _cli("fly", "--connect", f"udpin:127.0.0.1:{port}", "--hours", "0.5", "--planner", "orbit", "--wind", str(path),
-                   "--out", str(tmp_path), "--quiet", "--json", timeout=120)
+        gcs = _cli(
+            "fly",
+            "--connect",
+            f"udpin:127.0.0.1:{port}",
+            "--hours",
+            "0.5",
+            "--planner",
+            "orbit",
+            "--wind",
+            str(path),
+            "--out",
+            str(tmp_path),
+            "--quiet",
+            "--json",
+            timeout=120,
+        )
     finally:
         veh.terminate()
         veh.communicate(timeout=10)
     assert gcs.returncode == 1, gcs.stderr
     s = json.loads(gcs.stdout)
     lost = dt.datetime.fromisoformat(s["t_station_lost_utc"].replace("Z", "+00:00")).timestamp()
-    assert s["station_held"] is False and s["aborted"].startswith("station lost from") and 0.0 <= lost - expect <= 1.0, s
+    assert (
+        s["station_held"] is False and s["aborted"].startswith("station lost from") and 0.0 <= lost - expect <= 1.0
+    ), s
     assert main(["forecast", "--from", s["mcap"], "--at", "0", "--json"]) == 0
     f = json.loads(capsys.readouterr().out)
     assert f["wind"] == str(path) and f["station_held"] is False
-    bad = _cli("fly", "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--wind", "15@", "--out", str(tmp_path), timeout=20)
+    bad = _cli(
+        "fly", "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--wind", "15@", "--out", str(tmp_path), timeout=20
+    )
     assert bad.returncode == 2 and "SPEED@FROM_DEG" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
 
 
@@ -289,7 +418,19 @@ def test_the_report_shows_the_wind_and_the_drift(tmp_path: pathlib.Path) -> None
     an eastward part; the clockwise orbit law's lag turns it south of east)."""
     from gcs_planner.tools.report import make_report
 
-    res = _cli("rehearse", "--planner", "orbit", "--hours", "0.2", "--wind", "15@270", "--out", str(tmp_path), "--quiet", "--json")
+    res = _cli(
+        "rehearse",
+        "--planner",
+        "orbit",
+        "--hours",
+        "0.2",
+        "--wind",
+        "15@270",
+        "--out",
+        str(tmp_path),
+        "--quiet",
+        "--json",
+    )
     s = json.loads(res.stdout)
     make_report([pathlib.Path(s["mcap"])], tmp_path / "report")
     text = (tmp_path / "report" / "summary.md").read_text()

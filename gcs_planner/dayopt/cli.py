@@ -1,9 +1,9 @@
 """``gcs-planner optimize-day``: the whole-day optimum from dawn or from a recorded state.
 
-    gcs-planner optimize-day [--season S | --date D | --start ISO] [--site LAT,LON] [--radius M]
-                             [--hours H] [--transcription T] [--objective battery|total]
-                             [--seed nmpc|baseline|LOG.mcap] [--grids 8 | 32,16,8]
-                             [--from LOG.mcap [--at H]] [--out DIR] [--json]
+gcs-planner optimize-day [--season S | --date D | --start ISO] [--site LAT,LON] [--radius M]
+                         [--hours H] [--transcription T] [--objective battery|total]
+                         [--seed nmpc|baseline|LOG.mcap] [--grids 8 | 32,16,8]
+                         [--from LOG.mcap [--at H]] [--out DIR] [--json]
 """
 
 from __future__ import annotations
@@ -15,10 +15,9 @@ from pathlib import Path
 from typing import Any, Callable
 
 from gcs_planner.cli_args import bounded
+from gcs_planner.nmpc.config import TRANSCRIPTIONS
 from sitl_aircraft.mission import SEASONS, parse_site, start_utc
 from sitl_aircraft.params import ConfigError, apply_overrides, load_params
-
-from gcs_planner.nmpc.config import TRANSCRIPTIONS
 
 from .guess import DaySeed, SeedError, SeedFlyer
 from .nlp import OBJECTIVES
@@ -42,8 +41,17 @@ def _grids(text: str) -> tuple[float, ...]:
     return gs
 
 
-def _seed(choice: str, params: Any, station: Any, t0: float, x0: Any, hours: float,
-          log: Callable[[str], None] | None, transcription: str, fly_seed: SeedFlyer) -> DaySeed | None:
+def _seed(
+    choice: str,
+    params: Any,
+    station: Any,
+    t0: float,
+    x0: Any,
+    hours: float,
+    log: Callable[[str], None] | None,
+    transcription: str,
+    fly_seed: SeedFlyer,
+) -> DaySeed | None:
     """The first grid's guess: None (the state machine's day), the NMPC's closed-loop day from
     ``x0`` (with the day NLP's ``transcription``, flown by ``fly_seed``) or a recording's states."""
     from .guess import recording_seed
@@ -110,16 +118,34 @@ def _run(args: argparse.Namespace) -> int:
     grids = args.grids or (DEFAULT_GRIDS if args.seed == "baseline" else SEEDED_GRIDS)
     log = None if args.json else (lambda line: print(line, flush=True))
     if log is not None:
-        print(f"Day optimum from {source}, {hours:g} h, {args.transcription}, maximising the "
-              f"{'battery' if args.objective == 'battery' else 'total'} energy at the end; grids {', '.join(f'{g:g} s' for g in grids)}")
+        print(
+            f"Day optimum from {source}, {hours:g} h, {args.transcription}, maximising the "
+            f"{'battery' if args.objective == 'battery' else 'total'} energy at the end; grids "
+            f"{', '.join(f'{g:g} s' for g in grids)}"
+        )
     check_span(params, x0, hours, grids)  # before a seed that takes minutes
     seed = _seed(args.seed, params, station, t0, x0, hours, log, args.transcription, args.fly_seed)
-    opt = optimize_day(params, station, t0, x0, hours=hours, transcription=args.transcription, objective=args.objective,
-                       grids=grids, u_prev=u_prev, seed=seed, log=log)
+    opt = optimize_day(
+        params,
+        station,
+        t0,
+        x0,
+        hours=hours,
+        transcription=args.transcription,
+        objective=args.objective,
+        grids=grids,
+        u_prev=u_prev,
+        seed=seed,
+        log=log,
+    )
     rs = resimulate(params, opt.trajectory(), opt.sun)
     opt.resim = rs.summary(opt.trajectory())
-    s: dict[str, Any] = {"source": source, **opt.summary(),
-                         "seed": "baseline" if seed is None else seed.source, "seed_s": 0.0 if seed is None else seed.seed_s}
+    s: dict[str, Any] = {
+        "source": source,
+        **opt.summary(),
+        "seed": "baseline" if seed is None else seed.source,
+        "seed_s": 0.0 if seed is None else seed.seed_s,
+    }
     if args.out is not None:
         from .figure import day_figure, save_npz
 
@@ -130,42 +156,89 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(s, allow_nan=False, default=float))
         return 0 if opt.final.success else 1
-    print(f"  status {s['status']}, {s['n_var']} variables on the finest grid, solves {s['solve_s']:.1f} s in all, "
-          f"seed {s['seed_s']:.1f} s")
-    print(f"  battery at the end {s['E_end_MJ']:.3f} MJ (total energy {s['TE_end_MJ']:.3f} MJ); re-simulated with the "
-          f"autopilot on the 1 s truth {s['resim_E_end_MJ']:.3f} MJ")
-    full = (f"{s['t_full_from_h']:.2f} h to {s['t_full_to_h']:.2f} h" if s["t_full_from_h"] is not None else "never")
-    print(f"  battery full {full}; peak altitude {s['h_peak_m']:.0f} m at {s['t_peak_h']:.2f} h; "
-          f"airspeed {s['V_min_mps']:.1f} to {s['V_max_mps']:.1f} m/s")
+    print(
+        f"  status {s['status']}, {s['n_var']} variables on the finest grid, solves {s['solve_s']:.1f} s in all, "
+        f"seed {s['seed_s']:.1f} s"
+    )
+    print(
+        f"  battery at the end {s['E_end_MJ']:.3f} MJ (total energy {s['TE_end_MJ']:.3f} MJ); re-simulated with the "
+        f"autopilot on the 1 s truth {s['resim_E_end_MJ']:.3f} MJ"
+    )
+    full = f"{s['t_full_from_h']:.2f} h to {s['t_full_to_h']:.2f} h" if s["t_full_from_h"] is not None else "never"
+    print(
+        f"  battery full {full}; peak altitude {s['h_peak_m']:.0f} m at {s['t_peak_h']:.2f} h; "
+        f"airspeed {s['V_min_mps']:.1f} to {s['V_max_mps']:.1f} m/s"
+    )
     if args.out is not None:
         print(f"  figure {s['figure']}\n  solution {s['npz']}")
     return 0 if opt.final.success else 1
 
 
-def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser], *,
-            fly_seed: SeedFlyer) -> None:
+def add_cli(
+    add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser], *, fly_seed: SeedFlyer
+) -> None:
     """Register ``optimize-day``; ``fly_seed`` flies its ``--seed nmpc`` (the NMPC in its loop)."""
     sp = add("optimize-day", _cmd, "The whole-day optimum (one NLP, coarse to fine) and its re-simulation on the truth")
     sp.set_defaults(fly_seed=fly_seed)
     when = sp.add_mutually_exclusive_group()
-    when.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn (default winter)")
+    when.add_argument(
+        "--season", choices=list(SEASONS), default=None, help="start at this season's published dawn (default winter)"
+    )
     when.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="start at this date's dawn at the site")
     when.add_argument("--start", default=None, metavar="ISO8601", help="start at this exact time (dawn state)")
-    sp.add_argument("--from", dest="log", type=Path, default=None, metavar="LOG.mcap", help="start from a recorded state (with --at)")
-    sp.add_argument("--at", type=bounded(0.0, 1e4, "--at"), default=None, metavar="H", help="with --from: hours after the recording's first state")
-    sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)")
-    sp.add_argument("--radius", type=bounded(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m")
+    sp.add_argument(
+        "--from",
+        dest="log",
+        type=Path,
+        default=None,
+        metavar="LOG.mcap",
+        help="start from a recorded state (with --at)",
+    )
+    sp.add_argument(
+        "--at",
+        type=bounded(0.0, 1e4, "--at"),
+        default=None,
+        metavar="H",
+        help="with --from: hours after the recording's first state",
+    )
+    sp.add_argument(
+        "--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)"
+    )
+    sp.add_argument(
+        "--radius", type=bounded(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m"
+    )
     sp.add_argument("--aircraft", default=None, help="aircraft preset or TOML file (default martin2018)")
-    sp.add_argument("--hours", type=bounded(1e-3, MAX_HOURS, "--hours"), default=None,
-                    help="span, h (default: the rest of the day: 24 from dawn, 24 - --at from a recording)")
-    sp.add_argument("--transcription", choices=list(TRANSCRIPTIONS), default="implicit-euler", help="default implicit-euler")
-    sp.add_argument("--objective", choices=list(OBJECTIVES), default="battery",
-                    help="battery: E at the end (default); total: E + m g (h - h_min)")
-    sp.add_argument("--grids", type=_grids, default=None, metavar="S,S,...",
-                    help=f"node steps, coarse to fine, each dividing the first (default {','.join(f'{g:g}' for g in SEEDED_GRIDS)} "
-                         f"from a flown --seed, {','.join(f'{g:g}' for g in DEFAULT_GRIDS)} from the baseline)")
-    sp.add_argument("--seed", default=DEFAULT_SEED, metavar="nmpc|baseline|LOG.mcap",
-                    help="the first grid's guess: nmpc (the NMPC in the planner loop flown on the truth over the span, "
-                         "minutes; default), baseline (the state machine's day) or a recording's states")
-    sp.add_argument("--out", type=Path, default=None, metavar="DIR", help="write the figure (PNG) and the solution (.npz) here")
+    sp.add_argument(
+        "--hours",
+        type=bounded(1e-3, MAX_HOURS, "--hours"),
+        default=None,
+        help="span, h (default: the rest of the day: 24 from dawn, 24 - --at from a recording)",
+    )
+    sp.add_argument(
+        "--transcription", choices=list(TRANSCRIPTIONS), default="implicit-euler", help="default implicit-euler"
+    )
+    sp.add_argument(
+        "--objective",
+        choices=list(OBJECTIVES),
+        default="battery",
+        help="battery: E at the end (default); total: E + m g (h - h_min)",
+    )
+    sp.add_argument(
+        "--grids",
+        type=_grids,
+        default=None,
+        metavar="S,S,...",
+        help=f"node steps, coarse to fine, each dividing the first (default {','.join(f'{g:g}' for g in SEEDED_GRIDS)} "
+        f"from a flown --seed, {','.join(f'{g:g}' for g in DEFAULT_GRIDS)} from the baseline)",
+    )
+    sp.add_argument(
+        "--seed",
+        default=DEFAULT_SEED,
+        metavar="nmpc|baseline|LOG.mcap",
+        help="the first grid's guess: nmpc (the NMPC in the planner loop flown on the truth over the span, "
+        "minutes; default), baseline (the state machine's day) or a recording's states",
+    )
+    sp.add_argument(
+        "--out", type=Path, default=None, metavar="DIR", help="write the figure (PNG) and the solution (.npz) here"
+    )
     sp.add_argument("--json", action="store_true", help="print one JSON object")

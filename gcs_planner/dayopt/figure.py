@@ -24,9 +24,14 @@ def plan_powers(opt: DayOptimum) -> dict[str, np.ndarray]:
     (the model's own functions)."""
     st, u = opt.states[1:], opt.controls
     sun = SunSample(*opt.sun.sample(opt.t[1:]))
-    pw = dynamics.powers(st[:, STATE.h], st[:, STATE.V], st[:, STATE.gamma], st[:, STATE.psi], u[:, 0], u[:, 1], u[:, 2], sun,
-                         opt.params)
-    return {"p_solar": np.asarray(pw.solar, float), "p_required": np.asarray(pw.required, float), "p_battery": u[:, 3].copy()}
+    pw = dynamics.powers(
+        st[:, STATE.h], st[:, STATE.V], st[:, STATE.gamma], st[:, STATE.psi], u[:, 0], u[:, 1], u[:, 2], sun, opt.params
+    )
+    return {
+        "p_solar": np.asarray(pw.solar, float),
+        "p_required": np.asarray(pw.required, float),
+        "p_battery": u[:, 3].copy(),
+    }
 
 
 def day_figure(opt: DayOptimum, resim: Resim | None, path: Path, title: str = "") -> Path:
@@ -68,8 +73,11 @@ def day_figure(opt: DayOptimum, resim: Resim | None, path: Path, title: str = ""
         a.grid(True, alpha=0.3)
         a.legend(fontsize=7, loc="best")
     s = opt.summary()
-    fig.suptitle(title or f"Day optimum: E_end {s['E_end_MJ']:.2f} MJ"
-                 + (f", re-simulated {resim.states[-1, STATE.E] / 1e6:.2f} MJ" if resim is not None else ""))
+    fig.suptitle(
+        title
+        or f"Day optimum: E_end {s['E_end_MJ']:.2f} MJ"
+        + (f", re-simulated {resim.states[-1, STATE.E] / 1e6:.2f} MJ" if resim is not None else "")
+    )
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -80,8 +88,14 @@ def save_npz(opt: DayOptimum, resim: Resim | None, path: Path) -> Path:
     """The solution (node times, states, controls, powers) and the re-simulation at 1 s."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    data: dict[str, Any] = {"t": opt.t, "states": opt.states, "controls": opt.controls, "node_s": opt.final.dt,
-                            "state_names": np.array(list(STATE)), **plan_powers(opt)}
+    data: dict[str, Any] = {
+        "t": opt.t,
+        "states": opt.states,
+        "controls": opt.controls,
+        "node_s": opt.final.dt,
+        "state_names": np.array(list(STATE)),
+        **plan_powers(opt),
+    }
     if resim is not None:
         data.update(resim_t=resim.t, resim_states=resim.states, resim_aux=resim.aux)
     np.savez_compressed(path, **data)

@@ -15,21 +15,22 @@ from typing import Protocol
 
 import numpy as np
 
+from gcs_planner.errors import InputError
+from gcs_planner.nmpc.problem import BLOCK_EXTRA, BLOCK_U, BLOCK_X, NmpcProblem
+from gcs_planner.nmpc.transcription import Transcription
+from gcs_planner.nmpc.warmstart import fill_slacks
 from sitl_aircraft.layout import CONTROL, STATE
 from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimSolver, TrimTable
 
-from gcs_planner.errors import InputError
-from gcs_planner.nmpc.problem import BLOCK_EXTRA, BLOCK_U, BLOCK_X, NmpcProblem
-from gcs_planner.nmpc.transcription import Transcription
-from gcs_planner.nmpc.warmstart import fill_slacks
-
 __all__ = ["DaySeed", "SeedError", "baseline_guess", "interpolate_guess", "recording_seed", "seed_guess", "SeedFlyer"]
 
 
-def _blocks(problem: NmpcProblem, tr: Transcription, states: np.ndarray, controls: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+def _blocks(
+    problem: NmpcProblem, tr: Transcription, states: np.ndarray, controls: np.ndarray, u_prev: np.ndarray
+) -> np.ndarray:
     """Blocks from node states (N+1, 7) and controls (N, 4); the battery power from the states."""
     n = controls.shape[0]
     lbx, ubx = problem.state_bounds()
@@ -38,7 +39,9 @@ def _blocks(problem: NmpcProblem, tr: Transcription, states: np.ndarray, control
     xs[1:] = np.clip(xs[1:], lbx, ubx)
     w = np.zeros((n, BLOCK_EXTRA + tr.n_extra))
     u = np.clip(controls, lbu, ubu)
-    u[:, CONTROL.P_battery] = np.clip(np.diff(xs[:, STATE.E]) / problem.dt, lbu[CONTROL.P_battery], ubu[CONTROL.P_battery])
+    u[:, CONTROL.P_battery] = np.clip(
+        np.diff(xs[:, STATE.E]) / problem.dt, lbu[CONTROL.P_battery], ubu[CONTROL.P_battery]
+    )
     w[:, BLOCK_U] = u
     w[:, BLOCK_X] = xs[1:]
     if tr.n_extra:
@@ -48,8 +51,18 @@ def _blocks(problem: NmpcProblem, tr: Transcription, states: np.ndarray, control
     return w
 
 
-def baseline_guess(params: AircraftParams, station: Station, problem: NmpcProblem, tr: Transcription, t0: float,
-                   x0: np.ndarray, n: int, sun: SunTable, u_prev: np.ndarray, kind: str = "state-machine") -> np.ndarray:
+def baseline_guess(
+    params: AircraftParams,
+    station: Station,
+    problem: NmpcProblem,
+    tr: Transcription,
+    t0: float,
+    x0: np.ndarray,
+    n: int,
+    sun: SunTable,
+    u_prev: np.ndarray,
+    kind: str = "state-machine",
+) -> np.ndarray:
     """The baseline (``state-machine`` or ``orbit``) flown at 1 s from the dawn orbit for the
     span, its states at the nodes; controls: the trim of its stage (level, climb, glide) at each
     node's altitude (:class:`~sitl_aircraft.trim.TrimTable`).  The baseline starts in the dawn
@@ -83,8 +96,16 @@ def baseline_guess(params: AircraftParams, station: Station, problem: NmpcProble
     return _blocks(problem, tr, st, ctrl, u_prev)
 
 
-def interpolate_guess(coarse_t: np.ndarray, coarse_states: np.ndarray, coarse_controls: np.ndarray, problem: NmpcProblem,
-                      tr: Transcription, t0: float, n: int, u_prev: np.ndarray) -> np.ndarray:
+def interpolate_guess(
+    coarse_t: np.ndarray,
+    coarse_states: np.ndarray,
+    coarse_controls: np.ndarray,
+    problem: NmpcProblem,
+    tr: Transcription,
+    t0: float,
+    n: int,
+    u_prev: np.ndarray,
+) -> np.ndarray:
     """A coarser solution (node times, states (Nc+1, 7), controls (Nc, 4)) on the finer grid of
     ``problem.dt``: states linear between the coarse nodes (heading unwrapped), controls linear
     between the coarse steps' midpoints (held at the ends)."""
@@ -126,8 +147,15 @@ class SeedFlyer(Protocol):
     the thrust produced, alpha and bank commanded).  A run provides it
     (:func:`gcs_planner.runs.standalone.nmpc_seed`): the day optimizer never imports the loop."""
 
-    def __call__(self, params: AircraftParams, station: Station, t0: float, hours: float, x0: np.ndarray,
-                 transcription: str | None = None) -> DaySeed: ...
+    def __call__(
+        self,
+        params: AircraftParams,
+        station: Station,
+        t0: float,
+        hours: float,
+        x0: np.ndarray,
+        transcription: str | None = None,
+    ) -> DaySeed: ...
 
 
 def recording_seed(path: Path) -> DaySeed:
@@ -142,11 +170,18 @@ def recording_seed(path: Path) -> DaySeed:
     s = fl.states
     st = np.column_stack([s[k] for k in STATE.names]).astype(float)
     ctrl = np.column_stack([s["thrust"], s["alpha"], s["bank"]]).astype(float)[:-1]
-    return DaySeed(t=np.asarray(s["t"], float), states=st, controls=ctrl, source=f"recording {path}",
-                   seed_s=time.perf_counter() - tic)
+    return DaySeed(
+        t=np.asarray(s["t"], float),
+        states=st,
+        controls=ctrl,
+        source=f"recording {path}",
+        seed_s=time.perf_counter() - tic,
+    )
 
 
-def seed_guess(seed: DaySeed, problem: NmpcProblem, tr: Transcription, t0: float, n: int, u_prev: np.ndarray) -> np.ndarray:
+def seed_guess(
+    seed: DaySeed, problem: NmpcProblem, tr: Transcription, t0: float, n: int, u_prev: np.ndarray
+) -> np.ndarray:
     """``seed`` sampled on the grid of ``n`` steps of ``problem.dt`` from UNIX ``t0`` (states
     at the nodes, controls between the samples' midpoints, :func:`interpolate_guess`)."""
     t_end = t0 + n * problem.dt
@@ -154,7 +189,9 @@ def seed_guess(seed: DaySeed, problem: NmpcProblem, tr: Transcription, t0: float
     if t.size < 2 or not (np.all(np.isfinite(seed.states)) and np.all(np.isfinite(seed.controls))):
         raise SeedError(f"the seed ({seed.source}) has fewer than two samples or values that are not finite")
     if t[0] > t0 + 1.0 or t[-1] < t_end - 60.0:
-        raise SeedError(f"the seed ({seed.source}) spans {(t[0] - t0) / 3600:.3f} h to {(t[-1] - t0) / 3600:.3f} h "
-                        f"from the start, not the whole 0 to {(t_end - t0) / 3600:.3f} h")
+        raise SeedError(
+            f"the seed ({seed.source}) spans {(t[0] - t0) / 3600:.3f} h to {(t[-1] - t0) / 3600:.3f} h "
+            f"from the start, not the whole 0 to {(t_end - t0) / 3600:.3f} h"
+        )
     ctrl = np.column_stack([seed.controls, np.zeros(seed.controls.shape[0])])
     return interpolate_guess(t, seed.states, ctrl, problem, tr, t0, n, u_prev)

@@ -28,17 +28,31 @@ from typing import Any
 
 import numpy as np
 
-from sitl_aircraft.layout import CONTROL, STATE
-from sitl_aircraft.mission import Station
-from sitl_aircraft.params import AircraftParams
-
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.problem import (
-    BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, CONTROL_SCALE, MOVES, N_G, N_G_MOVES, N_G_STATION, N_S, N_SUN, N_X,
-    RADIUS_G_SCALE, SLACK, SLACK_SCALE, STATE_SCALE, NmpcProblem,
+    BLOCK_EXTRA,
+    BLOCK_S,
+    BLOCK_U,
+    BLOCK_X,
+    CONTROL_SCALE,
+    MOVES,
+    N_G,
+    N_G_MOVES,
+    N_G_STATION,
+    N_S,
+    N_SUN,
+    N_X,
+    RADIUS_G_SCALE,
+    SLACK,
+    SLACK_SCALE,
+    STATE_SCALE,
+    NmpcProblem,
 )
 from gcs_planner.nmpc.solver import SUCCESS_STATUSES
 from gcs_planner.nmpc.transcription import Transcription, make_transcription
+from sitl_aircraft.layout import STATE
+from sitl_aircraft.mission import Station
+from sitl_aircraft.params import AircraftParams
 
 __all__ = ["DayNlp", "GridSolution", "OBJECTIVES", "NMPC_NODE_S"]
 
@@ -50,8 +64,14 @@ NMPC_NODE_S = 8.0
 #: The homotopy's re-solve (``solve(warm=...)``) is capped at 400 iterations: the ones that
 #: converged took 17-71 (docs/design.md, "Day optimum"); one that has not by then is dropped
 #: (``DayOptimum.final`` keeps the solution it started from).
-WARM_IPOPT = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
-              "warm_start_slack_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9, "max_iter": 400}
+WARM_IPOPT = {
+    "warm_start_init_point": "yes",
+    "mu_init": 1e-6,
+    "warm_start_bound_push": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+    "max_iter": 400,
+}
 
 
 def stage_problem(params: AircraftParams, config: NmpcConfig, station: Station, dt: float) -> NmpcProblem:
@@ -99,8 +119,19 @@ class DayNlp:
     """The NLP for ``n`` steps of ``dt`` s, built once (``nlpsol('ipopt', ...)`` on the mapped MX
     graph: ``expand=True`` evaluates about three times faster but takes minutes to build a day)."""
 
-    def __init__(self, params: AircraftParams, config: NmpcConfig, station: Station, dt: float, n: int, *,
-                 objective: str = "battery", move_weight: float = 0.01, ipopt: dict[str, Any] | None = None, expand: bool = False) -> None:
+    def __init__(
+        self,
+        params: AircraftParams,
+        config: NmpcConfig,
+        station: Station,
+        dt: float,
+        n: int,
+        *,
+        objective: str = "battery",
+        move_weight: float = 0.01,
+        ipopt: dict[str, Any] | None = None,
+        expand: bool = False,
+    ) -> None:
         import casadi as ca
 
         if objective not in OBJECTIVES:
@@ -160,10 +191,19 @@ class DayNlp:
         self.n_var = nb * N
         nlp = {"x": Z, "p": P, "f": f, "g": ca.vec(G)}
         opts = {
-            "expand": expand, "print_time": False, "error_on_fail": False, "calc_lam_p": False,
-            "ipopt.sb": "yes", "ipopt.print_level": 0, "ipopt.linear_solver": config.ipopt.linear_solver,
-            "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 10,
-            "ipopt.constr_viol_tol": 1e-6, "ipopt.max_iter": 3000, "ipopt.max_cpu_time": 3600.0,
+            "expand": expand,
+            "print_time": False,
+            "error_on_fail": False,
+            "calc_lam_p": False,
+            "ipopt.sb": "yes",
+            "ipopt.print_level": 0,
+            "ipopt.linear_solver": config.ipopt.linear_solver,
+            "ipopt.tol": 1e-6,
+            "ipopt.acceptable_tol": 1e-4,
+            "ipopt.acceptable_iter": 10,
+            "ipopt.constr_viol_tol": 1e-6,
+            "ipopt.max_iter": 3000,
+            "ipopt.max_cpu_time": 3600.0,
             "ipopt.mu_strategy": "monotone",
         }
         if config.ipopt.linear_solver == "mumps" and not config.ipopt.mumps_scaling:
@@ -199,8 +239,18 @@ class DayNlp:
             self._warm_solver = ca.nlpsol("day_opt_warm", "ipopt", self._nlp, opts)
         return self._warm_solver
 
-    def solve(self, t0: float, x0: np.ndarray, u_prev: np.ndarray, sun_nodes: np.ndarray, guess: np.ndarray, *,
-              first_move_free: bool = False, move_weight: float | None = None, warm: GridSolution | None = None) -> GridSolution:
+    def solve(
+        self,
+        t0: float,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        sun_nodes: np.ndarray,
+        guess: np.ndarray,
+        *,
+        first_move_free: bool = False,
+        move_weight: float | None = None,
+        warm: GridSolution | None = None,
+    ) -> GridSolution:
         """Solve from state ``x0`` (7) at UNIX ``t0``; ``u_prev`` the guidance controls before
         (T, alpha, bank); ``sun_nodes`` (5, N+1); ``guess`` (N, nb) physical blocks.
         ``first_move_free``: no move limit on the first step (``u_prev`` unknown).
@@ -223,7 +273,19 @@ class DayNlp:
         z = np.asarray(res["x"]).ravel()
         ok = bool(st.get("success", False)) and status in SUCCESS_STATUSES and bool(np.all(np.isfinite(z)))
         w = (z * np.tile(self.scale_blk, N)).reshape(N, nb)
-        return GridSolution(dt=self.dt, t0=t0, x0=np.asarray(x0, float).copy(), w=w, status=status, success=ok,
-                            iterations=int(st.get("iter_count", -1)), solve_s=wall, build_s=self.build_s,
-                            n_var=self.n_var, objective=float(res["f"]), move_weight=mw,
-                            lam_x=np.asarray(res["lam_x"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel())
+        return GridSolution(
+            dt=self.dt,
+            t0=t0,
+            x0=np.asarray(x0, float).copy(),
+            w=w,
+            status=status,
+            success=ok,
+            iterations=int(st.get("iter_count", -1)),
+            solve_s=wall,
+            build_s=self.build_s,
+            n_var=self.n_var,
+            objective=float(res["f"]),
+            move_weight=mw,
+            lam_x=np.asarray(res["lam_x"]).ravel(),
+            lam_g=np.asarray(res["lam_g"]).ravel(),
+        )

@@ -17,16 +17,15 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from sitl_aircraft.layout import CONTROL, STATE
+from gcs_planner.errors import InputError
+from gcs_planner.nmpc.config import NmpcConfig
+from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import Station
 from sitl_aircraft.model import dynamics
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
-from sitl_aircraft.trim import TrimSolver
 from sitl_aircraft.trajectory import Trajectory
-
-from gcs_planner.errors import InputError
-from gcs_planner.nmpc.config import NmpcConfig
+from sitl_aircraft.trim import TrimSolver
 
 from .guess import DaySeed, baseline_guess, interpolate_guess, seed_guess
 from .nlp import DayNlp, GridSolution
@@ -126,8 +125,18 @@ class DayOptimum:
             "build_s": float(sum(g.build_s for g in self.grids)),
             "status": f.status,
             "success": bool(f.success),
-            "grids": [{"node_s": g.dt, "move_weight": g.move_weight, "n_var": g.n_var, "iterations": g.iterations, "solve_s": g.solve_s,
-                       "status": g.status, "E_end_MJ": float(g.states[-1, STATE.E] / 1e6)} for g in self.grids],
+            "grids": [
+                {
+                    "node_s": g.dt,
+                    "move_weight": g.move_weight,
+                    "n_var": g.n_var,
+                    "iterations": g.iterations,
+                    "solve_s": g.solve_s,
+                    "status": g.status,
+                    "E_end_MJ": float(g.states[-1, STATE.E] / 1e6),
+                }
+                for g in self.grids
+            ],
             "resim_E_end_MJ": None if self.resim is None else self.resim["E_end_MJ"],
             "resim": self.resim,
             "wall_s": self.wall_s,
@@ -136,8 +145,11 @@ class DayOptimum:
 
 def _log(log: Any, sol: GridSolution) -> None:
     if log is not None:
-        log(f"  {sol.dt:4.0f} s nodes, move weight {sol.move_weight:g}: {sol.n_var} variables, built in {sol.build_s:.1f} s, "
-            f"{sol.iterations} iterations in {sol.solve_s:.1f} s, {sol.status}, E_end {sol.states[-1, STATE.E] / 1e6:.3f} MJ")
+        log(
+            f"  {sol.dt:4.0f} s nodes, move weight {sol.move_weight:g}: {sol.n_var} variables, built in "
+            f"{sol.build_s:.1f} s, {sol.iterations} iterations in {sol.solve_s:.1f} s, {sol.status}, E_end "
+            f"{sol.states[-1, STATE.E] / 1e6:.3f} MJ"
+        )
 
 
 def _iso(t: float) -> str:
@@ -146,13 +158,17 @@ def _iso(t: float) -> str:
     return dt.datetime.fromtimestamp(round(t), dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def check_span(params: AircraftParams, x0: np.ndarray, hours: float, grids: Sequence[float]) -> tuple[np.ndarray, list[float]]:
+def check_span(
+    params: AircraftParams, x0: np.ndarray, hours: float, grids: Sequence[float]
+) -> tuple[np.ndarray, list[float]]:
     """The start state (7) and the grid steps, s, checked (:class:`DayOptError` otherwise)."""
     x = np.asarray(x0, dtype=float).reshape(-1)
     if x.shape != (len(STATE),) or not np.all(np.isfinite(x)):
         raise DayOptError(f"the start state must be {len(STATE)} finite numbers ({', '.join(STATE)})")
     if not (0.0 <= x[STATE.E] <= params.battery.capacity * 1.0001):
-        raise DayOptError(f"battery energy {x[STATE.E] / 1e6:.3f} MJ is outside [0, {params.battery.capacity / 1e6:.3f}] MJ")
+        raise DayOptError(
+            f"battery energy {x[STATE.E] / 1e6:.3f} MJ is outside [0, {params.battery.capacity / 1e6:.3f}] MJ"
+        )
     if not (math.isfinite(hours) and 0.0 < hours <= MAX_HOURS):
         raise DayOptError(f"--hours {hours!r} is out of range (0, {MAX_HOURS:g}]")
     gs = [float(g) for g in grids]
@@ -166,12 +182,25 @@ def check_span(params: AircraftParams, x0: np.ndarray, hours: float, grids: Sequ
     return x, gs
 
 
-def optimize_day(params: AircraftParams, station: Station, t0: float, x0: np.ndarray, *, hours: float = 24.0,
-                 transcription: str = "implicit-euler", objective: str = "battery", grids: Sequence[float] = DEFAULT_GRIDS,
-                 u_prev: np.ndarray | None = None, config: NmpcConfig | None = None, move_weight: float = 0.01,
-                 final_move_weight: float | None = FINAL_MOVE_WEIGHT,
-                 guess_kind: str = "state-machine", seed: DaySeed | None = None, ipopt: dict[str, Any] | None = None,
-                 log: Any = None) -> DayOptimum:
+def optimize_day(
+    params: AircraftParams,
+    station: Station,
+    t0: float,
+    x0: np.ndarray,
+    *,
+    hours: float = 24.0,
+    transcription: str = "implicit-euler",
+    objective: str = "battery",
+    grids: Sequence[float] = DEFAULT_GRIDS,
+    u_prev: np.ndarray | None = None,
+    config: NmpcConfig | None = None,
+    move_weight: float = 0.01,
+    final_move_weight: float | None = FINAL_MOVE_WEIGHT,
+    guess_kind: str = "state-machine",
+    seed: DaySeed | None = None,
+    ipopt: dict[str, Any] | None = None,
+    log: Any = None,
+) -> DayOptimum:
     """Maximise the battery (or total) energy at ``t0 + hours`` from state ``x0`` at UNIX ``t0``
     on ``station``, solving on each grid of ``grids`` in turn.  ``u_prev``: the guidance
     controls flown before ``t0`` (None: unknown, the first step's moves are free).  ``seed``:
@@ -215,9 +244,19 @@ def optimize_day(params: AircraftParams, station: Station, t0: float, x0: np.nda
         sols.append(sol)
         _log(log, sol)
         if i == len(gs) - 1 and final_move_weight is not None and final_move_weight < move_weight:
-            sol = nlp.solve(t0, x0, u_prev, sun_nodes, sol.w, first_move_free=free, move_weight=final_move_weight, warm=sol)
+            sol = nlp.solve(
+                t0, x0, u_prev, sun_nodes, sol.w, first_move_free=free, move_weight=final_move_weight, warm=sol
+            )
             sol.build_s = 0.0  # the same NLP
             sols.append(sol)
             _log(log, sol)
-    return DayOptimum(params=params, station=station, transcription=transcription, objective=objective, grids=sols, sun=sun,
-                      u_prev=u_prev, wall_s=time.perf_counter() - tic)
+    return DayOptimum(
+        params=params,
+        station=station,
+        transcription=transcription,
+        objective=objective,
+        grids=sols,
+        sun=sun,
+        u_prev=u_prev,
+        wall_s=time.perf_counter() - tic,
+    )

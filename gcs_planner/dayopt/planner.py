@@ -6,8 +6,8 @@ rest of the run, from the state the loop hands it to the run's end, as one NLP
 NMPC's model, blocks and transcription, here on one grid of :attr:`day_grid_s` nodes); the
 first solve starts from the NMPC flown over the span in memory (by the run's
 :class:`~gcs_planner.dayopt.guess.SeedFlyer`), each later one from the
-previous day solution (and, when that fails, once more from the NMPC).  Every 80 s in between it uplinks the next 15 min of the stored day
-solution, sampled on the planning grid (states linear between the day's nodes, controls held at
+previous day solution (and, when that fails, once more from the NMPC).  Every 80 s in between it uplinks the next 15 min
+of the stored day solution, sampled on the planning grid (states linear between the day's nodes, controls held at
 each 8 s step's midpoint), with node 0 the loop's state: the vehicle's autopilot tracks it like
 any plan, and the hourly re-solve from the measured state takes up what the tracking lost.
 
@@ -23,13 +23,12 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.planners import PlannerOutput
 from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
-
-from gcs_planner.planners import PlannerOutput
 
 from .guess import DaySeed, SeedError, SeedFlyer
 from .optimize import DayOptError, optimize_day
@@ -53,9 +52,20 @@ class DayOptimalPlanner:
     plan_cold = None  # a failed re-solve keeps the stored day solution
     set_iteration_hook = None  # its long day solves are drained by the loop's thread
 
-    def __init__(self, params: AircraftParams, sun: SunTable, *, t_end: float, fly_seed: SeedFlyer,
-                 grid: TimingGrid | None = None, station: Station | None = None, config: Any = None,
-                 replan_s: float | None = None, day_grid_s: float = DAY_GRID_S, log: Any = None) -> None:
+    def __init__(
+        self,
+        params: AircraftParams,
+        sun: SunTable,
+        *,
+        t_end: float,
+        fly_seed: SeedFlyer,
+        grid: TimingGrid | None = None,
+        station: Station | None = None,
+        config: Any = None,
+        replan_s: float | None = None,
+        day_grid_s: float = DAY_GRID_S,
+        log: Any = None,
+    ) -> None:
         self.params, self.sun = params, sun
         self.fly_seed = fly_seed
         self.grid = grid or TimingGrid()
@@ -82,18 +92,34 @@ class DayOptimalPlanner:
 
         def solve(from_nmpc: bool) -> Any:
             if from_nmpc:  # the NMPC flown over the span on the truth, in memory
-                seed = self.fly_seed(self.params, self.station, t0, hours + 0.05, np.asarray(x0, float), self.config.transcription)
+                seed = self.fly_seed(
+                    self.params, self.station, t0, hours + 0.05, np.asarray(x0, float), self.config.transcription
+                )
             else:
                 d = self.day
-                seed = DaySeed(t=d.times, states=d.states, controls=d.controls[:, :3], source="the previous day solution")
-            return optimize_day(self.params, self.station, t0, np.asarray(x0, float), hours=hours, grids=(self.day_grid_s,),
-                                u_prev=u_prev, config=self.config, seed=seed, ipopt=REPLAN_IPOPT,
-                                **({} if from_nmpc else {"final_move_weight": None}))  # re-solves: one solve
+                seed = DaySeed(
+                    t=d.times, states=d.states, controls=d.controls[:, :3], source="the previous day solution"
+                )
+            return optimize_day(
+                self.params,
+                self.station,
+                t0,
+                np.asarray(x0, float),
+                hours=hours,
+                grids=(self.day_grid_s,),
+                u_prev=u_prev,
+                config=self.config,
+                seed=seed,
+                ipopt=REPLAN_IPOPT,
+                **({} if from_nmpc else {"final_move_weight": None}),
+            )  # re-solves: one solve
 
         iterations = 0
         try:
             opt = solve(self.day is None)
-            if not opt.final.success and self.day is not None:  # the previous solution led nowhere: from the NMPC once more
+            if (
+                not opt.final.success and self.day is not None
+            ):  # the previous solution led nowhere: from the NMPC once more
                 iterations = opt.final.iterations
                 opt = solve(True)
         except (DayOptError, SeedError) as exc:
@@ -103,8 +129,10 @@ class DayOptimalPlanner:
         self.n_day_solves += 1
         self.day_solve_s.append(wall)
         if self.log is not None:
-            self.log(f"day-optimal: {f.dt:.0f} s nodes to the run's end, {f.iterations} iterations in {wall:.1f} s, {f.status},"
-                     f" battery at the end {f.states[-1, STATE.E] / 1e6:.2f} MJ")
+            self.log(
+                f"day-optimal: {f.dt:.0f} s nodes to the run's end, {f.iterations} iterations in {wall:.1f} s, "
+                f"{f.status}, battery at the end {f.states[-1, STATE.E] / 1e6:.2f} MJ"
+            )
         self.t_solved = t0  # a failed re-solve is not tried again before the next one is due
         if not f.success:
             return False, f.status, iterations + f.iterations, wall

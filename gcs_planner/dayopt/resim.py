@@ -115,5 +115,12 @@ def resimulate(params: AircraftParams, plan: Trajectory, sun: SunTable, x0: np.n
         xa = xs[:, -1]
     xs_all = np.hstack(xs_parts)
     states = np.vstack([x, xs_all[AUGMENTED.state].T])
-    return Resim(t=np.append(times, plan.t0 + n), states=states, aux=np.hstack(aux_parts).T, h0=params.limits.h_min,
-                 mass_g=params.mass * params.atmosphere.g, wall_s=time.perf_counter() - tic, phase_s=phase)
+    return Resim(
+        t=np.append(times, plan.t0 + n),
+        states=states,
+        aux=np.hstack(aux_parts).T,
+        h0=params.limits.h_min,
+        mass_g=params.mass * params.atmosphere.g,
+        wall_s=time.perf_counter() - tic,
+        phase_s=phase,
+    )

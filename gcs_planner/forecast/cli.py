@@ -46,11 +46,20 @@ _NEXT_KEY = re.compile(r",\s*(?=[A-Za-z_][\w.]*\s*=)")
 class ForecastStart:
     """Where a forecast starts: UNIX ``t``, the state (7,), the aircraft and the station."""
 
-    def __init__(self, t: float, state: np.ndarray | None, params: AircraftParams, station: Station, source: str,
-                 planner: str | None = None, wind: str | None = None) -> None:
+    def __init__(
+        self,
+        t: float,
+        state: np.ndarray | None,
+        params: AircraftParams,
+        station: Station,
+        source: str,
+        planner: str | None = None,
+        wind: str | None = None,
+    ) -> None:
         """``state`` None: the dawn state (Table 10) of whichever aircraft variant is flown;
         ``planner`` the planner that flies the aircraft (a recording's), None: the NMPC;
-        ``wind`` the wind the aircraft flies in (a recording's, :func:`sitl_aircraft.wind.parse_wind`'s text), None: calm."""
+        ``wind`` the wind the aircraft flies in (a recording's, :func:`sitl_aircraft.wind.parse_wind`'s text), None:
+        calm."""
         self.t, self.params, self.station, self.source = float(t), params, station, source
         self.planner = planner
         self.wind = wind
@@ -77,8 +86,9 @@ def parse_variant(text: str) -> dict[str, Any]:
     return out
 
 
-def start_from_recording(path: Path, at_h: float | None, aircraft: str | None = None,
-                         radius: float | None = None) -> ForecastStart:
+def start_from_recording(
+    path: Path, at_h: float | None, aircraft: str | None = None, radius: float | None = None
+) -> ForecastStart:
     """The recorded state ``at_h`` hours after the recording's first state (the last one if
     None), with the recording's vehicle aircraft and station.
 
@@ -144,8 +154,12 @@ def start_from_recording(path: Path, at_h: float | None, aircraft: str | None = 
         """One line on stderr before a large file is read whole."""
         if size > 16 * 2**20 and not noted:
             noted.append(True)
-            print(f"forecast: {path} has no index (truncated, or still being written): reading all "
-                  f"{size / 2**20:.0f} MB of it", file=sys.stderr, flush=True)
+            print(
+                f"forecast: {path} has no index (truncated, or still being written): reading all "
+                f"{size / 2**20:.0f} MB of it",
+                file=sys.stderr,
+                flush=True,
+            )
 
     try:
         with open(path, "rb") as f:  # no MCAP magic at the end: no summary, opening it reads it whole
@@ -226,7 +240,9 @@ def start_from_recording(path: Path, at_h: float | None, aircraft: str | None = 
                 k = t.size - 1
             else:
                 if not (math.isfinite(at_h) and 0.0 <= at_h <= (t[-1] - t[0]) / 3600.0 + 1e-9):
-                    raise ForecastError(f"--at {at_h!r} h is outside the recording (0 to {(t[-1] - t[0]) / 3600.0:.3f} h)") from None
+                    raise ForecastError(
+                        f"--at {at_h!r} h is outside the recording (0 to {(t[-1] - t[0]) / 3600.0:.3f} h)"
+                    ) from None
                 k = min(int(np.searchsorted(t, t[0] + at_h * 3600.0 - 1e-6)), t.size - 1)
             pick = states[int(order[k])]
     except RecordingError as exc:
@@ -234,8 +250,10 @@ def start_from_recording(path: Path, at_h: float | None, aircraft: str | None = 
     if is_import(config):
         assert config is not None
         if aircraft is None:
-            raise ForecastError(f"{given}: an autopilot's log names no aircraft for the forecast's model: give "
-                                "--aircraft NAME|FILE (its site is moved to the log's home)")
+            raise ForecastError(
+                f"{given}: an autopilot's log names no aircraft for the forecast's model: give "
+                "--aircraft NAME|FILE (its site is moved to the log's home)"
+            )
         params, station = aircraft_for_import(config, aircraft, radius, str(given))
         t_k, x = pick
         note = ""
@@ -247,14 +265,23 @@ def start_from_recording(path: Path, at_h: float | None, aircraft: str | None = 
                 x[STATE.E], note = got[0], f"; {got[1]}"
         missing = [n for n, v in zip(STATE, x) if not math.isfinite(v)]
         if missing:
-            why = {"E": "the log has no battery energy (no pack capacity parameter, no voltage and consumed charge)",
-                   "gamma": "the flight-path angle is undefined at rest", "V": "no airspeed in the log"}
-            raise ForecastError(f"{given} at {(t_k - t0) / 3600.0:.3f} h: no {', '.join(missing)} in the state: "
-                                + "; ".join(why.get(n, "absent in the log") for n in missing))
-        return ForecastStart(t_k, x, params, station, f"{given} at {(t_k - t0) / 3600.0:.3f} h (aircraft {params.name}{note})")
+            why = {
+                "E": "the log has no battery energy (no pack capacity parameter, no voltage and consumed charge)",
+                "gamma": "the flight-path angle is undefined at rest",
+                "V": "no airspeed in the log",
+            }
+            raise ForecastError(
+                f"{given} at {(t_k - t0) / 3600.0:.3f} h: no {', '.join(missing)} in the state: "
+                + "; ".join(why.get(n, "absent in the log") for n in missing)
+            )
+        return ForecastStart(
+            t_k, x, params, station, f"{given} at {(t_k - t0) / 3600.0:.3f} h (aircraft {params.name}{note})"
+        )
     if aircraft is not None or radius is not None:
-        raise ConfigError("--from uses the recording's aircraft, site and station; change them with --set "
-                          "(--aircraft and --radius are for an autopilot's log)")
+        raise ConfigError(
+            "--from uses the recording's aircraft, site and station; change them with --set "
+            "(--aircraft and --radius are for an autopilot's log)"
+        )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AssumedConfigWarning)  # no full /config: refused below
         try:
@@ -267,8 +294,15 @@ def start_from_recording(path: Path, at_h: float | None, aircraft: str | None = 
     vc = rc.vehicle_config
     # the truth's wind field as recorded (a rehearsal's vehicle), else the one the ground station knew (fly --wind)
     wind = str(vc.disturbances.wind) if vc is not None else (rc.rehearsal or {}).get("wind")
-    return ForecastStart(t_k, x, rc.vehicle_params, Station(*rc.station_radii()), f"{path} at {(t_k - t0) / 3600.0:.3f} h",
-                         planner=str(config.get("planner") or "") or None, wind=wind)
+    return ForecastStart(
+        t_k,
+        x,
+        rc.vehicle_params,
+        Station(*rc.station_radii()),
+        f"{path} at {(t_k - t0) / 3600.0:.3f} h",
+        planner=str(config.get("planner") or "") or None,
+        wind=wind,
+    )
 
 
 def start_from_file(path: Path, params: AircraftParams, station: Station) -> ForecastStart:
@@ -296,11 +330,15 @@ def start_from_file(path: Path, params: AircraftParams, station: Station) -> For
         x.append(float(v))
     for name, v, lo, hi, unit in state_ranges(params, station, x):
         if not (lo <= v <= hi):
-            raise ForecastError(f"{path}: {name} = {v:g} {unit} is outside [{lo:.6g}, {hi:.6g}] {unit} of aircraft {params.name}")
+            raise ForecastError(
+                f"{path}: {name} = {v:g} {unit} is outside [{lo:.6g}, {hi:.6g}] {unit} of aircraft {params.name}"
+            )
     return ForecastStart(t, np.array(x), params, station, str(path))
 
 
-def state_ranges(params: AircraftParams, station: Station, x: list[float]) -> list[tuple[str, float, float, float, str]]:
+def state_ranges(
+    params: AircraftParams, station: Station, x: list[float]
+) -> list[tuple[str, float, float, float, str]]:
     """(field, value, lo, hi, unit) of the state ``x`` a forecast starts from: the envelope the
     ground station accepts telemetry in (docs/design.md, "Errors": altitude 0 .. h_max + 2 km
     (below h_min: an empty battery glides), airspeed 1-150 m/s, |gamma| <= gamma_max + 30 deg,
@@ -308,10 +346,15 @@ def state_ranges(params: AircraftParams, station: Station, x: list[float]) -> li
     from gcs_planner.link import StateEnvelope
 
     env = StateEnvelope.of(params, station.radius_hard)
-    return [("h", x[STATE.h], 0.0, env.h_hi, "m"), ("V", x[STATE.V], env.v_min, env.v_max, "m/s"),
-            ("gamma", x[STATE.gamma], -env.gamma_max, env.gamma_max, "rad"), ("x", x[STATE.x], -env.r_max, env.r_max, "m"),
-            ("y", x[STATE.y], -env.r_max, env.r_max, "m"), ("psi", x[STATE.psi], -4 * math.pi, 4 * math.pi, "rad"),
-            ("E", x[STATE.E], 0.0, params.battery.capacity * 1.0001, "J")]
+    return [
+        ("h", x[STATE.h], 0.0, env.h_hi, "m"),
+        ("V", x[STATE.V], env.v_min, env.v_max, "m/s"),
+        ("gamma", x[STATE.gamma], -env.gamma_max, env.gamma_max, "rad"),
+        ("x", x[STATE.x], -env.r_max, env.r_max, "m"),
+        ("y", x[STATE.y], -env.r_max, env.r_max, "m"),
+        ("psi", x[STATE.psi], -4 * math.pi, 4 * math.pi, "rad"),
+        ("E", x[STATE.E], 0.0, params.battery.capacity * 1.0001, "J"),
+    ]
 
 
 def _start_from_link(url: str, params: AircraftParams, station: Station, timeout_s: float) -> ForecastStart:
@@ -332,7 +375,9 @@ def _resolve_start(args: argparse.Namespace) -> ForecastStart:
 
     if args.log is not None:
         if args.site is not None:
-            raise ConfigError("--from uses the recording's site (an autopilot's log: its home); change the rest with --set")
+            raise ConfigError(
+                "--from uses the recording's site (an autopilot's log: its home); change the rest with --set"
+            )
         return start_from_recording(args.log, args.at, args.aircraft, args.radius)
     if args.at is not None:
         raise ConfigError("--at needs --from LOG.mcap")
@@ -365,12 +410,29 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
         if station_over:
             bad = set(station_over) - {"station.radius", "station.radius_hard"}
             if bad:
-                raise ConfigError(f"unknown mission value {sorted(bad)[0]!r}; mission values: station.radius, station.radius_hard")
-            station = Station(float(station_over.get("station.radius", station.radius)),
-                              float(station_over.get("station.radius_hard", max(station.radius_hard, station_over.get("station.radius", 0.0)))))
+                raise ConfigError(
+                    f"unknown mission value {sorted(bad)[0]!r}; mission values: station.radius, station.radius_hard"
+                )
+            station = Station(
+                float(station_over.get("station.radius", station.radius)),
+                float(
+                    station_over.get(
+                        "station.radius_hard", max(station.radius_hard, station_over.get("station.radius", 0.0))
+                    )
+                ),
+            )
         wind = _wind_field(wind_text, p, start.t, args.hours)
-        f = forecast(p, station, start.t, start.state_for(p), planner=args.planner, hours=args.hours, reserve_soc=args.reserve_soc,
-                     fly_loop=args.fly_loop, wind=wind)
+        f = forecast(
+            p,
+            station,
+            start.t,
+            start.state_for(p),
+            planner=args.planner,
+            hours=args.hours,
+            reserve_soc=args.reserve_soc,
+            fly_loop=args.fly_loop,
+            wind=wind,
+        )
         f.overrides = over
         f.label = ", ".join(f"{k}={v}" for k, v in over.items()) or "as configured"
         results.append(f)
@@ -383,26 +445,43 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
         out = {**summaries[0], "source": start.source, "figure": str(figure) if figure else None, "variants": summaries}
         print(json.dumps(out, allow_nan=False))
         return 0
-    span = f"through the night to {summaries[0]['t_night_end_utc'] or summaries[0]['t_end_utc']}" + (f", at least {args.hours:g} h" if args.hours else "")
-    print(f"Forecast from {start.source} ({summaries[0]['t_start_utc']}), {args.planner}, {span}, "
-          f"reserve {100 * args.reserve_soc:g} % of capacity")
+    span = f"through the night to {summaries[0]['t_night_end_utc'] or summaries[0]['t_end_utc']}" + (
+        f", at least {args.hours:g} h" if args.hours else ""
+    )
+    print(
+        f"Forecast from {start.source} ({summaries[0]['t_start_utc']}), {args.planner}, {span}, "
+        f"reserve {100 * args.reserve_soc:g} % of capacity"
+    )
     for s in summaries:
         print(f"  {s['label']}:")
         verdict = "survives" if s["survives"] else "DOES NOT SURVIVE"
         if s["t_empty_utc"] is not None:
-            low = f"the battery runs empty at {s['t_empty_utc']}, {s['reserve_MJ'] - s['margin_MJ']:.2f} MJ missing at {s['t_min_utc']}"
+            low = (
+                f"the battery runs empty at {s['t_empty_utc']}, {s['reserve_MJ'] - s['margin_MJ']:.2f} MJ "
+                f"missing at {s['t_min_utc']}"
+            )
         else:
             low = f"lowest battery {s['E_min_MJ']:.2f} MJ at {s['t_min_utc']}"
         print(f"    {verdict}: {low}, margin {s['margin_MJ']:+.2f} MJ")
-        print(f"    battery at the end {s['E_end_MJ']:.2f} MJ ({s['t_end_utc']}), at sunset "
-              + (f"{s['E_sunset_MJ']:.2f} MJ ({s['t_sunset_utc']})" if s["E_sunset_MJ"] is not None else "-")
-              + f", full {s['t_full_utc'] or 'never'}")
+        print(
+            f"    battery at the end {s['E_end_MJ']:.2f} MJ ({s['t_end_utc']}), at sunset "
+            + (f"{s['E_sunset_MJ']:.2f} MJ ({s['t_sunset_utc']})" if s["E_sunset_MJ"] is not None else "-")
+            + f", full {s['t_full_utc'] or 'never'}"
+        )
         if not s["station_held"]:
-            print(f"    STATION LOST to the wind ({s['wind']}) from {s['t_station_lost_utc']}: {s['station_lost_reason']}")
+            print(
+                f"    STATION LOST to the wind ({s['wind']}) from {s['t_station_lost_utc']}: {s['station_lost_reason']}"
+            )
         elif s["wind"] != "calm":
-            print(f"    station held in the wind ({s['wind']})" + (f" at some allowed altitude, not at all the altitudes "
-                                                                    f"flown here: they drift up to {s['drift_max_m'] / 1e3:.1f} km"
-                                                                    if s["drift_max_m"] > 0.0 else ""))
+            print(
+                f"    station held in the wind ({s['wind']})"
+                + (
+                    f" at some allowed altitude, not at all the altitudes "
+                    f"flown here: they drift up to {s['drift_max_m'] / 1e3:.1f} km"
+                    if s["drift_max_m"] > 0.0
+                    else ""
+                )
+            )
         print(f"    computed in {s['wall_s']:.2f} s")
     if figure is not None:
         print(f"  figure {figure}")
@@ -419,41 +498,114 @@ def _wind_field(text: str | None, params: AircraftParams, t0: float, hours: floa
     return parse_wind(text, site=params.site, t_start=t0, t_end=t0 + (max(hours, 0.0) + 48.0) * 3600.0)
 
 
-def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser], *,
-            fly_loop: LoopFlyer) -> None:
+def add_cli(
+    add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser], *, fly_loop: LoopFlyer
+) -> None:
     """Register ``forecast``; it raises ConfigError / ForecastError on bad input.  ``fly_loop``
     flies ``--planner nmpc-loop`` (the NMPC in its loop)."""
     sp = add("forecast", _cmd_forecast, "Forecast the battery through the coming night from a state, with what-ifs")
     sp.set_defaults(fly_loop=fly_loop)
     src = sp.add_mutually_exclusive_group()
-    src.add_argument("--from", dest="log", type=Path, default=None, metavar="LOG.mcap",
-                     help="start from a recorded state (also an autopilot's tlog, DataFlash .BIN/.log or PX4 .ulg, with --aircraft)")
-    src.add_argument("--connect", default=None, metavar="URL", help="start from a live vehicle's latest state (pymavlink URL, e.g. udpin:127.0.0.1:14550)")
-    src.add_argument("--state", type=Path, default=None, metavar="FILE.json", help="start from a state file (t_utc, x, y, h, V, gamma, psi, E in SI)")
-    src.add_argument("--season", choices=list(SEASONS), default=None, help="start at this season's published dawn in the dawn state (the default: winter)")
-    src.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="start at this date's dawn (geometric sunrise at the site) in the dawn state")
+    src.add_argument(
+        "--from",
+        dest="log",
+        type=Path,
+        default=None,
+        metavar="LOG.mcap",
+        help="start from a recorded state (also an autopilot's tlog, DataFlash .BIN/.log or PX4 .ulg, with --aircraft)",
+    )
+    src.add_argument(
+        "--connect",
+        default=None,
+        metavar="URL",
+        help="start from a live vehicle's latest state (pymavlink URL, e.g. udpin:127.0.0.1:14550)",
+    )
+    src.add_argument(
+        "--state",
+        type=Path,
+        default=None,
+        metavar="FILE.json",
+        help="start from a state file (t_utc, x, y, h, V, gamma, psi, E in SI)",
+    )
+    src.add_argument(
+        "--season",
+        choices=list(SEASONS),
+        default=None,
+        help="start at this season's published dawn in the dawn state (the default: winter)",
+    )
+    src.add_argument(
+        "--date",
+        default=None,
+        metavar="YYYY-MM-DD",
+        help="start at this date's dawn (geometric sunrise at the site) in the dawn state",
+    )
     src.add_argument("--start", default=None, metavar="ISO8601", help="start at this exact time in the dawn state")
-    sp.add_argument("--at", type=bounded(0.0, 1e4, "--at"), default=None, metavar="HOURS", help="with --from: the state this long after the recording's first (default: its last)")
-    sp.add_argument("--planner", choices=list(PLANNERS), default=None,
-                    help="strategy flown (default: the planner that flies it: a recording's, else the NMPC, as its day model "
-                         "in under a second; nmpc-loop flies the NMPC itself, minutes)")
-    sp.add_argument("--hours", type=bounded(0.0, MAX_FORECAST_H, "--hours"), default=0.0,
-                    help="fly at least this long, h (default 0: through the coming night to the morning's lowest battery, "
-                         "which every forecast covers)")
-    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]",
-                    help="a what-if variant: aircraft values by dotted name (battery.specific_energy_Wh_per_kg=250, "
-                         "propulsion.payload_power=400, panel.efficiency_scale=0.9, solar.irradiance_scale=0.8) or "
-                         "station.radius; repeat for several variants on one figure")
-    sp.add_argument("--reserve-soc", type=bounded(0.0, 0.99, "--reserve-soc"), default=0.0, metavar="F",
-                    help="reserve as a fraction of capacity; survives = never below it (default 0)")
-    sp.add_argument("--aircraft", default=None, help="aircraft preset or TOML file (default martin2018; --from uses the recording's, "
-                    "and needs it for an autopilot's log: tlog, DataFlash .BIN/.log, PX4 .ulg)")
-    sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)")
-    sp.add_argument("--radius", type=bounded(10.0, 1e6, "--radius"), default=None, metavar="M", help="station radius, m (default: the aircraft's)")
-    sp.add_argument("--timeout", type=bounded(0.1, 600.0, "--timeout"), default=10.0, help="with --connect: seconds to wait for a state (default 10)")
-    sp.add_argument("--wind", default=None, metavar="FIELD",
-                    help="the wind flown: calm, SPEED@FROM_DEG (15@270: 15 m/s from the west), climatology[:P] (the built-in "
-                         "climatology at the site and dates, speed percentile P, default 50) or FILE.csv "
-                         "(altitude_m,speed_mps,from_deg[,time_utc]); default: a recording's own wind, else calm")
+    sp.add_argument(
+        "--at",
+        type=bounded(0.0, 1e4, "--at"),
+        default=None,
+        metavar="HOURS",
+        help="with --from: the state this long after the recording's first (default: its last)",
+    )
+    sp.add_argument(
+        "--planner",
+        choices=list(PLANNERS),
+        default=None,
+        help="strategy flown (default: the planner that flies it: a recording's, else the NMPC, as its day model "
+        "in under a second; nmpc-loop flies the NMPC itself, minutes)",
+    )
+    sp.add_argument(
+        "--hours",
+        type=bounded(0.0, MAX_FORECAST_H, "--hours"),
+        default=0.0,
+        help="fly at least this long, h (default 0: through the coming night to the morning's lowest battery, "
+        "which every forecast covers)",
+    )
+    sp.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE[,KEY=VALUE]",
+        help="a what-if variant: aircraft values by dotted name (battery.specific_energy_Wh_per_kg=250, "
+        "propulsion.payload_power=400, panel.efficiency_scale=0.9, solar.irradiance_scale=0.8) or "
+        "station.radius; repeat for several variants on one figure",
+    )
+    sp.add_argument(
+        "--reserve-soc",
+        type=bounded(0.0, 0.99, "--reserve-soc"),
+        default=0.0,
+        metavar="F",
+        help="reserve as a fraction of capacity; survives = never below it (default 0)",
+    )
+    sp.add_argument(
+        "--aircraft",
+        default=None,
+        help="aircraft preset or TOML file (default martin2018; --from uses the recording's, "
+        "and needs it for an autopilot's log: tlog, DataFlash .BIN/.log, PX4 .ulg)",
+    )
+    sp.add_argument(
+        "--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)"
+    )
+    sp.add_argument(
+        "--radius",
+        type=bounded(10.0, 1e6, "--radius"),
+        default=None,
+        metavar="M",
+        help="station radius, m (default: the aircraft's)",
+    )
+    sp.add_argument(
+        "--timeout",
+        type=bounded(0.1, 600.0, "--timeout"),
+        default=10.0,
+        help="with --connect: seconds to wait for a state (default 10)",
+    )
+    sp.add_argument(
+        "--wind",
+        default=None,
+        metavar="FIELD",
+        help="the wind flown: calm, SPEED@FROM_DEG (15@270: 15 m/s from the west), climatology[:P] (the built-in "
+        "climatology at the site and dates, speed percentile P, default 50) or FILE.csv "
+        "(altitude_m,speed_mps,from_deg[,time_utc]); default: a recording's own wind, else calm",
+    )
     sp.add_argument("--out", type=Path, default=None, metavar="DIR", help="write the figure (PNG) here")
     sp.add_argument("--json", action="store_true", help="print one JSON object")

@@ -78,6 +78,7 @@ def _offset_name(off: float) -> str:
 
 # -- label placement ----------------------------------------------------------------------------
 
+
 def _point_candidates() -> list[tuple[float, float]]:
     """Offsets (points) of a label from its marker, nearest first."""
     out = []
@@ -113,8 +114,9 @@ def _place(fig: Any, items: Sequence[tuple[Any, Any, list[tuple[float, float]]]]
             ann.set_horizontalalignment("left" if dx > 0 else "right")
             ann.set_verticalalignment("bottom" if dy > 0 else "top")
             bb = ann.get_window_extent(renderer).padded(_GAP_PX)
-            out = (max(inside.x0 - bb.x0, 0) + max(bb.x1 - inside.x1, 0)) * bb.height \
-                + (max(inside.y0 - bb.y0, 0) + max(bb.y1 - inside.y1, 0)) * bb.width
+            out = (max(inside.x0 - bb.x0, 0) + max(bb.x1 - inside.x1, 0)) * bb.height + (
+                max(inside.y0 - bb.y0, 0) + max(bb.y1 - inside.y1, 0)
+            ) * bb.width
             cost = out + sum(_overlap(bb, p) for p in placed)
             if cost < best_cost:
                 best, best_cost = (dx, dy), cost
@@ -134,6 +136,7 @@ def event_labels(fig: Any) -> list[Any]:
 
 
 # -- the figure ---------------------------------------------------------------------------------
+
 
 def draw_forecast(forecasts: Sequence[Forecast], title: str = "") -> Any:
     """The figure (a matplotlib Figure on an Agg canvas, layout final, labels placed) of one
@@ -172,8 +175,14 @@ def draw_forecast(forecasts: Sequence[Forecast], title: str = "") -> Any:
         lw = 2.2 if i == 0 else 1.5
         verdict = "survives" if s["survives"] else "DOES NOT SURVIVE"
         extra = f", empty {_hhmm(_unix(s['t_empty_utc']), off)}" if s["t_empty_utc"] else ""
-        line, = ax_e.plot(x, e_mj, lw=lw, color=colour, gid=f"E:{name}",
-                          label=f"{name} ({cap / 1e6:.1f} MJ pack): {verdict}, margin {s['margin_MJ']:+.1f} MJ{extra}")
+        (line,) = ax_e.plot(
+            x,
+            e_mj,
+            lw=lw,
+            color=colour,
+            gid=f"E:{name}",
+            label=f"{name} ({cap / 1e6:.1f} MJ pack): {verdict}, margin {s['margin_MJ']:+.1f} MJ{extra}",
+        )
         handles.append(line)
         ax_s.plot(x, 100.0 * f.E / cap, lw=lw, color=colour, gid=f"soc:{name}")
         ax_h.plot(x, f.h / 1e3, lw=lw, color=colour, gid=f"h:{name}")
@@ -205,7 +214,9 @@ def draw_forecast(forecasts: Sequence[Forecast], title: str = "") -> Any:
         ax.axhline(0.0, color="k", lw=0.7)
     ax_s.axhline(100.0, color="0.4", lw=0.7, ls=":")
     top = max(f.capacity for f in forecasts) / 1e6
-    ax_e.set_ylim(min(ax_e.get_ylim()[0], e_low * 1.08 if e_low < 0 else -2.0), top * 1.12)  # headroom: the sun's labels
+    ax_e.set_ylim(
+        min(ax_e.get_ylim()[0], e_low * 1.08 if e_low < 0 else -2.0), top * 1.12
+    )  # headroom: the sun's labels
     soc_min = min(min(100.0 * float(np.min(f.E)) / f.capacity for f in forecasts), 0.0)
     ax_s.set_ylim(soc_min * 1.08 - 3.0, 110.0)
 
@@ -218,9 +229,18 @@ def draw_forecast(forecasts: Sequence[Forecast], title: str = "") -> Any:
                 ax.axvline(xs, color="0.35", lw=0.9, ls="-." if kind == "sunset" else ":", zorder=1)
             if n_sun >= 2:  # lines for all; clock times for the first two (they change by minutes a day)
                 continue
-            ann = ax_e.annotate(f"{kind} {_hhmm(t, off)}", (xs, 1.0), xycoords=("data", "axes fraction"),
-                                textcoords="offset points", annotation_clip=False, xytext=(3, -3), fontsize=8, color="0.2", gid=f"event:{kind}:",
-                                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
+            ann = ax_e.annotate(
+                f"{kind} {_hhmm(t, off)}",
+                (xs, 1.0),
+                xycoords=("data", "axes fraction"),
+                textcoords="offset points",
+                annotation_clip=False,
+                xytext=(3, -3),
+                fontsize=8,
+                color="0.2",
+                gid=f"event:{kind}:",
+                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85),
+            )
             labels.append((ann, ax_e, _top_candidates()))
     if suns or rises:
         handles.append(Line2D([], [], color="0.35", lw=0.9, ls="-.", label="sunset"))
@@ -233,17 +253,46 @@ def draw_forecast(forecasts: Sequence[Forecast], title: str = "") -> Any:
         handles.append(Line2D([], [], color="0.3", ls="--", lw=0.9, label="reserve (each variant's colour)"))
 
     if e_low < 0.0:
-        ann = ax_e.annotate("energy missing (battery empty)", (0.0, 0.0), xycoords=("axes fraction", "data"),
-                            textcoords="offset points", annotation_clip=False, xytext=(4, -4), fontsize=8, color="#a3281e", gid="event:missing:",
-                            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
+        ann = ax_e.annotate(
+            "energy missing (battery empty)",
+            (0.0, 0.0),
+            xycoords=("axes fraction", "data"),
+            textcoords="offset points",
+            annotation_clip=False,
+            xytext=(4, -4),
+            fontsize=8,
+            color="#a3281e",
+            gid="event:missing:",
+            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85),
+        )
         labels.insert(0, (ann, ax_e, [(4, -4 - 12 * k) for k in range(8)]))
     order = {"lowest": 0, "empty": 1, "full": 2}
     for kind, name, xm, ym, colour, text, marker in sorted(marks, key=lambda m: order[m[0]]):
-        ax_e.plot([xm], [ym], marker=marker, ms=7, color=colour, mec="k", mew=0.6, ls="none", zorder=5,
-                  gid=f"marker:{kind}:{name}", clip_on=False)
-        ann = ax_e.annotate(text, (xm, ym), textcoords="offset points", annotation_clip=False, xytext=(6, 9), fontsize=8, color=colour,
-                            gid=f"event:{kind}:{name}", arrowprops=dict(arrowstyle="-", lw=0.6, color=colour, shrinkA=0, shrinkB=3),
-                            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85))
+        ax_e.plot(
+            [xm],
+            [ym],
+            marker=marker,
+            ms=7,
+            color=colour,
+            mec="k",
+            mew=0.6,
+            ls="none",
+            zorder=5,
+            gid=f"marker:{kind}:{name}",
+            clip_on=False,
+        )
+        ann = ax_e.annotate(
+            text,
+            (xm, ym),
+            textcoords="offset points",
+            annotation_clip=False,
+            xytext=(6, 9),
+            fontsize=8,
+            color=colour,
+            gid=f"event:{kind}:{name}",
+            arrowprops=dict(arrowstyle="-", lw=0.6, color=colour, shrinkA=0, shrinkB=3),
+            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.85),
+        )
         labels.append((ann, ax_e, _point_candidates()))
     for ann, _, _ in labels:
         ann.set_in_layout(False)

@@ -17,18 +17,24 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.child_process import background_worker
 from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams
-
-from gcs_planner.child_process import background_worker
 
 __all__ = ["LoopForecaster"]
 
 log = logging.getLogger("gcs_planner.forecast")
 
 
-def _forecast_job(params: AircraftParams, station: Station, planner: str, t: float, state: np.ndarray, reserve_soc: float,
-                  wind: Any = None) -> dict[str, Any]:
+def _forecast_job(
+    params: AircraftParams,
+    station: Station,
+    planner: str,
+    t: float,
+    state: np.ndarray,
+    reserve_soc: float,
+    wind: Any = None,
+) -> dict[str, Any]:
     """One forecast through the coming night in the worker (module level: it is pickled by name)."""
     from .model import forecast
 
@@ -42,9 +48,21 @@ class LoopForecaster:
     ``gcs-planner forecast`` does from the same state, in the wind the planner knows (``wind``,
     a :class:`sitl_aircraft.wind.WindField`; None: calm)."""
 
-    def __init__(self, params: AircraftParams, station: Station, period_s: float = 600.0, reserve_soc: float = 0.0,
-                 planner: str = "nmpc", wind: Any = None) -> None:
-        self.params, self.station, self.period_s, self.reserve_soc = params, station, float(period_s), float(reserve_soc)
+    def __init__(
+        self,
+        params: AircraftParams,
+        station: Station,
+        period_s: float = 600.0,
+        reserve_soc: float = 0.0,
+        planner: str = "nmpc",
+        wind: Any = None,
+    ) -> None:
+        self.params, self.station, self.period_s, self.reserve_soc = (
+            params,
+            station,
+            float(period_s),
+            float(reserve_soc),
+        )
         self.planner = planner
         self.wind = None if wind is None or wind.calm else wind
         self._pool: cf.ProcessPoolExecutor | None = None
@@ -70,11 +88,23 @@ class LoopForecaster:
         k = math.floor((t - self._t_first) / self.period_s + 1e-9) + 1
         self._next_t = self._t_first + k * self.period_s
         if self._pool is None:
-            self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                                initializer=background_worker, initargs=(os.getpid(),))  # a killed ground station leaves no worker; it gives way to the solver
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=1,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=background_worker,
+                initargs=(os.getpid(),),
+            )  # a killed ground station leaves no worker; it gives way to the solver
         try:
-            fut = self._pool.submit(_forecast_job, self.params, self.station, self.planner, float(t), np.asarray(state, dtype=float), self.reserve_soc,
-                                     self.wind)
+            fut = self._pool.submit(
+                _forecast_job,
+                self.params,
+                self.station,
+                self.planner,
+                float(t),
+                np.asarray(state, dtype=float),
+                self.reserve_soc,
+                self.wind,
+            )
         except (cf.process.BrokenProcessPool, RuntimeError) as exc:
             self._failed(f"the forecast worker is gone ({exc})")
             return
@@ -92,7 +122,11 @@ class LoopForecaster:
             t, fut = self._pending.pop(0)
             try:
                 out.append((t, fut.result(timeout=60.0)))
-            except (ValueError, cf.TimeoutError, cf.process.BrokenProcessPool) as exc:  # a state it cannot take, a dead worker
+            except (
+                ValueError,
+                cf.TimeoutError,
+                cf.process.BrokenProcessPool,
+            ) as exc:  # a state it cannot take, a dead worker
                 self._failed(f"no forecast from t = {t:.0f}: {exc}")
             except Exception:  # a bug in the forecast: say so with the traceback; the run goes on
                 log.exception("bug in the forecast from t = %.0f", t)

@@ -29,19 +29,28 @@ from typing import Any, Protocol, Sequence
 
 import numpy as np
 
+from gcs_planner.errors import InputError
+from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG
+from gcs_planner.planners.stages import StageRule, infer_stage
 from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams, ConfigError, Site
 from sitl_aircraft.sun import SunTable
 
-from gcs_planner.errors import InputError
-from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG
-from gcs_planner.planners.stages import StageRule, infer_stage
-
 from .steady import STEADY_DT_S, SteadyFlyer
 
-__all__ = ["Forecast", "ForecastError", "forecast", "forecast_many", "night_window", "planner_of_run", "PLANNERS",
-           "iso_utc", "LoopFlyer", "MAX_FORECAST_H"]
+__all__ = [
+    "Forecast",
+    "ForecastError",
+    "forecast",
+    "forecast_many",
+    "night_window",
+    "planner_of_run",
+    "PLANNERS",
+    "iso_utc",
+    "LoopFlyer",
+    "MAX_FORECAST_H",
+]
 
 PLANNERS = ("nmpc", "state-machine", "orbit", "nmpc-loop")
 #: Planners flown as steady orbits (the rest fly the loop).
@@ -65,8 +74,15 @@ class LoopFlyer(Protocol):
     NMPC configuration ``nmpc_config`` (None: the defaults).  Returns the 1 s truth: times
     (UNIX s, (n+1,)) and states ((n+1, 7), :data:`sitl_aircraft.layout.STATE`)."""
 
-    def __call__(self, params: AircraftParams, station: Station, t0: float, state: np.ndarray, hours: float,
-                 nmpc_config: Any = None) -> tuple[np.ndarray, np.ndarray]: ...
+    def __call__(
+        self,
+        params: AircraftParams,
+        station: Station,
+        t0: float,
+        state: np.ndarray,
+        hours: float,
+        nmpc_config: Any = None,
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 def iso_utc(t: float | None) -> str | None:
@@ -157,7 +173,10 @@ def _check(params: AircraftParams, state: np.ndarray, hours: float, reserve_soc:
     if x.shape != (len(STATE),) or not np.all(np.isfinite(x)):
         raise ForecastError(f"the start state must be {len(STATE)} finite numbers ({', '.join(STATE)}), got {state!r}")
     if not (0.0 <= x[STATE.E] <= params.battery.capacity * 1.0001):
-        raise ForecastError(f"battery energy {x[STATE.E] / 1e6:.3f} MJ is outside [0, {params.battery.capacity / 1e6:.3f}] MJ of this aircraft")
+        raise ForecastError(
+            f"battery energy {x[STATE.E] / 1e6:.3f} MJ is outside [0, "
+            f"{params.battery.capacity / 1e6:.3f}] MJ of this aircraft"
+        )
     if not (0.0 <= hours <= MAX_FORECAST_H):
         raise ForecastError(f"forecast hours = {hours!r} is out of range [0, {MAX_FORECAST_H:g}] h")
     if not (0.0 <= reserve_soc < 1.0):
@@ -218,11 +237,21 @@ def planner_of_run(planner: str | None) -> str:
     return planner if planner in ("orbit", "state-machine") else "nmpc"
 
 
-def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float], states: Sequence[np.ndarray], *,
-                  planner: str = "nmpc", hours: float = 0.0, reserve_soc: float = 0.0,
-                  climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG), dt: float = STEADY_DT_S,
-                  sites: Sequence[Any] | None = None, fly_loop: LoopFlyer | None = None,
-                  winds: Sequence[Any] | None = None) -> list[Forecast]:
+def forecast_many(
+    params: AircraftParams,
+    station: Station,
+    t0: Sequence[float],
+    states: Sequence[np.ndarray],
+    *,
+    planner: str = "nmpc",
+    hours: float = 0.0,
+    reserve_soc: float = 0.0,
+    climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
+    dt: float = STEADY_DT_S,
+    sites: Sequence[Any] | None = None,
+    fly_loop: LoopFlyer | None = None,
+    winds: Sequence[Any] | None = None,
+) -> list[Forecast]:
     """Forecasts of one aircraft from many starts (UNIX ``t0``, states (7,)), in one vectorised
     steady-orbit run, each through its coming night and at least ``hours``; ``sites`` gives
     each case its own site (default: the aircraft's), ``winds`` its own wind field
@@ -230,8 +259,20 @@ def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float],
     flies ``nmpc-loop``."""
     tic = time.perf_counter()
     if planner not in STEADY_PLANNERS:
-        return [forecast(params, station, t, x, planner=planner, hours=hours, reserve_soc=reserve_soc, fly_loop=fly_loop,
-                         wind=winds[i] if winds is not None else None) for i, (t, x) in enumerate(zip(t0, states))]
+        return [
+            forecast(
+                params,
+                station,
+                t,
+                x,
+                planner=planner,
+                hours=hours,
+                reserve_soc=reserve_soc,
+                fly_loop=fly_loop,
+                wind=winds[i] if winds is not None else None,
+            )
+            for i, (t, x) in enumerate(zip(t0, states))
+        ]
     xs = np.stack([_check(params, x, hours, reserve_soc) for x in states])
     t0 = np.asarray(t0, dtype=float)
     sites = list(sites) if sites is not None else [params.site] * len(xs)
@@ -240,7 +281,9 @@ def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float],
     suns = [SunTable.compute(site, params.solar, t - 600.0, t + n * dt + 600.0) for site, t in zip(sites, t0)]
     flyer = SteadyFlyer(params, planner, station, climb_gamma=climb_gamma, dt=dt)
     # the state machine's stage at a state seen without its history: from the energy balance
-    surplus = flyer.level_surplus(t0, np.clip(xs[:, STATE.h], params.limits.h_min, params.limits.h_max), xs[:, STATE.psi], suns)
+    surplus = flyer.level_surplus(
+        t0, np.clip(xs[:, STATE.h], params.limits.h_min, params.limits.h_max), xs[:, STATE.psi], suns
+    )
     stage, h_level = infer_stage(StageRule.of(params), xs[:, STATE.h], surplus, xs[:, STATE.E])
     winds = list(winds) if winds is not None else [None] * len(xs)
     if len(winds) != len(xs):
@@ -251,9 +294,19 @@ def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float],
     for i, (sun, site) in enumerate(zip(suns, sites)):
         keep, night_end = _cut(run.t[i], run.E[i], t0[i], hours, steps[i][1])
         rises, sets = sun.crossings()
-        f = Forecast(planner=planner, t=run.t[i, :keep], h=run.h[i, :keep], E=run.E[i, :keep], capacity=params.battery.capacity,
-                     reserve=reserve_soc * params.battery.capacity, sunsets=sets, sunrises=rises, wall_s=wall,
-                     utc_offset_h=site.utc_offset_h, night_end=night_end)
+        f = Forecast(
+            planner=planner,
+            t=run.t[i, :keep],
+            h=run.h[i, :keep],
+            E=run.E[i, :keep],
+            capacity=params.battery.capacity,
+            reserve=reserve_soc * params.battery.capacity,
+            sunsets=sets,
+            sunrises=rises,
+            wall_s=wall,
+            utc_offset_h=site.utc_offset_h,
+            night_end=night_end,
+        )
         if winds[i] is not None:
             f.wind = winds[i].describe()
         if run.drift is not None and run.wind_excess is not None:
@@ -261,14 +314,28 @@ def forecast_many(params: AircraftParams, station: Station, t0: Sequence[float],
             lost = np.nonzero(run.wind_excess[i, :keep] > 0.0)[0]
             if lost.size:
                 f.t_station_lost = float(run.t[i, lost[0]])
-                f.station_lost_reason = flyer.wind_steps.lost_text(i, int(lost[0])) if flyer.wind_steps is not None else None
+                f.station_lost_reason = (
+                    flyer.wind_steps.lost_text(i, int(lost[0])) if flyer.wind_steps is not None else None
+                )
         out.append(f)
     return out
 
 
-def forecast(params: AircraftParams, station: Station, t0: float, state: np.ndarray, *, planner: str = "nmpc",
-             hours: float = 0.0, reserve_soc: float = 0.0, climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
-             dt: float = STEADY_DT_S, nmpc_config: Any = None, fly_loop: LoopFlyer | None = None, wind: Any = None) -> Forecast:
+def forecast(
+    params: AircraftParams,
+    station: Station,
+    t0: float,
+    state: np.ndarray,
+    *,
+    planner: str = "nmpc",
+    hours: float = 0.0,
+    reserve_soc: float = 0.0,
+    climb_gamma: float = math.radians(DEFAULT_CLIMB_DEG),
+    dt: float = STEADY_DT_S,
+    nmpc_config: Any = None,
+    fly_loop: LoopFlyer | None = None,
+    wind: Any = None,
+) -> Forecast:
     """Fly ``planner`` from ``state`` (x, y, h, V, gamma, psi, E; SI) at UNIX time ``t0`` with
     the aircraft ``params`` on ``station`` through the coming night and for at least ``hours``
     (0: the night alone); the reserve is ``reserve_soc`` of the capacity; ``wind`` the wind
@@ -278,11 +345,23 @@ def forecast(params: AircraftParams, station: Station, t0: float, state: np.ndar
     if planner not in PLANNERS:
         raise ConfigError(f"unknown planner {planner!r}; choose one of {', '.join(PLANNERS)}")
     if planner in STEADY_PLANNERS:
-        return forecast_many(params, station, [t0], [state], planner=planner, hours=hours, reserve_soc=reserve_soc,
-                             climb_gamma=climb_gamma, dt=dt, winds=[wind])[0]
+        return forecast_many(
+            params,
+            station,
+            [t0],
+            [state],
+            planner=planner,
+            hours=hours,
+            reserve_soc=reserve_soc,
+            climb_gamma=climb_gamma,
+            dt=dt,
+            winds=[wind],
+        )[0]
     if wind is not None and not wind.calm:
-        raise ForecastError(f"planner nmpc-loop flies calm air (its in-memory vehicle has no wind): forecast the wind "
-                            f"{wind.describe()} with nmpc (the NMPC's day model), or give --wind calm")
+        raise ForecastError(
+            f"planner nmpc-loop flies calm air (its in-memory vehicle has no wind): forecast the wind "
+            f"{wind.describe()} with nmpc (the NMPC's day model), or give --wind calm"
+        )
     if fly_loop is None:
         raise ConfigError(f"planner {planner!r} flies the NMPC in its loop: it needs a loop flyer (fly_loop)")
     tic = time.perf_counter()
@@ -292,6 +371,16 @@ def forecast(params: AircraftParams, station: Station, t0: float, state: np.ndar
     keep, night_end = _cut(t, states[:, STATE.E], t0, hours, rise)
     sun = SunTable.compute(params.site, params.solar, t0 - 600.0, t0 + n * 60.0 + 600.0)
     rises, sets = sun.crossings()
-    return Forecast(planner=planner, t=t[:keep], h=states[:keep, STATE.h], E=states[:keep, STATE.E],
-                    capacity=params.battery.capacity, reserve=reserve_soc * params.battery.capacity, sunsets=sets,
-                    sunrises=rises, wall_s=time.perf_counter() - tic, utc_offset_h=params.site.utc_offset_h, night_end=night_end)
+    return Forecast(
+        planner=planner,
+        t=t[:keep],
+        h=states[:keep, STATE.h],
+        E=states[:keep, STATE.E],
+        capacity=params.battery.capacity,
+        reserve=reserve_soc * params.battery.capacity,
+        sunsets=sets,
+        sunrises=rises,
+        wall_s=time.perf_counter() - tic,
+        utc_offset_h=params.site.utc_offset_h,
+        night_end=night_end,
+    )

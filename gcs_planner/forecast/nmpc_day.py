@@ -39,10 +39,14 @@ from sitl_aircraft.params import AircraftParams
 __all__ = ["nmpc_gain", "GAIN_ELEVATION_DEG", "GAIN_W", "CLIMB_GAIN"]
 
 #: Sun elevations of the gain table, deg.
-GAIN_ELEVATION_DEG = np.array([0.0, 0.82, 2.60, 4.34, 5.23, 6.81, 8.77, 11.39, 14.84, 18.51, 22.74, 27.96, 31.19, 37.55, 43.51, 65.0, 90.0])
+GAIN_ELEVATION_DEG = np.array(
+    [0.0, 0.82, 2.60, 4.34, 5.23, 6.81, 8.77, 11.39, 14.84, 18.51, 22.74, 27.96, 31.19, 37.55, 43.51, 65.0, 90.0]
+)
 #: The NMPC's total-energy gain over the level orbit at those elevations, W (above 43.5 deg,
 #: where no NMPC day had its battery short of full, extrapolated linearly to 0 at 65 deg).
-GAIN_W = np.array([0.0, 302.0, 464.0, 412.0, 370.0, 534.0, 691.0, 662.0, 656.0, 725.0, 669.0, 608.0, 561.0, 394.0, 208.0, 0.0, 0.0])
+GAIN_W = np.array(
+    [0.0, 302.0, 464.0, 412.0, 370.0, 534.0, 691.0, 662.0, 656.0, 725.0, 669.0, 608.0, 561.0, 394.0, 208.0, 0.0, 0.0]
+)
 #: Share of the gain the NMPC keeps while it climbs with a full battery (its pitch is taken by
 #: the climb): the winter day's climb, 6.7-8.3 h after dawn, gains this share (measured 0.65).
 CLIMB_GAIN = 0.65

@@ -36,12 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.planners.stages import LEVEL_OFF_M, StageRule, next_stage
 from sitl_aircraft.mission import Station
 from sitl_aircraft.model import dynamics
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.trim import TrimSolver, TrimTable
-
-from gcs_planner.planners.stages import LEVEL_OFF_M, StageRule, next_stage
 
 __all__ = ["SteadyFlyer", "SteadyRun", "WindSteps", "trim_table", "STEADY_DT_S", "N_SUB", "KINDS"]
 
@@ -88,8 +87,16 @@ class SteadyFlyer:
     ``state-machine`` (Sec. II.D, climbing at ``climb_gamma`` rad).
     """
 
-    def __init__(self, params: AircraftParams, kind: str, station: Station, *, climb_gamma: float,
-                 dt: float = STEADY_DT_S, n_sub: int = N_SUB) -> None:
+    def __init__(
+        self,
+        params: AircraftParams,
+        kind: str,
+        station: Station,
+        *,
+        climb_gamma: float,
+        dt: float = STEADY_DT_S,
+        n_sub: int = N_SUB,
+    ) -> None:
         if kind not in KINDS:
             raise ValueError(f"unknown baseline {kind!r}; choose one of {', '.join(KINDS)}")
         self.p, self.kind, self.dt = params, kind, float(dt)
@@ -133,19 +140,36 @@ class SteadyFlyer:
         sun = [s.sample(np.array([tt + 0.5 * self.dt])) for s, tt in zip(suns, t)]
         sk = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
         v, thrust, alpha, bank, gam, p_req = self._rows(0, np.asarray(h, dtype=float)).T
-        col = (lambda a: a[:, None])
+
+        def col(a: np.ndarray) -> np.ndarray:
+            return a[:, None]
+
         turn = v * np.cos(gam) / self.radius * self.dt
-        pw = dynamics.powers(col(h), col(v), col(gam), col(psi) + col(turn) * self._sub, col(thrust), col(alpha), col(bank), sk, self.p)
+        pw = dynamics.powers(
+            col(h), col(v), col(gam), col(psi) + col(turn) * self._sub, col(thrust), col(alpha), col(bank), sk, self.p
+        )
         return pw.solar.mean(axis=1) - p_req
 
-    def fly(self, t0: np.ndarray, h0: np.ndarray, e0: np.ndarray, psi0: np.ndarray, stage0: np.ndarray, h_level0: np.ndarray,
-            suns: list, n_steps: int, winds: list | None = None) -> SteadyRun:
+    def fly(
+        self,
+        t0: np.ndarray,
+        h0: np.ndarray,
+        e0: np.ndarray,
+        psi0: np.ndarray,
+        stage0: np.ndarray,
+        h_level0: np.ndarray,
+        suns: list,
+        n_steps: int,
+        winds: list | None = None,
+    ) -> SteadyRun:
         """Fly ``n_steps`` steps of ``dt`` from UNIX times ``t0`` (n_cases,) with altitude ``h0``,
         battery ``e0``, heading ``psi0``, state-machine stage ``stage0`` and held altitude
         ``h_level0``; ``suns`` one :class:`~sitl_aircraft.sun.SunTable` per case covering its span;
         ``winds`` one :class:`sitl_aircraft.wind.WindField` (or None: calm) per case, flown as
         :class:`WindSteps` says (None, or every case calm: calm air, the same numbers as before)."""
-        ws = self.wind_steps = WindSteps.of(self.p, np.asarray(t0, dtype=float), n_steps, self.dt, winds, self.radius_hard, self.radius)
+        ws = self.wind_steps = WindSteps.of(
+            self.p, np.asarray(t0, dtype=float), n_steps, self.dt, winds, self.radius_hard, self.radius
+        )
         if self.kind == "nmpc":
             return self._fly_nmpc(t0, h0, e0, psi0, suns, n_steps, ws)
         p, dt, rule = self.p, self.dt, self.rule
@@ -165,7 +189,11 @@ class SteadyFlyer:
         sun_up = up[:, 0].copy()
         self._orbit_h = np.full(n, lim.h_min)
         self._orbit_row = self._rows(0, self._orbit_h)
-        out_h, out_e, out_st = np.empty((n, n_steps + 1)), np.empty((n, n_steps + 1)), np.empty((n, n_steps + 1), dtype=np.int8)
+        out_h, out_e, out_st = (
+            np.empty((n, n_steps + 1)),
+            np.empty((n, n_steps + 1)),
+            np.empty((n, n_steps + 1), dtype=np.int8),
+        )
         ps, pr, pb, pc = (np.empty((n, n_steps)) for _ in range(4))
         out_h[:, 0], out_e[:, 0], out_st[:, 0] = h, e, stage
         for k in range(n_steps):
@@ -179,15 +207,32 @@ class SteadyFlyer:
                 p_req = p_req + ws.step(k, h_fly, self._orbit_power(h_fly))
             turn = v * np.cos(gam) / self.radius * dt  # heading change over the step (clockwise)
             sk = dynamics.SunSample(*(a[:, k, None] for a in sun))
-            col = (lambda a: a[:, None])
+
+            def col(a: np.ndarray) -> np.ndarray:
+                return a[:, None]
+
             # the headings flown during the step: the midpoints of n_sub equal parts of its turn
-            pw = dynamics.powers(col(h_fly), col(v), col(gam), col(psi) + col(turn) * self._sub, col(thrust), col(alpha), col(bank), sk, p)
+            pw = dynamics.powers(
+                col(h_fly),
+                col(v),
+                col(gam),
+                col(psi) + col(turn) * self._sub,
+                col(thrust),
+                col(alpha),
+                col(bank),
+                sk,
+                p,
+            )
             net = np.clip(pw.solar - col(p_req), -b.discharge_limit, b.charge_limit).mean(axis=1)
             p_sun = pw.solar.mean(axis=1)
-            if ws is not None:  # in a wind: the headings of the ground circle (or into the wind), by the time spent at each
+            if (
+                ws is not None
+            ):  # in a wind: the headings of the ground circle (or into the wind), by the time spent at each
                 hd, bk, wt, windy = ws.headings(k, h_fly, v * np.cos(gam))
                 pw_w = dynamics.powers(col(h_fly), col(v), col(gam), hd, col(thrust), col(alpha), bk, sk, p)
-                net = np.where(windy, (wt * np.clip(pw_w.solar - col(p_req), -b.discharge_limit, b.charge_limit)).sum(axis=1), net)
+                net = np.where(
+                    windy, (wt * np.clip(pw_w.solar - col(p_req), -b.discharge_limit, b.charge_limit)).sum(axis=1), net
+                )
                 p_sun = np.where(windy, (wt * pw_w.solar).sum(axis=1), p_sun)
             e_raw = e + dt * net
             e_new = np.minimum(e_raw, cap)  # below 0: the energy the battery would have had to give (the shortfall)
@@ -197,17 +242,38 @@ class SteadyFlyer:
             psi = np.mod(psi + turn, 2.0 * math.pi)
             # altitude: the climb and the glide move it, a level stage holds its altitude
             h_next = h_fly + v * np.sin(gam) * dt
-            h = np.where(stage == 2, np.minimum(h_next, rule.h_max), np.where(stage == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), h_fly))
+            h = np.where(
+                stage == 2,
+                np.minimum(h_next, rule.h_max),
+                np.where(stage == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), h_fly),
+            )
             out_h[:, k + 1], out_e[:, k + 1], out_st[:, k + 1] = h, e, stage
-        return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc,
-                         **(ws.series() if ws is not None else {}))
+        return SteadyRun(
+            t=t,
+            h=out_h,
+            E=out_e,
+            stage=out_st,
+            p_solar=ps,
+            p_required=pr,
+            p_battery=pb,
+            p_curtailed=pc,
+            **(ws.series() if ws is not None else {}),
+        )
 
     def _orbit_power(self, h: np.ndarray) -> np.ndarray:
         """The level orbit's power required at altitudes ``h``, W (the calm air's cost of holding the station)."""
         return self._rows(0, h)[:, 5]
 
-    def _fly_nmpc(self, t0: np.ndarray, h0: np.ndarray, e0: np.ndarray, psi0: np.ndarray, suns: list, n_steps: int,
-                  ws: "WindSteps | None" = None) -> SteadyRun:
+    def _fly_nmpc(
+        self,
+        t0: np.ndarray,
+        h0: np.ndarray,
+        e0: np.ndarray,
+        psi0: np.ndarray,
+        suns: list,
+        n_steps: int,
+        ws: "WindSteps | None" = None,
+    ) -> SteadyRun:
         """The NMPC's day as steady orbits (:mod:`gcs_planner.forecast.nmpc_day`): the sun's
         power plus the NMPC's gain over the level orbit (:func:`~gcs_planner.forecast.nmpc_day.nmpc_gain`)
         goes to the battery first, to the altitude once the battery is full (a climb at the
@@ -233,22 +299,34 @@ class SteadyFlyer:
         h_tab = np.array([h_lo, 0.5 * (h_lo + h_hi), h_hi])
         rows = self._rows(0, h_tab)
         turn0 = rows[0, 0] / self.radius * dt
-        psi = np.asarray(psi0, dtype=float)[:, None, None] + turn0 * (np.arange(n_steps)[None, :, None] + self._sub[None, None, :])
+        psi = np.asarray(psi0, dtype=float)[:, None, None] + turn0 * (
+            np.arange(n_steps)[None, :, None] + self._sub[None, None, :]
+        )
         sub = dynamics.SunSample(*(a[:, :, None] for a in sun))
-        p_tab = np.stack([dynamics.powers(h_j, r[0], r[4], psi, r[1], r[2], r[3], sub, p).solar.mean(axis=2)
-                          for h_j, r in zip(h_tab, rows)])  # (3, n, n_steps)
+        p_tab = np.stack(
+            [
+                dynamics.powers(h_j, r[0], r[4], psi, r[1], r[2], r[3], sub, p).solar.mean(axis=2)
+                for h_j, r in zip(h_tab, rows)
+            ]
+        )  # (3, n, n_steps)
         if ws is not None:  # in a wind: the headings of the ground circle (or into the wind), by the time spent at each
             for j, (h_j, r) in enumerate(zip(h_tab, rows)):
                 hd, bk, wt, windy = ws.headings_all(h_j, r[0] * math.cos(r[4]))
                 solar = (wt * dynamics.powers(h_j, r[0], r[4], hd, r[1], r[2], bk, sub, p).solar).sum(axis=2)
                 p_tab[j] = np.where(windy[:, None], solar, p_tab[j])
         idx = np.arange(len(self.table.h), dtype=float)
-        tabs = np.concatenate([self._tabs[0][:, [0, 5]], self._tabs[1][:, [5]], self._tabs[2][:, [4, 5]]], axis=1)  # V, P_lev, P_climb, gamma_glide, P_glide
+        tabs = np.concatenate(
+            [self._tabs[0][:, [0, 5]], self._tabs[1][:, [5]], self._tabs[2][:, [4, 5]]], axis=1
+        )  # V, P_lev, P_climb, gamma_glide, P_glide
         h = np.clip(np.asarray(h0, dtype=float).copy(), h_lo, h_hi)
         e = np.asarray(e0, dtype=float).copy()
         s_climb = math.sin(self.table.climb_gamma)
         s_max = math.sin(lim.gamma_max)
-        out_h, out_e, out_st = np.empty((n, n_steps + 1)), np.empty((n, n_steps + 1)), np.empty((n, n_steps + 1), dtype=np.int8)
+        out_h, out_e, out_st = (
+            np.empty((n, n_steps + 1)),
+            np.empty((n, n_steps + 1)),
+            np.empty((n, n_steps + 1), dtype=np.int8),
+        )
         ps, pr, pb, pc = (np.empty((n, n_steps)) for _ in range(4))
         out_h[:, 0], out_e[:, 0], out_st[:, 0] = h, e, 1
         for k in range(n_steps):
@@ -259,8 +337,11 @@ class SteadyFlyer:
             if ws is not None:  # the wind's extra power at every stage's altitude (flown into the wind)
                 extra = ws.step(k, h, p_lev)
                 p_lev, p_climb, p_glide = p_lev + extra, p_climb + extra, p_glide + extra
-            p_sun = np.where(h <= h_tab[1], p_tab[0, :, k] + (p_tab[1, :, k] - p_tab[0, :, k]) * (h - h_tab[0]) / (h_tab[1] - h_tab[0]),
-                             p_tab[1, :, k] + (p_tab[2, :, k] - p_tab[1, :, k]) * (h - h_tab[1]) / max(h_tab[2] - h_tab[1], 1e-9))
+            p_sun = np.where(
+                h <= h_tab[1],
+                p_tab[0, :, k] + (p_tab[1, :, k] - p_tab[0, :, k]) * (h - h_tab[0]) / (h_tab[1] - h_tab[0]),
+                p_tab[1, :, k] + (p_tab[2, :, k] - p_tab[1, :, k]) * (h - h_tab[1]) / max(h_tab[2] - h_tab[1], 1e-9),
+            )
             p_sun = p_sun + gain[:, k]
             net = p_sun - p_lev
             # surplus: the battery first, then the climb, then curtailed
@@ -278,16 +359,29 @@ class SteadyFlyer:
             h_new = np.clip(h + v * (s_up + s_dn) * dt, h_lo, h_hi)
             # the part of a descent step flown level at h_min pays its deficit from the battery
             flown = np.where(s_dn < 0.0, np.clip((h - h_new) / np.maximum(-v * s_dn * dt, 1e-9), 0.0, 1.0), 1.0)
-            p_batt = np.where(net >= 0.0, charge, np.where(above, (net - s_dn * dp_down) * flown + net * (1.0 - flown), net))
+            p_batt = np.where(
+                net >= 0.0, charge, np.where(above, (net - s_dn * dp_down) * flown + net * (1.0 - flown), net)
+            )
             p_batt = np.maximum(p_batt, -b.discharge_limit)
             e_new = np.minimum(e + p_batt * dt, cap)  # below 0: the shortfall
             ps[:, k], pb[:, k], pc[:, k] = p_sun, (e_new - e) / dt, curtailed
             pr[:, k] = p_sun - p_batt - curtailed
-            out_st[:, k + 1] = np.where(s_up > 0.0, 2, np.where(s_dn < 0.0, 4, np.where(net >= 0.0, np.where(curtailed > 0.0, 3, 1), 5)))
+            out_st[:, k + 1] = np.where(
+                s_up > 0.0, 2, np.where(s_dn < 0.0, 4, np.where(net >= 0.0, np.where(curtailed > 0.0, 3, 1), 5))
+            )
             e, h = e_new, h_new
             out_h[:, k + 1], out_e[:, k + 1] = h, e
-        return SteadyRun(t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc,
-                         **(ws.series() if ws is not None else {}))
+        return SteadyRun(
+            t=t,
+            h=out_h,
+            E=out_e,
+            stage=out_st,
+            p_solar=ps,
+            p_required=pr,
+            p_battery=pb,
+            p_curtailed=pc,
+            **(ws.series() if ws is not None else {}),
+        )
 
 
 class WindSteps:
@@ -307,10 +401,23 @@ class WindSteps:
     The wind is taken at each step's midpoint (power, drift) and start (verdict), at the
     envelope's altitudes, linearly between them on its north and east components."""
 
-    def __init__(self, env: Any, dt: float, mid: tuple[np.ndarray, np.ndarray], start: tuple[np.ndarray, np.ndarray],
-                 radius_hard: float, radius: float = 0.0, g: float = 9.80665, bank_max: float = 0.0) -> None:
+    def __init__(
+        self,
+        env: Any,
+        dt: float,
+        mid: tuple[np.ndarray, np.ndarray],
+        start: tuple[np.ndarray, np.ndarray],
+        radius_hard: float,
+        radius: float = 0.0,
+        g: float = 9.80665,
+        bank_max: float = 0.0,
+    ) -> None:
         self.env, self.dt, self.radius_hard = env, dt, float(radius_hard)
-        self.radius, self.g, self.bank_max = float(radius or radius_hard), float(g), float(bank_max)  # the ground circle flown
+        self.radius, self.g, self.bank_max = (
+            float(radius or radius_hard),
+            float(g),
+            float(bank_max),
+        )  # the ground circle flown
         self._mid = mid  # north, east (n_cases, n_steps, n_alt)
         speed = np.hypot(*start)  # (n_cases, n_steps + 1, n_alt)
         self.excess = env.excess(speed, self.radius_hard)
@@ -321,8 +428,16 @@ class WindSteps:
         self.windy = np.zeros(n, dtype=bool)  # the cases that fly a wind (set by of())
 
     @classmethod
-    def of(cls, params: AircraftParams, t0: np.ndarray, n_steps: int, dt: float, winds: list | None,
-           radius_hard: float, radius: float = 0.0) -> "WindSteps | None":
+    def of(
+        cls,
+        params: AircraftParams,
+        t0: np.ndarray,
+        n_steps: int,
+        dt: float,
+        winds: list | None,
+        radius_hard: float,
+        radius: float = 0.0,
+    ) -> "WindSteps | None":
         """The batch's wind (None when every case is calm: the calm run's numbers, untouched)."""
         if winds is None or all(w is None or w.calm for w in winds):
             return None
@@ -363,7 +478,9 @@ class WindSteps:
         self._drift.append(self._drift[-1] + np.maximum(w - v_max, 0.0) * self.dt)
         return extra
 
-    def _headings(self, north: np.ndarray, east: np.ndarray, v_h: Any, v_min: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _headings(
+        self, north: np.ndarray, east: np.ndarray, v_h: Any, v_min: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Headings (..., N_TRACK) rad, their banks (rad) and their shares of the time (summing
         to 1) of an aircraft holding its station in the wind (north, east) (...) m/s at
         horizontal airspeed ``v_h``: round the clockwise ground circle of the station radius
@@ -379,7 +496,7 @@ class WindSteps:
         ground = vh * np.sqrt(1.0 - s * s) + n * np.cos(chi) + e * np.sin(chi)
         wt = 1.0 / np.maximum(ground, 0.05 * vh)
         wt = wt / wt.sum(axis=-1, keepdims=True)
-        bank = np.minimum(np.arctan(ground ** 2 / (self.g * self.radius * np.sqrt(1.0 - s * s))), self.bank_max)
+        bank = np.minimum(np.arctan(ground**2 / (self.g * self.radius * np.sqrt(1.0 - s * s))), self.bank_max)
         facing = (np.hypot(north, east) > v_min)[..., None]
         psi = np.where(facing, np.arctan2(-e, -n), psi)
         wt = np.where(facing, 1.0 / N_TRACK, wt)

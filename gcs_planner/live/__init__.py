@@ -69,8 +69,11 @@ class LiveOutputs:
         """``live_dropped`` / ``live_sent`` (messages, all outputs) and ``live`` (each output's
         counters), for the run's summary."""
         each = {out.name: out.stats() for out in self.outputs}
-        return {"live_sent": sum(s["delivered"] for s in each.values()),
-                "live_dropped": sum(s["dropped"] for s in each.values()), "live": each}
+        return {
+            "live_sent": sum(s["delivered"] for s in each.values()),
+            "live_dropped": sum(s["dropped"] for s in each.values()),
+            "live": each,
+        }
 
     def close(self) -> None:
         for out in self.outputs:
@@ -78,8 +81,13 @@ class LiveOutputs:
 
 
 @contextlib.contextmanager
-def open_live(specs: Iterable[str] | None, announce: Any = None, *, mirrors: Iterable[str] | None = None,
-              mirror_control: bool = False) -> Iterator[LiveOutputs | None]:
+def open_live(
+    specs: Iterable[str] | None,
+    announce: Any = None,
+    *,
+    mirrors: Iterable[str] | None = None,
+    mirror_control: bool = False,
+) -> Iterator[LiveOutputs | None]:
     """Start the outputs of ``specs`` (``--live`` values) and ``mirrors`` (``--mirror`` URLs,
     forwarding the mirror's commands to the vehicle only with ``mirror_control``); None if
     there are none.  ``announce``: called with one line per output started (where to connect).
@@ -103,7 +111,10 @@ def open_live(specs: Iterable[str] | None, announce: Any = None, *, mirrors: Ite
                 out = FoxgloveLive(host, port)
                 outputs.append(out)
                 if announce is not None:
-                    announce(f"live: Foxglove WebSocket server at {out.url} (Foxglove: Open connection -> Foxglove WebSocket)")
+                    announce(
+                        f"live: Foxglove WebSocket server at {out.url} (Foxglove: Open connection "
+                        f"-> Foxglove WebSocket)"
+                    )
             elif kind == "rerun":
                 from gcs_planner.live.rerun import RerunLive, parse_rerun_spec
 
@@ -117,7 +128,10 @@ def open_live(specs: Iterable[str] | None, announce: Any = None, *, mirrors: Ite
             out = MavlinkMirror(url, control=mirror_control)
             outputs.append(out)
             if announce is not None:
-                announce(f"live: the vehicle's MAVLink to {url}" + (" (its commands forwarded)" if mirror_control else " (read-only)"))
+                announce(
+                    f"live: the vehicle's MAVLink to {url}"
+                    + (" (its commands forwarded)" if mirror_control else " (read-only)")
+                )
         live = LiveOutputs(outputs)
         yield live
     finally:

@@ -95,13 +95,16 @@ class FoxgloveLive:
 
     name = "foxglove"
 
-    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, queue_size: int = 4096,
-                 backlog: int = 1024) -> None:
+    def __init__(
+        self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, queue_size: int = 4096, backlog: int = 1024
+    ) -> None:
         import foxglove
         from foxglove.websocket import ServerListener
 
         if not _is_loopback(host):
-            log.warning("--live foxglove: listening on %s, not only on this machine: anyone who can reach it sees the run", host)
+            log.warning(
+                "--live foxglove: listening on %s, not only on this machine: anyone who can reach it sees the run", host
+            )
         self._foxglove = foxglove
         self._context = foxglove.Context()
         self._channels: dict[str, Any] = {}
@@ -117,14 +120,22 @@ class FoxgloveLive:
                 topic, client_id = channel.topic, client.id
                 # a little later: the SDK may call this before the client's subscription takes
                 # messages (foxglove/foxglove-sdk#533), and a message logged then is lost
-                timer = threading.Timer(RESEND_DELAY_S, owner.tee.submit, args=(lambda: owner._resend(topic, client_id),))
+                timer = threading.Timer(
+                    RESEND_DELAY_S, owner.tee.submit, args=(lambda: owner._resend(topic, client_id),)
+                )
                 timer.daemon = True
                 timer.start()
 
         self.tee = LiveTee("foxglove", self._deliver, maxsize=queue_size)
         try:
-            self._server = foxglove.start_server(name="hale-gcs", host=host, port=port, context=self._context,
-                                                 server_listener=_Listener(), message_backlog_size=backlog)
+            self._server = foxglove.start_server(
+                name="hale-gcs",
+                host=host,
+                port=port,
+                context=self._context,
+                server_listener=_Listener(),
+                message_backlog_size=backlog,
+            )
         except Exception as exc:  # the SDK raises RuntimeError("FoxgloveError: Failed to bind port: ...")
             self.tee.close()
             text = str(exc).removeprefix("FoxgloveError: ")
@@ -142,9 +153,13 @@ class FoxgloveLive:
         ch = self._channels.get(topic)
         if ch is None:
             fg = self._foxglove
-            ch = fg.Channel(topic, message_encoding="json",
-                            schema=fg.Schema(name=schema.name, encoding="jsonschema", data=schema.encoded()),
-                            metadata=dict(metadata or {}), context=self._context)
+            ch = fg.Channel(
+                topic,
+                message_encoding="json",
+                schema=fg.Schema(name=schema.name, encoding="jsonschema", data=schema.encoded()),
+                metadata=dict(metadata or {}),
+                context=self._context,
+            )
             self._channels[topic] = ch
         return ch
 

@@ -69,7 +69,7 @@ def split_frames(data: bytes) -> list[bytes]:
             continue
         if i + size > n:
             break
-        frames.append(bytes(data[i:i + size]))
+        frames.append(bytes(data[i : i + size]))
         i += size
     return frames
 
@@ -80,7 +80,7 @@ def signature_ok(frame: bytes, key: bytes) -> bool:
     if len(frame) < 12 + _SIGNATURE_LEN or frame[0] != 0xFD or not frame[2] & _IFLAG_SIGNED:
         return False
     size = 12 + frame[1] + _SIGNATURE_LEN
-    return len(frame) == size and hashlib.sha256(key + frame[:size - 6]).digest()[:6] == frame[size - 6:size]
+    return len(frame) == size and hashlib.sha256(key + frame[: size - 6]).digest()[:6] == frame[size - 6 : size]
 
 
 class MavlinkMirror:
@@ -172,9 +172,18 @@ class MavlinkMirror:
 
     def stats(self) -> dict[str, Any]:
         """The counters (frames), and the tee's (``dropped``: frames not forwarded in time)."""
-        return {**self.tee.stats(), "url": self.url, "control": self.control, "signed": self._key is not None, "sent": self.sent,
-                "send_errors": self.send_errors, "rx": self.rx, "forwarded": self.forwarded, "refused": self.refused,
-                "no_link": self.no_link}
+        return {
+            **self.tee.stats(),
+            "url": self.url,
+            "control": self.control,
+            "signed": self._key is not None,
+            "sent": self.sent,
+            "send_errors": self.send_errors,
+            "rx": self.rx,
+            "forwarded": self.forwarded,
+            "refused": self.refused,
+            "no_link": self.no_link,
+        }
 
     def close(self) -> None:
         self.tee.close()

@@ -33,8 +33,8 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 import subprocess
+import sys
 import time
 import uuid
 from typing import Any
@@ -56,6 +56,7 @@ def viewer_command(port: int) -> list[str]:
     from gcs_planner.tools.replay import _viewer_executable
 
     return [_viewer_executable() or "rerun", "--port", str(int(port)), "--bind", "127.0.0.1", "--expect-data-soon"]
+
 
 #: The time series of a state, entity -> (field, scale, name).
 _SERIES = {
@@ -125,10 +126,16 @@ class RerunLive:
             elif mode == "connect":
                 self.rec.connect_grpc(target, default_blueprint=blueprint)
             else:
-                if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-                    raise LiveError("--live rerun: no display to open the Rerun viewer on; give rerun:URL of a running "
-                                    "viewer or rerun:FILE.rrd")
-                self.viewer = subprocess.Popen(viewer_command(SPAWN_PORT), stdin=subprocess.DEVNULL, start_new_session=True)
+                if sys.platform.startswith("linux") and not (
+                    os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+                ):
+                    raise LiveError(
+                        "--live rerun: no display to open the Rerun viewer on; give rerun:URL of a running "
+                        "viewer or rerun:FILE.rrd"
+                    )
+                self.viewer = subprocess.Popen(
+                    viewer_command(SPAWN_PORT), stdin=subprocess.DEVNULL, start_new_session=True
+                )
                 self.target = f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"
                 self.rec.connect_grpc(self.target, default_blueprint=blueprint)
         except LiveError:
@@ -142,10 +149,14 @@ class RerunLive:
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for entity, (_, _, name) in _SERIES.items():
             self.rec.log(entity, rr.SeriesLines(names=name, widths=1.5), static=True)
-        self.rec.log("plots/solver/solve_time", rr.SeriesPoints(names="solve time [s wall]", marker_sizes=2.5), static=True)
+        self.rec.log(
+            "plots/solver/solve_time", rr.SeriesPoints(names="solve time [s wall]", marker_sizes=2.5), static=True
+        )
         self.rec.log("plots/solver/iterations", rr.SeriesPoints(names="iterations [-]", marker_sizes=2.5), static=True)
         self.rec.log("world/path/flown", rr.LineStrips3D.from_fields(colors=[(30, 110, 230)], radii=6.0), static=True)
-        self.rec.log("map/track", rr.GeoPoints.from_fields(colors=[(30, 110, 230)], radii=rr.Radius.ui_points(1.5)), static=True)
+        self.rec.log(
+            "map/track", rr.GeoPoints.from_fields(colors=[(30, 110, 230)], radii=rr.Radius.ui_points(1.5)), static=True
+        )
         self.tee = LiveTee("rerun", self._deliver, maxsize=queue_size)
 
     def _time(self, log_ns: int) -> None:
@@ -172,7 +183,10 @@ class RerunLive:
         if all(math.isfinite(v) for v in (x, y, h)):
             pos = np.array([y, x, h])  # east, north, up from north, east, up
             q = body_to_enu_quaternion(_f(s.get("psi")), _f(s.get("alpha")) + _f(s.get("gamma")), _f(s.get("bank")))
-            self.rec.log("world/aircraft", rr.Transform3D(translation=pos, quaternion=np.nan_to_num(q[0] if np.ndim(q) == 2 else q)))
+            self.rec.log(
+                "world/aircraft",
+                rr.Transform3D(translation=pos, quaternion=np.nan_to_num(q[0] if np.ndim(q) == 2 else q)),
+            )
             prev = self._last_pos if self._last_pos is not None else pos
             self.rec.log("world/path/flown", rr.LineStrips3D([np.stack([prev, pos])]))
             self._last_pos = pos
@@ -190,7 +204,10 @@ class RerunLive:
         lat, lon = _f(fix.get("latitude")), _f(fix.get("longitude"))
         if math.isfinite(lat) and math.isfinite(lon):
             self.rec.log("map/track", rr.GeoPoints(lat_lon=[[lat, lon]]))
-            self.rec.log("map/aircraft", rr.GeoPoints(lat_lon=[[lat, lon]], colors=[(230, 60, 30)], radii=rr.Radius.ui_points(6.0)))
+            self.rec.log(
+                "map/aircraft",
+                rr.GeoPoints(lat_lon=[[lat, lon]], colors=[(230, 60, 30)], radii=rr.Radius.ui_points(6.0)),
+            )
 
     def _plan(self, p: dict[str, Any]) -> None:
         rr = self._rr
@@ -198,8 +215,15 @@ class RerunLive:
         pts = np.array([[_f(n.get("y")), _f(n.get("x")), _f(n.get("h"))] for n in nodes])
         if len(pts) >= 2:
             color = (20, 190, 210) if p.get("planner") == "nmpc" else (230, 150, 30)
-            self.rec.log("world/horizon", rr.LineStrips3D([np.nan_to_num(pts)], colors=[color], radii=5.0,
-                                                          labels=[f"plan {p.get('plan_id')} ({p.get('planner')})"]))
+            self.rec.log(
+                "world/horizon",
+                rr.LineStrips3D(
+                    [np.nan_to_num(pts)],
+                    colors=[color],
+                    radii=5.0,
+                    labels=[f"plan {p.get('plan_id')} ({p.get('planner')})"],
+                ),
+            )
 
     def _solve(self, r: dict[str, Any]) -> None:
         rr = self._rr
@@ -210,7 +234,10 @@ class RerunLive:
 
     def _event(self, e: dict[str, Any]) -> None:
         levels = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
-        self.rec.log("events", self._rr.TextLog(f"[{e.get('kind')}] {e.get('text')}", level=levels.get(e.get("severity"), "INFO")))
+        self.rec.log(
+            "events",
+            self._rr.TextLog(f"[{e.get('kind')}] {e.get('text')}", level=levels.get(e.get("severity"), "INFO")),
+        )
 
     def _config(self, c: dict[str, Any]) -> None:
         from gcs_planner.tools.replay import _circle
@@ -228,8 +255,14 @@ class RerunLive:
         if strips:
             self.rec.log("world/station", rr.LineStrips3D(strips, colors=colors, radii=6.0), static=True)
 
-    _handlers = {"/telemetry/state": _state, "/telemetry/location": _location, "/planner/plan": _plan,
-                 "/planner/solve": _solve, "/events": _event, "/config": _config}
+    _handlers = {
+        "/telemetry/state": _state,
+        "/telemetry/location": _location,
+        "/planner/plan": _plan,
+        "/planner/solve": _solve,
+        "/events": _event,
+        "/config": _config,
+    }
 
     def stats(self) -> dict[str, Any]:
         """The tee's counters (messages) and where the stream goes."""

@@ -51,8 +51,9 @@ class LiveTee:
         self._thread = threading.Thread(target=self._run, name=f"live-{name}", daemon=True)
         self._thread.start()
 
-    def __call__(self, topic: str, schema: Any, metadata: Mapping[str, str] | None, data: bytes,
-                 log_ns: int, pub_ns: int) -> None:
+    def __call__(
+        self, topic: str, schema: Any, metadata: Mapping[str, str] | None, data: bytes, log_ns: int, pub_ns: int
+    ) -> None:
         """The recorder's tee (:meth:`~gcs_planner.log.writer.Recorder.add_tee`): never blocks."""
         if self._closed:
             return

@@ -45,9 +45,8 @@ import struct
 from collections.abc import Iterator
 from typing import Any, Final
 
-from sitl_aircraft.geodesy import latlon_to_ne
-
 from gcs_planner.errors import InputError
+from sitl_aircraft.geodesy import latlon_to_ne
 
 __all__ = [
     "ABSENT_ALWAYS",
@@ -65,8 +64,17 @@ LOG_KINDS: Final = {
     "px4-ulog": "PX4 ULog (.ulg)",
 }
 #: State fields no autopilot log carries.
-ABSENT_ALWAYS: Final = ("p_solar", "p_required", "p_curtailed", "mu", "thrust", "plan_id", "holding", "breaches",
-                        "battery_empty")
+ABSENT_ALWAYS: Final = (
+    "p_solar",
+    "p_required",
+    "p_curtailed",
+    "mu",
+    "thrust",
+    "plan_id",
+    "holding",
+    "breaches",
+    "battery_empty",
+)
 #: Ground speed below which the flight-path angle is undefined [m/s].
 GAMMA_MIN_GROUND_SPEED: Final = 1.0
 _MAH: Final = 3.6  # C per mAh
@@ -174,10 +182,14 @@ def read_log(path: pathlib.Path | str) -> SourceLog:
     except LogReadError:
         raise
     except Exception as exc:  # the libraries raise anything on a corrupt file: say so in one line
-        raise LogReadError(f"{p}: cannot read it as {LOG_KINDS[kind]}: {type(exc).__name__}: {exc}".splitlines()[0]) from None
+        raise LogReadError(
+            f"{p}: cannot read it as {LOG_KINDS[kind]}: {type(exc).__name__}: {exc}".splitlines()[0]
+        ) from None
     if not log.states:
-        raise LogReadError(f"{p}: no position with a 3D GPS fix in the log ({LOG_KINDS[kind]}"
-                           f"{', truncated' if log.truncated else ''}): nothing to import")
+        raise LogReadError(
+            f"{p}: no position with a 3D GPS fix in the log ({LOG_KINDS[kind]}"
+            f"{', truncated' if log.truncated else ''}): nothing to import"
+        )
     log.absent = [k for k in log.states[0] if all(s.get(k) is None for s in log.states)]
     log.events.sort(key=lambda e: e[0])
     return log
@@ -202,17 +214,30 @@ class _Latest:
         self.fix = False
         self.first_fix: tuple[float, float, float] | None = None
 
-    def battery(self, t: float, voltage: float | None, current: float | None, consumed_mAh: float | None,
-                remaining: float | None) -> None:
+    def battery(
+        self,
+        t: float,
+        voltage: float | None,
+        current: float | None,
+        consumed_mAh: float | None,
+        remaining: float | None,
+    ) -> None:
         """A battery sample: voltage [V], current [A, discharging positive], consumed [mAh],
         remaining [-] (the autopilot's own fraction); None where unknown."""
         power = -float(voltage) * float(current) if _num(voltage) and _num(current) else None
         self.v.update(_bat=len(self.log.battery), p_battery=power)
-        self.log.battery.append({
-            "t": t, "voltage": voltage if _num(voltage) else None, "current": current if _num(current) else None,
-            "consumed": float(consumed_mAh) * _MAH if _num(consumed_mAh) else None,
-            "remaining": remaining if _num(remaining) else None, "capacity": None, "E": None, "power": power,
-        })
+        self.log.battery.append(
+            {
+                "t": t,
+                "voltage": voltage if _num(voltage) else None,
+                "current": current if _num(current) else None,
+                "consumed": float(consumed_mAh) * _MAH if _num(consumed_mAh) else None,
+                "remaining": remaining if _num(remaining) else None,
+                "capacity": None,
+                "E": None,
+                "power": power,
+            }
+        )
 
     def velocity(self, vn: float, ve: float, vd: float) -> None:
         """Ground velocity north, east, down [m/s]: the flight-path angle."""
@@ -244,11 +269,30 @@ def _finish_states(log: SourceLog, latest: _Latest) -> None:
     out = []
     for s in log.states:
         x, y = latlon_to_ne(lat0, lon0, s.pop("lat"), s.pop("lon"))
-        st = {"t": s["t"], "x": float(x), "y": float(y), "h": s["h"], "V": s.get("V"), "gamma": s.get("gamma"),
-              "psi": s.get("psi"), "E": log.battery[s["_bat"]]["E"] if s.get("_bat") is not None else None, "p_solar": None, "p_required": None,
-              "p_battery": s.get("p_battery"), "p_curtailed": None, "mu": None, "thrust": None,
-              "alpha": s.get("alpha"), "bank": s.get("bank"), "mode": s.get("mode") or "", "plan_id": None,
-              "battery_empty": None, "holding": None, "breaches": None, "time_boot": s.get("time_boot")}
+        st = {
+            "t": s["t"],
+            "x": float(x),
+            "y": float(y),
+            "h": s["h"],
+            "V": s.get("V"),
+            "gamma": s.get("gamma"),
+            "psi": s.get("psi"),
+            "E": log.battery[s["_bat"]]["E"] if s.get("_bat") is not None else None,
+            "p_solar": None,
+            "p_required": None,
+            "p_battery": s.get("p_battery"),
+            "p_curtailed": None,
+            "mu": None,
+            "thrust": None,
+            "alpha": s.get("alpha"),
+            "bank": s.get("bank"),
+            "mode": s.get("mode") or "",
+            "plan_id": None,
+            "battery_empty": None,
+            "holding": None,
+            "breaches": None,
+            "time_boot": s.get("time_boot"),
+        }
         out.append(st)
     log.states = out
 
@@ -295,7 +339,9 @@ def _read_tlog(path: pathlib.Path) -> SourceLog:
         if typ == "HEARTBEAT" and vehicle_sys is None and m.autopilot != mavutil.mavlink.MAV_AUTOPILOT_INVALID:
             vehicle_sys = m.get_srcSystem()
             log.autopilot = "px4" if m.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4 else "ardupilot"
-            log.vehicle = mavutil.mavlink.enums["MAV_TYPE"][m.type].name if m.type in mavutil.mavlink.enums["MAV_TYPE"] else ""
+            log.vehicle = (
+                mavutil.mavlink.enums["MAV_TYPE"][m.type].name if m.type in mavutil.mavlink.enums["MAV_TYPE"] else ""
+            )
         if typ == "SYSTEM_TIME" and m.time_unix_usec > 0:
             gps_bases.append(m.time_unix_usec * 1e-6 - m.time_boot_ms * 1e-3)
         if hasattr(m, "time_boot_ms") and m.time_boot_ms > 0:
@@ -349,7 +395,9 @@ def _read_tlog(path: pathlib.Path) -> SourceLog:
         elif typ == "AOA_SSA":
             latest.v["alpha"] = math.radians(m.AOA)
         elif typ == "BATTERY_STATUS" and m.id == 0:
-            cells = [v for v in m.voltages if v != 65535] + [v for v in getattr(m, "voltages_ext", []) if v not in (0, 65535)]
+            cells = [v for v in m.voltages if v != 65535] + [
+                v for v in getattr(m, "voltages_ext", []) if v not in (0, 65535)
+            ]
             volt = sum(cells) * 1e-3 if cells else None
             cur = m.current_battery * 1e-2 if m.current_battery != -1 else None
             used = float(m.current_consumed) if m.current_consumed != -1 else None
@@ -364,8 +412,15 @@ def _read_tlog(path: pathlib.Path) -> SourceLog:
             cmd = mavutil.mavlink.enums["MAV_CMD"].get(m.command)
             res = mavutil.mavlink.enums["MAV_RESULT"].get(m.result)
             text = f"{cmd.name if cmd else m.command} {res.name if res else m.result}"
-            log.events.append((t, "command-ack", text, "info" if m.result == 0 else "warning",
-                               {"command": int(m.command), "result": int(m.result)}))
+            log.events.append(
+                (
+                    t,
+                    "command-ack",
+                    text,
+                    "info" if m.result == 0 else "warning",
+                    {"command": int(m.command), "result": int(m.result)},
+                )
+            )
     if log.capacity_mAh is None:
         log.notes.append("no BATT_CAPACITY parameter in the tlog: battery energy absent")
     _finish_states(log, latest)
@@ -373,8 +428,23 @@ def _read_tlog(path: pathlib.Path) -> SourceLog:
 
 
 # ---------------------------------------------------------------------------------------- DataFlash
-_DF_TYPES: Final = ["GPS", "POS", "CTUN", "ATT", "XKF1", "NKF1", "BAT", "MODE", "MSG", "PARM", "ORGN", "AOA",
-                    "EV", "ERR", "VER"]
+_DF_TYPES: Final = [
+    "GPS",
+    "POS",
+    "CTUN",
+    "ATT",
+    "XKF1",
+    "NKF1",
+    "BAT",
+    "MODE",
+    "MSG",
+    "PARM",
+    "ORGN",
+    "AOA",
+    "EV",
+    "ERR",
+    "VER",
+]
 
 
 def _read_dataflash(path: pathlib.Path) -> SourceLog:
@@ -411,8 +481,10 @@ def _read_dataflash(path: pathlib.Path) -> SourceLog:
             if m.Name == "BATT_CAPACITY":
                 cap = float(m.Value)
                 log.capacity_mAh, log.capacity_param = (cap if cap > 0 else None), "BATT_CAPACITY"
-        elif typ == "VER" or (typ == "MSG" and m.Message.startswith(("ArduPlane", "ArduCopter", "ArduRover", "ArduSub",
-                                                                         "Blimp", "AntennaTracker"))):
+        elif typ == "VER" or (
+            typ == "MSG"
+            and m.Message.startswith(("ArduPlane", "ArduCopter", "ArduRover", "ArduSub", "Blimp", "AntennaTracker"))
+        ):
             if typ == "MSG" and not log.vehicle:
                 log.vehicle = m.Message
             if typ == "MSG":
@@ -429,8 +501,15 @@ def _read_dataflash(path: pathlib.Path) -> SourceLog:
         elif typ == "EV":
             log.events.append((t, "event", f"event {m.Id}", "info", {"id": int(m.Id)}))
         elif typ == "ERR":
-            log.events.append((t, "error", f"error subsystem {m.Subsys} code {m.ECode}", "warning",
-                               {"subsystem": int(m.Subsys), "code": int(m.ECode)}))
+            log.events.append(
+                (
+                    t,
+                    "error",
+                    f"error subsystem {m.Subsys} code {m.ECode}",
+                    "warning",
+                    {"subsystem": int(m.Subsys), "code": int(m.ECode)},
+                )
+            )
         elif typ == "GPS" and getattr(m, "I", 0) == 0:
             latest.fix = m.Status >= 3
         elif typ == "ORGN" and m.Type == 1:  # 0 the EKF origin, 1 the home
@@ -477,10 +556,25 @@ def _df_messages(conn: Any, log: SourceLog, size: int) -> Iterator[Any]:
 
 # ---------------------------------------------------------------------------------------- ULog
 #: PX4 nav_state -> name (vehicle_status.nav_state).
-PX4_NAV_STATES: Final = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO_LOITER", 5: "AUTO_RTL",
-                         10: "ACRO", 12: "DESCEND", 13: "TERMINATION", 14: "OFFBOARD", 15: "STAB",
-                         17: "AUTO_TAKEOFF", 18: "AUTO_LAND", 19: "AUTO_FOLLOW_TARGET", 20: "AUTO_PRECLAND",
-                         21: "ORBIT", 22: "AUTO_VTOL_TAKEOFF"}
+PX4_NAV_STATES: Final = {
+    0: "MANUAL",
+    1: "ALTCTL",
+    2: "POSCTL",
+    3: "AUTO_MISSION",
+    4: "AUTO_LOITER",
+    5: "AUTO_RTL",
+    10: "ACRO",
+    12: "DESCEND",
+    13: "TERMINATION",
+    14: "OFFBOARD",
+    15: "STAB",
+    17: "AUTO_TAKEOFF",
+    18: "AUTO_LAND",
+    19: "AUTO_FOLLOW_TARGET",
+    20: "AUTO_PRECLAND",
+    21: "ORBIT",
+    22: "AUTO_VTOL_TAKEOFF",
+}
 
 
 def _read_ulog(path: pathlib.Path) -> SourceLog:
@@ -500,8 +594,15 @@ def _read_ulog(path: pathlib.Path) -> SourceLog:
             log.capacity_mAh, log.capacity_param = (cap if cap > 0 else None), key
             break
     ver = u.msg_info_dict.get("ver_sw_release")
-    log.vehicle = " ".join(str(x) for x in (u.msg_info_dict.get("sys_name", "PX4"), u.msg_info_dict.get("ver_hw", ""),
-                                            f"release {ver:#x}" if isinstance(ver, int) else "") if x)
+    log.vehicle = " ".join(
+        str(x)
+        for x in (
+            u.msg_info_dict.get("sys_name", "PX4"),
+            u.msg_info_dict.get("ver_hw", ""),
+            f"release {ver:#x}" if isinstance(ver, int) else "",
+        )
+        if x
+    )
 
     def topic(*names: str) -> dict[str, Any] | None:
         for n in names:
@@ -513,7 +614,9 @@ def _read_ulog(path: pathlib.Path) -> SourceLog:
     gps = topic("vehicle_gps_position", "sensor_gps")
     bases = []
     if gps is not None and "time_utc_usec" in gps:
-        bases = [float(tu) * 1e-6 - float(ts) * 1e-6 for tu, ts in zip(gps["time_utc_usec"], gps["timestamp"]) if tu > 0]
+        bases = [
+            float(tu) * 1e-6 - float(ts) * 1e-6 for tu, ts in zip(gps["time_utc_usec"], gps["timestamp"]) if tu > 0
+        ]
     if bases:
         log.time_base, log.utc_at_boot = "gps", statistics.median(bases)
     else:
@@ -524,9 +627,15 @@ def _read_ulog(path: pathlib.Path) -> SourceLog:
         log.home, log.home_from = (float(home["lat"][0]), float(home["lon"][0]), float(home["alt"][0])), "home_position"
     # every sample of every topic the states need, merged in time order
     samples: list[tuple[int, int, str, int]] = []
-    sources = {"gps": gps, "pos": topic("vehicle_global_position"), "att": topic("vehicle_attitude"),
-               "air": topic("airspeed_validated"), "lpos": topic("vehicle_local_position"),
-               "bat": topic("battery_status"), "status": topic("vehicle_status")}
+    sources = {
+        "gps": gps,
+        "pos": topic("vehicle_global_position"),
+        "att": topic("vehicle_attitude"),
+        "air": topic("airspeed_validated"),
+        "lpos": topic("vehicle_local_position"),
+        "bat": topic("battery_status"),
+        "status": topic("vehicle_status"),
+    }
     order = {"gps": 0, "status": 1, "bat": 2, "air": 3, "att": 4, "lpos": 5, "pos": 6}
     for name, d in sources.items():
         if d is not None:
@@ -549,9 +658,13 @@ def _read_ulog(path: pathlib.Path) -> SourceLog:
                 mode = label
         elif name == "bat":
             rem = float(d["remaining"][i]) if "remaining" in d else None
-            latest.battery(t, float(d["voltage_v"][i]), float(d["current_a"][i]) if "current_a" in d else None,
-                           float(d["discharged_mah"][i]) if "discharged_mah" in d else None,
-                           rem if rem is not None and rem >= 0 else None)
+            latest.battery(
+                t,
+                float(d["voltage_v"][i]),
+                float(d["current_a"][i]) if "current_a" in d else None,
+                float(d["discharged_mah"][i]) if "discharged_mah" in d else None,
+                rem if rem is not None and rem >= 0 else None,
+            )
         elif name == "air":
             key = "true_airspeed_m_s" if "true_airspeed_m_s" in d else "calibrated_airspeed_m_s"
             latest.v["V"] = float(d[key][i])
@@ -566,8 +679,9 @@ def _read_ulog(path: pathlib.Path) -> SourceLog:
     for m in u.logged_messages:
         level = int(m.log_level)
         level = level - ord("0") if level >= ord("0") else level  # written as the ASCII digit '0'..'7'
-        log.events.append((base + m.timestamp * 1e-6, "statustext", m.message, _severity(level),
-                           {"mav_severity": level}))
+        log.events.append(
+            (base + m.timestamp * 1e-6, "statustext", m.message, _severity(level), {"mav_severity": level})
+        )
     if log.capacity_mAh is None:
         log.notes.append("no BAT1_CAPACITY parameter (or not positive) in the ULog: battery energy absent")
     _finish_states(log, latest)

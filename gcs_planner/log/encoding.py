@@ -23,8 +23,16 @@ import numpy as np
 
 from gcs_planner.errors import RunError
 
-__all__ = ["PROJECT_DISTRIBUTION", "RecorderError", "dumps", "fast_dumps", "frame_payload", "project_version",
-           "to_jsonable", "version_metadata"]
+__all__ = [
+    "PROJECT_DISTRIBUTION",
+    "RecorderError",
+    "dumps",
+    "fast_dumps",
+    "frame_payload",
+    "project_version",
+    "to_jsonable",
+    "version_metadata",
+]
 
 #: Distribution name of this project (``pyproject.toml``).
 PROJECT_DISTRIBUTION: Final = "hale-gcs"
@@ -72,10 +80,7 @@ def to_jsonable(obj: Any, *, _path: str = "$") -> Any:
     if isinstance(obj, np.ndarray):
         return to_jsonable(obj.tolist(), _path=_path)
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {
-            f.name: to_jsonable(getattr(obj, f.name), _path=f"{_path}.{f.name}")
-            for f in dataclasses.fields(obj)
-        }
+        return {f.name: to_jsonable(getattr(obj, f.name), _path=f"{_path}.{f.name}") for f in dataclasses.fields(obj)}
     if isinstance(obj, Mapping):
         out: dict[str, Any] = {}
         for key, value in obj.items():

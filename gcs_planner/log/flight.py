@@ -25,14 +25,13 @@ from typing import IO, Any, Final
 
 import numpy as np
 
-from sitl_aircraft.geodesy import ne_to_latlon
-
 from gcs_planner.errors import InputError
 from gcs_planner.log import topics as tp
 from gcs_planner.log.importer import as_recording, is_import
 from gcs_planner.log.reader import RecordedMessage, RecordingError, RecordingReader, open_recording
 from gcs_planner.log.run_config import RunConfigError, vehicle_params_of
 from gcs_planner.log.topics import DOWNLINK_TOPIC, UPLINK_TOPIC
+from sitl_aircraft.geodesy import ne_to_latlon
 
 __all__ = [
     "FlightError",
@@ -168,7 +167,9 @@ class VehicleInfo:
     def latlon(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """North ``x`` and east ``y`` [m] of the station to latitude and longitude [deg], with
         the vehicle's own geodesy (:mod:`sitl_aircraft.geodesy`)."""
-        return ne_to_latlon(self.latitude_deg, self.longitude_deg, np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+        return ne_to_latlon(
+            self.latitude_deg, self.longitude_deg, np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,9 +252,7 @@ class Flight:
         return np.hypot(self.states["x"], self.states["y"])
 
 
-def open_checked(
-    path: pathlib.Path | str, error: type[Exception] = FlightError
-) -> RecordingReader:
+def open_checked(path: pathlib.Path | str, error: type[Exception] = FlightError) -> RecordingReader:
     """Open a recording, turning every problem into ``error`` with an actionable message.
 
     Raises:
@@ -345,15 +344,30 @@ def imported_vehicle_info(config: Mapping[str, Any], where: str, error: type[Exc
     cap = bat.get("capacity_J") if isinstance(bat, Mapping) else None
     nan = math.nan
     src = config.get("source") or {}
-    return VehicleInfo(latitude_deg=lat, longitude_deg=lon, station_radius=nan, station_radius_hard=nan, h_min=nan,
-                       h_max=nan, mass=nan, g=9.80665, capacity=float(cap) if isinstance(cap, (int, float)) else nan,
-                       payload_power=nan, utc_offset_h=offset, solar=None,
-                       source=(f"import of {src.get('name', '?')} ({src.get('kind', '?')}): aircraft unknown; battery "
-                               + (f"capacity from {bat.get('capacity_param')}" if cap else "capacity absent")))
+    return VehicleInfo(
+        latitude_deg=lat,
+        longitude_deg=lon,
+        station_radius=nan,
+        station_radius_hard=nan,
+        h_min=nan,
+        h_max=nan,
+        mass=nan,
+        g=9.80665,
+        capacity=float(cap) if isinstance(cap, (int, float)) else nan,
+        payload_power=nan,
+        utc_offset_h=offset,
+        solar=None,
+        source=(
+            f"import of {src.get('name', '?')} ({src.get('kind', '?')}): aircraft unknown; battery "
+            + (f"capacity from {bat.get('capacity_param')}" if cap else "capacity absent")
+        ),
+    )
 
 
 def _vehicle_info(
-    config: Mapping[str, Any] | None, params: Mapping[str, Any], where: str,
+    config: Mapping[str, Any] | None,
+    params: Mapping[str, Any],
+    where: str,
     error: type[Exception] = FlightError,
 ) -> tuple[VehicleInfo, Any]:
     """The station and vehicle data of a recording, and its validated ``/config``
@@ -374,8 +388,9 @@ def _vehicle_info(
         base, source, rc = vehicle_params_of(config or None, where)
     except RunConfigError as exc:
         raise error(str(exc)) from None
-    radius, radius_hard = (rc.station_radii() if rc is not None else
-                           (base.limits.station_radius, base.limits.station_radius_hard))
+    radius, radius_hard = (
+        rc.station_radii() if rc is not None else (base.limits.station_radius, base.limits.station_radius_hard)
+    )
     values: dict[str, float] = {
         "latitude_deg": base.site.latitude_deg,
         "longitude_deg": base.site.longitude_deg,
@@ -550,8 +565,7 @@ def sun_vectors(flight: Flight, t: np.ndarray) -> np.ndarray | None:
         from sitl_aircraft.sun import SunTable
 
         v = flight.vehicle
-        site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg,
-                    utc_offset_h=v.utc_offset_h)
+        site = Site(latitude_deg=v.latitude_deg, longitude_deg=v.longitude_deg, utc_offset_h=v.utc_offset_h)
         table = SunTable.compute(site, _solar(flight), float(t.min()) - 120.0, float(t.max()) + 120.0)
     except ImportError:  # pvlib/pandas missing: no sun direction
         return None

@@ -76,11 +76,17 @@ CIRCLE_POINTS: Final = 72
 
 _TIME_KINDS: Final = {"google.protobuf.Timestamp": "time", "google.protobuf.Duration": "duration"}
 _INTEGER_TYPES: Final = {
-    FieldDescriptor.TYPE_INT32, FieldDescriptor.TYPE_INT64, FieldDescriptor.TYPE_SINT32,
-    FieldDescriptor.TYPE_SINT64, FieldDescriptor.TYPE_SFIXED32, FieldDescriptor.TYPE_SFIXED64,
+    FieldDescriptor.TYPE_INT32,
+    FieldDescriptor.TYPE_INT64,
+    FieldDescriptor.TYPE_SINT32,
+    FieldDescriptor.TYPE_SINT64,
+    FieldDescriptor.TYPE_SFIXED32,
+    FieldDescriptor.TYPE_SFIXED64,
 }
 _UNSIGNED_TYPES: Final = {
-    FieldDescriptor.TYPE_UINT32, FieldDescriptor.TYPE_UINT64, FieldDescriptor.TYPE_FIXED32,
+    FieldDescriptor.TYPE_UINT32,
+    FieldDescriptor.TYPE_UINT64,
+    FieldDescriptor.TYPE_FIXED32,
     FieldDescriptor.TYPE_FIXED64,
 }
 
@@ -105,7 +111,11 @@ def _stub_docs(proto_file: str) -> dict[str, Any]:
         for i, node in enumerate(body):  # a field's docstring follows its annotation (or property)
             if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
                 nxt = body[i + 1] if i + 1 < len(body) else None
-                if isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
+                if (
+                    isinstance(nxt, ast.Expr)
+                    and isinstance(nxt.value, ast.Constant)
+                    and isinstance(nxt.value.value, str)
+                ):
                     docs[node.target.id] = nxt.value.value.strip()
             elif isinstance(node, ast.FunctionDef) and ast.get_docstring(node):
                 docs[node.name] = (ast.get_docstring(node) or "").strip()
@@ -116,10 +126,16 @@ def _stub_docs(proto_file: str) -> dict[str, Any]:
             continue
         enums: dict[str, tuple[str, dict[str, str]]] = {}
         for inner in node.body:
-            if isinstance(inner, ast.ClassDef) and inner.name.startswith("_") and inner.name.endswith("EnumTypeWrapper"):
+            if (
+                isinstance(inner, ast.ClassDef)
+                and inner.name.startswith("_")
+                and inner.name.endswith("EnumTypeWrapper")
+            ):
                 enum = inner.name[1:].removesuffix("EnumTypeWrapper")
-                doc = next((ast.get_docstring(c) or "" for c in node.body
-                            if isinstance(c, ast.ClassDef) and c.name == enum), "")
+                doc = next(
+                    (ast.get_docstring(c) or "" for c in node.body if isinstance(c, ast.ClassDef) and c.name == enum),
+                    "",
+                )
                 enums[enum] = (doc.strip(), member_docs(inner.body))
         out[node.name] = ((ast.get_docstring(node) or "").strip(), member_docs(node.body), enums)
     return out
@@ -147,8 +163,11 @@ def _field_schema(f: FieldDescriptor, owner: Descriptor, depth: int) -> dict[str
             sec: dict[str, Any] = {"type": "integer"}
             if kind == "time":
                 sec["minimum"] = 0
-            s: dict[str, Any] = {"type": "object", "title": kind, "properties": {
-                "sec": sec, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
+            s: dict[str, Any] = {
+                "type": "object",
+                "title": kind,
+                "properties": {"sec": sec, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
+            }
         else:
             s = _message_schema(f.message_type, depth + 1)
     elif f.type == FieldDescriptor.TYPE_ENUM:
@@ -198,8 +217,9 @@ def _class(name: str) -> Any:
 def _schema_json(name: str) -> str:
     schema = _message_schema(_class(name).DESCRIPTOR)
     version = importlib.metadata.version(FOXGLOVE_SCHEMAS_DISTRIBUTION)
-    schema["$comment"] = (f"Generated from Foxglove's published definition of foxglove.{name} "
-                          f"({FOXGLOVE_SCHEMAS_DISTRIBUTION} {version})")
+    schema["$comment"] = (
+        f"Generated from Foxglove's published definition of foxglove.{name} ({FOXGLOVE_SCHEMAS_DISTRIBUTION} {version})"
+    )
     return json.dumps(schema)
 
 
@@ -274,9 +294,18 @@ class Station:
         try:
             site, lim = config["site"], config["vehicle_params"]["limits"]
             override = (config.get("rehearsal") or {}).get("station") or {}
-            numbers = [float(v) for v in (site["latitude_deg"], site["longitude_deg"], lim["station_radius"],
-                                          lim["station_radius_hard"], lim["h_min"],
-                                          override.get("radius") or 0.0, override.get("radius_hard") or 0.0)]
+            numbers = [
+                float(v)
+                for v in (
+                    site["latitude_deg"],
+                    site["longitude_deg"],
+                    lim["station_radius"],
+                    lim["station_radius_hard"],
+                    lim["h_min"],
+                    override.get("radius") or 0.0,
+                    override.get("radius_hard") or 0.0,
+                )
+            ]
         except (AttributeError, KeyError, TypeError, ValueError):
             return None
         if not all(math.isfinite(v) for v in numbers):
@@ -381,8 +410,11 @@ class FoxgloveViews:
         points = _plan_points(plan.get("states"))
         if not points:
             return []
-        out = [self._scene(t_s, [_line("horizon", t_s, _LINE_STRIP, points, _BLUE, 20.0,
-                                            plan_id=str(plan.get("plan_id", "")))])]
+        out = [
+            self._scene(
+                t_s, [_line("horizon", t_s, _LINE_STRIP, points, _BLUE, 20.0, plan_id=str(plan.get("plan_id", "")))]
+            )
+        ]
         if self.station is not None:
             out.append(_map_horizon(self.station, points, plan.get("plan_id")))
         return out
@@ -396,32 +428,56 @@ class FoxgloveViews:
     def _scene(self, t_s: float, entities: list[dict[str, Any]]) -> tuple[str, str, dict[str, Any]]:
         msg = message("SceneUpdate")
         for e in entities:
-            ent = msg.entities.add(frame_id=SCENE_FRAME, id=e["id"], frame_locked=True,
-                                   metadata=[{"key": k, "value": v} for k, v in e["metadata"].items()])
+            ent = msg.entities.add(
+                frame_id=SCENE_FRAME,
+                id=e["id"],
+                frame_locked=True,
+                metadata=[{"key": k, "value": v} for k, v in e["metadata"].items()],
+            )
             stamp(ent.timestamp, e["t"])
             for line in e["lines"]:
-                prim = ent.lines.add(type=line["type"], thickness=line["thickness"], scale_invariant=False,
-                                     color=line["color"])
+                prim = ent.lines.add(
+                    type=line["type"], thickness=line["thickness"], scale_invariant=False, color=line["color"]
+                )
                 prim.pose.orientation.w = 1.0
                 for x, y, h in line["points"]:  # north-east-up -> east-north-up
                     prim.points.add(x=y, y=x, z=h)
         return (SCENE_TOPIC, "foxglove.SceneUpdate", to_json(msg))
 
 
-def _line(entity_id: str, t_s: float, kind: int, points: Sequence[tuple[float, float, float]],
-          color: Mapping[str, float], thickness_m: float, **metadata: str) -> dict[str, Any]:
+def _line(
+    entity_id: str,
+    t_s: float,
+    kind: int,
+    points: Sequence[tuple[float, float, float]],
+    color: Mapping[str, float],
+    thickness_m: float,
+    **metadata: str,
+) -> dict[str, Any]:
     """One entity of one line (north-east-up points, m) for :meth:`FoxgloveViews._scene`."""
-    return {"id": entity_id, "t": t_s, "lines": [{"type": kind, "points": points, "color": color,
-                                                  "thickness": thickness_m}],
-            "metadata": metadata}
+    return {
+        "id": entity_id,
+        "t": t_s,
+        "lines": [{"type": kind, "points": points, "color": color, "thickness": thickness_m}],
+        "metadata": metadata,
+    }
 
 
 def _station_entity(s: Station, t_s: float) -> dict[str, Any]:
     """The ``station`` entity: the soft (green) and hard (red) circle at h_min."""
-    ent = _line("station", t_s, _LINE_LOOP, _circle_ne(s.radius, s.h_min), _GREEN, 20.0,
-                radius_m=f"{s.radius:g}", radius_hard_m=f"{s.radius_hard:g}")
-    ent["lines"].append({"type": _LINE_LOOP, "points": _circle_ne(s.radius_hard, s.h_min), "color": _RED,
-                         "thickness": 20.0})
+    ent = _line(
+        "station",
+        t_s,
+        _LINE_LOOP,
+        _circle_ne(s.radius, s.h_min),
+        _GREEN,
+        20.0,
+        radius_m=f"{s.radius:g}",
+        radius_hard_m=f"{s.radius_hard:g}",
+    )
+    ent["lines"].append(
+        {"type": _LINE_LOOP, "points": _circle_ne(s.radius_hard, s.h_min), "color": _RED, "thickness": 20.0}
+    )
     return ent
 
 
@@ -436,15 +492,30 @@ def _map_station(s: Station) -> tuple[str, str, dict[str, Any]]:
     for name, radius in (("station (soft radius)", s.radius), ("station (hard radius)", s.radius_hard)):
         ring = _lonlat(s, _circle_ne(radius, s.h_min))
         ring.append(ring[0])
-        features.append({"type": "Feature", "properties": {"name": name, "radius_m": radius},
-                         "geometry": {"type": "Polygon", "coordinates": [ring]}})
+        features.append(
+            {
+                "type": "Feature",
+                "properties": {"name": name, "radius_m": radius},
+                "geometry": {"type": "Polygon", "coordinates": [ring]},
+            }
+        )
     return _geojson(MAP_STATION_TOPIC, features)
 
 
-def _map_horizon(s: Station, horizon: Sequence[tuple[float, float, float]], plan_id: Any) -> tuple[str, str, dict[str, Any]]:
+def _map_horizon(
+    s: Station, horizon: Sequence[tuple[float, float, float]], plan_id: Any
+) -> tuple[str, str, dict[str, Any]]:
     """A ``/map/horizon`` message: the planned positions as a line."""
-    return _geojson(MAP_HORIZON_TOPIC, [{"type": "Feature", "properties": {"name": "planned horizon", "plan_id": plan_id},
-                                         "geometry": {"type": "LineString", "coordinates": _lonlat(s, horizon)}}])
+    return _geojson(
+        MAP_HORIZON_TOPIC,
+        [
+            {
+                "type": "Feature",
+                "properties": {"name": "planned horizon", "plan_id": plan_id},
+                "geometry": {"type": "LineString", "coordinates": _lonlat(s, horizon)},
+            }
+        ],
+    )
 
 
 def _lonlat(s: Station, points: Sequence[tuple[float, float, float]]) -> list[list[float]]:
@@ -460,8 +531,10 @@ def _lonlat(s: Station, points: Sequence[tuple[float, float, float]]) -> list[li
 
 def _circle_ne(radius: float, h: float) -> list[tuple[float, float, float]]:
     """``CIRCLE_POINTS`` points (north m, east m, altitude m) of a circle about the centre."""
-    return [(radius * math.cos(a), radius * math.sin(a), h)
-            for a in (2.0 * math.pi * k / CIRCLE_POINTS for k in range(CIRCLE_POINTS))]
+    return [
+        (radius * math.cos(a), radius * math.sin(a), h)
+        for a in (2.0 * math.pi * k / CIRCLE_POINTS for k in range(CIRCLE_POINTS))
+    ]
 
 
 def _plan_points(states: Any) -> list[tuple[float, float, float]]:

@@ -40,13 +40,12 @@ from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Any, Final
 
-from sitl_aircraft.mission import utc_iso
-
 from gcs_planner.errors import InputError
 from gcs_planner.log import topics as tp
+from gcs_planner.log.autopilot_logs import ABSENT_ALWAYS, LOG_KINDS, LogReadError, SourceLog, log_kind, read_log
 from gcs_planner.log.encoding import version_metadata
 from gcs_planner.log.schemas import TopicSchema
-from gcs_planner.log.autopilot_logs import ABSENT_ALWAYS, LOG_KINDS, LogReadError, SourceLog, log_kind, read_log
+from sitl_aircraft.mission import utc_iso
 
 __all__ = [
     "BATTERY_TOPIC",
@@ -69,17 +68,26 @@ BATTERY_TOPIC: Final = "/telemetry/battery"
 IMPORT_CONFIG_DOCS: Final[Mapping[str, tuple[str, str]]] = {
     "format": ("", f"layout of this record ({IMPORT_FORMAT})"),
     "kind": ("", "import: converted from an autopilot's log, not flown by this ground station"),
-    "source": ("", "the log: file name, kind (ardupilot-tlog, ardupilot-dataflash, px4-ulog), size, autopilot, vehicle"),
+    "source": (
+        "",
+        "the log: file name, kind (ardupilot-tlog, ardupilot-dataflash, px4-ulog), size, autopilot, vehicle",
+    ),
     "aircraft": ("", "null: the aircraft is unknown (give forecast --aircraft FILE)"),
-    "site": ("", "station centre = the vehicle's home: latitude_deg, longitude_deg, altitude_m (MSL), utc_offset_h "
-                 "(round(lon / 15)), from (the message that gave it)"),
+    "site": (
+        "",
+        "station centre = the vehicle's home: latitude_deg, longitude_deg, altitude_m (MSL), utc_offset_h "
+        "(round(lon / 15)), from (the message that gave it)",
+    ),
     "time_base": ("", "where vehicle time comes from: gps, ground-station (a tlog's receive clock) or boot (no UTC)"),
     "utc_at_boot": ("s", "UNIX time of the autopilot's boot, or null"),
     "t_start": ("s", "vehicle time of the first state, UNIX seconds"),
     "t_end": ("s", "vehicle time of the last state, UNIX seconds"),
     "t_start_utc": ("", "the first state, ISO 8601 UTC"),
-    "battery": ("", "capacity_param (its name), capacity_mAh, capacity_J (capacity_mAh * 3.6 C/mAh * the highest "
-                    "voltage), the energy rule; nulls where the log has no capacity parameter"),
+    "battery": (
+        "",
+        "capacity_param (its name), capacity_mAh, capacity_J (capacity_mAh * 3.6 C/mAh * the highest "
+        "voltage), the energy rule; nulls where the log has no capacity parameter",
+    ),
     "absent": ("", "state fields the log does not give (null on /telemetry/state)"),
     "notes": ("", "what the reader noticed (no capacity parameter, truncated, clock source)"),
     "truncated": ("", "the log ends inside a record"),
@@ -138,37 +146,70 @@ class ImportResult:
 # ---------------------------------------------------------------------------------------- schemas
 def _config_schema() -> Any:
     types_: dict[str, Mapping[str, Any]] = {
-        "format": {"type": "string"}, "kind": {"type": "string"}, "time_base": {"type": "string"},
-        "utc_at_boot": {"type": "number"}, "t_start": {"type": "number"}, "t_end": {"type": "number"},
-        "t_start_utc": {"type": "string"}, "truncated": {"type": "boolean"},
-        "absent": {"type": "array", "items": {"type": "string"}}, "notes": {"type": "array", "items": {"type": "string"}},
-        "source": {"type": "object", "properties": {k: {"type": "string"} for k in ("name", "kind", "autopilot", "vehicle")}
-                   | {"size_bytes": {"type": "integer"}}},
+        "format": {"type": "string"},
+        "kind": {"type": "string"},
+        "time_base": {"type": "string"},
+        "utc_at_boot": {"type": "number"},
+        "t_start": {"type": "number"},
+        "t_end": {"type": "number"},
+        "t_start_utc": {"type": "string"},
+        "truncated": {"type": "boolean"},
+        "absent": {"type": "array", "items": {"type": "string"}},
+        "notes": {"type": "array", "items": {"type": "string"}},
+        "source": {
+            "type": "object",
+            "properties": {k: {"type": "string"} for k in ("name", "kind", "autopilot", "vehicle")}
+            | {"size_bytes": {"type": "integer"}},
+        },
         "aircraft": {"type": "string"},
-        "site": {"type": "object", "properties": {k: {"type": "number"} for k in
-                                                  ("latitude_deg", "longitude_deg", "altitude_m", "utc_offset_h")}
-                 | {"from": {"type": "string"}}},
-        "battery": {"type": "object", "properties": {"capacity_param": {"type": "string"}, "capacity_mAh": {"type": "number"},
-                                                     "capacity_J": {"type": "number"}, "rule": {"type": "string"}}},
+        "site": {
+            "type": "object",
+            "properties": {
+                k: {"type": "number"} for k in ("latitude_deg", "longitude_deg", "altitude_m", "utc_offset_h")
+            }
+            | {"from": {"type": "string"}},
+        },
+        "battery": {
+            "type": "object",
+            "properties": {
+                "capacity_param": {"type": "string"},
+                "capacity_mAh": {"type": "number"},
+                "capacity_J": {"type": "number"},
+                "rule": {"type": "string"},
+            },
+        },
         "versions": {"type": "object", "properties": {}, "additionalProperties": {"type": "string"}},
     }
-    schema = tp.table_schema("hale.ImportConfig", "What an imported autopilot log is: its source, station centre, "
-                             "clock, battery capacity and what it lacks (docs/recording.md, 'Importing autopilot logs').",
-                             IMPORT_CONFIG_DOCS, types_)
+    schema = tp.table_schema(
+        "hale.ImportConfig",
+        "What an imported autopilot log is: its source, station centre, "
+        "clock, battery capacity and what it lacks (docs/recording.md, 'Importing autopilot logs').",
+        IMPORT_CONFIG_DOCS,
+        types_,
+    )
     return TopicSchema(name="hale.ImportConfig", schema=MappingProxyType(schema))
 
 
 def _params_schema(names: Any = ()) -> Any:
     """The parameters' schema: one number property per parameter name of the log."""
-    schema = {"title": "hale.ImportedParams", "type": "object", "properties": {n: {"type": "number"} for n in sorted(names)},
-              "description": "The autopilot's parameters as its log holds them (name -> the last value; units as the "
-                             "autopilot defines them).", "additionalProperties": {"type": "number"}}
+    schema = {
+        "title": "hale.ImportedParams",
+        "type": "object",
+        "properties": {n: {"type": "number"} for n in sorted(names)},
+        "description": "The autopilot's parameters as its log holds them (name -> the last value; units as the "
+        "autopilot defines them).",
+        "additionalProperties": {"type": "number"},
+    }
     return TopicSchema(name="hale.ImportedParams", schema=MappingProxyType(schema))
 
 
 def _battery_schema() -> Any:
-    schema = tp.table_schema("hale.Battery", "The battery as the autopilot's monitor reports it (SI).", BATTERY_DOCS,
-                             {k: {"type": "number"} for k in BATTERY_DOCS})
+    schema = tp.table_schema(
+        "hale.Battery",
+        "The battery as the autopilot's monitor reports it (SI).",
+        BATTERY_DOCS,
+        {k: {"type": "number"} for k in BATTERY_DOCS},
+    )
     return TopicSchema(name="hale.Battery", schema=MappingProxyType(schema))
 
 
@@ -181,18 +222,32 @@ def import_record(log: SourceLog) -> dict[str, Any]:
     return {
         "format": IMPORT_FORMAT,
         "kind": "import",
-        "source": {"name": log.path.name, "kind": log.kind, "size_bytes": log.path.stat().st_size,
-                   "autopilot": log.autopilot, "vehicle": log.vehicle},
+        "source": {
+            "name": log.path.name,
+            "kind": log.kind,
+            "size_bytes": log.path.stat().st_size,
+            "autopilot": log.autopilot,
+            "vehicle": log.vehicle,
+        },
         "aircraft": None,
-        "site": {"latitude_deg": lat, "longitude_deg": lon, "altitude_m": alt,
-                 "utc_offset_h": float(round(lon / 15.0)), "from": log.home_from},
+        "site": {
+            "latitude_deg": lat,
+            "longitude_deg": lon,
+            "altitude_m": alt,
+            "utc_offset_h": float(round(lon / 15.0)),
+            "from": log.home_from,
+        },
         "time_base": log.time_base,
         "utc_at_boot": log.utc_at_boot,
         "t_start": log.states[0]["t"],
         "t_end": log.states[-1]["t"],
         "t_start_utc": utc_iso(log.states[0]["t"]),
-        "battery": {"capacity_param": log.capacity_param or None, "capacity_mAh": log.capacity_mAh,
-                    "capacity_J": cap_j, "rule": _ENERGY_RULE},
+        "battery": {
+            "capacity_param": log.capacity_param or None,
+            "capacity_mAh": log.capacity_mAh,
+            "capacity_J": cap_j,
+            "rule": _ENERGY_RULE,
+        },
         "absent": sorted(set(log.absent) | set(ABSENT_ALWAYS)),
         "notes": list(log.notes),
         "truncated": log.truncated,
@@ -242,10 +297,21 @@ def import_log(src: pathlib.Path | str, out: pathlib.Path | str, *, overwrite: b
     except (RecorderError, OSError) as exc:
         tmp.unlink(missing_ok=True)
         raise ImportError_(f"cannot write {out}: {exc}") from None
-    return ImportResult(source=src, out=out, kind=log.kind, states=len(log.states), frames=len(log.frames),
-                        events=len(log.events), params=len(log.params), source_bytes=src.stat().st_size,
-                        out_bytes=out.stat().st_size, wall_s=time.monotonic() - t0,
-                        absent=tuple(config["absent"]), notes=tuple(log.notes), truncated=log.truncated)
+    return ImportResult(
+        source=src,
+        out=out,
+        kind=log.kind,
+        states=len(log.states),
+        frames=len(log.frames),
+        events=len(log.events),
+        params=len(log.params),
+        source_bytes=src.stat().st_size,
+        out_bytes=out.stat().st_size,
+        wall_s=time.monotonic() - t0,
+        absent=tuple(config["absent"]),
+        notes=tuple(log.notes),
+        truncated=log.truncated,
+    )
 
 
 def _json(payload: Any) -> bytes:
@@ -277,15 +343,19 @@ def aircraft_for_import(config: Mapping[str, Any], aircraft: str, radius: float 
     Raises:
         ConfigError: the aircraft or the radius is refused.
     """
-    from sitl_aircraft.params import apply_overrides, load_params
-
     from gcs_planner.planning_config import StationOverride
+    from sitl_aircraft.params import apply_overrides, load_params
 
     site = config["site"]
     params = load_params(aircraft)
-    params = apply_overrides(params, {"site.latitude_deg": float(site["latitude_deg"]),
-                                      "site.longitude_deg": float(site["longitude_deg"]),
-                                      "site.utc_offset_h": float(site.get("utc_offset_h") or 0.0)})
+    params = apply_overrides(
+        params,
+        {
+            "site.latitude_deg": float(site["latitude_deg"]),
+            "site.longitude_deg": float(site["longitude_deg"]),
+            "site.utc_offset_h": float(site.get("utc_offset_h") or 0.0),
+        },
+    )
     return params, StationOverride(radius=radius or 0.0).resolve(params)
 
 
@@ -311,8 +381,10 @@ def energy_from_battery(reader: Any, t: float, capacity_J: float) -> tuple[float
     b = max(before, key=lambda r: r["t"])
     charge = capacity_J / u_max
     e = max(0.0, float(b["voltage"]) * (charge - float(b["consumed"])))
-    return e, (f"battery {e / 1e3:.1f} kJ = {b['voltage']:.2f} V x ({charge / _MAH_C:.0f} - {b['consumed'] / _MAH_C:.0f} mAh), "
-               "the capacity the aircraft's (the log has no capacity parameter)")
+    return e, (
+        f"battery {e / 1e3:.1f} kJ = {b['voltage']:.2f} V x ({charge / _MAH_C:.0f} - {b['consumed'] / _MAH_C:.0f} "
+        "mAh), the capacity the aircraft's (the log has no capacity parameter)"
+    )
 
 
 _MAH_C: Final = 3.6  # C per mAh
@@ -349,8 +421,12 @@ def as_recording(path: pathlib.Path | str, error: type[Exception] = ImportError_
         return got
     out = _tmpdir() / f"{len(_CACHE):02d}" / f"{p.name}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
-    print(f"gcs-planner: importing {p} ({LOG_KINDS[log_kind(p) or '']}) once for this command "
-          f"(gcs-planner import {p.name} -o OUT.mcap keeps it)", file=sys.stderr, flush=True)
+    print(
+        f"gcs-planner: importing {p} ({LOG_KINDS[log_kind(p) or '']}) once for this command "
+        f"(gcs-planner import {p.name} -o OUT.mcap keeps it)",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         import_log(p, out, overwrite=True)
     except ImportError_ as exc:
@@ -366,9 +442,11 @@ def _cmd_import(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(res.as_dict()))
         return 0
-    print(f"imported {res.source} ({LOG_KINDS[res.kind]}) to {res.out}: {res.states} states, {res.events} events, "
-          f"{res.params} parameters, {res.frames} MAVLink frames; {res.source_bytes / 1e6:.1f} MB -> "
-          f"{res.out_bytes / 1e6:.1f} MB in {res.wall_s:.1f} s")
+    print(
+        f"imported {res.source} ({LOG_KINDS[res.kind]}) to {res.out}: {res.states} states, {res.events} events, "
+        f"{res.params} parameters, {res.frames} MAVLink frames; {res.source_bytes / 1e6:.1f} MB -> "
+        f"{res.out_bytes / 1e6:.1f} MB in {res.wall_s:.1f} s"
+    )
     print(f"  absent (null on /telemetry/state): {', '.join(res.absent)}")
     for note in res.notes:
         print(f"  note: {note}")
@@ -377,10 +455,20 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]) -> None:
     """Register ``import LOG -o OUT.mcap``; the handler raises :class:`ImportError_` on bad input."""
-    sp = add("import", _cmd_import, "Convert an ArduPilot tlog / DataFlash log (.BIN, .log) or a PX4 ULog (.ulg) "
-                                    "into an MCAP recording with the standard channels")
+    sp = add(
+        "import",
+        _cmd_import,
+        "Convert an ArduPilot tlog / DataFlash log (.BIN, .log) or a PX4 ULog (.ulg) "
+        "into an MCAP recording with the standard channels",
+    )
     sp.add_argument("log", type=pathlib.Path, metavar="LOG", help="the autopilot's log (.tlog, .BIN, .log, .ulg)")
-    sp.add_argument("-o", "--output", type=pathlib.Path, default=None, metavar="OUT.mcap",
-                    help="the recording to write (default: LOG.mcap beside the log)")
+    sp.add_argument(
+        "-o",
+        "--output",
+        type=pathlib.Path,
+        default=None,
+        metavar="OUT.mcap",
+        help="the recording to write (default: LOG.mcap beside the log)",
+    )
     sp.add_argument("--force", action="store_true", help="replace OUT.mcap if it exists")
     sp.add_argument("--json", action="store_true", help="print one JSON object")

@@ -12,8 +12,8 @@ Message order: :meth:`RecordingReader.iter_messages` yields messages in *file or
 they were written), not sorted by log time.  It can be limited to a span of log time: a complete
 file then reads only the chunks whose span (chunk index) meets it, and
 :meth:`RecordingReader.message_times` lists a topic's log times from the chunks' message indexes
-without decompressing any chunk (together: one message near a given time in milliseconds). Log time is vehicle time, which can go backwards on a
-vehicle restart; sort by ``log_time_ns`` yourself if you need vehicle-time order.
+without decompressing any chunk (together: one message near a given time in milliseconds). Log time is vehicle time,
+which can go backwards on a vehicle restart; sort by ``log_time_ns`` yourself if you need vehicle-time order.
 
 Times: ``log_time_ns`` is vehicle time, ``publish_time_ns`` wall time, both integer nanoseconds
 since the UNIX epoch.
@@ -26,7 +26,6 @@ import dataclasses
 import io
 import json
 import mmap
-import os
 import pathlib
 import struct
 import zlib
@@ -37,7 +36,6 @@ import zstandard
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
 from mcap.reader import SeekingReader
 from mcap.records import (
-    Attachment,
     Channel,
     Chunk,
     DataEnd,
@@ -49,7 +47,6 @@ from mcap.records import (
 )
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.summary import Summary
-from mcap.writer import CompressionType, IndexType, Writer
 
 from gcs_planner.errors import RunError
 from gcs_planner.log.topics import FRAME_SCHEMA_NAME
@@ -142,8 +139,9 @@ class RecordedMessage:
         try:
             return base64.b64decode(json.loads(self.data)["frame"], validate=True)
         except (ValueError, KeyError, TypeError) as exc:  # bad JSON or base64 (binascii.Error), no frame
-            raise RecordingError(f"message on {self.topic} at {self.log_time_ns} ns holds no base64 "
-                                 f"MAVLink frame: {exc}") from None
+            raise RecordingError(
+                f"message on {self.topic} at {self.log_time_ns} ns holds no base64 MAVLink frame: {exc}"
+            ) from None
 
     @property
     def log_time_s(self) -> float:
@@ -157,9 +155,7 @@ class RecordedMessage:
             RecordingError: the channel is not JSON-encoded or the payload is not valid JSON.
         """
         if self.message_encoding != "json":
-            raise RecordingError(
-                f"message on {self.topic} is {self.message_encoding!r}-encoded, not JSON; use .frame"
-            )
+            raise RecordingError(f"message on {self.topic} is {self.message_encoding!r}-encoded, not JSON; use .frame")
         try:
             return json.loads(self.data)
         except ValueError as exc:
@@ -216,10 +212,7 @@ def _check_file(path: pathlib.Path) -> int:
         raise RecordingError(f"recording {path} is empty (0 bytes)")
     if size < _MAGIC_SIZE:
         if MCAP_MAGIC.startswith(head):
-            raise RecordingError(
-                f"recording {path} is only {size} bytes, shorter than the MCAP magic; nothing to "
-                "read"
-            )
+            raise RecordingError(f"recording {path} is only {size} bytes, shorter than the MCAP magic; nothing to read")
         raise RecordingError(f"{path} is not an MCAP file (bad magic, {size} bytes)")
     if head != MCAP_MAGIC:
         raise RecordingError(f"{path} is not an MCAP file (bad magic {head!r})")
@@ -406,9 +399,15 @@ class _Scan:
                 _op, length, t0, t1, _usize, _crc, clen = _CHUNK_HEAD.unpack_from(data, pos)
                 head = pos + _CHUNK_HEAD.size
                 body_fixed = 8 + 8 + 8 + 4 + 4 + clen + 8
-                if (clen <= 4 and data[head:head + clen] in _COMPRESSIONS and t0 <= t1 and body_fixed <= length
-                        and pos + 9 + length <= size and head + clen + 8 <= size
-                        and struct.unpack_from("<Q", data, head + clen)[0] == length - body_fixed):
+                if (
+                    clen <= 4
+                    and data[head : head + clen] in _COMPRESSIONS
+                    and t0 <= t1
+                    and body_fixed <= length
+                    and pos + 9 + length <= size
+                    and head + clen + 8 <= size
+                    and struct.unpack_from("<Q", data, head + clen)[0] == length - body_fixed
+                ):
                     try:
                         chunk = _read_record_at(f, pos, size)
                         if isinstance(chunk, Chunk):
@@ -531,9 +530,7 @@ class RecordingReader:
         if scan.header is not None:
             self.profile, self.library = scan.header.profile, scan.header.library
 
-    def _iter_streamed(
-        self, scan: _Scan, topics: frozenset[str] | None, *, collect: bool
-    ) -> Iterator[RecordedMessage]:
+    def _iter_streamed(self, scan: _Scan, topics: frozenset[str] | None, *, collect: bool) -> Iterator[RecordedMessage]:
         """Stream the file's records; with ``collect`` fill counts, channels and metadata."""
         schemas: dict[int, Schema] = {}
         channels: dict[int, ChannelInfo] = {}
@@ -638,8 +635,13 @@ class RecordingReader:
         if len(head) != head_size:
             return None
         opcode, length, cid, records_len = _MESSAGE_INDEX_HEAD.unpack(head)
-        if (opcode != _MESSAGE_INDEX_OPCODE or cid != channel_id or records_len % 16
-                or length != 2 + 4 + records_len or offset + head_size + records_len > self.size_bytes):
+        if (
+            opcode != _MESSAGE_INDEX_OPCODE
+            or cid != channel_id
+            or records_len % 16
+            or length != 2 + 4 + records_len
+            or offset + head_size + records_len > self.size_bytes
+        ):
             return None
         body = f.read(records_len)
         if len(body) != records_len:
@@ -666,17 +668,17 @@ class RecordingReader:
             with open(self.path, "rb") as f:
                 for chunk_index in chunk_indexes:
                     ids = chunk_index.message_index_offsets
-                    if wanted is not None and ids and not any(
-                        cid in infos and infos[cid].topic in wanted for cid in ids
+                    if (
+                        wanted is not None
+                        and ids
+                        and not any(cid in infos and infos[cid].topic in wanted for cid in ids)
                     ):
                         continue
                     if timed and (chunk_index.message_end_time < lo or chunk_index.message_start_time > hi):
                         continue
                     chunk = _read_record_at(f, chunk_index.chunk_start_offset, self.size_bytes)
                     if not isinstance(chunk, Chunk):
-                        raise McapError(
-                            f"no chunk at byte {chunk_index.chunk_start_offset} (index is stale)"
-                        )
+                        raise McapError(f"no chunk at byte {chunk_index.chunk_start_offset} (index is stale)")
                     for record in breakup_chunk(chunk, validate_crc=True):
                         if not isinstance(record, Message):
                             continue

@@ -51,12 +51,19 @@ import warnings
 from collections.abc import Mapping
 from typing import Any, Final
 
-from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, build_config, load_params, params_from_dict, params_to_dict
-from sitl_aircraft.mission import utc_iso
-
 from gcs_planner.errors import InputError
 from gcs_planner.log.encoding import PROJECT_DISTRIBUTION, to_jsonable, version_metadata
 from gcs_planner.run_settings import LoopConfig, RehearsalConfig
+from sitl_aircraft.mission import utc_iso
+from sitl_aircraft.params import (
+    PRESETS,
+    AircraftParams,
+    ConfigError,
+    build_config,
+    load_params,
+    params_from_dict,
+    params_to_dict,
+)
 
 __all__ = [
     "CONFIG_FORMAT",
@@ -86,7 +93,8 @@ CONFIG_KEYS: Final[Mapping[str, str]] = {
     "t_start": "vehicle time of the start, UNIX seconds [s]",
     "t_start_utc": "start, ISO 8601 UTC",
     "date_utc": "date of the start, UTC",
-    "dawn_utc": "the dawn at the site the start counts from (the season's published one or the date's), ISO 8601 UTC; null for an exact start",
+    "dawn_utc": "the dawn at the site the start counts from (the season's published one or the date's), ISO 8601 UTC; "
+    "null for an exact start",
     "start_offset_h": "start after that dawn, or after the exact start [h]",
     "site": "the station's site (latitude, longitude, UTC offset)",
     "vehicle_params": "the vehicle's (truth) aircraft parameters, in full (SI)",
@@ -94,7 +102,8 @@ CONFIG_KEYS: Final[Mapping[str, str]] = {
     "nmpc": "the NMPC configuration, in full",
     "loop": "the planner loop's configuration",
     "rehearsal": "the rehearsal's configuration (names of presets and files, pace, grid, station)",
-    "vehicle_config": "the vehicle's configuration (failsafe, lockstep, telemetry, autopilot, station fence, disturbances), in full (rehearse)",
+    "vehicle_config": "the vehicle's configuration (failsafe, lockstep, telemetry, autopilot, station fence, "
+    "disturbances), in full (rehearse)",
     "vehicle_command": "the vehicle's command line (rehearse)",
     "connect": "the link URL (fly)",
     "versions": "software versions",
@@ -120,7 +129,10 @@ _REHEARSAL_DOCS: Final[Mapping[str, tuple[str, str]]] = {
     "start_offset_h": ("h", "start this long after the dawn (of the season or the date) or the exact start"),
     "date": ("", "YYYY-MM-DD: start at this local date's dawn (geometric sunrise) at the site"),
     "start": ("", "exact start, ISO 8601 (naive = UTC)"),
-    "aircraft_overrides": ("", "aircraft values by dotted name (the site of --site), applied to the vehicle's and the planner's aircraft"),
+    "aircraft_overrides": (
+        "",
+        "aircraft values by dotted name (the site of --site), applied to the vehicle's and the planner's aircraft",
+    ),
     "out_dir": ("", "directory of the recording"),
     "aircraft": ("", "the vehicle's aircraft preset or TOML file, as given (values in vehicle_params)"),
     "planner_aircraft": ("", "the planner's aircraft preset or TOML file, as given (values in planner_params)"),
@@ -204,9 +216,7 @@ def config_record(
     if nmpc is None:
         nmpc = _nmpc_of(cfg)
     rehearsal = {
-        f.name: _jsonable(getattr(cfg, f.name))
-        for f in dataclasses.fields(cfg)
-        if f.name not in _REHEARSAL_SEPARATE
+        f.name: _jsonable(getattr(cfg, f.name)) for f in dataclasses.fields(cfg) if f.name not in _REHEARSAL_SEPARATE
     }
     if "aircraft_overrides" in rehearsal:  # pairs: recorded as objects (viewers type no list of pairs)
         rehearsal["aircraft_overrides"] = [{"key": k, "value": v} for k, v in rehearsal["aircraft_overrides"]]
@@ -215,7 +225,11 @@ def config_record(
     if date is not None or start is not None:
         season = ""
     try:  # the instant the start offset counts from: the exact start, the date's dawn, the season's
-        ref = start_utc(vehicle_params, season=season, date=date, start=start) if (season in SEASONS or date or start) else None
+        ref = (
+            start_utc(vehicle_params, season=season, date=date, start=start)
+            if (season in SEASONS or date or start)
+            else None
+        )
     except ConfigError:  # a fly record of a vehicle at a site without this date's dawn
         ref = None
     dawn = ref if start is None else None
@@ -250,9 +264,8 @@ def config_record(
 def config_schema() -> dict[str, Any]:
     """JSON Schema of the ``/config`` record: its top-level keys with descriptions, and the
     configuration dataclasses' fields with their units (generated from the dataclasses)."""
-    from sitl_aircraft.params import Site
-
     from gcs_planner.log import topics
+    from sitl_aircraft.params import Site
 
     def section(cls: Any, docs: Mapping[str, tuple[str, str]] | None = None) -> dict[str, Any]:
         if docs:
@@ -269,9 +282,16 @@ def config_schema() -> dict[str, Any]:
     props["hours"]["unit"] = props["start_offset_h"]["unit"] = "h"
     props["t_start"]["unit"] = "s"
     props["vehicle_command"].update({"type": "array", "items": {"type": "string"}})
-    props["versions"].update({"type": "object", "additionalProperties": {"type": "string"}, "properties": {
-        k: {"type": "string", "description": f"version of {k}"}
-        for k in ("python", "numpy", PROJECT_DISTRIBUTION, "casadi", "pymavlink", "mcap")}})
+    props["versions"].update(
+        {
+            "type": "object",
+            "additionalProperties": {"type": "string"},
+            "properties": {
+                k: {"type": "string", "description": f"version of {k}"}
+                for k in ("python", "numpy", PROJECT_DISTRIBUTION, "casadi", "pymavlink", "mcap")
+            },
+        }
+    )
     props["site"].update(section(Site))
     props["vehicle_params"].update(section(AircraftParams))
     props["planner_params"].update(section(AircraftParams))
@@ -285,12 +305,26 @@ def config_schema() -> dict[str, Any]:
     reh = section(RehearsalConfig, _REHEARSAL_DOCS)
     for name in _REHEARSAL_SEPARATE:
         reh["properties"].pop(name, None)
-    reh["properties"]["aircraft_overrides"].update({"type": "array", "items": {
-        "type": "object", "title": "aircraft override", "required": ["key", "value"], "properties": {
-            "key": {"type": "string", "description": "dotted name of the aircraft value (site.latitude_deg, ...)"},
-            "value": {"type": "number", "description": "the value, in the unit of that aircraft value"}}}})
+    reh["properties"]["aircraft_overrides"].update(
+        {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "title": "aircraft override",
+                "required": ["key", "value"],
+                "properties": {
+                    "key": {
+                        "type": "string",
+                        "description": "dotted name of the aircraft value (site.latitude_deg, ...)",
+                    },
+                    "value": {"type": "number", "description": "the value, in the unit of that aircraft value"},
+                },
+            },
+        }
+    )
     reh["properties"]["aircraft_overrides"]["description"] = (
-        "aircraft values by dotted name (the site of --site), applied to the vehicle's and the planner's aircraft")
+        "aircraft values by dotted name (the site of --site), applied to the vehicle's and the planner's aircraft"
+    )
     props["rehearsal"].update(reh)
     from sitl_aircraft.vehicle import VehicleConfig
 
@@ -301,7 +335,7 @@ def config_schema() -> dict[str, Any]:
     return {
         "title": "hale.Config",
         "description": "The run's configuration in full, as validated (one message at the start; "
-                       "see gcs_planner.log.run_config). SI units unless a key says otherwise.",
+        "see gcs_planner.log.run_config). SI units unless a key says otherwise.",
         "type": "object",
         "properties": props,
         "required": ["format", "vehicle_params", "planner_params", "nmpc"],
@@ -452,11 +486,15 @@ class RecordedConfig:
             raise _fail(where, f"/config is not a JSON object ({type(data).__name__})")
         fmt = data.get("format")
         if fmt is None:
-            raise _fail(where, "/config names its configuration only (a recording older than the "
-                               f"{CONFIG_FORMAT} layout)", NoRecordedConfig)
+            raise _fail(
+                where,
+                f"/config names its configuration only (a recording older than the {CONFIG_FORMAT} layout)",
+                NoRecordedConfig,
+            )
         if fmt != CONFIG_FORMAT:
-            raise _fail(where, f"/config format {fmt!r} is not {CONFIG_FORMAT!r} (written by another "
-                               "version of gcs-planner)")
+            raise _fail(
+                where, f"/config format {fmt!r} is not {CONFIG_FORMAT!r} (written by another version of gcs-planner)"
+            )
         unknown = sorted(set(data) - set(CONFIG_KEYS))
         if unknown:
             raise _fail(where, f"unknown /config key {unknown[0]!r}; allowed keys: {', '.join(CONFIG_KEYS)}")
@@ -510,12 +548,23 @@ class RecordedConfig:
         if not isinstance(versions, Mapping):
             raise ConfigError("versions: expected a table")
         return cls(
-            source=where, kind=kind, season=season, planner=planner,
-            hours=float(hours) if hours is not None else math.nan, t_start=float(t_start),
+            source=where,
+            kind=kind,
+            season=season,
+            planner=planner,
+            hours=float(hours) if hours is not None else math.nan,
+            t_start=float(t_start),
             start_offset_h=float(offset) if offset is not None else None,
-            vehicle_params=truth, planner_params=model, nmpc=nmpc, loop=loop,
-            rehearsal=dict(rehearsal), vehicle_config=vehicle_config, vehicle_command=tuple(cmd), connect=data.get("connect"),
-            versions=dict(versions), raw=dict(data),
+            vehicle_params=truth,
+            planner_params=model,
+            nmpc=nmpc,
+            loop=loop,
+            rehearsal=dict(rehearsal),
+            vehicle_config=vehicle_config,
+            vehicle_command=tuple(cmd),
+            connect=data.get("connect"),
+            versions=dict(versions),
+            raw=dict(data),
         )
 
     def station_radii(self) -> tuple[float, float]:
@@ -523,7 +572,9 @@ class RecordedConfig:
         the recorded rehearsal's ``station`` override on top (validated when the record was read)."""
         from gcs_planner.planning_config import StationOverride
 
-        st = build_config(StationOverride, self.rehearsal.get("station") or {}, "rehearsal.station").resolve(self.vehicle_params)
+        st = build_config(StationOverride, self.rehearsal.get("station") or {}, "rehearsal.station").resolve(
+            self.vehicle_params
+        )
         return st.radius, st.radius_hard
 
     # ------------------------------------------------------------------------------ --like
@@ -545,9 +596,11 @@ class RecordedConfig:
         rec = _build(RehearsalConfig, self.rehearsal, "rehearsal", skip=_REHEARSAL_SEPARATE) if self.rehearsal else None
         kwargs: dict[str, Any] = {}
         if rec is not None:
-            kwargs = {f.name: getattr(rec, f.name) for f in dataclasses.fields(rec)
-                      if f.name not in _NOT_REPEATED and f.name not in _REHEARSAL_SEPARATE
-                      and f.name in self.rehearsal}
+            kwargs = {
+                f.name: getattr(rec, f.name)
+                for f in dataclasses.fields(rec)
+                if f.name not in _NOT_REPEATED and f.name not in _REHEARSAL_SEPARATE and f.name in self.rehearsal
+            }
         kwargs.update(season=self.season, planner=self.planner, hours=self.hours)
         if self.kind == "fly" or "start_offset_h" not in kwargs:
             offset = self.start_offset_h
@@ -564,7 +617,9 @@ class RecordedConfig:
         kwargs["aircraft"] = str(truth)
         kwargs["planner_aircraft"] = None
         if self.planner_params != self.vehicle_params:
-            kwargs["planner_aircraft"] = str(write_aircraft_toml(self.planner_params, workdir / "planner_aircraft.toml"))
+            kwargs["planner_aircraft"] = str(
+                write_aircraft_toml(self.planner_params, workdir / "planner_aircraft.toml")
+            )
         if "nmpc_config" in names:
             kwargs["nmpc_config"] = self.nmpc
         if self.vehicle_config is not None and self.kind == "rehearse":
@@ -643,9 +698,13 @@ def vehicle_params_of(
         rc = RecordedConfig.from_dict(payload, where)
     except NoRecordedConfig as exc:
         params, note = _assumed_params(payload)
-        warnings.warn(AssumedConfigWarning(
-            f"{exc}; assuming {note} for the vehicle's values (battery capacity, mass, altitude "
-            "band, station, site, solar input)"), stacklevel=2)
+        warnings.warn(
+            AssumedConfigWarning(
+                f"{exc}; assuming {note} for the vehicle's values (battery capacity, mass, altitude "
+                "band, station, site, solar input)"
+            ),
+            stacklevel=2,
+        )
         return params, f"assumed {note}", None
     return rc.vehicle_params, f"/config vehicle_params ({rc.vehicle_params.name})", rc
 
@@ -659,7 +718,9 @@ def _assumed_params(payload: Mapping[str, Any] | None) -> tuple[AircraftParams, 
             try:
                 return load_params(name), f"aircraft file {name} as it is now (named by /config)"
             except ConfigError:
-                return load_params("martin2018"), f"preset martin2018 (aircraft file {name} named by /config is invalid now)"
+                return load_params(
+                    "martin2018"
+                ), f"preset martin2018 (aircraft file {name} named by /config is invalid now)"
         return load_params("martin2018"), f"preset martin2018 (aircraft file {name} named by /config is gone)"
     return load_params("martin2018"), "preset martin2018"
 
@@ -695,8 +756,10 @@ def write_vehicle_toml(config: Any, path: pathlib.Path) -> pathlib.Path:
     from sitl_aircraft.vehicle import load_vehicle_config
 
     path = pathlib.Path(path)
-    path.write_text("# the vehicle's configuration (gcs_planner)\n" + "\n".join(_toml_lines(dataclasses.asdict(config))) + "\n",
-                    encoding="utf-8")
+    path.write_text(
+        "# the vehicle's configuration (gcs_planner)\n" + "\n".join(_toml_lines(dataclasses.asdict(config))) + "\n",
+        encoding="utf-8",
+    )
     if load_vehicle_config(path) != config:  # pragma: no cover - the writer is exact for these types
         raise RunConfigError(f"{path}: the vehicle configuration does not survive TOML")
     return path

@@ -45,20 +45,25 @@ def _foxglove_schema(name: str) -> TopicSchema:
 #: Schema of the raw-frame channels (one MAVLink frame a message, ids from its header).
 FRAME_SCHEMA: Final = TopicSchema(
     name=FRAME_SCHEMA_NAME,
-    schema=MappingProxyType({
-        "title": FRAME_SCHEMA_NAME,
-        "description": "One MAVLink frame exactly as on the wire (magic byte through CRC and signature), "
-                       "base64, with the ids of its header; the dialect is in the channel metadata.",
-        "type": "object",
-        "properties": {
-            "frame": {"type": "string", "contentEncoding": "base64",
-                      "description": "the complete frame, base64 (MAVLink 2, or 1 if the peer sent one)"},
-            "msgid": {"type": "integer", "description": "message id of the frame's header", "unit": "-"},
-            "sysid": {"type": "integer", "description": "system id of the sender", "unit": "-"},
-            "compid": {"type": "integer", "description": "component id of the sender", "unit": "-"},
-        },
-        "required": ["frame"],
-    }),
+    schema=MappingProxyType(
+        {
+            "title": FRAME_SCHEMA_NAME,
+            "description": "One MAVLink frame exactly as on the wire (magic byte through CRC and signature), "
+            "base64, with the ids of its header; the dialect is in the channel metadata.",
+            "type": "object",
+            "properties": {
+                "frame": {
+                    "type": "string",
+                    "contentEncoding": "base64",
+                    "description": "the complete frame, base64 (MAVLink 2, or 1 if the peer sent one)",
+                },
+                "msgid": {"type": "integer", "description": "message id of the frame's header", "unit": "-"},
+                "sysid": {"type": "integer", "description": "system id of the sender", "unit": "-"},
+                "compid": {"type": "integer", "description": "component id of the sender", "unit": "-"},
+            },
+            "required": ["frame"],
+        }
+    ),
 )
 
 
@@ -67,8 +72,13 @@ FRAME_SCHEMA: Final = TopicSchema(
 UNTYPED_SCHEMA: Final = TopicSchema(
     name="hale.Untyped",
     schema=MappingProxyType(
-        {"title": "hale.Untyped", "description": "Any JSON object.", "type": "object", "properties": {},
-         "additionalProperties": True}
+        {
+            "title": "hale.Untyped",
+            "description": "Any JSON object.",
+            "type": "object",
+            "properties": {},
+            "additionalProperties": True,
+        }
     ),
 )
 
@@ -86,23 +96,40 @@ def _dataclass_schema(name: str, cls: type, description: str) -> TopicSchema:
 
 #: The channels whose payload is a dataclass: topic -> (schema name, dataclass, description).
 _DATACLASS_TOPICS: Final = {
-    topics.STATE_TOPIC: ("hale.VehicleState", topics.VehicleState,
-                         "Vehicle state decoded from telemetry (HALE_STATE), north-east-up frame about the "
-                         "station centre. SI units and radians; each field gives its unit."),
-    topics.PLAN_TOPIC: ("hale.Plan", topics.PlanRecord,
-                        "A time-tagged plan as uplinked to the vehicle, with its whole predicted horizon (times "
-                        "in vehicle seconds since the UNIX epoch, SI units)."),
-    topics.SOLVE_TOPIC: ("hale.SolveStats", topics.SolveRecord,
-                         "Statistics of one planner call (status, iterations, wall times, objective, policy "
-                         "taken on failure)."),
-    topics.EVENT_TOPIC: ("hale.Event", topics.EventRecord,
-                         "A discrete event of the run (mode change, failsafe, plan acked/rejected, error)."),
-    topics.COVERAGE_TOPIC: ("hale.Coverage", topics.CoverageRecord,
-                            "The surveillance sensor's coverage at each vehicle state: coverage range c(h) of "
-                            "Hosseini & Mesbahi eq. (1) and the coverage integral of eq. (13) since the first state."),
-    topics.FORECAST_TOPIC: ("hale.Forecast", topics.ForecastRecord,
-                            "An energy forecast through the coming night from a measured state (battery margin, "
-                            "survival, full and sunset times)."),
+    topics.STATE_TOPIC: (
+        "hale.VehicleState",
+        topics.VehicleState,
+        "Vehicle state decoded from telemetry (HALE_STATE), north-east-up frame about the "
+        "station centre. SI units and radians; each field gives its unit.",
+    ),
+    topics.PLAN_TOPIC: (
+        "hale.Plan",
+        topics.PlanRecord,
+        "A time-tagged plan as uplinked to the vehicle, with its whole predicted horizon (times "
+        "in vehicle seconds since the UNIX epoch, SI units).",
+    ),
+    topics.SOLVE_TOPIC: (
+        "hale.SolveStats",
+        topics.SolveRecord,
+        "Statistics of one planner call (status, iterations, wall times, objective, policy taken on failure).",
+    ),
+    topics.EVENT_TOPIC: (
+        "hale.Event",
+        topics.EventRecord,
+        "A discrete event of the run (mode change, failsafe, plan acked/rejected, error).",
+    ),
+    topics.COVERAGE_TOPIC: (
+        "hale.Coverage",
+        topics.CoverageRecord,
+        "The surveillance sensor's coverage at each vehicle state: coverage range c(h) of "
+        "Hosseini & Mesbahi eq. (1) and the coverage integral of eq. (13) since the first state.",
+    ),
+    topics.FORECAST_TOPIC: (
+        "hale.Forecast",
+        topics.ForecastRecord,
+        "An energy forecast through the coming night from a measured state (battery margin, "
+        "survival, full and sunset times).",
+    ),
 }
 
 
@@ -120,8 +147,10 @@ def _params_schema() -> TopicSchema:
     table = {spec.name: (spec.unit, f"{spec.doc} (range {spec.lo:g} to {spec.hi:g})") for spec in PARAM_SPECS}
     number = {k: {"type": "number"} for k in table}
     schema = topics.table_schema(
-        "hale.Params", "The vehicle's parameter set as read over MAVLink (PARAM_VALUE, REAL32).",
-        table, number,
+        "hale.Params",
+        "The vehicle's parameter set as read over MAVLink (PARAM_VALUE, REAL32).",
+        table,
+        number,
     )
     schema["additionalProperties"] = {"type": "number"}
     return TopicSchema(name="hale.Params", schema=MappingProxyType(schema))
@@ -131,16 +160,35 @@ def _summary_schema() -> TopicSchema:
     kinds = {k: {"type": "number"} for k in topics.SUMMARY_FIELDS}
     for k in ("season", "planner", "mcap", "date", "t_start_utc", "aborted", "battery_empty"):
         kinds[k] = {"type": "string"}
-    for k in ("n_solves", "n_failed", "n_unrecovered", "n_rejected", "n_plans", "iterations_max",
-              "frames_rx", "frames_tx", "vehicle_breaches", "mcap_bytes", "rx_dropped_foreign", "rx_bad_signature",
-              "states_rejected", "state_jumps", "rebinds", "plans_flown", "stalls", "breaches"):
+    for k in (
+        "n_solves",
+        "n_failed",
+        "n_unrecovered",
+        "n_rejected",
+        "n_plans",
+        "iterations_max",
+        "frames_rx",
+        "frames_tx",
+        "vehicle_breaches",
+        "mcap_bytes",
+        "rx_dropped_foreign",
+        "rx_bad_signature",
+        "states_rejected",
+        "state_jumps",
+        "rebinds",
+        "plans_flown",
+        "stalls",
+        "breaches",
+    ):
         kinds[k] = {"type": "integer"}
     kinds["interrupted"] = {"type": "boolean"}
     kinds["signing"] = {"type": "boolean"}
     kinds["nmpc_compiled"] = {"type": "boolean"}
     schema = topics.table_schema(
-        "hale.Summary", "Summary of the run, written once at its end." + _NULL_NOTE,
-        topics.SUMMARY_FIELDS, kinds,
+        "hale.Summary",
+        "Summary of the run, written once at its end." + _NULL_NOTE,
+        topics.SUMMARY_FIELDS,
+        kinds,
     )
     return TopicSchema(name="hale.Summary", schema=MappingProxyType(schema))
 

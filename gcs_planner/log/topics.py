@@ -146,30 +146,33 @@ def document(cls: type, docs: Mapping[str, tuple[str, str]]) -> None:
     FIELD_DOCS.setdefault(cls, {}).update(docs)
 
 
-document(VehicleState, {
-    "t": ("s", "vehicle time, UNIX seconds (simulated UTC)"),
-    "x": ("m", "position north of the station centre"),
-    "y": ("m", "position east of the station centre"),
-    "h": ("m", "altitude"),
-    "V": ("m/s", "airspeed"),
-    "gamma": ("rad", "flight-path angle"),
-    "psi": ("rad", "heading, clockwise from north"),
-    "E": ("J", "battery energy"),
-    "p_solar": ("W", "solar power into the electrical system"),
-    "p_required": ("W", "power required (propulsion + payload)"),
-    "p_battery": ("W", "battery power, positive charging"),
-    "p_curtailed": ("W", "solar power that did not fit into the battery"),
-    "mu": ("-", "obliquity of the sun on the panel (eq. 14)"),
-    "thrust": ("N", "thrust produced"),
-    "alpha": ("rad", "angle of attack"),
-    "bank": ("rad", "bank angle"),
-    "mode": ("", "flight mode (GUIDED, LOITER, ...)"),
-    "plan_id": ("-", "id of the plan being flown"),
-    "battery_empty": ("", "the battery is empty"),
-    "holding": ("", "lockstep: the vehicle holds its clock waiting for a plan"),
-    "breaches": ("-", "station-keeping breaches counted by the vehicle"),
-    "time_boot": ("s", "vehicle time since boot"),
-})
+document(
+    VehicleState,
+    {
+        "t": ("s", "vehicle time, UNIX seconds (simulated UTC)"),
+        "x": ("m", "position north of the station centre"),
+        "y": ("m", "position east of the station centre"),
+        "h": ("m", "altitude"),
+        "V": ("m/s", "airspeed"),
+        "gamma": ("rad", "flight-path angle"),
+        "psi": ("rad", "heading, clockwise from north"),
+        "E": ("J", "battery energy"),
+        "p_solar": ("W", "solar power into the electrical system"),
+        "p_required": ("W", "power required (propulsion + payload)"),
+        "p_battery": ("W", "battery power, positive charging"),
+        "p_curtailed": ("W", "solar power that did not fit into the battery"),
+        "mu": ("-", "obliquity of the sun on the panel (eq. 14)"),
+        "thrust": ("N", "thrust produced"),
+        "alpha": ("rad", "angle of attack"),
+        "bank": ("rad", "bank angle"),
+        "mode": ("", "flight mode (GUIDED, LOITER, ...)"),
+        "plan_id": ("-", "id of the plan being flown"),
+        "battery_empty": ("", "the battery is empty"),
+        "holding": ("", "lockstep: the vehicle holds its clock waiting for a plan"),
+        "breaches": ("-", "station-keeping breaches counted by the vehicle"),
+        "time_boot": ("s", "vehicle time since boot"),
+    },
+)
 
 
 def layout_rows(rows: Any, layout: Layout, what: str) -> list[list[Any]]:
@@ -242,17 +245,31 @@ class PlanRecord:
         return Trajectory.from_dict(dataclasses.asdict(self))
 
 
-document(PlanRecord, {
-    "plan_id": ("-", "plan id (grows with the start time)"),
-    "planner": ("", "planner that made the plan: nmpc, orbit, state-machine, or the failure policy's previous-tail, orbit"),
-    "t0": ("s", "vehicle time of node 0, UNIX seconds"),
-    "dt": ("s", "time between nodes"),
-    "next_due": ("s", "vehicle time the next plan is due, UNIX seconds"),
-    "states": ("", "predicted states at the nodes t0 + i dt, i = 0..N: one object per node (the state layout: x, y, h, V, gamma, psi, E)"),
-    "controls": ("", "planned controls, held from node i to i+1, i = 0..N-1: one object per interval (the control layout: T, alpha, bank, P_battery)"),
-    "predicted_E_end": ("J", "predicted battery energy at the end of the horizon"),
-    "wall_solve_s": ("s", "wall time of the solve that made the plan"),
-})
+document(
+    PlanRecord,
+    {
+        "plan_id": ("-", "plan id (grows with the start time)"),
+        "planner": (
+            "",
+            "planner that made the plan: nmpc, orbit, state-machine, or the failure policy's previous-tail, orbit",
+        ),
+        "t0": ("s", "vehicle time of node 0, UNIX seconds"),
+        "dt": ("s", "time between nodes"),
+        "next_due": ("s", "vehicle time the next plan is due, UNIX seconds"),
+        "states": (
+            "",
+            "predicted states at the nodes t0 + i dt, i = 0..N: one object per node (the state layout: x, y, "
+            "h, V, gamma, psi, E)",
+        ),
+        "controls": (
+            "",
+            "planned controls, held from node i to i+1, i = 0..N-1: one object per interval (the control layout: T, "
+            "alpha, bank, P_battery)",
+        ),
+        "predicted_E_end": ("J", "predicted battery energy at the end of the horizon"),
+        "wall_solve_s": ("s", "wall time of the solve that made the plan"),
+    },
+)
 
 
 @dataclass(frozen=True)
@@ -275,19 +292,22 @@ class SolveRecord:
         return dataclasses.asdict(self)
 
 
-document(SolveRecord, {
-    "plan_id": ("-", "id of the plan solved for"),
-    "planner": ("", "planner called"),
-    "t_start": ("s", "vehicle time the plan starts, UNIX seconds"),
-    "success": ("", "the solve succeeded"),
-    "status": ("", "IPOPT return status or the baseline's name"),
-    "iterations": ("-", "solver iterations"),
-    "solve_s": ("s", "wall time of the successful (or last) attempt"),
-    "total_s": ("s", "wall time of all attempts"),
-    "attempts": ("-", "attempts made"),
-    "policy": ("", "failure policy taken: warm, cold-retry, previous-tail, orbit"),
-    "objective": ("MJ", "objective value (scaled total energy)"),
-})
+document(
+    SolveRecord,
+    {
+        "plan_id": ("-", "id of the plan solved for"),
+        "planner": ("", "planner called"),
+        "t_start": ("s", "vehicle time the plan starts, UNIX seconds"),
+        "success": ("", "the solve succeeded"),
+        "status": ("", "IPOPT return status or the baseline's name"),
+        "iterations": ("-", "solver iterations"),
+        "solve_s": ("s", "wall time of the successful (or last) attempt"),
+        "total_s": ("s", "wall time of all attempts"),
+        "attempts": ("-", "attempts made"),
+        "policy": ("", "failure policy taken: warm, cold-retry, previous-tail, orbit"),
+        "objective": ("MJ", "objective value (scaled total energy)"),
+    },
+)
 
 
 #: Key -> (unit, description, JSON type) of what an event's ``data`` may hold (which keys
@@ -301,8 +321,16 @@ EVENT_DATA_FIELDS: Mapping[str, tuple[str, str, str]] = {
     "margin_MJ": ("MJ", "night margin of the forecast (forecast)", "number"),
     "mav_severity": ("-", "the vehicle's MAV_SEVERITY of the message, 0 emergency to 7 debug (statustext)", "integer"),
     "dropped": ("-", "frames dropped since the last such event (link)", "integer"),
-    "rx_dropped_foreign": ("-", "frames dropped as not from the bound vehicle so far, as the summary counts them (link)", "integer"),
-    "rx_bad_signature": ("-", "frames with a wrong, missing or replayed signature so far, as the summary counts them (link)", "integer"),
+    "rx_dropped_foreign": (
+        "-",
+        "frames dropped as not from the bound vehicle so far, as the summary counts them (link)",
+        "integer",
+    ),
+    "rx_bad_signature": (
+        "-",
+        "frames with a wrong, missing or replayed signature so far, as the summary counts them (link)",
+        "integer",
+    ),
     "sender": ("", "HOST:PORT of the last refused sender (link)", "string"),
     "wait_s": ("s", "wall time the ground station waits for the vehicle in lockstep (link)", "number"),
     "ls_grace": ("s", "the vehicle's lockstep grace LS_GRACE (link)", "number"),
@@ -313,7 +341,8 @@ EVENT_DATA_FIELDS: Mapping[str, tuple[str, str, str]] = {
 class EventRecord:
     """Something an operator wants to see in a log: kind, severity and a sentence."""
 
-    kind: str  # mode, plan-rejected, chunk-resent, solver-failure, resync, vehicle-restart, clock-jump, statustext, link, vehicle
+    # mode, plan-rejected, chunk-resent, solver-failure, resync, vehicle-restart, clock-jump, statustext, link, vehicle
+    kind: str
     text: str
     severity: str = "info"  # info, warning, error
     data: dict[str, Any] = field(default_factory=dict, metadata={"keys": EVENT_DATA_FIELDS})
@@ -322,13 +351,19 @@ class EventRecord:
         return dataclasses.asdict(self)
 
 
-document(EventRecord, {
-    "kind": ("", "mode, plan-rejected, chunk-resent, solver-failure, resync, vehicle-restart, clock-jump, "
-                 "statustext (failsafes and breaches, as the vehicle reports them), link, vehicle (its process)"),
-    "text": ("", "what happened, one sentence"),
-    "severity": ("", "info, warning or error"),
-    "data": ("", "details of the event (keys depend on the kind)"),
-})
+document(
+    EventRecord,
+    {
+        "kind": (
+            "",
+            "mode, plan-rejected, chunk-resent, solver-failure, resync, vehicle-restart, clock-jump, "
+            "statustext (failsafes and breaches, as the vehicle reports them), link, vehicle (its process)",
+        ),
+        "text": ("", "what happened, one sentence"),
+        "severity": ("", "info, warning or error"),
+        "data": ("", "details of the event (keys depend on the kind)"),
+    },
+)
 
 
 @dataclass(frozen=True)
@@ -362,24 +397,27 @@ class ForecastRecord:
         return dataclasses.asdict(self)
 
 
-document(ForecastRecord, {
-    "t_state": ("s", "vehicle time of the state the forecast starts from, UNIX seconds"),
-    "planner": ("", "strategy flown in the forecast (state-machine)"),
-    "hours": ("h", "length of the forecast (through the coming night)"),
-    "E_start_MJ": ("MJ", "battery at the start"),
-    "E_end_MJ": ("MJ", "battery at the end"),
-    "E_min_MJ": ("MJ", "lowest battery"),
-    "t_min_utc": ("", "when the battery is lowest, ISO 8601 UTC"),
-    "reserve_MJ": ("MJ", "reserve the battery must keep"),
-    "margin_MJ": ("MJ", "lowest battery above the reserve; negative: energy missing"),
-    "survives": ("", "never below the reserve, never empty"),
-    "t_full_utc": ("", "first time the battery is full, ISO 8601 UTC, or null"),
-    "t_empty_utc": ("", "the battery runs out, ISO 8601 UTC, or null"),
-    "E_sunset_MJ": ("MJ", "battery at the first sunset of the forecast, or null"),
-    "t_sunset_utc": ("", "that sunset, ISO 8601 UTC, or null"),
-    "t_end_utc": ("", "end of the forecast, ISO 8601 UTC"),
-    "wall_s": ("s", "wall time the forecast took"),
-})
+document(
+    ForecastRecord,
+    {
+        "t_state": ("s", "vehicle time of the state the forecast starts from, UNIX seconds"),
+        "planner": ("", "strategy flown in the forecast (state-machine)"),
+        "hours": ("h", "length of the forecast (through the coming night)"),
+        "E_start_MJ": ("MJ", "battery at the start"),
+        "E_end_MJ": ("MJ", "battery at the end"),
+        "E_min_MJ": ("MJ", "lowest battery"),
+        "t_min_utc": ("", "when the battery is lowest, ISO 8601 UTC"),
+        "reserve_MJ": ("MJ", "reserve the battery must keep"),
+        "margin_MJ": ("MJ", "lowest battery above the reserve; negative: energy missing"),
+        "survives": ("", "never below the reserve, never empty"),
+        "t_full_utc": ("", "first time the battery is full, ISO 8601 UTC, or null"),
+        "t_empty_utc": ("", "the battery runs out, ISO 8601 UTC, or null"),
+        "E_sunset_MJ": ("MJ", "battery at the first sunset of the forecast, or null"),
+        "t_sunset_utc": ("", "that sunset, ISO 8601 UTC, or null"),
+        "t_end_utc": ("", "end of the forecast, ISO 8601 UTC"),
+        "wall_s": ("s", "wall time the forecast took"),
+    },
+)
 
 
 #: Key -> (unit, description) of the ``/summary`` payload (``rehearse.summarise``).
@@ -411,14 +449,28 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "iterations_mean": ("-", "mean solver iterations"),
     "iterations_max": ("-", "most solver iterations"),
     "nmpc_compiled": ("-", "whether the NMPC's functions ran compiled for this machine (null: no NMPC in the run)"),
-    "nmpc_compile_s": ("s", "wall time this run spent compiling them (part of wall_s; 0: compiled before, or not compiled)"),
+    "nmpc_compile_s": (
+        "s",
+        "wall time this run spent compiling them (part of wall_s; 0: compiled before, or not compiled)",
+    ),
     "frames_rx": ("-", "MAVLink frames received"),
     "frames_tx": ("-", "MAVLink frames sent"),
     "frames_per_s": ("1/s", "MAVLink frames per wall second"),
-    "link_cpu_s": ("s", "CPU time the ground station spent receiving, verifying, decoding, handling and recording frames (its link's pump)"),
+    "link_cpu_s": (
+        "s",
+        "CPU time the ground station spent receiving, verifying, decoding, handling and recording "
+        "frames (its link's pump)",
+    ),
     "vehicle_breaches": ("-", "station-keeping breaches counted by the vehicle"),
-    "breaches": ("-", "station-keeping breaches (station radius, altitude band) during the run; any makes the exit status 1"),
-    "battery_empty": ("", "UTC ISO 8601 of the first state with an empty battery, then a best-effort glide (null: never); makes the exit status 1"),
+    "breaches": (
+        "-",
+        "station-keeping breaches (station radius, altitude band) during the run; any makes the exit status 1",
+    ),
+    "battery_empty": (
+        "",
+        "UTC ISO 8601 of the first state with an empty battery, then a best-effort glide (null: never); "
+        "makes the exit status 1",
+    ),
     "interrupted": ("", "the run was interrupted (Ctrl-C)"),
     "mcap": ("", "path of the recording"),
     "mcap_bytes": ("B", "size of the recording when the summary was written"),
@@ -429,13 +481,19 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "utc_offset_h": ("h", "local standard time minus UTC at the site"),
     "station_radius_m": ("m", "soft station radius kept (the orbit's)"),
     "signing": ("", "the link was signed (MAVLink 2 signing both ways)"),
-    "rx_dropped_foreign": ("-", "frames dropped as not from the bound vehicle (other endpoint, sysid or compid; before its heartbeat)"),
+    "rx_dropped_foreign": (
+        "-",
+        "frames dropped as not from the bound vehicle (other endpoint, sysid or compid; before its heartbeat)",
+    ),
     "rx_bad_signature": ("-", "frames dropped for a wrong or missing signature, or a replayed timestamp"),
     "states_rejected": ("-", "HALE_STATEs dropped as non-finite or outside the flight envelope"),
     "state_jumps": ("-", "HALE_STATEs dropped as out of reach of the previous state"),
     "rebinds": ("-", "times a correctly signed vehicle heartbeat moved the binding to a new endpoint"),
     "objective": ("", "the NMPC's objective: energy, coverage or coverage+energy (null: another planner)"),
-    "coverage_kms": ("km*s", "coverage integral of Hosseini & Mesbahi eq. (13) over the run, /mission/coverage (null: not recorded)"),
+    "coverage_kms": (
+        "km*s",
+        "coverage integral of Hosseini & Mesbahi eq. (13) over the run, /mission/coverage (null: not recorded)",
+    ),
 }
 
 
@@ -500,8 +558,7 @@ def _type_schema(hint: Any, depth: int = 0) -> dict[str, Any]:
         return {"type": "number"}
     if hint is str:
         return {"type": "string"}
-    if hint in (list, tuple, set, frozenset) or origin in (list, tuple, set, frozenset,
-                                                         typing.Sequence):
+    if hint in (list, tuple, set, frozenset) or origin in (list, tuple, set, frozenset, typing.Sequence):
         items = [a for a in args if a is not Ellipsis]
         out: dict[str, Any] = {"type": "array"}
         if items and (len(set(map(repr, items))) == 1):
@@ -521,8 +578,9 @@ def _type_schema(hint: Any, depth: int = 0) -> dict[str, Any]:
     return {}
 
 
-def json_schema(cls: type, *, title: str | None = None, description: str | None = None,
-                _depth: int = 0) -> dict[str, Any]:
+def json_schema(
+    cls: type, *, title: str | None = None, description: str | None = None, _depth: int = 0
+) -> dict[str, Any]:
     """The JSON Schema of dataclass ``cls`` as recorded (``dataclasses.asdict``): one property
     per field with its JSON type, its ``unit`` and a ``description`` ending in the unit;
     nested dataclasses become nested objects.  Floats that are not finite are recorded as
@@ -578,8 +636,9 @@ def _keys_schema(keys: Mapping[str, tuple[str, str, str]]) -> dict[str, Any]:
     """Properties of a table key -> (unit, description, JSON type; ``T[]``: array of T)."""
     props: dict[str, Any] = {}
     for key, (unit, doc, kind) in keys.items():
-        prop: dict[str, Any] = ({"type": "array", "items": {"type": kind[:-2]}} if kind.endswith("[]")
-                                else {"type": kind})
+        prop: dict[str, Any] = (
+            {"type": "array", "items": {"type": kind[:-2]}} if kind.endswith("[]") else {"type": kind}
+        )
         desc = _describe(unit, doc)
         if desc:
             prop["description"] = desc
@@ -589,8 +648,12 @@ def _keys_schema(keys: Mapping[str, tuple[str, str, str]]) -> dict[str, Any]:
     return props
 
 
-def table_schema(title: str, description: str, table: Mapping[str, tuple[str, str]],
-                 types_: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, Any]:
+def table_schema(
+    title: str,
+    description: str,
+    table: Mapping[str, tuple[str, str]],
+    types_: Mapping[str, Mapping[str, Any]] | None = None,
+) -> dict[str, Any]:
     """An object schema listing the keys of ``table`` (key -> (unit, description)), for
     payloads without a dataclass (``/summary``, ``/params``); more keys are allowed."""
     props: dict[str, Any] = {}
@@ -602,8 +665,13 @@ def table_schema(title: str, description: str, table: Mapping[str, tuple[str, st
         if unit:
             prop["unit"] = unit
         props[key] = prop
-    return {"title": title, "description": description, "type": "object",
-            "properties": props, "additionalProperties": True}
+    return {
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": props,
+        "additionalProperties": True,
+    }
 
 
 @dataclass(frozen=True)
@@ -623,13 +691,16 @@ class CoverageRecord:
         return dataclasses.asdict(self)
 
 
-document(CoverageRecord, {
-    "t": ("s", "vehicle time of the state, UNIX seconds"),
-    "h": ("m", "altitude of the state"),
-    "c_m": ("m", "coverage range c(h) of Hosseini & Mesbahi eq. (1), exact"),
-    "C_ms": ("m*s", "coverage integral of eq. (13) since the run's first state (trapezoid over the states)"),
-    "C_kms": ("km*s", "the same in the paper's unit (its \"km\")"),
-})
+document(
+    CoverageRecord,
+    {
+        "t": ("s", "vehicle time of the state, UNIX seconds"),
+        "h": ("m", "altitude of the state"),
+        "c_m": ("m", "coverage range c(h) of Hosseini & Mesbahi eq. (1), exact"),
+        "C_ms": ("m*s", "coverage integral of eq. (13) since the run's first state (trapezoid over the states)"),
+        "C_kms": ("km*s", 'the same in the paper\'s unit (its "km")'),
+    },
+)
 
 
 class CoverageMeter:

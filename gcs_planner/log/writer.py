@@ -33,17 +33,12 @@ Usage::
 
 from __future__ import annotations
 
-import base64
 import dataclasses
 import datetime as _dt
-import enum
-import functools
 import importlib.metadata
-import json
 import math
 import os
 import pathlib
-import platform
 import threading
 import time
 from collections.abc import Mapping
@@ -59,13 +54,13 @@ from gcs_planner.log import topics
 from gcs_planner.log.encoding import (
     PROJECT_DISTRIBUTION,
     RecorderError,
-    dumps as _dumps,
-    fast_dumps as _fast_dumps,
-    frame_payload as _frame_payload,
     project_version,
     to_jsonable,
     version_metadata,
 )
+from gcs_planner.log.encoding import dumps as _dumps
+from gcs_planner.log.encoding import fast_dumps as _fast_dumps
+from gcs_planner.log.encoding import frame_payload as _frame_payload
 from gcs_planner.log.schemas import FRAME_SCHEMA, KNOWN_TOPICS, UNTYPED_SCHEMA, TopicSchema
 from gcs_planner.log.topics import DOWNLINK_TOPIC, LOCATION_TOPIC, UPLINK_TOPIC
 
@@ -215,13 +210,9 @@ class Recorder:
     ) -> None:
         self._path = pathlib.Path(path)
         if not (isinstance(flush_period_s, (int, float)) and 0.0 < flush_period_s < math.inf):
-            raise RecorderError(
-                f"flush_period_s must be a finite number > 0 s, got {flush_period_s!r}"
-            )
+            raise RecorderError(f"flush_period_s must be a finite number > 0 s, got {flush_period_s!r}")
         if compression not in _COMPRESSIONS:
-            raise RecorderError(
-                f"compression must be one of {sorted(_COMPRESSIONS)}, got {compression!r}"
-            )
+            raise RecorderError(f"compression must be one of {sorted(_COMPRESSIONS)}, got {compression!r}")
         if not isinstance(chunk_size_bytes, int) or chunk_size_bytes < 1:
             raise RecorderError(f"chunk_size_bytes must be an int >= 1, got {chunk_size_bytes!r}")
         if not isinstance(dialect, str) or not dialect:
@@ -252,8 +243,7 @@ class Recorder:
             self._file: IO[bytes] = open(self._path, "wb" if overwrite else "xb")
         except FileExistsError as exc:
             raise RecorderError(
-                f"recording {self._path} already exists; choose another path or pass "
-                "overwrite=True"
+                f"recording {self._path} already exists; choose another path or pass overwrite=True"
             ) from exc
         except OSError as exc:
             raise RecorderError(f"cannot create recording {self._path}: {exc}") from exc
@@ -298,10 +288,7 @@ class Recorder:
             mcap_version = importlib.metadata.version("mcap")
         except importlib.metadata.PackageNotFoundError:
             mcap_version = "unknown"
-        return (
-            f"{PROJECT_DISTRIBUTION}/{project_version()} gcs_planner.log.writer "
-            f"(mcap-python/{mcap_version})"
-        )
+        return f"{PROJECT_DISTRIBUTION}/{project_version()} gcs_planner.log.writer (mcap-python/{mcap_version})"
 
     @property
     def path(self) -> pathlib.Path:
@@ -379,13 +366,9 @@ class Recorder:
         """
         topic = _FRAME_TOPICS.get(direction)  # type: ignore[call-overload]
         if topic is None:
-            raise RecorderError(
-                f"write_frame: direction must be 'downlink' or 'uplink', got {direction!r}"
-            )
+            raise RecorderError(f"write_frame: direction must be 'downlink' or 'uplink', got {direction!r}")
         if not isinstance(raw, (bytes, bytearray, memoryview)) or len(raw) == 0:
-            raise RecorderError(
-                f"write_frame: raw must be non-empty bytes, got {type(raw).__name__}"
-            )
+            raise RecorderError(f"write_frame: raw must be non-empty bytes, got {type(raw).__name__}")
         metadata = {"dialect": self._dialect, "direction": direction, "mavlink_version": "2"}
         self._write_json(topic, FRAME_SCHEMA, _frame_payload(bytes(raw)), t_vehicle_s, t_wall_ns, metadata)
 
@@ -416,10 +399,7 @@ class Recorder:
         if not isinstance(payload, Mapping) and not (
             dataclasses.is_dataclass(payload) and not isinstance(payload, type)
         ):
-            raise RecorderError(
-                f"write({topic}): payload must be a mapping or dataclass, got "
-                f"{type(payload).__name__}"
-            )
+            raise RecorderError(f"write({topic}): payload must be a mapping or dataclass, got {type(payload).__name__}")
         data = _fast_dumps(payload) if isinstance(payload, dict) else None
         if data is None:
             data = _dumps(to_jsonable(payload))
@@ -436,8 +416,13 @@ class Recorder:
             if isinstance(h, (int, float)) and math.isfinite(h):
                 with self._views_lock:
                     cov = self._coverage.feed(float(source.get("t", t_vehicle_s)), float(h))
-                self._write_json(topics.COVERAGE_TOPIC, KNOWN_TOPICS[topics.COVERAGE_TOPIC], _fast_dumps(cov.as_dict()) or _dumps(cov.as_dict()),
-                                 t_vehicle_s, t_wall_ns)
+                self._write_json(
+                    topics.COVERAGE_TOPIC,
+                    KNOWN_TOPICS[topics.COVERAGE_TOPIC],
+                    _fast_dumps(cov.as_dict()) or _dumps(cov.as_dict()),
+                    t_vehicle_s,
+                    t_wall_ns,
+                )
 
     @property
     def coverage_kms(self) -> float | None:
@@ -486,13 +471,10 @@ class Recorder:
             except (TypeError, ValueError):
                 ok = False
             if not ok:
-                raise RecorderError(
-                    f"write_location: {name} must be a finite number, got {value!r}"
-                )
+                raise RecorderError(f"write_location: {name} must be a finite number, got {value!r}")
         if not -90.0 <= float(lat_deg) <= 90.0 or not -180.0 <= float(lon_deg) <= 360.0:
             raise RecorderError(
-                f"write_location: lat_deg {lat_deg!r} must be in [-90, 90] and lon_deg "
-                f"{lon_deg!r} in [-180, 360]"
+                f"write_location: lat_deg {lat_deg!r} must be in [-90, 90] and lon_deg {lon_deg!r} in [-180, 360]"
             )
         cov = [0.0] * 9
         if position_covariance_m2 is not None:
@@ -501,13 +483,18 @@ class Recorder:
             raise RecorderError("write_location: position_covariance_m2 must be 9 finite floats")
         if position_covariance_type not in (0, 1, 2, 3):
             raise RecorderError(
-                f"write_location: position_covariance_type must be 0..3, got "
-                f"{position_covariance_type!r}"
+                f"write_location: position_covariance_type must be 0..3, got {position_covariance_type!r}"
             )
         log_ns = _time_ns(t_vehicle_s, "t_vehicle_s")
-        fix = fx.message("LocationFix", frame_id=frame_id, latitude=float(lat_deg), longitude=float(lon_deg),
-                         altitude=float(alt_m), position_covariance=cov,
-                         position_covariance_type=int(position_covariance_type))
+        fix = fx.message(
+            "LocationFix",
+            frame_id=frame_id,
+            latitude=float(lat_deg),
+            longitude=float(lon_deg),
+            altitude=float(alt_m),
+            position_covariance=cov,
+            position_covariance_type=int(position_covariance_type),
+        )
         fix.timestamp.seconds, fix.timestamp.nanos = divmod(log_ns, 1_000_000_000)
         data = _dumps(fx.to_json(fix))
         self._write_json(LOCATION_TOPIC, KNOWN_TOPICS[LOCATION_TOPIC], data, t_vehicle_s, t_wall_ns)
@@ -522,9 +509,7 @@ class Recorder:
             raise RecorderError(f"add_metadata: name must be a non-empty string, got {name!r}")
         bad = [k for k, v in data.items() if not isinstance(k, str) or not isinstance(v, str)]
         if bad:
-            raise RecorderError(
-                f"add_metadata({name}): keys and values must be strings; offending keys: {bad!r}"
-            )
+            raise RecorderError(f"add_metadata({name}): keys and values must be strings; offending keys: {bad!r}")
         with self._lock:
             self._check_open("add_metadata")
             self._check_failed(f"add_metadata({name})")
@@ -602,8 +587,9 @@ class Recorder:
         if self._failure is not None:
             raise RecorderStoppedError(f"{call}: nothing more is written after {self._failure}")
 
-    def _write_derived(self, derived: list[tuple[str, str, dict[str, Any]]], t_vehicle_s: float,
-                       t_wall_ns: int | None) -> None:
+    def _write_derived(
+        self, derived: list[tuple[str, str, dict[str, Any]]], t_vehicle_s: float, t_wall_ns: int | None
+    ) -> None:
         for topic, _name, message in derived:
             self._write_json(topic, KNOWN_TOPICS[topic], _dumps(message), t_vehicle_s, t_wall_ns)
 
@@ -637,9 +623,7 @@ class Recorder:
                 except Exception:  # noqa: BLE001 - a live output never stops the recording
                     pass
 
-    def _register_channel_locked(
-        self, topic: str, encoding: str, schema_id: int, metadata: dict[str, str]
-    ) -> int:
+    def _register_channel_locked(self, topic: str, encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
         channel_id = self._writer.register_channel(
             topic=topic, message_encoding=encoding, schema_id=schema_id, metadata=metadata
         )

@@ -5,13 +5,21 @@ warm start (:mod:`.warmstart`) are kept apart; :mod:`.standalone` closes the loo
 truth model without MAVLink.
 """
 
-from gcs_planner.nmpc.config import IpoptOptions, NmpcConfig, TRANSCRIPTIONS, nmpc_config_from_dict
+from gcs_planner.nmpc.config import TRANSCRIPTIONS, IpoptOptions, NmpcConfig, nmpc_config_from_dict
 from gcs_planner.nmpc.problem import NmpcProblem
 from gcs_planner.nmpc.solver import NmpcError, NmpcSolution, NmpcSolver
 from gcs_planner.nmpc.transcription import make_transcription
 from gcs_planner.nmpc.warmstart import WarmStart
 
 __all__ = [
-    "IpoptOptions", "NmpcConfig", "TRANSCRIPTIONS", "nmpc_config_from_dict",
-    "NmpcProblem", "NmpcError", "NmpcSolution", "NmpcSolver", "make_transcription", "WarmStart",
+    "IpoptOptions",
+    "NmpcConfig",
+    "TRANSCRIPTIONS",
+    "nmpc_config_from_dict",
+    "NmpcProblem",
+    "NmpcError",
+    "NmpcSolution",
+    "NmpcSolver",
+    "make_transcription",
+    "WarmStart",
 ]

@@ -104,14 +104,23 @@ def compile_library(solver: Any, key: str) -> tuple[Path, float]:
                 with contextlib.chdir(tmp):  # CasADi writes the generated file into the working directory
                     solver.generate_dependencies(f"{key}.c")
             except RuntimeError as exc:
-                raise CompileError(f"CasADi could not generate the NMPC's functions as C: {str(exc).strip().splitlines()[-1]}") from exc
+                raise CompileError(
+                    f"CasADi could not generate the NMPC's functions as C: {str(exc).strip().splitlines()[-1]}"
+                ) from exc
             out = path.parent / f".{key}.{os.getpid()}.so"
             try:
-                proc = subprocess.run([cc, *FLAGS, str(Path(tmp) / f"{key}.c"), "-o", str(out), "-lm"],
-                                      capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S, check=False)
+                proc = subprocess.run(
+                    [cc, *FLAGS, str(Path(tmp) / f"{key}.c"), "-o", str(out), "-lm"],
+                    capture_output=True,
+                    text=True,
+                    timeout=COMPILE_TIMEOUT_S,
+                    check=False,
+                )
                 if proc.returncode != 0:
                     last = (proc.stderr.strip().splitlines() or ["no message"])[-1]
-                    raise CompileError(f"{Path(cc).name} failed on the NMPC's functions (exit {proc.returncode}): {last}")
+                    raise CompileError(
+                        f"{Path(cc).name} failed on the NMPC's functions (exit {proc.returncode}): {last}"
+                    )
                 os.replace(out, path)  # atomic: a reader sees no library or the whole one
             finally:
                 out.unlink(missing_ok=True)

@@ -110,11 +110,29 @@ class NmpcConfig:
     # needs IPOPT's inertia correction less often) and the plan converges across solves as a
     # proximal-point iteration.  Winter 24 h in the loop, in memory, E_end / mean / p95 warm
     # iterations: 0 -> 33.66 MJ / 12.4 / 36; 3e-4 -> 33.63 / 10.2 / 26; 1e-3 -> 33.47 / 9.2 / 23
-    prox_weight: float = _f(3e-4, 0.0, 1.0, "weight of the warm solves' proximal term on the scaled guidance controls (0: the published objective)")
-    objective: str = field(default="energy", metadata={"doc": "stage terms maximised: energy (eq. 27), coverage (eq. 13), or both", "choices": OBJECTIVES})
-    coverage_weight: float = _f(1.0, 0.0, 1e6, "weight of c(h_k)/c_max per node (objectives coverage, coverage+energy)", "1/node")
-    energy_weight: float = _f(0.1, 0.0, 1e6, "weight of the total energy in full batteries per node (objective coverage+energy)", "1/node")
-    altitude_weight: float = _f(1.0, 0.0, 10.0, "weight of the potential energy m g (h - h0) against the battery's in the objective (1: the paper's total energy)")
+    prox_weight: float = _f(
+        3e-4,
+        0.0,
+        1.0,
+        "weight of the warm solves' proximal term on the scaled guidance controls (0: the published objective)",
+    )
+    objective: str = field(
+        default="energy",
+        metadata={"doc": "stage terms maximised: energy (eq. 27), coverage (eq. 13), or both", "choices": OBJECTIVES},
+    )
+    coverage_weight: float = _f(
+        1.0, 0.0, 1e6, "weight of c(h_k)/c_max per node (objectives coverage, coverage+energy)", "1/node"
+    )
+    energy_weight: float = _f(
+        0.1, 0.0, 1e6, "weight of the total energy in full batteries per node (objective coverage+energy)", "1/node"
+    )
+    altitude_weight: float = _f(
+        1.0,
+        0.0,
+        10.0,
+        "weight of the potential energy m g (h - h0) against the battery's in the objective (1: the "
+        "paper's total energy)",
+    )
     v_min: float = _f(15.0, 1.0, 200.0, "airspeed lower bound (keeps 1/V finite)", "m/s")
     v_max: float = _f(60.0, 1.0, 300.0, "airspeed upper bound", "m/s")
     e_min: float = _f(0.0, 0.0, 1e12, "battery energy lower bound", "J")
@@ -133,8 +151,13 @@ class NmpcConfig:
 
 
 #: Keys that moved out of ``[nmpc]``: the grid and the station are the planning's, not the NMPC's.
-_MOVED = {"dt": "grid.node_s", "shift_s": "grid.shift_s", "horizon_s": "grid.horizon_s",
-          "radius_soft": "station.radius", "radius_hard": "station.radius_hard"}
+_MOVED = {
+    "dt": "grid.node_s",
+    "shift_s": "grid.shift_s",
+    "horizon_s": "grid.horizon_s",
+    "radius_soft": "station.radius",
+    "radius_hard": "station.radius_hard",
+}
 
 
 def nmpc_config_from_dict(data: Mapping[str, Any], path: str = "nmpc") -> NmpcConfig:

@@ -43,8 +43,14 @@ from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams, load_params
 from sitl_aircraft.trim import TrimError, TrimSolver
 
-__all__ = ["PUBLISHED_AIRCRAFT", "ENERGY_DECADE", "STIFF_TRANSCRIPTION", "fit_to_aircraft", "phugoid_period",
-           "fitted_changes"]
+__all__ = [
+    "PUBLISHED_AIRCRAFT",
+    "ENERGY_DECADE",
+    "STIFF_TRANSCRIPTION",
+    "fit_to_aircraft",
+    "phugoid_period",
+    "fitted_changes",
+]
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +62,6 @@ ENERGY_DECADE = 10.0
 STIFF_TRANSCRIPTION = "radau"
 #: The weights in MJ per unit (scaled with the battery) and the factor on the objective (scaled inversely).
 ENERGY_WEIGHTS = ("move_cost_thrust", "move_cost_alpha", "move_cost_bank", "radius_weight")
-
 
 
 @functools.cache
@@ -71,8 +76,13 @@ def phugoid_period(speed: float, g: float) -> float:
     return 2.0 * math.pi * speed / (math.sqrt(2.0) * g)
 
 
-def fit_to_aircraft(config: NmpcConfig, params: AircraftParams, grid: TimingGrid | None = None,
-                    station: Station | None = None, trim_solver: TrimSolver | None = None) -> NmpcConfig:
+def fit_to_aircraft(
+    config: NmpcConfig,
+    params: AircraftParams,
+    grid: TimingGrid | None = None,
+    station: Station | None = None,
+    trim_solver: TrimSolver | None = None,
+) -> NmpcConfig:
     """``config`` with the published settings that do not fit ``params`` replaced (module
     docstring), on the planning ``grid`` (default 8 s nodes) for the ``station`` (default the
     aircraft's: its soft radius is the least-power orbit's).  ``trim_solver``: the aircraft's,

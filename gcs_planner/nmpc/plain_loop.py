@@ -20,19 +20,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
-from sitl_aircraft.layout import AUGMENTED, STATE
-from sitl_aircraft.mission import Station, TimingGrid, dawn_utc, season as get_season
-from sitl_aircraft.params import AircraftParams, load_params
-from sitl_aircraft.sun import SunTable
-from sitl_aircraft.trajectory import Trajectory
-from sitl_aircraft.trim import TrimSolver, initial_state
-
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.problem import BLOCK_U, BLOCK_X, NmpcProblem
 from gcs_planner.nmpc.solver import SUCCESS_STATUSES, horizon_nlp
 from gcs_planner.nmpc.transcription import make_transcription
 from gcs_planner.nmpc.warmstart import OrbitGuess, fill_slacks
+from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop
+from sitl_aircraft.layout import AUGMENTED, STATE
+from sitl_aircraft.mission import Station, TimingGrid, dawn_utc
+from sitl_aircraft.mission import season as get_season
+from sitl_aircraft.params import AircraftParams, load_params
+from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trajectory import Trajectory
+from sitl_aircraft.trim import TrimSolver, initial_state
 
 __all__ = ["PlainResult", "plain_day"]
 
@@ -52,15 +52,24 @@ class PlainResult:
 
     def summary(self) -> dict[str, float]:
         return {
-            "wall_s": self.wall_s, "build_s": self.build_s, "E_end_MJ": self.E_end_J / 1e6,
-            "n_solves": int(self.solve_s.size), "n_failed": self.n_failed,
-            "solve_s_total": float(self.solve_s.sum()), "solve_s_p50": float(np.percentile(self.solve_s, 50)),
-            "solve_s_p95": float(np.percentile(self.solve_s, 95)), "iter_mean": float(self.iterations.mean()),
+            "wall_s": self.wall_s,
+            "build_s": self.build_s,
+            "E_end_MJ": self.E_end_J / 1e6,
+            "n_solves": int(self.solve_s.size),
+            "n_failed": self.n_failed,
+            "solve_s_total": float(self.solve_s.sum()),
+            "solve_s_p50": float(np.percentile(self.solve_s, 50)),
+            "solve_s_p95": float(np.percentile(self.solve_s, 95)),
+            "iter_mean": float(self.iterations.mean()),
         }
 
 
 def plain_day(
-    season: str = "winter", hours: float = 24.0, *, params: AircraftParams | None = None, config: NmpcConfig | None = None
+    season: str = "winter",
+    hours: float = 24.0,
+    *,
+    params: AircraftParams | None = None,
+    config: NmpcConfig | None = None,
 ) -> PlainResult:
     """Fly ``hours`` of the season's day from dawn (Table 10 state) with the plain loop."""
     import casadi as ca
@@ -73,12 +82,25 @@ def plain_day(
     tr = make_transcription(problem)
     nlp = horizon_nlp(problem, tr)
     ip = cfg.ipopt
-    solver = ca.nlpsol("plain", "ipopt", nlp.nlp, {
-        "expand": True, "print_time": False, "error_on_fail": False, "ipopt.sb": "yes", "ipopt.print_level": 0,
-        "ipopt.linear_solver": ip.linear_solver, "ipopt.tol": ip.tol, "ipopt.acceptable_tol": ip.acceptable_tol,
-        "ipopt.acceptable_iter": ip.acceptable_iter, "ipopt.constr_viol_tol": ip.constr_viol_tol,
-        "ipopt.max_iter": ip.max_iter, "ipopt.max_cpu_time": ip.max_cpu_time,
-    })
+    solver = ca.nlpsol(
+        "plain",
+        "ipopt",
+        nlp.nlp,
+        {
+            "expand": True,
+            "print_time": False,
+            "error_on_fail": False,
+            "ipopt.sb": "yes",
+            "ipopt.print_level": 0,
+            "ipopt.linear_solver": ip.linear_solver,
+            "ipopt.tol": ip.tol,
+            "ipopt.acceptable_tol": ip.acceptable_tol,
+            "ipopt.acceptable_iter": ip.acceptable_iter,
+            "ipopt.constr_viol_tol": ip.constr_viol_tol,
+            "ipopt.max_iter": ip.max_iter,
+            "ipopt.max_cpu_time": ip.max_cpu_time,
+        },
+    )
     build_s = time.perf_counter() - tic
     t0 = dawn_utc(get_season(season), p.site)
     sun = SunTable.compute(p.site, p.solar, t0 - 3600.0, t0 + (hours + 2.0) * 3600.0)
@@ -98,7 +120,9 @@ def plain_day(
         sun_nodes = np.vstack(list(sun.sample(t + grid.node_s * np.arange(n + 1))))
         s0 = time.perf_counter()
         z0 = np.clip(w.ravel() / nlp.scale, nlp.lbx, nlp.ubx)
-        par = nlp.params(problem.pack_params(x, u_prev, tuple(sun_nodes), p.limits.h_min), z0, cfg.prox_weight if iters else 0.0)
+        par = nlp.params(
+            problem.pack_params(x, u_prev, tuple(sun_nodes), p.limits.h_min), z0, cfg.prox_weight if iters else 0.0
+        )
         res = solver(x0=z0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
         solve_s.append(time.perf_counter() - s0)
         st = solver.stats()
@@ -111,5 +135,11 @@ def plain_day(
         xa = xs[:, -1].copy()
         t += period
         w = np.vstack([w[shift:], np.repeat(w[-1:], shift, axis=0)])  # shifted, the last block held
-    return PlainResult(wall_s=time.perf_counter() - tic, build_s=build_s, E_end_J=float(xa[STATE.E]),
-                       solve_s=np.array(solve_s), iterations=np.array(iters), n_failed=int(failed))
+    return PlainResult(
+        wall_s=time.perf_counter() - tic,
+        build_s=build_s,
+        E_end_J=float(xa[STATE.E]),
+        solve_s=np.array(solve_s),
+        iterations=np.array(iters),
+        n_failed=int(failed),
+    )

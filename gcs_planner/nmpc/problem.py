@@ -34,22 +34,42 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.nmpc.config import NmpcConfig
 from sitl_aircraft.layout import CONTROL, STATE, Field, Layout
 from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.model import dynamics
 from sitl_aircraft.model.dynamics import SunSample
 from sitl_aircraft.params import AircraftParams
 
-from gcs_planner.nmpc.config import NmpcConfig
-
-__all__ = ["NmpcProblem", "N_X", "N_U", "N_S", "N_SUN", "N_WIND", "N_ENV", "SLACK", "BLOCK_U", "BLOCK_S", "BLOCK_X", "BLOCK_EXTRA",
-           "STATE_SCALE", "CONTROL_SCALE"]
+__all__ = [
+    "NmpcProblem",
+    "N_X",
+    "N_U",
+    "N_S",
+    "N_SUN",
+    "N_WIND",
+    "N_ENV",
+    "SLACK",
+    "BLOCK_U",
+    "BLOCK_S",
+    "BLOCK_X",
+    "BLOCK_EXTRA",
+    "STATE_SCALE",
+    "CONTROL_SCALE",
+]
 
 N_X = len(STATE)  # x, y, h, V, gamma, psi, E
 N_U = len(CONTROL)  # T, alpha, bank, P_battery
 #: The l1 slacks of a block: the three control moves and the excess over the soft radius.
-SLACK = Layout("slack", (Field("s_T", "N", "thrust move"), Field("s_alpha", "rad", "angle-of-attack move"),
-                         Field("s_bank", "rad", "bank move"), Field("s_r", "m", "excess over the soft radius")))
+SLACK = Layout(
+    "slack",
+    (
+        Field("s_T", "N", "thrust move"),
+        Field("s_alpha", "rad", "angle-of-attack move"),
+        Field("s_bank", "rad", "bank move"),
+        Field("s_r", "m", "excess over the soft radius"),
+    ),
+)
 N_S = len(SLACK)
 N_SUN = len(SunSample._fields)
 #: The wind over the horizon in the parameters (north, east, m/s).
@@ -62,6 +82,8 @@ def _size(v: Any) -> int:
     """Entries of a node's environment (a CasADi vector, a sequence or a SunSample)."""
     numel = getattr(v, "numel", None)
     return int(numel()) if callable(numel) else len(v)
+
+
 #: One block of decision variables (grid interval k): its controls, its slacks, the state at its
 #: right node, then the transcription's extra variables from ``BLOCK_EXTRA`` on.
 BLOCK_U = slice(0, N_U)
@@ -112,7 +134,9 @@ class NmpcProblem:
         sample (5) and, in the NLP, the wind (north, east, m/s) after it.  Works on CasADi
         symbols."""
         h, v, gam, psi = x[STATE.h], x[STATE.V], x[STATE.gamma], x[STATE.psi]
-        r = dynamics.flight_rates(h, v, gam, psi, u[CONTROL.T], u[CONTROL.alpha], u[CONTROL.bank], self.params, self._mu_air)
+        r = dynamics.flight_rates(
+            h, v, gam, psi, u[CONTROL.T], u[CONTROL.alpha], u[CONTROL.bank], self.params, self._mu_air
+        )
         x_dot, y_dot = r.x_dot, r.y_dot
         if _size(sun) >= N_ENV:
             x_dot, y_dot = x_dot + sun[N_SUN], y_dot + sun[N_SUN + 1]
@@ -161,13 +185,21 @@ class NmpcProblem:
     def n_par(self) -> int:
         return N_X + N_G + N_SUN * (self.n + 1) + 1 + N_WIND
 
-    def pack_params(self, x0: np.ndarray, u_prev: np.ndarray, sun: SunSample, h0: float,
-                    wind: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    def pack_params(
+        self, x0: np.ndarray, u_prev: np.ndarray, sun: SunSample, h0: float, wind: tuple[float, float] = (0.0, 0.0)
+    ) -> np.ndarray:
         """Parameter vector: x0 (7), u_prev (the 3 guidance controls), sun at the N+1 nodes
         (node-major, 5 each), h0, the wind over the horizon (north, east, m/s)."""
         sun_m = np.vstack([np.broadcast_to(np.asarray(a, dtype=float), (self.n + 1,)) for a in sun])  # (5, N+1)
-        return np.concatenate([np.asarray(x0, float), np.asarray(u_prev, float)[:N_G], sun_m.T.ravel(), [float(h0)],
-                               np.asarray(wind, dtype=float).reshape(N_WIND)])
+        return np.concatenate(
+            [
+                np.asarray(x0, float),
+                np.asarray(u_prev, float)[:N_G],
+                sun_m.T.ravel(),
+                [float(h0)],
+                np.asarray(wind, dtype=float).reshape(N_WIND),
+            ]
+        )
 
     def unpack_params(self, p: Any) -> tuple[Any, Any, list[Any], Any]:
         """(x0, u_prev, [sun_0 .. sun_N], h0) of a (symbolic) parameter vector."""

@@ -30,23 +30,36 @@ from typing import Any
 
 import numpy as np
 
-from sitl_aircraft.layout import STATE
-from sitl_aircraft.model import sensor
-from sitl_aircraft.mission import Station, TimingGrid
-from sitl_aircraft.params import AircraftParams
-from sitl_aircraft.sun import SunTable
-from sitl_aircraft.trajectory import Trajectory
-from sitl_aircraft.trim import TrimSolver
-
 from gcs_planner.nmpc import compiled
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.fit import fit_to_aircraft
 from gcs_planner.nmpc.problem import (
-    BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, CONTROL_SCALE, MOVES, N_G, N_G_MOVES, N_G_STATION, N_S, N_X, RADIUS_G_SCALE, SLACK, SLACK_SCALE, STATE_SCALE,
+    BLOCK_EXTRA,
+    BLOCK_S,
+    BLOCK_U,
+    BLOCK_X,
+    CONTROL_SCALE,
+    MOVES,
+    N_G,
+    N_G_MOVES,
+    N_G_STATION,
+    N_S,
+    N_X,
+    RADIUS_G_SCALE,
+    SLACK,
+    SLACK_SCALE,
+    STATE_SCALE,
     NmpcProblem,
 )
 from gcs_planner.nmpc.transcription import Transcription, make_transcription
 from gcs_planner.nmpc.warmstart import OrbitGuess, TailRollout, WarmStart, fill_slacks, shift_warm
+from sitl_aircraft.layout import STATE
+from sitl_aircraft.mission import Station, TimingGrid
+from sitl_aircraft.model import sensor
+from sitl_aircraft.params import AircraftParams
+from sitl_aircraft.sun import SunTable
+from sitl_aircraft.trajectory import Trajectory
+from sitl_aircraft.trim import TrimSolver
 
 log = logging.getLogger(__name__)
 
@@ -67,8 +80,8 @@ class NmpcSolution:
     """One solve.  ``trajectory``: the planned horizon (node 0 = the given initial state,
     heading continuous with it; states x..E, controls T, alpha, bank, P_battery held on
     [t_k, t_{k+1})); IPOPT's ``return_status`` and ``iterations``; ``solve_s`` wall time of
-    the call; ``objective`` as IPOPT saw it without the proximal term (scaled eq. 27); ``warm`` the data for the next warm start;
-    ``warm_started`` whether this solve was; ``slacks`` (N, 4) the l1 slacks."""
+    the call; ``objective`` as IPOPT saw it without the proximal term (scaled eq. 27); ``warm`` the data for the next
+    warm start; ``warm_started`` whether this solve was; ``slacks`` (N, 4) the l1 slacks."""
 
     trajectory: Trajectory
     success: bool
@@ -205,7 +218,11 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
             g.append((s[m] + du) / SLACK_SCALE[m])
             g.append((s[m] - du) / SLACK_SCALE[m])
         if energy == 1.0 and not coverage:  # the published runs' objective (eq. 27), exactly
-            j = j - (x[STATE.E] + cfg.altitude_weight * pb.mass_g * (x[STATE.h] - h0)) / 1e6 + sum(costs[i] * s[i] for i in range(N_S))
+            j = (
+                j
+                - (x[STATE.E] + cfg.altitude_weight * pb.mass_g * (x[STATE.h] - h0)) / 1e6
+                + sum(costs[i] * s[i] for i in range(N_S))
+            )
         else:  # dimensionless stage terms (gcs_planner.nmpc.config): c(h_k) dt / (c_max dt), total energy / capacity
             stage = 0.0
             if energy:
@@ -236,9 +253,14 @@ def horizon_nlp(pb: NmpcProblem, tr: Transcription) -> HorizonNlp:
     lbg_blk = np.concatenate([np.zeros(nd), np.zeros(npw), np.full(N_G_STATION, -np.inf), np.zeros(N_G_MOVES)])
     ubg_blk = np.concatenate([np.zeros(nd), np.full(npw, np.inf), np.zeros(N_G_STATION), np.full(N_G_MOVES, np.inf)])
     return HorizonNlp(
-        nlp={"x": z, "p": p_all, "f": f, "g": gv}, scale=np.tile(scale_blk, n),
-        lbx=np.tile(lb_blk, n), ubx=np.tile(ub_blk, n), lbg=np.tile(lbg_blk, n), ubg=np.tile(ubg_blk, n),
-        n_blocks=n, prox=cfg.prox_weight > 0.0,
+        nlp={"x": z, "p": p_all, "f": f, "g": gv},
+        scale=np.tile(scale_blk, n),
+        lbx=np.tile(lb_blk, n),
+        ubx=np.tile(ub_blk, n),
+        lbg=np.tile(lbg_blk, n),
+        ubg=np.tile(ubg_blk, n),
+        n_blocks=n,
+        prox=cfg.prox_weight > 0.0,
     )
 
 
@@ -250,7 +272,10 @@ def _objective_terms(pb: NmpcProblem) -> tuple[float, float]:
     if cfg.objective == "energy":
         return 0.0, 1.0
     if pb.params.sensor.model == "none":
-        raise NmpcError(f"objective {cfg.objective!r} needs an aircraft with a sensor; {pb.params.name} has none ([sensor] model = \"linear\")")
+        raise NmpcError(
+            f"objective {cfg.objective!r} needs an aircraft with a sensor; {pb.params.name} has none "
+            f'([sensor] model = "linear")'
+        )
     return cfg.coverage_weight, (cfg.energy_weight if cfg.objective == "coverage+energy" else 0.0)
 
 
@@ -355,9 +380,17 @@ class NmpcSolver:
             },
         )
         use_hook = ITERATION_CALLBACK and self._iteration_callback
-        self._hook = _IterationHook(self, self._lbx.size, self._lbg.size, int(nlp["p"].shape[0])) if use_hook else None  # kept alive with the solver
+        self._hook = (
+            _IterationHook(self, self._lbx.size, self._lbg.size, int(nlp["p"].shape[0])) if use_hook else None
+        )  # kept alive with the solver
         for opts in (cold, warm) if use_hook else ():
-            opts.update({"iteration_callback": self._hook, "iteration_callback_step": ITERATION_CALLBACK_STEP, "iteration_callback_ignore_errors": True})
+            opts.update(
+                {
+                    "iteration_callback": self._hook,
+                    "iteration_callback_step": ITERATION_CALLBACK_STEP,
+                    "iteration_callback_ignore_errors": True,
+                }
+            )
         self.library = self._library(nlp, warm)
         if self.library is not None:  # the same functions compiled (gcs_planner.nmpc.compiled): the same iterates
             try:
@@ -365,8 +398,11 @@ class NmpcSolver:
                 self._cold = ca.nlpsol("nmpc_cold", "ipopt", lib, {k: v for k, v in cold.items() if k != "expand"})
                 self._warm = ca.nlpsol("nmpc_warm", "ipopt", lib, {k: v for k, v in warm.items() if k != "expand"})
             except RuntimeError as exc:  # a library CasADi cannot load (damaged, another machine's)
-                log.warning("the compiled NMPC functions %s could not be loaded (%s); CasADi's virtual machine instead",
-                            self.library, str(exc).strip().splitlines()[-1] if str(exc).strip() else "no message")
+                log.warning(
+                    "the compiled NMPC functions %s could not be loaded (%s); CasADi's virtual machine instead",
+                    self.library,
+                    str(exc).strip().splitlines()[-1] if str(exc).strip() else "no message",
+                )
                 self.library = None
         if self.library is None:
             self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
@@ -381,7 +417,9 @@ class NmpcSolver:
         key = compiled.nlp_key(nlp)
         lib = compiled.find(key)
         if lib is None and self._compile:
-            log.info("compiling the NMPC's functions for this machine (once; about 1-2 min) into %s", compiled.cache_dir())
+            log.info(
+                "compiling the NMPC's functions for this machine (once; about 1-2 min) into %s", compiled.cache_dir()
+            )
             if self._on_compile is not None:
                 self._on_compile()
             tic = time.perf_counter()
@@ -432,7 +470,9 @@ class NmpcSolver:
         x0 = np.asarray(x0, dtype=float).ravel()
         u_prev = np.asarray(u_prev, dtype=float).ravel()[:N_G]
         if x0.size != N_X or not np.all(np.isfinite(x0)) or u_prev.size != N_G or not np.all(np.isfinite(u_prev)):
-            raise NmpcError(f"NMPC needs a finite {N_X}-state and {N_G} previous controls, got x0={x0}, u_prev={u_prev}")
+            raise NmpcError(
+                f"NMPC needs a finite {N_X}-state and {N_G} previous controls, got x0={x0}, u_prev={u_prev}"
+            )
         h0 = self.params.limits.h_min if h0 is None else float(h0)
         x0, u_prev = self._admissible(x0, u_prev)
         sun_nodes = self.sun_at_nodes(sun_table, t0)
@@ -460,13 +500,28 @@ class NmpcSolver:
         lbu, ubu = self.problem.control_bounds()
         return x, np.clip(u_prev, lbu[:N_G], ubu[:N_G])
 
-    def solve_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_table: SunTable, h0: float | None = None,
-                   wind: tuple[float, float] = (0.0, 0.0)) -> NmpcSolution:
+    def solve_cold(
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        t0: float,
+        sun_table: SunTable,
+        h0: float | None = None,
+        wind: tuple[float, float] = (0.0, 0.0),
+    ) -> NmpcSolution:
         """The cold retry: the trim-orbit guess, no multipliers, IPOPT's cold start."""
         return self.solve(x0, u_prev, t0, sun_table, h0, warm=None, wind=wind)
 
     def _run(
-        self, x0: np.ndarray, u_prev: np.ndarray, t0: float, sun_nodes: np.ndarray, h0: float, ws: WarmStart, use_warm: bool, tic: float,
+        self,
+        x0: np.ndarray,
+        u_prev: np.ndarray,
+        t0: float,
+        sun_nodes: np.ndarray,
+        h0: float,
+        ws: WarmStart,
+        use_warm: bool,
+        tic: float,
         wind: tuple[float, float] = (0.0, 0.0),
     ) -> NmpcSolution:
         pb, n, nb = self.problem, self.problem.n, self.block_size
@@ -511,7 +566,13 @@ class NmpcSolver:
         lam_g = np.asarray(res["lam_g"]).ravel().reshape(n, self.block_g_size)
         warm = WarmStart(t0=t0, w=blocks, lam_x=lam_x, lam_g=lam_g) if ok else None
         return NmpcSolution(
-            trajectory=Trajectory(t0=t0, dt=self.grid.node_s, states=states, controls=controls), success=ok,
-            return_status=status, iterations=int(st.get("iter_count", -1)), solve_s=time.perf_counter() - tic,
-            objective=float(res["f"]) - self.nlp.prox_term(zs, z0, prox_w), warm=warm, warm_started=use_warm, slacks=blocks[:, BLOCK_S].copy(),
+            trajectory=Trajectory(t0=t0, dt=self.grid.node_s, states=states, controls=controls),
+            success=ok,
+            return_status=status,
+            iterations=int(st.get("iter_count", -1)),
+            solve_s=time.perf_counter() - tic,
+            objective=float(res["f"]) - self.nlp.prox_term(zs, z0, prox_w),
+            warm=warm,
+            warm_started=use_warm,
+            slacks=blocks[:, BLOCK_S].copy(),
         )

@@ -3,7 +3,8 @@
 Each turns one grid interval [t_k, t_{k+1}] with the controls u_k held into equality defects
 (scaled by the state scales) and the power balance of eq. (23) (scaled by 1 kW, >= 0):
 
-* ``implicit-euler`` (the published runs: GEKKO with 2 nodes per step behaves like it):  x_{k+1} = x_k + dt f(x_{k+1}, u_k, sun_{k+1});  P_solar - P_batt - P_N >= 0 at node
+* ``implicit-euler`` (the published runs: GEKKO with 2 nodes per step behaves like it):  x_{k+1} = x_k + dt f(x_{k+1},
+  u_k, sun_{k+1});  P_solar - P_batt - P_N >= 0 at node
   k+1.  A-stable: it damps the ~14 s phugoid that one explicit 8 s step would amplify.
 * ``trapezoidal`` (the default): x_{k+1} = x_k + dt/2 (f(x_k, u_k, sun_k) + f(x_{k+1}, u_k,
   sun_{k+1})); the power balance is the trapezoid of the two nodes' net power.  Second order
@@ -25,10 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from sitl_aircraft.layout import CONTROL
-
 from gcs_planner.nmpc.config import TRANSCRIPTIONS
 from gcs_planner.nmpc.problem import N_U, N_X, POWER_SCALE, STATE_SCALE, NmpcProblem
+from sitl_aircraft.layout import CONTROL
 
 __all__ = ["Transcription", "ImplicitEuler", "Trapezoidal", "RK4", "Radau", "make_transcription"]
 
@@ -89,8 +89,11 @@ class Transcription:
         z = ca.SX.sym("z", self.n_extra)
         gd, gp = self.defects(xk, xk1, u, sk, sk1, z)
         return ca.Function(
-            f"defects_{self.name.replace('-', '_')}", [xk, xk1, u, sk, sk1, z], [ca.vertcat(*gd), ca.vertcat(*gp)],
-            ["xk", "xk1", "u", "sun_k", "sun_k1", "z"], ["g_dyn", "g_pow"],
+            f"defects_{self.name.replace('-', '_')}",
+            [xk, xk1, u, sk, sk1, z],
+            [ca.vertcat(*gd), ca.vertcat(*gp)],
+            ["xk", "xk1", "u", "sun_k", "sun_k1", "z"],
+            ["g_dyn", "g_pow"],
         )
 
 

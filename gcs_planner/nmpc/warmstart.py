@@ -13,14 +13,13 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.nmpc.problem import BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, N_U, N_X, SLACK, NmpcProblem
+from gcs_planner.nmpc.transcription import Transcription
 from sitl_aircraft.guidance import OrbitRef
 from sitl_aircraft.integrator import ClosedLoop
 from sitl_aircraft.layout import AUGMENTED, AUX, CONTROL, STATE
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trim import TrimError, TrimSolver
-
-from gcs_planner.nmpc.problem import BLOCK_EXTRA, BLOCK_S, BLOCK_U, BLOCK_X, N_U, N_X, SLACK, NmpcProblem
-from gcs_planner.nmpc.transcription import Transcription
 
 __all__ = ["WarmStart", "OrbitGuess", "TailRollout", "shift_warm", "fill_slacks"]
 
@@ -164,7 +163,9 @@ class OrbitGuess:
                 self._trims[key] = self.trim_solver.min_power_orbit()
         return self._trims[key]
 
-    def guess(self, x0: np.ndarray, t0: float, sun: SunTable, u_prev: np.ndarray, transcription: Transcription) -> WarmStart:
+    def guess(
+        self, x0: np.ndarray, t0: float, sun: SunTable, u_prev: np.ndarray, transcription: Transcription
+    ) -> WarmStart:
         p = self.problem
         lim = p.params.limits
         n, dt, sub = p.n, p.dt, self._sub
@@ -179,10 +180,14 @@ class OrbitGuess:
         lbx, ubx = p.state_bounds()
         no_wind = np.zeros((2, sub))
         for k in range(n):
-            xs, aux = self.loop.orbit(np.concatenate([x, u_prev[CONTROL.guidance]]), ref, sun_cols[:, k * sub : (k + 1) * sub], no_wind)
+            xs, aux = self.loop.orbit(
+                np.concatenate([x, u_prev[CONTROL.guidance]]), ref, sun_cols[:, k * sub : (k + 1) * sub], no_wind
+            )
             xn = xs[AUGMENTED.state, -1].copy()
             xn = np.clip(xn, lbx, ubx)
-            w[k, BLOCK_U.start + CONTROL.T : BLOCK_U.start + CONTROL.bank + 1] = aux[AUX.T_cmd : AUX.bank_cmd + 1].mean(axis=1)
+            w[k, BLOCK_U.start + CONTROL.T : BLOCK_U.start + CONTROL.bank + 1] = aux[AUX.T_cmd : AUX.bank_cmd + 1].mean(
+                axis=1
+            )
             w[k, BLOCK_U.start + CONTROL.P_battery] = (xn[STATE.E] - x[STATE.E]) / dt
             w[k, BLOCK_X] = xn
             if transcription.n_extra:

@@ -5,8 +5,8 @@ once on one interpreter: solve (IPOPT, in C++) and handle the link (receive, ver
 record about 430 frames a period, in Python, some 30 ms).  The link cannot run on a thread
 beside the solve: CasADi releases Python's lock during a solve but takes it back for every
 function evaluation (its interrupt check), and while another thread runs Python each such take
-waits for the interpreter's switch interval (``benchmarks/bench_solver_thread.py``).  So the solves ran the link in their IPOPT
-callback, and every solve's wall time carried the period's telemetry.
+waits for the interpreter's switch interval (``benchmarks/bench_solver_thread.py``).  So the solves ran the link in
+their IPOPT callback, and every solve's wall time carried the period's telemetry.
 
 :class:`SolverProcess` is an :class:`~gcs_planner.nmpc.solver.NmpcSolver` (the same one, built
 once, warm-started the same way: its results are the in-process solver's to the last digit) in
@@ -31,14 +31,13 @@ import time
 import traceback
 from typing import Any
 
-from sitl_aircraft.mission import Station, TimingGrid
-from sitl_aircraft.params import AircraftParams
-from sitl_aircraft.sun import SunTable
-
 from gcs_planner.nmpc.compiled import COMPILE_TIMEOUT_S, cache_dir
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.fit import fit_to_aircraft
 from gcs_planner.nmpc.solver import NmpcError, NmpcSolution
+from sitl_aircraft.mission import Station, TimingGrid
+from sitl_aircraft.params import AircraftParams
+from sitl_aircraft.sun import SunTable
 
 __all__ = ["SolverProcess", "WAIT_S"]
 
@@ -52,8 +51,15 @@ WAIT_S = 0.002
 START_TIMEOUT_S = 120.0
 
 
-def _serve(conn: Any, parent_pid: int, params: AircraftParams, config: NmpcConfig, grid: TimingGrid, station: Station,
-           compile: bool = False) -> None:
+def _serve(
+    conn: Any,
+    parent_pid: int,
+    params: AircraftParams,
+    config: NmpcConfig,
+    grid: TimingGrid,
+    station: Station,
+    compile: bool = False,
+) -> None:
     """The child: build the solver, then answer ``("sun", table)``, ``("solve", args)``,
     ``("solve_cold", args)`` and ``("close",)`` until the parent goes."""
     from gcs_planner.child_process import die_with_parent
@@ -62,8 +68,15 @@ def _serve(conn: Any, parent_pid: int, params: AircraftParams, config: NmpcConfi
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent_pid)
     try:
-        solver = NmpcSolver(params, config, grid=grid, station=station, iteration_callback=False, compile=compile,
-                            on_compile=lambda: conn.send(("compiling", str(cache_dir()))))
+        solver = NmpcSolver(
+            params,
+            config,
+            grid=grid,
+            station=station,
+            iteration_callback=False,
+            compile=compile,
+            on_compile=lambda: conn.send(("compiling", str(cache_dir()))),
+        )
     except NmpcError as exc:
         conn.send(("error", str(exc)))
         return
@@ -84,8 +97,11 @@ def _serve(conn: Any, parent_pid: int, params: AircraftParams, config: NmpcConfi
             if sun is None:
                 raise NmpcError("no sun table sent before the solve")
             x0, u_prev, t0, h0, warm, wind = msg[1]
-            sol = (solver.solve(x0, u_prev, t0, sun, h0, warm=warm, wind=wind) if kind == "solve"
-                   else solver.solve_cold(x0, u_prev, t0, sun, h0, wind=wind))
+            sol = (
+                solver.solve(x0, u_prev, t0, sun, h0, warm=warm, wind=wind)
+                if kind == "solve"
+                else solver.solve_cold(x0, u_prev, t0, sun, h0, wind=wind)
+            )
             reply: tuple[str, Any] = ("ok", sol)
         except NmpcError as exc:
             reply = ("error", str(exc))
@@ -106,8 +122,16 @@ class SolverProcess:
     ``on_compile`` is called with the cache directory when it starts);
     :attr:`library` is the one the child uses (None: CasADi's virtual machine)."""
 
-    def __init__(self, params: AircraftParams, config: NmpcConfig | None = None, *, grid: TimingGrid | None = None,
-                 station: Station | None = None, compile: bool = False, on_compile: Any = None) -> None:
+    def __init__(
+        self,
+        params: AircraftParams,
+        config: NmpcConfig | None = None,
+        *,
+        grid: TimingGrid | None = None,
+        station: Station | None = None,
+        compile: bool = False,
+        on_compile: Any = None,
+    ) -> None:
         self.params = params
         self.compile = compile
         self.on_compile = on_compile  # called with the cache directory when the child starts compiling
@@ -115,7 +139,9 @@ class SolverProcess:
         self.compile_s = 0.0  # wall s the first child spent compiling
         self.grid = grid or TimingGrid()
         self.station = station or Station.of(params)
-        self.config = fit_to_aircraft(config or NmpcConfig(), params, self.grid, self.station)  # as the child's solver fits it
+        self.config = fit_to_aircraft(
+            config or NmpcConfig(), params, self.grid, self.station
+        )  # as the child's solver fits it
         self.on_iteration: Any = None  # called with no arguments while the child solves (None: nothing)
         self.iteration_hook_errors = 0
         self.n_starts = 0
@@ -128,8 +154,12 @@ class SolverProcess:
     # ------------------------------------------------------------------------------- the child
     def _start(self) -> None:
         parent, child = self._ctx.Pipe()
-        proc = self._ctx.Process(target=_serve, args=(child, os.getpid(), self.params, self.config, self.grid, self.station, self.compile),
-                                 name="nmpc-solver", daemon=True)
+        proc = self._ctx.Process(
+            target=_serve,
+            args=(child, os.getpid(), self.params, self.config, self.grid, self.station, self.compile),
+            name="nmpc-solver",
+            daemon=True,
+        )
         proc.start()
         child.close()
         self._proc, self._conn, self._sun_sent = proc, parent, None
@@ -182,13 +212,28 @@ class SolverProcess:
         self.close()
 
     # ------------------------------------------------------------------------------- solving
-    def solve(self, x0: Any, u_prev: Any, t0: float, sun_table: SunTable, h0: float | None = None,
-              warm: Any = None, wind: tuple[float, float] = (0.0, 0.0)) -> NmpcSolution:
+    def solve(
+        self,
+        x0: Any,
+        u_prev: Any,
+        t0: float,
+        sun_table: SunTable,
+        h0: float | None = None,
+        warm: Any = None,
+        wind: tuple[float, float] = (0.0, 0.0),
+    ) -> NmpcSolution:
         """:meth:`NmpcSolver.solve <gcs_planner.nmpc.solver.NmpcSolver.solve>` in the child."""
         return self._call("solve", (x0, u_prev, t0, h0, warm, tuple(wind)), sun_table)
 
-    def solve_cold(self, x0: Any, u_prev: Any, t0: float, sun_table: SunTable, h0: float | None = None,
-                   wind: tuple[float, float] = (0.0, 0.0)) -> NmpcSolution:
+    def solve_cold(
+        self,
+        x0: Any,
+        u_prev: Any,
+        t0: float,
+        sun_table: SunTable,
+        h0: float | None = None,
+        wind: tuple[float, float] = (0.0, 0.0),
+    ) -> NmpcSolution:
         """:meth:`NmpcSolver.solve_cold <gcs_planner.nmpc.solver.NmpcSolver.solve_cold>` in the child."""
         return self._call("solve_cold", (x0, u_prev, t0, h0, None, tuple(wind)), sun_table)
 
@@ -206,7 +251,9 @@ class SolverProcess:
         except (EOFError, BrokenPipeError, OSError) as exc:
             code = self._proc.exitcode if self._proc is not None else None
             self._stop()
-            raise NmpcError(f"the NMPC solver process ended during a solve (exit code {code}); the next solve starts a new one") from exc
+            raise NmpcError(
+                f"the NMPC solver process ended during a solve (exit code {code}); the next solve starts a new one"
+            ) from exc
         if tag == "error":
             raise NmpcError(val)
         if tag == "bug":

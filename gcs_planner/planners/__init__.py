@@ -15,19 +15,18 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
-from sitl_aircraft.mission import Station, TimingGrid
+from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG, BaselineFlyer
 from sitl_aircraft.layout import AUX, STATE
+from sitl_aircraft.mission import Station, TimingGrid
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
-
-from gcs_planner.planners.baselines import DEFAULT_CLIMB_DEG, BaselineFlyer
 
 __all__ = ["PlannerOutput", "Planner", "BaselinePlanner", "NmpcPlanner", "PLANNERS"]
 
@@ -99,7 +98,9 @@ class BaselinePlanner:
         self.name = kind
         self.sun = sun
         self.wind = wind
-        self.flyer = BaselineFlyer(params, kind, climb_gamma=climb_gamma, dt=1.0, chunk=int(round(grid.node_s)), station=station)
+        self.flyer = BaselineFlyer(
+            params, kind, climb_gamma=climb_gamma, dt=1.0, chunk=int(round(grid.node_s)), station=station
+        )
 
     def observe(self, x: np.ndarray, t: float) -> None:
         """Nothing: the state machine's stages advance with the stretch of each plan the vehicle
@@ -115,7 +116,9 @@ class BaselinePlanner:
         # memory (as if it flew it), the rest of the horizon is a prediction only
         n_fly = min(n_steps, int(round(g.shift_s / self.flyer.dt)))
         w = self.wind
-        s1, a1, _ = self.flyer.fly(np.asarray(x0, dtype=float), sun_cols[:, :n_fly], u0=u_prev, commit=True, wind=w, t0=t0)
+        s1, a1, _ = self.flyer.fly(
+            np.asarray(x0, dtype=float), sun_cols[:, :n_fly], u0=u_prev, commit=True, wind=w, t0=t0
+        )
         s2, a2, _ = self.flyer.fly(s1[-1], sun_cols[:, n_fly:], commit=False, wind=w, t0=t0 + n_fly * self.flyer.dt)
         states, aux = np.vstack([s1, s2]), np.vstack([a1, a2])
         nodes = np.vstack([x0, states[steps_per_node - 1 :: steps_per_node]])
@@ -145,18 +148,32 @@ class NmpcPlanner:
 
     name = "nmpc"
 
-    def __init__(self, params: AircraftParams, sun: SunTable, config: Any = None, h0: float | None = None, solver: Any = None,
-                 *, grid: TimingGrid | None = None, station: Station | None = None, wind: Any = None) -> None:
+    def __init__(
+        self,
+        params: AircraftParams,
+        sun: SunTable,
+        config: Any = None,
+        h0: float | None = None,
+        solver: Any = None,
+        *,
+        grid: TimingGrid | None = None,
+        station: Station | None = None,
+        wind: Any = None,
+    ) -> None:
         from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 
         self.sun = sun
         self.wind = wind  # a sitl_aircraft.wind.WindField the planner knows (None: calm)
         self.grid = grid or TimingGrid()
         self.h0 = params.limits.h_min if h0 is None else h0
-        self.solver = solver if solver is not None else NmpcSolver(params, config or NmpcConfig(), grid=grid, station=station)
+        self.solver = (
+            solver if solver is not None else NmpcSolver(params, config or NmpcConfig(), grid=grid, station=station)
+        )
         self.params = params
         self._last: Any = None
-        self._floor: tuple[float, float, float] | None | bool = False  # (W, m/s, thrust work share) of the cheapest orbit; None: no trim
+        self._floor: tuple[float, float, float] | None | bool = (
+            False  # (W, m/s, thrust work share) of the cheapest orbit; None: no trim
+        )
         self.screened = 0  # solves the battery screen answered without IPOPT
 
     def observe(self, x: np.ndarray, t: float) -> None:
@@ -171,8 +188,12 @@ class NmpcPlanner:
         if sol.success:
             self._last = sol
         return PlannerOutput(
-            trajectory=sol.trajectory if sol.success else None, success=bool(sol.success),
-            status=str(sol.return_status), iterations=int(sol.iterations), solve_s=float(sol.solve_s), objective=float(sol.objective),
+            trajectory=sol.trajectory if sol.success else None,
+            success=bool(sol.success),
+            status=str(sol.return_status),
+            iterations=int(sol.iterations),
+            solve_s=float(sol.solve_s),
+            objective=float(sol.objective),
         )
 
     def wind_at(self, x0: np.ndarray, t0: float) -> tuple[float, float]:
@@ -217,14 +238,18 @@ class NmpcPlanner:
         p_min, v_min, eta = floor
         p = self.params
         e_min = float(getattr(getattr(self.solver, "config", None), "e_min", 0.0))
-        mech = p.mass * (p.atmosphere.g * max(0.0, float(x0[STATE.h]) - p.limits.h_min)
-                         + 0.5 * max(0.0, float(x0[STATE.V]) ** 2 - v_min ** 2))
+        mech = p.mass * (
+            p.atmosphere.g * max(0.0, float(x0[STATE.h]) - p.limits.h_min)
+            + 0.5 * max(0.0, float(x0[STATE.V]) ** 2 - v_min**2)
+        )
         offer = float(x0[STATE.E]) - e_min + mech / eta
         need = p_min * horizon
         if offer >= BATTERY_SCREEN_MARGIN * need:
             return None
-        return (f"Battery_Short: {offer / 1e6:.3f} MJ (battery above e_min and height) for a {horizon:.0f} s night horizon "
-                f"that needs {need / 1e6:.3f} MJ at the cheapest orbit ({p_min:.0f} W): not solved")
+        return (
+            f"Battery_Short: {offer / 1e6:.3f} MJ (battery above e_min and height) for a {horizon:.0f} s night horizon "
+            f"that needs {need / 1e6:.3f} MJ at the cheapest orbit ({p_min:.0f} W): not solved"
+        )
 
     def _screen(self, x0: np.ndarray, t0: float) -> PlannerOutput | None:
         why = self.battery_short(x0, t0)
@@ -237,7 +262,9 @@ class NmpcPlanner:
         short = self._screen(x0, t0)
         if short is not None:
             return short
-        return self._out(self.solver.solve(x0, u_prev, t0, self.sun, self.h0, warm=self._last, wind=self.wind_at(x0, t0)))
+        return self._out(
+            self.solver.solve(x0, u_prev, t0, self.sun, self.h0, warm=self._last, wind=self.wind_at(x0, t0))
+        )
 
     def plan_cold(self, x0: np.ndarray, u_prev: np.ndarray, t0: float) -> PlannerOutput:
         short = self._screen(x0, t0)

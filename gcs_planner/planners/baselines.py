@@ -144,8 +144,12 @@ class BaselineFlyer:
         self.climb_gamma = climb_gamma
         self.solver = trim_solver or TrimSolver(p)
         self.radius = (station or Station.of(p)).radius
-        self.level0 = self.solver.station_orbit(self.radius)  # too tight a circle: a StationRadiusError naming the smallest
-        self.table = TrimTable.compute(self.solver, climb_gamma, radius=self.radius) if kind == "state-machine" else None
+        self.level0 = self.solver.station_orbit(
+            self.radius
+        )  # too tight a circle: a StationRadiusError naming the smallest
+        self.table = (
+            TrimTable.compute(self.solver, climb_gamma, radius=self.radius) if kind == "state-machine" else None
+        )
         self.loop = ClosedLoop(p, dt, DEFAULT_RATES, chunks=(chunk, 1))
         self.u = np.array([self.level0.thrust, self.level0.alpha, self.level0.bank])  # last command
         self.rule = StageRule.of(p, drain_margin, full_margin)
@@ -169,8 +173,16 @@ class BaselineFlyer:
         v, t_, a, b, _, _ = self.table.at("level", h_hold)
         return OrbitRef(v, 0.0, h_hold, 1.0, radius, t_, a, b)
 
-    def fly(self, x: np.ndarray, sun_cols: np.ndarray, *, u0: np.ndarray | None = None, commit: bool = True,
-            wind: Any = None, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def fly(
+        self,
+        x: np.ndarray,
+        sun_cols: np.ndarray,
+        *,
+        u0: np.ndarray | None = None,
+        commit: bool = True,
+        wind: Any = None,
+        t0: float = 0.0,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fly ``sun_cols.shape[1]`` steps (a multiple of ``chunk``) from state ``x`` (7,) with
         the vehicle's autopilot (orbit law and command rate limits), the last command ``u0``
         (default: the one this flyer left off with), in the wind field ``wind`` (a
@@ -230,7 +242,9 @@ def fly_baseline(
     if t_start is None and season is None:
         raise ValueError("fly_baseline: give a season or a start time")
     tic = time.perf_counter()
-    flyer = BaselineFlyer(p, kind, climb_gamma=climb_gamma, drain_margin=drain_margin, dt=dt, chunk=chunk, station=station)
+    flyer = BaselineFlyer(
+        p, kind, climb_gamma=climb_gamma, drain_margin=drain_margin, dt=dt, chunk=chunk, station=station
+    )
     t0 = float(t_start) if t_start is not None else dawn_utc(season, p.site)
     n = int(round(hours * 3600.0 / (dt * chunk))) * chunk
     sun = sun or SunTable.compute(p.site, p.solar, t0 - 600.0, t0 + n * dt + 600.0)
@@ -243,8 +257,19 @@ def fly_baseline(
     stage_times = {f"stage{stages[i + 1]}": float(i * dt / 3600.0) for i in changes}
     lim = p.limits
     return BaselineResult(
-        kind=kind, season=season.name if season is not None else "", t=t0 + dt * np.arange(n + 1), states=states,
-        p_solar=aux[:, AUX.p_solar], p_required=aux[:, AUX.p_required], p_battery=aux[:, AUX.p_battery], p_curtailed=aux[:, AUX.p_curtailed], stage=stages,
-        h0=lim.h_min, capacity=p.battery.capacity, mass_g=p.mass * p.atmosphere.g,
-        wall_s=time.perf_counter() - tic, climb_gamma=climb_gamma, stage_times=stage_times,
+        kind=kind,
+        season=season.name if season is not None else "",
+        t=t0 + dt * np.arange(n + 1),
+        states=states,
+        p_solar=aux[:, AUX.p_solar],
+        p_required=aux[:, AUX.p_required],
+        p_battery=aux[:, AUX.p_battery],
+        p_curtailed=aux[:, AUX.p_curtailed],
+        stage=stages,
+        h0=lim.h_min,
+        capacity=p.battery.capacity,
+        mass_g=p.mass * p.atmosphere.g,
+        wall_s=time.perf_counter() - tic,
+        climb_gamma=climb_gamma,
+        stage_times=stage_times,
     )

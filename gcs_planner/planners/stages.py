@@ -44,9 +44,16 @@ class StageRule:
     h_max: float  # m
 
     @classmethod
-    def of(cls, p: AircraftParams, drain_margin: float = DEFAULT_DRAIN_MARGIN, full_margin: float = DEFAULT_FULL_MARGIN) -> "StageRule":
+    def of(
+        cls, p: AircraftParams, drain_margin: float = DEFAULT_DRAIN_MARGIN, full_margin: float = DEFAULT_FULL_MARGIN
+    ) -> "StageRule":
         cap = p.battery.capacity
-        return cls(full=(1.0 - full_margin) * cap, draining=(1.0 - drain_margin) * cap, h_min=p.limits.h_min, h_max=p.limits.h_max)
+        return cls(
+            full=(1.0 - full_margin) * cap,
+            draining=(1.0 - drain_margin) * cap,
+            h_min=p.limits.h_min,
+            h_max=p.limits.h_max,
+        )
 
     def below(self, ceiling: float) -> "StageRule":
         """The rule with the climb ending at ``ceiling`` (m) where that is below h_max: the

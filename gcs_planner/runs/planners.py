@@ -8,21 +8,29 @@ from __future__ import annotations
 
 from typing import Any
 
-from sitl_aircraft.mission import Station, TimingGrid
-from sitl_aircraft.params import AircraftParams
-from sitl_aircraft.sun import SunTable
-
 from gcs_planner.dayopt.guess import SeedFlyer
 from gcs_planner.dayopt.planner import DayOptimalPlanner
 from gcs_planner.planners import PLANNERS, BaselinePlanner, NmpcPlanner, Planner
+from sitl_aircraft.mission import Station, TimingGrid
+from sitl_aircraft.params import AircraftParams
+from sitl_aircraft.sun import SunTable
 
 __all__ = ["make_planner"]
 
 
 def make_planner(
-    name: str, params: AircraftParams, sun: SunTable, nmpc_config: Any = None, nmpc_solver: Any = None,
-    *, grid: TimingGrid | None = None, station: Station | None = None, t_end: float | None = None, log: Any = None,
-    wind: Any = None, fly_seed: SeedFlyer | None = None,
+    name: str,
+    params: AircraftParams,
+    sun: SunTable,
+    nmpc_config: Any = None,
+    nmpc_solver: Any = None,
+    *,
+    grid: TimingGrid | None = None,
+    station: Station | None = None,
+    t_end: float | None = None,
+    log: Any = None,
+    wind: Any = None,
+    fly_seed: SeedFlyer | None = None,
 ) -> Planner:
     """The planner called ``name`` (nmpc, orbit, state-machine, day-optimal) on the planning
     ``grid`` for the ``station`` (defaults: 8 s / 80 s / 900 s, the aircraft's station);
@@ -38,6 +46,7 @@ def make_planner(
     if name == "day-optimal":
         if t_end is None or fly_seed is None:
             raise ValueError("the day-optimal planner needs the run's end (t_end) and a seed flyer (fly_seed)")
-        return DayOptimalPlanner(params, sun, t_end=t_end, fly_seed=fly_seed, grid=grid, station=station,
-                                 config=nmpc_config, log=log)
+        return DayOptimalPlanner(
+            params, sun, t_end=t_end, fly_seed=fly_seed, grid=grid, station=station, config=nmpc_config, log=log
+        )
     raise ValueError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")

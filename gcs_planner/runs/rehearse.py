@@ -23,33 +23,29 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, TextIO
 
-import numpy as np
-
-from sitl_aircraft.dialect import hale
-from sitl_aircraft.mission import Station, utc_iso
-from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError, apply_overrides, load_params
-from sitl_aircraft.signals import StopFlag
-from sitl_aircraft.sun import SunTable
-from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config, with_station
-from sitl_aircraft.wind import parse_wind
-from sitl_aircraft.vehicle.config import StartConfig
-
-from gcs_planner.errors import RunError
 from gcs_planner.child_process import die_with_parent
+from gcs_planner.errors import RunError
 from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.link import LinkTimeout, StateEnvelope, VehicleLink
+from gcs_planner.log.run_config import config_record, write_aircraft_toml, write_vehicle_toml
+from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
+from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
 from gcs_planner.loop import LoopResult, PlannerLoop
 from gcs_planner.run_settings import LoopConfig, RehearsalConfig
 from gcs_planner.runs.planners import make_planner
 from gcs_planner.runs.standalone import nmpc_seed
 from gcs_planner.runs.summary import objective_of, summarise
-from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
-from gcs_planner.log.run_config import config_record, write_aircraft_toml, write_vehicle_toml
-from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
+from sitl_aircraft.dialect import hale
+from sitl_aircraft.mission import Station, utc_iso
+from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError
+from sitl_aircraft.signals import StopFlag
+from sitl_aircraft.sun import SunTable
+from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config, with_station
+from sitl_aircraft.vehicle.config import StartConfig
+from sitl_aircraft.wind import parse_wind
 
 __all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "RehearsalError"]
 
@@ -83,13 +79,14 @@ def surveillance_nmpc(base: Any, objective: str, params: AircraftParams, from_fi
     published runs' 15 m/s: the small hosseini2013 flies at 10 m/s) gets the speed range of the
     survey's envelope (:class:`gcs_planner.survey.mission.Mission`: 10 to 25 m/s, the seed's
     V_0 and V_max)."""
+    from gcs_planner.survey.mission import Mission
     from sitl_aircraft.trim import TrimSolver
 
-    from gcs_planner.survey.mission import Mission
-
     if params.sensor.model == "none":
-        raise ConfigError(f"objective {objective!r} needs an aircraft with a [sensor]; {params.name} has none "
-                          "(martin2018-surveillance is martin2018 with an example sensor)")
+        raise ConfigError(
+            f"objective {objective!r} needs an aircraft with a [sensor]; {params.name} has none "
+            "(martin2018-surveillance is martin2018 with an example sensor)"
+        )
     cfg = base.replace(objective=objective)
     if not from_file and TrimSolver(params).min_power_orbit().V < cfg.v_min:
         m = Mission()
@@ -128,8 +125,11 @@ class Progress:
         el_h = (st.t - self.t0) / 3600.0
         frac = min(max(el_h / self.hours, 0.0), 1.0)
         solve = f"{rec.solve_s * 1e3:5.0f} ms" if rec is not None else "   -"
-        line = (f"[{'#' * int(frac * 30):<30}] {el_h:5.2f}/{self.hours:g} h  battery {st.E / 1e6:6.2f} MJ  "
-                f"h {st.h:7.0f} m  night margin {self.margin}  {st.mode:<7} solve {solve}  wall {time.monotonic() - self.wall0:5.0f} s")
+        line = (
+            f"[{'#' * int(frac * 30):<30}] {el_h:5.2f}/{self.hours:g} h  battery {st.E / 1e6:6.2f} MJ  "
+            f"h {st.h:7.0f} m  night margin {self.margin}  {st.mode:<7} solve {solve}  wall "
+            f"{time.monotonic() - self.wall0:5.0f} s"
+        )
         now = time.monotonic()
         if self.tty:
             if now - self._last_wall > 0.2:
@@ -186,7 +186,9 @@ def _setup_link(link: VehicleLink, rec: Recorder | None, t_wait: float = 60.0) -
 
 
 @contextlib.contextmanager
-def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams, station: Station) -> Iterator[tuple[AircraftParams, Any]]:
+def _planner_model(
+    cfg: RehearsalConfig, params_truth: AircraftParams, station: Station
+) -> Iterator[tuple[AircraftParams, Any]]:
     """The planner's parameters and, for the NMPC, its solver for ``station`` in a process of its
     own (:mod:`gcs_planner.nmpc.worker`: the link is handled on this process while it solves),
     started before the link opens and ended with the block."""
@@ -200,10 +202,20 @@ def _planner_model(cfg: RehearsalConfig, params_truth: AircraftParams, station: 
     from gcs_planner.nmpc.worker import SolverProcess
 
     def compiling(where: str) -> None:
-        print(f"gcs-planner: compiling the NMPC's functions for this machine into {where} (once; about 1-2 min)", file=sys.stderr, flush=True)
+        print(
+            f"gcs-planner: compiling the NMPC's functions for this machine into {where} (once; about 1-2 min)",
+            file=sys.stderr,
+            flush=True,
+        )
 
-    with SolverProcess(params_model, cfg.nmpc_config or NmpcConfig(), grid=cfg.grid, station=station, compile=cfg.compile_nmpc,
-                       on_compile=compiling) as solver:
+    with SolverProcess(
+        params_model,
+        cfg.nmpc_config or NmpcConfig(),
+        grid=cfg.grid,
+        station=station,
+        compile=cfg.compile_nmpc,
+        on_compile=compiling,
+    ) as solver:
         yield params_model, solver
 
 
@@ -222,18 +234,51 @@ def _stderr_line(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def _loop(link: VehicleLink, model: tuple[AircraftParams, Any], cfg: RehearsalConfig, rec: Recorder, t_start: float,
-          stop: StopFlag, station: Station, faults: FaultInjection = NO_FAULTS) -> LoopResult:
+def _loop(
+    link: VehicleLink,
+    model: tuple[AircraftParams, Any],
+    cfg: RehearsalConfig,
+    rec: Recorder,
+    t_start: float,
+    stop: StopFlag,
+    station: Station,
+    faults: FaultInjection = NO_FAULTS,
+) -> LoopResult:
     params_model, solver = model
-    sun = SunTable.compute(params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0)
-    wind = None if cfg.hide_wind else parse_wind(cfg.wind, site=params_model.site, t_start=t_start, t_end=t_start + cfg.hours * 3600.0)
-    planner = make_planner(cfg.planner, params_model, sun, cfg.nmpc_config, nmpc_solver=solver, grid=cfg.grid, station=station,
-                           t_end=t_start + cfg.hours * 3600.0, log=_stderr_line if cfg.progress else None, wind=wind,
-                           fly_seed=nmpc_seed)
+    sun = SunTable.compute(
+        params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0
+    )
+    wind = (
+        None
+        if cfg.hide_wind
+        else parse_wind(cfg.wind, site=params_model.site, t_start=t_start, t_end=t_start + cfg.hours * 3600.0)
+    )
+    planner = make_planner(
+        cfg.planner,
+        params_model,
+        sun,
+        cfg.nmpc_config,
+        nmpc_solver=solver,
+        grid=cfg.grid,
+        station=station,
+        t_end=t_start + cfg.hours * 3600.0,
+        log=_stderr_line if cfg.progress else None,
+        wind=wind,
+        fly_seed=nmpc_seed,
+    )
     progress = Progress(t_start, cfg.hours, enabled=cfg.progress)
     loop = PlannerLoop(
-        link, planner, params_model, sun, recorder=rec, progress=progress, station=station, config=_loop_config(cfg), faults=faults,
-        on_forecast=progress.set_forecast, wind=wind,
+        link,
+        planner,
+        params_model,
+        sun,
+        recorder=rec,
+        progress=progress,
+        station=station,
+        config=_loop_config(cfg),
+        faults=faults,
+        on_forecast=progress.set_forecast,
+        wind=wind,
     )
     try:
         # a failed write to the recording (disk full) ends the run too, with its summary
@@ -314,11 +359,17 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS, live: Any
     t_start = cfg.t_start(params)  # on the node grid from dawn (or the exact start)
     vehicle_cfg = load_vehicle_config(cfg.vehicle_config) if cfg.vehicle_config else VehicleConfig()
     if cfg.wind is not None:  # validated here (one line), before the vehicle starts
-        vehicle_cfg = dataclasses.replace(vehicle_cfg, disturbances=dataclasses.replace(vehicle_cfg.disturbances, wind=cfg.wind))
+        vehicle_cfg = dataclasses.replace(
+            vehicle_cfg, disturbances=dataclasses.replace(vehicle_cfg.disturbances, wind=cfg.wind)
+        )
         parse_wind(cfg.wind, site=params.site, t_start=t_start, t_end=t_start + cfg.hours * 3600.0)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    mcap = cfg.out_dir / cfg.mcap_name if cfg.mcap_name else reserve_name(cfg.out_dir, f"rehearsal-{cfg.case}-{cfg.planner}-{stamp}")
+    mcap = (
+        cfg.out_dir / cfg.mcap_name
+        if cfg.mcap_name
+        else reserve_name(cfg.out_dir, f"rehearsal-{cfg.case}-{cfg.planner}-{stamp}")
+    )
     port = free_udp_port()
     vehicle_log = mcap.with_suffix(".vehicle.log")
     if cfg.start_offset_h == 0 and cfg.start is None:
@@ -326,8 +377,15 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS, live: Any
     else:
         when = ["--start", utc_iso(t_start)]
     cmd = [
-        sys.executable, "-m", "sitl_aircraft.cli", "--gcs", f"udpout:127.0.0.1:{port}", *when,
-        "--hours", f"{cfg.hours + 0.5:g}", *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
+        sys.executable,
+        "-m",
+        "sitl_aircraft.cli",
+        "--gcs",
+        f"udpout:127.0.0.1:{port}",
+        *when,
+        "--hours",
+        f"{cfg.hours + 0.5:g}",
+        *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
     ]
     # the vehicle flies the same aircraft (with the overrides: written in full beside the
     # recording) and fences the same station as the planner
@@ -337,8 +395,12 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS, live: Any
         aircraft = cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve())
     vehicle_cfg = with_station(dataclasses.replace(vehicle_cfg, aircraft=aircraft), station)
     if cfg.start_position != "orbit":
-        vehicle_cfg = dataclasses.replace(vehicle_cfg, start=StartConfig(position=cfg.start_position, altitude=float(cfg.start_altitude),
-                                                                         speed=_start_speed(cfg, params)))
+        vehicle_cfg = dataclasses.replace(
+            vehicle_cfg,
+            start=StartConfig(
+                position=cfg.start_position, altitude=float(cfg.start_altitude), speed=_start_speed(cfg, params)
+            ),
+        )
     cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
     # the vehicle's onboard log: what it flew beyond what this process recorded (a kill -9 in
     # lockstep), merged by `gcs-planner recover`
@@ -353,33 +415,70 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS, live: Any
         return _rehearse(cfg, faults, params, station, t_start, vehicle_cfg, mcap, port, vehicle_log, cmd, key, live)
 
 
-def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftParams, station: Station, t_start: float,
-              vehicle_cfg: VehicleConfig, mcap: Path, port: int, vehicle_log: Path, cmd: list[str], key: bytes | None,
-              live: Any = None) -> dict[str, Any]:
+def _rehearse(
+    cfg: RehearsalConfig,
+    faults: FaultInjection,
+    params: AircraftParams,
+    station: Station,
+    t_start: float,
+    vehicle_cfg: VehicleConfig,
+    mcap: Path,
+    port: int,
+    vehicle_log: Path,
+    cmd: list[str],
+    key: bytes | None,
+    live: Any = None,
+) -> dict[str, Any]:
     stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop
     tic = time.monotonic()
     # overwrite: the file reserve_name created for this run (an explicit mcap_name must not exist)
-    with _planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=FLUSH_PERIOD_S,
-                                                                 overwrite=not cfg.mcap_name) as rec:
+    with (
+        _planner_model(cfg, params, station) as model,
+        Recorder(mcap, flush_period_s=FLUSH_PERIOD_S, overwrite=not cfg.mcap_name) as rec,
+    ):
         if live is not None:
             live.attach(rec)
         rec.add_metadata("run", {"command": " ".join(cmd), "season": cfg.case, "planner": cfg.planner})
         if _meters_coverage(cfg, params):
             rec.meter_coverage(params.sensor)
-        rec.write(CONFIG_TOPIC, config_record(
-            cfg, vehicle_params=params, planner_params=model[0], t_start=t_start, vehicle_command=cmd, loop=_loop_config(cfg),
-            vehicle_config=vehicle_cfg, nmpc=_flown_nmpc(model),
-        ), t_start)
+        rec.write(
+            CONFIG_TOPIC,
+            config_record(
+                cfg,
+                vehicle_params=params,
+                planner_params=model[0],
+                t_start=t_start,
+                vehicle_command=cmd,
+                loop=_loop_config(cfg),
+                vehicle_config=vehicle_cfg,
+                nmpc=_flown_nmpc(model),
+            ),
+            t_start,
+        )
         rec.flush()  # /config is in the file before the vehicle flies its first period
-        link = VehicleLink(f"udpin:127.0.0.1:{port}", recorder=rec, chunk_filter=faults.chunk_filter(), signing_key=key,
-                           heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)),
-                           envelope=StateEnvelope.of(params, station.radius_hard))
+        link = VehicleLink(
+            f"udpin:127.0.0.1:{port}",
+            recorder=rec,
+            chunk_filter=faults.chunk_filter(),
+            signing_key=key,
+            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)),
+            envelope=StateEnvelope.of(params, station.radius_hard),
+        )
         if live is not None:
             live.attach_link(link)
         with open(vehicle_log, "w") as vlog:
-            proc = subprocess.Popen(cmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True,
-                                    preexec_fn=functools.partial(die_with_parent, os.getpid()))
-            rec.write(EVENT_TOPIC, EventRecord("vehicle", f"vehicle process {proc.pid} started", data={"pid": proc.pid}).as_dict(), t_start)
+            proc = subprocess.Popen(
+                cmd,
+                stdout=vlog,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=functools.partial(die_with_parent, os.getpid()),
+            )
+            rec.write(
+                EVENT_TOPIC,
+                EventRecord("vehicle", f"vehicle process {proc.pid} started", data={"pid": proc.pid}).as_dict(),
+                t_start,
+            )
             rec.flush()
             try:
                 with _sigint_sets(stop):
@@ -392,8 +491,18 @@ def _rehearse(cfg: RehearsalConfig, faults: FaultInjection, params: AircraftPara
                 _stop_process(proc)
                 link.close()
         wall = time.monotonic() - tic
-        summary = summarise(res, params, cfg, wall, mcap, link, t_start=t_start, station=station, coverage_kms=rec.coverage_kms,
-                            solver=model[1])
+        summary = summarise(
+            res,
+            params,
+            cfg,
+            wall,
+            mcap,
+            link,
+            t_start=t_start,
+            station=station,
+            coverage_kms=rec.coverage_kms,
+            solver=model[1],
+        )
         if live is not None:
             summary.update(live.summary())
         _write_summary(rec, summary, res.final_state.t if res.final_state else t_start)
@@ -448,14 +557,21 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None, live: 
     if cfg.wind is not None:  # the wind the ground station knows: one line now, not after connecting
         parse_wind(cfg.wind, site=params.site)
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
-    mcap = cfg.out_dir / cfg.mcap_name if cfg.mcap_name else reserve_name(cfg.out_dir, f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}")
+    mcap = (
+        cfg.out_dir / cfg.mcap_name
+        if cfg.mcap_name
+        else reserve_name(cfg.out_dir, f"fly-{cfg.planner}-{dt.datetime.now():%Y%m%d-%H%M%S}")
+    )
     stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop
     tic = time.monotonic()
     # the link before the recorder: a port in use is an error that leaves no file (the recorder
     # is attached before the link is first pumped, so no frame goes unrecorded)
-    with _unlink_if_empty(mcap), _planner_model(cfg, params, station) as model, \
-            VehicleLink(url, signing_key=signing_key, envelope=StateEnvelope.of(params, station.radius_hard)) as link, \
-            Recorder(mcap, flush_period_s=FLUSH_PERIOD_S, overwrite=not cfg.mcap_name) as rec:
+    with (
+        _unlink_if_empty(mcap),
+        _planner_model(cfg, params, station) as model,
+        VehicleLink(url, signing_key=signing_key, envelope=StateEnvelope.of(params, station.radius_hard)) as link,
+        Recorder(mcap, flush_period_s=FLUSH_PERIOD_S, overwrite=not cfg.mcap_name) as rec,
+    ):
         link.recorder = rec
         if live is not None:
             live.attach(rec)
@@ -471,16 +587,35 @@ def fly(url: str, cfg: RehearsalConfig, signing_key: bytes | None = None, live: 
                     raise RehearsalError(f"no vehicle at {url}: {exc}") from None
                 # a vehicle holding its clock for the first plan runs in lockstep
                 cfg = dataclasses.replace(cfg, lockstep=st.holding)
-                rec.write(CONFIG_TOPIC, config_record(
-                    cfg, vehicle_params=params, planner_params=model[0], t_start=st.t, connect=url, loop=_loop_config(cfg),
-                    nmpc=_flown_nmpc(model),
-                ), st.t)
+                rec.write(
+                    CONFIG_TOPIC,
+                    config_record(
+                        cfg,
+                        vehicle_params=params,
+                        planner_params=model[0],
+                        t_start=st.t,
+                        connect=url,
+                        loop=_loop_config(cfg),
+                        nmpc=_flown_nmpc(model),
+                    ),
+                    st.t,
+                )
                 rec.flush()  # /config is in the file before the first plan
                 res = _loop(link, model, cfg, rec, st.t, stop, station)
         finally:
             link.close()
-        summary = summarise(res, params, cfg, time.monotonic() - tic, mcap, link, t_start=st.t, station=station,
-                            coverage_kms=rec.coverage_kms, solver=model[1])
+        summary = summarise(
+            res,
+            params,
+            cfg,
+            time.monotonic() - tic,
+            mcap,
+            link,
+            t_start=st.t,
+            station=station,
+            coverage_kms=rec.coverage_kms,
+            solver=model[1],
+        )
         if live is not None:
             summary.update(live.summary())
         _write_summary(rec, summary, res.final_state.t if res.final_state else 0.0)
@@ -491,26 +626,69 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
     """The closing table of a rehearsal."""
     rows = [
         ("season / planner", f"{s['season'] or s['date']} / {s['planner']}"),
-        ("start, site", f"{s['t_start_utc']}, {s['latitude_deg']:.4f} {s['longitude_deg']:.4f} (UTC{s['utc_offset_h']:+g} h), "
-                        f"station radius {s['station_radius_m']:.0f} m"),
+        (
+            "start, site",
+            f"{s['t_start_utc']}, {s['latitude_deg']:.4f} {s['longitude_deg']:.4f} (UTC{s['utc_offset_h']:+g} h), "
+            f"station radius {s['station_radius_m']:.0f} m",
+        ),
         ("vehicle time flown", f"{s['hours']:.2f} h"),
         ("battery at end", f"{s['E_end_MJ']:.2f} MJ ({s['E_end_kWh']:.2f} kWh)"),
         ("total energy at end", f"{s['TE_end_MJ']:.2f} MJ"),
         ("max distance from station", f"{s['max_radius_m']:.0f} m"),
-        *([("station held", "yes" if s["station_held"] else f"NO, lost from {s['t_station_lost_utc']}: {s['station_lost_reason']}")]
-          if "station_held" in s else []),
-        *([("coverage (eq. 13)", f"{s['coverage_kms']:.1f} km*s ({s.get('objective')})")] if s.get("coverage_kms") is not None else []),
+        *(
+            [
+                (
+                    "station held",
+                    "yes"
+                    if s["station_held"]
+                    else f"NO, lost from {s['t_station_lost_utc']}: {s['station_lost_reason']}",
+                )
+            ]
+            if "station_held" in s
+            else []
+        ),
+        *(
+            [("coverage (eq. 13)", f"{s['coverage_kms']:.1f} km*s ({s.get('objective')})")]
+            if s.get("coverage_kms") is not None
+            else []
+        ),
         ("solves / failed / unrecovered", f"{s['n_solves']} / {s['n_failed']} / {s['n_unrecovered']}"),
-        ("solve time p50 / p95 / max", f"{s['solve_s_p50'] * 1e3:.0f} / {s['solve_s_p95'] * 1e3:.0f} / {s['solve_s_max'] * 1e3:.0f} ms"),
+        (
+            "solve time p50 / p95 / max",
+            f"{s['solve_s_p50'] * 1e3:.0f} / {s['solve_s_p95'] * 1e3:.0f} / {s['solve_s_max'] * 1e3:.0f} ms",
+        ),
         ("iterations mean / max", f"{s['iterations_mean']:.1f} / {s['iterations_max']}"),
-        *([("NMPC functions", ("compiled (gcc -O1" + (f", in {s['nmpc_compile_s']:.0f} s of this run's wall time)" if s.get("nmpc_compile_s") else ")"))
-            if s["nmpc_compiled"] else "CasADi's virtual machine (not compiled: --compile)")]
-          if s.get("nmpc_compiled") is not None else []),
+        *(
+            [
+                (
+                    "NMPC functions",
+                    (
+                        "compiled (gcc -O1"
+                        + (
+                            f", in {s['nmpc_compile_s']:.0f} s of this run's wall time)"
+                            if s.get("nmpc_compile_s")
+                            else ")"
+                        )
+                    )
+                    if s["nmpc_compiled"]
+                    else "CasADi's virtual machine (not compiled: --compile)",
+                )
+            ]
+            if s.get("nmpc_compiled") is not None
+            else []
+        ),
         ("frames rx / tx", f"{s['frames_rx']} / {s['frames_tx']} ({s['frames_per_s']:.0f}/s)"),
-        ("link signed / refused", f"{'yes' if s.get('signing') else 'no'} / {s.get('rx_dropped_foreign', 0)} foreign, "
-                                  f"{s.get('rx_bad_signature', 0)} bad signature, {s.get('states_rejected', 0) + s.get('state_jumps', 0)} bad states"),
-        ("plans flown / in LOITER", f"{s.get('plans_flown', 0)} / {100.0 * s.get('failsafe_share', 0.0):.1f} % of vehicle time"
-                                    + (f" (ended early: {s['aborted']})" if s.get("aborted") else "")),
+        (
+            "link signed / refused",
+            f"{'yes' if s.get('signing') else 'no'} / {s.get('rx_dropped_foreign', 0)} foreign, "
+            f"{s.get('rx_bad_signature', 0)} bad signature, "
+            f"{s.get('states_rejected', 0) + s.get('state_jumps', 0)} bad states",
+        ),
+        (
+            "plans flown / in LOITER",
+            f"{s.get('plans_flown', 0)} / {100.0 * s.get('failsafe_share', 0.0):.1f} % of vehicle time"
+            + (f" (ended early: {s['aborted']})" if s.get("aborted") else ""),
+        ),
         *([("live sent / dropped", f"{s['live_sent']} / {s['live_dropped']} messages")] if "live_sent" in s else []),
         ("wall time", f"{s['wall_s']:.1f} s"),
         ("recording", f"{s['mcap']} ({s['mcap_bytes'] / 1e6:.1f} MB)"),

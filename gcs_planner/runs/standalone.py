@@ -25,22 +25,22 @@ from typing import Any
 
 import numpy as np
 
-from sitl_aircraft.layout import AUGMENTED, AUX, STATE
-from sitl_aircraft.mission import SEASONS, Station, TimingGrid, dawn_utc, season as get_season
-from sitl_aircraft.params import AircraftParams, ConfigError, load_params
-from sitl_aircraft.sun import SunTable
-
+from gcs_planner.dayopt.guess import DaySeed
 from gcs_planner.faults import FaultInjection
-from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
+from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, PlanRecord, SolveRecord, VehicleState
 from gcs_planner.loop import LoopResult, PlannerLoop
+from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
+from gcs_planner.nmpc.config import TRANSCRIPTIONS, NmpcConfig
+from gcs_planner.nmpc.solver import NmpcSolver
+from gcs_planner.planning_config import PlanningConfig, load_planning_config
 from gcs_planner.run_settings import LoopConfig, RehearsalConfig
 from gcs_planner.runs.planners import make_planner
 from gcs_planner.runs.summary import summarise
-from gcs_planner.planning_config import PlanningConfig, load_planning_config
-from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, PlanRecord, SolveRecord, VehicleState
-from gcs_planner.nmpc.config import TRANSCRIPTIONS, NmpcConfig
-from gcs_planner.nmpc.solver import NmpcSolver
-from gcs_planner.dayopt.guess import DaySeed
+from sitl_aircraft.layout import AUGMENTED, AUX, STATE
+from sitl_aircraft.mission import SEASONS, Station, TimingGrid, dawn_utc
+from sitl_aircraft.mission import season as get_season
+from sitl_aircraft.params import AircraftParams, ConfigError, load_params
+from sitl_aircraft.sun import SunTable
 
 __all__ = ["StandaloneResult", "run_day", "fly_nmpc_loop", "nmpc_seed", "main"]
 
@@ -175,7 +175,9 @@ class StandaloneResult:
             "solar_in_MJ": float(self.aux[:, AUX.p_solar].sum() / 1e6),
             "vehicle_breaches": int(rs.get("vehicle_breaches", 0)),
             "breaches": int(self.loop.breaches),
-            "battery_empty": rs.get("battery_empty"),  # UTC ISO of the first state with an empty battery (then a glide), or None
+            "battery_empty": rs.get(
+                "battery_empty"
+            ),  # UTC ISO of the first state with an empty battery (then a glide), or None
             "wall_s": self.wall_s,
         }
         return out
@@ -204,8 +206,8 @@ def run_day(
     (UNIX s) replaces the season's dawn.
 
     ``solver`` reuses an :class:`NmpcSolver` (its config, grid and station); otherwise one is
-    built from ``config`` / ``ipopt_extra`` / ``grid`` / ``station`` (default: the aircraft's).  ``x0`` replaces the vehicle's dawn
-    state (Table 10: the trim orbit at h_min, battery at 20 %).  ``fail_solves`` injects
+    built from ``config`` / ``ipopt_extra`` / ``grid`` / ``station`` (default: the aircraft's).  ``x0`` replaces the
+    vehicle's dawn state (Table 10: the trim orbit at h_min, battery at 20 %).  ``fail_solves`` injects
     planner failures (a :class:`~gcs_planner.faults.FaultInjection`); ``wire_rounding`` rounds states and plans
     like MAVLink does (float32), as in a rehearsal.  ``planner_name``: another planner of
     :func:`~gcs_planner.runs.planners.make_planner` in the same loop (``day-optimal``).
@@ -219,9 +221,12 @@ def run_day(
     t_end = t_start + hours * 3600.0
     # the planner's sun and the vehicle's run length as a rehearsal makes them
     sun = SunTable.compute(p.site, p.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
-    planner = make_planner(planner_name, p, sun, cfg, nmpc_solver=nmpc, grid=grid, station=station, t_end=t_end,
-                           fly_seed=nmpc_seed)
-    vehicle = MemoryVehicle(p, t_start, hours + 0.5, station=station, orbit_radius=station.radius, x0=x0, wire_rounding=wire_rounding)
+    planner = make_planner(
+        planner_name, p, sun, cfg, nmpc_solver=nmpc, grid=grid, station=station, t_end=t_end, fly_seed=nmpc_seed
+    )
+    vehicle = MemoryVehicle(
+        p, t_start, hours + 0.5, station=station, orbit_radius=station.radius, x0=x0, wire_rounding=wire_rounding
+    )
     rec = MemoryRecorder(topics=(PLAN_TOPIC, EVENT_TOPIC))
     link = MemoryLink(vehicle, recorder=rec)
     n_periods = max(1, int(math.ceil(hours * 3600.0 / grid.shift_s - 1e-9)))
@@ -230,24 +235,54 @@ def run_day(
         k = len(loop.result.solves)
         if st is None or sr is None or not (k % 45 == 1 or k == n_periods):
             return
-        print(f"  {(st.t - t_start) / 3600.0:5.2f} h  E {st.E / 1e6:7.2f} MJ  h {st.h:8.1f} m  r {math.hypot(st.x, st.y):6.0f} m"
-              f"  solve {sr.solve_s:.3f} s  it {sr.iterations:3d}  {sr.policy}", file=sys.stderr, flush=True)
+        print(
+            f"  {(st.t - t_start) / 3600.0:5.2f} h  E {st.E / 1e6:7.2f} MJ  h {st.h:8.1f} m  r "
+            f"{math.hypot(st.x, st.y):6.0f} m  solve {sr.solve_s:.3f} s  it {sr.iterations:3d}  {sr.policy}",
+            file=sys.stderr,
+            flush=True,
+        )
 
-    loop = PlannerLoop(link, planner, p, sun, recorder=rec, station=station, progress=report if progress else None,
-                       config=LoopConfig(grid=grid, lockstep=True), faults=FaultInjection(fail_solves=tuple(fail_solves)))
+    loop = PlannerLoop(
+        link,
+        planner,
+        p,
+        sun,
+        recorder=rec,
+        station=station,
+        progress=report if progress else None,
+        config=LoopConfig(grid=grid, lockstep=True),
+        faults=FaultInjection(fail_solves=tuple(fail_solves)),
+    )
     res = loop.run(t_end)
     wall = time.perf_counter() - tic
     t, xs, aux = vehicle.trajectory()
     out = StandaloneResult(
-        season=season, transcription=cfg.transcription, t=t, states=xs[:, AUGMENTED.state].copy(), aux=aux, h0=p.limits.h_min,
-        mass_g=p.mass * p.atmosphere.g, loop=res, plans=rec.payloads(PLAN_TOPIC), events=link.events(), wall_s=wall,
+        season=season,
+        transcription=cfg.transcription,
+        t=t,
+        states=xs[:, AUGMENTED.state].copy(),
+        aux=aux,
+        h0=p.limits.h_min,
+        mass_g=p.mass * p.atmosphere.g,
+        loop=res,
+        plans=rec.payloads(PLAN_TOPIC),
+        events=link.events(),
+        wall_s=wall,
     )
-    out.rehearsal_summary = summarise(res, p, RehearsalConfig(season=season, planner=planner_name, hours=hours), wall, None, None)
+    out.rehearsal_summary = summarise(
+        res, p, RehearsalConfig(season=season, planner=planner_name, hours=hours), wall, None, None
+    )
     return out
 
 
-def fly_nmpc_loop(params: AircraftParams, station: Station, t0: float, state: np.ndarray, hours: float,
-                  nmpc_config: NmpcConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+def fly_nmpc_loop(
+    params: AircraftParams,
+    station: Station,
+    t0: float,
+    state: np.ndarray,
+    hours: float,
+    nmpc_config: NmpcConfig | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The forecasts' ``nmpc-loop`` (a :class:`gcs_planner.forecast.model.LoopFlyer`): the NMPC
     flown in its loop (:func:`run_day`) from ``state`` (SI) at UNIX ``t0`` for ``hours``; the
     1 s truth's times (UNIX s) and states (:data:`~sitl_aircraft.layout.STATE`)."""
@@ -256,8 +291,9 @@ def fly_nmpc_loop(params: AircraftParams, station: Station, t0: float, state: np
     return r.t, r.states
 
 
-def nmpc_seed(params: AircraftParams, station: Station, t0: float, hours: float, x0: np.ndarray,
-              transcription: str | None = None) -> DaySeed:
+def nmpc_seed(
+    params: AircraftParams, station: Station, t0: float, hours: float, x0: np.ndarray, transcription: str | None = None
+) -> DaySeed:
     """The day optimizer's seed (a :class:`gcs_planner.dayopt.guess.SeedFlyer`): the NMPC in
     the planner loop flown on the truth (:func:`run_day`, in memory, a few minutes for a day)
     for ``hours`` from state ``x0`` at UNIX ``t0``: its 1 s truth states and the thrust
@@ -267,8 +303,9 @@ def nmpc_seed(params: AircraftParams, station: Station, t0: float, hours: float,
     cfg = NmpcConfig() if transcription is None else NmpcConfig(transcription=transcription)
     res = run_day("winter", hours, params=params, config=cfg, start_utc=t0, x0=np.asarray(x0, float), station=station)
     ctrl = res.aux[:, [AUX.thrust, AUX.alpha_cmd, AUX.bank_cmd]]
-    return DaySeed(t=res.t, states=res.states, controls=ctrl, source="the NMPC in the loop",
-                   seed_s=time.perf_counter() - tic)
+    return DaySeed(
+        t=res.t, states=res.states, controls=ctrl, source="the NMPC in the loop", seed_s=time.perf_counter() - tic
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -276,8 +313,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--season", default="winter", choices=list(SEASONS))
     ap.add_argument("--hours", type=float, default=24.0)
     ap.add_argument("--start-hour", type=float, default=0.0, help="start this many hours after dawn")
-    ap.add_argument("--planning-config", default=None, metavar="FILE",
-                    help="planning TOML ([grid], [station], [nmpc]) as for gcs-planner rehearse")
+    ap.add_argument(
+        "--planning-config",
+        default=None,
+        metavar="FILE",
+        help="planning TOML ([grid], [station], [nmpc]) as for gcs-planner rehearse",
+    )
     ap.add_argument("--transcription", default=None, choices=TRANSCRIPTIONS, help="overrides the planning file's")
     ap.add_argument("--params", default="martin2018", help="preset or TOML file of the aircraft")
     ap.add_argument("--fail-solves", default="", help="comma-separated solve indices that fail (fault injection)")
@@ -292,8 +333,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"standalone: {exc}", file=sys.stderr)
         return 2
     cfg = planning.nmpc.replace(transcription=a.transcription) if a.transcription else planning.nmpc
-    r = run_day(a.season, a.hours, params=params, config=cfg, start_offset_s=a.start_hour * 3600.0, grid=planning.grid,
-                station=planning.station.resolve(params), fail_solves=fails, progress=a.progress)
+    r = run_day(
+        a.season,
+        a.hours,
+        params=params,
+        config=cfg,
+        start_offset_s=a.start_hour * 3600.0,
+        grid=planning.grid,
+        station=planning.station.resolve(params),
+        fail_solves=fails,
+        progress=a.progress,
+    )
     s = r.summary()
     if a.json:
         print(json.dumps(s))

@@ -39,8 +39,10 @@ def resolve_autopilot(url: str, autopilot: str, wait_s: float = 30.0) -> str:
         except LinkTimeout as exc:
             raise RehearsalError(f"no vehicle at {url}: {exc}") from None
     if autopilot == "px4":
-        raise RehearsalError("PX4 vehicles are not supported yet: the standard link commands ArduPlane's GUIDED mode only "
-                             "(--autopilot ardupilot)")
+        raise RehearsalError(
+            "PX4 vehicles are not supported yet: the standard link commands ArduPlane's GUIDED mode only "
+            "(--autopilot ardupilot)"
+        )
     return autopilot
 
 
@@ -57,8 +59,14 @@ def fly_standard(url: str, cfg: Any, *, take_control: bool = False, wait_s: floa
     stop = getattr(R, "StopFlag", threading.Event)()  # set by Ctrl-C (rehearse._sigint_sets), read by the loop
     tic = time.monotonic()
     with R._planner_model(cfg, params, station) as model, Recorder(mcap, flush_period_s=R.FLUSH_PERIOD_S) as rec:
-        link = StandardLink(url, params=params, station=station, recorder=rec, envelope=StateEnvelope.of(params, station.radius_hard),
-                            take_control=take_control)
+        link = StandardLink(
+            url,
+            params=params,
+            station=station,
+            recorder=rec,
+            envelope=StateEnvelope.of(params, station.radius_hard),
+            take_control=take_control,
+        )
         try:
             with R._sigint_sets(stop):
                 try:
@@ -69,22 +77,45 @@ def fly_standard(url: str, cfg: Any, *, take_control: bool = False, wait_s: floa
                     raise R.RehearsalError(f"no plan sent to {url}: {exc}") from None
                 if take_control and st.mode != "GUIDED":
                     link.set_mode("GUIDED")
-                rec.write(CONFIG_TOPIC, config_record(
-                    cfg, vehicle_params=params, planner_params=model[0], t_start=st.t, connect=url, loop=R._loop_config(cfg),
-                    nmpc=R._flown_nmpc(model),
-                ), st.t)
+                rec.write(
+                    CONFIG_TOPIC,
+                    config_record(
+                        cfg,
+                        vehicle_params=params,
+                        planner_params=model[0],
+                        t_start=st.t,
+                        connect=url,
+                        loop=R._loop_config(cfg),
+                        nmpc=R._flown_nmpc(model),
+                    ),
+                    st.t,
+                )
                 res = R._loop(link, model, cfg, rec, st.t, stop, station)
         finally:
             link.close()
-        summary = R.summarise(res, params, cfg, time.monotonic() - tic, mcap, link, t_start=st.t, station=station,  # type: ignore[arg-type]
-                              coverage_kms=rec.coverage_kms, solver=model[1])
+        summary = R.summarise(
+            res,
+            params,
+            cfg,
+            time.monotonic() - tic,
+            mcap,
+            link,
+            t_start=st.t,
+            station=station,  # type: ignore[arg-type]
+            coverage_kms=rec.coverage_kms,
+            solver=model[1],
+        )
         cs = link.command_stats
         evs = link.events()
         summary.update(
             autopilot="ardupilot",
-            commands_sent=cs.get("sent", 0), commands_resent=cs.get("resent", 0), commands_acknowledged=cs.get("acknowledged", 0),
-            commands_accepted=cs.get("accepted", 0), commands_refused=cs.get("refused", 0),
-            commands_unacknowledged=cs.get("unacknowledged", 0), commands_superseded=cs.get("superseded", 0),
+            commands_sent=cs.get("sent", 0),
+            commands_resent=cs.get("resent", 0),
+            commands_acknowledged=cs.get("acknowledged", 0),
+            commands_accepted=cs.get("accepted", 0),
+            commands_refused=cs.get("refused", 0),
+            commands_unacknowledged=cs.get("unacknowledged", 0),
+            commands_superseded=cs.get("superseded", 0),
             commands_dropped=cs.get("dropped", 0),
             guidance_stops=sum(1 for e in evs if e.kind == "guidance" and "guidance stopped" in e.text),
             guidance_resumes=sum(1 for e in evs if e.kind == "guidance" and "guidance resumes" in e.text),

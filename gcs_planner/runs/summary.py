@@ -13,13 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from sitl_aircraft.mission import Station, utc_iso
-from sitl_aircraft.model.dynamics import total_energy
-from sitl_aircraft.params import AircraftParams
-
 from gcs_planner.link import VehicleLink
 from gcs_planner.loop import LoopResult
 from gcs_planner.run_settings import RehearsalConfig
+from sitl_aircraft.mission import Station, utc_iso
+from sitl_aircraft.model.dynamics import total_energy
+from sitl_aircraft.params import AircraftParams
 
 __all__ = ["summarise", "objective_of"]
 
@@ -30,12 +29,26 @@ def _percentile(xs: list[float], q: float) -> float:
 
 def _local_date(t: float, params: AircraftParams) -> str:
     """The local (standard-time) date at the site of UNIX time ``t``."""
-    return (dt.datetime.fromtimestamp(t, dt.timezone.utc) + dt.timedelta(hours=params.site.utc_offset_h)).date().isoformat()
+    return (
+        (dt.datetime.fromtimestamp(t, dt.timezone.utc) + dt.timedelta(hours=params.site.utc_offset_h))
+        .date()
+        .isoformat()
+    )
 
 
-def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wall_s: float, mcap: Path | None, link: VehicleLink | None,
-              *, t_start: float | None = None, station: Station | None = None, coverage_kms: float | None = None,
-              solver: Any = None) -> dict[str, Any]:
+def summarise(
+    res: LoopResult,
+    params: AircraftParams,
+    cfg: RehearsalConfig,
+    wall_s: float,
+    mcap: Path | None,
+    link: VehicleLink | None,
+    *,
+    t_start: float | None = None,
+    station: Station | None = None,
+    coverage_kms: float | None = None,
+    solver: Any = None,
+) -> dict[str, Any]:
     """The rehearsal's summary (the ``--json`` object).  ``t_start``: the run's start (default
     the first state's time); ``station``: the station kept (default the aircraft's);
     ``solver``: the NMPC's (its compiled functions are reported);
@@ -62,10 +75,16 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "wall_s": wall_s,
         "n_solves": len(solves),
         "n_failed": sum(1 for s in solves if s.policy != "warm"),
-        "n_unrecovered": sum(1 for s in solves if s.policy in ("previous-tail", "orbit")) if cfg.planner in ("nmpc", "day-optimal") else 0,
+        "n_unrecovered": sum(1 for s in solves if s.policy in ("previous-tail", "orbit"))
+        if cfg.planner in ("nmpc", "day-optimal")
+        else 0,
         "n_rejected": res.rejected,
         "n_plans": res.plans,
-        **(link.flight_stats if link is not None else {"plans_flown": res.plans, "failsafe_s": 0.0, "failsafe_share": 0.0}),
+        **(
+            link.flight_stats
+            if link is not None
+            else {"plans_flown": res.plans, "failsafe_s": 0.0, "failsafe_share": 0.0}
+        ),
         "stalls": res.stalls,
         "aborted": res.aborted,
         "solve_s_p50": _percentile(times, 50),
@@ -77,7 +96,9 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "nmpc_compile_s": float(getattr(solver, "compile_s", 0.0)) if solver is not None else 0.0,
         "frames_rx": stats.rx_frames + stats.rx_passed if stats else 0,
         "frames_tx": stats.tx_frames if stats else 0,
-        "frames_per_s": ((stats.rx_frames + stats.rx_passed + stats.tx_frames) / wall_s) if stats and wall_s > 0 else 0.0,
+        "frames_per_s": ((stats.rx_frames + stats.rx_passed + stats.tx_frames) / wall_s)
+        if stats and wall_s > 0
+        else 0.0,
         "link_cpu_s": link.pump_cpu_s if link is not None else 0.0,
         "vehicle_breaches": st.breaches if st is not None else 0,
         "breaches": res.breaches,
@@ -97,8 +118,11 @@ def summarise(res: LoopResult, params: AircraftParams, cfg: RehearsalConfig, wal
         "utc_offset_h": site.utc_offset_h,
         "station_radius_m": (station or Station.of(params)).radius,
         "signing": bool(link.signing) if link is not None else False,
-        **(link.refusals() if link is not None else {"rx_dropped_foreign": 0, "rx_bad_signature": 0, "states_rejected": 0,
-                                                         "state_jumps": 0, "rebinds": 0}),
+        **(
+            link.refusals()
+            if link is not None
+            else {"rx_dropped_foreign": 0, "rx_bad_signature": 0, "states_rejected": 0, "state_jumps": 0, "rebinds": 0}
+        ),
         "objective": objective_of(cfg) if cfg.planner == "nmpc" else None,
         "coverage_kms": coverage_kms,
     }

@@ -31,8 +31,9 @@ from .nlp import SurveyPlan
 __all__ = ["AUDIT_GAINS", "Audit", "audit_plan"]
 
 #: Tracking gains of the audit (SI, see :class:`sitl_aircraft.guidance.Gains`).
-AUDIT_GAINS = Gains(k_psi=0.5, k_gamma=0.05, k_v=0.1, k_h=2e-3, gamma_cmd_max=0.1, k_y=1.0 / 200.0, k_x=1.0 / 100.0,
-                    v_cmd_max=3.0)
+AUDIT_GAINS = Gains(
+    k_psi=0.5, k_gamma=0.05, k_v=0.1, k_h=2e-3, gamma_cmd_max=0.1, k_y=1.0 / 200.0, k_x=1.0 / 100.0, v_cmd_max=3.0
+)
 
 
 @dataclass
@@ -122,7 +123,7 @@ def audit_plan(plan: SurveyPlan, sun: SunTable, chunk: int = 3600) -> Audit:
     while i < n:
         c = min(chunk, n - i)
         fn = fa if c == chunk else f.mapaccum(c)
-        xs, aux = fn(state, refs[i:i + c].T, suns[:, i:i + c])
+        xs, aux = fn(state, refs[i : i + c].T, suns[:, i : i + c])
         xs = np.asarray(xs)
         states.append(xs.T)
         auxes.append(np.asarray(aux).T)
@@ -132,5 +133,12 @@ def audit_plan(plan: SurveyPlan, sun: SunTable, chunk: int = 3600) -> Audit:
     ax = np.vstack(auxes)
     cov = np.asarray(sensor.coverage_range_exact(st[:, STATE.h], p.sensor), dtype=float)
     c_int = float(np.sum(0.5 * (cov[1:] + cov[:-1])))
-    return Audit(np.append(ts, ts[-1] + 1.0), st, ax.reshape(-1, len(StepAux._fields)), refs, c_int,
-                 time.perf_counter() - tic, p.battery.capacity)
+    return Audit(
+        np.append(ts, ts[-1] + 1.0),
+        st,
+        ax.reshape(-1, len(StepAux._fields)),
+        refs,
+        c_int,
+        time.perf_counter() - tic,
+        p.battery.capacity,
+    )

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcs_planner.errors import InputError
 from sitl_aircraft.model import battery as batt
 from sitl_aircraft.model import dynamics
 from sitl_aircraft.model.aero import lift_drag
@@ -21,8 +22,6 @@ from sitl_aircraft.model.propulsion import power_required
 from sitl_aircraft.model.solar import solar_power
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
-
-from gcs_planner.errors import InputError
 
 __all__ = ["DEFAULT_DATE", "InfeasibleAircraft", "Mission", "SurveyError", "check_balances", "mission_times"]
 
@@ -138,9 +137,13 @@ def check_balances(p: AircraftParams, m: Mission, sun: SunTable, t0: float, t1: 
     lf = level_flight(p, m, h0)
     name = p.name
     if lf is None:
-        raise InfeasibleAircraft("lift", (
-            f"lift balance cannot close: {name} cannot lift its {p.mass:g} kg at {h0:g} m at any speed from "
-            f"{m.v_min:g} to {m.v_max:g} m/s (at V_min it needs C_L = {level_cl(p, m, h0):.2f})"))
+        raise InfeasibleAircraft(
+            "lift",
+            (
+                f"lift balance cannot close: {name} cannot lift its {p.mass:g} kg at {h0:g} m at any speed from "
+                f"{m.v_min:g} to {m.v_max:g} m/s (at V_min it needs C_L = {level_cl(p, m, h0):.2f})"
+            ),
+        )
     b = p.battery
     tt = np.arange(t0, t1 + 1.0, 60.0)
     s = sun.sample(tt)
@@ -148,10 +151,14 @@ def check_balances(p: AircraftParams, m: Mission, sun: SunTable, t0: float, t1: 
     dni = np.asarray(dynamics.dni(h0, sunny, p), dtype=float) * np.ones_like(tt)
     p_sun_max = float(np.max(solar_power(1.0, dni, p)))
     if lf.power > p_sun_max + b.discharge_limit:
-        raise InfeasibleAircraft("power", (
-            f"power balance cannot close: level flight of {name} needs at least {lf.power:.0f} W (V = {lf.v:.1f} m/s, "
-            f"C_L = {lf.cl:.2f}; at V_min = {m.v_min:g} m/s it would need C_L = {lf.cl_at_vmin:.2f}), the sun gives at "
-            f"most {p_sun_max:.1f} W and the battery {b.discharge_limit:g} W"))
+        raise InfeasibleAircraft(
+            "power",
+            (
+                f"power balance cannot close: level flight of {name} needs at least {lf.power:.0f} W (V = {lf.v:.1f} "
+                f"m/s, C_L = {lf.cl:.2f}; at V_min = {m.v_min:g} m/s it would need C_L = {lf.cl_at_vmin:.2f}), the sun "
+                f"gives at most {p_sun_max:.1f} W and the battery {b.discharge_limit:g} W"
+            ),
+        )
     # the first night: until the sun on a level wing carries level flight
     level_sun = np.asarray(solar_power(s.u, dni, p), dtype=float)
     carried = np.nonzero(level_sun >= lf.power)[0]
@@ -160,10 +167,14 @@ def check_balances(p: AircraftParams, m: Mission, sun: SunTable, t0: float, t1: 
     have = (b.initial_soc - b.soc_min) * b.capacity
     if lf.power > b.discharge_limit or need > have:
         hours = (t_sun - t0) / 3600.0
-        raise InfeasibleAircraft("energy", (
-            f"energy balance cannot close: {name} needs {lf.power:.1f} W for level flight, for {hours:.1f} h from the start "
-            f"until the sun carries it; the battery gives at most {b.discharge_limit:g} W and holds {have / 1e3:.0f} kJ "
-            f"above soc_min" + (f" (needed {need / 1e3:.0f} kJ)" if math.isfinite(need) else "")))
+        raise InfeasibleAircraft(
+            "energy",
+            (
+                f"energy balance cannot close: {name} needs {lf.power:.1f} W for level flight, for {hours:.1f} h from "
+                f"the start until the sun carries it; the battery gives at most {b.discharge_limit:g} W and holds "
+                f"{have / 1e3:.0f} kJ above soc_min" + (f" (needed {need / 1e3:.0f} kJ)" if math.isfinite(need) else "")
+            ),
+        )
     return lf
 
 

@@ -153,8 +153,13 @@ def _interval_function(p: AircraftParams, m: Mission, frac: np.ndarray) -> Any:
     lift_ratio = r.gamma_dot * vm / g  # = L cos(phi) / W - cos(gamma): 0 is the quasi-steady lift balance
     n_v, n_h = dynamics.load_factors(hm, vm, alpha, phi, p, mu_air)
     path = ca.vertcat(lift_ratio, n_h, n_v, r.psi_dot, p_sun - pb - p_eng)
-    return ca.Function("survey_interval", [x0, x1, u, sun, dt], [defects, path, p_sun, p_eng, cov],
-                       ["x0", "x1", "u", "sun", "dt"], ["defects", "path", "p_sun", "p_eng", "cov"])
+    return ca.Function(
+        "survey_interval",
+        [x0, x1, u, sun, dt],
+        [defects, path, p_sun, p_eng, cov],
+        ["x0", "x1", "u", "sun", "dt"],
+        ["defects", "path", "p_sun", "p_eng", "cov"],
+    )
 
 
 def _sun_blocks(sun: SunTable, t: np.ndarray, frac: np.ndarray) -> np.ndarray:
@@ -175,8 +180,11 @@ def _guess(p: AircraftParams, m: Mission, t: np.ndarray, sun: SunTable) -> tuple
     psi = omega * tau
     rad = m.v_min / omega
     elev = np.asarray(sun.sample(t).u)
-    target = np.where(elev > math.sin(math.radians(25.0)), min(p.sensor.h_max if p.sensor.model != "none" else 0.0,
-                                                               p.limits.h_max), p.limits.h_min)
+    target = np.where(
+        elev > math.sin(math.radians(25.0)),
+        min(p.sensor.h_max if p.sensor.model != "none" else 0.0, p.limits.h_max),
+        p.limits.h_min,
+    )
     target[0] = target[-1] = p.limits.h_min
     climb = m.v_min * math.sin(0.5 * p.limits.gamma_max)
     h = target.astype(float).copy()
@@ -186,26 +194,48 @@ def _guess(p: AircraftParams, m: Mission, t: np.ndarray, sun: SunTable) -> tuple
         for k in range(n - 1, -1, -1):
             h[k] = min(h[k], h[k + 1] + climb * (t[k + 1] - t[k]))
     b = p.battery
-    soc = np.interp(tau, [0, 0.3 * span, 0.6 * span, span], [b.initial_soc, b.soc_min + 0.05, b.soc_max, 0.5 * (b.soc_min + b.soc_max)])
+    soc = np.interp(
+        tau,
+        [0, 0.3 * span, 0.6 * span, span],
+        [b.initial_soc, b.soc_min + 0.05, b.soc_max, 0.5 * (b.soc_min + b.soc_max)],
+    )
     cov = np.asarray(sensor.coverage_range(h, p.sensor), dtype=float)
     c = np.concatenate([[0.0], np.cumsum(0.5 * (cov[1:] + cov[:-1]) * np.diff(t))])
-    X = np.column_stack([rad * np.sin(psi), rad * (1 - np.cos(psi)), h, np.full(n + 1, m.v_min), psi, soc * b.capacity, c])
+    X = np.column_stack(
+        [rad * np.sin(psi), rad * (1 - np.cos(psi)), h, np.full(n + 1, m.v_min), psi, soc * b.capacity, c]
+    )
     gam = np.arcsin(np.clip(np.diff(h) / np.diff(t) / m.v_min, -1, 1))
     phi = math.atan(m.v_min * omega / g)
     hm = 0.5 * (h[1:] + h[:-1])
     q_s = 0.5 * np.asarray(density(hm, p.atmosphere)) * m.v_min**2 * p.aero.wing_area
     cl = p.mass * g * np.cos(gam) / math.cos(phi) / q_s
-    alpha = cl / p.aero.cl_alpha if p.aero.model == "drag_polar" else np.full(n, 0.5 * (p.limits.alpha_min + p.limits.alpha_max))
-    drag = q_s * (p.aero.cd0 + p.aero.induced_drag_factor * cl * cl) if p.aero.model == "drag_polar" else np.full(n, 0.1 * p.limits.thrust_max)
+    alpha = (
+        cl / p.aero.cl_alpha
+        if p.aero.model == "drag_polar"
+        else np.full(n, 0.5 * (p.limits.alpha_min + p.limits.alpha_max))
+    )
+    drag = (
+        q_s * (p.aero.cd0 + p.aero.induced_drag_factor * cl * cl)
+        if p.aero.model == "drag_polar"
+        else np.full(n, 0.1 * p.limits.thrust_max)
+    )
     thrust = np.clip(drag + p.mass * g * np.sin(gam), p.limits.thrust_min, p.limits.thrust_max)
     pb = np.diff(soc * b.capacity) / np.diff(t)
     U = np.column_stack([thrust, alpha, np.full(n, phi), gam, np.clip(pb, -b.discharge_limit, b.charge_limit)])
     return X, U
 
 
-def solve_survey(p: AircraftParams, m: Mission, objective: str, t: np.ndarray, sun: SunTable,
-                 soc_weight: float = DEFAULT_SOC_WEIGHT, max_iter: int = 3000, max_wall_s: float = 290.0,
-                 verbose: bool = False) -> SurveyPlan:
+def solve_survey(
+    p: AircraftParams,
+    m: Mission,
+    objective: str,
+    t: np.ndarray,
+    sun: SunTable,
+    soc_weight: float = DEFAULT_SOC_WEIGHT,
+    max_iter: int = 3000,
+    max_wall_s: float = 290.0,
+    verbose: bool = False,
+) -> SurveyPlan:
     """Build and solve the survey NLP on the node times ``t`` (UNIX s, uniform); see the
     module docstring."""
     import casadi as ca
@@ -266,9 +296,15 @@ def solve_survey(p: AircraftParams, m: Mission, objective: str, t: np.ndarray, s
     X0, U0 = _guess(p, m, t, sun)
     opti.set_initial(Xs, (X0 / xs).T)
     opti.set_initial(Us, (U0 / us).T)
-    opts = {**{f"ipopt.{k}": v for k, v in IPOPT_OPTIONS.items()}, "ipopt.max_iter": max_iter,
-            "ipopt.max_wall_time": max_wall_s, "ipopt.print_level": 5 if verbose else 0, "print_time": False,
-            "ipopt.sb": "yes", "expand": True}
+    opts = {
+        **{f"ipopt.{k}": v for k, v in IPOPT_OPTIONS.items()},
+        "ipopt.max_iter": max_iter,
+        "ipopt.max_wall_time": max_wall_s,
+        "ipopt.print_level": 5 if verbose else 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "expand": True,
+    }
     tic = time.perf_counter()
     attempts = []
     iterations = 0
@@ -291,8 +327,20 @@ def solve_survey(p: AircraftParams, m: Mission, objective: str, t: np.ndarray, s
     solve_s = time.perf_counter() - tic
     Xv = np.asarray(get(X)).T
     Uv = np.asarray(get(U)).reshape(len(CTRL), n).T
-    return SurveyPlan(p, m, objective, t, Xv, Uv, str(stats.get("return_status", "unknown")), success and bool(stats.get("success", False)),
-                      solve_s, iterations, c_ref, {"attempts": attempts})
+    return SurveyPlan(
+        p,
+        m,
+        objective,
+        t,
+        Xv,
+        Uv,
+        str(stats.get("return_status", "unknown")),
+        success and bool(stats.get("success", False)),
+        solve_s,
+        iterations,
+        c_ref,
+        {"attempts": attempts},
+    )
 
 
 def interval_values(plan: SurveyPlan, sun: SunTable) -> dict[str, np.ndarray]:
@@ -304,8 +352,19 @@ def interval_values(plan: SurveyPlan, sun: SunTable) -> dict[str, np.ndarray]:
     fi = _interval_function(p, m, frac)
     n = len(plan.t) - 1
     fmap = fi.map(n, "serial")
-    out = fmap(ca.DM(plan.X[:-1].T), ca.DM(plan.X[1:].T), ca.DM(plan.U.T), ca.DM(_sun_blocks(sun, plan.t, frac)),
-               ca.DM(np.diff(plan.t)).T)
+    out = fmap(
+        ca.DM(plan.X[:-1].T),
+        ca.DM(plan.X[1:].T),
+        ca.DM(plan.U.T),
+        ca.DM(_sun_blocks(sun, plan.t, frac)),
+        ca.DM(np.diff(plan.t)).T,
+    )
     path = np.asarray(out[1])
-    return {"p_sun": np.asarray(out[2]).ravel(), "p_eng": np.asarray(out[3]).ravel(), "cov": np.asarray(out[4]).ravel(),
-            "n_v": path[2], "n_h": path[1], "psi_dot": path[3]}
+    return {
+        "p_sun": np.asarray(out[2]).ravel(),
+        "p_eng": np.asarray(out[3]).ravel(),
+        "cov": np.asarray(out[4]).ravel(),
+        "n_v": path[2],
+        "n_h": path[1],
+        "psi_dot": path[3],
+    }

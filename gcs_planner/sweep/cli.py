@@ -26,8 +26,10 @@ def _print_json(obj: Any) -> None:
 
 
 def _summary_line(s: dict[str, Any]) -> str:
-    return (f"{s['n_cases']} cases ({s['n_skipped']} already done, {s['n_run']} run), {s['n_failed']} failed, "
-            f"{s['wall_s']:.1f} s; results in {Path(s['out']) / 'results.csv'}")
+    return (
+        f"{s['n_cases']} cases ({s['n_skipped']} already done, {s['n_run']} run), {s['n_failed']} failed, "
+        f"{s['wall_s']:.1f} s; results in {Path(s['out']) / 'results.csv'}"
+    )
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -57,10 +59,22 @@ def add_cli(add: Callable[..., argparse.ArgumentParser]) -> None:
     sp = add("sweep", cmd_sweep, "Run the cases of a sweep spec (model alone or rehearsals), locally or on Dask")
     sp.add_argument("spec", help="the spec's TOML file ([sweep] table of lists), or a preset: table12")
     where = sp.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None,
-                       help="local worker processes (default: every core for model sweeps, half of them for rehearsals)")
-    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                       help="run the cases on the Dask distributed cluster at this scheduler (tcp://HOST:PORT)")
-    sp.add_argument("--out", default=None, metavar="DIR",
-                    help="results directory (default: the spec's out, else sweeps/SPEC_NAME); finished cases there are skipped")
+    where.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local worker processes (default: every core for model sweeps, half of them for rehearsals)",
+    )
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the cases on the Dask distributed cluster at this scheduler (tcp://HOST:PORT)",
+    )
+    sp.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="results directory (default: the spec's out, else sweeps/SPEC_NAME); finished cases there are skipped",
+    )
     sp.add_argument("--json", action="store_true", help="print {n_cases, n_failed, wall_s, results} (no progress bar)")

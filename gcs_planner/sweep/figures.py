@@ -19,17 +19,36 @@ dimensions vary:
 from __future__ import annotations
 
 import datetime as dt
-import itertools
 import math
 import re
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["make_figures", "calendar_figure", "draw_calendar", "calendar_counts", "calendar_lines", "PERPETUAL_LABEL",
-           "SURVIVES_LABEL", "FAILS_LABEL", "WIND_LABEL"]
+__all__ = [
+    "make_figures",
+    "calendar_figure",
+    "draw_calendar",
+    "calendar_counts",
+    "calendar_lines",
+    "PERPETUAL_LABEL",
+    "SURVIVES_LABEL",
+    "FAILS_LABEL",
+    "WIND_LABEL",
+]
 
 #: Dimensions (result columns) a figure can vary along.
-_SWEPT = ("mode", "planner", "season", "date", "latitude_deg", "longitude_deg", "station_radius_m", "hours", "aircraft", "wind")
+_SWEPT = (
+    "mode",
+    "planner",
+    "season",
+    "date",
+    "latitude_deg",
+    "longitude_deg",
+    "station_radius_m",
+    "hours",
+    "aircraft",
+    "wind",
+)
 #: Most panels of one calendar figure (more make further files on the same colour scale).
 MAX_PANELS = 6
 #: Legend entries of the calendar.
@@ -57,7 +76,9 @@ def _num(v: Any) -> float:
     return float(v) if v is not None else math.nan
 
 
-def _split(rows: Sequence[dict[str, Any]], varying: Sequence[str], along: Sequence[str]) -> list[tuple[dict[str, Any], list[dict]]]:
+def _split(
+    rows: Sequence[dict[str, Any]], varying: Sequence[str], along: Sequence[str]
+) -> list[tuple[dict[str, Any], list[dict]]]:
     """Rows grouped by the varying dimensions other than ``along``."""
     others = [k for k in varying if k not in along]
     groups: dict[tuple, list[dict]] = {}
@@ -106,9 +127,16 @@ def calendar_counts(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for lat in sorted({float(r["latitude_deg"]) for r in rows}):
         g = [r for r in rows if float(r["latitude_deg"]) == lat]
-        out.append({"latitude_deg": lat, "days": len({r["date"] for r in g}), "survives": sum(map(_survives, g)),
-                    "perpetual": sum(map(_perpetual, g)), "wind_lost": sum(map(_wind_lost, g)),
-                    "failed": sum(not _ok(r) for r in g)})
+        out.append(
+            {
+                "latitude_deg": lat,
+                "days": len({r["date"] for r in g}),
+                "survives": sum(map(_survives, g)),
+                "perpetual": sum(map(_perpetual, g)),
+                "wind_lost": sum(map(_wind_lost, g)),
+                "failed": sum(not _ok(r) for r in g),
+            }
+        )
     return out
 
 
@@ -121,13 +149,17 @@ def calendar_lines(rows: Sequence[dict[str, Any]], varying: Sequence[str]) -> li
     windy = _windy(rows)
     for label, g in _split(rows, varying, ["date", "latitude_deg"]):
         counts = calendar_counts(g)
-        lines.append(f"  calendar{' ' + _panel_name(label) if label else ''}: days that survive the night / are perpetual "
-                     f"(E_gain >= 0){' / lose the station to the wind' if windy else ''}, per latitude")
+        lines.append(
+            f"  calendar{' ' + _panel_name(label) if label else ''}: days that survive the night / are perpetual "
+            f"(E_gain >= 0){' / lose the station to the wind' if windy else ''}, per latitude"
+        )
         for c in counts:
-            lines.append(f"    lat {c['latitude_deg']:+6.1f} deg: survives {c['survives']:3d} / {c['days']}, "
-                         f"perpetual {c['perpetual']:3d} / {c['days']}"
-                         + (f", wind {c['wind_lost']:3d} / {c['days']}" if windy else "")
-                         + (f", {c['failed']} failed" if c["failed"] else ""))
+            lines.append(
+                f"    lat {c['latitude_deg']:+6.1f} deg: survives {c['survives']:3d} / {c['days']}, "
+                f"perpetual {c['perpetual']:3d} / {c['days']}"
+                + (f", wind {c['wind_lost']:3d} / {c['days']}" if windy else "")
+                + (f", {c['failed']} failed" if c["failed"] else "")
+            )
     return lines
 
 
@@ -189,7 +221,9 @@ def calendar_cmap() -> Any:
     return ListedColormap(np.vstack([neg, pos]), name="e_gain")
 
 
-def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]]]], title: str = "", norm: Any = None) -> Any:
+def draw_calendar(
+    panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]]]], title: str = "", norm: Any = None
+) -> Any:
     """The feasibility calendar figure (matplotlib Figure): one panel per (label, rows) (one
     aircraft variant and planner each; dates x latitudes), all on ``norm`` (default
     :func:`calendar_norm` of all rows) and one colour bar; returns the figure."""
@@ -230,7 +264,10 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
         mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(gain), cmap=calendar_cmap(), norm=norm, shading="flat")
         mesh.set_gid("calendar-mesh")
         # hatch each run of days that do not survive (the battery), and of days the wind takes (the station)
-        for bad, hatch, colour, gid in ((done & ~surv, "///", "0.2", "battery"), (done & ~held, "\\\\\\", "tab:blue", "wind")):
+        for bad, hatch, colour, gid in (
+            (done & ~surv, "///", "0.2", "battery"),
+            (done & ~held, "\\\\\\", "tab:blue", "wind"),
+        ):
             for i in range(len(lats)):
                 j = 0
                 while j < len(doys):
@@ -238,8 +275,16 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
                         k = j
                         while k + 1 < len(doys) and bad[i, k + 1]:
                             k += 1
-                        patch = Rectangle((xe[j], ye[i]), xe[k + 1] - xe[j], ye[i + 1] - ye[i], fill=False, hatch=hatch,
-                                          edgecolor=colour, lw=0.0, zorder=2)
+                        patch = Rectangle(
+                            (xe[j], ye[i]),
+                            xe[k + 1] - xe[j],
+                            ye[i + 1] - ye[i],
+                            fill=False,
+                            hatch=hatch,
+                            edgecolor=colour,
+                            lw=0.0,
+                            zorder=2,
+                        )
                         patch.set_gid(f"infeasible-{gid}")
                         ax.add_patch(patch)
                         j = k + 1
@@ -250,8 +295,14 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
             ax.add_collection(LineCollection(segs, colors="k", linewidths=1.8, zorder=3, capstyle="projecting"))
         failed = [r for r in rows if not _ok(r)]
         if failed:
-            ax.scatter([_doy(r) for r in failed], [float(r["latitude_deg"]) for r in failed], marker="x", color="0.3", s=12,
-                       zorder=4)
+            ax.scatter(
+                [_doy(r) for r in failed],
+                [float(r["latitude_deg"]) for r in failed],
+                marker="x",
+                color="0.3",
+                s=12,
+                zorder=4,
+            )
         ax.set_xlim(xe[0], xe[-1])
         ax.set_ylim(ye[0], ye[-1])
         ax.set_yticks(lats)
@@ -261,8 +312,15 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
         right = ax.twinx()
         right.set_ylim(ax.get_ylim())
         windy = _windy(all_rows)
-        right.set_yticks(lats, [f"{counts[v]['survives']} | {counts[v]['perpetual']}"
-                                + (f" | {counts[v]['days'] - counts[v]['wind_lost']}" if windy else "") for v in lats], fontsize=8)
+        right.set_yticks(
+            lats,
+            [
+                f"{counts[v]['survives']} | {counts[v]['perpetual']}"
+                + (f" | {counts[v]['days'] - counts[v]['wind_lost']}" if windy else "")
+                for v in lats
+            ],
+            fontsize=8,
+        )
         right.set_ylabel(f"days survive | perpetual{' | station held' if windy else ''}\n(of {len(doys)})", fontsize=8)
         right.set_gid("counts")
         _month_ticks(ax, year)
@@ -272,11 +330,17 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
         if ax is axes[0]:
             top.set_xlabel("day of year", fontsize=8)
     axes[-1].set_xlabel(f"date ({year}; ticks: the first of each month)")
-    fig.colorbar(mesh, ax=list(axes), label="E_gain: battery at the end minus the start of the day, MJ\n(>= 0: perpetual)",
-                 shrink=0.9)
-    handles = [Patch(facecolor="none", edgecolor="k", lw=1.8, label=PERPETUAL_LABEL),
-               Patch(facecolor="white", edgecolor="0.5", lw=0.5, label=SURVIVES_LABEL),
-               Patch(facecolor="white", edgecolor="0.2", lw=0.5, hatch="///", label=FAILS_LABEL)]
+    fig.colorbar(
+        mesh,
+        ax=list(axes),
+        label="E_gain: battery at the end minus the start of the day, MJ\n(>= 0: perpetual)",
+        shrink=0.9,
+    )
+    handles = [
+        Patch(facecolor="none", edgecolor="k", lw=1.8, label=PERPETUAL_LABEL),
+        Patch(facecolor="white", edgecolor="0.5", lw=0.5, label=SURVIVES_LABEL),
+        Patch(facecolor="white", edgecolor="0.2", lw=0.5, hatch="///", label=FAILS_LABEL),
+    ]
     if _windy(all_rows):
         handles.append(Patch(facecolor="white", edgecolor="tab:blue", lw=0.5, hatch="\\\\\\", label=WIND_LABEL))
     if any_failed:
@@ -286,8 +350,13 @@ def draw_calendar(panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]
     return fig
 
 
-def calendar_figure(rows: Sequence[dict[str, Any]], path: Path, title: str = "",
-                    panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]]]] | None = None, norm: Any = None) -> Path:
+def calendar_figure(
+    rows: Sequence[dict[str, Any]],
+    path: Path,
+    title: str = "",
+    panels: Sequence[tuple[dict[str, Any], Sequence[dict[str, Any]]]] | None = None,
+    norm: Any = None,
+) -> Path:
     """Write the feasibility calendar (PNG) of ``rows`` (one panel) or of ``panels`` ((label,
     rows) each, on one colour scale) to ``path``."""
     fig = draw_calendar(panels if panels is not None else [({}, rows)], title, norm)
@@ -339,8 +408,9 @@ def _line_figure(rows: Sequence[dict[str, Any]], dim: str, path: Path, title: st
     return path
 
 
-def make_figures(rows: Sequence[dict[str, Any]], varying: Sequence[str], out_dir: Path, title: str = "",
-                 max_figures: int = 24) -> list[Path]:
+def make_figures(
+    rows: Sequence[dict[str, Any]], varying: Sequence[str], out_dir: Path, title: str = "", max_figures: int = 24
+) -> list[Path]:
     """The figures that fit the varying dimensions (none when nothing varies)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -349,11 +419,13 @@ def make_figures(rows: Sequence[dict[str, Any]], varying: Sequence[str], out_dir
     if not rows or not varying:
         return paths
     if "date" in varying and "latitude_deg" in varying:
-        groups = _split(rows, varying, ["date", "latitude_deg"])[:max_figures * MAX_PANELS]
+        groups = _split(rows, varying, ["date", "latitude_deg"])[: max_figures * MAX_PANELS]
         norm = calendar_norm([r for _, g in groups for r in g])  # one colour scale over every panel and file
         for k in range(0, len(groups), MAX_PANELS):
             name = "calendar.png" if k == 0 else f"calendar-{k // MAX_PANELS + 1}.png"
-            paths.append(calendar_figure([], out_dir / name, title or "Feasibility calendar", groups[k:k + MAX_PANELS], norm))
+            paths.append(
+                calendar_figure([], out_dir / name, title or "Feasibility calendar", groups[k : k + MAX_PANELS], norm)
+            )
     if "station_radius_m" in varying:
         paths.append(_radius_figure(rows, varying, out_dir / "radius.png", title))
     if len(varying) == 1 and varying[0] not in ("station_radius_m",):

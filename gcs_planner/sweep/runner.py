@@ -24,9 +24,8 @@ import signal
 import subprocess
 import sys
 import time
-import traceback
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -37,9 +36,26 @@ from .spec import Case
 __all__ = ["run_sweep", "run_batch", "make_batches", "execute", "default_workers", "RESULT_COLUMNS"]
 
 #: The result columns after the swept values.
-RESULT_COLUMNS = ("t_start_utc", "E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "E_gain_MJ", "t_min_utc",
-                  "t_full_utc", "E_sunset_MJ", "station_held", "t_station_lost_utc", "drift_max_m", "infeasible",
-                  "wall_s", "status", "error", "mcap")
+RESULT_COLUMNS = (
+    "t_start_utc",
+    "E_start_MJ",
+    "E_end_MJ",
+    "E_min_MJ",
+    "margin_MJ",
+    "survives",
+    "E_gain_MJ",
+    "t_min_utc",
+    "t_full_utc",
+    "E_sunset_MJ",
+    "station_held",
+    "t_station_lost_utc",
+    "drift_max_m",
+    "infeasible",
+    "wall_s",
+    "status",
+    "error",
+    "mcap",
+)
 
 
 def infeasible(survives: Any, station_held: Any) -> str | None:
@@ -48,6 +64,8 @@ def infeasible(survives: Any, station_held: Any) -> str | None:
     the station in within the hard radius), or "battery+wind"."""
     why = [k for k, bad in (("battery", survives is False), ("wind", station_held is False)) if bad]
     return "+".join(why) or None
+
+
 #: Most cases of one model-mode batch (memory: about 0.4 MB per case for a day).
 MAX_BATCH = 128
 
@@ -69,13 +87,11 @@ def _params_and_start(case: Case) -> tuple[Any, float]:
 
 
 def _model_batch(cases: Sequence[Case]) -> list[dict[str, Any]]:
+    from gcs_planner.forecast.model import forecast_many, iso_utc
     from sitl_aircraft.mission import Station
     from sitl_aircraft.params import apply_overrides, load_params
     from sitl_aircraft.trim import initial_state
-
     from sitl_aircraft.wind import parse_wind
-
-    from gcs_planner.forecast.model import forecast_many, iso_utc
 
     c0 = cases[0]
     params = apply_overrides(load_params(c0.aircraft), dict(c0.overrides))
@@ -96,14 +112,39 @@ def _model_batch(cases: Sequence[Case]) -> list[dict[str, Any]]:
         sites.append(p_site.site)
         winds.append(None if wind.calm else wind)
     if ok:
-        fcs = forecast_many(params, station, t0s, [x0] * len(ok), planner=c0.planner, hours=c0.hours,
-                            reserve_soc=c0.reserve_soc, sites=sites, winds=winds)
+        fcs = forecast_many(
+            params,
+            station,
+            t0s,
+            [x0] * len(ok),
+            planner=c0.planner,
+            hours=c0.hours,
+            reserve_soc=c0.reserve_soc,
+            sites=sites,
+            winds=winds,
+        )
         for i, f in zip(ok, fcs):
             s = f.summary()
             row = _empty()
-            row.update({k: s[k] for k in ("E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ", "survives", "t_min_utc",
-                                          "t_full_utc", "E_sunset_MJ", "station_held", "t_station_lost_utc", "drift_max_m",
-                                          "wall_s")})
+            row.update(
+                {
+                    k: s[k]
+                    for k in (
+                        "E_start_MJ",
+                        "E_end_MJ",
+                        "E_min_MJ",
+                        "margin_MJ",
+                        "survives",
+                        "t_min_utc",
+                        "t_full_utc",
+                        "E_sunset_MJ",
+                        "station_held",
+                        "t_station_lost_utc",
+                        "drift_max_m",
+                        "wall_s",
+                    )
+                }
+            )
             row["infeasible"] = infeasible(s["survives"], s["station_held"])
             row["t_start_utc"] = iso_utc(float(f.t[0]))
             # the battery ``hours`` after the start minus the start (the same time of day for a
@@ -125,12 +166,20 @@ def _rehearsal_case(case: Case, out_dir: Path) -> dict[str, Any]:
     whose working directory is ``out_dir/logs``; ``out_dir`` must be absolute (resolved where
     the sweep was started: a worker's working directory is not the user's)."""
     if not out_dir.is_absolute():
-        raise ConfigError(f"the sweep's directory {out_dir} is not absolute (resolve it before the cases are submitted)")
+        raise ConfigError(
+            f"the sweep's directory {out_dir} is not absolute (resolve it before the cases are submitted)"
+        )
     logs = out_dir / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     job = json.dumps({"case": dataclasses.asdict(case), "out_dir": str(out_dir), "parent_pid": os.getpid()})
-    proc = subprocess.Popen([sys.executable, "-m", "gcs_planner.sweep.runner"], cwd=logs, stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs_planner.sweep.runner"],
+        cwd=logs,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         out, err = proc.communicate(job)
     except BaseException:  # Ctrl-C or a cancelled task: the case finishes its recording, then ends
@@ -143,7 +192,7 @@ def _rehearsal_case(case: Case, out_dir: Path) -> dict[str, Any]:
         raise
     for line in reversed(out.splitlines()):
         if line.startswith(ROW_PREFIX):
-            return dict(json.loads(line[len(ROW_PREFIX):]))
+            return dict(json.loads(line[len(ROW_PREFIX) :]))
     last = next((ln.strip() for ln in reversed(err.splitlines()) if ln.strip()), "no message")
     return _empty("failed", f"the case's process ended with status {proc.returncode} and no row: {last}")
 
@@ -183,10 +232,19 @@ def _rehearsal_here(case: Case, out_dir: Path) -> dict[str, Any]:
     except ConfigError as exc:
         return _empty("failed", str(exc))
     over = {**dict(case.overrides), **case.site_overrides()}
-    cfg = RehearsalConfig(season=case.season or "winter", date=case.date, planner=case.planner, hours=case.hours,
-                          out_dir=Path(out_dir) / "logs", aircraft=case.aircraft, aircraft_overrides=tuple(over.items()),
-                          station=StationOverride(radius=case.station_radius_m), progress=False,
-                          mcap_name=f"sweep-{case.key}-{case.planner}.mcap", wind=None if case.wind == "calm" else case.wind)
+    cfg = RehearsalConfig(
+        season=case.season or "winter",
+        date=case.date,
+        planner=case.planner,
+        hours=case.hours,
+        out_dir=Path(out_dir) / "logs",
+        aircraft=case.aircraft,
+        aircraft_overrides=tuple(over.items()),
+        station=StationOverride(radius=case.station_radius_m),
+        progress=False,
+        mcap_name=f"sweep-{case.key}-{case.planner}.mcap",
+        wind=None if case.wind == "calm" else case.wind,
+    )
     s = rehearse(cfg)
     row = _empty()
     row.update(E_end_MJ=s["E_end_MJ"], wall_s=s["wall_s"], mcap=s["mcap"], t_start_utc=s.get("t_start_utc"))
@@ -200,15 +258,22 @@ def _rehearsal_here(case: Case, out_dir: Path) -> dict[str, Any]:
 
         k = int(np.argmin(E))
         empty = bool(np.any(np.asarray(fl.states.get("battery_empty", np.zeros(E.size)), dtype=bool)))
-        row.update(E_start_MJ=float(E[0]) / 1e6, E_min_MJ=float(E[k]) / 1e6, t_min_utc=iso_utc(float(t[k])),
-                   margin_MJ=float(E[k] - reserve) / 1e6, survives=bool(E[k] >= reserve and not empty and E[k] > 0.0),
-                   E_gain_MJ=float(s["E_end_MJ"] - E[0] / 1e6))
+        row.update(
+            E_start_MJ=float(E[0]) / 1e6,
+            E_min_MJ=float(E[k]) / 1e6,
+            t_min_utc=iso_utc(float(t[k])),
+            margin_MJ=float(E[k] - reserve) / 1e6,
+            survives=bool(E[k] >= reserve and not empty and E[k] > 0.0),
+            E_gain_MJ=float(s["E_end_MJ"] - E[0] / 1e6),
+        )
         full = np.nonzero(E >= capacity * (1.0 - 1e-6))[0]
         row["t_full_utc"] = iso_utc(float(t[full[0]])) if len(full) else None
     row.update(station_held=bool(s.get("station_held", True)), t_station_lost_utc=s.get("t_station_lost_utc"))
     row["infeasible"] = infeasible(row["survives"], row["station_held"])
     if s["interrupted"] or s.get("n_unrecovered", 0):
-        row.update(status="failed", error="interrupted" if s["interrupted"] else f"{s['n_unrecovered']} solves unrecovered")
+        row.update(
+            status="failed", error="interrupted" if s["interrupted"] else f"{s['n_unrecovered']} solves unrecovered"
+        )
     return row
 
 
@@ -250,12 +315,17 @@ def make_batches(cases: Sequence[Case], workers: int, max_batch: int = MAX_BATCH
             singles.append([c])
     n_model = sum(len(g) for g in groups.values())
     size = max(1, min(max_batch, math.ceil(n_model / max(1, 4 * workers)))) if n_model else 1
-    out = [g[i:i + size] for g in groups.values() for i in range(0, len(g), size)]
+    out = [g[i : i + size] for g in groups.values() for i in range(0, len(g), size)]
     return out + singles
 
 
-def execute(batches: Sequence[list[Case]], *, workers: int = 1, scheduler: str | None = None, out_dir: str | None = None,
-            ) -> Iterator[tuple[list[Case], list[dict[str, Any]]]]:
+def execute(
+    batches: Sequence[list[Case]],
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    out_dir: str | None = None,
+) -> Iterator[tuple[list[Case], list[dict[str, Any]]]]:
     """Run the batches and yield (batch, rows) as each finishes: in this process
     (``workers`` 1), on a process pool of ``workers``, or on the Dask cluster at ``scheduler``."""
     if not batches:
@@ -280,7 +350,9 @@ def execute(batches: Sequence[list[Case]], *, workers: int = 1, scheduler: str |
                 raise
 
 
-def _on_dask(batches: Sequence[list[Case]], scheduler: str, out_dir: str | None) -> Iterator[tuple[list[Case], list[dict[str, Any]]]]:
+def _on_dask(
+    batches: Sequence[list[Case]], scheduler: str, out_dir: str | None
+) -> Iterator[tuple[list[Case], list[dict[str, Any]]]]:
     try:
         from distributed import Client, as_completed
     except ImportError as exc:  # pragma: no cover - a dependency
@@ -318,8 +390,9 @@ class _Bar:
         frac = self.done / self.total
         eta = el / frac - el if frac > 0 else 0.0
         bar = "#" * int(30 * frac)
-        self.stream.write(f"\rsweep [{bar:<30}] {self.done}/{self.total} cases, {self.failed} failed, "
-                          f"{el:6.1f} s, ETA {eta:6.1f} s ")
+        self.stream.write(
+            f"\rsweep [{bar:<30}] {self.done}/{self.total} cases, {self.failed} failed, {el:6.1f} s, ETA {eta:6.1f} s "
+        )
         self.stream.flush()
 
     def close(self) -> None:
@@ -334,8 +407,15 @@ def default_workers(cases: Sequence[Case]) -> int:
     return max(1, n // 2) if any(c.mode == "rehearsal" for c in cases) else n
 
 
-def run_sweep(spec: Any, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
-              progress: bool = True, figures: bool = True) -> dict[str, Any]:
+def run_sweep(
+    spec: Any,
+    out_dir: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    figures: bool = True,
+) -> dict[str, Any]:
     """Run the cases of ``spec`` (:class:`~gcs_planner.sweep.spec.SweepSpec`) not finished in
     ``out_dir`` yet; write ``results.csv`` (after every batch), ``results.parquet`` and the
     figures; return ``{n_cases, n_failed, n_skipped, wall_s, out, figures, results}`` (the
@@ -368,8 +448,16 @@ def run_sweep(spec: Any, out_dir: str | Path, *, workers: int | None = None, sch
             store.write_parquet(keys)
     results = [{k: clean(v) for k, v in store.rows[k].items()} for k in keys if k in store.rows]
     figs = [str(p) for p in make_figures(results, _varying(spec), out, spec.title)] if figures else []
-    return {"n_cases": len(cases), "n_failed": sum(r.get("status") != "ok" for r in results), "n_skipped": len(cases) - len(todo),
-            "n_run": len(todo), "wall_s": time.perf_counter() - tic, "out": str(out), "figures": figs, "results": results}
+    return {
+        "n_cases": len(cases),
+        "n_failed": sum(r.get("status") != "ok" for r in results),
+        "n_skipped": len(cases) - len(todo),
+        "n_run": len(todo),
+        "wall_s": time.perf_counter() - tic,
+        "out": str(out),
+        "figures": figs,
+        "results": results,
+    }
 
 
 def _varying(spec: Any) -> list[str]:

@@ -42,7 +42,18 @@ __all__ = ["Case", "SweepSpec", "load_spec", "spec_from_mapping", "describe_row"
 MODES = ("model", "rehearsal")
 PLANNERS = ("state-machine", "orbit", "nmpc")
 #: The named dimensions of ``[sweep]`` (anything else there is an aircraft value by dotted name).
-DIMENSIONS = ("mode", "planner", "season", "date", "latitude_deg", "longitude_deg", "station_radius_m", "hours", "aircraft", "wind")
+DIMENSIONS = (
+    "mode",
+    "planner",
+    "season",
+    "date",
+    "latitude_deg",
+    "longitude_deg",
+    "station_radius_m",
+    "hours",
+    "aircraft",
+    "wind",
+)
 #: Settings above ``[sweep]``.
 SETTINGS = ("aircraft", "reserve_soc", "out", "title")
 #: The longest date range of a spec, days (ten years).
@@ -75,10 +86,19 @@ class Case:
     def key(self) -> str:
         """A stable key of the case (16 hex digits of a SHA-1 of its values; a calm case's key
         is the one it had before sweeps had a wind)."""
-        d = {"mode": self.mode, "planner": self.planner, "season": self.season, "date": self.date,
-             "lat": self.latitude_deg, "lon": self.longitude_deg, "radius": self.station_radius_m,
-             "hours": self.hours, "aircraft": self.aircraft, "set": [list(kv) for kv in self.overrides],
-             "reserve": self.reserve_soc}
+        d = {
+            "mode": self.mode,
+            "planner": self.planner,
+            "season": self.season,
+            "date": self.date,
+            "lat": self.latitude_deg,
+            "lon": self.longitude_deg,
+            "radius": self.station_radius_m,
+            "hours": self.hours,
+            "aircraft": self.aircraft,
+            "set": [list(kv) for kv in self.overrides],
+            "reserve": self.reserve_soc,
+        }
         if self.wind != "calm":
             d["wind"] = self.wind
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
@@ -90,7 +110,11 @@ class Case:
         site = _base(self.aircraft).site
         lat = self.latitude_deg if self.latitude_deg is not None else site.latitude_deg
         lon = self.longitude_deg if self.longitude_deg is not None else site.longitude_deg
-        return {"site.latitude_deg": float(lat), "site.longitude_deg": float(lon), "site.utc_offset_h": utc_offset_of(lon)}
+        return {
+            "site.latitude_deg": float(lat),
+            "site.longitude_deg": float(lon),
+            "site.utc_offset_h": utc_offset_of(lon),
+        }
 
     def describe(self) -> str:
         """The whole case in one line, the aircraft's own values where the case keeps them:
@@ -100,7 +124,10 @@ class Case:
         try:
             base = _base(self.aircraft)
         except ConfigError:  # an aircraft file gone since the sweep ran
-            site, radius = "the aircraft's site", (f"{self.station_radius_m:g} m" if self.station_radius_m else "the aircraft's")
+            site, radius = (
+                "the aircraft's site",
+                (f"{self.station_radius_m:g} m" if self.station_radius_m else "the aircraft's"),
+            )
         else:
             lat = self.latitude_deg if self.latitude_deg is not None else base.site.latitude_deg
             lon = self.longitude_deg if self.longitude_deg is not None else base.site.longitude_deg
@@ -110,8 +137,10 @@ class Case:
         values = "".join(f", {k}={v}" for k, v in self.overrides)
         reserve = f", reserve {self.reserve_soc:g}" if self.reserve_soc else ""
         wind = f", wind {self.wind}" if self.wind != "calm" else ""
-        return (f"{start} at {site}, radius {radius}, {self.planner}, {self.hours:g} h, {self.mode}, "
-                f"{self.aircraft}{values}{reserve}{wind}")
+        return (
+            f"{start} at {site}, radius {radius}, {self.planner}, {self.hours:g} h, {self.mode}, "
+            f"{self.aircraft}{values}{reserve}{wind}"
+        )
 
     def group(self) -> tuple:
         """What a model-mode batch shares (one aircraft, planner, station, horizon, reserve)."""
@@ -120,10 +149,21 @@ class Case:
     def columns(self, set_keys: Sequence[str]) -> dict[str, Any]:
         """The swept values of the case as result columns."""
         over = dict(self.overrides)
-        return {"case_key": self.key, "mode": self.mode, "planner": self.planner, "season": self.season, "date": self.date,
-                "latitude_deg": self.latitude_deg, "longitude_deg": self.longitude_deg,
-                "station_radius_m": self.station_radius_m, "hours": self.hours, "aircraft": self.aircraft,
-                **{k: over.get(k) for k in set_keys}, "reserve_soc": self.reserve_soc, "wind": self.wind}
+        return {
+            "case_key": self.key,
+            "mode": self.mode,
+            "planner": self.planner,
+            "season": self.season,
+            "date": self.date,
+            "latitude_deg": self.latitude_deg,
+            "longitude_deg": self.longitude_deg,
+            "station_radius_m": self.station_radius_m,
+            "hours": self.hours,
+            "aircraft": self.aircraft,
+            **{k: over.get(k) for k in set_keys},
+            "reserve_soc": self.reserve_soc,
+            "wind": self.wind,
+        }
 
 
 @dataclass(frozen=True)
@@ -145,35 +185,66 @@ class SweepSpec:
     def cases(self) -> list[Case]:
         """The Cartesian product of the dimensions."""
         d = self.dims
-        starts: list[tuple[str | None, str | None]] = ([(s, None) for s in d["season"]] if "season" in d
-                                                      else [(None, x) for x in d.get("date", [None])])
+        starts: list[tuple[str | None, str | None]] = (
+            [(s, None) for s in d["season"]] if "season" in d else [(None, x) for x in d.get("date", [None])]
+        )
         set_lists = [[(k, v) for v in d[k]] for k in self.set_keys]
         out = []
         for mode, planner, aircraft, over, (season, date), lat, lon, radius, hours, wind in itertools.product(
-                d["mode"], d["planner"], d["aircraft"], list(itertools.product(*set_lists)), starts,
-                d.get("latitude_deg", [None]), d.get("longitude_deg", [None]), d["station_radius_m"], d["hours"],
-                d.get("wind", ["calm"])):
+            d["mode"],
+            d["planner"],
+            d["aircraft"],
+            list(itertools.product(*set_lists)),
+            starts,
+            d.get("latitude_deg", [None]),
+            d.get("longitude_deg", [None]),
+            d["station_radius_m"],
+            d["hours"],
+            d.get("wind", ["calm"]),
+        ):
             if season is None and date is None:
                 season = "winter"
-            out.append(Case(mode=mode, planner=planner, season=season, date=date, latitude_deg=lat, longitude_deg=lon,
-                            station_radius_m=radius, hours=hours, aircraft=aircraft, overrides=tuple(over),
-                            reserve_soc=self.reserve_soc, wind=wind))
+            out.append(
+                Case(
+                    mode=mode,
+                    planner=planner,
+                    season=season,
+                    date=date,
+                    latitude_deg=lat,
+                    longitude_deg=lon,
+                    station_radius_m=radius,
+                    hours=hours,
+                    aircraft=aircraft,
+                    overrides=tuple(over),
+                    reserve_soc=self.reserve_soc,
+                    wind=wind,
+                )
+            )
         return out
 
 
 def describe_row(row: Mapping[str, Any], set_keys: Sequence[str] = ()) -> str:
     """:meth:`Case.describe` of a result row (its swept columns; ``set_keys``: the spec's
     aircraft values by dotted name)."""
+
     def num(k: str, default: Any = None) -> Any:
         v = row.get(k)
         return default if v is None or (isinstance(v, float) and math.isnan(v)) else v
 
-    case = Case(mode=str(row.get("mode") or "model"), planner=str(row.get("planner")), season=row.get("season") or None,
-                date=row.get("date") or None, latitude_deg=num("latitude_deg"), longitude_deg=num("longitude_deg"),
-                station_radius_m=float(num("station_radius_m", 0.0)), hours=float(num("hours", 0.0)),
-                aircraft=str(row.get("aircraft") or "martin2018"),
-                overrides=tuple((k, row[k]) for k in set_keys if row.get(k) is not None), reserve_soc=float(num("reserve_soc", 0.0)),
-                wind=str(row.get("wind") or "calm"))
+    case = Case(
+        mode=str(row.get("mode") or "model"),
+        planner=str(row.get("planner")),
+        season=row.get("season") or None,
+        date=row.get("date") or None,
+        latitude_deg=num("latitude_deg"),
+        longitude_deg=num("longitude_deg"),
+        station_radius_m=float(num("station_radius_m", 0.0)),
+        hours=float(num("hours", 0.0)),
+        aircraft=str(row.get("aircraft") or "martin2018"),
+        overrides=tuple((k, row[k]) for k in set_keys if row.get(k) is not None),
+        reserve_soc=float(num("reserve_soc", 0.0)),
+        wind=str(row.get("wind") or "calm"),
+    )
     return case.describe()
 
 
@@ -186,7 +257,12 @@ def _as_list(key: str, value: Any) -> list[Any]:
 
 
 def _number(key: str, v: Any, lo: float, hi: float, unit: str, lo_open: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not ((lo < v) if lo_open else (lo <= v)) or not v <= hi:
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, (int, float))
+        or not ((lo < v) if lo_open else (lo <= v))
+        or not v <= hi
+    ):
         raise ConfigError(f"[sweep] {key} = {v!r} is out of range {'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}")
     return float(v)
 
@@ -196,7 +272,9 @@ def _dates(value: Any) -> list[str]:
     if isinstance(value, dict):
         unknown = set(value) - {"from", "to", "step_days"}
         if unknown or "from" not in value or "to" not in value:
-            raise ConfigError(f"[sweep] date: a range is {{from = \"YYYY-MM-DD\", to = \"YYYY-MM-DD\", step_days = 1}}, got {value!r}")
+            raise ConfigError(
+                f'[sweep] date: a range is {{from = "YYYY-MM-DD", to = "YYYY-MM-DD", step_days = 1}}, got {value!r}'
+            )
         a, b = (parse_date(str(value[k])) for k in ("from", "to"))
         step = value.get("step_days", 1)
         if isinstance(step, bool) or not isinstance(step, int) or not 1 <= step <= 366:
@@ -225,7 +303,9 @@ def spec_from_mapping(data: Mapping[str, Any], source: str = "<spec>") -> SweepS
     """Validate a spec's table (what :func:`load_spec` reads from TOML)."""
     unknown = set(data) - set(SETTINGS) - {"sweep"}
     if unknown:
-        raise ConfigError(f"{source}: unknown setting {sorted(unknown)[0]!r}; settings: {', '.join(SETTINGS)}, and the [sweep] table")
+        raise ConfigError(
+            f"{source}: unknown setting {sorted(unknown)[0]!r}; settings: {', '.join(SETTINGS)}, and the [sweep] table"
+        )
     sweep = data.get("sweep")
     if not isinstance(sweep, dict) or not sweep:
         raise ConfigError(f"{source}: no [sweep] table (its lists are the dimensions of the sweep)")
@@ -275,15 +355,23 @@ def _validate(data: Mapping[str, Any], sweep: Mapping[str, Any], source: str) ->
     if "date" in sweep:
         dims["date"] = _dates(sweep["date"])
     if "latitude_deg" in sweep:
-        dims["latitude_deg"] = [_number("latitude_deg", v, -90.0, 90.0, "deg") for v in _as_list("latitude_deg", sweep["latitude_deg"])]
+        dims["latitude_deg"] = [
+            _number("latitude_deg", v, -90.0, 90.0, "deg") for v in _as_list("latitude_deg", sweep["latitude_deg"])
+        ]
     if "longitude_deg" in sweep:
-        dims["longitude_deg"] = [_number("longitude_deg", v, -180.0, 180.0, "deg") for v in _as_list("longitude_deg", sweep["longitude_deg"])]
-    dims["station_radius_m"] = [_number("station_radius_m", v, 0.0, 1e6, "m (0: the aircraft's)")
-                                for v in _as_list("station_radius_m", sweep.get("station_radius_m", 0.0))]
+        dims["longitude_deg"] = [
+            _number("longitude_deg", v, -180.0, 180.0, "deg") for v in _as_list("longitude_deg", sweep["longitude_deg"])
+        ]
+    dims["station_radius_m"] = [
+        _number("station_radius_m", v, 0.0, 1e6, "m (0: the aircraft's)")
+        for v in _as_list("station_radius_m", sweep.get("station_radius_m", 0.0))
+    ]
     for r in dims["station_radius_m"]:
         if 0.0 < r < 10.0:
             raise ConfigError(f"[sweep] station_radius_m = {r!r} is below 10 m")
-    dims["hours"] = [_number("hours", v, 0.0, 239.5, "h", lo_open=True) for v in _as_list("hours", sweep.get("hours", 24.0))]
+    dims["hours"] = [
+        _number("hours", v, 0.0, 239.5, "h", lo_open=True) for v in _as_list("hours", sweep.get("hours", 24.0))
+    ]
     if "wind" in sweep:
         dims["wind"] = [_wind(v, next(iter(bases.values()))) for v in _as_list("wind", sweep["wind"])]
 
@@ -292,10 +380,14 @@ def _validate(data: Mapping[str, Any], sweep: Mapping[str, Any], source: str) ->
         if key in DIMENSIONS:
             continue
         if key.startswith("site."):
-            raise ConfigError(f"[sweep] {key}: give the site as latitude_deg and longitude_deg (the UTC offset follows the longitude)")
+            raise ConfigError(
+                f"[sweep] {key}: give the site as latitude_deg and longitude_deg (the UTC offset follows the longitude)"
+            )
         if "." not in key and key != "mass":
-            raise ConfigError(f"[sweep] unknown key {key!r}; dimensions: {', '.join(DIMENSIONS)}, or an aircraft value by dotted name "
-                              "(battery.specific_energy_Wh_per_kg)")
+            raise ConfigError(
+                f"[sweep] unknown key {key!r}; dimensions: {', '.join(DIMENSIONS)}, or an aircraft value by dotted "
+                "name (battery.specific_energy_Wh_per_kg)"
+            )
         values = _as_list(key, value)
         for v in values:
             for a, base in bases.items():
@@ -311,10 +403,18 @@ def _validate(data: Mapping[str, Any], sweep: Mapping[str, Any], source: str) ->
         for r in dims["station_radius_m"]:
             if r:  # a rehearsal's station must be valid on the aircraft
                 from sitl_aircraft.mission import Station
+
                 for base in bases.values():
                     Station.of(base, r)
-    return SweepSpec(dims=dims, aircraft=aircraft, reserve_soc=float(reserve), out=out, title=title, source=source,
-                     set_keys=tuple(set_keys))
+    return SweepSpec(
+        dims=dims,
+        aircraft=aircraft,
+        reserve_soc=float(reserve),
+        out=out,
+        title=title,
+        source=source,
+        set_keys=tuple(set_keys),
+    )
 
 
 def load_spec(source: str | Path) -> SweepSpec:

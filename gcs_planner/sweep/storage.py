@@ -41,7 +41,9 @@ class ResultStore:
         if path.is_file():
             import pandas as pd
 
-            df = pd.read_csv(path, dtype={"date": "string", "season": "string", "t_start_utc": "string"}, keep_default_na=True)
+            df = pd.read_csv(
+                path, dtype={"date": "string", "season": "string", "t_start_utc": "string"}, keep_default_na=True
+            )
             self.columns = list(df.columns)
             for rec in df.to_dict(orient="records"):
                 row = {k: clean(v) for k, v in rec.items()}

@@ -29,10 +29,9 @@ import tempfile
 from collections.abc import Callable
 from typing import Final, Literal
 
+from gcs_planner.errors import InputError
 from sitl_aircraft.dialect import DIALECT_NAME
 from sitl_aircraft.dialect.generate import PY_PATH, XML_PATH
-
-from gcs_planner.errors import InputError
 
 __all__ = ["Change", "DialectError", "add_cli", "install", "pymavlink_dir", "shipped", "target_dir", "uninstall"]
 
@@ -81,8 +80,9 @@ def target_dir(pymavlink: pathlib.Path | str | None = None) -> pathlib.Path:
     root = pathlib.Path(pymavlink) if pymavlink is not None else pymavlink_dir()
     v20 = root / V20_SUBDIR
     if not (root / "mavutil.py").is_file() or not (v20 / "common.xml").is_file():
-        raise DialectError(f"{root} is not a pymavlink package directory (no mavutil.py and "
-                           f"{V20_SUBDIR}/common.xml in it)")
+        raise DialectError(
+            f"{root} is not a pymavlink package directory (no mavutil.py and {V20_SUBDIR}/common.xml in it)"
+        )
     return v20
 
 
@@ -193,8 +193,10 @@ def _cmd_dialect(args: argparse.Namespace) -> int:
     for change in changes:
         print(change)
     if args.action == "install":
-        print(f"pymavlink tools and MAVProxy now accept --dialect {DIALECT_NAME} "
-              f"(e.g. mavlogdump.py --dialect {DIALECT_NAME} run.tlog); undo with: gcs-planner dialect uninstall")
+        print(
+            f"pymavlink tools and MAVProxy now accept --dialect {DIALECT_NAME} "
+            f"(e.g. mavlogdump.py --dialect {DIALECT_NAME} run.tlog); undo with: gcs-planner dialect uninstall"
+        )
     return 0
 
 
@@ -202,13 +204,27 @@ def add_cli(
     add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser],
 ) -> None:
     """Register ``dialect {path,xml,install,uninstall} [--pymavlink DIR] [--force]``."""
-    sp = add("dialect", _cmd_dialect,
-             "The hale MAVLink dialect for stock tools: show its files, print the XML, or install it into "
-             "pymavlink (mavlogdump.py/mavproxy.py --dialect hale) and remove it again")
-    sp.add_argument("action", choices=["path", "xml", "install", "uninstall"],
-                    help="path: the shipped hale.xml and hale.py; xml: print hale.xml (for mavgen, e.g. for "
-                         "QGroundControl); install: copy both into pymavlink's dialects/v20/; uninstall: remove them")
-    sp.add_argument("--pymavlink", type=pathlib.Path, default=None, metavar="DIR",
-                    help="the pymavlink package directory to install into (default: the one this Python imports)")
-    sp.add_argument("--force", action="store_true",
-                    help="replace (install) or remove (uninstall) a hale dialect there that is not this project's")
+    sp = add(
+        "dialect",
+        _cmd_dialect,
+        "The hale MAVLink dialect for stock tools: show its files, print the XML, or install it into "
+        "pymavlink (mavlogdump.py/mavproxy.py --dialect hale) and remove it again",
+    )
+    sp.add_argument(
+        "action",
+        choices=["path", "xml", "install", "uninstall"],
+        help="path: the shipped hale.xml and hale.py; xml: print hale.xml (for mavgen, e.g. for "
+        "QGroundControl); install: copy both into pymavlink's dialects/v20/; uninstall: remove them",
+    )
+    sp.add_argument(
+        "--pymavlink",
+        type=pathlib.Path,
+        default=None,
+        metavar="DIR",
+        help="the pymavlink package directory to install into (default: the one this Python imports)",
+    )
+    sp.add_argument(
+        "--force",
+        action="store_true",
+        help="replace (install) or remove (uninstall) a hale dialect there that is not this project's",
+    )

@@ -223,9 +223,7 @@ _PLAN_HEADER: Final = [
 ]
 
 
-def export_csv(
-    path: pathlib.Path | str, out_dir: pathlib.Path | str, *, progress: bool = False
-) -> list[pathlib.Path]:
+def export_csv(path: pathlib.Path | str, out_dir: pathlib.Path | str, *, progress: bool = False) -> list[pathlib.Path]:
     """Write one CSV per JSON topic of a recording into ``out_dir``.
 
     Files: ``states.csv`` (every VehicleState field plus ``total_energy [J]`` and the state of
@@ -250,15 +248,11 @@ def export_csv(
         out.mkdir(parents=True, exist_ok=True)
         s = flight.states
         names = list(STATE_FIELDS)
-        header = [_header(n, STATE_UNITS.get(n, "")) for n in names] + ["total_energy [J]",
-                                                                         "soc [-]"]
+        header = [_header(n, STATE_UNITS.get(n, "")) for n in names] + ["total_energy [J]", "soc [-]"]
         te = flight.total_energy
         soc = flight.soc
         cols = [s[n] for n in names]
-        rows = (
-            [c[i] for c in cols] + [te[i], soc[i]]
-            for i in range(flight.n_states)
-        )
+        rows = ([c[i] for c in cols] + [te[i], soc[i]] for i in range(flight.n_states))
         _write_csv(out / "states.csv", header, rows)
         written.append(out / "states.csv")
 
@@ -292,8 +286,15 @@ def export_csv(
 
 def _export_other_topics(flight: Flight, out: pathlib.Path) -> list[pathlib.Path]:
     """location.csv and flattened CSVs of the JSON topics that have no table of their own."""
-    done = {tp.STATE_TOPIC, tp.PLAN_TOPIC, tp.SOLVE_TOPIC, tp.EVENT_TOPIC, DOWNLINK_TOPIC,
-            UPLINK_TOPIC, *FOXGLOVE_VIEWS}
+    done = {
+        tp.STATE_TOPIC,
+        tp.PLAN_TOPIC,
+        tp.SOLVE_TOPIC,
+        tp.EVENT_TOPIC,
+        DOWNLINK_TOPIC,
+        UPLINK_TOPIC,
+        *FOXGLOVE_VIEWS,
+    }
     others = [t for t in flight.topics if t not in done]
     if not others:
         return []
@@ -317,10 +318,7 @@ def _export_other_topics(flight: Flight, out: pathlib.Path) -> list[pathlib.Path
         if topic == LOCATION_TOPIC:
             name = "location.csv"
             header = ["log_time [s]", "latitude [deg]", "longitude [deg]", "altitude [m]"]
-            body = (
-                [t, d.get("latitude"), d.get("longitude"), d.get("altitude")]
-                for t, d in rows[topic]
-            )
+            body = ([t, d.get("latitude"), d.get("longitude"), d.get("altitude")] for t, d in rows[topic])
         else:
             name = topic.strip("/").replace("/", "_") + ".csv"
             keys: list[str] = []
@@ -352,7 +350,10 @@ def add_cli(
     sp = add("export", _cmd_export, "Export a recording as a MAVLink tlog or as CSV tables")
     sp.add_argument("log", type=pathlib.Path, metavar="LOG.mcap", help="the recording")
     group = sp.add_mutually_exclusive_group(required=True)
-    group.add_argument("--tlog", type=pathlib.Path, metavar="OUT.tlog",
-                       help="write the raw frames (both directions) as a telemetry log")
-    group.add_argument("--csv", type=pathlib.Path, metavar="DIR",
-                       help="write one CSV per JSON topic into DIR")
+    group.add_argument(
+        "--tlog",
+        type=pathlib.Path,
+        metavar="OUT.tlog",
+        help="write the raw frames (both directions) as a telemetry log",
+    )
+    group.add_argument("--csv", type=pathlib.Path, metavar="DIR", help="write one CSV per JSON topic into DIR")

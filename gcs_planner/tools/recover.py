@@ -21,13 +21,12 @@ from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, McapRecord, Message, Metadata, Schema
 from mcap.writer import CompressionType, IndexType, Writer
 
-from sitl_aircraft.dialect import hale
-
 from gcs_planner.link import BadTelemetry, state_from_msg
 from gcs_planner.log.encoding import dumps, frame_payload, to_jsonable
 from gcs_planner.log.reader import RecordingError, _check_file, _read_summary, _Scan
 from gcs_planner.log.schemas import FRAME_SCHEMA, KNOWN_TOPICS
 from gcs_planner.log.topics import DOWNLINK_TOPIC
+from sitl_aircraft.dialect import hale
 
 __all__ = ["RecoveryReport", "recover"]
 
@@ -143,9 +142,7 @@ def recover(
             for record in _chain(pending, records):
                 if isinstance(record, Schema):
                     if record.id not in schema_map:
-                        schema_map[record.id] = writer.register_schema(
-                            record.name, record.encoding, bytes(record.data)
-                        )
+                        schema_map[record.id] = writer.register_schema(record.name, record.encoding, bytes(record.data))
                         counts["schemas"] += 1
                 elif isinstance(record, Channel):
                     if record.id in channel_map:
@@ -172,7 +169,8 @@ def recover(
                             counts["schemas"] += 1
                         if ch.schema_id in schema_map:
                             channel_id = channel_map[ch.id] = writer.register_channel(
-                                ch.topic, ch.message_encoding, schema_map[ch.schema_id], dict(ch.metadata))
+                                ch.topic, ch.message_encoding, schema_map[ch.schema_id], dict(ch.metadata)
+                            )
                             topic_ids.setdefault(ch.topic, channel_id)
                             counts["channels"] += 1
                     if channel_id is None:
@@ -228,8 +226,11 @@ def recover(
         stop_reason=scan.stop_reason,
         damaged=tuple(f"bytes {a}-{b}: {why}" for a, b, why in scan.damaged),
         bytes_damaged=scan.bytes_damaged,
-        messages_lost=(max(0, summary.statistics.message_count - (counts["messages"] - 2 * merged - (1 if merged else 0)))
-                       if summary is not None and summary.statistics is not None else None),
+        messages_lost=(
+            max(0, summary.statistics.message_count - (counts["messages"] - 2 * merged - (1 if merged else 0)))
+            if summary is not None and summary.statistics is not None
+            else None
+        ),
         onboard=onboard_path if onboard_frames is not None else None,
         onboard_states=merged,
     )
@@ -248,11 +249,13 @@ def _onboard_frames(path: pathlib.Path) -> list[bytes]:
         raise RecordingError(f"recover: cannot read the onboard log {path}: {exc}") from exc
 
 
-def _merge_onboard(writer: Writer, topic_ids: dict[str, int], frames: list[bytes], last_state_ns: int,
-                   path: pathlib.Path) -> int:
+def _merge_onboard(
+    writer: Writer, topic_ids: dict[str, int], frames: list[bytes], last_state_ns: int, path: pathlib.Path
+) -> int:
     """Add the onboard log's HALE_STATEs after ``last_state_ns`` (ns of vehicle time) to
     ``writer``; the number added.  Frames that do not parse or hold no plausible state are
     skipped."""
+
     def channel(topic: str, schema: Any, metadata: dict[str, str]) -> int:
         if topic not in topic_ids:
             sid = writer.register_schema(schema.name, "jsonschema", schema.encoded())
@@ -290,8 +293,10 @@ def _merge_onboard(writer: Writer, topic_ids: dict[str, int], frames: list[bytes
         writer.add_message(sc, t_ns, dumps(to_jsonable(st.as_dict())), 0)
         writer.add_message(dc, t_ns, frame_payload(raw), 0)
     ec = channel("/events", KNOWN_TOPICS["/events"], {})
-    text = (f"{n} states up to {(last - states[0][0]) / 1e9:.0f} s of vehicle time after the recording's last from the "
-            f"vehicle's onboard log {path.name} (flown after the last state this recording held)")
+    text = (
+        f"{n} states up to {(last - states[0][0]) / 1e9:.0f} s of vehicle time after the recording's last from the "
+        f"vehicle's onboard log {path.name} (flown after the last state this recording held)"
+    )
     writer.add_message(ec, last, dumps({"kind": "recover", "text": text, "severity": "warning", "data": {}}), 0)
     return n
 

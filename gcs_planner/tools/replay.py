@@ -40,10 +40,9 @@ from typing import Any, Final
 
 import numpy as np
 
-from sitl_aircraft.layout import STATE
-
 from gcs_planner.errors import InputError
 from gcs_planner.log.flight import Flight, Progress, iter_frames, load_flight, open_checked, sun_vectors
+from sitl_aircraft.layout import STATE
 
 __all__ = [
     "ReplayError",
@@ -190,8 +189,7 @@ def build_blueprint(*, has_solver: bool = True, has_coverage: bool = False) -> A
     if has_coverage:
         plots += [ts("plots/coverage/range", "Coverage range [m]"), ts("plots/coverage/integral", "Coverage [km*s]")]
     if has_solver:
-        plots += [ts("plots/solver/solve_time", "Solve time [s wall]"),
-                  ts("plots/solver/iterations", "Iterations")]
+        plots += [ts("plots/solver/solve_time", "Solve time [s wall]"), ts("plots/solver/iterations", "Iterations")]
     left = rrb.Vertical(
         view3d,
         rrb.Horizontal(map_view, events, column_shares=[1, 1]),
@@ -207,9 +205,7 @@ def build_blueprint(*, has_solver: bool = True, has_coverage: bool = False) -> A
 
 def _times(t_s: np.ndarray) -> np.ndarray:
     """Vehicle time [s since the epoch] as datetime64[ns] (exact at microseconds)."""
-    return (np.round(np.asarray(t_s, dtype=float) * 1e6).astype(np.int64) * 1000).astype(
-        "datetime64[ns]"
-    )
+    return (np.round(np.asarray(t_s, dtype=float) * 1e6).astype(np.int64) * 1000).astype("datetime64[ns]")
 
 
 def _log_coverage(rec: Any, cov: Any) -> None:
@@ -217,8 +213,10 @@ def _log_coverage(rec: Any, cov: Any) -> None:
     import rerun as rr
 
     tcol = [rr.TimeColumn(TIMELINE, timestamp=_times(cov.t))]
-    for entity, name, values, color in (("plots/coverage/range", "coverage range c(h) [m]", cov.c_m, (40, 150, 60)),
-                                        ("plots/coverage/integral", "coverage C [km*s]", cov.C_kms, (120, 60, 170))):
+    for entity, name, values, color in (
+        ("plots/coverage/range", "coverage range c(h) [m]", cov.c_m, (40, 150, 60)),
+        ("plots/coverage/integral", "coverage C [km*s]", cov.C_kms, (120, 60, 170)),
+    ):
         rec.log(entity, rr.SeriesLines(names=name, colors=[color], widths=1.5), static=True)
         rec.send_columns(entity, indexes=tcol, columns=rr.Scalars.columns(scalars=values))
 
@@ -243,10 +241,14 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     strips, colors, radii = [], [], []
     has_station = math.isfinite(v.station_radius) and math.isfinite(v.h_min)  # an imported autopilot log has none
-    for radius, color, width in ((
-        (v.station_radius, (40, 170, 40), 8.0),
-        (v.station_radius_hard, (210, 50, 50), 5.0),
-    ) if has_station else ()):
+    for radius, color, width in (
+        (
+            (v.station_radius, (40, 170, 40), 8.0),
+            (v.station_radius_hard, (210, 50, 50), 5.0),
+        )
+        if has_station
+        else ()
+    ):
         for z in (v.h_min, v.h_max):
             strips.append(_circle(radius, z))
             colors.append(color)
@@ -261,9 +263,13 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
         rr.LineStrips3D(strips, colors=colors, radii=radii),
         static=True,
     )
-    rec.log("world/station/centre", rr.Points3D([[0.0, 0.0, v.h_min if has_station else 0.0]], radii=30.0,
-                                                colors=[(40, 170, 40)],
-                                                labels=["station"]), static=True)
+    rec.log(
+        "world/station/centre",
+        rr.Points3D(
+            [[0.0, 0.0, v.h_min if has_station else 0.0]], radii=30.0, colors=[(40, 170, 40)], labels=["station"]
+        ),
+        static=True,
+    )
     keep = _decimate(n, 20000)
     rec.log(
         "world/path/full",
@@ -273,8 +279,7 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     verts, tri, outline = _wing_marker(marker_span_m)
     rec.log(
         "world/aircraft/marker",
-        rr.Mesh3D(vertex_positions=verts, triangle_indices=tri,
-                  albedo_factor=(230, 60, 30, 255)),
+        rr.Mesh3D(vertex_positions=verts, triangle_indices=tri, albedo_factor=(230, 60, 30, 255)),
         static=True,
     )
     rec.log(
@@ -292,14 +297,12 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
             indexes=tcol,
             columns=rr.LineStrips3D.columns(strips=seg),
         )
-        rec.log("world/path/flown", rr.LineStrips3D.from_fields(
-            colors=[(30, 110, 230)], radii=6.0), static=True)
+        rec.log("world/path/flown", rr.LineStrips3D.from_fields(colors=[(30, 110, 230)], radii=6.0), static=True)
     tick("path")
 
     # ---- aircraft attitude
     theta = s["alpha"] + s["gamma"]
-    quat = body_to_enu_quaternion(np.nan_to_num(s["psi"]), np.nan_to_num(theta),
-                                  np.nan_to_num(s["bank"]))
+    quat = body_to_enu_quaternion(np.nan_to_num(s["psi"]), np.nan_to_num(theta), np.nan_to_num(s["bank"]))
     rec.send_columns(
         "world/aircraft",
         indexes=tcol,
@@ -308,8 +311,7 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     tick("attitude")
 
     # ---- sun direction at the aircraft (every 10 s)
-    idx = np.unique(np.concatenate([np.searchsorted(
-        s["t"], np.arange(s["t"][0], s["t"][-1], 10.0)), [n - 1]]))
+    idx = np.unique(np.concatenate([np.searchsorted(s["t"], np.arange(s["t"][0], s["t"][-1], 10.0)), [n - 1]]))
     sun = sun_vectors(flight, s["t"][idx])
     if sun is not None:
         length = 0.35 * (v.station_radius if has_station else max(float(np.nanmax(flight.radius)), 100.0))
@@ -318,12 +320,9 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
         rec.send_columns(
             "world/sun",
             indexes=[rr.TimeColumn(TIMELINE, timestamp=_times(s["t"][idx]))],
-            columns=rr.Arrows3D.columns(
-                origins=np.nan_to_num(pos[idx]), vectors=length * sun, colors=sun_colors
-            ),
+            columns=rr.Arrows3D.columns(origins=np.nan_to_num(pos[idx]), vectors=length * sun, colors=sun_colors),
         )
-        rec.log("world/sun", rr.Arrows3D.from_fields(radii=15.0, labels=["sun"],
-                                                     show_labels=True), static=True)
+        rec.log("world/sun", rr.Arrows3D.from_fields(radii=15.0, labels=["sun"], show_labels=True), static=True)
     tick("sun")
 
     # ---- predicted horizons of the plans, and the same on the map
@@ -333,29 +332,41 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
             continue
         rec.set_time(TIMELINE, timestamp=np.datetime64(int(round(t_plan * 1e6)), "us"))
         color = (20, 190, 210) if plan.planner == "nmpc" else (230, 150, 30)
-        rec.log("world/horizon", rr.LineStrips3D([_enu(st[:, STATE.x], st[:, STATE.y], st[:, STATE.h])],
-                                                 colors=[color], radii=5.0,
-                                                 labels=[f"plan {plan.plan_id} ({plan.planner})"]))
+        rec.log(
+            "world/horizon",
+            rr.LineStrips3D(
+                [_enu(st[:, STATE.x], st[:, STATE.y], st[:, STATE.h])],
+                colors=[color],
+                radii=5.0,
+                labels=[f"plan {plan.plan_id} ({plan.planner})"],
+            ),
+        )
         lat, lon = v.latlon(st[:, STATE.x], st[:, STATE.y])
-        rec.log("map/horizon", rr.GeoLineStrings(lat_lon=[np.column_stack([lat, lon])],
-                                                 colors=[color], radii=rr.Radius.ui_points(2.0)))
+        rec.log(
+            "map/horizon",
+            rr.GeoLineStrings(lat_lon=[np.column_stack([lat, lon])], colors=[color], radii=rr.Radius.ui_points(2.0)),
+        )
     tick("plans")
 
     # ---- map: station, track, aircraft
-    for radius, color in ((v.station_radius, (40, 170, 40)), (v.station_radius_hard, (210, 50, 50))) if has_station else ():
+    for radius, color in (
+        ((v.station_radius, (40, 170, 40)), (v.station_radius_hard, (210, 50, 50))) if has_station else ()
+    ):
         c = _circle(radius, 0.0)
         lat, lon = v.latlon(c[:, 1], c[:, 0])
-        rec.log(f"map/station/r{int(radius)}",
-                rr.GeoLineStrings(lat_lon=[np.column_stack([lat, lon])], colors=[color],
-                                  radii=rr.Radius.ui_points(1.5)), static=True)
+        rec.log(
+            f"map/station/r{int(radius)}",
+            rr.GeoLineStrings(lat_lon=[np.column_stack([lat, lon])], colors=[color], radii=rr.Radius.ui_points(1.5)),
+            static=True,
+        )
     lat, lon = v.latlon(s["x"], s["y"])
     latlon = np.nan_to_num(np.column_stack([lat, lon]))
     rec.send_columns("map/track", indexes=tcol, columns=rr.GeoPoints.columns(positions=latlon))
-    rec.log("map/track", rr.GeoPoints.from_fields(colors=[(30, 110, 230)],
-                                                  radii=rr.Radius.ui_points(1.5)), static=True)
+    rec.log("map/track", rr.GeoPoints.from_fields(colors=[(30, 110, 230)], radii=rr.Radius.ui_points(1.5)), static=True)
     rec.send_columns("map/aircraft", indexes=tcol, columns=rr.GeoPoints.columns(positions=latlon))
-    rec.log("map/aircraft", rr.GeoPoints.from_fields(colors=[(230, 60, 30)],
-                                                     radii=rr.Radius.ui_points(6.0)), static=True)
+    rec.log(
+        "map/aircraft", rr.GeoPoints.from_fields(colors=[(230, 60, 30)], radii=rr.Radius.ui_points(6.0)), static=True
+    )
     tick("map")
 
     # ---- time series
@@ -385,8 +396,7 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
             ("plots/solver/solve_time", "solve time [s wall]", solve_s, (200, 40, 40)),
             ("plots/solver/iterations", "iterations [-]", iters, (30, 120, 220)),
         ):
-            rec.log(entity, rr.SeriesPoints(names=name, colors=[color], marker_sizes=2.5),
-                    static=True)
+            rec.log(entity, rr.SeriesPoints(names=name, colors=[color], marker_sizes=2.5), static=True)
             rec.send_columns(entity, indexes=scol, columns=rr.Scalars.columns(scalars=values))
     tick("time series")
 
@@ -394,9 +404,9 @@ def _log_flight(rec: Any, flight: Flight, *, marker_span_m: float, progress: Pro
     levels = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
     rows = [(t, f"[{e.kind}] {e.text}", levels.get(e.severity, "INFO")) for t, e in flight.events]
     rows += [
-        (t, f"[solve] plan {r.plan_id} {r.planner}: {r.status} after {r.iterations} it, "
-            f"policy {r.policy}", "WARN")
-        for t, r in flight.solves if not r.success
+        (t, f"[solve] plan {r.plan_id} {r.planner}: {r.status} after {r.iterations} it, policy {r.policy}", "WARN")
+        for t, r in flight.solves
+        if not r.success
     ]
     if flight.truncated:
         rows.append((float(s["t"][-1]), f"[recording] truncated: {flight.stop_reason}", "WARN"))
@@ -480,9 +490,13 @@ def replay_rerun(
             import os
             import sys
 
-            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-                raise ReplayError("no display to open the Rerun viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
-                                  "use --rrd OUT.rrd and open the file where there is one")
+            if sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+            ):
+                raise ReplayError(
+                    "no display to open the Rerun viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+                    "use --rrd OUT.rrd and open the file where there is one"
+                )
             rr.spawn(port=spawn_port, default_blueprint=blueprint, executable_path=_viewer_executable(), recording=rec)
     except (RuntimeError, OSError, ValueError) as exc:
         target = str(rrd) if rrd is not None else "the Rerun viewer"
@@ -490,8 +504,7 @@ def replay_rerun(
     bar = Progress(f"rerun {flight.path.name} ({flight.n_states} states)", 9, enabled=progress)
     try:
         rec.set_time(TIMELINE, timestamp=np.datetime64(int(round(flight.t[0] * 1e6)), "us"))
-        rec.log("recording", rr.TextDocument(_describe(flight), media_type="text/markdown"),
-                static=True)
+        rec.log("recording", rr.TextDocument(_describe(flight), media_type="text/markdown"), static=True)
         _log_flight(rec, flight, marker_span_m=float(marker_span_m), progress=bar)
         if coverage is not None:
             _log_coverage(rec, coverage)
@@ -511,7 +524,8 @@ def _describe(flight: Flight) -> str:
     lines = [
         f"# {flight.label}",
         "",
-        f"* recording: `{flight.path.name}`{' (truncated: ' + str(flight.stop_reason) + ')' if flight.truncated else ''}",
+        f"* recording: "
+        f"`{flight.path.name}`{' (truncated: ' + str(flight.stop_reason) + ')' if flight.truncated else ''}",
         f"* {flight.n_states} states over {(t[-1] - t[0]) / 3600.0:.2f} h of vehicle time",
         f"* {len(flight.plans)} plans, {len(flight.solves)} solves, {len(flight.events)} events",
         f"* station {v.latitude_deg:.4f} N, {v.longitude_deg:.4f} E, radius {v.station_radius:.0f} m "
@@ -537,9 +551,7 @@ def parse_url(url: str) -> tuple[str, str, int]:
     kinds = ("udpout", "udpin", "udp", "udpbcast", "tcp", "tcpin")
     parts = url.split(":")
     if len(parts) != 3 or parts[0] not in kinds:
-        raise ReplayError(
-            f"unsupported MAVLink URL {url!r}; use one of {', '.join(k + ':HOST:PORT' for k in kinds)}"
-        )
+        raise ReplayError(f"unsupported MAVLink URL {url!r}; use one of {', '.join(k + ':HOST:PORT' for k in kinds)}")
     kind, host, port_text = parts
     try:
         port = int(port_text)
@@ -738,9 +750,14 @@ def add_cli(
     )
     sp.add_argument("log", type=pathlib.Path, metavar="LOG.mcap", help="the recording")
     group = sp.add_mutually_exclusive_group()
-    group.add_argument("--rrd", type=pathlib.Path, metavar="OUT.rrd",
-                       help="write a Rerun file instead of opening the viewer")
-    group.add_argument("--mavlink", metavar="URL",
-                       help="re-emit the downlink frames, e.g. udpout:127.0.0.1:14550")
-    sp.add_argument("--speed", type=float, default=1.0, metavar="X",
-                    help="MAVLink playback speed, vehicle s per wall s (default 1; inf = no pacing)")
+    group.add_argument(
+        "--rrd", type=pathlib.Path, metavar="OUT.rrd", help="write a Rerun file instead of opening the viewer"
+    )
+    group.add_argument("--mavlink", metavar="URL", help="re-emit the downlink frames, e.g. udpout:127.0.0.1:14550")
+    sp.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="MAVLink playback speed, vehicle s per wall s (default 1; inf = no pacing)",
+    )

@@ -22,9 +22,9 @@ geometric sunrise and sunset of :class:`sitl_aircraft.sun.SunTable`, as
 * ``orbit_<label>.png``: one orbit in detail (default 2 h after the start, 8 min): the path
   from above coloured by solar power with a golden pointer toward the sun, and panels of
   airspeed, angle of attack, bank, thrust and altitude (Fig. 11).
-* ``summary.md`` (with a coverage table for a recording with ``/mission/coverage``): the Table-12 numbers (maximum total energy, final battery and final total
-  energy in MJ and kWh, improvement over an orbit recording of the same season), the clock
-  times (start, sunrise, sunset, the detailed orbit's window as the figure shows it), the
+* ``summary.md`` (with a coverage table for a recording with ``/mission/coverage``): the Table-12 numbers (maximum total
+  energy, final battery and final total energy in MJ and kWh, improvement over an orbit recording of the same season),
+  the clock times (start, sunrise, sunset, the detailed orbit's window as the figure shows it), the
   state of charge, the link's health and the solver statistics of every recording; with a
   wind, or a station lost, the wind and drift (the field flown, station held and from when it
   was lost, the farthest and the mean position's distance from the centre and its bearing).
@@ -48,9 +48,19 @@ import numpy as np
 from gcs_planner.errors import InputError
 from gcs_planner.log.flight import Flight, load_flight, sun_vectors
 
-__all__ = ["LINK_COUNTERS", "ORBIT_WINDOW_S", "ReportError", "SunTimes", "add_cli", "make_report", "orbit_window_text", "summary_rows",
-           "recorded_wind",
-           "sun_times", "telemetry_gaps"]
+__all__ = [
+    "LINK_COUNTERS",
+    "ORBIT_WINDOW_S",
+    "ReportError",
+    "SunTimes",
+    "add_cli",
+    "make_report",
+    "orbit_window_text",
+    "summary_rows",
+    "recorded_wind",
+    "sun_times",
+    "telemetry_gaps",
+]
 
 #: Length of the detailed orbit window [s] (the paper's orbit lasts about 8 min).
 ORBIT_WINDOW_S: Final = 480.0
@@ -85,9 +95,9 @@ def _slug(text: str) -> str:
 
 
 def _kwh_axis(ax: Any) -> None:
-    ax.secondary_yaxis("right", functions=(lambda mj: mj / _MJ_PER_KWH,
-                                           lambda kwh: kwh * _MJ_PER_KWH)).set_ylabel(
-        "energy [kWh]")
+    ax.secondary_yaxis("right", functions=(lambda mj: mj / _MJ_PER_KWH, lambda kwh: kwh * _MJ_PER_KWH)).set_ylabel(
+        "energy [kWh]"
+    )
 
 
 # ---------------------------------------------------------------------------------------- clock time
@@ -124,8 +134,10 @@ class _Clock:
 
     @property
     def label(self) -> str:
-        return (f"local standard time at the site ({_zone(self.offset_h)}), "
-                f"{_clock_text(self.t0, self.offset_h, date=True)[:10]}")
+        return (
+            f"local standard time at the site ({_zone(self.offset_h)}), "
+            f"{_clock_text(self.t0, self.offset_h, date=True)[:10]}"
+        )
 
 
 def _hhmm(x: float, days: bool = True) -> str:
@@ -163,8 +175,23 @@ def _clock_axes(ax: Any, span_h: float, offset_h: float | None, label: str, utc:
 
 def _tick_step(span_h: float) -> float:
     """Clock tick spacing [h] for a span of ``span_h`` hours (5-10 ticks)."""
-    return next((s for lim, s in ((0.1, 1 / 60), (0.2, 1 / 30), (0.4, 1 / 12), (1.0, 0.25), (3.0, 0.5), (8.0, 1.0), (16.0, 2.0), (30.0, 3.0))
-                 if span_h <= lim), 6.0)
+    return next(
+        (
+            s
+            for lim, s in (
+                (0.1, 1 / 60),
+                (0.2, 1 / 30),
+                (0.4, 1 / 12),
+                (1.0, 0.25),
+                (3.0, 0.5),
+                (8.0, 1.0),
+                (16.0, 2.0),
+                (30.0, 3.0),
+            )
+            if span_h <= lim
+        ),
+        6.0,
+    )
 
 
 class SunTimes(NamedTuple):
@@ -205,8 +232,9 @@ def _nights(t0: float, t1: float, sun: SunTimes) -> list[tuple[float, float]]:
     return [(a, b) for a, b in out if b > a]
 
 
-def _sun_marks(ax: Any, f: Flight, clock: _Clock, sun: SunTimes, *, text: bool = True, shade: bool = True,
-               color: str = "goldenrod") -> None:
+def _sun_marks(
+    ax: Any, f: Flight, clock: _Clock, sun: SunTimes, *, text: bool = True, shade: bool = True, color: str = "goldenrod"
+) -> None:
     """Shade the night and mark sunrise and sunset (with their local clock time) on ``ax``."""
     if shade:
         for a, b in _nights(float(f.t[0]), float(f.t[-1]), sun):
@@ -214,8 +242,17 @@ def _sun_marks(ax: Any, f: Flight, clock: _Clock, sun: SunTimes, *, text: bool =
     for tc, name in [(r, "sunrise") for r in sun.rises] + [(x, "sunset") for x in sun.sets]:
         ax.axvline(clock.x(tc), color=color, lw=1.0, ls="-.", zorder=1)
         if text:
-            ax.annotate(f"{name} {_clock_text(tc, clock.offset_h)}", (clock.x(tc), 0.0), xycoords=("data", "axes fraction"),
-                        rotation=90, xytext=(3, 4), textcoords="offset points", va="bottom", fontsize=7, color="darkgoldenrod")
+            ax.annotate(
+                f"{name} {_clock_text(tc, clock.offset_h)}",
+                (clock.x(tc), 0.0),
+                xycoords=("data", "axes fraction"),
+                rotation=90,
+                xytext=(3, 4),
+                textcoords="offset points",
+                va="bottom",
+                fontsize=7,
+                color="darkgoldenrod",
+            )
 
 
 def _first(mask: np.ndarray) -> int | None:
@@ -226,12 +263,10 @@ def _first(mask: np.ndarray) -> int | None:
 def _station(ax: Any, flight: Flight) -> None:
     a = np.linspace(0.0, 2.0 * math.pi, 200)
     v = flight.vehicle
-    for r, style, name in ((v.station_radius, "-", "station radius"),
-                           (v.station_radius_hard, ":", "hard radius")):
+    for r, style, name in ((v.station_radius, "-", "station radius"), (v.station_radius_hard, ":", "hard radius")):
         if not math.isfinite(r):  # an imported autopilot log: no station
             continue
-        ax.plot(r * np.sin(a) / 1e3, r * np.cos(a) / 1e3, style, color="0.45", lw=1.0,
-                label=f"{name} {r / 1e3:g} km")
+        ax.plot(r * np.sin(a) / 1e3, r * np.cos(a) / 1e3, style, color="0.45", lw=1.0, label=f"{name} {r / 1e3:g} km")
 
 
 def _orbit_window(flight: Flight, orbit_h: float) -> tuple[int, int, str]:
@@ -256,12 +291,16 @@ def orbit_window_text(flight: Flight, orbit_h: float) -> str:
     local and UTC clock time of its start, hours after the recording's start, its length."""
     i0, i1, note = _orbit_window(flight, orbit_h)
     t0, off = float(flight.t[i0]), float(flight.vehicle.utc_offset_h)
-    return (f"from {_clock_text(t0, off)} local ({_clock_text(t0)} UTC), {(t0 - flight.t[0]) / 3600.0:.2f} h after the start, "
-            f"{(flight.t[i1 - 1] - t0) / 60.0:.1f} min{note}")
+    return (
+        f"from {_clock_text(t0, off)} local ({_clock_text(t0)} UTC), {(t0 - flight.t[0]) / 3600.0:.2f} h after the "
+        f"start, {(flight.t[i1 - 1] - t0) / 60.0:.1f} min{note}"
+    )
 
 
 # ---------------------------------------------------------------------------------------- figures
-def _fig_energy(flights: Sequence[Flight], suns: Sequence[SunTimes], out: pathlib.Path, written: list[pathlib.Path]) -> None:
+def _fig_energy(
+    flights: Sequence[Flight], suns: Sequence[SunTimes], out: pathlib.Path, written: list[pathlib.Path]
+) -> None:
     fig = _figure(9.0, 5.0)
     ax = fig.add_subplot()
     colors = [f"C{i % 10}" for i in range(len(flights))]
@@ -269,16 +308,22 @@ def _fig_energy(flights: Sequence[Flight], suns: Sequence[SunTimes], out: pathli
     for f, c, clock, sun in zip(flights, colors, clocks, suns):
         x = clock.x(f.t)
         ax.plot(x, f.states["E"] / 1e6, "-", color=c, lw=1.6, label=f"{f.label}: battery")
-        ax.plot(x, f.total_energy / 1e6, "--", color=c, lw=1.6,
-                label=f"{f.label}: total (battery + potential)")
+        ax.plot(x, f.total_energy / 1e6, "--", color=c, lw=1.6, label=f"{f.label}: total (battery + potential)")
         one = len(flights) == 1
         _sun_marks(ax, f, clock, sun, text=one, shade=one, color="goldenrod" if one else c)
     top = max(float(np.nanmax(f.total_energy)) for f in flights)
     caps = {round(f.vehicle.capacity / 1e6, 3) for f in flights if top > 0.6 * f.vehicle.capacity}
     for cap in sorted(caps):
         ax.axhline(cap, color="0.5", lw=0.8, ls=":")
-        ax.annotate("battery capacity", (0.0, cap), xycoords=("axes fraction", "data"),
-                    xytext=(4, 3), textcoords="offset points", fontsize=8, color="0.4")
+        ax.annotate(
+            "battery capacity",
+            (0.0, cap),
+            xycoords=("axes fraction", "data"),
+            xytext=(4, 3),
+            textcoords="offset points",
+            fontsize=8,
+            color="0.4",
+        )
     offsets = {c.offset_h for c in clocks}
     dates = {c.label for c in clocks}
     span = max(float(c.x(f.t[-1]) - c.x(f.t[0])) for c, f in zip(clocks, flights))
@@ -286,7 +331,8 @@ def _fig_energy(flights: Sequence[Flight], suns: Sequence[SunTimes], out: pathli
         label = clocks[0].label
     else:  # several dates (or sites): the local time of day of each, overlaid
         label = "local standard time of day at each recording's site and date" + (
-            f" ({_zone(next(iter(offsets)))})" if len(offsets) == 1 else "")
+            f" ({_zone(next(iter(offsets)))})" if len(offsets) == 1 else ""
+        )
     _clock_axes(ax, span, next(iter(offsets)) if len(offsets) == 1 else None, label)
     if len(flights) > 1:
         ax.plot([], [], color="0.4", lw=1.0, ls="-.", label="sunrise / sunset (recording's colour)")
@@ -305,10 +351,8 @@ def _fig_power(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, written: 
     clock = _Clock(f)
     x = clock.x(f.t)
     ax.plot(x, s["p_solar"] / 1e3, color="C1", lw=1.2, label="solar power in")
-    ax.plot(x, s["p_required"] / 1e3, color="C3", lw=1.2,
-            label="power required out (propulsion + payload)")
-    ax.plot(x, s["p_battery"] / 1e3, color="C0", lw=0.8, alpha=0.7,
-            label="battery power (+ charging)")
+    ax.plot(x, s["p_required"] / 1e3, color="C3", lw=1.2, label="power required out (propulsion + payload)")
+    ax.plot(x, s["p_battery"] / 1e3, color="C0", lw=0.8, alpha=0.7, label="battery power (+ charging)")
     _clock_axes(ax, float(x[-1] - x[0]), clock.offset_h, clock.label)
     ax.set_ylabel("power [kW]")
     ax.grid(alpha=0.3)
@@ -335,12 +379,21 @@ def _fig_power(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, written: 
         left = xm - last < 0.03 * span  # next to the previous mark: its label on the other side
         last = xm
         ax.axvline(xm, color=color, lw=0.8, ls="--")
-        ax.annotate(text, (xm, 1.0), xycoords=("data", "axes fraction"), rotation=90, xytext=(-3 if left else 3, -4),
-                    textcoords="offset points", va="top", ha="right" if left else "left", fontsize=8, color=color)
+        ax.annotate(
+            text,
+            (xm, 1.0),
+            xycoords=("data", "axes fraction"),
+            rotation=90,
+            xytext=(-3 if left else 3, -4),
+            textcoords="offset points",
+            va="top",
+            ha="right" if left else "left",
+            fontsize=8,
+            color=color,
+        )
     lines = ax.get_legend_handles_labels()
     lines2 = ax2.get_legend_handles_labels()
-    fig.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="outside lower center",
-               ncols=4)
+    fig.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="outside lower center", ncols=4)
     ax.set_title(f"Power in and out, and altitude: {f.label} (cf. Fig. 14; night shaded)")
     _save(fig, out / f"power_{slug}.png", written)
 
@@ -350,10 +403,15 @@ _MODE_COLORS: Final = {"GUIDED": "tab:green", "LOITER": "tab:red", "AUTO": "tab:
 _SEVERITY_COLORS: Final = {"info": "tab:blue", "warning": "tab:orange", "error": "tab:red"}
 #: Summary counters of the link's and the plans' health, as the timeline and summary.md show them.
 LINK_COUNTERS: Final = (
-    ("plans_flown", "plans flown", "d"), ("n_rejected", "plans refused", "d"), ("failsafe_s", "time in LOITER [s]", ".0f"),
-    ("stalls", "lockstep stalls", "d"), ("rx_dropped_foreign", "frames from others dropped", "d"),
-    ("rx_bad_signature", "bad signatures", "d"), ("states_rejected", "states rejected", "d"),
-    ("state_jumps", "state jumps", "d"), ("rebinds", "re-binds", "d"),
+    ("plans_flown", "plans flown", "d"),
+    ("n_rejected", "plans refused", "d"),
+    ("failsafe_s", "time in LOITER [s]", ".0f"),
+    ("stalls", "lockstep stalls", "d"),
+    ("rx_dropped_foreign", "frames from others dropped", "d"),
+    ("rx_bad_signature", "bad signatures", "d"),
+    ("states_rejected", "states rejected", "d"),
+    ("state_jumps", "state jumps", "d"),
+    ("rebinds", "re-binds", "d"),
 )
 
 
@@ -400,25 +458,38 @@ def _fig_timeline(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, writte
             xe = x[i1] if i1 < x.size else x[-1] + dt_end
             ax_mode.broken_barh([(x[i0], max(xe - x[i0], dt_end))], (0.1, 0.8), color="0.35", lw=0)
     for mode in dict.fromkeys(str(m) for m in s["mode"]):
-        ax_mode.plot([], [], lw=6, color=_MODE_COLORS.get(mode, "0.6"),
-                     label={"LOITER": "LOITER (failsafe orbit)", "": "(no mode)"}.get(mode, mode))
+        ax_mode.plot(
+            [],
+            [],
+            lw=6,
+            color=_MODE_COLORS.get(mode, "0.6"),
+            label={"LOITER": "LOITER (failsafe orbit)", "": "(no mode)"}.get(mode, mode),
+        )
     if s["holding"].any():
         ax_mode.plot([], [], lw=6, color="0.35", label="holding for a plan (lockstep)")
     ax_mode.set_ylim(0.0, 2.0)
     ax_mode.set_yticks([0.5, 1.5], ["holding", "mode"], fontsize=8)
     ax_mode.legend(fontsize=7, loc="upper left", ncols=4, bbox_to_anchor=(0.0, -0.05))
     # events by kind, coloured by severity; solves that needed the failure policy
-    kinds = sorted({e.kind for _, e in f.events} | ({"solver policy"} if any(r.policy != "warm" for _, r in f.solves) else set()))
+    kinds = sorted(
+        {e.kind for _, e in f.events} | ({"solver policy"} if any(r.policy != "warm" for _, r in f.solves) else set())
+    )
     row = {k: i for i, k in enumerate(kinds)}
     for sev, color in _SEVERITY_COLORS.items():
         pts = [(clock.x(t), row[e.kind]) for t, e in f.events if e.severity == sev]
         if pts:
             xs, ys = zip(*pts)
             ax_ev.scatter(xs, ys, s=22, marker="|" if sev == "info" else "o", color=color, label=sev, zorder=3)
-    bad = [(clock.x(t), row["solver policy"]) for t, r in f.solves if r.policy != "warm"] if "solver policy" in row else []
+    bad = (
+        [(clock.x(t), row["solver policy"]) for t, r in f.solves if r.policy != "warm"]
+        if "solver policy" in row
+        else []
+    )
     if bad:
         xs, ys = zip(*bad)
-        ax_ev.scatter(xs, ys, s=22, marker="x", color="tab:orange", label="solve not warm (cold retry, tail, orbit)", zorder=3)
+        ax_ev.scatter(
+            xs, ys, s=22, marker="x", color="tab:orange", label="solve not warm (cold retry, tail, orbit)", zorder=3
+        )
     ax_ev.set_yticks(range(len(kinds)), kinds, fontsize=7)
     ax_ev.set_ylim(-0.7, max(len(kinds), 1) - 0.3)
     ax_ev.grid(alpha=0.3, axis="x")
@@ -426,7 +497,9 @@ def _fig_timeline(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, writte
     if kinds:
         ax_ev.legend(fontsize=7, loc="upper left", ncols=4, bbox_to_anchor=(0.0, -0.05))
     else:
-        ax_ev.text(0.5, 0.5, "no events recorded", transform=ax_ev.transAxes, ha="center", va="center", fontsize=8, color="0.4")
+        ax_ev.text(
+            0.5, 0.5, "no events recorded", transform=ax_ev.transAxes, ha="center", va="center", fontsize=8, color="0.4"
+        )
     # link health: states received per minute of vehicle time
     minute = np.floor((f.t - f.t[0]) / 60.0).astype(int)
     counts = np.bincount(minute)
@@ -451,10 +524,15 @@ def _fig_timeline(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, writte
             lines.append(f"{name:<27}{format(v, fmt) if isinstance(v, (int, float)) else '—':>7}")
     else:
         lines.append("no /summary in the recording" + (" (truncated)" if f.truncated else ""))
-    lines += ["", f"{'telemetry gaps > 5 s':<27}{telemetry_gaps(f):>7}",
-              f"{'lowest state of charge':<27}{100.0 * float(np.nanmin(f.soc)):>6.1f}%",
-              f"{'final state of charge':<27}{100.0 * float(f.soc[-1]):>6.1f}%"]
-    ax_txt.text(0.0, 1.0, "\n".join(lines), va="top", ha="left", family="monospace", fontsize=7.5, transform=ax_txt.transAxes)
+    lines += [
+        "",
+        f"{'telemetry gaps > 5 s':<27}{telemetry_gaps(f):>7}",
+        f"{'lowest state of charge':<27}{100.0 * float(np.nanmin(f.soc)):>6.1f}%",
+        f"{'final state of charge':<27}{100.0 * float(f.soc[-1]):>6.1f}%",
+    ]
+    ax_txt.text(
+        0.0, 1.0, "\n".join(lines), va="top", ha="left", family="monospace", fontsize=7.5, transform=ax_txt.transAxes
+    )
     fig.suptitle(f"Timeline: {f.label} (night shaded)")
     _save(fig, out / f"timeline_{slug}.png", written)
 
@@ -475,13 +553,16 @@ def _sun_pointer(ax: Any, sun: np.ndarray | None, length_km: float, *, at: tuple
     if horiz < 1e-9:
         return
     elev = math.degrees(math.atan2(u, horiz))
-    ax.annotate("", xy=(at[0] + length_km * e / horiz, at[1] + length_km * n / horiz), xytext=at,
-                arrowprops={"arrowstyle": "-|>", "color": "goldenrod", "lw": 2.5})
+    ax.annotate(
+        "",
+        xy=(at[0] + length_km * e / horiz, at[1] + length_km * n / horiz),
+        xytext=at,
+        arrowprops={"arrowstyle": "-|>", "color": "goldenrod", "lw": 2.5},
+    )
     ax.plot([], [], color="goldenrod", lw=2.5, label=f"toward the sun (elevation {elev:.0f} deg)")
 
 
-def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
-              written: list[pathlib.Path]) -> None:
+def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path, written: list[pathlib.Path]) -> None:
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3d projection)
 
     s = f.states
@@ -509,13 +590,18 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     ax.legend(fontsize=7, loc="lower left")
     from matplotlib.ticker import FuncFormatter, MultipleLocator
 
-    fig.colorbar(sc, ax=ax, label=f"local time ({_zone(clock.offset_h)})", shrink=0.8,
-                 ticks=MultipleLocator(_tick_step(float(x_clock[-1] - x_clock[0]))), format=FuncFormatter(lambda v, _: _hhmm(v)))
+    fig.colorbar(
+        sc,
+        ax=ax,
+        label=f"local time ({_zone(clock.offset_h)})",
+        shrink=0.8,
+        ticks=MultipleLocator(_tick_step(float(x_clock[-1] - x_clock[0]))),
+        format=FuncFormatter(lambda v, _: _hhmm(v)),
+    )
 
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
     keep = np.unique(np.linspace(0, f.n_states - 1, min(f.n_states, 20000)).astype(int))
-    ax3.scatter(east[keep], north[keep], h[keep], c=x_clock[keep], s=0.6, cmap="viridis",
-                rasterized=True)
+    ax3.scatter(east[keep], north[keep], h[keep], c=x_clock[keep], s=0.6, cmap="viridis", rasterized=True)
     a = np.linspace(0, 2 * math.pi, 100)
     r = f.vehicle.station_radius / 1e3 if math.isfinite(f.vehicle.station_radius) else r_km
     for z in (f.vehicle.h_min / 1e3,):
@@ -525,10 +611,8 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
         z_top = float(np.nanmax(h))
         span = max(z_top - float(np.nanmin(h)), 0.5)
         tip = (sun[0] * r, sun[1] * r, z_top + 0.5 * span * max(sun[2], 0.0) + 0.1 * span)
-        ax3.plot([0.0, tip[0]], [0.0, tip[1]], [z_top + 0.1 * span, tip[2]], color="goldenrod",
-                 lw=2.5, zorder=10)
-        ax3.scatter([tip[0]], [tip[1]], [tip[2]], marker="*", s=160, color="goldenrod",
-                    zorder=11)
+        ax3.plot([0.0, tip[0]], [0.0, tip[1]], [z_top + 0.1 * span, tip[2]], color="goldenrod", lw=2.5, zorder=10)
+        ax3.scatter([tip[0]], [tip[1]], [tip[2]], marker="*", s=160, color="goldenrod", zorder=11)
     ax3.set_xlabel("east [km]")
     ax3.set_ylabel("north [km]")
     ax3.set_zlabel("altitude [km]")
@@ -536,16 +620,23 @@ def _fig_path(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     wind = recorded_wind(f)
     drift = _wind_row(f)
     if wind != "calm":
-        ax.plot([0.0, float(np.nanmean(east))], [0.0, float(np.nanmean(north))], "-", color="tab:red", lw=1.5,
-                label=f"drift {drift['drift_m']:.0f} m")
+        ax.plot(
+            [0.0, float(np.nanmean(east))],
+            [0.0, float(np.nanmean(north))],
+            "-",
+            color="tab:red",
+            lw=1.5,
+            label=f"drift {drift['drift_m']:.0f} m",
+        )
         ax.legend(fontsize=7, loc="lower left")
-    fig.suptitle(f"Flight path: {f.label} (cf. Figs. 9-10; sun at {_clock_text(t_sun, clock.offset_h)} local, "
-                 f"{_clock_text(t_sun)} UTC)" + (f"; wind {wind}" if wind != "calm" else ""))
+    fig.suptitle(
+        f"Flight path: {f.label} (cf. Figs. 9-10; sun at {_clock_text(t_sun, clock.offset_h)} local, "
+        f"{_clock_text(t_sun)} UTC)" + (f"; wind {wind}" if wind != "calm" else "")
+    )
     _save(fig, out / f"path_{slug}.png", written)
 
 
-def _fig_orbit(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
-               written: list[pathlib.Path]) -> None:
+def _fig_orbit(f: Flight, slug: str, orbit_h: float, out: pathlib.Path, written: list[pathlib.Path]) -> None:
     s = f.states
     i0, i1, _ = _orbit_window(f, orbit_h)
     sl = slice(i0, i1)
@@ -562,12 +653,19 @@ def _fig_orbit(f: Flight, slug: str, orbit_h: float, out: pathlib.Path,
     ax.plot(east, north, color="0.6", lw=0.5, zorder=0)
     ax.plot(east[0], north[0], "k^", ms=7, label="start of the window")
     if east.size > 1:
-        ax.annotate("", xy=(east[min(5, east.size - 1)], north[min(5, east.size - 1)]),
-                    xytext=(east[0], north[0]),
-                    arrowprops={"arrowstyle": "->", "color": "k"})
+        ax.annotate(
+            "",
+            xy=(east[min(5, east.size - 1)], north[min(5, east.size - 1)]),
+            xytext=(east[0], north[0]),
+            arrowprops={"arrowstyle": "->", "color": "k"},
+        )
     r_km = _extent_km(f)
-    _sun_pointer(ax, sun_arr[0] if sun_arr is not None else None, 0.6 * r_km,
-                 at=(float(np.nanmean(east)), float(np.nanmean(north))))
+    _sun_pointer(
+        ax,
+        sun_arr[0] if sun_arr is not None else None,
+        0.6 * r_km,
+        at=(float(np.nanmean(east)), float(np.nanmean(north))),
+    )
     ax.set_aspect("equal")
     lim = 1.08 * r_km
     ax.set_xlim(-lim, lim)
@@ -634,48 +732,50 @@ def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
     """The Table-12 numbers and solver statistics of each flight (energies in MJ and kWh,
     times in s wall; the battery capacity and the final and lowest state of charge from the
     recorded aircraft; the start as ``YYYY-MM-DD HH:MM`` UTC and local; the link's counters of
-    :data:`LINK_COUNTERS` from the recording's ``/summary``, None without one). ``improvement_kWh`` is the final total energy minus that of the first
-    ``orbit`` flight of the same season (None if there is none, or for the orbit itself)."""
+    :data:`LINK_COUNTERS` from the recording's ``/summary``, None without one). ``improvement_kWh`` is the final total
+    energy minus that of the first ``orbit`` flight of the same season (None if there is none, or for the orbit
+    itself)."""
     rows = []
     for f in flights:
         te = f.total_energy
         solve_s = np.array([r.solve_s for _, r in f.solves], dtype=float)
         iters = np.array([r.iterations for _, r in f.solves], dtype=float)
-        rows.append({
-            "label": f.label,
-            "file": f.path.name,
-            "planner": f.planner or "?",
-            "season": f.season or "?",
-            "hours": float((f.t[-1] - f.t[0]) / 3600.0),
-            "TE_max_MJ": float(np.nanmax(te) / 1e6),
-            "E_end_MJ": float(f.states["E"][-1] / 1e6),
-            "capacity_MJ": float(f.vehicle.capacity / 1e6),
-            "soc_end": float(f.soc[-1]),
-            "soc_min": float(np.nanmin(f.soc)),
-            "t_start_utc": _clock_text(float(f.t[0]), 0.0, date=True),
-            "t_start_local": _clock_text(float(f.t[0]), f.vehicle.utc_offset_h, date=True),
-            "utc_offset_h": float(f.vehicle.utc_offset_h),
-            "telemetry_gaps": telemetry_gaps(f),
-            **{key: (f.summary or {}).get(key) for key, _, _ in LINK_COUNTERS},
-            "TE_end_MJ": float(te[-1] / 1e6),
-            "max_radius_m": float(np.nanmax(f.radius)),
-            "n_solves": len(f.solves),
-            "n_failed": int(sum(not r.success for _, r in f.solves)),
-            "solve_s_mean": float(solve_s.mean()) if solve_s.size else None,
-            "solve_s_p95": float(np.percentile(solve_s, 95)) if solve_s.size else None,
-            "solve_s_max": float(solve_s.max()) if solve_s.size else None,
-            "iterations_mean": float(iters.mean()) if iters.size else None,
-            "iterations_max": int(iters.max()) if iters.size else None,
-            "truncated": f.truncated,
-            "improvement_kWh": None,
-            **_coverage_row(f),
-            **_wind_row(f),
-        })
+        rows.append(
+            {
+                "label": f.label,
+                "file": f.path.name,
+                "planner": f.planner or "?",
+                "season": f.season or "?",
+                "hours": float((f.t[-1] - f.t[0]) / 3600.0),
+                "TE_max_MJ": float(np.nanmax(te) / 1e6),
+                "E_end_MJ": float(f.states["E"][-1] / 1e6),
+                "capacity_MJ": float(f.vehicle.capacity / 1e6),
+                "soc_end": float(f.soc[-1]),
+                "soc_min": float(np.nanmin(f.soc)),
+                "t_start_utc": _clock_text(float(f.t[0]), 0.0, date=True),
+                "t_start_local": _clock_text(float(f.t[0]), f.vehicle.utc_offset_h, date=True),
+                "utc_offset_h": float(f.vehicle.utc_offset_h),
+                "telemetry_gaps": telemetry_gaps(f),
+                **{key: (f.summary or {}).get(key) for key, _, _ in LINK_COUNTERS},
+                "TE_end_MJ": float(te[-1] / 1e6),
+                "max_radius_m": float(np.nanmax(f.radius)),
+                "n_solves": len(f.solves),
+                "n_failed": int(sum(not r.success for _, r in f.solves)),
+                "solve_s_mean": float(solve_s.mean()) if solve_s.size else None,
+                "solve_s_p95": float(np.percentile(solve_s, 95)) if solve_s.size else None,
+                "solve_s_max": float(solve_s.max()) if solve_s.size else None,
+                "iterations_mean": float(iters.mean()) if iters.size else None,
+                "iterations_max": int(iters.max()) if iters.size else None,
+                "truncated": f.truncated,
+                "improvement_kWh": None,
+                **_coverage_row(f),
+                **_wind_row(f),
+            }
+        )
     for row in rows:
         if row["planner"] == "orbit":
             continue
-        ref = next((r for r in rows if r["planner"] == "orbit" and r["season"] == row["season"]),
-                   None)
+        ref = next((r for r in rows if r["planner"] == "orbit" and r["season"] == row["season"]), None)
         if ref is not None:
             row["improvement_kWh"] = (row["TE_end_MJ"] - ref["TE_end_MJ"]) / _MJ_PER_KWH
     return rows
@@ -700,8 +800,13 @@ def _wind_row(f: Flight) -> dict[str, Any]:
     summ = f.summary or {}
     x, y = float(np.nanmean(f.states["x"])), float(np.nanmean(f.states["y"]))
     drift = math.hypot(x, y)
-    return {"wind": recorded_wind(f), "station_held": summ.get("station_held"), "t_station_lost_utc": summ.get("t_station_lost_utc"),
-            "drift_m": drift, "drift_to_deg": (math.degrees(math.atan2(y, x)) % 360.0) if drift >= 1.0 else None}
+    return {
+        "wind": recorded_wind(f),
+        "station_held": summ.get("station_held"),
+        "t_station_lost_utc": summ.get("t_station_lost_utc"),
+        "drift_m": drift,
+        "drift_to_deg": (math.degrees(math.atan2(y, x)) % 360.0) if drift >= 1.0 else None,
+    }
 
 
 def _coverage_row(f: Flight) -> dict[str, Any]:
@@ -713,30 +818,42 @@ def _coverage_row(f: Flight) -> dict[str, Any]:
     if cov is None:
         return {"coverage_kms": None, "coverage_mean_m": None, "objective": objective}
     span = float(cov.t[-1] - cov.t[0])
-    return {"coverage_kms": float(cov.C_kms[-1]), "coverage_mean_m": float(cov.C_kms[-1] * 1e3 / span) if span > 0 else None,
-            "objective": objective}
+    return {
+        "coverage_kms": float(cov.C_kms[-1]),
+        "coverage_mean_m": float(cov.C_kms[-1] * 1e3 / span) if span > 0 else None,
+        "objective": objective,
+    }
 
 
 def _n(v: float | None, fmt: str = ".2f") -> str:
     return "—" if v is None or not math.isfinite(v) else format(v, fmt)
 
 
-def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures: Sequence[pathlib.Path],
-                   out: pathlib.Path, orbit_h: float) -> pathlib.Path:
+def _write_summary(
+    flights: Sequence[Flight],
+    suns: Sequence[SunTimes],
+    figures: Sequence[pathlib.Path],
+    out: pathlib.Path,
+    orbit_h: float,
+) -> pathlib.Path:
     rows = summary_rows(flights)
     k = _MJ_PER_KWH
     lines = [
         "# Flight report",
         "",
-        ("Total energy = battery + m g (h - h_min). Improvement: final total energy minus that of "
-        "the orbit recording of the same season (as in the paper's Table 12). Clock times are "
-        "local standard time at the recording's site (UTC + its offset) and UTC, as on the figures."),
+        (
+            "Total energy = battery + m g (h - h_min). Improvement: final total energy minus that of "
+            "the orbit recording of the same season (as in the paper's Table 12). Clock times are "
+            "local standard time at the recording's site (UTC + its offset) and UTC, as on the figures."
+        ),
         "",
         "## Energy (cf. Table 12)",
         "",
-        ("| recording | planner | season | duration [h] | max total energy [MJ] | [kWh] "
-        "| final battery [MJ] | [kWh] | final total energy [MJ] | [kWh] | improvement [kWh] "
-        "| max distance [m] | battery capacity [MJ] | final SOC [%] | lowest SOC [%] |"),
+        (
+            "| recording | planner | season | duration [h] | max total energy [MJ] | [kWh] "
+            "| final battery [MJ] | [kWh] | final total energy [MJ] | [kWh] | improvement [kWh] "
+            "| max distance [m] | battery capacity [MJ] | final SOC [%] | lowest SOC [%] |"
+        ),
         "|---|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
@@ -753,15 +870,18 @@ def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures:
         "",
         "## Clock time",
         "",
-        "| recording | zone | start (local) | start (UTC) | end (local) | sunrise (local) | sunset (local) | detailed orbit |",
+        "| recording | zone | start (local) | start (UTC) | end (local) | sunrise (local) | sunset "
+        "(local) | detailed orbit |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for f, r, sun in zip(flights, rows, suns):
         off, clock = r["utc_offset_h"], _Clock(f)  # "+1d": the day after the start's local date, as on the figures
         rises = ", ".join(_hhmm(clock.x(t)) for t in sun.rises) or "—"
         sets = ", ".join(_hhmm(clock.x(t)) for t in sun.sets) or "—"
-        lines.append(f"| `{r['file']}` | {_zone(off)} | {r['t_start_local']} | {r['t_start_utc']} "
-                     f"| {_clock_text(float(f.t[-1]), off, date=True)} | {rises} | {sets} | {orbit_window_text(f, orbit_h)} |")
+        lines.append(
+            f"| `{r['file']}` | {_zone(off)} | {r['t_start_local']} | {r['t_start_utc']} "
+            f"| {_clock_text(float(f.t[-1]), off, date=True)} | {rises} | {sets} | {orbit_window_text(f, orbit_h)} |"
+        )
     lines += [
         "",
         "## Link and plan health",
@@ -778,58 +898,74 @@ def _write_summary(flights: Sequence[Flight], suns: Sequence[SunTimes], figures:
         "",
         "## Solver",
         "",
-        ("| recording | solves | failed | solve time mean [s] | p95 [s] | max [s] "
-        "| iterations mean | max |"),
+        ("| recording | solves | failed | solve time mean [s] | p95 [s] | max [s] | iterations mean | max |"),
         "|---|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
         lines.append(
             f"| `{r['file']}` | {r['n_solves']} | {r['n_failed']} | {_n(r['solve_s_mean'], '.3f')} "
             f"| {_n(r['solve_s_p95'], '.3f')} | {_n(r['solve_s_max'], '.3f')} "
-            f"| {_n(r['iterations_mean'], '.1f')} | {_n(r['iterations_max'], 'd') if r['iterations_max'] is not None else '—'} |"
+            f"| {_n(r['iterations_mean'], '.1f')} | "
+            f"{_n(r['iterations_max'], 'd') if r['iterations_max'] is not None else '—'} |"
         )
     if any(r["wind"] != "calm" or r["station_held"] is False for r in rows):
         lines += [
             "",
             "## Wind and drift",
             "",
-            ("The wind each recording was flown in (its `/config`), whether the station was held (its `/summary`), "
-             "and the drift: how far the mean position of the flight is from the station centre, and toward which bearing."),
+            (
+                "The wind each recording was flown in (its `/config`), whether the station was held (its `/summary`), "
+                "and the drift: how far the mean position of the flight is from the station centre, and "
+                "toward which bearing."
+            ),
             "",
             "| recording | wind | station held | lost from (UTC) | max distance [m] | drift [m] | drift toward [deg] |",
             "|---|---|---|---|--:|--:|--:|",
         ]
         for r in rows:
             held = "—" if r["station_held"] is None else ("yes" if r["station_held"] else "**no**")
-            lines.append(f"| `{r['file']}` | {r['wind']} | {held} | {r['t_station_lost_utc'] or '—'} | {r['max_radius_m']:.0f} "
-                         f"| {r['drift_m']:.0f} | {_n(r['drift_to_deg'], '.0f')} |")
+            lines.append(
+                f"| `{r['file']}` | {r['wind']} | {held} | {r['t_station_lost_utc'] or '—'} | {r['max_radius_m']:.0f} "
+                f"| {r['drift_m']:.0f} | {_n(r['drift_to_deg'], '.0f')} |"
+            )
     covered = [r for r in rows if r["coverage_kms"] is not None]
     if covered:
         lines += [
             "",
             "## Coverage (Hosseini & Mesbahi eq. 13)",
             "",
-            "From each recording's `/mission/coverage`: the sensor's exact coverage range c(h) of eq. (1) integrated over the flight.",
+            "From each recording's `/mission/coverage`: the sensor's exact coverage range c(h) of eq. (1) "
+            "integrated over the flight.",
             "",
             "| recording | objective | coverage [km*s] | mean range [m] |",
             "|---|---|--:|--:|",
         ]
         for r in covered:
-            lines.append(f"| `{r['file']}` | {r['objective'] or '—'} | {r['coverage_kms']:.1f} | {_n(r['coverage_mean_m'], '.1f')} |")
+            lines.append(
+                f"| `{r['file']}` | {r['objective'] or '—'} | {r['coverage_kms']:.1f} | "
+                f"{_n(r['coverage_mean_m'], '.1f')} |"
+            )
     lines += ["", "## Figures", ""]
     lines += [f"![{p.stem}]({p.name})" for p in figures]
-    lines += ["", (f"Detailed orbit: {ORBIT_WINDOW_S / 60:.0f} min from {orbit_h:g} h after the start of each recording, "
-              "or its last 8 min when it ends before (column *detailed orbit* above, as in each orbit figure's title)."), ""]
+    lines += [
+        "",
+        (
+            f"Detailed orbit: {ORBIT_WINDOW_S / 60:.0f} min from {orbit_h:g} h after the start of each recording, "
+            "or its last 8 min when it ends before (column *detailed orbit* above, as in each orbit figure's title)."
+        ),
+        "",
+    ]
     for f in flights:
         if f.truncated:
-            lines.append(f"* `{f.path.name}` is truncated ({f.stop_reason}); shown up to where "
-                         "it ends.")
+            lines.append(f"* `{f.path.name}` is truncated ({f.stop_reason}); shown up to where it ends.")
         if f.skipped:
             lines.append(f"* `{f.path.name}`: {f.skipped} payloads could not be decoded.")
-        lines.append(f"* `{f.path.name}`: vehicle data from {f.vehicle.source} (battery "
-                     f"{f.vehicle.capacity / 1e6:.2f} MJ, mass {f.vehicle.mass:.1f} kg, h_min "
-                     f"{f.vehicle.h_min:.0f} m; site {f.vehicle.latitude_deg:.4f}, {f.vehicle.longitude_deg:.4f}, "
-                     f"{_zone(f.vehicle.utc_offset_h)}).")
+        lines.append(
+            f"* `{f.path.name}`: vehicle data from {f.vehicle.source} (battery "
+            f"{f.vehicle.capacity / 1e6:.2f} MJ, mass {f.vehicle.mass:.1f} kg, h_min "
+            f"{f.vehicle.h_min:.0f} m; site {f.vehicle.latitude_deg:.4f}, {f.vehicle.longitude_deg:.4f}, "
+            f"{_zone(f.vehicle.utc_offset_h)})."
+        )
     path = out / "summary.md"
     try:
         path.write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -905,12 +1041,19 @@ def add_cli(
 ) -> None:
     """Register ``report LOG.mcap [LOG.mcap ...] --out DIR [--orbit-at HOURS]``; the handler
     raises :class:`ReportError` on bad input."""
-    sp = add("report", _cmd_report,
-             "PNG figures like the paper's and a Table-12 summary of one or more recordings")
-    sp.add_argument("logs", type=pathlib.Path, nargs="+", metavar="LOG.mcap",
-                    help="recordings (several seasons and planners on one energy plot)")
-    sp.add_argument("--out", type=pathlib.Path, required=True, metavar="DIR",
-                    help="output directory")
-    sp.add_argument("--orbit-at", type=float, default=None, metavar="HOURS",
-                    help=f"start of the detailed orbit after the start [h] (default "
-                         f"{DEFAULT_ORBIT_H:g})")
+    sp = add("report", _cmd_report, "PNG figures like the paper's and a Table-12 summary of one or more recordings")
+    sp.add_argument(
+        "logs",
+        type=pathlib.Path,
+        nargs="+",
+        metavar="LOG.mcap",
+        help="recordings (several seasons and planners on one energy plot)",
+    )
+    sp.add_argument("--out", type=pathlib.Path, required=True, metavar="DIR", help="output directory")
+    sp.add_argument(
+        "--orbit-at",
+        type=float,
+        default=None,
+        metavar="HOURS",
+        help=f"start of the detailed orbit after the start [h] (default {DEFAULT_ORBIT_H:g})",
+    )

@@ -31,7 +31,9 @@ def _cmd_wind(args: argparse.Namespace) -> int:
         params = apply_overrides(params, parse_site(args.site))
     site = params.site
     day = parse_date(args.date) if args.date else dt.date(2026, 1, 1)
-    noon = dt.datetime(day.year, day.month, day.day, 12, tzinfo=dt.timezone.utc).timestamp() - site.utc_offset_h * 3600.0
+    noon = (
+        dt.datetime(day.year, day.month, day.day, 12, tzinfo=dt.timezone.utc).timestamp() - site.utc_offset_h * 3600.0
+    )
     alts, _, _, note = climatology_profile(site.latitude_deg, day.timetuple().tm_yday, args.percentile)
     field = args.wind or f"climatology:{args.percentile:g}"
     if args.wind is not None and not args.wind.strip().lower().startswith("climatology"):
@@ -39,14 +41,22 @@ def _cmd_wind(args: argparse.Namespace) -> int:
     wind = parse_wind(field, site=site, t_start=noon, t_end=noon)
     north, east = wind.at(alts, np.full(alts.shape, noon))
     speed, from_deg = speed_from(north, east)
-    out = {"site": [site.latitude_deg, site.longitude_deg], "date": day.isoformat(), "wind": wind.describe(),
-           "altitude_m": [float(a) for a in alts], "speed_mps": [round(float(s), 2) for s in speed],
-           "from_deg": [round(float(f), 1) for f in from_deg], "note": note or None}
+    out = {
+        "site": [site.latitude_deg, site.longitude_deg],
+        "date": day.isoformat(),
+        "wind": wind.describe(),
+        "altitude_m": [float(a) for a in alts],
+        "speed_mps": [round(float(s), 2) for s in speed],
+        "from_deg": [round(float(f), 1) for f in from_deg],
+        "note": note or None,
+    }
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"Wind {out['wind']} at {site.latitude_deg:g}, {site.longitude_deg:g} on {day.isoformat()} (local noon)"
-          + (f"; {note}" if note else ""))
+    print(
+        f"Wind {out['wind']} at {site.latitude_deg:g}, {site.longitude_deg:g} on {day.isoformat()} (local noon)"
+        + (f"; {note}" if note else "")
+    )
     for a, s, f in zip(out["altitude_m"], out["speed_mps"], out["from_deg"]):
         print(f"  {a:8.0f} m  {s:6.2f} m/s  from {f:5.1f} deg")
     return 0
@@ -55,10 +65,17 @@ def _cmd_wind(args: argparse.Namespace) -> int:
 def add_cli(add: Callable[[str, Callable[[argparse.Namespace], int], str], argparse.ArgumentParser]) -> None:
     """Register ``wind``; it raises ConfigError on bad input."""
     sp = add("wind", _cmd_wind, "The wind profile a run would fly at a site and date (the built-in climatology)")
-    sp.add_argument("--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)")
+    sp.add_argument(
+        "--site", default=None, metavar="LAT,LON[,UTC_OFFSET_H]", help="station site (default: the aircraft's)"
+    )
     sp.add_argument("--date", default=None, metavar="YYYY-MM-DD", help="the date (default 2026-01-01)")
-    sp.add_argument("--percentile", type=bounded(25.0, 99.0, "--percentile"), default=50.0, metavar="P",
-                    help="speed percentile of the climatology, 25-99 (default 50)")
+    sp.add_argument(
+        "--percentile",
+        type=bounded(25.0, 99.0, "--percentile"),
+        default=50.0,
+        metavar="P",
+        help="speed percentile of the climatology, 25-99 (default 50)",
+    )
     sp.add_argument("--wind", default=None, metavar="FIELD", help="another wind field: SPEED@FROM_DEG or FILE.csv")
     sp.add_argument("--aircraft", default="martin2018", help="aircraft preset or TOML (its site by default)")
     sp.add_argument("--json", action="store_true", help="print one JSON object")

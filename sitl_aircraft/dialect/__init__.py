@@ -8,7 +8,15 @@ repository; regenerate with ``python sitl_aircraft/dialect/generate.py``).  Use 
 
 from . import hale
 
-__all__ = ["hale", "DIALECT_NAME", "MSG_ID_PLAN_CHUNK", "MSG_ID_PLAN_ACK", "MSG_ID_STATE", "NODES_PER_CHUNK", "MAX_CHUNKS"]
+__all__ = [
+    "hale",
+    "DIALECT_NAME",
+    "MSG_ID_PLAN_CHUNK",
+    "MSG_ID_PLAN_ACK",
+    "MSG_ID_STATE",
+    "NODES_PER_CHUNK",
+    "MAX_CHUNKS",
+]
 
 DIALECT_NAME = "hale"
 MSG_ID_PLAN_CHUNK = hale.MAVLINK_MSG_ID_HALE_PLAN_CHUNK

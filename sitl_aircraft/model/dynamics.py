@@ -102,7 +102,9 @@ def load_factors(h: Any, v: Any, alpha: Any, phi: Any, p: AircraftParams, mu: fl
     return lift * m.cos(phi) / w, lift * m.sin(phi) / w
 
 
-def controls_from_load_factors(n_v: Any, n_h: Any, thrust: Any, h: Any, v: Any, p: AircraftParams) -> tuple[Any, Any, Any]:
+def controls_from_load_factors(
+    n_v: Any, n_h: Any, thrust: Any, h: Any, v: Any, p: AircraftParams
+) -> tuple[Any, Any, Any]:
     """Our controls (T, alpha, phi) of the seed's (n_v, n_h, T) at altitude h (m) and speed v
     (m/s), for the drag polar (Hosseini & Mesbahi eqs. 11-12):
 

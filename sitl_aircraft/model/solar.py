@@ -98,4 +98,8 @@ def dni_at_altitude(e0: Any, airmass: Any, pressure_ratio: Any, solar: SolarInpu
     p(h)/p(reference altitude), 1 for the published runs.  ``solar.irradiance_scale``
     multiplies the result (1 in the published runs; a what-if knob).
     """
-    return e0 * (solar.k * solar.irradiance_scale) * lib(e0, airmass, pressure_ratio).exp(-solar.tau * (airmass * pressure_ratio) ** solar.beta)
+    return (
+        e0
+        * (solar.k * solar.irradiance_scale)
+        * lib(e0, airmass, pressure_ratio).exp(-solar.tau * (airmass * pressure_ratio) ** solar.beta)
+    )

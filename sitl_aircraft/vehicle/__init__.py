@@ -8,7 +8,8 @@
 * :mod:`.service` -- the MAVLink service: commands, parameters (:data:`PARAM_SPECS`), modes, plans, heartbeats.
 * :mod:`.mission_protocol` -- the mission protocol: empty mission and rally, the station as a fence circle.
 * :mod:`.mavftp` -- MAVFTP answered without a file system (a NAK, so tools fall back at once).
-* :mod:`.disturbances` -- hostile conditions (:class:`Disturbances`: wind, gusts, sensor noise), the ``[disturbances]`` table.
+* :mod:`.disturbances` -- hostile conditions (:class:`Disturbances`: wind, gusts, sensor noise), the ``[disturbances]``
+  table.
 * :mod:`.vehicle` -- :class:`Vehicle`, the loop composing them.
 """
 
@@ -22,8 +23,8 @@ from .config import (
     VehicleConfig,
     load_vehicle_config,
     start_time,
-    with_station,
     vehicle_config_from_dict,
+    with_station,
 )
 from .disturbances import Disturbances
 from .physics import VehicleModel

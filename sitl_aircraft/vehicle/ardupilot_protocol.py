@@ -67,11 +67,35 @@ from .vehicle import Vehicle
 __all__ = ["ARDUPLANE_MODES", "MODE_RTL", "GuidedTarget", "ArduPlaneAutopilot", "ArduPlaneVehicle"]
 
 #: ArduPlane's custom modes (HEARTBEAT.custom_mode) by number.
-ARDUPLANE_MODES: Mapping[int, str] = MappingProxyType({
-    0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO", 5: "FBWA", 6: "FBWB", 7: "CRUISE", 8: "AUTOTUNE",
-    10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF", 14: "AVOID_ADSB", 15: "GUIDED", 16: "INITIALISING", 17: "QSTABILIZE",
-    18: "QHOVER", 19: "QLOITER", 20: "QLAND", 21: "QRTL", 22: "QAUTOTUNE", 23: "QACRO", 24: "THERMAL", 25: "LOITER_ALT_QLAND",
-})
+ARDUPLANE_MODES: Mapping[int, str] = MappingProxyType(
+    {
+        0: "MANUAL",
+        1: "CIRCLE",
+        2: "STABILIZE",
+        3: "TRAINING",
+        4: "ACRO",
+        5: "FBWA",
+        6: "FBWB",
+        7: "CRUISE",
+        8: "AUTOTUNE",
+        10: "AUTO",
+        11: "RTL",
+        12: "LOITER",
+        13: "TAKEOFF",
+        14: "AVOID_ADSB",
+        15: "GUIDED",
+        16: "INITIALISING",
+        17: "QSTABILIZE",
+        18: "QHOVER",
+        19: "QLOITER",
+        20: "QLAND",
+        21: "QRTL",
+        22: "QAUTOTUNE",
+        23: "QACRO",
+        24: "THERMAL",
+        25: "LOITER_ALT_QLAND",
+    }
+)
 MODE_RTL = 11
 FLOWN_MODES = (MODE_GUIDED, MODE_LOITER, MODE_RTL)
 #: DO_REPOSITION targets farther than this from home are refused, m.
@@ -122,7 +146,9 @@ class ArduPlaneAutopilot(Autopilot):
     # -- modes ------------------------------------------------------------------------------
     def set_mode(self, mode: int, h: float) -> list[tuple[int, str]]:
         if mode not in FLOWN_MODES:
-            raise ModeError(f"mode {ARDUPLANE_MODES.get(mode, mode)} not flown by this SITL (GUIDED 15, LOITER 12, RTL 11)")
+            raise ModeError(
+                f"mode {ARDUPLANE_MODES.get(mode, mode)} not flown by this SITL (GUIDED 15, LOITER 12, RTL 11)"
+            )
         events = []
         if mode != self.mode or self.failsafe is not None:
             events.append((6, f"Mode {ARDUPLANE_MODES[mode]}"))
@@ -259,7 +285,9 @@ class ArduPlanePhysics(Physics):
             xs[iy] += cy
 
         recorded_aux = {id(q) for q in self._rec_aux[n_rec:]}
-        for xs_r, aux_r in zip(self._rec_x[n_rec:], self._rec_aux[n_rec:]):  # the test hook's record (Physics(record=True))
+        for xs_r, aux_r in zip(
+            self._rec_x[n_rec:], self._rec_aux[n_rec:]
+        ):  # the test hook's record (Physics(record=True))
             back(xs_r, aux_r)
         if id(flown.xs) not in seen:
             back(flown.xs, flown.aux if id(flown.aux) not in recorded_aux else None)
@@ -285,7 +313,9 @@ class ArduPlaneTelemetry(Telemetry):
     def hold(self) -> None:  # no lockstep on this protocol: HEARTBEAT and SYSTEM_TIME of now
         self.heartbeat()
         ph = self.physics
-        self.send(hale.MAVLink_system_time_message(int(round(ph.t * 1e6)), int(round(ph.k * self.dt * 1000.0)) & 0xFFFFFFFF))
+        self.send(
+            hale.MAVLink_system_time_message(int(round(ph.t * 1e6)), int(round(ph.k * self.dt * 1000.0)) & 0xFFFFFFFF)
+        )
 
     def _tm_wind(self, row: TelemetryRow) -> None:
         wn, we = row.wind_north, row.wind_east
@@ -304,10 +334,21 @@ class ArduPlaneTelemetry(Telemetry):
         if e <= 1.0:
             charge = hale.MAV_BATTERY_CHARGE_STATE_EMERGENCY
         t_rem = int(min(2**31 - 1, e / -p_batt)) if p_batt < -1e-6 else 0
-        self.send(hale.MAVLink_battery_status_message(
-            0, hale.MAV_BATTERY_FUNCTION_ALL, hale.MAV_BATTERY_TYPE_LION, 32767, volts, max(-32768, min(32767, current_ca)),
-            max(-(2**31), min(2**31 - 1, consumed)), -1, max(0, min(100, int(round(100.0 * e / cap_j)))), t_rem, charge,
-        ))
+        self.send(
+            hale.MAVLink_battery_status_message(
+                0,
+                hale.MAV_BATTERY_FUNCTION_ALL,
+                hale.MAV_BATTERY_TYPE_LION,
+                32767,
+                volts,
+                max(-32768, min(32767, current_ca)),
+                max(-(2**31), min(2**31 - 1, consumed)),
+                -1,
+                max(0, min(100, int(round(100.0 * e / cap_j)))),
+                t_rem,
+                charge,
+            )
+        )
 
     def position_target(self, t: float | None = None) -> None:
         """POSITION_TARGET_GLOBAL_INT: in GUIDED the loiter target's centre and altitude, else the
@@ -317,13 +358,34 @@ class ArduPlaneTelemetry(Telemetry):
             t = self.physics.t if t is None else t
             tg = ap.target
             lat, lon = self._latlon(tg.x, tg.y)
-            mask = (hale.POSITION_TARGET_TYPEMASK_VX_IGNORE | hale.POSITION_TARGET_TYPEMASK_VY_IGNORE
-                    | hale.POSITION_TARGET_TYPEMASK_VZ_IGNORE | hale.POSITION_TARGET_TYPEMASK_AX_IGNORE
-                    | hale.POSITION_TARGET_TYPEMASK_AY_IGNORE | hale.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                    | hale.POSITION_TARGET_TYPEMASK_YAW_IGNORE | hale.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
-            self.send(hale.MAVLink_position_target_global_int_message(
-                int(round((t - self.t_start) * 1000.0)) & 0xFFFFFFFF, hale.MAV_FRAME_GLOBAL_INT, mask, lat, lon, float(tg.h),
-                0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            mask = (
+                hale.POSITION_TARGET_TYPEMASK_VX_IGNORE
+                | hale.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                | hale.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+                | hale.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                | hale.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                | hale.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                | hale.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                | hale.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+            )
+            self.send(
+                hale.MAVLink_position_target_global_int_message(
+                    int(round((t - self.t_start) * 1000.0)) & 0xFFFFFFFF,
+                    hale.MAV_FRAME_GLOBAL_INT,
+                    mask,
+                    lat,
+                    lon,
+                    float(tg.h),
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                )
+            )
             return
         super().position_target(t)
 
@@ -423,10 +485,14 @@ class ArduPlaneService(MavlinkService):
             return hale.MAV_RESULT_DENIED, None
         return super()._request_message(p1)
 
-    _handlers = MappingProxyType({
-        mid: fn for mid, fn in MavlinkService._handlers.items()
-        if mid not in (hale.MAVLINK_MSG_ID_HALE_PLAN_CHUNK, hale.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)
-    } | {hale.MAVLINK_MSG_ID_COMMAND_INT: _on_command_int})
+    _handlers = MappingProxyType(
+        {
+            mid: fn
+            for mid, fn in MavlinkService._handlers.items()
+            if mid not in (hale.MAVLINK_MSG_ID_HALE_PLAN_CHUNK, hale.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT)
+        }
+        | {hale.MAVLINK_MSG_ID_COMMAND_INT: _on_command_int}
+    )
 
 
 class ArduPlaneVehicle(Vehicle):
@@ -439,14 +505,35 @@ class ArduPlaneVehicle(Vehicle):
             raise ConfigError("--protocol ardupilot has no lockstep (ArduPlane has none): use --speedup X")
         super().__init__(cfg, link, start=start, clock=clock, **kw)
         p = self.p
-        self.physics = ArduPlanePhysics(self.model, self.t_start, self.n_steps, disturbances=cfg.disturbances,
-                                        record=kw.get("record", False))
+        self.physics = ArduPlanePhysics(
+            self.model, self.t_start, self.n_steps, disturbances=cfg.disturbances, record=kw.get("record", False)
+        )
         self.ap = ArduPlaneAutopilot(p, self.model.solver, cfg.autopilot.orbit_radius or p.limits.station_radius)
-        self.telemetry = ArduPlaneTelemetry(p, link, sysid=self.sysid, physics=self.physics, ap=self.ap, pacer=self.pacer,
-                                            stats=self.stats, wall=self.wall, disturbances=cfg.disturbances)
+        self.telemetry = ArduPlaneTelemetry(
+            p,
+            link,
+            sysid=self.sysid,
+            physics=self.physics,
+            ap=self.ap,
+            pacer=self.pacer,
+            stats=self.stats,
+            wall=self.wall,
+            disturbances=cfg.disturbances,
+        )
         self.params = ParamTable(cfg, p, self.telemetry.use_params)
-        self.service = ArduPlaneService(cfg, link, sysid=self.sysid, params=p, ap=self.ap, physics=self.physics, pacer=self.pacer,
-                                        telemetry=self.telemetry, param_table=self.params, stats=self.stats, wall=self.wall)
+        self.service = ArduPlaneService(
+            cfg,
+            link,
+            sysid=self.sysid,
+            params=p,
+            ap=self.ap,
+            physics=self.physics,
+            pacer=self.pacer,
+            telemetry=self.telemetry,
+            param_table=self.params,
+            stats=self.stats,
+            wall=self.wall,
+        )
 
     @property
     def mode_name(self) -> str:
@@ -455,4 +542,3 @@ class ArduPlaneVehicle(Vehicle):
     @property
     def guided_target(self) -> GuidedTarget:
         return self.ap.target
-

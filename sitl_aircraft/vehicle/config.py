@@ -89,8 +89,12 @@ class AutopilotConfig:
 
     # defaults: the rates every prediction of this autopilot assumes (integrator.DEFAULT_RATES)
     thrust_rate: float = _fd(DEFAULT_RATES.thrust, 0.01, 1e5, "thrust command rate limit", "N/s")
-    alpha_rate_deg: float = _fd(round(math.degrees(DEFAULT_RATES.alpha), 9), 0.01, 100.0, "angle-of-attack command rate limit", "deg/s")
-    bank_rate_deg: float = _fd(round(math.degrees(DEFAULT_RATES.bank), 9), 0.01, 100.0, "bank command rate limit", "deg/s")
+    alpha_rate_deg: float = _fd(
+        round(math.degrees(DEFAULT_RATES.alpha), 9), 0.01, 100.0, "angle-of-attack command rate limit", "deg/s"
+    )
+    bank_rate_deg: float = _fd(
+        round(math.degrees(DEFAULT_RATES.bank), 9), 0.01, 100.0, "bank command rate limit", "deg/s"
+    )
     orbit_radius: float = _fd(0.0, 0.0, 1e6, "LOITER radius; 0: aircraft limits.station_radius", "m")
 
 
@@ -103,7 +107,10 @@ class StartConfig:
     (0: the least-power speed) with the trim's controls, the battery at its initial charge
     (Hosseini & Mesbahi's Table 1 start: the origin at z = 0, psi = 0, V = V_0)."""
 
-    position: str = field(default="orbit", metadata={"doc": "orbit: Table 10's dawn orbit; origin: over the centre", "choices": ("orbit", "origin")})
+    position: str = field(
+        default="orbit",
+        metadata={"doc": "orbit: Table 10's dawn orbit; origin: over the centre", "choices": ("orbit", "origin")},
+    )
     altitude: float = _fd(0.0, 0.0, 40000.0, "start altitude above limits.h_min (position origin)", "m")
     heading_deg: float = _fd(0.0, -360.0, 360.0, "start heading, clockwise from north (position origin)", "deg")
     speed: float = _fd(0.0, 0.0, 300.0, "start airspeed (position origin); 0: the least-power speed there", "m/s")
@@ -150,7 +157,9 @@ def load_vehicle_config(path: str | Path) -> VehicleConfig:
         raise ConfigError(f"{p}: {exc}") from None
 
 
-def start_time(season_name: str | None, start_iso: str | None, params: AircraftParams, date: str | None = None) -> float:
+def start_time(
+    season_name: str | None, start_iso: str | None, params: AircraftParams, date: str | None = None
+) -> float:
     """Vehicle start (UNIX s): ``--start`` if given, else the dawn of ``--date`` at the
     aircraft's site, else the season's published dawn (default winter)
     (:func:`sitl_aircraft.mission.start_utc`)."""
@@ -162,6 +171,7 @@ def with_station(cfg: VehicleConfig, station: Station) -> VehicleConfig:
     LOITER circle (``[autopilot] orbit_radius``) its soft radius unless the file sets one.  How
     ``gcs-planner rehearse`` and ``sitl-aircraft --radius`` set the vehicle's station."""
     return dataclasses.replace(
-        cfg, station=dataclasses.replace(cfg.station, radius=station.radius_hard),
+        cfg,
+        station=dataclasses.replace(cfg.station, radius=station.radius_hard),
         autopilot=dataclasses.replace(cfg.autopilot, orbit_radius=cfg.autopilot.orbit_radius or station.radius),
     )

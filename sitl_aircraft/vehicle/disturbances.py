@@ -33,10 +33,16 @@ def _fd(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
 class Disturbances:
     """Disturbances of a vehicle run, all off by default (see the module docstring)."""
 
-    wind: str = field(default="calm", metadata={"doc": (
-        "wind field by altitude and time: calm, SPEED@FROM_DEG (m/s @ deg, the direction it blows from), "
-        "climatology[:P] (the built-in radiosonde climatology at the site, the run's days, speed percentile P, 25-99), "
-        "or FILE.csv (altitude_m,speed_mps,from_deg[,time_utc])")})
+    wind: str = field(
+        default="calm",
+        metadata={
+            "doc": (
+                "wind field by altitude and time: calm, SPEED@FROM_DEG (m/s @ deg, the direction it blows from), "
+                "climatology[:P] (the built-in radiosonde climatology at the site, the run's days, speed percentile P, "
+                "25-99), or FILE.csv (altitude_m,speed_mps,from_deg[,time_utc])"
+            )
+        },
+    )
     wind_north: float = _fd(0.0, -100.0, 100.0, "steady wind towards north", "m/s")
     wind_east: float = _fd(0.0, -100.0, 100.0, "steady wind towards east", "m/s")
     gust_std: float = _fd(0.0, 0.0, 50.0, "gust standard deviation per axis (first-order Gauss-Markov); 0: off", "m/s")
@@ -53,7 +59,10 @@ class Disturbances:
             v = getattr(self, f.name)
             if f.name == "wind":
                 if not isinstance(v, str):
-                    raise ConfigError(f"disturbances.wind: expected a text (calm, SPEED@FROM_DEG, climatology[:P], FILE.csv), got {v!r}")
+                    raise ConfigError(
+                        f"disturbances.wind: expected a text (calm, SPEED@FROM_DEG, climatology[:P], "
+                        f"FILE.csv), got {v!r}"
+                    )
                 from ..wind import parse_wind
 
                 if not v.strip().lower().startswith("climatology"):
@@ -73,7 +82,9 @@ class Disturbances:
                 v = float(v)
                 object.__setattr__(self, f.name, v)
             if not (lo <= v <= hi):  # also rejects NaN
-                raise ConfigError(f"disturbances.{f.name} = {v} is out of range [{lo}, {hi}] {f.metadata.get('unit', '')}".rstrip())
+                raise ConfigError(
+                    f"disturbances.{f.name} = {v} is out of range [{lo}, {hi}] {f.metadata.get('unit', '')}".rstrip()
+                )
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "Disturbances":

@@ -21,8 +21,16 @@ from __future__ import annotations
 
 import struct
 
-__all__ = ["ACK", "NAK", "ERR_FILE_NOT_FOUND", "ERR_INVALID_SESSION", "ERR_UNKNOWN_COMMAND", "ERR_INVALID_DATA_SIZE", "answer",
-           "PAYLOAD_LEN"]
+__all__ = [
+    "ACK",
+    "NAK",
+    "ERR_FILE_NOT_FOUND",
+    "ERR_INVALID_SESSION",
+    "ERR_UNKNOWN_COMMAND",
+    "ERR_INVALID_DATA_SIZE",
+    "answer",
+    "PAYLOAD_LEN",
+]
 
 PAYLOAD_LEN = 251
 _HEADER = struct.Struct("<HBBBBBBI")  # seq, session, opcode, size, req_opcode, burst_complete, padding, offset

@@ -48,7 +48,14 @@ from typing import Any, Callable
 from ..dialect import hale
 from .clock import WallClock
 
-__all__ = ["ITEM_TIMEOUT_S", "MAX_RETRIES", "CENTRE_TOLERANCE_M", "MissionProtocol", "check_fence_item", "check_plan_item"]
+__all__ = [
+    "ITEM_TIMEOUT_S",
+    "MAX_RETRIES",
+    "CENTRE_TOLERANCE_M",
+    "MissionProtocol",
+    "check_fence_item",
+    "check_plan_item",
+]
 
 #: Wall seconds the vehicle waits for a requested item before it asks again (the spec's
 #: timeout for mission items), and how often it asks again before it cancels the upload.
@@ -57,9 +64,16 @@ MAX_RETRIES = 5
 #: How far an uploaded fence circle's centre may lie from the station centre, m.
 CENTRE_TOLERANCE_M = 1.0
 
-_GLOBAL_FRAMES = frozenset((hale.MAV_FRAME_GLOBAL, hale.MAV_FRAME_GLOBAL_RELATIVE_ALT, hale.MAV_FRAME_GLOBAL_INT,
-                            hale.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, hale.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-                            hale.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT))
+_GLOBAL_FRAMES = frozenset(
+    (
+        hale.MAV_FRAME_GLOBAL,
+        hale.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        hale.MAV_FRAME_GLOBAL_INT,
+        hale.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        hale.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+        hale.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    )
+)
 _TYPES = (hale.MAV_MISSION_TYPE_MISSION, hale.MAV_MISSION_TYPE_FENCE, hale.MAV_MISSION_TYPE_RALLY)
 _EARTH_RADIUS_M = 6371008.8  # mean radius: a 1 m tolerance needs no ellipsoid
 
@@ -120,8 +134,16 @@ class MissionProtocol:
     (m) and ``set_radius`` sets it, returning (accepted, reason).  Handlers return False for a
     frame they ignore (not for this vehicle, no transfer it belongs to)."""
 
-    def __init__(self, *, send: Callable[[Any], None], text: Callable[[int, str], None], wall: WallClock, centre_e7: tuple[int, int],
-                 radius: Callable[[], float], set_radius: Callable[[float], tuple[bool, str]]) -> None:
+    def __init__(
+        self,
+        *,
+        send: Callable[[Any], None],
+        text: Callable[[int, str], None],
+        wall: WallClock,
+        centre_e7: tuple[int, int],
+        radius: Callable[[], float],
+        set_radius: Callable[[float], tuple[bool, str]],
+    ) -> None:
         self._send = send
         self._text = text
         self.wall = wall
@@ -139,10 +161,25 @@ class MissionProtocol:
         if mission_type != hale.MAV_MISSION_TYPE_FENCE:
             return []
         lat, lon = self.centre_e7
-        return [hale.MAVLink_mission_item_int_message(
-            0, 0, 0, hale.MAV_FRAME_GLOBAL, hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1,
-            float(self._radius()), 0.0, 0.0, 0.0, lat, lon, 0.0, hale.MAV_MISSION_TYPE_FENCE,
-        )]
+        return [
+            hale.MAVLink_mission_item_int_message(
+                0,
+                0,
+                0,
+                hale.MAV_FRAME_GLOBAL,
+                hale.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                0,
+                1,
+                float(self._radius()),
+                0.0,
+                0.0,
+                0.0,
+                lat,
+                lon,
+                0.0,
+                hale.MAV_MISSION_TYPE_FENCE,
+            )
+        ]
 
     def _ack(self, src: tuple[int, int], result: int, mission_type: int) -> None:
         self._send(hale.MAVLink_mission_ack_message(src[0], src[1], result, mission_type))
@@ -192,7 +229,12 @@ class MissionProtocol:
             self._refuse(src, hale.MAV_MISSION_UNSUPPORTED, mt, f"mission type {mt} not supported")
         elif count == 0:
             if mt == hale.MAV_MISSION_TYPE_FENCE:
-                self._refuse(src, hale.MAV_MISSION_DENIED, mt, "the station fence cannot be removed (FENCE_ENABLE 0 turns it off)")
+                self._refuse(
+                    src,
+                    hale.MAV_MISSION_DENIED,
+                    mt,
+                    "the station fence cannot be removed (FENCE_ENABLE 0 turns it off)",
+                )
             else:
                 self.uploads_accepted += 1
                 self._ack(src, hale.MAV_MISSION_ACCEPTED, mt)
@@ -228,12 +270,20 @@ class MissionProtocol:
                 self._refuse(src, hale.MAV_MISSION_INVALID_PARAM5_X, mt, "latitude/longitude out of range")
                 return True
             x, y = int(round(m.x * 1e7)), int(round(m.y * 1e7))
-        item = Item(int(m.seq), int(m.frame), int(m.command), (m.param1, m.param2, m.param3, m.param4), x, y, float(m.z))
+        item = Item(
+            int(m.seq), int(m.frame), int(m.command), (m.param1, m.param2, m.param3, m.param4), x, y, float(m.z)
+        )
         if mt != hale.MAV_MISSION_TYPE_FENCE:
             result = check_plan_item(item)
             what = "rally points" if mt == hale.MAV_MISSION_TYPE_RALLY else "mission items"
-            self._refuse(src, result, mt, f"{what} are not flown (time-tagged plans only)"
-                         if result == hale.MAV_MISSION_UNSUPPORTED else f"frame {item.frame} not supported")
+            self._refuse(
+                src,
+                result,
+                mt,
+                f"{what} are not flown (time-tagged plans only)"
+                if result == hale.MAV_MISSION_UNSUPPORTED
+                else f"frame {item.frame} not supported",
+            )
             return True
         result = check_fence_item(item, self.centre_e7)
         if result != hale.MAV_MISSION_ACCEPTED:

@@ -64,7 +64,9 @@ def battery_change(xs: np.ndarray, was_empty: bool) -> tuple[bool, tuple[int, st
     return was_empty, None
 
 
-def monitor_segment(ap: Autopilot, xs: np.ndarray, radius: float, alt_min: float, alt_max: float) -> list[tuple[int, str]]:
+def monitor_segment(
+    ap: Autopilot, xs: np.ndarray, radius: float, alt_min: float, alt_max: float
+) -> list[tuple[int, str]]:
     """Station-keeping breaches over the flown augmented states ``xs`` (columns), counted by
     the autopilot's monitor."""
     return ap.monitor(xs[AUGMENTED.x], xs[AUGMENTED.y], xs[AUGMENTED.h], radius, alt_min, alt_max)
@@ -137,7 +139,15 @@ class Physics:
 
     ``record`` keeps every step's augmented state and aux row (:meth:`trajectory`)."""
 
-    def __init__(self, model: VehicleModel, t_start: float, n_steps: int, *, disturbances: Disturbances = CALM, record: bool = False) -> None:
+    def __init__(
+        self,
+        model: VehicleModel,
+        t_start: float,
+        n_steps: int,
+        *,
+        disturbances: Disturbances = CALM,
+        record: bool = False,
+    ) -> None:
         self.model = model
         self.dt = model.cfg.dt
         self.t_start = float(t_start)
@@ -150,7 +160,9 @@ class Physics:
         self.xa = augmented_state(x0, tr)
         self.aux_last = trim_aux(tr)
         self.battery_empty = False
-        self._field = parse_wind(disturbances.wind, site=p.site, t_start=self.t_start, t_end=self.t_start + self.n_steps * self.dt)
+        self._field = parse_wind(
+            disturbances.wind, site=p.site, t_start=self.t_start, t_end=self.t_start + self.n_steps * self.dt
+        )
         self._gust_rng = np.random.default_rng(int(disturbances.seed))
         self._gust = np.zeros(2)
         self._record = record
@@ -201,8 +213,14 @@ class Physics:
                 refs = None if seg.refs is None else seg.refs[:, j : j + m]
                 parts.append(self.fly(seg._replace(n=m, refs=refs)))
             first = parts[0]
-            return Flown(first.k, np.hstack([q.xs for q in parts]), np.hstack([q.aux for q in parts]), first.prev,
-                         np.hstack([q.wind for q in parts]), next((q.battery_text for q in parts if q.battery_text is not None), None))
+            return Flown(
+                first.k,
+                np.hstack([q.xs for q in parts]),
+                np.hstack([q.aux for q in parts]),
+                first.prev,
+                np.hstack([q.wind for q in parts]),
+                next((q.battery_text for q in parts if q.battery_text is not None), None),
+            )
         n, k = seg.n, self.k
         sun = self._sun[:, k : k + n]
         wind = self.wind(n)

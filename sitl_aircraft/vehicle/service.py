@@ -47,7 +47,15 @@ from .config import VehicleConfig
 from .mission_protocol import MissionProtocol
 from .physics import Physics
 from .stats import VehicleStats
-from .telemetry import BATTERY_NOMINAL_V, FORECAST_MAX_AGE_S, FORECAST_NAMES, STREAMS, NightForecast, Telemetry, joules_per_mah
+from .telemetry import (
+    BATTERY_NOMINAL_V,
+    FORECAST_MAX_AGE_S,
+    FORECAST_NAMES,
+    STREAMS,
+    NightForecast,
+    Telemetry,
+    joules_per_mah,
+)
 
 __all__ = ["COMPONENT_ID", "DATA_STREAMS", "ParamSpec", "PARAM_SPECS", "ParamTable", "MavlinkService"]
 
@@ -90,30 +98,53 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("FS_GCS_ENABL", 0.0, 1.0, "-", "GCS-lost failsafe: 0 off, 1 on (ArduPlane 1: heartbeat)", integer=True),
     ParamSpec("FS_LONG_TIMEOUT", 1.0, 3600.0, "s", "GCS-lost timeout (= FS_GCS_TMO)", alias_of="FS_GCS_TMO"),
     ParamSpec("FENCE_ENABLE", 0.0, 1.0, "-", "station fence monitor: 0 off, 1 on", integer=True),
-    ParamSpec("FENCE_TYPE", 0.0, float(FENCE_TYPES_SUPPORTED), "-", "fences monitored: bits 1 alt max, 2 circle, 8 alt min",
-              integer=True),
+    ParamSpec(
+        "FENCE_TYPE",
+        0.0,
+        float(FENCE_TYPES_SUPPORTED),
+        "-",
+        "fences monitored: bits 1 alt max, 2 circle, 8 alt min",
+        integer=True,
+    ),
     ParamSpec("FENCE_RADIUS", 10.0, 1e6, "m", "fence circle radius (= STN_RADIUS)", alias_of="STN_RADIUS"),
     ParamSpec("FENCE_ALT_MIN", 0.0, 40000.0, "m", "fence floor (= STN_ALT_MIN)", alias_of="STN_ALT_MIN"),
     ParamSpec("FENCE_ALT_MAX", 0.0, 40000.0, "m", "fence ceiling (= STN_ALT_MAX)", alias_of="STN_ALT_MAX"),
-    ParamSpec("BATT_CAPACITY", 1.0, 2e9, "mAh", f"battery monitor capacity, mAh at {BATTERY_NOMINAL_V:g} V (remaining %)",
-              integer=True),
+    ParamSpec(
+        "BATT_CAPACITY",
+        1.0,
+        2e9,
+        "mAh",
+        f"battery monitor capacity, mAh at {BATTERY_NOMINAL_V:g} V (remaining %)",
+        integer=True,
+    ),
 ) + tuple(ParamSpec(name, 0.0, 100.0, "Hz", f"rate of {fld}") for name, fld, _ in STREAMS)
 
 #: REQUEST_DATA_STREAM groups (MAV_DATA_STREAM) and the streams (SR_* parameters) each one sets,
 #: after ArduPlane's grouping of the messages the vehicle has; HALE_STATE and HOME_POSITION are
 #: in no group (the planner's lifeline is not changed by a stock ground station's rate request).
-DATA_STREAMS: Mapping[int, tuple[str, ...]] = MappingProxyType({
-    hale.MAV_DATA_STREAM_RAW_SENSORS: (),
-    hale.MAV_DATA_STREAM_EXTENDED_STATUS: ("SR_SYS_STATUS", "SR_GPS_RAW", "SR_POS_TARGET", "SR_EXT_STATE"),
-    hale.MAV_DATA_STREAM_RC_CHANNELS: (),
-    hale.MAV_DATA_STREAM_RAW_CONTROLLER: (),
-    hale.MAV_DATA_STREAM_POSITION: ("SR_GLOBAL_POS",),
-    hale.MAV_DATA_STREAM_EXTRA1: ("SR_ATTITUDE",),
-    hale.MAV_DATA_STREAM_EXTRA2: ("SR_VFR_HUD",),
-    hale.MAV_DATA_STREAM_EXTRA3: ("SR_BATTERY", "SR_SYSTEM_TIME"),
-    hale.MAV_DATA_STREAM_ALL: ("SR_SYS_STATUS", "SR_GPS_RAW", "SR_POS_TARGET", "SR_EXT_STATE", "SR_GLOBAL_POS", "SR_ATTITUDE",
-                              "SR_VFR_HUD", "SR_BATTERY", "SR_SYSTEM_TIME"),
-})
+DATA_STREAMS: Mapping[int, tuple[str, ...]] = MappingProxyType(
+    {
+        hale.MAV_DATA_STREAM_RAW_SENSORS: (),
+        hale.MAV_DATA_STREAM_EXTENDED_STATUS: ("SR_SYS_STATUS", "SR_GPS_RAW", "SR_POS_TARGET", "SR_EXT_STATE"),
+        hale.MAV_DATA_STREAM_RC_CHANNELS: (),
+        hale.MAV_DATA_STREAM_RAW_CONTROLLER: (),
+        hale.MAV_DATA_STREAM_POSITION: ("SR_GLOBAL_POS",),
+        hale.MAV_DATA_STREAM_EXTRA1: ("SR_ATTITUDE",),
+        hale.MAV_DATA_STREAM_EXTRA2: ("SR_VFR_HUD",),
+        hale.MAV_DATA_STREAM_EXTRA3: ("SR_BATTERY", "SR_SYSTEM_TIME"),
+        hale.MAV_DATA_STREAM_ALL: (
+            "SR_SYS_STATUS",
+            "SR_GPS_RAW",
+            "SR_POS_TARGET",
+            "SR_EXT_STATE",
+            "SR_GLOBAL_POS",
+            "SR_ATTITUDE",
+            "SR_VFR_HUD",
+            "SR_BATTERY",
+            "SR_SYSTEM_TIME",
+        ),
+    }
+)
 
 _SPECS_BY_NAME: Mapping[str, ParamSpec] = MappingProxyType({s.name: s for s in PARAM_SPECS})
 _PARAM_INDEX: Mapping[str, int] = MappingProxyType({s.name: i for i, s in enumerate(PARAM_SPECS)})
@@ -123,7 +154,9 @@ class ParamTable:
     """The parameter values (float32-rounded), from the configuration and the aircraft;
     ``on_change`` is called with the values at the start and whenever one changes."""
 
-    def __init__(self, cfg: VehicleConfig, params: AircraftParams, on_change: Callable[[Mapping[str, float]], None]) -> None:
+    def __init__(
+        self, cfg: VehicleConfig, params: AircraftParams, on_change: Callable[[Mapping[str, float]], None]
+    ) -> None:
         lim = params.limits
         v = {
             "STN_RADIUS": cfg.station.radius or lim.station_radius_hard,
@@ -177,7 +210,12 @@ class ParamTable:
         if canon == "FENCE_TYPE" and int(value) & ~FENCE_TYPES_SUPPORTED:
             return False, "FENCE_TYPE: only bits 1 (alt max), 2 (circle), 8 (alt min) are supported"
         pv = self.values
-        if canon == "STN_ALT_MIN" and value >= pv["STN_ALT_MAX"] or canon == "STN_ALT_MAX" and value <= pv["STN_ALT_MIN"]:
+        if (
+            canon == "STN_ALT_MIN"
+            and value >= pv["STN_ALT_MAX"]
+            or canon == "STN_ALT_MAX"
+            and value <= pv["STN_ALT_MIN"]
+        ):
             return False, "STN_ALT_MIN must stay below STN_ALT_MAX"
         v = float(np.float32(value))
         for s in PARAM_SPECS:
@@ -192,9 +230,11 @@ class ParamTable:
         pv = self.values
         on = pv["FENCE_ENABLE"] >= 1.0
         bits = int(pv["FENCE_TYPE"]) if on else 0
-        return (pv["STN_RADIUS"] if bits & FENCE_CIRCLE_BIT else math.inf,
-                pv["STN_ALT_MIN"] if bits & FENCE_ALT_MIN_BIT else -math.inf,
-                pv["STN_ALT_MAX"] if bits & FENCE_ALT_MAX_BIT else math.inf)
+        return (
+            pv["STN_RADIUS"] if bits & FENCE_CIRCLE_BIT else math.inf,
+            pv["STN_ALT_MIN"] if bits & FENCE_ALT_MIN_BIT else -math.inf,
+            pv["STN_ALT_MAX"] if bits & FENCE_ALT_MAX_BIT else math.inf,
+        )
 
 
 def _as_int(v: float) -> int | None:
@@ -243,9 +283,12 @@ class MavlinkService:
         self._fc_anchor_ms = -1  # time_boot_ms of the forecast held
         p = params.site
         self.missions = MissionProtocol(
-            send=telemetry.send, text=telemetry.text, wall=wall,
+            send=telemetry.send,
+            text=telemetry.text,
+            wall=wall,
             centre_e7=(int(round(p.latitude_deg * 1e7)), int(round(p.longitude_deg * 1e7))),
-            radius=lambda: self.params["STN_RADIUS"], set_radius=lambda r: self.params.set("STN_RADIUS", r),
+            radius=lambda: self.params["STN_RADIUS"],
+            set_radius=lambda r: self.params.set("STN_RADIUS", r),
         )
 
     # -- receiving --------------------------------------------------------------------------
@@ -432,7 +475,11 @@ class MavlinkService:
     def _param_value(self, name: str) -> None:
         self.tm.send(
             hale.MAVLink_param_value_message(
-                name.encode("ascii"), self.params[name], hale.MAV_PARAM_TYPE_REAL32, len(PARAM_SPECS), self.params.index(name)
+                name.encode("ascii"),
+                self.params[name],
+                hale.MAV_PARAM_TYPE_REAL32,
+                len(PARAM_SPECS),
+                self.params.index(name),
             )
         )
 
@@ -554,15 +601,31 @@ class MavlinkService:
             return "inconsistent: survivable with an empty battery or a negative margin"
         self._fc_anchor_ms = time_boot_ms
         self.stats.forecasts_taken += 1
-        self.tm.set_forecast(NightForecast(margin=margin_mj * 1e6, t_empty=None if t_empty_h < 0.0 else anchor + t_empty_h * 3600.0,
-                                           survives=survives, t_anchor=anchor))
+        self.tm.set_forecast(
+            NightForecast(
+                margin=margin_mj * 1e6,
+                t_empty=None if t_empty_h < 0.0 else anchor + t_empty_h * 3600.0,
+                survives=survives,
+                t_anchor=anchor,
+            )
+        )
         return ""
 
     # -- plans ------------------------------------------------------------------------------
-    def _plan_ack(self, plan_id: int, result: int, src: tuple[int, int], *, chunk_count: int = 0, mask: int = 0) -> None:
+    def _plan_ack(
+        self, plan_id: int, result: int, src: tuple[int, int], *, chunk_count: int = 0, mask: int = 0
+    ) -> None:
         active = self.ap.plan_at(self.physics.t)
         self.tm.send(
-            hale.MAVLink_hale_plan_ack_message(src[0], src[1], plan_id & 0xFFFFFFFF, result, chunk_count & 0xFFFF, mask, active.plan_id if active else 0)
+            hale.MAVLink_hale_plan_ack_message(
+                src[0],
+                src[1],
+                plan_id & 0xFFFFFFFF,
+                result,
+                chunk_count & 0xFFFF,
+                mask,
+                active.plan_id if active else 0,
+            )
         )
 
     def _reject(self, rej: PlanRejected, src: tuple[int, int]) -> None:
@@ -591,8 +654,15 @@ class MavlinkService:
             self._plan_ack(pid, done, src, chunk_count=n_chunks)
             return
         try:
-            validate_plan(plan, self.p, now, max_age_s=self.params["FS_PLAN_AGE"], max_duration_s=self.cfg.failsafe.plan_max_duration,
-                          station_radius=self.params["STN_RADIUS"], glide=self.physics.battery_empty)
+            validate_plan(
+                plan,
+                self.p,
+                now,
+                max_age_s=self.params["FS_PLAN_AGE"],
+                max_duration_s=self.cfg.failsafe.plan_max_duration,
+                station_radius=self.params["STN_RADIUS"],
+                glide=self.physics.battery_empty,
+            )
         except PlanRejected as rej:
             self._plan_results[pid] = rej.reason
             rej.chunk_count = n_chunks
@@ -612,20 +682,31 @@ class MavlinkService:
         while len(self._plan_results) > 32:
             self._plan_results.pop(next(iter(self._plan_results)))
 
-    _handlers: Mapping[int, Callable[["MavlinkService", Any, tuple[int, int]], None]] = MappingProxyType({
-        hale.MAVLINK_MSG_ID_HEARTBEAT: _on_heartbeat,
-        hale.MAVLINK_MSG_ID_COMMAND_LONG: _on_command_long,
-        hale.MAVLINK_MSG_ID_COMMAND_INT: _on_command_int,
-        hale.MAVLINK_MSG_ID_SET_MODE: _on_set_mode,
-        hale.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: _on_param_request_list,
-        hale.MAVLINK_MSG_ID_PARAM_REQUEST_READ: _on_param_request_read,
-        hale.MAVLINK_MSG_ID_PARAM_SET: _on_param_set,
-        hale.MAVLINK_MSG_ID_HALE_PLAN_CHUNK: _on_plan_chunk,
-        hale.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: _on_request_data_stream,
-        hale.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _on_ftp,
-        hale.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _on_named_value_float,
-        **dict.fromkeys((
-            hale.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, hale.MAVLINK_MSG_ID_MISSION_REQUEST_INT, hale.MAVLINK_MSG_ID_MISSION_REQUEST,
-            hale.MAVLINK_MSG_ID_MISSION_COUNT, hale.MAVLINK_MSG_ID_MISSION_ITEM_INT, hale.MAVLINK_MSG_ID_MISSION_ITEM,
-            hale.MAVLINK_MSG_ID_MISSION_ACK, hale.MAVLINK_MSG_ID_MISSION_CLEAR_ALL), _on_mission),
-    })
+    _handlers: Mapping[int, Callable[["MavlinkService", Any, tuple[int, int]], None]] = MappingProxyType(
+        {
+            hale.MAVLINK_MSG_ID_HEARTBEAT: _on_heartbeat,
+            hale.MAVLINK_MSG_ID_COMMAND_LONG: _on_command_long,
+            hale.MAVLINK_MSG_ID_COMMAND_INT: _on_command_int,
+            hale.MAVLINK_MSG_ID_SET_MODE: _on_set_mode,
+            hale.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: _on_param_request_list,
+            hale.MAVLINK_MSG_ID_PARAM_REQUEST_READ: _on_param_request_read,
+            hale.MAVLINK_MSG_ID_PARAM_SET: _on_param_set,
+            hale.MAVLINK_MSG_ID_HALE_PLAN_CHUNK: _on_plan_chunk,
+            hale.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: _on_request_data_stream,
+            hale.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: _on_ftp,
+            hale.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _on_named_value_float,
+            **dict.fromkeys(
+                (
+                    hale.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
+                    hale.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+                    hale.MAVLINK_MSG_ID_MISSION_REQUEST,
+                    hale.MAVLINK_MSG_ID_MISSION_COUNT,
+                    hale.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+                    hale.MAVLINK_MSG_ID_MISSION_ITEM,
+                    hale.MAVLINK_MSG_ID_MISSION_ACK,
+                    hale.MAVLINK_MSG_ID_MISSION_CLEAR_ALL,
+                ),
+                _on_mission,
+            ),
+        }
+    )

@@ -34,8 +34,18 @@ from .disturbances import CALM, Disturbances
 from .physics import Flown, Physics
 from .stats import VehicleStats
 
-__all__ = ["STREAMS", "BATTERY_NOMINAL_V", "FORECAST_NAMES", "FORECAST_MAX_AGE_S", "FORECAST_RESEND_S", "NightForecast",
-           "Telemetry", "TelemetryRow", "joules_per_mah", "steps_of"]
+__all__ = [
+    "STREAMS",
+    "BATTERY_NOMINAL_V",
+    "FORECAST_NAMES",
+    "FORECAST_MAX_AGE_S",
+    "FORECAST_RESEND_S",
+    "NightForecast",
+    "Telemetry",
+    "TelemetryRow",
+    "joules_per_mah",
+    "steps_of",
+]
 
 log = logging.getLogger(__name__)
 
@@ -58,11 +68,20 @@ STREAMS = (
 )
 
 #: POSITION_TARGET_GLOBAL_INT type_mask: a plan's reference (position, velocity, yaw) ...
-_TARGET_TRACK = (hale.POSITION_TARGET_TYPEMASK_AX_IGNORE | hale.POSITION_TARGET_TYPEMASK_AY_IGNORE
-                 | hale.POSITION_TARGET_TYPEMASK_AZ_IGNORE | hale.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+_TARGET_TRACK = (
+    hale.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | hale.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | hale.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    | hale.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+)
 #: ... or the centre of the LOITER circle at its altitude (position only)
-_TARGET_ORBIT = (_TARGET_TRACK | hale.POSITION_TARGET_TYPEMASK_VX_IGNORE | hale.POSITION_TARGET_TYPEMASK_VY_IGNORE
-                 | hale.POSITION_TARGET_TYPEMASK_VZ_IGNORE | hale.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+_TARGET_ORBIT = (
+    _TARGET_TRACK
+    | hale.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | hale.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | hale.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+    | hale.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+)
 
 
 #: The nominal pack voltage at which battery energies become ArduPilot's mAh (the model's
@@ -168,9 +187,14 @@ class Telemetry:
         self._home_lat = int(round(p.site.latitude_deg * 1e7))
         self._home_lon = int(round(p.site.longitude_deg * 1e7))
         self._noise_rng = np.random.default_rng(int(disturbances.seed) + 1)
-        sigma = {"x": disturbances.noise_position, "y": disturbances.noise_position, "h": disturbances.noise_altitude,
-                 "V": disturbances.noise_speed, "gamma": math.radians(disturbances.noise_angle_deg),
-                 "psi": math.radians(disturbances.noise_angle_deg)}
+        sigma = {
+            "x": disturbances.noise_position,
+            "y": disturbances.noise_position,
+            "h": disturbances.noise_altitude,
+            "V": disturbances.noise_speed,
+            "gamma": math.radians(disturbances.noise_angle_deg),
+            "psi": math.radians(disturbances.noise_angle_deg),
+        }
         self._noise_sigma = np.array([sigma[name] for name in STATE.names[STATE.flight]])  # type: ignore[attr-defined]
         self.forecast: NightForecast | None = None  # the ground station's latest night forecast
         self._forecast_sent = -math.inf  # boot time the forecast's values were last sent, s
@@ -224,8 +248,16 @@ class Telemetry:
         roll_rate = (xs[a.bank_cmd] - prev_cols[a.bank_cmd]) / self.dt
         dpsi = xs[a.psi] - prev_cols[a.psi]
         yaw_rate = np.arctan2(np.sin(dpsi), np.cos(dpsi)) / self.dt
-        cols = (xs.T.tolist(), meas.T.tolist(), aux.T.tolist(), pitch_rate.tolist(), roll_rate.tolist(), yaw_rate.tolist(),
-                wind[0].tolist(), wind[1].tolist())
+        cols = (
+            xs.T.tolist(),
+            meas.T.tolist(),
+            aux.T.tolist(),
+            pitch_rate.tolist(),
+            roll_rate.tolist(),
+            yaw_rate.tolist(),
+            wind[0].tolist(),
+            wind[1].tolist(),
+        )
         sent = 0
         for j in range(n):
             kk = k + j + 1  # steps done after this one
@@ -270,11 +302,19 @@ class Telemetry:
     def heartbeat(self, mode: int | None = None) -> None:
         """HEARTBEAT with the autopilot's mode (or ``mode``)."""
         mode = self.ap.mode if mode is None else mode
-        base = hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | hale.MAV_MODE_FLAG_SAFETY_ARMED | hale.MAV_MODE_FLAG_STABILIZE_ENABLED
+        base = (
+            hale.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | hale.MAV_MODE_FLAG_SAFETY_ARMED
+            | hale.MAV_MODE_FLAG_STABILIZE_ENABLED
+        )
         if mode in (MODE_GUIDED, MODE_LOITER):
             base |= hale.MAV_MODE_FLAG_GUIDED_ENABLED
         status = hale.MAV_STATE_BOOT if mode == MODE_INITIALISING else self._system_status()
-        self.send(hale.MAVLink_heartbeat_message(hale.MAV_TYPE_FIXED_WING, hale.MAV_AUTOPILOT_ARDUPILOTMEGA, base, mode, status, 3))
+        self.send(
+            hale.MAVLink_heartbeat_message(
+                hale.MAV_TYPE_FIXED_WING, hale.MAV_AUTOPILOT_ARDUPILOTMEGA, base, mode, status, 3
+            )
+        )
 
     def hold(self) -> None:
         """HEARTBEAT, SYSTEM_TIME and HALE_STATE of the current (held) instant."""
@@ -285,7 +325,11 @@ class Telemetry:
         self.send(hale.MAVLink_system_time_message(t_us, int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF))
         # the measurement of the held instant: with sensor noise the one already drawn for it
         # (the truth never reaches the ground station directly)
-        meas = self._last_meas[1] if self._last_meas is not None and self._last_meas[0] == kk else ph.xa[_A_FLIGHT].tolist()
+        meas = (
+            self._last_meas[1]
+            if self._last_meas is not None and self._last_meas[0] == kk
+            else ph.xa[_A_FLIGHT].tolist()
+        )
         self._tm_hale_state(TelemetryRow(kk, ph.xa.tolist(), meas, ph.aux_last.tolist(), 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def home(self, t: float | None = None) -> None:
@@ -293,17 +337,34 @@ class Telemetry:
         t = self.physics.t if t is None else t
         self.send(
             hale.MAVLink_home_position_message(
-                self._home_lat, self._home_lon, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(round(t * 1e6))
+                self._home_lat,
+                self._home_lon,
+                0,
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                int(round(t * 1e6)),
             )
         )
 
     def autopilot_version(self) -> None:
         major, minor, patch = (int(x) for x in (__version__.split(".") + ["0", "0"])[:3])
-        caps = (hale.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | hale.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | hale.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | hale.MAV_PROTOCOL_CAPABILITY_MISSION_INT | hale.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                | hale.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+        caps = (
+            hale.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | hale.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | hale.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | hale.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | hale.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | hale.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+        )
         sw = (major << 24) | (minor << 16) | (patch << 8) | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
-        self.send(hale.MAVLink_autopilot_version_message(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid))
+        self.send(
+            hale.MAVLink_autopilot_version_message(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid)
+        )
 
     # -- the night forecast -----------------------------------------------------------------
     def _boot_s(self) -> float:
@@ -376,11 +437,31 @@ class Telemetry:
         ap = self.ap
         self.send(
             hale.MAVLink_hale_state_message(
-                t_us, int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF, m[STATE.x], m[STATE.y], m[STATE.h], m[STATE.V], m[STATE.gamma],
-                m[STATE.psi] % (2.0 * math.pi), x[AUGMENTED.E],
-                a[AUX.p_solar], a[AUX.p_required], a[AUX.p_battery], a[AUX.p_curtailed], a[AUX.mu],
-                a[AUX.T_cmd], a[AUX.alpha_cmd], a[AUX.bank_cmd], a[AUX.thrust], x[AUGMENTED.alpha_cmd], x[AUGMENTED.bank_cmd],
-                ap.mode, ap.flying_plan_id, ap.breach.radius_count, ap.breach.altitude_count, self._flags(),
+                t_us,
+                int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF,
+                m[STATE.x],
+                m[STATE.y],
+                m[STATE.h],
+                m[STATE.V],
+                m[STATE.gamma],
+                m[STATE.psi] % (2.0 * math.pi),
+                x[AUGMENTED.E],
+                a[AUX.p_solar],
+                a[AUX.p_required],
+                a[AUX.p_battery],
+                a[AUX.p_curtailed],
+                a[AUX.mu],
+                a[AUX.T_cmd],
+                a[AUX.alpha_cmd],
+                a[AUX.bank_cmd],
+                a[AUX.thrust],
+                x[AUGMENTED.alpha_cmd],
+                x[AUGMENTED.bank_cmd],
+                ap.mode,
+                ap.flying_plan_id,
+                ap.breach.radius_count,
+                ap.breach.altitude_count,
+                self._flags(),
             )
         )
 
@@ -399,10 +480,17 @@ class Telemetry:
     def _tm_attitude(self, row: TelemetryRow) -> None:
         x, m = row.x, row.meas
         yaw = math.atan2(math.sin(m[STATE.psi]), math.cos(m[STATE.psi]))
-        self.send(hale.MAVLink_attitude_message(
-            int(round(row.k * self.dt * 1000.0)) & 0xFFFFFFFF, x[AUGMENTED.bank_cmd], x[AUGMENTED.alpha_cmd] + m[STATE.gamma], yaw,
-            row.roll_rate, row.pitch_rate, row.yaw_rate,
-        ))
+        self.send(
+            hale.MAVLink_attitude_message(
+                int(round(row.k * self.dt * 1000.0)) & 0xFFFFFFFF,
+                x[AUGMENTED.bank_cmd],
+                x[AUGMENTED.alpha_cmd] + m[STATE.gamma],
+                yaw,
+                row.roll_rate,
+                row.pitch_rate,
+                row.yaw_rate,
+            )
+        )
 
     def _tm_global_position(self, row: TelemetryRow) -> None:
         kk, m = row.k, row.meas
@@ -412,7 +500,15 @@ class Telemetry:
         alt = int(round(m[STATE.h] * 1000.0))
         self.send(
             hale.MAVLink_global_position_int_message(
-                int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF, lat, lon, alt, alt, _i16(vn * 100.0), _i16(ve * 100.0), _i16(-vu * 100.0), hdg
+                int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF,
+                lat,
+                lon,
+                alt,
+                alt,
+                _i16(vn * 100.0),
+                _i16(ve * 100.0),
+                _i16(-vu * 100.0),
+                hdg,
             )
         )
 
@@ -423,16 +519,31 @@ class Telemetry:
         gs = math.hypot(vn, ve)
         cog = int(round(math.degrees(math.atan2(ve, vn) % (2.0 * math.pi)) * 100.0)) % 36000
         t_us = int(round((self.t_start + kk * self.dt) * 1e6))
-        self.send(hale.MAVLink_gps_raw_int_message(
-            t_us, hale.GPS_FIX_TYPE_3D_FIX, lat, lon, int(round(m[STATE.h] * 1000.0)), 100, 150, min(65534, int(round(gs * 100.0))), cog, 14
-        ))
+        self.send(
+            hale.MAVLink_gps_raw_int_message(
+                t_us,
+                hale.GPS_FIX_TYPE_3D_FIX,
+                lat,
+                lon,
+                int(round(m[STATE.h] * 1000.0)),
+                100,
+                150,
+                min(65534, int(round(gs * 100.0))),
+                cog,
+                14,
+            )
+        )
 
     def _tm_vfr_hud(self, row: TelemetryRow) -> None:
         m = row.meas
         vn, ve, vu = self._ground_velocity(row)
         throttle = int(round(100.0 * row.aux[AUX.thrust] / self.p.limits.thrust_max))
         hdg = int(round(math.degrees(m[STATE.psi] % (2.0 * math.pi)))) % 360
-        self.send(hale.MAVLink_vfr_hud_message(m[STATE.V], math.hypot(vn, ve), hdg, max(0, min(100, throttle)), m[STATE.h], vu))
+        self.send(
+            hale.MAVLink_vfr_hud_message(
+                m[STATE.V], math.hypot(vn, ve), hdg, max(0, min(100, throttle)), m[STATE.h], vu
+            )
+        )
 
     def _sensors(self) -> tuple[int, int, int]:
         """SYS_STATUS present, enabled, health bits.  GEOFENCE (the station) is always present,
@@ -440,10 +551,17 @@ class Telemetry:
         fence is breached."""
         s = hale
         present = (
-            s.MAV_SYS_STATUS_SENSOR_3D_GYRO | s.MAV_SYS_STATUS_SENSOR_3D_ACCEL | s.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | s.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | s.MAV_SYS_STATUS_SENSOR_GPS | s.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | s.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | s.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-            | s.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | s.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | s.MAV_SYS_STATUS_SENSOR_BATTERY
+            s.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | s.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | s.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | s.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+            | s.MAV_SYS_STATUS_SENSOR_GPS
+            | s.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | s.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | s.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | s.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | s.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | s.MAV_SYS_STATUS_SENSOR_BATTERY
             | s.MAV_SYS_STATUS_GEOFENCE
         )
         enabled = present
@@ -469,9 +587,22 @@ class Telemetry:
         present, enabled, health = self._sensors()
         self.send(
             hale.MAVLink_sys_status_message(
-                present, enabled, health, 0, 65535, -1, max(0, min(100, pct)), 0, min(65535, ls.rx_bad),
-                min(65535, ls.rx_unsigned + ls.rx_bad_signature), min(65535, self.ap.breach.radius_count),
-                min(65535, self.ap.breach.altitude_count), min(65535, st.handler_errors + st.params_refused), 0, 0, 0,
+                present,
+                enabled,
+                health,
+                0,
+                65535,
+                -1,
+                max(0, min(100, pct)),
+                0,
+                min(65535, ls.rx_bad),
+                min(65535, ls.rx_unsigned + ls.rx_bad_signature),
+                min(65535, self.ap.breach.radius_count),
+                min(65535, self.ap.breach.altitude_count),
+                min(65535, st.handler_errors + st.params_refused),
+                0,
+                0,
+                0,
             )
         )
 
@@ -497,14 +628,27 @@ class Telemetry:
         consumed_hj = int(round((self.p.battery.initial_energy - e) / 100.0))
         self.send(
             hale.MAVLink_battery_status_message(
-                0, hale.MAV_BATTERY_FUNCTION_ALL, hale.MAV_BATTERY_TYPE_LION, 32767, [65535] * 10, -1, -1,
-                max(-(2**31), min(2**31 - 1, consumed_hj)), max(0, min(100, int(round(100.0 * frac)))), t_rem, charge,
+                0,
+                hale.MAV_BATTERY_FUNCTION_ALL,
+                hale.MAV_BATTERY_TYPE_LION,
+                32767,
+                [65535] * 10,
+                -1,
+                -1,
+                max(-(2**31), min(2**31 - 1, consumed_hj)),
+                max(0, min(100, int(round(100.0 * frac)))),
+                t_rem,
+                charge,
             )
         )
 
     def _tm_system_time(self, row: TelemetryRow) -> None:
         kk = row.k
-        self.send(hale.MAVLink_system_time_message(int(round((self.t_start + kk * self.dt) * 1e6)), int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF))
+        self.send(
+            hale.MAVLink_system_time_message(
+                int(round((self.t_start + kk * self.dt) * 1e6)), int(round(kk * self.dt * 1000.0)) & 0xFFFFFFFF
+            )
+        )
 
     def _tm_home_stream(self, row: TelemetryRow) -> None:
         self.home(self._segment_t)  # stamped with the start of the segment being encoded
@@ -527,18 +671,49 @@ class Telemetry:
         boot_ms = int(round((t - self.t_start) * 1000.0)) & 0xFFFFFFFF
         if plan is not None:
             ref = plan.references(np.array([t]))[:, 0]
-            x, y, h, v, gam, psi = (float(ref[i]) for i in (REFERENCE.x, REFERENCE.y, REFERENCE.h, REFERENCE.V, REFERENCE.gamma, REFERENCE.psi))
+            x, y, h, v, gam, psi = (
+                float(ref[i])
+                for i in (REFERENCE.x, REFERENCE.y, REFERENCE.h, REFERENCE.V, REFERENCE.gamma, REFERENCE.psi)
+            )
             lat, lon = self._latlon(x, y)
             vh = v * math.cos(gam)
-            self.send(hale.MAVLink_position_target_global_int_message(
-                boot_ms, hale.MAV_FRAME_GLOBAL_INT, _TARGET_TRACK, lat, lon, h, vh * math.cos(psi), vh * math.sin(psi), -v * math.sin(gam),
-                0.0, 0.0, 0.0, math.atan2(math.sin(psi), math.cos(psi)), 0.0,
-            ))
+            self.send(
+                hale.MAVLink_position_target_global_int_message(
+                    boot_ms,
+                    hale.MAV_FRAME_GLOBAL_INT,
+                    _TARGET_TRACK,
+                    lat,
+                    lon,
+                    h,
+                    vh * math.cos(psi),
+                    vh * math.sin(psi),
+                    -v * math.sin(gam),
+                    0.0,
+                    0.0,
+                    0.0,
+                    math.atan2(math.sin(psi), math.cos(psi)),
+                    0.0,
+                )
+            )
             return
-        self.send(hale.MAVLink_position_target_global_int_message(
-            boot_ms, hale.MAV_FRAME_GLOBAL_INT, _TARGET_ORBIT, self._home_lat, self._home_lon, float(ap.loiter_ref.h),
-            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-        ))
+        self.send(
+            hale.MAVLink_position_target_global_int_message(
+                boot_ms,
+                hale.MAV_FRAME_GLOBAL_INT,
+                _TARGET_ORBIT,
+                self._home_lat,
+                self._home_lon,
+                float(ap.loiter_ref.h),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            )
+        )
 
     def _tm_position_target(self, row: TelemetryRow) -> None:
         self.position_target(self.t_start + row.k * self.dt)

@@ -23,8 +23,8 @@ from ..autopilot import MODE_GUIDED, MODE_INITIALISING, MODE_NAMES, Autopilot
 from ..layout import AUGMENTED
 from ..link import Link
 from ..params import ConfigError
-from ..signals import StopFlag
 from ..plan import PlanAssembler
+from ..signals import StopFlag
 from .clock import Clock, MonotonicClock, Pacer, WallClock
 from .config import VehicleConfig
 from .physics import Physics, VehicleModel
@@ -99,12 +99,29 @@ class Vehicle:
         self.stats = VehicleStats()
         self.pacer = Pacer(clock, self.wall, self.dt, cfg.lockstep.failsafe_speedup)
         self.telemetry = Telemetry(
-            p, link, sysid=sysid, physics=self.physics, ap=self.ap, pacer=self.pacer, stats=self.stats, wall=self.wall, disturbances=disturbances
+            p,
+            link,
+            sysid=sysid,
+            physics=self.physics,
+            ap=self.ap,
+            pacer=self.pacer,
+            stats=self.stats,
+            wall=self.wall,
+            disturbances=disturbances,
         )
         self.params = ParamTable(cfg, p, self.telemetry.use_params)
         self.service = MavlinkService(
-            cfg, link, sysid=sysid, params=p, ap=self.ap, physics=self.physics, pacer=self.pacer, telemetry=self.telemetry,
-            param_table=self.params, stats=self.stats, wall=self.wall,
+            cfg,
+            link,
+            sysid=sysid,
+            params=p,
+            ap=self.ap,
+            physics=self.physics,
+            pacer=self.pacer,
+            telemetry=self.telemetry,
+            param_table=self.params,
+            stats=self.stats,
+            wall=self.wall,
         )
 
     # -- public state -----------------------------------------------------------------------
@@ -185,7 +202,12 @@ class Vehicle:
         )
 
     def _decide(self) -> None:
-        ev = self.ap.update(self.t, float(self.xa[AUGMENTED.h]), gcs_lost=self.service.gcs_lost(), plan_timeout=self.params["FS_PLAN_TMO"])
+        ev = self.ap.update(
+            self.t,
+            float(self.xa[AUGMENTED.h]),
+            gcs_lost=self.service.gcs_lost(),
+            plan_timeout=self.params["FS_PLAN_TMO"],
+        )
         self.telemetry.events(ev)
 
     def _hold_steps(self) -> int:
@@ -207,7 +229,9 @@ class Vehicle:
         if step.send_hold:
             self.telemetry.hold()
         if step.grace_out:
-            self.telemetry.events(self.ap.enter_failsafe("lockstep: no plan within the grace", float(self.xa[AUGMENTED.h])))
+            self.telemetry.events(
+                self.ap.enter_failsafe("lockstep: no plan within the grace", float(self.xa[AUGMENTED.h]))
+            )
             self.pacer.fall_back(self.k)
             return
         self.service.poll(step.wait)

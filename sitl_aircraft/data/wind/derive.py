@@ -32,16 +32,32 @@ def derive(stations_dir: Path) -> Path:
     rows = []
     for f in files:
         s = scipy.io.loadmat(f, squeeze_me=True, struct_as_record=False)["tst_station"]
-        rows.append((float(s.lat), float(s.lon), str(s.name), np.asarray(s.wnd_mag, float), np.asarray(s.wnd_dir, float),
-                     np.asarray(s.alts, float), np.asarray(s.percs, float)))
+        rows.append(
+            (
+                float(s.lat),
+                float(s.lon),
+                str(s.name),
+                np.asarray(s.wnd_mag, float),
+                np.asarray(s.wnd_dir, float),
+                np.asarray(s.alts, float),
+                np.asarray(s.percs, float),
+            )
+        )
     rows.sort(key=lambda r: r[0])
     alts, percs = rows[0][5], rows[0][6]
     speed = np.stack([r[3] for r in rows])  # (station, day, percentile, altitude)
-    from_deg = np.stack([(r[4][:, 1, :] + 180.0) % 360.0 for r in rows])  # (station, day, altitude): the median's direction
+    from_deg = np.stack(
+        [(r[4][:, 1, :] + 180.0) % 360.0 for r in rows]
+    )  # (station, day, altitude): the median's direction
     np.savez_compressed(
-        OUT, latitude_deg=np.array([r[0] for r in rows]), longitude_deg=np.array([r[1] for r in rows]),
-        name=np.array([r[2] for r in rows]), altitude_m=alts, percentile=percs,
-        speed_cms=np.round(speed * 100.0).astype(np.uint16), from_cdeg=np.round(from_deg * 100.0).astype(np.uint16) % 36000,
+        OUT,
+        latitude_deg=np.array([r[0] for r in rows]),
+        longitude_deg=np.array([r[1] for r in rows]),
+        name=np.array([r[2] for r in rows]),
+        altitude_m=alts,
+        percentile=percs,
+        speed_cms=np.round(speed * 100.0).astype(np.uint16),
+        from_cdeg=np.round(from_deg * 100.0).astype(np.uint16) % 36000,
     )
     return OUT
 
