@@ -88,9 +88,14 @@ def test_mavlogdump_decodes_an_exported_tlog_after_install(
     res = _mavlogdump(pymavlink_copy, tlog_path)
     assert res.returncode == 0, res.stderr[-2000:]
     msgs = [json.loads(line) for line in res.stdout.splitlines() if line.startswith("{")]
-    states = [m for m in msgs if m["meta"]["type"] == "HALE_STATE"]
+    frames = [m for m in msgs if m["meta"]["type"] == "HALE_STATE"]
+    # every frame is in the tlog; the recording's states hold a held state the lockstep vehicle
+    # repeated while it waited once
+    states = [
+        m for i, m in enumerate(frames) if i == 0 or m["data"]["time_unix_us"] != frames[i - 1]["data"]["time_unix_us"]
+    ]
     recorded = [m.json() for m in open_recording(mcap).iter_messages([tp.STATE_TOPIC])]
-    assert len(states) == len(recorded) > 200
+    assert len(frames) >= len(states) == len(recorded) > 200
     for m in states:  # a HALE_STATE frame is stamped with its own vehicle time
         assert m["meta"]["timestamp"] == pytest.approx(m["data"]["time_unix_us"] * 1e-6, abs=1e-3)
     assert [m["data"]["h"] for m in states] == pytest.approx(

@@ -158,7 +158,17 @@ def _params_schema() -> TopicSchema:
 
 def _summary_schema() -> TopicSchema:
     kinds = {k: {"type": "number"} for k in topics.SUMMARY_FIELDS}
-    for k in ("season", "planner", "mcap", "date", "t_start_utc", "aborted", "battery_empty"):
+    for k in (
+        "season",
+        "planner",
+        "mcap",
+        "date",
+        "t_start_utc",
+        "aborted",
+        "battery_empty",
+        "t_station_lost_utc",
+        "station_lost_reason",
+    ):
         kinds[k] = {"type": "string"}
     for k in (
         "n_solves",
@@ -184,6 +194,7 @@ def _summary_schema() -> TopicSchema:
     kinds["interrupted"] = {"type": "boolean"}
     kinds["signing"] = {"type": "boolean"}
     kinds["nmpc_compiled"] = {"type": "boolean"}
+    kinds["station_held"] = {"type": "boolean"}
     schema = topics.table_schema(
         "hale.Summary",
         "Summary of the run, written once at its end." + _NULL_NOTE,

@@ -494,6 +494,13 @@ SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
         "km*s",
         "coverage integral of Hosseini & Mesbahi eq. (13) over the run, /mission/coverage (null: not recorded)",
     ),
+    "station_held": (
+        "-",
+        "whether the station was held: no known wind beyond what any allowed altitude holds, and "
+        "the vehicle inside the hard radius at the end",
+    ),
+    "t_station_lost_utc": ("-", "when the station was lost (ISO 8601 UTC; null: held)"),
+    "station_lost_reason": ("", "why the station was lost (null: held)"),
 }
 
 
