@@ -348,6 +348,7 @@ def _flooded_rehearsal(tmp_path, monkeypatch, name, flood_n):
     return s, keys[0], flooder
 
 
+@pytest.mark.alone
 @pytest.mark.slow
 def test_a_flooded_nmpc_rehearsal_flies_like_an_undisturbed_one(tmp_path, monkeypatch):
     calm, calm_key, _ = _flooded_rehearsal(tmp_path, monkeypatch, "calm", 0)
@@ -409,6 +410,7 @@ def test_a_flood_is_dropped_before_parsing_and_costs_the_vehicle_no_frame(params
         veh.close()
 
 
+@pytest.mark.alone
 @pytest.mark.slow
 def test_10_to_5_hostile_frames_in_7_s_leave_a_2_h_rehearsal_unchanged(tmp_path):
     """The flood of ``benchmarks/bench_flood.py`` (10^5 frames in 7 s from a process of

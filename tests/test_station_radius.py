@@ -79,6 +79,7 @@ def _run(args: list[str], timeout: float = 120.0) -> tuple[subprocess.CompletedP
     return res, time.monotonic() - tic
 
 
+@pytest.mark.alone
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "args",

@@ -96,6 +96,7 @@ def test_a_paused_vehicle_is_flown_to_the_end_of_the_run(tmp_path):
         assert s["failsafe_share"] <= 0.10, what
 
 
+@pytest.mark.alone
 @pytest.mark.slow  # about 15 s: six waits of 1.5 s, a few orbit plans
 def test_a_vehicle_in_the_operators_loiter_is_aborted_within_the_bound(params, sun_tables):
     """A lockstep vehicle put into LOITER by someone else holds its clock and flies none of the
