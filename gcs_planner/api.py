@@ -154,7 +154,7 @@ def run_rehearsal(*, site: str | None = None, progress: bool = False, **options:
     """A day in the loop, as ``gcs-planner rehearse``: the SITL vehicle as a subprocess on
     loopback, the planner, an MCAP recording; returns the summary (the ``--json`` object: its
     ``mcap`` is the recording's path).  ``options`` are the fields of
-    :class:`gcs_planner.runs.rehearse.RehearsalConfig` (``planner``, ``hours``, ``season``, ``date``,
+    :class:`gcs_planner.run_settings.RehearsalConfig` (``planner``, ``hours``, ``season``, ``date``,
     ``start``, ``start_offset_h``, ``out_dir``, ``aircraft``, ...); ``site``
     ``"LAT,LON[,UTC_OFFSET_H]"`` as on the command line.
 

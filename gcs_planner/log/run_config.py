@@ -21,8 +21,8 @@ Top-level keys of the record (:data:`CONFIG_KEYS`; the JSON Schema of the channe
 ``vehicle_params``  the vehicle's (truth) :class:`~sitl_aircraft.params.AircraftParams`, in full
 ``planner_params``  the planner's model parameters, in full (differ under model mismatch)
 ``nmpc``            the :class:`~gcs_planner.nmpc.NmpcConfig`, in full
-``loop``            the :class:`~gcs_planner.loop.LoopConfig`
-``rehearsal``       the :class:`~gcs_planner.runs.rehearse.RehearsalConfig` fields (season,
+``loop``            the :class:`~gcs_planner.run_settings.LoopConfig`
+``rehearsal``       the :class:`~gcs_planner.run_settings.RehearsalConfig` fields (season,
                     planner, hours, date, exact start, start offset, aircraft overrides,
                     lockstep/speedup, preset or file names, grid, station, vehicle
                     arguments...), all but ``nmpc_config`` (in ``nmpc``)
@@ -199,7 +199,7 @@ def config_record(
     """The ``/config`` record of a run (see the module docstring for its keys).
 
     Args:
-        cfg: the :class:`~gcs_planner.runs.rehearse.RehearsalConfig` (any dataclass with ``season``,
+        cfg: the :class:`~gcs_planner.run_settings.RehearsalConfig` (any dataclass with ``season``,
             ``planner``, ``hours``; every field is recorded under ``rehearsal``).
         vehicle_params: the vehicle's (truth) parameters, validated.
         t_start: vehicle time of the start [UNIX s].
@@ -440,7 +440,7 @@ class RecordedConfig:
         vehicle_params: the vehicle's (truth) parameters.
         planner_params: the planner's parameters.
         nmpc: the NMPC configuration (:class:`~gcs_planner.nmpc.NmpcConfig`).
-        loop: the loop configuration (:class:`~gcs_planner.loop.LoopConfig`), or None.
+        loop: the loop configuration (:class:`~gcs_planner.run_settings.LoopConfig`), or None.
         rehearsal: the recorded rehearsal fields (validated against ``RehearsalConfig``).
         vehicle_config: the vehicle's configuration (:class:`~sitl_aircraft.vehicle.VehicleConfig`), or None.
         vehicle_command: the vehicle's command line; connect: the ``fly`` URL.
@@ -579,7 +579,7 @@ class RecordedConfig:
 
     # ------------------------------------------------------------------------------ --like
     def rehearsal_config(self, workdir: pathlib.Path, **overrides: Any) -> Any:
-        """The :class:`~gcs_planner.runs.rehearse.RehearsalConfig` that flies this run again: the
+        """The :class:`~gcs_planner.run_settings.RehearsalConfig` that flies this run again: the
         recorded fields, the recorded aircraft values written as TOML files into ``workdir``
         (they must exist while the rehearsal starts), the recorded NMPC configuration; then
         ``overrides`` (fields of ``RehearsalConfig``) on top.
@@ -637,7 +637,7 @@ class RecordedConfig:
 
 def _pairs_of_overrides(rehearsal: Any) -> Any:
     """The recorded rehearsal with its ``aircraft_overrides`` as [key, value] pairs, the form
-    :class:`~gcs_planner.runs.rehearse.RehearsalConfig` takes: recorded as ``{"key", "value"}``
+    :class:`~gcs_planner.run_settings.RehearsalConfig` takes: recorded as ``{"key", "value"}``
     objects, as pairs by recordings before those (both read)."""
     over = rehearsal.get("aircraft_overrides") if isinstance(rehearsal, Mapping) else None
     if not isinstance(over, list) or not any(isinstance(o, Mapping) for o in over):

@@ -420,7 +420,7 @@ document(
 )
 
 
-#: Key -> (unit, description) of the ``/summary`` payload (``rehearse.summarise``).
+#: Key -> (unit, description) of the ``/summary`` payload (``runs.summary.summarise``).
 SUMMARY_FIELDS: Mapping[str, tuple[str, str]] = {
     "season": ("", "season flown (null when a date or an exact start was flown)"),
     "planner": ("", "planner"),

@@ -48,7 +48,7 @@ def resolve_autopilot(url: str, autopilot: str, wait_s: float = 30.0) -> str:
 
 def fly_standard(url: str, cfg: Any, *, take_control: bool = False, wait_s: float = 30.0) -> dict[str, Any]:
     """Plan for a running vehicle over standard MAVLink (module docstring); the summary of
-    :func:`gcs_planner.runs.rehearse.summarise` plus the command counts."""
+    :func:`gcs_planner.runs.summary.summarise` plus the command counts."""
     from gcs_planner.runs import rehearse as R
 
     cfg = dataclasses.replace(cfg, signing=False, lockstep=False)
