@@ -32,6 +32,7 @@ from typing import Any, Callable
 from gcs_planner.errors import RunError
 from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 from gcs_planner.log.writer import Recorder, RecorderError, RecorderStoppedError
+from gcs_planner.wind_estimate import WindReports
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 from sitl_aircraft.plan import PlanResult, encode_plan
@@ -67,6 +68,7 @@ DECODED_IDS = frozenset(
         hale.MAVLINK_MSG_ID_PARAM_VALUE,
         hale.MAVLINK_MSG_ID_COMMAND_ACK,
         hale.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        hale.MAVLINK_MSG_ID_WIND_COV,
     }
 )
 #: Frames kept before the first vehicle time is known (their log time); beyond, not recorded.
@@ -358,6 +360,7 @@ class VehicleLink:
         self._vehicle_time: float | None = None
         self.state: VehicleState | None = None
         self._history = StateHistory()  # the last states by vehicle time, count, farthest radius
+        self.wind_reports = WindReports()  # the vehicle's WIND_COV (gcs_planner.wind_estimate)
         self.bad_frames = 0  # valid MAVLink frames with absurd content, dropped
         self.pump_cpu_s = 0.0  # CPU time of the pumping thread inside pump(): receive, verify, decode, handle, record
         self.handler_errors = 0  # bugs met while handling a frame (logged with traceback)
@@ -646,6 +649,17 @@ class VehicleLink:
                 t = ref.t + (m.time_boot_ms * 1e-3 - ref.time_boot)  # vehicle time of this fix
                 if -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and abs(t - ref.t) < 3600.0:
                     self._record("write_location", lat, lon, alt, t, frame_id="wgs84")
+        elif mid == hale.MAVLINK_MSG_ID_WIND_COV:
+            t = m.time_usec * 1e-6  # the vehicle's UNIX time, as HALE_STATE's
+            with self._cv:
+                ref = self.state
+            why = None
+            if not PLAUSIBLE_TIME[0] <= t <= PLAUSIBLE_TIME[1] or (ref is not None and abs(t - ref.t) > 3600.0):
+                why = f"time {m.time_usec} us is not the vehicle's"
+            elif not self.wind_reports.add(t, float(m.wind_x), float(m.wind_y), float(m.wind_alt)):
+                why = f"not a wind ({m.wind_x!r}, {m.wind_y!r} m/s at {m.wind_alt!r} m)"
+            if why is not None and self.wind_reports.refuse():
+                self.event("telemetry", f"WIND_COV refused ({self.wind_reports.rejected} so far): {why}", "warning")
         elif mid == hale.MAVLINK_MSG_ID_HALE_PLAN_ACK:
             with self._cv:
                 self._acks[int(m.plan_id)] = m

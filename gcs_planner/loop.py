@@ -60,6 +60,7 @@ from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
 from gcs_planner.run_settings import LoopConfig
 from gcs_planner.seams import PlannerLink, RecordSink
+from gcs_planner.wind_estimate import measured_wind
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
 from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE, STATE
 from sitl_aircraft.mission import Station
@@ -371,10 +372,19 @@ class PlannerLoop:
             attempts=attempts,
             policy=policy,
             objective=float(out.objective),
+            **self._planned_wind(x0, t0),
         )
         if policy in ("warm", "cold-retry"):
             self._prev = out
         return out, rec
+
+    def _planned_wind(self, x0: np.ndarray, t0: float) -> dict[str, float]:
+        """The wind the planner flew from ``x0`` at ``t0`` (north, east, m/s; 0 in calm air)."""
+        w = self.planner.wind
+        if w is None or w.calm:
+            return {"wind_north": 0.0, "wind_east": 0.0}
+        n, e = w.at(float(x0[STATE.h]), t0)
+        return {"wind_north": float(n), "wind_east": float(e)}
 
     def _plan_id_for(self, t0: float) -> int:
         """The id the next plan starting at ``t0`` gets.  Plan ids grow with the plan start (4 per
@@ -659,6 +669,25 @@ class PlannerLoop:
         out = self.orbit.plan(np.array(st.model_state, dtype=float), np.array(st.guidance, dtype=float), st.t)
         return [out.trajectory] if out.success and out.trajectory is not None else []
 
+    def _predict(self, st: VehicleState, t_target: float, plans: list[Trajectory]) -> np.ndarray:
+        """The state at ``t_target`` the next plan starts from, predicted from ``st``; first the
+        wind the planner and the prediction fly is brought up to ``st``'s time
+        (:meth:`_measure_wind`)."""
+        self._measure_wind(st)
+        return self.predictor.predict(st, t_target, plans)
+
+    def _measure_wind(self, st: VehicleState) -> None:
+        """With ``wind_from_telemetry``: the planner's wind from the mean of the vehicle's wind
+        reports over the ``wind_window_s`` up to ``st`` (gcs_planner.wind_estimate): the known
+        field corrected where the aircraft is, or the measured wind where none is known.  No
+        reports: the known field (or calm) as it is."""
+        if not self.cfg.wind_from_telemetry:
+            return
+        mean = self.link.wind_reports.mean(st.t, self.cfg.wind_window_s)
+        if mean is None:
+            return
+        self.planner.wind = self.predictor.wind = measured_wind(self.wind, mean)
+
     def _first_start(self, st: VehicleState) -> float:
         """Start of the first plan: now in lockstep (the vehicle holds for it), else the first
         node-grid time at least ``lead_s`` ahead."""
@@ -680,7 +709,7 @@ class PlannerLoop:
         self._watch_station(st)
         plans: list[Trajectory] = []
         t_k = self._first_start(st)
-        x_pred = self.predictor.predict(st, t_k, plans or self._loiter_plan(st))
+        x_pred = self._predict(st, t_k, plans or self._loiter_plan(st))
         u_prev = np.array(st.guidance)
         epoch = self.link.discontinuities
         pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None
@@ -701,7 +730,7 @@ class PlannerLoop:
                 if t_k >= t_end - 1e-6:
                     pending = None
                     break
-                x_pred = self.predictor.predict(st, t_k, plans)
+                x_pred = self._predict(st, t_k, plans)
                 out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             plan = self._to_plan(out, t_k)
             pending = (self.link.start_plan(plan), out, rec.planner, x_pred, u_prev)
@@ -776,7 +805,7 @@ class PlannerLoop:
                 self.link.event(
                     "resync", f"{what}: new plan schedule from vehicle time {t_next:.0f}", "warning", t=st.t
                 )
-            x_pred = self.predictor.predict(st, t_next, plans)
+            x_pred = self._predict(st, t_next, plans)
             self._forecast(st)
             if self.progress is not None:
                 self.progress(st, rec)

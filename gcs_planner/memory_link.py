@@ -46,6 +46,7 @@ import numpy as np
 
 from gcs_planner.link import MODE_NUMBERS, LinkTimeout, PlanUplinkError, StateHistory, UplinkReport
 from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC, EventRecord, VehicleState
+from gcs_planner.wind_estimate import WindReports
 from sitl_aircraft.autopilot import MODE_GUIDED, MODE_NAMES, Autopilot
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
 from sitl_aircraft.layout import AUGMENTED, AUX
@@ -342,6 +343,7 @@ class MemoryLink:
         self.heartbeat_wall: float | None = None  # no heartbeats in memory
         self.params: dict[str, float] = {}  # nor parameters: the loop keeps its own state timeout
         self.drains_while_solving = False  # the vehicle flies only when pumped
+        self.wind_reports = WindReports()  # none: the in-memory vehicle flies calm air
 
     # -- what the vehicle sent ------------------------------------------------------------------
     @property

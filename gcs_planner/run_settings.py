@@ -144,8 +144,12 @@ class LoopConfig:
     state_timeout_wall: float = 30.0
     forecast_period_s: float = 600.0  # energy forecast through the coming night this often (0: never)
     reserve_soc: float = 0.0  # the forecasts' reserve, fraction of capacity
+    wind_from_telemetry: bool = True  # plan with the vehicle's reported wind (gcs_planner.wind_estimate)
+    wind_window_s: float = 60.0  # the reported wind is averaged over this long before each plan
 
     def __post_init__(self) -> None:
+        if not (1.0 <= self.wind_window_s <= 3600.0):
+            raise ValueError(f"wind_window_s = {self.wind_window_s!r} must be in [1, 3600] s")
         if not (self.forecast_period_s == 0.0 or 60.0 <= self.forecast_period_s <= 86400.0):
             raise ValueError(f"forecast_period_s = {self.forecast_period_s!r} must be 0 (off) or in [60, 86400] s")
         if not (0.0 <= self.reserve_soc < 1.0):

@@ -20,6 +20,7 @@ from collections.abc import Callable, Mapping
 from typing import Any, Protocol, runtime_checkable
 
 from gcs_planner.log.topics import EventRecord, VehicleState
+from gcs_planner.wind_estimate import WindReports
 from sitl_aircraft.trajectory import Trajectory
 
 __all__ = ["PlannerLink", "RecordSink"]
@@ -48,12 +49,15 @@ class PlannerLink(Protocol):
         drains_while_solving: whether frames arrive on their own while the planner solves, so
             the loop reads (and records) the link during a solve; an in-process vehicle flies
             only when pumped.
+        wind_reports: the wind the vehicle reported, by vehicle time (empty for a vehicle that
+            reports none); the loop plans with their recent mean.
     """
 
     state: VehicleState | None
     heartbeat_wall: float | None
     params: Mapping[str, float]
     drains_while_solving: bool
+    wind_reports: WindReports
 
     @property
     def discontinuities(self) -> int: ...

@@ -79,12 +79,14 @@ from gcs_planner.link import (
 )
 from gcs_planner.log.topics import EVENT_TOPIC, PARAMS_TOPIC, STATE_TOPIC, EventRecord, VehicleState
 from gcs_planner.log.writer import Recorder, RecorderError
+from gcs_planner.wind_estimate import WindReports
 from sitl_aircraft.geodesy import latlon_to_ne, ne_to_latlon
 from sitl_aircraft.layout import REFERENCE
 from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.tcp_link import open_link
 from sitl_aircraft.trajectory import Trajectory
+from sitl_aircraft.wind import components
 
 __all__ = ["StandardLink", "Setpoint", "setpoint_from_plan", "ARDUPLANE_MODES", "CommandRefused", "AUTOPILOTS"]
 
@@ -160,6 +162,7 @@ STREAMS_S = {
     apm.MAVLINK_MSG_ID_ATTITUDE: 1.0,
     apm.MAVLINK_MSG_ID_VFR_HUD: 1.0,
     apm.MAVLINK_MSG_ID_WIND: 1.0,
+    apm.MAVLINK_MSG_ID_WIND_COV: 1.0,
     apm.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
     apm.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
     apm.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
@@ -353,6 +356,7 @@ class StandardLink:
         self._boot_now = -math.inf  # the newest time_boot_ms heard, s
         self._boot_offset: float | None = None  # UNIX s at boot 0 (SYSTEM_TIME)
         self._fix = -1
+        self.wind_reports = WindReports()  # the autopilot's WIND / WIND_COV (gcs_planner.wind_estimate)
         self._why = "no HEARTBEAT from the vehicle yet"
         self._why_logged: set[str] = set()
         self._events: collections.deque[EventRecord] = collections.deque(maxlen=1000)
@@ -582,6 +586,8 @@ class StandardLink:
             self.event("statustext", text, sev, mav_severity=int(m.severity))
         elif mid in (apm.MAVLINK_MSG_ID_ATTITUDE, apm.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
             self._boot(m.time_boot_ms)
+        elif mid in (apm.MAVLINK_MSG_ID_WIND, apm.MAVLINK_MSG_ID_WIND_COV):
+            self._wind_report(m)
         if name in (
             "ATTITUDE",
             "VFR_HUD",
@@ -596,6 +602,25 @@ class StandardLink:
             st = self._make_state(m)
             if st is not None:
                 self._accept(st)
+
+    def _wind_report(self, m: Any) -> None:
+        """Keep a WIND (ArduPilot: the direction it blows from, deg, and speed, m/s) or WIND_COV
+        (PX4: north and east, m/s) report, stamped with the vehicle time of the newest boot time
+        heard (neither message carries a UNIX time) at the latest position's altitude; none
+        before the vehicle clock and a position are known (gcs_planner.wind_estimate)."""
+        gpi = self._msgs.get("GLOBAL_POSITION_INT")
+        if self._boot_offset is None or gpi is None or not math.isfinite(self._boot_now):
+            return
+        if m.get_msgId() == apm.MAVLINK_MSG_ID_WIND:
+            north, east = (float(v) for v in components(m.speed, m.direction))
+        else:
+            north, east = float(m.wind_x), float(m.wind_y)
+        if not self.wind_reports.add(self._boot_offset + self._boot_now, north, east, gpi[0].alt * 1e-3):
+            if self.wind_reports.refuse():
+                n = self.wind_reports.rejected
+                self.event(
+                    "telemetry", f"{m.get_type()} refused ({n} so far): not a wind ({north!r}, {east!r} m/s)", "warning"
+                )
 
     @staticmethod
     def _mode_name(n: int) -> str:

@@ -3,7 +3,7 @@
 gcs-planner optimize-day [--season S | --date D | --start ISO] [--site LAT,LON] [--radius M]
                          [--hours H] [--transcription T] [--objective battery|total]
                          [--seed nmpc|baseline|LOG.mcap] [--grids 8 | 32,16,8]
-                         [--from LOG.mcap [--at H]] [--out DIR] [--json]
+                         [--from LOG.mcap [--at H]] [--wind FIELD] [--out DIR] [--json]
 """
 
 from __future__ import annotations
@@ -97,6 +97,7 @@ def _run(args: argparse.Namespace) -> int:
         st = start_from_recording(args.log, args.at)
         params, station, t0, x0 = st.params, st.station, st.t, st.state
         source = st.source
+        wind_text = args.wind if args.wind is not None else st.wind  # the recording's own by default
         hours = args.hours if args.hours is not None else DAY_H - args.at
         if hours <= 0.0:
             raise DayOptError(f"--at {args.at:g} h leaves nothing of the day; give --hours")
@@ -115,6 +116,12 @@ def _run(args: argparse.Namespace) -> int:
         u_prev = np.array([tr.thrust, tr.alpha, tr.bank])
         source = "the dawn state"
         hours = args.hours if args.hours is not None else DAY_H
+        wind_text = args.wind
+    wind = None
+    if wind_text is not None:
+        from sitl_aircraft.wind import parse_wind
+
+        wind = parse_wind(wind_text, site=params.site, t_start=t0, t_end=t0 + (max(hours, 0.0) + 1.0) * 3600.0)
     grids = args.grids or (DEFAULT_GRIDS if args.seed == "baseline" else SEEDED_GRIDS)
     log = None if args.json else (lambda line: print(line, flush=True))
     if log is not None:
@@ -122,6 +129,7 @@ def _run(args: argparse.Namespace) -> int:
             f"Day optimum from {source}, {hours:g} h, {args.transcription}, maximising the "
             f"{'battery' if args.objective == 'battery' else 'total'} energy at the end; grids "
             f"{', '.join(f'{g:g} s' for g in grids)}"
+            + ("" if wind is None or wind.calm else f"; in the wind {wind.describe()}")
         )
     check_span(params, x0, hours, grids)  # before a seed that takes minutes
     seed = _seed(args.seed, params, station, t0, x0, hours, log, args.transcription, args.fly_seed)
@@ -137,8 +145,9 @@ def _run(args: argparse.Namespace) -> int:
         u_prev=u_prev,
         seed=seed,
         log=log,
+        wind=wind,
     )
-    rs = resimulate(params, opt.trajectory(), opt.sun)
+    rs = resimulate(params, opt.trajectory(), opt.sun, wind=wind)
     opt.resim = rs.summary(opt.trajectory())
     s: dict[str, Any] = {
         "source": source,
@@ -240,5 +249,13 @@ def add_cli(
     )
     sp.add_argument(
         "--out", type=Path, default=None, metavar="DIR", help="write the figure (PNG) and the solution (.npz) here"
+    )
+    sp.add_argument(
+        "--wind",
+        default=None,
+        metavar="FIELD",
+        help="the wind the day flies in: calm (default; with --from, the recording's), SPEED@FROM_DEG "
+        "(15@270: 15 m/s from the west), climatology[:P] or FILE.csv (altitude_m,speed_mps,from_deg[,time_utc]); "
+        "the optimum and its re-simulation fly it (a --seed nmpc is flown in calm air)",
     )
     sp.add_argument("--json", action="store_true", help="print one JSON object")

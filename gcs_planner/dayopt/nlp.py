@@ -4,7 +4,8 @@ mapped over the stages.
 The decision variables are the NMPC's blocks (:mod:`gcs_planner.nmpc.problem`: controls,
 l1 slacks, the state at the right node, transcription extras), N of them for the whole span;
 the parameters are the initial state, the previous guidance controls and the sun at every
-node.  One stage function (the transcription's defects and power balance, the soft and hard
+node (and, in a ``windy`` NLP, the wind at every node: the ground track carried by it as the
+NMPC's and the truth's are).  One stage function (the transcription's defects and power balance, the soft and hard
 station radius, the move limits; and the stage's l1 cost) is built in SX from
 :class:`~gcs_planner.nmpc.problem.NmpcProblem` and :mod:`gcs_planner.nmpc.transcription`
 and mapped over the N stages (``Function.map``), so building a 10 800-stage NLP takes seconds.
@@ -36,6 +37,7 @@ from gcs_planner.nmpc.problem import (
     BLOCK_X,
     CONTROL_SCALE,
     MOVES,
+    N_ENV,
     N_G,
     N_G_MOVES,
     N_G_STATION,
@@ -131,6 +133,7 @@ class DayNlp:
         move_weight: float = 0.01,
         ipopt: dict[str, Any] | None = None,
         expand: bool = False,
+        windy: bool = False,
     ) -> None:
         import casadi as ca
 
@@ -139,6 +142,8 @@ class DayNlp:
         tic = time.perf_counter()
         self.params, self.config, self.station, self.dt, self.n = params, config, station, float(dt), int(n)
         self.move_weight = float(move_weight)
+        self.windy = bool(windy)
+        ne = N_ENV if windy else N_SUN  # a node's environment: the sun, then (windy) the wind
         pb = self.problem = stage_problem(params, config, station, dt)
         tr: Transcription = make_transcription(pb)
         self.transcription = tr
@@ -153,7 +158,7 @@ class DayNlp:
         zk = ca.SX.sym("zk", nb)
         xp = ca.SX.sym("x_prev", N_X)
         up = ca.SX.sym("u_prev", N_G)
-        sk, sk1 = ca.SX.sym("sun_k", N_SUN), ca.SX.sym("sun_k1", N_SUN)
+        sk, sk1 = ca.SX.sym("sun_k", ne), ca.SX.sym("sun_k1", ne)
         w = zk * ca.DM(scale_blk)
         u, s, x, ex = w[BLOCK_U], w[BLOCK_S], w[BLOCK_X], w[BLOCK_EXTRA:nb]
         gd, gp = tr.defects(xp, x, u, sk, sk1, ex)
@@ -172,9 +177,9 @@ class DayNlp:
         # ---- the whole span, mapped
         N = self.n
         Z = ca.MX.sym("z", nb * N)
-        P = ca.MX.sym("p", N_X + N_G + N_SUN * (N + 1) + 1)
+        P = ca.MX.sym("p", N_X + N_G + ne * (N + 1) + 1)
         x0, u0 = P[0:N_X], P[N_X : N_X + N_G]
-        sun = ca.reshape(P[N_X + N_G : N_X + N_G + N_SUN * (N + 1)], N_SUN, N + 1)
+        sun = ca.reshape(P[N_X + N_G : N_X + N_G + ne * (N + 1)], ne, N + 1)
         mw = P[-1]  # the move weight
         Zm = ca.reshape(Z, nb, N)
         Wm = Zm * ca.repmat(ca.DM(scale_blk), 1, N)
@@ -250,19 +255,27 @@ class DayNlp:
         first_move_free: bool = False,
         move_weight: float | None = None,
         warm: GridSolution | None = None,
+        wind_nodes: np.ndarray | None = None,
     ) -> GridSolution:
         """Solve from state ``x0`` (7) at UNIX ``t0``; ``u_prev`` the guidance controls before
         (T, alpha, bank); ``sun_nodes`` (5, N+1); ``guess`` (N, nb) physical blocks.
         ``first_move_free``: no move limit on the first step (``u_prev`` unknown).
         ``move_weight``: replaces the one given at construction.  ``warm``: a solution of this
-        NLP whose multipliers start IPOPT (:data:`WARM_IPOPT`; ``guess`` should be its blocks)."""
+        NLP whose multipliers start IPOPT (:data:`WARM_IPOPT`; ``guess`` should be its blocks).
+        ``wind_nodes`` (2, N+1): the wind (north, east, m/s) at the nodes, required by a
+        ``windy`` NLP (the ground track carried by it, linear between the nodes)."""
         N, nb = self.n, self.nb
+        env = np.asarray(sun_nodes, float)
+        if self.windy:
+            if wind_nodes is None or np.shape(wind_nodes) != (2, N + 1):
+                raise ValueError(f"a windy day NLP needs the wind at its {N + 1} nodes, (2, {N + 1})")
+            env = np.vstack([env, np.asarray(wind_nodes, float)])
         lbx, ubx = np.tile(self.lb_blk, N), np.tile(self.ub_blk, N)
         if first_move_free:
             ubx[BLOCK_S.start : BLOCK_S.start + SLACK.s_r] = np.inf
         z0 = np.clip(np.asarray(guess, float).ravel() / np.tile(self.scale_blk, N), lbx, ubx)
         mw = self.move_weight if move_weight is None else float(move_weight)
-        p = np.concatenate([x0, np.asarray(u_prev, float)[:N_G], np.asarray(sun_nodes, float).T.ravel(), [mw]])
+        p = np.concatenate([x0, np.asarray(u_prev, float)[:N_G], env.T.ravel(), [mw]])
         solver = self.solver if warm is None else self.warm_solver()
         lam = {} if warm is None else {"lam_x0": warm.lam_x, "lam_g0": warm.lam_g}
         tic = time.perf_counter()

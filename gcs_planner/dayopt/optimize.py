@@ -26,9 +26,10 @@ from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver
+from sitl_aircraft.wind import WindField
 
 from .guess import DaySeed, baseline_guess, interpolate_guess, seed_guess
-from .nlp import DayNlp, GridSolution
+from .nlp import BLOCK_X, DayNlp, GridSolution
 
 __all__ = ["DEFAULT_GRIDS", "MAX_HOURS", "SEEDED_GRIDS", "DayOptError", "DayOptimum", "check_span", "optimize_day"]
 
@@ -45,6 +46,8 @@ FINE_IPOPT = {"mu_init": 1e-3, "tol": 1e-5, "acceptable_tol": 1e-3, "acceptable_
 #: The regulariser's homotopy: after the finest grid at ``move_weight``, the same NLP again with
 #: this move weight, warm-started from that solution and its multipliers.
 FINAL_MOVE_WEIGHT = 1e-3
+#: A grid is solved again when its solution's altitudes move a node's wind by more than this, m/s.
+WIND_REFINE_MPS = 0.5
 #: The longest span, h.
 MAX_HOURS = 48.0
 
@@ -67,6 +70,7 @@ class DayOptimum:
     resim: dict[str, Any] | None = None
     wall_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    wind: WindField | None = None  # the wind the day flew in (None: still air)
 
     @property
     def final(self) -> GridSolution:
@@ -107,6 +111,7 @@ class DayOptimum:
         return {
             "transcription": self.transcription,
             "objective": self.objective,
+            "wind": "calm" if self.wind is None else self.wind.describe(),
             "t_start_utc": _iso(float(t[0])),
             "hours": float(th[-1]),
             "node_s": f.dt,
@@ -200,13 +205,18 @@ def optimize_day(
     seed: DaySeed | None = None,
     ipopt: dict[str, Any] | None = None,
     log: Any = None,
+    wind: WindField | None = None,
 ) -> DayOptimum:
     """Maximise the battery (or total) energy at ``t0 + hours`` from state ``x0`` at UNIX ``t0``
     on ``station``, solving on each grid of ``grids`` in turn.  ``u_prev``: the guidance
     controls flown before ``t0`` (None: unknown, the first step's moves are free).  ``seed``:
     the flown day the first grid starts from (None: the ``guess_kind`` baseline).
     ``final_move_weight``: smaller than ``move_weight``, the finest grid is solved once more
-    with it (None: not).  ``log``: called with a line per solve."""
+    with it (None: not).  ``log``: called with a line per solve.  ``wind``: the wind field the
+    day flies in (None or calm: still air): each node's wind is the field at the node's time
+    and the altitude the grid's guess has there; when the solution's altitudes change a node's
+    wind by more than :data:`WIND_REFINE_MPS`, the grid is solved once more from its solution
+    with the winds at its altitudes (:func:`_node_winds`)."""
     tic = time.perf_counter()
     x0, gs = check_span(params, x0, hours, grids)
     cfg = (config or NmpcConfig()).replace(transcription=transcription)
@@ -230,7 +240,8 @@ def optimize_day(
         if i == 0 and len(gs) == 1 and seed is None:
             base["mu_init"] = COARSE_IPOPT["mu_init"]  # a single grid starts from the baseline
         opts = {**base, **(ipopt or {})}
-        nlp = DayNlp(params, cfg, station, dt, n, objective=objective, move_weight=move_weight, ipopt=opts)
+        windy = wind is not None and not wind.calm
+        nlp = DayNlp(params, cfg, station, dt, n, objective=objective, move_weight=move_weight, ipopt=opts, windy=windy)
         tn = t0 + dt * np.arange(n + 1)
         sun_nodes = np.vstack(list(sun.sample(tn)))
         if not sols and seed is not None:
@@ -240,12 +251,29 @@ def optimize_day(
         else:
             c = sols[-1]
             guess = interpolate_guess(c.times, c.states, c.controls, nlp.problem, nlp.transcription, t0, n, u_prev)
-        sol = nlp.solve(t0, x0, u_prev, sun_nodes, guess, first_move_free=free)
+        winds = _node_winds(wind, tn, np.concatenate([[x0[STATE.h]], guess[:, BLOCK_X][:, STATE.h]]))
+        sol = nlp.solve(t0, x0, u_prev, sun_nodes, guess, first_move_free=free, wind_nodes=winds)
         sols.append(sol)
         _log(log, sol)
+        if windy:
+            again = _node_winds(wind, tn, sol.states[:, STATE.h])
+            if np.abs(again - winds).max() > WIND_REFINE_MPS:
+                winds = again
+                sol = nlp.solve(t0, x0, u_prev, sun_nodes, sol.w, first_move_free=free, warm=sol, wind_nodes=winds)
+                sol.build_s = 0.0  # the same NLP
+                sols.append(sol)
+                _log(log, sol)
         if i == len(gs) - 1 and final_move_weight is not None and final_move_weight < move_weight:
             sol = nlp.solve(
-                t0, x0, u_prev, sun_nodes, sol.w, first_move_free=free, move_weight=final_move_weight, warm=sol
+                t0,
+                x0,
+                u_prev,
+                sun_nodes,
+                sol.w,
+                first_move_free=free,
+                move_weight=final_move_weight,
+                warm=sol,
+                wind_nodes=winds,
             )
             sol.build_s = 0.0  # the same NLP
             sols.append(sol)
@@ -259,4 +287,14 @@ def optimize_day(
         sun=sun,
         u_prev=u_prev,
         wall_s=time.perf_counter() - tic,
+        wind=wind if wind is not None and not wind.calm else None,
     )
+
+
+def _node_winds(wind: WindField | None, times: np.ndarray, h: np.ndarray) -> np.ndarray | None:
+    """(2, N+1) wind (north, east, m/s) of ``wind`` at the node ``times`` and altitudes ``h``;
+    None in still air."""
+    if wind is None or wind.calm:
+        return None
+    n, e = wind.at(np.asarray(h, float), np.asarray(times, float))
+    return np.vstack([np.broadcast_to(n, times.shape), np.broadcast_to(e, times.shape)]).astype(float)

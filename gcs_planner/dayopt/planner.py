@@ -48,7 +48,6 @@ class DayOptimalPlanner:
     """The day optimum re-solved every ``replan_s`` to ``t_end`` (UNIX s, the run's end)."""
 
     name = "day-optimal"
-    wind = None  # the day NLP flies calm air
     plan_cold = None  # a failed re-solve keeps the stored day solution
     set_iteration_hook = None  # its long day solves are drained by the loop's thread
 
@@ -65,8 +64,12 @@ class DayOptimalPlanner:
         replan_s: float | None = None,
         day_grid_s: float = DAY_GRID_S,
         log: Any = None,
+        wind: Any = None,
     ) -> None:
+        """``wind``: the wind field the day solves fly in (a :class:`sitl_aircraft.wind.WindField`;
+        None: calm); the loop replaces it with the measured wind before each plan."""
         self.params, self.sun = params, sun
+        self.wind = wind
         self.fly_seed = fly_seed
         self.grid = grid or TimingGrid()
         self.station = station or Station.of(params)
@@ -111,6 +114,7 @@ class DayOptimalPlanner:
                 config=self.config,
                 seed=seed,
                 ipopt=REPLAN_IPOPT,
+                wind=self.wind,
                 **({} if from_nmpc else {"final_move_weight": None}),
             )  # re-solves: one solve
 

@@ -1,7 +1,7 @@
 """The day optimum flown again: its states and controls as the references of the vehicle's
 own closed-loop autopilot (:meth:`sitl_aircraft.integrator.ClosedLoop.track`, tracking law
-and command rate limits) on the 1 s RK4 truth step, no wind, no NMPC.  What the bound is
-worth when flown.
+and command rate limits) on the 1 s RK4 truth step, in the day's wind if it has one, no NMPC.
+What the bound is worth when flown.
 
 The autopilot tracks the plan's point at the clock time, as it flies any plan, until it has
 lost it: when the truth is more than :data:`REPHASE_M` from the point it tracks (checked every
@@ -27,6 +27,7 @@ from sitl_aircraft.layout import AUGMENTED, AUX, CONTROL, REFERENCE, STATE
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
+from sitl_aircraft.wind import WindField
 
 __all__ = ["Resim", "resimulate", "PHASE_WINDOW_S", "REPHASE_M"]
 
@@ -81,9 +82,16 @@ def _nearest_phase(plan: Trajectory, t: float, phase: float, xy: np.ndarray) -> 
     return float(tc[int(np.argmin(d2))] - t)
 
 
-def resimulate(params: AircraftParams, plan: Trajectory, sun: SunTable, x0: np.ndarray | None = None) -> Resim:
+def resimulate(
+    params: AircraftParams,
+    plan: Trajectory,
+    sun: SunTable,
+    x0: np.ndarray | None = None,
+    wind: WindField | None = None,
+) -> Resim:
     """Fly ``plan`` from its first state (or ``x0``) to its end at 1 s steps, re-phased when
-    the plan's point is lost (module docstring)."""
+    the plan's point is lost (module docstring); in ``wind`` (None: still air), taken at each
+    plan step's starting altitude and every second's midpoint, as the vehicle's physics do."""
     tic = time.perf_counter()
     step = max(1, int(round(plan.dt)))
     loop = ClosedLoop(params, 1.0, DEFAULT_RATES, chunks=(step, 1))
@@ -109,7 +117,10 @@ def resimulate(params: AircraftParams, plan: Trajectory, sun: SunTable, x0: np.n
             r = r.copy()
             r[horiz] = plan.references(times[i:j] + ph)[horiz]
         phase[i:j] = ph
-        xs, aux = loop.track(xa, r, sun_cols[:, i:j], no_wind[:, : j - i])
+        w = no_wind[:, : j - i]
+        if wind is not None and not wind.calm:
+            w = np.vstack(wind.at(np.full(j - i, xa[STATE.h]), times[i:j] + 0.5))
+        xs, aux = loop.track(xa, r, sun_cols[:, i:j], w)
         xs_parts.append(xs)
         aux_parts.append(aux)
         xa = xs[:, -1]

@@ -287,6 +287,8 @@ class SolveRecord:
     attempts: int
     policy: str  # "warm", "cold-retry", "previous-tail", "orbit"
     objective: float = 0.0
+    wind_north: float = 0.0  # m/s, the wind the planner flew at the plan's start (towards north)
+    wind_east: float = 0.0  # m/s, towards east
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -306,6 +308,8 @@ document(
         "attempts": ("-", "attempts made"),
         "policy": ("", "failure policy taken: warm, cold-retry, previous-tail, orbit"),
         "objective": ("MJ", "objective value (scaled total energy)"),
+        "wind_north": ("m/s", "wind the planner flew at the plan's start and altitude, towards north"),
+        "wind_east": ("m/s", "wind the planner flew at the plan's start and altitude, towards east"),
     },
 )
 

@@ -47,6 +47,14 @@ def make_planner(
         if t_end is None or fly_seed is None:
             raise ValueError("the day-optimal planner needs the run's end (t_end) and a seed flyer (fly_seed)")
         return DayOptimalPlanner(
-            params, sun, t_end=t_end, fly_seed=fly_seed, grid=grid, station=station, config=nmpc_config, log=log
+            params,
+            sun,
+            t_end=t_end,
+            fly_seed=fly_seed,
+            grid=grid,
+            station=station,
+            config=nmpc_config,
+            log=log,
+            wind=wind,
         )
     raise ValueError(f"unknown planner {name!r}; choose one of {', '.join(PLANNERS)}")

@@ -226,8 +226,9 @@ def _flown_nmpc(model: tuple[AircraftParams, Any]) -> Any:
 
 
 def _loop_config(cfg: RehearsalConfig) -> LoopConfig:
-    """The loop's configuration for a rehearsal or flight (the one recorded and the one flown)."""
-    return LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep)
+    """The loop's configuration for a rehearsal or flight (the one recorded and the one flown):
+    ``hide_wind`` hides the vehicle's wind reports from the planner too."""
+    return LoopConfig(grid=cfg.grid, lockstep=cfg.lockstep, wind_from_telemetry=not cfg.hide_wind)
 
 
 def _stderr_line(line: str) -> None:

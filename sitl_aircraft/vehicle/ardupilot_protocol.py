@@ -304,7 +304,8 @@ class ArduPlaneTelemetry(Telemetry):
 
     def set_rates(self, rates: Mapping[str, float]) -> None:
         super().set_rates(rates)
-        streams = [s for s in self._streams if s[1] != hale.MAVLINK_MSG_ID_HALE_STATE]
+        ours = (hale.MAVLINK_MSG_ID_HALE_STATE, hale.MAVLINK_MSG_ID_WIND_COV)  # ArduPlane sends WIND instead
+        streams = [s for s in self._streams if s[1] not in ours]
         m = self.steps_of(rates["SR_SYSTEM_TIME"])
         if m:
             streams.append((m, _apm.MAVLINK_MSG_ID_WIND, self._tm_wind))

@@ -81,6 +81,7 @@ class TelemetryConfig:
     home_position: float = _fd(0.1, 0.0, 100.0, "HOME_POSITION", "Hz")
     extended_sys_state: float = _fd(0.2, 0.0, 100.0, "EXTENDED_SYS_STATE", "Hz")
     position_target: float = _fd(0.5, 0.0, 100.0, "POSITION_TARGET_GLOBAL_INT (the guidance target)", "Hz")
+    wind: float = _fd(1.0, 0.0, 100.0, "WIND_COV (the wind at the aircraft)", "Hz")
 
 
 @dataclass(frozen=True)

@@ -8,10 +8,11 @@ all off by default.  The planner is not told: it sees their effect through telem
   plus a steady wind (north, east), plus gusts, a first-order Gauss-Markov process per axis
   with standard deviation ``gust_std`` and correlation time ``gust_tau``.
 * Sensor noise: white noise on the telemetered states (position, altitude, airspeed,
-  flight-path angle and heading); the truth model is not affected.
+  flight-path angle and heading) and on the wind the vehicle reports (WIND_COV); the truth
+  model is not affected.
 
-Gusts and noise draw from two generators seeded from ``seed`` (gusts ``seed``, noise
-``seed + 1``), so a run with the same disturbances is repeatable bit for bit.
+Gusts and noise draw from generators seeded from ``seed`` (gusts ``seed``, the states' noise
+``seed + 1``, the reported wind's ``seed + 2``), so a run with the same disturbances is repeatable bit for bit.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ class Disturbances:
     noise_altitude: float = _fd(3.0, 0.0, 1000.0, "altitude noise (1 sigma)", "m")
     noise_speed: float = _fd(0.2, 0.0, 100.0, "airspeed noise (1 sigma)", "m/s")
     noise_angle_deg: float = _fd(0.2, 0.0, 90.0, "flight-path and heading noise (1 sigma)", "deg")
+    noise_wind: float = _fd(0.5, 0.0, 50.0, "reported wind's error per axis (1 sigma, WIND_COV)", "m/s")
     seed: int = field(default=0, metadata={"range": (0, 2**32 - 2), "doc": "random seed of gusts and noise"})
 
     def __post_init__(self) -> None:

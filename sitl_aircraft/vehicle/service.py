@@ -131,7 +131,7 @@ DATA_STREAMS: Mapping[int, tuple[str, ...]] = MappingProxyType(
         hale.MAV_DATA_STREAM_POSITION: ("SR_GLOBAL_POS",),
         hale.MAV_DATA_STREAM_EXTRA1: ("SR_ATTITUDE",),
         hale.MAV_DATA_STREAM_EXTRA2: ("SR_VFR_HUD",),
-        hale.MAV_DATA_STREAM_EXTRA3: ("SR_BATTERY", "SR_SYSTEM_TIME"),
+        hale.MAV_DATA_STREAM_EXTRA3: ("SR_BATTERY", "SR_SYSTEM_TIME", "SR_WIND"),
         hale.MAV_DATA_STREAM_ALL: (
             "SR_SYS_STATUS",
             "SR_GPS_RAW",
@@ -142,6 +142,7 @@ DATA_STREAMS: Mapping[int, tuple[str, ...]] = MappingProxyType(
             "SR_VFR_HUD",
             "SR_BATTERY",
             "SR_SYSTEM_TIME",
+            "SR_WIND",
         ),
     }
 )

@@ -65,6 +65,7 @@ STREAMS = (
     ("SR_HOME", "home_position", hale.MAVLINK_MSG_ID_HOME_POSITION),
     ("SR_EXT_STATE", "extended_sys_state", hale.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
     ("SR_POS_TARGET", "position_target", hale.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT),
+    ("SR_WIND", "wind", hale.MAVLINK_MSG_ID_WIND_COV),
 )
 
 #: POSITION_TARGET_GLOBAL_INT type_mask: a plan's reference (position, velocity, yaw) ...
@@ -187,6 +188,7 @@ class Telemetry:
         self._home_lat = int(round(p.site.latitude_deg * 1e7))
         self._home_lon = int(round(p.site.longitude_deg * 1e7))
         self._noise_rng = np.random.default_rng(int(disturbances.seed) + 1)
+        self._wind_rng = np.random.default_rng(int(disturbances.seed) + 2)  # WIND_COV's estimation noise
         sigma = {
             "x": disturbances.noise_position,
             "y": disturbances.noise_position,
@@ -224,12 +226,16 @@ class Telemetry:
             hale.MAVLINK_MSG_ID_HOME_POSITION: self._tm_home_stream,
             hale.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._tm_extended_sys_state,
             hale.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: self._tm_position_target,
+            hale.MAVLINK_MSG_ID_WIND_COV: self._tm_wind_cov,
         }
         streams = [(self.steps_of(1.0), hale.MAVLINK_MSG_ID_HEARTBEAT, self._tm_heartbeat)]
         for name, _, mid in STREAMS:
             m = self.steps_of(rates[name])
             if m:
                 streams.append((m, mid, enc[mid]))
+        # a step's wind goes out before its HALE_STATE: a ground station that plans from a state
+        # has every wind report up to that state's time (repeat runs plan from the same winds)
+        streams.sort(key=lambda s: s[1] != hale.MAVLINK_MSG_ID_WIND_COV)
         self._streams = streams
 
     def segment(self, flown: Flown) -> None:
@@ -639,6 +645,26 @@ class Telemetry:
                 max(0, min(100, int(round(100.0 * frac)))),
                 t_rem,
                 charge,
+            )
+        )
+
+    def _tm_wind_cov(self, row: TelemetryRow) -> None:
+        """WIND_COV (common.xml, PX4's wind estimate): the wind at the aircraft, north and east
+        (m/s, towards), down 0, at its altitude (m AMSL), stamped with vehicle UNIX time (us).
+        The truth's wind (field, steady wind and gusts), with white noise of ``noise_wind``
+        m/s per axis when ``sensor_noise`` is on (an estimator's error, drawn from a generator
+        of its own: the other sensors' noise does not change); ``var_horiz`` is that noise's
+        variance (0 without noise), the accuracies are NaN (not estimated)."""
+        wn, we = row.wind_north, row.wind_east
+        d = self.disturbances
+        var = 0.0
+        if d.sensor_noise and d.noise_wind > 0.0:
+            dn, de = self._wind_rng.standard_normal(2) * d.noise_wind
+            wn, we, var = wn + float(dn), we + float(de), d.noise_wind**2
+        nan = float("nan")
+        self.send(
+            hale.MAVLink_wind_cov_message(
+                int(round((self.t_start + row.k * self.dt) * 1e6)), wn, we, 0.0, var, 0.0, row.x[AUGMENTED.h], nan, nan
             )
         )
 
