@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -200,7 +201,7 @@ def test_bad_vehicle_gets_one_clear_line_and_no_command(kind: str, says: str, tm
                 "--autopilot",
                 "ardupilot",
                 "--wait",
-                "3",
+                "1",
                 "--planner",
                 "orbit",
                 "--hours",
@@ -340,16 +341,22 @@ def _fly(port: int, planner: str, hours: float, tmp_path: Path) -> subprocess.Po
     )
 
 
+#: Vehicle hours of the NMPC flights here (9 re-plans); the 30 min flights, measured, are in
+#: benchmarks/bench_standard_link.py.
+FLIGHT_H = 0.2
+
+
 @pytest.mark.slow
 def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: Path) -> None:
-    """30 min of vehicle time at 20x: the NMPC's horizon commanded as GUIDED setpoints; the
-    vehicle's own positions (seen by the operator) stay inside its 3300 m fence, every command
-    is acknowledged ACCEPTED, the vehicle stays in GUIDED and flies the planner's plans."""
+    """12 min of vehicle time at 20x (9 re-plans): the NMPC's horizon commanded as GUIDED
+    setpoints; the vehicle's own positions (seen by the operator) stay inside its 3300 m fence,
+    every command is acknowledged ACCEPTED, the vehicle stays in GUIDED and flies the planner's
+    plans.  (30 min, measured: benchmarks/bench_standard_link.py.)"""
     port = _free_tcp_port()
     veh = _start_vehicle(port, 20.0, 1.0, tmp_path)
     op = Operator(port)
     try:
-        gcs = _fly(port, "nmpc", 0.5, tmp_path)
+        gcs = _fly(port, "nmpc", FLIGHT_H, tmp_path)
         out, err = gcs.communicate(timeout=600)
         # exit status 1 is also an NMPC solve the failure policy had to replace (CPU load on a
         # shared machine at 20x): the link's facts are asserted below, the run's end printed
@@ -373,7 +380,7 @@ def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: P
         op.close()
         veh.terminate()
         veh.wait(timeout=20)
-    assert s["autopilot"] == "ardupilot" and s["hours"] >= 0.49
+    assert s["autopilot"] == "ardupilot" and s["hours"] >= FLIGHT_H - 0.01
     assert s["commands_sent"] >= 20
     # every command answered: acknowledged, or superseded by a newer one of its kind that was
     assert s["commands_sent"] == s["commands_acknowledged"] + s["commands_superseded"]
@@ -385,7 +392,8 @@ def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: P
     assert len(acks) >= s["commands_sent"] and all(res == apm.MAV_RESULT_ACCEPTED for _, _, res in acks)
     assert op.positions > 100 and op.radius_max < s["fence_radius_m"] == 3300.0
     assert [m for _, m in op.modes if m != 16] == [15]  # GUIDED throughout (16: the boot's INITIALISING)
-    assert s["plans_flown"] >= 10 and s["failsafe_share"] == 0.0 and s["aborted"] is None
+    # 10 of 22 re-plans in 30 min; here 5 of 9
+    assert s["plans_flown"] >= 5 and s["failsafe_share"] == 0.0 and s["aborted"] is None
     assert s["states_rejected"] == 0 and s["vehicle_breaches"] == 0
 
 
@@ -412,9 +420,13 @@ def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp
         t_guided = op.set_mode(apm.PLANE_MODE_GUIDED)
         time.sleep(5.0)
         resumed = op.guidance_acks(after=t_guided)
+        # seen all it needs: Ctrl-C ends the run at its next period (the rest of its 0.4 h is
+        # not needed), with its summary and exit status 130
+        gcs.send_signal(signal.SIGINT)
         out, err = gcs.communicate(timeout=300)
-        assert gcs.returncode in (0, 1) and out, err[-3000:]
+        assert gcs.returncode == 130 and out, err[-3000:]
         s = json.loads(out)
+        assert s["interrupted"] is True
     finally:
         op.close()
         veh.terminate()
@@ -434,8 +446,8 @@ CMAC = (-35.363261, 149.165230)
 def test_nmpc_keeps_the_rc_planes_station_in_its_400_m_fence(tmp_path: Path) -> None:
     """`fly --connect tcp:... --aircraft arduplane-sitl --site LAT,LON --radius 400` (the NMPC, the
     default planner) against our SITL flying ArduPlane SITL's plane (`--config` with the aircraft
-    arduplane-sitl: FENCE_RADIUS 400 m, no solar array) at the same site, 30 min of vehicle time
-    at 30x: exit 0, GUIDED throughout, every position the operator sees within the fence, every
+    arduplane-sitl: FENCE_RADIUS 400 m, no solar array) at the same site, 12 min of vehicle time
+    at 30x (9 re-plans; 30 min, measured: benchmarks/bench_standard_link.py): exit 0, GUIDED throughout, every position the operator sees within the fence, every
     command ACCEPTED, the plans flown, the NMPC fitted to the aircraft (/config), and the energy
     the RC plane's: its 0.15 MJ pack draining at its least-power orbit's 24 W, no solar power."""
     from gcs_planner.log.reader import open_recording
@@ -460,7 +472,7 @@ def test_nmpc_keeps_the_rc_planes_station_in_its_400_m_fence(tmp_path: Path) -> 
                 "--radius",
                 "400",
                 "--hours",
-                "0.5",
+                str(FLIGHT_H),
                 "--out",
                 str(tmp_path),
                 "--json",
@@ -495,19 +507,19 @@ def test_nmpc_keeps_the_rc_planes_station_in_its_400_m_fence(tmp_path: Path) -> 
         op.close()
         veh.terminate()
         veh.wait(timeout=20)
-    assert s["autopilot"] == "ardupilot" and s["planner"] == "nmpc" and s["hours"] >= 0.49
+    assert s["autopilot"] == "ardupilot" and s["planner"] == "nmpc" and s["hours"] >= FLIGHT_H - 0.01
     assert (s["latitude_deg"], s["longitude_deg"]) == CMAC
     # the fence: FENCE_RADIUS as the vehicle answered it, every position inside it
     assert s["fence_radius_m"] == 400.0 and s["station_radius_m"] == 400.0
-    assert op.positions > 500 and op.radius_max < 400.0 and s["max_radius_m"] < 400.0
+    assert op.positions > 200 and op.radius_max < 400.0 and s["max_radius_m"] < 400.0
     assert [m for _, m in op.modes if m != 16] == [15]  # GUIDED throughout (16: the boot's INITIALISING)
     # every command acknowledged ACCEPTED, seen by the vehicle's other client too
     assert s["commands_sent"] >= 3 and s["commands_sent"] == s["commands_acknowledged"] == s["commands_accepted"]
     assert s["commands_refused"] == s["commands_unacknowledged"] == s["commands_superseded"] == 0
     acks = op.guidance_acks()
     assert len(acks) == s["commands_sent"] and all(res == apm.MAV_RESULT_ACCEPTED for _, _, res in acks)
-    # the NMPC planned every re-plan and the vehicle flew its plans
-    assert s["n_solves"] >= 20 and s["n_unrecovered"] == 0 and s["plans_flown"] >= 15
+    # the NMPC planned every re-plan and the vehicle flew its plans (30 min: 20 solves, 15 plans)
+    assert s["n_solves"] >= 8 and s["n_unrecovered"] == 0 and s["plans_flown"] >= 6
     assert (
         s["failsafe_share"] == 0.0 and s["aborted"] is None and s["states_rejected"] == 0 and s["vehicle_breaches"] == 0
     )
@@ -593,8 +605,17 @@ def test_autopilot_auto_tells_the_hale_vehicle_from_the_ardupilot_one() -> None:
         )
         for p, port in ports.items()
     }
-    try:
-        found = {p: detect_autopilot(f"udpin:127.0.0.1:{port}", timeout_s=60.0) for p, port in ports.items()}
+    found: dict[str, str] = {}
+
+    def detect(p: str) -> None:
+        found[p] = detect_autopilot(f"udpin:127.0.0.1:{ports[p]}", timeout_s=60.0)
+
+    try:  # both at once: each waits for its vehicle's start and a HALE_STATE after the first HEARTBEAT
+        threads = [threading.Thread(target=detect, args=(p,)) for p in ports]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(90.0)
     finally:
         for proc in procs.values():
             proc.terminate()
