@@ -179,10 +179,38 @@ def _cli(*argv: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+def _cli_here(capsys: pytest.CaptureFixture[str], *argv: str) -> subprocess.CompletedProcess[str]:
+    """``gcs-planner ARGV`` in this process (an error path: no process of its own to start and
+    no log to read again from its start-up); what its process would print on stderr: what
+    ``main`` printed, every warning shown and every log record of WARNING or above (a process
+    prints those through Python's last-resort handler), one a line.  An exception ``main`` did
+    not turn into its one line propagates: a traceback in the process."""
+    import logging
+    import warnings
+
+    from gcs_planner.cli import main
+
+    records: list[logging.LogRecord] = []
+    handler = logging.Handler(logging.WARNING)
+    handler.emit = records.append  # type: ignore[method-assign]
+    root = logging.getLogger()
+    capsys.readouterr()
+    root.addHandler(handler)
+    try:
+        with warnings.catch_warnings(record=True) as shown:
+            warnings.simplefilter("always")
+            status = main(list(argv))
+    finally:
+        root.removeHandler(handler)
+    out, err = capsys.readouterr()
+    err += "".join(f"{r.getMessage()}\n" for r in records) + "".join(f"{w.message}\n" for w in shown)
+    return subprocess.CompletedProcess(["gcs-planner", *argv], status, out, err)
+
+
 @pytest.mark.slow
 @needs_logs
 @pytest.mark.parametrize("log", [TLOG, BIN], ids=["tlog", "bin"])
-def test_tools_take_the_logs(log: pathlib.Path, tmp_path: pathlib.Path) -> None:
+def test_tools_take_the_logs(log: pathlib.Path, tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
     """report, replay --rrd, export --csv and forecast --from --at --aircraft on the raw log."""
     from gcs_planner.cli import main
 
@@ -204,7 +232,7 @@ def test_tools_take_the_logs(log: pathlib.Path, tmp_path: pathlib.Path) -> None:
     assert out["E_start_MJ"] > 0 and out["E_end_MJ"] < out["E_start_MJ"]  # no solar array: it drains
     assert out["t_full_utc"] is None
     # without an aircraft: one line saying what is missing
-    res = _cli("forecast", "--from", str(log), "--at", "0.05")
+    res = _cli_here(capsys, "forecast", "--from", str(log), "--at", "0.05")
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert (
         res.stderr.strip().splitlines()[-1].endswith("give --aircraft NAME|FILE (its site is moved to the log's home)")
@@ -213,22 +241,22 @@ def test_tools_take_the_logs(log: pathlib.Path, tmp_path: pathlib.Path) -> None:
 
 @pytest.mark.slow
 @needs_logs
-def test_import_command_and_truncated_logs(tmp_path: pathlib.Path) -> None:
-    res = _cli("import", str(TLOG), "-o", str(tmp_path / "t.mcap"), "--json")
+def test_import_command_and_truncated_logs(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    res = _cli("import", str(TLOG), "-o", str(tmp_path / "t.mcap"), "--json")  # the command's own process
     assert res.returncode == 0, res.stderr
     info = json.loads(res.stdout)
     assert info["frames"] == 66740 and "p_solar" in info["absent"] and "E" in info["absent"]
-    # the output exists: one line
-    res = _cli("import", str(TLOG), "-o", str(tmp_path / "t.mcap"))
+    # the output exists: one line (this and the errors below in this process: _cli_here)
+    res = _cli_here(capsys, "import", str(TLOG), "-o", str(tmp_path / "t.mcap"))
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1 and "--force" in res.stderr
     # a DataFlash log cut before its first fixed position: one line, no traceback
     cut = tmp_path / "cut.BIN"
     cut.write_bytes(BIN.read_bytes()[:3000])
-    res = _cli("import", str(cut), "-o", str(tmp_path / "c.mcap"))
+    res = _cli_here(capsys, "import", str(cut), "-o", str(tmp_path / "c.mcap"))
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert res.stderr.strip().splitlines() == [res.stderr.strip()]
     assert "no position with a 3D GPS fix" in res.stderr
-    res = _cli("report", str(cut), "--out", str(tmp_path / "rep"))
+    res = _cli_here(capsys, "report", str(cut), "--out", str(tmp_path / "rep"))
     assert res.returncode == 2 and "Traceback" not in res.stderr and "no position with a 3D GPS fix" in res.stderr
     # a tlog cut inside a frame: imported up to there, and it says so
     cut = tmp_path / "cut.tlog"
@@ -238,7 +266,7 @@ def test_import_command_and_truncated_logs(tmp_path: pathlib.Path) -> None:
     # not a log at all
     junk = tmp_path / "junk.tlog"
     junk.write_bytes(b"\x00" * 4096)
-    res = _cli("report", str(junk), "--out", str(tmp_path / "rep"))
+    res = _cli_here(capsys, "report", str(junk), "--out", str(tmp_path / "rep"))
     assert res.returncode == 2 and "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
     with pytest.raises(LogReadError):
         read_log(junk)

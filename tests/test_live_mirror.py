@@ -70,7 +70,10 @@ def _listen(port: int, out: dict, stop: threading.Event) -> None:
     [(False, True), (True, True), (True, False)],
     ids=["read-only", "control-signed-link", "control-unsigned-link"],
 )
-def test_rehearsal_mirror(tmp_path: Path, control: bool, signing: bool) -> None:
+def test_rehearsal_mirror(tmp_path: Path, control: bool, signing: bool, capsys: pytest.CaptureFixture[str]) -> None:
+    """The read-only mirror through the command's own process; the controlled ones (the same
+    command line) through ``gcs_planner.cli.main`` in this process: the vehicle is a process of
+    its own all the same, and the mirror's socket the same."""
     port = _free_udp_port()
     got: dict = {}
     stop = threading.Event()
@@ -92,7 +95,15 @@ def test_rehearsal_mirror(tmp_path: Path, control: bool, signing: bool) -> None:
         *(["--mirror-control"] if control else []),
         *([] if signing else ["--no-signing"]),
     ]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    if control:
+        from gcs_planner.cli import main
+
+        capsys.readouterr()
+        status = main(cmd[len(GCS) :])
+        out, err = capsys.readouterr()
+        run = subprocess.CompletedProcess(cmd, status, out, err)
+    else:
+        run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     stop.set()
     th.join(5)
     assert run.returncode == 0, run.stderr

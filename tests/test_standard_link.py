@@ -447,9 +447,10 @@ def test_nmpc_keeps_the_rc_planes_station_in_its_400_m_fence(tmp_path: Path) -> 
     """`fly --connect tcp:... --aircraft arduplane-sitl --site LAT,LON --radius 400` (the NMPC, the
     default planner) against our SITL flying ArduPlane SITL's plane (`--config` with the aircraft
     arduplane-sitl: FENCE_RADIUS 400 m, no solar array) at the same site, 12 min of vehicle time
-    at 30x (9 re-plans; 30 min, measured: benchmarks/bench_standard_link.py): exit 0, GUIDED throughout, every position the operator sees within the fence, every
-    command ACCEPTED, the plans flown, the NMPC fitted to the aircraft (/config), and the energy
-    the RC plane's: its 0.15 MJ pack draining at its least-power orbit's 24 W, no solar power."""
+    at 30x (9 re-plans; 30 min, measured: benchmarks/bench_standard_link.py): exit 0, GUIDED
+    throughout, every position the operator sees within the fence, every command ACCEPTED, the
+    plans flown, the NMPC fitted to the aircraft (/config), and the energy the RC plane's: its
+    0.15 MJ pack draining at its least-power orbit's 24 W, no solar power."""
     from gcs_planner.log.reader import open_recording
     from sitl_aircraft.params import load_params
     from sitl_aircraft.trim import TrimSolver

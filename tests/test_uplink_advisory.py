@@ -215,7 +215,11 @@ def test_lost_and_forged_acks_never_end_a_lockstep_run(params, sun_tables):
         link.wait_heartbeat(10.0)
         link.fetch_params()
         sun = sun_tables["winter"]
-        loop = PlannerLoop(link, BaselinePlanner(params, "orbit", sun), params, sun)
+        # no energy forecasts (a worker process's night forecast every 600 s, which the run's
+        # end waits for): nothing here is about them
+        loop = PlannerLoop(
+            link, BaselinePlanner(params, "orbit", sun), params, sun, config=LoopConfig(forecast_period_s=0.0)
+        )
         res = loop.run(t_start + 10 * 80.0)
     finally:
         stop.set()
@@ -334,7 +338,9 @@ def test_a_stalled_lockstep_vehicle_is_replanned_from_its_time(params, sun_table
         link.wait_heartbeat(10.0)
         link.fetch_params()
         sun = sun_tables["winter"]
-        loop = PlannerLoop(link, BaselinePlanner(params, "orbit", sun), params, sun)
+        loop = PlannerLoop(  # no energy forecasts: nothing here is about them
+            link, BaselinePlanner(params, "orbit", sun), params, sun, config=LoopConfig(forecast_period_s=0.0)
+        )
         res = loop.run(t_end)
     finally:
         stop.set()
