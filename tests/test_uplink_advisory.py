@@ -323,7 +323,7 @@ def test_a_stalled_lockstep_vehicle_is_replanned_from_its_time(params, sun_table
     from sitl_aircraft.mission import dawn_utc, season
     from sitl_aircraft.vehicle import Clock, Vehicle, VehicleModel, vehicle_config_from_dict
 
-    cfg = vehicle_config_from_dict({"lockstep": {"grace": 3.0, "failsafe_speedup": 50.0}})
+    cfg = vehicle_config_from_dict({"lockstep": {"grace": 3.0, "failsafe_speedup": 200.0}})
     model = VehicleModel(cfg)
     port = free_udp_port()
     link = _LyingLink(f"udpin:127.0.0.1:{port}")
