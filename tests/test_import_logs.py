@@ -183,7 +183,8 @@ def _cli_here(capsys: pytest.CaptureFixture[str], *argv: str) -> subprocess.Comp
     """``gcs-planner ARGV`` in this process (an error path: no process of its own to start and
     no log to read again from its start-up); what its process would print on stderr: what
     ``main`` printed, every warning shown and every log record of WARNING or above (a process
-    prints those through Python's last-resort handler), one a line.  An exception ``main`` did
+    prints those through Python's last-resort handler; not the warnings its default filters
+    ignore), one a line.  An exception ``main`` did
     not turn into its one line propagates: a traceback in the process."""
     import logging
     import warnings
@@ -203,7 +204,9 @@ def _cli_here(capsys: pytest.CaptureFixture[str], *argv: str) -> subprocess.Comp
     finally:
         root.removeHandler(handler)
     out, err = capsys.readouterr()
-    err += "".join(f"{r.getMessage()}\n" for r in records) + "".join(f"{w.message}\n" for w in shown)
+    quiet = (ResourceWarning, DeprecationWarning, PendingDeprecationWarning, ImportWarning)  # a process ignores these
+    err += "".join(f"{r.getMessage()}\n" for r in records)
+    err += "".join(f"{w.message}\n" for w in shown if not issubclass(w.category, quiet))
     return subprocess.CompletedProcess(["gcs-planner", *argv], status, out, err)
 
 
