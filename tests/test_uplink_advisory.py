@@ -197,6 +197,7 @@ class _LossyLink(VehicleLink):
         super()._handle(m)
 
 
+@pytest.mark.slow
 def test_lost_and_forged_acks_never_end_a_lockstep_run(params, sun_tables):
     from sitl_aircraft.mission import dawn_utc, season
     from sitl_aircraft.vehicle import Clock, Vehicle, VehicleConfig, VehicleModel
