@@ -56,13 +56,18 @@ def sun_tables(params: AircraftParams) -> dict[str, SunTable]:
 
 @pytest.fixture(scope="session", autouse=True)
 def _own_compiled_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
-    """Compiled NMPC functions (gcs_planner.nmpc.compiled) in a cache of the test session's
-    own: the tests neither use nor fill the user's (child processes inherit the variable)."""
+    """Compiled NMPC functions (gcs_planner.nmpc.compiled) and sun tables (sitl_aircraft.sun)
+    in caches of the test session's own: the tests neither use nor fill the user's (child
+    processes inherit the variables)."""
     import os
 
     from gcs_planner.nmpc.compiled import CACHE_ENV
+    from sitl_aircraft import sun
 
     os.environ[CACHE_ENV] = str(tmp_path_factory.mktemp("compiled-nmpc"))
+    # the sun tables too, one cache for the run's xdist workers and every process they start
+    root = tmp_path_factory.getbasetemp()
+    os.environ[sun.CACHE_ENV] = str((root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root) / "sun-tables")
 
 
 # -- the order tests run in ----------------------------------------------------------------------
