@@ -192,8 +192,6 @@ def _planner_model(
     """The planner's parameters and, for the NMPC, its solver for ``station`` in a process of its
     own (:mod:`gcs_planner.nmpc.worker`: the link is handled on this process while it solves),
     started before the link opens and ended with the block."""
-    import pvlib  # noqa: F401  (the sun table's import, done before the link opens as well)
-
     params_model = cfg.planner_params(params_truth)
     if cfg.planner != "nmpc":
         yield params_model, None
@@ -235,6 +233,12 @@ def _stderr_line(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def _day_sun(params: AircraftParams, t_start: float, hours: float) -> SunTable:
+    """The sun table the loop flies: an hour before the start to two after the end (kept on
+    disk by :mod:`sitl_aircraft.sun`, so computing it again is reading it)."""
+    return SunTable.compute(params.site, params.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
+
+
 def _loop(
     link: VehicleLink,
     model: tuple[AircraftParams, Any],
@@ -246,9 +250,7 @@ def _loop(
     faults: FaultInjection = NO_FAULTS,
 ) -> LoopResult:
     params_model, solver = model
-    sun = SunTable.compute(
-        params_model.site, params_model.solar, t_start - 3600.0, t_start + (cfg.hours + 2.0) * 3600.0
-    )
+    sun = _day_sun(params_model, t_start, cfg.hours)
     wind = (
         None
         if cfg.hide_wind
@@ -457,6 +459,7 @@ def _rehearse(
             t_start,
         )
         rec.flush()  # /config is in the file before the vehicle flies its first period
+        _day_sun(model[0], t_start, cfg.hours)  # computed (pandas, pvlib) before the link opens, read later
         link = VehicleLink(
             f"udpin:127.0.0.1:{port}",
             recorder=rec,
