@@ -4,7 +4,7 @@
                                                [--delay 3] [--no-signing]
 
 Flies the same rehearsal twice (undisturbed, then with a flooder process,
-:func:`gcs_planner.flood.flood_process`, sending spoofed sysid-1 heartbeats, NaN/inf/1e38
+:func:`gcs_planner.testing.flood.flood_process`, sending spoofed sysid-1 heartbeats, NaN/inf/1e38
 states, forged HALE_PLAN_ACKs, wrong-key frames with the 2^48-10 timestamp and garbage at its
 port, ``--delay`` wall seconds after the run started: by default 10^5 frames in 7 s) and prints
 the battery at the end of both, their difference, the states recorded (and the vehicle times
@@ -23,12 +23,12 @@ import sys
 import tempfile
 from pathlib import Path
 
-from gcs_planner.flood import flood_process
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC
 from gcs_planner.run_settings import RehearsalConfig
 from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.runs.rehearse import rehearse
+from gcs_planner.testing.flood import flood_process
 
 
 def run(cfg: RehearsalConfig, frames: int, rate: float, seed: int, delay_s: float = 3.0) -> tuple[dict, int]:

@@ -42,7 +42,6 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.forecast.in_loop import LoopForecaster
 from gcs_planner.forecast.model import planner_of_run
 from gcs_planner.link import LinkTimeout, PendingUplink, PlanUplinkError
@@ -60,6 +59,7 @@ from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.planners import BaselinePlanner, Planner, PlannerOutput
 from gcs_planner.run_settings import LoopConfig
 from gcs_planner.seams import PlannerLink, RecordSink
+from gcs_planner.testing.faults import NO_FAULTS, FaultInjection
 from gcs_planner.wind_estimate import measured_wind
 from sitl_aircraft.integrator import DEFAULT_RATES, ClosedLoop, RateLimits
 from sitl_aircraft.layout import AUGMENTED, CONTROL, REFERENCE, STATE

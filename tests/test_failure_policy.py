@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_planner.faults import FaultInjection
 from gcs_planner.loop import PlannerLoop
 from gcs_planner.nmpc import NmpcError
 from gcs_planner.planners import BaselinePlanner, PlannerOutput
 from gcs_planner.planners.baselines import initial_state
 from gcs_planner.run_settings import LoopConfig
+from gcs_planner.testing.faults import FaultInjection
 from sitl_aircraft.mission import dawn_utc, season
 
 

@@ -1,6 +1,6 @@
 """The ground station's link under attack: peer binding, state checks, signing.
 
-Attacks are drawn from seeded generators (:mod:`gcs_planner.flood`)."""
+Attacks are drawn from seeded generators (:mod:`gcs_planner.testing.flood`)."""
 
 from __future__ import annotations
 
@@ -11,13 +11,13 @@ import time
 
 import pytest
 
-from gcs_planner.flood import LOCKOUT_TIMESTAMP, Flooder, hostile_frames
 from gcs_planner.link import StateEnvelope, VehicleLink
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC, SUMMARY_TOPIC
 from gcs_planner.run_settings import RehearsalConfig
 from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.runs.rehearse import free_udp_port, rehearse, signing_key_file
+from gcs_planner.testing.flood import LOCKOUT_TIMESTAMP, Flooder, hostile_frames
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 

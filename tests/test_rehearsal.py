@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from gcs_planner.cli import main
-from gcs_planner.faults import FaultInjection
 from gcs_planner.link import VehicleLink
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
@@ -28,6 +27,7 @@ from gcs_planner.loop import PlannerLoop
 from gcs_planner.run_settings import LoopConfig, RehearsalConfig
 from gcs_planner.runs.planners import make_planner
 from gcs_planner.runs.rehearse import free_udp_port, rehearse
+from gcs_planner.testing.faults import FaultInjection
 from gcs_planner.tools.recover import recover
 
 pytestmark = pytest.mark.slow

@@ -28,7 +28,6 @@ from typing import Any, Iterator, TextIO
 
 from gcs_planner.child_process import die_with_parent
 from gcs_planner.errors import RunError
-from gcs_planner.faults import NO_FAULTS, FaultInjection
 from gcs_planner.link import LinkTimeout, StateEnvelope, VehicleLink
 from gcs_planner.log.run_config import config_record, write_aircraft_toml, write_vehicle_toml
 from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, SUMMARY_TOPIC, EventRecord, SolveRecord, VehicleState
@@ -38,6 +37,7 @@ from gcs_planner.run_settings import LoopConfig, RehearsalConfig
 from gcs_planner.runs.planners import make_planner
 from gcs_planner.runs.standalone import nmpc_seed
 from gcs_planner.runs.summary import objective_of, summarise
+from gcs_planner.testing.faults import NO_FAULTS, FaultInjection
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.mission import Station, utc_iso
 from sitl_aircraft.params import PRESETS, AircraftParams, ConfigError
@@ -350,7 +350,7 @@ def signing_key_file() -> Iterator[tuple[bytes, Path]]:
 
 def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS, live: Any = None) -> dict[str, Any]:
     """Run one rehearsal end to end; returns the summary (see :func:`summarise`).  ``faults``:
-    test hooks (:mod:`gcs_planner.faults`); ``live``: the run's live outputs
+    test hooks (:mod:`gcs_planner.testing.faults`); ``live``: the run's live outputs
     (:class:`gcs_planner.live.LiveOutputs`), teed from its recorder, their counters in the summary."""
     from sitl_aircraft.trim import TrimSolver
 

@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.dayopt.guess import DaySeed
-from gcs_planner.faults import FaultInjection
 from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, PlanRecord, SolveRecord, VehicleState
 from gcs_planner.loop import LoopResult, PlannerLoop
 from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
@@ -36,6 +35,7 @@ from gcs_planner.planning_config import PlanningConfig, load_planning_config
 from gcs_planner.run_settings import LoopConfig, RehearsalConfig
 from gcs_planner.runs.planners import make_planner
 from gcs_planner.runs.summary import summarise
+from gcs_planner.testing.faults import FaultInjection
 from sitl_aircraft.layout import AUGMENTED, AUX, STATE
 from sitl_aircraft.mission import SEASONS, Station, TimingGrid, dawn_utc
 from sitl_aircraft.mission import season as get_season
@@ -208,7 +208,7 @@ def run_day(
     ``solver`` reuses an :class:`NmpcSolver` (its config, grid and station); otherwise one is
     built from ``config`` / ``ipopt_extra`` / ``grid`` / ``station`` (default: the aircraft's).  ``x0`` replaces the
     vehicle's dawn state (Table 10: the trim orbit at h_min, battery at 20 %).  ``fail_solves`` injects
-    planner failures (a :class:`~gcs_planner.faults.FaultInjection`); ``wire_rounding`` rounds states and plans
+    planner failures (a :class:`~gcs_planner.testing.faults.FaultInjection`); ``wire_rounding`` rounds states and plans
     like MAVLink does (float32), as in a rehearsal.  ``planner_name``: another planner of
     :func:`~gcs_planner.runs.planners.make_planner` in the same loop (``day-optimal``).
     """

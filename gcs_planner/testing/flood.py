@@ -4,7 +4,7 @@
 (sysid 1), HALE_STATEs with NaN, inf, 1e38 or a position far off, forged HALE_PLAN_ACKs,
 frames signed with a wrong key and the timestamp 2^48 - 10 (the signing lockout), and
 garbage.  :class:`Flooder` sends them to a UDP port from a socket of its own, at a given rate,
-in a thread; :func:`flood_process` (``python -m gcs_planner.flood PORT``) in a process of its
+in a thread; :func:`flood_process` (``python -m gcs_planner.testing.flood PORT``) in a process of its
 own, as an outsider would (no share of the ground station's interpreter).
 """
 
@@ -164,14 +164,14 @@ class Flooder(threading.Thread):
 
 
 def flood_process(port: int, n: int, rate: float, *, delay_s: float = 0.0, seed: int = 11) -> subprocess.Popen:
-    """Start ``python -m gcs_planner.flood`` sending ``n`` hostile datagrams to
+    """Start ``python -m gcs_planner.testing.flood`` sending ``n`` hostile datagrams to
     ``127.0.0.1:port`` at ``rate`` per wall second, ``delay_s`` wall seconds after it has drawn
     them; it prints the number sent on stdout when done (``stdout=PIPE``)."""
     return subprocess.Popen(
         [
             sys.executable,
             "-m",
-            "gcs_planner.flood",
+            "gcs_planner.testing.flood",
             str(port),
             "--n",
             str(n),
