@@ -20,10 +20,12 @@ from gcs_planner.log.topics import EVENT_TOPIC
 from sitl_aircraft.params import load_params
 from sitl_aircraft.plan import PlanRejected, validate_plan
 
-START, HOURS = "2016-12-21T06:00:00", 1.5  # 23:00 local at Albuquerque: night from the start (martin2018 lasts 1.5 h)
+#: 23:00 local at Albuquerque: night from the start.  1 h: the weak battery is empty some 8 min
+#: in and glides on below the band for the rest (as in the in-memory loop's test below).
+START, HOURS = "2016-12-21T06:00:00", 1.0
 
 
-def _run(out: Path, aircraft: str) -> tuple[int, dict, float]:
+def _run(out: Path, aircraft: str, hours: float = HOURS) -> tuple[int, dict, float]:
     out.mkdir(parents=True, exist_ok=True)
     tic = time.monotonic()
     p = subprocess.run(
@@ -37,7 +39,7 @@ def _run(out: Path, aircraft: str) -> tuple[int, dict, float]:
             "--start",
             START,
             "--hours",
-            f"{HOURS:g}",
+            f"{hours:g}",
             "--out",
             str(out),
             "--json",
@@ -50,17 +52,19 @@ def _run(out: Path, aircraft: str) -> tuple[int, dict, float]:
     return p.returncode, json.loads(p.stdout), time.monotonic() - tic
 
 
-@pytest.mark.slow  # 15-45 s: a nominal and a weak-battery 1.5 h lockstep NMPC rehearsal at night
+#: The weak battery: empty some 8 min into the night.
+WEAK_TOML = 'base = "martin2018"\n[battery]\nspecific_energy_Wh_per_kg = 12.0\n'
+
+
+@pytest.mark.slow  # about 8 s: a weak-battery 1 h lockstep NMPC rehearsal at night
 def test_an_emptied_battery_is_flown_to_the_end_and_reported(tmp_path):
-    # the wall-time bound: before the battery screen (NmpcPlanner.battery_short) the weak run took
-    # 35-66 s against a nominal 16 s, IPOPT failing warm and cold on the infeasible horizons; now 7.2 s against 8.0 s
-    rc0, nominal, wall0 = _run(tmp_path / "nominal", "martin2018")
-    assert rc0 == 0 and nominal["battery_empty"] is None and nominal["breaches"] == 0
+    """The wall time against a nominal run of the same night (within 2x: the battery screen,
+    NmpcPlanner.battery_short, spares IPOPT the infeasible horizons) is measured by
+    benchmarks/bench_soak.py (``battery``), which flies the nominal run too."""
     weak = tmp_path / "weak.toml"
-    weak.write_text('base = "martin2018"\n[battery]\nspecific_energy_Wh_per_kg = 12.0\n')
+    weak.write_text(WEAK_TOML)
     rc, s, wall = _run(tmp_path / "weak", str(weak))
-    print(f"weak battery {wall:.1f} s wall against a nominal {wall0:.1f} s")
-    assert wall <= 2.0 * wall0, (wall, wall0)
+    print(f"weak battery {wall:.1f} s wall")
     assert rc == 1
     assert s["hours"] == pytest.approx(HOURS, abs=1e-6) and s["aborted"] is None  # flown to its normal end
     assert s["battery_empty"] is not None and START <= s["battery_empty"].rstrip("Z")
@@ -141,19 +145,31 @@ def test_the_in_memory_loop_flies_an_emptied_battery_to_its_normal_end():
     assert before and all(sr.status.startswith("Battery_Short") for sr in before)  # no IPOPT on what cannot be solved
 
 
-def _screen_case(e_share: float, t0: float):
-    """A planner, the trim state at h_min with the battery at ``e_share`` of the horizon's need at t0."""
+#: The noon of the night's day (11:00 local): the sun may pay for a horizon there.
+NOON_S = 12 * 3600.0
+
+
+@pytest.fixture(scope="module")
+def screen_planner():
+    """One NMPC planner for every screen case, its sun table from an hour before the night's
+    start to two hours after the next noon (the same 1-minute grid as a table of either)."""
     from gcs_planner.planners import NmpcPlanner
-    from sitl_aircraft.layout import STATE
     from sitl_aircraft.sun import SunTable
-    from sitl_aircraft.trim import initial_state
 
     p = load_params("martin2018")
-    planner = NmpcPlanner(p, SunTable.compute(p.site, p.solar, t0 - 3600.0, t0 + 7200.0))
+    t0 = _night_t0()
+    return NmpcPlanner(p, SunTable.compute(p.site, p.solar, t0 - 3600.0, t0 + NOON_S + 7200.0))
+
+
+def _screen_state(planner, e_share: float):
+    """The trim state at h_min with the battery at ``e_share`` of the horizon's need on the cheapest orbit."""
+    from sitl_aircraft.layout import STATE
+    from sitl_aircraft.trim import initial_state
+
     p_min, _, _ = planner._cheapest_orbit()
-    x0 = initial_state(p).copy()
+    x0 = initial_state(planner.params).copy()
     x0[STATE.E] = e_share * p_min * planner.grid.n_steps * planner.grid.node_s
-    return planner, x0
+    return x0
 
 
 def _trim_controls() -> np.ndarray:
@@ -165,36 +181,38 @@ def _trim_controls() -> np.ndarray:
 
 
 @pytest.mark.slow
-def test_the_battery_screen_refuses_only_a_night_horizon_the_battery_cannot_pay_for():
+def test_the_battery_screen_refuses_only_a_night_horizon_the_battery_cannot_pay_for(screen_planner):
     from gcs_planner.planners import BATTERY_SCREEN_MARGIN
     from sitl_aircraft.layout import STATE
 
     t0 = _night_t0()
-    planner, x0 = _screen_case(BATTERY_SCREEN_MARGIN - 0.01, t0)
+    planner = screen_planner
+    x0 = _screen_state(planner, BATTERY_SCREEN_MARGIN - 0.01)
     assert planner.battery_short(x0, t0).startswith("Battery_Short")
+    screened = planner.screened
     out = planner.plan(x0, np.zeros(3), t0)
-    assert not out.success and out.status.startswith("Battery_Short") and planner.screened == 1
-    assert planner.battery_short(_screen_case(1.0, t0)[1], t0) is None
+    assert not out.success and out.status.startswith("Battery_Short") and planner.screened == screened + 1
+    assert planner.battery_short(_screen_state(planner, 1.0), t0) is None
     high = x0.copy()
     high[STATE.h] += 1500.0  # the height above h_min pays for the rest
     assert planner.battery_short(high, t0) is None
-    noon = t0 + 12 * 3600.0  # 11:00 local: the sun may pay for it, so the NMPC is asked
-    planner, x0 = _screen_case(0.1, noon)
-    assert planner.battery_short(x0, noon) is None
+    noon = t0 + NOON_S  # 11:00 local: the sun may pay for it, so the NMPC is asked
+    assert planner.battery_short(_screen_state(planner, 0.1), noon) is None
 
 
 @pytest.mark.slow
-def test_what_the_battery_screen_refuses_ipopt_cannot_solve():
+def test_what_the_battery_screen_refuses_ipopt_cannot_solve(screen_planner):
     """At the screen's edge (just below its margin) the NLP has no solution: the screen spares
     IPOPT only failures (its cold solve there ends infeasible or at its limits)."""
     from gcs_planner.planners import BATTERY_SCREEN_MARGIN
 
     t0 = _night_t0()
-    planner, x0 = _screen_case(BATTERY_SCREEN_MARGIN - 0.005, t0)
+    planner = screen_planner
+    x0 = _screen_state(planner, BATTERY_SCREEN_MARGIN - 0.005)
     assert planner.battery_short(x0, t0) is not None
     sol = planner.solver.solve_cold(x0, _trim_controls(), t0, planner.sun, planner.h0)
     assert not sol.success, sol.return_status
-    planner, x0 = _screen_case(1.02, t0)  # and a little more battery than the need is solved
+    x0 = _screen_state(planner, 1.02)  # and a little more battery than the need is solved
     assert planner.battery_short(x0, t0) is None
     sol = planner.solver.solve_cold(x0, _trim_controls(), t0, planner.sun, planner.h0)
     assert sol.success, sol.return_status

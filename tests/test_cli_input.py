@@ -109,12 +109,14 @@ def test_rehearse_numbers_are_checked_before_anything_starts(capsys, tmp_path, a
     assert not list(tmp_path.iterdir())  # no stub recording
 
 
-@pytest.mark.slow  # about 20 s
+@pytest.mark.slow  # about 6 s
 def test_a_rehearsal_whose_every_plan_is_refused_exits_1_with_its_summary(tmp_path):
     import json
 
-    vcfg = tmp_path / "refuse.toml"  # every plan (15 min) is longer than the vehicle accepts: TOO_LONG
-    vcfg.write_text("[failsafe]\nplan_max_duration = 60.0\n[lockstep]\ngrace = 2.0\nfailsafe_speedup = 20.0\n")
+    # every plan (15 min) is longer than the vehicle accepts: TOO_LONG; its failsafe orbit flies
+    # the rest of the 6 min at 100x wall time
+    vcfg = tmp_path / "refuse.toml"
+    vcfg.write_text("[failsafe]\nplan_max_duration = 60.0\n[lockstep]\ngrace = 2.0\nfailsafe_speedup = 100.0\n")
     r = subprocess.run(
         [
             sys.executable,

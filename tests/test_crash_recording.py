@@ -64,8 +64,14 @@ W.SolverProcess._receive = slow_receive
 
 #: Kill moments: wall seconds after the vehicle's "flying from" line, drawn once (seeded): five
 #: within the first 1.5 s (the /config case), the rest anywhere in the first minute of flight.
+#: benchmarks/bench_soak.py (``crash``) kills at every one of them (and with long solves at 0.9
+#: and 4.1 s); the tests at the earliest of each kind, and with long solves at 0.9 s.
 _RNG = random.Random(27)
 KILLS = [round(_RNG.uniform(0.0, 1.5), 3) for _ in range(5)] + [round(_RNG.uniform(1.5, 12.0), 3) for _ in range(5)]
+#: Every (kill_after_s, long_solves) of the benchmark.
+ALL_KILLS = [(k, False) for k in KILLS] + [(0.9, True), (4.1, True)]
+#: Those the tests kill at.
+TEST_KILLS = [(min(KILLS[:5]), False), (min(KILLS[5:]), False), (0.9, True)]
 
 
 def _onboard_times(path: Path) -> list[float]:
@@ -84,9 +90,11 @@ def _onboard_times(path: Path) -> list[float]:
     return out
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("kill_after_s,long_solves", [(k, False) for k in KILLS] + [(0.9, True), (4.1, True)])
-def test_kill_9_of_a_lockstep_rehearsal_keeps_the_vehicles_flight_and_its_config(tmp_path, kill_after_s, long_solves):
+def kill_trial(tmp_path: Path, kill_after_s: float, long_solves: bool) -> dict:
+    """``kill -9`` of a lockstep NMPC rehearsal ``kill_after_s`` wall s after its vehicle flies,
+    then ``recover``: what the vehicle flew, what was recorded and recovered (vehicle s from the
+    start), the recovered file's /config count and whether its states are in order (also
+    benchmarks/bench_soak.py)."""
     script = (
         "from pathlib import Path\nfrom gcs_planner.run_settings import RehearsalConfig\n"
         "from gcs_planner.runs.rehearse import rehearse\n"
@@ -125,20 +133,25 @@ def test_kill_9_of_a_lockstep_rehearsal_keeps_the_vehicles_flight_and_its_config
     report = recover(mcap, out)
     rec = open_recording(out)
     times = [m.json()["t"] for m in rec.iter_messages([STATE_TOPIC])]
-    print(
-        json.dumps(
-            {
-                "kill_after_s": kill_after_s,
-                "long_solves": long_solves,
-                "vehicle_s": vehicle_last - t_start,
-                "vehicle_s_at_stop": flown,
-                "recorded_s": (max(recorded) - t_start) if recorded else None,
-                "recovered_s": max(times) - t_start,
-                "from_onboard": report.onboard_states,
-                "mcap_bytes": mcap.stat().st_size,
-            }
-        )
-    )
-    assert rec.topics().get(CONFIG_TOPIC) == 1  # always the run's configuration
-    assert max(times) >= vehicle_last - 10.0
-    assert times == sorted(times)  # the onboard states follow the recorded ones (a held state may repeat)
+    return {
+        "kill_after_s": kill_after_s,
+        "long_solves": long_solves,
+        "vehicle_s": vehicle_last - t_start,
+        "vehicle_s_at_stop": flown,
+        "recorded_s": (max(recorded) - t_start) if recorded else None,
+        "recovered_s": max(times) - t_start,
+        "from_onboard": report.onboard_states,
+        "mcap_bytes": mcap.stat().st_size,
+        "configs": rec.topics().get(CONFIG_TOPIC),
+        "in_order": times == sorted(times),
+    }
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kill_after_s,long_solves", TEST_KILLS)
+def test_kill_9_of_a_lockstep_rehearsal_keeps_the_vehicles_flight_and_its_config(tmp_path, kill_after_s, long_solves):
+    r = kill_trial(tmp_path, kill_after_s, long_solves)
+    print(json.dumps(r))
+    assert r["configs"] == 1  # always the run's configuration
+    assert r["recovered_s"] >= r["vehicle_s"] - 10.0
+    assert r["in_order"]  # the onboard states follow the recorded ones (a held state may repeat)

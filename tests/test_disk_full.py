@@ -19,7 +19,7 @@ from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC
 from gcs_planner.tools.recover import recover
 
-LIMIT_BYTES = 1_500_000  # a 2 h orbit rehearsal records about 6 MB
+LIMIT_BYTES = 700_000  # a 2 h orbit rehearsal records about 7.5 MB: full after some 10 min of flight
 
 
 def _small_disk() -> None:

@@ -14,7 +14,7 @@ import pytest
 from gcs_planner.flood import LOCKOUT_TIMESTAMP, Flooder, hostile_frames
 from gcs_planner.link import StateEnvelope, VehicleLink
 from gcs_planner.log.reader import open_recording
-from gcs_planner.log.topics import CONFIG_TOPIC, STATE_TOPIC, SUMMARY_TOPIC
+from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, STATE_TOPIC, SUMMARY_TOPIC
 from gcs_planner.run_settings import RehearsalConfig
 from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.runs.rehearse import free_udp_port, rehearse, signing_key_file
@@ -315,6 +315,13 @@ def test_signing_key_file_is_private_and_removed():
         assert other != key  # fresh per run
 
 
+#: The flooded rehearsal's length: a dozen NMPC plans.  The 2 h rehearsal under 10^5 frames in
+#: 7 s from a process of its own is benchmarks/bench_flood.py's.
+FLOOD_HOURS = 0.25
+#: Frames the flooder may send: more than a run takes (3000 a second), stopped at its end.
+FLOOD_FRAMES = 10**6
+
+
 def _flooded_rehearsal(tmp_path, monkeypatch, name, flood_n):
     keys: list[bytes] = []
     real_file = rehearse_mod.signing_key_file
@@ -340,7 +347,7 @@ def _flooded_rehearsal(tmp_path, monkeypatch, name, flood_n):
     if flooder is not None:
         flooder.start()
     try:
-        s = rehearse(RehearsalConfig(planner="nmpc", hours=0.5, out_dir=tmp_path / name, progress=False))
+        s = rehearse(RehearsalConfig(planner="nmpc", hours=FLOOD_HOURS, out_dir=tmp_path / name, progress=False))
     finally:
         if flooder is not None:
             flooder.stop()
@@ -348,17 +355,33 @@ def _flooded_rehearsal(tmp_path, monkeypatch, name, flood_n):
     return s, keys[0], flooder
 
 
-@pytest.mark.alone
-@pytest.mark.slow
+def _recorded(path: str) -> tuple[set[float], dict]:
+    """The distinct vehicle times of the recorded states (a lockstep vehicle holding for a late
+    plan repeats its state once a wall second) and the last ``link`` event with the counters."""
+    rec = open_recording(path)
+    times = {m.json()["t"] for m in rec.iter_messages([STATE_TOPIC])}
+    last: dict = {}
+    for m in rec.iter_messages([EVENT_TOPIC]):
+        ev = m.json()
+        if ev.get("kind") == "link" and "rx_dropped_foreign" in ev.get("data", {}):
+            last = ev
+    return times, last
+
+
+@pytest.mark.slow  # about 25 s: two 0.25 h NMPC rehearsals in this process
 def test_a_flooded_nmpc_rehearsal_flies_like_an_undisturbed_one(tmp_path, monkeypatch):
+    """Hostile frames (the flood generator's) at a signed lockstep NMPC rehearsal's port all
+    through the run: the same flight as undisturbed (the same E_end to the last digit, every
+    state of the undisturbed run recorded), a fresh key never written to the recording, and the
+    summary's counters those of the recording's last ``link`` event, which names the sender."""
     calm, calm_key, _ = _flooded_rehearsal(tmp_path, monkeypatch, "calm", 0)
-    s, key, flooder = _flooded_rehearsal(tmp_path, monkeypatch, "flood", 30000)
-    # the flood went on through the whole run, at least at half its 3000 frames/s (30000 frames
-    # last 10 s at full rate: longer than a rehearsal of 0.5 h takes now)
-    assert flooder.sent >= min(25000, 0.5 * 3000.0 * s["wall_s"]), (flooder.sent, s["wall_s"])
+    s, key, flooder = _flooded_rehearsal(tmp_path, monkeypatch, "flood", FLOOD_FRAMES)
+    # the flood went on through the whole run (it starts before the ground station listens and
+    # stops when the run has ended), at least at half its 3000 frames/s
+    assert flooder.sent >= 0.5 * 3000.0 * s["wall_s"], (flooder.sent, s["wall_s"])
     assert s["signing"] and calm["signing"] and key != calm_key
-    assert s["n_unrecovered"] == 0 and s["hours"] == pytest.approx(0.5)
-    assert abs(s["E_end_MJ"] - calm["E_end_MJ"]) <= 0.002 * calm["E_end_MJ"]
+    assert s["n_unrecovered"] == 0 and s["hours"] == pytest.approx(FLOOD_HOURS)
+    assert s["E_end_MJ"] == calm["E_end_MJ"]
     assert s["max_radius_m"] < 3400
     assert s["rx_dropped_foreign"] + s["rx_bad_signature"] > 5000
     rec = open_recording(s["mcap"])
@@ -368,6 +391,12 @@ def test_a_flooded_nmpc_rehearsal_flies_like_an_undisturbed_one(tmp_path, monkey
     assert all(abs(m.json()["x"]) < 4000 for m in rec.iter_messages([STATE_TOPIC]))
     summary = next(iter(rec.iter_messages([SUMMARY_TOPIC]))).json()
     assert summary["rx_dropped_foreign"] == s["rx_dropped_foreign"]
+    calm_times, _ = _recorded(calm["mcap"])
+    flood_times, last = _recorded(s["mcap"])
+    assert calm_times <= flood_times  # every state of the undisturbed flight recorded
+    ev = last["data"]
+    assert (ev["rx_dropped_foreign"], ev["rx_bad_signature"]) == (s["rx_dropped_foreign"], s["rx_bad_signature"])
+    assert ev["sender"].startswith("127.0.0.1:")
 
 
 @pytest.mark.parametrize("key", [KEY, None], ids=["signed", "unsigned"])
@@ -408,34 +437,3 @@ def test_a_flood_is_dropped_before_parsing_and_costs_the_vehicle_no_frame(params
         assert link.link.stats.rx_screened == 100_000  # none reached the parser
         assert cpu < 3.0, cpu  # sending and dropping 10^5 datagrams (some 20 us each sent, 1 us dropped)
         veh.close()
-
-
-@pytest.mark.alone
-@pytest.mark.slow
-def test_10_to_5_hostile_frames_in_7_s_leave_a_2_h_rehearsal_unchanged(tmp_path):
-    """The flood of ``benchmarks/bench_flood.py`` (10^5 frames in 7 s from a process of
-    its own, 3 s after the start) at the ground station's port of a signed 2 h NMPC rehearsal:
-    the same E_end to the last digit, every state of the undisturbed run recorded, and the summary's counters those
-    of the recording's last ``link`` event, which names the flooder's address."""
-    import importlib.util
-    import pathlib
-
-    spec = importlib.util.spec_from_file_location(
-        "bench_flood", pathlib.Path(__file__).parents[1] / "benchmarks" / "bench_flood.py"
-    )
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    common = dict(planner="nmpc", hours=2.0, progress=False)
-    calm, _ = bench.run(RehearsalConfig(out_dir=tmp_path / "calm", **common), 0, 1.0, 11)
-    flood, sent = bench.run(RehearsalConfig(out_dir=tmp_path / "flood", **common), 100_000, 100_000 / 7.0, 11, 3.0)
-    assert sent == 100_000 and flood["wall_s"] > 10.0  # the flood fell inside the run
-    assert flood["E_end_MJ"] == calm["E_end_MJ"] and flood["n_unrecovered"] == 0
-    rc, rf = bench.recorded(calm["mcap"]), bench.recorded(flood["mcap"])
-    assert rc["times"] <= rf["times"]  # every state of the undisturbed flight recorded (a held state may repeat)
-    assert flood["rx_dropped_foreign"] + flood["rx_bad_signature"] == 100_000
-    ev = rf["last_link_event"]["data"]
-    assert (ev["rx_dropped_foreign"], ev["rx_bad_signature"]) == (
-        flood["rx_dropped_foreign"],
-        flood["rx_bad_signature"],
-    )
-    assert ev["sender"].startswith("127.0.0.1:")

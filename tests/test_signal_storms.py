@@ -72,43 +72,56 @@ def test_the_stop_flag_handler_nests():
     assert flag.is_set() and flag.signum == signal.SIGTERM
 
 
-@pytest.mark.slow  # about 30 s: 20 vehicles, four at a time
-def test_a_signal_storm_stops_the_vehicle_cleanly(tmp_path):
-    rng = random.Random()
-    tries, batch = 20, 4
+def _vehicle(log: Path) -> subprocess.Popen:
+    cmd = [
+        sys.executable,
+        "-m",
+        "sitl_aircraft.cli",
+        "--lockstep",
+        "--gcs",
+        f"udpout:127.0.0.1:{free_udp_port()}",
+        "--hours",
+        "1",
+    ]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("w"))
+
+
+def vehicle_storms(tmp_path: Path, n: int, rng: random.Random, tag: str = "") -> list[dict]:
+    """``n`` vehicles started at once, each sent a storm of five SIGTERM / SIGINT (random) up to
+    0.2 s after it said it flies: per vehicle, whether it hung (no exit within 20 s; then
+    killed), its exit status, whether it said it stopped without a traceback, its log's tail and
+    the storm's wall seconds (also benchmarks/bench_soak.py)."""
+    procs = []
+    for i in range(n):
+        log = tmp_path / f"vehicle{tag}-{i}.log"
+        procs.append((_vehicle(log), log))
     took = []
-    for b in range(tries // batch):
-        procs = []
-        for i in range(batch):
-            log = tmp_path / f"vehicle{b}-{i}.log"
-            cmd = [
-                sys.executable,
-                "-m",
-                "sitl_aircraft.cli",
-                "--lockstep",
-                "--gcs",
-                f"udpout:127.0.0.1:{free_udp_port()}",
-                "--hours",
-                "1",
-            ]
-            procs.append((subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("w")), log))
-        for proc, log in procs:
-            _wait_text(log, "flying from", proc)
-            time.sleep(rng.uniform(0.0, 0.2))
-            sigs = [rng.choice((signal.SIGTERM, signal.SIGINT)) for _ in range(5)]
-            took.append(_storm(proc.pid, sigs))
-        for proc, log in procs:
-            try:
-                rc = proc.wait(timeout=20.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                raise AssertionError(f"the vehicle hung after a signal storm: {log.read_text()[-1000:]}") from None
-            text = log.read_text()
-            assert rc == 0, text[-1000:]
-            assert "stopped after" in text and "Traceback" not in text
-    assert (
-        sorted(took)[len(took) // 2] < 1e-3
-    )  # storms of tens of us (a loaded machine preempts the sender now and then)
+    for proc, log in procs:
+        _wait_text(log, "flying from", proc)
+        time.sleep(rng.uniform(0.0, 0.2))
+        took.append(_storm(proc.pid, [rng.choice((signal.SIGTERM, signal.SIGINT)) for _ in range(5)]))
+    out = []
+    for (proc, log), t in zip(procs, took):
+        try:
+            rc, hung = proc.wait(timeout=20.0), False
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10.0)
+            rc, hung = None, True
+        text = log.read_text()
+        clean = "stopped after" in text and "Traceback" not in text
+        out.append({"hung": hung, "rc": rc, "clean": clean, "tail": text[-1000:], "storm_s": t})
+    return out
+
+
+@pytest.mark.slow  # about 4 s: a vehicle
+def test_a_signal_storm_stops_the_vehicle_cleanly(tmp_path):
+    """One vehicle, one storm; the repeated trials (20 vehicles, four at a time) and the storms'
+    own duration (tens of us) are benchmarks/bench_soak.py's (``vehicle-storm``)."""
+    for r in vehicle_storms(tmp_path, 1, random.Random()):
+        assert not r["hung"], f"the vehicle hung after a signal storm: {r['tail']}"
+        assert r["rc"] == 0, r["tail"]
+        assert r["clean"], r["tail"]
 
 
 def _rehearsal(out: Path, planner: str) -> subprocess.Popen:
@@ -143,46 +156,62 @@ def _vehicle_log(out: Path, proc: subprocess.Popen) -> Path:
     raise AssertionError("no vehicle log")
 
 
-@pytest.mark.slow  # about 1 min: five rehearsals stopped by a storm of Ctrl-Cs
-def test_a_sigint_storm_stops_the_ground_station_cleanly(tmp_path):
-    rng = random.Random()
-    took = []
-    for i in range(5):
-        out = tmp_path / f"run{i}"
-        gs = _rehearsal(out, "orbit" if i % 2 else "nmpc")
-        _wait_text(_vehicle_log(out, gs), "flying from", gs)
-        time.sleep(rng.uniform(0.0, 3.0))
-        kids = _descendants(gs.pid)
-        took.append(_storm(gs.pid, [signal.SIGINT] * 5))
-        try:
-            rc = gs.wait(timeout=60.0)
-        except subprocess.TimeoutExpired:
-            gs.kill()
-            raise AssertionError(f"try {i}: the ground station hung after a SIGINT storm") from None
-        err = (out / "gs.err").read_text()
-        assert rc == 130, (i, rc, err[-2000:])
-        assert "Traceback" not in err, err[-3000:]
-        time.sleep(1.0)
-        assert not [k for k in kids if _alive(k)], f"try {i}: children left behind"
-    assert sorted(took)[len(took) // 2] < 1e-3
-
-
-@pytest.mark.slow  # about 40 s: three rehearsals killed with SIGKILL
-def test_a_killed_ground_station_leaves_no_process_behind(tmp_path):
-    rng = random.Random()
-    for i in range(3):
-        out = tmp_path / f"run{i}"
-        gs = _rehearsal(out, "nmpc")
-        _wait_text(_vehicle_log(out, gs), "flying from", gs)
-        time.sleep(rng.uniform(0.0, 4.0))
-        kids = _descendants(gs.pid)
-        assert kids  # the vehicle at least (and the NMPC's solver, the forecast worker)
+def ground_station_storm(out: Path, planner: str, rng: random.Random) -> dict:
+    """A rehearsal sent five SIGINTs back to back up to 3 s after its vehicle flies: whether it
+    hung (no exit within 60 s; then killed), its exit status and stderr, the children it left
+    alive 1 s after it ended and the storm's wall seconds (also benchmarks/bench_soak.py)."""
+    gs = _rehearsal(out, planner)
+    _wait_text(_vehicle_log(out, gs), "flying from", gs)
+    time.sleep(rng.uniform(0.0, 3.0))
+    kids = _descendants(gs.pid)
+    took = _storm(gs.pid, [signal.SIGINT] * 5)
+    try:
+        rc, hung = gs.wait(timeout=60.0), False
+    except subprocess.TimeoutExpired:
         gs.kill()
-        gs.wait(timeout=10.0)
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and any(_alive(k) for k in kids):
-            time.sleep(0.05)
-        left = [k for k in kids if _alive(k)]
-        for k in left:
-            os.kill(k, signal.SIGKILL)
-        assert not left, f"try {i}: {len(left)} of {len(kids)} children alive 5 s after the ground station was killed"
+        gs.wait(10.0)
+        rc, hung = None, True
+    err = (out / "gs.err").read_text()
+    time.sleep(1.0)
+    left = [k for k in kids if _alive(k)]
+    for k in left:
+        os.kill(k, signal.SIGKILL)
+    return {"hung": hung, "rc": rc, "err": err, "left": left, "storm_s": took}
+
+
+@pytest.mark.slow  # about 10 s: an NMPC rehearsal stopped by a storm of Ctrl-Cs
+def test_a_sigint_storm_stops_the_ground_station_cleanly(tmp_path):
+    """One storm at an NMPC rehearsal (the most children: the vehicle, the NMPC's solver and the
+    forecast worker); the repeated trials, NMPC and orbit in turn, and the storms' own duration
+    are benchmarks/bench_soak.py's (``gs-storm``)."""
+    r = ground_station_storm(tmp_path / "run", "nmpc", random.Random())
+    assert not r["hung"], "the ground station hung after a SIGINT storm"
+    assert r["rc"] == 130, (r["rc"], r["err"][-2000:])
+    assert "Traceback" not in r["err"], r["err"][-3000:]
+    assert not r["left"], "children left behind"
+
+
+def ground_station_kill(out: Path, rng: random.Random) -> dict:
+    """An NMPC rehearsal killed with SIGKILL up to 4 s after its vehicle flies: its children
+    and those still alive 5 s later (then killed) (also benchmarks/bench_soak.py)."""
+    gs = _rehearsal(out, "nmpc")
+    _wait_text(_vehicle_log(out, gs), "flying from", gs)
+    time.sleep(rng.uniform(0.0, 4.0))
+    kids = _descendants(gs.pid)
+    gs.kill()
+    gs.wait(timeout=10.0)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and any(_alive(k) for k in kids):
+        time.sleep(0.05)
+    left = [k for k in kids if _alive(k)]
+    for k in left:
+        os.kill(k, signal.SIGKILL)
+    return {"kids": kids, "left": left}
+
+
+@pytest.mark.slow  # about 8 s: a rehearsal killed with SIGKILL
+def test_a_killed_ground_station_leaves_no_process_behind(tmp_path):
+    """One kill; the repeated trials are benchmarks/bench_soak.py's (``gs-kill``)."""
+    r = ground_station_kill(tmp_path / "run", random.Random())
+    assert r["kids"]  # the vehicle at least (and the NMPC's solver, the forecast worker)
+    assert not r["left"], f"{len(r['left'])} of {len(r['kids'])} children alive 5 s after the ground station was killed"

@@ -23,16 +23,20 @@ from gcs_planner.runs.rehearse import free_udp_port
 from sitl_aircraft.link import Link
 
 GCS = [sys.executable, "-m", "gcs_planner.cli"]
-HOURS = 1.0
+#: The rehearsal a pause falls into (lockstep NMPC, the default planner).
+HOURS = 0.5
+#: Plans a lockstep run of HOURS flies undisturbed: one a shift (80 s) of vehicle time.
+NOMINAL_PLANS = HOURS * 3600.0 / 80.0
 #: What a pause may cost beyond its own length, wall s: one wait for the vehicle (half its
-#: LS_GRACE, 30 s) -- the documented bound -- plus slack for a loaded machine.
+#: LS_GRACE, 30 s) -- the documented bound -- plus slack for a loaded machine
+#: (benchmarks/bench_soak.py measures it against a nominal run).
 PAUSE_COST_S = 30.0 + 10.0
 
 
-def _rehearse(out: Path) -> subprocess.Popen:
+def _rehearse(out: Path, hours: float = HOURS) -> subprocess.Popen:
     out.mkdir(parents=True, exist_ok=True)
     return subprocess.Popen(
-        [*GCS, "rehearse", "--hours", f"{HOURS:g}", "--out", str(out), "--json", "--quiet"],
+        [*GCS, "rehearse", "--hours", f"{hours:g}", "--out", str(out), "--json", "--quiet"],
         stdout=subprocess.PIPE,
         stderr=(out / "gs.err").open("w"),
         text=True,
@@ -63,48 +67,49 @@ def _finish(gs: subprocess.Popen, timeout: float) -> tuple[int, dict]:
     return gs.returncode, json.loads(stdout)
 
 
-@pytest.mark.slow  # about 3 min: a nominal 1 h lockstep rehearsal, then three paused ones
+def paused_trial(out: Path, delay: float, pause: float, hours: float = HOURS, timeout: float = 600.0) -> dict:
+    """One rehearsal whose vehicle is stopped (SIGSTOP) ``delay`` wall s after it said it flies,
+    for ``pause`` s (SIGCONT): its exit status, summary and wall time, and whether the pause
+    ended while the run was still flying (also benchmarks/bench_soak.py)."""
+    tic = time.monotonic()
+    gs = _rehearse(out, hours)
+    veh = _vehicle_pid(gs, out)
+    time.sleep(delay)
+    os.kill(veh, signal.SIGSTOP)
+    time.sleep(pause)
+    os.kill(veh, signal.SIGCONT)
+    in_flight = gs.poll() is None
+    rc, s = _finish(gs, timeout)
+    return {"rc": rc, "summary": s, "wall": time.monotonic() - tic, "in_flight": in_flight}
+
+
+@pytest.mark.slow  # about 30 s: a 0.5 h lockstep NMPC rehearsal paused for 5-20 s
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and SIGSTOP")
 def test_a_paused_vehicle_is_flown_to_the_end_of_the_run(tmp_path):
-    tic = time.monotonic()
-    rc, nominal = _finish(_rehearse(tmp_path / "nominal"), 600.0)
-    wall_nominal = time.monotonic() - tic
-    assert rc == 0 and nominal["aborted"] is None
+    """One pause at a random moment of the first seconds of flight; the repeated trials, with
+    the wall-time bound against a nominal run, are benchmarks/bench_soak.py's (``pause``)."""
     rng = random.Random()
-    for i in range(3):
-        out = tmp_path / f"paused{i}"
-        tic = time.monotonic()
-        gs = _rehearse(out)
-        veh = _vehicle_pid(gs, out)
-        delay, pause = rng.uniform(0.5, 0.5 * wall_nominal), rng.uniform(5.0, 20.0)
-        time.sleep(delay)
-        os.kill(veh, signal.SIGSTOP)
-        time.sleep(pause)
-        os.kill(veh, signal.SIGCONT)
-        bound = 1.5 * wall_nominal + pause + PAUSE_COST_S
-        rc, s = _finish(gs, bound + 120.0)
-        wall = time.monotonic() - tic
-        what = (
-            f"try {i}: paused {pause:.1f} s at {delay:.1f} s after the vehicle flew; wall {wall:.0f} s (nominal "
-            f"{wall_nominal:.0f} s)"
-        )
-        assert wall <= bound, what
-        # the vehicle flew on: the whole run, its plans, and the summary says so
-        assert s["aborted"] is None and rc == 0, (what, s["aborted"], rc)
-        assert s["hours"] == pytest.approx(HOURS, abs=1e-6), what
-        assert s["plans_flown"] >= 0.9 * nominal["plans_flown"], what
-        assert s["failsafe_share"] <= 0.10, what
+    delay, pause = rng.uniform(0.5, 4.0), rng.uniform(5.0, 20.0)
+    r = paused_trial(tmp_path / "paused", delay, pause, timeout=600.0 + pause)
+    s = r["summary"]
+    what = f"paused {pause:.1f} s at {delay:.1f} s after the vehicle flew; wall {r['wall']:.0f} s"
+    assert r["in_flight"], what  # the pause fell inside the run
+    # the vehicle flew on: the whole run, its plans, and the summary says so
+    assert s["aborted"] is None and r["rc"] == 0, (what, s["aborted"], r["rc"])
+    assert s["hours"] == pytest.approx(HOURS, abs=1e-6), what
+    assert s["plans_flown"] >= 0.9 * NOMINAL_PLANS, what
+    assert s["failsafe_share"] <= 0.10, what
 
 
-@pytest.mark.alone
-@pytest.mark.slow  # about 15 s: six waits of 1.5 s, a few orbit plans
-def test_a_vehicle_in_the_operators_loiter_is_aborted_within_the_bound(params, sun_tables):
-    """A lockstep vehicle put into LOITER by someone else holds its clock and flies none of the
-    plans it accepts: the loop ends after MAX_STALLS + 1 waits with ``aborted`` naming the wedge."""
+def loiter_trial(params, sun, grace: float = 3.0) -> dict:
+    """A lockstep vehicle (LS_GRACE ``grace``) put into LOITER by someone else, and the loop of an
+    orbit planner on it: the loop's result, its wall time and the bound on it (MAX_STALLS + 1
+    waits of half the grace, and the plans between), the vehicle's mode after it and the link's
+    events (also benchmarks/bench_soak.py, which holds the loop to the bound)."""
     from sitl_aircraft.mission import dawn_utc, season
     from sitl_aircraft.vehicle import Clock, Vehicle, VehicleModel, vehicle_config_from_dict
 
-    cfg = vehicle_config_from_dict({"lockstep": {"grace": 3.0, "failsafe_speedup": 50.0}})
+    cfg = vehicle_config_from_dict({"lockstep": {"grace": grace, "failsafe_speedup": 50.0}})
     model = VehicleModel(cfg)
     port = free_udp_port()
     link = VehicleLink(f"udpin:127.0.0.1:{port}")
@@ -115,17 +120,16 @@ def test_a_vehicle_in_the_operators_loiter_is_aborted_within_the_bound(params, s
     th = threading.Thread(target=veh.run, args=(stop,), daemon=True)
     th.start()
     result: list = []
+    bound = (MAX_STALLS + 1) * 0.5 * grace + 10.0  # the waits, half the vehicle's LS_GRACE each, and the plans between
     try:
         link.wait_heartbeat(10.0)
         link.fetch_params()
         link.set_mode("LOITER")  # the operator's (the loop did not command it)
         link.wait_for(lambda: link.state is not None and link.state.mode == "LOITER", 10.0, "LOITER")
-        sun = sun_tables["winter"]
         loop = PlannerLoop(link, BaselinePlanner(params, "orbit", sun), params, sun)
         runner = threading.Thread(target=lambda: result.append(loop.run(t_start + 25 * 80.0)), daemon=True)
         tic = time.monotonic()
         runner.start()
-        bound = (MAX_STALLS + 1) * 1.5 + 10.0  # the waits, half the vehicle's LS_GRACE each, and the plans between
         runner.join(bound + 60.0)
         wall = time.monotonic() - tic
         assert not runner.is_alive(), "the loop did not end"
@@ -134,9 +138,17 @@ def test_a_vehicle_in_the_operators_loiter_is_aborted_within_the_bound(params, s
         th.join(10.0)
         link.close()
         vlink.close()
-    res = result[0]
-    assert wall <= bound
+    return {"result": result[0], "wall": wall, "bound": bound, "mode": veh.mode_name, "events": link.events()}
+
+
+@pytest.mark.slow  # about 10 s: six waits of 1.5 s, a few orbit plans
+def test_a_vehicle_in_the_operators_loiter_is_aborted(params, sun_tables):
+    """A lockstep vehicle put into LOITER by someone else holds its clock and flies none of the
+    plans it accepts: the loop ends after MAX_STALLS + 1 waits with ``aborted`` naming the wedge.
+    The wall-time bound on it is measured by benchmarks/bench_soak.py (``loiter``)."""
+    r = loiter_trial(params, sun_tables["winter"])
+    res = r["result"]
     assert res.aborted is not None and "wedged" in res.aborted and "LOITER" in res.aborted
     assert res.stalls == MAX_STALLS + 1
-    assert veh.mode_name == "LOITER"  # the operator's LOITER was left alone
-    assert any(e.kind == "link" and "wedged" in e.text for e in link.events())
+    assert r["mode"] == "LOITER"  # the operator's LOITER was left alone
+    assert any(e.kind == "link" and "wedged" in e.text for e in r["events"])
