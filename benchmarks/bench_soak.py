@@ -194,7 +194,11 @@ def crash(out: Path, tally: Tally) -> None:
     for i, (k, long_solves) in enumerate(c.ALL_KILLS):
         d = out / f"crash{i}"
         d.mkdir(parents=True)
-        r = c.kill_trial(d, k, long_solves)
+        try:
+            r = c.kill_trial(d, k, long_solves)
+        except AssertionError as exc:  # e.g. the vehicle sent no state: data lost
+            tally.add("crash", False, kill_after_s=k, long_solves=long_solves, error=str(exc))
+            continue
         lost = r["vehicle_s"] - r["recovered_s"]
         ok = r["configs"] == 1 and lost <= 10.0 and r["in_order"]
         recorded_lost = r["vehicle_s"] - (r["recorded_s"] or 0.0)

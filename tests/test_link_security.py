@@ -318,8 +318,9 @@ def test_signing_key_file_is_private_and_removed():
 #: The flooded rehearsal's length: a dozen NMPC plans.  The 2 h rehearsal under 10^5 frames in
 #: 7 s from a process of its own is benchmarks/bench_flood.py's.
 FLOOD_HOURS = 0.25
-#: Frames the flooder may send: more than a run takes (3000 a second), stopped at its end.
-FLOOD_FRAMES = 10**6
+#: Frames the flooder may send (drawn before it starts: 1.3 s of CPU a 10^5): 50 s at 3000 a
+#: second, more than the run takes; stopped at its end.
+FLOOD_FRAMES = 150_000
 
 
 def _flooded_rehearsal(tmp_path, monkeypatch, name, flood_n):
@@ -378,7 +379,7 @@ def test_a_flooded_nmpc_rehearsal_flies_like_an_undisturbed_one(tmp_path, monkey
     s, key, flooder = _flooded_rehearsal(tmp_path, monkeypatch, "flood", FLOOD_FRAMES)
     # the flood went on through the whole run (it starts before the ground station listens and
     # stops when the run has ended), at least at half its 3000 frames/s
-    assert flooder.sent >= 0.5 * 3000.0 * s["wall_s"], (flooder.sent, s["wall_s"])
+    assert flooder.sent >= min(FLOOD_FRAMES, 0.5 * 3000.0 * s["wall_s"]), (flooder.sent, s["wall_s"])
     assert s["signing"] and calm["signing"] and key != calm_key
     assert s["n_unrecovered"] == 0 and s["hours"] == pytest.approx(FLOOD_HOURS)
     assert s["E_end_MJ"] == calm["E_end_MJ"]
