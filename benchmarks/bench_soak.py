@@ -101,6 +101,7 @@ def pause(out: Path, n: int, rng: random.Random, tally: Tally) -> None:
         ok = (
             r["wall"] <= bound
             and r["in_flight"]
+            and r["stopped"]
             and s["aborted"] is None
             and r["rc"] == 0
             and abs(s["hours"] - 1.0) < 1e-6
@@ -116,6 +117,7 @@ def pause(out: Path, n: int, rng: random.Random, tally: Tally) -> None:
             wall_s=round(r["wall"], 1),
             bound_s=round(bound, 1),
             in_flight=r["in_flight"],
+            stopped=r["stopped"],
             rc=r["rc"],
             aborted=s["aborted"],
             plans_flown=s["plans_flown"],

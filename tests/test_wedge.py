@@ -43,15 +43,33 @@ def _rehearse(out: Path, hours: float = HOURS) -> subprocess.Popen:
     )
 
 
+def _cmdline(pid: str) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def _state(pid: int) -> str:
+    """A process's state letter (/proc/PID/stat: T when stopped)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return ""
+
+
 def _vehicle_pid(gs: subprocess.Popen, out: Path, timeout: float = 120.0) -> int:
-    """The rehearsal's vehicle process, once it says it flies."""
+    """The rehearsal's vehicle process (its child running ``sitl_aircraft.cli``: the first child
+    of an NMPC rehearsal is multiprocessing's resource tracker, the next its solver), once it
+    says it flies."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         logs = list(out.glob("*.vehicle.log"))
         if logs and "flying from" in logs[0].read_text(errors="replace"):
             kids = Path(f"/proc/{gs.pid}/task/{gs.pid}/children").read_text().split()
-            if kids:
-                return int(kids[0])
+            vehicles = [k for k in kids if "sitl_aircraft.cli" in _cmdline(k)]
+            if vehicles:
+                return int(vehicles[0])
         assert gs.poll() is None, "the rehearsal ended before its vehicle flew"
         time.sleep(0.05)
     raise AssertionError("the vehicle did not start")
@@ -77,10 +95,11 @@ def paused_trial(out: Path, delay: float, pause: float, hours: float = HOURS, ti
     time.sleep(delay)
     os.kill(veh, signal.SIGSTOP)
     time.sleep(pause)
+    stopped = _state(veh) == "T"  # the vehicle, not another child, was the one paused
     os.kill(veh, signal.SIGCONT)
     in_flight = gs.poll() is None
     rc, s = _finish(gs, timeout)
-    return {"rc": rc, "summary": s, "wall": time.monotonic() - tic, "in_flight": in_flight}
+    return {"rc": rc, "summary": s, "wall": time.monotonic() - tic, "in_flight": in_flight, "stopped": stopped}
 
 
 @pytest.mark.slow  # about 30 s: a 0.5 h lockstep NMPC rehearsal paused for 5-20 s
@@ -93,7 +112,7 @@ def test_a_paused_vehicle_is_flown_to_the_end_of_the_run(tmp_path):
     r = paused_trial(tmp_path / "paused", delay, pause, timeout=600.0 + pause)
     s = r["summary"]
     what = f"paused {pause:.1f} s at {delay:.1f} s after the vehicle flew; wall {r['wall']:.0f} s"
-    assert r["in_flight"], what  # the pause fell inside the run
+    assert r["stopped"] and r["in_flight"], what  # the vehicle was paused, inside the run
     # the vehicle flew on: the whole run, its plans, and the summary says so
     assert s["aborted"] is None and r["rc"] == 0, (what, s["aborted"], r["rc"])
     assert s["hours"] == pytest.approx(HOURS, abs=1e-6), what
