@@ -65,14 +65,14 @@ W.SolverProcess._receive = slow_receive
 #: Kill moments: wall seconds after the vehicle's "flying from" line, drawn once (seeded): five
 #: within the first 1.5 s (the /config case), the rest anywhere in the first minute of flight.
 #: benchmarks/bench_soak.py (``crash``) kills at every one of them (and with long solves at 0.9
-#: and 4.1 s); the tests at the earliest (the /config case) and at 4.1 s with long solves (a
-#: kill while a solve is held back, the vehicle's period flown ahead of the recording).
+#: and 4.1 s); the tests at the earliest of each kind: 0.098 s (the /config case) and 3.425 s
+#: (in flight: measured, the recording alone lacked 50 s there and the onboard log held them).
 _RNG = random.Random(27)
 KILLS = [round(_RNG.uniform(0.0, 1.5), 3) for _ in range(5)] + [round(_RNG.uniform(1.5, 12.0), 3) for _ in range(5)]
 #: Every (kill_after_s, long_solves) of the benchmark.
 ALL_KILLS = [(k, False) for k in KILLS] + [(0.9, True), (4.1, True)]
 #: Those the tests kill at.
-TEST_KILLS = [(min(KILLS[:5]), False), (4.1, True)]
+TEST_KILLS = [(min(KILLS[:5]), False), (min(KILLS[5:]), False)]
 
 
 def _onboard_times(path: Path) -> list[float]:
