@@ -33,6 +33,18 @@ on a shared machine cannot measure:
 
 Prints one JSON line per trial and a summary (trials, failures, hung); exit status 1 when any
 trial failed, hung or missed its bound.
+
+Measured 2026-12-24 19:44-19:52 (``--seed 22``, load 3-6 beside four other sessions), 493 s:
+exit status 1.  pause: nominal 1 h 20.5 s wall, 45 plans; 2 of 3 pauses flown in full well
+within their bounds (27 s and 36 s against 78 s), the third (19.98 s at 0.73 s after "flying
+from", in the first plan's uplink) ended in 43 s (bound 91 s) with exit 1: the plan and its
+orbit fallback had no acknowledgement in 6 rounds, the ground station commanded LOITER, the
+vehicle left the 3300 m radius (3808 m, one breach) and an NMPC solve failed unrecovered.
+loiter: wedged after 6 waits in 10.1 s (bound 19 s).  vehicle-storm: 20 of 20 stopped cleanly,
+median storm 74 us.  gs-storm: 5 of 5 exit 130, no child left, median storm 30 us.  gs-kill:
+3 of 3, no child of 3-4 left.  crash: 12 of 12 recovered to the vehicle's last state (the
+recording alone lacked 40 s at 10.155 s and 50 s at 3.425 s), every file with /config.
+battery: the weak night 25.6 s against a nominal 19.9 s (1.28x).
 """
 
 from __future__ import annotations
