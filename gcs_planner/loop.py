@@ -721,16 +721,19 @@ class PlannerLoop:
             if pending is not None and not self._confirm(pending, plans):
                 # the previous plan did not get through: its orbit replacement is flying now (due
                 # at t_k or, when the vehicle had moved on, a later slot); without one, start
-                # from where the vehicle is
+                # from where the vehicle is: nothing accepted is left to fly it to t_k (a
+                # lockstep vehicle holds where it is, a paced one flies its orbit)
                 st = self._latest()
                 if self._fallback_due is not None and self._fallback_due > t_k + 1e-6:
                     t_k = self._fallback_due
-                elif self._fallback_due is None and st.t > t_k - (0.0 if cfg.lockstep else cfg.min_lead_s) - 1e-6:
+                elif self._fallback_due is None and (
+                    not plans or st.t > t_k - (0.0 if cfg.lockstep else cfg.min_lead_s) - 1e-6
+                ):
                     t_k = self._first_start(st)
                 if t_k >= t_end - 1e-6:
                     pending = None
                     break
-                x_pred = self._predict(st, t_k, plans)
+                x_pred = self._predict(st, t_k, plans or self._loiter_plan(st))
                 out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             plan = self._to_plan(out, t_k)
             pending = (self.link.start_plan(plan), out, rec.planner, x_pred, u_prev)
