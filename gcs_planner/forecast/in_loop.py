@@ -3,7 +3,11 @@ measured state, every ``period_s`` of vehicle time, in a worker process.
 
 The worker process keeps the forecasts off the vehicle's clock: a lockstep vehicle never
 waits for one, and the loop only collects the answers that are ready (:meth:`poll`).  Each
-forecast depends only on the state and time it starts from, so it is the same in every run.
+forecast depends only on the state and time it starts from, so it is the same in every run,
+and the same wherever it is computed: at the end of a run (``poll(wait=True)``) the forecasts
+the worker has not finished are flown in this process, which no longer has a solver to give
+way to, instead of waiting for a worker whose lower priority (``nice``) starves it on a loaded
+machine (a short rehearsal otherwise waited 8-15 s for it beside other jobs).
 """
 
 from __future__ import annotations
@@ -66,7 +70,7 @@ class LoopForecaster:
         self.planner = planner
         self.wind = None if wind is None or wind.calm else wind
         self._pool: cf.ProcessPoolExecutor | None = None
-        self._pending: list[tuple[float, cf.Future]] = []
+        self._pending: list[tuple[float, cf.Future, tuple[Any, ...]]] = []
         self._t_first: float | None = None  # the schedule: t_first + k period
         self._next_t = -math.inf
         self.failures = 0
@@ -94,21 +98,21 @@ class LoopForecaster:
                 initializer=background_worker,
                 initargs=(os.getpid(),),
             )  # a killed ground station leaves no worker; it gives way to the solver
+        args = (
+            self.params,
+            self.station,
+            self.planner,
+            float(t),
+            np.asarray(state, dtype=float),
+            self.reserve_soc,
+            self.wind,
+        )
         try:
-            fut = self._pool.submit(
-                _forecast_job,
-                self.params,
-                self.station,
-                self.planner,
-                float(t),
-                np.asarray(state, dtype=float),
-                self.reserve_soc,
-                self.wind,
-            )
+            fut = self._pool.submit(_forecast_job, *args)
         except (cf.process.BrokenProcessPool, RuntimeError) as exc:
             self._failed(f"the forecast worker is gone ({exc})")
             return
-        self._pending.append((float(t), fut))
+        self._pending.append((float(t), fut, args))
 
     def _failed(self, why: str) -> None:
         self.failures += 1
@@ -116,12 +120,16 @@ class LoopForecaster:
 
     def poll(self, wait: bool = False) -> list[tuple[float, dict[str, Any]]]:
         """The forecasts finished so far, oldest first, as (t_state, summary); with ``wait``
-        all of them (at the end of a run)."""
+        all of them (at the end of a run: those the worker has not finished are flown here)."""
         out = []
         while self._pending and (wait or self._pending[0][1].done()):
-            t, fut = self._pending.pop(0)
+            t, fut, args = self._pending.pop(0)
             try:
-                out.append((t, fut.result(timeout=60.0)))
+                if fut.done():
+                    out.append((t, fut.result(timeout=60.0)))
+                else:  # the same forecast, here and now (see the module docstring)
+                    fut.cancel()
+                    out.append((t, _forecast_job(*args)))
             except (
                 ValueError,
                 cf.TimeoutError,
@@ -134,6 +142,12 @@ class LoopForecaster:
         return out
 
     def close(self) -> None:
+        """End the worker, also one still busy with a forecast no longer wanted (the process
+        would otherwise wait for it at exit)."""
         if self._pool is not None:
+            procs = list((getattr(self._pool, "_processes", None) or {}).values())
             self._pool.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:
+                if proc.is_alive():
+                    proc.terminate()
             self._pool = None
