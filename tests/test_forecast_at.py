@@ -58,9 +58,13 @@ def _assert_same(path: pathlib.Path, at_h: float | None, spy: "_Spy | None" = No
     assert got.source == source
 
 
-@pytest.fixture(scope="module")
-def recording(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
-    def fly(out: pathlib.Path) -> str:
+def orbit_rehearsal(tmp_path_factory: pytest.TempPathFactory, *extra: str) -> dict:
+    """The summary of ``gcs-planner rehearse --planner orbit --hours 0.2 --quiet --json [extra]``
+    (a subprocess: the whole command), flown once for the whole test run whichever test asks
+    first (this module's recording, tests/test_wind.py's calm and 15@270 flights, the report
+    of tests/test_wind_forecast.py); its files are only read (or copied first)."""
+
+    def fly(out: pathlib.Path) -> dict:
         res = subprocess.run(
             [
                 sys.executable,
@@ -75,15 +79,21 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
                 str(out),
                 "--quiet",
                 "--json",
+                *extra,
             ],
             capture_output=True,
             text=True,
             timeout=600,
         )
         assert res.returncode == 0, res.stderr
-        return json.loads(res.stdout)["mcap"]
+        return json.loads(res.stdout)
 
-    return pathlib.Path(run_once(tmp_path_factory, "forecast-at-recording", fly))  # read only, or copied first
+    return run_once(tmp_path_factory, "orbit-0.2h" + "".join(f"-{a.replace('/', '_')}" for a in extra), fly)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    return pathlib.Path(orbit_rehearsal(tmp_path_factory)["mcap"])  # read only, or copied first
 
 
 def _span_h(path: pathlib.Path) -> float:

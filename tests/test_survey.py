@@ -105,12 +105,22 @@ def test_energy_height_cannot_create_energy(setup):
 def hourly(setup):
     p, m, t0, t1, _ = setup
     t = node_times(t0, t1, None, None)
-    return {obj: run_survey(p, m, obj, t)[3] for obj in nlp.OBJECTIVES}
+    return {obj: run_survey(p, m, obj, t) for obj in nlp.OBJECTIVES}
+
+
+def _flown_as_planned(cov_run, both_run) -> None:
+    """The audit's checks: the plans flown again at 1 s (docs/survey.md, "The audit"), as on the fine grid."""
+    (_, cov_aud, _, cov), (_, aud, _, both) = cov_run, both_run
+    assert abs(both["audit_SOC_end"] - both["SOC_end"]) <= 0.02
+    # coverage alone leaves the final SOC open: the plan may burn surplus the 1 s truth stores
+    assert cov["audit_SOC_end"] >= cov["SOC_end"] - 0.02
+    assert both["closure_m"] < 500.0 and abs(both["audit_C_kms"] / both["C_kms"] - 1.0) < 0.03
+    assert aud.states[:, 3].min() > 9.0 and cov_aud.states[:, 3].min() > 9.0
 
 
 @pytest.mark.slow
 def test_hourly_nodes_both_objectives(hourly):
-    cov, both = hourly["coverage"], hourly["coverage+energy"]
+    cov, both = hourly["coverage"][3], hourly["coverage+energy"][3]
     for s in (cov, both):
         assert s["success"] and s["solve_s"] < 300.0
         assert s["V_min_mps"] >= 10.0 - 1e-6 and s["V_max_mps"] <= 25.0 + 1e-6
@@ -120,13 +130,7 @@ def test_hourly_nodes_both_objectives(hourly):
     assert abs(both["C_kms"] - cov["C_kms"]) < 0.02 * cov["C_kms"]
     # and within 10 % of the seed's coverage (16226 / 16372 km*s)
     assert abs(both["C_kms"] / 16372.0 - 1.0) < 0.10
-
-
-@pytest.fixture(scope="module")
-def fine(setup):
-    p, m, t0, t1, _ = setup
-    t = node_times(t0, t1, None, FINE_DT)
-    return {obj: run_survey(p, m, obj, t) for obj in nlp.OBJECTIVES}
+    _flown_as_planned(hourly["coverage"], hourly["coverage+energy"])
 
 
 #: The fine grid of the tests, s.
@@ -134,21 +138,24 @@ FINE_DT = 300.0
 
 
 @pytest.mark.slow
-def test_fine_grid_both_objectives_and_the_audit(fine):
-    (_, _, _, cov), (_, aud, _, both) = fine["coverage"], fine["coverage+energy"]
-    for s in (cov, both):
-        assert s["success"] and s["solve_s"] < 300.0
+def test_fine_grid_coverage_and_energy_and_the_audit(setup, hourly):
+    """Coverage + energy on the 300 s grid (277 nodes) solves within 5 min and flies at 1 s as
+    planned; against coverage alone on that grid (which only benchmarks/bench_survey.py also
+    solves there, with the same checks) this grid's coverage + energy still beats the hourly
+    coverage alone's SOC by 0.1 at a coverage no lower."""
+    p, m, t0, t1, _ = setup
+    _, aud, _, both = run_survey(p, m, "coverage+energy", node_times(t0, t1, None, FINE_DT))
+    assert both["success"] and both["solve_s"] < 300.0 and both["nodes"] == 277
     assert abs(both["audit_SOC_end"] - both["SOC_end"]) <= 0.02
-    # coverage alone leaves the final SOC open: the plan may burn surplus the 1 s truth stores
-    assert cov["audit_SOC_end"] >= cov["SOC_end"] - 0.02
-    assert both["SOC_end"] > cov["SOC_end"] + 0.1 and abs(both["C_kms"] - cov["C_kms"]) < 0.02 * cov["C_kms"]
     assert both["closure_m"] < 500.0 and abs(both["audit_C_kms"] / both["C_kms"] - 1.0) < 0.03
     assert aud.states[:, 3].min() > 9.0
+    cov = hourly["coverage"][3]
+    assert both["SOC_end"] > cov["SOC_end"] + 0.1 and both["C_kms"] > cov["C_kms"]
 
 
 @pytest.mark.slow
 def test_cli_json_and_figures(tmp_path, capsys):
-    code = main(["survey", "--objective", "coverage", "--dt", "1800", "--json", "--out", str(tmp_path)])
+    code = main(["survey", "--objective", "coverage", "--dt", "3600", "--json", "--out", str(tmp_path)])
     s = json.loads(capsys.readouterr().out)
     assert code == 0
     for key in (

@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+from test_forecast_at import orbit_rehearsal
 
 from sitl_aircraft.params import ConfigError, load_params
 from sitl_aircraft.vehicle.disturbances import Disturbances
@@ -159,99 +160,57 @@ def test_the_wind_command(tmp_path: pathlib.Path) -> None:
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
 
 
-def _rehearse(tmp_path: pathlib.Path, *extra: str) -> dict:
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gcs_planner.cli",
-            "rehearse",
-            "--planner",
-            "orbit",
-            "--hours",
-            "0.2",
-            "--out",
-            str(tmp_path),
-            "--quiet",
-            "--json",
-            *extra,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert res.stdout, res.stderr
-    return json.loads(res.stdout)
-
-
 @pytest.mark.slow
-def test_the_truth_is_carried_by_the_wind_and_repeats(tmp_path: pathlib.Path) -> None:
+def test_the_truth_is_carried_by_the_wind_and_repeats(
+    tmp_path: pathlib.Path, tmp_path_factory: pytest.TempPathFactory, capsys: pytest.CaptureFixture[str]
+) -> None:
     """A 15 m/s west wind the orbit planner does not know carries the aircraft east of its
-    circle (the station radius 3000 m); the same wind flown twice records the same flight."""
+    circle (the station radius 3000 m); the same wind flown twice records the same flight.
+    The calm and the first windy flight are the whole command's (subprocesses), shared with the
+    tests that read the same flights (tests/test_forecast_at.py's orbit_rehearsal); the second
+    windy flight is flown here, in this process, from the same command line."""
+    from gcs_planner.cli import main
     from gcs_planner.log.flight import load_flight
 
-    calm = _rehearse(tmp_path / "calm")
-    windy = _rehearse(tmp_path / "w1", "--wind", "15@270")
-    again = _rehearse(tmp_path / "w2", "--wind", "15@270")
+    calm = orbit_rehearsal(tmp_path_factory)
+    windy = orbit_rehearsal(tmp_path_factory, "--wind", "15@270")
+    again = _rehearse_here(
+        capsys, "--planner", "orbit", "--hours", "0.2", "--out", str(tmp_path / "w2"), "--wind", "15@270"
+    )
     assert calm["max_radius_m"] < 3100.0 and windy["max_radius_m"] > calm["max_radius_m"] + 300.0
     a, b = load_flight(windy["mcap"]), load_flight(again["mcap"])
     assert (
         np.array_equal(a.states["y"], b.states["y"])
         and a.states["y"].mean() > load_flight(calm["mcap"]).states["y"].mean() + 200.0
     )
-    bad = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gcs_planner.cli",
-            "rehearse",
-            "--planner",
-            "orbit",
-            "--hours",
-            "0.2",
-            "--out",
-            str(tmp_path),
-            "--wind",
-            "15@",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert bad.returncode == 2 and "SPEED@FROM_DEG" in bad.stderr and "Traceback" not in bad.stderr
+    code = main(["rehearse", "--planner", "orbit", "--hours", "0.2", "--out", str(tmp_path), "--wind", "15@"])
+    err = capsys.readouterr().err
+    assert code == 2 and "SPEED@FROM_DEG" in err and "Traceback" not in err
 
 
 @pytest.mark.slow
-def test_the_nmpc_that_knows_the_wind_keeps_the_station_and_the_blind_one_does_not(tmp_path: pathlib.Path) -> None:
+def test_the_nmpc_that_knows_the_wind_keeps_the_station_and_the_blind_one_does_not(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """A west wind of 10-22 m/s rising with altitude (15 m/s at 20 km): the NMPC given the
     field holds the hard radius (3300 m) with no breach; the same run with the wind hidden from
-    the planner (``--hide-wind``) is carried out of the station and breaches."""
+    the planner (``--hide-wind``) is carried out of the station and breaches (at about 860 s of
+    the 1080 flown).  The command runs in this process (the vehicle and the solver in their own)."""
     profile = tmp_path / "profile.csv"
     profile.write_text("altitude_m,speed_mps,from_deg\n18000,10,270\n20000,15,270\n22000,18,270\n24500,22,270\n")
-    aware = _rehearse_nmpc(tmp_path / "aware", "--wind", str(profile))
-    blind = _rehearse_nmpc(tmp_path / "blind", "--wind", str(profile), "--hide-wind")
+    nmpc = ("--hours", "0.3", "--wind", str(profile))
+    aware = _rehearse_here(capsys, *nmpc, "--out", str(tmp_path / "aware"))
+    blind = _rehearse_here(capsys, *nmpc, "--hide-wind", "--out", str(tmp_path / "blind"))
     assert aware["vehicle_breaches"] == 0 and aware["max_radius_m"] <= 3300.0 and aware["n_unrecovered"] == 0, aware
     assert blind["max_radius_m"] > 3300.0 and blind["vehicle_breaches"] >= 1, blind
 
 
-def _rehearse_nmpc(out: pathlib.Path, *extra: str) -> dict:
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gcs_planner.cli",
-            "rehearse",
-            "--hours",
-            "0.3",
-            "--out",
-            str(out),
-            "--quiet",
-            "--json",
-            *extra,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    assert res.stdout, res.stderr
-    return json.loads(res.stdout)
+def _rehearse_here(capsys: pytest.CaptureFixture[str], *args: str) -> dict:
+    """``gcs-planner rehearse ARGS --quiet --json`` in this process: its summary (any exit status)."""
+    from gcs_planner.cli import main
+
+    capsys.readouterr()
+    main(["rehearse", *args, "--quiet", "--json"])
+    out, err = capsys.readouterr()
+    assert out, err
+    return json.loads(out)

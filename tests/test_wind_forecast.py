@@ -15,6 +15,7 @@ import sys
 
 import numpy as np
 import pytest
+from test_forecast_at import orbit_rehearsal
 
 from gcs_planner.cli import main
 from gcs_planner.forecast.model import forecast, iso_utc
@@ -412,26 +413,16 @@ def test_fly_knows_the_wind_it_is_given(tmp_path: pathlib.Path, capsys: pytest.C
 
 
 @pytest.mark.slow
-def test_the_report_shows_the_wind_and_the_drift(tmp_path: pathlib.Path) -> None:
+def test_the_report_shows_the_wind_and_the_drift(
+    tmp_path: pathlib.Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
     """A 0.2 h orbit rehearsal in 15 m/s from the west: the report's summary has its wind, the
     station held, and the drift of the orbit downwind (the wind blows to 90 deg: the drift has
-    an eastward part; the clockwise orbit law's lag turns it south of east)."""
+    an eastward part; the clockwise orbit law's lag turns it south of east).  The rehearsal is
+    tests/test_wind.py's (flown once a test run: tests/test_forecast_at.py's orbit_rehearsal)."""
     from gcs_planner.tools.report import make_report
 
-    res = _cli(
-        "rehearse",
-        "--planner",
-        "orbit",
-        "--hours",
-        "0.2",
-        "--wind",
-        "15@270",
-        "--out",
-        str(tmp_path),
-        "--quiet",
-        "--json",
-    )
-    s = json.loads(res.stdout)
+    s = orbit_rehearsal(tmp_path_factory, "--wind", "15@270")
     make_report([pathlib.Path(s["mcap"])], tmp_path / "report")
     text = (tmp_path / "report" / "summary.md").read_text()
     assert "## Wind and drift" in text
