@@ -358,7 +358,7 @@ def _rehearse(out: pathlib.Path, *extra: str) -> dict[str, Any]:
             "--hours",
             "0.4",
             "--speedup",
-            "60",
+            "120",
             "--out",
             str(out),
             "--quiet",

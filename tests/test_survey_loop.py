@@ -250,6 +250,17 @@ def _rehearse_cli(tmp_path, *args):
     return json.loads(out.stdout)
 
 
+def _rehearse_here(capsys, tmp_path, *args):
+    """The same command in this process (the vehicle and the solver in their own)."""
+    from gcs_planner.cli import main
+
+    capsys.readouterr()
+    code = main(["rehearse", *args, "--out", str(tmp_path), "--json", "--quiet"])
+    out, err = capsys.readouterr()
+    assert code == 0, err[-2000:]
+    return json.loads(out)
+
+
 @pytest.mark.slow
 def test_two_hour_surveillance_rehearsal_of_the_small_aircraft(tmp_path):
     """`rehearse --aircraft hosseini2013 --objective coverage+energy` at the seed's site and
@@ -276,10 +287,11 @@ def test_two_hour_surveillance_rehearsal_of_the_small_aircraft(tmp_path):
 
 
 @pytest.mark.slow
-def test_surveillance_rehearsal_of_the_high_altitude_aircraft(tmp_path):
+def test_surveillance_rehearsal_of_the_high_altitude_aircraft(tmp_path, capsys):
     """martin2018 with the example sensor (docs/survey.md): a short coverage+energy rehearsal
-    from the origin at the winter dawn."""
-    s = _rehearse_cli(
+    from the origin at the winter dawn (in this process: the small aircraft's runs the command)."""
+    s = _rehearse_here(
+        capsys,
         tmp_path,
         "--aircraft",
         "martin2018-surveillance",
@@ -297,7 +309,7 @@ def test_surveillance_rehearsal_of_the_high_altitude_aircraft(tmp_path):
 
 
 @pytest.mark.slow
-def test_energy_rehearsal_records_no_coverage(tmp_path):
-    s = _rehearse_cli(tmp_path, "--aircraft", "martin2018-surveillance", "--hours", "0.1")
+def test_energy_rehearsal_records_no_coverage(tmp_path, capsys):
+    s = _rehearse_here(capsys, tmp_path, "--aircraft", "martin2018-surveillance", "--hours", "0.1")
     assert s["coverage_kms"] is None and s["objective"] == "energy"
     assert read_coverage(s["mcap"]) is None
