@@ -62,7 +62,8 @@ def orbit_rehearsal(tmp_path_factory: pytest.TempPathFactory, *extra: str) -> di
     """The summary of ``gcs-planner rehearse --planner orbit --hours 0.2 --quiet --json [extra]``
     (a subprocess: the whole command), flown once for the whole test run whichever test asks
     first (this module's recording, tests/test_wind.py's calm and 15@270 flights, the report
-    of tests/test_wind_forecast.py); its files are only read (or copied first)."""
+    of tests/test_wind_forecast.py), with its exit status as ``returncode`` (a wind that carries
+    the orbit over the fence ends with 1); its files are only read (or copied first)."""
 
     def fly(out: pathlib.Path) -> dict:
         res = subprocess.run(
@@ -85,15 +86,17 @@ def orbit_rehearsal(tmp_path_factory: pytest.TempPathFactory, *extra: str) -> di
             text=True,
             timeout=600,
         )
-        assert res.returncode == 0, res.stderr
-        return json.loads(res.stdout)
+        assert res.stdout, res.stderr
+        return {**json.loads(res.stdout), "returncode": res.returncode}
 
     return run_once(tmp_path_factory, "orbit-0.2h" + "".join(f"-{a.replace('/', '_')}" for a in extra), fly)
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
-    return pathlib.Path(orbit_rehearsal(tmp_path_factory)["mcap"])  # read only, or copied first
+    s = orbit_rehearsal(tmp_path_factory)
+    assert s["returncode"] == 0, s
+    return pathlib.Path(s["mcap"])  # read only, or copied first
 
 
 def _span_h(path: pathlib.Path) -> float:

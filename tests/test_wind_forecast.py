@@ -200,34 +200,42 @@ def test_a_rehearsal_in_a_wind_no_altitude_holds_ends_saying_so(
 
 
 @pytest.mark.slow
-def test_a_forecast_from_a_windy_rehearsal_agrees_with_it(tmp_path: pathlib.Path) -> None:
+def test_a_forecast_from_a_windy_rehearsal_agrees_with_it(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """A state-machine rehearsal of 3 h from dawn in a west wind rising with altitude (10-22 m/s,
     15 m/s at 20 km): its state 1 h after dawn, forecast with the recorded wind (the default),
     ends within 0.5 % of the battery the rehearsal had 3 h after dawn (tests/test_forecast.py's
-    rule for a calm day) and holds the station."""
+    rule for a calm day, whose rehearsal and forecast run as whole commands) and holds the
+    station.  Both commands run in this process (the vehicle in its own)."""
     from gcs_planner.log.flight import load_flight
 
     profile = tmp_path / "profile.csv"
     profile.write_text("altitude_m,speed_mps,from_deg\n18000,10,270\n20000,15,270\n22000,18,270\n24500,22,270\n")
-    res = _cli(
-        "rehearse",
-        "--planner",
-        "state-machine",
-        "--hours",
-        "3",
-        "--wind",
-        str(profile),
-        "--out",
-        str(tmp_path),
-        "--quiet",
-        "--json",
+    capsys.readouterr()
+    main(
+        [
+            "rehearse",
+            "--planner",
+            "state-machine",
+            "--hours",
+            "3",
+            "--wind",
+            str(profile),
+            "--out",
+            str(tmp_path),
+            "--quiet",
+            "--json",
+        ]
     )
-    assert res.stdout, res.stderr
-    s = json.loads(res.stdout)
+    res = capsys.readouterr()
+    assert res.out, res.err
+    s = json.loads(res.out)
     assert s["station_held"] is True and s["aborted"] is None
-    fc = _cli("forecast", "--from", s["mcap"], "--at", "1", "--json")
-    assert fc.returncode == 0, fc.stderr
-    out = json.loads(fc.stdout)
+    code = main(["forecast", "--from", s["mcap"], "--at", "1", "--json"])
+    fc = capsys.readouterr()
+    assert code == 0, fc.err
+    out = json.loads(fc.out)
     assert out["wind"] == str(profile) and out["station_held"] and out["planner"] == "state-machine"
     fl = load_flight(s["mcap"])
     t = fl.t
