@@ -127,8 +127,9 @@ class LoopForecaster:
             try:
                 if fut.done():
                     out.append((t, fut.result(timeout=60.0)))
-                else:  # the same forecast, here and now (see the module docstring)
-                    fut.cancel()
+                else:  # the same forecast, here and now (see the module docstring); the
+                    # worker's copy is left to close() (a future cancelled here would upset the
+                    # pool's thread when close() ends the worker)
                     out.append((t, _forecast_job(*args)))
             except (
                 ValueError,
