@@ -15,6 +15,11 @@ origin, with a coverage within 3 % of the plan's; coverage alone's flight ends n
 coverage alone with a coverage within 2 % of it; the flights' airspeed stays above 9 m/s.
 The test suite (tests/test_survey.py) holds the same checks on the seed's 24 hourly nodes and
 solves coverage + energy on this grid; this script also solves coverage alone on it.
+
+Measured 2026-12-24 19:46-19:49 beside other jobs (load 5-6 on the 2 cores): both rows of the
+table to the printed digits (coverage 17541 km*s, SOC 0.253, flown 0.417 / 17692 / 185 m;
+coverage + energy 17540, 0.439, flown 0.438 / 17694 / 37 m), solves 64.0 s (1317 iterations)
+and 76.1 s (1375), every check met, exit status 0.
 """
 
 from __future__ import annotations
