@@ -124,3 +124,80 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
     known = cache.get(_DURATIONS_KEY, {})
     known.update({k: round(v, 3) for k, v in _durations.items()})
     cache.set(_DURATIONS_KEY, known)
+
+
+# -- rehearsals shared by the tests that only read them ----------------------------------------
+# Each is flown once for the whole test run (helpers.run_once: across xdist workers too); its
+# summary is the fixture's value and its files (summary["mcap"] and the files beside it) are
+# read only (a test that changes one copies it first).
+
+#: 12 minutes of vehicle time: 9 plans.
+SHORT_H = 12.0 / 60.0
+
+
+def _rehearsed(out: Path, **cfg: object) -> dict:
+    from gcs_planner.run_settings import RehearsalConfig
+    from gcs_planner.runs.rehearse import rehearse
+
+    return json.loads(json.dumps(rehearse(RehearsalConfig(out_dir=out, progress=False, **cfg)), default=str))
+
+
+@pytest.fixture(scope="session")
+def dawn_nmpc_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """``rehearse`` (in process): the NMPC for 12 min from the winter dawn, the defaults
+    otherwise (tests/test_rehearsal.py, test_memory_loop.py)."""
+    from helpers import run_once
+
+    return run_once(
+        tmp_path_factory, "dawn-nmpc", lambda d: _rehearsed(d, season="winter", planner="nmpc", hours=SHORT_H)
+    )
+
+
+@pytest.fixture(scope="session")
+def noon_nmpc_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """``rehearse`` (in process): the NMPC for 12 min from 4 h after the winter dawn
+    (tests/test_rehearsal.py against the orbit, test_repeatable.py flies it again)."""
+    from helpers import run_once
+
+    return run_once(
+        tmp_path_factory,
+        "noon-nmpc",
+        lambda d: _rehearsed(d, season="winter", planner="nmpc", hours=SHORT_H, start_offset_h=4.0),
+    )
+
+
+#: The command line of :func:`orbit_cli_run` after ``gcs-planner``.
+ORBIT_CLI_ARGS = ("rehearse", "--planner", "orbit", "--hours", "0.1", "--json", "--quiet")
+
+
+@pytest.fixture(scope="session")
+def orbit_cli_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """``gcs-planner rehearse --planner orbit --hours 0.1 --json --quiet`` as a process (the
+    winter dawn, lockstep, calm): its summary (tests/test_live_layout.py, test_live_foxglove.py,
+    test_rehearsal.py)."""
+    import subprocess
+    import sys
+
+    from helpers import run_once
+
+    def make(d: Path) -> dict:
+        res = subprocess.run(
+            [sys.executable, "-m", "gcs_planner.cli", *ORBIT_CLI_ARGS, "--out", str(d)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert res.returncode == 0, res.stderr
+        return json.loads(res.stdout)
+
+    return run_once(tmp_path_factory, "orbit-cli", make)
+
+
+@pytest.fixture(scope="session")
+def published_nmpc(params: AircraftParams):
+    """An NMPC solver of the published configuration (``NmpcSolver(params, NmpcConfig())``), built
+    once a process (about 3 s): a solve keeps no state between calls, so the tests that only
+    solve with it share it (tests/test_nmpc.py, test_nmpc_worker.py, test_memory_loop.py)."""
+    from gcs_planner.nmpc import NmpcConfig, NmpcSolver
+
+    return NmpcSolver(params, NmpcConfig())

@@ -9,7 +9,7 @@ from gcs_planner.benchmark import TARGET_E_END_MJ, TARGET_P95_S, TARGET_RATIO, v
 from gcs_planner.nmpc import NmpcConfig
 from gcs_planner.nmpc.plain_loop import plain_day
 from gcs_planner.nmpc.problem import NmpcProblem
-from gcs_planner.nmpc.solver import NmpcSolver, horizon_nlp
+from gcs_planner.nmpc.solver import horizon_nlp
 from gcs_planner.nmpc.transcription import make_transcription
 from sitl_aircraft.mission import Station, TimingGrid, dawn_utc, season
 from sitl_aircraft.sun import SunTable
@@ -17,7 +17,7 @@ from sitl_aircraft.trim import TrimSolver, initial_state
 
 
 @pytest.mark.slow
-def test_the_plain_loop_solves_the_products_nlp(params):
+def test_the_plain_loop_solves_the_products_nlp(params, published_nmpc):
     """Same problem: the plain loop's NLP (horizon_nlp) solved by a bare nlpsol from the trim
     orbit reaches the objective of NmpcSolver's cold solve from the same state (the product
     stops at IPOPT's acceptable level: within 0.05 of a -42 objective, 0.1 %)."""
@@ -33,7 +33,8 @@ def test_the_plain_loop_solves_the_products_nlp(params):
     x0 = initial_state(params, trim)
     m = trim.min_power_orbit()
     u_prev = np.array([m.thrust, m.alpha, m.bank])
-    product = NmpcSolver(params, cfg).solve(x0, u_prev, t0, sun)
+    assert published_nmpc.config == cfg  # NmpcSolver(params, cfg), conftest.py's
+    product = published_nmpc.solve(x0, u_prev, t0, sun)
     assert product.success
     sn = np.vstack(list(sun.sample(t0 + 8.0 * np.arange(pb.n + 1))))
     bare = ca.nlpsol(

@@ -52,8 +52,8 @@ def _axes(fig) -> tuple:
     return ax_e, ax_s
 
 
-def test_the_cases_differ_as_the_figure_needs() -> None:
-    fcs = _forecasts()
+def test_the_cases_differ_as_the_figure_needs(drawn) -> None:
+    fcs, _ = drawn  # the forecasts drawn (the module's: drawing reads them, it does not change them)
     caps = [f.capacity for f in fcs]
     assert len(set(caps)) == 3  # three packs
     low = fcs[1].summary()

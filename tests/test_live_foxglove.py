@@ -297,11 +297,9 @@ def test_rehearsal_live_client_receives_the_recorded_channels(tmp_path: Path) ->
 
 
 @pytest.mark.slow
-def test_a_client_that_never_reads_does_not_change_the_run(tmp_path: Path) -> None:
-    base = _start(tmp_path / "a")
-    out, err = base.communicate(timeout=300)
-    assert base.returncode == 0, err
-    plain = json.loads(out)
+def test_a_client_that_never_reads_does_not_change_the_run(tmp_path: Path, orbit_cli_run: dict) -> None:
+    """The run without a live output is conftest.py's (``rehearse --planner orbit --hours 0.1``, as ``_start``)."""
+    plain = orbit_cli_run
     proc = _start(tmp_path / "b", "--live", "foxglove:0")
     url = _url(proc)
     stuck = FoxgloveClient(url)
@@ -368,7 +366,7 @@ def test_fly_live(tmp_path: Path) -> None:
             "--gcs",
             f"udpout:127.0.0.1:{port}",
             "--speedup",
-            "20",
+            "40",
             "--hours",
             "1",
         ],

@@ -74,15 +74,9 @@ def test_layout_names_known_topics_and_fields() -> None:
 
 
 @pytest.mark.slow
-def test_layout_names_only_channels_a_recording_has(tmp_path: Path) -> None:
-    run = subprocess.run(
-        [*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--out", str(tmp_path), "--json", "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert run.returncode == 0, run.stderr
-    rec = open_recording(Path(json.loads(run.stdout)["mcap"]))
+def test_layout_names_only_channels_a_recording_has(orbit_cli_run: dict) -> None:
+    """The recording of ``gcs-planner rehearse --planner orbit --hours 0.1`` (conftest.py's, flown once a test run)."""
+    rec = open_recording(Path(orbit_cli_run["mcap"]))
     channels = set(rec.channels())
     assert layout_topics(layout_json()) <= channels, layout_topics(layout_json()) - channels
     with_messages = {t for t, n in rec.topics().items() if n > 0}

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -26,29 +25,36 @@ def test_specs() -> None:
     assert "\n" not in str(e.value)
 
 
-def test_spawn_without_a_display_is_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_spawn_without_a_display_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """``open_live`` and the command line (in this process: the environment without a display)."""
+    from gcs_planner.cli import main
+
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(LiveError, match="no display") as e:
         with open_live(["rerun"]):
             pass
     assert "\n" not in str(e.value)
-    run = subprocess.run(
-        [*GCS, "rehearse", "--planner", "orbit", "--hours", "0.1", "--live", "rerun", "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")},
+    capsys.readouterr()
+    status = main(
+        ["rehearse", "--planner", "orbit", "--hours", "0.1", "--live", "rerun", "--quiet", "--out", str(tmp_path)]
     )
-    assert run.returncode == 2 and run.stderr.strip().count("\n") == 0 and "no display" in run.stderr
+    err = capsys.readouterr().err
+    assert status == 2 and err.strip().count("\n") == 0 and "no display" in err
+    assert not list(tmp_path.glob("*.mcap"))  # refused before a vehicle or a recording started
 
 
 @pytest.mark.slow
-def test_rehearsal_streams_the_replay_entities(tmp_path: Path) -> None:
+def test_rehearsal_streams_the_replay_entities(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The command line in this process (the stream to a server below is a process of its own)."""
+    from gcs_planner.cli import main
+
     rrd = tmp_path / "live.rrd"
-    run = subprocess.run(
+    capsys.readouterr()
+    status = main(
         [
-            *GCS,
             "rehearse",
             "--planner",
             "orbit",
@@ -60,13 +66,11 @@ def test_rehearsal_streams_the_replay_entities(tmp_path: Path) -> None:
             "--quiet",
             "--live",
             f"rerun:{rrd}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+        ]
     )
-    assert run.returncode == 0, run.stderr
-    s = json.loads(run.stdout)
+    out, err = capsys.readouterr()
+    assert status == 0, err
+    s = json.loads(out)
     assert s["live"]["rerun"]["failed"] == 0 and s["live_dropped"] == 0 and s["live_sent"] > 1000
     verify = subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert verify.returncode == 0 and "verified without error" in verify.stdout + verify.stderr

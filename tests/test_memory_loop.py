@@ -10,7 +10,6 @@ import pytest
 from gcs_planner.link import LinkTimeout, PlanUplinkError
 from gcs_planner.log.topics import EVENT_TOPIC, STATE_TOPIC
 from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
-from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 from gcs_planner.runs.standalone import main, run_day
 from sitl_aircraft.mission import dawn_utc, season
 from sitl_aircraft.plan import PlanResult
@@ -19,20 +18,18 @@ from sitl_aircraft.trim import TrimSolver
 
 
 @pytest.fixture(scope="module")
-def solver(params):
-    return NmpcSolver(params, NmpcConfig())
+def solver(published_nmpc):
+    return published_nmpc
 
 
 @pytest.mark.slow
-def test_memory_run_equals_a_rehearsal(tmp_path, params, solver):
+def test_memory_run_equals_a_rehearsal(params, solver, dawn_nmpc_run):
     """The same loop and the same autopilot as a rehearsal over MAVLink: with the wire's float32
     rounding reproduced, the 0.2 h dawn run ends on the same battery energy.  Measured: equal
     to the last bit (0 J apart; without the rounding the runs end 0.12 MJ apart), asserted to
-    1 kJ."""
-    from gcs_planner.run_settings import RehearsalConfig
-    from gcs_planner.runs.rehearse import rehearse
-
-    reh = rehearse(RehearsalConfig(season="winter", planner="nmpc", hours=0.2, out_dir=tmp_path, progress=False))
+    1 kJ.  The rehearsal is conftest.py's (``rehearse``, the NMPC, 12 min from the winter dawn)."""
+    reh = dawn_nmpc_run
+    assert (reh["season"], reh["planner"], reh["hours"]) == ("winter", "nmpc", pytest.approx(0.2, abs=1.0 / 3600.0))
     mem = run_day("winter", 0.2, params=params, solver=solver).summary()
     assert abs(mem["E_end_MJ"] - reh["E_end_MJ"]) <= 1e-3
     assert abs(mem["TE_end_MJ"] - reh["TE_end_MJ"]) <= 1e-3

@@ -30,8 +30,8 @@ def trim(params):
 
 
 @pytest.fixture(scope="module")
-def solver(params):
-    return NmpcSolver(params, NmpcConfig())
+def solver(published_nmpc):
+    return published_nmpc
 
 
 @pytest.fixture(scope="module")
@@ -243,13 +243,15 @@ def test_station_comes_from_the_aircraft_unless_the_mission_overrides_it(params)
 
 
 @pytest.mark.slow
-def test_the_proximal_term_acts_on_warm_solves_only(params, trim, winter):
+def test_the_proximal_term_acts_on_warm_solves_only(params, trim, winter, solver):
     """``prox_weight`` leaves cold solves as they were (weight 0 there) and moves a warm solve's
     published objective (eq. 27, reported without the term) by less than 0.01 % here; the move
-    slacks, which have no lower bound of their own, still come out at |u_k - u_k-1| >= 0."""
+    slacks, which have no lower bound of their own, still come out at |u_k - u_k-1| >= 0.  The
+    published configuration's solver is the module's (a solve keeps no state between calls)."""
     t0, sun = winter
     plain = NmpcSolver(params, NmpcConfig().replace(prox_weight=0.0))
-    prox = NmpcSolver(params, NmpcConfig())
+    prox = solver
+    assert prox.config == NmpcConfig()
     assert prox.config.prox_weight > 0.0 and prox.nlp.prox and not plain.nlp.prox
     args = (initial_state(params), _u(trim), t0 + 2 * 3600.0, sun)
     c0, c1 = plain.solve(*args), prox.solve(*args)

@@ -46,7 +46,8 @@ def test_compiled_functions_solve_to_the_last_digit(params, case):
     assert built.library is not None and built.library.parent == compiled.cache_dir() and built.compile_s > 0.0
     again = NmpcSolver(params, NmpcConfig(), grid=GRID)  # a later solver finds the library and does not compile
     assert again.library == built.library and again.compile_s == 0.0
-    for p, c in zip(_two_solves(plain, case), _two_solves(again, case)):
+    by_vm = _two_solves(plain, case)
+    for p, c in zip(by_vm, _two_solves(again, case)):
         assert c.success and c.return_status == p.return_status and c.iterations == p.iterations
         assert c.objective == p.objective
         np.testing.assert_array_equal(c.trajectory.states, p.trajectory.states)
@@ -55,7 +56,7 @@ def test_compiled_functions_solve_to_the_last_digit(params, case):
     with SolverProcess(params, NmpcConfig(), grid=GRID) as w:
         assert w.library == str(built.library)
         t0, sun, x0, u = case
-        assert w.solve(x0, u, t0, sun).objective == _two_solves(plain, case)[0].objective
+        assert w.solve(x0, u, t0, sun).objective == by_vm[0].objective
 
 
 def test_each_nlp_has_its_own_library(params):

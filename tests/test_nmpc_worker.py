@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from gcs_planner.nmpc import NmpcConfig, NmpcSolver
+from gcs_planner.nmpc import NmpcConfig
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.nmpc.worker import SolverProcess
 from gcs_planner.planners.baselines import initial_state
@@ -33,9 +33,9 @@ def worker(params):
 
 
 @pytest.mark.slow
-def test_the_child_solves_as_the_process_does(params, setup, worker):
+def test_the_child_solves_as_the_process_does(params, setup, worker, published_nmpc):
     t0, sun, x0, u = setup
-    local = NmpcSolver(params, NmpcConfig())
+    local = published_nmpc  # NmpcSolver(params, NmpcConfig()), conftest.py's
     calls = []
     worker.on_iteration = lambda: calls.append(time.monotonic())
     try:

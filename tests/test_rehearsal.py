@@ -55,14 +55,23 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _has_forecast(path: Path) -> bool:
+    """Whether the recording being written at ``path`` holds a forecast already (up to its last flush)."""
+    try:
+        return any(True for _ in open_recording(path).iter_messages(["/planner/forecast"]))
+    except Exception:  # nothing flushed yet
+        return False
+
+
 def _events(path: Path) -> list[dict]:
     return [m.json() for m in open_recording(path).iter_messages([EVENT_TOPIC])]
 
 
 @pytest.fixture(scope="module")
-def dawn_nmpc(tmp_path_factory):
-    out = tmp_path_factory.mktemp("dawn")
-    return rehearse(RehearsalConfig(season="winter", planner="nmpc", hours=MINUTES, out_dir=out, progress=False))
+def dawn_nmpc(dawn_nmpc_run):
+    """The NMPC for 12 min from the winter dawn (conftest.py: flown once for the whole test run)."""
+    assert dawn_nmpc_run["hours"] == pytest.approx(MINUTES, abs=1.0 / 3600.0)
+    return dawn_nmpc_run
 
 
 def test_dawn_nmpc_rehearsal(dawn_nmpc, params):
@@ -98,21 +107,32 @@ def test_dawn_nmpc_rehearsal(dawn_nmpc, params):
     assert len(plan["states"]) == 113 and len(plan["controls"]) == 112
 
 
-def test_noon_nmpc_gains_over_orbit(tmp_path):
-    """At winter noon the NMPC collects more energy than the orbit over the same 12 minutes."""
+def test_noon_nmpc_gains_over_orbit(tmp_path, noon_nmpc_run):
+    """At winter noon the NMPC collects more energy than the orbit over the same 12 minutes
+    (the NMPC's run is conftest.py's, shared with test_repeatable.py)."""
     common = dict(season="winter", hours=MINUTES, start_offset_h=4.0, out_dir=tmp_path, progress=False)
-    nmpc = rehearse(RehearsalConfig(planner="nmpc", **common))
+    nmpc = noon_nmpc_run
+    assert (nmpc["planner"], nmpc["hours"]) == ("nmpc", pytest.approx(MINUTES, abs=1.0 / 3600.0))
     orbit = rehearse(RehearsalConfig(planner="orbit", **common))
+    assert nmpc["t_start_utc"] == orbit["t_start_utc"]
     assert nmpc["n_failed"] == 0
     assert nmpc["TE_end_MJ"] > orbit["TE_end_MJ"]
     assert orbit["E_end_MJ"] > 40.0  # charging since dawn (initial 34.4 MJ)
 
 
-def test_injected_solver_failures_are_recovered(tmp_path):
-    s = rehearse(
-        RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False),
-        FaultInjection(fail_solves=(2, 3, 5)),
+@pytest.fixture(scope="module")
+def faulty_nmpc(tmp_path_factory):
+    """12 min of the NMPC with both faults injected: solver failures (calls 2, 3, 5) and a first
+    send lost of chunk 7 of the 3rd and chunk 18 of the 5th plan uplinked (one rehearsal for
+    the two tests below: each fault is looked for in what the run recorded of it)."""
+    return rehearse(
+        RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path_factory.mktemp("faulty"), progress=False),
+        FaultInjection(fail_solves=(2, 3, 5), drop_chunks=((3, 7), (5, 18))),
     )
+
+
+def test_injected_solver_failures_are_recovered(faulty_nmpc):
+    s = faulty_nmpc
     assert s["n_solves"] == 9 and s["n_failed"] == 3 and s["n_rejected"] == 0
     solves = [m.json() for m in open_recording(Path(s["mcap"])).iter_messages([SOLVE_TOPIC])]
     assert [x["policy"] for x in solves][2:6] == ["previous-tail", "previous-tail", "warm", "previous-tail"]
@@ -121,11 +141,8 @@ def test_injected_solver_failures_are_recovered(tmp_path):
     assert "mode" not in kinds  # the vehicle stayed in GUIDED: no failsafe
 
 
-def test_lost_plan_chunk_is_resent(tmp_path):
-    s = rehearse(
-        RehearsalConfig(planner="orbit", hours=MINUTES, out_dir=tmp_path, progress=False),
-        FaultInjection(drop_chunks=((3, 7), (5, 18))),
-    )
+def test_lost_plan_chunk_is_resent(faulty_nmpc):
+    s = faulty_nmpc
     assert s["n_rejected"] == 0 and s["n_solves"] == 9
     resent = [e for e in _events(Path(s["mcap"])) if e["kind"] == "chunk-resent"]
     ids = [m.json()["plan_id"] for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])]
@@ -348,8 +365,8 @@ def test_ctrl_c_at_the_terminal_reaches_no_worker(tmp_path):
         start_new_session=True,
     )
     deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and not any(f.stat().st_size > 2_000_000 for f in tmp_path.glob("*.mcap")):
-        time.sleep(0.1)  # some forecasts done: the forecast worker is up
+    while time.monotonic() < deadline and not any(_has_forecast(f) for f in tmp_path.glob("*.mcap")):
+        time.sleep(0.5)  # a forecast recorded: the forecast worker is up and has answered
     children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
     os.killpg(proc.pid, signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
@@ -388,10 +405,10 @@ def test_the_planning_grid_reaches_the_loop_and_the_nmpc(tmp_path):
     assert all(p["next_due"] - p["t0"] == 40.0 and len(p["controls"]) == 75 for p in plans)
 
 
-def test_hostile_conditions_are_flown_recorded_and_repeated(tmp_path):
+def test_hostile_conditions_are_flown_recorded_and_repeated(tmp_path, orbit_cli_run):
     """A rehearsal in wind and gusts with noisy sensors (the vehicle's [disturbances]): the
     vehicle's configuration is recorded in full, and --like flies it again identically (the
-    vehicle file gone)."""
+    vehicle file gone); the calm run from the same dawn (conftest.py's) is elsewhere by then."""
     from helpers import flight_content
 
     from gcs_planner.log.run_config import RecordedConfig
@@ -428,9 +445,12 @@ def test_hostile_conditions_are_flown_recorded_and_repeated(tmp_path):
     assert a.station.radius == 3300.0  # the fence is the station's hard radius
     fa, fb = (flight_content(p, (STATE_TOPIC,))[STATE_TOPIC] for p in runs)
     assert len(fa) > 150 and fa == fb
-    calm = rehearse(RehearsalConfig(planner="orbit", hours=0.05, out_dir=tmp_path / "calm", progress=False))
-    fc = flight_content(Path(calm["mcap"]), (STATE_TOPIC,))[STATE_TOPIC]
-    assert fc[-1][1]["x"] != fa[-1][1]["x"]  # the wind moved the aircraft
+    calm = orbit_cli_run  # the same orbit from the same dawn, calm, 0.1 h
+    assert calm["planner"] == "orbit"
+    assert RecordedConfig.from_recording(Path(calm["mcap"])).t_start == RecordedConfig.from_recording(runs[0]).t_start
+    fc = dict(flight_content(Path(calm["mcap"]), (STATE_TOPIC,))[STATE_TOPIC])
+    t_end, windy_end = fa[-1]
+    assert fc[t_end]["t"] == windy_end["t"] and fc[t_end]["x"] != windy_end["x"]  # the wind moved the aircraft
 
 
 @pytest.mark.parametrize(
@@ -448,25 +468,18 @@ def test_hostile_conditions_are_flown_recorded_and_repeated(tmp_path):
         ("--vehicle-config", "/bin/ls", "cannot read a vehicle TOML file"),
     ],
 )
-def test_absurd_options_are_refused_at_once_in_one_line(option, value, says, tmp_path):
-    """No vehicle is started, no recording is left, no traceback: one line and exit status 2."""
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gcs_planner.cli",
-            "rehearse",
-            "--planner",
-            "orbit",
-            "--quiet",
-            "--out",
-            str(tmp_path),
-            option,
-            value,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert res.returncode == 2 and says in res.stderr and "Traceback" not in res.stderr
-    assert len(res.stderr.strip().splitlines()) == 1 and not list(tmp_path.glob("*.mcap"))
+def test_absurd_options_are_refused_at_once_in_one_line(option, value, says, tmp_path, capsys):
+    """No vehicle is started, no recording is left, no traceback: one line and exit status 2.
+    The first case as a process of its own (what a user runs), the others through the same
+    command line in this process (the refusal is the same code; no interpreter to start)."""
+    args = ["rehearse", "--planner", "orbit", "--quiet", "--out", str(tmp_path), option, value]
+    if (option, value) == ("--hours", "-1"):
+        res = subprocess.run(
+            [sys.executable, "-m", "gcs_planner.cli", *args], capture_output=True, text=True, timeout=60
+        )
+        status, err = res.returncode, res.stderr
+    else:
+        status = main(args)
+        err = capsys.readouterr().err
+    assert status == 2 and says in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and not list(tmp_path.glob("*.mcap"))

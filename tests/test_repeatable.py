@@ -16,22 +16,31 @@ from gcs_planner.runs.rehearse import rehearse
 pytestmark = pytest.mark.slow
 
 
+#: 12 min of vehicle time (9 plans) from 4 h after the winter dawn: the case of conftest.py's ``noon_nmpc_run``.
+HOURS, START_H = 0.2, 4.0
+
+
 @pytest.fixture(scope="module")
-def two_runs(tmp_path_factory):
-    runs = []
-    for i in range(2):
-        out = tmp_path_factory.mktemp(f"run{i}")
-        cfg = RehearsalConfig(
-            season="winter", planner="nmpc", hours=0.25, start_offset_h=5.0, out_dir=out, progress=False
-        )
-        runs.append(rehearse(cfg))
-    return runs
+def two_runs(tmp_path_factory, noon_nmpc_run):
+    """The same case twice: conftest.py's run (flown once for the test run, also the NMPC of
+    test_rehearsal.py's noon test) and this module's own."""
+    cfg = RehearsalConfig(
+        season="winter",
+        planner="nmpc",
+        hours=HOURS,
+        start_offset_h=START_H,
+        out_dir=tmp_path_factory.mktemp("run1"),
+        progress=False,
+    )
+    again = rehearse(cfg)
+    assert (noon_nmpc_run["t_start_utc"], noon_nmpc_run["planner"]) == (again["t_start_utc"], "nmpc")
+    return [noon_nmpc_run, again]
 
 
 def test_two_lockstep_rehearsals_record_the_same_states_and_plans(two_runs):
     a, b = (flight_content(Path(s["mcap"])) for s in two_runs)
-    assert len(a[STATE_TOPIC]) >= 0.25 * 3600 - 5
-    assert len(a[PLAN_TOPIC]) >= 11
+    assert len(a[STATE_TOPIC]) >= HOURS * 3600 - 5
+    assert len(a[PLAN_TOPIC]) >= 9
     for topic in (STATE_TOPIC, PLAN_TOPIC, SOLVE_TOPIC):
         assert len(a[topic]) == len(b[topic]), topic
         for (ta, pa), (tb, pb) in zip(a[topic], b[topic]):

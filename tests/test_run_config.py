@@ -40,10 +40,16 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 
 
 def _rehearsal(*args: str) -> pathlib.Path:
-    """Run ``gcs-planner rehearse ARGS --quiet --json``; it must succeed; its recording."""
-    res = _cli("rehearse", *args, "--quiet", "--json")
-    assert res.returncode == 0, res.stderr
-    return pathlib.Path(json.loads(res.stdout)["mcap"])
+    """Run ``gcs-planner rehearse ARGS --quiet --json`` (ARGS with ``--out DIR``); it must
+    succeed; its recording.  The command line's own code in this process: what is tested is
+    what --like reads from the recording, not the interpreter's start (tests/test_site_date.py
+    runs ``rehearse`` and its ``--like`` as processes)."""
+    from gcs_planner.cli import main
+
+    out = pathlib.Path(args[args.index("--out") + 1])
+    assert main(["rehearse", *args, "--quiet", "--json"]) == 0
+    (mcap,) = out.glob("*.mcap")
+    return mcap
 
 
 def _json_round_trip(d: dict[str, Any]) -> dict[str, Any]:

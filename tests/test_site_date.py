@@ -30,6 +30,15 @@ def _cli(module: str, *args: str, timeout: float = 300.0) -> subprocess.Complete
     return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=timeout)
 
 
+def _here(capsys: pytest.CaptureFixture[str], *args: str) -> subprocess.CompletedProcess:
+    """``gcs-planner ARGS`` through its command line in this process (no interpreter to start)."""
+    from gcs_planner.cli import main
+
+    status = main(list(args))
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(args, status, out, err)
+
+
 def _iso(t: float) -> str:
     return dt.datetime.fromtimestamp(t, dt.timezone.utc).isoformat().replace("+00:00", "Z")
 
@@ -161,9 +170,9 @@ def test_sitl_aircraft_date_site_radius() -> None:
 
 # ------------------------------------------------------------------------------ the baselines
 @pytest.mark.slow
-def test_baseline_at_another_site_and_date() -> None:
-    res = _cli(
-        "gcs_planner.cli",
+def test_baseline_at_another_site_and_date(capsys: pytest.CaptureFixture[str]) -> None:
+    res = _here(
+        capsys,
         "baseline",
         "--site",
         SEATTLE,
@@ -185,7 +194,7 @@ def test_baseline_at_another_site_and_date() -> None:
         5000.0,
     )
     assert s["max_radius_m"] == pytest.approx(5000.0, abs=1.0)
-    default = json.loads(_cli("gcs_planner.cli", "baseline", "--hours", "0.5", "--json").stdout)
+    default = json.loads(_here(capsys, "baseline", "--hours", "0.5", "--json").stdout)
     assert (
         default["t_start_utc"] == _iso(dawn_utc(SEASONS["winter"], load_params().site))
         and default["season"] == "winter"
@@ -204,11 +213,12 @@ def test_fly_baseline_keeps_its_season_callers() -> None:
 
 # ------------------------------------------------------------------------------ rehearse
 @pytest.mark.slow
-def test_rehearse_at_another_site_and_date_and_like(tmp_path: pathlib.Path) -> None:
+def test_rehearse_at_another_site_and_date_and_like(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A short CLI rehearsal at 47.6 N 122.3 W on 2026-06-21 with a 5000 m station: its /config,
-    its states and the vehicle's fence say so, and ``--like`` flies the same again."""
-    res = _cli(
-        "gcs_planner.cli",
+    its states and the vehicle's fence say so, and ``--like`` flies the same again (the first
+    through the command line in this process, the ``--like`` as a process of its own)."""
+    res = _here(
+        capsys,
         "rehearse",
         "--hours",
         "0.05",

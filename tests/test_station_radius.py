@@ -1,7 +1,8 @@
 """Every station radius either flies or says why in one line: a circle too tight for a steady
 orbit at h_min is a configuration error (exit 2, one line naming the smallest radius that
-flies, within 5 s, before any vehicle starts); a circle that flies at h_min but not at h_max
-is flown, the state machine's climb ending where the circle stops being flyable."""
+flies, before any vehicle starts; within 5 s: benchmarks/bench_refusal.py); a circle that
+flies at h_min but not at h_max is flown, the state machine's climb ending where the circle
+stops being flyable."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ from sitl_aircraft.params import ConfigError, load_params
 from sitl_aircraft.trim import StationRadiusError, TrimError, TrimSolver, TrimTable
 
 GCS = [sys.executable, "-m", "gcs_planner.cli"]
-#: Wall seconds a refused radius may take (interpreter start and imports included).
+#: Wall seconds a refused radius may take (interpreter start and imports included):
+#: benchmarks/bench_refusal.py measures it.
 REFUSE_S = 5.0
 
 
@@ -79,8 +81,15 @@ def _run(args: list[str], timeout: float = 120.0) -> tuple[subprocess.CompletedP
     return res, time.monotonic() - tic
 
 
-@pytest.mark.alone
-@pytest.mark.slow
+def _here(args: list[str], capsys: pytest.CaptureFixture[str]) -> subprocess.CompletedProcess:
+    """``gcs-planner ARGS`` through its command line in this process (no interpreter to start)."""
+    from gcs_planner.cli import main
+
+    status = main(args)
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(args, status, out, err)
+
+
 @pytest.mark.parametrize(
     "args",
     [
@@ -93,11 +102,15 @@ def _run(args: list[str], timeout: float = 120.0) -> tuple[subprocess.CompletedP
         ["trim", "--radius", "100"],
     ],
 )
-def test_a_tight_circle_is_refused_in_one_line(args: list[str], solver: TrimSolver, tmp_path) -> None:
+def test_a_tight_circle_is_refused_in_one_line(args: list[str], solver: TrimSolver, tmp_path, capsys) -> None:
+    """The rehearsals as processes (no vehicle may start), the others through the same command
+    line in this process.  How long a refusal takes (at most REFUSE_S, interpreter start and
+    imports included) is measured by benchmarks/bench_refusal.py: a wall-clock bound is the
+    machine's load as much as the code's."""
     if args[0] == "rehearse":
-        args = [*args, "--out", str(tmp_path)]
-    res, wall = _run(args, timeout=30.0)
-    assert wall < REFUSE_S, (args, wall)
+        res, _ = _run([*args, "--out", str(tmp_path)], timeout=30.0)
+    else:
+        res = _here(args, capsys)
     assert res.returncode == 2, res.stderr
     err = res.stderr.strip()
     assert "\n" not in err and "Traceback" not in err, err
@@ -118,8 +131,8 @@ def test_a_tight_circle_is_refused_in_one_line(args: list[str], solver: TrimSolv
         ["baseline", "--radius", "2000"],
     ],
 )
-def test_a_circle_flyable_at_h_min_flies(args: list[str]) -> None:
-    res, _ = _run([*args, "--json"])
+def test_a_circle_flyable_at_h_min_flies(args: list[str], capsys) -> None:
+    res = _here([*args, "--json"], capsys)
     assert res.returncode == 0, res.stderr
     assert "Traceback" not in res.stderr
     out = json.loads(res.stdout)
@@ -127,7 +140,7 @@ def test_a_circle_flyable_at_h_min_flies(args: list[str]) -> None:
 
 
 @pytest.mark.slow
-def test_the_state_machine_climbs_to_the_circles_ceiling(solver: TrimSolver) -> None:
+def test_the_state_machine_climbs_to_the_circles_ceiling(solver: TrimSolver, capsys) -> None:
     """On 2000 m (flyable at h_min, not at h_max) the state machine's summer climb ends at the
     ceiling of the circle's trims; on the aircraft's 3000 m at h_max."""
     lim = solver.p.limits
@@ -135,7 +148,7 @@ def test_the_state_machine_climbs_to_the_circles_ceiling(solver: TrimSolver) -> 
         (2000.0, TrimTable.compute(solver, math.radians(2.0), radius=2000.0).ceiling),
         (3000.0, lim.h_max),
     ):
-        res, _ = _run(
+        res = _here(
             [
                 "baseline",
                 "--kind",
@@ -147,7 +160,8 @@ def test_the_state_machine_climbs_to_the_circles_ceiling(solver: TrimSolver) -> 
                 "--radius",
                 f"{radius:g}",
                 "--json",
-            ]
+            ],
+            capsys,
         )
         assert res.returncode == 0, res.stderr
         h = json.loads(res.stdout)["h_max_m"]

@@ -3,8 +3,10 @@ a polar night is a failed row, the Dask cluster gives the local rows, figures, t
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -176,34 +178,34 @@ def test_table12_preset_is_a_rehearsal_spec() -> None:
     assert {c.planner for c in cases} == {"orbit", "state-machine", "nmpc"}
 
 
+#: Two short rehearsal cases (orbit, 3 min from the dawn of 2026-06-01 at 20 and 40 deg N).
+REHEARSAL_SPEC = {
+    "sweep": {
+        "mode": "rehearsal",
+        "planner": "orbit",
+        "date": "2026-06-01",
+        "latitude_deg": [20.0, 40.0],
+        "hours": 0.05,
+    }
+}
+
+
+@pytest.fixture(scope="module")
+def local_rehearsals(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The rehearsal spec on the local pool (two workers), once for the module: read by the
+    row test and compared with the Dask cluster's rows."""
+    out = tmp_path_factory.mktemp("local-rehearsals")
+    return run_sweep(spec_from_mapping(REHEARSAL_SPEC), out, workers=2, progress=False, figures=False)
+
+
 @pytest.mark.slow
-def test_dask_local_cluster_gives_the_local_rows(tmp_path: Path) -> None:
-    """2 latitudes x 3 dates on a LocalCluster of two worker processes: the same rows as the
-    local pool's."""
-    from distributed import LocalCluster
-
-    spec = spec_from_mapping(SMALL)
-    local = run_sweep(spec, tmp_path / "local", workers=2, progress=False)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        dask = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
-        assert (dask["n_cases"], dask["n_failed"]) == (6, 0)
-        _same(local["results"], dask["results"])
-        again = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
-        assert again["n_skipped"] == 6
-    assert Path(dask["figures"][0]).name == "calendar.png"
-
-
-@pytest.mark.slow
-def test_rehearsal_sweep_row(tmp_path: Path) -> None:
+def test_rehearsal_sweep_row(local_rehearsals: dict) -> None:
     """A short rehearsal case: its row has the recording and the energy it recorded."""
-    spec = spec_from_mapping(
-        {"sweep": {"mode": "rehearsal", "planner": "orbit", "date": "2026-06-01", "latitude_deg": 30.0, "hours": 0.25}}
-    )
-    s = run_sweep(spec, tmp_path, workers=1, progress=False)
-    (r,) = s["results"]
-    assert r["status"] == "ok", r["error"]
-    assert Path(r["mcap"]).is_file() and r["E_min_MJ"] <= r["E_start_MJ"]
-    assert r["t_start_utc"].startswith("2026-06-01")
+    for r, lat in zip(local_rehearsals["results"], (20.0, 40.0)):
+        assert r["status"] == "ok", r["error"]
+        assert r["latitude_deg"] == lat and r["mode"] == "rehearsal"
+        assert Path(r["mcap"]).is_file() and r["E_min_MJ"] <= r["E_start_MJ"]
+        assert r["t_start_utc"].startswith("2026-06-01")
 
 
 def _free_tcp_port() -> int:
@@ -236,41 +238,33 @@ def _stop(proc: "subprocess.Popen[bytes]") -> None:
             proc.wait(timeout=10)
 
 
-@pytest.mark.slow
-def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(tmp_path: Path) -> None:
-    """The README's one-machine cluster (``dask scheduler`` and ``dask worker`` on 127.0.0.1,
-    started as subprocesses): a two-case rehearsal sweep there gives the local pool's rows
-    (energies to the printed digits, the same status), its recordings land in the sweep's
-    directory (resolved before submission), the worker's working directory stays empty, and
-    no process the cases started outlives them."""
-    import os
-    import subprocess
+@dataclasses.dataclass
+class Cluster:
+    """The README's one-machine Dask cluster, started as processes."""
+
+    address: str
+    worker: "subprocess.Popen[bytes]"
+    worker_cwd: Path  # the worker's working directory: nothing may be written there
+    scratch: Path
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
+    """``dask scheduler`` and ``dask worker`` (two processes of one thread, as the README's) on 127.0.0.1, started
+    as subprocesses once for the module's Dask tests and stopped after them (their own clean
+    shutdown, SIGINT); the worker's working directory is still empty then."""
     import sys
-    import time
 
     from distributed import Client
 
-    spec = spec_from_mapping(
-        {
-            "sweep": {
-                "mode": "rehearsal",
-                "planner": "orbit",
-                "date": "2026-06-01",
-                "latitude_deg": [20.0, 40.0],
-                "hours": 0.05,
-            }
-        }
-    )
-    local = run_sweep(spec, tmp_path / "local", workers=2, progress=False, figures=False)
-    assert [r["status"] for r in local["results"]] == ["ok", "ok"], [r["error"] for r in local["results"]]
-
+    tmp = tmp_path_factory.mktemp("dask")
     dask_bin = Path(sys.executable).with_name("dask")
     port, dash = _free_tcp_port(), _free_tcp_port()
     address = f"tcp://127.0.0.1:{port}"
-    worker_cwd, scratch, client_cwd = (tmp_path / d for d in ("worker-cwd", "scratch", "client-cwd"))
-    for d in (worker_cwd, scratch, client_cwd):
+    worker_cwd, scratch = tmp / "worker-cwd", tmp / "scratch"
+    for d in (worker_cwd, scratch):
         d.mkdir()
-    logs = [open(tmp_path / f"{n}.log", "wb") for n in ("scheduler", "worker")]
+    logs = [open(tmp / f"{n}.log", "wb") for n in ("scheduler", "worker")]
     scheduler = subprocess.Popen(
         [
             str(dask_bin),
@@ -296,7 +290,7 @@ def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(tmp_path: Path) -> None:
                 "--host",
                 "127.0.0.1",
                 "--nworkers",
-                "1",
+                "2",
                 "--nthreads",
                 "1",
                 "--no-dashboard",
@@ -308,28 +302,8 @@ def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(tmp_path: Path) -> None:
             stderr=subprocess.STDOUT,
         )
         with Client(address, timeout="30s") as c:
-            c.wait_for_workers(1, timeout=60)
-        before = _descendants(worker.pid)
-        cwd = os.getcwd()
-        os.chdir(client_cwd)  # a relative --out is the client's, not the worker's
-        try:
-            on_dask = run_sweep(spec, "out", scheduler=address, progress=False, figures=False)
-        finally:
-            os.chdir(cwd)
-        out = client_cwd / "out"
-        assert on_dask["out"] == str(out)
-        assert [r["status"] for r in on_dask["results"]] == ["ok", "ok"], [r["error"] for r in on_dask["results"]]
-        for a, b in zip(local["results"], on_dask["results"]):
-            assert (a["latitude_deg"], a["status"]) == (b["latitude_deg"], b["status"])
-            for k in ("E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ"):
-                assert f"{a[k]:.2f}" == f"{b[k]:.2f}", k
-            assert Path(b["mcap"]).parent == out / "logs" and Path(b["mcap"]).is_file()
-        assert list(worker_cwd.iterdir()) == []
-        assert sorted(p.name for p in client_cwd.iterdir()) == ["out"]
-        deadline = time.monotonic() + 10.0
-        while _descendants(worker.pid) - before and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert not _descendants(worker.pid) - before  # no case, vehicle or forecast worker left behind
+            c.wait_for_workers(2, timeout=60)
+        yield Cluster(address, worker, worker_cwd, scratch)
     finally:
         if worker is not None:
             _stop(worker)
@@ -337,6 +311,62 @@ def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(tmp_path: Path) -> None:
         for f in logs:
             f.close()
     assert list(worker_cwd.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_dask_cluster_gives_the_local_rows(tmp_path: Path, dask_cluster: Cluster) -> None:
+    """2 latitudes x 3 dates of the model on the Dask cluster's two worker processes: the same
+    rows as the local pool's (two worker processes); a re-run there skips them all."""
+    spec = spec_from_mapping(SMALL)
+    local = run_sweep(spec, tmp_path / "local", workers=2, progress=False)
+    dask = run_sweep(spec, tmp_path / "dask", scheduler=dask_cluster.address, progress=False)
+    assert (dask["n_cases"], dask["n_failed"]) == (6, 0)
+    _same(local["results"], dask["results"])
+    again = run_sweep(spec, tmp_path / "dask", scheduler=dask_cluster.address, progress=False)
+    assert again["n_skipped"] == 6
+    assert Path(dask["figures"][0]).name == "calendar.png"
+    assert list(dask_cluster.worker_cwd.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(
+    tmp_path: Path, local_rehearsals: dict, dask_cluster: Cluster
+) -> None:
+    """The README's one-machine cluster (``dask scheduler`` and ``dask worker`` on 127.0.0.1,
+    started as subprocesses: the module's): a two-case rehearsal sweep there gives the local
+    pool's rows (energies to the printed digits, the same status), its recordings land in the
+    sweep's directory (resolved before submission), the worker's working directory stays empty,
+    and no process the cases started outlives them."""
+    import os
+    import time
+
+    spec = spec_from_mapping(REHEARSAL_SPEC)
+    local = local_rehearsals
+    assert [r["status"] for r in local["results"]] == ["ok", "ok"], [r["error"] for r in local["results"]]
+    address, worker, worker_cwd = dask_cluster.address, dask_cluster.worker, dask_cluster.worker_cwd
+    client_cwd = tmp_path / "client-cwd"
+    client_cwd.mkdir()
+    before = _descendants(worker.pid)
+    cwd = os.getcwd()
+    os.chdir(client_cwd)  # a relative --out is the client's, not the worker's
+    try:
+        on_dask = run_sweep(spec, "out", scheduler=address, progress=False, figures=False)
+    finally:
+        os.chdir(cwd)
+    out = client_cwd / "out"
+    assert on_dask["out"] == str(out)
+    assert [r["status"] for r in on_dask["results"]] == ["ok", "ok"], [r["error"] for r in on_dask["results"]]
+    for a, b in zip(local["results"], on_dask["results"]):
+        assert (a["latitude_deg"], a["status"]) == (b["latitude_deg"], b["status"])
+        for k in ("E_start_MJ", "E_end_MJ", "E_min_MJ", "margin_MJ"):
+            assert f"{a[k]:.2f}" == f"{b[k]:.2f}", k
+        assert Path(b["mcap"]).parent == out / "logs" and Path(b["mcap"]).is_file()
+    assert list(worker_cwd.iterdir()) == []
+    assert sorted(p.name for p in client_cwd.iterdir()) == ["out"]
+    deadline = time.monotonic() + 10.0
+    while _descendants(worker.pid) - before and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _descendants(worker.pid) - before  # no case, vehicle or forecast worker left behind
 
 
 @pytest.mark.slow
