@@ -33,7 +33,7 @@ class _Flown(dict):
         return self[key]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # not torn down when the run's order interleaves modules
 def flown(params, sun_tables):
     return _Flown(params, sun_tables)
 

@@ -38,7 +38,7 @@ def _forecasts() -> list:
     return out
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # not torn down when the run's order interleaves modules
 def drawn() -> tuple[list, object]:
     fcs = _forecasts()
     return fcs, draw_forecast(fcs, "test")

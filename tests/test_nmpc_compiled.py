@@ -16,8 +16,9 @@ from gcs_planner.planners.baselines import initial_state
 from sitl_aircraft.mission import TimingGrid, dawn_utc, season
 from sitl_aircraft.trim import TrimSolver
 
-#: A short horizon (12 steps): its functions compile in seconds, the full horizon's in about 80 s.
-GRID = TimingGrid(node_s=8.0, shift_s=16.0, horizon_s=96.0)
+#: A short horizon (6 steps): its functions compile in about 5 s (12 steps: 16 s, measured here),
+#: the full horizon's in about 80 s.
+GRID = TimingGrid(node_s=8.0, shift_s=16.0, horizon_s=48.0)
 
 needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on this machine")
 
@@ -123,7 +124,7 @@ def test_rehearse_compile_compiles_once_and_reports_it(tmp_path, capfd):
     from gcs_planner.cli import main
 
     planning = tmp_path / "grid.toml"
-    planning.write_text("[grid]\nshift_s = 16.0\nhorizon_s = 104.0\n")  # 13 steps: compiles in seconds
+    planning.write_text("[grid]\nshift_s = 16.0\nhorizon_s = 56.0\n")  # 7 steps, an NLP of its own: compiles in seconds
     args = [
         "rehearse",
         "--hours",

@@ -26,7 +26,7 @@ def setup(params, sun_tables):
     return t0, sun_tables["winter"], initial_state(params), np.array([m.thrust, m.alpha, m.bank])
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # not torn down when the run's order interleaves modules
 def worker(params):
     with SolverProcess(params, NmpcConfig()) as w:
         yield w

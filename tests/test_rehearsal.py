@@ -55,14 +55,6 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _has_forecast(path: Path) -> bool:
-    """Whether the recording being written at ``path`` holds a forecast already (up to its last flush)."""
-    try:
-        return any(True for _ in open_recording(path).iter_messages(["/planner/forecast"]))
-    except Exception:  # nothing flushed yet
-        return False
-
-
 def _events(path: Path) -> list[dict]:
     return [m.json() for m in open_recording(path).iter_messages([EVENT_TOPIC])]
 
@@ -120,7 +112,7 @@ def test_noon_nmpc_gains_over_orbit(tmp_path, noon_nmpc_run):
     assert orbit["E_end_MJ"] > 40.0  # charging since dawn (initial 34.4 MJ)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def faulty_nmpc(tmp_path_factory):
     """12 min of the NMPC with both faults injected: solver failures (calls 2, 3, 5) and a first
     send lost of chunk 7 of the 3rd and chunk 18 of the 5th plan uplinked (one rehearsal for
@@ -365,8 +357,8 @@ def test_ctrl_c_at_the_terminal_reaches_no_worker(tmp_path):
         start_new_session=True,
     )
     deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and not any(_has_forecast(f) for f in tmp_path.glob("*.mcap")):
-        time.sleep(0.5)  # a forecast recorded: the forecast worker is up and has answered
+    while time.monotonic() < deadline and not any(f.stat().st_size > 2_000_000 for f in tmp_path.glob("*.mcap")):
+        time.sleep(0.1)  # some forecasts done: the forecast worker is up
     children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
     os.killpg(proc.pid, signal.SIGINT)
     out, _ = proc.communicate(timeout=60)

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.slow
 HOURS, START_H = 0.2, 4.0
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def two_runs(tmp_path_factory, noon_nmpc_run):
     """The same case twice: conftest.py's run (flown once for the test run, also the NMPC of
     test_rehearsal.py's noon test) and this module's own."""

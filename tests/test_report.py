@@ -22,7 +22,7 @@ from gcs_planner.tools.report import (
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # not torn down when the run's order interleaves modules
 def recordings(tmp_path_factory: pytest.TempPathFactory) -> list[pathlib.Path]:
     d = tmp_path_factory.mktemp("recs")
     nmpc = d / "run_a.mcap"

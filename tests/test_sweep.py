@@ -190,7 +190,7 @@ REHEARSAL_SPEC = {
 }
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def local_rehearsals(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """The rehearsal spec on the local pool (two workers), once for the module: read by the
     row test and compared with the Dask cluster's rows."""
@@ -248,7 +248,7 @@ class Cluster:
     scratch: Path
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
     """``dask scheduler`` and ``dask worker`` (two processes of one thread, as the README's) on 127.0.0.1, started
     as subprocesses once for the module's Dask tests and stopped after them (their own clean

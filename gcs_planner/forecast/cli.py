@@ -34,6 +34,7 @@ from gcs_planner.cli_args import bounded
 from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import SEASONS, Station, parse_site, start_utc
 from sitl_aircraft.params import AircraftParams, ConfigError, apply_overrides, load_params, parse_override
+from sitl_aircraft.trim import TrimSolver
 
 from .model import MAX_FORECAST_H, PLANNERS, ForecastError, LoopFlyer, forecast, planner_of_run
 
@@ -401,7 +402,7 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
         args.planner = planner_of_run(start.planner)
     variants = [{}] + [parse_variant(v) for v in args.set]  # the nominal case first, always
     wind_text = args.wind if args.wind is not None else start.wind
-    results = []
+    cases = []
     for over in variants:
         station_over = {k: over[k] for k in over if k.startswith("station.")}
         aircraft_over = {k: v for k, v in over.items() if k not in station_over}
@@ -421,6 +422,11 @@ def _cmd_forecast(args: argparse.Namespace) -> int:
                     )
                 ),
             )
+        # too tight a circle is one line naming the smallest radius now, before any variant is flown
+        TrimSolver(p).station_orbit(station.radius)
+        cases.append((over, p, station))
+    results = []
+    for over, p, station in cases:
         wind = _wind_field(wind_text, p, start.t, args.hours)
         f = forecast(
             p,
