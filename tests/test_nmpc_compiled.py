@@ -16,8 +16,9 @@ from gcs_planner.planners.baselines import initial_state
 from sitl_aircraft.mission import TimingGrid, dawn_utc, season
 from sitl_aircraft.trim import TrimSolver
 
-#: A short horizon (12 steps): its functions compile in seconds, the full horizon's in about 80 s.
-GRID = TimingGrid(node_s=8.0, shift_s=16.0, horizon_s=96.0)
+#: A short horizon (6 steps): its functions compile in about 5 s (12 steps: 16 s, measured here),
+#: the full horizon's in about 80 s.
+GRID = TimingGrid(node_s=8.0, shift_s=16.0, horizon_s=48.0)
 
 needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on this machine")
 
@@ -46,7 +47,8 @@ def test_compiled_functions_solve_to_the_last_digit(params, case):
     assert built.library is not None and built.library.parent == compiled.cache_dir() and built.compile_s > 0.0
     again = NmpcSolver(params, NmpcConfig(), grid=GRID)  # a later solver finds the library and does not compile
     assert again.library == built.library and again.compile_s == 0.0
-    for p, c in zip(_two_solves(plain, case), _two_solves(again, case)):
+    by_vm = _two_solves(plain, case)
+    for p, c in zip(by_vm, _two_solves(again, case)):
         assert c.success and c.return_status == p.return_status and c.iterations == p.iterations
         assert c.objective == p.objective
         np.testing.assert_array_equal(c.trajectory.states, p.trajectory.states)
@@ -55,7 +57,7 @@ def test_compiled_functions_solve_to_the_last_digit(params, case):
     with SolverProcess(params, NmpcConfig(), grid=GRID) as w:
         assert w.library == str(built.library)
         t0, sun, x0, u = case
-        assert w.solve(x0, u, t0, sun).objective == _two_solves(plain, case)[0].objective
+        assert w.solve(x0, u, t0, sun).objective == by_vm[0].objective
 
 
 def test_each_nlp_has_its_own_library(params):
@@ -122,7 +124,7 @@ def test_rehearse_compile_compiles_once_and_reports_it(tmp_path, capfd):
     from gcs_planner.cli import main
 
     planning = tmp_path / "grid.toml"
-    planning.write_text("[grid]\nshift_s = 16.0\nhorizon_s = 104.0\n")  # 13 steps: compiles in seconds
+    planning.write_text("[grid]\nshift_s = 16.0\nhorizon_s = 56.0\n")  # 7 steps, an NLP of its own: compiles in seconds
     args = [
         "rehearse",
         "--hours",

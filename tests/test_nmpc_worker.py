@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from gcs_planner.nmpc import NmpcConfig, NmpcSolver
+from gcs_planner.nmpc import NmpcConfig
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.nmpc.worker import SolverProcess
 from gcs_planner.planners.baselines import initial_state
@@ -26,16 +26,16 @@ def setup(params, sun_tables):
     return t0, sun_tables["winter"], initial_state(params), np.array([m.thrust, m.alpha, m.bank])
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # not torn down when the run's order interleaves modules
 def worker(params):
     with SolverProcess(params, NmpcConfig()) as w:
         yield w
 
 
 @pytest.mark.slow
-def test_the_child_solves_as_the_process_does(params, setup, worker):
+def test_the_child_solves_as_the_process_does(params, setup, worker, published_nmpc):
     t0, sun, x0, u = setup
-    local = NmpcSolver(params, NmpcConfig())
+    local = published_nmpc  # NmpcSolver(params, NmpcConfig()), conftest.py's
     calls = []
     worker.on_iteration = lambda: calls.append(time.monotonic())
     try:
