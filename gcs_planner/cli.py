@@ -308,15 +308,18 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     from gcs_planner.runs.standard_fly import fly_standard, resolve_autopilot
 
     autopilot = args.autopilot
-    if autopilot == "auto" and args.connect.startswith("tcp:"):
-        autopilot = "ardupilot" if key is None else "auto"
-    autopilot = resolve_autopilot(args.connect, autopilot, args.wait)
+    # tcp: serves the standard protocols only (ArduPilot SITL, our --protocol ardupilot / px4):
+    # the HEARTBEAT's autopilot tells them apart; with a signing key, the hale link is asked for
+    standard = autopilot == "auto" and args.connect.startswith("tcp:") and key is None
+    autopilot = resolve_autopilot(args.connect, autopilot, args.wait, standard_only=standard)
     if autopilot != "hale":  # a standard autopilot: docs/gcs_compat.md, "The standard protocol"
         if key is not None:
             raise ConfigError("--signing-key: the standard-MAVLink link is not signed (give --no-signing or none)")
         if args.live or args.mirror:
             raise ConfigError("--live, --mirror: not yet with a standard-MAVLink autopilot (the hale link only)")
-        s = fly_standard(args.connect, _rehearsal_config(args), take_control=args.take_control, wait_s=args.wait)
+        s = fly_standard(
+            args.connect, _rehearsal_config(args), autopilot=autopilot, take_control=args.take_control, wait_s=args.wait
+        )
         if args.json:
             _print_json(s)
         else:
@@ -750,8 +753,8 @@ def _parser() -> argparse.ArgumentParser:
         choices=["auto", "hale", "ardupilot", "px4"],
         default="auto",
         help="the vehicle's protocol: hale (our SITL's plans), ardupilot (standard MAVLink, ArduPlane's GUIDED), "
-        "px4 (not supported yet), auto: from the vehicle (hale if it sends HALE_STATE, else its HEARTBEAT's "
-        "autopilot; tcp: ardupilot)",
+        "px4 (standard MAVLink, PX4's Hold), auto: from the vehicle (hale if it sends HALE_STATE, else its "
+        "HEARTBEAT's autopilot; tcp: the HEARTBEAT's autopilot, ardupilot or px4)",
     )
     sp.add_argument(
         "--take-control",

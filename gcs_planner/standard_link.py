@@ -88,7 +88,18 @@ from sitl_aircraft.tcp_link import open_link
 from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.wind import components
 
-__all__ = ["StandardLink", "Setpoint", "setpoint_from_plan", "ARDUPLANE_MODES", "CommandRefused", "AUTOPILOTS"]
+__all__ = [
+    "StandardLink",
+    "Setpoint",
+    "setpoint_from_plan",
+    "ARDUPLANE_MODES",
+    "PX4_MAIN_MODES",
+    "PX4_AUTO_SUB_MODES",
+    "px4_custom_mode",
+    "px4_mode_name",
+    "CommandRefused",
+    "AUTOPILOTS",
+]
 
 log = logging.getLogger(__name__)
 
@@ -118,6 +129,42 @@ ARDUPLANE_MODES = {
     24: "THERMAL",
 }
 MODE_NUMBERS = {v: k for k, v in ARDUPLANE_MODES.items()}
+
+#: PX4's main modes (HEARTBEAT.custom_mode bits 16-23, px4_custom_mode.h).
+PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
+#: PX4's AUTO sub modes (custom_mode bits 24-31); AUTO.LOITER is the "Hold" the link guides in.
+PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
+PX4_MAIN_AUTO, PX4_SUB_LOITER, PX4_SUB_RTL = 4, 3, 5
+#: The loop's mode names (``set_mode("GUIDED")``, ``set_mode("LOITER")``) as PX4 (main, sub):
+#: GUIDED is Hold (AUTO.LOITER); the loop's LOITER fallback (stop guiding, circle home) is AUTO.RTL,
+#: which on a fixed wing loiters above home.
+PX4_LOOP_MODES = {"GUIDED": (PX4_MAIN_AUTO, PX4_SUB_LOITER), "LOITER": (PX4_MAIN_AUTO, PX4_SUB_RTL)}
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """HEARTBEAT.custom_mode of PX4's main mode ``main`` and sub mode ``sub``: main << 16 | sub << 24."""
+    return (int(main) & 0xFF) << 16 | (int(sub) & 0xFF) << 24
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """The name of a PX4 custom mode: ``HOLD`` for AUTO.LOITER, ``AUTO.<SUB>`` for the other AUTO
+    sub modes, the main mode's name otherwise; an unknown one as ``PX4(main,sub)``."""
+    cm = int(custom_mode) & 0xFFFFFFFF
+    main, sub = (cm >> 16) & 0xFF, (cm >> 24) & 0xFF
+    if main == PX4_MAIN_AUTO:
+        if sub == PX4_SUB_LOITER:
+            return "HOLD"
+        if sub in PX4_AUTO_SUB_MODES:
+            return f"AUTO.{PX4_AUTO_SUB_MODES[sub]}"
+        return f"PX4({main},{sub})"
+    if main in PX4_MAIN_MODES and sub == 0:
+        return PX4_MAIN_MODES[main]
+    return f"PX4({main},{sub})"
+
+
+PX4_MODE_NUMBERS = {"HOLD": px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_LOITER)} | {
+    f"AUTO.{n}": px4_custom_mode(PX4_MAIN_AUTO, k) for k, n in PX4_AUTO_SUB_MODES.items() if k != PX4_SUB_LOITER
+}
 #: ``--autopilot`` choices (``auto``: from the vehicle, :func:`detect_autopilot`).
 AUTOPILOTS = ("auto", "hale", "ardupilot", "px4")
 
@@ -125,6 +172,7 @@ GCS_SYSID, GCS_COMPID = 255, apm.MAV_COMP_ID_MISSIONPLANNER
 MAV_CMD_GUIDED_CHANGE_SPEED = 43000
 MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
 COMMAND_NAMES = {
+    apm.MAV_CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
     apm.MAV_CMD_DO_REPOSITION: "DO_REPOSITION",
     MAV_CMD_GUIDED_CHANGE_SPEED: "GUIDED_CHANGE_SPEED",
     MAV_CMD_GUIDED_CHANGE_ALTITUDE: "GUIDED_CHANGE_ALTITUDE",
@@ -180,6 +228,20 @@ PARAMS_WANTED = (
     "AIRSPEED_MAX",
 )
 PARAMS_REQUIRED = ("BATT_CAPACITY",)
+#: A PX4's parameters read by name, and the ArduPlane name of the same meaning they are kept
+#: under as well (the fence, the band and the pack are then read the same way): the pack's
+#: capacity (mAh), the geofence's largest distance from home and height above home (m, 0 = off),
+#: the airspeed range (m/s) and the loiter radius PX4 flies a reposition with (m, negative:
+#: counter-clockwise; kept as LOITER_RAD).
+PX4_PARAMS = {
+    "BAT1_CAPACITY": "BATT_CAPACITY",
+    "GF_MAX_HOR_DIST": "FENCE_RADIUS",
+    "GF_MAX_VER_DIST": "FENCE_ALT_MAX",
+    "FW_AIRSPD_MIN": "AIRSPEED_MIN",
+    "FW_AIRSPD_MAX": "AIRSPEED_MAX",
+    "NAV_LOITER_RAD": "LOITER_RAD",
+}
+PX4_PARAMS_REQUIRED = ("BAT1_CAPACITY",)
 
 
 class CommandRefused(PlanUplinkError):
@@ -233,6 +295,8 @@ def setpoint_from_plan(
     speed_band: tuple[float, float] = (0.0, math.inf),
     r_min: float = 50.0,
     previous: Setpoint | None = None,
+    radius: float | None = None,
+    ccw: bool | None = None,
 ) -> Setpoint:
     """The GUIDED setpoint of ``plan`` at vehicle time ``t_ref`` (UNIX s): the circle fitted to the
     planned positions within +-:data:`FIT_HALF_WINDOW_S` of it (turning the way the plan turns),
@@ -240,7 +304,9 @@ def setpoint_from_plan(
     ``fence_radius`` m about ``home`` (x, y m) less the margin (the radius shrunk to ``r_min`` m at
     least, then the centre moved towards home), the altitude inside ``alt_band`` (m MSL, less
     :data:`ALT_MARGIN`) and the airspeed inside ``speed_band`` (m/s).  With the ``previous``
-    setpoint the centre and the radius move at most :data:`STEP_MAX_M` from it."""
+    setpoint the centre and the radius move at most :data:`STEP_MAX_M` from it.  With ``radius``
+    (m) and ``ccw`` the circle is that one (an autopilot that flies one loiter radius, PX4's
+    NAV_LOITER_RAD): only its centre follows the plan, moved towards home to stay inside the fence."""
     t0, t1 = plan.t0, plan.t0 + plan.dt * plan.n_intervals
     tr = min(max(t_ref, t0), t1)
     times = np.clip(np.linspace(tr - FIT_HALF_WINDOW_S, tr + FIT_HALF_WINDOW_S, 31), t0, t1)
@@ -261,15 +327,21 @@ def setpoint_from_plan(
         cx, cy, r = fit
         ccw = turn < 0.0
     r = max(r, r_min)
+    if radius is not None and math.isfinite(radius) and radius > 0.0:
+        r, ccw_fixed = float(radius), bool(ccw)
+    else:
+        ccw_fixed = None
     if previous is not None:
         step = math.hypot(cx - previous.x, cy - previous.y)
         if step > STEP_MAX_M:
             k = STEP_MAX_M / step
             cx, cy = previous.x + (cx - previous.x) * k, previous.y + (cy - previous.y) * k
-        r = min(max(r, previous.radius - STEP_MAX_M), previous.radius + STEP_MAX_M)
+        if ccw_fixed is None:
+            r = min(max(r, previous.radius - STEP_MAX_M), previous.radius + STEP_MAX_M)
     d = math.hypot(cx - hx, cy - hy)
     if d + r > avail:
-        r = max(r_min, avail - d)
+        if ccw_fixed is None:
+            r = max(r_min, avail - d)
         if d + r > avail and d > 0.0:
             k = max(0.0, avail - r) / d
             cx, cy = hx + (cx - hx) * k, hy + (cy - hy) * k
@@ -280,6 +352,8 @@ def setpoint_from_plan(
     else:
         h = min(max(h, lo), hi)
     v = min(max(float(here[REFERENCE.V]), speed_band[0]), speed_band[1])
+    if ccw_fixed is not None:
+        ccw = ccw_fixed
     return Setpoint(cx, cy, r, ccw, h, v, int(plan.plan_id), float(t_ref))
 
 
@@ -331,8 +405,16 @@ class StandardLink:
         target_component: int = 1,
         heartbeat_period_s: float = 1.0,
     ) -> None:
-        if autopilot != "ardupilot":
-            raise ValueError(f"the standard link speaks ArduPlane's GUIDED only, not {autopilot!r}")
+        if autopilot not in ("ardupilot", "px4"):
+            raise ValueError(f"the standard link speaks ArduPlane's GUIDED and PX4's Hold, not {autopilot!r}")
+        self.autopilot = autopilot
+        self.px4 = autopilot == "px4"
+        #: the mode the link guides in (the loop's "GUIDED"): ArduPlane's GUIDED, PX4's Hold
+        self.guided_mode = "HOLD" if self.px4 else "GUIDED"
+        self._params_wanted = tuple(PX4_PARAMS) if self.px4 else PARAMS_WANTED
+        self._params_required = PX4_PARAMS_REQUIRED if self.px4 else PARAMS_REQUIRED
+        self._cap_name = "BAT1_CAPACITY" if self.px4 else "BATT_CAPACITY"
+        self._radius_warned = False
         self.url = url
         self.p = params
         self.station = station or Station.of(params)
@@ -467,17 +549,36 @@ class StandardLink:
         self.command_long(apm.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), interval_s * 1e6)
 
     def set_mode(self, name: str) -> bool:
-        """Command an ArduPlane mode by name, only with ``take_control``; without it say so and
-        send nothing.  True if sent."""
+        """Command a mode by name, only with ``take_control``; without it say so and send
+        nothing.  True if sent.  ArduPlane: its mode names.  PX4: the loop's GUIDED is Hold
+        (AUTO.LOITER) and its LOITER AUTO.RTL (:data:`PX4_LOOP_MODES`), or PX4's names (HOLD,
+        AUTO.RTL, ...): MAV_CMD_DO_SET_MODE with base mode MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        param2 the main mode, param3 the sub mode."""
+        if self.px4:
+            if name in PX4_LOOP_MODES:
+                main, sub = PX4_LOOP_MODES[name]
+            elif name in PX4_MODE_NUMBERS:
+                cm = PX4_MODE_NUMBERS[name]
+                main, sub = (cm >> 16) & 0xFF, (cm >> 24) & 0xFF
+            else:
+                raise ValueError(f"no PX4 mode {name!r}")
+            shown = px4_mode_name(px4_custom_mode(main, sub))
+        else:
+            shown = name
         if not self.take_control:
             self.event(
-                "guidance", f"not commanding mode {name}: the operator has control (no --take-control)", "warning"
+                "guidance", f"not commanding mode {shown}: the operator has control (no --take-control)", "warning"
             )
             return False
-        self.command_long(
-            apm.MAV_CMD_DO_SET_MODE, float(apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MODE_NUMBERS[name])
-        )
-        self.event("guidance", f"commanding mode {name} (--take-control)", "warning")
+        if self.px4:
+            self.command_long(
+                apm.MAV_CMD_DO_SET_MODE, float(apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub)
+            )
+        else:
+            self.command_long(
+                apm.MAV_CMD_DO_SET_MODE, float(apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(MODE_NUMBERS[name])
+            )
+        self.event("guidance", f"commanding mode {shown} (--take-control)", "warning")
         return True
 
     # -- receiving --------------------------------------------------------------------------
@@ -543,11 +644,11 @@ class StandardLink:
                 self.event(
                     "link", f"vehicle heartbeat: autopilot {m.autopilot}, mode {self._mode_name(m.custom_mode)}", "info"
                 )
-                if self._mode_name(m.custom_mode) != "GUIDED":
+                if self._mode_name(m.custom_mode) != self.guided_mode:
                     self.event(
                         "guidance",
                         f"vehicle in {self._mode_name(m.custom_mode)}: waiting for the operator to switch to "
-                        f"GUIDED" + ("" if not self.take_control else " (or --take-control commands it)"),
+                        f"{self.guided_mode}" + ("" if not self.take_control else " (or --take-control commands it)"),
                         "warning",
                     )
             elif old.custom_mode != m.custom_mode:
@@ -567,8 +668,11 @@ class StandardLink:
             self._fix = int(m.fix_type)
         elif mid == apm.MAVLINK_MSG_ID_PARAM_VALUE:
             pname = m.param_id if isinstance(m.param_id, str) else bytes(m.param_id).decode("ascii", "replace")
+            pname = pname.rstrip("\x00")
             with self._cv:
-                self.params[pname.rstrip("\x00")] = float(m.param_value)
+                self.params[pname] = float(m.param_value)
+                if self.px4 and pname in PX4_PARAMS:
+                    self._px4_param(pname, float(m.param_value))
                 self._cv.notify_all()
         elif mid == apm.MAVLINK_MSG_ID_COMMAND_ACK:
             self._on_ack(m)
@@ -576,6 +680,8 @@ class StandardLink:
             text = (m.text if isinstance(m.text, str) else bytes(m.text).decode("utf-8", "replace")).rstrip("\x00")
             with self._cv:
                 self._statustext.append(text)
+            if self.px4 and "reposition is outside geofence" in text.lower():
+                self._px4_reposition_refused(text)
             sev = (
                 "error"
                 if m.severity <= apm.MAV_SEVERITY_ERROR
@@ -592,6 +698,7 @@ class StandardLink:
             "ATTITUDE",
             "VFR_HUD",
             "WIND",
+            "WIND_COV",
             "BATTERY_STATUS",
             "SYS_STATUS",
             "GLOBAL_POSITION_INT",
@@ -622,29 +729,49 @@ class StandardLink:
                     "telemetry", f"{m.get_type()} refused ({n} so far): not a wind ({north!r}, {east!r} m/s)", "warning"
                 )
 
-    @staticmethod
-    def _mode_name(n: int) -> str:
+    def _px4_param(self, name: str, value: float) -> None:
+        """Keep a PX4 parameter under its ArduPlane meaning too (:data:`PX4_PARAMS`); the fence
+        is on where GF_MAX_HOR_DIST / GF_MAX_VER_DIST are positive (FENCE_TYPE bits 2 / 1)."""
+        self.params[PX4_PARAMS[name]] = value
+        pv = self.params
+        bits = (2 if pv.get("GF_MAX_HOR_DIST", 0.0) > 0.0 else 0) | (1 if pv.get("GF_MAX_VER_DIST", 0.0) > 0.0 else 0)
+        pv["FENCE_ENABLE"] = 1.0 if bits else 0.0
+        pv["FENCE_TYPE"] = float(bits)
+
+    def _px4_reposition_refused(self, text: str) -> None:
+        """PX4's navigator drops a reposition outside its geofence with this STATUSTEXT only (the
+        COMMAND_ACK comes from its commander, before): count the setpoint sent last refused."""
+        self.command_stats["refused"] += 1
+        self._refused_since_sent = True
+        pid = self._sent.plan_id if self._sent is not None else 0
+        self._plan_results.setdefault(pid, []).append((apm.MAV_CMD_DO_REPOSITION, apm.MAV_RESULT_DENIED))
+        self.event("command-ack", f"DO_REPOSITION for plan {pid}: dropped by the vehicle ({text})", "warning")
+
+    def _mode_name(self, n: int) -> str:
+        if self.px4:
+            return px4_mode_name(n)
         return ARDUPLANE_MODES.get(int(n), str(n))
 
     def _mode_changed(self, old: int, new: int) -> None:
         a, b = self._mode_name(old), self._mode_name(new)
-        self.event("mode", f"mode {a} -> {b}", "info" if b == "GUIDED" else "warning")
-        if a == "GUIDED":
+        g = self.guided_mode
+        self.event("mode", f"mode {a} -> {b}", "info" if b == g else "warning")
+        if a == g:
             dropped = sum(len(q) for q in self._pending.values())
             self.command_stats["dropped"] += dropped
             self._pending.clear()
             self._guiding = False
             self.event(
                 "guidance",
-                f"operator switched to {b}: guidance stopped (no setpoints until GUIDED"
+                f"operator switched to {b}: guidance stopped (no setpoints until {g}"
                 + (f"; {dropped} pending commands dropped)" if dropped else ")"),
                 "warning",
                 mode=b,
             )
-        elif b == "GUIDED":
+        elif b == g:
             self._sent = None  # everything again
             self._node_key = None
-            self.event("guidance", "vehicle back in GUIDED: guidance resumes", "info")
+            self.event("guidance", f"vehicle back in {g}: guidance resumes", "info")
 
     # -- the state --------------------------------------------------------------------------
     def why_no_state(self) -> str:
@@ -679,7 +806,7 @@ class StandardLink:
             return None
         cap = self.params.get("BATT_CAPACITY")
         if cap is None or not (math.isfinite(cap) and cap > 0):
-            self._refuse("pack capacity unknown: BATT_CAPACITY not read (or not positive)")
+            self._refuse(f"pack capacity unknown: {self._cap_name} not read (or not positive)")
             return None
         boot = gpi.time_boot_ms * 1e-3
         if self._boot_now - boot > MAX_AGE_S:
@@ -724,8 +851,13 @@ class StandardLink:
         x, y = (float(v) for v in latlon_to_ne(site.latitude_deg, site.longitude_deg, lat, lon))
         h = gpi.alt * 1e-3
         v = float(vfr.airspeed)
-        wind = self._msgs.get("WIND")
-        w_up = float(wind[0].speed_z) if wind is not None and math.isfinite(wind[0].speed_z) else 0.0
+        wind, wcov = self._msgs.get("WIND"), self._msgs.get("WIND_COV")
+        if wind is not None and math.isfinite(wind[0].speed_z):
+            w_up = float(wind[0].speed_z)
+        elif wcov is not None and math.isfinite(wcov[0].wind_z):
+            w_up = -float(wcov[0].wind_z)  # WIND_COV's z is down
+        else:
+            w_up = 0.0
         climb = -gpi.vz * 0.01 - w_up
         gamma = math.asin(max(-1.0, min(1.0, climb / v))) if v > 0.1 else 0.0
         psi = float(att.yaw) % (2.0 * math.pi) if math.isfinite(att.yaw) else float("nan")
@@ -751,7 +883,7 @@ class StandardLink:
             alpha=float(att.pitch) - gamma,
             bank=float(att.roll),
             mode=mode,
-            plan_id=self._commanded_plan if mode == "GUIDED" else 0,
+            plan_id=self._commanded_plan if mode == self.guided_mode else 0,
             breaches=self._breaches,
             time_boot=boot,
         )
@@ -902,21 +1034,22 @@ class StandardLink:
         """The parameters of :data:`PARAMS_WANTED`, read by name (a full list of ArduPlane's
         thousand is not needed); asked again every second; recorded on /params."""
         deadline = time.monotonic() + timeout_s
+        wanted, required = self._params_wanted, self._params_required
         while time.monotonic() < deadline:
-            for name in PARAMS_WANTED:
+            for name in wanted:
                 if name not in self.params:
                     self.send(apm.MAVLink_param_request_read_message(*self.target, name.encode("ascii"), -1))
             try:
                 self.wait_for(
-                    lambda: all(n in self.params for n in PARAMS_WANTED),
+                    lambda: all(n in self.params for n in wanted),
                     min(1.0, max(0.0, deadline - time.monotonic())),
                     "the parameters",
                 )
                 break
             except LinkTimeout:
-                if all(n in self.params for n in PARAMS_REQUIRED) and time.monotonic() > deadline - timeout_s + 2.0:
+                if all(n in self.params for n in required) and time.monotonic() > deadline - timeout_s + 2.0:
                     break
-        missing = [n for n in PARAMS_REQUIRED if n not in self.params]
+        missing = [n for n in required if n not in self.params]
         if missing:
             self._refuse(f"pack capacity unknown: {', '.join(missing)} not answered")
         with self._cv:
@@ -1000,7 +1133,7 @@ class StandardLink:
         """Send the setpoint of the node ahead when due, and the retries (module docstring)."""
         self._retry()
         hb, st = self.heartbeat, self.state
-        if hb is None or st is None or not self._plans or self._mode_name(hb.custom_mode) != "GUIDED":
+        if hb is None or st is None or not self._plans or self._mode_name(hb.custom_mode) != self.guided_mode:
             return
         if not self._fresh():
             if self._guiding:
@@ -1022,6 +1155,7 @@ class StandardLink:
         fence_r, home = self._fence()
         lim = self.p.limits
         r_min = max(50.0, 0.9 * st.V**2 / (self.p.atmosphere.g * math.tan(max(lim.bank_max, 1e-3))))
+        radius, ccw = self._fixed_loiter()
         sp = setpoint_from_plan(
             plan,
             t_ref,
@@ -1031,8 +1165,30 @@ class StandardLink:
             speed_band=self._speed_band(),
             r_min=r_min,
             previous=self._sent,
+            radius=radius,
+            ccw=ccw,
         )
         self._command_setpoint(sp)
+
+    def _fixed_loiter(self) -> tuple[float | None, bool | None]:
+        """PX4 flies a reposition on its NAV_LOITER_RAD circle whatever param3 says (its
+        navigator reads no radius from DO_REPOSITION): (radius m, counter-clockwise) of that
+        parameter, so the circles planned are the ones flown; (None, None) for ArduPlane, or
+        when a PX4 did not give it (then the plan's radius is sent, said once)."""
+        if not self.px4:
+            return None, None
+        lr = self.params.get("NAV_LOITER_RAD")
+        if lr is None or not math.isfinite(lr) or abs(lr) < 1.0:
+            if not self._radius_warned:
+                self._radius_warned = True
+                self.event(
+                    "guidance",
+                    "NAV_LOITER_RAD not read: the planned radius is sent in DO_REPOSITION param3, which PX4 "
+                    "ignores (it flies NAV_LOITER_RAD)",
+                    "warning",
+                )
+            return None, None
+        return abs(float(lr)), lr < 0.0
 
     def _command_setpoint(self, sp: Setpoint) -> None:
         """Send what of ``sp`` differs from the setpoint commanded beyond the dead bands.  When
@@ -1041,7 +1197,9 @@ class StandardLink:
         old = self._sent
         sent = self.command_stats["sent"]
         site = self.p.site
-        if (
+        if self.px4:
+            self._command_setpoint_px4(sp, old)
+        elif (
             old is None
             or math.hypot(sp.x - old.x, sp.y - old.y) > DEAD_BAND["centre"]
             or abs(sp.radius - old.radius) > DEAD_BAND["radius"]
@@ -1061,7 +1219,7 @@ class StandardLink:
                 int(round(float(lon) * 1e7)),
                 sp.h,
             )
-        if old is None or abs(sp.V - old.V) > DEAD_BAND["speed"]:
+        if not self.px4 and (old is None or abs(sp.V - old.V) > DEAD_BAND["speed"]):
             self._send_command(
                 MAV_CMD_GUIDED_CHANGE_SPEED,
                 sp.plan_id,
@@ -1074,7 +1232,7 @@ class StandardLink:
                 0,
                 0.0,
             )
-        if old is None or abs(sp.h - old.h) > DEAD_BAND["altitude"]:
+        if not self.px4 and (old is None or abs(sp.h - old.h) > DEAD_BAND["altitude"]):
             self._send_command(
                 MAV_CMD_GUIDED_CHANGE_ALTITUDE, sp.plan_id, apm.MAV_FRAME_GLOBAL, 0.0, 0.0, 0.0, 0.0, 0, 0, sp.h
             )
@@ -1083,6 +1241,54 @@ class StandardLink:
         elif not self._pending and not self._refused_since_sent and self._commanded_plan:
             self._commanded_plan = sp.plan_id
         self._sent = sp
+
+    def _command_setpoint_px4(self, sp: Setpoint, old: Setpoint | None) -> None:
+        """PX4's commands of ``sp`` (what changed beyond the dead bands): COMMAND_INT
+        MAV_CMD_DO_REPOSITION (param1 -1: ground speed unchanged; param2 0: no mode change;
+        param3 the radius, m; param4 NaN: no yaw; x/y the centre degE7, z the altitude m MSL,
+        frame GLOBAL) and MAV_CMD_DO_CHANGE_SPEED (param1 0: airspeed; param2 m/s; param3 -1:
+        throttle unchanged)."""
+        site = self.p.site
+        if (
+            old is None
+            or math.hypot(sp.x - old.x, sp.y - old.y) > DEAD_BAND["centre"]
+            or abs(sp.radius - old.radius) > DEAD_BAND["radius"]
+            or abs(sp.h - old.h) > DEAD_BAND["altitude"]
+        ):
+            lat, lon = ne_to_latlon(site.latitude_deg, site.longitude_deg, sp.x, sp.y)
+            self._send_command(
+                apm.MAV_CMD_DO_REPOSITION,
+                sp.plan_id,
+                apm.MAV_FRAME_GLOBAL,
+                -1.0,
+                0.0,
+                sp.radius,
+                math.nan,
+                int(round(float(lat) * 1e7)),
+                int(round(float(lon) * 1e7)),
+                sp.h,
+            )
+        if old is None or abs(sp.V - old.V) > DEAD_BAND["speed"]:
+            self._send_command(
+                apm.MAV_CMD_DO_CHANGE_SPEED,
+                sp.plan_id,
+                apm.MAV_FRAME_GLOBAL,
+                float(apm.SPEED_TYPE_AIRSPEED),
+                sp.V,
+                -1.0,
+                0.0,
+                0,
+                0,
+                0.0,
+            )
+
+    def _ack_taken(self, cmd: int, res: int) -> bool:
+        """Whether an answer means the vehicle took the command: ACCEPTED; from a PX4 also
+        UNSUPPORTED to a DO_REPOSITION (the link never sets its mode-change flag, and PX4's
+        commander answers every such reposition UNSUPPORTED while its navigator flies it in Hold)."""
+        if res == apm.MAV_RESULT_ACCEPTED:
+            return True
+        return self.px4 and cmd == apm.MAV_CMD_DO_REPOSITION and res == apm.MAV_RESULT_UNSUPPORTED
 
     def _send_command(
         self,
@@ -1141,19 +1347,32 @@ class StandardLink:
             del self._pending[cmd]
         self._acks_by_command[cmd] = m
         if c is None:
-            if cmd in (apm.MAV_CMD_DO_REPOSITION, MAV_CMD_GUIDED_CHANGE_SPEED, MAV_CMD_GUIDED_CHANGE_ALTITUDE):
+            if cmd in (
+                apm.MAV_CMD_DO_REPOSITION,
+                MAV_CMD_GUIDED_CHANGE_SPEED,
+                MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+                apm.MAV_CMD_DO_CHANGE_SPEED,
+            ):
                 self.command_stats["acks_unexpected"] += 1
             elif res != apm.MAV_RESULT_ACCEPTED:  # a stream rate or a request: the data may come anyway
                 self.event("command-ack", f"{name}: {rname}", "info", command=cmd, result=res)
             return
         self.command_stats["acknowledged"] += 1
-        self._plan_results.setdefault(c.plan_id, []).append((cmd, res))
-        if res == apm.MAV_RESULT_ACCEPTED:
+        taken = self._ack_taken(cmd, res)
+        self._plan_results.setdefault(c.plan_id, []).append((cmd, apm.MAV_RESULT_ACCEPTED if taken else res))
+        if taken:
             self.command_stats["accepted"] += 1
+            note = ""
+            if res != apm.MAV_RESULT_ACCEPTED:
+                self.command_stats["accepted_unsupported"] += 1
+                note = (
+                    " (PX4's commander answers so to a reposition without the mode-change flag; "
+                    "in Hold its navigator flies it)"
+                )
             self._commanded_plan = c.plan_id
             self.event(
                 "command-ack",
-                f"{name} for plan {c.plan_id}: ACCEPTED",
+                f"{name} for plan {c.plan_id}: {rname}{note}",
                 "info",
                 command=cmd,
                 result=res,
@@ -1244,11 +1463,12 @@ class StandardLink:
         self.close()
 
 
-def detect_autopilot(url: str, timeout_s: float = 10.0, hale_wait_s: float = 2.5) -> str:
+def detect_autopilot(url: str, timeout_s: float = 10.0, hale_wait_s: float = 2.5, *, hale: bool = True) -> str:
     """Which link the vehicle at ``url`` needs: ``"hale"`` when it sends the hale dialect
     (HALE_STATE, ids 54000-54099) within ``hale_wait_s`` of its first HEARTBEAT, else from the
     HEARTBEAT's autopilot: ``"ardupilot"`` (MAV_AUTOPILOT_ARDUPILOTMEGA) or ``"px4"``.
-    LinkTimeout without a vehicle HEARTBEAT in ``timeout_s`` wall s.  The probe's socket is
+    ``hale=False``: from the HEARTBEAT alone (``ardupilot`` or ``px4``).  LinkTimeout without a
+    vehicle HEARTBEAT in ``timeout_s`` wall s.  The probe's socket is
     closed before it returns (the link opens its own)."""
     lk = open_link(url, source_system=GCS_SYSID, source_component=GCS_COMPID, dialect=apm)
     try:
@@ -1264,6 +1484,8 @@ def detect_autopilot(url: str, timeout_s: float = 10.0, hale_wait_s: float = 2.5
             for r in lk.recv(timeout=0.1):
                 if r.msg.get_msgId() == apm.MAVLINK_MSG_ID_HEARTBEAT and r.msg.type != apm.MAV_TYPE_GCS and hb is None:
                     hb, hb_wall = r.msg, time.monotonic()
+            if hb is not None and not hale:
+                break
             if lk.stats.rx_unknown and hb is not None:  # the hale dialect's ids are unknown to ardupilotmega
                 return "hale"
         if hb.autopilot == apm.MAV_AUTOPILOT_PX4:

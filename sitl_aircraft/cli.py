@@ -95,10 +95,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--protocol",
-        choices=["hale", "ardupilot"],
+        choices=["hale", "ardupilot", "px4"],
         default="hale",
         help="hale: the project's plans and HALE_STATE; ardupilot: only the standard subset ArduPlane answers "
-        "(GUIDED loiter point, speed and altitude commands; docs/gcs_compat.md)",
+        "(GUIDED loiter point, speed and altitude commands); px4: the subset a PX4 fixed wing answers (Hold, "
+        "DO_REPOSITION, DO_CHANGE_SPEED, WIND_COV; docs/gcs_compat.md)",
     )
     when = ap.add_mutually_exclusive_group()
     when.add_argument(
@@ -229,6 +230,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.protocol == "ardupilot":
             from .vehicle.ardupilot_protocol import ArduPlaneVehicle as Vehicle  # noqa: N814
+        elif args.protocol == "px4":
+            from .vehicle.px4_protocol import PX4Vehicle as Vehicle  # noqa: N814
         vehicle = Vehicle(cfg, link, start=t0, clock=clock, hours=args.hours, sysid=args.sysid, model=model)
         site = model.params.site
         log.info(

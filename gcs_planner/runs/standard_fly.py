@@ -1,4 +1,4 @@
-"""``gcs-planner fly --autopilot ardupilot``: the planner loop of ``fly`` on the standard-MAVLink
+"""``gcs-planner fly --autopilot ardupilot|px4``: the planner loop of ``fly`` on the standard-MAVLink
 link (:class:`gcs_planner.standard_link.StandardLink`) instead of the hale one.
 
 The same loop, planner, recording and summary as :func:`gcs_planner.runs.rehearse.fly`; what differs
@@ -7,7 +7,7 @@ reads by name (BATT_CAPACITY, the fence), a usable state (a 3D fix, a clock, fre
 attitude, airspeed and battery).  A vehicle that gives none of these within ``wait_s`` wall
 seconds ends the run before anything is planned or sent, with one line saying what was missing
 (HEARTBEAT only, garbage, a stale position, ...).  The vehicle is paced by its own clock
-(ArduPlane has no lockstep).  The summary adds what the commands did (``commands_*``) and the
+(ArduPlane and PX4 have no lockstep).  The summary adds what the commands did (``commands_*``) and the
 guidance's stops and resumptions.
 """
 
@@ -28,25 +28,29 @@ from gcs_planner.standard_link import StandardLink, detect_autopilot
 __all__ = ["fly_standard", "resolve_autopilot"]
 
 
-def resolve_autopilot(url: str, autopilot: str, wait_s: float = 30.0) -> str:
+def resolve_autopilot(url: str, autopilot: str, wait_s: float = 30.0, *, standard_only: bool = False) -> str:
     """``autopilot`` as given, or for ``auto`` what the vehicle at ``url`` needs
-    (:func:`gcs_planner.standard_link.detect_autopilot`); ``px4`` is refused (not built yet)."""
+    (:func:`gcs_planner.standard_link.detect_autopilot`: ``hale``, ``ardupilot`` or ``px4``;
+    ``standard_only``: from its HEARTBEAT's autopilot alone, ``ardupilot`` or ``px4``, looked for
+    at most 5 s, ``ardupilot`` without one)."""
     from gcs_planner.runs.rehearse import RehearsalError
 
+    if autopilot == "auto" and standard_only:
+        try:  # a short look: without a HEARTBEAT the link's own wait says what was wrong, in one line
+            return detect_autopilot(url, timeout_s=min(wait_s, 5.0), hale_wait_s=0.0, hale=False)
+        except LinkTimeout:
+            return "ardupilot"
     if autopilot == "auto":
         try:
             autopilot = detect_autopilot(url, timeout_s=wait_s)
         except LinkTimeout as exc:
             raise RehearsalError(f"no vehicle at {url}: {exc}") from None
-    if autopilot == "px4":
-        raise RehearsalError(
-            "PX4 vehicles are not supported yet: the standard link commands ArduPlane's GUIDED mode only "
-            "(--autopilot ardupilot)"
-        )
     return autopilot
 
 
-def fly_standard(url: str, cfg: Any, *, take_control: bool = False, wait_s: float = 30.0) -> dict[str, Any]:
+def fly_standard(
+    url: str, cfg: Any, *, autopilot: str = "ardupilot", take_control: bool = False, wait_s: float = 30.0
+) -> dict[str, Any]:
     """Plan for a running vehicle over standard MAVLink (module docstring); the summary of
     :func:`gcs_planner.runs.summary.summarise` plus the command counts."""
     from gcs_planner.runs import rehearse as R
@@ -65,6 +69,7 @@ def fly_standard(url: str, cfg: Any, *, take_control: bool = False, wait_s: floa
             station=station,
             recorder=rec,
             envelope=StateEnvelope.of(params, station.radius_hard),
+            autopilot=autopilot,
             take_control=take_control,
         )
         try:
@@ -75,7 +80,7 @@ def fly_standard(url: str, cfg: Any, *, take_control: bool = False, wait_s: floa
                     st = link.wait_state(timeout_s=wait_s)
                 except LinkTimeout as exc:
                     raise R.RehearsalError(f"no plan sent to {url}: {exc}") from None
-                if take_control and st.mode != "GUIDED":
+                if take_control and st.mode != link.guided_mode:
                     link.set_mode("GUIDED")
                 rec.write(
                     CONFIG_TOPIC,
@@ -108,11 +113,12 @@ def fly_standard(url: str, cfg: Any, *, take_control: bool = False, wait_s: floa
         cs = link.command_stats
         evs = link.events()
         summary.update(
-            autopilot="ardupilot",
+            autopilot=autopilot,
             commands_sent=cs.get("sent", 0),
             commands_resent=cs.get("resent", 0),
             commands_acknowledged=cs.get("acknowledged", 0),
             commands_accepted=cs.get("accepted", 0),
+            commands_accepted_unsupported=cs.get("accepted_unsupported", 0),
             commands_refused=cs.get("refused", 0),
             commands_unacknowledged=cs.get("unacknowledged", 0),
             commands_superseded=cs.get("superseded", 0),

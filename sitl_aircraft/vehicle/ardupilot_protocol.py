@@ -497,20 +497,26 @@ class ArduPlaneService(MavlinkService):
 
 
 class ArduPlaneVehicle(Vehicle):
-    """:class:`~.vehicle.Vehicle` answering as ArduPlane (module docstring); paced or free-run."""
+    """:class:`~.vehicle.Vehicle` answering as ArduPlane (module docstring); paced or free-run.
+    A protocol that differs in a few answers (``--protocol px4``) gives its own classes here."""
+
+    protocol = "ardupilot"
+    autopilot_class: Any = ArduPlaneAutopilot
+    telemetry_class: Any = ArduPlaneTelemetry
+    service_class: Any = ArduPlaneService
 
     def __init__(self, cfg: Any, link: Any, *, start: float, clock: Any, **kw: Any) -> None:
         if clock.kind == "lockstep":
             from ..params import ConfigError
 
-            raise ConfigError("--protocol ardupilot has no lockstep (ArduPlane has none): use --speedup X")
+            raise ConfigError(f"--protocol {self.protocol} has no lockstep (the autopilot has none): use --speedup X")
         super().__init__(cfg, link, start=start, clock=clock, **kw)
         p = self.p
         self.physics = ArduPlanePhysics(
             self.model, self.t_start, self.n_steps, disturbances=cfg.disturbances, record=kw.get("record", False)
         )
-        self.ap = ArduPlaneAutopilot(p, self.model.solver, cfg.autopilot.orbit_radius or p.limits.station_radius)
-        self.telemetry = ArduPlaneTelemetry(
+        self.ap = self.autopilot_class(p, self.model.solver, cfg.autopilot.orbit_radius or p.limits.station_radius)
+        self.telemetry = self.telemetry_class(
             p,
             link,
             sysid=self.sysid,
@@ -522,7 +528,7 @@ class ArduPlaneVehicle(Vehicle):
             disturbances=cfg.disturbances,
         )
         self.params = ParamTable(cfg, p, self.telemetry.use_params)
-        self.service = ArduPlaneService(
+        self.service = self.service_class(
             cfg,
             link,
             sysid=self.sysid,
