@@ -307,6 +307,8 @@ def setpoint_from_plan(
     setpoint the centre and the radius move at most :data:`STEP_MAX_M` from it.  With ``radius``
     (m) and ``ccw`` the circle is that one (an autopilot that flies one loiter radius, PX4's
     NAV_LOITER_RAD): only its centre follows the plan, moved towards home to stay inside the fence."""
+    fixed = radius is not None and math.isfinite(radius) and radius > 0.0
+    ccw_fixed = bool(ccw) if fixed else None  # the fixed circle's direction (``ccw`` is reused below)
     t0, t1 = plan.t0, plan.t0 + plan.dt * plan.n_intervals
     tr = min(max(t_ref, t0), t1)
     times = np.clip(np.linspace(tr - FIT_HALF_WINDOW_S, tr + FIT_HALF_WINDOW_S, 31), t0, t1)
@@ -327,10 +329,8 @@ def setpoint_from_plan(
         cx, cy, r = fit
         ccw = turn < 0.0
     r = max(r, r_min)
-    if radius is not None and math.isfinite(radius) and radius > 0.0:
-        r, ccw_fixed = float(radius), bool(ccw)
-    else:
-        ccw_fixed = None
+    if ccw_fixed is not None:
+        r = float(radius)  # type: ignore[arg-type]
     if previous is not None:
         step = math.hypot(cx - previous.x, cy - previous.y)
         if step > STEP_MAX_M:
