@@ -1,5 +1,6 @@
-"""The ground station's standard-MAVLink vehicle link: plan for an ArduPlane (or our SITL with
-``--protocol ardupilot``) over the messages stock autopilots speak, behind the interface
+"""The ground station's standard-MAVLink vehicle link: plan for an ArduPlane or a PX4 fixed wing
+(or our SITL with ``--protocol ardupilot`` / ``px4``) over the messages stock autopilots speak,
+behind the interface
 :class:`gcs_planner.loop.PlannerLoop` uses (``pump``, ``state``, ``wait_state``, ``wait_for``,
 ``start_plan`` / ``finish_plan`` / ``send_plan``, ``event``, ``set_mode``, ...), so the loop does
 not know which link it talks to.  docs/gcs_compat.md, "The standard protocol", has the message
@@ -49,8 +50,17 @@ direction in param4, altitude MSL), ``MAV_CMD_GUIDED_CHANGE_SPEED`` (airspeed) a
 within :data:`ACK_TIMEOUT_S` (wall) is sent again, up to :data:`MAX_TRIES` times; every result
 is an event (``command-ack``; refusals and give-ups as warnings).
 
+PX4 (``autopilot="px4"``; docs/gcs_compat.md, "PX4"): the guided mode is Hold (AUTO.LOITER;
+custom_mode ``main << 16 | sub << 24``, :func:`px4_mode_name`); the setpoint goes out as
+COMMAND_INT ``MAV_CMD_DO_REPOSITION`` (param1 -1, param2 0: no mode change, param3 the radius,
+param4 NaN, centre, altitude MSL) and ``MAV_CMD_DO_CHANGE_SPEED`` (airspeed, m/s), on the circle
+of the vehicle's NAV_LOITER_RAD (m; negative: counter-clockwise), the one PX4 flies a
+reposition on; PX4's UNSUPPORTED to such a reposition (its commander's answer without the
+mode-change flag; its navigator flies it in Hold) counts as taken.  The parameters are PX4's
+(:data:`PX4_PARAMS`), the wind WIND_COV's.
+
 Safety: the link never arms, takes off or changes the mode unless ``take_control``.  It commands
-only while the vehicle reports GUIDED: when the operator switches to anything else it stops at
+only while the vehicle reports GUIDED (PX4: Hold): when the operator switches to anything else it stops at
 once (pending retries dropped) and says so (a ``guidance`` event); when GUIDED comes back it sends
 the current setpoint again.  Signing is not offered on this link (refused with a key).
 """
