@@ -34,6 +34,7 @@ from sitl_aircraft.vehicle import px4_protocol
 HOLD = px4_custom_mode(4, 3)
 RTL = px4_custom_mode(4, 5)
 MISSION = px4_custom_mode(4, 4)
+SITE_LL = (35.0853, -106.6056)  # martin2018's station centre
 PX4_GUIDANCE = (apm.MAV_CMD_DO_REPOSITION, apm.MAV_CMD_DO_CHANGE_SPEED)
 
 
@@ -223,6 +224,102 @@ def _fly(port: int, hours: float, tmp_path: Path, autopilot: str = "px4") -> sub
         text=True,
         cwd=ROOT,
     )
+
+
+class _Client:
+    """A pymavlink-like client of the PX4 SITL: commands sent, their acks and texts read back."""
+
+    def __init__(self, port: int) -> None:
+        from sitl_aircraft.tcp_link import TcpLink
+
+        self.link = TcpLink(f"tcp:127.0.0.1:{port}", source_system=255, source_component=190, dialect=apm)
+        self.msgs: list[Any] = []
+
+    def until(self, pred: Any, timeout: float = 10.0) -> Any:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for r in self.link.recv(timeout=0.05):
+                self.msgs.append(r.msg)
+                if pred(r.msg):
+                    return r.msg
+        raise AssertionError("no such message from the vehicle")
+
+    def command_int(self, cmd: int, *p: float, x: int = 0, y: int = 0, z: float = 0.0) -> int:
+        p4 = list(p) + [0.0] * (4 - len(p))
+        self.link.send(apm.MAVLink_command_int_message(1, 1, apm.MAV_FRAME_GLOBAL, cmd, 0, 0, *p4, x, y, z))
+        return self.until(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd).result
+
+    def mode(self) -> int:
+        return self.until(lambda m: m.get_type() == "HEARTBEAT" and m.type != apm.MAV_TYPE_GCS).custom_mode
+
+    def target(self) -> Any:
+        return self.until(lambda m: m.get_type() == "POSITION_TARGET_GLOBAL_INT")
+
+
+@pytest.mark.slow
+def test_sitl_answers_as_px4s_commander_and_navigator(tmp_path: Path) -> None:
+    """`sitl-aircraft --protocol px4` (the table in docs/gcs_compat.md, "PX4"): HEARTBEAT PX4
+    with Hold; PX4 parameter names; DO_REPOSITION UNSUPPORTED without the flag (flown in Hold on
+    NAV_LOITER_RAD's circle), ACCEPTED with it (entering Hold), not flown outside Hold, dropped
+    with PX4's text outside the geofence; DO_CHANGE_SPEED always ACCEPTED; modes it does not
+    fly TEMPORARILY_REJECTED; WIND_COV, not WIND."""
+    from sitl_aircraft.geodesy import ne_to_latlon
+
+    port = _free_tcp_port()
+    veh = _start_px4(port, 5.0, 1.0, tmp_path)
+    c = _Client(port)
+    try:
+        hb = c.until(lambda m: m.get_type() == "HEARTBEAT" and m.type != apm.MAV_TYPE_GCS and m.custom_mode == HOLD)
+        assert hb.autopilot == apm.MAV_AUTOPILOT_PX4 and hb.type == apm.MAV_TYPE_FIXED_WING
+        values = {}
+        for name in ("BAT1_CAPACITY", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST", "FW_AIRSPD_MIN", "NAV_LOITER_RAD"):
+            c.link.send(apm.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
+            m = c.until(lambda m, n=name: m.get_type() == "PARAM_VALUE" and m.param_id == n)
+            values[name] = m.param_value
+        assert values["GF_MAX_HOR_DIST"] == 3300.0 and values["NAV_LOITER_RAD"] == 3000.0
+        assert values["BAT1_CAPACITY"] > 0 and values["FW_AIRSPD_MIN"] > 0
+        lat, lon = (int(round(float(v) * 1e7)) for v in ne_to_latlon(*SITE_LL, 150.0, 0.0))
+        # in Hold, param2 0: UNSUPPORTED (PX4's commander), yet flown, on NAV_LOITER_RAD's circle (param3 ignored)
+        nan = float("nan")
+        res = c.command_int(apm.MAV_CMD_DO_REPOSITION, -1.0, 0.0, 500.0, nan, x=lat, y=lon, z=19200.0)
+        assert res == apm.MAV_RESULT_UNSUPPORTED
+        tg = c.target()
+        assert tg.lat_int == lat and tg.alt == pytest.approx(19200.0)
+        assert c.command_int(apm.MAV_CMD_DO_CHANGE_SPEED, 0.0, 32.0, -1.0) == apm.MAV_RESULT_ACCEPTED
+        # outside the geofence: the ack as before, not flown, PX4's text
+        far_lat, far_lon = (int(round(float(v) * 1e7)) for v in ne_to_latlon(*SITE_LL, 5000.0, 0.0))
+        assert c.command_int(apm.MAV_CMD_DO_REPOSITION, -1.0, 0.0, 0.0, nan, x=far_lat, y=far_lon, z=19200.0) == 3
+        fence_text = lambda m: m.get_type() == "STATUSTEXT" and "Reposition is outside geofence" in m.text  # noqa: E731
+        assert any(fence_text(m) for m in c.msgs) or c.until(fence_text)  # the text goes out before the ack
+        # modes: one it does not fly is TEMPORARILY_REJECTED; AUTO.RTL accepted
+        flag = float(apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        c.link.send(apm.MAVLink_command_long_message(1, 1, apm.MAV_CMD_DO_SET_MODE, 0, flag, 6.0, 0.0, 0, 0, 0, 0))
+        assert c.until(lambda m: m.get_type() == "COMMAND_ACK").result == apm.MAV_RESULT_TEMPORARILY_REJECTED
+        c.link.send(apm.MAVLink_command_long_message(1, 1, apm.MAV_CMD_DO_SET_MODE, 0, flag, 4.0, 5.0, 0, 0, 0, 0))
+        assert c.until(lambda m: m.get_type() == "COMMAND_ACK").result == apm.MAV_RESULT_ACCEPTED
+        assert c.until(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == RTL)
+        # outside Hold a reposition is not flown (back in Hold the old target is); DO_CHANGE_SPEED ACCEPTED
+        assert c.command_int(apm.MAV_CMD_DO_CHANGE_SPEED, 0.0, 33.0, -1.0) == apm.MAV_RESULT_ACCEPTED
+        assert c.command_int(apm.MAV_CMD_DO_REPOSITION, -1.0, 0.0, 0.0, nan, x=lat, y=lon, z=19300.0) == 3
+        c.link.send(apm.MAVLink_set_mode_message(1, apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, HOLD))
+        assert c.until(lambda m: m.get_type() == "COMMAND_ACK").result == apm.MAV_RESULT_ACCEPTED
+        assert c.until(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == HOLD)
+        assert c.until(lambda m: m.get_type() == "POSITION_TARGET_GLOBAL_INT").alt == pytest.approx(19200.0)
+        c.link.send(apm.MAVLink_set_mode_message(1, apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, RTL))
+        assert c.until(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == RTL)
+        # with the CHANGE_MODE flag: Hold entered, ACCEPTED, flown
+        res = c.command_int(apm.MAV_CMD_DO_REPOSITION, -1.0, 1.0, 0.0, nan, x=lat, y=lon, z=19400.0)
+        assert res == apm.MAV_RESULT_ACCEPTED
+        assert c.until(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == HOLD)
+        assert c.until(lambda m: m.get_type() == "POSITION_TARGET_GLOBAL_INT" and abs(m.alt - 19400.0) < 1)
+        # ArduPilot's GUIDED commands are not PX4's
+        assert c.command_int(43001, z=19000.0) == apm.MAV_RESULT_UNSUPPORTED
+        c.until(lambda m: m.get_type() == "WIND_COV")
+        assert not any(m.get_type() in ("WIND", "HALE_STATE") for m in c.msgs)
+    finally:
+        c.link.close()
+        veh.terminate()
+        veh.wait(timeout=20)
 
 
 @pytest.mark.slow

@@ -159,6 +159,8 @@ class PX4Service(ArduPlaneService):
     # -- commands ---------------------------------------------------------------------------
     def _on_command_int(self, m: Any, src: tuple[int, int]) -> None:
         cmd = int(m.command)
+        if cmd in (MAV_CMD_GUIDED_CHANGE_SPEED, MAV_CMD_GUIDED_CHANGE_ALTITUDE):  # ArduPilot's own: not PX4's
+            return self._command(cmd, (), src)
         if cmd not in (hale.MAV_CMD_DO_REPOSITION, hale.MAV_CMD_DO_CHANGE_SPEED):
             return super()._on_command_int(m, src)
         if not self._for_me(m):
