@@ -57,6 +57,18 @@ def test_px4_custom_modes_are_decoded_to_names() -> None:
     assert names == {"HOLD", "AUTO.RTL", "AUTO.MISSION", "AUTO.READY"}
 
 
+def test_sitl_heartbeat_is_px4s_and_a_failsafe_reports_rtl() -> None:
+    sent: list[Any] = []
+    tm = object.__new__(px4_protocol.PX4Telemetry)
+    tm.send = sent.append  # type: ignore[method-assign]
+    tm._system_status = lambda: apm.MAV_STATE_ACTIVE  # type: ignore[method-assign]
+    for mode, failsafe, want in ((15, None, HOLD), (11, None, RTL), (12, None, MISSION), (12, "GCS lost", RTL)):
+        tm.ap = SimpleNamespace(mode=mode, failsafe=failsafe)
+        tm.heartbeat()
+        assert sent[-1].autopilot == apm.MAV_AUTOPILOT_PX4 and sent[-1].custom_mode == want
+        assert sent[-1].base_mode & apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
 # -- the commands of a plan ----------------------------------------------------------------------
 class _Sent:
     """The link's outgoing messages, kept instead of sent."""
