@@ -425,6 +425,7 @@ class StandardLink:
         self._params_required = PX4_PARAMS_REQUIRED if self.px4 else PARAMS_REQUIRED
         self._cap_name = "BAT1_CAPACITY" if self.px4 else "BATT_CAPACITY"
         self._radius_warned = False
+        self._reposition_wall = -math.inf  # when the link last sent a DO_REPOSITION (wall s)
         self.url = url
         self.p = params
         self.station = station or Station.of(params)
@@ -750,7 +751,11 @@ class StandardLink:
 
     def _px4_reposition_refused(self, text: str) -> None:
         """PX4's navigator drops a reposition outside its geofence with this STATUSTEXT only (the
-        COMMAND_ACK comes from its commander, before): count the setpoint sent last refused."""
+        COMMAND_ACK comes from its commander, before): count the setpoint sent last refused, when
+        this link sent a reposition in the last :data:`ACK_TIMEOUT_S` x :data:`MAX_TRIES` s (else
+        it was someone else's)."""
+        if time.monotonic() - self._reposition_wall > ACK_TIMEOUT_S * MAX_TRIES:
+            return
         self.command_stats["refused"] += 1
         self._refused_since_sent = True
         pid = self._sent.plan_id if self._sent is not None else 0
@@ -1314,6 +1319,8 @@ class StandardLink:
         z: float,
     ) -> None:
         msg = apm.MAVLink_command_int_message(*self.target, frame, command, 0, 0, p1, p2, p3, p4, x, y, float(z))
+        if command == apm.MAV_CMD_DO_REPOSITION:
+            self._reposition_wall = time.monotonic()
         self._pending.setdefault(command, []).append(_Command(command, msg, plan_id, time.monotonic()))
         self.command_stats["sent"] += 1
         self.send(msg)

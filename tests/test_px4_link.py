@@ -142,6 +142,10 @@ def test_px4s_answers_are_taken_as_px4_means_them(px4_link: Any) -> None:
     # the navigator's geofence drop comes as a STATUSTEXT only: counted refused, said
     lk._handle(apm.MAVLink_statustext_message(2, b"Reposition is outside geofence"))
     assert cs["refused"] == 2 and any("dropped by the vehicle (Reposition" in e.text for e in lk.events())
+    # long after the link's last reposition the text is someone else's: not counted
+    lk._reposition_wall -= 60.0
+    lk._handle(apm.MAVLink_statustext_message(2, b"Reposition is outside geofence"))
+    assert cs["refused"] == 2
     # an ack for nothing sent is counted, not taken
     lk._on_ack(_ack(apm.MAV_CMD_DO_CHANGE_SPEED, apm.MAV_RESULT_ACCEPTED))
     assert cs["acks_unexpected"] == 1
