@@ -36,7 +36,10 @@ class _Reader:
             with self._lock:
                 self.text += line
 
-    def wait_for(self, needle: str, timeout: float = 15.0, start: int = 0) -> int:
+    def wait_for(self, needle: str, timeout: float = 60.0, start: int = 0) -> int:
+        """The end of ``needle`` in the output after ``start``; ``timeout`` (wall s) only guards
+        against a hang: MAVProxy answers within a second idle, over 15 s with the suite's other
+        worker loading the cores."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             with self._lock:
