@@ -67,6 +67,7 @@ def test_physical_bounds(flown, params, season_name):
         assert np.all(res.p_battery <= params.battery.charge_limit + 1e-6)
 
 
+@pytest.mark.slow  # about 2-3 s: a whole orbit day
 def test_orbit_is_steady(flown):
     res = flown[("winter", "orbit")]
     assert np.ptp(res.states[:, 2]) < 1.0

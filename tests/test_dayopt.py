@@ -142,6 +142,7 @@ def test_a_seed_shorter_than_the_span_is_refused(short_opt) -> None:
         optimize_day(P, STATION, float(o.t[0]), o.states[0], hours=2.0, grids=(60.0,), seed=seed)
 
 
+@pytest.mark.slow  # about 2-3 s: a day optimisation through the command line
 def test_a_recording_seeds_the_command_line(capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path) -> None:
     from test_export import write_synthetic_recording
 

@@ -157,6 +157,7 @@ def test_local_and_utc_clocks(drawn) -> None:
         assert s == mdates.num2date(u).strftime("%H:%M\n%d %b")
 
 
+@pytest.mark.slow  # about 2.5 s
 def test_forecast_figure_writes_a_png(tmp_path: Path) -> None:
     path = forecast_figure(_forecasts()[:2], tmp_path / "f" / "fc.png", "two")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 30_000
@@ -249,6 +250,7 @@ def test_printed_counts_per_row_match_results_csv(calendar_run) -> None:
     assert got[(300, 0.0)][1] > 0
 
 
+@pytest.mark.slow  # the module's calendar sweep (about 4 s)
 def test_calendar_months_one_colour_scale_and_legend(calendar_run) -> None:
     from gcs_planner.sweep.figures import (
         FAILS_LABEL,

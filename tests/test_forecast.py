@@ -47,13 +47,9 @@ def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict | No
 
 @pytest.mark.parametrize(
     "season",
-    [
-        "winter",
-        pytest.param("spring", marks=pytest.mark.slow),
-        pytest.param("summer", marks=pytest.mark.slow),
-        pytest.param("fall", marks=pytest.mark.slow),
-    ],
+    ["winter", "spring", "summer", "fall"],
 )
+@pytest.mark.slow  # about 2-3 s a season
 def test_steady_orbit_day_matches_the_truth_model(season: str) -> None:
     """The orbit baseline's whole day: end-of-day battery within 0.02 MJ of the 1 s truth."""
     truth = fly_baseline(P, SEASONS[season], "orbit")
@@ -65,8 +61,9 @@ def test_steady_orbit_day_matches_the_truth_model(season: str) -> None:
 
 @pytest.mark.parametrize(
     "season",
-    ["winter", "spring", pytest.param("summer", marks=pytest.mark.slow), pytest.param("fall", marks=pytest.mark.slow)],
+    ["winter", "spring", "summer", "fall"],
 )
+@pytest.mark.slow  # about 2.5 s a season
 def test_steady_state_machine_day_matches_the_truth_model(season: str) -> None:
     """The state machine's day: within 0.3 MJ (0.5 % in spring) of the 1 s truth, climbing to the
     same ceiling; the steady glide reaches h_min about 100 s early (docs/design.md, "Forecast")."""
@@ -186,6 +183,7 @@ def test_the_night_a_state_faces() -> None:
 # -- the command line ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # about 3.5 s
 def test_winter_from_dawn_survives_and_a_200_Wh_per_kg_battery_does_not(
     capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path
 ) -> None:

@@ -135,6 +135,7 @@ def test_the_indexed_read_gives_the_full_decodes_state(
     assert spy.whole == 0 and spy.bounded >= 9 * 2  # only spans of log time were read, never the whole topic
 
 
+@pytest.mark.slow  # the module's recording: a 0.2 h orbit rehearsal flown once a run (about 5 s)
 def test_message_times_are_the_log_times_of_the_messages(recording: pathlib.Path) -> None:
     r = open_recording(recording)
     times = r.message_times(tp.STATE_TOPIC)
@@ -145,6 +146,7 @@ def test_message_times_are_the_log_times_of_the_messages(recording: pathlib.Path
     assert got == [t for t in times if lo <= t <= hi]
 
 
+@pytest.mark.slow  # the module's recording: a 0.2 h orbit rehearsal flown once a run (about 5 s)
 def test_a_truncated_recording_is_scanned_and_gives_the_same_state(
     recording: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -163,6 +165,7 @@ def test_a_truncated_recording_is_scanned_and_gives_the_same_state(
         start_from_recording(cut, span + 0.01)
 
 
+@pytest.mark.slow  # the module's recording: a 0.2 h orbit rehearsal flown once a run (about 5 s)
 def test_a_recording_still_being_written_is_read(recording: pathlib.Path, tmp_path: pathlib.Path) -> None:
     """A recorder that has flushed but not closed: no summary yet; the states so far."""
     r = open_recording(recording)
@@ -186,6 +189,7 @@ def test_a_recording_still_being_written_is_read(recording: pathlib.Path, tmp_pa
     _assert_same(path, 0.02)
 
 
+@pytest.mark.slow  # the module's recording: a 0.2 h orbit rehearsal flown once a run (about 5 s)
 def test_repeated_and_backward_times_bad_payloads_and_small_chunks(
     recording: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -229,6 +233,7 @@ def test_repeated_and_backward_times_bad_payloads_and_small_chunks(
     assert start_from_recording(path, None).state[STATE.E] == 1.0
 
 
+@pytest.mark.slow  # the module's recording: a 0.2 h orbit rehearsal flown once a run (about 5 s)
 def test_out_of_range_at_is_one_line(recording: pathlib.Path, tmp_path: pathlib.Path) -> None:
     cut = tmp_path / "cut.mcap"
     shutil.copyfile(recording, cut)

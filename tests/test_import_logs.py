@@ -129,6 +129,7 @@ def test_tlog_matches_pymavlink(imported: dict[str, pathlib.Path]) -> None:
 
 
 # ---------------------------------------------------------------------------------------- DataFlash
+@pytest.mark.slow  # the converted DataFlash log: about 7 s
 @needs_logs
 def test_dataflash_matches_pymavlink(imported: dict[str, pathlib.Path]) -> None:
     from pymavlink import mavutil
@@ -397,6 +398,7 @@ def test_px4_ulog_imports(tmp_path: pathlib.Path) -> None:
         read_log(cut)
 
 
+@pytest.mark.slow  # the converted DataFlash log: about 7 s
 @needs_logs
 def test_dataflash_text_log_reads_as_the_binary(imported: dict[str, pathlib.Path], tmp_path: pathlib.Path) -> None:
     """A DataFlash text log (.log: FMT lines, then one message a line) of the BIN's first 120 s

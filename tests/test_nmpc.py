@@ -85,6 +85,7 @@ def test_warm_start_reduces_iterations(solver, params, trim, winter):
     assert warm.iterations < cold.iterations
 
 
+@pytest.mark.slow  # about 3 s
 def test_injected_failure_is_reported_not_raised(params, trim, winter):
     t0, sun = winter
     s = NmpcSolver(params, NmpcConfig().replace(ipopt={"max_iter": 1}))
@@ -232,6 +233,7 @@ def test_config_errors_name_the_key():
     assert nmpc_config_from_dict({"move_cost_bank": 1.0}).ipopt == IpoptOptions()
 
 
+@pytest.mark.slow  # about 3 s: two NMPCs built
 def test_station_comes_from_the_aircraft_unless_the_mission_overrides_it(params):
     big = params.replace(limits=dataclasses.replace(params.limits, station_radius=5000.0, station_radius_hard=5500.0))
     solver = NmpcSolver(big, NmpcConfig())
@@ -296,6 +298,7 @@ def test_published_settings_are_kept_for_the_published_aircraft_and_fitted_to_th
     assert fit_to_aircraft(cov, rc) is cov
 
 
+@pytest.mark.slow  # about 6 s: a cold NMPC for the RC plane
 def test_nmpc_plans_the_rc_planes_least_power_orbit():
     """With the fitted settings the NMPC solves for ArduPlane SITL's plane from its LOITER orbit,
     cold and warm, and plans what the aircraft can fly: the least-power orbit at AIRSPEED_MIN on

@@ -76,6 +76,7 @@ def test_bad_input_and_a_dead_child_are_nmpc_errors(params, setup, worker):
     assert worker.solve(x0, u, t0, sun).success and worker.n_starts == starts + 2
 
 
+@pytest.mark.slow  # about 3.5 s: a solver process started and ended
 def test_close_ends_the_child(params):
     w = SolverProcess(params, NmpcConfig())
     proc = w._proc

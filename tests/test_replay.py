@@ -101,6 +101,7 @@ def test_rrd_verifies(
         assert entity in stats, entity
 
 
+@pytest.mark.slow  # about 2.2 s
 def test_truncated_replays(
     recording: tuple[pathlib.Path, dict[str, Any]], tmp_path: pathlib.Path, strict_rerun: Any
 ) -> None:

@@ -70,6 +70,7 @@ def test_report_two_recordings(recordings: list[pathlib.Path], tmp_path: pathlib
     assert rows["nmpc"]["n_solves"] >= 40 and rows["nmpc"]["n_failed"] >= 1
 
 
+@pytest.mark.slow  # about 2.7 s
 def test_report_default_orbit_time_and_truncated(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
     """Default orbit at 2 h is moved into a 1 h recording; a chopped file still reports."""
     cut = truncate_copy(recordings[0], tmp_path / "cut.mcap", 0.5)
@@ -104,6 +105,7 @@ def test_bad_input(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> No
         make_report([notmcap], tmp_path)
 
 
+@pytest.mark.slow  # about 3-5 s: reports drawn through the command line
 def test_cli_hook(recordings: list[pathlib.Path], tmp_path: pathlib.Path) -> None:
     from gcs_planner.cli import (
         main,  # the real command line, with the module's add_cli hook
@@ -266,6 +268,7 @@ def test_clock_labels() -> None:
     assert _clock_text(t + 18 * 3600.0, -7.0, date=True) == "2016-12-22 01:15"
 
 
+@pytest.mark.slow  # about 3.5 s
 def test_a_second_day_is_marked(tmp_path: pathlib.Path) -> None:
     """26 h from the winter dawn: two sunrises, the second on the next local day (+1d), in
     summary.md as on the figures' clock."""

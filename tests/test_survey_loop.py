@@ -112,6 +112,7 @@ def test_altitude_bounds_are_the_aircraft_limits(small):
     )  # a planning file's speeds are kept
 
 
+@pytest.mark.slow  # about 3.5 s
 def test_coverage_objective_climbs_to_the_sensor_by_day(small):
     """At 10:00 local time, from 300 m with the sun up, coverage alone climbs toward the
     sensor's best altitude (500 m) as fast as the power allows (measured: 434 m after the

@@ -96,6 +96,7 @@ def test_bad_spec_file_on_the_command_line(tmp_path: Path, capsys: pytest.Captur
     assert main(["sweep", str(tmp_path / "missing.toml")]) == 2
 
 
+@pytest.mark.slow  # about 4 s: a model sweep and its calendar
 def test_model_sweep_rows_rerun_and_calendar(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     spec_file = tmp_path / "small.toml"
     spec_file.write_text(
@@ -155,6 +156,7 @@ def test_polar_night_is_a_failed_row(tmp_path: Path) -> None:
     assert list(pd.read_csv(tmp_path / "results.csv")["latitude_deg"]) == [30.0, 80.0]
 
 
+@pytest.mark.slow  # about 2.3 s
 def test_radius_and_line_figures(tmp_path: Path) -> None:
     spec = spec_from_mapping({"sweep": {"station_radius_m": [3000.0, 6000.0], "planner": "orbit", "hours": 6}})
     s = run_sweep(spec, tmp_path, workers=1, progress=False)
