@@ -2,7 +2,7 @@
 """Set up the project's virtual environment and run its two jobs.
 
     python3 tasks.py rehearse [ARGS...]   # the main job: a full-day SITL rehearsal on loopback
-    python3 tasks.py test [PYTEST ARGS...] # the test suite (the "alone" tests last, in one process)
+    python3 tasks.py test [PYTEST ARGS...] # the test suite (pytest-xdist, a worker a core)
 
 Needs only Python >= 3.11 and access to the package registry.  The environment lives in
 ``.venv`` next to this file; it is (re)installed when pyproject.toml or constraints.txt change.
@@ -56,18 +56,7 @@ def main(argv: list[str]) -> int:
     ensure_env()
     job, rest = argv[0], argv[1:]
     if job == "test":
-        pytest = [str(BIN / "python"), "-m", "pytest", *rest]
-        if any(a == "-m" or a.startswith("-m") and len(a) > 2 for a in rest):
-            return subprocess.call(pytest, cwd=ROOT)
-        # the tests that measure wall-clock throughput or bounds (marker "alone") run after the
-        # rest, in one process, so the other tests' workers do not share the cores with them
-        no_tests = 5  # pytest's exit status when a phase selects nothing (a path without such tests)
-        codes = [
-            subprocess.call([*pytest, "-m", "not alone"], cwd=ROOT),
-            subprocess.call([*pytest, "-m", "alone", "-n", "0"], cwd=ROOT),
-        ]
-        codes = [0 if c == no_tests else c for c in codes]
-        return next((c for c in codes if c), 0)
+        cmd = [str(BIN / "python"), "-m", "pytest", *rest]
     else:
         cmd = [str(BIN / "gcs-planner"), "rehearse", "--compile", *rest]
     return subprocess.call(cmd, cwd=ROOT)
