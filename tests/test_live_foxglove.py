@@ -366,7 +366,7 @@ def test_fly_live(tmp_path: Path) -> None:
             "--gcs",
             f"udpout:127.0.0.1:{port}",
             "--speedup",
-            "40",
+            "20",  # at 40x the 0.03 h flight can end before the client has subscribed to the plan
             "--hours",
             "1",
         ],

@@ -135,8 +135,8 @@ def test_mavproxy_connects_names_mode_lists_params_and_changes_mode(procs, tmp_p
     cmd("param show STN_RADIUS")
     pos = out.wait_for("STN_RADIUS       3300.0", start=pos)
     cmd("mode LOITER")
-    pos = out.wait_for("DO_SET_MODE: ACCEPTED", start=pos)
-    pos = out.wait_for("Mode LOITER", start=pos)
+    # the ack and the new mode (HEARTBEAT, STATUSTEXT) come in either order
+    pos = max(out.wait_for("DO_SET_MODE: ACCEPTED", start=pos), out.wait_for("Mode LOITER", start=pos))
     cmd("param set STN_RADIUS 4000")
     for _ in range(50):  # "param show" prints MAVProxy's cache: repeat until the vehicle's echo arrived
         cmd("param show STN_RADIUS")
