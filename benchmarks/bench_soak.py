@@ -94,7 +94,7 @@ class Tally:
         return out
 
 
-def pause(out: Path, n: int, rng: random.Random, tally: Tally) -> None:
+def pause(out: Path, n: int, rng: random.Random, tally: Tally, pause_max: float = 20.0) -> None:
     w = _tests("test_wedge")
     tic = time.monotonic()
     gs = w._rehearse(out / "nominal", 1.0)
@@ -102,7 +102,7 @@ def pause(out: Path, n: int, rng: random.Random, tally: Tally) -> None:
     wall_nominal = time.monotonic() - tic
     tally.add("pause", rc == 0 and nominal["aborted"] is None, nominal=True, wall_s=wall_nominal, rc=rc)
     for i in range(n):
-        delay, p = rng.uniform(0.5, 0.5 * wall_nominal), rng.uniform(5.0, 20.0)
+        delay, p = rng.uniform(0.5, 0.5 * wall_nominal), rng.uniform(5.0, pause_max)
         bound = 1.5 * wall_nominal + p + w.PAUSE_COST_S
         try:
             r = w.paused_trial(out / f"paused{i}", delay, p, hours=1.0, timeout=bound + 120.0)
@@ -240,6 +240,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="+", choices=KINDS, default=list(KINDS))
     ap.add_argument("--pauses", type=int, default=3)
+    ap.add_argument("--pause-max", type=float, default=20.0, help="longest pause drawn, wall s (from 5 s)")
     ap.add_argument("--vehicle-storms", type=int, default=20)
     ap.add_argument("--gs-storms", type=int, default=5)
     ap.add_argument("--gs-kills", type=int, default=3)
@@ -255,7 +256,7 @@ def main() -> int:
         d.mkdir(parents=True, exist_ok=True)
         try:
             if kind == "pause":
-                pause(d, args.pauses, rng, tally)
+                pause(d, args.pauses, rng, tally, args.pause_max)
             elif kind == "loiter":
                 loiter(tally)
             elif kind == "vehicle-storm":
