@@ -533,10 +533,13 @@ class PlannerLoop:
 
     def _wait_vehicle(self, t: float, epoch: int) -> bool:
         """Wait until the vehicle's clock reaches ``t`` (or it restarted, or its clock jumped):
-        True.  False when it did not within the agreed wait but is alive (heard from within
-        ``state_timeout_wall``): a plan did not reach it, re-plan from its time.  LinkTimeout when
-        the vehicle is gone."""
+        True.  False when it did not within the agreed wait but is not gone: a plan did not reach
+        it, or it was silent for a while (a process paused, a link outage), so re-plan from its
+        time (the waits count towards a wedge, :data:`MAX_STALLS`).  LinkTimeout when the vehicle
+        is gone: nothing heard from it for ``vehicle_lost_wall`` (its last heartbeat, else the
+        start of this wait)."""
         link = self.link
+        tic = time.monotonic()
         try:
             link.wait_for(
                 lambda: link.discontinuities != epoch or (link.state is not None and link.state.t >= t - 1e-6),
@@ -545,8 +548,8 @@ class PlannerLoop:
             )
             return True
         except LinkTimeout:
-            heard = link.heartbeat_wall
-            if heard is None or time.monotonic() - heard > self.cfg.state_timeout_wall or link.state is None:
+            heard = link.heartbeat_wall if link.heartbeat_wall is not None else tic
+            if link.state is None or time.monotonic() - heard > self.cfg.vehicle_lost_wall:
                 raise
             return False
 

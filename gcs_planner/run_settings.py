@@ -142,6 +142,7 @@ class LoopConfig:
     lead_s: float = 40.0  # --speedup: start planning this long before the next plan is due
     min_lead_s: float = 8.0  # --speedup: a plan must reach the vehicle this long before its start
     state_timeout_wall: float = 30.0
+    vehicle_lost_wall: float = 120.0  # wall s without a heartbeat or a state before the vehicle counts as gone
     forecast_period_s: float = 600.0  # energy forecast through the coming night this often (0: never)
     reserve_soc: float = 0.0  # the forecasts' reserve, fraction of capacity
     wind_from_telemetry: bool = True  # plan with the vehicle's reported wind (gcs_planner.wind_estimate)
@@ -152,5 +153,10 @@ class LoopConfig:
             raise ValueError(f"wind_window_s = {self.wind_window_s!r} must be in [1, 3600] s")
         if not (self.forecast_period_s == 0.0 or 60.0 <= self.forecast_period_s <= 86400.0):
             raise ValueError(f"forecast_period_s = {self.forecast_period_s!r} must be 0 (off) or in [60, 86400] s")
+        if not (self.vehicle_lost_wall >= self.state_timeout_wall > 0.0):
+            raise ValueError(
+                f"vehicle_lost_wall = {self.vehicle_lost_wall!r} must be at least state_timeout_wall "
+                f"= {self.state_timeout_wall!r} s (> 0)"
+            )
         if not (0.0 <= self.reserve_soc < 1.0):
             raise ValueError(f"reserve_soc = {self.reserve_soc!r} must be in [0, 1)")
