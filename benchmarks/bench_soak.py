@@ -53,6 +53,7 @@ import argparse
 import importlib.util
 import json
 import random
+import shutil
 import statistics
 import sys
 import tempfile
@@ -102,12 +103,26 @@ def pause(out: Path, n: int, rng: random.Random, tally: Tally, pause_max: float 
     wall_nominal = time.monotonic() - tic
     tally.add("pause", rc == 0 and nominal["aborted"] is None, nominal=True, wall_s=wall_nominal, rc=rc)
     for i in range(n):
-        delay, p = rng.uniform(0.5, 0.5 * wall_nominal), rng.uniform(5.0, pause_max)
-        bound = 1.5 * wall_nominal + p + w.PAUSE_COST_S
-        try:
-            r = w.paused_trial(out / f"paused{i}", delay, p, hours=1.0, timeout=bound + 120.0)
-        except AssertionError as exc:  # the run did not end (then interrupted)
-            tally.add("pause", False, hung=True, delay_s=delay, pause_s=p, error=str(exc))
+        # the moment is drawn over the flight (the nominal wall time less the start-up, about
+        # half of it); a draw after the run ended (its vehicle gone) is drawn again, earlier
+        hi = 0.5 * wall_nominal
+        for _ in range(4):
+            delay, p = rng.uniform(0.5, hi), rng.uniform(5.0, pause_max)
+            bound = 1.5 * wall_nominal + p + w.PAUSE_COST_S
+            try:
+                r = w.paused_trial(out / f"paused{i}", delay, p, hours=1.0, timeout=bound + 120.0)
+                break
+            except ProcessLookupError:  # the vehicle had already ended: the run was over
+                shutil.rmtree(out / f"paused{i}", ignore_errors=True)
+                hi = max(1.0, 0.6 * hi)
+            except AssertionError as exc:  # the run did not end (then interrupted)
+                r = None
+                tally.add("pause", False, hung=True, delay_s=delay, pause_s=p, error=str(exc))
+                break
+        else:
+            tally.add("pause", False, error="every drawn moment fell after the run's end")
+            continue
+        if r is None:
             continue
         s = r["summary"]
         ok = (
