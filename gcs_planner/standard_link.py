@@ -96,6 +96,7 @@ from sitl_aircraft.mission import Station
 from sitl_aircraft.params import AircraftParams
 from sitl_aircraft.tcp_link import open_link
 from sitl_aircraft.trajectory import Trajectory
+from sitl_aircraft.vehicle.ardupilot_protocol import ARDUPLANE_MODES as _VEHICLE_ARDUPLANE_MODES
 from sitl_aircraft.wind import components
 
 __all__ = [
@@ -113,31 +114,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: ArduPlane's custom modes (HEARTBEAT.custom_mode).
-ARDUPLANE_MODES = {
-    0: "MANUAL",
-    1: "CIRCLE",
-    2: "STABILIZE",
-    3: "TRAINING",
-    4: "ACRO",
-    5: "FBWA",
-    6: "FBWB",
-    7: "CRUISE",
-    8: "AUTOTUNE",
-    10: "AUTO",
-    11: "RTL",
-    12: "LOITER",
-    13: "TAKEOFF",
-    14: "AVOID_ADSB",
-    15: "GUIDED",
-    16: "INITIALISING",
-    17: "QSTABILIZE",
-    18: "QHOVER",
-    19: "QLOITER",
-    20: "QLAND",
-    21: "QRTL",
-    24: "THERMAL",
-}
+#: ArduPlane's custom modes (HEARTBEAT.custom_mode): the table our SITL answers with.
+ARDUPLANE_MODES = _VEHICLE_ARDUPLANE_MODES
 MODE_NUMBERS = {v: k for k, v in ARDUPLANE_MODES.items()}
 
 #: PX4's main modes (HEARTBEAT.custom_mode bits 16-23, px4_custom_mode.h).
