@@ -4,6 +4,8 @@ on first use).  Shared helpers are in ``helpers.py``."""
 from __future__ import annotations
 
 import json
+import os
+import time
 from pathlib import Path
 
 import pytest
@@ -206,3 +208,20 @@ def published_nmpc(params: AircraftParams):
     from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 
     return NmpcSolver(params, NmpcConfig())
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):  # noqa: ANN201 (a hook wrapper)
+    """With ``HALE_CPU_PROFILE=FILE``, append each test's wall and CPU seconds (this process and
+    the children it waited for) to FILE as a JSON line: where the suite's CPU goes, which the
+    2 cores bound (durations alone do not tell a test that waits from one that computes)."""
+    out = os.environ.get("HALE_CPU_PROFILE")
+    if not out:
+        yield
+        return
+    t0, w0 = os.times(), time.monotonic()
+    yield
+    t1, w1 = os.times(), time.monotonic()
+    cpu = sum(t1[:4]) - sum(t0[:4])
+    with open(out, "a") as f:
+        f.write(json.dumps({"id": item.nodeid, "cpu": round(cpu, 2), "wall": round(w1 - w0, 2)}) + "\n")
