@@ -13,8 +13,8 @@ the 1 s flight of coverage + energy ends within 0.02 SOC of its plan, within 500
 origin, with a coverage within 3 % of the plan's; coverage alone's flight ends no lower than
 0.02 SOC below its plan (its final SOC is open); coverage + energy ends at least 0.1 SOC above
 coverage alone with a coverage within 2 % of it; the flights' airspeed stays above 9 m/s.
-The test suite (tests/test_survey.py) holds the same checks on the seed's 24 hourly nodes and
-solves coverage + energy on this grid; this script also solves coverage alone on it.
+The test suite (tests/test_survey.py) holds the same checks on the seed's 24 hourly nodes; the
+fine grid is solved here only (two solves of about a minute each: the suite's budget is 5 min).
 
 Measured 2026-12-24 19:46-19:49 beside other jobs (load 5-6 on the 2 cores): both rows of the
 table to the printed digits (coverage 17541 km*s, SOC 0.253, flown 0.417 / 17692 / 185 m;

@@ -109,7 +109,8 @@ def hourly(setup):
 
 
 def _flown_as_planned(cov_run, both_run) -> None:
-    """The audit's checks: the plans flown again at 1 s (docs/survey.md, "The audit"), as on the fine grid."""
+    """The audit's checks: the plans flown again at 1 s (docs/survey.md, "The audit"); on the 300 s
+    grid: benchmarks/bench_survey.py."""
     (_, cov_aud, _, cov), (_, aud, _, both) = cov_run, both_run
     assert abs(both["audit_SOC_end"] - both["SOC_end"]) <= 0.02
     # coverage alone leaves the final SOC open: the plan may burn surplus the 1 s truth stores
@@ -131,26 +132,6 @@ def test_hourly_nodes_both_objectives(hourly):
     # and within 10 % of the seed's coverage (16226 / 16372 km*s)
     assert abs(both["C_kms"] / 16372.0 - 1.0) < 0.10
     _flown_as_planned(hourly["coverage"], hourly["coverage+energy"])
-
-
-#: The fine grid of the tests, s.
-FINE_DT = 300.0
-
-
-@pytest.mark.slow
-def test_fine_grid_coverage_and_energy_and_the_audit(setup, hourly):
-    """Coverage + energy on the 300 s grid (277 nodes) solves within 5 min and flies at 1 s as
-    planned; against coverage alone on that grid (which only benchmarks/bench_survey.py also
-    solves there, with the same checks) this grid's coverage + energy still beats the hourly
-    coverage alone's SOC by 0.1 at a coverage no lower."""
-    p, m, t0, t1, _ = setup
-    _, aud, _, both = run_survey(p, m, "coverage+energy", node_times(t0, t1, None, FINE_DT))
-    assert both["success"] and both["solve_s"] < 300.0 and both["nodes"] == 277
-    assert abs(both["audit_SOC_end"] - both["SOC_end"]) <= 0.02
-    assert both["closure_m"] < 500.0 and abs(both["audit_C_kms"] / both["C_kms"] - 1.0) < 0.03
-    assert aud.states[:, 3].min() > 9.0
-    cov = hourly["coverage"][3]
-    assert both["SOC_end"] > cov["SOC_end"] + 0.1 and both["C_kms"] > cov["C_kms"]
 
 
 @pytest.mark.slow
