@@ -265,16 +265,19 @@ class ClosedLoop:
         return out
 
     def _run(self, fns: dict, xa: Any, ref: Any, ref_cols: bool, sun: Any, wind: Any) -> tuple[np.ndarray, np.ndarray]:
-        ca = self._ca
+        # numpy in and out of the compiled chunks: CasADi takes the arrays as they are (a DM made
+        # and sliced per chunk cost more than the chunk's ten steps)
+        sun, wind, ref = np.asarray(sun, dtype=float), np.asarray(wind, dtype=float), np.asarray(ref, dtype=float)
         n = int(sun.shape[1])
-        x = ca.DM(xa)
+        x = np.asarray(xa, dtype=float)
         xs_parts, aux_parts = [], []
         i = 0
         for c in self._pieces(n):
             r = ref[:, i : i + c] if ref_cols else ref
             xs, aux = fns[c](x, r, sun[:, i : i + c], wind[:, i : i + c])
-            xs_parts.append(xs.full())
-            aux_parts.append(aux.full())
+            xs, aux = xs.full(), aux.full()
+            xs_parts.append(xs)
+            aux_parts.append(aux)
             x = xs[:, -1]
             i += c
         if len(xs_parts) == 1:
@@ -283,10 +286,10 @@ class ClosedLoop:
 
     def track(self, xa: np.ndarray, refs: np.ndarray, sun: Any, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Fly the plan references ``refs`` (9, n); see the class docstring."""
-        return self._run(self._track, xa, self._ca.DM(refs), True, sun, self._ca.DM(wind))
+        return self._run(self._track, xa, refs, True, sun, wind)
 
     def orbit(
         self, xa: np.ndarray, ref: OrbitRef | np.ndarray, sun: Any, wind: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Fly the orbit ``ref`` for n steps; see the class docstring."""
-        return self._run(self._orbit, xa, self._ca.DM(list(ref)), False, sun, self._ca.DM(wind))
+        return self._run(self._orbit, xa, np.asarray(list(ref), dtype=float), False, sun, wind)

@@ -192,13 +192,12 @@ class BaselineFlyer:
         Returns states after each step (n, 7), aux rows (n, 9) and stages (n,).  With
         ``commit=False`` the stage and command memory are restored afterwards (a prediction).
         """
-        import casadi as ca
 
         saved = (self.stage, self.h_level, self.u.copy(), self._sun_up)
         n = sun_cols.shape[1]
-        sun = ca.DM(sun_cols)
+        sun = np.asarray(sun_cols, dtype=float)
         field = None if wind is None or wind.calm else wind
-        wind = ca.DM.zeros(2, self.chunk)
+        wind = np.zeros((2, self.chunk))
         xa = np.concatenate([np.asarray(x, dtype=float), self.u if u0 is None else np.asarray(u0, dtype=float)])
         states, aux, stages = np.empty((n, len(STATE))), np.empty((n, len(AUX))), np.empty(n, dtype=int)
         for i0 in range(0, n, self.chunk):
@@ -209,7 +208,7 @@ class BaselineFlyer:
             self.stage, self.h_level = next_stage(self.rule, self.stage, self.h_level, h, float(xa[AUGMENTED.E]), rose)
             if field is not None:
                 wn, we = field.at(np.full(self.chunk, h), t0 + self.dt * (i0 + np.arange(self.chunk) + 0.5))
-                wind = ca.DM(np.vstack([wn, we]))
+                wind = np.vstack([wn, we])
             xs, ax = self.loop.orbit(xa, self.reference(self.stage, h), sun[:, i0 : i0 + self.chunk], wind)
             states[i0 : i0 + self.chunk] = xs[AUGMENTED.state].T
             aux[i0 : i0 + self.chunk] = ax.T
