@@ -401,3 +401,98 @@ def test_failed_rehearsal_case_line_names_the_whole_case(
         assert words in line, (words, line)
     assert "None" not in line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "polar.toml"]
+
+
+def test_a_spec_of_more_than_the_case_limit_is_one_line_before_anything_is_listed(tmp_path: Path) -> None:
+    """10^7 cases (1000 latitudes x 10^4 what-if values) are refused at load, in one line naming
+    the dimensions, without building them (the list alone took 3.8 GB)."""
+    from gcs_planner.sweep.spec import MAX_CASES
+
+    lats = [round(-60.0 + 0.12 * i, 2) for i in range(1000)]
+    scale = [round(0.5 + 1e-4 * i, 4) for i in range(10_000)]
+    with pytest.raises(ConfigError) as exc:
+        spec_from_mapping({"sweep": {"latitude_deg": lats, "panel.efficiency_scale": scale}})
+    msg = str(exc.value)
+    assert "\n" not in msg and "10,000,000 cases" in msg and f"{MAX_CASES:,}" in msg and "1000 latitude_deg" in msg
+
+
+def _pids_with_parent(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(d.name))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _start_pool_sweep(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
+    import sys
+    import time
+
+    spec = tmp_path / "long.toml"
+    spec.write_text(
+        '[sweep]\nlatitude_deg = [0.0, 5.0, 10.0, 15.0, 20.0, 25.0]\ndate = {from = "2026-01-01", to = "2026-01-30"}\n'
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs_planner.cli", "sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group: Ctrl-C at its terminal is a SIGINT to the group
+    )
+    deadline = time.monotonic() + 60.0
+    workers: list[int] = []
+    while time.monotonic() < deadline and not (tmp_path / "out" / "results.csv").is_file():
+        time.sleep(0.2)
+    workers = [
+        p for p in _pids_with_parent(proc.pid) if "spawn_main" in (Path("/proc") / str(p) / "cmdline").read_text()
+    ]
+    assert len(workers) >= 2, "the sweep's pool workers did not start"
+    return proc, workers
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_ctrl_c_stops_a_pool_sweep_without_a_traceback_and_keeps_its_rows(tmp_path: Path) -> None:
+    import os
+    import signal
+    import time
+
+    proc, workers = _start_pool_sweep(tmp_path)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-2000:]
+    assert proc.returncode != 0
+    time.sleep(0.5)
+    assert not [w for w in workers if _alive(w)]
+    import pandas as pd
+
+    rows = pd.read_csv(tmp_path / "out" / "results.csv")
+    assert len(rows) > 0 and set(rows["status"]) == {"ok"}
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_killed_pool_sweep_leaves_no_worker(tmp_path: Path) -> None:
+    import os
+    import signal
+    import time
+
+    proc, workers = _start_pool_sweep(tmp_path)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=30)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    assert not [w for w in workers if _alive(w)]

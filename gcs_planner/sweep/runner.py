@@ -68,6 +68,9 @@ def infeasible(survives: Any, station_held: Any) -> str | None:
 
 #: Most cases of one model-mode batch (memory: about 0.4 MB per case for a day).
 MAX_BATCH = 128
+#: Wall time between rewrites of ``results.csv`` while a sweep runs, s (a killed sweep loses at
+#: most this much of its work: a re-run runs those cases again).
+CSV_EVERY_S = 5.0
 
 
 def _empty(status: str = "ok", error: str | None = None) -> dict[str, Any]:
@@ -339,15 +342,35 @@ def execute(
         import concurrent.futures as cf
         import multiprocessing as mp
 
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            futs = {pool.submit(run_batch, b, out_dir): b for b in batches}
-            try:
-                for f in cf.as_completed(futs):
-                    yield futs[f], f.result()
-            except BaseException:
-                for f in futs:
-                    f.cancel()
-                raise
+        # the workers ignore Ctrl-C (it reaches the whole process group: here the sweep stops and
+        # ends them, without a traceback from each) and get SIGTERM when this process dies
+        pool = cf.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=_pool_worker,
+            initargs=(os.getpid(),),
+        )
+        futs = {pool.submit(run_batch, b, out_dir): b for b in batches}
+        try:
+            for f in cf.as_completed(futs):
+                yield futs[f], f.result()
+        except BaseException:
+            procs = list(getattr(pool, "_processes", {}).values())  # the executor's workers (no public handle)
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:
+                proc.terminate()
+            for proc in procs:
+                proc.join(timeout=5.0)
+            raise
+        pool.shutdown(wait=True)
+
+
+def _pool_worker(parent_pid: int) -> None:
+    """A sweep pool worker's initializer: Ctrl-C ignored, SIGTERM when the sweep dies."""
+    from gcs_planner.child_process import die_with_parent
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent_pid)
 
 
 def _on_dask(
@@ -417,7 +440,8 @@ def run_sweep(
     figures: bool = True,
 ) -> dict[str, Any]:
     """Run the cases of ``spec`` (:class:`~gcs_planner.sweep.spec.SweepSpec`) not finished in
-    ``out_dir`` yet; write ``results.csv`` (after every batch), ``results.parquet`` and the
+    ``out_dir`` yet; write ``results.csv`` (every :data:`CSV_EVERY_S` and at the end, also of an
+    interrupted sweep), ``results.parquet`` and the
     figures; return ``{n_cases, n_failed, n_skipped, wall_s, out, figures, results}`` (the
     spec's rows, in case order)."""
     from .figures import make_figures
@@ -435,11 +459,14 @@ def run_sweep(
     workers = workers or default_workers(todo)
     batches = make_batches(todo, 8 if scheduler else workers)  # (a cluster's size is not known here)
     bar = _Bar(len(todo), progress)
+    written = -math.inf  # the first batch at once
     try:
         for batch, rows in execute(batches, workers=workers, scheduler=scheduler, out_dir=str(out)):
             full = [{**c.columns(spec.set_keys), **r} for c, r in zip(batch, rows)]
             store.add(full)
-            store.write_csv(keys)
+            if time.monotonic() - written >= CSV_EVERY_S:  # rewriting it after every batch is O(cases^2)
+                store.write_csv(keys)
+                written = time.monotonic()
             bar.step(len(batch), sum(r["status"] != "ok" for r in rows))
     finally:
         bar.close()

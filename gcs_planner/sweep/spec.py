@@ -58,6 +58,9 @@ DIMENSIONS = (
 SETTINGS = ("aircraft", "reserve_soc", "out", "title")
 #: The longest date range of a spec, days (ten years).
 MAX_DAYS = 3660
+#: The most cases a spec may make (the product of its dimensions' lengths): 10^5 model cases are
+#: hours on a few cores, and every case is held in memory while the sweep runs; split a bigger one.
+MAX_CASES = 100_000
 
 
 @lru_cache(maxsize=8)
@@ -388,15 +391,21 @@ def _validate(data: Mapping[str, Any], sweep: Mapping[str, Any], source: str) ->
                 f"[sweep] unknown key {key!r}; dimensions: {', '.join(DIMENSIONS)}, or an aircraft value by dotted "
                 "name (battery.specific_energy_Wh_per_kg)"
             )
-        values = _as_list(key, value)
-        for v in values:
+        dims[key] = _as_list(key, value)
+        set_keys.append(key)
+    n_cases = math.prod(len(v) for v in dims.values())
+    if n_cases > MAX_CASES:  # before the values are checked one by one (10^7 cases: a 10^4-value dimension)
+        sizes = " x ".join(f"{len(v)} {k}" for k, v in dims.items() if len(v) > 1)
+        raise ConfigError(
+            f"[sweep] {sizes} make {n_cases:,} cases, more than {MAX_CASES:,}: split the spec into several sweeps"
+        )
+    for key in set_keys:
+        for v in dims[key]:
             for a, base in bases.items():
                 try:
                     apply_overrides(base, {key: v})
                 except ConfigError as exc:
                     raise ConfigError(f"[sweep] {key} = {v!r}: {str(exc).removeprefix('--set: ')}") from None
-        dims[key] = values
-        set_keys.append(key)
     if "nmpc" in dims["planner"] and "model" in dims["mode"]:
         pass  # allowed: the NMPC in its loop on the model (minutes per case)
     if "rehearsal" in dims["mode"]:

@@ -1,4 +1,4 @@
-"""A sweep's results on disk: ``DIR/results.csv`` (rewritten after every finished batch, so an
+"""A sweep's results on disk: ``DIR/results.csv`` (rewritten every few seconds and at the end, so an
 interrupted sweep keeps what it finished) and ``DIR/results.parquet`` (at the end).
 
 A re-run reads the file back and skips the cases whose ``case_key`` has a row with
