@@ -62,14 +62,17 @@ def test_the_plain_loop_solves_the_products_nlp(params, published_nmpc):
 
 
 @pytest.mark.slow
-def test_plain_loop_flies_and_times_each_solve(params):
-    r = plain_day("winter", 0.1, params=params)  # 5 periods of 80 s
+@pytest.mark.parametrize("warm", [False, True], ids=["plain", "warm-started"])
+def test_plain_loop_flies_and_times_each_solve(params, warm):
+    r = plain_day("winter", 0.1, params=params, warm=warm)  # 5 periods of 80 s
     s = r.summary()
     assert s["n_solves"] == 5 and s["n_failed"] == 0
     assert r.solve_s.shape == (5,) and np.all(r.solve_s > 0) and s["wall_s"] > s["solve_s_total"]
     # the dawn battery (20 % of the capacity, Table 10) less 400 s of level flight at ~2.9 kW (1.2 MJ)
     e0 = params.battery.initial_energy / 1e6
     assert e0 - 1.5 < s["E_end_MJ"] < e0 - 0.8
+    if warm:  # the shifted primal and dual values: a warm solve takes far fewer iterations than the cold first
+        assert r.iterations[1:].max() < 0.5 * r.iterations[0], r.iterations
 
 
 def _summary(**over):

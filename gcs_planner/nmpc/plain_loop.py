@@ -1,4 +1,4 @@
-"""The plain receding-horizon loop: the yardstick the product's speed is measured against.
+"""The plain receding-horizon loops: the yardsticks the product's speed is measured against.
 
 What someone writes first with CasADi for the paper's NMPC, and nothing more: the same NLP
 (:func:`~gcs_planner.nmpc.solver.horizon_nlp`: eq. (27), the configured transcription, the
@@ -9,8 +9,13 @@ and the plan flown for 80 s by the vehicle's autopilot on the 1 s RK4 truth
 (:class:`~sitl_aircraft.integrator.ClosedLoop`).  No SITL process, no MAVLink, no recording,
 no state prediction, no failure policy (a failed solve's plan is flown as it is).
 
-``gcs-planner benchmark`` runs it and a full rehearsal in one process, one after the other, and
-prints the ratio of their wall times (the benchmark asks the rehearsal to take at most 0.66x of this).
+``warm=True`` is the well-warm-started plain loop, the fastest plain baseline: the published
+runs' implicit Euler at 8 s, IPOPT + MUMPS at ``tol`` 1e-6, and from the second solve on the
+previous solution's primal AND dual values shifted by one period (their last block repeated) as
+IPOPT's warm start (``warm_start_init_point``, ``mu_init`` 1e-5, the pushes 1e-6).
+
+``gcs-planner benchmark`` runs both and a full rehearsal in one process, one after the other,
+and prints the ratio of the rehearsal's wall time to each.
 """
 
 from __future__ import annotations
@@ -34,7 +39,12 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.trim import TrimSolver, initial_state
 
-__all__ = ["PlainResult", "plain_day"]
+__all__ = ["PlainResult", "plain_day", "WARM_TOL", "WARM_MU_INIT"]
+
+#: The warm-started plain loop's IPOPT tolerance, barrier start and warm-start pushes.
+WARM_TOL = 1e-6
+WARM_MU_INIT = 1e-5
+WARM_PUSH = 1e-6
 
 
 @dataclass(frozen=True)
@@ -70,37 +80,52 @@ def plain_day(
     *,
     params: AircraftParams | None = None,
     config: NmpcConfig | None = None,
+    warm: bool = False,
 ) -> PlainResult:
-    """Fly ``hours`` of the season's day from dawn (Table 10 state) with the plain loop."""
+    """Fly ``hours`` of the season's day from dawn (Table 10 state) with the plain loop
+    (``warm``: the well-warm-started one, module docstring; ``config`` then defaults to implicit
+    Euler)."""
     import casadi as ca
 
     tic = time.perf_counter()
     p = params or load_params()
-    cfg = config or NmpcConfig()
+    cfg = config or (NmpcConfig(transcription="implicit-euler") if warm else NmpcConfig())
     grid = TimingGrid()
     problem = NmpcProblem(p, cfg, grid, Station.of(p))
     tr = make_transcription(problem)
     nlp = horizon_nlp(problem, tr)
     ip = cfg.ipopt
-    solver = ca.nlpsol(
-        "plain",
-        "ipopt",
-        nlp.nlp,
-        {
-            "expand": True,
-            "print_time": False,
-            "error_on_fail": False,
-            "ipopt.sb": "yes",
-            "ipopt.print_level": 0,
-            "ipopt.linear_solver": ip.linear_solver,
-            "ipopt.tol": ip.tol,
-            "ipopt.acceptable_tol": ip.acceptable_tol,
-            "ipopt.acceptable_iter": ip.acceptable_iter,
-            "ipopt.constr_viol_tol": ip.constr_viol_tol,
-            "ipopt.max_iter": ip.max_iter,
-            "ipopt.max_cpu_time": ip.max_cpu_time,
-        },
-    )
+    opts = {
+        "expand": True,
+        "print_time": False,
+        "error_on_fail": False,
+        "ipopt.sb": "yes",
+        "ipopt.print_level": 0,
+        "ipopt.linear_solver": ip.linear_solver,
+        "ipopt.tol": WARM_TOL if warm else ip.tol,
+        "ipopt.acceptable_tol": ip.acceptable_tol,
+        "ipopt.acceptable_iter": ip.acceptable_iter,
+        "ipopt.constr_viol_tol": ip.constr_viol_tol,
+        "ipopt.max_iter": ip.max_iter,
+        "ipopt.max_cpu_time": ip.max_cpu_time,
+    }
+    solver = ca.nlpsol("plain", "ipopt", nlp.nlp, opts)
+    warm_solver = None
+    if warm:
+        push = WARM_PUSH
+        warm_opts = dict(
+            opts,
+            **{
+                "ipopt.warm_start_init_point": "yes",
+                "ipopt.mu_init": WARM_MU_INIT,
+                "ipopt.warm_start_bound_push": push,
+                "ipopt.warm_start_mult_bound_push": push,
+                "ipopt.warm_start_slack_bound_push": push,
+                "ipopt.warm_start_bound_frac": push,
+                "ipopt.warm_start_slack_bound_frac": push,
+            },
+        )
+        warm_solver = ca.nlpsol("plain_warm", "ipopt", nlp.nlp, warm_opts)
     build_s = time.perf_counter() - tic
     t0 = dawn_utc(get_season(season), p.site)
     sun = SunTable.compute(p.site, p.solar, t0 - 3600.0, t0 + (hours + 2.0) * 3600.0)
@@ -113,6 +138,7 @@ def plain_day(
     period = int(round(grid.shift_s))
     w = OrbitGuess(problem, trim).guess(x, t0, sun, xa[7:], tr).w
     solve_s, iters, failed = [], [], 0
+    lam: tuple[np.ndarray, np.ndarray] | None = None
     t = t0
     for _ in range(int(np.ceil(hours * 3600.0 / grid.shift_s - 1e-9))):
         x, u_prev = xa[AUGMENTED.state], xa[7:]
@@ -123,9 +149,14 @@ def plain_day(
         par = nlp.params(
             problem.pack_params(x, u_prev, tuple(sun_nodes), p.limits.h_min), z0, cfg.prox_weight if iters else 0.0
         )
-        res = solver(x0=z0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        args = dict(x0=z0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+        use = solver
+        if warm_solver is not None and lam is not None:
+            args.update(lam_x0=lam[0].ravel(), lam_g0=lam[1].ravel())
+            use = warm_solver
+        res = use(**args)
         solve_s.append(time.perf_counter() - s0)
-        st = solver.stats()
+        st = use.stats()
         iters.append(int(st.get("iter_count", -1)))
         failed += st.get("return_status") not in SUCCESS_STATUSES
         w = (np.asarray(res["x"]).ravel() * nlp.scale).reshape(n, -1)
@@ -135,6 +166,10 @@ def plain_day(
         xa = xs[:, -1].copy()
         t += period
         w = np.vstack([w[shift:], np.repeat(w[-1:], shift, axis=0)])  # shifted, the last block held
+        if warm_solver is not None:  # the multipliers shifted the same way, block by block
+            lx = np.asarray(res["lam_x"]).reshape(n, -1)
+            lg = np.asarray(res["lam_g"]).reshape(n, -1)
+            lam = tuple(np.vstack([a[shift:], np.repeat(a[-1:], shift, axis=0)]) for a in (lx, lg))
     return PlainResult(
         wall_s=time.perf_counter() - tic,
         build_s=build_s,
