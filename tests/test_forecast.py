@@ -521,3 +521,36 @@ def test_the_night_ends_at_the_mornings_lowest_point_at_every_latitude_and_seaso
             assert f.night_end is not None and f.t[-1] == f.night_end and g.night_end == f.night_end
             after = (g.t > f.night_end) & (g.t <= f.night_end + 3600.0)
             assert g.E[after].min() >= f.E[-1] - 1.0, (planner, f.summary()["t_start_utc"])
+
+
+def test_the_morning_watch_ends_a_flight_only_once_the_lowest_battery_is_behind_it() -> None:
+    """nmpc-loop's flight ends 1 h after the lowest battery since sunrise with the battery 1 % of
+    the capacity above it (and not before the hours asked for); a battery that never turns is
+    flown on."""
+    from gcs_planner.forecast.model import MORNING_CONFIRM_RISE, MORNING_CONFIRM_S, MorningWatch
+
+    cap, rise = 100e6, 10_000.0
+    w = MorningWatch(rise, 0.0, cap)
+    assert not w(rise - 80.0, 10e6)  # night: before the sunrise nothing counts
+    t = rise
+    lowest = 20e6
+    for k in range(100):  # still falling for 30 min after sunrise
+        assert not w(t, lowest - 1e4 * k)
+        t += 18.0
+    e_min, t_min = w.e_min, w.t_min
+    assert e_min == lowest - 1e4 * 99
+    # rising again: ends at the first look at least an hour after the lowest with 1 % more
+    stop_at = None
+    for k in range(1, 200):
+        if w(t_min + 80.0 * k, e_min + 2e4 * k):
+            stop_at = 80.0 * k
+            break
+    assert stop_at is not None and stop_at >= MORNING_CONFIRM_S
+    assert 2e4 * stop_at / 80.0 >= MORNING_CONFIRM_RISE * cap
+    # the hours asked for come first
+    late = MorningWatch(rise, rise + 10 * 3600.0, cap)
+    late(rise, 1e6)
+    assert not late(rise + 2 * 3600.0, 50e6) and late(rise + 10 * 3600.0, 50e6)
+    # a battery that never turns: never stopped
+    drain = MorningWatch(rise, 0.0, cap)
+    assert not any(drain(rise + 80.0 * k, 30e6 - 1e4 * k) for k in range(400))

@@ -25,7 +25,7 @@ import datetime as dt
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -49,6 +49,7 @@ __all__ = [
     "PLANNERS",
     "iso_utc",
     "LoopFlyer",
+    "MorningWatch",
     "MAX_FORECAST_H",
 ]
 
@@ -58,6 +59,11 @@ STEADY_PLANNERS = ("nmpc", "state-machine", "orbit")
 #: The night's search ends at the latest this long after its sunrise, h: the battery of every
 #: aircraft measured turns within 1.5 h (the morning's lowest point).
 MORNING_MAX_H = 6.0
+#: An NMPC flown in its loop (``nmpc-loop``, about 0.1-0.5 s of CPU a period) stops once the
+#: morning's lowest battery is behind it: this long after the lowest battery seen since sunrise, s,
+#: with the battery this share of the capacity above it (:class:`MorningWatch`).
+MORNING_CONFIRM_S = 3600.0
+MORNING_CONFIRM_RISE = 0.01
 #: sin of the apparent horizon's elevation (-0.833 deg: the standard sunrise).
 APPARENT_HORIZON = math.sin(math.radians(-0.833))
 #: The longest forecast, h (ten days).
@@ -71,8 +77,9 @@ class ForecastError(InputError, ValueError):
 class LoopFlyer(Protocol):
     """Flies the NMPC in its planner loop on the truth, in memory: from ``state`` (SI, the 7
     states) at UNIX ``t0`` for ``hours``, with the aircraft ``params`` on ``station`` and the
-    NMPC configuration ``nmpc_config`` (None: the defaults).  Returns the 1 s truth: times
-    (UNIX s, (n+1,)) and states ((n+1, 7), :data:`sitl_aircraft.layout.STATE`)."""
+    NMPC configuration ``nmpc_config`` (None: the defaults), or until ``stop`` (called with the
+    vehicle's time, UNIX s, and battery, J, before each plan) says True.  Returns the 1 s truth:
+    times (UNIX s, (n+1,)) and states ((n+1, 7), :data:`sitl_aircraft.layout.STATE`)."""
 
     def __call__(
         self,
@@ -82,7 +89,36 @@ class LoopFlyer(Protocol):
         state: np.ndarray,
         hours: float,
         nmpc_config: Any = None,
+        stop: Callable[[float, float], bool] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@dataclass
+class MorningWatch:
+    """Ends an expensive flight once the morning's lowest point is behind it (``stop`` of a
+    :class:`LoopFlyer`): True at a vehicle time ``t`` (UNIX s) of at least ``not_before`` that is
+    :data:`MORNING_CONFIRM_S` after the lowest battery seen since ``rise`` (the sunrise), with the
+    battery ``E`` (J) :data:`MORNING_CONFIRM_RISE` of ``capacity`` (J) above that lowest.  A battery
+    that does not turn is flown to the end of the search (``MORNING_MAX_H`` after the sunrise) as
+    before.  What the forecast keeps ends at the night's end (or ``hours``), so the flight
+    after it only confirmed the turn: the forecast is the same, flown in about half the time."""
+
+    rise: float
+    not_before: float
+    capacity: float
+    e_min: float = math.inf
+    t_min: float = math.nan
+
+    def __call__(self, t: float, E: float) -> bool:
+        if t < self.rise:
+            return False
+        if E < self.e_min:
+            self.e_min, self.t_min = E, t
+        return (
+            t >= self.not_before
+            and t - self.t_min >= MORNING_CONFIRM_S
+            and E >= self.e_min + MORNING_CONFIRM_RISE * self.capacity
+        )
 
 
 def iso_utc(t: float | None) -> str | None:
@@ -367,7 +403,8 @@ def forecast(
     tic = time.perf_counter()
     x = _check(params, state, hours, reserve_soc)
     n, rise = _night_steps(params.site, params.solar, t0, hours, 60.0)
-    t, states = fly_loop(params, station, t0, x, n / 60.0, nmpc_config)
+    watch = MorningWatch(rise, t0 + hours * 3600.0, params.battery.capacity) if rise is not None else None
+    t, states = fly_loop(params, station, t0, x, n / 60.0, nmpc_config, stop=watch)
     keep, night_end = _cut(t, states[:, STATE.E], t0, hours, rise)
     sun = SunTable.compute(params.site, params.solar, t0 - 600.0, t0 + n * 60.0 + 600.0)
     rises, sets = sun.crossings()

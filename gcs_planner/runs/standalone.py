@@ -21,7 +21,7 @@ import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -200,6 +200,7 @@ def run_day(
     wire_rounding: bool = True,
     progress: bool = False,
     planner_name: str = "nmpc",
+    stop: Callable[[float, float], bool] | None = None,
 ) -> StandaloneResult:
     """Fly ``hours`` of the season's day from dawn (+ ``start_offset_s``) with the NMPC in the
     planner loop, in lockstep over the in-memory link (see the module docstring).  ``start_utc``
@@ -210,7 +211,9 @@ def run_day(
     vehicle's dawn state (Table 10: the trim orbit at h_min, battery at 20 %).  ``fail_solves`` injects
     planner failures (a :class:`~gcs_planner.testing.faults.FaultInjection`); ``wire_rounding`` rounds states and plans
     like MAVLink does (float32), as in a rehearsal.  ``planner_name``: another planner of
-    :func:`~gcs_planner.runs.planners.make_planner` in the same loop (``day-optimal``).
+    :func:`~gcs_planner.runs.planners.make_planner` in the same loop (``day-optimal``).  ``stop``:
+    called with the vehicle's time (UNIX s) and battery (J) before each plan; True ends the
+    flight there (what was flown until then is the same as in a run without it).
     """
     tic = time.perf_counter()
     p = params or load_params()
@@ -253,7 +256,11 @@ def run_day(
         config=LoopConfig(grid=grid, lockstep=True),
         faults=FaultInjection(fail_solves=tuple(fail_solves)),
     )
-    res = loop.run(t_end)
+
+    def stopped() -> bool:
+        return stop is not None and stop(vehicle.t_start + vehicle.dt * vehicle.k, float(vehicle.xa[AUGMENTED.E]))
+
+    res = loop.run(t_end, should_stop=stopped)
     wall = time.perf_counter() - tic
     t, xs, aux = vehicle.trajectory()
     out = StandaloneResult(
@@ -282,12 +289,14 @@ def fly_nmpc_loop(
     state: np.ndarray,
     hours: float,
     nmpc_config: NmpcConfig | None = None,
+    stop: Callable[[float, float], bool] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The forecasts' ``nmpc-loop`` (a :class:`gcs_planner.forecast.model.LoopFlyer`): the NMPC
-    flown in its loop (:func:`run_day`) from ``state`` (SI) at UNIX ``t0`` for ``hours``; the
-    1 s truth's times (UNIX s) and states (:data:`~sitl_aircraft.layout.STATE`)."""
+    flown in its loop (:func:`run_day`) from ``state`` (SI) at UNIX ``t0`` for ``hours`` or until
+    ``stop`` (:func:`run_day`); the 1 s truth's times (UNIX s) and states
+    (:data:`~sitl_aircraft.layout.STATE`)."""
     solver = NmpcSolver(params, nmpc_config or NmpcConfig(), station=station)
-    r = run_day(hours=hours, params=params, solver=solver, start_utc=t0, x0=np.asarray(state, float))
+    r = run_day(hours=hours, params=params, solver=solver, start_utc=t0, x0=np.asarray(state, float), stop=stop)
     return r.t, r.states
 
 
