@@ -243,6 +243,34 @@ def test_a_full_queue_drops_and_counts_without_blocking() -> None:
     assert tee.delivered == tee.queued
 
 
+def test_a_viewer_that_stops_reading_is_named_as_behind_with_what_it_was_offered() -> None:
+    """The SDK drops a lagging client's oldest messages and keeps no count; the server names the
+    client it said so for (its log record) with the messages offered on its channels."""
+    from gcs_planner.log.schemas import KNOWN_TOPICS
+
+    live = FoxgloveLive(port=0, backlog=64)
+    schema = KNOWN_TOPICS["/events"]
+    try:
+        live.tee("/events", schema, None, b'{"t": 0}', 1, 1)
+        stuck = FoxgloveClient(live.url)
+        stuck.pump(0.5)
+        assert live.subscriptions == 1 and not live.stats()["lagging_clients"]
+        stuck_addr = "%s:%d" % stuck.ws.socket.getsockname()[:2]
+        payload = json.dumps({"t": 1, "text": "x" * 2000}).encode()
+        for k in range(20_000):  # 40 MB: more than the sockets hold for a client that reads nothing
+            live.tee("/events", schema, None, payload, 10 + k, 10 + k)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and (live.tee.pending() or not live.stats()["lagging_clients"]):
+            time.sleep(0.1)
+        st = live.stats()
+    finally:
+        live.close()
+        stuck.ws.socket.close()  # not a close handshake behind 40 MB it never read
+    assert [c["client"] for c in st["lagging_clients"]] == [stuck_addr], st["lagging_clients"]
+    assert st["lagging_clients"][0]["notices"] >= 1
+    assert st["clients"] == [{"client_id": st["clients"][0]["client_id"], "offered": st["delivered"] - 1}]
+
+
 # ------------------------------------------------------------------ a rehearsal, live
 
 

@@ -14,7 +14,13 @@ vehicle's ``/params``, the station, the last plan and forecast without waiting f
 
 Nothing here can slow the run: the tee queues (bounded, :class:`~gcs_planner.live.tee.LiveTee`)
 and a worker thread logs to the SDK, whose server keeps a bounded backlog per client and drops
-a slow client's oldest messages (``message_backlog_size``).  The SDK speaks the
+a slow client's oldest messages (``message_backlog_size``).  The SDK does not count what it
+drops for a client; it says so in a log record ("outbox for client ADDR full", logger
+``foxglove.websocket.connected_client.send_lossy``, throttled).  :class:`FoxgloveLive` listens
+for that record and reports each client that fell behind (:meth:`FoxgloveLive.stats`,
+``lagging_clients``: its address, when it first fell behind and how many such notices came)
+with the messages offered to each client on its subscribed channels, so a run's summary says
+which viewer lost messages even though no one can say how many.  The SDK speaks the
 ``foxglove.sdk.v1`` WebSocket subprotocol (Foxglove's app and Lichtblick connect to
 ``ws://127.0.0.1:PORT``).
 """
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+import re
 import threading
 import time
 from collections.abc import Mapping
@@ -46,6 +53,26 @@ LATCHED_TOPICS: Final = frozenset({"/config", "/params", "/summary", "/map/stati
 RESEND_DELAY_S: Final = 0.05
 #: The WebSocket subprotocol of the SDK's server.
 SUBPROTOCOL: Final = "foxglove.sdk.v1"
+#: The SDK's logger for a client whose backlog is full (its oldest messages dropped).
+LOSSY_LOGGER: Final = "foxglove.websocket.connected_client.send_lossy"
+_FULL = re.compile(r"outbox for client (\S+) full")
+
+
+class _LagWatch(logging.Handler):
+    """Collects the SDK's "outbox for client ADDR full" records (module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__(level=logging.DEBUG)
+        self.lagging: dict[str, dict[str, Any]] = {}  # client address -> first wall time, notices
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            m = _FULL.search(record.getMessage())
+        except Exception:  # noqa: BLE001 - a record we cannot read is not ours
+            return
+        if m:
+            first = self.lagging.setdefault(m.group(1), {"client": m.group(1), "since_wall": time.time(), "notices": 0})
+            first["notices"] += 1
 
 
 class LiveError(InputError, RuntimeError):
@@ -112,12 +139,23 @@ class FoxgloveLive:
         self._lock = threading.Lock()
         self.subscriptions = 0
         self.resent = 0
+        self._subscribed: dict[int, set[str]] = {}  # client id -> the topics it takes
+        self._offered: dict[int, int] = {}  # client id -> messages logged on its topics
+        self._lag = _LagWatch()
+        self._lag_logger = logging.getLogger(LOSSY_LOGGER)
+        self._lag_logger.addHandler(self._lag)
+        if self._lag_logger.getEffectiveLevel() > logging.INFO:  # its records are INFO: let them reach the watch
+            self._lag_logger.setLevel(logging.INFO)
+            self._lag_logger.propagate = False  # and not a user's console that asked for warnings only
         owner = self
 
         class _Listener(ServerListener):
             def on_subscribe(self, client: Any, channel: Any) -> None:  # noqa: D102 - SDK callback (its thread)
                 owner.subscriptions += 1
                 topic, client_id = channel.topic, client.id
+                with owner._lock:
+                    owner._subscribed.setdefault(client_id, set()).add(topic)
+                    owner._offered.setdefault(client_id, 0)
                 # a little later: the SDK may call this before the client's subscription takes
                 # messages (foxglove/foxglove-sdk#533), and a message logged then is lost
                 timer = threading.Timer(
@@ -125,6 +163,10 @@ class FoxgloveLive:
                 )
                 timer.daemon = True
                 timer.start()
+
+            def on_unsubscribe(self, client: Any, channel: Any) -> None:  # noqa: D102 - SDK callback (its thread)
+                with owner._lock:
+                    owner._subscribed.get(client.id, set()).discard(channel.topic)
 
         self.tee = LiveTee("foxglove", self._deliver, maxsize=queue_size)
         try:
@@ -168,6 +210,9 @@ class FoxgloveLive:
         ch = self._channel(topic, schema, metadata)
         with self._lock:
             self._latched[topic] = (data, log_ns)
+            for client_id, topics in self._subscribed.items():
+                if topic in topics:
+                    self._offered[client_id] += 1
         ch.log(data, log_time=log_ns)
 
     def _resend(self, topic: str, client_id: int) -> None:
@@ -184,8 +229,19 @@ class FoxgloveLive:
         return sorted(self._channels)
 
     def stats(self) -> dict[str, Any]:
-        """What the output did: the tee's counters (messages) and the server's address."""
-        return {**self.tee.stats(), "url": self.url, "subscriptions": self.subscriptions, "resent": self.resent}
+        """What the output did: the tee's counters (messages), the server's address, the clients
+        (``offered``: messages logged on the channels each subscribed to) and the clients that
+        fell behind (``lagging_clients``, module docstring)."""
+        with self._lock:
+            offered = [{"client_id": c, "offered": n} for c, n in sorted(self._offered.items())]
+        return {
+            **self.tee.stats(),
+            "url": self.url,
+            "subscriptions": self.subscriptions,
+            "resent": self.resent,
+            "clients": offered,
+            "lagging_clients": [dict(v) for v in self._lag.lagging.values()],
+        }
 
     #: Wall time the server stays up after the run's last message [s], so that a client
     #: subscribing to a channel advertised at the very end (the summary) still gets it.
@@ -203,3 +259,4 @@ class FoxgloveLive:
             self._server.stop()
         except Exception:  # noqa: BLE001
             pass
+        self._lag_logger.removeHandler(self._lag)

@@ -694,6 +694,10 @@ def print_summary(s: dict[str, Any], stream: TextIO = sys.stdout) -> None:
             + (f" (ended early: {s['aborted']})" if s.get("aborted") else ""),
         ),
         *([("live sent / dropped", f"{s['live_sent']} / {s['live_dropped']} messages")] if "live_sent" in s else []),
+        *[
+            ("live viewer behind", f"{c['client']}: the Foxglove server dropped its oldest messages (no count kept)")
+            for c in s.get("live", {}).get("foxglove", {}).get("lagging_clients", [])
+        ],
         ("wall time", f"{s['wall_s']:.1f} s"),
         ("recording", f"{s['mcap']} ({s['mcap_bytes'] / 1e6:.1f} MB)"),
     ]
