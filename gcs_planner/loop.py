@@ -725,7 +725,10 @@ class PlannerLoop:
                 # the previous plan did not get through: its orbit replacement is flying now (due
                 # at t_k or, when the vehicle had moved on, a later slot); without one, start
                 # from where the vehicle is: nothing accepted is left to fly it to t_k (a
-                # lockstep vehicle holds where it is, a paced one flies its orbit)
+                # lockstep vehicle holds where it is, a paced one flies its orbit).  Its output is
+                # not flying, nor the one just solved after it: neither is a previous plan's tail
+                # to fall back on (the vehicle, flying the orbit, would chase a plan it never had)
+                self._prev = None
                 st = self._latest()
                 if self._fallback_due is not None and self._fallback_due > t_k + 1e-6:
                     t_k = self._fallback_due

@@ -475,3 +475,23 @@ def test_absurd_options_are_refused_at_once_in_one_line(option, value, says, tmp
         err = capsys.readouterr().err
     assert status == 2 and says in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1 and not list(tmp_path.glob("*.mcap"))
+
+
+@pytest.mark.slow
+def test_a_plan_that_never_got_through_is_not_a_tail_to_fall_back_on(tmp_path):
+    """The 3rd plan uplinked is lost (no chunk arrives) and the solves around its loss fail: the
+    failure policy falls back on the tail of a plan the vehicle accepted or on the orbit, never
+    on the lost plan (or on one planned after it): a vehicle flying the lost plan's orbit
+    replacement chased such a tail out of its station (bench_soak, a 47 s pause in the first
+    uplink: 4086 m against the 3300 m fence)."""
+    s = rehearse(
+        RehearsalConfig(planner="nmpc", hours=MINUTES, out_dir=tmp_path, progress=False),
+        FaultInjection(fail_solves=(3, 4, 5), lose_plans=(3,)),
+    )
+    solves = [m.json() for m in open_recording(Path(s["mcap"])).iter_messages([SOLVE_TOPIC])]
+    plans = [m.json()["plan_id"] for m in open_recording(Path(s["mcap"])).iter_messages([PLAN_TOPIC])]
+    lost = solves[2]["plan_id"]
+    assert lost not in plans and s["n_rejected"] >= 1
+    after = [x for x in solves[3:] if x["policy"] != "warm"]
+    assert after and all(x["policy"] == "orbit" for x in after), [(x["policy"], x["status"]) for x in solves]
+    assert s["vehicle_breaches"] == 0 and s["max_radius_m"] < 3300.0
