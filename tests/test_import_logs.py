@@ -477,3 +477,29 @@ def test_tools_take_a_px4_ulog(tmp_path: pathlib.Path) -> None:
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["E_end_MJ"] < out["E_start_MJ"] and out["t_full_utc"] is None
+
+
+@pytest.mark.slow
+@needs_logs
+def test_reading_a_log_leaves_no_file_open() -> None:
+    """pymavlink's readers are closed after a read (the DataFlash one holds a memory map too)."""
+    import gc
+    import os
+    import warnings
+
+    from gcs_planner.log.autopilot_logs import read_log
+
+    def open_files() -> set[str]:
+        fds = "/proc/self/fd"
+        return {os.readlink(f"{fds}/{n}") for n in os.listdir(fds) if os.path.exists(f"{fds}/{n}")}
+
+    gc.collect()
+    before = open_files()
+    for log in (TLOG, BIN):
+        read_log(log)
+        # before any collection: a reader left open in a reference cycle holds its file until then
+        assert not {f for f in open_files() - before if f.endswith((".tlog", ".BIN"))}, log
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ResourceWarning)
+        gc.collect()
+    assert not [w for w in caught if issubclass(w.category, ResourceWarning)]

@@ -196,6 +196,16 @@ def read_log(path: pathlib.Path | str) -> SourceLog:
 
 
 # ---------------------------------------------------------------------------------------- helpers
+def _close(conn: Any) -> None:
+    """Close a pymavlink log reader (its file and, for DataFlash, its memory map)."""
+    close = getattr(conn, "close", None)
+    if close is not None:
+        try:
+            close()
+        except (OSError, ValueError, AttributeError):  # already closed, or a reader without the handle
+            pass
+
+
 def _num(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
@@ -324,107 +334,116 @@ def _read_tlog(path: pathlib.Path) -> SourceLog:
 
     log = SourceLog(path=path, kind="ardupilot-tlog", autopilot="ardupilot")
     conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega", robust_parsing=True)
-    msgs: list[Any] = []
-    vehicle_sys: int | None = None
-    gps_bases: list[float] = []
-    rx_bases: list[float] = []
-    while True:
-        m = conn.recv_msg()
-        if m is None:
-            break
-        if m.get_type() == "BAD_DATA":
-            continue
-        msgs.append(m)
-        typ = m.get_type()
-        if typ == "HEARTBEAT" and vehicle_sys is None and m.autopilot != mavutil.mavlink.MAV_AUTOPILOT_INVALID:
-            vehicle_sys = m.get_srcSystem()
-            log.autopilot = "px4" if m.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4 else "ardupilot"
-            log.vehicle = (
-                mavutil.mavlink.enums["MAV_TYPE"][m.type].name if m.type in mavutil.mavlink.enums["MAV_TYPE"] else ""
-            )
-        if typ == "SYSTEM_TIME" and m.time_unix_usec > 0:
-            gps_bases.append(m.time_unix_usec * 1e-6 - m.time_boot_ms * 1e-3)
-        if hasattr(m, "time_boot_ms") and m.time_boot_ms > 0:
-            rx_bases.append(m._timestamp - m.time_boot_ms * 1e-3)
-    log.truncated = _tlog_truncated(path)
-    if vehicle_sys is None:
-        raise LogReadError(f"{path}: no autopilot HEARTBEAT in the tlog")
-    if gps_bases:
-        log.time_base, log.utc_at_boot = "gps", statistics.median(gps_bases)
-    elif rx_bases:
-        log.time_base, log.utc_at_boot = "ground-station", statistics.median(rx_bases)
-        log.notes.append("no SYSTEM_TIME with a GPS clock: vehicle time from the ground station's receive clock")
-    rx_offset = (log.utc_at_boot - statistics.median(rx_bases)) if (rx_bases and log.utc_at_boot is not None) else 0.0
-    base = log.utc_at_boot or 0.0
-
-    def boot_t(m: Any) -> float:
-        """Vehicle time of a message: its boot time plus the base, else its receive time on the vehicle clock."""
-        tb = getattr(m, "time_boot_ms", None)
-        if isinstance(tb, int) and tb > 0:
-            return base + tb * 1e-3
-        return m._timestamp + rx_offset
-
-    latest = _Latest(log)
-    mode = None
-    for m in msgs:
-        typ = m.get_type()
-        src = m.get_srcSystem()
-        t = boot_t(m)
-        direction = "downlink" if src == vehicle_sys else "uplink"
-        log.frames.append((m._timestamp + rx_offset, int(round(m._timestamp * 1e9)), bytes(m.get_msgbuf()), direction))
-        if src != vehicle_sys:
-            continue
-        if typ == "PARAM_VALUE":
-            log.params[m.param_id] = float(m.param_value)
-            if m.param_id == "BATT_CAPACITY" and m.param_value > 0:
-                log.capacity_mAh, log.capacity_param = float(m.param_value), "BATT_CAPACITY"
-        elif typ == "HEARTBEAT" and m.get_srcComponent() == 1:
-            name = mavutil.mode_string_v10(m)
-            latest.v["mode"] = name
-            if name != mode:
-                log.events.append((t, "mode", f"mode {name}", "info", {}))
-                mode = name
-        elif typ == "GPS_RAW_INT":  # a 3D fix, and the home set: the EKF's altitude is the GPS's from then on
-            latest.fix = m.fix_type >= 3 and log.home is not None
-        elif typ == "HOME_POSITION":
-            log.home, log.home_from = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3), "HOME_POSITION"
-        elif typ == "VFR_HUD":
-            latest.v["V"] = float(m.airspeed)
-        elif typ == "ATTITUDE":
-            latest.v["bank"], latest.v["psi"] = float(m.roll), _wrap(float(m.yaw))
-        elif typ == "AOA_SSA":
-            latest.v["alpha"] = math.radians(m.AOA)
-        elif typ == "BATTERY_STATUS" and m.id == 0:
-            cells = [v for v in m.voltages if v != 65535] + [
-                v for v in getattr(m, "voltages_ext", []) if v not in (0, 65535)
-            ]
-            volt = sum(cells) * 1e-3 if cells else None
-            cur = m.current_battery * 1e-2 if m.current_battery != -1 else None
-            used = float(m.current_consumed) if m.current_consumed != -1 else None
-            rem = m.battery_remaining / 100.0 if m.battery_remaining != -1 else None
-            latest.battery(t, volt, cur, used, rem)
-        elif typ == "GLOBAL_POSITION_INT":
-            latest.velocity(m.vx * 1e-2, m.vy * 1e-2, m.vz * 1e-2)
-            latest.state(t, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, m.time_boot_ms * 1e-3)
-        elif typ == "STATUSTEXT":
-            log.events.append((t, "statustext", m.text, _severity(m.severity), {"mav_severity": int(m.severity)}))
-        elif typ == "COMMAND_ACK":
-            cmd = mavutil.mavlink.enums["MAV_CMD"].get(m.command)
-            res = mavutil.mavlink.enums["MAV_RESULT"].get(m.result)
-            text = f"{cmd.name if cmd else m.command} {res.name if res else m.result}"
-            log.events.append(
-                (
-                    t,
-                    "command-ack",
-                    text,
-                    "info" if m.result == 0 else "warning",
-                    {"command": int(m.command), "result": int(m.result)},
+    try:
+        msgs: list[Any] = []
+        vehicle_sys: int | None = None
+        gps_bases: list[float] = []
+        rx_bases: list[float] = []
+        while True:
+            m = conn.recv_msg()
+            if m is None:
+                break
+            if m.get_type() == "BAD_DATA":
+                continue
+            msgs.append(m)
+            typ = m.get_type()
+            if typ == "HEARTBEAT" and vehicle_sys is None and m.autopilot != mavutil.mavlink.MAV_AUTOPILOT_INVALID:
+                vehicle_sys = m.get_srcSystem()
+                log.autopilot = "px4" if m.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4 else "ardupilot"
+                log.vehicle = (
+                    mavutil.mavlink.enums["MAV_TYPE"][m.type].name
+                    if m.type in mavutil.mavlink.enums["MAV_TYPE"]
+                    else ""
                 )
+            if typ == "SYSTEM_TIME" and m.time_unix_usec > 0:
+                gps_bases.append(m.time_unix_usec * 1e-6 - m.time_boot_ms * 1e-3)
+            if hasattr(m, "time_boot_ms") and m.time_boot_ms > 0:
+                rx_bases.append(m._timestamp - m.time_boot_ms * 1e-3)
+        log.truncated = _tlog_truncated(path)
+        if vehicle_sys is None:
+            raise LogReadError(f"{path}: no autopilot HEARTBEAT in the tlog")
+        if gps_bases:
+            log.time_base, log.utc_at_boot = "gps", statistics.median(gps_bases)
+        elif rx_bases:
+            log.time_base, log.utc_at_boot = "ground-station", statistics.median(rx_bases)
+            log.notes.append("no SYSTEM_TIME with a GPS clock: vehicle time from the ground station's receive clock")
+        rx_offset = (
+            (log.utc_at_boot - statistics.median(rx_bases)) if (rx_bases and log.utc_at_boot is not None) else 0.0
+        )
+        base = log.utc_at_boot or 0.0
+
+        def boot_t(m: Any) -> float:
+            """Vehicle time of a message: its boot time plus the base, else its receive time on the vehicle clock."""
+            tb = getattr(m, "time_boot_ms", None)
+            if isinstance(tb, int) and tb > 0:
+                return base + tb * 1e-3
+            return m._timestamp + rx_offset
+
+        latest = _Latest(log)
+        mode = None
+        for m in msgs:
+            typ = m.get_type()
+            src = m.get_srcSystem()
+            t = boot_t(m)
+            direction = "downlink" if src == vehicle_sys else "uplink"
+            log.frames.append(
+                (m._timestamp + rx_offset, int(round(m._timestamp * 1e9)), bytes(m.get_msgbuf()), direction)
             )
-    if log.capacity_mAh is None:
-        log.notes.append("no BATT_CAPACITY parameter in the tlog: battery energy absent")
-    _finish_states(log, latest)
-    return log
+            if src != vehicle_sys:
+                continue
+            if typ == "PARAM_VALUE":
+                log.params[m.param_id] = float(m.param_value)
+                if m.param_id == "BATT_CAPACITY" and m.param_value > 0:
+                    log.capacity_mAh, log.capacity_param = float(m.param_value), "BATT_CAPACITY"
+            elif typ == "HEARTBEAT" and m.get_srcComponent() == 1:
+                name = mavutil.mode_string_v10(m)
+                latest.v["mode"] = name
+                if name != mode:
+                    log.events.append((t, "mode", f"mode {name}", "info", {}))
+                    mode = name
+            elif typ == "GPS_RAW_INT":  # a 3D fix, and the home set: the EKF's altitude is the GPS's from then on
+                latest.fix = m.fix_type >= 3 and log.home is not None
+            elif typ == "HOME_POSITION":
+                log.home, log.home_from = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3), "HOME_POSITION"
+            elif typ == "VFR_HUD":
+                latest.v["V"] = float(m.airspeed)
+            elif typ == "ATTITUDE":
+                latest.v["bank"], latest.v["psi"] = float(m.roll), _wrap(float(m.yaw))
+            elif typ == "AOA_SSA":
+                latest.v["alpha"] = math.radians(m.AOA)
+            elif typ == "BATTERY_STATUS" and m.id == 0:
+                cells = [v for v in m.voltages if v != 65535] + [
+                    v for v in getattr(m, "voltages_ext", []) if v not in (0, 65535)
+                ]
+                volt = sum(cells) * 1e-3 if cells else None
+                cur = m.current_battery * 1e-2 if m.current_battery != -1 else None
+                used = float(m.current_consumed) if m.current_consumed != -1 else None
+                rem = m.battery_remaining / 100.0 if m.battery_remaining != -1 else None
+                latest.battery(t, volt, cur, used, rem)
+            elif typ == "GLOBAL_POSITION_INT":
+                latest.velocity(m.vx * 1e-2, m.vy * 1e-2, m.vz * 1e-2)
+                latest.state(t, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, m.time_boot_ms * 1e-3)
+            elif typ == "STATUSTEXT":
+                log.events.append((t, "statustext", m.text, _severity(m.severity), {"mav_severity": int(m.severity)}))
+            elif typ == "COMMAND_ACK":
+                cmd = mavutil.mavlink.enums["MAV_CMD"].get(m.command)
+                res = mavutil.mavlink.enums["MAV_RESULT"].get(m.result)
+                text = f"{cmd.name if cmd else m.command} {res.name if res else m.result}"
+                log.events.append(
+                    (
+                        t,
+                        "command-ack",
+                        text,
+                        "info" if m.result == 0 else "warning",
+                        {"command": int(m.command), "result": int(m.result)},
+                    )
+                )
+        if log.capacity_mAh is None:
+            log.notes.append("no BATT_CAPACITY parameter in the tlog: battery energy absent")
+        _finish_states(log, latest)
+        return log
+    finally:
+        _close(conn)
 
 
 # ---------------------------------------------------------------------------------------- DataFlash
@@ -453,90 +472,95 @@ def _read_dataflash(path: pathlib.Path) -> SourceLog:
     log = SourceLog(path=path, kind="ardupilot-dataflash", autopilot="ardupilot")
     size = path.stat().st_size
     conn = mavutil.mavlink_connection(str(path))
-    if not isinstance(conn, (DFReader.DFReader_binary, DFReader.DFReader_text)):
-        raise LogReadError(f"{path}: pymavlink does not read it as a DataFlash log")
-    # the reader's clock: GPS week and ms when the log has them (pymavlink's DFReaderClock_gps_interpolated / usec)
-    gps_clock = getattr(conn.clock, "timebase", 0) > 1e8
-    log.time_base = "gps" if gps_clock else "boot"
-    if not gps_clock:
-        log.notes.append("no GPS time in the log: vehicle time is seconds since boot (no UTC)")
-    latest = _Latest(log)
-    ekf = None
-    bases: list[float] = []
-    msgs = list(_df_messages(conn, log, size))
-    if any(m.get_type() == "XKF1" for m in msgs):
-        ekf = "XKF1"
-    elif any(m.get_type() == "NKF1" for m in msgs):
-        ekf = "NKF1"
-    mode = None
-    for m in msgs:
-        typ = m.get_type()
-        t = float(m._timestamp)
-        tb = getattr(m, "TimeUS", None)
-        time_boot = tb * 1e-6 if isinstance(tb, (int, float)) else None
-        if time_boot is not None and gps_clock:
-            bases.append(t - time_boot)
-        if typ == "PARM":
-            log.params[m.Name] = float(m.Value)
-            if m.Name == "BATT_CAPACITY":
-                cap = float(m.Value)
-                log.capacity_mAh, log.capacity_param = (cap if cap > 0 else None), "BATT_CAPACITY"
-        elif typ == "VER" or (
-            typ == "MSG"
-            and m.Message.startswith(("ArduPlane", "ArduCopter", "ArduRover", "ArduSub", "Blimp", "AntennaTracker"))
-        ):
-            if typ == "MSG" and not log.vehicle:
-                log.vehicle = m.Message
-            if typ == "MSG":
+    try:
+        if not isinstance(conn, (DFReader.DFReader_binary, DFReader.DFReader_text)):
+            raise LogReadError(f"{path}: pymavlink does not read it as a DataFlash log")
+        # the reader's clock: GPS week and ms when the log has them (pymavlink's DFReaderClock_gps_interpolated / usec)
+        gps_clock = getattr(conn.clock, "timebase", 0) > 1e8
+        log.time_base = "gps" if gps_clock else "boot"
+        if not gps_clock:
+            log.notes.append("no GPS time in the log: vehicle time is seconds since boot (no UTC)")
+        latest = _Latest(log)
+        ekf = None
+        bases: list[float] = []
+        msgs = list(_df_messages(conn, log, size))
+        if any(m.get_type() == "XKF1" for m in msgs):
+            ekf = "XKF1"
+        elif any(m.get_type() == "NKF1" for m in msgs):
+            ekf = "NKF1"
+        mode = None
+        for m in msgs:
+            typ = m.get_type()
+            t = float(m._timestamp)
+            tb = getattr(m, "TimeUS", None)
+            time_boot = tb * 1e-6 if isinstance(tb, (int, float)) else None
+            if time_boot is not None and gps_clock:
+                bases.append(t - time_boot)
+            if typ == "PARM":
+                log.params[m.Name] = float(m.Value)
+                if m.Name == "BATT_CAPACITY":
+                    cap = float(m.Value)
+                    log.capacity_mAh, log.capacity_param = (cap if cap > 0 else None), "BATT_CAPACITY"
+            elif typ == "VER" or (
+                typ == "MSG"
+                and m.Message.startswith(("ArduPlane", "ArduCopter", "ArduRover", "ArduSub", "Blimp", "AntennaTracker"))
+            ):
+                if typ == "MSG" and not log.vehicle:
+                    log.vehicle = m.Message
+                if typ == "MSG":
+                    log.events.append((t, "statustext", m.Message, "info", {}))
+            elif typ == "MSG":
                 log.events.append((t, "statustext", m.Message, "info", {}))
-        elif typ == "MSG":
-            log.events.append((t, "statustext", m.Message, "info", {}))
-        elif typ == "MODE":
-            mapping = mavutil.mode_mapping_bynumber(conn.mav_type) or {}
-            name = mapping.get(m.ModeNum, f"mode {m.ModeNum}")
-            latest.v["mode"] = name
-            if name != mode:
-                log.events.append((t, "mode", f"mode {name}", "info", {"reason": int(getattr(m, "Rsn", -1))}))
-                mode = name
-        elif typ == "EV":
-            log.events.append((t, "event", f"event {m.Id}", "info", {"id": int(m.Id)}))
-        elif typ == "ERR":
-            log.events.append(
-                (
-                    t,
-                    "error",
-                    f"error subsystem {m.Subsys} code {m.ECode}",
-                    "warning",
-                    {"subsystem": int(m.Subsys), "code": int(m.ECode)},
+            elif typ == "MODE":
+                mapping = mavutil.mode_mapping_bynumber(conn.mav_type) or {}
+                name = mapping.get(m.ModeNum, f"mode {m.ModeNum}")
+                latest.v["mode"] = name
+                if name != mode:
+                    log.events.append((t, "mode", f"mode {name}", "info", {"reason": int(getattr(m, "Rsn", -1))}))
+                    mode = name
+            elif typ == "EV":
+                log.events.append((t, "event", f"event {m.Id}", "info", {"id": int(m.Id)}))
+            elif typ == "ERR":
+                log.events.append(
+                    (
+                        t,
+                        "error",
+                        f"error subsystem {m.Subsys} code {m.ECode}",
+                        "warning",
+                        {"subsystem": int(m.Subsys), "code": int(m.ECode)},
+                    )
                 )
-            )
-        elif typ == "GPS" and getattr(m, "I", 0) == 0:
-            latest.fix = m.Status >= 3
-        elif typ == "ORGN" and m.Type == 1:  # 0 the EKF origin, 1 the home
-            log.home, log.home_from = (float(m.Lat), float(m.Lng), float(m.Alt)), "ORGN (home)"
-        elif typ == "ORGN" and log.home is None:
-            log.home, log.home_from = (float(m.Lat), float(m.Lng), float(m.Alt)), "ORGN (EKF origin)"
-        elif typ == "CTUN":
-            latest.v["V"] = float(m.As)
-        elif typ == "ATT":
-            latest.v["bank"], latest.v["psi"] = math.radians(m.Roll), _wrap(math.radians(m.Yaw))
-        elif typ == "AOA":
-            latest.v["alpha"] = math.radians(m.AOA)
-        elif typ == ekf and getattr(m, "C", 0) == 0:
-            latest.velocity(float(m.VN), float(m.VE), float(m.VD))
-        elif typ == "BAT" and getattr(m, "Inst", 0) == 0:
-            rem = getattr(m, "RemPct", None)
-            latest.battery(t, float(m.Volt), float(m.Curr), float(m.CurrTot), rem / 100.0 if rem is not None else None)
-        elif typ == "POS":
-            latest.state(t, float(m.Lat), float(m.Lng), float(m.Alt), time_boot)
-    if bases:
-        log.utc_at_boot = statistics.median(bases)
-    if log.capacity_mAh is None:
-        log.notes.append("no BATT_CAPACITY parameter (or 0) in the log: battery energy absent")
-    if ekf is None:
-        log.notes.append("no EKF velocity (XKF1, NKF1): flight-path angle absent")
-    _finish_states(log, latest)
-    return log
+            elif typ == "GPS" and getattr(m, "I", 0) == 0:
+                latest.fix = m.Status >= 3
+            elif typ == "ORGN" and m.Type == 1:  # 0 the EKF origin, 1 the home
+                log.home, log.home_from = (float(m.Lat), float(m.Lng), float(m.Alt)), "ORGN (home)"
+            elif typ == "ORGN" and log.home is None:
+                log.home, log.home_from = (float(m.Lat), float(m.Lng), float(m.Alt)), "ORGN (EKF origin)"
+            elif typ == "CTUN":
+                latest.v["V"] = float(m.As)
+            elif typ == "ATT":
+                latest.v["bank"], latest.v["psi"] = math.radians(m.Roll), _wrap(math.radians(m.Yaw))
+            elif typ == "AOA":
+                latest.v["alpha"] = math.radians(m.AOA)
+            elif typ == ekf and getattr(m, "C", 0) == 0:
+                latest.velocity(float(m.VN), float(m.VE), float(m.VD))
+            elif typ == "BAT" and getattr(m, "Inst", 0) == 0:
+                rem = getattr(m, "RemPct", None)
+                latest.battery(
+                    t, float(m.Volt), float(m.Curr), float(m.CurrTot), rem / 100.0 if rem is not None else None
+                )
+            elif typ == "POS":
+                latest.state(t, float(m.Lat), float(m.Lng), float(m.Alt), time_boot)
+        if bases:
+            log.utc_at_boot = statistics.median(bases)
+        if log.capacity_mAh is None:
+            log.notes.append("no BATT_CAPACITY parameter (or 0) in the log: battery energy absent")
+        if ekf is None:
+            log.notes.append("no EKF velocity (XKF1, NKF1): flight-path angle absent")
+        _finish_states(log, latest)
+        return log
+    finally:
+        _close(conn)
 
 
 def _df_messages(conn: Any, log: SourceLog, size: int) -> Iterator[Any]:
