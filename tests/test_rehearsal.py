@@ -357,8 +357,8 @@ def test_ctrl_c_at_the_terminal_reaches_no_worker(tmp_path):
         start_new_session=True,
     )
     deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and not any(f.stat().st_size > 2_000_000 for f in tmp_path.glob("*.mcap")):
-        time.sleep(0.1)  # some forecasts done: the forecast worker is up
+    while time.monotonic() < deadline and not any(f.stat().st_size > 600_000 for f in tmp_path.glob("*.mcap")):
+        time.sleep(0.1)  # half an hour flown, a few forecasts done: the forecast worker is up
     children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
     os.killpg(proc.pid, signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
