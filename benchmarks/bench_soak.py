@@ -34,17 +34,21 @@ on a shared machine cannot measure:
 Prints one JSON line per trial and a summary (trials, failures, hung); exit status 1 when any
 trial failed, hung or missed its bound.
 
-Measured 2026-12-24 19:44-19:52 (``--seed 22``, load 3-6 beside four other sessions), 493 s:
-exit status 1.  pause: nominal 1 h 20.5 s wall, 45 plans; 2 of 3 pauses flown in full well
-within their bounds (27 s and 36 s against 78 s), the third (19.98 s at 0.73 s after "flying
-from", in the first plan's uplink) ended in 43 s (bound 91 s) with exit 1: the plan and its
-orbit fallback had no acknowledgement in 6 rounds, the ground station commanded LOITER, the
-vehicle left the 3300 m radius (3808 m, one breach) and an NMPC solve failed unrecovered.
-loiter: wedged after 6 waits in 10.1 s (bound 19 s).  vehicle-storm: 20 of 20 stopped cleanly,
-median storm 74 us.  gs-storm: 5 of 5 exit 130, no child left, median storm 30 us.  gs-kill:
-3 of 3, no child of 3-4 left.  crash: 12 of 12 recovered to the vehicle's last state (the
-recording alone lacked 40 s at 10.155 s and 50 s at 3.425 s), every file with /config.
-battery: the weak night 25.6 s against a nominal 19.9 s (1.28x).
+Measured 2026-12-24 22:32-22:58 (``--pauses 20 --pause-max 60 --vehicle-storms 50 --gs-storms 50
+--gs-kills 50 --seed 28``, beside another session's benchmarks on the 2 cores), 1521 s: pause:
+nominal 1 h 14.1 s wall, 45 plans; 20 pauses of 5.7-59.4 s all ended within their bounds (at most
+0.66 of the bound), 18 with exit 0; two with exit 1: a 47 s pause 0.7 s in breached the fence
+(4086 m: the failure policy flew the tail of the plan lost in the pause, which the vehicle, on
+its orbit replacement, chased; fixed: a plan that did not get through is no tail to fall back
+on), and a 51 s pause 3 s in ended with one unrecovered solve (after the resync the cold retry
+ran out of IPOPT's 5 s CPU limit beside the other work; the orbit flew it, no breach).
+loiter: wedged after 6 waits in 9.3 s (bound 19 s).  vehicle-storm: 50 of 50 stopped cleanly,
+median storm 74 us (31 of 50 within 100 us, at most 222 us).  gs-storm: 50 of 50 exit 130, no
+child left, median storm 36 us.  gs-kill: 50 of 50, no child of 3-4 left 5 s later.  crash: 12
+of 12 recovered to the vehicle's last state (the recording alone lacked up to 80 s), every file
+with /config.  battery: the weak night 8.5 s against a nominal 9.9 s (0.86x).  After the fix,
+``--only pause --pauses 20 --pause-max 60 --seed 28`` (23:05-23:20): 20 of 20 pauses of 5.7-59.4 s
+flown in full, exit 0, 44-46 plans, none in LOITER, at most 0.64 of the bound (nominal 11.9 s).
 """
 
 from __future__ import annotations
