@@ -406,6 +406,7 @@ class NmpcSolver:
                     "iteration_callback_ignore_errors": True,
                 }
             )
+        self._ipopt_options = {"cold": cold, "warm": warm}  # as built (gcs_planner.nmpc.rti builds more from them)
         self.library = self._library(nlp, warm)
         if self.library is not None:  # the same functions compiled (gcs_planner.nmpc.compiled): the same iterates
             try:
@@ -527,6 +528,11 @@ class NmpcSolver:
         """The cold retry: the trim-orbit guess, no multipliers, IPOPT's cold start."""
         return self.solve(x0, u_prev, t0, sun_table, h0, warm=None, wind=wind)
 
+    def _accepted(self, stats: dict[str, Any], status: str, res: dict[str, Any]) -> bool:
+        """Whether a solve's result ``res`` (its ``stats`` and ``status``) is a plan to fly."""
+        finite = bool(np.all(np.isfinite(np.asarray(res["x"]))))
+        return bool(stats.get("success", False)) and status in SUCCESS_STATUSES and finite
+
     def _run(
         self,
         x0: np.ndarray,
@@ -570,7 +576,7 @@ class NmpcSolver:
         st = solver.stats()
         status = str(st.get("return_status", "unknown"))
         zs = np.asarray(res["x"]).ravel()
-        ok = bool(st.get("success", False)) and status in SUCCESS_STATUSES and bool(np.all(np.isfinite(zs)))
+        ok = self._accepted(st, status, res)
         blocks = (zs * self._scale).reshape(n, nb)
         blocks[:, psi] += off
         if self.transcription.n_extra:

@@ -1,0 +1,89 @@
+"""The real-time NMPC (gcs_planner.nmpc.rti): one real-time iteration on HPIPM's stage-wise QP from
+a warm start plans the first period as IPOPT's converged solve does, and a fast plan that fails
+its check (or a fast solver that raises) falls back to IPOPT's converged solve."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs_planner.nmpc.rti import RtiSolver
+from gcs_planner.planners.baselines import initial_state
+from sitl_aircraft.layout import STATE
+from sitl_aircraft.mission import dawn_utc, season
+from sitl_aircraft.trim import TrimSolver
+
+PERIOD = 10  # nodes of the first 80 s period
+pytestmark = pytest.mark.slow  # the solver built and a cold solve: about 5 s
+
+
+@pytest.fixture(scope="module")
+def rti(params):
+    return RtiSolver(params)
+
+
+@pytest.fixture(scope="module")
+def warm_case(rti, params, sun_tables):
+    """A converged (cold) solve 2 h after the winter dawn, and the next period's inputs."""
+    sun = sun_tables["winter"]
+    t0 = dawn_utc(season("winter"), params.site) + 2 * 3600.0
+    tr = TrimSolver(params).min_power_orbit()
+    first = rti.solve(initial_state(params), np.array([tr.thrust, tr.alpha, tr.bank]), t0, sun)
+    assert first.success and not first.warm_started, first.return_status
+    tj = first.trajectory
+    x1 = tj.states[PERIOD].copy()
+    x1[STATE.V] += 0.3  # the truth a little off the plan, as in the loop
+    x1[STATE.x] += 20.0
+    return first, (x1, tj.controls[PERIOD - 1, :3], tj.times[PERIOD], sun)
+
+
+def _reference(rti, first, args):
+    rti.fast = False
+    try:
+        ref = rti.solve(*args, warm=first)
+    finally:
+        rti.fast = True
+    assert ref.success and ref.warm_started
+    return ref
+
+
+def test_one_real_time_iteration_plans_the_first_period_as_ipopt(rti, warm_case):
+    first, args = warm_case
+    ref = _reference(rti, first, args)
+    n = len(rti.records)
+    sol = rti.solve(*args, warm=first)
+    assert sol.success and sol.warm_started, sol.return_status
+    assert len(rti.records) == n + 1 and rti.records[-1].accepted
+    assert sol.return_status == "RTI_Step" and sol.iterations == 1
+    a, b = sol.trajectory.states[: PERIOD + 1], ref.trajectory.states[: PERIOD + 1]
+    assert np.max(np.hypot(a[:, STATE.x] - b[:, STATE.x], a[:, STATE.y] - b[:, STATE.y])) < 30.0  # m
+    assert np.max(np.abs(a[:, STATE.h] - b[:, STATE.h])) < 10.0  # m
+    assert np.max(np.abs(a[:, STATE.V] - b[:, STATE.V])) < 0.3  # m/s
+    assert np.max(np.abs(a[:, STATE.E] - b[:, STATE.E])) < 20e3  # J
+    # its multipliers warm-start the next re-plan
+    assert sol.warm is not None and sol.warm.has_duals
+
+
+def test_a_rejected_or_failed_fast_solve_falls_back_to_ipopt(rti, warm_case):
+    first, args = warm_case
+    ref = _reference(rti, first, args)
+    tol = rti.viol_tol
+    rti.viol_tol = -1.0  # no fast plan passes the check
+    try:
+        sol = rti.solve(*args, warm=first)
+    finally:
+        rti.viol_tol = tol
+    assert sol.success and rti.records[-1].accepted is False
+    np.testing.assert_allclose(sol.trajectory.states, ref.trajectory.states, rtol=0, atol=1e-6)
+
+    def broken(**_):
+        raise RuntimeError("the QP solver gave up")
+
+    fast, rti._fast = rti._fast, broken
+    try:
+        sol = rti.solve(*args, warm=first)
+    finally:
+        rti._fast = fast
+    assert sol.success and not rti.records[-1].accepted
+    assert rti.records[-1].status.startswith("error: the QP solver gave up")
+    np.testing.assert_allclose(sol.trajectory.states, ref.trajectory.states, rtol=0, atol=1e-6)
