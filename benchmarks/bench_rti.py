@@ -1,7 +1,7 @@
 """Benchmark: the real-time NMPC schemes (:mod:`gcs_planner.nmpc.rti`) against the converged IPOPT NMPC, in one run.
 
-    .venv/bin/python benchmarks/bench_rti.py [--windows 0:3,14:1] [--schemes ipopt-rti-3,ipopt-rti-5,sqp-osqp-1]
-        [--viol-tol 0.05] [--season winter] [--json FILE]
+    .venv/bin/python benchmarks/bench_rti.py [--windows 0:3,14:1] [--schemes hpipm-rti-1,ipopt-rti-3@inf,sqp-osqp-1]
+        [--viol-tol 0.5] [--season winter] [--json FILE]
 
 Each window (``START:HOURS``, hours after the season's dawn) is flown by
 :func:`gcs_planner.runs.standalone.run_day` (the planner loop on the 1 s RK4 truth, in memory)
@@ -9,10 +9,14 @@ first with :class:`~gcs_planner.nmpc.solver.NmpcSolver` (IPOPT to convergence, t
 then with each scheme, one after the other in this process, so that they share the machine's
 load.  Per window and scheme: the warm solves' wall time p50 / p95 / max (ms; the first, cold
 IPOPT solve of each run left out), iterations, the loop's wall time, the battery at the end
-E_end (MJ) and its difference from the reference (% and MJ), the failure policy's failures,
+E_end (MJ) and its difference from the reference (% and MJ; dTE: the total energy's, the altitude
+counted), the failure policy's failures,
 the fast scheme's fallbacks to IPOPT, and the largest distance from the station centre.  The
-schemes are ``ipopt-rti-K`` (IPOPT with at most K iterations a warm solve) and ``sqp-QP-K``
-(CasADi's sqpmethod, K SQP steps, QP solver QP: osqp or qrqp).  It also prints whether fatrop
+schemes are ``hpipm-rti-K`` (K real-time SQP steps on HPIPM's stage-wise QP, the default of
+:class:`RtiSolver`), ``ipopt-rti-K`` (IPOPT with at most K iterations a warm solve) and
+``sqp-QP-K`` (CasADi's sqpmethod, K SQP steps, QP solver QP: osqp or qrqp); ``@TOL`` sets a
+scheme's acceptance tolerance (``@inf``: every fast plan is flown).  Exit status 0 when some
+scheme meets the issue's targets in every window.  It also prints whether fatrop
 and hpipm take the NLP as it is.
 """
 
@@ -87,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--season", default="winter")
     ap.add_argument("--windows", default="0:3,14:1", help="START:HOURS after dawn, comma-separated")
-    ap.add_argument("--schemes", default="ipopt-rti-3,ipopt-rti-5,sqp-osqp-1")
+    ap.add_argument("--schemes", default="hpipm-rti-1,hpipm-rti-1@inf,hpipm-rti-3@inf,ipopt-rti-3@inf,sqp-osqp-1@inf")
     ap.add_argument("--viol-tol", type=float, default=RtiSolver.__init__.__kwdefaults__["viol_tol"])
     ap.add_argument("--json", default=None, metavar="FILE", help="also write the rows as JSON")
     a = ap.parse_args(argv)
@@ -107,17 +111,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{a.season}, windows (start h after dawn : hours) {a.windows}; viol_tol {a.viol_tol}")
     hdr = (
         f"{'window':>7s} {'scheme':14s} {'n':>4s} {'p50':>7s} {'p95':>7s} {'max':>7s} {'it':>5s} {'wall':>6s} "
-        f"{'E_end':>8s} {'dE %':>8s} {'dE MJ':>8s} {'fail':>4s} {'fallb':>7s} {'r_max':>6s}"
+        f"{'E_end':>8s} {'dE %':>8s} {'dE MJ':>8s} {'dTE MJ':>7s} {'fail':>4s} {'fallb':>7s} {'r_max':>6s}"
     )
     print(hdr + "\n" + f"{'':7s} {'':14s} {'':4s} {'ms':>7s} {'ms':>7s} {'ms':>7s} {'':5s} {'s':>6s} {'MJ':>8s}")
     for row in rows:
         ref = next(r for r in rows if r["window"] == row["window"] and r["scheme"] == "ipopt")
         d = row["E_end_MJ"] - ref["E_end_MJ"]
         row["dE_MJ"], row["dE_pct"] = d, 100.0 * d / ref["E_end_MJ"]
+        row["dTE_MJ"] = row["TE_end_MJ"] - ref["TE_end_MJ"]  # battery and m g (h - h_min): the altitude counted
         print(
             f"{row['window']:>7s} {row['scheme']:14s} {row['n_warm']:4d} {row['p50_ms']:7.1f} {row['p95_ms']:7.1f} "
             f"{row['max_ms']:7.1f} {row['iter_mean']:5.1f} {row['wall_s']:6.1f} {row['E_end_MJ']:8.3f} "
-            f"{row['dE_pct']:+8.3f} {row['dE_MJ']:+8.3f} {row['failures']:4d} "
+            f"{row['dE_pct']:+8.3f} {row['dE_MJ']:+8.3f} {row['dTE_MJ']:+7.3f} {row['failures']:4d} "
             f"{row['fallbacks']:3d}/{row['fast_solves']:<3d} {row['max_radius_m']:6.0f}"
         )
         if row["scheme"] != "ipopt":

@@ -14,7 +14,9 @@ parameters, bounds and proximal term.  Only the warm solves change:
   and the Hessian's terms in x_k+1 are expressed in the stage's variables by the same
   substitution, the previous guidance controls ride along as 3 more states (the move limits),
   and each stage's Hessian block is made positive semi-definite by clipping its eigenvalues
-  (which changes the step, not the NLP's solution: a fixed point is a KKT point of the NLP).
+  (which changes the step, not the NLP's solution: a fixed point is a KKT point of the NLP;
+  ``convexify``: ``clip``, ``reflect`` (|eigenvalue|: lost 1.4 % over the dawn window), ``none``
+  (HPIPM's Riccati then fails at its iteration limit on the daylight re-plans)).
   The QP's multipliers are mapped back to the NLP's rows, so the next re-plan starts from
   the shifted primal and dual as IPOPT's warm start does.
 * ``ipopt`` ("real-time IPOPT"): IPOPT from the warm start with at most
@@ -237,8 +239,8 @@ class StageQp:
                 f"the hpipm scheme needs a transcription without extra variables, not {solver.config.transcription}"
             )
         self.steps = max(1, int(steps))
-        if convexify not in ("clip", "reflect"):
-            raise ValueError(f"convexify is clip or reflect, not {convexify!r}")
+        if convexify not in ("clip", "reflect", "none"):
+            raise ValueError(f"convexify is clip, reflect or none, not {convexify!r}")
         self.convexify = convexify
         nlp, lib = solver.nlp.nlp, solver.library
         self.N = N = solver.problem.n
@@ -410,9 +412,10 @@ class StageQp:
         off = np.abs(H[:, ~self.hmask]).max(initial=0.0)
         cmask = np.outer(self.core, self.core)
         Hc = H[:, cmask].reshape(N, int(self.core.sum()), -1)
-        ev, V = np.linalg.eigh(Hc)
-        ev = np.abs(ev) if self.convexify == "reflect" else ev
-        Hc = (V * np.maximum(ev, self.reg)[:, None, :]) @ np.transpose(V, (0, 2, 1))
+        if self.convexify != "none":
+            ev, V = np.linalg.eigh(Hc)
+            ev = np.abs(ev) if self.convexify == "reflect" else ev
+            Hc = (V * np.maximum(ev, self.reg)[:, None, :]) @ np.transpose(V, (0, 2, 1))
         H[:, cmask] = Hc.reshape(N, -1)
         dg = np.arange(ns)[~self.core]
         H[:, dg, dg] = self.reg
