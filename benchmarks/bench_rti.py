@@ -40,17 +40,24 @@ TARGETS = {"p50_s": 0.020, "p95_s": 0.060, "energy_loss": 0.001}
 
 
 def make_solver(name: str, params: Any, viol_tol: float) -> NmpcSolver:
-    """``ipopt`` (the reference), ``hpipm-rti-K[-reflect]``, ``ipopt-rti-K`` or ``sqp-QP-K``, each
-    optionally ``@TOL`` (its own ``viol_tol``: ``ipopt-rti-3@inf`` flies every fast plan)."""
+    """``ipopt`` (the reference), ``hpipm-rti-K[-reflect][~REG]``, ``ipopt-rti-K`` or ``sqp-QP-K``, each
+    optionally ``@TOL`` (its own ``viol_tol``: ``ipopt-rti-3@inf`` flies every fast plan); ``~REG``
+    the smallest eigenvalue of hpipm's stage Hessians (``hessian_reg``, 1e-8)."""
     if "@" in name:
         name, tol = name.split("@")
         viol_tol = float(tol)
+    reg = RtiSolver.__init__.__kwdefaults__["hessian_reg"]
+    if "~" in name:  # hpipm-rti-1~1e-8: the stage Hessians' smallest eigenvalue
+        name, r = name.split("~")
+        reg = float(r)
     if name == "ipopt":
         return NmpcSolver(params)
     parts = name.split("-")
     if parts[0] in ("ipopt", "hpipm") and len(parts) in (3, 4) and parts[1] == "rti":
         cvx = parts[3] if len(parts) == 4 else "clip"  # hpipm-rti-1-reflect: the stage Hessians' eigenvalues reflected
-        return RtiSolver(params, scheme=parts[0], max_iter=int(parts[2]), viol_tol=viol_tol, convexify=cvx)
+        return RtiSolver(
+            params, scheme=parts[0], max_iter=int(parts[2]), viol_tol=viol_tol, convexify=cvx, hessian_reg=reg
+        )
     if parts[0] == "sqp" and len(parts) == 3:
         return RtiSolver(params, scheme="sqp", qpsol=parts[1], max_iter=int(parts[2]), viol_tol=viol_tol)
     raise SystemExit(f"bench_rti: unknown scheme {name!r} (ipopt, hpipm-rti-K, ipopt-rti-K, sqp-QP-K)")

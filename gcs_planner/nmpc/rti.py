@@ -13,10 +13,13 @@ parameters, bounds and proximal term.  Only the warm solves change:
   explicit gap x_k+1 = A_k (x_k, u_k-1, u_k, s_k) + b_k that HPIPM needs), the block's other rows
   and the Hessian's terms in x_k+1 are expressed in the stage's variables by the same
   substitution, the previous guidance controls ride along as 3 more states (the move limits),
-  and each stage's Hessian block is made positive semi-definite by clipping its eigenvalues
-  (which changes the step, not the NLP's solution: a fixed point is a KKT point of the NLP;
-  ``convexify``: ``clip``, ``reflect`` (|eigenvalue|: lost 1.4 % over the dawn window), ``none``
-  (HPIPM's Riccati then fails at its iteration limit on the daylight re-plans)).
+  and each stage's Hessian block is made positive definite by clipping its eigenvalues at
+  ``hessian_reg``: that changes the step, not the NLP's solution (a fixed point is a KKT point
+  of the NLP).  1e-8: the whole winter day in the loop, E_end against IPOPT's 33.629 MJ, 1e-6
+  -0.24 %, 1e-7 -0.21 %, 1e-8 -0.06 %, 1e-10 -0.11 %; 1e-4 to 1e-2 damp the re-plans and lose
+  1-7 % over the dawn window.  ``convexify``: ``clip``; ``reflect`` (|eigenvalue|) lost 1.4 %
+  over the dawn window; with ``none`` HPIPM's Riccati fails at its iteration limit on the
+  daylight re-plans.
   The QP's multipliers are mapped back to the NLP's rows, so the next re-plan starts from
   the shifted primal and dual as IPOPT's warm start does.
 * ``ipopt`` ("real-time IPOPT"): IPOPT from the warm start with at most
@@ -38,14 +41,16 @@ of the new initial state off the shifted plan in block 0); otherwise IPOPT solve
 start to convergence (a fallback: :attr:`RtiSolver.fallbacks`).  The first solve of a run and
 the failure policy's cold retry stay IPOPT's cold solves.
 
-Measured (``benchmarks/bench_rti.py``, winter, dawn + 3 h and a night hour, in memory; the
-numbers and the energy against the converged NMPC are in the commit that added this module and
-in the benchmark's output): ``hpipm`` is 3-4x faster than IPOPT a warm solve (p50 about 20 ms on
-a quiet machine, the QP about half of it) and ends the 3 h morning 0.3 MJ (0.45 %) of battery,
-0.2 MJ of total energy, below IPOPT; more SQP steps a re-plan (2, 3) do not recover it, so the
-difference is where the iterations go, not how far they get (the SQP's points have a lower NLP
-objective than IPOPT's barrier solution at tol 1e-4).  Truncated IPOPT loses 7-11 MJ; ``sqp``
-with osqp takes 200-400 ms a QP; qrqp did not finish a QP in a minute.
+Measured (``benchmarks/bench_rti.py``, winter, in memory, IPOPT flown in the same run; the
+machine shared, load 1-4): the whole day (1079 warm solves), ``hpipm-rti-1`` at 1e-8: warm solve
+p50 24.1 ms, p95 38.5 ms (IPOPT 54.1 / 204.6), E_end 33.609 MJ against 33.629 (-0.06 %), 18
+fallbacks, the loop 42 s against 87 s.  Offline on a quiet machine one real-time step takes
+about 19 ms: the NLP's functions 2.3 ms, HPIPM 9 ms (10-13 interior-point iterations), the
+numpy work of the QP and the conversion to CasADi about 7 ms.  The dawn + 3 h window alone ends
+0.3-0.6 % of battery (0.1-0.3 % of total energy) below IPOPT; more SQP steps a re-plan (2, 3)
+do not recover it (repeated steps on one re-plan go to another point than IPOPT's, with a lower
+NLP objective).  Truncated IPOPT (3-5 iterations) loses 7-11 MJ of those 3 h; ``sqp`` with osqp
+takes 200-400 ms a QP; qrqp did not finish a QP in a minute.
 """
 
 from __future__ import annotations
@@ -98,13 +103,14 @@ class RtiSolver(NmpcSolver):
         check_blocks: int = 20,
         viol_tol: float = 0.5,
         convexify: str = "clip",
+        hessian_reg: float = 1e-8,
         **kwargs: Any,
     ) -> None:
         if scheme not in SCHEMES:
             raise ValueError(f"unknown real-time scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
         self.scheme, self.max_iter, self.qpsol = scheme, int(max_iter), qpsol
         self.check_blocks, self.viol_tol = int(check_blocks), float(viol_tol)
-        self.convexify = convexify
+        self.convexify, self.hessian_reg = convexify, float(hessian_reg)
         self.records: list[RtiRecord] = []
         self.fast = True  # False: the warm solves are IPOPT's (the reference), as NmpcSolver's
         self._in_fast = False
@@ -129,7 +135,7 @@ class RtiSolver(NmpcSolver):
         nlp = self.nlp.nlp
         warm = dict(self._ipopt_options["warm"])
         if self.scheme == "hpipm":
-            return StageQp(self, self.max_iter, convexify=self.convexify)
+            return StageQp(self, self.max_iter, convexify=self.convexify, reg=self.hessian_reg)
         if self.scheme == "ipopt":
             opts = dict(warm, **{"ipopt.max_iter": self.max_iter})
             if self.library is not None:  # the same compiled functions as the converged solver's
@@ -228,7 +234,13 @@ class StageQp:
     U_k = (u_k, s_k) of block k; X_0 is fixed (x_0 and u_prev are parameters)."""
 
     def __init__(
-        self, solver: NmpcSolver, steps: int = 1, qp_tol: float = 1e-5, qp_iter: int = 50, convexify: str = "clip"
+        self,
+        solver: NmpcSolver,
+        steps: int = 1,
+        qp_tol: float = 1e-5,
+        qp_iter: int = 50,
+        convexify: str = "clip",
+        reg: float = 1e-8,
     ) -> None:
         import casadi as ca
 
@@ -335,7 +347,7 @@ class StageQp:
         }
         opts = {"N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": [ngl] * N + [0], "hpipm": hp}
         self.qp = ca.conic("rti_hpipm", "hpipm", {"h": self.h_sp, "a": self.a_sp}, dict(opts, error_on_fail=False))
-        self.reg = 1e-6  # the smallest eigenvalue of a stage's Hessian block
+        self.reg = float(reg)  # the smallest eigenvalue of a stage's Hessian block
         self._stats: dict[str, Any] = {}
 
     def stats(self) -> dict[str, Any]:
