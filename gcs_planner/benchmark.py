@@ -46,21 +46,31 @@ TARGET_E_END_MJ = 33.6
 
 
 def run_benchmark(
-    season: str = "winter", hours: float = 24.0, out: Path = Path("logs"), plain: bool = True
+    season: str = "winter", hours: float = 24.0, out: Path = Path("logs"), plain: bool = True, scheme: str = "ipopt"
 ) -> dict[str, Any]:
-    """Fly the plain loop (unless ``plain`` is False) and the rehearsal; return both summaries,
-    the ratio and the verdict of each target."""
+    """Fly the plain loops (unless ``plain`` is False) and the rehearsal (its NMPC's warm re-plans
+    by ``scheme``, :data:`gcs_planner.nmpc.config.SCHEMES`); return the summaries, the ratios and
+    the verdict of each target."""
+    from gcs_planner.nmpc.config import NmpcConfig
     from gcs_planner.nmpc.plain_loop import plain_day
     from gcs_planner.run_settings import RehearsalConfig
     from gcs_planner.runs.rehearse import rehearse
 
-    res: dict[str, Any] = {"season": season, "hours": hours}
+    res: dict[str, Any] = {"season": season, "hours": hours, "scheme": scheme}
     if plain:
         res["plain"] = plain_day(season, hours).summary()
         res["plain_warm"] = plain_day(season, hours, warm=True).summary()
     tic = time.perf_counter()
     s = rehearse(
-        RehearsalConfig(season=season, planner="nmpc", hours=hours, out_dir=out, progress=False, compile_nmpc=True)
+        RehearsalConfig(
+            season=season,
+            planner="nmpc",
+            hours=hours,
+            out_dir=out,
+            progress=False,
+            compile_nmpc=True,
+            nmpc_config=NmpcConfig(scheme=scheme),
+        )
     )
     res["rehearsal_wall_s"] = time.perf_counter() - tic - s["nmpc_compile_s"]
     res["rehearsal"] = s
@@ -97,7 +107,7 @@ def _mark(ok: bool | None) -> str:
 
 def print_benchmark(r: dict[str, Any]) -> None:
     s, c = r["rehearsal"], r["checks"]
-    print(f"Benchmark: {r['hours']:g} h {r['season']}, NMPC")
+    print(f"Benchmark: {r['hours']:g} h {r['season']}, NMPC ({r.get('scheme', 'ipopt')})")
     if s.get("nmpc_compiled"):
         how = (
             f"compiled in this run, {s['nmpc_compile_s']:.0f} s, not timed"

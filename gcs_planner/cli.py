@@ -18,6 +18,7 @@ from typing import Any, Callable, Sequence
 
 from gcs_planner import __version__
 from gcs_planner.cli_args import bounded
+from gcs_planner.nmpc.config import SCHEMES as NMPC_SCHEMES
 from gcs_planner.nmpc.config import TRANSCRIPTIONS
 from sitl_aircraft.cli import DefaultsHelpFormatter, Parser
 from sitl_aircraft.mission import SEASONS, season, utc_iso
@@ -129,6 +130,8 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         nmpc = planning.nmpc
         if args.transcription:
             nmpc = nmpc.replace(transcription=args.transcription)
+        if getattr(args, "scheme", None):
+            nmpc = nmpc.replace(scheme=args.scheme)
         lockstep = bool(args.lockstep) or args.speedup is None  # --speedup 0 is refused (RehearsalConfig), not lockstep
         station = planning.station
         if args.radius is not None:
@@ -226,6 +229,8 @@ def _rehearsal_config(args: argparse.Namespace, workdir: Any = None) -> Any:
         over["station"] = StationOverride(radius=args.radius, radius_hard=base.radius_hard if args.nmpc_config else 0.0)
     if args.transcription:
         over["nmpc_config"] = over.get("nmpc_config", rc.nmpc).replace(transcription=args.transcription)
+    if getattr(args, "scheme", None):
+        over["nmpc_config"] = over.get("nmpc_config", rc.nmpc).replace(scheme=args.scheme)
     if getattr(args, "objective", None) is not None:  # the recorded NMPC (speeds too) with this objective
         over["nmpc_config"] = over.get("nmpc_config", rc.nmpc).replace(objective=args.objective)
     if getattr(args, "start_at", None) is not None:
@@ -450,7 +455,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
     from gcs_planner.benchmark import print_benchmark, run_benchmark
 
-    r = run_benchmark(args.season, args.hours, Path(args.out), plain=not args.no_plain)
+    r = run_benchmark(args.season, args.hours, Path(args.out), plain=not args.no_plain, scheme=args.scheme)
     ok = r["ok"] and _run_ok(r["rehearsal"])
     if args.json:
         _print_json(r)
@@ -589,6 +594,13 @@ def _add_run_options(sp: argparse.ArgumentParser, planner_default: str = "nmpc",
         choices=list(TRANSCRIPTIONS),
         default=None,
         help="NMPC transcription (default trapezoidal; implicit-euler as the published runs)",
+    )
+    sp.add_argument(
+        "--scheme",
+        choices=list(NMPC_SCHEMES),
+        default=None,
+        help="how the NMPC's warm re-plans are solved: ipopt (to convergence, the default) or rti (the "
+        "real-time iteration: one SQP step on HPIPM's stage-wise QP, IPOPT where a step fails its check)",
     )
     sp.add_argument(
         "--planning-config",
@@ -839,6 +851,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     sp.add_argument("--out", default="logs", metavar="DIR", help="where the rehearsal's recording goes (default: logs)")
     sp.add_argument("--no-plain", action="store_true", help="skip the plain loop (no ratio)")
+    sp.add_argument(
+        "--scheme", choices=list(NMPC_SCHEMES), default="ipopt", help="the rehearsal's NMPC scheme (default: ipopt)"
+    )
     sp.add_argument("--json", action="store_true", help="print one JSON object")
 
     from gcs_planner.dayopt import cli as dayopt_cli

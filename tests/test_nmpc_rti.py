@@ -87,3 +87,22 @@ def test_a_rejected_or_failed_fast_solve_falls_back_to_ipopt(rti, warm_case):
     assert sol.success and not rti.records[-1].accepted
     assert rti.records[-1].status.startswith("error: the QP solver gave up")
     np.testing.assert_allclose(sol.trajectory.states, ref.trajectory.states, rtol=0, atol=1e-6)
+
+
+@pytest.mark.slow
+def test_rehearse_flies_the_real_time_scheme_when_asked(tmp_path, capsys):
+    """``rehearse --scheme rti``: the solver process builds the real-time NMPC, the run flies its
+    plans (no failure, on station) and /config records the scheme, so ``--like`` repeats it."""
+    import json
+
+    from gcs_planner.cli import main
+    from gcs_planner.log.reader import open_recording
+
+    capsys.readouterr()
+    code = main(["rehearse", "--hours", "0.2", "--scheme", "rti", "--out", str(tmp_path), "--quiet", "--json"])
+    s = json.loads(capsys.readouterr().out)
+    assert code == 0 and s["n_failed"] == 0 and s["n_unrecovered"] == 0 and s["max_radius_m"] < 3300.0
+    its = [m.json()["iterations"] for m in open_recording(s["mcap"]).iter_messages(["/planner/solve"])]
+    assert sorted(its)[len(its) // 2] <= 2, its  # one SQP step a warm re-plan (cold first solve, fallbacks apart)
+    config = next(m.json() for m in open_recording(s["mcap"]).iter_messages(["/config"]))
+    assert config["nmpc"]["scheme"] == "rti"

@@ -33,13 +33,18 @@ from typing import Any, Mapping
 
 from sitl_aircraft.params import ConfigError, build_config
 
-__all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "OBJECTIVES", "nmpc_config_from_dict"]
+__all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "OBJECTIVES", "SCHEMES", "nmpc_config_from_dict"]
 
 #: Selectable transcriptions (see :mod:`gcs_planner.nmpc.transcription`).
 TRANSCRIPTIONS = ("implicit-euler", "trapezoidal", "rk4", "radau")
 
 #: Selectable objectives (module docstring): the energy of eq. (27), the coverage of eq. (13), both.
 OBJECTIVES = ("energy", "coverage", "coverage+energy")
+
+#: How the warm re-plans are solved (:mod:`gcs_planner.nmpc.rti`): ``ipopt`` to convergence (the
+#: reference), ``rti`` one SQP step on HPIPM's stage-wise QP (the real-time iteration; IPOPT for
+#: the cold solves and where a step's plan fails its check).
+SCHEMES = ("ipopt", "rti")
 
 
 def _f(default: float, lo: float, hi: float, doc: str, unit: str = "") -> Any:
@@ -136,6 +141,13 @@ class NmpcConfig:
     v_min: float = _f(15.0, 1.0, 200.0, "airspeed lower bound (keeps 1/V finite)", "m/s")
     v_max: float = _f(60.0, 1.0, 300.0, "airspeed upper bound", "m/s")
     e_min: float = _f(0.0, 0.0, 1e12, "battery energy lower bound", "J")
+    scheme: str = field(
+        default="ipopt",
+        metadata={
+            "doc": "warm re-plans: ipopt (to convergence) or rti (one SQP step on HPIPM's QP)",
+            "choices": SCHEMES,
+        },
+    )
     ipopt: IpoptOptions = field(default_factory=IpoptOptions, metadata={"doc": "IPOPT options"})
 
     def __post_init__(self) -> None:

@@ -65,7 +65,7 @@ from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.solver import SUCCESS_STATUSES, NmpcSolution, NmpcSolver
 from sitl_aircraft.params import AircraftParams
 
-__all__ = ["RtiSolver", "RtiRecord", "SCHEMES", "StageQp", "structured_solvers"]
+__all__ = ["RtiSolver", "RtiRecord", "SCHEMES", "StageQp", "structured_solvers", "make_nmpc_solver"]
 
 #: The fast schemes of the warm solves (module docstring).
 SCHEMES = ("hpipm", "ipopt", "sqp")
@@ -517,3 +517,13 @@ def structured_solvers(solver: NmpcSolver) -> dict[str, str]:
             why = why or next((ln for ln in lines if "Assertion" in ln), lines[-1] if lines else "?")
             out[name] = why.split(" Structure is:")[0][:300]
     return out
+
+
+def make_nmpc_solver(params: AircraftParams, config: NmpcConfig | None = None, **kwargs: Any) -> NmpcSolver:
+    """The NMPC solver ``config.scheme`` asks for (:data:`gcs_planner.nmpc.config.SCHEMES`):
+    :class:`NmpcSolver` (``ipopt``) or the real-time :class:`RtiSolver` (``rti``: HPIPM, one
+    step); ``kwargs`` as :class:`NmpcSolver`'s."""
+    cfg = config or NmpcConfig()
+    if cfg.scheme == "rti":
+        return RtiSolver(params, cfg, **kwargs)
+    return NmpcSolver(params, cfg, **kwargs)

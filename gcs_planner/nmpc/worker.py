@@ -63,12 +63,12 @@ def _serve(
     """The child: build the solver, then answer ``("sun", table)``, ``("solve", args)``,
     ``("solve_cold", args)`` and ``("close",)`` until the parent goes."""
     from gcs_planner.child_process import die_with_parent
-    from gcs_planner.nmpc.solver import NmpcSolver
+    from gcs_planner.nmpc.rti import make_nmpc_solver
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent_pid)
     try:
-        solver = NmpcSolver(
+        solver = make_nmpc_solver(
             params,
             config,
             grid=grid,

@@ -160,14 +160,17 @@ class NmpcPlanner:
         station: Station | None = None,
         wind: Any = None,
     ) -> None:
-        from gcs_planner.nmpc import NmpcConfig, NmpcSolver
+        from gcs_planner.nmpc import NmpcConfig
+        from gcs_planner.nmpc.rti import make_nmpc_solver
 
         self.sun = sun
         self.wind = wind  # a sitl_aircraft.wind.WindField the planner knows (None: calm)
         self.grid = grid or TimingGrid()
         self.h0 = params.limits.h_min if h0 is None else h0
         self.solver = (
-            solver if solver is not None else NmpcSolver(params, config or NmpcConfig(), grid=grid, station=station)
+            solver
+            if solver is not None
+            else make_nmpc_solver(params, config or NmpcConfig(), grid=grid, station=station)
         )
         self.params = params
         self._last: Any = None

@@ -30,6 +30,7 @@ from gcs_planner.log.topics import EVENT_TOPIC, PLAN_TOPIC, EventRecord, PlanRec
 from gcs_planner.loop import LoopResult, PlannerLoop
 from gcs_planner.memory_link import MemoryLink, MemoryRecorder, MemoryVehicle
 from gcs_planner.nmpc.config import TRANSCRIPTIONS, NmpcConfig
+from gcs_planner.nmpc.rti import make_nmpc_solver
 from gcs_planner.nmpc.solver import NmpcSolver
 from gcs_planner.planning_config import PlanningConfig, load_planning_config
 from gcs_planner.run_settings import LoopConfig, RehearsalConfig
@@ -217,7 +218,7 @@ def run_day(
     """
     tic = time.perf_counter()
     p = params or load_params()
-    nmpc = solver or NmpcSolver(p, config or NmpcConfig(), ipopt_extra=ipopt_extra, grid=grid, station=station)
+    nmpc = solver or make_nmpc_solver(p, config or NmpcConfig(), ipopt_extra=ipopt_extra, grid=grid, station=station)
     cfg = nmpc.config
     grid, station = nmpc.grid, nmpc.station
     t_start = (dawn_utc(get_season(season), p.site) if start_utc is None else float(start_utc)) + start_offset_s
@@ -295,7 +296,7 @@ def fly_nmpc_loop(
     flown in its loop (:func:`run_day`) from ``state`` (SI) at UNIX ``t0`` for ``hours`` or until
     ``stop`` (:func:`run_day`); the 1 s truth's times (UNIX s) and states
     (:data:`~sitl_aircraft.layout.STATE`)."""
-    solver = NmpcSolver(params, nmpc_config or NmpcConfig(), station=station)
+    solver = make_nmpc_solver(params, nmpc_config or NmpcConfig(), station=station)
     r = run_day(hours=hours, params=params, solver=solver, start_utc=t0, x0=np.asarray(state, float), stop=stop)
     return r.t, r.states
 
