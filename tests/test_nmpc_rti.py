@@ -106,3 +106,11 @@ def test_rehearse_flies_the_real_time_scheme_when_asked(tmp_path, capsys):
     assert sorted(its)[len(its) // 2] <= 2, its  # one SQP step a warm re-plan (cold first solve, fallbacks apart)
     config = next(m.json() for m in open_recording(s["mcap"]).iter_messages(["/config"]))
     assert config["nmpc"]["scheme"] == "rti"
+
+
+def test_the_real_time_scheme_with_collocation_states_is_one_line_at_load():
+    from gcs_planner.nmpc.config import NmpcConfig
+    from sitl_aircraft.params import ConfigError
+
+    with pytest.raises(ConfigError, match="nmpc.scheme = rti needs a transcription without collocation"):
+        NmpcConfig(scheme="rti", transcription="radau")

@@ -153,6 +153,10 @@ class NmpcConfig:
     def __post_init__(self) -> None:
         if self.v_min >= self.v_max:
             raise ConfigError("nmpc.v_min must be below nmpc.v_max")
+        if self.scheme == "rti" and self.transcription == "radau":
+            raise ConfigError(
+                "nmpc.scheme = rti needs a transcription without collocation states: trapezoidal, implicit-euler or rk4"
+            )
 
     def replace(self, **changes: Any) -> "NmpcConfig":
         """A copy with fields replaced (``ipopt`` may be a mapping of IPOPT fields to change)."""
