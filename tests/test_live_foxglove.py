@@ -250,9 +250,9 @@ def test_a_viewer_that_stops_reading_is_named_as_behind_with_what_it_was_offered
 
     live = FoxgloveLive(port=0, backlog=64)
     schema = KNOWN_TOPICS["/events"]
+    live.tee("/events", schema, None, b'{"t": 0}', 1, 1)
+    stuck = FoxgloveClient(live.url)
     try:
-        live.tee("/events", schema, None, b'{"t": 0}', 1, 1)
-        stuck = FoxgloveClient(live.url)
         stuck.pump(0.5)
         assert live.subscriptions == 1 and not live.stats()["lagging_clients"]
         stuck_addr = "%s:%d" % stuck.ws.socket.getsockname()[:2]
@@ -264,8 +264,11 @@ def test_a_viewer_that_stops_reading_is_named_as_behind_with_what_it_was_offered
             time.sleep(0.1)
         st = live.stats()
     finally:
-        live.close()
-        stuck.ws.socket.close()  # not a close handshake behind 40 MB it never read
+        tic = time.monotonic()
+        live.close()  # with the stuck client still connected: the SDK's stop may wait for it, the run does not
+        closed_s = time.monotonic() - tic
+        stuck.ws.socket.close()  # gone without a close handshake behind 40 MB it never read
+    assert closed_s < 6.0  # the queue (2 s at most), the linger and the stop's 2 s
     assert [c["client"] for c in st["lagging_clients"]] == [stuck_addr], st["lagging_clients"]
     assert st["lagging_clients"][0]["notices"] >= 1
     assert st["clients"] == [{"client_id": st["clients"][0]["client_id"], "offered": st["delivered"] - 1}]

@@ -53,6 +53,8 @@ LATCHED_TOPICS: Final = frozenset({"/config", "/params", "/summary", "/map/stati
 RESEND_DELAY_S: Final = 0.05
 #: The WebSocket subprotocol of the SDK's server.
 SUBPROTOCOL: Final = "foxglove.sdk.v1"
+#: Wall time the server is given to stop at the end of a run, s (:meth:`FoxgloveLive.close`).
+STOP_WAIT_S: Final = 2.0
 #: The SDK's logger for a client whose backlog is full (its oldest messages dropped).
 LOSSY_LOGGER: Final = "foxglove.websocket.connected_client.send_lossy"
 _FULL = re.compile(r"outbox for client (\S+) full")
@@ -255,8 +257,21 @@ class FoxgloveLive:
             time.sleep(0.01)
         time.sleep(self.linger_s)
         self.tee.close()
+        # the SDK's stop waits for its clients' connections to close, and one that stopped
+        # reading with megabytes unread can hold it for most of a minute: stop it beside the run,
+        # waiting at most STOP_WAIT_S, so a stuck viewer never delays the run's end
+        stopper = threading.Thread(target=self._stop_server, name="foxglove-stop", daemon=True)
+        stopper.start()
+        stopper.join(STOP_WAIT_S)
+        if stopper.is_alive():
+            log.warning(
+                "--live foxglove: a viewer that stopped reading holds the server's stop; not waiting for it (%.0f s)",
+                STOP_WAIT_S,
+            )
+        self._lag_logger.removeHandler(self._lag)
+
+    def _stop_server(self) -> None:
         try:
             self._server.stop()
-        except Exception:  # noqa: BLE001
+        except Exception:  # noqa: BLE001 - the SDK's own failure to stop: nothing left to do with it
             pass
-        self._lag_logger.removeHandler(self._lag)
