@@ -33,3 +33,26 @@ def test_cited_documents_and_sections_exist():
         text = (ROOT / "docs" / doc).read_text(encoding="utf-8")
         if section:
             assert re.search(rf"^#+ {re.escape(section)}\s*$", text, re.M), f"docs/{doc} has no section {section!r}"
+
+
+def test_the_cpu_profile_of_a_test_run_is_written_as_json_lines(tmp_path):
+    """``HALE_CPU_PROFILE=FILE`` (README): each test's id, wall and CPU seconds, one JSON line each."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "cpu.jsonl"
+    here = Path(__file__).resolve().parent
+    run = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", str(here / "test_geodesy.py")],
+        cwd=here.parent,
+        env={**os.environ, "HALE_CPU_PROFILE": str(out)},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stdout[-2000:]
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert rows and all(r["id"].startswith("tests/test_geodesy.py::") for r in rows)
+    assert all(r["wall"] >= 0.0 and r["cpu"] >= 0.0 for r in rows)
