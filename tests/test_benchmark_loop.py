@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs_planner.benchmark import TARGET_E_END_MJ, TARGET_P95_S, TARGET_RATIO, verdict
+from gcs_planner.benchmark import TARGET_E_END_MJ, TARGET_P95_S, TARGET_RATIO, TARGET_RATIO_WARM, verdict
 from gcs_planner.nmpc import NmpcConfig
 from gcs_planner.nmpc.plain_loop import plain_day
 from gcs_planner.nmpc.problem import NmpcProblem
@@ -84,6 +84,9 @@ def _summary(**over):
 def test_verdict_names_each_missed_target():
     assert all(verdict(_summary(), 0.5, "winter", 24.0).values())
     assert verdict(_summary(), TARGET_RATIO + 0.01, "winter", 24.0)["ratio"] is False
+    # the warm-started plain loop's ratio, held to its own target when flown
+    assert verdict(_summary(), 0.5, "winter", 24.0, TARGET_RATIO_WARM - 0.01)["ratio_warm"] is True
+    assert verdict(_summary(), 0.5, "winter", 24.0, TARGET_RATIO_WARM + 0.01)["ratio_warm"] is False
     assert verdict(_summary(solve_s_p95=TARGET_P95_S + 0.001), 0.5, "winter", 24.0)["solve_p95"] is False
     assert verdict(_summary(E_end_MJ=TARGET_E_END_MJ - 0.01), 0.5, "winter", 24.0)["E_end"] is False
     assert verdict(_summary(n_unrecovered=1), 0.5, "winter", 24.0)["no_unrecovered_failure"] is False

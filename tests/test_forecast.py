@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import children_of
 
 from gcs_planner.cli import main
 from gcs_planner.forecast.model import Forecast, forecast, night_window
@@ -434,18 +435,6 @@ def test_the_nmpc_day_model_agrees_with_the_nmpc_loop_over_a_night_and_a_morning
     assert abs(t_loop - t_model) <= 20 * 60.0
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for d in pathlib.Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                    out.append(int(d.name))
-            except (OSError, IndexError, ValueError):
-                pass
-    return out
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_a_killed_ground_station_leaves_no_forecast_worker_or_vehicle(tmp_path: pathlib.Path) -> None:
@@ -473,7 +462,7 @@ def test_a_killed_ground_station_leaves_no_forecast_worker_or_vehicle(tmp_path: 
     try:
         deadline = time.monotonic() + 60.0
         while (
-            len(kids := _children(gcs.pid)) < 3 and time.monotonic() < deadline
+            len(kids := children_of(gcs.pid)) < 3 and time.monotonic() < deadline
         ):  # vehicle, forecast worker, its tracker
             time.sleep(0.05)
         assert len(kids) >= 3, kids

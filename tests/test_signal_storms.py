@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import alive
 
 from gcs_planner.runs.rehearse import free_udp_port
 from sitl_aircraft.signals import StopFlag
@@ -54,14 +55,6 @@ def _descendants(pid: int) -> set[int]:
                     out.add(k)
                     todo.append(k)
     return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def test_the_stop_flag_handler_nests():
@@ -173,7 +166,7 @@ def ground_station_storm(out: Path, planner: str, rng: random.Random) -> dict:
         rc, hung = None, True
     err = (out / "gs.err").read_text()
     time.sleep(1.0)
-    left = [k for k in kids if _alive(k)]
+    left = [k for k in kids if alive(k)]
     for k in left:
         os.kill(k, signal.SIGKILL)
     return {"hung": hung, "rc": rc, "err": err, "left": left, "storm_s": took}
@@ -201,9 +194,9 @@ def ground_station_kill(out: Path, rng: random.Random) -> dict:
     gs.kill()
     gs.wait(timeout=10.0)
     deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline and any(_alive(k) for k in kids):
+    while time.monotonic() < deadline and any(alive(k) for k in kids):
         time.sleep(0.05)
-    left = [k for k in kids if _alive(k)]
+    left = [k for k in kids if alive(k)]
     for k in left:
         os.kill(k, signal.SIGKILL)
     return {"kids": kids, "left": left}

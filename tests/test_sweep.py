@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from helpers import alive, children_of
 
 import gcs_planner.runs.rehearse  # noqa: F401  (imported outside capsys: its Progress binds sys.stderr at import)
 from gcs_planner.cli import main
@@ -416,26 +417,6 @@ def test_a_spec_of_more_than_the_case_limit_is_one_line_before_anything_is_liste
     assert "\n" not in msg and "10,000,000 cases" in msg and f"{MAX_CASES:,}" in msg and "1000 latitude_deg" in msg
 
 
-def _pids_with_parent(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                    out.append(int(d.name))
-            except (OSError, IndexError, ValueError):
-                pass
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 def _start_pool_sweep(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
     import sys
     import time
@@ -455,9 +436,7 @@ def _start_pool_sweep(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
     workers: list[int] = []
     while time.monotonic() < deadline and not (tmp_path / "out" / "results.csv").is_file():
         time.sleep(0.2)
-    workers = [
-        p for p in _pids_with_parent(proc.pid) if "spawn_main" in (Path("/proc") / str(p) / "cmdline").read_text()
-    ]
+    workers = [p for p in children_of(proc.pid) if "spawn_main" in (Path("/proc") / str(p) / "cmdline").read_text()]
     assert len(workers) >= 2, "the sweep's pool workers did not start"
     return proc, workers
 
@@ -475,7 +454,7 @@ def test_ctrl_c_stops_a_pool_sweep_without_a_traceback_and_keeps_its_rows(tmp_pa
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-2000:]
     assert proc.returncode != 0
     time.sleep(0.5)
-    assert not [w for w in workers if _alive(w)]
+    assert not [w for w in workers if alive(w)]
     import pandas as pd
 
     rows = pd.read_csv(tmp_path / "out" / "results.csv")
@@ -493,6 +472,6 @@ def test_a_killed_pool_sweep_leaves_no_worker(tmp_path: Path) -> None:
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=30)
     deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+    while time.monotonic() < deadline and any(alive(w) for w in workers):
         time.sleep(0.1)
-    assert not [w for w in workers if _alive(w)]
+    assert not [w for w in workers if alive(w)]
