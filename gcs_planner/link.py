@@ -908,7 +908,9 @@ class VehicleLink:
         """Wait for the acknowledgement of a plan sent with :meth:`start_plan`, resending lost
         chunks.  Returns when the vehicle acknowledged ACCEPTED, or when its telemetry says it
         flies the plan (HALE_STATE active_plan_id: a lost ack, or a refusal the vehicle did not
-        send, is overruled and counted in ``acks_overruled``); raises :class:`PlanUplinkError`
+        send, is overruled and counted in ``acks_overruled``; a refusal is believed once a state
+        received after it and past the plan's start, or ``ack_timeout_s`` without one, says another
+        plan flies); raises :class:`PlanUplinkError`
         when it refused the plan and :class:`LinkTimeout` when no acknowledgement came after
         ``max_rounds`` rounds.  Acknowledgements of ids not in flight are dropped and counted
         (``acks_ignored``).  Either error means the plan is not known to fly: the caller
@@ -951,6 +953,22 @@ class VehicleLink:
                 ack = self._acks.pop(pid, None)
                 self._drop_stray_acks()
                 flies = self._flies(pid)
+                n_seen = self._history.n_states
+            if ack is not None and ack.result not in (PlanResult.ACCEPTED, PlanResult.MISSING_CHUNKS) and not flies:
+                # the state that says whether the vehicle flies it trails its ack (a refusal it did not
+                # send): a refusal stands once a state received after it, past the plan's start, says
+                # another plan flies
+                t_past = up.plan.t0 + 1.0
+                try:
+                    self.wait_for(
+                        lambda: self._flies(pid) or (self._history.n_states > n_seen and self.state.t >= t_past),
+                        ack_timeout_s,
+                        f"a state after plan {pid}'s refusal",
+                    )
+                except LinkTimeout:
+                    pass
+                with self._cv:
+                    flies = self._flies(pid)
             if ack is None or ack.result == PlanResult.ACCEPTED:
                 return report(rnd) if ack is not None else overruled(rnd, "no acknowledgement")
             if ack.result == PlanResult.MISSING_CHUNKS:

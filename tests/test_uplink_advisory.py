@@ -179,13 +179,24 @@ def test_a_replacement_plan_starts_ahead_of_the_vehicle_on_the_schedule(params, 
 
 
 class _LossyLink(VehicleLink):
-    """Loses the acks of the 2nd and 3rd plans and turns the 5th plan's ACCEPTED into a refusal."""
+    """Loses the acks of the 2nd and 3rd plans and turns the 5th plan's ACCEPTED into a refusal,
+    whose states (the ones that say the vehicle flies the plan) come a receive later than it."""
 
     def __init__(self, *a, **k) -> None:
         super().__init__(*a, **k)
         self.seen: list[int] = []
+        self.held: list | None = None  # states held back after the forged refusal
+
+    def pump(self, timeout: float = 0.0, max_frames: int = 5000) -> int:
+        held, self.held = self.held, None
+        for m in held or ():
+            super()._handle(m)
+        return super().pump(timeout, max_frames)
 
     def _handle(self, m):
+        if m.get_msgId() == hale.MAVLINK_MSG_ID_HALE_STATE and self.held is not None:
+            self.held.append(m)
+            return
         if m.get_msgId() == hale.MAVLINK_MSG_ID_HALE_PLAN_ACK:
             if m.plan_id not in self.seen:
                 self.seen.append(m.plan_id)
@@ -194,6 +205,7 @@ class _LossyLink(VehicleLink):
                 return
             if i == 4 and m.result == PlanResult.ACCEPTED:
                 m.result = PlanResult.OUT_OF_LIMITS
+                self.held = []
         super()._handle(m)
 
 
