@@ -213,15 +213,27 @@ def published_nmpc(params: AircraftParams):
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):  # noqa: ANN201 (a hook wrapper)
     """With ``HALE_CPU_PROFILE=FILE``, append each test's wall and CPU seconds (this process and
-    the children it waited for) to FILE as a JSON line: where the suite's CPU goes, which the
+    the children it waited for; and the whole machine's, which with ``-n 0`` is the test's) to
+    FILE as a JSON line: where the suite's CPU goes, which the
     2 cores bound (durations alone do not tell a test that waits from one that computes)."""
     out = os.environ.get("HALE_CPU_PROFILE")
     if not out:
         yield
         return
-    t0, w0 = os.times(), time.monotonic()
+    t0, w0, m0 = os.times(), time.monotonic(), _machine_cpu_s()
     yield
-    t1, w1 = os.times(), time.monotonic()
+    t1, w1, m1 = os.times(), time.monotonic(), _machine_cpu_s()
     cpu = sum(t1[:4]) - sum(t0[:4])
+    row = {"id": item.nodeid, "cpu": round(cpu, 2), "wall": round(w1 - w0, 2), "machine_cpu": round(m1 - m0, 2)}
     with open(out, "a") as f:
-        f.write(json.dumps({"id": item.nodeid, "cpu": round(cpu, 2), "wall": round(w1 - w0, 2)}) + "\n")
+        f.write(json.dumps(row) + "\n")
+
+
+def _machine_cpu_s() -> float:
+    """CPU seconds the whole machine spent busy since boot (/proc/stat: user, nice, system, irq,
+    softirq): with ``-n 0`` the difference over a test is its CPU, every process it started
+    included, whether waited for or not."""
+    with open("/proc/stat") as f:
+        fields = f.readline().split()[1:]
+    ticks = sum(int(fields[i]) for i in (0, 1, 2, 5, 6))
+    return ticks / os.sysconf("SC_CLK_TCK")
