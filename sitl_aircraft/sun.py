@@ -9,35 +9,33 @@ Daylight is the geometric zenith below 90 deg; across the sunrise and sunset min
 daylight fraction (which multiplies E0) interpolates linearly from 0 to 1, as the paper's
 linearly interpolated SMARTS data did.
 
-A computed table is kept on disk (``$HALE_SUN_CACHE``, else ``$XDG_CACHE_HOME/hale-sun`` or
-``~/.cache/hale-sun``; ``HALE_SUN_CACHE=`` empty: none), one ``.npz`` per site, solar
+A computed table is kept on disk (:mod:`sitl_aircraft.disk_cache`), one per site, solar
 constant, span, step and pvlib version, and read back instead of computed: every process of a
 rehearsal (vehicle, ground station, forecast worker) needs the same day, and importing pandas
-and pvlib costs about a second each time.  The arrays read are the ones computed (float64,
-bit for bit); a file that cannot be read or does not hold the table is computed again.
+and pvlib costs about a second each time.  :meth:`SunTable.of_days` asks for whole UTC days, so
+that a process asking at times of its own (a forecast from any state) reads the table the
+first such request computed.
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
-import tempfile
-import zipfile
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .disk_cache import CACHE_ENV, cache_dir, cache_file, read_arrays, write_arrays
 from .model.dynamics import SunSample
 from .params import Site, SolarInput
 
 __all__ = ["SunTable", "GRID_STEP_S", "HORIZON_AIRMASS", "CACHE_ENV", "cache_dir"]
 
-#: The environment variable naming the directory of computed tables (empty: no cache).
-CACHE_ENV = "HALE_SUN_CACHE"
 
 GRID_STEP_S = 60.0
+#: A UTC day, s (the tiles of :meth:`SunTable.of_days`).
+DAY_S = 86400.0
 #: Air mass used where the sun is down (Kasten-Young at zenith 90 deg); multiplied by a zero
 #: daylight fraction there, it only keeps the formula finite.
 HORIZON_AIRMASS = 37.92
@@ -76,6 +74,26 @@ class SunTable:
         return table
 
     @classmethod
+    def of_days(
+        cls, site: Site, solar: SolarInput, t_start: float, t_end: float, step: float = GRID_STEP_S
+    ) -> "SunTable":
+        """A table covering ``t_start`` to ``t_end`` (UNIX s) on whole UTC days, on the grid of
+        :meth:`compute` from ``t_start`` (the same instants, every ``step`` s, continued back to
+        the day's first one): the same table (and cache file) for every span within the same
+        days on the same grid, where :meth:`compute`'s table is the span's own.  For the tables
+        a process asks for at times of its own (a forecast from any state): read back, not
+        computed with pvlib each time; sampled at ``t_start + k step``, the values are
+        :meth:`compute`'s (an instant off the grid interpolates between other points: the air
+        mass near the horizon is far from linear, 0.05 MJ over a summer day)."""
+        if not 0.0 < step <= DAY_S:
+            raise ValueError(f"SunTable.of_days: step {step!r} s is not in (0, 1 day]")
+        day0 = math.floor(t_start / DAY_S) * DAY_S
+        g0 = t_start - math.floor((t_start - day0) / step) * step  # the grid's first instant of the day
+        days = max(1, math.ceil((t_end - day0) / DAY_S))
+        n = math.ceil((day0 + days * DAY_S - g0) / step)
+        return cls.compute(site, solar, g0, g0 + n * step, step)
+
+    @classmethod
     def _compute(cls, site: Site, solar: SolarInput, t_start: float, t_end: float, step: float) -> "SunTable":
         import pandas as pd
         import pvlib
@@ -109,66 +127,41 @@ class SunTable:
             return SunSample(*(float(v) for v in vals))
         return SunSample(*vals)
 
-    def crossings(self) -> tuple[list[float], list[float]]:
+    def crossings(self, t_from: float = -math.inf, t_to: float = math.inf) -> tuple[list[float], list[float]]:
         """Sunrise and sunset UNIX times in the table (geometric zenith crossing 90 deg,
-        linearly interpolated between grid points)."""
+        linearly interpolated between grid points), those from ``t_from`` to ``t_to`` (s)."""
         c = self.u  # cos(zenith)
         rises, sets = [], []
         for i in np.nonzero(np.sign(c[:-1]) != np.sign(c[1:]))[0]:
             frac = c[i] / (c[i] - c[i + 1])
             tc = float(self.t[i] + frac * (self.t[i + 1] - self.t[i]))
-            (rises if c[i + 1] > c[i] else sets).append(tc)
+            if t_from <= tc <= t_to:
+                (rises if c[i + 1] > c[i] else sets).append(tc)
         return rises, sets
 
 
-def cache_dir() -> Path | None:
-    """Where computed tables are kept (module docstring); None: not kept."""
-    env = os.environ.get(CACHE_ENV)
-    if env is not None:
-        return Path(env) if env else None
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "hale-sun"
-
-
 def _cache_file(site: Site, solar: SolarInput, t_start: float, t_end: float, step: float) -> Path | None:
-    d = cache_dir()
-    if d is None:
-        return None
     from importlib.metadata import PackageNotFoundError, version
 
+    if cache_dir() is None:
+        return None
     try:
         pv = version("pvlib")
     except PackageNotFoundError:
         pv = "?"
-    key = repr((site.latitude_deg, site.longitude_deg, solar.solar_constant, t_start, t_end, step, pv))
-    return d / f"sun-{hashlib.sha256(key.encode()).hexdigest()[:32]}.npz"
+    return cache_file("sun", (site.latitude_deg, site.longitude_deg, solar.solar_constant, t_start, t_end, step, pv))
 
 
-def _read(path: Path) -> SunTable | None:
+def _read(path: Path | None) -> SunTable | None:
     """The table in ``path``; None when there is none or it is not a whole table."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {f.name: np.array(z[f.name], dtype=float) for f in fields(SunTable)}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+    arrays = read_arrays(path, [f.name for f in fields(SunTable)])
+    if arrays is None:
         return None
     n = arrays["t"].shape
-    if len(n) != 1 or n[0] < 2 or any(a.shape != n or not np.all(np.isfinite(a)) for a in arrays.values()):
+    if len(n) != 1 or n[0] < 2 or any(a.shape != n for a in arrays.values()):
         return None
     return SunTable(**arrays)
 
 
-def _write(path: Path, table: SunTable) -> None:
-    """Keep ``table`` in ``path`` (written aside and renamed: a reader never sees half a file);
-    a cache that cannot be written is skipped."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **{fl.name: getattr(table, fl.name) for fl in fields(SunTable)})
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    except OSError:
-        pass
+def _write(path: Path | None, table: SunTable) -> None:
+    write_arrays(path, {fl.name: getattr(table, fl.name) for fl in fields(SunTable)})

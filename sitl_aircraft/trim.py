@@ -21,9 +21,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
+from . import disk_cache
 from .model import aero, atmosphere, dynamics, propulsion
 from .params import AircraftParams, ConfigError
 
@@ -253,9 +255,23 @@ class TrimTable:
         cls, solver: TrimSolver, climb_gamma: float, radius: float | None = None, step: float = 250.0
     ) -> "TrimTable":
         """Rows every ``step`` m from h_min to h_max (or the ceiling) on a circle of ``radius``
-        (m; default the aircraft's station radius), climbing at ``climb_gamma`` (rad)."""
+        (m; default the aircraft's station radius), climbing at ``climb_gamma`` (rad); kept on
+        disk and read back (:mod:`sitl_aircraft.disk_cache`: some 75 IPOPT trims, 0.3-1 s)."""
         lim = solver.p.limits
         r = lim.station_radius if radius is None else radius
+        path = _table_file(solver.p, climb_gamma, r, step)
+        kept = disk_cache.read_arrays(path, ("h", "level", "climb", "glide"))
+        if kept is not None and kept["h"].ndim == 1 and kept["h"].size >= 2:
+            rows = {k: kept[k] for k in ("level", "climb", "glide")}
+            if all(a.shape == (kept["h"].size, 6) for a in rows.values()):
+                return cls(h=kept["h"], climb_gamma=climb_gamma, **rows)
+        table = cls._compute(solver, climb_gamma, r, step)
+        disk_cache.write_arrays(path, {"h": table.h, "level": table.level, "climb": table.climb, "glide": table.glide})
+        return table
+
+    @classmethod
+    def _compute(cls, solver: TrimSolver, climb_gamma: float, r: float, step: float) -> "TrimTable":
+        lim = solver.p.limits
         hs = np.append(np.arange(lim.h_min, lim.h_max, step), lim.h_max)
 
         def row(h: float, guess: Trim | None) -> tuple[Trim, Trim, Trim]:
@@ -306,3 +322,16 @@ def initial_state(p: AircraftParams, trim_solver: TrimSolver | None = None) -> n
     (x, y, h, V, gamma, psi, E) in SI.  Used by the SITL and the baselines."""
     tr = (trim_solver or TrimSolver(p)).min_power_orbit()
     return np.array([0.0, -tr.radius, tr.h, tr.V, 0.0, 0.0, p.battery.initial_energy])
+
+
+def _table_file(p: AircraftParams, climb_gamma: float, radius: float, step: float) -> Path | None:
+    """The kept :class:`TrimTable` of these inputs: the aircraft's every value, CasADi's version
+    and the source of the model and of this module."""
+    if disk_cache.cache_dir() is None:
+        return None
+    import casadi as ca
+
+    here = Path(__file__).resolve().parent
+    code = disk_cache.source_digest([Path(__file__).resolve(), here / "params.py", *(here / "model").glob("*.py")])
+    key = (repr(p), float(climb_gamma), float(radius), float(step), ca.__version__, code)
+    return disk_cache.cache_file("trim", key)

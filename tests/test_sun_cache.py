@@ -1,6 +1,6 @@
-"""Sun tables kept on disk (sitl_aircraft.sun): a table read back is the table computed, bit
-for bit, without importing pandas or pvlib; a damaged file is computed again; an empty
-HALE_SUN_CACHE keeps nothing."""
+"""Tables kept on disk (sitl_aircraft.disk_cache: sun tables, trim schedules): a table read
+back is the table computed, bit for bit, without importing pandas or pvlib; a damaged file is
+computed again; an empty HALE_SUN_CACHE keeps nothing."""
 
 from __future__ import annotations
 
@@ -66,3 +66,57 @@ def test_a_damaged_file_is_computed_again_and_no_cache_keeps_nothing(
     assert sun.cache_dir() is None
     sun.SunTable.compute(P.site, P.solar, T0 + 7200.0, T0 + 9000.0)
     assert len(list(tmp_path.glob("sun-*.npz"))) == 1
+
+
+def test_spans_of_the_same_days_on_the_same_grid_share_one_table(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Forecasts from states 80 s apart ask SunTable.of_days for spans of their own: one table is
+    computed (on the grid of the first), the others read it, and sampled on their own grid
+    the values are compute()'s of their own span, bit for bit."""
+    monkeypatch.setenv(sun.CACHE_ENV, str(tmp_path))
+    computed: list[float] = []
+    real = sun.SunTable._compute.__func__
+
+    def counting(cls, site, solar, t_start, t_end, step):  # noqa: ANN001, ANN202
+        computed.append(t_start)
+        return real(cls, site, solar, t_start, t_end, step)
+
+    monkeypatch.setattr(sun.SunTable, "_compute", classmethod(counting))
+    for k in range(4):
+        t = T0 + 600.0 + 240.0 * k  # states on the 60 s grid of T0
+        table = sun.SunTable.of_days(P.site, P.solar, t - 600.0, t + 14 * 3600.0)
+        assert table.t[0] <= t - 600.0 and table.t[-1] >= t + 14 * 3600.0
+        own = real(sun.SunTable, P.site, P.solar, t - 600.0, t + 14 * 3600.0, 60.0)
+        at = t + 60.0 * np.arange(14 * 60)
+        for name, a in own.sample(at)._asdict().items():
+            assert np.array_equal(a, getattr(table.sample(at), name)), (k, name)
+    assert len(computed) == 1 and len(list(tmp_path.glob("sun-*.npz"))) == 1
+    with pytest.raises(ValueError, match="not in"):
+        sun.SunTable.of_days(P.site, P.solar, T0, T0 + 3600.0, step=0.0)
+
+
+def test_a_kept_trim_schedule_is_the_computed_one(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The state machine's trim schedule (some 75 IPOPT trims) is computed once and read back,
+    bit for bit; another climb angle or aircraft is another schedule."""
+    from sitl_aircraft.trim import TrimSolver, TrimTable
+
+    monkeypatch.setenv(sun.CACHE_ENV, str(tmp_path))
+    solver = TrimSolver(P)
+    first = TrimTable.compute(solver, 0.05)
+    (f,) = tmp_path.glob("trim-*.npz")
+    solved = []
+    monkeypatch.setattr(TrimSolver, "solve", lambda *a, **k: solved.append(a) or pytest.fail("solved again"))
+    again = TrimTable.compute(solver, 0.05)
+    assert not solved
+    for name in ("h", "level", "climb", "glide"):
+        assert np.array_equal(getattr(first, name), getattr(again, name)), name
+    assert again.climb_gamma == first.climb_gamma
+    monkeypatch.undo()
+    monkeypatch.setenv(sun.CACHE_ENV, str(tmp_path))
+    f.write_bytes(f.read_bytes()[:50])  # damaged: computed again
+    assert np.array_equal(TrimTable.compute(solver, 0.05).level, first.level)
+    TrimTable.compute(solver, 0.04)
+    heavier = dataclasses.replace(P, mass=P.mass + 10.0)
+    TrimTable.compute(TrimSolver(heavier), 0.05)
+    assert len(list(tmp_path.glob("trim-*.npz"))) == 3

@@ -227,8 +227,8 @@ def night_window(site: Site, solar: Any, t0: float) -> tuple[float | None, float
     as up from the apparent sunrise (its centre 0.833 deg below the horizon, refraction and
     its radius), so the dawn state of a day faces the night that ends that day, not the few
     minutes before its own geometric sunrise."""
-    sun = SunTable.compute(site, solar, t0, t0 + 2.0 * 86400.0, step=300.0)
-    rises, sets = sun.crossings()
+    sun = SunTable.of_days(site, solar, t0, t0 + 2.0 * 86400.0, step=300.0)
+    rises, sets = sun.crossings(t0 - 300.0, t0 + 2.0 * 86400.0)  # within the two days
     up = float(sun.sample(np.array([t0])).u[0]) > APPARENT_HORIZON
     sunset = next((s for s in sets if s > t0), None) if up else None
     if up and sunset is None:
@@ -314,7 +314,7 @@ def forecast_many(
     sites = list(sites) if sites is not None else [params.site] * len(xs)
     steps = [_night_steps(site, params.solar, t, hours, dt) for site, t in zip(sites, t0)]
     n = max(k for k, _ in steps)
-    suns = [SunTable.compute(site, params.solar, t - 600.0, t + n * dt + 600.0) for site, t in zip(sites, t0)]
+    suns = [SunTable.of_days(site, params.solar, t - 600.0, t + n * dt + 600.0) for site, t in zip(sites, t0)]
     flyer = SteadyFlyer(params, planner, station, climb_gamma=climb_gamma, dt=dt)
     # the state machine's stage at a state seen without its history: from the energy balance
     surplus = flyer.level_surplus(
@@ -329,7 +329,7 @@ def forecast_many(
     out = []
     for i, (sun, site) in enumerate(zip(suns, sites)):
         keep, night_end = _cut(run.t[i], run.E[i], t0[i], hours, steps[i][1])
-        rises, sets = sun.crossings()
+        rises, sets = sun.crossings(t0[i] - 600.0, t0[i] + n * dt + 600.0)
         f = Forecast(
             planner=planner,
             t=run.t[i, :keep],
@@ -406,8 +406,8 @@ def forecast(
     watch = MorningWatch(rise, t0 + hours * 3600.0, params.battery.capacity) if rise is not None else None
     t, states = fly_loop(params, station, t0, x, n / 60.0, nmpc_config, stop=watch)
     keep, night_end = _cut(t, states[:, STATE.E], t0, hours, rise)
-    sun = SunTable.compute(params.site, params.solar, t0 - 600.0, t0 + n * 60.0 + 600.0)
-    rises, sets = sun.crossings()
+    sun = SunTable.of_days(params.site, params.solar, t0 - 600.0, t0 + n * 60.0 + 600.0)
+    rises, sets = sun.crossings(t0 - 600.0, t0 + n * 60.0 + 600.0)
     return Forecast(
         planner=planner,
         t=t[:keep],

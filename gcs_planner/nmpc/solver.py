@@ -145,6 +145,10 @@ def _IterationHook(solver: "NmpcSolver", nx: int, ng: int, npar: int) -> Any:  #
 _HOOK_CLASS: type | None = None
 #: Build the solvers with the iteration callback (False: without, for measuring its cost).
 ITERATION_CALLBACK = True
+#: The IPOPT interface's derivative options and the functions of a built solver that hold them
+#: (CasADi's ``nlpsol`` takes them instead of generating its own): a second solver of the same
+#: NLP is built from the first's.
+DERIVATIVES = {"grad_f": "nlp_grad_f", "jac_g": "nlp_jac_g", "hess_lag": "nlp_hess_l"}
 #: Every how many IPOPT iterations the callback runs (each call copies the iterate into Python,
 #: about 0.1-0.3 ms here; an iteration takes 3-10 ms).
 ITERATION_CALLBACK_STEP = 3
@@ -422,7 +426,10 @@ class NmpcSolver:
                 self.library = None
         if self.library is None:
             self._cold = ca.nlpsol("nmpc_cold", "ipopt", nlp, cold)
-            self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, warm)
+            # the same NLP: the warm solver takes the derivatives the cold one generated (its own
+            # generation costs about 0.5 s; the functions are the same, so are the iterates)
+            derivatives = {opt: self._cold.get_function(fn) for opt, fn in DERIVATIVES.items()}
+            self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, dict(warm, **derivatives))
         self.n_builds += 1
 
     def _library(self, nlp: dict[str, Any], warm_opts: dict[str, Any]) -> Path | None:
