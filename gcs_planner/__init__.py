@@ -18,15 +18,9 @@ loader), ``tools`` (replay, export, report), ``forecast``, ``sweep``, ``dayopt``
 and ``cli`` (the ``gcs-planner`` command).
 """
 
-import os
 from typing import Any
 
-# The problems solved here are small and sparse (10^3-10^5 unknowns): OpenBLAS threads (CasADi's
-# IPOPT and MUMPS, numpy) only spin beside the solve and the run's other processes; measured on 2
-# cores, a 4 h day optimum took 47 s wall and 51 s CPU with one thread against 51 s and 81 s with
-# its default of one a core (benchmarks/bench_threads.py).  One thread, unless the environment
-# says otherwise; set before CasADi or numpy is loaded, as every command of the project does.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import sitl_aircraft  # noqa: F401  (first: its import sets OpenBLAS to one thread before CasADi or numpy loads)
 
 #: The public functions, all from :mod:`gcs_planner.api`.
 _API = ("load", "dataframes", "trim", "baseline", "run_rehearsal", "forecast_from")

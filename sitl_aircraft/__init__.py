@@ -11,7 +11,8 @@ from typing import Any
 # IPOPT and MUMPS, numpy) only spin beside the solve and the run's other processes; measured on 2
 # cores, a 4 h day optimum took 47 s wall and 51 s CPU with one thread against 51 s and 81 s with
 # its default of one a core (benchmarks/bench_threads.py).  One thread, unless the environment
-# says otherwise; set before CasADi or numpy is loaded, as every command of the project does.
+# says otherwise; set before CasADi or numpy is loaded (``import gcs_planner`` imports this
+# package first), as every command of the project does.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __all__ = ["__version__"]

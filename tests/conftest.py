@@ -214,8 +214,8 @@ def published_nmpc(params: AircraftParams):
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):  # noqa: ANN201 (a hook wrapper)
     """With ``HALE_CPU_PROFILE=FILE``, append each test's wall and CPU seconds (this process and
     the children it waited for; and the whole machine's, which with ``-n 0`` is the test's) to
-    FILE as a JSON line: where the suite's CPU goes, which the
-    2 cores bound (durations alone do not tell a test that waits from one that computes)."""
+    FILE as a JSON line: where the suite's CPU goes, which the 2 cores bound (durations alone
+    do not tell a test that waits from one that computes)."""
     out = os.environ.get("HALE_CPU_PROFILE")
     if not out:
         yield
