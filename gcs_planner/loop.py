@@ -531,6 +531,21 @@ class PlannerLoop:
             raise LinkTimeout("no vehicle state yet")
         return st
 
+    def _wait_end(self, t_end: float, t_last: float) -> VehicleState:
+        """The vehicle's state at the end of the run: the first at ``t_end`` or later, or a
+        lockstep hold on the last plan (started at ``t_last``), which ends on the vehicle's step
+        at or before ``t_end`` when ``t_end`` falls between two of its steps."""
+        last_id = self._plan_id
+
+        def ended() -> bool:
+            st = self.link.state
+            if st is None:
+                return False
+            return st.t >= t_end - 1e-6 or (st.holding and st.plan_id == last_id and st.t >= t_last - 1e-6)
+
+        self.link.wait_for(ended, self.cfg.state_timeout_wall, f"vehicle state at t >= {t_end:.1f}")
+        return self._latest()
+
     def _wait_vehicle(self, t: float, epoch: int) -> bool:
         """Wait until the vehicle's clock reaches ``t`` (or it restarted, or its clock jumped):
         True.  False when it did not within the agreed wait but is not gone: a plan did not reach
@@ -718,7 +733,9 @@ class PlannerLoop:
         pending: tuple[PendingUplink, PlannerOutput, str, np.ndarray, np.ndarray] | None = None
         stalls = 0
         stuck_t = -math.inf  # the vehicle time of the last stall
+        t_k_last = t_k  # start of the last plan uplinked
         while t_k < t_end - 1e-6 and not should_stop() and self.result.station_lost is None:
+            t_k_last = t_k
             self.planner.observe(x_pred, t_k)
             out, rec = self.plan_with_policy(x_pred, u_prev, t_k)
             if pending is not None and not self._confirm(pending, plans):
@@ -824,9 +841,10 @@ class PlannerLoop:
         # let the vehicle fly the last plan to the end of the run (not when interrupted or aborted)
         try:
             ended = should_stop() or self.result.aborted is not None
-            st = self._latest() if ended else self.link.wait_state(after=t_end, timeout_s=cfg.state_timeout_wall)
-        except LinkTimeout:
+            st = self._latest() if ended else self._wait_end(t_end, t_k_last)
+        except LinkTimeout as e:
             st = self.link.state
+            self.link.event("end", f"the run ends without the vehicle's state at its end: {e}", "warning")
         self.result.final_state = st
         self._watch_breaches(st)
         self._watch_battery(st)

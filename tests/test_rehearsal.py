@@ -495,3 +495,14 @@ def test_a_plan_that_never_got_through_is_not_a_tail_to_fall_back_on(tmp_path):
     after = [x for x in solves[3:] if x["policy"] != "warm"]
     assert after and all(x["policy"] == "orbit" for x in after), [(x["policy"], x["status"]) for x in solves]
     assert s["vehicle_breaches"] == 0 and s["max_radius_m"] < 3300.0
+
+
+def test_a_run_that_ends_between_two_vehicle_steps_ends_on_the_hold(tmp_path):
+    """``--hours 0.023`` ends at 82.8 s, between two of the vehicle's 1 s steps: the lockstep
+    vehicle holds on the last plan at 82 s, and the run ends there (it used to wait the whole
+    state timeout, 30 s, for a state at 82.8 s that never comes, then end silently)."""
+    s = rehearse(RehearsalConfig(planner="orbit", hours=0.023, out_dir=tmp_path, progress=False))
+    ends = [e for e in _events(Path(s["mcap"])) if e["kind"] == "end"]
+    assert ends == []
+    states = [m.json() for m in open_recording(Path(s["mcap"])).iter_messages([STATE_TOPIC])]
+    assert states[-1]["t"] - states[0]["t"] == pytest.approx(82.0, abs=1e-6)
