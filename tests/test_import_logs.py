@@ -503,3 +503,54 @@ def test_reading_a_log_leaves_no_file_open() -> None:
         warnings.simplefilter("always", ResourceWarning)
         gc.collect()
     assert not [w for w in caught if issubclass(w.category, ResourceWarning)]
+
+
+def test_a_log_is_imported_once_and_kept_for_the_next_command(
+    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The tools' import of a raw log is kept in the ground station's cache (named by the log's
+    bytes): the next command reads it back without reading the log, the same bytes; another log
+    (one byte changed) is another import; a cache that cannot be written still gives this
+    command its import; at most KEPT_IMPORTS are kept."""
+    from gcs_planner.log import importer
+
+    monkeypatch.setenv("GCS_PLANNER_CACHE", str(tmp_path / "cache"))
+    ulg = tmp_path / "flight.ulg"
+    _write_ulog(ulg)
+    first = importer.as_recording(ulg)
+    assert (
+        first.parent.parent == tmp_path / "cache" / "imports" and "kept for the next command" in capsys.readouterr().err
+    )
+
+    def no_read(path: object) -> None:
+        raise AssertionError("the log was read again")
+
+    monkeypatch.setattr(importer, "_CACHE", {})  # the next command: a new process
+    monkeypatch.setattr(importer, "read_log", no_read)
+    again = importer.as_recording(ulg)
+    assert again == first and "as imported before" in capsys.readouterr().err
+    monkeypatch.undo()
+
+    monkeypatch.setenv("GCS_PLANNER_CACHE", str(tmp_path / "cache"))
+    other = tmp_path / "other.ulg"
+    data = bytearray(ulg.read_bytes())
+    data[-1] ^= 0x01
+    other.write_bytes(bytes(data))
+    assert importer.as_recording(other).parent != first.parent
+    # a kept file cut short is imported again
+    monkeypatch.setattr(importer, "_CACHE", {})
+    first.write_bytes(first.read_bytes()[:-3])
+    assert importer.as_recording(ulg) == first and load_flight(first).states["t"].size == 60
+
+    # no cache to write: the import of this command, in a temporary directory
+    monkeypatch.setattr(importer, "_CACHE", {})
+    (tmp_path / "file").write_text("")
+    monkeypatch.setenv("GCS_PLANNER_CACHE", str(tmp_path / "file"))
+    tmp = importer.as_recording(ulg)
+    assert tmp.is_file() and not tmp.is_relative_to(tmp_path) and "once for this command" in capsys.readouterr().err
+
+    # the ones used least recently go
+    monkeypatch.setenv("GCS_PLANNER_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(importer, "KEPT_IMPORTS", 1)
+    importer._prune(first.parent.parent, first.parent)
+    assert [d for d in (tmp_path / "cache" / "imports").iterdir()] == [first.parent]

@@ -16,7 +16,8 @@ standard channels the tools read (docs/recording.md, "Importing autopilot logs")
 ``/mavlink/downlink``, ``/mavlink/uplink``  a tlog's raw frames (dialect ``ardupilotmega``)
 
 The tools (``report``, ``replay``, ``export``, ``forecast --from``) take these logs directly too:
-:func:`as_recording` converts one to a temporary MCAP once per process.  With no aircraft, the
+:func:`as_recording` converts one to an MCAP once and keeps it for the next command (in the
+ground station's cache, :mod:`gcs_planner.cache`, named by the log's bytes).  With no aircraft, the
 tools use what the log gives and show the rest as absent: no station radius, altitude band or
 mass (the station circles, total energy and Table-12 figures that need them are empty), the
 battery capacity from the capacity parameter; ``forecast --from`` needs ``--aircraft FILE``.
@@ -28,9 +29,11 @@ import argparse
 import atexit
 import contextlib
 import dataclasses
+import hashlib
 import io
 import json
 import math
+import os
 import pathlib
 import shutil
 import sys
@@ -403,10 +406,77 @@ def _tmpdir() -> pathlib.Path:
     return _TMP[0]
 
 
+#: Imports kept in the cache at most (the ones used least recently go first).
+KEPT_IMPORTS: Final = 16
+_MCAP_END: Final = b"\x89MCAP0\r\n"
+
+
+def _kept_import(p: pathlib.Path) -> pathlib.Path | None:
+    """Where the import of the log ``p`` is kept (:func:`gcs_planner.cache.cache_dir`,
+    ``imports/``), named by a hash of everything it is made of: the log's bytes, the source of
+    the recording package that reads and writes it, and the versions of the log readers; None
+    when the log cannot be read."""
+    from importlib import metadata
+
+    from gcs_planner.cache import cache_dir
+    from sitl_aircraft.disk_cache import source_digest
+
+    h = hashlib.sha256()
+    try:
+        with open(p, "rb") as f:
+            h.update(hashlib.file_digest(f, "sha256").digest())
+    except OSError:
+        return None
+    h.update(source_digest(pathlib.Path(__file__).parent.glob("*.py")).encode())
+    for dist in ("pymavlink", "pyulog", "mcap"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            h.update(f"{dist}={metadata.version(dist)}".encode())
+    return cache_dir() / "imports" / f"{h.hexdigest()[:32]}" / f"{p.name}.mcap"
+
+
+def _whole(mcap: pathlib.Path) -> bool:
+    """``mcap`` is there and ends as a whole MCAP file does."""
+    try:
+        with open(mcap, "rb") as f:
+            f.seek(-len(_MCAP_END), 2)
+            return f.read() == _MCAP_END
+    except OSError:
+        return False
+
+
+def _prune(imports: pathlib.Path, keep: pathlib.Path) -> None:
+    """Keep the :data:`KEPT_IMPORTS` imports used most recently (``keep`` among them)."""
+    dirs = [d for d in imports.iterdir() if d.is_dir() and d != keep]
+    with contextlib.suppress(OSError):
+        dirs.sort(key=lambda d: d.stat().st_mtime, reverse=True)
+    for d in dirs[KEPT_IMPORTS - 1 :]:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def _keep(mcap: pathlib.Path, kept: pathlib.Path) -> bool:
+    """Copy the import ``mcap`` to ``kept`` (written aside and renamed: two commands at once
+    write two files, a reader never sees half of one); False when the cache cannot be written."""
+    part = None
+    try:
+        kept.parent.mkdir(parents=True, exist_ok=True)
+        fd, part = tempfile.mkstemp(dir=kept.parent, suffix=".partial")
+        os.close(fd)
+        shutil.copyfile(mcap, part)
+        os.replace(part, kept)
+        _prune(kept.parent.parent, kept.parent)
+        return True
+    except OSError:
+        if part is not None:
+            pathlib.Path(part).unlink(missing_ok=True)
+        return False
+
+
 def as_recording(path: pathlib.Path | str, error: type[Exception] = ImportError_) -> pathlib.Path:
     """``path`` itself for an MCAP (or anything that is not an autopilot log: the recording
-    reader says what is wrong with it); an autopilot log converted to a temporary MCAP named
-    ``<log name>.mcap``, once per process (removed at exit), with a line on stderr.
+    reader says what is wrong with it); an autopilot log as an MCAP named ``<log name>.mcap``,
+    imported once and kept for the next command (:func:`_kept_import`, at most
+    :data:`KEPT_IMPORTS`; where the cache cannot be written, a temporary file removed at exit),
+    with a line on stderr saying which.
 
     Raises:
         error: the log cannot be converted (one line).
@@ -419,18 +489,28 @@ def as_recording(path: pathlib.Path | str, error: type[Exception] = ImportError_
     got = _CACHE.get(key)
     if got is not None and got.is_file():
         return got
+    what = f"{p} ({LOG_KINDS[log_kind(p) or '']})"
+    kept = _kept_import(p)
+    if kept is not None and _whole(kept):
+        with contextlib.suppress(OSError):
+            os.utime(kept.parent)
+        print(f"gcs-planner: {what} as imported before ({kept.parent})", file=sys.stderr, flush=True)
+        _CACHE[key] = kept
+        return kept
     out = _tmpdir() / f"{len(_CACHE):02d}" / f"{p.name}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
-    print(
-        f"gcs-planner: importing {p} ({LOG_KINDS[log_kind(p) or '']}) once for this command "
-        f"(gcs-planner import {p.name} -o OUT.mcap keeps it)",
-        file=sys.stderr,
-        flush=True,
-    )
     try:
         import_log(p, out, overwrite=True)
     except ImportError_ as exc:
         raise error(str(exc)) from None
+    where = "once for this command"
+    if kept is not None and _keep(out, kept):
+        out, where = kept, f"and kept for the next command ({kept.parent})"
+    print(
+        f"gcs-planner: imported {what} {where}; gcs-planner import {p.name} -o OUT.mcap writes it where you want",
+        file=sys.stderr,
+        flush=True,
+    )
     _CACHE[key] = out
     return out
 

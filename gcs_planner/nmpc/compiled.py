@@ -32,27 +32,18 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FLAGS", "CompileError", "cache_dir", "compile_library", "compiler", "find", "nlp_key"]
+from gcs_planner.cache import CACHE_ENV, cache_dir
+
+__all__ = ["CACHE_ENV", "FLAGS", "CompileError", "cache_dir", "compile_library", "compiler", "find", "nlp_key"]
 
 #: The C compiler's flags: no -march, no fast-math (the results stay those of the virtual machine).
 FLAGS = ("-O1", "-fPIC", "-shared")
-#: The environment variable that names the cache directory.
-CACHE_ENV = "GCS_PLANNER_CACHE"
 #: Wall seconds a compile may take before it is given up.
 COMPILE_TIMEOUT_S = 1800.0
 
 
 class CompileError(RuntimeError):
     """The NLP's functions could not be compiled (no compiler, a compiler error, a timeout)."""
-
-
-def cache_dir() -> Path:
-    """Where compiled libraries are kept (module docstring)."""
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "gcs-planner"
 
 
 def compiler() -> str | None:

@@ -76,6 +76,15 @@ class ReportError(InputError):
 
 
 # ---------------------------------------------------------------------------------------- helpers
+
+
+def _peak(a: np.ndarray) -> float:
+    """The largest finite value of ``a``; NaN when there is none (an import without the mass
+    has no total energy), without numpy's warning."""
+    ok = np.isfinite(a)
+    return float(np.max(a[ok])) if ok.any() else math.nan
+
+
 def _figure(w: float, h: float) -> Any:
     from matplotlib.figure import Figure
 
@@ -311,7 +320,7 @@ def _fig_energy(
         ax.plot(x, f.total_energy / 1e6, "--", color=c, lw=1.6, label=f"{f.label}: total (battery + potential)")
         one = len(flights) == 1
         _sun_marks(ax, f, clock, sun, text=one, shade=one, color="goldenrod" if one else c)
-    top = max(float(np.nanmax(f.total_energy)) for f in flights)
+    top = max(_peak(f.total_energy) for f in flights)
     caps = {round(f.vehicle.capacity / 1e6, 3) for f in flights if top > 0.6 * f.vehicle.capacity}
     for cap in sorted(caps):
         ax.axhline(cap, color="0.5", lw=0.8, ls=":")
@@ -747,7 +756,7 @@ def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
                 "planner": f.planner or "?",
                 "season": f.season or "?",
                 "hours": float((f.t[-1] - f.t[0]) / 3600.0),
-                "TE_max_MJ": float(np.nanmax(te) / 1e6),
+                "TE_max_MJ": _peak(te) / 1e6,
                 "E_end_MJ": float(f.states["E"][-1] / 1e6),
                 "capacity_MJ": float(f.vehicle.capacity / 1e6),
                 "soc_end": float(f.soc[-1]),
