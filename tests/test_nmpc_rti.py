@@ -114,3 +114,50 @@ def test_the_real_time_scheme_with_collocation_states_is_one_line_at_load():
 
     with pytest.raises(ConfigError, match="nmpc.scheme = rti needs a transcription without collocation"):
         NmpcConfig(scheme="rti", transcription="radau")
+
+
+def test_the_steps_on_buffers_are_the_plain_calls_to_the_last_bit(rti, warm_case):
+    """Two real-time steps one after the other (from the warm case and from the first's result),
+    the QP and the NLP's functions called on numpy buffers (gcs_planner.nmpc.buffered), give the
+    plain CasADi calls' numbers bit for bit (one buffer evaluated again on arrays set once gave
+    HPIPM's second QP other iterates)."""
+    from gcs_planner.nmpc.buffered import BufferedFunction
+
+    first, args = warm_case
+    qp = rti._fast
+    seen: list[dict] = []
+    kept = qp._qp
+
+    class Spy:
+        def __call__(self, **kw):
+            seen.append({k: np.array(v, float) for k, v in kw.items()})
+            return kept(**kw)
+
+        def stats(self):
+            return kept.stats()
+
+    qp._qp = Spy()
+    try:
+        sol = rti.solve(*args, warm=first)
+        x2 = sol.trajectory.states[PERIOD].copy()
+        rti.solve(x2, sol.trajectory.controls[PERIOD - 1, :3], sol.trajectory.times[PERIOD], args[3], warm=sol)
+    finally:
+        qp._qp = kept
+    assert len(seen) >= 2
+    import casadi as ca
+
+    buffered = BufferedFunction(qp.qp)
+    for kw in seen[:2]:
+        plain = qp.qp(
+            **{
+                k: ca.DM(qp.h_sp, v) if k == "h" else ca.DM(qp.a_sp, v) if k == "a" else v.ravel()
+                for k, v in kw.items()
+            }
+        )
+        mine = buffered(**kw)
+        for name in ("x", "lam_a", "lam_x"):
+            assert np.array_equal(np.asarray(plain[name]).ravel(), mine[name]), name
+    with pytest.raises(ValueError, match="has 3 values"):
+        buffered(g=np.zeros(3))
+    with pytest.raises(KeyError):
+        buffered(nonsense=np.zeros(3))

@@ -61,6 +61,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.nmpc.buffered import BufferedFunction
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.solver import SUCCESS_STATUSES, NmpcSolution, NmpcSolver
 from sitl_aircraft.params import AircraftParams
@@ -347,6 +348,10 @@ class StageQp:
         }
         opts = {"N": N, "nx": [nx] * (N + 1), "nu": [nu] * N + [0], "ng": [ngl] * N + [0], "hpipm": hp}
         self.qp = ca.conic("rti_hpipm", "hpipm", {"h": self.h_sp, "a": self.a_sp}, dict(opts, error_on_fail=False))
+        # each call on numpy arrays in place (gcs_planner.nmpc.buffered: no DM conversions)
+        self._qp, self._jac, self._grad, self._hess, self._f, self._g = (
+            BufferedFunction(f) for f in (self.qp, self.f_jac, self.f_grad, self.f_hess, self.f_f, self.f_g)
+        )
         self.reg = float(reg)  # the smallest eigenvalue of a stage's Hessian block
         self._stats: dict[str, Any] = {}
 
@@ -377,25 +382,24 @@ class StageQp:
             "qp_iter": qp_it,
             "step_s": times,
         }
-        return {"x": z, "f": self.f_f(z, p), "g": self.f_g(z, p), "lam_x": lam_x, "lam_g": lam_g}
+        f, g = float(self._f.call(z, p)[0][0]), self._g.call(z, p)[0]
+        return {"x": z, "f": f, "g": g, "lam_x": lam_x, "lam_g": lam_g}
 
     def _step(self, z: np.ndarray, p: Any, lam_g: np.ndarray, args: dict[str, Any]) -> tuple:
-        import casadi as ca
-
         N, nb, ngb, nd, ngl, nx, nu = self.N, self.nb, self.ngb, self.nd, self.ngl, self.nx, self.nu
         gx, gus, gug = self.gx, self.gus, self.gug
         ns, n7 = nx + nu, len(gx)
-        g, jac = self.f_jac(z, p)
-        _, grad = self.f_grad(z, p)
-        hess = self.f_hess(z, p, 1.0, lam_g)
+        g, jac = self._jac.call(z, p)
+        _, grad = self._grad.call(z, p)
+        (hess,) = self._hess.call(z, p, 1.0, lam_g)
         J = np.zeros((N, ngb, 2 * nb))
-        J[self.j_idx] = np.asarray(jac.nonzeros())
+        J[self.j_idx] = jac
         W = np.zeros((N, 2 * nb, 2 * nb))
-        W[self.h_idx] = np.asarray(hess.nonzeros())
+        W[self.h_idx] = hess
         W += np.transpose(W, (0, 2, 1))
         W[self.h_diag] *= 0.5
-        G = np.asarray(g).reshape(N, ngb)
-        gb = np.asarray(grad).reshape(N, nb)
+        G = g.reshape(N, ngb)
+        gb = grad.reshape(N, nb)
         # block k's rows against w = (x_k, u_k-1 guidance, u_k, s_k, x_k+1)
         Jw = np.concatenate([J[:, :, gx], J[:, :, gug], J[:, :, nb + gus], J[:, :, nb + gx]], axis=2)
         Jw[0, :, :nx] = 0.0  # x_0 and u_prev are parameters
@@ -460,19 +464,9 @@ class StageQp:
         lbv[self.u_pos], ubv[self.u_pos] = (lbx[:, gus] - Z[:, gus]).ravel(), (ubx[:, gus] - Z[:, gus]).ravel()
         lbv[self.x_pos], ubv[self.x_pos] = (lbx[:, gx] - Z[:, gx]).ravel(), (ubx[:, gx] - Z[:, gx]).ravel()
         hvals = np.concatenate([H[:, self.hmask].ravel(), HN[self.hmask_n]])[self.h_perm]
-        r = self.qp(
-            h=ca.DM(self.h_sp, hvals),
-            g=gv,
-            a=ca.DM(self.a_sp, avals),
-            lba=lba.ravel(),
-            uba=uba.ravel(),
-            lbx=lbv,
-            ubx=ubv,
-        )
-        qs = self.qp.stats()
-        dv = np.asarray(r["x"]).ravel()
-        lv = np.asarray(r["lam_x"]).ravel()
-        la = np.asarray(r["lam_a"]).ravel().reshape(N, nx + ngl)
+        r = self._qp(h=hvals, g=gv, a=avals, lba=lba, uba=uba, lbx=lbv, ubx=ubv)
+        qs = self._qp.stats()
+        dv, lv, la = r["x"], r["lam_x"], r["lam_a"].reshape(N, nx + ngl)
         dz = np.zeros((N, nb))
         dz[:, gus] = dv[self.u_pos].reshape(N, nu)
         dz[:, gx] = dv[self.x_pos].reshape(N, n7)
