@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.nmpc import compiled
+from gcs_planner.nmpc.buffered import BufferedFunction
 from gcs_planner.nmpc.config import NmpcConfig
 from gcs_planner.nmpc.fit import fit_to_aircraft
 from gcs_planner.nmpc.problem import (
@@ -339,6 +340,7 @@ class NmpcSolver:
         self.station = self.problem.station
         self.transcription: Transcription = make_transcription(self.problem)
         self.n_builds = 0
+        self._buffered: dict[int, BufferedFunction] = {}  # the solvers' calls on numpy buffers (_call)
         self.on_iteration: Any = None  # called with no arguments between IPOPT iterations (None: nothing)
         self.iteration_hook_errors = 0  # exceptions raised by on_iteration (logged, the solve goes on)
         self._build()
@@ -430,6 +432,7 @@ class NmpcSolver:
             # generation costs about 0.5 s; the functions are the same, so are the iterates)
             derivatives = {opt: self._cold.get_function(fn) for opt, fn in DERIVATIVES.items()}
             self._warm = ca.nlpsol("nmpc_warm", "ipopt", nlp, dict(warm, **derivatives))
+        self._buffered.clear()
         self.n_builds += 1
 
     def _library(self, nlp: dict[str, Any], warm_opts: dict[str, Any]) -> Path | None:
@@ -540,6 +543,19 @@ class NmpcSolver:
         finite = bool(np.all(np.isfinite(np.asarray(res["x"]))))
         return bool(stats.get("success", False)) and status in SUCCESS_STATUSES and finite
 
+    def _call(self, solver: Any, args: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+        """``solver(**args)`` and its statistics; a CasADi solver called on numpy buffers
+        (:class:`~gcs_planner.nmpc.buffered.BufferedFunction`: the same iterates, without converting
+        some 12 000 numbers to and from ``DM`` a solve)."""
+        import casadi as ca
+
+        if not isinstance(solver, ca.Function):  # a real-time scheme's own (gcs_planner.nmpc.rti.StageQp)
+            return solver(**args), solver.stats()
+        b = self._buffered.get(id(solver))
+        if b is None or b.f is not solver:
+            b = self._buffered[id(solver)] = BufferedFunction(solver)
+        return b(**args), b.stats()
+
     def _run(
         self,
         x0: np.ndarray,
@@ -579,8 +595,7 @@ class NmpcSolver:
             solver = self._warm
         else:
             solver = self._cold
-        res = solver(**args)
-        st = solver.stats()
+        res, st = self._call(solver, args)
         status = str(st.get("return_status", "unknown"))
         zs = np.asarray(res["x"]).ravel()
         ok = self._accepted(st, status, res)
@@ -599,7 +614,7 @@ class NmpcSolver:
             return_status=status,
             iterations=int(st.get("iter_count", -1)),
             solve_s=time.perf_counter() - tic,
-            objective=float(res["f"]) - self.nlp.prox_term(zs, z0, prox_w),
+            objective=float(np.asarray(res["f"]).ravel()[0]) - self.nlp.prox_term(zs, z0, prox_w),
             warm=warm,
             warm_started=use_warm,
             slacks=blocks[:, BLOCK_S].copy(),
