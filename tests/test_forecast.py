@@ -543,3 +543,34 @@ def test_the_morning_watch_ends_a_flight_only_once_the_lowest_battery_is_behind_
     # a battery that never turns: never stopped
     drain = MorningWatch(rise, 0.0, cap)
     assert not any(drain(rise + 80.0 * k, 30e6 - 1e4 * k) for k in range(400))
+
+
+def test_one_calm_case_is_flown_on_floats_as_the_batch_flies_it() -> None:
+    """The NMPC day of one case in calm air (the loop's forecast) steps on Python floats; a batch
+    steps on numpy arrays: the same numbers, bit for bit, over a winter day and night from four
+    starts (full battery at h_max, low battery at h_min, half way, near empty), which between
+    them charge, climb, curtail, descend and fly on the battery."""
+    from gcs_planner.forecast.model import DEFAULT_CLIMB_DEG
+    from gcs_planner.forecast.steady import SteadyFlyer
+
+    flyer = SteadyFlyer(P, "nmpc", STATION, climb_gamma=math.radians(DEFAULT_CLIMB_DEG), dt=60.0)
+    t0 = dawn_utc(SEASONS["winter"], P.site)
+    sun = SunTable.of_days(P.site, P.solar, t0 - 3600.0, t0 + 30 * 3600.0, 60.0)
+    lim, cap = P.limits, P.battery.capacity
+    starts = [
+        (lim.h_max, cap),
+        (lim.h_min, 0.2 * cap),
+        (0.5 * (lim.h_min + lim.h_max), 0.5 * cap),
+        (lim.h_min, 0.02 * cap),
+    ]
+    n = int(28 * 3600 / flyer.dt)
+    batch = flyer._fly_nmpc(
+        np.full(4, t0), np.array([h for h, _ in starts]), np.array([e for _, e in starts]), np.zeros(4), [sun] * 4, n
+    )
+    stages = set()
+    for i, (h, e) in enumerate(starts):
+        one = flyer._fly_nmpc(np.array([t0]), np.array([h]), np.array([e]), np.zeros(1), [sun], n)
+        for name in ("h", "E", "stage", "p_solar", "p_required", "p_battery", "p_curtailed"):
+            assert np.array_equal(getattr(one, name)[0], getattr(batch, name)[i]), (i, name)
+        stages |= set(one.stage[0].tolist())
+    assert stages == {1, 2, 3, 4, 5}

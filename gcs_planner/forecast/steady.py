@@ -29,6 +29,7 @@ at several latitudes is one numpy computation per aircraft.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -329,6 +330,23 @@ class SteadyFlyer:
         )
         ps, pr, pb, pc = (np.empty((n, n_steps)) for _ in range(4))
         out_h[:, 0], out_e[:, 0], out_st[:, 0] = h, e, 1
+        if n == 1 and ws is None:  # one case in calm air (the loop's forecast): the same steps on floats
+            _steady_one(
+                float(h[0]),
+                float(e[0]),
+                n_steps,
+                dt,
+                (h_lo, h_hi, cap, b.charge_limit, b.discharge_limit, CLIMB_GAIN, s_climb, s_max),
+                self.table.h,
+                tabs,
+                h_tab,
+                p_tab[:, 0, :],
+                gain[0],
+                (out_h[0], out_e[0], out_st[0], ps[0], pr[0], pb[0], pc[0]),
+            )
+            return SteadyRun(
+                t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc
+            )
         for k in range(n_steps):
             fr = np.minimum(np.interp(h, self.table.h, idx), len(idx) - 1.000001)
             i = fr.astype(int)
@@ -382,6 +400,86 @@ class SteadyFlyer:
             p_curtailed=pc,
             **(ws.series() if ws is not None else {}),
         )
+
+
+def _steady_one(
+    h: float,
+    e: float,
+    n_steps: int,
+    dt: float,
+    consts: tuple[float, ...],
+    table_h: np.ndarray,
+    tabs: np.ndarray,
+    h_tab: np.ndarray,
+    p_tab: np.ndarray,
+    gain: np.ndarray,
+    out: tuple[np.ndarray, ...],
+) -> None:
+    """:meth:`SteadyFlyer._fly_nmpc`'s steps for one case in calm air, on Python floats: the
+    same operations in the same order (IEEE doubles both ways: the same numbers,
+    tests/test_forecast.py), without numpy's overhead on one-element arrays (about 100 us a step,
+    some 0.2 s a night's forecast).  ``tabs`` (V, P_lev, P_climb, gamma_glide, P_glide) at the
+    altitudes ``table_h``; ``p_tab`` (3, n_steps) the sun's power at ``h_tab``; ``gain``
+    (n_steps,) the NMPC's gain; ``out`` the (n_steps + 1) rows h, E, stage and the (n_steps) rows
+    P_solar, P_required, P_battery, P_curtailed, written in place."""
+    h_lo, h_hi, cap, charge_limit, discharge_limit, climb_gain, s_climb, s_max = consts
+    out_h, out_e, out_st, ps, pr, pb, pc = out
+    xs, rows = [float(x) for x in table_h], tabs.tolist()
+    last = len(xs) - 1.000001
+    h0, h1, h2 = (float(x) for x in h_tab)
+    span1, span2 = h1 - h0, max(h2 - h1, 1e-9)
+    p0, p1, p2 = (r.tolist() for r in p_tab)
+    gains = gain.tolist()
+    slopes = [1.0 / (xs[j + 1] - xs[j]) for j in range(len(xs) - 1)]  # np.interp's, the index rising by 1
+    res = np.empty((7, n_steps))
+    st = np.empty(n_steps, dtype=np.int8)
+    hs, es = np.empty(n_steps), np.empty(n_steps)
+    for k in range(n_steps):
+        if h <= xs[0]:
+            fr = 0.0
+        elif h >= xs[-1]:
+            fr = float(len(xs) - 1)
+        else:
+            j = bisect.bisect_right(xs, h) - 1
+            fr = slopes[j] * (h - xs[j]) + j
+        fr = min(fr, last)
+        i = int(fr)
+        w = fr - i
+        a, c = rows[i], rows[i + 1]
+        v, p_lev, p_climb, g_glide, p_glide = (a[m] * (1.0 - w) + c[m] * w for m in range(5))
+        if h <= h1:
+            p_sun = p0[k] + (p1[k] - p0[k]) * (h - h0) / span1
+        else:
+            p_sun = p1[k] + (p2[k] - p1[k]) * (h - h1) / span2
+        p_sun = p_sun + gains[k]
+        net = p_sun - p_lev
+        room = max(cap - e, 0.0) / dt
+        charge = min(max(min(net, room), 0.0), charge_limit)
+        rest = max(net - charge - (1.0 - climb_gain) * gains[k], 0.0) if net > 0.0 else 0.0
+        dp_climb = max(p_climb - p_lev, 1e-6) / s_climb
+        s_up = min(rest / dp_climb, s_max) if h < h_hi - 1.0 else 0.0
+        curtailed = rest - s_up * dp_climb
+        above = h > h_lo + 1.0
+        s_glide = float(np.sin(g_glide))
+        dp_down = max(p_lev - p_glide, 1e-6) / -s_glide
+        s_dn = max(net / dp_down, s_glide) if (net < 0.0 and above) else 0.0
+        h_new = min(max(h + v * (s_up + s_dn) * dt, h_lo), h_hi)
+        flown = min(max((h - h_new) / max(-v * s_dn * dt, 1e-9), 0.0), 1.0) if s_dn < 0.0 else 1.0
+        if net >= 0.0:
+            p_batt = charge
+        elif above:
+            p_batt = (net - s_dn * dp_down) * flown + net * (1.0 - flown)
+        else:
+            p_batt = net
+        p_batt = max(p_batt, -discharge_limit)
+        e_new = min(e + p_batt * dt, cap)
+        res[0, k], res[1, k], res[2, k] = p_sun, (e_new - e) / dt, curtailed
+        res[3, k] = p_sun - p_batt - curtailed
+        st[k] = 2 if s_up > 0.0 else 4 if s_dn < 0.0 else (3 if curtailed > 0.0 else 1) if net >= 0.0 else 5
+        e, h = e_new, h_new
+        hs[k], es[k] = h, e
+    ps[:], pb[:], pc[:], pr[:] = res[0], res[1], res[2], res[3]
+    out_st[1:], out_h[1:], out_e[1:] = st, hs, es
 
 
 class WindSteps:
