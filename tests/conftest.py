@@ -56,6 +56,31 @@ def sun_tables(params: AircraftParams) -> dict[str, SunTable]:
     return _SunTables(params)
 
 
+class _Flown(dict):
+    """Baseline days (``fly_baseline``, 24 h from the season's dawn on its sun table of
+    :func:`sun_tables`), keyed (season, kind), flown on first use (about 1.5 s each)."""
+
+    def __init__(self, params: AircraftParams, sun_tables: dict[str, SunTable]) -> None:
+        super().__init__()
+        self.params, self.sun_tables = params, sun_tables
+
+    def __missing__(self, key: tuple[str, str]):  # noqa: ANN204 (a BaselineResult)
+        from gcs_planner.planners.baselines import fly_baseline
+        from sitl_aircraft.mission import season
+
+        s, k = key
+        self[key] = fly_baseline(self.params, season(s), k, sun=self.sun_tables[s])
+        return self[key]
+
+
+@pytest.fixture(scope="session")  # not torn down when the run's order interleaves modules
+def flown(params: AircraftParams, sun_tables: dict[str, SunTable]) -> dict[tuple[str, str], object]:
+    """The eight baseline days, flown once a process and only read (tests/test_baselines.py,
+    test_forecast.py's truth: the same days bit for bit as ``fly_baseline`` with a sun table
+    of its own, on the same 60 s grid from the dawn)."""
+    return _Flown(params, sun_tables)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _own_compiled_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
     """Compiled NMPC functions (gcs_planner.nmpc.compiled) and sun tables (sitl_aircraft.sun)

@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 
 from gcs_planner.cli import main
-from gcs_planner.planners.baselines import fly_baseline
-from sitl_aircraft.mission import season
 
 TABLE12_MJ = {  # end-of-day battery energy, paper Table 12 (docs/reference.md, "Published results")
     "winter": {"orbit": 19.84, "state-machine": 19.91},
@@ -18,24 +16,6 @@ TABLE12_MJ = {  # end-of-day battery energy, paper Table 12 (docs/reference.md, 
     "fall": {"orbit": 45.19, "state-machine": 56.20},
 }
 TOLERANCE = {"orbit": 0.02, "state-machine": 0.05}
-
-
-class _Flown(dict):
-    """Baseline days flown on first use (about 1.5 s each), kept for the module."""
-
-    def __init__(self, params, sun_tables) -> None:
-        super().__init__()
-        self.params, self.sun_tables = params, sun_tables
-
-    def __missing__(self, key):
-        s, k = key
-        self[key] = fly_baseline(self.params, season(s), k, sun=self.sun_tables[s])
-        return self[key]
-
-
-@pytest.fixture(scope="session")  # not torn down when the run's order interleaves modules
-def flown(params, sun_tables):
-    return _Flown(params, sun_tables)
 
 
 #: Winter in the fast lane, the other seasons in the full suite.

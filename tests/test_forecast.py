@@ -16,7 +16,6 @@ from helpers import children_of
 from gcs_planner.cli import main
 from gcs_planner.forecast.model import Forecast, forecast, night_window
 from gcs_planner.log.flight import load_flight
-from gcs_planner.planners.baselines import fly_baseline
 from gcs_planner.planners.stages import StageRule, infer_stage, next_stage
 from sitl_aircraft.layout import STATE
 from sitl_aircraft.mission import SEASONS, Station, dawn_utc
@@ -51,9 +50,9 @@ def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict | No
     ["winter", "spring", "summer", "fall"],
 )
 @pytest.mark.slow  # about 2-3 s a season
-def test_steady_orbit_day_matches_the_truth_model(season: str) -> None:
+def test_steady_orbit_day_matches_the_truth_model(flown, season: str) -> None:
     """The orbit baseline's whole day: end-of-day battery within 0.02 MJ of the 1 s truth."""
-    truth = fly_baseline(P, SEASONS[season], "orbit")
+    truth = flown[(season, "orbit")]  # conftest.py's: fly_baseline(P, SEASONS[season], "orbit") bit for bit
     f = forecast(P, STATION, _dawn(season), initial_state(P), planner="orbit", hours=24.0)
     day = f.t <= f.t[0] + 86400.0
     assert _at(f, f.t[0] + 86400.0) / 1e6 == pytest.approx(truth.battery[-1] / 1e6, abs=0.02)
@@ -65,10 +64,10 @@ def test_steady_orbit_day_matches_the_truth_model(season: str) -> None:
     ["winter", "spring", "summer", "fall"],
 )
 @pytest.mark.slow  # about 2.5 s a season
-def test_steady_state_machine_day_matches_the_truth_model(season: str) -> None:
+def test_steady_state_machine_day_matches_the_truth_model(flown, season: str) -> None:
     """The state machine's day: within 0.3 MJ (0.5 % in spring) of the 1 s truth, climbing to the
     same ceiling; the steady glide reaches h_min about 100 s early (docs/design.md, "Forecast")."""
-    truth = fly_baseline(P, SEASONS[season], "state-machine")
+    truth = flown[(season, "state-machine")]  # conftest.py's: fly_baseline(P, SEASONS[season], ...) bit for bit
     f = forecast(P, STATION, _dawn(season), initial_state(P), planner="state-machine", hours=24.0)
     assert _at(f, f.t[0] + 86400.0) / 1e6 == pytest.approx(truth.battery[-1] / 1e6, abs=0.3)
     assert f.h.max() == pytest.approx(truth.states[:, STATE.h].max(), abs=100.0)
