@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import pathlib
+import shutil
 import statistics
 import struct
 import subprocess
@@ -22,7 +23,7 @@ from helpers import run_once
 
 from gcs_planner.log.autopilot_logs import LogReadError, read_log
 from gcs_planner.log.flight import load_flight
-from gcs_planner.log.importer import BATTERY_TOPIC, import_log
+from gcs_planner.log.importer import BATTERY_TOPIC, as_recording, import_log
 from gcs_planner.log.reader import open_recording
 from sitl_aircraft.geodesy import ne_to_latlon
 
@@ -54,11 +55,15 @@ def imported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, pathlib.Path
         pytest.skip(f"the real ArduPlane logs are not there ({LOGS})")
 
     def import_both(d: pathlib.Path) -> dict[str, str]:
+        """The tools' own import of each log (``as_recording``: kept in the session's cache, where
+        test_tools_take_the_logs finds it), copied here: ``import_log``'s records whatever the
+        output's path (only the wall time of the import differs: publish_time, created_utc)."""
         out = {}
         for name, src in (("tlog", TLOG), ("bin", BIN)):
-            res = import_log(src, d / f"{name}.mcap")
-            assert res.states > 1000
-            out[name] = str(res.out)
+            dst = d / f"{name}.mcap"
+            shutil.copyfile(as_recording(src), dst)
+            assert sum(1 for _ in open_recording(dst).iter_messages(["/telemetry/state"])) > 1000
+            out[name] = str(dst)
         return out
 
     return {
