@@ -101,11 +101,48 @@ def test_energy_height_cannot_create_energy(setup):
         assert d[nlp.NODE.index("V")] > 0.0  # H1 - H0 - dt dH/dt > 0 with H1 = H0: dH/dt < 0
 
 
+#: The command line of :func:`coverage_cli` after ``gcs-planner`` (``--out DIR`` follows).
+COVERAGE_CLI = ("survey", "--objective", "coverage", "--dt", "3600", "--json")
+
+
 @pytest.fixture(scope="module")
-def hourly(setup):
+def coverage_cli(setup, tmp_path_factory):
+    """``gcs-planner survey --objective coverage --dt 3600 --json --out DIR`` once, in this
+    process: its exit status, its JSON, DIR, and what ``run_survey`` returned to it (the summary
+    as returned, before the command adds its figures).  That is the solve of the hourly nodes
+    (``run_survey(p, Mission(), "coverage", node_times(t0, t1, None, None))``: the same
+    arguments, checked here; the same plan and audit to the bit), so :func:`hourly` takes it."""
+    import contextlib
+    import io
+
+    import gcs_planner.survey.cli as survey_cli
+
+    p, m, t0, t1, _ = setup
+    real, calls = survey_cli.run_survey, []
+
+    def kept(*args, **kwargs):
+        plan, aud, sun, s = real(*args, **kwargs)
+        calls.append((args, kwargs, (plan, aud, sun, dict(s))))
+        return plan, aud, sun, s
+
+    out = tmp_path_factory.mktemp("survey-coverage")
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(io.StringIO()) as stdout:
+        mp.setattr(survey_cli, "run_survey", kept)
+        code = main([*COVERAGE_CLI, "--out", str(out)])
+    [(args, kwargs, ret)] = calls
+    hourly_args = (p, m, "coverage", node_times(t0, t1, None, None), nlp.DEFAULT_SOC_WEIGHT, 290.0)
+    assert not kwargs and len(args) == len(hourly_args) and np.array_equal(args[3], hourly_args[3])
+    assert all(a == b for k, (a, b) in enumerate(zip(args, hourly_args)) if k != 3), args
+    return {"code": code, "json": stdout.getvalue(), "out": out, "run": ret}
+
+
+@pytest.fixture(scope="module")
+def hourly(setup, coverage_cli):
     p, m, t0, t1, _ = setup
     t = node_times(t0, t1, None, None)
-    return {obj: run_survey(p, m, obj, t) for obj in nlp.OBJECTIVES}
+    return {
+        obj: coverage_cli["run"] if obj == "coverage" else run_survey(p, m, obj, t) for obj in nlp.OBJECTIVES
+    }  # the coverage solve is the command line's (coverage_cli)
 
 
 def _flown_as_planned(cov_run, both_run) -> None:
@@ -135,9 +172,9 @@ def test_hourly_nodes_both_objectives(hourly):
 
 
 @pytest.mark.slow
-def test_cli_json_and_figures(tmp_path, capsys):
-    code = main(["survey", "--objective", "coverage", "--dt", "3600", "--json", "--out", str(tmp_path)])
-    s = json.loads(capsys.readouterr().out)
+def test_cli_json_and_figures(coverage_cli):
+    code, tmp_path = coverage_cli["code"], coverage_cli["out"]  # main([*COVERAGE_CLI, "--out", str(tmp_path)])
+    s = json.loads(coverage_cli["json"])
     assert code == 0
     for key in (
         "C_kms",
