@@ -150,15 +150,17 @@ NOON_S = 12 * 3600.0
 
 
 @pytest.fixture(scope="module")
-def screen_planner():
+def screen_planner(published_nmpc):
     """One NMPC planner for every screen case, its sun table from an hour before the night's
-    start to two hours after the next noon (the same 1-minute grid as a table of either)."""
+    start to two hours after the next noon (the same 1-minute grid as a table of either); its
+    solver conftest.py's (the one ``NmpcPlanner(p, sun)`` builds: ``NmpcSolver(p, NmpcConfig())``,
+    no state kept between solves; these tests set no iteration hook)."""
     from gcs_planner.planners import NmpcPlanner
     from sitl_aircraft.sun import SunTable
 
     p = load_params("martin2018")
     t0 = _night_t0()
-    return NmpcPlanner(p, SunTable.compute(p.site, p.solar, t0 - 3600.0, t0 + NOON_S + 7200.0))
+    return NmpcPlanner(p, SunTable.compute(p.site, p.solar, t0 - 3600.0, t0 + NOON_S + 7200.0), solver=published_nmpc)
 
 
 def _screen_state(planner, e_share: float):
