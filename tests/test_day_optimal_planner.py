@@ -28,7 +28,7 @@ def test_day_optimal_is_a_planner_and_needs_the_runs_end(params):
 
 
 @pytest.mark.slow
-def test_day_optimal_in_the_loop_resolves_and_flies_its_plan(params, monkeypatch):
+def test_day_optimal_in_the_loop_resolves_and_flies_its_plan(params, monkeypatch, published_nmpc):
     """40 min from the winter dawn, re-solved every 20 min: two day solves (the first seeded by
     the NMPC flown over the span, the second from the first, or from the NMPC again when that
     fails; one that fails both ways keeps the first),
@@ -38,7 +38,9 @@ def test_day_optimal_in_the_loop_resolves_and_flies_its_plan(params, monkeypatch
     import gcs_planner.dayopt.planner as mod
 
     monkeypatch.setattr(mod, "REPLAN_S", 1200.0)
-    r = run_day("winter", 40 / 60, params=params, planner_name="day-optimal")
+    # the NMPC run_day builds by default (its config, grid and station; the day-optimal planner
+    # does not solve with it): conftest.py's, built once
+    r = run_day("winter", 40 / 60, params=params, planner_name="day-optimal", solver=published_nmpc)
     s = r.summary()
     assert s["n_solves"] == 30 and s["n_failed"] == 0
     resolves = [x for x in r.solves if x.iterations > 0]
