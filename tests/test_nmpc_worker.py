@@ -15,8 +15,11 @@ from gcs_planner.nmpc import NmpcConfig
 from gcs_planner.nmpc.solver import NmpcError
 from gcs_planner.nmpc.worker import SolverProcess
 from gcs_planner.planners.baselines import initial_state
-from sitl_aircraft.mission import dawn_utc, season
+from sitl_aircraft.mission import TimingGrid, dawn_utc, season
 from sitl_aircraft.trim import TrimSolver
+
+#: A 48 s horizon of 8 s nodes (tests/test_nmpc_compiled.py's GRID): a child that builds its NLP quickly.
+SMALL_GRID = TimingGrid(node_s=8.0, shift_s=16.0, horizon_s=48.0)
 
 
 @pytest.fixture(scope="module")
@@ -76,9 +79,9 @@ def test_bad_input_and_a_dead_child_are_nmpc_errors(params, setup, worker):
     assert worker.solve(x0, u, t0, sun).success and worker.n_starts == starts + 2
 
 
-@pytest.mark.slow  # about 3.5 s: a solver process started and ended
+@pytest.mark.slow  # a solver process started and ended (about 0.7 s CPU on the small grid, 3 s on the full one)
 def test_close_ends_the_child(params):
-    w = SolverProcess(params, NmpcConfig())
+    w = SolverProcess(params, NmpcConfig(), grid=SMALL_GRID)  # no solve: a small NLP to build
     proc = w._proc
     assert proc.is_alive()
     w.close()
