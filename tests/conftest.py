@@ -229,7 +229,8 @@ def orbit_cli_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
 def published_nmpc(params: AircraftParams):
     """An NMPC solver of the published configuration (``NmpcSolver(params, NmpcConfig())``), built
     once a process (about 3 s): a solve keeps no state between calls, so the tests that only
-    solve with it share it (tests/test_nmpc.py, test_nmpc_worker.py, test_memory_loop.py)."""
+    solve with it share it (tests/test_nmpc.py, test_nmpc_worker.py, test_memory_loop.py,
+    test_battery_empty.py; test_day_optimal_planner.py only for its config, grid and station)."""
     from gcs_planner.nmpc import NmpcConfig, NmpcSolver
 
     return NmpcSolver(params, NmpcConfig())
