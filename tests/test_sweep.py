@@ -423,7 +423,8 @@ def _start_pool_sweep(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
 
     spec = tmp_path / "long.toml"
     spec.write_text(
-        '[sweep]\nlatitude_deg = [0.0, 5.0, 10.0, 15.0, 20.0, 25.0]\ndate = {from = "2026-01-01", to = "2026-01-30"}\n'
+        # 2190 cases: still running when the first rows are written (a forecast takes about 20 ms)
+        '[sweep]\nlatitude_deg = [0.0, 5.0, 10.0, 15.0, 20.0, 25.0]\ndate = {from = "2026-01-01", to = "2026-12-31"}\n'
     )
     proc = subprocess.Popen(
         [sys.executable, "-m", "gcs_planner.cli", "sweep", str(spec), "--out", str(tmp_path / "out"), "--workers", "2"],

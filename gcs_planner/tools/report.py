@@ -78,6 +78,18 @@ class ReportError(InputError):
 # ---------------------------------------------------------------------------------------- helpers
 
 
+def _percent(share: float) -> str:
+    """A share as ``  42.0%`` (7 wide), ``      —`` when unknown (NaN)."""
+    return f"{100.0 * share:>6.1f}%" if math.isfinite(share) else f"{'—':>7}"
+
+
+def _lowest(a: np.ndarray) -> float:
+    """The smallest finite value of ``a``; NaN when there is none (an import without the battery's
+    capacity has no state of charge), without numpy's warning."""
+    ok = np.isfinite(a)
+    return float(np.min(a[ok])) if ok.any() else math.nan
+
+
 def _peak(a: np.ndarray) -> float:
     """The largest finite value of ``a``; NaN when there is none (an import without the mass
     has no total energy), without numpy's warning."""
@@ -536,8 +548,8 @@ def _fig_timeline(f: Flight, sun: SunTimes, slug: str, out: pathlib.Path, writte
     lines += [
         "",
         f"{'telemetry gaps > 5 s':<27}{telemetry_gaps(f):>7}",
-        f"{'lowest state of charge':<27}{100.0 * float(np.nanmin(f.soc)):>6.1f}%",
-        f"{'final state of charge':<27}{100.0 * float(f.soc[-1]):>6.1f}%",
+        f"{'lowest state of charge':<27}{_percent(_lowest(f.soc))}",
+        f"{'final state of charge':<27}{_percent(float(f.soc[-1]))}",
     ]
     ax_txt.text(
         0.0, 1.0, "\n".join(lines), va="top", ha="left", family="monospace", fontsize=7.5, transform=ax_txt.transAxes
@@ -760,7 +772,7 @@ def summary_rows(flights: Sequence[Flight]) -> list[dict[str, Any]]:
                 "E_end_MJ": float(f.states["E"][-1] / 1e6),
                 "capacity_MJ": float(f.vehicle.capacity / 1e6),
                 "soc_end": float(f.soc[-1]),
-                "soc_min": float(np.nanmin(f.soc)),
+                "soc_min": _lowest(f.soc),
                 "t_start_utc": _clock_text(float(f.t[0]), 0.0, date=True),
                 "t_start_local": _clock_text(float(f.t[0]), f.vehicle.utc_offset_h, date=True),
                 "utc_offset_h": float(f.vehicle.utc_offset_h),
