@@ -315,6 +315,42 @@ def test_signing_key_file_is_private_and_removed():
         assert other != key  # fresh per run
 
 
+@pytest.mark.slow
+def test_a_rehearsal_removes_its_key_file_once_the_vehicle_has_it(tmp_path, monkeypatch):
+    """The key file is gone by the time the loop flies (the vehicle signed its heartbeat with
+    it, so it has read it): a run killed later (kill -9) leaves no key on disk."""
+    paths: list = []
+    real_file, real_loop = rehearse_mod.signing_key_file, rehearse_mod._loop
+
+    def capture():
+        cm = real_file()
+
+        class Ctx:
+            def __enter__(self):
+                k, p = cm.__enter__()
+                paths.append(p)
+                return k, p
+
+            def __exit__(self, *exc):
+                return cm.__exit__(*exc)
+
+        return Ctx()
+
+    there: list[bool] = []
+
+    def loop(*args, **kwargs):
+        there.append(paths[0].exists())
+        return real_loop(*args, **kwargs)
+
+    monkeypatch.setattr(rehearse_mod, "signing_key_file", capture)
+    monkeypatch.setattr(rehearse_mod, "_loop", loop)
+    s = rehearse(RehearsalConfig(planner="orbit", hours=0.02, out_dir=tmp_path, progress=False))
+    assert there == [False] and s["n_failed"] == 0
+    assert not paths[0].parent.exists()
+    states = list(open_recording(s["mcap"]).iter_messages([STATE_TOPIC]))
+    assert len(states) > 60  # the signed link flew on without the file
+
+
 #: The flooded rehearsal's length: a dozen NMPC plans.  The 2 h rehearsal under 10^5 frames in
 #: 7 s from a process of its own is benchmarks/bench_flood.py's.
 FLOOD_HOURS = 0.25

@@ -335,7 +335,8 @@ def _write_summary(rec: Recorder, summary: dict[str, Any], t: float) -> None:
 @contextlib.contextmanager
 def signing_key_file() -> Iterator[tuple[bytes, Path]]:
     """A fresh 32-byte signing key and the file holding it (raw bytes, mode 0600, in a private
-    temporary directory of mode 0700), both removed afterwards.  The key is never recorded."""
+    temporary directory of mode 0700), both removed afterwards (a rehearsal removes the file as
+    soon as its vehicle has read it: :func:`_rehearse`).  The key is never recorded."""
     key = secrets.token_bytes(32)
     d = Path(tempfile.mkdtemp(prefix="hale-signing-"))
     try:
@@ -411,11 +412,13 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS, live: Any
     cmd += list(cfg.vehicle_args)
     with contextlib.ExitStack() as keys:
         keys.enter_context(_unlink_if_empty(mcap))  # a run that never started recording leaves no file
-        key = None
+        key, key_path = None, None
         if cfg.signing:  # a fresh key for this run, handed to the vehicle in a file only the user can read
             key, key_path = keys.enter_context(signing_key_file())
             cmd += ["--signing-key", str(key_path)]
-        return _rehearse(cfg, faults, params, station, t_start, vehicle_cfg, mcap, port, vehicle_log, cmd, key, live)
+        return _rehearse(
+            cfg, faults, params, station, t_start, vehicle_cfg, mcap, port, vehicle_log, cmd, key, live, key_path
+        )
 
 
 def _rehearse(
@@ -431,7 +434,11 @@ def _rehearse(
     cmd: list[str],
     key: bytes | None,
     live: Any = None,
+    key_file: Path | None = None,
 ) -> dict[str, Any]:
+    """The rehearsal of :func:`rehearse` once its vehicle command is made; ``key_file``: the file
+    holding the signing key, removed once the vehicle has answered with it (its first signed
+    heartbeat: it has read the file), so a run killed later leaves no key on disk."""
     stop = StopFlag()  # set by Ctrl-C (_sigint_sets), read by the loop
     tic = time.monotonic()
     # overwrite: the file reserve_name created for this run (an explicit mcap_name must not exist)
@@ -490,6 +497,8 @@ def _rehearse(
                         _setup_link(link, rec)
                     except LinkTimeout as exc:
                         raise RehearsalError(f"the vehicle did not come up ({exc}); see {vehicle_log}") from None
+                    if key_file is not None:  # the vehicle signed its heartbeat: it holds the key
+                        key_file.unlink(missing_ok=True)
                     res = _loop(link, model, cfg, rec, t_start, stop, station, faults)
             finally:
                 _stop_process(proc)
