@@ -451,7 +451,11 @@ def test_ctrl_c_stops_a_pool_sweep_without_a_traceback_and_keeps_its_rows(tmp_pa
 
     proc, workers = _start_pool_sweep(tmp_path)
     os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    try:
+        out, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:  # seen once in a full suite, not reproduced: leave nothing running
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-2000:]
     assert proc.returncode != 0
     time.sleep(0.5)

@@ -93,7 +93,15 @@ def paused_trial(out: Path, delay: float, pause: float, hours: float = HOURS, ti
     gs = _rehearse(out, hours)
     veh = _vehicle_pid(gs, out)
     time.sleep(delay)
-    os.kill(veh, signal.SIGSTOP)
+    try:
+        os.kill(veh, signal.SIGSTOP)
+    except ProcessLookupError:  # say what ended it (seen once in a full suite, not reproduced)
+        gs.kill()
+        err = (out / "gs.err").read_text(errors="replace")[-1500:]
+        vlog = "".join(p.read_text(errors="replace")[-1500:] for p in out.glob("*.vehicle.log"))
+        raise AssertionError(
+            f"the vehicle was gone {delay:.1f} s after it flew (rehearsal exit {gs.poll()}):\n{err}\n{vlog}"
+        ) from None
     time.sleep(pause)
     stopped = _state(veh) == "T"  # the vehicle, not another child, was the one paused
     os.kill(veh, signal.SIGCONT)
