@@ -417,7 +417,8 @@ def test_a_spec_of_more_than_the_case_limit_is_one_line_before_anything_is_liste
     assert "\n" not in msg and "10,000,000 cases" in msg and f"{MAX_CASES:,}" in msg and "1000 latitude_deg" in msg
 
 
-def _start_pool_sweep(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
+def _start_pool_sweep(tmp_path: Path, ignore_sigint: bool = False) -> tuple[subprocess.Popen, list[int]]:
+    import signal
     import sys
     import time
 
@@ -432,6 +433,8 @@ def _start_pool_sweep(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,  # its own process group: Ctrl-C at its terminal is a SIGINT to the group
+        # started as by a parent that ignores SIGINT (inherited): Ctrl-C must stop it all the same
+        preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_sigint else None,
     )
     deadline = time.monotonic() + 60.0
     workers: list[int] = []
@@ -444,12 +447,13 @@ def _start_pool_sweep(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
-def test_ctrl_c_stops_a_pool_sweep_without_a_traceback_and_keeps_its_rows(tmp_path: Path) -> None:
+@pytest.mark.parametrize("ignore_sigint", [False, True], ids=["default", "inherited-ignore"])
+def test_ctrl_c_stops_a_pool_sweep_without_a_traceback_and_keeps_its_rows(tmp_path: Path, ignore_sigint: bool) -> None:
     import os
     import signal
     import time
 
-    proc, workers = _start_pool_sweep(tmp_path)
+    proc, workers = _start_pool_sweep(tmp_path, ignore_sigint)
     os.killpg(proc.pid, signal.SIGINT)
     try:
         out, err = proc.communicate(timeout=60)

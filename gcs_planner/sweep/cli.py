@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import Any, Callable
@@ -37,6 +38,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers {args.workers}: at least 1")
     out = args.out or spec.out or str(Path("sweeps") / Path(args.spec).stem)
+    # Ctrl-C stops the sweep (KeyboardInterrupt, its rows kept) even when the process that started
+    # it ignored SIGINT, which a child inherits; `rehearse` installs its own handler likewise
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     s = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.json)
     if args.json:
         _print_json({k: s[k] for k in ("n_cases", "n_failed", "n_skipped", "wall_s", "out", "figures", "results")})
