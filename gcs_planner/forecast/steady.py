@@ -415,13 +415,14 @@ def _steady_one(
     gain: np.ndarray,
     out: tuple[np.ndarray, ...],
 ) -> None:
-    """:meth:`SteadyFlyer._fly_nmpc`'s steps for one case in calm air, on Python floats: the
-    same operations in the same order (IEEE doubles both ways: the same numbers,
-    tests/test_forecast.py), without numpy's overhead on one-element arrays (about 100 us a step,
-    some 0.2 s a night's forecast).  ``tabs`` (V, P_lev, P_climb, gamma_glide, P_glide) at the
-    altitudes ``table_h``; ``p_tab`` (3, n_steps) the sun's power at ``h_tab``; ``gain``
-    (n_steps,) the NMPC's gain; ``out`` the (n_steps + 1) rows h, E, stage and the (n_steps) rows
-    P_solar, P_required, P_battery, P_curtailed, written in place."""
+    """:meth:`SteadyFlyer._fly_nmpc`'s steps for one case in calm air, on Python floats: the same
+    operations in the same order (IEEE doubles both ways: the same numbers,
+    tests/test_forecast.py), without numpy's overhead on one-element arrays. ``tabs`` (V, P_lev,
+    P_climb, gamma_glide, P_glide) at the altitudes ``table_h``; ``p_tab`` (3, n_steps) the
+    sun's power at ``h_tab``; ``gain`` (n_steps,) the NMPC's gain; ``out`` the (n_steps + 1)
+    rows h, E, stage and the (n_steps) rows P_solar, P_required, P_battery, P_curtailed, written
+    in place.
+    """
     h_lo, h_hi, cap, charge_limit, discharge_limit, climb_gain, s_climb, s_max = consts
     out_h, out_e, out_st, ps, pr, pb, pc = out
     xs, rows = [float(x) for x in table_h], tabs.tolist()

@@ -1,12 +1,12 @@
 """CasADi functions called on numpy arrays in place: no conversion to and from ``DM``.
 
 Calling a CasADi ``Function`` with numpy arrays converts every element on the way in and out
-(SWIG's typemaps: about 0.1-0.2 us an element here).  The real-time step's QP and the NLP's
-functions exchange some 60 000 numbers a step, so that conversion cost milliseconds of a step
-of about 20 ms.  ``Function.buffer()`` evaluates on memory the caller owns;
-:class:`BufferedFunction` keeps one float64 array per input and output, copies a call's
-arguments into them and returns copies of the outputs: the same function on the same numbers,
-so the same results to the last bit (tests/test_nmpc_rti.py), without the conversion.
+(SWIG's typemaps). The real-time step's QP and the NLP's functions exchange some 60 000 numbers
+a step, so that conversion cost milliseconds of each step. ``Function.buffer()`` evaluates on
+memory the caller owns; :class:`BufferedFunction` keeps one float64 array per input and output,
+copies a call's arguments into them and returns copies of the outputs: the same function on the
+same numbers, so the same results to the last bit (tests/test_nmpc_rti.py), without the
+conversion.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ class BufferedFunction:
             if v.size != a.size:
                 raise ValueError(f"{self.f.name()}: input {self.names_in[i]} has {v.size} values, not {a.size}")
             a[:] = v
-        # a buffer a call, its arrays set each call (about 20 us): one buffer evaluated again on
+        # a buffer a call, its arrays set each call: one buffer evaluated again on
         # the arrays set once gave HPIPM's second QP other iterates (tests/test_nmpc_rti.py)
         self._buf, run = self.f.buffer()
         for i, a in enumerate(self._in):

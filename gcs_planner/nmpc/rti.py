@@ -45,18 +45,13 @@ Measured (``benchmarks/bench_rti.py --windows 0:24 --schemes hpipm-rti-1``, wint
 IPOPT flown in the same run, 2026-12-25): the whole day (1079 warm solves), ``hpipm-rti-1`` at
 1e-8: warm solve p50 25.6 ms, p95 38.3 ms (IPOPT 64.5 / 255.1 in the same run; an earlier run on
 a faster day: 24.1 / 38.5 against IPOPT's 54.1 / 204.6), E_end 33.609 MJ against 33.629
-(-0.06 %), 18 fallbacks, the loop 42 s against 105 s.  One real-time step: HPIPM's QP about
-14 ms (13 interior-point iterations), the NLP's functions about 1 ms, the numpy work of the QP
-about 3 ms; the QP and the functions are called on numpy buffers
-(:mod:`gcs_planner.nmpc.buffered`), which took converting their 60 000 numbers to and from
-CasADi's ``DM`` off each step (a step's p50 30 ms before, 21 ms after, side by side on a loaded
-machine, the same iterates).  HPIPM's ``speed`` and ``balance`` modes, and a smaller ``mu0``,
-fell back to IPOPT more often (dawn + 3 h: 134, 3 and 4 fallbacks against 1); a QP tolerance of
-1e-4 takes 11.7 iterations against 13.5 and 0.085 MJ of battery over that window.  The dawn +
-3 h window alone ends 0.3-0.6 % of battery (0.1-0.3 % of total energy) below IPOPT; more SQP steps a re-plan (2, 3)
-do not recover it (repeated steps on one re-plan go to another point than IPOPT's, with a lower
-NLP objective).  Truncated IPOPT (3-5 iterations) loses 7-11 MJ of those 3 h; ``sqp`` with osqp
-takes 200-400 ms a QP; qrqp did not finish a QP in a minute.
+(-0.06 %), 18 fallbacks, the loop 42 s against 105 s. Most of a real-time step is HPIPM's QP; the QP
+and the NLP's functions are called on numpy buffers (:mod:`gcs_planner.nmpc.buffered`: the same
+iterates, without converting their 60 000 numbers to and from CasADi's ``DM``). The dawn + 3 h
+window alone ends 0.3-0.6 % of battery (0.1-0.3 % of total energy) below IPOPT; more SQP steps a
+re-plan (2, 3) do not recover it (repeated steps on one re-plan go to another point than
+IPOPT's, with a lower NLP objective). Truncated IPOPT (3-5 iterations) loses 7-11 MJ of those
+3 h; ``sqp`` with osqp takes 200-400 ms a QP; qrqp did not finish a QP in a minute.
 """
 
 from __future__ import annotations
