@@ -128,7 +128,7 @@ class MemoryVehicle:
         self.plan_max_duration = float(plan_max_duration)
         self.ap = Autopilot(p, self.solver, orbit_radius or lim.station_radius)
         # the sun as the SITL tabulates and samples it (the same window, the same step starts)
-        table = SunTable.compute(p.site, p.solar, self.t_start - 600.0, self.t_start + self.n_steps * self.dt + 600.0)
+        table = SunTable.of_days(p.site, p.solar, self.t_start - 600.0, self.t_start + self.n_steps * self.dt + 600.0)
         self._sun = np.vstack(list(table.sample(self.t_start + self.dt * np.arange(self.n_steps))))
         tr = self.solver.min_power_orbit()
         x = initial_state(p, self.solver) if x0 is None else np.asarray(x0, dtype=float)

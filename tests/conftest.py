@@ -8,6 +8,7 @@ import os
 import time
 from pathlib import Path
 
+import lanes
 import pytest
 
 from sitl_aircraft.mission import SEASONS, dawn_utc
@@ -132,6 +133,33 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     k = min(_DEALT, len(items) // 2)
     heavy, light, rest = items[:k], items[len(items) - k :][::-1], items[k : len(items) - k]
     items[:] = [x for pair in zip(heavy, light) for x in pair] + rest
+    lanes.write_waiting(config, items)
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """``-n auto``: a worker a core for the computing tests and two for those that wait on the
+    wall clock (tests/lanes.py)."""
+    return lanes.cores() + lanes.WAITING_WORKERS
+
+
+def pytest_configure_node(node) -> None:  # noqa: ANN001 (xdist's WorkerController)
+    """The file where the first worker names the waiting tests (tests/lanes.py)."""
+    node.workerinput["hale_lanes"] = str(_lanes_file(node.config))
+
+
+def _lanes_file(config: pytest.Config) -> Path:
+    if not hasattr(config, "_hale_lanes"):
+        import tempfile
+
+        config._hale_lanes = Path(tempfile.mkdtemp(prefix="hale-lanes-")) / "waiting.json"
+    return config._hale_lanes
+
+
+def pytest_xdist_make_scheduler(config: pytest.Config, log):  # noqa: ANN001, ANN201 (xdist's types)
+    """More workers than cores with ``--dist load``: the two lanes of tests/lanes.py, else xdist's own."""
+    if config.getoption("dist") != "load" or int(config.getoption("numprocesses") or 0) <= lanes.cores():
+        return None
+    return lanes.LaneScheduling(config, log, lanes.cores(), _lanes_file(config))
 
 
 #: How many of the longest tests are dealt each with a short one.

@@ -148,6 +148,7 @@ def kill_trial(tmp_path: Path, kill_after_s: float, long_solves: bool) -> dict:
     }
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 @pytest.mark.parametrize("kill_after_s,long_solves", TEST_KILLS)
 def test_kill_9_of_a_lockstep_rehearsal_keeps_the_vehicles_flight_and_its_config(tmp_path, kill_after_s, long_solves):

@@ -180,6 +180,27 @@ def test_the_night_a_state_faces() -> None:
     assert night_window(arctic.site, arctic.solar, t) == (None, None)
 
 
+def test_the_states_of_a_day_find_their_night_on_one_table(tmp_path: pathlib.Path, monkeypatch) -> None:
+    """night_window tabulates the sun on 5 min of UTC: the states of a whole day, re-plans
+    (80 s) apart, read the one table the first computed, and find the same night."""
+    from sitl_aircraft import sun
+
+    monkeypatch.setenv(sun.CACHE_ENV, str(tmp_path))
+    computed: list[float] = []
+    real = sun.SunTable._compute.__func__
+
+    def counting(cls, site, solar, t_start, t_end, step):  # noqa: ANN001, ANN202
+        computed.append(step)
+        return real(cls, site, solar, t_start, t_end, step)
+
+    monkeypatch.setattr(sun.SunTable, "_compute", classmethod(counting))
+    t = _dawn("winter")
+    sets = SunTable.compute(P.site, P.solar, t - 600, t + 2 * 86400).crossings()[1]
+    computed.clear()
+    nights = {night_window(P.site, P.solar, t + 80.0 * k) for k in range(0, int((sets[0] - t) / 80.0), 7)}
+    assert computed == [300.0] and len(nights) == 1
+
+
 # -- the command line ---------------------------------------------------------------------------
 
 
@@ -573,3 +594,78 @@ def test_one_calm_case_is_flown_on_floats_as_the_batch_flies_it() -> None:
             assert np.array_equal(getattr(one, name)[0], getattr(batch, name)[i]), (i, name)
         stages |= set(one.stage[0].tolist())
     assert stages == {1, 2, 3, 4, 5}
+
+
+@pytest.mark.parametrize("kind,wind", [("state-machine", None), ("state-machine", "west"), ("orbit", "west")])
+def test_one_case_is_flown_a_stage_at_a_time_as_step_by_step(
+    kind: str, wind: str | None, tmp_path: pathlib.Path
+) -> None:
+    """One case (the loop's forecast) flies a stage at a time, the power model evaluated once a
+    block of steps; step by step it is evaluated once a step: the same numbers, bit for bit, over
+    a day and a night from starts in every stage (full battery at h_max, charging at h_min,
+    climbing (in summer up to h_max), gliding down, on the battery at night), in calm air and in a
+    west wind falling with altitude (faster than the aircraft low down: its drift too)."""
+    from gcs_planner.forecast.model import DEFAULT_CLIMB_DEG
+    from gcs_planner.forecast.steady import SteadyFlyer, WindSteps
+    from sitl_aircraft.wind import parse_wind
+
+    flyer = SteadyFlyer(P, kind, STATION, climb_gamma=math.radians(DEFAULT_CLIMB_DEG), dt=60.0)
+    lim, cap = P.limits, P.battery.capacity
+    profile = tmp_path / "profile.csv"  # faster than the aircraft flies low down (41 m/s): it drifts there
+    profile.write_text("altitude_m,speed_mps,from_deg\n18000,45,270\n20000,40,270\n22000,30,270\n24500,25,270\n")
+    field = parse_wind(str(profile)) if wind else None
+    starts = [  # (season, hours after its dawn, h, E / capacity, stage, held altitude)
+        ("winter", 0.0, lim.h_min, 0.2, 1, lim.h_min),
+        ("winter", 3.0, lim.h_max, 1.0, 3, lim.h_max),
+        ("winter", 2.0, 0.5 * (lim.h_min + lim.h_max), 0.97, 2, lim.h_min),
+        ("winter", 9.0, 0.6 * lim.h_max + 0.4 * lim.h_min, 0.5, 4, lim.h_max),
+        ("winter", 12.0, lim.h_min, 0.4, 5, lim.h_min),
+        ("summer", 1.0, lim.h_min, 0.9, 1, lim.h_min),  # climbs to h_max
+    ]
+    n = int(26 * 3600 / flyer.dt)
+    stages: set[int] = set()
+    reached, drifted = 0.0, 0.0
+    for season, hours, h, soc, stage, held in starts:
+        t0 = dawn_utc(SEASONS[season], P.site) + hours * 3600.0
+        args = (np.array([t0]), np.array([h]), np.array([soc * cap]), np.array([0.3]), np.array([stage]))
+        sun = [SunTable.of_days(P.site, P.solar, t0 - 600.0, t0 + n * flyer.dt + 600.0)]
+        one = flyer.fly(*args, np.array([held]), sun, n, winds=[field] if field else None)
+        drift = flyer.wind_steps.series()["drift"] if field else None
+        ws = WindSteps.of(P, args[0], n, flyer.dt, [field], STATION.radius_hard, STATION.radius) if field else None
+        stepped = flyer._fly_steps(*args, np.array([held]), sun, n, ws)
+        for name in ("t", "h", "E", "stage", "p_solar", "p_required", "p_battery", "p_curtailed"):
+            assert np.array_equal(getattr(one, name), getattr(stepped, name)), (hours, name)
+        if field:
+            assert np.array_equal(drift, stepped.drift) and np.array_equal(one.wind_excess, stepped.wind_excess)
+            drifted = max(drifted, float(drift.max()))
+        stages |= set(one.stage[0].tolist())
+        reached = max(reached, float(one.h.max()))
+    assert stages == {1, 2, 3, 4, 5} and (kind == "orbit" or reached >= lim.h_max - 1.0)
+    assert wind is None or drifted > 0.0
+
+
+def test_the_calm_orbit_is_flown_all_at_once_as_step_by_step() -> None:
+    """The orbit in calm air evaluates the power model once for all its steps; step by step (as
+    in a wind) it evaluates it once a step: the same numbers, bit for bit, for a batch and for
+    one case, from starts over the seasons' days and nights, batteries from empty to full, every
+    stage the state at the start may be taken to be in, headings beyond a turn."""
+    from gcs_planner.forecast.model import DEFAULT_CLIMB_DEG
+    from gcs_planner.forecast.steady import SteadyFlyer
+
+    flyer = SteadyFlyer(P, "orbit", STATION, climb_gamma=math.radians(DEFAULT_CLIMB_DEG), dt=60.0)
+    lim, cap = P.limits, P.battery.capacity
+    seasons = ["winter", "summer", "spring", "fall", "winter", "winter", "summer"]
+    t0 = np.array([dawn_utc(SEASONS[s], P.site) + h * 3600.0 for s, h in zip(seasons, [0, 5, 11, 14, 20, 8.3, 17])])
+    h0 = np.linspace(lim.h_min, lim.h_max, 7)
+    e0 = np.array([0.0, 0.02, 0.2, 0.5, 0.8, 0.99, 1.0]) * cap
+    psi0 = np.array([-7.0, -1.0, 0.0, 0.5, 3.1, 6.3, 9.0])
+    stage0 = np.array([1, 2, 3, 4, 5, 1, 2])
+    n = int(28 * 3600 / flyer.dt)
+    suns = [SunTable.of_days(P.site, P.solar, t - 600.0, t + n * flyer.dt + 600.0) for t in t0]
+    for rows in (list(range(7)), [0], [3], [6]):
+        args = (t0[rows], h0[rows], e0[rows], psi0[rows], stage0[rows])
+        at_once = flyer.fly(*args, h0[rows], [suns[i] for i in rows], n)
+        stepped = flyer._fly_steps(*args, h0[rows], [suns[i] for i in rows], n, None)
+        for name in ("t", "h", "E", "stage", "p_solar", "p_required", "p_battery", "p_curtailed"):
+            assert np.array_equal(getattr(at_once, name), getattr(stepped, name)), (rows, name)
+    assert at_once.E[0, -1] != e0[6] and (stepped.p_curtailed > 0).any()

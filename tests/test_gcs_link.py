@@ -118,6 +118,7 @@ def test_a_new_plan_keeps_the_one_in_force(params):
     assert [ap.plan_at(t).plan_id for t in (60.0, 90.0, 200.0)] == [1, 4, 4]
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 def test_fly_a_paced_vehicle(tmp_path):
     """``gcs-planner fly`` against a vehicle paced at 10x real time: plans arrive ahead of

@@ -170,6 +170,7 @@ def test_another_address_is_warned_about(caplog: pytest.LogCaptureFixture) -> No
     assert any("not only on this machine" in r.getMessage() for r in caplog.records)
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 def test_live_equals_recorded_and_late_clients_get_config(tmp_path: Path) -> None:
     """Every message a subscribed client receives is the recorded one (topic, log time, bytes),
@@ -327,6 +328,7 @@ def test_rehearsal_live_client_receives_the_recorded_channels(tmp_path: Path) ->
     assert s["live_dropped"] == 0 and s["live_sent"] > 1000
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 def test_a_client_that_never_reads_does_not_change_the_run(tmp_path: Path, orbit_cli_run: dict) -> None:
     """The run without a live output is conftest.py's (``rehearse --planner orbit --hours 0.1``, as ``_start``)."""
@@ -383,6 +385,7 @@ def test_cli_busy_port_is_one_line_before_anything_starts(tmp_path: Path) -> Non
     assert not list(tmp_path.glob("*.mcap"))  # no vehicle, no recording
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 def test_fly_live(tmp_path: Path) -> None:
     """``fly --live foxglove``: a running (paced) vehicle's channels reach a client as recorded."""

@@ -338,6 +338,7 @@ def test_sitl_answers_as_px4s_commander_and_navigator(tmp_path: Path) -> None:
         veh.wait(timeout=20)
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 def test_px4_flight_holds_the_station_and_stops_when_the_operator_leaves_hold(tmp_path: Path) -> None:
     """`fly --connect tcp:... --autopilot auto` (told PX4 by its HEARTBEAT) against `sitl-aircraft

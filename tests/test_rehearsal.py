@@ -477,6 +477,7 @@ def test_absurd_options_are_refused_at_once_in_one_line(option, value, says, tmp
     assert len(err.strip().splitlines()) == 1 and not list(tmp_path.glob("*.mcap"))
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 def test_a_plan_that_never_got_through_is_not_a_tail_to_fall_back_on(tmp_path):
     """The 3rd plan uplinked is lost (no chunk arrives) and the solves around its loss fail: the

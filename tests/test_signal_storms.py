@@ -202,6 +202,7 @@ def ground_station_kill(out: Path, rng: random.Random) -> dict:
     return {"kids": kids, "left": left}
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow  # about 8 s: a rehearsal killed with SIGKILL
 def test_a_killed_ground_station_leaves_no_process_behind(tmp_path):
     """One kill; the repeated trials are benchmarks/bench_soak.py's (``gs-kill``)."""

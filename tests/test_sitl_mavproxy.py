@@ -84,6 +84,7 @@ def procs():
             p.stdin.close()
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow  # ~10 s with start-up and teardown of two processes
 def test_mavproxy_connects_names_mode_lists_params_and_changes_mode(procs, tmp_path):
     port = _free_udp_port()

@@ -186,6 +186,7 @@ def _fake_vehicle(port: int, kind: str, stop: threading.Event, received: list) -
         ("nan", "not finite"),
     ],
 )
+@pytest.mark.wall_clock
 def test_bad_vehicle_gets_one_clear_line_and_no_command(kind: str, says: str, tmp_path: Path) -> None:
     port = _free_udp_port()
     stop, received = threading.Event(), []
@@ -346,6 +347,7 @@ def _fly(port: int, planner: str, hours: float, tmp_path: Path) -> subprocess.Po
 FLIGHT_H = 0.2
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: Path) -> None:
     """12 min of vehicle time at 20x (9 re-plans): the NMPC's horizon commanded as GUIDED
@@ -397,6 +399,7 @@ def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: P
     assert s["states_rejected"] == 0 and s["vehicle_breaches"] == 0
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp_path: Path) -> None:
     port = _free_tcp_port()
@@ -442,6 +445,7 @@ def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp
 CMAC = (-35.363261, 149.165230)
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 def test_nmpc_keeps_the_rc_planes_station_in_its_400_m_fence(tmp_path: Path) -> None:
     """`fly --connect tcp:... --aircraft arduplane-sitl --site LAT,LON --radius 400` (the NMPC, the

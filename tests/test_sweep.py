@@ -470,6 +470,7 @@ def test_ctrl_c_stops_a_pool_sweep_without_a_traceback_and_keeps_its_rows(tmp_pa
     assert len(rows) > 0 and set(rows["status"]) == {"ok"}
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow
 @pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_a_killed_pool_sweep_leaves_no_worker(tmp_path: Path) -> None:

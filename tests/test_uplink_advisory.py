@@ -330,6 +330,7 @@ class _LyingLink(VehicleLink):
         return super().finish_plan(up, **kw)
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow  # about 15 s: the vehicle holds for its grace
 def test_a_stalled_lockstep_vehicle_is_replanned_from_its_time(params, sun_tables):
     from sitl_aircraft.mission import dawn_utc, season

@@ -110,6 +110,7 @@ def paused_trial(out: Path, delay: float, pause: float, hours: float = HOURS, ti
     return {"rc": rc, "summary": s, "wall": time.monotonic() - tic, "in_flight": in_flight, "stopped": stopped}
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow  # about 30 s: a 0.5 h lockstep NMPC rehearsal paused for 5-20 s
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and SIGSTOP")
 def test_a_paused_vehicle_is_flown_to_the_end_of_the_run(tmp_path):
@@ -168,6 +169,7 @@ def loiter_trial(params, sun, grace: float = 3.0) -> dict:
     return {"result": result[0], "wall": wall, "bound": bound, "mode": veh.mode_name, "events": link.events()}
 
 
+@pytest.mark.wall_clock
 @pytest.mark.slow  # about 10 s: six waits of 1.5 s, a few orbit plans
 def test_a_vehicle_in_the_operators_loiter_is_aborted(params, sun_tables):
     """A lockstep vehicle put into LOITER by someone else holds its clock and flies none of the

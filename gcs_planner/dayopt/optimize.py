@@ -221,7 +221,7 @@ def optimize_day(
     x0, gs = check_span(params, x0, hours, grids)
     cfg = (config or NmpcConfig()).replace(transcription=transcription)
     span = round(hours * 3600.0 / gs[0]) * gs[0]  # whole steps of the coarsest grid
-    sun = SunTable.compute(params.site, params.solar, t0 - 600.0, t0 + span + 1200.0)
+    sun = SunTable.of_days(params.site, params.solar, t0 - 600.0, t0 + span + 1200.0)
     free = u_prev is None
     if u_prev is None:
         tr = TrimSolver(params).min_power_orbit()

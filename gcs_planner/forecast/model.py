@@ -220,14 +220,19 @@ def _check(params: AircraftParams, state: np.ndarray, hours: float, reserve_soc:
     return x
 
 
+#: The step of the sun table :func:`night_window` finds sunset and sunrise on, s (a divisor of a day).
+NIGHT_STEP_S = 300.0
+
+
 def night_window(site: Site, solar: Any, t0: float) -> tuple[float | None, float | None]:
     """(sunset, sunrise) of the night a state at UNIX ``t0`` faces: with the sun up, the next
     sunset and the sunrise after it; with the sun down, (None, the next sunrise).  (None, None)
     where the sun does not set or rise within two days (polar day or night).  The sun counts
     as up from the apparent sunrise (its centre 0.833 deg below the horizon, refraction and
     its radius), so the dawn state of a day faces the night that ends that day, not the few
-    minutes before its own geometric sunrise."""
-    sun = SunTable.of_days(site, solar, t0, t0 + 2.0 * 86400.0, step=300.0)
+    minutes before its own geometric sunrise.  The sun is tabulated every 5 min of UTC (on
+    whole days: one table a day for the states of every hour, read back, not computed again)."""
+    sun = SunTable.of_days(site, solar, math.floor(t0 / NIGHT_STEP_S) * NIGHT_STEP_S, t0 + 2.0 * 86400.0, NIGHT_STEP_S)
     rises, sets = sun.crossings(t0 - 300.0, t0 + 2.0 * 86400.0)  # within the two days
     up = float(sun.sample(np.array([t0])).u[0]) > APPARENT_HORIZON
     sunset = next((s for s in sets if s > t0), None) if up else None

@@ -52,6 +52,8 @@ STEADY_DT_S = 60.0
 N_SUB = 3
 #: Track angles round the ground circle at which the solar power is evaluated in a wind.
 N_TRACK = 16
+#: Steps of one stage :meth:`SteadyFlyer._fly_one` flies ahead at a time (4 h of 60 s steps).
+BLOCK_STEPS = 240
 
 
 @lru_cache(maxsize=16)
@@ -173,6 +175,25 @@ class SteadyFlyer:
         )
         if self.kind == "nmpc":
             return self._fly_nmpc(t0, h0, e0, psi0, suns, n_steps, ws)
+        if self.kind == "orbit" and ws is None:
+            return self._fly_orbit(t0, h0, e0, psi0, stage0, suns, n_steps)
+        if len(t0) == 1:
+            return self._fly_one(t0, h0, e0, psi0, stage0, h_level0, suns, n_steps, ws)
+        return self._fly_steps(t0, h0, e0, psi0, stage0, h_level0, suns, n_steps, ws)
+
+    def _fly_steps(
+        self,
+        t0: np.ndarray,
+        h0: np.ndarray,
+        e0: np.ndarray,
+        psi0: np.ndarray,
+        stage0: np.ndarray,
+        h_level0: np.ndarray,
+        suns: list,
+        n_steps: int,
+        ws: "WindSteps | None",
+    ) -> SteadyRun:
+        """:meth:`fly` step by step: the state machine, and the orbit in a wind."""
         p, dt, rule = self.p, self.dt, self.rule
         n = len(t0)
         t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
@@ -259,6 +280,209 @@ class SteadyFlyer:
             p_battery=pb,
             p_curtailed=pc,
             **(ws.series() if ws is not None else {}),
+        )
+
+    def _fly_one(
+        self,
+        t0: np.ndarray,
+        h0: np.ndarray,
+        e0: np.ndarray,
+        psi0: np.ndarray,
+        stage0: np.ndarray,
+        h_level0: np.ndarray,
+        suns: list,
+        n_steps: int,
+        ws: "WindSteps | None",
+    ) -> SteadyRun:
+        """:meth:`_fly_steps` for one case (the loop's forecast, ``gcs-planner forecast``), a
+        stage at a time: the flight of a stage (its trim rows, altitudes, headings, the wind's
+        extra power and headings) does not depend on the battery, so the steps up to the next
+        change of stage are flown as one block, the power model evaluated once for the block, and
+        only the battery and the state machine's rule are stepped one by one (on floats).  A
+        block is flown ahead for up to :data:`BLOCK_STEPS` steps and cut where the rule changes
+        the stage.  The same operations on the same numbers as step by step, bit for bit
+        (tests/test_forecast.py, tests/test_wind_forecast.py)."""
+        p, dt, rule = self.p, self.dt, self.rule
+        b, lim = p.battery, p.limits
+        cap, d_lim, c_lim = b.capacity, b.discharge_limit, b.charge_limit
+        machine = self.kind == "state-machine"
+        t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
+        sun = [s.sample(m) for s, m in zip(suns, t[:, :-1] + 0.5 * dt)]
+        sun = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+        up = (np.stack([s.sample(tt).u for s, tt in zip(suns, t[:, :-1])]) > 0.0)[0].tolist()
+        self._orbit_h = np.full(1, lim.h_min)
+        self._orbit_row = self._rows(0, self._orbit_h)
+        out_h, out_e = np.empty((1, n_steps + 1)), np.empty((1, n_steps + 1))
+        out_st = np.empty((1, n_steps + 1), dtype=np.int8)
+        ps, pr, pb, pc = (np.empty((1, n_steps)) for _ in range(4))
+        h, e, psi = float(h0[0]), float(e0[0]), float(psi0[0])
+        stage, h_level = int(np.asarray(stage0)[0]), float(h_level0[0])
+        out_h[0, 0], out_e[0, 0], out_st[0, 0] = h, e, stage
+        sun_up = up[0]
+        if machine:  # the rule at the first step (the sun cannot have risen since it)
+            stage, h_level = _next_stage_one(rule, stage, h_level, h, e, False)
+        windy = ws is not None and bool(ws.windy[0])
+        two_pi = 2.0 * math.pi
+        k = 0
+        while k < n_steps:
+            m = min(BLOCK_STEPS, n_steps - k)
+            # the stage's flight for m steps: trim rows, altitude flown, turn, heading, next altitude
+            st, hl = np.array([stage]), np.array([h_level])
+            rows, h_fly, turns = np.empty((m, 6)), np.empty(m), np.empty(m)
+            hs, psis = np.empty(m + 1), np.empty(m + 1)
+            hs[0], psis[0] = h, psi
+            level = not machine or stage in (1, 3, 5)  # its trim row and altitude the same at every step
+            h_arr = np.array([h])
+            for j in range(m):
+                if j == 0 or not level:
+                    ref, hf = self._reference(st, h_arr, hl)
+                    v, thrust, alpha, bank, gam, _ = ref.T
+                    turn = v * np.cos(gam) / self.radius * dt
+                    h_next = hf + v * np.sin(gam) * dt
+                    h_arr = np.where(
+                        st == 2,
+                        np.minimum(h_next, rule.h_max),
+                        np.where(st == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), hf),
+                    )
+                    row, hf0, turn0, h1 = ref[0], float(hf[0]), float(turn[0]), float(h_arr[0])
+                rows[j], h_fly[j], turns[j], hs[j + 1] = row, hf0, turn0, h1
+                psis[j + 1] = (psis[j] + turn0) % two_pi
+            v, thrust, alpha, bank, gam, p_req = rows.T
+            if ws is not None:
+                extra, drift = ws.block_step(k, h_fly, self._orbit_power(h_fly))
+                p_req = p_req + extra
+
+            def col(a: np.ndarray) -> np.ndarray:
+                return a[:, None]
+
+            sk = dynamics.SunSample(*(a[0, k : k + m, None] for a in sun))
+            pw = dynamics.powers(
+                col(h_fly),
+                col(v),
+                col(gam),
+                col(psis[:-1]) + col(turns) * self._sub,
+                col(thrust),
+                col(alpha),
+                col(bank),
+                sk,
+                p,
+            )
+            if windy:  # the headings of the ground circle (or into the wind), by the time spent at each
+                hd, bk, wt = ws.block_headings(k, h_fly, v * np.cos(gam))
+                pw_w = dynamics.powers(col(h_fly), col(v), col(gam), hd, col(thrust), col(alpha), bk, sk, p)
+                net = (wt * np.clip(pw_w.solar - col(p_req), -d_lim, c_lim)).sum(axis=1)
+                p_sun = (wt * pw_w.solar).sum(axis=1)
+            else:
+                net = np.clip(pw.solar - col(p_req), -d_lim, c_lim).mean(axis=1)
+                p_sun = pw.solar.mean(axis=1)
+            # the battery, step by step, and the rule at each next step: the block ends where it changes the stage
+            nets, hs_l = net.tolist(), hs.tolist()
+            done, new = m, None
+            for j in range(m):
+                e_raw = e + dt * nets[j]
+                e_new = min(e_raw, cap)  # below 0: the shortfall
+                pb[0, k + j], pc[0, k + j] = (e_new - e) / dt, max(e_raw - e_new, 0.0) / dt
+                e = e_new
+                out_e[0, k + j + 1], out_st[0, k + j + 1] = e, stage
+                if machine and k + j + 1 < n_steps:
+                    rose = up[k + j + 1] and not sun_up
+                    sun_up = up[k + j + 1]
+                    nxt = _next_stage_one(rule, stage, h_level, hs_l[j + 1], e, rose)
+                    if nxt[0] != stage:
+                        done, new = j + 1, nxt
+                        break
+            ps[0, k : k + done], pr[0, k : k + done] = p_sun[:done], p_req[:done]
+            out_h[0, k + 1 : k + done + 1] = hs[1 : done + 1]
+            if ws is not None:
+                ws.add_drift(drift[:done])
+            h, psi = hs_l[done], float(psis[done])
+            if new is not None:
+                stage, h_level = new
+            k += done
+        return SteadyRun(
+            t=t,
+            h=out_h,
+            E=out_e,
+            stage=out_st,
+            p_solar=ps,
+            p_required=pr,
+            p_battery=pb,
+            p_curtailed=pc,
+            **(ws.series() if ws is not None else {}),
+        )
+
+    def _fly_orbit(
+        self,
+        t0: np.ndarray,
+        h0: np.ndarray,
+        e0: np.ndarray,
+        psi0: np.ndarray,
+        stage0: np.ndarray,
+        suns: list,
+        n_steps: int,
+    ) -> SteadyRun:
+        """The orbit in calm air, all steps at once: its trim row, altitude (h_min) and turn are the
+        same at every step, so the headings of every step are known before the battery is stepped,
+        and the power model is evaluated once for the whole run instead of once a step.  The same
+        operations as :meth:`_fly_steps` on the same numbers, bit for bit (tests/test_forecast.py);
+        some 10x faster for one case (the loop's forecast of an orbit rehearsal)."""
+        p, dt = self.p, self.dt
+        b, lim = p.battery, p.limits
+        n = len(t0)
+        t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
+        sun = [s.sample(m) for s, m in zip(suns, t[:, :-1] + 0.5 * dt)]
+        sun = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+        h_fly = np.full(n, lim.h_min)
+        v, thrust, alpha, bank, gam, p_req = self._rows(0, h_fly).T
+        turn = v * np.cos(gam) / self.radius * dt  # heading change over a step (clockwise)
+        psi = np.empty((n, n_steps))
+        x = np.asarray(psi0, dtype=float).copy()
+        for k in range(n_steps):
+            psi[:, k] = x
+            x = np.mod(x + turn, 2.0 * math.pi)
+
+        def cell(a: np.ndarray) -> np.ndarray:
+            return a[:, None, None]
+
+        # the headings flown during each step: the midpoints of n_sub equal parts of its turn
+        pw = dynamics.powers(
+            cell(h_fly),
+            cell(v),
+            cell(gam),
+            psi[:, :, None] + cell(turn) * self._sub,
+            cell(thrust),
+            cell(alpha),
+            cell(bank),
+            dynamics.SunSample(*(a[:, :, None] for a in sun)),
+            p,
+        )
+        net = np.clip(pw.solar - cell(p_req), -b.discharge_limit, b.charge_limit).mean(axis=2)
+        out_e = np.empty((n, n_steps + 1))
+        e = np.asarray(e0, dtype=float).copy()
+        out_e[:, 0] = e
+        for k in range(n_steps):  # below 0: the energy the battery would have had to give (the shortfall)
+            e = np.minimum(e + dt * net[:, k], b.capacity)
+            out_e[:, k + 1] = e
+        e_raw = out_e[:, :-1] + dt * net
+        # the altitude: level at h_min (a climb or glide stage moves it off once, as step by step)
+        stage = np.asarray(stage0).astype(int)
+        h_next = h_fly + v * np.sin(gam) * dt
+        h1 = np.where(
+            stage == 2,
+            np.minimum(h_next, self.rule.h_max),
+            np.where(stage == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), h_fly),
+        )
+        out_h = np.empty((n, n_steps + 1))
+        out_h[:, 0], out_h[:, 1:] = h0, h1[:, None]
+        return SteadyRun(
+            t=t,
+            h=out_h,
+            E=out_e,
+            stage=np.repeat(stage.astype(np.int8)[:, None], n_steps + 1, axis=1),
+            p_solar=pw.solar.mean(axis=2),
+            p_required=np.repeat(p_req[:, None], n_steps, axis=1),
+            p_battery=(out_e[:, 1:] - out_e[:, :-1]) / dt,
+            p_curtailed=np.maximum(e_raw - out_e[:, 1:], 0.0) / dt,
         )
 
     def _orbit_power(self, h: np.ndarray) -> np.ndarray:
@@ -400,6 +624,24 @@ class SteadyFlyer:
             p_curtailed=pc,
             **(ws.series() if ws is not None else {}),
         )
+
+
+def _next_stage_one(
+    rule: StageRule, stage: int, h_level: float, h: float, e: float, sunrise: bool
+) -> tuple[int, float]:
+    """:func:`~gcs_planner.planners.stages.next_stage` of one case on Python numbers (the same
+    comparisons, the same result)."""
+    if stage == 1 and e >= rule.full:
+        return 2, h_level
+    if stage == 2 and (h >= rule.h_max - 1.0 or e < rule.draining):
+        return 3, max(h, rule.h_min)
+    if stage == 3 and e < rule.draining:
+        return 4, h_level
+    if stage == 4 and h <= rule.h_min + LEVEL_OFF_M:
+        return 5, h_level
+    if stage == 5 and sunrise:
+        return 1, h_level
+    return stage, h_level
 
 
 def _steady_one(
@@ -576,6 +818,37 @@ class WindSteps:
         extra = np.where(w > np.interp(h, env.h, env.v_min), np.maximum(p_into - p_orbit, 0.0), 0.0)
         self._drift.append(self._drift[-1] + np.maximum(w - v_max, 0.0) * self.dt)
         return extra
+
+    def _block_at(self, k: int, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(north, east) of case 0 at the midpoints of steps ``k, k + 1, ...`` at altitudes ``h``
+        (m,), one a step: :meth:`_at`'s numbers for one case over a block of steps."""
+        f = np.clip(np.interp(h, self.env.h, self._idx), 0.0, self._idx[-1] - 1e-6)
+        i = f.astype(int)
+        w = f - i
+        j = np.minimum(i + 1, self._idx.size - 1)
+        ks = k + np.arange(np.size(h))
+        return tuple(c[0, ks, i] * (1.0 - w) + c[0, ks, j] * w for c in self._mid)  # type: ignore[return-value]
+
+    def block_step(self, k: int, h: np.ndarray, p_orbit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step` of case 0 for the steps ``k, k + 1, ...`` at altitudes ``h`` (m,): the
+        extra power (m,) W, and the drift of each step (m,) m, not yet recorded (:meth:`add_drift`)."""
+        env = self.env
+        w = np.hypot(*self._block_at(k, h))
+        v_max = env.v_max_at(h)
+        p_into = env.power(h, np.minimum(w, v_max))
+        extra = np.where(w > np.interp(h, env.h, env.v_min), np.maximum(p_into - p_orbit, 0.0), 0.0)
+        return extra, np.maximum(w - v_max, 0.0) * self.dt
+
+    def add_drift(self, drift: np.ndarray) -> None:
+        """Record the drift (m,) m of case 0's next steps (:meth:`block_step`), as :meth:`step` does."""
+        for d in drift.tolist():
+            self._drift.append(self._drift[-1] + d)
+
+    def block_headings(self, k: int, h: np.ndarray, v_h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`headings` of case 0 for the steps ``k, k + 1, ...``: headings, banks and time
+        shares (m, N_TRACK) at altitudes ``h`` (m,) and horizontal airspeeds ``v_h`` (m,)."""
+        north, east = self._block_at(k, h)
+        return self._headings(north, east, v_h, self.env.v_min_at(h))
 
     def _headings(
         self, north: np.ndarray, east: np.ndarray, v_h: Any, v_min: Any

@@ -128,7 +128,7 @@ def plain_day(
         warm_solver = ca.nlpsol("plain_warm", "ipopt", nlp.nlp, warm_opts)
     build_s = time.perf_counter() - tic
     t0 = dawn_utc(get_season(season), p.site)
-    sun = SunTable.compute(p.site, p.solar, t0 - 3600.0, t0 + (hours + 2.0) * 3600.0)
+    sun = SunTable.of_days(p.site, p.solar, t0 - 3600.0, t0 + (hours + 2.0) * 3600.0)
     trim = TrimSolver(p)
     x = initial_state(p, trim)
     tmin = trim.min_power_orbit()

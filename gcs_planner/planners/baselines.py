@@ -246,7 +246,7 @@ def fly_baseline(
     )
     t0 = float(t_start) if t_start is not None else dawn_utc(season, p.site)
     n = int(round(hours * 3600.0 / (dt * chunk))) * chunk
-    sun = sun or SunTable.compute(p.site, p.solar, t0 - 600.0, t0 + n * dt + 600.0)
+    sun = sun or SunTable.of_days(p.site, p.solar, t0 - 600.0, t0 + n * dt + 600.0)
     sun_cols = np.vstack(list(sun.sample(t0 + dt * np.arange(n))))
     x = initial_state(p, flyer.solver)
     states, aux, stages = flyer.fly(x, sun_cols)

@@ -234,9 +234,10 @@ def _stderr_line(line: str) -> None:
 
 
 def _day_sun(params: AircraftParams, t_start: float, hours: float) -> SunTable:
-    """The sun table the loop flies: an hour before the start to two after the end (kept on
-    disk by :mod:`sitl_aircraft.sun`, so computing it again is reading it)."""
-    return SunTable.compute(params.site, params.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
+    """The sun table the loop flies: an hour before the start to two after the end, on whole UTC
+    days (kept on disk by :mod:`sitl_aircraft.sun`: every run of the same days reads the one
+    table, sampled at the run's own instants as if computed for its span)."""
+    return SunTable.of_days(params.site, params.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
 
 
 def _loop(

@@ -224,7 +224,7 @@ def run_day(
     t_start = (dawn_utc(get_season(season), p.site) if start_utc is None else float(start_utc)) + start_offset_s
     t_end = t_start + hours * 3600.0
     # the planner's sun and the vehicle's run length as a rehearsal makes them
-    sun = SunTable.compute(p.site, p.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
+    sun = SunTable.of_days(p.site, p.solar, t_start - 3600.0, t_start + (hours + 2.0) * 3600.0)
     planner = make_planner(
         planner_name, p, sun, cfg, nmpc_solver=nmpc, grid=grid, station=station, t_end=t_end, fly_seed=nmpc_seed
     )

@@ -109,7 +109,7 @@ class VehicleModel:
         key = (t_start, n)
         table = self._suns.get(key)
         if table is None:
-            table = SunTable.compute(self.params.site, self.params.solar, t_start - 600.0, t_start + n * dt + 600.0)
+            table = SunTable.of_days(self.params.site, self.params.solar, t_start - 600.0, t_start + n * dt + 600.0)
             self._suns = {key: table}
         s = table.sample(t_start + dt * np.arange(n))
         return ca.DM(np.vstack(list(s)))
