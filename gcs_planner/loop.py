@@ -22,7 +22,7 @@ A plan the vehicle refuses is replaced by the orbit plan; if that is refused too
 is commanded to LOITER and the loop carries on with the next period.
 
 Energy forecast: every ``forecast_period_s`` of vehicle time the loop starts a forecast of its
-own planner through the coming night from the measured state in a worker process
+own planner through the coming night from the measured state
 (:class:`gcs_planner.forecast.in_loop.LoopForecaster`), records each answer on
 ``/planner/forecast`` at the state's time, hands it to ``on_forecast`` (the progress line),
 uplinks it to the vehicle (:meth:`gcs_planner.link.VehicleLink.send_forecast`: the vehicle shows
@@ -263,12 +263,12 @@ class PlannerLoop:
             th.join()
 
     # -- the energy forecast ---------------------------------------------------------------------
-    def _forecast(self, st: VehicleState | None, wait: bool = False) -> None:
-        """Start a forecast from ``st`` if one is due; record the answers that are ready."""
+    def _forecast(self, st: VehicleState | None) -> None:
+        """Forecast from ``st`` if one is due; record the answers made."""
         fc = self.forecaster
         if st is not None and fc.due(st.t):
             fc.submit(st.t, np.array(st.model_state, dtype=float))
-        for t, summary in fc.poll(wait=wait):
+        for t, summary in fc.poll():
             rec = ForecastRecord.of(t, summary)
             self.result.forecasts.append(rec.as_dict())
             self._write(FORECAST_TOPIC, rec.as_dict(), t)
@@ -849,10 +849,7 @@ class PlannerLoop:
         self._watch_breaches(st)
         self._watch_battery(st)
         self._station_at_end(st)
-        try:
-            self._forecast(None, wait=not should_stop())
-        finally:
-            self.forecaster.close()
+        self._forecast(None)
         self.result.max_radius = self.link.max_radius
         self.result.interrupted = should_stop()
         if self.planner.set_iteration_hook is not None:

@@ -1,7 +1,7 @@
 """Tables the model computes once and keeps on disk: the sun over a span (:mod:`sitl_aircraft.sun`)
 and the state machine's trim schedule (:class:`sitl_aircraft.trim.TrimTable`).
 
-Every process of a run (vehicle, ground station, NMPC and forecast workers) needs the same
+Every process of a run (vehicle, ground station, NMPC solver) needs the same
 tables, and computing them costs seconds (importing pandas and pvlib, or some 75 IPOPT trims).
 A table is kept as one ``.npz`` in ``$HALE_SUN_CACHE``, else ``$XDG_CACHE_HOME/hale-sun`` or
 ``~/.cache/hale-sun`` (``HALE_SUN_CACHE=`` empty: nothing kept), named by a hash of everything

@@ -11,7 +11,7 @@ linearly interpolated SMARTS data did.
 
 A computed table is kept on disk (:mod:`sitl_aircraft.disk_cache`), one per site, solar
 constant, span, step and pvlib version, and read back instead of computed: every process of a
-rehearsal (vehicle, ground station, forecast worker) needs the same day, and importing pandas
+rehearsal (vehicle, ground station, NMPC solver) needs the same day, and importing pandas
 and pvlib costs about a second each time.  :meth:`SunTable.of_days` asks for whole UTC days, so
 that a process asking at times of its own (a forecast from any state) reads the table the
 first such request computed.

@@ -176,8 +176,13 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
     """Keep this run's durations for the next run's order (not in a worker: the controlling
-    process receives every worker's reports and writes once)."""
+    process receives every worker's reports and writes once); remove the lanes' file."""
     config = session.config
+    lanes_file = getattr(config, "_hale_lanes", None)
+    if lanes_file is not None and not hasattr(config, "workerinput"):
+        import shutil
+
+        shutil.rmtree(lanes_file.parent, ignore_errors=True)
     cache = getattr(config, "cache", None)
     if cache is None or hasattr(config, "workerinput") or not _durations:
         return

@@ -45,8 +45,12 @@ def write_waiting(config: pytest.Config, items: list[pytest.Item]) -> None:
         return
     path = Path(workerinput["hale_lanes"])
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps([item.nodeid for item in items if item.get_closest_marker(MARKER)]))
-    tmp.replace(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps([item.nodeid for item in items if item.get_closest_marker(MARKER)]))
+        tmp.replace(path)
+    except OSError:  # no file: one lane, the computing workers run every test
+        pass
 
 
 class LaneScheduling(LoadScheduling):

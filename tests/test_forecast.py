@@ -457,7 +457,7 @@ def test_the_nmpc_day_model_agrees_with_the_nmpc_loop_over_a_night_and_a_morning
 
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
-def test_a_killed_ground_station_leaves_no_forecast_worker_or_vehicle(tmp_path: pathlib.Path) -> None:
+def test_a_killed_ground_station_leaves_no_vehicle(tmp_path: pathlib.Path) -> None:
     import os
     import signal
     import time
@@ -482,10 +482,10 @@ def test_a_killed_ground_station_leaves_no_forecast_worker_or_vehicle(tmp_path: 
     try:
         deadline = time.monotonic() + 60.0
         while (
-            len(kids := children_of(gcs.pid)) < 3 and time.monotonic() < deadline
-        ):  # vehicle, forecast worker, its tracker
+            not (kids := children_of(gcs.pid)) or not any(f.stat().st_size > 100_000 for f in tmp_path.glob("*.mcap"))
+        ) and time.monotonic() < deadline:  # the vehicle flying, forecasts made
             time.sleep(0.05)
-        assert len(kids) >= 3, kids
+        assert kids, kids
     finally:
         os.kill(gcs.pid, signal.SIGKILL)
         gcs.wait(timeout=10)

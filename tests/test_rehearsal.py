@@ -332,9 +332,9 @@ def test_ctrl_c_ends_both_cleanly(tmp_path):
 
 
 def test_ctrl_c_at_the_terminal_reaches_no_worker(tmp_path):
-    """Ctrl-C at a terminal signals the whole process group: the NMPC's solver process and the
-    forecast worker ignore it (no traceback of theirs reaches the user), the run ends with its
-    summary and 130, and no child is left."""
+    """Ctrl-C at a terminal signals the whole process group: the NMPC's solver process ignores it
+    (no traceback of its reaches the user), the run ends with its summary and 130, and no child
+    is left."""
     import time
 
     proc = subprocess.Popen(
@@ -358,13 +358,13 @@ def test_ctrl_c_at_the_terminal_reaches_no_worker(tmp_path):
     )
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline and not any(f.stat().st_size > 600_000 for f in tmp_path.glob("*.mcap")):
-        time.sleep(0.1)  # half an hour flown, a few forecasts done: the forecast worker is up
+        time.sleep(0.1)  # half an hour flown, a few forecasts done
     children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
     os.killpg(proc.pid, signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 130, out
     assert "(interrupted)" in out and "Traceback" not in out, out
-    assert len(children) >= 2  # the solver process and the forecast worker (and the resource tracker)
+    assert len(children) >= 2  # the vehicle and the solver process (and the resource tracker)
     time.sleep(1.0)
     assert not [c for c in children if _alive(int(c))]
 

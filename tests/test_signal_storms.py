@@ -174,9 +174,9 @@ def ground_station_storm(out: Path, planner: str, rng: random.Random) -> dict:
 
 @pytest.mark.slow  # about 10 s: an NMPC rehearsal stopped by a storm of Ctrl-Cs
 def test_a_sigint_storm_stops_the_ground_station_cleanly(tmp_path):
-    """One storm at an NMPC rehearsal (the most children: the vehicle, the NMPC's solver and the
-    forecast worker); the repeated trials, NMPC and orbit in turn, and the storms' own duration
-    are benchmarks/bench_soak.py's (``gs-storm``)."""
+    """One storm at an NMPC rehearsal (the most children: the vehicle and the NMPC's solver); the
+    repeated trials, NMPC and orbit in turn, and the storms' own duration are
+    benchmarks/bench_soak.py's (``gs-storm``)."""
     r = ground_station_storm(tmp_path / "run", "nmpc", random.Random())
     assert not r["hung"], "the ground station hung after a SIGINT storm"
     assert r["rc"] == 130, (r["rc"], r["err"][-2000:])
@@ -207,5 +207,5 @@ def ground_station_kill(out: Path, rng: random.Random) -> dict:
 def test_a_killed_ground_station_leaves_no_process_behind(tmp_path):
     """One kill; the repeated trials are benchmarks/bench_soak.py's (``gs-kill``)."""
     r = ground_station_kill(tmp_path / "run", random.Random())
-    assert r["kids"]  # the vehicle at least (and the NMPC's solver, the forecast worker)
+    assert r["kids"]  # the vehicle at least (and the NMPC's solver)
     assert not r["left"], f"{len(r['left'])} of {len(r['kids'])} children alive 5 s after the ground station was killed"

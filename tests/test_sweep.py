@@ -369,7 +369,7 @@ def test_rehearsal_sweep_on_a_dask_scheduler_and_worker(
     deadline = time.monotonic() + 10.0
     while _descendants(worker.pid) - before and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert not _descendants(worker.pid) - before  # no case, vehicle or forecast worker left behind
+    assert not _descendants(worker.pid) - before  # no case or vehicle left behind
 
 
 @pytest.mark.slow
