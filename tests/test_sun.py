@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pandas as pd
-import pvlib
 import pytest
 
 from sitl_aircraft.mission import SEASONS
@@ -27,6 +25,9 @@ def test_noon_dni_matches_smarts(season, params, sun_tables):
 @pytest.mark.parametrize("season", list(SEASONS))
 def test_sunrise_sunset_within_a_minute_of_pvlib(season, params, sun_tables):
     """Crossings of the geometric horizon in the 1-minute table vs pvlib SPA at 1 s."""
+    import pandas as pd
+    import pvlib
+
     tab = sun_tables[season]
     rises, sets = tab.crossings()
     assert rises and sets
@@ -86,6 +87,9 @@ def test_dawn_is_where_the_sun_table_turns_daylight_on(params):
     """At sunrise_utc the sun's centre crosses the geometric horizon: zenith 90 deg within a
     second, and the table's daylight (e0) is zero a minute before and on a minute after."""
     import datetime as dt
+
+    import pandas as pd
+    import pvlib
 
     from sitl_aircraft.mission import sunrise_utc
     from sitl_aircraft.sun import SunTable
