@@ -133,13 +133,15 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     k = min(_DEALT, len(items) // 2)
     heavy, light, rest = items[:k], items[len(items) - k :][::-1], items[k : len(items) - k]
     items[:] = [x for pair in zip(heavy, light) for x in pair] + rest
+    lanes.check_markers(items)
     lanes.write_waiting(config, items)
 
 
 def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
     """``-n auto``: a worker a core for the computing tests and two for those that wait on the
-    wall clock (tests/lanes.py)."""
-    return lanes.cores() + lanes.WAITING_WORKERS
+    wall clock (tests/lanes.py); a worker a core alone where ``-m`` leaves none of those (the
+    fast lane, ``-m "not slow"``: every waiting test is slow)."""
+    return lanes.cores() + (lanes.WAITING_WORKERS if lanes.selects_waiting(config) else 0)
 
 
 def pytest_configure_node(node) -> None:  # noqa: ANN001 (xdist's WorkerController)

@@ -37,6 +37,24 @@ def cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
+def selects_waiting(config: pytest.Config) -> bool:
+    """Whether the run's ``-m`` expression can select a waiting test (each is marked ``slow`` and
+    ``wall_clock``; a test's other markers are taken to be absent)."""
+    from _pytest.mark.expression import Expression
+
+    expr = config.getoption("markexpr", "")
+    if not expr:
+        return True
+    return Expression.compile(expr).evaluate(lambda name, **kwargs: name in ("slow", MARKER))
+
+
+def check_markers(items: list[pytest.Item]) -> None:
+    """Every waiting test is slow too (:func:`selects_waiting` counts on it)."""
+    for item in items:
+        if item.get_closest_marker(MARKER) and not item.get_closest_marker("slow"):
+            raise pytest.UsageError(f"{item.nodeid}: a {MARKER} test is marked slow too (tests/lanes.py)")
+
+
 def write_waiting(config: pytest.Config, items: list[pytest.Item]) -> None:
     """In the first xdist worker of a laned run: the ids of the collected tests marked
     ``wall_clock``, to the controller's file (written whole, then renamed into place)."""
