@@ -54,6 +54,23 @@ def run_once(tmp_path_factory: pytest.TempPathFactory, name: str, make: Callable
         return result
 
 
+def count_sun_computes(monkeypatch: pytest.MonkeyPatch, cache: Path) -> list[tuple[float, float]]:
+    """Sun tables kept in ``cache``, and the (t_start, step) of each one computed with pvlib from
+    now on (sitl_aircraft.sun.SunTable._compute), in the returned list."""
+    from sitl_aircraft import sun
+
+    monkeypatch.setenv(sun.CACHE_ENV, str(cache))
+    computed: list[tuple[float, float]] = []
+    real = sun.SunTable._compute.__func__
+
+    def counting(cls, site, solar, t_start, t_end, step):  # noqa: ANN001, ANN202
+        computed.append((t_start, step))
+        return real(cls, site, solar, t_start, t_end, step)
+
+    monkeypatch.setattr(sun.SunTable, "_compute", classmethod(counting))
+    return computed
+
+
 def children_of(pid: int) -> list[int]:
     """The ids of the processes whose parent is ``pid`` (Linux: /proc)."""
     out = []

@@ -183,22 +183,14 @@ def test_the_night_a_state_faces() -> None:
 def test_the_states_of_a_day_find_their_night_on_one_table(tmp_path: pathlib.Path, monkeypatch) -> None:
     """night_window tabulates the sun on 5 min of UTC: the states of a whole day, re-plans
     (80 s) apart, read the one table the first computed, and find the same night."""
-    from sitl_aircraft import sun
+    from helpers import count_sun_computes
 
-    monkeypatch.setenv(sun.CACHE_ENV, str(tmp_path))
-    computed: list[float] = []
-    real = sun.SunTable._compute.__func__
-
-    def counting(cls, site, solar, t_start, t_end, step):  # noqa: ANN001, ANN202
-        computed.append(step)
-        return real(cls, site, solar, t_start, t_end, step)
-
-    monkeypatch.setattr(sun.SunTable, "_compute", classmethod(counting))
+    computed = count_sun_computes(monkeypatch, tmp_path)
     t = _dawn("winter")
     sets = SunTable.compute(P.site, P.solar, t - 600, t + 2 * 86400).crossings()[1]
     computed.clear()
     nights = {night_window(P.site, P.solar, t + 80.0 * k) for k in range(0, int((sets[0] - t) / 80.0), 7)}
-    assert computed == [300.0] and len(nights) == 1
+    assert [step for _, step in computed] == [300.0] and len(nights) == 1
 
 
 # -- the command line ---------------------------------------------------------------------------

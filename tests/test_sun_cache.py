@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import count_sun_computes
 
 from sitl_aircraft import sun
 from sitl_aircraft.mission import dawn_utc, season
@@ -74,15 +75,8 @@ def test_spans_of_the_same_days_on_the_same_grid_share_one_table(
     """Forecasts from states 80 s apart ask SunTable.of_days for spans of their own: one table is
     computed (on the grid of the first), the others read it, and sampled on their own grid
     the values are compute()'s of their own span, bit for bit."""
-    monkeypatch.setenv(sun.CACHE_ENV, str(tmp_path))
-    computed: list[float] = []
     real = sun.SunTable._compute.__func__
-
-    def counting(cls, site, solar, t_start, t_end, step):  # noqa: ANN001, ANN202
-        computed.append(t_start)
-        return real(cls, site, solar, t_start, t_end, step)
-
-    monkeypatch.setattr(sun.SunTable, "_compute", classmethod(counting))
+    computed = count_sun_computes(monkeypatch, tmp_path)
     for k in range(4):
         t = T0 + 600.0 + 240.0 * k  # states on the 60 s grid of T0
         table = sun.SunTable.of_days(P.site, P.solar, t - 600.0, t + 14 * 3600.0)

@@ -181,6 +181,14 @@ class SteadyFlyer:
             return self._fly_one(t0, h0, e0, psi0, stage0, h_level0, suns, n_steps, ws)
         return self._fly_steps(t0, h0, e0, psi0, stage0, h_level0, suns, n_steps, ws)
 
+    def _step_times(self, t0: np.ndarray, suns: list, n_steps: int) -> tuple[np.ndarray, dynamics.SunSample]:
+        """The step times (n_cases, n_steps + 1), UNIX s, from ``t0`` every ``dt``, and the sun at
+        each step's midpoint (arrays (n_cases, n_steps)) from each case's table."""
+        dt = self.dt
+        t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
+        sun = [s.sample(m) for s, m in zip(suns, t[:, :-1] + 0.5 * dt)]
+        return t, dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+
     def _fly_steps(
         self,
         t0: np.ndarray,
@@ -196,10 +204,8 @@ class SteadyFlyer:
         """:meth:`fly` step by step: the state machine, and the orbit in a wind."""
         p, dt, rule = self.p, self.dt, self.rule
         n = len(t0)
-        t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
-        # the sun at each step's midpoint, and its elevation at the step start
-        sun = [s.sample(m) for s, m in zip(suns, t[:, :-1] + 0.5 * dt)]
-        sun = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+        t, sun = self._step_times(t0, suns, n_steps)
+        # the sun's elevation at each step start
         up = np.stack([s.sample(tt).u for s, tt in zip(suns, t[:, :-1])]) > 0.0
         b, lim = p.battery, p.limits
         cap = b.capacity
@@ -306,9 +312,7 @@ class SteadyFlyer:
         b, lim = p.battery, p.limits
         cap, d_lim, c_lim = b.capacity, b.discharge_limit, b.charge_limit
         machine = self.kind == "state-machine"
-        t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
-        sun = [s.sample(m) for s, m in zip(suns, t[:, :-1] + 0.5 * dt)]
-        sun = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+        t, sun = self._step_times(t0, suns, n_steps)
         up = (np.stack([s.sample(tt).u for s, tt in zip(suns, t[:, :-1])]) > 0.0)[0].tolist()
         self._orbit_h = np.full(1, lim.h_min)
         self._orbit_row = self._rows(0, self._orbit_h)
@@ -429,9 +433,7 @@ class SteadyFlyer:
         p, dt = self.p, self.dt
         b, lim = p.battery, p.limits
         n = len(t0)
-        t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
-        sun = [s.sample(m) for s, m in zip(suns, t[:, :-1] + 0.5 * dt)]
-        sun = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+        t, sun = self._step_times(t0, suns, n_steps)
         h_fly = np.full(n, lim.h_min)
         v, thrust, alpha, bank, gam, p_req = self._rows(0, h_fly).T
         turn = v * np.cos(gam) / self.radius * dt  # heading change over a step (clockwise)
@@ -514,9 +516,7 @@ class SteadyFlyer:
         cap = b.capacity
         h_lo, h_hi = lim.h_min, self.rule.h_max
         n = len(t0)
-        t = np.asarray(t0, dtype=float)[:, None] + (np.arange(n_steps + 1) * dt)[None, :]
-        sun = [s.sample(m) for s, m in zip(suns, t[:, :-1] + 0.5 * dt)]
-        sun = dynamics.SunSample(*(np.stack([getattr(s, f) for s in sun]) for f in dynamics.SunSample._fields))
+        t, sun = self._step_times(t0, suns, n_steps)
         gain = nmpc_gain(np.degrees(np.arcsin(np.clip(sun.u, -1.0, 1.0))), p)
         # the level orbit's solar power at every step, tabulated at three altitudes and
         # interpolated linearly between them (the sun's power changes slowly with altitude);
