@@ -1,9 +1,10 @@
 """The forecast the ground station keeps during a run: through the coming night, from the
 measured state, every ``period_s`` of vehicle time, in the loop's own process.
 
-Every planner of the loop is forecast by a steady flyer (:func:`gcs_planner.forecast.model.planner_of_run`:
-the NMPC's day, the orbit, the state machine), which flies one case a stage at a time on floats
-(:mod:`gcs_planner.forecast.steady`): tens of milliseconds a forecast, once per ten minutes of
+Every planner of the loop is forecast by a steady flyer
+(:func:`gcs_planner.forecast.model.planner_of_run`: the NMPC's day, the orbit, the state
+machine), which flies one case a stage at a time on floats (:mod:`gcs_planner.forecast.steady`):
+tens of milliseconds a forecast (benchmarks/bench_forecast_steps.py), once per ten minutes of
 vehicle time, less than starting a worker process for them would cost (a second of CPU and a
 process a run).  Each forecast depends only on the state and time it starts from, so it is the
 same in every run and the same as ``gcs-planner forecast`` from the recorded state.
