@@ -30,17 +30,20 @@ from gcs_planner.runs import rehearse as rehearse_mod
 from gcs_planner.runs.rehearse import rehearse
 from gcs_planner.testing.flood import flood_process
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from helpers import free_udp_port  # noqa: E402
+
 
 def run(cfg: RehearsalConfig, frames: int, rate: float, seed: int, delay_s: float = 3.0) -> tuple[dict, int]:
     """The rehearsal's summary and the hostile frames sent (a flooder process at its port)."""
-    port = rehearse_mod.free_udp_port()
-    real = rehearse_mod.free_udp_port
-    rehearse_mod.free_udp_port = lambda: port  # the flood knows the port before the vehicle starts
+    port = free_udp_port()
+    real = rehearse_mod.LISTEN_PORT
+    rehearse_mod.LISTEN_PORT = port  # the flood knows the port before the vehicle starts
     proc = flood_process(port, frames, rate, delay_s=delay_s, seed=seed) if frames else None
     try:
         s = rehearse(cfg)
     finally:
-        rehearse_mod.free_udp_port = real
+        rehearse_mod.LISTEN_PORT = real
         sent = 0
         if proc is not None:
             try:

@@ -29,13 +29,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+from helpers import free_tcp_port  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as apm  # noqa: E402
-from test_standard_link import BIN, CMAC, ROOT, Operator, _free_tcp_port, _start_vehicle  # noqa: E402
+from test_standard_link import BIN, CMAC, ROOT, Operator, _start_vehicle  # noqa: E402
 
 
 def fly(kind: str, hours: float, tmp: Path) -> tuple[dict, Operator, int]:
     """One flight: the planner's summary, the operator who watched it, the planner's exit status."""
-    port = _free_tcp_port()
+    port = free_tcp_port()
     extra: list[str] = []
     args: list[str] = []
     site = None

@@ -22,8 +22,10 @@ def pytest_configure(config: pytest.Config) -> None:
     so each vehicle, ground station and worker process would compile every module it imports
     from source again, the generated MAVLink dialect (sitl_aircraft/dialect/hale.py, the largest
     by far) first; a .pyc already there is read all the same.  compileall rewrites only
-    the stale ones (sources newer than their .pyc), and Python checks each against its source."""
+    the stale ones (sources newer than their .pyc), and Python checks each against its source.
+    In an xdist worker: a computing worker's lower priority (tests/lanes.py)."""
     if hasattr(config, "workerinput"):  # an xdist worker: its controller did it
+        lanes.lower_priority(config)
         return
     import compileall
 
@@ -145,8 +147,16 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
 
 
 def pytest_configure_node(node) -> None:  # noqa: ANN001 (xdist's WorkerController)
-    """The file where the first worker names the waiting tests (tests/lanes.py)."""
+    """The file where the first worker names the waiting tests, and in a laned run each worker's
+    lane (tests/lanes.py)."""
     node.workerinput["hale_lanes"] = str(_lanes_file(node.config))
+    if _laned(node.config):
+        node.workerinput["hale_lane"] = lanes.lane_of(node.gateway.id, lanes.cores())
+
+
+def _laned(config: pytest.Config) -> bool:
+    """More workers than cores with ``--dist load``: the two lanes of tests/lanes.py."""
+    return config.getoption("dist") == "load" and int(config.getoption("numprocesses") or 0) > lanes.cores()
 
 
 def _lanes_file(config: pytest.Config) -> Path:
@@ -159,7 +169,7 @@ def _lanes_file(config: pytest.Config) -> Path:
 
 def pytest_xdist_make_scheduler(config: pytest.Config, log):  # noqa: ANN001, ANN201 (xdist's types)
     """More workers than cores with ``--dist load``: the two lanes of tests/lanes.py, else xdist's own."""
-    if config.getoption("dist") != "load" or int(config.getoption("numprocesses") or 0) <= lanes.cores():
+    if not _laned(config):
         return None
     return lanes.LaneScheduling(config, log, lanes.cores(), _lanes_file(config))
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import random
+import socket
 from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
@@ -91,3 +93,39 @@ def alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"
+
+
+def _ephemeral_low() -> int:
+    """The lowest port the kernel numbers sockets bound to port 0 from (Linux; 32768 elsewhere)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
+def _free_port(kind: socket.SocketKind) -> int:
+    """A port on 127.0.0.1 free right now, drawn below the kernel's ephemeral range: the port a
+    test hands to a process it starts stays free until that process binds it, since no socket
+    the kernel numbers (every udpout link, every connect) can take it meanwhile; only another
+    test's draw can, one chance in about 10^4."""
+    low = _ephemeral_low()
+    rng = random.SystemRandom()
+    for _ in range(200):
+        port = rng.randrange(max(1024, low - 12000), low) if low > 3024 else 0
+        with socket.socket(socket.AF_INET, kind) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return int(s.getsockname()[1])
+    raise RuntimeError("no free port below the ephemeral range")
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 for a test to give a process (:func:`_free_port`)."""
+    return _free_port(socket.SOCK_DGRAM)
+
+
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 for a test to give a process (:func:`_free_port`)."""
+    return _free_port(socket.SOCK_STREAM)

@@ -10,6 +10,12 @@ test is left; a waiting worker takes only waiting tests, and stops when none is 
 tests wait is known where the markers are, in the workers: the first worker writes their ids to
 the file the controller named (``workerinput["hale_lanes"]``), before it reports its collection.
 
+The computing workers run at a lower priority (``nice`` +:data:`COMPUTING_NICE`, their children
+too): a waiting test's vehicle and planner, paced on the wall clock, get a core as soon as they
+need one, as on an idle machine, instead of a third of one beside two computing workers (a
+paced NMPC flight's first solve took 11 s instead of 2 s, and its vehicle flew five re-plans
+without a plan).
+
 Each worker holds two tests at a time (the one it runs and the next: a worker runs a test when
 it knows its successor), as ``--maxschedchunk 2`` asked of xdist's own load scheduling.
 """
@@ -30,6 +36,9 @@ MARKER = "wall_clock"
 WAITING_WORKERS = 2
 #: How many tests a worker holds (the running one and its successor).
 HELD = 2
+#: How much lower the computing workers' priority is (``os.nice``; Linux's scheduler then gives a
+#: waiting test's processes about nine tenths of a core they share with a computing one).
+COMPUTING_NICE = 10
 
 
 def cores() -> int:
@@ -53,6 +62,19 @@ def check_markers(items: list[pytest.Item]) -> None:
     for item in items:
         if item.get_closest_marker(MARKER) and not item.get_closest_marker("slow"):
             raise pytest.UsageError(f"{item.nodeid}: a {MARKER} test is marked slow too (tests/lanes.py)")
+
+
+def lane_of(workerid: str, computing: int) -> str:
+    """``"computing"`` for the workers ``gw0 .. gw{computing-1}``, else ``"waiting"``."""
+    return "computing" if int(workerid.removeprefix("gw")) < computing else "waiting"
+
+
+def lower_priority(config: pytest.Config) -> None:
+    """In a computing worker of a laned run: lower this process's priority (and its children's)
+    to nice :data:`COMPUTING_NICE` at least."""
+    workerinput = getattr(config, "workerinput", None)
+    if workerinput and workerinput.get("hale_lane") == "computing" and hasattr(os, "nice"):
+        os.nice(max(0, COMPUTING_NICE - os.nice(0)))
 
 
 def write_waiting(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -82,7 +104,7 @@ class LaneScheduling(LoadScheduling):
         self.waiting: set[int] = set()
 
     def _waits(self, node: Any) -> bool:
-        return int(node.gateway.id.removeprefix("gw")) >= self.computing
+        return lane_of(node.gateway.id, self.computing) == "waiting"
 
     def _eligible(self, node: Any) -> list[int]:
         if self._waits(node):

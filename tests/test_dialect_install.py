@@ -20,6 +20,7 @@ import threading
 import time
 
 import pytest
+from helpers import free_udp_port
 
 from gcs_planner.cli import main
 from gcs_planner.log import topics as tp
@@ -152,17 +153,11 @@ def test_cli_errors_are_one_line(tmp_path: pathlib.Path, capsys: pytest.CaptureF
     assert dialect.target_dir() == dialect.pymavlink_dir() / "dialects" / "v20"  # default: the active pymavlink
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.slow
 def test_mavproxy_decodes_hale_state_after_install(pymavlink_copy: pathlib.Path) -> None:
     """``mavproxy.py --dialect hale`` starts and shows a HALE_STATE it receives (``status``)."""
     dialect.install(pymavlink_copy / "pymavlink")
-    port = _free_udp_port()
+    port = free_udp_port()
     proc = subprocess.Popen(
         [
             str(BIN / "mavproxy.py"),

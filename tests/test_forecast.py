@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 import pytest
-from helpers import children_of
+from helpers import children_of, free_udp_port
 
 from gcs_planner.cli import main
 from gcs_planner.forecast.model import Forecast, forecast, night_window
@@ -379,7 +379,6 @@ def test_the_loop_warns_when_the_night_is_not_survivable(tmp_path: pathlib.Path)
 @pytest.mark.slow
 def test_forecast_from_a_live_vehicle() -> None:
     """``--connect``: the latest HALE_STATE of a running vehicle (paced, so its clock moves)."""
-    from gcs_planner.runs.rehearse import free_udp_port
 
     port = free_udp_port()
     veh = subprocess.Popen(
@@ -413,7 +412,6 @@ def test_forecast_from_a_live_vehicle() -> None:
 
 
 def test_no_live_vehicle_is_one_line() -> None:
-    from gcs_planner.runs.rehearse import free_udp_port
 
     res = _cli("forecast", "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--timeout", "0.5")
     assert res.returncode == 2 and "no vehicle state at" in res.stderr and len(res.stderr.strip().splitlines()) == 1, (

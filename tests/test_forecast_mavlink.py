@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import free_udp_port
 from test_sitl_vehicle import harness, model  # noqa: F401 (the vehicle tests' fixtures)
 
 from gcs_planner.log.reader import open_recording
@@ -253,7 +254,6 @@ def _hale_state(mav: Any, t_us: int, boot_ms: int) -> Any:
 
 def test_the_ground_station_uplinks_a_forecast_as_three_named_values() -> None:
     from gcs_planner.link import VehicleLink
-    from gcs_planner.runs.rehearse import free_udp_port
 
     port = free_udp_port()
     t_us, boot_ms = 1482329710_000000, 7_250_000

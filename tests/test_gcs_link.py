@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import free_udp_port
 
 from gcs_planner.link import VehicleLink
 from gcs_planner.log.reader import open_recording
@@ -15,7 +16,6 @@ from gcs_planner.log.topics import STATE_TOPIC
 from gcs_planner.log.writer import Recorder
 from gcs_planner.loop import PlannerLoop
 from gcs_planner.planners import BaselinePlanner
-from gcs_planner.runs.rehearse import free_udp_port
 from sitl_aircraft.autopilot import Autopilot
 from sitl_aircraft.link import Link
 from sitl_aircraft.trajectory import Trajectory

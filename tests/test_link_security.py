@@ -10,13 +10,14 @@ import stat
 import time
 
 import pytest
+from helpers import free_udp_port
 
 from gcs_planner.link import StateEnvelope, VehicleLink
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import CONFIG_TOPIC, EVENT_TOPIC, STATE_TOPIC, SUMMARY_TOPIC
 from gcs_planner.run_settings import RehearsalConfig
 from gcs_planner.runs import rehearse as rehearse_mod
-from gcs_planner.runs.rehearse import free_udp_port, rehearse, signing_key_file
+from gcs_planner.runs.rehearse import rehearse, signing_key_file
 from gcs_planner.testing.flood import LOCKOUT_TIMESTAMP, Flooder, hostile_frames
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
@@ -378,7 +379,7 @@ def _flooded_rehearsal(tmp_path, monkeypatch, name, flood_n):
         return Ctx()
 
     port = free_udp_port()
-    monkeypatch.setattr(rehearse_mod, "free_udp_port", lambda: port)
+    monkeypatch.setattr(rehearse_mod, "LISTEN_PORT", port)
     monkeypatch.setattr(rehearse_mod, "signing_key_file", capture)
     flooder = Flooder(port, n=flood_n, rate=3000.0, seed=11) if flood_n else None
     if flooder is not None:

@@ -4,7 +4,6 @@ its commands are refused (read-only, or unsigned on a signed link)."""
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import threading
@@ -12,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import free_udp_port
 from pymavlink import mavutil
 
 from gcs_planner.live import LiveError, open_live
@@ -20,12 +20,6 @@ from gcs_planner.log.reader import open_recording
 from sitl_aircraft.dialect import hale
 
 GCS = [sys.executable, "-m", "gcs_planner.cli"]
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_urls_and_frames() -> None:
@@ -74,7 +68,7 @@ def test_rehearsal_mirror(tmp_path: Path, control: bool, signing: bool, capsys: 
     """The read-only mirror through the command's own process; the controlled ones (the same
     command line) through ``gcs_planner.cli.main`` in this process: the vehicle is a process of
     its own all the same, and the mirror's socket the same."""
-    port = _free_udp_port()
+    port = free_udp_port()
     got: dict = {}
     stop = threading.Event()
     th = threading.Thread(target=_listen, args=(port, got, stop), daemon=True)
@@ -125,7 +119,7 @@ def test_rehearsal_mirror(tmp_path: Path, control: bool, signing: bool, capsys: 
 
 
 def test_a_mirror_nobody_listens_to_costs_the_run_nothing(tmp_path: Path) -> None:
-    port = _free_udp_port()
+    port = free_udp_port()
     with open_live(None, mirrors=[f"udpout:127.0.0.1:{port}"]) as live:
         assert live is not None
         mirror = live.outputs[0]

@@ -16,8 +16,9 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
+from helpers import free_tcp_port, free_udp_port
 from pymavlink.dialects.v20 import ardupilotmega as apm
-from test_standard_link import BIN, ROOT, Operator, _circle_plan, _free_tcp_port, _free_udp_port
+from test_standard_link import BIN, ROOT, Operator, _circle_plan
 
 from gcs_planner.standard_link import (
     FENCE_MARGIN,
@@ -89,7 +90,7 @@ class _Sent:
 def px4_link() -> Any:
     """A PX4 link to nowhere (nothing answers): its commands are looked at, not sent."""
     lk = StandardLink(
-        f"udpout:127.0.0.1:{_free_udp_port()}", params=load_params("martin2018"), autopilot="px4", heartbeat_period_s=60
+        f"udpout:127.0.0.1:{free_udp_port()}", params=load_params("martin2018"), autopilot="px4", heartbeat_period_s=60
     )
     sent = _Sent(lk)
     yield lk, sent
@@ -281,7 +282,7 @@ def test_sitl_answers_as_px4s_commander_and_navigator(tmp_path: Path) -> None:
     fly TEMPORARILY_REJECTED; WIND_COV, not WIND."""
     from sitl_aircraft.geodesy import ne_to_latlon
 
-    port = _free_tcp_port()
+    port = free_tcp_port()
     veh = _start_px4(port, 5.0, 1.0, tmp_path)
     c = _Client(port)
     try:
@@ -348,7 +349,7 @@ def test_px4_flight_holds_the_station_and_stops_when_the_operator_leaves_hold(tm
     until the operator switches, inside the fence.  The operator then switches to AUTO.RTL: no
     command reaches the vehicle a second later; back to Hold: guidance resumes; AUTO.MISSION:
     stopped again to the end of the run, which ends by itself (exit 0)."""
-    port = _free_tcp_port()
+    port = free_tcp_port()
     veh = _start_px4(port, 20.0, 1.0, tmp_path)
     op = Px4Operator(port)
     try:

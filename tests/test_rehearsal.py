@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import free_udp_port
 
 from gcs_planner.cli import main
 from gcs_planner.link import VehicleLink
@@ -26,7 +27,7 @@ from gcs_planner.log.writer import Recorder
 from gcs_planner.loop import PlannerLoop
 from gcs_planner.run_settings import LoopConfig, RehearsalConfig
 from gcs_planner.runs.planners import make_planner
-from gcs_planner.runs.rehearse import free_udp_port, rehearse
+from gcs_planner.runs.rehearse import rehearse
 from gcs_planner.testing.faults import FaultInjection
 from gcs_planner.tools.recover import recover
 
@@ -167,6 +168,51 @@ def test_a_5_km_station_from_the_aircraft_file_is_flown_by_the_nmpc(tmp_path):
     ]
     assert 4500.0 < max(radii) <= 5500.0 + 1.0  # beyond the 3.3 km of the default station
     assert s["max_radius_m"] <= 5500.0
+
+
+def _udp_ports_held() -> set[int]:
+    """The UDP ports this process's sockets are bound to on 127.0.0.1 (Linux: /proc)."""
+    inodes = set()
+    for fd in Path("/proc/self/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    ports = set()
+    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
+        f = line.split()
+        host, port = f[1].split(":")
+        if f[9] in inodes and host == "0100007F":
+            ports.add(int(port, 16))
+    return ports
+
+
+def test_the_ground_station_holds_its_port_before_it_names_it(tmp_path, monkeypatch):
+    """The port the vehicle is told to send to is bound by this process from before the
+    planner is built (seconds for the NMPC) to the end: no other process can take it between
+    choosing it and listening on it (it once did, in a suite of 780 tests: "port already in
+    use")."""
+    import contextlib
+
+    from gcs_planner.log.topics import CONFIG_TOPIC
+    from gcs_planner.runs import rehearse as rehearse_mod
+
+    held: list[set[int]] = []
+    build = rehearse_mod._planner_model
+
+    @contextlib.contextmanager
+    def watched(*args, **kw):
+        held.append(_udp_ports_held())
+        with build(*args, **kw) as model:
+            yield model
+
+    monkeypatch.setattr(rehearse_mod, "_planner_model", watched)
+    s = rehearse(RehearsalConfig(planner="orbit", hours=MINUTES, out_dir=tmp_path, progress=False))
+    cmd = next(open_recording(Path(s["mcap"])).iter_messages([CONFIG_TOPIC])).json()["vehicle_command"]
+    port = int(cmd[cmd.index("--gcs") + 1].rsplit(":", 1)[1])
+    assert held and port in held[0]
 
 
 def test_vehicle_restart_is_detected_and_flown_through(tmp_path):

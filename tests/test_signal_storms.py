@@ -14,9 +14,8 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import alive
+from helpers import alive, free_udp_port
 
-from gcs_planner.runs.rehearse import free_udp_port
 from sitl_aircraft.signals import StopFlag
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc, PR_SET_PDEATHSIG")

@@ -10,7 +10,7 @@ import subprocess
 import sys
 
 import pytest
-from helpers import flight_content
+from helpers import flight_content, free_udp_port
 
 from gcs_planner.log import topics as tp
 from gcs_planner.log.reader import open_recording
@@ -130,7 +130,6 @@ def test_sitl_aircraft_date_site_radius() -> None:
     """``sitl-aircraft --date --site --radius``: its first state is at the date's dawn at the
     site, its GPS is at the site, its fence (STN_RADIUS) the radius plus the aircraft's margin."""
     from gcs_planner.link import VehicleLink
-    from gcs_planner.runs.rehearse import free_udp_port
 
     port = free_udp_port()
     link = VehicleLink(f"udpin:127.0.0.1:{port}")

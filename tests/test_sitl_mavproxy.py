@@ -12,16 +12,11 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import free_udp_port
 
 from sitl_aircraft.vehicle import PARAM_SPECS
 
 BIN = Path(sys.executable).parent
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class _Reader:
@@ -87,7 +82,7 @@ def procs():
 @pytest.mark.wall_clock
 @pytest.mark.slow  # ~10 s with start-up and teardown of two processes
 def test_mavproxy_connects_names_mode_lists_params_and_changes_mode(procs, tmp_path):
-    port = _free_udp_port()
+    port = free_udp_port()
     mavproxy = subprocess.Popen(
         [
             str(BIN / "mavproxy.py"),
@@ -167,7 +162,7 @@ def test_cli_config_error_names_the_key(tmp_path):
 
 @pytest.mark.slow  # ~2 s: a vehicle process starts (casadi, trim, sun table)
 def test_cli_sigint_exits_cleanly_in_lockstep(tmp_path):
-    port = _free_udp_port()
+    port = free_udp_port()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
         gcs.bind(("127.0.0.1", port))
         gcs.settimeout(30.0)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import free_tcp_port, free_udp_port
 from pymavlink.dialects.v20 import ardupilotmega as apm
 
 from gcs_planner.standard_link import FENCE_MARGIN, setpoint_from_plan
@@ -33,18 +34,6 @@ ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 SITE = (35.0853, -106.6056)  # martin2018's station centre
 GUIDANCE = (apm.MAV_CMD_DO_REPOSITION, 43000, 43001)
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 # -- the setpoint of a plan ----------------------------------------------------------------------
@@ -188,7 +177,7 @@ def _fake_vehicle(port: int, kind: str, stop: threading.Event, received: list) -
 )
 @pytest.mark.wall_clock
 def test_bad_vehicle_gets_one_clear_line_and_no_command(kind: str, says: str, tmp_path: Path) -> None:
-    port = _free_udp_port()
+    port = free_udp_port()
     stop, received = threading.Event(), []
     th = threading.Thread(target=_fake_vehicle, args=(port, kind, stop, received), daemon=True)
     th.start()
@@ -354,7 +343,7 @@ def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: P
     setpoints; the vehicle's own positions (seen by the operator) stay inside its 3300 m fence,
     every command is acknowledged ACCEPTED, the vehicle stays in GUIDED and flies the planner's
     plans.  (30 min, measured: benchmarks/bench_standard_link.py.)"""
-    port = _free_tcp_port()
+    port = free_tcp_port()
     veh = _start_vehicle(port, 20.0, 1.0, tmp_path)
     op = Operator(port)
     try:
@@ -402,7 +391,7 @@ def test_nmpc_keeps_the_station_in_guided_every_command_acknowledged(tmp_path: P
 @pytest.mark.wall_clock
 @pytest.mark.slow
 def test_leaving_guided_stops_guidance_within_a_second_and_guided_resumes_it(tmp_path: Path) -> None:
-    port = _free_tcp_port()
+    port = free_tcp_port()
     veh = _start_vehicle(port, 20.0, 1.0, tmp_path)
     op = Operator(port)
     try:
@@ -461,7 +450,7 @@ def test_nmpc_keeps_the_rc_planes_station_in_its_400_m_fence(tmp_path: Path) -> 
 
     site = f"{CMAC[0]},{CMAC[1]}"
     (tmp_path / "vehicle.toml").write_text('aircraft = "arduplane-sitl"\n')
-    port = _free_tcp_port()
+    port = free_tcp_port()
     veh = _start_vehicle(port, 30.0, 1.0, tmp_path, "--config", str(tmp_path / "vehicle.toml"), f"--site={site}")
     op = Operator(port, CMAC)
     try:
@@ -588,7 +577,7 @@ def test_autopilot_auto_tells_the_hale_vehicle_from_the_ardupilot_one() -> None:
     """`fly --autopilot auto`: both SITLs heartbeat as ArduPilot; the hale one also sends HALE_STATE."""
     from gcs_planner.standard_link import detect_autopilot
 
-    ports = {"hale": _free_udp_port(), "ardupilot": _free_udp_port()}
+    ports = {"hale": free_udp_port(), "ardupilot": free_udp_port()}
     procs = {
         p: subprocess.Popen(
             [

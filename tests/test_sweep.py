@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from helpers import alive, children_of
+from helpers import alive, children_of, free_tcp_port
 
 import gcs_planner.runs.rehearse  # noqa: F401  (imported outside capsys: its Progress binds sys.stderr at import)
 from gcs_planner.cli import main
@@ -211,14 +211,6 @@ def test_rehearsal_sweep_row(local_rehearsals: dict) -> None:
         assert r["t_start_utc"].startswith("2026-06-01")
 
 
-def _free_tcp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _descendants(pid: int) -> set[int]:
     import psutil
 
@@ -262,7 +254,7 @@ def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
 
     tmp = tmp_path_factory.mktemp("dask")
     dask_bin = Path(sys.executable).with_name("dask")
-    port, dash = _free_tcp_port(), _free_tcp_port()
+    port, dash = free_tcp_port(), free_tcp_port()
     address = f"tcp://127.0.0.1:{port}"
     worker_cwd, scratch = tmp / "worker-cwd", tmp / "scratch"
     for d in (worker_cwd, scratch):

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from gcs_planner.link import LinkTimeout, PlanUplinkError, VehicleLink
-from gcs_planner.runs.rehearse import free_udp_port
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link
 from sitl_aircraft.plan import PlanResult
@@ -139,6 +138,8 @@ def test_a_real_refusal_and_silence_are_errors_for_the_loop_to_replan(pair):
 
 import threading  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
+
+from helpers import free_udp_port  # noqa: E402
 
 from gcs_planner.loop import PlannerLoop  # noqa: E402
 from gcs_planner.planners import BaselinePlanner  # noqa: E402

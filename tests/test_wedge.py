@@ -15,11 +15,11 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import free_udp_port
 
 from gcs_planner.link import VehicleLink
 from gcs_planner.loop import MAX_STALLS, PlannerLoop
 from gcs_planner.planners import BaselinePlanner
-from gcs_planner.runs.rehearse import free_udp_port
 from sitl_aircraft.link import Link
 
 GCS = [sys.executable, "-m", "gcs_planner.cli"]

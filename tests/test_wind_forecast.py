@@ -15,6 +15,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import free_udp_port
 from test_forecast_at import orbit_rehearsal
 
 from gcs_planner.cli import main
@@ -360,7 +361,6 @@ def test_fly_knows_the_wind_it_is_given(tmp_path: pathlib.Path, capsys: pytest.C
     field, ends the run when a gale within its horizon leaves no altitude that holds the
     station (exit 1, station_held false, from when), and records the field in /config, so a
     forecast from the recording flies it by default; a bad field is one line before connecting."""
-    from gcs_planner.runs.rehearse import free_udp_port
 
     t0 = start_utc(P, season="winter")
     path = _ramp(tmp_path / "gale.csv", t0 + 330.0, t0 + 331.0)

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import free_udp_port
 
 from gcs_planner.link import VehicleLink
 from gcs_planner.log.reader import open_recording
 from gcs_planner.log.topics import SOLVE_TOPIC
-from gcs_planner.runs.rehearse import free_udp_port
 from gcs_planner.wind_estimate import MeasuredWind, WindReports, measured_wind
 from sitl_aircraft.dialect import hale
 from sitl_aircraft.link import Link

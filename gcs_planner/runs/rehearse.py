@@ -17,7 +17,6 @@ import os
 import secrets
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -47,7 +46,7 @@ from sitl_aircraft.vehicle import VehicleConfig, load_vehicle_config, with_stati
 from sitl_aircraft.vehicle.config import StartConfig
 from sitl_aircraft.wind import parse_wind
 
-__all__ = ["RehearsalConfig", "rehearse", "fly", "free_udp_port", "summarise", "RehearsalError"]
+__all__ = ["RehearsalConfig", "rehearse", "fly", "summarise", "RehearsalError"]
 
 
 #: Vehicle seconds between recording flushes: a killed run loses at most about this much.
@@ -55,6 +54,9 @@ FLUSH_PERIOD_S = 10.0
 #: The vehicle's onboard log beside the recording (``LOG.onboard``; sitl_aircraft.onboard_log),
 #: removed when the recording was finished without a failed write.
 ONBOARD_SUFFIX = ".onboard"
+#: The UDP port on 127.0.0.1 the rehearsal's ground station listens on for its vehicle; 0: one
+#: the kernel picks when the link opens (a flood test sets a port it knows beforehand).
+LISTEN_PORT = 0
 
 
 class RehearsalError(RunError, RuntimeError):
@@ -92,13 +94,6 @@ def surveillance_nmpc(base: Any, objective: str, params: AircraftParams, from_fi
         m = Mission()
         cfg = cfg.replace(v_min=m.v_min, v_max=m.v_max)
     return cfg
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that is free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Progress:
@@ -191,7 +186,7 @@ def _planner_model(
 ) -> Iterator[tuple[AircraftParams, Any]]:
     """The planner's parameters and, for the NMPC, its solver for ``station`` in a process of its
     own (:mod:`gcs_planner.nmpc.worker`: the link is handled on this process while it solves),
-    started before the link opens and ended with the block."""
+    started once the link holds its port and ended with the block."""
     params_model = cfg.planner_params(params_truth)
     if cfg.planner != "nmpc":
         yield params_model, None
@@ -375,50 +370,62 @@ def rehearse(cfg: RehearsalConfig, faults: FaultInjection = NO_FAULTS, live: Any
         if cfg.mcap_name
         else reserve_name(cfg.out_dir, f"rehearsal-{cfg.case}-{cfg.planner}-{stamp}")
     )
-    port = free_udp_port()
     vehicle_log = mcap.with_suffix(".vehicle.log")
-    if cfg.start_offset_h == 0 and cfg.start is None:
-        when = ["--date", cfg.date] if cfg.date is not None else ["--season", cfg.season]
-    else:
-        when = ["--start", utc_iso(t_start)]
-    cmd = [
-        sys.executable,
-        "-m",
-        "sitl_aircraft.cli",
-        "--gcs",
-        f"udpout:127.0.0.1:{port}",
-        *when,
-        "--hours",
-        f"{cfg.hours + 0.5:g}",
-        *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
-    ]
-    # the vehicle flies the same aircraft (with the overrides: written in full beside the
-    # recording) and fences the same station as the planner
-    if cfg.aircraft_overrides:
-        aircraft = str(write_aircraft_toml(params, mcap.with_suffix(".aircraft.toml")).resolve())
-    else:
-        aircraft = cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve())
-    vehicle_cfg = with_station(dataclasses.replace(vehicle_cfg, aircraft=aircraft), station)
-    if cfg.start_position != "orbit":
-        vehicle_cfg = dataclasses.replace(
-            vehicle_cfg,
-            start=StartConfig(
-                position=cfg.start_position, altitude=float(cfg.start_altitude), speed=_start_speed(cfg, params)
-            ),
-        )
-    cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
-    # the vehicle's onboard log: what it flew beyond what this process recorded (a kill -9 in
-    # lockstep), merged by `gcs-planner recover`
-    cmd += ["--onboard-log", str(mcap.with_suffix(ONBOARD_SUFFIX))]
-    cmd += list(cfg.vehicle_args)
     with contextlib.ExitStack() as keys:
         keys.enter_context(_unlink_if_empty(mcap))  # a run that never started recording leaves no file
         key, key_path = None, None
         if cfg.signing:  # a fresh key for this run, handed to the vehicle in a file only the user can read
             key, key_path = keys.enter_context(signing_key_file())
+        # the link first, on a port the kernel picks and this process holds from now on: no other
+        # process can take it between choosing it and listening on it (the recorder is attached
+        # before the vehicle starts, so no frame goes unrecorded)
+        link = keys.enter_context(
+            VehicleLink(
+                f"udpin:127.0.0.1:{LISTEN_PORT}",
+                chunk_filter=faults.chunk_filter(),
+                signing_key=key,
+                heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)),
+                envelope=StateEnvelope.of(params, station.radius_hard),
+            )
+        )
+        if cfg.start_offset_h == 0 and cfg.start is None:
+            when = ["--date", cfg.date] if cfg.date is not None else ["--season", cfg.season]
+        else:
+            when = ["--start", utc_iso(t_start)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "sitl_aircraft.cli",
+            "--gcs",
+            f"udpout:127.0.0.1:{link.link.local_address[1]}",
+            *when,
+            "--hours",
+            f"{cfg.hours + 0.5:g}",
+            *(["--lockstep"] if cfg.lockstep else ["--speedup", f"{cfg.speedup:g}"]),
+        ]
+        # the vehicle flies the same aircraft (with the overrides: written in full beside the
+        # recording) and fences the same station as the planner
+        if cfg.aircraft_overrides:
+            aircraft = str(write_aircraft_toml(params, mcap.with_suffix(".aircraft.toml")).resolve())
+        else:
+            aircraft = cfg.aircraft if cfg.aircraft in PRESETS else str(Path(cfg.aircraft).resolve())
+        vehicle_cfg = with_station(dataclasses.replace(vehicle_cfg, aircraft=aircraft), station)
+        if cfg.start_position != "orbit":
+            vehicle_cfg = dataclasses.replace(
+                vehicle_cfg,
+                start=StartConfig(
+                    position=cfg.start_position, altitude=float(cfg.start_altitude), speed=_start_speed(cfg, params)
+                ),
+            )
+        cmd += ["--config", str(write_vehicle_toml(vehicle_cfg, mcap.with_suffix(".vehicle.toml")))]
+        # the vehicle's onboard log: what it flew beyond what this process recorded (a kill -9 in
+        # lockstep), merged by `gcs-planner recover`
+        cmd += ["--onboard-log", str(mcap.with_suffix(ONBOARD_SUFFIX))]
+        cmd += list(cfg.vehicle_args)
+        if key_path is not None:
             cmd += ["--signing-key", str(key_path)]
         return _rehearse(
-            cfg, faults, params, station, t_start, vehicle_cfg, mcap, port, vehicle_log, cmd, key, live, key_path
+            cfg, faults, params, station, t_start, vehicle_cfg, mcap, link, vehicle_log, cmd, key, live, key_path
         )
 
 
@@ -430,7 +437,7 @@ def _rehearse(
     t_start: float,
     vehicle_cfg: VehicleConfig,
     mcap: Path,
-    port: int,
+    link: VehicleLink,
     vehicle_log: Path,
     cmd: list[str],
     key: bytes | None,
@@ -467,15 +474,8 @@ def _rehearse(
             t_start,
         )
         rec.flush()  # /config is in the file before the vehicle flies its first period
-        _day_sun(model[0], t_start, cfg.hours)  # computed (pandas, pvlib) before the link opens, read later
-        link = VehicleLink(
-            f"udpin:127.0.0.1:{port}",
-            recorder=rec,
-            chunk_filter=faults.chunk_filter(),
-            signing_key=key,
-            heartbeat_period_s=1.0 if cfg.lockstep else max(0.02, min(1.0, 1.0 / cfg.speedup)),
-            envelope=StateEnvelope.of(params, station.radius_hard),
-        )
+        _day_sun(model[0], t_start, cfg.hours)  # computed (pandas, pvlib) before the vehicle starts, read later
+        link.recorder = rec
         if live is not None:
             live.attach_link(link)
         with open(vehicle_log, "w") as vlog:
@@ -503,7 +503,7 @@ def _rehearse(
                     res = _loop(link, model, cfg, rec, t_start, stop, station, faults)
             finally:
                 _stop_process(proc)
-                link.close()
+                link.close()  # before the summary: its counters are final
         wall = time.monotonic() - tic
         summary = summarise(
             res,
