@@ -1,12 +1,17 @@
-"""The winter day optimum against the paper: implicit Euler on the 8 s grid, seeded.
+"""The winter day optimum against the paper and against the truth: implicit Euler on the 8 s grid, seeded.
 
-    .venv/bin/python benchmarks/bench_dayopt.py [--season winter] [--seed nmpc|baseline|LOG.mcap] [--json]
+    .venv/bin/python benchmarks/bench_dayopt.py [--season winter] [--seed nmpc|baseline|LOG.mcap]
+        [--hours 24] [--transcription implicit-euler] [--grids S,S,...] [--json]
 
 Runs ``gcs-planner optimize-day --season S --seed SEED --json`` in-process (24 h from the
-season's dawn, the default grids and the move-weight homotopy) and prints the end-of-day battery, the paper's value
-(Table 12, the NMPC's E_end), their difference, the seed's and the solves' wall time and the
-iterations per grid.  Exit status 1 when the optimum misses the paper by more than 0.5 %
-or IPOPT did not succeed.
+season's dawn unless ``--hours``, the default grids unless ``--grids``, and the move-weight
+homotopy) and prints the end-of-day battery, the paper's value (Table 12, the NMPC's E_end;
+a whole day only), their difference, the re-simulation's battery and its difference from the
+optimum, the optimum's truth defects (each grid step flown on the 1 s truth from its node:
+:mod:`gcs_planner.dayopt.defects`), the seed's and the solves' wall time and the iterations per
+grid.  Exit status 1 when IPOPT did not succeed, a whole day's optimum misses the paper by more
+than 0.5 %, or the re-simulation ends more than 0.1 % below the optimum (a bound the truth
+flies; not met yet by any transcription).
 """
 
 from __future__ import annotations
@@ -23,30 +28,48 @@ from gcs_planner.cli import main as gcs_main
 PAPER_E_END_MJ = {"winter": 33.98, "spring": 59.31, "summer": 82.95, "fall": 59.25}
 #: The day optimum within this fraction of the paper.
 REL_TOL = 0.005
+#: The re-simulation's battery within this fraction of the optimum's.
+RESIM_TOL = 0.001
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--season", choices=list(PAPER_E_END_MJ), default="winter")
     ap.add_argument("--seed", default="nmpc", help="optimize-day --seed (default nmpc)")
+    ap.add_argument("--hours", type=float, default=24.0, help="span from dawn, h (default 24: the paper's day)")
+    ap.add_argument("--transcription", default="implicit-euler", help="optimize-day --transcription")
+    ap.add_argument("--grids", default=None, help="optimize-day --grids (default its own)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
+    cmd = ["optimize-day", "--season", args.season, "--seed", args.seed, "--hours", f"{args.hours:g}"]
+    cmd += ["--transcription", args.transcription, *(["--grids", args.grids] if args.grids else []), "--json"]
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        code = gcs_main(["optimize-day", "--season", args.season, "--seed", args.seed, "--json"])
+        code = gcs_main(cmd)
     if code not in (0, 1):
         print(f"bench_dayopt: optimize-day exited {code}", file=sys.stderr)
         return 1
     s = json.loads(buf.getvalue())
-    paper = PAPER_E_END_MJ[args.season]
-    rel = s["E_end_MJ"] / paper - 1.0
-    ok = abs(rel) <= REL_TOL and s["success"]
+    whole_day = args.hours == 24.0
+    paper = PAPER_E_END_MJ[args.season] if whole_day else None
+    rel = s["E_end_MJ"] / paper - 1.0 if paper is not None else None
+    resim_rel = s["resim_E_end_MJ"] / s["E_end_MJ"] - 1.0
+    checks = {
+        "success": bool(s["success"]),
+        "paper": rel is None or abs(rel) <= REL_TOL,
+        "resim": resim_rel >= -RESIM_TOL,
+    }
+    ok = all(checks.values())
     out = {
         "season": args.season,
+        "hours": args.hours,
+        "transcription": s["transcription"],
         "seed": s["seed"],
         "E_end_MJ": s["E_end_MJ"],
         "paper_MJ": paper,
         "rel": rel,
+        "resim_rel": resim_rel,
+        "truth_defect": s["truth_defect"],
         "status": s["status"],
         "seed_s": s["seed_s"],
         "solve_s": s["solve_s"],
@@ -59,15 +82,23 @@ def main(argv: list[str] | None = None) -> int:
             {k: g[k] for k in ("node_s", "move_weight", "iterations", "solve_s", "status", "E_end_MJ")}
             for g in s["grids"]
         ],
+        "checks": checks,
         "ok": ok,
     }
     if args.json:
         print(json.dumps(out))
     else:
+        vs = f"paper {paper:.2f} MJ, {100 * rel:+.2f} % (limit {100 * REL_TOL:.1f} %)" if paper else "no paper value"
         print(
-            f"{args.season}: day optimum {s['E_end_MJ']:.3f} MJ ({s['status']}), paper {paper:.2f} MJ, "
-            f"{100 * rel:+.2f} % (limit {100 * REL_TOL:.1f} %); re-simulated {s['resim_E_end_MJ']:.3f} MJ "
-            f"(off the plan by up to {s['resim']['track_err_m_max']:.0f} m)"
+            f"{args.season}, {args.hours:g} h, {s['transcription']}: day optimum {s['E_end_MJ']:.3f} MJ "
+            f"({s['status']}), {vs}; re-simulated {s['resim_E_end_MJ']:.3f} MJ, {100 * resim_rel:+.2f} % "
+            f"(limit {-100 * RESIM_TOL:.1f} %; off the plan by up to {s['resim']['track_err_m_max']:.0f} m)"
+        )
+        d = s["truth_defect"]
+        print(
+            f"  truth defect a step: position {d['position_m_p50']:.2f} m median, {d['position_m_max']:.2f} m max; "
+            f"altitude {d['altitude_m_max']:.2f} m, airspeed {d['airspeed_mps_max']:.3f} m/s, battery "
+            f"{d['energy_kJ_max']:.2f} kJ max, {d['energy_MJ_sum']:+.3f} MJ summed"
         )
         print(
             f"  seed ({s['seed']}) {s['seed_s']:.1f} s, solves {s['solve_s']:.1f} s, builds {s['build_s']:.1f} s, "

@@ -41,6 +41,7 @@ KEYS = (
     "seed_s",
     "status",
     "resim_E_end_MJ",
+    "truth_defect",
 )
 
 
@@ -177,6 +178,8 @@ def test_the_command_line_reports_every_key_and_writes_figure_and_solution(
     # 60 s, 30 s, then 30 s again with the final move weight, warm-started
     assert [(g["node_s"], g["move_weight"]) for g in s["grids"]] == [(60.0, 0.01), (30.0, 0.01), (30.0, 0.001)]
     assert s["n_var"] == 15 * 120 and math.isfinite(s["resim_E_end_MJ"])
+    d = s["truth_defect"]  # implicit Euler at 30 s misses the truth by metres a step, not kilometres
+    assert 0.1 < d["position_m_p50"] <= d["position_m_max"] < 1000.0 and 0.0 <= d["worst_step_h"] < 1.0
     assert pathlib.Path(s["figure"]).stat().st_size > 10_000
     with np.load(s["npz"]) as z:
         assert z["states"].shape == (121, 7) and z["controls"].shape == (120, 4) and "resim_states" in z
@@ -233,6 +236,48 @@ def _trim_circle_plan(t0: float, seconds: float, dt: float = 8.0) -> tuple[Traje
     )
     u = np.tile([tr.thrust, tr.alpha, tr.bank, 0.0], (t.size - 1, 1))
     return Trajectory(t0=t0, dt=dt, states=st, controls=u), w, tr.radius
+
+
+def _truth_flown_plan(t0: float, sun: SunTable, dt: float = 8.0, n: int = 20) -> Trajectory:
+    """A plan the truth flew: from the trim orbit's state, each ``dt`` step of 1 s truth steps
+    with its own controls (the trim's, the bank stepped up and down), states at the nodes."""
+    from sitl_aircraft.integrator import TruthStep
+
+    tr = TrimSolver(P).station_orbit()
+    step = TruthStep(P, 1.0)
+    x = initial_state(P)
+    states, controls = [x], []
+    for k in range(n):
+        u = np.array([tr.thrust, tr.alpha, tr.bank + 0.02 * (-1) ** k, 0.0])
+        for j in range(int(dt)):
+            x, _ = step(x, u[:3], sun.sample(t0 + k * dt + j))
+        states.append(x)
+        controls.append(u)
+    return Trajectory(t0=t0, dt=dt, states=np.array(states), controls=np.array(controls))
+
+
+def test_a_plan_the_truth_flew_misses_nothing_and_a_moved_node_its_distance() -> None:
+    """The truth defects of a plan the truth flew are zero (to a millimetre); a node moved 50 m
+    north is missed by 50 m by the step that ends there, and the step starting from it follows it
+    (the miss of the next node is about 50 m too)."""
+    from gcs_planner.dayopt.defects import truth_defects
+
+    t0 = dawn_utc(SEASONS["winter"], P.site) + 3 * 3600.0
+    sun = SunTable.compute(P.site, P.solar, t0 - 600.0, t0 + 3600.0)
+    plan = _truth_flown_plan(t0, sun)
+    d = truth_defects(P, plan, sun)
+    assert d.defects.shape == (20, 7) and np.abs(d.defects).max() < 1e-3
+    s = d.summary()
+    assert s["position_m_max"] < 1e-3 and abs(s["energy_MJ_sum"]) < 1e-9
+    moved = plan.states.copy()
+    moved[5, STATE.x] += 50.0
+    d = truth_defects(P, Trajectory(t0=t0, dt=8.0, states=moved, controls=plan.controls), sun)
+    miss = np.hypot(d.defects[:, STATE.x], d.defects[:, STATE.y])
+    assert miss[4] == pytest.approx(50.0, abs=1e-3) and miss[5] == pytest.approx(50.0, abs=1.0)
+    assert np.delete(miss, [4, 5]).max() < 1e-3 and d.summary()["worst_step_h"] * 3600.0 / 8.0 in (
+        pytest.approx(4.0),
+        pytest.approx(5.0),
+    )
 
 
 def test_the_resimulation_follows_the_path_from_behind_the_plan() -> None:

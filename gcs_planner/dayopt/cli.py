@@ -81,6 +81,7 @@ def _run(args: argparse.Namespace) -> int:
     from gcs_planner.planning_config import StationOverride
     from sitl_aircraft.trim import initial_state
 
+    from .defects import truth_defects
     from .optimize import check_span, optimize_day
     from .resim import resimulate
 
@@ -154,6 +155,8 @@ def _run(args: argparse.Namespace) -> int:
         **opt.summary(),
         "seed": "baseline" if seed is None else seed.source,
         "seed_s": 0.0 if seed is None else seed.seed_s,
+        # each step flown on the truth from its node: why the re-simulation may fall short
+        "truth_defect": truth_defects(params, opt.trajectory(), opt.sun, wind).summary(),
     }
     if args.out is not None:
         from .figure import day_figure, save_npz
@@ -172,6 +175,13 @@ def _run(args: argparse.Namespace) -> int:
     print(
         f"  battery at the end {s['E_end_MJ']:.3f} MJ (total energy {s['TE_end_MJ']:.3f} MJ); re-simulated with the "
         f"autopilot on the 1 s truth {s['resim_E_end_MJ']:.3f} MJ"
+    )
+    d = s["truth_defect"]
+    print(
+        f"  each {s['node_s']:g} s step flown on the 1 s truth from its node misses the next by up to "
+        f"{d['position_m_max']:.1f} m (median {d['position_m_p50']:.1f} m), {d['altitude_m_max']:.1f} m of altitude, "
+        f"{d['airspeed_mps_max']:.2f} m/s, {d['energy_kJ_max']:.1f} kJ of battery ({d['energy_MJ_sum']:+.3f} MJ "
+        "summed over the steps)"
     )
     full = f"{s['t_full_from_h']:.2f} h to {s['t_full_to_h']:.2f} h" if s["t_full_from_h"] is not None else "never"
     print(
