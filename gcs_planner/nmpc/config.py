@@ -36,7 +36,7 @@ from sitl_aircraft.params import ConfigError, build_config
 __all__ = ["NmpcConfig", "IpoptOptions", "TRANSCRIPTIONS", "OBJECTIVES", "SCHEMES", "nmpc_config_from_dict"]
 
 #: Selectable transcriptions (see :mod:`gcs_planner.nmpc.transcription`).
-TRANSCRIPTIONS = ("implicit-euler", "trapezoidal", "rk4", "radau")
+TRANSCRIPTIONS = ("implicit-euler", "trapezoidal", "rk4", "radau", "truth")
 
 #: Selectable objectives (module docstring): the energy of eq. (27), the coverage of eq. (13), both.
 OBJECTIVES = ("energy", "coverage", "coverage+energy")

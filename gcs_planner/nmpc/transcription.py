@@ -18,6 +18,15 @@ Each turns one grid interval [t_k, t_{k+1}] with the controls u_k held into equa
 * ``radau``: Radau IIA collocation with ``radau_degree`` points per step (the states at the
   interior points are extra variables of the block); the same integral power balance with
   the Radau quadrature weights.  Degree 1 is implicit Euler.
+* ``truth``: multiple shooting on the vehicle's own truth step
+  (:class:`sitl_aircraft.integrator.TruthStep`): 1 s RK4 sub-steps, the sun held over each
+  second at its start, as the truth holds it, and the power balance at every RK4 stage:
+  P_batt <= P_solar - P_N at each of the 4 stages of each second (4 dt rows a step).  The
+  truth's battery takes min(P_solar - P_N, charge limit) at each stage, so it gets at least
+  the plan's P_batt (<= the charge limit): the plan is a bound the truth can fly, where the
+  integral balance of ``rk4`` lets an optimum store peaks of solar power above the charge
+  limit against troughs below it (``gcs-planner optimize-day``'s ``truth_defect``).  The
+  grid step is a whole number of seconds.
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ from gcs_planner.nmpc.config import TRANSCRIPTIONS
 from gcs_planner.nmpc.problem import N_U, N_X, POWER_SCALE, STATE_SCALE, NmpcProblem
 from sitl_aircraft.layout import CONTROL
 
-__all__ = ["Transcription", "ImplicitEuler", "Trapezoidal", "RK4", "Radau", "make_transcription"]
+__all__ = ["Transcription", "ImplicitEuler", "Trapezoidal", "RK4", "Radau", "Truth", "make_transcription"]
 
 
 class Transcription:
@@ -219,10 +228,49 @@ class Radau(Transcription):
         return g, [(q - u[CONTROL.P_battery]) / POWER_SCALE]
 
 
+class Truth(Transcription):
+    """Multiple shooting on the truth's own 1 s RK4 steps, the power balance at every stage."""
+
+    name = "truth"
+
+    def __init__(self, problem: NmpcProblem) -> None:
+        super().__init__(problem)
+        m = int(round(self.dt))
+        if m < 1 or abs(self.dt - m) > 1e-9:
+            raise ValueError(f"the truth transcription needs a grid step of whole seconds, not {self.dt:g} s")
+        self.substeps = m
+
+    @property
+    def n_pow(self) -> int:
+        return 4 * self.substeps
+
+    def defects(self, xk, xk1, u, sun_k, sun_k1, z):  # type: ignore[override]
+        import casadi as ca
+
+        p, m = self.problem, self.substeps
+
+        def f(x: Any, s: Any) -> tuple[Any, Any]:
+            return ca.vertcat(*p.rates(x, u, s)), p.net_power(x, u, s)
+
+        x = ca.vertcat(*[xk[i] for i in range(N_X)])
+        pw: list[Any] = []
+        for j in range(m):
+            s = (1.0 - j / m) * sun_k + (j / m) * sun_k1  # the second's start, held over it
+            k1, n1 = f(x, s)
+            k2, n2 = f(x + 0.5 * k1, s)
+            k3, n3 = f(x + 0.5 * k2, s)
+            k4, n4 = f(x + k3, s)
+            x = x + (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
+            pw += [(n - u[CONTROL.P_battery]) / POWER_SCALE for n in (n1, n2, n3, n4)]
+        return _scaled([xk1[i] - x[i] for i in range(N_X)]), pw
+
+
 def make_transcription(problem: NmpcProblem) -> Transcription:
     """The transcription named by ``problem.config.transcription``."""
     name = problem.config.transcription
-    cls = {"implicit-euler": ImplicitEuler, "trapezoidal": Trapezoidal, "rk4": RK4, "radau": Radau}.get(name)
+    cls = {"implicit-euler": ImplicitEuler, "trapezoidal": Trapezoidal, "rk4": RK4, "radau": Radau, "truth": Truth}.get(
+        name
+    )
     if cls is None:  # config validation normally catches this
         raise ValueError(f"unknown transcription {name!r}; choose one of {', '.join(TRANSCRIPTIONS)}")
     return cls(problem)
