@@ -184,36 +184,38 @@ def test_trapezoidal_step_is_what_the_truth_flies(params, trim, winter):
     assert abs(pt) < 2.0 and abs(pt) < 0.1 * abs(pe)  # W; measured 0.85 W against 35 W
 
 
-def test_the_truth_transcription_is_the_truth_step_and_bounds_the_battery_by_every_stage(params, trim, winter):
+def test_the_truth_transcription_is_the_truth_step_battery_and_all(params, trim, winter):
     """The ``truth`` transcription of one 8 s step flown by the truth (8 steps of
     :class:`TruthStep`, the sun of each second's start held over it, as the transcription
-    holds its linear interpolation of the nodes' suns) has no kinematic defect (to a
-    micrometre), and its 32 power rows (every RK4 stage of every second) bound the battery by
-    the least net power of the step's stages: the truth's battery, which takes each stage's
-    net power (below the charge limit), gets at least that."""
+    holds its linear interpolation of the nodes' suns), each stage's battery power at the
+    stage's net power: no defect at all (to a micrometre and a joule), P_battery the stages'
+    mean, and every power row met; a stage's battery a watt above its net power is refused."""
     from sitl_aircraft.integrator import TruthStep
-    from sitl_aircraft.layout import STATE
 
     t0, sun = winter
     pb = NmpcProblem(params, NmpcConfig(transcription="truth"))
     tr = Truth(pb)
-    assert (tr.n_dyn, tr.n_pow, tr.n_extra) == (7, 32, 0)
+    assert (tr.n_dyn, tr.n_pow, tr.n_extra) == (8, 32, 32)
     tk = t0 + 2.0 * 3600.0
     sk, sk1 = (np.array(list(sun.sample(t))) for t in (tk, tk + pb.dt))
     u = np.array([trim.thrust, trim.alpha, trim.bank + 0.05, 0.0])  # turning tighter: the sun sweeps the wing
     x0 = np.array([0.0, 0.0, trim.h, trim.V, 0.0, 0.3, 40e6])
+    fn = tr.defect_function()
+    _, gp = fn(x0, x0, u, sk, sk1, np.zeros(32))
+    net = np.asarray(gp).ravel() * POWER_SCALE  # the stages' net power (stage powers 0)
+    assert net.max() - net.min() > 1.0 and net.max() < params.battery.charge_limit  # W: the stages differ
     step, x = TruthStep(params, 1.0), x0.copy()
     for j in range(8):
         x, _ = step(x, u[:3], sk + (j / 8.0) * (sk1 - sk))
-    gd, gp = tr.defect_function()(x0, x, u, sk, sk1, np.zeros(0))
-    gd = np.asarray(gd).ravel() * STATE_SCALE
-    assert np.abs(gd[: STATE.E]).max() < 1e-6  # m, m/s, rad: the truth's own steps
-    net = np.asarray(gp).ravel() * POWER_SCALE  # P_solar - P_N at the 32 stages (P_batt = 0 here)
-    assert net.max() - net.min() > 1.0  # W: the step's stages differ
-    u[3] = net.min()
-    assert np.asarray(tr.defect_function()(x0, x, u, sk, sk1, np.zeros(0))[1]).min() == pytest.approx(0.0, abs=1e-9)
-    u[3] = net.min() + 1.0  # a watt more than the worst stage gives: refused
-    assert np.asarray(tr.defect_function()(x0, x, u, sk, sk1, np.zeros(0))[1]).min() < 0.0
+    w = np.tile([1.0, 2.0, 2.0, 1.0], 8) / 6.0
+    u[3] = float(w @ net) / 8.0
+    gd, gp = fn(x0, x, u, sk, sk1, net)
+    gd = np.asarray(gd).ravel()
+    assert np.abs(gd[:7] * STATE_SCALE).max() < 1e-6 and abs(gd[7]) < 1e-12  # m, m/s, rad, J; the mean
+    assert np.abs(np.asarray(gp)).max() < 1e-12
+    over = net.copy()
+    over[5] += 1.0
+    assert np.asarray(fn(x0, x, u, sk, sk1, over)[1]).min() < 0.0
 
 
 @pytest.mark.slow

@@ -20,13 +20,15 @@ Each turns one grid interval [t_k, t_{k+1}] with the controls u_k held into equa
   the Radau quadrature weights.  Degree 1 is implicit Euler.
 * ``truth``: multiple shooting on the vehicle's own truth step
   (:class:`sitl_aircraft.integrator.TruthStep`): 1 s RK4 sub-steps, the sun held over each
-  second at its start, as the truth holds it, and the power balance at every RK4 stage:
-  P_batt <= P_solar - P_N at each of the 4 stages of each second (4 dt rows a step).  The
-  truth's battery takes min(P_solar - P_N, charge limit) at each stage, so it gets at least
-  the plan's P_batt (<= the charge limit): the plan is a bound the truth can fly, where the
-  integral balance of ``rk4`` lets an optimum store peaks of solar power above the charge
-  limit against troughs below it (``gcs-planner optimize-day``'s ``truth_defect``).  The
-  grid step is a whole number of seconds.
+  second at its start, as the truth holds it, and the battery stage by stage: each RK4
+  stage's battery power p is a variable of the block (4 a second), bounded by the battery's
+  limits and by the stage's net power (p <= P_solar - P_N, a power row each), the battery
+  the RK4 quadrature of those p over the step and P_battery their mean.  Maximising the
+  battery puts each p at min(P_solar - P_N, charge limit), which is what the truth's battery
+  takes at that stage: the plan is what the truth flies, where the integral balance of
+  ``rk4`` lets an optimum store peaks of solar power above the charge limit against troughs
+  below it (``gcs-planner optimize-day``'s ``truth_defect``).  The grid step is a whole
+  number of seconds.
 """
 
 from __future__ import annotations
@@ -229,7 +231,10 @@ class Radau(Transcription):
 
 
 class Truth(Transcription):
-    """Multiple shooting on the truth's own 1 s RK4 steps, the power balance at every stage."""
+    """Multiple shooting on the truth's own 1 s RK4 steps, the battery stage by stage: each
+    RK4 stage's battery power is a variable of the block (``n_extra``: 4 a second), at most
+    the stage's net power and within the battery's limits, and the battery is their RK4
+    quadrature, as the truth's is."""
 
     name = "truth"
 
@@ -239,10 +244,31 @@ class Truth(Transcription):
         if m < 1 or abs(self.dt - m) > 1e-9:
             raise ValueError(f"the truth transcription needs a grid step of whole seconds, not {self.dt:g} s")
         self.substeps = m
+        self.n_extra = 4 * m
+
+    @property
+    def extra_scale(self) -> np.ndarray:
+        return np.full(self.n_extra, POWER_SCALE)
+
+    def extra_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        b = self.problem.params.battery
+        return np.full(self.n_extra, -b.discharge_limit), np.full(self.n_extra, b.charge_limit)
+
+    @property
+    def extra_psi_index(self) -> np.ndarray:
+        return np.zeros(0, dtype=int)
+
+    def guess_extra(self, xk: np.ndarray, xk1: np.ndarray) -> np.ndarray:
+        """Every stage at the step's mean battery power."""
+        return np.full(self.n_extra, (xk1[6] - xk[6]) / self.dt)
+
+    @property
+    def n_dyn(self) -> int:
+        return N_X + 1  # the defects, and P_battery the stages' mean
 
     @property
     def n_pow(self) -> int:
-        return 4 * self.substeps
+        return self.n_extra
 
     def defects(self, xk, xk1, u, sun_k, sun_k1, z):  # type: ignore[override]
         import casadi as ca
@@ -254,6 +280,7 @@ class Truth(Transcription):
 
         x = ca.vertcat(*[xk[i] for i in range(N_X)])
         pw: list[Any] = []
+        stored = 0.0
         for j in range(m):
             s = (1.0 - j / m) * sun_k + (j / m) * sun_k1  # the second's start, held over it
             k1, n1 = f(x, s)
@@ -261,8 +288,12 @@ class Truth(Transcription):
             k3, n3 = f(x + 0.5 * k2, s)
             k4, n4 = f(x + k3, s)
             x = x + (k1 + 2 * k2 + 2 * k3 + k4) / 6.0
-            pw += [(n - u[CONTROL.P_battery]) / POWER_SCALE for n in (n1, n2, n3, n4)]
-        return _scaled([xk1[i] - x[i] for i in range(N_X)]), pw
+            pj = [z[4 * j + i] for i in range(4)]
+            stored = stored + (pj[0] + 2 * pj[1] + 2 * pj[2] + pj[3]) / 6.0  # J: the truth's RK4 of its battery
+            pw += [(n - q) / POWER_SCALE for n, q in zip((n1, n2, n3, n4), pj)]
+        x_end = [x[i] for i in range(N_X - 1)] + [xk[N_X - 1] + stored]
+        tie = (u[CONTROL.P_battery] * self.dt - stored) / (POWER_SCALE * self.dt)
+        return _scaled([xk1[i] - x_end[i] for i in range(N_X)]) + [tie], pw
 
 
 def make_transcription(problem: NmpcProblem) -> Transcription:
