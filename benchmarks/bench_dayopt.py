@@ -98,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"  truth defect a step: position {d['position_m_p50']:.2f} m median, {d['position_m_max']:.2f} m max; "
             f"altitude {d['altitude_m_max']:.2f} m, airspeed {d['airspeed_mps_max']:.3f} m/s, battery "
-            f"{d['energy_kJ_max']:.2f} kJ max, {d['energy_MJ_sum']:+.3f} MJ summed"
+            f"{d['energy_kJ_max']:.2f} kJ max, {d['energy_MJ_sum']:+.3f} MJ summed; open loop "
+            f"{d['open_loop_E_end_MJ']:.3f} MJ, {d['open_loop_position_m_max']:.2f} m off at most"
         )
         print(
             f"  seed ({s['seed']}) {s['seed_s']:.1f} s, solves {s['solve_s']:.1f} s, builds {s['build_s']:.1f} s, "

@@ -180,6 +180,7 @@ def test_the_command_line_reports_every_key_and_writes_figure_and_solution(
     assert s["n_var"] == 15 * 120 and math.isfinite(s["resim_E_end_MJ"])
     d = s["truth_defect"]  # implicit Euler at 30 s misses the truth by metres a step, not kilometres
     assert 0.1 < d["position_m_p50"] <= d["position_m_max"] < 1000.0 and 0.0 <= d["worst_step_h"] < 1.0
+    assert 0.0 < d["open_loop_E_end_MJ"] and d["open_loop_position_m_max"] >= d["position_m_max"]
     assert pathlib.Path(s["figure"]).stat().st_size > 10_000
     with np.load(s["npz"]) as z:
         assert z["states"].shape == (121, 7) and z["controls"].shape == (120, 4) and "resim_states" in z
@@ -269,11 +270,15 @@ def test_a_plan_the_truth_flew_misses_nothing_and_a_moved_node_its_distance() ->
     assert d.defects.shape == (20, 7) and np.abs(d.defects).max() < 1e-3
     s = d.summary()
     assert s["position_m_max"] < 1e-3 and abs(s["energy_MJ_sum"]) < 1e-9
+    # flown open loop from the first state, its controls give its nodes back
+    assert s["open_loop_E_end_MJ"] == pytest.approx(plan.states[-1, STATE.E] / 1e6, abs=1e-6)
+    assert s["open_loop_position_m_max"] < 1e-3
     moved = plan.states.copy()
     moved[5, STATE.x] += 50.0
     d = truth_defects(P, Trajectory(t0=t0, dt=8.0, states=moved, controls=plan.controls), sun)
     miss = np.hypot(d.defects[:, STATE.x], d.defects[:, STATE.y])
     assert miss[4] == pytest.approx(50.0, abs=1e-3) and miss[5] == pytest.approx(50.0, abs=1.0)
+    assert d.summary()["open_loop_position_m_max"] == pytest.approx(50.0, abs=1e-3)  # the moved node, not flown
     assert np.delete(miss, [4, 5]).max() < 1e-3 and d.summary()["worst_step_h"] * 3600.0 / 8.0 in (
         pytest.approx(4.0),
         pytest.approx(5.0),

@@ -181,7 +181,8 @@ def _run(args: argparse.Namespace) -> int:
         f"  each {s['node_s']:g} s step flown on the 1 s truth from its node misses the next by up to "
         f"{d['position_m_max']:.1f} m (median {d['position_m_p50']:.1f} m), {d['altitude_m_max']:.1f} m of altitude, "
         f"{d['airspeed_mps_max']:.2f} m/s, {d['energy_kJ_max']:.1f} kJ of battery ({d['energy_MJ_sum']:+.3f} MJ "
-        "summed over the steps)"
+        f"summed over the steps); its controls flown open loop end at {d['open_loop_E_end_MJ']:.3f} MJ, "
+        f"{d['open_loop_position_m_max']:.1f} m off its nodes at most"
     )
     full = f"{s['t_full_from_h']:.2f} h to {s['t_full_to_h']:.2f} h" if s["t_full_from_h"] is not None else "never"
     print(

@@ -10,7 +10,11 @@ grid steps, one second at a time).  Its summary (``optimize-day --json``: ``trut
 says why a re-simulation may fall short of the optimum: a plan whose steps each miss their
 next node by metres, or gain energy the truth does not give, cannot be flown to its value.
 The energy line sums the steps' battery defects (MJ): what the truth would have given less
-(negative) or more than the plan, step by step, had every step started on the plan.
+(negative) or more than the plan, step by step, had every step started on the plan.  The
+open-loop flight (:func:`open_loop`) flies the plan's controls from its first state to its
+end on the truth, the steps' defects piling up: its battery at the end and its largest
+distance from the plan's nodes (a plan the truth flies is flown so to centimetres; the
+re-simulation, :mod:`gcs_planner.dayopt.resim`, flies it by the autopilot's feedback instead).
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.wind import WindField
 
-__all__ = ["TruthDefects", "truth_defects"]
+__all__ = ["TruthDefects", "truth_defects", "open_loop"]
 
 
 @dataclass(frozen=True)
@@ -37,12 +41,17 @@ class TruthDefects:
 
     t: np.ndarray
     defects: np.ndarray
+    #: The open-loop flight (:func:`open_loop`): battery at the end (J), largest distance from
+    #: the plan's nodes (m); None where it was not flown.
+    open_loop_E_end: float | None = None
+    open_loop_position_max: float | None = None
 
     def summary(self) -> dict[str, Any]:
         """The ``truth_defect`` keys: the largest and the median horizontal miss (m), the
         largest altitude (m), airspeed (m/s) and path-angle (rad) misses, the largest battery
-        miss of a step (kJ), the battery misses summed (MJ) and the start of the worst
-        step in position (hours from the first node)."""
+        miss of a step (kJ), the battery misses summed (MJ), the start of the worst
+        step in position (hours from the first node) and the open-loop flight's battery at
+        the end (MJ) and largest distance from the plan (m)."""
         d = self.defects
         pos = np.hypot(d[:, STATE.x], d[:, STATE.y])
         k = int(np.argmax(pos))
@@ -55,6 +64,8 @@ class TruthDefects:
             "energy_kJ_max": float(np.abs(d[:, STATE.E]).max() / 1e3),
             "energy_MJ_sum": float(d[:, STATE.E].sum() / 1e6),
             "worst_step_h": float((self.t[k] - self.t[0]) / 3600.0),
+            "open_loop_E_end_MJ": None if self.open_loop_E_end is None else self.open_loop_E_end / 1e6,
+            "open_loop_position_m_max": self.open_loop_position_max,
         }
 
 
@@ -83,4 +94,35 @@ def truth_defects(
             assert wind is not None
             w = np.vstack(wind.at(states[:-1, STATE.h], t + j + 0.5))
         x = np.asarray(step(x, u, s, w)[0])
-    return TruthDefects(t=t, defects=x.T - states[1:])
+    e_end, pos_max = open_loop(params, plan, sun, wind)
+    return TruthDefects(t=t, defects=x.T - states[1:], open_loop_E_end=e_end, open_loop_position_max=pos_max)
+
+
+def open_loop(
+    params: AircraftParams, plan: Trajectory, sun: SunTable, wind: WindField | None = None
+) -> tuple[float, float]:
+    """``plan``'s controls flown on the 1 s truth from its first state to its end (held over
+    each step; the sun and ``wind`` as :func:`truth_defects` takes them, the wind at the
+    truth's altitude): the battery at the end (J) and the largest horizontal distance from
+    the plan's nodes (m)."""
+    sub = int(round(plan.dt))
+    states = np.asarray(plan.states, dtype=float)
+    n = states.shape[0] - 1
+    step = TruthStep(params, 1.0).function.mapaccum(sub)
+    u = np.asarray(plan.controls, dtype=float)[:n, CONTROL.guidance]
+    t = plan.t0 + plan.dt * np.arange(n)
+    offsets = np.arange(sub, dtype=float)
+    sun_all = np.vstack(list(sun.sample((t[:, None] + offsets[None, :]).ravel())))  # (5, n sub)
+    calm = wind is None or wind.calm
+    x = states[0].copy()
+    worst = 0.0
+    for k in range(n):
+        cols = slice(k * sub, (k + 1) * sub)
+        w = np.zeros((2, sub))
+        if not calm:
+            assert wind is not None
+            w = np.vstack(wind.at(np.full(sub, x[STATE.h]), t[k] + offsets + 0.5))
+        xs = np.asarray(step(x, np.repeat(u[k][:, None], sub, axis=1), sun_all[:, cols], w)[0])
+        x = xs[:, -1]
+        worst = max(worst, float(np.hypot(x[STATE.x] - states[k + 1, STATE.x], x[STATE.y] - states[k + 1, STATE.y])))
+    return float(x[STATE.E]), worst
