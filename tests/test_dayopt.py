@@ -181,9 +181,27 @@ def test_the_command_line_reports_every_key_and_writes_figure_and_solution(
     d = s["truth_defect"]  # implicit Euler at 30 s misses the truth by metres a step, not kilometres
     assert 0.1 < d["position_m_p50"] <= d["position_m_max"] < 1000.0 and 0.0 <= d["worst_step_h"] < 1.0
     assert 0.0 < d["open_loop_E_end_MJ"] and d["open_loop_position_m_max"] >= d["position_m_max"]
+    assert s["resim_gap"]["reason"] == "transcription" and s["resim_gap"]["pct"] < -0.1  # 2 km off open loop
     assert pathlib.Path(s["figure"]).stat().st_size > 10_000
     with np.load(s["npz"]) as z:
         assert z["states"].shape == (121, 7) and z["controls"].shape == (120, 4) and "resim_states" in z
+
+
+@pytest.mark.parametrize(
+    "e_resim, open_loop, off_m, reason",
+    [(33.19, 33.20, 0.02, None), (30.57, 33.20, 0.02, "tracking"), (30.57, 32.29, 0.02, "transcription")]
+    + [(30.57, 33.20, 2324.0, "transcription")],
+)
+def test_the_gap_to_the_resimulation_is_named(
+    e_resim: float, open_loop: float, off_m: float, reason: str | None
+) -> None:
+    """Within 0.1 %: no reason; beyond it, the tracking when the optimum's controls flown open
+    loop give its battery (within 0.1 %) and its path (within 10 m), else the transcription."""
+    from gcs_planner.dayopt.defects import resim_gap
+
+    d = {"open_loop_E_end_MJ": open_loop, "open_loop_position_m_max": off_m, "position_m_max": 5.0}
+    g = resim_gap(33.19, e_resim, d)
+    assert g["reason"] == reason and g["pct"] == pytest.approx(100.0 * (e_resim / 33.19 - 1.0)) and g["text"]
 
 
 @pytest.mark.parametrize(

@@ -81,7 +81,7 @@ def _run(args: argparse.Namespace) -> int:
     from gcs_planner.planning_config import StationOverride
     from sitl_aircraft.trim import initial_state
 
-    from .defects import truth_defects
+    from .defects import resim_gap, truth_defects
     from .optimize import check_span, optimize_day
     from .resim import resimulate
 
@@ -158,6 +158,7 @@ def _run(args: argparse.Namespace) -> int:
         # each step flown on the truth from its node: why the re-simulation may fall short
         "truth_defect": truth_defects(params, opt.trajectory(), opt.sun, wind).summary(),
     }
+    s["resim_gap"] = resim_gap(s["E_end_MJ"], s["resim_E_end_MJ"], s["truth_defect"])
     if args.out is not None:
         from .figure import day_figure, save_npz
 
@@ -174,7 +175,8 @@ def _run(args: argparse.Namespace) -> int:
     )
     print(
         f"  battery at the end {s['E_end_MJ']:.3f} MJ (total energy {s['TE_end_MJ']:.3f} MJ); re-simulated with the "
-        f"autopilot on the 1 s truth {s['resim_E_end_MJ']:.3f} MJ"
+        f"autopilot on the 1 s truth {s['resim_E_end_MJ']:.3f} MJ ({s['resim_gap']['pct']:+.2f} %: "
+        f"{s['resim_gap']['text']})"
     )
     d = s["truth_defect"]
     print(

@@ -31,7 +31,13 @@ from sitl_aircraft.sun import SunTable
 from sitl_aircraft.trajectory import Trajectory
 from sitl_aircraft.wind import WindField
 
-__all__ = ["TruthDefects", "truth_defects", "open_loop"]
+__all__ = ["GAP_TOL", "OPEN_LOOP_M", "TruthDefects", "open_loop", "resim_gap", "truth_defects"]
+
+#: A re-simulation within this fraction of the optimum's battery flies it (the issue's 0.1 %).
+GAP_TOL = 0.001
+#: An open-loop flight this close to the plan's nodes (m) and within :data:`GAP_TOL` of its
+#: battery is the plan's own flight: the truth gives the plan for its controls.
+OPEN_LOOP_M = 10.0
 
 
 @dataclass(frozen=True)
@@ -126,3 +132,27 @@ def open_loop(
         x = xs[:, -1]
         worst = max(worst, float(np.hypot(x[STATE.x] - states[k + 1, STATE.x], x[STATE.y] - states[k + 1, STATE.y])))
     return float(x[STATE.E]), worst
+
+
+def resim_gap(e_plan: float, e_resim: float, d: dict[str, Any]) -> dict[str, Any]:
+    """Why the re-simulation's battery ``e_resim`` differs from the optimum's ``e_plan`` (both
+    MJ), from the truth defects' summary ``d``: ``pct`` (the re-simulation's difference, %),
+    ``reason`` (None: within :data:`GAP_TOL`; ``"tracking"``: the plan's controls flown open
+    loop on the truth give its battery and its path, so the autopilot's tracking is what falls
+    short; ``"transcription"``: they do not, the plan is not a flight the truth gives) and a
+    ``text`` for the console."""
+    pct = 100.0 * (e_resim / e_plan - 1.0)
+    if abs(pct) <= 100.0 * GAP_TOL:
+        return {"pct": pct, "reason": None, "text": "the re-simulation flies the optimum"}
+    ol, ol_m = d["open_loop_E_end_MJ"], d["open_loop_position_m_max"]
+    if abs(ol / e_plan - 1.0) <= GAP_TOL and ol_m <= OPEN_LOOP_M:
+        return {
+            "pct": pct,
+            "reason": "tracking",
+            "text": "the truth flies the optimum's own controls to its battery, the autopilot's tracking law does not",
+        }
+    return {
+        "pct": pct,
+        "reason": "transcription",
+        "text": f"the optimum is not what the truth flies: a step misses it by up to {d['position_m_max']:.1f} m",
+    }
