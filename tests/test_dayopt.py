@@ -303,6 +303,31 @@ def test_a_plan_the_truth_flew_misses_nothing_and_a_moved_node_its_distance() ->
     )
 
 
+def test_a_plan_the_truth_flew_is_re_simulated_on_its_own_path() -> None:
+    """A plan the truth flew, its thrust and angle of attack stepped up and down every two
+    steps (31-34 m/s), within the autopilot's command rates: the re-simulation tracks the
+    plan's path between its nodes (the truth's, not the nodes' chords: those are 6 m off it)
+    and ends with the plan's battery to the joule."""
+    t0 = dawn_utc(SEASONS["winter"], P.site) + 3 * 3600.0
+    sun = SunTable.compute(P.site, P.solar, t0 - 600.0, t0 + 3600.0)
+    tr = TrimSolver(P).station_orbit()
+    from sitl_aircraft.integrator import TruthStep
+
+    step, x = TruthStep(P, 1.0), initial_state(P)
+    states, controls = [x], []
+    for k in range(60):
+        up = k % 4 < 2
+        u = np.array([tr.thrust + (20.0 if up else -20.0), tr.alpha + (0.01 if up else -0.01), tr.bank, 0.0])
+        for j in range(8):
+            x, _ = step(x, u[:3], sun.sample(t0 + k * 8.0 + j))
+        states.append(x)
+        controls.append(u)
+    plan = Trajectory(t0=t0, dt=8.0, states=np.array(states), controls=np.array(controls))
+    s = resimulate(P, plan, sun).summary(plan)
+    assert s["track_err_m_max"] < 0.01 and s["phase_s_max"] == 0.0
+    assert s["E_end_MJ"] * 1e6 == pytest.approx(plan.states[-1, STATE.E], abs=1.0)
+
+
 def test_the_resimulation_follows_the_path_from_behind_the_plan() -> None:
     """A plan of the steady trim orbit, the aircraft started 40 s behind its first point on the
     circle: the re-simulation takes up the plan 40 s of plan time late (the along-track phase)
