@@ -82,6 +82,22 @@ class SteadyRun:
     drift: np.ndarray | None = None  # (n_cases, n_steps + 1) m carried downwind (None: calm air)
     wind_excess: np.ndarray | None = None  # (n_cases, n_steps + 1) m/s: WindSteps.excess (None: calm air)
 
+    @classmethod
+    def stepped(
+        cls,
+        t: np.ndarray,
+        h: np.ndarray,
+        e: np.ndarray,
+        stage: np.ndarray,
+        powers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        ws: Any,
+    ) -> "SteadyRun":
+        """The run of a flyer's arrays: ``powers`` (p_solar, p_required, p_battery,
+        p_curtailed), the drift and wind excess of its :class:`WindSteps` ``ws`` (None: calm)."""
+        ps, pr, pb, pc = powers
+        extra = ws.series() if ws is not None else {}
+        return cls(t=t, h=h, E=e, stage=stage, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc, **extra)
+
 
 class SteadyFlyer:
     """One aircraft flying one baseline as steady orbits, for any number of cases at once.
@@ -276,17 +292,7 @@ class SteadyFlyer:
                 np.where(stage == 4, np.maximum(h_next, lim.h_min + LEVEL_OFF_M), h_fly),
             )
             out_h[:, k + 1], out_e[:, k + 1], out_st[:, k + 1] = h, e, stage
-        return SteadyRun(
-            t=t,
-            h=out_h,
-            E=out_e,
-            stage=out_st,
-            p_solar=ps,
-            p_required=pr,
-            p_battery=pb,
-            p_curtailed=pc,
-            **(ws.series() if ws is not None else {}),
-        )
+        return SteadyRun.stepped(t, out_h, out_e, out_st, (ps, pr, pb, pc), ws)
 
     def _fly_one(
         self,
@@ -403,17 +409,7 @@ class SteadyFlyer:
             if new is not None:
                 stage, h_level = new
             k += done
-        return SteadyRun(
-            t=t,
-            h=out_h,
-            E=out_e,
-            stage=out_st,
-            p_solar=ps,
-            p_required=pr,
-            p_battery=pb,
-            p_curtailed=pc,
-            **(ws.series() if ws is not None else {}),
-        )
+        return SteadyRun.stepped(t, out_h, out_e, out_st, (ps, pr, pb, pc), ws)
 
     def _fly_orbit(
         self,
@@ -568,9 +564,7 @@ class SteadyFlyer:
                 gain[0],
                 (out_h[0], out_e[0], out_st[0], ps[0], pr[0], pb[0], pc[0]),
             )
-            return SteadyRun(
-                t=t, h=out_h, E=out_e, stage=out_st, p_solar=ps, p_required=pr, p_battery=pb, p_curtailed=pc
-            )
+            return SteadyRun.stepped(t, out_h, out_e, out_st, (ps, pr, pb, pc), None)
         for k in range(n_steps):
             fr = np.minimum(np.interp(h, self.table.h, idx), len(idx) - 1.000001)
             i = fr.astype(int)
@@ -613,17 +607,7 @@ class SteadyFlyer:
             )
             e, h = e_new, h_new
             out_h[:, k + 1], out_e[:, k + 1] = h, e
-        return SteadyRun(
-            t=t,
-            h=out_h,
-            E=out_e,
-            stage=out_st,
-            p_solar=ps,
-            p_required=pr,
-            p_battery=pb,
-            p_curtailed=pc,
-            **(ws.series() if ws is not None else {}),
-        )
+        return SteadyRun.stepped(t, out_h, out_e, out_st, (ps, pr, pb, pc), ws)
 
 
 def _next_stage_one(
