@@ -55,6 +55,10 @@ def test_spec_expands_the_product_and_date_ranges() -> None:
     assert len(batches) == 4 and all(len(b) == 6 for b in batches)
     year = spec_from_mapping({"sweep": {"date": {"from": "2026-01-01", "to": "2026-12-31"}}})
     assert len(year.cases()) == 365
+    # each worker's first batch is small (the first rows within seconds); every case once
+    batches = make_batches(year.cases(), workers=2)
+    assert [len(b) for b in batches] == [8, 8, 38, 38, 46, 46, 46, 46, 46, 43]
+    assert sorted(c.key for b in batches for c in b) == sorted(c.key for c in year.cases())
 
 
 @pytest.mark.parametrize(
@@ -243,11 +247,13 @@ class Cluster:
     scratch: Path
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
     """``dask scheduler`` and ``dask worker`` (two processes of one thread, as the README's) on 127.0.0.1, started
     as subprocesses once for the module's Dask tests and stopped after them (their own clean
-    shutdown, SIGINT); the worker's working directory is still empty then."""
+    shutdown, SIGINT); the worker's working directory is still empty then.  Module-scoped: an
+    idle cluster of these four processes takes about a sixth of a core (heartbeats, system
+    monitors), which a session-scoped one took from every test after the module's."""
     import sys
 
     from distributed import Client

@@ -68,6 +68,9 @@ def infeasible(survives: Any, station_held: Any) -> str | None:
 
 #: Most cases of one model-mode batch (memory: about 0.4 MB per case for a day).
 MAX_BATCH = 128
+#: Most cases of each worker's first batch: the first rows are written within seconds of the
+#: start (a user's first look at them, and what a sweep stopped by Ctrl-C at once keeps).
+FIRST_BATCH = 8
 #: Wall time between rewrites of ``results.csv`` while a sweep runs, s (a killed sweep loses at
 #: most this much of its work: a re-run runs those cases again).
 CSV_EVERY_S = 5.0
@@ -306,9 +309,12 @@ def run_batch(cases: Sequence[Case], out_dir: str | None = None) -> list[dict[st
     return rows
 
 
-def make_batches(cases: Sequence[Case], workers: int, max_batch: int = MAX_BATCH) -> list[list[Case]]:
+def make_batches(
+    cases: Sequence[Case], workers: int, max_batch: int = MAX_BATCH, first: int = FIRST_BATCH
+) -> list[list[Case]]:
     """Model-mode cases grouped (:meth:`Case.group`) and cut into batches of at most
-    ``max_batch``, at least about four per worker; every rehearsal its own batch."""
+    ``max_batch``, at least about four per worker, the first ``workers`` batches of at most
+    ``first`` cases (their rest follows them); every rehearsal its own batch."""
     groups: dict[tuple, list[Case]] = {}
     singles: list[list[Case]] = []
     for c in cases:
@@ -319,6 +325,9 @@ def make_batches(cases: Sequence[Case], workers: int, max_batch: int = MAX_BATCH
     n_model = sum(len(g) for g in groups.values())
     size = max(1, min(max_batch, math.ceil(n_model / max(1, 4 * workers)))) if n_model else 1
     out = [g[i : i + size] for g in groups.values() for i in range(0, len(g), size)]
+    if size > first:
+        lead = out[:workers]
+        out = [b[:first] for b in lead] + [b[first:] for b in lead if len(b) > first] + out[workers:]
     return out + singles
 
 
