@@ -7,6 +7,7 @@ climatology's 50th and 90th percentiles separating battery from wind."""
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import json
 import math
 import pathlib
@@ -28,7 +29,15 @@ from sitl_aircraft.wind import parse_wind
 
 P = load_params()
 STATION = Station.of(P)
-ENV = hold_envelope(P)
+
+
+@functools.cache
+def _env():  # noqa: ANN202 (a HoldEnvelope)
+    """The aircraft's station-holding envelope (about a second of trim solves: at first use, not
+    when a worker collects the module)."""
+    return hold_envelope(P)
+
+
 T0 = start_utc(P, season="winter")  # as forecast --season winter starts
 
 
@@ -50,9 +59,10 @@ def _lost_from(t_calm: float, t_full: float, speed: float = 80.0) -> float:
     """The first time the ramp of :func:`_ramp` leaves no altitude that holds the station (the
     envelope's verdict every 0.5 s; the wind is the same at every altitude).  Its first loss is
     the gap between turning and facing the wind (about 28 m/s), not the fastest flight."""
+    env = _env()
     t = np.arange(t_calm, t_full + 0.5, 0.5)
     w = speed * np.clip((t - t_calm) / (t_full - t_calm), 0.0, 1.0)
-    lost = ENV.excess(np.repeat(w[:, None], ENV.h.size, axis=1), STATION.radius_hard) > 0.0
+    lost = env.excess(np.repeat(w[:, None], env.h.size, axis=1), STATION.radius_hard) > 0.0
     assert not lost[0] and lost[-1]
     return float(t[np.argmax(lost)])
 
@@ -61,26 +71,27 @@ def test_the_wind_the_aircraft_holds_its_station_in() -> None:
     """The fastest straight level flight rises with altitude (thinner air); turning holds less
     wind higher up (the slowest speed rises); between the two ways a wind is not held there,
     and a wind above v_max at every altitude is lost."""
-    assert np.all(np.diff(ENV.v_max) > 0.0) and np.all(ENV.v_max > ENV.v_min + 5.0)
-    w_turn = ENV.w_turn(STATION.radius_hard)
-    assert np.all(np.diff(w_turn) < 0.0) and np.all(w_turn < ENV.v_min)
+    env = _env()
+    assert np.all(np.diff(env.v_max) > 0.0) and np.all(env.v_max > env.v_min + 5.0)
+    w_turn = env.w_turn(STATION.radius_hard)
+    assert np.all(np.diff(w_turn) < 0.0) and np.all(w_turn < env.v_min)
     # about g R tan(5 deg) / (pi v_min): 27.7 m/s at h_min for the published aircraft and 3300 m
-    assert w_turn[0] == pytest.approx(P.atmosphere.g * 3300.0 * math.tan(math.radians(5.0)) / (math.pi * ENV.v_min[0]))
+    assert w_turn[0] == pytest.approx(P.atmosphere.g * 3300.0 * math.tan(math.radians(5.0)) / (math.pi * env.v_min[0]))
     # the numbers README gives: turning up to 27.7 m/s at h_min and 17.5 m/s at h_max, facing 32.6-40.8 and 51.5-68.1
     # m/s
     assert (round(w_turn[0], 1), round(w_turn[-1], 1)) == (27.7, 17.5)
-    assert [round(float(v), 1) for v in (ENV.v_min[0], ENV.v_max[0], ENV.v_min[-1], ENV.v_max[-1])] == [
+    assert [round(float(v), 1) for v in (env.v_min[0], env.v_max[0], env.v_min[-1], env.v_max[-1])] == [
         32.6,
         40.8,
         51.5,
         68.1,
     ]
-    held = lambda w: float(ENV.excess(np.full(ENV.h.size, w), STATION.radius_hard)) <= 0.0  # noqa: E731
-    assert held(0.0) and held(15.0) and held(0.5 * (ENV.v_min[0] + ENV.v_max[0]))
-    assert not held(ENV.v_max[-1] + 1.0)  # faster than the aircraft anywhere
-    assert not held(w_turn[0] + 0.5) and w_turn[0] + 0.5 < ENV.v_min[0]  # too strong to turn in, too slow to face
+    held = lambda w: float(env.excess(np.full(env.h.size, w), STATION.radius_hard)) <= 0.0  # noqa: E731
+    assert held(0.0) and held(15.0) and held(0.5 * (env.v_min[0] + env.v_max[0]))
+    assert not held(env.v_max[-1] + 1.0)  # faster than the aircraft anywhere
+    assert not held(w_turn[0] + 0.5) and w_turn[0] + 0.5 < env.v_min[0]  # too strong to turn in, too slow to face
     # facing the wind costs the straight flight at the wind's speed: more the faster
-    p = ENV.power(ENV.h[0], np.array([ENV.v_min[0], 0.5 * (ENV.v_min[0] + ENV.v_max[0]), ENV.v_max[0]]))
+    p = env.power(env.h[0], np.array([env.v_min[0], 0.5 * (env.v_min[0] + env.v_max[0]), env.v_max[0]]))
     assert np.all(np.diff(p) > 0.0)
 
 
