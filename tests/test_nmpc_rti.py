@@ -4,6 +4,8 @@ its check (or a fast solver that raises) falls back to IPOPT's converged solve."
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -90,22 +92,37 @@ def test_a_rejected_or_failed_fast_solve_falls_back_to_ipopt(rti, warm_case):
 
 
 @pytest.mark.slow
-def test_rehearse_flies_the_real_time_scheme_when_asked(tmp_path, capsys):
+def test_rehearse_flies_the_real_time_scheme_when_asked_and_repeats_it(tmp_path, capsys):
     """``rehearse --scheme rti``: the solver process builds the real-time NMPC, the run flies its
-    plans (no failure, on station) and /config records the scheme, so ``--like`` repeats it."""
+    plans (no failure, on station) and /config records the scheme, so ``--like`` repeats it; the
+    same lockstep run flown again records the same states, plans and solves, bit for bit."""
     import json
+
+    from helpers import flight_content
 
     from gcs_planner.cli import main
     from gcs_planner.log.reader import open_recording
+    from gcs_planner.log.topics import PLAN_TOPIC, SOLVE_TOPIC, STATE_TOPIC
 
-    capsys.readouterr()
-    code = main(["rehearse", "--hours", "0.2", "--scheme", "rti", "--out", str(tmp_path), "--quiet", "--json"])
-    s = json.loads(capsys.readouterr().out)
+    runs = []
+    for name in ("first", "again"):
+        capsys.readouterr()
+        argv = ["rehearse", "--hours", "0.2", "--scheme", "rti", "--out", str(tmp_path / name), "--quiet", "--json"]
+        code = main(argv)
+        runs.append((code, json.loads(capsys.readouterr().out)))
+    (code, s), (code2, s2) = runs
     assert code == 0 and s["n_failed"] == 0 and s["n_unrecovered"] == 0 and s["max_radius_m"] < 3300.0
     its = [m.json()["iterations"] for m in open_recording(s["mcap"]).iter_messages(["/planner/solve"])]
     assert sorted(its)[len(its) // 2] <= 2, its  # one SQP step a warm re-plan (cold first solve, fallbacks apart)
     config = next(m.json() for m in open_recording(s["mcap"]).iter_messages(["/config"]))
     assert config["nmpc"]["scheme"] == "rti"
+    a, b = flight_content(Path(s["mcap"])), flight_content(Path(s2["mcap"]))
+    assert code2 == 0 and len(a[PLAN_TOPIC]) >= 9
+    for topic in (STATE_TOPIC, PLAN_TOPIC, SOLVE_TOPIC):
+        assert len(a[topic]) == len(b[topic]), topic
+        for (ta, pa), (tb, pb) in zip(a[topic], b[topic]):
+            assert ta == tb and pa == pb, (topic, ta, tb)
+    assert s["E_end_MJ"] == s2["E_end_MJ"]
 
 
 def test_the_real_time_scheme_with_collocation_states_is_one_line_at_load():
