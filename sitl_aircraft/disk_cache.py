@@ -1,5 +1,7 @@
-"""Tables the model computes once and keeps on disk: the sun over a span (:mod:`sitl_aircraft.sun`)
-and the state machine's trim schedule (:class:`sitl_aircraft.trim.TrimTable`).
+"""Tables the model computes once and keeps on disk: the sun over a span (:mod:`sitl_aircraft.sun`),
+a day's sunrise and sunset times (:meth:`sitl_aircraft.sun.SunTable.rises_and_sets`, each dawn
+:func:`sitl_aircraft.mission.sunrise_utc` finds) and the state machine's trim schedule
+(:class:`sitl_aircraft.trim.TrimTable`).
 
 Every process of a run (vehicle, ground station, NMPC solver) needs the same
 tables, and computing them costs seconds (importing pandas and pvlib, or some 75 IPOPT trims).
@@ -39,7 +41,7 @@ def cache_dir() -> Path | None:
 
 
 def cache_file(kind: str, key: Any) -> Path | None:
-    """The file of the ``kind`` table (``sun``, ``trim``) whose inputs ``repr(key)`` spells; None
+    """The file of the ``kind`` table (``sun``, ``crossings``, ``trim``) whose inputs ``repr(key)`` spells; None
     when nothing is kept."""
     d = cache_dir()
     if d is None:

@@ -201,7 +201,7 @@ def sunrise_utc(date: dt.date, site: Site) -> float:
 
     t0 = local_midnight_utc(date, site)
     solar = SolarInput(solar_constant=1361.0, k=1.0, tau=0.0, beta=1.0, reference_altitude=0.0)
-    rises, _ = SunTable.compute(site, solar, t0, t0 + 86400.0).crossings()
+    rises, _ = SunTable.rises_and_sets(site, solar, t0, t0 + 86400.0)
     if not rises:
         raise ConfigError(
             f"the sun does not rise on {date} at {site.latitude_deg:g} deg latitude "

@@ -117,6 +117,22 @@ class SunTable:
             t=t, n=np.cos(az) * sz, e=np.sin(az) * sz, u=np.cos(zen), e0=e0 * day, airmass=am, zenith=zen, azimuth=az
         )
 
+    @classmethod
+    def rises_and_sets(
+        cls, site: Site, solar: SolarInput, t_start: float, t_end: float
+    ) -> tuple[list[float], list[float]]:
+        """:meth:`crossings` of the table :meth:`compute` gives from ``t_start`` to ``t_end``
+        (UNIX s), the same numbers; only they are kept on disk, not the table (a sweep over a
+        year asks for a dawn a case: some 90 kB a table against a few hundred bytes)."""
+        path = _cache_file(site, solar, t_start, t_end, GRID_STEP_S, kind="crossings")
+        kept = read_arrays(path, ["rises", "sets"])
+        if kept is not None and all(a.ndim == 1 for a in kept.values()):
+            return [float(t) for t in kept["rises"]], [float(t) for t in kept["sets"]]
+        rises, sets = cls._compute(site, solar, t_start, t_end, GRID_STEP_S).crossings()
+        if path is not None:
+            write_arrays(path, {"rises": np.asarray(rises, dtype=float), "sets": np.asarray(sets, dtype=float)})
+        return rises, sets
+
     def sample(self, t: Any) -> SunSample:
         """The sun at UNIX time(s) ``t`` by linear interpolation (floats for a scalar ``t``)."""
         tt = np.asarray(t, dtype=float)
@@ -140,7 +156,9 @@ class SunTable:
         return rises, sets
 
 
-def _cache_file(site: Site, solar: SolarInput, t_start: float, t_end: float, step: float) -> Path | None:
+def _cache_file(
+    site: Site, solar: SolarInput, t_start: float, t_end: float, step: float, kind: str = "sun"
+) -> Path | None:
     from importlib.metadata import PackageNotFoundError, version
 
     if cache_dir() is None:
@@ -149,7 +167,7 @@ def _cache_file(site: Site, solar: SolarInput, t_start: float, t_end: float, ste
         pv = version("pvlib")
     except PackageNotFoundError:
         pv = "?"
-    return cache_file("sun", (site.latitude_deg, site.longitude_deg, solar.solar_constant, t_start, t_end, step, pv))
+    return cache_file(kind, (site.latitude_deg, site.longitude_deg, solar.solar_constant, t_start, t_end, step, pv))
 
 
 def _read(path: Path | None) -> SunTable | None:

@@ -114,3 +114,28 @@ def test_a_kept_trim_schedule_is_the_computed_one(tmp_path: Path, monkeypatch: p
     heavier = dataclasses.replace(P, mass=P.mass + 10.0)
     TrimTable.compute(TrimSolver(heavier), 0.05)
     assert len(list(tmp_path.glob("trim-*.npz"))) == 3
+
+
+def test_a_dawn_keeps_its_crossings_not_the_days_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``sunrise_utc`` (each sweep case asks for one) keeps the day's sunrise and sunset times,
+    a few hundred bytes, not the day's table (some 90 kB); read back, they are the computed
+    table's crossings, without computing again; a polar night is refused both times."""
+    import datetime as dt
+
+    from sitl_aircraft.mission import local_midnight_utc, sunrise_utc
+    from sitl_aircraft.params import ConfigError, Site
+
+    computed = count_sun_computes(monkeypatch, tmp_path)
+    day = dt.date(2016, 12, 21)
+    first = sunrise_utc(day, P.site)
+    (kept,) = tmp_path.iterdir()
+    assert kept.name.startswith("crossings-") and kept.stat().st_size < 2000 and len(computed) == 1
+    assert sunrise_utc(day, P.site) == first and len(computed) == 1
+    t0 = local_midnight_utc(day, P.site)
+    rises, _ = sun.SunTable._compute(P.site, P.solar, t0, t0 + 86400.0, sun.GRID_STEP_S).crossings()  # zenith only
+    assert first == round(rises[0])
+    north = Site(latitude_deg=80.0, longitude_deg=0.0, utc_offset_h=0.0)
+    for _ in range(2):
+        with pytest.raises(ConfigError, match="does not rise"):
+            sunrise_utc(day, north)
+    assert len(computed) == 3  # the dawn, the table computed here, the polar night once
