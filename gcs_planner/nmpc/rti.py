@@ -15,11 +15,8 @@ parameters, bounds and proximal term.  Only the warm solves change:
   substitution, the previous guidance controls ride along as 3 more states (the move limits),
   and each stage's Hessian block is made positive definite by clipping its eigenvalues at
   ``hessian_reg``: that changes the step, not the NLP's solution (a fixed point is a KKT point
-  of the NLP).  1e-8: the whole winter day in the loop, E_end against IPOPT's 33.629 MJ, 1e-6
-  -0.24 %, 1e-7 -0.21 %, 1e-8 -0.06 %, 1e-10 -0.11 %; 1e-4 to 1e-2 damp the re-plans and lose
-  1-7 % over the dawn window.  ``convexify``: ``clip``; ``reflect`` (|eigenvalue|) lost 1.4 %
-  over the dawn window; with ``none`` HPIPM's Riccati fails at its iteration limit on the
-  daylight re-plans.
+  of the NLP).  ``hessian_reg`` 1e-8 and ``convexify`` ``clip`` are the measured best
+  (docs/design.md, "Real-time NMPC (`--scheme rti`)", with the other values).
   The QP's multipliers are mapped back to the NLP's rows, so the next re-plan starts from
   the shifted primal and dual as IPOPT's warm start does.
 * ``ipopt`` ("real-time IPOPT"): IPOPT from the warm start with at most
@@ -41,17 +38,10 @@ of the new initial state off the shifted plan in block 0); otherwise IPOPT solve
 start to convergence (a fallback: :attr:`RtiSolver.fallbacks`).  The first solve of a run and
 the failure policy's cold retry stay IPOPT's cold solves.
 
-Measured (``benchmarks/bench_rti.py --windows 0:24 --schemes hpipm-rti-1``, winter, in memory,
-IPOPT flown in the same run, 2026-12-25): the whole day (1079 warm solves), ``hpipm-rti-1`` at
-1e-8: warm solve p50 25.6 ms, p95 38.3 ms (IPOPT 64.5 / 255.1 in the same run; an earlier run on
-a faster day: 24.1 / 38.5 against IPOPT's 54.1 / 204.6), E_end 33.609 MJ against 33.629
-(-0.06 %), 18 fallbacks, the loop 42 s against 105 s. Most of a real-time step is HPIPM's QP; the QP
-and the NLP's functions are called on numpy buffers (:mod:`gcs_planner.nmpc.buffered`: the same
-iterates, without converting their 60 000 numbers to and from CasADi's ``DM``). The dawn + 3 h
-window alone ends 0.3-0.6 % of battery (0.1-0.3 % of total energy) below IPOPT; more SQP steps a
-re-plan (2, 3) do not recover it (repeated steps on one re-plan go to another point than
-IPOPT's, with a lower NLP objective). Truncated IPOPT (3-5 iterations) loses 7-11 MJ of those
-3 h; ``sqp`` with osqp takes 200-400 ms a QP; qrqp did not finish a QP in a minute.
+The QP and the NLP's functions are called on numpy buffers (:mod:`gcs_planner.nmpc.buffered`:
+the same iterates, without converting their 60 000 numbers to and from CasADi's ``DM``).  What
+each scheme measured (``benchmarks/bench_rti.py``, ``gcs-planner benchmark --scheme rti``) is in
+docs/design.md, "Real-time NMPC (`--scheme rti`)".
 """
 
 from __future__ import annotations
