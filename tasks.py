@@ -34,16 +34,17 @@ def _digest() -> str:
 
 
 def ensure_env() -> None:
-    """Create .venv and install the project with its pinned dependencies, once."""
+    """Create .venv and install the project with its pinned dependencies, once (what it says on
+    stderr: the job's stdout stays the job's, e.g. ``rehearse --json``)."""
     if sys.version_info < (3, 11):
         sys.exit(f"tasks.py: Python >= 3.11 is needed, this is {sys.version.split()[0]}")
     if not (BIN / "python").exists():
-        print("tasks.py: creating .venv", flush=True)
+        print("tasks.py: creating .venv", file=sys.stderr, flush=True)
         venv.EnvBuilder(with_pip=True).create(VENV)
     digest = _digest()
     if STAMP.exists() and STAMP.read_text() == digest:
         return
-    print("tasks.py: installing the project and its pinned dependencies into .venv", flush=True)
+    print("tasks.py: installing the project and its pinned dependencies into .venv", file=sys.stderr, flush=True)
     pip = [str(BIN / "python"), "-m", "pip", "--disable-pip-version-check", "-q"]
     subprocess.run([*pip, "install", "-c", str(ROOT / "constraints.txt"), "-e", f"{ROOT}[test]"], check=True)
     STAMP.write_text(digest)

@@ -56,3 +56,22 @@ def test_the_cpu_profile_of_a_test_run_is_written_as_json_lines(tmp_path):
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert rows and all(r["id"].startswith("tests/test_geodesy.py::") for r in rows)
     assert all(r["wall"] >= 0.0 and r["cpu"] >= 0.0 for r in rows)
+
+
+def test_setting_up_the_environment_keeps_stdout_for_the_job(tmp_path, monkeypatch, capsys):
+    """``python3 tasks.py rehearse --json`` on a fresh clone: what the set-up says goes to stderr,
+    so stdout is the rehearsal's JSON alone (the venv and the install themselves left out here)."""
+    import importlib.util
+    import subprocess
+    import venv
+
+    spec = importlib.util.spec_from_file_location("hale_tasks", ROOT / "tasks.py")
+    tasks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tasks)
+    monkeypatch.setattr(tasks, "BIN", tmp_path / "bin")
+    monkeypatch.setattr(tasks, "STAMP", tmp_path / ".installed")
+    monkeypatch.setattr(venv.EnvBuilder, "create", lambda self, env_dir: None)
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: subprocess.CompletedProcess(a, 0))
+    tasks.ensure_env()
+    out, err = capsys.readouterr()
+    assert out == "" and "creating .venv" in err and "installing" in err
