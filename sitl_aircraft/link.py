@@ -66,8 +66,14 @@ __all__ = ["Link", "LinkError", "LinkStats", "Received", "parse_url", "SIGNING_E
 SIGNING_EPOCH = 1420070400.0
 _MAX_DATAGRAM = 65535
 #: Datagrams :meth:`Link.recv` reads and drops by their first bytes in one call, at most, beyond
-#: its ``max_datagrams`` (a 4 MB socket buffer holds about 8000 small ones; some 1 us each).
+#: its ``max_datagrams`` (a full :data:`RCVBUF_BYTES` buffer holds about 10 000 small ones; some
+#: 1 us each).
 MAX_SCREENED = 20000
+#: Bytes asked of the kernel for a UDP socket's receive buffer (it gives at most twice
+#: net.core.rmem_max, often 416 kB).  8 MiB hold about 10 000 small datagrams, 3 s of a 3000
+#: frames/s flood: a ground station that gets no core for a second under such a flood still
+#: reads every frame of its vehicle.
+RCVBUF_BYTES = 8 << 20
 FrameHook = Callable[[str, bytes, float], None]
 
 
@@ -213,7 +219,7 @@ class Link:
         except OSError as exc:
             raise LinkError(exc.errno, f"cannot create a UDP socket: {exc}") from exc
         try:
-            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
             if kind == "udpin":
                 # no SO_REUSEADDR: a second listener on the same port (a second `fly`) must fail,
                 # not share the vehicle's datagrams and steer it too

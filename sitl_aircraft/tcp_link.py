@@ -33,7 +33,7 @@ import time
 from typing import Any, Iterable
 
 from .dialect import hale
-from .link import FrameHook, Link, LinkError, LinkStats, Received
+from .link import RCVBUF_BYTES, FrameHook, Link, LinkError, LinkStats, Received
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +112,7 @@ class TcpLink:
         if self.kind in ("udpin", "udpout"):
             u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             try:
-                u.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+                u.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
                 if self.kind == "udpin":
                     u.bind(self._addr)
                 else:

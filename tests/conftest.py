@@ -34,6 +34,36 @@ def pytest_configure(config: pytest.Config) -> None:
 
     for pkg in (sitl_aircraft, gcs_planner):
         compileall.compile_dir(Path(pkg.__file__).parent, quiet=1)
+    _rewrite_test_modules(config)
+
+
+def _rewrite_test_modules(config: pytest.Config) -> None:
+    """Write pytest's assertion-rewritten code of every test module once, in the controller:
+    under PYTHONDONTWRITEBYTECODE pytest writes none, so each xdist worker (four) rewrote and
+    compiled all of them while collecting (about 3 CPU s each); a worker reads the ones written
+    here all the same (pytest reads its cached rewrite whatever that variable says).  pytest's
+    own functions (pinned in constraints.txt); nothing is done where they are not there."""
+    try:
+        from _pytest.assertion.rewrite import (
+            PYC_TAIL,
+            _read_pyc,
+            _rewrite_test,
+            _write_pyc,
+            assertstate_key,
+            get_cache_dir,
+        )
+    except ImportError:
+        return
+    state = config.stash.get(assertstate_key, None)
+    if state is None:  # --assert=plain
+        return
+    here = Path(__file__).parent
+    for fn in sorted(here.glob("test_*.py")) + [here / "conftest.py"]:
+        pyc = get_cache_dir(fn) / (fn.name[:-3] + PYC_TAIL)
+        if _read_pyc(fn, pyc) is None:
+            pyc.parent.mkdir(parents=True, exist_ok=True)
+            source_hash, co = _rewrite_test(fn, config)
+            _write_pyc(state, co, source_hash, pyc)
 
 
 @pytest.fixture(scope="session")
@@ -295,7 +325,14 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):  #
     yield
     t1, w1, m1 = os.times(), time.monotonic(), _machine_cpu_s()
     cpu = sum(t1[:4]) - sum(t0[:4])
-    row = {"id": item.nodeid, "cpu": round(cpu, 2), "wall": round(w1 - w0, 2), "machine_cpu": round(m1 - m0, 2)}
+    row = {
+        "id": item.nodeid,
+        "cpu": round(cpu, 2),
+        "wall": round(w1 - w0, 2),
+        "machine_cpu": round(m1 - m0, 2),
+        "end": round(time.time(), 2),  # the run's timeline: which tests ran together, and how busy the machine was
+        "worker": os.environ.get("PYTEST_XDIST_WORKER", ""),
+    }
     with open(out, "a") as f:
         f.write(json.dumps(row) + "\n")
 

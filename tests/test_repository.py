@@ -36,11 +36,13 @@ def test_cited_documents_and_sections_exist():
 
 
 def test_the_cpu_profile_of_a_test_run_is_written_as_json_lines(tmp_path):
-    """``HALE_CPU_PROFILE=FILE`` (README): each test's id, wall and CPU seconds, one JSON line each."""
+    """``HALE_CPU_PROFILE=FILE`` (README): each test's id, wall and CPU seconds, its xdist worker
+    and the UNIX time it ended, one JSON line each."""
     import json
     import os
     import subprocess
     import sys
+    import time
 
     out = tmp_path / "cpu.jsonl"
     here = Path(__file__).resolve().parent
@@ -56,6 +58,7 @@ def test_the_cpu_profile_of_a_test_run_is_written_as_json_lines(tmp_path):
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert rows and all(r["id"].startswith("tests/test_geodesy.py::") for r in rows)
     assert all(r["wall"] >= 0.0 and r["cpu"] >= 0.0 for r in rows)
+    assert all(r["worker"] == "" and r["end"] <= time.time() for r in rows)  # -n 0: no worker
 
 
 def test_setting_up_the_environment_keeps_stdout_for_the_job(tmp_path, monkeypatch, capsys):

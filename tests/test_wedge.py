@@ -114,10 +114,12 @@ def paused_trial(out: Path, delay: float, pause: float, hours: float = HOURS, ti
 @pytest.mark.slow  # about 30 s: a 0.5 h lockstep NMPC rehearsal paused for 5-20 s
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and SIGSTOP")
 def test_a_paused_vehicle_is_flown_to_the_end_of_the_run(tmp_path):
-    """One pause at a random moment of the first seconds of flight; the repeated trials, with
-    the wall-time bound against a nominal run, are benchmarks/bench_soak.py's (``pause``)."""
+    """One pause at a random moment of the first seconds of flight (at most 2 s in: on a quiet
+    machine the whole half hour flies in 3.6 s wall, and a pause drawn after it would find no
+    flight to pause); the repeated trials, with the wall-time bound against a nominal run, are
+    benchmarks/bench_soak.py's (``pause``)."""
     rng = random.Random()
-    delay, pause = rng.uniform(0.5, 4.0), rng.uniform(5.0, 20.0)
+    delay, pause = rng.uniform(0.5, 2.0), rng.uniform(5.0, 20.0)
     r = paused_trial(tmp_path / "paused", delay, pause, timeout=600.0 + pause)
     s = r["summary"]
     what = f"paused {pause:.1f} s at {delay:.1f} s after the vehicle flew; wall {r['wall']:.0f} s"
