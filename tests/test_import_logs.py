@@ -486,8 +486,10 @@ def test_tools_take_a_px4_ulog(tmp_path: pathlib.Path) -> None:
 
 @pytest.mark.slow
 @needs_logs
-def test_reading_a_log_leaves_no_file_open() -> None:
-    """pymavlink's readers are closed after a read (the DataFlash one holds a memory map too)."""
+def test_reading_a_log_leaves_no_file_open(tmp_path: pathlib.Path) -> None:
+    """pymavlink's readers are closed after a read (the DataFlash one holds a memory map too):
+    the first 300 kB of the tlog (it ends inside a frame) and 4 MB of the BIN (1430 positions;
+    the whole logs take 3.5 s to read, and the file handling is the same)."""
     import gc
     import os
     import warnings
@@ -498,9 +500,14 @@ def test_reading_a_log_leaves_no_file_open() -> None:
         fds = "/proc/self/fd"
         return {os.readlink(f"{fds}/{n}") for n in os.listdir(fds) if os.path.exists(f"{fds}/{n}")}
 
+    logs = []
+    for src, size in ((TLOG, 300_000), (BIN, 4_000_000)):
+        logs.append(tmp_path / src.name)
+        with open(src, "rb") as f:
+            logs[-1].write_bytes(f.read(size))
     gc.collect()
     before = open_files()
-    for log in (TLOG, BIN):
+    for log in logs:
         read_log(log)
         # before any collection: a reader left open in a reference cycle holds its file until then
         assert not {f for f in open_files() - before if f.endswith((".tlog", ".BIN"))}, log

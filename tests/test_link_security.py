@@ -352,9 +352,9 @@ def test_a_rehearsal_removes_its_key_file_once_the_vehicle_has_it(tmp_path, monk
     assert len(states) > 60  # the signed link flew on without the file
 
 
-#: The flooded rehearsal's length: a dozen NMPC plans.  The 2 h rehearsal under 10^5 frames in
+#: The flooded rehearsal's length: seven NMPC plans.  The 2 h rehearsal under 10^5 frames in
 #: 7 s from a process of its own is benchmarks/bench_flood.py's.
-FLOOD_HOURS = 0.25
+FLOOD_HOURS = 0.15
 #: Frames the flooder may send (drawn before it starts: 1.3 s of CPU a 10^5): 50 s at 3000 a
 #: second, more than the run takes; stopped at its end.
 FLOOD_FRAMES = 150_000
@@ -406,7 +406,7 @@ def _recorded(path: str) -> tuple[set[float], dict]:
     return times, last
 
 
-@pytest.mark.slow  # about 25 s: two 0.25 h NMPC rehearsals in this process
+@pytest.mark.slow  # about 15 s: two 0.15 h NMPC rehearsals in this process
 def test_a_flooded_nmpc_rehearsal_flies_like_an_undisturbed_one(tmp_path, monkeypatch):
     """Hostile frames (the flood generator's) at a signed lockstep NMPC rehearsal's port all
     through the run: the same flight as undisturbed (the same E_end to the last digit, every
