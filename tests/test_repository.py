@@ -49,7 +49,7 @@ def test_the_cpu_profile_of_a_test_run_is_written_as_json_lines(tmp_path):
     run = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", str(here / "test_geodesy.py")],
         cwd=here.parent,
-        env={**os.environ, "HALE_CPU_PROFILE": str(out)},
+        env={**{k: v for k, v in os.environ.items() if k != "PYTEST_XDIST_WORKER"}, "HALE_CPU_PROFILE": str(out)},
         capture_output=True,
         text=True,
         timeout=120,
