@@ -284,7 +284,13 @@ class Link:
     # -- sending ----------------------------------------------------------------------------
     def pack(self, msg: Any) -> bytes:
         """Pack ``msg`` into a frame with our ids, the next sequence number and (if signing) a
-        signature, without sending it."""
+        signature, without sending it.  The signing timestamp follows the wall clock (MAVLink's
+        rule: the current time, never going back), not only one tick a frame from when the
+        link opened: a peer refuses a new stream more than a minute behind its own time, so a
+        ground station that opened its link, then compiled its NMPC for two minutes before its
+        vehicle started, had every frame refused."""
+        if self.signing:
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, signing_timestamp_now())
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         return bytes(buf)

@@ -273,6 +273,34 @@ def test_seeded_hostile_frames_change_nothing(params):
         veh.close()
 
 
+def test_a_link_opened_minutes_before_its_peer_is_heard(params):
+    """The signing timestamp follows the wall clock: a vehicle started two minutes after the
+    ground station opened its link (whose first timestamp was that of its opening: here given
+    as two minutes ago) accepts its frames; a peer refuses a new stream more than a minute
+    behind its own time, and that is what a first ``rehearse --compile`` hit."""
+    from sitl_aircraft.link import signing_timestamp_now
+
+    port = free_udp_port()
+    with Link(f"udpin:127.0.0.1:{port}", source_system=1, source_component=1, signing_key=KEY) as vehicle:
+        gcs = Link(
+            f"udpout:127.0.0.1:{port}",
+            source_system=255,
+            source_component=190,
+            signing_key=KEY,
+            signing_timestamp=signing_timestamp_now() - 120 * 100_000,
+        )
+        try:
+            gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 0))
+            got = []
+            for _ in range(20):
+                got += [r for r in vehicle.recv(timeout=0.05) if r.msg is not None]
+                if got:
+                    break
+        finally:
+            gcs.close()
+        assert [r.msg.get_type() for r in got] == ["HEARTBEAT"] and vehicle.stats.rx_bad_signature == 0
+
+
 def test_a_signed_link_hands_on_undecoded_only_frames_whose_signature_verifies():
     """``decode_ids`` with signing: a correctly signed ATTITUDE is recorded undecoded
     (``rx_passed``); the same frame replayed, one signed with another key and an unsigned one
