@@ -389,7 +389,10 @@ def test_px4_flight_holds_the_station_and_stops_when_the_operator_leaves_hold(tm
     assert s["commands_refused"] == 0 and s["commands_unacknowledged"] == 0
     assert s["commands_sent"] == s["commands_acknowledged"] + s["commands_superseded"] + s["commands_dropped"]
     assert s["commands_accepted"] == s["commands_acknowledged"]
-    assert s["commands_accepted_unsupported"] == sum(1 for a in op.px4_guidance_acks() if a[1] == 192)
+    # every reposition the vehicle answered, as the operator saw them: the ground station's count,
+    # and the late answers to the ones it had dropped (left waiting when guidance stopped)
+    seen = sum(1 for a in op.px4_guidance_acks() if a[1] == 192)
+    assert s["commands_accepted_unsupported"] <= seen <= s["commands_accepted_unsupported"] + s["commands_dropped"]
     assert late == [] and late_mission == [], "commands reached the vehicle after the operator left Hold"
     assert resumed and resumed[0][0] - t_hold < 2.0
     assert s["guidance_stops"] == 2 and s["guidance_resumes"] == 1
