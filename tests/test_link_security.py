@@ -8,6 +8,7 @@ import os
 import random
 import stat
 import time
+from pathlib import Path
 
 import pytest
 from helpers import free_udp_port
@@ -271,6 +272,18 @@ def test_seeded_hostile_frames_change_nothing(params):
         veh.send(_state(veh.mav, T_US + 1_000_000, boot_ms=2000))
         assert link.wait_state(after=T_US * 1e-6 + 1.0, timeout_s=5).x == 0.0
         veh.close()
+
+
+@pytest.mark.skipif(not Path("/proc/sys/net/core/rmem_max").exists(), reason="Linux's limit")
+def test_a_links_receive_buffer_is_as_big_as_the_kernel_allows():
+    """Each UDP link asks for :data:`~sitl_aircraft.link.RCVBUF_BYTES` (8 MiB): the kernel gives
+    twice the request, capped by net.core.rmem_max, so a flood has seconds of room, not 0.8 s."""
+    from sitl_aircraft.link import RCVBUF_BYTES
+
+    rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    with Link(f"udpin:127.0.0.1:{free_udp_port()}", source_system=255, source_component=190) as link:
+        assert link.receive_buffer == 2 * min(RCVBUF_BYTES, rmem_max)
+    assert RCVBUF_BYTES >= 8 << 20
 
 
 def test_a_link_opened_minutes_before_its_peer_is_heard(params):

@@ -78,3 +78,18 @@ def test_setting_up_the_environment_keeps_stdout_for_the_job(tmp_path, monkeypat
     tasks.ensure_env()
     out, err = capsys.readouterr()
     assert out == "" and "creating .venv" in err and "installing" in err
+
+
+def test_every_test_modules_assertion_rewrite_is_written_before_the_workers_collect():
+    """The controller writes pytest's rewritten code of each test module (tests/conftest.py,
+    ``_rewrite_test_modules``), which the xdist workers read instead of rewriting every module
+    each (under PYTHONDONTWRITEBYTECODE pytest itself writes none)."""
+    from _pytest.assertion.rewrite import PYC_TAIL, _read_pyc, get_cache_dir
+
+    here = Path(__file__).resolve().parent
+    missing = [
+        fn.name
+        for fn in sorted(here.glob("test_*.py"))
+        if _read_pyc(fn, get_cache_dir(fn) / (fn.name[:-3] + PYC_TAIL)) is None
+    ]
+    assert not missing
